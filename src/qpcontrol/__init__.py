@@ -1,0 +1,22 @@
+"""qpcontrol: classical (stochastic) optimal-control laws as explicit quadratic programs."""
+
+from .exceptions import (
+    DimensionError, InfeasibleProblem, InputError, NonConvexError, ProblemFileError, QPControlError,
+    SolveError, SolverCapabilityError, SolverFailed, SolverNotAvailable, UnboundedProblem,
+)
+from .qp import (
+    QP, CompiledQP, Constraint, Expr, NonlinearExpr, Parameter, QuadExpr, Solution, Status, Variable, apply,
+    batch_matmul, between, concatenate, expr_sum, hstack, quad, sqnorm, stack, stagewise_layout, vstack,
+)
+from .solvers import available_solvers, get_solver, solver_tolerance
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "QP", "CompiledQP", "Constraint", "Expr", "NonlinearExpr", "Parameter", "QuadExpr", "Solution",
+    "Status", "Variable", "apply", "batch_matmul", "between", "concatenate", "expr_sum", "hstack", "quad",
+    "sqnorm", "stack", "stagewise_layout", "vstack", "available_solvers", "get_solver", "solver_tolerance",
+    "QPControlError", "InputError", "DimensionError", "NonConvexError", "ProblemFileError",
+    "SolverNotAvailable", "SolverCapabilityError", "SolveError", "InfeasibleProblem", "UnboundedProblem",
+    "SolverFailed", "__version__",
+]

@@ -1,0 +1,177 @@
+r"""Nonlinear expressions: a ``casadi.Function`` applied to affine expressions.
+
+``apply(phi, q)`` stands for :math:`\phi(q)` (e.g. the forward kinematics of
+eq. (80)).  A problem whose objective or constraints contain one is an NLP:
+it is solved through CasADi's ``nlpsol``, or linearised at a point
+(:meth:`qpcontrol.QP.linearize`, eq. (81)) into a QP.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..exceptions import DimensionError, InputError
+
+__all__ = ["NonlinearExpr", "apply"]
+
+
+class NonlinearExpr:
+    """A node of a nonlinear expression tree (see :func:`apply`).
+
+    Attributes
+    ----------
+    shape : tuple of int
+        Shape of the value.
+    leaves : list of Expr
+        Affine expressions the value depends on.
+    """
+
+    __array_ufunc__ = None
+    __array_priority__ = 1000
+
+    def __init__(self, shape: tuple[int, ...], leaves: list[Any], build: Callable[[list[Any]], Any]):
+        self.shape = tuple(shape)
+        self.leaves = leaves
+        self._build = build  # list of casadi values of the leaves -> casadi value (column vector)
+
+    @property
+    def size(self) -> int:
+        """Number of scalar entries."""
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    is_parametric = False
+
+    def casadi(self, leaf_values: list[Any]) -> Any:
+        """The casadi value, given casadi values (column vectors) of the leaves."""
+        return self._build(leaf_values)
+
+    # --- affine operations with constants and affine expressions
+    def _binary(self, other: Any, fn: Callable[[Any, Any], Any], shape: tuple[int, ...]) -> NonlinearExpr:
+        from .expressions import Expr, as_expr
+
+        if isinstance(other, NonlinearExpr):
+            n = len(self.leaves)
+            return NonlinearExpr(
+                shape, self.leaves + other.leaves, lambda v: fn(self._build(v[:n]), other._build(v[n:]))
+            )
+        e = as_expr(other)
+        if e.size not in (1, self.size):
+            raise DimensionError(f"cannot combine a nonlinear expression of shape {self.shape} with shape {e.shape}")
+        if e.is_constant:
+            c = np.broadcast_to(e.const, (self.size,)).copy()
+            return NonlinearExpr(shape, self.leaves, lambda v: fn(self._build(v), c))
+        n = len(self.leaves)
+        return NonlinearExpr(shape, self.leaves + [e.flatten() if e.size > 1 else e.reshape(1)],
+                             lambda v: fn(self._build(v[:n]), v[n]))
+
+    def __add__(self, o: Any) -> NonlinearExpr:
+        return self._binary(o, lambda a, b: a + b, self.shape)
+
+    __radd__ = __add__
+
+    def __sub__(self, o: Any) -> NonlinearExpr:
+        return self._binary(o, lambda a, b: a - b, self.shape)
+
+    def __rsub__(self, o: Any) -> NonlinearExpr:
+        return self._binary(o, lambda a, b: b - a, self.shape)
+
+    def __neg__(self) -> NonlinearExpr:
+        return NonlinearExpr(self.shape, self.leaves, lambda v: -self._build(v))
+
+    def __mul__(self, s: Any) -> NonlinearExpr:
+        arr = np.asarray(s, dtype=np.float64)
+        if arr.ndim:
+            arr = np.broadcast_to(arr, self.shape).ravel().copy()
+        return NonlinearExpr(self.shape, self.leaves, lambda v: self._build(v) * arr)
+
+    __rmul__ = __mul__
+
+    def __rmatmul__(self, m: Any) -> NonlinearExpr:
+        import casadi as ca
+
+        M = m.toarray() if sp.issparse(m) else np.asarray(m, dtype=np.float64)
+        if M.ndim != 2 or M.shape[1] != self.size or len(self.shape) > 1:
+            raise DimensionError(f"cannot compute matrix {M.shape} @ nonlinear expression {self.shape}")
+        Md = ca.DM(M)
+        return NonlinearExpr((M.shape[0],), self.leaves, lambda v: ca.mtimes(Md, self._build(v)))
+
+    def __getitem__(self, key: Any) -> NonlinearExpr:
+        idx = np.arange(self.size).reshape(self.shape)[key]
+        flat = [int(i) for i in np.ravel(idx)]
+        return NonlinearExpr(np.shape(idx), self.leaves, lambda v: self._build(v)[flat])
+
+    def __le__(self, other: Any) -> Any:
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, "<=")
+
+    def __ge__(self, other: Any) -> Any:
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, ">=")
+
+    def __eq__(self, other: Any) -> Any:  # type: ignore[override]
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, "==")
+
+    __hash__ = object.__hash__
+
+    def __bool__(self) -> bool:
+        raise TypeError("the truth value of an expression is undefined")
+
+    def __repr__(self) -> str:
+        return f"NonlinearExpr(shape={self.shape})"
+
+
+def apply(f: Any, *args: Any) -> NonlinearExpr:
+    r"""Apply a ``casadi.Function`` to affine expressions: :math:`f(e_1, \dots, e_k)`.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        A function with ``len(args)`` inputs and one output (its first output
+        is used); inputs must be column vectors of the arguments' sizes.
+    *args : Expr
+        Affine arguments.
+
+    Returns
+    -------
+    NonlinearExpr
+        Of shape ``(rows,)`` of ``f``'s first output (or ``(rows, cols)``).
+
+    Raises
+    ------
+    InputError
+        If ``f`` is not a casadi Function or the number of arguments differs.
+    DimensionError
+        If an argument's size differs from the input's size.
+    """
+    import casadi as ca
+
+    from .expressions import as_expr
+
+    if not isinstance(f, ca.Function):
+        raise InputError(f"apply() needs a casadi.Function; got {type(f).__name__}")
+    if f.n_in() != len(args):
+        raise InputError(f"casadi function {f.name()!r} takes {f.n_in()} inputs; got {len(args)} arguments")
+    leaves = []
+    for i, a in enumerate(args):
+        e = as_expr(a)
+        if e.size != f.numel_in(i):
+            raise DimensionError(
+                f"input {i} ({f.name_in(i)!r}) of {f.name()!r} has {f.numel_in(i)} entries; got an expression of shape {e.shape}"
+            )
+        leaves.append(e.flatten() if e.ndim != 1 else e)
+    so = f.size_out(0)
+    shape = (so[0],) if so[1] == 1 else (so[0], so[1])
+
+    def build(v: list[Any]) -> Any:
+        out = f(*v)
+        out = out[0] if isinstance(out, (list, tuple)) else out
+        return ca.reshape(out.T, -1, 1) if so[1] != 1 else out
+
+    return NonlinearExpr(shape, leaves, build)

@@ -1,0 +1,279 @@
+r"""Quadratic objective terms: squared weighted norms, quadratic forms, linear terms.
+
+A :class:`QuadExpr` is a sum of convex terms
+
+.. math::
+    f(x) = \sum_i s_i\, e_i(x)^\top W_i\, e_i(x) + \ell(x) + c,
+
+with each :math:`W_i` symmetric positive semidefinite, :math:`s_i \ge 0`,
+:math:`\ell` linear and :math:`c` a constant.  Convexity is checked per term,
+when the term is created and whenever it is scaled, so a non-convex objective
+is rejected before any solver sees it.  The value reported for a solution is
+exactly this expression, constants included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .._validation import as_symmetric, check_finite
+from ..exceptions import DimensionError, InputError, NonConvexError
+from .expressions import Expr, Parameter, _current, _operand, as_expr, current
+from .nonlinear import NonlinearExpr
+
+__all__ = ["QuadExpr", "sqnorm", "quad", "check_weight"]
+
+
+@dataclass
+class _Term:
+    expr: Any  # Expr or NonlinearExpr
+    weight: Any  # float, 1-D array, 2-D array, sparse matrix or Parameter
+    scale: float
+    name: str
+
+    @property
+    def is_parametric(self) -> bool:
+        return isinstance(self.weight, Parameter) or getattr(self.expr, "is_parametric", False)
+
+
+def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = None) -> Any:
+    """Validate a weight of ``sqnorm``/``quad`` for an expression of ``size`` entries.
+
+    Returns a float (scalar weight), a 1-D array (diagonal), or a symmetric
+    PSD dense or sparse matrix.  Raises :class:`NonConvexError` when the
+    weight is not PSD and :class:`DimensionError` when its shape does not fit.
+    """
+    if isinstance(W, Parameter):
+        W = W.value
+    if sp.issparse(W):
+        W = sp.csr_matrix(W, dtype=np.float64)
+        if W.shape != (size, size):
+            raise DimensionError(f"weight of {name} must be ({size}, {size}); got {W.shape}")
+        check_finite(W.data, f"weight of {name}")
+        asym = abs(W - W.T).max() if W.nnz else 0.0
+        scale = max(1.0, abs(W).max() if W.nnz else 0.0)
+        from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
+
+        if asym > SYMMETRY_RTOL * scale:
+            raise InputError(f"weight of {name} must be symmetric; max |W - W^T| = {asym:.3g}")
+        W = ((W + W.T) * 0.5).tocsr()
+        if size <= 2000:
+            lam = float(np.linalg.eigvalsh(W.toarray())[0]) if size else 0.0
+        else:
+            import scipy.sparse.linalg as spla
+
+            lam = float(spla.eigsh(W, k=1, which="SA", return_eigenvectors=False)[0])
+        if lam < -PSD_RTOL * scale:
+            raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g}")
+        return W
+    arr = np.asarray(W, dtype=np.float64)
+    check_finite(arr, f"weight of {name}")
+    if arr.ndim == 0:
+        if arr < 0:
+            raise NonConvexError(f"weight of {name} must be >= 0 for a convex objective; got {float(arr):.6g}")
+        return float(arr)
+    if arr.ndim == 1 or (shape is not None and arr.shape == tuple(shape) and arr.ndim != 2):
+        arr = arr.ravel()
+        if arr.size != size:
+            raise DimensionError(f"diagonal weight of {name} must have {size} entries; got shape {np.shape(W)}")
+        if np.any(arr < 0):
+            i = int(np.argmin(arr))
+            raise NonConvexError(f"weight of {name} must be >= 0 entrywise; entry {i} is {arr[i]:.6g}")
+        return arr.copy()
+    if arr.ndim == 2 and arr.shape == (size, size):
+        return as_symmetric(arr, f"weight of {name}", size, definite="psd")
+    if shape is not None and arr.shape == tuple(shape):
+        flat = arr.ravel()
+        if np.any(flat < 0):
+            raise NonConvexError(f"elementwise weight of {name} must be >= 0")
+        return flat.copy()
+    raise DimensionError(
+        f"weight of {name} must be a scalar, a vector of {size} entries or a ({size}, {size}) matrix; got shape {arr.shape}"
+    )
+
+
+def _weighted(W: Any, M: Any) -> Any:
+    """``W @ M`` for any weight form."""
+    if isinstance(W, float):
+        return M * W
+    if isinstance(W, np.ndarray) and W.ndim == 1:
+        return sp.diags(W) @ M if sp.issparse(M) else W[:, None] * M
+    return W @ M
+
+
+class QuadExpr:
+    """A convex quadratic objective: a sum of weighted squared norms, linear terms and a constant."""
+
+    __array_ufunc__ = None
+    __array_priority__ = 1000
+
+    def __init__(self, terms: list[_Term] | None = None, linear: list[Expr] | None = None, constant: float = 0.0):
+        self.terms = terms or []
+        self.linear = linear or []
+        self.constant = float(constant)
+
+    @property
+    def is_nonlinear(self) -> bool:
+        """True if a term involves a casadi function (the problem is then an NLP)."""
+        return any(isinstance(t.expr, NonlinearExpr) for t in self.terms)
+
+    @property
+    def is_parametric(self) -> bool:
+        """True if a term depends on a :class:`Parameter`."""
+        return any(t.is_parametric for t in self.terms) or any(e.is_parametric for e in self.linear)
+
+    def _combine(self, other: Any, sign: float) -> QuadExpr:
+        if isinstance(other, QuadExpr):
+            if sign < 0 and other.terms:
+                raise NonConvexError(
+                    f"subtracting the quadratic term {other.terms[0].name!r} makes the objective non-convex; "
+                    "combine the weights into one term instead"
+                )
+            lin = other.linear if sign > 0 else [-e for e in other.linear]
+            return QuadExpr(self.terms + other.terms, self.linear + lin, self.constant + sign * other.constant)
+        if isinstance(other, NonlinearExpr):
+            raise InputError("a nonlinear expression can enter the objective only inside sqnorm(...)")
+        if isinstance(other, (Expr, Parameter)):
+            e = as_expr(other)
+            if e.size != 1:
+                raise DimensionError(f"only a scalar affine expression can be added to an objective; got shape {e.shape}")
+            e = e.reshape(())
+            return QuadExpr(self.terms, self.linear + [e if sign > 0 else -e], self.constant)
+        arr = np.asarray(_operand(other))
+        if arr.size != 1:
+            raise DimensionError(f"only a scalar constant can be added to an objective; got shape {arr.shape}")
+        return QuadExpr(self.terms, self.linear, self.constant + sign * float(arr.reshape(())))
+
+    def __add__(self, other: Any) -> QuadExpr:
+        return self._combine(other, 1.0)
+
+    __radd__ = __add__
+
+    def __sub__(self, other: Any) -> QuadExpr:
+        return self._combine(other, -1.0)
+
+    def __rsub__(self, other: Any) -> QuadExpr:
+        return (-self)._combine(other, 1.0)
+
+    def __neg__(self) -> QuadExpr:
+        return self * -1.0
+
+    def __pos__(self) -> QuadExpr:
+        return self
+
+    def __mul__(self, s: Any) -> QuadExpr:
+        if isinstance(s, (Expr, QuadExpr, NonlinearExpr, Parameter)):
+            raise InputError("an objective can only be scaled by a constant number")
+        s = float(np.asarray(s, dtype=np.float64).reshape(()))
+        if not np.isfinite(s):
+            raise InputError("an objective cannot be scaled by NaN or Inf")
+        if s < 0 and self.terms:
+            raise NonConvexError(
+                f"scaling the quadratic term {self.terms[0].name!r} by {s:g} < 0 makes the objective non-convex"
+            )
+        terms = [_Term(t.expr, t.weight, t.scale * s, t.name) for t in self.terms]
+        return QuadExpr(terms, [e * s for e in self.linear], self.constant * s)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, s: Any) -> QuadExpr:
+        return self * (1.0 / float(s))
+
+    def __repr__(self) -> str:
+        return f"QuadExpr({len(self.terms)} quadratic terms, {len(self.linear)} linear terms, constant {self.constant:g})"
+
+    def value(self, evaluate: Any) -> float:
+        """Value at a point, given ``evaluate(expr) -> ndarray`` for affine/nonlinear parts."""
+        total = self.constant
+        for t in self.terms:
+            e = np.asarray(evaluate(t.expr), dtype=np.float64).ravel()
+            W = check_weight(t.weight, e.size, t.name) if isinstance(t.weight, Parameter) else t.weight
+            total += t.scale * float(e @ _weighted(W, e))
+        for lin in self.linear:
+            total += float(np.asarray(evaluate(lin)).reshape(()))
+        return total
+
+
+_COUNTER = [0]
+
+
+def _term_name(kind: str, name: str | None) -> str:
+    if name:
+        return name
+    _COUNTER[0] += 1
+    return f"{kind} term #{_COUNTER[0]}"
+
+
+def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None) -> QuadExpr:
+    r"""Squared weighted norm :math:`\|e\|_W = e^\top W e` (the seed's norm notation, eq. 69).
+
+    Parameters
+    ----------
+    expr : Expr or NonlinearExpr
+        The expression ``e`` (any shape; flattened row-major).
+    W : float, array_like, sparse matrix or Parameter, optional
+        Weight: a scalar, a vector (diagonal), an array of ``expr``'s shape
+        (elementwise), or a symmetric PSD ``(k, k)`` matrix.  Default 1.
+    name : str, optional
+        Name used in error messages.
+
+    Raises
+    ------
+    NonConvexError
+        If ``W`` is not positive semidefinite.
+    DimensionError
+        If the shape of ``W`` does not fit ``expr``.
+    """
+    return _make("sqnorm", expr, W, name)
+
+
+def quad(expr: Any, P: Any, *, name: str | None = None) -> QuadExpr:
+    r"""Quadratic form :math:`e^\top P e` with symmetric PSD ``P`` (same rules as :func:`sqnorm`)."""
+    return _make("quad", expr, P, name)
+
+
+def _make(kind: str, expr: Any, W: Any, name: str | None) -> QuadExpr:
+    if not isinstance(expr, NonlinearExpr):
+        expr = as_expr(expr)
+    label = _term_name(kind, name)
+    if isinstance(W, Parameter):
+        check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape)
+        w = W
+    else:
+        w = check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape)
+    return QuadExpr([_Term(expr, w, 1.0, label)])
+
+
+def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, float]:
+    r"""Contribution of one affine term to the standard form :math:`\tfrac12 x^\top P x + q^\top x + r`.
+
+    With ``e = M x_cols + d`` and weight ``W`` scaled by ``s``:
+    :math:`P \mathrel{+}= 2 s M^\top W M`, :math:`q \mathrel{+}= 2 s M^\top W d`,
+    :math:`r \mathrel{+}= s\, d^\top W d`.
+
+    Returns
+    -------
+    cols : virtual column ids of the local block
+    P_local : COO matrix over ``cols``
+    q_local : ndarray over ``cols``
+    r : float
+    """
+    e = current(t.expr)
+    W = check_weight(t.weight, e.size, t.name, e.shape) if isinstance(t.weight, Parameter) else t.weight
+    WM = _weighted(W, e.M)
+    WM = sp.csr_matrix(WM)
+    Wd = np.asarray(_weighted(W, e.const)).ravel()
+    P_local = (e.M.T @ WM).tocoo() * (2.0 * t.scale)
+    q_local = np.asarray(e.M.T @ Wd).ravel() * (2.0 * t.scale)
+    r = t.scale * float(e.const @ Wd)
+    return e.cols, P_local, q_local, r
+
+
+def linear_contribution(e: Expr) -> tuple[np.ndarray, np.ndarray, float]:
+    """Contribution ``(cols, q_local, r)`` of a scalar linear term."""
+    e = _current(e)
+    return e.cols, np.asarray(e.M.toarray()).ravel(), float(e.const.reshape(-1)[0])

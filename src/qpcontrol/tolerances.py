@@ -1,0 +1,78 @@
+"""Every numerical tolerance of qpcontrol, stated once.
+
+Tests and the solver layer import these values; nothing else writes a bare
+tolerance.  The tiers follow the acceptance rules of the project's
+RELIABILITY notes:
+
+* ``HIGH`` (1e-9): interior-point and active-set solvers and closed forms;
+* ``MID`` (1e-6): first-order (ADMM) solvers such as OSQP, polished;
+* ``LOW`` (1e-3): "still runs" checks only, never correctness claims.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = [
+    "Tolerance",
+    "EXACT",
+    "HIGH",
+    "MID",
+    "LOW",
+    "SOLVER_EPS",
+    "SYMMETRY_RTOL",
+    "PSD_RTOL",
+    "ACCEPT_RTOL",
+    "tier",
+]
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """A relative/absolute tolerance pair, ``|a - b| <= atol + rtol * |b|``."""
+
+    rtol: float
+    atol: float
+    name: str = ""
+
+
+#: closed form against dense linear algebra (KKT solve, Cholesky): round-off only.
+EXACT = Tolerance(rtol=1e-10, atol=1e-10, name="exact")
+#: interior-point / active-set solvers asked for 1e-9 and their closed forms.
+HIGH = Tolerance(rtol=1e-7, atol=1e-7, name="high")
+#: first-order (ADMM) solvers with polishing, asked for 1e-9.
+MID = Tolerance(rtol=1e-5, atol=1e-5, name="mid")
+#: smoke checks only.
+LOW = Tolerance(rtol=1e-3, atol=1e-3, name="low")
+
+_TIERS = {t.name: t for t in (EXACT, HIGH, MID, LOW)}
+
+#: the stopping tolerance every backend is asked for, where it takes one.
+SOLVER_EPS = 1e-9
+
+#: a matrix is symmetric if ``||M - M^T||_inf <= SYMMETRY_RTOL * max(1, ||M||_inf)``;
+#: below that it is symmetrised (round-off from products such as J^T W J).
+SYMMETRY_RTOL = 1e-10
+
+#: a symmetric matrix is PSD if ``lambda_min >= -PSD_RTOL * max(1, ||M||_2)``,
+#: so that PSD matrices with round-off (CVXQP1_S: -7.9e-14) are accepted.
+PSD_RTOL = 1e-9
+
+#: a solver's "optimal" is accepted only if our scaled residuals (see
+#: :mod:`qpcontrol.qp.solution`) are below this; otherwise the status becomes
+#: ``inaccurate``.
+ACCEPT_RTOL = 1e-5
+
+
+def tier(name: str) -> Tolerance:
+    """Return the tolerance tier called ``name`` (``exact``, ``high``, ``mid``, ``low``).
+
+    Raises
+    ------
+    KeyError
+        If ``name`` is not a tier; the message lists the tiers.
+    """
+    try:
+        return _TIERS[name]
+    except KeyError:
+        raise KeyError(f"unknown tolerance tier {name!r}; expected one of {sorted(_TIERS)}") from None

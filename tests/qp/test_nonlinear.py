@@ -1,0 +1,60 @@
+"""casadi functions in the DSL: the NLP path and its linearisation (eqs. 80-81)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from qpcontrol import QP, Status, apply, sqnorm
+
+
+def _arm():
+    q = ca.SX.sym("q", 2)
+    phi = ca.vertcat(ca.cos(q[0]) + ca.cos(q[0] + q[1]), ca.sin(q[0]) + ca.sin(q[0] + q[1]))
+    return ca.Function("phi", [q], [phi])
+
+
+@pytest.mark.parametrize("solver", ["casadi:ipopt", "casadi:sqpmethod"])
+def test_nonlinear_constraint_reaches_target(solver):
+    phi = _arm()
+    y = np.array([1.2, 0.7])
+    q_prev = np.array([0.3, 0.8])
+    qp = QP()
+    q = qp.variable("q", 2)
+    qp.minimize(sqnorm(q - q_prev))
+    qp.subject_to(apply(phi, q) == y, name="reach")
+    sol = qp.solve(solver, initial={"q": q_prev})  # x = 0 is a singular (stretched) posture
+    assert sol.status == Status.OPTIMAL, sol.message
+    np.testing.assert_allclose(np.asarray(phi(sol[q])).ravel(), y, atol=1e-9)
+    assert sol.dual("reach").shape == (2,)
+
+
+def test_linearized_problem_matches_eq_82(rng):
+    """The linearised QP (81) has the closed form q_prev + J^# (y - phi(q_prev)) (82, h = 0, W = I)."""
+    phi = _arm()
+    q_prev = np.array([0.3, 0.8, ])
+    y = np.array([1.2, 0.7])
+    qp = QP()
+    q = qp.variable("q", 2)
+    qp.minimize(sqnorm(q - q_prev))
+    qp.subject_to(apply(phi, q) == y)
+    lin = qp.linearize(at={"q": q_prev})
+    sol = lin.solve("clarabel")
+    z = ca.SX.sym("z", 2)
+    Jf = ca.Function("J", [z], [ca.jacobian(phi(z), z)])
+    J = np.asarray(Jf(q_prev))
+    e = y - np.asarray(phi(q_prev)).ravel()
+    ref = q_prev + J.T @ np.linalg.solve(J @ J.T, e)
+    np.testing.assert_allclose(sol[q], ref, atol=1e-8)
+
+
+def test_nonlinear_sqnorm_objective():
+    phi = _arm()
+    qp = QP()
+    q = qp.variable("q", 2, lb=-np.pi, ub=np.pi)
+    qp.minimize(sqnorm(apply(phi, q) - np.array([0.0, 1.5]), 100.0) + sqnorm(q, 1e-3))
+    sol = qp.solve("casadi:ipopt")
+    assert sol.status == Status.OPTIMAL
+    assert np.linalg.norm(np.asarray(phi(sol[q])).ravel() - [0.0, 1.5]) < 1e-3
+    assert sol.objective == pytest.approx(sol.value(qp.objective), rel=1e-9)

@@ -1,0 +1,69 @@
+"""The DSL on real external problems: 18 small Maros–Mészáros QPs with published optima.
+
+Each file (``../shared/data/maros_meszaros``) is entered through the DSL as a
+user would: one variable, ``0.5 * quad(x, P) + q @ x + r``, the rows of ``A``
+as double-sided constraints (equalities where ``u - l < 1e-10``) and the
+identity rows as variable bounds.  Objectives are compared relatively at 1e-6
+of ``max(1, |opt|)`` (the references have 8 significant figures).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.io
+import scipy.sparse as sp
+
+from qpcontrol import QP, Status, quad
+
+from ..conftest import QP_SOLVERS, SHARED
+
+DATA = SHARED / "data" / "maros_meszaros"
+OPT = {
+    "HS21": -9.9960000e01, "HS35": 1.1111111e-01, "HS35MOD": 2.5000000e-01, "HS51": 8.88e-16, "HS52": 5.3266476e00,
+    "HS53": 4.0930233e00, "HS76": -4.6818182e00, "HS118": 6.6482045e02, "HS268": 5.7310705e-07,
+    "GENHS28": 9.2717369e-01, "QPTEST": 4.3718750e00, "TAME": 0.0, "ZECEVIC2": -4.1250000e00,
+    "LOTSCHD": 2.3984159e03, "QAFIRO": -1.5907818e00, "DUALC1": 6.1552508e03, "PRIMALC1": -6.1552508e03,
+    "CVXQP1_S": 1.1590718e04,
+}
+REL = 1e-6
+INF = 9e19
+
+
+def _build(name: str):
+    if not DATA.is_dir():
+        pytest.skip(f"{DATA} is absent: the Maros–Mészáros files live in ../shared beside the clone")
+    d = scipy.io.loadmat(DATA / f"{name}.mat")
+    P, A = sp.csc_matrix(d["P"]), sp.csr_matrix(d["A"])
+    q, l, u = (np.asarray(d[k], dtype=float).ravel() for k in ("q", "l", "u"))
+    r = float(np.asarray(d["r"]).ravel()[0])
+    n = P.shape[0]
+    l = np.where(l < -INF, -np.inf, l)
+    u = np.where(u > INF, np.inf, u)
+    rows, box = A[: A.shape[0] - n], A[A.shape[0] - n :]
+    assert (box != sp.identity(n)).nnz == 0  # the README's layout: the last n rows are the identity
+    qp = QP()
+    x = qp.variable("x", n, lb=l[-n:], ub=u[-n:])
+    qp.minimize(0.5 * quad(x, P) + q @ x + r)
+    lr, ur = l[: rows.shape[0]], u[: rows.shape[0]]
+    eq = (ur - lr) < 1e-10
+    if eq.any():
+        qp.subject_to(rows[eq] @ x == lr[eq], name="eq")
+    if (~eq).any():
+        qp.subject_to(lr[~eq] <= rows[~eq] @ x <= ur[~eq], name="ineq")
+    return qp
+
+
+@pytest.mark.parametrize("name", sorted(OPT))
+def test_published_optimum_reached_and_no_false_optimal(name):
+    qp = _build(name)
+    reached = []
+    for solver in QP_SOLVERS:
+        sol = qp.solve(solver, warm_start=False)
+        if sol.status == Status.OPTIMAL:
+            err = abs(sol.objective - OPT[name]) / max(1.0, abs(OPT[name]))
+            # no solver may report optimal for a wrong objective (our residual check must catch it)
+            assert err <= 1e-4, f"{solver} reported optimal with objective {sol.objective} vs {OPT[name]}"
+            if err <= REL:
+                reached.append(solver)
+    assert reached, f"no solver reached the published optimum of {name}"

@@ -1,0 +1,150 @@
+"""A dozen small QPs on every installed solver: the same optimum, or the right status.
+
+Tolerances come from each solver's tier in :mod:`qpcontrol.tolerances`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpcontrol import QP, InfeasibleProblem, Status, get_solver, sqnorm
+
+from ..conftest import EQ_SOLVERS, QP_SOLVERS
+
+# --- problems with a unique optimum, each with its closed-form / brute-force answer
+def _eq_only():
+    qp = QP()
+    x = qp.variable("x", 3)
+    qp.minimize(sqnorm(x - np.array([1.0, 2.0, 3.0])))
+    qp.subject_to(np.array([[1.0, 1.0, 1.0]]) @ x == 3.0)
+    return qp, x, np.array([0.0, 1.0, 2.0]), 3.0
+
+
+def _box():
+    qp = QP()
+    x = qp.variable("x", 3, lb=-1.0, ub=1.0)
+    qp.minimize(sqnorm(x - np.array([2.0, -3.0, 0.5])))
+    return qp, x, np.array([1.0, -1.0, 0.5]), 1.0 + 4.0
+
+
+def _general_ineq():
+    # min x1^2 + x2^2 s.t. x1 + x2 >= 1: x = (1/2, 1/2)
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x))
+    qp.subject_to(np.ones((1, 2)) @ x >= 1.0)
+    return qp, x, np.array([0.5, 0.5]), 0.5
+
+
+def _degenerate():
+    # two identical active constraints (degenerate multipliers), unique primal
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x - np.array([1.0, 1.0])))
+    qp.subject_to(np.array([[1.0, 1.0], [2.0, 2.0]]) @ x <= np.array([1.0, 2.0]))
+    return qp, x, np.array([0.5, 0.5]), 0.5
+
+
+def _rank_deficient_eq():
+    # a redundant equality row: x1 + x2 = 1 written twice
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x))
+    qp.subject_to(np.array([[1.0, 1.0], [1.0, 1.0]]) @ x == np.array([1.0, 1.0]))
+    return qp, x, np.array([0.5, 0.5]), 0.5
+
+
+def _double_sided():
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x - np.array([3.0, -3.0])))
+    qp.subject_to(-1.0 <= np.array([[1.0, 0.5], [0.0, 1.0]]) @ x <= 1.0)
+    # brute force via a fine check below (KKT): x2 = -1 active, x1 + x2/2 <= 1 -> x1 = 1.5
+    return qp, x, np.array([1.5, -1.0]), 2.25 + 4.0
+
+
+def _trajectory():
+    # 2-D trajectory variable with a linear dynamics equality
+    qp = QP()
+    x = qp.variable("x", (4, 1))
+    qp.minimize(sqnorm(x[1:] - 1.0) + sqnorm(x[1:] - x[:-1], 2.0))
+    qp.subject_to(x[0] == 0.0)
+    # closed form by a direct linear solve of the normal equations
+    n = 3
+    D = np.eye(n) - np.eye(n, k=-1)
+    H = np.eye(n) + 2 * D.T @ D
+    z = np.linalg.solve(H, np.ones(n))
+    val = float(((z - 1) ** 2).sum() + 2 * ((D @ z) ** 2).sum())
+    return qp, x, np.concatenate([[0.0], z]).reshape(4, 1), val
+
+
+UNIQUE = {"eq_only": _eq_only, "box": _box, "general_ineq": _general_ineq, "degenerate": _degenerate,
+          "rank_deficient_eq": _rank_deficient_eq, "double_sided": _double_sided, "trajectory": _trajectory}
+EQ_ONLY = {"eq_only", "trajectory"}
+#: known solver limitations, kept as data (seen here): a redundant equality row makes these fail.
+RANK_DEFICIENT_FAILS = {"casadi:daqp", "casadi:qrqp", "casadi:sqpmethod"}
+
+
+def _cases():
+    for pname, make in UNIQUE.items():
+        names = QP_SOLVERS + (["kkt"] if pname in EQ_ONLY and "kkt" in EQ_SOLVERS else [])
+        for s in names:
+            marks = []
+            if pname == "rank_deficient_eq" and s in RANK_DEFICIENT_FAILS:
+                marks = [pytest.mark.xfail(reason=f"{s} needs linearly independent equality rows", strict=True)]
+            yield pytest.param(make, s, id=f"{pname}-{s}", marks=marks)
+
+
+@pytest.mark.parametrize("make,solver", list(_cases()))
+def test_unique_optimum(make, solver):
+    qp, x, x_ref, f_ref = make()
+    sol = qp.solve(solver)
+    tol = get_solver(solver).tolerance
+    assert sol.status == Status.OPTIMAL, sol.message
+    np.testing.assert_allclose(sol[x], x_ref, rtol=tol.rtol, atol=tol.atol)
+    assert sol.objective == pytest.approx(f_ref, rel=tol.rtol, abs=tol.atol)
+    assert sol.residuals["primal"] <= tol.atol and sol.residuals["dual"] <= tol.atol * 10
+
+
+def _infeasible():
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x))
+    qp.subject_to(np.ones((1, 2)) @ x >= 1.0, np.ones((1, 2)) @ x <= -1.0)
+    return qp, x
+
+
+def _unbounded():
+    # P = v v' singular, q orthogonal to v's direction: f -> -inf along (1, -1)
+    qp = QP()
+    x = qp.variable("x", 2)
+    v = np.array([1.0, 1.0])
+    qp.minimize(sqnorm(v @ x) + np.array([1.0, -1.0]) @ x)
+    return qp
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_infeasible_is_reported(solver):
+    qp, x = _infeasible()
+    sol = qp.solve(solver)
+    assert sol.status == Status.INFEASIBLE, (sol.status, sol.raw_status, sol.message)
+    with pytest.raises(InfeasibleProblem):
+        sol.raise_for_status()
+    with pytest.raises(InfeasibleProblem):
+        sol[x]  # no values that look like an answer
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_unbounded_is_reported(solver):
+    sol = _unbounded().solve(solver)
+    assert sol.status == Status.UNBOUNDED, (sol.status, sol.raw_status, sol.message)
+    assert not sol.is_optimal
+
+
+def test_max_iter_is_reported_distinctly():
+    qp, x, _, _ = _general_ineq()
+    sol = qp.solve("osqp", max_iter=1, polishing=False)
+    assert sol.status == Status.MAX_ITER
+    with pytest.raises(Exception, match="max_iter"):
+        sol[x]
