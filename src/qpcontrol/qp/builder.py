@@ -48,7 +48,7 @@ def _is_selection(e: Expr) -> bool:
         M.nnz == e.size
         and bool(np.all(np.diff(M.indptr) == 1))
         and bool(np.all(M.data == 1.0))
-        and np.unique(M.indices).size == M.nnz
+        and (M.nnz == 0 or int(np.bincount(M.indices).max()) == 1)
     )
 
 

@@ -484,26 +484,47 @@ def _align(e1: Expr, e2: Expr) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix
     """Express two coefficient blocks over the union of their columns."""
     if e1.cols.size == e2.cols.size and np.array_equal(e1.cols, e2.cols):
         return e1.cols, e1.M, e2.M
-    cols = np.union1d(e1.cols, e2.cols)
+    cols = _union(e1.cols, e2.cols)
     return cols, _remap(e1.M, np.searchsorted(cols, e1.cols), cols.size), _remap(
         e2.M, np.searchsorted(cols, e2.cols), cols.size
     )
 
 
+def _csr(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int],
+         canonical: bool | None) -> sp.csr_matrix:
+    out = sp.csr_matrix((data, indices, indptr), shape=shape)
+    if canonical:  # known from the source: saves scipy an O(nnz) re-check in later operations
+        out.has_sorted_indices = True
+        out.has_canonical_format = True
+    return out
+
+
+def _union(*arrays: np.ndarray) -> np.ndarray:
+    """Sorted union of sorted, duplicate-free integer arrays (sort + mask: no hashing)."""
+    c = np.sort(np.concatenate(arrays), kind="stable")
+    if c.size < 2:
+        return c
+    keep = np.empty(c.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(c[1:], c[:-1], out=keep[1:])
+    return c[keep]
+
+
 def _remap(M: sp.csr_matrix, pos: np.ndarray, ncols: int) -> sp.csr_matrix:
-    return sp.csr_matrix((M.data, pos[M.indices], M.indptr), shape=(M.shape[0], ncols))
+    """Re-index columns through the increasing map ``pos`` (keeps canonical form)."""
+    return _csr(M.data, pos[M.indices], M.indptr, (M.shape[0], ncols), getattr(M, "_has_canonical_format", None))
 
 
 def _prune(cols: np.ndarray, M: sp.csr_matrix) -> tuple[np.ndarray, sp.csr_matrix]:
     """Drop columns that no row uses (keeps later operations proportional to the expression)."""
     if cols.size == 0:
         return cols, M
-    used = np.unique(M.indices)
+    used = np.flatnonzero(np.bincount(M.indices, minlength=cols.size))
     if used.size == cols.size:
         return cols, M
     pos = np.full(cols.size, -1, dtype=np.int64)
     pos[used] = np.arange(used.size)
-    return cols[used], sp.csr_matrix((M.data, pos[M.indices], M.indptr), shape=(M.shape[0], used.size))
+    return cols[used], _remap(M, pos, used.size)
 
 
 def _broadcast_rows(e: Expr, shape: tuple[int, ...], what: str) -> Expr:
@@ -617,7 +638,7 @@ def _matmul_right(e: Expr, m: Any) -> Expr:
 
 def _stack_flat(exprs: Sequence[Expr]) -> Expr:
     """Vertically stack the flattened expressions (one block row each)."""
-    cols = np.unique(np.concatenate([e.cols for e in exprs])) if exprs else np.empty(0, np.int64)
+    cols = _union(*[e.cols for e in exprs]) if exprs else np.empty(0, np.int64)
     blocks = [_remap(e.M, np.searchsorted(cols, e.cols), cols.size) for e in exprs]
     M = sp.vstack(blocks, format="csr") if blocks else sp.csr_matrix((0, 0))
     const = np.concatenate([e.const for e in exprs])

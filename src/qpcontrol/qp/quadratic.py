@@ -101,7 +101,9 @@ def _weighted(W: Any, M: Any) -> Any:
     if isinstance(W, float):
         return M * W
     if isinstance(W, np.ndarray) and W.ndim == 1:
-        return sp.diags(W) @ M if sp.issparse(M) else W[:, None] * M
+        if sp.issparse(M):
+            return sp.diags(W) @ M
+        return W * M if np.ndim(M) == 1 else W[:, None] * M
     return W @ M
 
 
