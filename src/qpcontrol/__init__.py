@@ -8,6 +8,11 @@ from .qp import (
     QP, CompiledQP, Constraint, Expr, NonlinearExpr, Parameter, QuadExpr, Solution, Status, Variable, apply,
     batch_matmul, between, concatenate, expr_sum, hstack, quad, sqnorm, stack, stagewise_layout, vstack,
 )
+from .gaussian import CanonicalGaussian, Gaussian, condition, joint, linear_transform, marginal, product
+from .linalg import (
+    nullspace_projector, regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right,
+    woodbury_special,
+)
 from .solvers import available_solvers, get_solver, solver_tolerance
 
 __version__ = "0.1.0"
@@ -18,5 +23,7 @@ __all__ = [
     "sqnorm", "stack", "stagewise_layout", "vstack", "available_solvers", "get_solver", "solver_tolerance",
     "QPControlError", "InputError", "DimensionError", "NonConvexError", "ProblemFileError",
     "SolverNotAvailable", "SolverCapabilityError", "SolveError", "InfeasibleProblem", "UnboundedProblem",
-    "SolverFailed", "__version__",
+    "SolverFailed", "__version__", "Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint",
+    "marginal", "condition", "regularized_pinv", "regularized_pinv_dual", "weighted_pinv_left",
+    "weighted_pinv_right", "woodbury_special", "nullspace_projector",
 ]

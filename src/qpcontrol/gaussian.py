@@ -1,0 +1,281 @@
+r"""Gaussian algebra of section 1 of the seed notes (eqs. 1-9), in moment and canonical form.
+
+* moment form (eq. 1): :math:`\mathcal N(x|a, A)`, mean ``a``, covariance ``A``;
+* canonical form (eq. 2): :math:`\mathcal N[x|h, \Lambda] = \mathcal N(x|\Lambda^{-1}h, \Lambda^{-1})`.
+
+Products return the resulting Gaussian *and* the log of the scalar factor
+(eqs. 3-5); linear transforms return the log of :math:`1/|\det F|` (eqs. 6-8).
+Determinants and solves go through Cholesky factors; results are symmetrised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+from ._validation import as_matrix, as_symmetric, as_vector
+from .exceptions import DimensionError, InputError
+
+__all__ = ["Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint", "marginal", "condition"]
+
+_LOG2PI = np.log(2.0 * np.pi)
+
+
+def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    try:
+        return np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        raise InputError(f"`{name}` is not positive definite") from None
+
+
+def _logdet(L: NDArray[np.float64]) -> float:
+    return 2.0 * float(np.sum(np.log(np.diag(L))))
+
+
+def _inv_spd(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    L = _chol(S, name)
+    Li = sla.solve_triangular(L, np.eye(S.shape[0]), lower=True)
+    out = Li.T @ Li
+    return 0.5 * (out + out.T)
+
+
+@dataclass(frozen=True)
+class Gaussian:
+    r"""Moment form :math:`\mathcal N(x|a, A)` (eq. 1); ``cov`` must be symmetric positive definite.
+
+    Attributes
+    ----------
+    mean : ndarray, shape (n,)
+    cov : ndarray, shape (n, n)
+    """
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        m = as_vector(self.mean, "mean")
+        c = as_symmetric(self.cov, "cov", m.size, definite="pd")
+        m.setflags(write=False)
+        c.setflags(write=False)
+        object.__setattr__(self, "mean", m)
+        object.__setattr__(self, "cov", c)
+
+    @property
+    def dim(self) -> int:
+        """Dimension ``n``."""
+        return self.mean.size
+
+    def to_canonical(self) -> CanonicalGaussian:
+        r"""The same density as :math:`\mathcal N[x | A^{-1}a, A^{-1}]`."""
+        Lam = _inv_spd(self.cov, "cov")
+        return CanonicalGaussian(Lam @ self.mean, Lam)
+
+    def to_moment(self) -> Gaussian:
+        """Itself."""
+        return self
+
+    def logpdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
+        r""":math:`\log \mathcal N(x|a,A) = -\tfrac12[(x-a)^\top A^{-1}(x-a) + \log|2\pi A|]`; ``x`` of shape (n,) or (k, n)."""
+        X = np.asarray(x, dtype=np.float64)
+        single = X.ndim == 1
+        X = np.atleast_2d(X)
+        if X.shape[-1] != self.dim:
+            raise DimensionError(f"`x` must have {self.dim} columns; got shape {np.shape(x)}")
+        L = _chol(self.cov, "cov")
+        Z = sla.solve_triangular(L, (X - self.mean).T, lower=True)
+        out = -0.5 * (np.sum(Z * Z, axis=0) + self.dim * _LOG2PI + _logdet(L))
+        return float(out[0]) if single else out
+
+    def pdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
+        """Density value(s) at ``x``."""
+        return np.exp(self.logpdf(x))
+
+    def sample(self, rng: np.random.Generator, size: int = 1) -> NDArray[np.float64]:
+        """``size`` samples, shape (size, n), drawn with ``rng``."""
+        L = _chol(self.cov, "cov")
+        return self.mean + rng.standard_normal((size, self.dim)) @ L.T
+
+
+@dataclass(frozen=True)
+class CanonicalGaussian:
+    r"""Canonical form :math:`\mathcal N[x|h, \Lambda]` (eq. 2), a normalised density with mean :math:`\Lambda^{-1}h`.
+
+    Attributes
+    ----------
+    h : ndarray, shape (n,)
+    Lambda : ndarray, shape (n, n)
+        Symmetric positive definite precision.
+    """
+
+    h: NDArray[np.float64]
+    Lambda: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        h = as_vector(self.h, "h")
+        Lam = as_symmetric(self.Lambda, "Lambda", h.size, definite="pd")
+        h.setflags(write=False)
+        Lam.setflags(write=False)
+        object.__setattr__(self, "h", h)
+        object.__setattr__(self, "Lambda", Lam)
+
+    @property
+    def dim(self) -> int:
+        """Dimension ``n``."""
+        return self.h.size
+
+    def to_moment(self) -> Gaussian:
+        r""":math:`\mathcal N(x|\Lambda^{-1}h, \Lambda^{-1})`."""
+        L = _chol(self.Lambda, "Lambda")
+        mean = sla.cho_solve((L, True), self.h)
+        return Gaussian(mean, _inv_spd(self.Lambda, "Lambda"))
+
+    def to_canonical(self) -> CanonicalGaussian:
+        """Itself."""
+        return self
+
+    def logpdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
+        r"""Eq. (2): :math:`-\tfrac12 x^\top\Lambda x + x^\top h - \tfrac12 h^\top\Lambda^{-1}h - \tfrac12\log|2\pi\Lambda^{-1}|`."""
+        X = np.asarray(x, dtype=np.float64)
+        single = X.ndim == 1
+        X = np.atleast_2d(X)
+        if X.shape[-1] != self.dim:
+            raise DimensionError(f"`x` must have {self.dim} columns; got shape {np.shape(x)}")
+        L = _chol(self.Lambda, "Lambda")
+        mu = sla.cho_solve((L, True), self.h)
+        quad = np.einsum("ki,ij,kj->k", X, self.Lambda, X)
+        out = -0.5 * quad + X @ self.h - 0.5 * self.h @ mu - 0.5 * (self.dim * _LOG2PI - _logdet(L))
+        return float(out[0]) if single else out
+
+    def pdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
+        """Density value(s) at ``x``."""
+        return np.exp(self.logpdf(x))
+
+    def sample(self, rng: np.random.Generator, size: int = 1) -> NDArray[np.float64]:
+        """``size`` samples, shape (size, n)."""
+        return self.to_moment().sample(rng, size)
+
+
+AnyGaussian = Union[Gaussian, CanonicalGaussian]
+
+
+def product(g1: AnyGaussian, g2: AnyGaussian) -> tuple[CanonicalGaussian, float]:
+    r"""Product of two Gaussian densities in ``x`` (eqs. 3-5, any mix of forms).
+
+    .. math::
+        \mathcal N[x|h_1,\Lambda_1]\,\mathcal N[x|h_2,\Lambda_2]
+        = \mathcal N[x|h_1+h_2, \Lambda_1+\Lambda_2]\;
+          \mathcal N(\Lambda_1^{-1}h_1 \,|\, \Lambda_2^{-1}h_2, \Lambda_1^{-1}+\Lambda_2^{-1})
+
+    Returns
+    -------
+    (CanonicalGaussian, float)
+        The normalised product and the log of the scalar factor.
+
+    Raises
+    ------
+    DimensionError
+        If the two factors have different dimensions.
+    """
+    if g1.dim != g2.dim:
+        raise DimensionError(f"cannot multiply Gaussians of dimensions {g1.dim} and {g2.dim}")
+    c1, c2 = g1.to_canonical(), g2.to_canonical()
+    m1, m2 = g1.to_moment(), g2.to_moment()
+    factor = Gaussian(m2.mean, m1.cov + m2.cov).logpdf(m1.mean)
+    return CanonicalGaussian(c1.h + c2.h, c1.Lambda + c2.Lambda), float(factor)
+
+
+def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -> tuple[AnyGaussian, float]:
+    r"""The density :math:`x \mapsto \mathcal N(Fx + f | a, A)` as a Gaussian in ``x`` (eqs. 6-8).
+
+    .. math:: \mathcal N(Fx + f|a, A) = \tfrac{1}{|\det F|}\,\mathcal N(x | F^{-1}(a-f), F^{-1}AF^{-\top})
+
+    ``|F|`` in the notes must be read as :math:`|\det F|` (errata E1);
+    ``F`` must be square and invertible.  A canonical input gives a
+    canonical output (eq. 8): :math:`\mathcal N[x|F^\top(h - \Lambda f), F^\top\Lambda F]`.
+
+    Returns
+    -------
+    (Gaussian or CanonicalGaussian, float)
+        The Gaussian in ``x`` and :math:`\log(1/|\det F|)`.
+
+    Raises
+    ------
+    DimensionError, InputError
+        If ``F`` is not square of the right size, or singular.
+    """
+    Fm = as_matrix(F, "F", (g.dim, g.dim))
+    fv = np.zeros(g.dim) if f is None else as_vector(f, "f", g.dim)
+    sign, logabs = np.linalg.slogdet(Fm)
+    if sign == 0 or not np.isfinite(logabs):
+        raise InputError("`F` must be invertible for eqs. (6)-(8); use joint() for a rank-deficient map")
+    if isinstance(g, CanonicalGaussian):
+        return CanonicalGaussian(Fm.T @ (g.h - g.Lambda @ fv), Fm.T @ g.Lambda @ Fm), -logabs
+    lu = sla.lu_factor(Fm)
+    mean = sla.lu_solve(lu, g.mean - fv)
+    Fi_A = sla.lu_solve(lu, g.cov)
+    cov = sla.lu_solve(lu, Fi_A.T).T
+    return Gaussian(mean, 0.5 * (cov + cov.T)), -logabs
+
+
+def joint(gx: Gaussian, F: ArrayLike, b: ArrayLike, B: ArrayLike) -> Gaussian:
+    r"""Eq. (9): :math:`\mathcal N(x|a,A)\,\mathcal N(y|b+Fx, B)` as one Gaussian over :math:`(x, y)`.
+
+    .. math::
+        \mathcal N\!\left(\begin{pmatrix}x\\y\end{pmatrix}\middle|
+        \begin{pmatrix}a\\b+Fa\end{pmatrix},
+        \begin{pmatrix}A & AF^\top\\ FA & B+FAF^\top\end{pmatrix}\right)
+
+    Raises
+    ------
+    DimensionError
+    """
+    gx = gx.to_moment()
+    Fm = as_matrix(F, "F", (None, gx.dim))
+    bv = as_vector(b, "b", Fm.shape[0])
+    Bm = as_symmetric(B, "B", Fm.shape[0], definite="pd")
+    A = gx.cov
+    AFt = A @ Fm.T
+    cov = np.block([[A, AFt], [AFt.T, Bm + Fm @ AFt]])
+    return Gaussian(np.concatenate([gx.mean, bv + Fm @ gx.mean]), 0.5 * (cov + cov.T))
+
+
+def _index(idx: ArrayLike, n: int, name: str) -> NDArray[np.int64]:
+    i = np.asarray(idx, dtype=np.int64).ravel()
+    if i.size == 0 or np.any(i < 0) or np.any(i >= n) or np.unique(i).size != i.size:
+        raise InputError(f"`{name}` must be distinct indices in [0, {n}); got {np.asarray(idx).tolist()}")
+    return i
+
+
+def marginal(g: AnyGaussian, idx: ArrayLike) -> Gaussian:
+    """Marginal over the coordinates ``idx``: the sub-vector of the mean and sub-block of the covariance."""
+    m = g.to_moment()
+    i = _index(idx, m.dim, "idx")
+    return Gaussian(m.mean[i], m.cov[np.ix_(i, i)])
+
+
+def condition(g: AnyGaussian, idx: ArrayLike, value: ArrayLike) -> Gaussian:
+    r"""Conditional of the other coordinates given ``x[idx] = value``.
+
+    .. math:: \mu_{1|2} = \mu_1 + \Sigma_{12}\Sigma_{22}^{-1}(v - \mu_2),\quad
+              \Sigma_{1|2} = \Sigma_{11} - \Sigma_{12}\Sigma_{22}^{-1}\Sigma_{21}
+
+    Raises
+    ------
+    InputError
+        If ``idx`` covers every coordinate or is invalid.
+    """
+    m = g.to_moment()
+    i2 = _index(idx, m.dim, "idx")
+    i1 = np.setdiff1d(np.arange(m.dim), i2)
+    if i1.size == 0:
+        raise InputError("`idx` covers every coordinate: nothing is left to condition")
+    v = as_vector(value, "value", i2.size)
+    S = m.cov
+    L = _chol(S[np.ix_(i2, i2)], "cov[idx, idx]")
+    K = sla.cho_solve((L, True), S[np.ix_(i2, i1)]).T  # Sigma_12 Sigma_22^-1
+    cov = S[np.ix_(i1, i1)] - K @ S[np.ix_(i2, i1)]
+    return Gaussian(m.mean[i1] + K @ (v - m.mean[i2]), 0.5 * (cov + cov.T))

@@ -1,0 +1,138 @@
+r"""Matrix identities of section 1 of the seed notes and the weighted pseudo-inverses.
+
+All functions solve (Cholesky or LU) instead of forming explicit inverses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+from ._validation import as_matrix, as_symmetric
+from .exceptions import DimensionError, InputError
+
+__all__ = [
+    "regularized_pinv",
+    "regularized_pinv_dual",
+    "weighted_pinv_right",
+    "weighted_pinv_left",
+    "woodbury_special",
+    "nullspace_projector",
+]
+
+
+def _spd_solve(S: NDArray[np.float64], B: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    try:
+        return sla.cho_solve(sla.cho_factor(S, lower=True), B)
+    except np.linalg.LinAlgError:
+        raise InputError(f"`{name}` is singular or not positive definite") from None
+
+
+def _task_shapes(J: ArrayLike, W: ArrayLike | None, C: ArrayLike | None):
+    Jm = as_matrix(J, "J")
+    d, n = Jm.shape
+    Wm = as_symmetric(W, "W", n, definite="pd") if W is not None else None
+    Cm = as_symmetric(C, "C", d, definite="pd") if C is not None else None
+    return Jm, Wm, Cm
+
+
+def regularized_pinv(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
+    r"""Regularised pseudo-inverse, primal form: :math:`J^\sharp_{WC} = (J^\top C^{-1} J + W)^{-1} J^\top C^{-1}`.
+
+    Left-hand side of the Woodbury identity of section 1 and eq. (85); an
+    ``(n, n)`` solve.  Exists for any full-rank or rank-deficient ``J`` when
+    ``W`` and ``C`` are symmetric positive definite.
+
+    Parameters
+    ----------
+    J : array_like, shape (d, n)
+    W : array_like, shape (n, n)
+        Symmetric positive definite metric on ``q``.
+    C : array_like, shape (d, d)
+        Symmetric positive definite task covariance.
+
+    Raises
+    ------
+    DimensionError, NonConvexError
+    """
+    Jm, Wm, Cm = _task_shapes(J, W, C)
+    CiJ = _spd_solve(Cm, Jm, "C")  # (d, n) = C^-1 J
+    return _spd_solve(Jm.T @ CiJ + Wm, CiJ.T, "J^T C^-1 J + W")
+
+
+def regularized_pinv_dual(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
+    r"""Regularised pseudo-inverse, dual form: :math:`W^{-1} J^\top (J W^{-1} J^\top + C)^{-1}` (a ``(d, d)`` solve).
+
+    Equal to :func:`regularized_pinv` by the Woodbury identity (section 1, eq. 85).
+
+    Raises
+    ------
+    DimensionError, NonConvexError
+    """
+    Jm, Wm, Cm = _task_shapes(J, W, C)
+    WiJt = _spd_solve(Wm, Jm.T, "W")  # (n, d)
+    return _spd_solve(Jm @ WiJt + Cm, WiJt.T, "J W^-1 J^T + C").T
+
+
+def weighted_pinv_right(J: ArrayLike, W: ArrayLike) -> NDArray[np.float64]:
+    r"""Eq. (11): :math:`J^\sharp_W = W^{-1} J^\top (J W^{-1} J^\top)^{-1}`, a right inverse (:math:`J J^\sharp_W = I_d`).
+
+    Exists iff ``J`` has full row rank ``d`` (``d <= n``); it is the limit
+    :math:`C \to 0` of :func:`regularized_pinv` and the minimiser of
+    :math:`\|q\|_W` subject to :math:`Jq = y` (eqs. 75, 77).
+
+    Raises
+    ------
+    InputError
+        If ``J`` does not have full row rank.
+    """
+    Jm, Wm, _ = _task_shapes(J, W, None)
+    d, n = Jm.shape
+    if np.linalg.matrix_rank(Jm) < d:
+        raise InputError(f"weighted_pinv_right needs J of full row rank {d}; got rank {np.linalg.matrix_rank(Jm)} "
+                         "(use regularized_pinv for rank-deficient J)")
+    WiJt = _spd_solve(Wm, Jm.T, "W")
+    return _spd_solve(Jm @ WiJt, WiJt.T, "J W^-1 J^T").T
+
+
+def weighted_pinv_left(J: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
+    r"""Eq. (12), corrected: :math:`J^\sharp_C = (J^\top C^{-1} J)^{-1} J^\top C^{-1}`, a left inverse (:math:`J^\sharp_C J = I_n`).
+
+    The notes print :math:`(J C^{-1} J^\top)^{-1} J^\top C^{-1}`, whose
+    shapes do not even agree (``C`` is ``d x d``); the form here is the limit
+    :math:`W \to 0` of :func:`regularized_pinv` (errata E2).  Exists iff ``J``
+    has full column rank ``n`` (``d >= n``).
+
+    Raises
+    ------
+    InputError
+        If ``J`` does not have full column rank.
+    """
+    Jm, _, Cm = _task_shapes(J, None, C)
+    d, n = Jm.shape
+    if np.linalg.matrix_rank(Jm) < n:
+        raise InputError(f"weighted_pinv_left needs J of full column rank {n}; got rank {np.linalg.matrix_rank(Jm)}")
+    CiJ = _spd_solve(Cm, Jm, "C")
+    return _spd_solve(Jm.T @ CiJ, CiJ.T, "J^T C^-1 J")
+
+
+def woodbury_special(A: ArrayLike, B: ArrayLike) -> NDArray[np.float64]:
+    r"""Eq. (38): :math:`(A^{-1} + B)^{-1} = A - A (A + B^{-1})^{-1} A` for SPD ``A``, ``B``; returns the right side.
+
+    Raises
+    ------
+    DimensionError, NonConvexError
+    """
+    Am = as_symmetric(A, "A", definite="pd")
+    Bm = as_symmetric(B, "B", Am.shape[0], definite="pd")
+    Binv = _spd_solve(Bm, np.eye(Bm.shape[0]), "B")
+    out = Am - Am @ _spd_solve(Am + Binv, Am, "A + B^-1")
+    return 0.5 * (out + out.T)
+
+
+def nullspace_projector(J: ArrayLike, Jpinv: ArrayLike) -> NDArray[np.float64]:
+    r"""Null-space projector :math:`I_n - J^\sharp J` for a pseudo-inverse ``Jpinv`` of ``J`` (eqs. 71, 75, 93)."""
+    Jm = as_matrix(J, "J")
+    P = as_matrix(Jpinv, "Jpinv", (Jm.shape[1], Jm.shape[0]))
+    return np.eye(Jm.shape[1]) - P @ Jm
