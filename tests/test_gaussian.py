@@ -135,3 +135,14 @@ def test_immutable_and_inputs_copied():
     assert g.mean[0] == 0.0
     with pytest.raises(ValueError):
         g.mean[0] = 1.0
+
+
+@pytest.mark.parametrize("cond", [1e6, 1e10])
+def test_ill_conditioned_round_trip_and_product(rng, cond):
+    g = Gaussian(rng.standard_normal(4), random_spd(rng, 4, cond))
+    back = g.to_canonical().to_moment()
+    np.testing.assert_allclose(back.cov, g.cov, rtol=1e-15 * cond * 100, atol=1e-15 * cond * 100)
+    assert np.allclose(back.cov, back.cov.T, rtol=0, atol=0)  # kept exactly symmetric
+    prod, logc = product(g, g)
+    x = g.mean + 1e-3
+    assert prod.logpdf(x) + logc == pytest.approx(2 * g.logpdf(x), rel=1e-6)

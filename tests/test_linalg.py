@@ -58,3 +58,13 @@ def test_eq12_as_printed_is_ill_shaped(rng):
     J, C = rng.standard_normal((5, 2)), random_spd(rng, 5)
     with pytest.raises(ValueError):
         np.linalg.inv(J @ np.linalg.inv(C) @ J.T) @ J.T @ np.linalg.inv(C)
+
+
+@pytest.mark.parametrize("cond", [1e6, 1e10])
+def test_woodbury_forms_agree_when_ill_conditioned(rng, cond):
+    """Both solve-based forms stay within cond * eps of each other (no explicit inverses)."""
+    from qpcontrol import woodbury_dual, woodbury_primal
+
+    J, W, C = rng.standard_normal((3, 6)), random_spd(rng, 6, cond), random_spd(rng, 3, cond)
+    a, b = woodbury_primal(J, W, C), woodbury_dual(J, W, C)
+    assert np.max(np.abs(a - b)) <= 1e-15 * cond * 100 * max(1.0, np.max(np.abs(a)))

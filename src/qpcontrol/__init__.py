@@ -11,7 +11,7 @@ from .qp import (
 from .gaussian import CanonicalGaussian, Gaussian, condition, joint, linear_transform, marginal, product
 from .linalg import (
     nullspace_projector, regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right,
-    woodbury_special,
+    woodbury_dual, woodbury_primal, woodbury_special,
 )
 from .solvers import available_solvers, get_solver, solver_tolerance
 
@@ -25,5 +25,5 @@ __all__ = [
     "SolverNotAvailable", "SolverCapabilityError", "SolveError", "InfeasibleProblem", "UnboundedProblem",
     "SolverFailed", "__version__", "Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint",
     "marginal", "condition", "regularized_pinv", "regularized_pinv_dual", "weighted_pinv_left",
-    "weighted_pinv_right", "woodbury_special", "nullspace_projector",
+    "weighted_pinv_right", "woodbury_special", "woodbury_primal", "woodbury_dual", "nullspace_projector",
 ]

@@ -18,6 +18,8 @@ __all__ = [
     "weighted_pinv_right",
     "weighted_pinv_left",
     "woodbury_special",
+    "woodbury_primal",
+    "woodbury_dual",
     "nullspace_projector",
 ]
 
@@ -136,3 +138,9 @@ def nullspace_projector(J: ArrayLike, Jpinv: ArrayLike) -> NDArray[np.float64]:
     Jm = as_matrix(J, "J")
     P = as_matrix(Jpinv, "Jpinv", (Jm.shape[1], Jm.shape[0]))
     return np.eye(Jm.shape[1]) - P @ Jm
+
+
+#: the left side of the Woodbury identity of section 1, :math:`(J^\top C^{-1} J + W)^{-1} J^\top C^{-1}`.
+woodbury_primal = regularized_pinv
+#: the right side of the Woodbury identity of section 1, :math:`W^{-1} J^\top (J W^{-1} J^\top + C)^{-1}`.
+woodbury_dual = regularized_pinv_dual
