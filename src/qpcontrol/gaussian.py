@@ -32,6 +32,22 @@ def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
         raise InputError(f"`{name}` is not positive definite") from None
 
 
+def _freeze(obj: object, vec: str, mat: str) -> None:
+    """Validate, copy and make read-only the vector and SPD matrix fields of a frozen Gaussian."""
+    v = as_vector(getattr(obj, vec), vec)
+    M = as_symmetric(getattr(obj, mat), mat, v.size, definite="pd")
+    for name, arr in ((vec, v), (mat, M)):
+        arr.setflags(write=False)
+        object.__setattr__(obj, name, arr)
+
+
+def _points(x: ArrayLike, dim: int) -> tuple[NDArray[np.float64], bool]:
+    X = np.asarray(x, dtype=np.float64)
+    if X.shape[-1:] != (dim,):
+        raise DimensionError(f"`x` must have {dim} columns; got shape {np.shape(x)}")
+    return np.atleast_2d(X), X.ndim == 1
+
+
 def _logdet(L: NDArray[np.float64]) -> float:
     return 2.0 * float(np.sum(np.log(np.diag(L))))
 
@@ -57,12 +73,7 @@ class Gaussian:
     cov: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        m = as_vector(self.mean, "mean")
-        c = as_symmetric(self.cov, "cov", m.size, definite="pd")
-        m.setflags(write=False)
-        c.setflags(write=False)
-        object.__setattr__(self, "mean", m)
-        object.__setattr__(self, "cov", c)
+        _freeze(self, "mean", "cov")
 
     @property
     def dim(self) -> int:
@@ -80,11 +91,7 @@ class Gaussian:
 
     def logpdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
         r""":math:`\log \mathcal N(x|a,A) = -\tfrac12[(x-a)^\top A^{-1}(x-a) + \log|2\pi A|]`; ``x`` of shape (n,) or (k, n)."""
-        X = np.asarray(x, dtype=np.float64)
-        single = X.ndim == 1
-        X = np.atleast_2d(X)
-        if X.shape[-1] != self.dim:
-            raise DimensionError(f"`x` must have {self.dim} columns; got shape {np.shape(x)}")
+        X, single = _points(x, self.dim)
         L = _chol(self.cov, "cov")
         Z = sla.solve_triangular(L, (X - self.mean).T, lower=True)
         out = -0.5 * (np.sum(Z * Z, axis=0) + self.dim * _LOG2PI + _logdet(L))
@@ -115,12 +122,7 @@ class CanonicalGaussian:
     Lambda: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        h = as_vector(self.h, "h")
-        Lam = as_symmetric(self.Lambda, "Lambda", h.size, definite="pd")
-        h.setflags(write=False)
-        Lam.setflags(write=False)
-        object.__setattr__(self, "h", h)
-        object.__setattr__(self, "Lambda", Lam)
+        _freeze(self, "h", "Lambda")
 
     @property
     def dim(self) -> int:
@@ -139,11 +141,7 @@ class CanonicalGaussian:
 
     def logpdf(self, x: ArrayLike) -> NDArray[np.float64] | float:
         r"""Eq. (2): :math:`-\tfrac12 x^\top\Lambda x + x^\top h - \tfrac12 h^\top\Lambda^{-1}h - \tfrac12\log|2\pi\Lambda^{-1}|`."""
-        X = np.asarray(x, dtype=np.float64)
-        single = X.ndim == 1
-        X = np.atleast_2d(X)
-        if X.shape[-1] != self.dim:
-            raise DimensionError(f"`x` must have {self.dim} columns; got shape {np.shape(x)}")
+        X, single = _points(x, self.dim)
         L = _chol(self.Lambda, "Lambda")
         mu = sla.cho_solve((L, True), self.h)
         quad = np.einsum("ki,ij,kj->k", X, self.Lambda, X)

@@ -39,9 +39,10 @@ class ConstraintMap:
         Row indices of ``C`` (``rows``), column indices of ``x`` (``bounds``),
         or positions in the NLP's nonlinear constraint vector, one per entry
         of the constraint's expression (row-major).
-    sign : ndarray of float
-        For ``bounds``: which side this constraint's entries own (+1 upper,
-        -1 lower, 0 both) so duals are attributed once.
+    owns_lower, owns_upper : ndarray of float or None
+        For ``bounds``: 1 where this constraint's entry is the binding lower
+        (upper) bound of its column, so that a bound multiplier is attributed
+        to one constraint only.
     shape : tuple of int
         Shape of the constraint's expression.
     """
