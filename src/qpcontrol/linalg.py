@@ -10,7 +10,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from ._validation import as_matrix, as_symmetric
-from .exceptions import DimensionError, InputError
+from .exceptions import InputError
 
 __all__ = [
     "regularized_pinv",
@@ -39,6 +39,24 @@ def _task_shapes(J: ArrayLike, W: ArrayLike | None, C: ArrayLike | None):
     return Jm, Wm, Cm
 
 
+def _primal(Jm: NDArray[np.float64], Wm: NDArray[np.float64], Cm: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(J' C^-1 J + W)^-1 J' C^-1`` by two SPD solves (``W`` may be 0)."""
+    CiJ = _spd_solve(Cm, Jm, "C")  # (d, n) = C^-1 J
+    return _spd_solve(Jm.T @ CiJ + Wm, CiJ.T, "J^T C^-1 J + W")
+
+
+def _dual(Jm: NDArray[np.float64], Wm: NDArray[np.float64], Cm: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``W^-1 J' (J W^-1 J' + C)^-1`` by two SPD solves (``C`` may be 0)."""
+    WiJt = _spd_solve(Wm, Jm.T, "W")  # (n, d)
+    return _spd_solve(Jm @ WiJt + Cm, WiJt.T, "J W^-1 J^T + C").T
+
+
+def _require_rank(Jm: NDArray[np.float64], rank: int, what: str, fn: str) -> None:
+    got = int(np.linalg.matrix_rank(Jm))
+    if got < rank:
+        raise InputError(f"{fn} needs J of full {what} rank {rank}; got rank {got} (use regularized_pinv for rank-deficient J)")
+
+
 def regularized_pinv(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
     r"""Regularised pseudo-inverse, primal form: :math:`J^\sharp_{WC} = (J^\top C^{-1} J + W)^{-1} J^\top C^{-1}`.
 
@@ -58,9 +76,7 @@ def regularized_pinv(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.flo
     ------
     DimensionError, NonConvexError
     """
-    Jm, Wm, Cm = _task_shapes(J, W, C)
-    CiJ = _spd_solve(Cm, Jm, "C")  # (d, n) = C^-1 J
-    return _spd_solve(Jm.T @ CiJ + Wm, CiJ.T, "J^T C^-1 J + W")
+    return _primal(*_task_shapes(J, W, C))
 
 
 def regularized_pinv_dual(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
@@ -72,9 +88,7 @@ def regularized_pinv_dual(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[n
     ------
     DimensionError, NonConvexError
     """
-    Jm, Wm, Cm = _task_shapes(J, W, C)
-    WiJt = _spd_solve(Wm, Jm.T, "W")  # (n, d)
-    return _spd_solve(Jm @ WiJt + Cm, WiJt.T, "J W^-1 J^T + C").T
+    return _dual(*_task_shapes(J, W, C))
 
 
 def weighted_pinv_right(J: ArrayLike, W: ArrayLike) -> NDArray[np.float64]:
@@ -90,12 +104,8 @@ def weighted_pinv_right(J: ArrayLike, W: ArrayLike) -> NDArray[np.float64]:
         If ``J`` does not have full row rank.
     """
     Jm, Wm, _ = _task_shapes(J, W, None)
-    d, n = Jm.shape
-    if np.linalg.matrix_rank(Jm) < d:
-        raise InputError(f"weighted_pinv_right needs J of full row rank {d}; got rank {np.linalg.matrix_rank(Jm)} "
-                         "(use regularized_pinv for rank-deficient J)")
-    WiJt = _spd_solve(Wm, Jm.T, "W")
-    return _spd_solve(Jm @ WiJt, WiJt.T, "J W^-1 J^T").T
+    _require_rank(Jm, Jm.shape[0], "row", "weighted_pinv_right")
+    return _dual(Jm, Wm, np.zeros((Jm.shape[0], Jm.shape[0])))
 
 
 def weighted_pinv_left(J: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
@@ -112,11 +122,8 @@ def weighted_pinv_left(J: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
         If ``J`` does not have full column rank.
     """
     Jm, _, Cm = _task_shapes(J, None, C)
-    d, n = Jm.shape
-    if np.linalg.matrix_rank(Jm) < n:
-        raise InputError(f"weighted_pinv_left needs J of full column rank {n}; got rank {np.linalg.matrix_rank(Jm)}")
-    CiJ = _spd_solve(Cm, Jm, "C")
-    return _spd_solve(Jm.T @ CiJ, CiJ.T, "J^T C^-1 J")
+    _require_rank(Jm, Jm.shape[1], "column", "weighted_pinv_left")
+    return _primal(Jm, np.zeros((Jm.shape[1], Jm.shape[1])), Cm)
 
 
 def woodbury_special(A: ArrayLike, B: ArrayLike) -> NDArray[np.float64]:

@@ -50,7 +50,7 @@ class NonlinearExpr:
 
     # --- affine operations with constants and affine expressions
     def _binary(self, other: Any, fn: Callable[[Any, Any], Any], shape: tuple[int, ...]) -> NonlinearExpr:
-        from .expressions import Expr, as_expr
+        from .expressions import as_expr
 
         if isinstance(other, NonlinearExpr):
             n = len(self.leaves)

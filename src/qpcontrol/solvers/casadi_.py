@@ -64,11 +64,11 @@ def solve_conic(plugin: str, prog: CompiledQP, settings: dict[str, Any], session
 
     t0 = time.perf_counter()
     H, A = _dm(prog.P), _dm(prog.C)
-    lba, uba, pad = prog.l, prog.u, 0
+    lba, uba = prog.l, prog.u
     if plugin == "qpoases" and prog.m == 0:
         # qpOASES through casadi ignores the variable bounds of a problem without rows (seen
         # here: it returned the unconstrained minimiser): give it one free dummy row.
-        A, lba, uba, pad = ca.DM(1, prog.n), np.array([-np.inf]), np.array([np.inf]), 1
+        A, lba, uba = ca.DM(1, prog.n), np.array([-np.inf]), np.array([np.inf])
     opts = {"error_on_fail": False, **_structure_options(plugin, prog), **settings}
     key = (H.sparsity().hash(), A.sparsity().hash(), repr(sorted(opts.items(), key=lambda kv: kv[0])))
     if session is not None and session.get("key") == key:
@@ -113,7 +113,7 @@ def solve_nlp(plugin: str, prog: CompiledQP, settings: dict[str, Any], session: 
     import casadi as ca
 
     from ..qp.expressions import current
-    from ..qp.quadratic import _weighted, check_weight
+    from ..qp.quadratic import check_weight
 
     t0 = time.perf_counter()
     n = prog.n
