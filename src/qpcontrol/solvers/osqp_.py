@@ -52,7 +52,7 @@ def solve(prog: CompiledQP, settings: dict[str, Any], session: Any) -> RawResult
         except (ValueError, TypeError) as exc:
             raise InputError(f"invalid OSQP settings {sorted(settings)}: {exc}") from exc
     t1 = time.perf_counter()
-    res = m.solve()
+    res = m.solve(raise_error=False)  # failures become statuses, never exceptions
     t2 = time.perf_counter()
     status_text = str(res.info.status)
     status = _STATUS.get(status_text, "solver_error")
