@@ -102,17 +102,28 @@ def check_same(prog, hand) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--T", type=int, default=1000)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--no-cvxpy", action="store_true")
     args = ap.parse_args()
     d = data(args.T)
-    t_hand, hand = timed(lambda: build_hand(d), args.repeats)
-    t_dsl, prog = timed(lambda: build_dsl(d), args.repeats)
+    # interleave the two so that machine drift affects both alike
+    hand_t, dsl_t = [], []
+    for _ in range(args.repeats):
+        t, hand = timed(lambda: build_hand(d), 1)
+        hand_t.append(t)
+        t, prog = timed(lambda: build_dsl(d), 1)
+        dsl_t.append(t)
+    t_hand, t_dsl = float(np.median(hand_t)), float(np.median(dsl_t))
     err = check_same(prog, hand)
     print(f"LQ trajectory QP, n=12, m=4, T={args.T}: {prog.n} variables, {prog.m} rows, nnz(C)={prog.C.nnz}")
     print(f"  max |DSL - hand| over P, q, r, C, l, u = {err:.1e}")
     print(f"  {'hand assembly (scipy.sparse)':34s} {t_hand * 1e3:9.2f} ms   ratio 1.00 (anchor)")
     print(f"  {'qpcontrol DSL build + compile':34s} {t_dsl * 1e3:9.2f} ms   ratio {t_dsl / t_hand:.2f}  (target <= 2)")
+    sizes = [250, 500, 1000, 2000, 4000]
+    times = [timed(lambda: build_dsl(data(T)), 3)[0] for T in sizes]
+    slope = np.polyfit(np.log(sizes), np.log(times), 1)[0]
+    print(f"  DSL build + compile over T = {sizes}: " + ", ".join(f"{t * 1e3:.1f}" for t in times)
+          + f" ms; log-log slope {slope:.2f} (linear = 1)")
     if not args.no_cvxpy:
         try:
             t_cvx, prob = timed(lambda: build_cvxpy(d), 1)

@@ -286,13 +286,13 @@ class QP:
             qi.append(cmap(cols)), qv.append(ql)
             r += rl
         cat = lambda xs, dt=np.float64: np.concatenate(xs).astype(dt) if xs else np.empty(0, dt)  # noqa: E731
+        # each term adds 2 s M'WM with W symmetric: P is symmetric up to round-off by construction
         P = sp.csc_matrix((cat(Pv), (cat(Pr, np.int64), cat(Pc, np.int64))), shape=(n, n))
         P.sum_duplicates()
-        P = ((P + P.T) * 0.5).tocsc()
         q = np.bincount(cat(qi, np.int64), weights=cat(qv), minlength=n).astype(np.float64)
 
         # constraints
-        Cr, Cc, Cv, lows, ups = [], [], [], [], []
+        C_blocks, lows, ups = [], [], []
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
         maps: dict[str, ConstraintMap] = {}
         bound_entries: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]] = []
@@ -311,13 +311,14 @@ class QP:
                 np.minimum.at(ub, pos, hi_x)
                 bound_entries.append((c.name, pos, lo_x, hi_x, e.shape))
                 continue
-            coo = e.M.tocoo()
-            Cr.append(coo.row + m), Cc.append(cmap(e.cols)[coo.col]), Cv.append(coo.data)
+            pos = cmap(e.cols)
+            C_blocks.append(sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)))
             lows.append(lo - e.const), ups.append(hi - e.const)
             maps[c.name] = ConstraintMap("rows", np.arange(m, m + e.size), e.shape)
             m += e.size
-        C = sp.csc_matrix((cat(Cv), (cat(Cr, np.int64), cat(Cc, np.int64))), shape=(m, n))
-        C.sum_duplicates()
+        # rows have distinct columns already: stacking and one CSR->CSC pass, no sort of triplets
+        C = sp.vstack(C_blocks, format="csr").tocsc() if C_blocks else sp.csc_matrix((0, n))
+        C.sort_indices()
         l, u = cat(lows), cat(ups)
         if np.any(lb > ub):
             i = int(np.flatnonzero(lb > ub)[0])

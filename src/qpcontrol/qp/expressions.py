@@ -586,8 +586,17 @@ def _sum_groups(e: Expr, groups: np.ndarray, out_shape: tuple[int, ...]) -> Expr
     return Expr(out_shape, e.cols, (S @ e.M).tocsr(), S @ e.const)
 
 
+def _is_identity(M: sp.csr_matrix) -> bool:
+    """True if ``M`` is the identity (a plain variable or a contiguous slice of one)."""
+    r, c = M.shape
+    return (r == c == M.nnz and bool(np.array_equal(M.indptr, np.arange(r + 1)))
+            and bool(np.array_equal(M.indices, np.arange(r))) and bool(np.all(M.data == 1.0)))
+
+
 def _lin(L: sp.csr_matrix, e: Expr, shape: tuple[int, ...]) -> Expr:
-    return Expr(shape, e.cols, (L @ e.M).tocsr(), L @ e.const)
+    """``L @ e`` for a constant sparse ``L`` (``L`` itself when ``e``'s block is the identity)."""
+    M = L.tocsr() if _is_identity(e.M) else (L @ e.M).tocsr()
+    return Expr(shape, e.cols, M, L @ e.const)
 
 
 def _matmul_left(m: Any, e: Expr) -> Expr:
@@ -732,7 +741,7 @@ def _batch_matmul(mats: Any, e: Any) -> Expr:
             f"batch_matmul needs matrices (T, k, n) and an expression (T, n); got {mats.shape} and {e.shape}"
         )
     T, k, n = mats.shape
-    rows = np.repeat(np.arange(T * k), n)
-    colidx = (np.arange(T)[:, None, None] * n + np.arange(n)[None, None, :] + 0 * np.arange(k)[None, :, None]).ravel()
-    L = sp.csr_matrix((mats.ravel(), (rows, colidx)), shape=(T * k, T * n))
+    # block-diagonal CSR built directly: row (t, i) holds mats[t, i, :] in columns t*n .. t*n+n-1
+    indices = np.broadcast_to(np.arange(T)[:, None, None] * n + np.arange(n), (T, k, n)).ravel()
+    L = _csr(mats.ravel().copy(), indices, np.arange(0, T * k * n + 1, n), (T * k, T * n), True)
     return _lin(L, e, (T, k))

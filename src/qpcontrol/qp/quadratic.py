@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from .._validation import as_symmetric, check_finite
 from ..exceptions import DimensionError, InputError, NonConvexError
-from .expressions import Expr, Parameter, _current, _operand, as_expr, current
+from .expressions import Expr, Parameter, _current, _is_identity, _operand, as_expr, current
 from .nonlinear import NonlinearExpr
 
 __all__ = ["QuadExpr", "sqnorm", "quad", "check_weight"]
@@ -267,10 +267,17 @@ def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, 
     e = current(t.expr)
     W = check_weight(t.weight, e.size, t.name, e.shape) if isinstance(t.weight, Parameter) else t.weight
     WM = _weighted(W, e.M)
-    WM = sp.csr_matrix(WM)
     Wd = np.asarray(_weighted(W, e.const)).ravel()
-    P_local = (e.M.T @ WM).tocoo() * (2.0 * t.scale)
-    q_local = np.asarray(e.M.T @ Wd).ravel() * (2.0 * t.scale)
+    if not sp.issparse(W) and np.ndim(W) <= 1 and _is_identity(e.M):
+        # a (slice of a) variable with a diagonal weight: P_local is the diagonal itself
+        k = e.size
+        diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
+        P_local = sp.coo_matrix((diag, (np.arange(k), np.arange(k))), shape=(k, k))
+        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * float(e.const @ Wd)
+    WM = sp.csr_matrix(_weighted(W, e.M))
+    Mt = e.M.T.tocsr()
+    P_local = (Mt @ WM).tocoo() * (2.0 * t.scale)
+    q_local = np.asarray(Mt @ Wd).ravel() * (2.0 * t.scale)
     r = t.scale * float(e.const @ Wd)
     return e.cols, P_local, q_local, r
 
