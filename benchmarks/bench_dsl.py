@@ -120,7 +120,8 @@ def main() -> None:
     print(f"  {'hand assembly (scipy.sparse)':34s} {t_hand * 1e3:9.2f} ms   ratio 1.00 (anchor)")
     print(f"  {'qpcontrol DSL build + compile':34s} {t_dsl * 1e3:9.2f} ms   ratio {t_dsl / t_hand:.2f}  (target <= 2)")
     sizes = [250, 500, 1000, 2000, 4000]
-    times = [timed(lambda: build_dsl(data(T)), 3)[0] for T in sizes]
+    datasets = [data(T) for T in sizes]
+    times = [timed(lambda: build_dsl(dd), 3)[0] for dd in datasets]
     slope = np.polyfit(np.log(sizes), np.log(times), 1)[0]
     print(f"  DSL build + compile over T = {sizes}: " + ", ".join(f"{t * 1e3:.1f}" for t in times)
           + f" ms; log-log slope {slope:.2f} (linear = 1)")
