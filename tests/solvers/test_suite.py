@@ -7,68 +7,70 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from qpcontrol import QP, InfeasibleProblem, Status, get_solver, sqnorm
 
 from ..conftest import EQ_SOLVERS, QP_SOLVERS
 
 # --- problems with a unique optimum, each with its closed-form / brute-force answer
-def _eq_only():
+def _eq_only(mat=np.asarray):
     qp = QP()
     x = qp.variable("x", 3)
     qp.minimize(sqnorm(x - np.array([1.0, 2.0, 3.0])))
-    qp.subject_to(np.array([[1.0, 1.0, 1.0]]) @ x == 3.0)
+    qp.subject_to(mat(np.array([[1.0, 1.0, 1.0]])) @ x == 3.0)
     return qp, x, np.array([0.0, 1.0, 2.0]), 3.0
 
 
-def _box():
+def _box(mat=np.asarray):
     qp = QP()
     x = qp.variable("x", 3, lb=-1.0, ub=1.0)
     qp.minimize(sqnorm(x - np.array([2.0, -3.0, 0.5])))
     return qp, x, np.array([1.0, -1.0, 0.5]), 1.0 + 4.0
 
 
-def _general_ineq():
+def _general_ineq(mat=np.asarray):
     # min x1^2 + x2^2 s.t. x1 + x2 >= 1: x = (1/2, 1/2)
     qp = QP()
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x))
-    qp.subject_to(np.ones((1, 2)) @ x >= 1.0)
+    qp.subject_to(mat(np.ones((1, 2))) @ x >= 1.0)
     return qp, x, np.array([0.5, 0.5]), 0.5
 
 
-def _degenerate():
+def _degenerate(mat=np.asarray):
     # two identical active constraints (degenerate multipliers), unique primal
     qp = QP()
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x - np.array([1.0, 1.0])))
-    qp.subject_to(np.array([[1.0, 1.0], [2.0, 2.0]]) @ x <= np.array([1.0, 2.0]))
+    qp.subject_to(mat(np.array([[1.0, 1.0], [2.0, 2.0]])) @ x <= np.array([1.0, 2.0]))
     return qp, x, np.array([0.5, 0.5]), 0.5
 
 
-def _rank_deficient_eq():
+def _rank_deficient_eq(mat=np.asarray):
     # a redundant equality row: x1 + x2 = 1 written twice
     qp = QP()
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x))
-    qp.subject_to(np.array([[1.0, 1.0], [1.0, 1.0]]) @ x == np.array([1.0, 1.0]))
+    qp.subject_to(mat(np.array([[1.0, 1.0], [1.0, 1.0]])) @ x == np.array([1.0, 1.0]))
     return qp, x, np.array([0.5, 0.5]), 0.5
 
 
-def _double_sided():
+def _double_sided(mat=np.asarray):
     qp = QP()
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x - np.array([3.0, -3.0])))
-    qp.subject_to(-1.0 <= np.array([[1.0, 0.5], [0.0, 1.0]]) @ x <= 1.0)
+    qp.subject_to(-1.0 <= mat(np.array([[1.0, 0.5], [0.0, 1.0]])) @ x <= 1.0)
     # brute force via a fine check below (KKT): x2 = -1 active, x1 + x2/2 <= 1 -> x1 = 1.5
     return qp, x, np.array([1.5, -1.0]), 2.25 + 4.0
 
 
-def _trajectory():
+def _trajectory(mat=np.asarray):
     # 2-D trajectory variable with a linear dynamics equality
     qp = QP()
     x = qp.variable("x", (4, 1))
-    qp.minimize(sqnorm(x[1:] - 1.0) + sqnorm(x[1:] - x[:-1], 2.0))
+    D3 = mat(np.eye(3))
+    qp.minimize(sqnorm(D3 @ x[1:] - 1.0) + sqnorm(x[1:] - x[:-1], 2.0))
     qp.subject_to(x[0] == 0.0)
     # closed form by a direct linear solve of the normal equations
     n = 3
@@ -93,18 +95,22 @@ def _cases():
             marks = []
             if pname == "rank_deficient_eq" and s in RANK_DEFICIENT_FAILS:
                 marks = [pytest.mark.xfail(reason=f"{s} needs linearly independent equality rows", strict=True)]
-            yield pytest.param(make, s, id=f"{pname}-{s}", marks=marks)
+            for rep in ("dense", "sparse"):
+                yield pytest.param(make, s, rep, id=f"{pname}-{s}-{rep}", marks=marks)
 
 
-@pytest.mark.parametrize("make,solver", list(_cases()))
-def test_unique_optimum(make, solver):
-    qp, x, x_ref, f_ref = make()
-    sol = qp.solve(solver)
+@pytest.mark.parametrize("make,solver,rep", list(_cases()))
+def test_unique_optimum(make, solver, rep):
+    """Dense and sparse data, a cold solve and a warm re-solve: the same optimum and certificates."""
+    qp, x, x_ref, f_ref = make(np.asarray if rep == "dense" else sp.csr_matrix)
     tol = get_solver(solver).tolerance
-    assert sol.status == Status.OPTIMAL, sol.message
-    np.testing.assert_allclose(sol[x], x_ref, rtol=tol.rtol, atol=tol.atol)
-    assert sol.objective == pytest.approx(f_ref, rel=tol.rtol, abs=tol.atol)
-    assert sol.residuals["primal"] <= tol.atol and sol.residuals["dual"] <= tol.atol * 10
+    cold = qp.solve(solver)
+    warm = qp.solve(solver)  # reuses the solver session and starts from the previous point
+    for sol in (cold, warm):
+        assert sol.status == Status.OPTIMAL, sol.message
+        np.testing.assert_allclose(sol[x], x_ref, rtol=tol.rtol, atol=tol.atol)
+        assert sol.objective == pytest.approx(f_ref, rel=tol.rtol, abs=tol.atol)
+        assert sol.residuals["primal"] <= tol.atol and sol.residuals["dual"] <= tol.atol * 10
 
 
 def _infeasible():
