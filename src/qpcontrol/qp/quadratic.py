@@ -91,9 +91,31 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
         if np.any(flat < 0):
             raise NonConvexError(f"elementwise weight of {name} must be >= 0")
         return flat.copy()
+    if shape is not None and len(shape) == 2 and arr.shape == (shape[0], shape[1], shape[1]):
+        return _stagewise_weight(arr, name)
     raise DimensionError(
-        f"weight of {name} must be a scalar, a vector of {size} entries or a ({size}, {size}) matrix; got shape {arr.shape}"
+        f"weight of {name} must be a scalar, a vector of {size} entries, a ({size}, {size}) matrix, or one "
+        f"matrix per row of the expression; got shape {arr.shape}"
     )
+
+
+def _stagewise_weight(W: np.ndarray, name: str) -> sp.csr_matrix:
+    """Per-row weights ``W[t]`` for a (T, k) expression: each symmetric PSD; returns the block diagonal."""
+    from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
+
+    T, k, _ = W.shape
+    scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
+    asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
+    bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
+    if bad.size:
+        raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
+    W = 0.5 * (W + W.transpose(0, 2, 1))
+    lam = np.linalg.eigvalsh(W)[:, 0]
+    bad = np.flatnonzero(lam < -PSD_RTOL * scale)
+    if bad.size:
+        raise NonConvexError(f"weight of {name}: block {int(bad[0])} is not PSD (smallest eigenvalue {lam[bad[0]]:.3g})")
+    indices = np.broadcast_to(np.arange(T)[:, None, None] * k + np.arange(k), (T, k, k)).ravel()
+    return sp.csr_matrix((W.ravel(), indices, np.arange(0, T * k * k + 1, k)), shape=(T * k, T * k))
 
 
 def _weighted(W: Any, M: Any) -> Any:
@@ -219,7 +241,9 @@ def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None) -> QuadExpr:
         The expression ``e`` (any shape; flattened row-major).
     W : float, array_like, sparse matrix or Parameter, optional
         Weight: a scalar, a vector (diagonal), an array of ``expr``'s shape
-        (elementwise), or a symmetric PSD ``(k, k)`` matrix.  Default 1.
+        (elementwise), a symmetric PSD ``(k, k)`` matrix, or for a ``(T, n)``
+        expression one ``(n, n)`` matrix per row, shape ``(T, n, n)``
+        (stage-wise weights, kept block-diagonal).  Default 1.
     name : str, optional
         Name used in error messages.
 

@@ -39,13 +39,18 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
                {"eps_abs": _EPS, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _EPS,
                 "eps_duality_gap_rel": 0.0}),
     "quadprog": ("qpsolvers", "quadprog", _QP - {"infeasibility_detection"}, HIGH, {}),
-    "scs": ("qpsolvers", "scs", _QP, MID, {"eps_abs": _EPS, "eps_rel": _EPS, "max_iters": 200000}),
+    # SCS asked for 1e-9 stalls at its iteration limit on some LQ layouts (seen here, with an
+    # answer already good to 2e-9); 1e-8 converges in 50 iterations there.
+    "scs": ("qpsolvers", "scs", _QP, MID, {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000}),
     "casadi:qpoases": ("casadi-conic", "casadi", _QP, HIGH, {"printLevel": "none"}),
     "casadi:osqp": ("casadi-conic", "casadi", _QP - {"warm_start"}, MID,
                     {"osqp": {"eps_abs": _EPS, "eps_rel": _EPS, "polish": True, "max_iter": 200000, "verbose": False}}),
-    # casadi's HPIPM interface boxes every variable at +-1e8, so HPIPM's complementarity test
-    # never passes and it always stops at iter_max although the iterate is exact after a few
-    # iterations: its "max_iter" is certified by our own KKT residuals (see _CERTIFY_MAX_ITER).
+    # casadi's HPIPM interface boxes every variable at +-1e8 (its `inf` option), so the
+    # complementarity residual res_m cannot fall below about 1e-7 and with tight tolerances
+    # HPIPM always runs to iter_max, although the iterate is exact after a few steps; that
+    # max_iter is certified by our own residuals (_CERTIFY_MAX_ITER).  res_m_max = 1e-6 makes
+    # it stop with status 0 in 3-4 iterations, but then an active inequality is only
+    # resolved to ~1e-6 (seen on the degenerate suite problem), so it is not the default.
     "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
                      {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
                                 "res_d_max": _EPS, "res_m_max": _EPS}}),
