@@ -1,0 +1,109 @@
+"""Processes (seed eqs. 45-65): models against direct simulation of their defining equations; structured Riccati."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpcontrol.exceptions import InputError
+from qpcontrol.laws.lqg import riccati
+from qpcontrol.laws.processes import dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured
+from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT
+
+TAU = 0.05
+
+
+def _costs(rng, n, m, T):
+    R = [random_spd(rng, n) for _ in range(T + 1)]
+    return R, rng.standard_normal((T + 1, n)), [random_spd(rng, m) for _ in range(T)]
+
+
+def test_kinematic_process_eq45():
+    p = kinematic_process(3, T=4)
+    np.testing.assert_array_equal(p.A[0], np.eye(3))
+    np.testing.assert_array_equal(p.B[2], np.eye(3))
+    np.testing.assert_array_equal(p.a, 0.0)
+
+
+def test_pseudo_dynamic_B_from_eqs_52_53(rng):
+    """Simulating (52)-(53) noise-free gives B = (tau^2, tau), not (tau^2, 1) as (55) prints."""
+    d = 2
+    p = pseudo_dynamic_process(d, T=1, tau=TAU)
+    q, qd, u = rng.standard_normal(d), rng.standard_normal(d), rng.standard_normal(d)
+    qd_next = qd + TAU * u  # (53)
+    q_next = q + TAU * qd_next  # (52)
+    x = np.concatenate([q, qd])
+    np.testing.assert_allclose(p.A[0] @ x + p.B[0] @ u, np.concatenate([q_next, qd_next]), rtol=1e-14)
+    B55 = np.vstack([TAU**2 * np.eye(d), np.eye(d)])
+    assert np.abs(p.A[0] @ x + B55 @ u - np.concatenate([q_next, qd_next])).max() > 1e-3
+
+
+def test_noise_covariance_by_sampling(rng):
+    """(52)-(53) with eta_q ~ N(0, W^-1), eta_v ~ N(0, Q): the state noise is correlated (errata E9)."""
+    d = 2
+    W, Q = random_spd(rng, d) * 20, random_spd(rng, d) * 0.5
+    p = pseudo_dynamic_process(d, T=1, tau=0.3, W=W, Q=Q)
+    N = 400_000
+    eta_q = rng.multivariate_normal(np.zeros(d), np.linalg.inv(W), N)
+    eta_v = rng.multivariate_normal(np.zeros(d), Q, N)
+    xi = np.hstack([eta_q + 0.3 * eta_v, eta_v])
+    emp = np.cov(xi.T)
+    np.testing.assert_allclose(emp, p.Q[0], atol=0.01)
+    block_diag = np.block([[np.linalg.inv(W), np.zeros((d, d))], [np.zeros((d, d)), Q]])
+    assert np.abs(emp - block_diag).max() > 0.05
+
+
+def test_dynamic_process_eq62(rng):
+    d, T = 3, 4
+    M = [random_spd(rng, d) + np.eye(d) for _ in range(T)]
+    F = rng.standard_normal((T, d))
+    p = dynamic_process(T, TAU, M, F)
+    q, qd, u = rng.standard_normal(d), rng.standard_normal(d), rng.standard_normal(d)
+    qdd = np.linalg.solve(M[1], u + F[1])
+    qd_next = qd + TAU * qdd
+    q_next = q + TAU * qd_next
+    np.testing.assert_allclose(p.A[1] @ np.concatenate([q, qd]) + p.a[1] + p.B[1] @ u,
+                               np.concatenate([q_next, qd_next]), rtol=1e-13)
+
+
+@pytest.mark.parametrize("integrator", ["semi-implicit", "explicit"])
+@pytest.mark.parametrize("kind", ["pseudo", "dynamic"])
+def test_structured_riccati_equals_general(rng, kind, integrator):
+    d, T = 3, 10
+    if kind == "pseudo":
+        proc = pseudo_dynamic_process(d, T, TAU, W=np.eye(d) * 100, Q=0.01 * np.eye(d), integrator=integrator)
+        m = d
+    else:
+        M = [random_spd(rng, d) + np.eye(d) for _ in range(T)]
+        proc = dynamic_process(T, TAU, M, rng.standard_normal((T, d)), Q=0.01 * np.eye(d), integrator=integrator)
+        m = d
+    prob = proc.problem(*_costs(rng, 2 * d, m, T))
+    a, b = riccati(prob), riccati_structured(prob, proc)
+    for name in ("V", "v", "c", "K", "k"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_notes_eq56_holds_only_for_the_explicit_integrator(rng):
+    """Eq. (56) literally (d = 1): it is the recursion for B = (0, tau), not for (54)'s B (errata E10)."""
+    T = 1
+    for integrator, should_match in (("explicit", True), ("semi-implicit", False)):
+        proc = pseudo_dynamic_process(1, T, TAU, integrator=integrator)
+        R, r, H = _costs(rng, 2, 1, T)
+        prob = proc.problem(R, r, H)
+        Vn = prob.R[1]
+        V1, V2, V3, V4 = Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1]
+        col = np.array([[V3], [TAU * V3 + V4]])
+        eq56 = (prob.R[0] + Vn + TAU * np.array([[0, V1], [V1, V2 + V3 + TAU * V1]])
+                - TAU**2 * col @ col.T / (prob.H[0, 0, 0] + TAU**2 * V4))
+        assert np.allclose(eq56, riccati(prob).V[0], rtol=1e-12) == should_match
+
+
+def test_bad_input():
+    with pytest.raises(InputError, match="tau"):
+        pseudo_dynamic_process(2, 3, tau=-1.0)
+    with pytest.raises(InputError, match="integrator"):
+        pseudo_dynamic_process(2, 3, tau=0.1, integrator="rk4")
+    with pytest.raises(InputError, match="kinematic|dynamic"):
+        p = kinematic_process(2, 3)
+        riccati_structured(p.problem(np.eye(2), np.zeros(2), np.eye(2)), p)
