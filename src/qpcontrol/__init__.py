@@ -13,6 +13,17 @@ from .linalg import (
     nullspace_projector, regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right,
     woodbury_dual, woodbury_primal, woodbury_special,
 )
+from .laws.dare import DareResult, dare
+from .laws.lqg import LQProblem, RiccatiResult, Rollout, riccati, rollout
+from .laws.lqg_qp import build_lq_qp
+from .laws.messages import backward_messages, forward_messages, state_posterior, transition_covariance
+from .laws.processes import (
+    ProcessModel, dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured,
+)
+from .laws.tasks import (
+    DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
+)
+from .robots import PlanarArm
 from .solvers import available_solvers, get_solver, solver_tolerance
 
 __version__ = "0.1.0"
@@ -26,4 +37,8 @@ __all__ = [
     "SolverFailed", "__version__", "Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint",
     "marginal", "condition", "regularized_pinv", "regularized_pinv_dual", "weighted_pinv_left",
     "weighted_pinv_right", "woodbury_special", "woodbury_primal", "woodbury_dual", "nullspace_projector",
+    "LQProblem", "RiccatiResult", "Rollout", "riccati", "rollout", "build_lq_qp", "dare", "DareResult",
+    "forward_messages", "backward_messages", "state_posterior", "transition_covariance", "ProcessModel",
+    "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
+    "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
 ]

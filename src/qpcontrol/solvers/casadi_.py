@@ -126,7 +126,7 @@ def solve_nlp(plugin: str, prog: CompiledQP, settings: dict[str, Any], session: 
         if e.cols.size == 0:
             return ca.DM(e.const.reshape(-1, 1))
         pos = cmap(e.cols)
-        M = sp.csc_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)) if e.M.nnz else sp.csc_matrix((e.size, n))
+        M = sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n))
         return ca.mtimes(_dm(M), xs) + ca.DM(e.const.reshape(-1, 1))
 
     def nonlinear(e: Any) -> Any:

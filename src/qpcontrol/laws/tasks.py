@@ -1,0 +1,212 @@
+r"""Task-space costs for the LQ processes (seed eqs. 47-49, 66-68) and their iterated linearisation.
+
+A kinematic task :math:`i` has a map :math:`\phi_i` (a ``casadi.Function``), targets
+:math:`y^*_{i,t}` and precisions :math:`C_{i,t}^{-1}`.  Linearising at :math:`\hat q_t`
+(Jacobians by CasADi's automatic differentiation):
+
+.. math::
+    R_t = \sum_i J_i^\top C_{i,t}^{-1} J_i, \qquad
+    r_t = \sum_i J_i^\top C_{i,t}^{-1}\,(y^*_{i,t} - \phi_i(\hat q_t) + J_i \hat q_t)
+    \qquad \text{(48)-(49)}
+
+and for the (pseudo-)dynamic state :math:`(q, \dot q)` with scalar precisions
+:math:`\varrho_{i,t}, \nu_{i,t}` and velocity targets :math:`\dot x^*_{i,t}`:
+
+.. math::
+    R_t = \sum_i \operatorname{diag}(\varrho_{i,t} J_i^\top J_i,\ \nu_{i,t} J_i^\top J_i),\qquad
+    r_t = \sum_i \big(\varrho_{i,t} J_i^\top (x^*_{i,t} - \phi_i(\hat q_t) + J_i\hat q_t),\ \nu_{i,t} J_i^\top \dot x^*_{i,t}\big)
+    \qquad \text{(67)-(68)}.
+
+:func:`solve_kinematic_tasks` iterates linearise → Riccati → roll out (a
+Gauss–Newton iteration with a backtracking line search on the exact cost).
+Its fixed point satisfies the first-order conditions of the exact nonlinear
+problem, which the tests confirm with CasADi's NLP solver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validation import as_symmetric, as_vector
+from ..exceptions import DimensionError, InputError
+from .lqg import riccati, rollout
+from .processes import kinematic_process
+
+__all__ = ["KinematicTask", "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks",
+           "TaskSolution", "task_cost"]
+
+F64 = NDArray[np.float64]
+
+
+def _phi_and_jacobian(phi: Any) -> ca.Function:
+    if not isinstance(phi, ca.Function) or phi.n_in() != 1:
+        raise InputError("a task map must be a casadi.Function of one input q")
+    q = ca.SX.sym("q", phi.numel_in(0))
+    y = phi(q)
+    return ca.Function(f"{phi.name()}_lin", [q], [y, ca.jacobian(y, q)])
+
+
+def _precisions(value: Any, T1: int, d: int, name: str) -> F64:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.broadcast_to(arr, (T1,))
+    if arr.ndim == 1 and arr.shape == (T1,):
+        if np.any(arr < 0) or not np.all(np.isfinite(arr)):
+            raise InputError(f"`{name}` must be finite and >= 0")
+        return arr[:, None, None] * np.eye(d)
+    if arr.ndim == 2 and arr.shape == (d, d):
+        arr = np.broadcast_to(arr, (T1, d, d))
+    if arr.shape != (T1, d, d):
+        raise DimensionError(f"`{name}` must be a scalar, ({T1},), ({d}, {d}) or ({T1}, {d}, {d}); got {arr.shape}")
+    return np.array([as_symmetric(P, f"{name}[{t}]", d, definite="psd") for t, P in enumerate(arr)])
+
+
+@dataclass(frozen=True)
+class KinematicTask:
+    """Task ``i`` of (47): map ``phi`` (q -> y, d entries), ``target`` (T+1, d), ``precision`` C^-1 per step.
+
+    ``precision`` may be a scalar, a (T+1,) vector of multiples of the identity (0 = inactive), a
+    (d, d) matrix or (T+1, d, d).
+    """
+
+    phi: ca.Function
+    target: Any
+    precision: Any
+
+    def resolved(self, T: int) -> tuple[ca.Function, F64, F64]:
+        """``(phi with Jacobian, targets (T+1, d), precisions (T+1, d, d))``, validated for horizon ``T``."""
+        f = _phi_and_jacobian(self.phi)
+        d = self.phi.numel_out(0)
+        tgt = np.asarray(self.target, dtype=np.float64)
+        if tgt.ndim == 1:
+            tgt = np.broadcast_to(tgt, (T + 1, tgt.size))
+        if tgt.shape != (T + 1, d):
+            raise DimensionError(f"task `{self.phi.name()}`: target must be ({d},) or ({T + 1}, {d}); got {tgt.shape}")
+        return f, tgt, _precisions(self.precision, T + 1, d, f"precision of {self.phi.name()}")
+
+
+@dataclass(frozen=True)
+class DynamicTask:
+    """Task of (66): ``phi``, position targets ``target`` (T+1, d), velocity targets ``velocity_target``,
+    scalar precisions ``rho`` and ``nu`` (scalars or (T+1,))."""
+
+    phi: ca.Function
+    target: Any
+    velocity_target: Any
+    rho: Any
+    nu: Any
+
+
+def kinematic_task_costs(tasks: Sequence[KinematicTask], q_hat: ArrayLike) -> tuple[F64, F64]:
+    """Eqs. (48)-(49): ``R`` (T+1, n, n) and ``r`` (T+1, n) linearised along ``q_hat`` (T+1, n)."""
+    qh = np.asarray(q_hat, dtype=np.float64)
+    if qh.ndim != 2:
+        raise DimensionError(f"`q_hat` must be a trajectory (T+1, n); got shape {qh.shape}")
+    T1, n = qh.shape
+    R, r = np.zeros((T1, n, n)), np.zeros((T1, n))
+    for task in tasks:
+        f, tgt, P = task.resolved(T1 - 1)
+        if task.phi.numel_in(0) != n:
+            raise DimensionError(f"task `{task.phi.name()}` takes {task.phi.numel_in(0)} joints; q_hat has {n}")
+        for t in range(T1):
+            y, J = (np.asarray(o, dtype=np.float64) for o in f(qh[t]))
+            y = y.ravel()
+            PJ = P[t] @ J
+            R[t] += J.T @ PJ
+            r[t] += PJ.T @ (tgt[t] - y + J @ qh[t])
+    return 0.5 * (R + np.swapaxes(R, 1, 2)), r
+
+
+def dynamic_task_costs(tasks: Sequence[DynamicTask], q_hat: ArrayLike) -> tuple[F64, F64]:
+    """Eqs. (67)-(68): ``R`` (T+1, 2n, 2n), ``r`` (T+1, 2n) for the state (q, qd), linearised along ``q_hat``."""
+    qh = np.asarray(q_hat, dtype=np.float64)
+    if qh.ndim != 2:
+        raise DimensionError(f"`q_hat` must be a trajectory (T+1, n); got shape {qh.shape}")
+    T1, n = qh.shape
+    R, r = np.zeros((T1, 2 * n, 2 * n)), np.zeros((T1, 2 * n))
+    for task in tasks:
+        f = _phi_and_jacobian(task.phi)
+        d = task.phi.numel_out(0)
+        tgt = np.broadcast_to(np.asarray(task.target, dtype=np.float64), (T1, d))
+        vtg = np.broadcast_to(np.asarray(task.velocity_target, dtype=np.float64), (T1, d))
+        rho = np.broadcast_to(np.asarray(task.rho, dtype=np.float64), (T1,))
+        nu = np.broadcast_to(np.asarray(task.nu, dtype=np.float64), (T1,))
+        if np.any(rho < 0) or np.any(nu < 0):
+            raise InputError(f"task `{task.phi.name()}`: precisions rho and nu must be >= 0")
+        for t in range(T1):
+            y, J = (np.asarray(o, dtype=np.float64) for o in f(qh[t]))
+            JtJ = J.T @ J
+            R[t, :n, :n] += rho[t] * JtJ
+            R[t, n:, n:] += nu[t] * JtJ
+            r[t, :n] += rho[t] * J.T @ (tgt[t] - y.ravel() + J @ qh[t])
+            r[t, n:] += nu[t] * J.T @ vtg[t]
+    return R, r
+
+
+def task_cost(tasks: Sequence[KinematicTask], H: F64, q: F64) -> float:
+    r"""The exact cost :math:`\sum_{t\ge1}\sum_i \|y^*_{i,t} - \phi_i(q_t)\|^2_{C^{-1}_{i,t}} + \sum_t u_t^\top H u_t`, ``u_t = q_{t+1} - q_t``."""
+    T = q.shape[0] - 1
+    total = 0.0
+    for task in tasks:
+        f, tgt, P = task.resolved(T)
+        for t in range(1, T + 1):
+            e = tgt[t] - np.asarray(f(q[t])[0], dtype=np.float64).ravel()
+            total += float(e @ P[t] @ e)
+    u = np.diff(q, axis=0)
+    return total + float(np.einsum("ti,ij,tj->", u, H, u))
+
+
+@dataclass(frozen=True)
+class TaskSolution:
+    """Trajectory ``q`` (T+1, n), controls ``u`` (T, n), ``iterations``, exact ``costs`` per iteration, ``converged``."""
+
+    q: F64
+    u: F64
+    iterations: int
+    costs: list[float]
+    converged: bool
+
+
+def solve_kinematic_tasks(tasks: Sequence[KinematicTask], q0: ArrayLike, H: ArrayLike, T: int, *,
+                          max_iter: int = 100, tol: float = 1e-10, q_init: ArrayLike | None = None) -> TaskSolution:
+    r"""Iterate linearise (48)-(49) → Riccati (kinematic process, eq. 45) → roll out, to convergence.
+
+    Stops when the trajectory changes by less than ``tol`` (max-norm).  Each
+    step is accepted by backtracking on the exact cost (:func:`task_cost`).
+
+    Raises
+    ------
+    DimensionError, InputError
+        On inconsistent task data.
+    """
+    q0 = as_vector(q0, "q0")
+    n = q0.size
+    Hm = as_symmetric(H, "H", n, definite="pd")
+    proc = kinematic_process(n, T)
+    q = np.tile(q0, (T + 1, 1)) if q_init is None else np.array(q_init, dtype=np.float64)
+    if q.shape != (T + 1, n):
+        raise DimensionError(f"`q_init` must have shape ({T + 1}, {n}); got {q.shape}")
+    q[0] = q0
+    costs = [task_cost(tasks, Hm, q)]
+    for it in range(1, max_iter + 1):
+        R, r = kinematic_task_costs(tasks, q)
+        R[0], r[0] = 0.0, 0.0  # q_0 is given
+        prob = proc.problem(R, r, np.broadcast_to(Hm, (T, n, n)))
+        q_new = rollout(prob, q0, riccati(prob)).x
+        step, alpha = q_new - q, 1.0
+        while True:
+            cand = q + alpha * step
+            c = task_cost(tasks, Hm, cand)
+            if c <= costs[-1] or alpha < 1e-6:
+                break
+            alpha *= 0.5
+        q = cand
+        costs.append(c)
+        if alpha * np.max(np.abs(step)) < tol:
+            return TaskSolution(q, np.diff(q, axis=0), it, costs, True)
+    return TaskSolution(q, np.diff(q, axis=0), max_iter, costs, False)

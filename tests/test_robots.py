@@ -1,0 +1,45 @@
+"""The planar arm: CasADi Jacobians against finite differences, dynamics against the textbook two-link formulas."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpcontrol.exceptions import InputError
+from qpcontrol.robots import PlanarArm
+
+
+def test_jacobian_against_finite_differences(rng):
+    arm = PlanarArm([0.5, 0.4, 0.3])
+    q = rng.standard_normal(3)
+    J = arm.evaluate("jacobian", q)
+    h = 1e-6
+    fd = np.column_stack([(arm.evaluate("fk", q + h * e) - arm.evaluate("fk", q - h * e)) / (2 * h) for e in np.eye(3)])
+    np.testing.assert_allclose(J, fd, atol=1e-8)
+    qd = rng.standard_normal(3)
+    Jdot_fd = (arm.evaluate("jacobian", q + h * qd) - arm.evaluate("jacobian", q - h * qd)) / (2 * h)
+    np.testing.assert_allclose(arm.evaluate("jacobian_dot", q, qd), Jdot_fd, atol=1e-7)
+
+
+def test_two_link_dynamics_textbook(rng):
+    l1, l2, m1, m2, g = 0.7, 0.5, 1.3, 0.8, 9.81
+    arm = PlanarArm([l1, l2], [m1, m2], gravity=g)
+    q, qd = rng.standard_normal(2), rng.standard_normal(2)
+    lc1, lc2 = l1 / 2, l2 / 2
+    I1, I2 = m1 * l1**2 / 12, m2 * l2**2 / 12
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    M = np.array([
+        [m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c2) + I1 + I2, m2 * (lc2**2 + l1 * lc2 * c2) + I2],
+        [m2 * (lc2**2 + l1 * lc2 * c2) + I2, m2 * lc2**2 + I2],
+    ])
+    h = m2 * l1 * lc2 * s2
+    coriolis = np.array([-h * (2 * qd[0] * qd[1] + qd[1] ** 2), h * qd[0] ** 2])
+    grav = np.array([(m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q[0] + q[1]),
+                     m2 * lc2 * g * np.cos(q[0] + q[1])])
+    np.testing.assert_allclose(arm.evaluate("mass_matrix", q), M, rtol=1e-12)
+    np.testing.assert_allclose(arm.evaluate("bias", q, qd), -(coriolis + grav), rtol=1e-12, atol=1e-12)
+
+
+def test_bad_lengths():
+    with pytest.raises(InputError, match="lengths"):
+        PlanarArm([0.5, -0.1])
