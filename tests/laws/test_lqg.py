@@ -44,9 +44,10 @@ def _qp_cases():
                                    marks=marks)
 
 
-def test_lean_recursion_matches_transcription(rng):
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_production_recursion_matches_transcription(rng, backend):
     p = random_problem(rng, Q=0.05 * np.eye(4))
-    a, b = riccati(p), riccati_reference(p)
+    a, b = riccati(p, backend=backend), riccati_reference(p)
     for name in ("V", "v", "c", "K", "k"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=EXACT.rtol, atol=EXACT.atol)
 
@@ -122,6 +123,18 @@ def test_dare_unstabilisable_raises():
     B = np.array([[0.0], [1.0]])  # the unstable mode is not controllable
     with pytest.raises(SolverFailed, match="stabilis"):
         dare(A, B, np.eye(2), np.eye(1))
+
+
+def test_compiled_rollout_matches_numpy(rng):
+    from qpcontrol.laws.riccati_compiled import riccati_rollout_compiled
+
+    p = random_problem(rng, n=6, m=3, T=30)
+    x0 = rng.standard_normal(6)
+    res, traj = riccati_rollout_compiled(p, x0)
+    ref = rollout(p, x0, riccati(p, backend="numpy"))
+    np.testing.assert_allclose(traj.x, ref.x, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(traj.u, ref.u, rtol=1e-10, atol=1e-10)
+    assert traj.cost == pytest.approx(ref.cost, rel=1e-10)
 
 
 def test_bad_input():

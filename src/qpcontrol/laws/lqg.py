@@ -179,15 +179,18 @@ class RiccatiResult:
         return -self.K[t] @ np.asarray(x, dtype=np.float64) + self.k[t]
 
 
-def riccati(problem: LQProblem) -> RiccatiResult:
-    r"""The backward Riccati recursion of the module docstring (eqs. 19-27), lean numpy path.
-
-    One ``numpy.linalg.solve`` of the ``(m, m)`` system per step for gain and
-    feed-forward together; products are fused so a step makes few calls.
+def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
+    r"""The backward Riccati recursion of the module docstring (eqs. 19-27).
 
     Parameters
     ----------
     problem : LQProblem
+    backend : {"auto", "compiled", "numpy"}
+        ``compiled``: the CasADi-generated C kernel of
+        :mod:`qpcontrol.laws.riccati_compiled` (built once per ``(n, m)``);
+        ``numpy``: the lean numpy path (one ``numpy.linalg.solve`` of the
+        ``(m, m)`` system per step for gain and feed-forward together, fused
+        products); ``auto``: compiled where a C compiler is available, numpy otherwise.
 
     Returns
     -------
@@ -201,6 +204,22 @@ def riccati(problem: LQProblem) -> RiccatiResult:
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"riccati() takes an LQProblem; got {type(problem).__name__}")
+    if backend not in ("auto", "compiled", "numpy"):
+        raise InputError(f"`backend` must be 'auto', 'compiled' or 'numpy'; got {backend!r}")
+    if backend != "numpy":
+        from ..exceptions import SolverFailed
+        from .riccati_compiled import compiled_available, riccati_compiled
+
+        if backend == "compiled" or compiled_available():
+            try:
+                return riccati_compiled(problem)
+            except SolverFailed:
+                if backend == "compiled":
+                    raise
+    return _riccati_numpy(problem)
+
+
+def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
     T, n, m = problem.T, problem.n, problem.m
     A, a, B, R, r, H, Q = problem.A, problem.a, problem.B, problem.R, problem.r, problem.H, problem.Q
     V = np.empty((T + 1, n, n))
