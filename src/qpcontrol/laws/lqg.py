@@ -220,35 +220,38 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
 
 
 def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
+    """Lean numpy path: few calls per step (one product with ``[A B a]``, one with ``B'``, one LAPACK
+    ``dposv`` for gain and feed-forward), the noise/constant terms batched after the loop."""
+    from scipy.linalg import lapack
+
     T, n, m = problem.T, problem.n, problem.m
     A, a, B, R, r, H, Q = problem.A, problem.a, problem.B, problem.R, problem.r, problem.H, problem.Q
-    V = np.empty((T + 1, n, n))
-    v = np.empty((T + 1, n))
-    c = np.empty(T + 1)
-    K = np.empty((T, m, n))
-    k = np.empty((T, m))
-    V[T], v[T], c[T] = R[T], r[T], 0.0
-    AB = np.concatenate([A, B], axis=2)  # (T, n, n+m): one product V [A B] per step
+    dot = np.dot
+    ABa = np.concatenate([A, B, a[:, :, None]], axis=2)  # (T, n, n+m+1)
+    At = np.ascontiguousarray(A.transpose(0, 2, 1))
+    Bt = np.ascontiguousarray(B.transpose(0, 2, 1))
+    cols = np.r_[0:n, n + m]  # columns of B'[VA | VB | w] that form the right-hand side [B'VA | B'w]
+    V, v = np.empty((T + 1, n, n)), np.empty((T + 1, n))
+    K, k, S_all = np.empty((T, m, n)), np.empty((T, m)), np.empty((T, m, m))
+    Vn, vn = R[T], r[T]
+    V[T], v[T] = Vn, vn
     for t in range(T - 1, -1, -1):
-        Vn, vn = V[t + 1], v[t + 1]
-        VAB = Vn @ AB[t]  # (n, n+m)
-        Bt = B[t]
-        w = Vn @ a[t] - vn
-        S = H[t] + Bt.T @ VAB[:, n:]
-        rhs = np.empty((m, n + 1))
-        rhs[:, :n] = Bt.T @ VAB[:, :n]
-        rhs[:, n] = -(Bt.T @ w)
-        try:
-            sol = np.linalg.solve(S, rhs)
-        except np.linalg.LinAlgError:
-            raise NonConvexError(f"H[{t}] + B[{t}]^T V[{t + 1}] B[{t}] is singular") from None
-        K[t], k[t] = sol[:, :n], sol[:, n]
-        At = A[t]
-        Vt = R[t] + At.T @ (VAB[:, :n] - VAB[:, n:] @ K[t])
-        V[t] = 0.5 * (Vt + Vt.T)
-        # v_t = r_t - A^T w + K^T B^T w = r_t - A^T w - K^T S k   (S k = -B^T w)
-        v[t] = r[t] - At.T @ w - K[t].T @ (S @ k[t])
-        c[t] = c[t + 1] + np.sum(Vn * Q[t]) + a[t] @ (Vn @ a[t]) - 2 * vn @ a[t] - k[t] @ (S @ k[t])
+        M = dot(Vn, ABa[t])  # [V A | V B | V a]
+        M[:, -1] -= vn  # w = V a - v
+        G = dot(Bt[t], M)  # [B'VA | B'VB | B'w]
+        S = G[:, n:n + m] + H[t]
+        _, sol, info = lapack.dposv(S, G[:, cols])
+        if info != 0:
+            raise NonConvexError(f"H[{t}] + B[{t}]^T V[{t + 1}] B[{t}] is not positive definite")
+        Kt = sol[:, :n]
+        Vn = R[t] + dot(At[t], M[:, :n] - dot(M[:, n:n + m], Kt))
+        vn = r[t] - dot(At[t], M[:, -1]) + dot(Kt.T, G[:, -1])
+        V[t], v[t], K[t], k[t], S_all[t] = Vn, vn, Kt, -sol[:, n], S
+    V = 0.5 * (V + V.transpose(0, 2, 1))
+    # c_t = c_{t+1} + tr(V_{t+1} Q_t) + a'V_{t+1}a - 2 v_{t+1}'a - k'S k, summed backwards in one pass
+    inc = (np.einsum("tij,tij->t", V[1:], Q) + np.einsum("ti,tij,tj->t", a, V[1:], a)
+           - 2 * np.einsum("ti,ti->t", v[1:], a) - np.einsum("ti,tij,tj->t", k, S_all, k))
+    c = np.concatenate([np.cumsum(inc[::-1])[::-1], [0.0]])
     return RiccatiResult(V, v, c, K, k)
 
 
@@ -293,24 +296,23 @@ def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = No
     pol = riccati(problem) if policy is None else policy
     x0 = as_vector(x0, "x0", problem.n)
     T = problem.T
-    x = np.empty((T + 1, problem.n))
-    u = np.empty((T, problem.m))
-    x[0] = x0
-    noise = None
+    # closed loop x_{t+1} = (A - B K) x + (a + B k) (+ noise), matrices batched before the loop
+    Acl = problem.A - problem.B @ pol.K
+    acl = problem.a + np.einsum("tij,tj->ti", problem.B, pol.k)
     if rng is not None:
         noise = np.empty((T, problem.n))
         for t in range(T):
-            lam = min_eigenvalue(problem.Q[t])
-            if lam < -PSD_RTOL:
+            if min_eigenvalue(problem.Q[t]) < -PSD_RTOL:
                 raise NonConvexError(f"Q[{t}] is not PSD")
             w, U = np.linalg.eigh(problem.Q[t])
             noise[t] = U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(problem.n))
-    cost = 0.0
+        acl = acl + noise
+    x = np.empty((T + 1, problem.n))
+    x[0] = x0
+    dot = np.dot
     for t in range(T):
-        u[t] = pol.policy(t, x[t])
-        cost += problem.stage_cost(t, x[t], u[t])
-        x[t + 1] = problem.A[t] @ x[t] + problem.a[t] + problem.B[t] @ u[t]
-        if noise is not None:
-            x[t + 1] += noise[t]
-    cost += problem.stage_cost(T, x[T])
+        x[t + 1] = dot(Acl[t], x[t]) + acl[t]
+    u = pol.k - np.einsum("tij,tj->ti", pol.K, x[:-1])
+    cost = (np.einsum("ti,tij,tj->", x, problem.R, x) - 2 * np.einsum("ti,ti->", problem.r, x)
+            + np.einsum("ti,tij,tj->", u, problem.H, u))
     return Rollout(x, u, float(cost))

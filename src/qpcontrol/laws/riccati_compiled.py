@@ -34,7 +34,7 @@ from .lqg import LQProblem, RiccatiResult, Rollout
 
 __all__ = ["compiled_available", "riccati_compiled", "riccati_rollout_compiled"]
 
-_VERSION = "1"
+_VERSION = "3"
 _LIBS: dict[tuple[int, int], ctypes.CDLL] = {}
 
 _DRIVER = r"""
@@ -42,7 +42,7 @@ _DRIVER = r"""
 #include <string.h>
 int riccati_horizon(int T, int n, int m, const double* At, const double* a, const double* Bt,
                     const double* R, const double* r, const double* H, const double* Q,
-                    double* V, double* v, double* c, double* Kt, double* k)
+                    double* V, double* v, double* c, double* Kt, double* k)  /* At, Bt: A, B row-major */
 {
     casadi_int sz_arg, sz_res, sz_iw, sz_w;
     riccati_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
@@ -69,20 +69,46 @@ int riccati_horizon(int T, int n, int m, const double* At, const double* a, cons
     return 0;
 }
 
-/* closed loop u_t = -K_t x_t + k_t, x_{t+1} = A_t x_t + a_t + B_t u_t; matrices column-major */
-void rollout(int T, int n, int m, const double* At, const double* a, const double* Bt,
-             const double* Kt, const double* k, double* x, double* u)
+/* closed loop u_t = -K_t x_t + k_t, x_{t+1} = A_t x_t + a_t + B_t u_t (matrices row-major);
+   returns the realised cost sum_t x'R x - 2 r'x + u'H u (R, H symmetric) */
+double rollout(int T, int n, int m, const double* At, const double* a, const double* Bt,
+               const double* Kt, const double* k, const double* R, const double* r, const double* H,
+               double* x, double* u)
 {
+    double cost = 0.0;
     for (int t = 0; t < T; ++t) {
         const double* A = At + (size_t)t * n * n; const double* B = Bt + (size_t)t * n * m;
         const double* K = Kt + (size_t)t * n * m;
         const double* xt = x + (size_t)t * n; double* ut = u + (size_t)t * m; double* xn = x + (size_t)(t + 1) * n;
-        for (int i = 0; i < m; ++i) ut[i] = k[(size_t)t * m + i];
-        for (int j = 0; j < n; ++j) for (int i = 0; i < m; ++i) ut[i] -= K[j * m + i] * xt[j];
-        for (int i = 0; i < n; ++i) xn[i] = a[(size_t)t * n + i];
-        for (int j = 0; j < n; ++j) for (int i = 0; i < n; ++i) xn[i] += A[j * n + i] * xt[j];
-        for (int j = 0; j < m; ++j) for (int i = 0; i < n; ++i) xn[i] += B[j * n + i] * ut[j];
+        for (int i = 0; i < m; ++i) {
+            double s = k[(size_t)t * m + i];
+            for (int j = 0; j < n; ++j) s -= K[i * n + j] * xt[j];
+            ut[i] = s;
+        }
+        for (int i = 0; i < n; ++i) {
+            double s = a[(size_t)t * n + i];
+            for (int j = 0; j < n; ++j) s += A[i * n + j] * xt[j];
+            for (int j = 0; j < m; ++j) s += B[i * m + j] * ut[j];
+            xn[i] = s;
+        }
     }
+    for (int t = 0; t <= T; ++t) {
+        const double* xt = x + (size_t)t * n; const double* Rt = R + (size_t)t * n * n;
+        for (int i = 0; i < n; ++i) {
+            double s = 0.0;
+            for (int j = 0; j < n; ++j) s += Rt[i * n + j] * xt[j];
+            cost += xt[i] * s - 2.0 * r[(size_t)t * n + i] * xt[i];
+        }
+        if (t < T) {
+            const double* ut = u + (size_t)t * m; const double* Ht = H + (size_t)t * m * m;
+            for (int i = 0; i < m; ++i) {
+                double s = 0.0;
+                for (int j = 0; j < m; ++j) s += Ht[i * m + j] * ut[j];
+                cost += ut[i] * s;
+            }
+        }
+    }
+    return cost;
 }
 """
 
@@ -117,21 +143,41 @@ def _chol_solve(S: ca.SX, rhs: ca.SX) -> ca.SX:
     return ca.horzcat(*cols)
 
 
+def _symmetric(entry, n: int) -> ca.SX:  # noqa: ANN001
+    """An ``n x n`` SX matrix whose entry ``(i, j)`` is computed once for ``i <= j`` and mirrored."""
+    M = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            e = entry(i, j)
+            M[i, j] = e
+            M[j, i] = e
+    return M
+
+
 def _step_function(n: int, m: int) -> ca.Function:
+    """One Riccati step, exploiting symmetry: only the upper triangles of V_{t+1}, S and V_t are formed.
+
+    ``V_t = R + A'(VA) - G'K`` with ``G = B'VA`` (so that ``A'VB K = G'K``), ``S = H + B'VB``,
+    ``[K, -k] = S^{-1}[G, B'w]``, ``v_t = r - A'w + K'B'w``, ``c = tr(VQ) + a'Va - 2v'a + k'B'w``.
+    """
     Vn, vn = ca.SX.sym("Vn", n, n), ca.SX.sym("vn", n)
-    A, a, B = ca.SX.sym("A", n, n), ca.SX.sym("a", n), ca.SX.sym("B", n, m)
+    # A and B arrive row-major (numpy's layout), i.e. as column-major A' and B'
+    At, a, Bt = ca.SX.sym("At", n, n), ca.SX.sym("a", n), ca.SX.sym("Bt", m, n)
+    A, B = At.T, Bt.T
     R, r, H, Q = ca.SX.sym("R", n, n), ca.SX.sym("r", n), ca.SX.sym("H", m, m), ca.SX.sym("Q", n, n)
-    VA, VB = ca.mtimes(Vn, A), ca.mtimes(Vn, B)
-    w = ca.mtimes(Vn, a) - vn
-    S = H + ca.mtimes(B.T, VB)
-    sol = _chol_solve(S, ca.horzcat(ca.mtimes(B.T, VA), -ca.mtimes(B.T, w)))
+    Vs = _symmetric(lambda i, j: Vn[i, j], n)  # reads the upper triangle only
+    VA, VB = ca.mtimes(Vs, A), ca.mtimes(Vs, B)
+    w = ca.mtimes(Vs, a) - vn
+    G = ca.mtimes(B.T, VA)
+    S = H + _symmetric(lambda i, j: ca.dot(B[:, i], VB[:, j]), m)
+    Btw = ca.mtimes(B.T, w)
+    sol = _chol_solve(S, ca.horzcat(G, -Btw))
     K, k = sol[:, :n], sol[:, n]
-    V = R + ca.mtimes(A.T, VA - ca.mtimes(VB, K))
-    V = 0.5 * (V + V.T)
-    Sk = ca.mtimes(S, k)
-    v = r - ca.mtimes(A.T, w) - ca.mtimes(K.T, Sk)
-    c = ca.sum1(ca.sum2(Vn * Q)) + ca.dot(a, ca.mtimes(Vn, a)) - 2 * ca.dot(vn, a) - ca.dot(k, Sk)
-    return ca.Function("riccati_step", [Vn, vn, A, a, B, R, r, H, Q], [V, v, c, K, k])
+    V = _symmetric(lambda i, j: R[i, j] + ca.dot(A[:, i], VA[:, j]) - ca.dot(G[:, i], K[:, j]), n)
+    v = r - ca.mtimes(A.T, w) + ca.mtimes(K.T, Btw)
+    c = ca.sum1(ca.sum2(Vs * Q)) + ca.dot(a, w + vn) - 2 * ca.dot(vn, a) + ca.dot(k, Btw)
+    # K leaves as column-major K' = row-major K
+    return ca.Function("riccati_step", [Vn, vn, At, a, Bt, R, r, H, Q], [V, v, c, K.T, k])
 
 
 def _cache_dir() -> Path:
@@ -168,8 +214,8 @@ def _library(n: int, m: int) -> ctypes.CDLL:
     dp = ctypes.POINTER(ctypes.c_double)
     lib.riccati_horizon.argtypes = [ctypes.c_int] * 3 + [dp] * 12
     lib.riccati_horizon.restype = ctypes.c_int
-    lib.rollout.argtypes = [ctypes.c_int] * 3 + [dp] * 7
-    lib.rollout.restype = None
+    lib.rollout.argtypes = [ctypes.c_int] * 3 + [dp] * 10
+    lib.rollout.restype = ctypes.c_double
     _LIBS[key] = lib
     return lib
 
@@ -178,20 +224,19 @@ def _ptr(a: np.ndarray) -> ctypes._Pointer:
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def _column_major(p: LQProblem) -> tuple[np.ndarray, np.ndarray]:
-    return (np.ascontiguousarray(p.A.transpose(0, 2, 1)), np.ascontiguousarray(p.B.transpose(0, 2, 1)))
+def _data(p: LQProblem) -> list[np.ndarray]:
+    """The problem's arrays as C-contiguous float64 (no copy: LQProblem already stores them so)."""
+    return [np.ascontiguousarray(x) for x in (p.A, p.a, p.B, p.R, p.r, p.H, p.Q)]
 
 
-def _backward(p: LQProblem, lib: ctypes.CDLL, At: np.ndarray, Bt: np.ndarray) -> RiccatiResult:
+def _backward(p: LQProblem, lib: ctypes.CDLL, data: list[np.ndarray]) -> RiccatiResult:
     T, n, m = p.T, p.n, p.m
     V, v, c = np.empty((T + 1, n, n)), np.empty((T + 1, n)), np.empty(T + 1)
-    Kt, k = np.empty((T, n, m)), np.empty((T, m))  # Kt[t] holds K_t column-major, i.e. K_t^T row-major
-    arrays = [np.ascontiguousarray(x) for x in (p.a, p.R, p.r, p.H, p.Q)]
-    status = lib.riccati_horizon(T, n, m, _ptr(At), _ptr(arrays[0]), _ptr(Bt), _ptr(arrays[1]), _ptr(arrays[2]),
-                                 _ptr(arrays[3]), _ptr(arrays[4]), _ptr(V), _ptr(v), _ptr(c), _ptr(Kt), _ptr(k))
-    if status != 0 or not np.all(np.isfinite(V)):
+    K, k = np.empty((T, m, n)), np.empty((T, m))
+    status = lib.riccati_horizon(T, n, m, *[_ptr(x) for x in data], _ptr(V), _ptr(v), _ptr(c), _ptr(K), _ptr(k))
+    if status != 0 or not np.all(np.isfinite(c)):
         raise SolverFailed("the compiled Riccati step failed (S not positive definite?)", status="solver_error")
-    return RiccatiResult(V, v, c, Kt.transpose(0, 2, 1), k)
+    return RiccatiResult(V, v, c, K, k)
 
 
 def riccati_compiled(problem: LQProblem) -> RiccatiResult:
@@ -202,21 +247,18 @@ def riccati_compiled(problem: LQProblem) -> RiccatiResult:
     SolverFailed
         If no compiler is available or compilation fails.
     """
-    lib = _library(problem.n, problem.m)
-    At, Bt = _column_major(problem)
-    return _backward(problem, lib, At, Bt)
+    return _backward(problem, _library(problem.n, problem.m), _data(problem))
 
 
 def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[RiccatiResult, Rollout]:
     """Backward pass and noise-free closed-loop rollout, both in compiled code."""
     lib = _library(problem.n, problem.m)
-    At, Bt = _column_major(problem)
-    res = _backward(problem, lib, At, Bt)
+    data = _data(problem)
+    res = _backward(problem, lib, data)
     T, n, m = problem.T, problem.n, problem.m
     x, u = np.empty((T + 1, n)), np.empty((T, m))
     x[0] = np.asarray(x0, dtype=np.float64)
-    Kt = np.ascontiguousarray(res.K.transpose(0, 2, 1))
-    lib.rollout(T, n, m, _ptr(At), _ptr(np.ascontiguousarray(problem.a)), _ptr(Bt), _ptr(Kt), _ptr(res.k), _ptr(x), _ptr(u))
-    cost = float(np.einsum("ti,tij,tj->", x, problem.R, x) - 2 * np.einsum("ti,ti->", problem.r, x)
-                 + np.einsum("ti,tij,tj->", u, problem.H, u))
-    return res, Rollout(x, u, cost)
+    A, a, B, R, r, H, _ = data
+    cost = lib.rollout(T, n, m, _ptr(A), _ptr(a), _ptr(B), _ptr(res.K), _ptr(res.k), _ptr(R), _ptr(r), _ptr(H),
+                       _ptr(x), _ptr(u))
+    return res, Rollout(x, u, float(cost))

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from .._validation import check_finite
 from ..exceptions import DimensionError, InputError
 from .constraints import Constraint, between
-from .expressions import Expr, Parameter, _EPOCH, as_expr, current
+from .expressions import Expr, Parameter, _EPOCH, as_expr, current, hstack
 from .nonlinear import NonlinearExpr
 from .program import CompiledQP, ConstraintMap
 from .quadratic import QuadExpr, _Term, linear_contribution, term_contribution
@@ -490,11 +490,10 @@ def linearize_expr(prog: CompiledQP, x: np.ndarray, e: NonlinearExpr) -> Expr:
 
 
 def stagewise_layout(x: Variable, u: Variable) -> list[Expr]:
-    """Segments ``x[0], u[0], x[1], u[1], ..., x[T]`` for :meth:`QP.set_layout` (``x`` has one more row)."""
+    """Segments ordering the variables ``x0 u0 x1 u1 ... xT`` for :meth:`QP.set_layout` (``x`` has one more row).
+
+    Two segments: the rows of ``hstack([x[:-1], u])`` in row-major order, then ``x[T]``.
+    """
     if x.ndim != 2 or u.ndim != 2 or x.shape[0] != u.shape[0] + 1:
         raise DimensionError(f"stagewise layout needs x of shape (T+1, n) and u of shape (T, m); got {x.shape} and {u.shape}")
-    segs: list[Expr] = []
-    for t in range(u.shape[0]):
-        segs += [x[t], u[t]]
-    segs.append(x[x.shape[0] - 1])
-    return segs
+    return [hstack([x[:-1], u]), x[x.shape[0] - 1]]

@@ -96,7 +96,7 @@ class Expr:
 
     __array_ufunc__ = None  # make ``ndarray @ expr`` defer to ``expr.__rmatmul__``
     __array_priority__ = 1000
-    __slots__ = ("shape", "cols", "M", "const", "_thunk", "_cache", "_epoch", "params", "__weakref__")
+    __slots__ = ("shape", "cols", "M", "const", "_thunk", "_cache", "_epoch", "params", "identity", "__weakref__")
 
     def __init__(self, shape: tuple[int, ...], cols: np.ndarray, M: sp.csr_matrix, const: np.ndarray):
         self.shape = tuple(int(s) for s in shape)
@@ -107,6 +107,8 @@ class Expr:
         self._cache: Expr | None = None
         self._epoch = -1
         self.params: frozenset[str] = frozenset()
+        #: True when ``M`` is known to be the identity (a variable or an ordered slice of one)
+        self.identity = False
 
     # ------------------------------------------------------------------ basics
     @property
@@ -573,8 +575,22 @@ def _elementwise(e: Expr, c: Any) -> Expr:
     return Expr(shape, e.cols, (sp.diags(w) @ e.M).tocsr(), e.const * w)
 
 
+def _identity_csr(k: int) -> sp.csr_matrix:
+    ar = np.arange(k + 1)
+    return _csr(np.ones(k), ar[:k].copy(), ar, (k, k), True)
+
+
 def _select(e: Expr, idx: np.ndarray) -> Expr:
     flat = idx.ravel()
+    if e.identity:
+        # selecting entries of a variable: no sparse indexing, the result is a selection again
+        if flat.size and np.all(flat[1:] > flat[:-1]):
+            out = Expr(idx.shape, e.cols[flat], _identity_csr(flat.size), e.const[flat])
+            out.identity = True
+            return out
+        uniq, inv = np.unique(flat, return_inverse=True)
+        M = _csr(np.ones(flat.size), inv.ravel(), np.arange(flat.size + 1), (flat.size, uniq.size), True)
+        return Expr(idx.shape, e.cols[uniq], M, e.const[flat])
     M = e.M[flat]
     cols, M = _prune(e.cols, M)
     return Expr(idx.shape, cols, M, e.const[flat])
@@ -586,16 +602,9 @@ def _sum_groups(e: Expr, groups: np.ndarray, out_shape: tuple[int, ...]) -> Expr
     return Expr(out_shape, e.cols, (S @ e.M).tocsr(), S @ e.const)
 
 
-def _is_identity(M: sp.csr_matrix) -> bool:
-    """True if ``M`` is the identity (a plain variable or a contiguous slice of one)."""
-    r, c = M.shape
-    return (r == c == M.nnz and bool(np.array_equal(M.indptr, np.arange(r + 1)))
-            and bool(np.array_equal(M.indices, np.arange(r))) and bool(np.all(M.data == 1.0)))
-
-
 def _lin(L: sp.csr_matrix, e: Expr, shape: tuple[int, ...]) -> Expr:
     """``L @ e`` for a constant sparse ``L`` (``L`` itself when ``e``'s block is the identity)."""
-    M = L.tocsr() if _is_identity(e.M) else (L @ e.M).tocsr()
+    M = L.tocsr() if e.identity else (L @ e.M).tocsr()
     return Expr(shape, e.cols, M, L @ e.const)
 
 

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from .._validation import as_symmetric, check_finite
 from ..exceptions import DimensionError, InputError, NonConvexError
-from .expressions import Expr, Parameter, _current, _is_identity, _operand, as_expr, current
+from .expressions import Expr, Parameter, _current, _operand, as_expr, current
 from .nonlinear import NonlinearExpr
 
 __all__ = ["QuadExpr", "sqnorm", "quad", "check_weight"]
@@ -292,7 +292,7 @@ def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, 
     W = check_weight(t.weight, e.size, t.name, e.shape) if isinstance(t.weight, Parameter) else t.weight
     WM = _weighted(W, e.M)
     Wd = np.asarray(_weighted(W, e.const)).ravel()
-    if not sp.issparse(W) and np.ndim(W) <= 1 and _is_identity(e.M):
+    if not sp.issparse(W) and np.ndim(W) <= 1 and e.identity:
         # a (slice of a) variable with a diagonal weight: P_local is the diagonal itself
         k = e.size
         diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)

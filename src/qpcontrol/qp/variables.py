@@ -38,6 +38,7 @@ class Variable(Expr):
         )
         self.name = name
         self.base = base
+        self.identity = True
 
     def __repr__(self) -> str:
         return f"Variable({self.name!r}, shape={self.shape})"

@@ -1,0 +1,200 @@
+"""Finite-horizon LQR, n = 12 (six masses on time-varying springs), m = 4: every method against the
+straightforward numpy Riccati recursion measured in the same run.
+
+All methods are checked to give the same optimal controls before they are timed.
+Ratios are time / (straightforward numpy Riccati backward pass + rollout).
+
+    python benchmarks/bench_lqg.py [--T 50 200 1000] [--repeats 5] [--no-cvxpy] [--slope-T 50 200 1000 5000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import scipy.linalg as sla
+
+from qpcontrol import LQProblem, build_lq_qp, dare, riccati, rollout
+from qpcontrol.laws.lqg import riccati_reference
+from qpcontrol.laws.processes import pseudo_dynamic_process, riccati_structured
+from qpcontrol.laws.riccati_compiled import compiled_available, riccati_rollout_compiled
+
+N_MASS, M_ACT, DT = 6, 4, 0.05
+ACTUATED = [0, 2, 3, 5]
+
+
+def chain(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous-time (A, B, f) of six unit masses on springs whose stiffness varies with time."""
+    k = 1.0 + 0.5 * np.sin(0.3 * t + np.arange(N_MASS + 1))
+    K = np.zeros((N_MASS, N_MASS))
+    for i in range(N_MASS):
+        K[i, i] = k[i] + k[i + 1]
+        if i + 1 < N_MASS:
+            K[i, i + 1] = K[i + 1, i] = -k[i + 1]
+    Ac = np.block([[np.zeros((N_MASS, N_MASS)), np.eye(N_MASS)], [-K, -0.05 * np.eye(N_MASS)]])
+    Bc = np.zeros((2 * N_MASS, M_ACT))
+    Bc[N_MASS + np.array(ACTUATED), np.arange(M_ACT)] = 1.0
+    f = np.concatenate([np.zeros(N_MASS), 0.1 * np.ones(N_MASS)])  # a constant push: the affine drift
+    return Ac, Bc, f
+
+
+def problem(T: int) -> LQProblem:
+    """Exact zero-order-hold discretisation; tracking of a sinusoidal reference of the positions."""
+    n = 2 * N_MASS
+    A, B, a = np.empty((T, n, n)), np.empty((T, n, M_ACT)), np.empty((T, n))
+    for t in range(T):
+        Ac, Bc, f = chain(t * DT)
+        Z = np.zeros((n + M_ACT + 1, n + M_ACT + 1))
+        Z[:n, :n], Z[:n, n:n + M_ACT], Z[:n, -1] = Ac, Bc, f
+        E = sla.expm(Z * DT)
+        A[t], B[t], a[t] = E[:n, :n], E[:n, n:n + M_ACT], E[:n, -1]
+    ts = np.arange(T + 1) * DT
+    xref = np.zeros((T + 1, n))
+    xref[:, :N_MASS] = np.sin(ts[:, None] + np.arange(N_MASS))
+    W = np.diag(np.concatenate([np.full(N_MASS, 10.0), np.full(N_MASS, 0.1)]))
+    R = np.broadcast_to(W, (T + 1, n, n))
+    return LQProblem(A, a, B, R, xref @ W, 0.01 * np.eye(M_ACT))
+
+
+def timed(fn, repeats):
+    best, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best.append(time.perf_counter() - t0)
+    return float(np.median(best)), out
+
+
+def baseline(p, x0):
+    res = riccati_reference(p)
+    return rollout(p, x0, res).u
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--T", type=int, nargs="+", default=[50, 200, 1000])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-cvxpy", action="store_true")
+    ap.add_argument("--slope-T", type=int, nargs="+", default=[50, 200, 1000, 5000])
+    args = ap.parse_args()
+    x0 = np.zeros(12)
+    if compiled_available():
+        t0 = time.perf_counter()
+        riccati_rollout_compiled(problem(2), x0)
+        print(f"compiled kernel ready in {time.perf_counter() - t0:.1f} s (built once per (n, m), then cached)")
+    for T in args.T:
+        p = problem(T)
+        t_base, u_ref = timed(lambda: baseline(p, x0), args.repeats)
+        rows = [("straightforward numpy Riccati + rollout", t_base, 0.0)]
+
+        def check(u):
+            return float(np.max(np.abs(u - u_ref)) / max(1.0, np.max(np.abs(u_ref))))
+
+        t, u = timed(lambda: rollout(p, x0, riccati(p, backend="numpy")).u, args.repeats)
+        rows.append(("lean numpy Riccati + rollout", t, check(u)))
+        if compiled_available():
+            t, (res, tr) = timed(lambda: riccati_rollout_compiled(p, x0), args.repeats)
+            rows.append(("compiled Riccati + rollout (CasADi C)", t, check(tr.u)))
+
+        def dsl(solver, **opts):
+            qp = build_lq_qp(p, x0)
+            sol = qp.solve(solver, **opts)
+            sol.raise_for_status()
+            return sol, sol[qp.variables["u"]]
+
+        t, (sol, u) = timed(lambda: dsl("osqp", eps_abs=1e-8, eps_rel=1e-8), max(1, args.repeats // 2))
+        rows.append((f"DSL QP + OSQP 1e-8 polished, build+setup ({sol.iterations} it)", t, check(u)))
+        osqp_fast = dict(eps_abs=1e-8, eps_rel=1e-8, polishing=False, rho=10.0, check_termination=5)
+        t, (sol, u) = timed(lambda: dsl("osqp", **osqp_fast), max(1, args.repeats // 2))
+        rows.append((f"DSL QP + OSQP 1e-8 rho=10 no polish, build+setup ({sol.iterations} it)", t, check(u)))
+        t, (sol, u) = timed(lambda: dsl("clarabel"), 1)
+        rows.append(("DSL QP + Clarabel, build+setup", t, check(u)))
+        t, (sol, u) = timed(lambda: dsl("casadi:hpipm"), 1)
+        rows.append((f"DSL QP + casadi:hpipm defaults, {sol.iterations} it (setup {sol.setup_time:.1f}s)", t, check(u)))
+        t, (sol, u) = timed(lambda: dsl("casadi:hpipm", hpipm={"res_g_max": 1e-8, "res_b_max": 1e-8,
+                                                               "res_d_max": 1e-8, "res_m_max": 1e-6}), 1)
+        rows.append((f"DSL QP + casadi:hpipm res_m 1e-6, {sol.iterations} it (setup {sol.setup_time:.1f}s)", t,
+                     check(u)))
+        if not args.no_cvxpy:
+            try:
+                import cvxpy as cp
+            except ImportError:
+                print("  cvxpy not installed: skipped")
+            else:
+                def cvx():
+                    n, m = p.n, p.m
+                    x, uu = cp.Variable((T + 1, n)), cp.Variable((T, m))
+                    cost = sum(cp.quad_form(x[t], p.R[t]) - 2 * p.r[t] @ x[t] for t in range(T + 1))
+                    cost += sum(cp.quad_form(uu[t], p.H[t]) for t in range(T))
+                    cons = [x[0] == x0] + [x[t + 1] == p.A[t] @ x[t] + p.a[t] + p.B[t] @ uu[t] for t in range(T)]
+                    cp.Problem(cp.Minimize(cost), cons).solve(solver="OSQP", eps_abs=1e-8, eps_rel=1e-8,
+                                                             max_iter=200000)
+                    return uu.value
+                t, u = timed(cvx, 1)
+                rows.append(("cvxpy + OSQP 1e-8, first solve", t, check(u)))
+        try:
+            import crocoddyl  # noqa: F401
+        except ImportError:
+            print("  crocoddyl not installed: its DDP anchor is skipped (pip install crocoddyl)")
+        else:
+            t, u = timed(lambda: _crocoddyl(p, x0), args.repeats)
+            rows.append(("crocoddyl SolverDDP on ActionModelLQR", t, check(u)))
+        print(f"\nT = {T}: baseline {t_base * 1e3:.2f} ms")
+        for name, t, err in rows:
+            print(f"  {name:55s} {t * 1e3:10.2f} ms  ratio {t / t_base:8.3f}   max rel |u - u_ref| {err:.1e}")
+
+    sizes = args.slope_T
+    times = []
+    for T in sizes:
+        p = problem(T)
+        t, _ = timed(lambda: build_lq_qp(p, x0).solve("osqp", eps_abs=1e-8, eps_rel=1e-8, polishing=False, rho=10.0,
+                                                      check_termination=5).raise_for_status(), 1)
+        times.append(t)
+    slope = np.polyfit(np.log(sizes), np.log(times), 1)[0]
+    print(f"\nDSL QP + OSQP build+solve over T = {sizes}: " + ", ".join(f"{t * 1e3:.0f}" for t in times)
+          + f" ms; log-log slope {slope:.2f} (target <= 1.1)")
+
+    # structured (56)-(58) vs general recursion, pseudo-dynamic process with d = 6 (n = 12, m = 6)
+    T = 1000
+    proc = pseudo_dynamic_process(6, T, 0.05)
+    rng = np.random.default_rng(0)
+    pp = proc.problem(np.broadcast_to(np.eye(12), (T + 1, 12, 12)), rng.standard_normal((T + 1, 12)), 0.1 * np.eye(6))
+    t_gen, a = timed(lambda: riccati(pp, backend="numpy"), args.repeats)
+    t_str, b = timed(lambda: riccati_structured(pp, proc), args.repeats)
+    assert np.allclose(a.K, b.K, rtol=1e-9, atol=1e-9)
+    print(f"\nstructured block recursion (56)-(58) vs general numpy recursion, T = {T}, d = 6: "
+          f"{t_str * 1e3:.1f} vs {t_gen * 1e3:.1f} ms, ratio {t_str / t_gen:.2f}")
+
+    # infinite horizon: doubling vs scipy
+    Ac, Bc, f = chain(0.0)
+    n = 12
+    Z = np.zeros((n + M_ACT, n + M_ACT))
+    Z[:n, :n], Z[:n, n:] = Ac, Bc
+    E = sla.expm(Z * DT)
+    A, B = E[:n, :n], E[:n, n:]
+    Rq, Hq = np.diag(np.concatenate([np.full(6, 10.0), np.full(6, 0.1)])), 0.01 * np.eye(M_ACT)
+    t_sp, P = timed(lambda: sla.solve_discrete_are(A, B, Rq, Hq), 20)
+    t_sda, d = timed(lambda: dare(A, B, Rq, Hq), 20)
+    print(f"DARE: doubling {t_sda * 1e3:.2f} ms ({d.iterations} it, residual {d.residual:.1e}) vs scipy "
+          f"solve_discrete_are {t_sp * 1e3:.2f} ms: ratio {t_sda / t_sp:.2f} (target <= 0.5); "
+          f"max |diff| {np.max(np.abs(d.V - P)) / np.max(np.abs(P)):.1e} relative")
+
+
+def _crocoddyl(p: LQProblem, x0: np.ndarray) -> np.ndarray:
+    """The same LQR in crocoddyl: its LQR model takes 2R, 2H and -2r in the notes' convention."""
+    import crocoddyl
+
+    N, zu = np.zeros((p.n, p.m)), np.zeros(p.m)
+    models = [crocoddyl.ActionModelLQR(p.A[t], p.B[t], 2 * p.R[t], 2 * p.H[t], N, p.a[t], -2 * p.r[t], zu)
+              for t in range(p.T)]
+    term = crocoddyl.ActionModelLQR(np.eye(p.n), np.zeros((p.n, p.m)), 2 * p.R[p.T], 2 * p.H[0], N,
+                                    np.zeros(p.n), -2 * p.r[p.T], zu)
+    shoot = crocoddyl.ShootingProblem(x0, models, term)
+    solver = crocoddyl.SolverDDP(shoot)
+    solver.solve([], [], 1)
+    return np.array(solver.us)
+
+
+if __name__ == "__main__":
+    main()
