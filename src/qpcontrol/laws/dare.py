@@ -72,23 +72,23 @@ def dare(A: ArrayLike, B: ArrayLike, R: ArrayLike, H: ArrayLike, *, tol: float =
 
 
 def _doubling(Am, Bm, Rm, Hm, Ak, Gk, Pk, eye, tol, max_iter) -> DareResult:  # noqa: ANN001
+    from scipy.linalg import lapack
+
+    n = eye.shape[0]
+    dot = np.dot
     for k in range(1, max_iter + 1):
-        W = eye + Gk @ Pk
-        try:
-            WiAG = np.linalg.solve(W, np.hstack([Ak, Gk]))  # W^-1 [A_k G_k]
-        except np.linalg.LinAlgError:
+        _, _, WiAG, info = lapack.dgesv(eye + dot(Gk, Pk), np.hstack([Ak, Gk]))  # W^-1 [A_k G_k]
+        if info != 0:
             break
-        WiA, WiG = WiAG[:, : eye.shape[0]], WiAG[:, eye.shape[0]:]
-        P_next = Pk + Ak.T @ Pk @ WiA
-        Gk = Gk + Ak @ WiG @ Ak.T
-        Ak = Ak @ WiA
-        P_next = 0.5 * (P_next + P_next.T)
-        Gk = 0.5 * (Gk + Gk.T)
-        if not np.all(np.isfinite(P_next)):
+        WiA, WiG = WiAG[:, :n], WiAG[:, n:]
+        dP = dot(Ak.T, dot(Pk, WiA))
+        Pk = Pk + dP
+        Gk = Gk + dot(dot(Ak, WiG), Ak.T)
+        Ak = dot(Ak, WiA)
+        if not np.all(np.isfinite(Pk)):
             break
-        done = np.max(np.abs(P_next - Pk)) <= tol * max(1.0, np.max(np.abs(P_next)))
-        Pk = P_next
-        if done:
+        if np.max(np.abs(dP)) <= tol * max(1.0, np.max(np.abs(Pk))):
+            Pk = 0.5 * (Pk + Pk.T)
             S = Hm + Bm.T @ Pk @ Bm
             K = np.linalg.solve(S, Bm.T @ Pk @ Am)
             res = Rm + Am.T @ Pk @ Am - Am.T @ Pk @ Bm @ K - Pk
