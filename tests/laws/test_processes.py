@@ -9,7 +9,6 @@ from qpcontrol.exceptions import InputError
 from qpcontrol.laws.lqg import riccati
 from qpcontrol.laws.processes import dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured
 from qpcontrol.testing import random_spd
-from qpcontrol.tolerances import EXACT
 
 TAU = 0.05
 

@@ -79,6 +79,27 @@ def _shape_str(s: tuple[int, ...]) -> str:
     return str(tuple(s))
 
 
+def _comparisons() -> tuple[Any, Any, Any]:
+    """``<=``, ``>=`` and ``==`` building constraints; shared by affine and nonlinear expressions."""
+
+    def le(self: Any, other: Any) -> Any:
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, "<=")
+
+    def ge(self: Any, other: Any) -> Any:
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, ">=")
+
+    def eq(self: Any, other: Any) -> Any:
+        from .constraints import make_constraint
+
+        return make_constraint(self, other, "==")
+
+    return le, ge, eq
+
+
 class Expr:
     """An affine expression (see the module docstring for the representation).
 
@@ -251,20 +272,8 @@ class Expr:
         return _apply(_sum_groups, self, groups, out_shape)
 
     # ----------------------------------------------------------- comparisons
-    def __le__(self, other: Any) -> Any:
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, "<=")
-
-    def __ge__(self, other: Any) -> Any:
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, ">=")
-
-    def __eq__(self, other: Any) -> Any:  # type: ignore[override]
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, "==")
+    __le__, __ge__, __eq__ = _comparisons()
+    __hash__ = object.__hash__
 
     def __lt__(self, other: Any) -> Any:
         raise TypeError("strict inequalities are not supported in a QP; use `<=`")
@@ -608,8 +617,8 @@ def _lin(L: sp.csr_matrix, e: Expr, shape: tuple[int, ...]) -> Expr:
     return Expr(shape, e.cols, M, L @ e.const)
 
 
-def _matmul_left(m: Any, e: Expr) -> Expr:
-    """``m @ e`` for a constant ``m`` (ndarray, sparse or parameter value)."""
+def _matmul_operands(m: Any, e: Any) -> tuple[Any, Expr, int, tuple[int, ...]]:
+    """Normalise the operands of ``@`` with a constant ``m``: ``(m, e, m.ndim, m.shape)``."""
     if isinstance(m, Expr):
         m = _const_array(m)
     e = as_expr(e)
@@ -617,6 +626,12 @@ def _matmul_left(m: Any, e: Expr) -> Expr:
     mshape = m.shape if sp.issparse(m) else np.shape(_num(m))
     if e.ndim == 0 or mnd == 0:
         raise DimensionError("`@` needs at least 1-D operands; use `*` for scalars")
+    return m, e, mnd, tuple(mshape)
+
+
+def _matmul_left(m: Any, e: Expr) -> Expr:
+    """``m @ e`` for a constant ``m`` (ndarray, sparse or parameter value)."""
+    m, e, mnd, mshape = _matmul_operands(m, e)
     if mnd > 2:
         raise DimensionError(f"`@` with a {mnd}-D array is not supported; use batch_matmul for per-stage matrices")
     inner = e.shape[0]
@@ -632,13 +647,7 @@ def _matmul_left(m: Any, e: Expr) -> Expr:
 
 def _matmul_right(e: Expr, m: Any) -> Expr:
     """``e @ m`` for a constant ``m``."""
-    if isinstance(m, Expr):
-        m = _const_array(m)
-    e = as_expr(e)
-    mnd = 2 if sp.issparse(m) else np.ndim(_num(m))
-    mshape = m.shape if sp.issparse(m) else np.shape(_num(m))
-    if e.ndim == 0 or mnd == 0:
-        raise DimensionError("`@` needs at least 1-D operands; use `*` for scalars")
+    m, e, mnd, mshape = _matmul_operands(m, e)
     if mnd > 2 or e.ndim > 2:
         raise DimensionError("`@` supports 1-D and 2-D operands only")
     inner = e.shape[-1]

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import DimensionError, InputError
+from .expressions import _comparisons
 
 __all__ = ["NonlinearExpr", "apply"]
 
@@ -103,21 +104,7 @@ class NonlinearExpr:
         flat = [int(i) for i in np.ravel(idx)]
         return NonlinearExpr(np.shape(idx), self.leaves, lambda v: self._build(v)[flat])
 
-    def __le__(self, other: Any) -> Any:
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, "<=")
-
-    def __ge__(self, other: Any) -> Any:
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, ">=")
-
-    def __eq__(self, other: Any) -> Any:  # type: ignore[override]
-        from .constraints import make_constraint
-
-        return make_constraint(self, other, "==")
-
+    __le__, __ge__, __eq__ = _comparisons()
     __hash__ = object.__hash__
 
     def __bool__(self) -> bool:

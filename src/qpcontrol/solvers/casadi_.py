@@ -29,6 +29,22 @@ def _dm(M: sp.spmatrix) -> Any:
     return ca.DM(sparsity, M.data.tolist())
 
 
+def _call(solver: Any, args: dict[str, Any]) -> tuple[Any, float]:
+    """Run a casadi solver; a runtime error comes back as its message (the caller reports it as a failure)."""
+    try:
+        res = solver(**args)
+    except RuntimeError as exc:
+        res = str(exc)
+    return res, time.perf_counter()
+
+
+def _failure(message: str, t0: float, t1: float, t2: float) -> RawResult:
+    import casadi as ca
+
+    return RawResult("failed", None, None, None, raw_status=message, setup_time=t1 - t0, solve_time=t2 - t1,
+                     message=message, version=ca.__version__)
+
+
 def _map_status(stats: dict[str, Any], plugin: str = "") -> str:
     raw = str(stats.get("return_status", "")).lower()
     unified = str(stats.get("unified_return_status", ""))
@@ -82,13 +98,9 @@ def solve_conic(plugin: str, prog: CompiledQP, settings: dict[str, Any], session
     if session is not None and session.get("x") is not None and session.get("key") == key:
         args.update(x0=session["x"], lam_a0=session["y"], lam_x0=session["z"])
     t1 = time.perf_counter()
-    try:
-        res = solver(**args)
-    except RuntimeError as exc:
-        t2 = time.perf_counter()
-        return RawResult("failed", None, None, None, raw_status=str(exc), setup_time=t1 - t0,
-                         solve_time=t2 - t1, message=str(exc), version=ca.__version__)
-    t2 = time.perf_counter()
+    res, t2 = _call(solver, args)
+    if isinstance(res, str):
+        return _failure(res, t0, t1, t2)
     stats = solver.stats()
     x = np.asarray(res["x"], dtype=np.float64).ravel()
     y_full = np.asarray(res["lam_a"], dtype=np.float64).ravel()
@@ -157,13 +169,9 @@ def solve_nlp(plugin: str, prog: CompiledQP, settings: dict[str, Any], session: 
         x0 = np.clip(np.zeros(n), lo, hi)
         x0 = np.where(np.isfinite(x0), x0, 0.0)
     t1 = time.perf_counter()
-    try:
-        res = solver(x0=x0, lbx=prog.lb, ubx=prog.ub, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
-    except RuntimeError as exc:
-        t2 = time.perf_counter()
-        return RawResult("failed", None, None, None, raw_status=str(exc), setup_time=t1 - t0,
-                         solve_time=t2 - t1, message=str(exc), version=ca.__version__)
-    t2 = time.perf_counter()
+    res, t2 = _call(solver, dict(x0=x0, lbx=prog.lb, ubx=prog.ub, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg)))
+    if isinstance(res, str):
+        return _failure(res, t0, t1, t2)
     stats = solver.stats()
     x = np.asarray(res["x"], dtype=np.float64).ravel()
     lam_g = np.asarray(res["lam_g"], dtype=np.float64).ravel()
