@@ -113,6 +113,40 @@ def test_unique_optimum(make, solver, rep):
         assert sol.residuals["primal"] <= tol.atol and sol.residuals["dual"] <= tol.atol * 10
 
 
+def _psd_non_unique():
+    """min (x1 + x2 - 1)^2 + 3 on the unit box: a whole segment of minimisers, objective 3 (compare f only)."""
+    qp = QP()
+    x = qp.variable("x", 2, lb=0.0, ub=1.0)
+    qp.minimize(sqnorm(np.ones(2) @ x - 1.0) + 3.0)
+    return qp, x
+
+
+def _lp_like():
+    """A linear objective on a box plus one row: min -x1 - 2 x2 s.t. x1 + x2 <= 1.5, 0 <= x <= 1 -> f = -2.5."""
+    qp = QP()
+    x = qp.variable("x", 2, lb=0.0, ub=1.0)
+    qp.minimize(np.array([-1.0, -2.0]) @ x)
+    qp.subject_to(np.ones((1, 2)) @ x <= 1.5)
+    return qp, x
+
+
+#: solvers that need a positive definite P (a known limitation, kept as data)
+NEEDS_PD_P = {"quadprog", "casadi:daqp", "casadi:qpoases"}
+
+
+@pytest.mark.parametrize("make,f_ref", [(_psd_non_unique, 3.0), (_lp_like, -2.5)], ids=["psd_non_unique", "lp_like"])
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_degenerate_objective_only(make, f_ref, solver):
+    """Non-unique or P = 0 problems: the optimal objective and the certificates, not x (RELIABILITY rule 4)."""
+    qp, x = make()
+    sol = qp.solve(solver)
+    if solver in NEEDS_PD_P and sol.status != Status.OPTIMAL:
+        pytest.xfail(f"{solver} needs a positive definite P; it reported {sol.status.value}: {sol.message[:80]}")
+    tol = get_solver(solver).tolerance
+    assert sol.status == Status.OPTIMAL, sol.message
+    assert sol.objective == pytest.approx(f_ref, rel=tol.rtol, abs=tol.atol * 10)
+
+
 def _infeasible():
     qp = QP()
     x = qp.variable("x", 2)
