@@ -1,5 +1,6 @@
-"""Finite-horizon LQR, n = 12 (six masses on time-varying springs), m = 4: every method against the
-straightforward numpy Riccati recursion measured in the same run.
+"""Finite-horizon LQR (n = 12, m = 4): every method against the straightforward numpy Riccati recursion.
+
+The system is six masses on time-varying springs, measured in the same run.
 
 All methods are checked to give the same optimal controls before they are timed.
 Ratios are time / (straightforward numpy Riccati backward pass + rollout).

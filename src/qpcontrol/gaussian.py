@@ -27,7 +27,7 @@ _LOG2PI = np.log(2.0 * np.pi)
 
 def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     try:
-        return np.linalg.cholesky(S)
+        return np.asarray(np.linalg.cholesky(S), dtype=np.float64)
     except np.linalg.LinAlgError:
         raise InputError(f"`{name}` is not positive definite") from None
 

@@ -1,4 +1,4 @@
-r"""Matrix identities of section 1 of the seed notes and the weighted pseudo-inverses.
+r"""Matrix identities of section 1 of the seed notes (the Woodbury identity, eqs. 10, 38) and the weighted pseudo-inverses (eqs. 11, 12, 85).
 
 All functions solve (Cholesky or LU) instead of forming explicit inverses.
 """

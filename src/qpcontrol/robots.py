@@ -28,20 +28,20 @@ __all__ = ["PlanarArm"]
 
 @dataclass(frozen=True)
 class PlanarArm:
-    """A planar arm of ``len(lengths)`` uniform rods (module docstring).
+    r"""A planar arm of ``len(lengths)`` uniform rods (module docstring).
 
     Attributes
     ----------
     fk : casadi.Function
-        ``q -> (x, y)`` of the end effector (eq. notation :math:`\\phi`).
+        ``q -> (x, y)`` of the end effector (eq. notation :math:`\phi`).
     jacobian : casadi.Function
         ``q -> J (2, n)``.
     jacobian_dot : casadi.Function
-        ``(q, qd) -> dJ/dt (2, n)`` (the :math:`\\dot J` of eq. 95).
+        ``(q, qd) -> dJ/dt (2, n)`` (the :math:`\dot J` of eq. 95).
     mass_matrix : casadi.Function
         ``q -> M (n, n)``.
     bias : casadi.Function
-        ``(q, qd) -> F (n,)`` with :math:`\\ddot q = M^{-1}(u + F)`.
+        ``(q, qd) -> F (n,)`` with :math:`\ddot q = M^{-1}(u + F)`.
     """
 
     lengths: Sequence[float]

@@ -96,7 +96,7 @@ class LQProblem:
     r: Any
     H: Any
     Q: Any = None
-    T: int | None = None
+    T: Any = None  # the horizon; an int after validation
 
     def __post_init__(self) -> None:
         T = _horizon(self.T, A=(self.A, 0, 2), a=(self.a, 0, 1), B=(self.B, 0, 2), R=(self.R, 1, 2),
@@ -170,7 +170,7 @@ class RiccatiResult:
     k: F64
 
     def value(self, t: int, x: ArrayLike) -> float:
-        """:math:`J_t(x) = x^\\top V_t x - 2 v_t^\\top x + c_t`."""
+        r""":math:`J_t(x) = x^\top V_t x - 2 v_t^\top x + c_t`."""
         x = np.asarray(x, dtype=np.float64)
         return float(x @ self.V[t] @ x - 2 * self.v[t] @ x + self.c[t])
 
@@ -220,8 +220,10 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
 
 
 def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
-    """Lean numpy path: few calls per step (one product with ``[A B a]``, one with ``B'``, one LAPACK
-    ``dposv`` for gain and feed-forward), the noise/constant terms batched after the loop."""
+    """Lean numpy path: few calls per step, constants batched after the loop.
+
+    One product with ``[A B a]``, one with ``B'``, one LAPACK ``dposv`` for gain and feed-forward.
+    """
     from scipy.linalg import lapack
 
     T, n, m = problem.T, problem.n, problem.m

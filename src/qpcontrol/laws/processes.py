@@ -1,4 +1,4 @@
-r"""The special-case processes of seed sections 2.3, 2.5, 2.6 and their structured Riccati steps.
+r"""The special-case processes of seed sections 2.3, 2.5, 2.6 (eqs. 45-65) and their structured Riccati steps.
 
 With :math:`\bar q = (q, \dot q)`, ``d`` degrees of freedom and step :math:`\tau`:
 

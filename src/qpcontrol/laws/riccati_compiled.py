@@ -25,6 +25,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -133,10 +134,10 @@ def _chol_solve(S: ca.SX, rhs: ca.SX) -> ca.SX:
             L[i][j] = (S[i, j] - sum((L[i][p] * L[j][p] for p in range(j)), ca.SX(0))) / L[j][j]
     cols = []
     for c in range(rhs.shape[1]):
-        y = []
+        y: list[Any] = []
         for i in range(m):
             y.append((rhs[i, c] - sum((L[i][p] * y[p] for p in range(i)), ca.SX(0))) / L[i][i])
-        xs = [None] * m
+        xs: list[Any] = [None] * m
         for i in range(m - 1, -1, -1):
             xs[i] = (y[i] - sum((L[p][i] * xs[p] for p in range(i + 1, m)), ca.SX(0))) / L[i][i]
         cols.append(ca.vertcat(*xs))
@@ -194,7 +195,7 @@ def _library(n: int, m: int) -> ctypes.CDLL:
     cc = _compiler()
     if cc is None:
         raise SolverFailed("no C compiler found for the compiled Riccati path; use the numpy path", status="solver_error")
-    tag = hashlib.sha1(f"{_VERSION}-{n}-{m}-{ca.__version__}-{cc}".encode()).hexdigest()[:12]
+    tag = hashlib.sha1(f"{_VERSION}-{n}-{m}-{getattr(ca, '__version__', '')}-{cc}".encode()).hexdigest()[:12]
     d = _cache_dir()
     so = d / f"riccati_{n}x{m}_{tag}.so"
     if not so.exists():

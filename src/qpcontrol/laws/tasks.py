@@ -92,8 +92,11 @@ class KinematicTask:
 
 @dataclass(frozen=True)
 class DynamicTask:
-    """Task of (66): ``phi``, position targets ``target`` (T+1, d), velocity targets ``velocity_target``,
-    scalar precisions ``rho`` and ``nu`` (scalars or (T+1,))."""
+    """Task of (66) for the dynamic state (q, qd).
+
+    ``phi``, position targets ``target`` (T+1, d), velocity targets ``velocity_target``,
+    scalar precisions ``rho`` and ``nu`` (scalars or (T+1,)).
+    """
 
     phi: ca.Function
     target: Any

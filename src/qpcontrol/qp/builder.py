@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from .._validation import check_finite
 from ..exceptions import DimensionError, InputError
 from .constraints import Constraint, between
-from .expressions import Expr, Parameter, _EPOCH, as_expr, current, hstack
+from .expressions import Expr, Parameter, _EPOCH, as_expr, as_shape, current, hstack
 from .nonlinear import NonlinearExpr
 from .program import CompiledQP, ConstraintMap
 from .quadratic import QuadExpr, _Term, linear_contribution, term_contribution
@@ -95,7 +95,10 @@ class QP:
             raise InputError("variable name must be a non-empty string")
         if name in self.variables or name in self.parameters:
             raise InputError(f"a variable or parameter named {name!r} already exists")
-        shp = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
+        try:
+            shp = as_shape(shape)
+        except (TypeError, ValueError):
+            raise InputError(f"variable {name!r} must have shape n or (T, n); got {shape!r}") from None
         if not shp or len(shp) > 2 or any(s <= 0 for s in shp):
             raise InputError(f"variable {name!r} must have shape n or (T, n) with positive sizes; got {shape!r}")
         v = Variable(name, shp)
@@ -113,7 +116,7 @@ class QP:
         self._changed()
         return v
 
-    def parameter(self, name: str, shape: int | Sequence[int], value: Any) -> Parameter:
+    def parameter(self, name: str, shape: Any, value: Any) -> Parameter:
         """Declare a parameter: data that can change between solves without rebuilding."""
         if name in self.variables or name in self.parameters:
             raise InputError(f"a variable or parameter named {name!r} already exists")
@@ -278,12 +281,16 @@ class QP:
                 contrib = (pos[Pl.row], pos[Pl.col], Pl.data, pos, ql, rl)
                 if not t.is_parametric:
                     self._term_cache[id(t)] = contrib
-            Pr.append(contrib[0]), Pc.append(contrib[1]), Pv.append(contrib[2])
-            qi.append(contrib[3]), qv.append(contrib[4])
+            Pr.append(contrib[0])
+            Pc.append(contrib[1])
+            Pv.append(contrib[2])
+            qi.append(contrib[3])
+            qv.append(contrib[4])
             r += contrib[5]
         for e in self.objective.linear:
             cols, ql, rl = linear_contribution(e)
-            qi.append(cmap(cols)), qv.append(ql)
+            qi.append(cmap(cols))
+            qv.append(ql)
             r += rl
         cat = lambda xs, dt=np.float64: np.concatenate(xs).astype(dt) if xs else np.empty(0, dt)  # noqa: E731
         # each term adds 2 s M'WM with W symmetric: P is symmetric up to round-off by construction
@@ -299,6 +306,7 @@ class QP:
         nl_cons: list[tuple[Constraint, np.ndarray, np.ndarray]] = []
         m = 0
         for c in self.constraints:
+            cname = str(c.name)  # subject_to() names every constraint
             lo, hi = c.bounds()
             if isinstance(c.expr, NonlinearExpr):
                 nl_cons.append((c, lo, hi))
@@ -309,12 +317,13 @@ class QP:
                 lo_x, hi_x = lo - e.const, hi - e.const
                 np.maximum.at(lb, pos, lo_x)
                 np.minimum.at(ub, pos, hi_x)
-                bound_entries.append((c.name, pos, lo_x, hi_x, e.shape))
+                bound_entries.append((cname, pos, lo_x, hi_x, e.shape))
                 continue
             pos = cmap(e.cols)
             C_blocks.append(sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)))
-            lows.append(lo - e.const), ups.append(hi - e.const)
-            maps[c.name] = ConstraintMap("rows", np.arange(m, m + e.size), e.shape)
+            lows.append(lo - e.const)
+            ups.append(hi - e.const)
+            maps[cname] = ConstraintMap("rows", np.arange(m, m + e.size), e.shape)
             m += e.size
         # rows have distinct columns already: stacking and one CSR->CSC pass, no sort of triplets
         C = sp.vstack(C_blocks, format="csr").tocsc() if C_blocks else sp.csc_matrix((0, n))
@@ -335,7 +344,7 @@ class QP:
         if nl_terms or nl_cons:
             k = 0
             for c, lo, hi in nl_cons:
-                maps[c.name] = ConstraintMap("nonlinear", np.arange(k, k + lo.size), c.expr.shape)
+                maps[str(c.name)] = ConstraintMap("nonlinear", np.arange(k, k + lo.size), c.expr.shape)
                 k += lo.size
             nonlinear = {"terms": nl_terms, "constraints": nl_cons, "colmap": cmap}
         prog = CompiledQP(P, q, float(r), C, l, u, lb, ub, positions, maps, nonlinear, self.structure,

@@ -306,9 +306,9 @@ class Parameter:
     __array_ufunc__ = None
     __array_priority__ = 1000
 
-    def __init__(self, name: str, shape: int | tuple[int, ...], value: Any):
+    def __init__(self, name: str, shape: Any, value: Any):
         self.name = name
-        self.shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
+        self.shape = as_shape(shape)
         self._value = self._validate(value)
 
     def _validate(self, value: Any) -> np.ndarray:
@@ -462,10 +462,14 @@ def _apply(op: Callable[..., Expr], *operands: Any) -> Expr:
     return out
 
 
+def as_shape(shape: Any) -> tuple[int, ...]:
+    """``n`` or ``(T, n)`` (any integer sequence) as a tuple of ints."""
+    return tuple(int(s) for s in np.atleast_1d(np.asarray(shape)).ravel())
+
+
 def _constant_expr(value: Any) -> Expr:
-    arr = np.asarray(_num(value), dtype=np.float64)
-    if sp.issparse(arr):
-        arr = arr.toarray()
+    value = _num(value)
+    arr = value.toarray() if sp.issparse(value) else np.asarray(value, dtype=np.float64)
     return Expr(arr.shape, np.empty(0, np.int64), sp.csr_matrix((arr.size, 0)), arr.ravel().copy())
 
 
@@ -655,6 +659,7 @@ def _matmul_right(e: Expr, m: Any) -> Expr:
         raise DimensionError(f"cannot compute expression {e.shape} @ matrix {tuple(mshape)}: inner dimensions differ")
     R = _to_csr(m)
     Rt = (R.T if mnd == 2 else R).tocsr()  # (p, inner) or (1, inner)
+    out: tuple[int, ...]
     if e.ndim == 2:
         Rt = sp.kron(sp.identity(e.shape[0], format="csr"), Rt, format="csr")
         out = (e.shape[0], mshape[1]) if mnd == 2 else (e.shape[0],)

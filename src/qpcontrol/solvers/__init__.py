@@ -187,7 +187,7 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
 def _nlp_residuals(prog: Any, raw: RawResult) -> dict[str, float]:
     g = raw.extras["nlp_g"]
     lo, hi = raw.extras["nlp_bounds"]
-    x = raw.x
+    x = np.asarray(raw.x, dtype=np.float64)
     viol = max(float(np.max(np.maximum(g - hi, 0), initial=0)), float(np.max(np.maximum(lo - g, 0), initial=0)),
                float(np.max(np.maximum(x - prog.ub, 0), initial=0)), float(np.max(np.maximum(prog.lb - x, 0), initial=0)))
     stat = float(np.max(np.abs(raw.extras["nlp_stationarity"]), initial=0))

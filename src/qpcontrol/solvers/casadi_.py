@@ -29,6 +29,12 @@ def _dm(M: sp.spmatrix) -> Any:
     return ca.DM(sparsity, M.data.tolist())
 
 
+def _casadi_version() -> str:
+    import casadi as ca
+
+    return str(getattr(ca, "__version__", ""))
+
+
 def _call(solver: Any, args: dict[str, Any]) -> tuple[Any, float]:
     """Run a casadi solver; a runtime error comes back as its message (the caller reports it as a failure)."""
     try:
@@ -39,10 +45,8 @@ def _call(solver: Any, args: dict[str, Any]) -> tuple[Any, float]:
 
 
 def _failure(message: str, t0: float, t1: float, t2: float) -> RawResult:
-    import casadi as ca
-
     return RawResult("failed", None, None, None, raw_status=message, setup_time=t1 - t0, solve_time=t2 - t1,
-                     message=message, version=ca.__version__)
+                     message=message, version=_casadi_version())
 
 
 def _map_status(stats: dict[str, Any], plugin: str = "") -> str:
@@ -112,7 +116,7 @@ def solve_conic(plugin: str, prog: CompiledQP, settings: dict[str, Any], session
         raw_status=stats.get("return_status", stats.get("success")), iterations=stats.get("iter_count"),
         setup_time=t1 - t0, solve_time=t2 - t1,
         session={"key": key, "solver": solver, "x": x if ok else None, "y": y_full, "z": z},
-        version=ca.__version__,
+        version=_casadi_version(),
     )
 
 
@@ -192,5 +196,5 @@ def solve_nlp(plugin: str, prog: CompiledQP, settings: dict[str, Any], session: 
         _map_status(stats), x if np.all(np.isfinite(x)) else None, lam_g[: prog.m], z,
         raw_status=stats.get("return_status"), iterations=stats.get("iter_count"),
         setup_time=t1 - t0, solve_time=t2 - t1, session={"key": key, "x": x}, extras=extras,
-        version=ca.__version__,
+        version=_casadi_version(),
     )
