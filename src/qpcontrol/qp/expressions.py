@@ -75,10 +75,6 @@ def _num(m: Any) -> Any:
     return m
 
 
-def _shape_str(s: tuple[int, ...]) -> str:
-    return str(tuple(s))
-
-
 def _comparisons() -> tuple[Any, Any, Any]:
     """``<=``, ``>=`` and ``==`` building constraints; shared by affine and nonlinear expressions."""
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +39,6 @@ class SolverInfo:
     tolerance: Tolerance
     defaults: dict[str, Any] = field(default_factory=dict)
     module: str = ""
-    runner: Callable[..., RawResult] | None = field(default=None, repr=False, compare=False)
 
     def can(self, capability: str) -> bool:
         """True if the backend has ``capability``."""
