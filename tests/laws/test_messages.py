@@ -132,3 +132,16 @@ def test_eq50_51_forward_times_task_is_multi_task_ik_eq92(rng):
     b = np.linalg.solve(R + np.linalg.inv(S), r + np.linalg.solve(S, s))  # (51)
     eq92 = q_prev + np.linalg.solve(R + W, sum(J.T @ np.linalg.solve(C, y - ph) for J, C, y, ph in zip(Js, Cs, ys, phis)))
     np.testing.assert_allclose(b, eq92, rtol=EXACT.rtol * 100, atol=EXACT.atol * 100)
+
+
+def test_eq31_32_integrating_out_the_control(rng):
+    """(31) -> (32): with u ~ N(0, H^-1) and x' | u ~ N(Ax + a + Bu, Q), x' ~ N(Ax + a, Q + B H^-1 B')."""
+    from qpcontrol.gaussian import Gaussian, joint, marginal
+
+    p = random_problem(rng, Q=[random_spd(rng, 4) * 0.1 for _ in range(8)])
+    t, x = 3, rng.standard_normal(4)
+    u_prior = Gaussian(np.zeros(p.m), np.linalg.inv(p.H[t]))
+    j = joint(u_prior, p.B[t], p.A[t] @ x + p.a[t], p.Q[t])  # over (u, x')
+    xn = marginal(j, np.arange(p.m, p.m + p.n))
+    np.testing.assert_allclose(xn.mean, p.A[t] @ x + p.a[t], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(xn.cov, transition_covariance(p)[t], rtol=1e-10, atol=1e-12)
