@@ -125,6 +125,13 @@ def test_dare_unstabilisable_raises():
         dare(A, B, np.eye(2), np.eye(1))
 
 
+def test_compiled_kernel_leaves_the_fpu_mode_alone(rng):
+    """Loading the kernel must not switch the process to flush-to-zero (as -ffast-math libraries do)."""
+    riccati(random_problem(rng), backend="compiled")
+    tiny = np.array([1e-310])
+    assert (tiny * 1.0)[0] != 0.0 and np.nextafter(0.0, 1.0) > 0.0
+
+
 def test_compiled_rollout_matches_numpy(rng):
     from qpcontrol.laws.riccati_compiled import riccati_rollout_compiled
 
