@@ -12,10 +12,11 @@ the same run (median of repeats).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import scipy.sparse as sp
+
+from _timing import timed
 
 from qpcontrol import QP, batch_matmul, sqnorm
 
@@ -80,15 +81,6 @@ def build_cvxpy(d: dict[str, np.ndarray]):
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.get_problem_data(cp.OSQP)
     return prob
-
-
-def timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
 
 
 def check_same(prog, hand) -> float:

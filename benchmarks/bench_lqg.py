@@ -16,6 +16,8 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
+from _timing import timed
+
 from qpcontrol import LQProblem, build_lq_qp, dare, riccati, rollout
 from qpcontrol.laws.lqg import riccati_reference
 from qpcontrol.laws.processes import pseudo_dynamic_process, riccati_structured
@@ -56,15 +58,6 @@ def problem(T: int) -> LQProblem:
     W = np.diag(np.concatenate([np.full(N_MASS, 10.0), np.full(N_MASS, 0.1)]))
     R = np.broadcast_to(W, (T + 1, n, n))
     return LQProblem(A, a, B, R, xref @ W, 0.01 * np.eye(M_ACT))
-
-
-def timed(fn, repeats):
-    best, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best.append(time.perf_counter() - t0)
-    return float(np.median(best)), out
 
 
 def baseline(p, x0):
