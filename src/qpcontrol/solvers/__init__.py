@@ -22,7 +22,7 @@ from .base import CAPABILITIES, RawResult, SolverInfo
 __all__ = ["available_solvers", "get_solver", "run_solver", "SolverInfo", "CAPABILITIES", "solver_tolerance"]
 
 _EPS = SOLVER_EPS
-_QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detection"})
+_QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detection", "semidefinite"})
 
 # name -> (family, module to import, capabilities, tolerance tier, default settings)
 _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
@@ -38,7 +38,7 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "proxqp": ("qpsolvers", "proxsuite", _QP, HIGH,
                {"eps_abs": _EPS, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _EPS,
                 "eps_duality_gap_rel": 0.0}),
-    "quadprog": ("qpsolvers", "quadprog", _QP - {"infeasibility_detection"}, HIGH, {}),
+    "quadprog": ("qpsolvers", "quadprog", _QP - {"infeasibility_detection", "semidefinite"}, HIGH, {}),
     # SCS asked for 1e-9 stalls at its iteration limit on some LQ layouts (seen here, with an
     # answer already good to 2e-9); 1e-8 converges in 50 iterations there.
     "scs": ("qpsolvers", "scs", _QP, MID, {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000}),
@@ -56,7 +56,7 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
                                 "res_d_max": _EPS, "res_m_max": _EPS}}),
     "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
                       {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
-    "casadi:daqp": ("casadi-conic", "casadi", _QP, HIGH, {}),
+    "casadi:daqp": ("casadi-conic", "casadi", _QP - {"semidefinite"}, HIGH, {}),
     "casadi:highs": ("casadi-conic", "casadi", _QP, MID,
                      {"highs": {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS,
                                 "log_to_console": False, "output_flag": False}}),
@@ -70,7 +70,7 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
                           "print_status": False, "tol_pr": 1e-10, "tol_du": 1e-10, "max_iter": 200,
                           "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                                             "error_on_fail": False}}),
-    "kkt": ("kkt", "scipy", frozenset({"equality"}), HIGH, {}),
+    "kkt": ("kkt", "scipy", frozenset({"equality", "semidefinite"}), HIGH, {}),
 }
 
 

@@ -12,7 +12,8 @@ from ..tolerances import Tolerance
 __all__ = ["SolverInfo", "RawResult", "CAPABILITIES"]
 
 #: capability names used in :attr:`SolverInfo.capabilities`.
-CAPABILITIES = ("equality", "inequality", "nlp", "structure", "warm_start", "infeasibility_detection")
+#: ``semidefinite``: accepts a P that is only positive semidefinite (a singular Hessian).
+CAPABILITIES = ("equality", "inequality", "nlp", "structure", "warm_start", "infeasibility_detection", "semidefinite")
 
 
 @dataclass(frozen=True)
