@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from qpcontrol import QP, available_solvers, sqnorm
+from qpcontrol import QP, available_solvers, between, sqnorm
 from qpcontrol.testing import random_spd
 
 
@@ -29,7 +29,7 @@ def main() -> int:
         dq = qp.variable("dq", n)
         qp.minimize(sqnorm(dq, W) + sqnorm(y - J @ dq, Cinv) - 2 * (W @ h) @ dq)
         if np.isfinite(limit):
-            qp.subject_to(-limit <= dq <= limit, name="velocity")
+            qp.subject_to(between(-limit, dq, limit), name="velocity")
         # the box case has no closed form: the reference is the first high-accuracy solver
         high = next(s.name for s in available_solvers("inequality") if s.tolerance.name == "high")
         ref = qp.solve(high)[dq] if np.isfinite(limit) else closed

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from qpcontrol import (
+    between,
     QP, DimensionError, InputError, NonConvexError, SolverCapabilityError, SolverNotAvailable, apply, quad, sqnorm,
 )
 
@@ -59,7 +60,7 @@ def test_nan_weight_and_bad_shapes():
 def test_lo_greater_than_hi_rejected_and_problem_unchanged():
     qp, x = _qp()
     with pytest.raises(InputError, match=r"lo > hi at index 1"):
-        qp.subject_to(np.array([0.0, 2.0, 0.0]) <= x <= np.array([1.0, 1.0, 1.0]))
+        qp.subject_to(between(np.array([0.0, 2.0, 0.0]), x, np.array([1.0, 1.0, 1.0])))
     assert qp.constraints == []
     np.testing.assert_allclose(qp.solve("clarabel")[x], _fresh_result(), atol=1e-9)
 

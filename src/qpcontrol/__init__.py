@@ -2,10 +2,12 @@
 
 from .exceptions import (
     DimensionError, InfeasibleProblem, InputError, NonConvexError, ProblemFileError, QPControlError,
-    SolveError, SolverCapabilityError, SolverFailed, SolverNotAvailable, UnboundedProblem,
+    SolveError, SolverCapabilityError, SolverFailed, SolverNotAvailable, UnboundedProblem, UsageError,
 )
+from .program import ConstraintMap, NonlinearProgram, QuadraticProgram
+from .solution import Solution, Status
 from .qp import (
-    QP, CompiledQP, Constraint, Expr, NonlinearExpr, Parameter, QuadExpr, Solution, Status, Variable, apply,
+    QP, Constraint, Expr, NonlinearExpr, Parameter, QuadExpr, Variable, apply,
     batch_matmul, between, concatenate, expr_sum, hstack, quad, sqnorm, stack, stagewise_layout, vstack,
 )
 from .gaussian import CanonicalGaussian, Gaussian, condition, joint, linear_transform, marginal, product
@@ -24,12 +26,14 @@ from .laws.tasks import (
     DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
 )
 from .robots import PlanarArm
-from .solvers import available_solvers, get_solver, solver_tolerance
+from .solvers import SolverInfo, available_solvers, get_solver, solve, solver_tolerance
+from .laws.ik.limits import JointLimits
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "QP", "CompiledQP", "Constraint", "Expr", "NonlinearExpr", "Parameter", "QuadExpr", "Solution",
+    "QP", "QuadraticProgram", "NonlinearProgram", "ConstraintMap", "SolverInfo", "solve", "UsageError",
+    "JointLimits", "Constraint", "Expr", "NonlinearExpr", "Parameter", "QuadExpr", "Solution",
     "Status", "Variable", "apply", "batch_matmul", "between", "concatenate", "expr_sum", "hstack", "quad",
     "sqnorm", "stack", "stagewise_layout", "vstack", "available_solvers", "get_solver", "solver_tolerance",
     "QPControlError", "InputError", "DimensionError", "NonConvexError", "ProblemFileError",

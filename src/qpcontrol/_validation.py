@@ -25,11 +25,11 @@ def _as_float(value: Any, name: str) -> FloatArray:
         value = value.toarray()
     arr = np.array(value, copy=True)
     if arr.dtype == object or np.iscomplexobj(arr):
-        raise TypeError(f"`{name}` must be real numeric data; got dtype {arr.dtype}")
+        raise InputError(f"`{name}` must be real numeric data; got dtype {arr.dtype}")
     try:
         arr = arr.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:  # strings and the like
-        raise TypeError(f"`{name}` must be real numeric data; got {arr.dtype}") from exc
+        raise InputError(f"`{name}` must be real numeric data; got {arr.dtype}") from exc
     return arr
 
 

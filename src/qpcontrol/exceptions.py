@@ -8,6 +8,7 @@ __all__ = [
     "QPControlError",
     "InputError",
     "DimensionError",
+    "UsageError",
     "NonConvexError",
     "ProblemFileError",
     "SolverNotAvailable",
@@ -29,6 +30,10 @@ class InputError(QPControlError, ValueError):
 
 class DimensionError(InputError):
     """Shapes do not match; the message names both shapes and the operation."""
+
+
+class UsageError(QPControlError, TypeError):
+    """An operation the modelling DSL does not define (a constraint's truth value, ``<``, iterating an expression)."""
 
 
 class NonConvexError(InputError):

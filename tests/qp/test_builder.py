@@ -33,10 +33,10 @@ def test_chained_double_sided_constraint_is_one_row_pair(rng):
     dq = qp.variable("dq", 4)
     A = rng.standard_normal((2, 4))
     qp.minimize(sqnorm(dq - 3.0))
-    (c,) = qp.subject_to(-1.0 <= A @ dq <= 1.0, name="box")
+    (c,) = qp.subject_to(between(-1.0, A @ dq, 1.0), name="box")
     prog = qp.compile()
     assert prog.m == 2 and np.all(prog.l == -1) and np.all(prog.u == 1)
-    (b,) = qp.subject_to(-0.5 <= dq <= 0.5, name="bounds")
+    (b,) = qp.subject_to(between(-0.5, dq, 0.5), name="bounds")
     prog = qp.compile()
     assert prog.m == 2  # the selection became variable bounds
     np.testing.assert_array_equal(prog.lb, -0.5)
@@ -79,8 +79,8 @@ def test_stagewise_layout_orders_columns(rng):
     qp.minimize(sqnorm(x) + sqnorm(u))
     qp.set_layout(stagewise_layout(x, u))
     prog = qp.compile()
-    assert prog.positions["x"][1].tolist() == [3, 4]
-    assert prog.positions["u"][:, 0].tolist() == [2, 5, 8]
+    assert prog.variables["x"][1].tolist() == [3, 4]
+    assert prog.variables["u"][:, 0].tolist() == [2, 5, 8]
 
 
 def test_parameters_update_in_place_and_warm_start(rng):

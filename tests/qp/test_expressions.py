@@ -7,15 +7,10 @@ import pytest
 import scipy.sparse as sp
 
 from qpcontrol import QP, DimensionError, InputError, batch_matmul, concatenate, expr_sum, hstack, stack, vstack
-from qpcontrol.qp.builder import evaluate
 
 
 def _value(qp, e, point):
-    prog = qp.compile()
-    x = np.zeros(prog.n)
-    for name, val in point.items():
-        x[prog.positions[name].ravel()] = np.asarray(val).ravel()
-    return evaluate(prog, x, e)
+    return qp.evaluate(e, point)
 
 
 @pytest.fixture

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from qpcontrol import QP, sqnorm
-from qpcontrol.qp.solution import accepted, residuals
+import dataclasses
+
+from qpcontrol.solution import accepted, residuals
+from qpcontrol.tolerances import EXACT
 from qpcontrol.tolerances import SOLVER_EPS
 
 
@@ -36,10 +39,12 @@ def test_flipped_multiplier_fails(solved):
     assert flipped["dual_sign"] > 0.1 or flipped["dual"] > 0.1
 
 
-def test_dropped_constant_changes_objective(solved):
-    prog = solved.program
-    assert prog.r == pytest.approx(10.0 + 4 + 9 + 0.25)
-    assert solved.objective - (prog.objective(solved.x) - prog.r) == pytest.approx(prog.r)
+def test_objective_includes_the_constant_and_dropping_it_is_caught(solved):
+    target = np.array([2.0, -3.0, 0.5])
+    by_hand = float(np.sum((solved.x - target) ** 2) + 10.0)  # the user's expression, evaluated in numpy
+    assert solved.objective == pytest.approx(by_hand, rel=EXACT.rtol, abs=EXACT.atol)
+    dropped = dataclasses.replace(solved.program, r=0.0)
+    assert abs(dropped.objective(solved.x) - by_hand) > 1.0
 
 
 def test_missing_multipliers_are_not_accepted(solved):

@@ -14,7 +14,7 @@ import pytest
 import scipy.io
 import scipy.sparse as sp
 
-from qpcontrol import QP, Status, quad
+from qpcontrol import QP, Status, between, quad
 
 from ..conftest import QP_SOLVERS, SHARED
 
@@ -50,7 +50,7 @@ def _build(name: str):
     if eq.any():
         qp.subject_to(rows[eq] @ x == lr[eq], name="eq")
     if (~eq).any():
-        qp.subject_to(lr[~eq] <= rows[~eq] @ x <= ur[~eq], name="ineq")
+        qp.subject_to(between(lr[~eq], rows[~eq] @ x, ur[~eq]), name="ineq")
     return qp
 
 

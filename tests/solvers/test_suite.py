@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, InfeasibleProblem, Status, get_solver, sqnorm
+from qpcontrol import QP, InfeasibleProblem, Status, between, get_solver, sqnorm
 
 from ..conftest import EQ_SOLVERS, QP_SOLVERS
 
@@ -60,7 +60,7 @@ def _double_sided(mat=np.asarray):
     qp = QP()
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x - np.array([3.0, -3.0])))
-    qp.subject_to(-1.0 <= mat(np.array([[1.0, 0.5], [0.0, 1.0]])) @ x <= 1.0)
+    qp.subject_to(between(-1.0, mat(np.array([[1.0, 0.5], [0.0, 1.0]])) @ x, 1.0))
     # brute force via a fine check below (KKT): x2 = -1 active, x1 + x2/2 <= 1 -> x1 = 1.5
     return qp, x, np.array([1.5, -1.0]), 2.25 + 4.0
 

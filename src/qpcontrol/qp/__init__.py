@@ -1,16 +1,16 @@
 """The problem-builder DSL: variables, affine/quadratic/nonlinear expressions, constraints, compile."""
 
-from .builder import QP, stagewise_layout
+from .expressions import Expr  # first: the kernels and Parameter import it
+from .affine_ops import batch_matmul, concatenate, expr_sum, hstack, stack, vstack
+from .builder import QP
 from .constraints import Constraint, between
-from .expressions import Expr, Parameter, batch_matmul, concatenate, expr_sum, hstack, stack, vstack
+from .layout import stagewise_layout
 from .nonlinear import NonlinearExpr, apply
-from .program import CompiledQP
+from .parameters import Parameter
 from .quadratic import QuadExpr, quad, sqnorm
-from .solution import Solution, Status
 from .variables import Variable
 
 __all__ = [
-    "QP", "Variable", "Parameter", "Expr", "QuadExpr", "NonlinearExpr", "Constraint", "CompiledQP",
-    "Solution", "Status", "sqnorm", "quad", "apply", "between", "concatenate", "vstack", "hstack",
-    "stack", "expr_sum", "batch_matmul", "stagewise_layout",
+    "QP", "Variable", "Parameter", "Expr", "QuadExpr", "NonlinearExpr", "Constraint", "sqnorm", "quad", "apply",
+    "between", "concatenate", "vstack", "hstack", "stack", "expr_sum", "batch_matmul", "stagewise_layout",
 ]

@@ -5,27 +5,26 @@ Every constraint is stored in the double-sided form
 .. math:: \mathrm{lo} \le e(x) \le \mathrm{hi},
 
 with ``lo = -inf`` or ``hi = +inf`` for one-sided ones and ``lo = hi`` for
-equalities.  The chained comparison ``lo <= e <= hi`` is supported: Python
-evaluates it as ``(lo <= e) and (e <= hi)``, so the first half is kept aside
-when its truth value is asked for and merged into the second half when that
-is a comparison of the very same expression on the same line.
+equalities.  A constraint has no truth value (``bool(x == y)``, ``x in [y]``
+and ``if x <= 1:`` raise :class:`~qpcontrol.exceptions.UsageError`, as in
+cvxpy), so no comparison is ever silently dropped.  Python evaluates the
+chained comparison ``lo <= e <= hi`` as ``(lo <= e) and (e <= hi)``, which
+needs that truth value: write the double-sided constraint as
+:func:`between` ``(lo, e, hi)``.
 """
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import DimensionError, InputError
-from .expressions import Expr, Parameter, _current, as_expr
+from ..exceptions import DimensionError, InputError, UsageError
+from .expressions import Expr, as_expr, current_value
+from .parameters import Parameter
 
 __all__ = ["Constraint", "make_constraint", "between"]
-
-_PENDING: list[Any] = [None]  # (constraint, frame id, line) of a half chained comparison
-
 
 class Constraint:
     """One named constraint ``lo <= expr <= hi`` (see the module docstring).
@@ -66,10 +65,10 @@ class Constraint:
         return _bound_array(self.lo, self.shape, -np.inf, self), _bound_array(self.hi, self.shape, np.inf, self)
 
     def __bool__(self) -> bool:
-        # Only reached in a chained comparison (or an explicit `if c:`).
-        f = sys._getframe(1)
-        _PENDING[0] = (self, id(f), f.f_lineno)
-        return True
+        raise UsageError(
+            "a constraint has no truth value; pass it to qp.subject_to(...). A chained comparison "
+            "`lo <= e <= hi` needs one: write between(lo, e, hi) instead"
+        )
 
     def __repr__(self) -> str:
         return f"Constraint({self.name or 'unnamed'}, shape={self.shape}, {self.kind})"
@@ -79,7 +78,7 @@ def _bound_array(b: Any, shape: tuple[int, ...], default: float, c: Constraint) 
     size = int(np.prod(shape, dtype=np.int64))
     if b is None:
         return np.full(size, default)
-    v = _current(b)
+    v = current_value(b)
     if isinstance(v, Expr):
         arr = v.const.reshape(v.shape)
     elif hasattr(v, "a"):
@@ -110,7 +109,7 @@ def _constant_operand(o: Any) -> Any:
         o = o.toarray()
     arr = np.asarray(o)
     if arr.dtype == object or np.iscomplexobj(arr):
-        raise TypeError(f"a bound must be real numeric data; got {arr.dtype}")
+        raise InputError(f"a bound must be real numeric data; got {arr.dtype}")
     return arr.astype(np.float64)  # +-inf allowed (no bound); NaN is rejected by subject_to
 
 
@@ -120,8 +119,6 @@ def make_constraint(left: Any, right: Any, op: str) -> Constraint:
 
     if isinstance(left, QuadExpr) or isinstance(right, QuadExpr):
         raise InputError("quadratic constraints are not supported; only affine (or casadi-nonlinear) constraints")
-    pending = _PENDING[0]
-    _PENDING[0] = None
     if op == ">=":
         left, right, op = right, left, "<="
     if op == "==":
@@ -138,24 +135,20 @@ def make_constraint(left: Any, right: Any, op: str) -> Constraint:
     if not _has_vars(left) and not _has_vars(right):
         raise InputError("a constraint must involve at least one variable")
     if _has_vars(left) and not _has_vars(right):
-        c = Constraint(left, None, _constant_operand(right))
-    elif _has_vars(right) and not _has_vars(left):
-        c = Constraint(right, _constant_operand(left), None)
-    else:
-        c = Constraint(left - right, None, 0.0)
-    if pending is not None:
-        prev, fid, line = pending
-        f = sys._getframe(2)
-        if id(f) == fid and f.f_lineno == line and prev.expr is c.expr:
-            lo = prev.lo if prev.lo is not None else c.lo
-            hi = prev.hi if prev.hi is not None else c.hi
-            if (prev.lo is None) != (c.lo is None):
-                return Constraint(c.expr, lo, hi)
-    return c
+        return Constraint(left, None, _constant_operand(right))
+    if _has_vars(right) and not _has_vars(left):
+        return Constraint(right, _constant_operand(left), None)
+    return Constraint(left - right, None, 0.0)
 
 
 def between(lo: Any, expr: Any, hi: Any) -> Constraint:
-    """The double-sided constraint ``lo <= expr <= hi`` (same as the chained comparison)."""
+    """The double-sided constraint ``lo <= expr <= hi``.
+
+    Raises
+    ------
+    InputError
+        If ``expr`` involves no variable, or a bound is not real numeric data.
+    """
     e = expr if not isinstance(expr, Parameter) else as_expr(expr)
     if not _has_vars(e):
         raise InputError("between(): the middle argument must involve a variable")

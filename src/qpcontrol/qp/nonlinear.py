@@ -13,8 +13,8 @@ from typing import Any, Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import DimensionError, InputError
-from .expressions import _comparisons
+from ..exceptions import DimensionError, InputError, UsageError
+from .expressions import comparisons
 
 __all__ = ["NonlinearExpr", "apply"]
 
@@ -104,11 +104,11 @@ class NonlinearExpr:
         flat = [int(i) for i in np.ravel(idx)]
         return NonlinearExpr(np.shape(idx), self.leaves, lambda v: self._build(v)[flat])
 
-    __le__, __ge__, __eq__ = _comparisons()
+    __le__, __ge__, __eq__ = comparisons()
     __hash__ = object.__hash__
 
     def __bool__(self) -> bool:
-        raise TypeError("the truth value of an expression is undefined")
+        raise UsageError("the truth value of an expression is undefined")
 
     def __repr__(self) -> str:
         return f"NonlinearExpr(shape={self.shape})"

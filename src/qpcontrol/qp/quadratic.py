@@ -20,35 +20,117 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_symmetric, check_finite
+from .._validation import check_finite, symmetrize
 from ..exceptions import DimensionError, InputError, NonConvexError
-from .expressions import Expr, Parameter, _current, _operand, as_expr, current
+from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
+from .expressions import Expr, as_expr, current, current_value, operand
 from .nonlinear import NonlinearExpr
+from .parameters import Parameter
 
-__all__ = ["QuadExpr", "sqnorm", "quad", "check_weight"]
+__all__ = ["QuadExpr", "Term", "sqnorm", "quad", "check_weight", "CONVEXITY"]
+
+#: how a weight's convexity is established: ``"check"`` (a factorisation, the default) or ``"trust"``
+#: (the caller vouches for it; our residual and duality-gap checks still guard the answer).
+CONVEXITY = ("check", "trust")
 
 
 @dataclass
-class _Term:
+class Term:
+    """One quadratic term ``scale * e' W e`` of an objective."""
+
     expr: Any  # Expr or NonlinearExpr
     weight: Any  # float, 1-D array, 2-D array, sparse matrix or Parameter
     scale: float
     name: str
+    convexity: str = "check"
 
     @property
     def is_parametric(self) -> bool:
+        """True if the weight or the expression depends on a parameter."""
         return isinstance(self.weight, Parameter) or getattr(self.expr, "is_parametric", False)
 
 
-def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = None) -> Any:
+def _real(W: Any, name: str) -> Any:
+    """Reject complex, object and string weights instead of casting them."""
+    data = W.data if sp.issparse(W) else np.asarray(W)
+    if data.dtype == object or data.dtype.kind in "USV" or np.iscomplexobj(data):
+        raise InputError(f"weight of {name} must be real numeric data; got dtype {data.dtype}")
+    return W
+
+
+def _psd_margin(scale: float) -> float:
+    """The round-off allowance below zero for a weight of magnitude ``scale`` (relative, see tolerances)."""
+    return PSD_RTOL * scale if scale > 0 else 0.0
+
+
+def _require_psd_dense(W: np.ndarray, name: str) -> None:
+    """A shifted Cholesky factorisation (a third of an eigenvalue computation); eigenvalues only for the message."""
+    if W.size == 0:
+        return
+    scale = float(np.max(np.abs(W)))
+    try:
+        np.linalg.cholesky(W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * np.eye(W.shape[0]))
+    except np.linalg.LinAlgError:
+        lam = float(np.linalg.eigvalsh(W)[0])
+        if lam < -_psd_margin(scale):
+            raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
+                                 "(pass convexity='trust' if it is round-off in your data)") from None
+
+
+def _require_psd_sparse(W: sp.csr_matrix, name: str) -> None:
+    """Symmetric-mode sparse LU of ``W + delta I`` without pivoting: its pivots are the ``D`` of ``LDL'``.
+
+    About the cost of one sparse factorisation (O(nnz) for banded weights); an
+    eigenvalue computation is run only to word the error message.
+    """
+    import scipy.sparse.linalg as spla
+
+    k = W.shape[0]
+    scale = float(abs(W).max()) if W.nnz else 0.0
+    shifted = (W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * sp.identity(k, format="csr")).tocsc()
+    try:
+        lu = spla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        pivots_ok = bool(np.all(lu.perm_r == lu.perm_c)) and bool(np.all(lu.U.diagonal() > 0))
+    except RuntimeError:  # exactly singular after the shift: not positive definite
+        pivots_ok = False
+    if pivots_ok:
+        return
+    if k <= 2000:
+        lam = float(np.linalg.eigvalsh(W.toarray())[0])
+    else:
+        lam = float(spla.eigsh(W, k=1, which="SA", return_eigenvectors=False)[0])
+    if lam < -_psd_margin(scale):
+        raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
+                             "(pass convexity='trust' if it is round-off in your data)")
+
+
+def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = None,
+                 convexity: str = "check") -> Any:
     """Validate a weight of ``sqnorm``/``quad`` for an expression of ``size`` entries.
 
     Returns a float (scalar weight), a 1-D array (diagonal), or a symmetric
-    PSD dense or sparse matrix.  Raises :class:`NonConvexError` when the
-    weight is not PSD and :class:`DimensionError` when its shape does not fit.
+    PSD dense or sparse matrix.  Convexity is established by sign checks
+    (scalar, diagonal, elementwise weights) or a shifted factorisation (dense
+    and sparse matrices), never an eigenvalue computation, unless
+    ``convexity="trust"``.
+
+    Raises
+    ------
+    NonConvexError
+        When the weight is not PSD (beyond the relative round-off allowance
+        :data:`~qpcontrol.tolerances.PSD_RTOL`).
+    DimensionError
+        When its shape does not fit the expression.
+    InputError
+        For non-finite, complex or non-symmetric weights, or an unknown ``convexity``.
     """
+    if convexity not in CONVEXITY:
+        raise InputError(f"convexity must be one of {CONVEXITY}; got {convexity!r}")
+    check = convexity == "check"
     if isinstance(W, Parameter):
         W = W.value
+    _real(W, name)
     if sp.issparse(W):
         W = sp.csr_matrix(W, dtype=np.float64)
         if W.shape != (size, size):
@@ -56,53 +138,46 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
         check_finite(W.data, f"weight of {name}")
         asym = abs(W - W.T).max() if W.nnz else 0.0
         scale = max(1.0, abs(W).max() if W.nnz else 0.0)
-        from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
-
         if asym > SYMMETRY_RTOL * scale:
             raise InputError(f"weight of {name} must be symmetric; max |W - W^T| = {asym:.3g}")
         W = ((W + W.T) * 0.5).tocsr()
-        if size <= 2000:
-            lam = float(np.linalg.eigvalsh(W.toarray())[0]) if size else 0.0
-        else:
-            import scipy.sparse.linalg as spla
-
-            lam = float(spla.eigsh(W, k=1, which="SA", return_eigenvectors=False)[0])
-        if lam < -PSD_RTOL * scale:
-            raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g}")
+        if check:
+            _require_psd_sparse(W, name)
         return W
     arr = np.asarray(W, dtype=np.float64)
     check_finite(arr, f"weight of {name}")
     if arr.ndim == 0:
-        if arr < 0:
+        if arr < 0 and check:
             raise NonConvexError(f"weight of {name} must be >= 0 for a convex objective; got {float(arr):.6g}")
         return float(arr)
     if arr.ndim == 1 or (shape is not None and arr.shape == tuple(shape) and arr.ndim != 2):
         arr = arr.ravel()
         if arr.size != size:
             raise DimensionError(f"diagonal weight of {name} must have {size} entries; got shape {np.shape(W)}")
-        if np.any(arr < 0):
+        if check and np.any(arr < 0):
             i = int(np.argmin(arr))
             raise NonConvexError(f"weight of {name} must be >= 0 entrywise; entry {i} is {arr[i]:.6g}")
         return arr.copy()
     if arr.ndim == 2 and arr.shape == (size, size):
-        return as_symmetric(arr, f"weight of {name}", size, definite="psd")
+        sym = symmetrize(arr, f"weight of {name}")
+        if check:
+            _require_psd_dense(sym, name)
+        return sym
     if shape is not None and arr.shape == tuple(shape):
         flat = arr.ravel()
-        if np.any(flat < 0):
+        if check and np.any(flat < 0):
             raise NonConvexError(f"elementwise weight of {name} must be >= 0")
         return flat.copy()
     if shape is not None and len(shape) == 2 and arr.shape == (shape[0], shape[1], shape[1]):
-        return _stagewise_weight(arr, name)
+        return _stagewise_weight(arr, name, check)
     raise DimensionError(
         f"weight of {name} must be a scalar, a vector of {size} entries, a ({size}, {size}) matrix, or one "
         f"matrix per row of the expression; got shape {arr.shape}"
     )
 
 
-def _stagewise_weight(W: np.ndarray, name: str) -> sp.csr_matrix:
+def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_matrix:
     """Per-row weights ``W[t]`` for a (T, k) expression: each symmetric PSD; returns the block diagonal."""
-    from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
-
     T, k, _ = W.shape
     scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
     asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
@@ -110,10 +185,17 @@ def _stagewise_weight(W: np.ndarray, name: str) -> sp.csr_matrix:
     if bad.size:
         raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
     W = 0.5 * (W + W.transpose(0, 2, 1))
-    lam = np.linalg.eigvalsh(W)[:, 0]
-    bad = np.flatnonzero(lam < -PSD_RTOL * scale)
-    if bad.size:
-        raise NonConvexError(f"weight of {name}: block {int(bad[0])} is not PSD (smallest eigenvalue {lam[bad[0]]:.3g})")
+    if check:
+        margin = 2.0 * PSD_RTOL * np.abs(W).max(axis=(1, 2)) + np.finfo(float).tiny
+        try:  # one batched shifted Cholesky over all blocks
+            np.linalg.cholesky(W + margin[:, None, None] * np.eye(k))
+        except np.linalg.LinAlgError:
+            lam = np.linalg.eigvalsh(W)[:, 0]
+            bad = np.flatnonzero(lam < -0.5 * margin)
+            if bad.size:
+                raise NonConvexError(
+                    f"weight of {name}: block {int(bad[0])} is not PSD (smallest eigenvalue {lam[bad[0]]:.3g})"
+                ) from None
     indices = np.broadcast_to(np.arange(T)[:, None, None] * k + np.arange(k), (T, k, k)).ravel()
     return sp.csr_matrix((W.ravel(), indices, np.arange(0, T * k * k + 1, k)), shape=(T * k, T * k))
 
@@ -135,7 +217,7 @@ class QuadExpr:
     __array_ufunc__ = None
     __array_priority__ = 1000
 
-    def __init__(self, terms: list[_Term] | None = None, linear: list[Expr] | None = None, constant: float = 0.0):
+    def __init__(self, terms: list[Term] | None = None, linear: list[Expr] | None = None, constant: float = 0.0):
         self.terms = terms or []
         self.linear = linear or []
         self.constant = float(constant)
@@ -167,7 +249,7 @@ class QuadExpr:
                 raise DimensionError(f"only a scalar affine expression can be added to an objective; got shape {e.shape}")
             e = e.reshape(())
             return QuadExpr(self.terms, self.linear + [e if sign > 0 else -e], self.constant)
-        arr = np.asarray(_operand(other))
+        arr = np.asarray(operand(other))
         if arr.size != 1:
             raise DimensionError(f"only a scalar constant can be added to an objective; got shape {arr.shape}")
         return QuadExpr(self.terms, self.linear, self.constant + sign * float(arr.reshape(())))
@@ -199,7 +281,7 @@ class QuadExpr:
             raise NonConvexError(
                 f"scaling the quadratic term {self.terms[0].name!r} by {s:g} < 0 makes the objective non-convex"
             )
-        terms = [_Term(t.expr, t.weight, t.scale * s, t.name) for t in self.terms]
+        terms = [Term(t.expr, t.weight, t.scale * s, t.name, t.convexity) for t in self.terms]
         return QuadExpr(terms, [e * s for e in self.linear], self.constant * s)
 
     __rmul__ = __mul__
@@ -215,7 +297,7 @@ class QuadExpr:
         total = self.constant
         for t in self.terms:
             e = np.asarray(evaluate(t.expr), dtype=np.float64).ravel()
-            W = check_weight(t.weight, e.size, t.name) if isinstance(t.weight, Parameter) else t.weight
+            W = check_weight(t.weight, e.size, t.name, None, t.convexity) if isinstance(t.weight, Parameter) else t.weight
             total += t.scale * float(e @ _weighted(W, e))
         for lin in self.linear:
             total += float(np.asarray(evaluate(lin)).reshape(()))
@@ -232,7 +314,7 @@ def _term_name(kind: str, name: str | None) -> str:
     return f"{kind} term #{_COUNTER[0]}"
 
 
-def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None) -> QuadExpr:
+def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None, convexity: str = "check") -> QuadExpr:
     r"""Squared weighted norm :math:`\|e\|_W = e^\top W e` (the seed's norm notation, eq. 69).
 
     Parameters
@@ -246,6 +328,12 @@ def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None) -> QuadExpr:
         (stage-wise weights, kept block-diagonal).  Default 1.
     name : str, optional
         Name used in error messages.
+    convexity : {"check", "trust"}
+        ``"check"`` (default) establishes that ``W`` is PSD by a factorisation
+        (relative round-off allowance :data:`~qpcontrol.tolerances.PSD_RTOL`);
+        ``"trust"`` skips it for data known to be PSD up to round-off larger
+        than that, while the solvers' answers are still certified by our
+        residual and duality-gap checks.
 
     Raises
     ------
@@ -254,27 +342,27 @@ def sqnorm(expr: Any, W: Any = 1.0, *, name: str | None = None) -> QuadExpr:
     DimensionError
         If the shape of ``W`` does not fit ``expr``.
     """
-    return _make("sqnorm", expr, W, name)
+    return _make("sqnorm", expr, W, name, convexity)
 
 
-def quad(expr: Any, P: Any, *, name: str | None = None) -> QuadExpr:
+def quad(expr: Any, P: Any, *, name: str | None = None, convexity: str = "check") -> QuadExpr:
     r"""Quadratic form :math:`e^\top P e` with symmetric PSD ``P`` (same rules as :func:`sqnorm`)."""
-    return _make("quad", expr, P, name)
+    return _make("quad", expr, P, name, convexity)
 
 
-def _make(kind: str, expr: Any, W: Any, name: str | None) -> QuadExpr:
+def _make(kind: str, expr: Any, W: Any, name: str | None, convexity: str) -> QuadExpr:
     if not isinstance(expr, NonlinearExpr):
         expr = as_expr(expr)
     label = _term_name(kind, name)
     if isinstance(W, Parameter):
-        check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape)
+        check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape, convexity)
         w = W
     else:
-        w = check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape)
-    return QuadExpr([_Term(expr, w, 1.0, label)])
+        w = check_weight(W, int(np.prod(expr.shape, dtype=np.int64)), label, expr.shape, convexity)
+    return QuadExpr([Term(expr, w, 1.0, label, convexity)])
 
 
-def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, float]:
+def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, float]:
     r"""Contribution of one affine term to the standard form :math:`\tfrac12 x^\top P x + q^\top x + r`.
 
     With ``e = M x_cols + d`` and weight ``W`` scaled by ``s``:
@@ -289,7 +377,7 @@ def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, 
     r : float
     """
     e = current(t.expr)
-    W = check_weight(t.weight, e.size, t.name, e.shape) if isinstance(t.weight, Parameter) else t.weight
+    W = check_weight(t.weight, e.size, t.name, e.shape, t.convexity) if isinstance(t.weight, Parameter) else t.weight
     WM = _weighted(W, e.M)
     Wd = np.asarray(_weighted(W, e.const)).ravel()
     if not sp.issparse(W) and np.ndim(W) <= 1 and e.identity:
@@ -308,5 +396,5 @@ def term_contribution(t: _Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, 
 
 def linear_contribution(e: Expr) -> tuple[np.ndarray, np.ndarray, float]:
     """Contribution ``(cols, q_local, r)`` of a scalar linear term."""
-    e = _current(e)
+    e = current_value(e)
     return e.cols, np.asarray(e.M.toarray()).ravel(), float(e.const.reshape(-1)[0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .expressions import Expr, _new_columns
+from .expressions import Expr, new_columns
 
 __all__ = ["Variable"]
 
@@ -29,7 +29,7 @@ class Variable(Expr):
 
     def __init__(self, name: str, shape: tuple[int, ...]):
         size = int(np.prod(shape, dtype=np.int64))
-        base = _new_columns(size)
+        base = new_columns(size)
         super().__init__(
             shape,
             np.arange(base, base + size, dtype=np.int64),

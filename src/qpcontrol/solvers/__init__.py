@@ -1,139 +1,28 @@
-"""The solver layer: one registry (data), one ``run_solver`` over every backend.
+r"""The solver layer: ``solve(program, solver)`` over every backend, checked by our own certificates.
 
-``available_solvers()`` lists what is installed and what each backend can
-do; ``QP.solve(name, **options)`` runs one.  Tight default settings live in
-the registry below and nowhere else; the caller's options override them.
+It knows the standard forms of :mod:`qpcontrol.program` and nothing of the
+modelling DSL, so a program built anywhere (the DSL, a problem file, another
+process) is solved the same way.  Each backend's answer is re-checked with
+our own residuals, duality gap and multiplier signs
+(:mod:`qpcontrol.solution`); a failure is classified by two LPs
+(:mod:`qpcontrol.solvers.classify`) so that infeasible and unbounded problems
+are reported as such whatever the backend said.
 """
 
 from __future__ import annotations
 
-import functools
-import importlib
-import importlib.util
 from typing import Any
 
 import numpy as np
 
-from ..exceptions import SolverCapabilityError, SolverNotAvailable
-from ..qp.solution import Solution, Status, accepted, residuals
-from ..tolerances import HIGH, MID, SOLVER_EPS
+from ..exceptions import SolverCapabilityError
+from ..program import NonlinearProgram, QuadraticProgram
+from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, residuals
+from ..tolerances import SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
+from .registry import CERTIFY_MAX_ITER, available_solvers, get_solver, merge_settings, solver_tolerance
 
-__all__ = ["available_solvers", "get_solver", "run_solver", "SolverInfo", "CAPABILITIES", "solver_tolerance"]
-
-_EPS = SOLVER_EPS
-_QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detection", "semidefinite"})
-
-# name -> (family, module to import, capabilities, tolerance tier, default settings)
-_REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
-    "osqp": ("osqp", "osqp", _QP, MID,
-             {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": True, "max_iter": 200000}),
-    "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
-                 {"tol_gap_abs": _EPS, "tol_gap_rel": _EPS, "tol_feas": _EPS, "verbose": False}),
-    "daqp": ("qpsolvers", "daqp", _QP, HIGH, {}),
-    "highs": ("qpsolvers", "highspy", _QP, MID,
-              {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
-    "piqp": ("qpsolvers", "piqp", _QP, HIGH,
-             {"eps_abs": _EPS, "eps_rel": 1e-12, "eps_duality_gap_abs": _EPS, "eps_duality_gap_rel": 1e-12}),
-    "proxqp": ("qpsolvers", "proxsuite", _QP, HIGH,
-               {"eps_abs": _EPS, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _EPS,
-                "eps_duality_gap_rel": 0.0}),
-    "quadprog": ("qpsolvers", "quadprog", _QP - {"infeasibility_detection", "semidefinite"}, HIGH, {}),
-    # SCS asked for 1e-9 stalls at its iteration limit on some LQ layouts (seen here, with an
-    # answer already good to 2e-9); 1e-8 converges in 50 iterations there.
-    "scs": ("qpsolvers", "scs", _QP, MID, {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000}),
-    "casadi:qpoases": ("casadi-conic", "casadi", _QP, HIGH, {"printLevel": "none"}),
-    "casadi:osqp": ("casadi-conic", "casadi", _QP - {"warm_start"}, MID,
-                    {"osqp": {"eps_abs": _EPS, "eps_rel": _EPS, "polish": True, "max_iter": 200000, "verbose": False}}),
-    # casadi's HPIPM interface boxes every variable at +-1e8 (its `inf` option), so the
-    # complementarity residual res_m cannot fall below about 1e-7 and with tight tolerances
-    # HPIPM always runs to iter_max, although the iterate is exact after a few steps; that
-    # max_iter is certified by our own residuals (_CERTIFY_MAX_ITER).  res_m_max = 1e-6 makes
-    # it stop with status 0 in 3-4 iterations, but then an active inequality is only
-    # resolved to ~1e-6 (seen on the degenerate suite problem), so it is not the default.
-    "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
-                     {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
-                                "res_d_max": _EPS, "res_m_max": _EPS}}),
-    "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
-                      {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
-    "casadi:daqp": ("casadi-conic", "casadi", _QP - {"semidefinite"}, HIGH, {}),
-    "casadi:highs": ("casadi-conic", "casadi", _QP, MID,
-                     {"highs": {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS,
-                                "log_to_console": False, "output_flag": False}}),
-    "casadi:qrqp": ("casadi-conic", "casadi", _QP, HIGH,
-                    {"print_iter": False, "print_header": False, "print_info": False}),
-    "casadi:ipopt": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
-                     {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12,
-                      "ipopt.constr_viol_tol": 1e-12}),
-    "casadi:sqpmethod": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
-                         {"qpsol": "qrqp", "print_time": False, "print_header": False, "print_iteration": False,
-                          "print_status": False, "tol_pr": 1e-10, "tol_du": 1e-10, "max_iter": 200,
-                          "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                            "error_on_fail": False}}),
-    "kkt": ("kkt", "scipy", frozenset({"equality", "semidefinite"}), HIGH, {}),
-}
-
-
-#: backends whose "iteration limit" is accepted when our scaled KKT residuals are all below
-#: SOLVER_EPS (the solver's own stopping test is known not to be satisfiable; see above).
-_CERTIFY_MAX_ITER = frozenset({"casadi:hpipm"})
-
-
-def _installed(name: str, family: str, module: str) -> bool:
-    if importlib.util.find_spec(module) is None:
-        return False
-    if family == "qpsolvers":
-        import qpsolvers
-
-        return name in qpsolvers.available_solvers
-    if family == "casadi-conic":
-        import casadi as ca
-
-        return bool(ca.has_conic(name.split(":", 1)[1]))
-    if family == "casadi-nlp":
-        import casadi as ca
-
-        return bool(ca.has_nlpsol(name.split(":", 1)[1]))
-    return True
-
-
-@functools.lru_cache(maxsize=None)
-def _available() -> tuple[SolverInfo, ...]:
-    out = []
-    for name, (family, module, caps, tol, defaults) in _REGISTRY.items():
-        if _installed(name, family, module):
-            out.append(SolverInfo(name, family, caps, tol, defaults, module))
-    return tuple(out)
-
-
-def available_solvers(capability: str | None = None) -> list[SolverInfo]:
-    """Installed backends (optionally only those with ``capability``, one of :data:`CAPABILITIES`)."""
-    if capability is not None and capability not in CAPABILITIES:
-        raise ValueError(f"unknown capability {capability!r}; expected one of {CAPABILITIES}")
-    return [s for s in _available() if capability is None or s.can(capability)]
-
-
-def get_solver(name: str) -> SolverInfo:
-    """The installed backend called ``name``.
-
-    Raises
-    ------
-    SolverNotAvailable
-        If ``name`` is unknown or not installed; the message lists the installed ones.
-    """
-    for s in _available():
-        if s.name == name:
-            return s
-    names = [s.name for s in _available()]
-    why = "is not installed" if name in _REGISTRY else "is unknown"
-    raise SolverNotAvailable(
-        f"solver {name!r} {why}; installed solvers: {names} (install the project with `pip install -e .`)"
-    )
-
-
-def solver_tolerance(name: str) -> Any:
-    """The tolerance tier at which ``name``'s answers are compared (see :mod:`qpcontrol.tolerances`)."""
-    return get_solver(name).tolerance
+__all__ = ["solve", "available_solvers", "get_solver", "solver_tolerance", "SolverInfo", "CAPABILITIES"]
 
 
 def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: Any) -> RawResult:
@@ -149,22 +38,14 @@ def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: An
         from . import kkt
 
         return kkt.solve(prog, settings, session)
-    from . import casadi_
-
     plugin = info.name.split(":", 1)[1]
     if info.family == "casadi-nlp":
-        return casadi_.solve_nlp(plugin, prog, settings, session)
-    return casadi_.solve_conic(plugin, prog, settings, session)
+        from . import casadi_nlp
 
+        return casadi_nlp.solve(plugin, prog, settings, session)
+    from . import casadi_conic
 
-def _merge(defaults: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
-    out = dict(defaults)
-    for k, v in options.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = {**out[k], **v}
-        else:
-            out[k] = v
-    return out
+    return casadi_conic.solve(plugin, prog, settings, session)
 
 
 def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Status, str]:
@@ -172,8 +53,10 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     from .classify import has_descent_ray, is_feasible
 
     said = f"solver said {raw.status!r} (raw {raw.raw_status!r})"
+    if raw.message:
+        said = f"{raw.message}; {said}"
     if prog.is_nonlinear:
-        return fallback, raw.message or said
+        return fallback, said
     feasible = is_feasible(prog)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
@@ -181,48 +64,109 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
         return Status.UNBOUNDED, f"the objective decreases without bound along a feasible ray (LP check); {said}"
     if raw.status in ("infeasible", "unbounded"):
         return Status.SOLVER_ERROR, f"{said}, but the LP checks found the problem feasible and bounded"
-    return fallback, (raw.message + "; " if raw.message else "") + said
+    return fallback, said
 
 
-def _nlp_residuals(prog: Any, raw: RawResult) -> dict[str, float]:
+def _nlp_residuals(prog: NonlinearProgram, raw: RawResult) -> dict[str, float]:
+    """Primal violation and Lagrangian stationarity of an NLP; gap and dual sign are not computed (NaN)."""
     g = raw.extras["nlp_g"]
-    lo, hi = raw.extras["nlp_bounds"]
     x = np.asarray(raw.x, dtype=np.float64)
-    viol = max(float(np.max(np.maximum(g - hi, 0), initial=0)), float(np.max(np.maximum(lo - g, 0), initial=0)),
+    viol = max(float(np.max(np.maximum(g - prog.ubg, 0), initial=0)), float(np.max(np.maximum(prog.lbg - g, 0), initial=0)),
                float(np.max(np.maximum(x - prog.ub, 0), initial=0)), float(np.max(np.maximum(prog.lb - x, 0), initial=0)))
     stat = float(np.max(np.abs(raw.extras["nlp_stationarity"]), initial=0))
     scale_p = 1 + max(float(np.max(np.abs(g), initial=0)), float(np.max(np.abs(x), initial=0)))
-    return {"primal": viol, "primal_scaled": viol / scale_p, "dual": stat, "dual_scaled": stat / (1 + stat),
-            "gap": 0.0, "gap_scaled": 0.0, "dual_sign": 0.0}
+    return {"primal": viol, "primal_scaled": viol / scale_p, "dual": stat,
+            "dual_scaled": stat / (1 + raw.extras.get("nlp_gradient_scale", stat)),
+            "gap": np.nan, "gap_scaled": np.nan, "dual_sign": np.nan, "nlp": True}
 
 
-def run_solver(qp: Any, name: str, *, warm_start: bool, raise_on_failure: bool, allow_nonoptimal: bool,
-               options: dict[str, Any], initial: np.ndarray | None = None) -> Solution:
-    """Compile ``qp``, run backend ``name``, check the answer ourselves, and return a :class:`Solution`."""
-    info = get_solver(name)
-    prog = qp.compile()
-    if prog.is_nonlinear and not info.can("nlp"):
+def _contradiction(prog: Any, info: SolverInfo) -> Solution | None:
+    """A program whose own bounds contradict each other is infeasible: say which entries, call no solver."""
+    bad = prog.contradictions()
+    if not bad:
+        return None
+    return Solution(
+        status=Status.INFEASIBLE, x=None, y=None, z=None, objective=np.nan,
+        residuals={k: np.nan for k in RESIDUAL_KEYS}, solver=info.name, solver_version="", raw_status=None,
+        iterations=0, setup_time=0.0, solve_time=0.0, program=prog,
+        message="contradictory bounds: " + "; ".join(bad),
+    )
+
+
+def solve(
+    program: QuadraticProgram | NonlinearProgram,
+    solver: str,
+    *,
+    settings: dict[str, Any] | None = None,
+    session: Any = None,
+    initial: np.ndarray | None = None,
+    allow_nonoptimal: bool = False,
+    raise_on_failure: bool = False,
+) -> Solution:
+    """Solve ``program`` with backend ``solver`` and certify the answer ourselves.
+
+    Parameters
+    ----------
+    program : QuadraticProgram or NonlinearProgram
+        The standard form (see :mod:`qpcontrol.program`).
+    solver : str
+        A backend of :func:`available_solvers` (``"osqp"``, ``"clarabel"``, ``"casadi:hpipm"``, ...).
+    settings : dict, optional
+        The backend's own settings; they override the registry's tight defaults. Unknown names and
+        invalid values raise :class:`~qpcontrol.exceptions.InputError`.
+    session : Any, optional
+        ``Solution.session`` of a previous solve with the same backend: reused for in-place updates
+        and warm starts where the sparsity pattern is unchanged.
+    initial : ndarray, optional
+        Starting point for the NLP backends.
+    allow_nonoptimal : bool
+        Let ``Solution.value`` return the point of a non-optimal solve.
+    raise_on_failure : bool
+        Raise the matching :class:`~qpcontrol.exceptions.SolveError` instead of returning a non-optimal solution.
+
+    Returns
+    -------
+    Solution
+        ``x``, ``y``, ``z`` and ``objective`` only if optimal; the status and message otherwise.
+
+    Raises
+    ------
+    SolverNotAvailable
+        Unknown or uninstalled backend (before anything is done).
+    SolverCapabilityError
+        The backend cannot handle this problem class.
+    InputError
+        Unknown or invalid settings.
+    """
+    info = get_solver(solver)
+    if program.is_nonlinear and not info.can("nlp"):
         nlp = [s.name for s in available_solvers("nlp")]
         raise SolverCapabilityError(
-            f"solver {name!r} solves QPs only, but this problem has casadi functions (an NLP); use one of {nlp} "
+            f"solver {solver!r} solves QPs only, but this problem has casadi functions (an NLP); use one of {nlp} "
             "or qp.linearize(at=...)"
         )
-    if prog.has_inequalities and not info.can("inequality"):
-        raise SolverCapabilityError(f"solver {name!r} handles equality constraints only; this problem has inequalities or bounds")
-    settings = _merge(info.defaults, options)
-    session = qp._sessions.get(name) if warm_start else None
+    if program.has_inequalities and not info.can("inequality"):
+        raise SolverCapabilityError(f"solver {solver!r} handles equality constraints only; this problem has inequalities or bounds")
+    merged = merge_settings(info.defaults, settings or {})
+    early = _contradiction(program, info)
+    if early is not None:
+        if raise_on_failure:
+            early.raise_for_status()
+        return early
     if initial is not None and info.family == "casadi-nlp":
-        session = {"x": initial}
-    raw = _dispatch(info, prog, settings, session)
-    qp._sessions[name] = raw.session
+        session = {**(session or {}), "x": np.asarray(initial, dtype=np.float64)}
+    raw = _dispatch(info, program, merged, session)
+    return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
+
+
+def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool) -> Solution:
+    """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal."""
     message = raw.message
     if raw.x is not None:
         res = _nlp_residuals(prog, raw) if prog.is_nonlinear else residuals(prog, raw.x, raw.y, raw.z)
-        objective = raw.extras.get("nlp_objective", prog.objective(raw.x)) if prog.is_nonlinear else prog.objective(raw.x)
     else:
-        res = {k: np.nan for k in ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "dual_sign")}
-        objective = np.nan
-    if raw.status == "max_iter" and name in _CERTIFY_MAX_ITER and raw.x is not None and accepted(res, SOLVER_EPS):
+        res = {k: np.nan for k in RESIDUAL_KEYS}
+    if raw.status == "max_iter" and info.name in CERTIFY_MAX_ITER and raw.x is not None and accepted(res, SOLVER_EPS):
         raw.status = "optimal"
         message = "iteration limit reached, but our KKT residuals certify the point optimal"
     if raw.status == "optimal" and raw.x is not None and accepted(res):
@@ -238,11 +182,21 @@ def run_solver(qp: Any, name: str, *, warm_start: bool, raise_on_failure: bool, 
         status, message = _classify_failure(prog, raw, Status.MAX_ITER)
     else:
         status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
+    optimal = status == Status.OPTIMAL
+    extras = dict(raw.extras)
+    session = raw.session
+    if not optimal:
+        extras["raw_point"] = (raw.x, raw.y, raw.z)
+        if isinstance(session, dict):  # never warm-start the next solve from a failed point
+            session = {**session, "x": None, "y": None, "z": None}
+    objective = np.nan
+    if optimal:
+        objective = float(raw.extras.get("nlp_objective", np.nan)) if prog.is_nonlinear else prog.objective(raw.x)
     sol = Solution(
-        status=status, x=raw.x, y=raw.y, z=raw.z, objective=float(objective), residuals=res, solver=name,
-        solver_version=raw.version, raw_status=raw.raw_status, iterations=raw.iterations,
-        setup_time=raw.setup_time, solve_time=raw.solve_time, program=prog, message=message,
-        allow_nonoptimal=allow_nonoptimal, extras=raw.extras,
+        status=status, x=raw.x if optimal else None, y=raw.y if optimal else None, z=raw.z if optimal else None,
+        objective=objective, residuals=res, solver=info.name, solver_version=raw.version, raw_status=raw.raw_status,
+        iterations=raw.iterations, setup_time=raw.setup_time, solve_time=raw.solve_time, program=prog,
+        message=message, allow_nonoptimal=allow_nonoptimal, extras=extras, session=session,
     )
     if raise_on_failure:
         sol.raise_for_status()

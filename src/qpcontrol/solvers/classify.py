@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from ..qp.program import CompiledQP
+from ..program import QuadraticProgram
 
 
 def _rows(C: sp.csr_matrix, lo: np.ndarray, hi: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -24,7 +24,7 @@ def _rows(C: sp.csr_matrix, lo: np.ndarray, hi: np.ndarray) -> tuple[sp.csr_matr
     return G, np.concatenate([hi[fu], -lo[fl]])
 
 
-def is_feasible(prog: CompiledQP) -> bool | None:
+def is_feasible(prog: QuadraticProgram) -> bool | None:
     """True/False if HiGHS decides feasibility, None if it cannot."""
     C = prog.C.tocsr()
     G, h = _rows(C, prog.l, prog.u)
@@ -38,7 +38,7 @@ def is_feasible(prog: CompiledQP) -> bool | None:
     return None
 
 
-def has_descent_ray(prog: CompiledQP) -> bool | None:
+def has_descent_ray(prog: QuadraticProgram) -> bool | None:
     """True/False if HiGHS decides whether an unbounded direction exists, None if it cannot."""
     n = prog.n
     C = prog.C.tocsr()

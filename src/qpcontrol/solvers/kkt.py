@@ -19,11 +19,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..qp.program import CompiledQP
+from ..program import QuadraticProgram
 from .base import RawResult
 
 
-def solve(prog: CompiledQP, settings: dict[str, Any], session: Any) -> RawResult:
+def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
     """Solve the KKT system of an equality-only QP."""
     import scipy
 

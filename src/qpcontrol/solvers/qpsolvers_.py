@@ -1,7 +1,14 @@
-"""Every solver installed for qpsolvers, through ``qpsolvers.solve_problem``."""
+"""Every solver installed for qpsolvers, through ``qpsolvers.solve_problem``.
+
+The adapter owns its form (:func:`qpsolvers_form`), checks option names where
+a backend would drop unknown ones silently (piqp, HiGHS), maps the backends'
+iteration-limit statuses to ``max_iter``, and keeps the C-level output of the
+noisy backends (HiGHS' banner) off the process's streams.
+"""
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from typing import Any
@@ -10,11 +17,56 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import InputError
-from ..qp.program import CompiledQP
+from ..program import QuadraticProgram
 from .base import RawResult
+from .silence import captured_output
 
 #: backends that take dense matrices only (we densify ourselves, so no conversion warning leaks).
 DENSE_ONLY = {"quadprog", "daqp", "qpoases", "cvxopt"}
+#: backends that print from C whatever their settings say.
+_NOISY = {"highs"}
+#: words in a backend's status that mean its iteration limit stopped it.
+_LIMIT_WORDS = ("max_iter", "maxiter", "maxiterations", "max iter", "iteration limit", "reached max_iters")
+
+
+def qpsolvers_form(prog: QuadraticProgram) -> dict[str, Any]:
+    """Matrices for qpsolvers: ``G x <= h`` (upper rows, then negated lower rows), ``A x = b``, ``lb, ub``."""
+    s = prog.row_split()
+    C = prog.C.tocsr()
+    G = sp.vstack([C[s["upper"]], -C[s["lower"]]], format="csc")
+    h = np.concatenate([prog.u[s["upper"]], -prog.l[s["lower"]]])
+    out: dict[str, Any] = {"P": prog.P, "q": prog.q}
+    if G.shape[0]:
+        out.update(G=G, h=h)
+    if s["eq"].size:
+        out.update(A=sp.csc_matrix(C[s["eq"]]), b=prog.l[s["eq"]])
+    if np.isfinite(prog.lb).any() or np.isfinite(prog.ub).any():
+        out.update(lb=prog.lb, ub=prog.ub)
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _piqp_settings() -> frozenset[str]:
+    import piqp
+
+    return frozenset(a for a in dir(piqp.SparseSolver().settings) if not a.startswith("_"))
+
+
+def _check_settings(name: str, settings: dict[str, Any]) -> None:
+    """Reject option names that the backend would silently ignore."""
+    if name == "piqp":
+        unknown = sorted(set(settings) - _piqp_settings())
+        if unknown:
+            raise InputError(f"unknown piqp setting(s) {unknown}; valid settings: {sorted(_piqp_settings())}")
+    elif name == "highs":
+        import highspy
+
+        h = highspy.Highs()
+        with captured_output():
+            unknown = sorted(k for k in settings if h.getOptionValue(k)[0] != highspy.HighsStatus.kOk)
+        if unknown:
+            raise InputError(f"unknown HiGHS option(s) {unknown}; see HiGHS' option list (e.g. 'time_limit', "
+                             "'primal_feasibility_tolerance', 'qp_iteration_limit')")
 
 
 def _version(name: str) -> str:
@@ -27,11 +79,28 @@ def _version(name: str) -> str:
         return ""
 
 
-def solve(name: str, prog: CompiledQP, settings: dict[str, Any], session: Any) -> RawResult:
+def _run(name: str, problem: Any, initvals: Any, settings: dict[str, Any]) -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if name in _NOISY:
+            with captured_output():
+                return qpsolvers_solve(problem, name, initvals, settings)
+        return qpsolvers_solve(problem, name, initvals, settings)
+
+
+def qpsolvers_solve(problem: Any, name: str, initvals: Any, settings: dict[str, Any]) -> Any:
+    """``qpsolvers.solve_problem`` with the backend's settings."""
+    import qpsolvers
+
+    return qpsolvers.solve_problem(problem, solver=name, initvals=initvals, **settings)
+
+
+def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
     """Solve with qpsolvers' backend ``name``; warm-start from the previous primal point."""
     import qpsolvers
 
-    form = prog.qpsolvers_form()
+    _check_settings(name, settings)
+    form = qpsolvers_form(prog)
     if name in DENSE_ONLY:
         form = {k: (v.toarray() if sp.issparse(v) else v) for k, v in form.items()}
     t0 = time.perf_counter()
@@ -42,11 +111,9 @@ def solve(name: str, prog: CompiledQP, settings: dict[str, Any], session: Any) -
     t1 = time.perf_counter()
     message = ""
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            sol = qpsolvers.solve_problem(problem, solver=name, initvals=initvals, **settings)
-    except TypeError as exc:
-        raise InputError(f"invalid settings for {name}: {exc}") from exc
+        sol = _run(name, problem, initvals, settings)
+    except (TypeError, AttributeError) as exc:  # an option the backend's call does not take
+        raise InputError(f"invalid settings {sorted(settings)} for {name}: {exc}") from exc
     except Exception as exc:  # the backend refused or crashed: report it as such
         t2 = time.perf_counter()
         return RawResult("failed", None, None, None, raw_status=f"{type(exc).__name__}: {exc}",
@@ -55,32 +122,42 @@ def solve(name: str, prog: CompiledQP, settings: dict[str, Any], session: Any) -
     x = sol.x if sol.x is not None and np.all(np.isfinite(sol.x)) else None
     y = z = None
     if x is not None:
-        split = prog.row_split()
-        y = np.zeros(prog.m)
-        ok = True
-        if split["eq"].size:
-            ok &= sol.y is not None
-            if sol.y is not None:
-                y[split["eq"]] = sol.y
-        nu = split["upper"].size
-        if nu + split["lower"].size:
-            ok &= sol.z is not None
-            if sol.z is not None:
-                y[split["upper"]] += sol.z[:nu]
-                y[split["lower"]] -= sol.z[nu:]
-        z = np.zeros(prog.n)
-        if "lb" in form:
-            ok &= sol.z_box is not None
-            if sol.z_box is not None:
-                z = np.asarray(sol.z_box, dtype=np.float64).copy()
-        if not ok:
-            y = z = None
-            message = f"{name} returned no multipliers"
-    status = "optimal" if sol.found else "failed"
+        y, z, message = _multipliers(prog, sol, "lb" in form, name)
     raw = _raw_status(sol)
+    status = "optimal" if sol.found else ("max_iter" if _hit_limit(raw) else "failed")
     return RawResult(status, None if x is None else np.asarray(x, dtype=np.float64), y, z, raw_status=raw,
                      iterations=_iterations(sol), setup_time=t1 - t0, solve_time=t2 - t1,
                      session={"x": x}, message=message, version=_version(name))
+
+
+def _multipliers(prog: QuadraticProgram, sol: Any, has_box: bool, name: str) -> tuple[Any, Any, str]:
+    """Rows' and bounds' multipliers in the program convention (``None`` if the backend gave none)."""
+    split = prog.row_split()
+    y = np.zeros(prog.m)
+    ok = True
+    if split["eq"].size:
+        ok &= sol.y is not None
+        if sol.y is not None:
+            y[split["eq"]] = sol.y
+    nu = split["upper"].size
+    if nu + split["lower"].size:
+        ok &= sol.z is not None
+        if sol.z is not None:
+            y[split["upper"]] += sol.z[:nu]
+            y[split["lower"]] -= sol.z[nu:]
+    z = np.zeros(prog.n)
+    if has_box:
+        ok &= sol.z_box is not None
+        if sol.z_box is not None:
+            z = np.asarray(sol.z_box, dtype=np.float64).copy()
+    if not ok:
+        return None, None, f"{name} returned no multipliers"
+    return y, z, ""
+
+
+def _hit_limit(raw: Any) -> bool:
+    text = str(raw).lower().replace("_reached", "")
+    return any(w in text for w in _LIMIT_WORDS)
 
 
 def _raw_status(sol: Any) -> Any:

@@ -1,6 +1,6 @@
 r"""Solutions with optimality certificates computed by us, never taken from the solver.
 
-For the standard form of :mod:`qpcontrol.qp.program` and a returned point
+For the standard form of :mod:`qpcontrol.program` and a returned point
 ``(x, y, z)``:
 
 * primal residual :math:`r_p = \max(\|(Cx-u)_+\|_\infty, \|(l-Cx)_+\|_\infty,
@@ -13,22 +13,34 @@ For the standard form of :mod:`qpcontrol.qp.program` and a returned point
 A solver's "optimal" is accepted only if each residual, divided by its scale
 (``1 +`` the largest term it sums), is at most
 :data:`~qpcontrol.tolerances.ACCEPT_RTOL`; otherwise the status becomes
-``inaccurate``.
+``inaccurate``.  For a :class:`~qpcontrol.program.NonlinearProgram` only the
+primal residual and the stationarity of the Lagrangian are measured; the gap
+and the dual-sign check are reported as NaN ("not computed").
+
+A :class:`Solution` is a snapshot of its solve: a point, its certificates
+and, when it came from the modelling DSL, an evaluator bound to the
+parameter values of that solve.  When the solve did not end at a verified
+optimum, nothing that looks like an answer comes with it: ``x``, ``y``,
+``z`` are ``None`` and ``objective`` is NaN (unless the caller asked for the
+point with ``allow_nonoptimal=True``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from ..exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed, UnboundedProblem
-from ..tolerances import ACCEPT_RTOL
-from .program import CompiledQP
+from .exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed, UnboundedProblem
+from .program import NonlinearProgram, QuadraticProgram
+from .tolerances import ACCEPT_RTOL
 
-__all__ = ["Status", "Solution", "residuals"]
+__all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS"]
+
+#: the keys of ``Solution.residuals``.
+RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "dual_sign")
 
 
 class Status(str, Enum):
@@ -58,7 +70,7 @@ def _side_sum(hi: np.ndarray, lo: np.ndarray, mult: np.ndarray) -> tuple[float, 
     return float(terms.sum()), float(np.max(np.abs(terms), initial=0.0)), viol
 
 
-def residuals(prog: CompiledQP, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None) -> dict[str, float]:
+def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None) -> dict[str, float]:
     """Primal/dual residuals, duality gap and their scaled forms (see the module docstring)."""
     Cx = prog.C @ x
     rp = max(
@@ -97,31 +109,41 @@ def residuals(prog: CompiledQP, x: np.ndarray, y: np.ndarray | None, z: np.ndarr
 
 
 def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:
-    """True if every scaled residual (and the dual sign violation, scaled) is at most ``rtol``."""
+    """True if every measured scaled residual (and the dual sign violation, scaled) is at most ``rtol``.
+
+    Entries reported as NaN are those not computed for the program kind (the
+    gap and the dual sign of an NLP); every other entry must be measured.
+    """
+    def ok(key: str, bound: float) -> bool:
+        v = res[key]
+        return bool(v <= bound) or bool(np.isnan(v) and key in ("gap_scaled", "dual_sign") and res.get("nlp", False))
+
     return (
-        res["primal_scaled"] <= rtol
-        and res["dual_scaled"] <= rtol
-        and res["gap_scaled"] <= rtol
-        and res["dual_sign"] <= rtol * (1.0 + res.get("dual", 0.0) + 1.0)
+        bool(res["primal_scaled"] <= rtol)
+        and bool(res["dual_scaled"] <= rtol)
+        and ok("gap_scaled", rtol)
+        and ok("dual_sign", rtol * (2.0 + float(np.nan_to_num(res.get("dual", 0.0)))))
     )
 
 
 @dataclass
 class Solution:
-    """The outcome of :meth:`qpcontrol.QP.solve`.
+    """The outcome of a solve (:func:`qpcontrol.solvers.solve` or :meth:`qpcontrol.QP.solve`).
 
     Attributes
     ----------
     status : Status
         ``optimal`` only if the solver said so *and* our residuals agree.
     x : ndarray or None
-        The flat primal point returned (for inspection even when not optimal).
+        The flat primal point; ``None`` unless optimal.  The point a failed solve returned is kept for
+        diagnosis only, and read with ``value(expr, allow_nonoptimal=True)``.
     y, z : ndarray or None
-        Multipliers of the rows of ``C`` and of the bounds (program convention).
+        Multipliers of the rows and of the bounds (program convention); ``None`` like ``x``.
     objective : float
-        Value of the user's objective at ``x``, constants included (NaN if no point).
+        Value of the user's objective at ``x``, constants included; NaN unless ``x`` is given.
     residuals : dict
-        ``primal``, ``dual``, ``gap``, ``dual_sign`` and the ``*_scaled`` forms.
+        ``primal``, ``dual``, ``gap``, ``dual_sign`` and the ``*_scaled`` forms, measured by us at the
+        returned point (diagnostics, also for a failed solve; NaN where not computed or no point came back).
     solver, solver_version : str
     raw_status : Any
         The solver's own status, unchanged.
@@ -130,6 +152,8 @@ class Solution:
         Seconds spent converting/setting up and in the solver's solve call.
     message : str
         Why the status is what it is, when not optimal.
+    program : QuadraticProgram or NonlinearProgram
+        What was solved.
     """
 
     status: Status
@@ -144,10 +168,14 @@ class Solution:
     iterations: int | None
     setup_time: float
     solve_time: float
-    program: CompiledQP = field(repr=False)
+    program: QuadraticProgram | NonlinearProgram = field(repr=False)
     message: str = ""
     allow_nonoptimal: bool = False
     extras: dict[str, Any] = field(default_factory=dict, repr=False)
+    #: the solver's state for a warm-started re-solve (not part of the answer).
+    session: Any = field(default=None, repr=False, compare=False)
+    #: ``(x, expr) -> value``, set by the modelling DSL, bound to this solve's parameter values.
+    evaluator: Callable[[np.ndarray, Any], Any] | None = field(default=None, repr=False, compare=False)
 
     @property
     def is_optimal(self) -> bool:
@@ -177,24 +205,42 @@ class Solution:
         )
 
     def _point(self, allow_nonoptimal: bool) -> np.ndarray:
-        if not (self.is_optimal or allow_nonoptimal or self.allow_nonoptimal):
+        if self.is_optimal and self.x is not None:
+            return self.x
+        if not (allow_nonoptimal or self.allow_nonoptimal):
             self.raise_for_status()
-        if self.x is None:
-            raise SolveError(f"solver {self.solver!r} returned no point (status {self.status.value!r})",
+        x = self.extras.get("raw_point", (None,))[0]
+        if x is None:
+            raise SolveError(f"solver {self.solver!r} returned no point (status {self.status.value!r}); {self.message}",
                              status=self.status.value, raw=self.raw_status, solution=self)
-        return self.x
+        return np.asarray(x)
+
+    def _multipliers(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if self.is_optimal:
+            return self.y, self.z
+        raw = self.extras.get("raw_point", (None, None, None))
+        return raw[1], raw[2]
 
     def value(self, expr: Any, *, allow_nonoptimal: bool = False) -> Any:
         """Value of a variable, an affine/nonlinear expression or an objective at the solution.
+
+        Expressions are evaluated with the parameter values of this solve, whatever the
+        problem's parameters hold now.
 
         Raises
         ------
         SolveError
             If the solution is not optimal and ``allow_nonoptimal`` is false.
+        InputError
+            If the solution did not come from the modelling DSL (read ``x`` and
+            ``program.variables`` instead).
         """
-        from .builder import evaluate
-
-        return evaluate(self.program, self._point(allow_nonoptimal), expr)
+        x = self._point(allow_nonoptimal)
+        if self.evaluator is None:
+            if isinstance(expr, str) and expr in self.program.variables:
+                return x[self.program.variables[expr]]
+            raise InputError("this solution has no modelling-DSL evaluator; index it by variable name or read `x`")
+        return self.evaluator(x, expr)
 
     def __getitem__(self, expr: Any) -> Any:
         return self.value(expr)
@@ -210,18 +256,21 @@ class Solution:
         ------
         InputError
             If no constraint has that name.
+        SolveError
+            If the solution is not optimal and ``allow_nonoptimal`` is false.
         """
         self._point(allow_nonoptimal)
+        y, z = self._multipliers()
         name = constraint if isinstance(constraint, str) else getattr(constraint, "name", None)
         cmap = self.program.constraints.get(name) if name is not None else None
         if cmap is None:
             raise InputError(f"no constraint named {name!r}; named constraints: {sorted(self.program.constraints)}")
         if cmap.kind == "rows":
-            vals = self.y[cmap.index] if self.y is not None else np.full(cmap.index.size, np.nan)
+            vals = y[cmap.index] if y is not None else np.full(cmap.index.size, np.nan)
         elif cmap.kind == "nonlinear":
-            lam = self.extras.get("lam_nonlinear")
+            lam = self.extras.get("lam_g")
             vals = lam[cmap.index] if lam is not None else np.full(cmap.index.size, np.nan)
         else:
-            zz = self.z[cmap.index] if self.z is not None else np.full(cmap.index.size, np.nan)
+            zz = z[cmap.index] if z is not None else np.full(cmap.index.size, np.nan)
             vals = np.where(zz > 0, zz * cmap.owns_upper, zz * cmap.owns_lower)
         return np.asarray(vals, dtype=np.float64).reshape(cmap.shape)

@@ -1,0 +1,252 @@
+r"""The standard forms every solver takes, stated once, as plain records.
+
+A :class:`QuadraticProgram` is
+
+.. math::
+    \min_x \ \tfrac12 x^\top P x + q^\top x + r
+    \quad \text{s.t.} \quad l \le C x \le u, \qquad lb \le x \le ub,
+
+with ``P`` symmetric (both triangles stored), ``l = u`` on equality rows and
+``±inf`` for absent sides.  A :class:`NonlinearProgram` is
+
+.. math::
+    \min_x \ f(x) \quad \text{s.t.} \quad lbg \le g(x) \le ubg, \qquad lb \le x \le ub,
+
+with ``f`` and ``g`` CasADi Functions of the flat vector ``x``.
+
+Multipliers: ``y`` for the rows (of ``C``, or of ``g``) and ``z`` for the
+bounds, with the KKT stationarity :math:`\nabla f + C^\top y + z = 0`;
+``y_i > 0`` where the upper side is active and ``y_i < 0`` where the lower
+side is active (OSQP's and qpsolvers' ``z_box`` convention).
+
+Both records hold only arrays, sparse matrices, CasADi Functions and names:
+no object of the modelling DSL.  They pickle, so a program can be solved in
+another process or on another machine (:func:`qpcontrol.solvers.solve`).
+Each solver adapter derives its own form from these and nothing else does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .exceptions import DimensionError, InputError
+
+__all__ = ["QuadraticProgram", "NonlinearProgram", "ConstraintMap"]
+
+
+@dataclass(frozen=True)
+class ConstraintMap:
+    """Where one named constraint landed: rows of ``C`` (or ``g``) or entries of the bounds.
+
+    Attributes
+    ----------
+    kind : {"rows", "bounds", "nonlinear"}
+    index : ndarray of int
+        Row indices of ``C`` (``rows``), column indices of ``x`` (``bounds``),
+        or rows of ``g`` (``nonlinear``), one per entry of the constraint's
+        expression (row-major).
+    shape : tuple of int
+        Shape of the constraint's expression.
+    owns_lower, owns_upper : ndarray of float or None
+        For ``bounds``: 1 where this constraint's entry is the binding lower
+        (upper) bound of its column, so that a bound multiplier is attributed
+        to one constraint only.
+    """
+
+    kind: str
+    index: np.ndarray
+    shape: tuple[int, ...]
+    owns_lower: np.ndarray | None = None
+    owns_upper: np.ndarray | None = None
+
+
+def _entry_name(variables: dict[str, np.ndarray], column: int) -> str:
+    for name, pos in variables.items():
+        hit = np.argwhere(pos == column)
+        if hit.size:
+            idx = ", ".join(str(int(i)) for i in hit[0])
+            return f"{name}[{idx}]" if pos.ndim else name
+    return f"x[{column}]"
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Named:
+    """Names shared by both program kinds: variable blocks and named constraints."""
+
+    variables: dict[str, np.ndarray]
+    constraints: dict[str, ConstraintMap]
+
+    def entry_name(self, column: int) -> str:
+        """The user's name of entry ``column`` of ``x``, e.g. ``"dq[3]"``."""
+        return _entry_name(self.variables, int(column))
+
+    def row_name(self, row: int) -> str:
+        """The user's name of constraint row ``row`` (of ``C`` or ``g``), e.g. ``"velocity[2]"``."""
+        for name, cm in self.constraints.items():
+            if cm.kind in ("rows", "nonlinear"):
+                hit = np.flatnonzero(cm.index == row)
+                if hit.size:
+                    return f"{name}[{int(hit[0])}]" if cm.index.size > 1 else name
+        return f"row {row}"
+
+    def contradictions(self) -> list[str]:
+        """Descriptions of the entries whose lower side exceeds their upper side (``lb > ub`` or ``l > u``)."""
+        out = []
+        lb, ub = self.lb, self.ub  # type: ignore[attr-defined]
+        for i in np.flatnonzero(lb > ub)[:5]:
+            out.append(f"{self.entry_name(i)}: lower bound {lb[i]:.6g} > upper bound {ub[i]:.6g}")
+        lo, hi = self.row_bounds()  # type: ignore[attr-defined]
+        for i in np.flatnonzero(lo > hi)[:5]:
+            out.append(f"{self.row_name(i)}: lower side {lo[i]:.6g} > upper side {hi[i]:.6g}")
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class QuadraticProgram(_Named):
+    """A QP in the standard form of the module docstring.
+
+    Attributes
+    ----------
+    P : scipy.sparse.csc_matrix, shape (n, n)
+    q : ndarray, shape (n,)
+    r : float
+        Constant of the objective.
+    C : scipy.sparse.csc_matrix, shape (m, n)
+    l, u : ndarray, shape (m,)
+    lb, ub : ndarray, shape (n,)
+    variables : dict[str, ndarray]
+        For each variable block, the positions of its entries in ``x`` (in the variable's shape).
+    constraints : dict[str, ConstraintMap]
+        For each named constraint, where it landed.
+    structure : dict or None
+        Stage structure (``N``, ``nx``, ``nu``, ``ng``) for structure-exploiting solvers.
+    """
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    r: float = 0.0
+    C: sp.csc_matrix
+    l: np.ndarray
+    u: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    structure: dict[str, Any] | None = None
+
+    is_nonlinear = False
+
+    def __post_init__(self) -> None:
+        n = self.q.shape[0] if isinstance(self.q, np.ndarray) and self.q.ndim == 1 else -1
+        if n < 0:
+            raise DimensionError(f"`q` must be a vector; got {type(self.q).__name__}")
+        m = self.l.shape[0] if isinstance(self.l, np.ndarray) and self.l.ndim == 1 else -1
+        for name, want in (("P", (n, n)), ("C", (m, n))):
+            M = getattr(self, name)
+            if not sp.issparse(M) or M.shape != want:
+                raise DimensionError(f"`{name}` must be a sparse {want} matrix; got {getattr(M, 'shape', type(M))}")
+            if not np.all(np.isfinite(M.data)):
+                raise InputError(f"`{name}` has non-finite entries")
+        for name, size in (("u", m), ("lb", n), ("ub", n)):
+            v = getattr(self, name)
+            if not isinstance(v, np.ndarray) or v.shape != (size,):
+                raise DimensionError(f"`{name}` must have shape ({size},); got {getattr(v, 'shape', None)}")
+        if not (np.all(np.isfinite(self.q)) and np.isfinite(self.r)):
+            raise InputError("`q` and `r` must be finite")
+        for name in ("l", "u", "lb", "ub"):
+            if np.isnan(getattr(self, name)).any():
+                raise InputError(f"`{name}` has NaN entries")
+
+    @property
+    def n(self) -> int:
+        """Number of scalar decision variables."""
+        return int(self.q.size)
+
+    @property
+    def m(self) -> int:
+        """Number of general constraint rows."""
+        return int(self.l.size)
+
+    def row_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two sides ``(l, u)`` of the rows."""
+        return self.l, self.u
+
+    @property
+    def has_inequalities(self) -> bool:
+        """True if some row or bound is an inequality."""
+        eq = self.l == self.u
+        return bool((~eq).any() or np.isfinite(self.lb).any() or np.isfinite(self.ub).any())
+
+    def objective(self, x: np.ndarray) -> float:
+        """The objective ``1/2 x'Px + q'x + r`` at ``x`` (the user's expression, constants included)."""
+        return float(0.5 * x @ (self.P @ x) + self.q @ x + self.r)
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """The objective's gradient ``P x + q``."""
+        return np.asarray(self.P @ x + self.q, dtype=np.float64)
+
+    def bounded_columns(self) -> np.ndarray:
+        """Columns with a finite lower or upper bound."""
+        return np.flatnonzero(np.isfinite(self.lb) | np.isfinite(self.ub))
+
+    def row_split(self) -> dict[str, np.ndarray]:
+        """Row indices of ``C`` that are equalities, finite upper sides and finite lower sides."""
+        eq = self.l == self.u
+        return {
+            "eq": np.flatnonzero(eq),
+            "upper": np.flatnonzero(~eq & np.isfinite(self.u)),
+            "lower": np.flatnonzero(~eq & np.isfinite(self.l)),
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class NonlinearProgram(_Named):
+    """An NLP in the form of the module docstring (solved by CasADi's ``nlpsol`` plugins).
+
+    Attributes
+    ----------
+    f : casadi.Function
+        ``x -> objective`` (scalar, constants included).
+    g : casadi.Function
+        ``x -> constraint values``: the affine rows first (``m_affine`` of them), then the nonlinear ones.
+    lbg, ubg : ndarray, shape (len(g),)
+    lb, ub : ndarray, shape (n,)
+    m_affine : int
+        Number of affine rows at the top of ``g`` (their multipliers are ``Solution.y``).
+    x0 : ndarray or None
+        Default starting point.
+    variables, constraints : see :class:`QuadraticProgram`.
+    """
+
+    f: Any
+    g: Any
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    m_affine: int = 0
+    x0: np.ndarray | None = None
+    structure: dict[str, Any] | None = None
+
+    is_nonlinear = True
+    has_inequalities = True
+
+    @property
+    def n(self) -> int:
+        """Number of scalar decision variables."""
+        return int(self.lb.size)
+
+    @property
+    def m(self) -> int:
+        """Number of affine constraint rows."""
+        return int(self.m_affine)
+
+    def row_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two sides ``(lbg, ubg)`` of the rows of ``g``."""
+        return self.lbg, self.ubg
+
+    def objective(self, x: np.ndarray) -> float:
+        """The objective ``f(x)``."""
+        return float(self.f(x))

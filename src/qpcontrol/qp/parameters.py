@@ -1,0 +1,134 @@
+"""Parameters: data that may change between solves without rebuilding the problem."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import DimensionError, InputError
+from . import affine_ops as ops
+from .expressions import Expr, apply_op, as_shape, constant_expr
+
+__all__ = ["Parameter"]
+
+
+class Parameter:
+    """Data that may change between solves (a target, a Jacobian, an initial state).
+
+    Use it wherever a constant array is allowed; expressions that depend on it
+    are re-evaluated on the next compile or solve after ``value`` changes,
+    and the solver is updated in place (warm-started) when the sparsity
+    structure allows it.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name, unique within its problem.
+    shape : int or tuple of int
+        Shape of the value.
+    value : array_like
+        Initial value (finite).
+    """
+
+    __array_ufunc__ = None
+    __array_priority__ = 1000
+
+    def __init__(self, name: str, shape: Any, value: Any):
+        self.name = name
+        self.shape = as_shape(shape)
+        self._value = self.validate(value)
+        #: bumped on every change of value: expressions and compiled problems key their caches on it
+        self.version = 0
+
+    def validate(self, value: Any) -> np.ndarray:
+        """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
+        from .._validation import check_finite
+
+        raw = np.asarray(value)
+        if raw.dtype == object or raw.dtype.kind in "USV" or np.iscomplexobj(raw):
+            raise InputError(f"parameter `{self.name}` must be real numeric data; got dtype {raw.dtype}")
+        arr = np.array(raw, dtype=np.float64, copy=True)
+        if arr.shape != self.shape:
+            if arr.size == int(np.prod(self.shape)) and (arr.ndim <= 1 or 1 in arr.shape) and len(self.shape) <= 1:
+                arr = arr.reshape(self.shape)
+            else:
+                raise DimensionError(f"parameter `{self.name}` has shape {self.shape}; got a value of shape {arr.shape}")
+        check_finite(arr, f"parameter {self.name}")
+        arr.setflags(write=False)
+        return arr
+
+    @property
+    def value(self) -> np.ndarray:
+        """Current value (read-only array)."""
+        return self._value
+
+    @value.setter
+    def value(self, new: Any) -> None:
+        self.assign(self.validate(new))
+
+    def assign(self, checked: np.ndarray) -> None:
+        """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
+        self._value = checked
+        self.version += 1
+
+    def __repr__(self) -> str:
+        return f"Parameter({self.name!r}, shape={self.shape})"
+
+    def expression(self) -> Expr:
+        """The parameter as a constant expression (re-evaluated when its value changes)."""
+        return apply_op(lambda v: constant_expr(v.a), self)
+
+    # arithmetic delegates to the constant expression of the parameter
+    def __matmul__(self, other: Any) -> Any:
+        if isinstance(other, Expr) and not other.is_constant:
+            return apply_op(ops.matmul_left, self, other)
+        return self.expression() @ other
+
+    def __rmatmul__(self, other: Any) -> Any:
+        if isinstance(other, Expr) and not other.is_constant:
+            return apply_op(ops.matmul_right, other, self)
+        return other @ self.expression()
+
+    def __mul__(self, other: Any) -> Any:
+        if isinstance(other, Expr):
+            return apply_op(ops.elementwise, other, self)
+        return self.expression() * other
+
+    __rmul__ = __mul__
+
+    def __add__(self, other: Any) -> Any:
+        return self.expression() + other
+
+    def __radd__(self, other: Any) -> Any:
+        return other + self.expression()
+
+    def __sub__(self, other: Any) -> Any:
+        return self.expression() - other
+
+    def __rsub__(self, other: Any) -> Any:
+        return other - self.expression()
+
+    def __neg__(self) -> Expr:
+        return -self.expression()
+
+    def __getitem__(self, key: Any) -> Expr:
+        return self.expression()[key]
+
+    @property
+    def T(self) -> Expr:
+        """Transpose of the parameter, as an expression."""
+        return self.expression().T
+
+    def __le__(self, other: Any) -> Any:
+        return self.expression() <= other
+
+    def __ge__(self, other: Any) -> Any:
+        return self.expression() >= other
+
+    def __eq__(self, other: Any) -> Any:  # type: ignore[override]
+        return self.expression() == other
+
+    __hash__ = object.__hash__
+
+

@@ -1,0 +1,144 @@
+"""The registry of backends, as data: name, family, capabilities, tolerance tier, tight defaults.
+
+``available_solvers()`` lists what is installed and what each backend can
+do.  Tight default settings live here and nowhere else; the caller's
+options override them.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+from typing import Any
+
+from ..exceptions import InputError, SolverNotAvailable
+from ..tolerances import HIGH, MID, SOLVER_EPS
+from .base import CAPABILITIES, SolverInfo
+
+__all__ = ["available_solvers", "get_solver", "solver_tolerance", "merge_settings", "CERTIFY_MAX_ITER"]
+
+_EPS = SOLVER_EPS
+_QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detection", "semidefinite"})
+
+# name -> (family, module to import, capabilities, tolerance tier, default settings)
+_REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
+    "osqp": ("osqp", "osqp", _QP, MID,
+             {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": True, "max_iter": 200000}),
+    "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
+                 {"tol_gap_abs": _EPS, "tol_gap_rel": _EPS, "tol_feas": _EPS, "verbose": False}),
+    "daqp": ("qpsolvers", "daqp", _QP, HIGH, {}),
+    "highs": ("qpsolvers", "highspy", _QP, MID,
+              {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
+    "piqp": ("qpsolvers", "piqp", _QP, HIGH,
+             {"eps_abs": _EPS, "eps_rel": 1e-12, "eps_duality_gap_abs": _EPS, "eps_duality_gap_rel": 1e-12}),
+    "proxqp": ("qpsolvers", "proxsuite", _QP, HIGH,
+               {"eps_abs": _EPS, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _EPS,
+                "eps_duality_gap_rel": 0.0}),
+    "quadprog": ("qpsolvers", "quadprog", _QP - {"infeasibility_detection", "semidefinite"}, HIGH, {}),
+    # SCS asked for 1e-9 stalls at its iteration limit on some LQ layouts (seen here, with an
+    # answer already good to 2e-9); 1e-8 converges in 50 iterations there.
+    "scs": ("qpsolvers", "scs", _QP, MID, {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000}),
+    "casadi:qpoases": ("casadi-conic", "casadi", _QP, HIGH, {"printLevel": "none"}),
+    "casadi:osqp": ("casadi-conic", "casadi", _QP - {"warm_start"}, MID,
+                    {"osqp": {"eps_abs": _EPS, "eps_rel": _EPS, "polish": True, "max_iter": 200000, "verbose": False}}),
+    # casadi's HPIPM interface boxes every variable at +-1e8 (its `inf` option), so the
+    # complementarity residual res_m cannot fall below about 1e-7 and with tight tolerances
+    # HPIPM always runs to iter_max, although the iterate is exact after a few steps; that
+    # max_iter is certified by our own residuals (_CERTIFY_MAX_ITER).  res_m_max = 1e-6 makes
+    # it stop with status 0 in 3-4 iterations, but then an active inequality is only
+    # resolved to ~1e-6 (seen on the degenerate suite problem), so it is not the default.
+    "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
+                     {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
+                                "res_d_max": _EPS, "res_m_max": _EPS}}),
+    "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
+                      {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
+    "casadi:daqp": ("casadi-conic", "casadi", _QP - {"semidefinite"}, HIGH, {}),
+    "casadi:highs": ("casadi-conic", "casadi", _QP, MID,
+                     {"highs": {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS,
+                                "log_to_console": False, "output_flag": False}}),
+    "casadi:qrqp": ("casadi-conic", "casadi", _QP, HIGH,
+                    {"print_iter": False, "print_header": False, "print_info": False}),
+    "casadi:ipopt": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
+                     {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12,
+                      "ipopt.constr_viol_tol": 1e-12}),
+    "casadi:sqpmethod": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
+                         {"qpsol": "qrqp", "print_time": False, "print_header": False, "print_iteration": False,
+                          "print_status": False, "tol_pr": 1e-10, "tol_du": 1e-10, "max_iter": 200,
+                          "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                            "error_on_fail": False}}),
+    "kkt": ("kkt", "scipy", frozenset({"equality", "semidefinite"}), HIGH, {}),
+}
+
+
+#: backends whose "iteration limit" is accepted when our scaled KKT residuals are all below
+#: SOLVER_EPS (the solver's own stopping test is known not to be satisfiable; see above).
+CERTIFY_MAX_ITER = frozenset({"casadi:hpipm"})
+
+
+def _installed(name: str, family: str, module: str) -> bool:
+    if importlib.util.find_spec(module) is None:
+        return False
+    if family == "qpsolvers":
+        import qpsolvers
+
+        return name in qpsolvers.available_solvers
+    if family == "casadi-conic":
+        import casadi as ca
+
+        return bool(ca.has_conic(name.split(":", 1)[1]))
+    if family == "casadi-nlp":
+        import casadi as ca
+
+        return bool(ca.has_nlpsol(name.split(":", 1)[1]))
+    return True
+
+
+@functools.lru_cache(maxsize=None)
+def _available() -> tuple[SolverInfo, ...]:
+    out = []
+    for name, (family, module, caps, tol, defaults) in _REGISTRY.items():
+        if _installed(name, family, module):
+            out.append(SolverInfo(name, family, caps, tol, defaults, module))
+    return tuple(out)
+
+
+def available_solvers(capability: str | None = None) -> list[SolverInfo]:
+    """Installed backends (optionally only those with ``capability``, one of :data:`CAPABILITIES`)."""
+    if capability is not None and capability not in CAPABILITIES:
+        raise InputError(f"unknown capability {capability!r}; expected one of {CAPABILITIES}")
+    return [s for s in _available() if capability is None or s.can(capability)]
+
+
+def get_solver(name: str) -> SolverInfo:
+    """The installed backend called ``name``.
+
+    Raises
+    ------
+    SolverNotAvailable
+        If ``name`` is unknown or not installed; the message lists the installed ones.
+    """
+    for s in _available():
+        if s.name == name:
+            return s
+    names = [s.name for s in _available()]
+    why = "is not installed" if name in _REGISTRY else "is unknown"
+    raise SolverNotAvailable(
+        f"solver {name!r} {why}; installed solvers: {names} (install the project with `pip install -e .`)"
+    )
+
+
+def solver_tolerance(name: str) -> Any:
+    """The tolerance tier at which ``name``'s answers are compared (see :mod:`qpcontrol.tolerances`)."""
+    return get_solver(name).tolerance
+
+
+def merge_settings(defaults: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
+    """The defaults overridden by the caller's options (nested dictionaries merged one level deep)."""
+    out = dict(defaults)
+    for k, v in options.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = {**out[k], **v}
+        else:
+            out[k] = v
+    return out

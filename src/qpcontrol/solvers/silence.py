@@ -1,0 +1,45 @@
+"""Keep the process's own output streams clean while a backend runs.
+
+Some backends print from C (qpOASES' licence banner, HiGHS' banner, OSQP's
+settings errors) whatever their verbosity options say.  Python-level
+redirection does not reach them, so :func:`captured_output` redirects the
+file descriptors 1 and 2 themselves and hands back what was printed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from typing import Iterator
+
+__all__ = ["captured_output"]
+
+_LIBC = ctypes.CDLL(None)
+
+
+@contextmanager
+def captured_output() -> Iterator[list[str]]:
+    """Redirect fds 1 and 2 to a temporary file; the yielded list receives the captured text on exit."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, ValueError):
+            pass
+    saved = (os.dup(1), os.dup(2))
+    box: list[str] = []
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield box
+        finally:
+            _LIBC.fflush(None)  # C stdio buffers go to the file, not to the restored stream
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+            tmp.seek(0)
+            box.append(tmp.read().decode(errors="replace"))
