@@ -18,7 +18,6 @@ from ..conftest import QP_SOLVERS
 
 #: solvers that need P positive definite; the LQ QP with some R_t = 0 has a singular P
 #: (it is strictly convex only on the dynamics' feasible set).  Known limitation, kept as data.
-NEEDS_PD_P = {"quadprog", "casadi:daqp"}
 
 
 def random_problem(rng, n=4, m=2, T=8, Q=None, singular_R=True):
@@ -38,8 +37,8 @@ def _qp_cases():
         for layout in ("stagewise", "blocked"):
             for singular in (False, True):
                 marks = []
-                if singular and s in NEEDS_PD_P:
-                    marks = [pytest.mark.xfail(reason=f"{s} needs a positive definite P", strict=True)]
+                if singular and not get_solver(s).can("semidefinite"):  # skipped by capability
+                    marks = [pytest.mark.skip(reason=f"{s} needs a positive definite P (no 'semidefinite' capability)")]
                 yield pytest.param(s, layout, singular, id=f"{s}-{layout}-{'singularR' if singular else 'pdR'}",
                                    marks=marks)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, InfeasibleProblem, Status, between, get_solver, sqnorm
+from qpcontrol import QP, available_solvers, InfeasibleProblem, Status, between, get_solver, sqnorm
 
 from ..conftest import EQ_SOLVERS, QP_SOLVERS
 
@@ -130,21 +130,31 @@ def _lp_like():
     return qp, x
 
 
-#: solvers that need a positive definite P (a known limitation, kept as data)
-NEEDS_PD_P = {"quadprog", "casadi:daqp", "casadi:qpoases"}
+SEMIDEFINITE = [s.name for s in available_solvers("semidefinite") if s.can("inequality")]
+NEEDS_PD = [s for s in QP_SOLVERS if s not in SEMIDEFINITE]
 
 
 @pytest.mark.parametrize("make,f_ref", [(_psd_non_unique, 3.0), (_lp_like, -2.5)], ids=["psd_non_unique", "lp_like"])
-@pytest.mark.parametrize("solver", QP_SOLVERS)
+@pytest.mark.parametrize("solver", SEMIDEFINITE)
 def test_degenerate_objective_only(make, f_ref, solver):
     """Non-unique or P = 0 problems: the optimal objective and the certificates, not x (RELIABILITY rule 4)."""
     qp, x = make()
     sol = qp.solve(solver)
-    if solver in NEEDS_PD_P and sol.status != Status.OPTIMAL:
-        pytest.xfail(f"{solver} needs a positive definite P; it reported {sol.status.value}: {sol.message[:80]}")
     tol = get_solver(solver).tolerance
     assert sol.status == Status.OPTIMAL, sol.message
     assert sol.objective == pytest.approx(f_ref, rel=tol.rtol, abs=tol.atol * 10)
+
+
+@pytest.mark.parametrize("make", [_psd_non_unique, _lp_like], ids=["psd_non_unique", "lp_like"])
+@pytest.mark.parametrize("solver", NEEDS_PD)
+def test_solver_without_semidefinite_capability_never_claims_a_wrong_optimum(make, solver):
+    """Solvers that need P > 0 may refuse a singular P, but never report a wrong point as optimal."""
+    qp, x = make()
+    sol = qp.solve(solver)
+    if sol.is_optimal:
+        assert sol.residuals["gap_scaled"] <= 1e-5 and sol.residuals["dual_scaled"] <= 1e-5
+    else:
+        assert sol.x is None and np.isnan(sol.objective)
 
 
 def _infeasible():

@@ -34,6 +34,10 @@ def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: An
         from . import qpsolvers_
 
         return qpsolvers_.solve(info.name, prog, settings, session)
+    if info.family == "daqp":
+        from . import daqp_
+
+        return daqp_.solve(prog, settings, session)
     if info.family == "kkt":
         from . import kkt
 
@@ -188,7 +192,7 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if not optimal:
         extras["raw_point"] = (raw.x, raw.y, raw.z)
         if isinstance(session, dict):  # never warm-start the next solve from a failed point
-            session = {**session, "x": None, "y": None, "z": None}
+            session = {**session, "x": None, "y": None, "z": None, "lam_g": None, "lam_x": None}
     objective = np.nan
     if optimal:
         objective = float(raw.extras.get("nlp_objective", np.nan)) if prog.is_nonlinear else prog.objective(raw.x)

@@ -56,7 +56,12 @@ def solve(plugin: str, program: QuadraticProgram | NonlinearProgram, settings: d
     except RuntimeError as exc:
         raise InputError(f"casadi:{plugin} refused the settings or the problem: {exc}") from exc
     t1 = time.perf_counter()
-    res, t2 = call(solver, dict(x0=_start(prog, session), lbx=prog.lb, ubx=prog.ub, lbg=prog.lbg, ubg=prog.ubg))
+    args = dict(x0=_start(prog, session), lbx=prog.lb, ubx=prog.ub, lbg=prog.lbg, ubg=prog.ubg)
+    if isinstance(session, dict) and session.get("lam_g") is not None and session["lam_g"].shape == (g.numel(),):
+        # a warm start carries the multipliers too: sqpmethod started at a primal optimum with zero
+        # multipliers takes no step and gives up ("Search_Direction_Becomes_Too_Small")
+        args.update(lam_g0=session["lam_g"], lam_x0=session["lam_x"])
+    res, t2 = call(solver, args)
     if isinstance(res, str):
         return failure(res, t0, t1, t2)
     stats = solver.stats()
@@ -79,6 +84,7 @@ def solve(plugin: str, program: QuadraticProgram | NonlinearProgram, settings: d
     return RawResult(
         map_status(stats), x if ok else None, lam_g[: prog.m_affine] if ok else None, z if ok else None,
         raw_status=stats.get("return_status"), iterations=stats.get("iter_count"),
-        setup_time=t1 - t0, solve_time=t2 - t1, session={"x": x if ok else None}, extras=extras,
+        setup_time=t1 - t0, solve_time=t2 - t1, session={"x": x if ok else None, "lam_g": lam_g if ok else None, "lam_x": z if ok else None},
+        extras=extras,
         version=casadi_version(),
     )

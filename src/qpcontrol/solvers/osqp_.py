@@ -83,7 +83,8 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
             why = " ".join(said[0].split()) if said and said[0].strip() else str(err)
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
     t1 = time.perf_counter()
-    res = m.solve(raise_error=False)  # failures become statuses, never exceptions
+    with captured_output():  # OSQP prints from C on some solves ("Polishing not needed ...")
+        res = m.solve(raise_error=False)  # failures become statuses, never exceptions
     t2 = time.perf_counter()
     status_text = str(res.info.status)
     status = _STATUS.get(status_text, "solver_error")

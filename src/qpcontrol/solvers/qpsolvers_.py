@@ -61,8 +61,8 @@ def _check_settings(name: str, settings: dict[str, Any]) -> None:
     elif name == "highs":
         import highspy
 
-        h = highspy.Highs()
-        with captured_output():
+        with captured_output():  # the constructor prints HiGHS' banner
+            h = highspy.Highs()
             unknown = sorted(k for k in settings if h.getOptionValue(k)[0] != highspy.HighsStatus.kOk)
         if unknown:
             raise InputError(f"unknown HiGHS option(s) {unknown}; see HiGHS' option list (e.g. 'time_limit', "

@@ -27,7 +27,7 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
              {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": True, "max_iter": 200000}),
     "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
                  {"tol_gap_abs": _EPS, "tol_gap_rel": _EPS, "tol_feas": _EPS, "verbose": False}),
-    "daqp": ("qpsolvers", "daqp", _QP, HIGH, {}),
+    "daqp": ("daqp", "daqp", _QP, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12}),
     "highs": ("qpsolvers", "highspy", _QP, MID,
               {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
     "piqp": ("qpsolvers", "piqp", _QP, HIGH,
@@ -53,7 +53,12 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
                                 "res_d_max": _EPS, "res_m_max": _EPS}}),
     "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
                       {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
-    "casadi:daqp": ("casadi-conic", "casadi", _QP - {"semidefinite"}, HIGH, {}),
+    # DAQP's proximal outer iterations (eps_prox > 0) make it solve QPs whose P is only semidefinite;
+    # measured here: eps_prox 1e-6 leaves 3e-7 on a strictly convex trajectory QP, 1e-8 leaves 3e-9, and
+    # 1e-10 stalls on an LP-like problem (objective off by 7e-6): 1e-8 is the setting that serves both.
+    # Through casadi its primal tolerance is not tightened (equality rows left at 4e-7 on an LQ QP
+    # with singular R, seen here), hence the mid tier.
+    "casadi:daqp": ("casadi-conic", "casadi", _QP, MID, {"daqp": {"eps_prox": 1e-8}}),
     "casadi:highs": ("casadi-conic", "casadi", _QP, MID,
                      {"highs": {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS,
                                 "log_to_console": False, "output_flag": False}}),

@@ -1,18 +1,20 @@
 """Keep the process's own output streams clean while a backend runs.
 
 Some backends print from C (qpOASES' licence banner, HiGHS' banner, OSQP's
-settings errors) whatever their verbosity options say.  Python-level
-redirection does not reach them, so :func:`captured_output` redirects the
-file descriptors 1 and 2 themselves and hands back what was printed.
+settings errors) whatever their verbosity options say, and CasADi routes its
+plugins' messages through Python's ``sys.stdout``.  :func:`captured_output`
+redirects both: the file descriptors 1 and 2 themselves, and Python's
+``sys.stdout``/``sys.stderr``; it hands back what was printed.
 """
 
 from __future__ import annotations
 
 import ctypes
+import io
 import os
 import sys
 import tempfile
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from typing import Iterator
 
 __all__ = ["captured_output"]
@@ -30,11 +32,13 @@ def captured_output() -> Iterator[list[str]]:
             pass
     saved = (os.dup(1), os.dup(2))
     box: list[str] = []
+    text = io.StringIO()
     with tempfile.TemporaryFile() as tmp:
         try:
             os.dup2(tmp.fileno(), 1)
             os.dup2(tmp.fileno(), 2)
-            yield box
+            with redirect_stdout(text), redirect_stderr(text):
+                yield box
         finally:
             _LIBC.fflush(None)  # C stdio buffers go to the file, not to the restored stream
             os.dup2(saved[0], 1)
@@ -42,4 +46,4 @@ def captured_output() -> Iterator[list[str]]:
             os.close(saved[0])
             os.close(saved[1])
             tmp.seek(0)
-            box.append(tmp.read().decode(errors="replace"))
+            box.append(tmp.read().decode(errors="replace") + text.getvalue())

@@ -1,0 +1,82 @@
+"""DAQP called directly: dense dual active-set, the fastest backend for small dense QPs (one IK step).
+
+Through qpsolvers DAQP's exit flag is dropped, so an iteration limit could
+not be told from a failure; called directly, the flag maps onto our statuses.
+Bounds are DAQP's "simple bounds" (the first ``n`` constraints, no matrix
+row); rows with ``l = u`` are marked as equalities.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import time
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import InputError
+from ..program import QuadraticProgram
+from .base import RawResult
+
+#: DAQP's representation of an absent side.
+_INF = 1e30
+_EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_iter", -7: "max_iter"}
+
+
+@functools.lru_cache(maxsize=1)
+def _settings_names() -> frozenset[str]:
+    import daqp
+
+    params = inspect.signature(daqp.solve).parameters
+    return frozenset(params) - {"H", "f", "A", "bupper", "blower", "sense", "primal_start", "dual_start"}
+
+
+def daqp_form(prog: QuadraticProgram) -> tuple[np.ndarray, ...]:
+    """``(H, f, A, bupper, blower, sense)``: the ``n`` bounds first, then the rows of ``C``."""
+    H = prog.P.toarray()
+    A = prog.C.toarray()
+    bupper = np.minimum(np.concatenate([prog.ub, prog.u]), _INF)
+    blower = np.maximum(np.concatenate([prog.lb, prog.l]), -_INF)
+    sense = np.zeros(prog.n + prog.m, dtype=np.int32)
+    sense[prog.n + np.flatnonzero(prog.l == prog.u)] = 5  # equality rows
+    return H, np.array(prog.q), A, bupper, blower, sense
+
+
+def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
+    """Solve with DAQP; warm-start from the previous primal point."""
+    import daqp
+
+    unknown = sorted(set(settings) - _settings_names())
+    if unknown:
+        raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
+    t0 = time.perf_counter()
+    H, f, A, bupper, blower, sense = daqp_form(prog)
+    start = session.get("x") if isinstance(session, dict) else None
+    kwargs = dict(settings)
+    if start is not None and np.shape(start) == (prog.n,):
+        kwargs["primal_start"] = np.array(start)
+    t1 = time.perf_counter()
+    try:
+        x, _, exitflag, info = daqp.solve(H, f, A, bupper, blower, sense, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"invalid DAQP settings {settings}: {exc}") from exc
+    t2 = time.perf_counter()
+    status = _EXIT.get(int(exitflag), "failed")
+    ok = status == "optimal" and x is not None and np.all(np.isfinite(x))
+    lam = np.asarray(info.get("lam", np.full(prog.n + prog.m, np.nan)), dtype=np.float64)
+    xo = np.array(x, dtype=np.float64) if ok else None
+    return RawResult(
+        status, xo, lam[prog.n :].copy() if ok else None, lam[: prog.n].copy() if ok else None,
+        raw_status=int(exitflag), iterations=int(info.get("iterations", 0)), setup_time=t1 - t0,
+        solve_time=t2 - t1, session={"x": xo}, version=_version(),
+    )
+
+
+def _version() -> str:
+    import importlib.metadata as md
+
+    try:
+        return md.version("daqp")
+    except md.PackageNotFoundError:
+        return ""

@@ -1,0 +1,60 @@
+"""Solver settings: unknown names and bad values are input errors; iteration limits are reported as such."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpcontrol import QP, InputError, Status, available_solvers, sqnorm
+
+_INSTALLED = {s.name for s in available_solvers()}
+
+
+def _qp(rng=None):
+    rng = rng or np.random.default_rng(7)
+    n = 30
+    M = rng.standard_normal((n, n))
+    qp = QP()
+    x = qp.variable("x", n)
+    qp.minimize(sqnorm(M.T @ x + rng.standard_normal(n)) + sqnorm(x))
+    qp.subject_to(rng.standard_normal((40, n)) @ x <= 0.1 * rng.random(40))
+    return qp, x
+
+
+UNKNOWN = [("osqp", {"eps_absolute": 1e-8}), ("piqp", {"eps_absolute": 1e-8}), ("highs", {"primal_tol": 1e-8}),
+           ("clarabel", {"tol_gap": 1e-8}), ("daqp", {"tol": 1e-8}), ("proxqp", {"eps": 1e-8}),
+           ("scs", {"eps": 1e-8}), ("quadprog", {"tol": 1e-8}), ("casadi:qpoases", {"print_level": 0}),
+           ("casadi:osqp", {"polish_refine": 3}), ("casadi:ipopt", {"ipopt.tolerance": 1e-8})]
+
+
+@pytest.mark.parametrize("solver,option", [pytest.param(s, o, id=s) for s, o in UNKNOWN if s in _INSTALLED])
+def test_unknown_option_is_an_input_error_naming_it(solver, option):
+    qp, x = _qp()
+    name = next(iter(option)).split(".")[-1]
+    with pytest.raises(InputError, match=name):
+        qp.solve(solver, **option)
+    assert qp.solve(solver).is_optimal  # nothing was left half-configured
+
+
+@pytest.mark.parametrize("solver,option,word", [("osqp", {"eps_abs": -1.0}, "eps_abs must be nonnegative"),
+                                                ("osqp", {"max_iter": 0}, "max_iter must be positive"),
+                                                ("osqp", {"eps_abs": "tight"}, "incompatible")])
+def test_bad_option_value_is_an_input_error_with_the_reason(solver, option, word):
+    qp, _ = _qp()
+    with pytest.raises(InputError, match=word):
+        qp.solve(solver, **option)
+
+
+LIMITS = [("osqp", {"max_iter": 1}), ("clarabel", {"max_iter": 1}), ("proxqp", {"max_iter": 1}),
+          ("piqp", {"max_iter": 1}), ("scs", {"max_iters": 2}), ("daqp", {"iter_limit": 1}),
+          ("casadi:qpoases", {"nWSR": 1}), ("casadi:osqp", {"osqp": {"max_iter": 1}}),
+          ("casadi:proxqp", {"proxqp": {"max_iter": 1}}), ("casadi:ipopt", {"ipopt.max_iter": 1})]
+
+
+@pytest.mark.parametrize("solver,option", [pytest.param(s, o, id=s) for s, o in LIMITS if s in _INSTALLED])
+def test_iteration_limit_is_reported_as_max_iter(solver, option):
+    qp, x = _qp()
+    sol = qp.solve(solver, warm_start=False, **option)
+    assert sol.status == Status.MAX_ITER, (sol.status, sol.raw_status, sol.message)
+    assert sol.x is None and np.isnan(sol.objective)
+    assert qp.solve(solver, warm_start=False).is_optimal

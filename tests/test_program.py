@@ -1,0 +1,88 @@
+"""The standard forms are plain records: they pickle, solve in another process, and validate their shapes."""
+
+from __future__ import annotations
+
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+
+import casadi as ca
+import multiprocessing
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from qpcontrol import QP, DimensionError, InputError, NonlinearProgram, QuadraticProgram, apply, between, solve, sqnorm
+from qpcontrol.tolerances import EXACT
+
+
+def _problem(rng):
+    qp = QP()
+    x = qp.variable("x", 4)
+    A = rng.standard_normal((2, 4))
+    qp.minimize(sqnorm(x - rng.standard_normal(4)) + 1.5)
+    qp.subject_to(between(-0.2, A @ x, 0.3), name="rows")
+    qp.subject_to(x <= 0.4, name="box")
+    return qp, x
+
+
+def _solve_remote(blob: bytes) -> tuple[str, np.ndarray, float]:
+    sol = solve(pickle.loads(blob), "clarabel")
+    return sol.status.value, sol.x, sol.objective
+
+
+def test_quadratic_program_holds_no_dsl_objects_and_pickles(rng):
+    qp, _ = _problem(rng)
+    prog = qp.compile()
+    assert isinstance(prog, QuadraticProgram)
+    back = pickle.loads(pickle.dumps(prog))
+    for name in ("P", "C"):
+        assert (getattr(back, name) != getattr(prog, name)).nnz == 0
+    for name in ("q", "l", "u", "lb", "ub"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(prog, name))
+    assert back.r == prog.r and set(back.constraints) == {"rows", "box"}
+
+
+def test_program_solved_in_another_process_gives_the_same_answer(rng):
+    qp, x = _problem(rng)
+    local = qp.solve("clarabel")
+    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing shared but the bytes
+    with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+        status, xr, obj = pool.submit(_solve_remote, pickle.dumps(qp.compile())).result(timeout=120)
+    assert status == "optimal"
+    np.testing.assert_allclose(xr, local.x, rtol=EXACT.rtol, atol=EXACT.atol)
+    assert obj == pytest.approx(local.objective, rel=EXACT.rtol, abs=EXACT.atol)
+
+
+def test_solution_of_a_bare_program_is_read_by_variable_name(rng):
+    qp, x = _problem(rng)
+    sol = solve(qp.compile(), "clarabel")
+    np.testing.assert_array_equal(sol["x"], sol.x[qp.compile().variables["x"]])
+    with pytest.raises(InputError, match="no modelling-DSL evaluator"):
+        sol[x]
+
+
+def test_nonlinear_program_pickles_and_solves(rng):
+    q = ca.SX.sym("q", 2)
+    phi = ca.Function("phi", [q], [ca.vertcat(ca.sin(q[0]) + q[1], q[1] ** 2)])
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(apply(phi, x) - np.array([0.3, 0.2])) + 1e-2 * sqnorm(x))
+    prog = qp.compile()
+    assert isinstance(prog, NonlinearProgram)
+    back = pickle.loads(pickle.dumps(prog))
+    a, b = solve(prog, "casadi:ipopt"), solve(back, "casadi:ipopt")
+    assert a.is_optimal and b.is_optimal
+    np.testing.assert_allclose(a.x, b.x, rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+def test_record_validates_its_shapes():
+    good = dict(P=sp.csc_matrix(np.eye(2)), q=np.zeros(2), r=0.0, C=sp.csc_matrix((0, 2)), l=np.zeros(0),
+                u=np.zeros(0), lb=np.full(2, -np.inf), ub=np.full(2, np.inf), variables={"x": np.arange(2)},
+                constraints={})
+    QuadraticProgram(**good)
+    with pytest.raises(DimensionError, match="`P` must be a sparse \\(2, 2\\)"):
+        QuadraticProgram(**{**good, "P": sp.csc_matrix(np.eye(3))})
+    with pytest.raises(DimensionError, match="`lb` must have shape \\(2,\\)"):
+        QuadraticProgram(**{**good, "lb": np.zeros(3)})
+    with pytest.raises(InputError, match="`q` and `r` must be finite"):
+        QuadraticProgram(**{**good, "q": np.array([np.nan, 0.0])})
