@@ -23,7 +23,7 @@ from .laws.processes import (
 from .laws.tasks import (
     DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
 )
-from .robots import PlanarArm
+from .models import PlanarArm
 from .solvers import available_solvers, get_solver, solver_tolerance
 
 __version__ = "0.1.0"

@@ -10,7 +10,7 @@ from qpcontrol import QP, Status, apply, sqnorm
 from qpcontrol.laws.tasks import (
     DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks, task_cost,
 )
-from qpcontrol.robots import PlanarArm
+from qpcontrol.models import PlanarArm
 
 T = 10
 

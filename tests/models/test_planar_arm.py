@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol.exceptions import InputError
-from qpcontrol.robots import PlanarArm
+from qpcontrol.exceptions import DimensionError, InputError
+from qpcontrol.models import PlanarArm
 
 
 def test_jacobian_against_finite_differences(rng):
@@ -43,3 +43,19 @@ def test_two_link_dynamics_textbook(rng):
 def test_bad_lengths():
     with pytest.raises(InputError, match="lengths"):
         PlanarArm([0.5, -0.1])
+
+
+@pytest.mark.parametrize("name, args, exc, pattern", [
+    ("fk", (np.ones(2),), DimensionError, r"`q` must have shape \(3,\); got shape \(2,\)"),
+    ("bias", (np.ones(3), np.ones(4)), DimensionError, r"`qd` must have shape \(3,\); got shape \(4,\)"),
+    ("jacobian_dot", (np.ones(3),), InputError, r"`jacobian_dot` takes 2 inputs \(q, qd\); got 1"),
+    ("pose", (np.ones(3),), InputError, r"`name` must be one of \['fk', 'jacobian'"),
+], ids=["short-q", "long-qd", "arity", "no-pose"])
+def test_evaluate_rejects_bad_input_unchanged(name, args, exc, pattern):
+    arm = PlanarArm([0.5, 0.4, 0.3])
+    copies = [a.copy() for a in args]
+    with pytest.raises(exc, match=pattern):
+        arm.evaluate(name, *args)
+    for a, c in zip(args, copies):
+        np.testing.assert_array_equal(a, c)
+    assert arm.n == arm.dof == 3

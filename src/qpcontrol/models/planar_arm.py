@@ -1,4 +1,4 @@
-r"""Robot models with CasADi kinematics and dynamics: a planar n-link arm of uniform rods.
+r"""A planar n-link arm of uniform rods with CasADi kinematics and dynamics.
 
 Joint angles are relative; link ``i`` has absolute angle :math:`\theta_i = \sum_{j \le i} q_j`,
 length :math:`l_i`, mass :math:`m_i`, centre of mass at :math:`l_i/2` and inertia
@@ -20,14 +20,15 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ._validation import as_vector
-from .exceptions import InputError
+from .._validation import as_vector
+from ..exceptions import InputError
+from .base import RobotModel
 
 __all__ = ["PlanarArm"]
 
 
 @dataclass(frozen=True)
-class PlanarArm:
+class PlanarArm(RobotModel):
     r"""A planar arm of ``len(lengths)`` uniform rods (module docstring).
 
     Attributes
@@ -85,14 +86,3 @@ class PlanarArm:
         object.__setattr__(self, "jacobian_dot", ca.Function("Jdot", [q, qd], [ca.jtimes(J, q, qd)], ["q", "qd"], ["Jdot"]))
         object.__setattr__(self, "mass_matrix", ca.Function("M", [q], [M], ["q"], ["M"]))
         object.__setattr__(self, "bias", ca.Function("F", [q, qd], [F], ["q", "qd"], ["F"]))
-
-    @property
-    def dof(self) -> int:
-        """Number of joints."""
-        return len(self.lengths)
-
-    def evaluate(self, name: str, *args: np.ndarray) -> np.ndarray:
-        """Numeric value of one of the functions (``"fk"``, ``"jacobian"``, ...) as a numpy array."""
-        f = getattr(self, name)
-        out = np.asarray(f(*args), dtype=np.float64)
-        return out.ravel() if out.ndim == 2 and out.shape[1] == 1 else out
