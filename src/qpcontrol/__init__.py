@@ -23,7 +23,7 @@ from .laws.processes import (
 from .laws.tasks import (
     DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
 )
-from .models import PlanarArm
+from .models import Panda, PlanarArm
 from .solvers import available_solvers, get_solver, solver_tolerance
 
 __version__ = "0.1.0"
@@ -40,5 +40,5 @@ __all__ = [
     "LQProblem", "RiccatiResult", "Rollout", "riccati", "rollout", "build_lq_qp", "dare", "DareResult",
     "forward_messages", "backward_messages", "state_posterior", "transition_covariance", "ProcessModel",
     "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
-    "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
+    "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm", "Panda",
 ]
