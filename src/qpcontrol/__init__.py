@@ -25,7 +25,7 @@ from .laws.processes import (
 from .laws.tasks import (
     DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
 )
-from .robots import PlanarArm
+from .models import Panda, PlanarArm
 from .solvers import SolverInfo, available_solvers, get_solver, solve, solver_tolerance
 from .laws.ik.limits import JointLimits
 
@@ -44,5 +44,5 @@ __all__ = [
     "LQProblem", "RiccatiResult", "Rollout", "riccati", "rollout", "build_lq_qp", "dare", "DareResult",
     "forward_messages", "backward_messages", "state_posterior", "transition_covariance", "ProcessModel",
     "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
-    "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
+    "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm", "Panda",
 ]
