@@ -4,7 +4,11 @@ Each file (``../shared/data/maros_meszaros``) is entered through the DSL as a
 user would: one variable, ``0.5 * quad(x, P) + q @ x + r``, the rows of ``A``
 as double-sided constraints (equalities where ``u - l < 1e-10``) and the
 identity rows as variable bounds.  Objectives are compared relatively at 1e-6
-of ``max(1, |opt|)`` (the references have 8 significant figures).
+of ``max(1, |opt|, |r|)``: the references have about 8 significant figures of
+the objective's terms, not of their sum.  HS268 shows why: its constant is
+``r = 14463`` and its optimum about 0; the published 5.7310705e-07 is itself
+that far from the true optimum (proxqp, DAQP and qpOASES reach ``|f| < 2e-12``),
+and Clarabel's 2.6e-06 is a relative error of 1e-10 of the terms.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import pytest
 import scipy.io
 import scipy.sparse as sp
 
-from qpcontrol import QP, Status, between, quad
+from qpcontrol import QP, Solution, Status, between, quad
 
 from ..conftest import QP_SOLVERS, SHARED
 
@@ -54,16 +58,36 @@ def _build(name: str):
     return qp
 
 
+_BUILT: dict[str, QP] = {}
+_SOLVED: dict[tuple[str, str], Solution] = {}
+
+
+def _solved(name: str, solver: str) -> Solution:
+    """One cold solve per (problem, solver), shared by the tests below."""
+    if name not in _BUILT:
+        _BUILT[name] = _build(name)
+    if (name, solver) not in _SOLVED:
+        _SOLVED[name, solver] = _BUILT[name].solve(solver, warm_start=False)
+    return _SOLVED[name, solver]
+
+
+def _error(name: str, sol: Solution) -> float:
+    return abs(sol.objective - OPT[name]) / max(1.0, abs(OPT[name]), abs(sol.program.r))
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
 @pytest.mark.parametrize("name", sorted(OPT))
-def test_published_optimum_reached_and_no_false_optimal(name):
-    qp = _build(name)
-    reached = []
-    for solver in QP_SOLVERS:
-        sol = qp.solve(solver, warm_start=False)
-        if sol.status == Status.OPTIMAL:
-            err = abs(sol.objective - OPT[name]) / max(1.0, abs(OPT[name]))
-            # no solver may report optimal for a wrong objective (our residual check must catch it)
-            assert err <= 1e-4, f"{solver} reported optimal with objective {sol.objective} vs {OPT[name]}"
-            if err <= REL:
-                reached.append(solver)
+def test_each_solver_reaches_the_optimum_or_says_it_did_not(name, solver):
+    """Per solver: ``optimal`` only with the published objective (relative 1e-6); otherwise an honest status."""
+    sol = _solved(name, solver)
+    if sol.status == Status.OPTIMAL:
+        assert _error(name, sol) <= REL, f"{solver} reported optimal with objective {sol.objective!r}; published {OPT[name]!r}"
+    else:
+        assert sol.x is None and np.isnan(sol.objective)
+        assert sol.status in (Status.INACCURATE, Status.MAX_ITER, Status.SOLVER_ERROR), sol.status  # all are feasible
+
+
+@pytest.mark.parametrize("name", sorted(OPT))
+def test_published_optimum_is_reached_by_some_solver(name):
+    reached = [s for s in QP_SOLVERS if _solved(name, s).is_optimal and _error(name, _solved(name, s)) <= REL]
     assert reached, f"no solver reached the published optimum of {name}"

@@ -21,7 +21,7 @@ from .base import RawResult
 from .silence import captured_output
 
 #: plugins that print from C whatever their options say (qpOASES' banner, HiGHS' banner).
-_NOISY = {"qpoases", "highs"}
+_NOISY = {"qpoases", "highs", "osqp"}
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
 
