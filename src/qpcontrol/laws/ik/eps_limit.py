@@ -1,0 +1,289 @@
+r"""The limit :math:`\varepsilon \to 0` of the regularised multi-task law (88)–(89) and prioritised IK (93)–(94).
+
+The regularised law with task covariances :math:`C_i = \varepsilon^{p_i} I_{d_i}`
+and the metric scaled as :math:`W_\varepsilon = \varepsilon^{p_W} W` is
+
+.. math::
+    \dot q_\varepsilon = \operatorname*{argmin}_{\dot q}
+    \sum_{i=1}^m \varepsilon^{-p_i}\|J_i\dot q - \dot y_i\|^2 + \varepsilon^{p_W}\|\dot q - h\|_W ,
+
+which is (89) (with :math:`J_i` in place of the printed :math:`J`) up to a
+constant.  As :math:`\varepsilon \to 0` a sum of quadratics with weights of
+distinct orders tends to the lexicographic minimiser, heaviest first.  So
+:math:`\dot q_\varepsilon` tends to the prioritised solution (93)–(94) with the
+:math:`W`-weighted pseudo-inverse **iff the exponents are strictly separated,
+the regulariser last**: :math:`p_1 > p_2 > \dots > p_m > -p_W`.
+
+* The notes' schedule :math:`p_i = m - i`, :math:`p_W = 0` violates this: the
+  lowest task has :math:`C_m = I`, the same order as the regulariser, and the
+  limit is :math:`\operatorname{argmin}_{S_{m-1}} \|J_m\dot q - \dot y_m\|^2 + \|\dot q - h\|_W`
+  over the optimal set :math:`S_{m-1}` of the first :math:`m-1` tasks — a
+  *damped* last task, not (93)–(94) (for :math:`m = 1` no limit is taken at all).
+  It gives (93)–(94) only in special cases, e.g. when the first :math:`m-1`
+  tasks already fix :math:`\dot q` (docs/errata.md E28).
+* ``schedule="corrected"``: :math:`p_i = m - i + 1`, :math:`p_W = 0` — the same
+  as the notes' :math:`C_i` with :math:`W` scaled by :math:`\varepsilon`; any
+  :math:`p_W > 0` with the notes' :math:`C_i` works too.
+
+**Order of convergence** (measured in the tests, docs/errata.md E29):
+:math:`\|\dot q_\varepsilon - \dot q^*\| = O(\varepsilon^{g})` with :math:`g` the
+smallest gap :math:`p_i - p_{i+1}` (:math:`p_{m+1} := -p_W`) between levels that
+actually compete.  When the stacked Jacobian has full row rank (no conflict)
+only the last gap :math:`p_m + p_W` matters; with conflicting or over-determined
+stacks the gaps between the conflicting levels count as well.  For the
+corrected schedule :math:`g = 1`.
+
+**Numerics.** The normal equations :math:`\sum_i J_i^\top C_i^{-1}J_i + W` have
+condition :math:`\sim\varepsilon^{-p_1}` and lose all digits near
+:math:`\varepsilon \approx u^{1/p_1}` (:math:`u` = unit round-off).  Instead the
+weighted least-squares problem is solved in the scaled, stacked form
+
+.. math::
+    \begin{pmatrix} \varepsilon^{(p_1-p_1)/2} J_1 \\ \vdots \\ \varepsilon^{(p_1-p_m)/2} J_m \\
+    \varepsilon^{(p_1+p_W)/2} L^\top \end{pmatrix} \dot q \approx
+    \begin{pmatrix} \varepsilon^{(p_1-p_1)/2} \dot y_1 \\ \vdots \\ \varepsilon^{(p_1-p_m)/2} \dot y_m \\
+    \varepsilon^{(p_1+p_W)/2} L^\top h \end{pmatrix}, \qquad W = LL^\top,
+
+(all weights :math:`\le 1`, so nothing overflows), rows ordered by decreasing
+weight, by Householder QR with column pivoting — the combination that is
+row-wise backward stable for stiff weighted least squares (Powell & Reid;
+Cox & Higham).  Its accuracy against exact rational arithmetic is at round-off
+for all tested :math:`\varepsilon` down to 1e-30 when no task is exactly
+dependent on higher ones.  When one is (an exact conflict), the regularised
+problem *itself* is ill-conditioned: a row-wise perturbation of relative size
+:math:`u` changes :math:`\dot q_\varepsilon` by about :math:`u\,\varepsilon^{-p_k}`
+(:math:`k` the conflicting level), so no double-precision method resolves it
+below :math:`\varepsilon \approx u^{1/(p_k+1)}`; the tests measure both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+from ..._validation import as_vector
+from ...exceptions import DimensionError, InputError
+from .prioritized import prioritized_ik, validate_task_stack
+
+__all__ = ["EpsLimitResult", "eps_limit", "eps_regularized_ik", "eps_schedule"]
+
+F64 = NDArray[np.float64]
+
+#: the schedules by name: (task exponents p_i for i = 1..m, metric exponent p_W)
+SCHEDULES = ("notes", "corrected")
+
+
+def eps_schedule(schedule: str | Sequence[float], m: int) -> tuple[F64, float]:
+    r"""Exponents ``(p, p_W)`` of :math:`C_i = \varepsilon^{p_i} I` and :math:`W_\varepsilon = \varepsilon^{p_W} W`.
+
+    Parameters
+    ----------
+    schedule : {"notes", "corrected"} or sequence of float
+        ``"notes"``: :math:`p_i = m - i`, :math:`p_W = 0` (as printed after eq. 94);
+        ``"corrected"``: :math:`p_i = m - i + 1`, :math:`p_W = 0`;
+        or ``m`` exponents :math:`p_i` (then :math:`p_W = 0`), or ``m + 1``
+        exponents, the last being :math:`p_W`.
+    m : int
+        Number of tasks.
+
+    Raises
+    ------
+    InputError
+        Unknown schedule name or non-finite exponents.
+    DimensionError
+        A sequence of neither ``m`` nor ``m + 1`` exponents.
+    """
+    i = np.arange(1, m + 1, dtype=np.float64)
+    if isinstance(schedule, str):
+        if schedule == "notes":
+            return m - i, 0.0
+        if schedule == "corrected":
+            return m - i + 1.0, 0.0
+        raise InputError(f"`schedule` must be one of {SCHEDULES} or a sequence of exponents; got {schedule!r}")
+    p = as_vector(schedule, "schedule")
+    if p.size == m:
+        return p, 0.0
+    if p.size == m + 1:
+        return p[:m], float(p[m])
+    raise DimensionError(f"`schedule` must have {m} task exponents (or {m + 1} with the metric's); got {p.size}")
+
+
+def _stacked_solve(mats: list[F64], tgts: list[F64], W: F64, h: F64, eps: float, p: F64, pW: float) -> F64:
+    """Scaled stacked least squares by column-pivoted Householder QR, rows by decreasing weight."""
+    top = max(float(p.max()), -pW)
+    L = np.linalg.cholesky(W)
+    blocks: list[tuple[float, F64, F64]] = [(float(p_i), J, y) for p_i, J, y in zip(p, mats, tgts)]
+    blocks.append((-pW, np.asarray(L.T, dtype=np.float64), np.asarray(L.T @ h, dtype=np.float64)))
+    blocks.sort(key=lambda b: -b[0])  # stable: equal exponents keep the priority order
+    rows, rhs = [], []
+    for p_i, M, y in blocks:
+        s = eps ** ((top - p_i) / 2.0)  # <= 1: nothing overflows
+        if not (np.isfinite(s) and s > 0.0):
+            raise InputError(f"`eps` = {eps:.3g} is too small for the schedule: a row weight eps^{(top - p_i) / 2:g} underflows")
+        rows.append(s * M)
+        rhs.append(s * y)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    Q, R, perm = sla.qr(A, mode="economic", pivoting=True)
+    x = np.empty(A.shape[1])
+    x[perm] = sla.solve_triangular(R, Q.T @ b)
+    return x
+
+
+def _eps_values(eps: ArrayLike) -> F64:
+    e = as_vector(np.atleast_1d(np.asarray(eps, dtype=np.float64)), "eps")
+    if e.size == 0:
+        raise InputError("`eps` must contain at least one value; got none")
+    bad = np.flatnonzero(~((e > 0) & (e < 1)))
+    if bad.size:
+        raise InputError(f"`eps` must lie in (0, 1); got eps[{int(bad[0])}] = {float(e[bad[0]])!r}")
+    if e.size > 1 and not np.all(np.diff(e) < 0):
+        i = int(np.flatnonzero(np.diff(e) >= 0)[0])
+        raise InputError(f"`eps` must be strictly decreasing (a sequence tending to 0); got eps[{i}] = {float(e[i])!r} "
+                         f"<= eps[{i + 1}] = {float(e[i + 1])!r}")
+    return e
+
+
+def eps_regularized_ik(
+    Js: Sequence[ArrayLike],
+    ydots: Sequence[ArrayLike],
+    eps: float,
+    W: ArrayLike | None = None,
+    h: ArrayLike | None = None,
+    *,
+    schedule: str | Sequence[float] = "corrected",
+) -> F64:
+    r"""The regularised multi-task law (88)–(89) with :math:`C_i = \varepsilon^{p_i} I`, :math:`W_\varepsilon = \varepsilon^{p_W}W`.
+
+    Solved in the scaled stacked least-squares form (module docstring), never
+    through the normal equations.
+
+    Parameters
+    ----------
+    Js, ydots, W, h
+        As in :func:`~qpcontrol.laws.ik.prioritized.prioritized_ik`.
+    eps : float
+        :math:`\varepsilon \in (0, 1)`.
+    schedule : str or sequence of float
+        See :func:`eps_schedule` (default ``"corrected"``).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+
+    Raises
+    ------
+    InputError, DimensionError, NonConvexError
+        On bad tasks, ``W`` or ``h`` (as :func:`prioritized_ik`), ``eps`` outside
+        (0, 1), a bad schedule, or an ``eps`` so small that a row weight underflows.
+
+    Notes
+    -----
+    Implements eq. (89) of the seed notes (with :math:`J_i` for the printed
+    :math:`J`) for the schedule discussed after eq. (94); see docs/errata.md E28–E31.
+    """
+    mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
+    if np.ndim(eps) != 0:
+        raise DimensionError(f"`eps` must be a scalar; got shape {np.shape(eps)}")
+    e = float(_eps_values([eps])[0])
+    p, pW = eps_schedule(schedule, len(mats))
+    return _stacked_solve(mats, tgts, Wm, hv, e, p, pW)
+
+
+@dataclass(frozen=True)
+class EpsLimitResult:
+    r"""The result of :func:`eps_limit`.
+
+    Attributes
+    ----------
+    eps : ndarray, shape (k,)
+        The decreasing values of :math:`\varepsilon`.
+    solutions : ndarray, shape (k, n)
+        :math:`\dot q_\varepsilon` for each value.
+    limit : ndarray, shape (n,)
+        The prioritised solution (93)–(94) (:func:`prioritized_ik`, same ``W``, ``h``).
+    distances : ndarray, shape (k,)
+        :math:`\|\dot q_\varepsilon - \dot q^*\|_2`.
+    order : float
+        Slope of :math:`\log` distance against :math:`\log\varepsilon`
+        (least-squares line through the points with a positive distance;
+        NaN if fewer than two).  About 0 means no convergence.
+    exponents : ndarray, shape (m,)
+        The :math:`p_i` used.
+    metric_exponent : float
+        The :math:`p_W` used.
+    """
+
+    eps: F64
+    solutions: F64
+    limit: F64
+    distances: F64
+    order: float
+    exponents: F64
+    metric_exponent: float
+
+    @property
+    def relative_distances(self) -> F64:
+        r""":math:`\|\dot q_\varepsilon - \dot q^*\| / \max(1, \|\dot q^*\|)`."""
+        return self.distances / max(1.0, float(np.linalg.norm(self.limit)))
+
+
+def eps_limit(
+    Js: Sequence[ArrayLike],
+    ydots: Sequence[ArrayLike],
+    W: ArrayLike | None = None,
+    h: ArrayLike | None = None,
+    eps: ArrayLike = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3),
+    schedule: str | Sequence[float] = "corrected",
+    *,
+    rcond: float | None = None,
+) -> EpsLimitResult:
+    r"""Follow the regularised law (89) with :math:`C_i = \varepsilon^{p_i} I` along :math:`\varepsilon \to 0`.
+
+    Returns :math:`\dot q_\varepsilon` per :math:`\varepsilon`, the distance to
+    :func:`prioritized_ik` and the fitted order of convergence.  Whether and
+    how fast it converges depends on the schedule (module docstring): the notes'
+    :math:`p_i = m - i` does not converge to (93)–(94) in general,
+    ``"corrected"`` (:math:`p_i = m - i + 1`) does, at order 1.
+
+    Parameters
+    ----------
+    Js, ydots, W, h
+        As in :func:`~qpcontrol.laws.ik.prioritized.prioritized_ik`.
+    eps : array_like
+        Strictly decreasing values in (0, 1).  The default, 1e-1 ... 1e-3, stays
+        above the round-off floor :math:`u^{1/(p_k+1)}` of exactly conflicting
+        stacks up to :math:`m = 5` (module docstring).
+    schedule : str or sequence of float
+        See :func:`eps_schedule`.
+    rcond : float, optional
+        Rank tolerance of the prioritised limit (:func:`prioritized_ik`).
+
+    Returns
+    -------
+    EpsLimitResult
+
+    Raises
+    ------
+    InputError
+        ``eps`` empty, outside (0, 1) or not strictly decreasing; bad tasks or schedule.
+    DimensionError, NonConvexError
+        As :func:`prioritized_ik` and :func:`eps_schedule`.
+
+    Notes
+    -----
+    Tests the claim after eq. (94) of the seed notes; see docs/errata.md E28–E31.
+    """
+    mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
+    e = _eps_values(eps)
+    p, pW = eps_schedule(schedule, len(mats))
+    limit = prioritized_ik(mats, tgts, Wm, hv, rcond=rcond).dq
+    sols = np.array([_stacked_solve(mats, tgts, Wm, hv, float(x), p, pW) for x in e])
+    dist = np.linalg.norm(sols - limit, axis=1)
+    ok = dist > 0
+    order = float(np.polyfit(np.log(e[ok]), np.log(dist[ok]), 1)[0]) if np.count_nonzero(ok) >= 2 else float("nan")
+    return EpsLimitResult(eps=e, solutions=sols, limit=limit, distances=dist, order=order, exponents=p,
+                          metric_exponent=pW)
