@@ -42,3 +42,16 @@ __all__ = [
     "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
     "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
 ]
+
+# section 3.6: prioritised IK (93)-(94), the hierarchical QP, and the eps -> 0 limit of (88)-(89)
+from .laws.ik.eps_limit import EpsLimitResult, eps_limit, eps_regularized_ik, eps_schedule
+from .laws.ik.hierarchical import (
+    HierarchicalSolution, HierarchyLevel, LevelOutcome, build_prioritized_ik_qp, solve_hierarchical,
+)
+from .laws.ik.prioritized import PrioritizedSolution, prioritized_ik, weighted_pinv
+
+__all__ += [
+    "prioritized_ik", "PrioritizedSolution", "weighted_pinv", "solve_hierarchical", "build_prioritized_ik_qp",
+    "HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "eps_limit", "EpsLimitResult", "eps_regularized_ik",
+    "eps_schedule",
+]

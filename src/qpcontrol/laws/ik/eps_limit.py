@@ -1,4 +1,4 @@
-r"""The limit :math:`\varepsilon \to 0` of the regularised multi-task law (88)–(89) and prioritised IK (93)–(94).
+r"""The limit :math:`\varepsilon \to 0` of the regularised multi-task law, eqs. (88)–(89), and prioritised IK (93)–(94).
 
 The regularised law with task covariances :math:`C_i = \varepsilon^{p_i} I_{d_i}`
 and the metric scaled as :math:`W_\varepsilon = \varepsilon^{p_W} W` is

@@ -1,0 +1,279 @@
+"""The hierarchical QP: (93)-(94) on every solver, joint limits at any level, against brute-force level-by-level solves.
+
+Ground truths: the brute-force lexicographic solve of test_prioritized (scipy null spaces, no solver) and,
+with inequalities, cvxpy (Clarabel) level by level on scipy null-space bases.
+"""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from qpcontrol import (
+    DimensionError, InfeasibleProblem, InputError, NonConvexError, SolverCapabilityError, SolverFailed,
+    SolverNotAvailable, available_solvers, get_solver,
+)
+from qpcontrol.laws.ik.hierarchical import HierarchyLevel, build_prioritized_ik_qp, solve_hierarchical
+from qpcontrol.laws.ik.limits import JointLimits
+from qpcontrol.laws.ik.prioritized import prioritized_ik
+from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT
+
+from .test_prioritized import lexicographic, stack
+
+ALL = [s.name for s in available_solvers()]
+
+#: known solver issues (explicit data, strict xfail): casadi's qrqp is registered as 'semidefinite' but fails
+#: ("Failed to calculate search direction" / iteration limit) on a PSD Hessian with general inequality rows,
+#: which is what every level with limits is; sqpmethod runs qrqp inside.  Seen here on the level QPs of
+#: limited_case (a PSD P with bounds alone works).  The registry's capability for it is too broad.
+KNOWN_ISSUES = {"casadi:qrqp": "qrqp fails on PSD QPs with inequality rows",
+                "casadi:sqpmethod": "sqpmethod uses qrqp, which fails on PSD QPs with inequality rows"}
+WITH_LIMITS = [
+    pytest.param(s.name, marks=[pytest.mark.xfail(reason=KNOWN_ISSUES[s.name], strict=True, raises=SolverFailed)]
+                 if s.name in KNOWN_ISSUES else [])
+    for s in available_solvers("inequality") if s.can("semidefinite")
+]
+
+
+def levels_of(Js, ys, names=None):
+    return [HierarchyLevel(J, y, name=(names[i] if names else "")) for i, (J, y) in enumerate(zip(Js, ys))]
+
+
+def close(a, b, tol, scale=10):
+    np.testing.assert_allclose(a, b, rtol=tol.rtol, atol=tol.atol * scale)
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_equals_prioritized_ik_without_inequalities(rng, solver):
+    Js, ys = stack(rng, "conflicting")
+    n = Js[0].shape[1]
+    W, h = random_spd(rng, n, cond=20.0), rng.standard_normal(n)
+    res = solve_hierarchical(levels_of(Js, ys), solver, W=W, h=h)
+    ref, residuals = lexicographic(Js, ys, W, h)
+    tol = get_solver(solver).tolerance
+    close(res.dq, ref, tol)
+    close(res.dq, prioritized_ik(Js, ys, W, h).dq, tol)
+    assert [lv.status for lv in res.levels] == ["optimal"] * 3 and res.final.status == "optimal"
+    assert res.ranks == (3, 2, 1)
+    for lv, r in zip(res.levels, residuals):
+        close(lv.error, r, tol)
+        assert lv.objective == pytest.approx(r @ r, rel=tol.rtol, abs=tol.atol * 10)
+        assert lv.slack is None
+
+
+def test_dependent_task_has_no_freedom_and_overdetermined_stack_ends_fixed(rng):
+    Js, ys = stack(rng, "dependent")
+    res = solve_hierarchical(levels_of(Js, ys), "clarabel")
+    ref, residuals = lexicographic(Js, ys, np.eye(Js[0].shape[1]), np.zeros(Js[0].shape[1]))
+    tol = get_solver("clarabel").tolerance
+    close(res.dq, ref, tol)
+    assert res.levels[1].status == "no_freedom" and res.ranks == (3, 0, 2)
+    close(res.levels[1].error, residuals[1], tol)
+    n = 4
+    Jo = [rng.standard_normal((2, n)), rng.standard_normal((2, n)), rng.standard_normal((2, n))]
+    yo = [rng.standard_normal(2) for _ in Jo]
+    res = solve_hierarchical(levels_of(Jo, yo), "clarabel")
+    assert res.levels[2].status == "no_freedom" and res.final.status == "no_freedom" and res.levels[2].freedom == 0
+    close(res.dq, lexicographic(Jo, yo, np.eye(n), np.zeros(n))[0], tol)
+
+
+# ------------------------------------------------------------------ inequalities: brute force with cvxpy
+def cvxpy_check(Js, ys, lo, hi, W, h, dq, tol, soft=None):
+    """Each level's optimal value by cvxpy/Clarabel over {lo <= x <= hi} ∩ {J_j x = J_j dq, j < k} (null-space
+    basis from scipy), compared with the value at ``dq``; then the unique final argmin, compared with ``dq``.
+
+    By induction this certifies dq: level 1 is solved over the whole box; if the value of J_j at dq is
+    optimal for every j < k, {J_j x = J_j dq} ∩ box is exactly the optimal set of the levels above.
+    ``soft``: {k: (G, g)} soft inequality rows of level k (slack objective, kept as G x <= g + w* below).
+    """
+    n = len(dq)
+    kept = []
+    values = []
+    for k, (J, y) in enumerate(zip(Js, ys)):
+        above = [A for A in Js[:k] if A is not None]
+        Z = sla.null_space(np.vstack(above)) if above else np.eye(n)
+        u = cp.Variable(Z.shape[1])
+        x = dq + Z @ u
+        cons = [x >= lo, x <= hi] + [G @ x <= g for G, g in kept]
+        obj = cp.sum_squares(J @ x - y) if J is not None else 0
+        if soft and k in soft:
+            G, g = soft[k]
+            w = cp.Variable(G.shape[0])
+            cons.append(G @ x - w <= g)
+            obj = obj + cp.sum_squares(w)
+        prob = cp.Problem(cp.Minimize(obj), cons)
+        prob.solve(solver=cp.CLARABEL)
+        ours = (float(np.sum((J @ dq - y) ** 2)) if J is not None else 0.0)
+        if soft and k in soft:
+            G, g = soft[k]
+            ours += float(np.sum(np.maximum(G @ dq - g, 0) ** 2))
+            kept.append((G, g + np.maximum(G @ dq - g, 0)))
+        assert ours == pytest.approx(prob.value, rel=tol.rtol * 10, abs=tol.atol * 10), (k, ours, prob.value)
+        values.append(prob.value)
+    Jn = [J for J in Js if J is not None]
+    Z = sla.null_space(np.vstack(Jn))
+    u = cp.Variable(Z.shape[1])
+    x = dq + Z @ u
+    cons = [x >= lo, x <= hi] + [G @ x <= g for G, g in kept]
+    cp.Problem(cp.Minimize(cp.quad_form(x - h, W)), cons).solve(solver=cp.CLARABEL)
+    np.testing.assert_allclose(x.value, dq, rtol=tol.rtol * 10, atol=tol.atol * 100)
+    return values
+
+
+def limited_case(rng):
+    n = 6
+    Js = [rng.standard_normal((2, n)), rng.standard_normal((2, n)), rng.standard_normal((1, n))]
+    ys = [3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(1)]
+    q = rng.uniform(-1, 1, n)
+    limits = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=np.full(n, -1.5), q_max=np.full(n, 1.5), dt=0.5)
+    W, h = random_spd(rng, n), rng.standard_normal(n)
+    return Js, ys, q, limits, W, h
+
+
+@pytest.mark.parametrize("solver", WITH_LIMITS)
+def test_limits_respected_where_the_closed_form_violates_them(rng, solver):
+    Js, ys, q, limits, W, h = limited_case(rng)
+    n = len(q)
+    lo, hi = limits.box(n, q)
+    closed = prioritized_ik(Js, ys, W, h).dq
+    assert np.any(closed > hi + 0.1) or np.any(closed < lo - 0.1)  # the closed form breaks the limits
+    res = solve_hierarchical(levels_of(Js, ys), solver, limits=limits, q=q, W=W, h=h)
+    tol = get_solver(solver).tolerance
+    assert np.all(res.dq <= hi + tol.atol * 10) and np.all(res.dq >= lo - tol.atol * 10)
+    values = cvxpy_check(Js, ys, lo, hi, W, h, res.dq, tol)
+    for lv, v in zip(res.levels, values):
+        assert lv.objective == pytest.approx(v, rel=tol.rtol * 10, abs=tol.atol * 10)
+    assert values[0] > EXACT.atol or values[1] > EXACT.atol  # the limits cost some task accuracy
+
+
+@pytest.mark.parametrize("solver", WITH_LIMITS)
+def test_inactive_limits_change_nothing(rng, solver):
+    Js, ys = stack(rng, "conflicting")
+    n = Js[0].shape[1]
+    W, h = random_spd(rng, n), rng.standard_normal(n)
+    ref, _ = lexicographic(Js, ys, W, h)
+    limits = JointLimits(dq_min=ref - 1.0, dq_max=ref + 1.0)
+    res = solve_hierarchical(levels_of(Js, ys), solver, limits=limits, W=W, h=h)
+    close(res.dq, ref, get_solver(solver).tolerance, scale=100)
+
+
+SOFT_SOLVERS = [s for s in ("clarabel", "piqp", "proxqp", "osqp", "casadi:qpoases") if s in ALL]
+
+
+@pytest.mark.parametrize("solver", SOFT_SOLVERS)
+def test_joint_limit_level_below_a_task_keeps_its_optimal_slack(rng, solver):
+    """Priority: task 1 > a velocity box (soft) > task 2.  Task 1 forces some joints past the box; the
+    box is then violated as little as possible, and task 2 may not increase that violation."""
+    n = 5
+    J1 = rng.standard_normal((2, n))
+    y1 = np.array([6.0, -5.0])
+    J2, y2 = rng.standard_normal((2, n)), 4.0 * rng.standard_normal(2)
+    box = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n))
+    levels = [HierarchyLevel(J1, y1, name="reach"), HierarchyLevel(limits=box, name="box"),
+              HierarchyLevel(J2, y2, name="posture")]
+    res = solve_hierarchical(levels, solver)
+    tol = get_solver(solver).tolerance
+    G, g = np.vstack([np.eye(n), -np.eye(n)]), np.ones(2 * n)
+    lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+    values = cvxpy_check([J1, None, J2], [y1, None, y2], lo, hi, np.eye(n), np.zeros(n), res.dq, tol, soft={1: (G, g)})
+    box_level = res.levels[1]
+    assert box_level.error is None and box_level.slack.shape == (2 * n,)
+    assert box_level.objective == pytest.approx(values[1], rel=tol.rtol * 10, abs=tol.atol * 10)
+    assert values[1] > 0.1  # task 1 really needs a joint outside the box
+    close(J1 @ res.dq, y1, tol)  # task 1 still exact
+
+
+@pytest.mark.parametrize("solver", SOFT_SOLVERS[:2])
+def test_feasible_limit_level_on_top_acts_as_hard_limits(rng, solver):
+    Js, ys, q, limits, W, h = limited_case(rng)
+    hard = solve_hierarchical(levels_of(Js, ys), solver, limits=limits, q=q, W=W, h=h)
+    soft = solve_hierarchical([HierarchyLevel(limits=limits, name="limits")] + levels_of(Js, ys), solver, q=q, W=W, h=h)
+    tol = get_solver(solver).tolerance
+    assert soft.levels[0].objective <= tol.atol * 10  # feasible: zero slack
+    close(soft.dq, hard.dq, tol, scale=100)
+
+
+def test_build_prioritized_ik_qp_is_the_first_level(rng):
+    Js, ys, q, limits, W, h = limited_case(rng)
+    n = len(q)
+    lo, hi = limits.box(n, q)
+    qp = build_prioritized_ik_qp(levels_of(Js, ys), limits=limits, q=q)
+    sol = qp.solve("clarabel")
+    dq = sol[qp.variables["u"]]
+    x = cp.Variable(n)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(Js[0] @ x - ys[0])), [x >= lo, x <= hi])
+    prob.solve(solver=cp.CLARABEL)
+    tol = get_solver("clarabel").tolerance
+    assert sol.objective == pytest.approx(prob.value, rel=tol.rtol * 10, abs=tol.atol * 10)
+    close(Js[0] @ dq, Js[0] @ x.value, tol, scale=100)  # the task value at the optimum is unique
+    qp0 = build_prioritized_ik_qp(levels_of(Js, ys))  # no limits: the pseudo-inverse image
+    close(Js[0] @ qp0.solve("clarabel")[qp0.variables["u"]], ys[0], tol)
+
+
+# ------------------------------------------------------------------ failures and bad input
+def test_solver_failure_names_the_level(rng):
+    Js, ys, q, limits, W, h = limited_case(rng)
+    with pytest.raises(SolverFailed, match=r"^reach: solver 'osqp' ended with status 'max_iter'"):
+        solve_hierarchical(levels_of(Js, ys, ["reach", "b", "c"]), "osqp", limits=limits, q=q, max_iter=1)
+
+
+def test_empty_box_is_infeasible(rng):
+    n = 3
+    limits = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=-np.ones(n), q_max=np.ones(n), dt=0.1)
+    q = np.array([0.0, 1.5, 0.0])  # 0.5 beyond q_max: one step of 0.1 s at 1 rad/s cannot come back
+    with pytest.raises(InfeasibleProblem, match=r"joints \[1\]"):
+        solve_hierarchical([HierarchyLevel(np.eye(n), np.zeros(n))], "clarabel", limits=limits, q=q)
+
+
+@pytest.mark.parametrize("solver", [s for s in ("quadprog", "casadi:daqp", "kkt") if s in ALL])
+def test_solvers_without_the_capability_are_refused(rng, solver):
+    lev = [HierarchyLevel(rng.standard_normal((2, 3)), np.zeros(2))]
+    with pytest.raises(SolverCapabilityError, match=r"'inequality' and 'semidefinite'"):
+        solve_hierarchical(lev, solver, limits=JointLimits(dq_min=-np.ones(3), dq_max=np.ones(3)))
+
+
+def test_unknown_solver():
+    with pytest.raises(SolverNotAvailable, match=r"solver 'ideal' is unknown"):
+        solve_hierarchical([HierarchyLevel(np.eye(2), np.zeros(2))], "ideal")
+
+
+@pytest.mark.parametrize("kwargs,exc,msg", [
+    (dict(J=np.eye(2)), InputError, r"`J` and `target` must be given together"),
+    (dict(G=np.eye(2)), InputError, r"`G` and `g` must be given together"),
+    (dict(), InputError, r"a level needs a task"),
+    (dict(J=np.eye(2), target=np.zeros(3)), DimensionError, r"`level.target` must have shape \(2,\)"),
+    (dict(J=np.eye(2), target=np.zeros(2), weight=-np.eye(2)), NonConvexError, r"`level.weight` must be symmetric positive definite"),
+    (dict(G=np.eye(2), g=np.zeros(2), weight=np.eye(2)), InputError, r"`weight` needs a task"),
+    (dict(J=np.zeros((0, 2)), target=np.zeros(0), name="t"), InputError, r"`t.J` must have at least one row"),
+    (dict(limits=(0, 1)), InputError, r"`limits` must be a JointLimits"),
+])
+def test_bad_levels(kwargs, exc, msg):
+    copies = {k: np.array(v, copy=True) for k, v in kwargs.items() if isinstance(v, np.ndarray)}
+    with pytest.raises(exc, match=msg):
+        HierarchyLevel(**kwargs)
+    for k, v in copies.items():
+        np.testing.assert_array_equal(kwargs[k], v)
+
+
+def test_bad_hierarchies(rng):
+    a = HierarchyLevel(rng.standard_normal((2, 4)), np.zeros(2), name="a")
+    b = HierarchyLevel(rng.standard_normal((2, 5)), np.zeros(2), name="b")
+    with pytest.raises(InputError, match=r"at least one HierarchyLevel"):
+        solve_hierarchical([], "clarabel")
+    with pytest.raises(InputError, match=r"`levels\[1\]` must be a HierarchyLevel"):
+        solve_hierarchical([a, (np.eye(4), np.zeros(4))], "clarabel")
+    with pytest.raises(DimensionError, match=r"`b.J` must have 4 columns \(the joints\); got 5"):
+        solve_hierarchical([a, b], "clarabel")
+    with pytest.raises(NonConvexError, match=r"`W` must be symmetric positive definite"):
+        solve_hierarchical([a], "clarabel", W=np.zeros((4, 4)))
+    with pytest.raises(InputError, match=r"need the configuration `q`"):
+        solve_hierarchical([a], "clarabel", limits=JointLimits(q_min=-np.ones(4), q_max=np.ones(4)))
+    with pytest.raises(InputError, match=r"`limits.dq_min\[2\]` = 1 exceeds `limits.dq_max\[2\]` = 0"):
+        JointLimits(dq_min=np.array([0, 0, 1.0, 0]), dq_max=np.zeros(4))
+    J = a.J.copy()
+    res = solve_hierarchical([a], "clarabel")
+    np.testing.assert_array_equal(a.J, J)
+    assert res.dq.shape == (4,)
