@@ -58,16 +58,10 @@ EPS = np.geomspace(1e-2, 1e-4, 5)
 CASES = [(k, m) for k in ("full_rank", "conflicting", "overdetermined") for m in (2, 3, 4, 5)]
 
 
-def _eps_for(kind, top):
-    """Exactly conflicting stacks have a round-off floor ~ u eps^-p_2 (module docstring of eps_limit, E30);
-    with p_2 >= 3 stay at eps >= 1e-3, where the floor (<= 1e-4) is below the truncation error ~ eps."""
-    return np.geomspace(1e-1, 1e-3, 5) if (kind == "conflicting" and top >= 3) else EPS
-
-
 @pytest.mark.parametrize("kind,m", CASES, ids=[f"{k}-m{m}" for k, m in CASES])
 def test_corrected_schedule_converges_to_prioritized_at_order_one(rng, kind, m):
     Js, ys, W, h = make_stack(rng, kind, m)
-    eps = _eps_for(kind, m - 1)
+    eps = EPS
     res = eps_limit(Js, ys, W, h, eps=eps, schedule="corrected")
     ref, _ = lexicographic(Js, ys, W, h)
     np.testing.assert_allclose(res.limit, ref, rtol=EXACT.rtol, atol=EXACT.atol * 10)
@@ -75,6 +69,21 @@ def test_corrected_schedule_converges_to_prioritized_at_order_one(rng, kind, m):
     assert abs(slope(eps, dist) - 1.0) <= ORDER_MARGIN, dist
     assert res.order == pytest.approx(slope(eps, dist), abs=1e-6)
     np.testing.assert_array_equal(res.exponents, m - np.arange(1, m + 1) + 1.0)
+
+
+@pytest.mark.parametrize("kind", ["conflicting", "overdetermined"])
+def test_convergence_continues_down_to_tiny_eps(rng, kind):
+    """The structured solve keeps the order-1 convergence down to eps = 1e-12 for m = 4 (the stacked one
+    is lost below ~1e-4 on exact conflicts, the normal equations earlier still: E30)."""
+    Js, ys, W, h = make_stack(rng, kind, 4)
+    eps = np.geomspace(1e-4, 1e-12, 5)
+    res = eps_limit(Js, ys, W, h, eps=eps)
+    ref, _ = lexicographic(Js, ys, W, h)
+    dist = np.linalg.norm(res.solutions - ref, axis=1)
+    assert abs(slope(eps, dist) - 1.0) <= ORDER_MARGIN, dist
+    if kind == "conflicting":
+        stacked = eps_limit(Js, ys, W, h, eps=eps, method="stacked")
+        assert stacked.distances[-1] > 1e3 * dist[-1]
 
 
 def damped_last_task(Js, ys, W, h):
@@ -98,7 +107,7 @@ def damped_last_task(Js, ys, W, h):
 def test_notes_schedule_does_not_reach_prioritized_ik(rng, kind, m):
     """C_i = eps^(m-i): the last task is weighted like W, so the limit is a damped last task (E28)."""
     Js, ys, W, h = make_stack(rng, kind, m)
-    eps = _eps_for(kind, m - 2)
+    eps = EPS
     res = eps_limit(Js, ys, W, h, eps=eps, schedule="notes")
     ref, _ = lexicographic(Js, ys, W, h)
     dist = np.linalg.norm(res.solutions - ref, axis=1)
@@ -134,7 +143,7 @@ def test_scaling_W_by_eps_power_repairs_the_notes_schedule(rng, kind, m, pW, ord
     """Notes' C_i with W_eps = eps^pW W: the order is the smallest competing gap: pW without conflict
     (only the last gap counts), min(1, pW) with conflicting or over-determined stacks (E29)."""
     Js, ys, W, h = make_stack(rng, kind, m)
-    eps = _eps_for(kind, m - 2 + pW)
+    eps = EPS if kind == "overdetermined" else np.geomspace(1e-1, 1e-3, 5)
     res = eps_limit(Js, ys, W, h, eps=eps, schedule=list(m - np.arange(1.0, m + 1)) + [pW])
     ref, _ = lexicographic(Js, ys, W, h)
     dist = np.linalg.norm(res.solutions - ref, axis=1)
@@ -184,16 +193,21 @@ def normal_equations(Js, ys, W, h, p, pW, eps):
 
 
 EXACT_EPS = [2.0 ** -k for k in (4, 10, 20, 30, 40, 60, 100)]
+EXACT_IDS = [f"eps=2^-{k}" for k in (4, 10, 20, 30, 40, 60, 100)]
 
 
-@pytest.mark.parametrize("eps", EXACT_EPS, ids=[f"eps=2^-{k}" for k in (4, 10, 20, 30, 40, 60, 100)])
-def test_scaled_stack_is_exact_where_the_normal_equations_fail(rng, eps):
-    Js, ys, W, h = make_stack(rng, "overdetermined", 3)
-    p, pW = eps_schedule("corrected", 3)
+@pytest.mark.parametrize("kind", ["overdetermined", "conflicting"])
+@pytest.mark.parametrize("eps", EXACT_EPS, ids=EXACT_IDS)
+def test_structured_solve_is_exact_where_the_normal_equations_fail(rng, eps, kind):
+    Js, ys, W, h = make_stack(rng, kind, 4)
+    p, pW = eps_schedule("corrected", 4)
     exact = exact_regularized(Js, ys, W, h, p, pW, eps)
     got = eps_regularized_ik(Js, ys, eps, W, h)
     np.testing.assert_allclose(got, exact, rtol=EXACT.rtol, atol=EXACT.atol)
-    if eps <= 2.0 ** -20:  # cond ~ eps^-3 >= 1e18: the printed form has lost every digit
+    if kind == "overdetermined":  # no exact dependency: the stacked form is exact as well
+        stacked = eps_regularized_ik(Js, ys, eps, W, h, method="stacked")
+        np.testing.assert_allclose(stacked, exact, rtol=EXACT.rtol, atol=EXACT.atol)
+    if eps <= 2.0 ** -20:  # cond ~ eps^-4 >= 1e24: the printed form has lost every digit
         with np.errstate(all="ignore"):
             try:
                 bad = normal_equations(Js, ys, W, h, p, pW, eps)
@@ -202,21 +216,25 @@ def test_scaled_stack_is_exact_where_the_normal_equations_fail(rng, eps):
         assert not np.allclose(bad, exact, rtol=1e-6, atol=1e-6)
 
 
-def test_exact_conflict_makes_the_regularised_problem_itself_ill_conditioned(rng):
-    """A relative perturbation of the data at round-off level moves the exact solution by ~ u eps^-p_k:
-    the floor of the conflicting case is the problem's, not the algorithm's (E30)."""
+def test_exact_conflict_defeats_unstructured_methods_but_not_the_structured_one(rng):
+    """Perturbing the data at round-off level moves the exact solution by ~ u eps^-p_k when a task is
+    exactly dependent: the stacked QR (row-wise backward stable, but not structure-preserving) is then
+    lost; the structured solve keeps the zeros exact and stays at round-off (E30)."""
     Js, ys, W, h = make_stack(rng, "conflicting", 4)
     p, pW = eps_schedule("corrected", 4)
     u = np.finfo(float).eps
     pert = [J * (1 + u * rng.standard_normal(J.shape)) for J in Js]
-    for eps, lo, hi in ((2.0 ** -6, 0.0, 1e-9), (2.0 ** -26, 1e-3, np.inf)):
-        a = exact_regularized(Js, ys, W, h, p, pW, eps)
-        b = exact_regularized(pert, ys, W, h, p, pW, eps)
-        change = np.linalg.norm(a - b) / np.linalg.norm(a)
-        assert lo <= change <= hi, (eps, change)
-        got = eps_regularized_ik(Js, ys, eps, W, h)
-        err = np.linalg.norm(got - a) / np.linalg.norm(a)
-        assert err <= max(100 * change, EXACT.rtol), (eps, err, change)
+    rel = lambda a, b: np.linalg.norm(a - b) / np.linalg.norm(b)  # noqa: E731
+    for eps, sensitive in ((2.0 ** -6, False), (2.0 ** -26, True)):
+        exact = exact_regularized(Js, ys, W, h, p, pW, eps)
+        change = rel(exact_regularized(pert, ys, W, h, p, pW, eps), exact)
+        stacked = rel(eps_regularized_ik(Js, ys, eps, W, h, method="stacked"), exact)
+        structured = rel(eps_regularized_ik(Js, ys, eps, W, h), exact)
+        assert structured <= EXACT.rtol, (eps, structured)
+        if sensitive:
+            assert change > 1e-3 and stacked > 1e-3, (change, stacked)
+        else:
+            assert change < 1e-9 and stacked < 1e-9, (change, stacked)
 
 
 # ---------------------------------------------------------------- bad input
@@ -263,16 +281,21 @@ def test_bad_schedule_tasks_and_W(rng):
         eps_regularized_ik(Js, ys, 1e-200, schedule=[200.0, 0.0])
     with pytest.raises(DimensionError, match=r"`eps` must be a scalar"):
         eps_regularized_ik(Js, ys, [0.1, 0.01])
+    with pytest.raises(InputError, match=r"`method` must be one of \('structured', 'stacked'\); got 'normal'"):
+        eps_limit(Js, ys, method="normal")
+    with pytest.raises(InputError, match=r"`rcond` must lie in \[0, 1\)"):
+        eps_limit(Js, ys, rcond=-1.0)
 
 
 def main() -> None:  # pragma: no cover - a measurement, not a test
-    """Print the error of three solution methods of (89) against exact arithmetic along eps."""
+    """Print the error of four solution methods of (89) against exact arithmetic along eps."""
     rng = np.random.default_rng(20261212)
     for kind, m in (("overdetermined", 4), ("full_rank", 4), ("conflicting", 4)):
         Js, ys, W, h = make_stack(rng, kind, m)
         p, pW = eps_schedule("corrected", m)
         print(f"{kind}, m = {m}, exponents {p.tolist()}: relative error against exact rational arithmetic")
-        print(f"{'eps':>9} {'normal eq.':>11} {'lstsq (SVD)':>12} {'stacked QR':>11} {'limit dist':>11}")
+        print(f"{'eps':>9} {'normal eq.':>11} {'lstsq (SVD)':>12} {'stacked QR':>11} {'structured':>11} "
+              f"{'limit dist':>11}")
         ref, _ = lexicographic(Js, ys, W, h)
         for k in (4, 8, 14, 20, 26, 34, 40, 50, 66, 100):
             eps = 2.0 ** -k
@@ -287,8 +310,9 @@ def main() -> None:  # pragma: no cover - a measurement, not a test
             A = np.vstack([eps ** (-pi / 2) * J for J, pi in zip(Js, p)] + [L.T])
             b = np.concatenate([eps ** (-pi / 2) * y for y, pi in zip(ys, p)] + [L.T @ h])
             ls = rel(np.linalg.lstsq(A, b, rcond=None)[0])
-            qr = rel(eps_regularized_ik(Js, ys, eps, W, h))
-            print(f"{eps:9.1e} {ne:11.1e} {ls:12.1e} {qr:11.1e} {np.linalg.norm(ex - ref):11.1e}")
+            qr = rel(eps_regularized_ik(Js, ys, eps, W, h, method="stacked"))
+            st = rel(eps_regularized_ik(Js, ys, eps, W, h))
+            print(f"{eps:9.1e} {ne:11.1e} {ls:12.1e} {qr:11.1e} {st:11.1e} {np.linalg.norm(ex - ref):11.1e}")
 
 
 if __name__ == "__main__":  # pragma: no cover

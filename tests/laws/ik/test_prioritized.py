@@ -250,3 +250,15 @@ def test_relative_pinv_cut_inverts_round_off_for_a_dependent_task(rng):
     ref, _ = lexicographic(Js, ys, np.eye(n), np.zeros(n))
     assert np.linalg.norm(dq - ref) > 1e3
     np.testing.assert_allclose(prioritized_ik(Js, ys).dq, ref, atol=EXACT.atol * 10)
+
+
+def test_rank_deficient_first_task_is_only_least_squares(rng):
+    """'The first task rate is guaranteed to be fulfilled exactly' needs J_1 of full row rank (E27)."""
+    J1 = integer(rng, 3, 6)
+    J1[2] = J1[0] + J1[1]
+    y1 = np.array([1.0, 1.0, 0.0])  # inconsistent with the dependent row
+    J2, y2 = rng.standard_normal((2, 6)), rng.standard_normal(2)
+    sol = prioritized_ik([J1, J2], [y1, y2])
+    ref, residuals = lexicographic([J1, J2], [y1, y2], np.eye(6), np.zeros(6))
+    np.testing.assert_allclose(J1 @ sol.dq - y1, residuals[0], atol=EXACT.atol * 10)
+    assert np.linalg.norm(residuals[0]) > 1.0 and sol.ranks == (2, 2)

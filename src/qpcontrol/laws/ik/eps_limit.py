@@ -35,25 +35,35 @@ corrected schedule :math:`g = 1`.
 
 **Numerics.** The normal equations :math:`\sum_i J_i^\top C_i^{-1}J_i + W` have
 condition :math:`\sim\varepsilon^{-p_1}` and lose all digits near
-:math:`\varepsilon \approx u^{1/p_1}` (:math:`u` = unit round-off).  Instead the
-weighted least-squares problem is solved in the scaled, stacked form
+:math:`\varepsilon \approx u^{1/p_1}` (:math:`u` = unit round-off).  Two
+least-squares forms are provided (``method=``):
 
-.. math::
-    \begin{pmatrix} \varepsilon^{(p_1-p_1)/2} J_1 \\ \vdots \\ \varepsilon^{(p_1-p_m)/2} J_m \\
-    \varepsilon^{(p_1+p_W)/2} L^\top \end{pmatrix} \dot q \approx
-    \begin{pmatrix} \varepsilon^{(p_1-p_1)/2} \dot y_1 \\ \vdots \\ \varepsilon^{(p_1-p_m)/2} \dot y_m \\
-    \varepsilon^{(p_1+p_W)/2} L^\top h \end{pmatrix}, \qquad W = LL^\top,
+* ``"stacked"``: the scaled, stacked problem
 
-(all weights :math:`\le 1`, so nothing overflows), rows ordered by decreasing
-weight, by Householder QR with column pivoting — the combination that is
-row-wise backward stable for stiff weighted least squares (Powell & Reid;
-Cox & Higham).  Its accuracy against exact rational arithmetic is at round-off
-for all tested :math:`\varepsilon` down to 1e-30 when no task is exactly
-dependent on higher ones.  When one is (an exact conflict), the regularised
-problem *itself* is ill-conditioned: a row-wise perturbation of relative size
-:math:`u` changes :math:`\dot q_\varepsilon` by about :math:`u\,\varepsilon^{-p_k}`
-(:math:`k` the conflicting level), so no double-precision method resolves it
-below :math:`\varepsilon \approx u^{1/(p_k+1)}`; the tests measure both.
+  .. math::
+      \begin{pmatrix} \varepsilon^{(t-p_1)/2} J_1 \\ \vdots \\ \varepsilon^{(t-p_m)/2} J_m \\
+      \varepsilon^{(t+p_W)/2} L^\top \end{pmatrix} \dot q \approx
+      \begin{pmatrix} \varepsilon^{(t-p_1)/2} \dot y_1 \\ \vdots \\ \varepsilon^{(t-p_m)/2} \dot y_m \\
+      \varepsilon^{(t+p_W)/2} L^\top h \end{pmatrix}, \qquad W = LL^\top,\ t = \max(p_1, -p_W),
+
+  (all weights :math:`\le 1`, nothing overflows), rows by decreasing weight,
+  Householder QR with column pivoting: row-wise backward stable for stiff
+  weighted least squares (Powell & Reid; Cox & Higham), and exact to round-off
+  against rational arithmetic down to :math:`\varepsilon = 10^{-30}` — unless a
+  task is *exactly* dependent on higher ones (an exact conflict).  Then the
+  problem is ill-conditioned for unstructured perturbations: a row-wise relative
+  perturbation of size :math:`u` moves :math:`\dot q_\varepsilon` by
+  :math:`\approx u\,\varepsilon^{-p_k}` (:math:`k` the conflicting level), and
+  the stacked form is lost below :math:`\varepsilon \approx u^{1/(p_k+1)}`.
+* ``"structured"`` (default): the same problem in the coordinates of the task
+  hierarchy (the orthonormal bases of :func:`prioritized_ik`, with the same
+  rank cut ``rcond``), where an exact dependency is a block of exact zeros;
+  the blocks are eliminated last to first by column-pivoted Householder QR of
+  only the rows that touch them, so round-off never fills those zeros in.
+  Exact to round-off in every tested case, exact conflicts included, down to
+  :math:`\varepsilon = 10^{-30}` (docs/errata.md E30).  The rank cut treats a
+  dependency below ``rcond`` (relative to the task's scale) as exact, the same
+  decision the limit (93) makes.
 """
 
 from __future__ import annotations
@@ -65,8 +75,9 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
-from ..._validation import as_vector
+from ..._validation import as_scalar, as_vector
 from ...exceptions import DimensionError, InputError
+from ...tolerances import EXACT
 from .prioritized import prioritized_ik, validate_task_stack
 
 __all__ = ["EpsLimitResult", "eps_limit", "eps_regularized_ik", "eps_schedule"]
@@ -112,25 +123,117 @@ def eps_schedule(schedule: str | Sequence[float], m: int) -> tuple[F64, float]:
     raise DimensionError(f"`schedule` must have {m} task exponents (or {m + 1} with the metric's); got {p.size}")
 
 
+def _weights(p: F64, pW: float, eps: float) -> tuple[F64, float]:
+    """Row weights ``eps^((top - p_i)/2)`` and the metric's, all <= 1 (nothing overflows)."""
+    top = max(float(p.max()), -pW)
+    w = eps ** ((top - p) / 2.0)
+    wW = eps ** ((top + pW) / 2.0)
+    if not (np.all(np.isfinite(w)) and np.all(w > 0) and np.isfinite(wW) and wW > 0):
+        raise InputError(f"`eps` = {eps:.3g} is too small for the schedule: a row weight underflows to 0")
+    return w, float(wW)
+
+
 def _stacked_solve(mats: list[F64], tgts: list[F64], W: F64, h: F64, eps: float, p: F64, pW: float) -> F64:
     """Scaled stacked least squares by column-pivoted Householder QR, rows by decreasing weight."""
-    top = max(float(p.max()), -pW)
+    w, wW = _weights(p, pW, eps)
     L = np.linalg.cholesky(W)
-    blocks: list[tuple[float, F64, F64]] = [(float(p_i), J, y) for p_i, J, y in zip(p, mats, tgts)]
-    blocks.append((-pW, np.asarray(L.T, dtype=np.float64), np.asarray(L.T @ h, dtype=np.float64)))
-    blocks.sort(key=lambda b: -b[0])  # stable: equal exponents keep the priority order
-    rows, rhs = [], []
-    for p_i, M, y in blocks:
-        s = eps ** ((top - p_i) / 2.0)  # <= 1: nothing overflows
-        if not (np.isfinite(s) and s > 0.0):
-            raise InputError(f"`eps` = {eps:.3g} is too small for the schedule: a row weight eps^{(top - p_i) / 2:g} underflows")
-        rows.append(s * M)
-        rhs.append(s * y)
-    A, b = np.vstack(rows), np.concatenate(rhs)
+    blocks = sorted([(float(p_i), w_i * J, w_i * y) for p_i, w_i, J, y in zip(p, w, mats, tgts)]
+                    + [(-pW, wW * L.T, wW * (L.T @ h))], key=lambda b: -b[0])  # stable sort: ties keep priority
+    A, b = np.vstack([B[1] for B in blocks]), np.concatenate([B[2] for B in blocks])
     Q, R, perm = sla.qr(A, mode="economic", pivoting=True)
     x = np.empty(A.shape[1])
     x[perm] = sla.solve_triangular(R, Q.T @ b)
     return x
+
+
+def _structured_solve(mats: list[F64], tgts: list[F64], W: F64, h: F64, eps: float, p: F64, pW: float,
+                      rcond: float) -> F64:
+    """The same least squares in the coordinates of the task hierarchy, eliminated block by block.
+
+    Coordinates ``c = Q' L' q`` with ``Q = [Y_1 ... Y_m Z_m]`` orthogonal, ``Y_i`` the directions task
+    ``i`` sees in the null space of the tasks above (SVD, rank cut ``rcond`` as in prioritized_ik) and
+    the rows of task ``i`` rotated by its left singular vectors.  Then task ``i``'s rows are exactly zero
+    on blocks ``> i`` and its conflicting rows also on block ``i``: the structure of an exact
+    dependency is stored as exact zeros.  Blocks are eliminated last to first, each by a column-pivoted
+    Householder QR of only the rows that touch it (sorted by size), so the zeros are never filled in by
+    round-off; back substitution first to last.
+    """
+    n = W.shape[0]
+    L = np.linalg.cholesky(W)
+    T = np.linalg.inv(L).T  # q = T z
+    w, wW = _weights(p, pW, eps)
+    Z = np.eye(n)
+    seen, rotated = [], []
+    for J, y in zip(mats, tgts):
+        A = J @ T
+        scale = float(np.linalg.norm(A, 2))
+        if Z.shape[1]:
+            U, s, Vt = np.linalg.svd(A @ Z, full_matrices=True)
+        else:
+            U, s, Vt = np.eye(A.shape[0]), np.zeros(0), np.zeros((0, 0))
+        k = int(np.sum(s > rcond * scale)) if scale > 0 else 0
+        seen.append(Z @ Vt[:k].T)
+        Z = Z @ Vt[k:].T
+        rotated.append((U, k, s[:k], A, y))
+    Q = np.hstack(seen + [Z])  # (n, n)
+    starts = np.concatenate([[0], np.cumsum([Y.shape[1] for Y in seen + [Z]])]).astype(int)
+    m = len(mats)
+    rows: list[tuple[F64, F64, int]] = []  # (coefficients on c, rhs, last block with nonzeros)
+    for i, (U, k, s, A, y) in enumerate(rotated):
+        M, b = U.T @ A @ Q, U.T @ y
+        M[:, starts[i + 1]:] = 0.0  # round-off: Y_j, j > i, lie in the null space of task i
+        M[:, starts[i]:starts[i + 1]] = 0.0
+        M[np.arange(k), starts[i] + np.arange(k)] = s  # seen rows: exactly U_k' A Y_i = diag(s)
+        rows += [(w[i] * M[:k], w[i] * b[:k], i), (w[i] * M[k:], w[i] * b[k:], i - 1)]
+    ch = Q.T @ (L.T @ h)
+    for j in range(m + 1):
+        R = np.zeros((starts[j + 1] - starts[j], n))
+        R[:, starts[j]:starts[j + 1]] = wW * np.eye(starts[j + 1] - starts[j])
+        rows.append((R, wW * ch[starts[j]:starts[j + 1]], j))
+    rows = [r for r in rows if r[0].shape[0] and r[2] >= 0]  # conflicting rows of task 1 are constant
+    back: dict[int, tuple[F64, F64, F64, F64]] = {}
+    for j in range(m, -1, -1):
+        lo, hi = starts[j], starts[j + 1]
+        active = [r for r in rows if r[2] == j]
+        rows = [r for r in rows if r[2] != j]
+        if hi == lo:
+            rows += [(M, b, j - 1) for M, b, _ in active]
+            continue
+        M = np.vstack([r[0] for r in active])
+        b = np.concatenate([r[1] for r in active])
+        order = np.argsort(-np.abs(M).max(axis=1), kind="stable")
+        M, b = M[order], b[order]
+        Qj, Rj, perm = sla.qr(M[:, lo:hi], pivoting=True)
+        M, b = Qj.T @ M, Qj.T @ b
+        k = hi - lo
+        back[j] = (Rj[:k], perm, M[:k, :lo], b[:k])
+        if M.shape[0] > k and j > 0:
+            rows.append((M[k:], b[k:], j - 1))  # zero on block j (and above) by construction
+    c = np.zeros(n)
+    for j in range(m + 1):
+        if j in back:
+            Rj, perm, F, f = back[j]
+            c[starts[j] + perm] = sla.solve_triangular(Rj, f - F @ c[: starts[j]])
+    return T @ (Q @ c)
+
+
+METHODS = ("structured", "stacked")
+
+
+def _solve(method: str, mats: list[F64], tgts: list[F64], W: F64, h: F64, eps: float, p: F64, pW: float,
+           rcond: float) -> F64:
+    if method == "structured":
+        return _structured_solve(mats, tgts, W, h, eps, p, pW, rcond)
+    return _stacked_solve(mats, tgts, W, h, eps, p, pW)
+
+
+def _options(method: str, rcond: float | None) -> float:
+    if method not in METHODS:
+        raise InputError(f"`method` must be one of {METHODS}; got {method!r}")
+    r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")
+    if not 0.0 <= r < 1.0:
+        raise InputError(f"`rcond` must lie in [0, 1); got {r!r}")
+    return r
 
 
 def _eps_values(eps: ArrayLike) -> F64:
@@ -155,6 +258,8 @@ def eps_regularized_ik(
     h: ArrayLike | None = None,
     *,
     schedule: str | Sequence[float] = "corrected",
+    method: str = "structured",
+    rcond: float | None = None,
 ) -> F64:
     r"""The regularised multi-task law (88)–(89) with :math:`C_i = \varepsilon^{p_i} I`, :math:`W_\varepsilon = \varepsilon^{p_W}W`.
 
@@ -169,6 +274,10 @@ def eps_regularized_ik(
         :math:`\varepsilon \in (0, 1)`.
     schedule : str or sequence of float
         See :func:`eps_schedule` (default ``"corrected"``).
+    method : {"structured", "stacked"}
+        The solution method (module docstring); ``"stacked"`` is kept for comparison.
+    rcond : float, optional
+        Rank cut of the structured method's task hierarchy (default ``EXACT.rtol``).
 
     Returns
     -------
@@ -190,7 +299,7 @@ def eps_regularized_ik(
         raise DimensionError(f"`eps` must be a scalar; got shape {np.shape(eps)}")
     e = float(_eps_values([eps])[0])
     p, pW = eps_schedule(schedule, len(mats))
-    return _stacked_solve(mats, tgts, Wm, hv, e, p, pW)
+    return _solve(method, mats, tgts, Wm, hv, e, p, pW, _options(method, rcond))
 
 
 @dataclass(frozen=True)
@@ -236,9 +345,10 @@ def eps_limit(
     ydots: Sequence[ArrayLike],
     W: ArrayLike | None = None,
     h: ArrayLike | None = None,
-    eps: ArrayLike = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3),
+    eps: ArrayLike = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6),
     schedule: str | Sequence[float] = "corrected",
     *,
+    method: str = "structured",
     rcond: float | None = None,
 ) -> EpsLimitResult:
     r"""Follow the regularised law (89) with :math:`C_i = \varepsilon^{p_i} I` along :math:`\varepsilon \to 0`.
@@ -254,13 +364,15 @@ def eps_limit(
     Js, ydots, W, h
         As in :func:`~qpcontrol.laws.ik.prioritized.prioritized_ik`.
     eps : array_like
-        Strictly decreasing values in (0, 1).  The default, 1e-1 ... 1e-3, stays
-        above the round-off floor :math:`u^{1/(p_k+1)}` of exactly conflicting
-        stacks up to :math:`m = 5` (module docstring).
+        Strictly decreasing values in (0, 1) (default 1e-2 ... 1e-6; with
+        ``method="stacked"`` and exactly conflicting tasks stay above
+        :math:`u^{1/(p_k+1)}`, module docstring).
     schedule : str or sequence of float
         See :func:`eps_schedule`.
+    method : {"structured", "stacked"}
+        See :func:`eps_regularized_ik`.
     rcond : float, optional
-        Rank tolerance of the prioritised limit (:func:`prioritized_ik`).
+        Rank tolerance of the prioritised limit (:func:`prioritized_ik`) and of the structured method.
 
     Returns
     -------
@@ -280,8 +392,9 @@ def eps_limit(
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
     e = _eps_values(eps)
     p, pW = eps_schedule(schedule, len(mats))
-    limit = prioritized_ik(mats, tgts, Wm, hv, rcond=rcond).dq
-    sols = np.array([_stacked_solve(mats, tgts, Wm, hv, float(x), p, pW) for x in e])
+    r = _options(method, rcond)
+    limit = prioritized_ik(mats, tgts, Wm, hv, rcond=r).dq
+    sols = np.array([_solve(method, mats, tgts, Wm, hv, float(x), p, pW, r) for x in e])
     dist = np.linalg.norm(sols - limit, axis=1)
     ok = dist > 0
     order = float(np.polyfit(np.log(e[ok]), np.log(dist[ok]), 1)[0]) if np.count_nonzero(ok) >= 2 else float("nan")
