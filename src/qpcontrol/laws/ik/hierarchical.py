@@ -178,7 +178,19 @@ class LevelOutcome:
 
 @dataclass(frozen=True)
 class HierarchicalSolution:
-    """The result of :func:`solve_hierarchical`: ``dq`` (n,), one :class:`LevelOutcome` per level, and ``final``."""
+    r"""The result of :func:`solve_hierarchical`.
+
+    Attributes
+    ----------
+    dq : ndarray, shape (n,)
+        The lexicographic optimum.
+    levels : tuple of LevelOutcome
+        One per level, highest priority first.
+    final : LevelOutcome
+        The last level, :math:`\min \|\dot q - h\|_W` over the optimal set.
+    ranks : tuple of int
+        Number of null-space directions each level's task controlled (0 for a task with no freedom left).
+    """
 
     dq: F64
     levels: tuple[LevelOutcome, ...]
@@ -186,8 +198,13 @@ class HierarchicalSolution:
     ranks: tuple[int, ...] = field(default=())
 
 
-def _reraise(exc: SolveError, label: str) -> None:
-    raise type(exc)(f"{label}: {exc}", status=exc.status, raw=exc.raw, solution=exc.solution) from exc
+def _solved(qp: QP, solver: str, options: dict[str, Any], label: str) -> Any:
+    """Solve one level's QP; a failure is re-raised as the same error class with the level named."""
+    sol = qp.solve(solver, **options)
+    try:
+        return sol.raise_for_status()
+    except SolveError as exc:
+        raise type(exc)(f"{label}: {exc}", status=exc.status, raw=exc.raw, solution=exc.solution) from exc
 
 
 def _row_space(B: F64, scale: float, rcond: float) -> tuple[F64, F64]:
@@ -324,7 +341,7 @@ def solve_hierarchical(
     Notes
     -----
     Without inequalities this is eqs. (93)–(94) of the seed notes; see
-    docs/errata.md E25–E27 and E32–E33.
+    docs/errata.md E25–E27.
     """
     levels, n, qv, Wm, hv, lo, hi = _validate(levels, limits, q, W, h)
     r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")
@@ -354,11 +371,7 @@ def solve_hierarchical(
         w_opt = None
         if Z.shape[1] and (has_g or (ctx.has_inequalities and J is not None and seen.shape[1])):
             qp, u, w = ctx.build(base, Z, J=J, y=y, M=M, G=Gk if has_g else None, g=gk if has_g else None)
-            sol = qp.solve(solver, **options)
-            try:
-                sol.raise_for_status()
-            except SolveError as exc:
-                _reraise(exc, label)
+            sol = _solved(qp, solver, options, label)
             base = base + Z @ sol[u]
             ctx.anchored = True
             w_opt = np.maximum(sol[w], 0.0) if w is not None else None
@@ -366,11 +379,7 @@ def solve_hierarchical(
         elif seen.shape[1]:
             Zs = Z @ seen
             qp, u, _ = ctx.build(base, Zs, J=J, y=y, M=M)
-            sol = qp.solve(solver, **options)
-            try:
-                sol.raise_for_status()
-            except SolveError as exc:
-                _reraise(exc, label)
+            sol = _solved(qp, solver, options, label)
             base = base + Zs @ sol[u]
             ctx.anchored = True
             status, sol_it = sol.status.value, sol.iterations
@@ -396,11 +405,7 @@ def solve_hierarchical(
                 ctx.kept.append((Gk[~viol], gk[~viol] + w_opt[~viol]))
     if Z.shape[1]:
         qp, u, _ = ctx.build(base, Z, final=(hv, Wm))
-        sol = qp.solve(solver, **options)
-        try:
-            sol.raise_for_status()
-        except SolveError as exc:
-            _reraise(exc, "final level (min ||dq - h||_W)")
+        sol = _solved(qp, solver, options, "final level (min ||dq - h||_W)")
         base = base + Z @ sol[u]
         fin = LevelOutcome("final", sol.status.value, float((base - hv) @ Wm @ (base - hv)), None, None,
                            int(Z.shape[1]), solver, sol.iterations)
