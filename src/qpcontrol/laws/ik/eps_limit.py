@@ -292,7 +292,7 @@ def eps_regularized_ik(
     Notes
     -----
     Implements eq. (89) of the seed notes (with :math:`J_i` for the printed
-    :math:`J`) for the schedule discussed after eq. (94); see docs/errata.md E28–E31.
+    :math:`J`) for the schedule discussed after eq. (94); see docs/errata.md E28–E30.
     """
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
     if np.ndim(eps) != 0:
@@ -302,7 +302,7 @@ def eps_regularized_ik(
     return _solve(method, mats, tgts, Wm, hv, e, p, pW, _options(method, rcond))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
 class EpsLimitResult:
     r"""The result of :func:`eps_limit`.
 
@@ -387,7 +387,7 @@ def eps_limit(
 
     Notes
     -----
-    Tests the claim after eq. (94) of the seed notes; see docs/errata.md E28–E31.
+    Tests the claim after eq. (94) of the seed notes; see docs/errata.md E28–E30.
     """
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
     e = _eps_values(eps)

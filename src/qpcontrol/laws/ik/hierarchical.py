@@ -60,7 +60,7 @@ __all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "solve_hier
 F64 = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
 class HierarchyLevel:
     r"""One priority level: an equality task, a (soft) inequality task, or both.
 
@@ -144,7 +144,7 @@ class HierarchyLevel:
         return np.vstack(Gs), np.concatenate(gs)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
 class LevelOutcome:
     r"""What one level achieved.
 
@@ -176,7 +176,7 @@ class LevelOutcome:
     iterations: int | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
 class HierarchicalSolution:
     r"""The result of :func:`solve_hierarchical`.
 

@@ -148,7 +148,7 @@ def weighted_pinv(J: ArrayLike, W: ArrayLike | None = None, *, rcond: float | No
     return T @ (Vt[:k].T / s[:k]) @ U[:, :k].T
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
 class PrioritizedSolution:
     r"""The result of :func:`prioritized_ik`.
 
