@@ -128,6 +128,7 @@ def limited_case(rng):
     Js = [rng.standard_normal((2, n)), rng.standard_normal((2, n)), rng.standard_normal((1, n))]
     ys = [3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(1)]
     q = rng.uniform(-1, 1, n)
+    q[:2] = [1.3, -1.35]  # near the position limits: the position box binds before the velocity box
     limits = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=np.full(n, -1.5), q_max=np.full(n, 1.5), dt=0.5)
     W, h = random_spd(rng, n), rng.standard_normal(n)
     return Js, ys, q, limits, W, h
@@ -138,6 +139,7 @@ def test_limits_respected_where_the_closed_form_violates_them(rng, solver):
     Js, ys, q, limits, W, h = limited_case(rng)
     n = len(q)
     lo, hi = limits.box(n, q)
+    np.testing.assert_allclose([hi[0], lo[1]], [0.4, -0.3])  # (1.5 - 1.3) / 0.5 and (-1.5 + 1.35) / 0.5
     closed = prioritized_ik(Js, ys, W, h).dq
     assert np.any(closed > hi + 0.1) or np.any(closed < lo - 0.1)  # the closed form breaks the limits
     res = solve_hierarchical(levels_of(Js, ys), solver, limits=limits, q=q, W=W, h=h)
