@@ -62,12 +62,14 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "casadi:highs": ("casadi-conic", "casadi", _QP, MID,
                      {"highs": {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS,
                                 "log_to_console": False, "output_flag": False}}),
-    "casadi:qrqp": ("casadi-conic", "casadi", _QP, HIGH,
+    # qrqp (and sqpmethod, which runs it) fails on a semidefinite Hessian with inequality rows
+    # ("Failed to calculate search direction"; the hierarchical IK levels, seen here): not 'semidefinite'
+    "casadi:qrqp": ("casadi-conic", "casadi", _QP - {"semidefinite"}, HIGH,
                     {"print_iter": False, "print_header": False, "print_info": False}),
     "casadi:ipopt": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
                      {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12,
                       "ipopt.constr_viol_tol": 1e-12}),
-    "casadi:sqpmethod": ("casadi-nlp", "casadi", _QP | {"nlp"}, HIGH,
+    "casadi:sqpmethod": ("casadi-nlp", "casadi", (_QP | {"nlp"}) - {"semidefinite"}, HIGH,
                          {"qpsol": "qrqp", "print_time": False, "print_header": False, "print_iteration": False,
                           "print_status": False, "tol_pr": 1e-10, "tol_du": 1e-10, "max_iter": 200,
                           "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,

@@ -25,17 +25,8 @@ from .test_prioritized import lexicographic, stack
 
 ALL = [s.name for s in available_solvers()]
 
-#: known solver issues (explicit data, strict xfail): casadi's qrqp is registered as 'semidefinite' but fails
-#: ("Failed to calculate search direction" / iteration limit) on a PSD Hessian with general inequality rows,
-#: which is what every level with limits is; sqpmethod runs qrqp inside.  Seen here on the level QPs of
-#: limited_case (a PSD P with bounds alone works).  The registry's capability for it is too broad.
-KNOWN_ISSUES = {"casadi:qrqp": "qrqp fails on PSD QPs with inequality rows",
-                "casadi:sqpmethod": "sqpmethod uses qrqp, which fails on PSD QPs with inequality rows"}
-WITH_LIMITS = [
-    pytest.param(s.name, marks=[pytest.mark.xfail(reason=KNOWN_ISSUES[s.name], strict=True, raises=SolverFailed)]
-                 if s.name in KNOWN_ISSUES else [])
-    for s in available_solvers("inequality") if s.can("semidefinite")
-]
+WITH_LIMITS = [s.name for s in available_solvers("inequality") if s.can("semidefinite")]
+WITHOUT_CAPABILITY = [s.name for s in available_solvers() if not (s.can("inequality") and s.can("semidefinite"))]
 
 
 def levels_of(Js, ys, names=None):
@@ -230,7 +221,7 @@ def test_empty_box_is_infeasible(rng):
         solve_hierarchical([HierarchyLevel(np.eye(n), np.zeros(n))], "clarabel", limits=limits, q=q)
 
 
-@pytest.mark.parametrize("solver", [s for s in ("quadprog", "casadi:daqp", "kkt") if s in ALL])
+@pytest.mark.parametrize("solver", WITHOUT_CAPABILITY)
 def test_solvers_without_the_capability_are_refused(rng, solver):
     lev = [HierarchyLevel(rng.standard_normal((2, 3)), np.zeros(2))]
     with pytest.raises(SolverCapabilityError, match=r"'inequality' and 'semidefinite'"):
