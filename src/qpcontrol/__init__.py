@@ -25,6 +25,17 @@ from .laws.tasks import (
 )
 from .robots import PlanarArm
 from .solvers import available_solvers, get_solver, solver_tolerance
+from .laws.quadratic_loss import (
+    QuadraticLossForms, build_hard_constraint_qp, build_quadratic_loss_qp, build_ridge_regression_qp,
+    hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer, ridge_regression,
+)
+from .laws.ik.limits import JointLimits
+from .laws.ik.motion_rate import build_motion_rate_qp, build_motion_rate_step_qp, motion_rate, motion_rate_step
+from .laws.ik.regularized import (
+    build_regularized_ik_qp, build_regularized_ik_step_qp, regularized_ik, regularized_ik_step,
+)
+from .laws.ik.multitask import StackedTasks, build_multitask_ik_qp, multitask_ik, multitask_ik_step, stack_tasks
+from .laws.osc import build_operational_space_qp, operational_space, operational_space_parameters
 
 __version__ = "0.1.0"
 
@@ -41,4 +52,10 @@ __all__ = [
     "forward_messages", "backward_messages", "state_posterior", "transition_covariance", "ProcessModel",
     "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
     "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
+    "QuadraticLossForms", "quadratic_loss_minimizer", "quadratic_loss_forms", "hard_constraint_minimizer",
+    "ridge_regression", "build_quadratic_loss_qp", "build_hard_constraint_qp", "build_ridge_regression_qp",
+    "JointLimits", "motion_rate", "motion_rate_step", "build_motion_rate_qp", "build_motion_rate_step_qp",
+    "regularized_ik", "regularized_ik_step", "build_regularized_ik_qp", "build_regularized_ik_step_qp",
+    "StackedTasks", "stack_tasks", "multitask_ik", "multitask_ik_step", "build_multitask_ik_qp",
+    "operational_space", "operational_space_parameters", "build_operational_space_qp",
 ]
