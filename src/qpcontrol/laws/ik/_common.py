@@ -67,8 +67,8 @@ def linearized_error(phi: Any, J: Any, q_prev: F64, y: F64, at: F64 | None) -> t
     """
     n, d = q_prev.size, y.size
     a = q_prev if at is None else at
-    Jm = evaluate_map(J, a, "J", (d, n))
     e = y - evaluate_map(phi, a, "phi", (d,))
+    Jm = evaluate_map(J, a, "J", (d, n))
     if at is not None:
         e = e - Jm @ (q_prev - a)
     return Jm, e
