@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validation import as_vector
-from ..exceptions import DimensionError
+from ..exceptions import DimensionError, InputError
 from ..qp import QP, between, sqnorm
 from ._loss_kernels import check_h, check_matrix, check_vector, check_weight, hard_minimizer, spd_solve
 
@@ -156,6 +156,13 @@ def build_operational_space_qp(J: ArrayLike, Jdot: ArrayLike, qdot: ArrayLike, y
             bounds.append(np.full(n, arr.item()) if arr.ndim == 0 else as_vector(arr, name, n, finite=False))
         except DimensionError as exc:
             raise DimensionError(f"{exc} ({ctx})") from None
+    for name, arr in zip(("u_min", "u_max"), bounds):
+        if np.isnan(arr).any():
+            raise InputError(f"`{name}[{int(np.flatnonzero(np.isnan(arr))[0])}]` is NaN")
+    bad = np.flatnonzero(bounds[0] > bounds[1])
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"`u_min[{i}]` = {bounds[0][i]:.6g} exceeds `u_max[{i}]` = {bounds[1][i]:.6g}")
     qp = QP()
     u = qp.variable("u", n)
     Tp, bp = qp.parameter("T", (d, n), T), qp.parameter("b", d, b)

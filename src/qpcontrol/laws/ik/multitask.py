@@ -62,8 +62,12 @@ class StackedTasks:
     slices: tuple[slice, ...]
 
 
-def _sequence(value: Any, name: str) -> list[Any]:
-    if isinstance(value, np.ndarray) and value.dtype != object and value.ndim >= 1:
+def _sequence(value: Any, name: str, item_ndim: int) -> list[Any]:
+    """One entry per task: a list/tuple, or an array with one more dimension than an entry."""
+    if isinstance(value, np.ndarray) and value.dtype != object:
+        if value.ndim != item_ndim + 1:
+            raise InputError(f"`{name}` must be a sequence of {item_ndim}-D arrays (one per task); "
+                             f"got an array of shape {value.shape}")
         return list(value)
     if not isinstance(value, (list, tuple)):
         raise InputError(f"`{name}` must be a sequence (one entry per task); got {type(value).__name__}")
@@ -71,7 +75,7 @@ def _sequence(value: Any, name: str) -> list[Any]:
 
 
 def _tasks(Js: Any, ydots: Any, Cs: Any, yname: str = "ydots") -> tuple[list[F64], list[F64], list[F64]]:
-    Jl, yl, Cl = _sequence(Js, "Js"), _sequence(ydots, yname), _sequence(Cs, "Cs")
+    Jl, yl, Cl = _sequence(Js, "Js", 2), _sequence(ydots, yname, 1), _sequence(Cs, "Cs", 2)
     if not Jl:
         raise InputError("`Js` must hold at least one task")
     if not len(Jl) == len(yl) == len(Cl):
@@ -173,8 +177,8 @@ def multitask_ik_step(phis: Sequence[Any], Js: Sequence[Any], q_prev: ArrayLike,
         As :func:`multitask_ik`, and if a map fails or returns a wrong shape.
     """
     qv = as_vector(q_prev, "q_prev")
-    pl, Jl = _sequence(phis, "phis"), _sequence(Js, "Js")
-    yl = [as_vector(y, f"ys[{i}]") for i, y in enumerate(_sequence(ys, "ys"))]
+    pl, Jl = _sequence(phis, "phis", 0), _sequence(Js, "Js", 0)
+    yl = [as_vector(y, f"ys[{i}]") for i, y in enumerate(_sequence(ys, "ys", 1))]
     if not len(pl) == len(Jl) == len(yl):
         raise DimensionError(f"`phis`, `Js` and `ys` must have one entry per task; got {len(pl)}, {len(Jl)} and {len(yl)}")
     Jv = [evaluate_map(J, qv, f"Js[{i}]", (yl[i].size, qv.size)) for i, J in enumerate(Jl)]
