@@ -61,7 +61,15 @@ def test_nullspace_motion_descends_the_potential(rng):
     assert H(q + 1e-3 * dq) < H(q)
 
 
-@pytest.mark.parametrize("solver", EQ_SOLVERS)
+#: a known solver issue, kept as data: casadi's HPIPM interface boxes every variable at +-1e8, so HPIPM
+#: runs to iter_max; here its point is exact (1e-15) but its multipliers leave a scaled dual residual of
+#: 1.4e-9, above the 1e-9 at which the solver layer certifies an iteration-limit answer.
+HPIPM_DUALS = "casadi:hpipm: max_iter, x exact but scaled dual residual 1.4e-9 > 1e-9 (see FIELD-NOTES on HPIPM)"
+MOTION_RATE_SOLVERS = [pytest.param(s, marks=pytest.mark.xfail(reason=HPIPM_DUALS, strict=True))
+                       if s == "casadi:hpipm" else s for s in EQ_SOLVERS]
+
+
+@pytest.mark.parametrize("solver", MOTION_RATE_SOLVERS)
 def test_motion_rate_qp_on_every_solver(rng, solver):
     J, ydot, W, g = _data(rng)
     qp = build_motion_rate_qp(J, ydot, W, g)
@@ -160,6 +168,51 @@ def test_linearize_of_eq80_is_eq81_and_its_solution_is_eq82():
     # the linearised builder (exact=False) is the same QP
     qp81 = build_motion_rate_step_qp(ARM.fk, ARM.jacobian, Q_PREV, Y_T, W3, H3)
     np.testing.assert_allclose(qp81.solve("clarabel")[qp81.variables["q"]], ref, rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+@pytest.mark.parametrize("solver", EQ_SOLVERS)
+def test_step_qp_eq81_on_every_solver(solver):
+    qp = build_motion_rate_step_qp(ARM.fk, ARM.jacobian, Q_PREV, Y_T, W3, H3)
+    sol = qp.solve(solver)
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance(solver)
+    np.testing.assert_allclose(sol[qp.variables["q"]], eq82(Q_PREV, Y_T, W3, H3), rtol=max(tol.rtol, HIGH.rtol),
+                               atol=max(tol.atol, HIGH.atol))  # the reference uses a finite-difference Jacobian
+
+
+@pytest.mark.parametrize("solver", ["casadi:ipopt", "casadi:sqpmethod"])
+def test_exact_eq80_satisfies_its_kkt_conditions(solver):
+    """phi(q*) = y_t and 2W(q* - q_prev - h) in the range of J(q*)' (finite-difference Jacobian)."""
+    qp = build_motion_rate_step_qp(ARM.fk, ARM.jacobian, Q_PREV, Y_T, W3, H3, exact=True)
+    sol = qp.solve(solver, initial={"q": Q_PREV})
+    assert sol.is_optimal, sol.message
+    q = sol[qp.variables["q"]]
+    np.testing.assert_allclose(fk(q), Y_T, rtol=HIGH.rtol, atol=HIGH.atol)
+    J = fd_jacobian(q)
+    g = 2 * W3 @ (q - Q_PREV - H3)
+    mu = np.linalg.lstsq(J.T, -g, rcond=None)[0]
+    np.testing.assert_allclose(J.T @ mu + g, 0, atol=HIGH.atol)
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_step_qp_limits_respected_and_optimal(solver):
+    closed = eq82(Q_PREV, Y_T, W3, H3)
+    dq = closed - Q_PREV
+    lim = JointLimits(dq_min=-3 * np.abs(dq), dq_max=3 * np.abs(dq), q_max=[np.inf, Q_PREV[1] + 0.5 * dq[1], np.inf],
+                      dt=1.0)
+    lo, hi = lim.box(3, Q_PREV)
+    lo, hi = Q_PREV + lo, Q_PREV + hi  # bounds on q_t = q_prev + dt * dq
+    assert np.any(closed > hi) or np.any(closed < lo)
+    J = fd_jacobian(Q_PREV)
+    ref, active = box_qp_by_enumeration(2 * W3, -2 * W3 @ (Q_PREV + H3), lo, hi, J, Y_T - fk(Q_PREV) + J @ Q_PREV)
+    assert active >= 1
+    qp = build_motion_rate_step_qp(ARM.fk, ARM.jacobian, Q_PREV, Y_T, W3, H3, limits=lim)
+    sol = qp.solve(solver)
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance(solver)
+    x = sol[qp.variables["q"]]
+    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    np.testing.assert_allclose(x, ref, rtol=max(tol.rtol, HIGH.rtol), atol=max(tol.atol, HIGH.atol))
 
 
 def _nlp_solution():

@@ -185,6 +185,42 @@ def test_eq87_is_the_solution_of_the_linearised_eq86():
     np.testing.assert_allclose(qp86.solve("clarabel")[qp86.variables["q"]], ref, rtol=HIGH.rtol, atol=HIGH.atol)
 
 
+def _step_pc(J, e):
+    """(86) in q_t as 1/2 q'Pq + c'q, e = y_t - phi(q_prev)."""
+    Ci = inv(C2)
+    return 2 * (W3 + J.T @ Ci @ J), -2 * (W3 @ (Q_PREV + H3) + J.T @ Ci @ (e + J @ Q_PREV))
+
+
+@pytest.mark.parametrize("solver", EQ_SOLVERS)
+def test_step_qp_eq86_on_every_solver(solver):
+    J = fd_jacobian(Q_PREV)
+    ref = kkt_solve(*_step_pc(J, Y_T - fk(Q_PREV)))
+    qp = build_regularized_ik_step_qp(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, H3)
+    sol = qp.solve(solver)
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance(solver)
+    np.testing.assert_allclose(sol[qp.variables["q"]], ref, rtol=max(tol.rtol, HIGH.rtol), atol=max(tol.atol, HIGH.atol))
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_step_qp_limits_respected_and_optimal(solver):
+    closed = regularized_ik_step(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, H3)
+    dq = closed - Q_PREV
+    lim = JointLimits(dq_min=-0.5 * np.abs(dq), dq_max=0.5 * np.abs(dq), q_min=Q_PREV - 1, q_max=Q_PREV + 1, dt=1.0)
+    lo, hi = lim.box(3, Q_PREV)
+    lo, hi = Q_PREV + lo, Q_PREV + hi
+    assert np.any(closed > hi) or np.any(closed < lo)
+    ref, active = box_qp_by_enumeration(*_step_pc(fd_jacobian(Q_PREV), Y_T - fk(Q_PREV)), lo, hi)
+    assert active >= 1
+    qp = build_regularized_ik_step_qp(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, H3, limits=lim)
+    sol = qp.solve(solver)
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance(solver)
+    x = sol[qp.variables["q"]]
+    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    np.testing.assert_allclose(x, ref, rtol=max(tol.rtol, HIGH.rtol), atol=max(tol.atol, HIGH.atol))
+
+
 def test_relinearised_eq86_converges_to_the_exact_soft_problem():
     """Re-linearising at the latest iterate (``at=a``) is Gauss-Newton on the exact (86); it reaches IPOPT's optimum."""
     exact = build_regularized_ik_step_qp(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, H3, exact=True)
