@@ -12,8 +12,9 @@ Dynamics :math:`\ddot q = M^{-1}(u + F)`, task :math:`\ddot y = J\ddot q + \dot 
 i.e. (75) with :math:`q \to u`, :math:`y \to b = \ddot y - \dot J\dot q - TF`, :math:`J \to T`.  It needs
 ``J`` of full row rank (errata E15).
 
-**Special case** :math:`H = M^{-1}` (errata E19): :math:`T^\sharp_{M^{-1}} = M T^\top (T M T^\top)^{-1}
-= J^\top \Lambda` with the task-space inertia :math:`\Lambda = (J M^{-1} J^\top)^{-1}`, so
+**Special case** :math:`H = M^{-1}` (checked; "operational space control", as the notes say):
+:math:`T^\sharp_{M^{-1}} = M T^\top (T M T^\top)^{-1} = J^\top \Lambda` with the task-space inertia
+:math:`\Lambda = (J M^{-1} J^\top)^{-1}`, so
 
 .. math::
     u^* = J^\top\Lambda(\ddot y - \dot J\dot q) - J^\top\Lambda J M^{-1} F + (I_n - J^\top \bar J^\top) h,
@@ -63,7 +64,7 @@ def operational_space(J: ArrayLike, Jdot: ArrayLike, qdot: ArrayLike, yddot: Arr
     r"""Eq. (96): the torque :math:`u^*` of (95) that imposes the task acceleration ``yddot`` at least cost :math:`\|u\|_H`.
 
     With ``H = M^-1`` it is operational space control (module docstring).
-    Implements eqs. (95)-(96) of the seed notes; see docs/errata.md E15, E19.
+    Implements eqs. (95)-(96) of the seed notes; see docs/errata.md E15.
 
     Parameters
     ----------
