@@ -119,7 +119,9 @@ def hard_minimizer(J: F64, y: F64, W: F64, h: F64, *, jname: str, remedy: str) -
     """
     d, n = J.shape
     L = np.linalg.cholesky(W)
-    Bt = sla.solve_triangular(L, J.T, lower=True)  # (n, d) = L^-1 J^T = B^T
+    # numpy's LU solve on the triangular factors: backward stable like a triangular solve, and it avoids
+    # scipy's solve_triangular, whose per-call cost was seen to jump to milliseconds on this loaded machine
+    Bt = np.linalg.solve(L, J.T)  # (n, d) = L^-1 J^T = B^T
     rank = int(np.linalg.matrix_rank(Bt))
     if rank < d:
         raise InputError(
@@ -127,5 +129,5 @@ def hard_minimizer(J: F64, y: F64, W: F64, h: F64, *, jname: str, remedy: str) -
             f"(no solution, or the pseudo-inverse (11) does not exist); {remedy}"
         )
     Q, R = np.linalg.qr(Bt)  # Q (n, d), R (d, d)
-    p = Q @ sla.solve_triangular(R, y - J @ h, trans="T")
-    return h + sla.solve_triangular(L, p, lower=True, trans="T")
+    p = Q @ np.linalg.solve(R.T, y - J @ h)  # B^+ (y - Jh) = Q R^-T (y - Jh)
+    return h + np.linalg.solve(L.T, p)

@@ -253,5 +253,11 @@ def test_bad_input(rng):
         build_regularized_ik_qp(J, ydot, W, C, h, limits=JointLimits(q_min=-np.ones(4), q_max=np.ones(4)), q=np.ones(3))
     with pytest.raises(DimensionError, match=r"`C` must have shape \(2, 2\)"):
         regularized_ik_step(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, np.eye(3))
+    with pytest.raises(InputError, match=r"`y_t\[0\]` is NaN"):
+        build_regularized_ik_step_qp(ARM3.fk, ARM3.jacobian, Q_PREV, [np.nan, 0.0], W3, C2)
+    with pytest.raises(DimensionError, match=r"`at` must have shape \(3,\).*`q_prev` has 3 joints"):
+        regularized_ik_step(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, at=np.zeros(2))
+    with pytest.raises(DimensionError, match=r"`W` must have shape \(3, 3\).*`q_prev` has 3 joints"):
+        regularized_ik_step(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, np.eye(2), C2)
     for a, b in zip(args, before):
         np.testing.assert_array_equal(a, b)
