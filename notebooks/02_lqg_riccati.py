@@ -1,0 +1,328 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 2 · LQG and the Riccati recursion
+#
+# Section 2.1 of the notes: a linear system with Gaussian noise and a quadratic cost has a value function
+# that stays quadratic, computed backwards in time by the **Riccati recursion**, and an optimal policy that
+# is linear in the state. This notebook builds one such problem — a chain of three masses and springs, pushed
+# at both ends — and checks every claim of the section:
+#
+# 1. the recursion (typed in here from the derivation) against `qpcontrol.riccati`;
+# 2. the policy does not depend on the noise, the value does;
+# 3. the value $J_0(x_0)$ is the expected cost of the closed loop (Monte-Carlo rollouts with noise);
+# 4. the same problem written as **one QP** over the whole horizon, solved by several generic solvers, gives
+#    the Riccati trajectory.
+
+# %%
+import os
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+import scipy.linalg as sla
+
+from qpcontrol import LQProblem, Status, available_solvers, build_lq_qp, riccati, rollout, solver_tolerance
+from qpcontrol.tolerances import EXACT
+
+FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizon, fewer rollouts
+T = 40 if FAST else 100
+N_ROLLOUTS = 400 if FAST else 4000
+rng = np.random.default_rng(2)
+Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
+
+
+def close(actual, desired, tol=EXACT):
+    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
+
+
+# %% [markdown]
+# ## 2.1 The problem: a mass–spring chain, eqs. (17)–(18)
+#
+# Three unit masses in a row, joined to a wall and to each other by springs (stiffness 4, light damping);
+# a force acts on the first and on the last mass ($m = 2$ controls for $n = 6$ states: positions, then
+# velocities), and a constant push of 0.5 on the last mass is the drift $a$. The continuous dynamics
+# $\dot x = A_c x + B_c u + d_c$ are discretised exactly (zero-order hold, $\tau = 0.05$ s) with one matrix
+# exponential. With the notes' notation, time-invariant here:
+#
+# $$P(x_{t+1}\,|\,x_t, u_t) = \mathcal N(x_{t+1}\,|\,A x_t + a + B u_t,\ Q), \tag{17}$$
+# $$c_t(x_t, u_t) = x_t^\top R_t x_t - 2 r_t^\top x_t + u_t^\top H u_t. \tag{18}$$
+#
+# The task: the last mass follows a sine, $x^*_t$, the others stay near 0; tracking
+# $(x_t - x^*_t)^\top R\,(x_t - x^*_t)$ is (18) with $r_t = R x^*_t$ (dropping a constant). The noise $Q$ acts on
+# the velocities.
+#
+# > **Convention (errata E5, [docs/errata.md, section 2](../docs/errata.md#section-2)).** States
+# > $x_0\dots x_T$, controls $u_0 \dots u_{T-1}$, terminal cost $x_T^\top R_T x_T - 2r_T^\top x_T$;
+# > (15) prints the sum "to ⊤" and controls $u_{0:T}$.
+
+# %%
+k_masses, tau, stiffness, damping = 3, 0.05, 4.0, 0.1
+n, m = 2 * k_masses, 2
+Lap = stiffness * (2 * np.eye(k_masses) - np.eye(k_masses, k=1) - np.eye(k_masses, k=-1))
+Lap[-1, -1] = stiffness  # the last mass has a spring on one side only
+Ac = np.block([[np.zeros((k_masses, k_masses)), np.eye(k_masses)], [-Lap, -damping * np.eye(k_masses)]])
+Bc = np.zeros((n, m))
+Bc[k_masses, 0] = Bc[n - 1, 1] = 1.0  # forces on the first and last mass
+dc = np.zeros(n)
+dc[n - 1] = 0.5  # constant push on the last mass
+
+# exact zero-order hold of [x; u; 1]: one matrix exponential gives A, B and the drift a
+Mc = np.zeros((n + m + 1, n + m + 1))
+Mc[:n, :n], Mc[:n, n:n + m], Mc[:n, -1] = Ac, Bc, dc
+E = sla.expm(Mc * tau)
+A, B, a = E[:n, :n], E[:n, n:n + m], E[:n, -1]
+
+time_s = np.arange(T + 1) * tau
+x_ref = np.zeros((T + 1, n))
+x_ref[:, k_masses - 1] = 0.5 * np.sin(2 * np.pi * time_s / 2.5)
+Rw = np.diag([1.0] * (k_masses - 1) + [20.0] + [0.1] * k_masses)
+R = np.array([Rw] * T + [10 * Rw])          # R_0..R_T, heavier at the end
+r = np.einsum("tij,tj->ti", R, x_ref)        # r_t = R_t x*_t
+H = 0.01 * np.eye(m)
+Q = np.diag([0.0] * k_masses + [0.3**2] * k_masses)
+x0 = np.zeros(n)
+
+problem = LQProblem(A, a, B, R, r, H, Q=Q, T=T)
+print(f"n = {problem.n} states, m = {problem.m} controls, horizon T = {problem.T}")
+
+# %% [markdown]
+# ## 2.2 The Riccati recursion, eqs. (19)–(27)
+#
+# Assume $J_{t+1}(x) = x^\top V_{t+1}x - 2v_{t+1}^\top x + c_{t+1}$. Taking the expectation over the noise
+# ($E\{y^\top V y\} = \bar y^\top V \bar y + \operatorname{tr}(VQ)$) and minimising (22) over $u$ gives, with
+# $S = H + B^\top V_{t+1} B$ and $w = V_{t+1}a - v_{t+1}$,
+#
+# $$u_t^*(x) = -S^{-1}B^\top\big(V_{t+1}(Ax+a) - v_{t+1}\big) = -K_t x + k_t,\quad K_t = S^{-1}B^\top V_{t+1}A,\ k_t = -S^{-1}B^\top w \tag{24}$$
+# $$V_t = R_t + A^\top V_{t+1}A - A^\top V_{t+1}B\,S^{-1}B^\top V_{t+1}A \tag{26, corrected}$$
+# $$v_t = r_t - A^\top w + A^\top V_{t+1}B\,S^{-1}B^\top w \tag{27, corrected}$$
+# $$c_t = c_{t+1} + \operatorname{tr}(V_{t+1}Q) + a^\top V_{t+1}a - 2v_{t+1}^\top a - w^\top B S^{-1}B^\top w,$$
+#
+# started at $V_T = R_T$, $v_T = r_T$, $c_T = 0$.
+#
+# > **Correction to the notes — errata E5, E6** ([docs/errata.md, section 2](../docs/errata.md#section-2)).
+# > (19) drops the constant $c_{t+1}$, which carries the noise terms $\operatorname{tr}(V_{t+1}Q)$ (E5). The
+# > notes write (26)–(27) with the gain $K := A^\top V(V + (BH^{-1}B^\top)^{-1})^{-1}$, which needs
+# > $BH^{-1}B^\top$ invertible — impossible when $m < n$, as here (E6). The forms above need only $S$
+# > invertible, which it always is ($H$ is positive definite).
+#
+# The cell types in this recursion with plain `numpy.linalg.solve` and compares it with `riccati`, which runs
+# a compiled kernel (or a lean numpy path) — two independent implementations of the same equations.
+
+# %%
+def riccati_by_hand(p):
+    """Eqs. (24)-(27) as derived above, one time step at a time."""
+    V, v, c = [None] * (p.T + 1), [None] * (p.T + 1), np.zeros(p.T + 1)
+    K, kff = [None] * p.T, [None] * p.T
+    V[p.T], v[p.T] = p.R[p.T], p.r[p.T]
+    for t in range(p.T - 1, -1, -1):
+        At, at, Bt, Vn, vn = p.A[t], p.a[t], p.B[t], V[t + 1], v[t + 1]
+        S = p.H[t] + Bt.T @ Vn @ Bt
+        w = Vn @ at - vn
+        K[t] = np.linalg.solve(S, Bt.T @ Vn @ At)
+        kff[t] = -np.linalg.solve(S, Bt.T @ w)
+        V[t] = p.R[t] + At.T @ Vn @ At - At.T @ Vn @ Bt @ K[t]
+        v[t] = p.r[t] - At.T @ w - At.T @ Vn @ Bt @ kff[t]
+        c[t] = c[t + 1] + np.trace(Vn @ p.Q[t]) + at @ Vn @ at - 2 * vn @ at + w @ Bt @ kff[t]
+    return np.array(V), np.array(v), c, np.array(K), np.array(kff)
+
+
+res = riccati(problem)
+V_h, v_h, c_h, K_h, k_h = riccati_by_hand(problem)
+for name, mine in (("V", V_h), ("v", v_h), ("c", c_h), ("K", K_h), ("k", k_h)):
+    close(getattr(res, name), mine)
+
+G = B @ np.linalg.solve(H, B.T)  # B H^-1 B', the matrix the notes' gain inverts
+print(f"rank of B H^-1 B' = {np.linalg.matrix_rank(G)} < n = {n}: the notes' K cannot be formed (E6)")
+assert np.linalg.matrix_rank(G) < n
+
+# %% [markdown]
+# When the system is **fully actuated** ($m = n$, $B$ invertible) the notes' form is right: by the Woodbury
+# identity $V B S^{-1}B^\top V = V(V + (BH^{-1}B^\top)^{-1})^{-1}V$. A check on a fully actuated variant of
+# the chain (a force on every state):
+
+# %%
+B_full, H_full = tau * np.eye(n) + 0.01 * rng.standard_normal((n, n)), 0.01 * np.eye(n)
+p_full = LQProblem(A, a, B_full, R, r, H_full, T=T)
+res_full = riccati(p_full)
+Gf = B_full @ np.linalg.solve(H_full, B_full.T)  # invertible now
+for t in range(T):  # one step of (26)-(27) exactly as printed, with the notes' K, from V_{t+1}, v_{t+1}
+    Vn, vn = res_full.V[t + 1], res_full.v[t + 1]
+    K_notes = A.T @ Vn.T @ np.linalg.inv(Vn + np.linalg.inv(Gf))
+    close(R[t] + A.T @ Vn @ A - K_notes @ Vn @ A, res_full.V[t])
+    close(r[t] + A.T @ (vn - Vn @ a) - K_notes @ (vn - Vn @ a), res_full.v[t])
+print("(26)-(27) as printed agree with the recursion when B H^-1 B' is invertible")
+
+# %% [markdown]
+# **The policy.** The optimal control is linear in the state, $u_t^* = -K_t x + k_t$ (24). Far from the end of
+# the horizon the gains settle to constants (the infinite-horizon gains); close to $T$ they change, because
+# the terminal cost takes over. The feed-forward $k_t$ carries the reference and cancels the push $a$.
+
+# %%
+fig, axs = plt.subplots(1, 2, figsize=(10, 3.5))
+state_names = [f"$p_{i + 1}$" for i in range(k_masses)] + [f"$v_{i + 1}$" for i in range(k_masses)]
+for j in range(n):
+    axs[0].plot(time_s[:-1], res.K[:, 1, j], label=f"gain on {state_names[j]}")
+axs[0].set(xlabel="time [s]", title="feedback gains of the force on the last mass")
+axs[0].legend(fontsize=7, ncol=2)
+axs[1].plot(time_s[:-1], res.k[:, 0], label="$k_t$, first mass")
+axs[1].plot(time_s[:-1], res.k[:, 1], label="$k_t$, last mass")
+axs[1].set(xlabel="time [s]", title="feed-forward")
+axs[1].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## 2.3 The policy does not depend on the noise; the value does
+#
+# "Note that the optimal control and path is independent of the process noise $Q$": $Q$ enters only the
+# constant $c_t$, through $\sum_t \operatorname{tr}(V_{t+1}Q)$ — the price of the noise that no control can avoid.
+
+# %%
+res0 = riccati(problem.with_noise(np.zeros((n, n))))
+for name in ("K", "k", "V", "v"):
+    close(getattr(res0, name), getattr(res, name))
+noise_price = sum(np.trace(res.V[t + 1] @ Q) for t in range(T))
+close(res.c[0] - res0.c[0], noise_price)
+print(f"J_0(x0): noise-free {res0.value(0, x0):.4f}, with noise {res.value(0, x0):.4f} "
+      f"(difference {noise_price:.4f} = sum of tr(V Q))")
+
+# %% [markdown]
+# ## 2.4 Closed-loop rollouts with noise: the value is the expected cost
+#
+# $J_0(x_0)$ claims to be the **expected** cost of running the policy from $x_0$ under the noise. The check
+# below simulates the closed loop many times — its own loop, vectorised over rollouts, with noise drawn by
+# numpy — and compares the mean realised cost with $J_0(x_0)$ within four standard errors. It also confirms
+# that the noise-free value is outside that interval, so the check could fail.
+
+# %%
+Lq = np.linalg.cholesky(Q[k_masses:, k_masses:])  # noise acts on the velocities only
+X = np.tile(x0, (N_ROLLOUTS, 1))
+cost = np.zeros(N_ROLLOUTS)
+paths = np.empty((T + 1, N_ROLLOUTS, n))
+paths[0] = X
+for t in range(T):
+    U = -X @ res.K[t].T + res.k[t]                     # the policy (24)
+    cost += np.einsum("ki,ij,kj->k", X, R[t], X) - 2 * X @ r[t] + np.einsum("ki,ij,kj->k", U, H, U)
+    X = X @ A.T + a + U @ B.T
+    X[:, k_masses:] += rng.standard_normal((N_ROLLOUTS, k_masses)) @ Lq.T
+    paths[t + 1] = X
+cost += np.einsum("ki,ij,kj->k", X, R[T], X) - 2 * X @ r[T]
+
+mean, se = cost.mean(), cost.std(ddof=1) / np.sqrt(N_ROLLOUTS)
+print(f"Monte-Carlo cost {mean:.4f} ± {se:.4f} (1 s.e., {N_ROLLOUTS} rollouts); J_0(x0) = {res.value(0, x0):.4f}")
+assert abs(mean - res.value(0, x0)) <= Z * se, "the value is not the expected cost"
+assert abs(mean - res0.value(0, x0)) > Z * se, "the noise-free value should be outside the interval"
+
+# %%
+nominal = rollout(problem, x0, res)  # noise-free closed loop
+fig, axs = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [2, 1]})
+last = k_masses - 1
+axs[0].plot(time_s, paths[:, :60, last], color="tab:blue", alpha=0.15, lw=0.8)
+band = paths[:, :, last].std(axis=1)
+axs[0].fill_between(time_s, nominal.x[:, last] - 2 * band, nominal.x[:, last] + 2 * band, color="tab:blue",
+                    alpha=0.15, label="±2σ of the rollouts")
+axs[0].plot(time_s, nominal.x[:, last], color="tab:blue", lw=2, label="noise-free closed loop")
+axs[0].plot(time_s, x_ref[:, last], "k--", lw=1, label="reference $x^*_t$")
+axs[0].set(xlabel="time [s]", ylabel="position of the last mass", title="closed-loop rollouts with noise")
+axs[0].legend(fontsize=8, loc="lower left")
+axs[1].hist(cost, bins=40, color="tab:blue", alpha=0.6)
+axs[1].axvline(res.value(0, x0), color="k", lw=2, label="$J_0(x_0)$ (with noise)")
+axs[1].axvline(res0.value(0, x0), color="tab:red", ls="--", label="noise-free value")
+axs[1].axvline(mean, color="tab:green", ls=":", lw=2, label="Monte-Carlo mean")
+axs[1].set(xlabel="realised cost", title="cost of each rollout")
+axs[1].legend(fontsize=7)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## 2.5 The same problem as one QP, on several solvers
+#
+# Without noise, the optimal trajectory is the solution of one quadratic program over the whole horizon:
+#
+# $$\min_{x_{0:T},\,u_{0:T-1}}\ \sum_{t=0}^{T}\big(x_t^\top R_t x_t - 2r_t^\top x_t\big) + \sum_{t=0}^{T-1}u_t^\top H u_t
+#   \quad\text{s.t.}\quad x_{t+1} = Ax_t + a + Bu_t,\ \ x_0 = \hat x_0 .$$
+#
+# `build_lq_qp` writes it through the project's DSL; any QP solver can then solve it. The Riccati recursion
+# is a specialised solver for exactly this structure, so it is the ground truth: each solver's trajectory and
+# objective must match the noise-free closed loop and $J_0(\hat x_0)$ at that solver's tolerance tier.
+# `casadi:hpipm` is given the stage structure; `kkt` is a sparse LU on the KKT system. (HiGHS is left out: its
+# QP solver ends with a "solve error" status on this problem; qpOASES is left out because its dense mode
+# needs about 20 s here.)
+
+# %%
+wanted = ["kkt", "osqp", "clarabel", "piqp", "proxqp", "daqp", "quadprog", "scs", "casadi:hpipm",
+          "casadi:osqp", "casadi:proxqp", "casadi:qrqp"]
+installed = {s.name for s in available_solvers("equality")}
+solvers = [s for s in wanted if s in installed]
+qp = build_lq_qp(problem, x0)
+xv, uv = qp.variables["x"], qp.variables["u"]
+
+t0 = time.perf_counter()
+for _ in range(10):
+    ric = riccati(problem)
+    ref = rollout(problem, x0, ric)
+t_riccati = (time.perf_counter() - t0) / 10
+
+times = {}
+for name in solvers:
+    t0 = time.perf_counter()
+    sol = qp.solve(name)
+    times[name] = time.perf_counter() - t0
+    tol = solver_tolerance(name)
+    assert sol.status == Status.OPTIMAL, f"{name}: {sol.status} {sol.message}"
+    np.testing.assert_allclose(sol[uv], ref.u, rtol=tol.rtol, atol=tol.atol, err_msg=name)
+    np.testing.assert_allclose(sol[xv], ref.x, rtol=tol.rtol, atol=tol.atol, err_msg=name)
+    np.testing.assert_allclose(sol.objective, res0.value(0, x0), rtol=tol.rtol, atol=tol.atol, err_msg=name)
+
+print(f"{'method':16s} {'time [ms]':>10s} {'x Riccati':>10s}")
+print(f"{'riccati+rollout':16s} {1e3 * t_riccati:10.2f} {1.0:10.1f}")
+for name, tm in sorted(times.items(), key=lambda kv: kv[1]):
+    print(f"{name:16s} {1e3 * tm:10.2f} {tm / t_riccati:10.1f}")
+
+# %% [markdown]
+# The times include building the solver's data (first solve of each). They are one noisy measurement on
+# whatever machine runs the notebook; compare ratios within one run, not absolute numbers.
+#
+# **The QP gives one trajectory, the Riccati recursion a policy for every state.** Changing the initial state
+# and re-solving the QP in place (`qp.update`) reproduces the policy's closed loop from the new state:
+
+# %%
+x0_b = x0.copy()
+x0_b[k_masses - 1] = 0.3
+qp.update(x0=x0_b)
+sol_b = qp.solve("osqp")
+tol = solver_tolerance("osqp")
+np.testing.assert_allclose(sol_b[xv], rollout(problem, x0_b, res).x, rtol=tol.rtol, atol=tol.atol)
+
+fig, axs = plt.subplots(1, 2, figsize=(11, 3.5))
+names = ["riccati+rollout"] + sorted(times, key=times.get)
+axs[0].barh(names, [1e3 * t_riccati] + [1e3 * times[s] for s in names[1:]], color="tab:blue")
+axs[0].set(xscale="log", xlabel="time [ms] (one solve, setup included)", title=f"the LQ problem as one QP, T = {T}")
+axs[1].plot(time_s, ref.x[:, k_masses - 1], lw=2, label=r"Riccati, $\hat x_0 = 0$")
+axs[1].plot(time_s, sol[xv][:, k_masses - 1], "o", ms=3, label=f"QP ({solvers[-1]})")
+axs[1].plot(time_s, sol_b[xv][:, k_masses - 1], "s", ms=3, label="QP re-solved from a new $\\hat x_0$")
+axs[1].plot(time_s, rollout(problem, x0_b, res).x[:, k_masses - 1], lw=1, color="k", label="Riccati policy from it")
+axs[1].set(xlabel="time [s]", ylabel="position of the last mass")
+axs[1].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Summary.** The Riccati recursion of (24) with (26)–(27) in the corrected form (E6) was reproduced by an
+# independent transcription; the notes' form holds when $BH^{-1}B^\top$ is invertible. The policy is
+# independent of $Q$, the value is not (E5: the constant carries $\sum\operatorname{tr}(V_{t+1}Q)$), and the
+# value is the Monte-Carlo expected cost. The whole-horizon QP gives the same trajectory on every solver above.
