@@ -208,6 +208,11 @@ print(f"iterated linearisation: {gn.iterations} iterations, exact cost {gn.costs
       f"IPOPT: {sol.objective:.8f}, max |q difference| {np.abs(sol[qv] - gn.q).max():.1e}")
 
 # %% [markdown]
+# Both are local methods. For these targets they find the same optimum; with targets further apart (for instance
+# $(0.8, 0.5)$, $(0.1, 0.9)$, $(-0.5, 0.6)$) the iterated linearisation was seen to settle in a different, much
+# worse local optimum than IPOPT — a good experiment to try.
+
+# %% [markdown]
 # To draw the arm we need the positions of all joints, not only of the hand; a few lines of numpy give them
 # (absolute link angles are the cumulative sums of the joint angles). The hand position must agree with the
 # CasADi kinematics the tasks used.
@@ -264,8 +269,9 @@ plt.show()
 # > $\nu\|\dot x^* - J(q)\dot q\|^2$ keeps $J$ frozen at $\hat q$ and drops its dependence on $q$. With $\nu = 0$ the
 # > iteration's fixed point is the optimum of the exact problem; with $\nu > 0$ it is not — it is a stationary point
 # > only where $N^\top(\dot x^* - J\dot q) = 0$, $N = \partial(J(q)\dot q)/\partial q$. Linearising $J(q)\dot q$ in both
-# > $q$ and $\dot q$ (Gauss–Newton on the residual) adds the blocks $\nu N^\top N$, $\nu N^\top J$ to $R_t$ and
-# > $\nu[N\ J]^\top(\dot x^* + N\hat q)$ to $r_t$; that iteration converges to the exact optimum again.
+# > $q$ and $\dot q$ (Gauss–Newton on the residual) replaces the velocity part of (67)–(68) by
+# > $R_t \mathrel{+}= \nu G^\top G$, $r_t \mathrel{+}= \nu G^\top(\dot x^* + N\hat q)$ with $G = [N\ \ J]$, which couples
+# > $q$ and $\dot q$; that iteration converges to the exact optimum again.
 
 # %%
 T = 16 if FAST else 20
