@@ -73,6 +73,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     )
 
 
+@functools.lru_cache(maxsize=None)
 def _version() -> str:
     import importlib.metadata as md
 

@@ -69,6 +69,7 @@ def _check_settings(name: str, settings: dict[str, Any]) -> None:
                              "'primal_feasibility_tolerance', 'qp_iteration_limit')")
 
 
+@functools.lru_cache(maxsize=None)
 def _version(name: str) -> str:
     import importlib.metadata as md
 
