@@ -264,7 +264,7 @@ plt.show()
 # process with these costs (`dynamic_task_costs`), and IPOPT solves the exact problem with the linear dynamics as
 # constraints — first without, then with the velocity task.
 #
-# > **A condition on (66)–(68), found while writing this notebook** (not yet an entry in
+# > **A condition on (66)–(68), found while writing this notebook** (E25 in
 # > [docs/errata.md](../docs/errata.md#section-2)). The position term is linearised in $q$, but the velocity term
 # > $\nu\|\dot x^* - J(q)\dot q\|^2$ keeps $J$ frozen at $\hat q$ and drops its dependence on $q$. With $\nu = 0$ the
 # > iteration's fixed point is the optimum of the exact problem; with $\nu > 0$ it is not — it is a stationary point

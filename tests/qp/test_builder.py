@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings, strategies as st
 
-from qpcontrol import QP, between, quad, sqnorm, stagewise_layout
+from qpcontrol import QP, get_solver, between, quad, sqnorm, stagewise_layout
 from qpcontrol.tolerances import EXACT, HIGH
 
 from qpcontrol.testing import random_spd
@@ -46,16 +46,25 @@ def test_chained_double_sided_constraint_is_one_row_pair(rng):
 
 
 def test_duals_sign_and_sensitivity():
-    # min (x-2)^2 s.t. x <= 1: multiplier 2 (upper side active, positive); d obj / d hi = -2
+    # min (x-2)^2 s.t. x <= hi (hi = 1): multiplier 2 (upper side active, positive) = -d obj / d hi
     qp = QP()
     x = qp.variable("x", 1)
+    hi = qp.parameter("hi", 1, [1.0])
     qp.minimize(sqnorm(x - 2.0))
-    qp.subject_to(np.ones((1, 1)) @ x <= 1.0, name="cap")
+    qp.subject_to(np.ones((1, 1)) @ x <= hi, name="cap")
     qp.subject_to(x >= -5.0, name="floor")
+    delta = 1e-4
     for s in ("osqp", "clarabel", "casadi:qpoases", "casadi:ipopt"):
+        tol = get_solver(s).tolerance
+        qp.update(hi=[1.0])
         sol = qp.solve(s)
-        np.testing.assert_allclose(sol.dual("cap"), [2.0], rtol=1e-6)
-        np.testing.assert_allclose(sol.dual("floor"), [0.0], atol=1e-6)
+        np.testing.assert_allclose(sol.dual("cap"), [2.0], rtol=tol.rtol, atol=tol.atol)
+        np.testing.assert_allclose(sol.dual("floor"), [0.0], atol=tol.atol)
+        qp.update(hi=[1.0 + delta])
+        moved = qp.solve(s)
+        # sensitivity: the objective falls at the rate of the multiplier (exactly 2 delta - delta^2 here)
+        slope = (sol.objective - moved.objective) / delta
+        assert slope == pytest.approx(sol.dual("cap")[0], abs=delta + tol.atol / delta)
 
 
 def test_equality_duals_match_kkt(rng):
@@ -99,8 +108,14 @@ def test_parameters_update_in_place_and_warm_start(rng):
         xc = cold.variable("x", 3)
         cold.minimize(sqnorm(xc - target) + sqnorm(Jv @ xc, 10.0))
         cold.subject_to(xc <= 0.7)
-        np.testing.assert_allclose(warm[x], cold.solve("clarabel")[xc], atol=1e-6)
-    assert qp._sessions["osqp"]["key"] is not None
+        np.testing.assert_allclose(warm[x], cold.solve("clarabel")[xc], atol=get_solver("osqp").tolerance.atol)
+    # a warm re-solve of the unchanged problem starts at the optimum: OSQP keeps its factorisation and stops at
+    # its first termination check (every 25 iterations by default), where a cold solve needs more
+    again = qp.solve("osqp")
+    cold_again = qp.solve("osqp", warm_start=False)
+    assert again.session["solver"] is warm.session["solver"]
+    assert again.iterations < cold_again.iterations
+    np.testing.assert_allclose(again[x], cold_again[x], atol=get_solver("osqp").tolerance.atol)
 
 
 def test_repeat_solve_is_deterministic(rng):

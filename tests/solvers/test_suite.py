@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, available_solvers, InfeasibleProblem, Status, between, get_solver, sqnorm
+from qpcontrol import QP, InfeasibleProblem, SolverFailed, Status, available_solvers, between, get_solver, sqnorm
 
 from ..conftest import EQ_SOLVERS, QP_SOLVERS
 
@@ -61,7 +61,7 @@ def _double_sided(mat=np.asarray):
     x = qp.variable("x", 2)
     qp.minimize(sqnorm(x - np.array([3.0, -3.0])))
     qp.subject_to(between(-1.0, mat(np.array([[1.0, 0.5], [0.0, 1.0]])) @ x, 1.0))
-    # brute force via a fine check below (KKT): x2 = -1 active, x1 + x2/2 <= 1 -> x1 = 1.5
+    # by hand (KKT): the row x2 >= -1 and the row x1 + x2/2 <= 1 are active -> x = (1.5, -1), multipliers > 0
     return qp, x, np.array([1.5, -1.0]), 2.25 + 4.0
 
 
@@ -196,5 +196,5 @@ def test_max_iter_is_reported_distinctly():
     qp, x, _, _ = _general_ineq()
     sol = qp.solve("osqp", max_iter=1, polishing=False)
     assert sol.status == Status.MAX_ITER
-    with pytest.raises(Exception, match="max_iter"):
+    with pytest.raises(SolverFailed, match="max_iter"):
         sol[x]

@@ -74,7 +74,7 @@ def test_corrected_schedule_converges_to_prioritized_at_order_one(rng, kind, m):
 @pytest.mark.parametrize("kind", ["conflicting", "overdetermined"])
 def test_convergence_continues_down_to_tiny_eps(rng, kind):
     """The structured solve keeps the order-1 convergence down to eps = 1e-12 for m = 4 (the stacked one
-    is lost below ~1e-4 on exact conflicts, the normal equations earlier still: E30)."""
+    is lost below ~1e-4 on exact conflicts, the normal equations earlier still: E24)."""
     Js, ys, W, h = make_stack(rng, kind, 4)
     eps = np.geomspace(1e-4, 1e-12, 5)
     res = eps_limit(Js, ys, W, h, eps=eps)
@@ -105,7 +105,7 @@ def damped_last_task(Js, ys, W, h):
 
 @pytest.mark.parametrize("kind,m", [(k, m) for k in ("full_rank", "conflicting") for m in (1, 2, 3, 4, 5)])
 def test_notes_schedule_does_not_reach_prioritized_ik(rng, kind, m):
-    """C_i = eps^(m-i): the last task is weighted like W, so the limit is a damped last task (E28)."""
+    """C_i = eps^(m-i): the last task is weighted like W, so the limit is a damped last task (E22)."""
     Js, ys, W, h = make_stack(rng, kind, m)
     eps = EPS
     res = eps_limit(Js, ys, W, h, eps=eps, schedule="notes")
@@ -141,7 +141,7 @@ def test_notes_schedule_works_when_the_first_tasks_fix_dq(rng, m):
 ])
 def test_scaling_W_by_eps_power_repairs_the_notes_schedule(rng, kind, m, pW, order):
     """Notes' C_i with W_eps = eps^pW W: the order is the smallest competing gap: pW without conflict
-    (only the last gap counts), min(1, pW) with conflicting or over-determined stacks (E29)."""
+    (only the last gap counts), min(1, pW) with conflicting or over-determined stacks (E23)."""
     Js, ys, W, h = make_stack(rng, kind, m)
     eps = EPS if kind == "overdetermined" else np.geomspace(1e-1, 1e-3, 5)
     res = eps_limit(Js, ys, W, h, eps=eps, schedule=list(m - np.arange(1.0, m + 1)) + [pW])
@@ -219,7 +219,7 @@ def test_structured_solve_is_exact_where_the_normal_equations_fail(rng, eps, kin
 def test_exact_conflict_defeats_unstructured_methods_but_not_the_structured_one(rng):
     """Perturbing the data at round-off level moves the exact solution by ~ u eps^-p_k when a task is
     exactly dependent: the stacked QR (row-wise backward stable, but not structure-preserving) is then
-    lost; the structured solve keeps the zeros exact and stays at round-off (E30)."""
+    lost; the structured solve keeps the zeros exact and stays at round-off (E24)."""
     Js, ys, W, h = make_stack(rng, "conflicting", 4)
     p, pW = eps_schedule("corrected", 4)
     u = np.finfo(float).eps

@@ -123,7 +123,7 @@ def test_literal_recursion_93_with_the_W_weighted_moore_penrose_inverse(rng, kin
     """Transcription of (93)-(94) with J^#W = W^-1/2 pinv(J W^-1/2) (symmetric square root, scipy pinv).
 
     The cut is absolute, 1e-10 ||J_i W^-1/2||: a cut relative to the largest singular value of J̄_i itself
-    (numpy's pinv) inverts round-off when task i depends on the tasks above it (errata E27).
+    (numpy's pinv) inverts round-off when task i depends on the tasks above it (errata E21).
     """
     Js, ys = stack(rng, kind)
     n = Js[0].shape[1]
@@ -144,7 +144,7 @@ def test_literal_recursion_93_with_the_W_weighted_moore_penrose_inverse(rng, kin
 
 
 def test_euclidean_pseudo_inverse_is_not_W_minimal(rng):
-    """With W != I, (93)-(94) with numpy's pinv meets the tasks but not min ||dq - h||_W (errata E25)."""
+    """With W != I, (93)-(94) with numpy's pinv meets the tasks but not min ||dq - h||_W (errata E19)."""
     Js, ys = stack(rng, "full_rank")
     n = Js[0].shape[1]
     W = random_spd(rng, n, cond=50.0)
@@ -163,7 +163,7 @@ def test_euclidean_pseudo_inverse_is_not_W_minimal(rng):
 
 
 def test_eq11_does_not_exist_for_conflicting_tasks(rng):
-    """(11) needs J̄ of full row rank; under conflict J̄_2 is rank deficient (errata E26)."""
+    """(11) needs J̄ of full row rank; under conflict J̄_2 is rank deficient (errata E20)."""
     Js, ys = stack(rng, "conflicting")
     Jbar2 = Js[1] @ sla.null_space(Js[0]) @ sla.null_space(Js[0]).T
     assert np.linalg.matrix_rank(Jbar2) < Jbar2.shape[0]
@@ -240,7 +240,7 @@ def test_bad_W_h_rcond(rng):
 
 def test_relative_pinv_cut_inverts_round_off_for_a_dependent_task(rng):
     """The literal (93) with numpy's pinv (cut relative to J̄_i's own largest singular value) blows up
-    when task i lies in the row space of the tasks above; the rank cut must be relative to J_i (E27)."""
+    when task i lies in the row space of the tasks above; the rank cut must be relative to J_i (E21)."""
     Js, ys = stack(rng, "dependent")
     n = Js[0].shape[1]
     N, dq = np.eye(n), np.zeros(n)
@@ -253,7 +253,7 @@ def test_relative_pinv_cut_inverts_round_off_for_a_dependent_task(rng):
 
 
 def test_rank_deficient_first_task_is_only_least_squares(rng):
-    """'The first task rate is guaranteed to be fulfilled exactly' needs J_1 of full row rank (E27)."""
+    """'The first task rate is guaranteed to be fulfilled exactly' needs J_1 of full row rank (E21)."""
     J1 = integer(rng, 3, 6)
     J1[2] = J1[0] + J1[1]
     y1 = np.array([1.0, 1.0, 0.0])  # inconsistent with the dependent row

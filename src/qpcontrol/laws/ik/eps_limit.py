@@ -20,12 +20,12 @@ the regulariser last**: :math:`p_1 > p_2 > \dots > p_m > -p_W`.
   over the optimal set :math:`S_{m-1}` of the first :math:`m-1` tasks — a
   *damped* last task, not (93)–(94) (for :math:`m = 1` no limit is taken at all).
   It gives (93)–(94) only in special cases, e.g. when the first :math:`m-1`
-  tasks already fix :math:`\dot q` (docs/errata.md E28).
+  tasks already fix :math:`\dot q` (docs/errata.md E22).
 * ``schedule="corrected"``: :math:`p_i = m - i + 1`, :math:`p_W = 0` — the same
   as the notes' :math:`C_i` with :math:`W` scaled by :math:`\varepsilon`; any
   :math:`p_W > 0` with the notes' :math:`C_i` works too.
 
-**Order of convergence** (measured in the tests, docs/errata.md E29):
+**Order of convergence** (measured in the tests, docs/errata.md E23):
 :math:`\|\dot q_\varepsilon - \dot q^*\| = O(\varepsilon^{g})` with :math:`g` the
 smallest gap :math:`p_i - p_{i+1}` (:math:`p_{m+1} := -p_W`) between levels that
 actually compete.  When the stacked Jacobian has full row rank (no conflict)
@@ -61,7 +61,7 @@ least-squares forms are provided (``method=``):
   the blocks are eliminated last to first by column-pivoted Householder QR of
   only the rows that touch them, so round-off never fills those zeros in.
   Exact to round-off in every tested case, exact conflicts included, down to
-  :math:`\varepsilon = 10^{-30}` (docs/errata.md E30).  The rank cut treats a
+  :math:`\varepsilon = 10^{-30}` (docs/errata.md E24).  The rank cut treats a
   dependency below ``rcond`` (relative to the task's scale) as exact, the same
   decision the limit (93) makes.
 """
@@ -292,7 +292,7 @@ def eps_regularized_ik(
     Notes
     -----
     Implements eq. (89) of the seed notes (with :math:`J_i` for the printed
-    :math:`J`) for the schedule discussed after eq. (94); see docs/errata.md E28–E30.
+    :math:`J`) for the schedule discussed after eq. (94); see docs/errata.md E22–E24.
     """
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
     if np.ndim(eps) != 0:
@@ -387,7 +387,7 @@ def eps_limit(
 
     Notes
     -----
-    Tests the claim after eq. (94) of the seed notes; see docs/errata.md E28–E30.
+    Tests the claim after eq. (94) of the seed notes; see docs/errata.md E22–E24.
     """
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
     e = _eps_values(eps)

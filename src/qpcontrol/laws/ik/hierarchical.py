@@ -341,7 +341,7 @@ def solve_hierarchical(
     Notes
     -----
     Without inequalities this is eqs. (93)–(94) of the seed notes; see
-    docs/errata.md E25–E27.
+    docs/errata.md E19–E21.
     """
     levels, n, qv, Wm, hv, lo, hi = _validate(levels, limits, q, W, h)
     r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")

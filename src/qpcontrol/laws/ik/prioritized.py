@@ -25,7 +25,7 @@ full row rank, but :math:`\bar J_i` loses rank whenever tasks conflict or the
 stack is over-determined (:math:`\sum_i d_i > n`), and (11) then does not exist;
 the Euclidean pseudo-inverse, used with :math:`W \ne I`, gives a point that is
 lexicographically optimal for the tasks but not :math:`W`-minimal
-(docs/errata.md E25–E26).
+(docs/errata.md E19–E20).
 
 **Numerics.** The recursion is computed in the whitened coordinates
 :math:`z = L^\top \dot q` (:math:`W = LL^\top`), where the weighted
@@ -228,7 +228,7 @@ def prioritized_ik(
 
     Notes
     -----
-    Implements eqs. (93)–(94) of the seed notes; see docs/errata.md E25–E27
+    Implements eqs. (93)–(94) of the seed notes; see docs/errata.md E19–E21
     for the pseudo-inverse it needs and the notation of the surrounding text.
     """
     mats, tgts, Wm, hv = validate_task_stack(Js, ydots, W, h)
