@@ -19,9 +19,8 @@ import scipy.linalg as sla
 from _timing import timed
 
 from qpcontrol import LQProblem, build_lq_qp, dare, riccati, rollout
-from qpcontrol.laws.lqg import riccati_reference
-from qpcontrol.laws.processes import pseudo_dynamic_process, riccati_structured
-from qpcontrol.laws.riccati_compiled import compiled_available, riccati_rollout_compiled
+from qpcontrol.laws.lqg import pseudo_dynamic_process, riccati_reference, riccati_structured
+from qpcontrol.laws.lqg._compiled import compiled_available, riccati_rollout_compiled
 
 N_MASS, M_ACT, DT = 6, 4, 0.05
 ACTUATED = [0, 2, 3, 5]

@@ -39,6 +39,7 @@ def test_public_api_documented():
     assert not missing, missing
     import re
 
-    for mod in ("gaussian", "linalg", "laws.lqg", "laws.lqg_qp", "laws.messages", "laws.processes", "laws.tasks"):
+    for mod in ("gaussian", "linalg", "laws.lqg.problem", "laws.lqg.riccati", "laws.lqg.dare", "laws.lqg.qp",
+                "laws.lqg.messages", "laws.lqg.processes", "laws.lqg.task_costs", "laws.lqg.iterated"):
         doc = inspect.getdoc(__import__(f"qpcontrol.{mod}", fromlist=["_"])) or ""
         assert re.search(r"eqs?\. \(?\d+", doc), f"qpcontrol.{mod} must cite the seed's equations"

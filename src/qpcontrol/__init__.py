@@ -13,15 +13,12 @@ from .linalg import (
     nullspace_projector, regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right,
     woodbury_dual, woodbury_primal, woodbury_special,
 )
-from .laws.dare import DareResult, dare
-from .laws.lqg import LQProblem, RiccatiResult, Rollout, riccati, rollout
-from .laws.lqg_qp import build_lq_qp
-from .laws.messages import backward_messages, forward_messages, state_posterior, transition_covariance
-from .laws.processes import (
-    ProcessModel, dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured,
-)
-from .laws.tasks import (
-    DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, solve_kinematic_tasks,
+from .laws.lqg import (
+    BackwardMessages, CompiledKernelWarning, DareResult, DynamicTask, ForwardMessages, KinematicTask, LQProblem,
+    ProcessModel, RiccatiResult, Rollout, StatePosterior, TaskSolution, backward_messages, build_lq_qp, dare,
+    dynamic_process, dynamic_task_costs, forward_messages, kinematic_process, kinematic_task_costs,
+    pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks, state_posterior,
+    transition_covariance,
 )
 from .robots import PlanarArm
 from .solvers import available_solvers, get_solver, solver_tolerance
@@ -41,4 +38,5 @@ __all__ = [
     "forward_messages", "backward_messages", "state_posterior", "transition_covariance", "ProcessModel",
     "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask",
     "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks", "PlanarArm",
+    "TaskSolution", "ForwardMessages", "BackwardMessages", "StatePosterior", "CompiledKernelWarning",
 ]

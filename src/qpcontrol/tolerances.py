@@ -23,6 +23,8 @@ __all__ = [
     "SYMMETRY_RTOL",
     "PSD_RTOL",
     "ACCEPT_RTOL",
+    "RANK_RTOL",
+    "STABILITY_MARGIN",
     "tier",
 ]
 
@@ -62,6 +64,16 @@ PSD_RTOL = 1e-9
 #: :mod:`qpcontrol.qp.solution`) are below this; otherwise the status becomes
 #: ``inaccurate``.
 ACCEPT_RTOL = 1e-5
+
+
+#: rank tests (the PBH stabilisability/detectability tests of the DARE): a matrix is
+#: rank deficient if ``sigma_min <= RANK_RTOL * max(1, sigma_max)``; above eigenvalue round-off
+#: (about sqrt(eps) for a double eigenvalue such as a double integrator's).
+RANK_RTOL = 1e-8
+
+#: an eigenvalue is on or outside the unit circle if ``|lambda| >= 1 - STABILITY_MARGIN``; a
+#: closed loop is stable only if its spectral radius is below ``1 - STABILITY_MARGIN``.
+STABILITY_MARGIN = 1e-8
 
 
 def tier(name: str) -> Tolerance:

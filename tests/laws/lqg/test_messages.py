@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from qpcontrol.exceptions import InputError
-from qpcontrol.laws.lqg import LQProblem, riccati, rollout
-from qpcontrol.laws.messages import backward_messages, forward_messages, state_posterior, transition_covariance
+from qpcontrol.laws.lqg import KinematicTask, kinematic_process, kinematic_task_costs
+from qpcontrol.laws.lqg.messages import backward_messages, forward_messages, state_posterior, transition_covariance
+from qpcontrol.laws.lqg.problem import LQProblem
+from qpcontrol.laws.lqg.riccati import riccati, rollout
 from qpcontrol.testing import random_spd
-from qpcontrol.tolerances import EXACT
+from qpcontrol.tolerances import EXACT, HIGH
 
-from .test_lqg import random_problem
+from .problems import random_problem
 
-TOL = dict(rtol=1e-8, atol=1e-9)
+TOL = dict(rtol=EXACT.rtol, atol=EXACT.atol)
 
 
 def brute_force_posterior(p: LQProblem, x0: np.ndarray):
@@ -57,7 +60,7 @@ def test_posterior_against_brute_force_joint(rng):
     np.testing.assert_allclose(post.mean[1:], mean, **TOL)
     np.testing.assert_allclose(post.cov[1:], cov, **TOL)
     np.testing.assert_allclose(post.mean[0], x0, **TOL)
-    np.testing.assert_allclose(post.cov[0], 0.0, atol=1e-14)
+    np.testing.assert_allclose(post.cov[0], 0.0, atol=EXACT.atol)
 
 
 def test_noise_free_messages_are_riccati_and_posterior_is_optimal_trajectory(rng):
@@ -90,8 +93,8 @@ def test_moment_form_eq34_matches_canonical_when_A_invertible(rng):
     b = backward_messages(p, form="moment")
     for t in range(p.T):
         # canonical backward message without the task at t: Vbar_t - R_t
-        np.testing.assert_allclose(np.linalg.inv(b.cov[t]), b.Vbar[t] - p.R[t], rtol=1e-7, atol=1e-8)
-        np.testing.assert_allclose(np.linalg.solve(b.cov[t], b.mean[t]), b.vbar[t] - p.r[t], rtol=1e-7, atol=1e-8)
+        np.testing.assert_allclose(np.linalg.inv(b.cov[t]), b.Vbar[t] - p.R[t], rtol=HIGH.rtol, atol=HIGH.atol)
+        np.testing.assert_allclose(np.linalg.solve(b.cov[t], b.mean[t]), b.vbar[t] - p.r[t], rtol=HIGH.rtol, atol=HIGH.atol)
 
 
 def test_moment_form_refuses_singular_A(rng):
@@ -112,26 +115,41 @@ def test_forward_messages_eq33(rng):
     for t in range(1, p.T):
         Si = np.linalg.inv(f.S[t])
         Mid = np.linalg.inv(Si + p.R[t])
-        np.testing.assert_allclose(f.s[t + 1], p.a[t] + p.A[t] @ Mid @ (Si @ f.s[t] + p.r[t]), rtol=1e-7, atol=1e-8)
-        np.testing.assert_allclose(f.S[t + 1], Sig[t] + p.A[t] @ Mid @ p.A[t].T, rtol=1e-7, atol=1e-8)
+        np.testing.assert_allclose(f.s[t + 1], p.a[t] + p.A[t] @ Mid @ (Si @ f.s[t] + p.r[t]), rtol=HIGH.rtol, atol=HIGH.atol)
+        np.testing.assert_allclose(f.S[t + 1], Sig[t] + p.A[t] @ Mid @ p.A[t].T, rtol=HIGH.rtol, atol=HIGH.atol)
 
 
 def test_eq50_51_forward_times_task_is_multi_task_ik_eq92(rng):
-    """Kinematic process (A = B = I, Q = 0, H = W): N(q|s,S) N[q|r,R] has mean (92) with h = 0."""
+    """Kinematic process (A = B = I, Q = 0, H = W), one step: the posterior (50)-(51) is the IK step (91)-(92).
+
+    Library path: the task message by :func:`kinematic_task_costs` (48)-(49) linearised at ``q_prev``, the
+    forward message and the product by :func:`state_posterior`.  Ground truth: (91) with ``h = 0`` as one
+    whitened least-squares problem solved by ``numpy.linalg.lstsq``; the maps are affine, so (91)'s
+    linearisation is exact.
+    """
     n = 5
     W = random_spd(rng, n)
     q_prev = rng.standard_normal(n)
     Js = [rng.standard_normal((d, n)) for d in (2, 3)]
+    cs = [rng.standard_normal(J.shape[0]) for J in Js]
     Cs = [random_spd(rng, J.shape[0]) for J in Js]
-    phis = [rng.standard_normal(J.shape[0]) for J in Js]  # phi_i(q_prev)
     ys = [rng.standard_normal(J.shape[0]) for J in Js]
-    # task message (48)-(49) linearised at q_hat = q_prev
-    R = sum(J.T @ np.linalg.solve(C, J) for J, C in zip(Js, Cs))
-    r = sum(J.T @ np.linalg.solve(C, y - ph + J @ q_prev) for J, C, y, ph in zip(Js, Cs, ys, phis))
-    S, s = np.linalg.inv(W), q_prev  # forward message of the kinematic process from a known q_{t-1}
-    b = np.linalg.solve(R + np.linalg.inv(S), r + np.linalg.solve(S, s))  # (51)
-    eq92 = q_prev + np.linalg.solve(R + W, sum(J.T @ np.linalg.solve(C, y - ph) for J, C, y, ph in zip(Js, Cs, ys, phis)))
-    np.testing.assert_allclose(b, eq92, rtol=EXACT.rtol * 100, atol=EXACT.atol * 100)
+    q = ca.SX.sym("q", n)
+    tasks = [KinematicTask(ca.Function(f"phi{i}", [q], [ca.mtimes(ca.DM(J), q) + ca.DM(c)]),
+                           np.vstack([np.zeros_like(y), y]), [np.zeros((len(y), len(y))), np.linalg.inv(C)])
+             for i, (J, c, C, y) in enumerate(zip(Js, cs, Cs, ys))]
+    proc = kinematic_process(n, T=1)
+    R, r = kinematic_task_costs(tasks, np.vstack([q_prev, q_prev]))
+    post = state_posterior(proc.problem(R, r, [W]), q_prev)
+    # (91): argmin ||q - q_prev||^2_W + sum_i ||y_i - J_i q - c_i||^2_{C_i^-1}
+    rows = [np.linalg.cholesky(W).T] + [np.linalg.cholesky(np.linalg.inv(C)).T @ J for J, C in zip(Js, Cs)]
+    rhs = [np.linalg.cholesky(W).T @ q_prev] + [np.linalg.cholesky(np.linalg.inv(C)).T @ (y - c)
+                                                for y, c, C in zip(ys, cs, Cs)]
+    q91 = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    np.testing.assert_allclose(post.mean[1], q91, rtol=EXACT.rtol, atol=EXACT.atol)
+    # ... and the posterior covariance is (R + W)^-1, the inverse Gauss-Newton Hessian of (91)
+    np.testing.assert_allclose(post.cov[1], np.linalg.inv(np.vstack(rows).T @ np.vstack(rows)),
+                               rtol=EXACT.rtol, atol=EXACT.atol)
 
 
 def test_eq31_32_integrating_out_the_control(rng):
@@ -143,5 +161,5 @@ def test_eq31_32_integrating_out_the_control(rng):
     u_prior = Gaussian(np.zeros(p.m), np.linalg.inv(p.H[t]))
     j = joint(u_prior, p.B[t], p.A[t] @ x + p.a[t], p.Q[t])  # over (u, x')
     xn = marginal(j, np.arange(p.m, p.m + p.n))
-    np.testing.assert_allclose(xn.mean, p.A[t] @ x + p.a[t], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(xn.cov, transition_covariance(p)[t], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(xn.mean, p.A[t] @ x + p.a[t], rtol=EXACT.rtol, atol=EXACT.atol)
+    np.testing.assert_allclose(xn.cov, transition_covariance(p)[t], rtol=EXACT.rtol, atol=EXACT.atol)

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol.exceptions import InputError
-from qpcontrol.laws.lqg import riccati
-from qpcontrol.laws.processes import dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured
+from qpcontrol.exceptions import DimensionError, InputError, NonConvexError, QPControlError
+from qpcontrol.laws.lqg.processes import dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured
+from qpcontrol.laws.lqg.riccati import riccati
 from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT
 
 TAU = 0.05
 
@@ -33,7 +34,7 @@ def test_pseudo_dynamic_B_from_eqs_52_53(rng):
     qd_next = qd + TAU * u  # (53)
     q_next = q + TAU * qd_next  # (52)
     x = np.concatenate([q, qd])
-    np.testing.assert_allclose(p.A[0] @ x + p.B[0] @ u, np.concatenate([q_next, qd_next]), rtol=1e-14)
+    np.testing.assert_allclose(p.A[0] @ x + p.B[0] @ u, np.concatenate([q_next, qd_next]), rtol=EXACT.rtol)
     B55 = np.vstack([TAU**2 * np.eye(d), np.eye(d)])
     assert np.abs(p.A[0] @ x + B55 @ u - np.concatenate([q_next, qd_next])).max() > 1e-3
 
@@ -63,7 +64,7 @@ def test_dynamic_process_eq62(rng):
     qd_next = qd + TAU * qdd
     q_next = q + TAU * qd_next
     np.testing.assert_allclose(p.A[1] @ np.concatenate([q, qd]) + p.a[1] + p.B[1] @ u,
-                               np.concatenate([q_next, qd_next]), rtol=1e-13)
+                               np.concatenate([q_next, qd_next]), rtol=EXACT.rtol)
 
 
 @pytest.mark.parametrize("integrator", ["semi-implicit", "explicit"])
@@ -80,7 +81,7 @@ def test_structured_riccati_equals_general(rng, kind, integrator):
     prob = proc.problem(*_costs(rng, 2 * d, m, T))
     a, b = riccati(prob), riccati_structured(prob, proc)
     for name in ("V", "v", "c", "K", "k"):
-        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=EXACT.rtol, atol=EXACT.atol, err_msg=name)
 
 
 def test_notes_eq56_holds_only_for_the_explicit_integrator(rng):
@@ -95,7 +96,7 @@ def test_notes_eq56_holds_only_for_the_explicit_integrator(rng):
         col = np.array([[V3], [TAU * V3 + V4]])
         eq56 = (prob.R[0] + Vn + TAU * np.array([[0, V1], [V1, V2 + V3 + TAU * V1]])
                 - TAU**2 * col @ col.T / (prob.H[0, 0, 0] + TAU**2 * V4))
-        assert np.allclose(eq56, riccati(prob).V[0], rtol=1e-12) == should_match
+        assert np.allclose(eq56, riccati(prob).V[0], rtol=EXACT.rtol, atol=EXACT.atol) == should_match
 
 
 def test_bad_input():
@@ -106,3 +107,36 @@ def test_bad_input():
     with pytest.raises(InputError, match="kinematic|dynamic"):
         p = kinematic_process(2, 3)
         riccati_structured(p.problem(np.eye(2), np.zeros(2), np.eye(2)), p)
+
+
+@pytest.mark.parametrize("T", [0, -2, 2.5, "3", True, None])
+def test_bad_horizon_and_sizes_are_input_errors(T):
+    """Sizes must be integers >= 1 (numpy integers accepted); never a raw TypeError or IndexError."""
+    M, F = np.eye(2), np.zeros(2)
+    with pytest.raises(InputError, match=r"`T` must be an integer >= 1"):
+        dynamic_process(T, TAU, M, F)
+    with pytest.raises(InputError, match=r"`T` must be an integer >= 1"):
+        kinematic_process(2, T)
+    with pytest.raises(InputError, match=r"`d` must be an integer >= 1"):
+        pseudo_dynamic_process(T if T is not None else 0, 3, TAU)
+    np.testing.assert_array_equal(M, np.eye(2))
+    assert dynamic_process(np.int64(2), TAU, M, F).T == 2
+
+
+def test_dynamic_process_bad_masses_named(rng):
+    M = [random_spd(rng, 2) for _ in range(3)]
+    M[1] = -M[1]
+    before = [m.copy() for m in M]
+    with pytest.raises(NonConvexError, match=r"^`M\[1\]` must be symmetric positive definite"):
+        dynamic_process(3, TAU, M, np.zeros(2))
+    for a, b in zip(M, before):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(DimensionError, match=r"`M` must have 3 entries"):
+        dynamic_process(3, TAU, [np.eye(2)] * 2, np.zeros(2))
+    with pytest.raises(DimensionError, match=r"`F` must have shape \(2,\)"):
+        dynamic_process(3, TAU, np.eye(2), np.zeros(3))
+    with pytest.raises(QPControlError, match=r"`M` must be a rectangular matrix"):
+        dynamic_process(3, TAU, [[1.0, 0.0], [0.0]], np.zeros(2))
+    with pytest.raises(InputError, match="takes an LQProblem and a ProcessModel"):
+        riccati_structured("problem", pseudo_dynamic_process(2, 3, TAU))
+

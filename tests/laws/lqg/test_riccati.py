@@ -1,47 +1,15 @@
-"""LQG (seed eqs. 17-27): Riccati against the whole-horizon QP on every solver, Q-independence, Monte-Carlo, DARE."""
+"""The Riccati recursion (seed eqs. 17-27): against the literal transcription, Q-independence, Monte-Carlo."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.linalg import solve_discrete_are
 
-from qpcontrol import DimensionError, NonConvexError, Status, get_solver
-from qpcontrol.laws.dare import dare
-from qpcontrol.laws.lqg import LQProblem, riccati, riccati_reference, rollout
-from qpcontrol.laws.lqg_qp import build_lq_qp
+from qpcontrol.laws.lqg.riccati import riccati, riccati_reference, rollout
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
 
-from ..conftest import QP_SOLVERS
-
-
-#: solvers that need P positive definite; the LQ QP with some R_t = 0 has a singular P
-#: (it is strictly convex only on the dynamics' feasible set).  Known limitation, kept as data.
-NEEDS_PD_P = {"quadprog", "casadi:daqp"}
-
-
-def random_problem(rng, n=4, m=2, T=8, Q=None, singular_R=True):
-    return LQProblem(
-        A=[np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(T)],
-        a=0.1 * rng.standard_normal((T, n)),
-        B=rng.standard_normal((T, n, m)),
-        R=[random_spd(rng, n) * (t % 3 == 0 or not singular_R) for t in range(T)] + [5 * np.eye(n)],
-        r=rng.standard_normal((T + 1, n)),
-        H=[random_spd(rng, m) for _ in range(T)],
-        Q=Q,
-    )
-
-
-def _qp_cases():
-    for s in QP_SOLVERS:
-        for layout in ("stagewise", "blocked"):
-            for singular in (False, True):
-                marks = []
-                if singular and s in NEEDS_PD_P:
-                    marks = [pytest.mark.xfail(reason=f"{s} needs a positive definite P", strict=True)]
-                yield pytest.param(s, layout, singular, id=f"{s}-{layout}-{'singularR' if singular else 'pdR'}",
-                                   marks=marks)
+from .problems import random_problem
 
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
@@ -50,34 +18,6 @@ def test_production_recursion_matches_transcription(rng, backend):
     a, b = riccati(p, backend=backend), riccati_reference(p)
     for name in ("V", "v", "c", "K", "k"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=EXACT.rtol, atol=EXACT.atol)
-
-
-@pytest.mark.parametrize("solver,layout,singular", list(_qp_cases()))
-def test_riccati_equals_whole_horizon_qp(rng, solver, layout, singular):
-    p = random_problem(rng, singular_R=singular)
-    x0 = rng.standard_normal(p.n)
-    res = riccati(p)
-    traj = rollout(p, x0, res)
-    qp = build_lq_qp(p, x0, layout=layout)
-    sol = qp.solve(solver)
-    tol = get_solver(solver).tolerance
-    assert sol.status == Status.OPTIMAL, sol.message
-    np.testing.assert_allclose(sol[qp.variables["u"]], traj.u, rtol=tol.rtol, atol=tol.atol * 10)
-    np.testing.assert_allclose(sol[qp.variables["x"]], traj.x, rtol=tol.rtol, atol=tol.atol * 10)
-    # J_0(x0) (Q = 0) is the optimal cost, the realised rollout cost and the QP objective
-    assert sol.objective == pytest.approx(res.value(0, x0), rel=tol.rtol, abs=tol.atol * 10)
-    assert traj.cost == pytest.approx(res.value(0, x0), rel=1e-10, abs=1e-10)
-
-
-def test_x0_parameter_resolves_in_place(rng):
-    p = random_problem(rng)
-    qp = build_lq_qp(p, np.zeros(p.n))
-    res = riccati(p)
-    for _ in range(3):
-        x0 = rng.standard_normal(p.n)
-        qp.update(x0=x0)
-        sol = qp.solve("osqp")
-        np.testing.assert_allclose(sol[qp.variables["u"]], rollout(p, x0, res).u, atol=1e-6)
 
 
 def test_policy_is_independent_of_noise_but_value_is_not(rng):
@@ -89,7 +29,7 @@ def test_policy_is_independent_of_noise_but_value_is_not(rng):
     np.testing.assert_allclose(a.V, b.V, rtol=EXACT.rtol, atol=EXACT.atol)
     # the constant gains exactly sum_t tr(V_{t+1} Q_t)
     extra = sum(np.trace(a.V[t + 1] @ Q[t]) for t in range(p0.T))
-    assert b.c[0] - a.c[0] == pytest.approx(extra, rel=1e-12)
+    assert b.c[0] - a.c[0] == pytest.approx(extra, rel=EXACT.rtol)
 
 
 def test_expected_cost_by_monte_carlo(rng):
@@ -103,56 +43,69 @@ def test_expected_cost_by_monte_carlo(rng):
     assert abs(mean - riccati(p.with_noise(np.zeros((6, 4, 4)))).value(0, x0)) > 4 * sem
 
 
-def test_recursion_converges_to_scipy_dare(rng):
-    n, m = 4, 2
-    A = np.eye(n) + 0.3 * rng.standard_normal((n, n))
-    B = rng.standard_normal((n, m))
-    R, H = random_spd(rng, n), random_spd(rng, m)
-    ref = solve_discrete_are(A, B, R, H)
-    p = LQProblem(A, np.zeros(n), B, R, np.zeros(n), H, T=400)
-    np.testing.assert_allclose(riccati(p).V[0], ref, rtol=1e-9, atol=1e-9)
-    d = dare(A, B, R, H)
-    np.testing.assert_allclose(d.V, ref, rtol=1e-10, atol=1e-10)
-    assert d.residual < 1e-9 * max(1, np.abs(ref).max())
+def _first_overflow(growth: int) -> int:
+    """The first j for which V_{T-j} = sum_{i<=j} growth^i I (A = sqrt(growth) I, B = 0, R = I) exceeds the float range."""
+    total, term, j = 0, 1, 0
+    while True:
+        total += term
+        if total > int(np.finfo(float).max):
+            return j
+        term *= growth
+        j += 1
 
 
-def test_dare_unstabilisable_raises():
-    from qpcontrol import SolverFailed
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_overflow_raises_solver_failed_naming_the_stage(backend):
+    from qpcontrol import LQProblem, SolverFailed
 
-    A = np.diag([2.0, 0.5])
-    B = np.array([[0.0], [1.0]])  # the unstable mode is not controllable
-    with pytest.raises(SolverFailed, match="stabilis"):
-        dare(A, B, np.eye(2), np.eye(1))
+    if backend == "compiled":
+        from qpcontrol.laws.lqg._compiled import compiler
 
-
-def test_compiled_kernel_leaves_the_fpu_mode_alone(rng):
-    """Loading the kernel must not switch the process to flush-to-zero (as -ffast-math libraries do)."""
-    riccati(random_problem(rng), backend="compiled")
-    tiny = np.array([1e-310])
-    assert (tiny * 1.0)[0] != 0.0 and np.nextafter(0.0, 1.0) > 0.0
-
-
-def test_compiled_rollout_matches_numpy(rng):
-    from qpcontrol.laws.riccati_compiled import riccati_rollout_compiled
-
-    p = random_problem(rng, n=6, m=3, T=30)
-    x0 = rng.standard_normal(6)
-    res, traj = riccati_rollout_compiled(p, x0)
-    ref = rollout(p, x0, riccati(p, backend="numpy"))
-    np.testing.assert_allclose(traj.x, ref.x, rtol=1e-10, atol=1e-10)
-    np.testing.assert_allclose(traj.u, ref.u, rtol=1e-10, atol=1e-10)
-    assert traj.cost == pytest.approx(ref.cost, rel=1e-10)
+        if compiler() is None:
+            pytest.skip("no C compiler")
+    T = 200
+    data = dict(A=1e3 * np.eye(2), a=np.zeros(2), B=np.zeros((2, 1)), R=np.eye(2), r=np.zeros(2), H=np.eye(1))
+    before = {k: v.copy() for k, v in data.items()}
+    p = LQProblem(**data, T=T)
+    t_fail = T - _first_overflow(10**6)  # exact integer arithmetic: V_{T-j} = sum_i 1e6^i I
+    with pytest.raises(SolverFailed, match=rf"riccati \({backend} backend\): the recursion overflowed at stage "
+                                           rf"t = {t_fail} of T = {T}"):
+        riccati(p, backend=backend)
+    for k, v in before.items():
+        np.testing.assert_array_equal(data[k], v)
+    assert np.all(p.A == 1e3 * np.eye(2))
 
 
-def test_bad_input():
-    n, m = 3, 2
-    with pytest.raises(NonConvexError, match=r"H\[0\].*positive definite"):
-        LQProblem(np.eye(n), np.zeros(n), np.ones((n, m)), np.eye(n), np.zeros(n), -np.eye(m), T=4)
-    with pytest.raises(DimensionError, match=r"`B`"):
-        LQProblem(np.eye(n), np.zeros(n), np.ones((n + 1, m)), np.eye(n), np.zeros(n), np.eye(m), T=4)
-    with pytest.raises(DimensionError, match="horizon"):
-        LQProblem([np.eye(n)] * 4, np.zeros(n), np.ones((n, m)), [np.eye(n)] * 4, np.zeros(n), np.eye(m))
-    with pytest.raises(NonConvexError, match=r"R\[1\]"):
-        LQProblem(np.eye(n), np.zeros(n), np.ones((n, m)), [np.eye(n), -np.eye(n), np.eye(n)], np.zeros(n), np.eye(m))
-    with pytest.raises(NonConvexError, match=r"Q\[0\]"):
-        LQProblem(np.eye(n), np.zeros(n), np.ones((n, m)), np.eye(n), np.zeros(n), np.eye(m), Q=-np.eye(n), T=2)
+def test_unstable_closed_loop_rollout_raises_naming_the_step():
+    from qpcontrol import LQProblem, SolverFailed
+
+    # nothing is penalised, so the policy is u = 0 and x_t = 2^t x_0 overflows after 1024 steps
+    T = 1100
+    p = LQProblem(2 * np.eye(2), np.zeros(2), np.zeros((2, 1)), np.zeros((2, 2)), np.zeros(2), np.eye(1), T=T)
+    pol = riccati(p, backend="numpy")
+    x0 = np.ones(2)
+    with pytest.raises(SolverFailed, match=rf"rollout \(numpy backend\): the state overflowed at step t = 1024 of "
+                                           rf"T = {T}"):
+        rollout(p, x0, pol)
+    np.testing.assert_array_equal(x0, 1.0)
+
+
+def test_rollout_bad_input(rng):
+    from qpcontrol import DimensionError, InputError
+
+    p = random_problem(rng)
+    x0 = rng.standard_normal(p.n)
+    before = x0.copy()
+    with pytest.raises(InputError, match=r"`rng` must be a numpy.random.Generator.*got int"):
+        rollout(p, x0, rng=42)
+    with pytest.raises(DimensionError, match=r"`x0` must have shape \(4,\)"):
+        rollout(p, np.zeros(3))
+    with pytest.raises(DimensionError, match=r"`policy` must have K of shape \(8, 2, 4\)"):
+        rollout(p, x0, riccati(random_problem(rng, T=5)))
+    with pytest.raises(InputError, match="`policy` must be a RiccatiResult"):
+        rollout(p, x0, policy="lqr")
+    with pytest.raises(InputError, match="rollout\\(\\) takes an LQProblem"):
+        rollout("p", x0)
+    with pytest.raises(InputError, match=r"`backend` must be 'auto', 'compiled' or 'numpy'"):
+        riccati(p, backend="fortran")
+    np.testing.assert_array_equal(x0, before)

@@ -1,41 +1,50 @@
 r"""A compiled Riccati path: the step of :func:`qpcontrol.laws.lqg.riccati` generated as C by CasADi.
 
-The Riccati step (module docstring of :mod:`qpcontrol.laws.lqg`) is written
+The Riccati step (module docstring of :mod:`qpcontrol.laws.lqg.riccati`) is written
 once as a CasADi SX function of fixed sizes ``(n, m)``: :math:`S^{-1}` through
 a symbolic Cholesky factor of the ``m x m`` matrix :math:`S`.  CasADi
 generates straight-line C for it; a small C driver loops over the horizon
 (backward pass, then the closed-loop rollout) so that no Python runs per
-step.  The result is compiled once per ``(n, m)`` with the system C compiler
-(``cc -O3 -march=native``) into a cache directory and loaded with ctypes.
+step; it lives in ``riccati_kernel.c`` beside this module (package data).  The
+result is compiled once per ``(n, m)`` with the system C compiler
+(``cc -O3 -march=native``) into a cache directory keyed by the kernel source,
+the compiler, its version and flags and the CPU's instruction-set features
+(:func:`kernel_key`), and loaded with ctypes.
 
 Why this and not numba: measured in ``benchmarks/bench_lqg.py``, the
 generated code keeps the per-step cost near the arithmetic itself, needs no
 new dependency, and its derivation is the same symbolic expression the tests
-compare with the numpy path.  Where no C compiler exists,
-:func:`compiled_available` is false and :func:`qpcontrol.laws.lqg.riccati`
-keeps using the lean numpy path.
+compare with the numpy path.  Where no C compiler exists, or the build or the
+load fails, :func:`qpcontrol.laws.lqg.riccati` answers through the lean numpy
+path with a :class:`CompiledKernelWarning`.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ..exceptions import SolverFailed
-from .lqg import LQProblem, RiccatiResult, Rollout
+from ...exceptions import SolverFailed, SolverNotAvailable
+from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
-__all__ = ["compiled_available", "riccati_compiled", "riccati_rollout_compiled"]
+__all__ = ["compiled_available", "riccati_compiled", "riccati_rollout_compiled", "CompiledKernelWarning", "compiler",
+           "cpu_features", "kernel_key", "cache_dir"]
 
-_VERSION = "5"
+_VERSION = "6"
+#: the horizon loop and the rollout, shipped as package data beside this module
+_DRIVER_FILE = "riccati_kernel.c"
 #: ``-O3 -march=native`` plus the value-safe part of fast-math: no errno, no signed zeros, no
 #: traps, finite values (a failed step is caught afterwards by checking the outputs are finite).
 #: Measured 1.25 ms instead of 1.78 ms for T = 1000, n = 12, m = 4, results within 2e-15.
@@ -43,91 +52,74 @@ _VERSION = "5"
 #: whole process to flush-to-zero when the library is loaded.
 _CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-signed-zeros", "-fno-trapping-math",
            "-ffinite-math-only")
-_LIBS: dict[tuple[int, int], ctypes.CDLL] = {}
-
-_DRIVER = r"""
-#include <stdlib.h>
-#include <string.h>
-int riccati_horizon(int T, int n, int m, const double* At, const double* a, const double* Bt,
-                    const double* R, const double* r, const double* H, const double* Q,
-                    double* V, double* v, double* c, double* Kt, double* k)  /* At, Bt: A, B row-major */
-{
-    casadi_int sz_arg, sz_res, sz_iw, sz_w;
-    riccati_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    const double** arg = malloc(sizeof(double*) * (sz_arg > 9 ? sz_arg : 9));
-    double** res = malloc(sizeof(double*) * (sz_res > 5 ? sz_res : 5));
-    casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 1 ? sz_iw : 1));
-    double* w = malloc(sizeof(double) * (sz_w > 1 ? sz_w : 1));
-    const int nn = n * n, nm = n * m, mm = m * m;
-    double ci;
-    memcpy(V + (size_t)T * nn, R + (size_t)T * nn, sizeof(double) * nn);
-    memcpy(v + (size_t)T * n, r + (size_t)T * n, sizeof(double) * n);
-    c[T] = 0.0;
-    for (int t = T - 1; t >= 0; --t) {
-        arg[0] = V + (size_t)(t + 1) * nn; arg[1] = v + (size_t)(t + 1) * n;
-        arg[2] = At + (size_t)t * nn; arg[3] = a + (size_t)t * n; arg[4] = Bt + (size_t)t * nm;
-        arg[5] = R + (size_t)t * nn; arg[6] = r + (size_t)t * n; arg[7] = H + (size_t)t * mm;
-        arg[8] = Q + (size_t)t * nn;
-        res[0] = V + (size_t)t * nn; res[1] = v + (size_t)t * n; res[2] = &ci;
-        res[3] = Kt + (size_t)t * nm; res[4] = k + (size_t)t * m;
-        if (riccati_step(arg, res, iw, w, 0)) { free(arg); free(res); free(iw); free(w); return 1; }
-        c[t] = c[t + 1] + ci;
-    }
-    free(arg); free(res); free(iw); free(w);
-    return 0;
-}
-
-/* closed loop u_t = -K_t x_t + k_t, x_{t+1} = A_t x_t + a_t + B_t u_t (matrices row-major);
-   returns the realised cost sum_t x'R x - 2 r'x + u'H u (R, H symmetric) */
-double rollout(int T, int n, int m, const double* At, const double* a, const double* Bt,
-               const double* Kt, const double* k, const double* R, const double* r, const double* H,
-               double* x, double* u)
-{
-    double cost = 0.0;
-    for (int t = 0; t < T; ++t) {
-        const double* A = At + (size_t)t * n * n; const double* B = Bt + (size_t)t * n * m;
-        const double* K = Kt + (size_t)t * n * m;
-        const double* xt = x + (size_t)t * n; double* ut = u + (size_t)t * m; double* xn = x + (size_t)(t + 1) * n;
-        for (int i = 0; i < m; ++i) {
-            double s = k[(size_t)t * m + i];
-            for (int j = 0; j < n; ++j) s -= K[i * n + j] * xt[j];
-            ut[i] = s;
-        }
-        for (int i = 0; i < n; ++i) {
-            double s = a[(size_t)t * n + i];
-            for (int j = 0; j < n; ++j) s += A[i * n + j] * xt[j];
-            for (int j = 0; j < m; ++j) s += B[i * m + j] * ut[j];
-            xn[i] = s;
-        }
-    }
-    for (int t = 0; t <= T; ++t) {
-        const double* xt = x + (size_t)t * n; const double* Rt = R + (size_t)t * n * n;
-        for (int i = 0; i < n; ++i) {
-            double s = 0.0;
-            for (int j = 0; j < n; ++j) s += Rt[i * n + j] * xt[j];
-            cost += xt[i] * s - 2.0 * r[(size_t)t * n + i] * xt[i];
-        }
-        if (t < T) {
-            const double* ut = u + (size_t)t * m; const double* Ht = H + (size_t)t * m * m;
-            for (int i = 0; i < m; ++i) {
-                double s = 0.0;
-                for (int j = 0; j < m; ++j) s += Ht[i * m + j] * ut[j];
-                cost += ut[i] * s;
-            }
-        }
-    }
-    return cost;
-}
-"""
+_LIBS: dict[str, ctypes.CDLL] = {}  # loaded libraries by path
 
 
-def _compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+
+class CompiledKernelWarning(RuntimeWarning):
+    """The compiled Riccati kernel could not be found, built or loaded: the numpy path answered instead."""
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$QPCONTROL_CC``, else ``$CC``, else ``cc`` or ``gcc`` on the PATH; ``None`` if absent.
+
+    A name set in ``$QPCONTROL_CC`` or ``$CC`` that does not resolve to an executable gives ``None``
+    (no fallback to another compiler: the user asked for that one).
+    """
+    for var in ("QPCONTROL_CC", "CC"):
+        name = os.environ.get(var)
+        if name:
+            return shutil.which(name)
+    return shutil.which("cc") or shutil.which("gcc")
 
 
 def compiled_available() -> bool:
-    """True if a C compiler is on the PATH (``$CC``, ``cc`` or ``gcc``)."""
-    return _compiler() is not None
+    """True if a C compiler is found (see :func:`compiler`)."""
+    return compiler() is not None
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_version(cc: str) -> str:
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (out.stdout or out.stderr).strip().splitlines()[0] if (out.stdout or out.stderr).strip() else "unknown"
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_features() -> str | None:
+    """A hash of the CPU's instruction-set features (``/proc/cpuinfo`` flags), or ``None`` if unknown.
+
+    Code built with ``-march=native`` runs only on CPUs with the same features, so the kernel cache is
+    keyed by this; where it is unknown the kernel is built without ``-march=native``.
+    """
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            flags = " ".join(sorted(set(value.split())))
+            return hashlib.sha1(f"{platform.machine()} {flags}".encode()).hexdigest()[:16]
+    return None
+
+
+def _flags() -> tuple[str, ...]:
+    return _CFLAGS if cpu_features() is not None else tuple(f for f in _CFLAGS if f != "-march=native")
+
+
+def kernel_key(n: int, m: int, cc: str) -> str:
+    """The cache key of the kernel for sizes ``(n, m)``: kernel source and version, compiler, its flags, CPU."""
+    parts = [_VERSION, str(n), str(m), getattr(ca, "__version__", ""), _driver_source(), cc, _compiler_version(cc),
+             " ".join(_flags()), cpu_features() or "portable", platform.machine()]
+    return hashlib.sha1("\0".join(parts).encode()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def _driver_source() -> str:
+    return resources.files(__package__).joinpath(_DRIVER_FILE).read_text()
 
 
 def _chol_solve(S: ca.SX, rhs: ca.SX) -> ca.SX:
@@ -188,44 +180,59 @@ def _step_function(n: int, m: int) -> ca.Function:
     return ca.Function("riccati_step", [Vn, vn, At, a, Bt, R, r, H, Q], [V, v, c, K.T, k])
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
+    """``$QPCONTROL_CACHE``, or ``qpcontrol-cache-<uid>`` in the system's temporary directory."""
     base = os.environ.get("QPCONTROL_CACHE") or os.path.join(tempfile.gettempdir(), f"qpcontrol-cache-{os.getuid()}")
-    p = Path(base)
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    return Path(base)
 
 
 def _library(n: int, m: int) -> ctypes.CDLL:
-    key = (n, m)
-    if key in _LIBS:
-        return _LIBS[key]
-    cc = _compiler()
+    """Build (once per key, see :func:`kernel_key`) and load the kernel for sizes ``(n, m)``.
+
+    Raises
+    ------
+    SolverNotAvailable
+        If no compiler is found, the build fails or the library does not load.
+    """
+    cc = compiler()
     if cc is None:
-        raise SolverFailed("no C compiler found for the compiled Riccati path; use the numpy path", status="solver_error")
-    tag = hashlib.sha1(f"{_VERSION}-{n}-{m}-{getattr(ca, '__version__', '')}-{cc}".encode()).hexdigest()[:12]
-    d = _cache_dir()
-    so = d / f"riccati_{n}x{m}_{tag}.so"
-    if not so.exists():
-        with tempfile.TemporaryDirectory(dir=d) as tmp:
-            cg = ca.CodeGenerator("step.c", {"with_header": False})
-            cg.add(_step_function(n, m))
-            cg.generate(tmp + os.sep)
-            src = Path(tmp) / "kernel.c"
-            src.write_text((Path(tmp) / "step.c").read_text() + _DRIVER)
-            out = Path(tmp) / so.name
-            cmd = [cc, *_CFLAGS, "-shared", "-fPIC", str(src), "-o", str(out), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise SolverFailed(f"compiling the Riccati kernel failed: {proc.stderr[:500]}", status="solver_error")
-            os.replace(out, so)  # atomic: concurrent builders never see a partial file
-    lib = ctypes.CDLL(str(so))
+        raise SolverNotAvailable("no C compiler found ($QPCONTROL_CC, $CC, cc, gcc) for the compiled Riccati kernel")
+    d = cache_dir()
+    so = d / f"riccati_{n}x{m}_{kernel_key(n, m, cc)}.so"
+    if str(so) in _LIBS:
+        return _LIBS[str(so)]
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        if not so.exists():
+            _build(n, m, cc, d, so)
+        lib = ctypes.CDLL(str(so))
+    except OSError as exc:
+        raise SolverNotAvailable(f"the compiled Riccati kernel {so} could not be built or loaded: {exc}") from None
     dp = ctypes.POINTER(ctypes.c_double)
     lib.riccati_horizon.argtypes = [ctypes.c_int] * 3 + [dp] * 12
     lib.riccati_horizon.restype = ctypes.c_int
     lib.rollout.argtypes = [ctypes.c_int] * 3 + [dp] * 10
     lib.rollout.restype = ctypes.c_double
-    _LIBS[key] = lib
+    _LIBS[str(so)] = lib
     return lib
+
+
+def _build(n: int, m: int, cc: str, d: Path, so: Path) -> None:
+    with tempfile.TemporaryDirectory(dir=d) as tmp:
+        cg = ca.CodeGenerator("step.c", {"with_header": False})
+        cg.add(_step_function(n, m))
+        cg.generate(tmp + os.sep)
+        src = Path(tmp) / "kernel.c"
+        src.write_text((Path(tmp) / "step.c").read_text() + _driver_source())
+        out = Path(tmp) / so.name
+        cmd = [cc, *_flags(), "-shared", "-fPIC", str(src), "-o", str(out), "-lm"]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise SolverNotAvailable(f"running the C compiler {cc} failed: {exc}") from None
+        if proc.returncode != 0:
+            raise SolverNotAvailable(f"compiling the Riccati kernel with {cc} failed: {proc.stderr.strip()[:500]}")
+        os.replace(out, so)  # atomic: concurrent builders never see a partial file
 
 
 def _ptr(a: np.ndarray) -> ctypes._Pointer:
@@ -242,8 +249,10 @@ def _backward(p: LQProblem, lib: ctypes.CDLL, data: list[np.ndarray]) -> Riccati
     V, v, c = np.empty((T + 1, n, n)), np.empty((T + 1, n)), np.empty(T + 1)
     K, k = np.empty((T, m, n)), np.empty((T, m))
     status = lib.riccati_horizon(T, n, m, *[_ptr(x) for x in data], _ptr(V), _ptr(v), _ptr(c), _ptr(K), _ptr(k))
-    if status != 0 or not np.all(np.isfinite(c)):
-        raise SolverFailed("the compiled Riccati step failed (S not positive definite?)", status="solver_error")
+    if status < 0:
+        raise SolverFailed("the compiled Riccati step reported an internal error", status="solver_error")
+    if status > 0:
+        raise stage_failure(p, V, status - 1, "compiled")
     return RiccatiResult(V, v, c, K, k)
 
 
@@ -252,14 +261,24 @@ def riccati_compiled(problem: LQProblem) -> RiccatiResult:
 
     Raises
     ------
+    SolverNotAvailable
+        If no compiler is found, or the kernel cannot be built or loaded.
     SolverFailed
-        If no compiler is available or compilation fails.
+        If the recursion overflows; the message names the stage.
+    NonConvexError
+        If some :math:`S_t` is not positive definite.
     """
     return _backward(problem, _library(problem.n, problem.m), _data(problem))
 
 
 def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[RiccatiResult, Rollout]:
-    """Backward pass and noise-free closed-loop rollout, both in compiled code."""
+    """Backward pass and noise-free closed-loop rollout, both in compiled code.
+
+    Raises
+    ------
+    SolverNotAvailable, SolverFailed, NonConvexError
+        As :func:`riccati_compiled`.
+    """
     lib = _library(problem.n, problem.m)
     data = _data(problem)
     res = _backward(problem, lib, data)
@@ -269,4 +288,5 @@ def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[Riccat
     A, a, B, R, r, H, _ = data
     cost = lib.rollout(T, n, m, _ptr(A), _ptr(a), _ptr(B), _ptr(res.K), _ptr(res.k), _ptr(R), _ptr(r), _ptr(H),
                        _ptr(x), _ptr(u))
+    check_rollout(x, float(cost), "compiled")
     return res, Rollout(x, u, float(cost))

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_vector
-from ..exceptions import InputError
-from .lqg import LQProblem
+from ..._validation import as_vector
+from ...exceptions import InputError
+from .problem import LQProblem
 
 __all__ = [
     "transition_covariance", "forward_messages", "backward_messages", "state_posterior",

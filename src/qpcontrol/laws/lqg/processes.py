@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_scalar, as_sequence, as_symmetric, as_vector
-from ..exceptions import DimensionError, InputError, NonConvexError
-from .lqg import LQProblem, RiccatiResult
+from ..._validation import as_scalar, as_symmetric
+from ...exceptions import DimensionError, InputError, NonConvexError
+from ._checks import as_count, stacked, stage_data
+from .problem import LQProblem, RiccatiResult, stage_failure
 
 __all__ = ["ProcessModel", "kinematic_process", "pseudo_dynamic_process", "dynamic_process", "riccati_structured"]
 
@@ -64,10 +65,14 @@ class ProcessModel:
 
 
 def kinematic_process(d: int, T: int, Q: ArrayLike | None = None) -> ProcessModel:
-    """Eqs. (45)-(46): ``q_{t+1} = q_t + u_t + xi``, ``xi ~ N(0, Q)``."""
-    if int(d) < 1 or int(T) < 1:
-        raise InputError(f"`d` and `T` must be positive; got d={d}, T={T}")
-    d, T = int(d), int(T)
+    """Eqs. (45)-(46): ``q_{t+1} = q_t + u_t + xi``, ``xi ~ N(0, Q)``.
+
+    Raises
+    ------
+    InputError
+        If ``d`` or ``T`` is not an integer >= 1, or ``Q`` is not a PSD (d, d) matrix.
+    """
+    d, T = as_count(d, "d"), as_count(T, "T")
     Qm = np.zeros((d, d)) if Q is None else as_symmetric(Q, "Q", d, definite="psd")
     eye = np.broadcast_to(np.eye(d), (T, d, d)).copy()
     return ProcessModel(eye, np.zeros((T, d)), eye.copy(), np.broadcast_to(Qm, (T, d, d)).copy())
@@ -95,23 +100,44 @@ def _second_order(tau: float, G: F64, F: F64 | None, W: ArrayLike | None, Q: Arr
 
 def pseudo_dynamic_process(d: int, T: int, tau: float, W: ArrayLike | None = None, Q: ArrayLike | None = None,
                            integrator: str = "semi-implicit") -> ProcessModel:
-    """Eqs. (52)-(55), corrected: controls are accelerations; ``W`` is the precision of ``q``'s own noise."""
-    if int(d) < 1 or int(T) < 1:
-        raise InputError(f"`d` and `T` must be positive; got d={d}, T={T}")
-    G = np.broadcast_to(np.eye(int(d)), (int(T), int(d), int(d))).copy()
+    """Eqs. (52)-(55), corrected: controls are accelerations; ``W`` is the precision of ``q``'s own noise.
+
+    Raises
+    ------
+    InputError
+        If ``d`` or ``T`` is not an integer >= 1, ``tau <= 0``, an unknown ``integrator``, or bad ``W``/``Q``.
+    """
+    d, T = as_count(d, "d"), as_count(T, "T")
+    G = np.broadcast_to(np.eye(d), (T, d, d)).copy()
     return _second_order(tau, G, None, W, Q, integrator)
 
 
 def dynamic_process(T: int, tau: float, M: Any, F: Any, W: ArrayLike | None = None, Q: ArrayLike | None = None,
                     integrator: str = "semi-implicit") -> ProcessModel:
-    r"""Eqs. (59)-(62): torques ``u`` with :math:`\ddot q = M^{-1}(u + F)`; ``M`` (d, d) SPD and ``F`` (d,), or sequences of T."""
-    Ms = [as_symmetric(Mt, f"M[{t}]", definite="pd") for t, Mt in enumerate(as_sequence(M, "M", int(T), 2))]
-    d = Ms[0].shape[0]
-    Fs = np.array([as_vector(Ft, f"F[{t}]", d) for t, Ft in enumerate(as_sequence(F, "F", int(T), 1))])
-    G = np.array([np.linalg.inv(Mt) for Mt in Ms])
+    r"""Eqs. (59)-(62): torques ``u`` with :math:`\ddot q = M^{-1}(u + F)`; ``M`` (d, d) SPD and ``F`` (d,), or sequences of T.
+
+    Raises
+    ------
+    InputError
+        If ``T`` is not an integer >= 1, ``tau <= 0``, or bad ``M``/``F``/``W``/``Q`` (named by stage).
+    DimensionError
+        If ``M`` or ``F`` has the wrong shape or number of stages.
+    NonConvexError
+        If some ``M_t`` is not symmetric positive definite.
+    """
+    T = as_count(T, "T")
+    Msd = stage_data(M, "M", 2)
+    M0 = Msd.first()
+    if M0.ndim != 2 or M0.shape[0] != M0.shape[1] or M0.shape[0] < 1:
+        raise DimensionError(f"`{Msd.label(0)}` must be a square (d, d) matrix; got shape {M0.shape}")
+    d = M0.shape[0]
+    Ms = stacked(Msd, T, (d, d), "pd")
+    Fs = stacked(stage_data(F, "F", 1), T, (d,))
+    G = np.asarray(np.linalg.inv(Ms), dtype=np.float64)
     return _second_order(tau, G, Fs, W, Q, integrator)
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow is reported below, naming the stage
 def riccati_structured(problem: LQProblem, process: ProcessModel) -> RiccatiResult:
     r"""The Riccati recursion in ``d x d`` blocks for the (pseudo-)dynamic processes (eqs. 56-58, 63-65, corrected).
 
@@ -132,7 +158,12 @@ def riccati_structured(problem: LQProblem, process: ProcessModel) -> RiccatiResu
     ------
     InputError
         If ``process`` is kinematic or ``problem`` was not built from it.
+    SolverFailed
+        If the recursion overflows; the message names the stage.
     """
+    if not isinstance(problem, LQProblem) or not isinstance(process, ProcessModel):
+        raise InputError(f"riccati_structured() takes an LQProblem and a ProcessModel; got "
+                         f"{type(problem).__name__} and {type(process).__name__}")
     if process.G is None or process.tau is None or process.b is None:
         raise InputError("riccati_structured() needs a pseudo-dynamic or dynamic process")
     if not (np.array_equal(problem.A, process.A) and np.array_equal(problem.B, process.B)
@@ -170,4 +201,8 @@ def riccati_structured(problem: LQProblem, process: ProcessModel) -> RiccatiResu
         Atw = np.concatenate([w[:d], tau * w[:d] + w[d:]])
         v[t] = r[t] - Atw + K[t].T @ Btw
         c[t] = c[t + 1] + np.sum(Vn * Q[t]) + a[t] @ (Vn @ a[t]) - 2 * v[t + 1] @ a[t] + k[t] @ Btw
+    bad = ~(np.isfinite(V).all(axis=(1, 2)) & np.isfinite(v).all(axis=1) & np.isfinite(c))
+    bad[:T] |= ~(np.isfinite(K).all(axis=(1, 2)) & np.isfinite(k).all(axis=1))
+    if bad.any():
+        raise stage_failure(problem, V, int(np.nonzero(bad)[0][-1]), "structured")
     return RiccatiResult(V, v, c, K, k)

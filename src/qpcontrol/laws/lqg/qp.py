@@ -1,4 +1,4 @@
-r"""The LQ problem of :mod:`qpcontrol.laws.lqg` as one QP through the DSL (seed section 2.1, eqs. 15-18).
+r"""The LQ problem of :mod:`qpcontrol.laws.lqg.problem` as one QP through the DSL (seed section 2.1, eqs. 15-18).
 
 .. math::
     \min_{x_{0:T}, u_{0:T-1}} \sum_{t=0}^{T} \left(x_t^\top R_t x_t - 2 r_t^\top x_t\right)
@@ -17,10 +17,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import as_vector
-from ..exceptions import InputError
-from ..qp import QP, batch_matmul, sqnorm, stagewise_layout
-from .lqg import LQProblem
+from ..._validation import as_vector
+from ...exceptions import InputError
+from ...qp import QP, batch_matmul, sqnorm, stagewise_layout
+from .problem import LQProblem
 
 __all__ = ["build_lq_qp"]
 

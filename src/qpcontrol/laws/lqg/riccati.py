@@ -1,14 +1,6 @@
-r"""Finite-horizon, time-varying LQG with affine drift: the Riccati recursion (seed eqs. 17-27).
+r"""The Riccati recursion of finite-horizon, time-varying LQG with affine drift (seed eqs. 17-27).
 
-Conventions (seed section 2.1, horizon made explicit):
-
-* states :math:`x_0 \dots x_T`, controls :math:`u_0 \dots u_{T-1}`;
-* dynamics :math:`x_{t+1} = A_t x_t + a_t + B_t u_t + \xi_t`, :math:`\xi_t \sim \mathcal N(0, Q_t)`, :math:`t < T`;
-* cost :math:`c_t = x_t^\top R_t x_t - 2 r_t^\top x_t + u_t^\top H_t u_t` for :math:`t < T`,
-  terminal cost :math:`c_T = x_T^\top R_T x_T - 2 r_T^\top x_T`;
-* value :math:`J_t(x) = x^\top V_t x - 2 v_t^\top x + c_t` (expected cost-to-go under the optimal policy).
-
-The backward recursion, derived by minimising (22) over ``u`` with
+Data and conventions: :mod:`qpcontrol.laws.lqg.problem`.  The backward recursion, derived by minimising (22) over ``u`` with
 :math:`S_t = H_t + B_t^\top V_{t+1} B_t` and :math:`w_t = V_{t+1} a_t - v_{t+1}`:
 
 .. math::
@@ -25,158 +17,20 @@ invertible, which fails whenever ``m < n`` (errata E6).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence
+import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_sequence, as_symmetric, as_vector, min_eigenvalue
-from ..exceptions import DimensionError, InputError, NonConvexError
-from ..tolerances import PSD_RTOL
+from ..._validation import as_vector
+from ...exceptions import DimensionError, InputError, SolverNotAvailable
+from ._checks import as_generator
+from ._compiled import CompiledKernelWarning, riccati_compiled
+from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
-__all__ = ["LQProblem", "RiccatiResult", "riccati", "rollout", "Rollout", "riccati_reference"]
+__all__ = ["riccati", "rollout", "riccati_reference"]
 
 F64 = NDArray[np.float64]
-
-
-def _horizon(T: int | None, **seqs: Any) -> int:
-    lengths = {}
-    for name, (value, offset, ndim) in seqs.items():
-        if isinstance(value, (list, tuple)):
-            lengths[name] = len(value) - offset
-        else:
-            arr = np.asarray(value)
-            if arr.ndim == ndim + 1:
-                lengths[name] = arr.shape[0] - offset
-    if T is not None:
-        if T < 1:
-            raise InputError(f"`T` must be a positive horizon; got {T}")
-        for name, L in lengths.items():
-            if L != T:
-                raise DimensionError(f"`{name}` implies horizon {L} but `T` is {T}")
-        return int(T)
-    if not lengths:
-        raise InputError("all data are constant over time: give the horizon `T`")
-    vals = set(lengths.values())
-    if len(vals) != 1:
-        raise DimensionError(f"the time-varying arguments imply different horizons: {lengths}")
-    return vals.pop()
-
-
-@dataclass(frozen=True)
-class LQProblem:
-    r"""Time-varying LQG data (seed eqs. 17-18), validated and broadcast over time.
-
-    Parameters
-    ----------
-    A : array_like (n, n) or sequence of T
-    a : array_like (n,) or sequence of T
-    B : array_like (n, m) or sequence of T
-    R : array_like (n, n) or sequence of T + 1 (``R[T]`` is the terminal cost), symmetric PSD
-    r : array_like (n,) or sequence of T + 1
-    H : array_like (m, m) or sequence of T, symmetric positive definite
-    Q : array_like (n, n) or sequence of T, optional
-        Process-noise covariances (PSD); zero if omitted.
-    T : int, optional
-        Horizon; required when every argument is constant.
-
-    Raises
-    ------
-    DimensionError
-        On inconsistent shapes or horizons (naming the argument and time index).
-    NonConvexError
-        If some ``H_t`` is not positive definite or ``R_t``/``Q_t`` not PSD.
-    """
-
-    A: Any
-    a: Any
-    B: Any
-    R: Any
-    r: Any
-    H: Any
-    Q: Any = None
-    T: Any = None  # the horizon; an int after validation
-
-    def __post_init__(self) -> None:
-        T = _horizon(self.T, A=(self.A, 0, 2), a=(self.a, 0, 1), B=(self.B, 0, 2), R=(self.R, 1, 2),
-                     r=(self.r, 1, 1), H=(self.H, 0, 2), **({} if self.Q is None else {"Q": (self.Q, 0, 2)}))
-        A = np.array(as_sequence(self.A, "A", T, 2))
-        if A.ndim != 3 or A.shape[1] != A.shape[2]:
-            raise DimensionError(f"`A` must hold square (n, n) matrices; got shape {A.shape[1:]}")
-        n = A.shape[1]
-        B = np.array(as_sequence(self.B, "B", T, 2))
-        if B.ndim != 3 or B.shape[1] != n:
-            raise DimensionError(f"`B` must hold ({n}, m) matrices; got shape {B.shape[1:]}")
-        m = B.shape[2]
-        a = np.array([as_vector(v, f"a[{t}]", n) for t, v in enumerate(as_sequence(self.a, "a", T, 1))])
-        r = np.array([as_vector(v, f"r[{t}]", n) for t, v in enumerate(as_sequence(self.r, "r", T + 1, 1))])
-        R = np.array([as_symmetric(v, f"R[{t}]", n, definite="psd") for t, v in enumerate(as_sequence(self.R, "R", T + 1, 2))])
-        H = np.array([as_symmetric(v, f"H[{t}]", m, definite="pd") for t, v in enumerate(as_sequence(self.H, "H", T, 2))])
-        if self.Q is None:
-            Q = np.zeros((T, n, n))
-        else:
-            Q = np.array([as_symmetric(v, f"Q[{t}]", n, definite="psd") for t, v in enumerate(as_sequence(self.Q, "Q", T, 2))])
-        for name, arr in (("A", A), ("B", B), ("a", a), ("r", r), ("R", R), ("H", H), ("Q", Q)):
-            if not np.all(np.isfinite(arr)):
-                raise InputError(f"`{name}` contains NaN or Inf")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        object.__setattr__(self, "T", T)
-
-    @property
-    def n(self) -> int:
-        """State dimension."""
-        return self.A.shape[1]
-
-    @property
-    def m(self) -> int:
-        """Control dimension."""
-        return self.B.shape[2]
-
-    def with_noise(self, Q: ArrayLike | Sequence[ArrayLike]) -> LQProblem:
-        """The same problem with process-noise covariance(s) ``Q``."""
-        return LQProblem(self.A, self.a, self.B, self.R, self.r, self.H, Q, self.T)
-
-    def stage_cost(self, t: int, x: ArrayLike, u: ArrayLike | None = None) -> float:
-        """:math:`c_t(x, u)` of eq. (18) (``u`` ignored at ``t = T``)."""
-        x = np.asarray(x, dtype=np.float64)
-        c = float(x @ self.R[t] @ x - 2 * self.r[t] @ x)
-        if t < self.T:
-            u = np.asarray(u, dtype=np.float64)
-            c += float(u @ self.H[t] @ u)
-        return c
-
-
-@dataclass(frozen=True)
-class RiccatiResult:
-    """Value function and optimal policy of an :class:`LQProblem` (module docstring).
-
-    Attributes
-    ----------
-    V : ndarray (T+1, n, n)
-    v : ndarray (T+1, n)
-    c : ndarray (T+1,)
-        Constant of the value, noise terms included.
-    K : ndarray (T, m, n)
-    k : ndarray (T, m)
-        Policy ``u_t*(x) = -K[t] @ x + k[t]`` (eq. 24).
-    """
-
-    V: F64
-    v: F64
-    c: F64
-    K: F64
-    k: F64
-
-    def value(self, t: int, x: ArrayLike) -> float:
-        r""":math:`J_t(x) = x^\top V_t x - 2 v_t^\top x + c_t`."""
-        x = np.asarray(x, dtype=np.float64)
-        return float(x @ self.V[t] @ x - 2 * self.v[t] @ x + self.c[t])
-
-    def policy(self, t: int, x: ArrayLike) -> F64:
-        """:math:`u_t^*(x) = -K_t x + k_t` (eq. 24)."""
-        return -self.K[t] @ np.asarray(x, dtype=np.float64) + self.k[t]
 
 
 def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
@@ -186,11 +40,12 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     ----------
     problem : LQProblem
     backend : {"auto", "compiled", "numpy"}
-        ``compiled``: the CasADi-generated C kernel of
-        :mod:`qpcontrol.laws.riccati_compiled` (built once per ``(n, m)``);
-        ``numpy``: the lean numpy path (one ``numpy.linalg.solve`` of the
-        ``(m, m)`` system per step for gain and feed-forward together, fused
-        products); ``auto``: compiled where a C compiler is available, numpy otherwise.
+        ``compiled``: the C kernel of :mod:`qpcontrol.laws.lqg._compiled`
+        (built once per ``(n, m)`` and machine, then cached); ``numpy``: the
+        lean numpy path (one LAPACK ``dposv`` of the ``(m, m)`` system per
+        step for gain and feed-forward together, fused products); ``auto``:
+        compiled where it can be built and loaded, otherwise numpy with a
+        :class:`~qpcontrol.laws.lqg.CompiledKernelWarning`.
 
     Returns
     -------
@@ -198,24 +53,28 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
 
     Raises
     ------
+    SolverFailed
+        If the recursion overflows (the value function grows without bound
+        over the horizon); the message names the stage.  Never NaN or Inf.
+    SolverNotAvailable
+        For ``backend="compiled"`` when the kernel cannot be built or loaded.
     NonConvexError
         If some :math:`S_t = H_t + B_t^\top V_{t+1} B_t` is not positive definite
         (impossible for valid data; reported rather than returning NaN).
+    InputError
+        If ``problem`` is not an :class:`LQProblem` or ``backend`` is unknown.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"riccati() takes an LQProblem; got {type(problem).__name__}")
     if backend not in ("auto", "compiled", "numpy"):
         raise InputError(f"`backend` must be 'auto', 'compiled' or 'numpy'; got {backend!r}")
-    if backend != "numpy":
-        from ..exceptions import SolverFailed
-        from .riccati_compiled import compiled_available, riccati_compiled
-
-        if backend == "compiled" or compiled_available():
-            try:
-                return riccati_compiled(problem)
-            except SolverFailed:
-                if backend == "compiled":
-                    raise
+    if backend == "compiled":
+        return riccati_compiled(problem)
+    if backend == "auto":
+        try:
+            return riccati_compiled(problem)
+        except SolverNotAvailable as exc:
+            warnings.warn(f"{exc}; the numpy path answered", CompiledKernelWarning, stacklevel=2)
     return _riccati_numpy(problem)
 
 
@@ -223,6 +82,8 @@ def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
     """Lean numpy path: few calls per step, constants batched after the loop.
 
     One product with ``[A B a]``, one with ``B'``, one LAPACK ``dposv`` for gain and feed-forward.
+    An overflow is not stopped inside the loop (NaN propagates harmlessly); the finiteness check
+    after it finds the first failing stage.
     """
     from scipy.linalg import lapack
 
@@ -237,23 +98,28 @@ def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
     K, k, S_all = np.empty((T, m, n)), np.empty((T, m)), np.empty((T, m, m))
     Vn, vn = R[T], r[T]
     V[T], v[T] = Vn, vn
-    for t in range(T - 1, -1, -1):
-        M = dot(Vn, ABa[t])  # [V A | V B | V a]
-        M[:, -1] -= vn  # w = V a - v
-        G = dot(Bt[t], M)  # [B'VA | B'VB | B'w]
-        S = G[:, n:n + m] + H[t]
-        _, sol, info = lapack.dposv(S, G[:, cols])
-        if info != 0:
-            raise NonConvexError(f"H[{t}] + B[{t}]^T V[{t + 1}] B[{t}] is not positive definite")
-        Kt = sol[:, :n]
-        Vn = R[t] + dot(At[t], M[:, :n] - dot(M[:, n:n + m], Kt))
-        vn = r[t] - dot(At[t], M[:, -1]) + dot(Kt.T, G[:, -1])
-        V[t], v[t], K[t], k[t], S_all[t] = Vn, vn, Kt, -sol[:, n], S
-    V = 0.5 * (V + V.transpose(0, 2, 1))
-    # c_t = c_{t+1} + tr(V_{t+1} Q_t) + a'V_{t+1}a - 2 v_{t+1}'a - k'S k, summed backwards in one pass
-    inc = (np.einsum("tij,tij->t", V[1:], Q) + np.einsum("ti,tij,tj->t", a, V[1:], a)
-           - 2 * np.einsum("ti,ti->t", v[1:], a) - np.einsum("ti,tij,tj->t", k, S_all, k))
-    c = np.concatenate([np.cumsum(inc[::-1])[::-1], [0.0]])
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in range(T - 1, -1, -1):
+            M = dot(Vn, ABa[t])  # [V A | V B | V a]
+            M[:, -1] -= vn  # w = V a - v
+            G = dot(Bt[t], M)  # [B'VA | B'VB | B'w]
+            S = G[:, n:n + m] + H[t]
+            _, sol, info = lapack.dposv(S, G[:, cols])
+            if info != 0:
+                raise stage_failure(problem, V, t, "numpy")
+            Kt = sol[:, :n]
+            Vn = R[t] + dot(At[t], M[:, :n] - dot(M[:, n:n + m], Kt))
+            vn = r[t] - dot(At[t], M[:, -1]) + dot(Kt.T, G[:, -1])
+            V[t], v[t], K[t], k[t], S_all[t] = Vn, vn, Kt, -sol[:, n], S
+        V = 0.5 * (V + V.transpose(0, 2, 1))
+        # c_t = c_{t+1} + tr(V_{t+1} Q_t) + a'V_{t+1}a - 2 v_{t+1}'a - k'S k, summed backwards in one pass
+        inc = (np.einsum("tij,tij->t", V[1:], Q) + np.einsum("ti,tij,tj->t", a, V[1:], a)
+               - 2 * np.einsum("ti,ti->t", v[1:], a) - np.einsum("ti,tij,tj->t", k, S_all, k))
+        c = np.concatenate([np.cumsum(inc[::-1])[::-1], [0.0]])
+    bad = ~(np.isfinite(V).all(axis=(1, 2)) & np.isfinite(v).all(axis=1) & np.isfinite(c))
+    bad[:T] |= ~(np.isfinite(K).all(axis=(1, 2)) & np.isfinite(k).all(axis=1))
+    if bad.any():
+        raise stage_failure(problem, V, int(np.nonzero(bad)[0][-1]), "numpy")
     return RiccatiResult(V, v, c, K, k)
 
 
@@ -277,44 +143,55 @@ def riccati_reference(problem: LQProblem) -> RiccatiResult:
     return RiccatiResult(V, v, c, K, k)
 
 
-@dataclass(frozen=True)
-class Rollout:
-    """A closed-loop trajectory: ``x`` (T+1, n), ``u`` (T, m) and its realised ``cost``."""
-
-    x: F64
-    u: F64
-    cost: float
-
-
 def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = None,
             rng: np.random.Generator | None = None) -> Rollout:
-    """Simulate the closed loop ``u_t = -K_t x_t + k_t``; noise is drawn from ``Q_t`` when ``rng`` is given.
+    r"""Simulate the closed loop ``u_t = -K_t x_t + k_t``; noise is drawn from ``Q_t`` when ``rng`` is given.
+
+    Parameters
+    ----------
+    problem : LQProblem
+    x0 : array_like (n,)
+    policy : RiccatiResult, optional
+        The policy to apply; :func:`riccati` of ``problem`` if omitted.
+    rng : numpy.random.Generator, optional
+        Draws the process noise :math:`\xi_t \sim \mathcal N(0, Q_t)`; noise-free if omitted.
 
     Raises
     ------
     DimensionError
-        If ``x0`` does not have ``n`` entries.
+        If ``x0`` does not have ``n`` entries, or ``policy`` has the shapes of another problem.
+    InputError
+        If ``problem``, ``policy`` or ``rng`` has the wrong type.
+    SolverFailed
+        If the state overflows (an unstable closed loop); the message names the step.
     """
-    pol = riccati(problem) if policy is None else policy
+    if not isinstance(problem, LQProblem):
+        raise InputError(f"rollout() takes an LQProblem; got {type(problem).__name__}")
     x0 = as_vector(x0, "x0", problem.n)
-    T = problem.T
+    if rng is not None:
+        rng = as_generator(rng)
+    if policy is not None and not isinstance(policy, RiccatiResult):
+        raise InputError(f"`policy` must be a RiccatiResult; got {type(policy).__name__}")
+    pol = riccati(problem) if policy is None else policy
+    T, n, m = problem.T, problem.n, problem.m
+    if pol.K.shape != (T, m, n) or pol.k.shape != (T, m):
+        raise DimensionError(f"`policy` must have K of shape {(T, m, n)} and k of shape {(T, m)} for this problem; "
+                             f"got {pol.K.shape} and {pol.k.shape}")
     # closed loop x_{t+1} = (A - B K) x + (a + B k) (+ noise), matrices batched before the loop
     Acl = problem.A - problem.B @ pol.K
     acl = problem.a + np.einsum("tij,tj->ti", problem.B, pol.k)
     if rng is not None:
-        noise = np.empty((T, problem.n))
-        for t in range(T):
-            if min_eigenvalue(problem.Q[t]) < -PSD_RTOL:
-                raise NonConvexError(f"Q[{t}] is not PSD")
-            w, U = np.linalg.eigh(problem.Q[t])
-            noise[t] = U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(problem.n))
-        acl = acl + noise
-    x = np.empty((T + 1, problem.n))
+        w, U = np.linalg.eigh(problem.Q)  # Q_t = U diag(w) U', PSD by validation
+        z = rng.standard_normal((T, n))
+        acl = acl + np.einsum("tij,tj->ti", U, np.sqrt(np.maximum(w, 0.0)) * z)
+    x = np.empty((T + 1, n))
     x[0] = x0
     dot = np.dot
-    for t in range(T):
-        x[t + 1] = dot(Acl[t], x[t]) + acl[t]
-    u = pol.k - np.einsum("tij,tj->ti", pol.K, x[:-1])
-    cost = (np.einsum("ti,tij,tj->", x, problem.R, x) - 2 * np.einsum("ti,ti->", problem.r, x)
-            + np.einsum("ti,tij,tj->", u, problem.H, u))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in range(T):
+            x[t + 1] = dot(Acl[t], x[t]) + acl[t]
+        u = pol.k - np.einsum("tij,tj->ti", pol.K, x[:-1])
+        cost = (np.einsum("ti,tij,tj->", x, problem.R, x) - 2 * np.einsum("ti,ti->", problem.r, x)
+                + np.einsum("ti,tij,tj->", u, problem.H, u))
+    check_rollout(x, float(cost), "numpy")
     return Rollout(x, u, float(cost))

@@ -1,4 +1,4 @@
-r"""Task-space costs for the LQ processes (seed eqs. 47-49, 66-68) and their iterated linearisation.
+r"""Task-space costs for the LQ processes (seed eqs. 47-49, 66-68).
 
 A kinematic task :math:`i` has a map :math:`\phi_i` (a ``casadi.Function``), targets
 :math:`y^*_{i,t}` and precisions :math:`C_{i,t}^{-1}`.  Linearising at :math:`\hat q_t`
@@ -17,10 +17,8 @@ and for the (pseudo-)dynamic state :math:`(q, \dot q)` with scalar precisions
     r_t = \sum_i \big(\varrho_{i,t} J_i^\top (x^*_{i,t} - \phi_i(\hat q_t) + J_i\hat q_t),\ \nu_{i,t} J_i^\top \dot x^*_{i,t}\big)
     \qquad \text{(67)-(68)}.
 
-:func:`solve_kinematic_tasks` iterates linearise → Riccati → roll out (a
-Gauss–Newton iteration with a backtracking line search on the exact cost).
-Its fixed point satisfies the first-order conditions of the exact nonlinear
-problem, which the tests confirm with CasADi's NLP solver.
+:func:`task_cost` is the exact (not linearised) cost that
+:func:`qpcontrol.laws.lqg.iterated.solve_kinematic_tasks` decreases.
 """
 
 from __future__ import annotations
@@ -32,13 +30,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_symmetric, as_vector
-from ..exceptions import DimensionError, InputError
-from .lqg import riccati, rollout
-from .processes import kinematic_process
+from ..._validation import as_symmetric
+from ...exceptions import DimensionError, InputError
 
-__all__ = ["KinematicTask", "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "solve_kinematic_tasks",
-           "TaskSolution", "task_cost"]
+__all__ = ["KinematicTask", "DynamicTask", "kinematic_task_costs", "dynamic_task_costs", "task_cost",
+           "task_cost_gradient"]
 
 F64 = NDArray[np.float64]
 
@@ -164,52 +160,30 @@ def task_cost(tasks: Sequence[KinematicTask], H: F64, q: F64) -> float:
     return total + float(np.einsum("ti,ij,tj->", u, H, u))
 
 
-@dataclass(frozen=True)
-class TaskSolution:
-    """Trajectory ``q`` (T+1, n), controls ``u`` (T, n), ``iterations``, exact ``costs`` per iteration, ``converged``."""
+def task_cost_gradient(tasks: Sequence[KinematicTask], H: F64, q: F64) -> tuple[F64, float]:
+    r"""Gradient of :func:`task_cost` in :math:`q_1 \dots q_T` (:math:`q_0` is given, row 0 is zero), and its scale.
 
-    q: F64
-    u: F64
-    iterations: int
-    costs: list[float]
-    converged: bool
+    .. math::
+        \nabla_{q_t} = -2 \sum_i J_i(q_t)^\top C_{i,t}^{-1} (y^*_{i,t} - \phi_i(q_t)) + 2 H (u_{t-1} - u_t),
+        \qquad u_T := 0.
 
-
-def solve_kinematic_tasks(tasks: Sequence[KinematicTask], q0: ArrayLike, H: ArrayLike, T: int, *,
-                          max_iter: int = 100, tol: float = 1e-10, q_init: ArrayLike | None = None) -> TaskSolution:
-    r"""Iterate linearise (48)-(49) → Riccati (kinematic process, eq. 45) → roll out, to convergence.
-
-    Stops when the trajectory changes by less than ``tol`` (max-norm).  Each
-    step is accepted by backtracking on the exact cost (:func:`task_cost`).
-
-    Raises
-    ------
-    DimensionError, InputError
-        On inconsistent task data.
+    Returns
+    -------
+    (ndarray (T+1, n), float)
+        The gradient and the largest entry of its parts (task and control terms), the
+        magnitude of the forces that balance at a stationary point.
     """
-    q0 = as_vector(q0, "q0")
-    n = q0.size
-    Hm = as_symmetric(H, "H", n, definite="pd")
-    proc = kinematic_process(n, T)
-    q = np.tile(q0, (T + 1, 1)) if q_init is None else np.array(q_init, dtype=np.float64)
-    if q.shape != (T + 1, n):
-        raise DimensionError(f"`q_init` must have shape ({T + 1}, {n}); got {q.shape}")
-    q[0] = q0
-    costs = [task_cost(tasks, Hm, q)]
-    for it in range(1, max_iter + 1):
-        R, r = kinematic_task_costs(tasks, q)
-        R[0], r[0] = 0.0, 0.0  # q_0 is given
-        prob = proc.problem(R, r, np.broadcast_to(Hm, (T, n, n)))
-        q_new = rollout(prob, q0, riccati(prob)).x
-        step, alpha = q_new - q, 1.0
-        while True:
-            cand = q + alpha * step
-            c = task_cost(tasks, Hm, cand)
-            if c <= costs[-1] or alpha < 1e-6:
-                break
-            alpha *= 0.5
-        q = cand
-        costs.append(c)
-        if alpha * np.max(np.abs(step)) < tol:
-            return TaskSolution(q, np.diff(q, axis=0), it, costs, True)
-    return TaskSolution(q, np.diff(q, axis=0), max_iter, costs, False)
+    T = q.shape[0] - 1
+    grad = np.zeros_like(q, dtype=np.float64)
+    scale = 0.0
+    for task in tasks:
+        f, tgt, P = task.resolved(T)
+        for t in range(1, T + 1):
+            y, J = (np.asarray(o, dtype=np.float64) for o in f(q[t]))
+            part = -2.0 * J.T @ (P[t] @ (tgt[t] - y.ravel()))
+            grad[t] += part
+            scale = max(scale, float(np.max(np.abs(part), initial=0.0)))
+    Hu = 2.0 * np.diff(q, axis=0) @ H  # 2 H u_t (H symmetric), (T, n)
+    grad[1:] += Hu
+    grad[1:-1] -= Hu[1:]
+    return grad, max(scale, float(np.max(np.abs(Hu), initial=0.0)))
