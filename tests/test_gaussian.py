@@ -146,3 +146,64 @@ def test_ill_conditioned_round_trip_and_product(rng, cond):
     prod, logc = product(g, g)
     x = g.mean + 1e-3
     assert prod.logpdf(x) + logc == pytest.approx(2 * g.logpdf(x), rel=1e-6)
+
+
+def test_sample_needs_a_generator_and_a_count(rng):
+    g = _g(rng, 2)
+    before = (g.mean.copy(), g.cov.copy())
+    for obj in (g, g.to_canonical()):
+        with pytest.raises(InputError, match=r"`rng` must be a numpy.random.Generator.*got int"):
+            obj.sample(42)
+        for size in (0, 2.5, "3"):
+            with pytest.raises(InputError, match=r"`size` must be an integer >= 1"):
+                obj.sample(rng, size)
+    assert g.sample(rng, np.int64(3)).shape == (3, 2)
+    np.testing.assert_array_equal(g.mean, before[0])
+    np.testing.assert_array_equal(g.cov, before[1])
+
+
+def test_non_gaussian_arguments_named(rng):
+    g = _g(rng, 2)
+    with pytest.raises(InputError, match=r"`g2` must be a Gaussian or CanonicalGaussian; got str"):
+        product(g, "x")
+    with pytest.raises(InputError, match=r"`g1` must be a Gaussian"):
+        product(None, g)
+    with pytest.raises(InputError, match=r"`g` must be a Gaussian"):
+        marginal([0.0, 1.0], [0])
+    with pytest.raises(InputError, match=r"`g` must be a Gaussian"):
+        condition("g", [0], [0.0])
+    with pytest.raises(InputError, match=r"`g` must be a Gaussian"):
+        linear_transform(np.eye(2), np.eye(2))
+    with pytest.raises(InputError, match=r"`gx` must be a Gaussian"):
+        joint(3.0, np.eye(2), np.zeros(2), np.eye(2))
+
+
+def test_marginal_indices_and_masks(rng):
+    g = _g(rng, 3)
+    # ground truth: plain numpy indexing of the moments
+    m = marginal(g, [True, False, True])
+    np.testing.assert_array_equal(m.mean, g.mean[[0, 2]])
+    np.testing.assert_array_equal(m.cov, g.cov[np.ix_([0, 2], [0, 2])])
+    r = marginal(g, np.array([2, 0], dtype=np.int32))  # indices keep the order given
+    np.testing.assert_array_equal(r.mean, g.mean[[2, 0]])
+    np.testing.assert_array_equal(r.cov, g.cov[np.ix_([2, 0], [2, 0])])
+    c = condition(g, np.array([False, True, False]), [0.3])
+    c_idx = condition(g, [1], [0.3])
+    np.testing.assert_array_equal(c.mean, c_idx.mean)
+    before = (g.mean.copy(), g.cov.copy())
+    for bad, pattern in (([1.9], r"integer indices or a boolean mask; got \[1.9\]"), ([1.0], "integer indices"),
+                         ([0, 0], "distinct indices"), ([3], r"distinct indices in \[0, 3\)"),
+                         ([[0, 1]], "one-dimensional"), ([False, False, False], "selects no coordinate")):
+        with pytest.raises(InputError, match=pattern):
+            marginal(g, bad)
+    with pytest.raises(DimensionError, match=r"boolean mask must have 3 entries; got 2"):
+        marginal(g, [True, False])
+    np.testing.assert_array_equal(g.mean, before[0])
+    np.testing.assert_array_equal(g.cov, before[1])
+
+
+def test_vector_message_reads_well():
+    with pytest.raises(DimensionError, match=r"^`mean` must be a vector; got shape \(2, 2\)$"):
+        Gaussian(np.zeros((2, 2)), np.eye(2))
+    with pytest.raises(DimensionError, match=r"^`f` must be a vector of shape \(2,\); got shape \(2, 2\)$"):
+        linear_transform(Gaussian(np.zeros(2), np.eye(2)), np.eye(2), np.zeros((2, 2)))

@@ -60,8 +60,8 @@ def as_vector(value: Any, name: str, size: int | None = None, *, finite: bool = 
     if arr.ndim == 0 and size is not None and size == 1:
         arr = arr.reshape(1)
     if arr.ndim != 1:
-        expected = f"({size},)" if size is not None else "a vector"
-        raise DimensionError(f"`{name}` must be a vector of shape {expected}; got shape {arr.shape}")
+        expected = f"a vector of shape ({size},)" if size is not None else "a vector"
+        raise DimensionError(f"`{name}` must be {expected}; got shape {arr.shape}")
     if size is not None and arr.shape[0] != size:
         raise DimensionError(f"`{name}` must have shape ({size},); got shape {arr.shape}")
     if finite:

@@ -10,6 +10,7 @@ Determinants and solves go through Cholesky factors; results are symmetrised.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Union
 
@@ -39,6 +40,21 @@ def _freeze(obj: object, vec: str, mat: str) -> None:
     for name, arr in ((vec, v), (mat, M)):
         arr.setflags(write=False)
         object.__setattr__(obj, name, arr)
+
+
+def _gaussian(g: object, name: str) -> None:
+    if not isinstance(g, (Gaussian, CanonicalGaussian)):
+        raise InputError(f"`{name}` must be a Gaussian or CanonicalGaussian; got {type(g).__name__}")
+
+
+def _sampling(rng: object, size: object) -> int:
+    """Check the arguments of ``sample``; return ``size`` as an int."""
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"`rng` must be a numpy.random.Generator (e.g. numpy.random.default_rng(42)); "
+                         f"got {type(rng).__name__}")
+    if isinstance(size, (bool, np.bool_)) or not isinstance(size, numbers.Integral) or int(size) < 1:
+        raise InputError(f"`size` must be an integer >= 1; got {size!r}")
+    return int(size)
 
 
 def _points(x: ArrayLike, dim: int) -> tuple[NDArray[np.float64], bool]:
@@ -102,7 +118,14 @@ class Gaussian:
         return np.exp(self.logpdf(x))
 
     def sample(self, rng: np.random.Generator, size: int = 1) -> NDArray[np.float64]:
-        """``size`` samples, shape (size, n), drawn with ``rng``."""
+        """``size`` samples, shape (size, n), drawn with ``rng``.
+
+        Raises
+        ------
+        InputError
+            If ``rng`` is not a :class:`numpy.random.Generator` or ``size`` not an integer >= 1.
+        """
+        size = _sampling(rng, size)
         L = _chol(self.cov, "cov")
         return self.mean + rng.standard_normal((size, self.dim)) @ L.T
 
@@ -153,7 +176,14 @@ class CanonicalGaussian:
         return np.exp(self.logpdf(x))
 
     def sample(self, rng: np.random.Generator, size: int = 1) -> NDArray[np.float64]:
-        """``size`` samples, shape (size, n)."""
+        """``size`` samples, shape (size, n).
+
+        Raises
+        ------
+        InputError
+            If ``rng`` is not a :class:`numpy.random.Generator` or ``size`` not an integer >= 1.
+        """
+        size = _sampling(rng, size)
         return self.to_moment().sample(rng, size)
 
 
@@ -177,7 +207,11 @@ def product(g1: AnyGaussian, g2: AnyGaussian) -> tuple[CanonicalGaussian, float]
     ------
     DimensionError
         If the two factors have different dimensions.
+    InputError
+        If a factor is not a Gaussian.
     """
+    _gaussian(g1, "g1")
+    _gaussian(g2, "g2")
     if g1.dim != g2.dim:
         raise DimensionError(f"cannot multiply Gaussians of dimensions {g1.dim} and {g2.dim}")
     c1, c2 = g1.to_canonical(), g2.to_canonical()
@@ -203,8 +237,9 @@ def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -
     Raises
     ------
     DimensionError, InputError
-        If ``F`` is not square of the right size, or singular.
+        If ``g`` is not a Gaussian, ``F`` is not square of the right size, or singular.
     """
+    _gaussian(g, "g")
     Fm = as_matrix(F, "F", (g.dim, g.dim))
     fv = np.zeros(g.dim) if f is None else as_vector(f, "f", g.dim)
     sign, logabs = np.linalg.slogdet(Fm)
@@ -230,7 +265,11 @@ def joint(gx: Gaussian, F: ArrayLike, b: ArrayLike, B: ArrayLike) -> Gaussian:
     Raises
     ------
     DimensionError
+        If ``F``, ``b``, ``B`` do not fit each other or ``gx``.
+    InputError
+        If ``gx`` is not a Gaussian.
     """
+    _gaussian(gx, "gx")
     gx = gx.to_moment()
     Fm = as_matrix(F, "F", (None, gx.dim))
     bv = as_vector(b, "b", Fm.shape[0])
@@ -242,14 +281,44 @@ def joint(gx: Gaussian, F: ArrayLike, b: ArrayLike, B: ArrayLike) -> Gaussian:
 
 
 def _index(idx: ArrayLike, n: int, name: str) -> NDArray[np.int64]:
-    i = np.asarray(idx, dtype=np.int64).ravel()
+    """Coordinates from distinct integer indices (in the order given) or a boolean mask of length ``n``."""
+    try:
+        raw = np.asarray(idx)
+    except (TypeError, ValueError):
+        raise InputError(f"`{name}` must be integer indices or a boolean mask; got {idx!r}") from None
+    if raw.ndim > 1:
+        raise InputError(f"`{name}` must be one-dimensional; got shape {raw.shape}")
+    raw = raw.ravel()
+    if raw.dtype == np.bool_:
+        if raw.size != n:
+            raise DimensionError(f"`{name}` as a boolean mask must have {n} entries; got {raw.size}")
+        i = np.flatnonzero(raw)
+        if i.size == 0:
+            raise InputError(f"`{name}` selects no coordinate")
+        return i
+    if raw.size and not np.issubdtype(raw.dtype, np.integer):
+        raise InputError(f"`{name}` must be integer indices or a boolean mask; got {raw.tolist()} "
+                         f"(dtype {raw.dtype})")
+    i = raw.astype(np.int64)
     if i.size == 0 or np.any(i < 0) or np.any(i >= n) or np.unique(i).size != i.size:
-        raise InputError(f"`{name}` must be distinct indices in [0, {n}); got {np.asarray(idx).tolist()}")
+        raise InputError(f"`{name}` must be distinct indices in [0, {n}); got {raw.tolist()}")
     return i
 
 
 def marginal(g: AnyGaussian, idx: ArrayLike) -> Gaussian:
-    """Marginal over the coordinates ``idx``: the sub-vector of the mean and sub-block of the covariance."""
+    """Marginal over the coordinates ``idx``: the sub-vector of the mean and sub-block of the covariance.
+
+    ``idx``: distinct integer indices (the marginal's coordinates in that order) or a boolean
+    mask of length ``n`` (coordinates in their original order).
+
+    Raises
+    ------
+    InputError
+        If ``g`` is not a Gaussian, or ``idx`` holds non-integers, repeats or out-of-range indices.
+    DimensionError
+        If a boolean mask does not have ``n`` entries.
+    """
+    _gaussian(g, "g")
     m = g.to_moment()
     i = _index(idx, m.dim, "idx")
     return Gaussian(m.mean[i], m.cov[np.ix_(i, i)])
@@ -261,11 +330,14 @@ def condition(g: AnyGaussian, idx: ArrayLike, value: ArrayLike) -> Gaussian:
     .. math:: \mu_{1|2} = \mu_1 + \Sigma_{12}\Sigma_{22}^{-1}(v - \mu_2),\quad
               \Sigma_{1|2} = \Sigma_{11} - \Sigma_{12}\Sigma_{22}^{-1}\Sigma_{21}
 
+    ``idx`` as in :func:`marginal`.
+
     Raises
     ------
     InputError
-        If ``idx`` covers every coordinate or is invalid.
+        If ``g`` is not a Gaussian, or ``idx`` covers every coordinate or is invalid.
     """
+    _gaussian(g, "g")
     m = g.to_moment()
     i2 = _index(idx, m.dim, "idx")
     i1 = np.setdiff1d(np.arange(m.dim), i2)
