@@ -18,7 +18,8 @@ import scipy.sparse as sp
 
 from _timing import timed
 
-from qpcontrol import QP, batch_matmul, sqnorm
+from qpcontrol import QP, sqnorm
+from qpcontrol.qp import batch_matmul
 
 
 def data(T: int, n: int = 12, m: int = 4, seed: int = 0) -> dict[str, np.ndarray]:

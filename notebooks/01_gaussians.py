@@ -34,11 +34,9 @@ import numpy as np
 from matplotlib.patches import Ellipse
 from scipy import stats
 
-from qpcontrol import (
-    CanonicalGaussian, Gaussian, InputError, condition, joint, linear_transform, marginal, product,
-    regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right, woodbury_dual,
-    woodbury_primal, woodbury_special,
-)
+from qpcontrol import CanonicalGaussian, Gaussian, InputError
+from qpcontrol.gaussian import condition, joint, linear_transform, marginal, product
+from qpcontrol.linalg import regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right, woodbury_dual, woodbury_primal, woodbury_special
 from qpcontrol.tolerances import EXACT
 
 FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer samples, same checks

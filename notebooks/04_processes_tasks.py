@@ -34,10 +34,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from qpcontrol import (
-    QP, DynamicTask, KinematicTask, PlanarArm, Status, apply, dynamic_process, dynamic_task_costs,
-    kinematic_process, pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks,
-    solver_tolerance, sqnorm,
+    QP, DynamicTask, KinematicTask, PlanarArm, Status, dynamic_process, dynamic_task_costs, kinematic_process, pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks, solver_tolerance, sqnorm,
 )
+from qpcontrol.qp import apply
 from qpcontrol.tolerances import EXACT
 
 FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizons, fewer samples

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from qpcontrol import (
-    between,
-    QP, DimensionError, InputError, NonConvexError, SolverCapabilityError, SolverNotAvailable, apply, quad, sqnorm,
+    between, QP, DimensionError, InputError, NonConvexError, SolverCapabilityError, SolverNotAvailable, quad, sqnorm,
 )
+from qpcontrol.qp import apply
 
 
 def _qp():

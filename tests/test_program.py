@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, DimensionError, InputError, NonlinearProgram, QuadraticProgram, apply, between, solve, sqnorm
+from qpcontrol import QP, DimensionError, InputError, NonlinearProgram, QuadraticProgram, between, solve, sqnorm
+from qpcontrol.qp import apply
 from qpcontrol.tolerances import EXACT
 
 

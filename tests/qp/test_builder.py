@@ -7,7 +7,8 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings, strategies as st
 
-from qpcontrol import QP, get_solver, between, quad, sqnorm, stagewise_layout
+from qpcontrol import QP, get_solver, between, quad, sqnorm
+from qpcontrol.qp import stagewise_layout
 from qpcontrol.tolerances import EXACT, HIGH
 
 from qpcontrol.testing import random_spd

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, DimensionError, InputError, batch_matmul, concatenate, expr_sum, hstack, stack, vstack
+from qpcontrol import QP, DimensionError, InputError
+from qpcontrol.qp import batch_matmul, concatenate, expr_sum, hstack, stack, vstack
 
 
 def _value(qp, e, point):

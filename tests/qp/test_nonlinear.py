@@ -6,7 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from qpcontrol import QP, Status, apply, sqnorm
+from qpcontrol import QP, Status, sqnorm
+from qpcontrol.qp import apply
 
 
 def _arm():

@@ -182,7 +182,7 @@ def test_sparse_weight_convexity_check_is_a_factorisation(rng):
 def test_nlp_residuals_report_what_was_measured():
     import casadi as ca
 
-    from qpcontrol import apply
+    from qpcontrol.qp import apply
 
     q = ca.SX.sym("q", 2)
     phi = ca.Function("phi", [q], [ca.vertcat(ca.sin(q[0]), q[1] ** 3)])
