@@ -39,7 +39,14 @@ def test_public_api_documented():
     assert not missing, missing
     import re
 
-    for mod in ("gaussian", "linalg", "laws.lqg.problem", "laws.lqg.riccati", "laws.lqg.dare", "laws.lqg.qp",
-                "laws.lqg.messages", "laws.lqg.processes", "laws.lqg.task_costs", "laws.lqg.iterated"):
-        doc = inspect.getdoc(__import__(f"qpcontrol.{mod}", fromlist=["_"])) or ""
-        assert re.search(r"eqs?\. \(?\d+", doc), f"qpcontrol.{mod} must cite the seed's equations"
+    import pkgutil
+
+    import qpcontrol.laws
+
+    # every public module of the laws (sections 2 and 3), and the section-1 modules
+    laws = [m.name for m in pkgutil.walk_packages(qpcontrol.laws.__path__, "qpcontrol.laws.")
+            if not m.ispkg and not m.name.rsplit(".", 1)[1].startswith("_")]
+    assert len(laws) >= 15, laws
+    for mod in ["qpcontrol.gaussian", "qpcontrol.linalg", *laws]:
+        doc = inspect.getdoc(__import__(mod, fromlist=["_"])) or ""
+        assert re.search(r"eqs?\. \(?\d+|\(\d+\)", doc), f"{mod} must cite the seed's equations"

@@ -40,7 +40,7 @@ def test_pseudo_dynamic_B_from_eqs_52_53(rng):
 
 
 def test_noise_covariance_by_sampling(rng):
-    """(52)-(53) with eta_q ~ N(0, W^-1), eta_v ~ N(0, Q): the state noise is correlated (errata E9)."""
+    """(52)-(53) with eta_q ~ N(0, W^-1), eta_v ~ N(0, Q): the state noise is correlated (errata E11)."""
     d = 2
     W, Q = random_spd(rng, d) * 20, random_spd(rng, d) * 0.5
     p = pseudo_dynamic_process(d, T=1, tau=0.3, W=W, Q=Q)
@@ -85,7 +85,7 @@ def test_structured_riccati_equals_general(rng, kind, integrator):
 
 
 def test_notes_eq56_holds_only_for_the_explicit_integrator(rng):
-    """Eq. (56) literally (d = 1): it is the recursion for B = (0, tau), not for (54)'s B (errata E10)."""
+    """Eq. (56) literally (d = 1): it is the recursion for B = (0, tau), not for (54)'s B (errata E12)."""
     T = 1
     for integrator, should_match in (("explicit", True), ("semi-implicit", False)):
         proc = pseudo_dynamic_process(1, T, TAU, integrator=integrator)

@@ -9,7 +9,7 @@ configuration :math:`q` must respect
 
 which is one box on :math:`\dot q`:
 :math:`\max(\dot q_{\min}, (q_{\min} - q)/\tau) \le \dot q \le \min(\dot q_{\max}, (q_{\max} - q)/\tau)`.
-The closed-form laws cannot honour it; their QP forms take it as ``limits=``.
+The closed-form IK laws, eqs. (78)–(94), cannot honour it; their QP forms take it as ``limits=``.
 """
 
 from __future__ import annotations

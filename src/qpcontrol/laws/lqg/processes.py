@@ -6,18 +6,18 @@ With :math:`\bar q = (q, \dot q)`, ``d`` degrees of freedom and step :math:`\tau
 * pseudo-dynamic (52)-(55): :math:`\dot q_{t+1} = \dot q_t + \tau u_t + \eta_v` and
   :math:`q_{t+1} = q_t + \tau \dot q_{t+1} + \eta_q`, hence
   :math:`A = \begin{pmatrix} I & \tau I\\ 0 & I\end{pmatrix}`,
-  :math:`B = \begin{pmatrix}\tau^2 I\\ \tau I\end{pmatrix}` (not :math:`(\tau^2, 1)^\top` as (55) prints, errata E8);
+  :math:`B = \begin{pmatrix}\tau^2 I\\ \tau I\end{pmatrix}` (not :math:`(\tau^2, 1)^\top` as (55) prints, errata E10);
 * dynamic (59)-(62): the same with :math:`u \to M^{-1}(u + F)`:
   :math:`B = \begin{pmatrix}\tau^2 M^{-1}\\ \tau M^{-1}\end{pmatrix}`, :math:`a = B F`.
 
 Noise: with :math:`\eta_q \sim \mathcal N(0, W^{-1})`, :math:`\eta_v \sim \mathcal N(0, Q)`,
 the state noise is :math:`(\eta_q + \tau\eta_v, \eta_v)` with covariance
 :math:`\begin{pmatrix} W^{-1} + \tau^2 Q & \tau Q\\ \tau Q & Q\end{pmatrix}`, not the
-block-diagonal one of (54)/(61) (errata E9).
+block-diagonal one of (54)/(61) (errata E11).
 
 ``integrator="explicit"`` uses :math:`q_{t+1} = q_t + \tau\dot q_t` instead, i.e.
 :math:`B = (0, \tau I)^\top`: the case the structured equations (56)-(58) of
-the notes are written for (errata E10).
+the notes are written for (errata E12).
 """
 
 from __future__ import annotations
