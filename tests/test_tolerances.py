@@ -2,6 +2,7 @@
 
 import pytest
 
+from qpcontrol.exceptions import UnknownNameError
 from qpcontrol.tolerances import EXACT, HIGH, LOW, MID, tier
 
 
@@ -11,5 +12,5 @@ def test_tiers_are_ordered_and_named():
 
 
 def test_unknown_tier_lists_the_valid_ones():
-    with pytest.raises(KeyError, match="exact.*high.*low.*mid"):
+    with pytest.raises(UnknownNameError, match="exact.*high.*low.*mid"):
         tier("ultra")

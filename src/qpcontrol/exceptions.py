@@ -9,6 +9,7 @@ __all__ = [
     "InputError",
     "DimensionError",
     "UsageError",
+    "UnknownNameError",
     "NonConvexError",
     "ProblemFileError",
     "SolverNotAvailable",
@@ -34,6 +35,13 @@ class DimensionError(InputError):
 
 class UsageError(QPControlError, TypeError):
     """An operation the modelling DSL does not define (a constraint's truth value, ``<``, iterating an expression)."""
+
+
+class UnknownNameError(InputError, KeyError):
+    """A name that is not one of the choices (a tolerance tier, a form's key); the message lists them."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
 
 
 class NonConvexError(InputError):

@@ -81,10 +81,13 @@ def tier(name: str) -> Tolerance:
 
     Raises
     ------
-    KeyError
-        If ``name`` is not a tier; the message lists the tiers.
+    UnknownNameError
+        If ``name`` is not a tier; the message lists the tiers (an :class:`~qpcontrol.exceptions.InputError`
+        and a ``KeyError``).
     """
+    from .exceptions import UnknownNameError
+
     try:
         return _TIERS[name]
     except KeyError:
-        raise KeyError(f"unknown tolerance tier {name!r}; expected one of {sorted(_TIERS)}") from None
+        raise UnknownNameError(f"unknown tolerance tier {name!r}; expected one of {sorted(_TIERS)}") from None

@@ -15,6 +15,7 @@ from qpcontrol import (
     build_ridge_regression_qp, hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer,
     ridge_regression, solver_tolerance,
 )
+from qpcontrol.exceptions import UnknownNameError
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, MID
 
@@ -80,7 +81,7 @@ def test_printed_gradient_of_eq69_matches_finite_differences(rng):
 
 def test_forms_keyed_70_to_74_only(rng):
     forms = quadratic_loss_forms(*_data(rng, 2, 3))
-    with pytest.raises(KeyError, match="'70' ... '74'"):
+    with pytest.raises(UnknownNameError, match="'70' ... '74'"):
         forms["75"]
 
 

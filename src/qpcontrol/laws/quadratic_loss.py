@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validation import as_scalar
-from ..exceptions import InputError
+from ..exceptions import InputError, UnknownNameError
 from ..qp import QP, sqnorm
 from ._loss_kernels import (
     check_matrix, check_vector, hard_args, hard_minimizer, precision, soft_args, soft_minimizer, spd_solve,
@@ -76,7 +76,7 @@ class QuadraticLossForms:
 
     def __getitem__(self, key: str) -> F64:
         if key not in ("70", "71", "72", "73", "74"):
-            raise KeyError(f"forms are keyed '70' ... '74'; got {key!r}")
+            raise UnknownNameError(f"forms are keyed '70' ... '74'; got {key!r}")
         return getattr(self, f"eq{key}")
 
     def as_dict(self) -> dict[str, F64]:
