@@ -10,6 +10,7 @@ from qpcontrol import (
     between, QP, DimensionError, InputError, NonConvexError, SolverCapabilityError, SolverNotAvailable, quad, sqnorm,
 )
 from qpcontrol.qp import apply
+from qpcontrol.tolerances import EXACT, HIGH
 
 
 def _qp():
@@ -62,7 +63,7 @@ def test_lo_greater_than_hi_rejected_and_problem_unchanged():
     with pytest.raises(InputError, match=r"lo > hi at index 1"):
         qp.subject_to(between(np.array([0.0, 2.0, 0.0]), x, np.array([1.0, 1.0, 1.0])))
     assert qp.constraints == []
-    np.testing.assert_allclose(qp.solve("clarabel")[x], _fresh_result(), atol=1e-9)
+    np.testing.assert_allclose(qp.solve("clarabel")[x], _fresh_result(), atol=10 * EXACT.atol)
 
 
 def test_wrong_side_infinite_bound_rejected():
@@ -111,7 +112,7 @@ def test_bad_parameter_update_changes_nothing():
         qp.update(p=[1.0, 2.0, 3.0])
     with pytest.raises(InputError, match="NaN"):
         qp.update(p=[np.nan, 1.0])
-    np.testing.assert_allclose(qp.solve("osqp")[x], [1.0, 2.0], atol=1e-7)
+    np.testing.assert_allclose(qp.solve("osqp")[x], [1.0, 2.0], atol=HIGH.atol)
 
 
 def test_invalid_solver_option_is_an_input_error():
@@ -126,4 +127,4 @@ def test_integer_data_is_cast():
     qp.minimize(sqnorm(x - np.array([3, 4])))
     qp.subject_to(np.array([[1, 1]]) @ x <= 5)
     a = qp.solve("quadprog")[x]
-    np.testing.assert_allclose(a, [2.0, 3.0], atol=1e-10)
+    np.testing.assert_allclose(a, [2.0, 3.0], atol=EXACT.atol)

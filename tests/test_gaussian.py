@@ -10,7 +10,7 @@ from scipy import integrate, stats
 from qpcontrol.exceptions import DimensionError, InputError, NonConvexError
 from qpcontrol.gaussian import CanonicalGaussian, Gaussian, condition, joint, linear_transform, marginal, product
 from qpcontrol.testing import random_spd
-from qpcontrol.tolerances import EXACT
+from qpcontrol.tolerances import EXACT, HIGH, ROUNDOFF
 
 RT = 1e-9  # relative agreement of log-densities computed two ways (round-off only)
 
@@ -44,19 +44,19 @@ def test_products_eqs_3_to_5_pointwise(n, seed, forms):
     f2 = g2 if forms[1] == "m" else g2.to_canonical()
     prod, logc = product(f1, f2)
     X = r.standard_normal((7, n))
-    np.testing.assert_allclose(prod.logpdf(X) + logc, g1.logpdf(X) + g2.logpdf(X), rtol=RT, atol=1e-9)
+    np.testing.assert_allclose(prod.logpdf(X) + logc, g1.logpdf(X) + g2.logpdf(X), rtol=RT, atol=10 * EXACT.atol)
 
 
 def test_product_normaliser_by_quadrature_1d_and_2d(rng):
     g1, g2 = Gaussian([0.3], [[0.5]]), Gaussian([-0.4], [[1.3]])
     _, logc = product(g1, g2)
     val, _ = integrate.quad(lambda x: g1.pdf(np.array([x])) * g2.pdf(np.array([x])), -20, 20)
-    assert np.log(val) == pytest.approx(logc, rel=1e-9)
+    assert np.log(val) == pytest.approx(logc, rel=10 * EXACT.rtol)
     h1, h2 = _g(rng, 2, 3.0), _g(rng, 2, 3.0)
     _, logc2 = product(h1, h2)
     val2, _ = integrate.dblquad(lambda y, x: h1.pdf(np.array([x, y])) * h2.pdf(np.array([x, y])), -12, 12, -12, 12,
                                 epsabs=1e-12, epsrel=1e-10)
-    assert np.log(val2) == pytest.approx(logc2, rel=1e-7)
+    assert np.log(val2) == pytest.approx(logc2, rel=HIGH.rtol)
 
 
 def test_product_is_commutative_and_associative(rng):
@@ -64,11 +64,11 @@ def test_product_is_commutative_and_associative(rng):
     ab, lab = product(a, b)
     ba, lba = product(b, a)
     np.testing.assert_allclose(ab.Lambda, ba.Lambda, rtol=EXACT.rtol)
-    assert lab == pytest.approx(lba, rel=1e-12)
+    assert lab == pytest.approx(lba, rel=100 * ROUNDOFF.rtol)
     (abc, l1), (bc, l2) = product(ab, c), product(b, c)
     a_bc, l3 = product(a, bc)
-    np.testing.assert_allclose(abc.h, a_bc.h, rtol=1e-9)
-    assert lab + l1 == pytest.approx(l2 + l3, rel=1e-9)
+    np.testing.assert_allclose(abc.h, a_bc.h, rtol=10 * EXACT.rtol)
+    assert lab + l1 == pytest.approx(l2 + l3, rel=10 * EXACT.rtol)
 
 
 @pytest.mark.parametrize("canonical", [False, True])
@@ -79,8 +79,8 @@ def test_linear_transforms_eqs_6_to_8(rng, canonical):
     src = g.to_canonical() if canonical else g
     out, logk = linear_transform(src, F, f)
     X = rng.standard_normal((5, 3))
-    np.testing.assert_allclose(out.logpdf(X) + logk, g.logpdf(X @ F.T + f), rtol=RT, atol=1e-9)
-    assert logk == pytest.approx(-np.log(abs(np.linalg.det(F))), rel=1e-12)
+    np.testing.assert_allclose(out.logpdf(X) + logk, g.logpdf(X @ F.T + f), rtol=RT, atol=10 * EXACT.atol)
+    assert logk == pytest.approx(-np.log(abs(np.linalg.det(F))), rel=100 * ROUNDOFF.rtol)
 
 
 def test_transform_against_sampling(rng):
@@ -112,7 +112,7 @@ def test_marginal_and_condition_against_joint(rng):
     c = condition(g, [1, 3], [0.2, -0.7])
     # p(x0, x2 | x1, x3) * p(x1, x3) = p(x)
     x = np.array([0.4, 0.2, -0.1, -0.7])
-    assert c.logpdf(x[[0, 2]]) + m.logpdf(x[[1, 3]]) == pytest.approx(g.logpdf(x), rel=1e-10)
+    assert c.logpdf(x[[0, 2]]) + m.logpdf(x[[1, 3]]) == pytest.approx(g.logpdf(x), rel=EXACT.rtol)
 
 
 def test_bad_input_named():
@@ -141,11 +141,11 @@ def test_immutable_and_inputs_copied():
 def test_ill_conditioned_round_trip_and_product(rng, cond):
     g = Gaussian(rng.standard_normal(4), random_spd(rng, 4, cond))
     back = g.to_canonical().to_moment()
-    np.testing.assert_allclose(back.cov, g.cov, rtol=1e-15 * cond * 100, atol=1e-15 * cond * 100)
+    np.testing.assert_allclose(back.cov, g.cov, rtol=0.1 * ROUNDOFF.rtol * cond * 100, atol=0.1 * ROUNDOFF.atol * cond * 100)
     assert np.allclose(back.cov, back.cov.T, rtol=0, atol=0)  # kept exactly symmetric
     prod, logc = product(g, g)
     x = g.mean + 1e-3
-    assert prod.logpdf(x) + logc == pytest.approx(2 * g.logpdf(x), rel=1e-6)
+    assert prod.logpdf(x) + logc == pytest.approx(2 * g.logpdf(x), rel=10 * HIGH.rtol)
 
 
 def test_sample_needs_a_generator_and_a_count(rng):

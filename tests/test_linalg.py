@@ -12,8 +12,9 @@ from qpcontrol.linalg import (
     woodbury_special,
 )
 from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT, HIGH
 
-TOL = dict(rtol=1e-9, atol=1e-10)
+TOL = dict(rtol=10 * EXACT.rtol, atol=EXACT.atol)
 
 
 @settings(max_examples=30, deadline=None, derandomize=True)
@@ -39,7 +40,7 @@ def test_eq11_right_inverse_and_limit(rng):
     P = weighted_pinv_right(J, W)
     np.testing.assert_allclose(J @ P, np.eye(2), **TOL)
     # C -> 0 limit of the regularised inverse (eq. 75)
-    np.testing.assert_allclose(regularized_pinv_dual(J, W, 1e-10 * np.eye(2)), P, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(regularized_pinv_dual(J, W, 1e-10 * np.eye(2)), P, rtol=10 * HIGH.rtol, atol=HIGH.atol)
     with pytest.raises(InputError, match="full row rank 2"):
         weighted_pinv_right(np.ones((2, 5)), W)
 
@@ -48,7 +49,7 @@ def test_eq12_corrected_left_inverse_and_limit(rng):
     J, C = rng.standard_normal((5, 2)), random_spd(rng, 5)
     P = weighted_pinv_left(J, C)
     np.testing.assert_allclose(P @ J, np.eye(2), **TOL)
-    np.testing.assert_allclose(regularized_pinv(J, 1e-10 * np.eye(2), C), P, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(regularized_pinv(J, 1e-10 * np.eye(2), C), P, rtol=10 * HIGH.rtol, atol=HIGH.atol)
     with pytest.raises(InputError, match="full column rank 2"):
         weighted_pinv_left(np.ones((5, 2)), C)
 

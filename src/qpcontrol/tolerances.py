@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 __all__ = [
     "Tolerance",
+    "ROUNDOFF",
     "EXACT",
     "HIGH",
     "MID",
@@ -38,6 +39,8 @@ class Tolerance:
     name: str = ""
 
 
+#: the same arithmetic in another order (an expression evaluated two ways, a product re-associated).
+ROUNDOFF = Tolerance(rtol=1e-14, atol=1e-14, name="roundoff")
 #: closed form against dense linear algebra (KKT solve, Cholesky): round-off only.
 EXACT = Tolerance(rtol=1e-10, atol=1e-10, name="exact")
 #: interior-point / active-set solvers asked for 1e-9 and their closed forms.
@@ -47,7 +50,7 @@ MID = Tolerance(rtol=1e-5, atol=1e-5, name="mid")
 #: smoke checks only.
 LOW = Tolerance(rtol=1e-3, atol=1e-3, name="low")
 
-_TIERS = {t.name: t for t in (EXACT, HIGH, MID, LOW)}
+_TIERS = {t.name: t for t in (ROUNDOFF, EXACT, HIGH, MID, LOW)}
 
 #: the stopping tolerance every backend is asked for, where it takes one.
 SOLVER_EPS = 1e-9
@@ -77,7 +80,7 @@ STABILITY_MARGIN = 1e-8
 
 
 def tier(name: str) -> Tolerance:
-    """Return the tolerance tier called ``name`` (``exact``, ``high``, ``mid``, ``low``).
+    """Return the tolerance tier called ``name`` (``roundoff``, ``exact``, ``high``, ``mid``, ``low``).
 
     Raises
     ------

@@ -7,6 +7,7 @@ import pytest
 
 from qpcontrol.exceptions import DimensionError, InputError
 from qpcontrol.models import PlanarArm
+from qpcontrol.tolerances import EXACT, HIGH, ROUNDOFF
 
 
 def test_jacobian_against_finite_differences(rng):
@@ -15,10 +16,10 @@ def test_jacobian_against_finite_differences(rng):
     J = arm.evaluate("jacobian", q)
     h = 1e-6
     fd = np.column_stack([(arm.evaluate("fk", q + h * e) - arm.evaluate("fk", q - h * e)) / (2 * h) for e in np.eye(3)])
-    np.testing.assert_allclose(J, fd, atol=1e-8)
+    np.testing.assert_allclose(J, fd, atol=100 * EXACT.atol)
     qd = rng.standard_normal(3)
     Jdot_fd = (arm.evaluate("jacobian", q + h * qd) - arm.evaluate("jacobian", q - h * qd)) / (2 * h)
-    np.testing.assert_allclose(arm.evaluate("jacobian_dot", q, qd), Jdot_fd, atol=1e-7)
+    np.testing.assert_allclose(arm.evaluate("jacobian_dot", q, qd), Jdot_fd, atol=HIGH.atol)
 
 
 def test_two_link_dynamics_textbook(rng):
@@ -36,8 +37,8 @@ def test_two_link_dynamics_textbook(rng):
     coriolis = np.array([-h * (2 * qd[0] * qd[1] + qd[1] ** 2), h * qd[0] ** 2])
     grav = np.array([(m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q[0] + q[1]),
                      m2 * lc2 * g * np.cos(q[0] + q[1])])
-    np.testing.assert_allclose(arm.evaluate("mass_matrix", q), M, rtol=1e-12)
-    np.testing.assert_allclose(arm.evaluate("bias", q, qd), -(coriolis + grav), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(arm.evaluate("mass_matrix", q), M, rtol=100 * ROUNDOFF.rtol)
+    np.testing.assert_allclose(arm.evaluate("bias", q, qd), -(coriolis + grav), rtol=100 * ROUNDOFF.rtol, atol=100 * ROUNDOFF.atol)
 
 
 def test_bad_lengths():

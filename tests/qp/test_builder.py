@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from qpcontrol import QP, get_solver, between, quad, sqnorm
 from qpcontrol.qp import stagewise_layout
-from qpcontrol.tolerances import EXACT, HIGH
+from qpcontrol.tolerances import EXACT, HIGH, MID, ROUNDOFF
 
 from qpcontrol.testing import random_spd
 
@@ -78,8 +78,8 @@ def test_equality_duals_match_kkt(rng):
     lam = np.linalg.solve(A @ A.T, b)  # x = A' mu with mu = (AA')^-1 b; stationarity 2x + A' y = 0
     for s in ("kkt", "osqp", "clarabel", "quadprog", "casadi:qrqp"):
         sol = qp.solve(s)
-        np.testing.assert_allclose(sol[x], A.T @ lam, rtol=1e-7, atol=1e-8)
-        np.testing.assert_allclose(sol.dual("eq"), -2 * lam, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(sol[x], A.T @ lam, rtol=HIGH.rtol, atol=100 * EXACT.atol)
+        np.testing.assert_allclose(sol.dual("eq"), -2 * lam, rtol=10 * HIGH.rtol, atol=HIGH.atol)
 
 
 def test_stagewise_layout_orders_columns(rng):
@@ -125,7 +125,7 @@ def test_repeat_solve_is_deterministic(rng):
     qp.minimize(sqnorm(x - rng.standard_normal(4), random_spd(rng, 4)))
     qp.subject_to(x >= 0)
     a, b = qp.solve("daqp"), qp.solve("daqp")
-    np.testing.assert_allclose(a[x], b[x], atol=1e-12)
+    np.testing.assert_allclose(a[x], b[x], atol=100 * ROUNDOFF.atol)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -144,11 +144,11 @@ def test_compile_matches_direct_construction(n, m, seed):
     if m:
         qp.subject_to(between(lo, M @ x, hi))
     prog = qp.compile()
-    np.testing.assert_allclose(prog.P.toarray(), 2 * W, atol=1e-12)
-    np.testing.assert_allclose(prog.q, -2 * W @ d + c, atol=1e-12)
-    assert prog.r == pytest.approx(d @ W @ d + 3.0, rel=1e-12)
+    np.testing.assert_allclose(prog.P.toarray(), 2 * W, atol=100 * ROUNDOFF.atol)
+    np.testing.assert_allclose(prog.q, -2 * W @ d + c, atol=100 * ROUNDOFF.atol)
+    assert prog.r == pytest.approx(d @ W @ d + 3.0, rel=100 * ROUNDOFF.rtol)
     if m:
-        np.testing.assert_allclose(prog.C.toarray(), M, atol=1e-14)
+        np.testing.assert_allclose(prog.C.toarray(), M, atol=ROUNDOFF.atol)
         np.testing.assert_allclose(prog.l, lo)
         np.testing.assert_allclose(prog.u, hi)
 
@@ -170,8 +170,8 @@ def test_same_optimum_as_cvxpy(n, m, seed):
     xc = cp.Variable(n)
     prob = cp.Problem(cp.Minimize(cp.quad_form(xc - d, W)), [G @ xc <= h])
     prob.solve(solver="CLARABEL")
-    assert ours.objective == pytest.approx(prob.value, rel=1e-6, abs=1e-7)
-    np.testing.assert_allclose(ours[x], xc.value, atol=1e-5)
+    assert ours.objective == pytest.approx(prob.value, rel=10 * HIGH.rtol, abs=HIGH.atol)
+    np.testing.assert_allclose(ours[x], xc.value, atol=MID.atol)
 
 
 def test_sparse_and_dense_weights_agree(rng):
@@ -184,4 +184,4 @@ def test_sparse_and_dense_weights_agree(rng):
         qp.minimize(sqnorm(x - d, w))
         qp.subject_to(x <= 0.1)
         res.append(qp.solve("piqp")[x])
-    np.testing.assert_allclose(res[0], res[1], atol=1e-8)
+    np.testing.assert_allclose(res[0], res[1], atol=100 * EXACT.atol)

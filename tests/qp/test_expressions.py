@@ -8,6 +8,7 @@ import scipy.sparse as sp
 
 from qpcontrol import QP, DimensionError, InputError
 from qpcontrol.qp import batch_matmul, concatenate, expr_sum, hstack, stack, vstack
+from qpcontrol.tolerances import ROUNDOFF
 
 
 def _value(qp, e, point):
@@ -29,7 +30,7 @@ def test_indexing_and_slicing(setup):
     X = pt["x"]
     for e, ref in [(x[1], X[1]), (x[1:], X[1:]), (x[:, 2], X[:, 2]), (x[2, 1], X[2, 1]), (x[::-1], X[::-1]),
                    (x.T, X.T), (x.flatten(), X.ravel()), (x.reshape(3, 4), X.reshape(3, 4))]:
-        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=0, atol=ROUNDOFF.atol)
 
 
 def test_matmul_both_sides_dense_and_sparse(setup, rng):
@@ -42,7 +43,7 @@ def test_matmul_both_sides_dense_and_sparse(setup, rng):
         (sp.csc_matrix(L) @ x, L @ X), (U @ u, U @ U), (x @ U, X @ U), (np.ones(4) @ x, np.ones(4) @ X),
     ]
     for e, ref in cases:
-        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=10 * ROUNDOFF.rtol, atol=10 * ROUNDOFF.atol)
 
 
 def test_arithmetic_broadcast_and_sums(setup):
@@ -56,13 +57,13 @@ def test_arithmetic_broadcast_and_sums(setup):
         (concatenate([x, u.reshape(1, 3)]), np.concatenate([X, U[None]])), (stack([u, u], axis=1), np.stack([U, U], 1)),
     ]
     for e, ref in cases:
-        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(_value(qp, e, pt), ref, rtol=10 * ROUNDOFF.rtol, atol=10 * ROUNDOFF.atol)
 
 
 def test_batch_matmul(setup, rng):
     qp, x, u, pt = setup
     As = rng.standard_normal((4, 2, 3))
-    np.testing.assert_allclose(_value(qp, batch_matmul(As, x), pt), np.einsum("tij,tj->ti", As, pt["x"]), atol=1e-13)
+    np.testing.assert_allclose(_value(qp, batch_matmul(As, x), pt), np.einsum("tij,tj->ti", As, pt["x"]), atol=10 * ROUNDOFF.atol)
 
 
 def test_expressions_store_only_used_columns(setup):

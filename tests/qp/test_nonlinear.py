@@ -8,6 +8,7 @@ import pytest
 
 from qpcontrol import QP, Status, sqnorm
 from qpcontrol.qp import apply
+from qpcontrol.tolerances import EXACT
 
 
 def _arm():
@@ -27,7 +28,7 @@ def test_nonlinear_constraint_reaches_target(solver):
     qp.subject_to(apply(phi, q) == y, name="reach")
     sol = qp.solve(solver, initial={"q": q_prev})  # x = 0 is a singular (stretched) posture
     assert sol.status == Status.OPTIMAL, sol.message
-    np.testing.assert_allclose(np.asarray(phi(sol[q])).ravel(), y, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(phi(sol[q])).ravel(), y, atol=10 * EXACT.atol)
     assert sol.dual("reach").shape == (2,)
 
 
@@ -47,7 +48,7 @@ def test_linearized_problem_matches_eq_82(rng):
     J = np.asarray(Jf(q_prev))
     e = y - np.asarray(phi(q_prev)).ravel()
     ref = q_prev + J.T @ np.linalg.solve(J @ J.T, e)
-    np.testing.assert_allclose(sol[q], ref, atol=1e-8)
+    np.testing.assert_allclose(sol[q], ref, atol=100 * EXACT.atol)
 
 
 def test_nonlinear_sqnorm_objective():
@@ -58,4 +59,4 @@ def test_nonlinear_sqnorm_objective():
     sol = qp.solve("casadi:ipopt")
     assert sol.status == Status.OPTIMAL
     assert np.linalg.norm(np.asarray(phi(sol[q])).ravel() - [0.0, 1.5]) < 1e-3
-    assert sol.objective == pytest.approx(sol.value(qp.objective), rel=1e-9)
+    assert sol.objective == pytest.approx(sol.value(qp.objective), rel=10 * EXACT.rtol)

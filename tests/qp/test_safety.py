@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from qpcontrol import QP, InputError, Status, UsageError, between, sqnorm
-from qpcontrol.tolerances import EXACT
+from qpcontrol.tolerances import EXACT, HIGH
 
 from ..conftest import QP_SOLVERS
 
@@ -40,8 +40,8 @@ def test_between_keeps_both_sides(rng):
     qp.subject_to(between(-np.inf, x - y, 0.0), name="upper")
     sol = qp.solve("clarabel")
     assert sol.is_optimal
-    np.testing.assert_allclose(sol[x], 0.0, atol=1e-7)  # the lower side was kept
-    np.testing.assert_allclose(sol[y], 7.0, atol=1e-7)
+    np.testing.assert_allclose(sol[x], 0.0, atol=HIGH.atol)  # the lower side was kept
+    np.testing.assert_allclose(sol[y], 7.0, atol=HIGH.atol)
 
 
 @pytest.mark.parametrize("solver", QP_SOLVERS)
@@ -84,7 +84,7 @@ def test_failed_point_does_not_warm_start_the_next_solve():
     qp.update(hi=[1.0])
     sol = qp.solve("osqp")
     assert sol.is_optimal
-    np.testing.assert_allclose(sol[x], [0.5, 0.5], atol=1e-6)
+    np.testing.assert_allclose(sol[x], [0.5, 0.5], atol=10 * HIGH.atol)
 
 
 def test_solution_is_a_snapshot_of_its_solve():
@@ -95,12 +95,12 @@ def test_solution_is_a_snapshot_of_its_solve():
     first = qp.solve("clarabel")
     qp.update(t=[5.0, 6.0])
     # the closed form of min |x - t|^2 + |x|^2 is x = t / 2
-    np.testing.assert_allclose(first[x], [0.5, 1.0], atol=1e-8)
-    np.testing.assert_allclose(first.value(x - t), [-0.5, -1.0], atol=1e-8)  # with t of that solve
-    assert first.objective == pytest.approx(2 * 0.25 + 2 * 1.0, abs=1e-8)
-    assert first.value(qp.objective) == pytest.approx(first.objective, abs=1e-8)
+    np.testing.assert_allclose(first[x], [0.5, 1.0], atol=100 * EXACT.atol)
+    np.testing.assert_allclose(first.value(x - t), [-0.5, -1.0], atol=100 * EXACT.atol)  # with t of that solve
+    assert first.objective == pytest.approx(2 * 0.25 + 2 * 1.0, abs=100 * EXACT.atol)
+    assert first.value(qp.objective) == pytest.approx(first.objective, abs=100 * EXACT.atol)
     np.testing.assert_array_equal(t.value, [5.0, 6.0])  # the problem's value is untouched
-    np.testing.assert_allclose(qp.solve("clarabel")[x], [2.5, 3.0], atol=1e-8)
+    np.testing.assert_allclose(qp.solve("clarabel")[x], [2.5, 3.0], atol=100 * EXACT.atol)
 
 
 def test_one_problems_update_does_not_invalidate_anothers_compile():
@@ -166,7 +166,7 @@ def test_convexity_tolerance_is_relative_and_can_be_trusted(rng):
     qp.minimize(sqnorm(x, roundoff, convexity="trust") + sqnorm(x - 1.0))
     sol = qp.solve("clarabel")
     assert sol.is_optimal  # our residual checks still certify the answer
-    np.testing.assert_allclose(sol[x], np.linalg.solve(roundoff + np.eye(4), np.ones(4)), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(sol[x], np.linalg.solve(roundoff + np.eye(4), np.ones(4)), rtol=0, atol=HIGH.atol)
 
 
 def test_sparse_weight_convexity_check_is_a_factorisation(rng):
@@ -197,5 +197,5 @@ def test_nlp_residuals_report_what_was_measured():
     f = lambda z: float(np.sum((np.array([np.sin(z[0]), z[1] ** 3]) - [0.5, 0.1]) ** 2) + np.sum((z - 0.2) ** 2))  # noqa: E731
     h = 1e-6
     grad = [(f(sol[x] + h * e) - f(sol[x] - h * e)) / (2 * h) for e in np.eye(2)]
-    np.testing.assert_allclose(grad, 0.0, atol=1e-6)
+    np.testing.assert_allclose(grad, 0.0, atol=10 * HIGH.atol)
     assert EXACT.rtol < 1e-6

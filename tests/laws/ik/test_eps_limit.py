@@ -19,7 +19,7 @@ import scipy.linalg as sla
 from qpcontrol import DimensionError, InputError, NonConvexError
 from qpcontrol.laws.ik.eps_limit import eps_limit, eps_regularized_ik, eps_schedule
 from qpcontrol.testing import random_spd
-from qpcontrol.tolerances import EXACT
+from qpcontrol.tolerances import EXACT, HIGH
 
 from .test_prioritized import integer, lexicographic
 
@@ -67,7 +67,7 @@ def test_corrected_schedule_converges_to_prioritized_at_order_one(rng, kind, m):
     np.testing.assert_allclose(res.limit, ref, rtol=EXACT.rtol, atol=EXACT.atol * 10)
     dist = np.linalg.norm(res.solutions - ref, axis=1)
     assert abs(slope(eps, dist) - 1.0) <= ORDER_MARGIN, dist
-    assert res.order == pytest.approx(slope(eps, dist), abs=1e-6)
+    assert res.order == pytest.approx(slope(eps, dist), abs=10 * HIGH.atol)
     np.testing.assert_array_equal(res.exponents, m - np.arange(1, m + 1) + 1.0)
 
 
@@ -213,7 +213,7 @@ def test_structured_solve_is_exact_where_the_normal_equations_fail(rng, eps, kin
                 bad = normal_equations(Js, ys, W, h, p, pW, eps)
             except np.linalg.LinAlgError:
                 return
-        assert not np.allclose(bad, exact, rtol=1e-6, atol=1e-6)
+        assert not np.allclose(bad, exact, rtol=10 * HIGH.rtol, atol=10 * HIGH.atol)
 
 
 def test_exact_conflict_defeats_unstructured_methods_but_not_the_structured_one(rng):
