@@ -8,12 +8,23 @@ For the standard form of :mod:`qpcontrol.program` and a returned point
 * dual residual :math:`r_d = \|Px + q + C^\top y + z\|_\infty`;
 * duality gap :math:`r_g = |x^\top P x + q^\top x + u^\top y_+ - l^\top y_- + ub^\top z_+ - lb^\top z_-|`
   (finite sides only);
+* complementarity: the largest product of a multiplier and the slack of the side it pushes against;
 * dual sign violation: the largest multiplier pushing against an infinite side.
 
-A solver's "optimal" is accepted only if each residual, divided by its scale
-(``1 +`` the largest term it sums), is at most
-:data:`~qpcontrol.tolerances.ACCEPT_RTOL`; otherwise the status becomes
-``inaccurate``.  For a :class:`~qpcontrol.program.NonlinearProgram` only the
+A solver's "optimal" is accepted only if each residual, divided by its scale,
+is at most :data:`~qpcontrol.tolerances.ACCEPT_RTOL`; otherwise the status
+becomes ``inaccurate``.  The scale is the largest magnitude among the terms
+the residual sums (``|Cx|``, ``|x|`` and the finite sides for the primal
+residual; ``|Px|``, ``|q|``, ``|C'y|``, ``|z|``, and ``|P| |x|``, ``|C| |y|``
+where the products cancel, for the dual and for the sign check), with no
+``1 +``: a problem whose data are all tiny (a weight of 1e-6)
+is judged as strictly as the same problem at unit scale.  Only the gap keeps
+``1 +`` its terms: at an optimum whose objective is about 0 an interior-point
+method's complementarity is an absolute ~1e-11, and a relative gap would
+reject it.  Complementarity is scaled by the dual scale times the primal scale,
+which is scale-free: with the dual residual it rejects a wrong point on
+small-scale data (an active bound left a little inside, say).
+For a :class:`~qpcontrol.program.NonlinearProgram` only the
 primal residual and the stationarity of the Lagrangian are measured; the gap
 and the dual-sign check are reported as NaN ("not computed").
 
@@ -37,10 +48,13 @@ from .exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed,
 from .program import NonlinearProgram, QuadraticProgram
 from .tolerances import ACCEPT_RTOL
 
+_FLOOR = float(np.finfo(np.float64).tiny)
+
 __all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS"]
 
 #: the keys of ``Solution.residuals``.
-RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "dual_sign")
+RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "complementarity",
+                 "complementarity_scaled", "dual_sign")
 
 
 class Status(str, Enum):
@@ -70,6 +84,26 @@ def _side_sum(hi: np.ndarray, lo: np.ndarray, mult: np.ndarray) -> tuple[float, 
     return float(terms.sum()), float(np.max(np.abs(terms), initial=0.0)), viol
 
 
+def _scale(*parts: np.ndarray | float) -> float:
+    """The largest magnitude among the terms a residual sums (never 0: the smallest normal float at least)."""
+    m = max((float(np.max(np.abs(p), initial=0.0)) for p in parts), default=0.0)
+    return max(m, _FLOOR)
+
+
+def _norm(a: Any) -> float:
+    """The largest magnitude of a vector's entries or a sparse matrix's stored values."""
+    data = a.data if hasattr(a, "nnz") else a
+    return float(np.max(np.abs(data), initial=0.0))
+
+
+def _complementarity(act: np.ndarray, lo: np.ndarray, hi: np.ndarray, mult: np.ndarray) -> float:
+    """``max_i |mult_i| * (distance of act_i from the side mult_i pushes against)`` over finite sides."""
+    up = np.where(np.isfinite(hi), hi - act, 0.0)
+    down = np.where(np.isfinite(lo), act - lo, 0.0)
+    terms = np.where(mult > 0, mult * np.maximum(up, 0.0), -mult * np.maximum(down, 0.0))
+    return float(np.max(terms, initial=0.0))
+
+
 def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None) -> dict[str, float]:
     """Primal/dual residuals, duality gap and their scaled forms (see the module docstring)."""
     Cx = prog.C @ x
@@ -79,31 +113,35 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
         float(np.max(_pos(x - prog.ub), initial=0.0)),
         float(np.max(_pos(prog.lb - x), initial=0.0)),
     )
-    p_scale = 1.0 + max(float(np.max(np.abs(Cx), initial=0.0)), float(np.max(np.abs(x), initial=0.0)))
+    sides = [v[np.isfinite(v)] for v in (prog.l, prog.u, prog.lb, prog.ub)]
+    p_scale = _scale(Cx, x, *sides)
     out = {"primal": rp, "primal_scaled": rp / p_scale}
     if y is None or z is None or not (np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
-        out.update(dual=np.inf, dual_scaled=np.inf, gap=np.inf, gap_scaled=np.inf, dual_sign=np.inf)
+        out.update(dual=np.inf, dual_scaled=np.inf, gap=np.inf, gap_scaled=np.inf, complementarity=np.inf,
+                   complementarity_scaled=np.inf, dual_sign=np.inf)
         return out
     Px = prog.P @ x
     Cty = prog.C.T @ y
     rd = float(np.max(np.abs(Px + prog.q + Cty + z), initial=0.0))
-    d_scale = 1.0 + max(
-        float(np.max(np.abs(Px), initial=0.0)),
-        float(np.max(np.abs(prog.q), initial=0.0)),
-        float(np.max(np.abs(Cty), initial=0.0)),
-        float(np.max(np.abs(z), initial=0.0)),
-    )
     s_rows, sc_rows, v_rows = _side_sum(prog.u, prog.l, y)
     s_box, sc_box, v_box = _side_sum(prog.ub, prog.lb, z)
     xPx, qx = float(x @ Px), float(prog.q @ x)
     gap = abs(xPx + qx + s_rows + s_box)
-    g_scale = 1.0 + max(abs(xPx), abs(qx), sc_rows, sc_box)
+    compl = max(_complementarity(Cx, prog.l, prog.u, y), _complementarity(x, prog.lb, prog.ub, z))
+    # the products' terms, or the magnitudes of their factors where the products cancel to ~0
+    d_scale = _scale(Px, prog.q, Cty, z, _norm(prog.P) * _norm(x), _norm(prog.C) * _norm(y))
     out.update(
         dual=rd,
         dual_scaled=rd / d_scale,
         gap=gap,
-        gap_scaled=gap / g_scale,
-        dual_sign=max(v_rows, v_box),
+        # 1 + the gap's terms: at an optimum whose objective is ~0 the gap is round-off or an interior-point
+        # method's complementarity (absolute ~1e-11) against terms of that size, and no relative scale is
+        # meaningful; on small-scale data the dual residual is what rejects a wrong point
+        gap_scaled=gap / (1.0 + max(abs(xPx), abs(qx), sc_rows, sc_box)),
+        complementarity=compl,
+        # each multiplier times its slack, against the gradient's scale times the point's scale: scale-free
+        complementarity_scaled=compl / max(d_scale * p_scale, _FLOOR),
+        dual_sign=max(v_rows, v_box) / d_scale,
     )
     return out
 
@@ -116,13 +154,14 @@ def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:
     """
     def ok(key: str, bound: float) -> bool:
         v = res[key]
-        return bool(v <= bound) or bool(np.isnan(v) and key in ("gap_scaled", "dual_sign") and res.get("nlp", False))
+        return bool(v <= bound) or bool(np.isnan(v) and key in ("gap_scaled", "complementarity_scaled", "dual_sign") and res.get("nlp", False))
 
     return (
         bool(res["primal_scaled"] <= rtol)
         and bool(res["dual_scaled"] <= rtol)
         and ok("gap_scaled", rtol)
-        and ok("dual_sign", rtol * (2.0 + float(np.nan_to_num(res.get("dual", 0.0)))))
+        and ok("complementarity_scaled", rtol)
+        and ok("dual_sign", rtol)
     )
 
 

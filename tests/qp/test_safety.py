@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from qpcontrol import QP, InputError, Status, UsageError, between, sqnorm
-from qpcontrol.tolerances import EXACT, HIGH
+from qpcontrol.tolerances import EXACT, HIGH, MID
 
 from ..conftest import QP_SOLVERS
 
@@ -199,3 +199,21 @@ def test_nlp_residuals_report_what_was_measured():
     grad = [(f(sol[x] + h * e) - f(sol[x] - h * e)) / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(grad, 0.0, atol=10 * HIGH.atol)
     assert EXACT.rtol < 1e-6
+
+
+@pytest.mark.parametrize("w", [1e-4, 1e-6, 1e-10, 1e-150])
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_tiny_objective_scale_is_judged_like_unit_scale(solver, w):
+    """Wrong points on small-scale data are rejected: the primal and dual residuals are scaled by the data's own
+    magnitudes (no ``1 +``).  The gap keeps ``1 +`` (see qpcontrol.solution), so at w = 1e-6 an interior-point
+    solver stopped by its absolute gap tolerance may leave an active bound 4e-5 inside: the bound asserted is the
+    mid tier times 10 relative, where the unscaled check let errors of 0.02 to 2 through."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x - np.array([1.0, -2.0]), w))
+    qp.subject_to(x[0] <= 0.5)
+    sol = qp.solve(solver)
+    if sol.is_optimal:  # the answer is [0.5, -2] whatever w; a solver may also say it did not get there
+        np.testing.assert_allclose(sol[x], [0.5, -2.0], rtol=10 * MID.rtol, atol=10 * MID.atol)
+    else:
+        assert sol.x is None and np.isnan(sol.objective)

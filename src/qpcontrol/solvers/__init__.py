@@ -81,7 +81,8 @@ def _nlp_residuals(prog: NonlinearProgram, raw: RawResult) -> dict[str, float]:
     scale_p = 1 + max(float(np.max(np.abs(g), initial=0)), float(np.max(np.abs(x), initial=0)))
     return {"primal": viol, "primal_scaled": viol / scale_p, "dual": stat,
             "dual_scaled": stat / (1 + raw.extras.get("nlp_gradient_scale", stat)),
-            "gap": np.nan, "gap_scaled": np.nan, "dual_sign": np.nan, "nlp": True}
+            "gap": np.nan, "gap_scaled": np.nan, "complementarity": np.nan, "complementarity_scaled": np.nan,
+            "dual_sign": np.nan, "nlp": True}
 
 
 def _contradiction(prog: Any, info: SolverInfo) -> Solution | None:

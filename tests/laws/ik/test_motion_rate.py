@@ -61,12 +61,9 @@ def test_nullspace_motion_descends_the_potential(rng):
     assert H(q + 1e-3 * dq) < H(q)
 
 
-#: a known solver issue, kept as data: casadi's HPIPM interface boxes every variable at +-1e8, so HPIPM
-#: runs to iter_max; here its point is exact (1e-15) but its multipliers leave a scaled dual residual of
-#: 1.4e-9, above the 1e-9 at which the solver layer certifies an iteration-limit answer.
-HPIPM_DUALS = "casadi:hpipm: max_iter, x exact but scaled dual residual 1.4e-9 > 1e-9 (see FIELD-NOTES on HPIPM)"
-MOTION_RATE_SOLVERS = [pytest.param(s, marks=pytest.mark.xfail(reason=HPIPM_DUALS, strict=True))
-                       if s == "casadi:hpipm" else s for s in EQ_SOLVERS]
+#: every equality-capable solver (casadi:hpipm's iteration-limit answer is certified by our residuals, now scaled
+#: by the magnitudes of the data rather than 1 + the terms)
+MOTION_RATE_SOLVERS = EQ_SOLVERS
 
 
 @pytest.mark.parametrize("solver", MOTION_RATE_SOLVERS)
