@@ -41,6 +41,7 @@ from .laws.ik.hierarchical import (
 from .laws.ik.eps_limit import EpsLimitResult, eps_limit, eps_regularized_ik, eps_schedule
 from .laws.osc import build_operational_space_qp, operational_space, operational_space_parameters
 from .models import Panda, PlanarArm
+from .laws.lqg import LQLimits, MPCResult, mpc
 
 __version__ = "0.1.0"
 
@@ -73,4 +74,6 @@ __all__ = [
     "eps_schedule", "operational_space", "operational_space_parameters", "build_operational_space_qp",
     # robots
     "PlanarArm", "Panda",
+    # constrained LQ and receding-horizon control (issue 12)
+    "LQLimits", "mpc", "MPCResult",
 ]

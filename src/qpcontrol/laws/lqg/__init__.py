@@ -1,9 +1,10 @@
 """Section 2 of the seed notes: LQG as a Riccati recursion, a QP and message passing (eqs. 15-68).
 
 ``problem`` (data and result records), ``riccati`` (the recursion, numpy and compiled kernels behind
-one dispatcher), ``dare`` (infinite horizon), ``qp`` (the whole-horizon QP), ``messages`` (message
-passing), ``processes`` (the special-case processes), ``task_costs`` and ``iterated`` (task-space costs
-and their iterated linearisation).
+one dispatcher), ``dare`` (infinite horizon), ``qp`` (the whole-horizon QP), ``limits`` and ``mpc``
+(constrained LQ and receding-horizon control), ``messages`` (message passing), ``processes`` (the
+special-case processes), ``task_costs`` and ``iterated`` (task-space costs and their iterated
+linearisation).
 """
 
 from ._compiled import CompiledKernelWarning
@@ -16,6 +17,8 @@ from .messages import (
 from .problem import LQProblem, RiccatiResult, Rollout
 from .processes import ProcessModel, dynamic_process, kinematic_process, pseudo_dynamic_process, riccati_structured
 from .qp import build_lq_qp
+from .limits import LQLimits
+from .mpc import MPCResult, mpc
 from .riccati import riccati, riccati_reference, rollout
 from .task_costs import DynamicTask, KinematicTask, dynamic_task_costs, kinematic_task_costs, task_cost
 
@@ -25,5 +28,5 @@ __all__ = [
     "ForwardMessages", "BackwardMessages", "StatePosterior", "ProcessModel", "kinematic_process",
     "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask", "DynamicTask",
     "kinematic_task_costs", "dynamic_task_costs", "task_cost", "solve_kinematic_tasks", "TaskSolution",
-    "CompiledKernelWarning",
+    "CompiledKernelWarning", "LQLimits", "mpc", "MPCResult",
 ]
