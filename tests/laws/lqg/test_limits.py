@@ -20,6 +20,9 @@ from ...conftest import QP_SOLVERS
 from .problems import random_problem
 
 INFEASIBILITY = [s.name for s in available_solvers("infeasibility_detection")]
+#: proxqp reaches infeasibility only through its iteration limit (100000 by default: 11 s here); the
+#: LP check then names the status
+CAP_ITERATIONS = {"proxqp": {"max_iter": 1000}, "casadi:proxqp": {"proxqp": {"max_iter": 1000}}}
 
 
 # ----------------------------------------------------------------------------- ground truth helpers
@@ -38,8 +41,9 @@ def exact_kkt(prog, x_ref, margin):
     eq = l == u
     row_hi = ~eq & (np.abs(Cx - u) <= margin)
     row_lo = ~eq & (np.abs(Cx - l) <= margin)
-    b_hi = np.abs(x_ref - ub) <= margin
-    b_lo = np.abs(x_ref - lb) <= margin
+    fixed = fixed_columns(prog)  # a bound on an entry an equality row fixes is implied, never imposed
+    b_hi = ~fixed & (np.abs(x_ref - ub) <= margin)
+    b_lo = ~fixed & (np.abs(x_ref - lb) <= margin)
     rows = np.flatnonzero(eq | row_hi | row_lo)
     rhs_rows = np.where(row_lo, l, u)[rows]
     cols = np.flatnonzero(b_hi | b_lo)
@@ -58,16 +62,27 @@ def exact_kkt(prog, x_ref, margin):
     return x, y, z, active
 
 
+def fixed_columns(prog):
+    """Columns set by an equality row with a single entry (``x_0 = x̂_0``): their bounds are implied."""
+    C = prog.C.tocsr()
+    single = (np.diff(C.indptr) == 1) & (prog.l == prog.u)
+    out = np.zeros(prog.n, bool)
+    out[C.indices[C.indptr[:-1][single]]] = True
+    return out
+
+
 def certify(prog, x, y, z, active):
     """Smallest slack of the inactive sides and smallest multiplier magnitude (with sign) of the active ones."""
     Cx = prog.C.toarray() @ x
     eq = prog.l == prog.u
     resid = np.abs(prog.P.toarray() @ x + prog.q + prog.C.toarray().T @ y + z).max()
     inactive_rows = ~eq & ~active["row_hi"] & ~active["row_lo"]
+    fixed = fixed_columns(prog)
+    assert np.all(x[fixed] <= prog.ub[fixed] + EXACT.atol) and np.all(x[fixed] >= prog.lb[fixed] - EXACT.atol)
     slack = np.concatenate([(prog.u - Cx)[inactive_rows & np.isfinite(prog.u)],
                             (Cx - prog.l)[inactive_rows & np.isfinite(prog.l)],
-                            (prog.ub - x)[~active["b_hi"] & np.isfinite(prog.ub)],
-                            (x - prog.lb)[~active["b_lo"] & np.isfinite(prog.lb)]])
+                            (prog.ub - x)[~fixed & ~active["b_hi"] & np.isfinite(prog.ub)],
+                            (x - prog.lb)[~fixed & ~active["b_lo"] & np.isfinite(prog.lb)]])
     signed = np.concatenate([y[active["row_hi"]], -y[active["row_lo"]], z[active["b_hi"]], -z[active["b_lo"]]])
     return resid, float(slack.min(initial=np.inf)), float(signed.min(initial=np.inf)), int(signed.size)
 
@@ -347,7 +362,7 @@ def test_unreachable_terminal_set_is_reported_infeasible(rng, solver):
     p = pd_problem(rng, T=4)
     x0 = rng.standard_normal(p.n)
     lim = LQLimits(u_min=-1e-3, u_max=1e-3, terminal_min=np.full(p.n, 50.0))
-    sol = build_lq_qp(p, x0, limits=lim).solve(solver)
+    sol = build_lq_qp(p, x0, limits=lim).solve(solver, **CAP_ITERATIONS.get(solver, {}))
     assert sol.status == Status.INFEASIBLE, (sol.status, sol.message)
     assert sol.x is None
 
