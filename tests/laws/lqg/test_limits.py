@@ -35,7 +35,7 @@ def exact_kkt(prog, x_ref, margin):
     The caller checks the certificate (:func:`certify`): the point is optimal iff it is feasible
     and every multiplier has the sign of its side.
     """
-    P, q, C = prog.P.toarray(), prog.q, prog.C.toarray()
+    P, C = prog.P.toarray(), prog.C.toarray()
     l, u, lb, ub = prog.l, prog.u, prog.lb, prog.ub
     Cx = C @ x_ref
     eq = l == u

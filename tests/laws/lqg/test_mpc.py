@@ -159,7 +159,6 @@ def test_linearised_planar_arm_closed_loop_saturates_torques():
     assert res.ok, res.message
     assert np.isclose(np.abs(res.u - u_hold), 3.0, rtol=0, atol=tol.atol * 10).any()  # torque saturation
     assert res.violation.max() <= tol.atol * 10
-    xk = x0
     for k in range(0, steps, 5):  # spot checks against the certified cold window QP
         want, _ = exact_window_input(p, lim, k, N, res.x[k])
         np.testing.assert_allclose(res.u[k], want, rtol=tol.rtol, atol=tol.atol * 10)
