@@ -392,11 +392,14 @@ def test_stagewise_rows_belong_to_their_stage(active_case):
 
 
 def test_hpipm_meets_its_tight_tolerance_with_real_bounds(active_case):
-    """With the limits as real bounds and CasADi's infinity stand-in lowered to 1e6, HPIPM converges (status 0)."""
+    """The limits reach HPIPM as bounds; with CasADi's stand-in for the other variables' missing bounds lowered
+    from 1e8 to 1e4 and a complementarity target of 1e-12, HPIPM stops by its own test (status 0), exactly."""
     if "casadi:hpipm" not in {s.name for s in available_solvers()}:
         pytest.skip("casadi:hpipm is not available")
     p, x0, lim, qp, prog, (x, y, z, act) = active_case
-    sol = qp.solve("casadi:hpipm", warm_start=False, inf=1e6)
+    default = qp.solve("casadi:hpipm", warm_start=False)
+    assert default.is_optimal and default.raw_status == 1  # its iteration limit, certified by our residuals
+    sol = qp.solve("casadi:hpipm", warm_start=False, inf=1e4, hpipm={"res_m_max": 1e-12})
     assert sol.is_optimal and sol.raw_status == 0 and sol.iterations < 30, (sol.raw_status, sol.iterations)
     np.testing.assert_allclose(sol.x, x, rtol=HIGH.rtol, atol=HIGH.atol)
 
