@@ -7,13 +7,14 @@ Every ratio is measured in the same run.  Parts:
    (max |du| and how many input bounds are active in one answer but not the other).
 2. Build + solve over T = 50 ... 2000 for the project's QP: log-log slope.
 3. One MPC step (horizon 50, warm-started re-solve after the update) vs the straightforward numpy
-   Riccati + rollout of the same horizon; first solve (setup included) and re-solve separately.
+   Riccati + rollout of the same horizon; first solve (setup included) and re-solve separately; the
+   fastest of the repeats on each side (the medians too).
 
 qpmpc has no affine drift: it gets the chain with the state augmented by a constant 1 (exactly the same
 problem).  Scalar weights (qpmpc's only kind): w_x on every state, w_T terminal, w_u on inputs.
 
     pip install -e ".[bench]"      # qpmpc
-    python benchmarks/bench_mpc.py [--T 100 200 400] [--slope-T 50 100 200 500 1000 2000] [--steps 20]
+    python benchmarks/bench_mpc.py [--T 100 200 400] [--slope-T 50 100 200 500 1000 2000] [--steps 20] [--parts 1 2 3]
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ LIMITS = LQLimits(u_min=-U_MAX, u_max=U_MAX)
 #: CasADi's HPIPM interface boxes every variable at +-`inf` (1e8 by default); at 1e4 with a tighter
 #: complementarity target HPIPM converges (status 0) to the accuracy of the other solvers here
 HPIPM_REAL = {"inf": 1e4, "hpipm": {"res_m_max": 1e-12}}
+ACCURATE = 1e-7
 
 
 def scalar_problem(T: int) -> LQProblem:
@@ -50,7 +52,7 @@ def scalar_problem(T: int) -> LQProblem:
 
 
 def qpmpc_solve(p: LQProblem, x0: np.ndarray, solver: str, **opts):
-    """qpmpc on the same problem: state augmented by a constant 1 to carry the drift."""
+    """The same problem through qpmpc: the state augmented by a constant 1 to carry the drift."""
     import qpmpc
 
     T, n, m = p.T, p.n, p.m
@@ -105,12 +107,14 @@ def part1(Ts: list[int], x0: np.ndarray) -> None:
             t, u = timed(lambda: qpmpc_solve(p, x0, solver, **opts), 1)
             rows.append((name, t, u))
         print(f"T = {T} ({T * 16 + 12} variables); saturated inputs in the answer: {int(np.sum(np.abs(np.abs(ref) - U_MAX) <= 1e-7))} of {ref.size}")
-        best_qpmpc = min(t for name, t, u in rows if name.startswith("qpmpc") and u is not None
-                         and np.max(np.abs(u - ref)) <= 1e-5)
+        # "the same accuracy": inputs within ACCURATE of the project's answer (which osqp, hpipm and daqp
+        # reproduce to ~1e-9)
+        best_qpmpc = min((t for name, t, u in rows if name.startswith("qpmpc") and u is not None
+                          and np.max(np.abs(u - ref)) <= ACCURATE), default=np.nan)
         for name, t, u in rows:
             print(f"  {name:40s} {t * 1e3:10.1f} ms   {compare(u, ref)}")
-        print(f"  qpmpc's fastest answer within 1e-5 of ours: {best_qpmpc * 1e3:.1f} ms = {best_qpmpc / t_ref:.1f}x "
-              f"ours piqp (target at T = 400: >= 20x)")
+        print(f"  qpmpc's fastest answer within {ACCURATE:.0e} of ours: {best_qpmpc * 1e3:.1f} ms = "
+              f"{best_qpmpc / t_ref:.1f}x ours piqp (target at T = 400: >= 20x)")
 
 
 def part2(Ts: list[int], x0: np.ndarray) -> None:
@@ -130,21 +134,38 @@ def part3(steps: int, x0: np.ndarray) -> None:
     print("\n== 3. one MPC step, horizon 50, vs the straightforward numpy Riccati + rollout of T = 50")
     H = 50
     p50 = chain_problem(H)
-    t_base, _ = timed(lambda: rollout(p50, x0, riccati_reference(p50)), 20)
-    print(f"  baseline {t_base * 1e3:.2f} ms")
     base = chain_problem(steps + H)
     frozen = LQProblem(np.broadcast_to(base.A[0], base.A.shape), base.a, np.broadcast_to(base.B[0], base.B.shape),
                        base.R, base.r, base.H)
     for label, prob in [("time-varying chain", base), ("springs frozen", frozen)]:
         for solver, opts in [("piqp", {}), ("casadi:hpipm", HPIPM_REAL), ("casadi:hpipm", {}), ("osqp", {}),
                              ("clarabel", {}), ("daqp", {})]:
+            # the baseline is re-measured next to every row, and both sides take the fastest of their
+            # repeats: on a shared machine the load drifts within a run, and the minimum is the time least
+            # disturbed by it (medians are printed too)
+            base_times = [timed(lambda: rollout(p50, x0, riccati_reference(p50)), 1)[0] for _ in range(steps)]
+            t_base = min(base_times)
             res = mpc(prob, x0, steps, LIMITS, solver=solver, horizon=H, **opts)
-            re = float(np.median(res.times[1:]))
-            sv = float(np.median(res.solve_times[1:]))
+            re = float(np.min(res.times[1:]))
+            sv = float(np.min(res.solve_times[1:]))
+            med = float(np.median(res.times[1:])) / float(np.median(base_times))
+            # CPU time (less disturbed by other processes than wall time; every solver here is single-threaded
+            # on these sizes): the re-solves' share of a whole run, per step, over the baseline's
+            c0 = time.process_time()
+            for _ in range(10):
+                rollout(p50, x0, riccati_reference(p50))
+            cpu_base = (time.process_time() - c0) / 10
+            c0 = time.process_time()
+            mpc(prob, x0, 1, LIMITS, solver=solver, horizon=H, **opts)
+            c1 = time.process_time()
+            mpc(prob, x0, steps, LIMITS, solver=solver, horizon=H, **opts)
+            cpu_step = ((time.process_time() - c1) - (c1 - c0)) / (steps - 1)
             print(f"  {label:19s} {solver:13s} {'(inf 1e4)' if opts else '':9s} build {res.build_time * 1e3:5.1f} ms, first solve "
                   f"{res.times[0] * 1e3:6.1f} ms ({res.times[0] / t_base:5.1f}x), re-solve {re * 1e3:6.2f} ms "
-                  f"({re / t_base:5.2f}x; solver's own solve {sv * 1e3:.2f} ms), iterations {res.iterations[1]}; "
-                  f"updated {','.join(res.parametric)}")
+                  f"({re / t_base:5.2f}x, medians {med:5.2f}x, CPU time {cpu_step / cpu_base:5.2f}x; solver's own "
+                  f"solve {sv * 1e3:.2f} ms), "
+                  f"iterations {res.iterations[1]}; "
+                  f"updated {','.join(res.parametric)}; baseline {t_base * 1e3:.2f} ms")
 
 
 def main() -> None:
@@ -152,12 +173,16 @@ def main() -> None:
     ap.add_argument("--T", type=int, nargs="+", default=[100, 200, 400])
     ap.add_argument("--slope-T", type=int, nargs="+", default=[50, 100, 200, 500, 1000, 2000])
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--parts", type=int, nargs="+", default=[1, 2, 3])
     args = ap.parse_args()
     x0 = np.zeros(12)
     t0 = time.perf_counter()
-    part1(args.T, x0)
-    part2(args.slope_T, x0)
-    part3(args.steps, x0)
+    if 1 in args.parts:
+        part1(args.T, x0)
+    if 2 in args.parts:
+        part2(args.slope_T, x0)
+    if 3 in args.parts:
+        part3(args.steps, x0)
     print(f"\n(total {time.perf_counter() - t0:.0f} s)")
 
 

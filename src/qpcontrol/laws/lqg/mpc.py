@@ -229,6 +229,18 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
         On bad arguments (before anything is built or solved).
     SolverNotAvailable
         For an unknown or uninstalled solver (before anything is built).
+
+    Notes
+    -----
+    Why raise by default: a run that silently ends early looks like a short successful run; the
+    exception carries the partial run (``exc.result``) for callers that want the trajectory up
+    to the failure, and ``on_failure="stop"`` returns it instead.
+
+    With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds, but CasADi's interface
+    still boxes every other variable at ``±inf`` (1e8): HPIPM then runs to its iteration limit
+    (certified by our residuals).  ``inf=1e4, hpipm={"res_m_max": 1e-12}`` makes it stop by its
+    own test in 11-14 iterations on the chain benchmark; a stand-in bound that binds is caught by
+    our dual-sign check (status not optimal, so the step is never applied).  See docs/benchmarks.md.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"mpc() takes an LQProblem; got {type(problem).__name__}")
