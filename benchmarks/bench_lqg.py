@@ -1,16 +1,24 @@
-"""Finite-horizon LQR (n = 12, m = 4): every method against the straightforward numpy Riccati recursion.
+"""Finite-horizon LQR: every method against the straightforward numpy Riccati recursion, and a size sweep.
 
-The system is six masses on time-varying springs, measured in the same run.
+The system of the main table is six masses on time-varying springs (n = 12, m = 4), measured in the same
+run. All methods are checked to give the same optimal controls before they are timed. Ratios are
+time / (straightforward numpy Riccati backward pass + rollout).
 
-All methods are checked to give the same optimal controls before they are timed.
-Ratios are time / (straightforward numpy Riccati backward pass + rollout).
+The size sweep (n = 4 ... 64, m = n/4) times each path's first call in a fresh process (for the compiled
+kernel with a fresh cache, so its build is included) and its steady state, on random time-varying data.
 
     python benchmarks/bench_lqg.py [--T 50 200 1000] [--repeats 5] [--no-cvxpy] [--slope-T 50 200 1000 5000]
+                                   [--sweep-only] [--no-sweep] [--sweep-n 4 8 ... 64] [--sweep-T 1000]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -20,7 +28,7 @@ from _timing import timed
 
 from qpcontrol import LQProblem, build_lq_qp, dare, riccati, rollout
 from qpcontrol.laws.lqg import pseudo_dynamic_process, riccati_reference, riccati_structured
-from qpcontrol.laws.lqg._compiled import compiled_available, riccati_rollout_compiled
+from qpcontrol.laws.lqg._compiled import compiled_available, kernel_status, riccati_rollout_compiled
 
 N_MASS, M_ACT, DT = 6, 4, 0.05
 ACTUATED = [0, 2, 3, 5]
@@ -70,12 +78,27 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-cvxpy", action="store_true")
     ap.add_argument("--slope-T", type=int, nargs="+", default=[50, 200, 1000, 5000])
+    ap.add_argument("--sweep-only", action="store_true")
+    ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--sweep-n", type=int, nargs="+", default=[4, 8, 12, 16, 20, 24, 32, 40, 48, 64])
+    ap.add_argument("--sweep-T", type=int, default=1000)
+    ap.add_argument("--first-call", nargs=4, metavar=("PATH", "N", "M", "T"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.first_call:
+        return _first_call(args.first_call[0], *map(int, args.first_call[1:]))
+    if not args.sweep_only:
+        _main_tables(args)
+    if not args.no_sweep:
+        _sweep(args.sweep_n, args.sweep_T, args.repeats)
+
+
+def _main_tables(args: argparse.Namespace) -> None:
     x0 = np.zeros(12)
     if compiled_available():
         t0 = time.perf_counter()
         riccati_rollout_compiled(problem(2), x0)
-        print(f"compiled kernel ready in {time.perf_counter() - t0:.1f} s (built once per (n, m), then cached)")
+        print(f"compiled kernel ready in {time.perf_counter() - t0:.2f} s (one kernel for every size, built once "
+              f"per machine and cached)")
     for T in args.T:
         p = problem(T)
         t_base, u_ref = timed(lambda: baseline(p, x0), args.repeats)
@@ -87,8 +110,8 @@ def main() -> None:
         t, u = timed(lambda: rollout(p, x0, riccati(p, backend="numpy")).u, args.repeats)
         rows.append(("lean numpy Riccati + rollout", t, check(u)))
         if compiled_available():
-            t, (res, tr) = timed(lambda: riccati_rollout_compiled(p, x0), args.repeats)
-            rows.append(("compiled Riccati + rollout (CasADi C)", t, check(tr.u)))
+            t, u = timed(lambda: rollout(p, x0, riccati(p)).u, args.repeats)
+            rows.append(("default path rollout(p, x0, riccati(p)) (compiled kernel)", t, check(u)))
 
         def dsl(solver, **opts):
             qp = build_lq_qp(p, x0)
@@ -172,6 +195,69 @@ def main() -> None:
     print(f"DARE: doubling {t_sda * 1e3:.2f} ms ({d.iterations} it, residual {d.residual:.1e}) vs scipy "
           f"solve_discrete_are {t_sp * 1e3:.2f} ms: ratio {t_sda / t_sp:.2f} (target <= 0.5); "
           f"max |diff| {np.max(np.abs(d.V - P)) / np.max(np.abs(P)):.1e} relative")
+
+
+def random_problem(n: int, m: int, T: int, seed: int = 0) -> LQProblem:
+    """Random time-varying data for the size sweep: A_t near the identity, dense B_t, drift, tracking targets."""
+    rng = np.random.default_rng(seed)
+    A = np.eye(n) + (0.3 / np.sqrt(n)) * rng.standard_normal((T, n, n))
+    return LQProblem(A, 0.1 * rng.standard_normal((T, n)), rng.standard_normal((T, n, m)),
+                     np.broadcast_to(np.eye(n), (T + 1, n, n)), rng.standard_normal((T + 1, n)),
+                     np.broadcast_to(0.1 * np.eye(m), (T, m, m)))
+
+
+_PATHS = {
+    "reference": lambda p, x0: rollout(p, x0, riccati_reference(p), backend="numpy"),
+    "numpy": lambda p, x0: rollout(p, x0, riccati(p, backend="numpy"), backend="numpy"),
+    "compiled": lambda p, x0: rollout(p, x0, riccati(p, backend="compiled"), backend="compiled"),
+}
+
+
+def _first_call(path: str, n: int, m: int, T: int) -> None:
+    """Child process: time the first call of one path (the data are made before the clock starts)."""
+    p, x0 = random_problem(n, m, T), np.zeros(n)
+    t0 = time.perf_counter()
+    _PATHS[path](p, x0)
+    print(json.dumps({"seconds": time.perf_counter() - t0, "kernel": kernel_status()}))
+
+
+def _fresh_first_call(path: str, n: int, m: int, T: int) -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, QPCONTROL_CACHE=cache)
+        out = subprocess.run([sys.executable, __file__, "--first-call", path, str(n), str(m), str(T)],
+                             capture_output=True, text=True, env=env, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _sweep(sizes: list[int], T: int, repeats: int) -> None:
+    """First call (fresh process, fresh kernel cache) and steady state of each path over the state size."""
+    print(f"\nsize sweep, T = {T}, m = max(1, n // 4) (and the issue's n = 20, m = 8); ratio = steady state / "
+          "the reference's steady state in the same run")
+    print(f"{'n':>3} {'m':>3} | {'reference first / steady':>26} | {'numpy first / steady (ratio)':>34} | "
+          f"{'compiled first / steady (ratio)':>36}")
+    cases = [(n, max(1, n // 4)) for n in sizes]
+    if 20 in sizes:
+        cases.insert(sizes.index(20) + 1, (20, 8))
+    for n, m in cases:
+        p, x0 = random_problem(n, m, T), np.zeros(n)
+        ref_u = _PATHS["reference"](p, x0).u
+        cells = []
+        t_ref = None
+        for path in ("reference", "numpy", "compiled"):
+            if path == "compiled" and not compiled_available():
+                cells.append("no C compiler")
+                continue
+            first = _fresh_first_call(path, n, m, T)
+            t, traj = timed(lambda: _PATHS[path](p, x0), repeats)
+            err = float(np.max(np.abs(traj.u - ref_u)) / max(1.0, np.max(np.abs(ref_u))))
+            assert err < 1e-8, (path, n, m, err)
+            if path == "reference":
+                t_ref = t
+                cells.append(f"{first['seconds'] * 1e3:9.1f} ms / {t * 1e3:8.2f} ms")
+            else:
+                note = "" if path != "compiled" or first["kernel"] == "loaded" else f" [{first['kernel']}]"
+                cells.append(f"{first['seconds']:7.3f} s / {t * 1e3:8.2f} ms ({t / t_ref:5.3f}){note}")
+        print(f"{n:3d} {m:3d} | " + " | ".join(cells), flush=True)
 
 
 def _crocoddyl(p: LQProblem, x0: np.ndarray) -> np.ndarray:

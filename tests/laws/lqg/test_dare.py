@@ -7,6 +7,7 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from qpcontrol import SolverFailed
+from qpcontrol.laws.lqg._compiled import compiler
 from qpcontrol.laws.lqg.dare import dare
 from qpcontrol.laws.lqg.problem import LQProblem
 from qpcontrol.laws.lqg.riccati import riccati
@@ -14,14 +15,19 @@ from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
 
-def test_recursion_converges_to_scipy_dare(rng):
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_recursion_converges_to_scipy_dare(rng, backend):
+    """A has eigenvalues outside the unit circle: the numpy path lost symmetry and drifted (V[0] off by 7)."""
+    if backend == "compiled" and compiler() is None:
+        pytest.skip("no C compiler")
     n, m = 4, 2
     A = np.eye(n) + 0.3 * rng.standard_normal((n, n))
     B = rng.standard_normal((n, m))
     R, H = random_spd(rng, n), random_spd(rng, m)
     ref = solve_discrete_are(A, B, R, H)
     p = LQProblem(A, np.zeros(n), B, R, np.zeros(n), H, T=400)
-    np.testing.assert_allclose(riccati(p).V[0], ref, rtol=HIGH.rtol, atol=HIGH.atol)
+    assert np.max(np.abs(np.linalg.eigvals(A))) > 1
+    np.testing.assert_allclose(riccati(p, backend=backend).V[0], ref, rtol=HIGH.rtol, atol=HIGH.atol)
     d = dare(A, B, R, H)
     np.testing.assert_allclose(d.V, ref, rtol=EXACT.rtol, atol=EXACT.atol)
     assert d.residual < EXACT.atol * max(1, np.abs(ref).max())

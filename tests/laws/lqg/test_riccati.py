@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from qpcontrol.laws.lqg._compiled import compiler
 from qpcontrol.laws.lqg.riccati import riccati, riccati_reference, rollout
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
@@ -14,6 +15,7 @@ from .problems import random_problem
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_production_recursion_matches_transcription(rng, backend):
+    _needs_compiler(backend)
     p = random_problem(rng, Q=0.05 * np.eye(4))
     a, b = riccati(p, backend=backend), riccati_reference(p)
     for name in ("V", "v", "c", "K", "k"):
@@ -54,15 +56,16 @@ def _first_overflow(growth: int) -> int:
         j += 1
 
 
+def _needs_compiler(backend):
+    if backend == "compiled" and compiler() is None:
+        pytest.skip("no C compiler")
+
+
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_overflow_raises_solver_failed_naming_the_stage(backend):
     from qpcontrol import LQProblem, SolverFailed
 
-    if backend == "compiled":
-        from qpcontrol.laws.lqg._compiled import compiler
-
-        if compiler() is None:
-            pytest.skip("no C compiler")
+    _needs_compiler(backend)
     T = 200
     data = dict(A=1e3 * np.eye(2), a=np.zeros(2), B=np.zeros((2, 1)), R=np.eye(2), r=np.zeros(2), H=np.eye(1))
     before = {k: v.copy() for k, v in data.items()}
@@ -76,17 +79,19 @@ def test_overflow_raises_solver_failed_naming_the_stage(backend):
     assert np.all(p.A == 1e3 * np.eye(2))
 
 
-def test_unstable_closed_loop_rollout_raises_naming_the_step():
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_unstable_closed_loop_rollout_raises_naming_the_step(backend):
     from qpcontrol import LQProblem, SolverFailed
 
+    _needs_compiler(backend)
     # nothing is penalised, so the policy is u = 0 and x_t = 2^t x_0 overflows after 1024 steps
     T = 1100
     p = LQProblem(2 * np.eye(2), np.zeros(2), np.zeros((2, 1)), np.zeros((2, 2)), np.zeros(2), np.eye(1), T=T)
     pol = riccati(p, backend="numpy")
     x0 = np.ones(2)
-    with pytest.raises(SolverFailed, match=rf"rollout \(numpy backend\): the state overflowed at step t = 1024 of "
-                                           rf"T = {T}"):
-        rollout(p, x0, pol)
+    with pytest.raises(SolverFailed, match=rf"rollout \({backend} backend\): the state overflowed at step t = 1024 "
+                                           rf"of T = {T}"):
+        rollout(p, x0, pol, backend=backend)
     np.testing.assert_array_equal(x0, 1.0)
 
 

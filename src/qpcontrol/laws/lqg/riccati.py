@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..._validation import as_vector
 from ...exceptions import DimensionError, InputError, SolverNotAvailable
 from ._checks import as_generator
-from ._compiled import CompiledKernelWarning, riccati_compiled
+from ._compiled import CompiledKernelWarning, riccati_compiled, rollout_compiled
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
 __all__ = ["riccati", "rollout", "riccati_reference"]
@@ -41,10 +41,12 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     problem : LQProblem
     backend : {"auto", "compiled", "numpy"}
         ``compiled``: the C kernel of :mod:`qpcontrol.laws.lqg._compiled`
-        (built once per ``(n, m)`` and machine, then cached); ``numpy``: the
-        lean numpy path (one LAPACK ``dposv`` of the ``(m, m)`` system per
-        step for gain and feed-forward together, fused products); ``auto``:
-        compiled where it can be built and loaded, otherwise numpy with a
+        (one kernel for every size, built once per machine and cached; a
+        call waits at most :func:`~qpcontrol.laws.lqg._compiled.build_wait`
+        seconds for its build); ``numpy``: the lean numpy path (one LAPACK
+        ``dposv`` of the ``(m, m)`` system per step for gain and feed-forward
+        together, fused products); ``auto``: compiled where it is available
+        within that bound, otherwise numpy with a
         :class:`~qpcontrol.laws.lqg.CompiledKernelWarning`.
 
     Returns
@@ -57,7 +59,7 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
         If the recursion overflows (the value function grows without bound
         over the horizon); the message names the stage.  Never NaN or Inf.
     SolverNotAvailable
-        For ``backend="compiled"`` when the kernel cannot be built or loaded.
+        For ``backend="compiled"`` when the kernel cannot be built (within the bound) or loaded.
     NonConvexError
         If some :math:`S_t = H_t + B_t^\top V_{t+1} B_t` is not positive definite
         (impossible for valid data; reported rather than returning NaN).
@@ -66,8 +68,7 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"riccati() takes an LQProblem; got {type(problem).__name__}")
-    if backend not in ("auto", "compiled", "numpy"):
-        raise InputError(f"`backend` must be 'auto', 'compiled' or 'numpy'; got {backend!r}")
+    _check_backend(backend)
     if backend == "compiled":
         return riccati_compiled(problem)
     if backend == "auto":
@@ -76,6 +77,11 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
         except SolverNotAvailable as exc:
             warnings.warn(f"{exc}; the numpy path answered", CompiledKernelWarning, stacklevel=2)
     return _riccati_numpy(problem)
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in ("auto", "compiled", "numpy"):
+        raise InputError(f"`backend` must be 'auto', 'compiled' or 'numpy'; got {backend!r}")
 
 
 def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
@@ -108,10 +114,11 @@ def _riccati_numpy(problem: LQProblem) -> RiccatiResult:
             if info != 0:
                 raise stage_failure(problem, V, t, "numpy")
             Kt = sol[:, :n]
-            Vn = R[t] + dot(At[t], M[:, :n] - dot(M[:, n:n + m], Kt))
+            Vn = R[t] + dot(At[t], M[:, :n]) - dot(G[:, :n].T, Kt)  # R + A'VA - (B'VA)' S^-1 (B'VA)
+            Vn += Vn.T  # kept symmetric at every stage: an asymmetric round-off grows like |eig(A)|^(2t)
+            Vn *= 0.5
             vn = r[t] - dot(At[t], M[:, -1]) + dot(Kt.T, G[:, -1])
             V[t], v[t], K[t], k[t], S_all[t] = Vn, vn, Kt, -sol[:, n], S
-        V = 0.5 * (V + V.transpose(0, 2, 1))
         # c_t = c_{t+1} + tr(V_{t+1} Q_t) + a'V_{t+1}a - 2 v_{t+1}'a - k'S k, summed backwards in one pass
         inc = (np.einsum("tij,tij->t", V[1:], Q) + np.einsum("ti,tij,tj->t", a, V[1:], a)
                - 2 * np.einsum("ti,ti->t", v[1:], a) - np.einsum("ti,tij,tj->t", k, S_all, k))
@@ -144,7 +151,7 @@ def riccati_reference(problem: LQProblem) -> RiccatiResult:
 
 
 def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = None,
-            rng: np.random.Generator | None = None) -> Rollout:
+            rng: np.random.Generator | None = None, *, backend: str = "auto") -> Rollout:
     r"""Simulate the closed loop ``u_t = -K_t x_t + k_t``; noise is drawn from ``Q_t`` when ``rng`` is given.
 
     Parameters
@@ -155,6 +162,9 @@ def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = No
         The policy to apply; :func:`riccati` of ``problem`` if omitted.
     rng : numpy.random.Generator, optional
         Draws the process noise :math:`\xi_t \sim \mathcal N(0, Q_t)`; noise-free if omitted.
+    backend : {"auto", "compiled", "numpy"}
+        As for :func:`riccati` (also for the policy when ``policy`` is omitted); the
+        noise, if any, is drawn in numpy either way.
 
     Raises
     ------
@@ -164,26 +174,37 @@ def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = No
         If ``problem``, ``policy`` or ``rng`` has the wrong type.
     SolverFailed
         If the state overflows (an unstable closed loop); the message names the step.
+    SolverNotAvailable
+        For ``backend="compiled"`` when the kernel is not available.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"rollout() takes an LQProblem; got {type(problem).__name__}")
+    _check_backend(backend)
     x0 = as_vector(x0, "x0", problem.n)
     if rng is not None:
         rng = as_generator(rng)
     if policy is not None and not isinstance(policy, RiccatiResult):
         raise InputError(f"`policy` must be a RiccatiResult; got {type(policy).__name__}")
-    pol = riccati(problem) if policy is None else policy
+    pol = riccati(problem, backend=backend) if policy is None else policy
     T, n, m = problem.T, problem.n, problem.m
     if pol.K.shape != (T, m, n) or pol.k.shape != (T, m):
         raise DimensionError(f"`policy` must have K of shape {(T, m, n)} and k of shape {(T, m)} for this problem; "
                              f"got {pol.K.shape} and {pol.k.shape}")
-    # closed loop x_{t+1} = (A - B K) x + (a + B k) (+ noise), matrices batched before the loop
-    Acl = problem.A - problem.B @ pol.K
-    acl = problem.a + np.einsum("tij,tj->ti", problem.B, pol.k)
+    drift = problem.a
     if rng is not None:
         w, U = np.linalg.eigh(problem.Q)  # Q_t = U diag(w) U', PSD by validation
         z = rng.standard_normal((T, n))
-        acl = acl + np.einsum("tij,tj->ti", U, np.sqrt(np.maximum(w, 0.0)) * z)
+        drift = drift + np.einsum("tij,tj->ti", U, np.sqrt(np.maximum(w, 0.0)) * z)
+    if backend != "numpy":
+        try:
+            return rollout_compiled(problem, x0, pol, drift)
+        except SolverNotAvailable as exc:
+            if backend == "compiled":
+                raise
+            warnings.warn(f"{exc}; the numpy path answered", CompiledKernelWarning, stacklevel=2)
+    # closed loop x_{t+1} = (A - B K) x + (a + B k) (+ noise), matrices batched before the loop
+    Acl = problem.A - problem.B @ pol.K
+    acl = drift + np.einsum("tij,tj->ti", problem.B, pol.k)
     x = np.empty((T + 1, n))
     x[0] = x0
     dot = np.dot
