@@ -261,32 +261,17 @@ double rollout(int T, int n, int m, const double* A, const double* a, const doub
         const double* At = A + (size_t)t * n * n; const double* Bt = B + (size_t)t * n * m;
         const double* Kt = K + (size_t)t * n * m;
         const double* xt = x + (size_t)t * n; double* ut = u + (size_t)t * m; double* xn = x + (size_t)(t + 1) * n;
-        for (int i = 0; i < m; ++i) {
-            double s = k[(size_t)t * m + i];
-            for (int j = 0; j < n; ++j) s -= Kt[(size_t)i * n + j] * xt[j];
-            ut[i] = s;
-        }
-        for (int i = 0; i < n; ++i) {
-            double s = a[(size_t)t * n + i];
-            for (int j = 0; j < n; ++j) s += At[(size_t)i * n + j] * xt[j];
-            for (int j = 0; j < m; ++j) s += Bt[(size_t)i * m + j] * ut[j];
-            xn[i] = s;
-        }
+        for (int i = 0; i < m; ++i) ut[i] = k[(size_t)t * m + i] - qpc_dot(Kt + (size_t)i * n, xt, (size_t)n);
+        for (int i = 0; i < n; ++i)
+            xn[i] = a[(size_t)t * n + i] + qpc_dot(At + (size_t)i * n, xt, (size_t)n)
+                    + qpc_dot(Bt + (size_t)i * m, ut, (size_t)m);
     }
     for (int t = 0; t <= T; ++t) {
         const double* xt = x + (size_t)t * n; const double* Rt = R + (size_t)t * n * n;
-        for (int i = 0; i < n; ++i) {
-            double s = 0.0;
-            for (int j = 0; j < n; ++j) s += Rt[(size_t)i * n + j] * xt[j];
-            cost += xt[i] * s - 2.0 * r[(size_t)t * n + i] * xt[i];
-        }
+        for (int i = 0; i < n; ++i) cost += xt[i] * (qpc_dot(Rt + (size_t)i * n, xt, (size_t)n) - 2.0 * r[(size_t)t * n + i]);
         if (t < T) {
             const double* ut = u + (size_t)t * m; const double* Ht = H + (size_t)t * m * m;
-            for (int i = 0; i < m; ++i) {
-                double s = 0.0;
-                for (int j = 0; j < m; ++j) s += Ht[(size_t)i * m + j] * ut[j];
-                cost += ut[i] * s;
-            }
+            for (int i = 0; i < m; ++i) cost += ut[i] * qpc_dot(Ht + (size_t)i * m, ut, (size_t)m);
         }
     }
     return cost;
