@@ -25,8 +25,8 @@ load fails, the same fallback applies.
 Why a hand-written kernel and not generated code: the previous route (the step
 unrolled by CasADi code generation, size about ``n^3``) took 0.36 s to build at
 ``n = 3``, 107 s at ``n = 20`` and over 15 minutes at ``n = 30``; this kernel
-builds in the same second for every size and runs at 0.02-0.03 of the
-straightforward numpy recursion at ``n = 12`` and about 0.25-0.3 at ``n = 40``
+builds in 0.6-1.1 s for every size and, with the rollout, runs at 0.02-0.05 of
+the straightforward numpy recursion at ``n = 12`` and 0.28-0.38 at ``n = 40``
 (``benchmarks/bench_lqg.py``, ``docs/benchmarks.md``).
 """
 
