@@ -163,3 +163,19 @@ def test_eq31_32_integrating_out_the_control(rng):
     xn = marginal(j, np.arange(p.m, p.m + p.n))
     np.testing.assert_allclose(xn.mean, p.A[t] @ x + p.a[t], rtol=EXACT.rtol, atol=EXACT.atol)
     np.testing.assert_allclose(xn.cov, transition_covariance(p)[t], rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+def test_bad_input_named(rng):
+    from qpcontrol import DimensionError
+
+    for fn, args in ((transition_covariance, ()), (forward_messages, (np.zeros(4),)), (backward_messages, ()),
+                     (state_posterior, (np.zeros(4),))):
+        with pytest.raises(InputError, match=rf"{fn.__name__}\(\) takes an LQProblem; got dict"):
+            fn({"A": 1}, *args)
+    p = random_problem(rng)
+    x0 = np.zeros(3)
+    with pytest.raises(DimensionError, match=r"`x0` must have shape \(4,\)"):
+        state_posterior(p, x0)
+    with pytest.raises(InputError, match=r"`form` must be 'canonical' or 'moment'"):
+        backward_messages(p, form="information")
+    np.testing.assert_array_equal(x0, 0.0)

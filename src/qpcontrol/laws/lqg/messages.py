@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_vector
 from ...exceptions import InputError
-from .problem import LQProblem
+from .problem import LQProblem, as_problem
 
 __all__ = [
     "transition_covariance", "forward_messages", "backward_messages", "state_posterior",
@@ -55,7 +55,14 @@ def _sym(M: F64) -> F64:
 
 
 def transition_covariance(problem: LQProblem) -> F64:
-    r"""Eq. (32): :math:`\Sigma_t = Q_t + B_t H_t^{-1} B_t^\top`, shape (T, n, n)."""
+    r"""Eq. (32): :math:`\Sigma_t = Q_t + B_t H_t^{-1} B_t^\top`, shape (T, n, n).
+
+    Raises
+    ------
+    InputError
+        If ``problem`` is not an :class:`LQProblem`.
+    """
+    as_problem(problem, "transition_covariance")
     HinvBt = np.linalg.solve(problem.H, np.swapaxes(problem.B, 1, 2))  # (T, m, n)
     return _sym(problem.Q + problem.B @ HinvBt)
 
@@ -92,7 +99,14 @@ class StatePosterior:
 
 
 def forward_messages(problem: LQProblem, x0: ArrayLike) -> ForwardMessages:
-    """Forward messages (33) from a known initial state, in the inverse-free form of the module docstring."""
+    """Forward messages (33) from a known initial state, in the inverse-free form of the module docstring.
+
+    Raises
+    ------
+    InputError, DimensionError
+        If ``problem`` is not an :class:`LQProblem` or ``x0`` does not have ``n`` entries.
+    """
+    as_problem(problem, "forward_messages")
     x0 = as_vector(x0, "x0", problem.n)
     T, n = problem.T, problem.n
     Sig = transition_covariance(problem)
@@ -116,6 +130,7 @@ def backward_messages(problem: LQProblem, form: str = "canonical") -> BackwardMe
         For ``form="moment"`` when some ``A_t`` or ``V̄_{t+1}`` is singular: (34) needs
         them invertible, the canonical form does not.
     """
+    as_problem(problem, "backward_messages")
     if form not in ("canonical", "moment"):
         raise InputError(f"`form` must be 'canonical' or 'moment'; got {form!r}")
     T, n = problem.T, problem.n
@@ -146,7 +161,14 @@ def backward_messages(problem: LQProblem, form: str = "canonical") -> BackwardMe
 
 
 def state_posterior(problem: LQProblem, x0: ArrayLike) -> StatePosterior:
-    """Posterior of each state given ``x_0`` and all task observations: forward × backward (task absorbed)."""
+    """Posterior of each state given ``x_0`` and all task observations: forward × backward (task absorbed).
+
+    Raises
+    ------
+    InputError, DimensionError
+        If ``problem`` is not an :class:`LQProblem` or ``x0`` does not have ``n`` entries.
+    """
+    as_problem(problem, "state_posterior")
     fwd = forward_messages(problem, x0)
     bwd = backward_messages(problem)
     eye = np.eye(problem.n)

@@ -25,7 +25,7 @@ from ...exceptions import DimensionError, InputError, NonConvexError, QPControlE
 
 from ._checks import StageData, as_count, stage_data, stacked
 
-__all__ = ["LQProblem", "RiccatiResult", "Rollout", "stage_failure", "check_rollout"]
+__all__ = ["LQProblem", "RiccatiResult", "Rollout", "stage_failure", "check_rollout", "as_problem"]
 
 F64 = NDArray[np.float64]
 
@@ -242,3 +242,10 @@ def check_rollout(x: F64, cost: float, backend: str) -> None:
         raise SolverFailed(f"rollout ({backend} backend): the state overflowed at step t = {t} of T = {x.shape[0] - 1} "
                            "(x[t] or the cost is not finite): the closed loop is unstable over this horizon",
                            status="solver_error")
+
+
+def as_problem(problem: Any, caller: str) -> LQProblem:
+    """``problem`` if it is an :class:`LQProblem`, else :class:`~qpcontrol.exceptions.InputError` naming ``caller``."""
+    if not isinstance(problem, LQProblem):
+        raise InputError(f"{caller}() takes an LQProblem; got {type(problem).__name__}")
+    return problem
