@@ -1,0 +1,404 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 7 · Prioritised inverse kinematics and the $\varepsilon \to 0$ limit
+#
+# Section 3.6 of the notes: instead of weighting several tasks against each other (notebook 6, eq. 89), impose a
+# **strict hierarchy** — task 1 as well as possible, task 2 as well as possible *given* task 1, and so on. The
+# classical recursion (93)–(94) projects each task into the null space of the tasks above it. The notes then claim
+# that the hierarchy is the limit of the regularised law (89) with task covariances $C_i = \varepsilon^{m-i}I$,
+# $\varepsilon \to 0$.
+#
+# This notebook computes the hierarchy three ways — the recursion (`prioritized_ik`), a sequence of QPs through the
+# DSL (`solve_hierarchical`, which can also take joint limits), and a brute-force lexicographic solve written here
+# with `scipy` null spaces — and then tests the limit claim, which holds only with a corrected schedule.
+
+# %%
+import os
+from fractions import Fraction
+
+import matplotlib.pyplot as plt
+import numpy as np
+import scipy.linalg as sla
+
+from qpcontrol import (
+    QP, HierarchyLevel, JointLimits, Status, between, eps_limit, eps_regularized_ik,
+    eps_schedule, prioritized_ik, solve_hierarchical, solver_tolerance, sqnorm,
+)
+from qpcontrol.tolerances import EXACT, MID
+
+FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer values of eps
+EPS = 2.0 ** -np.arange(4, 27, 2 if FAST else 1)  # 2^-4 ... 2^-26, powers of two: exact in rational arithmetic
+rng = np.random.default_rng(7)
+
+
+def close(actual, desired, tol=EXACT, scale=1.0):
+    np.testing.assert_allclose(actual, desired, rtol=tol.rtol * scale, atol=tol.atol * scale)
+
+
+def integer(*shape):
+    """Small integers: rows built from them are exactly dependent in floating point, too."""
+    return rng.integers(-3, 4, size=shape).astype(float)
+
+
+def lexicographic(Js, ys, W, h):
+    """Brute-force ground truth, written independently of the library.
+
+    Level i: the minimum-norm least-squares correction in the null space Z of the tasks above (scipy's pinv with an
+    absolute cut 1e-10 ||J_i||, so that a task that depends on higher ones is not "inverted" on round-off); then
+    Z <- null_space of all Jacobians so far (scipy); last, min ||x - h||_W over what is left, by a dense solve.
+    """
+    n = W.shape[0]
+    x, Z = np.zeros(n), np.eye(n)
+    for i, (J, y) in enumerate(zip(Js, ys)):
+        if Z.shape[1]:
+            x = x + Z @ (sla.pinv(J @ Z, atol=EXACT.rtol * np.linalg.norm(J, 2), rtol=0.0) @ (y - J @ x))
+        Z = sla.null_space(np.vstack(Js[: i + 1]))
+    if Z.shape[1]:
+        x = x + Z @ np.linalg.solve(Z.T @ W @ Z, Z.T @ W @ (h - x))
+    return x
+
+
+# %% [markdown]
+# ## 7.1 The recursive projection (93)–(94)
+#
+# With $N_0 = I$, $\dot q_0 = 0$ and for $i = 1,\dots,m$:
+#
+# $$\bar J_i = J_iN_{i-1},\qquad \dot q_i = \dot q_{i-1} + \bar J_i^\sharp(\dot y_i - J_i\dot q_{i-1}),\qquad
+#   N_i = N_{i-1} - \bar J_i^\sharp\bar J_i, \tag{93}$$
+#
+# $$\dot q^* = \dot q_m + N_mh. \tag{94}$$
+#
+# Three tasks on a 7-joint robot, written as Jacobians with small integer entries so that the **conflicts are exact**:
+# one row of task 2 is a combination of rows of task 1 (with an inconsistent target), and one row of task 3 a
+# combination of rows of tasks 1 and 2. Task 1 has full row rank. The metric $W$ is not the identity.
+#
+# > **Corrections to the notes — errata E19, E20, E21** ([docs/errata.md](../docs/errata.md#e19)). The notes leave
+# > $\bar J_i^\sharp$ unspecified. The recursion gives the lexicographic optimum, with $\|\dot q^* - h\|_W$ minimal as (94)
+# > intends, only with the **$W$-weighted Moore–Penrose** inverse $\bar J^{\sharp W} = W^{-1/2}(\bar JW^{-1/2})^+$; then $N_i$ is a
+# > $W$-orthogonal projector ($N_i^2 = N_i$, $WN_i = N_i^\top W$), not a symmetric one (E19). Under conflict $\bar J_i$
+# > loses rank, so (11), $W^{-1}\bar J^\top(\bar JW^{-1}\bar J^\top)^{-1}$, does not exist, and the rank cut must be taken relative
+# > to the unprojected $J_i$ (E20). "The first task is fulfilled exactly" needs $J_1$ of full row rank; the text's
+# > $\dot x_i$ are the task variables $\dot y_i$ (E21).
+
+# %%
+n = 7
+J1 = integer(3, n)
+J2 = integer(3, n)
+J2[0] = J1[0] - 2 * J1[2]  # conflicts with task 1
+J3 = integer(2, n)
+J3[1] = J1[1] + J2[2]      # conflicts with tasks 1 and 2
+Js = [J1, J2, J3]
+ys = [rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(2)]
+B = rng.standard_normal((n, n))
+W = B @ B.T / n + np.eye(n)
+h = rng.standard_normal(n)
+
+sol = prioritized_ik(Js, ys, W, h)
+ref = lexicographic(Js, ys, W, h)
+close(sol.dq, ref, scale=10)
+assert sol.ranks == (3, 2, 1), sol.ranks  # each conflict costs its task one direction
+close(J1 @ sol.dq, ys[0])  # task 1 exactly (full row rank)
+res2 = J2 @ sol.dq - ys[1]
+assert np.linalg.norm(res2) > 0.1, "task 2 cannot be met: it conflicts with task 1"
+# ... but as well as possible given task 1: no velocity that keeps task 1 exact does better
+Z1 = sla.null_space(J1)
+best2 = np.linalg.lstsq(J2 @ Z1, ys[1] - J2 @ sol.dq, rcond=None)[0]
+close(np.linalg.norm(J2 @ (sol.dq + Z1 @ best2) - ys[1]), np.linalg.norm(res2), scale=10)
+
+# the projectors: idempotent, W-orthogonal, annihilating the tasks above
+for i, N in enumerate(sol.N[1:], start=1):
+    close(N @ N, N, scale=10)
+    close(W @ N, N.T @ W, scale=10)
+    for J in Js[:i]:
+        close(J @ N, np.zeros_like(J), scale=10)
+print("task errors |J_i dq - y_i|:", [f"{np.linalg.norm(J @ sol.dq - y):.3f}" for J, y in zip(Js, ys)],
+      "| ranks of J̄_i:", sol.ranks, "| null space left:", sol.nullity)
+
+# %% [markdown]
+# **E19 in numbers.** Run the recursion with numpy's Euclidean `pinv` instead: the tasks get the same values (each
+# level's least-squares set is the same), but the final point is not the $W$-closest to $h$. **E20 in numbers.**
+# $\bar J_2 W^{-1}\bar J_2^\top$, the matrix (11) would invert, is singular; and for a task that lies *entirely* in the row
+# space of the tasks above, $\bar J_i$ is pure round-off ($\sim 10^{-16}$): numpy's `pinv`, which cuts relative to the
+# largest singular value of $\bar J_i$ itself, inverts that noise.
+
+# %%
+def recursion(Js, ys, pinv):
+    N, dq = np.eye(n), np.zeros(n)
+    for J, y in zip(Js, ys):
+        P = pinv(J @ N)
+        dq, N = dq + P @ (y - J @ dq), N - P @ (J @ N)
+    return dq, N
+
+
+dq_eu, N_eu = recursion(Js, ys, lambda M: np.linalg.pinv(M, rcond=EXACT.rtol))
+euclid = dq_eu + N_eu @ h
+for J in Js:
+    close(J @ euclid, J @ ref, scale=10)  # same task values ...
+cost = lambda x: (x - h) @ W @ (x - h)  # noqa: E731
+assert cost(euclid) > cost(ref) * (1 + MID.rtol), "... but a worse ||dq - h||_W"
+
+Jbar2 = J2 @ sol.N[1]
+gram = Jbar2 @ np.linalg.solve(W, Jbar2.T)
+ev = np.linalg.eigvalsh(gram)
+assert ev[0] < EXACT.rtol * ev[-1], "(11) would invert a singular matrix"
+
+J_dep = integer(2, 3) @ J1  # task 2' lies in the row space of task 1: no freedom left for it
+dq_np, _ = recursion([J1, J_dep, J3], ys[:1] + [rng.standard_normal(2), ys[2]], np.linalg.pinv)
+good = prioritized_ik([J1, J_dep, J3], ys[:1] + [np.zeros(2), ys[2]], W).dq
+print(f"||dq - h||_W^2: W-weighted {cost(ref):.4f}, Euclidean pinv {cost(euclid):.4f}; eigenvalues of J̄_2 W^-1 J̄_2': "
+      f"{ev[0]:.1e} ... {ev[-1]:.1e}; dependent task with numpy's pinv: |dq| = {np.linalg.norm(dq_np):.1e} "
+      f"(with the relative cut: {np.linalg.norm(good):.2f})")
+assert np.linalg.norm(dq_np) > 1e6 * np.linalg.norm(good), "numpy's relative cut should invert round-off here"
+
+# %% [markdown]
+# ## 7.2 The hierarchical QP: the same hierarchy, with joint limits
+#
+# `solve_hierarchical` solves one QP per level through the DSL: level $k$ minimises $\|J_k\dot q - \dot y_k\|^2$ over
+# the optimal set of the levels above (parametrised by a null-space basis, so no rank-deficient equality is ever
+# handed to a solver), and a last level minimises $\|\dot q - h\|_W$. Without inequalities it is (93)–(94), on any
+# solver:
+
+# %%
+levels = [HierarchyLevel(J, y, name=f"task {i + 1}") for i, (J, y) in enumerate(zip(Js, ys))]
+for name in ("osqp", "clarabel", "daqp", "piqp", "quadprog", "kkt"):
+    res = solve_hierarchical(levels, name, W=W, h=h)
+    tol = solver_tolerance(name)
+    close(res.dq, ref, tol, scale=10)
+    assert res.ranks == (3, 2, 1) and res.final.status == "optimal"
+    print(f"{name:9s} max |dq - brute force| = {np.abs(res.dq - ref).max():.1e}  (tier {tol.name})")
+
+# %% [markdown]
+# **With joint limits** the closed form has nothing to offer; the hierarchical QP takes a hard box
+# $\mathrm{lo}\le\dot q\le\mathrm{hi}$ at every level (`limits=JointLimits(...)`; here a velocity box of $\pm 1$ and two joints
+# close to their position limits). The independent check certifies the answer level by level, as a lexicographic
+# optimum is defined: level $k$'s optimal value over $\{\text{box}\} \cap \{J_j\dot q = J_j\dot q^*,\ j < k\}$ — a separate
+# QP written here with the DSL on a `scipy` null-space basis and solved by Clarabel — must equal the value at
+# $\dot q^*$; and the last level's unique minimiser over that set must be $\dot q^*$ itself.
+
+# %%
+Jf = [rng.standard_normal((2, 6)), rng.standard_normal((2, 6)), rng.standard_normal((1, 6))]
+yf = [3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(2), 3.0 * rng.standard_normal(1)]
+q_now = np.array([1.3, -1.35, 0.2, -0.4, 0.5, 0.0])
+box = JointLimits(dq_min=-np.ones(6), dq_max=np.ones(6), q_min=np.full(6, -1.5), q_max=np.full(6, 1.5), dt=0.5)
+Wf, hf = np.eye(6) + 0.2 * np.ones((6, 6)), rng.standard_normal(6)
+lo, hi = box.box(6, q_now)
+closed = prioritized_ik(Jf, yf, Wf, hf).dq
+assert np.any(closed > hi + 0.1) or np.any(closed < lo - 0.1), "the closed form breaks the limits"
+levels_f = [HierarchyLevel(J, y) for J, y in zip(Jf, yf)]
+
+
+def certify(dq, tol):
+    """Each level's optimum over box ∩ {J_j x = J_j dq, j < k} (DSL + Clarabel), then the final argmin."""
+    values = []
+    for k in range(len(Jf) + 1):
+        Z = sla.null_space(np.vstack(Jf[:k])) if k else np.eye(6)
+        p = QP()
+        u = p.variable("u", Z.shape[1])
+        x = dq + Z @ u
+        p.minimize(sqnorm(Jf[k] @ x - yf[k]) if k < len(Jf) else sqnorm(x - hf, Wf))
+        p.subject_to(between(lo, x, hi))
+        s = p.solve("clarabel")
+        assert s.status == Status.OPTIMAL, s.message
+        if k < len(Jf):
+            at_dq = float(np.sum((Jf[k] @ dq - yf[k]) ** 2))
+            np.testing.assert_allclose(at_dq, s.objective, rtol=tol.rtol * 10, atol=tol.atol * 10, err_msg=f"level {k + 1}")
+            values.append(at_dq)
+        else:
+            close(dq + Z @ s[u], dq, tol, scale=100)  # dq is the final level's minimiser
+    return values
+
+
+for name in ("clarabel", "osqp", "piqp"):
+    res = solve_hierarchical(levels_f, name, limits=box, q=q_now, W=Wf, h=hf)
+    tol = solver_tolerance(name)
+    assert np.all(res.dq <= hi + tol.atol * 10) and np.all(res.dq >= lo - tol.atol * 10)
+    values = certify(res.dq, tol)
+    for lv, v in zip(res.levels, values):
+        np.testing.assert_allclose(lv.objective, v, rtol=tol.rtol * 10, atol=tol.atol * 10)
+    print(f"{name:9s} task errors^2 with limits: {np.round(values, 5)}; without: "
+          f"{np.round([np.sum((J @ closed - y) ** 2) for J, y in zip(Jf, yf)], 5)}")
+limited = res.dq
+
+fig, ax = plt.subplots(figsize=(8, 3.6))
+idx = np.arange(6)
+ax.bar(idx - 0.2, closed, 0.4, label="closed form (93)–(94)")
+ax.bar(idx + 0.2, limited, 0.4, label="hierarchical QP with limits")
+ax.step(np.r_[idx - 0.5, 5.5], np.r_[hi, hi[-1]], "k", where="post", lw=1, label="box")
+ax.step(np.r_[idx - 0.5, 5.5], np.r_[lo, lo[-1]], "k", where="post", lw=1)
+ax.set(xlabel="joint", ylabel=r"$\dot q_j$", title="prioritised IK with joint limits: only the QP form keeps the box")
+ax.set_ylim(-3.3, 2.0)
+ax.legend(fontsize=8, loc="lower center", ncol=3)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## 7.3 The limit $\varepsilon\to 0$ of the regularised law
+#
+# The notes: the hierarchy "can also be derived by starting with the regularised task variables as in (88) and then
+# iteratively taking the limit $C_i\to 0$ … More formally, the iterative limit corresponds to $C_i = \varepsilon^{m-i}I_{d_i}$
+# and $\varepsilon\to 0$", numerically confirmed "for up to $m = 4$".
+#
+# > **Corrections to the notes — errata E22, E23, E24** ([docs/errata.md](../docs/errata.md#e22)). With the printed
+# > exponents the *last* task has $C_m = \varepsilon^0 I = I$ — the same weight as the regulariser $\|\dot q - h\|_W$ — so the limit
+# > is a **damped last task**, $\operatorname{argmin}_{S_{m-1}}\|J_m\dot q - \dot y_m\|^2 + \|\dot q - h\|_W$ over the optimal set of tasks
+# > $1..m-1$, not (93)–(94) (E22). The limit is (93)–(94) iff the exponents are strictly separated with the regulariser
+# > last; e.g. $C_i = \varepsilon^{m-i+1}I$ (`schedule="corrected"`) — the printed $C_i$ with $W$ replaced by $\varepsilon W$ —
+# > converging at order 1 (E23). And (89) through its normal equations is *not* numerically robust for small
+# > $\varepsilon$: their condition grows like $\varepsilon^{-p_1}$ (E24).
+#
+# For $m = 2\dots5$ tasks of two rows each on $n = m + 4$ joints, every task after the first conflicting exactly with
+# the ones above: $\dot q_\varepsilon$ (`eps_limit`, solved in the coordinates of the task hierarchy) against the
+# brute-force hierarchy, and against the brute-force damped last task. Two claims are checked for each $m$: with the
+# corrected schedule $\|\dot q_\varepsilon - \dot q^*\| = A\varepsilon(1 + O(\varepsilon))$ — the ratio to $\varepsilon$ settles; with
+# the notes' schedule the distance to the damped last task falls like $\varepsilon$ in the same sense, so the distance to
+# (93)–(94) tends to the (positive) distance between the two points. The $\dot q_\varepsilon$ themselves are checked against **exact rational arithmetic** (`fractions`) at the
+# largest and the smallest $\varepsilon$.
+
+# %%
+def conflicting_stack(m):
+    n = m + 4
+    Js = [integer(2, n)]
+    for _ in range(1, m):
+        J = integer(2, n)
+        J[0] = Js[-1][1] - Js[0][0]
+        Js.append(J)
+    Bi = integer(n, n)
+    return Js, [integer(2) for _ in Js], Bi @ Bi.T + 4 * np.eye(n), integer(n)  # integer data: exact rationals
+
+
+def damped_last_task(Js, ys, W, h):
+    """Brute force of what the notes' schedule tends to: tasks 1..m-1 lexicographically, then
+    min ||J_m x - y_m||^2 + ||x - h||_W over their optimal set (dense solve on a scipy null-space basis)."""
+    x = lexicographic(Js[:-1], ys[:-1], np.eye(W.shape[0]), np.zeros(W.shape[0]))
+    Z = sla.null_space(np.vstack(Js[:-1]))
+    return x + Z @ np.linalg.solve(Z.T @ (Js[-1].T @ Js[-1] + W) @ Z, Z.T @ (Js[-1].T @ (ys[-1] - Js[-1] @ x) + W @ (h - x)))
+
+
+def exact_regularized(Js, ys, W, h, p, pW, eps):
+    """(89) with C_i = eps^p_i I, W_eps = eps^pW W in exact rational arithmetic (Gauss-Jordan on fractions)."""
+    nn, e = W.shape[0], Fraction(eps)
+    A = [[e ** int(pW) * Fraction(W[a, b]) for b in range(nn)] + [e ** int(pW) * Fraction(W[a] @ h)] for a in range(nn)]
+    for J, y, pi in zip(Js, ys, p):
+        w = e ** -int(pi)
+        for a in range(nn):
+            for b in range(nn):
+                A[a][b] += w * Fraction(J[:, a] @ J[:, b])
+            A[a][nn] += w * Fraction(J[:, a] @ y)
+    for c in range(nn):
+        piv = next(r for r in range(c, nn) if A[r][c] != 0)
+        A[c], A[piv] = A[piv], A[c]
+        for r in range(nn):
+            if r != c and A[r][c] != 0:
+                f = A[r][c] / A[c][c]
+                A[r] = [x - f * y for x, y in zip(A[r], A[c])]
+    return np.array([float(A[i][nn] / A[i][i]) for i in range(nn)])
+
+
+curves = {}
+for m in (2, 3, 4, 5):
+    Jm, ym, Wm, hm = conflicting_stack(m)
+    target = lexicographic(Jm, ym, Wm, hm)
+    damped = damped_last_task(Jm, ym, Wm, hm)
+    for schedule in ("notes", "corrected"):
+        r = eps_limit(Jm, ym, Wm, hm, eps=EPS, schedule=schedule)
+        close(r.limit, target, scale=10)
+        p, pW = eps_schedule(schedule, m)
+        for k in (0, -1):
+            close(r.solutions[k], exact_regularized(Jm, ym, Wm, hm, p, pW, EPS[k]))
+        dist = np.linalg.norm(r.solutions - target, axis=1)
+        to_damped = np.linalg.norm(r.solutions - damped, axis=1)
+        if schedule == "corrected":
+            np.testing.assert_allclose(dist[-1] / EPS[-1], dist[-2] / EPS[-2], rtol=MID.rtol)  # A eps (1 + O(eps))
+        else:  # converges (like eps) to the damped last task, so its distance to (93)-(94) tends to |damped - target|
+            np.testing.assert_allclose(to_damped[-1] / EPS[-1], to_damped[-2] / EPS[-2], rtol=MID.rtol)
+            gap = np.linalg.norm(damped - target)
+            assert abs(dist[-1] - gap) <= to_damped[-1] * (1 + EXACT.rtol)  # the triangle inequality
+            assert gap > MID.atol, "the damped last task is not (93)-(94)"
+        curves[m, schedule] = (dist, to_damped, r.order)
+print("fitted orders (slope of log distance against log eps):",
+      {f"m={m} {s}": round(curves[m, s][2], 3) for m in (2, 3, 4, 5) for s in ("notes", "corrected")})
+
+fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+colors = dict(zip((2, 3, 4, 5), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
+for m in (2, 3, 4, 5):
+    dist, to_damped, _ = curves[m, "notes"]
+    axs[0].loglog(EPS, dist, "o-", ms=3, color=colors[m], label=f"m = {m}")
+    axs[0].loglog(EPS, to_damped, "s:", ms=3, color=colors[m])
+    axs[1].loglog(EPS, curves[m, "corrected"][0], "o-", ms=3, color=colors[m], label=f"m = {m}")
+for ax in axs:
+    ax.loglog(EPS, EPS, "k--", lw=1, label=r"slope 1")
+    ax.set(xlabel=r"$\varepsilon$")
+axs[0].set(ylabel="distance", title="notes: $C_i = \\varepsilon^{m-i}I$; solid: to (93)–(94), dotted: to the damped last task")
+axs[1].set(title=r"corrected: $C_i = \varepsilon^{m-i+1}I$ — converges to (93)–(94)")
+axs[0].legend(fontsize=8)
+axs[1].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Numerics (E24).** The notes close with "for non-zero regularizations $C_i$ the computations in equation (92) are
+# numerically robust". Through the normal equations $\sum_i J_i^\top C_i^{-1}J_i + W$ they are not: with the corrected
+# schedule for $m = 4$ their condition grows like $\varepsilon^{-4}$. Against exact rational arithmetic: the normal equations
+# (one `numpy.linalg.solve`), the scaled stacked least-squares problem (column-pivoted Householder QR,
+# `method="stacked"`), and the same problem in the coordinates of the task hierarchy (`method="structured"`, the
+# default).
+
+# %%
+Jm, ym, Wm, hm = conflicting_stack(4)
+p, pW = eps_schedule("corrected", 4)
+eps_fine = 2.0 ** -np.arange(4, 41, 3)
+errs = {"normal equations": [], "stacked QR": [], "structured": []}
+for e in eps_fine:
+    ex = exact_regularized(Jm, ym, Wm, hm, p, pW, e)
+    H = sum(e ** -pi * J.T @ J for J, pi in zip(Jm, p)) + e**pW * Wm
+    g = sum(e ** -pi * J.T @ y for J, y, pi in zip(Jm, ym, p)) + e**pW * Wm @ hm
+    try:
+        ne = np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        ne = np.full_like(ex, np.nan)  # singular to working precision
+    for key, x in (("normal equations", ne), ("stacked QR", eps_regularized_ik(Jm, ym, e, Wm, hm, method="stacked")),
+                   ("structured", eps_regularized_ik(Jm, ym, e, Wm, hm))):
+        errs[key].append(np.linalg.norm(x - ex) / np.linalg.norm(ex))
+errs = {k: np.array(v) for k, v in errs.items()}
+close(errs["structured"], np.zeros(eps_fine.size))  # round-off all the way down to eps = 2^-40
+lost = ~(errs["normal equations"] < EXACT.rtol)  # NaN (singular) counts as lost
+assert lost[-1] and not lost[0], "the normal equations are fine at moderate eps and lose every digit at small eps"
+print("relative error against exact arithmetic at eps = 2^-4 ... 2^-40:")
+for k, v in errs.items():
+    print(f"  {k:17s}", " ".join("  sing." if np.isnan(x) else f"{x:7.0e}" for x in v))
+
+fig, ax = plt.subplots(figsize=(7, 4))
+for k, style in (("normal equations", "o-"), ("stacked QR", "s-"), ("structured", "^-")):
+    ax.loglog(eps_fine, np.maximum(np.nan_to_num(errs[k], nan=1.0), 1e-17), style, ms=4, label=k)
+ax.loglog(eps_fine, np.finfo(float).eps * eps_fine ** -4.0, "k--", lw=1, label=r"$u\,\varepsilon^{-4}$")
+ax.set(xlabel=r"$\varepsilon$", ylabel="relative error vs exact arithmetic", ylim=(1e-17, 10),
+       title="(89) for m = 4, corrected schedule: how to compute it")
+ax.legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# (A "singular" normal-equation solve is plotted at 1.) The stacked QR form is exact until the exact conflicts make
+# the problem itself ill-conditioned for unstructured perturbations; only the structured form, where an exact
+# dependency is a block of exact zeros, stays at round-off.
+#
+# **Summary.** The recursion (93)–(94) is the lexicographic optimum with the $W$-weighted Moore–Penrose inverse (E19),
+# whose rank cut is relative to the unprojected task (E20); task 1 is exact because $J_1$ has full row rank (E21). The
+# hierarchical QP gives the same on every solver and, with joint limits, a certified lexicographic optimum inside the
+# box. The $\varepsilon$-limit of (89) with the notes' $C_i = \varepsilon^{m-i}I$ is a damped last task, not the hierarchy (E22);
+# with $C_i = \varepsilon^{m-i+1}I$ it is the hierarchy, at order 1 (E23), and computing it needs more care than the normal
+# equations (E24).
