@@ -417,4 +417,4 @@ plt.show()
 # $C\to 0$ limit is (75) at rate $c$ when $J$ has full row rank (E15), the $W\to 0$ limit is the corrected
 # $J_C^\sharp y$ (E2) and ignores $h$ unless $J$ is column-rank deficient (E14); (76) holds at finite
 # $\lambda,\sigma$; ridge regression is (76) with $C = I$, and its path runs from least squares to $X^\top y/\lambda$.
-# The hard-constraint problem (77) gives (75) on every QP solver.
+# The hard-constraint problem (77) gives (75) on every installed solver that takes equality constraints.

@@ -279,7 +279,7 @@ plt.show()
 #   J_{WC}^\sharp = (J^\top C^{-1}J + W)^{-1}J^\top C^{-1} = W^{-1}J^\top(JW^{-1}J^\top + C)^{-1}. \tag{84–85}$$
 #
 # A two-link arm almost stretched out, $q = (0, \varepsilon)$, asked to move its hand radially outward
-# ($\dot y = (1, 0)$, beyond its reach): the smallest singular value of $J$ is $\sigma_{\min} \approx 0.22\,\varepsilon$.
+# ($\dot y = (1, 0)$, beyond its reach): the smallest singular value of $J$ is $\sigma_{\min} \approx 0.20\,\varepsilon$.
 # With $W = I$ the hard law has $\|\dot q^*\|^2 = \sum_i (u_i^\top\dot y)^2/\sigma_i^2$ (from the SVD $J = U\Sigma V^\top$), so it
 # grows like $1/\sigma_{\min}$; the regularised law is bounded for every $J$, singular or not:
 # $\|\dot q^* - h\|_2 \le \|\dot y - Jh\|_2 / (2\sqrt{\lambda_{\min}(W)\lambda_{\min}(C)})$. The ground truths: the SVD
@@ -355,9 +355,10 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# The regularised speed never exceeds its bound, reaches it where $\sigma_{\min} \approx \sqrt c$, and then *falls*:
-# as the arm stretches, the outward direction is lost, and the soft law stops asking for it instead of
-# spinning the joints. The hard law grows without bound and is undefined at $\varepsilon = 0$.
+# The regularised speed never exceeds its bound; it comes close to it where $\sigma_{\min} \approx \sqrt c$ (inside the
+# plotted range for $c = 10^{-4}$, at $\varepsilon \approx 0.05$), and then *falls*: as the arm stretches, the outward
+# direction is lost, and the soft law stops asking for it instead of spinning the joints. The hard law grows
+# without bound and is undefined at $\varepsilon = 0$.
 #
 # ## 6.4 Several regularised tasks, eqs. (88)–(90)
 #
