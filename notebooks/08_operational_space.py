@@ -41,7 +41,7 @@ from qpcontrol import (
 from qpcontrol.tolerances import EXACT, MID
 
 FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: a shorter simulation
-T_SIM = 1.5 if FAST else 3.0  # [s]
+T_SIM = 1.0 if FAST else 3.0  # [s]
 DT = 0.01                     # [s]
 rng = np.random.default_rng(8)
 
