@@ -24,18 +24,52 @@ def _rows(C: sp.csr_matrix, lo: np.ndarray, hi: np.ndarray) -> tuple[sp.csr_matr
     return G, np.concatenate([hi[fu], -lo[fl]])
 
 
+#: a violation (or a ray's defect) below this fraction of the data's scale is round-off, not a proof
+_PROOF_RTOL = 1e-7
+
+
+def _data_scale(*parts: np.ndarray) -> float:
+    return max([float(np.max(np.abs(p[np.isfinite(p)]), initial=0.0)) for p in parts] + [1.0])
+
+
 def is_feasible(prog: QuadraticProgram) -> bool | None:
-    """True/False if HiGHS decides feasibility, None if it cannot."""
-    C = prog.C.tocsr()
-    G, h = _rows(C, prog.l, prog.u)
-    bounds = np.column_stack([np.where(np.isfinite(prog.lb), prog.lb, -np.inf), np.where(np.isfinite(prog.ub), prog.ub, np.inf)])
+    """True/False if HiGHS decides feasibility, None if it cannot.
+
+    "Infeasible" must be confirmed: a phase-1 LP (the least total violation of the rows and
+    bounds) must find a violation well above round-off at the data's scale; HiGHS' absolute
+    tolerances alone would "prove" nearly singular but feasible systems infeasible.
+    """
+    G, h = _rows(prog.C.tocsr(), prog.l, prog.u)
+    # column equilibration (x = D x~): HiGHS drops coefficients below 1e-9, which would turn a nearly
+    # singular but feasible system (rows (1, 0) and (1, 1e-12)) into an infeasible one
+    colmax = np.asarray(abs(G).max(axis=0).todense()).ravel() if G.shape[0] else np.zeros(prog.n)
+    D = np.where(colmax > 0, 1.0 / np.where(colmax > 0, colmax, 1.0), 1.0)
+    G = (G @ sp.diags(D)).tocsr()
+    lb, ub = prog.lb / D, prog.ub / D
     res = linprog(np.zeros(prog.n), A_ub=G if G.shape[0] else None, b_ub=h if G.shape[0] else None,
-                  bounds=[tuple(b) for b in bounds], method="highs")
+                  bounds=list(zip(np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None))),
+                  method="highs")
     if res.status == 0:
         return True
-    if res.status == 2:
-        return False
-    return None
+    if res.status != 2:
+        return None
+    return False if _least_violation(G, h, lb, ub) > _PROOF_RTOL * _data_scale(h, lb, ub) else None
+
+
+def _least_violation(G: sp.csr_matrix, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    """min sum(s) s.t. G x <= h + s, lb - t <= x <= ub + t, s, t >= 0 (the phase-1 LP); inf if it fails."""
+    n, k = G.shape[1], G.shape[0]
+    lo, hi = np.isfinite(lb), np.isfinite(ub)
+    E = sp.identity(n, format="csr")
+    rows = [sp.hstack([G, -sp.identity(k), sp.csr_matrix((k, 2 * n))])] if k else []
+    rows.append(sp.hstack([E[hi], sp.csr_matrix((int(hi.sum()), k)), -E[hi], sp.csr_matrix((int(hi.sum()), n))]))
+    rows.append(sp.hstack([-E[lo], sp.csr_matrix((int(lo.sum()), k + n)), -E[lo]]))
+    A = sp.vstack(rows, format="csr")
+    b = np.concatenate([h, ub[hi], -lb[lo]])
+    c = np.concatenate([np.zeros(n), np.ones(k + 2 * n)])
+    bounds = [(None, None)] * n + [(0, None)] * (k + 2 * n)
+    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+    return float(res.fun) if res.status == 0 else np.inf
 
 
 def has_descent_ray(prog: QuadraticProgram) -> bool | None:
@@ -52,8 +86,22 @@ def has_descent_ray(prog: QuadraticProgram) -> bool | None:
     lo, hi = np.maximum(lo, -1e6), np.minimum(hi, 1e6)
     res = linprog(np.zeros(n), A_ub=G, b_ub=h, A_eq=prog.P, b_eq=np.zeros(n),
                   bounds=list(zip(lo, hi)), method="highs")
-    if res.status == 0:
-        return True
     if res.status == 2:
         return False
-    return None
+    if res.status != 0:
+        return None
+    return True if _is_ray(prog, np.asarray(res.x, dtype=np.float64)) else None
+
+
+def _is_ray(prog: QuadraticProgram, d: np.ndarray) -> bool:
+    """Our own check of HiGHS' ray, relative to the data: ``P d ~ 0`` and ``q'd < 0`` well above round-off."""
+    dn = float(np.max(np.abs(d), initial=0.0))
+    if dn == 0.0:
+        return False
+    Pn = float(np.max(np.abs(prog.P.data), initial=0.0))
+    qn = float(np.max(np.abs(prog.q), initial=0.0))
+    descent = -float(prog.q @ d)
+    # along t d the objective is t^2 d'Pd / 2 + t q'd: unbounded only if d'Pd is 0, i.e. round-off of P's own
+    # scale (a small positive curvature, however small, has a finite minimiser at t = -q'd / d'Pd)
+    curvature = float(d @ (prog.P @ d))
+    return descent > _PROOF_RTOL * qn * dn and curvature <= _PROOF_RTOL * Pn * dn * dn
