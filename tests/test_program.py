@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, DimensionError, InputError, NonlinearProgram, QuadraticProgram, between, solve, sqnorm
+from qpcontrol import (
+    QP, DimensionError, InputError, NonConvexError, NonlinearProgram, QuadraticProgram, between, solve, sqnorm,
+)
 from qpcontrol.qp import apply
 from qpcontrol.tolerances import EXACT
 
@@ -87,3 +89,39 @@ def test_record_validates_its_shapes():
         QuadraticProgram(**{**good, "lb": np.zeros(3)})
     with pytest.raises(InputError, match="`q` and `r` must be finite"):
         QuadraticProgram(**{**good, "q": np.array([np.nan, 0.0])})
+
+
+def _record(**changes):
+    base = dict(P=sp.csc_matrix(np.eye(2)), q=np.zeros(2), r=0.0, C=sp.csc_matrix((0, 2)), l=np.zeros(0),
+                u=np.zeros(0), lb=np.full(2, -np.inf), ub=np.full(2, np.inf), variables={"x": np.arange(2)},
+                constraints={})
+    return QuadraticProgram(**{**base, **changes})
+
+
+@pytest.mark.parametrize("changes, exc, message", [
+    (dict(P=sp.csc_matrix(np.array([[2.0, 1.0], [0.0, 2.0]]))), InputError, "`P` must be symmetric"),
+    (dict(P=sp.csc_matrix(np.diag([1.0, -1.0]))), NonConvexError, "`P` must be positive semidefinite"),
+    (dict(q=np.array([1j, 0.0])), InputError, "`q` must be real numeric"),
+    (dict(lb=np.array([np.inf, 0.0])), InputError, r"`lb\[0\]` is \+inf"),
+    (dict(C=sp.csc_matrix(np.ones((1, 2))), l=np.array([np.inf]), u=np.array([np.inf])), InputError, r"`l\[0\]` is \+inf"),
+])
+def test_hand_made_record_is_checked(changes, exc, message):
+    with pytest.raises(exc, match=message):
+        _record(**changes)
+
+
+def test_indefinite_record_can_only_be_trusted_explicitly():
+    prog = _record(P=sp.csc_matrix(np.diag([1.0, -1.0])), convexity="trust", lb=-np.ones(2), ub=np.ones(2))
+    assert prog.convexity == "trust"  # the caller vouches; KKT residuals then certify a stationary point only
+
+
+def test_compiled_program_and_solution_are_read_only(rng):
+    qp, x = _problem(rng)
+    prog = qp.compile()
+    for arr in (prog.q, prog.l, prog.u, prog.lb, prog.ub, prog.P.data, prog.C.data):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 1e3
+    sol = qp.solve("clarabel")
+    with pytest.raises(ValueError, match="read-only"):
+        sol.x[0] = 1e3
+    np.testing.assert_allclose(qp.solve("clarabel")[x], sol[x], atol=EXACT.atol)

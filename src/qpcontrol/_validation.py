@@ -156,3 +156,63 @@ def as_sequence(value: ArrayLike, name: str, length: int, item_ndim: int) -> lis
     if len(items) != length:
         raise DimensionError(f"`{name}` must have {length} entries over its time range; got {len(items)}")
     return [_as_float(v, f"{name}[{t}]") for t, v in enumerate(items)]
+
+
+def _psd_margin(scale: float) -> float:
+    """The round-off allowance below zero for a weight of magnitude ``scale`` (relative, see tolerances)."""
+    return PSD_RTOL * scale if scale > 0 else 0.0
+
+
+def _require_psd_dense(W: np.ndarray, name: str) -> None:
+    """A shifted Cholesky factorisation (a third of an eigenvalue computation); eigenvalues only for the message."""
+    if W.size == 0:
+        return
+    scale = float(np.max(np.abs(W)))
+    try:
+        np.linalg.cholesky(W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * np.eye(W.shape[0]))
+    except np.linalg.LinAlgError:
+        lam = float(np.linalg.eigvalsh(W)[0])
+        if lam < -_psd_margin(scale):
+            raise NonConvexError(f"{name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
+                                 "(pass convexity='trust' if it is round-off in your data)") from None
+
+
+def _require_psd_sparse(W: sp.csr_matrix, name: str) -> None:
+    """Symmetric-mode sparse LU of ``W + delta I`` without pivoting: its pivots are the ``D`` of ``LDL'``.
+
+    About the cost of one sparse factorisation (O(nnz) for banded weights); an
+    eigenvalue computation is run only to word the error message.
+    """
+    import scipy.sparse.linalg as spla
+
+    k = W.shape[0]
+    scale = float(abs(W).max()) if W.nnz else 0.0
+    shifted = (W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * sp.identity(k, format="csr")).tocsc()
+    try:
+        lu = spla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        pivots_ok = bool(np.all(lu.perm_r == lu.perm_c)) and bool(np.all(lu.U.diagonal() > 0))
+    except RuntimeError:  # exactly singular after the shift: not positive definite
+        pivots_ok = False
+    if pivots_ok:
+        return
+    if k <= 2000:
+        lam = float(np.linalg.eigvalsh(W.toarray())[0])
+    else:
+        lam = float(spla.eigsh(W, k=1, which="SA", return_eigenvectors=False)[0])
+    if lam < -_psd_margin(scale):
+        raise NonConvexError(f"{name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
+                             "(pass convexity='trust' if it is round-off in your data)")
+
+
+def require_psd(W: Any, name: str) -> None:
+    """Raise :class:`NonConvexError` naming ``name`` unless the symmetric ``W`` (dense or sparse) is PSD.
+
+    A shifted factorisation (Cholesky, or a symmetric-mode sparse LU whose pivots are the ``D`` of
+    ``LDL'``) with the relative round-off allowance :data:`~qpcontrol.tolerances.PSD_RTOL`; an eigenvalue
+    is computed only to word the error message.
+    """
+    if sp.issparse(W):
+        _require_psd_sparse(sp.csr_matrix(W), name)
+    else:
+        _require_psd_dense(np.asarray(W, dtype=np.float64), name)

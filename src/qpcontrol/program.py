@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .exceptions import DimensionError, InputError
+from .tolerances import SYMMETRY_RTOL
 
 __all__ = ["QuadraticProgram", "NonlinearProgram", "ConstraintMap"]
 
@@ -124,6 +125,11 @@ class QuadraticProgram(_Named):
         For each named constraint, where it landed.
     structure : dict or None
         Stage structure (``N``, ``nx``, ``nu``, ``ng``) for structure-exploiting solvers.
+    convexity : {"check", "trust"}
+        ``"check"`` (the default for a record built by hand) verifies that ``P`` is symmetric and
+        positive semidefinite; ``"trust"`` skips it, as the modelling DSL does (it verified each term).
+
+    The arrays are made read-only: a program is a value, safe to cache and to share.
     """
 
     P: sp.csc_matrix
@@ -135,6 +141,7 @@ class QuadraticProgram(_Named):
     lb: np.ndarray
     ub: np.ndarray
     structure: dict[str, Any] | None = None
+    convexity: str = "check"
 
     is_nonlinear = False
 
@@ -153,11 +160,35 @@ class QuadraticProgram(_Named):
             v = getattr(self, name)
             if not isinstance(v, np.ndarray) or v.shape != (size,):
                 raise DimensionError(f"`{name}` must have shape ({size},); got {getattr(v, 'shape', None)}")
+        for name in ("q", "l", "u", "lb", "ub", "P", "C"):
+            data = getattr(self, name)
+            data = data.data if sp.issparse(data) else data
+            if data.dtype.kind not in "fiu":
+                raise InputError(f"`{name}` must be real numeric data; got dtype {data.dtype}")
         if not (np.all(np.isfinite(self.q)) and np.isfinite(self.r)):
-            raise InputError("`q` and `r` must be finite")
-        for name in ("l", "u", "lb", "ub"):
-            if np.isnan(getattr(self, name)).any():
-                raise InputError(f"`{name}` has NaN entries")
+            raise InputError("`q` and `r` must be finite (a constant of the objective may have overflowed)")
+        for name, bad, what in (("l", np.inf, "+inf"), ("u", -np.inf, "-inf"), ("lb", np.inf, "+inf"),
+                                ("ub", -np.inf, "-inf")):
+            v = getattr(self, name)
+            if np.isnan(v).any():
+                raise InputError(f"`{name}[{int(np.flatnonzero(np.isnan(v))[0])}]` is NaN")
+            if (v == bad).any():
+                raise InputError(f"`{name}[{int(np.flatnonzero(v == bad)[0])}]` is {what}: no point satisfies it")
+        if self.convexity not in ("check", "trust"):
+            raise InputError(f"`convexity` must be 'check' or 'trust'; got {self.convexity!r}")
+        if self.convexity == "check":
+            from ._validation import require_psd
+
+            scale = float(np.max(np.abs(self.P.data), initial=0.0))
+            asym = float(abs(self.P - self.P.T).max()) if self.P.nnz else 0.0
+            if asym > SYMMETRY_RTOL * max(scale, 1e-300):
+                raise InputError(f"`P` must be symmetric (both triangles stored); max |P - P'| = {asym:.3g}")
+            require_psd(self.P, "`P`")
+        for name in ("q", "l", "u", "lb", "ub"):
+            getattr(self, name).setflags(write=False)
+        for name in ("P", "C"):
+            for part in ("data", "indices", "indptr"):
+                getattr(getattr(self, name), part).setflags(write=False)
 
     @property
     def n(self) -> int:

@@ -217,3 +217,33 @@ def test_tiny_objective_scale_is_judged_like_unit_scale(solver, w):
         np.testing.assert_allclose(sol[x], [0.5, -2.0], rtol=10 * MID.rtol, atol=10 * MID.atol)
     else:
         assert sol.x is None and np.isnan(sol.objective)
+
+
+def test_weight_parameter_is_checked_at_update_and_nothing_changes():
+    qp = QP()
+    x = qp.variable("x", 2)
+    W = qp.parameter("W", (2, 2), np.eye(2))
+    qp.minimize(sqnorm(x - 1.0, W))
+    with pytest.raises(InputError, match="positive semidefinite"):
+        qp.update(W=np.diag([1.0, -1.0]))
+    np.testing.assert_array_equal(W.value, np.eye(2))
+    np.testing.assert_allclose(qp.solve("clarabel")[x], [1.0, 1.0], atol=HIGH.atol)
+
+
+def test_rejected_constraints_keep_their_names_and_nothing_is_added():
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.subject_to(x <= 1.0, name="lim")
+    a, b = x >= -1.0, x <= 2.0
+    with pytest.raises(InputError, match="'lim' already exists"):
+        qp.subject_to(a, name="lim")
+    with pytest.raises(InputError, match="lo > hi"):
+        qp.subject_to(b, between(2.0, x, 1.0))
+    assert a.name is None and b.name is None and len(qp.constraints) == 1
+
+
+def test_division_by_zero_is_refused():
+    qp = QP()
+    x = qp.variable("x", 2)
+    with pytest.raises(InputError, match="division of an expression by zero"):
+        x / np.array([1.0, 0.0])

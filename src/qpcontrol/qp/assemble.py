@@ -137,7 +137,8 @@ def assemble(
     rows = _rows(constraints, cmap)
     if not nl_terms and not rows.nonlinear:
         prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,
-                                variables=positions, constraints=rows.maps, structure=structure)
+                                variables=positions, constraints=rows.maps, structure=structure,
+                                convexity="trust")  # each term's weight was verified (or trusted) when made
         return prog, cmap
     return _nonlinear(P, q, r, nl_terms, rows, cmap, positions, structure), cmap
 

@@ -23,7 +23,7 @@ from .expressions import Expr, as_expr, as_shape, current
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .parameters import Parameter
-from .quadratic import QuadExpr, Term
+from .quadratic import QuadExpr, Term, check_weight
 from .variables import Variable
 
 __all__ = ["QP"]
@@ -119,11 +119,17 @@ class QP:
         ------
         InputError, DimensionError
             For an unknown name or an invalid value (then no parameter changes).
+        NonConvexError
+            If a parameter that is a weight of the objective gets a value that is not PSD.
         """
         unknown = sorted(set(values) - set(self.parameters))
         if unknown:
             raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(self.parameters)}")
         checked = {k: self.parameters[k].validate(v) for k, v in values.items()}
+        for t in self.objective.terms:  # a weight is checked now, not at the next solve
+            if isinstance(t.weight, Parameter) and t.weight.name in checked and t.convexity == "check":
+                size = int(np.prod(t.expr.shape, dtype=np.int64))
+                check_weight(checked[t.weight.name], size, f"{t.name} (parameter {t.weight.name!r})", t.expr.shape)
         for k, v in checked.items():
             self.parameters[k].assign(v)
 
@@ -178,27 +184,25 @@ class QP:
             if not isinstance(c, Constraint):
                 raise InputError(f"subject_to() takes constraints (e.g. `x <= 1`); got {type(c).__name__}")
         if name is not None:
-            if len(flat) == 1:
-                flat[0].name = name
-            else:
-                for i, c in enumerate(flat):
-                    c.name = f"{name}[{i}]"
+            names = [name] if len(flat) == 1 else [f"{name}[{i}]" for i in range(len(flat))]
+        else:
+            names = [c.name or f"c{len(self.constraints) + i}" for i, c in enumerate(flat)]
         taken = {c.name for c in self.constraints if c.name}
-        for i, c in enumerate(flat):
-            if c.name is None:
-                c.name = f"c{len(self.constraints) + i}"
-            if c.name in taken:
-                raise InputError(f"a constraint named {c.name!r} already exists")
-            taken.add(c.name)
-            self._validate_constraint(c)
+        for c, cname in zip(flat, names):  # validate everything before naming or adding anything
+            if cname in taken:
+                raise InputError(f"a constraint named {cname!r} already exists")
+            taken.add(cname)
+            self._validate_constraint(c, cname)
+        for c, cname in zip(flat, names):
+            c.name = cname
         self.constraints.extend(flat)
         self._changed()
         return flat
 
-    def _validate_constraint(self, c: Constraint) -> None:
-        self._check_owned(c.expr, f"constraint {c.name!r}")
+    def _validate_constraint(self, c: Constraint, name: str | None = None) -> None:
+        label = name or c.name or "constraint"
+        self._check_owned(c.expr, f"constraint {label!r}")
         lo, hi = c.bounds()
-        label = c.name or "constraint"
         for arr, side in ((lo, "lower"), (hi, "upper")):
             if np.isnan(arr).any():
                 raise InputError(f"{side} bound of {label!r} has NaN at index {int(np.flatnonzero(np.isnan(arr))[0])}")

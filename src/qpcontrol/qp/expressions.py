@@ -180,6 +180,8 @@ class Expr:
         if isinstance(other, Expr) and not other.is_constant:
             raise InputError("division by an expression is not affine")
         o = operand(other)
+        if not isinstance(o, (Expr, Parameter)) and not sp.issparse(o) and np.any(np.asarray(o) == 0):
+            raise InputError("division of an expression by zero")
         return apply_op(lambda e, c: elementwise(e, 1.0 / const_array(c)), self, o)
 
     def __matmul__(self, other: Any) -> Any:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import check_finite, symmetrize
+from .._validation import check_finite, require_psd, symmetrize
 from ..exceptions import DimensionError, InputError, NonConvexError
 from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
 from .expressions import Expr, as_expr, current, current_value, operand
@@ -56,53 +56,6 @@ def _real(W: Any, name: str) -> Any:
     if data.dtype == object or data.dtype.kind in "USV" or np.iscomplexobj(data):
         raise InputError(f"weight of {name} must be real numeric data; got dtype {data.dtype}")
     return W
-
-
-def _psd_margin(scale: float) -> float:
-    """The round-off allowance below zero for a weight of magnitude ``scale`` (relative, see tolerances)."""
-    return PSD_RTOL * scale if scale > 0 else 0.0
-
-
-def _require_psd_dense(W: np.ndarray, name: str) -> None:
-    """A shifted Cholesky factorisation (a third of an eigenvalue computation); eigenvalues only for the message."""
-    if W.size == 0:
-        return
-    scale = float(np.max(np.abs(W)))
-    try:
-        np.linalg.cholesky(W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * np.eye(W.shape[0]))
-    except np.linalg.LinAlgError:
-        lam = float(np.linalg.eigvalsh(W)[0])
-        if lam < -_psd_margin(scale):
-            raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
-                                 "(pass convexity='trust' if it is round-off in your data)") from None
-
-
-def _require_psd_sparse(W: sp.csr_matrix, name: str) -> None:
-    """Symmetric-mode sparse LU of ``W + delta I`` without pivoting: its pivots are the ``D`` of ``LDL'``.
-
-    About the cost of one sparse factorisation (O(nnz) for banded weights); an
-    eigenvalue computation is run only to word the error message.
-    """
-    import scipy.sparse.linalg as spla
-
-    k = W.shape[0]
-    scale = float(abs(W).max()) if W.nnz else 0.0
-    shifted = (W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * sp.identity(k, format="csr")).tocsc()
-    try:
-        lu = spla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        pivots_ok = bool(np.all(lu.perm_r == lu.perm_c)) and bool(np.all(lu.U.diagonal() > 0))
-    except RuntimeError:  # exactly singular after the shift: not positive definite
-        pivots_ok = False
-    if pivots_ok:
-        return
-    if k <= 2000:
-        lam = float(np.linalg.eigvalsh(W.toarray())[0])
-    else:
-        lam = float(spla.eigsh(W, k=1, which="SA", return_eigenvectors=False)[0])
-    if lam < -_psd_margin(scale):
-        raise NonConvexError(f"weight of {name} must be positive semidefinite; smallest eigenvalue {lam:.3g} "
-                             "(pass convexity='trust' if it is round-off in your data)")
 
 
 def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = None,
@@ -142,7 +95,7 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
             raise InputError(f"weight of {name} must be symmetric; max |W - W^T| = {asym:.3g}")
         W = ((W + W.T) * 0.5).tocsr()
         if check:
-            _require_psd_sparse(W, name)
+            require_psd(W, f"weight of {name}")
         return W
     arr = np.asarray(W, dtype=np.float64)
     check_finite(arr, f"weight of {name}")
@@ -161,7 +114,7 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
     if arr.ndim == 2 and arr.shape == (size, size):
         sym = symmetrize(arr, f"weight of {name}")
         if check:
-            _require_psd_dense(sym, name)
+            require_psd(sym, f"weight of {name}")
         return sym
     if shape is not None and arr.shape == tuple(shape):
         flat = arr.ravel()

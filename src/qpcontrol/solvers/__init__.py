@@ -164,6 +164,15 @@ def solve(
     return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
 
 
+def _frozen(a: np.ndarray | None) -> np.ndarray | None:
+    """A read-only copy: the answer cannot be edited, nor can it alias the solver's warm-start buffer."""
+    if a is None:
+        return None
+    out = np.array(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
 def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool) -> Solution:
     """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal."""
     message = raw.message
@@ -198,7 +207,8 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if optimal:
         objective = float(raw.extras.get("nlp_objective", np.nan)) if prog.is_nonlinear else prog.objective(raw.x)
     sol = Solution(
-        status=status, x=raw.x if optimal else None, y=raw.y if optimal else None, z=raw.z if optimal else None,
+        status=status, x=_frozen(raw.x) if optimal else None, y=_frozen(raw.y) if optimal else None,
+        z=_frozen(raw.z) if optimal else None,
         objective=objective, residuals=res, solver=info.name, solver_version=raw.version, raw_status=raw.raw_status,
         iterations=raw.iterations, setup_time=raw.setup_time, solve_time=raw.solve_time, program=prog,
         message=message, allow_nonoptimal=allow_nonoptimal, extras=extras, session=session,

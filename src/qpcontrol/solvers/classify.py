@@ -47,7 +47,7 @@ def is_feasible(prog: QuadraticProgram) -> bool | None:
     G = (G @ sp.diags(D)).tocsr()
     lb, ub = prog.lb / D, prog.ub / D
     res = linprog(np.zeros(prog.n), A_ub=G if G.shape[0] else None, b_ub=h if G.shape[0] else None,
-                  bounds=list(zip(np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None))),
+                  bounds=[(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(lb, ub)],
                   method="highs")
     if res.status == 0:
         return True
@@ -57,7 +57,7 @@ def is_feasible(prog: QuadraticProgram) -> bool | None:
 
 
 def _least_violation(G: sp.csr_matrix, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
-    """min sum(s) s.t. G x <= h + s, lb - t <= x <= ub + t, s, t >= 0 (the phase-1 LP); inf if it fails."""
+    """The phase-1 LP: min sum(s) s.t. G x <= h + s, lb - t <= x <= ub + t, s, t >= 0; inf if it fails."""
     n, k = G.shape[1], G.shape[0]
     lo, hi = np.isfinite(lb), np.isfinite(ub)
     E = sp.identity(n, format="csr")

@@ -35,13 +35,14 @@ def qpsolvers_form(prog: QuadraticProgram) -> dict[str, Any]:
     C = prog.C.tocsr()
     G = sp.vstack([C[s["upper"]], -C[s["lower"]]], format="csc")
     h = np.concatenate([prog.u[s["upper"]], -prog.l[s["lower"]]])
-    out: dict[str, Any] = {"P": prog.P, "q": prog.q}
+    # copies: the program's arrays are read-only, and some backends (piqp) need writable buffers
+    out: dict[str, Any] = {"P": prog.P.copy(), "q": prog.q.copy()}
     if G.shape[0]:
         out.update(G=G, h=h)
     if s["eq"].size:
-        out.update(A=sp.csc_matrix(C[s["eq"]]), b=prog.l[s["eq"]])
+        out.update(A=sp.csc_matrix(C[s["eq"]]), b=prog.l[s["eq"]].copy())
     if np.isfinite(prog.lb).any() or np.isfinite(prog.ub).any():
-        out.update(lb=prog.lb, ub=prog.ub)
+        out.update(lb=prog.lb.copy(), ub=prog.ub.copy())
     return out
 
 

@@ -58,6 +58,11 @@ class JointLimits:
                 arr = as_vector(v, f"limits.{name}", finite=False)
                 if np.isnan(arr).any():
                     raise InputError(f"`limits.{name}[{int(np.flatnonzero(np.isnan(arr))[0])}]` is NaN")
+                wrong = np.inf if name.endswith("_min") else -np.inf
+                if (arr == wrong).any():
+                    i = int(np.flatnonzero(arr == wrong)[0])
+                    raise InputError(f"`limits.{name}[{i}]` is {'+' if wrong > 0 else '-'}inf: a lower limit may be "
+                                     "-inf (none) and an upper limit +inf (none), not the other way round")
                 arr.setflags(write=False)
                 object.__setattr__(self, name, arr)
         for lo, hi in (("dq_min", "dq_max"), ("q_min", "q_max")):
