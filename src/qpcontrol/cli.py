@@ -1,0 +1,250 @@
+"""The ``qpcontrol`` command: argument parsing only (the work is in :mod:`qpcontrol.check` and :mod:`qpcontrol.report`).
+
+Commands: ``check PATH...``, ``solve FILE``, ``solvers``, ``plot FILE -o out.png``, ``new KIND``.
+Exit codes: 0 everything agrees, 1 a disagreement or an unexpected failure, 2 bad input (an
+unreadable or invalid problem file, an unknown solver, a missing optional dependency).  Errors are
+one line on stderr, with the traceback only under ``--debug``.  Heavy modules (numpy, the
+solvers) are imported inside the commands, so ``qpcontrol --help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Sequence
+
+import click
+
+from . import __version__
+
+__all__ = ["main", "cli"]
+
+#: the solver ``solve`` and ``plot`` use when none is named, in order of preference.
+PREFERRED = ("clarabel", "piqp", "proxqp", "osqp", "casadi:qpoases", "casadi:ipopt")
+
+_debug = click.option("--debug", is_flag=True, help="Show the traceback of an error.")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(version=__version__, prog_name="qpcontrol", message="%(prog)s %(version)s")
+@_debug
+def cli(debug: bool) -> None:
+    """Solve declarative control problems on every QP solver and check them against closed forms."""
+
+
+def _specs(paths: Sequence[str]) -> list[Any]:
+    from .problem_files import expand_paths, load_problem
+
+    return [load_problem(p) for p in expand_paths(list(paths))]
+
+
+def _check_solvers(names: Sequence[str]) -> None:
+    from .solvers import get_solver
+
+    for n in names:
+        get_solver(n)
+
+
+@cli.command()
+@click.argument("paths", nargs=-1, required=True, metavar="PATH...")
+@click.option("--solver", "solvers", multiple=True, metavar="S", help="Only this solver (repeatable).")
+@click.option("--json", "json_out", metavar="FILE|-", help="Also write the records as JSON lines ('-': stdout).")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Local worker processes.")
+@click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Re-generate `data.random` problems from N consecutive seeds.")
+@click.option("--cluster", metavar="ADDR", help="Run on a Dask distributed scheduler, e.g. tcp://host:8786.")
+@click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
+              help="Seconds one solve may take (a file's `timeout` takes precedence).")
+@_debug
+def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, jobs: int, seeds: int,
+          cluster: str | None, timeout: float, debug: bool) -> int:
+    """Solve every problem file (folders expanded) on every capable solver and in closed form; print one table.
+
+    Exit 0 only if every solver agrees with the closed form within its tolerance tier, or fails
+    where the file says it should.
+    """
+    from . import check as engine
+    from .report import render_summary, render_table, write_json
+
+    specs = _specs(paths)
+    _check_solvers(solvers)
+    t0 = time.perf_counter()
+    bar, progress = None, None
+    if sys.stderr.isatty():
+        total = len(engine.plan(specs, solvers=list(solvers) or None, seeds=seeds))
+        bar = click.progressbar(length=total, label="solving", file=sys.stderr)
+        bar.__enter__()
+
+        def progress(rec: dict[str, Any]) -> None:
+            bar.update(1)
+
+    try:
+        records = engine.run(specs, solvers=list(solvers) or None, seeds=seeds, jobs=jobs, cluster=cluster,
+                             timeout=timeout, progress=progress)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    wall = time.perf_counter() - t0
+    human = sys.stderr if json_out == "-" else sys.stdout
+    click.echo(render_table(records), file=human)
+    click.echo(render_summary(records, wall), file=human)
+    if json_out == "-":
+        write_json(records, sys.stdout)
+    elif json_out:
+        with open(json_out, "w", encoding="utf-8") as fh:
+            write_json(records, fh)
+    return engine.exit_code(records)
+
+
+def _default_solver(spec: Any, case: Any, name: str | None) -> str:
+    from .solvers import available_solvers, get_solver
+
+    if name is not None:
+        return get_solver(name).name
+    needs = case.extras["needs"]
+    names = [s.name for s in available_solvers() if needs <= set(s.capabilities)]
+    allowed = spec.solvers or names
+    for s in (*PREFERRED, *names):
+        if s in names and s in allowed:
+            return s
+    raise click.UsageError(f"no installed solver can take {spec.path}; name one with --solver")
+
+
+def _solve_one(file: str, solver: str | None) -> tuple[Any, Any, Any, dict[str, Any]]:
+    from . import check as engine
+    from .problem_files import load_problem
+    from .solvers import get_solver, solve
+
+    if solver is not None:
+        get_solver(solver)
+    spec = load_problem(file)
+    case, _ = engine._case(spec, spec.seed)
+    if isinstance(case, Exception):
+        raise case
+    name = _default_solver(spec, case, solver)
+    sol = solve(case.program, name)
+    rec = engine.execute(engine.Task(spec, spec.seed, name, spec.timeout or 60.0))
+    return spec, case, sol, rec
+
+
+@cli.command()
+@click.argument("file")
+@click.option("--solver", metavar="S", help="The solver (default: the first capable of clarabel, piqp, ...).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+@_debug
+def solve(file: str, solver: str | None, as_json: bool, debug: bool) -> int:
+    """Solve one problem file and print the solution and its diagnostics."""
+    import json
+
+    from .check import RECORD_KEYS, clean
+    from .report import render_solution
+
+    spec, case, sol, rec = _solve_one(file, solver)
+    if as_json:
+        out = {k: clean(rec.get(k)) for k in RECORD_KEYS}
+        if sol.is_optimal:
+            out["solution"] = {n: sol[n].tolist() for n in case.program.variables}
+        click.echo(json.dumps(out))
+    else:
+        click.echo(render_solution(spec, case, sol, rec))
+    return 0 if rec["verdict"] not in ("disagree", "failed") else 1
+
+
+def _version(module: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(module)
+    except PackageNotFoundError:
+        return "?"
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="Print JSON lines instead of a table.")
+@_debug
+def solvers(as_json: bool, debug: bool) -> int:
+    """List the installed solvers: family, version, tolerance tier, capabilities."""
+    import json
+
+    from .report import render_solvers
+    from .solvers import available_solvers
+
+    rows = [{"name": s.name, "family": s.family, "version": _version(s.module), "tier": s.tolerance.name,
+             "capabilities": sorted(s.capabilities)} for s in available_solvers()]
+    click.echo("\n".join(json.dumps(r) for r in rows) if as_json else render_solvers(rows))
+    return 0
+
+
+@cli.command()
+@click.argument("file")
+@click.option("-o", "--output", required=True, metavar="OUT.png", help="Where to write the picture.")
+@click.option("--solver", metavar="S", help="The solver whose solution is drawn beside the closed form.")
+@_debug
+def plot(file: str, output: str, solver: str | None, debug: bool) -> int:
+    """Draw a problem: trajectories against the closed form, the arm and its targets, the eps curve."""
+    from .executors import MissingDependency
+    from .problem_files import get_kind
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise MissingDependency("plot needs matplotlib: pip install 'qpcontrol[plot]'") from None
+    spec, case, sol, _ = _solve_one(file, solver)
+    kind = get_kind(spec.kind, spec.path)
+    if kind.plot is None:
+        raise click.UsageError(f"there is no picture for kind {spec.kind!r}")
+    fig = plt.figure(figsize=(10, 5))
+    kind.plot(case, sol if sol.is_optimal else None, fig)
+    fig.suptitle(f"{spec.path} ({spec.kind}, {sol.solver}: {sol.status.value})", fontsize="medium")
+    fig.tight_layout()
+    fig.savefig(output, dpi=110)
+    plt.close(fig)
+    click.echo(f"wrote {output}")
+    return 0
+
+
+@cli.command()
+@click.argument("kind")
+@_debug
+def new(kind: str, debug: bool) -> int:
+    """Print a commented template problem file for KIND."""
+    from .problem_files.docgen import template
+
+    click.echo(template(kind), nl=False)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command with ``argv`` (default ``sys.argv[1:]``) and return its exit code."""
+    from .exceptions import InputError, ProblemFileError, QPControlError, SolverNotAvailable
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args
+    try:
+        rv = cli.main(args=args, prog_name="qpcontrol", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.ClickException as exc:  # usage errors: the message (and usage) on stderr
+        exc.show()
+        return 2
+    except click.exceptions.Abort:
+        click.echo("qpcontrol: aborted", err=True)
+        return 1
+    except (ProblemFileError, SolverNotAvailable, InputError, QPControlError) as exc:
+        if debug:
+            raise
+        click.echo(f"qpcontrol: error: {exc}", err=True)
+        return 2
+    except KeyboardInterrupt:
+        click.echo("qpcontrol: interrupted", err=True)
+        return 130
+    except Exception as exc:
+        if debug:
+            raise
+        click.echo(f"qpcontrol: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+                   err=True)
+        return 1
+    return int(rv or 0)

@@ -1,0 +1,236 @@
+"""Executors: where the tasks of a check run (:mod:`qpcontrol.check`) execute.
+
+* :class:`LocalExecutor` (the default): a pool of ``jobs`` worker processes, started once and
+  reused, since importing the solver stack costs about a second per interpreter.  Each task has a
+  time limit: a worker that exceeds it is killed and replaced (the task is reported as
+  ``timeout``), one that dies (a crashing solver) is replaced too (``solver_error``), and the run
+  goes on.  Even with ``jobs = 1`` the tasks run in a worker, so a hang can always be stopped.
+* :class:`DaskExecutor`: the same tasks submitted to a Dask distributed scheduler
+  (``--cluster tcp://host:8786``; the ``distributed`` extra).  The time limit is enforced inside
+  the task (a hung solve is abandoned in its thread, and the task reports ``timeout``); a worker
+  that dies is restarted by its nanny and the task retried, then reported as ``solver_error``.
+
+Both return the records in task order, whatever the order of completion.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing as mp
+import time
+from collections import deque
+from multiprocessing.connection import wait
+from typing import Any, Callable
+
+from .exceptions import QPControlError
+
+__all__ = ["LocalExecutor", "DaskExecutor", "MissingDependency"]
+
+#: seconds a worker gets to import the solver stack and report ready.
+START_TIMEOUT = 120.0
+
+
+class MissingDependency(QPControlError, ImportError):
+    """An optional dependency (matplotlib, dask distributed) is not installed; the message says which extra."""
+
+
+def _resolve(target: str | None) -> Callable[[Any], dict[str, Any]]:
+    if target is None:
+        from .check import execute
+
+        return execute
+    mod, _, fn = target.partition(":")
+    return getattr(importlib.import_module(mod), fn)  # type: ignore[no-any-return]
+
+
+def _worker_main(conn: Any, target: str | None) -> None:
+    """A worker: import once, then run tasks from the pipe until told to stop (``None``)."""
+    fn = _resolve(target)
+    from .check import failure_record
+
+    conn.send(("ready", None, None))
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        idx, task = msg
+        try:
+            rec = fn(task)
+        except Exception as exc:  # reported as the task's outcome; the worker lives on
+            rec = failure_record(task, "solver_error", f"{type(exc).__name__}: {exc}")
+        conn.send(("done", idx, rec))
+
+
+class _Worker:
+    def __init__(self, ctx: Any, target: str | None) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, target), daemon=True)
+        self.proc.start()
+        child.close()
+        self.ready = False
+        self.started = time.monotonic()
+        self.index: int | None = None
+        self.deadline = 0.0
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+
+class LocalExecutor:
+    """A pool of worker processes with a time limit per task (module docstring).
+
+    Parameters
+    ----------
+    jobs : int
+        Number of worker processes (at least 1).
+    """
+
+    def __init__(self, jobs: int = 1) -> None:
+        self.jobs = max(1, int(jobs))
+        self.restarts = 0
+
+    def map(self, tasks: list[Any], *, progress: Callable[[dict[str, Any]], None] | None = None,
+            target: str | None = None) -> list[dict[str, Any]]:
+        """Run ``tasks`` and return their records in order (``target``: ``"module:function"`` per task)."""
+        from .check import failure_record
+
+        if not tasks:
+            return []
+        ctx = mp.get_context("spawn")
+        pending = deque(range(len(tasks)))
+        results: list[dict[str, Any] | None] = [None] * len(tasks)
+        workers = [_Worker(ctx, target) for _ in range(min(self.jobs, len(tasks)))]
+        start_failures, why = 0, "no worker process could be started"
+
+        def finish(i: int, rec: dict[str, Any]) -> None:
+            results[i] = rec
+            if progress is not None:
+                progress(rec)
+
+        def replace(w: _Worker) -> None:
+            w.kill()
+            workers.remove(w)
+            self.restarts += 1
+            if pending:
+                workers.append(_Worker(ctx, target))
+
+        try:
+            while pending or any(w.index is not None for w in workers):
+                if not workers:  # every worker failed to start
+                    break
+                for w in workers:
+                    if w.ready and w.index is None and pending:
+                        i = pending.popleft()
+                        w.index, w.deadline = i, time.monotonic() + tasks[i].timeout
+                        w.conn.send((i, tasks[i]))
+                now = time.monotonic()
+                limits = [w.deadline if w.ready else w.started + START_TIMEOUT for w in workers
+                          if w.index is not None or not w.ready]
+                ready = wait([w.conn for w in workers], timeout=max(0.0, min(limits) - now) if limits else None)
+                for w in list(workers):
+                    if w.conn in ready:
+                        try:
+                            kind, i, rec = w.conn.recv()
+                        except (EOFError, OSError):
+                            w.proc.join(1)
+                            code = w.proc.exitcode
+                            if w.index is not None:
+                                finish(w.index, failure_record(tasks[w.index], "solver_error",
+                                                               f"the worker process died (exit code {code})"))
+                            elif not w.ready:
+                                start_failures += 1
+                                if start_failures > 2 * self.jobs:
+                                    pending.clear()  # the interpreter cannot even start: give up below
+                                    why = f"worker processes fail to start (exit code {code})"
+                            replace(w)
+                            continue
+                        if kind == "ready":
+                            w.ready = True
+                        else:
+                            w.index = None
+                            finish(i, rec)
+                now = time.monotonic()
+                for w in list(workers):
+                    if w.index is not None and now > w.deadline:
+                        finish(w.index, failure_record(tasks[w.index], "timeout",
+                                                       f"stopped after {tasks[w.index].timeout:g} s"))
+                        w.index = None
+                        replace(w)
+                    elif not w.ready and now > w.started + START_TIMEOUT:
+                        replace(w)
+            for i, rec in enumerate(results):
+                if rec is None:
+                    finish(i, failure_record(tasks[i], "solver_error", why))
+        finally:
+            for w in workers:
+                try:
+                    w.conn.send(None)
+                except (OSError, ValueError):
+                    pass
+            for w in workers:
+                w.proc.join(2)
+                w.kill()
+        return [r for r in results if r is not None]
+
+    def close(self) -> None:
+        """Nothing to release: the workers of a run end with it."""
+
+
+class DaskExecutor:
+    """Submit the tasks to a Dask distributed scheduler (module docstring).
+
+    Parameters
+    ----------
+    address : str
+        The scheduler, ``tcp://host:8786``.
+
+    Raises
+    ------
+    MissingDependency
+        If ``distributed`` is not installed.
+    QPControlError
+        If the scheduler cannot be reached.
+    """
+
+    def __init__(self, address: str, *, connect_timeout: float = 20.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise MissingDependency("--cluster needs dask distributed: pip install 'qpcontrol[distributed]'") from None
+        try:
+            self.client = Client(address, timeout=f"{connect_timeout}s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise QPControlError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+    def map(self, tasks: list[Any], *, progress: Callable[[dict[str, Any]], None] | None = None,
+            target: str | None = None) -> list[dict[str, Any]]:
+        """Run ``tasks`` on the cluster and return their records in order."""
+        from distributed import as_completed
+
+        from .check import execute_limited, failure_record
+
+        fn = execute_limited if target is None else _resolve(target)
+        futures = [self.client.submit(fn, t, pure=False) for t in tasks]
+        where = {f.key: i for i, f in enumerate(futures)}
+        results: list[dict[str, Any] | None] = [None] * len(tasks)
+        for fut in as_completed(futures):
+            i = where[fut.key]
+            try:
+                rec = fut.result()
+            except Exception as exc:  # KilledWorker (a crashing solver), or a failure of the cluster
+                rec = failure_record(tasks[i], "solver_error", f"{type(exc).__name__}: {exc}")
+            results[i] = rec
+            if progress is not None:
+                progress(rec)
+            fut.release()
+        return [r for r in results if r is not None]
+
+    def close(self) -> None:
+        """Disconnect from the scheduler (the cluster keeps running)."""
+        self.client.close()

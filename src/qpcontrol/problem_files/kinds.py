@@ -1,0 +1,170 @@
+r"""The registry of problem kinds: for each ``kind``, its data keys, its builder and its closed form.
+
+A :class:`Kind` is data plus two functions:
+
+* ``build(data, rng) -> Case``: the file's validated ``[data]`` to a
+  :class:`~qpcontrol.program.QuadraticProgram` (through the modelling DSL and ``QP.compile()``)
+  together with the closed-form answer it must reproduce;
+* ``generate(random, rng) -> dict`` (optional): the data of a ``data.random`` table for one seed.
+
+A :class:`Case` says how to compare: entry by entry for the variables named in ``reference``
+(where the minimiser is unique), or by the objective only (degenerate problems).
+
+Adding kinds is one module: it defines its :class:`Kind` records and lists them in ``KINDS``;
+:data:`MODULES` names it.  A module whose law is not importable yet (``qpcontrol`` lacks its
+names) is skipped, so the registry works while the laws are being written.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..exceptions import ProblemFileError
+from .schema import Key
+
+__all__ = ["Kind", "Case", "registry", "get_kind", "unavailable_modules", "MODULES", "OPTIONAL"]
+
+#: modules that define kinds (each has a ``KINDS`` list).
+MODULES = (
+    "qpcontrol.problem_files.kinds_lq",
+    "qpcontrol.problem_files.kinds_process",
+    "qpcontrol.problem_files.kinds_qp",
+    "qpcontrol.problem_files.kinds_ik",
+)
+
+#: modules whose laws may not be merged yet: skipped (with the reason kept) while their names are missing.
+OPTIONAL = frozenset({"qpcontrol.problem_files.kinds_ik"})
+
+
+@dataclass
+class Case:
+    """One built problem: the program every solver gets and the closed form it must reproduce.
+
+    Attributes
+    ----------
+    program : QuadraticProgram
+        The standard form, built through the modelling DSL.
+    reference : dict of str to ndarray
+        Closed-form value of each compared variable block (``program.variables`` names). Empty:
+        compare the objective only (the minimiser is not unique).
+    objective : float or None
+        The closed-form optimal objective (None: not known; then the solvers' median is the reference).
+    closed_form : str
+        What the reference is, for a person ("Riccati rollout (eqs. 24-27)").
+    cross_check : float or None
+        Largest deviation between two independent closed forms (e.g. the structured and the
+        general Riccati recursion), shown on the closed-form row.
+    extras : dict
+        Whatever the plot of this kind needs (trajectories, configurations, targets).
+    """
+
+    program: Any
+    reference: dict[str, np.ndarray]
+    objective: float | None
+    closed_form: str
+    cross_check: float | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A problem kind (module docstring).
+
+    Attributes
+    ----------
+    name : str
+    summary : str
+        One line for the documentation.
+    equations : str
+        The seed equations it implements, e.g. ``"(17)-(27)"``.
+    keys : tuple of Key
+        The keys of its ``[data]`` table.
+    build : callable
+        ``(data: dict, expected: dict) -> Case``, on validated data (``expected`` is the file's table).
+    random_keys : tuple of Key
+        Keys of its ``data.random`` table (empty: the kind has no generator).
+    generate : callable, optional
+        ``(random: dict, rng) -> dict`` of data values, validated like inline data.
+    finish : callable, optional
+        ``(data: dict, file: str) -> dict``: rules across keys (a target's length against its task
+        map, "A and B, or a model"), run after the key-by-key validation; raises
+        :class:`~qpcontrol.exceptions.ProblemFileError` naming the key.
+    expand : callable, optional
+        ``(model: dict, raw: dict) -> dict``: the data keys a named model (the validated ``data.model`` table)
+        stands for; a key given both ways is an error.
+    plot : callable, optional
+        ``(case, solution, figure) -> None``: draws the picture of ``qpcontrol plot``.
+    """
+
+    name: str
+    summary: str
+    equations: str
+    keys: tuple[Key, ...]
+    build: Callable[..., Case]
+    random_keys: tuple[Key, ...] = ()
+    generate: Callable[..., dict[str, Any]] | None = None
+    finish: Callable[..., dict[str, Any]] | None = None
+    expand: Callable[..., dict[str, Any]] | None = None
+    plot: Callable[..., Any] | None = None
+
+    @property
+    def data_keys(self) -> tuple[Key, ...]:
+        """The ``[data]`` keys including the ``random`` table where the kind has a generator."""
+        npz = Key("file", "str", "an .npz archive beside this file whose arrays are further data keys",
+                  '"matrices.npz"', default=None)
+        if not self.random_keys:
+            return (*self.keys, npz)
+        rnd = Key("random", "table", "generate the keys marked *generated* from a seed instead of writing them "
+                  "(`qpcontrol check --seeds N` re-generates them per seed)", "", default=None, keys=self.random_keys)
+        return (*self.keys, npz, rnd)
+
+
+_REGISTRY: dict[str, Kind] | None = None
+_SKIPPED: dict[str, str] = {}
+
+
+def registry() -> dict[str, Kind]:
+    """Every available kind, by name (modules whose law is not in ``qpcontrol`` yet are skipped)."""
+    global _REGISTRY
+    if _REGISTRY is None:
+        reg: dict[str, Kind] = {}
+        for mod in MODULES:
+            try:
+                m = importlib.import_module(mod)
+            except ImportError as exc:  # a law not merged yet: its kinds are unavailable, say why
+                if mod not in OPTIONAL:
+                    raise
+                _SKIPPED[mod] = str(exc)
+                continue
+            for k in m.KINDS:
+                reg[k.name] = k
+        _REGISTRY = reg
+    return _REGISTRY
+
+
+def unavailable_modules() -> dict[str, str]:
+    """Kind modules that could not be imported, with the reason."""
+    registry()
+    return dict(_SKIPPED)
+
+
+def get_kind(name: str, file: str = "<problem>") -> Kind:
+    """The kind called ``name``.
+
+    Raises
+    ------
+    ProblemFileError
+        If there is none; the message lists the kinds and the closest name.
+    """
+    import difflib
+
+    reg = registry()
+    if name in reg:
+        return reg[name]
+    near = difflib.get_close_matches(name, list(reg), n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    raise ProblemFileError(f"{file}: kind: unknown kind {name!r}{hint}; expected one of {sorted(reg)}")
