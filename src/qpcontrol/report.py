@@ -69,7 +69,7 @@ def render_summary(records: list[dict[str, Any]], wall: float | None = None) -> 
         lines.append(f"  {r['verdict'].upper()}: {r['problem']}{seed} {r['solver']} ({r['status']}): {r['message']}")
     known = [r for r in records if r["verdict"] == "known issue"]
     for r in known:
-        lines.append(f"  known issue: {r['problem']} {r['solver']}: {r['message']}")
+        lines.append(f"  {r['problem']} {r['solver']}: {r['message']}")
     return "\n".join(lines)
 
 

@@ -244,8 +244,8 @@ def _plot_lq(case: Case, solution: Any, fig: Any) -> None:
     ax1.set_title("closed form (thick) and QP solution (dashed)")
 
 
-_LQG_KEYS = (*LQ_KEYS, _NOISE,
-             Key("model", "table", "a named process model instead of A and B", "", default=None, keys=_MODEL_KEYS))
+_MODEL = Key("model", "table", "a named process model instead of A and B", "", default=None, keys=_MODEL_KEYS)
+_LQG_KEYS = (*LQ_KEYS, _NOISE, _MODEL)
 _LAYOUT = Key("layout", "str", "variable order of the QP: stage-wise (x0 u0 x1 ..., with HPIPM's structure) or "
               "blocked (all states, then all controls)", '"stagewise"', default="stagewise",
               choices=("stagewise", "blocked"))
@@ -254,7 +254,7 @@ KINDS = [
     Kind("lqg", "finite-horizon LQG: the whole-horizon QP against the Riccati policy", "(17)-(27)", _LQG_KEYS,
          _build_lqg, _LQ_RANDOM, _generate, _finish_lq, _expand, _plot_lq),
     Kind("lq_qp", "the LQ problem as one QP in a chosen layout, against Riccati and a dense KKT solve", "(15)-(27)",
-         (*LQ_KEYS, _LAYOUT), _build_lq_qp, _LQ_RANDOM, _generate, _finish_lq, None, _plot_lq),
+         (*LQ_KEYS, _LAYOUT, _MODEL), _build_lq_qp, _LQ_RANDOM, _generate, _finish_lq, _expand, _plot_lq),
     Kind("message_passing", "posterior state means by forward-backward messages against the noise-as-control QP",
          "(28)-(44)", (*LQ_KEYS, _NOISE), _build_message_passing, _LQ_RANDOM, _generate, _finish_lq, None,
          _plot_lq),

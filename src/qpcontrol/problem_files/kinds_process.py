@@ -187,14 +187,15 @@ def _build(kind: str, data: dict[str, Any]) -> Case:
         x0 = np.concatenate([q0, qd0])
     R[0], r[0] = 0.0, 0.0  # x_0 is given: its cost is a constant
     prob = proc.problem(R, r, H)
-    res = riccati(prob)
+    # the QP is the noise-free problem: same policy, value without the noise terms tr(V_{t+1} Q_t)
+    res = riccati(prob.with_noise(np.zeros_like(prob.Q)))
     traj = rollout(prob, x0, res)
     J0 = res.value(0, x0)
     if kind == "kinematic_process":
         cross = abs(traj.cost - J0) / max(1.0, abs(J0))
         what = "Riccati rollout of the kinematic process (eqs. 24-27, 45-49)"
     else:
-        st = riccati_structured(prob, proc)
+        st = riccati_structured(prob.with_noise(np.zeros_like(prob.Q)), proc)
         cross = max(_rel(st.K, res.K), _rel(st.V, res.V), _rel(st.k, res.k))
         what = "Riccati rollout (eqs. 24-27); cross-check: the block recursion (56)-(58)/(63)-(65), corrected"
     prog = build_lq_qp(prob, x0).compile()
