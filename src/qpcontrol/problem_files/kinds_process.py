@@ -91,13 +91,15 @@ def _keys(kind: str) -> tuple[Key, ...]:
         Key("q0", "vector", "initial configuration (also the linearisation point of the task maps)",
             "[0.3, 0.6, 0.9]", shape=("d",)),
         Key("T", "int", "horizon (steps)", "20", minimum=1),
-        Key("H", "weight", "control cost u'Hu (positive definite; a number means that multiple of I)", "1.0",
-            shape=("d", "d"), definite="pd"),
+        # torques against gravity need a small H in the template: with H = 1, tau = 0.1 OSQP and SCS stop at
+        # their iteration limit on the planar3 template (measured here)
+        Key("H", "weight", "control cost u'Hu (positive definite; a number means that multiple of I)",
+            "0.001" if kind == "dynamic_process" else "1.0", shape=("d", "d"), definite="pd"),
     ]
     if second:
         keys += [
             Key("qd0", "vector", "initial joint velocity (default 0)", "[0.0, 0.0, 0.0]", default=None, shape=("d",)),
-            Key("tau", "float", "the time step tau [s]", "0.1", minimum=1e-9),
+            Key("tau", "float", "the time step tau [s]", "0.05", minimum=1e-9),
             Key("W", "weight", "precision of the position noise of eq. (52)/(59) (default: none)", "1000.0",
                 default=None, shape=("d", "d"), definite="pd"),
             Key("integrator", "str", "semi-implicit (eq. 52: q_{t+1} = q_t + tau qd_{t+1}) or explicit "

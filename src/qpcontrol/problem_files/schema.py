@@ -255,7 +255,7 @@ def _shaped(key: Key, arr: np.ndarray, dims: Dims, file: str, path: str) -> np.n
     alt = ""
     if over_sym is not None:
         s1, _ = dims.describe(rules)
-        s2, _ = dims.describe((over_sym, *rules))
+        s2, why = dims.describe((over_sym, *rules))
         alt = f"{s1} or {s2}"
     want = alt or shown
     if arr.ndim != len(full_rules):

@@ -1,0 +1,281 @@
+"""Problem files: the schema's rejections (file:key messages), the generated docs, templates, archives, seeds,
+and each kind's closed form against an independent ground truth (dense numpy KKT, Gaussian conditioning,
+scipy's discretisation, cvxpy)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpcontrol import ProblemFileError
+from qpcontrol.problem_files import build_case, load_problem, load_text, registry
+from qpcontrol.problem_files.docgen import markdown, template
+from qpcontrol.check import C_FACTOR
+from qpcontrol.tolerances import HIGH, MID
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "problems"
+
+LQG = """kind = "lqg"
+[data]
+T = 5
+A = [[1.0, 0.1], [0.0, 1.0]]
+B = [[0.005], [0.1]]
+R = [[1.0, 0.0], [0.0, 0.1]]
+H = 0.01
+x0 = [1.0, 0.0]
+"""
+
+PROCESS = """kind = "kinematic_process"
+[data]
+q0 = [0.3, 0.6, 0.9]
+T = 6
+H = 1.0
+[[data.tasks]]
+map = "position"
+target = [1.2, 1.5]
+[[data.tasks]]
+map = "joints"
+target = [0.3, 0.6, 0.9]
+precision = 0.5
+"""
+
+#: (name, file text, regex of the message): each must be rejected at load, naming file and key path
+BAD = [
+    ("missing key", LQG.replace("H = 0.01\n", ""), r"bad\.toml: data\.H: missing required key"),
+    ("unknown key", LQG.replace("H = 0.01", "Hh = 0.01"), r"bad\.toml: data\.Hh: unknown key \(did you mean 'H'\?\)"),
+    ("unknown top key", "tolerence = 'mid'\n" + LQG, r"bad\.toml: tolerence: unknown key \(did you mean 'tolerance'\?\)"),
+    ("wrong shape", LQG.replace("B = [[0.005], [0.1]]", "B = [[0.005], [0.1], [0.2]]"),
+     r"bad\.toml: data\.B: must have shape \(2, m\) or \(5, 2, m\) \(T = 5 from data\.T; n = 2 from data\.A\); "
+     r"got \(3, 1\)"),
+    ("non-SPD weight", LQG.replace("H = 0.01", "H = [[-1.0]]"),
+     r"bad\.toml: data\.H: must be a symmetric positive definite \(1, 1\) matrix; its smallest eigenvalue is -1"),
+    ("not PSD", LQG.replace("R = [[1.0, 0.0], [0.0, 0.1]]", "R = [[1.0, 2.0], [2.0, 1.0]]"),
+     r"data\.R: must be a symmetric positive semidefinite \(2, 2\) matrix; its smallest eigenvalue is -1"),
+    ("not symmetric", LQG.replace("R = [[1.0, 0.0], [0.0, 0.1]]", "R = [[1.0, 1.0], [0.0, 1.0]]"),
+     r"data\.R: must be a symmetric \(2, 2\) matrix; got \[0\]\[1\] = 1 but \[1\]\[0\] = 0"),
+    ("malformed TOML", LQG.replace("T = 5", "T = = 5"), r"bad\.toml:3:5: Invalid value"),
+    ("unknown kind", LQG.replace('"lqg"', '"lqr"'), r"bad\.toml: kind: unknown kind 'lqr' \(did you mean 'lqg'\?\)"),
+    ("unknown solver", 'solvers = ["osqpp"]\n' + LQG,
+     r"bad\.toml: solvers\[0\]: unknown or uninstalled solver 'osqpp' \(did you mean 'osqp'\?\)"),
+    ("wrong type", LQG.replace("T = 5", 'T = "ten"'), r"data\.T: expected an integer; got the string 'ten'"),
+    ("ragged rows", LQG.replace("[[1.0, 0.1], [0.0, 1.0]]", "[[1.0, 0.1], [0.0]]"),
+     r"data\.A: expected a numeric matrix; got ragged rows \(lengths 2, 1\)"),
+    ("non-numeric entry", LQG.replace("[[1.0, 0.1], [0.0, 1.0]]", '[[1.0, "a"], [0.0, 1.0]]'),
+     r"data\.A: non-numeric entry at \[0\]\[1\]"),
+    ("NaN literal", LQG.replace("x0 = [1.0, 0.0]", "x0 = [nan, 0.0]"), r"data\.x0\[0\]: is NaN"),
+    ("infinite entry", LQG.replace("x0 = [1.0, 0.0]", "x0 = [inf, 0.0]"), r"data\.x0\[0\]: is inf; expected a finite"),
+    ("missing horizon", LQG.replace("T = 5\n", ""), r"data\.T: missing: every matrix is constant"),
+    ("bad tier", 'tolerance = "hihg"\n' + LQG, r"tolerance: unknown value 'hihg' \(did you mean 'high'\?\); "
+     r"expected one of \['exact', 'high', 'mid', 'low'\]"),
+    ("bad expected", LQG + '[expected]\nstatus = "feasible"\n', r"expected\.status: unknown value 'feasible'"),
+    ("no data", 'kind = "lqg"\n', r"bad\.toml: data: missing required table \[data\]"),
+    ("task precision", PROCESS.replace("precision = 0.5", "precision = -1.0"),
+     r"bad\.toml: data\.tasks\[1\]\.precision: must be >= 0; got -1\.0"),
+    ("task target length", PROCESS.replace("target = [1.2, 1.5]", "target = [1.2, 1.5, 0.0]"),
+     r"data\.tasks\[0\]\.target: must have shape \(2,\) for map 'position' of robot 'planar3'; got \(3,\)"),
+    ("task unknown map", PROCESS.replace('map = "position"', 'map = "positon"'),
+     r"data\.tasks\[0\]\.map: unknown value 'positon' \(did you mean 'position'\?\)"),
+    ("robot size", PROCESS.replace("q0 = [0.3, 0.6, 0.9]", 'q0 = [0.3, 0.6]\nrobot = "panda"'),
+     r"data\.q0: must have shape \(7,\) for robot 'panda'; got \(2,\)"),
+    ("model and A", LQG.replace("x0 = [1.0, 0.0]", "x0 = [1.0, 0.0]\nmodel = {name = 'mass_chain', masses = 1}"),
+     r"data\.A: given both here and by data\.model"),
+    ("qp sides without rows", 'kind = "qp"\n[data]\nP = [[1.0]]\nq = [1.0]\nl = [0.0]\n',
+     r"data\.l: sides given without rows data\.C"),
+]
+
+
+@pytest.mark.parametrize("text,pattern", [pytest.param(t, p, id=n) for n, t, p in BAD])
+def test_bad_file_rejected_with_file_and_key(tmp_path, text, pattern):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    before = f.read_bytes()
+    with pytest.raises(ProblemFileError, match=pattern) as exc:
+        load_problem(f)
+    assert str(exc.value).startswith(str(f)), str(exc.value)  # the file is named first
+    assert f.read_bytes() == before  # nothing written
+
+
+def test_unreadable_and_missing_paths(tmp_path):
+    from qpcontrol.problem_files import expand_paths
+
+    with pytest.raises(ProblemFileError, match="no such file or folder"):
+        expand_paths([str(tmp_path / "nope.toml")])
+    with pytest.raises(ProblemFileError, match=r"no problem files \(\*\.toml\)"):
+        expand_paths([str(tmp_path)])
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(ProblemFileError, match="cannot read the file"):
+        load_problem(tmp_path / "bin.toml")
+
+
+def test_docs_are_generated_from_the_schema():
+    """docs/problem-files.md is exactly what the schema generates (regenerate with the docgen module)."""
+    doc = (ROOT / "docs" / "problem-files.md").read_text()
+    assert doc == markdown(), "run: python -m qpcontrol.problem_files.docgen > docs/problem-files.md"
+    for name, kind in registry().items():
+        assert f"### `{name}`" in doc
+        for key in kind.data_keys:
+            assert f"`data.{key.name}`" in doc
+
+
+@pytest.mark.parametrize("kind", sorted(registry()))
+def test_template_of_every_kind_loads_and_builds(kind):
+    spec = load_text(template(kind), f"{kind}.toml")
+    case = build_case(spec)
+    assert case.program.n > 0 and spec.kind == kind
+
+
+def test_npz_archive_equals_inline(tmp_path):
+    inline = 'kind = "qp"\n[data]\nP = [[4.0, 1.0], [1.0, 2.0]]\nq = [1.0, 1.0]\n'
+    np.savez(tmp_path / "m.npz", P=np.array([[4.0, 1.0], [1.0, 2.0]]), q=np.array([1.0, 1.0]))
+    (tmp_path / "a.toml").write_text('kind = "qp"\n[data]\nfile = "m.npz"\n')
+    a = build_case(load_problem(tmp_path / "a.toml")).program
+    b = build_case(load_text(inline, "b.toml")).program
+    assert (a.P != b.P).nnz == 0 and np.array_equal(a.q, b.q)
+    (tmp_path / "c.toml").write_text('kind = "qp"\n[data]\nfile = "m.npz"\nq = [0.0, 0.0]\n')
+    with pytest.raises(ProblemFileError, match=r"c\.toml: data\.q: given both inline and in m\.npz"):
+        load_problem(tmp_path / "c.toml")
+    (tmp_path / "d.toml").write_text('kind = "qp"\n[data]\nfile = "missing.npz"\n')
+    with pytest.raises(ProblemFileError, match=r"d\.toml: data\.file: cannot read"):
+        load_problem(tmp_path / "d.toml")
+
+
+def test_seeds_regenerate_random_data():
+    spec = load_text('kind = "lqg"\n[data]\nrandom = {seed = 3, n = 3, m = 1, T = 4}\n', "r.toml")
+    a, b, c = build_case(spec, 3), build_case(spec, 3), build_case(spec, 4)
+    assert spec.seed == 3 and spec.with_seed(4).seed == 4
+    np.testing.assert_array_equal(a.reference["x"], b.reference["x"])
+    assert not np.allclose(a.reference["x"], c.reference["x"])
+    for case in (a, c):  # each seed's program starts where its closed form starts
+        np.testing.assert_array_equal(_x0_of(case.program), case.reference["x"][0])
+
+
+def _x0_of(prog):
+    """The initial state pinned by the program's ``x0`` equality rows."""
+    idx = prog.constraints["x0"].index
+    return prog.l[idx]
+
+
+def _dense_kkt(prog):
+    """Equality-constrained minimiser by one dense numpy solve (independent of every solver and of Riccati)."""
+    P, C = prog.P.toarray(), prog.C.toarray()
+    n, m = P.shape[0], C.shape[0]
+    K = np.block([[P, C.T], [C, np.zeros((m, m))]])
+    return np.linalg.solve(K, np.concatenate([-prog.q, prog.l]))[:n]
+
+
+@pytest.mark.parametrize("path", ["lqg/mass_chain.toml", "lqg/double_integrator.toml", "lqg/stagewise_chain.toml",
+                                  "processes/kinematic_planar3_via.toml", "processes/dynamic_planar2.toml",
+                                  "processes/pseudo_dynamic_explicit.toml", "message_passing/noisy.toml"])
+def test_closed_form_equals_dense_kkt_of_the_program(path):
+    case = build_case(load_problem(PROBLEMS / path))
+    prog = case.program
+    x = _dense_kkt(prog)
+    for name, ref in case.reference.items():
+        got = x[prog.variables[name]]
+        np.testing.assert_allclose(got, ref, rtol=HIGH.rtol, atol=HIGH.atol * max(1.0, np.abs(ref).max()))
+    assert prog.objective(x) == pytest.approx(case.objective, rel=HIGH.rtol, abs=HIGH.atol)
+
+
+def test_message_passing_reference_is_the_gaussian_posterior_mean():
+    """Posterior mean of x_1..x_T by conditioning the joint Gaussian prior on the task likelihoods, densely."""
+    from qpcontrol.problem_files.kinds_lq import lq_problem
+    from qpcontrol.problem_files.load import resolve_data
+
+    spec = load_problem(PROBLEMS / "message_passing/noisy.toml")
+    data = resolve_data(registry()["message_passing"], spec.path, spec.raw_data, spec.seed)
+    p = lq_problem(data)
+    T, n = p.T, p.n
+    Sig = [p.Q[t] + p.B[t] @ np.linalg.solve(p.H[t], p.B[t].T) for t in range(T)]
+    # x_{t+1} = A_t x_t + a_t + e_t: stacked x = mu + G e with G lower block-triangular
+    mu = np.zeros((T + 1, n))
+    mu[0] = data["x0"]
+    for t in range(T):
+        mu[t + 1] = p.A[t] @ mu[t] + p.a[t]
+    G = np.zeros((T * n, T * n))
+    for i in range(T):
+        M = np.eye(n)
+        for j in range(i, -1, -1):
+            G[i * n:(i + 1) * n, j * n:(j + 1) * n] = M
+            M = M @ p.A[j]
+    S = G @ _blockdiag(Sig) @ G.T
+    Rb, rb = _blockdiag(list(p.R[1:])), p.r[1:].ravel()
+    mean = np.linalg.solve(np.eye(T * n) + S @ Rb, mu[1:].ravel() + S @ rb)
+    case = build_case(spec)
+    np.testing.assert_allclose(case.reference["x"][1:].ravel(), mean, rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def _blockdiag(mats):
+    n = mats[0].shape[0]
+    out = np.zeros((n * len(mats), n * len(mats)))
+    for i, M in enumerate(mats):
+        out[i * n:(i + 1) * n, i * n:(i + 1) * n] = M
+    return out
+
+
+def test_mass_chain_discretisation_against_scipy():
+    from scipy.signal import cont2discrete
+
+    from qpcontrol.problem_files.kinds_lq import mass_chain
+
+    model = {"masses": 3, "mass": 2.0, "stiffness": 1.5, "damping": 0.0, "variation": 0.0, "dt": 0.1,
+             "actuated": [0, 2]}
+    out = mass_chain(model, None)
+    K = np.array([[-3.0, 1.5, 0.0], [1.5, -3.0, 1.5], [0.0, 1.5, -1.5]])  # wall-m1-m2-m3, free end
+    Ac = np.block([[np.zeros((3, 3)), np.eye(3)], [K / 2.0, np.zeros((3, 3))]])
+    Bc = np.zeros((6, 2))
+    Bc[3, 0] = Bc[5, 1] = 0.5
+    Ad, Bd, *_ = cont2discrete((Ac, Bc, np.eye(6), np.zeros((6, 2))), 0.1, method="zoh")
+    np.testing.assert_allclose(out["A"], Ad, rtol=HIGH.rtol, atol=HIGH.atol)
+    np.testing.assert_allclose(out["B"], Bd, rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def test_planted_qp_optimum_by_cvxpy(rng):
+    cp = pytest.importorskip("cvxpy")
+    from qpcontrol.problem_files.kinds_qp import planted_qp
+
+    rnd = {"n": 6, "equalities": 2, "inequalities": 5, "bounds": True, "cond": 50.0}
+    d = planted_qp(rnd, rng)
+    x = cp.Variable(6)
+    cons = [d["C"] @ x <= d["u"], d["C"] @ x >= np.where(np.isfinite(d["l"]), d["l"], -1e30), x >= d["lb"],
+            x <= d["ub"]]
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, cp.psd_wrap(d["P"])) + d["q"] @ x), cons)
+    prob.solve(solver=cp.CLARABEL)
+    np.testing.assert_allclose(x.value, d["planted_x"], rtol=MID.rtol, atol=MID.atol)
+
+
+@pytest.mark.parametrize("name", ["hs21", "hs35", "hs51", "hs76"])
+def test_inline_hs_problems_against_cvxpy(name):
+    """The literature objectives written in problems/qp/hs*.toml, re-derived by cvxpy from the same data."""
+    cp = pytest.importorskip("cvxpy")
+    spec = load_problem(PROBLEMS / "qp" / f"{name}.toml")
+    d = spec.raw_data
+    P, q = np.array(d["P"], float), np.array(d["q"], float)
+    x = cp.Variable(q.size)
+    cons = []
+    if "C" in d:
+        C = np.array(d["C"], float)
+        lo, hi = np.array(d.get("l", [-np.inf] * len(C)), float), np.array(d.get("u", [np.inf] * len(C)), float)
+        cons += [C[i] @ x >= lo[i] for i in range(len(C)) if np.isfinite(lo[i])]
+        cons += [C[i] @ x <= hi[i] for i in range(len(C)) if np.isfinite(hi[i])]
+    for key, op in (("lb", lambda a, b: a >= b), ("ub", lambda a, b: a <= b)):
+        if key in d:
+            b = np.array(d[key], float)
+            cons += [op(x[i], b[i]) for i in range(b.size) if np.isfinite(b[i])]
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, cp.psd_wrap(P)) + q @ x + d.get("r", 0.0)), cons)
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.value == pytest.approx(spec.expected["objective"], rel=C_FACTOR * HIGH.rtol, abs=C_FACTOR * HIGH.atol)
+    if "x" in spec.expected:
+        np.testing.assert_allclose(x.value, spec.expected["x"], rtol=MID.rtol, atol=MID.atol)
+
+
+def test_every_problem_file_loads_and_documents_its_kind():
+    files = sorted(PROBLEMS.rglob("*.toml"))
+    assert len(files) >= 18
+    kinds = {load_problem(f).kind for f in files}
+    assert {"lqg", "lq_qp", "message_passing", "kinematic_process", "pseudo_dynamic_process", "dynamic_process",
+            "qp"} <= kinds
+    assert all(re.match(r"kind = ", f.read_text()) for f in files)
