@@ -93,7 +93,7 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     elif json_out:
         with open(json_out, "w", encoding="utf-8") as fh:
             write_json(records, fh)
-    return engine.exit_code(records)
+    raise click.exceptions.Exit(engine.exit_code(records))
 
 
 def _default_solver(spec: Any, case: Any, name: str | None) -> str:
@@ -147,7 +147,7 @@ def solve(file: str, solver: str | None, as_json: bool, debug: bool) -> int:
         click.echo(json.dumps(out))
     else:
         click.echo(render_solution(spec, case, sol, rec))
-    return 0 if rec["verdict"] not in ("disagree", "failed") else 1
+    raise click.exceptions.Exit(0 if rec["verdict"] not in ("disagree", "failed") else 1)
 
 
 def _version(module: str) -> str:

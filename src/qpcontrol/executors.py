@@ -219,7 +219,7 @@ class DaskExecutor:
         futures = [self.client.submit(fn, t, pure=False) for t in tasks]
         where = {f.key: i for i, f in enumerate(futures)}
         results: list[dict[str, Any] | None] = [None] * len(tasks)
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=self.client.loop):
             i = where[fut.key]
             try:
                 rec = fut.result()
