@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpcontrol.check import CLOSED_FORM, C_FACTOR, Task, clean, execute, exit_code, finalize, plan, run
+from qpcontrol.check import (CLOSED_FORM, C_FACTOR, Task, clean, execute, exit_code, failure_record, finalize, plan,
+                             run)
 from qpcontrol.executors import LocalExecutor
 from qpcontrol.problem_files import load_problem, load_text
 from qpcontrol.tolerances import tier
@@ -104,7 +105,7 @@ def test_pool_survives_a_hang_and_a_crash_and_is_reused():
     spec = load_text(HS21, "hs21.toml")
     tasks = [Task(spec, None, s, 3.0, i) for i, s in enumerate(["daqp", "osqp", "piqp", "clarabel", "daqp", "piqp"])]
     ex = LocalExecutor(2)
-    recs = ex.map(tasks, target="tests.problem_files.faulty:hang_or_crash")
+    recs = ex.map(tasks, target="tests.problem_files.faulty:hang_or_crash", failure=failure_record)
     status = [r["status"] for r in recs]
     assert status == ["optimal", "timeout", "optimal", "solver_error", "optimal", "optimal"], recs
     assert "stopped after 3 s" in recs[1]["message"] and "died" in recs[3]["message"]
@@ -115,7 +116,7 @@ def test_pool_survives_a_hang_and_a_crash_and_is_reused():
 def test_workers_are_reused_across_tasks():
     spec = load_text(HS21, "hs21.toml")
     tasks = [Task(spec, None, "daqp", 30.0, i) for i in range(8)]
-    recs = LocalExecutor(2).map(tasks, target="tests.problem_files.faulty:pid_of_worker")
+    recs = LocalExecutor(2).map(tasks, target="tests.problem_files.faulty:pid_of_worker", failure=failure_record)
     assert len({r["message"] for r in recs}) <= 2  # two interpreters served eight tasks
 
 

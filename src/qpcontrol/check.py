@@ -35,7 +35,7 @@ import numpy as np
 
 from .exceptions import QPControlError
 
-__all__ = ["Task", "plan", "execute", "execute_limited", "finalize", "run", "exit_code", "RECORD_KEYS",
+__all__ = ["Task", "plan", "execute", "execute_limited", "failure_record", "finalize", "run", "exit_code", "RECORD_KEYS",
            "CLOSED_FORM", "C_FACTOR", "comparable"]
 
 #: solver name of the closed-form row.
@@ -331,8 +331,10 @@ def run(specs: list[Any], *, solvers: list[str] | None = None, seeds: int = 1, j
 
     tasks = plan(specs, solvers=solvers, seeds=seeds, timeout=timeout)
     ex: Any = DaskExecutor(cluster) if cluster else LocalExecutor(jobs)
+    # the local workers can be killed at the time limit; a Dask task must bound its own time
+    fn = target or ("qpcontrol.check:execute_limited" if cluster else "qpcontrol.check:execute")
     try:
-        records = ex.map(tasks, progress=progress, target=target)
+        records = ex.map(tasks, target=fn, failure=failure_record, progress=progress)
     finally:
         ex.close()
     return finalize(records, tasks)

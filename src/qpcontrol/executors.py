@@ -10,7 +10,9 @@
   the task (a hung solve is abandoned in its thread, and the task reports ``timeout``); a worker
   that dies is restarted by its nanny and the task retried, then reported as ``solver_error``.
 
-Both return the records in task order, whatever the order of completion.
+Both return the records in task order, whatever the order of completion.  They know nothing of
+what a task is: the caller names the task function (``"module:function"``, imported by each
+worker) and gives the factory of the record of a task that did not come back.
 """
 
 from __future__ import annotations
@@ -34,20 +36,19 @@ class MissingDependency(QPControlError, ImportError):
     """An optional dependency (matplotlib, dask distributed) is not installed; the message says which extra."""
 
 
-def _resolve(target: str | None) -> Callable[[Any], dict[str, Any]]:
-    if target is None:
-        from .check import execute
+#: ``(task, status, message) -> record``: the record of a task that did not come back.
+Failure = Callable[[Any, str, str], dict[str, Any]]
 
-        return execute
+
+def resolve(target: str) -> Callable[[Any], dict[str, Any]]:
+    """The function named ``"module:function"``."""
     mod, _, fn = target.partition(":")
     return getattr(importlib.import_module(mod), fn)  # type: ignore[no-any-return]
 
 
-def _worker_main(conn: Any, target: str | None) -> None:
+def _worker_main(conn: Any, target: str) -> None:
     """A worker: import once, then run tasks from the pipe until told to stop (``None``)."""
-    fn = _resolve(target)
-    from .check import failure_record
-
+    fn = resolve(target)
     conn.send(("ready", None, None))
     while True:
         try:
@@ -58,14 +59,19 @@ def _worker_main(conn: Any, target: str | None) -> None:
             return
         idx, task = msg
         try:
-            rec = fn(task)
+            conn.send(("done", idx, fn(task)))
         except Exception as exc:  # reported as the task's outcome; the worker lives on
-            rec = failure_record(task, "solver_error", f"{type(exc).__name__}: {exc}")
-        conn.send(("done", idx, rec))
+            conn.send(("error", idx, f"{type(exc).__name__}: {exc}"))
+
+
+def run_batch(target: str, tasks: list[Any]) -> list[dict[str, Any]]:
+    """Run ``target`` on each of ``tasks`` in turn (one Dask task per problem and seed)."""
+    fn = resolve(target)
+    return [fn(t) for t in tasks]
 
 
 class _Worker:
-    def __init__(self, ctx: Any, target: str | None) -> None:
+    def __init__(self, ctx: Any, target: str) -> None:
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_worker_main, args=(child, target), daemon=True)
         self.proc.start()
@@ -95,11 +101,14 @@ class LocalExecutor:
         self.jobs = max(1, int(jobs))
         self.restarts = 0
 
-    def map(self, tasks: list[Any], *, progress: Callable[[dict[str, Any]], None] | None = None,
-            target: str | None = None) -> list[dict[str, Any]]:
-        """Run ``tasks`` and return their records in order (``target``: ``"module:function"`` per task)."""
-        from .check import failure_record
+    def map(self, tasks: list[Any], *, target: str, failure: Failure,
+            progress: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+        """Run ``target`` (``"module:function"``) on each task; return the records in task order.
 
+        ``failure(task, status, message)`` makes the record of a task that timed out (``timeout``)
+        or whose worker died or raised (``solver_error``).
+        """
+        failure_record = failure
         if not tasks:
             return []
         ctx = mp.get_context("spawn")
@@ -152,6 +161,9 @@ class LocalExecutor:
                             continue
                         if kind == "ready":
                             w.ready = True
+                        elif kind == "error":
+                            w.index = None
+                            finish(i, failure_record(tasks[i], "solver_error", rec))
                         else:
                             w.index = None
                             finish(i, rec)
@@ -208,26 +220,38 @@ class DaskExecutor:
         except (OSError, TimeoutError) as exc:
             raise QPControlError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
 
-    def map(self, tasks: list[Any], *, progress: Callable[[dict[str, Any]], None] | None = None,
-            target: str | None = None) -> list[dict[str, Any]]:
-        """Run ``tasks`` on the cluster and return their records in order."""
+    def map(self, tasks: list[Any], *, target: str, failure: Failure,
+            progress: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+        """Run ``target`` (``"module:function"``, which must bound its own time) on each task, on the cluster.
+
+        ``failure`` as in :meth:`LocalExecutor.map`.
+        """
         from distributed import as_completed
 
-        from .check import execute_limited, failure_record
-
-        fn = execute_limited if target is None else _resolve(target)
-        futures = [self.client.submit(fn, t, pure=False) for t in tasks]
-        where = {f.key: i for i, f in enumerate(futures)}
+        # one Dask task per (problem, seed): its solvers run in a row on one worker, which builds the
+        # problem once; per-task scheduling costs about 15 ms here, 19 times more than the solves of a small QP
+        keys: list[tuple[Any, Any]] = []
+        batches: list[list[int]] = []
+        for i, t in enumerate(tasks):
+            key = (getattr(t.spec, "path", None), getattr(t, "seed", None))
+            if keys and key == keys[-1]:
+                batches[-1].append(i)
+            else:
+                keys.append(key)
+                batches.append([i])
+        futures = [self.client.submit(run_batch, target, [tasks[i] for i in idx], pure=False) for idx in batches]
+        where = {f.key: idx for f, idx in zip(futures, batches)}
         results: list[dict[str, Any] | None] = [None] * len(tasks)
         for fut in as_completed(futures, loop=self.client.loop):
-            i = where[fut.key]
+            idx = where[fut.key]
             try:
-                rec = fut.result()
+                recs = fut.result()
             except Exception as exc:  # KilledWorker (a crashing solver), or a failure of the cluster
-                rec = failure_record(tasks[i], "solver_error", f"{type(exc).__name__}: {exc}")
-            results[i] = rec
-            if progress is not None:
-                progress(rec)
+                recs = [failure(tasks[i], "solver_error", f"{type(exc).__name__}: {exc}") for i in idx]
+            for i, rec in zip(idx, recs):
+                results[i] = rec
+                if progress is not None:
+                    progress(rec)
             fut.release()
         return [r for r in results if r is not None]
 
