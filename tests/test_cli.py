@@ -37,6 +37,9 @@ def test_whole_problems_folder_agrees(whole_folder):
     for f in files:  # every file: its closed form and at least three solvers that agree with it
         mine = [r for r in records if r["problem"] == f]
         assert mine[0]["solver"] == "closed-form"
+        if mine[0]["status"] == "unavailable":  # section 3 before its laws are merged: only that reason
+            assert "/ik/" in f and "lacks the section-3 names" in mine[0]["message"], mine[0]
+            continue
         assert sum(r["verdict"] == "agree" for r in mine[1:]) >= 3, f
     assert {r["verdict"] for r in records} <= {"agree", "reference", "skipped", "known issue"}
     assert all(set(r) == set(RECORD_KEYS) for r in records)

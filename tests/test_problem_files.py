@@ -123,6 +123,13 @@ def test_docs_are_generated_from_the_schema():
 
 @pytest.mark.parametrize("kind", sorted(registry()))
 def test_template_of_every_kind_loads_and_builds(kind):
+    from qpcontrol.problem_files.kinds import KindUnavailable
+
+    k = registry()[kind]
+    if k.available is not None and k.available():  # section 3 before its laws are merged
+        with pytest.raises(KindUnavailable):
+            load_text(template(kind), f"{kind}.toml")
+        return
     spec = load_text(template(kind), f"{kind}.toml")
     case = build_case(spec)
     assert case.program.n > 0 and spec.kind == kind
@@ -273,9 +280,63 @@ def test_inline_hs_problems_against_cvxpy(name):
 
 
 def test_every_problem_file_loads_and_documents_its_kind():
+    from qpcontrol.problem_files.kinds_ik import missing_laws
+
     files = sorted(PROBLEMS.rglob("*.toml"))
-    assert len(files) >= 18
-    kinds = {load_problem(f).kind for f in files}
+    assert len(files) >= 30
+    runnable = [f for f in files if missing_laws() is None or f.parent.name != "ik"]
+    kinds = {load_problem(f).kind for f in runnable}
     assert {"lqg", "lq_qp", "message_passing", "kinematic_process", "pseudo_dynamic_process", "dynamic_process",
             "qp"} <= kinds
     assert all(re.match(r"kind = ", f.read_text()) for f in files)
+
+
+# ---------------------------------------------------------------- section 3 (skips only while its laws are missing)
+IK_FILES = sorted((PROBLEMS / "ik").glob("*.toml"))
+SECTION3 = pytest.mark.skipif(
+    __import__("qpcontrol.problem_files.kinds_ik", fromlist=["_"]).missing_laws() is not None,
+    reason="the section-3 laws are not in qpcontrol yet (remove this skip once they are merged)")
+
+
+def test_section3_files_are_unavailable_not_errors_while_laws_are_missing():
+    from qpcontrol.problem_files.kinds import KindUnavailable
+    from qpcontrol.problem_files.kinds_ik import missing_laws
+
+    why = missing_laws()
+    if why is None:
+        assert all(load_problem(f).kind for f in IK_FILES)
+        return
+    for f in IK_FILES:
+        with pytest.raises(KindUnavailable, match=r"kind: '\w+' is not available here: qpcontrol lacks the section-3"):
+            load_problem(f)
+    assert "quadratic_loss" in template("quadratic_loss")  # its schema and template exist regardless
+
+
+@SECTION3
+@pytest.mark.parametrize("path", IK_FILES, ids=[f.stem for f in IK_FILES])
+def test_section3_closed_forms_against_numpy(path):
+    """Each section-3 case's closed form agrees with the dense numpy solve written in kinds_ik (its cross-check)."""
+    case = build_case(load_problem(path))
+    if case.cross_check is not None:
+        assert case.cross_check <= C_FACTOR * HIGH.rtol, case.closed_form
+    prog = case.program
+    if case.reference and not prog.has_inequalities and "runner" not in case.extras:
+        x = _dense_kkt(prog) if prog.m else np.linalg.lstsq(prog.P.toarray(), -prog.q, rcond=None)[0]
+        for name, ref in case.reference.items():
+            np.testing.assert_allclose(x[prog.variables[name]], ref, rtol=MID.rtol, atol=MID.atol)
+
+
+@SECTION3
+def test_section3_prioritized_reference_is_lexicographic():
+    """The prioritised stack's first task is met exactly and the second as well as the first allows (by lstsq)."""
+    from qpcontrol.problem_files.kinds_process import make_robot
+
+    case = build_case(load_problem(PROBLEMS / "ik" / "prioritized_overdetermined.toml"))
+    dq = case.reference["dq"]
+    J = make_robot("planar3").evaluate("jacobian", np.array([0.3, 0.6, 0.9]))
+    np.testing.assert_allclose(J @ dq, [0.1, -0.2], rtol=HIGH.rtol, atol=HIGH.atol)
+    # among solutions of task 1, dq minimises |dq - ydot_2|: dq = dq1 + N z with z by least squares
+    N = np.eye(3) - np.linalg.pinv(J) @ J
+    dq1 = np.linalg.pinv(J) @ np.array([0.1, -0.2])
+    z = np.linalg.lstsq(N, np.array([0.3, -0.1, 0.2]) - dq1, rcond=None)[0]
+    np.testing.assert_allclose(dq, dq1 + N @ z, rtol=HIGH.rtol, atol=HIGH.atol)

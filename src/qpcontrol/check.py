@@ -35,7 +35,7 @@ import numpy as np
 
 from .exceptions import QPControlError
 
-__all__ = ["Task", "plan", "execute", "execute_limited", "failure_record", "finalize", "run", "exit_code", "RECORD_KEYS",
+__all__ = ["Task", "plan", "execute", "execute_limited", "failure_record", "unavailable_record", "solve_case", "needs", "finalize", "run", "exit_code", "RECORD_KEYS",
            "CLOSED_FORM", "C_FACTOR", "comparable"]
 
 #: solver name of the closed-form row.
@@ -111,7 +111,7 @@ def _case(spec: Any, seed: int | None) -> tuple[Any, float]:
     t0 = time.perf_counter()
     try:
         case: Any = build_case(spec, seed)
-        case.extras["needs"] = _needs(case.program)
+        case.extras["needs"] = needs(case.program)
     except QPControlError as exc:
         case = exc
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -123,7 +123,7 @@ def _case(spec: Any, seed: int | None) -> tuple[Any, float]:
     return entry
 
 
-def _needs(prog: Any) -> set[str]:
+def needs(prog: Any) -> set[str]:
     """The capabilities a solver needs for ``prog``: inequalities, and a singular (semidefinite) P."""
     from .tolerances import PSD_RTOL
 
@@ -184,7 +184,7 @@ def comparable(rec: dict[str, Any], spec_tolerance: str | None, solver_tier: str
 
 
 def _solver_record(task: Task, case: Any) -> dict[str, Any]:
-    from .solvers import get_solver, solve
+    from .solvers import get_solver
 
     spec = task.spec
     rec = _base(task)
@@ -195,24 +195,22 @@ def _solver_record(task: Task, case: Any) -> dict[str, Any]:
         rec.update(status="skipped", verdict="skipped", message=f"{info.name} lacks {', '.join(missing)}")
         return rec
     t0 = time.perf_counter()
-    sol = solve(case.program, info.name)
+    values, objective = solve_case(case, info.name, rec)
     rec["time"] = time.perf_counter() - t0
-    res = sol.residuals
-    rec.update(status=sol.status.value, objective=sol.objective if sol.is_optimal else None,
-               primal_residual=res.get("primal"), dual_residual=res.get("dual"), duality_gap=res.get("gap"),
-               message=sol.message, reference_objective=case.objective)
+    rec["reference_objective"] = case.objective
     if rec["expected"] != "optimal":
         rec["verdict"] = "agree" if rec["status"] == rec["expected"] else "disagree"
-    elif not sol.is_optimal:
+    elif values is None:
         rec["verdict"] = "failed"
     else:
+        rec["objective"] = objective
         devs, scaled = [0.0], [0.0]
         for name, ref in case.reference.items():
-            d, s = _scaled(sol[name], ref)
+            d, s = _scaled(values[name], ref)
             devs.append(d)
             scaled.append(s)
         if case.objective is not None:
-            d, s = _scaled(np.array([sol.objective]), np.array([case.objective]))
+            d, s = _scaled(np.array([objective]), np.array([case.objective]))
             devs.append(d)
             scaled.append(s)
         rec.update(max_deviation=max(devs), deviation=max(scaled))
@@ -225,6 +223,34 @@ def _solver_record(task: Task, case: Any) -> dict[str, Any]:
                 rec["message"] = (f"deviates from the closed form by {rec['deviation']:.3g} (scaled) > {bound:.1g}; "
                                   + rec["message"]).rstrip("; ")
     return rec
+
+
+def solve_case(case: Any, solver: str, rec: dict[str, Any]) -> tuple[dict[str, Any] | None, float | None]:
+    """Solve a case with ``solver``: the values of its variables and its objective (None, None if not optimal).
+
+    A case may carry its own procedure (``extras["runner"]``: solver -> values, e.g. the
+    lexicographic QPs of a prioritised stack, with ``extras["objective_of"]``); otherwise its program
+    goes to :func:`qpcontrol.solvers.solve`.  The record gets the status, residuals and message.
+    """
+    from .exceptions import SolveError
+    from .solvers import solve
+
+    runner = case.extras.get("runner")
+    if runner is not None:
+        try:
+            values = runner(solver)
+        except SolveError as exc:
+            rec.update(status=exc.status or "solver_error", message=str(exc))
+            return None, None
+        rec.update(status="optimal", message="")
+        return values, float(case.extras["objective_of"](values))
+    sol = solve(case.program, solver)
+    res = sol.residuals
+    rec.update(status=sol.status.value, primal_residual=res.get("primal"), dual_residual=res.get("dual"),
+               duality_gap=res.get("gap"), message=sol.message)
+    if not sol.is_optimal:
+        return None, None
+    return {name: sol[name] for name in case.program.variables}, sol.objective
 
 
 def execute(task: Task) -> dict[str, Any]:
@@ -281,6 +307,13 @@ def failure_record(task: Task, status: str, message: str) -> dict[str, Any]:
     known = task.spec.known_issues.get(rec["solver"])
     if known is not None:
         rec["verdict"], rec["message"] = "known issue", f"known issue: {known}; {message}"
+    return rec
+
+
+def unavailable_record(path: str, reason: str) -> dict[str, Any]:
+    """The record of a problem file whose kind cannot run here (its law is not importable)."""
+    rec: dict[str, Any] = {k: None for k in RECORD_KEYS}
+    rec.update(problem=path, solver=CLOSED_FORM, status="unavailable", verdict="skipped", message=reason)
     return rec
 
 

@@ -32,10 +32,19 @@ def cli(debug: bool) -> None:
     """Solve declarative control problems on every QP solver and check them against closed forms."""
 
 
-def _specs(paths: Sequence[str]) -> list[Any]:
+def _specs(paths: Sequence[str]) -> tuple[list[Any], list[dict[str, Any]]]:
+    """The valid problems, and a skipped record for each file whose kind is not available here."""
+    from .check import unavailable_record
     from .problem_files import expand_paths, load_problem
+    from .problem_files.kinds import KindUnavailable
 
-    return [load_problem(p) for p in expand_paths(list(paths))]
+    specs, skipped = [], []
+    for p in expand_paths(list(paths)):
+        try:
+            specs.append(load_problem(p))
+        except KindUnavailable as exc:
+            skipped.append(unavailable_record(str(p), str(exc)))
+    return specs, skipped
 
 
 def _check_solvers(names: Sequence[str]) -> None:
@@ -66,7 +75,7 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     from . import check as engine
     from .report import render_summary, render_table, write_json
 
-    specs = _specs(paths)
+    specs, skipped = _specs(paths)
     _check_solvers(solvers)
     t0 = time.perf_counter()
     bar, progress = None, None
@@ -84,6 +93,7 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
+    records += skipped
     wall = time.perf_counter() - t0
     human = sys.stderr if json_out == "-" else sys.stdout
     click.echo(render_table(records), file=human)
@@ -102,7 +112,7 @@ def _default_solver(spec: Any, case: Any, name: str | None) -> str:
     if name is not None:
         return get_solver(name).name
     needs = case.extras["needs"]
-    names = [s.name for s in available_solvers() if needs <= set(s.capabilities)]
+    names = [s.name for s in available_solvers() if needs <= set(s.capabilities) and s.name not in spec.known_issues]
     allowed = spec.solvers or names
     for s in (*PREFERRED, *names):
         if s in names and s in allowed:
@@ -110,21 +120,21 @@ def _default_solver(spec: Any, case: Any, name: str | None) -> str:
     raise click.UsageError(f"no installed solver can take {spec.path}; name one with --solver")
 
 
-def _solve_one(file: str, solver: str | None) -> tuple[Any, Any, Any, dict[str, Any]]:
+def _solve_one(file: str, solver: str | None) -> tuple[Any, Any, dict[str, Any], dict[str, Any] | None]:
+    """Load, build and solve one file: ``(spec, case, record, values of the variables or None)``."""
     from . import check as engine
-    from .problem_files import load_problem
-    from .solvers import get_solver, solve
+    from .problem_files import build_case, load_problem
+    from .solvers import get_solver
 
     if solver is not None:
         get_solver(solver)
     spec = load_problem(file)
-    case, _ = engine._case(spec, spec.seed)
-    if isinstance(case, Exception):
-        raise case
+    case = build_case(spec, spec.seed)
+    case.extras.setdefault("needs", engine.needs(case.program))
     name = _default_solver(spec, case, solver)
-    sol = solve(case.program, name)
     rec = engine.execute(engine.Task(spec, spec.seed, name, spec.timeout or 60.0))
-    return spec, case, sol, rec
+    values, _ = engine.solve_case(case, name, {})
+    return spec, case, rec, values
 
 
 @cli.command()
@@ -139,14 +149,14 @@ def solve(file: str, solver: str | None, as_json: bool, debug: bool) -> int:
     from .check import RECORD_KEYS, clean
     from .report import render_solution
 
-    spec, case, sol, rec = _solve_one(file, solver)
+    spec, case, rec, values = _solve_one(file, solver)
     if as_json:
         out = {k: clean(rec.get(k)) for k in RECORD_KEYS}
-        if sol.is_optimal:
-            out["solution"] = {n: sol[n].tolist() for n in case.program.variables}
+        if values is not None:
+            out["solution"] = {n: v.tolist() for n, v in values.items()}
         click.echo(json.dumps(out))
     else:
-        click.echo(render_solution(spec, case, sol, rec))
+        click.echo(render_solution(spec, case, rec, values))
     raise click.exceptions.Exit(0 if rec["verdict"] not in ("disagree", "failed") else 1)
 
 
@@ -192,13 +202,13 @@ def plot(file: str, output: str, solver: str | None, debug: bool) -> int:
         import matplotlib.pyplot as plt
     except ImportError:
         raise MissingDependency("plot needs matplotlib: pip install 'qpcontrol[plot]'") from None
-    spec, case, sol, _ = _solve_one(file, solver)
+    spec, case, rec, values = _solve_one(file, solver)
     kind = get_kind(spec.kind, spec.path)
     if kind.plot is None:
         raise click.UsageError(f"there is no picture for kind {spec.kind!r}")
     fig = plt.figure(figsize=(10, 5))
-    kind.plot(case, sol if sol.is_optimal else None, fig)
-    fig.suptitle(f"{spec.path} ({spec.kind}, {sol.solver}: {sol.status.value})", fontsize="medium")
+    kind.plot(case, values, fig)
+    fig.suptitle(f"{spec.path} ({spec.kind}, {rec['solver']}: {rec['status']})", fontsize="medium")
     fig.tight_layout()
     fig.savefig(output, dpi=110)
     plt.close(fig)

@@ -70,6 +70,48 @@ def run_batch(target: str, tasks: list[Any]) -> list[dict[str, Any]]:
     return [fn(t) for t in tasks]
 
 
+class _Queue:
+    """Pending tasks, grouped by (problem, seed): a worker keeps to one group, so each problem is built once.
+
+    A worker takes the next task of its group, else the next whole group, else the last task of the
+    largest group another worker holds (so no worker idles while tasks remain).
+    """
+
+    def __init__(self, tasks: list[Any]) -> None:
+        self.groups: deque[deque[int]] = deque()
+        last: Any = object()
+        for i, t in enumerate(tasks):
+            key = (getattr(t.spec, "path", None), getattr(t, "seed", None))
+            if key != last:
+                self.groups.append(deque())
+                last = key
+            self.groups[-1].append(i)
+        self.held: dict[int, deque[int]] = {}
+
+    def __bool__(self) -> bool:
+        return bool(self.groups) or any(self.held.values())
+
+    def take(self, worker: Any) -> int:
+        mine = self.held.get(id(worker))
+        if mine:
+            return mine.popleft()
+        if self.groups:
+            self.held[id(worker)] = g = self.groups.popleft()
+            return g.popleft()
+        donor = max((g for g in self.held.values() if g), key=len)
+        return donor.pop()
+
+    def release(self, worker: Any) -> None:
+        """A replaced worker's unstarted tasks go back to the front."""
+        g = self.held.pop(id(worker), None)
+        if g:
+            self.groups.appendleft(g)
+
+    def clear(self) -> None:
+        self.groups.clear()
+        self.held.clear()
+
+
 class _Worker:
     def __init__(self, ctx: Any, target: str) -> None:
         self.conn, child = ctx.Pipe()
@@ -112,7 +154,7 @@ class LocalExecutor:
         if not tasks:
             return []
         ctx = mp.get_context("spawn")
-        pending = deque(range(len(tasks)))
+        pending = _Queue(tasks)
         results: list[dict[str, Any] | None] = [None] * len(tasks)
         workers = [_Worker(ctx, target) for _ in range(min(self.jobs, len(tasks)))]
         start_failures, why = 0, "no worker process could be started"
@@ -124,6 +166,7 @@ class LocalExecutor:
 
         def replace(w: _Worker) -> None:
             w.kill()
+            pending.release(w)
             workers.remove(w)
             self.restarts += 1
             if pending:
@@ -135,7 +178,7 @@ class LocalExecutor:
                     break
                 for w in workers:
                     if w.ready and w.index is None and pending:
-                        i = pending.popleft()
+                        i = pending.take(w)
                         w.index, w.deadline = i, time.monotonic() + tasks[i].timeout
                         w.conn.send((i, tasks[i]))
                 now = time.monotonic()

@@ -67,6 +67,10 @@ def render_summary(records: list[dict[str, Any]], wall: float | None = None) -> 
     for r in bad:
         seed = "" if r["seed"] is None else f"#{r['seed']}"
         lines.append(f"  {r['verdict'].upper()}: {r['problem']}{seed} {r['solver']} ({r['status']}): {r['message']}")
+    gone = [r for r in records if r["status"] == "unavailable"]
+    if gone:
+        why = gone[0]["message"].split(": ", 3)[-1]
+        lines.append(f"  UNAVAILABLE here ({len(gone)} file(s), e.g. {gone[0]['problem']}): {why}")
     known = [r for r in records if r["verdict"] == "known issue"]
     for r in known:
         lines.append(f"  {r['problem']} {r['solver']}: {r['message']}")
@@ -81,23 +85,25 @@ def write_json(records: Iterable[dict[str, Any]], out: TextIO) -> None:
         out.write(json.dumps({k: clean(r.get(k)) for k in RECORD_KEYS}) + "\n")
 
 
-def render_solution(spec: Any, case: Any, sol: Any, rec: dict[str, Any]) -> str:
+def render_solution(spec: Any, case: Any, rec: dict[str, Any], values: dict[str, Any] | None) -> str:
     """The solution of ``qpcontrol solve`` for a person: status, objective, diagnostics, variables."""
     import numpy as np
 
     lines = [f"problem    {spec.path} ({spec.kind}){'' if not spec.description else ': ' + spec.description}",
-             f"solver     {sol.solver} {sol.solver_version}".rstrip(),
-             f"status     {sol.status.value}" + (f" ({sol.message})" if sol.message else ""),
-             f"objective  {_num(sol.objective, '.12g')}   closed form: {_num(case.objective, '.12g')}",
+             f"solver     {rec['solver']}",
+             f"status     {rec['status']}" + (f" ({rec['message']})" if rec.get("message") else ""),
+             f"objective  {_num(rec.get('objective'), '.12g')}   closed form: {_num(case.objective, '.12g')}",
              f"closed form {case.closed_form}",
-             f"deviation  {_num(rec.get('deviation'), '.2e')} (scaled; verdict: {rec['verdict']})",
-             "residuals  " + "  ".join(f"{k} {_num(sol.residuals.get(k), '.2e')}" for k in ("primal", "dual", "gap")),
-             f"time       setup {1000 * sol.setup_time:.2f} ms, solve {1000 * sol.solve_time:.2f} ms"
-             + ("" if sol.iterations is None else f", {sol.iterations} iterations")]
-    if sol.is_optimal:
+             f"deviation  {_num(rec.get('deviation'), '.2e')} (scaled; verdict: {rec['verdict']})"
+             if rec["verdict"] != "pending" else
+             "deviation  - (no closed form applies: `qpcontrol check` compares the solvers with each other)",
+             "residuals  " + "  ".join(f"{k} {_num(rec.get(k + '_residual' if k != 'gap' else 'duality_gap'), '.2e')}"
+                                       for k in ("primal", "dual", "gap")),
+             f"time       {_num(None if rec.get('time') is None else 1000 * rec['time'], '.2f')} ms"]
+    if values is not None:
         with np.printoptions(precision=6, suppress=True, linewidth=110, threshold=200):
-            for name in case.program.variables:
-                value = np.asarray(sol[name])
+            for name, value in values.items():
+                value = np.asarray(value)
                 lines.append(f"{name} {value.shape}:\n{value}")
     return "\n".join(lines)
 

@@ -117,7 +117,7 @@ def template(name: str) -> str:
     ProblemFileError
         For an unknown kind.
     """
-    kind: Kind = get_kind(name, "qpcontrol new")
+    kind: Kind = get_kind(name, "qpcontrol new", runnable=False)
     lines = [f'kind = "{kind.name}"', f"# {kind.summary} (seed eqs. {kind.equations})",
              'description = "describe the problem in one line"', "", "[data]"]
     for k in kind.keys:

@@ -11,8 +11,8 @@ A :class:`Case` says how to compare: entry by entry for the variables named in `
 (where the minimiser is unique), or by the objective only (degenerate problems).
 
 Adding kinds is one module: it defines its :class:`Kind` records and lists them in ``KINDS``;
-:data:`MODULES` names it.  A module whose law is not importable yet (``qpcontrol`` lacks its
-names) is skipped, so the registry works while the laws are being written.
+:data:`MODULES` names it.  A kind whose law is not importable yet says so through ``available``:
+its files are then reported as unavailable, while its schema, documentation and template exist.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 from ..exceptions import ProblemFileError
 from .schema import Key
 
-__all__ = ["Kind", "Case", "registry", "get_kind", "unavailable_modules", "MODULES", "OPTIONAL"]
+__all__ = ["Kind", "Case", "KindUnavailable", "registry", "get_kind", "MODULES"]
 
 #: modules that define kinds (each has a ``KINDS`` list).
 MODULES = (
@@ -36,8 +36,8 @@ MODULES = (
     "qpcontrol.problem_files.kinds_ik",
 )
 
-#: modules whose laws may not be merged yet: skipped (with the reason kept) while their names are missing.
-OPTIONAL = frozenset({"qpcontrol.problem_files.kinds_ik"})
+class KindUnavailable(ProblemFileError):
+    """A known kind whose law is not importable here (the section-3 laws before they are merged)."""
 
 
 @dataclass
@@ -97,7 +97,10 @@ class Kind:
         ``(model: dict, raw: dict) -> dict``: the data keys a named model (the validated ``data.model`` table)
         stands for; a key given both ways is an error.
     plot : callable, optional
-        ``(case, solution, figure) -> None``: draws the picture of ``qpcontrol plot``.
+        ``(case, values, figure) -> None``: draws the picture of ``qpcontrol plot`` (``values``: the
+        solver's variables, or None).
+    available : callable, optional
+        ``() -> reason or None``: why the kind cannot run here (its law is missing), checked at load.
     """
 
     name: str
@@ -110,6 +113,7 @@ class Kind:
     finish: Callable[..., dict[str, Any]] | None = None
     expand: Callable[..., dict[str, Any]] | None = None
     plot: Callable[..., Any] | None = None
+    available: Callable[[], str | None] | None = None
 
     @property
     def data_keys(self) -> tuple[Key, ...]:
@@ -124,47 +128,35 @@ class Kind:
 
 
 _REGISTRY: dict[str, Kind] | None = None
-_SKIPPED: dict[str, str] = {}
 
 
 def registry() -> dict[str, Kind]:
-    """Every available kind, by name (modules whose law is not in ``qpcontrol`` yet are skipped)."""
+    """Every kind, by name."""
     global _REGISTRY
     if _REGISTRY is None:
-        reg: dict[str, Kind] = {}
-        for mod in MODULES:
-            try:
-                m = importlib.import_module(mod)
-            except ImportError as exc:  # a law not merged yet: its kinds are unavailable, say why
-                if mod not in OPTIONAL:
-                    raise
-                _SKIPPED[mod] = str(exc)
-                continue
-            for k in m.KINDS:
-                reg[k.name] = k
-        _REGISTRY = reg
+        _REGISTRY = {k.name: k for mod in MODULES for k in importlib.import_module(mod).KINDS}
     return _REGISTRY
 
 
-def unavailable_modules() -> dict[str, str]:
-    """Kind modules that could not be imported, with the reason."""
-    registry()
-    return dict(_SKIPPED)
-
-
-def get_kind(name: str, file: str = "<problem>") -> Kind:
-    """The kind called ``name``.
+def get_kind(name: str, file: str = "<problem>", *, runnable: bool = True) -> Kind:
+    """The kind called ``name`` (with ``runnable``: only if its law is importable here).
 
     Raises
     ------
     ProblemFileError
         If there is none; the message lists the kinds and the closest name.
+    KindUnavailable
+        With ``runnable``, if the kind's law is missing here.
     """
     import difflib
 
     reg = registry()
     if name in reg:
-        return reg[name]
+        kind = reg[name]
+        why = kind.available() if (runnable and kind.available is not None) else None
+        if why:
+            raise KindUnavailable(f"{file}: kind: {name!r} is not available here: {why}")
+        return kind
     near = difflib.get_close_matches(name, list(reg), n=1)
     hint = f" (did you mean {near[0]!r}?)" if near else ""
     raise ProblemFileError(f"{file}: kind: unknown kind {name!r}{hint}; expected one of {sorted(reg)}")

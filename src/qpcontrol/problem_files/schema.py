@@ -240,6 +240,8 @@ def _shaped(key: Key, arr: np.ndarray, dims: Dims, file: str, path: str) -> np.n
         if key.minimum is not None and arr < key.minimum:
             raise fail(file, path, f"must be >= {key.minimum:g}; got {float(arr)!r}")
         size = dims.resolve(rules[0]) if rules else None
+        if size is None and rules and rules[0] == "*":
+            return arr  # sized later by its kind (a task's weight takes its Jacobian's rows)
         if size is None:
             raise fail(file, path, f"a scalar weight needs the size {rules[0]!r} known from another key")
         return float(arr) * np.eye(size)
@@ -303,7 +305,11 @@ def _array(key: Key, v: Any, dims: Dims, file: str, path: str) -> np.ndarray:
     arr = _numeric(v, file, path)
     _check_finite(key, arr, file, path)
     arr = _shaped(key, arr, dims, file, path)
-    if key.definite is not None:
+    if key.definite is not None and arr.ndim == 0:
+        if not (arr > 0 if key.definite == "pd" else arr >= 0):
+            kind = "positive" if key.definite == "pd" else "non-negative"
+            raise fail(file, path, f"must be {kind} (a multiple of I); got {float(arr)!r}")
+    elif key.definite is not None:
         _definite(key, arr, file, path)
     return arr
 
