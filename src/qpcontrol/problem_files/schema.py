@@ -72,7 +72,7 @@ class Key:
     minimum : float, optional
         Smallest allowed value of an ``int``/``float`` (inclusive), or of a ``weight`` scalar.
     generated : bool
-        May be left out when the file's ``data.random`` table generates it.
+        May be left to the file's ``data.random`` table (documentation; the generator supplies it).
     binds : str, optional
         For an ``int``: the shape symbol its value binds (``T = 20`` binds ``T``).
     in_template : bool
@@ -113,9 +113,9 @@ def fail(file: str, path: str, what: str) -> ProblemFileError:
 class Dims:
     """The symbol bindings of one file (``n = 4 from data.A``) for the shape rules."""
 
-    def __init__(self, **given: int) -> None:
-        self.values: dict[str, int] = dict(given)
-        self.sources: dict[str, str] = {k: "the generator" for k in given}
+    def __init__(self) -> None:
+        self.values: dict[str, int] = {}
+        self.sources: dict[str, str] = {}
 
     def bind(self, symbol: str, value: int, source: str) -> None:
         """Bind ``symbol`` to ``value`` (first source wins)."""
@@ -316,7 +316,7 @@ def _array(key: Key, v: Any, dims: Dims, file: str, path: str) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------ tables
 def validate_table(keys: tuple[Key, ...], raw: Any, file: str, path: str, dims: Dims, *,
-                   generated: bool = False, extra: Callable[[str], bool] | None = None) -> dict[str, Any]:
+                   extra: Callable[[str], bool] | None = None) -> dict[str, Any]:
     """Validate one TOML table against ``keys``; return the values with defaults filled in.
 
     Parameters
@@ -328,8 +328,6 @@ def validate_table(keys: tuple[Key, ...], raw: Any, file: str, path: str, dims: 
         For messages: the file and the key path of this table (``"data"``, ``"data.tasks[1]"``).
     dims : Dims
         Symbol bindings shared across the file (updated in place).
-    generated : bool
-        True when a ``random`` table generates the keys marked ``generated`` (then they may be absent).
     extra : callable, optional
         Accepts additional key names (none by default).
 
@@ -352,19 +350,19 @@ def validate_table(keys: tuple[Key, ...], raw: Any, file: str, path: str, dims: 
     for key in keys:
         where = f"{path}.{key.name}" if path else key.name
         if key.name not in raw:
-            if key.required and not (generated and key.generated):
+            if key.required:
                 raise fail(file, where, f"missing required key ({key.meaning})")
             if key.default is not REQUIRED and key.default is not None:
                 out[key.name] = key.default
             continue
-        out[key.name] = validate_value(key, raw[key.name], file, where, dims, generated=generated)
+        out[key.name] = validate_value(key, raw[key.name], file, where, dims)
     return out
 
 
-def validate_value(key: Key, v: Any, file: str, where: str, dims: Dims, *, generated: bool = False) -> Any:
+def validate_value(key: Key, v: Any, file: str, where: str, dims: Dims) -> Any:
     """Validate one value against its key (see :func:`validate_table`)."""
     if key.type == "table":
-        return validate_table(key.keys, v, file, where, dims, generated=generated)
+        return validate_table(key.keys, v, file, where, dims)
     if key.type == "tables":
         if isinstance(v, dict):
             v = [v]
