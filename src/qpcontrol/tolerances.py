@@ -27,6 +27,7 @@ __all__ = [
     "RANK_RTOL",
     "STABILITY_MARGIN",
     "tier",
+    "TIER_NAMES",
 ]
 
 
@@ -51,6 +52,8 @@ MID = Tolerance(rtol=1e-5, atol=1e-5, name="mid")
 LOW = Tolerance(rtol=1e-3, atol=1e-3, name="low")
 
 _TIERS = {t.name: t for t in (ROUNDOFF, EXACT, HIGH, MID, LOW)}
+#: the names :func:`tier` accepts, tightest first.
+TIER_NAMES = tuple(_TIERS)
 
 #: the stopping tolerance every backend is asked for, where it takes one.
 SOLVER_EPS = 1e-9
