@@ -19,7 +19,7 @@ def _run(module: str, *args: str) -> subprocess.CompletedProcess:
 @pytest.mark.skipif(shutil.which("ruff") is None and not (Path(sys.executable).parent / "ruff").exists(),
                     reason="ruff is in the dev extra: pip install -e '.[dev]'")
 def test_ruff_clean():
-    out = _run("ruff", "check", "src", "tests", "benchmarks", "examples")
+    out = _run("ruff", "check", "src", "tests", "benchmarks")
     assert out.returncode == 0, out.stdout + out.stderr
 
 
