@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from qpcontrol import (
-    DimensionError, InputError, NonConvexError, PlanarArm, build_operational_space_qp, operational_space,
+    DimensionError, InputError, NonConvexError, Panda, PlanarArm, build_operational_space_qp, operational_space,
     operational_space_parameters, solver_tolerance,
 )
 from qpcontrol.testing import random_spd
@@ -24,7 +24,27 @@ from .ik import box_qp_by_enumeration, kkt_solve
 
 inv = np.linalg.inv
 
-ROBOTS = [pytest.param(lambda: PlanarArm([0.5, 0.4, 0.3], masses=[1.0, 0.8, 0.5]), id="planar3")]
+class PandaFlange:
+    """The Panda with the flange position as the task (the position rows of its 6 x 7 Jacobian)."""
+
+    def __init__(self) -> None:
+        self.arm = Panda()
+        self.dof = self.arm.dof
+        self.fk = self.arm.fk
+        self.mass_matrix, self.bias = self.arm.mass_matrix, self.arm.bias
+
+    def jacobian(self, q):
+        return np.asarray(self.arm.jacobian(q))[:3]
+
+    def jacobian_dot(self, q, qd):
+        return np.asarray(self.arm.jacobian_dot(q, qd))[:3]
+
+
+ROBOTS = [pytest.param(lambda: PlanarArm([0.5, 0.4, 0.3], masses=[1.0, 0.8, 0.5]), id="planar3"),
+          pytest.param(PandaFlange, id="panda")]
+#: a known solver issue on the Panda's torque box (measured here), strict: casadi's HPIPM stops at its
+#: iteration limit at a point our residuals do not certify (M(q) spans 3 decades)
+PANDA_TORQUE_BOX_FAILS = {"casadi:hpipm"}
 
 
 @pytest.fixture(params=ROBOTS)
@@ -103,7 +123,10 @@ def test_H_equal_M_inverse_is_operational_space_control(robot, rng):
 
 
 @pytest.mark.parametrize("solver", QP_SOLVERS)
-def test_torque_box_respected_and_optimal(robot, rng, solver):
+def test_torque_box_respected_and_optimal(robot, rng, solver, request):
+    if isinstance(robot, PandaFlange) and solver in PANDA_TORQUE_BOX_FAILS:
+        request.applymarker(pytest.mark.xfail(reason=f"{solver} fails on the Panda's torque box (measured)",
+                                              strict=True))
     s, _ = state(robot, rng)
     n = robot.dof
     H, h = random_spd(rng, n), np.zeros(n)
@@ -133,7 +156,7 @@ def test_qp_built_once_tracks_in_a_simulation_loop(robot, rng):
     def data(q, qd, t):
         J = value(robot.jacobian, q)
         return dict(J=J, Jdot=value(robot.jacobian_dot, q, qd), qdot=qd,
-                    yddot=np.array([np.cos(t), np.sin(t)])[: J.shape[0]], M=value(robot.mass_matrix, q),
+                    yddot=np.array([np.cos(t), np.sin(t), np.cos(2 * t)])[: J.shape[0]], M=value(robot.mass_matrix, q),
                     F=value(robot.bias, q, qd))
 
     s = data(q, qd, 0.0)
@@ -162,19 +185,24 @@ def test_bad_input(robot, rng):
         operational_space(**{**s, "M": -s["M"]}, H=H)
     with pytest.raises(NonConvexError, match="`H` must be symmetric positive definite"):
         build_operational_space_qp(**s, H=H - 100 * np.eye(n))
-    with pytest.raises(DimensionError, match=r"`Jdot` must have shape \(2, 3\).*`J` has shape \(2, 3\)"):
+    d = s["J"].shape[0]
+    with pytest.raises(DimensionError, match=rf"`Jdot` must have shape \({d}, {n}\).*`J` has shape \({d}, {n}\)"):
         operational_space(**{**s, "Jdot": s["Jdot"][:, :2]}, H=H)
-    with pytest.raises(DimensionError, match=r"`F` must have shape \(3,\)"):
+    with pytest.raises(DimensionError, match=rf"`F` must have shape \({n},\)"):
         operational_space(**{**s, "F": s["F"][:2]}, H=H)
     with pytest.raises(InputError, match=r"`yddot\[0\]` is NaN"):
-        operational_space(**{**s, "yddot": np.array([np.nan, 0.0])}, H=H)
-    with pytest.raises(InputError, match=r"`T = J M\^-1`.*rank 1 < 2"):
-        operational_space(**{**s, "J": np.vstack([s["J"][0], 2 * s["J"][0]])}, H=H)
+        operational_space(**{**s, "yddot": np.concatenate([[np.nan], np.zeros(d - 1)])}, H=H)
+    J_bad = s["J"].copy()
+    J_bad[-1] = 2 * J_bad[0]
+    with pytest.raises(InputError, match=rf"`T = J M\^-1`.*rank {d - 1} < {d}"):
+        operational_space(**{**s, "J": J_bad}, H=H)
+    lo, hi, nan_hi = np.zeros(n), np.ones(n), np.ones(n)
+    lo[1], nan_hi[2] = 2.0, np.nan
     with pytest.raises(InputError, match=r"`u_min\[1\]` = 2 exceeds `u_max\[1\]` = 1"):
-        build_operational_space_qp(**s, H=H, u_min=[0, 2, 0], u_max=[1, 1, 1])
+        build_operational_space_qp(**s, H=H, u_min=lo, u_max=hi)
     with pytest.raises(InputError, match=r"`u_max\[2\]` is NaN"):
-        build_operational_space_qp(**s, H=H, u_max=[1, 1, np.nan])
-    with pytest.raises(DimensionError, match=r"`u_max` must have shape \(3,\)"):
-        build_operational_space_qp(**s, H=H, u_max=[1, 1])
+        build_operational_space_qp(**s, H=H, u_max=nan_hi)
+    with pytest.raises(DimensionError, match=rf"`u_max` must have shape \({n},\)"):
+        build_operational_space_qp(**s, H=H, u_max=hi[:-1])
     for k, v in s.items():
         np.testing.assert_array_equal(v, before[k])

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from qpcontrol import (
-    JointLimits, PlanarArm, build_motion_rate_qp, build_regularized_ik_qp, motion_rate, regularized_ik,
+    JointLimits, Panda, PlanarArm, build_motion_rate_qp, build_regularized_ik_qp, motion_rate, regularized_ik,
     solver_tolerance,
 )
 
@@ -107,3 +107,51 @@ def test_tracking_with_active_limits_never_violates_them(robot, solver):
     postures = np.array(postures)
     assert active_steps >= STEPS // 4  # the limits really bind
     assert np.all(postures <= limits.q_max + tol.atol) and np.all(postures >= limits.q_min - tol.atol)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_panda_tracks_a_moving_target_within_its_joint_limits(solver):
+    """The 7-DoF arm: the flange follows a circle for 200 steps; one QP (its own position and velocity limits,
+    a velocity box tightened so that it binds) built once; inactive steps equal the closed form (84); every
+    posture stays inside the published joint limits; the first binding steps equal the enumeration."""
+    arm = Panda()
+    n = arm.dof
+    fk = lambda q: value(arm.fk, q)  # noqa: E731
+    jac = lambda q: value(arm.jacobian, q)[:3]  # noqa: E731 - the position rows: the flange task
+    q = arm.q_neutral.copy()
+    center = fk(q)
+    w, radius = 1.5, 0.1
+
+    def goal(t):
+        return (center + radius * np.array([np.cos(w * t) - 1.0, np.sin(w * t), 0.0]),
+                radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]))
+
+    limits = JointLimits(dq_min=-0.15 * arm.dq_max, dq_max=0.15 * arm.dq_max, q_min=arm.q_min, q_max=arm.q_max, dt=DT)
+    W, C = np.eye(n), 1e-4 * np.eye(3)
+    tol = solver_tolerance(solver)
+    y, yd = goal(0.0)
+    qp = build_regularized_ik_qp(jac(q), yd + GAIN * (y - fk(q)), W, C, limits=limits, q=q)
+    binding, errors = 0, []
+    for k in range(STEPS):
+        y, yd = goal(k * DT)
+        J, ydot = jac(q), yd + GAIN * (y - fk(q))
+        qp.update(J=J, ydot=ydot, q=q)
+        sol = qp.solve(solver)
+        assert sol.is_optimal, f"step {k}: {sol.message}"
+        dq = sol[qp.variables["dq"]]
+        lo, hi = limits.box(n, q)
+        assert np.all(dq <= hi + tol.atol) and np.all(dq >= lo - tol.atol)
+        closed = regularized_ik(J, ydot, W, C)
+        if np.all(closed < hi) and np.all(closed > lo):
+            np.testing.assert_allclose(dq, closed, rtol=tol.rtol, atol=tol.atol)
+        else:
+            binding += 1
+            if binding <= 10:  # 3^7 active sets per enumeration: the first ten binding steps are checked
+                Cinv = inv(C)
+                ref, _ = box_qp_by_enumeration(2 * (W + J.T @ Cinv @ J), -2 * J.T @ Cinv @ ydot, lo, hi)
+                np.testing.assert_allclose(dq, ref, rtol=tol.rtol, atol=10 * tol.atol)
+        q = q + DT * dq
+        assert np.all(q <= arm.q_max + tol.atol) and np.all(q >= arm.q_min - tol.atol)
+        errors.append(float(np.linalg.norm(goal((k + 1) * DT)[0] - fk(q))))
+    assert binding >= 1  # the velocity box binds at least once
+    assert max(errors[STEPS // 2:]) < 0.01  # tracked to a centimetre
