@@ -73,7 +73,7 @@ BAD = [
     ("non-SPD weight", LQG.replace("H = 0.01", "H = -0.01"), r"data\.H: must be a symmetric positive definite"),
     ("malformed TOML", LQG.replace("T = 25", "T = [25"), r"bad\.toml:\d+:\d+: "),
     ("unknown kind", LQG.replace('kind = "lqg"', 'kind = "lqgg"'), r"kind: unknown kind 'lqgg' \(did you mean"),
-    ("unknown solver in file", 'solvers = ["clarabell"]\n' + LQG, r"solvers\[0\]: unknown or uninstalled solver"),
+    ("unknown solver in file", 'solvers = ["clarabell"]\n' + LQG, r"solvers\[0\]: unknown solver"),
 ]
 
 

@@ -60,7 +60,7 @@ BAD = [
     ("malformed TOML", LQG.replace("T = 5", "T = = 5"), r"bad\.toml:3:5: Invalid value"),
     ("unknown kind", LQG.replace('"lqg"', '"lqr"'), r"bad\.toml: kind: unknown kind 'lqr' \(did you mean 'lqg'\?\)"),
     ("unknown solver", 'solvers = ["osqpp"]\n' + LQG,
-     r"bad\.toml: solvers\[0\]: unknown or uninstalled solver 'osqpp' \(did you mean 'osqp'\?\)"),
+     r"bad\.toml: solvers\[0\]: unknown solver 'osqpp' \(did you mean 'osqp'\?\)"),
     ("wrong type", LQG.replace("T = 5", 'T = "ten"'), r"data\.T: expected an integer; got the string 'ten'"),
     ("ragged rows", LQG.replace("[[1.0, 0.1], [0.0, 1.0]]", "[[1.0, 0.1], [0.0]]"),
      r"data\.A: expected a numeric matrix; got ragged rows \(lengths 2, 1\)"),

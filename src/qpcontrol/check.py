@@ -87,7 +87,7 @@ def plan(specs: Iterable[Any], *, solvers: list[str] | None = None, seeds: int =
     installed = [s.name for s in available_solvers()]
     out: list[Task] = []
     for spec in specs:
-        names = [s for s in (spec.solvers or installed) if solvers is None or s in solvers]
+        names = [s for s in (spec.solvers or installed) if s in installed and (solvers is None or s in solvers)]
         seed_list = [None] if spec.seed is None else [spec.seed + k for k in range(max(1, seeds))]
         for seed in seed_list:
             for solver in [None, *names]:

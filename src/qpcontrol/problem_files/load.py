@@ -186,16 +186,18 @@ def load_text(text: str, path: str = "<string>", base: Path | None = None, blob:
 
 
 def _check_solvers(path: str, names: list[str], where: str = "solvers") -> None:
+    """Every name must be a backend the registry knows (a typo is an error); one not installed here is allowed:
+    a file describes the problem, and the check skips what this machine lacks."""
     import difflib
 
-    from ..solvers import available_solvers
+    from ..solvers.registry import registered_solvers
 
-    installed = [s.name for s in available_solvers()]
+    known = registered_solvers()
     for i, name in enumerate(names):
-        if name not in installed:
-            near = difflib.get_close_matches(name, installed, n=1)
+        if name not in known:
+            near = difflib.get_close_matches(name, known, n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise fail(path, f"{where}[{i}]", f"unknown or uninstalled solver {name!r}{hint}; installed: {installed}")
+            raise fail(path, f"{where}[{i}]", f"unknown solver {name!r}{hint}; known solvers: {known}")
 
 
 def load_problem(path: str | Path) -> ProblemSpec:

@@ -16,7 +16,8 @@ from ..exceptions import InputError, SolverNotAvailable
 from ..tolerances import HIGH, MID, SOLVER_EPS
 from .base import CAPABILITIES, SolverInfo
 
-__all__ = ["available_solvers", "get_solver", "solver_tolerance", "merge_settings", "CERTIFY_MAX_ITER"]
+__all__ = ["available_solvers", "get_solver", "solver_tolerance", "merge_settings", "registered_solvers",
+           "CERTIFY_MAX_ITER"]
 
 _EPS = SOLVER_EPS
 _QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detection", "semidefinite"})
@@ -108,6 +109,11 @@ def _available() -> tuple[SolverInfo, ...]:
         if _installed(name, family, module):
             out.append(SolverInfo(name, family, caps, tol, defaults, module))
     return tuple(out)
+
+
+def registered_solvers() -> list[str]:
+    """Every backend name the registry knows, installed here or not."""
+    return list(_REGISTRY)
 
 
 def available_solvers(capability: str | None = None) -> list[SolverInfo]:
