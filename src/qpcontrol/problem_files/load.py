@@ -186,8 +186,10 @@ def load_text(text: str, path: str = "<string>", base: Path | None = None, blob:
 
 
 def _check_solvers(path: str, names: list[str], where: str = "solvers") -> None:
-    """Every name must be a backend the registry knows (a typo is an error); one not installed here is allowed:
-    a file describes the problem, and the check skips what this machine lacks."""
+    """Every name must be a backend the registry knows (a typo is an error).
+
+    One not installed here is allowed: a file describes the problem, and the check skips what this machine lacks.
+    """
     import difflib
 
     from ..solvers.registry import registered_solvers
