@@ -104,9 +104,16 @@ def _complementarity(act: np.ndarray, lo: np.ndarray, hi: np.ndarray, mult: np.n
     return float(np.max(terms, initial=0.0))
 
 
-def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None) -> dict[str, float]:
-    """Primal/dual residuals, duality gap and their scaled forms (see the module docstring)."""
-    Cx = prog.C @ x
+def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
+              P: Any = None, C: Any = None) -> dict[str, float]:
+    """Primal/dual residuals, duality gap, complementarity and their scaled forms (see the module docstring).
+
+    ``P`` and ``C`` may be given as dense copies of ``prog.P`` and ``prog.C`` (a small program's products
+    cost less dense); the definition is the same.
+    """
+    P = prog.P if P is None else P
+    C = prog.C if C is None else C
+    Cx = C @ x
     rp = max(
         float(np.max(_pos(Cx - prog.u), initial=0.0)),
         float(np.max(_pos(prog.l - Cx), initial=0.0)),
@@ -120,8 +127,8 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
         out.update(dual=np.inf, dual_scaled=np.inf, gap=np.inf, gap_scaled=np.inf, complementarity=np.inf,
                    complementarity_scaled=np.inf, dual_sign=np.inf)
         return out
-    Px = prog.P @ x
-    Cty = prog.C.T @ y
+    Px = P @ x
+    Cty = C.T @ y
     rd = float(np.max(np.abs(Px + prog.q + Cty + z), initial=0.0))
     s_rows, sc_rows, v_rows = _side_sum(prog.u, prog.l, y)
     s_box, sc_box, v_box = _side_sum(prog.ub, prog.lb, z)
@@ -129,7 +136,7 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
     gap = abs(xPx + qx + s_rows + s_box)
     compl = max(_complementarity(Cx, prog.l, prog.u, y), _complementarity(x, prog.lb, prog.ub, z))
     # the products' terms, or the magnitudes of their factors where the products cancel to ~0
-    d_scale = _scale(Px, prog.q, Cty, z, _norm(prog.P) * _norm(x), _norm(prog.C) * _norm(y))
+    d_scale = _scale(Px, prog.q, Cty, z, _norm(P) * _norm(x), _norm(C) * _norm(y))
     out.update(
         dual=rd,
         dual_scaled=rd / d_scale,

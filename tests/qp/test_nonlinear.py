@@ -60,3 +60,25 @@ def test_nonlinear_sqnorm_objective():
     assert sol.status == Status.OPTIMAL
     assert np.linalg.norm(np.asarray(phi(sol[q])).ravel() - [0.0, 1.5]) < 1e-3
     assert sol.objective == pytest.approx(sol.value(qp.objective), rel=10 * EXACT.rtol)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_a_parameter_in_a_nonlinear_term_follows_updates(side):
+    """The target enters sin(z) - t; after qp.update(t=...) the NLP has the new target (it was frozen)."""
+    s = ca.SX.sym("s", 2)
+    f = ca.Function("f", [s], [ca.sin(s)])
+    qp = QP()
+    z = qp.variable("z", 2)
+    t = qp.parameter("t", 2, np.zeros(2))
+    qp.minimize(sqnorm(apply(f, z) - t if side == "left" else t - apply(f, z)) + 1e-6 * sqnorm(z))
+    np.testing.assert_allclose(qp.solve("casadi:ipopt")[z], 0.0, atol=1e-9)
+    qp.update(t=[0.1, 0.2])
+    sol = qp.solve("casadi:ipopt")
+    assert sol.is_optimal, sol.message
+    # the stationary point of (sin z - t)^2 + 1e-6 z^2 near arcsin(t), by a scalar Newton solve per entry
+    ref = np.arcsin([0.1, 0.2])
+    for _ in range(50):
+        g = 2 * (np.sin(ref) - [0.1, 0.2]) * np.cos(ref) + 2e-6 * ref
+        h = 2 * np.cos(ref) ** 2 - 2 * (np.sin(ref) - [0.1, 0.2]) * np.sin(ref) + 2e-6
+        ref = ref - g / h
+    np.testing.assert_allclose(sol[z], ref, atol=1e-7)

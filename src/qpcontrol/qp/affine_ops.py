@@ -64,6 +64,11 @@ def scale(e: Any, s: float) -> Expr:
     return Expr(e.shape, e.cols, e.M * s, e.const * s)
 
 
+def divide(e: Expr, c: Any) -> Expr:
+    """``e / c`` for a constant ``c``."""
+    return elementwise(e, 1.0 / const_array(c))
+
+
 def elementwise(e: Expr, c: Any) -> Expr:
     c = const_array(c)
     e = as_expr(e)
@@ -180,7 +185,7 @@ def _joiner(items: Iterable[Any], how: Callable[[list[np.ndarray]], np.ndarray])
     items = list(items)
     if not items:
         raise InputError("nothing to join: the sequence of expressions is empty")
-    return apply_op(lambda *xs: join(how, *xs), *[operand(i) for i in items])
+    return apply_op(join, how, *[operand(i) for i in items])
 
 
 def concatenate(items: Iterable[Any], axis: int = 0) -> Expr:
@@ -239,10 +244,10 @@ def batch_matmul(mats: Any, e: Any) -> Expr:
     -------
     Expr, shape (T, k)
     """
-    return apply_op(_batch_matmul, operand(mats), as_expr(e) if not isinstance(e, Parameter) else e)
+    return apply_op(batch_matmul_kernel, operand(mats), as_expr(e) if not isinstance(e, Parameter) else e)
 
 
-def _batch_matmul(mats: Any, e: Any) -> Expr:
+def batch_matmul_kernel(mats: Any, e: Any) -> Expr:
     mats = np.asarray(numeric(mats), dtype=np.float64)
     e = as_expr(e)
     if mats.ndim != 3 or e.ndim != 2 or mats.shape[0] != e.shape[0] or mats.shape[2] != e.shape[1]:

@@ -23,7 +23,7 @@ from .nonlinear import NonlinearExpr
 from .quadratic import QuadExpr, Term, check_weight, linear_contribution, term_contribution
 from .variables import Variable
 
-__all__ = ["assemble"]
+__all__ = ["assemble", "objective_part"]
 
 
 def _cat(xs: list[np.ndarray], dt: Any = np.float64) -> np.ndarray:
@@ -43,7 +43,12 @@ class _Rows:
     nonlinear: list[tuple[Constraint, np.ndarray, np.ndarray]]
 
 
-def _objective(objective: QuadExpr, cmap: ColumnMap, cache: dict[int, Any]) -> tuple[sp.csc_matrix, np.ndarray, float, list[Term]]:
+def objective_part(objective: QuadExpr, cmap: ColumnMap, cache: dict[int, Any]
+                   ) -> tuple[sp.csc_matrix, np.ndarray, float, list[Term]]:
+    """``(P, q, r, nonlinear terms)`` of an objective at the current parameter values.
+
+    Contributions of non-parametric terms are cached in ``cache`` (by term identity).
+    """
     n = cmap.n
     Pr, Pc, Pv, qi, qv = [], [], [], [], []
     r = objective.constant
@@ -133,7 +138,7 @@ def assemble(
     """
     cmap = ColumnMap(variables, order)
     positions = {v.name: cmap(v.cols).reshape(v.shape) for v in variables}
-    P, q, r, nl_terms = _objective(objective, cmap, cache)
+    P, q, r, nl_terms = objective_part(objective, cmap, cache)
     rows = _rows(constraints, cmap)
     if not nl_terms and not rows.nonlinear:
         prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,

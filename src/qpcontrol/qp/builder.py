@@ -24,6 +24,7 @@ from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
+from .replay import Replay
 from .variables import Variable
 
 __all__ = ["QP"]
@@ -55,6 +56,9 @@ class QP:
         self._sessions: dict[str, Any] = {}
         self._compiled: tuple[Any, QuadraticProgram | NonlinearProgram, ColumnMap] | None = None
         self._version = 0
+        self._replay: Replay | None = None
+        self._replay_version = -1
+        self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -122,16 +126,18 @@ class QP:
         NonConvexError
             If a parameter that is a weight of the objective gets a value that is not PSD.
         """
-        unknown = sorted(set(values) - set(self.parameters))
-        if unknown:
-            raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(self.parameters)}")
-        checked = {k: self.parameters[k].validate(v) for k, v in values.items()}
+        params = self.parameters
+        if not values.keys() <= params.keys():
+            unknown = sorted(values.keys() - params.keys())
+            raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(params)}")
+        checked = [(params[k], params[k].validate(v)) for k, v in values.items()]
         for t in self.objective.terms:  # a weight is checked now, not at the next solve
-            if isinstance(t.weight, Parameter) and t.weight.name in checked and t.convexity == "check":
-                size = int(np.prod(t.expr.shape, dtype=np.int64))
-                check_weight(checked[t.weight.name], size, f"{t.name} (parameter {t.weight.name!r})", t.expr.shape)
-        for k, v in checked.items():
-            self.parameters[k].assign(v)
+            if isinstance(t.weight, Parameter) and t.weight.name in values and t.convexity == "check":
+                new = next(v for p, v in checked if p is t.weight)
+                check_weight(new, int(np.prod(t.expr.shape, dtype=np.int64)), f"{t.name} (parameter {t.weight.name!r})",
+                             t.expr.shape)
+        for p, v in checked:
+            p.assign(v)
 
     def _check_owned(self, e: Any, what: str) -> None:
         cmap = ColumnMap(list(self.variables.values()), None)
@@ -251,20 +257,52 @@ class QP:
             return self._compiled[1], self._compiled[2]
         if not self.variables:
             raise InputError("the problem is empty: declare at least one variable")
-        prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
-                              self.structure, self._term_cache)
+        prog: QuadraticProgram | NonlinearProgram
+        if self._replay_version != self._version:
+            # the structure changed (or first compile): compile, and record the numeric replay of the parametric pieces
+            self._replay, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
+                                                    self._layout, self.structure, self._term_cache)
+            self._replay_version = self._version
+        elif self._replay is not None:
+            prog, cmap = self._replay.program(), self._replay.cmap
+        else:
+            prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
+                                  self.structure, self._term_cache)
         self._compiled = (key, prog, cmap)
         return prog, cmap
 
-    def compile(self) -> QuadraticProgram | NonlinearProgram:
+    def compile(self, *, replay: bool = True) -> QuadraticProgram | NonlinearProgram:
         """The standard form (:mod:`qpcontrol.program`); cached until the problem or one of its parameters changes.
+
+        After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`): the
+        sparsity pattern stays that of the first compile.
+
+        Parameters
+        ----------
+        replay : bool
+            ``False`` assembles the program from scratch through the general path (not cached), the
+            ground truth of the replay; the two agree to round-off.
 
         Raises
         ------
         InputError
             For an empty problem.
         """
+        if not replay:
+            if not self.variables:
+                raise InputError("the problem is empty: declare at least one variable")
+            return assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
+                            self.structure, {})[0]
         return self._assembled()[0]
+
+    @property
+    def replays(self) -> bool:
+        """True when parameter updates are re-assembled by the numeric replay (:mod:`qpcontrol.qp.replay`).
+
+        False before the first compile, for problems without parameters, for NLPs, and for
+        expressions the replay cannot trace (those use the general path after every update).
+        """
+        return self._replay is not None and self._replay_version == self._version
 
     # ------------------------------------------------------------------ solving
     def solve(
@@ -321,7 +359,9 @@ class QP:
         sol = solve(prog, solver, settings=options, session=self._sessions.get(solver) if warm_start else None,
                     initial=x0, allow_nonoptimal=allow_nonoptimal)
         self._sessions[solver] = sol.session
-        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()))
+        if self._positions[0] != self._version:
+            self._positions = (self._version, {id(v): (v, prog.variables[v.name]) for v in self.variables.values()})
+        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._positions[1])
         if raise_on_failure:
             sol.raise_for_status()
         return sol

@@ -88,12 +88,18 @@ class SolveSnapshot:
         The problem's parameters; their values at construction are the snapshot.
     """
 
-    def __init__(self, cmap: ColumnMap, parameters: Sequence[Parameter]):
+    def __init__(self, cmap: ColumnMap, parameters: Sequence[Parameter],
+                 positions: dict[int, tuple[Any, np.ndarray]] | None = None):
         self.cmap = cmap
         self.values = [(p, p.value) for p in parameters]
+        #: id(variable) -> (variable, its positions in x): a variable's value is a plain gather
+        self.positions = positions or {}
 
     def __call__(self, x: np.ndarray, expr: Any) -> Any:
         """Value of ``expr`` at ``x`` with the snapshot's parameter values (restored afterwards)."""
+        hit = self.positions.get(id(expr))
+        if hit is not None and hit[0] is expr:
+            return x[hit[1]]
         changed = [(p, v) for p, v in self.values if p.value is not v]
         if not changed:
             return evaluate(self.cmap, x, expr)

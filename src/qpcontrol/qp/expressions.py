@@ -87,7 +87,8 @@ class Expr:
 
     __array_ufunc__ = None  # make ``ndarray @ expr`` defer to ``expr.__rmatmul__``
     __array_priority__ = 1000
-    __slots__ = ("shape", "cols", "M", "const", "_thunk", "_cache", "_key", "params", "identity", "__weakref__")
+    __slots__ = ("shape", "cols", "M", "const", "_thunk", "_cache", "_key", "params", "identity", "op", "operands",
+                 "__weakref__")
 
     def __init__(self, shape: tuple[int, ...], cols: np.ndarray, M: sp.csr_matrix, const: np.ndarray):
         self.shape = tuple(int(s) for s in shape)
@@ -101,6 +102,9 @@ class Expr:
         self.params: tuple[Parameter, ...] = ()
         #: True when ``M`` is known to be the identity (a variable or an ordered slice of one)
         self.identity = False
+        #: for a parametric expression: the kernel and its operands (the recipe, read by :mod:`.trace`)
+        self.op: Callable[..., Expr] | None = None
+        self.operands: tuple[Any, ...] = ()
 
     # ------------------------------------------------------------------ basics
     @property
@@ -182,7 +186,7 @@ class Expr:
         o = operand(other)
         if not isinstance(o, (Expr, Parameter)) and not sp.issparse(o) and np.any(np.asarray(o) == 0):
             raise InputError("division of an expression by zero")
-        return apply_op(lambda e, c: elementwise(e, 1.0 / const_array(c)), self, o)
+        return apply_op(divide, self, o)
 
     def __matmul__(self, other: Any) -> Any:
         if is_nonlinear_expr(other):
@@ -330,6 +334,8 @@ def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
         res._thunk = lambda: op(*[current_value(o) for o in operands])
         res._cache = out
         res._key = tuple(p.version for p in params)
+        res.op = op
+        res.operands = operands
         return res
     return out
 
@@ -383,8 +389,8 @@ def const_array(c: Any) -> np.ndarray:
 
 # the kernels and the parameter class use Expr: imported last, once Expr exists
 from .affine_ops import (  # noqa: E402
-    add, batch_matmul, concatenate, elementwise, expr_sum, hstack, matmul_left, matmul_right, scale, select, stack,
-    sum_groups, vstack,
+    add, batch_matmul, concatenate, divide, elementwise, expr_sum, hstack, matmul_left, matmul_right, scale, select,
+    stack, sum_groups, vstack,
 )
 from .parameters import Parameter  # noqa: E402
 from .sparse_ops import Dense, numeric  # noqa: E402

@@ -61,7 +61,7 @@ class NonlinearExpr:
         e = as_expr(other)
         if e.size not in (1, self.size):
             raise DimensionError(f"cannot combine a nonlinear expression of shape {self.shape} with shape {e.shape}")
-        if e.is_constant:
+        if e.is_constant and not e.is_parametric:  # a parameter stays a leaf: its value is read at each compile
             c = np.broadcast_to(e.const, (self.size,)).copy()
             return NonlinearExpr(shape, self.leaves, lambda v: fn(self._build(v), c))
         n = len(self.leaves)

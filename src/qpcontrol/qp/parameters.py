@@ -6,11 +6,17 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import check_finite
 from ..exceptions import DimensionError, InputError
 from . import affine_ops as ops
 from .expressions import Expr, apply_op, as_shape, constant_expr
 
-__all__ = ["Parameter"]
+__all__ = ["Parameter", "parameter_value"]
+
+
+def parameter_value(v: Any) -> Expr:
+    """The kernel of :meth:`Parameter.expression`: the current value (a ``Dense``) as a constant expression."""
+    return constant_expr(v.a)
 
 
 class Parameter:
@@ -43,10 +49,8 @@ class Parameter:
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
-        from .._validation import check_finite
-
-        raw = np.asarray(value)
-        if raw.dtype == object or raw.dtype.kind in "USV" or np.iscomplexobj(raw):
+        raw = value if type(value) is np.ndarray else np.asarray(value)
+        if raw.dtype.kind not in "biuf" and (raw.dtype == object or raw.dtype.kind in "USV" or np.iscomplexobj(raw)):
             raise InputError(f"parameter `{self.name}` must be real numeric data; got dtype {raw.dtype}")
         arr = np.array(raw, dtype=np.float64, copy=True)
         if arr.shape != self.shape:
@@ -54,8 +58,9 @@ class Parameter:
                 arr = arr.reshape(self.shape)
             else:
                 raise DimensionError(f"parameter `{self.name}` has shape {self.shape}; got a value of shape {arr.shape}")
-        check_finite(arr, f"parameter {self.name}")
-        arr.setflags(write=False)
+        if not np.isfinite(arr).all():
+            check_finite(arr, f"parameter {self.name}")
+        arr.flags.writeable = False
         return arr
 
     @property
@@ -77,7 +82,7 @@ class Parameter:
 
     def expression(self) -> Expr:
         """The parameter as a constant expression (re-evaluated when its value changes)."""
-        return apply_op(lambda v: constant_expr(v.a), self)
+        return apply_op(parameter_value, self)
 
     # arithmetic delegates to the constant expression of the parameter
     def __matmul__(self, other: Any) -> Any:

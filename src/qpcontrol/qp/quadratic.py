@@ -250,7 +250,8 @@ class QuadExpr:
         total = self.constant
         for t in self.terms:
             e = np.asarray(evaluate(t.expr), dtype=np.float64).ravel()
-            W = check_weight(t.weight, e.size, t.name, None, t.convexity) if isinstance(t.weight, Parameter) else t.weight
+            W = check_weight(t.weight, e.size, t.name, t.expr.shape, t.convexity) if isinstance(t.weight, Parameter) \
+                else t.weight
             total += t.scale * float(e @ _weighted(W, e))
         for lin in self.linear:
             total += float(np.asarray(evaluate(lin)).reshape(()))
@@ -341,7 +342,11 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
         return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * float(e.const @ Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
     Mt = e.M.T.tocsr()
-    P_local = (Mt @ WM).tocoo() * (2.0 * t.scale)
+    G = Mt @ WM
+    # sparse products drop entries that are exactly zero, and G_ij, G_ji are different sums: one can be
+    # 0 and the other round-off, which leaves P with an unsymmetric pattern (casadi's conic refuses it).
+    # The mean with the transpose has a symmetric pattern and is exactly symmetric.
+    P_local = ((G + G.T) * t.scale).tocoo()
     q_local = np.asarray(Mt @ Wd).ravel() * (2.0 * t.scale)
     r = t.scale * float(e.const @ Wd)
     return e.cols, P_local, q_local, r

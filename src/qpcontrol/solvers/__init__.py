@@ -87,6 +87,9 @@ def _nlp_residuals(prog: NonlinearProgram, raw: RawResult) -> dict[str, float]:
 
 def _contradiction(prog: Any, info: SolverInfo) -> Solution | None:
     """A program whose own bounds contradict each other is infeasible: say which entries, call no solver."""
+    lo, hi = prog.row_bounds()
+    if not ((prog.lb > prog.ub).any() or (lo > hi).any()):  # the common case, without building messages
+        return None
     bad = prog.contradictions()
     if not bad:
         return None
@@ -150,7 +153,7 @@ def solve(
             f"solver {solver!r} solves QPs only, but this problem has casadi functions (an NLP); use one of {nlp} "
             "or qp.linearize(at=...)"
         )
-    if program.has_inequalities and not info.can("inequality"):
+    if not info.can("inequality") and program.has_inequalities:
         raise SolverCapabilityError(f"solver {solver!r} handles equality constraints only; this problem has inequalities or bounds")
     merged = merge_settings(info.defaults, settings or {})
     early = _contradiction(program, info)
@@ -176,7 +179,12 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
 def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool) -> Solution:
     """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal."""
     message = raw.message
-    if raw.x is not None:
+    objective = np.nan
+    if raw.x is not None and raw.dense is not None and not prog.is_nonlinear:
+        res, objective = raw.dense.residuals(prog, raw.x, raw.y, raw.z)
+    elif raw.x is not None and raw.residuals is not None:
+        res = dict(raw.residuals)
+    elif raw.x is not None:
         res = _nlp_residuals(prog, raw) if prog.is_nonlinear else residuals(prog, raw.x, raw.y, raw.z)
     else:
         res = {k: np.nan for k in RESIDUAL_KEYS}
@@ -203,9 +211,12 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
         extras["raw_point"] = (raw.x, raw.y, raw.z)
         if isinstance(session, dict):  # never warm-start the next solve from a failed point
             session = {**session, "x": None, "y": None, "z": None, "lam_g": None, "lam_x": None}
-    objective = np.nan
-    if optimal:
-        objective = float(raw.extras.get("nlp_objective", np.nan)) if prog.is_nonlinear else prog.objective(raw.x)
+    if not optimal:
+        objective = np.nan
+    elif prog.is_nonlinear:
+        objective = float(raw.extras.get("nlp_objective", np.nan))
+    elif raw.dense is None:
+        objective = prog.objective(raw.x)
     sol = Solution(
         status=status, x=_frozen(raw.x) if optimal else None, y=_frozen(raw.y) if optimal else None,
         z=_frozen(raw.z) if optimal else None,

@@ -68,3 +68,8 @@ class RawResult:
     extras: dict[str, Any] = field(default_factory=dict)
     message: str = ""
     version: str = ""
+    #: the session's dense form of the program (:class:`~qpcontrol.solvers.dense.DenseForm`, small programs):
+    #: the certificate then uses its dense matrices. Valid only until the next solve: never kept in the Solution.
+    dense: Any = None
+    #: our certificate (:func:`qpcontrol.solution.residuals`) if the backend already computed it at ``x, y, z``
+    residuals: dict[str, float] | None = None

@@ -95,6 +95,8 @@ def _structure_options(plugin: str, prog: QuadraticProgram) -> dict[str, Any]:
 def _matrices(prog: QuadraticProgram, session: Any) -> tuple[Any, Any]:
     """``H`` and ``A`` as casadi DMs, reused from the session when the numbers are unchanged."""
     if isinstance(session, dict) and "P_data" in session:
+        if session.get("P_src") is prog.P and session.get("C_src") is prog.C:
+            return session["H"], session["A"]  # the same matrices (the DSL's replay shares unchanged ones)
         if np.array_equal(session["P_data"], prog.P.data) and np.array_equal(session["C_data"], prog.C.data) \
                 and session["P_shape"] == prog.P.shape and session["C_shape"] == prog.C.shape:
             return session["H"], session["A"]
@@ -145,6 +147,6 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
         setup_time=t1 - t0, solve_time=t2 - t1,
         session={"key": key, "solver": solver, "x": x if ok else None, "y": y_full, "z": z, "H": H_prog, "A": A_prog,
                  "P_data": prog.P.data.copy(), "C_data": prog.C.data.copy(), "P_shape": prog.P.shape,
-                 "C_shape": prog.C.shape},
+                 "C_shape": prog.C.shape, "P_src": prog.P, "C_src": prog.C},
         version=casadi_version(),
     )

@@ -18,6 +18,7 @@ import numpy as np
 from ..exceptions import InputError
 from ..program import QuadraticProgram
 from .base import RawResult
+from .dense import dense_form
 
 #: DAQP's representation of an absent side.
 _INF = 1e30
@@ -44,17 +45,34 @@ def daqp_form(prog: QuadraticProgram) -> tuple[np.ndarray, ...]:
 
 
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
-    """Solve with DAQP; warm-start from the previous primal point."""
+    """Solve with DAQP; warm-start from the previous primal point.
+
+    The dense ``H`` and ``A`` are kept in the session and refilled in place while the
+    sparsity pattern is unchanged (:mod:`qpcontrol.solvers.dense`).
+    """
     import daqp
 
-    unknown = sorted(set(settings) - _settings_names())
-    if unknown:
+    if settings and not settings.keys() <= _settings_names():
+        unknown = sorted(settings.keys() - _settings_names())
         raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
     t0 = time.perf_counter()
-    H, f, A, bupper, blower, sense = daqp_form(prog)
+    n, m = prog.n, prog.m
+    form = dense_form(prog, session.get("form") if isinstance(session, dict) else None)
+    if form is None:
+        H, f, A, bupper, blower, sense = daqp_form(prog)
+    else:
+        H, A = form.H, form.A
+        f = np.array(prog.q)  # DAQP takes writable buffers; the program is read-only
+        bupper = np.concatenate((prog.ub, prog.u))
+        blower = np.concatenate((prog.lb, prog.l))
+        np.minimum(bupper, _INF, out=bupper)
+        np.maximum(blower, -_INF, out=blower)
+        sense = np.zeros(n + m, dtype=np.int32)
+        if m:
+            sense[n:][prog.l == prog.u] = 5  # equality rows
     start = session.get("x") if isinstance(session, dict) else None
     kwargs = dict(settings)
-    if start is not None and np.shape(start) == (prog.n,):
+    if start is not None and np.shape(start) == (n,):
         kwargs["primal_start"] = np.array(start)
     t1 = time.perf_counter()
     try:
@@ -64,12 +82,13 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     t2 = time.perf_counter()
     status = _EXIT.get(int(exitflag), "failed")
     ok = status == "optimal" and x is not None and np.all(np.isfinite(x))
-    lam = np.asarray(info.get("lam", np.full(prog.n + prog.m, np.nan)), dtype=np.float64)
+    lam = np.asarray(info.get("lam", np.full(n + m, np.nan)), dtype=np.float64)
     xo = np.array(x, dtype=np.float64) if ok else None
     return RawResult(
-        status, xo, lam[prog.n :].copy() if ok else None, lam[: prog.n].copy() if ok else None,
+        status, xo, lam[n:].copy() if ok else None, lam[:n].copy() if ok else None,
         raw_status=int(exitflag), iterations=int(info.get("iterations", 0)), setup_time=t1 - t0,
-        solve_time=t2 - t1, session={"x": xo}, version=_version(),
+        solve_time=t2 - t1, session={"x": xo, "form": form}, version=_version(),
+        dense=form,
     )
 
 

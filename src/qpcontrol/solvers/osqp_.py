@@ -11,6 +11,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
+from ..solution import accepted, residuals
 from .base import RawResult
 from .silence import captured_output
 
@@ -49,33 +50,160 @@ def osqp_form(prog: QuadraticProgram) -> tuple[sp.csc_matrix, np.ndarray, sp.csc
     return Pu, prog.q, A, np.concatenate([prog.l, prog.lb[cols]]), np.concatenate([prog.u, prog.ub[cols]])
 
 
-def _pattern(M: sp.csc_matrix) -> tuple[bytes, bytes, tuple[int, int]]:
-    return M.indptr.tobytes(), M.indices.tobytes(), M.shape
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + c) for s, c in zip(starts, counts)])``."""
+    ends = np.cumsum(counts)
+    return np.repeat(np.asarray(starts) - (ends - counts), counts) + np.arange(int(ends[-1]) if ends.size else 0)
+
+
+class _Form:
+    """OSQP's ``P_upper`` and ``A`` for one sparsity pattern, and where a program's numbers go in them."""
+
+    def __init__(self, prog: QuadraticProgram):
+        self.Pu, _, self.A, _, _ = osqp_form(prog)
+        P, C = prog.P, prog.C
+        self.keys = (P.indptr, P.indices, C.indptr, C.indices)
+        self.shapes = (P.shape, C.shape)
+        self.cols = prog.bounded_columns()
+        self.P_src, self.C_src = P, C
+        self.maps = None
+        if P.has_canonical_format and C.has_canonical_format:
+            # canonical CSC: the upper triangle keeps a prefix of each column, in order; the rows of C
+            # come first in each column of A = [C; E]
+            pcol = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+            upper = np.flatnonzero(P.indices <= pcol)
+            put = _ranges(self.A.indptr[:-1], np.diff(C.indptr))
+            if upper.size == self.Pu.nnz and put.size == C.nnz:
+                self.maps = (upper, put)
+
+    def matches(self, prog: QuadraticProgram) -> bool:
+        """True if ``prog`` has this sparsity pattern and the same bounded columns."""
+        P, C = prog.P, prog.C
+        if (P.shape, C.shape) != self.shapes:
+            return False
+        keys = (P.indptr, P.indices, C.indptr, C.indices)
+        same = all(a is b for a, b in zip(keys, self.keys)) or all(
+            a.shape == b.shape and np.array_equal(a, b) for a, b in zip(keys, self.keys))
+        return same and np.array_equal(prog.bounded_columns(), self.cols)
+
+    def numbers(self, prog: QuadraticProgram) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """New ``P_upper.data`` and ``A.data`` (``None`` where unchanged since the last call)."""
+        Px = Ax = None
+        if prog.P is not self.P_src:
+            new = prog.P.data[self.maps[0]] if self.maps else sp.triu(prog.P, format="csc").data
+            if not np.array_equal(new, self.Pu.data):
+                Px = new
+            self.P_src = prog.P
+        if prog.C is not self.C_src:
+            if self.maps:
+                new = self.A.data.copy()
+                new[self.maps[1]] = prog.C.data
+            else:
+                new = osqp_form(prog)[2].data
+            if not np.array_equal(new, self.A.data):
+                Ax = new
+            self.C_src = prog.C
+        if Px is not None:
+            self.Pu = _with_data(self.Pu, Px)
+        if Ax is not None:
+            self.A = _with_data(self.A, Ax)
+        return Px, Ax
+
+
+def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
+    out = sp.csc_matrix((data, M.indices, M.indptr), shape=M.shape)
+    out.has_sorted_indices = True
+    return out
+
+
+#: the ADMM tolerance before the exact polish of an equality-only QP (see :func:`resolved`)
+STAGE_EPS = 1e-3
+
+
+def resolved(settings: dict[str, Any], prog: QuadraticProgram) -> tuple[dict[str, Any], float | None]:
+    """The settings OSQP starts with, and the tolerance of a staged solve (``None`` if not staged).
+
+    ``polishing="auto"`` (our default) decides by the program.  Polishing solves the KKT system
+    of the active set that ADMM identified.  With inequalities it refines the ADMM answer, so
+    ADMM runs to the requested tolerance and then polishes.  An equality-only QP has every row
+    active, so its polish is the exact KKT solve: ADMM runs only to ``STAGE_EPS`` (25 iterations
+    on the T = 1000 LQ QP instead of 75), and the polished point is kept only if our own
+    certificate accepts it at the requested tolerance; otherwise ADMM goes on, warm, to the
+    requested tolerance without polish (:func:`solve`).
+    """
+    if settings.get("polishing") != "auto":
+        return settings, None
+    if prog.has_inequalities:
+        return {**settings, "polishing": True}, None
+    tight = float(max(settings.get("eps_abs", STAGE_EPS), settings.get("eps_rel", 0.0)))
+    if tight >= STAGE_EPS:
+        return {**settings, "polishing": True}, None
+    return {**settings, "polishing": True, "eps_abs": STAGE_EPS, "eps_rel": STAGE_EPS}, tight
+
+
+def _finish(m: Any, prog: QuadraticProgram, res: Any, cols: np.ndarray, tight: float, settings: dict[str, Any]
+            ) -> tuple[Any, int, dict[str, float] | None]:
+    """A staged solve: keep the polished point if certified at ``tight``, else run ADMM on to ``tight``."""
+    iters = int(res.info.iter)
+    if str(res.info.status) == "solved" and int(res.info.status_polish) == 1:
+        x, y, zb = _point(prog, res, cols)
+        if x is not None and y is not None:
+            cert = residuals(prog, x, y, zb)
+            if accepted(cert, tight):
+                return res, iters, cert
+    m.update_settings(polishing=False, **{k: settings[k] for k in ("eps_abs", "eps_rel") if k in settings})
+    try:
+        with captured_output():
+            res = m.solve(raise_error=False)
+    finally:  # back to the settings of the session's key
+        m.update_settings(eps_abs=STAGE_EPS, eps_rel=STAGE_EPS, polishing=True)
+    return res, iters + int(res.info.iter), None
+
+
+def _point(prog: QuadraticProgram, res: Any, cols: np.ndarray) -> tuple[Any, Any, Any]:
+    """``(x, y of the rows, z of the bounds)`` of an OSQP result (``None`` for NaN parts)."""
+    x = None if res.x is None or np.any(np.isnan(res.x)) else np.array(res.x, dtype=np.float64)
+    y = None if res.y is None or np.any(np.isnan(res.y)) else np.array(res.y, dtype=np.float64)
+    if y is None:
+        return x, None, None
+    zb = np.zeros(prog.n)
+    zb[cols] = y[prog.m :]
+    return x, y[: prog.m], zb
 
 
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
-    """Solve with OSQP; reuse ``session`` (same sparsity) with ``update`` and a warm start."""
+    """Solve with OSQP; reuse ``session`` (same sparsity) with ``update`` and a warm start.
+
+    When only ``q``, ``l`` and ``u`` changed (the matrices are the same objects, as the DSL's replay
+    keeps them), OSQP keeps its KKT factorisation and nothing of size ``nnz`` is rebuilt.
+    """
     import osqp
 
     t0 = time.perf_counter()
-    Pu, q, A, l, u = osqp_form(prog)
-    key = (_pattern(Pu), _pattern(A), tuple(sorted(settings.items())))
-    if session is not None and session["key"] == key:
+    asked = settings
+    settings, tight = resolved(settings, prog)
+    key = tuple(sorted(settings.items()))
+    form = session.get("form") if isinstance(session, dict) and session.get("key") == key else None
+    if form is not None and form.matches(prog):
         m = session["solver"]
+        cols = form.cols
+        Px, Ax = form.numbers(prog)
         # only the vectors changed (a new x0, target or bound): OSQP keeps its KKT factorisation
-        same_P = np.array_equal(session["Px"], Pu.data)
-        same_A = np.array_equal(session["Ax"], A.data)
-        m.update(q=q, l=l, u=u, **({} if same_P else {"Px": Pu.data}), **({} if same_A else {"Ax": A.data}))
+        m.update(q=prog.q, l=np.concatenate([prog.l, prog.lb[cols]]), u=np.concatenate([prog.u, prog.ub[cols]]),
+                 **({} if Px is None else {"Px": Px}), **({} if Ax is None else {"Ax": Ax}))
         if session.get("x") is not None:
             m.warm_start(x=session["x"], y=session["y"])
     else:
         unknown = sorted(set(settings) - _settings_names())
         if unknown:
             raise InputError(f"unknown OSQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
+        form = _Form(prog)
+        cols = form.cols
         m = osqp.OSQP()
         with captured_output() as said:
             try:
-                m.setup(Pu, q, A, l, u, **settings)
+                m.setup(form.Pu, prog.q, form.A, np.concatenate([prog.l, prog.lb[cols]]),
+                        np.concatenate([prog.u, prog.ub[cols]]), **settings)
                 err = None
             except Exception as exc:  # OSQPException carries only a code; the reason is what it printed
                 err = exc
@@ -85,24 +213,22 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     t1 = time.perf_counter()
     with captured_output():  # OSQP prints from C on some solves ("Polishing not needed ...")
         res = m.solve(raise_error=False)  # failures become statuses, never exceptions
+    iters, cert = int(res.info.iter), None
+    if tight is not None:
+        res, iters, cert = _finish(m, prog, res, cols, tight, asked)
     t2 = time.perf_counter()
     status_text = str(res.info.status)
     status = _STATUS.get(status_text, "solver_error")
-    x = None if res.x is None or np.any(np.isnan(res.x)) else np.array(res.x, dtype=np.float64)
+    x, yr, zb = _point(prog, res, cols)
     y = None if res.y is None or np.any(np.isnan(res.y)) else np.array(res.y, dtype=np.float64)
-    yr = zb = None
-    if y is not None:
-        yr = y[: prog.m]
-        zb = np.zeros(prog.n)
-        zb[prog.bounded_columns()] = y[prog.m :]
     extras = {}
     if status == "infeasible":
         extras["certificate"] = np.array(res.prim_inf_cert)
     elif status == "unbounded":
         extras["certificate"] = np.array(res.dual_inf_cert)
     return RawResult(
-        status=status, x=x, y=yr, z=zb, raw_status=status_text, iterations=int(res.info.iter),
+        status=status, x=x, y=yr, z=zb, raw_status=status_text, iterations=iters,
         setup_time=t1 - t0, solve_time=t2 - t1,
-        session={"key": key, "solver": m, "x": x, "y": y, "Px": Pu.data.copy(), "Ax": A.data.copy()},
-        extras=extras, version=osqp.__version__,
+        session={"key": key, "solver": m, "x": x, "y": y, "form": form},
+        extras=extras, version=osqp.__version__, residuals=cert,
     )

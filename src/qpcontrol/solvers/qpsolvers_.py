@@ -19,6 +19,7 @@ import scipy.sparse as sp
 from ..exceptions import InputError
 from ..program import QuadraticProgram
 from .base import RawResult
+from .dense import DenseForm, dense_form
 from .silence import captured_output
 
 #: backends that take dense matrices only (we densify ourselves, so no conversion warning leaks).
@@ -44,6 +45,54 @@ def qpsolvers_form(prog: QuadraticProgram) -> dict[str, Any]:
     if np.isfinite(prog.lb).any() or np.isfinite(prog.ub).any():
         out.update(lb=prog.lb.copy(), ub=prog.ub.copy())
     return out
+
+
+class _Rows:
+    """``G`` and ``A`` of :func:`qpsolvers_form` for one ``C`` and one split of its rows, kept per session."""
+
+    def __init__(self, prog: QuadraticProgram, split: dict[str, np.ndarray], dense: np.ndarray | None):
+        self.C, self.split, self.dense = prog.C, split, dense is not None
+        if dense is not None:  # the session's dense C: row selections are plain fancy indexing
+            self.G = np.vstack([dense[split["upper"]], -dense[split["lower"]]])
+            self.A = dense[split["eq"]]
+        else:
+            C = prog.C.tocsr()
+            self.G = sp.vstack([C[split["upper"]], -C[split["lower"]]], format="csc")
+            self.A = sp.csc_matrix(C[split["eq"]])
+
+    def matches(self, prog: QuadraticProgram, split: dict[str, np.ndarray], dense: bool) -> bool:
+        """The same ``C`` object (programs are never mutated) and the same split."""
+        return prog.C is self.C and dense == self.dense and all(
+            split[k].shape == self.split[k].shape and np.array_equal(split[k], self.split[k]) for k in split)
+
+
+def _form(name: str, prog: QuadraticProgram, session: dict[str, Any]
+          ) -> tuple[dict[str, Any], dict[str, np.ndarray], DenseForm | None]:
+    """:func:`qpsolvers_form` from the session's pieces: ``G``, ``A`` rebuilt only for a new ``C`` or row split.
+
+    A small program also gets the session's :class:`~qpcontrol.solvers.dense.DenseForm` (refilled in
+    place), which a dense-only backend takes and which the certificate uses.
+    """
+    split = prog.row_split()
+    dense = dense_form(prog, session.get("form"))
+    rows = session.get("rows")
+    dense_C = dense.A if (name in DENSE_ONLY and dense is not None) else None
+    if not (isinstance(rows, _Rows) and rows.matches(prog, split, dense_C is not None)):
+        rows = _Rows(prog, split, dense_C)
+    # copies: the session's buffer stays the certificate's, whatever the backend does with its input, and the
+    # program's arrays are read-only where some backends (piqp) need writable buffers
+    out: dict[str, Any] = {"P": dense.H.copy() if dense_C is not None and dense is not None else prog.P.copy(),
+                           "q": prog.q.copy()}
+    if rows.G.shape[0]:
+        out.update(G=rows.G, h=np.concatenate([prog.u[split["upper"]], -prog.l[split["lower"]]]))
+    if split["eq"].size:
+        out.update(A=rows.A, b=prog.l[split["eq"]].copy())
+    if np.isfinite(prog.lb).any() or np.isfinite(prog.ub).any():
+        out.update(lb=prog.lb.copy(), ub=prog.ub.copy())
+    if name in DENSE_ONLY and dense_C is None:
+        out = {k: (v.toarray() if sp.issparse(v) else v) for k, v in out.items()}
+    session["rows"], session["form"] = rows, dense
+    return out, split, dense
 
 
 @functools.lru_cache(maxsize=None)
@@ -102,12 +151,11 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
     import qpsolvers
 
     _check_settings(name, settings)
-    form = qpsolvers_form(prog)
-    if name in DENSE_ONLY:
-        form = {k: (v.toarray() if sp.issparse(v) else v) for k, v in form.items()}
+    kept = dict(session) if isinstance(session, dict) else {}
+    form, split, dense = _form(name, prog, kept)
     t0 = time.perf_counter()
     problem = qpsolvers.Problem(**form)
-    initvals = session.get("x") if isinstance(session, dict) else None
+    initvals = kept.get("x")
     if initvals is not None and initvals.shape != (prog.n,):
         initvals = None
     t1 = time.perf_counter()
@@ -119,22 +167,25 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
     except Exception as exc:  # the backend refused or crashed: report it as such
         t2 = time.perf_counter()
         return RawResult("failed", None, None, None, raw_status=f"{type(exc).__name__}: {exc}",
-                         setup_time=t1 - t0, solve_time=t2 - t1, message=str(exc), version=_version(name))
+                         setup_time=t1 - t0, solve_time=t2 - t1, message=str(exc), version=_version(name),
+                         session={"x": None, "rows": kept.get("rows"), "form": dense})
     t2 = time.perf_counter()
     x = sol.x if sol.x is not None and np.all(np.isfinite(sol.x)) else None
     y = z = None
     if x is not None:
-        y, z, message = _multipliers(prog, sol, "lb" in form, name)
+        y, z, message = _multipliers(prog, sol, "lb" in form, name, split)
     raw = _raw_status(sol)
     status = "optimal" if sol.found else ("max_iter" if _hit_limit(raw) else "failed")
     return RawResult(status, None if x is None else np.asarray(x, dtype=np.float64), y, z, raw_status=raw,
                      iterations=_iterations(sol), setup_time=t1 - t0, solve_time=t2 - t1,
-                     session={"x": x}, message=message, version=_version(name))
+                     session={"x": x, "rows": kept.get("rows"), "form": dense}, message=message,
+                     version=_version(name), dense=dense)
 
 
-def _multipliers(prog: QuadraticProgram, sol: Any, has_box: bool, name: str) -> tuple[Any, Any, str]:
+def _multipliers(prog: QuadraticProgram, sol: Any, has_box: bool, name: str,
+                 split: dict[str, np.ndarray] | None = None) -> tuple[Any, Any, str]:
     """Rows' and bounds' multipliers in the program convention (``None`` if the backend gave none)."""
-    split = prog.row_split()
+    split = prog.row_split() if split is None else split
     y = np.zeros(prog.m)
     ok = True
     if split["eq"].size:

@@ -24,8 +24,9 @@ _QP = frozenset({"equality", "inequality", "warm_start", "infeasibility_detectio
 
 # name -> (family, module to import, capabilities, tolerance tier, default settings)
 _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
+    # polishing "auto": on for programs with inequalities, off for equality-only ones (solvers/osqp_.py)
     "osqp": ("osqp", "osqp", _QP, MID,
-             {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": True, "max_iter": 200000}),
+             {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": "auto", "max_iter": 200000}),
     "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
                  {"tol_gap_abs": _EPS, "tol_gap_rel": _EPS, "tol_feas": _EPS, "verbose": False}),
     "daqp": ("daqp", "daqp", _QP, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12}),

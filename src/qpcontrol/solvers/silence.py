@@ -14,8 +14,9 @@ import io
 import os
 import sys
 import tempfile
+import threading
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
-from typing import Iterator
+from typing import Any, Iterator
 
 __all__ = ["captured_output"]
 
@@ -33,17 +34,37 @@ def captured_output() -> Iterator[list[str]]:
     saved = (os.dup(1), os.dup(2))
     box: list[str] = []
     text = io.StringIO()
-    with tempfile.TemporaryFile() as tmp:
-        try:
-            os.dup2(tmp.fileno(), 1)
-            os.dup2(tmp.fileno(), 2)
-            with redirect_stdout(text), redirect_stderr(text):
-                yield box
-        finally:
-            _LIBC.fflush(None)  # C stdio buffers go to the file, not to the restored stream
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            os.close(saved[0])
-            os.close(saved[1])
-            tmp.seek(0)
-            box.append(tmp.read().decode(errors="replace") + text.getvalue())
+    tmp = _take()
+    try:
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        with redirect_stdout(text), redirect_stderr(text):
+            yield box
+    finally:
+        _LIBC.fflush(None)  # C stdio buffers go to the file, not to the restored stream
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+        tmp.seek(0)
+        box.append(tmp.read().decode(errors="replace") + text.getvalue())
+        _give(tmp)
+
+
+#: temporary files ready for reuse (creating one per solve costs more than a small solve)
+_POOL: list[Any] = []
+_POOL_LOCK = threading.Lock()
+
+
+def _take() -> Any:
+    with _POOL_LOCK:
+        if _POOL:
+            return _POOL.pop()
+    return tempfile.TemporaryFile()
+
+
+def _give(tmp: Any) -> None:
+    tmp.seek(0)
+    tmp.truncate()
+    with _POOL_LOCK:
+        _POOL.append(tmp)

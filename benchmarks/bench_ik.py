@@ -1,0 +1,324 @@
+"""One IK control step of the 7-DoF Panda, three tasks, kinematics included: every method in one run.
+
+The tasks are the flange position (3 x 7), its orientation (3 x 7) and a posture (7 x 7), weighted
+as in eq. (88) of the seed notes.  A step evaluates the kinematics at the current configuration
+(``qpcontrol.Panda``'s ``pose`` and ``jacobian`` CasADi Functions through ``Function.buffer()``),
+forms the three task velocities, and computes the joint velocity by
+
+* the closed form ``qpcontrol.multitask_ik`` (eq. 89);
+* the DSL QP ``qpcontrol.build_multitask_ik_qp``, built once, then ``qp.update(...)`` +
+  ``qp.solve(solver)`` per step (a re-solve), on every installed solver, without and with joint
+  limits (velocity box and position limits, some of them binding);
+* ``qpcontrol.solve_hierarchical`` (the three tasks as strict priorities, limits hard);
+* pink's ``solve_ik`` on the same tasks and limits (example-robot-data's panda.urdf through
+  Pinocchio, fingers locked), with the same QP solver, where ``pin-pink`` is installed
+  (``pip install -e ".[bench]"``).
+
+Anchors measured in the same run: the bare kinematics (the two ``buffer()`` evaluations), a bare
+``numpy.linalg.solve`` of the step's 7 x 7 normal equations and a bare ``daqp.solve`` on the
+step's prebuilt matrices.  Every QP answer is checked (against the closed form without limits,
+against DAQP's answer with them) before its time is reported.  Median microseconds per step
+over the same sequence of configurations for every method; targets are ratios in this run.
+
+    python benchmarks/bench_ik.py [--steps 100] [--repeats 3] [--solvers daqp osqp ...] [--budget 3] [--no-pink]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+import qpcontrol as qc
+from qpcontrol.solvers.daqp_ import daqp_form
+
+DT = 0.01  # control period [s]
+GAIN_POS, GAIN_ORI, GAIN_POST = 20.0, 20.0, 2.0  # task gains [1/s]
+C_POS, C_ORI, C_POST = 1e-4 * np.eye(3), 1e-3 * np.eye(3), 1.0 * np.eye(7)  # task covariances (eq. 88)
+W = 1e-3 * np.eye(7)  # metric of the joint velocity
+ERD_PANDA = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+class Kinematics:
+    """``pose(q)`` and ``jacobian(q)`` through ``Function.buffer()``: arrays bound once, one ``run()`` each."""
+
+    def __init__(self, robot: qc.Panda):
+        self.q = np.zeros(7)
+        self._T, self._J = np.zeros(16), np.zeros(42)
+        self._keep = []
+        self._runs = []
+        for f, out in ((robot.pose, self._T), (robot.jacobian, self._J)):
+            fb, run = f.buffer()
+            fb.set_arg(0, memoryview(self.q))
+            fb.set_res(0, memoryview(out))
+            self._keep.append(fb)
+            self._runs.append(run)
+        self.T = self._T.reshape(4, 4, order="F")  # views on the column-major buffers
+        self.J = self._J.reshape(6, 7, order="F")
+
+    def __call__(self, q: np.ndarray) -> None:
+        """Evaluate both functions at ``q``: the results land in ``T`` and ``J``."""
+        self.q[:] = q
+        for run in self._runs:
+            run()
+
+
+class Targets:
+    """Desired flange pose and posture; the three task velocities at the kinematics' current state."""
+
+    def __init__(self, p: np.ndarray, R: np.ndarray, q_post: np.ndarray):
+        self.p, self.R, self.q_post = p, R, q_post
+
+    def velocities(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, orientation and posture task velocities (gain times error)."""
+        T = kin.T
+        E = self.R @ T[:3, :3].T  # orientation error R_d R'; its small-angle rotation vector is vee(E - E')/2
+        S = E - E.T
+        return (GAIN_POS * (self.p - T[:3, 3]), (0.5 * GAIN_ORI) * S[[2, 0, 1], [1, 2, 0]],
+                GAIN_POST * (self.q_post - kin.q))
+
+
+def rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = axis / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def trajectory(robot: qc.Panda, kin: Kinematics, targets: Targets, lim: qc.JointLimits, steps: int) -> np.ndarray:
+    """Configurations of a closed loop (limited QP on DAQP, integrated with DT) from the neutral posture."""
+    q = np.array(robot.q_neutral)
+    kin(q)
+    yp, yo, yq = targets.velocities(kin)
+    qp = qc.build_multitask_ik_qp([kin.J[:3], kin.J[3:], np.eye(7)], [yp, yo, yq], [C_POS, C_ORI, C_POST], W,
+                                  limits=lim, q=q)
+    dq = qp.variables["dq"]
+    out = []
+    for _ in range(steps):
+        out.append(q.copy())
+        kin(q)
+        yp, yo, yq = targets.velocities(kin)
+        qp.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq, q=q)
+        q = q + DT * qp.solve("daqp", raise_on_failure=True)[dq]
+    return np.array(out)
+
+
+def timed_steps(step: Callable[[np.ndarray], Any], qs: np.ndarray, repeats: int, budget: float
+                ) -> tuple[float, list[Any], int]:
+    """Median seconds of ``step(q)`` over the configurations (``repeats`` passes, within ``budget`` seconds)."""
+    times: list[float] = []
+    outs: list[Any] = []
+    start = time.perf_counter()
+    for r in range(repeats):
+        for k, q in enumerate(qs):
+            t0 = time.perf_counter()
+            out = step(q)
+            times.append(time.perf_counter() - t0)
+            if r == 0:
+                outs.append(out)
+            if time.perf_counter() - start > budget and len(times) >= 10:
+                break
+        else:
+            continue
+        break
+    return float(np.median(times)), outs, len(times)
+
+
+def pink_setup(robot: qc.Panda, lim_scale: float) -> tuple[Any, Any, Any] | None:
+    """The pink Configuration and tasks on example-robot-data's panda.urdf (fingers locked), or None."""
+    try:
+        import pink
+        import pinocchio as pin
+        from pink.tasks import FrameTask, PostureTask
+        path = Path(str(importlib.metadata.distribution("example-robot-data").locate_file(ERD_PANDA)))
+    except (ImportError, importlib.metadata.PackageNotFoundError):
+        return None
+    if not path.is_file():
+        return None
+    full = pin.buildModelFromUrdf(str(path))
+    fingers = [full.getJointId(f"panda_finger_joint{k}") for k in (1, 2)]
+    model = pin.buildReducedModel(full, fingers, np.zeros(full.nq))
+    model.velocityLimit = model.velocityLimit * lim_scale  # the same velocity box as ours
+    data = model.createData()
+    config = pink.Configuration(model, data, np.array(robot.q_neutral))
+    # pink's cost is 1/2 |J dq_step + e|^2_{c^2}; ours |ydot - J dq|^2_{C^-1} with dq_step = DT dq: the same
+    # weights up to a common factor when c^2 = C^-1 (its frame errors are in the flange's local frame)
+    ee = FrameTask("panda_link8", position_cost=float(1 / np.sqrt(C_POS[0, 0])),
+                   orientation_cost=float(1 / np.sqrt(C_ORI[0, 0])), gain=GAIN_POS * DT)
+    post = PostureTask(cost=float(1 / np.sqrt(C_POST[0, 0])), gain=GAIN_POST * DT)
+    return pink, config, (ee, post)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--budget", type=float, default=3.0, help="seconds per method at most (>= 10 steps)")
+    ap.add_argument("--solvers", nargs="*", default=None)
+    ap.add_argument("--no-pink", action="store_true")
+    args = ap.parse_args()
+
+    robot = qc.Panda()
+    kin = Kinematics(robot)
+    q0 = np.array(robot.q_neutral)
+    kin(q0)
+    T0 = kin.T.copy()
+    targets = Targets(T0[:3, 3] + np.array([0.15, -0.1, 0.1]), rot(np.array([1.0, 1.0, 0.0]), 0.4) @ T0[:3, :3], q0)
+    lim_scale = 0.5
+    lim = qc.JointLimits(dq_min=-lim_scale * robot.dq_max, dq_max=lim_scale * robot.dq_max, q_min=robot.q_min,
+                         q_max=robot.q_max, dt=DT)
+    qs = trajectory(robot, kin, targets, lim, args.steps)
+    Cs = [C_POS, C_ORI, C_POST]
+    I7 = np.eye(7)
+
+    # ---- anchors ----------------------------------------------------------------------------------
+    rows: list[tuple[str, float, str]] = []
+    t_kin, _, _ = timed_steps(kin, qs, args.repeats, args.budget)
+    normal, pre_daqp = [], []
+    qp_lim = qc.build_multitask_ik_qp([kin.J[:3], kin.J[3:], I7], list(targets.velocities(kin)), Cs, W, limits=lim,
+                                      q=q0)
+    for q in qs:
+        kin(q)
+        yp, yo, yq = targets.velocities(kin)
+        A, b = W.copy(), np.zeros(7)
+        for J, y, C in zip((kin.J[:3], kin.J[3:], I7), (yp, yo, yq), Cs):
+            Ci = np.linalg.inv(C)
+            A += J.T @ Ci @ J
+            b += J.T @ Ci @ y
+        normal.append((A, b))
+        qp_lim.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq, q=q)
+        pre_daqp.append(daqp_form(qp_lim.compile()))
+    it_normal = iter(normal * args.repeats)
+    t_solve, _, _ = timed_steps(lambda q: np.linalg.solve(*next(it_normal)), qs, args.repeats, args.budget)
+    import daqp
+
+    it_daqp = iter(pre_daqp * args.repeats)
+    t_daqp, daqp_out, _ = timed_steps(lambda q: daqp.solve(*next(it_daqp))[0], qs, args.repeats, args.budget)
+    rows.append(("bare kinematics (pose + jacobian, buffer())", t_kin, ""))
+    rows.append(("bare numpy.linalg.solve, 7x7 normal equations", t_solve, ""))
+    rows.append(("bare daqp.solve on prebuilt matrices (limits)", t_daqp, ""))
+
+    # ---- closed form --------------------------------------------------------------------------------
+    def closed(q: np.ndarray) -> np.ndarray:
+        kin(q)
+        yp, yo, yq = targets.velocities(kin)
+        return qc.multitask_ik([kin.J[:3], kin.J[3:], I7], [yp, yo, yq], Cs, W)
+
+    t_closed, ref, _ = timed_steps(closed, qs, args.repeats, args.budget)
+    ref_arr = np.array(ref)
+    rows.append(("closed form multitask_ik (89), kinematics included", t_closed, ""))
+
+    # ---- the DSL QP as a re-solve, every solver ---------------------------------------------------------
+    names = [s.name for s in qc.available_solvers()] if args.solvers is None else args.solvers
+    results: dict[tuple[str, bool], float] = {}
+    lim_ref = None
+    for limited in (False, True):
+        for name in (["daqp"] + [n for n in names if n != "daqp"]) if limited else names:
+            info = qc.get_solver(name)
+            if limited and not info.can("inequality"):
+                continue
+            kin(q0)
+            qp = qc.build_multitask_ik_qp([kin.J[:3], kin.J[3:], I7], list(targets.velocities(kin)), Cs, W,
+                                          limits=lim if limited else None, q=q0 if limited else None)
+            dq = qp.variables["dq"]
+
+            def step(q: np.ndarray, qp: Any = qp, dq: Any = dq, name: str = name, limited: bool = limited) -> Any:
+                kin(q)
+                yp, yo, yq = targets.velocities(kin)
+                if limited:
+                    qp.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq, q=q)
+                else:
+                    qp.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq)
+                sol = qp.solve(name)
+                return sol[dq] if sol.is_optimal else None
+
+            try:
+                step(qs[0])  # first solve: setup, not timed
+                t, outs, count = timed_steps(step, qs, args.repeats, args.budget)
+            except qc.QPControlError as exc:
+                rows.append((f"DSL QP {'limits' if limited else 'no limits'} {name}", np.nan,
+                             f"failed: {type(exc).__name__}: {str(exc)[:200]}"))
+                continue
+            ok = [o for o in outs if o is not None]
+            base = lim_ref if limited else ref_arr
+            truth = None if base is None else base[: len(outs)]
+            if len(ok) < len(outs) or truth is None:
+                note = f"{len(outs) - len(ok)} of {len(outs)} not optimal" if len(ok) < len(outs) else ""
+            else:
+                err = float(np.max(np.abs(np.array(outs) - truth)) / max(1.0, float(np.max(np.abs(truth)))))
+                tol = info.tolerance
+                note = f"max rel diff {err:.0e}" + ("" if err <= 10 * max(tol.atol, tol.rtol) else "  MISMATCH")
+            if limited and name == "daqp":
+                lim_ref = np.array(outs)
+                active = int(np.sum(np.isclose(np.abs(lim_ref), lim_scale * robot.dq_max, rtol=1e-9)
+                                    | np.isclose(qs[: len(outs)] + DT * lim_ref, robot.q_max, rtol=1e-9)
+                                    | np.isclose(qs[: len(outs)] + DT * lim_ref, robot.q_min, rtol=1e-9)))
+                note = f"{active} active bounds over {len(outs)} steps"
+            results[(name, limited)] = t
+            rows.append((f"DSL QP {'limits' if limited else 'no limits'} {name} ({count} steps)", t, note))
+
+    # ---- hierarchical ---------------------------------------------------------------------------------
+    for hname in ("daqp", "piqp"):
+        for limited in (False, True):
+            def hier(q: np.ndarray, limited: bool = limited, hname: str = hname) -> np.ndarray:
+                kin(q)
+                yp, yo, yq = targets.velocities(kin)
+                levels = [qc.HierarchyLevel(J=kin.J[:3], target=yp, name="position"),
+                          qc.HierarchyLevel(J=kin.J[3:], target=yo, name="orientation"),
+                          qc.HierarchyLevel(J=I7, target=yq, name="posture")]
+                return qc.solve_hierarchical(levels, hname, limits=lim if limited else None,
+                                             q=q if limited else None).dq
+
+            label = f"solve_hierarchical {hname} {'limits' if limited else 'no limits'}"
+            try:
+                t, _, count = timed_steps(hier, qs, args.repeats, args.budget)
+            except qc.QPControlError as exc:
+                rows.append((label, np.nan, f"failed: {str(exc)[:90]}"))
+                continue
+            rows.append((f"{label} ({count} steps)", t, ""))
+
+    # ---- pink ----------------------------------------------------------------------------------------------
+    pk = None if args.no_pink else pink_setup(robot, lim_scale)
+    t_pink = np.nan
+    if pk is None:
+        print("pink not run (pip install -e '.[bench]' installs pin-pink and example-robot-data)")
+    else:
+        pink, config, (ee, post) = pk
+        import pinocchio as pin
+
+        ee.set_target(pin.SE3(targets.R, targets.p))
+        post.set_target(q0)
+
+        def pink_step(q: np.ndarray) -> np.ndarray:
+            config.update(q)
+            return pink.solve_ik(config, [ee, post], DT, solver="daqp", damping=W[0, 0] * DT * DT,
+                                 safety_break=False)
+
+        t_pink, _, count = timed_steps(pink_step, qs, args.repeats, args.budget)
+        rows.append((f"pink solve_ik daqp, limits ({count} steps)", t_pink, ""))
+
+    # ---- table and targets -------------------------------------------------------------------------------
+    print(f"\nOne IK step, Panda, 3 tasks, {len(qs)} configurations x {args.repeats} passes (median per step)")
+    print(f"{'method':62s} {'us/step':>9s} {'/closed':>8s}  note")
+    for label, t, note in rows:
+        print(f"{label:62s} {t * 1e6:9.1f} {t / t_closed:8.2f}  {note}")
+    r1 = t_closed / (t_solve + t_kin)
+    print("\nTargets (ratios measured in this run):")
+    print(f"  closed-form step / (bare solve + bare kinematics) = {r1:.2f}  (target <= 3): "
+          f"{'met' if r1 <= 3 else 'not met'}")
+    t_qp = results.get(("daqp", True), np.nan)
+    r2 = t_qp / (t_daqp + t_kin)
+    print(f"  QP step with limits (daqp) / (bare daqp + bare kinematics) = {r2:.2f}  (target <= 6): "
+          f"{'met' if r2 <= 6 else 'not met'}")
+    if np.isfinite(t_pink):
+        r3 = t_pink / t_qp
+        print(f"  pink step / QP step with limits (both daqp) = {r3:.2f}  (target >= 3): {'met' if r3 >= 3 else 'not met'}")
+    else:
+        print("  pink step / QP step: pink not installed, not measured")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,442 @@
+r"""The fast re-assembly of a parametric problem: after ``qp.update(...)``, recompute the numbers only.
+
+The sparsity pattern of ``P``, ``C`` and the bounds does not depend on the
+parameters' values (a parameter is dense by design, and the traced patterns
+of :mod:`qpcontrol.qp.trace` are structural), so :class:`Replay` fixes the
+pattern at the first compile and records, for every parametric piece, how its
+numbers follow from the parameters:
+
+* every coefficient, constant and bound that a parameter reaches is a row of
+  one affine map :math:`y = A z + c` of the tape vector
+  (:mod:`qpcontrol.qp.affine_map`), evaluated by one matrix-vector product;
+* the parametric quadratic terms :math:`s\,e^\top W e` with
+  :math:`e = M x + d` contribute :math:`P \mathrel{+}= 2sM^\top W M`,
+  :math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d`
+  (:func:`~qpcontrol.qp.quadratic.term_contribution`): small terms all at once
+  as dense products over the union of their columns, large ones through
+  fixed index maps into ``P.data`` (products with a fixed pattern);
+* ``C.data``, ``l``, ``u``, ``lb``, ``ub`` are slices of :math:`y` or are kept
+  from the first compile when no parameter reaches them.
+
+Nothing that did not change is copied: a program shares its unchanged
+arrays with the previous one (programs are never mutated).  The general path
+(:func:`qpcontrol.qp.assemble.assemble`) stays the ground truth: the tests
+compare the two over random updates, and a problem this module cannot trace
+(an NLP, or an expression built outside the kernels) keeps the general path.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..exceptions import InputError
+from ..program import ConstraintMap, NonlinearProgram, QuadraticProgram
+from .affine_map import Aff, Tape
+from .assemble import assemble, objective_part
+from .constraints import Constraint
+from .expressions import Expr, current
+from .layout import ColumnMap, is_selection
+from .parameters import Parameter
+from .quadratic import QuadExpr, Term, check_weight
+from .replay_terms import DenseGroup, Outputs, SparseTerm
+from .sparse_ops import union_sorted
+from .trace import TNode, Tracer, Unsupported
+
+__all__ = ["Replay"]
+
+#: a parametric term goes into the dense group if its block (rows x columns) has at most this many entries
+SMALL_BLOCK = 4096
+#: ... and the dense group only while the union of its columns is at most this wide
+SMALL_COLUMNS = 256
+#: the affine map y = A z + c (and the bound tables) are kept dense up to this many entries
+DENSE_MAP = 1 << 16
+
+
+def _is_parametric(o: Any) -> bool:
+    return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
+
+
+def _csc_pattern(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The canonical CSC pattern holding the entries ``(rows, cols)``, and where each entry lands in its data."""
+    m, n = shape
+    key = cols.astype(np.int64) * max(m, 1) + rows.astype(np.int64)
+    ukey, inv = np.unique(key, return_inverse=True)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // max(m, 1), minlength=n))]).astype(np.int32)
+    return indptr, (ukey % max(m, 1)).astype(np.int32), inv.ravel()
+
+
+def _csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> sp.csc_matrix:
+    M = sp.csc_matrix((data, indices, indptr), shape=shape)
+    M.has_sorted_indices = True
+    return M
+
+
+def _renewed(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
+    """``M`` itself if its numbers are ``data`` (solvers then recognise the same matrix), else a copy with them."""
+    return M if np.array_equal(M.data, data) else _with_data(M, data)
+
+
+def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
+    """A matrix sharing ``M``'s (canonical, never mutated) pattern with other numbers (a shallow copy)."""
+    out = object.__new__(type(M))
+    out.__dict__.update(M.__dict__)
+    out.data = data
+    return out
+
+
+class Replay:
+    """The parametric QP of one problem (module docstring): build once, then :meth:`program` after updates.
+
+    Use :meth:`build`, which returns ``None`` for problems the replay does not cover.
+    """
+
+    @classmethod
+    def build(cls, variables: Sequence[Any], objective: QuadExpr, constraints: Sequence[Constraint],
+              order: np.ndarray | None, structure: dict[str, Any] | None, cache: dict[int, Any]
+              ) -> tuple[Replay | None, QuadraticProgram | NonlinearProgram, ColumnMap]:
+        """``(replay or None, program, column map)``: the first compile, and its replay where one applies.
+
+        ``None`` for a problem without parameters, an NLP, or an expression the replay cannot
+        trace; the program is then the general path's.  Errors of the general compile propagate.
+        """
+        base, cmap = assemble(variables, objective, constraints, order, structure, cache)
+        if not isinstance(base, QuadraticProgram):
+            return None, base, cmap
+        if not (objective.is_parametric or any(_is_parametric(c.expr) or _is_parametric(c.lo) or _is_parametric(c.hi)
+                                               for c in constraints)):
+            return None, base, cmap
+        try:
+            replay = cls(base, cmap, objective, constraints, cache)
+        except Exception:  # noqa: BLE001 - whatever the replay cannot do, the general path does
+            return None, base, cmap
+        assert replay.prog is not None
+        if _pattern_grew(base, replay.prog, structure is not None):
+            # the traced pattern is wider than the general compile's (a stage-wise parametric weight traced as
+            # one dense block, seen on the MPC window QP: 156 -> 2116 entries, which breaks HPIPM's stage
+            # structure and the sparsity every solver relies on): the general path serves this problem
+            return None, base, cmap
+        return replay, replay.prog, cmap
+
+    def __init__(self, base: QuadraticProgram, cmap: ColumnMap, objective: QuadExpr, constraints: Sequence[Constraint],
+                 cache: dict[int, Any]):
+        self.cmap, self.base = cmap, base
+        n = cmap.n
+        self.tape = tape = Tape()
+        tr = Tracer(tape)
+        out = Outputs()
+        # ------------------------------------------------------------ objective
+        fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
+                         [e for e in objective.linear if not e.is_parametric], objective.constant)
+        P0, self.q0, self.r0, _ = objective_part(fixed, cmap, cache)
+        small: list[tuple[Term, TNode, Any]] = []
+        large: list[tuple[Term, TNode, Any]] = []
+        for t in objective.terms:
+            if not t.is_parametric:
+                continue
+            node = tr.expr(t.expr)
+            W = t.weight
+            if isinstance(W, Parameter):
+                tr.tape.parameter(W)  # its version is part of the replay's key
+                W = check_weight(W, node.size, t.name, node.shape, t.convexity)
+            (small if node.size * node.cols.size <= SMALL_BLOCK else large).append((t, node, W))
+        if small and union_sorted(*[nd.cols for _, nd, _ in small]).size > SMALL_COLUMNS:
+            large, small = large + small, []
+        self.group = DenseGroup(small, cmap, out) if small else None
+        self.sparse = [SparseTerm(t, node, W, cmap, out) for t, node, W in large]
+        lin = [tr.expr(e) for e in objective.linear if e.is_parametric]
+        self.q_lin = self.r_lin = None
+        if lin:
+            parts = []
+            for node in lin:
+                pos = cmap(node.cols)[node.indices]
+                parts.append(node.data.lin(sp.csr_matrix((np.ones(pos.size), (pos, np.arange(pos.size))),
+                                                         shape=(n, pos.size))))
+            total = parts[0]
+            for p in parts[1:]:
+                total = total.add(p)
+            self.q_lin = out.add(total)
+            self.r_lin = out.add(Aff.concat([node.const for node in lin]))
+        self.has_P = self.group is not None or bool(self.sparse)
+        if self.has_P:
+            P0 = P0.tocoo()
+            pieces_r = [P0.row] + ([self.group.P_rows] if self.group else []) + [s.P_rows for s in self.sparse]
+            pieces_c = [P0.col] + ([self.group.P_cols] if self.group else []) + [s.P_cols for s in self.sparse]
+            indptr, indices, inv = _csc_pattern(np.concatenate(pieces_r), np.concatenate(pieces_c), (n, n))
+            k0 = P0.nnz
+            self.P_base = np.bincount(inv[:k0], weights=P0.data, minlength=indices.size).astype(np.float64)
+            self.P_maps = []
+            start = k0
+            for piece in ([self.group] if self.group else []) + self.sparse:
+                self.P_maps.append(inv[start:start + piece.P_rows.size])
+                start += piece.P_rows.size
+            self.P_pattern = (indices, indptr)
+        # ---------------------------------------------------------- constraints
+        self._constraints(constraints, tr, out, cmap)
+        self.A, self.c = out.finish(tape.width, DENSE_MAP)
+        self.z = tape.vector()
+        self.versions: tuple[int, ...] | None = None
+        self.prog: QuadraticProgram | None = None
+        self._check_against(base)
+
+    def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
+        rows: list[tuple[int, Any]] = []  # (first row, traced node or the non-parametric expression)
+        lu_parts: list[tuple[np.ndarray, Aff, Aff]] = []
+        bounds: list[tuple[str, np.ndarray, Aff, Aff, tuple[int, ...]]] = []
+        m0, any_data, any_bound = 0, False, False
+        for c in constraints:
+            e = c.expr
+            param_expr = _is_parametric(e)
+            size = int(np.prod(e.shape, dtype=np.int64))
+            lo, hi = self._bound(tr, c.lo, e.shape, -np.inf), self._bound(tr, c.hi, e.shape, np.inf)
+            if not param_expr and c.kind == "ineq" and is_selection(e):
+                any_bound |= not (lo.is_const and hi.is_const)
+                neg = Aff.const(-e.const)
+                bounds.append((str(c.name), cmap(e.cols[e.M.indices]), lo.add(neg), hi.add(neg), e.shape))
+                continue
+            if param_expr:
+                if c.kind == "ineq" and is_selection(current(e)):
+                    raise Unsupported("a parametric expression that is a selection (the general path makes it bounds)")
+                node = tr.expr(e)
+                rows.append((m0, node))
+                any_data |= node.data.A is not None
+                const = node.const
+            else:
+                rows.append((m0, e))
+                const = Aff.const(e.const)
+            if not (lo.is_const and hi.is_const and const.is_const):
+                neg = const.scale(-1.0)
+                lu_parts.append((np.arange(m0, m0 + size), lo.add(neg), hi.add(neg)))
+            m0 += size
+        m, n = m0, cmap.n
+        self.C_data = None
+        if any_data:
+            nodes = [(off, nd if isinstance(nd, TNode) else tr.expr(nd)) for off, nd in rows]
+            r = np.concatenate([off + nd.rows for off, nd in nodes])
+            col = np.concatenate([cmap(nd.cols)[nd.indices] for _, nd in nodes]).astype(np.int64)
+            indptr, indices, inv = _csc_pattern(r, col, (m, n))
+            if indices.size != r.size:
+                raise Unsupported("constraint rows with repeated entries")
+            order = np.empty(inv.size, np.int64)
+            order[inv] = np.arange(inv.size)
+            self.C_data = out.add(Aff.concat([nd.data for _, nd in nodes]).take(order))
+            self.C_pattern = (indices, indptr, (m, n))
+        self.lu = None
+        if lu_parts:
+            self.lu_rows = np.concatenate([p[0] for p in lu_parts])
+            self.lu = (out.add(Aff.concat([p[1] for p in lu_parts])), out.add(Aff.concat([p[2] for p in lu_parts])))
+        self.bounds = None
+        if any_bound:
+            self.b_names = [b[0] for b in bounds]
+            self.b_shapes = [b[4] for b in bounds]
+            self.b_pos = np.concatenate([b[1] for b in bounds]).astype(np.int64)
+            ends = np.cumsum([b[1].size for b in bounds])
+            self.b_slices = [slice(int(e - b[1].size), int(e)) for e, b in zip(ends, bounds)]
+            self.b_which = np.repeat(np.arange(len(bounds)), [b[1].size for b in bounds])
+            # a dense (constraints x columns) table when small and no constraint repeats a column
+            self.b_table = len(bounds) * n <= DENSE_MAP and all(np.unique(b[1]).size == b[1].size for b in bounds)
+            if self.b_table:
+                self.b_cover = np.zeros((len(bounds), n), dtype=bool)
+                self.b_cover[self.b_which, self.b_pos] = True
+                self.b_cover = np.broadcast_to(self.b_cover, (2, len(bounds), n)).copy()
+                self.b_empty = np.full((2, len(bounds), n), -np.inf)
+                e = self.b_pos.size
+                self.b_index = (np.repeat([0, 1], e), np.tile(self.b_which, 2), np.tile(self.b_pos, 2))
+            # lower sides, then upper sides negated: one slice of y fills the table of _bounds
+            both = out.add(Aff.concat([b[2] for b in bounds] + [b[3].scale(-1.0) for b in bounds]))
+            e = int(self.b_pos.size)
+            self.bounds = (slice(both.start, both.start + e), slice(both.start + e, both.stop), both)
+            self._owners: tuple[np.ndarray, dict[str, Any]] | None = None
+
+    @staticmethod
+    def _bound(tr: Tracer, b: Any, shape: tuple[int, ...], default: float) -> Aff:
+        """A side of a constraint as values broadcast to ``shape`` (as ``Constraint.bounds``)."""
+        size = int(np.prod(shape, dtype=np.int64))
+        if b is None:
+            return Aff.const(np.full(size, default))
+        if _is_parametric(b):
+            bshape, aff = tr.array(b)
+            return aff.take(np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape),
+                                            shape).ravel())
+        v = b.const.reshape(b.shape) if isinstance(b, Expr) else np.asarray(b, dtype=np.float64)
+        return Aff.const(np.broadcast_to(v, shape).ravel().astype(np.float64))
+
+    # ---------------------------------------------------------------- replay
+    def _y(self) -> np.ndarray:
+        z = self.z
+        for p, first in self.tape.params:
+            v = p.value
+            z[first:first + v.size] = v.ravel()
+        self.tape.run(z)
+        return self.A @ z + self.c
+
+    def program(self) -> QuadraticProgram:
+        """The program at the parameters' current values (the previous one if none changed).
+
+        Raises
+        ------
+        NonConvexError
+            If a parametric weight is no longer positive semidefinite.
+        InputError
+            If the numbers are not finite (an overflow in a product of parameters).
+        """
+        versions = tuple(p.version for p, _ in self.tape.params)
+        if self.prog is not None and versions == self.versions:
+            return self.prog
+        # validate the parametric weights first: a rejected weight changes nothing
+        new_group = self.group.refresh_weights() if self.group is not None else []
+        new_sparse = [s.refresh_weight() for s in self.sparse]
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as non-finite data
+            return self._program(versions, new_group, new_sparse)
+
+    def _program(self, versions: tuple[int, ...], new_group: list[Any], new_sparse: list[Any]) -> QuadraticProgram:
+        y = self._y()
+        fields: dict[str, Any] = {}
+        base = self.base
+        if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
+            raise InputError(f"`{self._nan_field(y)}` has NaN entries")
+        r = self.r0
+        if self.q_lin is not None:
+            q = self.q0 + y[self.q_lin]
+            r += float(y[self.r_lin].sum())
+        else:
+            q = self.q0.copy()
+        if self.has_P:
+            if self.group is not None:
+                self.group.apply_weights(new_group)
+            for s, W in zip(self.sparse, new_sparse):
+                if W is not None:
+                    s.apply_weight(W)
+            data = self.P_base.copy()
+            pieces = ([self.group] if self.group is not None else []) + self.sparse
+            for piece, where in zip(pieces, self.P_maps):
+                p, qloc, rloc = piece.evaluate(y)
+                data[where] += p
+                q[piece.q_pos] += qloc
+                r += rloc
+            if not np.isfinite(data).all():
+                raise InputError("`P` has non-finite entries")
+            indices, indptr = self.P_pattern
+            prev = self.prog.P if self.prog is not None else None
+            fields["P"] = _renewed(prev, data) if prev is not None else _csc(data, indices, indptr, (self.cmap.n,) * 2)
+        if not (np.isfinite(q).all() and np.isfinite(r)):
+            raise InputError("`q` and `r` must be finite")
+        fields["q"], fields["r"] = q, float(r)
+        if self.C_data is not None:
+            cd = y[self.C_data]
+            if not np.isfinite(cd).all():
+                raise InputError("`C` has non-finite entries")
+            prev = self.prog.C if self.prog is not None else None
+            indices, indptr, shape = self.C_pattern
+            fields["C"] = _renewed(prev, cd) if prev is not None else _csc(cd, indices, indptr, shape)
+        if self.lu is not None:
+            lo, hi = base.l.copy(), base.u.copy()
+            lo[self.lu_rows], hi[self.lu_rows] = y[self.lu[0]], y[self.lu[1]]
+            fields["l"], fields["u"] = lo, hi
+        if self.bounds is not None:
+            fields.update(self._bounds(y[self.bounds[2]]))
+        prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
+        prog.__dict__.update(base.__dict__)
+        prog.__dict__.update(fields)
+        self.prog, self.versions = prog, versions
+        return prog
+
+    def _nan_field(self, y: np.ndarray) -> str:
+        pieces = [("P", getattr(self.group, "M", None)), ("q", self.q_lin), ("C", self.C_data)]
+        pieces += [("l", self.lu[0]), ("u", self.lu[1])] if self.lu is not None else []
+        pieces += [("lb", self.bounds[0]), ("ub", self.bounds[1])] if self.bounds is not None else []  # ub negated
+        for name, sl in pieces:
+            if sl is not None and np.isnan(y[sl]).any():
+                return name
+        return "P"
+
+    def _bounds(self, sides: np.ndarray) -> dict[str, Any]:
+        """``lb``, ``ub`` and the bound constraints' maps (the first constraint binding a side owns it).
+
+        ``sides`` holds the lower sides of all bound constraints, then their upper sides negated.
+        """
+        n, pos, which, k = self.cmap.n, self.b_pos, self.b_which, len(self.b_names)
+        e = pos.size
+        if self.b_table:  # both sides in one (2, constraints, columns) table: max down the constraints
+            T = self.b_empty.copy()  # -inf: no lower side / upper side given as -hi
+            side, cw, cp = self.b_index
+            T[side, cw, cp] = sides
+            best = T.max(axis=1)  # (2, n): lb and -ub
+            E = T == best[:, None, :]
+            E &= self.b_cover
+            if self._owners is not None and np.array_equal(E, self._owners[0]):
+                # the same constraints bind the same sides as last time: the same (immutable) maps
+                return {"lb": best[0], "ub": -best[1], "constraints": self._owners[1]}
+            own = E[side, cw, cp]
+            own &= cw == E.argmax(axis=1)[side, cp]  # the first constraint reaching the side owns it
+            out = self._bound_maps(best[0], -best[1], own[:e], own[e:])
+            self._owners = (E, out["constraints"])
+            return out
+        lo_x, hi_x = sides[:e], -sides[e:]
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        np.maximum.at(lb, pos, lo_x)
+        np.minimum.at(ub, pos, hi_x)
+        first_l, first_u = np.full(n, k), np.full(n, k)
+        cl, cu = lo_x == lb[pos], hi_x == ub[pos]
+        np.minimum.at(first_l, pos[cl], which[cl])
+        np.minimum.at(first_u, pos[cu], which[cu])
+        own_l = (lo_x == lb[pos]) & (which == first_l[pos])
+        own_u = (hi_x == ub[pos]) & (which == first_u[pos])
+        return self._bound_maps(lb, ub, own_l, own_u)
+
+    def _bound_maps(self, lb: np.ndarray, ub: np.ndarray, own_l: np.ndarray, own_u: np.ndarray) -> dict[str, Any]:
+        own_l, own_u = own_l.astype(float), own_u.astype(float)
+        maps = dict(self.base.constraints)
+        pos = self.b_pos
+        for name, sl, shape in zip(self.b_names, self.b_slices, self.b_shapes):
+            maps[name] = ConstraintMap("bounds", pos[sl], shape, own_l[sl], own_u[sl])
+        return {"lb": lb, "ub": ub, "constraints": maps}
+
+    def _check_against(self, base: QuadraticProgram) -> None:
+        """The replay at the current values equals the general compile (to round-off), or it is not used."""
+        from ..tolerances import EXACT
+
+        prog = self.program()
+
+        def close(a: Any, b: Any) -> bool:
+            if sp.issparse(b):
+                if a.shape != b.shape:
+                    return False
+                d = (a - b).tocsr()
+                diff = float(abs(d).max()) if d.nnz else 0.0
+                return diff <= EXACT.atol * (1.0 + (float(abs(b).max()) if b.nnz else 0.0))
+            a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+            if a.shape != b.shape:
+                return False
+            fin = np.isfinite(b)
+            if not np.array_equal(fin, np.isfinite(a)) or not np.array_equal(a[~fin], b[~fin]):
+                return False
+            scale = 1.0 + float(np.max(np.abs(b[fin]), initial=0.0))
+            return bool(np.all(np.abs(a[fin] - b[fin]) <= EXACT.atol * scale))
+
+        for name in ("q", "l", "u", "lb", "ub", "P", "C"):
+            if not close(getattr(prog, name), getattr(base, name)):
+                raise Unsupported(f"the replayed `{name}` differs from the general compile")
+        if abs(prog.r - base.r) > EXACT.atol * (1.0 + abs(base.r)):
+            raise Unsupported("the replayed `r` differs from the general compile")
+        for name, cm in base.constraints.items():
+            mine = prog.constraints[name]
+            same = cm.kind == mine.kind and np.array_equal(cm.index, mine.index)
+            if same and cm.kind == "bounds":
+                same = all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+                           ((cm.owns_lower, mine.owns_lower), (cm.owns_upper, mine.owns_upper)))
+            if not same:
+                raise Unsupported(f"the replayed map of constraint {name!r} differs from the general compile")
+
+
+def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: bool) -> bool:
+    """True if the replay's ``P`` or ``C`` has more stored entries than the general compile allows.
+
+    A stage-structured program must keep its pattern exactly; others may gain the entries a parameter can
+    reach beyond its current zeros, up to twice the general compile's count.
+    """
+    if structured:
+        return traced.P.nnz > base.P.nnz or traced.C.nnz > base.C.nnz
+    return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64

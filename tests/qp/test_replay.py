@@ -1,0 +1,288 @@
+"""The replayed program after parameter updates against a from-scratch compile of the general path.
+
+Ground truth: ``qp.compile(replay=False)``, the general assembly (the kernels on
+scipy.sparse, re-run from the recipe), compared entry by entry as matrices after
+random updates of every parameter; plus solves of the replayed program against
+closed forms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from qpcontrol import (
+    QP, InputError, JointLimits, LQProblem, NonConvexError, between, build_lq_qp, build_multitask_ik_qp, build_operational_space_qp, build_regularized_ik_qp, build_regularized_ik_step_qp, regularized_ik, sqnorm,
+)
+from qpcontrol.qp import apply, batch_matmul
+from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT, HIGH
+
+
+def _close(a, b, what):
+    if sp.issparse(b):
+        assert a.shape == b.shape, what
+        a, b = a.toarray(), b.toarray()
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, what
+    np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=what)
+    fin = np.isfinite(b)
+    np.testing.assert_array_equal(a[~fin], b[~fin], err_msg=what)
+    np.testing.assert_allclose(a[fin], b[fin], rtol=0, atol=EXACT.atol * (1 + np.max(np.abs(b[fin]), initial=0)),
+                               err_msg=what)
+
+
+def _same_program(fast, ref):
+    for name in ("P", "q", "C", "l", "u", "lb", "ub"):
+        _close(getattr(fast, name), getattr(ref, name), name)
+    assert fast.r == pytest.approx(ref.r, rel=EXACT.rtol, abs=EXACT.atol)
+    assert fast.constraints.keys() == ref.constraints.keys()
+    for name, cm in ref.constraints.items():
+        mine = fast.constraints[name]
+        assert (mine.kind, mine.shape) == (cm.kind, cm.shape), name
+        np.testing.assert_array_equal(mine.index, cm.index, err_msg=name)
+        if cm.kind == "bounds":
+            np.testing.assert_array_equal(mine.owns_lower, cm.owns_lower, err_msg=name)
+            np.testing.assert_array_equal(mine.owns_upper, cm.owns_upper, err_msg=name)
+    assert fast.variables.keys() == ref.variables.keys()
+
+
+def _check_updates(qp, update, rng, rounds=4):
+    """Compile, then ``rounds`` random updates: the replay equals the general path, the pattern stays."""
+    first = qp.compile()
+    assert qp.replays
+    _same_program(first, qp.compile(replay=False))
+    for _ in range(rounds):
+        qp.update(**update(rng))
+        prog = qp.compile()
+        assert qp.replays
+        _same_program(prog, qp.compile(replay=False))
+        for name in ("P", "C"):  # one sparsity pattern for the life of the problem
+            np.testing.assert_array_equal(getattr(prog, name).indptr, getattr(first, name).indptr)
+            np.testing.assert_array_equal(getattr(prog, name).indices, getattr(first, name).indices)
+    return prog
+
+
+def _ik_limits(n, rng):
+    return JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=-2 * np.ones(n), q_max=2 * np.ones(n), dt=0.5)
+
+
+def test_regularized_ik_with_limits(rng):
+    n, d = 7, 6
+    qp = build_regularized_ik_qp(rng.standard_normal((d, n)), rng.standard_normal(d), random_spd(rng, n),
+                                 random_spd(rng, d), limits=_ik_limits(n, rng), q=np.zeros(n))
+    _check_updates(qp, lambda r: {"J": r.standard_normal((d, n)), "ydot": r.standard_normal(d),
+                                  "h": r.standard_normal(n), "q": r.uniform(-2.5, 2.5, n)}, rng)
+
+
+def test_multitask_ik_with_limits_and_exact_zeros(rng):
+    n = 7
+    Js = [rng.standard_normal((3, n)), rng.standard_normal((3, n)), np.eye(n)]
+    Js[0][0, :3] = 0.0  # exact zeros: the pattern must keep their entries
+    qp = build_multitask_ik_qp(Js, [rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(n)],
+                               [random_spd(rng, 3), random_spd(rng, 3), np.eye(n)], random_spd(rng, n),
+                               limits=_ik_limits(n, rng), q=np.zeros(n))
+    _check_updates(qp, lambda r: {"J0": r.standard_normal((3, n)), "J1": r.standard_normal((3, n)),
+                                  "ydot0": r.standard_normal(3), "ydot2": r.standard_normal(n),
+                                  "q": r.uniform(-2.5, 2.5, n)}, rng)
+
+
+def test_step_qp_with_a_bilinear_term(rng):
+    """(86): J (q - q_prev) multiplies two parameters; the step limits move with q_prev."""
+    n, d = 5, 3
+    J0 = rng.standard_normal((d, n))
+    lim = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=-3 * np.ones(n), q_max=3 * np.ones(n))
+    qp = build_regularized_ik_step_qp(lambda q: J0 @ q, lambda q: J0, np.zeros(n), rng.standard_normal(d),
+                                      random_spd(rng, n), random_spd(rng, d), limits=lim)
+    _check_updates(qp, lambda r: {"J": r.standard_normal((d, n)), "q_prev": r.standard_normal(n),
+                                  "phi": r.standard_normal(d), "y": r.standard_normal(d)}, rng)
+
+
+def test_operational_space_parametric_weight_and_rows(rng):
+    """(96): a dense parametric weight H, (h' H) u with two parameters, and parametric rows T u == b."""
+    n, d = 4, 2
+    qp = build_operational_space_qp(rng.standard_normal((d, n)), rng.standard_normal((d, n)), rng.standard_normal(n),
+                                    rng.standard_normal(d), random_spd(rng, n), rng.standard_normal(n),
+                                    random_spd(rng, n), rng.standard_normal(n), u_min=-5 * np.ones(n),
+                                    u_max=5 * np.ones(n))
+    _check_updates(qp, lambda r: {"T": r.standard_normal((d, n)), "b": r.standard_normal(d),
+                                  "H": random_spd(r, n), "h": r.standard_normal(n)}, rng)
+
+
+@pytest.mark.parametrize("layout", ["stagewise", "blocked"])
+def test_lq_qp_with_x0_parameter(rng, layout):
+    T, n, m = 6, 3, 2
+    p = LQProblem(A=[np.eye(n) + 0.1 * rng.standard_normal((n, n)) for _ in range(T)],
+                  a=0.1 * rng.standard_normal((T, n)), B=rng.standard_normal((T, n, m)),
+                  R=[random_spd(rng, n) for _ in range(T + 1)], r=rng.standard_normal((T + 1, n)),
+                  H=[random_spd(rng, m) for _ in range(T)])
+    qp = build_lq_qp(p, rng.standard_normal(n), layout=layout)
+    prog0 = qp.compile()
+    prog = _check_updates(qp, lambda r: {"x0": r.standard_normal(n)}, rng)
+    assert prog.P is prog0.P and prog.C is prog0.C  # only l and u depend on x0: the matrices are shared
+
+
+def test_parametric_weights_of_every_form(rng):
+    qp = QP()
+    x, X = qp.variable("x", 4), qp.variable("X", (3, 2))
+    t = qp.parameter("t", 4, rng.standard_normal(4))
+    Wd = qp.parameter("Wd", (4, 4), random_spd(rng, 4))
+    wv = qp.parameter("wv", 4, rng.uniform(0.5, 2, 4))
+    ws = qp.parameter("ws", (), 2.0)
+    Ws = qp.parameter("Ws", (3, 2, 2), np.stack([random_spd(rng, 2) for _ in range(3)]))
+    qp.minimize(sqnorm(x - t, Wd) + sqnorm(x, wv) + sqnorm(x[:2] + t[:2], ws) + sqnorm(X - 1.0, Ws))
+    _check_updates(qp, lambda r: {"t": r.standard_normal(4), "Wd": random_spd(r, 4), "wv": r.uniform(0.5, 2, 4),
+                                  "ws": r.uniform(0.5, 2), "Ws": np.stack([random_spd(r, 2) for _ in range(3)])}, rng)
+
+
+@pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
+def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
+    if not compact:  # the paths of large problems: a sparse affine map, scattered bound reductions, sparse terms
+        import qpcontrol.qp.replay as replay
+
+        monkeypatch.setattr(replay, "DENSE_MAP", 0)
+        monkeypatch.setattr(replay, "SMALL_BLOCK", 0)
+    qp = QP()
+    x = qp.variable("x", 5)
+    lo, hi, b = qp.parameter("lo", 5, -np.ones(5)), qp.parameter("hi", 5, np.ones(5)), qp.parameter("b", 2, np.ones(2))
+    A = qp.parameter("A", (2, 5), rng.standard_normal((2, 5)))
+    qp.minimize(sqnorm(x - 3.0))
+    qp.subject_to(between(lo, x, hi), name="box")
+    qp.subject_to(x[1:3] <= 0.5 * hi[1:3], name="tighter")  # owns the upper side where it binds
+    qp.subject_to(A @ x <= b, name="rows")
+    qp.subject_to(between(-b, A @ x + 1.0, b + 3.0), name="two-sided")
+    _check_updates(qp, lambda r: {"lo": -r.uniform(0.5, 2, 5), "hi": r.uniform(0.5, 2, 5), "b": r.uniform(1, 2, 2),
+                                  "A": r.standard_normal((2, 5))}, rng)
+
+
+def test_large_terms_take_the_sparse_path(rng):
+    """Stage-wise dynamics with parametric matrices: big terms (sparse products) and parametric rows of C."""
+    T, n = 30, 4  # blocks of 120 x 120 entries: over SMALL_BLOCK
+    qp = QP()
+    X = qp.variable("X", (T + 1, n))
+    A = qp.parameter("A", (T, n, n), np.eye(n) + 0.1 * rng.standard_normal((T, n, n)))
+    Y = qp.parameter("Y", (T, n), rng.standard_normal((T, n)))
+    W = random_spd(rng, T * n)
+    qp.minimize(sqnorm(batch_matmul(A, X[:-1]) - Y) + sqnorm(batch_matmul(A, X[1:]) - X[:-1], W)
+                + sqnorm(X, 0.1))
+    qp.subject_to(batch_matmul(A, X[:-1]) - X[1:] <= Y, name="dynamics")
+    prog = _check_updates(qp, lambda r: {"A": np.eye(n) + 0.1 * r.standard_normal((T, n, n)),
+                                         "Y": r.standard_normal((T, n))}, rng, rounds=2)
+    assert qp._replay.sparse and qp._replay.group is None
+    assert prog.P.nnz > 0
+
+
+def test_replayed_solves_track_the_closed_form(rng):
+    n, d = 6, 4
+    W, C = random_spd(rng, n), random_spd(rng, d)
+    qp = build_regularized_ik_qp(rng.standard_normal((d, n)), rng.standard_normal(d), W, C)
+    for _ in range(5):
+        J, y, h = rng.standard_normal((d, n)), rng.standard_normal(d), rng.standard_normal(n)
+        qp.update(J=J, ydot=y, h=h)
+        sol = qp.solve("daqp", raise_on_failure=True)
+        np.testing.assert_allclose(sol[qp.variables["dq"]], regularized_ik(J, y, W, C, h), rtol=HIGH.rtol,
+                                   atol=HIGH.atol)
+
+
+def test_programs_are_never_mutated_by_later_updates(rng):
+    qp = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3),
+                                 limits=_ik_limits(4, rng), q=np.zeros(4))
+    first = qp.compile()
+    saved = {k: (getattr(first, k).toarray() if sp.issparse(getattr(first, k)) else getattr(first, k).copy())
+             for k in ("P", "q", "C", "l", "u", "lb", "ub")}
+    qp.update(J=rng.standard_normal((3, 4)), ydot=rng.standard_normal(3), q=rng.standard_normal(4))
+    assert qp.compile() is not first
+    for k, v in saved.items():
+        now = getattr(first, k)
+        np.testing.assert_array_equal(now.toarray() if sp.issparse(now) else now, v)
+
+
+def test_an_indefinite_parametric_weight_is_refused_and_changes_nothing(rng):
+    qp = QP()
+    x = qp.variable("x", 3)
+    Wp = qp.parameter("W", (3, 3), np.eye(3))
+    t = qp.parameter("t", 3, np.ones(3))
+    qp.minimize(sqnorm(x - t, Wp))
+    qp.compile()
+    bad = np.diag([1.0, -1.0, 1.0])
+    with pytest.raises(NonConvexError, match=r"positive semidefinite; smallest eigenvalue -1"):
+        qp.update(W=bad)  # refused at the update, before anything changes
+    np.testing.assert_array_equal(Wp.value, np.eye(3))
+    np.testing.assert_array_equal(bad, np.diag([1.0, -1.0, 1.0]))  # the caller's array is untouched
+    W2 = random_spd(rng, 3)
+    qp.update(W=W2, t=[1.0, 2.0, 3.0])
+    sol = qp.solve("clarabel")
+    fresh = QP()
+    y = fresh.variable("x", 3)
+    fresh.minimize(sqnorm(y - np.array([1.0, 2.0, 3.0]), W2))
+    _same_program(qp.compile(), fresh.compile())
+    np.testing.assert_allclose(sol[x], [1.0, 2.0, 3.0], rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def test_overflowing_parameters_are_refused(rng):
+    qp = QP()
+    x = qp.variable("x", 2)
+    J = qp.parameter("J", (2, 2), np.eye(2))
+    qp.minimize(sqnorm(J @ x - 1.0))
+    qp.compile()
+    qp.update(J=np.full((2, 2), 1e200))
+    with pytest.raises(InputError, match="`P` has non-finite entries"):
+        qp.compile()
+
+
+def test_problems_the_replay_does_not_cover_use_the_general_path(rng):
+    import casadi as ca
+
+    plain = QP()
+    x = plain.variable("x", 2)
+    plain.minimize(sqnorm(x - 1.0))
+    plain.compile()
+    assert not plain.replays  # nothing to replay
+    nlp = QP()
+    z = nlp.variable("z", 2)
+    t = nlp.parameter("t", 2, np.zeros(2))
+    s = ca.SX.sym("s", 2)
+    nlp.minimize(sqnorm(apply(ca.Function("f", [s], [ca.sin(s)]), z) - t))
+    nlp.compile()
+    assert not nlp.replays
+
+
+def test_adding_a_constraint_rebuilds_the_replay(rng):
+    qp = QP()
+    x = qp.variable("x", 3)
+    t = qp.parameter("t", 3, np.zeros(3))
+    qp.minimize(sqnorm(x - t))
+    qp.compile()
+    qp.subject_to(x <= 0.5, name="cap")
+    qp.update(t=[1.0, 0.0, 1.0])
+    _same_program(qp.compile(), qp.compile(replay=False))
+    np.testing.assert_allclose(qp.solve("daqp")[x], [0.5, 0.0, 0.5], atol=HIGH.atol)
+
+
+def test_a_failing_trace_falls_back_to_the_general_path(rng, monkeypatch):
+    from qpcontrol.qp import trace
+
+    def broken(self, e):
+        raise RuntimeError("a tracing bug")
+
+    monkeypatch.setattr(trace.Tracer, "node", broken)
+    qp = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
+    prog = qp.compile()
+    assert not qp.replays
+    _same_program(prog, qp.compile(replay=False))
+    qp.update(J=rng.standard_normal((3, 4)))
+    _same_program(qp.compile(), qp.compile(replay=False))
+
+
+def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):
+    qp = QP()
+    x, X = qp.variable("x", 3), qp.variable("X", (2, 3))
+    R = qp.parameter("R", (3, 2), rng.standard_normal((3, 2)))
+    S = qp.parameter("S", (3, 3), rng.standard_normal((3, 3)))
+    t = qp.parameter("t", 2, rng.standard_normal(2))
+    qp.minimize(sqnorm(x @ R - t) + sqnorm(X @ S + 1.0, 0.5) + sqnorm(x, 0.1))
+    qp.subject_to(X @ R <= 1.0, name="right rows")
+    qp.set_layout([X, x])  # the flat order is X first: positions go through the column map
+    _check_updates(qp, lambda r: {"R": r.standard_normal((3, 2)), "S": r.standard_normal((3, 3)),
+                                  "t": r.standard_normal(2)}, rng)
