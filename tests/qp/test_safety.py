@@ -247,3 +247,17 @@ def test_division_by_zero_is_refused():
     x = qp.variable("x", 2)
     with pytest.raises(InputError, match="division of an expression by zero"):
         x / np.array([1.0, 0.0])
+
+
+def test_objectives_are_not_constraints_and_divide_only_by_numbers():
+    qp = QP()
+    x = qp.variable("x", 2)
+    f = sqnorm(x)
+    with pytest.raises(InputError, match="quadratic constraints are not supported"):
+        f <= 1.0  # noqa: B015
+    with pytest.raises(InputError, match="division of an objective by zero"):
+        f / 0
+    with pytest.raises(InputError, match="divided by a number"):
+        f / "a"
+    with pytest.raises(InputError, match="scaled by a number"):
+        f * [1.0, 2.0]

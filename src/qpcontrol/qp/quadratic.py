@@ -227,7 +227,10 @@ class QuadExpr:
     def __mul__(self, s: Any) -> QuadExpr:
         if isinstance(s, (Expr, QuadExpr, NonlinearExpr, Parameter)):
             raise InputError("an objective can only be scaled by a constant number")
-        s = float(np.asarray(s, dtype=np.float64).reshape(()))
+        try:
+            s = float(np.asarray(s, dtype=np.float64).reshape(()))
+        except (TypeError, ValueError):
+            raise InputError(f"an objective can only be scaled by a number; got {s!r}") from None
         if not np.isfinite(s):
             raise InputError("an objective cannot be scaled by NaN or Inf")
         if s < 0 and self.terms:
@@ -240,7 +243,20 @@ class QuadExpr:
     __rmul__ = __mul__
 
     def __truediv__(self, s: Any) -> QuadExpr:
-        return self * (1.0 / float(s))
+        try:
+            d = float(np.asarray(s, dtype=np.float64).reshape(()))
+        except (TypeError, ValueError):
+            raise InputError(f"an objective can only be divided by a number; got {type(s).__name__}") from None
+        if d == 0.0:
+            raise InputError("division of an objective by zero")
+        return self * (1.0 / d)
+
+    def _no_constraint(self, other: Any) -> Any:
+        raise InputError("quadratic constraints are not supported: only affine (or casadi-nonlinear) expressions "
+                         "can be compared; a quadratic term belongs in qp.minimize(...)")
+
+    __le__ = __ge__ = __eq__ = _no_constraint  # type: ignore[assignment]
+    __hash__ = object.__hash__
 
     def __repr__(self) -> str:
         return f"QuadExpr({len(self.terms)} quadratic terms, {len(self.linear)} linear terms, constant {self.constant:g})"

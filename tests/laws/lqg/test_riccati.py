@@ -114,3 +114,21 @@ def test_rollout_bad_input(rng):
     with pytest.raises(InputError, match=r"`backend` must be 'auto', 'compiled' or 'numpy'"):
         riccati(p, backend="fortran")
     np.testing.assert_array_equal(x0, before)
+
+
+def test_value_and_policy_take_only_existing_stages(rng):
+    from qpcontrol import InputError
+    from qpcontrol.tolerances import EXACT
+
+    from .problems import random_problem
+
+    p = random_problem(rng)
+    res = riccati(p)
+    x = rng.standard_normal(p.n)
+    with pytest.raises(InputError, match=r"`t` of value must be an integer stage 0\.\.8; got -1"):
+        res.value(-1, x)  # no wrap-around to the terminal stage
+    with pytest.raises(InputError, match=r"`t` of policy must be an integer stage 0\.\.7; got 8"):
+        res.policy(8, x)
+    with pytest.raises(InputError, match="integer stage"):
+        res.value(1.5, x)
+    assert res.value(8, x) == pytest.approx(float(x @ p.R[8] @ x - 2 * p.r[8] @ x), rel=EXACT.rtol, abs=EXACT.atol)  # V_T = R_T, v_T = r_T

@@ -190,14 +190,33 @@ class RiccatiResult:
     K: F64
     k: F64
 
+    def _stage(self, t: Any, last: int, what: str) -> int:
+        if isinstance(t, (bool, np.bool_)) or not isinstance(t, (int, np.integer)) or not 0 <= t <= last:
+            raise InputError(f"`t` of {what} must be an integer stage 0..{last}; got {t!r}")
+        return int(t)
+
     def value(self, t: int, x: ArrayLike) -> float:
-        r""":math:`J_t(x) = x^\top V_t x - 2 v_t^\top x + c_t`."""
-        x = np.asarray(x, dtype=np.float64)
+        r""":math:`J_t(x) = x^\top V_t x - 2 v_t^\top x + c_t`, for ``t`` in ``0..T``.
+
+        Raises
+        ------
+        InputError, DimensionError
+            For a stage outside ``0..T`` (no wrap-around) or an ``x`` that is not an ``n``-vector.
+        """
+        t = self._stage(t, self.V.shape[0] - 1, "value")
+        x = as_vector(x, "x", self.V.shape[1])
         return float(x @ self.V[t] @ x - 2 * self.v[t] @ x + self.c[t])
 
     def policy(self, t: int, x: ArrayLike) -> F64:
-        """:math:`u_t^*(x) = -K_t x + k_t` (eq. 24)."""
-        return -self.K[t] @ np.asarray(x, dtype=np.float64) + self.k[t]
+        """:math:`u_t^*(x) = -K_t x + k_t` (eq. 24), for ``t`` in ``0..T-1``.
+
+        Raises
+        ------
+        InputError, DimensionError
+            For a stage outside ``0..T-1`` or an ``x`` that is not an ``n``-vector.
+        """
+        t = self._stage(t, self.K.shape[0] - 1, "policy")
+        return -self.K[t] @ as_vector(x, "x", self.K.shape[2]) + self.k[t]
 
 
 @dataclass(frozen=True)
