@@ -71,37 +71,14 @@ class Status(str, Enum):
         return self.value
 
 
-def _pos(v: np.ndarray) -> np.ndarray:
-    return np.maximum(v, 0.0)
-
-
-def _side_sum(hi: np.ndarray, lo: np.ndarray, mult: np.ndarray) -> tuple[float, float, float]:
-    """``u'y+ - l'y-`` over finite sides, its scale, and the sign violation on infinite sides."""
-    yp, ym = _pos(mult), _pos(-mult)
-    fu, fl = np.isfinite(hi), np.isfinite(lo)
-    terms = np.concatenate([hi[fu] * yp[fu], -lo[fl] * ym[fl]])
-    viol = max(float(np.max(yp[~fu], initial=0.0)), float(np.max(ym[~fl], initial=0.0)))
-    return float(terms.sum()), float(np.max(np.abs(terms), initial=0.0)), viol
-
-
-def _scale(*parts: np.ndarray | float) -> float:
-    """The largest magnitude among the terms a residual sums (never 0: the smallest normal float at least)."""
-    m = max((float(np.max(np.abs(p), initial=0.0)) for p in parts), default=0.0)
-    return max(m, _FLOOR)
+def _amax(v: np.ndarray) -> float:
+    """The largest magnitude of an array's entries (0 for an empty one)."""
+    return float(np.abs(v).max()) if v.size else 0.0
 
 
 def _norm(a: Any) -> float:
     """The largest magnitude of a vector's entries or a sparse matrix's stored values."""
-    data = a.data if hasattr(a, "nnz") else a
-    return float(np.max(np.abs(data), initial=0.0))
-
-
-def _complementarity(act: np.ndarray, lo: np.ndarray, hi: np.ndarray, mult: np.ndarray) -> float:
-    """``max_i |mult_i| * (distance of act_i from the side mult_i pushes against)`` over finite sides."""
-    up = np.where(np.isfinite(hi), hi - act, 0.0)
-    down = np.where(np.isfinite(lo), act - lo, 0.0)
-    terms = np.where(mult > 0, mult * np.maximum(up, 0.0), -mult * np.maximum(down, 0.0))
-    return float(np.max(terms, initial=0.0))
+    return _amax(a.data if hasattr(a, "nnz") else np.asarray(a))
 
 
 def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
@@ -109,19 +86,18 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
     """Primal/dual residuals, duality gap, complementarity and their scaled forms (see the module docstring).
 
     ``P`` and ``C`` may be given as dense copies of ``prog.P`` and ``prog.C`` (a small program's products
-    cost less dense); the definition is the same.
+    cost less dense); the definition is the same.  Rows and bounds are treated as one stack:
+    activities ``(Cx, x)``, sides ``(l, lb)`` and ``(u, ub)``, multipliers ``(y, z)``.
     """
     P = prog.P if P is None else P
     C = prog.C if C is None else C
     Cx = C @ x
-    rp = max(
-        float(np.max(_pos(Cx - prog.u), initial=0.0)),
-        float(np.max(_pos(prog.l - Cx), initial=0.0)),
-        float(np.max(_pos(x - prog.ub), initial=0.0)),
-        float(np.max(_pos(prog.lb - x), initial=0.0)),
-    )
-    sides = [v[np.isfinite(v)] for v in (prog.l, prog.u, prog.lb, prog.ub)]
-    p_scale = _scale(Cx, x, *sides)
+    act = np.concatenate((Cx, x))
+    lo, hi = np.concatenate((prog.l, prog.lb)), np.concatenate((prog.u, prog.ub))
+    fl, fu = np.isfinite(lo), np.isfinite(hi)
+    lo_f, hi_f = np.where(fl, lo, 0.0), np.where(fu, hi, 0.0)
+    rp = max(float((act - hi).max()), float((lo - act).max()), 0.0)
+    p_scale = max(_amax(act), _amax(lo_f), _amax(hi_f), _FLOOR)
     out = {"primal": rp, "primal_scaled": rp / p_scale}
     if y is None or z is None or not (np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
         out.update(dual=np.inf, dual_scaled=np.inf, gap=np.inf, gap_scaled=np.inf, complementarity=np.inf,
@@ -129,14 +105,22 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
         return out
     Px = P @ x
     Cty = C.T @ y
-    rd = float(np.max(np.abs(Px + prog.q + Cty + z), initial=0.0))
-    s_rows, sc_rows, v_rows = _side_sum(prog.u, prog.l, y)
-    s_box, sc_box, v_box = _side_sum(prog.ub, prog.lb, z)
+    rd = _amax(Px + prog.q + Cty + z)
+    mult = np.concatenate((y, z))
+    plus, minus = np.maximum(mult, 0.0), np.maximum(-mult, 0.0)
+    # u'y+ - l'y- + ub'z+ - lb'z- over the finite sides; a multiplier pushing on an infinite side is a violation
+    up_terms, down_terms = hi_f * plus, -lo_f * minus
+    sides_sum = float(up_terms.sum() + down_terms.sum())
+    sides_scale = max(_amax(up_terms), _amax(down_terms))
+    sign = max(float(np.where(fu, 0.0, plus).max()), float(np.where(fl, 0.0, minus).max()))
     xPx, qx = float(x @ Px), float(prog.q @ x)
-    gap = abs(xPx + qx + s_rows + s_box)
-    compl = max(_complementarity(Cx, prog.l, prog.u, y), _complementarity(x, prog.lb, prog.ub, z))
+    gap = abs(xPx + qx + sides_sum)
+    # each multiplier times the slack of the side it pushes against
+    slack_up = np.where(fu, np.maximum(hi_f - act, 0.0), 0.0)
+    slack_down = np.where(fl, np.maximum(act - lo_f, 0.0), 0.0)
+    compl = float(np.maximum(plus * slack_up, minus * slack_down).max())
     # the products' terms, or the magnitudes of their factors where the products cancel to ~0
-    d_scale = _scale(Px, prog.q, Cty, z, _norm(P) * _norm(x), _norm(C) * _norm(y))
+    d_scale = max(_amax(Px), _amax(prog.q), _amax(Cty), _amax(z), _norm(P) * _amax(x), _norm(C) * _amax(y), _FLOOR)
     out.update(
         dual=rd,
         dual_scaled=rd / d_scale,
@@ -144,11 +128,11 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
         # 1 + the gap's terms: at an optimum whose objective is ~0 the gap is round-off or an interior-point
         # method's complementarity (absolute ~1e-11) against terms of that size, and no relative scale is
         # meaningful; on small-scale data the dual residual is what rejects a wrong point
-        gap_scaled=gap / (1.0 + max(abs(xPx), abs(qx), sc_rows, sc_box)),
+        gap_scaled=gap / (1.0 + max(abs(xPx), abs(qx), sides_scale)),
         complementarity=compl,
         # each multiplier times its slack, against the gradient's scale times the point's scale: scale-free
         complementarity_scaled=compl / max(d_scale * p_scale, _FLOOR),
-        dual_sign=max(v_rows, v_box) / d_scale,
+        dual_sign=sign / d_scale,
     )
     return out
 
