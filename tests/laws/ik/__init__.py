@@ -65,3 +65,18 @@ def box_qp_by_enumeration(P, c, lo, hi, A=None, b=None):
             best = (f, x.copy(), int(fixed.sum()))
     assert best is not None, "no active set satisfies the KKT conditions"
     return best[1], best[2]
+
+
+def bounded_solution(qp, variable, solver, lo, hi):
+    """Solve ``qp`` on ``solver``; assert it is optimal and ``variable`` lies in ``[lo, hi]`` at the solver's tier.
+
+    Returns the variable's value and the solver's tolerance tier, for the caller's comparison with its reference.
+    """
+    from qpcontrol import solver_tolerance
+
+    sol = qp.solve(solver)
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance(solver)
+    x = sol[qp.variables[variable]]
+    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    return x, tol

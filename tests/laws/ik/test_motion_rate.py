@@ -16,7 +16,7 @@ from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH, MID
 
 from ...conftest import EQ_SOLVERS, QP_SOLVERS
-from . import box_qp_by_enumeration, kkt_solve
+from . import bounded_solution, box_qp_by_enumeration, kkt_solve
 
 inv = np.linalg.inv
 
@@ -204,11 +204,7 @@ def test_step_qp_limits_respected_and_optimal(solver):
     ref, active = box_qp_by_enumeration(2 * W3, -2 * W3 @ (Q_PREV + H3), lo, hi, J, Y_T - fk(Q_PREV) + J @ Q_PREV)
     assert active >= 1
     qp = build_motion_rate_step_qp(ARM.fk, ARM.jacobian, Q_PREV, Y_T, W3, H3, limits=lim)
-    sol = qp.solve(solver)
-    assert sol.is_optimal, sol.message
-    tol = solver_tolerance(solver)
-    x = sol[qp.variables["q"]]
-    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    x, tol = bounded_solution(qp, "q", solver, lo, hi)
     np.testing.assert_allclose(x, ref, rtol=max(tol.rtol, HIGH.rtol), atol=max(tol.atol, HIGH.atol))
 
 

@@ -16,7 +16,7 @@ from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
 from ...conftest import EQ_SOLVERS, QP_SOLVERS
-from . import box_qp_by_enumeration, kkt_solve
+from . import bounded_solution, box_qp_by_enumeration, kkt_solve
 
 inv = np.linalg.inv
 
@@ -86,11 +86,7 @@ def test_limits_respected_and_optimal(rng, solver):
     ref, active = box_qp_by_enumeration(P, c, lo, hi)
     assert active >= 1 and (ref[i] == pytest.approx(hi[i]) or ref[i] == pytest.approx(lo[i]))
     qp = build_multitask_ik_qp(Js, ydots, Cs, W, h, limits=lim)
-    sol = qp.solve(solver)
-    assert sol.is_optimal, sol.message
-    tol = solver_tolerance(solver)
-    x = sol[qp.variables["dq"]]
-    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    x, tol = bounded_solution(qp, "dq", solver, lo, hi)
     np.testing.assert_allclose(x, ref, rtol=tol.rtol, atol=tol.atol)
 
 

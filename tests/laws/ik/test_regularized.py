@@ -15,7 +15,7 @@ from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH, MID
 
 from ...conftest import EQ_SOLVERS, QP_SOLVERS
-from . import box_qp_by_enumeration, kkt_solve
+from . import bounded_solution, box_qp_by_enumeration, kkt_solve
 
 inv = np.linalg.inv
 
@@ -213,11 +213,7 @@ def test_step_qp_limits_respected_and_optimal(solver):
     ref, active = box_qp_by_enumeration(*_step_pc(fd_jacobian(Q_PREV), Y_T - fk(Q_PREV)), lo, hi)
     assert active >= 1
     qp = build_regularized_ik_step_qp(ARM3.fk, ARM3.jacobian, Q_PREV, Y_T, W3, C2, H3, limits=lim)
-    sol = qp.solve(solver)
-    assert sol.is_optimal, sol.message
-    tol = solver_tolerance(solver)
-    x = sol[qp.variables["q"]]
-    assert np.all(x <= hi + tol.atol) and np.all(x >= lo - tol.atol)
+    x, tol = bounded_solution(qp, "q", solver, lo, hi)
     np.testing.assert_allclose(x, ref, rtol=max(tol.rtol, HIGH.rtol), atol=max(tol.atol, HIGH.atol))
 
 
