@@ -81,6 +81,72 @@ def _norm(a: Any) -> float:
     return _amax(a.data if hasattr(a, "nnz") else np.asarray(a))
 
 
+class NumpyOps:
+    """The array operations of :func:`residual_terms` on numpy arrays (one of two implementations, see below)."""
+
+    cat = staticmethod(lambda a, b: np.concatenate((a, b)))
+    finite = staticmethod(np.isfinite)
+    keep = staticmethod(lambda mask, v: np.where(mask, v, 0.0))  # v where mask, else 0
+    drop = staticmethod(lambda mask, v: np.where(mask, 0.0, v))  # 0 where mask, else v
+    maximum = staticmethod(np.maximum)
+    amax = staticmethod(_amax)
+    vmax = staticmethod(lambda v: float(v.max()))
+    norm = staticmethod(_norm)
+    total = staticmethod(lambda v: float(v.sum()))
+    dot = staticmethod(lambda a, b: float(a @ b))
+    fabs = staticmethod(abs)
+
+    @staticmethod
+    def max(*values: Any) -> Any:
+        return max(values)
+
+
+def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any
+                   ) -> tuple[list[Any], list[Any] | None]:
+    """The certificate's definition, once, for numpy arrays (:class:`NumpyOps`) or CasADi symbols.
+
+    Returns ``(primal, dual)``: ``[primal, primal_scaled]`` and, when ``y`` and ``z`` are given, the
+    other seven entries of :data:`RESIDUAL_KEYS` in order (else ``None``).  The compiled kernel of
+    :mod:`qpcontrol.solvers.dense` evaluates this same function on CasADi symbols, so the two cannot
+    drift apart; the tests compare them on random programs.
+    """
+    act = ops.cat(C @ x, x)
+    lo, hi = ops.cat(l, lb), ops.cat(u, ub)
+    fl, fu = ops.finite(lo), ops.finite(hi)
+    lo_f, hi_f = ops.keep(fl, lo), ops.keep(fu, hi)
+    rp = ops.max(ops.vmax(act - hi), ops.vmax(lo - act), 0.0)
+    p_scale = ops.max(ops.amax(act), ops.amax(lo_f), ops.amax(hi_f), _FLOOR)
+    primal = [rp, rp / p_scale]
+    if y is None or z is None:
+        return primal, None
+    Px = P @ x
+    Cty = C.T @ y
+    rd = ops.amax(Px + q + Cty + z)
+    mult = ops.cat(y, z)
+    plus, minus = ops.maximum(mult, 0.0), ops.maximum(-mult, 0.0)
+    # u'y+ - l'y- + ub'z+ - lb'z- over the finite sides; a multiplier pushing on an infinite side is a violation
+    up_terms, down_terms = hi_f * plus, -lo_f * minus
+    sides_sum = ops.total(up_terms) + ops.total(down_terms)
+    sides_scale = ops.max(ops.amax(up_terms), ops.amax(down_terms))
+    sign = ops.max(ops.vmax(ops.drop(fu, plus)), ops.vmax(ops.drop(fl, minus)))
+    xPx, qx = ops.dot(x, Px), ops.dot(q, x)
+    gap = ops.fabs(xPx + qx + sides_sum)
+    # each multiplier times the slack of the side it pushes against
+    slack_up = ops.keep(fu, ops.maximum(hi_f - act, 0.0))
+    slack_down = ops.keep(fl, ops.maximum(act - lo_f, 0.0))
+    compl = ops.vmax(ops.maximum(plus * slack_up, minus * slack_down))
+    # the products' terms, or the magnitudes of their factors where the products cancel to ~0
+    d_scale = ops.max(ops.amax(Px), ops.amax(q), ops.amax(Cty), ops.amax(z), ops.norm(P) * ops.amax(x),
+                      ops.norm(C) * ops.amax(y), _FLOOR)
+    # 1 + the gap's terms: at an optimum whose objective is ~0 the gap is round-off or an interior-point
+    # method's complementarity (absolute ~1e-11) against terms of that size, and no relative scale is
+    # meaningful; on small-scale data the dual residual is what rejects a wrong point.  Complementarity:
+    # each multiplier times its slack, against the gradient's scale times the point's scale (scale-free)
+    dual = [rd, rd / d_scale, gap, gap / (1.0 + ops.max(ops.fabs(xPx), ops.fabs(qx), sides_scale)),
+            compl, compl / ops.max(d_scale * p_scale, _FLOOR), sign / d_scale]
+    return primal, dual
+
+
 def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
               P: Any = None, C: Any = None) -> dict[str, float]:
     """Primal/dual residuals, duality gap, complementarity and their scaled forms (see the module docstring).
@@ -91,50 +157,10 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
     """
     P = prog.P if P is None else P
     C = prog.C if C is None else C
-    Cx = C @ x
-    act = np.concatenate((Cx, x))
-    lo, hi = np.concatenate((prog.l, prog.lb)), np.concatenate((prog.u, prog.ub))
-    fl, fu = np.isfinite(lo), np.isfinite(hi)
-    lo_f, hi_f = np.where(fl, lo, 0.0), np.where(fu, hi, 0.0)
-    rp = max(float((act - hi).max()), float((lo - act).max()), 0.0)
-    p_scale = max(_amax(act), _amax(lo_f), _amax(hi_f), _FLOOR)
-    out = {"primal": rp, "primal_scaled": rp / p_scale}
-    if y is None or z is None or not (np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
-        out.update(dual=np.inf, dual_scaled=np.inf, gap=np.inf, gap_scaled=np.inf, complementarity=np.inf,
-                   complementarity_scaled=np.inf, dual_sign=np.inf)
-        return out
-    Px = P @ x
-    Cty = C.T @ y
-    rd = _amax(Px + prog.q + Cty + z)
-    mult = np.concatenate((y, z))
-    plus, minus = np.maximum(mult, 0.0), np.maximum(-mult, 0.0)
-    # u'y+ - l'y- + ub'z+ - lb'z- over the finite sides; a multiplier pushing on an infinite side is a violation
-    up_terms, down_terms = hi_f * plus, -lo_f * minus
-    sides_sum = float(up_terms.sum() + down_terms.sum())
-    sides_scale = max(_amax(up_terms), _amax(down_terms))
-    sign = max(float(np.where(fu, 0.0, plus).max()), float(np.where(fl, 0.0, minus).max()))
-    xPx, qx = float(x @ Px), float(prog.q @ x)
-    gap = abs(xPx + qx + sides_sum)
-    # each multiplier times the slack of the side it pushes against
-    slack_up = np.where(fu, np.maximum(hi_f - act, 0.0), 0.0)
-    slack_down = np.where(fl, np.maximum(act - lo_f, 0.0), 0.0)
-    compl = float(np.maximum(plus * slack_up, minus * slack_down).max())
-    # the products' terms, or the magnitudes of their factors where the products cancel to ~0
-    d_scale = max(_amax(Px), _amax(prog.q), _amax(Cty), _amax(z), _norm(P) * _amax(x), _norm(C) * _amax(y), _FLOOR)
-    out.update(
-        dual=rd,
-        dual_scaled=rd / d_scale,
-        gap=gap,
-        # 1 + the gap's terms: at an optimum whose objective is ~0 the gap is round-off or an interior-point
-        # method's complementarity (absolute ~1e-11) against terms of that size, and no relative scale is
-        # meaningful; on small-scale data the dual residual is what rejects a wrong point
-        gap_scaled=gap / (1.0 + max(abs(xPx), abs(qx), sides_scale)),
-        complementarity=compl,
-        # each multiplier times its slack, against the gradient's scale times the point's scale: scale-free
-        complementarity_scaled=compl / max(d_scale * p_scale, _FLOOR),
-        dual_sign=sign / d_scale,
-    )
-    return out
+    finite = y is not None and z is not None and bool(np.all(np.isfinite(y)) and np.all(np.isfinite(z)))
+    primal, dual = residual_terms(NumpyOps, P, prog.q, C, prog.l, prog.u, prog.lb, prog.ub, x,
+                                  y if finite else None, z if finite else None)
+    return dict(zip(RESIDUAL_KEYS, primal + (dual if dual is not None else [np.inf] * 7)))
 
 
 def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:

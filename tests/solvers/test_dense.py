@@ -47,3 +47,47 @@ def test_another_pattern_gets_a_new_form(rng):
 def test_large_programs_are_not_densified():
     n = int(np.sqrt(DENSE_MAX)) + 1
     assert dense_form(_prog(sp.identity(n, format="csc"), sp.csc_matrix((0, n))), None) is None
+
+
+def _random_program(rng, n, m):
+    M = rng.standard_normal((n, n))
+    C = rng.standard_normal((m, n))
+    C[:, rng.random(n) < 0.3] = 0.0  # explicit structure: some columns untouched by the rows
+    l = rng.standard_normal(m) - 1
+    u = l + rng.random(m) * (rng.random(m) < 0.8)  # some equality rows
+    l[rng.random(m) < 0.3], u[rng.random(m) < 0.3] = -np.inf, np.inf
+    lb, ub = -rng.random(n), rng.random(n)
+    lb[rng.random(n) < 0.4], ub[rng.random(n) < 0.4] = -np.inf, np.inf
+    return QuadraticProgram(P=sp.csc_matrix(M @ M.T), q=rng.standard_normal(n), C=sp.csc_matrix(C), l=l, u=u,
+                            lb=lb, ub=ub, r=float(rng.standard_normal()), variables={}, constraints={})
+
+
+def test_compiled_certificate_equals_the_numpy_residuals(rng):
+    """The kernel is residual_terms on CasADi symbols: the same numbers as numpy's residuals, to round-off."""
+    from qpcontrol.solution import RESIDUAL_KEYS, residuals
+    from qpcontrol.tolerances import ROUNDOFF
+
+    for _ in range(150):
+        n, m = int(rng.integers(1, 7)), int(rng.integers(0, 6))
+        prog = _random_program(rng, n, m)
+        x = rng.standard_normal(n)
+        y, z = rng.standard_normal(m), rng.standard_normal(n)
+        y[rng.random(m) < 0.3], z[rng.random(n) < 0.3] = 0.0, 0.0  # inactive multipliers
+        x[rng.random(n) < 0.2] = 0.0
+        form = DenseForm(prog)
+        got, objective = form.residuals(prog, x, y, z)
+        want = residuals(prog, x, y, z)
+        assert set(got) == set(RESIDUAL_KEYS)
+        for key in RESIDUAL_KEYS:
+            assert got[key] == want[key] or abs(got[key] - want[key]) <= ROUNDOFF.rtol * abs(want[key]), key
+        dense_value = 0.5 * x @ prog.P.toarray() @ x + prog.q @ x + prog.r  # the objective, by hand
+        assert abs(objective - dense_value) <= ROUNDOFF.rtol * (1.0 + abs(dense_value))
+
+
+def test_compiled_certificate_without_multipliers_reports_infinite_dual_residuals(rng):
+    prog = _random_program(rng, 4, 3)
+    form = DenseForm(prog)
+    x = rng.standard_normal(4)
+    for y, z in ((None, np.zeros(4)), (np.array([np.nan, 0.0, 0.0]), np.zeros(4))):
+        got, _ = form.residuals(prog, x, y, z)
+        assert got["dual"] == np.inf and got["gap"] == np.inf and np.isfinite(got["primal"])

@@ -5,18 +5,27 @@ replay shares the pattern arrays between programs), so the dense matrices
 that DAQP takes, and that the certificate uses for small programs, are
 kept per session: a re-solve writes ``P.data`` and ``C.data`` through fixed
 flat indices instead of allocating and densifying again.
+
+The certificate of a small program is evaluated by a compiled kernel: the
+definition of :func:`qpcontrol.solution.residual_terms`, evaluated once on
+CasADi symbols of the program's sizes and called through
+``Function.buffer()`` (a few microseconds, where the same arithmetic as
+~40 numpy calls costs ~50).  It is the same function of the same data, so the
+two agree to round-off (the tests compare them).
 """
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..program import QuadraticProgram
+from ..solution import RESIDUAL_KEYS, residual_terms
 
-__all__ = ["DenseForm", "dense_form", "DENSE_MAX"]
+__all__ = ["DenseForm", "dense_form", "DENSE_MAX", "Certificate"]
 
 #: programs with at most this many entries in dense ``P`` plus dense ``C`` get dense certificates
 DENSE_MAX = 40_000
@@ -26,6 +35,107 @@ def _flat(M: sp.csc_matrix) -> np.ndarray:
     """Row-major flat index of every stored entry of a CSC matrix."""
     cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
     return M.indices.astype(np.int64) * M.shape[1] + cols
+
+
+class _CasadiOps:
+    """The operations of :func:`~qpcontrol.solution.residual_terms` on CasADi ``SX`` symbols."""
+
+    @staticmethod
+    def cat(a: Any, b: Any) -> Any:
+        import casadi as ca
+
+        return ca.vertcat(a, b)
+
+    @staticmethod
+    def finite(v: Any) -> Any:
+        import casadi as ca
+
+        return ca.fabs(v) < np.inf
+
+    @staticmethod
+    def keep(mask: Any, v: Any) -> Any:
+        import casadi as ca
+
+        return ca.if_else(mask, v, 0)  # exact for infinite v: no 0 * inf
+
+    @staticmethod
+    def drop(mask: Any, v: Any) -> Any:
+        import casadi as ca
+
+        return ca.if_else(mask, 0, v)
+
+    @staticmethod
+    def maximum(a: Any, b: Any) -> Any:
+        import casadi as ca
+
+        return ca.fmax(a, b)
+
+    @staticmethod
+    def amax(v: Any) -> Any:
+        import casadi as ca
+
+        return ca.mmax(ca.fabs(v)) if v.numel() else ca.SX(0)
+
+    vmax = staticmethod(lambda v: __import__("casadi").mmax(v))
+    norm = amax
+    total = staticmethod(lambda v: __import__("casadi").sum1(v))
+    dot = staticmethod(lambda a, b: __import__("casadi").dot(a, b))
+    fabs = staticmethod(lambda v: __import__("casadi").fabs(v))
+
+    @staticmethod
+    def max(*values: Any) -> Any:
+        import casadi as ca
+
+        out = values[0]
+        for v in values[1:]:
+            out = ca.fmax(out, v)
+        return out
+
+
+class Certificate:
+    """The compiled certificate of programs with ``n`` variables and ``m`` rows (module docstring).
+
+    :meth:`__call__` takes the dense ``H`` (symmetric) and ``A`` (row-major ``(m, n)``, read as
+    column-major ``A^T``) and the vectors of the program and point; it returns the residuals (a dict
+    with the keys of :data:`~qpcontrol.solution.RESIDUAL_KEYS`) and the objective.
+    """
+
+    def __init__(self, n: int, m: int):
+        import casadi as ca
+
+        self.n, self.m = n, m
+        H, At = ca.SX.sym("H", n, n), ca.SX.sym("At", n, m)
+        v = ca.SX.sym("v", 5 * n + 3 * m + 1)  # q, l, u, lb, ub, x, y, z, r
+        q, l, u, lb, ub = (v[a:b] for a, b in _cuts(n, m)[:5])
+        x, y, z = (v[a:b] for a, b in _cuts(n, m)[5:8])
+        r = v[5 * n + 3 * m]
+        primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
+        assert dual is not None
+        objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
+        self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective)])
+        self._v = np.zeros(5 * n + 3 * m + 1)
+        self._out = np.zeros(len(RESIDUAL_KEYS) + 1)
+        self._fb, self._run = self._f.buffer()
+        self._fb.set_arg(2, memoryview(self._v))
+        self._fb.set_res(0, memoryview(self._out))
+        self._bound: tuple[Any, Any] = (None, None)
+
+    def __call__(self, H: np.ndarray, A: np.ndarray, prog: QuadraticProgram, x: np.ndarray, y: np.ndarray,
+                 z: np.ndarray) -> tuple[dict[str, float], float]:
+        if self._bound[0] is not H or self._bound[1] is not A:
+            self._fb.set_arg(0, memoryview(H))
+            self._fb.set_arg(1, memoryview(A))
+            self._bound = (H, A)  # the arrays stay alive in the DenseForm that owns them
+        np.concatenate((prog.q, prog.l, prog.u, prog.lb, prog.ub, x, y, z, (prog.r,)), out=self._v)
+        self._run()
+        out = self._out.tolist()
+        return dict(zip(RESIDUAL_KEYS, out)), out[-1]
+
+
+def _cuts(n: int, m: int) -> list[tuple[int, int]]:
+    sizes = (n, m, m, n, n, n, m, n)
+    ends = np.cumsum(sizes).tolist()
+    return [(e - s, e) for s, e in zip(sizes, ends)]
 
 
 class DenseForm:
@@ -38,6 +148,7 @@ class DenseForm:
         self.H = np.zeros(P.shape)
         self.A = np.zeros(C.shape)
         self._hpos, self._apos = _flat(P), _flat(C)
+        self._certificate: Certificate | None = None
         self.fill(prog)
 
     def matches(self, prog: QuadraticProgram) -> bool:
@@ -55,16 +166,38 @@ class DenseForm:
 
     def residuals(self, prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None
                   ) -> tuple[dict[str, float], float]:
-        """Our certificate (:func:`qpcontrol.solution.residuals`, with the dense ``H``, ``A``) and the objective."""
-        from ..solution import residuals
+        """Our certificate (:func:`qpcontrol.solution.residuals`, compiled, on the dense ``H``, ``A``) and the objective.
 
-        return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
+        Multipliers that are missing or not finite get the numpy definition (infinite dual residuals).
+        """
+        if y is None or z is None or not (np.isfinite(y).all() and np.isfinite(z).all()):
+            from ..solution import residuals
+
+            return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
+        if self._certificate is None:
+            self._certificate = _certificate(*self.shapes[1][::-1])
+        return self._certificate(self.H, self.A, prog, x, y, z)
 
     def fill(self, prog: QuadraticProgram) -> tuple[np.ndarray, np.ndarray]:
         """Write ``prog``'s numbers into ``H`` and ``A`` (same pattern) and return them."""
         self.H.flat[self._hpos] = prog.P.data
         self.A.flat[self._apos] = prog.C.data
         return self.H, self.A
+
+
+#: compiled certificates by size, per thread (a kernel's buffers are its own)
+_CERTIFICATES = threading.local()
+
+
+def _certificate(n: int, m: int) -> Certificate:
+    """The compiled certificate for ``(n, m)``, built once per size and thread (a few milliseconds)."""
+    cache = getattr(_CERTIFICATES, "by_size", None)
+    if cache is None or len(cache) > 64:
+        cache = _CERTIFICATES.by_size = {}
+    cert = cache.get((n, m))
+    if cert is None:
+        cert = cache[(n, m)] = Certificate(n, m)
+    return cert
 
 
 def dense_form(prog: QuadraticProgram, cached: Any) -> DenseForm | None:
