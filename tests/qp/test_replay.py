@@ -20,6 +20,16 @@ from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
 
+@pytest.fixture(autouse=True, params=["compiled kernel", "numpy"])
+def numbers_path(request, monkeypatch):
+    """Every test twice: small problems' numbers from the compiled kernel (the default), and from numpy."""
+    if request.param == "numpy":
+        import qpcontrol.qp.replay as replay
+
+        monkeypatch.setattr(replay.ReplayKernel, "build", classmethod(lambda cls, r: None))
+    return request.param
+
+
 def _close(a, b, what):
     if sp.issparse(b):
         assert a.shape == b.shape, what
@@ -286,3 +296,27 @@ def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):
     qp.set_layout([X, x])  # the flat order is X first: positions go through the column map
     _check_updates(qp, lambda r: {"R": r.standard_normal((3, 2)), "S": r.standard_normal((3, 3)),
                                   "t": r.standard_normal(2)}, rng)
+
+
+def test_small_ik_problems_get_the_compiled_kernel(rng, numbers_path):
+    n = 7
+    qp = build_multitask_ik_qp([rng.standard_normal((3, n)), np.eye(n)], [rng.standard_normal(3), np.zeros(n)],
+                               [random_spd(rng, 3), np.eye(n)], random_spd(rng, n), limits=_ik_limits(n, rng),
+                               q=np.zeros(n))
+    qp.compile()
+    assert (qp._replay.kernel is not None) == (numbers_path == "compiled kernel")
+
+
+def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):
+    """Two constraints give the same side of a column: the first one owns it, as in the general compile."""
+    qp = QP()
+    x = qp.variable("x", 4)
+    c = qp.parameter("c", 4, np.ones(4))
+    qp.minimize(sqnorm(x - 3.0))
+    qp.subject_to(x <= 1.0, name="box")
+    qp.subject_to(x[1:3] <= c[1:3], name="second")
+    qp.subject_to(x[::-1] >= -c, name="reversed")
+    _check_updates(qp, lambda r: {"c": np.where(r.random(4) < 0.5, 1.0, r.uniform(0.5, 2, 4))}, rng, rounds=8)
+    qp.update(c=np.ones(4))
+    sol = qp.solve("daqp")
+    assert np.all(sol.dual("second") == 0.0) and np.all(sol.dual("box") > 0)

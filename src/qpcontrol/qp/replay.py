@@ -29,6 +29,8 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import math
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -41,6 +43,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
+from .replay_kernel import ReplayKernel
 from .replay_terms import DenseGroup, Outputs, SparseTerm
 from .sparse_ops import union_sorted
 from .trace import TNode, Tracer, Unsupported
@@ -179,6 +182,7 @@ class Replay:
         self.z = tape.vector()
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
+        self.kernel = ReplayKernel.build(self)
         self._check_against(base)
 
     def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
@@ -249,6 +253,7 @@ class Replay:
             e = int(self.b_pos.size)
             self.bounds = (slice(both.start, both.start + e), slice(both.start + e, both.stop), both)
             self._owners: tuple[np.ndarray, dict[str, Any]] | None = None
+            self._kernel_owners: tuple[bytes, dict[str, Any]] | None = None
 
     @staticmethod
     def _bound(tr: Tracer, b: Any, shape: tuple[int, ...], default: float) -> Aff:
@@ -292,11 +297,75 @@ class Replay:
             return self._program(versions, new_group, new_sparse)
 
     def _program(self, versions: tuple[int, ...], new_group: list[Any], new_sparse: list[Any]) -> QuadraticProgram:
-        y = self._y()
+        if self.group is not None:
+            self.group.apply_weights(new_group)
+        for s, W in zip(self.sparse, new_sparse):
+            if W is not None:
+                s.apply_weight(W)
+        nums = self._kernel_numbers() if self.kernel is not None else None
+        if nums is None:
+            nums = self._numbers()
         fields: dict[str, Any] = {}
         base = self.base
+        if "P" in nums:
+            indices, indptr = self.P_pattern
+            prev = self.prog.P if self.prog is not None else None
+            data = nums["P"]
+            fields["P"] = _renewed(prev, data) if prev is not None else _csc(data, indices, indptr, (self.cmap.n,) * 2)
+        fields["q"], fields["r"] = nums["q"], float(nums["r"])
+        if "C" in nums:
+            prev = self.prog.C if self.prog is not None else None
+            indices, indptr, shape = self.C_pattern
+            cd = nums["C"]
+            fields["C"] = _renewed(prev, cd) if prev is not None else _csc(cd, indices, indptr, shape)
+        if self.lu is not None:
+            lo, hi = base.l.copy(), base.u.copy()
+            lo[self.lu_rows], hi[self.lu_rows] = nums["l"], nums["u"]
+            fields["l"], fields["u"] = lo, hi
+        if "own" in nums:
+            fields.update(self._owned_bounds(nums["lb"], nums["ub"], nums["own"]))
+        elif self.bounds is not None:
+            fields.update(self._bounds(nums["sides"]))
+        prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
+        prog.__dict__.update(base.__dict__)
+        prog.__dict__.update(fields)
+        self.prog, self.versions = prog, versions
+        return prog
+
+    def _kernel_numbers(self) -> dict[str, Any] | None:
+        """The numbers from the compiled kernel (:mod:`qpcontrol.qp.replay_kernel`); ``None`` if not all finite.
+
+        A NaN or an infinite ``P``, ``q``, ``C`` goes to the numpy path, which names the field.
+        """
+        kernel = self.kernel
+        assert kernel is not None
+        z = kernel.z
+        for p, first in self.tape.params:
+            v = p.value
+            z[first:first + v.size] = v.ravel()
+        out = kernel()
+        # finite P, q, r, C; the sides may be infinite, but never NaN and never +inf as lb or -ub; a sum is
+        # NaN or +inf if any entry is, so two reductions check it (a false alarm only costs the numpy path)
+        fe = kernel.finite_end
+        if not (math.isfinite(out[:fe].sum()) and out[fe:].sum() != np.inf and not math.isnan(out[fe:].sum())):
+            return None
+        nums = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
+        nums["r"] = float(nums["r"][0])
+        return nums
+
+    def _numbers(self) -> dict[str, Any]:
+        """``P`` (its data in the pattern's order), ``q``, ``r``, ``C`` (data), row sides ``l``, ``u`` and the
+        bounds' ``sides``, each only where the replay recomputes it: the definition of the replayed numbers.
+
+        Raises
+        ------
+        InputError
+            If a number is not finite (an overflow in a product of parameters), naming its field.
+        """
+        y = self._y()
         if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
             raise InputError(f"`{self._nan_field(y)}` has NaN entries")
+        nums: dict[str, Any] = {}
         r = self.r0
         if self.q_lin is not None:
             q = self.q0 + y[self.q_lin]
@@ -304,11 +373,6 @@ class Replay:
         else:
             q = self.q0.copy()
         if self.has_P:
-            if self.group is not None:
-                self.group.apply_weights(new_group)
-            for s, W in zip(self.sparse, new_sparse):
-                if W is not None:
-                    s.apply_weight(W)
             data = self.P_base.copy()
             pieces = ([self.group] if self.group is not None else []) + self.sparse
             for piece, where in zip(pieces, self.P_maps):
@@ -318,30 +382,20 @@ class Replay:
                 r += rloc
             if not np.isfinite(data).all():
                 raise InputError("`P` has non-finite entries")
-            indices, indptr = self.P_pattern
-            prev = self.prog.P if self.prog is not None else None
-            fields["P"] = _renewed(prev, data) if prev is not None else _csc(data, indices, indptr, (self.cmap.n,) * 2)
+            nums["P"] = data
         if not (np.isfinite(q).all() and np.isfinite(r)):
             raise InputError("`q` and `r` must be finite")
-        fields["q"], fields["r"] = q, float(r)
+        nums["q"], nums["r"] = q, r
         if self.C_data is not None:
             cd = y[self.C_data]
             if not np.isfinite(cd).all():
                 raise InputError("`C` has non-finite entries")
-            prev = self.prog.C if self.prog is not None else None
-            indices, indptr, shape = self.C_pattern
-            fields["C"] = _renewed(prev, cd) if prev is not None else _csc(cd, indices, indptr, shape)
+            nums["C"] = cd
         if self.lu is not None:
-            lo, hi = base.l.copy(), base.u.copy()
-            lo[self.lu_rows], hi[self.lu_rows] = y[self.lu[0]], y[self.lu[1]]
-            fields["l"], fields["u"] = lo, hi
+            nums["l"], nums["u"] = y[self.lu[0]], y[self.lu[1]]
         if self.bounds is not None:
-            fields.update(self._bounds(y[self.bounds[2]]))
-        prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
-        prog.__dict__.update(base.__dict__)
-        prog.__dict__.update(fields)
-        self.prog, self.versions = prog, versions
-        return prog
+            nums["sides"] = y[self.bounds[2]]
+        return nums
 
     def _nan_field(self, y: np.ndarray) -> str:
         pieces = [("P", getattr(self.group, "M", None)), ("q", self.q_lin), ("C", self.C_data)]
@@ -385,6 +439,16 @@ class Replay:
         own_l = (lo_x == lb[pos]) & (which == first_l[pos])
         own_u = (hi_x == ub[pos]) & (which == first_u[pos])
         return self._bound_maps(lb, ub, own_l, own_u)
+
+    def _owned_bounds(self, lb: np.ndarray, ub: np.ndarray, own: np.ndarray) -> dict[str, Any]:
+        """``lb``, ``ub`` and the bound constraints' maps from the kernel's ownership (0/1, lower then upper)."""
+        key = own.tobytes()
+        if self._kernel_owners is not None and self._kernel_owners[0] == key:
+            return {"lb": lb, "ub": ub, "constraints": self._kernel_owners[1]}
+        e = self.b_pos.size
+        out = self._bound_maps(lb, ub, own[:e] != 0, own[e:] != 0)
+        self._kernel_owners = (key, out["constraints"])
+        return out
 
     def _bound_maps(self, lb: np.ndarray, ub: np.ndarray, own_l: np.ndarray, own_u: np.ndarray) -> dict[str, Any]:
         own_l, own_u = own_l.astype(float), own_u.astype(float)
