@@ -67,6 +67,42 @@ class Kinematics:
             run()
 
 
+class TaskKinematics:
+    """The Jacobian and the three task velocities of :class:`Targets` in one CasADi call through ``buffer()``.
+
+    The same arithmetic as ``Kinematics`` followed by ``Targets.velocities`` (checked against it in
+    :func:`main`), compiled with the kinematics: what a control loop does with CasADi kinematics.
+    """
+
+    def __init__(self, robot: qc.Panda, targets: Targets):
+        import casadi as ca
+
+        q = ca.MX.sym("q", 7)
+        T, J = robot.pose(q), robot.jacobian(q)
+        E = ca.DM(targets.R) @ T[:3, :3].T
+        S = E - E.T
+        yo = (0.5 * GAIN_ORI) * ca.vertcat(S[2, 1], S[0, 2], S[1, 0])
+        yp = GAIN_POS * (ca.DM(targets.p) - T[:3, 3])
+        yq = GAIN_POST * (ca.DM(targets.q_post) - q)
+        f = ca.Function("tasks", [q], [J, yp, yo, yq])
+        try:
+            f = f.expand()
+        except RuntimeError:  # keep the MX function if it does not expand
+            pass
+        self.q = np.zeros(7)
+        self._J, self.yp, self.yo, self.yq = np.zeros(42), np.zeros(3), np.zeros(3), np.zeros(7)
+        self._fb, self._run = f.buffer()
+        self._fb.set_arg(0, memoryview(self.q))
+        for i, out in enumerate((self._J, self.yp, self.yo, self.yq)):
+            self._fb.set_res(i, memoryview(out))
+        self.J = self._J.reshape(6, 7, order="F")
+
+    def __call__(self, q: np.ndarray) -> None:
+        """Evaluate at ``q``: the results land in ``J``, ``yp``, ``yo``, ``yq``."""
+        self.q[:] = q
+        self._run()
+
+
 class Targets:
     """Desired flange pose and posture; the three task velocities at the kinematics' current state."""
 
@@ -202,10 +238,19 @@ def main() -> None:
     rows.append(("bare daqp.solve on prebuilt matrices (limits)", t_daqp, ""))
 
     # ---- closed form --------------------------------------------------------------------------------
-    def closed(q: np.ndarray) -> np.ndarray:
+    tk = TaskKinematics(robot, targets)
+    for q in qs[:5]:  # the compiled task velocities are those of Kinematics + Targets.velocities
         kin(q)
-        yp, yo, yq = targets.velocities(kin)
-        return qc.multitask_ik([kin.J[:3], kin.J[3:], I7], [yp, yo, yq], Cs, W)
+        tk(q)
+        for a, b in zip(targets.velocities(kin), (tk.yp, tk.yo, tk.yq)):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(kin.J, tk.J, rtol=1e-12, atol=1e-12)
+    t_tasks, _, _ = timed_steps(tk, qs, args.repeats, args.budget)
+    rows.append(("kinematics + task velocities, one buffer() call", t_tasks, ""))
+
+    def closed(q: np.ndarray) -> np.ndarray:
+        tk(q)
+        return qc.multitask_ik([tk.J[:3], tk.J[3:], I7], [tk.yp, tk.yo, tk.yq], Cs, W)
 
     t_closed, ref, _ = timed_steps(closed, qs, args.repeats, args.budget)
     ref_arr = np.array(ref)
@@ -226,12 +271,11 @@ def main() -> None:
             dq = qp.variables["dq"]
 
             def step(q: np.ndarray, qp: Any = qp, dq: Any = dq, name: str = name, limited: bool = limited) -> Any:
-                kin(q)
-                yp, yo, yq = targets.velocities(kin)
+                tk(q)
                 if limited:
-                    qp.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq, q=q)
+                    qp.update(J0=tk.J[:3], J1=tk.J[3:], ydot0=tk.yp, ydot1=tk.yo, ydot2=tk.yq, q=q)
                 else:
-                    qp.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq)
+                    qp.update(J0=tk.J[:3], J1=tk.J[3:], ydot0=tk.yp, ydot1=tk.yo, ydot2=tk.yq)
                 sol = qp.solve(name)
                 return sol[dq] if sol.is_optimal else None
 
@@ -264,11 +308,10 @@ def main() -> None:
     for hname in ("daqp", "piqp"):
         for limited in (False, True):
             def hier(q: np.ndarray, limited: bool = limited, hname: str = hname) -> np.ndarray:
-                kin(q)
-                yp, yo, yq = targets.velocities(kin)
-                levels = [qc.HierarchyLevel(J=kin.J[:3], target=yp, name="position"),
-                          qc.HierarchyLevel(J=kin.J[3:], target=yo, name="orientation"),
-                          qc.HierarchyLevel(J=I7, target=yq, name="posture")]
+                tk(q)
+                levels = [qc.HierarchyLevel(J=tk.J[:3], target=tk.yp, name="position"),
+                          qc.HierarchyLevel(J=tk.J[3:], target=tk.yo, name="orientation"),
+                          qc.HierarchyLevel(J=I7, target=tk.yq, name="posture")]
                 return qc.solve_hierarchical(levels, hname, limits=lim if limited else None,
                                              q=q if limited else None).dq
 

@@ -8,6 +8,7 @@ and in-place updates, one per backend, for the life of the problem.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -64,6 +65,7 @@ class QP:
     def _changed(self) -> None:
         self._version += 1
         self._compiled = None
+        self._weighted: tuple[int, list[Term]] = (-1, [])
 
     def variable(self, name: str, shape: int | Sequence[int], *, lb: Any = None, ub: Any = None) -> Variable:
         """Declare a decision variable of shape ``n`` or ``(T, n)``, with optional bounds.
@@ -131,8 +133,11 @@ class QP:
             unknown = sorted(values.keys() - params.keys())
             raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(params)}")
         checked = [(params[k], params[k].validate(v)) for k, v in values.items()]
-        for t in self.objective.terms:  # a weight is checked now, not at the next solve
-            if isinstance(t.weight, Parameter) and t.weight.name in values and t.convexity == "check":
+        if self._weighted[0] != self._version:  # the terms whose weight is a parameter to check
+            self._weighted = (self._version, [t for t in self.objective.terms
+                                              if isinstance(t.weight, Parameter) and t.convexity == "check"])
+        for t in self._weighted[1]:  # a weight is checked now, not at the next solve
+            if t.weight.name in values:
                 new = next(v for p, v in checked if p is t.weight)
                 check_weight(new, int(np.prod(t.expr.shape, dtype=np.int64)), f"{t.name} (parameter {t.weight.name!r})",
                              t.expr.shape)
@@ -351,8 +356,7 @@ class QP:
         InputError
             Unknown or invalid solver settings.
         """
-        from ..solvers import get_solver, solve
-
+        get_solver, solve = _solver_layer()
         get_solver(solver)
         prog, cmap = self._assembled()
         x0 = None if initial is None else self._flat_point(prog, initial)
@@ -432,3 +436,11 @@ class QP:
                 raise DimensionError(f"flat point must have {prog.n} entries; got {x.size}")
         check_finite(x, "at")
         return x
+
+
+@functools.lru_cache(maxsize=1)
+def _solver_layer() -> tuple[Any, Any]:
+    """``(get_solver, solve)`` of :mod:`qpcontrol.solvers`, imported on first use (start-up stays light)."""
+    from ..solvers import get_solver, solve
+
+    return get_solver, solve

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -49,16 +50,20 @@ class Parameter:
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
-        raw = value if type(value) is np.ndarray else np.asarray(value)
-        if raw.dtype.kind not in "biuf" and (raw.dtype == object or raw.dtype.kind in "USV" or np.iscomplexobj(raw)):
-            raise InputError(f"parameter `{self.name}` must be real numeric data; got dtype {raw.dtype}")
-        arr = np.array(raw, dtype=np.float64, copy=True)
-        if arr.shape != self.shape:
-            if arr.size == int(np.prod(self.shape)) and (arr.ndim <= 1 or 1 in arr.shape) and len(self.shape) <= 1:
-                arr = arr.reshape(self.shape)
-            else:
-                raise DimensionError(f"parameter `{self.name}` has shape {self.shape}; got a value of shape {arr.shape}")
-        if not np.isfinite(arr).all():
+        if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == self.shape:
+            arr = value.copy()  # the control-loop case: no conversion, one copy
+        else:
+            raw = value if type(value) is np.ndarray else np.asarray(value)
+            if raw.dtype.kind not in "biuf" and (raw.dtype == object or raw.dtype.kind in "USV" or np.iscomplexobj(raw)):
+                raise InputError(f"parameter `{self.name}` must be real numeric data; got dtype {raw.dtype}")
+            arr = np.array(raw, dtype=np.float64, copy=True)
+            if arr.shape != self.shape:
+                if arr.size == int(np.prod(self.shape)) and (arr.ndim <= 1 or 1 in arr.shape) and len(self.shape) <= 1:
+                    arr = arr.reshape(self.shape)
+                else:
+                    raise DimensionError(f"parameter `{self.name}` has shape {self.shape}; got a value of shape {arr.shape}")
+        # a sum is finite if every entry is (an overflow of the sum only costs the entry-wise check)
+        if not math.isfinite(arr.sum()):
             check_finite(arr, f"parameter {self.name}")
         arr.flags.writeable = False
         return arr

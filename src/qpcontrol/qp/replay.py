@@ -78,8 +78,12 @@ def _csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple
 
 
 def _renewed(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
-    """``M`` itself if its numbers are ``data`` (solvers then recognise the same matrix), else a copy with them."""
-    return M if np.array_equal(M.data, data) else _with_data(M, data)
+    """``M`` itself if its numbers are ``data`` (solvers then recognise the same matrix), else a copy with them.
+
+    The comparison is of the bytes (finite numbers: equal bytes are equal numbers; a ``-0.0`` for a
+    ``0.0`` only costs a new matrix).
+    """
+    return M if M.data.tobytes() == data.tobytes() else _with_data(M, data)
 
 
 def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
@@ -290,11 +294,12 @@ class Replay:
         versions = tuple(p.version for p, _ in self.tape.params)
         if self.prog is not None and versions == self.versions:
             return self.prog
+        if self.kernel is not None:  # no parametric weights to validate
+            return self._program(versions, [], [])
         # validate the parametric weights first: a rejected weight changes nothing
         new_group = self.group.refresh_weights() if self.group is not None else []
         new_sparse = [s.refresh_weight() for s in self.sparse]
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as non-finite data
-            return self._program(versions, new_group, new_sparse)
+        return self._program(versions, new_group, new_sparse)
 
     def _program(self, versions: tuple[int, ...], new_group: list[Any], new_sparse: list[Any]) -> QuadraticProgram:
         if self.group is not None:
@@ -304,7 +309,8 @@ class Replay:
                 s.apply_weight(W)
         nums = self._kernel_numbers() if self.kernel is not None else None
         if nums is None:
-            nums = self._numbers()
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
+                nums = self._numbers()
         fields: dict[str, Any] = {}
         base = self.base
         if "P" in nums:
@@ -340,9 +346,11 @@ class Replay:
         kernel = self.kernel
         assert kernel is not None
         z = kernel.z
-        for p, first in self.tape.params:
-            v = p.value
-            z[first:first + v.size] = v.ravel()
+        for k, (p, first) in enumerate(self.tape.params):
+            if p.version != kernel.versions[k]:  # only the parameters that changed since the last call
+                v = p.value
+                z[first:first + v.size] = v.ravel()
+                kernel.versions[k] = p.version
         out = kernel()
         # finite P, q, r, C; the sides may be infinite, but never NaN and never +inf as lb or -ub; a sum is
         # NaN or +inf if any entry is, so two reductions check it (a false alarm only costs the numpy path)

@@ -111,6 +111,8 @@ class ReplayKernel:
         self._f = ca.Function("replay_numbers", [z], [ca.vertcat(*[e for _, e in pieces])])
         #: the tape vector the kernel reads: write the parameters' values here, then call
         self.z = np.zeros(tape.width)
+        #: the version of each tape parameter (``tape.params`` order) whose value ``z`` holds (-1: none yet)
+        self.versions = [-1] * len(tape.params)
         self._out = np.zeros(self.size)
         self._fb, self._run = self._f.buffer()
         self._fb.set_arg(0, memoryview(self.z))
