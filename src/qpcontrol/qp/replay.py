@@ -357,13 +357,15 @@ class Replay:
         fe = kernel.finite_end
         if not (math.isfinite(out[:fe].sum()) and out[fe:].sum() != np.inf and not math.isnan(out[fe:].sum())):
             return None
-        nums = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
+        nums: dict[str, Any] = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
         nums["r"] = float(nums["r"][0])
         return nums
 
     def _numbers(self) -> dict[str, Any]:
-        """``P`` (its data in the pattern's order), ``q``, ``r``, ``C`` (data), row sides ``l``, ``u`` and the
-        bounds' ``sides``, each only where the replay recomputes it: the definition of the replayed numbers.
+        """The replayed numbers, computed with numpy: the definition the compiled kernel reproduces.
+
+        ``P`` (its data in the pattern's order), ``q``, ``r``, ``C`` (data), row sides ``l``, ``u``
+        and the bounds' ``sides``, each only where the replay recomputes it.
 
         Raises
         ------

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._casadi_buffer import buffered
+
 __all__ = ["ReplayKernel"]
 
 #: largest problem (variables) and output vector (numbers) compiled; larger ones keep the numpy path
@@ -114,9 +116,7 @@ class ReplayKernel:
         #: the version of each tape parameter (``tape.params`` order) whose value ``z`` holds (-1: none yet)
         self.versions = [-1] * len(tape.params)
         self._out = np.zeros(self.size)
-        self._fb, self._run = self._f.buffer()
-        self._fb.set_arg(0, memoryview(self.z))
-        self._fb.set_res(0, memoryview(self._out))
+        self._fb, self._run = buffered(self._f, [self.z], [self._out])
 
     def __call__(self) -> np.ndarray:
         """The numbers at the tape vector :attr:`z` (a new array: programs never share a mutable buffer)."""

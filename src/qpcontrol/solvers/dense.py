@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._casadi_buffer import bind, buffered
 from ..program import QuadraticProgram
 from ..solution import RESIDUAL_KEYS, residual_terms
 
@@ -115,16 +116,16 @@ class Certificate:
         self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective)])
         self._v = np.zeros(5 * n + 3 * m + 1)
         self._out = np.zeros(len(RESIDUAL_KEYS) + 1)
-        self._fb, self._run = self._f.buffer()
-        self._fb.set_arg(2, memoryview(self._v))
-        self._fb.set_res(0, memoryview(self._out))
+        self._fb, self._run = buffered(self._f, [], [self._out])
+        bind(self._fb, 2, self._v)
         self._bound: tuple[Any, Any] = (None, None)
 
     def __call__(self, H: np.ndarray, A: np.ndarray, prog: QuadraticProgram, x: np.ndarray, y: np.ndarray,
                  z: np.ndarray) -> tuple[dict[str, float], float]:
+        """Residuals and objective at ``(x, y, z)`` (finite multipliers) of ``prog``, whose dense matrices are ``H``, ``A``."""
         if self._bound[0] is not H or self._bound[1] is not A:
-            self._fb.set_arg(0, memoryview(H))
-            self._fb.set_arg(1, memoryview(A))
+            bind(self._fb, 0, H)
+            bind(self._fb, 1, A)
             self._bound = (H, A)  # the arrays stay alive in the DenseForm that owns them
         np.concatenate((prog.q, prog.l, prog.u, prog.lb, prog.ub, x, y, z, (prog.r,)), out=self._v)
         self._run()

@@ -1,0 +1,33 @@
+"""Binding numpy arrays to a CasADi ``Function.buffer()``: the call path of a few microseconds.
+
+An ordinary call of a CasADi Function converts its arguments and allocates its
+results (tens of microseconds for a small Function); ``Function.buffer()`` reads
+and writes caller-owned contiguous float64 arrays instead.  The arrays must stay
+alive, contiguous and of the same size while the buffer is used.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["buffered"]
+
+
+def buffered(f: Any, args: list[np.ndarray], results: list[np.ndarray]) -> tuple[Any, Callable[[], None]]:
+    """``(buffer, run)`` of ``f`` with ``args[i]`` bound to input ``i`` and ``results[i]`` to output ``i``."""
+    fb, run = f.buffer()
+    for i, a in enumerate(args):
+        bind(fb, i, a)
+    for i, r in enumerate(results):
+        bind(fb, i, r, result=True)
+    return fb, run
+
+
+def bind(fb: Any, i: int, a: np.ndarray, *, result: bool = False) -> None:
+    """Bind the contiguous float64 array ``a`` (column-major nonzeros of slot ``i``) to input or output ``i``."""
+    if a.dtype != np.float64 or not (a.flags.c_contiguous or a.flags.f_contiguous):
+        raise ValueError("a CasADi buffer needs a contiguous float64 array")
+    view: Any = memoryview(a)  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so
+    (fb.set_res if result else fb.set_arg)(i, view, a.nbytes)
