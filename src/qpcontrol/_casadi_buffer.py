@@ -29,5 +29,6 @@ def bind(fb: Any, i: int, a: np.ndarray, *, result: bool = False) -> None:
     """Bind the contiguous float64 array ``a`` (column-major nonzeros of slot ``i``) to input or output ``i``."""
     if a.dtype != np.float64 or not (a.flags.c_contiguous or a.flags.f_contiguous):
         raise ValueError("a CasADi buffer needs a contiguous float64 array")
-    view: Any = memoryview(a)  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so
-    (fb.set_res if result else fb.set_arg)(i, view, a.nbytes)
+    # the runtime takes (slot, buffer); the bundled type stubs also ask for a byte size the wrapper refuses
+    setter: Any = fb.set_res if result else fb.set_arg
+    setter(i, memoryview(a))
