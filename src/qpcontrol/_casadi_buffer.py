@@ -31,4 +31,4 @@ def bind(fb: Any, i: int, a: np.ndarray, *, result: bool = False) -> None:
         raise ValueError("a CasADi buffer needs a contiguous float64 array")
     # the runtime takes (slot, buffer); the bundled type stubs also ask for a byte size the wrapper refuses
     setter: Any = fb.set_res if result else fb.set_arg
-    setter(i, memoryview(a))
+    setter(i, memoryview(a))  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so
