@@ -16,6 +16,7 @@ from qpcontrol import (
     QP, InputError, JointLimits, LQProblem, NonConvexError, between, build_lq_qp, build_multitask_ik_qp, build_operational_space_qp, build_regularized_ik_qp, build_regularized_ik_step_qp, regularized_ik, sqnorm,
 )
 from qpcontrol.qp import apply, batch_matmul
+from qpcontrol.qp.replay import KERNEL_AFTER
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
@@ -304,7 +305,26 @@ def test_small_ik_problems_get_the_compiled_kernel(rng, numbers_path):
                                [random_spd(rng, 3), np.eye(n)], random_spd(rng, n), limits=_ik_limits(n, rng),
                                q=np.zeros(n))
     qp.compile()
+    assert qp._replay.kernel is None  # not for a problem solved once
+    for k in range(KERNEL_AFTER):
+        qp.update(ydot0=rng.standard_normal(3))
+        qp.compile()
     assert (qp._replay.kernel is not None) == (numbers_path == "compiled kernel")
+
+
+def test_a_kernel_that_disagrees_with_numpy_is_not_used(rng, monkeypatch):
+    import qpcontrol.qp.replay_kernel as rk
+
+    real = rk.ReplayKernel.__call__
+    monkeypatch.setattr(rk.ReplayKernel, "__call__", lambda self: real(self) * (1 + 1e-6))
+    qp = QP()
+    x = qp.variable("x", 3)
+    t = qp.parameter("t", 3, np.ones(3))
+    qp.minimize(sqnorm(x - t))
+    prog = _check_updates(qp, lambda r: {"t": r.standard_normal(3)}, rng)
+    assert qp._replay.kernel is None
+    np.testing.assert_allclose(qp.solve("daqp")[x], qp.parameters["t"].value, rtol=EXACT.rtol, atol=EXACT.atol)
+    assert prog.q.shape == (3,)
 
 
 def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):

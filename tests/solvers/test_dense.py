@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from qpcontrol.program import QuadraticProgram
-from qpcontrol.solvers.dense import DENSE_MAX, DenseForm, dense_form
+from qpcontrol.solvers.dense import CERTIFICATE_AFTER, DENSE_MAX, DenseForm, _certificate, dense_form
 
 
 def _prog(P, C):
@@ -75,7 +75,7 @@ def test_compiled_certificate_equals_the_numpy_residuals(rng):
         y[rng.random(m) < 0.3], z[rng.random(n) < 0.3] = 0.0, 0.0  # inactive multipliers
         x[rng.random(n) < 0.2] = 0.0
         form = DenseForm(prog)
-        got, objective = form.residuals(prog, x, y, z)
+        got, objective = _certificate(n, m)(form.H, form.A, prog, x, y, z)
         want = residuals(prog, x, y, z)
         assert set(got) == set(RESIDUAL_KEYS)
         for key in RESIDUAL_KEYS:
@@ -91,3 +91,19 @@ def test_compiled_certificate_without_multipliers_reports_infinite_dual_residual
     for y, z in ((None, np.zeros(4)), (np.array([np.nan, 0.0, 0.0]), np.zeros(4))):
         got, _ = form.residuals(prog, x, y, z)
         assert got["dual"] == np.inf and got["gap"] == np.inf and np.isfinite(got["primal"])
+
+
+def test_a_form_compiles_its_certificate_when_re_solved(rng):
+    """One-off solves use numpy; from the CERTIFICATE_AFTER-th certificate on, the compiled kernel, same numbers."""
+    from qpcontrol.solution import residuals
+    from qpcontrol.tolerances import ROUNDOFF
+
+    prog = _random_program(rng, 5, 3)
+    form = DenseForm(prog)
+    x, y, z = rng.standard_normal(5), rng.standard_normal(3), rng.standard_normal(5)
+    for k in range(CERTIFICATE_AFTER + 1):
+        got, _ = form.residuals(prog, x, y, z)
+        assert (form._certificate is not None) == (k + 1 >= CERTIFICATE_AFTER)
+        want = residuals(prog, x, y, z)
+        for key, w in want.items():
+            assert got[key] == w or abs(got[key] - w) <= ROUNDOFF.rtol * abs(w), key

@@ -36,6 +36,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import ConstraintMap, NonlinearProgram, QuadraticProgram
+from ..tolerances import EXACT
 from .affine_map import Aff, Tape
 from .assemble import assemble, objective_part
 from .constraints import Constraint
@@ -56,6 +57,8 @@ SMALL_BLOCK = 4096
 SMALL_COLUMNS = 256
 #: the affine map y = A z + c (and the bound tables) are kept dense up to this many entries
 DENSE_MAP = 1 << 16
+#: the compiled kernel is built at the replay of this many parameter updates (a control loop), not before
+KERNEL_AFTER = 2
 
 
 def _is_parametric(o: Any) -> bool:
@@ -186,7 +189,10 @@ class Replay:
         self.z = tape.vector()
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
-        self.kernel = ReplayKernel.build(self)
+        #: the compiled numbers (:mod:`qpcontrol.qp.replay_kernel`), built once the problem is re-solved in a
+        #: loop: compiling costs milliseconds, which a problem solved once or twice never earns back
+        self.kernel: ReplayKernel | None = None
+        self._replays_left_before_kernel: int | None = KERNEL_AFTER
         self._check_against(base)
 
     def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
@@ -294,6 +300,11 @@ class Replay:
         versions = tuple(p.version for p, _ in self.tape.params)
         if self.prog is not None and versions == self.versions:
             return self.prog
+        if self.kernel is None and self._replays_left_before_kernel is not None:
+            self._replays_left_before_kernel -= 1
+            if self._replays_left_before_kernel <= 0:
+                self._replays_left_before_kernel = None
+                self.kernel = self._verified_kernel()
         if self.kernel is not None:  # no parametric weights to validate
             return self._program(versions, [], [])
         # validate the parametric weights first: a rejected weight changes nothing
@@ -337,6 +348,38 @@ class Replay:
         prog.__dict__.update(fields)
         self.prog, self.versions = prog, versions
         return prog
+
+    def _verified_kernel(self) -> ReplayKernel | None:
+        """The kernel of this replay if it reproduces the numpy numbers at the current values, else ``None``."""
+        try:
+            kernel = ReplayKernel.build(self)
+        except Exception:  # noqa: BLE001 - whatever the kernel cannot express, the numpy path computes
+            return None
+        if kernel is None:
+            return None
+        with np.errstate(over="ignore", invalid="ignore"):
+            try:
+                want = self._numbers()
+            except InputError:  # non-finite numbers now: no comparison possible, keep the numpy path
+                return None
+        self.kernel = kernel
+        got = self._kernel_numbers()
+        self.kernel = None
+        if got is None:
+            return None
+
+        for key in ("P", "q", "r", "C", "l", "u"):
+            if (key in want) != (key in got) or (key in want and not _close(got[key], want[key])):
+                return None
+        if "sides" in want:
+            mine, ref = self._owned_bounds(got["lb"], got["ub"], got["own"]), self._bounds(want["sides"])
+            if not (np.array_equal(mine["lb"], ref["lb"]) and np.array_equal(mine["ub"], ref["ub"])):
+                return None
+            for name, cm in ref["constraints"].items():
+                other = mine["constraints"][name]
+                if not (np.array_equal(cm.owns_lower, other.owns_lower) and np.array_equal(cm.owns_upper, other.owns_upper)):
+                    return None
+        return kernel
 
     def _kernel_numbers(self) -> dict[str, Any] | None:
         """The numbers from the compiled kernel (:mod:`qpcontrol.qp.replay_kernel`); ``None`` if not all finite.
@@ -470,28 +513,9 @@ class Replay:
 
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""
-        from ..tolerances import EXACT
-
         prog = self.program()
-
-        def close(a: Any, b: Any) -> bool:
-            if sp.issparse(b):
-                if a.shape != b.shape:
-                    return False
-                d = (a - b).tocsr()
-                diff = float(abs(d).max()) if d.nnz else 0.0
-                return diff <= EXACT.atol * (1.0 + (float(abs(b).max()) if b.nnz else 0.0))
-            a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-            if a.shape != b.shape:
-                return False
-            fin = np.isfinite(b)
-            if not np.array_equal(fin, np.isfinite(a)) or not np.array_equal(a[~fin], b[~fin]):
-                return False
-            scale = 1.0 + float(np.max(np.abs(b[fin]), initial=0.0))
-            return bool(np.all(np.abs(a[fin] - b[fin]) <= EXACT.atol * scale))
-
         for name in ("q", "l", "u", "lb", "ub", "P", "C"):
-            if not close(getattr(prog, name), getattr(base, name)):
+            if not _close(getattr(prog, name), getattr(base, name)):
                 raise Unsupported(f"the replayed `{name}` differs from the general compile")
         if abs(prog.r - base.r) > EXACT.atol * (1.0 + abs(base.r)):
             raise Unsupported("the replayed `r` differs from the general compile")
@@ -503,6 +527,28 @@ class Replay:
                            ((cm.owns_lower, mine.owns_lower), (cm.owns_upper, mine.owns_upper)))
             if not same:
                 raise Unsupported(f"the replayed map of constraint {name!r} differs from the general compile")
+
+
+def _close(a: Any, b: Any) -> bool:
+    """``a`` equals ``b`` (arrays or sparse matrices) to round-off.
+
+    The same shape, the same non-finite entries, and the finite ones within ``EXACT.atol`` times
+    ``1 +`` the largest of them.
+    """
+    if sp.issparse(b):
+        if a.shape != b.shape:
+            return False
+        d = (a - b).tocsr()
+        diff = float(abs(d).max()) if d.nnz else 0.0
+        return diff <= EXACT.atol * (1.0 + (float(abs(b).max()) if b.nnz else 0.0))
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        return False
+    fin = np.isfinite(b)
+    if not np.array_equal(fin, np.isfinite(a)) or not np.array_equal(a[~fin], b[~fin]):
+        return False
+    scale = 1.0 + float(np.max(np.abs(b[fin]), initial=0.0))
+    return bool(np.all(np.abs(a[fin] - b[fin]) <= EXACT.atol * scale))
 
 
 def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: bool) -> bool:

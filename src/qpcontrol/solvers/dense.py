@@ -30,6 +30,9 @@ __all__ = ["DenseForm", "dense_form", "DENSE_MAX", "Certificate"]
 
 #: programs with at most this many entries in dense ``P`` plus dense ``C`` get dense certificates
 DENSE_MAX = 40_000
+#: a dense form's certificates are compiled from its this-many-th solve on (a re-solve loop; compiling
+#: costs 10-400 ms by size, which one-off solves would never earn back)
+CERTIFICATE_AFTER = 3
 
 
 def _flat(M: sp.csc_matrix) -> np.ndarray:
@@ -150,6 +153,7 @@ class DenseForm:
         self.A = np.zeros(C.shape)
         self._hpos, self._apos = _flat(P), _flat(C)
         self._certificate: Certificate | None = None
+        self._uses = 0
         n, m = P.shape[0], C.shape[0]
         #: writable vectors for a solver that takes ``q`` and the stacked sides (DAQP): ``(q, upper, lower)``
         self.buffers = (np.zeros(n), np.zeros(n + m), np.zeros(n + m))
@@ -174,13 +178,17 @@ class DenseForm:
 
         Multipliers that are missing or not finite get the numpy definition (infinite dual residuals).
         """
-        if y is None or z is None or not (np.isfinite(y).all() and np.isfinite(z).all()):
-            from ..solution import residuals
+        finite = y is not None and z is not None and bool(np.isfinite(y).all() and np.isfinite(z).all())
+        if finite and self._certificate is None:
+            self._uses += 1  # one-off solves do not pay the kernel's compilation
+            if self._uses >= CERTIFICATE_AFTER:
+                self._certificate = _certificate(*self.shapes[1][::-1])
+        if finite and self._certificate is not None:
+            assert y is not None and z is not None
+            return self._certificate(self.H, self.A, prog, x, y, z)
+        from ..solution import residuals
 
-            return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
-        if self._certificate is None:
-            self._certificate = _certificate(*self.shapes[1][::-1])
-        return self._certificate(self.H, self.A, prog, x, y, z)
+        return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
 
     def fill(self, prog: QuadraticProgram) -> tuple[np.ndarray, np.ndarray]:
         """Write ``prog``'s numbers into ``H`` and ``A`` (same pattern) and return them."""
