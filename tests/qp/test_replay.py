@@ -148,7 +148,7 @@ def test_parametric_weights_of_every_form(rng):
 
 
 @pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
-def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
+def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact, numbers_path):
     if not compact:  # the paths of large problems: a sparse affine map, scattered bound reductions, sparse terms
         import qpcontrol.qp.replay as replay
 
@@ -165,6 +165,8 @@ def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
     qp.subject_to(between(-b, A @ x + 1.0, b + 3.0), name="two-sided")
     _check_updates(qp, lambda r: {"lo": -r.uniform(0.5, 2, 5), "hi": r.uniform(0.5, 2, 5), "b": r.uniform(1, 2, 2),
                                   "A": r.standard_normal((2, 5))}, rng)
+    if compact and numbers_path == "compiled kernel":  # infinite row sides of both signs: the kernel serves it
+        assert qp._replay.kernel is not None and qp._replay._kernel_numbers() is not None
 
 
 def test_large_terms_take_the_sparse_path(rng):

@@ -88,7 +88,11 @@ def test_compiled_certificate_without_multipliers_reports_infinite_dual_residual
     prog = _random_program(rng, 4, 3)
     form = DenseForm(prog)
     x = rng.standard_normal(4)
-    for y, z in ((None, np.zeros(4)), (np.array([np.nan, 0.0, 0.0]), np.zeros(4))):
+    for _ in range(CERTIFICATE_AFTER):  # past the numpy-only first solves
+        form.residuals(prog, x, np.zeros(3), np.zeros(4))
+    assert form._certificate is not None
+    for y, z in ((None, np.zeros(4)), (np.array([np.nan, 0.0, 0.0]), np.zeros(4)),
+                 (np.zeros(3), np.array([0.0, np.inf, 0.0, 0.0]))):
         got, _ = form.residuals(prog, x, y, z)
         assert got["dual"] == np.inf and got["gap"] == np.inf and np.isfinite(got["primal"])
 

@@ -29,8 +29,6 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-import math
-
 import numpy as np
 import scipy.sparse as sp
 
@@ -395,10 +393,7 @@ class Replay:
                 z[first:first + v.size] = v.ravel()
                 kernel.versions[k] = p.version
         out = kernel()
-        # finite P, q, r, C; the sides may be infinite, but never NaN and never +inf as lb or -ub; a sum is
-        # NaN or +inf if any entry is, so two reductions check it (a false alarm only costs the numpy path)
-        fe = kernel.finite_end
-        if not (math.isfinite(out[:fe].sum()) and out[fe:].sum() != np.inf and not math.isnan(out[fe:].sum())):
+        if out is None:
             return None
         nums: dict[str, Any] = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
         nums["r"] = float(nums["r"][0])

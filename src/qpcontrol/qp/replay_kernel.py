@@ -19,6 +19,7 @@ updates.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -107,10 +108,15 @@ class ReplayKernel:
         for name, expr in pieces:
             self.parts[name] = slice(start, start + expr.numel())
             start += expr.numel()
-        self.size = start
-        #: the leading numbers that must be finite (``P``, ``q``, ``r``, ``C``); the sides may be infinite
-        self.finite_end = max(sl.stop for key, sl in self.parts.items() if key in ("P", "q", "r", "C") and sl is not None)
-        self._f = ca.Function("replay_numbers", [z], [ca.vertcat(*[e for _, e in pieces])])
+        # the last number is 0 if P, q, r, C are finite and no side is NaN, else NaN (one scalar to test)
+        numbers = ca.vertcat(*[e for _, e in pieces])
+        finite = ca.vertcat(*[e for name, e in pieces if name in ("P", "q", "r", "C")])
+        sides = ca.vertcat(*[e for name, e in pieces if name not in ("P", "q", "r", "C")])
+        check = ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
+        if sides.numel():
+            check = check + ca.sum1(ca.if_else(ca.fabs(sides) <= np.inf, 0, np.nan))
+        self.size = start + 1
+        self._f = ca.Function("replay_numbers", [z], [ca.vertcat(numbers, check)])
         #: the tape vector the kernel reads: write the parameters' values here, then call
         self.z = np.zeros(tape.width)
         #: the version of each tape parameter (``tape.params`` order) whose value ``z`` holds (-1: none yet)
@@ -118,10 +124,14 @@ class ReplayKernel:
         self._out = np.zeros(self.size)
         self._fb, self._run = buffered(self._f, [self.z], [self._out])
 
-    def __call__(self) -> np.ndarray:
-        """The numbers at the tape vector :attr:`z` (a new array: programs never share a mutable buffer)."""
+    def __call__(self) -> np.ndarray | None:
+        """The numbers at the tape vector :attr:`z` (a new array: programs never share a mutable buffer).
+
+        ``None`` if a number of ``P``, ``q``, ``r``, ``C`` is not finite or a side is NaN.
+        """
         self._run()
-        return self._out.copy()
+        out = self._out
+        return None if math.isnan(out[-1]) else out.copy()
 
 
 def _bounds(replay: Any, sides: Any) -> list[tuple[str, Any]]:

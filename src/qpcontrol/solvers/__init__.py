@@ -171,7 +171,7 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     """A read-only copy: the answer cannot be edited, nor can it alias the solver's warm-start buffer."""
     if a is None:
         return None
-    out = np.array(a, dtype=np.float64)
+    out = a.copy() if type(a) is np.ndarray and a.dtype == np.float64 else np.array(a, dtype=np.float64)
     out.setflags(write=False)
     return out
 

@@ -16,6 +16,7 @@ two agree to round-off (the tests compare them).
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -101,7 +102,8 @@ class Certificate:
 
     :meth:`__call__` takes the dense ``H`` (symmetric) and ``A`` (row-major ``(m, n)``, read as
     column-major ``A^T``) and the vectors of the program and point; it returns the residuals (a dict
-    with the keys of :data:`~qpcontrol.solution.RESIDUAL_KEYS`) and the objective.
+    with the keys of :data:`~qpcontrol.solution.RESIDUAL_KEYS`) and the objective, or ``None`` if a
+    multiplier is not finite.
     """
 
     def __init__(self, n: int, m: int):
@@ -116,15 +118,17 @@ class Certificate:
         primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
         assert dual is not None
         objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
-        self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective)])
+        # 0 if every multiplier is finite, else NaN: then the numpy definition (infinite residuals) applies
+        finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(y, z)) < np.inf, 0, np.nan))
+        self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective, finite)])
         self._v = np.zeros(5 * n + 3 * m + 1)
-        self._out = np.zeros(len(RESIDUAL_KEYS) + 1)
+        self._out = np.zeros(len(RESIDUAL_KEYS) + 2)
         self._fb, self._run = buffered(self._f, [], [self._out])
         bind(self._fb, 2, self._v)
         self._bound: tuple[Any, Any] = (None, None)
 
     def __call__(self, H: np.ndarray, A: np.ndarray, prog: QuadraticProgram, x: np.ndarray, y: np.ndarray,
-                 z: np.ndarray) -> tuple[dict[str, float], float]:
+                 z: np.ndarray) -> tuple[dict[str, float], float] | None:
         """Residuals and objective at ``(x, y, z)`` (finite multipliers) of ``prog``, whose dense matrices are ``H``, ``A``."""
         if self._bound[0] is not H or self._bound[1] is not A:
             bind(self._fb, 0, H)
@@ -133,7 +137,9 @@ class Certificate:
         np.concatenate((prog.q, prog.l, prog.u, prog.lb, prog.ub, x, y, z, (prog.r,)), out=self._v)
         self._run()
         out = self._out.tolist()
-        return dict(zip(RESIDUAL_KEYS, out)), out[-1]
+        if math.isnan(out[-1]):  # a multiplier is not finite
+            return None
+        return dict(zip(RESIDUAL_KEYS, out)), out[-2]
 
 
 def _cuts(n: int, m: int) -> list[tuple[int, int]]:
@@ -178,14 +184,14 @@ class DenseForm:
 
         Multipliers that are missing or not finite get the numpy definition (infinite dual residuals).
         """
-        finite = y is not None and z is not None and bool(np.isfinite(y).all() and np.isfinite(z).all())
-        if finite and self._certificate is None:
+        if y is not None and z is not None and self._certificate is None:
             self._uses += 1  # one-off solves do not pay the kernel's compilation
             if self._uses >= CERTIFICATE_AFTER:
                 self._certificate = _certificate(*self.shapes[1][::-1])
-        if finite and self._certificate is not None:
-            assert y is not None and z is not None
-            return self._certificate(self.H, self.A, prog, x, y, z)
+        if y is not None and z is not None and self._certificate is not None:
+            got = self._certificate(self.H, self.A, prog, x, y, z)
+            if got is not None:  # else a multiplier is not finite: the numpy definition says how
+                return got
         from ..solution import residuals
 
         return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
