@@ -56,7 +56,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
         unknown = sorted(settings.keys() - _settings_names())
         raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
     t0 = time.perf_counter()
-    n, m = prog.n, prog.m
+    n, m = prog.q.size, prog.l.size
     sess = session if isinstance(session, dict) else {}
     form = dense_form(prog, sess.get("form"))
     if form is None:
@@ -82,7 +82,8 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     status = _EXIT.get(int(exitflag), "failed")
     # a sum is finite only if every entry is (an overflowing sum of finite entries only rejects the point)
     ok = status == "optimal" and x is not None and math.isfinite(x.sum())
-    lam = np.asarray(info.get("lam", np.full(n + m, np.nan)), dtype=np.float64)  # a new array per call
+    lam = info.get("lam")  # a new array per call
+    lam = np.full(n + m, np.nan) if lam is None else np.asarray(lam, dtype=np.float64)
     xo = np.array(x, dtype=np.float64) if ok else None
     return RawResult(
         status, xo, lam[n:] if ok else None, lam[:n] if ok else None,

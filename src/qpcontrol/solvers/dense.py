@@ -168,11 +168,12 @@ class DenseForm:
     def matches(self, prog: QuadraticProgram) -> bool:
         """True if ``prog`` has this pattern (the same arrays, or equal ones)."""
         P, C = prog.P, prog.C
+        keys = (P.indptr, P.indices, C.indptr, C.indices)
+        # the same pattern arrays and as many rows (C's columns and P's size follow from the index pointers)
+        if all(a is b for a, b in zip(keys, self._keys)) and prog.l.size == self.shapes[1][0]:
+            return True
         if (P.shape, C.shape) != self.shapes:
             return False
-        keys = (P.indptr, P.indices, C.indptr, C.indices)
-        if all(a is b for a, b in zip(keys, self._keys)):
-            return True
         if all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(keys, self._keys)):
             self._keys = keys
             return True
@@ -220,7 +221,8 @@ def _certificate(n: int, m: int) -> Certificate:
 
 def dense_form(prog: QuadraticProgram, cached: Any) -> DenseForm | None:
     """The session's :class:`DenseForm` refilled for ``prog``, a new one, or ``None`` for a large program."""
-    if prog.n * (prog.n + prog.m) > DENSE_MAX:
+    n = prog.q.size
+    if n * (n + prog.l.size) > DENSE_MAX:
         return None
     if isinstance(cached, DenseForm) and cached.matches(prog):
         cached.fill(prog)
