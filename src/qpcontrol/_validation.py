@@ -19,18 +19,19 @@ from .tolerances import PSD_RTOL, SYMMETRY_RTOL
 
 FloatArray = NDArray[np.float64]
 
+#: numpy dtype kinds accepted as numeric input (cast to float64 on a copy): bool, signed, unsigned, float
+_REAL_KINDS = frozenset("biuf")
+
 
 def _as_float(value: Any, name: str) -> FloatArray:
     if sp.issparse(value):
         value = value.toarray()
     arr = np.array(value, copy=True)
-    if arr.dtype == object or np.iscomplexobj(arr):
+    # only booleans, integers and reals: numpy would parse a string "1.0" (dtype <U3) as a number,
+    # and a complex value would lose its imaginary part
+    if arr.dtype.kind not in _REAL_KINDS:
         raise InputError(f"`{name}` must be real numeric data; got dtype {arr.dtype}")
-    try:
-        arr = arr.astype(np.float64, copy=False)
-    except (TypeError, ValueError) as exc:  # strings and the like
-        raise InputError(f"`{name}` must be real numeric data; got {arr.dtype}") from exc
-    return arr
+    return arr.astype(np.float64, copy=False)
 
 
 def check_finite(arr: FloatArray, name: str) -> None:
@@ -41,6 +42,14 @@ def check_finite(arr: FloatArray, name: str) -> None:
         kind = "NaN" if np.isnan(arr[idx]) else "infinite"
         where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
         raise InputError(f"`{where}` is {kind}; expected finite data")
+
+
+def as_array(value: Any, name: str, *, finite: bool = True) -> FloatArray:
+    """Return a float copy of ``value`` of any shape, real numeric (and finite unless ``finite=False``)."""
+    arr = _as_float(value, name)
+    if finite:
+        check_finite(arr, name)
+    return arr
 
 
 def as_scalar(value: Any, name: str) -> float:
