@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import qpcontrol
-from qpcontrol.exceptions import DimensionError, InputError
+from qpcontrol.exceptions import DimensionError, InputError, QPControlError
 from qpcontrol.models import Panda
 from qpcontrol.models import panda_parameters as P
 from qpcontrol.tolerances import EXACT
@@ -319,8 +319,14 @@ def test_bad_input_is_rejected_and_unchanged(panda, name, args, exc, pattern):
 @pytest.mark.parametrize("kwargs, exc, pattern", [
     ({"gravity": float("nan")}, InputError, r"`gravity` is NaN"),
     ({"gravity": [9.81, 0.0]}, DimensionError, r"`gravity` must be a scalar"),
+    ({"gravity": -9.81}, InputError, r"`gravity` must be a magnitude >= 0.*got -9\.81"),
+    ({"gravity": float("inf")}, InputError, r"`gravity` is infinite"),
+    ({"gravity": "9.81"}, InputError, r"`gravity` must be real numeric data; got dtype <U4"),
     ({"hand": "yes"}, InputError, r"`hand` must be a bool; got 'yes'"),
 ])
 def test_bad_construction(kwargs, exc, pattern):
-    with pytest.raises(exc, match=pattern):
+    before = {k: list(v) if isinstance(v, list) else v for k, v in kwargs.items()}
+    with pytest.raises(exc, match=pattern) as info:
         Panda(**kwargs)
+    assert isinstance(info.value, QPControlError)
+    assert kwargs == before  # NaN compares equal here by identity (the same float object)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
-from qpcontrol.exceptions import DimensionError, InputError
+from qpcontrol.exceptions import DimensionError, InputError, QPControlError
 from qpcontrol.models import PlanarArm
 from qpcontrol.tolerances import EXACT, HIGH, ROUNDOFF
 
@@ -60,3 +62,37 @@ def test_evaluate_rejects_bad_input_unchanged(name, args, exc, pattern):
     for a, c in zip(args, copies):
         np.testing.assert_array_equal(a, c)
     assert arm.n == arm.dof == 3
+
+
+@pytest.mark.parametrize("kwargs, exc, pattern", [
+    ({"gravity": float("nan")}, InputError, r"`gravity` is NaN"),
+    ({"gravity": float("inf")}, InputError, r"`gravity` is infinite"),
+    ({"gravity": -9.81}, InputError, r"`gravity` must be a magnitude >= 0.*got -9\.81"),
+    ({"gravity": "9.81"}, InputError, r"`gravity` must be real numeric data; got dtype <U4"),
+    ({"gravity": [9.81, 0.0]}, DimensionError, r"`gravity` must be a scalar"),
+    ({"lengths": [0.5, float("nan")]}, InputError, r"`lengths\[1\]` is NaN"),
+    ({"lengths": [0.5, float("inf")]}, InputError, r"`lengths\[1\]` is infinite"),
+    ({"lengths": [0.5, 0.0]}, InputError, r"`lengths` must be positive"),
+    ({"lengths": []}, InputError, r"`lengths` must hold at least one link length"),
+    ({"lengths": ["0.5", "0.4"]}, InputError, r"`lengths` must be real numeric data; got dtype <U3"),
+    ({"masses": [1.0, float("nan")]}, InputError, r"`masses\[1\]` is NaN"),
+    ({"masses": [1.0, float("inf")]}, InputError, r"`masses\[1\]` is infinite"),
+    ({"masses": [1.0, 0.0]}, InputError, r"`masses` must be positive"),
+    ({"masses": [1.0]}, DimensionError, r"`masses` must have shape \(2,\)"),
+], ids=lambda v: str(v) if not isinstance(v, dict) else "-".join(f"{k}={w}" for k, w in v.items()))
+def test_bad_physical_parameters_are_rejected_unchanged(kwargs, exc, pattern):
+    args = {"lengths": [0.5, 0.4], **kwargs}
+    before = copy.deepcopy(args)  # floats are shared, so NaN entries compare equal by identity
+    with pytest.raises(exc, match=pattern) as info:
+        PlanarArm(**args)
+    assert isinstance(info.value, QPControlError)
+    assert args == before
+
+
+def test_zero_gravity_is_a_gravity_free_arm(rng):
+    """g = 0 is allowed: the bias force is then the Coriolis part alone, the g = 9.81 one minus its gravity part."""
+    q, qd = rng.standard_normal(2), rng.standard_normal(2)
+    heavy, free = PlanarArm([0.7, 0.5], gravity=9.81), PlanarArm([0.7, 0.5], gravity=0.0)
+    static = PlanarArm([0.7, 0.5], gravity=9.81).evaluate("bias", q, np.zeros(2))  # -g(q): no velocity terms
+    np.testing.assert_allclose(free.evaluate("bias", q, qd), heavy.evaluate("bias", q, qd) - static,
+                               rtol=100 * ROUNDOFF.rtol, atol=100 * ROUNDOFF.atol)

@@ -8,10 +8,26 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_vector
+from .._validation import as_scalar, as_vector
 from ..exceptions import InputError
 
-__all__ = ["RobotModel"]
+__all__ = ["RobotModel", "gravity_magnitude"]
+
+
+def gravity_magnitude(value: object) -> float:
+    """``value`` as a gravity magnitude [m/s^2]: a finite real number >= 0 (0 is a gravity-free model).
+
+    Raises
+    ------
+    InputError
+        If it is NaN, infinite, negative or not real numeric data (a string "9.81").
+    DimensionError
+        If it is not a scalar.
+    """
+    g = as_scalar(value, "gravity")
+    if g < 0:
+        raise InputError(f"`gravity` must be a magnitude >= 0 (it acts along -y or -z); got {g:.6g}")
+    return g
 
 
 class RobotModel:
@@ -54,11 +70,9 @@ class RobotModel:
         ------
         InputError
             If ``name`` is not a function of the model, or the number of inputs is wrong; a NaN or
-            infinite entry.
+            infinite entry, or data that are not real numeric (a string ``"1.0"``).
         DimensionError
             If an input does not have ``dof`` entries (the message names it, ``q`` or ``qd``).
-        TypeError
-            If an input is not real numeric data.
         """
         if name not in self.FUNCTIONS:
             raise InputError(f"`name` must be one of {list(self.FUNCTIONS)}; got {name!r}")

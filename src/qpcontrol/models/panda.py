@@ -33,10 +33,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_scalar
 from ..exceptions import InputError
 from . import panda_parameters as P
-from .base import RobotModel
+from .base import RobotModel, gravity_magnitude
 from .serial_chain import RigidBody, SerialChain, lump_bodies, rpy_matrix
 
 __all__ = ["Panda"]
@@ -75,7 +74,7 @@ class Panda(RobotModel):
     hand : bool
         Carry the Franka hand with closed fingers as payload of link 7 (default), or nothing.
     gravity : float
-        Magnitude of gravity along the base frame's :math:`-z` [m/s^2], finite.
+        Magnitude of gravity along the base frame's :math:`-z` [m/s^2], finite and >= 0.
 
     Attributes
     ----------
@@ -110,10 +109,8 @@ class Panda(RobotModel):
     Raises
     ------
     InputError
-        If ``gravity`` is not a finite number (``DimensionError`` if not a scalar) or ``hand`` is
-        not a bool.
-    TypeError
-        If ``gravity`` is not numeric.
+        If ``gravity`` is not a finite real number >= 0 (NaN, infinite, negative, a string;
+        ``DimensionError`` if not a scalar) or ``hand`` is not a bool.
     """
 
     FUNCTIONS: ClassVar[tuple[str, ...]] = ("fk", "pose", "jacobian", "jacobian_dot", "mass_matrix", "bias")
@@ -135,7 +132,7 @@ class Panda(RobotModel):
     def __post_init__(self) -> None:
         if not isinstance(self.hand, (bool, np.bool_)):
             raise InputError(f"`hand` must be a bool; got {self.hand!r}")
-        g = as_scalar(self.gravity, "gravity")
+        g = gravity_magnitude(self.gravity)
         object.__setattr__(self, "hand", bool(self.hand))
         object.__setattr__(self, "gravity", g)
         joints = P.ARM_JOINTS

@@ -22,7 +22,7 @@ import numpy as np
 
 from .._validation import as_vector
 from ..exceptions import InputError
-from .base import RobotModel
+from .base import RobotModel, gravity_magnitude
 
 __all__ = ["PlanarArm"]
 
@@ -43,6 +43,22 @@ class PlanarArm(RobotModel):
         ``q -> M (n, n)``.
     bias : casadi.Function
         ``(q, qd) -> F (n,)`` with :math:`\ddot q = M^{-1}(u + F)`.
+
+    Parameters
+    ----------
+    lengths : sequence of float
+        Link lengths [m], finite and > 0 (at least one link).
+    masses : sequence of float, optional
+        Link masses [kg], finite and > 0; 1 each by default.
+    gravity : float
+        Magnitude of gravity along :math:`-y` [m/s^2], finite and >= 0.
+
+    Raises
+    ------
+    InputError
+        If a length, mass or ``gravity`` is NaN, infinite, out of range or not real numeric data.
+    DimensionError
+        If ``masses`` does not have one entry per link, or ``gravity`` is not a scalar.
     """
 
     lengths: Sequence[float]
@@ -56,13 +72,17 @@ class PlanarArm(RobotModel):
 
     def __post_init__(self) -> None:
         L = as_vector(self.lengths, "lengths")
-        if L.size < 1 or np.any(L <= 0):
+        if L.size < 1:
+            raise InputError("`lengths` must hold at least one link length; got none")
+        if np.any(L <= 0):
             raise InputError(f"`lengths` must be positive; got {L.tolist()}")
         Mv = np.ones(L.size) if self.masses is None else as_vector(self.masses, "masses", L.size)
         if np.any(Mv <= 0):
             raise InputError(f"`masses` must be positive; got {Mv.tolist()}")
+        g = gravity_magnitude(self.gravity)
         object.__setattr__(self, "lengths", tuple(L.tolist()))
         object.__setattr__(self, "masses", tuple(Mv.tolist()))
+        object.__setattr__(self, "gravity", g)
         n = L.size
         q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
         theta = ca.cumsum(q)
@@ -75,7 +95,7 @@ class PlanarArm(RobotModel):
             vcom = ca.jtimes(com, q, qd)
             thd = ca.sum1(qd[: i + 1])
             T_kin = T_kin + 0.5 * Mv[i] * ca.dot(vcom, vcom) + 0.5 * (Mv[i] * L[i] ** 2 / 12) * thd**2
-            U = U + Mv[i] * self.gravity * com[1]
+            U = U + Mv[i] * g * com[1]
         J = ca.jacobian(tip, q)
         M = ca.hessian(T_kin, qd)[0]
         Mqd = ca.mtimes(M, qd)
