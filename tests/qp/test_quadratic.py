@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from qpcontrol import QP, sqnorm
+from qpcontrol import QP, InputError, sqnorm
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
@@ -47,3 +47,15 @@ def test_value_of_an_objective_with_a_stagewise_parametric_weight(rng):
     ref = sum((Xs[t] - 1.0) @ Ws.value[t] @ (Xs[t] - 1.0) for t in range(3)) + float(np.sum(Xs ** 2))
     assert sol.value(qp.objective) == pytest.approx(ref, rel=EXACT.rtol, abs=EXACT.atol)
     assert sol.objective == pytest.approx(ref, rel=HIGH.rtol, abs=HIGH.atol)
+
+
+@pytest.mark.parametrize("op", ["mul", "div"])
+def test_objective_scaled_by_a_numeric_string_is_refused(op):
+    """numpy would parse "2" as 2.0; an objective scales only by real numbers."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    f = sqnorm(x)
+    scale = f.terms[0].scale
+    with pytest.raises(InputError, match=r"an objective can only be (scaled|divided) by a number \(a real scalar\)"):
+        f * "2" if op == "mul" else f / "2"
+    assert f.terms[0].scale == scale

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import DimensionError, InputError, UsageError
+from .numpy_functions import expression_array_function
 
 __all__ = [
     "Expr",
@@ -87,6 +88,8 @@ class Expr:
 
     __array_ufunc__ = None  # make ``ndarray @ expr`` defer to ``expr.__rmatmul__``
     __array_priority__ = 1000
+    #: ``np.sum(e)`` is ``e.sum()``; other numpy functions raise a UsageError saying what to write
+    __array_function__ = expression_array_function
     __slots__ = ("shape", "cols", "M", "const", "_thunk", "_cache", "_key", "params", "identity", "op", "operands",
                  "__weakref__")
 
@@ -235,7 +238,9 @@ class Expr:
         return self.reshape(self.size)
 
     def sum(self, axis: int | None = None) -> Expr:
-        """Sum of the entries, over all axes or along ``axis``."""
+        """Sum of the entries, over all axes or along ``axis`` (also reached by ``np.sum(e, axis)``)."""
+        if axis is not None and (isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer))):
+            raise UsageError(f"`axis` must be None or an integer; got {axis!r}")
         idx = np.arange(self.size).reshape(self.shape)
         if axis is None:
             groups = idx.reshape(1, -1)

@@ -25,6 +25,7 @@ from ..exceptions import DimensionError, InputError, NonConvexError
 from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
 from .expressions import Expr, as_expr, current, current_value, operand
 from .nonlinear import NonlinearExpr
+from .numpy_functions import objective_array_function
 from .parameters import Parameter
 
 __all__ = ["QuadExpr", "Term", "sqnorm", "quad", "check_weight", "CONVEXITY"]
@@ -169,6 +170,7 @@ class QuadExpr:
 
     __array_ufunc__ = None
     __array_priority__ = 1000
+    __array_function__ = objective_array_function
 
     def __init__(self, terms: list[Term] | None = None, linear: list[Expr] | None = None, constant: float = 0.0):
         self.terms = terms or []
@@ -227,10 +229,10 @@ class QuadExpr:
     def __mul__(self, s: Any) -> QuadExpr:
         if isinstance(s, (Expr, QuadExpr, NonlinearExpr, Parameter)):
             raise InputError("an objective can only be scaled by a constant number")
-        try:
-            s = float(np.asarray(s, dtype=np.float64).reshape(()))
-        except (TypeError, ValueError):
-            raise InputError(f"an objective can only be scaled by a number; got {s!r}") from None
+        arr = np.asarray(s)
+        if arr.dtype.kind not in "biuf" or arr.size != 1:  # not a string "2" (numpy would parse it)
+            raise InputError(f"an objective can only be scaled by a number (a real scalar); got {s!r}")
+        s = float(arr.reshape(()))
         if not np.isfinite(s):
             raise InputError("an objective cannot be scaled by NaN or Inf")
         if s < 0 and self.terms:
@@ -243,10 +245,10 @@ class QuadExpr:
     __rmul__ = __mul__
 
     def __truediv__(self, s: Any) -> QuadExpr:
-        try:
-            d = float(np.asarray(s, dtype=np.float64).reshape(()))
-        except (TypeError, ValueError):
-            raise InputError(f"an objective can only be divided by a number; got {type(s).__name__}") from None
+        arr = np.asarray(s) if not isinstance(s, (Expr, QuadExpr, NonlinearExpr, Parameter)) else np.asarray(None)
+        if arr.dtype.kind not in "biuf" or arr.size != 1:  # not a string "2" (numpy would parse it)
+            raise InputError(f"an objective can only be divided by a number (a real scalar); got {type(s).__name__}")
+        d = float(arr.reshape(()))
         if d == 0.0:
             raise InputError("division of an objective by zero")
         return self * (1.0 / d)
