@@ -207,6 +207,34 @@ class Solution:
     #: ``(x, expr) -> value``, set by the modelling DSL, bound to this solve's parameter values.
     evaluator: Callable[[np.ndarray, Any], Any] | None = field(default=None, repr=False, compare=False)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle the answer, not the solver: everything but ``session`` (set to ``None``).
+
+        The solver session is process-local state (OSQP's solver object holds a module; a CasADi
+        HPIPM function serialises but cannot be read back) and only serves a warm-started re-solve.
+        The evaluator (the DSL's ``sol[x]``) and each ``extras`` entry are kept if they pickle, and
+        dropped otherwise (``sol[x]`` then raises :class:`~qpcontrol.exceptions.InputError`; the
+        names of dropped extras are listed in ``extras["unpicklable"]``).
+        """
+        import pickle
+
+        def picklable(obj: Any) -> bool:
+            try:
+                pickle.dumps(obj)
+            except Exception:  # any failure of a third-party object's pickling means "leave it out"
+                return False
+            return True
+
+        state = self.__dict__.copy()
+        state["session"] = None
+        if self.evaluator is not None and not picklable(self.evaluator):
+            state["evaluator"] = None
+        extras = {k: v for k, v in self.extras.items() if picklable(v)}
+        if len(extras) < len(self.extras):
+            extras["unpicklable"] = sorted(set(self.extras) - set(extras))
+        state["extras"] = extras
+        return state
+
     @property
     def is_optimal(self) -> bool:
         """True if the status is ``optimal``."""
