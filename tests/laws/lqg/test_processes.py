@@ -140,3 +140,22 @@ def test_dynamic_process_bad_masses_named(rng):
     with pytest.raises(InputError, match="takes an LQProblem and a ProcessModel"):
         riccati_structured("problem", pseudo_dynamic_process(2, 3, TAU))
 
+
+
+@pytest.mark.parametrize("kind, kwargs, pattern", [
+    ("pseudo", {"tau": 1e200}, r"B_t = \[tau\^2 G_t; tau G_t\] overflows for tau = 1e\+200: `tau` is too large"),
+    ("pseudo", {"tau": 1e100, "Q": 1e300 * np.eye(2)}, r"noise covariance overflows: `Q` times tau\^2"),
+    ("dynamic", {"tau": 1e100, "M": 1e-150 * np.eye(2)}, r"`tau` or `M` \(G = M\^-1\) is too large"),
+], ids=["tau", "Q", "tau-M"])
+def test_overflowing_process_data_are_refused_by_name(kind, kwargs, pattern):
+    """tau = 1e200 used to give a process with inf and NaN entries in B (tau^2 overflows, inf * 0 = NaN)."""
+    arrays = {k: v for k, v in kwargs.items() if isinstance(v, np.ndarray)}
+    copies = {k: v.copy() for k, v in arrays.items()}
+    with pytest.raises(InputError, match=pattern) as info:
+        if kind == "pseudo":
+            pseudo_dynamic_process(2, 3, **kwargs)
+        else:
+            dynamic_process(3, kwargs["tau"], kwargs["M"], np.zeros(2))
+    assert isinstance(info.value, QPControlError)
+    for k, v in arrays.items():
+        np.testing.assert_array_equal(v, copies[k])

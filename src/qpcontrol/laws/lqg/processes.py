@@ -89,12 +89,24 @@ def _second_order(tau: float, G: F64, F: F64 | None, W: ArrayLike | None, Q: Arr
     b1 = tau * tau if integrator == "semi-implicit" else 0.0
     b2 = tau
     A = np.broadcast_to(np.block([[np.eye(d), tau * np.eye(d)], [np.zeros((d, d)), np.eye(d)]]), (T, 2 * d, 2 * d)).copy()
-    B = np.concatenate([b1 * G, b2 * G], axis=1)  # (T, 2d, m)
-    a = np.zeros((T, 2 * d)) if F is None else np.einsum("tij,tj->ti", B, F)  # a = B F (eq. 62)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below, by name
+        B = np.concatenate([b1 * G, b2 * G], axis=1)  # (T, 2d, m)
+        a = np.zeros((T, 2 * d)) if F is None else np.einsum("tij,tj->ti", B, F)  # a = B F (eq. 62)
+    if not (np.isfinite(b1) and np.all(np.isfinite(B))):
+        culprit = "`tau`" if F is None or not np.isfinite(b1) else "`tau` or `M` (G = M^-1)"
+        raise InputError(f"the control matrix B_t = [tau^2 G_t; tau G_t] overflows for tau = {tau:.3g}: "
+                         f"{culprit} is too large")
+    if not np.all(np.isfinite(a)):
+        t = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise InputError(f"the drift a_t = B_t F_t overflows at stage {t}: `F[{t}]` or `M[{t}]` is too large "
+                         f"for tau = {tau:.3g}")
     Winv = np.zeros((d, d)) if W is None else np.linalg.inv(as_symmetric(W, "W", d, definite="pd"))
     Qv = np.zeros((d, d)) if Q is None else as_symmetric(Q, "Q", d, definite="psd")
     c1 = tau if integrator == "semi-implicit" else 0.0  # how the velocity noise enters q_{t+1}
-    cov = np.block([[Winv + c1 * c1 * Qv, c1 * Qv], [c1 * Qv, Qv]])
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = np.block([[Winv + c1 * c1 * Qv, c1 * Qv], [c1 * Qv, Qv]])
+    if not np.all(np.isfinite(cov)):
+        raise InputError(f"the noise covariance overflows: `Q` times tau^2 = {c1 * c1:.3g}, or `W`^-1, is not finite")
     return ProcessModel(A, a, B, np.broadcast_to(cov, (T, 2 * d, 2 * d)).copy(), tau, (b1, b2), G)
 
 
