@@ -181,3 +181,45 @@ def test_cli_runner_and_usage_errors(tmp_path):
     assert main(["check"]) == 2  # no PATH
     assert main(["check", str(PROBLEMS), "--jobs", "0"]) == 2
     assert main(["--version"]) == 0
+
+
+HS21 = (PROBLEMS / "qp" / "hs21.toml").read_text()
+
+#: files the loader's schema lets through but whose law refuses the data when the problem is built
+REFUSED_AT_BUILD = [
+    ("A not square", LQG.replace("A = [[1.0, 0.1], [0.0, 1.0]]", "A = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0]]"),
+     r"bad\.toml: data: `A` must be a square \(n, n\) matrix; got shape \(2, 3\)"),
+    ("lb > ub", HS21.replace("lb = [2.0, -50.0]", "lb = [60.0, -50.0]"),
+     r"bad\.toml: data: constraint 'x\.bounds' has lo > hi at index 0: 60 > 50"),
+    ("expected.x length", HS21.replace("x = [2.0, 0.0]", "x = [2.0, 0.0, 1.0]"),
+     r"bad\.toml: expected\.x: must have shape \(2,\); got \(3,\)"),  # was '<problem>: expected.x'
+    ("T too large", LQG.replace("T = 25", "T = 1000000000000"), r"bad\.toml: data: the problem is too large to build"),
+]
+
+
+@pytest.mark.parametrize("text,pattern", [pytest.param(t, p, id=n) for n, t, p in REFUSED_AT_BUILD])
+def test_data_refused_when_built_names_the_file_and_exits_2(tmp_path, capsys, text, pattern):
+    """`solve`: one line naming the file (was 'qpcontrol: error: `A` must be ...', or a MemoryError as an
+    internal error, exit 1); `check`: an 'invalid' record and exit 2 (was 'failed', exit 1)."""
+    import re
+
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    assert main(["solve", str(f), "--solver", "clarabel"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("qpcontrol: error: ") and "Traceback" not in err, err
+    assert re.search(pattern, err), err
+    assert main(["check", str(f), "--solver", "clarabel", "--json", "-"]) == 2
+    cap = capsys.readouterr()
+    recs = [json.loads(line) for line in cap.out.splitlines()]
+    assert [r["status"] for r in recs] == ["invalid", "invalid"] and "Traceback" not in cap.err
+    assert all(re.search(pattern, r["message"]) for r in recs), recs
+
+
+def test_json_output_into_a_missing_folder_is_refused_before_any_work(tmp_path, capsys):
+    out = tmp_path / "no" / "such" / "folder" / "out.jsonl"
+    assert main(["check", str(PROBLEMS / "qp" / "hs21.toml"), "--solver", "clarabel", "--json", str(out)]) == 2
+    cap = capsys.readouterr()
+    assert "Could not open file" in cap.err and "does not exist" in cap.err and "Traceback" not in cap.err
+    assert "problem(s)" not in cap.out + cap.err  # nothing ran
+    assert not out.exists() and not out.parent.exists()

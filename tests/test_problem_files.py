@@ -312,3 +312,25 @@ def test_section3_prioritized_reference_is_lexicographic():
     dq1 = np.linalg.pinv(J) @ np.array([0.1, -0.2])
     z = np.linalg.lstsq(N, np.array([0.3, -0.1, 0.2]) - dq1, rcond=None)[0]
     np.testing.assert_allclose(dq, dq1 + N @ z, rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+@pytest.mark.parametrize("eq", [0, 97, 1000])
+def test_seed_equation_outside_the_notes_is_refused(eq):
+    """The notes number their equations (1)..(96); seed_equations = [1000] used to be accepted."""
+    with pytest.raises(ProblemFileError, match=rf"f\.toml: seed_equations\[1\]: must be an equation number of the "
+                                               rf"seed notes, 1\.\.96; got {eq}"):
+        load_text(f"seed_equations = [17, {eq}]\n" + LQG, "f.toml")
+
+
+def test_non_utf8_file_says_so(tmp_path):
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(('description = "Sch\xf6n"\n' + LQG).encode("latin-1"))
+    before = f.read_bytes()
+    with pytest.raises(ProblemFileError, match=r"latin1\.toml: cannot read the file: it is not UTF-8 text"):
+        load_problem(f)
+    assert f.read_bytes() == before
+
+
+def test_a_folder_given_as_a_file_is_a_problem_file_error(tmp_path):
+    with pytest.raises(ProblemFileError, match=r"cannot read the file: Is a directory"):
+        load_problem(tmp_path)

@@ -33,7 +33,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from .exceptions import QPControlError
+from .exceptions import ProblemFileError, QPControlError
 
 __all__ = ["Task", "plan", "execute", "execute_limited", "failure_record", "unavailable_record", "solve_case", "needs", "finalize", "run", "exit_code", "RECORD_KEYS",
            "CLOSED_FORM", "C_FACTOR", "comparable"]
@@ -51,6 +51,9 @@ RECORD_KEYS = ("problem", "kind", "seed", "solver", "status", "expected", "verdi
 
 #: verdicts that make ``qpcontrol check`` exit 1.
 FAILING = frozenset({"disagree", "failed"})
+
+#: the status of a record whose file's data were refused when the problem was built (exit code 2).
+INVALID = "invalid"
 
 
 @dataclass(frozen=True)
@@ -264,7 +267,9 @@ def execute(task: Task) -> dict[str, Any]:
     case, build_time = _case(task.spec, task.seed)
     if isinstance(case, Exception):
         rec = _base(task)
-        rec.update(status="error", verdict="failed", message=f"building the problem failed: {case}")
+        # a file whose data its law refuses is bad input (exit 2), not a failed solve
+        status = INVALID if isinstance(case, ProblemFileError) else "error"
+        rec.update(status=status, verdict="failed", message=f"building the problem failed: {case}")
         return rec
     if task.solver is None:
         return _closed_form_record(task, case, build_time)
@@ -374,7 +379,13 @@ def run(specs: list[Any], *, solvers: list[str] | None = None, seeds: int = 1, j
 
 
 def exit_code(records: list[dict[str, Any]]) -> int:
-    """0 if every record agrees (or is a reference, skipped or a known issue), 1 otherwise."""
+    """The exit code of ``qpcontrol check``: 2, 1 or 0.
+
+    2 if a file's data were refused when its problem was built (bad input); else 0 if every record
+    agrees (or is a reference, skipped or a known issue), 1 otherwise.
+    """
+    if any(r["status"] == INVALID for r in records):
+        return 2
     return 1 if any(r["verdict"] in FAILING for r in records) else 0
 
 

@@ -9,6 +9,7 @@ solvers) are imported inside the commands, so ``qpcontrol --help`` starts fast.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Any, Sequence
@@ -70,13 +71,15 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     """Solve every problem file (folders expanded) on every capable solver and in closed form; print one table.
 
     Exit 0 only if every solver agrees with the closed form within its tolerance tier, or fails
-    where the file says it should.
+    where the file says it should; 2 if a file's data are refused when its problem is built.
     """
     from . import check as engine
     from .report import render_summary, render_table, write_json
 
     specs, skipped = _specs(paths)
     _check_solvers(solvers)
+    if json_out and json_out != "-":
+        _check_writable(json_out)
     t0 = time.perf_counter()
     bar, progress = None, None
     if sys.stderr.isatty():
@@ -101,9 +104,21 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     if json_out == "-":
         write_json(records, sys.stdout)
     elif json_out:
-        with open(json_out, "w", encoding="utf-8") as fh:
-            write_json(records, fh)
+        try:
+            with open(json_out, "w", encoding="utf-8") as fh:
+                write_json(records, fh)
+        except OSError as exc:
+            raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
     raise click.exceptions.Exit(engine.exit_code(records))
+
+
+def _check_writable(path: str) -> None:
+    """Refuse an output file in a folder that does not exist (or is not writable) before any work is done."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise click.FileError(path, hint=f"the folder {folder} does not exist")
+    if os.path.isdir(path) or not os.access(folder, os.W_OK):
+        raise click.FileError(path, hint="it is a folder" if os.path.isdir(path) else f"cannot write in {folder}")
 
 
 def _default_solver(spec: Any, case: Any, name: str | None) -> str:

@@ -25,6 +25,9 @@ from .schema import TOP_KEYS, Dims, fail, validate_table, validate_value
 
 __all__ = ["ProblemSpec", "load_problem", "load_text", "expand_paths", "resolve_data"]
 
+#: the seed notes number their equations (1)..(96); ``seed_equations`` entries must be among them.
+LAST_SEED_EQUATION = 96
+
 
 @dataclass(frozen=True)
 class ProblemSpec:
@@ -176,6 +179,10 @@ def load_text(text: str, path: str = "<string>", base: Path | None = None, blob:
     issues = {i["solver"]: i["reason"] for i in top.get("known_issues") or []}
     if issues:
         _check_solvers(path, list(issues), "known_issues")
+    for i, eq in enumerate(top.get("seed_equations", [])):
+        if not 1 <= eq <= LAST_SEED_EQUATION:
+            raise fail(path, f"seed_equations[{i}]",
+                       f"must be an equation number of the seed notes, 1..{LAST_SEED_EQUATION}; got {eq}")
     expected = dict(top.get("expected") or {"status": "optimal"})
     seed = data["random"]["seed"] if "random" in data else None
     digest = hashlib.sha1(text.encode() + blob + npz_blob).hexdigest()
@@ -213,8 +220,11 @@ def load_problem(path: str | Path) -> ProblemSpec:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProblemFileError(f"{path}: cannot read the file: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(f"{path}: cannot read the file: it is not UTF-8 text (TOML files are UTF-8): "
+                               f"{exc}") from None
+    except OSError as exc:
+        raise ProblemFileError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
     return load_text(text, str(path), p.parent)
 
 

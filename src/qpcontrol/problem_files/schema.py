@@ -295,7 +295,7 @@ def _definite(key: Key, arr: np.ndarray, file: str, path: str) -> None:
             i, j = np.unravel_index(int(np.argmax(np.abs(M - M.T))), M.shape)
             raise fail(file, where, f"must be a symmetric {M.shape} matrix; got [{i}][{j}] = {M[i, j]:.6g} "
                        f"but [{j}][{i}] = {M[j, i]:.6g}")
-        lam = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0])
+        lam = float(np.linalg.eigvalsh(0.5 * M + 0.5 * M.T)[0])  # M + M.T would overflow near 1e308
         kind = "positive definite" if key.definite == "pd" else "positive semidefinite"
         bad = lam <= PSD_RTOL * scale if key.definite == "pd" else lam < -PSD_RTOL * scale
         if bad:
