@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
-from qpcontrol._validation import as_array, as_matrix, as_scalar, as_sequence, as_symmetric, as_vector
+from qpcontrol._validation import (
+    as_array, as_matrix, as_scalar, as_sequence, as_symmetric, as_vector, require_psd, symmetrize,
+)
 from qpcontrol.exceptions import InputError, QPControlError
 
 _CALLS = {
@@ -53,3 +56,16 @@ def test_as_array_keeps_the_shape_and_names_the_non_finite_entry():
         as_array(a, "w")
     out = as_array(a, "w", finite=False)
     assert out.shape == (2, 3, 4) and not np.shares_memory(out, a)
+
+
+def test_symmetrize_near_the_largest_float_does_not_overflow():
+    """(W + W') / 2 overflowed to inf for entries near 1e308 (then 'non-finite' was blamed on the wrong step)."""
+    W = np.array([[1e308, 0.0], [0.0, 1e308]])
+    np.testing.assert_array_equal(symmetrize(W, "W"), W)
+
+
+def test_require_psd_names_a_weight_that_overflowed():
+    with pytest.raises(InputError, match=r"weight of P has non-finite entries"):
+        require_psd(np.array([[np.inf, 0.0], [0.0, 1.0]]), "weight of P")
+    with pytest.raises(InputError, match=r"weight of P has non-finite entries"):
+        require_psd(sp.csr_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]])), "weight of P")

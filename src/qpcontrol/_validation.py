@@ -104,6 +104,8 @@ def symmetrize(arr: FloatArray, name: str) -> FloatArray:
             f"`{name}` must be symmetric; got {name}[{i}, {j}] = {arr[i, j]:.6g} "
             f"but {name}[{j}, {i}] = {arr[j, i]:.6g}"
         )
+    if scale > np.finfo(np.float64).max / 4:  # near 1e308, arr + arr.T would overflow
+        return 0.5 * arr + 0.5 * arr.T
     return 0.5 * (arr + arr.T)
 
 
@@ -177,6 +179,8 @@ def _require_psd_dense(W: np.ndarray, name: str) -> None:
     if W.size == 0:
         return
     scale = float(np.max(np.abs(W)))
+    if not np.isfinite(scale):  # an overflow upstream (weights near 1e308): no definiteness to speak of
+        raise InputError(f"{name} has non-finite entries; expected finite data")
     try:
         np.linalg.cholesky(W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * np.eye(W.shape[0]))
     except np.linalg.LinAlgError:
@@ -196,6 +200,8 @@ def _require_psd_sparse(W: sp.csr_matrix, name: str) -> None:
 
     k = W.shape[0]
     scale = float(abs(W).max()) if W.nnz else 0.0
+    if not np.isfinite(scale):
+        raise InputError(f"{name} has non-finite entries; expected finite data")
     shifted = (W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * sp.identity(k, format="csr")).tocsc()
     try:
         lu = spla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,

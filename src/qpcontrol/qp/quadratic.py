@@ -154,6 +154,7 @@ def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_ma
     return sp.csr_matrix((W.ravel(), indices, np.arange(0, T * k * k + 1, k)), shape=(T * k, T * k))
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow (weights near 1e308) is refused by name downstream
 def _weighted(W: Any, M: Any) -> Any:
     """``W @ M`` for any weight form."""
     if isinstance(W, float):
@@ -355,7 +356,8 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     if not sp.issparse(W) and np.ndim(W) <= 1 and e.identity:
         # a (slice of a) variable with a diagonal weight: P_local is the diagonal itself
         k = e.size
-        diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
+        with np.errstate(over="ignore"):  # a weight near 1e308: P's finiteness check names it downstream
+            diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
         P_local = sp.coo_matrix((diag, (np.arange(k), np.arange(k))), shape=(k, k))
         return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * float(e.const @ Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
