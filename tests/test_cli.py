@@ -223,3 +223,15 @@ def test_json_output_into_a_missing_folder_is_refused_before_any_work(tmp_path, 
     assert "Could not open file" in cap.err and "does not exist" in cap.err and "Traceback" not in cap.err
     assert "problem(s)" not in cap.out + cap.err  # nothing ran
     assert not out.exists() and not out.parent.exists()
+
+
+@pytest.mark.parametrize("where, hint", [("folder", "it is a folder"), ("missing", "does not exist")])
+def test_plot_output_that_cannot_be_written_is_refused_first(tmp_path, capsys, where, hint):
+    """`plot -o /tmp` used to write /tmp.png (matplotlib adds the suffix); a missing folder was an internal error."""
+    out = tmp_path if where == "folder" else tmp_path / "missing" / "x.png"
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["plot", str(PROBLEMS / "lqg" / "double_integrator.toml"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert hint in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert not (tmp_path.parent / (tmp_path.name + ".png")).exists()

@@ -210,6 +210,7 @@ def plot(file: str, output: str, solver: str | None, debug: bool) -> int:
     from .executors import MissingDependency
     from .problem_files import get_kind
 
+    _check_writable(output)
     try:
         import matplotlib
 
@@ -225,8 +226,12 @@ def plot(file: str, output: str, solver: str | None, debug: bool) -> int:
     kind.plot(case, values, fig)
     fig.suptitle(f"{spec.path} ({spec.kind}, {rec['solver']}: {rec['status']})", fontsize="medium")
     fig.tight_layout()
-    fig.savefig(output, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(output, dpi=110)
+    except OSError as exc:
+        raise click.FileError(output, hint=exc.strerror or str(exc)) from None
+    finally:
+        plt.close(fig)
     click.echo(f"wrote {output}")
     return 0
 
