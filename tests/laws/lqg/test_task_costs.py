@@ -149,3 +149,16 @@ def test_task_cost_validates_H_and_q():
     with pytest.raises(InputError, match=r"`q\[1, 2\]` is NaN"):
         task_cost_gradient(tasks, H, _nan_at(q, (1, 2)))
     np.testing.assert_array_equal(q, np.zeros((T + 1, 3)))
+
+
+def test_task_costs_that_overflow_are_refused_by_step():
+    """A precision near 1e308 times a target of 10 overflows r; it used to come back as inf with a RuntimeWarning."""
+    arm = PlanarArm([0.5, 0.4])
+    q_hat = np.zeros((3, 2))
+    prec = np.array([0.0, 0.0, 1e308])
+    before = prec.copy()
+    with pytest.raises(InputError, match=r"the task costs overflow at step 2: `q_hat\[2\]`, a target or a precision"):
+        kinematic_task_costs([KinematicTask(arm.fk, [10.0, 10.0], prec)], q_hat)
+    with pytest.raises(InputError, match=r"the task costs overflow at step 2"):
+        dynamic_task_costs([DynamicTask(arm.fk, [10.0, 10.0], [0.0, 0.0], prec, 1.0)], q_hat)
+    np.testing.assert_array_equal(prec, before)

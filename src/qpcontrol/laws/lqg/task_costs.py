@@ -129,6 +129,15 @@ def _check_map_output(values: F64, task: str, t: int, q: F64) -> None:
         raise InputError(f"task `{task}` is not finite at step {t} (q = {np.array2string(q, precision=4)})")
 
 
+def _check_costs(R: F64, r: F64) -> None:
+    """Costs that overflowed (``q_hat``, a target or a precision near 1e308) are refused, naming the step."""
+    bad = ~(np.isfinite(R).all(axis=(1, 2)) & np.isfinite(r).all(axis=1))
+    if bad.any():
+        t = int(np.argmax(bad))
+        raise InputError(f"the task costs overflow at step {t}: `q_hat[{t}]`, a target or a precision is too large")
+
+
+@np.errstate(over="ignore", invalid="ignore")  # an overflow is refused by _check_costs, by step
 def kinematic_task_costs(tasks: Sequence[KinematicTask], q_hat: ArrayLike) -> tuple[F64, F64]:
     """Eqs. (48)-(49): ``R`` (T+1, n, n) and ``r`` (T+1, n) linearised along ``q_hat`` (T+1, n).
 
@@ -156,7 +165,8 @@ def kinematic_task_costs(tasks: Sequence[KinematicTask], q_hat: ArrayLike) -> tu
             PJ = P[t] @ J
             R[t] += J.T @ PJ
             r[t] += PJ.T @ (tgt[t] - y + J @ qh[t])
-    return 0.5 * (R + np.swapaxes(R, 1, 2)), r
+    _check_costs(R, r)
+    return 0.5 * R + 0.5 * np.swapaxes(R, 1, 2), r
 
 
 def _per_step(value: Any, T1: int, shape: tuple[int, ...], name: str) -> F64:
@@ -170,6 +180,7 @@ def _per_step(value: Any, T1: int, shape: tuple[int, ...], name: str) -> F64:
     return arr
 
 
+@np.errstate(over="ignore", invalid="ignore")
 def dynamic_task_costs(tasks: Sequence[DynamicTask], q_hat: ArrayLike) -> tuple[F64, F64]:
     """Eqs. (67)-(68): ``R`` (T+1, 2n, 2n), ``r`` (T+1, 2n) for the state (q, qd), linearised along ``q_hat``."""
     tasks = _tasks(tasks, DynamicTask)
@@ -196,6 +207,7 @@ def dynamic_task_costs(tasks: Sequence[DynamicTask], q_hat: ArrayLike) -> tuple[
             R[t, n:, n:] += nu[t] * JtJ
             r[t, :n] += rho[t] * J.T @ (tgt[t] - y.ravel() + J @ qh[t])
             r[t, n:] += nu[t] * J.T @ vtg[t]
+    _check_costs(R, r)
     return R, r
 
 
