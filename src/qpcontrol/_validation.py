@@ -19,18 +19,19 @@ from .tolerances import PSD_RTOL, SYMMETRY_RTOL
 
 FloatArray = NDArray[np.float64]
 
+#: numpy dtype kinds accepted as numeric input (cast to float64 on a copy): bool, signed, unsigned, float
+_REAL_KINDS = frozenset("biuf")
+
 
 def _as_float(value: Any, name: str) -> FloatArray:
     if sp.issparse(value):
         value = value.toarray()
     arr = np.array(value, copy=True)
-    if arr.dtype == object or np.iscomplexobj(arr):
+    # only booleans, integers and reals: numpy would parse a string "1.0" (dtype <U3) as a number,
+    # and a complex value would lose its imaginary part
+    if arr.dtype.kind not in _REAL_KINDS:
         raise InputError(f"`{name}` must be real numeric data; got dtype {arr.dtype}")
-    try:
-        arr = arr.astype(np.float64, copy=False)
-    except (TypeError, ValueError) as exc:  # strings and the like
-        raise InputError(f"`{name}` must be real numeric data; got {arr.dtype}") from exc
-    return arr
+    return arr.astype(np.float64, copy=False)
 
 
 def check_finite(arr: FloatArray, name: str) -> None:
@@ -41,6 +42,14 @@ def check_finite(arr: FloatArray, name: str) -> None:
         kind = "NaN" if np.isnan(arr[idx]) else "infinite"
         where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
         raise InputError(f"`{where}` is {kind}; expected finite data")
+
+
+def as_array(value: Any, name: str, *, finite: bool = True) -> FloatArray:
+    """Return a float copy of ``value`` of any shape, real numeric (and finite unless ``finite=False``)."""
+    arr = _as_float(value, name)
+    if finite:
+        check_finite(arr, name)
+    return arr
 
 
 def as_scalar(value: Any, name: str) -> float:
@@ -95,6 +104,8 @@ def symmetrize(arr: FloatArray, name: str) -> FloatArray:
             f"`{name}` must be symmetric; got {name}[{i}, {j}] = {arr[i, j]:.6g} "
             f"but {name}[{j}, {i}] = {arr[j, i]:.6g}"
         )
+    if scale > np.finfo(np.float64).max / 4:  # near 1e308, arr + arr.T would overflow
+        return 0.5 * arr + 0.5 * arr.T
     return 0.5 * (arr + arr.T)
 
 
@@ -168,6 +179,8 @@ def _require_psd_dense(W: np.ndarray, name: str) -> None:
     if W.size == 0:
         return
     scale = float(np.max(np.abs(W)))
+    if not np.isfinite(scale):  # an overflow upstream (weights near 1e308): no definiteness to speak of
+        raise InputError(f"{name} has non-finite entries; expected finite data")
     try:
         np.linalg.cholesky(W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * np.eye(W.shape[0]))
     except np.linalg.LinAlgError:
@@ -187,6 +200,8 @@ def _require_psd_sparse(W: sp.csr_matrix, name: str) -> None:
 
     k = W.shape[0]
     scale = float(abs(W).max()) if W.nnz else 0.0
+    if not np.isfinite(scale):
+        raise InputError(f"{name} has non-finite entries; expected finite data")
     shifted = (W + (2.0 * _psd_margin(scale) + np.finfo(float).tiny) * sp.identity(k, format="csr")).tocsc()
     try:
         lu = spla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
