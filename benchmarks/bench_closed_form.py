@@ -1,0 +1,93 @@
+"""The closed-form IK laws against the arithmetic floor: ratios to a bare ``numpy.linalg.solve`` of the same system.
+
+The step of ``benchmarks/bench_ik.py`` without the kinematics: three tasks of the 7-DoF Panda (flange
+position 3 x 7, orientation 3 x 7, posture 7 x 7, eq. 88 of the seed notes), the Jacobians as the
+row blocks of one column-major 6 x 7 array (the layout ``Function.buffer()`` leaves them in), fresh
+task velocities, constant covariances and ``W``.  For each configuration of a fixed set, in one
+interleaved loop:
+
+* ``bare solve``: ``numpy.linalg.solve(A, b)`` of the step's 7 x 7 normal equations (A, b prebuilt);
+* ``multitask_ik``: ``qpcontrol.multitask_ik(Js, ydots, Cs, W)`` (eq. 89), validation included;
+* ``regularized_ik``: ``qpcontrol.regularized_ik(J, ydot, W, C)`` (eq. 84) on the 6-row pose task;
+* ``quadratic_loss_minimizer``: the same data through eq. (69).
+
+Every answer is checked against the bare solve before its time is reported.  Median microseconds
+per call over ``--calls`` calls; the ratios are to the bare solve measured in the same run.
+
+    python benchmarks/bench_closed_form.py [--calls 20000] [--configs 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import qpcontrol as qc
+
+C_POS, C_ORI, C_POST = 1e-4 * np.eye(3), 1e-3 * np.eye(3), 1.0 * np.eye(7)  # as in bench_ik.py
+W = 1e-3 * np.eye(7)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=20000, help="calls per method")
+    ap.add_argument("--configs", type=int, default=50)
+    args = ap.parse_args()
+
+    rng = np.random.default_rng(8)
+    robot = qc.Panda()
+    q0 = np.array(robot.q_neutral)
+    I7 = np.eye(7)
+    Cs = [C_POS, C_ORI, C_POST]
+    C6 = np.diag(np.r_[np.diag(C_POS), np.diag(C_ORI)])
+    data = []
+    for _ in range(args.configs):
+        q = q0 + 0.3 * rng.standard_normal(7)
+        J = np.asfortranarray(np.asarray(robot.jacobian(q), dtype=float))  # the buffer() layout
+        ys = [rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(7)]
+        A, b = W.copy(), np.zeros(7)
+        for Ji, y, C in zip((J[:3], J[3:], I7), ys, Cs):
+            A += Ji.T @ np.linalg.solve(C, Ji)
+            b += Ji.T @ np.linalg.solve(C, y)
+        A6 = W + J.T @ np.linalg.solve(C6, J)
+        b6 = J.T @ np.linalg.solve(C6, np.concatenate(ys[:2]))
+        data.append((J, ys, A, b, A6, b6))
+
+    methods = {
+        "bare numpy.linalg.solve, 7x7 normal equations": lambda d: np.linalg.solve(d[2], d[3]),
+        "multitask_ik (89), 3 tasks": lambda d: qc.multitask_ik([d[0][:3], d[0][3:], I7], d[1], Cs, W),
+        "regularized_ik (84), 6-row pose task": lambda d: qc.regularized_ik(d[0], np.concatenate(d[1][:2]), W, C6),
+        "quadratic_loss_minimizer (69), same data": lambda d: qc.quadratic_loss_minimizer(
+            d[0], np.concatenate(d[1][:2]), W, C6),
+    }
+    truth = {
+        "bare numpy.linalg.solve, 7x7 normal equations": lambda d: np.linalg.solve(d[2], d[3]),
+        "multitask_ik (89), 3 tasks": lambda d: np.linalg.solve(d[2], d[3]),
+        "regularized_ik (84), 6-row pose task": lambda d: np.linalg.solve(d[4], d[5]),
+        "quadratic_loss_minimizer (69), same data": lambda d: np.linalg.solve(d[4], d[5]),
+    }
+    errs = {}
+    for name, fn in methods.items():  # check every answer first (and warm every cache)
+        errs[name] = max(float(np.max(np.abs(fn(d) - truth[name](d))) / max(1.0, float(np.max(np.abs(truth[name](d))))))
+                         for d in data)
+    times: dict[str, list[float]] = {name: [] for name in methods}
+    perf = time.perf_counter
+    for k in range(args.calls):  # interleaved: every method sees the same load
+        d = data[k % len(data)]
+        for name, fn in methods.items():
+            t0 = perf()
+            fn(d)
+            times[name].append(perf() - t0)
+    med = {name: float(np.median(t)) for name, t in times.items()}
+    base = med["bare numpy.linalg.solve, 7x7 normal equations"]
+    print(f"Closed-form IK laws, Panda Jacobians at {len(data)} configurations, {args.calls} calls each "
+          f"(median per call, interleaved)")
+    print(f"{'method':50s} {'us/call':>9s} {'/solve':>8s}  max rel diff to a dense solve")
+    for name in methods:
+        print(f"{name:50s} {med[name] * 1e6:9.2f} {med[name] / base:8.2f}  {errs[name]:.1e}")
+
+
+if __name__ == "__main__":
+    main()
