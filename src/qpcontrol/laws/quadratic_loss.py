@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._validation import as_scalar
 from ..exceptions import InputError, UnknownNameError
 from ..qp import QP, sqnorm
+from ._fast_path import soft_fast
 from ._loss_kernels import (
     check_matrix, check_vector, hard_args, hard_minimizer, precision, soft_args, soft_minimizer, spd_solve,
 )
@@ -116,6 +117,9 @@ def quadratic_loss_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayL
     InputError
         On NaN or infinite data or a non-symmetric weight.
     """
+    fast = soft_fast(J, y, W, C, h)  # memoised weights, full validation as the fallback
+    if fast is not None:
+        return fast
     Jm, ym, Wm, Cm, hm = soft_args(J, y, W, C, h)
     return soft_minimizer(Jm, ym, Wm, Cm, hm)
 

@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..._validation import as_vector
 from ...exceptions import DimensionError, InputError
 from ...qp import QP, sqnorm
+from .._fast_path import multitask_fast
 from .._loss_kernels import check_h, check_matrix, check_vector, check_weight, precision, soft_minimizer, spd_solve
 from ._common import add_velocity_limits, check_limits, evaluate_map
 from .limits import JointLimits
@@ -150,7 +151,19 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
     ------
     DimensionError, NonConvexError, InputError
         As :func:`stack_tasks`; for ``W``/``h`` that do not fit ``n``, or an unknown ``form``.
+
+    Notes
+    -----
+    A control loop's call (float64 arrays, the same ``Cs`` and ``W`` as before) takes the fast
+    path of :mod:`qpcontrol.laws._fast_path`: the weights' validation and factors are memoised
+    by content, the sum form is one ``dposv`` of the whitened stack's normal equations.  Any
+    other call, and any call the fast path cannot finish, runs the full validation below, so
+    every bad input raises the same error either way.
     """
+    if form == "sum" or form == "auto":
+        fast = multitask_fast(Js, ydots, Cs, W, h, sum_form_only=form == "auto")
+        if fast is not None:
+            return fast
     Jm, ym, Cm = _tasks(Js, ydots, Cs)
     n = Jm[0].shape[1]
     Wm = check_weight(W, "W", n, f"the tasks have {n} columns")

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..._validation import as_vector
 from ...exceptions import InputError
 from ...qp import QP, apply, sqnorm
+from .._fast_path import soft_fast
 from .._loss_kernels import check_weight, precision, soft_args, soft_minimizer
 from ._common import add_step_limits, add_velocity_limits, check_limits, evaluate_map, linearized_error, step_args
 from .limits import JointLimits
@@ -74,6 +75,9 @@ def regularized_ik(J: ArrayLike, ydot: ArrayLike, W: ArrayLike, C: ArrayLike, h:
     InputError
         On NaN/Inf data.
     """
+    fast = soft_fast(J, ydot, W, C, h)  # memoised weights, full validation as the fallback
+    if fast is not None:
+        return fast
     return soft_minimizer(*soft_args(J, ydot, W, C, h, yname="ydot"))
 
 

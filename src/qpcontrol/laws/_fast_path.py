@@ -1,0 +1,307 @@
+r"""Fast path of the soft-constraint closed forms (eqs. 69, 84, 89 of the seed notes).
+
+A control loop calls :func:`~qpcontrol.multitask_ik` with new Jacobians and task velocities at
+every step but the same covariances :math:`C_i` and metric :math:`W`.  Validating those weights
+(symmetry, a Cholesky factorisation for positive definiteness, copies) cost most of a call; the
+arithmetic of the step is one :math:`(n, n)` Cholesky solve.  This module keeps the guarantees
+of the full path while skipping the repeated work:
+
+* **Content-keyed memo.**  The validated weights and their factors are kept in a small LRU memo
+  keyed by the weights' *content* (shape and bytes of float64 arrays), never their identity: a
+  weight mutated in place has other bytes, misses the memo and is validated again.  Entries are
+  built only after the full validation (:func:`~qpcontrol.laws._loss_kernels.check_weight`)
+  succeeded, hold only copies (read-only), and the memo is bounded (:data:`MEMO_SIZE` entries).
+* **Optimistic checks, full validation as the fallback.**  The fast path accepts only plain
+  float64 ``ndarray`` inputs of exactly the expected shapes, checks the finiteness of the
+  per-call data by one sum (any NaN or infinity makes the sum non-finite), and the solve's
+  ``info`` and the finiteness of the answer.  Whenever anything is off it returns ``None`` and
+  the caller runs its full path, which raises the same typed error, naming the same argument,
+  as it always did (or computes the answer the slow way, e.g. after an overflow).  The fast path
+  never raises and never writes to its inputs.
+
+The arithmetic, with :math:`C_i = L_i L_i^\top` (memoised :math:`L_i^{-1}`) and the stack
+:math:`M = [J \;|\; \dot y]` of (90): :math:`\tilde M = \operatorname{blockdiag}(L_i^{-1}) M`,
+:math:`G = \tilde M^\top \tilde M`, whose blocks are
+:math:`\sum_i J_i^\top C_i^{-1} J_i` and :math:`\sum_i J_i^\top C_i^{-1}\dot y_i`; then (89)
+is one LAPACK ``dposv`` of :math:`(G_{JJ} + W)\,\dot q = G_{Jy} + Wh`.  The same normal
+equations as the full path's sum form, formed from the whitened stack in two matrix products.
+
+A single task with fewer rows than joints (``d < n``) takes form (74) instead, as the full path
+does: with :math:`W = L L^\top` (memoised :math:`U = L^{-\top}`, :math:`W^{-1} = U U^\top`) and
+:math:`B = J U`, :math:`q = h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, one ``(d, d)`` ``dposv``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Hashable
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+from ..exceptions import QPControlError
+from ._loss_kernels import check_weight
+
+__all__ = ["MEMO_SIZE", "ContentMemo", "WhitenedStack", "DualFactors", "multitask_fast", "soft_fast", "clear_memo"]
+
+F64 = NDArray[np.float64]
+_F64 = np.dtype(np.float64)
+_dposv = lapack.dposv
+_dtrtri = lapack.dtrtri
+_isfinite = math.isfinite
+_ndarray = np.ndarray
+
+#: the number of weight combinations remembered (least recently used evicted first).
+MEMO_SIZE = 32
+
+
+class ContentMemo:
+    """A bounded LRU mapping.
+
+    Safe under concurrent callers without a lock: each step is one atomic dict operation, and an
+    entry evicted by another thread between two of them is simply a miss (recomputed).
+    """
+
+    def __init__(self, size: int = MEMO_SIZE):
+        self.size = size
+        self._items: OrderedDict[Hashable, Any] = OrderedDict()
+
+    def get(self, key: Hashable) -> Any:
+        """The value stored under ``key`` (marked most recently used), or ``None``."""
+        value = self._items.get(key)
+        if value is not None:
+            try:
+                self._items.move_to_end(key)
+            except KeyError:  # evicted by another thread meanwhile: still a valid value
+                pass
+        return value
+
+    def put(self, key: Hashable, value: Any) -> None:
+        """Store ``value`` under ``key``, evicting the least recently used entries beyond ``size``."""
+        self._items[key] = value
+        while len(self._items) > self.size:
+            try:
+                self._items.popitem(last=False)
+            except KeyError:  # emptied by another thread meanwhile
+                break
+
+    def clear(self) -> None:
+        """Forget every entry."""
+        self._items.clear()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+@dataclass(frozen=True)
+class WhitenedStack:
+    r"""Validated constant weights of a multi-task law (eq. 88), with the factors the fast path needs.
+
+    Attributes
+    ----------
+    n : int
+        Number of joints (the size of ``W``).
+    dims : tuple of int
+        Task sizes :math:`d_i` (the sizes of the ``C_i``).
+    rows : tuple of slice
+        Rows of task ``i`` in the stack (90).
+    whiten : ndarray, shape (sum d_i, sum d_i)
+        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1})`, :math:`C_i = L_i L_i^\top` (read-only).
+    W : ndarray, shape (n, n)
+        The validated (symmetrised) ``W`` (read-only).
+    shapes : tuple of tuple
+        ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
+    """
+
+    n: int
+    dims: tuple[int, ...]
+    rows: tuple[slice, ...]
+    whiten: F64
+    W: F64
+    shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
+
+
+@dataclass(frozen=True)
+class DualFactors:
+    r"""Validated weights of the single-task form (74), with the factor of :math:`W^{-1}`.
+
+    Attributes
+    ----------
+    U : ndarray, shape (n, n)
+        :math:`L^{-\top}` for :math:`W = L L^\top`, so :math:`W^{-1} = U U^\top` (read-only).
+    C : ndarray, shape (d, d)
+        The validated (symmetrised) ``C`` (read-only).
+    """
+
+    U: F64
+    C: F64
+
+
+_STACKS = ContentMemo(MEMO_SIZE)
+
+
+def clear_memo() -> None:
+    """Forget every memoised weight (for tests and benchmarks of the cold path)."""
+    _STACKS.clear()
+
+
+def _inverse_factor(C: F64) -> F64 | None:
+    r""":math:`L^{-1}` of the Cholesky factor :math:`C = L L^\top` of a validated SPD ``C`` (``None`` on failure)."""
+    try:
+        L = np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        return None
+    Linv, info = _dtrtri(L, lower=1)
+    if info != 0 or not np.all(np.isfinite(Linv)):
+        return None
+    return np.tril(Linv)
+
+
+def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
+    """Validate the weights with the full checks and factor them; ``None`` if any check fails."""
+    try:
+        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
+        Wv = check_weight(W, "W", W.shape[0])
+    except QPControlError:
+        return None
+    factors = [_inverse_factor(C) for C in Cv]
+    if any(f is None for f in factors):
+        return None
+    dims = tuple(C.shape[0] for C in Cv)
+    ends = np.cumsum(dims)
+    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
+    whiten = np.ascontiguousarray(sla.block_diag(*factors), dtype=np.float64)
+    whiten.setflags(write=False)
+    Wv = np.ascontiguousarray(Wv)
+    Wv.setflags(write=False)
+    n = Wv.shape[0]
+    return WhitenedStack(n, dims, rows, whiten, Wv, tuple(((d, n), (d,)) for d in dims))
+
+
+def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | None:
+    """The content key of the weights (shapes and bytes), or ``None`` unless all are 2-D float64 ndarrays."""
+    key: list[Any] = []
+    for C in Cs:
+        if type(C) is not _ndarray or C.dtype is not _F64 or C.ndim != 2:
+            return None
+        key.append(C.shape)
+        key.append(C.tobytes())
+    if type(W) is not _ndarray or W.dtype is not _F64 or W.ndim != 2:
+        return None
+    key.append(W.shape)
+    key.append(W.tobytes())
+    return tuple(key)
+
+
+def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_only: bool) -> F64 | None:
+    r"""Eq. (89) by the fast path, or ``None`` when the caller must run its full path.
+
+    ``sum_form_only``: return ``None`` when :math:`\sum d_i < n` (where the caller's ``auto``
+    form prefers the stacked form (74)).  Never raises, never writes to its inputs.
+    """
+    if type(Js) not in (list, tuple) or type(ydots) not in (list, tuple) or type(Cs) not in (list, tuple):
+        return None
+    m = len(Js)
+    if m == 0 or len(ydots) != m or len(Cs) != m:
+        return None
+    key = _weights_key(Cs, W)
+    if key is None:
+        return None
+    st = _STACKS.get(key)
+    if st is None:
+        st = _build_stack(Cs, W)
+        if st is None:
+            return None
+        _STACKS.put(key, st)
+    n = st.n
+    D = st.whiten.shape[0]
+    if sum_form_only and D < n:
+        return None
+    M = np.empty((D, n + 1))
+    for rows, (jshape, yshape), J, y in zip(st.rows, st.shapes, Js, ydots):
+        if (type(J) is not _ndarray or J.dtype is not _F64 or J.shape != jshape
+                or type(y) is not _ndarray or y.dtype is not _F64 or y.shape != yshape):
+            return None
+        M[rows, :n] = J
+        M[rows, n] = y
+    total = M.sum()  # NaN or an infinity anywhere makes the sum non-finite (IEEE), whatever the BLAS
+    if h is not None:
+        if type(h) is not _ndarray or h.dtype is not _F64 or h.shape != (n,):
+            return None
+        total += h.sum()
+    if not _isfinite(total):
+        return None
+    Mw = st.whiten @ M
+    G = Mw.T @ Mw  # symmetric: row n is the contiguous copy of column n
+    A = G[:n, :n] + st.W
+    b = G[n, :n] if h is None else G[n, :n] + st.W @ h
+    _, x, info = _dposv(A.T, b, overwrite_a=1)  # A symmetric: A.T is the Fortran-ordered A, no copy
+    if info != 0 or not _isfinite(x.sum()):
+        return None
+    return x
+
+
+def _build_dual(C: Any, W: Any) -> DualFactors | None:
+    """Validate ``C`` and ``W`` with the full checks and factor ``W``; ``None`` if any check fails."""
+    try:
+        Cv = check_weight(C, "C", C.shape[0])
+        Wv = check_weight(W, "W", W.shape[0])
+    except QPControlError:
+        return None
+    Linv = _inverse_factor(Wv)
+    if Linv is None:
+        return None
+    U = np.ascontiguousarray(Linv.T)
+    Cv = np.ascontiguousarray(Cv)
+    U.setflags(write=False)
+    Cv.setflags(write=False)
+    return DualFactors(U, Cv)
+
+
+def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
+    r"""The minimiser of (69) by the fast path, in form (72) if ``n <= d`` else (74); ``None``: run the full path.
+
+    The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses.  Never raises,
+    never writes to its inputs.
+    """
+    if type(J) is not _ndarray or J.dtype is not _F64 or J.ndim != 2:
+        return None
+    d, n = J.shape
+    if d >= n:
+        return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=False)
+    wkey = _weights_key((C,), W)
+    if wkey is None:
+        return None
+    key = ("(74)",) + wkey
+    f = _STACKS.get(key)
+    if f is None:
+        f = _build_dual(C, W)
+        if f is None:
+            return None
+        _STACKS.put(key, f)
+    if (f.C.shape[0] != d or f.U.shape[0] != n or type(y) is not _ndarray or y.dtype is not _F64
+            or y.shape != (d,)):
+        return None
+    total = J.sum() + y.sum()
+    if h is not None:
+        if type(h) is not _ndarray or h.dtype is not _F64 or h.shape != (n,):
+            return None
+        total += h.sum()
+    if not _isfinite(total):
+        return None
+    B = J @ f.U  # (d, n) = J L^-T
+    S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
+    r = y if h is None else y - J @ h
+    _, z, info = _dposv(S.T, r, overwrite_a=1)
+    if info != 0:
+        return None
+    x = f.U @ (B.T @ z)  # W^-1 J^T z
+    if h is not None:
+        x += h
+    if not _isfinite(x.sum()):
+        return None
+    return x
