@@ -1,0 +1,269 @@
+"""The fast path of the soft closed forms (laws/_fast_path.py): it is taken, it equals independent brute force,
+its memo is keyed by content (a weight mutated in place is validated again), and every bad input still raises the
+full path's error, naming the argument, with the inputs unchanged.
+
+Ground truths: a dense solve of the stationarity condition with explicit numpy inverses, and numpy lstsq of the
+stacked system whitened by eigendecomposition square roots; never the code under test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qpcontrol.laws._fast_path as fp
+import qpcontrol.laws.ik.multitask as mt
+import qpcontrol.laws.ik.regularized as rg
+import qpcontrol.laws.quadratic_loss as ql
+from qpcontrol import (
+    DimensionError, InputError, NonConvexError, multitask_ik, quadratic_loss_minimizer, regularized_ik,
+)
+from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import EXACT
+
+from .ik import kkt_solve
+
+inv = np.linalg.inv
+
+
+@pytest.fixture(autouse=True)
+def cold_memo():
+    """Every test starts (and leaves) with an empty memo."""
+    fp.clear_memo()
+    yield
+    fp.clear_memo()
+
+
+def _tasks(rng, dims=(2, 1, 3), n=4, scale=1.0):
+    Js = [rng.standard_normal((d, n)) for d in dims]
+    ydots = [rng.standard_normal(d) for d in dims]
+    Cs = [scale * random_spd(rng, d) for d in dims]
+    return Js, ydots, Cs, random_spd(rng, n), rng.standard_normal(n)
+
+
+def normal_truth(Js, ydots, Cs, W, h):
+    """Stationarity of (88) with J_i, by explicit inverses: (W + sum J'C^-1 J) dq = W h + sum J'C^-1 y."""
+    P = 2 * (W + sum(J.T @ inv(C) @ J for J, C in zip(Js, Cs)))
+    c = -2 * (W @ (np.zeros(W.shape[0]) if h is None else h) + sum(J.T @ inv(C) @ y for J, y, C in zip(Js, ydots, Cs)))
+    return kkt_solve(P, c)
+
+
+def _sqrt(S, power):
+    w, V = np.linalg.eigh(S)
+    return (V * w ** power) @ V.T
+
+
+def lstsq_truth(Js, ydots, Cs, W, h):
+    """(88) as one least-squares problem: ||dq||_W - 2h'W dq = ||dq - h||_W - h'Wh, every block whitened by eigh."""
+    h = np.zeros(W.shape[0]) if h is None else h
+    A = np.vstack([_sqrt(C, -0.5) @ J for J, C in zip(Js, Cs)] + [_sqrt(W, 0.5)])
+    b = np.concatenate([_sqrt(C, -0.5) @ y for y, C in zip(ydots, Cs)] + [_sqrt(W, 0.5) @ h])
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def _close(a, b):
+    np.testing.assert_allclose(a, b, rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+def _forbid(monkeypatch, module, name):
+    """Make the full path's entry ``module.name`` fail loudly: a result proves the fast path computed it."""
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"the full path ({name}) ran")
+    monkeypatch.setattr(module, name, refuse)
+
+
+# --------------------------------------------------------------------------- taken, and exact
+@pytest.mark.parametrize("with_h", [False, True], ids=["h=None", "h"])
+@pytest.mark.parametrize("dims,n,scale", [((2, 1, 3), 4, 1.0), ((3, 3, 7), 7, 1e-4), ((5,), 3, 1.0)],
+                         ids=["3 tasks", "panda-like", "one task"])
+def test_multitask_fast_path_is_taken_and_equals_brute_force(rng, monkeypatch, dims, n, scale, with_h):
+    Js, ydots, Cs, W, h = _tasks(rng, dims, n, scale)
+    h = h if with_h else None
+    Js[0] = np.asfortranarray(Js[0])  # the column-major layout of a buffer()-bound Jacobian
+    _forbid(monkeypatch, mt, "_tasks")
+    for _ in range(2):  # the first call fills the memo, the second uses it
+        got = multitask_ik(Js, ydots, Cs, W, h)
+        _close(got, normal_truth(Js, ydots, Cs, W, h))
+        _close(got, lstsq_truth(Js, ydots, Cs, W, h))
+    assert len(fp._STACKS) == 1
+
+
+@pytest.mark.parametrize("d,n", [(2, 5), (5, 2), (3, 3)], ids=["form74", "form72", "square"])
+def test_single_task_fast_path_is_taken_and_equals_brute_force(rng, monkeypatch, d, n):
+    J, y, C, W, h = rng.standard_normal((d, n)), rng.standard_normal(d), random_spd(rng, d), random_spd(rng, n), \
+        rng.standard_normal(n)
+    _forbid(monkeypatch, ql, "soft_args")
+    _forbid(monkeypatch, rg, "soft_args")
+    for hh in (None, h):
+        for _ in range(2):
+            ref = lstsq_truth([J], [y], [C], W, hh)
+            _close(normal_truth([J], [y], [C], W, hh), ref)
+            _close(quadratic_loss_minimizer(J, y, W, C, hh), ref)
+            _close(regularized_ik(J, y, W, C, hh), ref)
+
+
+def test_other_calls_take_the_full_path_and_agree(rng, monkeypatch):
+    """Lists, ints, (d, 1) vectors, form='stacked': the full path runs, the answer is brute force's."""
+    Js, ydots, Cs, W, h = _tasks(rng)
+    ref = normal_truth(Js, ydots, Cs, W, h)
+    full = []
+    real = mt._tasks
+
+    def counting(*args, **kwargs):
+        full.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mt, "_tasks", counting)
+    _close(multitask_ik([J.tolist() for J in Js], [y.tolist() for y in ydots], [C.tolist() for C in Cs],
+                        W.tolist(), h.tolist()), ref)
+    _close(multitask_ik(Js, [y[:, None] for y in ydots], Cs, W, h), ref)
+    _close(multitask_ik(tuple(Js), tuple(ydots), tuple(Cs), W, h, form="stacked"), ref)
+    Ji = [np.round(4 * J).astype(int) for J in Js]
+    _close(multitask_ik(Ji, ydots, Cs, W, h), normal_truth([J.astype(float) for J in Ji], ydots, Cs, W, h))
+    assert len(full) == 4
+    _close(multitask_ik(Js, ydots, Cs, W, h), ref)
+    assert len(full) == 4  # the plain float64 call did not
+
+
+# --------------------------------------------------------------------------- the memo
+def test_same_bytes_skip_validation_and_a_mutated_weight_is_validated_again(rng, monkeypatch):
+    Js, ydots, Cs, W, h = _tasks(rng)
+    calls = []
+    real = fp.check_weight
+
+    def counting(value, name, *args, **kwargs):
+        calls.append(name)
+        return real(value, name, *args, **kwargs)
+
+    monkeypatch.setattr(fp, "check_weight", counting)
+    multitask_ik(Js, ydots, Cs, W, h)
+    assert calls == ["Cs[0]", "Cs[1]", "Cs[2]", "W"]
+    # new objects, the same bytes: no validation, no factorisation
+    _close(multitask_ik(Js, ydots, [C.copy() for C in Cs], W.copy(), h), normal_truth(Js, ydots, Cs, W, h))
+    assert len(calls) == 4
+    # mutated in place, still SPD: validated again, and the answer follows the new content
+    Cs[1] *= 3.0
+    _close(multitask_ik(Js, ydots, Cs, W, h), normal_truth(Js, ydots, Cs, W, h))
+    assert len(calls) == 8
+    # mutated in place to an indefinite matrix: the full path's error, naming it
+    Cs[1] *= -1.0
+    before = [a.copy() for a in Js + ydots + Cs + [W, h]]
+    with pytest.raises(NonConvexError, match=r"`Cs\[1\]` must be symmetric positive definite"):
+        multitask_ik(Js, ydots, Cs, W, h)
+    for a, b in zip(Js + ydots + Cs + [W, h], before):
+        np.testing.assert_array_equal(a, b)
+    # W mutated to a non-symmetric matrix after it was memoised
+    Cs[1] *= -1.0
+    W[0, 1] += 1.0
+    with pytest.raises(InputError, match=r"`W` must be symmetric; got W\[0, 1\]"):
+        multitask_ik(Js, ydots, Cs, W, h)
+
+
+def test_single_task_memo_is_keyed_by_content(rng):
+    J, y, C, W = rng.standard_normal((2, 5)), rng.standard_normal(2), random_spd(rng, 2), random_spd(rng, 5)
+    _close(regularized_ik(J, y, W, C), lstsq_truth([J], [y], [C], W, None))
+    C[0, 0] = -C[0, 0] - 1.0  # still symmetric, now indefinite
+    with pytest.raises(NonConvexError, match=r"`C` must be symmetric positive definite"):
+        regularized_ik(J, y, W, C)
+    W *= 2.0
+    C[0, 0] = 5.0
+    _close(quadratic_loss_minimizer(J, y, W, C), lstsq_truth([J], [y], [C], W, None))
+
+
+def test_memo_is_bounded_least_recently_used_first(rng):
+    memo = fp.ContentMemo(3)
+    for k in "abc":
+        memo.put(k, k.upper())
+    assert memo.get("a") == "A"  # a is now the most recent
+    memo.put("d", "D")
+    assert (memo.get("b"), memo.get("a"), memo.get("c"), memo.get("d"), len(memo)) == (None, "A", "C", "D", 3)
+    Js, ydots, Cs, _, h = _tasks(rng)
+    for k in range(fp.MEMO_SIZE + 5):
+        multitask_ik(Js, ydots, Cs, (1.0 + k) * np.eye(4), h)
+    assert len(fp._STACKS) == fp.MEMO_SIZE
+
+
+def test_memo_entries_are_read_only_copies(rng):
+    Js, ydots, Cs, W, h = _tasks(rng)
+    multitask_ik(Js, ydots, Cs, W, h)
+    (st,) = fp._STACKS._items.values()
+    assert not st.whiten.flags.writeable and not st.W.flags.writeable
+    assert not any(np.shares_memory(st.W, a) for a in Cs + [W])
+
+
+# --------------------------------------------------------------------------- bad input through the fast path
+def _nan(a, idx, value=np.nan):
+    a = a.copy()
+    a[idx] = value
+    return a
+
+
+BAD_MULTITASK = {
+    "NaN in a Jacobian": (lambda Js, ys, h: ([Js[0], _nan(Js[1], (0, 2)), Js[2]], ys, h),
+                          InputError, r"`Js\[1\]\[0, 2\]` is NaN"),
+    "Inf in a column-major Jacobian": (lambda Js, ys, h: ([np.asfortranarray(_nan(Js[0], (1, 3), np.inf)), Js[1], Js[2]],
+                                                          ys, h), InputError, r"`Js\[0\]\[1, 3\]` is infinite"),
+    "Inf in a task velocity": (lambda Js, ys, h: (Js, [_nan(ys[0], 1, -np.inf), ys[1], ys[2]], h),
+                               InputError, r"`ydots\[0\]\[1\]` is infinite"),
+    "NaN velocity of an all-zero task": (lambda Js, ys, h: ([np.zeros_like(Js[0]), Js[1], Js[2]],
+                                                            [_nan(ys[0], 0), ys[1], ys[2]], h),
+                                         InputError, r"`ydots\[0\]\[0\]` is NaN"),
+    "NaN in h": (lambda Js, ys, h: (Js, ys, _nan(h, 3)), InputError, r"`h\[3\]` is NaN"),
+    "complex Jacobian": (lambda Js, ys, h: ([Js[0], Js[1], Js[2] + 1j], ys, h), InputError,
+                         r"`Js\[2\]` must be real numeric data"),
+    "string velocity": (lambda Js, ys, h: (Js, [ys[0], np.array(["a"]), ys[2]], h), InputError,
+                        r"`ydots\[1\]` must be real numeric data"),
+    "Jacobian with too few columns": (lambda Js, ys, h: ([Js[0], Js[1][:, :3], Js[2]], ys, h), DimensionError,
+                                      r"`Js\[1\]` must have shape \(\*, 4\).*`Js\[0\]` has 4 columns"),
+    "Jacobian with too many rows": (lambda Js, ys, h: ([Js[0], np.vstack([Js[1], Js[1]]), Js[2]], ys, h),
+                                    DimensionError, r"`ydots\[1\]` must have shape \(2,\).*`Js\[1\]` has shape \(2, 4\)"),
+    "h of the wrong size": (lambda Js, ys, h: (Js, ys, h[:3]), DimensionError, r"`h` must have shape \(4,\)"),
+    "one task velocity missing": (lambda Js, ys, h: (Js, ys[:2], h), DimensionError,
+                                  r"`Js`, `ydots` and `Cs` must have one entry per task; got 3, 2 and 3"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_MULTITASK))
+def test_bad_per_call_data_after_the_memo_is_filled_raises_the_full_paths_error(rng, case):
+    Js, ydots, Cs, W, h = _tasks(rng)
+    ref = normal_truth(Js, ydots, Cs, W, h)
+    _close(multitask_ik(Js, ydots, Cs, W, h), ref)  # weights memoised
+    make, exc, msg = BAD_MULTITASK[case]
+    bJs, bys, bh = make(Js, ydots, h)
+    args = list(bJs) + list(bys) + [bh] + Cs + [W]
+    before = [np.array(a, copy=True) for a in args]
+    with pytest.raises(exc, match=msg):
+        multitask_ik(bJs, bys, Cs, W, bh)
+    for a, b in zip(args, before):
+        np.testing.assert_array_equal(a, b)
+    _close(multitask_ik(Js, ydots, Cs, W, h), ref)  # nothing left behind
+
+
+BAD_SINGLE = {
+    "NaN in J": (lambda J, y, h: (_nan(J, (1, 0)), y, h), InputError, r"`J\[1, 0\]` is NaN"),
+    "Inf in the target": (lambda J, y, h: (J, _nan(y, 0, np.inf), h), InputError, r"`{y}\[0\]` is infinite"),
+    "NaN in h": (lambda J, y, h: (J, y, _nan(h, 4)), InputError, r"`h\[4\]` is NaN"),
+    "complex J": (lambda J, y, h: (J * (1 + 0j), y, h), InputError, r"`J` must be real numeric data"),
+    "target of the wrong size": (lambda J, y, h: (J, y[:1], h), DimensionError, r"`{y}` must have shape \(2,\)"),
+    "J with a column too many": (lambda J, y, h: (np.hstack([J, J[:, :1]]), y, h), DimensionError,
+                                 r"`W` must have shape \(6, 6\)"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_SINGLE))
+@pytest.mark.parametrize("law,yname", [(regularized_ik, "ydot"), (quadratic_loss_minimizer, "y")],
+                         ids=["regularized_ik", "quadratic_loss_minimizer"])
+def test_single_task_bad_data_after_the_memo_is_filled(rng, case, law, yname):
+    J, y, C, W, h = rng.standard_normal((2, 5)), rng.standard_normal(2), random_spd(rng, 2), random_spd(rng, 5), \
+        rng.standard_normal(5)
+    ref = lstsq_truth([J], [y], [C], W, h)
+    _close(law(J, y, W, C, h), ref)
+    make, exc, msg = BAD_SINGLE[case]
+    bJ, by, bh = make(J, y, h)
+    args = [bJ, by, bh, C, W]
+    before = [a.copy() for a in args]
+    with pytest.raises(exc, match=msg.format(y=yname)):
+        law(bJ, by, W, C, bh)
+    for a, b in zip(args, before):
+        np.testing.assert_array_equal(a, b)
+    _close(law(J, y, W, C, h), ref)
