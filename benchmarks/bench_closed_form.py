@@ -8,10 +8,13 @@ interleaved loop:
 
 * ``bare solve``: ``numpy.linalg.solve(A, b)`` of the step's 7 x 7 normal equations (A, b prebuilt);
 * ``multitask_ik``: ``qpcontrol.multitask_ik(Js, ydots, Cs, W)`` (eq. 89), validation included;
+* the same with ``W`` scaled by a factor within round-off of 1, different at every call, so the
+  memo of validated weights misses every time (the cost of the first call with new weights);
 * ``regularized_ik``: ``qpcontrol.regularized_ik(J, ydot, W, C)`` (eq. 84) on the 6-row pose task;
 * ``quadratic_loss_minimizer``: the same data through eq. (69).
 
-Every answer is checked against the bare solve before its time is reported.  Median microseconds
+Every answer is compared with ``numpy.linalg.lstsq`` of the whitened stacked system (the max relative
+difference is printed; the bare solve's too, for scale) before the timing.  Median microseconds
 per call over ``--calls`` calls; the ratios are to the bare solve measured in the same run.
 
     python benchmarks/bench_closed_form.py [--calls 20000] [--configs 50]
@@ -53,20 +56,31 @@ def main() -> None:
             b += Ji.T @ np.linalg.solve(C, y)
         A6 = W + J.T @ np.linalg.solve(C6, J)
         b6 = J.T @ np.linalg.solve(C6, np.concatenate(ys[:2]))
-        data.append((J, ys, A, b, A6, b6))
+        # the reference: least squares on the whitened stack (the covariances and W are diagonal here)
+        rows = [J[:3] / np.sqrt(np.diag(C_POS))[:, None], J[3:] / np.sqrt(np.diag(C_ORI))[:, None],
+                I7 / np.sqrt(np.diag(C_POST))[:, None], np.sqrt(W)]
+        rhs = [ys[0] / np.sqrt(np.diag(C_POS)), ys[1] / np.sqrt(np.diag(C_ORI)), ys[2] / np.sqrt(np.diag(C_POST)),
+               np.zeros(7)]
+        ref3 = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+        ref1 = np.linalg.lstsq(np.vstack(rows[:2] + rows[3:]), np.concatenate(rhs[:2] + rhs[3:]), rcond=None)[0]
+        data.append((J, ys, A, b, A6, b6, ref3, ref1))
 
+    fresh = iter(1.0 + 1e-15 * np.arange(1, 10 ** 7))  # W's bytes change, its value (to round-off) does not
     methods = {
         "bare numpy.linalg.solve, 7x7 normal equations": lambda d: np.linalg.solve(d[2], d[3]),
         "multitask_ik (89), 3 tasks": lambda d: qc.multitask_ik([d[0][:3], d[0][3:], I7], d[1], Cs, W),
+        "multitask_ik, a new W every call (memo miss)": lambda d: qc.multitask_ik(
+            [d[0][:3], d[0][3:], I7], d[1], Cs, W * next(fresh)),
         "regularized_ik (84), 6-row pose task": lambda d: qc.regularized_ik(d[0], np.concatenate(d[1][:2]), W, C6),
         "quadratic_loss_minimizer (69), same data": lambda d: qc.quadratic_loss_minimizer(
             d[0], np.concatenate(d[1][:2]), W, C6),
     }
     truth = {
-        "bare numpy.linalg.solve, 7x7 normal equations": lambda d: np.linalg.solve(d[2], d[3]),
-        "multitask_ik (89), 3 tasks": lambda d: np.linalg.solve(d[2], d[3]),
-        "regularized_ik (84), 6-row pose task": lambda d: np.linalg.solve(d[4], d[5]),
-        "quadratic_loss_minimizer (69), same data": lambda d: np.linalg.solve(d[4], d[5]),
+        "bare numpy.linalg.solve, 7x7 normal equations": lambda d: d[6],
+        "multitask_ik (89), 3 tasks": lambda d: d[6],
+        "multitask_ik, a new W every call (memo miss)": lambda d: d[6],
+        "regularized_ik (84), 6-row pose task": lambda d: d[7],
+        "quadratic_loss_minimizer (69), same data": lambda d: d[7],
     }
     errs = {}
     for name, fn in methods.items():  # check every answer first (and warm every cache)
@@ -84,7 +98,7 @@ def main() -> None:
     base = med["bare numpy.linalg.solve, 7x7 normal equations"]
     print(f"Closed-form IK laws, Panda Jacobians at {len(data)} configurations, {args.calls} calls each "
           f"(median per call, interleaved)")
-    print(f"{'method':50s} {'us/call':>9s} {'/solve':>8s}  max rel diff to a dense solve")
+    print(f"{'method':50s} {'us/call':>9s} {'/solve':>8s}  max rel diff to lstsq")
     for name in methods:
         print(f"{name:50s} {med[name] * 1e6:9.2f} {med[name] / base:8.2f}  {errs[name]:.1e}")
 

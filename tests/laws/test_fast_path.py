@@ -125,6 +125,29 @@ def test_other_calls_take_the_full_path_and_agree(rng, monkeypatch):
     assert len(full) == 4  # the plain float64 call did not
 
 
+def test_pickled_big_endian_and_large_inputs(rng, monkeypatch):
+    """Unpickled arrays (a float64 dtype that is not numpy's singleton) take the fast path; big-endian arrays and
+    problems beyond MAX_SIZE take the full path; every answer is brute force's."""
+    import pickle
+
+    Js, ydots, Cs, W, h = _tasks(rng)
+    ref = normal_truth(Js, ydots, Cs, W, h)
+    loaded = pickle.loads(pickle.dumps((Js, ydots, Cs, W, h)))
+    assert loaded[3].dtype is not np.dtype(np.float64)
+    full = []
+    real = mt._tasks
+    monkeypatch.setattr(mt, "_tasks", lambda *a, **k: full.append(1) or real(*a, **k))
+    _close(multitask_ik(*loaded), ref)
+    assert full == []
+    _close(multitask_ik([J.astype(">f8") for J in Js], ydots, [C.astype(">f8") for C in Cs], W.astype(">f8"), h),
+           ref)
+    assert full == [1]
+    n = fp.MAX_SIZE + 1
+    big = _tasks(rng, (n,), n)
+    _close(multitask_ik(*big), normal_truth(*big))
+    assert full == [1, 1] and len(fp._STACKS) == 1
+
+
 # --------------------------------------------------------------------------- the memo
 def test_same_bytes_skip_validation_and_a_mutated_weight_is_validated_again(rng, monkeypatch):
     Js, ydots, Cs, W, h = _tasks(rng)

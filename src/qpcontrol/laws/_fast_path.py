@@ -10,7 +10,8 @@ of the full path while skipping the repeated work:
   keyed by the weights' *content* (shape and bytes of float64 arrays), never their identity: a
   weight mutated in place has other bytes, misses the memo and is validated again.  Entries are
   built only after the full validation (:func:`~qpcontrol.laws._loss_kernels.check_weight`)
-  succeeded, hold only copies (read-only), and the memo is bounded (:data:`MEMO_SIZE` entries).
+  succeeded, hold only copies (read-only), and the memo is bounded (:data:`MEMO_SIZE` entries,
+  problems up to :data:`MAX_SIZE` joints and task rows; larger ones always take the full path).
 * **Optimistic checks, full validation as the fallback.**  The fast path accepts only plain
   float64 ``ndarray`` inputs of exactly the expected shapes, checks the finiteness of the
   per-call data by one sum (any NaN or infinity makes the sum non-finite), and the solve's
@@ -39,24 +40,27 @@ from dataclasses import dataclass
 from typing import Any, Hashable
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from ..exceptions import QPControlError
 from ._loss_kernels import check_weight
 
-__all__ = ["MEMO_SIZE", "ContentMemo", "WhitenedStack", "DualFactors", "multitask_fast", "soft_fast", "clear_memo"]
+__all__ = ["MEMO_SIZE", "MAX_SIZE", "ContentMemo", "WhitenedStack", "DualFactors", "multitask_fast", "soft_fast", "clear_memo"]
 
 F64 = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
 _dposv = lapack.dposv
 _dtrtri = lapack.dtrtri
+_dpotrf = lapack.dpotrf
 _isfinite = math.isfinite
 _ndarray = np.ndarray
 
 #: the number of weight combinations remembered (least recently used evicted first).
 MEMO_SIZE = 32
+#: the largest ``n`` and ``sum d_i`` the fast path takes: it saves per-call overhead, which only small
+#: problems notice, and it bounds the memo's memory (a key holds the weights' bytes).
+MAX_SIZE = 64
 
 
 class ContentMemo:
@@ -151,14 +155,13 @@ def clear_memo() -> None:
 
 def _inverse_factor(C: F64) -> F64 | None:
     r""":math:`L^{-1}` of the Cholesky factor :math:`C = L L^\top` of a validated SPD ``C`` (``None`` on failure)."""
-    try:
-        L = np.linalg.cholesky(C)
-    except np.linalg.LinAlgError:
+    L, info = _dpotrf(C, lower=1, clean=1)  # the strict upper triangle zeroed
+    if info != 0:
         return None
     Linv, info = _dtrtri(L, lower=1)
-    if info != 0 or not np.all(np.isfinite(Linv)):
+    if info != 0 or not _isfinite(Linv.sum()):
         return None
-    return np.tril(Linv)
+    return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
 
 def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
@@ -174,7 +177,9 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
     dims = tuple(C.shape[0] for C in Cv)
     ends = np.cumsum(dims)
     rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
-    whiten = np.ascontiguousarray(sla.block_diag(*factors), dtype=np.float64)
+    whiten = np.zeros((int(ends[-1]), int(ends[-1])))
+    for r, f in zip(rows, factors):
+        whiten[r, r] = f
     whiten.setflags(write=False)
     Wv = np.ascontiguousarray(Wv)
     Wv.setflags(write=False)
@@ -185,12 +190,16 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | None:
     """The content key of the weights (shapes and bytes), or ``None`` unless all are 2-D float64 ndarrays."""
     key: list[Any] = []
+    rows = 0
     for C in Cs:
-        if type(C) is not _ndarray or C.dtype is not _F64 or C.ndim != 2:
+        if type(C) is not _ndarray or C.dtype != _F64 or C.ndim != 2:
+            return None
+        rows += C.shape[0]
+        if rows > MAX_SIZE:
             return None
         key.append(C.shape)
         key.append(C.tobytes())
-    if type(W) is not _ndarray or W.dtype is not _F64 or W.ndim != 2:
+    if type(W) is not _ndarray or W.dtype != _F64 or W.ndim != 2 or W.shape[0] > MAX_SIZE:
         return None
     key.append(W.shape)
     key.append(W.tobytes())
@@ -223,14 +232,14 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
         return None
     M = np.empty((D, n + 1))
     for rows, (jshape, yshape), J, y in zip(st.rows, st.shapes, Js, ydots):
-        if (type(J) is not _ndarray or J.dtype is not _F64 or J.shape != jshape
-                or type(y) is not _ndarray or y.dtype is not _F64 or y.shape != yshape):
+        if (type(J) is not _ndarray or J.dtype != _F64 or J.shape != jshape
+                or type(y) is not _ndarray or y.dtype != _F64 or y.shape != yshape):
             return None
         M[rows, :n] = J
         M[rows, n] = y
     total = M.sum()  # NaN or an infinity anywhere makes the sum non-finite (IEEE), whatever the BLAS
     if h is not None:
-        if type(h) is not _ndarray or h.dtype is not _F64 or h.shape != (n,):
+        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
         total += h.sum()
     if not _isfinite(total):
@@ -268,7 +277,7 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
     The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses.  Never raises,
     never writes to its inputs.
     """
-    if type(J) is not _ndarray or J.dtype is not _F64 or J.ndim != 2:
+    if type(J) is not _ndarray or J.dtype != _F64 or J.ndim != 2:
         return None
     d, n = J.shape
     if d >= n:
@@ -283,12 +292,12 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
         if f is None:
             return None
         _STACKS.put(key, f)
-    if (f.C.shape[0] != d or f.U.shape[0] != n or type(y) is not _ndarray or y.dtype is not _F64
+    if (f.C.shape[0] != d or f.U.shape[0] != n or type(y) is not _ndarray or y.dtype != _F64
             or y.shape != (d,)):
         return None
     total = J.sum() + y.sum()
     if h is not None:
-        if type(h) is not _ndarray or h.dtype is not _F64 or h.shape != (n,):
+        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
         total += h.sum()
     if not _isfinite(total):
