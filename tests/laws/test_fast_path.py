@@ -210,8 +210,8 @@ def test_memo_entries_are_read_only_copies(rng):
     Js, ydots, Cs, W, h = _tasks(rng)
     multitask_ik(Js, ydots, Cs, W, h)
     (st,) = fp._STACKS._items.values()
-    assert not st.whiten.flags.writeable and not st.W.flags.writeable
-    assert not any(np.shares_memory(st.W, a) for a in Cs + [W])
+    assert not st.whiten.flags.writeable and not st.template.flags.writeable
+    assert not any(np.shares_memory(m, a) for m in (st.whiten, st.template) for a in Cs + [W])
 
 
 # --------------------------------------------------------------------------- bad input through the fast path

@@ -20,12 +20,18 @@ of the full path while skipping the repeated work:
   as it always did (or computes the answer the slow way, e.g. after an overflow).  The fast path
   never raises and never writes to its inputs.
 
-The arithmetic, with :math:`C_i = L_i L_i^\top` (memoised :math:`L_i^{-1}`) and the stack
-:math:`M = [J \;|\; \dot y]` of (90): :math:`\tilde M = \operatorname{blockdiag}(L_i^{-1}) M`,
-:math:`G = \tilde M^\top \tilde M`, whose blocks are
-:math:`\sum_i J_i^\top C_i^{-1} J_i` and :math:`\sum_i J_i^\top C_i^{-1}\dot y_i`; then (89)
-is one LAPACK ``dposv`` of :math:`(G_{JJ} + W)\,\dot q = G_{Jy} + Wh`.  The same normal
-equations as the full path's sum form, formed from the whitened stack in two matrix products.
+The arithmetic, with :math:`C_i = L_i L_i^\top`, :math:`W = L_W L_W^\top` (memoised
+:math:`L_i^{-1}` and :math:`L_W^\top`): the stack (90) of the tasks and of the metric,
+
+.. math::
+    M = \begin{pmatrix} J & \dot y \\ I_n & h \end{pmatrix},\qquad
+    \tilde M = \operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)\, M,\qquad
+    G = \tilde M^\top \tilde M,
+
+whose leading blocks are :math:`\sum_i J_i^\top C_i^{-1} J_i + W` and
+:math:`\sum_i J_i^\top C_i^{-1}\dot y_i + Wh` (the loss (88) is
+:math:`\|\tilde M (\dot q; -1)\|^2` up to a constant); then (89) is one LAPACK ``dposv``.
+The same normal equations as the full path's sum form, formed in two matrix products.
 
 A single task with fewer rows than joints (``d < n``) takes form (74) instead, as the full path
 does: with :math:`W = L L^\top` (memoised :math:`U = L^{-\top}`, :math:`W^{-1} = U U^\top`) and
@@ -113,10 +119,11 @@ class WhitenedStack:
         Task sizes :math:`d_i` (the sizes of the ``C_i``).
     rows : tuple of slice
         Rows of task ``i`` in the stack (90).
-    whiten : ndarray, shape (sum d_i, sum d_i)
-        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1})`, :math:`C_i = L_i L_i^\top` (read-only).
-    W : ndarray, shape (n, n)
-        The validated (symmetrised) ``W`` (read-only).
+    whiten : ndarray, shape (sum d_i + n, sum d_i + n)
+        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)`, :math:`C_i = L_i L_i^\top`,
+        :math:`W = L_W L_W^\top` (read-only).
+    template : ndarray, shape (sum d_i + n, n + 1)
+        The stack :math:`M` with zero task rows and :math:`(I_n \;|\; 0)` below (read-only).
     shapes : tuple of tuple
         ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
     """
@@ -125,7 +132,7 @@ class WhitenedStack:
     dims: tuple[int, ...]
     rows: tuple[slice, ...]
     whiten: F64
-    W: F64
+    template: F64
     shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
 
 
@@ -172,19 +179,23 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
     except QPControlError:
         return None
     factors = [_inverse_factor(C) for C in Cv]
-    if any(f is None for f in factors):
+    Lw, info = _dpotrf(Wv, lower=1, clean=1)
+    if info != 0 or any(f is None for f in factors):
         return None
+    n = Wv.shape[0]
     dims = tuple(C.shape[0] for C in Cv)
     ends = np.cumsum(dims)
+    D = int(ends[-1])
     rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
-    whiten = np.zeros((int(ends[-1]), int(ends[-1])))
+    whiten = np.zeros((D + n, D + n))
     for r, f in zip(rows, factors):
         whiten[r, r] = f
+    whiten[D:, D:] = Lw.T
+    template = np.zeros((D + n, n + 1))
+    template[D:, :n] = np.eye(n)
     whiten.setflags(write=False)
-    Wv = np.ascontiguousarray(Wv)
-    Wv.setflags(write=False)
-    n = Wv.shape[0]
-    return WhitenedStack(n, dims, rows, whiten, Wv, tuple(((d, n), (d,)) for d in dims))
+    template.setflags(write=False)
+    return WhitenedStack(n, dims, rows, whiten, template, tuple(((d, n), (d,)) for d in dims))
 
 
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | None:
@@ -227,10 +238,10 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
             return None
         _STACKS.put(key, st)
     n = st.n
-    D = st.whiten.shape[0]
+    D = st.template.shape[0] - n
     if sum_form_only and D < n:
         return None
-    M = np.empty((D, n + 1))
+    M = st.template.copy()
     for rows, (jshape, yshape), J, y in zip(st.rows, st.shapes, Js, ydots):
         if (type(J) is not _ndarray or J.dtype != _F64 or J.shape != jshape
                 or type(y) is not _ndarray or y.dtype != _F64 or y.shape != yshape):
@@ -241,14 +252,13 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
     if h is not None:
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
+        M[D:, n] = h
         total += h.sum()
     if not _isfinite(total):
         return None
     Mw = st.whiten @ M
-    G = Mw.T @ Mw  # symmetric: row n is the contiguous copy of column n
-    A = G[:n, :n] + st.W
-    b = G[n, :n] if h is None else G[n, :n] + st.W @ h
-    _, x, info = _dposv(A.T, b, overwrite_a=1)  # A symmetric: A.T is the Fortran-ordered A, no copy
+    G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
+    _, x, info = _dposv(G[:n, :n], G[n, :n])
     if info != 0 or not _isfinite(x.sum()):
         return None
     return x
