@@ -148,6 +148,26 @@ def test_pickled_big_endian_and_large_inputs(rng, monkeypatch):
     assert full == [1, 1] and len(fp._STACKS) == 1
 
 
+@pytest.mark.parametrize("case", ["empty task", "n=0", "1x1"])
+def test_degenerate_sizes_agree_with_brute_force_and_print_nothing(rng, capfd, case):
+    """An empty task or W never reaches LAPACK through the fast path (xerbla would print, f2py would raise)."""
+    Js, ydots, Cs, W = {
+        "empty task": ([rng.standard_normal((0, 3)), rng.standard_normal((2, 3))], [np.zeros(0), rng.standard_normal(2)],
+                       [np.zeros((0, 0)), random_spd(rng, 2)], random_spd(rng, 3)),
+        "n=0": ([np.zeros((2, 0))], [rng.standard_normal(2)], [random_spd(rng, 2)], np.zeros((0, 0))),
+        "1x1": ([np.full((1, 1), 2.0)], [np.ones(1)], [np.full((1, 1), 0.5)], np.full((1, 1), 3.0)),
+    }[case]
+    n = W.shape[0]
+    truth = np.linalg.solve(W + sum(J.T @ inv(C) @ J for J, C in zip(Js, Cs) if J.size),
+                            sum(J.T @ inv(C) @ y for J, y, C in zip(Js, ydots, Cs) if J.size)) if n else np.zeros(0)
+    for _ in range(2):
+        _close(multitask_ik(Js, ydots, Cs, W), truth)
+        _close(regularized_ik(Js[-1], ydots[-1], W, Cs[-1]), np.linalg.solve(
+            W + Js[-1].T @ inv(Cs[-1]) @ Js[-1], Js[-1].T @ inv(Cs[-1]) @ ydots[-1]) if n else np.zeros(0))
+    out = capfd.readouterr()
+    assert out.out == "" and out.err == ""
+
+
 # --------------------------------------------------------------------------- the memo
 def test_same_bytes_skip_validation_and_a_mutated_weight_is_validated_again(rng, monkeypatch):
     Js, ydots, Cs, W, h = _tasks(rng)

@@ -199,18 +199,18 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
 
 
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | None:
-    """The content key of the weights (shapes and bytes), or ``None`` unless all are 2-D float64 ndarrays."""
+    """The content key of the weights (shapes and bytes), or ``None`` unless all are non-empty 2-D float64 ndarrays."""
     key: list[Any] = []
     rows = 0
     for C in Cs:
-        if type(C) is not _ndarray or C.dtype != _F64 or C.ndim != 2:
-            return None
+        if type(C) is not _ndarray or C.dtype != _F64 or C.ndim != 2 or C.shape[0] == 0:
+            return None  # (an empty task or W would reach LAPACK with an illegal size: the full path takes it)
         rows += C.shape[0]
         if rows > MAX_SIZE:
             return None
         key.append(C.shape)
         key.append(C.tobytes())
-    if type(W) is not _ndarray or W.dtype != _F64 or W.ndim != 2 or W.shape[0] > MAX_SIZE:
+    if type(W) is not _ndarray or W.dtype != _F64 or W.ndim != 2 or not 0 < W.shape[0] <= MAX_SIZE:
         return None
     key.append(W.shape)
     key.append(W.tobytes())
