@@ -70,29 +70,37 @@ MAX_SIZE = 64
 
 
 class ContentMemo:
-    """A bounded LRU mapping.
+    """A bounded LRU mapping that answers a repeat of the last key without hashing it.
 
-    Safe under concurrent callers without a lock: each step is one atomic dict operation, and an
-    entry evicted by another thread between two of them is simply a miss (recomputed).
+    A control loop asks for the same key at every step: comparing it with the last one found
+    (shapes, then bytes by ``memcmp``) is cheaper than hashing fresh ``bytes`` objects and
+    reordering the LRU list.  Safe under concurrent callers without a lock: each step is one
+    atomic operation, and an entry evicted by another thread meanwhile is simply a miss (recomputed).
     """
 
     def __init__(self, size: int = MEMO_SIZE):
         self.size = size
         self._items: OrderedDict[Hashable, Any] = OrderedDict()
+        self._last: tuple[Hashable, Any] | None = None
 
     def get(self, key: Hashable) -> Any:
         """The value stored under ``key`` (marked most recently used), or ``None``."""
+        last = self._last
+        if last is not None and last[0] == key:
+            return last[1]
         value = self._items.get(key)
         if value is not None:
             try:
                 self._items.move_to_end(key)
             except KeyError:  # evicted by another thread meanwhile: still a valid value
                 pass
+            self._last = (key, value)
         return value
 
     def put(self, key: Hashable, value: Any) -> None:
         """Store ``value`` under ``key``, evicting the least recently used entries beyond ``size``."""
         self._items[key] = value
+        self._last = (key, value)
         while len(self._items) > self.size:
             try:
                 self._items.popitem(last=False)
@@ -101,6 +109,7 @@ class ContentMemo:
 
     def clear(self) -> None:
         """Forget every entry."""
+        self._last = None
         self._items.clear()
 
     def __len__(self) -> int:
