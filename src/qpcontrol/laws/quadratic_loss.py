@@ -116,6 +116,13 @@ def quadratic_loss_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayL
         If ``W`` or ``C`` is not symmetric positive definite.
     InputError
         On NaN or infinite data or a non-symmetric weight.
+
+    Notes
+    -----
+    Plain float64 arrays with a ``W`` and ``C`` seen before take the fast path of
+    :mod:`qpcontrol.laws._fast_path` (weights validated and factored once, memoised by
+    content); every other call, and any the fast path cannot finish, runs the full validation,
+    so bad input raises the same error either way.
     """
     fast = soft_fast(J, y, W, C, h)  # memoised weights, full validation as the fallback
     if fast is not None:
