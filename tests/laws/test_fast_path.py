@@ -81,10 +81,13 @@ def test_multitask_fast_path_is_taken_and_equals_brute_force(rng, monkeypatch, d
     h = h if with_h else None
     Js[0] = np.asfortranarray(Js[0])  # the column-major layout of a buffer()-bound Jacobian
     _forbid(monkeypatch, mt, "_tasks")
+    answers = []
     for _ in range(2):  # the first call fills the memo, the second uses it
         got = multitask_ik(Js, ydots, Cs, W, h)
         _close(got, normal_truth(Js, ydots, Cs, W, h))
         _close(got, lstsq_truth(Js, ydots, Cs, W, h))
+        answers.append(got)
+    np.testing.assert_array_equal(answers[0], answers[1])  # a memo hit repeats the miss bit for bit
     assert len(fp._STACKS) == 1
 
 
@@ -310,3 +313,33 @@ def test_single_task_bad_data_after_the_memo_is_filled(rng, case, law, yname):
     for a, b in zip(args, before):
         np.testing.assert_array_equal(a, b)
     _close(law(J, y, W, C, h), ref)
+
+
+def test_concurrent_callers_with_a_tiny_memo_get_their_own_answers(rng, monkeypatch):
+    """Threads with different weights through a memo of 2 entries (constant eviction): each gets brute force's answer."""
+    import sys
+    import threading
+
+    monkeypatch.setattr(fp, "_STACKS", fp.ContentMemo(2))
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as possible
+    try:
+        cases = [_tasks(rng) for _ in range(5)]
+        truths = [normal_truth(*c) for c in cases]
+        errors: list[str] = []
+
+        def worker(k):
+            for _ in range(100):
+                got = multitask_ik(*cases[k])
+                if not np.allclose(got, truths[k], rtol=EXACT.rtol, atol=EXACT.atol):
+                    errors.append(f"thread {k}: {got} != {truths[k]}")
+
+        threads = [threading.Thread(target=worker, args=(k,)) for k in range(len(cases))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert errors == []
+    assert len(fp._STACKS) <= 2
