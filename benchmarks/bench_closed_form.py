@@ -10,6 +10,7 @@ interleaved loop:
 * ``multitask_ik``: ``qpcontrol.multitask_ik(Js, ydots, Cs, W)`` (eq. 89), validation included;
 * the same with ``W`` scaled by a factor within round-off of 1, different at every call, so the
   memo of validated weights misses every time (the cost of the first call with new weights);
+* ``multitask_ik`` on the position and orientation tasks only (6 rows < 7 joints: form (74));
 * ``regularized_ik``: ``qpcontrol.regularized_ik(J, ydot, W, C)`` (eq. 84) on the 6-row pose task;
 * ``quadratic_loss_minimizer``: the same data through eq. (69).
 
@@ -71,6 +72,8 @@ def main() -> None:
         "multitask_ik (89), 3 tasks": lambda d: qc.multitask_ik([d[0][:3], d[0][3:], I7], d[1], Cs, W),
         "multitask_ik, a new W every call (memo miss)": lambda d: qc.multitask_ik(
             [d[0][:3], d[0][3:], I7], d[1], Cs, W * next(fresh)),
+        "multitask_ik, position + orientation (form 74)": lambda d: qc.multitask_ik(
+            [d[0][:3], d[0][3:]], d[1][:2], Cs[:2], W),
         "regularized_ik (84), 6-row pose task": lambda d: qc.regularized_ik(d[0], np.concatenate(d[1][:2]), W, C6),
         "quadratic_loss_minimizer (69), same data": lambda d: qc.quadratic_loss_minimizer(
             d[0], np.concatenate(d[1][:2]), W, C6),
@@ -79,6 +82,7 @@ def main() -> None:
         "bare numpy.linalg.solve, 7x7 normal equations": lambda d: d[6],
         "multitask_ik (89), 3 tasks": lambda d: d[6],
         "multitask_ik, a new W every call (memo miss)": lambda d: d[6],
+        "multitask_ik, position + orientation (form 74)": lambda d: d[7],
         "regularized_ik (84), 6-row pose task": lambda d: d[7],
         "quadratic_loss_minimizer (69), same data": lambda d: d[7],
     }

@@ -74,8 +74,9 @@ def _forbid(monkeypatch, module, name):
 
 # --------------------------------------------------------------------------- taken, and exact
 @pytest.mark.parametrize("with_h", [False, True], ids=["h=None", "h"])
-@pytest.mark.parametrize("dims,n,scale", [((2, 1, 3), 4, 1.0), ((3, 3, 7), 7, 1e-4), ((5,), 3, 1.0)],
-                         ids=["3 tasks", "panda-like", "one task"])
+@pytest.mark.parametrize("dims,n,scale", [((2, 1, 3), 4, 1.0), ((3, 3, 7), 7, 1e-4), ((5,), 3, 1.0),
+                                         ((3, 3), 7, 1e-4), ((1, 1), 5, 1.0)],
+                         ids=["3 tasks", "panda-like", "one task", "pose only (74)", "two rows (74)"])
 def test_multitask_fast_path_is_taken_and_equals_brute_force(rng, monkeypatch, dims, n, scale, with_h):
     Js, ydots, Cs, W, h = _tasks(rng, dims, n, scale)
     h = h if with_h else None
@@ -260,25 +261,26 @@ BAD_MULTITASK = {
     "string velocity": (lambda Js, ys, h: (Js, [ys[0], np.array(["a"]), ys[2]], h), InputError,
                         r"`ydots\[1\]` must be real numeric data"),
     "Jacobian with too few columns": (lambda Js, ys, h: ([Js[0], Js[1][:, :3], Js[2]], ys, h), DimensionError,
-                                      r"`Js\[1\]` must have shape \(\*, 4\).*`Js\[0\]` has 4 columns"),
+                                      r"`Js\[1\]` must have shape \(\*, {n}\).*`Js\[0\]` has {n} columns"),
     "Jacobian with too many rows": (lambda Js, ys, h: ([Js[0], np.vstack([Js[1], Js[1]]), Js[2]], ys, h),
-                                    DimensionError, r"`ydots\[1\]` must have shape \(2,\).*`Js\[1\]` has shape \(2, 4\)"),
-    "h of the wrong size": (lambda Js, ys, h: (Js, ys, h[:3]), DimensionError, r"`h` must have shape \(4,\)"),
+                                    DimensionError, r"`ydots\[1\]` must have shape \(2,\).*`Js\[1\]` has shape \(2, {n}\)"),
+    "h of the wrong size": (lambda Js, ys, h: (Js, ys, h[:3]), DimensionError, r"`h` must have shape \({n},\)"),
     "one task velocity missing": (lambda Js, ys, h: (Js, ys[:2], h), DimensionError,
                                   r"`Js`, `ydots` and `Cs` must have one entry per task; got 3, 2 and 3"),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD_MULTITASK))
-def test_bad_per_call_data_after_the_memo_is_filled_raises_the_full_paths_error(rng, case):
-    Js, ydots, Cs, W, h = _tasks(rng)
+@pytest.mark.parametrize("dims,n", [((2, 1, 3), 4), ((2, 1, 1), 5)], ids=["sum form", "stacked form (74)"])
+def test_bad_per_call_data_after_the_memo_is_filled_raises_the_full_paths_error(rng, case, dims, n):
+    Js, ydots, Cs, W, h = _tasks(rng, dims, n)
     ref = normal_truth(Js, ydots, Cs, W, h)
     _close(multitask_ik(Js, ydots, Cs, W, h), ref)  # weights memoised
     make, exc, msg = BAD_MULTITASK[case]
     bJs, bys, bh = make(Js, ydots, h)
     args = list(bJs) + list(bys) + [bh] + Cs + [W]
     before = [np.array(a, copy=True) for a in args]
-    with pytest.raises(exc, match=msg):
+    with pytest.raises(exc, match=msg.format(n=n)):
         multitask_ik(bJs, bys, Cs, W, bh)
     for a, b in zip(args, before):
         np.testing.assert_array_equal(a, b)

@@ -33,9 +33,10 @@ whose leading blocks are :math:`\sum_i J_i^\top C_i^{-1} J_i + W` and
 :math:`\|\tilde M (\dot q; -1)\|^2` up to a constant); then (89) is one LAPACK ``dposv``.
 The same normal equations as the full path's sum form, formed in two matrix products.
 
-A single task with fewer rows than joints (``d < n``) takes form (74) instead, as the full path
-does: with :math:`W = L L^\top` (memoised :math:`U = L^{-\top}`, :math:`W^{-1} = U U^\top`) and
-:math:`B = J U`, :math:`q = h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, one ``(d, d)`` ``dposv``.
+Fewer task rows than joints (:math:`d = \sum d_i < n`) take the stacked form (74) instead, as
+the full path's ``auto`` does: with :math:`W = L L^\top` (memoised :math:`U = L^{-\top}`,
+:math:`W^{-1} = U U^\top`), :math:`C = \operatorname{blockdiag}(C_i)` and :math:`B = J U`,
+:math:`q = h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, one ``(d, d)`` ``dposv``.
 """
 
 from __future__ import annotations
@@ -147,18 +148,27 @@ class WhitenedStack:
 
 @dataclass(frozen=True)
 class DualFactors:
-    r"""Validated weights of the single-task form (74), with the factor of :math:`W^{-1}`.
+    r"""Validated weights of the stacked form (74) (:math:`\sum d_i < n`), with the factor of :math:`W^{-1}`.
 
     Attributes
     ----------
+    n : int
+        Number of joints (the size of ``W``).
+    rows : tuple of slice
+        Rows of task ``i`` in the stack (90).
     U : ndarray, shape (n, n)
         :math:`L^{-\top}` for :math:`W = L L^\top`, so :math:`W^{-1} = U U^\top` (read-only).
-    C : ndarray, shape (d, d)
-        The validated (symmetrised) ``C`` (read-only).
+    C : ndarray, shape (sum d_i, sum d_i)
+        :math:`\operatorname{blockdiag}(C_1, \dots, C_m)` of the validated (symmetrised) ``C_i`` (read-only).
+    shapes : tuple of tuple
+        ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
     """
 
+    n: int
+    rows: tuple[slice, ...]
     U: F64
     C: F64
+    shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
 
 
 _STACKS = ContentMemo(MEMO_SIZE)
@@ -193,9 +203,8 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
         return None
     n = Wv.shape[0]
     dims = tuple(C.shape[0] for C in Cv)
-    ends = np.cumsum(dims)
-    D = int(ends[-1])
-    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
+    D = sum(dims)
+    rows, shapes = _rows_and_shapes(dims, n)
     whiten = np.zeros((D + n, D + n))
     for r, f in zip(rows, factors):
         whiten[r, r] = f
@@ -204,16 +213,20 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
     template[D:, :n] = np.eye(n)
     whiten.setflags(write=False)
     template.setflags(write=False)
-    return WhitenedStack(n, dims, rows, whiten, template, tuple(((d, n), (d,)) for d in dims))
+    return WhitenedStack(n, dims, rows, whiten, template, shapes)
 
 
-def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | None:
-    """The content key of the weights (shapes and bytes), or ``None`` unless all are non-empty 2-D float64 ndarrays."""
+def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ...], int] | None:
+    r"""The content key of the weights (shapes and bytes) and :math:`\sum d_i`, or ``None``.
+
+    ``None`` unless all are non-empty 2-D float64 ndarrays of at most :data:`MAX_SIZE` rows in all
+    (an empty task or ``W`` would reach LAPACK with an illegal size: the full path takes it).
+    """
     key: list[Any] = []
     rows = 0
     for C in Cs:
         if type(C) is not _ndarray or C.dtype != _F64 or C.ndim != 2 or C.shape[0] == 0:
-            return None  # (an empty task or W would reach LAPACK with an illegal size: the full path takes it)
+            return None
         rows += C.shape[0]
         if rows > MAX_SIZE:
             return None
@@ -223,40 +236,53 @@ def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[Any, ...] | N
         return None
     key.append(W.shape)
     key.append(W.tobytes())
-    return tuple(key)
+    return tuple(key), rows
+
+
+def _rows_and_shapes(dims: tuple[int, ...], n: int) -> tuple[tuple[slice, ...], tuple[Any, ...]]:
+    ends = np.cumsum(dims)
+    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
+    return rows, tuple(((d, n), (d,)) for d in dims)
+
+
+def _fill(M: F64, rows: tuple[slice, ...], shapes: tuple[Any, ...], n: int, Js: Any, ydots: Any) -> bool:
+    """Copy ``[J_i | ydot_i]`` into the rows of ``M``; ``False`` unless each is a float64 ndarray of its shape."""
+    for r, (jshape, yshape), J, y in zip(rows, shapes, Js, ydots):
+        if (type(J) is not _ndarray or J.dtype != _F64 or J.shape != jshape
+                or type(y) is not _ndarray or y.dtype != _F64 or y.shape != yshape):
+            return False
+        M[r, :n] = J
+        M[r, n] = y
+    return True
 
 
 def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_only: bool) -> F64 | None:
     r"""Eq. (89) by the fast path, or ``None`` when the caller must run its full path.
 
-    ``sum_form_only``: return ``None`` when :math:`\sum d_i < n` (where the caller's ``auto``
-    form prefers the stacked form (74)).  Never raises, never writes to its inputs.
+    ``sum_form_only``: where :math:`\sum d_i < n`, compute the stacked form (74) instead, as the
+    caller's ``auto`` form does.  Never raises, never writes to its inputs.
     """
     if type(Js) not in (list, tuple) or type(ydots) not in (list, tuple) or type(Cs) not in (list, tuple):
         return None
     m = len(Js)
     if m == 0 or len(ydots) != m or len(Cs) != m:
         return None
-    key = _weights_key(Cs, W)
-    if key is None:
+    keyed = _weights_key(Cs, W)
+    if keyed is None:
         return None
+    key, D = keyed
+    n = W.shape[0]
+    if sum_form_only and D < n:
+        return _stacked_fast(key, Js, ydots, Cs, W, h)
     st = _STACKS.get(key)
     if st is None:
         st = _build_stack(Cs, W)
         if st is None:
             return None
         _STACKS.put(key, st)
-    n = st.n
-    D = st.template.shape[0] - n
-    if sum_form_only and D < n:
-        return None
     M = st.template.copy()
-    for rows, (jshape, yshape), J, y in zip(st.rows, st.shapes, Js, ydots):
-        if (type(J) is not _ndarray or J.dtype != _F64 or J.shape != jshape
-                or type(y) is not _ndarray or y.dtype != _F64 or y.shape != yshape):
-            return None
-        M[rows, :n] = J
-        M[rows, n] = y
+    if not _fill(M, st.rows, st.shapes, n, Js, ydots):
+        return None
     total = M.sum()  # NaN or an infinity anywhere makes the sum non-finite (IEEE), whatever the BLAS
     if h is not None:
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
@@ -273,57 +299,52 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
     return x
 
 
-def _build_dual(C: Any, W: Any) -> DualFactors | None:
-    """Validate ``C`` and ``W`` with the full checks and factor ``W``; ``None`` if any check fails."""
+def _build_dual(Cs: list[Any] | tuple[Any, ...], W: Any) -> DualFactors | None:
+    """Validate the weights with the full checks and factor ``W``; ``None`` if any check fails."""
     try:
-        Cv = check_weight(C, "C", C.shape[0])
+        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
         Wv = check_weight(W, "W", W.shape[0])
     except QPControlError:
         return None
     Linv = _inverse_factor(Wv)
     if Linv is None:
         return None
+    n = Wv.shape[0]
+    dims = tuple(C.shape[0] for C in Cv)
+    rows, shapes = _rows_and_shapes(dims, n)
+    Cb = np.zeros((sum(dims), sum(dims)))
+    for r, C in zip(rows, Cv):
+        Cb[r, r] = C
     U = np.ascontiguousarray(Linv.T)
-    Cv = np.ascontiguousarray(Cv)
     U.setflags(write=False)
-    Cv.setflags(write=False)
-    return DualFactors(U, Cv)
+    Cb.setflags(write=False)
+    return DualFactors(n, rows, U, Cb, shapes)
 
 
-def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
-    r"""The minimiser of (69) by the fast path, in form (72) if ``n <= d`` else (74); ``None``: run the full path.
-
-    The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses.  Never raises,
-    never writes to its inputs.
-    """
-    if type(J) is not _ndarray or J.dtype != _F64 or J.ndim != 2:
-        return None
-    d, n = J.shape
-    if d >= n:
-        return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=False)
-    wkey = _weights_key((C,), W)
-    if wkey is None:
-        return None
-    key = ("(74)",) + wkey
-    f = _STACKS.get(key)
+def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
+    r"""Form (74) of the stack (90): :math:`h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, :math:`B = JU`."""
+    dkey = ("(74)",) + key
+    f = _STACKS.get(dkey)
     if f is None:
-        f = _build_dual(C, W)
+        f = _build_dual(Cs, W)
         if f is None:
             return None
-        _STACKS.put(key, f)
-    if (f.C.shape[0] != d or f.U.shape[0] != n or type(y) is not _ndarray or y.dtype != _F64
-            or y.shape != (d,)):
+        _STACKS.put(dkey, f)
+    n = f.n
+    M = np.empty((f.C.shape[0], n + 1))
+    if not _fill(M, f.rows, f.shapes, n, Js, ydots):
         return None
-    total = J.sum() + y.sum()
+    total = M.sum()
     if h is not None:
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
         total += h.sum()
     if not _isfinite(total):
         return None
-    B = J @ f.U  # (d, n) = J L^-T
+    J = M[:, :n]
+    B = J @ f.U  # (D, n) = J L^-T
     S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
-    r = y if h is None else y - J @ h
+    r = M[:, n] if h is None else M[:, n] - J @ h
     _, z, info = _dposv(S.T, r, overwrite_a=1)
     if info != 0:
         return None
@@ -333,3 +354,12 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
     if not _isfinite(x.sum()):
         return None
     return x
+
+
+def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
+    r"""The minimiser of (69) by the fast path, in form (72) if ``n <= d`` else (74); ``None``: run the full path.
+
+    The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses (one task of
+    :func:`multitask_fast`).  Never raises, never writes to its inputs.
+    """
+    return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=True)
