@@ -156,7 +156,7 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
     -----
     A control loop's call (float64 arrays, the same ``Cs`` and ``W`` as before) takes the fast
     path of :mod:`qpcontrol.laws._fast_path`: the weights' validation and factors are memoised
-    by content, the sum form is one ``dposv`` of the whitened stack's normal equations.  Any
+    by content, and either form is one LAPACK ``dposv`` on the stacked tasks.  Any
     other call, and any call the fast path cannot finish, runs the full validation below, so
     every bad input raises the same error either way.
     """
