@@ -360,6 +360,18 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
     r"""The minimiser of (69) by the fast path, in form (72) if ``n <= d`` else (74); ``None``: run the full path.
 
     The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses (one task of
-    :func:`multitask_fast`).  Never raises, never writes to its inputs.
+    :func:`multitask_fast`), and like it in the residual form :math:`h + J^\sharp_{WC}(y - Jh)`.
+    Never raises, never writes to its inputs.
     """
-    return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=True)
+    if h is None:
+        return multitask_fast((J,), (y,), (C,), W, None, sum_form_only=True)
+    if (type(J) is not _ndarray or J.dtype != _F64 or J.ndim != 2 or type(y) is not _ndarray
+            or y.dtype != _F64 or y.shape != (J.shape[0],) or type(h) is not _ndarray or h.dtype != _F64
+            or h.shape != (J.shape[1],)):
+        return None
+    if J.shape[0] < J.shape[1]:  # (74) is computed in the residual form
+        return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=True)
+    if not _isfinite(h.sum()):  # (J h would hide an infinite h behind a zero column of J)
+        return None
+    step = multitask_fast((J,), (y - J @ h,), (C,), W, None, sum_form_only=True)  # J, y checked there
+    return None if step is None else h + step
