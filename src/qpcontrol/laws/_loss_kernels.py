@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
+from scipy.linalg import lapack
 from numpy.typing import NDArray
 
 from .._validation import as_matrix, as_symmetric, as_vector
@@ -29,6 +29,7 @@ __all__ = ["check_matrix", "check_vector", "check_weight", "check_h", "soft_args
            "hard_minimizer", "precision", "spd_solve"]
 
 F64 = NDArray[np.float64]
+_dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 
 
 def check_matrix(value: Any, name: str, shape: tuple[int | None, int | None], context: str = "") -> F64:
@@ -79,11 +80,24 @@ def soft_args(J: Any, y: Any, W: Any, C: Any, h: Any, *, jname: str = "J", yname
 
 
 def spd_solve(S: F64, B: F64, name: str) -> F64:
-    """Solve ``S X = B`` for symmetric positive definite ``S`` by Cholesky."""
-    try:
-        return sla.cho_solve(sla.cho_factor(S, lower=True), B)
-    except np.linalg.LinAlgError:
-        raise InputError(f"`{name}` is singular or not positive definite") from None
+    """Solve ``S X = B`` for symmetric positive definite ``S`` (its lower triangle) by Cholesky.
+
+    LAPACK ``dpotrf``/``dpotrs`` with ``info`` checked: the same factorisation as scipy's
+    ``cho_factor``/``cho_solve`` without their wrappers' cost (about 20 us of a 7 x 7 solve
+    here, against 2 us).  Non-finite data (an overflow in a product of validated inputs) is
+    rejected first: this LAPACK's ``dpotrf`` factors a NaN diagonal without complaint.
+    """
+    if S.shape[0] == 0:
+        return np.zeros(B.shape)
+    if not (np.isfinite(S).all() and np.isfinite(B).all()):
+        raise InputError(f"`{name}` or its right-hand side has NaN or infinite entries (an overflow?); "
+                         "expected finite data")
+    L, info = _dpotrf(S, lower=1)
+    if info == 0:
+        X, info = _dpotrs(L, B, lower=1)
+    if info != 0:
+        raise InputError(f"`{name}` is singular or not positive definite")
+    return X
 
 
 def precision(C: F64, name: str = "C") -> F64:
