@@ -14,8 +14,8 @@ of the full path while skipping the repeated work:
   problems up to :data:`MAX_SIZE` joints and task rows; larger ones always take the full path).
 * **Optimistic checks, full validation as the fallback.**  The fast path accepts only plain
   float64 ``ndarray`` inputs of exactly the expected shapes, checks the finiteness of the
-  per-call data by one sum (any NaN or infinity makes the sum non-finite), and the solve's
-  ``info`` and the finiteness of the answer.  Whenever anything is off it returns ``None`` and
+  per-call data before any arithmetic (so bad data raises no floating-point warning), and the
+  solve's ``info`` and the finiteness of the answer.  Whenever anything is off it returns ``None`` and
   the caller runs its full path, which raises the same typed error, naming the same argument,
   as it always did (or computes the answer the slow way, e.g. after an overflow).  The fast path
   never raises and never writes to its inputs.
@@ -41,7 +41,6 @@ the full path's ``auto`` does: with :math:`W = L L^\top` (memoised :math:`U = L^
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Hashable
@@ -60,8 +59,15 @@ _F64 = np.dtype(np.float64)
 _dposv = lapack.dposv
 _dtrtri = lapack.dtrtri
 _dpotrf = lapack.dpotrf
-_isfinite = math.isfinite
+_isfinite_ufunc = np.isfinite
 _ndarray = np.ndarray
+
+
+def _allfinite(a: F64) -> bool:
+    """No NaN or infinity in ``a`` (never a floating-point warning, unlike a sum of +inf and -inf)."""
+    return bool(_isfinite_ufunc(a).all())
+
+
 
 #: the number of weight combinations remembered (least recently used evicted first).
 MEMO_SIZE = 32
@@ -185,7 +191,7 @@ def _inverse_factor(C: F64) -> F64 | None:
     if info != 0:
         return None
     Linv, info = _dtrtri(L, lower=1)
-    if info != 0 or not _isfinite(Linv.sum()):
+    if info != 0 or not _allfinite(Linv):
         return None
     return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
@@ -283,18 +289,16 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
     M = st.template.copy()
     if not _fill(M, st.rows, st.shapes, n, Js, ydots):
         return None
-    total = M.sum()  # NaN or an infinity anywhere makes the sum non-finite (IEEE), whatever the BLAS
     if h is not None:
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
         M[D:, n] = h
-        total += h.sum()
-    if not _isfinite(total):
+    if not _allfinite(M):  # before any arithmetic: no floating-point warning, whatever the BLAS
         return None
     Mw = st.whiten @ M
     G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
     _, x, info = _dposv(G[:n, :n], G[n, :n])
-    if info != 0 or not _isfinite(x.sum()):
+    if info != 0 or not _allfinite(x):
         return None
     return x
 
@@ -334,13 +338,11 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     M = np.empty((f.C.shape[0], n + 1))
     if not _fill(M, f.rows, f.shapes, n, Js, ydots):
         return None
-    total = M.sum()
-    if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
-            return None
-        total += h.sum()
-    if not _isfinite(total):
+    if not _allfinite(M):
         return None
+    if h is not None:
+        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _allfinite(h):
+            return None
     J = M[:, :n]
     B = J @ f.U  # (D, n) = J L^-T
     S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
@@ -351,7 +353,7 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     x = f.U @ (B.T @ z)  # W^-1 J^T z
     if h is not None:
         x += h
-    if not _isfinite(x.sum()):
+    if not _allfinite(x):
         return None
     return x
 
@@ -371,7 +373,7 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
         return None
     if J.shape[0] < J.shape[1]:  # (74) is computed in the residual form
         return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=True)
-    if not _isfinite(h.sum()):  # (J h would hide an infinite h behind a zero column of J)
+    if not _allfinite(h):  # (J h would hide an infinite h behind a zero column of J)
         return None
     step = multitask_fast((J,), (y - J @ h,), (C,), W, None, sum_form_only=True)  # J, y checked there
     return None if step is None else h + step
