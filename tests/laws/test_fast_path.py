@@ -352,3 +352,19 @@ def test_concurrent_callers_with_a_tiny_memo_get_their_own_answers(rng, monkeypa
         sys.setswitchinterval(interval)
     assert errors == []
     assert len(fp._STACKS) <= 2
+
+
+def test_overflow_in_the_normal_equations_falls_back_to_the_full_paths_typed_error(rng):
+    """Finite data whose normal equations overflow: the fast path declines, the full path raises InputError."""
+    import warnings
+
+    Js, ydots, Cs, W, h = _tasks(rng)
+    multitask_ik(Js, ydots, Cs, W, h)  # weights memoised
+    huge = [1e200 * J for J in Js]
+    before = [a.copy() for a in huge]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow warnings, in either path
+        with pytest.raises(InputError, match=r"NaN or infinite entries \(an overflow\?\)"):
+            multitask_ik(huge, ydots, Cs, W, h)
+    for a, b in zip(huge, before):
+        np.testing.assert_array_equal(a, b)

@@ -14,8 +14,9 @@ of the full path while skipping the repeated work:
   problems up to :data:`MAX_SIZE` joints and task rows; larger ones always take the full path).
 * **Optimistic checks, full validation as the fallback.**  The fast path accepts only plain
   float64 ``ndarray`` inputs of exactly the expected shapes, checks the finiteness of the
-  per-call data before any arithmetic (so bad data raises no floating-point warning), and the
-  solve's ``info`` and the finiteness of the answer.  Whenever anything is off it returns ``None`` and
+  per-call data before any arithmetic (so bad data raises no floating-point warning), the
+  absence of overflow in the normal equations (in form (74): the finiteness of the answer)
+  and the solve's ``info``.  Whenever anything is off it returns ``None`` and
   the caller runs its full path, which raises the same typed error, naming the same argument,
   as it always did (or computes the answer the slow way, e.g. after an overflow).  The fast path
   never raises and never writes to its inputs.
@@ -297,8 +298,10 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
         return None
     Mw = st.whiten @ M
     G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
+    if not _allfinite(G):  # an overflow: the full path rejects it (this LAPACK factors an infinite diagonal)
+        return None
     _, x, info = _dposv(G[:n, :n], G[n, :n])
-    if info != 0 or not _allfinite(x):
+    if info != 0:
         return None
     return x
 
