@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._validation import as_scalar
 from ..exceptions import InputError, UnknownNameError
 from ..qp import QP, sqnorm
+from ._fast_path import soft_fast
 from ._loss_kernels import (
     check_matrix, check_vector, hard_args, hard_minimizer, precision, soft_args, soft_minimizer, spd_solve,
 )
@@ -115,7 +116,17 @@ def quadratic_loss_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayL
         If ``W`` or ``C`` is not symmetric positive definite.
     InputError
         On NaN or infinite data or a non-symmetric weight.
+
+    Notes
+    -----
+    Plain float64 arrays with a ``W`` and ``C`` seen before take the fast path of
+    :mod:`qpcontrol.laws._fast_path` (weights validated and factored once, memoised by
+    content); every other call, and any the fast path cannot finish, runs the full validation,
+    so bad input raises the same error either way.
     """
+    fast = soft_fast(J, y, W, C, h)  # memoised weights, full validation as the fallback
+    if fast is not None:
+        return fast
     Jm, ym, Wm, Cm, hm = soft_args(J, y, W, C, h)
     return soft_minimizer(Jm, ym, Wm, Cm, hm)
 
