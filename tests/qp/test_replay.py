@@ -123,6 +123,47 @@ def test_lq_qp_with_x0_parameter(rng, layout):
     assert prog.P is prog0.P and prog.C is prog0.C  # only l and u depend on x0: the matrices are shared
 
 
+def _mpc_window_qp(rng, N, n=4, m=2):
+    """The MPC window QP as :func:`~qpcontrol.mpc` builds it: every window datum and x0 a parameter."""
+    from qpcontrol import LQLimits
+    from qpcontrol.laws.lqg.qp import lq_qp
+
+    p = LQProblem(A=[np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(N)],
+                  a=0.1 * rng.standard_normal((N, n)), B=rng.standard_normal((N, n, m)),
+                  R=[random_spd(rng, n) for _ in range(N + 1)], r=rng.standard_normal((N + 1, n)),
+                  H=[random_spd(rng, m) for _ in range(N)])
+    lim = LQLimits(u_min=-0.5, u_max=0.5, x_min=-10.0).resolve(N, n, m)
+    qp = lq_qp(p, rng.standard_normal(n), "stagewise", lim,
+               frozenset({"A", "B", "a", "R", "r", "H", "u_min", "u_max", "x_min"}))
+
+    def update(r):
+        return {"A": np.eye(n) + 0.2 * r.standard_normal((N, n, n)), "B": r.standard_normal((N, n, m)),
+                "a": 0.1 * r.standard_normal((N, n)), "r": r.standard_normal((N + 1) * n),
+                "R": np.stack([random_spd(r, n) for _ in range(N + 1)]),
+                "H": np.stack([random_spd(r, m) for _ in range(N)]), "x0": r.standard_normal(n),
+                "u_min": -r.uniform(0.2, 1, N * m), "u_max": r.uniform(0.2, 1, N * m),
+                "x_min": -r.uniform(5, 20, (N + 1) * n)}
+    return qp, update
+
+
+@pytest.mark.parametrize("N", [7, 40], ids=["dense group", "sparse terms"])
+def test_mpc_window_qp_replays_with_the_general_compiles_stage_pattern(rng, N):
+    """Stage-wise parametric weights R_t, H_t keep their block-diagonal pattern: the replay serves the MPC QP
+    with exactly the pattern of the general compile (HPIPM's stage structure), over random updates."""
+    qp, update = _mpc_window_qp(rng, N)
+    prog = _check_updates(qp, update, rng)
+    ref = qp.compile(replay=False)
+    for name in ("P", "C"):
+        np.testing.assert_array_equal(getattr(prog, name).indptr, getattr(ref, name).indptr, err_msg=name)
+        np.testing.assert_array_equal(getattr(prog, name).indices, getattr(ref, name).indices, err_msg=name)
+    n, m = 4, 2
+    stage = n + m  # x_t u_t, then x_N: P is block-diagonal by stage, full within a stage's x_t and u_t blocks
+    assert prog.P.nnz == (N + 1) * n * n + N * m * m
+    rows, cols = prog.P.nonzero()
+    assert np.all(rows // stage == cols // stage)
+    assert (qp._replay.group is not None) == (N == 7)
+
+
 def test_parametric_weights_of_every_form(rng):
     qp = QP()
     x, X = qp.variable("x", 4), qp.variable("X", (3, 2))

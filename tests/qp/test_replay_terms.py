@@ -64,3 +64,33 @@ def test_term_contributions(rng, weight, kind):
         np.testing.assert_array_equal(P, P.T)  # exactly symmetric
         np.testing.assert_allclose(q, q0, rtol=0, atol=EXACT.atol * (1 + np.abs(q0).max()))
         assert r == pytest.approx(r0, rel=EXACT.rtol, abs=EXACT.atol)
+
+
+@pytest.mark.parametrize("kind", ["dense group", "sparse term"])
+def test_a_stagewise_weight_keeps_its_block_diagonal_pattern(rng, kind):
+    """The entries a piece writes into P are those of M' W M for a full (T, k, k) weight: per-stage blocks only
+    (the dense group used to write its whole union of columns), and its values are the dense truth's."""
+    T, k = 5, 3
+    qp = QP()
+    X = qp.variable("X", (T, k))
+    Y = qp.parameter("Y", (T, k), rng.standard_normal((T, k)))
+    Wp = qp.parameter("W", (T, k, k), np.stack([random_spd(rng, k) for _ in range(T)]))
+    e = X - Y
+    term = Term(e, Wp, 1.0, "t")
+    from qpcontrol.qp.quadratic import check_weight
+
+    W = check_weight(Wp, T * k, "t", (T, k))
+    cmap = ColumnMap([X], None)
+    tape = Tape()
+    node = Tracer(tape).node(e)
+    out = Outputs()
+    piece = DenseGroup([(term, node, W)], cmap, out) if kind == "dense group" else SparseTerm(term, node, W, cmap, out)
+    A_map, c = out.finish(tape.width, 0)
+    z = tape.vector()
+    tape.run(z)
+    P, q, r = _assemble(piece, A_map @ z + c, cmap.n)
+    assert piece.P_rows.size == T * k * k
+    np.testing.assert_array_equal(piece.P_rows // k, piece.P_cols // k)
+    P_ref, q_ref, r_ref = _dense_truth(e, W, 1.0, cmap.n, cmap)
+    np.testing.assert_allclose(P, P_ref, rtol=0, atol=EXACT.atol * (1 + np.abs(P_ref).max()))
+    np.testing.assert_allclose(q, q_ref, rtol=0, atol=EXACT.atol * (1 + np.abs(q_ref).max()))

@@ -114,9 +114,9 @@ class Replay:
             return None, base, cmap
         assert replay.prog is not None
         if _pattern_grew(base, replay.prog, structure is not None):
-            # the traced pattern is wider than the general compile's (a stage-wise parametric weight traced as
-            # one dense block, seen on the MPC window QP: 156 -> 2116 entries, which breaks HPIPM's stage
-            # structure and the sparsity every solver relies on): the general path serves this problem
+            # the traced pattern is wider than the general compile's (a parametric weight whose first value
+            # has zeros its form can fill, e.g. a diagonal value of a full stage-wise weight): a stage-structured
+            # program (HPIPM) must keep the general compile's pattern exactly, so the general path serves it
             return None, base, cmap
         return replay, replay.prog, cmap
 
@@ -438,5 +438,7 @@ def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: 
     reach beyond its current zeros, up to twice the general compile's count.
     """
     if structured:
-        return traced.P.nnz > base.P.nnz or traced.C.nnz > base.C.nnz
+        return not all(getattr(traced, k).shape == getattr(base, k).shape
+                       and np.array_equal(getattr(traced, k).indptr, getattr(base, k).indptr)
+                       and np.array_equal(getattr(traced, k).indices, getattr(base, k).indices) for k in ("P", "C"))
     return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64

@@ -23,7 +23,28 @@ from .quadratic import Term, check_weight
 from .sparse_ops import union_sorted
 from .trace import TNode, Unsupported, ranges
 
-__all__ = ["DenseGroup", "SparseTerm", "Outputs"]
+__all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_pattern"]
+
+
+def weight_pattern(W: Any, size: int, parametric: bool) -> sp.csr_matrix:
+    """The structural pattern of a validated weight, as a boolean (size, size) CSR matrix.
+
+    A parameter's weight may take any value of its form (dense by design): a scalar or a vector is
+    diagonal, a matrix full, a stage-wise weight its (block-diagonal) stored pattern.  A constant
+    weight keeps only its non-zero entries (what the general compile's products keep).
+    """
+    if isinstance(W, float) or (isinstance(W, np.ndarray) and W.ndim == 1):
+        d = np.broadcast_to(np.asarray(W, dtype=np.float64), (size,))
+        keep = np.ones(size, bool) if parametric else d != 0
+        return sp.csr_matrix(sp.diags(keep.astype(np.float64), format="csr") != 0)
+    if sp.issparse(W):
+        M = sp.csr_matrix(W, copy=True)
+        M.data = np.ones(M.data.size) if parametric else (M.data != 0).astype(np.float64)
+    else:
+        Wd = np.asarray(W, dtype=np.float64)
+        M = sp.csr_matrix(np.ones_like(Wd) if parametric else (Wd != 0).astype(np.float64))
+    M.eliminate_zeros()
+    return sp.csr_matrix(M != 0)
 
 
 def _weight_dense(W: Any, size: int) -> np.ndarray:
@@ -37,7 +58,12 @@ def _weight_dense(W: Any, size: int) -> np.ndarray:
 
 
 class DenseGroup:
-    r"""The small parametric terms as one block: :math:`\sum_t 2s_t M_t^\top W_t M_t` over their union of columns."""
+    r"""The small parametric terms as one block: :math:`\sum_t 2s_t M_t^\top W_t M_t` over their union of columns.
+
+    The products are dense over the union of columns, but only the entries of the terms' structural
+    pattern (that of :math:`M_t^\top W_t M_t` for every value of the parameters) go into ``P``, so a
+    stage-wise weight keeps its block-diagonal pattern, the general compile's.
+    """
 
     def __init__(self, terms: list[tuple[Term, TNode, Any]], cmap: ColumnMap, out: Outputs):
         self.cols = union_sorted(*[node.cols for _, node, _ in terms])
@@ -47,12 +73,17 @@ class DenseGroup:
         R = self.R = int(self.offsets[-1])
         flat, datas = [], []
         self.W2 = np.zeros((R, R))
+        pattern = sp.csr_matrix((K, K), dtype=bool)
         # parametric weights: (term, first row, end row, version, expression shape)
         self.weights: list[tuple[Term, int, int, int, tuple[int, ...]]] = []
         for i, (t, node, W) in enumerate(terms):
             a, b = int(self.offsets[i]), int(self.offsets[i + 1])
-            flat.append((a + node.rows) * K + np.searchsorted(self.cols, node.cols)[node.indices])
+            local = np.searchsorted(self.cols, node.cols)[node.indices]
+            flat.append((a + node.rows) * K + local)
             datas.append(node.data)
+            Ms = sp.csr_matrix((np.ones(local.size), (node.rows, local)), shape=(node.size, K))
+            Ws = weight_pattern(W, node.size, isinstance(t.weight, Parameter)).astype(np.float64)
+            pattern = pattern + (Ms.T @ (Ws @ Ms) != 0)
             self.W2[a:b, a:b] = (2.0 * t.scale) * _weight_dense(W, node.size)
             if isinstance(t.weight, Parameter):
                 self.weights.append((t, a, b, t.weight.version, node.shape))
@@ -61,7 +92,10 @@ class DenseGroup:
         self.M = out.add(Aff.concat(datas).lin(place))
         self.d = out.add(Aff.concat([node.const for _, node, _ in terms]))
         pos = cmap(self.cols)
-        self.P_rows, self.P_cols = np.repeat(pos, K), np.tile(pos, K)
+        S = sp.coo_matrix(pattern + pattern.T)
+        order = np.lexsort((S.col, S.row))
+        self.p_rows, self.p_cols = S.row[order].astype(np.int64), S.col[order].astype(np.int64)
+        self.P_rows, self.P_cols = pos[self.p_rows], pos[self.p_cols]
         self.q_pos = pos
 
     def refresh_weights(self) -> list[tuple[int, int, int, np.ndarray]]:
@@ -81,7 +115,7 @@ class DenseGroup:
             self.weights[i] = (t, a, b, t.weight.version, shape)
 
     def evaluate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(P block row-major, q block, r)``; the block is made exactly symmetric."""
+        """``(P entries of the structural pattern, q block, r)``; the block is made exactly symmetric."""
         Md = y[self.M].reshape(self.R, self.K)
         d = y[self.d]
         WM = self.W2 @ Md
@@ -89,7 +123,7 @@ class DenseGroup:
         G += G.T
         G *= 0.5
         Wd = self.W2 @ d
-        return G.ravel(), d @ WM, 0.5 * float(d @ Wd)
+        return G[self.p_rows, self.p_cols], d @ WM, 0.5 * float(d @ Wd)
 
 
 class SparseTerm:
