@@ -4,7 +4,16 @@ CasADi's multipliers follow the same convention as ours (gradient of the
 Lagrangian ``H x + g + A' lam_a + lam_x = 0``, positive at an active upper
 side), which the test-suite checks against the KKT conditions.  A built
 solver is kept in the session for the life of the problem while the sparsity
-pattern and options are unchanged, so a control loop pays CasADi's setup once.
+pattern and options are unchanged, so a control loop pays CasADi's setup once;
+its inputs and outputs are bound once to the session's arrays
+(``Function.buffer()``), so a re-solve copies numbers into them and converts
+nothing to ``DM``.
+
+HPIPM (:func:`hpipm_scaling`): CasADi's interface boxes every variable and row
+at ``±inf`` and HPIPM's stopping tests are absolute, so the program is handed
+to it in units of its own bound magnitudes (the primal scale ``s_p``) and
+gradient magnitudes (``s_d``), where the stand-in box ``inf`` and the
+tolerances mean the same on every problem.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
+from ..tolerances import SOLVER_EPS
 from .base import RawResult
 from .silence import captured_output
 
@@ -24,6 +34,18 @@ from .silence import captured_output
 _NOISY = {"qpoases", "highs", "osqp"}
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
+
+#: HPIPM's stand-in bound for a missing side, in units of the program's primal scale: three orders of
+#: magnitude beyond the largest finite bound.  At the interface's default (1e8, absolute) HPIPM cannot meet
+#: a tight complementarity test (the stand-in slacks' round-off) and always runs to its iteration limit.
+HPIPM_STAND_IN = 1e3
+#: a stand-in side closer than this fraction of ``inf`` to the answer counts as binding: solve again with
+#: the stand-in this much further out (once), else report the point as not certified
+HPIPM_BINDING = 0.1
+#: HPIPM's complementarity test on the scaled program: a product of a slack and a multiplier, so tight
+#: enough that slacks reach SOLVER_EPS for multipliers down to 1e-3 of the gradient scale (the flat
+#: objectives of MPC with small input weights, where a loose complementarity leaves inputs 1e-5 off)
+HPIPM_RES_M = SOLVER_EPS * 1e-3
 
 
 def dm(M: sp.spmatrix) -> Any:
@@ -92,15 +114,116 @@ def _structure_options(plugin: str, prog: QuadraticProgram) -> dict[str, Any]:
     return {"N": s["N"], "nx": list(s["nx"]), "nu": list(s["nu"]), "ng": list(s["ng"])}
 
 
-def _matrices(prog: QuadraticProgram, session: Any) -> tuple[Any, Any]:
-    """``H`` and ``A`` as casadi DMs, reused from the session when the numbers are unchanged."""
-    if isinstance(session, dict) and "P_data" in session:
-        if session.get("P_src") is prog.P and session.get("C_src") is prog.C:
-            return session["H"], session["A"]  # the same matrices (the DSL's replay shares unchanged ones)
-        if np.array_equal(session["P_data"], prog.P.data) and np.array_equal(session["C_data"], prog.C.data) \
-                and session["P_shape"] == prog.P.shape and session["C_shape"] == prog.C.shape:
-            return session["H"], session["A"]
-    return dm(prog.P), dm(prog.C)
+def _finite_max(*arrays: np.ndarray) -> float:
+    out = 0.0
+    for a in arrays:
+        if a.size:
+            f = np.abs(a[np.isfinite(a)])
+            if f.size:
+                out = max(out, float(f.max()))
+    return out
+
+
+def hpipm_scaling(prog: QuadraticProgram) -> tuple[float, float]:
+    r"""The primal and gradient scales ``(s_p, s_d)`` in which a program is handed to HPIPM.
+
+    :math:`s_p = \max(1, \max |\text{finite } l, u, lb, ub|)` (the program's own bound magnitudes) and
+    :math:`s_d = \max(1, \|q\|_\infty, s_p \max|P_{ij}|)` (its gradient magnitudes at that scale).
+    HPIPM solves :math:`\min \tfrac12 \tilde x^\top (P s_p / s_d) \tilde x + (q / s_d)^\top \tilde x`
+    subject to the bounds divided by :math:`s_p`; then :math:`x = s_p \tilde x` and the multipliers are
+    :math:`s_d` times HPIPM's (the KKT conditions multiplied through by :math:`s_d`).
+    """
+    s_p = max(1.0, _finite_max(prog.l, prog.u, prog.lb, prog.ub))
+    p_max = float(np.abs(prog.P.data).max()) if prog.P.nnz else 0.0
+    q_max = float(np.abs(prog.q).max()) if prog.q.size else 0.0
+    return s_p, max(1.0, q_max, s_p * p_max)
+
+
+def _hpipm_settings(settings: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """HPIPM's settings for the scaled program, and whether the stand-in bound is ours.
+
+    ``inf`` (CasADi's stand-in for a missing side) is in units of the primal scale ``s_p`` of
+    :func:`hpipm_scaling`: :data:`HPIPM_STAND_IN` unless the caller gives one.  The complementarity
+    test is :data:`HPIPM_RES_M` unless the settings give one.
+    """
+    out = dict(settings)
+    own_inf = "inf" not in out
+    out["inf"] = float(out.get("inf", HPIPM_STAND_IN))
+    inner = dict(out.get("hpipm", {}))
+    inner.setdefault("res_m_max", HPIPM_RES_M)
+    out["hpipm"] = inner
+    return out, own_inf
+
+
+def _canonical(M: sp.spmatrix) -> sp.csc_matrix:
+    """``M`` as CSC with sorted, unique indices (CasADi's column-major nonzero order): ``M`` itself if it is."""
+    if isinstance(M, sp.csc_matrix) and M.has_canonical_format:
+        return M
+    out = sp.csc_matrix(M, dtype=np.float64, copy=True)
+    out.sum_duplicates()
+    out.sort_indices()
+    return out
+
+
+def _pattern(M: sp.csc_matrix) -> tuple[tuple[int, int], np.ndarray, np.ndarray]:
+    return M.shape, M.indptr, M.indices
+
+
+def _same_pattern(M: sp.csc_matrix, ref: tuple[tuple[int, int], np.ndarray, np.ndarray]) -> bool:
+    shape, indptr, indices = ref
+    if M.shape != shape:
+        return False
+    if M.indptr is indptr and M.indices is indices:  # the DSL's replay shares its fixed pattern
+        return True
+    return np.array_equal(M.indptr, indptr) and np.array_equal(M.indices, indices)
+
+
+def _sparsity(M: sp.csc_matrix) -> Any:
+    import casadi as ca
+
+    return ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
+
+
+class _Bound:
+    """A built ``casadi.conic`` with its inputs and outputs bound to arrays (``Function.buffer()``)."""
+
+    def __init__(self, solver: Any, n: int, m: int, nnz_h: int, nnz_a: int):
+        self.solver = solver
+        self.fb, self.run = solver.buffer()
+        sizes = {"h": nnz_h, "g": n, "a": nnz_a, "lba": m, "uba": m, "lbx": n, "ubx": n, "x0": n,
+                 "lam_x0": n, "lam_a0": m}
+        self.args: dict[str, np.ndarray] = {}
+        for i, name in enumerate(solver.name_in()):
+            size = int(solver.sparsity_in(i).nnz())
+            if sizes.get(name, 0) != size:
+                raise InputError(f"casadi's conic input {name!r} has {size} entries; expected {sizes.get(name, 0)}")
+            self.args[name] = np.zeros(size)
+        self.outs = {name: np.zeros(int(solver.sparsity_out(i).nnz())) for i, name in enumerate(solver.name_out())}
+        self._views = ([(i, memoryview(a)) for i, a in enumerate(self.args.values())],  # type: ignore[arg-type]
+                       [(i, memoryview(a)) for i, a in enumerate(self.outs.values())])  # type: ignore[arg-type]
+
+    def __call__(self, values: dict[str, np.ndarray], quiet: bool) -> tuple[str | None, float]:
+        for name, v in values.items():
+            np.copyto(self.args[name], v)
+        # bound before every run: the conic plugins clear the output pointers of a buffer after one run
+        # (seen with HPIPM: a second run left the outputs unwritten)
+        args, outs = self._views
+        for i, view in args:
+            self.fb.set_arg(i, view)
+        for i, view in outs:
+            self.fb.set_res(i, view)
+        try:
+            if quiet:
+                with captured_output():
+                    self.run()
+            else:
+                self.run()
+        except RuntimeError as exc:
+            return str(exc), time.perf_counter()
+        return None, time.perf_counter()
+
+    def stats(self) -> dict[str, Any]:
+        return dict(self.fb.stats())
 
 
 def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
@@ -108,45 +231,84 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     import casadi as ca
 
     t0 = time.perf_counter()
-    H, A = _matrices(prog, session)
-    H_prog, A_prog = H, A
+    P, C = _canonical(prog.P), _canonical(prog.C)
     lba, uba = prog.l, prog.u
     if plugin == "qpoases" and prog.m == 0:
         # qpOASES through casadi ignores the variable bounds of a problem without rows (seen
         # here: it returned the unconstrained minimiser): give it one free dummy row.
-        A, lba, uba = ca.DM(1, prog.n), np.array([-np.inf]), np.array([np.inf])
+        C, lba, uba = sp.csc_matrix((1, prog.n)), np.array([-np.inf]), np.array([np.inf])
+    s_p = s_d = 1.0
+    own_inf = False
+    given = settings
+    if plugin == "hpipm":
+        s_p, s_d = hpipm_scaling(prog)
+        settings, own_inf = _hpipm_settings(settings)
     opts = {"error_on_fail": False, **_structure_options(plugin, prog), **settings}
-    key = (H.sparsity().hash(), A.sparsity().hash(), repr(sorted(opts.items(), key=lambda kv: kv[0])))
-    if session is not None and session.get("key") == key:
-        solver = session["solver"]
-    else:
+    key = repr(sorted(opts.items(), key=lambda kv: kv[0]))
+    kept = session if isinstance(session, dict) else {}
+    bound: _Bound | None = kept.get("bound")
+    reuse = (isinstance(bound, _Bound) and kept.get("key") == key and _same_pattern(P, kept["P_pattern"])
+             and _same_pattern(C, kept["C_pattern"]))
+    if not reuse:
         try:
             if plugin in _NOISY:
                 with captured_output():
-                    solver = ca.conic("qp", plugin, {"h": H.sparsity(), "a": A.sparsity()}, opts)
+                    solver = ca.conic("qp", plugin, {"h": _sparsity(P), "a": _sparsity(C)}, opts)
+                    bound = _Bound(solver, prog.n, C.shape[0], P.nnz, C.nnz)
             else:
-                solver = ca.conic("qp", plugin, {"h": H.sparsity(), "a": A.sparsity()}, opts)
+                solver = ca.conic("qp", plugin, {"h": _sparsity(P), "a": _sparsity(C)}, opts)
+                bound = _Bound(solver, prog.n, C.shape[0], P.nnz, C.nnz)
         except RuntimeError as exc:
             raise InputError(f"casadi:{plugin} refused the settings or the problem: {exc}") from exc
-    args = dict(h=H, g=prog.q, a=A, lba=lba, uba=uba, lbx=prog.lb, ubx=prog.ub)
-    if session is not None and session.get("x") is not None and session.get("key") == key:
-        args.update(x0=session["x"], lam_a0=session["y"], lam_x0=session["z"])
+    assert bound is not None
+    m_rows = C.shape[0]
+    values = {"h": P.data * (s_p / s_d) if s_p != s_d else P.data, "g": prog.q / s_d if s_d != 1.0 else prog.q,
+              "a": C.data, "lba": lba / s_p if s_p != 1.0 else lba, "uba": uba / s_p if s_p != 1.0 else uba,
+              "lbx": prog.lb / s_p if s_p != 1.0 else prog.lb, "ubx": prog.ub / s_p if s_p != 1.0 else prog.ub}
+    warm = reuse and kept.get("x") is not None and kept["x"].shape == (prog.n,)
+    if warm:
+        y_prev = kept.get("y")
+        values.update(x0=kept["x"] / s_p, lam_x0=kept["z"] / s_d,
+                      lam_a0=(y_prev if y_prev is not None and y_prev.shape == (m_rows,) else np.zeros(m_rows)) / s_d)
+    else:
+        values.update(x0=np.zeros(prog.n), lam_x0=np.zeros(prog.n), lam_a0=np.zeros(m_rows))
     t1 = time.perf_counter()
-    res, t2 = call(solver, args, quiet=plugin in _NOISY)
-    if isinstance(res, str):
-        return failure(res, t0, t1, t2)
-    stats = solver.stats()
-    x = np.asarray(res["x"], dtype=np.float64).ravel()
-    y_full = np.asarray(res["lam_a"], dtype=np.float64).ravel()
+    error, t2 = bound(values, plugin in _NOISY)
+    if error is not None:
+        return failure(error, t0, t1, t2)
+    stats = bound.stats()
+    x = bound.outs["x"] * s_p
+    y_full = bound.outs["lam_a"] * s_d
+    z = bound.outs["lam_x"] * s_d
+    ok = bool(np.all(np.isfinite(x)))
+    status = map_status(stats, plugin)
+    message = ""
+    if plugin == "hpipm" and ok and status in ("optimal", "max_iter"):
+        inf = float(settings["inf"])
+        if _stand_in_binds(prog, x, inf * s_p):
+            if own_inf:
+                # the stand-in box reached the answer: solve again with it further out (a new solver, once)
+                return solve(plugin, prog, {**given, "inf": inf / HPIPM_BINDING ** 4}, None)
+            status, message = "failed", (f"HPIPM's stand-in bound for missing sides, inf = {inf:.3g} times the "
+                                         f"program's bound scale {s_p:.3g}, binds the answer: pass a larger `inf`")
     y = y_full[: prog.m]
-    z = np.asarray(res["lam_x"], dtype=np.float64).ravel()
-    ok = np.all(np.isfinite(x))
     return RawResult(
-        map_status(stats, plugin), x if ok else None, y if ok else None, z if ok else None,
+        status, x if ok else None, y if ok else None, z if ok else None,
         raw_status=stats.get("return_status", stats.get("success")), iterations=stats.get("iter_count"),
-        setup_time=t1 - t0, solve_time=t2 - t1,
-        session={"key": key, "solver": solver, "x": x if ok else None, "y": y_full, "z": z, "H": H_prog, "A": A_prog,
-                 "P_data": prog.P.data.copy(), "C_data": prog.C.data.copy(), "P_shape": prog.P.shape,
-                 "C_shape": prog.C.shape, "P_src": prog.P, "C_src": prog.C},
+        setup_time=t1 - t0, solve_time=t2 - t1, message=message,
+        session={"key": key, "bound": bound, "P_pattern": _pattern(P), "C_pattern": _pattern(C),
+                 "x": x.copy() if ok else None, "y": y_full.copy(), "z": z.copy()},
         version=casadi_version(),
     )
+
+
+def _stand_in_binds(prog: QuadraticProgram, x: np.ndarray, inf: float) -> bool:
+    """True if a variable or row without a finite side comes within :data:`HPIPM_BINDING` of the stand-in."""
+    near = HPIPM_BINDING * inf
+    free = ~(np.isfinite(prog.lb) & np.isfinite(prog.ub))
+    if free.any() and float(np.max(np.abs(x[free]))) >= near:
+        return True
+    rows = ~(np.isfinite(prog.l) & np.isfinite(prog.u))
+    if rows.any() and float(np.max(np.abs((prog.C @ x)[rows]))) >= near:
+        return True
+    return False

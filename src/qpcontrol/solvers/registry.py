@@ -44,15 +44,14 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "casadi:qpoases": ("casadi-conic", "casadi", _QP, HIGH, {"printLevel": "none"}),
     "casadi:osqp": ("casadi-conic", "casadi", _QP - {"warm_start"}, MID,
                     {"osqp": {"eps_abs": _EPS, "eps_rel": _EPS, "polish": True, "max_iter": 200000, "verbose": False}}),
-    # casadi's HPIPM interface boxes every variable at +-1e8 (its `inf` option), so the
-    # complementarity residual res_m cannot fall below about 1e-7 and with tight tolerances
-    # HPIPM always runs to iter_max, although the iterate is exact after a few steps; that
-    # max_iter is certified by our own residuals (_CERTIFY_MAX_ITER).  res_m_max = 1e-6 makes
-    # it stop with status 0 in 3-4 iterations, but then an active inequality is only
-    # resolved to ~1e-6 (seen on the degenerate suite problem), so it is not the default.
+    # casadi's HPIPM interface boxes every variable at +-`inf`; at its default 1e8 the complementarity
+    # residual res_m cannot fall below about 1e-7 and HPIPM always runs to iter_max.  The adapter
+    # (solvers/casadi_conic.py) hands HPIPM the program in units of its own bound and gradient
+    # magnitudes, with `inf` and `res_m_max` set there for those units unless given here or by the
+    # caller; an iteration limit is still certified by our own residuals (CERTIFY_MAX_ITER).
     "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
                      {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
-                                "res_d_max": _EPS, "res_m_max": _EPS}}),
+                                "res_d_max": _EPS}}),
     "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
                       {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
     # DAQP's proximal outer iterations (eps_prox > 0) make it solve QPs whose P is only semidefinite;

@@ -7,12 +7,14 @@ cvxpy and qpmpc on the same problems; direct evaluation of the constraints.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from qpcontrol import (
-    DimensionError, InputError, LQLimits, LQProblem, Status, available_solvers, build_lq_qp, get_solver, riccati,
-    rollout,
+    QP, DimensionError, InputError, LQLimits, LQProblem, Status, available_solvers, between, build_lq_qp, get_solver,
+    riccati, rollout, sqnorm,
 )
 from qpcontrol.tolerances import EXACT, HIGH
 
@@ -391,17 +393,50 @@ def test_stagewise_rows_belong_to_their_stage(active_case):
     assert np.isfinite(prog.ub[prog.variables["u"]]).all() and np.isfinite(prog.lb[prog.variables["u"]]).all()
 
 
-def test_hpipm_meets_its_tight_tolerance_with_real_bounds(active_case):
-    """The limits reach HPIPM as bounds; with CasADi's stand-in for the other variables' missing bounds lowered
-    from 1e8 to 1e4 and a complementarity target of 1e-12, HPIPM stops by its own test (status 0), exactly."""
+def _scaled(p, lim, s):
+    """The same problem in other units: drift, references, limits (and the start state) times ``s``."""
+    import dataclasses
+
+    fields = {f: getattr(lim, f) * s for f in ("u_min", "u_max", "x_min", "x_max", "f", "terminal_min", "terminal_max")
+              if getattr(lim, f) is not None}
+    return LQProblem(p.A, p.a * s, p.B, p.R, p.r * s, p.H), dataclasses.replace(lim, **fields)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e6], ids=["unit data", "large bounds"])
+def test_hpipm_stops_by_its_own_test_at_tight_tolerance(active_case, scale):
+    """The limits reach HPIPM as bounds, and the program reaches it in units of its own bound and gradient
+    magnitudes with CasADi's stand-in for missing sides at 1e3 of them: HPIPM stops by its own test (status 0)
+    at the exact optimum, on unit data and on the same problem in units a million times smaller (a pure change
+    of units: the optimum is the unit one times 1e6).  At CasADi's own stand-in (1e8 of them) it runs to its
+    iteration limit, where only our residuals certify the point."""
     if "casadi:hpipm" not in {s.name for s in available_solvers()}:
         pytest.skip("casadi:hpipm is not available")
     p, x0, lim, qp, prog, (x, y, z, act) = active_case
-    default = qp.solve("casadi:hpipm", warm_start=False)
-    assert default.is_optimal and default.raw_status == 1  # its iteration limit, certified by our residuals
-    sol = qp.solve("casadi:hpipm", warm_start=False, inf=1e4, hpipm={"res_m_max": 1e-12})
+    ps, lims = _scaled(p, lim, scale)
+    qps = build_lq_qp(ps, x0 * scale, limits=lims)
+    sol = qps.solve("casadi:hpipm", warm_start=False)
     assert sol.is_optimal and sol.raw_status == 0 and sol.iterations < 30, (sol.raw_status, sol.iterations)
-    np.testing.assert_allclose(sol.x, x, rtol=HIGH.rtol, atol=HIGH.atol)
+    np.testing.assert_allclose(sol.x / scale, x, rtol=HIGH.rtol, atol=HIGH.atol)
+    capped = qps.solve("casadi:hpipm", warm_start=False, inf=1e8)
+    assert capped.raw_status == 1 and capped.iterations == 30
+
+
+def test_hpipm_moves_a_binding_stand_in_bound_out(rng):
+    """A free variable whose optimum lies beyond 1e3 times the bound scale (x_1 = 5e4 with |x_0| <= 1): the
+    stand-in side would bind, so the adapter solves again with it 1e4 times further out; the answer is the
+    closed form, never the clipped point.  A caller's own stand-in that binds is reported, not returned."""
+    if "casadi:hpipm" not in {s.name for s in available_solvers()}:
+        pytest.skip("casadi:hpipm is not available")
+    qp = QP()
+    v = qp.variable("v", 2)
+    target = np.array([3.0, 5e4])
+    qp.minimize(sqnorm(v - target))
+    qp.subject_to(between(-1.0, v[0], 1.0))
+    sol = qp.solve("casadi:hpipm")
+    assert sol.is_optimal, sol.message
+    np.testing.assert_allclose(sol[v], [1.0, 5e4], rtol=HIGH.rtol, atol=HIGH.atol * 5e4)
+    clipped = qp.solve("casadi:hpipm", warm_start=False, inf=10.0)
+    assert not clipped.is_optimal and re.search(r"stand-in bound .* binds the answer", clipped.message)
 
 
 # ----------------------------------------------------------------------------- bad input

@@ -236,11 +236,12 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     exception carries the partial run (``exc.result``) for callers that want the trajectory up
     to the failure, and ``on_failure="stop"`` returns it instead.
 
-    With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds, but CasADi's interface
-    still boxes every other variable at ``±inf`` (1e8): HPIPM then runs to its iteration limit
-    (certified by our residuals).  ``inf=1e4, hpipm={"res_m_max": 1e-12}`` makes it stop by its
-    own test in 11-14 iterations on the chain benchmark; a stand-in bound that binds is caught by
-    our dual-sign check (status not optimal, so the step is never applied).  See docs/benchmarks.md.
+    With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds (variable bounds in the
+    stage-wise layout); CasADi's interface boxes every other variable at a stand-in ``±inf``, which
+    the adapter sets from the program's own bound magnitudes (see
+    :func:`qpcontrol.solvers.casadi_conic.hpipm_scaling`), so that HPIPM stops by its own test at
+    tight tolerances (11-16 iterations on the chain benchmark).  A stand-in that binds is moved out
+    and the window solved again.  See docs/benchmarks.md.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"mpc() takes an LQProblem; got {type(problem).__name__}")

@@ -1,0 +1,65 @@
+"""CasADi's conic plugins through their bound buffers: re-solves after updates against closed forms.
+
+The adapter binds a built solver's inputs and outputs to arrays once and copies new numbers into them
+per solve; a re-solve must see every changed number (the cost, the rows' coefficients and sides, the
+bounds) and return fresh outputs.  Ground truth: the projection closed form of a separable problem.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpcontrol import QP, available_solvers, solver_tolerance, sqnorm
+from qpcontrol.solvers.casadi_conic import hpipm_scaling
+
+CONIC = [s.name for s in available_solvers("inequality") if s.family == "casadi-conic"]
+
+
+def _truth(t, hi, w, b):
+    """argmin |x - t|^2 s.t. x[:2] <= hi, w . x[2:] = b: a clip and a projection onto a hyperplane."""
+    x = t.copy()
+    x[:2] = np.minimum(t[:2], hi)
+    x[2:] = t[2:] - w * (w @ t[2:] - b) / (w @ w)
+    return x
+
+
+def _draw(rng):
+    return {"t": rng.standard_normal(4), "hi": rng.uniform(-0.5, 0.5, 2), "w": rng.uniform(0.5, 2.0, 2),
+            "b": np.float64(rng.standard_normal())}
+
+
+@pytest.mark.parametrize("solver", CONIC)
+def test_resolves_after_updates_see_every_changed_number(rng, solver):
+    qp = QP()
+    x = qp.variable("x", 4)
+    vals = _draw(rng)
+    t, hi, w, b = (qp.parameter(k, np.shape(v), v) for k, v in vals.items())
+    qp.minimize(sqnorm(x - t))
+    qp.subject_to(x[:2] <= hi, name="box")
+    qp.subject_to(w @ x[2:] == b, name="row")
+    tol = solver_tolerance(solver)
+    for k in range(4):
+        if k:
+            vals = _draw(rng)
+            qp.update(**vals)
+        sol = qp.solve(solver)  # the session's solver, refilled in place after the first
+        assert sol.is_optimal, (k, sol.message)
+        np.testing.assert_allclose(sol[x], _truth(vals["t"], vals["hi"], vals["w"], float(vals["b"])), rtol=tol.rtol,
+                                   atol=tol.atol, err_msg=f"solve {k}")
+
+
+def test_hpipm_scaling_follows_the_programs_own_magnitudes():
+    """s_p is the largest finite bound (at least 1); s_d the largest gradient entry at that scale (at least 1)."""
+    qp = QP()
+    x = qp.variable("x", 3)
+    qp.minimize(sqnorm(x - np.array([1.0, -40.0, 0.0]), np.array([1.0, 2.0, 3.0])))
+    qp.subject_to(x[0] <= 250.0)
+    qp.subject_to(x[1] >= -np.inf)
+    s_p, s_d = hpipm_scaling(qp.compile())
+    # q = -2 W target = (-2, 160, 0); P = 2 W = diag(2, 4, 6): s_d = max(160, 250 * 6)
+    assert (s_p, s_d) == (250.0, 1500.0)
+    qp2 = QP()
+    y = qp2.variable("y", 2)
+    qp2.minimize(sqnorm(y, 1e-3))
+    assert hpipm_scaling(qp2.compile()) == (1.0, 1.0)
