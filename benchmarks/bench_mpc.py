@@ -7,8 +7,9 @@ Every ratio is measured in the same run.  Parts:
    (max |du| and how many input bounds are active in one answer but not the other).
 2. Build + solve over T = 50 ... 2000 for the project's QP: log-log slope.
 3. One MPC step (horizon 50, warm-started re-solve after the update) vs the straightforward numpy
-   Riccati + rollout of the same horizon; first solve (setup included) and re-solve separately; the
-   fastest of the repeats on each side (the medians too).
+   Riccati + rollout of the same horizon; first solve (setup included, wall time) and re-solve (CPU
+   time per step of a whole run, and of the backend call alone: the adapter's conversions + the
+   solver, the floor of a step) separately; the applied inputs against DAQP's (an active-set method).
 
 qpmpc has no affine drift: it gets the chain with the state augmented by a constant 1 (exactly the same
 problem).  Scalar weights (qpmpc's only kind): w_x on every state, w_T terminal, w_u on inputs.
@@ -33,9 +34,9 @@ from qpcontrol.laws.lqg import riccati_reference
 
 W_X, W_T, W_U, U_MAX = 10.0, 10.0, 0.01, 0.5
 LIMITS = LQLimits(u_min=-U_MAX, u_max=U_MAX)
-#: CasADi's HPIPM interface boxes every variable at +-`inf` (1e8 by default); at 1e4 with a tighter
-#: complementarity target HPIPM converges (status 0) to the accuracy of the other solvers here
-HPIPM_REAL = {"inf": 1e4, "hpipm": {"res_m_max": 1e-12}}
+#: CasADi's HPIPM interface boxes every variable at +-`inf`; the adapter sets it (in units of the program's
+#: bound magnitudes, 1e3 of them) so that HPIPM stops by its own test.  This row restores CasADi's 1e8 stand-in.
+HPIPM_CASADI_INF = {"inf": 1e8}
 ACCURATE = 1e-7
 
 
@@ -94,8 +95,7 @@ def part1(Ts: list[int], x0: np.ndarray) -> None:
         rows = [("ours piqp", t_ref, ref)]
         for name, solver, opts, reps in [("ours osqp", "osqp", {}, 1), ("ours clarabel", "clarabel", {}, 3),
                                          ("ours casadi:hpipm", "casadi:hpipm", {}, 1),
-                                         ("ours casadi:hpipm inf=1e6", "casadi:hpipm", {"inf": 1e6}, 1),
-                                         ("ours casadi:hpipm inf=1e4 res_m 1e-12", "casadi:hpipm", HPIPM_REAL, 1)]:
+                                         ("ours casadi:hpipm inf=1e8 (CasADi's)", "casadi:hpipm", HPIPM_CASADI_INF, 1)]:
             t, u = timed(lambda: ours(p, x0, solver, **opts), reps)
             rows.append((name, t, u))
         for name, solver, opts in [("qpmpc osqp (qpsolvers defaults)", "osqp", {}),
@@ -119,36 +119,52 @@ def part1(Ts: list[int], x0: np.ndarray) -> None:
 
 def part2(Ts: list[int], x0: np.ndarray) -> None:
     print("\n== 2. build + solve of the project's QP over T")
-    for solver, opts in [("piqp", {}), ("osqp", {}), ("clarabel", {}), ("casadi:hpipm", HPIPM_REAL)]:
+    for solver, opts in [("piqp", {}), ("osqp", {}), ("clarabel", {}), ("casadi:hpipm", {})]:
         times = []
         for T in Ts:
             p = scalar_problem(T)
             t, _ = timed(lambda: ours(p, x0, solver, **opts), 1)
             times.append(t)
         slope = np.polyfit(np.log(Ts), np.log(times), 1)[0]
-        print(f"  {solver:13s} {'(inf 1e4)' if opts else '':9s} " + ", ".join(f"{t * 1e3:.0f}" for t in times)
+        print(f"  {solver:13s} " + ", ".join(f"{t * 1e3:.0f}" for t in times)
               + f" ms; log-log slope {slope:.2f} (target <= 1.1)")
+
+
+def _backend_cpu() -> tuple[list[float], object]:
+    """CPU time of every backend call (the adapter's conversions + the solver), recorded by a wrapper."""
+    import qpcontrol.solvers as solvers
+
+    calls: list[float] = []
+    inner = solvers._dispatch
+
+    def timed_dispatch(*args, **kwargs):
+        c0 = time.process_time()
+        out = inner(*args, **kwargs)
+        calls.append(time.process_time() - c0)
+        return out
+
+    solvers._dispatch = timed_dispatch
+    return calls, inner
 
 
 def part3(steps: int, x0: np.ndarray) -> None:
     print("\n== 3. one MPC step, horizon 50, vs the straightforward numpy Riccati + rollout of T = 50")
+    import qpcontrol.solvers as solvers
+
     H = 50
     p50 = chain_problem(H)
     base = chain_problem(steps + H)
     frozen = LQProblem(np.broadcast_to(base.A[0], base.A.shape), base.a, np.broadcast_to(base.B[0], base.B.shape),
                        base.R, base.r, base.H)
+    rows = [("piqp", {}), ("casadi:hpipm", {}), ("casadi:hpipm", {"hpipm": {"mode": "speed"}}),
+            ("casadi:hpipm", HPIPM_CASADI_INF), ("osqp", {}), ("clarabel", {}), ("daqp", {})]
     for label, prob in [("time-varying chain", base), ("springs frozen", frozen)]:
-        for solver, opts in [("piqp", {}), ("casadi:hpipm", HPIPM_REAL), ("casadi:hpipm", {}), ("osqp", {}),
-                             ("clarabel", {}), ("daqp", {})]:
-            # the baseline is re-measured next to every row, and both sides take the fastest of their
-            # repeats: on a shared machine the load drifts within a run, and the minimum is the time least
-            # disturbed by it (medians are printed too)
+        ref = mpc(prob, x0, steps, LIMITS, solver="daqp", horizon=H).u  # active set: exact to round-off
+        for solver, opts in rows:
+            # the baseline is re-measured next to every row: on a shared machine the load drifts within a run
             base_times = [timed(lambda: rollout(p50, x0, riccati_reference(p50)), 1)[0] for _ in range(steps)]
-            t_base = min(base_times)
+            t_base = float(np.median(base_times))
             res = mpc(prob, x0, steps, LIMITS, solver=solver, horizon=H, **opts)
-            re = float(np.min(res.times[1:]))
-            sv = float(np.min(res.solve_times[1:]))
-            med = float(np.median(res.times[1:])) / float(np.median(base_times))
             # CPU time (less disturbed by other processes than wall time; every solver here is single-threaded
             # on these sizes): the re-solves' share of a whole run, per step, over the baseline's
             c0 = time.process_time()
@@ -158,14 +174,21 @@ def part3(steps: int, x0: np.ndarray) -> None:
             c0 = time.process_time()
             mpc(prob, x0, 1, LIMITS, solver=solver, horizon=H, **opts)
             c1 = time.process_time()
-            mpc(prob, x0, steps, LIMITS, solver=solver, horizon=H, **opts)
+            calls, inner = _backend_cpu()
+            try:
+                mpc(prob, x0, steps, LIMITS, solver=solver, horizon=H, **opts)
+            finally:
+                solvers._dispatch = inner
             cpu_step = ((time.process_time() - c1) - (c1 - c0)) / (steps - 1)
-            print(f"  {label:19s} {solver:13s} {'(inf 1e4)' if opts else '':9s} build {res.build_time * 1e3:5.1f} ms, first solve "
-                  f"{res.times[0] * 1e3:6.1f} ms ({res.times[0] / t_base:5.1f}x), re-solve {re * 1e3:6.2f} ms "
-                  f"({re / t_base:5.2f}x, medians {med:5.2f}x, CPU time {cpu_step / cpu_base:5.2f}x; solver's own "
-                  f"solve {sv * 1e3:.2f} ms), "
-                  f"iterations {res.iterations[1]}; "
-                  f"updated {','.join(res.parametric)}; baseline {t_base * 1e3:.2f} ms")
+            cpu_backend = float(np.median(calls[1:]))
+            its = sorted(int(i) for i in res.iterations[1:] if i is not None)
+            tag = ",".join(f"{k}={v}" for k, v in opts.items())
+            print(f"  {label:19s} {solver:13s} {tag:26s} first solve (setup incl.) {res.times[0] * 1e3:6.1f} ms = "
+                  f"{res.times[0] / t_base:5.1f}x; re-solve CPU {cpu_step / cpu_base:5.2f}x (backend call "
+                  f"{cpu_backend / cpu_base:4.2f}x), wall medians {np.median(res.times[1:]) / t_base:5.2f}x; "
+                  f"iterations {its[0] if its else '-'}-{its[-1] if its else '-'}; max|u - u_daqp| "
+                  f"{np.max(np.abs(res.u - ref)):.1e}; baseline {cpu_base * 1e3:.2f} ms CPU; "
+                  f"updated {','.join(res.parametric)}")
 
 
 def main() -> None:
