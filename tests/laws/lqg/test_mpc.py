@@ -15,7 +15,7 @@ import scipy.linalg as sla
 
 from qpcontrol import (
     DimensionError, InfeasibleProblem, InputError, LQLimits, LQProblem, PlanarArm, SolverFailed, SolverNotAvailable,
-    Status, build_lq_qp, get_solver, mpc, riccati,
+    Status, available_solvers, build_lq_qp, get_solver, mpc, riccati,
 )
 from qpcontrol.laws.lqg import dynamic_process
 from qpcontrol.tolerances import EXACT
@@ -136,6 +136,25 @@ def test_mass_chain_closed_loop_saturates_and_keeps_its_limits(chain_case, solve
     np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10)
     np.testing.assert_allclose(res.x, x_exact, rtol=tol.rtol, atol=tol.atol * 10)
     np.testing.assert_allclose(res.x, propagate(p, x0, res.u), rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+@pytest.mark.skipif("casadi:hpipm" not in {s.name for s in available_solvers()}, reason="casadi:hpipm not installed")
+def test_hpipm_stops_by_its_own_test_along_the_closed_loop(chain_case):
+    """The window QPs reach HPIPM with real bounds and the adapter's scale-aware stand-in: it stops by its own
+    tight test (1e-9 residuals, 1e-12 complementarity) instead of its iteration limit, at the exact closed loop.
+    Robust mode (the default) stalls at the limit on some windows (certified by our residuals), balance mode on
+    none here; at CasADi's own stand-in (1e8 of the bound scale) every window runs to the limit."""
+    p, x0, lim, x_exact, u_exact = chain_case
+    tol = get_solver("casadi:hpipm").tolerance
+    runs = {name: mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N, **opts)
+            for name, opts in [("default", {}), ("balance", {"hpipm": {"mode": "balance"}}), ("casadi", {"inf": 1e8})]}
+    for name, res in runs.items():
+        assert res.ok, (name, res.message)
+        np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10, err_msg=name)
+    limit = 30  # the registry's iter_max for HPIPM
+    assert sum(i < limit for i in runs["default"].iterations) >= CHAIN_STEPS - 2, runs["default"].iterations
+    assert max(runs["balance"].iterations) < limit, runs["balance"].iterations
+    assert min(runs["casadi"].iterations) == limit, runs["casadi"].iterations
 
 
 def test_linearised_planar_arm_closed_loop_saturates_torques():
