@@ -10,7 +10,7 @@ from qpcontrol.testing import random_spd
 
 from ..conftest import QP_SOLVERS
 
-SOLVERS = [s for s in ("quadprog", "piqp", "proxqp") if s in QP_SOLVERS]
+SOLVERS = [s for s in ("quadprog", "proxqp") if s in QP_SOLVERS]  # piqp keeps its own session: test_piqp.py
 
 
 def _problem(rng):

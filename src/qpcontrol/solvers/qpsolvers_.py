@@ -151,6 +151,10 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
     import qpsolvers
 
     _check_settings(name, settings)
+    if name == "piqp":  # PIQP kept in the session and updated in place (solvers/piqp_.py)
+        from . import piqp_
+
+        return piqp_.solve(prog, settings, session)
     kept = dict(session) if isinstance(session, dict) else {}
     form, split, dense = _form(name, prog, kept)
     t0 = time.perf_counter()
