@@ -164,6 +164,34 @@ def test_mpc_window_qp_replays_with_the_general_compiles_stage_pattern(rng, N):
     assert (qp._replay.group is not None) == (N == 7)
 
 
+def test_mpc_window_qp_with_diagonal_stage_weights(rng):
+    """Diagonal R_t, H_t declared diagonal: parameters of their diagonals, so P keeps the diagonal pattern of the
+    general compile and replays; declared as full blocks with diagonal values, the structural pattern (full
+    blocks) would exceed the general compile's (which drops the zeros), and the general path serves it."""
+    from qpcontrol.laws.lqg.qp import lq_qp
+
+    N, n, m = 12, 4, 2
+    p = LQProblem(A=[np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(N)],
+                  a=0.1 * rng.standard_normal((N, n)), B=rng.standard_normal((N, n, m)),
+                  R=[np.diag(rng.uniform(0.5, 2, n)) for _ in range(N + 1)], r=rng.standard_normal((N + 1, n)),
+                  H=[np.diag(rng.uniform(0.5, 2, m)) for _ in range(N)])
+    par = frozenset({"A", "B", "a", "R", "r", "H"})
+    qp = lq_qp(p, rng.standard_normal(n), "stagewise", None, par, frozenset({"R", "H"}))
+
+    def update(r):
+        return {"A": np.eye(n) + 0.2 * r.standard_normal((N, n, n)), "B": r.standard_normal((N, n, m)),
+                "a": 0.1 * r.standard_normal((N, n)), "r": r.standard_normal((N + 1) * n),
+                "R": r.uniform(0.5, 2, (N + 1, n)), "H": r.uniform(0.5, 2, (N, m)), "x0": r.standard_normal(n)}
+
+    prog = _check_updates(qp, update, rng)
+    ref = qp.compile(replay=False)
+    np.testing.assert_array_equal(prog.P.indices, ref.P.indices)
+    assert prog.P.nnz == (N + 1) * n + N * m
+    full = lq_qp(p, rng.standard_normal(n), "stagewise", None, par)
+    full.compile()
+    assert not full.replays
+
+
 def test_parametric_weights_of_every_form(rng):
     qp = QP()
     x, X = qp.variable("x", 4), qp.variable("X", (3, 2))

@@ -77,6 +77,29 @@ def test_inactive_limits_apply_the_riccati_policy_of_each_window(rng, solver):
     assert res.violation.max() == 0.0 and res.slack.max() == 0.0
 
 
+def test_time_varying_diagonal_weights_replay_and_give_the_exact_windows(rng, monkeypatch):
+    """Diagonal R_t, H_t that vary in time are updated as their diagonals: the window QP replays (no full
+    re-assembly per step), and every applied input is that of the cold, KKT-certified window QP."""
+    n, m, T = 4, 2, 12
+    p = LQProblem(A=[np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(T)],
+                  a=0.1 * rng.standard_normal((T, n)), B=rng.standard_normal((T, n, m)),
+                  R=[np.diag(rng.uniform(0.5, 2, n)) for _ in range(T + 1)], r=rng.standard_normal((T + 1, n)),
+                  H=[np.diag(rng.uniform(0.5, 2, m)) for _ in range(T)])
+    lim = LQLimits(u_min=-0.3, u_max=0.3)
+    built = []
+    real = mpc_module.lq_qp
+    monkeypatch.setattr(mpc_module, "lq_qp", lambda *a, **k: built.append(real(*a, **k)) or built[-1])
+    x0 = rng.standard_normal(n)
+    steps, N = 5, 8
+    res = mpc(p, x0, steps, lim, solver="daqp", horizon=N)
+    assert res.ok and {"R", "H"} <= set(res.parametric)
+    assert built[0].replays and built[0].parameters["R"].shape == (N + 1, n)
+    tol = get_solver("daqp").tolerance
+    for k in range(steps):
+        want, _ = exact_window_input(p, lim, k, N, res.x[k])
+        np.testing.assert_allclose(res.u[k], want, rtol=tol.rtol, atol=tol.atol)
+
+
 def test_full_horizon_first_step_is_the_riccati_policy_to_round_off(rng):
     """One step over the whole horizon, no limits: the QP's first input is eq. (24) (active-set solver, exact)."""
     p = random_problem(rng, n=4, m=2, T=10, singular_R=False)

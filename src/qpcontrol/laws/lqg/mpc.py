@@ -147,6 +147,17 @@ def _parametric(problem: LQProblem, lim: StageLimits | None, steps: int, N: int)
     return frozenset(out)
 
 
+def _diagonal(problem: LQProblem, parametric: frozenset[str], steps: int, N: int) -> frozenset[str]:
+    """The parametric weights that are diagonal at every stage the windows use (updated as their diagonals)."""
+    out = set()
+    for name, arr, used in (("R", problem.R, steps + N), ("H", problem.H, steps + N - 1)):
+        if name in parametric:
+            seg = arr[:used]
+            if np.array_equal(seg, np.diagonal(seg, axis1=1, axis2=2)[:, :, None] * np.eye(seg.shape[1])):
+                out.add(name)
+    return frozenset(out)
+
+
 def _violation(lim: StageLimits | None, x: np.ndarray, t: int) -> float:
     if lim is None:
         return 0.0
@@ -261,8 +272,10 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     get_solver(solver)
     lim = limits.resolve(T, n, m) if limits is not None else None
     parametric = _parametric(problem, lim, steps, N)
+    diagonal = _diagonal(problem, parametric, steps, N)
     t0 = time.perf_counter()
-    qp = lq_qp(_window_problem(problem, 0, N), xk, layout, None if lim is None else lim.window(0, N), parametric)
+    qp = lq_qp(_window_problem(problem, 0, N), xk, layout, None if lim is None else lim.window(0, N), parametric,
+               diagonal)
     build_time = time.perf_counter() - t0
     u_var, slack = qp.variables["u"], qp.variables.get("slack")
     xs, us = [xk], []
@@ -279,6 +292,8 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
                 if name in updates:
                     flat = updates[name].ravel()
                     updates[name] = flat[np.isfinite(flat)]
+            for name in diagonal:  # a diagonal stage-wise weight is the parameter of its diagonals
+                updates[name] = np.diagonal(updates[name], axis1=1, axis2=2)
             qp.update(x0=xk, **updates)
         sol = qp.solve(solver, **options)
         times.append(time.perf_counter() - t_step)

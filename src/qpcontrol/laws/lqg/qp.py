@@ -118,18 +118,21 @@ def _soft_state_box(qp: QP, x: Variable, lim: StageLimits, parametric: frozenset
 
 
 def lq_qp(problem: LQProblem, x0: np.ndarray, layout: str, lim: StageLimits | None,
-          parametric: frozenset[str] = frozenset()) -> QP:
+          parametric: frozenset[str] = frozenset(), diagonal: frozenset[str] = frozenset()) -> QP:
     """The QP of :func:`build_lq_qp` from validated data; the names in ``parametric`` become parameters.
 
     ``parametric`` is a subset of :data:`PARAMETRIC`.  Parametric bounds cover only the entries that
     are finite in ``lim`` (the pattern a later update must keep): ``u_min`` is then a parameter of
     shape ``(J,)`` for the ``J`` finite entries of ``lim.u_lo`` in row-major order, and so on;
     ``r`` is flat, shape ``((T+1) n,)``.  The terminal point, when given, is always a parameter.
+    A parametric weight named in ``diagonal`` (``R``, ``H``; the caller vouches that every value it
+    will get is diagonal) is the parameter of its diagonals, shape ``(T+1, n)`` or ``(T, m)``: the
+    QP's ``P`` then keeps the diagonal pattern instead of full per-stage blocks.
 
     Raises
     ------
     InputError
-        On an unknown layout or parametric name.
+        On an unknown layout or parametric name, or a ``diagonal`` weight that is not diagonal.
     """
     if layout not in ("stagewise", "blocked"):
         raise InputError(f"`layout` must be 'stagewise' or 'blocked'; got {layout!r}")
@@ -145,10 +148,18 @@ def lq_qp(problem: LQProblem, x0: np.ndarray, layout: str, lim: StageLimits | No
     def data(name: str, value: np.ndarray) -> Any:
         return qp.parameter(name, value.shape, value) if name in parametric else value
 
+    def weight(name: str, value: np.ndarray) -> Any:
+        if name not in parametric or name not in diagonal:
+            return data(name, value)
+        d = np.diagonal(value, axis1=1, axis2=2)
+        if np.any(value != d[:, :, None] * np.eye(value.shape[1])):
+            raise InputError(f"`{name}` was declared diagonal but has off-diagonal entries")
+        return qp.parameter(name, d.shape, d)
+
     A, B, a = data("A", problem.A), data("B", problem.B), data("a", problem.a)
     r = data("r", np.asarray(problem.r).ravel())
-    objective = (sqnorm(x, data("R", problem.R), name="state cost") - 2 * (r @ x.flatten())
-                 + sqnorm(u, data("H", problem.H), name="control cost"))
+    objective = (sqnorm(x, weight("R", problem.R), name="state cost") - 2 * (r @ x.flatten())
+                 + sqnorm(u, weight("H", problem.H), name="control cost"))
     gap = batch_matmul(A, x[:-1]) + batch_matmul(B, u) - x[1:]
     k = 0 if lim is None else lim.k
     poly = None
