@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol import QP, available_solvers, solver_tolerance, sqnorm
+from qpcontrol import QP, available_solvers, between, solver_tolerance, sqnorm
 from qpcontrol.solvers.casadi_conic import hpipm_scaling
 
 CONIC = [s.name for s in available_solvers("inequality") if s.family == "casadi-conic"]
@@ -50,16 +50,20 @@ def test_resolves_after_updates_see_every_changed_number(rng, solver):
 
 
 def test_hpipm_scaling_follows_the_programs_own_magnitudes():
-    """s_p is the largest finite bound (at least 1); s_d the largest gradient entry at that scale (at least 1)."""
+    """s_p: the smallest of the largest equality side, the smallest non-zero inequality side and the cost's
+    |q|/max|P| (at least 1); s_d: the largest gradient entry at that scale (at least 1).  A large box does not set
+    the scale, and a mixed-scale answer keeps the digits of its small part."""
     qp = QP()
     x = qp.variable("x", 3)
-    qp.minimize(sqnorm(x - np.array([1.0, -40.0, 0.0]), np.array([1.0, 2.0, 3.0])))
+    qp.minimize(sqnorm(x - np.array([1.0, -4e4, 0.0]), np.array([1.0, 2.0, 3.0])))
     qp.subject_to(x[0] <= 250.0)
-    qp.subject_to(x[1] >= -np.inf)
-    s_p, s_d = hpipm_scaling(qp.compile())
-    # q = -2 W target = (-2, 160, 0); P = 2 W = diag(2, 4, 6): s_d = max(160, 250 * 6)
-    assert (s_p, s_d) == (250.0, 1500.0)
-    qp2 = QP()
-    y = qp2.variable("y", 2)
-    qp2.minimize(sqnorm(y, 1e-3))
-    assert hpipm_scaling(qp2.compile()) == (1.0, 1.0)
+    qp.subject_to(x[1] >= -1e6)  # a box meaning "no limit"
+    # q = -2 W target = (-2, 1.6e5, 0), P = 2 W = diag(2, 4, 6): s_p = min(250, 1.6e5 / 6), s_d = max(1.6e5, 250 * 6)
+    assert hpipm_scaling(qp.compile()) == (250.0, 1.6e5)
+    qp.subject_to(x[2] == 30.0)  # an equality side below the others: it sets the scale
+    assert hpipm_scaling(qp.compile()) == (30.0, 1.6e5)
+    small = QP()
+    y = small.variable("y", 2)
+    small.minimize(sqnorm(y, 1e-3))
+    small.subject_to(between(-1e-3, y, 1e-3))
+    assert hpipm_scaling(small.compile()) == (1.0, 1.0)

@@ -11,9 +11,10 @@ nothing to ``DM``.
 
 HPIPM (:func:`hpipm_scaling`): CasADi's interface boxes every variable and row
 at ``±inf`` and HPIPM's stopping tests are absolute, so the program is handed
-to it in units of its own bound magnitudes (the primal scale ``s_p``) and
-gradient magnitudes (``s_d``), where the stand-in box ``inf`` and the
-tolerances mean the same on every problem.
+to it in units of its own magnitudes (a primal scale ``s_p`` from its
+equality sides, its smallest inequality side and its cost, and a gradient
+scale ``s_d``), where the stand-in box ``inf`` and the tolerances mean the
+same on every problem.
 """
 
 from __future__ import annotations
@@ -114,28 +115,37 @@ def _structure_options(plugin: str, prog: QuadraticProgram) -> dict[str, Any]:
     return {"N": s["N"], "nx": list(s["nx"]), "nu": list(s["nu"]), "ng": list(s["ng"])}
 
 
-def _finite_max(*arrays: np.ndarray) -> float:
-    out = 0.0
-    for a in arrays:
-        if a.size:
-            f = np.abs(a[np.isfinite(a)])
-            if f.size:
-                out = max(out, float(f.max()))
-    return out
+def _magnitudes(a: np.ndarray) -> np.ndarray:
+    """The non-zero finite magnitudes of ``a``."""
+    f = np.abs(a[np.isfinite(a)])
+    return f[f > 0]
 
 
 def hpipm_scaling(prog: QuadraticProgram) -> tuple[float, float]:
     r"""The primal and gradient scales ``(s_p, s_d)`` in which a program is handed to HPIPM.
 
-    :math:`s_p = \max(1, \max |\text{finite } l, u, lb, ub|)` (the program's own bound magnitudes) and
-    :math:`s_d = \max(1, \|q\|_\infty, s_p \max|P_{ij}|)` (its gradient magnitudes at that scale).
-    HPIPM solves :math:`\min \tfrac12 \tilde x^\top (P s_p / s_d) \tilde x + (q / s_d)^\top \tilde x`
-    subject to the bounds divided by :math:`s_p`; then :math:`x = s_p \tilde x` and the multipliers are
-    :math:`s_d` times HPIPM's (the KKT conditions multiplied through by :math:`s_d`).
+    The primal scale is the smallest of three magnitudes of the data that fixes the answer, and at
+    least 1: the largest side of an equality (a row with :math:`l = u`, a variable with
+    :math:`lb = ub`: start states, drifts, targets), the smallest non-zero side of an inequality (a
+    large box is usually a stand-in for "no limit"), and the cost's own scale
+    :math:`\|q\|_\infty / \max|P_{ij}|`, each where present.  The smallest, because HPIPM's
+    tolerances are absolute: data that are large throughout are scaled down, but an answer mixing
+    magnitudes keeps the digits of its smallest part.  The gradient scale is
+    :math:`s_d = \max(1, \|q\|_\infty, s_p \max|P_{ij}|)`.  HPIPM solves
+    :math:`\min \tfrac12 \tilde x^\top (P s_p / s_d) \tilde x + (q / s_d)^\top \tilde x` subject to the
+    sides divided by :math:`s_p`; then :math:`x = s_p \tilde x` and the multipliers are :math:`s_d`
+    times HPIPM's (the KKT conditions multiplied through by :math:`s_d`).  Its absolute tolerances
+    and the stand-in box :data:`HPIPM_STAND_IN` then mean the same on data of any magnitude.
     """
-    s_p = max(1.0, _finite_max(prog.l, prog.u, prog.lb, prog.ub))
+    rows_eq, cols_eq = prog.l == prog.u, prog.lb == prog.ub
+    eq = np.concatenate([_magnitudes(prog.l[rows_eq]), _magnitudes(prog.lb[cols_eq])])
+    ineq = np.concatenate([_magnitudes(prog.l[~rows_eq]), _magnitudes(prog.u[~rows_eq]),
+                           _magnitudes(prog.lb[~cols_eq]), _magnitudes(prog.ub[~cols_eq])])
     p_max = float(np.abs(prog.P.data).max()) if prog.P.nnz else 0.0
     q_max = float(np.abs(prog.q).max()) if prog.q.size else 0.0
+    present = [m for m in (float(eq.max()) if eq.size else 0.0, float(ineq.min()) if ineq.size else 0.0,
+                           q_max / p_max if p_max > 0 else 0.0) if m > 0]
+    s_p = max(1.0, min(present)) if present else 1.0
     return s_p, max(1.0, q_max, s_p * p_max)
 
 

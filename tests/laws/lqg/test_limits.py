@@ -402,23 +402,31 @@ def _scaled(p, lim, s):
     return LQProblem(p.A, p.a * s, p.B, p.R, p.r * s, p.H), dataclasses.replace(lim, **fields)
 
 
-@pytest.mark.parametrize("scale", [1.0, 1e6], ids=["unit data", "large bounds"])
-def test_hpipm_stops_by_its_own_test_at_tight_tolerance(active_case, scale):
-    """The limits reach HPIPM as bounds, and the program reaches it in units of its own bound and gradient
-    magnitudes with CasADi's stand-in for missing sides at 1e3 of them: HPIPM stops by its own test (status 0)
-    at the exact optimum, on unit data and on the same problem in units a million times smaller (a pure change
-    of units: the optimum is the unit one times 1e6).  At CasADi's own stand-in (1e8 of them) it runs to its
-    iteration limit, where only our residuals certify the point."""
+@pytest.mark.parametrize("case", ["unit data", "large bounds", "placeholder boxes"])
+def test_hpipm_stops_by_its_own_test_at_tight_tolerance(active_case, case):
+    """The limits reach HPIPM as bounds, and the program reaches it in units of its own magnitudes with CasADi's
+    stand-in for missing sides at 1e3 of them: HPIPM stops by its own test (status 0) at the exact optimum, on
+    unit data, on the same problem in units a million times smaller (a pure change of units: the optimum is the
+    unit one times 1e6), and with inactive +-1e6 boxes on every state (boxes meaning "no limit" must not set the
+    scale).  At CasADi's own stand-in (1e8 of the scale) it runs to its iteration limit on the first two, where
+    only our residuals certify the point."""
     if "casadi:hpipm" not in {s.name for s in available_solvers()}:
         pytest.skip("casadi:hpipm is not available")
     p, x0, lim, qp, prog, (x, y, z, act) = active_case
+    scale = 1e6 if case == "large bounds" else 1.0
     ps, lims = _scaled(p, lim, scale)
+    if case == "placeholder boxes":
+        import dataclasses
+
+        x_max = np.where(np.isfinite(lims.x_max), lims.x_max, 1e6)
+        lims = dataclasses.replace(lims, x_min=-1e6, x_max=x_max)
     qps = build_lq_qp(ps, x0 * scale, limits=lims)
     sol = qps.solve("casadi:hpipm", warm_start=False)
     assert sol.is_optimal and sol.raw_status == 0 and sol.iterations < 30, (sol.raw_status, sol.iterations)
     np.testing.assert_allclose(sol.x / scale, x, rtol=HIGH.rtol, atol=HIGH.atol)
-    capped = qps.solve("casadi:hpipm", warm_start=False, inf=1e8)
-    assert capped.raw_status == 1 and capped.iterations == 30
+    if case != "placeholder boxes":
+        capped = qps.solve("casadi:hpipm", warm_start=False, inf=1e8)
+        assert capped.raw_status == 1 and capped.iterations == 30
 
 
 def test_hpipm_moves_a_binding_stand_in_bound_out(rng):
