@@ -35,7 +35,7 @@ from qpcontrol.laws.lqg import riccati_reference
 W_X, W_T, W_U, U_MAX = 10.0, 10.0, 0.01, 0.5
 LIMITS = LQLimits(u_min=-U_MAX, u_max=U_MAX)
 #: CasADi's HPIPM interface boxes every variable at +-`inf`; the adapter sets it (in units of the program's
-#: bound magnitudes, 1e3 of them) so that HPIPM stops by its own test.  This row restores CasADi's 1e8 stand-in.
+#: primal scale, 1e3 of it) so that HPIPM stops by its own test.  This row restores CasADi's 1e8 stand-in.
 HPIPM_CASADI_INF = {"inf": 1e8}
 ACCURATE = 1e-7
 

@@ -44,7 +44,7 @@ ROBOTS = [pytest.param(lambda: PlanarArm([0.5, 0.4, 0.3], masses=[1.0, 0.8, 0.5]
           pytest.param(PandaFlange, id="panda")]
 #: known solver issues on the Panda's torque box (measured here), strict.  casadi's HPIPM stopped at its
 #: iteration limit at a point our residuals did not certify (M(q) spans 3 decades) until its adapter handed
-#: it the program in units of its own bound and gradient magnitudes (solvers/casadi_conic.py)
+#: it the program in units of its own primal and gradient magnitudes (solvers/casadi_conic.py)
 PANDA_TORQUE_BOX_FAILS: set[str] = set()
 
 

@@ -36,8 +36,8 @@ _NOISY = {"qpoases", "highs", "osqp"}
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
 
-#: HPIPM's stand-in bound for a missing side, in units of the program's primal scale: three orders of
-#: magnitude beyond the largest finite bound.  At the interface's default (1e8, absolute) HPIPM cannot meet
+#: HPIPM's stand-in bound for a missing side, in units of the program's primal scale (hpipm_scaling): three
+#: orders of magnitude beyond it.  At the interface's default (1e8, absolute) HPIPM cannot meet
 #: a tight complementarity test (the stand-in slacks' round-off) and always runs to its iteration limit.
 HPIPM_STAND_IN = 1e3
 #: a stand-in side closer than this fraction of ``inf`` to the answer counts as binding: solve again with

@@ -46,7 +46,7 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
                     {"osqp": {"eps_abs": _EPS, "eps_rel": _EPS, "polish": True, "max_iter": 200000, "verbose": False}}),
     # casadi's HPIPM interface boxes every variable at +-`inf`; at its default 1e8 the complementarity
     # residual res_m cannot fall below about 1e-7 and HPIPM always runs to iter_max.  The adapter
-    # (solvers/casadi_conic.py) hands HPIPM the program in units of its own bound and gradient
+    # (solvers/casadi_conic.py) hands HPIPM the program in units of its own primal and gradient
     # magnitudes, with `inf` and `res_m_max` set there for those units unless given here or by the
     # caller; an iteration limit is still certified by our own residuals (CERTIFY_MAX_ITER).
     "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,

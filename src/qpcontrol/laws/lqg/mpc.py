@@ -249,7 +249,7 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
 
     With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds (variable bounds in the
     stage-wise layout); CasADi's interface boxes every other variable at a stand-in ``±inf``, which
-    the adapter sets from the program's own bound magnitudes (see
+    the adapter sets from the program's own magnitudes (see
     :func:`qpcontrol.solvers.casadi_conic.hpipm_scaling`), so that HPIPM stops by its own test at
     tight tolerances (11-16 iterations on the chain benchmark).  A stand-in that binds is moved out
     and the window solved again.  See docs/benchmarks.md.
