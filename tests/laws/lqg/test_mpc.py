@@ -15,7 +15,7 @@ import scipy.linalg as sla
 
 from qpcontrol import (
     DimensionError, InfeasibleProblem, InputError, LQLimits, LQProblem, PlanarArm, SolverFailed, SolverNotAvailable,
-    Status, build_lq_qp, get_solver, mpc, riccati,
+    Status, available_solvers, build_lq_qp, get_solver, mpc, riccati,
 )
 from qpcontrol.laws.lqg import dynamic_process
 from qpcontrol.tolerances import EXACT
@@ -77,6 +77,29 @@ def test_inactive_limits_apply_the_riccati_policy_of_each_window(rng, solver):
     assert res.violation.max() == 0.0 and res.slack.max() == 0.0
 
 
+def test_time_varying_diagonal_weights_replay_and_give_the_exact_windows(rng, monkeypatch):
+    """Diagonal R_t, H_t that vary in time are updated as their diagonals: the window QP replays (no full
+    re-assembly per step), and every applied input is that of the cold, KKT-certified window QP."""
+    n, m, T = 4, 2, 12
+    p = LQProblem(A=[np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(T)],
+                  a=0.1 * rng.standard_normal((T, n)), B=rng.standard_normal((T, n, m)),
+                  R=[np.diag(rng.uniform(0.5, 2, n)) for _ in range(T + 1)], r=rng.standard_normal((T + 1, n)),
+                  H=[np.diag(rng.uniform(0.5, 2, m)) for _ in range(T)])
+    lim = LQLimits(u_min=-0.3, u_max=0.3)
+    built = []
+    real = mpc_module.lq_qp
+    monkeypatch.setattr(mpc_module, "lq_qp", lambda *a, **k: built.append(real(*a, **k)) or built[-1])
+    x0 = rng.standard_normal(n)
+    steps, N = 5, 8
+    res = mpc(p, x0, steps, lim, solver="daqp", horizon=N)
+    assert res.ok and {"R", "H"} <= set(res.parametric)
+    assert built[0].replays and built[0].parameters["R"].shape == (N + 1, n)
+    tol = get_solver("daqp").tolerance
+    for k in range(steps):
+        want, _ = exact_window_input(p, lim, k, N, res.x[k])
+        np.testing.assert_allclose(res.u[k], want, rtol=tol.rtol, atol=tol.atol)
+
+
 def test_full_horizon_first_step_is_the_riccati_policy_to_round_off(rng):
     """One step over the whole horizon, no limits: the QP's first input is eq. (24) (active-set solver, exact)."""
     p = random_problem(rng, n=4, m=2, T=10, singular_R=False)
@@ -136,6 +159,25 @@ def test_mass_chain_closed_loop_saturates_and_keeps_its_limits(chain_case, solve
     np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10)
     np.testing.assert_allclose(res.x, x_exact, rtol=tol.rtol, atol=tol.atol * 10)
     np.testing.assert_allclose(res.x, propagate(p, x0, res.u), rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+@pytest.mark.skipif("casadi:hpipm" not in {s.name for s in available_solvers()}, reason="casadi:hpipm not installed")
+def test_hpipm_stops_by_its_own_test_along_the_closed_loop(chain_case):
+    """The window QPs reach HPIPM with real bounds and the adapter's scale-aware stand-in: it stops by its own
+    tight test (1e-9 residuals, 1e-12 complementarity) instead of its iteration limit, at the exact closed loop.
+    Robust mode (the default) stalls at the limit on some windows (certified by our residuals), balance mode on
+    none here; at CasADi's own stand-in (1e8 of the bound scale) every window runs to the limit."""
+    p, x0, lim, x_exact, u_exact = chain_case
+    tol = get_solver("casadi:hpipm").tolerance
+    runs = {name: mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N, **opts)
+            for name, opts in [("default", {}), ("balance", {"hpipm": {"mode": "balance"}}), ("casadi", {"inf": 1e8})]}
+    for name, res in runs.items():
+        assert res.ok, (name, res.message)
+        np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10, err_msg=name)
+    limit = 30  # the registry's iter_max for HPIPM
+    assert sum(i < limit for i in runs["default"].iterations) >= CHAIN_STEPS - 2, runs["default"].iterations
+    assert max(runs["balance"].iterations) < limit, runs["balance"].iterations
+    assert min(runs["casadi"].iterations) == limit, runs["casadi"].iterations
 
 
 def test_linearised_planar_arm_closed_loop_saturates_torques():

@@ -147,6 +147,17 @@ def _parametric(problem: LQProblem, lim: StageLimits | None, steps: int, N: int)
     return frozenset(out)
 
 
+def _diagonal(problem: LQProblem, parametric: frozenset[str], steps: int, N: int) -> frozenset[str]:
+    """The parametric weights that are diagonal at every stage the windows use (updated as their diagonals)."""
+    out = set()
+    for name, arr, used in (("R", problem.R, steps + N), ("H", problem.H, steps + N - 1)):
+        if name in parametric:
+            seg = arr[:used]
+            if np.array_equal(seg, np.diagonal(seg, axis1=1, axis2=2)[:, :, None] * np.eye(seg.shape[1])):
+                out.add(name)
+    return frozenset(out)
+
+
 def _violation(lim: StageLimits | None, x: np.ndarray, t: int) -> float:
     if lim is None:
         return 0.0
@@ -236,11 +247,12 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     exception carries the partial run (``exc.result``) for callers that want the trajectory up
     to the failure, and ``on_failure="stop"`` returns it instead.
 
-    With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds, but CasADi's interface
-    still boxes every other variable at ``±inf`` (1e8): HPIPM then runs to its iteration limit
-    (certified by our residuals).  ``inf=1e4, hpipm={"res_m_max": 1e-12}`` makes it stop by its
-    own test in 11-14 iterations on the chain benchmark; a stand-in bound that binds is caught by
-    our dual-sign check (status not optimal, so the step is never applied).  See docs/benchmarks.md.
+    With ``solver="casadi:hpipm"`` the limits reach HPIPM as real bounds (variable bounds in the
+    stage-wise layout); CasADi's interface boxes every other variable at a stand-in ``±inf``, which
+    the adapter sets from the program's own magnitudes (see
+    :func:`qpcontrol.solvers.casadi_conic.hpipm_scaling`), so that HPIPM stops by its own test at
+    tight tolerances (11-16 iterations on the chain benchmark).  A stand-in that binds is moved out
+    and the window solved again.  See docs/benchmarks.md.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"mpc() takes an LQProblem; got {type(problem).__name__}")
@@ -260,8 +272,10 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     get_solver(solver)
     lim = limits.resolve(T, n, m) if limits is not None else None
     parametric = _parametric(problem, lim, steps, N)
+    diagonal = _diagonal(problem, parametric, steps, N)
     t0 = time.perf_counter()
-    qp = lq_qp(_window_problem(problem, 0, N), xk, layout, None if lim is None else lim.window(0, N), parametric)
+    qp = lq_qp(_window_problem(problem, 0, N), xk, layout, None if lim is None else lim.window(0, N), parametric,
+               diagonal)
     build_time = time.perf_counter() - t0
     u_var, slack = qp.variables["u"], qp.variables.get("slack")
     xs, us = [xk], []
@@ -278,6 +292,8 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
                 if name in updates:
                     flat = updates[name].ravel()
                     updates[name] = flat[np.isfinite(flat)]
+            for name in diagonal:  # a diagonal stage-wise weight is the parameter of its diagonals
+                updates[name] = np.diagonal(updates[name], axis1=1, axis2=2)
             qp.update(x0=xk, **updates)
         sol = qp.solve(solver, **options)
         times.append(time.perf_counter() - t_step)
