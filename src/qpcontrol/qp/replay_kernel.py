@@ -92,7 +92,10 @@ class ReplayKernel:
                 WM = ca.mtimes(W2, Md)
                 G = ca.mtimes(Md.T, WM)
                 G = 0.5 * (G + G.T)
-                data = data + ca.mtimes(_scatter(replay.P_maps[0], data.numel()), ca.reshape(G.T, K * K, 1))
+                # the group's entries of P: G at its structural pattern (p_rows, p_cols), as the numpy path
+                flat = (np.asarray(g.p_rows, dtype=np.int64) * K + np.asarray(g.p_cols, dtype=np.int64)).tolist()
+                entries = ca.reshape(G.T, K * K, 1)[flat]
+                data = data + ca.mtimes(_scatter(replay.P_maps[0], data.numel()), entries)
                 q = q + ca.mtimes(_scatter(np.asarray(g.q_pos), n), ca.mtimes(WM.T, d))
                 r = r + 0.5 * ca.dot(d, ca.mtimes(W2, d))
             pieces.append(("P", data))
