@@ -79,8 +79,11 @@ def cvxpy_check(Js, ys, lo, hi, W, h, dq, tol, soft=None):
     By induction this certifies dq: level 1 is solved over the whole box; if the value of J_j at dq is
     optimal for every j < k, {J_j x = J_j dq} ∩ box is exactly the optimal set of the levels above.
     ``soft``: {k: (G, g)} soft inequality rows of level k (slack objective, kept as G x <= g + w* below).
+    The box is widened to contain ``dq`` (by its violation, which the callers bound by the solver's tier):
+    where limits pin every remaining direction, a point outside the box by 1e-8 leaves cvxpy nothing feasible.
     """
     n = len(dq)
+    lo, hi = np.minimum(lo, dq), np.maximum(hi, dq)
     kept = []
     values = []
     for k, (J, y) in enumerate(zip(Js, ys)):

@@ -47,15 +47,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_matrix, as_scalar, as_symmetric, as_vector
-from ...exceptions import (
-    DimensionError, InfeasibleProblem, InputError, SolveError, SolverCapabilityError,
-)
-from ...qp import QP, between, sqnorm
+from ...exceptions import DimensionError, InfeasibleProblem, InputError, SolverCapabilityError
+from ...qp import QP
 from ...solvers import get_solver
 from ...tolerances import EXACT
+from ._hier_levels import (
+    LevelCache, LevelQP, default_cache, moving_rows, restrict, row_space, solve_level, strongly_active,
+)
 from .limits import JointLimits
 
-__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "solve_hierarchical", "build_prioritized_ik_qp"]
+__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "LevelCache", "solve_hierarchical",
+           "build_prioritized_ik_qp"]
 
 F64 = NDArray[np.float64]
 
@@ -198,64 +200,6 @@ class HierarchicalSolution:
     ranks: tuple[int, ...] = field(default=())
 
 
-def _solved(qp: QP, solver: str, options: dict[str, Any], label: str) -> Any:
-    """Solve one level's QP; a failure is re-raised as the same error class with the level named."""
-    sol = qp.solve(solver, **options)
-    try:
-        return sol.raise_for_status()
-    except SolveError as exc:
-        raise type(exc)(f"{label}: {exc}", status=exc.status, raw=exc.raw, solution=exc.solution) from exc
-
-
-def _row_space(B: F64, scale: float, rcond: float) -> tuple[F64, F64]:
-    """Right singular vectors of ``B`` split into (seen, null) by the relative rank tolerance."""
-    if B.shape[1] == 0:
-        return np.zeros((0, 0)), np.zeros((0, 0))
-    _, s, Vt = np.linalg.svd(B, full_matrices=True)
-    k = int(np.sum(s > rcond * scale)) if scale > 0 else 0
-    return Vt[:k].T, Vt[k:].T
-
-
-class _Context:
-    """The data every level's QP shares: the hard box and the kept inequalities of the levels above."""
-
-    def __init__(self, n: int, lo: F64, hi: F64):
-        self.n = n
-        self.lo, self.hi = lo, hi
-        self.kept: list[tuple[F64, F64]] = []  # G q <= g + w*
-        self.anchored = False  # True once ``base`` is a solved level's point (feasible up to its solver)
-
-    def build(self, base: F64, Z: F64, *, J: F64 | None = None, y: F64 | None = None, M: F64 | None = None,
-              G: F64 | None = None, g: F64 | None = None, final: tuple[F64, F64] | None = None) -> tuple[QP, Any, Any]:
-        """A QP in ``u`` (``dq = base + Z u``) and the slack ``w`` of ``G dq - w <= g``."""
-        qp = QP()
-        u = qp.variable("u", Z.shape[1])
-        dq = base + Z @ u
-        w = qp.variable("w", G.shape[0]) if G is not None and G.shape[0] else None
-        obj: Any = 0.0
-        if J is not None:
-            obj = sqnorm(J @ dq - y, M)
-        if w is not None:
-            obj = obj + sqnorm(w)
-            qp.subject_to(G @ dq - w <= g, name="level_inequalities")
-        if final is not None:
-            obj = sqnorm(dq - final[0], final[1])
-        qp.minimize(obj)
-        # below the first solved level, u = 0 must stay feasible: a bound the previous solver met only to
-        # its tolerance is relaxed by that violation (never more), else a strict solver calls it infeasible
-        lo, hi = (np.minimum(self.lo, base), np.maximum(self.hi, base)) if self.anchored else (self.lo, self.hi)
-        fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
-        if fin_lo.any() or fin_hi.any():
-            idx = np.flatnonzero(fin_lo | fin_hi)
-            qp.subject_to(between(lo[idx], dq[idx], hi[idx]), name="limits")
-        for j, (Gk, gk) in enumerate(self.kept):
-            qp.subject_to(Gk @ dq <= np.maximum(gk, Gk @ base), name=f"kept_{j}")
-        return qp, u, w
-
-    @property
-    def has_inequalities(self) -> bool:
-        return bool(self.kept) or bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any())
-
 
 def _level_data(levels: Sequence[HierarchyLevel], n: int, q: F64 | None) -> list[tuple[F64, F64]]:
     out = []
@@ -290,6 +234,89 @@ def _validate(levels: Sequence[HierarchyLevel], limits: JointLimits | None, q: A
     return levels, n, qv, Wm, hv, lo, hi
 
 
+
+def _box_rows(n: int, lo: F64, hi: F64, free: NDArray[np.bool_]) -> tuple[F64, F64, F64]:
+    r"""The hard box on the free joints with a finite side as rows :math:`lo \le G\dot q \le hi`."""
+    sel = free & (np.isfinite(lo) | np.isfinite(hi))
+    return np.eye(n)[sel], lo[sel], hi[sel]
+
+
+def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n: int, lo: F64, hi: F64, Wm: F64,
+                   hv: F64, solver: str, options: dict[str, Any], r: float, cache: LevelCache
+                   ) -> HierarchicalSolution:
+    """The level loop of :func:`solve_hierarchical` (module docstring), on validated data."""
+    tier = get_solver(solver).tolerance
+    sq = float(np.sqrt(tier.atol))
+    free = ~(np.isfinite(lo) & (lo == hi))  # a joint with lo == hi is fixed exactly, not by two opposite rows
+    base = np.where(free, 0.0, lo)
+    Z = np.eye(n)[:, free]
+    Gh, ghl, ghu = _box_rows(n, lo, hi, free)
+    anchored = False
+    none_r = np.zeros((0, 0))
+    outcomes, ranks = [], []
+    for k, (lev, (Gk, gk)) in enumerate(zip(levels, ineq)):
+        label = lev.name or f"level {k + 1}"
+        nz = Z.shape[1]
+        J, y, M = lev.J, lev.target, lev.weight
+        has_g = Gk.shape[0] > 0
+        if J is not None:
+            Lt = np.linalg.cholesky(M).T  # M = L L': ||e||_M^2 = ||L'e||^2
+            Jt, yt = Lt @ J, Lt @ y
+            seen, null = row_space(J @ Z, float(np.linalg.norm(J, 2)), r) if nz else (none_r, none_r)
+        else:
+            Jt, yt, seen, null = np.zeros((0, n)), np.zeros(0), np.zeros((nz, 0)), np.eye(nz)
+        rows = moving_rows(Gh, ghl, ghu, base, Z, r, anchored)
+        status, iters, w_opt = "no_freedom", None, None
+        fixed: list[F64] = []
+        if nz and (has_g or ((rows["G1"].shape[0] or rows["G2"].shape[0]) and seen.shape[1])):
+            lq = cache.get(Jt @ Z, yt - Jt @ base, Gk @ Z, gk - Gk @ base, rows["G1"], rows["g1"], rows["G2"],
+                           rows["l2"], rows["u2"])
+            u, w, z1, z2, status, iters = solve_level(lq, solver, options, label)
+            base = base + Z @ u
+            anchored = True
+            w_opt = None if w is None else np.maximum(w, 0.0)
+            # complementary slackness: a row with a positive multiplier is active on the whole optimal set
+            fixed.append(Gh[strongly_active(rows, u, z1, z2, sq)])
+        elif nz and seen.shape[1]:
+            Zs = Z @ seen  # no inequality moves: the directions the task sees, a positive definite QP
+            e0, v0 = np.zeros((0, Zs.shape[1])), np.zeros(0)
+            lq = cache.get(Jt @ Zs, yt - Jt @ base, e0, v0, e0, v0, e0, v0, v0)
+            u, _, _, _, status, iters = solve_level(lq, solver, options, label)
+            base = base + Zs @ u
+            anchored = True
+        if has_g and w_opt is None:
+            w_opt = np.maximum(Gk @ base - gk, 0.0)
+        err = J @ base - y if J is not None else None
+        obj = (float(err @ M @ err) if err is not None else 0.0) + (float(w_opt @ w_opt) if w_opt is not None else 0.0)
+        outcomes.append(LevelOutcome(label, status, obj, err, w_opt, int(nz), solver if status != "no_freedom" else "",
+                                     iters))
+        ranks.append(int(seen.shape[1]))
+        if J is not None and nz:
+            Z = Z @ null
+        if has_g and w_opt is not None:
+            # a row violated at the optimum (w_i* > 0) holds with equality on the whole optimal set (w* is
+            # unique): it joins the null space, as the task equalities do; the others are kept as inequalities
+            viol = w_opt > tier.atol
+            fixed.append(Gk[viol])
+            Gh = np.vstack([Gh, Gk[~viol]])
+            ghl = np.concatenate([ghl, np.full(int((~viol).sum()), -np.inf)])
+            ghu = np.concatenate([ghu, gk[~viol] + w_opt[~viol]])
+        if fixed:
+            Z = restrict(Z, np.vstack(fixed), r)
+    nz = Z.shape[1]
+    if nz:
+        Lt = np.linalg.cholesky(Wm).T
+        rows = moving_rows(Gh, ghl, ghu, base, Z, r, anchored)
+        lq = cache.get(Lt @ Z, Lt @ (hv - base), np.zeros((0, nz)), np.zeros(0), rows["G1"], rows["g1"], rows["G2"],
+                       rows["l2"], rows["u2"])
+        u, _, _, _, status, iters = solve_level(lq, solver, options, "final level (min ||dq - h||_W)")
+        base = base + Z @ u
+        fin = LevelOutcome("final", status, float((base - hv) @ Wm @ (base - hv)), None, None, int(nz), solver, iters)
+    else:
+        fin = LevelOutcome("final", "no_freedom", float((base - hv) @ Wm @ (base - hv)), None, None, 0)
+    return HierarchicalSolution(dq=base, levels=tuple(outcomes), final=fin, ranks=tuple(ranks))
+
+
 def solve_hierarchical(
     levels: Sequence[HierarchyLevel],
     solver: str = "osqp",
@@ -299,9 +326,14 @@ def solve_hierarchical(
     W: ArrayLike | None = None,
     h: ArrayLike | None = None,
     rcond: float | None = None,
+    cache: LevelCache | None = None,
     **options: Any,
 ) -> HierarchicalSolution:
     r"""Solve the lexicographic sequence of QPs (module docstring) with one backend.
+
+    The level QPs are built once per size and re-solved on later calls
+    (:mod:`qpcontrol.laws.ik._hier_levels`): a control loop that calls this
+    every step with the same task shapes updates and warm-starts them.
 
     Parameters
     ----------
@@ -320,6 +352,9 @@ def solve_hierarchical(
         Null-space motion (default 0).
     rcond : float, optional
         Relative rank tolerance of the null-space bases (default ``EXACT.rtol``).
+    cache : LevelCache, optional
+        Where the built level QPs are kept (default: one per thread, shared by
+        every call in that thread; pass ``LevelCache()`` for a private one).
     **options
         Passed to the solver.
 
@@ -347,6 +382,8 @@ def solve_hierarchical(
     r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")
     if not 0.0 <= r < 1.0:
         raise InputError(f"`rcond` must lie in [0, 1); got {rcond!r}")
+    if cache is not None and not isinstance(cache, LevelCache):
+        raise InputError(f"`cache` must be a LevelCache; got {type(cache).__name__}")
     ineq = _level_data(levels, n, qv)
     info = get_solver(solver)
     if (limits is not None or any(G.shape[0] for G, _ in ineq)) and not (
@@ -358,60 +395,8 @@ def solve_hierarchical(
     if empty.size:
         raise InfeasibleProblem(f"`limits` admit no joint velocity for joints {empty.tolist()} (lo > hi)",
                                 status="infeasible")
-    ctx = _Context(n, lo, hi)
-    base, Z = np.zeros(n), np.eye(n)
-    outcomes, ranks = [], []
-    for k, (lev, (Gk, gk)) in enumerate(zip(levels, ineq)):
-        label = lev.name or f"level {k + 1}"
-        has_g = Gk.shape[0] > 0
-        J, y, M = lev.J, lev.target, lev.weight
-        scale = float(np.linalg.norm(J, 2)) if J is not None else 0.0
-        seen, null = _row_space(J @ Z, scale, r) if J is not None else (np.zeros((Z.shape[1], 0)), np.eye(Z.shape[1]))
-        status, sol_it = "no_freedom", None
-        w_opt = None
-        if Z.shape[1] and (has_g or (ctx.has_inequalities and J is not None and seen.shape[1])):
-            qp, u, w = ctx.build(base, Z, J=J, y=y, M=M, G=Gk if has_g else None, g=gk if has_g else None)
-            sol = _solved(qp, solver, options, label)
-            base = base + Z @ sol[u]
-            ctx.anchored = True
-            w_opt = np.maximum(sol[w], 0.0) if w is not None else None
-            status, sol_it = sol.status.value, sol.iterations
-        elif seen.shape[1]:
-            Zs = Z @ seen
-            qp, u, _ = ctx.build(base, Zs, J=J, y=y, M=M)
-            sol = _solved(qp, solver, options, label)
-            base = base + Zs @ sol[u]
-            ctx.anchored = True
-            status, sol_it = sol.status.value, sol.iterations
-        if has_g and w_opt is None:
-            w_opt = np.maximum(Gk @ base - gk, 0.0)
-        err = J @ base - y if J is not None else None
-        obj = (float(err @ M @ err) if err is not None else 0.0) + (float(w_opt @ w_opt) if w_opt is not None else 0.0)
-        outcomes.append(LevelOutcome(label, status, obj, err, w_opt, int(Z.shape[1]), solver if status != "no_freedom"
-                                     else "", sol_it))
-        if J is not None:
-            ranks.append(int(seen.shape[1]))
-            Z = Z @ null
-        else:
-            ranks.append(0)
-        if has_g and w_opt is not None:
-            # a row violated at the optimum (w_i* > 0) holds with equality on the whole optimal set (w* is
-            # unique): it joins the null space, as the task equalities do; the others stay inequalities
-            viol = w_opt > info.tolerance.atol
-            if viol.any() and Z.shape[1]:
-                Gv = Gk[viol]
-                Z = Z @ _row_space(Gv @ Z, float(np.linalg.norm(Gv, 2)), r)[1]
-            if (~viol).any():
-                ctx.kept.append((Gk[~viol], gk[~viol] + w_opt[~viol]))
-    if Z.shape[1]:
-        qp, u, _ = ctx.build(base, Z, final=(hv, Wm))
-        sol = _solved(qp, solver, options, "final level (min ||dq - h||_W)")
-        base = base + Z @ sol[u]
-        fin = LevelOutcome("final", sol.status.value, float((base - hv) @ Wm @ (base - hv)), None, None,
-                           int(Z.shape[1]), solver, sol.iterations)
-    else:
-        fin = LevelOutcome("final", "no_freedom", float((base - hv) @ Wm @ (base - hv)), None, None, 0)
-    return HierarchicalSolution(dq=base, levels=tuple(outcomes), final=fin, ranks=tuple(ranks))
+    return _lexicographic(levels, ineq, n, lo, hi, Wm, hv, solver, dict(options), r,
+                          default_cache() if cache is None else cache)
 
 
 def build_prioritized_ik_qp(
@@ -426,8 +411,10 @@ def build_prioritized_ik_qp(
     values of the levels above it, so its QP form is the sequence that
     :func:`solve_hierarchical` builds (with this same builder) and solves.
     The first level is self-contained:
-    :math:`\min_{\dot q, w} \|J_1\dot q - \dot y_1\|^2_{M_1} + \|w\|^2` s.t.
-    :math:`G_1\dot q - w \le g_1` and the hard ``limits``.
+    :math:`\min_{\dot q, w} \|L^\top(J_1\dot q - \dot y_1)\|^2 + \|w\|^2` (:math:`M_1 = LL^\top`) s.t.
+    :math:`G_1\dot q - w \le g_1` (constraint ``"soft"``) and the finite sides of the hard
+    ``limits`` as rows :math:`\pm\dot q_i \le \dots` (constraint ``"hard"``); a
+    fresh QP, not one of :func:`solve_hierarchical`'s cached ones.
 
     Raises
     ------
@@ -441,8 +428,10 @@ def build_prioritized_ik_qp(
     levels, n, qv, _, _, lo, hi = _validate(levels, limits, q, None, None)
     (G1, g1), = _level_data(levels[:1], n, qv)
     lev = levels[0]
-    ctx = _Context(n, lo, hi)
-    has_g = G1.shape[0] > 0
-    qp, _, _ = ctx.build(np.zeros(n), np.eye(n), J=lev.J, y=lev.target, M=lev.weight,
-                         G=G1 if has_g else None, g=g1 if has_g else None)
-    return qp
+    if lev.J is not None:
+        Lt = np.linalg.cholesky(lev.weight).T
+        A, b = Lt @ lev.J, Lt @ lev.target
+    else:
+        A, b = np.zeros((0, n)), np.zeros(0)
+    rows = moving_rows(*_box_rows(n, lo, hi, np.ones(n, dtype=bool)), np.zeros(n), np.eye(n), 0.0, False)
+    return LevelQP(A, b, G1, g1, rows["G1"], rows["g1"], rows["G2"], rows["l2"], rows["u2"]).qp
