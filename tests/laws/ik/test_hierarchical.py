@@ -273,3 +273,120 @@ def test_bad_hierarchies(rng):
     res = solve_hierarchical([a], "clarabel")
     np.testing.assert_array_equal(a.J, J)
     assert res.dq.shape == (4,)
+
+
+# ------------------------------------------------------------------ the Panda bench case (benchmarks/bench_ik.py)
+def kkt_certificate(Js, ys, lo, hi, W, h, dq, tol):
+    """Largest scaled KKT residual of ``dq`` over the levels: level k's optimality over
+    {lo <= x <= hi} ∩ {J_j x = J_j dq, j < k} (the optimal set above, by induction), then the final level.
+
+    Independent of the solvers: stationarity grad f_k(dq) + sum_j J_j' nu_j + sum_i mu_i s_i e_i = 0 with
+    mu >= 0 on the bounds active at dq, solved as non-negative least squares (scipy), nu split into two signs.
+    """
+    import scipy.optimize as so
+
+    n = len(dq)
+    act_hi = hi - dq <= 100 * tol.atol * np.maximum(1.0, np.abs(hi))
+    act_lo = dq - lo <= 100 * tol.atol * np.maximum(1.0, np.abs(lo))
+    eye = np.eye(n)
+    B = np.hstack([eye[:, act_hi], -eye[:, act_lo]])  # columns s_i e_i of the active bounds
+    worst = 0.0
+    grads = [2 * J.T @ (J @ dq - y) for J, y in zip(Js, ys)] + [2 * W @ (dq - h)]
+    for k, g in enumerate(grads):
+        E = np.vstack(Js[:k]).T if k else np.zeros((n, 0))
+        A = np.hstack([E, -E, B])
+        _, res = so.nnls(A, -g)
+        worst = max(worst, res / max(1.0, float(np.abs(g).max())))
+    return worst
+
+
+def panda_bench_loop(solver, steps, drive="multitask"):
+    """The bench's three levels (flange position 3x7, orientation 3x7, posture 7x7 with J = I), its gains,
+    period, targets and limits (half the velocity limits, the position limits), along a closed loop: driven,
+    as in the bench, by its limited multitask QP (89) on DAQP (``drive="multitask"``, the configurations at
+    which the hierarchy failed), or by the hierarchical answer itself (``drive="hierarchical"``)."""
+    import qpcontrol as qc
+
+    robot = qc.Panda()
+    dt, gp, go, gq = 0.01, 20.0, 20.0, 2.0
+    q0 = np.array(robot.q_neutral)
+    T0 = np.array(robot.pose(q0))
+    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    p_d = T0[:3, 3] + np.array([0.15, -0.1, 0.1])
+    R_d = (np.eye(3) + np.sin(0.4) * K + (1 - np.cos(0.4)) * K @ K) @ T0[:3, :3]
+    lim = JointLimits(dq_min=-0.5 * robot.dq_max, dq_max=0.5 * robot.dq_max, q_min=robot.q_min, q_max=robot.q_max,
+                      dt=dt)
+    Cs = [1e-4 * np.eye(3), 1e-3 * np.eye(3), np.eye(7)]
+    q = q0.copy()
+    multi = None
+    for _ in range(steps):
+        T, J = np.array(robot.pose(q)), np.array(robot.jacobian(q))
+        S = R_d @ T[:3, :3].T
+        S = S - S.T
+        Js = [J[:3], J[3:], np.eye(7)]
+        ys = [gp * (p_d - T[:3, 3]), 0.5 * go * S[[2, 0, 1], [1, 2, 0]], gq * (q0 - q)]
+        levels = [HierarchyLevel(Jk, yk, name=nm) for Jk, yk, nm in zip(Js, ys, ("position", "orientation", "posture"))]
+        res = solve_hierarchical(levels, solver, limits=lim, q=q)
+        yield q, Js, ys, lim.box(7, q), res
+        if drive == "hierarchical":
+            q = q + dt * res.dq
+            continue
+        if multi is None:
+            multi = qc.build_multitask_ik_qp(Js, ys, Cs, 1e-3 * np.eye(7), limits=lim, q=q)
+        else:
+            multi.update(J0=Js[0], J1=Js[1], ydot0=ys[0], ydot1=ys[1], ydot2=ys[2], q=q)
+        q = q + dt * multi.solve("daqp", raise_on_failure=True)[multi.variables["dq"]]
+
+
+def check_panda_loop(solver, drive):
+    tol = get_solver(solver).tolerance
+    pinned = active = 0
+    for k, (q, Js, ys, (lo, hi), res) in enumerate(panda_bench_loop(solver, 50, drive)):
+        dq = res.dq
+        assert np.all(dq <= hi + 10 * tol.atol) and np.all(dq >= lo - 10 * tol.atol), k
+        assert kkt_certificate(Js, ys, lo, hi, np.eye(7), np.zeros(7), dq, tol) <= 10 * tol.rtol, k
+        active += int(np.sum(np.isclose(dq, hi, rtol=0, atol=1e-6) | np.isclose(dq, lo, rtol=0, atol=1e-6)))
+        pinned += int(res.levels[1].freedom < 4 or res.levels[2].freedom < 1)
+        if k % 10 == 0:
+            values = cvxpy_check(Js, ys, lo, hi, np.eye(7), np.zeros(7), dq, tol)
+            for lv, v in zip(res.levels, values):
+                assert lv.objective == pytest.approx(v, rel=tol.rtol * 10, abs=tol.atol * 10), k
+    return active, pinned
+
+
+#: (solver, reason): known solver issues on the loop driven by the hierarchy, measured here (explicit data, RELIABILITY.md rule 5)
+PANDA_KNOWN_ISSUES = {
+    "proxqp": "step 36, level 2: proxsuite 0.8.0 (through qpsolvers 4.13) reports PROXQP_PRIMAL_INFEASIBLE on a QP whose u = 0 is strictly "
+              "feasible when its two-sided rows reach it as opposite one-sided rows (qpsolvers' G x <= h); the same "
+              "QP with l <= Cx <= u (proxsuite directly, casadi:proxqp) is solved in 12 iterations",
+    "highs": "step 43, level 1: HiGHS 1.16's QP answer has a dual residual of 2e-5 (scaled 4e-4) on the 7-variable "
+             "box-constrained PSD QP; our certificate rejects it (the code before this fix failed there too)",
+}
+#: on the loop driven by the hierarchy: daqp, piqp, and the solvers with a known issue there (kept measured)
+DRIVEN_SOLVERS = [pytest.param(s, marks=pytest.mark.xfail(reason=PANDA_KNOWN_ISSUES[s], raises=SolverFailed, strict=True))
+                  if s in PANDA_KNOWN_ISSUES else s for s in ("daqp", "piqp", "proxqp", "highs") if s in WITH_LIMITS]
+
+
+@pytest.mark.parametrize("solver", WITH_LIMITS)
+def test_panda_bench_case_with_limits_every_level_optimal(solver):
+    """The bench's case that failed (DAQP 'infeasible' at level 2, PIQP max_iter at level 3): limits active with
+    positive multipliers pin directions of the lower levels' null spaces.  50 steps of the bench's loop, each
+    certified level by level (KKT by NNLS) and inside the limits; every 10th step also against cvxpy."""
+    active, pinned = check_panda_loop(solver, "multitask")
+    assert active > 50 and pinned > 0  # the limits bind, and they fix directions of the lower levels
+
+
+@pytest.mark.parametrize("solver", DRIVEN_SOLVERS)
+def test_panda_closed_loop_driven_by_the_hierarchy(solver):
+    active, _ = check_panda_loop(solver, "hierarchical")
+    assert active > 50
+
+
+def test_kkt_certificate_rejects_a_perturbed_answer(rng):
+    """The checker above is falsifiable: the exact answer passes, a 1e-4 perturbation of it fails."""
+    tol = get_solver("daqp").tolerance
+    _, Js, ys, (lo, hi), res = next(iter(panda_bench_loop("daqp", 1)))
+    assert kkt_certificate(Js, ys, lo, hi, np.eye(7), np.zeros(7), res.dq, tol) <= 10 * tol.rtol
+    bad = np.clip(res.dq + 1e-4 * rng.standard_normal(7), lo, hi)
+    assert kkt_certificate(Js, ys, lo, hi, np.eye(7), np.zeros(7), bad, tol) > 10 * tol.rtol

@@ -47,13 +47,18 @@ class LevelQP:
     :math:`l_2 \le G_2 u \le u_2` (constraint ``"box"``: a joint limited on
     both sides is one row, not two opposite ones).  Built with the first values
     it is given (so that the DSL traces the dense pattern of the data), then
-    only updated.
+    only updated.  Where ``G2`` is the identity (the first level's box:
+    :math:`Z = I`) the two-sided rows are bounds on ``u`` (``bounds=True``),
+    which every backend takes as simple bounds (HiGHS 1.16 loops on the same
+    box given as rows; measured on the Panda bench's first level).
     """
 
-    def __init__(self, A: F64, b: F64, Gs: F64, gs: F64, G1: F64, g1: F64, G2: F64, l2: F64, u2: F64):
+    def __init__(self, A: F64, b: F64, Gs: F64, gs: F64, G1: F64, g1: F64, G2: F64, l2: F64, u2: F64,
+                 bounds: bool = False):
         d, r = A.shape
         s, m1, m2 = Gs.shape[0], G1.shape[0], G2.shape[0]
         self.sizes = (d, r, s, m1, m2)
+        self.bounds = bounds
         qp = QP()
         self.u = qp.variable("u", r)
         self.w = qp.variable("w", s) if s else None
@@ -66,8 +71,8 @@ class LevelQP:
         if m1:
             qp.subject_to(qp.parameter("G1", (m1, r), G1) @ self.u <= qp.parameter("g1", m1, g1), name="hard")
         if m2:
-            qp.subject_to(between(qp.parameter("l2", m2, l2), qp.parameter("G2", (m2, r), G2) @ self.u,
-                                  qp.parameter("u2", m2, u2)), name="box")
+            rows = self.u if bounds else qp.parameter("G2", (m2, r), G2) @ self.u
+            qp.subject_to(between(qp.parameter("l2", m2, l2), rows, qp.parameter("u2", m2, u2)), name="box")
         qp.minimize(obj)
         self.qp = qp
         self._fresh = True
@@ -86,24 +91,32 @@ class LevelQP:
         if m1:
             vals.update(G1=G1, g1=g1)
         if m2:
-            vals.update(G2=G2, l2=l2, u2=u2)
+            vals.update(l2=l2, u2=u2)
+            if not self.bounds:
+                vals.update(G2=G2)
         self.qp.update(**vals)
 
 
 class LevelCache:
-    """Level QPs keyed by their sizes ``(d, r, s, m1, m2)``: a repeated hierarchy re-solves instead of rebuilding."""
+    """Level QPs keyed by their sizes ``(d, r, s, m1, m2)`` and ``bounds``: a repeated hierarchy re-solves.
+
+    A level of the same sizes as one solved before updates that QP's parameters and re-solves it
+    (warm-started where the solver allows) instead of building a new one.
+    """
 
     def __init__(self) -> None:
-        self._qps: dict[tuple[int, ...], LevelQP] = {}
+        self._qps: dict[tuple[Any, ...], LevelQP] = {}
 
     def get(self, A: F64, b: F64, Gs: F64, gs: F64, G1: F64, g1: F64, G2: F64, l2: F64, u2: F64) -> LevelQP:
         """The cached QP of these sizes with this data installed (built on first use)."""
-        key = (A.shape[0], A.shape[1], Gs.shape[0], G1.shape[0], G2.shape[0])
+        r, m2 = A.shape[1], G2.shape[0]
+        bounds = m2 == r and bool(np.array_equal(G2, np.eye(r)))
+        key = (A.shape[0], r, Gs.shape[0], G1.shape[0], m2, bounds)
         lev = self._qps.get(key)
         if lev is None:
             if len(self._qps) >= CACHE_MAX:
                 self._qps.clear()
-            lev = self._qps[key] = LevelQP(A, b, Gs, gs, G1, g1, G2, l2, u2)
+            lev = self._qps[key] = LevelQP(A, b, Gs, gs, G1, g1, G2, l2, u2, bounds)
         lev.set(A, b, Gs, gs, G1, g1, G2, l2, u2)
         return lev
 
