@@ -27,8 +27,12 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     # polishing "auto": on for programs with inequalities, off for equality-only ones (solvers/osqp_.py)
     "osqp": ("osqp", "osqp", _QP, MID,
              {"verbose": False, "eps_abs": _EPS, "eps_rel": _EPS, "polishing": "auto", "max_iter": 200000}),
+    # Clarabel's gap test is relative to the objective: on the Panda IK QP of bench_ik.py (task weights
+    # 1e4, objective ~2.5e4) tol_gap_rel = 1e-9 stops at a gap of ~1e-5, and the active bounds are then met
+    # to mu / z ~ 1e-6 (x off the exact solution by 1.9e-6, outside the high tier); 1e-11 leaves 2e-8 there,
+    # with no measurable extra time (tests/solvers/test_registry.py)
     "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
-                 {"tol_gap_abs": _EPS, "tol_gap_rel": _EPS, "tol_feas": _EPS, "verbose": False}),
+                 {"tol_gap_abs": _EPS, "tol_gap_rel": 1e-11, "tol_feas": _EPS, "verbose": False}),
     "daqp": ("daqp", "daqp", _QP, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12}),
     "highs": ("qpsolvers", "highspy", _QP, MID,
               {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
@@ -53,8 +57,11 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
                      {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
                                 "res_d_max": _EPS, "res_m_max": _EPS}}),
+    # eps_abs is absolute: 1e-12 sits at the round-off floor of the dual residual of a problem whose
+    # gradient terms are ~1e4 (bench_ik.py's unconstrained IK QP: max_iter on 60-100 of 100 steps, ~0.2 s
+    # each, at a point our residuals certify); 1e-9, what we test at, converges on every step
     "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
-                      {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}}),
+                      {"proxqp": {"eps_abs": _EPS, "eps_rel": 0.0, "max_iter": 100000}}),
     # DAQP's proximal outer iterations (eps_prox > 0) make it solve QPs whose P is only semidefinite;
     # measured here: eps_prox 1e-6 leaves 3e-7 on a strictly convex trajectory QP, 1e-8 leaves 3e-9, and
     # 1e-10 stalls on an LP-like problem (objective off by 7e-6): 1e-8 is the setting that serves both.
