@@ -100,7 +100,7 @@ def test_clarabel_defaults_meet_the_high_tier_on_the_limited_panda_qp(configurat
 
 @pytest.mark.skipif("casadi:proxqp" not in ALL, reason="casadi:proxqp not installed")
 def test_casadi_proxqp_defaults_converge_on_the_unconstrained_panda_qp(configurations):
-    """eps_abs = 1e-12 (absolute) ran to max_iter on this QP; the point must also be the normal equations' one."""
+    """eps_abs = 1e-12 with eps_rel = 0 ran to max_iter on this QP; the point must also be the normal equations' one."""
     tol = get_solver("casadi:proxqp").tolerance
     Jp, Jo, ys, _, _ = configurations[0]
     qp = qc.build_multitask_ik_qp([Jp, Jo, np.eye(7)], ys, CS, W)

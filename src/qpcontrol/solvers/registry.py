@@ -57,14 +57,14 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "casadi:hpipm": ("casadi-conic", "casadi", _QP | {"structure"}, HIGH,
                      {"hpipm": {"mode": "robust", "iter_max": 30, "res_g_max": _EPS, "res_b_max": _EPS,
                                 "res_d_max": _EPS, "res_m_max": _EPS}}),
-    # eps_abs is absolute: 1e-12 sits at the round-off floor of the dual residual of a problem whose
-    # gradient terms are ~1e4 (bench_ik.py's unconstrained IK QP: max_iter on 60-100 of 100 steps, ~0.2 s
-    # each, at a point our residuals certify).  Without a duality-gap test through casadi, 1e-9 leaves an
-    # active bound 1e-5 off on the hierarchical IK levels (tests/laws/ik/test_hierarchical.py) and 1e-10
-    # misses QPTEST's objective by 1.3e-6 (tests/solvers/test_maros_meszaros.py); 1e-11 passes both and
-    # converges on all of bench_ik's 100 steps (1.5e-12 / 2.2e-11 off DAQP without / with limits)
+    # Through casadi ProxQP has no duality-gap test, so inequality answers need eps_abs = 1e-12 (1e-9 left
+    # an active bound 1e-5 off on the hierarchical IK levels, 1e-10 missed QPTEST's objective by 1.3e-6, 1e-11
+    # the suite's double_sided point by 5e-7).  But an absolute 1e-12 is at the round-off floor of a problem
+    # whose gradient terms are ~1e4: bench_ik.py's unconstrained IK QP ran to max_iter on 60-100 of 100 steps
+    # (~0.2 s each) at a point our residuals certify.  eps_rel = 1e-13 adds 1e-13 x those terms: 1e-9 there,
+    # nothing on unit-scale data; every step converges (tests/solvers/test_registry.py).
     "casadi:proxqp": ("casadi-conic", "casadi", _QP, HIGH,
-                      {"proxqp": {"eps_abs": 1e-11, "eps_rel": 0.0, "max_iter": 100000}}),
+                      {"proxqp": {"eps_abs": 1e-12, "eps_rel": 1e-13, "max_iter": 100000}}),
     # DAQP's proximal outer iterations (eps_prox > 0) make it solve QPs whose P is only semidefinite;
     # measured here: eps_prox 1e-6 leaves 3e-7 on a strictly convex trajectory QP, 1e-8 leaves 3e-9, and
     # 1e-10 stalls on an LP-like problem (objective off by 7e-6): 1e-8 is the setting that serves both.
