@@ -390,3 +390,35 @@ def test_kkt_certificate_rejects_a_perturbed_answer(rng):
     assert kkt_certificate(Js, ys, lo, hi, np.eye(7), np.zeros(7), res.dq, tol) <= 10 * tol.rtol
     bad = np.clip(res.dq + 1e-4 * rng.standard_normal(7), lo, hi)
     assert kkt_certificate(Js, ys, lo, hi, np.eye(7), np.zeros(7), bad, tol) > 10 * tol.rtol
+
+
+def test_repeated_calls_reuse_the_level_qps_and_match_a_fresh_solve(rng):
+    """A second call with new data of the same shapes builds nothing (same cache entries) and gives what a
+    fresh cache gives (no warm-start leak), on data where the limits bind (against cvxpy)."""
+    from qpcontrol.laws.ik.hierarchical import LevelCache
+
+    cache = LevelCache()
+    Js, ys, q, limits, W, h = limited_case(rng)
+    solve_hierarchical(levels_of(Js, ys), "daqp", limits=limits, q=q, W=W, h=h, cache=cache)
+    built = len(cache)
+    Js2 = [J + 0.01 * rng.standard_normal(J.shape) for J in Js]
+    ys2 = [y + 0.01 * rng.standard_normal(y.shape) for y in ys]
+    again = solve_hierarchical(levels_of(Js2, ys2), "daqp", limits=limits, q=q, W=W, h=h, cache=cache)
+    fresh = solve_hierarchical(levels_of(Js2, ys2), "daqp", limits=limits, q=q, W=W, h=h, cache=LevelCache())
+    tol = get_solver("daqp").tolerance
+    assert len(cache) == built
+    close(again.dq, fresh.dq, tol)
+    lo, hi = limits.box(len(q), q)
+    cvxpy_check(Js2, ys2, lo, hi, W, h, again.dq, tol)
+    with pytest.raises(InputError, match=r"`cache` must be a LevelCache; got dict"):
+        solve_hierarchical(levels_of(Js, ys), "daqp", cache={})
+
+
+def test_a_joint_with_equal_limits_is_fixed_exactly(rng):
+    Js, ys, q, _, W, h = limited_case(rng)
+    n = len(q)
+    lo, hi = -np.ones(n), np.ones(n)
+    lo[2] = hi[2] = 0.25
+    res = solve_hierarchical(levels_of(Js, ys), "daqp", limits=JointLimits(dq_min=lo, dq_max=hi), W=W, h=h)
+    assert res.dq[2] == 0.25
+    cvxpy_check(Js, ys, lo, hi, W, h, res.dq, get_solver("daqp").tolerance)

@@ -23,6 +23,28 @@ tolerance tier) holds with equality on all of :math:`S_k` (else its slack
 could shrink), so it joins the null space like the task rows; the other rows
 stay inequalities.
 
+**Active rows with a positive multiplier join the null space too.** By
+complementary slackness, a hard row (joint box, kept row) whose multiplier
+:math:`\lambda_i > 0` at level :math:`k` is active on the *whole* optimal set
+:math:`S_k`, whatever optimal point and multipliers the solver returned; so
+:math:`S_k` is unchanged (exactly) when it is imposed as an equality.  Left as
+an inequality, it makes the next level's feasible set lower-dimensional than its
+variables (on the Panda bench: six bounds active after level 1 pin three of the
+four directions left to level 2, the only feasible points a segment), a
+degenerate active set that DAQP reported as infeasible and PIQP ran to its
+iteration limit on.  A row counts as such when
+:math:`\lambda_i > \sqrt{\text{atol}}\,\max(1, \|\lambda\|_\infty)` (``atol`` the
+solver's tier) and its slack is below :math:`\sqrt{\text{atol}}`: misreading a
+zero multiplier as positive needs a dual error :math:`1/\sqrt{\text{atol}}`
+(:math:`\ge 300`) times the certified one, while missing a small positive one
+only keeps the row an inequality (correct, less robust).  Rows that no longer
+vary on the null space are dropped from the lower levels.  Joints with
+``lo == hi`` are fixed before level 1.
+
+**Built once, re-solved.** Each level QP is parametric in its data and kept
+by its sizes (:mod:`qpcontrol.laws.ik._hier_levels`), so a control loop calling
+:func:`solve_hierarchical` every step updates and re-solves them.
+
 **Solved on the null space.** The equalities :math:`J_j\dot q = v_j` (:math:`j \le k`)
 are never handed to a solver (stacked, they are rank-deficient or inconsistent
 to round-off as soon as tasks conflict or :math:`\sum d_j > n`).  Instead
