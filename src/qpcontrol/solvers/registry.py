@@ -33,7 +33,12 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     # with no measurable extra time (tests/solvers/test_registry.py)
     "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
                  {"tol_gap_abs": _EPS, "tol_gap_rel": 1e-11, "tol_feas": _EPS, "verbose": False}),
-    "daqp": ("daqp", "daqp", _QP, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12}),
+    # DAQP solves a semidefinite P by proximal outer iterations (eps_prox < 0, its default: automatic); their
+    # own stopping test (eta_prox, automatic by default) stopped after one iteration with a task error of 3e-6
+    # on a rank-3 box-constrained least squares of the hierarchical IK (dual residual 3e-6 scaled, accepted
+    # by the 1e-5 certificate): eta_prox = 1e-12 reaches the exact answer in 4 iterations (tests/solvers/
+    # test_daqp.py).  No warm start: DAQP's own start is faster on the small problems it serves (daqp_.py).
+    "daqp": ("daqp", "daqp", _QP - {"warm_start"}, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12, "eta_prox": 1e-12}),
     "highs": ("qpsolvers", "highspy", _QP, MID,
               {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
     "piqp": ("qpsolvers", "piqp", _QP, HIGH,
