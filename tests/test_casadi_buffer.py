@@ -25,7 +25,6 @@ def test_a_buffered_function_reads_and_writes_the_bound_arrays():
 def test_only_contiguous_float64_arrays_bind():
     f = ca.Function("f", [ca.SX.sym("x", 3)], [ca.SX.sym("x", 3) * 0])
     fb, _ = f.buffer()
-    with pytest.raises(ValueError, match="contiguous float64"):
-        bind(fb, 0, np.zeros(6)[::2])
-    with pytest.raises(ValueError, match="contiguous float64"):
-        bind(fb, 0, np.zeros(3, dtype=np.float32))
+    for bad in (np.zeros(6)[::2], np.zeros(3, dtype=np.float32), np.asfortranarray(np.zeros((3, 2)))):
+        with pytest.raises(ValueError, match="C-contiguous float64"):  # an F-ordered array would read differently
+            bind(fb, 0, bad)

@@ -26,9 +26,14 @@ def buffered(f: Any, args: list[np.ndarray], results: list[np.ndarray]) -> tuple
 
 
 def bind(fb: Any, i: int, a: np.ndarray, *, result: bool = False) -> None:
-    """Bind the contiguous float64 array ``a`` (column-major nonzeros of slot ``i``) to input or output ``i``."""
-    if a.dtype != np.float64 or not (a.flags.c_contiguous or a.flags.f_contiguous):
-        raise ValueError("a CasADi buffer needs a contiguous float64 array")
+    """Bind the C-contiguous float64 array ``a`` to input or output ``i``.
+
+    CasADi reads and writes the slot's nonzeros in column-major order: a row-major ``(r, c)`` array is
+    the column-major ``(c, r)`` matrix, its transpose.  Only C-contiguous arrays are taken, so that this
+    reading does not depend on the array's memory order.
+    """
+    if a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise ValueError("a CasADi buffer needs a C-contiguous float64 array")
     # the runtime takes (slot, buffer); the bundled type stubs also ask for a byte size the wrapper refuses
     setter: Any = fb.set_res if result else fb.set_arg
     setter(i, memoryview(a))  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so

@@ -23,7 +23,12 @@ from qpcontrol.tolerances import EXACT, HIGH
 
 @pytest.fixture(autouse=True, params=["compiled kernel", "numpy"])
 def numbers_path(request, monkeypatch):
-    """Every test twice: small problems' numbers from the compiled kernel (the default), and from numpy."""
+    """Every test twice: small problems' numbers from the compiled kernel (the default), and from numpy.
+
+    Tests of the kernel itself (``kernel_only`` in their name) run once, on the compiled path.
+    """
+    if "kernel_only" in request.node.name and request.param == "numpy":
+        pytest.skip("a test of the compiled kernel: the numpy path is covered by every other test")
     if request.param == "numpy":
         import qpcontrol.qp.replay as replay
 
@@ -370,20 +375,105 @@ def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):
                                   "t": r.standard_normal(2)}, rng)
 
 
-def test_small_ik_problems_get_the_compiled_kernel(rng, numbers_path):
+def test_kernel_only_small_ik_problems_get_it_after_updates(rng):
+    """Not for a problem solved once; at the KERNEL_AFTER-th update, with the general compile's numbers."""
+    from qpcontrol.qp.replay_kernel import _size
+
     n = 7
     qp = build_multitask_ik_qp([rng.standard_normal((3, n)), np.eye(n)], [rng.standard_normal(3), np.zeros(n)],
                                [random_spd(rng, 3), np.eye(n)], random_spd(rng, n), limits=_ik_limits(n, rng),
                                q=np.zeros(n))
     qp.compile()
-    assert qp._replay.kernel is None  # not for a problem solved once
     for k in range(KERNEL_AFTER):
-        qp.update(ydot0=rng.standard_normal(3))
+        assert qp._replay.kernel is None
+        qp.update(ydot0=rng.standard_normal(3), q=rng.uniform(-2.5, 2.5, n))
+        prog = qp.compile()
+    kernel = qp._replay.kernel
+    assert kernel is not None and kernel.size == _size(qp._replay)  # the estimate made before building it
+    _same_program(prog, qp.compile(replay=False))
+    for _ in range(3):
+        qp.update(J0=rng.standard_normal((3, n)), q=rng.uniform(-2.5, 2.5, n))
+        _same_program(qp.compile(), qp.compile(replay=False))
+
+
+def test_kernel_only_a_nan_or_wrong_infinite_side_is_refused_as_by_the_general_compile(rng):
+    """An overflow in a bound: NaN beside another bound of the column (CasADi's fmax would drop it), or a
+    lower side of +inf: the same typed error as the general compile, never a program."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    t, c, d = (qp.parameter(k, 2, np.ones(2)) for k in "tcd")
+    e = qp.parameter("e", 2, np.full(2, -4e-200))
+    qp.minimize(sqnorm(x - t))
+    qp.subject_to(x <= 5.0, name="box")
+    qp.subject_to(x <= 1e308 * c - 1e308 * d + 3.0, name="param")
+    qp.subject_to(x >= 1e200 * e, name="low")
+    for k in range(KERNEL_AFTER + 1):
+        qp.update(t=np.full(2, float(k)))
         qp.compile()
-    assert (qp._replay.kernel is not None) == (numbers_path == "compiled kernel")
+    assert qp._replay.kernel is not None
+    qp.update(c=np.full(2, 10.0), d=np.full(2, 10.0))  # inf - inf in `param`
+    with pytest.raises(InputError, match="NaN"):
+        qp.compile()
+    with pytest.raises(InputError, match="NaN"):
+        qp.compile(replay=False)
+    qp.update(c=np.ones(2), d=np.ones(2), e=np.array([1e200, 0.0]))  # `low`: a lower side of +inf
+    with pytest.raises(InputError, match=r"`lb\[0\]` is \+inf"):
+        qp.compile()
+    with pytest.raises(InputError, match=r"`lb\[0\]` is \+inf"):
+        qp.compile(replay=False)
 
 
-def test_a_kernel_that_disagrees_with_numpy_is_not_used(rng, monkeypatch):
+def test_replayed_programs_are_read_only(rng):
+    qp = build_regularized_ik_qp(rng.standard_normal((3, 5)), rng.standard_normal(3), random_spd(rng, 5),
+                                 random_spd(rng, 3), limits=_ik_limits(5, rng), q=np.zeros(5))
+    for _ in range(KERNEL_AFTER + 1):
+        qp.update(ydot=rng.standard_normal(3))
+        prog = qp.compile()
+        for a in (prog.q, prog.lb, prog.ub, prog.l, prog.u, prog.P.data, prog.C.data):
+            assert not a.flags.writeable
+
+
+def test_a_problem_with_its_kernel_deep_copies_and_pickles_its_replay(rng):
+    import copy
+    import pickle
+
+    qp = build_regularized_ik_qp(rng.standard_normal((3, 5)), rng.standard_normal(3), random_spd(rng, 5),
+                                 random_spd(rng, 3), limits=_ik_limits(5, rng), q=np.zeros(5))
+    for _ in range(KERNEL_AFTER + 1):
+        qp.update(ydot=rng.standard_normal(3))
+        qp.compile()
+    twin = copy.deepcopy(qp)
+    assert pickle.loads(pickle.dumps(qp._replay)).kernel is None  # rebuilt after updates
+    y = rng.standard_normal(3)
+    twin.update(ydot=y)
+    qp.update(ydot=y)
+    np.testing.assert_allclose(twin.solve("daqp")[twin.variables["dq"]], qp.solve("daqp")[qp.variables["dq"]],
+                               rtol=EXACT.rtol, atol=EXACT.atol)
+
+
+def test_parameters_of_another_problem_are_refused():
+    """A compile is cached on this problem's parameter versions: a foreign parameter would go stale."""
+    other = QP()
+    p = other.parameter("p", 2, np.ones(2))
+    qp = QP()
+    x = qp.variable("x", 2)
+    with pytest.raises(InputError, match="parameter 'p' of another problem"):
+        qp.minimize(sqnorm(x - p))
+    with pytest.raises(InputError, match="parameter 'W' of another problem"):
+        qp.minimize(sqnorm(x, other.parameter("W", 2, np.ones(2))))
+    with pytest.raises(InputError, match="parameter 'p' of another problem"):
+        qp.subject_to(x <= p)
+    assert qp.constraints == [] and not qp.objective.terms
+
+
+def test_update_before_any_variable_is_declared():
+    qp = QP()
+    qp.parameter("p", 2, np.zeros(2))
+    qp.update(p=np.ones(2))
+    np.testing.assert_array_equal(qp.parameters["p"].value, np.ones(2))
+
+
+def test_kernel_only_one_that_disagrees_with_numpy_is_not_used(rng, monkeypatch):
     import qpcontrol.qp.replay_kernel as rk
 
     real = rk.ReplayKernel.__call__
@@ -395,10 +485,10 @@ def test_a_kernel_that_disagrees_with_numpy_is_not_used(rng, monkeypatch):
     prog = _check_updates(qp, lambda r: {"t": r.standard_normal(3)}, rng)
     assert qp._replay.kernel is None
     np.testing.assert_allclose(qp.solve("daqp")[x], qp.parameters["t"].value, rtol=EXACT.rtol, atol=EXACT.atol)
-    assert prog.q.shape == (3,)
+    _same_program(prog, qp.compile(replay=False))
 
 
-def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):
+def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):  # on both paths
     """Two constraints give the same side of a column: the first one owns it, as in the general compile."""
     qp = QP()
     x = qp.variable("x", 4)

@@ -90,24 +90,56 @@ def test_compiled_certificate_without_multipliers_reports_infinite_dual_residual
     x = rng.standard_normal(4)
     for _ in range(CERTIFICATE_AFTER):  # past the numpy-only first solves
         form.residuals(prog, x, np.zeros(3), np.zeros(4))
-    assert form._certificate is not None
-    for y, z in ((None, np.zeros(4)), (np.array([np.nan, 0.0, 0.0]), np.zeros(4)),
-                 (np.zeros(3), np.array([0.0, np.inf, 0.0, 0.0]))):
-        got, _ = form.residuals(prog, x, y, z)
+    for xx, y, z in ((x, None, np.zeros(4)), (x, np.array([np.nan, 0.0, 0.0]), np.zeros(4)),
+                     (x, np.zeros(3), np.array([0.0, np.inf, 0.0, 0.0]))):
+        got, _ = form.residuals(prog, xx, y, z)
         assert got["dual"] == np.inf and got["gap"] == np.inf and np.isfinite(got["primal"])
+    # a non-finite point: numpy's NaN residuals (CasADi's fmax would drop the NaN)
+    got, _ = form.residuals(prog, np.array([np.nan, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(4))
+    assert np.isnan(got["primal"])
 
 
-def test_a_form_compiles_its_certificate_when_re_solved(rng):
+def test_a_form_compiles_its_certificate_when_re_solved(rng, monkeypatch):
     """One-off solves use numpy; from the CERTIFICATE_AFTER-th certificate on, the compiled kernel, same numbers."""
+    import qpcontrol.solvers.dense as dense
     from qpcontrol.solution import residuals
     from qpcontrol.tolerances import ROUNDOFF
 
+    calls = []
+    real = dense._certificate
+    monkeypatch.setattr(dense, "_certificate", lambda n, m: calls.append((n, m)) or real(n, m))
     prog = _random_program(rng, 5, 3)
     form = DenseForm(prog)
     x, y, z = rng.standard_normal(5), rng.standard_normal(3), rng.standard_normal(5)
     for k in range(CERTIFICATE_AFTER + 1):
         got, _ = form.residuals(prog, x, y, z)
-        assert (form._certificate is not None) == (k + 1 >= CERTIFICATE_AFTER)
+        assert len(calls) == max(0, k + 2 - CERTIFICATE_AFTER)
         want = residuals(prog, x, y, z)
         for key, w in want.items():
             assert got[key] == w or abs(got[key] - w) <= ROUNDOFF.rtol * abs(w), key
+
+
+def test_threads_get_their_own_certificates(rng):
+    """Two same-size problems certified from two threads at once: each answer judged on its own data."""
+    import threading
+
+    from qpcontrol.solution import residuals
+
+    progs = [_random_program(rng, 4, 2) for _ in range(2)]
+    points = [(rng.standard_normal(4), rng.standard_normal(2), rng.standard_normal(4)) for _ in range(2)]
+    forms = [DenseForm(p) for p in progs]
+    wrong = []
+
+    def work(i):
+        want = residuals(progs[i], *points[i])
+        for _ in range(2000):
+            got, _ = forms[i].residuals(progs[i], *points[i])
+            if any(abs(got[k] - want[k]) > 1e-12 * max(1.0, abs(want[k])) for k in want):
+                wrong.append(i)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not wrong

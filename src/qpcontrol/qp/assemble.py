@@ -123,6 +123,7 @@ def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
     return _Rows(C, _cat(lows), _cat(ups), lb, ub, maps, nl_cons)
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name
 def assemble(
     variables: Sequence[Variable],
     objective: QuadExpr,

@@ -20,7 +20,7 @@ from ..solution import Solution
 from .assemble import assemble
 from .constraints import Constraint, between
 from .evaluate import SolveSnapshot, linearize_expr
-from .expressions import Expr, as_expr, as_shape, current
+from .expressions import Expr, as_expr, as_shape, current, params_of
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .parameters import Parameter
@@ -60,12 +60,14 @@ class QP:
         self._replay: Replay | None = None
         self._replay_version = -1
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
+        #: (structure version, the objective terms whose weight is a parameter checked at update)
+        self._weighted: tuple[int, list[Term]] = (-1, [])
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
         self._version += 1
         self._compiled = None
-        self._weighted: tuple[int, list[Term]] = (-1, [])
+        self._weighted = (-1, [])
 
     def variable(self, name: str, shape: int | Sequence[int], *, lb: Any = None, ub: Any = None) -> Variable:
         """Declare a decision variable of shape ``n`` or ``(T, n)``, with optional bounds.
@@ -152,6 +154,14 @@ class QP:
                 cmap(current(leaf).cols)
             except InputError:
                 raise InputError(f"{what} uses a variable that does not belong to this problem") from None
+            self._check_parameters(leaf, what)
+
+    def _check_parameters(self, o: Any, what: str) -> None:
+        """Every parameter ``o`` depends on is one of this problem's (a compile keys its cache on their versions)."""
+        for p in params_of(o):
+            if self.parameters.get(p.name) is not p:
+                raise InputError(f"{what} uses parameter {p.name!r} of another problem; declare it here with "
+                                 "qp.parameter(...) (a problem is recompiled when its own parameters change)")
 
     def minimize(self, objective: Any) -> None:
         """Set the objective: a :class:`QuadExpr`, a scalar affine expression or a number.
@@ -169,6 +179,7 @@ class QP:
             obj = QuadExpr() + objective
         for t in obj.terms:
             self._check_owned(t.expr, f"objective term {t.name!r}")
+            self._check_parameters(t.weight, f"the weight of objective term {t.name!r}")
         for e in obj.linear:
             self._check_owned(e, "a linear objective term")
         self.objective = obj
@@ -213,6 +224,8 @@ class QP:
     def _validate_constraint(self, c: Constraint, name: str | None = None) -> None:
         label = name or c.name or "constraint"
         self._check_owned(c.expr, f"constraint {label!r}")
+        for side in (c.lo, c.hi):
+            self._check_parameters(side, f"constraint {label!r}")
         lo, hi = c.bounds()
         for arr, side in ((lo, "lower"), (hi, "upper")):
             if np.isnan(arr).any():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -62,8 +61,7 @@ class Parameter:
                     arr = arr.reshape(self.shape)
                 else:
                     raise DimensionError(f"parameter `{self.name}` has shape {self.shape}; got a value of shape {arr.shape}")
-        # a sum is finite if every entry is (an overflow of the sum only costs the entry-wise check)
-        if not math.isfinite(arr.sum()):
+        if not np.isfinite(arr).all():
             check_finite(arr, f"parameter {self.name}")
         arr.flags.writeable = False
         return arr

@@ -190,8 +190,9 @@ class Replay:
         #: the compiled numbers (:mod:`qpcontrol.qp.replay_kernel`), built once the problem is re-solved in a
         #: loop: compiling costs milliseconds, which a problem solved once or twice never earns back
         self.kernel: ReplayKernel | None = None
-        self._replays_left_before_kernel: int | None = KERNEL_AFTER
+        self._replays_left_before_kernel: int | None = None
         self._check_against(base)
+        self._replays_left_before_kernel = KERNEL_AFTER  # counted from the first update on
 
     def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
         rows: list[tuple[int, Any]] = []  # (first row, traced node or the non-parametric expression)
@@ -317,6 +318,7 @@ class Replay:
             if W is not None:
                 s.apply_weight(W)
         nums = self._kernel_numbers() if self.kernel is not None else None
+        checked = nums is not None  # the kernel has checked its numbers, sides included
         if nums is None:
             with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
                 nums = self._numbers()
@@ -336,16 +338,26 @@ class Replay:
         if self.lu is not None:
             lo, hi = base.l.copy(), base.u.copy()
             lo[self.lu_rows], hi[self.lu_rows] = nums["l"], nums["u"]
+            lo.flags.writeable = hi.flags.writeable = False
             fields["l"], fields["u"] = lo, hi
         if "own" in nums:
             fields.update(self._owned_bounds(nums["lb"], nums["ub"], nums["own"]))
         elif self.bounds is not None:
             fields.update(self._bounds(nums["sides"]))
+        if not checked:
+            _check_sides(fields)
         prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
         prog.__dict__.update(base.__dict__)
         prog.__dict__.update(fields)
         self.prog, self.versions = prog, versions
         return prog
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and deep-copied) without the compiled kernel, which is built again after updates."""
+        state = self.__dict__.copy()
+        if state.get("kernel") is not None:
+            state["kernel"], state["_replays_left_before_kernel"] = None, KERNEL_AFTER
+        return state
 
     def _verified_kernel(self) -> ReplayKernel | None:
         """The kernel of this replay if it reproduces the numpy numbers at the current values, else ``None``."""
@@ -395,6 +407,7 @@ class Replay:
         out = kernel()
         if out is None:
             return None
+        out.flags.writeable = False  # every field below is a view of this fresh array
         nums: dict[str, Any] = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
         nums["r"] = float(nums["r"][0])
         return nums
@@ -522,6 +535,29 @@ class Replay:
                            ((cm.owns_lower, mine.owns_lower), (cm.owns_upper, mine.owns_upper)))
             if not same:
                 raise Unsupported(f"the replayed map of constraint {name!r} differs from the general compile")
+
+
+def _check_sides(fields: dict[str, Any]) -> None:
+    """Lower sides below ``+inf``, upper sides above ``-inf``, as the general compile demands; arrays read-only.
+
+    An overflow can give either kind of side; the replayed arrays are made read-only like the general
+    compile's.
+
+    Raises
+    ------
+    InputError
+        Naming the first such entry, "no point satisfies it".
+    """
+    for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
+        a = fields.get(name)
+        if a is not None and (hit := np.flatnonzero(a == bad)).size:
+            raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
+    for name in ("q", "l", "u", "lb", "ub"):
+        if name in fields:
+            fields[name].flags.writeable = False
+    for name in ("P", "C"):
+        if name in fields:
+            fields[name].data.flags.writeable = False
 
 
 def _close(a: Any, b: Any) -> bool:

@@ -12,9 +12,10 @@ through ``Function.buffer()``: one call, a few microseconds.
 It covers problems whose parametric terms all sit in the replay's dense group
 with constant weights and whose tape has no non-affine steps; any other
 problem keeps the numpy path (:meth:`ReplayKernel.build` returns ``None``).
-The numpy path stays the definition: the replay checks the kernel against the
-general compile when it is built, and the tests compare the two over random
-updates.
+The numpy path stays the definition: the replay builds the kernel after a
+few updates (a control loop) and uses it only if it reproduces the numpy
+numbers at that point; the tests compare both paths with the general compile
+over random updates.
 """
 
 from __future__ import annotations
@@ -29,9 +30,13 @@ from .._casadi_buffer import buffered
 
 __all__ = ["ReplayKernel"]
 
-#: largest problem (variables) and output vector (numbers) compiled; larger ones keep the numpy path
-MAX_VARIABLES = 200
-MAX_NUMBERS = 20_000
+#: largest problem compiled: variables, numbers out, and scalar products of the dense group (rows x
+#: columns^2); the kernel evaluates every product as one instruction, so numpy's vectorised products win
+#: beyond (measured, median replay, kernel against numpy: n = 7, 13 task rows: 12 against 41 us; n = 16,
+#: 16 rows: 22 against 34 us; n = 20, 20 rows: 41 against 38 us; n = 30: 105 against 49 us)
+MAX_VARIABLES = 64
+MAX_NUMBERS = 4096
+MAX_PRODUCTS = 4096
 
 
 def _rows(sl: slice | None) -> tuple[int, int]:
@@ -59,10 +64,11 @@ class ReplayKernel:
         group = replay.group
         if replay.cmap.n > MAX_VARIABLES or replay.tape.steps or replay.sparse:
             return None
-        if group is not None and group.weights:  # a parametric weight is validated and installed by the numpy path
+        if group is not None and (group.weights or group.R * group.K * group.K > MAX_PRODUCTS):
+            return None  # a parametric weight is validated and installed by the numpy path
+        if _size(replay) > MAX_NUMBERS:
             return None
-        kernel = cls(replay)
-        return kernel if kernel.size <= MAX_NUMBERS else None
+        return cls(replay)
 
     def __init__(self, replay: Any):
         import casadi as ca
@@ -111,13 +117,17 @@ class ReplayKernel:
         for name, expr in pieces:
             self.parts[name] = slice(start, start + expr.numel())
             start += expr.numel()
-        # the last number is 0 if P, q, r, C are finite and no side is NaN, else NaN (one scalar to test)
-        numbers = ca.vertcat(*[e for _, e in pieces])
+        # the last number is 0 if P, q, r, C are finite, no side is NaN, no lower side is +inf and no upper side
+        # -inf (an overflow can give any of these; the numpy path then names it), else NaN: one scalar to test
         finite = ca.vertcat(*[e for name, e in pieces if name in ("P", "q", "r", "C")])
-        sides = ca.vertcat(*[e for name, e in pieces if name not in ("P", "q", "r", "C")])
         check = ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
-        if sides.numel():
-            check = check + ca.sum1(ca.if_else(ca.fabs(sides) <= np.inf, 0, np.nan))
+        lower = [e for name, e in pieces if name == "l"]
+        upper = [-e for name, e in pieces if name == "u"]
+        raw = [part(replay.bounds[2])] if replay.bounds is not None else []  # lower sides, then upper ones negated
+        below_inf = ca.vertcat(*(lower + upper + raw))
+        if below_inf.numel():
+            check = check + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))
+        numbers = ca.vertcat(*[e for _, e in pieces])
         self.size = start + 1
         self._f = ca.Function("replay_numbers", [z], [ca.vertcat(numbers, check)])
         #: the tape vector the kernel reads: write the parameters' values here, then call
@@ -130,11 +140,24 @@ class ReplayKernel:
     def __call__(self) -> np.ndarray | None:
         """The numbers at the tape vector :attr:`z` (a new array: programs never share a mutable buffer).
 
-        ``None`` if a number of ``P``, ``q``, ``r``, ``C`` is not finite or a side is NaN.
+        ``None`` if a number of ``P``, ``q``, ``r``, ``C`` is not finite, a side is NaN, a lower side
+        is ``+inf`` or an upper side ``-inf``.
         """
         self._run()
         out = self._out
         return None if math.isnan(out[-1]) else out.copy()
+
+
+def _size(replay: Any) -> int:
+    """How many numbers the kernel of ``replay`` returns, its check flag included (before building it)."""
+    size = replay.q0.size + 2 + (replay.P_base.size if replay.has_P else 0)
+    if replay.C_data is not None:
+        size += replay.C_data.stop - replay.C_data.start
+    if replay.lu is not None:
+        size += 2 * (replay.lu[0].stop - replay.lu[0].start)
+    if replay.bounds is not None:
+        size += 2 * replay.cmap.n + 2 * replay.b_pos.size
+    return int(size)
 
 
 def _bounds(replay: Any, sides: Any) -> list[tuple[str, Any]]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import math
 import time
 from typing import Any
 
@@ -21,8 +20,6 @@ from ..program import QuadraticProgram
 from .base import RawResult
 from .dense import dense_form
 
-#: DAQP's representation of an absent side.
-_INF = 1e30
 _EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_iter", -7: "max_iter"}
 
 
@@ -38,8 +35,8 @@ def daqp_form(prog: QuadraticProgram) -> tuple[np.ndarray, ...]:
     """``(H, f, A, bupper, blower, sense)``: the ``n`` bounds first, then the rows of ``C``."""
     H = prog.P.toarray()
     A = prog.C.toarray()
-    bupper = np.minimum(np.concatenate([prog.ub, prog.u]), _INF)
-    blower = np.maximum(np.concatenate([prog.lb, prog.l]), -_INF)
+    bupper = np.concatenate([prog.ub, prog.u])  # infinite sides as they are: DAQP reads |b| >= 1e30 as none
+    blower = np.concatenate([prog.lb, prog.l])
     sense = np.zeros(prog.n + prog.m, dtype=np.int32)
     sense[prog.n + np.flatnonzero(prog.l == prog.u)] = 5  # equality rows
     return H, np.array(prog.q), A, bupper, blower, sense
@@ -80,15 +77,14 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
         raise InputError(f"invalid DAQP settings {settings}: {exc}") from exc
     t2 = time.perf_counter()
     status = _EXIT.get(int(exitflag), "failed")
-    # a sum is finite only if every entry is (an overflowing sum of finite entries only rejects the point)
-    ok = status == "optimal" and x is not None and math.isfinite(x.sum())
+    ok = status == "optimal" and x is not None and bool(np.isfinite(x).all())
     lam = info.get("lam")  # a new array per call
     lam = np.full(n + m, np.nan) if lam is None else np.asarray(lam, dtype=np.float64)
     xo = np.array(x, dtype=np.float64) if ok else None
     return RawResult(
         status, xo, lam[n:] if ok else None, lam[:n] if ok else None,
         raw_status=int(exitflag), iterations=int(info.get("iterations", 0)), setup_time=t1 - t0,
-        solve_time=t2 - t1, session={"x": xo, "form": form}, version=_version(),
+        solve_time=t2 - t1, session={"form": form}, version=_version(),
         dense=form,
     )
 

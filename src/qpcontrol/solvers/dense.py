@@ -34,6 +34,11 @@ DENSE_MAX = 40_000
 #: a dense form's certificates are compiled from its this-many-th solve on (a re-solve loop; compiling
 #: costs 10-400 ms by size, which one-off solves would never earn back)
 CERTIFICATE_AFTER = 3
+#: ... and only for programs with at most this many entries in dense P plus dense C: the kernel evaluates
+#: every entry as a scalar instruction, so numpy's vectorised products win on larger ones (measured, one
+#: run, kernel against numpy: n = 7, m = 0: 5.5 against 53 us; n = m = 30: 29 against 60 us; n = m = 60:
+#: 188 against 115 us)
+COMPILED_MAX = 2500
 
 
 def _flat(M: sp.csc_matrix) -> np.ndarray:
@@ -102,8 +107,9 @@ class Certificate:
 
     :meth:`__call__` takes the dense ``H`` (symmetric) and ``A`` (row-major ``(m, n)``, read as
     column-major ``A^T``) and the vectors of the program and point; it returns the residuals (a dict
-    with the keys of :data:`~qpcontrol.solution.RESIDUAL_KEYS`) and the objective, or ``None`` if a
-    multiplier is not finite.
+    with the keys of :data:`~qpcontrol.solution.RESIDUAL_KEYS`) and the objective, or ``None`` if the
+    point or a multiplier is not finite.  Its buffers are its own: one certificate serves one thread
+    (:func:`_certificate`), and it binds the ``H``, ``A`` of the call.
     """
 
     def __init__(self, n: int, m: int):
@@ -118,8 +124,9 @@ class Certificate:
         primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
         assert dual is not None
         objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
-        # 0 if every multiplier is finite, else NaN: then the numpy definition (infinite residuals) applies
-        finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(y, z)) < np.inf, 0, np.nan))
+        # 0 if the point and every multiplier are finite, else NaN: then the numpy definition applies (CasADi's
+        # fmax drops a NaN, numpy's maximum keeps it)
+        finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))
         self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective, finite)])
         self._v = np.zeros(5 * n + 3 * m + 1)
         self._out = np.zeros(len(RESIDUAL_KEYS) + 2)
@@ -137,7 +144,7 @@ class Certificate:
         np.concatenate((prog.q, prog.l, prog.u, prog.lb, prog.ub, x, y, z, (prog.r,)), out=self._v)
         self._run()
         out = self._out.tolist()
-        if math.isnan(out[-1]):  # a multiplier is not finite
+        if math.isnan(out[-1]):  # the point or a multiplier is not finite
             return None
         return dict(zip(RESIDUAL_KEYS, out)), out[-2]
 
@@ -158,7 +165,6 @@ class DenseForm:
         self.H = np.zeros(P.shape)
         self.A = np.zeros(C.shape)
         self._hpos, self._apos = _flat(P), _flat(C)
-        self._certificate: Certificate | None = None
         self._uses = 0
         n, m = P.shape[0], C.shape[0]
         #: writable vectors for a solver that takes ``q`` and the stacked sides (DAQP): ``(q, upper, lower)``
@@ -185,14 +191,13 @@ class DenseForm:
 
         Multipliers that are missing or not finite get the numpy definition (infinite dual residuals).
         """
-        if y is not None and z is not None and self._certificate is None:
+        n, m = self.shapes[1][1], self.shapes[1][0]
+        if y is not None and z is not None and n * (n + m) <= COMPILED_MAX:
             self._uses += 1  # one-off solves do not pay the kernel's compilation
             if self._uses >= CERTIFICATE_AFTER:
-                self._certificate = _certificate(*self.shapes[1][::-1])
-        if y is not None and z is not None and self._certificate is not None:
-            got = self._certificate(self.H, self.A, prog, x, y, z)
-            if got is not None:  # else a multiplier is not finite: the numpy definition says how
-                return got
+                got = _certificate(n, m)(self.H, self.A, prog, x, y, z)  # this thread's kernel
+                if got is not None:  # else the point or a multiplier is not finite: the numpy definition says how
+                    return got
         from ..solution import residuals
 
         return residuals(prog, x, y, z, P=self.H, C=self.A), float(0.5 * x @ (self.H @ x) + prog.q @ x + prog.r)
