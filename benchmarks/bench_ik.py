@@ -34,7 +34,9 @@ from typing import Any, Callable
 import numpy as np
 
 import qpcontrol as qc
+from qpcontrol._casadi_buffer import buffered
 from qpcontrol.solvers.daqp_ import daqp_form
+from qpcontrol.tolerances import EXACT
 
 DT = 0.01  # control period [s]
 GAIN_POS, GAIN_ORI, GAIN_POST = 20.0, 20.0, 2.0  # task gains [1/s]
@@ -52,9 +54,7 @@ class Kinematics:
         self._keep = []
         self._runs = []
         for f, out in ((robot.pose, self._T), (robot.jacobian, self._J)):
-            fb, run = f.buffer()
-            fb.set_arg(0, memoryview(self.q))
-            fb.set_res(0, memoryview(out))
+            fb, run = buffered(f, [self.q], [out])
             self._keep.append(fb)
             self._runs.append(run)
         self.T = self._T.reshape(4, 4, order="F")  # views on the column-major buffers
@@ -91,10 +91,7 @@ class TaskKinematics:
             pass
         self.q = np.zeros(7)
         self._J, self.yp, self.yo, self.yq = np.zeros(42), np.zeros(3), np.zeros(3), np.zeros(7)
-        self._fb, self._run = f.buffer()
-        self._fb.set_arg(0, memoryview(self.q))
-        for i, out in enumerate((self._J, self.yp, self.yo, self.yq)):
-            self._fb.set_res(i, memoryview(out))
+        self._fb, self._run = buffered(f, [self.q], [self._J, self.yp, self.yo, self.yq])
         self.J = self._J.reshape(6, 7, order="F")
 
     def __call__(self, q: np.ndarray) -> None:
@@ -243,8 +240,8 @@ def main() -> None:
         kin(q)
         tk(q)
         for a, b in zip(targets.velocities(kin), (tk.yp, tk.yo, tk.yq)):
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(kin.J, tk.J, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(a, b, rtol=EXACT.rtol, atol=EXACT.atol)
+        np.testing.assert_allclose(kin.J, tk.J, rtol=EXACT.rtol, atol=EXACT.atol)
     t_tasks, _, _ = timed_steps(tk, qs, args.repeats, args.budget)
     rows.append(("kinematics + task velocities, one buffer() call", t_tasks, ""))
 
