@@ -22,22 +22,14 @@ W = 1e-3 * np.eye(7)
 
 def bench_configurations(steps):
     """(J_position, J_orientation, task velocities, q, limits) along bench_ik.py's closed loop (limited QP, DAQP)."""
-    robot = qc.Panda()
-    dt, gp, go, gq = 0.01, 20.0, 20.0, 2.0
-    q0 = np.array(robot.q_neutral)
-    T0 = np.array(robot.pose(q0))
-    a = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    p_d = T0[:3, 3] + np.array([0.15, -0.1, 0.1])
-    R_d = (np.eye(3) + np.sin(0.4) * K + (1 - np.cos(0.4)) * K @ K) @ T0[:3, :3]
-    lim = JointLimits(dq_min=-0.5 * robot.dq_max, dq_max=0.5 * robot.dq_max, q_min=robot.q_min, q_max=robot.q_max,
-                      dt=dt)
-    q, qp, out = q0.copy(), None, []
+    from tests.panda_bench_case import DT as dt
+    from tests.panda_bench_case import PandaBenchCase
+
+    case = PandaBenchCase()
+    lim = case.limits
+    q, qp, out = case.q0.copy(), None, []
     for _ in range(steps):
-        T, J = np.array(robot.pose(q)), np.array(robot.jacobian(q))
-        S = R_d @ T[:3, :3].T
-        S = S - S.T
-        ys = [gp * (p_d - T[:3, 3]), 0.5 * go * S[[2, 0, 1], [1, 2, 0]], gq * (q0 - q)]
+        J, ys = case.tasks(q)
         out.append((J[:3].copy(), J[3:].copy(), ys, q.copy(), lim))
         if qp is None:
             qp = qc.build_multitask_ik_qp([J[:3], J[3:], np.eye(7)], ys, CS, W, limits=lim, q=q)

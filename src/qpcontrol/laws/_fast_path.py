@@ -197,13 +197,20 @@ def _inverse_factor(C: F64) -> F64 | None:
     return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
 
-def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
-    """Validate the weights with the full checks and factor them; ``None`` if any check fails."""
+def _validated(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[list[Any], Any] | None:
+    """The weights through the full checks (copies), or ``None`` if any check fails."""
     try:
-        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
-        Wv = check_weight(W, "W", W.shape[0])
+        return [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)], check_weight(W, "W", W.shape[0])
     except QPControlError:
         return None
+
+
+def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
+    """Validate the weights with the full checks and factor them; ``None`` if any check fails."""
+    checked = _validated(Cs, W)
+    if checked is None:
+        return None
+    Cv, Wv = checked
     factors = [_inverse_factor(C) for C in Cv]
     Lw, info = _dpotrf(Wv, lower=1, clean=1)
     if info != 0 or any(f is None for f in factors):
@@ -308,11 +315,10 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
 
 def _build_dual(Cs: list[Any] | tuple[Any, ...], W: Any) -> DualFactors | None:
     """Validate the weights with the full checks and factor ``W``; ``None`` if any check fails."""
-    try:
-        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
-        Wv = check_weight(W, "W", W.shape[0])
-    except QPControlError:
+    checked = _validated(Cs, W)
+    if checked is None:
         return None
+    Cv, Wv = checked
     Linv = _inverse_factor(Wv)
     if Linv is None:
         return None

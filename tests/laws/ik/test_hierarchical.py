@@ -306,26 +306,17 @@ def panda_bench_loop(solver, steps, drive="multitask"):
     as in the bench, by its limited multitask QP (89) on DAQP (``drive="multitask"``, the configurations at
     which the hierarchy failed), or by the hierarchical answer itself (``drive="hierarchical"``)."""
     import qpcontrol as qc
+    from tests.panda_bench_case import DT as dt
+    from tests.panda_bench_case import PandaBenchCase
 
-    robot = qc.Panda()
-    dt, gp, go, gq = 0.01, 20.0, 20.0, 2.0
-    q0 = np.array(robot.q_neutral)
-    T0 = np.array(robot.pose(q0))
-    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    p_d = T0[:3, 3] + np.array([0.15, -0.1, 0.1])
-    R_d = (np.eye(3) + np.sin(0.4) * K + (1 - np.cos(0.4)) * K @ K) @ T0[:3, :3]
-    lim = JointLimits(dq_min=-0.5 * robot.dq_max, dq_max=0.5 * robot.dq_max, q_min=robot.q_min, q_max=robot.q_max,
-                      dt=dt)
+    case = PandaBenchCase()
+    q0, lim = case.q0, case.limits
     Cs = [1e-4 * np.eye(3), 1e-3 * np.eye(3), np.eye(7)]
     q = q0.copy()
     multi = None
     for _ in range(steps):
-        T, J = np.array(robot.pose(q)), np.array(robot.jacobian(q))
-        S = R_d @ T[:3, :3].T
-        S = S - S.T
+        J, ys = case.tasks(q)
         Js = [J[:3], J[3:], np.eye(7)]
-        ys = [gp * (p_d - T[:3, 3]), 0.5 * go * S[[2, 0, 1], [1, 2, 0]], gq * (q0 - q)]
         levels = [HierarchyLevel(Jk, yk, name=nm) for Jk, yk, nm in zip(Js, ys, ("position", "orientation", "posture"))]
         res = solve_hierarchical(levels, solver, limits=lim, q=q)
         yield q, Js, ys, lim.box(7, q), res
