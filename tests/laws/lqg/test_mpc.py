@@ -170,14 +170,32 @@ def test_hpipm_stops_by_its_own_test_along_the_closed_loop(chain_case):
     p, x0, lim, x_exact, u_exact = chain_case
     tol = get_solver("casadi:hpipm").tolerance
     runs = {name: mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N, **opts)
-            for name, opts in [("default", {}), ("balance", {"hpipm": {"mode": "balance"}}), ("casadi", {"inf": 1e8})]}
+            for name, opts in [("default", {}), ("robust", {"hpipm": {"mode": "robust"}}),
+                               ("balance", {"hpipm": {"mode": "balance"}}), ("casadi", {"inf": 1e8})]}
     for name, res in runs.items():
         assert res.ok, (name, res.message)
         np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10, err_msg=name)
     limit = 30  # the registry's iter_max for HPIPM
+    assert sum(i < limit for i in runs["robust"].iterations) >= CHAIN_STEPS - 2, runs["robust"].iterations
     assert sum(i < limit for i in runs["default"].iterations) >= CHAIN_STEPS - 2, runs["default"].iterations
     assert max(runs["balance"].iterations) < limit, runs["balance"].iterations
     assert min(runs["casadi"].iterations) == limit, runs["casadi"].iterations
+
+
+@pytest.mark.skipif("casadi:hpipm" not in {s.name for s in available_solvers()}, reason="casadi:hpipm not installed")
+def test_a_window_that_fails_in_speed_mode_is_solved_again_at_the_robust_settings(chain_case, monkeypatch):
+    """mpc() tries HPIPM's speed mode first; a window that is not a verified optimum there (here: forced by an
+    iteration limit of 2) is solved again at the caller's settings, and the loop is the exact one."""
+    import sys
+
+    mpc_module = sys.modules["qpcontrol.laws.lqg.mpc"]  # the package exports the function under the same name
+    p, x0, lim, x_exact, u_exact = chain_case
+    monkeypatch.setattr(mpc_module, "WINDOW_HPIPM", {"hpipm": {"mode": "speed", "iter_max": 2}})
+    res = mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N)
+    tol = get_solver("casadi:hpipm").tolerance
+    assert res.ok, res.message
+    np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10)
+    assert min(res.iterations) > 2  # every window's answer came from the second, robust solve
 
 
 def test_linearised_planar_arm_closed_loop_saturates_torques():

@@ -195,6 +195,17 @@ def _window_problem(problem: LQProblem, k: int, N: int) -> LQProblem:
     return LQProblem(d["A"], d["a"], d["B"], d["R"], problem.r[k:k + N + 1], d["H"], T=N)
 
 
+#: HPIPM's mode for the windows of a receding-horizon loop, tried first (see :func:`mpc`)
+WINDOW_HPIPM = {"hpipm": {"mode": "speed"}}
+
+
+def _fast_settings(solver: str, options: dict[str, Any]) -> dict[str, Any] | None:
+    """The settings of a window's first attempt: HPIPM in ``speed`` mode unless the caller chose a mode."""
+    if solver != "casadi:hpipm" or "mode" in (options.get("hpipm") or {}):
+        return None
+    return {**options, "hpipm": {**(options.get("hpipm") or {}), **WINDOW_HPIPM["hpipm"]}}
+
+
 def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None = None, *, solver: str = "osqp",
         horizon: int | None = None, layout: str = "stagewise", on_failure: str = "raise",
         **options: Any) -> MPCResult:
@@ -252,7 +263,12 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     the adapter sets from the program's own magnitudes (see
     :func:`qpcontrol.solvers.casadi_conic.hpipm_scaling`), so that HPIPM stops by its own test at
     tight tolerances (11-16 iterations on the chain benchmark).  A stand-in that binds is moved out
-    and the window solved again.  See docs/benchmarks.md.
+    and the window solved again.  Unless the caller sets HPIPM's ``mode``, each window is solved in
+    HPIPM's ``speed`` mode first (every answer is certified by our residuals like any other) and,
+    only if that is not a verified optimum, again at the registry's ``robust`` mode: on the chain
+    benchmark (horizon 50) ``speed`` took 11-18 iterations where ``robust`` took 11-30, a step
+    1.85-2.0 times the numpy Riccati + rollout against 2.2-2.3 times, with the same inputs (5.8e-13
+    from DAQP's).  See docs/benchmarks.md.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"mpc() takes an LQProblem; got {type(problem).__name__}")
@@ -278,6 +294,7 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
                diagonal)
     build_time = time.perf_counter() - t0
     u_var, slack = qp.variables["u"], qp.variables.get("slack")
+    fast = _fast_settings(solver, options)
     xs, us = [xk], []
     statuses: list[Status] = []
     times, setups, solves, iters, slacks = [], [], [], [], []
@@ -295,7 +312,9 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
             for name in diagonal:  # a diagonal stage-wise weight is the parameter of its diagonals
                 updates[name] = np.diagonal(updates[name], axis1=1, axis2=2)
             qp.update(x0=xk, **updates)
-        sol = qp.solve(solver, **options)
+        sol = qp.solve(solver, **fast) if fast is not None else qp.solve(solver, **options)
+        if fast is not None and not sol.is_optimal and sol.status not in (Status.INFEASIBLE, Status.UNBOUNDED):
+            sol = qp.solve(solver, **options)  # the window again at the caller's (robust) settings
         times.append(time.perf_counter() - t_step)
         statuses.append(sol.status)
         setups.append(sol.setup_time)
