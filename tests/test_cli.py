@@ -91,6 +91,16 @@ def test_bad_file_is_one_line_and_exit_2(tmp_path, capsys, text, pattern):
     assert not out.exists()  # nothing written on bad input
 
 
+def test_a_folder_with_a_broken_file_checks_the_others_and_exits_2(tmp_path, capsys):
+    """A file found in a folder that does not load is an `invalid` row naming it and why; the rest still run."""
+    (tmp_path / "a_broken.toml").write_text(LQG.replace("T = 25", "T = [25"))
+    (tmp_path / "b_good.toml").write_text((PROBLEMS / "qp" / "hs21.toml").read_text())
+    assert main(["check", str(tmp_path), "--solver", "daqp"]) == 2
+    out = capsys.readouterr().out
+    assert "a_broken.toml" in out and "invalid" in out and "Unclosed array" in out
+    assert "b_good.toml" in out and "agree" in out
+
+
 def test_debug_shows_the_traceback(tmp_path):
     from qpcontrol import ProblemFileError
 

@@ -315,6 +315,13 @@ def failure_record(task: Task, status: str, message: str) -> dict[str, Any]:
     return rec
 
 
+def invalid_file_record(path: str, reason: str) -> dict[str, Any]:
+    """The record of a problem file that does not load (bad TOML, a missing or wrong key): status ``invalid``."""
+    rec: dict[str, Any] = {k: None for k in RECORD_KEYS}
+    rec.update(problem=path, solver=CLOSED_FORM, status=INVALID, verdict="failed", message=reason)
+    return rec
+
+
 def unavailable_record(path: str, reason: str) -> dict[str, Any]:
     """The record of a problem file whose kind cannot run here (its law is not importable)."""
     rec: dict[str, Any] = {k: None for k in RECORD_KEYS}

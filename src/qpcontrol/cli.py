@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Any, Sequence
 
 import click
@@ -34,17 +35,29 @@ def cli(debug: bool) -> None:
 
 
 def _specs(paths: Sequence[str]) -> tuple[list[Any], list[dict[str, Any]]]:
-    """The valid problems, and a skipped record for each file whose kind is not available here."""
-    from .check import unavailable_record
+    """The valid problems, and a record for each file that is skipped (kind not available here) or does not load.
+
+    A file named on the command line that does not load is an error (one line, exit 2, nothing run);
+    a file found in a folder that does not load is an ``invalid`` record (the table names it and why;
+    exit 2) and the folder's other files are still checked.
+    """
+    from .check import invalid_file_record, unavailable_record
+    from .exceptions import ProblemFileError
     from .problem_files import expand_paths, load_problem
     from .problem_files.kinds import KindUnavailable
 
     specs, skipped = [], []
-    for p in expand_paths(list(paths)):
-        try:
-            specs.append(load_problem(p))
-        except KindUnavailable as exc:
-            skipped.append(unavailable_record(str(p), str(exc)))
+    for given in paths:
+        in_folder = Path(given).is_dir()
+        for p in expand_paths([given]):
+            try:
+                specs.append(load_problem(p))
+            except KindUnavailable as exc:
+                skipped.append(unavailable_record(str(p), str(exc)))
+            except ProblemFileError as exc:
+                if not in_folder:
+                    raise
+                skipped.append(invalid_file_record(str(p), str(exc)))
     return specs, skipped
 
 
