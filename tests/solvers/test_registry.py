@@ -13,7 +13,6 @@ import pytest
 
 import qpcontrol as qc
 from qpcontrol import available_solvers, get_solver
-from qpcontrol.laws.ik.limits import JointLimits
 
 ALL = [s.name for s in available_solvers()]
 CS = [1e-4 * np.eye(3), 1e-3 * np.eye(3), np.eye(7)]  # bench_ik.py's task covariances
