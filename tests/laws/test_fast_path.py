@@ -354,6 +354,24 @@ def test_concurrent_callers_with_a_tiny_memo_get_their_own_answers(rng, monkeypa
     assert len(fp._STACKS) <= 2
 
 
+def test_overflow_in_the_stacked_form_falls_back_to_the_full_paths_typed_error(rng):
+    """Form (74) (fewer task rows than joints): J W^-1 J' + C overflows to inf, where LAPACK would still report
+    success with a zero step; the fast path declines and the full path raises, lists or arrays alike."""
+    import warnings
+
+    from qpcontrol import regularized_ik
+
+    J, y = 1e160 * rng.standard_normal((3, 7)), rng.standard_normal(3)
+    W, C, h = random_spd(rng, 7), random_spd(rng, 3), rng.standard_normal(7)
+    regularized_ik(rng.standard_normal((3, 7)), y, W, C, h)  # weights memoised
+    for call in (lambda: regularized_ik(J, y, W, C, h), lambda: multitask_ik([J], [y], [C], W, h),
+                 lambda: regularized_ik(J.tolist(), y, W, C, h)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow warnings, in either path
+            with pytest.raises(InputError, match="overflow"):
+                call()
+
+
 def test_overflow_in_the_normal_equations_falls_back_to_the_full_paths_typed_error(rng):
     """Finite data whose normal equations overflow: the fast path declines, the full path raises InputError."""
     import warnings

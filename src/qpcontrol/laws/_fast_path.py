@@ -270,10 +270,10 @@ def _fill(M: F64, rows: tuple[slice, ...], shapes: tuple[Any, ...], n: int, Js: 
     return True
 
 
-def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_only: bool) -> F64 | None:
+def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, stacked_when_fewer_rows: bool) -> F64 | None:
     r"""Eq. (89) by the fast path, or ``None`` when the caller must run its full path.
 
-    ``sum_form_only``: where :math:`\sum d_i < n`, compute the stacked form (74) instead, as the
+    ``stacked_when_fewer_rows``: where :math:`\sum d_i < n`, compute the stacked form (74) instead, as the
     caller's ``auto`` form does.  Never raises, never writes to its inputs.
     """
     if type(Js) not in (list, tuple) or type(ydots) not in (list, tuple) or type(Cs) not in (list, tuple):
@@ -286,7 +286,7 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, sum_form_onl
         return None
     key, D = keyed
     n = W.shape[0]
-    if sum_form_only and D < n:
+    if stacked_when_fewer_rows and D < n:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
     st = _STACKS.get(key)
     if st is None:
@@ -356,6 +356,8 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     B = J @ f.U  # (D, n) = J L^-T
     S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
     r = M[:, n] if h is None else M[:, n] - J @ h
+    if not (_allfinite(S) and _allfinite(r)):  # an overflow: the full path rejects it (dposv would return 0)
+        return None
     _, z, info = _dposv(S.T, r, overwrite_a=1)
     if info != 0:
         return None
@@ -375,14 +377,14 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
     Never raises, never writes to its inputs.
     """
     if h is None:
-        return multitask_fast((J,), (y,), (C,), W, None, sum_form_only=True)
+        return multitask_fast((J,), (y,), (C,), W, None, stacked_when_fewer_rows=True)
     if (type(J) is not _ndarray or J.dtype != _F64 or J.ndim != 2 or type(y) is not _ndarray
             or y.dtype != _F64 or y.shape != (J.shape[0],) or type(h) is not _ndarray or h.dtype != _F64
             or h.shape != (J.shape[1],)):
         return None
     if J.shape[0] < J.shape[1]:  # (74) is computed in the residual form
-        return multitask_fast((J,), (y,), (C,), W, h, sum_form_only=True)
+        return multitask_fast((J,), (y,), (C,), W, h, stacked_when_fewer_rows=True)
     if not _allfinite(h):  # (J h would hide an infinite h behind a zero column of J)
         return None
-    step = multitask_fast((J,), (y - J @ h,), (C,), W, None, sum_form_only=True)  # J, y checked there
+    step = multitask_fast((J,), (y - J @ h,), (C,), W, None, stacked_when_fewer_rows=True)  # J, y checked there
     return None if step is None else h + step

@@ -161,7 +161,7 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
     every bad input raises the same error either way.
     """
     if form == "sum" or form == "auto":
-        fast = multitask_fast(Js, ydots, Cs, W, h, sum_form_only=form == "auto")
+        fast = multitask_fast(Js, ydots, Cs, W, h, stacked_when_fewer_rows=form == "auto")
         if fast is not None:
             return fast
     Jm, ym, Cm = _tasks(Js, ydots, Cs)
