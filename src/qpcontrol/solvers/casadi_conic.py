@@ -41,7 +41,8 @@ _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged"
 #: a tight complementarity test (the stand-in slacks' round-off) and always runs to its iteration limit.
 HPIPM_STAND_IN = 1e3
 #: a stand-in side closer than this fraction of ``inf`` to the answer counts as binding: solve again with
-#: the stand-in this much further out (once), else report the point as not certified
+#: the stand-in 1 / HPIPM_BINDING**4 = 1e4 times further out (once; the session keeps it there), else
+#: report the point as not certified
 HPIPM_BINDING = 0.1
 #: HPIPM's complementarity test on the scaled program: a product of a slack and a multiplier, so tight
 #: enough that slacks reach SOLVER_EPS for multipliers down to 1e-3 of the gradient scale (the flat
@@ -250,12 +251,17 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     s_p = s_d = 1.0
     own_inf = False
     given = settings
+    kept = session if isinstance(session, dict) else {}
     if plugin == "hpipm":
         s_p, s_d = hpipm_scaling(prog)
+        if "inf" not in settings and kept.get("moved_inf") is not None:
+            # an earlier solve of this session found the stand-in binding and moved it out: keep it there
+            # (solving at the default first, then again, would build two solvers on every re-solve)
+            settings = {**settings, "inf": kept["moved_inf"]}
         settings, own_inf = _hpipm_settings(settings)
+        own_inf = own_inf or (kept.get("moved_inf") is not None and "inf" not in given)
     opts = {"error_on_fail": False, **_structure_options(plugin, prog), **settings}
     key = repr(sorted(opts.items(), key=lambda kv: kv[0]))
-    kept = session if isinstance(session, dict) else {}
     bound: _Bound | None = kept.get("bound")
     reuse = (isinstance(bound, _Bound) and kept.get("key") == key and _same_pattern(P, kept["P_pattern"])
              and _same_pattern(C, kept["C_pattern"]))
@@ -297,8 +303,13 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
         inf = float(settings["inf"])
         if _stand_in_binds(prog, x, inf * s_p):
             if own_inf:
-                # the stand-in box reached the answer: solve again with it further out (a new solver, once)
-                return solve(plugin, prog, {**given, "inf": inf / HPIPM_BINDING ** 4}, None)
+                # the stand-in box reached the answer: solve again with it further out (a new solver, once;
+                # the session then keeps the moved stand-in for the re-solves of this problem)
+                moved = inf / HPIPM_BINDING ** 4
+                again = solve(plugin, prog, {**given, "inf": moved}, None)
+                if isinstance(again.session, dict):
+                    again.session["moved_inf"] = moved
+                return again
             status, message = "failed", (f"HPIPM's stand-in bound for missing sides, inf = {inf:.3g} times the "
                                          f"program's bound scale {s_p:.3g}, binds the answer: pass a larger `inf`")
     y = y_full[: prog.m]
@@ -307,7 +318,8 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
         raw_status=stats.get("return_status", stats.get("success")), iterations=stats.get("iter_count"),
         setup_time=t1 - t0, solve_time=t2 - t1, message=message,
         session={"key": key, "bound": bound, "P_pattern": _pattern(P), "C_pattern": _pattern(C),
-                 "x": x.copy() if ok else None, "y": y_full.copy(), "z": z.copy()},
+                 "x": x.copy() if ok else None, "y": y_full.copy(), "z": z.copy(),
+                 "moved_inf": kept.get("moved_inf") if "inf" not in given else None},
         version=casadi_version(),
     )
 

@@ -376,7 +376,9 @@ def solve_hierarchical(
         Relative rank tolerance of the null-space bases (default ``EXACT.rtol``).
     cache : LevelCache, optional
         Where the built level QPs are kept (default: one per thread, shared by
-        every call in that thread; pass ``LevelCache()`` for a private one).
+        every call in that thread; pass ``LevelCache()`` for a private one).  A
+        cache holds solver sessions: never share one between threads that solve
+        at the same time.
     **options
         Passed to the solver.
 
