@@ -67,3 +67,27 @@ def test_hpipm_scaling_follows_the_programs_own_magnitudes():
     small.minimize(sqnorm(y, 1e-3))
     small.subject_to(between(-1e-3, y, 1e-3))
     assert hpipm_scaling(small.compile()) == (1.0, 1.0)
+
+
+@pytest.mark.skipif("casadi:hpipm" not in {s.name for s in available_solvers()}, reason="casadi:hpipm not installed")
+def test_a_binding_stand_in_is_moved_once_for_the_sessions_re_solves(monkeypatch):
+    """A free variable far beyond the bounds' scale reaches HPIPM's stand-in box: the first solve moves it out
+    and solves again; the re-solves keep it there (no new solver each time) and agree with the exact answer."""
+    import casadi as ca
+
+    built = []
+    real = ca.conic
+    monkeypatch.setattr(ca, "conic", lambda *a, **k: built.append(a[1]) or real(*a, **k))
+    qp = QP()
+    x = qp.variable("x", 3)
+    t = qp.parameter("t", 3, np.array([5e3, 0.5, 0.3]))
+    qp.minimize(sqnorm(x - t))
+    qp.subject_to(between(-1.0, x[1:], 1.0), name="b")
+    tol = solver_tolerance("casadi:hpipm")
+    for k in range(5):
+        target = np.array([5e3 + k, 0.5, 0.3])
+        qp.update(t=target)
+        sol = qp.solve("casadi:hpipm")
+        assert sol.is_optimal
+        np.testing.assert_allclose(sol[x], target, rtol=tol.rtol, atol=tol.atol * 10)
+    assert built == ["hpipm", "hpipm"]  # the default stand-in, then the moved one, then only re-solves
