@@ -6,12 +6,15 @@ that DAQP takes, and that the certificate uses for small programs, are
 kept per session: a re-solve writes ``P.data`` and ``C.data`` through fixed
 flat indices instead of allocating and densifying again.
 
-The certificate of a small program is evaluated by a compiled kernel: the
-definition of :func:`qpcontrol.solution.residual_terms`, evaluated once on
-CasADi symbols of the program's sizes and called through
-``Function.buffer()`` (a few microseconds, where the same arithmetic as
-~40 numpy calls costs ~50).  It is the same function of the same data, so the
-two agree to round-off (the tests compare them).
+The certificate of a small program re-solved in a loop (from its
+:data:`CERTIFICATE_AFTER`-th solve, up to :data:`COMPILED_MAX` dense entries)
+is evaluated by a compiled kernel: the definition of
+:func:`qpcontrol.solution.residual_terms`, evaluated once on CasADi symbols of
+the program's sizes and called through ``Function.buffer()`` (5.5 us at
+n = 7, where the same arithmetic as ~40 numpy calls costs ~50; numpy wins
+beyond about n = m = 60).  It is the same function of the same data, so the
+two agree to round-off (the tests compare them); a non-finite point or
+multiplier goes to numpy, whose NaN propagation the kernel's ``fmax`` lacks.
 """
 
 from __future__ import annotations
