@@ -56,3 +56,24 @@ def test_spd_solve_rejects_with_a_typed_error_naming_the_matrix(rng, case):
         spd_solve(S, b, "J^T C^-1 J + W")
     np.testing.assert_array_equal(S, before[0])
     np.testing.assert_array_equal(b, before[1])
+
+
+def test_near_overflow_data_gives_an_answer_or_a_typed_error_and_no_warning():
+    """Weights near 1e-308 (inverses near 1e308) and Jacobians near 1e200: the closed forms and the QP
+    builders either answer or raise an InputError naming the overflow; no RuntimeWarning leaks (the suite
+    turns warnings into errors)."""
+    import qpcontrol as qc
+
+    n = 3
+    tiny, ones = 1e-308 * np.eye(n), np.ones(n)
+    # C -> 0: the task is met exactly (the limit (75)), here dq = y for J = I
+    np.testing.assert_allclose(qc.regularized_ik(np.eye(n), ones, np.eye(n), tiny), ones, rtol=EXACT.rtol, atol=EXACT.atol)
+    np.testing.assert_allclose(qc.regularized_ik(np.eye(n).tolist(), [1.0] * n, np.eye(n), tiny), ones, rtol=EXACT.rtol, atol=EXACT.atol)
+    np.testing.assert_allclose(qc.multitask_ik([np.eye(n), np.eye(n)], [ones, np.zeros(n)], [tiny, np.eye(n)],
+                                               np.eye(n)), ones, rtol=EXACT.rtol, atol=EXACT.atol)
+    with pytest.raises(InputError, match="non-finite"):
+        qc.build_regularized_ik_qp(np.eye(n), ones, np.eye(n), tiny).solve("daqp")
+    with pytest.raises(InputError, match="overflow"):
+        qc.quadratic_loss_minimizer(1e200 * np.eye(n), ones, np.eye(n), np.eye(n))
+    lo, hi = qc.JointLimits(q_min=-1e308 * ones, q_max=1e308 * ones, dt=1e-10).box(n, np.zeros(n))
+    assert np.all(lo == -np.inf) and np.all(hi == np.inf)  # (q_lim - q) / dt saturates: no limit

@@ -61,12 +61,22 @@ _dposv = lapack.dposv
 _dtrtri = lapack.dtrtri
 _dpotrf = lapack.dpotrf
 _isfinite_ufunc = np.isfinite
+_abs = np.abs
 _ndarray = np.ndarray
 
 
 def _allfinite(a: F64) -> bool:
     """No NaN or infinity in ``a`` (never a floating-point warning, unlike a sum of +inf and -inf)."""
     return bool(_isfinite_ufunc(a).all())
+
+
+#: entries below this magnitude square and sum (over at most MAX_SIZE terms) without overflow
+_SAFE = 1e150
+
+
+def _bounded(a: F64) -> bool:
+    """Every entry of ``a`` finite and below :data:`_SAFE` in magnitude (a NaN compares false)."""
+    return bool(_abs(a).max() < _SAFE)
 
 
 
@@ -301,12 +311,15 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, stacked_when
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
             return None
         M[D:, n] = h
-    if not _allfinite(M):  # before any arithmetic: no floating-point warning, whatever the BLAS
+    # magnitudes checked before each product that could overflow (no floating-point warning, whatever the
+    # BLAS; the full path names an overflow): the whitening factors are finite, so M below _SAFE keeps
+    # whiten @ M finite, and Mw below _SAFE keeps G = Mw' Mw finite
+    if not _bounded(M):
         return None
     Mw = st.whiten @ M
-    G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
-    if not _allfinite(G):  # an overflow: the full path rejects it (this LAPACK factors an infinite diagonal)
+    if not _bounded(Mw):
         return None
+    G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
     _, x, info = _dposv(G[:n, :n], G[n, :n])
     if info != 0:
         return None
@@ -347,17 +360,17 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     M = np.empty((f.C.shape[0], n + 1))
     if not _fill(M, f.rows, f.shapes, n, Js, ydots):
         return None
-    if not _allfinite(M):
+    if not _bounded(M):  # (see multitask_fast: magnitudes before products that could overflow)
         return None
     if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _allfinite(h):
+        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _bounded(h):
             return None
     J = M[:, :n]
     B = J @ f.U  # (D, n) = J L^-T
+    if not _bounded(B):  # else J W^-1 J^T + C overflows, and dposv would report success with a zero step
+        return None
     S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
     r = M[:, n] if h is None else M[:, n] - J @ h
-    if not (_allfinite(S) and _allfinite(r)):  # an overflow: the full path rejects it (dposv would return 0)
-        return None
     _, z, info = _dposv(S.T, r, overwrite_a=1)
     if info != 0:
         return None
@@ -384,7 +397,7 @@ def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
         return None
     if J.shape[0] < J.shape[1]:  # (74) is computed in the residual form
         return multitask_fast((J,), (y,), (C,), W, h, stacked_when_fewer_rows=True)
-    if not _allfinite(h):  # (J h would hide an infinite h behind a zero column of J)
+    if not (_bounded(h) and _bounded(J)):  # before J h (an infinite h could hide behind a zero column of J)
         return None
     step = multitask_fast((J,), (y - J @ h,), (C,), W, None, stacked_when_fewer_rows=True)  # J, y checked there
     return None if step is None else h + step

@@ -103,9 +103,13 @@ def spd_solve(S: F64, B: F64, name: str) -> F64:
 def precision(C: F64, name: str = "C") -> F64:
     """:math:`C^{-1}` by a Cholesky solve against the identity, symmetrised (the weight of a soft QP term)."""
     P = spd_solve(C, np.eye(C.shape[0]), name)
-    return 0.5 * (P + P.T)
+    out = 0.5 * P + 0.5 * P.T  # symmetrised without overflow (P + P' can overflow where P does not)
+    if not np.isfinite(out).all():  # C^-1 itself overflowed: C is too close to singular to weigh a QP term
+        raise InputError(f"`{name}` is too close to singular: its inverse (the QP weight of the term) overflows")
+    return out
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow reaches spd_solve, which names it
 def soft_minimizer(J: F64, y: F64, W: F64, C: F64, h: F64) -> F64:
     r"""Minimiser of (69), :math:`h + J^\sharp_{WC}(y - Jh)`, in form (72) if ``n <= d`` else (74)."""
     d, n = J.shape

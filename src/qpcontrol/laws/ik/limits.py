@@ -80,6 +80,7 @@ class JointLimits:
         """True if position limits are set (the box then depends on the configuration ``q``)."""
         return self.q_min is not None or self.q_max is not None
 
+    @np.errstate(over="ignore")
     def box(self, n: int, q: ArrayLike | None = None) -> tuple[F64, F64]:
         r"""The bounds ``(lo, hi)`` on :math:`\dot q` at configuration ``q`` (module docstring).
 
@@ -105,6 +106,8 @@ class JointLimits:
             if q is None:
                 raise InputError("position limits (`limits.q_min`/`q_max`) need the configuration `q`")
             qv = as_vector(q, "q", n)
+            # (q_lim - q) / dt may overflow to +-inf: the right limit of a huge number (a lower side of +inf
+            # is then refused as infeasible downstream, an upper one of +inf is no limit)
             if self.q_min is not None:
                 lo = np.maximum(lo, (as_vector(self.q_min, "limits.q_min", n, finite=False) - qv) / self.dt)
             if self.q_max is not None:

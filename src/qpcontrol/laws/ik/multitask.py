@@ -114,6 +114,7 @@ def stack_tasks(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequenc
     return _stack(*_tasks(Js, ydots, Cs))
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow reaches spd_solve, which names it
 def _sum_form(Jm: list[F64], ym: list[F64], Cm: list[F64], W: F64, h: F64) -> F64:
     A, b = W.copy(), W @ h
     for J, y, C in zip(Jm, ym, Cm):
