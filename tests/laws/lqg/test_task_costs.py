@@ -86,6 +86,8 @@ def _kinematic_case(case):
         q_hat = _nan_at(q_hat, (2, 0))
     elif case == "string-target":
         target = np.array(["0.3", "0.9"])
+    elif case == "wrong-shape-target":
+        target = np.array([0.3, 0.9, 0.1])
     return [KinematicTask(arm.fk, target, prec)], q_hat, [target, prec, q_hat]
 
 
@@ -95,6 +97,7 @@ def _kinematic_case(case):
     ("nan-precision-matrix", InputError, r"`tasks\[0\]\.precision\[0, 1\]` is NaN"),
     ("nan-q_hat", InputError, r"`q_hat\[2, 0\]` is NaN"),
     ("string-target", InputError, r"`tasks\[0\]\.target` must be real numeric data; got dtype <U3"),
+    ("wrong-shape-target", DimensionError, r"`tasks\[0\]\.target` must be \(2,\) or \(\d+, 2\); got \(\d+, 3\)"),
 ])
 def test_kinematic_task_costs_reject_nan_and_strings_unchanged(case, exc, pattern):
     tasks, q_hat, arrays = _kinematic_case(case)

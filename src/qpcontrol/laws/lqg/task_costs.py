@@ -87,7 +87,7 @@ class KinematicTask:
         if tgt.ndim == 1:
             tgt = np.broadcast_to(tgt, (T + 1, tgt.size))
         if tgt.shape != (T + 1, d):
-            raise DimensionError(f"task `{self.phi.name()}`: target must be ({d},) or ({T + 1}, {d}); got {tgt.shape}")
+            raise DimensionError(f"`{label}.target` must be ({d},) or ({T + 1}, {d}); got {tgt.shape}")
         return f, tgt, _precisions(self.precision, T + 1, d, f"{label}.precision")
 
 
