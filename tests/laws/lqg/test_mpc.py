@@ -196,6 +196,9 @@ def test_a_window_that_fails_in_speed_mode_is_solved_again_at_the_robust_setting
     assert res.ok, res.message
     np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10)
     assert min(res.iterations) > 2  # every window's answer came from the second, robust solve
+    robust = mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N, hpipm={"mode": "robust"})
+    # both attempts are counted: the failed speed solve's 2 iterations plus the robust solve's own
+    assert list(res.iterations) == [2 + i for i in robust.iterations]
 
 
 def test_linearised_planar_arm_closed_loop_saturates_torques():

@@ -268,7 +268,8 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
     only if that is not a verified optimum, again at the registry's ``robust`` mode: on the chain
     benchmark (horizon 50) ``speed`` took 11-18 iterations where ``robust`` took 11-30, a step
     1.85-2.0 times the numpy Riccati + rollout against 2.2-2.3 times, with the same inputs (5.8e-13
-    from DAQP's).  See docs/benchmarks.md.
+    from DAQP's).  A window solved twice reports both attempts' times and iterations.  See
+    docs/benchmarks.md.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"mpc() takes an LQProblem; got {type(problem).__name__}")
@@ -313,13 +314,15 @@ def mpc(problem: LQProblem, x0: ArrayLike, steps: int, limits: LQLimits | None =
                 updates[name] = np.diagonal(updates[name], axis1=1, axis2=2)
             qp.update(x0=xk, **updates)
         sol = qp.solve(solver, **fast) if fast is not None else qp.solve(solver, **options)
+        spent = (sol.setup_time, sol.solve_time, sol.iterations or 0)
         if fast is not None and not sol.is_optimal and sol.status not in (Status.INFEASIBLE, Status.UNBOUNDED):
             sol = qp.solve(solver, **options)  # the window again at the caller's (robust) settings
+            spent = (spent[0] + sol.setup_time, spent[1] + sol.solve_time, spent[2] + (sol.iterations or 0))
         times.append(time.perf_counter() - t_step)
         statuses.append(sol.status)
-        setups.append(sol.setup_time)
-        solves.append(sol.solve_time)
-        iters.append(sol.iterations)
+        setups.append(spent[0])  # both attempts' when the window was solved twice
+        solves.append(spent[1])
+        iters.append(spent[2] if sol.iterations is not None else None)
         if not sol.is_optimal:
             failed = k
             message = _explain(problem, lim, k, N, xk, layout, solver, sol, options)
