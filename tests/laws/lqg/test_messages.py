@@ -179,3 +179,18 @@ def test_bad_input_named(rng):
     with pytest.raises(InputError, match=r"`form` must be 'canonical' or 'moment'"):
         backward_messages(p, form="information")
     np.testing.assert_array_equal(x0, 0.0)
+
+
+def test_messages_that_overflow_are_refused_by_stage_without_a_warning():
+    """Data near the float range: the recursion overflows; the messages are refused (typed error naming the
+    stage), never returned with inf or NaN entries, and no RuntimeWarning leaks (the suite makes them errors)."""
+    import qpcontrol as qc
+    from qpcontrol.laws.lqg.messages import backward_messages, forward_messages
+
+    T, n, m = 3, 2, 1
+    p = qc.LQProblem(A=1e200 * np.eye(n), a=np.zeros((T, n)), B=np.ones((T, n, m)), R=np.eye(n), r=np.zeros(n),
+                     H=np.eye(m))
+    with pytest.raises(qc.InputError, match=r"forward messages \(33\) overflow at stage \d"):
+        forward_messages(p, np.ones(n))
+    with pytest.raises(qc.InputError, match=r"backward messages \(36\)-\(42\) overflow at stage \d"):
+        backward_messages(p)

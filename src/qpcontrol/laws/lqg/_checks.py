@@ -152,11 +152,11 @@ def stacked(sd: StageData, length: int, shape: tuple[int, ...], definite: str | 
     bad = ~np.isfinite(flat).all(axis=1)
     if definite is not None:
         scale = np.maximum(1.0, np.abs(flat).max(axis=1, initial=0.0))
-        asym = np.abs(arr - arr.transpose(0, 2, 1)).reshape(length, -1).max(axis=1, initial=0.0)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge asymmetry overflows to inf: still "bad"
+            asym = np.abs(arr - arr.transpose(0, 2, 1)).reshape(length, -1).max(axis=1, initial=0.0)
             bad |= asym > SYMMETRY_RTOL * scale
         if not bad.any():
-            arr = 0.5 * (arr + arr.transpose(0, 2, 1))
+            arr = 0.5 * arr + 0.5 * arr.transpose(0, 2, 1)  # without overflow
             if definite == "pd":
                 try:
                     np.linalg.cholesky(arr)

@@ -51,7 +51,16 @@ F64 = NDArray[np.float64]
 
 
 def _sym(M: F64) -> F64:
-    return 0.5 * (M + np.swapaxes(M, -1, -2))
+    return 0.5 * M + 0.5 * np.swapaxes(M, -1, -2)  # symmetrised without overflow
+
+
+def _finite(what: str, **arrays: F64 | None) -> None:
+    """Raise if a message overflowed (data near the float range): a message with inf or NaN is no answer."""
+    for name, a in arrays.items():
+        if a is not None and not np.isfinite(a).all():
+            t = int(np.argwhere(~np.isfinite(a))[0][0])
+            raise InputError(f"the {what} overflow at stage {t} (`{name}[{t}]` is not finite): the problem's data "
+                             "are too large for float64 arithmetic; rescale them")
 
 
 def transition_covariance(problem: LQProblem) -> F64:
@@ -63,8 +72,11 @@ def transition_covariance(problem: LQProblem) -> F64:
         If ``problem`` is not an :class:`LQProblem`.
     """
     as_problem(problem, "transition_covariance")
-    HinvBt = np.linalg.solve(problem.H, np.swapaxes(problem.B, 1, 2))  # (T, m, n)
-    return _sym(problem.Q + problem.B @ HinvBt)
+    with np.errstate(over="ignore", invalid="ignore"):
+        HinvBt = np.linalg.solve(problem.H, np.swapaxes(problem.B, 1, 2))  # (T, m, n)
+        Sig = _sym(problem.Q + problem.B @ HinvBt)
+    _finite("transition covariances (32)", Sigma=Sig)
+    return Sig
 
 
 @dataclass(frozen=True)
@@ -113,11 +125,13 @@ def forward_messages(problem: LQProblem, x0: ArrayLike) -> ForwardMessages:
     s, S = np.empty((T + 1, n)), np.zeros((T + 1, n, n))
     s[0] = x0
     eye = np.eye(n)
-    for t in range(T):
-        G = np.linalg.solve(eye + S[t] @ problem.R[t], np.column_stack([s[t] + S[t] @ problem.r[t], S[t]]))
-        A = problem.A[t]
-        s[t + 1] = problem.a[t] + A @ G[:, 0]
-        S[t + 1] = _sym(Sig[t] + A @ G[:, 1:] @ A.T)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is named below
+        for t in range(T):
+            G = np.linalg.solve(eye + S[t] @ problem.R[t], np.column_stack([s[t] + S[t] @ problem.r[t], S[t]]))
+            A = problem.A[t]
+            s[t + 1] = problem.a[t] + A @ G[:, 0]
+            S[t + 1] = _sym(Sig[t] + A @ G[:, 1:] @ A.T)
+    _finite("forward messages (33)", s=s, S=S)
     return ForwardMessages(s, S)
 
 
@@ -138,11 +152,14 @@ def backward_messages(problem: LQProblem, form: str = "canonical") -> BackwardMe
     Vb, vb = np.empty((T + 1, n, n)), np.empty((T + 1, n))
     Vb[T], vb[T] = problem.R[T], problem.r[T]
     eye = np.eye(n)
-    for t in range(T - 1, -1, -1):
-        A = problem.A[t]
-        G = np.linalg.solve(eye + Vb[t + 1] @ Sig[t], np.column_stack([vb[t + 1] - Vb[t + 1] @ problem.a[t], Vb[t + 1]]))
-        vb[t] = problem.r[t] + A.T @ G[:, 0]
-        Vb[t] = _sym(problem.R[t] + A.T @ G[:, 1:] @ A)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is named below
+        for t in range(T - 1, -1, -1):
+            A = problem.A[t]
+            G = np.linalg.solve(eye + Vb[t + 1] @ Sig[t],
+                                np.column_stack([vb[t + 1] - Vb[t + 1] @ problem.a[t], Vb[t + 1]]))
+            vb[t] = problem.r[t] + A.T @ G[:, 0]
+            Vb[t] = _sym(problem.R[t] + A.T @ G[:, 1:] @ A)
+    _finite("backward messages (36)-(42)", vbar=vb, Vbar=Vb)
     if form == "canonical":
         return BackwardMessages(Vb, vb)
     mean, cov = np.empty((T, n)), np.empty((T, n, n))
