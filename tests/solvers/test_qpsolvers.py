@@ -10,7 +10,8 @@ from qpcontrol.testing import random_spd
 
 from ..conftest import QP_SOLVERS
 
-SOLVERS = [s for s in ("quadprog", "proxqp") if s in QP_SOLVERS]  # piqp keeps its own session: test_piqp.py
+# piqp keeps its own session (test_piqp.py); proxqp is called directly (test_proxqp.py)
+SOLVERS = [s for s in ("quadprog",) if s in QP_SOLVERS]
 
 
 def _problem(rng):

@@ -155,6 +155,10 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
         from . import piqp_
 
         return piqp_.solve(prog, settings, session)
+    if name == "proxqp":  # two-sided rows in ProxQP's own form (solvers/proxqp_.py)
+        from . import proxqp_
+
+        return proxqp_.solve(prog, settings, session)
     kept = dict(session) if isinstance(session, dict) else {}
     form, split, dense = _form(name, prog, kept)
     t0 = time.perf_counter()

@@ -348,9 +348,6 @@ def check_panda_loop(solver, drive):
 
 #: (solver, reason): known solver issues on the loop driven by the hierarchy, measured here (explicit data, RELIABILITY.md rule 5)
 PANDA_KNOWN_ISSUES = {
-    "proxqp": "step 36, level 2: proxsuite 0.8.0 (through qpsolvers 4.13) reports PROXQP_PRIMAL_INFEASIBLE on a QP whose u = 0 is strictly "
-              "feasible when its two-sided rows reach it as opposite one-sided rows (qpsolvers' G x <= h); the same "
-              "QP with l <= Cx <= u (proxsuite directly, casadi:proxqp) is solved in 12 iterations",
     "highs": "step 43, level 1: HiGHS 1.16's QP answer has a dual residual of 2e-5 (scaled 4e-4) on the 7-variable "
              "box-constrained PSD QP; our certificate rejects it (the code before this fix failed there too)",
 }
