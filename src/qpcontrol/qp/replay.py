@@ -42,6 +42,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
+from .replay_checks import check_sides, close, pattern_grew
 from .replay_kernel import ReplayKernel
 from .replay_terms import DenseGroup, Outputs, SparseTerm
 from .sparse_ops import union_sorted
@@ -121,7 +122,7 @@ class Replay:
         except Exception:  # noqa: BLE001 - whatever the replay cannot do, the general path does
             return None, base, cmap
         assert replay.prog is not None
-        if _pattern_grew(base, replay.prog, structure is not None):
+        if pattern_grew(base, replay.prog, structure is not None):
             # the traced pattern is wider than the general compile's (a parametric weight whose first value
             # has zeros its form can fill, e.g. a diagonal value of a full stage-wise weight): a stage-structured
             # program (HPIPM) must keep the general compile's pattern exactly, so the general path serves it
@@ -322,6 +323,21 @@ class Replay:
         if nums is None:
             with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
                 nums = self._numbers()
+        prog = self._assembled(nums, checked)
+        self.prog, self.versions = prog, versions
+        return prog
+
+    def program_of_kernel(self, numbers: np.ndarray) -> QuadraticProgram:
+        """The program of a vector the kernel returned (:attr:`ReplayKernel.parts`), checked by the kernel.
+
+        The compiled re-solve (:mod:`qpcontrol.qp.resolve`) keeps that vector of each solve and builds
+        its program only when asked; the replay's cache of the current program is left as it is.
+        """
+        assert self.kernel is not None
+        return self._assembled(self._kernel_parts(self.kernel, numbers), True)
+
+    def _assembled(self, nums: dict[str, Any], checked: bool) -> QuadraticProgram:
+        """The program record with the numbers ``nums`` (``checked`` by the kernel; else its sides are checked here)."""
         fields: dict[str, Any] = {}
         base = self.base
         if "P" in nums:
@@ -345,11 +361,10 @@ class Replay:
         elif self.bounds is not None:
             fields.update(self._bounds(nums["sides"]))
         if not checked:
-            _check_sides(fields)
+            check_sides(fields)
         prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
         prog.__dict__.update(base.__dict__)
         prog.__dict__.update(fields)
-        self.prog, self.versions = prog, versions
         return prog
 
     def __getstate__(self) -> dict[str, Any]:
@@ -379,7 +394,7 @@ class Replay:
             return None
 
         for key in ("P", "q", "r", "C", "l", "u"):
-            if (key in want) != (key in got) or (key in want and not _close(got[key], want[key])):
+            if (key in want) != (key in got) or (key in want and not close(got[key], want[key])):
                 return None
         if "sides" in want:
             mine, ref = self._owned_bounds(got["lb"], got["ub"], got["own"]), self._bounds(want["sides"])
@@ -407,7 +422,11 @@ class Replay:
         out = kernel()
         if out is None:
             return None
-        out.flags.writeable = False  # every field below is a view of this fresh array
+        return self._kernel_parts(kernel, out)
+
+    @staticmethod
+    def _kernel_parts(kernel: ReplayKernel, out: np.ndarray) -> dict[str, Any]:
+        out.flags.writeable = False  # every field is a view of this array, which nothing else writes
         nums: dict[str, Any] = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
         nums["r"] = float(nums["r"][0])
         return nums
@@ -523,7 +542,7 @@ class Replay:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""
         prog = self.program()
         for name in ("q", "l", "u", "lb", "ub", "P", "C"):
-            if not _close(getattr(prog, name), getattr(base, name)):
+            if not close(getattr(prog, name), getattr(base, name)):
                 raise Unsupported(f"the replayed `{name}` differs from the general compile")
         if abs(prog.r - base.r) > EXACT.atol * (1.0 + abs(base.r)):
             raise Unsupported("the replayed `r` differs from the general compile")
@@ -535,61 +554,3 @@ class Replay:
                            ((cm.owns_lower, mine.owns_lower), (cm.owns_upper, mine.owns_upper)))
             if not same:
                 raise Unsupported(f"the replayed map of constraint {name!r} differs from the general compile")
-
-
-def _check_sides(fields: dict[str, Any]) -> None:
-    """Lower sides below ``+inf``, upper sides above ``-inf``, as the general compile demands; arrays read-only.
-
-    An overflow can give either kind of side; the replayed arrays are made read-only like the general
-    compile's.
-
-    Raises
-    ------
-    InputError
-        Naming the first such entry, "no point satisfies it".
-    """
-    for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
-        a = fields.get(name)
-        if a is not None and (hit := np.flatnonzero(a == bad)).size:
-            raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
-    for name in ("q", "l", "u", "lb", "ub"):
-        if name in fields:
-            fields[name].flags.writeable = False
-    for name in ("P", "C"):
-        if name in fields:
-            fields[name].data.flags.writeable = False
-
-
-def _close(a: Any, b: Any) -> bool:
-    """``a`` equals ``b`` (arrays or sparse matrices) to round-off.
-
-    The same shape, the same non-finite entries, and the finite ones within ``EXACT.atol`` times
-    ``1 +`` the largest of them.
-    """
-    if sp.issparse(b):
-        if a.shape != b.shape:
-            return False
-        d = (a - b).tocsr()
-        diff = float(abs(d).max()) if d.nnz else 0.0
-        return diff <= EXACT.atol * (1.0 + (float(abs(b).max()) if b.nnz else 0.0))
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.shape != b.shape:
-        return False
-    fin = np.isfinite(b)
-    if not np.array_equal(fin, np.isfinite(a)) or not np.array_equal(a[~fin], b[~fin]):
-        return False
-    scale = 1.0 + float(np.max(np.abs(b[fin]), initial=0.0))
-    return bool(np.all(np.abs(a[fin] - b[fin]) <= EXACT.atol * scale))
-
-
-def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: bool) -> bool:
-    """True if the replay's ``P`` or ``C`` has more stored entries than the general compile allows.
-
-    A stage-structured program must keep its pattern exactly; others may gain the entries a parameter can
-    reach beyond its current zeros, up to twice the general compile's count.
-    """
-    if structured:
-        return not all(getattr(traced, k).shape == getattr(base, k).shape
-                       and np.array_equal(getattr(traced, k).indptr, getattr(base, k).indptr)
-                       and np.array_equal(getattr(traced, k).indices, getattr(base, k).indices) for k in ("P", "C"))
-    return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64
