@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..._cc import compiler
 from ...exceptions import InputError, SolverFailed, SolverNotAvailable
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
@@ -77,25 +78,6 @@ _BUILDS: dict[str, _Build] = {}  # builds started by this process, by path
 
 class CompiledKernelWarning(RuntimeWarning):
     """The compiled Riccati kernel could not be found, built in time or loaded: the numpy path answered."""
-
-
-def compiler() -> str | None:
-    """The C compiler: ``$QPCONTROL_CC``, else ``$CC``, else ``cc`` or ``gcc`` on the PATH; ``None`` if absent.
-
-    A name set in ``$QPCONTROL_CC`` or ``$CC`` that does not resolve to an executable gives ``None``
-    (no fallback to another compiler: the user asked for that one).
-    """
-    env = os.environ
-    return _find_compiler(env.get("QPCONTROL_CC"), env.get("CC"), env.get("PATH"))
-
-
-@functools.lru_cache(maxsize=16)
-def _find_compiler(qpc_cc: str | None, cc: str | None, path: str | None) -> str | None:
-    for name in (qpc_cc, cc):
-        if name:
-            found = shutil.which(name, path=path)
-            return found if found is None or os.access(found, os.X_OK) else None
-    return shutil.which("cc", path=path) or shutil.which("gcc", path=path)
 
 
 def compiled_available() -> bool:
