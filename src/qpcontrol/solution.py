@@ -55,6 +55,10 @@ __all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS"]
 #: the keys of ``Solution.residuals``.
 RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "complementarity",
                  "complementarity_scaled", "dual_sign")
+#: the attributes a :meth:`Solution.deferred` computes when one of them is first read
+DEFERRED = frozenset({"program", "residuals", "y", "z"})
+#: the residuals that decide acceptance (:func:`accepted`): each at most the tolerance
+ACCEPTED_KEYS = ("primal_scaled", "dual_scaled", "gap_scaled", "complementarity_scaled", "dual_sign")
 
 
 class Status(str, Enum):
@@ -169,17 +173,12 @@ def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:
     Entries reported as NaN are those not computed for the program kind (the
     gap and the dual sign of an NLP); every other entry must be measured.
     """
-    def ok(key: str, bound: float) -> bool:
+    def ok(key: str) -> bool:
         v = res[key]
-        return bool(v <= bound) or bool(np.isnan(v) and key in ("gap_scaled", "complementarity_scaled", "dual_sign") and res.get("nlp", False))
+        return bool(v <= rtol) or bool(np.isnan(v) and key in ("gap_scaled", "complementarity_scaled", "dual_sign")
+                                       and res.get("nlp", False))
 
-    return (
-        bool(res["primal_scaled"] <= rtol)
-        and bool(res["dual_scaled"] <= rtol)
-        and ok("gap_scaled", rtol)
-        and ok("complementarity_scaled", rtol)
-        and ok("dual_sign", rtol)
-    )
+    return all(ok(key) for key in ACCEPTED_KEYS)
 
 
 @dataclass
@@ -233,6 +232,27 @@ class Solution:
     #: ``(x, expr) -> value``, set by the modelling DSL, bound to this solve's parameter values.
     evaluator: Callable[[np.ndarray, Any], Any] | None = field(default=None, repr=False, compare=False)
 
+    @classmethod
+    def deferred(cls, fields: dict[str, Any], later: tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]) -> Solution:
+        """A solution whose attributes :data:`DEFERRED` are computed when one of them is first read.
+
+        ``fields`` are the other attributes; ``later = (f, args)`` gives the deferred ones as the dict
+        ``f(*args)``.  The compiled re-solve of the modelling DSL (:mod:`qpcontrol.qp.resolve`) answers a
+        control step this way, without building the program record a loop does not read.
+        """
+        sol = object.__new__(cls)
+        sol.__dict__ = {**fields, "extras": {}, "_deferred": later}
+        return sol
+
+    def __getattr__(self, name: str) -> Any:
+        # reached only for an attribute that is not set: one computed late (Solution.deferred)
+        later = self.__dict__.get("_deferred") if name in DEFERRED else None
+        if later is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.__dict__.update(later[0](*later[1]))
+        del self.__dict__["_deferred"]
+        return self.__dict__[name]
+
     def __getstate__(self) -> dict[str, Any]:
         """Pickle the answer, not the solver: everything but ``session`` (set to ``None``).
 
@@ -251,6 +271,7 @@ class Solution:
                 return False
             return True
 
+        self.program  # noqa: B018 - deferred attributes are computed before the state is taken
         state = self.__dict__.copy()
         state["session"] = None
         if self.evaluator is not None and not picklable(self.evaluator):
@@ -327,6 +348,12 @@ class Solution:
         return self.evaluator(x, expr)
 
     def __getitem__(self, expr: Any) -> Any:
+        positions = getattr(self.evaluator, "positions", None)
+        x = self.x
+        if positions is not None and x is not None and self.status is Status.OPTIMAL:
+            hit = positions.get(id(expr))  # a variable of an optimum: its entries of x
+            if hit is not None and hit[0] is expr:
+                return x[hit[1]]
         return self.value(expr)
 
     def dual(self, constraint: Any, *, allow_nonoptimal: bool = False) -> np.ndarray:

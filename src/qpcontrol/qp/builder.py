@@ -26,6 +26,7 @@ from .nonlinear import NonlinearExpr
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
 from .replay import Replay
+from .resolve import PlanSlot
 from .variables import Variable
 
 __all__ = ["QP"]
@@ -62,6 +63,16 @@ class QP:
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
+        #: the compiled re-solve of a control loop (:mod:`qpcontrol.qp.resolve`)
+        self._resolve = PlanSlot()
+        #: bumped by every change of a parameter's value (shared with the parameters)
+        self._epoch = [0]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and copied) without the compiled re-solve, which is built again by later solves."""
+        state = self.__dict__.copy()
+        state["_resolve"] = PlanSlot()
+        return state
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -117,6 +128,7 @@ class QP:
         if name in self.variables or name in self.parameters:
             raise InputError(f"a variable or parameter named {name!r} already exists")
         p = Parameter(name, shape, value)
+        p.epoch = self._epoch
         self.parameters[name] = p
         return p
 
@@ -130,11 +142,16 @@ class QP:
         NonConvexError
             If a parameter that is a weight of the objective gets a value that is not PSD.
         """
+        plan = self._resolve.plan
+        if plan is not None and plan.version == self._version and plan.stage(values):
+            return  # a control loop's values, checked and installed in the plan's tape layout
         params = self.parameters
-        if not values.keys() <= params.keys():
-            unknown = sorted(values.keys() - params.keys())
-            raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(params)}")
-        checked = [(params[k], params[k].validate(v)) for k, v in values.items()]
+        checked = _plain_values(params, values)
+        if checked is None:  # the full validation names an unknown parameter or the first bad value
+            if not values.keys() <= params.keys():
+                unknown = sorted(values.keys() - params.keys())
+                raise InputError(f"unknown parameter(s) {unknown}; parameters: {sorted(params)}")
+            checked = [(params[k], params[k].validate(v)) for k, v in values.items()]
         if self._weighted[0] != self._version:  # the terms whose weight is a parameter to check
             self._weighted = (self._version, [t for t in self.objective.terms
                                               if isinstance(t.weight, Parameter) and t.convexity == "check"])
@@ -369,6 +386,11 @@ class QP:
         InputError
             Unknown or invalid solver settings.
         """
+        plan = self._resolve.plan
+        if plan is not None and plan.applies(self, solver, options, warm_start, initial):
+            fast = plan.solve(allow_nonoptimal)
+            if fast is not None:  # a certified optimum: raise_on_failure has nothing to raise
+                return fast
         get_solver, solve = _solver_layer()
         get_solver(solver)
         prog, cmap = self._assembled()
@@ -379,6 +401,7 @@ class QP:
         if self._positions[0] != self._version:
             self._positions = (self._version, {id(v): (v, prog.variables[v.name]) for v in self.variables.values()})
         sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._positions[1])
+        self._resolve.after(self, solver, options, warm_start, initial, sol)
         if raise_on_failure:
             sol.raise_for_status()
         return sol
@@ -449,6 +472,28 @@ class QP:
                 raise DimensionError(f"flat point must have {prog.n} entries; got {x.size}")
         check_finite(x, "at")
         return x
+
+
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _plain_values(params: dict[str, Parameter], values: dict[str, Any]) -> list[tuple[Parameter, np.ndarray]] | None:
+    """Checked read-only copies of a control loop's values: float64 arrays of the parameters' shapes, all finite.
+
+    ``None`` if any value is something else (or a name is unknown): then :meth:`Parameter.validate` checks
+    each value and names what is wrong.  One finiteness test covers all the values.
+    """
+    out = []
+    for k, v in values.items():
+        p = params.get(k)
+        if p is None or type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != p.shape:
+            return None
+        out.append((p, v.copy()))
+    if not out or not np.isfinite(np.concatenate([a.ravel() for _, a in out])).all():
+        return None
+    for _, a in out:
+        a.flags.writeable = False
+    return out
 
 
 @functools.lru_cache(maxsize=1)

@@ -43,9 +43,15 @@ class Parameter:
     def __init__(self, name: str, shape: Any, value: Any):
         self.name = name
         self.shape = as_shape(shape)
-        self._value = self.validate(value)
+        self.size = int(np.prod(self.shape, dtype=np.int64))
+        self._value: np.ndarray | None = self.validate(value)
+        #: where a value installed by :meth:`assign_view` lives: (read-only array, first entry)
+        self._source: tuple[np.ndarray, int] | None = None
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
+        #: a counter bumped on every change of value, shared by the parameters of one problem
+        #: (:class:`qpcontrol.QP` sets it): one comparison tells that none of them changed
+        self.epoch = [0]
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
@@ -69,7 +75,11 @@ class Parameter:
     @property
     def value(self) -> np.ndarray:
         """Current value (read-only array)."""
-        return self._value
+        v = self._value
+        if v is None:  # installed by assign_view: the view is made when first read
+            tape, start = self._source  # type: ignore[misc]
+            v = self._value = tape[start:start + self.size].reshape(self.shape)
+        return v
 
     @value.setter
     def value(self, new: Any) -> None:
@@ -77,8 +87,22 @@ class Parameter:
 
     def assign(self, checked: np.ndarray) -> None:
         """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
-        self._value = checked
+        self._value, self._source = checked, None
         self.version += 1
+        self.epoch[0] += 1
+
+    @staticmethod
+    def assign_views(tape: np.ndarray, placed: list[tuple[Parameter, int]]) -> None:
+        """Install, for each ``(parameter, start)``, the value held row-major in the read-only ``tape`` from ``start``.
+
+        The values are checked by the caller.  The compiled re-solve (:mod:`qpcontrol.qp.resolve`) writes a
+        loop's new values into one array laid out as its tape; each value is a view of it, made when first read.
+        """
+        for p, start in placed:
+            p._value, p._source = None, (tape, start)
+            p.version += 1
+        if placed:
+            placed[0][0].epoch[0] += 1  # the parameters of one problem share the counter
 
     def __repr__(self) -> str:
         return f"Parameter({self.name!r}, shape={self.shape})"

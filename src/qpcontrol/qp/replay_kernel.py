@@ -129,7 +129,10 @@ class ReplayKernel:
             check = check + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))
         numbers = ca.vertcat(*[e for _, e in pieces])
         self.size = start + 1
-        self._f = ca.Function("replay_numbers", [z], [ca.vertcat(numbers, check)])
+        #: the same numbers as ``SX`` expressions of the tape vector ``z``: the pieces by name, ``"numbers"``
+        #: (what :meth:`__call__` returns) and ``"check"`` (its last entry), for functions built on this one
+        self.symbolic: dict[str, Any] = {"z": z, **dict(pieces), "numbers": ca.vertcat(numbers, check), "check": check}
+        self._f = ca.Function("replay_numbers", [z], [self.symbolic["numbers"]])
         #: the tape vector the kernel reads: write the parameters' values here, then call
         self.z = np.zeros(tape.width)
         #: the version of each tape parameter (``tape.params`` order) whose value ``z`` holds (-1: none yet)

@@ -123,14 +123,8 @@ class Certificate:
         v = ca.SX.sym("v", 5 * n + 3 * m + 1)  # q, l, u, lb, ub, x, y, z, r
         q, l, u, lb, ub = (v[a:b] for a, b in _cuts(n, m)[:5])
         x, y, z = (v[a:b] for a, b in _cuts(n, m)[5:8])
-        r = v[5 * n + 3 * m]
-        primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
-        assert dual is not None
-        objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
-        # 0 if the point and every multiplier are finite, else NaN: then the numpy definition applies (CasADi's
-        # fmax drops a NaN, numpy's maximum keeps it)
-        finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))
-        self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*primal, *dual, objective, finite)])
+        values, objective, finite = certificate_terms(H, At, q, l, u, lb, ub, x, y, z, v[5 * n + 3 * m])
+        self._f = ca.Function("certificate", [H, At, v], [ca.vertcat(*values, objective, finite)])
         self._v = np.zeros(5 * n + 3 * m + 1)
         self._out = np.zeros(len(RESIDUAL_KEYS) + 2)
         self._fb, self._run = buffered(self._f, [], [self._out])
@@ -150,6 +144,23 @@ class Certificate:
         if math.isnan(out[-1]):  # the point or a multiplier is not finite
             return None
         return dict(zip(RESIDUAL_KEYS, out)), out[-2]
+
+
+def certificate_terms(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any, r: Any
+                      ) -> tuple[list[Any], Any, Any]:
+    """:func:`~qpcontrol.solution.residual_terms` on CasADi symbols: the residuals, the objective and a finiteness flag.
+
+    ``H`` is the dense ``P``, ``At`` the dense ``C`` transposed.  The flag is 0 if the point and every
+    multiplier are finite, else NaN: then the numpy definition applies (CasADi's ``fmax`` drops a NaN,
+    numpy's ``maximum`` keeps it).
+    """
+    import casadi as ca
+
+    primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
+    assert dual is not None
+    objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
+    finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))
+    return primal + dual, objective, finite
 
 
 def _cuts(n: int, m: int) -> list[tuple[int, int]]:
