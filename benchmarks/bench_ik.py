@@ -17,16 +17,19 @@ forms the three task velocities, and computes the joint velocity by
 Anchors measured in the same run: the bare kinematics (the two ``buffer()`` evaluations), a bare
 ``numpy.linalg.solve`` of the step's 7 x 7 normal equations and a bare ``daqp.solve`` on the
 step's prebuilt matrices.  Every QP answer is checked (against the closed form without limits,
-against DAQP's answer with them) before its time is reported.  Median microseconds per step
-over the same sequence of configurations for every method; targets are ratios in this run.
+against DAQP's answer with them, on a second pass: a loop's steady state) before its time is
+reported.  Median microseconds per step over the same sequence of configurations for every method,
+timed in interleaved rounds (every method once per round) so that the machine's drift falls on all
+alike; targets are ratios in this run.
 
-    python benchmarks/bench_ik.py [--steps 100] [--repeats 3] [--solvers daqp osqp ...] [--budget 3] [--no-pink]
+    python benchmarks/bench_ik.py [--steps 100] [--repeats 10] [--solvers daqp osqp ...] [--budget 3] [--no-pink]
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import itertools
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -139,25 +142,46 @@ def trajectory(robot: qc.Panda, kin: Kinematics, targets: Targets, lim: qc.Joint
     return np.array(out)
 
 
-def timed_steps(step: Callable[[np.ndarray], Any], qs: np.ndarray, repeats: int, budget: float
-                ) -> tuple[float, list[Any], int]:
-    """Median seconds of ``step(q)`` over the configurations (``repeats`` passes, within ``budget`` seconds)."""
-    times: list[float] = []
-    outs: list[Any] = []
-    start = time.perf_counter()
-    for r in range(repeats):
-        for k, q in enumerate(qs):
-            t0 = time.perf_counter()
-            out = step(q)
-            times.append(time.perf_counter() - t0)
-            if r == 0:
-                outs.append(out)
-            if time.perf_counter() - start > budget and len(times) >= 10:
-                break
-        else:
-            continue
-        break
-    return float(np.median(times)), outs, len(times)
+class Timer:
+    """Per-step times of several methods, measured in interleaved rounds over the same configurations.
+
+    Each round runs every method once over all configurations, so that a slow spell of the machine
+    (timings here drift by tens of percent over seconds) falls on all methods alike; the figure of a
+    method is its median step over all rounds.
+    """
+
+    def __init__(self, qs: np.ndarray, rounds: int, budget: float):
+        self.qs, self.rounds, self.budget = qs, rounds, budget
+        self.methods: dict[str, Callable[[np.ndarray], Any]] = {}
+
+    def add(self, label: str, step: Callable[[np.ndarray], Any]) -> None:
+        """Time ``step(q)`` under ``label`` (its outputs are checked before, by the caller)."""
+        self.methods[label] = step
+
+    def run(self) -> dict[str, tuple[float, int]]:
+        """``label -> (median seconds per step, steps timed)``; a method stops after ``budget`` seconds in all."""
+        times: dict[str, list[float]] = {k: [] for k in self.methods}
+        spent = dict.fromkeys(self.methods, 0.0)
+        clock = time.perf_counter
+        for _ in range(self.rounds):
+            for label, step in self.methods.items():
+                if spent[label] > self.budget and len(times[label]) >= 10:
+                    continue
+                out = times[label]
+                for q in self.qs:
+                    t0 = clock()
+                    step(q)
+                    out.append(clock() - t0)
+                spent[label] += sum(out[-len(self.qs):])
+        return {k: (float(np.median(v)), len(v)) for k, v in times.items()}
+
+
+def outputs(step: Callable[[np.ndarray], Any], qs: np.ndarray, passes: int = 2) -> list[Any]:
+    """The outputs of ``step`` over ``qs`` on its last of ``passes`` passes (the first ones warm it up)."""
+    for _ in range(passes - 1):
+        for q in qs:
+            step(q)
+    return [step(q) for q in qs]
 
 
 def pink_setup(robot: qc.Panda, lim_scale: float) -> tuple[Any, Any, Any] | None:
@@ -188,8 +212,8 @@ def pink_setup(robot: qc.Panda, lim_scale: float) -> tuple[Any, Any, Any] | None
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--budget", type=float, default=3.0, help="seconds per method at most (>= 10 steps)")
+    ap.add_argument("--repeats", type=int, default=10, help="interleaved timing rounds")
+    ap.add_argument("--budget", type=float, default=3.0, help="seconds of timing per method at most (>= 10 steps)")
     ap.add_argument("--solvers", nargs="*", default=None)
     ap.add_argument("--no-pink", action="store_true")
     args = ap.parse_args()
@@ -206,10 +230,10 @@ def main() -> None:
     qs = trajectory(robot, kin, targets, lim, args.steps)
     Cs = [C_POS, C_ORI, C_POST]
     I7 = np.eye(7)
+    timer = Timer(qs, args.repeats, args.budget)
+    notes: dict[str, str] = {}
 
     # ---- anchors ----------------------------------------------------------------------------------
-    rows: list[tuple[str, float, str]] = []
-    t_kin, _, _ = timed_steps(kin, qs, args.repeats, args.budget)
     normal, pre_daqp = [], []
     qp_lim = qc.build_multitask_ik_qp([kin.J[:3], kin.J[3:], I7], list(targets.velocities(kin)), Cs, W, limits=lim,
                                       q=q0)
@@ -224,15 +248,14 @@ def main() -> None:
         normal.append((A, b))
         qp_lim.update(J0=kin.J[:3], J1=kin.J[3:], ydot0=yp, ydot1=yo, ydot2=yq, q=q)
         pre_daqp.append(daqp_form(qp_lim.compile()))
-    it_normal = iter(normal * args.repeats)
-    t_solve, _, _ = timed_steps(lambda q: np.linalg.solve(*next(it_normal)), qs, args.repeats, args.budget)
     import daqp
 
-    it_daqp = iter(pre_daqp * args.repeats)
-    t_daqp, daqp_out, _ = timed_steps(lambda q: daqp.solve(*next(it_daqp))[0], qs, args.repeats, args.budget)
-    rows.append(("bare kinematics (pose + jacobian, buffer())", t_kin, ""))
-    rows.append(("bare numpy.linalg.solve, 7x7 normal equations", t_solve, ""))
-    rows.append(("bare daqp.solve on prebuilt matrices (limits)", t_daqp, ""))
+    it_normal, it_daqp = itertools.cycle(normal), itertools.cycle(pre_daqp)  # one system per configuration, in order
+    KIN, SOLVE, DAQP = ("bare kinematics (pose + jacobian, buffer())", "bare numpy.linalg.solve, 7x7 normal equations",
+                        "bare daqp.solve on prebuilt matrices (limits)")
+    timer.add(KIN, kin)
+    timer.add(SOLVE, lambda q: np.linalg.solve(*next(it_normal)))
+    timer.add(DAQP, lambda q: daqp.solve(*next(it_daqp))[0])
 
     # ---- closed form --------------------------------------------------------------------------------
     tk = TaskKinematics(robot, targets)
@@ -242,23 +265,21 @@ def main() -> None:
         for a, b in zip(targets.velocities(kin), (tk.yp, tk.yo, tk.yq)):
             np.testing.assert_allclose(a, b, rtol=EXACT.rtol, atol=EXACT.atol)
         np.testing.assert_allclose(kin.J, tk.J, rtol=EXACT.rtol, atol=EXACT.atol)
-    t_tasks, _, _ = timed_steps(tk, qs, args.repeats, args.budget)
-    rows.append(("kinematics + task velocities, one buffer() call", t_tasks, ""))
+    timer.add("kinematics + task velocities, one buffer() call", tk)
 
     def closed(q: np.ndarray) -> np.ndarray:
         tk(q)
         return qc.multitask_ik([tk.J[:3], tk.J[3:], I7], [tk.yp, tk.yo, tk.yq], Cs, W)
 
-    t_closed, ref, _ = timed_steps(closed, qs, args.repeats, args.budget)
-    ref_arr = np.array(ref)
-    rows.append(("closed form multitask_ik (89), kinematics included", t_closed, ""))
+    CLOSED = "closed form multitask_ik (89), kinematics included"
+    ref_arr = np.array(outputs(closed, qs, 1))
+    timer.add(CLOSED, closed)
 
     # ---- the DSL QP as a re-solve, every solver ---------------------------------------------------------
     names = [s.name for s in qc.available_solvers()] if args.solvers is None else args.solvers
-    results: dict[tuple[str, bool], float] = {}
     lim_ref = None
     for limited in (False, True):
-        for name in (["daqp"] + [n for n in names if n != "daqp"]) if limited else names:
+        for name in (["daqp"] + [n for n in names if n != "daqp"]) if limited else names:  # daqp first: the reference
             info = qc.get_solver(name)
             if limited and not info.can("inequality"):
                 continue
@@ -276,16 +297,14 @@ def main() -> None:
                 sol = qp.solve(name)
                 return sol[dq] if sol.is_optimal else None
 
+            label = f"DSL QP {'limits' if limited else 'no limits'} {name}"
             try:
-                step(qs[0])  # first solve: setup, not timed
-                t, outs, count = timed_steps(step, qs, args.repeats, args.budget)
+                outs = outputs(step, qs)  # the second pass: the steady state of a loop (compiled re-solve included)
             except qc.QPControlError as exc:
-                rows.append((f"DSL QP {'limits' if limited else 'no limits'} {name}", np.nan,
-                             f"failed: {type(exc).__name__}: {str(exc)[:200]}"))
+                notes[label] = f"failed: {type(exc).__name__}: {str(exc)[:200]}"
                 continue
             ok = [o for o in outs if o is not None]
-            base = lim_ref if limited else ref_arr
-            truth = None if base is None else base[: len(outs)]
+            truth = lim_ref if limited else ref_arr
             if len(ok) < len(outs) or truth is None:
                 note = f"{len(outs) - len(ok)} of {len(outs)} not optimal" if len(ok) < len(outs) else ""
             else:
@@ -295,11 +314,14 @@ def main() -> None:
             if limited and name == "daqp":
                 lim_ref = np.array(outs)
                 active = int(np.sum(np.isclose(np.abs(lim_ref), lim_scale * robot.dq_max, rtol=1e-9)
-                                    | np.isclose(qs[: len(outs)] + DT * lim_ref, robot.q_max, rtol=1e-9)
-                                    | np.isclose(qs[: len(outs)] + DT * lim_ref, robot.q_min, rtol=1e-9)))
+                                    | np.isclose(qs + DT * lim_ref, robot.q_max, rtol=1e-9)
+                                    | np.isclose(qs + DT * lim_ref, robot.q_min, rtol=1e-9)))
                 note = f"{active} active bounds over {len(outs)} steps"
-            results[(name, limited)] = t
-            rows.append((f"DSL QP {'limits' if limited else 'no limits'} {name} ({count} steps)", t, note))
+                plan = qp._resolve.plan
+                note += ("; compiled re-solve" + (", machine code" if plan.compiled else ", interpreted")
+                         if plan is not None else "; general path")
+            notes[label] = note
+            timer.add(label, step)
 
     # ---- hierarchical ---------------------------------------------------------------------------------
     for hname in ("daqp", "piqp"):
@@ -314,15 +336,15 @@ def main() -> None:
 
             label = f"solve_hierarchical {hname} {'limits' if limited else 'no limits'}"
             try:
-                t, _, count = timed_steps(hier, qs, args.repeats, args.budget)
+                outputs(hier, qs, 1)
             except qc.QPControlError as exc:
-                rows.append((label, np.nan, f"failed: {str(exc)[:90]}"))
+                notes[label] = f"failed: {str(exc)[:90]}"
                 continue
-            rows.append((f"{label} ({count} steps)", t, ""))
+            timer.add(label, hier)
 
     # ---- pink ----------------------------------------------------------------------------------------------
     pk = None if args.no_pink else pink_setup(robot, lim_scale)
-    t_pink = np.nan
+    PINK = "pink solve_ik daqp, limits"
     if pk is None:
         print("pink not run (pip install -e '.[bench]' installs pin-pink and example-robot-data)")
     else:
@@ -337,27 +359,38 @@ def main() -> None:
             return pink.solve_ik(config, [ee, post], DT, solver="daqp", damping=W[0, 0] * DT * DT,
                                  safety_break=False)
 
-        t_pink, _, count = timed_steps(pink_step, qs, args.repeats, args.budget)
-        rows.append((f"pink solve_ik daqp, limits ({count} steps)", t_pink, ""))
+        outputs(pink_step, qs, 1)
+        timer.add(PINK, pink_step)
 
-    # ---- table and targets -------------------------------------------------------------------------------
-    print(f"\nOne IK step, Panda, 3 tasks, {len(qs)} configurations x {args.repeats} passes (median per step)")
+    # ---- timing, table and targets ------------------------------------------------------------------------
+    got = timer.run()
+    t = {k: v[0] for k, v in got.items()}
+    t_closed = t[CLOSED]
+    print(f"\nOne IK step, Panda, 3 tasks, {len(qs)} configurations x {args.repeats} interleaved rounds "
+          "(median per step)")
     print(f"{'method':62s} {'us/step':>9s} {'/closed':>8s}  note")
-    for label, t, note in rows:
-        print(f"{label:62s} {t * 1e6:9.1f} {t / t_closed:8.2f}  {note}")
-    r1 = t_closed / (t_solve + t_kin)
+    for label in list(timer.methods) + [k for k in notes if k not in timer.methods]:
+        sec, count = got.get(label, (np.nan, 0))
+        shown = f"{label} ({count} steps)" if count else label
+        print(f"{shown:62s} {sec * 1e6:9.1f} {sec / t_closed:8.2f}  {notes.get(label, '')}")
+    r1 = t_closed / (t[SOLVE] + t[KIN])
     print("\nTargets (ratios measured in this run):")
     print(f"  closed-form step / (bare solve + bare kinematics) = {r1:.2f}  (target <= 3): "
           f"{'met' if r1 <= 3 else 'not met'}")
-    t_qp = results.get(("daqp", True), np.nan)
-    r2 = t_qp / (t_daqp + t_kin)
-    print(f"  QP step with limits (daqp) / (bare daqp + bare kinematics) = {r2:.2f}  (target <= 6): "
-          f"{'met' if r2 <= 6 else 'not met'}")
-    if np.isfinite(t_pink):
-        r3 = t_pink / t_qp
-        print(f"  pink step / QP step with limits (both daqp) = {r3:.2f}  (target >= 3): {'met' if r3 >= 3 else 'not met'}")
-    else:
-        print("  pink step / QP step: pink not installed, not measured")
+    for route in ("daqp", "casadi:daqp"):  # DAQP through the daqp package, and the one CasADi bundles
+        t_qp = t.get(f"DSL QP limits {route}", np.nan)
+        if not np.isfinite(t_qp):
+            print(f"  {route}: not run")
+            continue
+        r2 = t_qp / (t[DAQP] + t[KIN])
+        print(f"  QP step with limits ({route}) / (bare daqp + bare kinematics) = {r2:.2f}  (target <= 6): "
+              f"{'met' if r2 <= 6 else 'not met'}")
+        if PINK in t:
+            r3 = t[PINK] / t_qp
+            print(f"  pink step (daqp) / QP step with limits ({route}) = {r3:.2f}  (target >= 3): "
+                  f"{'met' if r3 >= 3 else 'not met'}")
+        else:
+            print("  pink step / QP step: pink not installed, not measured")
 
 
 if __name__ == "__main__":

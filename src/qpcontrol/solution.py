@@ -236,12 +236,13 @@ class Solution:
     def deferred(cls, fields: dict[str, Any], later: tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]) -> Solution:
         """A solution whose attributes :data:`DEFERRED` are computed when one of them is first read.
 
-        ``fields`` are the other attributes; ``later = (f, args)`` gives the deferred ones as the dict
-        ``f(*args)``.  The compiled re-solve of the modelling DSL (:mod:`qpcontrol.qp.resolve`) answers a
+        ``fields`` (a new dict, which becomes the solution's) are the other attributes; ``later = (f, args)``
+        gives the deferred ones as the dict ``f(*args)``.  The compiled re-solve of the modelling DSL (:mod:`qpcontrol.qp.resolve`) answers a
         control step this way, without building the program record a loop does not read.
         """
         sol = object.__new__(cls)
-        sol.__dict__ = {**fields, "extras": {}, "_deferred": later}
+        fields["extras"], fields["_deferred"] = {}, later
+        sol.__dict__ = fields  # the caller's dict, made for this solution
         return sol
 
     def __getattr__(self, name: str) -> Any:

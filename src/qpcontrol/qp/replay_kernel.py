@@ -132,13 +132,14 @@ class ReplayKernel:
         #: the same numbers as ``SX`` expressions of the tape vector ``z``: the pieces by name, ``"numbers"``
         #: (what :meth:`__call__` returns) and ``"check"`` (its last entry), for functions built on this one
         self.symbolic: dict[str, Any] = {"z": z, **dict(pieces), "numbers": ca.vertcat(numbers, check), "check": check}
-        self._f = ca.Function("replay_numbers", [z], [self.symbolic["numbers"]])
+        #: the numbers as a function of the tape vector (what :meth:`__call__` evaluates at :attr:`z`)
+        self.function = ca.Function("replay_numbers", [z], [self.symbolic["numbers"]])
         #: the tape vector the kernel reads: write the parameters' values here, then call
         self.z = np.zeros(tape.width)
         #: the version of each tape parameter (``tape.params`` order) whose value ``z`` holds (-1: none yet)
         self.versions = [-1] * len(tape.params)
         self._out = np.zeros(self.size)
-        self._fb, self._run = buffered(self._f, [self.z], [self._out])
+        self._fb, self._run = buffered(self.function, [self.z], [self._out])
 
     def __call__(self) -> np.ndarray | None:
         """The numbers at the tape vector :attr:`z` (a new array: programs never share a mutable buffer).

@@ -22,7 +22,7 @@ by the general path, which reports it exactly as without a plan.
 from __future__ import annotations
 
 import math
-import threading
+from threading import get_ident
 from typing import Any
 
 import numpy as np
@@ -88,10 +88,10 @@ class ResolvePlan:
         prog = replay.program()
         self.solver, self.version = solver, qp._version
         self.options = dict(options)
-        self.thread = threading.get_ident()
+        self.thread = get_ident()
         engine = ENGINES[solver]
-        self._loop = DaqpLoop([kernel.symbolic["z"]], _program_symbols(replay), kernel.symbolic["numbers"],
-                              prog.l == prog.u, settings, engine)
+        self._loop = DaqpLoop([kernel.symbolic["z"]], _program_symbols(replay), prog.l == prog.u, settings, engine)
+        self._kernel = kernel  # its numbers of a solve's tape give that solve's program
         # the kernel's tape holds the parameters' values in order, nothing else (no non-affine steps)
         self._params = [p for p, _ in replay.tape.params]
         self._z = self._loop.inputs[0]
@@ -106,9 +106,8 @@ class ResolvePlan:
         self._snapshot = (replay.cmap, params, qp._positions[1])
         self._others = [p for p in params if p.name not in self._layout]  # values not on the tape
         #: the attributes every answer shares
-        self._fixed = {"status": Status.OPTIMAL, "solver": solver, "message": "",
-                       "solver_version": _version() if engine == "daqp" else casadi_version(),
-                       "session": None}
+        self._fixed: dict[str, Any] = {"status": Status.OPTIMAL, "solver": solver, "message": "", "session": None,
+                                       "solver_version": _version() if engine == "daqp" else casadi_version()}
         self._n = prog.n
 
     @property
@@ -119,7 +118,7 @@ class ResolvePlan:
     def applies(self, qp: Any, solver: str, options: dict[str, Any], warm_start: bool, initial: Any) -> bool:
         """True if ``qp.solve(solver, **options)`` may be answered by this plan."""
         return (solver == self.solver and qp._version == self.version and warm_start and initial is None
-                and options == self.options and threading.get_ident() == self.thread)
+                and options == self.options and get_ident() == self.thread)
 
     def stage(self, values: dict[str, Any]) -> bool:
         """``qp.update(**values)`` for a control loop: True if done, False to leave it to the general update.
@@ -142,9 +141,9 @@ class ResolvePlan:
             placed.append((hit[0], hit[2]))
         # all finite: the sum of squares is finite (an overflow of it sends large finite values to the
         # general update, which accepts them); one product instead of a test per entry and a reduction
-        if not placed or not math.isfinite(new @ new):
+        if not placed or not math.isfinite(new.dot(new)):
             return False
-        new.flags.writeable = False
+        new.setflags(write=False)
         Parameter.assign_views(new, placed)
         self._staged = (new, self._epoch[0])
         return True
@@ -167,17 +166,17 @@ class ResolvePlan:
         if got is None:
             return None
         x, lam, exitflag, info = got
-        x.flags.writeable = False
-        values = self._loop.verdict.tolist()
+        x.setflags(write=False)
+        values = self._loop.verdict_values()
         if tape is None:
             tape = self._z.copy()
         cmap, params, positions = self._snapshot
-        return Solution.deferred(
-            {**self._fixed, "x": x, "objective": values[-2], "raw_status": exitflag, "iterations": info["iterations"],
-             "setup_time": info["setup_time"], "solve_time": info["solve_time"], "allow_nonoptimal": allow_nonoptimal,
-             "evaluator": SolveSnapshot(cmap, params, positions,
-                                        (self._values_at, (tape, [p.value for p in self._others])))},
-            (self._later, (lam, values, self._loop.kept.copy())))
+        fields = self._fixed.copy()
+        fields.update(x=x, objective=values[-2], raw_status=exitflag, iterations=info["iterations"],
+                      setup_time=info["setup_time"], solve_time=info["solve_time"], allow_nonoptimal=allow_nonoptimal,
+                      evaluator=SolveSnapshot(cmap, params, positions,
+                                              (self._values_at, (tape, [p.value for p in self._others]))))
+        return Solution.deferred(fields, (self._later, (lam, values, tape)))
 
     def _values_at(self, tape: np.ndarray, others: list[np.ndarray]) -> list[np.ndarray]:
         """The snapshot's parameter values: views of the solve's (read-only) tape, and the others'."""
@@ -185,15 +184,21 @@ class ResolvePlan:
         out = []
         for p in self._snapshot[1]:
             hit = self._layout.get(p.name)
-            out.append(next(rest) if hit is None else tape[hit[2]:hit[3]].reshape(hit[1]))
+            if hit is None:
+                out.append(next(rest))
+            elif p._source is not None and p._source[0] is tape:  # still this solve's value: the same object
+                out.append(p.value)
+            else:
+                out.append(tape[hit[2]:hit[3]].reshape(hit[1]))
         return out
 
-    def _later(self, lam: np.ndarray, values: list[float], kept: np.ndarray) -> dict[str, Any]:
-        """The deferred attributes of an answer: multipliers, residuals, and the program of its numbers."""
+    def _later(self, lam: np.ndarray, values: list[float], tape: np.ndarray) -> dict[str, Any]:
+        """The deferred attributes of an answer: multipliers, residuals, and the program of its tape."""
         lam.flags.writeable = False
         n = self._n
+        numbers = np.asarray(self._kernel.function(tape), dtype=np.float64).ravel()
         return {"y": lam[n:], "z": lam[:n], "residuals": dict(zip(RESIDUAL_KEYS, values)),
-                "program": self._replay.program_of_kernel(kept)}
+                "program": self._replay.program_of_kernel(numbers)}
 
 
 def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:

@@ -38,6 +38,7 @@ reproduce the interpreted results bit for bit.
 
 from __future__ import annotations
 
+import array
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -87,8 +88,6 @@ class DaqpLoop:
         written by the caller before each :meth:`run`.
     program : ProgramSymbols
         The program as expressions of ``inputs``.
-    keep : casadi.SX
-        Further numbers computed with the program, returned in :attr:`kept` after each run.
     equalities : ndarray of bool
         The rows with ``l = u`` (DAQP's equality sense 5); a run whose rows differ returns ``None``.
     settings : dict
@@ -97,8 +96,8 @@ class DaqpLoop:
         Which DAQP runs (module docstring).
     """
 
-    def __init__(self, inputs: list[Any], program: ProgramSymbols, keep: Any, equalities: np.ndarray,
-                 settings: dict[str, Any], engine: str = "daqp"):
+    def __init__(self, inputs: list[Any], program: ProgramSymbols, equalities: np.ndarray, settings: dict[str, Any],
+                 engine: str = "daqp"):
         import casadi as ca
 
         p = program
@@ -110,7 +109,7 @@ class DaqpLoop:
         bu, bl = ca.vertcat(p.ub, p.u), ca.vertcat(p.lb, p.l)
         flag = (p.check + ca.sum1(ca.if_else(bl > bu, np.nan, 0))
                 + ca.sum1(ca.if_else(ca.if_else(p.l == p.u, 1, 0) != eq, np.nan, 0)))
-        self._numbers_f = ca.Function("loop_numbers", inputs, [keep, p.H, p.At, p.q, bu, bl, p.r, flag])
+        self._numbers_f = ca.Function("loop_numbers", inputs, [p.H, p.At, p.q, bu, bl, p.r, flag])
         H, At = ca.SX.sym("H", n, n), ca.SX.sym("At", n, m)
         f, sbu, sbl, r = ca.SX.sym("f", n), ca.SX.sym("bu", n + m), ca.SX.sym("bl", n + m), ca.SX.sym("r")
         x, lam = ca.SX.sym("x", n), ca.SX.sym("lam", n + m)
@@ -120,6 +119,8 @@ class DaqpLoop:
             ok = ca.logic_and(ok, values[RESIDUAL_KEYS.index(key)] <= ACCEPT_RTOL)
         self._verdict_f = ca.Function("loop_verdict", [H, At, f, sbu, sbl, r, x, lam],
                                       [ca.vertcat(*values, objective, ok)])
+        if engine == "daqp":
+            self._solve = _daqp().solve
         if engine == "casadi":
             self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
                                    {"error_on_fail": False, **self.settings})
@@ -127,17 +128,20 @@ class DaqpLoop:
             raise ValueError(f"unknown engine {engine!r}")
         #: the arrays the inputs are read from
         self.inputs = [np.zeros(int(s.numel())) for s in inputs]
-        #: the ``keep`` numbers of the last run
-        self.kept = np.zeros(int(keep.numel()))
         self.H, self.A = np.zeros((n, n)), np.zeros((m, n))  # A row-major is At column-major
         self.f, self.bu, self.bl = np.zeros(n), np.zeros(n + m), np.zeros(n + m)
-        self._r, self._flag = np.zeros(1), np.zeros(1)
+        self._r = np.zeros(1)
+        # the flag and the verdict are read as Python floats through array.array views of their buffers: a
+        # numpy scalar read costs several times more, in the loop
+        self._flag_values = array.array("d", [0.0])
+        self._flag = np.frombuffer(self._flag_values, dtype=np.float64)
         self._x, self._lam = np.zeros(n), np.zeros(n + m)
+        self._verdict_values = array.array("d", [0.0] * (len(RESIDUAL_KEYS) + 2))
         #: the residuals of the last run, its objective and 1.0 (accepted)
-        self.verdict = np.zeros(len(RESIDUAL_KEYS) + 2)
+        self.verdict = np.frombuffer(self._verdict_values, dtype=np.float64)
         self.sense = np.zeros(n + m, dtype=np.int32)
         self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
-        self._outputs = [self.kept, self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
+        self._outputs = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
         self._verdict_args = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._x, self._lam]
         self._bind(self._numbers_f, self._verdict_f)
         self.runs = 0
@@ -160,7 +164,7 @@ class DaqpLoop:
 
         n = self.n
         zs = [ca.MX.sym(f"z{i}", a.size) for i, a in enumerate(self.inputs)]
-        keep, H, At, f, bu, bl, r, flag = numbers(*zs)
+        H, At, f, bu, bl, r, flag = numbers(*zs)
         Hm = ca.reshape(H, n, n)
         # numbers the flag refuses (non-finite, contradictory sides) reach DAQP as a trivial problem: CasADi
         # refuses such inputs with an error, and the flag sends the step to the general path anyway
@@ -175,7 +179,7 @@ class DaqpLoop:
                           uba=safe(bu[n:], np.inf))
         lam = ca.vertcat(sol["lam_x"], sol["lam_a"])
         return ca.Function("loop_step", zs, [sol["x"], lam, verdict(Hm, At, f, bu, bl, r, sol["x"], lam),
-                                             keep, H, At, f, bu, bl, r, flag])
+                                             H, At, f, bu, bl, r, flag])
 
     def run(self) -> tuple[np.ndarray, np.ndarray, int | None, dict[str, Any]] | None:
         """Solve at the current :attr:`inputs`: ``(x, lam, exitflag, info)``, or ``None``.
@@ -193,28 +197,32 @@ class DaqpLoop:
             except RuntimeError:  # CasADi refused the step's data: the general path says why
                 return None
             t1 = time.perf_counter()
-            if self._flag[0] != 0.0 or self.verdict[-1] != 1.0:  # unusable numbers, or not certified
+            if self._flag_values[0] != 0.0 or self._verdict_values[-1] != 1.0:  # unusable numbers, or not certified
                 return None
             got: tuple[np.ndarray, np.ndarray, int | None, dict[str, Any]] = (
                 self._x.copy(), self._lam.copy(), None, {"iterations": None, "setup_time": 0.0, "solve_time": t1 - t0})
         else:
             self._numbers()
-            if self._flag[0] != 0.0:  # NaN: a number the general path must name, or another sense
+            if self._flag_values[0] != 0.0:  # NaN: a number the general path must name, or another sense
                 return None
-            x, _, exitflag, info = _daqp().solve(self.H, self.f, self.A, self.bu, self.bl, self.sense, **self.settings)
+            x, _, exitflag, info = self._solve(self.H, self.f, self.A, self.bu, self.bl, self.sense, **self.settings)
             if exitflag not in _OPTIMAL:
                 return None
             lam = info["lam"]
             self._x[:] = x
             self._lam[:] = lam
             self._verdict()
-            if self.verdict[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
+            if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
                 return None
             got = (x, lam, exitflag, info)
         self.runs += 1
         if self.runs == JIT_AFTER:
             self._compile()
         return got
+
+    def verdict_values(self) -> list[float]:
+        """:attr:`verdict` as a list of floats."""
+        return self._verdict_values.tolist()
 
     def _evaluate(self) -> None:
         if self.engine == "casadi":
