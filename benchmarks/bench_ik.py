@@ -300,6 +300,10 @@ def main() -> None:
             label = f"DSL QP {'limits' if limited else 'no limits'} {name}"
             try:
                 outs = outputs(step, qs)  # the second pass: the steady state of a loop (compiled re-solve included)
+                plan = qp._resolve.plan
+                if plan is not None and plan._loop.compile_thread is not None:  # built in the background: wait
+                    plan._loop.compile_thread.join()
+                    outs = outputs(step, qs, 1)
             except qc.QPControlError as exc:
                 notes[label] = f"failed: {type(exc).__name__}: {str(exc)[:200]}"
                 continue
@@ -317,9 +321,9 @@ def main() -> None:
                                     | np.isclose(qs + DT * lim_ref, robot.q_max, rtol=1e-9)
                                     | np.isclose(qs + DT * lim_ref, robot.q_min, rtol=1e-9)))
                 note = f"{active} active bounds over {len(outs)} steps"
-                plan = qp._resolve.plan
-                note += ("; compiled re-solve" + (", machine code" if plan.compiled else ", interpreted")
-                         if plan is not None else "; general path")
+            plan = qp._resolve.plan
+            if plan is not None:
+                note += "; compiled re-solve, " + ("machine code" if plan.compiled else "interpreted")
             notes[label] = note
             timer.add(label, step)
 

@@ -3,8 +3,8 @@
 Ground truth: a twin of each problem, updated with the same values and solved through the
 general path (``warm_start=False`` bypasses the plan), which the rest of the suite checks against
 closed forms and every solver; and, without limits, the closed form ``multitask_ik`` (89).  Every
-loop runs past ``JIT_AFTER`` steps, so the compiled functions are checked too where a C compiler
-is at hand, and the interpreted ones in the ``interpreted`` variant.
+loop runs past ``JIT_AFTER`` steps and on after the background build, so the compiled functions
+are checked too where a C compiler is at hand, and the interpreted ones in the ``interpreted`` variant.
 """
 
 from __future__ import annotations
@@ -139,9 +139,14 @@ class TwoSided:
 
 
 def _loop(case, solver, steps=STEPS, check=None):
+    """``steps`` steps, then (the functions compiled in the background meanwhile) ten more on them."""
     qp, twin = case.build(), case.build()
     var = next(iter(qp.variables.values()))
-    for k in range(steps):
+    for k in range(steps + 10):
+        if k == steps:
+            plan = qp._resolve.plan
+            if plan is not None and plan._loop.compile_thread is not None:
+                plan._loop.compile_thread.join(timeout=120)
         v = case.values(k)
         qp.update(**v)
         twin.update(**v)
@@ -159,7 +164,7 @@ def _loop(case, solver, steps=STEPS, check=None):
 def test_a_loop_on_the_plan_gives_the_general_paths_answers(rng, solver, case, machine_code):
     qp = _loop(case(rng), solver)
     plan = qp._resolve.plan
-    assert plan is not None and plan._loop.runs >= STEPS - PLAN_AFTER - 1  # every step after the first few
+    assert plan is not None and plan._loop.runs >= STEPS + 10 - PLAN_AFTER - 1  # every step after the first few
     assert plan.compiled == (machine_code == "compiled")
     sol = qp.solve(solver)
     assert sol.solver == solver

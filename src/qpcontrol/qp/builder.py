@@ -135,6 +135,10 @@ class QP:
     def update(self, **values: Any) -> None:
         """Set parameter values by name; all are validated before any is changed.
 
+        In a control loop with a compiled re-solve (:mod:`qpcontrol.qp.resolve`), float64 arrays of the
+        parameters' shapes are checked and installed in its layout at once; every other value takes the
+        full validation, with the same errors.
+
         Raises
         ------
         InputError, DimensionError
@@ -353,7 +357,10 @@ class QP:
         """Solve with any backend of :func:`qpcontrol.available_solvers`.
 
         Compiles (or reuses the compiled form), delegates to :func:`qpcontrol.solvers.solve`,
-        and keeps the backend's session for the next solve of this problem.
+        and keeps the backend's session for the next solve of this problem.  A small problem re-solved
+        with ``"daqp"`` or ``"casadi:daqp"`` in a loop is answered, from its fourth solve, by a compiled
+        re-solve (:mod:`qpcontrol.qp.resolve`) wherever that can certify the step; the answer is the
+        same (the tests compare both paths step by step).
 
         Parameters
         ----------

@@ -32,13 +32,15 @@ answer only when DAQP says optimal and our certificate accepts it; anything
 else returns ``None``, and the caller takes the general path, which solves
 again and reports what happened (infeasible, iteration limit, ...).  After
 :data:`JIT_AFTER` runs both functions are compiled to machine code where a C
-compiler is at hand (:mod:`qpcontrol._casadi_jit`), and used only if they
-reproduce the interpreted results bit for bit.
+compiler is at hand (:mod:`qpcontrol._casadi_jit`), in a background thread
+(the loop goes on meanwhile), and used only if they reproduce the interpreted
+results bit for bit.
 """
 
 from __future__ import annotations
 
 import array
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -147,6 +149,9 @@ class DaqpLoop:
         self.runs = 0
         #: True once the compiled functions are in use
         self.compiled = False
+        #: the thread compiling the functions (:meth:`_start_compiling`), once started
+        self.compile_thread: threading.Thread | None = None
+        self._ready: list[tuple[Any, Any]] = []
 
     def _bind(self, numbers: Any, verdict: Any) -> None:
         if self.engine == "daqp":
@@ -190,6 +195,8 @@ class DaqpLoop:
         :data:`~qpcontrol.solution.RESIDUAL_KEYS` order, the objective and 1.0.  ``None`` unless DAQP
         reports optimal (engine ``"daqp"``) and the certificate accepts the point.
         """
+        if self._ready:  # the compiled functions arrived from the background build
+            self._switch(*self._ready.pop())
         if self.engine == "casadi":
             t0 = time.perf_counter()
             try:
@@ -217,7 +224,7 @@ class DaqpLoop:
             got = (x, lam, exitflag, info)
         self.runs += 1
         if self.runs == JIT_AFTER:
-            self._compile()
+            self._start_compiling()
         return got
 
     def verdict_values(self) -> list[float]:
@@ -231,11 +238,22 @@ class DaqpLoop:
             self._numbers()
             self._verdict()
 
-    def _compile(self) -> None:
-        """Switch to the compiled functions if both compile and reproduce the interpreted outputs exactly."""
-        numbers, verdict = compiled(self._numbers_f), compiled(self._verdict_f)
-        if numbers is None or verdict is None:
-            return
+    def _start_compiling(self) -> None:
+        """Compile both functions in a background thread (0.2-0.5 s); :meth:`run` switches once they are ready.
+
+        The compiler runs outside the interpreter lock, so the loop goes on at the interpreted speed meanwhile
+        (a control loop never stalls on it).
+        """
+        def build() -> None:
+            numbers, verdict = compiled(self._numbers_f), compiled(self._verdict_f)
+            if numbers is not None and verdict is not None:
+                self._ready.append((numbers, verdict))
+
+        self.compile_thread = threading.Thread(target=build, name="qpcontrol-jit", daemon=True)
+        self.compile_thread.start()
+
+    def _switch(self, numbers: Any, verdict: Any) -> None:
+        """Use the compiled functions if they reproduce the interpreted outputs exactly at the current inputs."""
         arrays = [self._x, self._lam, self.verdict] + self._outputs
         self._evaluate()
         want = [a.copy() for a in arrays]
@@ -245,4 +263,3 @@ class DaqpLoop:
             self.compiled = True
         else:  # never seen; the interpreter stays the definition
             self._bind(self._numbers_f, self._verdict_f)
-            self._evaluate()
