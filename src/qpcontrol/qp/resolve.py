@@ -1,14 +1,19 @@
 r"""The compiled re-solve: ``qp.update(...)`` then ``qp.solve("daqp")`` of a small problem, in a control loop.
 
 Once a problem's numbers come from the replay's compiled kernel
-(:mod:`qpcontrol.qp.replay_kernel`) and it has been solved
-:data:`PLAN_AFTER` times in a row with DAQP, :meth:`QP.solve
-<qpcontrol.QP.solve>` builds a :class:`ResolvePlan`: the kernel's
+(:mod:`qpcontrol.qp.replay_kernel`) and it has been solved to optimality
+:data:`PLAN_AFTER` times with DAQP (the same solver, settings and structure),
+:meth:`QP.solve <qpcontrol.QP.solve>` builds a :class:`ResolvePlan`, once: the kernel's
 expressions, densified as DAQP takes them, feed one
 :class:`~qpcontrol.solvers.daqp_loop.DaqpLoop` (numbers, DAQP, our
 certificate).  A plan is used only after it reproduced the general path's
-answer at the solve that built it, and only for the same solver, settings
-and structure, without ``initial`` and with ``warm_start`` (the default).
+answer at the solve that built it, and only for the same solver, settings,
+structure and parameters, in the thread that built it, without ``initial`` and
+with ``warm_start`` (the default).  ``casadi:daqp`` gets a plan only at the
+registry's settings: CasADi reports no status from a solver inside a function,
+so there the certificate alone decides, and settings that stop DAQP early
+would make a stop the general path reports as a failure come back certified;
+its answers carry no ``raw_status`` and no ``iterations``.
 
 Its answer is a :class:`~qpcontrol.solution.Solution` like any other: the
 point, its multipliers, our residuals and an evaluator bound to this solve's
@@ -21,7 +26,6 @@ by the general path, which reports it exactly as without a plan.
 
 from __future__ import annotations
 
-import math
 from threading import get_ident
 from typing import Any
 
@@ -103,6 +107,7 @@ class ResolvePlan:
         self._staged: tuple[np.ndarray, int] | None = None  # the last staged tape and the epoch it made
         self._replay = replay
         params = list(qp.parameters.values())
+        self._n_params = len(params)  # a parameter declared later (problems never lose one) retires the plan
         self._snapshot = (replay.cmap, params, qp._positions[1])
         self._others = [p for p in params if p.name not in self._layout]  # values not on the tape
         #: the attributes every answer shares
@@ -118,7 +123,7 @@ class ResolvePlan:
     def applies(self, qp: Any, solver: str, options: dict[str, Any], warm_start: bool, initial: Any) -> bool:
         """True if ``qp.solve(solver, **options)`` may be answered by this plan."""
         return (solver == self.solver and qp._version == self.version and warm_start and initial is None
-                and options == self.options and get_ident() == self.thread)
+                and options == self.options and get_ident() == self.thread and len(qp.parameters) == self._n_params)
 
     def stage(self, values: dict[str, Any]) -> bool:
         """``qp.update(**values)`` for a control loop: True if done, False to leave it to the general update.
@@ -128,6 +133,8 @@ class ResolvePlan:
         of the tape, which becomes read-only; each parameter's value is a view of it
         (:meth:`~qpcontrol.qp.parameters.Parameter.assign_views`).
         """
+        if get_ident() != self.thread:  # the tape is this thread's
+            return False
         if self._synced != self._epoch[0]:
             self._gather()
         new = self._z.copy()
@@ -139,9 +146,7 @@ class ResolvePlan:
                 return False
             new[hit[2]:hit[3]] = v if v.ndim == 1 else v.ravel()
             placed.append((hit[0], hit[2]))
-        # all finite: the sum of squares is finite (an overflow of it sends large finite values to the
-        # general update, which accepts them); one product instead of a test per entry and a reduction
-        if not placed or not math.isfinite(new.dot(new)):
+        if not placed or not np.isfinite(new).all():
             return False
         new.setflags(write=False)
         Parameter.assign_views(new, placed)
@@ -168,8 +173,9 @@ class ResolvePlan:
         x, lam, exitflag, info = got
         x.setflags(write=False)
         values = self._loop.verdict_values()
-        if tape is None:
+        if tape is None:  # the values came through the general update: this solve's copy
             tape = self._z.copy()
+            tape.setflags(write=False)
         cmap, params, positions = self._snapshot
         fields = self._fixed.copy()
         fields.update(x=x, objective=values[-2], raw_status=exitflag, iterations=info["iterations"],
@@ -227,6 +233,14 @@ class PlanSlot:
         replay = qp._replay
         if solver not in ENGINES or not qp.replays or replay.kernel is None:
             return
+        if ENGINES[solver] == "casadi" and options:
+            # CasADi reports no status from inside a function, so the certificate alone would decide: with
+            # settings that can stop DAQP early (iter_limit, time_limit, ...) the general path reports such a
+            # stop as a failure; the plan runs casadi:daqp at the registry's settings only
+            return
+        plan = self.plan
+        if plan is not None and plan.solver == solver and plan.version == qp._version and plan.options == options:
+            return  # a step the plan declined (another thread, another equality pattern): keep the plan
         key = (solver, qp._version, tuple(sorted(options.items(), key=lambda kv: kv[0])))
         if key == self._refused:
             return
@@ -234,6 +248,7 @@ class PlanSlot:
         self._key = key
         if self._count < PLAN_AFTER:
             return
+        self._count = 0
         from ..solvers.registry import merge_settings
 
         try:

@@ -56,7 +56,7 @@ from .dense import certificate_terms
 
 __all__ = ["DaqpLoop", "ProgramSymbols", "JIT_AFTER"]
 
-#: runs of a loop before its two functions are compiled (0.2-0.5 s, earned back over a few thousand steps)
+#: runs of a loop before its two functions are compiled, in the background (0.2 s at n = 7, seconds for larger problems)
 JIT_AFTER = 64
 _OPTIMAL = frozenset(flag for flag, status in _EXIT.items() if status == "optimal")
 
@@ -239,7 +239,7 @@ class DaqpLoop:
             self._verdict()
 
     def _start_compiling(self) -> None:
-        """Compile both functions in a background thread (0.2-0.5 s); :meth:`run` switches once they are ready.
+        """Compile both functions in a background thread; :meth:`run` switches to them once they are ready.
 
         The compiler runs outside the interpreter lock, so the loop goes on at the interpreted speed meanwhile
         (a control loop never stalls on it).
