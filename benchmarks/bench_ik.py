@@ -145,9 +145,9 @@ def trajectory(robot: qc.Panda, kin: Kinematics, targets: Targets, lim: qc.Joint
 class Timer:
     """Per-step times of several methods, measured in interleaved rounds over the same configurations.
 
-    Each round runs every method once over all configurations, so that a slow spell of the machine
-    (timings here drift by tens of percent over seconds) falls on all methods alike; the figure of a
-    method is its median step over all rounds.
+    Each round runs every method once over all configurations, in a new random order, so that a slow
+    spell of the machine (timings here drift by tens of percent over seconds) and the method that ran
+    just before fall on all methods alike; the figure of a method is its median step over all rounds.
     """
 
     def __init__(self, qs: np.ndarray, rounds: int, budget: float):
@@ -163,8 +163,13 @@ class Timer:
         times: dict[str, list[float]] = {k: [] for k in self.methods}
         spent = dict.fromkeys(self.methods, 0.0)
         clock = time.perf_counter
+        order = np.random.default_rng(0)
+        labels = list(self.methods)
         for _ in range(self.rounds):
-            for label, step in self.methods.items():
+            # a new order every round: what ran just before a method (BLAS threads still spinning after a large
+            # solver's LAPACK calls, caches filled by another library) falls on every method alike
+            for label in order.permutation(labels):
+                step = self.methods[label]
                 if spent[label] > self.budget and len(times[label]) >= 10:
                     continue
                 out = times[label]
