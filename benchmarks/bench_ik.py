@@ -39,6 +39,7 @@ import numpy as np
 import qpcontrol as qc
 from qpcontrol._casadi_buffer import buffered
 from qpcontrol.solvers.daqp_ import daqp_form
+from qpcontrol.solvers.daqp_loop import BUILDS
 from qpcontrol.tolerances import EXACT
 
 DT = 0.01  # control period [s]
@@ -305,9 +306,8 @@ def main() -> None:
             label = f"DSL QP {'limits' if limited else 'no limits'} {name}"
             try:
                 outs = outputs(step, qs)  # the second pass: the steady state of a loop (compiled re-solve included)
-                plan = qp._resolve.plan
-                if plan is not None and plan._loop.compile_thread is not None:  # built in the background: wait
-                    plan._loop.compile_thread.join()
+                if qp._resolve.plan is not None:  # its machine code is built in the background: wait for it
+                    BUILDS.wait()
                     outs = outputs(step, qs, 1)
             except qc.QPControlError as exc:
                 notes[label] = f"failed: {type(exc).__name__}: {str(exc)[:200]}"

@@ -22,6 +22,7 @@ function's serialised form, so the same problem built twice compiles once.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import shutil
@@ -37,6 +38,11 @@ FLAGS = ["-O2", "-ffp-contract=off"]
 
 _LOCK = threading.Lock()
 _CACHE: dict[str, Any] = {}
+#: build directories in use (removed by each build, or at exit if one is still running)
+_BUILDING: set[str] = set()
+_IDLE = threading.Condition()
+#: seconds the interpreter's exit waits for a build still running in the background
+EXIT_WAIT = 30.0
 _STATE: dict[str, Any] = {"available": None, "reason": ""}
 #: at most this many compiled functions are kept (each holds a loaded shared library)
 MAX_CACHED = 256
@@ -47,6 +53,8 @@ def _compile(f: Any) -> Any:
     import casadi as ca
 
     d = tempfile.mkdtemp(prefix="qpcontrol-jit-")
+    with _IDLE:
+        _BUILDING.add(d)
     try:
         ins = f.sx_in()
         cc = compiler()
@@ -55,6 +63,19 @@ def _compile(f: Any) -> Any:
                                                 "verbose": False, "cleanup": False}}
         return ca.Function(f.name() + "_jit", ins, f.call(ins), f.name_in(), f.name_out(), opts)
     finally:  # the loaded library stays mapped; nothing is left on disk
+        shutil.rmtree(d, ignore_errors=True)
+        with _IDLE:
+            _BUILDING.discard(d)
+            _IDLE.notify_all()
+
+
+def _remove_builds() -> None:
+    """At exit: let a build running in a background thread finish (it removes its files), start no other."""
+    _STATE["exiting"] = True
+    with _IDLE:
+        _IDLE.wait_for(lambda: not _BUILDING, timeout=EXIT_WAIT)
+        left = list(_BUILDING)
+    for d in left:  # a compiler slower than EXIT_WAIT: what it has written so far
         shutil.rmtree(d, ignore_errors=True)
 
 
@@ -80,7 +101,7 @@ def jit_available() -> bool:
 
 def compiled(f: Any) -> Any | None:
     """The compiled twin of the ``SX`` function ``f`` (same inputs and outputs), or ``None`` where none can be made."""
-    if not jit_available():
+    if _STATE.get("exiting") or not jit_available():
         return None
     key = hashlib.sha256(f.serialize().encode()).hexdigest()
     with _LOCK:
@@ -96,3 +117,6 @@ def compiled(f: Any) -> Any | None:
             _CACHE.clear()
         _CACHE[key] = g
     return g
+
+
+atexit.register(_remove_builds)

@@ -22,7 +22,7 @@ from qpcontrol import (
 )
 from qpcontrol._casadi_jit import jit_available
 from qpcontrol.qp.resolve import PLAN_AFTER
-from qpcontrol.solvers.daqp_loop import JIT_AFTER
+from qpcontrol.solvers.daqp_loop import BUILDS, JIT_AFTER
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
 
@@ -144,9 +144,7 @@ def _loop(case, solver, steps=STEPS, check=None):
     var = next(iter(qp.variables.values()))
     for k in range(steps + 10):
         if k == steps:
-            plan = qp._resolve.plan
-            if plan is not None and plan._loop.compile_thread is not None:
-                plan._loop.compile_thread.join(timeout=120)
+            assert BUILDS.wait(timeout=120)
         v = case.values(k)
         qp.update(**v)
         twin.update(**v)

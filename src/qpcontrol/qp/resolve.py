@@ -137,6 +137,7 @@ class ResolvePlan:
             return False
         if self._synced != self._epoch[0]:
             self._gather()
+        epoch = self._epoch[0]
         new = self._z.copy()
         placed = []
         layout = self._layout
@@ -146,7 +147,7 @@ class ResolvePlan:
                 return False
             new[hit[2]:hit[3]] = v if v.ndim == 1 else v.ravel()
             placed.append((hit[0], hit[2]))
-        if not placed or not np.isfinite(new).all():
+        if not placed or not np.isfinite(new).all() or self._epoch[0] != epoch:  # (changed meanwhile: general path)
             return False
         new.setflags(write=False)
         Parameter.assign_views(new, placed)
@@ -239,9 +240,11 @@ class PlanSlot:
             # stop as a failure; the plan runs casadi:daqp at the registry's settings only
             return
         plan = self.plan
-        if plan is not None and plan.solver == solver and plan.version == qp._version and plan.options == options:
-            return  # a step the plan declined (another thread, another equality pattern): keep the plan
-        key = (solver, qp._version, tuple(sorted(options.items(), key=lambda kv: kv[0])))
+        if plan is not None and plan.applies(qp, solver, options, warm_start, initial):
+            return  # a step the plan declined (another equality pattern, numbers it leaves to the general path)
+        # a lasting mismatch (solver, settings, structure, parameters, thread) counts towards a new plan
+        key = (solver, qp._version, tuple(sorted(options.items(), key=lambda kv: kv[0])), get_ident(),
+               len(qp.parameters))
         if key == self._refused:
             return
         self._count = self._count + 1 if key == self._key else 1

@@ -32,8 +32,9 @@ answer only when DAQP says optimal and our certificate accepts it; anything
 else returns ``None``, and the caller takes the general path, which solves
 again and reports what happened (infeasible, iteration limit, ...).  After
 :data:`JIT_AFTER` runs both functions are compiled to machine code where a C
-compiler is at hand (:mod:`qpcontrol._casadi_jit`), in a background thread
-(the loop goes on meanwhile), and used only if they reproduce the interpreted
+compiler is at hand (:mod:`qpcontrol._casadi_jit`), by one background thread
+for the whole process (the loop goes on meanwhile; loops queue, and a loop
+gone by its turn is skipped), and used only if they reproduce the interpreted
 results bit for bit.
 """
 
@@ -42,6 +43,7 @@ from __future__ import annotations
 import array
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,11 +56,59 @@ from ..tolerances import ACCEPT_RTOL
 from .daqp_ import _EXIT, _daqp
 from .dense import certificate_terms
 
-__all__ = ["DaqpLoop", "ProgramSymbols", "JIT_AFTER"]
+__all__ = ["DaqpLoop", "ProgramSymbols", "JIT_AFTER", "BUILDS"]
 
 #: runs of a loop before its two functions are compiled, in the background (0.2 s at n = 7, seconds for larger problems)
 JIT_AFTER = 64
 _OPTIMAL = frozenset(flag for flag, status in _EXIT.items() if status == "optimal")
+
+
+class _Builder:
+    """One background thread compiling the loops' functions, one loop at a time, oldest request first.
+
+    A loop that is gone by its turn (only a weak reference is queued) is skipped: many short loops never
+    pile up compiler processes on the machine.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Condition()
+        self._queue: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self._busy = False
+
+    def submit(self, loop: DaqpLoop) -> None:
+        with self._lock:
+            self._queue.append(weakref.ref(loop))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._work, name="qpcontrol-jit", daemon=True)
+                self._thread.start()
+            self._lock.notify()
+
+    def _work(self) -> None:
+        while True:
+            with self._lock:
+                while not self._queue:
+                    self._busy = False
+                    self._lock.notify_all()
+                    self._lock.wait()
+                ref = self._queue.pop(0)
+                self._busy = True
+            loop = ref()
+            if loop is not None:
+                try:
+                    loop._build_compiled()
+                except Exception:  # noqa: BLE001 - a loop whose build fails keeps the interpreter
+                    pass
+            del loop
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait until every request so far is done; True unless ``timeout`` (seconds) passed first."""
+        with self._lock:
+            return self._lock.wait_for(lambda: not self._queue and not self._busy, timeout)
+
+
+#: the background builds of every loop in the process
+BUILDS = _Builder()
 
 
 @dataclass
@@ -123,10 +173,10 @@ class DaqpLoop:
                                       [ca.vertcat(*values, objective, ok)])
         if engine == "daqp":
             self._solve = _daqp().solve
-        if engine == "casadi":
+        elif engine == "casadi":
             self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
                                    {"error_on_fail": False, **self.settings})
-        elif engine != "daqp":
+        else:
             raise ValueError(f"unknown engine {engine!r}")
         #: the arrays the inputs are read from
         self.inputs = [np.zeros(int(s.numel())) for s in inputs]
@@ -149,17 +199,15 @@ class DaqpLoop:
         self.runs = 0
         #: True once the compiled functions are in use
         self.compiled = False
-        #: the thread compiling the functions (:meth:`_start_compiling`), once started
-        self.compile_thread: threading.Thread | None = None
-        self._ready: list[tuple[Any, Any]] = []
+        self._ready: list[tuple[Any, Any, Any]] = []  # the compiled functions, from the background build
 
-    def _bind(self, numbers: Any, verdict: Any) -> None:
+    def _bind(self, numbers: Any, verdict: Any, step: Any = None) -> None:
         if self.engine == "daqp":
             self._fn: tuple[Any, ...] = (numbers, verdict)  # the buffers read these functions' memory: keep them
             self._nb, self._numbers = buffered(numbers, self.inputs, self._outputs)
             self._vb, self._verdict = buffered(verdict, self._verdict_args, [self.verdict])
         else:
-            step = self._embedded(numbers, verdict)
+            step = self._embedded(numbers, verdict) if step is None else step
             self._fn = (numbers, verdict, step)
             self._sb, self._step = buffered(step, self.inputs, [self._x, self._lam, self.verdict] + self._outputs)
 
@@ -239,27 +287,33 @@ class DaqpLoop:
             self._verdict()
 
     def _start_compiling(self) -> None:
-        """Compile both functions in a background thread; :meth:`run` switches to them once they are ready.
+        """Queue this loop's functions for compiling (:data:`BUILDS`); :meth:`run` switches to them once ready.
 
         The compiler runs outside the interpreter lock, so the loop goes on at the interpreted speed meanwhile
         (a control loop never stalls on it).
         """
-        def build() -> None:
-            numbers, verdict = compiled(self._numbers_f), compiled(self._verdict_f)
-            if numbers is not None and verdict is not None:
-                self._ready.append((numbers, verdict))
+        BUILDS.submit(self)
 
-        self.compile_thread = threading.Thread(target=build, name="qpcontrol-jit", daemon=True)
-        self.compile_thread.start()
+    def _build_compiled(self) -> None:
+        """In the background thread: the compiled functions (and the one-call step built on them)."""
+        numbers, verdict = compiled(self._numbers_f), compiled(self._verdict_f)
+        if numbers is not None and verdict is not None:
+            step = self._embedded(numbers, verdict) if self.engine == "casadi" else None
+            self._ready.append((numbers, verdict, step))
 
-    def _switch(self, numbers: Any, verdict: Any) -> None:
+    def _switch(self, numbers: Any, verdict: Any, step: Any) -> None:
         """Use the compiled functions if they reproduce the interpreted outputs exactly at the current inputs."""
         arrays = [self._x, self._lam, self.verdict] + self._outputs
-        self._evaluate()
-        want = [a.copy() for a in arrays]
-        self._bind(numbers, verdict)
-        self._evaluate()
-        if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(arrays, want)):
+        try:
+            self._evaluate()
+            want = [a.copy() for a in arrays]
+            self._bind(numbers, verdict, step)
+            self._evaluate()
+            same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(arrays, want))
+        except Exception:  # noqa: BLE001 - CasADi refused this step's data: no comparison, the interpreter stays
+            self._bind(self._numbers_f, self._verdict_f)
+            return
+        if same:
             self.compiled = True
         else:  # never seen; the interpreter stays the definition
             self._bind(self._numbers_f, self._verdict_f)
