@@ -110,9 +110,7 @@ class ResolvePlan:
         self._n_params = len(params)  # a parameter declared later (problems never lose one) retires the plan
         self._snapshot = (replay.cmap, params, qp._positions[1])
         self._others = [p for p in params if p.name not in self._layout]  # values not on the tape
-        #: the attributes every answer shares
-        self._fixed: dict[str, Any] = {"status": Status.OPTIMAL, "solver": solver, "message": "", "session": None,
-                                       "solver_version": _version() if engine == "daqp" else casadi_version()}
+        self._solver_version = _version() if engine == "daqp" else casadi_version()
         self._n = prog.n
 
     @property
@@ -178,14 +176,16 @@ class ResolvePlan:
             tape = self._z.copy()
             tape.setflags(write=False)
         cmap, params, positions = self._snapshot
-        fields = self._fixed.copy()
-        fields.update(x=x, objective=values[-2], raw_status=exitflag, iterations=info["iterations"],
-                      setup_time=info["setup_time"], solve_time=info["solve_time"], allow_nonoptimal=allow_nonoptimal,
-                      evaluator=SolveSnapshot(cmap, params, positions,
-                                              (self._values_at, (tape, [p.value for p in self._others]))))
-        return Solution.deferred(fields, (self._later, (lam, values, tape)))
+        others = [p.value for p in self._others] if self._others else ()
+        return Solution.deferred(
+            {"status": Status.OPTIMAL, "x": x, "objective": values[-2], "solver": self.solver,
+             "solver_version": self._solver_version, "raw_status": exitflag, "iterations": info["iterations"],
+             "setup_time": info["setup_time"], "solve_time": info["solve_time"], "message": "",
+             "allow_nonoptimal": allow_nonoptimal, "session": None,
+             "evaluator": SolveSnapshot(cmap, params, positions, (self._values_at, (tape, others)))},
+            (self._later, (lam, values, tape)))
 
-    def _values_at(self, tape: np.ndarray, others: list[np.ndarray]) -> list[np.ndarray]:
+    def _values_at(self, tape: np.ndarray, others: Any) -> list[np.ndarray]:
         """The snapshot's parameter values: views of the solve's (read-only) tape, and the others'."""
         rest = iter(others)
         out = []

@@ -156,6 +156,7 @@ class DaqpLoop:
         n, m = int(p.H.size1()), int(p.At.size2())
         self.n, self.m = n, m
         self.engine = engine
+        self._one_call = engine == "casadi"
         self.settings = dict(settings)
         eq = ca.DM(np.asarray(equalities, dtype=np.float64))
         bu, bl = ca.vertcat(p.ub, p.u), ca.vertcat(p.lb, p.l)
@@ -245,7 +246,7 @@ class DaqpLoop:
         """
         if self._ready:  # the compiled functions arrived from the background build
             self._switch(*self._ready.pop())
-        if self.engine == "casadi":
+        if self._one_call:
             t0 = time.perf_counter()
             try:
                 self._step()
