@@ -19,21 +19,13 @@ import numpy as np
 import pytest
 
 import qpcontrol.qp.resolve as resolve
-from qpcontrol import QP, between, solver_tolerance, sqnorm
+from qpcontrol import solver_tolerance
 from qpcontrol._casadi_jit import jit_available
 from qpcontrol.solvers.daqp_loop import BUILDS, JIT_AFTER
 
+from .test_resolve_review import _box_qp
+
 SOLVERS = ["daqp", "casadi:daqp"]
-
-
-def _box_qp(n=3):
-    qp = QP()
-    x = qp.variable("x", n)
-    c = qp.parameter("c", n, np.zeros(n))
-    hi = qp.parameter("hi", n, np.ones(n))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-hi, x, hi), name="box")
-    return qp, x
 
 
 def _step(qp, x, rng, solver):
@@ -92,7 +84,7 @@ _CHILD = textwrap.dedent("""
     import numpy as np
     from qpcontrol import QP, between, sqnorm
     from qpcontrol._casadi_jit import jit_available
-    from qpcontrol.solvers.daqp_loop import BUILDS, JIT_AFTER
+    from qpcontrol.solvers.daqp_loop import JIT_AFTER
     assert jit_available()  # the probe runs (and cleans up) here, before the loop
     qp = QP(); x = qp.variable("x", 7)
     c = qp.parameter("c", 7, np.zeros(7)); hi = qp.parameter("hi", 7, np.ones(7))
