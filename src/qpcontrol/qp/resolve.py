@@ -229,8 +229,6 @@ class PlanSlot:
         """Count a general solve; build (and check) a plan at the :data:`PLAN_AFTER`-th like it."""
         if not (sol.is_optimal and warm_start and initial is None):
             return
-        from ..solvers.registry import get_solver
-
         replay = qp._replay
         if solver not in ENGINES or not qp.replays or replay.kernel is None:
             return
@@ -252,7 +250,7 @@ class PlanSlot:
         if self._count < PLAN_AFTER:
             return
         self._count = 0
-        from ..solvers.registry import merge_settings
+        from ..solvers.registry import get_solver, merge_settings
 
         try:
             plan = ResolvePlan(qp, solver, options, merge_settings(get_solver(solver).defaults, options))
