@@ -237,8 +237,9 @@ class Solution:
         """A solution whose attributes :data:`DEFERRED` are computed when one of them is first read.
 
         ``fields`` (a new dict, which becomes the solution's) are the other attributes; ``later = (f, args)``
-        gives the deferred ones as the dict ``f(*args)``.  The compiled re-solve of the modelling DSL (:mod:`qpcontrol.qp.resolve`) answers a
-        control step this way, without building the program record a loop does not read.
+        gives the deferred ones as the dict ``f(*args)``.  The compiled re-solve of the modelling DSL
+        (:mod:`qpcontrol.qp.resolve`) answers a control step this way, without building the program record
+        a loop does not read.
         """
         sol = object.__new__(cls)
         fields["extras"], fields["_deferred"] = {}, later

@@ -8,7 +8,6 @@ the problem it solved after the problem's parameters change.
 from __future__ import annotations
 
 import operator
-
 from typing import Any, Callable, Sequence
 
 import numpy as np

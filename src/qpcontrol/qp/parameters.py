@@ -45,7 +45,7 @@ class Parameter:
         self.shape = as_shape(shape)
         self.size = int(np.prod(self.shape, dtype=np.int64))
         self._value: np.ndarray | None = self.validate(value)
-        #: where a value installed by :meth:`assign_view` lives: (read-only array, first entry)
+        #: where a value installed by :meth:`assign_views` lives: (read-only array, first entry)
         self._source: tuple[np.ndarray, int] | None = None
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
@@ -76,7 +76,7 @@ class Parameter:
     def value(self) -> np.ndarray:
         """Current value (read-only array)."""
         v = self._value
-        if v is None:  # installed by assign_view: the view is made when first read
+        if v is None:  # installed by assign_views: the view is made when first read
             tape, start = self._source  # type: ignore[misc]
             v = self._value = tape[start:start + self.size].reshape(self.shape)
         return v
