@@ -1,0 +1,163 @@
+"""The per-user cache of compiled code: where it is, and the checks made before anything in it is loaded.
+
+Compiled artefacts (the Riccati kernel, a control loop's machine code) are
+written and loaded only under one directory owned by the user:
+
+* ``$QPCONTROL_CACHE`` if set, else ``$XDG_CACHE_HOME/qpcontrol``, else
+  ``~/.cache/qpcontrol`` (:func:`cache_root`);
+* every directory this module creates is made with mode ``0700``;
+* before anything is loaded from a directory, the directory (and the file)
+  must be owned by the current user and not writable by group or others, and
+  must not be a symbolic link (:func:`checked_dir`, :func:`checked_file`).
+  A directory that fails the check is refused with a
+  :class:`UnsafeCacheWarning` and the caller falls back to its uncompiled
+  path: nothing from it is loaded;
+* files are written under a temporary name in the same directory and renamed
+  into place (:func:`write_atomic`), so no reader sees a partial file.
+
+This is the rule the mission states ("compiled code only from the user's own
+0700 cache directory"), written once for every part of the package that
+compiles code.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import stat
+import warnings
+from pathlib import Path
+
+__all__ = ["UnsafeCacheWarning", "cache_root", "checked_dir", "checked_file", "write_atomic", "UnsafeCache"]
+
+_LOG = logging.getLogger("qpcontrol")
+
+#: permission bits a cache directory or file must not have: writable by group or others
+_FORBIDDEN = stat.S_IWGRP | stat.S_IWOTH
+
+
+class UnsafeCacheWarning(RuntimeWarning):
+    """A cache directory or file is not the user's own (owner, mode or a link): nothing is loaded from it."""
+
+
+class UnsafeCache(OSError):
+    """Raised by :func:`checked_dir` / :func:`checked_file` with ``warn=False``; the message says why."""
+
+
+def cache_root() -> Path:
+    """The cache directory: ``$QPCONTROL_CACHE``, else ``$XDG_CACHE_HOME/qpcontrol``, else ``~/.cache/qpcontrol``.
+
+    Relative values of the variables are ignored (the XDG specification asks for absolute paths).
+    """
+    explicit = os.environ.get("QPCONTROL_CACHE")
+    if explicit and os.path.isabs(explicit):
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "qpcontrol"
+    return Path.home() / ".cache" / "qpcontrol"
+
+
+def _problem(st: os.stat_result, what: str, path: Path) -> str | None:
+    if stat.S_ISLNK(st.st_mode):
+        return f"{what} {path} is a symbolic link"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"{what} {path} is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
+    if st.st_mode & _FORBIDDEN:
+        return f"{what} {path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _refuse(reason: str, warn: bool) -> None:
+    _LOG.debug("cache refused: %s", reason)
+    if warn:
+        warnings.warn(f"{reason}: nothing is loaded from it (the uncompiled path answers)", UnsafeCacheWarning,
+                      stacklevel=3)
+        return
+    raise UnsafeCache(reason)
+
+
+def checked_dir(sub: str = "", *, create: bool = True, warn: bool = True) -> Path | None:
+    """The cache directory ``cache_root() / sub``, created ``0700`` if asked and checked; ``None`` if refused.
+
+    Parameters
+    ----------
+    sub : str
+        A relative sub-directory (for example ``"riccati"``); empty for the root itself.
+    create : bool
+        Create missing directories (mode ``0700``). Without it a missing directory gives ``None`` silently.
+    warn : bool
+        Refuse with an :class:`UnsafeCacheWarning` and return ``None`` (default), or raise :class:`UnsafeCache`.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The directory, owned by the user, not a link and not writable by group or others; ``None`` where it
+        is missing (``create=False``), cannot be created, or fails the check.
+    """
+    root = cache_root()
+    path = root / sub if sub else root
+    for d in [root, *[root / Path(*Path(sub).parts[: i + 1]) for i in range(len(Path(sub).parts))]]:
+        try:
+            st = os.lstat(d)
+        except FileNotFoundError:
+            if not create:
+                return None
+            try:
+                os.makedirs(d, mode=0o700, exist_ok=True)
+                st = os.lstat(d)
+            except OSError as exc:
+                _LOG.debug("cache directory %s cannot be created: %s", d, exc)
+                return None
+        except OSError as exc:
+            _LOG.debug("cache directory %s cannot be read: %s", d, exc)
+            return None
+        if not stat.S_ISDIR(st.st_mode) and not stat.S_ISLNK(st.st_mode):
+            _refuse(f"cache path {d} is not a directory", warn)
+            return None
+        reason = _problem(st, "cache directory", d)
+        if reason is not None:
+            _refuse(reason, warn)
+            return None
+    return path
+
+
+def checked_file(path: Path, *, warn: bool = True) -> bool:
+    """True if ``path`` exists and may be loaded: owned by the user, not a link, not writable by group or others.
+
+    A missing file gives ``False`` silently; a file that fails the check gives ``False`` with an
+    :class:`UnsafeCacheWarning` (or raises :class:`UnsafeCache` with ``warn=False``).
+    """
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    reason = _problem(st, "cache file", path)
+    if reason is None and not stat.S_ISREG(st.st_mode):
+        reason = f"cache file {path} is not a regular file"
+    if reason is not None:
+        _refuse(reason, warn)
+        return False
+    return True
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary name in the same directory, renamed into place (mode 0600).
+
+    Raises
+    ------
+    OSError
+        If the directory cannot be written; no partial file is left behind.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
