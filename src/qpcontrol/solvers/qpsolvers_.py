@@ -159,6 +159,10 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
         from . import proxqp_
 
         return proxqp_.solve(prog, settings, session)
+    if name in ("clarabel", "scs"):  # called directly: qpsolvers' unconstrained path misfires (cone_form.py)
+        from . import clarabel_, scs_
+
+        return (clarabel_ if name == "clarabel" else scs_).solve(prog, settings, session)
     kept = dict(session) if isinstance(session, dict) else {}
     form, split, dense = _form(name, prog, kept)
     t0 = time.perf_counter()
