@@ -451,6 +451,10 @@ def test_hpipm_moves_a_binding_stand_in_bound_out(rng):
 def test_bad_limits_are_rejected_with_named_messages():
     with pytest.raises(InputError, match=r"`limits.u_min\[1\]` = 2 exceeds `limits.u_max\[1\]` = 1"):
         LQLimits(u_min=[0.0, 2.0], u_max=[1.0, 1.0])
+    with pytest.raises(InputError, match=r"`limits.u_min` = 1 exceeds `limits.u_max` = 0"):
+        LQLimits(u_min=1.0, u_max=0.0)  # scalar sides escaped the order check (issue 18)
+    with pytest.raises(InputError, match=r"`limits.terminal_min` = 2 exceeds `limits.terminal_max` = -1"):
+        LQLimits(terminal_min=2.0, terminal_max=-1.0)
     with pytest.raises(InputError, match=r"`limits.x_max\[0, 2\]` is NaN"):
         LQLimits(x_max=np.array([[0.0, 1.0, np.nan]]))
     with pytest.raises(InputError, match=r"`limits.u_min` has \+inf"):

@@ -73,9 +73,9 @@ def _per_stage(arr: F64, name: str, rows: int, width: int, what: str) -> F64:
 
 
 def _check_order(lo: F64, hi: F64, lo_name: str, hi_name: str) -> None:
-    bad = np.argwhere(lo > hi)
-    if bad.size:
-        idx = tuple(int(i) for i in bad[0])
+    above = lo > hi
+    if np.any(above):  # not np.argwhere(...).size: it is 0 for scalar sides, which then escaped the check
+        idx = tuple(int(i) for i in np.argwhere(above)[0]) if above.ndim else ()
         where = f"[{', '.join(map(str, idx))}]" if idx else ""
         raise InputError(f"`limits.{lo_name}{where}` = {lo[idx]:.6g} exceeds `limits.{hi_name}{where}` = {hi[idx]:.6g}")
 
