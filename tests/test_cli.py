@@ -4,6 +4,8 @@ The whole problems/ folder runs once here, through `qpcontrol check problems --j
 
 from __future__ import annotations
 
+import re
+
 import json
 import os
 import subprocess
@@ -203,7 +205,6 @@ REFUSED_AT_BUILD = [
      r"bad\.toml: data: constraint 'x\.bounds' has lo > hi at index 0: 60 > 50"),
     ("expected.x length", HS21.replace("x = [2.0, 0.0]", "x = [2.0, 0.0, 1.0]"),
      r"bad\.toml: expected\.x: must have shape \(2,\); got \(3,\)"),  # was '<problem>: expected.x'
-    ("T too large", LQG.replace("T = 25", "T = 1000000000000"), r"bad\.toml: data: the problem is too large to build"),
 ]
 
 
@@ -224,6 +225,18 @@ def test_data_refused_when_built_names_the_file_and_exits_2(tmp_path, capsys, te
     recs = [json.loads(line) for line in cap.out.splitlines()]
     assert [r["status"] for r in recs] == ["invalid", "invalid"] and "Traceback" not in cap.err
     assert all(re.search(pattern, r["message"]) for r in recs), recs
+
+
+@pytest.mark.parametrize("command", ["solve", "check"])
+def test_sizes_beyond_the_bound_are_refused_at_load_in_one_line(tmp_path, capsys, command):
+    """T = 1e12 used to reach the build (a MemoryError reported as 'too large'; T = 1e9 of generated data hung)."""
+    f = tmp_path / "bad.toml"
+    f.write_text(LQG.replace("T = 25", "T = 1000000000000"))
+    assert main([command, str(f), "--solver", "clarabel"]) == 2
+    cap = capsys.readouterr()
+    assert cap.err.count("\n") == 1 and "Traceback" not in cap.err, cap.err
+    assert re.search(r"bad\.toml: data\.T: must be <= 100000 .*; got 1000000000000", cap.err), cap.err
+    assert "problem(s)" not in cap.out  # nothing ran
 
 
 def test_json_output_into_a_missing_folder_is_refused_before_any_work(tmp_path, capsys):

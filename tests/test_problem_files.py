@@ -143,6 +143,35 @@ def test_npz_archive_equals_inline(tmp_path):
         load_problem(tmp_path / "d.toml")
 
 
+def test_data_files_are_confined_to_the_problem_files_folder(tmp_path):
+    """An archive outside the file's folder (``..``, an absolute path, a link leading out) is never read."""
+    np.savez(tmp_path / "outside.npz", P=np.eye(2), q=np.ones(2))
+    folder = tmp_path / "problems"
+    (folder / "sub").mkdir(parents=True)
+    np.savez(folder / "sub" / "m.npz", P=np.eye(2), q=np.ones(2))
+    (folder / "link.npz").symlink_to(tmp_path / "outside.npz")
+    for name in ("../outside.npz", str(tmp_path / "outside.npz"), "link.npz", "sub/../../outside.npz", ""):
+        (folder / "a.toml").write_text(f'kind = "qp"\n[data]\nfile = "{name}"\n')
+        with pytest.raises(ProblemFileError, match=r"a\.toml: data\.file: expected an \.npz archive in the "
+                                                   r"problem file's folder"):
+            load_problem(folder / "a.toml")
+    (folder / "b.toml").write_text('kind = "qp"\n[data]\nfile = "sub/m.npz"\n')
+    assert build_case(load_problem(folder / "b.toml")).program.n == 2  # below the folder: fine
+
+
+@pytest.mark.parametrize("text, key", [
+    ('kind = "ridge"\n[data]\nlam = 0.1\nrandom = {seed = 1, d = 1000000000}\n', "data.random.d"),
+    ('kind = "ridge"\n[data]\nlam = 0.1\nrandom = {seed = 1, n = 1000000000}\n', "data.random.n"),
+    ('kind = "lqg"\n[data]\nrandom = {seed = 1, T = 1000000000}\n', "data.random.T"),
+    ('kind = "qp"\n[data]\nrandom = {seed = 1, n = 1000000000}\n', "data.random.n"),
+])
+def test_generated_sizes_beyond_the_stated_bound_are_refused_at_load(text, key):
+    """Sizes that cannot be allocated (MemoryError, exit 1) or a horizon that never finishes (a hang) are
+    refused at load, naming the key."""
+    with pytest.raises(ProblemFileError, match=rf"big\.toml: {re.escape(key)}: must be <= \d+"):
+        load_text(text, "big.toml")
+
+
 def test_seeds_regenerate_random_data():
     spec = load_text('kind = "lqg"\n[data]\nrandom = {seed = 3, n = 3, m = 1, T = 4}\n', "r.toml")
     a, b, c = build_case(spec, 3), build_case(spec, 3), build_case(spec, 4)

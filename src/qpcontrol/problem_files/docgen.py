@@ -34,6 +34,8 @@ def _type(k: Key) -> str:
         t += ": " + " \\| ".join(f"`{c}`" for c in k.choices)
     if k.minimum is not None:
         t += f", >= {k.minimum:g}"
+    if k.maximum is not None:
+        t += f", <= {k.maximum:g}"
     return t
 
 

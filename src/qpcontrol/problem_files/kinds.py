@@ -118,8 +118,8 @@ class Kind:
     @property
     def data_keys(self) -> tuple[Key, ...]:
         """The ``[data]`` keys including the ``random`` table where the kind has a generator."""
-        npz = Key("file", "str", "an .npz archive beside this file whose arrays are further data keys",
-                  '"matrices.npz"', default=None)
+        npz = Key("file", "str", "an .npz archive in this file's folder or below it (no absolute path, no '..') "
+                  "whose arrays are further data keys", '"matrices.npz"', default=None)
         if not self.random_keys:
             return (*self.keys, npz)
         rnd = Key("random", "table", "generate the keys marked *generated* from a seed instead of writing them "

@@ -475,8 +475,8 @@ def _plot_eps(case: Case, solution: Any, fig: Any) -> None:
 
 # ----------------------------------------------------------------------------------------- kinds
 _QL_RANDOM = (Key("seed", "int", "seed of the generator", "3", minimum=0),
-              Key("d", "int", "rows of X (samples)", "20", default=20, minimum=1),
-              Key("n", "int", "columns of X (features)", "5", default=5, minimum=1))
+              Key("d", "int", "rows of X (samples)", "20", default=20, minimum=1, maximum=20_000),
+              Key("n", "int", "columns of X (features)", "5", default=5, minimum=1, maximum=1_000))
 
 KINDS = [
     Kind("quadratic_loss", "the general quadratic loss (69): its minimiser (70)-(74) against the QP", "(69)-(74)",

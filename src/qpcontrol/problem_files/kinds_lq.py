@@ -28,7 +28,7 @@ __all__ = ["KINDS", "LQ_KEYS", "lq_problem", "mass_chain"]
 #: the data keys of an LQ problem (eqs. 17-18), shared by the three kinds.
 LQ_KEYS: tuple[Key, ...] = (
     Key("T", "int", "horizon: states x_0..x_T, controls u_0..u_{T-1} (needed when every matrix is constant)",
-        "20", default=None, minimum=1, binds="T", generated=True, in_template=True),
+        "20", default=None, minimum=1, maximum=100_000, binds="T", generated=True, in_template=True),
     Key("A", "matrix", "dynamics x_{t+1} = A_t x_t + a_t + B_t u_t + noise: one matrix, or one per step",
         "[[1.0, 0.1], [0.0, 1.0]]", shape=("n", "n"), over="T", generated=True),
     Key("a", "vector", "affine drift a_t (default 0)", "[0.0, 0.0]", default=None, shape=("n",), over="T"),
@@ -49,9 +49,9 @@ _NOISE = Key("Q", "matrix", "process-noise covariance Q_t (PSD; default 0). The 
 
 _LQ_RANDOM: tuple[Key, ...] = (
     Key("seed", "int", "seed of the generator (numpy default_rng)", "3", minimum=0),
-    Key("n", "int", "state dimension", "4", default=4, minimum=1),
-    Key("m", "int", "control dimension", "2", default=2, minimum=1),
-    Key("T", "int", "horizon", "10", default=10, minimum=1),
+    Key("n", "int", "state dimension", "4", default=4, minimum=1, maximum=64),
+    Key("m", "int", "control dimension", "2", default=2, minimum=1, maximum=64),
+    Key("T", "int", "horizon", "10", default=10, minimum=1, maximum=5_000),
     Key("noise", "float", "process-noise covariance noise * I", "0.0", default=0.0, minimum=0.0),
 )
 

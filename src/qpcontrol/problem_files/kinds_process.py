@@ -90,7 +90,7 @@ def _keys(kind: str) -> tuple[Key, ...]:
             default="planar3", choices=ROBOTS),
         Key("q0", "vector", "initial configuration (also the linearisation point of the task maps)",
             "[0.3, 0.6, 0.9]", shape=("d",)),
-        Key("T", "int", "horizon (steps)", "20", minimum=1),
+        Key("T", "int", "horizon (steps)", "20", minimum=1, maximum=10_000),
         # torques against gravity need a small H in the template: with H = 1, tau = 0.1 OSQP and SCS stop at
         # their iteration limit on the planar3 template (measured here)
         Key("H", "weight", "control cost u'Hu (positive definite; a number means that multiple of I)",

@@ -41,10 +41,10 @@ _KEYS: tuple[Key, ...] = (
 
 _RANDOM: tuple[Key, ...] = (
     Key("seed", "int", "seed of the generator (numpy default_rng)", "3", minimum=0),
-    Key("n", "int", "number of variables", "8", default=8, minimum=1),
-    Key("equalities", "int", "number of equality rows", "2", default=2, minimum=0),
+    Key("n", "int", "number of variables", "8", default=8, minimum=1, maximum=2_000),
+    Key("equalities", "int", "number of equality rows", "2", default=2, minimum=0, maximum=2_000),
     Key("inequalities", "int", "number of inequality rows (about half of them active at the optimum)", "6",
-        default=6, minimum=0),
+        default=6, minimum=0, maximum=5_000),
     Key("bounds", "bool", "box every variable (some bounds active at the optimum)", "true", default=True),
     Key("cond", "float", "condition number of P", "100.0", default=100.0, minimum=1.0),
 )

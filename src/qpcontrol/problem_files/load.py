@@ -89,13 +89,30 @@ def _toml_error(file: str, exc: tomllib.TOMLDecodeError) -> ProblemFileError:
     return ProblemFileError(f"{file}: {msg}")
 
 
+def confined(file: str, base: Path, name: str, key: str, what: str) -> Path:
+    """``base / name`` if it names a file inside the problem file's folder ``base``; else a :class:`ProblemFileError`.
+
+    Absolute paths, ``..`` components and links that lead out of the folder are refused: a problem
+    file describes its own data, and loading it reads nothing elsewhere on the machine.
+    """
+    rel = Path(name)
+    inside = not rel.is_absolute() and ".." not in rel.parts and name.strip() != ""
+    if inside:
+        root = base.resolve()
+        inside = (root / rel).resolve().is_relative_to(root)
+    if not inside:
+        raise fail(file, key, f"expected {what} in the problem file's folder or below it (a relative path "
+                   f"without '..'); got {name!r}")
+    return base / rel
+
+
 def _merge_npz(file: str, base: Path, data: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
     name = data.get("file")
     if name is None:
         return data, b""
     if not isinstance(name, str):
         raise fail(file, "data.file", f"expected the name of an .npz archive beside the file; got {name!r}")
-    arc = base / name
+    arc = confined(file, base, name, "data.file", "an .npz archive")
     try:
         blob = arc.read_bytes()
         with np.load(arc, allow_pickle=False) as npz:

@@ -72,6 +72,9 @@ class Key:
         Nested keys of a ``table`` or ``tables``.
     minimum : float, optional
         Smallest allowed value of an ``int``/``float`` (inclusive), or of a ``weight`` scalar.
+    maximum : float, optional
+        Largest allowed value of an ``int``/``float`` (inclusive): the stated bound of a generated size, so
+        that a file cannot ask for arrays this machine cannot allocate or a horizon that never finishes.
     generated : bool
         May be left to the file's ``data.random`` table (documentation; the generator supplies it).
     binds : str, optional
@@ -92,6 +95,7 @@ class Key:
     choices: tuple[str, ...] | None = None
     keys: tuple[Key, ...] = field(default_factory=tuple)
     minimum: float | None = None
+    maximum: float | None = None
     generated: bool = False
     binds: str | None = None
     in_template: bool = False
@@ -195,6 +199,9 @@ def _scalar(key: Key, v: Any, file: str, path: str) -> Any:
         raise fail(file, path, f"expected {article}; got {_type_name(v)}")
     if key.minimum is not None and out < key.minimum:
         raise fail(file, path, f"must be >= {key.minimum:g}; got {out!r}")
+    if key.maximum is not None and out > key.maximum:
+        raise fail(file, path, f"must be <= {key.maximum:g} (the largest size a problem file may generate); "
+                   f"got {out!r}")
     return out
 
 
