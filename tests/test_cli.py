@@ -5,6 +5,7 @@ The whole problems/ folder runs once here, through `qpcontrol check problems --j
 from __future__ import annotations
 
 import re
+import time
 
 import json
 import os
@@ -237,6 +238,34 @@ def test_sizes_beyond_the_bound_are_refused_at_load_in_one_line(tmp_path, capsys
     assert cap.err.count("\n") == 1 and "Traceback" not in cap.err, cap.err
     assert re.search(r"bad\.toml: data\.T: must be <= 100000 .*; got 1000000000000", cap.err), cap.err
     assert "problem(s)" not in cap.out  # nothing ran
+
+
+@pytest.mark.parametrize("args, pattern", [
+    (["check"], r"Missing argument 'PATH\.\.\.'\. \(see 'qpcontrol check --help'\)"),
+    (["check", "problems", "--jobs", "0"], r"Invalid value for '--jobs'"),
+    (["frob"], r"No such command 'frob'\. \(see 'qpcontrol --help'\)"),
+    (["check", "problems", "--cluster", "notaurl"], r"--cluster must be a Dask scheduler address .*'notaurl'"),
+    (["check", "problems", "--cluster", "http://host:80"], r"unknown scheme 'http'"),
+    (["check", "problems", "--cluster", "tcp://host:99999"], r"--cluster must be"),
+])
+def test_every_cli_error_is_one_stderr_line(capsys, args, pattern):
+    """Click's usage errors printed three lines; a malformed --cluster took 41 s and ten lines of traceback."""
+    t0 = time.perf_counter()
+    assert main(args) == 2
+    cap = capsys.readouterr()
+    assert cap.err.count("\n") == 1 and cap.err.startswith("qpcontrol: error: "), cap.err
+    assert re.search(pattern, cap.err), cap.err
+    assert cap.out == "" and time.perf_counter() - t0 < 10  # refused before any work or connection
+
+
+def test_a_file_refused_at_build_in_check_says_so_on_stderr(tmp_path, capsys):
+    """The table named the refused file, but stderr was empty for an exit 2."""
+    f = tmp_path / "bad.toml"
+    f.write_text(REFUSED_AT_BUILD[0][1])
+    assert main(["check", str(f), "--solver", "clarabel"]) == 2
+    cap = capsys.readouterr()
+    assert cap.err.count("\n") == 1 and re.search(r"qpcontrol: error: refused .*bad\.toml: data: `A` must be",
+                                                   cap.err), cap.err
 
 
 def test_json_output_into_a_missing_folder_is_refused_before_any_work(tmp_path, capsys):

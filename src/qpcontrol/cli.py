@@ -89,6 +89,10 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     from . import check as engine
     from .report import render_summary, render_table, write_json
 
+    if cluster is not None:  # before any file is read or connection tried
+        from .executors import scheduler_address
+
+        cluster = scheduler_address(cluster)
     specs, skipped = _specs(paths)
     _check_solvers(solvers)
     if json_out and json_out != "-":
@@ -122,6 +126,10 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
                 write_json(records, fh)
         except OSError as exc:
             raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
+    invalid = [r for r in records if r.get("status") == "invalid"]
+    if invalid:  # an error exit says so on stderr too, in one line (the table has every file's reason)
+        more = f" and {len(invalid) - 1} more (see the table)" if len(invalid) > 1 else ""
+        click.echo(f"qpcontrol: error: refused {invalid[0].get('message', '')}{more}", err=True)
     raise click.exceptions.Exit(engine.exit_code(records))
 
 
@@ -270,8 +278,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         rv = cli.main(args=args, prog_name="qpcontrol", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return int(exc.exit_code)
-    except click.ClickException as exc:  # usage errors: the message (and usage) on stderr
-        exc.show()
+    except click.ClickException as exc:  # usage errors: one line on stderr, pointing to the command's help
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if isinstance(exc, click.UsageError) and ctx is not None else ""
+        click.echo(f"qpcontrol: error: {exc.format_message()}{hint}", err=True)
         return 2
     except click.exceptions.Abort:
         click.echo("qpcontrol: aborted", err=True)

@@ -24,7 +24,7 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Any, Callable
 
-from .exceptions import QPControlError
+from .exceptions import InputError, QPControlError
 
 __all__ = ["LocalExecutor", "DaskExecutor", "MissingDependency"]
 
@@ -38,6 +38,46 @@ class MissingDependency(QPControlError, ImportError):
 
 #: ``(task, status, message) -> record``: the record of a task that did not come back.
 Failure = Callable[[Any, str, str], dict[str, Any]]
+
+
+#: the transports of a Dask scheduler address that ``--cluster`` takes
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def scheduler_address(address: str) -> str:
+    """``address`` checked as a Dask scheduler address, ``scheme://host:port`` (``host:port`` means ``tcp://``).
+
+    Checked before any connection is tried: Dask itself takes about 40 s to give up on a malformed address,
+    with a traceback from its communication layer.
+
+    Raises
+    ------
+    InputError
+        If it is not ``scheme://host:port`` with a scheme of :data:`SCHEDULER_SCHEMES`, a host, and a port in
+        1..65535; the message names ``--cluster``.
+    """
+    from urllib.parse import urlsplit
+
+    text = address.strip() if isinstance(address, str) else ""
+    full = text if "://" in text else f"tcp://{text}"
+    why = ""
+    try:
+        parts = urlsplit(full)
+        port = parts.port
+    except ValueError as exc:
+        parts, port, why = None, None, str(exc)
+    if parts is not None and parts.scheme not in SCHEDULER_SCHEMES:
+        why = f"unknown scheme {parts.scheme!r} (one of {', '.join(SCHEDULER_SCHEMES)})"
+    elif parts is not None and not parts.hostname:
+        why = "no host"
+    elif parts is not None and port is None and not why:
+        why = "no port"
+    elif parts is not None and (parts.path not in ("", "/") or parts.query or parts.fragment):
+        why = "a path or query after the port"
+    if why or port is None or not 0 < port < 65536:
+        raise InputError(f"--cluster must be a Dask scheduler address like tcp://host:8786; got {address!r}"
+                         f" ({why or 'port out of range'})")
+    return full
 
 
 def resolve(target: str) -> Callable[[Any], dict[str, Any]]:
@@ -254,6 +294,7 @@ class DaskExecutor:
     """
 
     def __init__(self, address: str, *, connect_timeout: float = 20.0) -> None:
+        address = scheduler_address(address)
         try:
             from distributed import Client
         except ImportError:
