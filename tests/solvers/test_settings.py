@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol import QP, InputError, Status, available_solvers, sqnorm
+from qpcontrol import QP, InputError, Status, available_solvers, between, sqnorm
 
 _INSTALLED = {s.name for s in available_solvers()}
 
@@ -58,3 +58,19 @@ def test_iteration_limit_is_reported_as_max_iter(solver, option):
     assert sol.status == Status.MAX_ITER, (sol.status, sol.raw_status, sol.message)
     assert sol.x is None and np.isnan(sol.objective)
     assert qp.solve(solver, warm_start=False).is_optimal
+
+
+def test_every_solver_refuses_an_unknown_option_with_and_without_constraints():
+    """A misspelt option was dropped silently where a backend ignores unknown settings (kkt; clarabel and scs
+    on a program without constraints, through qpsolvers' unconstrained path)."""
+    for info in available_solvers():
+        for constrained in (False, True):
+            if constrained and not info.can("inequality"):
+                continue
+            qp = QP()
+            x = qp.variable("x", 2)
+            qp.minimize(sqnorm(x - 1.0))
+            if constrained:
+                qp.subject_to(between(-5.0, x, 5.0))
+            with pytest.raises(InputError, match="bogus_option_xyz"):
+                qp.solve(info.name, bogus_option_xyz=3)

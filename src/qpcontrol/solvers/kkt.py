@@ -19,14 +19,23 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..exceptions import InputError
 from ..program import QuadraticProgram
 from .base import RawResult
 
 
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
-    """Solve the KKT system of an equality-only QP."""
+    """Solve the KKT system of an equality-only QP (it has no settings: any given is refused).
+
+    Raises
+    ------
+    InputError
+        If ``settings`` is not empty.
+    """
     import scipy
 
+    if settings:
+        raise InputError(f"the kkt solver takes no settings; got {sorted(settings)}")
     t0 = time.perf_counter()
     K = sp.bmat([[prog.P, prog.C.T], [prog.C, None]], format="csc")
     rhs = np.concatenate([-prog.q, prog.l])
