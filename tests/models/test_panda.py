@@ -3,8 +3,6 @@ parameters), against the URDF's numbers and <limit> tags, and against finite dif
 
 from __future__ import annotations
 
-import importlib.metadata
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +10,19 @@ import pytest
 
 import qpcontrol
 from qpcontrol.exceptions import DimensionError, InputError, QPControlError
-from qpcontrol.models import Panda
+from qpcontrol.models import Panda, describe_chain, from_urdf
 from qpcontrol.models import panda_parameters as P
-from qpcontrol.tolerances import EXACT
+from qpcontrol.models.urdf_xml import parse_urdf
+from qpcontrol.tolerances import EXACT, ROUNDOFF
+
+from .pinocchio_reference import erd_file, pin_chain, pin_values
+from .urdf_writer import write_urdf
 
 N_CONFIGS = 20
-ERD_PANDA = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+ERD_PANDA = "panda_description/urdf/panda.urdf"
+ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
+#: the Panda's outputs at bf54039, before it became an instance of from_urdf (tests/models/data/capture_panda.py)
+CAPTURED = Path(__file__).parent / "data" / "panda_bf54039.npz"
 
 
 def _close(actual, desired, err_msg=""):
@@ -25,14 +30,7 @@ def _close(actual, desired, err_msg=""):
 
 
 def _erd_urdf() -> Path:
-    """The panda.urdf of the example-robot-data wheel (dev extra); skip with the install command otherwise."""
-    try:
-        path = Path(str(importlib.metadata.distribution("example-robot-data").locate_file(ERD_PANDA)))
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (it is in the dev extra: pip install -e '.[dev]')")
-    if not path.is_file():
-        pytest.skip(f"example-robot-data is installed but has no {ERD_PANDA}")
-    return path
+    return erd_file(ERD_PANDA)
 
 
 @pytest.fixture(scope="module")
@@ -53,84 +51,60 @@ def _configurations(rng, robot, k=N_CONFIGS):
 
 # --- Pinocchio models --------------------------------------------------------------------------------------------
 
-def _fmt(v):
-    return " ".join(repr(float(x)) for x in v)
-
-
-def _inertial(b):
-    ixx, ixy, ixz, iyy, iyz, izz = b.inertia
-    return (f'<inertial><origin xyz="{_fmt(b.com)}" rpy="0 0 0"/><mass value="{b.mass!r}"/>'
-            f'<inertia ixx="{ixx!r}" ixy="{ixy!r}" ixz="{ixz!r}" iyy="{iyy!r}" iyz="{iyz!r}" izz="{izz!r}"/>'
-            '</inertial>')
-
-
-def _fixed(name, parent, child, xyz, rpy=(0.0, 0.0, 0.0)):
-    return (f'<joint name="{name}" type="fixed"><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>'
-            f'<parent link="{parent}"/><child link="{child}"/></joint>')
-
-
-def _written_urdf(hand: bool) -> str:
-    """A URDF written from the package's parameters: the test of the recursions, independent of the wheel."""
-    parts = ['<robot name="panda">', '<link name="panda_link0"/>']
-    for i, (j, b) in enumerate(zip(P.ARM_JOINTS, P.ARM_LINKS), start=1):
-        parts.append(f'<link name="{b.name}">{_inertial(b)}</link>')
-        parts.append(f'<joint name="{j.name}" type="revolute"><origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>'
-                     f'<parent link="panda_link{i - 1}"/><child link="{b.name}"/><axis xyz="{_fmt(j.axis)}"/>'
-                     f'<limit lower="{j.lower!r}" upper="{j.upper!r}" velocity="{j.velocity!r}" effort="{j.effort!r}"/>'
-                     '</joint>')
-    parts += ['<link name="panda_link8"/>', _fixed("panda_joint8", "panda_link7", "panda_link8", P.FLANGE_XYZ)]
-    if hand:
-        parts += [f'<link name="panda_hand">{_inertial(P.HAND)}</link>',
-                  _fixed("panda_hand_joint", "panda_link8", "panda_hand", (0.0, 0.0, 0.0), P.HAND_RPY)]
-        for f in P.FINGERS:
-            parts += [f'<link name="{f.name}">{_inertial(f)}</link>',
-                      _fixed(f"{f.name}_joint", "panda_hand", f.name, P.FINGER_XYZ)]
-    parts.append("</robot>")
-    return "\n".join(parts)
-
-
-def _pin_erd(pin):
-    """example-robot-data's panda.urdf with the two prismatic finger joints locked closed (q = 0)."""
-    full = pin.buildModelFromUrdf(str(_erd_urdf()))
-    assert full.nq == 9
-    fingers = [full.getJointId(f"panda_finger_joint{k}") for k in (1, 2)]
-    return pin.buildReducedModel(full, fingers, np.zeros(full.nq))
-
-
-def _pin_values(pin, model, q, qd):
-    data = model.createData()
-    fid = model.getFrameId("panda_link8")
-    pin.framesForwardKinematics(model, data, q)
-    T = data.oMf[fid].homogeneous.copy()
-    J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-    pin.computeJointJacobiansTimeVariation(model, data, q, qd)
-    pin.updateFramePlacements(model, data)
-    Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-    M = np.triu(pin.crba(model, data, q))  # Pinocchio fills the upper triangle
-    M = M + np.triu(M, 1).T
-    nle = pin.nonLinearEffects(model, data, q, qd)  # C qd + g
-    return {"pose": T, "fk": T[:3, 3], "jacobian": J, "jacobian_dot": Jdot, "mass_matrix": M, "bias": -nle}
-
-
 def _compare_with_pinocchio(pin, robot, model, rng):
     assert model.nq == robot.n == 7
     for q, qd in _configurations(rng, robot):
-        want = _pin_values(pin, model, q, qd)
+        want = pin_values(pin, model, "panda_link8", q, qd)
         for name, value in want.items():
+            if name == "jdot_qd":
+                _close(robot.evaluate("jacobian_dot", q, qd) @ qd, value, err_msg=f"Jdot qd at q={q.tolist()}")
+                continue
             args = (q, qd) if name in ("jacobian_dot", "bias") else (q,)
             _close(robot.evaluate(name, *args), value, err_msg=f"{name} at q={q.tolist()}")
 
 
+def _pin_erd(pin):
+    """example-robot-data's panda.urdf with the two prismatic finger joints locked closed (q = 0)."""
+    return pin_chain(pin, _erd_urdf(), ARM)
+
+
 def test_against_pinocchio_on_example_robot_data_urdf(pin, panda, rng):
-    """fk, pose, J, Jdot, M and F at 20 configurations against Pinocchio on the published URDF, hand on."""
+    """fk, pose, J, Jdot, Jdot qd, M and F at 20 configurations against Pinocchio on the published URDF, hand on."""
     _compare_with_pinocchio(pin, panda, _pin_erd(pin), rng)
 
 
 @pytest.mark.parametrize("hand, gravity", [(True, 9.81), (False, 9.81), (False, 1.62)], ids=["hand", "bare", "moon"])
 def test_against_pinocchio_on_written_urdf(pin, rng, hand, gravity):
-    model = pin.buildModelFromXML(_written_urdf(hand))
-    model.gravity.linear = np.array([0.0, 0.0, -gravity])
+    """The shipped tree written out as a URDF and read by Pinocchio (independent of the wheel's file)."""
+    tree = P.PANDA if hand else P.PANDA.without(set(P.HAND_LINKS))
+    model = pin_chain(pin, write_urdf(tree), ARM, xml=True, gravity=gravity)
     _compare_with_pinocchio(pin, Panda(hand=hand, gravity=gravity), model, rng)
+
+
+@pytest.mark.parametrize("tag, kwargs", [("hand", {}), ("bare", {"hand": False}),
+                                         ("moon", {"hand": False, "gravity": 1.62})])
+def test_same_numbers_as_the_panda_of_bf54039(tag, kwargs):
+    """Every output at the 20 captured states equals the hand-built model of bf54039 (kinematics bit for bit,
+    dynamics to round-off: the bodies are lumped in another order)."""
+    ref = np.load(CAPTURED)
+    robot = Panda(**kwargs)
+    for name in robot.FUNCTIONS:
+        two = name in ("jacobian_dot", "bias")
+        got = np.stack([robot.evaluate(name, q, qd) if two else robot.evaluate(name, q)
+                        for q, qd in zip(ref["q"], ref["qd"])])
+        want = ref[f"{tag}/{name}"]
+        scale = max(1.0, float(np.abs(want).max()))
+        np.testing.assert_allclose(got, want, rtol=ROUNDOFF.rtol, atol=ROUNDOFF.atol * scale, err_msg=name)
+
+
+def test_panda_is_from_urdf_of_the_published_file(panda, rng):
+    """Panda() and from_urdf(panda.urdf, tip="panda_link8") are the same model: equal descriptions, equal outputs."""
+    arm = from_urdf(_erd_urdf(), tip="panda_link8")
+    assert arm.description == panda.description
+    for q, qd in _configurations(rng, panda, 3):
+        for name in panda.FUNCTIONS:
+            args = (q, qd) if name in ("jacobian_dot", "bias") else (q,)
+            np.testing.assert_array_equal(arm.evaluate(name, *args), panda.evaluate(name, *args))
 
 
 def test_end_effector_is_the_flange_link8_not_the_hand(pin, panda, rng):
@@ -152,47 +126,18 @@ def test_end_effector_is_the_flange_link8_not_the_hand(pin, panda, rng):
 
 # --- the published numbers ----------------------------------------------------------------------------------------
 
-def _floats(text):
-    return tuple(float(x) for x in text.split())
+def test_shipped_tree_equals_example_robot_data_urdf():
+    """Every link, inertial, joint origin, axis and <limit> tag of the shipped tree equals the wheel's panda.urdf."""
+    assert parse_urdf(_erd_urdf().read_text()) == P.PANDA
 
 
-def test_parameters_and_limits_equal_example_robot_data_urdf(panda):
-    """Every joint origin, axis, <limit> tag and inertial of the package equals the wheel's panda.urdf."""
-    root = ET.parse(_erd_urdf()).getroot()
-    joints = {j.get("name"): j for j in root.iter("joint")}
-    links = {lk.get("name"): lk for lk in root.iter("link")}
-
-    def inertial(name):
-        el = links[name].find("inertial")
-        assert _floats(el.find("origin").get("rpy")) == (0.0, 0.0, 0.0)
-        t = el.find("inertia")
-        return (float(el.find("mass").get("value")), _floats(el.find("origin").get("xyz")),
-                tuple(float(t.get(k)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")))
-
-    revolute = [j for j in root.iter("joint") if j.get("type") == "revolute"]
-    assert [j.get("name") for j in revolute] == [j.name for j in P.ARM_JOINTS]
-    for i, (j, el) in enumerate(zip(P.ARM_JOINTS, revolute)):
-        assert el.find("parent").get("link") == f"panda_link{i}" and el.find("child").get("link") == P.ARM_LINKS[i].name
-        assert _floats(el.find("origin").get("xyz")) == j.xyz and _floats(el.find("origin").get("rpy")) == j.rpy
-        assert _floats(el.find("axis").get("xyz")) == j.axis
-        lim = el.find("limit")
-        assert (panda.q_min[i], panda.q_max[i]) == (float(lim.get("lower")), float(lim.get("upper")))
-        assert panda.dq_max[i] == float(lim.get("velocity")) and panda.tau_max[i] == float(lim.get("effort"))
-    for b in P.ARM_LINKS + (P.HAND,) + P.FINGERS:
-        assert inertial(b.name) == (b.mass, b.com, b.inertia), b.name
-    flange, hand = joints["panda_joint8"], joints["panda_hand_joint"]
-    assert flange.get("type") == hand.get("type") == "fixed"
-    assert _floats(flange.find("origin").get("xyz")) == P.FLANGE_XYZ
-    assert _floats(flange.find("origin").get("rpy")) == (0.0, 0.0, 0.0)
-    assert _floats(hand.find("origin").get("xyz")) == (0.0, 0.0, 0.0)
-    assert _floats(hand.find("origin").get("rpy")) == P.HAND_RPY
-    for k, f in zip((1, 2), P.FINGERS):
-        el = joints[f"panda_finger_joint{k}"]
-        assert el.get("type") == "prismatic" and el.find("child").get("link") == f.name
-        assert _floats(el.find("origin").get("xyz")) == P.FINGER_XYZ
-        assert _floats(el.find("origin").get("rpy")) == (0.0, 0.0, 0.0)
-        assert float(el.find("limit").get("lower")) == 0.0  # "closed" (q = 0) is a position the fingers can hold
-    assert inertial("panda_link8")[0] == 0.0  # the flange link is massless
+def test_limits_are_the_urdf_limit_tags(panda):
+    for i, name in enumerate(ARM):
+        j = P.PANDA.joint(name)
+        assert (panda.q_min[i], panda.q_max[i], panda.dq_max[i], panda.tau_max[i]) == (j.lower, j.upper, j.velocity,
+                                                                                       j.effort)
+    assert panda.joint_names == ARM and panda.joint_types == ("revolute",) * 7
+    assert describe_chain(P.PANDA, "panda_link0", "panda_link8").held == ("panda_finger_joint1", "panda_finger_joint2")
 
 
 def test_limits_are_read_only_vectors_and_neutral_is_inside(panda):

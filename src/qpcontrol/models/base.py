@@ -1,8 +1,8 @@
-"""What every robot model shares: its size and a validating numeric evaluation of its CasADi functions."""
+"""What every robot model shares: its size, its CasADi functions validating numeric inputs, and :meth:`RobotModel.evaluate`."""
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._validation import as_scalar, as_vector
 from ..exceptions import InputError
 
-__all__ = ["RobotModel", "gravity_magnitude"]
+__all__ = ["RobotModel", "ModelFunction", "gravity_magnitude"]
 
 
 def gravity_magnitude(value: object) -> float:
@@ -28,6 +28,49 @@ def gravity_magnitude(value: object) -> float:
     if g < 0:
         raise InputError(f"`gravity` must be a magnitude >= 0 (it acts along -y or -z); got {g:.6g}")
     return g
+
+
+class ModelFunction(ca.Function):
+    """A model's ``casadi.Function`` whose call refuses bad numeric inputs before CasADi sees them.
+
+    Numeric inputs (arrays, lists, numbers, ``casadi.DM``) must have the input's size (a vector
+    of ``dof`` entries) and be finite; CasADi symbols (``SX``, ``MX``) pass through unchanged, so
+    the function composes into expressions (the DSL's ``apply``, the QP builders) as before.  The
+    output is the plain call's (a ``casadi.DM`` for numeric inputs).  Everything else is the
+    wrapped function's: ``buffer()``, ``call()``, ``size_out``, serialisation.
+
+    Raises
+    ------
+    InputError
+        On a call with the wrong number of inputs, or a NaN, infinite or non-numeric entry.
+    DimensionError
+        If a numeric input does not have the input's size (the message names ``q`` or ``qd``).
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        super().__init__(f)
+
+    def _checked(self, i: int, value: Any) -> Any:
+        if isinstance(value, (ca.SX, ca.MX)):
+            return value
+        if isinstance(value, ca.DM):
+            value = np.array(value)
+        return as_vector(value, self.name_in(i), self.numel_in(i))
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        """Evaluate, after the checks of the class docstring (positional or named inputs)."""
+        if args and not kwargs:
+            if len(args) != self.n_in():
+                raise InputError(f"`{self.name()}` takes {self.n_in()} inputs ({', '.join(self.name_in())}); "
+                                 f"got {len(args)}")
+            args = tuple(self._checked(i, a) for i, a in enumerate(args))
+        elif kwargs and not args:
+            names = self.name_in()
+            for k in kwargs:
+                if k not in names:
+                    raise InputError(f"`{self.name()}` has the inputs {names}; got {k!r}")
+            kwargs = {k: self._checked(names.index(k), v) for k, v in kwargs.items()}
+        return super().__call__(*args, **kwargs)
 
 
 class RobotModel:

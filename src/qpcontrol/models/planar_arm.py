@@ -22,7 +22,7 @@ import numpy as np
 
 from .._validation import as_vector
 from ..exceptions import InputError
-from .base import RobotModel, gravity_magnitude
+from .base import ModelFunction, RobotModel, gravity_magnitude
 
 __all__ = ["PlanarArm"]
 
@@ -43,6 +43,9 @@ class PlanarArm(RobotModel):
         ``q -> M (n, n)``.
     bias : casadi.Function
         ``(q, qd) -> F (n,)`` with :math:`\ddot q = M^{-1}(u + F)`.
+
+    A call with numeric inputs checks them (:class:`~qpcontrol.models.base.ModelFunction`: the
+    size, NaN, infinite values); CasADi symbols pass through.
 
     Parameters
     ----------
@@ -101,8 +104,10 @@ class PlanarArm(RobotModel):
         Mqd = ca.mtimes(M, qd)
         coriolis = ca.mtimes(ca.jacobian(Mqd, q), qd) - ca.gradient(T_kin, q)
         F = -(coriolis + ca.gradient(U, q))
-        object.__setattr__(self, "fk", ca.Function("phi", [q], [tip], ["q"], ["y"]))
-        object.__setattr__(self, "jacobian", ca.Function("J", [q], [J], ["q"], ["J"]))
-        object.__setattr__(self, "jacobian_dot", ca.Function("Jdot", [q, qd], [ca.jtimes(J, q, qd)], ["q", "qd"], ["Jdot"]))
-        object.__setattr__(self, "mass_matrix", ca.Function("M", [q], [M], ["q"], ["M"]))
-        object.__setattr__(self, "bias", ca.Function("F", [q, qd], [F], ["q", "qd"], ["F"]))
+        functions = {"fk": ca.Function("phi", [q], [tip], ["q"], ["y"]),
+                     "jacobian": ca.Function("J", [q], [J], ["q"], ["J"]),
+                     "jacobian_dot": ca.Function("Jdot", [q, qd], [ca.jtimes(J, q, qd)], ["q", "qd"], ["Jdot"]),
+                     "mass_matrix": ca.Function("M", [q], [M], ["q"], ["M"]),
+                     "bias": ca.Function("F", [q, qd], [F], ["q", "qd"], ["F"])}
+        for name, f in functions.items():
+            object.__setattr__(self, name, ModelFunction(f))
