@@ -26,6 +26,7 @@ __all__ = [
     "ACCEPT_RTOL",
     "RANK_RTOL",
     "STABILITY_MARGIN",
+    "KINEMATICS",
     "tier",
     "TIER_NAMES",
 ]
@@ -80,6 +81,10 @@ RANK_RTOL = 1e-8
 #: an eigenvalue is on or outside the unit circle if ``|lambda| >= 1 - STABILITY_MARGIN``; a
 #: closed loop is stable only if its spectral radius is below ``1 - STABILITY_MARGIN``.
 STABILITY_MARGIN = 1e-8
+
+#: a robot model's kinematics (fk, pose, J, Jdot qd) against another library's (Pinocchio), relative to the
+#: output's scale; its dynamics (M, the bias) are held to ``EXACT`` (issue 22's targets). Not a tier.
+KINEMATICS = Tolerance(rtol=1e-12, atol=1e-12, name="kinematics")
 
 
 def tier(name: str) -> Tolerance:
