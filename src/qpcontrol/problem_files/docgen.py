@@ -32,6 +32,8 @@ def _type(k: Key) -> str:
         t += ", ±inf allowed"
     if k.choices:
         t += ": " + " \\| ".join(f"`{c}`" for c in k.choices)
+    if k.type == "robot":
+        t += " \\| `{urdf = \"...\", tip = \"...\"}`"
     if k.minimum is not None:
         t += f", >= {k.minimum:g}"
     return t
@@ -64,7 +66,8 @@ def _table(keys: tuple[Key, ...], prefix: str) -> list[str]:
         if k.keys:
             nested.append((k, f"{prefix}{k.name}" + ("[i]." if k.type == "tables" else ".")))
     for k, p in nested:
-        lines += ["", f"`{p.rstrip('.')}` ({'an array of tables' if k.type == 'tables' else 'a table'}):", ""]
+        what = {"tables": "an array of tables", "robot": "or, for an arm from its URDF, a table"}.get(k.type, "a table")
+        lines += ["", f"`{p.rstrip('.')}` ({what}):", ""]
         lines += _table(k.keys, p)
     return lines
 

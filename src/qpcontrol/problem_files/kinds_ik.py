@@ -1,7 +1,8 @@
 r"""Kinds of seed section 3 (eqs. 69-96): the quadratic loss, ridge regression, the IK laws and operational space control.
 
 Every kind takes its task Jacobians written as matrices, or from a robot at a configuration
-(``robot``, ``q``; task maps ``position``, ``pose`` (Panda: position and orientation rows),
+(``robot``, ``q``: a named robot or ``{urdf = "...", tip = "..."}``; task maps ``position``,
+``pose`` (3-D arms: position and orientation rows),
 ``joints``, or one row ``x``/``y``/``z``), and optional joint limits.  The program is the law's
 own QP builder (``build_<law>_qp``); the closed form is the law itself, and a second, dense numpy
 solve written here is the cross-check.  Where the limits are active at the closed-form answer,
@@ -30,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from .kinds import Case, Kind
-from .kinds_process import ROBOTS, make_robot
-from .schema import Key, fail
+from .robots import has_limits, is_spatial, make_robot, resolve_robot, robot_dof, robot_key, robot_label
+from .schema import REQUIRED, Key, fail
 
 __all__ = ["KINDS", "LAWS"]
 
@@ -58,8 +59,7 @@ MAPS = ("position", "pose", "joints", "x", "y", "z")
 # ------------------------------------------------------------------------------------------- keys
 def _robot_keys(need_q: bool = False) -> list[Key]:
     return [
-        Key("robot", "str", "take the Jacobians from this robot at configuration q (instead of writing J)",
-            '"planar3"', default=None, choices=ROBOTS, in_template=True),
+        robot_key("take the Jacobians from this robot at configuration q (instead of writing J)"),
         Key("q", "vector", "the configuration (for robot Jacobians and position limits)", "[0.3, 0.6, 0.9]",
             default=None, shape=("n",), in_template=True),
     ]
@@ -76,7 +76,8 @@ _LIMITS = Key("limits", "table", "joint limits of the step (JointLimits): veloci
                   Key("q_max", "vector", "upper joint-position bounds", "[2.0, 2.0, 2.0]", default=None,
                       shape=("n",), finite=False),
                   Key("dt", "float", "the step duration", "1.0", default=1.0, minimum=1e-9),
-                  Key("robot", "bool", "use the robot's published limits (the Panda's q_min, q_max, dq_max)", "true",
+                  Key("robot", "bool", "use the robot's published limits (q_min, q_max, dq_max of the Panda or of "
+                      "the URDF's <limit> tags)", "true",
                       default=False),
               ))
 
@@ -131,22 +132,26 @@ def _resolve_J(data: dict[str, Any], entry: dict[str, Any], file: str, where: st
         raise fail(file, f"{where}.J" if where else "data.J", "give J, or robot and q for the robot's Jacobian")
     robot = data["robot"]
     task = entry.get("map", "position")
-    if task in ("pose", "z") and robot != "panda":
-        raise fail(file, f"{where}.map" if where else "data.map", f"task {task!r} needs the 3-D robot 'panda'")
+    if task in ("pose", "z") and not is_spatial(robot):
+        raise fail(file, f"{where}.map" if where else "data.map", f"task {task!r} needs a 3-D robot ('panda' or a "
+                   "URDF arm)")
     return _jacobian(make_robot(robot), data["q"], task)
 
 
 def _finish_robot(data: dict[str, Any], file: str) -> dict[str, Any]:
     robot = data.get("robot")
     if robot is not None:
-        dof = 7 if robot == "panda" else int(robot.removeprefix("planar"))
+        robot = resolve_robot(robot, file)
+        data = {**data, "robot": robot}
+        dof = robot_dof(robot)
         if data.get("q") is None:
-            raise fail(file, "data.q", f"robot {robot!r} needs its configuration q")
+            raise fail(file, "data.q", f"robot {robot_label(robot)!r} needs its configuration q")
         if data["q"].size != dof:
-            raise fail(file, "data.q", f"must have shape ({dof},) for robot {robot!r}; got {data['q'].shape}")
+            raise fail(file, "data.q", f"must have shape ({dof},) for robot {robot_label(robot)!r}; got "
+                       f"{data['q'].shape}")
     lim = data.get("limits")
-    if lim is not None and lim.get("robot") and robot != "panda":
-        raise fail(file, "data.limits.robot", "only the robot 'panda' has published limits")
+    if lim is not None and lim.get("robot") and (robot is None or not has_limits(robot)):
+        raise fail(file, "data.limits.robot", "only the robot 'panda' and URDF arms have published limits")
     return data
 
 
@@ -184,7 +189,7 @@ def _limits(data: dict[str, Any]) -> Any:
         return None
     kw = {k: lim.get(k) for k in ("dq_min", "dq_max", "q_min", "q_max")}
     if lim.get("robot"):
-        r = make_robot("panda")
+        r = make_robot(data["robot"])
         kw = {"dq_min": -r.dq_max, "dq_max": r.dq_max, "q_min": r.q_min, "q_max": r.q_max,
               **{k: v for k, v in kw.items() if v is not None}}
     return L["JointLimits"](dt=lim["dt"], **kw)
@@ -414,8 +419,8 @@ def _build_osc(data: dict[str, Any], expected: dict[str, Any]) -> Case:
 
 def _finish_osc(data: dict[str, Any], file: str) -> dict[str, Any]:
     data = _finish_robot(data, file)
-    if data["map"] in ("pose", "z") and data["robot"] != "panda":
-        raise fail(file, "data.map", f"task {data['map']!r} needs the 3-D robot 'panda'")
+    if data["map"] in ("pose", "z") and not is_spatial(data["robot"]):
+        raise fail(file, "data.map", f"task {data['map']!r} needs a 3-D robot ('panda' or a URDF arm)")
     return data
 
 
@@ -425,7 +430,7 @@ def _plot_arm(case: Case, values: Any, fig: Any) -> None:
     x = np.asarray(case.extras["x"]).ravel()
     got = None if values is None else np.asarray(values.get(case.extras.get("var", "dq"), x)).ravel()
     robot, q = case.extras.get("robot"), case.extras.get("q")
-    planar = robot is not None and robot != "panda" and q is not None
+    planar = robot is not None and not is_spatial(robot) and q is not None
     ax = fig.add_subplot(1, 2 if planar else 1, 2 if planar else 1)
     idx = np.arange(x.size)
     ax.bar(idx - 0.2, x, width=0.4, label="closed form")
@@ -514,7 +519,7 @@ KINDS = [
           Key("qp_eps", "float", "the eps of the QP every solver gets (default: the largest)", "0.01", default=None,
               minimum=1e-12)), _build_eps, finish=_finish_eps, plot=_plot_eps),
     Kind("operational_space", "operational space control (96) against the torque QP (95)", "(95)-(96)",
-         (Key("robot", "str", "the robot", '"planar2"', choices=ROBOTS),
+         (robot_key("the robot", default=REQUIRED, example='"planar2"'),
           Key("q", "vector", "the configuration", "[0.4, 1.2]", shape=("n",)),
           Key("qd", "vector", "the joint velocity (default 0)", "[0.0, 0.0]", default=None, shape=("n",)),
           Key("map", "str", "the task", '"position"', default="position", choices=MAPS),

@@ -1,7 +1,8 @@
 r"""Kinds of seed sections 2.3-2.7: the kinematic, pseudo-dynamic and dynamic processes with task costs.
 
 A robot (``planar2``/``planar3``/``planar4``: planar arms of unit links; ``panda``: the 7-DoF
-Franka arm) and its task maps (``position``: the end effector, :math:`\phi(q)`; ``joints``: the
+Franka arm; ``{urdf = "...", tip = "..."}``: a serial arm from its URDF beside the file,
+:mod:`qpcontrol.problem_files.robots`) and its task maps (``position``: the end effector, :math:`\phi(q)`; ``joints``: the
 configuration itself, a posture task) give the task costs linearised at the initial
 configuration :math:`\hat q_t = q_0`:
 
@@ -23,21 +24,12 @@ from typing import Any
 import numpy as np
 
 from .kinds import Case, Kind
+from .robots import ROBOTS, is_spatial, make_robot, resolve_robot, robot_dof, robot_key, robot_label
 from .schema import Key, fail
 
-__all__ = ["KINDS", "make_robot", "task_map"]
+__all__ = ["KINDS", "make_robot", "task_map", "ROBOTS"]
 
-ROBOTS = ("planar2", "planar3", "planar4", "panda")
 MAPS = ("position", "joints")
-
-
-def make_robot(name: str) -> Any:
-    """The robot model called ``name`` (``planarN``: N unit links of unit mass; ``panda``)."""
-    from .. import Panda, PlanarArm
-
-    if name == "panda":
-        return Panda()
-    return PlanarArm([1.0] * int(name.removeprefix("planar")))
 
 
 def task_map(robot: Any, name: str) -> Any:
@@ -50,11 +42,10 @@ def task_map(robot: Any, name: str) -> Any:
     return ca.Function("joints", [q], [q], ["q"], ["y"])
 
 
-def _map_size(robot_name: str, map_name: str) -> int:
-    dof = 7 if robot_name == "panda" else int(robot_name.removeprefix("planar"))
+def _map_size(robot: Any, map_name: str) -> int:
     if map_name == "joints":
-        return dof
-    return 3 if robot_name == "panda" else 2
+        return robot_dof(robot)
+    return 3 if is_spatial(robot) else 2
 
 
 _VIA = (
@@ -86,8 +77,8 @@ def _task_keys(second_order: bool) -> tuple[Key, ...]:
 def _keys(kind: str) -> tuple[Key, ...]:
     second = kind != "kinematic_process"
     keys = [
-        Key("robot", "str", "the robot: planar arms of 2-4 unit links, or the 7-DoF Franka Panda", '"planar3"',
-            default="planar3", choices=ROBOTS),
+        robot_key("the robot: planar arms of 2-4 unit links, the 7-DoF Franka Panda, or an arm from its URDF",
+                  default="planar3"),
         Key("q0", "vector", "initial configuration (also the linearisation point of the task maps)",
             "[0.3, 0.6, 0.9]", shape=("d",)),
         Key("T", "int", "horizon (steps)", "20", minimum=1),
@@ -116,10 +107,12 @@ def _keys(kind: str) -> tuple[Key, ...]:
 
 
 def _finish(data: dict[str, Any], file: str) -> dict[str, Any]:
+    data = {**data, "robot": resolve_robot(data["robot"], file)}
     robot, T = data["robot"], data["T"]
     dof = _map_size(robot, "joints")
     if data["q0"].size != dof:
-        raise fail(file, "data.q0", f"must have shape ({dof},) for robot {robot!r}; got {data['q0'].shape}")
+        raise fail(file, "data.q0", f"must have shape ({dof},) for robot {robot_label(robot)!r}; got "
+                   f"{data['q0'].shape}")
     for i, task in enumerate(data["tasks"]):
         where = f"data.tasks[{i}]"
         k = _map_size(robot, task["map"])
@@ -129,7 +122,7 @@ def _finish(data: dict[str, Any], file: str) -> dict[str, Any]:
             v = task.get(key)
             if v is not None and v.size != k:
                 raise fail(file, f"{where}.{key}", f"must have shape ({k},) for map {task['map']!r} of robot "
-                           f"{robot!r}; got {v.shape}")
+                           f"{robot_label(robot)!r}; got {v.shape}")
         for j, via in enumerate(task.get("via") or []):
             if not 1 <= via["t"] <= T:
                 raise fail(file, f"{where}.via[{j}].t", f"must be a step in 1..{T}; got {via['t']}")
@@ -211,13 +204,13 @@ def _plot(case: Case, solution: Any, fig: Any) -> None:
     d, name = case.extras["d"], case.extras["robot"]
     x = case.extras["x"][:, :d]
     robot = make_robot(name)
-    if name == "panda":
+    if is_spatial(name):
         ax = fig.add_subplot(1, 2, 1, projection="3d")
     else:
         ax = fig.add_subplot(1, 2, 1)
         ax.set_aspect("equal")
     ee = np.array([robot.evaluate("fk", q) for q in x])
-    if name != "panda":
+    if not is_spatial(name):
         for t in range(0, x.shape[0], max(1, x.shape[0] // 6)):
             th = np.cumsum(x[t])
             pts = np.vstack([[0.0, 0.0], np.cumsum(np.c_[np.cos(th), np.sin(th)], axis=0)])
@@ -230,7 +223,7 @@ def _plot(case: Case, solution: Any, fig: Any) -> None:
         if mapname == "position":
             ax.plot(*tgt[on].T, "k*", ms=10, label="targets")
     ax.legend(fontsize="small")
-    ax.set_title(f"{name}: task space")
+    ax.set_title(f"{robot_label(name)}: task space")
     ax2 = fig.add_subplot(1, 2, 2)
     for i in range(d):
         ax2.plot(x[:, i], label=f"q{i + 1}")

@@ -6,7 +6,8 @@ all come from these tables.  A :class:`Key` states
 
 * its **type**: ``str``, ``int``, ``float``, ``bool``, ``list[str]``, ``list[int]``, ``vector``,
   ``matrix``, ``weight`` (a scalar meaning a multiple of the identity, or a matrix), ``table``
-  (nested keys) or ``tables`` (an array of tables, ``[[data.tasks]]``);
+  (nested keys), ``tables`` (an array of tables, ``[[data.tasks]]``) or ``robot`` (a name among
+  its choices, or a table of its keys: ``{urdf = ..., tip = ...}``);
 * a **shape rule** in symbols (``("n", "m")``): the first key that meets a symbol binds it, every
   later key must agree, and a message names both sources
   ("`data.B` must have shape (4, m) (n = 4 from data.A); got (3, 2)");
@@ -41,7 +42,8 @@ class _Required:
 #: marker default of a key that must be given.
 REQUIRED: Any = _Required()
 
-_TYPES = ("str", "int", "float", "bool", "list[str]", "list[int]", "vector", "matrix", "weight", "table", "tables")
+_TYPES = ("str", "int", "float", "bool", "list[str]", "list[int]", "vector", "matrix", "weight", "table", "tables",
+          "robot")
 
 
 @dataclass(frozen=True)
@@ -52,7 +54,7 @@ class Key:
     ----------
     name : str
     type : str
-        One of ``str, int, float, bool, list[str], list[int], vector, matrix, weight, table, tables``.
+        One of ``str, int, float, bool, list[str], list[int], vector, matrix, weight, table, tables, robot``.
     meaning : str
         One sentence for the documentation and the template.
     example : str
@@ -362,8 +364,12 @@ def validate_table(keys: tuple[Key, ...], raw: Any, file: str, path: str, dims: 
 
 def validate_value(key: Key, v: Any, file: str, where: str, dims: Dims) -> Any:
     """Validate one value against its key (see :func:`validate_table`)."""
-    if key.type == "table":
+    if key.type == "table" or (key.type == "robot" and isinstance(v, dict)):
         return validate_table(key.keys, v, file, where, dims)
+    if key.type == "robot":
+        if not isinstance(v, str):
+            raise fail(file, where, f"expected a robot name or a table {{urdf = ...}}; got {_type_name(v)}")
+        return _scalar(Key(key.name, "str", key.meaning, key.example, choices=key.choices), v, file, where)
     if key.type == "tables":
         if isinstance(v, dict):
             v = [v]
