@@ -181,12 +181,14 @@ DT, T_SIM = 0.005, (0.5 if FAST else 2.0)
 
 
 def target(t):
+    """Position, velocity and acceleration of the circle in the x-z plane through the start position."""
     c, s = np.cos(OMEGA * t), np.sin(OMEGA * t)
     return (y_start + RADIUS * np.array([s, 0.0, 1.0 - c]), RADIUS * OMEGA * np.array([c, 0.0, s]),
             RADIUS * OMEGA**2 * np.array([-s, 0.0, c]))
 
 
 def control(q, qd, t):
+    """The law (96) with H = M^-1, the PD task acceleration and the posture torque h; returns qdd, u, yddot, h."""
     y, J = ur5.evaluate("fk", q), ur5.evaluate("jacobian", q)[:3]
     Jdot, M, F = ur5.evaluate("jacobian_dot", q, qd)[:3], ur5.evaluate("mass_matrix", q), ur5.evaluate("bias", q, qd)
     ys, yds, ydds = target(t)
@@ -197,6 +199,7 @@ def control(q, qd, t):
 
 
 def khatib_with_pinocchio(q, qd, yddot, h):
+    """Khatib's OSC torque from Pinocchio's J, Jdot, M and F (independent of the model and of the law's code)."""
     _, Jp, Jdp, _, Mp, Fp = pinocchio(q, qd)
     J, Jd, Minv = Jp[:3], Jdp[:3], np.linalg.inv(Mp)
     Lam = np.linalg.inv(J @ Minv @ J.T)

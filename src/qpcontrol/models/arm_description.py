@@ -147,7 +147,8 @@ def _known(tree: RobotTree, name: object, what: str) -> str:
 
 
 def _path(tree: RobotTree, base: str, tip: str) -> list[JointSpec]:
-    path, at = [], tip
+    path: list[JointSpec] = []
+    at = tip
     while at != base:
         j = tree.parent_joint(at)
         if j is None:

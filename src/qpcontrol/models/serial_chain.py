@@ -229,8 +229,10 @@ class SerialChain:
         M = ca.SX.zeros(n, n)
         for i in range(n):
             ax = ca.DM(self.axes[i])
+            force: ca.SX
+            moment: ca.SX
             if self.slides(i):  # momentum of the composite body sliding at unit rate along ax
-                force, moment = mass[i] * ax, ca.cross(first[i], ax)
+                force, moment = ca.SX(mass[i] * ax), ca.cross(first[i], ax)
             else:  # turning at unit rate about ax, about link i's origin
                 force, moment = ca.cross(ax, first[i]), inertia[i] @ ax
             M[i, i] = ca.dot(ax, force if self.slides(i) else moment)

@@ -135,18 +135,19 @@ def _joint(el: ET.Element) -> JointSpec:
     if kind not in JOINT_TYPES:
         raise URDFError(f"{where} <joint type>: {kind!r} is not supported; expected one of {list(JOINT_TYPES)} "
                         "(floating and planar joints are not serial-chain joints)")
-    ends = {}
+    ends: dict[str, str] = {}
     for role in ("parent", "child"):
         sub = el.find(role)
-        if sub is None or not sub.get("link"):
+        link = None if sub is None else sub.get("link")
+        if not link:
             raise URDFError(f"{where}: missing <{role} link=...>")
-        ends[role] = sub.get("link")
+        ends[role] = link
     xyz, rpy = _origin(where, el.find("origin"))
     spec = JointSpec(name, kind, ends["parent"], ends["child"], xyz, rpy)
     if kind == "fixed":
         return spec
-    axis = _vector(f"{where} <axis xyz>", (el.find("axis").get("xyz") if el.find("axis") is not None else None),
-                   (1.0, 0.0, 0.0))
+    axis_el = el.find("axis")
+    axis = _vector(f"{where} <axis xyz>", None if axis_el is None else axis_el.get("xyz"), (1.0, 0.0, 0.0))
     norm = math.sqrt(sum(a * a for a in axis))
     if norm < 1e-9:
         raise URDFError(f"{where} <axis xyz>: must be a nonzero vector; got {axis}")
