@@ -112,7 +112,7 @@ def test_kinematic_task_costs_reject_nan_and_strings_unchanged(case, exc, patter
 def test_kinematic_task_costs_reject_a_non_task_and_a_map_that_is_not_finite():
     arm = PlanarArm([0.5, 0.4])
     q_hat = np.zeros((3, 2))
-    with pytest.raises(InputError, match=r"`tasks\[0\]` must be a KinematicTask; got Function"):
+    with pytest.raises(InputError, match=r"`tasks\[0\]` must be a KinematicTask; got (Model)?Function"):
         kinematic_task_costs([arm.fk], q_hat)
     with pytest.raises(InputError, match=r"`tasks` must be a sequence of KinematicTask; got KinematicTask"):
         kinematic_task_costs(KinematicTask(arm.fk, [0.1, 0.2], 1.0), q_hat)
