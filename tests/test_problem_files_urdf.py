@@ -149,3 +149,20 @@ def test_a_wrong_size_q_names_the_urdf_robot(folder):
 def test_our_problem_files_build(name):
     case = build_case(load_problem(ROBOTS / name))
     assert isinstance(case.extras["robot"], UrdfRobot)
+
+
+def test_an_edited_urdf_changes_the_digest_and_the_model(folder):
+    """Per-process caches are keyed by the spec's digest (and models by the URDF's): editing only the URDF counts."""
+    path = _write(folder, '{urdf = "arms/six.urdf", tip = "tool"}')
+
+    def load():
+        spec = load_problem(path)
+        robot = resolve_data(get_kind(spec.kind), spec.path, spec.raw_data, None)["robot"]
+        return spec.digest, make_robot(robot).description.masses[2]
+
+    before = load()
+    urdf = folder / "arms" / "six.urdf"
+    urdf.write_text(urdf.read_text().replace('<mass value="0.25"/>', '<mass value="0.35"/>'))
+    after = load()
+    assert before[0] != after[0]
+    assert after[1] - before[1] == pytest.approx(0.1)  # the camera is payload of the telescope: a new model

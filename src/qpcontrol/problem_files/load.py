@@ -54,7 +54,7 @@ class ProblemSpec:
     seed : int or None
         The seed of ``data.random`` (None: the file has no generated data).
     digest : str
-        SHA-1 of the file's bytes (and its archive's), the key of per-process caches.
+        SHA-1 of the file's bytes (and its archive's and its URDF's), the key of per-process caches.
     """
 
     path: str
@@ -185,7 +185,8 @@ def load_text(text: str, path: str = "<string>", base: Path | None = None, blob:
                        f"must be an equation number of the seed notes, 1..{LAST_SEED_EQUATION}; got {eq}")
     expected = dict(top.get("expected") or {"status": "optimal"})
     seed = data["random"]["seed"] if "random" in data else None
-    digest = hashlib.sha1(text.encode() + blob + npz_blob).hexdigest()
+    urdf = getattr(data.get("robot"), "digest", "")  # a robot = {urdf = ...}: the URDF's SHA-1 (robots.py)
+    digest = hashlib.sha1(text.encode() + blob + npz_blob + urdf.encode()).hexdigest()
     return ProblemSpec(path=path, kind=kind.name, description=top.get("description", ""),
                        seed_equations=top.get("seed_equations", []), solvers=solvers,
                        tolerance=top.get("tolerance"), timeout=top.get("timeout"), expected=expected,
