@@ -73,6 +73,10 @@ def test_six_link_structure():
     assert (arm.q_min[5], arm.q_max[5]) == (-np.inf, np.inf)  # continuous
     assert (arm.q_min[2], arm.q_max[2], arm.dq_max[2], arm.tau_max[2]) == (0.0, 0.3, 0.25, 200.0)
     assert np.all(arm.q_min <= arm.q_neutral) and np.all(arm.q_neutral <= arm.q_max)
+    assert arm == from_urdf((OURS / "six_link_prismatic.urdf").read_text(), tip="tool")  # a path or the XML itself
+    assert arm != from_urdf(OURS / "six_link_prismatic.urdf", tip="tool", gravity=1.62)
+    assert repr(arm) == ("SerialArm('six_link_prismatic': 'world' -> 'tool', 6 joints ['yaw', 'pitch', 'extend', "
+                         "'wrist_tilt', 'wrist_bend', 'wrist_roll'], gravity=9.81)")
 
 
 def test_locked_joints_equal_pinocchio_reduced_model(pin, rng):

@@ -163,6 +163,11 @@ class SerialArm(ChainModel):
         object.__setattr__(self, "gravity", g)
         self._install(self.description, g)
 
+    def __repr__(self) -> str:
+        d = self.description
+        return (f"SerialArm({d.robot!r}: {d.base!r} -> {d.tip!r}, {d.n} joints {list(d.joint_names)}, "
+                f"gravity={self.gravity})")
+
     @property
     def base(self) -> str:
         """The base link: the frame of every output."""
