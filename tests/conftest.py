@@ -24,3 +24,25 @@ def rng() -> np.random.Generator:
     """A fresh, seeded generator per test (never the global numpy state)."""
     return np.random.default_rng(20261212)
 
+
+
+#: notebooks that need test-only packages (the dev extra), by name: the packages' distribution names.
+NOTEBOOK_NEEDS = {"09_any_arm": ("pin", "example-robot-data")}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip running a notebook whose test-only packages are absent, saying which and how to install them."""
+    import importlib.metadata
+
+    for item in items:
+        name = getattr(item, "callspec", None) and item.callspec.params.get("name")
+        if item.originalname != "test_notebook_runs" or name not in NOTEBOOK_NEEDS:
+            continue
+        missing = []
+        for dist in NOTEBOOK_NEEDS[name]:
+            try:
+                importlib.metadata.distribution(dist)
+            except importlib.metadata.PackageNotFoundError:
+                missing.append(dist)
+        if missing:
+            item.add_marker(pytest.mark.skip(reason=f"{name} needs {missing} (the dev extra: pip install -e '.[dev]')"))
