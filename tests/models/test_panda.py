@@ -275,3 +275,9 @@ def test_bad_construction(kwargs, exc, pattern):
         Panda(**kwargs)
     assert isinstance(info.value, QPControlError)
     assert kwargs == before  # NaN compares equal here by identity (the same float object)
+
+
+def test_written_urdf_round_trip():
+    """The test's URDF writer and the package's reader are inverse: the shipped tree comes back equal."""
+    assert parse_urdf(write_urdf(P.PANDA)) == P.PANDA
+    assert parse_urdf(write_urdf(P.PANDA.without(set(P.HAND_LINKS)))) == P.PANDA.without(set(P.HAND_LINKS))

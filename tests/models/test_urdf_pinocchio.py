@@ -106,3 +106,26 @@ def test_base_below_the_root_is_the_root_model_seen_from_the_base(rng):
         # the mount is turned about z only, so gravity along -z is the same in both frames
         np.testing.assert_allclose(mount.evaluate("bias", q, qd), world.evaluate("bias", q, qd), rtol=EXACT.rtol,
                                    atol=EXACT.atol)
+
+
+def test_talos_left_arm_from_the_whole_robot(pin, rng):
+    """base="torso_2_link" in the whole Talos (legs, torso, head, right arm off the chain): the 7-joint left arm,
+    against Pinocchio on the same file with every other joint locked, its outputs seen from the torso frame."""
+    path = erd_file("talos_data/robots/talos_reduced.urdf")
+    arm = from_urdf(path, base="torso_2_link", tip="arm_left_7_link")
+    assert arm.joint_names == tuple(f"arm_left_{i}_joint" for i in range(1, 8))
+    model = pin_chain(pin, path, arm.joint_names)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    X = data.oMf[model.getFrameId("torso_2_link")].homogeneous  # the torso in Pinocchio's world (the root)
+    np.testing.assert_array_equal(X[:3, :3], np.eye(3))  # upright: gravity is along the torso's -z too
+    B = np.kron(np.eye(2), X[:3, :3])
+    for q, qd in states(rng, arm):
+        want = pin_values(pin, model, arm.tip, q, qd)
+        got = {"pose": X @ arm.evaluate("pose", q), "jacobian": B @ arm.evaluate("jacobian", q),
+               "jacobian_dot": B @ arm.evaluate("jacobian_dot", q, qd),
+               "mass_matrix": arm.evaluate("mass_matrix", q), "bias": arm.evaluate("bias", q, qd)}
+        for name, value in got.items():
+            tol = KINEMATICS if name in KINEMATIC else EXACT
+            scale = max(1.0, float(np.abs(want[name]).max()))
+            np.testing.assert_allclose(value, want[name], rtol=tol.rtol, atol=tol.atol * scale, err_msg=name)
