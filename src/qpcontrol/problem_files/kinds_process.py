@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 
 from .kinds import Case, Kind
-from .robots import ROBOTS, is_spatial, make_robot, resolve_robot, robot_dof, robot_key, robot_label
+from .robots import is_spatial, make_robot, resolve_robot, robot_dof, robot_key, robot_label
 from .schema import Key, fail
 
-__all__ = ["KINDS", "make_robot", "task_map", "ROBOTS"]
+__all__ = ["KINDS", "make_robot", "task_map"]
 
 MAPS = ("position", "joints")
 
