@@ -110,9 +110,9 @@ def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub
     """The certificate's definition, once, for numpy arrays (:class:`NumpyOps`) or CasADi symbols.
 
     Returns ``(primal, dual)``: ``[primal, primal_scaled]`` and, when ``y`` and ``z`` are given, the
-    other seven entries of :data:`RESIDUAL_KEYS` in order (else ``None``).  The compiled kernel of
-    :mod:`qpcontrol.solvers.dense` evaluates this same function on CasADi symbols, so the two cannot
-    drift apart; the tests compare them on random programs.
+    other seven entries of :data:`RESIDUAL_KEYS` in order (else ``None``).  A control loop's compiled
+    verdict (:mod:`qpcontrol.loop.certificate`) evaluates this same function on CasADi symbols, so the
+    two cannot drift apart; the tests compare them on random programs.
     """
     act = ops.cat(C @ x, x)
     lo, hi = ops.cat(l, lb), ops.cat(u, ub)
@@ -209,6 +209,8 @@ class Solution:
         Why the status is what it is, when not optimal.
     program : QuadraticProgram or NonlinearProgram
         What was solved.
+    path : str
+        Which path answered (``"general"``, ``"loop:daqp:compiled"``, ``"general:fallback(max_iter)"``, ...).
     """
 
     status: Status
@@ -231,15 +233,18 @@ class Solution:
     session: Any = field(default=None, repr=False, compare=False)
     #: ``(x, expr) -> value``, set by the modelling DSL, bound to this solve's parameter values.
     evaluator: Callable[[np.ndarray, Any], Any] | None = field(default=None, repr=False, compare=False)
+    #: which path answered: ``"general"`` (:func:`qpcontrol.solvers.solve`, :meth:`QP.solve <qpcontrol.QP.solve>`),
+    #: ``"loop:<solver>:compiled"`` / ``"loop:<solver>:interpreted"`` (:class:`~qpcontrol.loop.ControlLoop`), or
+    #: ``"general:fallback(<reason>)"`` (a step the loop declined, answered by the general path)
+    path: str = field(default="general", compare=False)
 
     @classmethod
     def deferred(cls, fields: dict[str, Any], later: tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]) -> Solution:
         """A solution whose attributes :data:`DEFERRED` are computed when one of them is first read.
 
         ``fields`` (a new dict, which becomes the solution's) are the other attributes; ``later = (f, args)``
-        gives the deferred ones as the dict ``f(*args)``.  The compiled re-solve of the modelling DSL
-        (:mod:`qpcontrol.qp.resolve`) answers a control step this way, without building the program record
-        a loop does not read.
+        gives the deferred ones as the dict ``f(*args)``.  A control loop (:mod:`qpcontrol.loop`) answers a
+        step this way, without building the program record a loop does not read.
         """
         sol = object.__new__(cls)
         fields["extras"], fields["_deferred"] = {}, later

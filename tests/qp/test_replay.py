@@ -16,24 +16,8 @@ from qpcontrol import (
     QP, InputError, JointLimits, LQProblem, NonConvexError, between, build_lq_qp, build_multitask_ik_qp, build_operational_space_qp, build_regularized_ik_qp, build_regularized_ik_step_qp, regularized_ik, sqnorm,
 )
 from qpcontrol.qp import apply, batch_matmul
-from qpcontrol.qp.replay import KERNEL_AFTER
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
-
-
-@pytest.fixture(autouse=True, params=["compiled kernel", "numpy"])
-def numbers_path(request, monkeypatch):
-    """Every test twice: small problems' numbers from the compiled kernel (the default), and from numpy.
-
-    Tests of the kernel itself (``kernel_only`` in their name) run once, on the compiled path.
-    """
-    if "kernel_only" in request.node.name and request.param == "numpy":
-        pytest.skip("a test of the compiled kernel: the numpy path is covered by every other test")
-    if request.param == "numpy":
-        import qpcontrol.qp.replay as replay
-
-        monkeypatch.setattr(replay.ReplayKernel, "build", classmethod(lambda cls, r: None))
-    return request.param
 
 
 def _close(a, b, what):
@@ -222,7 +206,7 @@ def test_parametric_weights_of_every_form(rng):
 
 
 @pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
-def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact, numbers_path):
+def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
     if not compact:  # the paths of large problems: a sparse affine map, scattered bound reductions, sparse terms
         import qpcontrol.qp.replay as replay
 
@@ -239,8 +223,6 @@ def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact, numbers
     qp.subject_to(between(-b, A @ x + 1.0, b + 3.0), name="two-sided")
     _check_updates(qp, lambda r: {"lo": -r.uniform(0.5, 2, 5), "hi": r.uniform(0.5, 2, 5), "b": r.uniform(1, 2, 2),
                                   "A": r.standard_normal((2, 5))}, rng)
-    if compact and numbers_path == "compiled kernel":  # infinite row sides of both signs: the kernel serves it
-        assert qp._replay.kernel is not None and qp._replay._kernel_numbers() is not None
 
 
 def test_large_terms_take_the_sparse_path(rng):
@@ -347,19 +329,28 @@ def test_adding_a_constraint_rebuilds_the_replay(rng):
     np.testing.assert_allclose(qp.solve("daqp")[x], [0.5, 0.0, 0.5], atol=HIGH.atol)
 
 
-def test_a_failing_trace_falls_back_to_the_general_path(rng, monkeypatch):
+def test_an_untraceable_expression_falls_back_to_the_general_path_and_a_bug_is_raised(rng, monkeypatch):
+    """What the tracer does not cover (Unsupported) takes the general compile; any other error is a bug, raised."""
     from qpcontrol.qp import trace
 
-    def broken(self, e):
-        raise RuntimeError("a tracing bug")
+    def unsupported(self, e):
+        raise trace.Unsupported("no rule")
 
-    monkeypatch.setattr(trace.Tracer, "node", broken)
+    monkeypatch.setattr(trace.Tracer, "node", unsupported)
     qp = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
     prog = qp.compile()
     assert not qp.replays
     _same_program(prog, qp.compile(replay=False))
     qp.update(J=rng.standard_normal((3, 4)))
     _same_program(qp.compile(), qp.compile(replay=False))
+
+    def broken(self, e):
+        raise RuntimeError("a tracing bug")
+
+    monkeypatch.setattr(trace.Tracer, "node", broken)
+    other = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
+    with pytest.raises(RuntimeError, match="a tracing bug"):  # never a silent slowdown
+        other.compile()
 
 
 def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):
@@ -375,75 +366,27 @@ def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):
                                   "t": r.standard_normal(2)}, rng)
 
 
-def test_kernel_only_small_ik_problems_get_it_after_updates(rng):
-    """Not for a problem solved once; at the KERNEL_AFTER-th update, with the general compile's numbers."""
-    from qpcontrol.qp.replay_kernel import _size
-
-    n = 7
-    qp = build_multitask_ik_qp([rng.standard_normal((3, n)), np.eye(n)], [rng.standard_normal(3), np.zeros(n)],
-                               [random_spd(rng, 3), np.eye(n)], random_spd(rng, n), limits=_ik_limits(n, rng),
-                               q=np.zeros(n))
-    qp.compile()
-    for k in range(KERNEL_AFTER):
-        assert qp._replay.kernel is None
-        qp.update(ydot0=rng.standard_normal(3), q=rng.uniform(-2.5, 2.5, n))
-        prog = qp.compile()
-    kernel = qp._replay.kernel
-    assert kernel is not None and kernel.size == _size(qp._replay)  # the estimate made before building it
-    _same_program(prog, qp.compile(replay=False))
-    for _ in range(3):
-        qp.update(J0=rng.standard_normal((3, n)), q=rng.uniform(-2.5, 2.5, n))
-        _same_program(qp.compile(), qp.compile(replay=False))
-
-
-def test_kernel_only_a_nan_or_wrong_infinite_side_is_refused_as_by_the_general_compile(rng):
-    """An overflow in a bound: NaN beside another bound of the column (CasADi's fmax would drop it), or a
-    lower side of +inf: the same typed error as the general compile, never a program."""
-    qp = QP()
-    x = qp.variable("x", 2)
-    t, c, d = (qp.parameter(k, 2, np.ones(2)) for k in "tcd")
-    e = qp.parameter("e", 2, np.full(2, -4e-200))
-    qp.minimize(sqnorm(x - t))
-    qp.subject_to(x <= 5.0, name="box")
-    qp.subject_to(x <= 1e308 * c - 1e308 * d + 3.0, name="param")
-    qp.subject_to(x >= 1e200 * e, name="low")
-    for k in range(KERNEL_AFTER + 1):
-        qp.update(t=np.full(2, float(k)))
-        qp.compile()
-    assert qp._replay.kernel is not None
-    qp.update(c=np.full(2, 10.0), d=np.full(2, 10.0))  # inf - inf in `param`
-    with pytest.raises(InputError, match="NaN"):
-        qp.compile()
-    with pytest.raises(InputError, match="NaN"):
-        qp.compile(replay=False)
-    qp.update(c=np.ones(2), d=np.ones(2), e=np.array([1e200, 0.0]))  # `low`: a lower side of +inf
-    with pytest.raises(InputError, match=r"`lb\[0\]` is \+inf"):
-        qp.compile()
-    with pytest.raises(InputError, match=r"`lb\[0\]` is \+inf"):
-        qp.compile(replay=False)
-
-
 def test_replayed_programs_are_read_only(rng):
     qp = build_regularized_ik_qp(rng.standard_normal((3, 5)), rng.standard_normal(3), random_spd(rng, 5),
                                  random_spd(rng, 3), limits=_ik_limits(5, rng), q=np.zeros(5))
-    for _ in range(KERNEL_AFTER + 1):
+    for _ in range(3):
         qp.update(ydot=rng.standard_normal(3))
         prog = qp.compile()
         for a in (prog.q, prog.lb, prog.ub, prog.l, prog.u, prog.P.data, prog.C.data):
             assert not a.flags.writeable
 
 
-def test_a_problem_with_its_kernel_deep_copies_and_pickles_its_replay(rng):
+def test_a_replayed_problem_deep_copies_and_pickles_its_replay(rng):
     import copy
     import pickle
 
     qp = build_regularized_ik_qp(rng.standard_normal((3, 5)), rng.standard_normal(3), random_spd(rng, 5),
                                  random_spd(rng, 3), limits=_ik_limits(5, rng), q=np.zeros(5))
-    for _ in range(KERNEL_AFTER + 1):
+    for _ in range(3):
         qp.update(ydot=rng.standard_normal(3))
         qp.compile()
     twin = copy.deepcopy(qp)
-    assert pickle.loads(pickle.dumps(qp._replay)).kernel is None  # rebuilt after updates
+    _same_program(pickle.loads(pickle.dumps(qp._replay)).program(), qp.compile(replay=False))
     y = rng.standard_normal(3)
     twin.update(ydot=y)
     qp.update(ydot=y)
@@ -471,21 +414,6 @@ def test_update_before_any_variable_is_declared():
     qp.parameter("p", 2, np.zeros(2))
     qp.update(p=np.ones(2))
     np.testing.assert_array_equal(qp.parameters["p"].value, np.ones(2))
-
-
-def test_kernel_only_one_that_disagrees_with_numpy_is_not_used(rng, monkeypatch):
-    import qpcontrol.qp.replay_kernel as rk
-
-    real = rk.ReplayKernel.__call__
-    monkeypatch.setattr(rk.ReplayKernel, "__call__", lambda self: real(self) * (1 + 1e-6))
-    qp = QP()
-    x = qp.variable("x", 3)
-    t = qp.parameter("t", 3, np.ones(3))
-    qp.minimize(sqnorm(x - t))
-    prog = _check_updates(qp, lambda r: {"t": r.standard_normal(3)}, rng)
-    assert qp._replay.kernel is None
-    np.testing.assert_allclose(qp.solve("daqp")[x], qp.parameters["t"].value, rtol=EXACT.rtol, atol=EXACT.atol)
-    _same_program(prog, qp.compile(replay=False))
 
 
 def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):  # on both paths

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from qpcontrol.program import QuadraticProgram
-from qpcontrol.solvers.dense import CERTIFICATE_AFTER, DENSE_MAX, DenseForm, _certificate, dense_form
+from qpcontrol.solvers.dense import DENSE_MAX, DenseForm, dense_form
 
 
 def _prog(P, C):
@@ -60,63 +60,6 @@ def _random_program(rng, n, m):
     lb[rng.random(n) < 0.4], ub[rng.random(n) < 0.4] = -np.inf, np.inf
     return QuadraticProgram(P=sp.csc_matrix(M @ M.T), q=rng.standard_normal(n), C=sp.csc_matrix(C), l=l, u=u,
                             lb=lb, ub=ub, r=float(rng.standard_normal()), variables={}, constraints={})
-
-
-def test_compiled_certificate_equals_the_numpy_residuals(rng):
-    """The kernel is residual_terms on CasADi symbols: the same numbers as numpy's residuals, to round-off."""
-    from qpcontrol.solution import RESIDUAL_KEYS, residuals
-    from qpcontrol.tolerances import ROUNDOFF
-
-    for _ in range(150):
-        n, m = int(rng.integers(1, 7)), int(rng.integers(0, 6))
-        prog = _random_program(rng, n, m)
-        x = rng.standard_normal(n)
-        y, z = rng.standard_normal(m), rng.standard_normal(n)
-        y[rng.random(m) < 0.3], z[rng.random(n) < 0.3] = 0.0, 0.0  # inactive multipliers
-        x[rng.random(n) < 0.2] = 0.0
-        form = DenseForm(prog)
-        got, objective = _certificate(n, m)(form.H, form.A, prog, x, y, z)
-        want = residuals(prog, x, y, z)
-        assert set(got) == set(RESIDUAL_KEYS)
-        for key in RESIDUAL_KEYS:
-            assert got[key] == want[key] or abs(got[key] - want[key]) <= ROUNDOFF.rtol * abs(want[key]), key
-        dense_value = 0.5 * x @ prog.P.toarray() @ x + prog.q @ x + prog.r  # the objective, by hand
-        assert abs(objective - dense_value) <= ROUNDOFF.rtol * (1.0 + abs(dense_value))
-
-
-def test_compiled_certificate_without_multipliers_reports_infinite_dual_residuals(rng):
-    prog = _random_program(rng, 4, 3)
-    form = DenseForm(prog)
-    x = rng.standard_normal(4)
-    for _ in range(CERTIFICATE_AFTER):  # past the numpy-only first solves
-        form.residuals(prog, x, np.zeros(3), np.zeros(4))
-    for xx, y, z in ((x, None, np.zeros(4)), (x, np.array([np.nan, 0.0, 0.0]), np.zeros(4)),
-                     (x, np.zeros(3), np.array([0.0, np.inf, 0.0, 0.0]))):
-        got, _ = form.residuals(prog, xx, y, z)
-        assert got["dual"] == np.inf and got["gap"] == np.inf and np.isfinite(got["primal"])
-    # a non-finite point: numpy's NaN residuals (CasADi's fmax would drop the NaN)
-    got, _ = form.residuals(prog, np.array([np.nan, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(4))
-    assert np.isnan(got["primal"])
-
-
-def test_a_form_compiles_its_certificate_when_re_solved(rng, monkeypatch):
-    """One-off solves use numpy; from the CERTIFICATE_AFTER-th certificate on, the compiled kernel, same numbers."""
-    import qpcontrol.solvers.dense as dense
-    from qpcontrol.solution import residuals
-    from qpcontrol.tolerances import ROUNDOFF
-
-    calls = []
-    real = dense._certificate
-    monkeypatch.setattr(dense, "_certificate", lambda n, m: calls.append((n, m)) or real(n, m))
-    prog = _random_program(rng, 5, 3)
-    form = DenseForm(prog)
-    x, y, z = rng.standard_normal(5), rng.standard_normal(3), rng.standard_normal(5)
-    for k in range(CERTIFICATE_AFTER + 1):
-        got, _ = form.residuals(prog, x, y, z)
-        assert len(calls) == max(0, k + 2 - CERTIFICATE_AFTER)
-        want = residuals(prog, x, y, z)
-        for key, w in want.items():
-            assert got[key] == w or abs(got[key] - w) <= ROUNDOFF.rtol * abs(w), key
 
 
 def test_threads_get_their_own_certificates(rng):

@@ -1,20 +1,24 @@
-"""The problem builder: ``QP().variable(...)``, ``minimize``, ``subject_to``, ``compile``, ``solve``.
+"""The problem builder: ``QP().variable(...)``, ``minimize``, ``subject_to``, ``compile``, ``solve``, ``loop``.
 
 ``compile()`` gives the standard form (:mod:`qpcontrol.program`, assembled in
 :mod:`qpcontrol.qp.assemble`); ``solve()`` hands it to
 :func:`qpcontrol.solvers.solve` and keeps the solver's session for warm starts
-and in-place updates, one per backend, for the life of the problem.
+and in-place updates, one per backend, for the life of the problem: the general
+path, the same on every call.  ``loop()`` lowers a parametric problem
+(:mod:`qpcontrol.qp.lowering`) and builds a :class:`~qpcontrol.loop.ControlLoop`
+on it, an explicit object the caller steps.
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Any, Iterable, Sequence
+import logging
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
 from .._validation import check_finite
-from ..exceptions import DimensionError, InputError
+from ..exceptions import DimensionError, InputError, UsageError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import Solution
 from .assemble import assemble
@@ -26,10 +30,14 @@ from .nonlinear import NonlinearExpr
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
 from .replay import Replay
-from .resolve import PlanSlot
 from .variables import Variable
 
+if TYPE_CHECKING:
+    from ..loop import ControlLoop
+
 __all__ = ["QP"]
+
+_LOG = logging.getLogger("qpcontrol")
 
 
 class QP:
@@ -63,16 +71,8 @@ class QP:
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
-        #: the compiled re-solve of a control loop (:mod:`qpcontrol.qp.resolve`)
-        self._resolve = PlanSlot()
         #: bumped by every change of a parameter's value (shared with the parameters)
         self._epoch = [0]
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled (and copied) without the compiled re-solve, which is built again by later solves."""
-        state = self.__dict__.copy()
-        state["_resolve"] = PlanSlot()
-        return state
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -135,10 +135,6 @@ class QP:
     def update(self, **values: Any) -> None:
         """Set parameter values by name; all are validated before any is changed.
 
-        In a control loop with a compiled re-solve (:mod:`qpcontrol.qp.resolve`), float64 arrays of the
-        parameters' shapes are checked and installed in its layout at once; every other value takes the
-        full validation, with the same errors.
-
         Raises
         ------
         InputError, DimensionError
@@ -146,9 +142,6 @@ class QP:
         NonConvexError
             If a parameter that is a weight of the objective gets a value that is not PSD.
         """
-        plan = self._resolve.plan
-        if plan is not None and plan.version == self._version and plan.stage(values):
-            return  # a control loop's values, checked and installed in the plan's tape layout
         params = self.parameters
         checked = _plain_values(params, values)
         if checked is None:  # the full validation names an unknown parameter or the first bad value
@@ -356,11 +349,11 @@ class QP:
     ) -> Solution:
         """Solve with any backend of :func:`qpcontrol.available_solvers`.
 
-        Compiles (or reuses the compiled form), delegates to :func:`qpcontrol.solvers.solve`,
-        and keeps the backend's session for the next solve of this problem.  A small problem re-solved
-        with ``"daqp"`` or ``"casadi:daqp"`` in a loop is answered, from its fourth solve, by a compiled
-        re-solve (:mod:`qpcontrol.qp.resolve`) wherever that can certify the step; the answer is the
-        same (the tests compare both paths step by step).
+        The general path, the same on every call: compiles (or reuses the compiled form; after a
+        parameter update, the numeric replay :mod:`qpcontrol.qp.replay`), delegates to
+        :func:`qpcontrol.solvers.solve`, and keeps the backend's session for the next solve of this
+        problem.  It builds no loop and compiles no code; a control loop is :meth:`loop`.  The answer's
+        :attr:`~qpcontrol.solution.Solution.path` is ``"general"``.
 
         Parameters
         ----------
@@ -393,11 +386,6 @@ class QP:
         InputError
             Unknown or invalid solver settings.
         """
-        plan = self._resolve.plan
-        if plan is not None and plan.applies(self, solver, options, warm_start, initial):
-            fast = plan.solve(allow_nonoptimal)
-            if fast is not None:  # a certified optimum: raise_on_failure has nothing to raise
-                return fast
         get_solver, solve = _solver_layer()
         get_solver(solver)
         prog, cmap = self._assembled()
@@ -405,13 +393,72 @@ class QP:
         sol = solve(prog, solver, settings=options, session=self._sessions.get(solver) if warm_start else None,
                     initial=x0, allow_nonoptimal=allow_nonoptimal)
         self._sessions[solver] = sol.session
-        if self._positions[0] != self._version:
-            self._positions = (self._version, {id(v): (v, prog.variables[v.name]) for v in self.variables.values()})
-        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._positions[1])
-        self._resolve.after(self, solver, options, warm_start, initial, sol)
+        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._variable_positions(prog))
+        _LOG.debug("qp.solve(%r): general path, %s", solver, sol.status)
         if raise_on_failure:
             sol.raise_for_status()
         return sol
+
+    def _variable_positions(self, prog: QuadraticProgram | NonlinearProgram) -> dict[int, tuple[Variable, np.ndarray]]:
+        """``id(variable) -> (variable, its positions in x)`` for the current structure."""
+        if self._positions[0] != self._version:
+            self._positions = (self._version, {id(v): (v, prog.variables[v.name]) for v in self.variables.values()})
+        return self._positions[1]
+
+    def loop(self, solver: str = "daqp", *, settings: dict[str, Any] | None = None, jit: bool = False,
+             allow_nonoptimal: bool = False) -> ControlLoop:
+        """A control loop of this problem: everything a re-solve needs, built now, for ``loop.step(**values)``.
+
+        The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`: the
+        fixed pattern and the numbers as a function of the parameter vector), and
+        :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our
+        certificate, DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache
+        (:mod:`qpcontrol._cache`).  Creating a loop costs a few milliseconds (plus 0.1-1 s of compiling
+        with ``jit=True``, nothing on later creations of the same problem); each step then costs
+        microseconds.  The loop owns its parameter values, starting from the problem's now: steps do
+        not change the problem, and later changes of the problem do not reach the loop.
+
+        Parameters
+        ----------
+        solver : {"daqp", "casadi:daqp"}
+            The loop's solver (every other solver is available through :meth:`solve`).
+        settings : dict, optional
+            The solver's settings, checked now.
+        jit : bool
+            Compile the loop's functions to machine code (where a C compiler is found and
+            ``QPCONTROL_JIT`` is not ``0``); ``loop.info["jit"]`` says why not otherwise.
+        allow_nonoptimal : bool
+            As for :meth:`solve`.
+
+        Returns
+        -------
+        ControlLoop
+            Use as ``with qp.loop("daqp") as loop: sol = loop.step(J=J, q=q)``; ``sol.path`` says
+            which path answered, ``loop.info`` what was built and how many steps fell back.
+
+        Raises
+        ------
+        UsageError
+            If the problem cannot loop (a nonlinear program, no parameter, a parametric weight, too
+            large, ...), saying why; or for a solver without a loop.
+        InputError
+            For invalid settings.
+        """
+        from ..loop import ENGINES, ControlLoop
+        from .lowering import lower, why_not
+
+        if solver not in ENGINES:
+            raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
+                             "(every solver is available through qp.solve)")
+        prog, _ = self._assembled()
+        replay = self._replay if self.replays else None
+        reason = why_not(replay, prog)
+        if reason is not None:
+            _LOG.debug("qp.loop(%r) refused: %s", solver, reason)
+            raise UsageError(f"this problem cannot loop: {reason}; use qp.solve")
+        assert replay is not None
+        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog))
+        return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 
     def evaluate(self, expr: Any, at: Any) -> Any:
         """Value of an expression (or the objective, ``qp.objective``) at a point of this problem.

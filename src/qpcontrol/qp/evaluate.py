@@ -8,7 +8,7 @@ the problem it solved after the problem's parameters change.
 from __future__ import annotations
 
 import operator
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -17,7 +17,7 @@ from ..exceptions import InputError
 from .expressions import Expr, current
 from .layout import ColumnMap
 from .nonlinear import NonlinearExpr
-from .parameters import Parameter
+from .parameters import Parameter, values_at
 from .quadratic import QuadExpr
 
 __all__ = ["evaluate", "linearize_expr", "SolveSnapshot"]
@@ -84,56 +84,39 @@ _VALUE = operator.attrgetter("value")
 class SolveSnapshot:
     """Evaluate expressions at a solution with the parameter values of its solve.
 
+    Reading changes nothing: the values are given to the evaluation (:func:`~qpcontrol.qp.parameters.values_at`),
+    never assigned to the live parameters, whose versions and caches stay as they are.
+
     Parameters
     ----------
     cmap : ColumnMap
         The column map of the solved program.
     parameters : sequence of Parameter
-        The problem's parameters; their values at construction are the snapshot.
+        The problem's parameters.
     positions : dict, optional
         ``id(variable) -> (variable, its positions in x)``.
-    values : (callable, args), optional
-        The snapshot's values as ``callable(*args)``, computed when first needed (the compiled re-solve
-        holds them in an immutable array); by default the parameters' values now.
+    values : sequence of ndarray, optional
+        The parameters' values at the solve, in the order of ``parameters`` (read-only arrays); by
+        default their values now.
     """
 
     def __init__(self, cmap: ColumnMap, parameters: Sequence[Parameter],
                  positions: dict[int, tuple[Any, np.ndarray]] | None = None,
-                 values: tuple[Callable[..., list[np.ndarray]], tuple[Any, ...]] | None = None):
+                 values: Sequence[np.ndarray] | None = None):
         self.cmap = cmap
         self.parameters = parameters
-        self._values: list[np.ndarray] | None = list(map(_VALUE, parameters)) if values is None else None
-        self._later = values
+        #: the parameters' values at the solve, in the order of ``parameters``
+        self.values: list[np.ndarray] = list(map(_VALUE, parameters)) if values is None else list(values)
         #: id(variable) -> (variable, its positions in x): a variable's value is a plain gather
         self.positions = positions or {}
 
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled with its values (computed now), not with what computes them."""
-        state = self.__dict__.copy()
-        state["_values"], state["_later"] = self.values, None
-        return state
-
-    @property
-    def values(self) -> list[np.ndarray]:
-        """The parameters' values at the solve, in the order of ``parameters``."""
-        if self._values is None:
-            assert self._later is not None
-            self._values = self._later[0](*self._later[1])
-        return self._values
-
     def __call__(self, x: np.ndarray, expr: Any) -> Any:
-        """Value of ``expr`` at ``x`` with the snapshot's parameter values (restored afterwards)."""
+        """Value of ``expr`` at ``x`` with the snapshot's parameter values."""
         hit = self.positions.get(id(expr))
         if hit is not None and hit[0] is expr:
             return x[hit[1]]
-        changed = [(p, v) for p, v in zip(self.parameters, self.values) if p.value is not v]
+        changed = {id(p): v for p, v in zip(self.parameters, self.values) if p.value is not v}
         if not changed:
             return evaluate(self.cmap, x, expr)
-        now = [(p, p.value) for p, _ in changed]
-        try:
-            for p, v in changed:
-                p.assign(v)
+        with values_at(changed):
             return evaluate(self.cmap, x, expr)
-        finally:
-            for p, v in now:
-                p.assign(v)

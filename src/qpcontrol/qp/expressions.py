@@ -18,6 +18,7 @@ and is re-evaluated, branch by branch, after a parameter changes.
 
 from __future__ import annotations
 
+import itertools
 from typing import Any, Callable
 
 import numpy as np
@@ -38,14 +39,18 @@ __all__ = [
     "batch_matmul",
 ]
 
-_COLUMN_BASE = [0]
+#: one number per reservation of columns: ``next()`` on an ``itertools.count`` is atomic, so two threads
+#: declaring variables at once never share ids
+_BLOCKS = itertools.count()
+#: a reservation's ids are ``block << BLOCK_BITS`` + offset: every variable has fewer than 2**32 entries
+BLOCK_BITS = 32
 
 
 def new_columns(size: int) -> int:
-    """Reserve ``size`` fresh virtual column ids; returns the first."""
-    base = _COLUMN_BASE[0]
-    _COLUMN_BASE[0] += size
-    return base
+    """Reserve ``size`` fresh virtual column ids (consecutive, above every earlier reservation); returns the first."""
+    if size >= 1 << BLOCK_BITS:
+        raise InputError(f"a variable of {size} entries is too large (at most {(1 << BLOCK_BITS) - 1})")
+    return next(_BLOCKS) << BLOCK_BITS
 
 
 
@@ -307,6 +312,8 @@ def current_value(o: Any) -> Any:
     if isinstance(o, Parameter):
         return Dense(o.value)
     if isinstance(o, Expr) and o._thunk is not None:
+        if evaluating_at.get() is not None:  # an answer's own values (values_at): recomputed, not cached
+            return o._thunk()
         key = tuple(p.version for p in o.params)
         if key != o._key:
             o._cache = o._thunk()
@@ -397,5 +404,5 @@ from .affine_ops import (  # noqa: E402
     add, batch_matmul, concatenate, divide, elementwise, expr_sum, hstack, matmul_left, matmul_right, scale, select,
     stack, sum_groups, vstack,
 )
-from .parameters import Parameter  # noqa: E402
+from .parameters import Parameter, evaluating_at  # noqa: E402
 from .sparse_ops import Dense, numeric  # noqa: E402

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from contextlib import contextmanager
+from contextvars import ContextVar
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -11,7 +13,24 @@ from ..exceptions import DimensionError, InputError
 from . import affine_ops as ops
 from .expressions import Expr, apply_op, as_shape, constant_expr
 
-__all__ = ["Parameter", "parameter_value"]
+__all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at"]
+
+#: ``id(parameter) -> value`` while an answer is evaluated with its solve's values (:func:`values_at`)
+evaluating_at: ContextVar[dict[int, np.ndarray] | None] = ContextVar("qpcontrol_values_at", default=None)
+
+
+@contextmanager
+def values_at(values: dict[int, np.ndarray]) -> Iterator[None]:
+    """Read the parameters ``id(p) -> value`` as these values inside the block, in this thread (or task) only.
+
+    Nothing is assigned: versions, caches and other threads see the live values.  Expressions evaluated
+    inside the block are recomputed from their recipes (:func:`~qpcontrol.qp.expressions.current_value`).
+    """
+    token = evaluating_at.set(values)
+    try:
+        yield
+    finally:
+        evaluating_at.reset(token)
 
 
 def parameter_value(v: Any) -> Expr:
@@ -44,9 +63,7 @@ class Parameter:
         self.name = name
         self.shape = as_shape(shape)
         self.size = int(np.prod(self.shape, dtype=np.int64))
-        self._value: np.ndarray | None = self.validate(value)
-        #: where a value installed by :meth:`assign_views` lives: (read-only array, first entry)
-        self._source: tuple[np.ndarray, int] | None = None
+        self._value: np.ndarray = self.validate(value)
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
         #: a counter bumped on every change of value, shared by the parameters of one problem
@@ -74,12 +91,13 @@ class Parameter:
 
     @property
     def value(self) -> np.ndarray:
-        """Current value (read-only array)."""
-        v = self._value
-        if v is None:  # installed by assign_views: the view is made when first read
-            tape, start = self._source  # type: ignore[misc]
-            v = self._value = tape[start:start + self.size].reshape(self.shape)
-        return v
+        """Current value (read-only array); inside :func:`values_at`, the value given there."""
+        at = evaluating_at.get()
+        if at is not None:
+            hit = at.get(id(self))
+            if hit is not None:
+                return hit
+        return self._value
 
     @value.setter
     def value(self, new: Any) -> None:
@@ -87,22 +105,9 @@ class Parameter:
 
     def assign(self, checked: np.ndarray) -> None:
         """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
-        self._value, self._source = checked, None
+        self._value = checked
         self.version += 1
         self.epoch[0] += 1
-
-    @staticmethod
-    def assign_views(tape: np.ndarray, placed: list[tuple[Parameter, int]]) -> None:
-        """Install, for each ``(parameter, start)``, the value held row-major in the read-only ``tape`` from ``start``.
-
-        The values are checked by the caller.  The compiled re-solve (:mod:`qpcontrol.qp.resolve`) writes a
-        loop's new values into one array laid out as its tape; each value is a view of it, made when first read.
-        """
-        for p, start in placed:
-            p._value, p._source = None, (tape, start)
-            p.version += 1
-        if placed:
-            placed[0][0].epoch[0] += 1  # the parameters of one problem share the counter
 
     def __repr__(self) -> str:
         return f"Parameter({self.name!r}, shape={self.shape})"

@@ -27,6 +27,7 @@ compare the two over random updates, and a problem this module cannot trace
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Sequence
 
 import numpy as np
@@ -43,12 +44,13 @@ from .layout import ColumnMap, is_selection
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
 from .replay_checks import check_sides, close, pattern_grew
-from .replay_kernel import ReplayKernel
 from .replay_terms import DenseGroup, Outputs, SparseTerm
 from .sparse_ops import union_sorted
 from .trace import TNode, Tracer, Unsupported
 
 __all__ = ["Replay"]
+
+_LOG = logging.getLogger("qpcontrol")
 
 #: a parametric term goes into the dense group if its block (rows x columns) has at most this many entries
 SMALL_BLOCK = 4096
@@ -56,8 +58,6 @@ SMALL_BLOCK = 4096
 SMALL_COLUMNS = 256
 #: the affine map y = A z + c (and the bound tables) are kept dense up to this many entries
 DENSE_MAP = 1 << 16
-#: the compiled kernel is built at the replay of this many parameter updates (a control loop), not before
-KERNEL_AFTER = 2
 
 
 def _is_parametric(o: Any) -> bool:
@@ -119,7 +119,8 @@ class Replay:
             return None, base, cmap
         try:
             replay = cls(base, cmap, objective, constraints, cache)
-        except Exception:  # noqa: BLE001 - whatever the replay cannot do, the general path does
+        except Unsupported as exc:  # what the replay cannot trace, the general compile does after each update
+            _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
         assert replay.prog is not None
         if pattern_grew(base, replay.prog, structure is not None):
@@ -188,12 +189,7 @@ class Replay:
         self.z = tape.vector()
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
-        #: the compiled numbers (:mod:`qpcontrol.qp.replay_kernel`), built once the problem is re-solved in a
-        #: loop: compiling costs milliseconds, which a problem solved once or twice never earns back
-        self.kernel: ReplayKernel | None = None
-        self._replays_left_before_kernel: int | None = None
         self._check_against(base)
-        self._replays_left_before_kernel = KERNEL_AFTER  # counted from the first update on
 
     def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
         rows: list[tuple[int, Any]] = []  # (first row, traced node or the non-parametric expression)
@@ -263,7 +259,6 @@ class Replay:
             e = int(self.b_pos.size)
             self.bounds = (slice(both.start, both.start + e), slice(both.start + e, both.stop), both)
             self._owners: tuple[np.ndarray, dict[str, Any]] | None = None
-            self._kernel_owners: tuple[bytes, dict[str, Any]] | None = None
 
     @staticmethod
     def _bound(tr: Tracer, b: Any, shape: tuple[int, ...], default: float) -> Aff:
@@ -279,12 +274,14 @@ class Replay:
         return Aff.const(np.broadcast_to(v, shape).ravel().astype(np.float64))
 
     # ---------------------------------------------------------------- replay
-    def _y(self) -> np.ndarray:
-        z = self.z
-        for p, first in self.tape.params:
-            v = p.value
-            z[first:first + v.size] = v.ravel()
-        self.tape.run(z)
+    def _y(self, z: np.ndarray | None = None) -> np.ndarray:
+        """The affine map's values at the tape vector ``z`` (by default: the parameters' current values)."""
+        if z is None:
+            z = self.z
+            for p, first in self.tape.params:
+                v = p.value
+                z[first:first + v.size] = v.ravel()
+            self.tape.run(z)
         return self.A @ z + self.c
 
     def program(self) -> QuadraticProgram:
@@ -300,44 +297,47 @@ class Replay:
         versions = tuple(p.version for p, _ in self.tape.params)
         if self.prog is not None and versions == self.versions:
             return self.prog
-        if self.kernel is None and self._replays_left_before_kernel is not None:
-            self._replays_left_before_kernel -= 1
-            if self._replays_left_before_kernel <= 0:
-                self._replays_left_before_kernel = None
-                self.kernel = self._verified_kernel()
-        if self.kernel is not None:  # no parametric weights to validate
-            return self._program(versions, [], [])
         # validate the parametric weights first: a rejected weight changes nothing
         new_group = self.group.refresh_weights() if self.group is not None else []
         new_sparse = [s.refresh_weight() for s in self.sparse]
-        return self._program(versions, new_group, new_sparse)
-
-    def _program(self, versions: tuple[int, ...], new_group: list[Any], new_sparse: list[Any]) -> QuadraticProgram:
         if self.group is not None:
             self.group.apply_weights(new_group)
         for s, W in zip(self.sparse, new_sparse):
             if W is not None:
                 s.apply_weight(W)
-        nums = self._kernel_numbers() if self.kernel is not None else None
-        checked = nums is not None  # the kernel has checked its numbers, sides included
-        if nums is None:
-            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
-                nums = self._numbers()
-        prog = self._assembled(nums, checked)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
+            nums = self._numbers()
+        prog = self._assembled(nums)
         self.prog, self.versions = prog, versions
         return prog
 
-    def program_of_kernel(self, numbers: np.ndarray) -> QuadraticProgram:
-        """The program of a vector the kernel returned (:attr:`ReplayKernel.parts`), checked by the kernel.
+    def program_at(self, z: np.ndarray) -> QuadraticProgram:
+        """The program at the tape vector ``z`` (no non-affine steps, no parametric weight: :meth:`size`'s callers).
 
-        The compiled re-solve (:mod:`qpcontrol.qp.resolve`) keeps that vector of each solve and builds
-        its program only when asked; the replay's cache of the current program is left as it is.
+        The numpy reference of a control loop's numbers (:mod:`qpcontrol.qp.lowering`); the replay's
+        cache of the current program is left as it is.
+
+        Raises
+        ------
+        InputError
+            If the numbers are not finite (an overflow in a product of parameters), naming the field.
         """
-        assert self.kernel is not None
-        return self._assembled(self._kernel_parts(self.kernel, numbers), True)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._assembled(self._numbers(np.asarray(z, dtype=np.float64)))
 
-    def _assembled(self, nums: dict[str, Any], checked: bool) -> QuadraticProgram:
-        """The program record with the numbers ``nums`` (``checked`` by the kernel; else its sides are checked here)."""
+    def size(self) -> int:
+        """How many numbers the replay recomputes (``P.data``, ``q``, ``r``, ``C.data``, the sides)."""
+        size = self.q0.size + 1 + (self.P_base.size if self.has_P else 0)
+        if self.C_data is not None:
+            size += self.C_data.stop - self.C_data.start
+        if self.lu is not None:
+            size += 2 * (self.lu[0].stop - self.lu[0].start)
+        if self.bounds is not None:
+            size += 2 * self.cmap.n + 2 * self.b_pos.size
+        return int(size)
+
+    def _assembled(self, nums: dict[str, Any]) -> QuadraticProgram:
+        """The program record with the numbers ``nums``, its sides checked."""
         fields: dict[str, Any] = {}
         base = self.base
         if "P" in nums:
@@ -356,83 +356,16 @@ class Replay:
             lo[self.lu_rows], hi[self.lu_rows] = nums["l"], nums["u"]
             lo.flags.writeable = hi.flags.writeable = False
             fields["l"], fields["u"] = lo, hi
-        if "own" in nums:
-            fields.update(self._owned_bounds(nums["lb"], nums["ub"], nums["own"]))
-        elif self.bounds is not None:
+        if self.bounds is not None:
             fields.update(self._bounds(nums["sides"]))
-        if not checked:
-            check_sides(fields)
+        check_sides(fields)
         prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
         prog.__dict__.update(base.__dict__)
         prog.__dict__.update(fields)
         return prog
 
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled (and deep-copied) without the compiled kernel, which is built again after updates."""
-        state = self.__dict__.copy()
-        if state.get("kernel") is not None:
-            state["kernel"], state["_replays_left_before_kernel"] = None, KERNEL_AFTER
-        return state
-
-    def _verified_kernel(self) -> ReplayKernel | None:
-        """The kernel of this replay if it reproduces the numpy numbers at the current values, else ``None``."""
-        try:
-            kernel = ReplayKernel.build(self)
-        except Exception:  # noqa: BLE001 - whatever the kernel cannot express, the numpy path computes
-            return None
-        if kernel is None:
-            return None
-        with np.errstate(over="ignore", invalid="ignore"):
-            try:
-                want = self._numbers()
-            except InputError:  # non-finite numbers now: no comparison possible, keep the numpy path
-                return None
-        self.kernel = kernel
-        got = self._kernel_numbers()
-        self.kernel = None
-        if got is None:
-            return None
-
-        for key in ("P", "q", "r", "C", "l", "u"):
-            if (key in want) != (key in got) or (key in want and not close(got[key], want[key])):
-                return None
-        if "sides" in want:
-            mine, ref = self._owned_bounds(got["lb"], got["ub"], got["own"]), self._bounds(want["sides"])
-            if not (np.array_equal(mine["lb"], ref["lb"]) and np.array_equal(mine["ub"], ref["ub"])):
-                return None
-            for name, cm in ref["constraints"].items():
-                other = mine["constraints"][name]
-                if not (np.array_equal(cm.owns_lower, other.owns_lower) and np.array_equal(cm.owns_upper, other.owns_upper)):
-                    return None
-        return kernel
-
-    def _kernel_numbers(self) -> dict[str, Any] | None:
-        """The numbers from the compiled kernel (:mod:`qpcontrol.qp.replay_kernel`); ``None`` if not all finite.
-
-        A NaN or an infinite ``P``, ``q``, ``C`` goes to the numpy path, which names the field.
-        """
-        kernel = self.kernel
-        assert kernel is not None
-        z = kernel.z
-        for k, (p, first) in enumerate(self.tape.params):
-            if p.version != kernel.versions[k]:  # only the parameters that changed since the last call
-                v = p.value
-                z[first:first + v.size] = v.ravel()
-                kernel.versions[k] = p.version
-        out = kernel()
-        if out is None:
-            return None
-        return self._kernel_parts(kernel, out)
-
-    @staticmethod
-    def _kernel_parts(kernel: ReplayKernel, out: np.ndarray) -> dict[str, Any]:
-        out.flags.writeable = False  # every field is a view of this array, which nothing else writes
-        nums: dict[str, Any] = {k: out[sl] for k, sl in kernel.parts.items() if sl is not None}
-        nums["r"] = float(nums["r"][0])
-        return nums
-
-    def _numbers(self) -> dict[str, Any]:
-        """The replayed numbers, computed with numpy: the definition the compiled kernel reproduces.
+    def _numbers(self, z: np.ndarray | None = None) -> dict[str, Any]:
+        """The replayed numbers at the tape vector ``z`` (default: the current values), computed with numpy.
 
         ``P`` (its data in the pattern's order), ``q``, ``r``, ``C`` (data), row sides ``l``, ``u``
         and the bounds' ``sides``, each only where the replay recomputes it.
@@ -442,7 +375,7 @@ class Replay:
         InputError
             If a number is not finite (an overflow in a product of parameters), naming its field.
         """
-        y = self._y()
+        y = self._y(z)
         if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
             raise InputError(f"`{self._nan_field(y)}` has NaN entries")
         nums: dict[str, Any] = {}
@@ -519,16 +452,6 @@ class Replay:
         own_l = (lo_x == lb[pos]) & (which == first_l[pos])
         own_u = (hi_x == ub[pos]) & (which == first_u[pos])
         return self._bound_maps(lb, ub, own_l, own_u)
-
-    def _owned_bounds(self, lb: np.ndarray, ub: np.ndarray, own: np.ndarray) -> dict[str, Any]:
-        """``lb``, ``ub`` and the bound constraints' maps from the kernel's ownership (0/1, lower then upper)."""
-        key = own.tobytes()
-        if self._kernel_owners is not None and self._kernel_owners[0] == key:
-            return {"lb": lb, "ub": ub, "constraints": self._kernel_owners[1]}
-        e = self.b_pos.size
-        out = self._bound_maps(lb, ub, own[:e] != 0, own[e:] != 0)
-        self._kernel_owners = (key, out["constraints"])
-        return out
 
     def _bound_maps(self, lb: np.ndarray, ub: np.ndarray, own_l: np.ndarray, own_u: np.ndarray) -> dict[str, Any]:
         own_l, own_u = own_l.astype(float), own_u.astype(float)

@@ -20,7 +20,8 @@ from ..program import QuadraticProgram
 from .base import RawResult
 from .dense import dense_form
 
-_EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_iter", -7: "max_iter"}
+#: DAQP's exit flags and our statuses (the control loop reads the same table)
+EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_iter", -7: "max_iter"}
 
 
 @functools.lru_cache(maxsize=1)
@@ -76,7 +77,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     except (TypeError, ValueError) as exc:
         raise InputError(f"invalid DAQP settings {settings}: {exc}") from exc
     t2 = time.perf_counter()
-    status = _EXIT.get(int(exitflag), "failed")
+    status = EXIT.get(int(exitflag), "failed")
     ok = status == "optimal" and x is not None and bool(np.isfinite(x).all())
     lam = info.get("lam")  # a new array per call
     lam = np.full(n + m, np.nan) if lam is None else np.asarray(lam, dtype=np.float64)

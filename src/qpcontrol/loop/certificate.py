@@ -1,0 +1,88 @@
+r"""The certificate of :func:`qpcontrol.solution.residual_terms` on CasADi symbols, for the compiled loop.
+
+The definition is written once, in :mod:`qpcontrol.solution`, over an object of array operations;
+:class:`CasadiOps` gives those operations on ``SX`` symbols, so the loop's compiled verdict is the
+same function as the general path's numpy certificate (the twin tests compare their answers).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..solution import residual_terms
+
+__all__ = ["CasadiOps", "certificate_terms"]
+
+
+class CasadiOps:
+    """The operations of :func:`~qpcontrol.solution.residual_terms` on CasADi ``SX`` symbols."""
+
+    @staticmethod
+    def cat(a: Any, b: Any) -> Any:
+        import casadi as ca
+
+        return ca.vertcat(a, b)
+
+    @staticmethod
+    def finite(v: Any) -> Any:
+        import casadi as ca
+
+        return ca.fabs(v) < np.inf
+
+    @staticmethod
+    def keep(mask: Any, v: Any) -> Any:
+        import casadi as ca
+
+        return ca.if_else(mask, v, 0)  # exact for infinite v: no 0 * inf
+
+    @staticmethod
+    def drop(mask: Any, v: Any) -> Any:
+        import casadi as ca
+
+        return ca.if_else(mask, 0, v)
+
+    @staticmethod
+    def maximum(a: Any, b: Any) -> Any:
+        import casadi as ca
+
+        return ca.fmax(a, b)
+
+    @staticmethod
+    def amax(v: Any) -> Any:
+        import casadi as ca
+
+        return ca.mmax(ca.fabs(v)) if v.numel() else ca.SX(0)
+
+    vmax = staticmethod(lambda v: __import__("casadi").mmax(v))
+    norm = amax
+    total = staticmethod(lambda v: __import__("casadi").sum1(v))
+    dot = staticmethod(lambda a, b: __import__("casadi").dot(a, b))
+    fabs = staticmethod(lambda v: __import__("casadi").fabs(v))
+
+    @staticmethod
+    def max(*values: Any) -> Any:
+        import casadi as ca
+
+        out = values[0]
+        for v in values[1:]:
+            out = ca.fmax(out, v)
+        return out
+
+
+def certificate_terms(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any, r: Any
+                      ) -> tuple[list[Any], Any, Any]:
+    """:func:`~qpcontrol.solution.residual_terms` on CasADi symbols: the residuals, the objective and a finiteness flag.
+
+    ``H`` is the dense ``P``, ``At`` the dense ``C`` transposed.  The flag is 0 if the point and every
+    multiplier are finite, else NaN: then the numpy definition applies (CasADi's ``fmax`` drops a NaN,
+    numpy's ``maximum`` keeps it).
+    """
+    import casadi as ca
+
+    primal, dual = residual_terms(CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
+    assert dual is not None
+    objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
+    finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))
+    return primal + dual, objective, finite

@@ -1,0 +1,272 @@
+r"""The explicit control loop: a parametric QP re-solved step after step on buffers bound once.
+
+:class:`ControlLoop` is built, synchronously and once, from a
+:class:`~qpcontrol.parametric.ParametricProgram` (the DSL's lowering; this module
+knows nothing of the DSL): the CasADi functions of its numbers and of our
+certificate, DAQP's buffers, and machine code for both when the caller asks
+(``jit=True``, :mod:`qpcontrol.loop.jit`).  It starts no thread and leaves no file
+outside the per-user cache.
+
+A step (:meth:`ControlLoop.step`) writes the new parameter values into the
+loop's vector :math:`z` (the others keep theirs), evaluates the numbers, calls
+DAQP once and certifies the point with the residuals of
+:func:`qpcontrol.solution.residual_terms`.  A step the loop cannot certify
+(DAQP not optimal, a residual above the tolerance, numbers that are not finite,
+contradictory sides, another equality pattern) is solved again by the general
+path (:func:`qpcontrol.solvers.solve` on the reference program at the same
+:math:`z`), which reports it exactly as :meth:`QP.solve <qpcontrol.QP.solve>`
+would; the answer's :attr:`~qpcontrol.solution.Solution.path` says which path
+answered (``"loop:daqp:compiled"``, ``"general:fallback(max_iter)"``, ...).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import DimensionError, InputError, UsageError
+from ..parametric import ParametricProgram
+from ..solution import RESIDUAL_KEYS, Solution, Status
+from .daqp import DaqpStep
+from .jit import compiled
+
+__all__ = ["ControlLoop", "ENGINES"]
+
+_LOG = logging.getLogger("qpcontrol")
+_FLOAT64 = np.dtype(np.float64)
+
+#: the solvers a loop runs, and the engine of :class:`~qpcontrol.loop.daqp.DaqpStep` each uses
+ENGINES = {"daqp": "daqp", "casadi:daqp": "casadi"}
+
+
+class ControlLoop:
+    """A parametric QP re-solved in a loop (module docstring); made by :meth:`QP.loop <qpcontrol.QP.loop>`.
+
+    Parameters
+    ----------
+    lowered : ParametricProgram
+        The problem's lowering.
+    solver : {"daqp", "casadi:daqp"}
+    settings : dict, optional
+        The solver's settings (DAQP's for ``"daqp"``; ``"casadi:daqp"`` runs at the registry's settings).
+    jit : bool
+        Compile the loop's functions to machine code now, in the per-user cache (0.1-1 s).
+    allow_nonoptimal : bool
+        As for :meth:`QP.solve <qpcontrol.QP.solve>`.
+
+    Raises
+    ------
+    UsageError
+        For a solver that has no loop, or settings ``"casadi:daqp"`` cannot honour in one.
+    InputError
+        For unknown or invalid settings (the general path's check, made at creation).
+    """
+
+    def __init__(self, lowered: ParametricProgram, solver: str, settings: dict[str, Any] | None = None, *,
+                 jit: bool = False, allow_nonoptimal: bool = False):
+        from ..solvers import get_solver, merge_settings, solve
+
+        t0 = time.perf_counter()
+        if solver not in ENGINES:
+            raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
+                             "(every solver is available through qp.solve)")
+        engine = ENGINES[solver]
+        settings = dict(settings or {})
+        if engine == "casadi" and settings:
+            raise UsageError("a casadi:daqp loop runs at the registry's settings only: CasADi reports no status from a "
+                             "solver inside a function, so settings that stop DAQP early would pass unseen; "
+                             f"use qp.loop('daqp', settings={settings!r})")
+        self._lowered = lowered
+        self.solver, self.engine = solver, engine
+        self._settings = settings
+        self._allow_nonoptimal = allow_nonoptimal
+        self._general = solve
+        self._solver_version = ""
+        # a general solve at the lowering's values checks the settings and opens the fallbacks' session
+        first = solve(lowered.program(lowered.z0), solver, settings=settings)
+        self._session = first.session
+        self._solver_version = first.solver_version
+        self._step = DaqpStep(lowered.z_sym, lowered.symbols, lowered.equalities,
+                              merge_settings(get_solver(solver).defaults, settings), engine)
+        self._z = np.array(lowered.z0, dtype=np.float64)  # the values of the last step, all parameters
+        self._zview = self._z[:lowered.width]
+        self._layout = {name: (shape, a, b) for name, shape, (a, b) in
+                        zip(lowered.names, lowered.shapes, lowered.slices)}
+        self._lock = threading.Lock()
+        self._closed = False
+        self._steps = 0
+        self._fallbacks: dict[str, int] = {}
+        self._last_fallback = ""
+        self._compiled = False
+        self._jit_reason = "not asked (jit=False)"
+        if jit:
+            self._build_machine_code()
+        self._build_time = time.perf_counter() - t0
+        self._path = f"loop:{solver}:{'compiled' if self._compiled else 'interpreted'}"
+        _LOG.debug("loop built: solver %s, engine %s, %s, n=%d m=%d, %.1f ms (%s)", solver, engine,
+                   "compiled" if self._compiled else "interpreted", lowered.n, lowered.m, 1e3 * self._build_time,
+                   self._jit_reason or "machine code in use")
+
+    # ------------------------------------------------------------------ building
+    def _build_machine_code(self) -> None:
+        """Compile both functions, and use them if they reproduce the interpreted outputs exactly at ``z0``."""
+        step = self._step
+        numbers, why = compiled(step.numbers_f)
+        verdict, why_v = compiled(step.verdict_f) if numbers is not None else (None, "")
+        if numbers is None or verdict is None:
+            self._jit_reason = why or why_v
+            _LOG.debug("loop: no machine code: %s", self._jit_reason)
+            return
+        np.copyto(step.z, self._zview)
+        want = step.evaluate()
+        step.bind(numbers, verdict)
+        got = step.evaluate()
+        if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want)):
+            self._compiled, self._jit_reason = True, ""
+            return
+        step.bind(step.numbers_f, step.verdict_f)  # never seen; the interpreter stays the definition
+        self._jit_reason = "the machine code did not reproduce the interpreted numbers bit for bit"
+        _LOG.debug("loop: %s", self._jit_reason)
+
+    # ------------------------------------------------------------------- running
+    def step(self, **values: Any) -> Solution:
+        """Set the named parameters (the others keep their values), solve, and return the answer.
+
+        Each value is checked (known name, the parameter's shape, finite) before anything changes.
+
+        Returns
+        -------
+        Solution
+            As :meth:`QP.solve <qpcontrol.QP.solve>` returns it, with :attr:`~Solution.path` saying
+            which path answered.
+
+        Raises
+        ------
+        InputError, DimensionError
+            For an unknown name or a bad value (then nothing changes).
+        UsageError
+            After :meth:`close`, or when another thread is inside :meth:`step` of this loop.
+        """
+        if not self._lock.acquire(blocking=False):
+            raise UsageError("ControlLoop.step called from two threads at once: a loop's buffers are one caller's")
+        try:
+            if self._closed:
+                raise UsageError("this control loop is closed")
+            z = self._stage(values)
+            return self._solve(z)
+        finally:
+            self._lock.release()
+
+    def _stage(self, values: dict[str, Any]) -> np.ndarray:
+        """The new parameter vector (read-only), installed as the loop's after every value passed its checks."""
+        new = self._z.copy()
+        layout = self._layout
+        for k, v in values.items():
+            hit = layout.get(k)
+            if hit is None:
+                raise InputError(f"unknown parameter {k!r}; parameters: {sorted(layout)}")
+            shape, a, b = hit
+            if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != shape:
+                v = _checked(k, v, shape)
+            new[a:b] = v.ravel()
+        if not np.isfinite(new).all():
+            bad = next(k for k, (_, a, b) in layout.items() if not np.isfinite(new[a:b]).all())
+            raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
+        np.copyto(self._z, new)
+        new.flags.writeable = False
+        return new
+
+    def _solve(self, z: np.ndarray) -> Solution:
+        step = self._step
+        self._steps += 1
+        np.copyto(step.z, z[:step.z.size])
+        got = step.run()
+        if type(got) is str:
+            return self._fallback(z, got)
+        x, lam, exitflag, iterations, solve_time = got  # type: ignore[misc]
+        x.flags.writeable = False
+        values = step.verdict.tolist()
+        low = self._lowered
+        return Solution.deferred(
+            {"status": Status.OPTIMAL, "x": x, "objective": values[-2], "solver": self.solver,
+             "solver_version": self._solver_version, "raw_status": exitflag, "iterations": iterations,
+             "setup_time": 0.0, "solve_time": solve_time, "message": "", "allow_nonoptimal": self._allow_nonoptimal,
+             "session": None, "evaluator": low.evaluator(z), "path": self._path},
+            (_later, (low, lam, values, z)))
+
+    def _fallback(self, z: np.ndarray, reason: str) -> Solution:
+        """The general path's answer at ``z``, with the loop's reason for declining in its ``path``."""
+        self._fallbacks[reason] = self._fallbacks.get(reason, 0) + 1
+        self._last_fallback = reason
+        _LOG.debug("loop step %d declined (%s): the general path answers", self._steps, reason)
+        low = self._lowered
+        sol = self._general(low.program(z), self.solver, settings=self._settings, session=self._session,
+                            allow_nonoptimal=self._allow_nonoptimal)
+        self._session = sol.session
+        sol.evaluator = low.evaluator(z)
+        sol.path = f"general:fallback({reason})"
+        return sol
+
+    # ---------------------------------------------------------------- reporting
+    @property
+    def info(self) -> dict[str, Any]:
+        """What the loop built and did: ``solver``, ``engine``, ``compiled`` (and ``jit`` : why not),
+        ``build_time`` (s), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
+        ``last_fallback``, ``closed``."""
+        declined = sum(self._fallbacks.values())
+        return {"solver": self.solver, "engine": self.engine, "compiled": self._compiled, "jit": self._jit_reason,
+                "build_time": self._build_time, "steps": self._steps, "answered": self._steps - declined,
+                "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback, "closed": self._closed,
+                "n": self._lowered.n, "m": self._lowered.m}
+
+    @property
+    def values(self) -> dict[str, np.ndarray]:
+        """The parameter values of the last step (copies)."""
+        return {k: self._z[a:b].reshape(shape).copy() for k, (shape, a, b) in self._layout.items()}
+
+    def close(self) -> None:
+        """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent."""
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._step = None  # type: ignore[assignment]
+                self._session = None
+                _LOG.debug("loop closed after %d steps", self._steps)
+
+    def __enter__(self) -> ControlLoop:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError("a ControlLoop holds bound buffers and does not pickle; pickle the problem and call qp.loop again")
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else f"{self._steps} steps"
+        return f"ControlLoop({self.solver!r}, {'compiled' if self._compiled else 'interpreted'}, {state})"
+
+
+def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``v`` as a float64 array of ``shape`` (a 1-D value may come as any vector of its size), or a named error."""
+    raw = np.asarray(v)
+    if raw.dtype.kind not in "biuf":
+        raise InputError(f"parameter `{name}` must be real numeric data; got dtype {raw.dtype}")
+    arr = raw.astype(np.float64)
+    if arr.shape != shape:
+        if len(shape) <= 1 and arr.size == math.prod(shape) and (arr.ndim <= 1 or 1 in arr.shape):
+            return arr.reshape(shape)
+        raise DimensionError(f"parameter `{name}` has shape {shape}; got a value of shape {arr.shape}")
+    return arr
+
+
+def _later(low: ParametricProgram, lam: np.ndarray, values: list[float], z: np.ndarray) -> dict[str, Any]:
+    """The deferred attributes of a loop answer: multipliers, residuals, and the program at its ``z``."""
+    lam.flags.writeable = False
+    n = low.n
+    return {"y": lam[n:], "z": lam[:n], "residuals": dict(zip(RESIDUAL_KEYS, values)), "program": low.program(z)}

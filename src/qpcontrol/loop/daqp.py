@@ -1,0 +1,196 @@
+r"""The loop's step: the program's numbers, one DAQP call and our certificate, on buffers bound once.
+
+Through the general path (:func:`qpcontrol.solvers.solve`) a control step builds
+a program record, densifies it, stacks DAQP's sides, certifies the answer and
+builds a :class:`~qpcontrol.solution.Solution`: some 60 Python and 35 numpy calls
+around a 3.5 us solve.  :class:`DaqpStep` does the same arithmetic as two CasADi
+functions around the one DAQP call:
+
+* ``numbers(z)``: the dense ``H`` (:math:`P`), ``A`` (:math:`C`, row-major),
+  ``f`` (:math:`q`), DAQP's stacked sides ``bu = (ub, u)``, ``bl = (lb, l)``,
+  ``r``, and a flag: NaN if a number is not finite, else 0 unless a side is
+  contradictory (``lb > ub``, ``l > u``: 1) or a row's equality (``l = u``) differs
+  from the ``sense`` the step was built with (2);
+* ``verdict(H, A, f, bu, bl, r, x, lam)``: the residuals of
+  :func:`qpcontrol.solution.residual_terms` (the same definition, on CasADi
+  symbols: :mod:`qpcontrol.loop.certificate`), the objective, and whether
+  :func:`~qpcontrol.solution.accepted` would accept them.
+
+Two engines run DAQP between them.  ``"daqp"`` calls the ``daqp`` package's
+solver directly on the bound buffers (its exit flag and iteration count are
+reported).  ``"casadi"`` (the backend ``casadi:daqp``) calls the DAQP that CasADi
+bundles, as a ``casadi.conic`` inside one CasADi function with ``numbers`` and
+``verdict``: the whole step is one call; CasADi does not report the status of a
+solver called inside a function, so our certificate alone decides.
+
+:meth:`DaqpStep.run` returns the answer only when DAQP says optimal (engine
+``"daqp"``) and our certificate accepts it; anything else returns the reason
+(``"not_finite"``, ``"contradictory_sides"``, ``"equality_rows"``, ``"infeasible"``, ``"max_iter"``,
+``"residual"``, ...), and the
+caller takes the general path, which solves again and reports what happened.
+"""
+
+from __future__ import annotations
+
+import array
+import time
+from typing import Any
+
+import numpy as np
+
+from .._casadi_buffer import buffered
+from ..parametric import DenseSymbols
+from ..solution import ACCEPTED_KEYS, RESIDUAL_KEYS
+from ..solvers.daqp_ import EXIT
+from ..tolerances import ACCEPT_RTOL
+from .certificate import certificate_terms
+
+__all__ = ["DaqpStep"]
+
+#: the reasons of the numbers' flag (NaN: ``"not_finite"``)
+_REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides"}
+
+
+class DaqpStep:
+    """One family of dense programs (fixed sizes and equality rows) solved by DAQP (module docstring).
+
+    Parameters
+    ----------
+    z_sym : casadi.SX
+        The symbol the numbers depend on; :attr:`z` is the array it is read from (write it, then :meth:`run`).
+    program : DenseSymbols
+        The program as expressions of ``z_sym``.
+    equalities : ndarray of bool
+        The rows with ``l = u`` (DAQP's equality sense 5); a run whose rows differ declines (``"equality_rows"``).
+    settings : dict
+        DAQP's settings (engine ``"daqp"``) or ``casadi.conic``'s (engine ``"casadi"``).
+    engine : {"daqp", "casadi"}
+    """
+
+    def __init__(self, z_sym: Any, program: DenseSymbols, equalities: np.ndarray, settings: dict[str, Any],
+                 engine: str):
+        import casadi as ca
+
+        p = program
+        n, m = int(p.H.size1()), int(p.At.size2())
+        self.n, self.m, self.engine = n, m, engine
+        self.settings = dict(settings)
+        eq = ca.DM(np.asarray(equalities, dtype=np.float64))
+        bu, bl = ca.vertcat(p.ub, p.u), ca.vertcat(p.lb, p.l)
+        # NaN: a number is not finite; else 1 if a side is contradictory, + 2 if the equality rows differ
+        flag = (p.check + ca.if_else(ca.sum1(ca.if_else(bl > bu, 1, 0)) > 0, 1, 0)
+                + ca.if_else(ca.sum1(ca.if_else(ca.if_else(p.l == p.u, 1, 0) != eq, 1, 0)) > 0, 2, 0))
+        self.numbers_f = ca.Function("loop_numbers", [z_sym], [p.H, p.At, p.q, bu, bl, p.r, flag])
+        H, At = ca.SX.sym("H", n, n), ca.SX.sym("At", n, m)
+        f, sbu, sbl, r = ca.SX.sym("f", n), ca.SX.sym("bu", n + m), ca.SX.sym("bl", n + m), ca.SX.sym("r")
+        x, lam = ca.SX.sym("x", n), ca.SX.sym("lam", n + m)
+        values, objective, finite = certificate_terms(H, At, f, sbl[n:], sbu[n:], sbl[:n], sbu[:n], x, lam[n:], lam[:n], r)
+        ok = finite == 0
+        for key in ACCEPTED_KEYS:
+            ok = ca.logic_and(ok, values[RESIDUAL_KEYS.index(key)] <= ACCEPT_RTOL)
+        self.verdict_f = ca.Function("loop_verdict", [H, At, f, sbu, sbl, r, x, lam], [ca.vertcat(*values, objective, ok)])
+        if engine == "daqp":
+            import daqp
+
+            self._solve = daqp.solve
+        elif engine == "casadi":
+            self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
+                                   {"error_on_fail": False, **self.settings})
+        else:
+            raise ValueError(f"unknown engine {engine!r}")
+        #: the parameter vector the numbers are read from
+        self.z = np.zeros(int(z_sym.numel()))
+        self.H, self.A = np.zeros((n, n)), np.zeros((m, n))  # A row-major is At column-major
+        self.f, self.bu, self.bl = np.zeros(n), np.zeros(n + m), np.zeros(n + m)
+        self._r = np.zeros(1)
+        # the flag and the verdict are read as Python floats through array.array views of their buffers: a
+        # numpy scalar read costs several times more, in the loop
+        self._flag_values = array.array("d", [0.0])
+        self._flag = np.frombuffer(self._flag_values, dtype=np.float64)
+        self._x, self._lam = np.zeros(n), np.zeros(n + m)
+        self._verdict_values = array.array("d", [0.0] * (len(RESIDUAL_KEYS) + 2))
+        #: the residuals of the last run (:data:`~qpcontrol.solution.RESIDUAL_KEYS` order), its objective, 1.0 if accepted
+        self.verdict = np.frombuffer(self._verdict_values, dtype=np.float64)
+        self.sense = np.zeros(n + m, dtype=np.int32)
+        self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
+        self._outputs = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
+        self._verdict_args = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._x, self._lam]
+        self.bind(self.numbers_f, self.verdict_f)
+
+    def bind(self, numbers: Any, verdict: Any) -> None:
+        """Run with these ``numbers`` and ``verdict`` functions (the interpreted ones, or their compiled twins)."""
+        if self.engine == "daqp":
+            self._fn: tuple[Any, ...] = (numbers, verdict)  # the buffers read these functions' memory: keep them
+            self._nb, self._numbers = buffered(numbers, [self.z], self._outputs)
+            self._vb, self._verdict = buffered(verdict, self._verdict_args, [self.verdict])
+        else:
+            step = self._embedded(numbers, verdict)
+            self._fn = (numbers, verdict, step)
+            self._sb, self._step = buffered(step, [self.z], [self._x, self._lam, self.verdict] + self._outputs)
+
+    def _embedded(self, numbers: Any, verdict: Any) -> Any:
+        """``numbers``, CasADi's DAQP and ``verdict`` as one function of ``z``."""
+        import casadi as ca
+
+        n, m = self.n, self.m
+        z = ca.MX.sym("z", self.z.size)
+        H, At, f, bu, bl, r, flag = numbers(z)
+        Hm = ca.reshape(H, n, n)
+        # numbers the flag refuses (non-finite, contradictory sides) reach DAQP as a trivial problem: CasADi
+        # refuses such inputs with an error, and the flag sends the step to the general path anyway
+        ok = flag == 0
+
+        def safe(e: Any, other: Any) -> Any:
+            return ca.if_else(ok, e, other)
+
+        sol = self._conic(h=safe(Hm, ca.DM.eye(n)), g=safe(f, ca.DM.zeros(n)), a=safe(At.T, ca.DM.zeros(m, n)),
+                          lbx=safe(bl[:n], -np.inf), ubx=safe(bu[:n], np.inf), lba=safe(bl[n:], -np.inf),
+                          uba=safe(bu[n:], np.inf))
+        lam = ca.vertcat(sol["lam_x"], sol["lam_a"])
+        return ca.Function("loop_step", [z], [sol["x"], lam, verdict(Hm, At, f, bu, bl, r, sol["x"], lam),
+                                              H, At, f, bu, bl, r, flag])
+
+    def run(self) -> tuple[np.ndarray, np.ndarray, int | None, int | None, float] | str:
+        """Solve at :attr:`z`: ``(x, lam, exitflag, iterations, solve_time)``, or the reason it declines.
+
+        ``x`` and ``lam`` (DAQP's multipliers: bounds first, then rows) are new arrays; engine
+        ``"casadi"`` reports no exit flag and no iteration count.  :attr:`verdict` then holds the
+        residuals, the objective and 1.0.
+        """
+        if self.engine == "casadi":
+            t0 = time.perf_counter()
+            try:
+                self._step()
+            except RuntimeError:  # CasADi refused the step's data: the general path says why
+                return "casadi_error"
+            t1 = time.perf_counter()
+            if self._flag_values[0] != 0.0:
+                return _REFUSED.get(self._flag_values[0], "not_finite")
+            if self._verdict_values[-1] != 1.0:
+                return "residual"
+            return self._x.copy(), self._lam.copy(), None, None, t1 - t0
+        self._numbers()
+        if self._flag_values[0] != 0.0:  # numbers the general path must name, or another equality pattern
+            return _REFUSED.get(self._flag_values[0], "not_finite")
+        t0 = time.perf_counter()
+        x, _, exitflag, info = self._solve(self.H, self.f, self.A, self.bu, self.bl, self.sense, **self.settings)
+        t1 = time.perf_counter()
+        status = EXIT.get(int(exitflag), "failed")
+        if status != "optimal":
+            return status
+        lam = info["lam"]
+        self._x[:] = x
+        self._lam[:] = lam
+        self._verdict()
+        if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
+            return "residual"
+        return x, lam, int(exitflag), int(info["iterations"]), t1 - t0
+
+    def evaluate(self) -> list[np.ndarray]:
+        """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""
+        if self.engine == "casadi":
+            self._step()
+        else:
+            self._numbers()
+            self._verdict()
+        return [a.copy() for a in [self._x, self._lam, self.verdict] + self._outputs]

@@ -1,0 +1,97 @@
+r"""The lowered parametric QP: one record a control loop is built from, beside the standard forms.
+
+A parametric problem of the modelling DSL, lowered once (:func:`qpcontrol.qp.lowering.lower`), is the family
+
+.. math::
+    \min_x \ \tfrac12 x^\top P(z) x + q(z)^\top x + r(z)
+    \quad \text{s.t.} \quad l(z) \le C(z) x \le u(z), \qquad lb(z) \le x \le ub(z),
+
+of :class:`~qpcontrol.program.QuadraticProgram` records over one vector :math:`z` holding the
+parameters' values (each parameter a slice of it, row-major), with the sparsity pattern fixed at
+the lowering.  Its numbers are affine in :math:`z` except for the small quadratic groups
+:math:`2sM(z)^\top W M(z)` of parametric task terms (eq. 88); a bound side belongs to the first
+constraint attaining it.
+
+The record carries two evaluators of the same numbers and nothing of the DSL:
+
+* :attr:`ParametricProgram.program` — numpy, the reference: the program record at a ``z``
+  (the general path's numbers, checked against ``assemble`` by the DSL's tests);
+* :attr:`ParametricProgram.symbols` — CasADi ``SX`` expressions of the symbol
+  :attr:`ParametricProgram.z_sym`, dense as DAQP takes them, for the compiled loop.
+
+The lowering checks that the two agree at :attr:`ParametricProgram.z0` before it returns the record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from .program import QuadraticProgram
+
+__all__ = ["ParametricProgram", "DenseSymbols"]
+
+
+@dataclass(frozen=True)
+class DenseSymbols:
+    """A dense program as CasADi ``SX`` expressions of :attr:`ParametricProgram.z_sym`.
+
+    ``H`` is the dense ``(n, n)`` ``P``, ``At`` the dense ``(n, m)`` transpose of ``C``; ``check`` is a
+    scalar, 0 where the numbers may be used (finite ``P``, ``q``, ``r``, ``C``; no side NaN, no lower side
+    ``+inf``, no upper side ``-inf``), NaN otherwise.
+    """
+
+    H: Any
+    At: Any
+    q: Any
+    l: Any
+    u: Any
+    lb: Any
+    ub: Any
+    r: Any
+    check: Any
+
+
+@dataclass(frozen=True)
+class ParametricProgram:
+    """A family of QPs over one parameter vector ``z`` (module docstring).
+
+    Attributes
+    ----------
+    names, shapes : tuple
+        The parameters, in the order of ``z``, and their shapes.
+    slices : tuple of (int, int)
+        Where each parameter's value sits in ``z`` (first and end entry, row-major).
+    width : int
+        The leading entries of ``z`` the numbers read; parameters after them enter no number (only
+        the evaluation of expressions at an answer).
+    z0 : ndarray
+        ``z`` at the lowering (read-only).
+    n, m : int
+        Variables and rows.
+    equalities : ndarray of bool
+        The rows with ``l = u`` at ``z0`` (a solver's equality sense).
+    program : callable
+        ``program(z) -> QuadraticProgram``: the numpy reference.
+    symbols : DenseSymbols
+        The same numbers on CasADi symbols of :attr:`z_sym` (the first :attr:`width` entries of ``z``).
+    z_sym : casadi.SX
+    evaluator : callable
+        ``evaluator(z)``: the :attr:`~qpcontrol.solution.Solution.evaluator` of an answer at ``z``
+        (values of expressions at that answer, with the parameter values of ``z``).
+    """
+
+    names: tuple[str, ...]
+    shapes: tuple[tuple[int, ...], ...]
+    slices: tuple[tuple[int, int], ...]
+    width: int
+    z0: np.ndarray
+    n: int
+    m: int
+    equalities: np.ndarray
+    program: Callable[[np.ndarray], QuadraticProgram]
+    symbols: DenseSymbols
+    z_sym: Any
+    evaluator: Callable[[np.ndarray], Any]
