@@ -11,8 +11,8 @@ modules: ``qpcontrol.gaussian.product``, ``qpcontrol.qp.stack``,
 from typing import TYPE_CHECKING, Any
 
 # The public names are imported on first use (PEP 562), so that `import qpcontrol` (and the
-# `qpcontrol` command's start-up) does not load numpy, scipy and casadi; the block below is the one
-# list of what comes from where, read by __getattr__ at run time and by type checkers statically.
+# `qpcontrol` command's start-up) does not load numpy, scipy and casadi; the block below says what comes
+# from where for type checkers, and the table _ORIGINS (checked against it by the tests) for __getattr__.
 if TYPE_CHECKING:
     from .exceptions import (
         DimensionError, InfeasibleProblem, InputError, NonConvexError, ProblemFileError, QPControlError,
@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     )
     from .program import ConstraintMap, NonlinearProgram, QuadraticProgram
     from .solution import Solution, Status
+    from .loop import ControlLoop
     from .qp import QP, Constraint, Expr, NonlinearExpr, Parameter, QuadExpr, Variable, between, quad, sqnorm
     from .solvers import SolverInfo, available_solvers, get_solver, solve, solver_tolerance
     from .gaussian import CanonicalGaussian, Gaussian
@@ -55,7 +56,7 @@ __all__ = [
     "__version__",
     # the modelling DSL, the standard forms and the solver layer
     "QP", "Variable", "Parameter", "Expr", "QuadExpr", "NonlinearExpr", "Constraint", "sqnorm", "quad", "between",
-    "QuadraticProgram", "NonlinearProgram", "ConstraintMap", "Solution", "Status",
+    "QuadraticProgram", "NonlinearProgram", "ConstraintMap", "Solution", "Status", "ControlLoop",
     "solve", "available_solvers", "get_solver", "solver_tolerance", "SolverInfo",
     # errors
     "QPControlError", "InputError", "DimensionError", "UsageError", "NonConvexError", "ProblemFileError",
@@ -84,24 +85,51 @@ __all__ = [
     "LQLimits", "mpc", "MPCResult",
 ]
 
-def _origins() -> dict[str, str]:
-    """Public name -> submodule, read from the TYPE_CHECKING imports of this file."""
-    import ast
-    from pathlib import Path
-
-    tree = ast.parse(Path(__file__).read_text(encoding="utf-8"))
-    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
-    return {a.asname or a.name: "." * n.level + (n.module or "") for n in block.body
-            if isinstance(n, ast.ImportFrom) for a in n.names}
-
-
-_ORIGINS: dict[str, str] | None = None
+#: public name -> the submodule it comes from: the TYPE_CHECKING block above, as a table read at run time
+#: (tests/test_public_names.py checks that the two agree)
+_ORIGINS: dict[str, str] = {
+    "DimensionError": ".exceptions", "InfeasibleProblem": ".exceptions", "InputError": ".exceptions",
+    "NonConvexError": ".exceptions", "ProblemFileError": ".exceptions", "QPControlError": ".exceptions",
+    "SolveError": ".exceptions", "SolverCapabilityError": ".exceptions", "SolverFailed": ".exceptions",
+    "SolverNotAvailable": ".exceptions", "UnboundedProblem": ".exceptions", "UsageError": ".exceptions",
+    "ConstraintMap": ".program", "NonlinearProgram": ".program", "QuadraticProgram": ".program",
+    "Solution": ".solution", "Status": ".solution", "ControlLoop": ".loop", "QP": ".qp", "Constraint": ".qp",
+    "Expr": ".qp", "NonlinearExpr": ".qp", "Parameter": ".qp", "QuadExpr": ".qp", "Variable": ".qp",
+    "between": ".qp", "quad": ".qp", "sqnorm": ".qp", "SolverInfo": ".solvers", "available_solvers": ".solvers",
+    "get_solver": ".solvers", "solve": ".solvers", "solver_tolerance": ".solvers", "CanonicalGaussian": ".gaussian",
+    "Gaussian": ".gaussian", "BackwardMessages": ".laws.lqg", "CompiledKernelWarning": ".laws.lqg",
+    "DareResult": ".laws.lqg", "DynamicTask": ".laws.lqg", "ForwardMessages": ".laws.lqg",
+    "KinematicTask": ".laws.lqg", "LQProblem": ".laws.lqg", "ProcessModel": ".laws.lqg",
+    "RiccatiResult": ".laws.lqg", "Rollout": ".laws.lqg", "StatePosterior": ".laws.lqg", "TaskSolution": ".laws.lqg",
+    "backward_messages": ".laws.lqg", "build_lq_qp": ".laws.lqg", "dare": ".laws.lqg",
+    "dynamic_process": ".laws.lqg", "dynamic_task_costs": ".laws.lqg", "forward_messages": ".laws.lqg",
+    "kinematic_process": ".laws.lqg", "kinematic_task_costs": ".laws.lqg", "pseudo_dynamic_process": ".laws.lqg",
+    "riccati": ".laws.lqg", "riccati_structured": ".laws.lqg", "rollout": ".laws.lqg",
+    "solve_kinematic_tasks": ".laws.lqg", "state_posterior": ".laws.lqg", "transition_covariance": ".laws.lqg",
+    "QuadraticLossForms": ".laws.quadratic_loss", "build_hard_constraint_qp": ".laws.quadratic_loss",
+    "build_quadratic_loss_qp": ".laws.quadratic_loss", "build_ridge_regression_qp": ".laws.quadratic_loss",
+    "hard_constraint_minimizer": ".laws.quadratic_loss", "quadratic_loss_forms": ".laws.quadratic_loss",
+    "quadratic_loss_minimizer": ".laws.quadratic_loss", "ridge_regression": ".laws.quadratic_loss",
+    "JointLimits": ".laws.ik.limits", "build_motion_rate_qp": ".laws.ik.motion_rate",
+    "build_motion_rate_step_qp": ".laws.ik.motion_rate", "motion_rate": ".laws.ik.motion_rate",
+    "motion_rate_step": ".laws.ik.motion_rate", "build_regularized_ik_qp": ".laws.ik.regularized",
+    "build_regularized_ik_step_qp": ".laws.ik.regularized", "regularized_ik": ".laws.ik.regularized",
+    "regularized_ik_step": ".laws.ik.regularized", "StackedTasks": ".laws.ik.multitask",
+    "build_multitask_ik_qp": ".laws.ik.multitask", "multitask_ik": ".laws.ik.multitask",
+    "multitask_ik_step": ".laws.ik.multitask", "stack_tasks": ".laws.ik.multitask",
+    "PrioritizedSolution": ".laws.ik.prioritized", "prioritized_ik": ".laws.ik.prioritized",
+    "weighted_pinv": ".laws.ik.prioritized", "HierarchicalSolution": ".laws.ik.hierarchical",
+    "HierarchyLevel": ".laws.ik.hierarchical", "LevelOutcome": ".laws.ik.hierarchical",
+    "build_prioritized_ik_qp": ".laws.ik.hierarchical", "solve_hierarchical": ".laws.ik.hierarchical",
+    "EpsLimitResult": ".laws.ik.eps_limit", "eps_limit": ".laws.ik.eps_limit",
+    "eps_regularized_ik": ".laws.ik.eps_limit", "eps_schedule": ".laws.ik.eps_limit",
+    "build_operational_space_qp": ".laws.osc", "operational_space": ".laws.osc",
+    "operational_space_parameters": ".laws.osc", "Panda": ".models", "PlanarArm": ".models", "LQLimits": ".laws.lqg",
+    "MPCResult": ".laws.lqg", "mpc": ".laws.lqg",
+}
 
 
 def __getattr__(name: str) -> Any:
-    global _ORIGINS
-    if _ORIGINS is None:
-        _ORIGINS = _origins()
     if name not in _ORIGINS:
         raise AttributeError(f"module 'qpcontrol' has no attribute {name!r}")
     import importlib

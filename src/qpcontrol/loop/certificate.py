@@ -1,7 +1,7 @@
 r"""The certificate of :func:`qpcontrol.solution.residual_terms` on CasADi symbols, for the compiled loop.
 
 The definition is written once, in :mod:`qpcontrol.solution`, over an object of array operations;
-:class:`CasadiOps` gives those operations on ``SX`` symbols, so the loop's compiled verdict is the
+`_CasadiOps` gives those operations on ``SX`` symbols, so the loop's compiled verdict is the
 same function as the general path's numpy certificate (the twin tests compare their answers).
 """
 
@@ -13,10 +13,10 @@ import numpy as np
 
 from ..solution import residual_terms
 
-__all__ = ["CasadiOps", "certificate_terms"]
+__all__ = ["certificate_terms"]
 
 
-class CasadiOps:
+class _CasadiOps:
     """The operations of :func:`~qpcontrol.solution.residual_terms` on CasADi ``SX`` symbols."""
 
     @staticmethod
@@ -81,7 +81,7 @@ def certificate_terms(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any,
     """
     import casadi as ca
 
-    primal, dual = residual_terms(CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
+    primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
     assert dual is not None
     objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
     finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))

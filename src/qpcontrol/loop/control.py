@@ -186,9 +186,9 @@ class ControlLoop:
         self._steps += 1
         np.copyto(step.z, z[:step.z.size])
         got = step.run()
-        if type(got) is str:
+        if isinstance(got, str):
             return self._fallback(z, got)
-        x, lam, exitflag, iterations, solve_time = got  # type: ignore[misc]
+        x, lam, exitflag, iterations, solve_time = got
         x.flags.writeable = False
         values = step.verdict.tolist()
         low = self._lowered
@@ -215,9 +215,12 @@ class ControlLoop:
     # ---------------------------------------------------------------- reporting
     @property
     def info(self) -> dict[str, Any]:
-        """What the loop built and did: ``solver``, ``engine``, ``compiled`` (and ``jit`` : why not),
-        ``build_time`` (s), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
-        ``last_fallback``, ``closed``."""
+        """What the loop built and did.
+
+        ``solver``, ``engine``, ``compiled`` (and ``jit``: why not), ``build_time`` (seconds, creation
+        included), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
+        ``last_fallback``, ``closed``, ``n``, ``m``.
+        """
         declined = sum(self._fallbacks.values())
         return {"solver": self.solver, "engine": self.engine, "compiled": self._compiled, "jit": self._jit_reason,
                 "build_time": self._build_time, "steps": self._steps, "answered": self._steps - declined,

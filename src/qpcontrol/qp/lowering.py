@@ -135,10 +135,10 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
 
     q = ca.DM(np.asarray(replay.q0, dtype=np.float64))
     r = ca.SX(float(replay.r0))
-    if replay.q_lin is not None:
+    if replay.q_lin is not None and replay.r_lin is not None:  # set together
         q = q + part(replay.q_lin)
         r = r + ca.sum1(part(replay.r_lin))
-    finite = [q, r]
+    finite: list[Any] = [q, r]
     if replay.has_P:
         data = ca.DM(np.asarray(replay.P_base, dtype=np.float64))
         g = replay.group
@@ -170,7 +170,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     else:
         At = ca.SX(ca.DM(base.C.toarray().T.copy()))
     l, u = ca.SX(ca.DM(base.l)), ca.SX(ca.DM(base.u))
-    below_inf = []
+    below_inf: list[Any] = []
     if replay.lu is not None:
         rows = replay.lu_rows.tolist()
         lo, hi = part(replay.lu[0]), part(replay.lu[1])
@@ -190,10 +190,10 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
 
 
 def _bound_sides(replay: Replay, sides: Any) -> tuple[Any, Any]:
-    r"""``lb`` and ``ub`` from the bound entries' sides: a column's ``lb`` is the largest lower side reaching it
-    (``-inf`` if none), ``-ub`` the largest negated upper side (as :meth:`Replay.program_at`).
+    r"""``lb`` and ``ub`` from the bound entries' sides, as :meth:`Replay.program_at` computes them.
 
-    Which constraint owns a side matters only to the program record's maps, which the numpy reference builds.
+    A column's ``lb`` is the largest lower side reaching it (``-inf`` if none), ``-ub`` the largest negated
+    upper side.  Which constraint owns a side matters only to the program record's maps, which the numpy reference builds.
     """
     import casadi as ca
 
