@@ -7,8 +7,11 @@ forms the three task velocities, and computes the joint velocity by
 
 * the closed form ``qpcontrol.multitask_ik`` (eq. 89);
 * the DSL QP ``qpcontrol.build_multitask_ik_qp``, built once, then ``qp.update(...)`` +
-  ``qp.solve(solver)`` per step (a re-solve), on every installed solver, without and with joint
+  ``qp.solve(solver)`` per step (the general path), on every installed solver, without and with joint
   limits (velocity box and position limits, some of them binding);
+* the same QP as an explicit control loop, ``loop = qp.loop(solver, jit=True)`` built once, then
+  ``loop.step(...)`` per step, on ``daqp`` and ``casadi:daqp``; and the latency of 10 000 consecutive
+  steps right after the loop's creation (p50, p99, maximum);
 * ``qpcontrol.solve_hierarchical`` (the three tasks as strict priorities, limits hard);
 * pink's ``solve_ik`` on the same tasks and limits (example-robot-data's panda.urdf through
   Pinocchio, fingers locked), with the same QP solver, where ``pin-pink`` is installed
@@ -23,6 +26,7 @@ timed in interleaved rounds (every method once per round) so that the machine's 
 alike; targets are ratios in this run.
 
     python benchmarks/bench_ik.py [--steps 100] [--repeats 10] [--solvers daqp osqp ...] [--budget 3] [--no-pink]
+                                  [--latency 10000] [--no-jit]
 """
 
 from __future__ import annotations
@@ -39,7 +43,6 @@ import numpy as np
 import qpcontrol as qc
 from qpcontrol._casadi_buffer import buffered
 from qpcontrol.solvers.daqp_ import daqp_form
-from qpcontrol.solvers.daqp_loop import BUILDS
 from qpcontrol.tolerances import EXACT
 
 DT = 0.01  # control period [s]
@@ -222,6 +225,8 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=3.0, help="seconds of timing per method at most (>= 10 steps)")
     ap.add_argument("--solvers", nargs="*", default=None)
     ap.add_argument("--no-pink", action="store_true")
+    ap.add_argument("--latency", type=int, default=10_000, help="consecutive loop steps timed after creation")
+    ap.add_argument("--no-jit", action="store_true", help="loops without machine code")
     args = ap.parse_args()
 
     robot = qc.Panda()
@@ -284,6 +289,8 @@ def main() -> None:
     # ---- the DSL QP as a re-solve, every solver ---------------------------------------------------------
     names = [s.name for s in qc.available_solvers()] if args.solvers is None else args.solvers
     lim_ref = None
+    loops: list[Any] = []
+    latency: dict[str, Any] = {}
     for limited in (False, True):
         for name in (["daqp"] + [n for n in names if n != "daqp"]) if limited else names:  # daqp first: the reference
             info = qc.get_solver(name)
@@ -305,10 +312,7 @@ def main() -> None:
 
             label = f"DSL QP {'limits' if limited else 'no limits'} {name}"
             try:
-                outs = outputs(step, qs)  # the second pass: the steady state of a loop (compiled re-solve included)
-                if qp._resolve.plan is not None:  # its machine code is built in the background: wait for it
-                    BUILDS.wait()
-                    outs = outputs(step, qs, 1)
+                outs = outputs(step, qs)  # the second pass: the steady state of a re-solve
             except qc.QPControlError as exc:
                 notes[label] = f"failed: {type(exc).__name__}: {str(exc)[:200]}"
                 continue
@@ -326,11 +330,34 @@ def main() -> None:
                                     | np.isclose(qs + DT * lim_ref, robot.q_max, rtol=1e-9)
                                     | np.isclose(qs + DT * lim_ref, robot.q_min, rtol=1e-9)))
                 note = f"{active} active bounds over {len(outs)} steps"
-            plan = qp._resolve.plan
-            if plan is not None:
-                note += "; compiled re-solve, " + ("machine code" if plan.compiled else "interpreted")
             notes[label] = note
             timer.add(label, step)
+            if name not in ("daqp", "casadi:daqp"):
+                continue
+            # ---- the same problem as an explicit control loop ----------------------------------------------
+            loop = qp.loop(name, jit=not args.no_jit)
+            loops.append(loop)
+
+            def loop_step(q: np.ndarray, loop: Any = loop, dq: Any = dq, limited: bool = limited) -> Any:
+                tk(q)
+                if limited:
+                    sol = loop.step(J0=tk.J[:3], J1=tk.J[3:], ydot0=tk.yp, ydot1=tk.yo, ydot2=tk.yq, q=q)
+                else:
+                    sol = loop.step(J0=tk.J[:3], J1=tk.J[3:], ydot0=tk.yp, ydot1=tk.yo, ydot2=tk.yq)
+                return sol[dq] if sol.is_optimal else None
+
+            llabel = f"loop.step {'limits' if limited else 'no limits'} {name}"
+            louts = outputs(loop_step, qs)
+            err = float(np.max(np.abs(np.array(louts) - np.array(outs))) / max(1.0, float(np.max(np.abs(outs)))))
+            tol = info.tolerance
+            info_l = loop.info
+            notes[llabel] = (f"vs qp.solve {err:.0e}" + ("" if err <= 10 * max(tol.atol, tol.rtol) else "  MISMATCH")
+                             + f"; {'machine code' if info_l['compiled'] else 'interpreted: ' + info_l['jit']}"
+                             + f", built in {1e3 * info_l['build_time']:.0f} ms, {sum(info_l['fallbacks'].values())}"
+                             f" fallbacks")
+            timer.add(llabel, loop_step)
+            if limited:
+                latency[name] = latency_of(loop_step, qs, args.latency, qp.loop(name, jit=not args.no_jit))
 
     # ---- hierarchical ---------------------------------------------------------------------------------
     for hname in ("daqp", "piqp"):
@@ -388,18 +415,45 @@ def main() -> None:
           f"{'met' if r1 <= 3 else 'not met'}")
     for route in ("daqp", "casadi:daqp"):  # DAQP through the daqp package, and the one CasADi bundles
         t_qp = t.get(f"DSL QP limits {route}", np.nan)
-        if not np.isfinite(t_qp):
+        t_loop = t.get(f"loop.step limits {route}", np.nan)
+        if not np.isfinite(t_loop):
             print(f"  {route}: not run")
             continue
-        r2 = t_qp / (t[DAQP] + t[KIN])
-        print(f"  QP step with limits ({route}) / (bare daqp + bare kinematics) = {r2:.2f}  (target <= 6): "
-              f"{'met' if r2 <= 6 else 'not met'}")
+        r2 = t_loop / (t[DAQP] + t[KIN])
+        print(f"  loop.step with limits ({route}) / (bare daqp + bare kinematics) = {r2:.2f}  (target <= 3): "
+              f"{'met' if r2 <= 3 else 'not met'}")
+        print(f"  qp.update + qp.solve with limits ({route}) / (bare daqp + bare kinematics) = "
+              f"{t_qp / (t[DAQP] + t[KIN]):.2f}  (the general path)")
         if PINK in t:
-            r3 = t[PINK] / t_qp
-            print(f"  pink step (daqp) / QP step with limits ({route}) = {r3:.2f}  (target >= 3): "
-                  f"{'met' if r3 >= 3 else 'not met'}")
+            r3 = t[PINK] / t_loop
+            print(f"  pink step (daqp) / loop.step with limits ({route}) = {r3:.2f}  (target >= 4): "
+                  f"{'met' if r3 >= 4 else 'not met'}")
         else:
-            print("  pink step / QP step: pink not installed, not measured")
+            print("  pink step / loop.step: pink not installed, not measured")
+    if latency:
+        print(f"\nLatency of {args.latency} consecutive loop.step calls (limits, kinematics included) right after "
+              "qp.loop(...):")
+        print(f"{'solver':14s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, max <= 1 ms)")
+        for route, lat in latency.items():
+            p50, p99, mx = (float(np.percentile(lat, k)) * 1e6 for k in (50, 99, 100))
+            ok = p99 <= 2 * p50 and mx <= 1000.0
+            print(f"{route:14s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  {'met' if ok else 'not met'}")
+    for loop in loops:
+        loop.close()
+
+
+def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> np.ndarray:
+    """Seconds of each of ``count`` consecutive ``loop_step(q, loop)`` of a loop created just before (``qs`` cycled)."""
+    clock = time.perf_counter
+    out = np.empty(count)
+    n = len(qs)
+    for k in range(count):
+        q = qs[k % n]
+        t0 = clock()
+        loop_step(q, loop)
+        out[k] = clock() - t0
+    loop.close()
+    return out
 
 
 if __name__ == "__main__":

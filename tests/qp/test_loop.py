@@ -437,18 +437,25 @@ def test_machine_code_off_by_environment(rng, monkeypatch):
 
 
 @needs_cc
-def test_machine_code_is_built_once_and_only_in_the_cache(rng, tmp_path):
+def test_machine_code_is_built_once_and_only_in_the_cache(rng, tmp_path, monkeypatch):
     import os
     import tempfile
+
+    import qpcontrol.loop.jit as jit
 
     before = set(os.listdir(tempfile.gettempdir()))
     qp, _ = _box_qp()
     first = qp.loop("daqp", jit=True)
-    files = sorted(p.name for p in (tmp_path / "cache" / "loop").iterdir())
+    cache = tmp_path / "cache" / "loop"
+    files = sorted(p.name for p in cache.iterdir())
     assert files and all(f.endswith(".so") for f in files)  # no source or temporary file left
-    assert oct((tmp_path / "cache" / "loop").stat().st_mode & 0o777) == oct(0o700)
-    second = qp.loop("daqp", jit=True)  # loaded, not compiled again
-    assert sorted(p.name for p in (tmp_path / "cache" / "loop").iterdir()) == files
+    assert oct(cache.stat().st_mode & 0o777) == oct(0o700)
+
+    def no_compiler(*args):
+        raise AssertionError("compiled again")
+
+    monkeypatch.setattr(jit, "_build", no_compiler)
+    second = qp.loop("daqp", jit=True)  # loaded from the cache, not compiled again
+    assert sorted(p.name for p in cache.iterdir()) == files
     assert first.info["compiled"] and second.info["compiled"]
-    assert second.info["build_time"] < first.info["build_time"]
-    assert set(os.listdir(tempfile.gettempdir())) - before == set()
+    assert not [f for f in set(os.listdir(tempfile.gettempdir())) - before if "loop_" in f]

@@ -92,11 +92,15 @@ class ControlLoop:
         self._session = first.session
         self._solver_version = first.solver_version
         self._step = DaqpStep(lowered.z_sym, lowered.symbols, lowered.equalities,
-                              merge_settings(get_solver(solver).defaults, settings), engine)
-        self._z = np.array(lowered.z0, dtype=np.float64)  # the values of the last step, all parameters
-        self._zview = self._z[:lowered.width]
+                              merge_settings(get_solver(solver).defaults, settings), engine, lowered.z0.size)
+        # the parameter vector, all parameters: its first `width` entries are the numbers' input, bound once; a
+        # step writes its values through `_views`, checks them, and keeps a read-only copy for its answer
+        self._z = self._step.z
+        np.copyto(self._z, lowered.z0)
+        self._last = lowered.z0  # the values of the last step (read-only), all parameters
         self._layout = {name: (shape, a, b) for name, shape, (a, b) in
                         zip(lowered.names, lowered.shapes, lowered.slices)}
+        self._views = {name: self._z[a:b].reshape(shape) for name, (shape, a, b) in self._layout.items()}
         self._lock = threading.Lock()
         self._closed = False
         self._steps = 0
@@ -122,7 +126,6 @@ class ControlLoop:
             self._jit_reason = why or why_v
             _LOG.debug("loop: no machine code: %s", self._jit_reason)
             return
-        np.copyto(step.z, self._zview)
         want = step.evaluate()
         step.bind(numbers, verdict)
         got = step.evaluate()
@@ -164,27 +167,30 @@ class ControlLoop:
 
     def _stage(self, values: dict[str, Any]) -> np.ndarray:
         """The new parameter vector (read-only), installed as the loop's after every value passed its checks."""
-        new = self._z.copy()
-        layout = self._layout
-        for k, v in values.items():
-            hit = layout.get(k)
-            if hit is None:
-                raise InputError(f"unknown parameter {k!r}; parameters: {sorted(layout)}")
-            shape, a, b = hit
-            if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != shape:
-                v = _checked(k, v, shape)
-            new[a:b] = v.ravel()
-        if not np.isfinite(new).all():
-            bad = next(k for k, (_, a, b) in layout.items() if not np.isfinite(new[a:b]).all())
-            raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
-        np.copyto(self._z, new)
-        new.flags.writeable = False
+        z, views = self._z, self._views
+        try:
+            for k, v in values.items():
+                view = views.get(k)
+                if view is None:
+                    raise InputError(f"unknown parameter {k!r}; parameters: {sorted(views)}")
+                if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != view.shape:
+                    v = _checked(k, v, view.shape)
+                view[...] = v
+            # one product: finite if every entry is (else an entry is not finite, or one above 1e154 overflowed)
+            if not math.isfinite(z.dot(z)) and not np.isfinite(z).all():
+                bad = next(k for k, view in views.items() if not np.isfinite(view).all())
+                raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
+        except InputError:
+            np.copyto(z, self._last)  # nothing changes
+            raise
+        new = z.copy()
+        new.setflags(write=False)
+        self._last = new
         return new
 
     def _solve(self, z: np.ndarray) -> Solution:
         step = self._step
         self._steps += 1
-        np.copyto(step.z, z[:step.z.size])
         got = step.run()
         if isinstance(got, str):
             return self._fallback(z, got)
@@ -230,7 +236,7 @@ class ControlLoop:
     @property
     def values(self) -> dict[str, np.ndarray]:
         """The parameter values of the last step (copies)."""
-        return {k: self._z[a:b].reshape(shape).copy() for k, (shape, a, b) in self._layout.items()}
+        return {k: self._last[a:b].reshape(shape).copy() for k, (shape, a, b) in self._layout.items()}
 
     def close(self) -> None:
         """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent."""

@@ -57,7 +57,10 @@ class DaqpStep:
     Parameters
     ----------
     z_sym : casadi.SX
-        The symbol the numbers depend on; :attr:`z` is the array it is read from (write it, then :meth:`run`).
+        The symbol the numbers depend on (the first entries of :attr:`z`).
+    size : int
+        The length of :attr:`z`, the array the numbers are read from (write it, then :meth:`run`); entries
+        after those of ``z_sym`` are the caller's.
     program : DenseSymbols
         The program as expressions of ``z_sym``.
     equalities : ndarray of bool
@@ -68,7 +71,7 @@ class DaqpStep:
     """
 
     def __init__(self, z_sym: Any, program: DenseSymbols, equalities: np.ndarray, settings: dict[str, Any],
-                 engine: str):
+                 engine: str, size: int):
         import casadi as ca
 
         p = program
@@ -98,8 +101,9 @@ class DaqpStep:
                                    {"error_on_fail": False, **self.settings})
         else:
             raise ValueError(f"unknown engine {engine!r}")
-        #: the parameter vector the numbers are read from
-        self.z = np.zeros(int(z_sym.numel()))
+        #: the parameter vector the numbers are read from (its first ``z_sym.numel()`` entries)
+        self.z = np.zeros(size)
+        self._zin = self.z[:int(z_sym.numel())]
         self.H, self.A = np.zeros((n, n)), np.zeros((m, n))  # A row-major is At column-major
         self.f, self.bu, self.bl = np.zeros(n), np.zeros(n + m), np.zeros(n + m)
         self._r = np.zeros(1)
@@ -121,19 +125,19 @@ class DaqpStep:
         """Run with these ``numbers`` and ``verdict`` functions (the interpreted ones, or their compiled twins)."""
         if self.engine == "daqp":
             self._fn: tuple[Any, ...] = (numbers, verdict)  # the buffers read these functions' memory: keep them
-            self._nb, self._numbers = buffered(numbers, [self.z], self._outputs)
+            self._nb, self._numbers = buffered(numbers, [self._zin], self._outputs)
             self._vb, self._verdict = buffered(verdict, self._verdict_args, [self.verdict])
         else:
             step = self._embedded(numbers, verdict)
             self._fn = (numbers, verdict, step)
-            self._sb, self._step = buffered(step, [self.z], [self._x, self._lam, self.verdict] + self._outputs)
+            self._sb, self._step = buffered(step, [self._zin], [self._x, self._lam, self.verdict] + self._outputs)
 
     def _embedded(self, numbers: Any, verdict: Any) -> Any:
         """``numbers``, CasADi's DAQP and ``verdict`` as one function of ``z``."""
         import casadi as ca
 
         n, m = self.n, self.m
-        z = ca.MX.sym("z", self.z.size)
+        z = ca.MX.sym("z", self._zin.size)
         H, At, f, bu, bl, r, flag = numbers(z)
         Hm = ca.reshape(H, n, n)
         # numbers the flag refuses (non-finite, contradictory sides) reach DAQP as a trivial problem: CasADi

@@ -8,7 +8,7 @@ the problem it solved after the problem's parameters change.
 from __future__ import annotations
 
 import operator
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -95,20 +95,41 @@ class SolveSnapshot:
         The problem's parameters.
     positions : dict, optional
         ``id(variable) -> (variable, its positions in x)``.
-    values : sequence of ndarray, optional
-        The parameters' values at the solve, in the order of ``parameters`` (read-only arrays); by
-        default their values now.
+    values : sequence of ndarray or callable, optional
+        The parameters' values at the solve, in the order of ``parameters`` (read-only arrays), or a
+        callable returning them when first needed (a control loop's step makes no list it is not asked
+        for); by default their values now.
     """
 
     def __init__(self, cmap: ColumnMap, parameters: Sequence[Parameter],
                  positions: dict[int, tuple[Any, np.ndarray]] | None = None,
-                 values: Sequence[np.ndarray] | None = None):
+                 values: Sequence[np.ndarray] | Callable[[], list[np.ndarray]] | None = None):
         self.cmap = cmap
         self.parameters = parameters
-        #: the parameters' values at the solve, in the order of ``parameters``
-        self.values: list[np.ndarray] = list(map(_VALUE, parameters)) if values is None else list(values)
+        self._values: list[np.ndarray] | None = None
+        self._later: Callable[[], list[np.ndarray]] | None = None
+        if values is None:
+            self._values = list(map(_VALUE, parameters))
+        elif callable(values):
+            self._later = values
+        else:
+            self._values = list(values)
         #: id(variable) -> (variable, its positions in x): a variable's value is a plain gather
         self.positions = positions or {}
+
+    @property
+    def values(self) -> list[np.ndarray]:
+        """The parameters' values at the solve, in the order of ``parameters``."""
+        if self._values is None:
+            assert self._later is not None
+            self._values, self._later = list(self._later()), None
+        return self._values
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled with its values (computed now), not with what computes them."""
+        state = self.__dict__.copy()
+        state["_values"], state["_later"] = self.values, None
+        return state
 
     def __call__(self, x: np.ndarray, expr: Any) -> Any:
         """Value of ``expr`` at ``x`` with the snapshot's parameter values."""

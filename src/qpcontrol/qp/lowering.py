@@ -17,6 +17,7 @@ dense group with constant weights and whose tape has no non-affine steps, up to
 
 from __future__ import annotations
 
+import functools
 import logging
 from typing import Any
 
@@ -112,14 +113,18 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     ordered = on_tape + others
 
     def evaluator(zv: np.ndarray) -> SolveSnapshot:
-        values = [zv[a:b].reshape(s) for (a, b), s in zip(slices, shapes)]
-        return SolveSnapshot(cmap, ordered, positions, values)
+        return SolveSnapshot(cmap, ordered, positions, functools.partial(_values_of, zv, slices, shapes))
 
     _LOG.debug("lowered a parametric problem: n=%d m=%d, %d parameters, z of %d entries", n, base.m, len(names), start)
     return ParametricProgram(
         names=tuple(names), shapes=tuple(shapes), slices=tuple(slices), width=width, z0=z0, n=n, m=base.m,
         equalities=np.asarray(prog0.l == prog0.u), program=lambda zv: replay.program_at(zv[:width]), symbols=sym,
         z_sym=z, evaluator=evaluator)
+
+
+def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[int, ...]]) -> list[np.ndarray]:
+    """The parameters' values held in ``z`` (read-only views), in the order of ``slices``."""
+    return [z[a:b].reshape(s) for (a, b), s in zip(slices, shapes)]
 
 
 def _symbols(replay: Replay, z: Any) -> DenseSymbols:
