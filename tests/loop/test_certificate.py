@@ -7,24 +7,11 @@ objective computed by hand.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from qpcontrol.loop.certificate import certificate_terms
-from qpcontrol.program import QuadraticProgram
 from qpcontrol.solvers.dense import DenseForm
 
-
-def _random_program(rng, n, m):
-    M = rng.standard_normal((n, n))
-    C = rng.standard_normal((m, n))
-    C[:, rng.random(n) < 0.3] = 0.0  # explicit structure: some columns untouched by the rows
-    l = rng.standard_normal(m) - 1
-    u = l + rng.random(m) * (rng.random(m) < 0.8)  # some equality rows
-    l[rng.random(m) < 0.3], u[rng.random(m) < 0.3] = -np.inf, np.inf
-    lb, ub = -rng.random(n), rng.random(n)
-    lb[rng.random(n) < 0.4], ub[rng.random(n) < 0.4] = -np.inf, np.inf
-    return QuadraticProgram(P=sp.csc_matrix(M @ M.T), q=rng.standard_normal(n), C=sp.csc_matrix(C), l=l, u=u,
-                            lb=lb, ub=ub, r=float(rng.standard_normal()), variables={}, constraints={})
+from ..solvers.test_dense import _random_program
 
 
 def _compiled_certificate(H, A, prog, x, y, z):
