@@ -459,3 +459,25 @@ def test_machine_code_is_built_once_and_only_in_the_cache(rng, tmp_path, monkeyp
     assert sorted(p.name for p in cache.iterdir()) == files
     assert first.info["compiled"] and second.info["compiled"]
     assert not [f for f in set(os.listdir(tempfile.gettempdir())) - before if "loop_" in f]
+
+
+def test_a_child_forked_while_a_step_runs_can_step(rng):
+    """No build for a child to wait on or delete; the lock a parent's thread held is free in the child."""
+    import os
+
+    qp, _ = _box_qp()
+    loop = qp.loop("daqp")
+    loop._lock.acquire()  # as if another thread of the parent were inside step at the fork
+    try:
+        pid = os.fork()
+        if pid == 0:  # the child: one step, its answer as the exit code
+            code = 1
+            try:
+                ok = np.allclose(loop.step(c=np.array([2.0, 0.0, -2.0])).x, [1.0, 0.0, -1.0])
+                code = 0 if ok else 2
+            finally:
+                os._exit(code)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        loop._lock.release()
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0

@@ -5,7 +5,9 @@ r"""The explicit control loop: a parametric QP re-solved step after step on buff
 knows nothing of the DSL): the CasADi functions of its numbers and of our
 certificate, DAQP's buffers, and machine code for both when the caller asks
 (``jit=True``, :mod:`qpcontrol.loop.jit`).  It starts no thread and leaves no file
-outside the per-user cache.
+outside the per-user cache, so a fork is safe at any time: there is no build for a child to wait on
+or delete, and a child's loops get a free lock (``os.register_at_fork``) whatever the parent's
+threads were doing.
 
 A step (:meth:`ControlLoop.step`) writes the new parameter values into the
 loop's vector :math:`z` (the others keep theirs), evaluates the numbers, calls
@@ -23,8 +25,10 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
+import weakref
 from typing import Any
 
 import numpy as np
@@ -42,6 +46,19 @@ _FLOAT64 = np.dtype(np.float64)
 
 #: the solvers a loop runs, and the engine of :class:`~qpcontrol.loop.daqp.DaqpStep` each uses
 ENGINES = {"daqp": "daqp", "casadi:daqp": "casadi"}
+
+#: the loops of this process, for the fork handler (weak: a loop is not kept alive by it)
+_LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
+
+
+def _after_fork_in_child() -> None:
+    """A forked child gets each loop with a free lock: the thread that held it in the parent does not exist there."""
+    for loop in list(_LOOPS):
+        loop._lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 class ControlLoop:
@@ -102,6 +119,7 @@ class ControlLoop:
                         zip(lowered.names, lowered.shapes, lowered.slices)}
         self._views = {name: self._z[a:b].reshape(shape) for name, (shape, a, b) in self._layout.items()}
         self._lock = threading.Lock()
+        _LOOPS.add(self)
         self._closed = False
         self._steps = 0
         self._fallbacks: dict[str, int] = {}
