@@ -71,8 +71,6 @@ class QP:
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
-        #: bumped by every change of a parameter's value (shared with the parameters)
-        self._epoch = [0]
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -128,7 +126,6 @@ class QP:
         if name in self.variables or name in self.parameters:
             raise InputError(f"a variable or parameter named {name!r} already exists")
         p = Parameter(name, shape, value)
-        p.epoch = self._epoch
         self.parameters[name] = p
         return p
 

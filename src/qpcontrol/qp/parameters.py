@@ -66,9 +66,6 @@ class Parameter:
         self._value: np.ndarray = self.validate(value)
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
-        #: a counter bumped on every change of value, shared by the parameters of one problem
-        #: (:class:`qpcontrol.QP` sets it): one comparison tells that none of them changed
-        self.epoch = [0]
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
@@ -107,7 +104,6 @@ class Parameter:
         """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
         self._value = checked
         self.version += 1
-        self.epoch[0] += 1
 
     def __repr__(self) -> str:
         return f"Parameter({self.name!r}, shape={self.shape})"
