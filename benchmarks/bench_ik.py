@@ -433,25 +433,34 @@ def main() -> None:
     if latency:
         print(f"\nLatency of {args.latency} consecutive loop.step calls (limits, kinematics included) right after "
               "qp.loop(...):")
-        print(f"{'solver':14s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, max <= 1 ms)")
+        print(f"{'solver':14s} {'clock':6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, "
+              "max <= 1 ms)")
         for route, lat in latency.items():
-            p50, p99, mx = (float(np.percentile(lat, k)) * 1e6 for k in (50, 99, 100))
-            ok = p99 <= 2 * p50 and mx <= 1000.0
-            print(f"{route:14s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  {'met' if ok else 'not met'}")
+            for row, clock_name in ((0, "wall"), (1, "cpu")):
+                p50, p99, mx = (float(np.percentile(lat[row], k)) * 1e6 for k in (50, 99, 100))
+                ok = p99 <= 2 * p50 and mx <= 1000.0
+                print(f"{route:14s} {clock_name:6s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  "
+                      f"{'met' if ok else 'not met'}")
+        print("(wall: what the caller waits, including the spells this process waits for a core on a loaded machine; "
+              "cpu: the thread's own time in the step)")
     for loop in loops:
         loop.close()
 
 
 def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> np.ndarray:
-    """Seconds of each of ``count`` consecutive ``loop_step(q, loop)`` of a loop created just before (``qs`` cycled)."""
-    clock = time.perf_counter
-    out = np.empty(count)
+    """Wall and thread-CPU seconds of each of ``count`` consecutive ``loop_step(q, loop)`` (``qs`` cycled), shape (2, count).
+
+    The loop was created just before.  On a shared machine the wall time includes the spells the process
+    waits for a core; the CPU time of the thread is what the step itself costs.
+    """
+    clock, cpu = time.perf_counter, time.thread_time
+    out = np.empty((2, count))
     n = len(qs)
     for k in range(count):
         q = qs[k % n]
-        t0 = clock()
+        t0, c0 = clock(), cpu()
         loop_step(q, loop)
-        out[k] = clock() - t0
+        out[0, k], out[1, k] = clock() - t0, cpu() - c0
     loop.close()
     return out
 

@@ -18,7 +18,7 @@ import numpy as np
 from ..exceptions import InputError
 from ..program import QuadraticProgram
 from .base import RawResult
-from .dense import dense_form
+from .dense import DenseForm, dense_form
 
 #: DAQP's exit flags and our statuses (the control loop reads the same table)
 EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_iter", -7: "max_iter"}
@@ -32,21 +32,25 @@ def _settings_names() -> frozenset[str]:
     return frozenset(params) - {"H", "f", "A", "bupper", "blower", "sense", "primal_start", "dual_start"}
 
 
-def daqp_form(prog: QuadraticProgram) -> tuple[np.ndarray, ...]:
-    """``(H, f, A, bupper, blower, sense)``: the ``n`` bounds first, then the rows of ``C``."""
-    H = prog.P.toarray()
-    A = prog.C.toarray()
-    bupper = np.concatenate([prog.ub, prog.u])  # infinite sides as they are: DAQP reads |b| >= 1e30 as none
-    blower = np.concatenate([prog.lb, prog.l])
-    sense = np.zeros(prog.n + prog.m, dtype=np.int32)
-    sense[prog.n + np.flatnonzero(prog.l == prog.u)] = 5  # equality rows
-    return H, np.array(prog.q), A, bupper, blower, sense
+def daqp_form(prog: QuadraticProgram, form: DenseForm | None = None) -> tuple[np.ndarray, ...]:
+    """``(H, f, A, bupper, blower, sense)``: the ``n`` bounds first, then the rows of ``C``.
+
+    ``H`` and ``A`` are the dense form's (:mod:`qpcontrol.solvers.dense`, refilled for ``prog``; a new one
+    if none is given); the vectors are new writable arrays (DAQP takes writable buffers, the program is
+    read-only).  Infinite sides stay as they are: DAQP reads ``|b| >= 1e30`` as none.
+    """
+    form = DenseForm(prog) if form is None else form
+    n, m = prog.q.size, prog.l.size
+    sense = np.zeros(n + m, dtype=np.int32)
+    sense[n + np.flatnonzero(prog.l == prog.u)] = 5  # equality rows
+    return (form.H, np.array(prog.q), form.A, np.concatenate((prog.ub, prog.u)), np.concatenate((prog.lb, prog.l)),
+            sense)
 
 
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
     """Solve with DAQP (cold: see the comment at the call).
 
-    The dense ``H`` and ``A`` are kept in the session and refilled in place while the
+    The dense ``H`` and ``A`` of a small program are kept in the session and refilled in place while the
     sparsity pattern is unchanged (:mod:`qpcontrol.solvers.dense`).
     """
     daqp = _daqp()
@@ -57,18 +61,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     n, m = prog.q.size, prog.l.size
     sess = session if isinstance(session, dict) else {}
     form = dense_form(prog, sess.get("form"))
-    if form is None:
-        H, f, A, bupper, blower, sense = daqp_form(prog)
-    else:
-        H, A = form.H, form.A
-        # DAQP takes writable buffers (the program is read-only): the form's own, refilled
-        f, bupper, blower = form.buffers
-        np.copyto(f, prog.q)
-        np.concatenate((prog.ub, prog.u), out=bupper)
-        np.concatenate((prog.lb, prog.l), out=blower)  # infinite sides as they are: DAQP reads |b| >= 1e30 as none
-        sense = np.zeros(n + m, dtype=np.int32)
-        if m:
-            sense[n:][prog.l == prog.u] = 5  # equality rows
+    H, f, A, bupper, blower, sense = daqp_form(prog, form)
     # no primal warm start: DAQP's own start is faster on the small problems it serves (measured on the
     # Panda IK loop, 100 steps with active bounds: 3.8 us cold against 5.2 us from the previous point)
     t1 = time.perf_counter()

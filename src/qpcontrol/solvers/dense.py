@@ -39,9 +39,6 @@ class DenseForm:
         self.H = np.zeros(P.shape)
         self.A = np.zeros(C.shape)
         self._hpos, self._apos = _flat(P), _flat(C)
-        n, m = P.shape[0], C.shape[0]
-        #: writable vectors for a solver that takes ``q`` and the stacked sides (DAQP): ``(q, upper, lower)``
-        self.buffers = (np.zeros(n), np.zeros(n + m), np.zeros(n + m))
         self.fill(prog)
 
     def matches(self, prog: QuadraticProgram) -> bool:
