@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import qpcontrol as qc
+from qpcontrol.solvers.daqp_ import daqp_form
 
 daqp = pytest.importorskip("daqp")
 TOL = qc.solver_tolerance("daqp")
@@ -28,7 +29,7 @@ def test_infinite_sides_equal_daqps_own_infinity(rng):
 
 
 def test_the_adapter_leaves_the_program_and_daqps_inputs_as_they_were(rng):
-    """The session's buffers are refilled, never the program's arrays (read-only), and DAQP writes none."""
+    """The session's dense form is refilled, never the program's arrays (read-only), and DAQP writes none."""
     qp = qc.QP()
     x = qp.variable("x", 4, lb=-np.ones(4), ub=np.ones(4))
     t = qp.parameter("t", 4, 3 * rng.standard_normal(4))
@@ -43,10 +44,10 @@ def test_the_adapter_leaves_the_program_and_daqps_inputs_as_they_were(rng):
         for a, b in zip((prog.q, prog.l, prog.u, prog.lb, prog.ub), before):
             np.testing.assert_array_equal(a, b)
         form = sol.session["form"]
-        H, A = form.H.copy(), form.A.copy()
-        f, bu, bl = (b.copy() for b in form.buffers)
-        daqp.solve(form.H, *form.buffers[:1], form.A, form.buffers[1], form.buffers[2], np.zeros(5, dtype=np.int32))
-        for a, b in zip((form.H, form.A, *form.buffers), (H, A, f, bu, bl)):
+        inputs = daqp_form(prog, form)  # what the adapter hands DAQP
+        copies = [np.array(a) for a in inputs]
+        daqp.solve(*inputs)
+        for a, b in zip(inputs, copies):
             np.testing.assert_array_equal(a, b)
 
 
