@@ -17,6 +17,7 @@ dense group with constant weights and whose tape has no non-affine steps, up to
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 from typing import Any
@@ -92,6 +93,9 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     """
     import casadi as ca
 
+    # the loop's own replay: its caches of the last program and bound maps are not the live problem's (the two
+    # may be used from two threads); the pattern, the maps and the parameters' order are shared, never mutated
+    replay = copy.copy(replay)
     tape, cmap, base = replay.tape, replay.cmap, replay.base
     n = cmap.n
     on_tape = [p for p, _ in tape.params]
