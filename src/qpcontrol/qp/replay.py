@@ -312,7 +312,7 @@ class Replay:
         return prog
 
     def program_at(self, z: np.ndarray) -> QuadraticProgram:
-        """The program at the tape vector ``z`` (no non-affine steps, no parametric weight: :meth:`size`'s callers).
+        """The program at the tape vector ``z``, for a replay without non-affine steps or parametric weights.
 
         The numpy reference of a control loop's numbers (:mod:`qpcontrol.qp.lowering`); the replay's
         cache of the current program is left as it is.
