@@ -85,7 +85,6 @@ def objective_part(objective: QuadExpr, cmap: ColumnMap, cache: dict[int, Any]
 def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
     n = cmap.n
     C_blocks, lows, ups = [], [], []
-    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     maps: dict[str, ConstraintMap] = {}
     bound_entries: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]] = []
     nl_cons: list[tuple[Constraint, np.ndarray, np.ndarray]] = []
@@ -99,10 +98,7 @@ def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
         e = current(c.expr)
         if c.kind == "ineq" and is_selection(e):
             pos = cmap(e.cols[e.M.indices])
-            lo_x, hi_x = lo - e.const, hi - e.const
-            np.maximum.at(lb, pos, lo_x)
-            np.minimum.at(ub, pos, hi_x)
-            bound_entries.append((cname, pos, lo_x, hi_x, e.shape))
+            bound_entries.append((cname, pos, lo - e.const, hi - e.const, e.shape))
             continue
         pos = cmap(e.cols)
         C_blocks.append(sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)))
@@ -113,14 +109,32 @@ def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
     # rows have distinct columns already: stacking and one CSR->CSC pass, no sort of triplets
     C = sp.vstack(C_blocks, format="csr").tocsc() if C_blocks else sp.csc_matrix((0, n))
     C.sort_indices()
+    lb, ub, bound_maps = bound_sides(n, bound_entries)
+    maps.update(bound_maps)
+    return _Rows(C, _cat(lows), _cat(ups), lb, ub, maps, nl_cons)
+
+
+def bound_sides(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]]
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, ConstraintMap]]:
+    """``lb``, ``ub`` and the maps of the bound constraints ``(name, columns, lower, upper, shape)``, in order.
+
+    A column's ``lb`` is the largest lower side reaching it (``-inf`` if none), its ``ub`` the smallest
+    upper side; the side belongs to the first constraint attaining it (its multiplier is attributed to
+    that one only).  The one definition of the general compile and of the replay.
+    """
+    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+    for _, pos, lo_x, hi_x, _ in entries:
+        np.maximum.at(lb, pos, lo_x)
+        np.minimum.at(ub, pos, hi_x)
+    maps: dict[str, ConstraintMap] = {}
     owned_l, owned_u = np.zeros(n, bool), np.zeros(n, bool)
-    for cname, pos, lo_x, hi_x, shape in bound_entries:
+    for cname, pos, lo_x, hi_x, shape in entries:
         own_l = (lo_x == lb[pos]) & ~owned_l[pos]
         own_u = (hi_x == ub[pos]) & ~owned_u[pos]
         owned_l[pos[own_l]] = True
         owned_u[pos[own_u]] = True
         maps[cname] = ConstraintMap("bounds", pos, shape, own_l.astype(float), own_u.astype(float))
-    return _Rows(C, _cat(lows), _cat(ups), lb, ub, maps, nl_cons)
+    return lb, ub, maps
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name

@@ -34,10 +34,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import InputError
-from ..program import ConstraintMap, NonlinearProgram, QuadraticProgram
+from ..program import NonlinearProgram, QuadraticProgram
 from ..tolerances import EXACT
 from .affine_map import Aff, Tape
-from .assemble import assemble, objective_part
+from .assemble import assemble, bound_sides, objective_part
 from .constraints import Constraint
 from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
@@ -56,7 +56,7 @@ _LOG = logging.getLogger("qpcontrol")
 SMALL_BLOCK = 4096
 #: ... and the dense group only while the union of its columns is at most this wide
 SMALL_COLUMNS = 256
-#: the affine map y = A z + c (and the bound tables) are kept dense up to this many entries
+#: the affine map y = A z + c is kept dense up to this many entries
 DENSE_MAP = 1 << 16
 
 
@@ -244,21 +244,10 @@ class Replay:
             self.b_pos = np.concatenate([b[1] for b in bounds]).astype(np.int64)
             ends = np.cumsum([b[1].size for b in bounds])
             self.b_slices = [slice(int(e - b[1].size), int(e)) for e, b in zip(ends, bounds)]
-            self.b_which = np.repeat(np.arange(len(bounds)), [b[1].size for b in bounds])
-            # a dense (constraints x columns) table when small and no constraint repeats a column
-            self.b_table = len(bounds) * n <= DENSE_MAP and all(np.unique(b[1]).size == b[1].size for b in bounds)
-            if self.b_table:
-                self.b_cover = np.zeros((len(bounds), n), dtype=bool)
-                self.b_cover[self.b_which, self.b_pos] = True
-                self.b_cover = np.broadcast_to(self.b_cover, (2, len(bounds), n)).copy()
-                self.b_empty = np.full((2, len(bounds), n), -np.inf)
-                e = self.b_pos.size
-                self.b_index = (np.repeat([0, 1], e), np.tile(self.b_which, 2), np.tile(self.b_pos, 2))
-            # lower sides, then upper sides negated: one slice of y fills the table of _bounds
+            # lower sides, then upper sides negated: one slice of y
             both = out.add(Aff.concat([b[2] for b in bounds] + [b[3].scale(-1.0) for b in bounds]))
             e = int(self.b_pos.size)
             self.bounds = (slice(both.start, both.start + e), slice(both.start + e, both.stop), both)
-            self._owners: tuple[np.ndarray, dict[str, Any]] | None = None
 
     @staticmethod
     def _bound(tr: Tracer, b: Any, shape: tuple[int, ...], default: float) -> Aff:
@@ -420,45 +409,17 @@ class Replay:
         return "P"
 
     def _bounds(self, sides: np.ndarray) -> dict[str, Any]:
-        """``lb``, ``ub`` and the bound constraints' maps (the first constraint binding a side owns it).
+        """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_sides`).
 
         ``sides`` holds the lower sides of all bound constraints, then their upper sides negated.
         """
-        n, pos, which, k = self.cmap.n, self.b_pos, self.b_which, len(self.b_names)
-        e = pos.size
-        if self.b_table:  # both sides in one (2, constraints, columns) table: max down the constraints
-            T = self.b_empty.copy()  # -inf: no lower side / upper side given as -hi
-            side, cw, cp = self.b_index
-            T[side, cw, cp] = sides
-            best = T.max(axis=1)  # (2, n): lb and -ub
-            E = T == best[:, None, :]
-            E &= self.b_cover
-            if self._owners is not None and np.array_equal(E, self._owners[0]):
-                # the same constraints bind the same sides as last time: the same (immutable) maps
-                return {"lb": best[0], "ub": -best[1], "constraints": self._owners[1]}
-            own = E[side, cw, cp]
-            own &= cw == E.argmax(axis=1)[side, cp]  # the first constraint reaching the side owns it
-            out = self._bound_maps(best[0], -best[1], own[:e], own[e:])
-            self._owners = (E, out["constraints"])
-            return out
+        e = self.b_pos.size
         lo_x, hi_x = sides[:e], -sides[e:]
-        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
-        np.maximum.at(lb, pos, lo_x)
-        np.minimum.at(ub, pos, hi_x)
-        first_l, first_u = np.full(n, k), np.full(n, k)
-        cl, cu = lo_x == lb[pos], hi_x == ub[pos]
-        np.minimum.at(first_l, pos[cl], which[cl])
-        np.minimum.at(first_u, pos[cu], which[cu])
-        own_l = (lo_x == lb[pos]) & (which == first_l[pos])
-        own_u = (hi_x == ub[pos]) & (which == first_u[pos])
-        return self._bound_maps(lb, ub, own_l, own_u)
-
-    def _bound_maps(self, lb: np.ndarray, ub: np.ndarray, own_l: np.ndarray, own_u: np.ndarray) -> dict[str, Any]:
-        own_l, own_u = own_l.astype(float), own_u.astype(float)
-        maps = dict(self.base.constraints)
         pos = self.b_pos
-        for name, sl, shape in zip(self.b_names, self.b_slices, self.b_shapes):
-            maps[name] = ConstraintMap("bounds", pos[sl], shape, own_l[sl], own_u[sl])
+        lb, ub, bound_maps = bound_sides(self.cmap.n, [(name, pos[sl], lo_x[sl], hi_x[sl], shape) for name, sl, shape
+                                                       in zip(self.b_names, self.b_slices, self.b_shapes)])
+        maps = dict(self.base.constraints)
+        maps.update(bound_maps)
         return {"lb": lb, "ub": ub, "constraints": maps}
 
     def _check_against(self, base: QuadraticProgram) -> None:
