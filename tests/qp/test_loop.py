@@ -481,3 +481,36 @@ def test_a_child_forked_while_a_step_runs_can_step(rng):
     finally:
         loop._lock.release()
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_qp_solve_is_the_general_path_on_every_call(rng, solver, tmp_path):
+    """No counters: the 1st and the 100th solve take the same path, start no thread and write no file."""
+    import os
+
+    arm = Arm(rng)
+    qp = arm.build()
+    threads = threading.active_count()
+    paths = set()
+    for k in range(100):
+        qp.update(**arm.values(k))
+        sol = qp.solve(solver)
+        assert sol.is_optimal
+        paths.add(sol.path)
+    assert paths == {"general"}
+    assert threading.active_count() == threads
+    assert not os.path.exists(tmp_path / "cache")  # nothing compiled, nothing cached
+
+
+def test_a_nonlinear_program_cannot_loop():
+    import casadi as ca
+
+    from qpcontrol.qp import apply
+
+    qp = QP()
+    x = qp.variable("x", 2)
+    t = qp.parameter("t", 2, np.ones(2))
+    s = ca.SX.sym("s", 2)
+    qp.minimize(sqnorm(apply(ca.Function("f", [s], [ca.sin(s)]), x) - t))
+    with pytest.raises(UsageError, match="nonlinear program"):
+        qp.loop("daqp")
