@@ -410,3 +410,47 @@ def test_a_joint_with_equal_limits_is_fixed_exactly(rng):
     res = solve_hierarchical(levels_of(Js, ys), "daqp", limits=JointLimits(dq_min=lo, dq_max=hi), W=W, h=h)
     assert res.dq[2] == 0.25
     cvxpy_check(Js, ys, lo, hi, W, h, res.dq, get_solver("daqp").tolerance)
+
+
+# ---- issue 18: a soft inequality level answers on every solver; unknown options are refused ---------------------
+
+SOFT_TOP_SOLVERS = [s for s in ("clarabel", "piqp", "scs", "daqp", "osqp", "casadi:qpoases") if s in WITH_LIMITS]
+
+
+@pytest.mark.parametrize("outside", [False, True])
+@pytest.mark.parametrize("solver", SOFT_TOP_SOLVERS)
+def test_soft_limit_level_on_top_answers_on_every_solver(solver, outside):
+    """The Panda bench's limits as a soft level above the three tasks (issue 18: clarabel, piqp and scs reported
+    SolverFailed, scaled dual ~5e-4: the level is met at the start point, and every term of its QP vanishes at the
+    answer).  Checked level by level against cvxpy; ``outside``: a joint past its position limit, so that the box
+    excludes 0 and the level must move."""
+    from ...panda_bench_case import PandaBenchCase
+
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    if outside:
+        q[3] = case.robot.q_max[3] + 0.002
+    J, ys = case.tasks(q)
+    lim = HierarchyLevel(limits=case.limits, name="limits")
+    levels = [lim, HierarchyLevel(J=J[:3], target=ys[0]), HierarchyLevel(J=J[3:], target=ys[1]),
+              HierarchyLevel(J=np.eye(7), target=ys[2])]
+    res = solve_hierarchical(levels, solver, q=q, cascade=True)
+    tol = get_solver(solver).tolerance
+    G, g = lim.inequalities(7, q)
+    inf = np.full(7, np.inf)
+    cvxpy_check([None, J[:3], J[3:], np.eye(7)], [None, *ys], -inf, inf, np.eye(7), np.zeros(7), res.dq, tol,
+                soft={0: (G, g)})
+    assert res.levels[0].objective <= 10 * tol.atol  # the box can be met: zero slack
+
+
+@pytest.mark.parametrize("limited", [False, True])
+@pytest.mark.parametrize("solver", ["clarabel", "daqp", "osqp"])
+def test_unknown_option_is_refused_naming_it(rng, solver, limited):
+    """issue 18: solve_hierarchical(levels, "clarabel", not_an_option=3) ignored the option (level QPs without
+    constraints never hand it to the backend); refused before anything is solved, on every route."""
+    Js, ys, q, limits, W, h = limited_case(rng)
+    kw = dict(limits=limits, q=q) if limited else {}
+    with pytest.raises(InputError, match="not_an_option"):
+        solve_hierarchical(levels_of(Js, ys), solver, not_an_option=3, **kw)
+    ok = solve_hierarchical(levels_of(Js, ys), solver, **kw)  # and a valid call after it answers
+    assert ok.dq.shape == (6,)

@@ -62,17 +62,20 @@ the tests check that on every solver.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import logging
+from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..._validation import as_matrix, as_scalar, as_symmetric, as_vector
-from ...exceptions import DimensionError, InfeasibleProblem, InputError, SolverCapabilityError
-from ...qp import QP
+from ..._validation import as_scalar, as_symmetric, as_vector
+from ...exceptions import DimensionError, InfeasibleProblem, InputError, QPControlError, SolverCapabilityError
+from ...qp import QP, sqnorm
 from ...solvers import get_solver
 from ...tolerances import EXACT
+from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
+from ._hier_types import HierarchicalSolution, HierarchyLevel, LevelOutcome
 from ._hier_levels import (
     LevelCache, LevelQP, default_cache, moving_rows, restrict, row_space, solve_level, strongly_active,
 )
@@ -82,148 +85,12 @@ __all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "LevelCache
            "build_prioritized_ik_qp"]
 
 F64 = NDArray[np.float64]
-
-
-@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
-class HierarchyLevel:
-    r"""One priority level: an equality task, a (soft) inequality task, or both.
-
-    Attributes
-    ----------
-    J : array_like, shape (d, n), optional
-        Task Jacobian; the level minimises :math:`\|J\dot q - \text{target}\|^2_{\text{weight}}`.
-    target : array_like, shape (d,), optional
-        Desired task velocity :math:`\dot y` (required with ``J``).
-    weight : array_like, shape (d, d), optional
-        Symmetric positive definite metric of the task error (default :math:`I_d`).
-    G, g : array_like, shapes (k, n) and (k,), optional
-        Inequality task :math:`G\dot q \le g`, met if possible, otherwise with the
-        least squared violation given the levels above.
-    limits : JointLimits, optional
-        A joint-limit box as this level's inequality task (needs ``q`` in
-        :func:`solve_hierarchical` if it has position limits).
-    name : str
-        Label used in results and error messages (default ``"level <k>"``).
-    """
-
-    J: Any = None
-    target: Any = None
-    weight: Any = None
-    G: Any = None
-    g: Any = None
-    limits: JointLimits | None = None
-    name: str = ""
-
-    def __post_init__(self) -> None:
-        label = self.name or "level"
-        if (self.J is None) != (self.target is None):
-            raise InputError(f"{label}: `J` and `target` must be given together")
-        if (self.G is None) != (self.g is None):
-            raise InputError(f"{label}: `G` and `g` must be given together")
-        if self.J is None and self.G is None and self.limits is None:
-            raise InputError(f"{label}: a level needs a task (`J`, `target`), an inequality (`G`, `g`) or `limits`")
-        if self.limits is not None and not isinstance(self.limits, JointLimits):
-            raise InputError(f"{label}: `limits` must be a JointLimits; got {type(self.limits).__name__}")
-        if self.J is not None:
-            J = as_matrix(self.J, f"{label}.J")
-            if J.shape[0] == 0:
-                raise InputError(f"`{label}.J` must have at least one row; got shape {J.shape}")
-            y = as_vector(self.target, f"{label}.target", J.shape[0])
-            M = np.eye(J.shape[0]) if self.weight is None else as_symmetric(self.weight, f"{label}.weight",
-                                                                           J.shape[0], definite="pd")
-            for k, v in (("J", J), ("target", y), ("weight", M)):
-                v.setflags(write=False)
-                object.__setattr__(self, k, v)
-        elif self.weight is not None:
-            raise InputError(f"{label}: `weight` needs a task `J`")
-        if self.G is not None:
-            G = as_matrix(self.G, f"{label}.G")
-            g = as_vector(self.g, f"{label}.g", G.shape[0])
-            for k, v in (("G", G), ("g", g)):
-                v.setflags(write=False)
-                object.__setattr__(self, k, v)
-
-    @property
-    def n(self) -> int | None:
-        """Number of joints the level's matrices have (``None`` if it only has ``limits``)."""
-        for M in (self.J, self.G):
-            if M is not None:
-                return int(M.shape[1])
-        return None
-
-    def inequalities(self, n: int, q: F64 | None) -> tuple[F64, F64]:
-        r"""The level's soft inequality rows :math:`(G, g)`, the joint box's finite sides included."""
-        Gs, gs = [], []
-        if self.G is not None:
-            Gs.append(self.G)
-            gs.append(self.g)
-        if self.limits is not None:
-            lo, hi = self.limits.box(n, q)
-            I = np.eye(n)
-            up, dn = np.isfinite(hi), np.isfinite(lo)
-            Gs += [I[up], -I[dn]]
-            gs += [hi[up], -lo[dn]]
-        if not Gs:
-            return np.zeros((0, n)), np.zeros(0)
-        return np.vstack(Gs), np.concatenate(gs)
-
-
-@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
-class LevelOutcome:
-    r"""What one level achieved.
-
-    Attributes
-    ----------
-    name : str
-    status : str
-        ``"optimal"`` (its QP was solved and certified), or ``"no_freedom"``
-        (nothing left to choose: the level's error was evaluated, no QP solved).
-    objective : float
-        Optimal value :math:`\|J\dot q - \dot y\|^2_M + \|w\|^2` (final level: :math:`\|\dot q - h\|_W`).
-    error : ndarray or None
-        Optimal task error :math:`J\dot q^* - \dot y` (``None`` without a task).
-    slack : ndarray or None
-        Optimal slack :math:`w^* \ge 0` of the inequality rows (``None`` without any).
-    freedom : int
-        Dimension of the null space the level could still move in.
-    solver : str
-    iterations : int or None
-    """
-
-    name: str
-    status: str
-    objective: float
-    error: F64 | None
-    slack: F64 | None
-    freedom: int
-    solver: str = ""
-    iterations: int | None = None
-
-
-@dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
-class HierarchicalSolution:
-    r"""The result of :func:`solve_hierarchical`.
-
-    Attributes
-    ----------
-    dq : ndarray, shape (n,)
-        The lexicographic optimum.
-    levels : tuple of LevelOutcome
-        One per level, highest priority first.
-    final : LevelOutcome
-        The last level, :math:`\min \|\dot q - h\|_W` over the optimal set.
-    ranks : tuple of int
-        Number of null-space directions each level's task controlled (0 for a task with no freedom left).
-    """
-
-    dq: F64
-    levels: tuple[LevelOutcome, ...]
-    final: LevelOutcome
-    ranks: tuple[int, ...] = field(default=())
+_LOG = logging.getLogger("qpcontrol")
 
 
 
-def _level_data(levels: Sequence[HierarchyLevel], n: int, q: F64 | None) -> list[tuple[F64, F64]]:
+def level_inequalities(levels: Sequence[HierarchyLevel], n: int, q: F64 | None) -> list[tuple[F64, F64]]:
+    """Each level's soft inequality rows ``(G, g)`` (its own and its joint box's); joint counts checked."""
     out = []
     for k, lev in enumerate(levels):
         label = lev.name or f"level {k + 1}"
@@ -234,8 +101,9 @@ def _level_data(levels: Sequence[HierarchyLevel], n: int, q: F64 | None) -> list
     return out
 
 
-def _validate(levels: Sequence[HierarchyLevel], limits: JointLimits | None, q: Any, W: Any, h: Any,
-              n: int | None = None) -> tuple[list[HierarchyLevel], int, F64 | None, F64, F64, F64, F64]:
+def validate_levels(levels: Sequence[HierarchyLevel], limits: JointLimits | None, q: Any, W: Any, h: Any,
+                    n: int | None = None) -> tuple[list[HierarchyLevel], int, F64 | None, F64, F64, F64, F64]:
+    """``(levels, n, q, W, h, lo, hi)`` checked and with their defaults; the hard box at ``q``."""
     levels = list(levels)
     if not levels:
         raise InputError("`levels` must contain at least one HierarchyLevel; got an empty sequence")
@@ -261,6 +129,15 @@ def _box_rows(n: int, lo: F64, hi: F64, free: NDArray[np.bool_]) -> tuple[F64, F
     r"""The hard box on the free joints with a finite side as rows :math:`lo \le G\dot q \le hi`."""
     sel = free & (np.isfinite(lo) | np.isfinite(hi))
     return np.eye(n)[sel], lo[sel], hi[sel]
+
+
+def _met_at(x: F64, G: F64, g: F64, Gh: F64, ghl: F64, ghu: F64, atol: float) -> bool:
+    """True if ``x`` meets the rows ``G x <= g`` and the hard rows ``ghl <= Gh x <= ghu`` (to ``atol``, relative)."""
+    if np.any(G @ x - g > atol * np.maximum(1.0, np.abs(g))):
+        return False
+    a = Gh @ x
+    return not (np.any(a - ghu > atol * np.maximum(1.0, np.abs(ghu)))
+                or np.any(ghl - a > atol * np.maximum(1.0, np.abs(ghl))))
 
 
 def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n: int, lo: F64, hi: F64, Wm: F64,
@@ -290,7 +167,13 @@ def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n:
         rows = moving_rows(Gh, ghl, ghu, base, Z, r, anchored)
         status, iters, w_opt = "no_freedom", None, None
         fixed: list[F64] = []
-        if nz and (has_g or ((rows["G1"].shape[0] or rows["G2"].shape[0]) and seen.shape[1])):
+        if J is None and has_g and _met_at(base, Gk, gk, Gh, ghl, ghu, tier.atol):
+            # an inequality level already met at the point of the levels above: its optimum (zero slack) is
+            # that point, no QP.  Solved as one, every term of its QP vanishes at the answer (q = 0, w = 0,
+            # u ~ 0 for a box containing 0), and the certificate's relative dual scale (~1e-11) turned round-off
+            # into 'inaccurate' on clarabel, piqp and scs (issue 18)
+            status, w_opt = "optimal", np.maximum(Gk @ base - gk, 0.0)
+        elif nz and (has_g or ((rows["G1"].shape[0] or rows["G2"].shape[0]) and seen.shape[1])):
             lq = cache.get(Jt @ Z, yt - Jt @ base, Gk @ Z, gk - Gk @ base, rows["G1"], rows["g1"], rows["G2"],
                            rows["l2"], rows["u2"])
             u, w, z1, z2, status, iters = solve_level(lq, solver, options, label)
@@ -349,13 +232,18 @@ def solve_hierarchical(
     h: ArrayLike | None = None,
     rcond: float | None = None,
     cache: LevelCache | None = None,
+    cascade: bool = False,
     **options: Any,
 ) -> HierarchicalSolution:
     r"""Solve the lexicographic sequence of QPs (module docstring) with one backend.
 
-    The level QPs are built once per size and re-solved on later calls
-    (:mod:`qpcontrol.laws.ik._hier_levels`): a control loop that calls this
-    every step with the same task shapes updates and warm-starts them.
+    With ``solver="daqp"`` the whole hierarchy is first solved in one call of
+    DAQP's hierarchical mode and its answer certified level by level
+    (:mod:`qpcontrol.laws.ik._hier_daqp`); where it is not certified, the
+    cascade answers and ``path`` says why.  Every other solver, and
+    ``cascade=True``, answers by the cascade: one QP per level, built once per
+    size and re-solved on later calls (:mod:`qpcontrol.laws.ik._hier_levels`).
+    A control loop is better served by :func:`hierarchical_loop`, built once.
 
     Parameters
     ----------
@@ -379,17 +267,21 @@ def solve_hierarchical(
         every call in that thread; pass ``LevelCache()`` for a private one).  A
         cache holds solver sessions: never share one between threads that solve
         at the same time.
+    cascade : bool
+        Answer by the cascade of level QPs even on ``"daqp"`` (the reference route).
     **options
-        Passed to the solver.
+        Passed to the solver (with ``"daqp"``, to its hierarchical call too).  Unknown names raise
+        :class:`~qpcontrol.exceptions.InputError` before anything is solved.
 
     Returns
     -------
     HierarchicalSolution
+        ``path`` names the route that answered.
 
     Raises
     ------
     InputError, DimensionError, NonConvexError
-        Empty or malformed levels, mismatched joint counts, a bad ``W``/``h``/``q``.
+        Empty or malformed levels, mismatched joint counts, a bad ``W``/``h``/``q``, an unknown option.
     SolverNotAvailable, SolverCapabilityError
         Unknown solver, or one that cannot take the levels' QPs.
     InfeasibleProblem
@@ -402,25 +294,96 @@ def solve_hierarchical(
     Without inequalities this is eqs. (93)–(94) of the seed notes; see
     docs/errata.md E19–E21.
     """
-    levels, n, qv, Wm, hv, lo, hi = _validate(levels, limits, q, W, h)
-    r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")
-    if not 0.0 <= r < 1.0:
-        raise InputError(f"`rcond` must lie in [0, 1); got {rcond!r}")
+    levels, n, qv, Wm, hv, lo, hi = validate_levels(levels, limits, q, W, h)
+    r = rank_rtol(rcond)
     if cache is not None and not isinstance(cache, LevelCache):
         raise InputError(f"`cache` must be a LevelCache; got {type(cache).__name__}")
-    ineq = _level_data(levels, n, qv)
+    ineq = level_inequalities(levels, n, qv)
+    info = check_capability(solver, limits, ineq)
+    empty = np.flatnonzero(lo > hi)
+    if empty.size:
+        raise InfeasibleProblem(f"`limits` admit no joint velocity for joints {empty.tolist()} (lo > hi)",
+                                status="infeasible")
+    check_options(solver, options)
+    reason = ""
+    if solver == "daqp" and not cascade:
+        data = level_records(levels, ineq)
+        boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+        plan = DaqpHierarchy(n, [(d.A.shape[0], d.G.shape[0]) for d in data], boxed, Wm, np.linalg.inv(Wm))
+        sol, reason = daqp_solution(plan, data, lo, hi, hv, {**info.defaults, **options}, info.tolerance.atol, r)
+        if sol is not None:
+            return sol
+        _LOG.debug("solve_hierarchical: DAQP's hierarchy not certified (%s); the cascade answers", reason)
+    sol = _lexicographic(levels, ineq, n, lo, hi, Wm, hv, solver, dict(options), r,
+                         default_cache() if cache is None else cache)
+    return replace(sol, path=f"hierarchical:cascade(fallback: {reason})") if reason else sol
+
+
+def check_capability(solver: str, limits: JointLimits | None, ineq: list[tuple[F64, F64]]) -> Any:
+    """The solver's registry entry, if it can take these levels' QPs; else :class:`SolverCapabilityError`."""
     info = get_solver(solver)
     if (limits is not None or any(G.shape[0] for G, _ in ineq)) and not (
             info.can("inequality") and info.can("semidefinite")):
         raise SolverCapabilityError(
             f"solver {solver!r} cannot take these levels: with inequalities each level's QP has a positive "
             "semidefinite Hessian, which needs the 'inequality' and 'semidefinite' capabilities")
-    empty = np.flatnonzero(lo > hi)
-    if empty.size:
-        raise InfeasibleProblem(f"`limits` admit no joint velocity for joints {empty.tolist()} (lo > hi)",
-                                status="infeasible")
-    return _lexicographic(levels, ineq, n, lo, hi, Wm, hv, solver, dict(options), r,
-                          default_cache() if cache is None else cache)
+    return info
+
+
+def rank_rtol(rcond: Any) -> float:
+    """The relative rank tolerance ``rcond`` checked (default ``EXACT.rtol``)."""
+    r = EXACT.rtol if rcond is None else as_scalar(rcond, "rcond")
+    if not 0.0 <= r < 1.0:
+        raise InputError(f"`rcond` must lie in [0, 1); got {rcond!r}")
+    return r
+
+
+def level_records(levels: Sequence[HierarchyLevel], ineq: list[tuple[F64, F64]]) -> list[LevelData]:
+    r"""The validated levels as :class:`LevelData`: tasks whitened by their metric (:math:`A = L^\top J`)."""
+    out = []
+    for k, (lev, (G, g)) in enumerate(zip(levels, ineq)):
+        n = G.shape[1]
+        if lev.J is not None:
+            Lt = np.linalg.cholesky(lev.weight).T
+            A, b = Lt @ lev.J, Lt @ lev.target
+        else:
+            A, b = np.zeros((0, n)), np.zeros(0)
+        out.append(LevelData(A, b, G, g, lev.name or f"level {k + 1}", lev.J, lev.target))
+    return out
+
+
+_CHECKED: dict[tuple[str, str], None] = {}
+
+
+def check_options(solver: str, options: dict[str, Any]) -> None:
+    """Raise :class:`InputError` for options ``solver`` does not take, by the general path's own check.
+
+    A level QP without constraints, or a hierarchy with no freedom left, may
+    never hand the options to the backend (qpsolvers' unconstrained path
+    ignores them): a one-variable QP with one inequality row is solved with
+    them once, and its :class:`InputError` re-raised naming the option.  A set
+    that passed is remembered (by solver and ``repr``), so the check costs a
+    solve only the first time.
+    """
+    if not options:
+        return
+    key = (solver, repr(sorted(options.items())))
+    if key in _CHECKED:
+        return
+    probe = QP()
+    x = probe.variable("x", 1)
+    probe.minimize(sqnorm(x - 1.0))
+    probe.subject_to(x <= 0.0)
+    try:
+        probe.solve(solver, **options)
+    except InputError as exc:
+        raise InputError(f"solve_hierarchical: invalid option(s) {sorted(options)} for solver {solver!r}: {exc}"
+                         ) from exc
+    except QPControlError:  # a valid option may still make the probe fail (iter_limit=0): not our question
+        pass
+    if len(_CHECKED) > 256:
+        _CHECKED.clear()
+    _CHECKED[key] = None
 
 
 def build_prioritized_ik_qp(
@@ -449,8 +412,8 @@ def build_prioritized_ik_qp(
     -----
     Level 1 of eqs. (93)–(94) of the seed notes (with limits).
     """
-    levels, n, qv, _, _, lo, hi = _validate(levels, limits, q, None, None)
-    (G1, g1), = _level_data(levels[:1], n, qv)
+    levels, n, qv, _, _, lo, hi = validate_levels(levels, limits, q, None, None)
+    (G1, g1), = level_inequalities(levels[:1], n, qv)
     lev = levels[0]
     if lev.J is not None:
         Lt = np.linalg.cholesky(lev.weight).T

@@ -1,0 +1,406 @@
+r"""The strict-priority step in one DAQP call, certified level by level, for :func:`solve_hierarchical`.
+
+**What DAQP 0.11's hierarchical mode solves** (read from its source,
+``src/hierarchical.c`` and ``src/factorization.c``, and measured here).
+``daqp.solve(H, f, A, bupper, blower, sense, break_points=bp)`` with ``H``
+positive definite (``H=None`` means an LP, handled by DAQP's proximal method,
+which refuses a hierarchy: exit flag −8) and ``bp = [m_0, e_1, ..., e_p]``:
+the constraints before ``m_0`` (the simple bounds first) are hard, level
+:math:`i` is rows ``e_{i-1} .. e_i - 1``.  Level by level it solves the
+least-distance problem :math:`\min \tfrac12\|v\|^2 + \tfrac1{2\rho}\|\hat s\|^2`
+(:math:`v` the whitened :math:`x`, :math:`\rho` = ``rho_soft``) with the
+level's rows softened, then fixes the level's bounds to the attained slack.
+Two consequences decide how it can be used here:
+
+* a level's slack is measured on **row-normalised** constraints
+  (``daqp_normalize_M``): DAQP minimises
+  :math:`\sum_i (a_i^\top x - b_i)^2 / \|a_i\|^2_{H^{-1}}`, the squared
+  :math:`H`-distances to the rows' hyperplanes, not the task's least squares
+  :math:`\|J x - \dot y\|^2_M` (two rows ``2 x_1 = 2`` and ``x_1 = 0`` in one
+  level: DAQP answers :math:`x_1 = 1/2`, the least squares :math:`4/5`).  An
+  equality task is therefore handed to DAQP rotated by an orthogonal
+  :math:`Q` that makes its rows' :math:`H^{-1}`-norms equal
+  (:func:`equal_norm_rows`): :math:`\|Q(Jx - \dot y)\| = \|Jx - \dot y\|`,
+  and the normalisation becomes one common factor.  Inequality rows cannot be
+  rotated; where such rows are violated at the optimum with unequal norms the
+  answer can differ from the lexicographic one, and the certificate below
+  refuses it;
+* each level is solved only to :math:`O(\rho)` (the objective ``H, f`` is in
+  every level's problem with weight :math:`\rho`): ``rho_soft`` is set to
+  :data:`RHO_SOFT`.
+
+**The certificate** (:func:`certify`): given the returned :math:`x`, for each
+level :math:`k` (highest first, then the final :math:`\min\|x - h\|^2_W`) the
+level's optimality over :math:`S_{k-1}` is checked by its KKT conditions.
+:math:`S_{k-1}` is described by :math:`x`'s own values: the task rows of the
+levels above as equalities :math:`J_j x' = J_j x`, their rows violated at
+:math:`x` as equalities, their other rows and the hard box as inequalities
+(those active at :math:`x` with multipliers :math:`\mu \ge 0`).  By induction
+this is exact: level 1's KKT makes :math:`x` optimal for level 1, so its
+values are the unique optimal ones and :math:`S_1` is the set described, and
+so on down.  With :math:`Z` an orthonormal basis of the equalities' null
+space, level :math:`k`'s gradient :math:`g_k` must satisfy
+:math:`\min_{\mu \ge 0} \|Z^\top(g_k + N\mu)\| \le \text{tol}` (:math:`N` the
+outward normals of the active inequality rows, a non-negative least squares
+problem); a row whose multiplier is positive is active on the whole optimal
+set (complementary slackness) and joins the equalities below.  Any failure
+(DAQP's exit flag, a violated hard bound, a level not certified) is reported
+with its reason, and :func:`solve_hierarchical` answers by the cascade.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg.lapack import dgeqp3 as _dgeqp3, dorgqr as _dorgqr, dtrtrs as _dtrtrs
+
+from ._hier_types import HierarchicalSolution, LevelOutcome
+
+__all__ = ["RHO_SOFT", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows", "daqp_hierarchy",
+           "certify", "fast_step", "daqp_solution"]
+
+F64 = NDArray[np.float64]
+
+#: DAQP's soft-constraint weight in the hierarchy: a level is solved to O(rho).  Measured on 120 random
+#: hierarchies (tests/laws/ik/test_hierarchical_daqp.py's generator) against the brute-force solve: 1e-6 to 1e-8
+#: certify the same 101 with errors <= 6e-9; from 1e-10 down DAQP's singularity test starts refusing dependent
+#: soft rows (exit flag 3, a level unsolved): 99 at 1e-10, 34 at 1e-14
+RHO_SOFT = 1e-8
+#: DAQP's exit flags that mean "solved" (2: some soft constraint violated, the normal case of a hierarchy)
+_DAQP_OK = (1, 2)
+
+
+#: ``HierarchicalSolution.path`` of a certified answer of DAQP's hierarchical mode
+PATH = "hierarchical:daqp"
+
+
+@dataclass(frozen=True, eq=False)
+class LevelData:
+    r"""One level on validated data: the whitened task :math:`\|A x - b\|^2` and the soft rows :math:`G x \le g`.
+
+    ``J``, ``y``: the task as given (``A = L^T J``, ``b = L^T y``), for the reported error; ``None`` without one.
+    """
+
+    A: F64  # (d, n): L' J, the task whitened by its metric M = L L'
+    b: F64  # (d,)
+    G: F64  # (s, n)
+    g: F64  # (s,)
+    name: str
+    J: F64 | None = None
+    y: F64 | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class HierCertificate:
+    """The outcome of :func:`certify`: certified or not (with the reason), and what each level achieved."""
+
+    ok: bool
+    reason: str
+    freedom: tuple[int, ...]  # null-space dimension each level (and the final one) could move in
+    ranks: tuple[int, ...]  # directions each level's task controlled
+    final_freedom: int
+
+
+def equal_norm_rows(B: F64, b: F64, Winv: F64 | None) -> tuple[F64, F64]:
+    r"""``(Q B, Q b)`` with :math:`Q` orthogonal and the rows of :math:`QB` of equal :math:`W^{-1}`-norm.
+
+    :math:`S = B W^{-1} B^\top` (``Winv=None``: :math:`W = I`) has diagonal
+    :math:`\mathrm{diag}(Q S Q^\top)` constant (its mean,
+    :math:`\mathrm{tr}\,S/d`), which at most :math:`d - 1` plane rotations
+    reach (the constructive Schur–Horn step: a rotation in the plane of an
+    entry below the mean and one above sets the first to the mean, the trace
+    is kept).  Least squares are invariant: :math:`\|Q(Bx - b)\| = \|Bx - b\|`.
+    The rotations act on the small :math:`S` in Python floats (a few dozen
+    flops; numpy calls on 3 x 3 arrays cost more than the arithmetic).
+    """
+    d = B.shape[0]
+    if d < 2:
+        return B, b
+    S = (B @ B.T if Winv is None else B @ Winv @ B.T).tolist()
+    D = [S[i][i] for i in range(d)]
+    mu = sum(D) / d
+    eps = 1e-15 * mu
+    if max(D) - min(D) <= eps:
+        return B, b
+    Q = [[1.0 if i == j else 0.0 for j in range(d)] for i in range(d)]
+    for _ in range(d - 1):
+        i = min(range(d), key=D.__getitem__)
+        j = max(range(d), key=D.__getitem__)
+        a, c, sij = D[i], D[j], S[i][j]
+        if c - mu <= eps or mu - a <= eps:
+            break
+        t = (sij + math.sqrt(sij * sij + (c - mu) * (mu - a))) / (c - mu)  # root of (c-mu)t^2 - 2 s t + (a-mu)
+        cs = 1.0 / math.sqrt(1.0 + t * t)
+        sn = t * cs
+        for M in (S, Q):  # rows i, j <- G (rows i, j), G = [[cs, -sn], [sn, cs]]
+            ri, rj = M[i], M[j]
+            M[i] = [cs * u - sn * v for u, v in zip(ri, rj)]
+            M[j] = [sn * u + cs * v for u, v in zip(ri, rj)]
+        for row in S:  # columns i, j <- (columns i, j) G'
+            u, v = row[i], row[j]
+            row[i], row[j] = cs * u - sn * v, sn * u + cs * v
+        D = [S[k][k] for k in range(d)]
+    Qa = np.array(Q)
+    return Qa @ B, Qa @ b
+
+
+class DaqpHierarchy:
+    """DAQP's arrays for one structure (joints, level sizes, box or not, ``W``), allocated once, refilled per solve.
+
+    ``bp = [m_0, e_1, ..., e_p]`` (module docstring): the ``n`` simple bounds (if any) are the hard part.
+    """
+
+    def __init__(self, n: int, sizes: Sequence[tuple[int, int]], boxed: bool, W: F64, Winv: F64):
+        self.n, self.sizes, self.boxed = n, tuple(sizes), boxed
+        self.W, self.winv = W, None if bool(np.array_equal(W, np.eye(n))) else Winv
+        ms = n if boxed else 0
+        m = sum(d + s for d, s in sizes)
+        self.A = np.zeros((m, n))
+        self.bupper, self.blower = np.full(ms + m, np.inf), np.full(ms + m, -np.inf)
+        self.sense = np.zeros(ms + m, dtype=np.intc)
+        bp, end, self.slices = [ms], ms, []
+        for d, s in sizes:
+            self.slices.append((end - ms, end - ms + d, end - ms + d + s))
+            end += d + s
+            bp.append(end)
+        self.bp = np.array(bp, dtype=np.intc)
+        self.ms = ms
+        self._h = np.zeros(n)
+        self._f = np.zeros(n)
+
+    def solve(self, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, settings: dict[str, Any],
+              rotate: bool = True) -> tuple[F64, int, int]:
+        """One ``daqp.solve`` of the whole hierarchy: ``(x, exit flag, iterations)``.
+
+        ``rotate=False`` hands the tasks over as they are: right wherever every level with unequal row norms is
+        attained (zero error), where the rows' weights do not matter (module docstring).
+        """
+        import daqp
+
+        n, ms, A, bu, bl = self.n, self.ms, self.A, self.bupper, self.blower
+        for lev, (r0, r1, r2) in zip(levels, self.slices):
+            if r1 > r0:
+                B, c = equal_norm_rows(lev.A, lev.b, self.winv) if rotate else (lev.A, lev.b)
+                A[r0:r1] = B
+                bu[ms + r0:ms + r1] = c
+                bl[ms + r0:ms + r1] = c
+            if r2 > r1:
+                A[r1:r2] = lev.G
+                bu[ms + r1:ms + r2] = lev.g
+        fixed = None
+        if ms:
+            bu[:n] = hi
+            bl[:n] = lo
+            eq = lo == hi
+            if eq.any():
+                fixed = eq & np.isfinite(lo)
+            self.sense[:n] = 0 if fixed is None else np.where(fixed, 5, 0)  # a fixed joint: a hard equality
+        if not np.array_equal(h, self._h):
+            self._h[:] = h
+            self._f[:] = -(self.W @ h)
+        x, _, flag, info = daqp.solve(self.W, self._f, A, bu, bl, self.sense, break_points=self.bp,
+                                      **{"rho_soft": RHO_SOFT, "eps_prox": 0.0, **settings})
+        if ms:
+            # DAQP meets a simple bound to about 1e-7 in a hierarchy (measured on the Panda bench, primal_tol 1e-10):
+            # the point is put back on the box (the certificate then judges the projected point); a fixed joint
+            # is exactly its value
+            np.clip(x, lo, hi, out=x)
+        return x, int(flag), int(info["iterations"])
+
+
+def daqp_hierarchy(levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, Winv: F64, h: F64,
+                   settings: dict[str, Any]) -> tuple[F64, int, int]:
+    """One ``daqp.solve`` of the whole hierarchy on a fresh :class:`DaqpHierarchy`."""
+    boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+    plan = DaqpHierarchy(W.shape[0], [(lev.A.shape[0], lev.G.shape[0]) for lev in levels], boxed, W, Winv)
+    return plan.solve(levels, lo, hi, h, settings)
+
+
+def _rrqr(B: F64, scale: float, rcond: float) -> tuple[int, F64, F64, NDArray[np.int32]]:
+    r"""Rank-revealing QR of ``B`` (f, m): ``(rank, Q (f, f) orthogonal, R, pivots)``, :math:`B P = Q R`.
+
+    LAPACK's column-pivoted Householder QR (``dgeqp3``, then ``dorgqr`` for
+    the complete :math:`Q`), called directly: on these sizes numpy's
+    ``svd``/``qr`` spend most of their 20–70 µs outside LAPACK.  The rank
+    counts the :math:`|R_{ii}|` above ``rcond * scale`` (pivoting orders them
+    decreasingly); the first ``rank`` columns of :math:`Q` span the range.
+    """
+    f, m = B.shape
+    if m < f:  # zero columns: identity reflectors, pivoted last; dorgqr then gives the complete Q
+        work = np.zeros((f, f))
+        work[:, :m] = B
+    else:
+        work = B
+    qr, piv, tau, _, _ = _dgeqp3(work)
+    t = rcond * scale
+    rank = 0
+    if scale > 0:
+        for i in range(min(f, m)):
+            if abs(qr[i, i]) <= t:
+                break
+            rank += 1
+    Q = _dorgqr(qr[:, :f], tau[:f])[0]
+    return rank, Q, qr, piv - 1
+
+
+def _split(M: F64, scale: float, rcond: float) -> tuple[int, F64]:
+    """Rank of ``M`` and an orthonormal basis of its null space (relative tolerance on ``scale``)."""
+    rank, Q, _, _ = _rrqr(M.T, scale, rcond)
+    return rank, Q[:, rank:]
+
+
+def _nnls_residual(gz: F64, C: F64) -> tuple[float, F64]:
+    r""":math:`\min_{\mu\ge0}\|g_z + C\mu\|` and its :math:`\mu` (a basic least squares first, NNLS if a sign is wrong)."""
+    m = C.shape[1]
+    if m == 0:
+        return _norm(gz), np.zeros(0)
+    rank, Q, R, piv = _rrqr(C, _norm(C), 1e-12)
+    c = Q.T @ gz
+    mu = np.zeros(m)
+    if rank:
+        mu[piv[:rank]] = _dtrtrs(R[:rank, :rank], -c[:rank])[0]
+    if mu.min() >= 0.0:
+        return _norm(c[rank:]), mu
+    from scipy.optimize import nnls
+
+    mu = nnls(C, -gz)[0]
+    return _norm(gz + C @ mu), mu
+
+
+def _norm(a: F64) -> float:
+    """Frobenius / Euclidean norm (one dot product: cheaper than ``numpy.linalg.norm`` on small arrays)."""
+    f = a if a.ndim == 1 else a.ravel()
+    return math.sqrt(f @ f)
+
+
+def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F64, tol: float,
+            rcond: float) -> HierCertificate:
+    """Check that ``x`` is the lexicographic optimum, level by level (module docstring).
+
+    Rank decisions use ``rcond`` times the Frobenius norm of the level's task
+    (an upper bound of its spectral norm, so never a smaller threshold).
+    """
+    n = x.size
+    sx = np.maximum(1.0, np.abs(x))
+    freedom: list[int] = []
+    ranks: list[int] = []
+
+    def fail(why: str) -> HierCertificate:
+        return HierCertificate(False, why, tuple(freedom), tuple(ranks), 0)
+
+    tx = tol * sx
+    if (x > hi + tx).any() or (x < lo - tx).any():
+        return fail("a hard joint limit is violated")
+    # a row counts as active within the tier of its side (DAQP meets an active side to its primal_tol); a row a
+    # little further in is inactive, and if it should have been active the dual residual says so: never the
+    # other way round (a multiplier on a row that is not active would break complementarity)
+    at_hi, at_lo = hi - x <= tx, x - lo <= tx
+    normals = []  # outward normals of the active inequality rows, multipliers >= 0
+    Z = None  # the identity until a level restricts it (no product with I)
+    if at_hi.any() or at_lo.any():
+        fixed = at_hi & at_lo & (lo == hi)
+        if fixed.any():
+            Z = np.eye(n)[:, ~fixed]
+            at_hi, at_lo = at_hi & ~fixed, at_lo & ~fixed
+        I = np.eye(n)
+        normals = [I[at_hi], -I[at_lo]]
+    pinned: list[F64] = []  # for the report only: rows pinned by a positive multiplier (the cascade's freedom)
+    for lev in [*levels, None]:
+        if lev is None:
+            e = x - h
+            grad, label = W @ e, "final level (min ||dq - h||_W)"
+            scale = _norm(W) * (_norm(x) + _norm(h))
+        else:
+            r = lev.A @ x - lev.b
+            grad = lev.A.T @ r
+            scale = _norm(lev.A) * (_norm(r) + _norm(lev.b))
+            if lev.G.shape[0]:
+                v = lev.G @ x - lev.g
+                w = np.maximum(v, 0.0)
+                grad = grad + lev.G.T @ w
+                scale += _norm(lev.G) * (_norm(w) + _norm(lev.g))
+            label = f"level {lev.name!r}"
+        nz = n if Z is None else Z.shape[1]
+        if pinned and nz:
+            P = np.vstack(pinned) if Z is None else np.vstack(pinned) @ Z
+            freedom.append(nz - _rrqr(P.T, max(1.0, _norm(P)), rcond)[0])
+        else:
+            freedom.append(nz)
+        if nz:
+            bound = tol * max(1.0, scale)
+            gz = grad if Z is None else Z.T @ grad
+            if normals:
+                N = np.vstack(normals)
+                res, mu = _nnls_residual(gz, N.T if Z is None else Z.T @ N.T)
+                strong = mu > math.sqrt(tol) * max(1.0, float(mu.max()))
+                if strong.any():
+                    pinned.append(N[strong])
+            else:
+                res = _norm(gz)
+            if res > bound:
+                return fail(f"{label}: not optimal given the levels above (dual residual {res:.1e} > {bound:.1e})")
+        if lev is None:
+            break
+        # S_k: the task's values as equalities; every soft row as G_i x <= g_i + w_i (w the attained violation,
+        # unique at the optimum), active where violated or at its side: an exact description of the optimal set
+        if lev.A.shape[0] and nz:
+            k, null = _split(lev.A if Z is None else lev.A @ Z, _norm(lev.A), rcond)
+            ranks.append(k)
+            Z = null if Z is None else Z @ null
+        else:
+            ranks.append(0)
+        if lev.G.shape[0]:
+            act = v >= -tol * np.maximum(1.0, np.abs(lev.g))
+            if act.any():
+                normals.append(lev.G[act])
+    return HierCertificate(True, "", tuple(freedom[:-1]), tuple(ranks), freedom[-1])
+
+
+def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, settings: dict[str, Any],
+              tol: float, rcond: float) -> tuple[F64, HierCertificate, int]:
+    """DAQP's hierarchy and its certificate: ``(x, certificate, iterations)``; a bad exit flag is a failed one.
+
+    First with the tasks as given (the common case of attained tasks needs no rotation); where that answer is
+    not certified, once more with each task's rows rotated to equal norms (:func:`equal_norm_rows`), and the
+    second answer's certificate is the verdict.  Deterministic: the route depends on this step's data only.
+    """
+    iters = 0
+    for rotate in (False, True):
+        x, flag, it = plan.solve(levels, lo, hi, h, settings, rotate)
+        iters += it
+        if flag not in _DAQP_OK:
+            cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
+        else:
+            cert = certify(x, levels, lo, hi, plan.W, h, tol, rcond)
+        if cert.ok:
+            break
+    return x, cert, iters
+
+
+def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64,
+                  settings: dict[str, Any], tol: float, rcond: float) -> tuple[HierarchicalSolution | None, str]:
+    """The certified answer as a :class:`HierarchicalSolution` (``path`` :data:`PATH`), or ``(None, reason)``."""
+    x, cert, iters = fast_step(plan, levels, lo, hi, h, settings, tol, rcond)
+    if not cert.ok:
+        return None, cert.reason
+    x.setflags(write=False)
+    W = plan.W
+    outcomes = []
+    for lev, nz in zip(levels, cert.freedom):
+        err = None if lev.J is None else lev.J @ x - lev.y
+        r = lev.A @ x - lev.b
+        obj = float(r @ r)
+        w = None
+        if lev.G.shape[0]:
+            w = np.maximum(lev.G @ x - lev.g, 0.0)
+            obj += float(w @ w)
+        outcomes.append(LevelOutcome(lev.name, "optimal" if nz else "no_freedom", obj, err, w, int(nz),
+                                     "daqp" if nz else ""))
+    e = x - h
+    fin = LevelOutcome("final", "optimal" if cert.final_freedom else "no_freedom", float(e @ W @ e), None, None,
+                       int(cert.final_freedom), "daqp", iters)
+    return HierarchicalSolution(dq=x, levels=tuple(outcomes), final=fin, ranks=cert.ranks, path=PATH), ""

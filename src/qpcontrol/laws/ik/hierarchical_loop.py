@@ -1,0 +1,235 @@
+r"""Strict-priority IK as an explicit control-loop object: built once, then one :meth:`~HierarchicalLoop.step` a period.
+
+:func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have
+inequality rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does
+not change between steps: the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit
+vectors.  :meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``,
+``G<k>``, ``g<k>`` for level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the
+others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`
+does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
+(:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
+own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
+is compiled, no counter changes the route: every step takes the same route unless its answer is
+not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so.  Mirrors the loop API
+of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ...exceptions import DimensionError, InputError, UsageError
+from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
+from ._hier_levels import LevelCache
+from ._hier_types import HierarchicalSolution, HierarchyLevel
+from .hierarchical import (
+    check_capability, check_options, level_inequalities, rank_rtol, solve_hierarchical, validate_levels,
+)
+from .limits import JointLimits
+
+__all__ = ["HierarchicalLoop", "hierarchical_loop"]
+
+F64 = NDArray[np.float64]
+
+
+class HierarchicalLoop:
+    """A strict-priority IK step built once (module docstring); create it with :func:`hierarchical_loop`."""
+
+    def __init__(self, levels: Sequence[HierarchyLevel], solver: str, limits: JointLimits | None, q: Any, W: Any,
+                 h: Any, rcond: Any, options: dict[str, Any]):
+        t0 = time.perf_counter()
+        levels, n, qv, Wm, hv, _, _ = validate_levels(levels, limits, q, W, h)
+        self._ineq0 = level_inequalities(levels, n, qv)  # joint counts checked
+        info = check_capability(solver, limits, self._ineq0)
+        check_options(solver, options)
+        self._levels, self._n, self._solver, self._limits = levels, n, solver, limits
+        self._options = dict(options)
+        self._settings = {**info.defaults, **options}
+        self._tol = info.tolerance.atol
+        self._r = rank_rtol(rcond)
+        self._W, self._Winv = Wm, np.linalg.inv(Wm)
+        self._values: dict[str, F64] = {"h": hv.copy()}
+        if qv is not None:
+            self._values["q"] = qv.copy()
+        self._Lt: list[F64 | None] = []
+        self._names: list[str] = []
+        for k, lev in enumerate(levels):
+            self._names.append(lev.name or f"level {k + 1}")
+            ident = lev.J is None or bool(np.array_equal(lev.weight, np.eye(lev.weight.shape[0])))
+            self._Lt.append(None if ident else np.linalg.cholesky(lev.weight).T)
+            for key, v in ((f"J{k}", lev.J), (f"target{k}", lev.target), (f"G{k}", lev.G), (f"g{k}", lev.g)):
+                if v is not None:
+                    self._values[key] = np.array(v, dtype=np.float64)
+        self._box = self._limit_vectors(limits, n)
+        self._cache = LevelCache()
+        self._plan: DaqpHierarchy | None = None
+        self._steps = 0
+        self._fallbacks: dict[str, int] = {}
+        self._closed = False
+        self._build_time = time.perf_counter() - t0
+        self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
+
+    @staticmethod
+    def _limit_vectors(limits: JointLimits | None, n: int) -> tuple[F64, ...] | None:
+        if limits is None:
+            return None
+        vecs = []
+        for name, fill in (("dq_min", -np.inf), ("dq_max", np.inf), ("q_min", -np.inf), ("q_max", np.inf)):
+            v = getattr(limits, name)
+            vecs.append(np.full(n, fill) if v is None else np.array(np.broadcast_to(np.asarray(v, float), (n,))))
+        return (*vecs, np.array(float(limits.dt)) if limits.needs_q else np.array(np.nan))
+
+    def _hard_box(self) -> tuple[F64, F64]:
+        n = self._n
+        if self._box is None:
+            return np.full(n, -np.inf), np.full(n, np.inf)
+        dmin, dmax, qmin, qmax, dt = self._box
+        if not self._limits.needs_q:
+            return dmin, dmax
+        q = self._values["q"]
+        with np.errstate(over="ignore"):
+            return np.maximum(dmin, (qmin - q) / dt), np.minimum(dmax, (qmax - q) / dt)
+
+    def _set(self, values: dict[str, Any]) -> None:
+        staged = {}
+        for key, v in values.items():
+            old = self._values.get(key)
+            if old is None:
+                valid = sorted(self._values)
+                raise InputError(f"HierarchicalLoop.step: unknown value {key!r}; this loop takes {valid}")
+            a = np.asarray(v, dtype=np.float64)
+            if a.shape != old.shape:
+                raise DimensionError(f"HierarchicalLoop.step: `{key}` must have shape {old.shape} (the template's); "
+                                     f"got {a.shape}")
+            if not np.isfinite(a).all():
+                raise InputError(f"HierarchicalLoop.step: `{key}` must be finite; got a NaN or infinite entry")
+            staged[key] = a
+        for key, a in staged.items():  # nothing changes unless every value is valid
+            np.copyto(self._values[key], a)
+
+    def _data(self) -> list[LevelData]:
+        out = []
+        vals, n = self._values, self._n
+        q = vals.get("q")
+        for k, (lev, Lt, name) in enumerate(zip(self._levels, self._Lt, self._names)):
+            J, y = vals.get(f"J{k}"), vals.get(f"target{k}")
+            if J is None:
+                A, b = np.zeros((0, n)), np.zeros(0)
+            elif Lt is None:
+                A, b = J, y
+            else:
+                A, b = Lt @ J, Lt @ y
+            if lev.limits is None:
+                G = vals.get(f"G{k}", self._ineq0[k][0])
+                g = vals.get(f"g{k}", self._ineq0[k][1])
+            else:  # the level's own joint box depends on q: rebuilt from the current values
+                lv = HierarchyLevel(G=vals.get(f"G{k}"), g=vals.get(f"g{k}"), limits=lev.limits, name=name) \
+                    if lev.G is not None else HierarchyLevel(limits=lev.limits, name=name)
+                G, g = lv.inequalities(n, q)
+            out.append(LevelData(A, b, G, g, name, J, y))
+        return out
+
+    def _current_levels(self) -> list[HierarchyLevel]:
+        vals = self._values
+        return [HierarchyLevel(J=vals.get(f"J{k}"), target=vals.get(f"target{k}"), weight=lev.weight if lev.J is not None
+                               else None, G=vals.get(f"G{k}"), g=vals.get(f"g{k}"), limits=lev.limits, name=name)
+                for k, (lev, name) in enumerate(zip(self._levels, self._names))]
+
+    def step(self, **values: ArrayLike) -> HierarchicalSolution:
+        """Install the named values (the others keep theirs) and answer the hierarchy.
+
+        Raises
+        ------
+        UsageError
+            The loop is closed.
+        InputError, DimensionError
+            An unknown name, a shape other than the template's, a non-finite value (nothing is changed).
+        InfeasibleProblem, SolverFailed
+            As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` (the cascade's answer).
+        """
+        if self._closed:
+            raise UsageError("HierarchicalLoop.step: the loop is closed")
+        if values:
+            self._set(values)
+        self._steps += 1
+        reason = ""
+        if self._solver == "daqp":
+            lo, hi = self._hard_box()
+            if not np.any(lo > hi):
+                data = self._data()
+                sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
+                if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its finite sides
+                    self._plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
+                sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
+                                            self._r)
+                if sol is not None:
+                    return sol
+                self._fallbacks[reason] = self._fallbacks.get(reason, 0) + 1
+        sol = solve_hierarchical(self._current_levels(), self._solver, limits=self._limits, q=self._values.get("q"),
+                                 W=self._W, h=self._values["h"], rcond=self._r, cache=self._cache, cascade=True,
+                                 **self._options)
+        return replace(sol, path=f"hierarchical:cascade(fallback: {reason})") if reason else sol
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """What was built and what ran: engine, steps, fallbacks (reason → count), build time, sizes."""
+        return {"engine": self._engine, "solver": self._solver, "compiled": False, "steps": self._steps,
+                "fallbacks": dict(self._fallbacks), "build_time": self._build_time, "n": self._n,
+                "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
+
+    def close(self) -> None:
+        """Release the cascade's level QPs (their solver sessions); later steps raise :class:`UsageError`."""
+        self._cache.clear()
+        self._closed = True
+
+    def __enter__(self) -> HierarchicalLoop:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def hierarchical_loop(
+    levels: Sequence[HierarchyLevel],
+    solver: str = "daqp",
+    *,
+    limits: JointLimits | None = None,
+    q: ArrayLike | None = None,
+    W: ArrayLike | None = None,
+    h: ArrayLike | None = None,
+    rcond: float | None = None,
+    **options: Any,
+) -> HierarchicalLoop:
+    r"""Build the strict-priority IK step once (module docstring); then ``loop.step(J0=..., target0=..., q=...)``.
+
+    Parameters
+    ----------
+    levels : sequence of HierarchyLevel
+        The template, highest priority first: its shapes, weights (fixed for the loop's life), names
+        and first values.
+    solver : str
+        ``"daqp"`` (DAQP's hierarchical mode, certified; the cascade where it is not) or any backend
+        :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` takes (the cascade).
+    limits, q, W, h, rcond, **options
+        As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`; ``q`` and ``h`` may change per step.
+
+    Returns
+    -------
+    HierarchicalLoop
+
+    Raises
+    ------
+    InputError, DimensionError, SolverNotAvailable, SolverCapabilityError
+        As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`, at build time.
+
+    Notes
+    -----
+    The level problems of eqs. (93)–(94) of the seed notes, with inequalities at any level.
+    """
+    return HierarchicalLoop(levels, solver, limits, q, W, h, rcond, options)
+

@@ -1,0 +1,296 @@
+"""The strict-priority step on DAQP's hierarchical mode: DAQP 0.11's facts, the certificate, the fast route, the loop.
+
+Ground truth: the brute-force lexicographic solve of ``lexref.py`` (enumeration of active sets and of violated
+rows, equality-constrained least squares by SVD; no DAQP, no qpcontrol solver), small exact cases by hand, the
+ε → 0 limit of (89) (``eps_limit``, stable's module) and the cascade of level QPs on the Panda loop.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+import qpcontrol as qc
+from qpcontrol.exceptions import DimensionError, InputError, UsageError
+from qpcontrol.laws.ik._hier_daqp import LevelData, certify, daqp_hierarchy
+from qpcontrol.laws.ik.eps_limit import eps_limit
+from qpcontrol.laws.ik.hierarchical import HierarchyLevel, solve_hierarchical
+from qpcontrol.laws.ik.hierarchical_loop import hierarchical_loop
+from qpcontrol.laws.ik.limits import JointLimits
+from qpcontrol.testing import random_spd
+from qpcontrol.tolerances import HIGH
+
+from ...panda_bench_case import DT, PandaBenchCase
+from .lexref import lexicographic
+
+TOL = HIGH  # the tier of daqp and of the cascade on it
+
+
+def close(a, b, tol=TOL, scale=10):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b))) <= scale * (tol.atol + tol.rtol * max(1.0, float(np.max(np.abs(b)))))
+
+
+# ---- DAQP 0.11's hierarchical mode: what it needs and what it solves (facts the route relies on) --------------
+
+def test_daqp_hierarchy_needs_a_positive_definite_hessian():
+    """H=None is an LP for DAQP (its proximal method), which refuses a hierarchy: exit flag -8 (unsupported)."""
+    import daqp
+
+    A = np.array([[1.0, 1.0], [1.0, -1.0]])
+    bu, bl = np.array([1.0, 3.0]), np.array([-1.0, -3.0])
+    sense, bp = np.zeros(2, dtype=np.intc), np.array([0, 1, 2], dtype=np.intc)
+    assert daqp.solve(None, np.zeros(2), A, bu, bl, sense, break_points=bp)[2] == -8
+    x, _, flag, _ = daqp.solve(np.eye(2), np.zeros(2), A, bu, bl, sense, break_points=bp)
+    assert flag in (1, 2) and np.allclose(x, 0.0)
+
+
+def test_daqp_break_points_start_each_level_rows_before_are_hard():
+    """bp = [m0, e1, ..., ep]: rows before m0 hard, level i = rows e_{i-1} .. e_i - 1 (x1 + x2 = 1 above x = (3, 3):
+    the issue's quick try; the lexicographic answer is (1/2, 1/2), to O(rho_soft))."""
+    import daqp
+
+    A = np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    b = np.array([1.0, 3.0, 3.0])
+    x, _, flag, _ = daqp.solve(np.eye(2), np.zeros(2), A, b, b.copy(), np.zeros(3, dtype=np.intc),
+                               break_points=np.array([0, 1, 3], dtype=np.intc), rho_soft=1e-10)
+    assert flag in (1, 2) and np.allclose(x, 0.5, atol=1e-8)
+    # the same rows with x1 + x2 = 1 as a hard row (before bp[0]): the same point, exactly feasible
+    x, _, flag, _ = daqp.solve(np.eye(2), np.zeros(2), A, b, b.copy(), np.zeros(3, dtype=np.intc),
+                               break_points=np.array([1, 3], dtype=np.intc), rho_soft=1e-10)
+    assert flag in (1, 2) and abs(x.sum() - 1.0) <= 1e-12
+
+
+def test_daqp_hierarchy_weighs_rows_by_their_normalised_distance():
+    """Two conflicting rows 2 x1 = 2 and x1 = 0 in one level: least squares gives x1 = 4/5 (exact, by hand:
+    d/dx [(2x - 2)^2 + x^2] = 0), DAQP's row-normalised slacks give 1/2; rotated to equal norms, 4/5."""
+    import daqp
+
+    A = np.array([[2.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    b = np.array([2.0, 0.0, 1.0])
+    x, _, _, _ = daqp.solve(np.eye(2), np.zeros(2), A, b, b.copy(), np.zeros(3, dtype=np.intc),
+                            break_points=np.array([0, 2, 3], dtype=np.intc), rho_soft=1e-10)
+    assert abs(x[0] - 0.5) <= 1e-8
+    lev = LevelData(A[:2], b[:2], np.zeros((0, 2)), np.zeros(0), "L")
+    xr, _, _ = daqp_hierarchy([lev], np.full(2, -np.inf), np.full(2, np.inf), np.eye(2), np.eye(2), np.zeros(2), {})
+    assert abs(xr[0] - float(Fraction(4, 5))) <= 1e-8
+
+
+# ---- the brute-force reference itself --------------------------------------------------------------------------
+
+def test_bruteforce_reference_on_cases_solved_by_hand():
+    # level 1: x1 + x2 = 1 (attained), level 2: x = (3, 3) (LS on the line): (1/2, 1/2)
+    x, vals = lexicographic([(np.array([[1.0, 1.0]]), np.array([1.0]), None, None),
+                             (np.eye(2), np.array([3.0, 3.0]), None, None)], 2)
+    assert np.allclose(x, 0.5) and abs(vals[1] - 12.5) <= 1e-12
+    # a box above: x <= 0.2 componentwise, level 1 x1 + x2 = 1 unattainable: best is (0.2, 0.2), value 0.36
+    x, vals = lexicographic([(np.array([[1.0, 1.0]]), np.array([1.0]), None, None)], 2, lo=[-1, -1], hi=[0.2, 0.2])
+    assert np.allclose(x, 0.2) and abs(vals[0] - 0.36) <= 1e-12
+    # a soft row x1 <= -1 above x1 = 1: the row is met (x1 = -1), the task keeps the error 2
+    x, vals = lexicographic([(None, None, np.array([[1.0, 0.0]]), np.array([-1.0])),
+                             (np.array([[1.0, 0.0]]), np.array([1.0]), None, None)], 2)
+    assert abs(x[0] + 1.0) <= 1e-12 and abs(vals[1] - 4.0) <= 1e-12
+
+
+# ---- random hierarchies: the fast route (or its fallback) against the brute force ------------------------------
+
+def random_cases(seed, count, inequalities=True):
+    """Two- and three-level hierarchies on n = 3, 4: equality tasks (some with dependent or conflicting rows,
+    some over-determined), soft inequality levels, mixed levels; a hard box on most of them."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        n, m = int(rng.integers(3, 5)), int(rng.integers(2, 4))
+        levels = []
+        for _ in range(m):
+            kind = int(rng.integers(0, 3)) if inequalities else 0  # 0 task, 1 inequalities, 2 both
+            d = 0 if kind == 1 else int(rng.integers(1, n + 2))
+            s = 0 if kind == 0 else int(rng.integers(1, 3))
+            A = rng.standard_normal((d, n)) * rng.uniform(0.3, 3.0, size=(d, 1))
+            b = rng.standard_normal(d)
+            if d > 1 and rng.random() < 0.3:  # a dependent row with a conflicting target
+                A[-1], b[-1] = 2.0 * A[0], 2.0 * b[0] + rng.random()
+            levels.append((A, b, rng.standard_normal((s, n)), rng.standard_normal(s) - 0.5))
+        boxed = rng.random() < 0.7
+        lo, hi = (np.full(n, -0.3), np.full(n, 0.4)) if boxed else (None, None)
+        yield n, levels, lo, hi, 0.1 * rng.standard_normal(n)
+
+
+def as_levels(levels):
+    return [HierarchyLevel(J=A if A.shape[0] else None, target=b if A.shape[0] else None,
+                           G=G if G.shape[0] else None, g=g if G.shape[0] else None) for A, b, G, g in levels]
+
+
+#: (seed, case) -> why the cascade of level QPs on daqp fails there (measured; the fast route answers both):
+#: explicit data, checked strictly (RELIABILITY.md rule 5)
+CASCADE_KNOWN_FAILURES = {
+    (1, 34): "level 2's QP: the projected hard rows are ~1e-10 in norm with sides ~1e-16, so the certificate's "
+             "primal scale is ~5e-11 and a 5e-11 residual reads as 1.0 (scaled): 'inaccurate'",
+    (3, 7): "the final level's QP: the same degenerate primal scale (absolute residual 1.5e-16, scaled 0.4)",
+}
+
+
+@pytest.mark.parametrize("seed,inequalities", [(1, True), (2, False), (3, True)])
+def test_random_hierarchies_equal_the_bruteforce_solve(seed, inequalities):
+    fast = 0
+    cases = list(random_cases(seed, 40, inequalities))
+    for i, (n, levels, lo, hi, h) in enumerate(cases):
+        x_ref, _ = lexicographic(levels, n, lo, hi, None, h)
+        limits = None if lo is None else JointLimits(dq_min=lo, dq_max=hi)
+        res = solve_hierarchical(as_levels(levels), "daqp", limits=limits, h=h)
+        assert close(res.dq, x_ref), (res.path, np.max(np.abs(res.dq - x_ref)))
+        assert res.path == "hierarchical:daqp" or res.path.startswith("hierarchical:cascade(fallback: ")
+        fast += res.path == "hierarchical:daqp"
+        if (seed, i) in CASCADE_KNOWN_FAILURES:
+            assert res.path == "hierarchical:daqp"
+            with pytest.raises(qc.SolverFailed):
+                solve_hierarchical(as_levels(levels), "daqp", limits=limits, h=h, cascade=True)
+            continue
+        casc = solve_hierarchical(as_levels(levels), "daqp", limits=limits, h=h, cascade=True)
+        assert casc.path == "hierarchical:cascade" and close(casc.dq, x_ref)
+    # equality tasks only: DAQP answers every one (rotated rows); with inequalities at least half
+    assert fast == len(cases) if not inequalities else fast >= len(cases) // 2
+
+
+def test_violated_inequalities_of_unequal_norms_fall_back_and_say_why():
+    """One soft level of two rows that cannot both hold, norms 1 and 3: DAQP weighs them by 1 and 1/9, the
+    definition by 1 and 1 (least squares of the violations): the certificate refuses, the cascade answers."""
+    G, g = np.array([[1.0, 0.0], [-3.0, 0.0]]), np.array([-1.0, -3.0])  # x1 <= -1 and x1 >= 1
+    levels = [(np.zeros((0, 2)), np.zeros(0), G, g), (np.eye(2), np.array([0.5, 0.5]), np.zeros((0, 2)), np.zeros(0))]
+    x_ref, _ = lexicographic(levels, 2)
+    # by hand: min (x + 1)^2 + (3 - 3x)^2 -> x1 = 4/5 (the second row's violation is 3 - 3x)
+    assert abs(x_ref[0] - float(Fraction(4, 5))) <= 1e-12
+    res = solve_hierarchical(as_levels(levels), "daqp")
+    assert res.path.startswith("hierarchical:cascade(fallback: level") and close(res.dq, x_ref)
+
+
+@pytest.mark.parametrize("case", ["conflicting", "dependent", "overdetermined"])
+def test_stacks_with_active_limits_take_the_fast_route(case, rng):
+    """Equality tasks only, a hard box that binds: DAQP's answer is certified and equals the brute force."""
+    n = 4
+    J1 = rng.standard_normal((2, n))
+    if case == "conflicting":  # level 2 asks level 1's rows for other values
+        levels = [(J1, np.array([1.0, -1.0])), (J1[:1], np.array([-2.0])), (np.eye(n), np.zeros(n))]
+    elif case == "dependent":  # a level whose rows are dependent, scaled differently, inconsistent targets
+        J2 = np.vstack([rng.standard_normal((1, n)), np.zeros((1, n))])
+        J2[1] = 3.0 * J2[0]
+        levels = [(J1, np.array([0.8, 0.2])), (J2, np.array([1.0, -1.0])), (np.eye(n), np.ones(n))]
+    else:  # more rows than joints at the second level
+        levels = [(J1[:1], np.array([1.5])), (rng.standard_normal((6, n)), rng.standard_normal(6))]
+    levels = [(A, b, np.zeros((0, n)), np.zeros(0)) for A, b in levels]
+    lo, hi = np.full(n, -0.25), np.full(n, 0.3)
+    x_ref, _ = lexicographic(levels, n, lo, hi)
+    assert np.sum(np.isclose(x_ref, lo) | np.isclose(x_ref, hi)) >= 1  # the box binds
+    res = solve_hierarchical(as_levels(levels), "daqp", limits=JointLimits(dq_min=lo, dq_max=hi))
+    assert res.path == "hierarchical:daqp" and close(res.dq, x_ref)
+
+
+@pytest.mark.parametrize("m", [2, 3])
+def test_without_limits_equals_the_eps_limit_of_89(rng, m):
+    """No limit active: the strict-priority answer is the ε → 0 limit of the weighted law (89) (eps_limit's
+    prioritised limit, and its last point close to it); conflicting, rank-deficient stacks."""
+    n = 5
+    Js = [rng.standard_normal((3, n)) for _ in range(m)]
+    Js[-1][2] = Js[-1][0] + Js[0][1]  # dependent on the level above
+    ys = [rng.standard_normal(3) for _ in range(m)]
+    W, h = random_spd(rng, n), rng.standard_normal(n)
+    lim = eps_limit(Js, ys, W, h)
+    res = solve_hierarchical([HierarchyLevel(J=J, target=y) for J, y in zip(Js, ys)], "daqp", W=W, h=h)
+    assert res.path == "hierarchical:daqp"
+    assert close(res.dq, lim.limit)
+    assert np.linalg.norm(lim.solutions[-1] - res.dq) <= 1e-3 * max(1.0, np.linalg.norm(res.dq))
+
+
+def test_the_certificate_is_falsifiable(rng):
+    """The certified answer passes; moved by 1e-5 along a direction that keeps the hard box, it fails."""
+    n, levels, lo, hi, h = next(random_cases(7, 1, inequalities=False))
+    data = [LevelData(A, b, G, g, f"L{k}") for k, (A, b, G, g) in enumerate(levels)]
+    lo = np.full(n, -np.inf) if lo is None else lo
+    hi = np.full(n, np.inf) if hi is None else hi
+    x, _, _ = daqp_hierarchy(data, lo, hi, np.eye(n), np.eye(n), h, {"primal_tol": 1e-10})
+    assert certify(x, data, lo, hi, np.eye(n), h, TOL.atol, 1e-10).ok
+    for _ in range(5):
+        y = np.clip(x + 1e-5 * rng.standard_normal(n), lo, hi)
+        assert not certify(y, data, lo, hi, np.eye(n), h, TOL.atol, 1e-10).ok
+
+
+def test_other_solvers_say_cascade(rng):
+    J = rng.standard_normal((2, 4))
+    res = solve_hierarchical([HierarchyLevel(J=J, target=np.ones(2))], "piqp")
+    assert res.path == "hierarchical:cascade"
+
+
+# ---- the loop object ---------------------------------------------------------------------------------------------
+
+def panda_levels(case, q):
+    J, ys = case.tasks(q)
+    return J, ys, [HierarchyLevel(J=J[:3], target=ys[0], name="position"),
+                   HierarchyLevel(J=J[3:], target=ys[1], name="orientation"),
+                   HierarchyLevel(J=np.eye(7), target=ys[2], name="posture")]
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_panda_closed_loop_step_equals_the_cascade(limited):
+    """300 steps of the bench's closed loop driven by loop.step: every step equals the cascade (on the same data),
+    inside the limits; almost every step takes the fast route, and the loop counts the others."""
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    _, _, levels = panda_levels(case, q)
+    lim = case.limits if limited else None
+    loop = hierarchical_loop(levels, "daqp", limits=lim, q=q if limited else None)
+    fast = active = 0
+    for _ in range(300):
+        J, ys, levels = panda_levels(case, q)
+        values = dict(J0=J[:3], J1=J[3:], target0=ys[0], target1=ys[1], target2=ys[2])
+        if limited:
+            values["q"] = q
+        res = loop.step(**values)
+        ref = solve_hierarchical(levels, "daqp", limits=lim, q=q if limited else None, cascade=True)
+        assert close(res.dq, ref.dq), np.max(np.abs(res.dq - ref.dq))
+        for a, b in zip(res.levels, ref.levels):
+            assert a.objective == pytest.approx(b.objective, rel=10 * TOL.rtol, abs=10 * TOL.atol)
+        fast += res.path == "hierarchical:daqp"
+        if limited:
+            lo, hi = case.limits.box(7, q)
+            assert np.all(res.dq <= hi) and np.all(res.dq >= lo)
+            active += int(np.sum(np.isclose(res.dq, lo, rtol=0, atol=1e-9) | np.isclose(res.dq, hi, rtol=0, atol=1e-9)))
+        q = q + DT * res.dq
+    info = loop.info
+    assert info["steps"] == 300 and sum(info["fallbacks"].values()) == 300 - fast
+    assert fast >= 280
+    if limited:
+        assert active > 100  # the limits bind on many steps
+
+
+def test_loop_rejects_bad_values_and_changes_nothing():
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    J, ys, levels = panda_levels(case, q)
+    loop = hierarchical_loop(levels, "daqp", limits=case.limits, q=q)
+    first = loop.step()
+    with pytest.raises(InputError, match="unknown value 'J7'"):
+        loop.step(J7=J[:3])
+    with pytest.raises(DimensionError, match=r"`J0` must have shape \(3, 7\)"):
+        loop.step(J0=J[:2])
+    bad = ys[0].copy()
+    bad[1] = np.nan
+    with pytest.raises(InputError, match="`target0` must be finite"):
+        loop.step(J1=2 * J[3:], target0=bad)  # the valid J1 beside it is not installed either
+    again = loop.step()
+    assert np.array_equal(again.dq, first.dq)
+    loop.close()
+    with pytest.raises(UsageError, match="closed"):
+        loop.step()
+    assert loop.info["closed"] and loop.info["compiled"] is False
+
+
+def test_loop_on_another_solver_is_the_cascade():
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    _, _, levels = panda_levels(case, q)
+    with hierarchical_loop(levels, "piqp", limits=case.limits, q=q) as loop:
+        res = loop.step()
+        assert res.path == "hierarchical:cascade" and loop.info["engine"] == "cascade:piqp"
+        ref = solve_hierarchical(levels, "daqp", limits=case.limits, q=q, cascade=True)
+        assert close(res.dq, ref.dq)
