@@ -326,21 +326,25 @@ def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F6
             label = f"level {lev.name!r}"
         nz = n if Z is None else Z.shape[1]
         if pinned and nz:
-            P = np.vstack(pinned) if Z is None else np.vstack(pinned) @ Z
-            freedom.append(nz - _rrqr(P.T, max(1.0, _norm(P)), rcond)[0])
+            P = np.vstack(pinned) if len(pinned) > 1 else pinned[0]
+            if Z is not None:
+                P = P @ Z
+            if P.shape[0] == 1:
+                freedom.append(nz - int(_norm(P) > rcond * max(1.0, _norm(pinned[0]))))
+            else:
+                freedom.append(nz - _rrqr(P.T, max(1.0, _norm(P)), rcond)[0])
         else:
             freedom.append(nz)
         if nz:
             bound = tol * max(1.0, scale)
             gz = grad if Z is None else Z.T @ grad
-            if normals:
+            res = _norm(gz)
+            if normals and res > bound:  # mu = 0 is a valid multiplier where the projected gradient vanishes
                 N = np.vstack(normals)
                 res, mu = _nnls_residual(gz, N.T if Z is None else Z.T @ N.T)
                 strong = mu > math.sqrt(tol) * max(1.0, float(mu.max()))
                 if strong.any():
                     pinned.append(N[strong])
-            else:
-                res = _norm(gz)
             if res > bound:
                 return fail(f"{label}: not optimal given the levels above (dual residual {res:.1e} > {bound:.1e})")
         if lev is None:
@@ -364,12 +368,17 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
               tol: float, rcond: float) -> tuple[F64, HierCertificate, int]:
     """DAQP's hierarchy and its certificate: ``(x, certificate, iterations)``; a bad exit flag is a failed one.
 
-    First with the tasks as given (the common case of attained tasks needs no rotation); where that answer is
-    not certified, once more with each task's rows rotated to equal norms (:func:`equal_norm_rows`), and the
-    second answer's certificate is the verdict.  Deterministic: the route depends on this step's data only.
+    Without hard limits and inequality rows, first with the tasks as given (attained tasks need no rotation);
+    where that answer is not certified, once more with each task's rows rotated to equal norms
+    (:func:`equal_norm_rows`); with limits or inequality rows in the other order.  The second answer's
+    certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
+    data only.
     """
     iters = 0
-    for rotate in (False, True):
+    # with a hard box or inequality rows the tasks are often not attained (measured on the Panda bench: a third
+    # of the steps), so the rotated form goes first there; without them the tasks as given first
+    first = plan.boxed or any(lev.G.shape[0] for lev in levels)
+    for rotate in (first, not first):
         x, flag, it = plan.solve(levels, lo, hi, h, settings, rotate)
         iters += it
         if flag not in _DAQP_OK:
