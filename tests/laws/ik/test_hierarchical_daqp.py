@@ -294,3 +294,31 @@ def test_loop_on_another_solver_is_the_cascade():
         assert res.path == "hierarchical:cascade" and loop.info["engine"] == "cascade:piqp"
         ref = solve_hierarchical(levels, "daqp", limits=case.limits, q=q, cascade=True)
         assert close(res.dq, ref.dq)
+
+
+def test_sx_certificate_agrees_with_the_numpy_one(rng):
+    """The loop's CasADi certificate (no active row, nominal ranks) gives the numpy certificate's verdict on DAQP's
+    answers and on perturbed ones, and declines (None) where a task loses rank."""
+    from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+
+    n, sizes = 6, (2, 3, 4)
+    W = random_spd(rng, n)
+    sx = SxCertificate(n, sizes, W, TOL.atol, 1e-10)
+    inf = np.full(n, np.inf)
+    verdicts = []
+    for trial in range(30):
+        data = [LevelData(rng.standard_normal((d, n)), rng.standard_normal(d), np.zeros((0, n)), np.zeros(0), f"L{k}")
+                for k, d in enumerate(sizes)]
+        h = rng.standard_normal(n)
+        x, _, _ = daqp_hierarchy(data, -inf, inf, W, np.linalg.inv(W), h, {"primal_tol": 1e-10})
+        if trial % 2:
+            x = x + 1e-5 * rng.standard_normal(n)
+        ref = certify(x, data, -inf, inf, W, h, TOL.atol, 1e-10).ok
+        got = sx.run(x, [d.A for d in data], [d.b for d in data], h)
+        assert got == ref, trial
+        verdicts.append(ref)
+    assert any(verdicts) and not all(verdicts)  # both verdicts occur
+    data[1] = LevelData(np.vstack([data[0].A[:1], data[0].A[:1], data[0].A[1:2]]), np.zeros(3), np.zeros((0, n)),
+                        np.zeros(0), "dependent")  # no freedom seen by level 2: its first pivot is ~0
+    assert sx.run(x, [d.A for d in data], [d.b for d in data], h) is None
+    assert sx.ranks == [2, 3, 1] and sx.freedom == [6, 4, 1] and sx.final_freedom == 0

@@ -365,14 +365,15 @@ def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F6
 
 
 def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, settings: dict[str, Any],
-              tol: float, rcond: float) -> tuple[F64, HierCertificate, int]:
+              tol: float, rcond: float, sx: Any = None) -> tuple[F64, HierCertificate, int]:
     """DAQP's hierarchy and its certificate: ``(x, certificate, iterations)``; a bad exit flag is a failed one.
 
     Without hard limits and inequality rows, first with the tasks as given (attained tasks need no rotation);
     where that answer is not certified, once more with each task's rows rotated to equal norms
     (:func:`equal_norm_rows`); with limits or inequality rows in the other order.  The second answer's
     certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
-    data only.
+    data only.  ``sx``: a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where
+    no row is active at the answer and its pivots check (else :func:`certify`).
     """
     iters = 0
     # with a hard box or inequality rows the tasks are often not attained (measured on the Panda bench: a third
@@ -384,16 +385,36 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
         else:
-            cert = certify(x, levels, lo, hi, plan.W, h, tol, rcond)
+            cert = _sx_verdict(sx, x, levels, lo, hi, h, tol) if sx is not None else None
+            if cert is None:
+                cert = certify(x, levels, lo, hi, plan.W, h, tol, rcond)
         if cert.ok:
             break
     return x, cert, iters
 
 
+def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, tol: float
+                ) -> HierCertificate | None:
+    """The compiled-structure certificate where it applies (no row within the tier of a side), else ``None``."""
+    tx = tol * np.maximum(1.0, np.abs(x))
+    if (hi - x <= tx).any() or (x - lo <= tx).any():
+        return None
+    ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
+    if ok is None:
+        return None
+    if not ok:
+        k = int(np.argmax(sx.ratios))
+        label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
+        return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
+                                      f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
+    return HierCertificate(True, "", tuple(sx.freedom), tuple(sx.ranks), sx.final_freedom)
+
+
 def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64,
-                  settings: dict[str, Any], tol: float, rcond: float) -> tuple[HierarchicalSolution | None, str]:
+                  settings: dict[str, Any], tol: float, rcond: float, sx: Any = None
+                  ) -> tuple[HierarchicalSolution | None, str]:
     """The certified answer as a :class:`HierarchicalSolution` (``path`` :data:`PATH`), or ``(None, reason)``."""
-    x, cert, iters = fast_step(plan, levels, lo, hi, h, settings, tol, rcond)
+    x, cert, iters = fast_step(plan, levels, lo, hi, h, settings, tol, rcond, sx)
     if not cert.ok:
         return None, cert.reason
     x.setflags(write=False)

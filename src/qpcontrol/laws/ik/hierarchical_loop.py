@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import DimensionError, InputError, UsageError
+from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
 from ._hier_levels import LevelCache
 from ._hier_types import HierarchicalSolution, HierarchyLevel
@@ -68,6 +69,16 @@ class HierarchicalLoop:
         self._box = self._limit_vectors(limits, n)
         self._cache = LevelCache()
         self._plan: DaqpHierarchy | None = None
+        self._sx = None
+        if solver == "daqp" and not any(G.shape[0] for G, _ in self._ineq0) and all(
+                lev.limits is None for lev in levels):
+            # the certificate of steps with no active row as one CasADi function, built now (nothing compiled)
+            bound = None
+            if all(Lt is None for Lt in self._Lt) and all(lev.J is not None for lev in levels):
+                bound = ([self._values[f"J{k}"] for k in range(len(levels))],
+                         [self._values[f"target{k}"] for k in range(len(levels))])
+            self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
+                                     self._r, bound)
         self._steps = 0
         self._fallbacks: dict[str, int] = {}
         self._closed = False
@@ -166,7 +177,7 @@ class HierarchicalLoop:
                 if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its finite sides
                     self._plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
                 sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
-                                            self._r)
+                                            self._r, self._sx)
                 if sol is not None:
                     return sol
                 self._fallbacks[reason] = self._fallbacks.get(reason, 0) + 1
@@ -178,7 +189,9 @@ class HierarchicalLoop:
     @property
     def info(self) -> dict[str, Any]:
         """What was built and what ran: engine, steps, fallbacks (reason → count), build time, sizes."""
-        return {"engine": self._engine, "solver": self._solver, "compiled": False, "steps": self._steps,
+        return {"engine": self._engine, "solver": self._solver, "compiled": False,
+                "certificate": "casadi SX (interpreted) where no row is active, numpy otherwise" if self._sx is not None
+                else "numpy", "steps": self._steps,
                 "fallbacks": dict(self._fallbacks), "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
