@@ -99,9 +99,10 @@ class SxCertificate:
         self.x, self.h = np.zeros(n), np.zeros(n)
         # ``bound``: the caller's own arrays of A_k and b_k (C-contiguous float64, alive as long as this object),
         # read in place at every run (the loop's value buffers where no task is weighted): no copies
-        self.bound = bound is not None
-        self.A = [np.zeros((d, n)) for d in sizes] if bound is None else list(bound[0])
-        self.b = [np.zeros(d) for d in sizes] if bound is None else list(bound[1])
+        self.bound = bound is not None and all(a.dtype == np.float64 and a.flags.c_contiguous
+                                               for a in (*bound[0], *bound[1]))
+        self.A = list(bound[0]) if self.bound else [np.zeros((d, n)) for d in sizes]
+        self.b = list(bound[1]) if self.bound else [np.zeros(d) for d in sizes]
         self.ratios = np.zeros(len(sizes) + 1)
         self.margins = np.zeros(max(1, len(margins)))
         self.resid = [np.zeros(d) for d in sizes]

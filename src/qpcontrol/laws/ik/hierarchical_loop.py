@@ -65,7 +65,7 @@ class HierarchicalLoop:
             self._Lt.append(None if ident else np.linalg.cholesky(lev.weight).T)
             for key, v in ((f"J{k}", lev.J), (f"target{k}", lev.target), (f"G{k}", lev.G), (f"g{k}", lev.g)):
                 if v is not None:
-                    self._values[key] = np.array(v, dtype=np.float64)
+                    self._values[key] = np.array(v, dtype=np.float64, order="C")  # C order: bound to buffers
         self._box = self._limit_vectors(limits, n)
         self._cache = LevelCache()
         self._plan: DaqpHierarchy | None = None
