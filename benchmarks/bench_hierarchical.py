@@ -54,8 +54,8 @@ def values_at(tk: TaskKinematics, q: np.ndarray | None) -> dict[str, np.ndarray]
 
 
 def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim: qc.JointLimits | None,
-                steps: int, switch: int) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
-    """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts)``."""
+                steps: int, switch: int) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
+    """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts, loop.info)``."""
     q = np.array(robot.q_neutral)
     tk.retarget(targets[0])
     tk(q)
@@ -74,8 +74,9 @@ def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim
         key = sol.path.split("(")[0]
         paths[key] = paths.get(key, 0) + 1
         q = q + DT * sol.dq
+    info = loop.info
     loop.close()
-    return np.array(qs), np.array(times), paths
+    return np.array(qs), np.array(times), paths, info
 
 
 class Retargetable(TaskKinematics):
@@ -130,7 +131,7 @@ def main() -> None:
     lim = qc.JointLimits(dq_min=-LIM_SCALE * robot.dq_max, dq_max=LIM_SCALE * robot.dq_max, q_min=robot.q_min,
                          q_max=robot.q_max, dt=DT)
     tk = Retargetable(robot, near)
-    qs, _, _ = closed_loop(robot, tk, [near], lim, args.steps, args.steps + 1)  # the configurations timed
+    qs, _, _, _ = closed_loop(robot, tk, [near], lim, args.steps, args.steps + 1)  # the configurations timed
     tk.retarget(near)
     I7 = np.eye(7)
     Cs = [C_POS, C_ORI, C_POST]
@@ -207,11 +208,13 @@ def main() -> None:
     print(f"{'loop':30s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s}  routes")
     lat = {}
     for limited in (False, True):
-        _, times, paths = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250)
+        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250)
         p50, p99, mx = (float(np.percentile(times, 50)) * 1e6, float(np.percentile(times, 99)) * 1e6,
                         float(times.max()) * 1e6)
         lat[limited] = p50
         print(f"{'daqp, ' + ('limits' if limited else 'no limits'):30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
+        for why, count in sorted(info["fallbacks"].items(), key=lambda kv: -kv[1])[:3]:
+            print(f"{'':30s} fallback x{count}: {why[:100]}")
 
     print("\nTargets (ratios and figures of this run; the machine may be shared):")
     t_lim, t_free = t["loop.step daqp, limits"], t["loop.step daqp, no limits"]

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from .laws.ik.hierarchical import (
         HierarchicalSolution, HierarchyLevel, LevelOutcome, build_prioritized_ik_qp, solve_hierarchical,
     )
+    from .laws.ik.hierarchical_loop import HierarchicalLoop, hierarchical_loop
     from .laws.ik.eps_limit import EpsLimitResult, eps_limit, eps_regularized_ik, eps_schedule
     from .laws.osc import build_operational_space_qp, operational_space, operational_space_parameters
     from .models import Panda, PlanarArm
@@ -76,7 +77,7 @@ __all__ = [
     "regularized_ik", "regularized_ik_step", "build_regularized_ik_qp", "build_regularized_ik_step_qp",
     "StackedTasks", "stack_tasks", "multitask_ik", "multitask_ik_step", "build_multitask_ik_qp",
     "prioritized_ik", "PrioritizedSolution", "weighted_pinv", "solve_hierarchical", "build_prioritized_ik_qp",
-    "HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "eps_limit", "EpsLimitResult", "eps_regularized_ik",
+    "HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "hierarchical_loop", "HierarchicalLoop", "eps_limit", "EpsLimitResult", "eps_regularized_ik",
     "eps_schedule", "operational_space", "operational_space_parameters", "build_operational_space_qp",
     # robots
     "PlanarArm", "Panda",

@@ -109,7 +109,8 @@ class LevelOutcome:
     ----------
     name : str
     status : str
-        ``"optimal"`` (its QP was solved and certified), or ``"no_freedom"``
+        ``"optimal"`` (its QP was solved and certified, or, on the ``"hierarchical:daqp"`` route, DAQP's
+        single hierarchical call was certified at this level), or ``"no_freedom"``
         (nothing left to choose: the level's error was evaluated, no QP solved).
     objective : float
         Optimal value :math:`\|J\dot q - \dot y\|^2_M + \|w\|^2` (final level: :math:`\|\dot q - h\|_W`).
@@ -121,6 +122,7 @@ class LevelOutcome:
         Dimension of the null space the level could still move in.
     solver : str
     iterations : int or None
+        On the ``"hierarchical:daqp"`` route: ``None`` per level, DAQP's total on the final level.
     """
 
     name: str

@@ -41,6 +41,14 @@ only keeps the row an inequality (correct, less robust).  Rows that no longer
 vary on the null space are dropped from the lower levels.  Joints with
 ``lo == hi`` are fixed before level 1.
 
+**On DAQP, one call.** With ``solver="daqp"`` the whole hierarchy is first
+handed to DAQP's hierarchical mode in one call and its answer certified level
+by level by our own residuals (:mod:`qpcontrol.laws.ik._hier_daqp`); the
+cascade below answers where that certificate fails, and
+``HierarchicalSolution.path`` says which route answered and why.
+:func:`~qpcontrol.laws.ik.hierarchical_loop.hierarchical_loop` is the same as
+an explicit loop object built once.
+
 **Built once, re-solved.** Each level QP is parametric in its data and kept
 by its sizes (:mod:`qpcontrol.laws.ik._hier_levels`), so a control loop calling
 :func:`solve_hierarchical` every step updates and re-solves them.
