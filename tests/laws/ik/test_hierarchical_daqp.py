@@ -296,29 +296,38 @@ def test_loop_on_another_solver_is_the_cascade():
         assert close(res.dq, ref.dq)
 
 
-def test_sx_certificate_agrees_with_the_numpy_one(rng):
-    """The loop's CasADi certificate (no active row, nominal ranks) gives the numpy certificate's verdict on DAQP's
-    answers and on perturbed ones, and declines (None) where a task loses rank."""
+@pytest.mark.parametrize("boxed", [False, True])
+def test_sx_certificate_agrees_with_the_numpy_one(rng, boxed):
+    """The loop's certificate with its null-space chain from one CasADi call gives the numpy certificate's verdict,
+    freedom and ranks, on DAQP's answers and on perturbed ones, with and without joints at their limits; it
+    declines (None) where a task loses rank."""
     from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+    from qpcontrol.laws.ik._hier_daqp import _sx_verdict
 
     n, sizes = 6, (2, 3, 4)
     W = random_spd(rng, n)
     sx = SxCertificate(n, sizes, W, TOL.atol, 1e-10)
-    inf = np.full(n, np.inf)
-    verdicts = []
-    for trial in range(30):
+    lo, hi = (np.full(n, -0.4), np.full(n, 0.5)) if boxed else (np.full(n, -np.inf), np.full(n, np.inf))
+    decided, verdicts, active = 0, [], 0
+    for trial in range(40):
         data = [LevelData(rng.standard_normal((d, n)), rng.standard_normal(d), np.zeros((0, n)), np.zeros(0), f"L{k}")
                 for k, d in enumerate(sizes)]
         h = rng.standard_normal(n)
-        x, _, _ = daqp_hierarchy(data, -inf, inf, W, np.linalg.inv(W), h, {"primal_tol": 1e-10})
+        x, _, _ = daqp_hierarchy(data, lo, hi, W, np.linalg.inv(W), h, {"primal_tol": 1e-10})
         if trial % 2:
-            x = x + 1e-5 * rng.standard_normal(n)
-        ref = certify(x, data, -inf, inf, W, h, TOL.atol, 1e-10).ok
-        got = sx.run(x, [d.A for d in data], [d.b for d in data], h)
-        assert got == ref, trial
-        verdicts.append(ref)
-    assert any(verdicts) and not all(verdicts)  # both verdicts occur
+            x = np.clip(x + 1e-5 * rng.standard_normal(n), lo, hi)
+        ref = certify(x, data, lo, hi, W, h, TOL.atol, 1e-10)
+        got = _sx_verdict(sx, x, data, lo, hi, h, TOL.atol, 1e-10)
+        active += int(np.sum((x >= hi - 1e-9) | (x <= lo + 1e-9)))
+        if got is not None:
+            decided += 1
+            assert got.ok == ref.ok, trial
+            if got.ok:
+                assert got.ranks == ref.ranks and got.freedom == ref.freedom and got.final_freedom == ref.final_freedom
+        verdicts.append(ref.ok)
+    assert any(verdicts) and not all(verdicts) and decided == len(verdicts)
+    assert active > 20 if boxed else active == 0
+    # a level whose rows repeat the level above: its first pivot is ~0, no verdict
     data[1] = LevelData(np.vstack([data[0].A[:1], data[0].A[:1], data[0].A[1:2]]), np.zeros(3), np.zeros((0, n)),
-                        np.zeros(0), "dependent")  # no freedom seen by level 2: its first pivot is ~0
-    assert sx.run(x, [d.A for d in data], [d.b for d in data], h) is None
-    assert sx.ranks == [2, 3, 1] and sx.freedom == [6, 4, 1] and sx.final_freedom == 0
+                        np.zeros(0), "dependent")
+    assert sx.run(np.zeros(n), [d.A for d in data], [d.b for d in data], h) is None

@@ -66,7 +66,7 @@ class SxCertificate:
         Wd = ca.DM(np.asarray(W, dtype=np.float64))
         Z = ca.SX.eye(n)
         f = n
-        ratios, margins, resid = [], [], []
+        ratios, margins, resid, Zs, gzs, bounds = [], [], [], [], [], []
         self.ranks, self.freedom = [], []
         for At, b, d in zip(Ats, bs, sizes):
             r = At.T @ x - b
@@ -80,6 +80,9 @@ class SxCertificate:
             gz = Z.T @ (At @ r)
             scale = nA * (ca.sqrt(ca.sumsqr(r)) + ca.sqrt(ca.sumsqr(b)))
             ratios.append(ca.sqrt(ca.sumsqr(gz)) / (tol * ca.fmax(1.0, scale)))
+            Zs.append(Z)
+            gzs.append(gz)
+            bounds.append(tol * ca.fmax(1.0, scale))
             k = min(d, f)
             Q, piv = _householder(Z.T @ At, k)
             margins += [p / (rcond * ca.fmax(nA, 1e-300)) for p in piv]
@@ -92,9 +95,16 @@ class SxCertificate:
             gz = Z.T @ (Wd @ e)
             scale = float(np.linalg.norm(W)) * (ca.sqrt(ca.sumsqr(x)) + ca.sqrt(ca.sumsqr(h)))
             ratios.append(ca.sqrt(ca.sumsqr(gz)) / (tol * ca.fmax(1.0, scale)))
+            Zs.append(Z)
+            gzs.append(gz)
+            bounds.append(tol * ca.fmax(1.0, scale))
         else:
             ratios.append(ca.SX(0))
-        outs = [ca.vertcat(*ratios), ca.vertcat(*margins) if margins else ca.SX.ones(1), *resid]
+        # the levels with freedom, in order (their index: self.free_levels): Z_k (n, f_k) and Z_k' g_k for the
+        # multipliers of joints at a limit, which the caller solves for where the projected gradient is not ~0
+        self.free_levels = [k for k, fr in enumerate([*self.freedom, self.final_freedom]) if fr]
+        outs = [ca.densify(o) for o in (ca.vertcat(*ratios), ca.vertcat(*margins) if margins else ca.SX.ones(1),
+                                         ca.vertcat(*bounds) if bounds else ca.SX.zeros(1), *resid, *Zs, *gzs)]
         self._fn = ca.Function("hier_certificate", [x, h, *Ats, *bs], outs)
         self.x, self.h = np.zeros(n), np.zeros(n)
         # ``bound``: the caller's own arrays of A_k and b_k (C-contiguous float64, alive as long as this object),
@@ -105,15 +115,21 @@ class SxCertificate:
         self.b = list(bound[1]) if self.bound else [np.zeros(d) for d in sizes]
         self.ratios = np.zeros(len(sizes) + 1)
         self.margins = np.zeros(max(1, len(margins)))
+        self.bounds = np.zeros(max(1, len(bounds)))
         self.resid = [np.zeros(d) for d in sizes]
+        fr = [*self.freedom, self.final_freedom]
+        # Z_k is (n, f_k) column-major: bound as a row-major (f_k, n) array, i.e. Z_k' (rows: its basis vectors)
+        self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
+        self.gz = [np.zeros(fr[k]) for k in self.free_levels]
         self._buf, self._run = self._fn.buffer()
         for i, a in enumerate([self.x, self.h, *self.A, *self.b]):
             self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate([self.ratios, self.margins, *self.resid]):
+        for i, a in enumerate([self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]):
             self._buf.set_res(i, memoryview(a))
 
     def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> bool | None:
-        """``None`` if a pivot is too small (use the numpy certificate), else whether every level passed."""
+        """Evaluate; ``None`` if a pivot is too small (use the numpy certificate), else whether every level's
+        projected gradient is within its bound (the verdict where no joint is at a limit)."""
         self.x[:] = x
         self.h[:] = h
         if not self.bound:

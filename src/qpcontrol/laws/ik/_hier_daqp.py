@@ -385,7 +385,7 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
         else:
-            cert = _sx_verdict(sx, x, levels, lo, hi, h, tol) if sx is not None else None
+            cert = _sx_verdict(sx, x, levels, lo, hi, h, tol, rcond) if sx is not None else None
             if cert is None:
                 cert = certify(x, levels, lo, hi, plan.W, h, tol, rcond)
         if cert.ok:
@@ -393,21 +393,42 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
     return x, cert, iters
 
 
-def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, tol: float
-                ) -> HierCertificate | None:
-    """The compiled-structure certificate where it applies (no row within the tier of a side), else ``None``."""
+def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, tol: float,
+                rcond: float) -> HierCertificate | None:
+    """:func:`certify` with the null-space chain from ``sx`` (a :class:`~qpcontrol.laws.ik._hier_cert_sx.
+    SxCertificate` for these sizes), or ``None`` where it does not apply (a soft row, a fixed joint, a task that
+    lost rank): the same tests on the same quantities, the bases from one CasADi call instead of a QR a level.
+    """
+    if any(lev.G.shape[0] for lev in levels):
+        return None
     tx = tol * np.maximum(1.0, np.abs(x))
-    if (hi - x <= tx).any() or (x - lo <= tx).any():
+    at_hi, at_lo = hi - x <= tx, x - lo <= tx
+    if (at_hi & at_lo).any():
         return None
     ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
     if ok is None:
         return None
-    if not ok:
-        k = int(np.argmax(sx.ratios))
+    idx = np.concatenate([np.flatnonzero(at_hi), np.flatnonzero(at_lo)])
+    sign = np.concatenate([np.ones(int(at_hi.sum())), -np.ones(int(at_lo.sum()))])
+    fr = [*sx.freedom, sx.final_freedom]
+    freedom = list(fr)
+    pinned = np.zeros(idx.size, dtype=bool)
+    for j, k in enumerate(sx.free_levels):
+        if pinned.any():  # the report: directions pinned by a positive multiplier above (the cascade's freedom)
+            P = sx.Zt[j][:, idx[pinned]]
+            freedom[k] = fr[k] - (int(_norm(P) > rcond) if P.shape[1] == 1 else _rrqr(P, max(1.0, _norm(P)), rcond)[0])
+        if sx.ratios[k] <= 1.0:
+            continue  # mu = 0 is a multiplier
         label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
-        return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
-                                      f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
-    return HierCertificate(True, "", tuple(sx.freedom), tuple(sx.ranks), sx.final_freedom)
+        if not idx.size:
+            return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
+                                          f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
+        res, mu = _nnls_residual(sx.gz[j], sx.Zt[j][:, idx] * sign)
+        if res > sx.bounds[j]:
+            return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
+                                          f"{sx.bounds[j]:.1e})", (), (), 0)
+        pinned |= mu > math.sqrt(tol) * max(1.0, float(mu.max()))
+    return HierCertificate(True, "", tuple(freedom[:-1]), tuple(sx.ranks), freedom[-1])
 
 
 def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64,

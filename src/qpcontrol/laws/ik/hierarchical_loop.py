@@ -69,7 +69,7 @@ class HierarchicalLoop:
         self._box = self._limit_vectors(limits, n)
         self._cache = LevelCache()
         self._plan: DaqpHierarchy | None = None
-        self._sx = None
+        self._sx: SxCertificate | None = None
         if solver == "daqp" and not any(G.shape[0] for G, _ in self._ineq0) and all(
                 lev.limits is None for lev in levels):
             # the certificate of steps with no active row as one CasADi function, built now (nothing compiled)
