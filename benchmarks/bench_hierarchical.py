@@ -215,6 +215,8 @@ def main() -> None:
         print(f"{'daqp, ' + ('limits' if limited else 'no limits'):30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
         for why, count in sorted(info["fallbacks"].items(), key=lambda kv: -kv[1])[:3]:
             print(f"{'':30s} fallback x{count}: {why[:100]}")
+        if info["last_fallback"]:
+            print(f"{'':30s} last: {info['last_fallback'][:110]}")
 
     print("\nTargets (ratios and figures of this run; the machine may be shared):")
     t_lim, t_free = t["loop.step daqp, limits"], t["loop.step daqp, no limits"]

@@ -3,7 +3,8 @@ r"""Strict-priority IK as an explicit control-loop object: built once, then one 
 :func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have
 inequality rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does
 not change between steps: the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit
-vectors.  :meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``,
+vectors, DAQP's arrays and, without soft rows, the certificate's null-space chain as one CasADi SX
+function (:mod:`qpcontrol.laws.ik._hier_cert_sx`).  :meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``,
 ``G<k>``, ``g<k>`` for level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the
 others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`
 does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
@@ -72,7 +73,7 @@ class HierarchicalLoop:
         self._sx: SxCertificate | None = None
         if solver == "daqp" and not any(G.shape[0] for G, _ in self._ineq0) and all(
                 lev.limits is None for lev in levels):
-            # the certificate of steps with no active row as one CasADi function, built now (nothing compiled)
+            # the certificate's null-space chain as one CasADi SX function, built now (interpreted, nothing compiled)
             bound = None
             if all(Lt is None for Lt in self._Lt) and all(lev.J is not None for lev in levels):
                 bound = ([self._values[f"J{k}"] for k in range(len(levels))],
@@ -81,6 +82,7 @@ class HierarchicalLoop:
                                      self._r, bound)
         self._steps = 0
         self._fallbacks: dict[str, int] = {}
+        self._last_fallback = ""
         self._closed = False
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
@@ -180,7 +182,9 @@ class HierarchicalLoop:
                                             self._r, self._sx)
                 if sol is not None:
                     return sol
-                self._fallbacks[reason] = self._fallbacks.get(reason, 0) + 1
+                kind = reason.split(" (")[0]  # counted by kind (the figures differ every step): bounded memory
+                self._fallbacks[kind] = self._fallbacks.get(kind, 0) + 1
+                self._last_fallback = reason
         sol = solve_hierarchical(self._current_levels(), self._solver, limits=self._limits, q=self._values.get("q"),
                                  W=self._W, h=self._values["h"], rcond=self._r, cache=self._cache, cascade=True,
                                  **self._options)
@@ -188,11 +192,13 @@ class HierarchicalLoop:
 
     @property
     def info(self) -> dict[str, Any]:
-        """What was built and what ran: engine, steps, fallbacks (reason → count), build time, sizes."""
-        return {"engine": self._engine, "solver": self._solver, "compiled": False,
-                "certificate": "casadi SX (interpreted) where no row is active, numpy otherwise" if self._sx is not None
-                else "numpy", "steps": self._steps,
-                "fallbacks": dict(self._fallbacks), "build_time": self._build_time, "n": self._n,
+        """What was built and what ran: engine, steps, fallbacks (kind of refusal → count, and the last one in
+        full), build time, sizes."""
+        cert = ("null-space chain by one CasADi SX function (interpreted), numpy where a task loses rank"
+                if self._sx is not None else "numpy")
+        return {"engine": self._engine, "solver": self._solver, "compiled": False, "certificate": cert,
+                "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
+                "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
     def close(self) -> None:
