@@ -109,10 +109,11 @@ class SxCertificate:
         self.x, self.h = np.zeros(n), np.zeros(n)
         # ``bound``: the caller's own arrays of A_k and b_k (C-contiguous float64, alive as long as this object),
         # read in place at every run (the loop's value buffers where no task is weighted): no copies
+        A_own, b_own = bound if bound is not None else ((), ())
         self.bound = bound is not None and all(a.dtype == np.float64 and a.flags.c_contiguous
-                                               for a in (*bound[0], *bound[1]))
-        self.A = list(bound[0]) if self.bound else [np.zeros((d, n)) for d in sizes]
-        self.b = list(bound[1]) if self.bound else [np.zeros(d) for d in sizes]
+                                               for a in (*A_own, *b_own))
+        self.A = list(A_own) if self.bound else [np.zeros((d, n)) for d in sizes]
+        self.b = list(b_own) if self.bound else [np.zeros(d) for d in sizes]
         self.ratios = np.zeros(len(sizes) + 1)
         self.margins = np.zeros(max(1, len(margins)))
         self.bounds = np.zeros(max(1, len(bounds)))
@@ -122,14 +123,20 @@ class SxCertificate:
         self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
         self.gz = [np.zeros(fr[k]) for k in self.free_levels]
         self._buf, self._run = self._fn.buffer()
+        # the runtime takes (slot, buffer); the bundled type stubs also ask for a byte size the wrapper refuses
+        set_arg: Any = self._buf.set_arg
+        set_res: Any = self._buf.set_res
         for i, a in enumerate([self.x, self.h, *self.A, *self.b]):
-            self._buf.set_arg(i, memoryview(a))
+            set_arg(i, memoryview(a))  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so
         for i, a in enumerate([self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]):
-            self._buf.set_res(i, memoryview(a))
+            set_res(i, memoryview(a))  # type: ignore[arg-type]
 
     def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> bool | None:
-        """Evaluate; ``None`` if a pivot is too small (use the numpy certificate), else whether every level's
-        projected gradient is within its bound (the verdict where no joint is at a limit)."""
+        """Evaluate: ``None`` if a pivot is too small, else whether every projected gradient is within its bound.
+
+        ``None`` leaves the verdict to the numpy certificate; ``True``/``False`` is the verdict where no joint
+        is at a limit.
+        """
         self.x[:] = x
         self.h[:] = h
         if not self.bound:

@@ -105,7 +105,7 @@ class HierCertificate:
     final_freedom: int
 
 
-def equal_norm_rows(B: F64, b: F64, Winv: F64 | None) -> tuple[F64, F64]:
+def equal_norm_rows(B: F64, b: F64, Winv: NDArray[Any] | None) -> tuple[F64, F64]:
     r"""``(Q B, Q b)`` with :math:`Q` orthogonal and the rows of :math:`QB` of equal :math:`W^{-1}`-norm.
 
     :math:`S = B W^{-1} B^\top` (``Winv=None``: :math:`W = I`) has diagonal
@@ -154,7 +154,7 @@ class DaqpHierarchy:
     ``bp = [m_0, e_1, ..., e_p]`` (module docstring): the ``n`` simple bounds (if any) are the hard part.
     """
 
-    def __init__(self, n: int, sizes: Sequence[tuple[int, int]], boxed: bool, W: F64, Winv: F64):
+    def __init__(self, n: int, sizes: Sequence[tuple[int, int]], boxed: bool, W: F64, Winv: NDArray[Any]):
         self.n, self.sizes, self.boxed = n, tuple(sizes), boxed
         self.W, self.winv = W, None if bool(np.array_equal(W, np.eye(n))) else Winv
         ms = n if boxed else 0
@@ -385,36 +385,41 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
         else:
-            cert = _sx_verdict(sx, x, levels, lo, hi, h, tol, rcond) if sx is not None else None
-            if cert is None:
-                cert = certify(x, levels, lo, hi, plan.W, h, tol, rcond)
+            quick = _sx_verdict(sx, x, levels, lo, hi, h, tol, rcond, plan.boxed) if sx is not None else None
+            cert = quick if quick is not None else certify(x, levels, lo, hi, plan.W, h, tol, rcond)
         if cert.ok:
             break
     return x, cert, iters
 
 
 def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, tol: float,
-                rcond: float) -> HierCertificate | None:
-    """:func:`certify` with the null-space chain from ``sx`` (a :class:`~qpcontrol.laws.ik._hier_cert_sx.
-    SxCertificate` for these sizes), or ``None`` where it does not apply (a soft row, a fixed joint, a task that
-    lost rank): the same tests on the same quantities, the bases from one CasADi call instead of a QR a level.
+                rcond: float, boxed: bool = True) -> HierCertificate | None:
+    """:func:`certify` with the null-space chain from ``sx``, or ``None`` where that does not apply.
+
+    ``sx`` is a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes; ``None`` for a soft
+    row, a fixed joint or a task that lost rank.  The same tests on the same quantities, the bases from one
+    CasADi call instead of a QR a level.
     """
     if any(lev.G.shape[0] for lev in levels):
         return None
-    tx = tol * np.maximum(1.0, np.abs(x))
-    at_hi, at_lo = hi - x <= tx, x - lo <= tx
-    if (at_hi & at_lo).any():
-        return None
+    if boxed:
+        tx = tol * np.maximum(1.0, np.abs(x))
+        at_hi, at_lo = hi - x <= tx, x - lo <= tx
+        if (at_hi & at_lo).any():
+            return None
     ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
     if ok is None:
         return None
-    idx = np.concatenate([np.flatnonzero(at_hi), np.flatnonzero(at_lo)])
-    sign = np.concatenate([np.ones(int(at_hi.sum())), -np.ones(int(at_lo.sum()))])
+    if boxed:
+        idx = np.concatenate([np.flatnonzero(at_hi), np.flatnonzero(at_lo)])
+        sign = np.concatenate([np.ones(int(at_hi.sum())), -np.ones(int(at_lo.sum()))])
+    else:
+        idx, sign = np.zeros(0, dtype=np.intp), np.zeros(0)
     fr = [*sx.freedom, sx.final_freedom]
     freedom = list(fr)
     pinned = np.zeros(idx.size, dtype=bool)
     for j, k in enumerate(sx.free_levels):
-        if pinned.any():  # the report: directions pinned by a positive multiplier above (the cascade's freedom)
+        if idx.size and pinned.any():  # the report: directions pinned by a positive multiplier above
             P = sx.Zt[j][:, idx[pinned]]
             freedom[k] = fr[k] - (int(_norm(P) > rcond) if P.shape[1] == 1 else _rrqr(P, max(1.0, _norm(P)), rcond)[0])
         if sx.ratios[k] <= 1.0:
@@ -442,7 +447,7 @@ def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi:
     W = plan.W
     outcomes = []
     for lev, nz in zip(levels, cert.freedom):
-        err = None if lev.J is None else lev.J @ x - lev.y
+        err = None if lev.J is None or lev.y is None else lev.J @ x - lev.y
         r = lev.A @ x - lev.b
         obj = float(r @ r)
         w = None

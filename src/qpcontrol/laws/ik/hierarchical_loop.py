@@ -102,7 +102,7 @@ class HierarchicalLoop:
         if self._box is None:
             return np.full(n, -np.inf), np.full(n, np.inf)
         dmin, dmax, qmin, qmax, dt = self._box
-        if not self._limits.needs_q:
+        if self._limits is None or not self._limits.needs_q:
             return dmin, dmax
         q = self._values["q"]
         with np.errstate(over="ignore"):
@@ -131,7 +131,7 @@ class HierarchicalLoop:
         q = vals.get("q")
         for k, (lev, Lt, name) in enumerate(zip(self._levels, self._Lt, self._names)):
             J, y = vals.get(f"J{k}"), vals.get(f"target{k}")
-            if J is None:
+            if J is None or y is None:
                 A, b = np.zeros((0, n)), np.zeros(0)
             elif Lt is None:
                 A, b = J, y
@@ -192,8 +192,10 @@ class HierarchicalLoop:
 
     @property
     def info(self) -> dict[str, Any]:
-        """What was built and what ran: engine, steps, fallbacks (kind of refusal → count, and the last one in
-        full), build time, sizes."""
+        """What was built and what ran: engine, certificate, steps, fallbacks, build time, sizes.
+
+        ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
+        """
         cert = ("null-space chain by one CasADi SX function (interpreted), numpy where a task loses rank"
                 if self._sx is not None else "numpy")
         return {"engine": self._engine, "solver": self._solver, "compiled": False, "certificate": cert,
