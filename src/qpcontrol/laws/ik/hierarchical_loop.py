@@ -12,7 +12,8 @@ does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified 
 own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
 is compiled, no counter changes the route: every step takes the same route unless its answer is
 not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so.  Mirrors the loop API
-of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``).
+of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``).  The problem is prioritised IK,
+eqs. (93)–(94) of the seed notes, with inequalities at any level.
 """
 
 from __future__ import annotations
