@@ -122,6 +122,7 @@ _ORIGINS: dict[str, str] = {
     "weighted_pinv": ".laws.ik.prioritized", "HierarchicalSolution": ".laws.ik.hierarchical",
     "HierarchyLevel": ".laws.ik.hierarchical", "LevelOutcome": ".laws.ik.hierarchical",
     "build_prioritized_ik_qp": ".laws.ik.hierarchical", "solve_hierarchical": ".laws.ik.hierarchical",
+    "hierarchical_loop": ".laws.ik.hierarchical_loop", "HierarchicalLoop": ".laws.ik.hierarchical_loop",
     "EpsLimitResult": ".laws.ik.eps_limit", "eps_limit": ".laws.ik.eps_limit",
     "eps_regularized_ik": ".laws.ik.eps_limit", "eps_schedule": ".laws.ik.eps_limit",
     "build_operational_space_qp": ".laws.osc", "operational_space": ".laws.osc",
