@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,66 +27,19 @@
 # [`docs/errata.md`](../docs/errata.md).
 
 # %%
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.patches import Ellipse
 from scipy import stats
 
 from qpcontrol import CanonicalGaussian, Gaussian, InputError
 from qpcontrol.gaussian import condition, joint, linear_transform, marginal, product
 from qpcontrol.linalg import regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right, woodbury_dual, woodbury_primal, woodbury_special
+from qpcontrol.teaching import close, ellipse, fast_mode, mc_check, mc_moments, spd
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer samples, same checks
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer samples, same checks
 N_SAMPLES = 20_000 if FAST else 400_000
 rng = np.random.default_rng(1)
-
-#: Monte-Carlo checks pass when the estimate is within Z standard errors of the claim
-#: (a false alarm has probability about 6e-5 per check; the seed above makes every run identical).
-Z = 4.0
-
-
-def close(actual, desired, tol=EXACT):
-    """Deterministic check: equal up to round-off (the `EXACT` tier of `qpcontrol.tolerances`)."""
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def mc_check(values, expected, what, weights=None):
-    """Monte-Carlo check: the (weighted) sample mean of `values` equals `expected` within Z standard errors.
-
-    With weights, the estimate is the self-normalised importance-sampling mean; its standard error is the
-    usual delta-method one, sqrt(sum w_i^2 (v_i - mean)^2) / sum w_i.
-    """
-    values = np.asarray(values, dtype=float)
-    if weights is None:
-        mean = values.mean(axis=0)
-        se = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
-    else:
-        w = np.asarray(weights, dtype=float).reshape((-1,) + (1,) * (values.ndim - 1))
-        mean = (w * values).sum(axis=0) / w.sum()
-        se = np.sqrt((w**2 * (values - mean) ** 2).sum(axis=0)) / w.sum()
-    err = np.abs(mean - expected)
-    assert np.all(err <= Z * se), f"{what}: estimate {mean} vs claim {expected}, error {err} > {Z} x s.e. {se}"
-    return mean, se
-
-
-def mc_moments(X, mean, cov, what, weights=None):
-    """Check the mean and every covariance entry of samples `X` (k, n) against a claimed Gaussian."""
-    mc_check(X, mean, f"{what}: mean", weights)
-    D = X - mean
-    mc_check(np.einsum("ki,kj->kij", D, D), cov, f"{what}: covariance", weights)
-
-
-def ellipse(ax, g, color, label, k=2.0, **kw):
-    """Draw the k-sigma ellipse of a 2-D Gaussian (moment or canonical)."""
-    m = g.to_moment()
-    w, U = np.linalg.eigh(m.cov)
-    angle = np.degrees(np.arctan2(U[1, 1], U[0, 1]))
-    ax.add_patch(Ellipse(m.mean, 2 * k * np.sqrt(w[1]), 2 * k * np.sqrt(w[0]), angle=angle,
-                         fill=False, color=color, lw=2, label=label, **kw))
-    ax.plot(*m.mean, "+", color=color, ms=10)
 
 
 # %% [markdown]
@@ -334,23 +287,17 @@ plt.show()
 # the observation $y \sim \mathcal N(Jq, C)$ — conditioning again, which the last line checks.
 
 # %%
-def spd(n, rng=rng):
-    """A random, well-conditioned symmetric positive definite matrix."""
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
-
-
 inv = np.linalg.inv
 n, d = 5, 3
 J = rng.standard_normal((d, n))
-W, C = spd(n), spd(d)
+W, C = spd(n, rng), spd(d, rng)
 primal = inv(J.T @ inv(C) @ J + W) @ J.T @ inv(C)
 dual = inv(W) @ J.T @ inv(J @ inv(W) @ J.T + C)
 close(primal, dual)                                      # Woodbury, with explicit inverses
 close(woodbury_primal(J, W, C), primal)
 close(woodbury_dual(J, W, C), dual)
 close(np.eye(n) - primal @ J, inv(J.T @ inv(C) @ J + W) @ W)  # (10)
-A5, B5 = spd(n), spd(n)
+A5, B5 = spd(n, rng), spd(n, rng)
 close(woodbury_special(A5, B5), inv(inv(A5) + B5))            # (38)
 
 y = rng.standard_normal(d)
@@ -385,7 +332,7 @@ close(JW @ y, np.linalg.solve(KKT, np.concatenate([np.zeros(n), y]))[:n])
 
 # (12), corrected: left inverse of a tall J, weighted least squares (ground truth: numpy lstsq on whitened data)
 Jt = rng.standard_normal((6, 3))
-Ct = spd(6)
+Ct = spd(6, rng)
 JC = weighted_pinv_left(Jt, Ct)
 close(JC @ Jt, np.eye(3))
 Lc = np.linalg.cholesky(Ct)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -28,7 +28,6 @@
 #    the Riccati trajectory.
 
 # %%
-import os
 import time
 
 import matplotlib.pyplot as plt
@@ -36,17 +35,14 @@ import numpy as np
 import scipy.linalg as sla
 
 from qpcontrol import LQProblem, Status, available_solvers, build_lq_qp, riccati, rollout, solver_tolerance
+from qpcontrol.teaching import close, fast_mode
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizon, fewer rollouts
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer rollouts
 T = 40 if FAST else 100
 N_ROLLOUTS = 400 if FAST else 4000
 rng = np.random.default_rng(2)
 Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
-
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
 
 
 # %% [markdown]

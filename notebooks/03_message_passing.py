@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,24 +27,20 @@
 # the Riccati equations, with $Q > 0$ they are the Riccati equations of a different problem.
 
 # %%
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 from qpcontrol import (
     LQProblem, backward_messages, forward_messages, riccati, rollout, state_posterior, transition_covariance,
 )
+from qpcontrol.teaching import close, fast_mode
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizon, fewer samples
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer samples
 T = 20 if FAST else 40
 N_SAMPLES = 2_000 if FAST else 50_000
 rng = np.random.default_rng(3)
 Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
 
 
 # %% [markdown]

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,8 +27,6 @@
 # program solved by IPOPT (through the project's DSL).
 
 # %%
-import os
-
 import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
@@ -37,22 +35,14 @@ from qpcontrol import (
     QP, DynamicTask, KinematicTask, PlanarArm, Status, dynamic_process, dynamic_task_costs, kinematic_process, pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks, solver_tolerance, sqnorm,
 )
 from qpcontrol.qp import apply
+from qpcontrol.teaching import close, draw_arm, fast_mode, joint_positions, spd
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizons, fewer samples
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizons, fewer samples
 N_SAMPLES = 20_000 if FAST else 400_000
 rng = np.random.default_rng(4)
 Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
 IPOPT = solver_tolerance("casadi:ipopt")
-
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def spd(n):
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
 
 
 # %% [markdown]
@@ -80,7 +70,7 @@ kin = kinematic_process(3, T=5)
 assert np.array_equal(kin.A, np.broadcast_to(np.eye(3), (5, 3, 3))) and np.array_equal(kin.B, kin.A)
 assert not kin.a.any()
 
-W_q, Q_v = 20 * spd(d), 0.5 * spd(d)
+W_q, Q_v = 20 * spd(d, rng), 0.5 * spd(d, rng)
 pseudo = pseudo_dynamic_process(d, T=1, tau=tau, W=W_q, Q=Q_v)
 
 # E10: one noise-free step of (52)-(53), simulated literally
@@ -140,15 +130,15 @@ print("bias force F(q, qd) (mostly gravity):", F_hat.round(3))
 T4 = 8
 for proc in (pseudo_dynamic_process(n, T4, tau, W=100 * np.eye(n), Q=0.01 * np.eye(n)),
              dynamic_process(T4, tau, M_hat, F_hat, Q=0.01 * np.eye(n))):
-    prob = proc.problem([spd(2 * n) for _ in range(T4 + 1)], rng.standard_normal((T4 + 1, 2 * n)),
-                        [spd(n) for _ in range(T4)])
+    prob = proc.problem([spd(2 * n, rng) for _ in range(T4 + 1)], rng.standard_normal((T4 + 1, 2 * n)),
+                        [spd(n, rng) for _ in range(T4)])
     general, structured = riccati(prob), riccati_structured(prob, proc)
     for name in ("V", "v", "c", "K", "k"):
         close(getattr(structured, name), getattr(general, name))
 
 for integrator, matches in (("explicit", True), ("semi-implicit", False)):
     proc = pseudo_dynamic_process(1, 1, tau, integrator=integrator)
-    prob = proc.problem([spd(2), spd(2)], rng.standard_normal((2, 2)), [spd(1)])
+    prob = proc.problem([spd(2, rng), spd(2, rng)], rng.standard_normal((2, 2)), [spd(1, rng)])
     Vn = prob.R[1]
     V1, V2, V3, V4 = Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1]
     col = np.array([[V3], [tau * V3 + V4]])
@@ -212,36 +202,20 @@ print(f"iterated linearisation: {gn.iterations} iterations, exact cost {gn.costs
 # worse local optimum than IPOPT — a good experiment to try.
 
 # %% [markdown]
-# To draw the arm we need the positions of all joints, not only of the hand; a few lines of numpy give them
-# (absolute link angles are the cumulative sums of the joint angles). The hand position must agree with the
-# CasADi kinematics the tasks used.
+# To draw the arm we need the positions of all joints, not only of the hand; `qpcontrol.teaching.joint_positions`
+# gives them (absolute link angles are the cumulative sums of the joint angles). The hand position must agree with
+# the CasADi kinematics the tasks used.
 
 # %%
-def joint_positions(q, lengths=arm.lengths):
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.cos(theta), np.sin(theta)]) * np.asarray(lengths)[:, None]
-    return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
-
-
-close(joint_positions(gn.q[T])[-1], arm.evaluate("fk", gn.q[T]))
-
-
-def draw_arm(ax, q_traj, title, color="tab:blue", every=1):
-    hand = np.array([joint_positions(qt)[-1] for qt in q_traj])
-    for t in range(0, len(q_traj), every):
-        P = joint_positions(q_traj[t])
-        ax.plot(P[:, 0], P[:, 1], "-o", color=color, ms=3, lw=1.5, alpha=0.15 + 0.85 * t / (len(q_traj) - 1))
-    ax.plot(hand[:, 0], hand[:, 1], ":", color="k", lw=1, label="hand path")
-    ax.plot(0, 0, "ks", ms=8)
-    ax.set(aspect="equal", xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title=title)
-
+close(joint_positions(gn.q[T], arm.lengths)[-1], arm.evaluate("fk", gn.q[T]))
 
 fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.4, 1]})
-draw_arm(axs[0], gn.q, f"kinematic control through via-points (T = {T})", every=max(1, T // 12))
+draw_arm(axs[0], gn.q, arm.lengths, every=max(1, T // 12), hand_path=True)
+axs[0].set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title=f"kinematic control through via-points (T = {T})")
 for t, y in targets.items():
     axs[0].plot(*y, "rx", ms=10, mew=2)
     axs[0].annotate(f"t = {t}", y, textcoords="offset points", xytext=(6, 6), fontsize=8)
-ipopt_hand = np.array([joint_positions(qt)[-1] for qt in sol[qv]])
+ipopt_hand = np.array([joint_positions(qt, arm.lengths)[-1] for qt in sol[qv]])
 axs[0].plot(ipopt_hand[:, 0], ipopt_hand[:, 1], "o", mfc="none", color="tab:orange", ms=6, label="IPOPT, exact NLP")
 axs[0].legend(fontsize=8, loc="lower left")
 axs[1].semilogy(np.maximum(np.array(gn.costs) - sol.objective, 1e-16), "o-")
@@ -354,7 +328,8 @@ for label, nu_final in (("no velocity task", 0.0), ("at rest at the end", 50.0))
 # %%
 fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1, 1.2]})
 x_nlp, x_notes, x_gn = results["at rest at the end"]
-draw_arm(axs[0], x_nlp[:, :n], "pseudo-dynamic, at rest at the end (exact optimum)", every=max(1, T // 8))
+draw_arm(axs[0], x_nlp[:, :n], arm.lengths, every=max(1, T // 8), hand_path=True)
+axs[0].set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title="pseudo-dynamic, at rest at the end (exact optimum)")
 axs[0].plot(*x_star[T // 2], "rx", ms=10, mew=2)
 axs[0].plot(*x_star[T], "rx", ms=10, mew=2)
 axs[0].legend(fontsize=8, loc="lower left")

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,7 +27,6 @@
 # check stops the notebook with an `AssertionError`.
 
 # %%
-import os
 import time
 
 import matplotlib.pyplot as plt
@@ -39,20 +38,12 @@ from qpcontrol import (
     build_ridge_regression_qp, hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer,
     ridge_regression, solver_tolerance,
 )
+from qpcontrol.teaching import close, fast_mode, spd
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer points on each curve
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer points on each curve
 N_POINTS = 9 if FAST else 33
 rng = np.random.default_rng(5)
-
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def spd(n):
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
 
 
 # %% [markdown]
@@ -102,7 +93,7 @@ def lstsq_minimizer(J, y, W, C, h):
 
 
 for d, n in ((3, 6), (6, 3)):  # more joints than task rows, and the reverse
-    J, y, W, C, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n), spd(d), rng.standard_normal(n)
+    J, y, W, C, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n, rng), spd(d, rng), rng.standard_normal(n)
     ref = lstsq_minimizer(J, y, W, C, h)
     forms = quadratic_loss_forms(J, y, W, C, h)
     for key, q in forms.as_dict().items():
@@ -151,7 +142,7 @@ for name in ("osqp", "clarabel"):
 
 # %%
 d, n = 2, 5
-J, y, W, C0, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n), spd(d), rng.standard_normal(n)
+J, y, W, C0, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n, rng), spd(d, rng), rng.standard_normal(n)
 KKT = np.block([[2 * W, J.T], [J, np.zeros((d, d))]])
 q75 = np.linalg.solve(KKT, np.concatenate([2 * W @ h, y]))[:n]
 close(hard_constraint_minimizer(J, y, W, h), q75)
@@ -182,7 +173,7 @@ print(f"C -> 0: error / (c * constant) at c = {cs[-1]:.0e}: {err_C[-1] / (cs[-1]
 
 # %%
 # full column rank (d = 6 > n = 3): the corrected J_C^# y, whatever h is
-Jt, yt, W0t, Ct = rng.standard_normal((6, 3)), rng.standard_normal(6), spd(3), spd(6)
+Jt, yt, W0t, Ct = rng.standard_normal((6, 3)), rng.standard_normal(6), spd(3, rng), spd(6, rng)
 Ci = np.linalg.inv(Ct)
 JC = np.linalg.solve(Jt.T @ Ci @ Jt, Jt.T @ Ci)  # corrected (12)
 close(JC @ Jt, np.eye(3))  # a left inverse: the "nullspace term" (I - J_C^# J) h vanishes identically
@@ -194,7 +185,7 @@ for label, ht in (("h_1", rng.standard_normal(3)), ("h_2", 10 * rng.standard_nor
     np.testing.assert_allclose(err_W[label][-2:] / (ws[-2:] * kappa_W), 1.0, rtol=MID.rtol)
 
 # column-rank deficient (d = 2 < n = 4): the limit depends on h, in the null space of J
-Jw, yw, W0w, Cw = rng.standard_normal((2, 4)), rng.standard_normal(2), spd(4), spd(2)
+Jw, yw, W0w, Cw = rng.standard_normal((2, 4)), rng.standard_normal(2), spd(4, rng), spd(2, rng)
 L, Lc = np.linalg.cholesky(W0w), np.linalg.cholesky(Cw)
 LinvT = np.linalg.inv(L).T
 

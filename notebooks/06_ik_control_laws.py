@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -29,7 +29,6 @@
 
 # %%
 import itertools
-import os
 
 import casadi as ca
 import matplotlib.pyplot as plt
@@ -41,23 +40,14 @@ from qpcontrol import (
     build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, regularized_ik,
     regularized_ik_step, solver_tolerance, stack_tasks,
 )
+from qpcontrol.teaching import close, draw_arm, fast_mode, joint_positions, kkt_solve
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: a shorter closed-loop run
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: a shorter closed-loop run
 STEPS = 150 if FAST else 420  # 420 steps of 0.01 s: one turn of the circle
 rng = np.random.default_rng(6)
 IPOPT = solver_tolerance("casadi:ipopt")
 
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def kkt_solve(P, c, A, b):
-    """Ground truth: the minimiser of 1/2 x'Px + c'x s.t. A x = b, by one dense solve of its KKT system."""
-    n, m = P.shape[0], A.shape[0]
-    K = np.block([[P, A.T], [A, np.zeros((m, m))]])
-    return np.linalg.solve(K, np.concatenate([-c, b]))[:n]
 
 
 arm = PlanarArm([0.5, 0.4, 0.3])
@@ -72,22 +62,7 @@ def jac(q):
     return arm.evaluate("jacobian", q)
 
 
-def joint_positions(q, lengths=arm.lengths):
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.cos(theta), np.sin(theta)]) * np.asarray(lengths)[:, None]
-    return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
-
-
-def draw_arm(ax, qs, color, label=None, every=1):
-    for k, q in enumerate(qs[::every]):
-        P = joint_positions(q)
-        alpha = 1.0 if len(qs[::every]) == 1 else 0.15 + 0.85 * k / (len(qs[::every]) - 1)
-        ax.plot(P[:, 0], P[:, 1], "-o", color=color, ms=3, lw=1.5, alpha=alpha, label=label if k == 0 else None)
-    ax.plot(0, 0, "ks", ms=7)
-    ax.set_aspect("equal")
-
-
-close(joint_positions(np.array([0.3, 0.8, 0.6]))[-1], fk([0.3, 0.8, 0.6]))  # the drawing matches the CasADi model
+close(joint_positions(np.array([0.3, 0.8, 0.6]), arm.lengths)[-1], fk([0.3, 0.8, 0.6]))  # the drawing matches the CasADi model
 
 # %% [markdown]
 # ## 6.1 Motion rate control, eqs. (78)–(79)
@@ -156,8 +131,8 @@ assert np.all(np.diff(potential) < 0), "the nullspace motion must descend H"
 print(f"self-motion: H from {potential[0]:.4f} to {potential[-1]:.4f}; the hand moved at most {hand_drift:.1e}")
 
 fig, axs = plt.subplots(1, 2, figsize=(10, 3.8), gridspec_kw={"width_ratios": [1.3, 1]})
-draw_arm(axs[0], q_self, "tab:blue", every=25)
-draw_arm(axs[0], [q_c], "tab:green", label="$q_c$ (minimum of $H$)")
+draw_arm(axs[0], q_self, arm.lengths, "tab:blue", every=25)
+draw_arm(axs[0], [q_c], arm.lengths, "tab:green", label="$q_c$ (minimum of $H$)")
 axs[0].plot(*hand0, "rx", ms=10, mew=2, label="hand (held fixed)")
 axs[0].set(xlim=(-0.4, 1.0), ylim=(-0.1, 1.1), title="self-motion: (79) with $\\dot y = 0$")
 axs[0].legend(fontsize=8, loc="lower left")
@@ -258,9 +233,9 @@ axs[0].semilogy(np.arange(len(newton)), np.linalg.norm(newton - q80_0, axis=1), 
 axs[0].semilogy(np.arange(len(newton)), np.maximum(res_newton, 1e-17), "^:", ms=4, label="repeated (82): $|\\phi(q_k) - y_t|$")
 axs[0].set(xlabel="iteration $k$", ylim=(1e-17, 10), title="iterating the linearised step")
 axs[0].legend(fontsize=7)
-draw_arm(axs[1], [q_prev], "grey", label="$q_{t-1}$")
-draw_arm(axs[1], [q80_0], "tab:blue", label="solution of (80)")
-draw_arm(axs[1], [newton[-1]], "tab:orange", label="repeated (82)")
+draw_arm(axs[1], [q_prev], arm.lengths, "grey", label="$q_{t-1}$")
+draw_arm(axs[1], [q80_0], arm.lengths, "tab:blue", label="solution of (80)")
+draw_arm(axs[1], [newton[-1]], arm.lengths, "tab:orange", label="repeated (82)")
 axs[1].plot(*y_t, "rx", ms=10, mew=2, label="$y_t$")
 axs[1].set(xlim=(-0.05, 0.9), ylim=(-0.05, 0.85), title="two points of $\\phi(q) = y_t$")
 axs[1].legend(fontsize=8, loc="lower right")
@@ -516,7 +491,7 @@ print(f"closed form: elbow up to {q_closed[:, 1].max():.3f}, wrist up to {q_clos
 fig, axs = plt.subplots(1, 3, figsize=(14, 4.2), gridspec_kw={"width_ratios": [1, 1, 1.2]})
 circle = np.array([target(t)[0] for t in np.linspace(0, 2 * np.pi / 1.5, 100)])
 for ax, qs, title in ((axs[0], q_closed, "closed form (84): no limits"), (axs[1], q_qp, "QP form with JointLimits")):
-    draw_arm(ax, qs, "tab:red" if ax is axs[0] else "tab:blue", every=max(1, STEPS // 10))
+    draw_arm(ax, qs, arm.lengths, "tab:red" if ax is axs[0] else "tab:blue", every=max(1, STEPS // 10))
     ax.plot(circle[:, 0], circle[:, 1], "k:", lw=1)
     hand = np.array([fk(qk) for qk in qs])
     ax.plot(hand[:, 0], hand[:, 1], "-", color="k", lw=0.8)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,7 +27,6 @@
 # with `scipy` null spaces — and then tests the limit claim, which holds only with a corrected schedule.
 
 # %%
-import os
 from fractions import Fraction
 
 import matplotlib.pyplot as plt
@@ -38,15 +37,13 @@ from qpcontrol import (
     QP, HierarchyLevel, JointLimits, Status, between, eps_limit, eps_regularized_ik,
     eps_schedule, prioritized_ik, solve_hierarchical, solver_tolerance, sqnorm,
 )
+from qpcontrol.teaching import close, fast_mode
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer values of eps
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer values of eps
 EPS = 2.0 ** -np.arange(4, 27, 2 if FAST else 1)  # 2^-4 ... 2^-26, powers of two: exact in rational arithmetic
 rng = np.random.default_rng(7)
 
-
-def close(actual, desired, tol=EXACT, scale=1.0):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol * scale, atol=tol.atol * scale)
 
 
 def integer(*shape):

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -27,8 +27,6 @@
 # with numpy, finite differences of the forward kinematics, and the exact solution of the task-error dynamics.
 
 # %%
-import os
-
 import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
@@ -38,9 +36,10 @@ from qpcontrol import (
     Panda, Status, available_solvers, build_operational_space_qp, operational_space, operational_space_parameters,
     solver_tolerance,
 )
+from qpcontrol.teaching import close, fast_mode
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: a shorter simulation
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: a shorter simulation
 T_SIM = 1.0 if FAST else 3.0  # [s]
 DT = 0.01                     # [s]
 rng = np.random.default_rng(8)
@@ -48,9 +47,6 @@ rng = np.random.default_rng(8)
 panda = Panda()
 n = panda.dof
 
-
-def close(actual, desired, tol=EXACT, scale=1.0):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol * scale, atol=tol.atol * scale)
 
 
 # Everything the controller needs at a state, as one CasADi function called through preallocated buffers
