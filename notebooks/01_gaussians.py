@@ -34,7 +34,7 @@ from scipy import stats
 from qpcontrol import CanonicalGaussian, Gaussian, InputError
 from qpcontrol.gaussian import condition, joint, linear_transform, marginal, product
 from qpcontrol.linalg import regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right, woodbury_dual, woodbury_primal, woodbury_special
-from qpcontrol.teaching import close, ellipse, fast_mode, mc_check, mc_moments, spd
+from qpcontrol.teaching import close, ellipse, fast_mode, interactive, mc_check, mc_moments, spd
 from qpcontrol.tolerances import EXACT
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer samples, same checks
@@ -194,6 +194,48 @@ Y = rng.multivariate_normal(a, A, size=N_SAMPLES)
 Xmapped = np.linalg.solve(F, (Y - f).T).T
 mc_moments(Xmapped, gx.mean, gx.cov, "x = F^-1 (y - f)")
 print("mean of F^-1(y - f):", Xmapped.mean(axis=0).round(3), " claimed:", gx.mean.round(3))
+
+# %% [markdown]
+# **Try it: change $F$.** The slider sets the entry $k$ of $F = \begin{pmatrix}2 & 0.5\\ -0.3 & k\end{pmatrix}$, so that
+# $\det F = 2k + 0.15$. Left: samples of $y \sim \mathcal N(a, A)$; right: the same samples mapped to $x = F^{-1}(y - f)$
+# with the 2σ ellipse of the right-hand side of (6). What to notice: the smaller $|\det F|$, the more $F^{-1}$ stretches
+# the cloud, and the density of $x$ is the density of $y$ times $|\det F|$ — a negative $k$ flips the orientation but
+# only the absolute value of the determinant enters (E1).
+
+# %%
+F_KS = (-1.0, -0.5, -0.25, 0.25, 0.5, 1.2, 2.0)
+Y_show = Y[:1500]
+
+
+def F_of(k):
+    return np.array([[2.0, 0.5], [-0.3, k]])
+
+
+mapped = {k: np.linalg.solve(F_of(k), (Y_show - f).T).T for k in F_KS}
+lim = np.percentile(np.abs(np.vstack(list(mapped.values()))), 99.5)
+lim_y = np.percentile(np.abs(Y_show), 99.5)
+for k in F_KS:  # each frame's ellipse is (6)'s right-hand side: check it against the matrices typed in
+    Fk = F_of(k)
+    close(linear_transform(g, Fk, f)[0].cov, np.linalg.inv(Fk) @ A @ np.linalg.inv(Fk).T)
+
+
+def draw_transform(fig, k):
+    Fk = F_of(k)
+    gk, log_abs_k = linear_transform(g, Fk, f)
+    ax_y, ax_x = fig.subplots(1, 2)
+    ax_y.scatter(*Y_show.T, s=3, color="tab:grey", alpha=0.4, label="samples of $y$")
+    ellipse(ax_y, g, "tab:blue", r"$\mathcal{N}(a, A)$ (2σ)")
+    ax_x.scatter(*mapped[k].T, s=3, color="tab:grey", alpha=0.4, label="$F^{-1}(y - f)$")
+    ellipse(ax_x, gk, "tab:red", "right-hand side of (6) (2σ)")
+    for ax, v, r in ((ax_y, "y", lim_y), (ax_x, "x", lim)):
+        ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel=f"${v}_1$", ylabel=f"${v}_2$")
+        ax.legend(loc="lower left", fontsize=7)
+    ax_y.set_title("$y$-space", fontsize=10)
+    ax_x.set_title(rf"$x$-space: $\det F = {np.linalg.det(Fk):.2f}$, $1/|\det F| = {np.exp(log_abs_k):.2f}$", fontsize=10)
+
+
+interactive(draw_transform, F_KS, name="F₂₂", default=1.2, figsize=(8.0, 4.0),
+            alt="samples of y and of x = F^-1 (y - f) with their 2-sigma ellipses")
 
 # %% [markdown]
 # ## 1.4 Joint Gaussians, marginals and conditioning, eq. (9)

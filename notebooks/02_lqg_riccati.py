@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from qpcontrol import LQProblem, Status, available_solvers, build_lq_qp, riccati, rollout, solver_tolerance
-from qpcontrol.teaching import close, fast_mode
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer rollouts
@@ -58,8 +58,12 @@ Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; t
 # $$c_t(x_t, u_t) = x_t^\top R_t x_t - 2 r_t^\top x_t + u_t^\top H u_t. \tag{18}$$
 #
 # The task: the last mass follows a sine, $x^*_t$, the others stay near 0; tracking
-# $(x_t - x^*_t)^\top R\,(x_t - x^*_t)$ is (18) with $r_t = R x^*_t$ (dropping a constant). The noise $Q$ acts on
-# the velocities.
+# $(x_t - x^*_t)^\top R\,(x_t - x^*_t)$ is (18) with $r_t = R x^*_t$ and the constant $x^{*\top}_t R\,x^*_t$ dropped. The
+# noise $Q$ acts on the velocities.
+#
+# **Why the costs below are negative.** (18) has no constant term, so every cost and value $J_t$ in this notebook is
+# the tracking cost *minus* $\sum_t x^{*\top}_t R_t x^*_t$ (`TRACK_CONST`, about 160 here): a perfect tracker would score
+# $-$`TRACK_CONST`. Adding it back gives the non-negative tracking cost; where a cost is shown, both are given.
 #
 # > **Convention (errata E5, [docs/errata.md, section 2](../docs/errata.md#section-2)).** States
 # > $x_0\dots x_T$, controls $u_0 \dots u_{T-1}$, terminal cost $x_T^\top R_T x_T - 2r_T^\top x_T$;
@@ -93,7 +97,8 @@ Q = np.diag([0.0] * k_masses + [0.3**2] * k_masses)
 x0 = np.zeros(n)
 
 problem = LQProblem(A, a, B, R, r, H, Q=Q, T=T)
-print(f"n = {problem.n} states, m = {problem.m} controls, horizon T = {problem.T}")
+TRACK_CONST = float(np.einsum("ti,tij,tj->", x_ref, R, x_ref))  # the constant (18) drops
+print(f"n = {problem.n} states, m = {problem.m} controls, horizon T = {problem.T}; sum_t x*'R x* = {TRACK_CONST:.2f}")
 
 # %% [markdown]
 # ## 2.2 The Riccati recursion, eqs. (19)–(27)
@@ -182,6 +187,49 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
+# **Try it: the control cost $H$.** The slider sets $H = \eta I$. What to notice: a cheap control (small $\eta$) tracks
+# the reference closely with large forces; an expensive one lets the last mass lag and shrink its swing, and the
+# drift $a$ pushes it off. The check below the slider: over these $\eta$ the tracking cost never falls and the control
+# energy never rises as $\eta$ grows — the trade-off every weighted-sum problem has (the optimum for $\eta_1$ is
+# feasible for $\eta_2$, and comparing the two optimal values both ways gives both inequalities).
+
+# %%
+ETAS = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+
+
+def nominal_for(eta):
+    p = LQProblem(A, a, B, R, r, eta * np.eye(m), T=T)
+    return rollout(p, x0, riccati(p))
+
+
+def tracking_and_energy(run):
+    e = run.x - x_ref
+    return float(np.einsum("ti,tij,tj->", e, R, e)), float(np.sum(run.u**2))
+
+
+by_eta = {eta: nominal_for(eta) for eta in ETAS}
+track, energy = np.array([tracking_and_energy(by_eta[eta]) for eta in ETAS]).T
+assert np.all(np.diff(track) >= -EXACT.atol * track[1:]) and np.all(np.diff(energy) <= EXACT.atol * energy[:-1])
+
+
+def draw_H(fig, eta):
+    run = by_eta[eta]
+    ax_x, ax_u = fig.subplots(1, 2)
+    ax_x.plot(time_s, x_ref[:, k_masses - 1], "k--", lw=1, label="reference $x^*_t$")
+    ax_x.plot(time_s, run.x[:, k_masses - 1], color="tab:blue", lw=2, label="last mass, closed loop")
+    ax_x.set(xlabel="time [s]", ylabel="position [m]", ylim=(-0.8, 1.0),
+             title=f"tracking cost {tracking_and_energy(run)[0]:.1f}")
+    ax_x.legend(fontsize=7, loc="upper right")
+    ax_u.plot(time_s[:-1], run.u[:, 0], label="force on the first mass")
+    ax_u.plot(time_s[:-1], run.u[:, 1], label="force on the last mass")
+    ax_u.set(xlabel="time [s]", ylabel="force [N]", ylim=(-40, 40), title=rf"$\sum_t \|u_t\|^2$ = {np.sum(run.u**2):.0f}")
+    ax_u.legend(fontsize=7, loc="upper right")
+
+
+interactive(draw_H, ETAS, name="η (H = η I)", default=1e-2, figsize=(9.0, 3.4),
+            alt="the last mass's position and the two forces for the chosen control cost")
+
+# %% [markdown]
 # ## 2.3 The policy does not depend on the noise; the value does
 #
 # "Note that the optimal control and path is independent of the process noise $Q$": $Q$ enters only the
@@ -194,7 +242,8 @@ for name in ("K", "k", "V", "v"):
 noise_price = sum(np.trace(res.V[t + 1] @ Q) for t in range(T))
 close(res.c[0] - res0.c[0], noise_price)
 print(f"J_0(x0): noise-free {res0.value(0, x0):.4f}, with noise {res.value(0, x0):.4f} "
-      f"(difference {noise_price:.4f} = sum of tr(V Q))")
+      f"(difference {noise_price:.4f} = sum of tr(V Q)); with the constant x*'Rx* added, the expected tracking cost: "
+      f"{res0.value(0, x0) + TRACK_CONST:.4f} and {res.value(0, x0) + TRACK_CONST:.4f}")
 
 # %% [markdown]
 # ## 2.4 Closed-loop rollouts with noise: the value is the expected cost
@@ -239,13 +288,118 @@ axs[1].hist(cost, bins=40, color="tab:blue", alpha=0.6)
 axs[1].axvline(res.value(0, x0), color="k", lw=2, label="$J_0(x_0)$ (with noise)")
 axs[1].axvline(res0.value(0, x0), color="tab:red", ls="--", label="noise-free value")
 axs[1].axvline(mean, color="tab:green", ls=":", lw=2, label="Monte-Carlo mean")
-axs[1].set(xlabel="realised cost", title="cost of each rollout")
+axs[1].set(xlabel="realised cost (18), i.e. tracking cost − Σ x*ᵀRx*", title="cost of each rollout")
+axs[1].secondary_xaxis("top", functions=(lambda c: c + TRACK_CONST, lambda c: c - TRACK_CONST)).set_xlabel(
+    "tracking cost (constant added back)", fontsize=8)
 axs[1].legend(fontsize=7)
 plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# ## 2.5 The same problem as one QP, on several solvers
+# ## 2.5 Open loop versus closed loop under noise, eq. (16)
+#
+# The Bellman equation the recursion solves,
+#
+# $$J_t(x) = \min_u\Big[c_t(x, u) + \int_{x'} P(x'\,|\,u, x)\,J_{t+1}(x')\Big], \tag{16}$$
+#
+# minimises **inside** the expectation, once for every state $x$: its answer is a policy $u_t^*(x)$, a feedback law.
+# An *open-loop* plan — the controls $\bar u_0,\dots,\bar u_{T-1}$ of the noise-free closed loop, replayed whatever
+# happens — has the same cost without noise, and is worse with it. Both expected costs are exact here: with
+# $e_t = x_t - \bar x_t$ the deviation from the nominal path, the open loop has $e_{t+1} = Ae_t + \xi_t$, so
+# $E\,C = \bar C + \sum_{t=1}^{T}\operatorname{tr}(R_t\Sigma_t)$ with $\Sigma_{t+1} = A\Sigma_tA^\top + Q$; the closed loop has
+# $E\,C = J_0(x_0) = \bar C + \sum_t \operatorname{tr}(V_{t+1}Q)$ (section 2.3). Both are checked by simulation (the same
+# noise for both, so the difference is estimated precisely).
+
+# %%
+def open_loop_expected(Qn):
+    """Nominal cost + sum_t tr(R_t Sigma_t), Sigma_{t+1} = A Sigma_t A' + Q: the open loop's expected cost."""
+    S, extra = np.zeros((n, n)), 0.0
+    for t in range(T):
+        S = A @ S @ A.T + Qn
+        extra += np.trace(R[t + 1] @ S)
+    return res0.value(0, x0) + extra
+
+
+def simulate_both(Qn, k, rng):
+    """k rollouts of the policy and of the open-loop replay of the nominal controls, with the same noise."""
+    Ln = np.linalg.cholesky(Qn[k_masses:, k_masses:]) if Qn.any() else np.zeros((k_masses, k_masses))
+    Xc, Xo = np.tile(x0, (k, 1)), np.tile(x0, (k, 1))
+    cost_c, cost_o = np.zeros(k), np.zeros(k)
+    pc, po = np.empty((T + 1, k)), np.empty((T + 1, k))
+    pc[0] = po[0] = x0[k_masses - 1]
+    for t in range(T):
+        Uc, Uo = -Xc @ res.K[t].T + res.k[t], np.tile(nominal.u[t], (k, 1))
+        for X, U, c in ((Xc, Uc, cost_c), (Xo, Uo, cost_o)):
+            c += np.einsum("ki,ij,kj->k", X, R[t], X) - 2 * X @ r[t] + np.einsum("ki,ij,kj->k", U, H, U)
+        xi = rng.standard_normal((k, k_masses)) @ Ln.T
+        Xc, Xo = Xc @ A.T + a + Uc @ B.T, Xo @ A.T + a + Uo @ B.T
+        Xc[:, k_masses:] += xi
+        Xo[:, k_masses:] += xi
+        pc[t + 1], po[t + 1] = Xc[:, k_masses - 1], Xo[:, k_masses - 1]
+    for X, c in ((Xc, cost_c), (Xo, cost_o)):
+        c += np.einsum("ki,ij,kj->k", X, R[T], X) - 2 * X @ r[T]
+    return cost_c, cost_o, pc, po
+
+
+# `nominal` (above): the noise-free closed loop; its controls are the open-loop plan
+cost_c, cost_o, _, _ = simulate_both(Q, N_ROLLOUTS, rng)
+diff = cost_o - cost_c
+for costs, claim, what in ((cost_c, res.value(0, x0), "closed loop"), (cost_o, open_loop_expected(Q), "open loop")):
+    assert abs(costs.mean() - claim) <= Z * costs.std(ddof=1) / np.sqrt(N_ROLLOUTS), what
+assert diff.mean() > Z * diff.std(ddof=1) / np.sqrt(N_ROLLOUTS), "the policy should beat the open-loop plan"
+print(f"expected cost with the noise Q of 2.1: closed loop {res.value(0, x0):.2f}, open loop {open_loop_expected(Q):.2f} "
+      f"(simulated: {cost_c.mean():.2f} and {cost_o.mean():.2f})")
+
+# %% [markdown]
+# **Try it: the process noise.** The slider sets the standard deviation $\sigma$ of the velocity noise, $Q = \sigma^2$ on
+# the velocities. What to notice: the closed loop's mean path does not move with $\sigma$ (the policy does not depend
+# on $Q$, section 2.3), its band widens only a little; the open-loop replay's band grows along the horizon, because
+# nothing corrects the deviations. The bands are the exact ±2σ of each loop, the thin lines a few simulated rollouts.
+
+# %%
+SIGMAS = (0.0, 0.1, 0.2, 0.3, 0.5)
+
+
+def bands(Qn):
+    """Exact standard deviation of the last mass's position: closed loop and open loop."""
+    Sc, So, sc, so = np.zeros((n, n)), np.zeros((n, n)), [0.0], [0.0]
+    for t in range(T):
+        Acl = A - B @ res.K[t]
+        Sc, So = Acl @ Sc @ Acl.T + Qn, A @ So @ A.T + Qn
+        sc.append(np.sqrt(Sc[k_masses - 1, k_masses - 1]))
+        so.append(np.sqrt(So[k_masses - 1, k_masses - 1]))
+    return np.array(sc), np.array(so)
+
+
+def Q_of(sigma):
+    return np.diag([0.0] * k_masses + [sigma**2] * k_masses)
+
+
+def draw_noise(fig, sigma):
+    Qn = Q_of(sigma)
+    _, _, pc, po = simulate_both(Qn, 20, np.random.default_rng(0))
+    sc, so = bands(Qn)
+    axs = fig.subplots(1, 2, sharey=True)
+    for ax, paths, sd, color, what, cost in (
+            (axs[0], pc, sc, "tab:blue", "closed loop (the policy)", riccati(problem.with_noise(Qn)).value(0, x0)),
+            (axs[1], po, so, "tab:red", "open loop (the nominal controls replayed)", open_loop_expected(Qn))):
+        ax.plot(time_s, paths, color=color, alpha=0.2, lw=0.7)
+        ax.fill_between(time_s, nominal.x[:, k_masses - 1] - 2 * sd, nominal.x[:, k_masses - 1] + 2 * sd,
+                        color=color, alpha=0.15, label="exact ±2σ")
+        ax.plot(time_s, nominal.x[:, k_masses - 1], color=color, lw=2, label="mean path")
+        ax.plot(time_s, x_ref[:, k_masses - 1], "k--", lw=1, label="reference")
+        ax.set(xlabel="time [s]", ylim=(-2.5, 2.5),
+               title=f"{what}\nexpected tracking cost {cost + TRACK_CONST:.1f} (as (18): {cost:.1f})")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=7, loc="lower left", ncol=3)
+    axs[0].set_ylabel("position of the last mass [m]")
+
+
+interactive(draw_noise, SIGMAS, name="σ (velocity noise)", default=0.3, figsize=(9.0, 3.6),
+            alt="rollouts of the closed loop and of the open loop for the chosen noise level")
+
+# %% [markdown]
+# ## 2.6 The same problem as one QP, on several solvers
 #
 # Without noise, the optimal trajectory is the solution of one quadratic program over the whole horizon:
 #

@@ -33,7 +33,7 @@ import numpy as np
 from qpcontrol import (
     LQProblem, backward_messages, forward_messages, riccati, rollout, state_posterior, transition_covariance,
 )
-from qpcontrol.teaching import close, fast_mode
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer samples
@@ -214,7 +214,7 @@ bwd_mean = np.array([np.linalg.solve(bwd1.Vbar[t], bwd1.vbar[t]) for t in range(
 bwd_sd = np.array([np.sqrt(inv(bwd1.Vbar[t])[0, 0]) for t in range(T + 1)])
 fwd_sd = np.sqrt(fwd1.S[:, 0, 0])
 post_sd = np.sqrt(post1.cov[:, 0, 0])
-fig, ax = plt.subplots(figsize=(8, 3.8))
+fig, ax = plt.subplots(figsize=(10, 3.8))
 ax.fill_between(time_s, fwd1.s[:, 0] - 2 * fwd_sd, fwd1.s[:, 0] + 2 * fwd_sd, color="tab:blue", alpha=0.15)
 ax.plot(time_s, fwd1.s[:, 0], color="tab:blue", label=r"forward $\mathcal{N}(x_t|s_t,S_t)$ ±2σ")
 ax.fill_between(time_s, bwd_mean[:, 0] - 2 * bwd_sd, bwd_mean[:, 0] + 2 * bwd_sd, color="tab:orange", alpha=0.15)
@@ -222,8 +222,13 @@ ax.plot(time_s, bwd_mean[:, 0], color="tab:orange", label=r"backward $\mathcal{N
 ax.fill_between(time_s, post1.mean[:, 0] - 2 * post_sd, post1.mean[:, 0] + 2 * post_sd, color="tab:red", alpha=0.3)
 ax.plot(time_s, post1.mean[:, 0], color="tab:red", lw=2, label="posterior = forward × backward")
 ax.plot([time_s[t_via], time_s[T]], [1.0, 0.0], "kx", ms=10, mew=2, label="task targets")
-ax.set(xlabel="time [s]", ylabel="position", ylim=(-2.5, 3.5), title="messages for the position, $Q > 0$")
-ax.legend(fontsize=8, loc="upper left", ncol=2)
+# every band fits: the limits come from the bands themselves, the legend sits beside the axes
+lo_band = min((fwd1.s[:, 0] - 2 * fwd_sd).min(), (bwd_mean[:, 0] - 2 * bwd_sd).min())
+hi_band = max((fwd1.s[:, 0] + 2 * fwd_sd).max(), (bwd_mean[:, 0] + 2 * bwd_sd).max())
+ax.set(xlabel="time [s]", ylabel="position [m]", ylim=(lo_band - 0.1, hi_band + 0.1),
+       title="messages for the position, $Q > 0$")
+ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+plt.tight_layout()
 plt.show()
 
 # %% [markdown]
@@ -260,6 +265,46 @@ gap = np.abs(bwd1.Vbar - ric.V).max()
 assert not np.allclose(bwd1.Vbar, ric.V, rtol=EXACT.rtol, atol=EXACT.atol)
 print(f"Q > 0: max |Vbar - V_Riccati| = {gap:.3g}; via-point reached: posterior mean {post1.mean[t_via, 0]:.3f}, "
       f"optimal LQG trajectory {optimal[t_via, 0]:.3f}")
+
+# %% [markdown]
+# **Try it: the process noise $Q$.** The slider scales the noise, $Q = s\,Q_1$ with $Q_1 = \mathrm{diag}(5\cdot 10^{-3}, 0.05)$
+# the noise above. What to notice: the optimal LQG trajectory (dashed) never moves — the policy ignores $Q$ — but the
+# posterior mean does: the more noise, the more of the way to the via-point the posterior lets the *noise* do for free
+# (E9), so it reaches further towards the target at 1 while its band widens. At $s = 0$ the two coincide. Each frame is
+# checked: the posterior mean is the optimal trajectory of the problem with the noise as an extra control.
+
+# %%
+Q_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+
+
+def posterior_for(s):
+    p = p0.with_noise(s * Q) if s else p0
+    post = state_posterior(p, x0)
+    Bn = np.hstack([B, np.sqrt(s) * L_Q]) if s else B
+    Hn = np.diag([H[0, 0], 1.0, 1.0]) if s else H
+    close(post.mean, rollout(LQProblem(A, a, Bn, R, r, Hn, T=T), x0).x)  # E9: noise as a free extra control
+    return post
+
+
+posteriors = {s: posterior_for(s) for s in Q_SCALES}
+
+
+def draw_Q(fig, s):
+    post = posteriors[s]
+    sd = np.sqrt(post.cov[:, 0, 0])
+    ax = fig.subplots()
+    ax.fill_between(time_s, post.mean[:, 0] - 2 * sd, post.mean[:, 0] + 2 * sd, color="tab:red", alpha=0.2,
+                    label="posterior ±2σ")
+    ax.plot(time_s, post.mean[:, 0], color="tab:red", lw=2, label="posterior mean")
+    ax.plot(time_s, optimal[:, 0], "k--", lw=1.5, label="optimal LQG trajectory (any Q)")
+    ax.plot([time_s[t_via], time_s[T]], [1.0, 0.0], "kx", ms=10, mew=2, label="task targets")
+    ax.set(xlabel="time [s]", ylabel="position [m]", ylim=(-1.2, 2.2),
+           title=f"posterior over the position, Q = {s:g} × Q₁: at the via-point {post.mean[t_via, 0]:.3f}")
+    ax.legend(fontsize=8, loc="upper left", ncol=2)
+
+
+interactive(draw_Q, Q_SCALES, name="s (Q = s Q₁)", default=1.0, figsize=(7.5, 3.8),
+            alt="posterior mean and band of the position for the chosen noise scale")
 
 # %% [markdown]
 # The posterior is a distribution over whole trajectories. Samples from the dense posterior (latents drawn

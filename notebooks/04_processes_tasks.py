@@ -35,7 +35,7 @@ from qpcontrol import (
     QP, DynamicTask, KinematicTask, PlanarArm, Status, dynamic_process, dynamic_task_costs, kinematic_process, pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks, solver_tolerance, sqnorm,
 )
 from qpcontrol.qp import apply
-from qpcontrol.teaching import close, draw_arm, fast_mode, joint_positions, spd
+from qpcontrol.teaching import close, draw_arm, fast_mode, interactive, joint_positions, spd
 from qpcontrol.tolerances import EXACT
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizons, fewer samples
@@ -180,17 +180,23 @@ assert gn.converged, gn.costs[-3:]
 assert np.all(np.diff(gn.costs) <= EXACT.atol * np.maximum(1.0, gn.costs[1:])), "the line search went uphill"
 
 # the exact problem, through the DSL: sum_t u'Hu + sum_t sum_i ||y* - phi_i(q_t)||^2_{C^-1}
-nlp = QP()
-qv = nlp.variable("q", (T + 1, n))
-cost = sqnorm(qv[1:] - qv[:-1], np.broadcast_to(H, (T, n, n)))
-for t in range(1, T + 1):
-    if prec[t] > 0:
-        cost = cost + sqnorm(apply(arm.fk, qv[t]) - y_star[t], prec[t] * np.eye(2))
-    cost = cost + sqnorm(qv[t], 1e-2 * np.eye(n))
-nlp.minimize(cost)
-nlp.subject_to(qv[0] == q0)
-sol = nlp.solve("casadi:ipopt", initial={"q": np.tile(q0, (T + 1, 1))})
-assert sol.status == Status.OPTIMAL, sol.message
+def kinematic_nlp(prec):
+    """The exact nonlinear problem with hand-task precisions prec[t], solved by IPOPT from the initial posture."""
+    nlp = QP()
+    qv = nlp.variable("q", (T + 1, n))
+    cost = sqnorm(qv[1:] - qv[:-1], np.broadcast_to(H, (T, n, n)))
+    for t in range(1, T + 1):
+        if prec[t] > 0:
+            cost = cost + sqnorm(apply(arm.fk, qv[t]) - y_star[t], prec[t] * np.eye(2))
+        cost = cost + sqnorm(qv[t], 1e-2 * np.eye(n))
+    nlp.minimize(cost)
+    nlp.subject_to(qv[0] == q0)
+    sol = nlp.solve("casadi:ipopt", initial={"q": np.tile(q0, (T + 1, 1))})
+    assert sol.status == Status.OPTIMAL, sol.message
+    return sol, qv
+
+
+sol, qv = kinematic_nlp(prec)
 np.testing.assert_allclose(sol[qv], gn.q, rtol=IPOPT.rtol, atol=IPOPT.atol)
 np.testing.assert_allclose(sol.objective, gn.costs[-1], rtol=IPOPT.rtol, atol=IPOPT.atol)
 print(f"iterated linearisation: {gn.iterations} iterations, exact cost {gn.costs[-1]:.8f}; "
@@ -222,6 +228,54 @@ axs[1].semilogy(np.maximum(np.array(gn.costs) - sol.objective, 1e-16), "o-")
 axs[1].set(xlabel="iteration", ylabel="exact cost − IPOPT optimum", title="convergence of the iterated linearisation")
 plt.tight_layout()
 plt.show()
+
+# %% [markdown]
+# **Try it: the via-point weight.** The slider sets the precision $\varrho = C^{-1}$ of the two via-point tasks (the final
+# target keeps $10^3$). What to notice: with a small $\varrho$ the hand cuts the corners — the via-points are only
+# suggestions against the control cost $\|u_t\|_H$ — and as $\varrho$ grows the path is pulled through them, at the price
+# of larger steps. Checked for every value: the iteration converged, and the distance to the via-points never grows
+# with $\varrho$ (a larger weight on a term of a minimised sum cannot increase that term at the optimum). Each frame is
+# the exact problem solved by IPOPT, certified by the iterated linearisation: started at IPOPT's answer, its
+# first-order test passes at once. (Started from $q_0$ instead, the iterated linearisation does *not* reach its
+# tolerance within 100 iterations for $\varrho \le 100$ — a slow, linearly converging Gauss–Newton; the via-point
+# weight $10^3$ above converges in about 20.)
+
+# %%
+VIA_PRECISIONS = (1.0, 10.0, 100.0, 1e3, 1e4)
+via_times = sorted(targets)[:2]
+
+
+def reach_with(rho):
+    prec_v = prec.copy()
+    prec_v[via_times] = rho
+    sol_v, qv_v = kinematic_nlp(prec_v)
+    run = solve_kinematic_tasks([KinematicTask(arm.fk, y_star, prec_v), tasks[1]], q0, H, T, q_init=sol_v[qv_v])
+    assert run.converged and run.iterations == 0, rho  # IPOPT's point passes the first-order test as it is
+    miss = sum(np.sum((arm.evaluate("fk", run.q[t]) - y_star[t]) ** 2) for t in via_times)
+    return run, miss
+
+
+reaches = {rho: reach_with(rho) for rho in VIA_PRECISIONS}
+misses = np.array([reaches[rho][1] for rho in VIA_PRECISIONS])
+assert np.all(np.diff(misses) <= EXACT.atol * np.maximum(1.0, misses[:-1])), misses
+
+
+def draw_via(fig, rho):
+    run, miss = reaches[rho]
+    ax = fig.subplots()
+    draw_arm(ax, run.q, arm.lengths, every=max(1, T // 12), hand_path=True)
+    for t, y in targets.items():
+        ax.plot(*y, "rx", ms=10, mew=2)
+        ax.annotate(f"t = {t}" + (" (via)" if t in via_times else " (final)"), y, textcoords="offset points",
+                    xytext=(6, 6), fontsize=8)
+    ax.set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3),
+           title=f"via-point precision ϱ = {rho:g}: squared miss at the via-points {miss:.2e} m²")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8, loc="lower left")
+
+
+interactive(draw_via, VIA_PRECISIONS, name="ϱ (via-point precision)", default=1e3, figsize=(6.0, 4.6),
+            alt="the arm's motion through the via-points for the chosen via-point precision")
 
 # %% [markdown]
 # ## 4.3 (Pseudo-)dynamic control with task variables, eqs. (66)–(68)

@@ -38,7 +38,7 @@ from qpcontrol import (
     build_ridge_regression_qp, hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer,
     ridge_regression, solver_tolerance,
 )
-from qpcontrol.teaching import close, fast_mode, spd
+from qpcontrol.teaching import close, fast_mode, interactive, spd
 from qpcontrol.tolerances import EXACT, MID
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer points on each curve
@@ -203,6 +203,73 @@ assert np.linalg.norm(lim2 - lim1) > 0.1, "h moves the limit ..."
 close(Jw @ lim2, Jw @ lim1)  # ... only in the null space of J: the task part is the same
 print(f"W -> 0, d >= n: limit independent of h (errors {err_W['h_1'][-1]:.1e}, {err_W['h_2'][-1]:.1e} at w = {ws[-1]:.0e});"
       f" d < n: |limit(h_2) - limit(h_1)| = {np.linalg.norm(lim2 - lim1):.3f}, same J q")
+
+# %% [markdown]
+# **Try it: $C$ and $W$ towards their limits**, in the plane ($n = 2$) so that everything can be seen. Left slider,
+# $C = cC_0$ with one task row ($d = 1$): the line is $Jq = y$, the ellipses are level sets of $\|q - h\|_W$. What to
+# notice: for large $c$ the task hardly matters and $q^*$ sits near $h$; as $c \to 0$ it slides along the dashed path
+# onto the line, to the point (75) where an ellipse touches it. Right slider, $W = wW_0$ with three task rows ($d = 3 > n$):
+# three lines that do not meet, and the least-squares point $J_C^\sharp y$ of (12, corrected). As $w \to 0$ the minimiser
+# leaves $h$ and ends at that point, for *either* $h$ — the two paths end together (E14). Every frame's point is (69)'s
+# minimiser by the whitened `lstsq` of 5.1.
+
+# %%
+J1d, y1d, W2, C1d, h2d = np.array([[1.0, 2.0]]), np.array([1.5]), np.array([[2.0, 0.6], [0.6, 1.0]]), np.eye(1), np.array([-0.6, -0.4])
+J3d, y3d, C3d = np.array([[1.0, 0.2], [0.3, 1.0], [1.0, -1.0]]), np.array([1.0, 1.2, -0.6]), np.diag([0.5, 1.0, 2.0])
+h_pair = (np.array([-0.8, -0.6]), np.array([1.6, -0.9]))
+C_VALUES = tuple(10.0 ** np.arange(1, -5, -1.0))
+W_VALUES = tuple(10.0 ** np.arange(1, -5, -1.0))
+q75_2d = hard_constraint_minimizer(J1d, y1d, W2, h2d)
+JC_3d = np.linalg.solve(J3d.T @ np.linalg.solve(C3d, J3d), J3d.T @ np.linalg.inv(C3d))
+grid_c = np.geomspace(1e2, 1e-6, 60)
+grid_w = np.geomspace(1e2, 1e-6, 60)
+path_c = np.array([lstsq_minimizer(J1d, y1d, W2, c * C1d, h2d) for c in grid_c])
+paths_w = [np.array([lstsq_minimizer(J3d, y3d, w * W2, C3d, hp) for w in grid_w]) for hp in h_pair]
+close(path_c[-1], q75_2d, MID)                       # C -> 0: the constrained point (75)
+for path in paths_w:
+    close(path[-1], JC_3d @ y3d, MID)                # W -> 0: the least-squares point, whatever h is
+xs_, ys_ = np.meshgrid(np.linspace(-2, 2.5, 200), np.linspace(-2, 2.5, 200))
+
+
+def level_sets(ax, W_, h_):
+    d_ = np.stack([xs_ - h_[0], ys_ - h_[1]], axis=-1)
+    ax.contour(xs_, ys_, np.einsum("...i,ij,...j->...", d_, W_, d_), levels=[0.25, 1, 2.25, 4, 6.25], colors="tab:grey",
+               linewidths=0.6)
+
+
+def draw_C(fig, c):
+    ax = fig.subplots()
+    level_sets(ax, W2, h2d)
+    t = np.linspace(-2, 2.5, 2)
+    ax.plot(t, (y1d[0] - J1d[0, 0] * t) / J1d[0, 1], "k", lw=1.5, label="$Jq = y$")
+    ax.plot(*path_c.T, "--", color="tab:blue", lw=1, label="$q^*(c)$, all $c$")
+    q = lstsq_minimizer(J1d, y1d, W2, c * C1d, h2d)
+    ax.plot(*q, "o", color="tab:blue", ms=8, label=f"$q^*$ at c = {c:g}")
+    ax.plot(*q75_2d, "*", color="tab:red", ms=12, label="(75): the limit $c \\to 0$")
+    ax.plot(*h2d, "s", color="tab:green", ms=7, label="$h$")
+    ax.set(xlim=(-2, 2.5), ylim=(-2, 2.5), aspect="equal", xlabel="$q_1$", ylabel="$q_2$",
+           title=f"C = c C₀: distance to (75) {np.linalg.norm(q - q75_2d):.2e}")
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def draw_W(fig, w):
+    ax = fig.subplots()
+    t = np.linspace(-2, 2.5, 2)
+    for i in range(3):
+        ax.plot(t, (y3d[i] - J3d[i, 0] * t) / J3d[i, 1], "k", lw=1, label="the three task rows" if i == 0 else None)
+    for hp, path, color in zip(h_pair, paths_w, ("tab:blue", "tab:purple")):
+        ax.plot(*path.T, "--", color=color, lw=1)
+        ax.plot(*lstsq_minimizer(J3d, y3d, w * W2, C3d, hp), "o", color=color, ms=8)
+        ax.plot(*hp, "s", color=color, ms=7, label=f"h = ({hp[0]:g}, {hp[1]:g}) and its $q^*(w)$")
+    ax.plot(*(JC_3d @ y3d), "*", color="tab:red", ms=12, label=r"$J_C^\sharp y$ (12, corrected)")
+    ax.set(xlim=(-2, 2.5), ylim=(-2, 2.5), aspect="equal", xlabel="$q_1$", ylabel="$q_2$", title=f"W = w W₀, w = {w:g}")
+    ax.legend(fontsize=7, loc="upper left")
+
+
+display(interactive(draw_C, C_VALUES, name="c (C = c C₀)", default=1.0, figsize=(5.0, 4.6),
+                    alt="the minimiser of (69) in the plane for the chosen task covariance"))
+interactive(draw_W, W_VALUES, name="w (W = w W₀)", default=1.0, figsize=(5.0, 4.6),
+            alt="the minimiser of (69) in the plane for the chosen regulariser weight")
 
 # %% [markdown]
 # **$W = \lambda I_n$ and $C = \sigma I_d$** are not limits but identities at finite values (76):

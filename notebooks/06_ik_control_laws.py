@@ -40,7 +40,7 @@ from qpcontrol import (
     build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, regularized_ik,
     regularized_ik_step, solver_tolerance, stack_tasks,
 )
-from qpcontrol.teaching import close, draw_arm, fast_mode, joint_positions, kkt_solve
+from qpcontrol.teaching import close, draw_arm, fast_mode, interactive, joint_positions, kkt_solve
 from qpcontrol.tolerances import EXACT, MID
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: a shorter closed-loop run
@@ -334,6 +334,51 @@ plt.show()
 # plotted range for $c = 10^{-4}$, at $\varepsilon \approx 0.05$), and then *falls*: as the arm stretches, the outward
 # direction is lost, and the soft law stops asking for it instead of spinning the joints. The hard law grows
 # without bound and is undefined at $\varepsilon = 0$.
+
+# %% [markdown]
+# **Try it: the distance to the singularity, and $C$.** The first slider moves the elbow angle $\varepsilon$ of the two-link
+# arm (with $C = 10^{-2}I$), the second the task covariance $C = cI$ (at $\varepsilon = 0.02$). The arrows: the commanded
+# hand velocity $\dot y$ (black) and the one each law produces, $J\dot q^*$ (the hard law's always equals $\dot y$); the bars
+# on the right, the joint speeds. What to notice: the hard law keeps the task at any price — its joint speed grows like
+# $1/\varepsilon$; the soft law gives up the impossible part of the task, and the smaller $c$, the closer it follows the
+# hard law, until $\sigma_{\min}(J) \approx \sqrt c$. Every frame's soft step is the `lstsq` solution of (83).
+
+# %%
+EPS_Q = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002)
+C_SOFT = (1.0, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
+
+
+def soft_lstsq(Je, c):
+    return np.linalg.lstsq(np.vstack([Je / np.sqrt(c), np.eye(2)]), np.concatenate([ydot_out / np.sqrt(c), np.zeros(2)]),
+                           rcond=None)[0]
+
+
+def draw_singular(fig, e, c):
+    qe = np.array([0.0, e])
+    Je = arm2.evaluate("jacobian", qe)
+    dq_h, dq_s = motion_rate(Je, ydot_out, np.eye(2)), regularized_ik(Je, ydot_out, np.eye(2), c * np.eye(2))
+    close(dq_s, soft_lstsq(Je, c))
+    ax_arm, ax_bar = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
+    draw_arm(ax_arm, qe, arm2.lengths, "tab:grey", label=f"posture q = (0, {e:g})")
+    hand = joint_positions(qe, arm2.lengths)[-1]
+    for v, color, lw, label in ((ydot_out, "0.75", 7, r"commanded $\dot y$ (wide, under the others)"),
+                                (Je @ dq_h, "tab:blue", 2, r"hard law: $J\dot q^*$"),
+                                (Je @ dq_s, "tab:orange", 2, r"soft law: $J\dot q^*$")):
+        ax_arm.annotate("", hand + 0.3 * v, hand, arrowprops={"arrowstyle": "->", "color": color, "lw": lw})
+        ax_arm.plot([], [], color=color, lw=lw, label=label)
+    ax_arm.set(xlim=(-0.1, 1.3), ylim=(-0.35, 0.35), title="hand velocities (arrows ×0.3 s)")
+    ax_arm.legend(fontsize=7, loc="lower left")
+    ax_bar.bar([0, 1], [np.linalg.norm(dq_h), np.linalg.norm(dq_s)], color=["tab:blue", "tab:orange"])
+    ax_bar.axhline(np.linalg.norm(ydot_out) / (2 * np.sqrt(c)), color="tab:orange", ls=":", lw=1, label=r"bound $1/(2\sqrt{c})$")
+    ax_bar.set(xticks=[0, 1], xticklabels=["hard (79)", "soft (84)"], yscale="log", ylim=(1e-2, 1e4),
+               ylabel=r"joint speed $\|\dot q^*\|$ [rad/s]", title=f"c = {c:g}")
+    ax_bar.legend(fontsize=7, loc="upper right")
+
+
+display(interactive(lambda fig, e: draw_singular(fig, e, 1e-2), EPS_Q, name="ε (elbow angle, rad)", default=0.05,
+                    figsize=(8.0, 3.4), alt="hand velocities and joint speeds near the singularity"))
+interactive(lambda fig, c: draw_singular(fig, 0.02, c), C_SOFT, name="c (C = c I)", default=1e-2, figsize=(8.0, 3.4),
+            alt="hand velocities and joint speeds of the regularised law for the chosen task covariance")
 #
 # ## 6.4 Several regularised tasks, eqs. (88)–(90)
 #

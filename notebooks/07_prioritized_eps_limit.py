@@ -37,7 +37,7 @@ from qpcontrol import (
     QP, HierarchyLevel, JointLimits, Status, between, eps_limit, eps_regularized_ik,
     eps_schedule, prioritized_ik, solve_hierarchical, solver_tolerance, sqnorm,
 )
-from qpcontrol.teaching import close, fast_mode
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT, MID
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer values of eps
@@ -305,9 +305,9 @@ def exact_regularized(Js, ys, W, h, p, pW, eps):
     return np.array([float(A[i][nn] / A[i][i]) for i in range(nn)])
 
 
-curves = {}
+curves, stacks = {}, {}
 for m in (2, 3, 4, 5):
-    Jm, ym, Wm, hm = conflicting_stack(m)
+    Jm, ym, Wm, hm = stacks[m] = conflicting_stack(m)
     target = lexicographic(Jm, ym, Wm, hm)
     damped = damped_last_task(Jm, ym, Wm, hm)
     for schedule in ("notes", "corrected"):
@@ -345,6 +345,87 @@ axs[0].legend(fontsize=8)
 axs[1].legend(fontsize=8)
 plt.tight_layout()
 plt.show()
+
+# %% [markdown]
+# **Try it: $\varepsilon$, the exponent of $W$, and the schedule.** Three controls on the same kind of data.
+#
+# 1. **$\varepsilon$** ($m = 3$ tasks, $n = 7$ joints): the seven components of $\dot q_\varepsilon$ under both schedules, with the
+#    hierarchy (93)–(94) and the damped last task marked. What to notice: as $\varepsilon$ shrinks the corrected bars settle
+#    on the hierarchy's diamonds, the notes' bars on the damped last task's circles — two different points.
+# 2. **The exponent $p_W$ of the regulariser**, $W_\varepsilon = \varepsilon^{p_W}W$, with the notes' task exponents
+#    $p_i = m - i$: the distance to (93)–(94) against $\varepsilon$. What to notice: for $p_W \le 0$ it levels off (the last
+#    task stays damped); for $p_W > 0$ — the last task's exponent $0$ is then above $-p_W$ — it falls, at order $\min(p_W, 1)$.
+# 3. **The schedule**, for $m = 2 \dots 5$: the figure above, one schedule at a time.
+
+# %%
+Jd, yd, Wd, hd = stacks[3]
+target_d, damped_d = lexicographic(Jd, yd, Wd, hd), damped_last_task(Jd, yd, Wd, hd)
+EPS_SLIDER = tuple(2.0 ** -np.arange(2, 24, 3))
+
+
+bar_lim = 1.1 * max(np.abs(np.concatenate([target_d, damped_d] + [
+    eps_regularized_ik(Jd, yd, e, Wd, hd, schedule=s) for e in EPS_SLIDER for s in ("notes", "corrected")])).max(), 1.0)
+
+
+def draw_eps(fig, e):
+    ax = fig.subplots()
+    idx = np.arange(Wd.shape[0])
+    for k, (schedule, color) in enumerate((("notes", "tab:red"), ("corrected", "tab:blue"))):
+        x = eps_regularized_ik(Jd, yd, e, Wd, hd, schedule=schedule)
+        ax.bar(idx + (k - 0.5) * 0.38, x, 0.38, color=color, alpha=0.7, label=f"$\\dot q_\\varepsilon$, {schedule} schedule")
+    ax.plot(idx, target_d, "D", color="k", ms=7, label="hierarchy (93)–(94)")
+    ax.plot(idx, damped_d, "o", mfc="none", mec="tab:red", ms=10, mew=2, label="damped last task")
+    ax.set(xlabel="joint", ylabel=r"$\dot q_j$", ylim=(-bar_lim, bar_lim),
+           title=f"m = 3, ε = 2^{np.log2(e):.0f}: distance to (93)–(94): notes "
+                 f"{np.linalg.norm(eps_regularized_ik(Jd, yd, e, Wd, hd, schedule='notes') - target_d):.1e}, corrected "
+                 f"{np.linalg.norm(eps_regularized_ik(Jd, yd, e, Wd, hd, schedule='corrected') - target_d):.1e}")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="lower left", ncol=2)
+
+
+P_W = (-1.0, 0.0, 0.5, 1.0, 2.0)
+by_pW = {pW: eps_limit(Jd, yd, Wd, hd, eps=EPS, schedule=[2.0, 1.0, 0.0, pW]) for pW in P_W}
+gap_d = np.linalg.norm(damped_d - target_d)
+for pW, r in by_pW.items():
+    dist = np.linalg.norm(r.solutions - target_d, axis=1)
+    if pW <= 0:
+        assert dist[-1] > 0.5 * gap_d, pW  # no convergence to the hierarchy
+    else:
+        np.testing.assert_allclose(dist[-1] / dist[-2], (EPS[-1] / EPS[-2]) ** min(pW, 1.0), rtol=0.05)
+
+
+def draw_pW(fig, pW):
+    ax = fig.subplots()
+    dist = np.linalg.norm(by_pW[pW].solutions - target_d, axis=1)
+    ax.loglog(EPS, dist, "o-", ms=4, color="tab:purple", label="$\\|\\dot q_\\varepsilon - \\dot q^*\\|$")
+    ax.loglog(EPS, EPS, "k--", lw=1, label="slope 1")
+    ax.loglog(EPS, np.sqrt(EPS), "k:", lw=1, label="slope 1/2")
+    ax.axhline(gap_d, color="tab:red", lw=0.8, label="distance damped last task – hierarchy")
+    ax.set(xlabel=r"$\varepsilon$", ylabel="distance to (93)–(94)", ylim=(1e-9, 10),
+           title=f"$C_i = \\varepsilon^{{m-i}}I$, $W_\\varepsilon = \\varepsilon^{{{pW:g}}}W$: fitted order {by_pW[pW].order:.2f}")
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def draw_schedule(fig, schedule):
+    ax = fig.subplots()
+    for m in (2, 3, 4, 5):
+        dist, to_damped, order = curves[m, schedule]
+        ax.loglog(EPS, dist, "o-", ms=3, color=colors[m], label=f"m = {m}: to (93)–(94), order {order:.2f}")
+        if schedule == "notes":
+            ax.loglog(EPS, to_damped, "s:", ms=3, color=colors[m])
+    ax.loglog(EPS, EPS, "k--", lw=1, label="slope 1")
+    ax.set(xlabel=r"$\varepsilon$", ylabel="distance", ylim=(1e-9, 10),
+           title=("notes: $C_i = \\varepsilon^{m-i}I$ (dotted: to the damped last task)" if schedule == "notes"
+                  else "corrected: $C_i = \\varepsilon^{m-i+1}I$"))
+    ax.legend(fontsize=7, loc="lower right")
+
+
+display(interactive(draw_eps, EPS_SLIDER, name="ε", default=EPS_SLIDER[3], fmt=lambda e: f"2^{np.log2(e):.0f}",
+                    figsize=(7.5, 3.8), alt="the components of the regularised solution for both schedules"))
+display(interactive(draw_pW, P_W, name="p_W (W_ε = ε^p_W W)", default=0.0, figsize=(6.0, 3.8),
+                    alt="distance to the hierarchy against epsilon for the chosen exponent of W"))
+interactive(draw_schedule, ("notes", "corrected"), name="schedule", default="notes", figsize=(6.0, 3.8),
+            alt="distance to the hierarchy against epsilon for the chosen schedule")
 
 # %% [markdown]
 # **Numerics (E24).** The notes close with "for non-zero regularizations $C_i$ the computations in equation (92) are

@@ -36,7 +36,7 @@ from qpcontrol import (
     Panda, Status, available_solvers, build_operational_space_qp, operational_space, operational_space_parameters,
     solver_tolerance,
 )
-from qpcontrol.teaching import close, fast_mode
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT, MID
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: a shorter simulation
@@ -150,11 +150,11 @@ print("the QP form agrees with Khatib's formula on", len(available_solvers("equa
 # %%
 Zn = sla.null_space(J1)  # (7, 4): the joint directions that do not move the flange
 qdd_h = np.linalg.solve(M1, h1 + F1)
-for label, H in (("H = M^-1", Minv1), ("H = I", np.eye(n))):
+for label, H in (("H = M⁻¹", Minv1), ("H = I", np.eye(n))):
     qdd = np.linalg.solve(M1, operational_space(J1, Jd1, qd1, yddot1, M1, F1, H, h1) + F1)
     disturbance = np.linalg.norm(Zn.T @ M1 @ (qdd - qdd_h))
     print(f"{label:8s}: null-space part of M (qdd - qdd_h) = {disturbance:.2e}")
-    if label == "H = M^-1":
+    if label == "H = M⁻¹":
         close(Zn.T @ M1 @ (qdd - qdd_h), np.zeros(4), scale=np.linalg.cond(M1))
     else:
         assert disturbance > MID.atol
@@ -258,11 +258,11 @@ plt.show()
 # with half the step size — it is the closed loop, not the integrator.
 
 # %%
-H_choices = {"H = M^-1 (OSC)": np.linalg.inv, "H = I": lambda M: np.eye(n),
-             "H = diag(tau_max^-2)": lambda M: np.diag(panda.tau_max ** -2.0)}
+H_choices = {"H = M⁻¹ (OSC)": np.linalg.inv, "H = I": lambda M: np.eye(n),
+             "H = diag(τ_max⁻²)": lambda M: np.diag(panda.tau_max ** -2.0)}
 STOP = 10 * panda.dq_max.max()
-runs = {"H = M^-1 (OSC)": osc}
-for label in ("H = I", "H = diag(tau_max^-2)"):
+runs = {"H = M⁻¹ (OSC)": osc}
+for label in ("H = I", "H = diag(τ_max⁻²)"):
     runs[label] = simulate(H_choices[label], stop_speed=STOP)
     r = runs[label]
     close(r["e"], np.outer(r["t"] * np.exp(-10.0 * r["t"]), target(0.0)[1]), MID)  # the same task error
@@ -271,26 +271,68 @@ t_blow = unstable["t"][-1]
 assert t_blow < T_SIM and np.linalg.norm(unstable["qd"][-1]) > STOP, "H = I should run away here"
 half = simulate(H_choices["H = I"], T=t_blow + 0.1, dt=DT / 2, stop_speed=STOP)
 assert abs(half["t"][-1] - t_blow) <= 2 * DT, (half["t"][-1], t_blow)
-assert np.linalg.norm(runs["H = diag(tau_max^-2)"]["qd"], axis=1).max() < STOP
+assert np.linalg.norm(runs["H = diag(τ_max⁻²)"]["qd"], axis=1).max() < STOP
 for label, r in runs.items():
     print(f"{label:22s} max |qd| {np.linalg.norm(r['qd'], axis=1).max():8.2f} rad/s, max |u_j| "
           f"{np.abs(r['u']).max():7.2f} N m, simulated to t = {r['t'][-1]:.2f} s")
 print(f"H = I: |qd| > {STOP:.1f} rad/s at t = {t_blow:.2f} s (dt = {DT}), {half['t'][-1]:.3f} s (dt = {DT / 2})")
 
+
+
+def null_speed(r):
+    """|(I - J^+ J) qd|: the part of the joint velocity that does not move the flange (J^+ by numpy's pinv)."""
+    out = []
+    for q, qd in zip(r["q"], r["qd"]):
+        J = model(q, qd)[1]
+        out.append(np.linalg.norm(qd - np.linalg.pinv(J) @ (J @ qd)))
+    return np.array(out)
+
+
+null_speeds = {label: null_speed(r) for label, r in runs.items()}
+for label, r in runs.items():  # the task part is the same for every H, so the speeds differ in the null space
+    assert np.all(null_speeds[label] <= np.linalg.norm(r["qd"], axis=1) * (1 + EXACT.rtol))
+MATH = {"H = M⁻¹ (OSC)": r"$H = M^{-1}$ (OSC)", "H = I": r"$H = I$", "H = diag(τ_max⁻²)": r"$H = \mathrm{diag}(\tau_{\max}^{-2})$"}
+
 fig, axs = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
 for ax, (label, r) in zip(axs.flat, runs.items()):
     ax.plot(r["t"], r["u"], lw=1)
-    ax.set(title=f"torques, {label}", ylabel="u [N m]")
+    ax.set(title=f"torques, {MATH[label]}", ylabel="u [N m]")
 axs[0, 0].legend([f"joint {j + 1}" for j in range(n)], fontsize=7, ncol=2)
 for label, r in runs.items():
-    axs[1, 1].semilogy(r["t"], np.linalg.norm(r["qd"], axis=1), label=label)
-axs[1, 1].axhline(STOP, color="k", lw=0.8, ls=":", label="10 x the speed limit")
-axs[1, 1].set(ylabel=r"$\|\dot q\|$ [rad/s]", title="joint speed: the null space")
+    line, = axs[1, 1].semilogy(r["t"], null_speeds[label], label=f"{MATH[label]}: null-space part")
+    axs[1, 1].semilogy(r["t"], np.linalg.norm(r["qd"], axis=1), ":", color=line.get_color(), lw=1)
+axs[1, 1].axhline(STOP, color="k", lw=0.8, ls="--", label="10 × the speed limit")
+axs[1, 1].set(ylabel="joint speed [rad/s]",
+              title=r"null-space speed $\|(I - J^+J)\dot q\|$ (dotted: total $\|\dot q\|$)")
 axs[1, 1].legend(fontsize=8)
 for ax in axs[1]:
     ax.set_xlabel("time [s]")
 plt.tight_layout()
 plt.show()
+
+# %% [markdown]
+# **Try it: the choice of $H$.** The control chooses the metric; left the seven torques, right the flange's task error
+# (the same for every $H$) and the joint speed split into its null-space part and the total. What to notice: the task
+# error does not move at all; what changes is everything the task does not fix — the torques and the null-space motion.
+# With $H = I$ the null-space speed runs away, with $H = M^{-1}$ the posture PD keeps it small.
+
+# %%
+def draw_H_choice(fig, label):
+    r = runs[label]
+    ax_u, ax_v = fig.subplots(1, 2)
+    ax_u.plot(r["t"], r["u"], lw=1)
+    ax_u.set(xlabel="time [s]", ylabel="u [N m]", xlim=(0, T_SIM), ylim=(-90, 90), title=f"torques, {MATH[label]}")
+    ax_u.legend([f"joint {j + 1}" for j in range(n)], fontsize=6, ncol=4, loc="lower left")
+    ax_v.semilogy(r["t"], null_speeds[label], color="tab:purple", label=r"null-space part $\|(I - J^+J)\dot q\|$ [rad/s]")
+    ax_v.semilogy(r["t"], np.linalg.norm(r["qd"], axis=1), ":", color="tab:purple", label=r"total $\|\dot q\|$ [rad/s]")
+    ax_v.semilogy(r["t"], np.linalg.norm(r["e"], axis=1), color="tab:green", label="task error [m]")
+    ax_v.axhline(STOP, color="k", lw=0.8, ls="--", label="10 × the speed limit")
+    ax_v.set(xlabel="time [s]", xlim=(0, T_SIM), ylim=(1e-5, 1e3), title="what the task fixes, and what it does not")
+    ax_v.legend(fontsize=6, loc="lower right")
+
+
+interactive(draw_H_choice, tuple(runs), name="H", default="H = M⁻¹ (OSC)", figsize=(9.0, 3.6),
+            alt="torques, task error and joint speeds of the operational-space controller for the chosen metric H")
 
 # %% [markdown]
 # ## 8.4 Torque limits: the QP form
