@@ -442,3 +442,35 @@ plt.show()
 # **Summary.** Eqs. (1)–(5), (10), (38) and the Woodbury identity hold as printed; (6)–(8) with
 # $|F| = |\det F|$ (E1); (9) with $A$ for $A^\top$ (E4); (11) for $J$ of full row rank (E3); (12) only in the
 # corrected form (E2). Every statement above was checked in this run.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 1.1 (derive and check).** Write `log_factor(a, A, b, B)`, the logarithm of the normalisation factor $\int\mathcal N(x|a,A)\,\mathcal N(x|b,B)\,dx$
+# of (4), for vectors `a`, `b` and covariances `A`, `B` (1-D arrays and 2-D arrays). The checker integrates the product
+# on a grid in one and two dimensions.
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+def log_factor(a, A, b, B):
+    ...  # your code; then pass log_factor instead of None
+
+
+check("1.1", None)
+
+# %% [markdown]
+# **Exercise 1.2 (change this and predict).** In the slider of 1.3, set $k = 0.25$. Before you look: what is the factor $1/|\det F|$ of (6)?
+
+# %%
+check("1.2", None)
+
+# %% [markdown]
+# **Exercise 1.3 (derive and check).** Write `left_inverse(J, C)`, the left inverse $J^\sharp_C$ of (12) in its corrected form, for a tall $J$
+# ($d \ge n$, full column rank) and a covariance $C$. (The form printed in the notes fails the check — try it.)
+
+# %%
+check("1.3", None)

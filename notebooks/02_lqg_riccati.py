@@ -476,3 +476,31 @@ plt.show()
 # independent transcription; the notes' form holds when $BH^{-1}B^\top$ is invertible. The policy is
 # independent of $Q$, the value is not (E5: the constant carries $\sum\operatorname{tr}(V_{t+1}Q)$), and the
 # value is the Monte-Carlo expected cost. The whole-horizon QP gives the same trajectory on every solver above.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 2.1 (derive and check).** Write `gain(V, A, B, H)`, the feedback gain $K$ of (24) ($u^* = -Kx$ when $a = 0$, $v_{t+1} = 0$), from
+# $V = V_{t+1}$. Derive it from (23); the checker minimises $u^\top Hu + (Ax + Bu)^\top V(Ax + Bu)$ by least squares.
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("2.1", None)
+
+# %% [markdown]
+# **Exercise 2.2 (change this and predict).** If the process noise $Q$ is doubled, by what factor does the noise price $J_0^{Q}(x_0) - J_0^{0}(x_0)$
+# grow? (Think about what depends on $Q$ in the recursion of 2.2.)
+
+# %%
+check("2.2", None)
+
+# %% [markdown]
+# **Exercise 2.3 (change this and predict).** In the slider of 2.5, double the noise's standard deviation $\sigma$. By what factor does the
+# open-loop penalty — open-loop minus closed-loop expected cost — grow?
+
+# %%
+check("2.3", None)

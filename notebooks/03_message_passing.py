@@ -363,3 +363,31 @@ print(f"Q > 0, via-point: posterior mean {post1.mean[t_via, 0]:.4f} with exp(-c/
 # relation to Riccati (E9): with $Q = 0$ the backward messages are the Riccati potentials and the posterior
 # mean is the optimal trajectory; with $Q > 0$ they are the Riccati potentials of the problem in which the
 # noise is a free extra control. The likelihood convention needs $\exp\{-\tfrac12 c_t\}$ (E7).
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 3.1 (derive and check).** Write `transition_cov(Q, B, H)`, the covariance $\Sigma$ of $x_{t+1}$ given $x_t$ once the control
+# $u \sim \mathcal N(0, H^{-1})$ is integrated out (31)–(32).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("3.1", None)
+
+# %% [markdown]
+# **Exercise 3.2 (change this and predict).** With $Q = 0$, use (28) as printed ($\exp\{-c_t\}$ instead of $\exp\{-\tfrac12 c_t\}$). By what factor
+# does the posterior covariance change? (Section 3.5 shows it; predict it first.)
+
+# %%
+check("3.2", None)
+
+# %% [markdown]
+# **Exercise 3.3 (derive and check).** Write `forward_step(s, S, R, r, A, a, Sigma)` returning `(s_next, S_next)`, one step of the forward
+# message (33): absorb the task $\mathcal N[x|r, R]$ into $\mathcal N(x|s, S)$, then push through the dynamics.
+
+# %%
+check("3.3", None)

@@ -408,3 +408,30 @@ plt.show()
 # kinematic task costs (47)–(49) converges to the optimum of the exact nonlinear problem found by IPOPT; so does
 # the pseudo-dynamic one with position tasks (66)–(68). With a velocity task, (67)–(68) converge to a different,
 # worse point, because $J$ is held fixed in the velocity term; linearising $J(q)\dot q$ in $q$ too fixes it.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 4.1 (derive and check).** Write `B_pseudo(tau)`, the $2\times 1$ matrix $B$ of the pseudo-dynamic process (52)–(53) for one
+# joint. (The notes' (55) prints $(\tau^2, 1)^\top$: does it pass?)
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("4.1", None)
+
+# %% [markdown]
+# **Exercise 4.2 (derive and check).** Write `noise_cov(Winv, Q, tau)`, the covariance of the state noise of (52)–(53) (E11).
+
+# %%
+check("4.2", None)
+
+# %% [markdown]
+# **Exercise 4.3 (derive and check).** Write `task_terms(J, Cinv, y_star, phi_hat, q_hat)` returning `(R, r)` of (48)–(49) for one task
+# linearised at $\hat q$ ($\phi(q) \approx \hat\phi + J(q - \hat q)$), so that the task cost is $q^\top Rq - 2r^\top q$ + const.
+
+# %%
+check("4.3", None)

@@ -476,3 +476,30 @@ plt.show()
 # $J_C^\sharp y$ (E2) and ignores $h$ unless $J$ is column-rank deficient (E14); (76) holds at finite
 # $\lambda,\sigma$; ridge regression is (76) with $C = I$, and its path runs from least squares to $X^\top y/\lambda$.
 # The hard-constraint problem (77) gives (75) on every installed solver that takes equality constraints.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 5.1 (derive and check).** Write `q_star(J, y, W, C, h)`, the minimiser of (69) in the form (74) (one $d\times d$ solve).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("5.1", None)
+
+# %% [markdown]
+# **Exercise 5.2 (change this and predict).** For small $c$, the soft solution approaches (75) at first order. If $c$ shrinks tenfold, by what
+# factor does the error shrink?
+
+# %%
+check("5.2", None)
+
+# %% [markdown]
+# **Exercise 5.3 (change this and predict).** With $J$ of full column rank ($d \ge n$), how far does the $W \to 0$ limit move when $h$ changes
+# (E14)? Answer with a number.
+
+# %%
+check("5.3", None)

@@ -560,3 +560,30 @@ plt.show()
 # at the predicted linear rate (E16). Near a singularity (79) grows like $1/\sigma_{\min}$ and does not exist at it
 # (E15), while (84) stays bounded. Several regularised tasks (89) — with $J_i$ (E17) — are one stacked least-squares
 # problem, their weights setting the compromise. Joint limits are one box on $\dot q$, which only the QP form honours.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 6.1 (derive and check).** Write `my_motion_rate(J, ydot, W, gradH)`, the motion rate control law (79) (your own: the library's `motion_rate` is imported above).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("6.1", None)
+
+# %% [markdown]
+# **Exercise 6.2 (change this and predict).** On the two-link arm of 6.3 (links 0.5 and 0.4, $\dot y = (1, 0)$), by what factor does the hard
+# law's joint speed grow when the elbow angle $\varepsilon$ shrinks from $10^{-3}$ to $10^{-4}$?
+
+# %%
+check("6.2", None)
+
+# %% [markdown]
+# **Exercise 6.3 (change this and predict).** For $W = I$, $C = 10^{-4}I$ and $\|\dot y\| = 1$, what is the largest joint speed the regularised
+# law (84) can produce, over every $J$?
+
+# %%
+check("6.3", None)

@@ -480,3 +480,31 @@ plt.show()
 # box. The $\varepsilon$-limit of (89) with the notes' $C_i = \varepsilon^{m-i}I$ is a damped last task, not the hierarchy (E22);
 # with $C_i = \varepsilon^{m-i+1}I$ it is the hierarchy, at order 1 (E23), and computing it needs more care than the normal
 # equations (E24).
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 7.1 (derive and check).** Write `weighted_pinv(J, W)`, the $W$-weighted Moore–Penrose inverse of E19 (it must work for a
+# rank-deficient $J$). Does numpy's `pinv` pass?
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("7.1", None)
+
+# %% [markdown]
+# **Exercise 7.2 (change this and predict).** Keep the notes' task exponents $p_i = m - i$ and scale the regulariser, $W_\varepsilon = \varepsilon^{p_W}W$.
+# What is the smallest integer $p_W$ for which $\dot q_\varepsilon$ converges to (93)–(94) at order 1? (Try the second slider.)
+
+# %%
+check("7.2", None)
+
+# %% [markdown]
+# **Exercise 7.3 (change this and predict).** Without conflicting tasks (the stacked Jacobian of full row rank), do equal exponents
+# $C_i = \varepsilon I$ converge to (93)–(94)? Answer `True` or `False` (E22).
+
+# %%
+check("7.3", None)

@@ -445,3 +445,30 @@ plt.show()
 # torques leave the null-space acceleration alone. In closed loop the task error follows the exact error dynamics for
 # every $H$, but the null space does not: with $H = I$ it runs away on this task. Torque limits are a box the QP form
 # honours while keeping the task.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 8.1 (derive and check).** Write `osc_torque(J, Jdot, qd, yddot, M, F, h)`, the torque (96) for $H = M^{-1}$.
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("8.1", None)
+
+# %% [markdown]
+# **Exercise 8.2 (change this and predict).** Does the task acceleration $J\ddot q + \dot J\dot q$ that (96) produces depend on $H$? Answer `True`
+# or `False`, then compare with the slider of 8.3.
+
+# %%
+check("8.2", None)
+
+# %% [markdown]
+# **Exercise 8.3 (change this and predict).** With $K_p = 100$ and $K_d = 20$ (critically damped) and $e(0) = 0$, when does the task error of 8.2
+# peak, in seconds?
+
+# %%
+check("8.3", None)

@@ -4,7 +4,8 @@
 * :mod:`qpcontrol.teaching.figures` -- Gaussian ellipses, planar arms, PNG rendering (matplotlib imported lazily);
 * :mod:`qpcontrol.teaching.interactive` -- a figure over one parameter, as an ipywidgets slider in Jupyter and as
   precomputed frames behind an HTML range control in the static book;
-* :mod:`qpcontrol.teaching.exercises` -- the exercises at the end of each notebook and their checkers.
+* :mod:`qpcontrol.teaching.exercises` -- answers, feedback and the comparisons the checkers use;
+* :mod:`qpcontrol.teaching.checkers` -- the exercises at the end of each notebook (:func:`check`, :data:`EXERCISES`).
 """
 
 from .checks import Z, close, fast_mode, kkt_solve, mc_check, mc_moments, spd
