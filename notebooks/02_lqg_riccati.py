@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from qpcontrol import LQProblem, Status, available_solvers, build_lq_qp, riccati, rollout, solver_tolerance
-from qpcontrol.teaching import close, fast_mode, interactive
+from qpcontrol.teaching import close, fast_mode, interactive, mc_check, mc_moments
 from qpcontrol.tolerances import EXACT
 
 FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer rollouts
@@ -101,6 +101,18 @@ TRACK_CONST = float(np.einsum("ti,tij,tj->", x_ref, R, x_ref))  # the constant (
 print(f"n = {problem.n} states, m = {problem.m} controls, horizon T = {problem.T}; sum_t x*'R x* = {TRACK_CONST:.2f}")
 
 # %% [markdown]
+# The general process of the notes is $x_{t+1} = f_t(x_t, u_t) + \xi_t$, $\xi_t \sim \mathcal N(0, Q_t)$ (13), or in
+# distribution form $P(x_{t+1}|u_t, x_t) = \mathcal N(x_{t+1}\,|\,f_t(x_t, u_t), Q_t)$ (14); (17) is its linear case
+# $f_t(x, u) = Ax + a + Bu$. The two forms say the same: samples of (13) have the mean and covariance of (14).
+
+# %%
+x_s, u_s = rng.standard_normal(n), rng.standard_normal(m)
+f_s = A @ x_s + a + B @ u_s                                                     # f_t(x, u) of (17)
+samples_13 = f_s + rng.multivariate_normal(np.zeros(n), Q, size=N_ROLLOUTS)    # (13), noise drawn by numpy
+close(samples_13[:, :k_masses], np.broadcast_to(f_s[:k_masses], (N_ROLLOUTS, k_masses)))  # no noise on positions
+mc_moments(samples_13[:, k_masses:], f_s[k_masses:], Q[k_masses:, k_masses:], "(13) against (14)")
+
+# %% [markdown]
 # ## 2.2 The Riccati recursion, eqs. (19)–(27)
 #
 # Assume $J_{t+1}(x) = x^\top V_{t+1}x - 2v_{t+1}^\top x + c_{t+1}$. Taking the expectation over the noise
@@ -145,6 +157,50 @@ res = riccati(problem)
 V_h, v_h, c_h, K_h, k_h = riccati_by_hand(problem)
 for name, mine in (("V", V_h), ("v", v_h), ("c", c_h), ("K", K_h), ("k", k_h)):
     close(getattr(res, name), mine)
+
+# %% [markdown]
+# **The derivation, step by step (20)–(23)**, at one time step $t$ with $V = V_{t+1}$, $v = v_{t+1}$ of the recursion:
+#
+# $$J_t(x) = \min_u\Big[x^\top Rx - 2r^\top x + u^\top Hu + \int_y \mathcal N(y\,|\,Ax + a + Bu, Q)\,(y^\top Vy - 2v^\top y)\,dy\Big] \tag{20}$$
+# $$= \min_u\big[x^\top Rx - 2r^\top x + u^\top Hu + (Ax + a + Bu)^\top V(Ax + a + Bu) - 2v^\top(Ax + a + Bu) + \operatorname{tr}(VQ)\big] \tag{21}$$
+# $$= \min_u\big[x^\top(R + A^\top VA)x - 2(r + A^\top(v - Va))^\top x + u^\top(H + B^\top VB)u + 2u^\top B^\top(V(Ax + a) - v) + a^\top Va - 2v^\top a + \operatorname{tr}(VQ)\big] \tag{22}$$
+# $$0 = 2(H + B^\top VB)u^* + 2B^\top(V(Ax + a) - v). \tag{23}$$
+#
+# (20) integrates over $y$ (the notes write $dx$); each step is checked separately: the integral of (20) by sampling
+# against the closed form (21), (21) against its expansion (22) at random $x, u$, and (23) — the gradient of (22) by
+# central differences (exact for a quadratic, up to round-off) vanishes at the policy's $u^* = -K_tx + k_t$, which
+# also beats every perturbed $u$.
+
+# %%
+t_s = T // 2
+Vn, vn = res.V[t_s + 1], res.v[t_s + 1]
+x_s, u_s = rng.standard_normal(n), rng.standard_normal(m)
+
+
+def eq21(x, u):
+    y = A @ x + a + B @ u
+    return x @ R[t_s] @ x - 2 * r[t_s] @ x + u @ H @ u + y @ Vn @ y - 2 * vn @ y + np.trace(Vn @ Q)
+
+
+def eq22(x, u):
+    return (x @ (R[t_s] + A.T @ Vn @ A) @ x - 2 * (r[t_s] + A.T @ (vn - Vn @ a)) @ x + u @ (H + B.T @ Vn @ B) @ u
+            + 2 * u @ B.T @ (Vn @ (A @ x + a) - vn) + a @ Vn @ a - 2 * vn @ a + np.trace(Vn @ Q))
+
+
+ys = (A @ x_s + a + B @ u_s) + rng.multivariate_normal(np.zeros(n), Q, size=N_ROLLOUTS)
+integrand = np.einsum("ki,ij,kj->k", ys, Vn, ys) - 2 * ys @ vn                       # (20), by sampling y
+mc_check(integrand + x_s @ R[t_s] @ x_s - 2 * r[t_s] @ x_s + u_s @ H @ u_s, eq21(x_s, u_s), "(20) against (21)")
+for _ in range(3):                                                                   # (21) = (22)
+    xx, uu = rng.standard_normal(n), rng.standard_normal(m)
+    close(eq21(xx, uu), eq22(xx, uu))
+u_star = -res.K[t_s] @ x_s + res.k[t_s]
+step = 1e-3
+grad = np.array([(eq22(x_s, u_star + step * e) - eq22(x_s, u_star - step * e)) / (2 * step) for e in np.eye(m)])
+close(grad, np.zeros(m), scale=1e4)                                                  # (23): stationary at u*
+assert all(eq22(x_s, u_star + 0.1 * d) > eq22(x_s, u_star) for d in rng.standard_normal((5, m)))
+# the minimum plus the constant c_{t+1} carried from the step before is J_t(x) = x'V_t x - 2 v_t'x + c_t (19, with E5)
+close(eq22(x_s, u_star) + res.c[t_s + 1], x_s @ res.V[t_s] @ x_s - 2 * res.v[t_s] @ x_s + res.c[t_s], scale=1e3)
+print("(20)-(23): sampling, expansion, stationarity and the minimum value checked at t =", t_s)
 
 G = B @ np.linalg.solve(H, B.T)  # B H^-1 B', the matrix the notes' gain inverts
 print(f"rank of B H^-1 B' = {np.linalg.matrix_rank(G)} < n = {n}: the notes' K cannot be formed (E6)")

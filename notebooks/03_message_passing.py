@@ -203,6 +203,26 @@ for t in range(T):
 print("(33), (34), (41)-(44) as printed agree with the messages when Q > 0")
 
 # %% [markdown]
+# **The task message (35).** The cost at $t$ sends $x_t$ the message
+#
+# $$\mu_{\hat c_t\to x_t}(x_t) = \mathcal N[x_t\,|\,r_t, R_t] \tag{35}$$
+#
+# — the likelihood $\exp\{-\tfrac12(x_t^\top R_tx_t - 2r_t^\top x_t)\}$ of (29) up to a constant factor. At the final time
+# ($R_T$ invertible) it is checked pointwise: $\log\mathcal N[x|r_T, R_T]$, evaluated as the moment form
+# $\mathcal N(x\,|\,R_T^{-1}r_T, R_T^{-1})$ by hand, minus $-\tfrac12(x^\top R_Tx - 2r_T^\top x)$ is the same number at every $x$.
+# It is also the term by which the backward message with the task absorbed differs from the one without, (36):
+# $\bar V_t - R_t$ is the precision of the backward message from the future alone.
+
+# %%
+Xp = rng.standard_normal((6, 2))
+mean_T, cov_T = np.linalg.solve(R[T], r[T]), np.linalg.inv(R[T])
+D_T = Xp - mean_T
+log_msg = -0.5 * np.einsum("ki,ij,kj->k", D_T, R[T], D_T) - 0.5 * np.log(np.linalg.det(2 * np.pi * cov_T))
+log_lik = -0.5 * (np.einsum("ki,ij,kj->k", Xp, R[T], Xp) - 2 * Xp @ r[T])
+close(log_msg - log_lik, np.full(6, (log_msg - log_lik)[0]))                         # (35): proportional
+close(bwd1.Vbar[T], R[T])                                                              # nothing after T: only (35)
+
+# %% [markdown]
 # The picture of the three Gaussians for the position: the forward message knows only the tasks *before* $t$ —
 # it is the prior (spreading from the known $x_0$) until the via-point, then jumps; the backward message knows only
 # the tasks *from* $t$ on — it is pinned at the via-point and at the goal and spreads away from them. Their product,

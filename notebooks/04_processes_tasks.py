@@ -148,6 +148,50 @@ for integrator, matches in (("explicit", True), ("semi-implicit", False)):
 print("(56) as printed is the step of the explicit integrator, not of (54)")
 
 # %% [markdown]
+# **The other block forms, typed in** (for $d = 1$, the explicit integrator they belong to, E12). With
+# $S = H + \tau^2V^4$ and the column $c = (V^3,\ \tau V^3 + V^4)^\top$ of $V_{t+1}$:
+#
+# $$v_t = r + v_{t+1} + \tau\begin{pmatrix}0\\ v^1\end{pmatrix} - \tau^2\,c\,S^{-1}v^2,\qquad
+#   u_t^*(x) = -S^{-1}\tau\,(c^\top x - v^2) \tag{57–58, corrected}$$
+#
+# and for the dynamic process, $B = (0, \tau M^{-1})^\top$, $a = BF$, $S = H + \tau^2M^{-\top}V^4M^{-1}$:
+#
+# $$V_t = R + V_{t+1} + \tau\begin{pmatrix}0 & V^1\\ V^1 & V^2 + V^3 + \tau V^1\end{pmatrix} - \tau^2\,c\,M^{-1}S^{-1}M^{-\top}c^\top,
+#   \qquad u_t^*(x) = -S^{-1}\tau M^{-\top}\big(c^\top x + \tau V^4M^{-1}F - v^2\big). \tag{63, 65, corrected}$$
+#
+# (57) as printed ends in the vector $v_{t+1}$ where the scalar $v^2$ belongs, and (58), (65) lack the factor $B^\top$
+# (they apply $S^{-1}$ to the whole $2d$-vector $V_{t+1}(Ax + a) - v_{t+1}$). The drift terms of (64) were not
+# reproduced (E12); its role is played by $v_t$ of the general recursion. Each typed-in line is checked against one
+# step of the general recursion (`riccati`, $T = 1$).
+
+# %%
+def one_step(proc, seed):
+    g = np.random.default_rng(seed)
+    prob = proc.problem([spd(2, g), spd(2, g)], g.standard_normal((2, 2)), [spd(1, g)])
+    return prob, riccati(prob)
+
+
+prob, ric1 = one_step(pseudo_dynamic_process(1, 1, tau, integrator="explicit"), 57)
+Vn, vn, Hs = prob.R[1], prob.r[1], prob.H[0, 0, 0]
+c_col = np.array([Vn[1, 0], tau * Vn[1, 0] + Vn[1, 1]])
+S_57 = Hs + tau**2 * Vn[1, 1]
+close(ric1.v[0], prob.r[0] + vn + tau * np.array([0.0, vn[0]]) - tau**2 * c_col * vn[1] / S_57)  # (57), corrected
+close(ric1.K[0][0], tau * c_col / S_57)                                                         # (58): K
+close(ric1.k[0][0], tau * vn[1] / S_57)                                                         # (58): k
+
+M1, F1 = np.array([[1.7]]), np.array([0.4])
+prob, ric1 = one_step(dynamic_process(1, tau, M1, F1, integrator="explicit"), 63)
+Vn, vn, Hs, Mi = prob.R[1], prob.r[1], prob.H[0, 0, 0], 1.0 / M1[0, 0]
+V1, V2, V3, V4 = Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1]
+c_col = np.array([V3, tau * V3 + V4])
+S_63 = Hs + tau**2 * Mi * V4 * Mi
+close(ric1.V[0], prob.R[0] + Vn + tau * np.array([[0, V1], [V1, V2 + V3 + tau * V1]])
+      - tau**2 * np.outer(c_col, c_col) * Mi / S_63 * Mi)                                     # (63)
+close(ric1.K[0][0], tau * Mi * c_col / S_63)                                                  # (65): K
+close(ric1.k[0][0], -tau * Mi * (tau * V4 * Mi * F1[0] - vn[1]) / S_63)                        # (65): k
+print("(57), (58), (63), (65) in the corrected forms above equal one step of the general recursion")
+
+# %% [markdown]
 # ## 4.2 Kinematic control with task variables: reaching through via-points, eqs. (47)–(49)
 #
 # The arm should move its hand through two via-points and to a final target, with a weak preference for the

@@ -37,7 +37,7 @@ import scipy.linalg as sla
 
 from qpcontrol import (
     InputError, JointLimits, PlanarArm, Status, build_motion_rate_qp, build_motion_rate_step_qp,
-    build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, regularized_ik,
+    build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, multitask_ik_step, regularized_ik,
     regularized_ik_step, solver_tolerance, stack_tasks,
 )
 from qpcontrol.teaching import close, draw_arm, fast_mode, interactive, joint_positions, kkt_solve
@@ -445,6 +445,85 @@ for i, label in enumerate(["hand position ($C_1 = 10^{-3} I$)", "hand orientatio
 ax.set(xlabel="$c_2$, the covariance of the orientation task", ylabel=r"task error $\|J_i\dot q^* - \dot y_i\|$",
        title="three regularised tasks (89): the weights set the compromise")
 ax.legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **The time-discrete step (91)–(92), run on the arm.** The notes' discrete version: at every step, linearise each task
+# map at the last posture, $\hat\phi_i(q_t) = \phi_i(q_{t-1}) + J_i(q_t - q_{t-1})$, and solve
+#
+# $$q_t^* = \operatorname*{argmin}_{q_t}\ \|q_t - q_{t-1}\|_W + \sum_i\|y_{i,t} - \hat\phi_i(q_t)\|_{C_i^{-1}} - 2h^\top W(q_t - q_{t-1}), \tag{91}$$
+# $$q_t^* = q_{t-1} + \Big[\sum_i J_i^\top C_i^{-1}J_i + W\Big]^{-1}\Big[\sum_i J_i^\top C_i^{-1}\big(y_{i,t} - \phi_i(q_{t-1})\big) + Wh\Big] \tag{92}$$
+#
+# (with $J_i$ for the printed $J$, E17/E18). Two tasks on the three-link arm: the hand follows a circle (precise,
+# $C_1 = 10^{-4}I$) and the posture stays near $q_c$ (loose, $C_2 = I$); $W = 10\,I$ makes the steps small. Every step
+# is checked against the linearised (91) as a whitened least-squares problem.
+#
+# **The message-passing view (50)–(51).** The notes' bridge from section 2 to section 3: the product of a forward
+# message and a task message,
+#
+# $$\mathcal N(q_t\,|\,s_t, S_t)\;\mathcal N[q_t\,|\,r_t, R_t] \propto \mathcal N(q_t\,|\,b, B),\qquad
+#   b = [R_t + S_t^{-1}]^{-1}[r_t + S_t^{-1}s_t],\quad B = [R_t + S_t^{-1}]^{-1}, \tag{50–51}$$
+#
+# *is* the step (92) — under three identifications the notes leave implicit: the forward message of the kinematic
+# process centred at the last posture, $s_t = q_{t-1}$ (the linearisation point $\hat q_t = q_{t-1}$), with precision
+# $S_t^{-1} = W$; the task message of (48)–(49) linearised there, $R_t = \sum_i J_i^\top C_i^{-1}J_i$,
+# $r_t = \sum_i J_i^\top C_i^{-1}(y_{i,t} - \phi_i(q_{t-1}) + J_iq_{t-1})$; and $h = 0$. The cell checks the product
+# pointwise (three densities, the log-ratio constant in $q$) and $b$ against (92) at every step.
+
+# %%
+STEPS_92 = 60 if FAST else 150
+W_92, C_92 = 10.0 * np.eye(n), [1e-4 * np.eye(2), np.eye(n)]
+centre_92 = fk(q0) + np.array([-0.1, 0.0])
+qs_ = ca.SX.sym("q", n)
+posture_map, posture_jac = ca.Function("posture", [qs_], [qs_ - q_c]), ca.Function("posture_J", [qs_], [ca.SX.eye(n)])
+
+
+def circle_92(t):
+    return centre_92 + 0.1 * np.array([np.cos(2 * np.pi * t / STEPS_92), np.sin(2 * np.pi * t / STEPS_92)])
+
+
+def log_canonical(x, r_, R_):
+    """log N[x | r, R] typed in from eq. (2) (with its normalisation), for a positive definite R."""
+    Ri = np.linalg.inv(R_)
+    return (-0.5 * r_ @ Ri @ r_ - 0.5 * np.log(np.linalg.det(2 * np.pi * Ri)) - 0.5 * np.einsum("ki,ij,kj->k", x, R_, x)
+            + x @ r_)
+
+
+q_92, path_92 = q0.copy(), [q0]
+for t in range(1, STEPS_92 + 1):
+    y_t = [circle_92(t), np.zeros(n)]
+    q_new = multitask_ik_step([arm.fk, posture_map], [arm.jacobian, posture_jac], q_92, y_t, C_92, W_92)
+    Jh = jac(q_92)
+    e_t = [y_t[0] - fk(q_92), y_t[1] - (q_92 - q_c)]
+    close(q_new, q_92 + multitask_lstsq([Jh, np.eye(n)], e_t, C_92, W_92))  # (92) solves the linearised (91)
+    # (50)-(51): forward message N(q | q_{t-1}, W^-1) times task message N[q | r, R] of (48)-(49), h = 0
+    R_t = Jh.T @ np.linalg.solve(C_92[0], Jh) + np.linalg.inv(C_92[1])
+    r_t = Jh.T @ np.linalg.solve(C_92[0], e_t[0] + Jh @ q_92) + np.linalg.solve(C_92[1], e_t[1] + q_92)
+    Bq = np.linalg.inv(R_t + W_92)
+    b = Bq @ (r_t + W_92 @ q_92)
+    close(b, q_new)
+    pts = q_92 + 0.3 * rng.standard_normal((5, n))
+    log_ratio = (np.array([-0.5 * (p - q_92) @ W_92 @ (p - q_92) for p in pts]) + log_canonical(pts, r_t, R_t)
+                 - np.array([-0.5 * (p - b) @ (R_t + W_92) @ (p - b) for p in pts]))  # Gaussians up to constants
+    close(log_ratio - log_ratio[0], np.zeros(5), scale=1e3)  # the product is N(q | b, B) up to a constant factor
+    q_92 = q_new
+    path_92.append(q_92)
+path_92 = np.array(path_92)
+hand_92 = np.array([fk(q) for q in path_92])
+err_92 = np.array([np.linalg.norm(hand_92[t] - circle_92(t)) for t in range(1, STEPS_92 + 1)])
+print(f"(92) on the arm, {STEPS_92} steps: hand error max {err_92.max() * 1e3:.2f} mm, last {err_92[-1] * 1e3:.2f} mm; "
+      "every step = the linearised (91) = forward x task message (50)-(51)")
+
+fig, axs = plt.subplots(1, 2, figsize=(11, 4.0), gridspec_kw={"width_ratios": [1.2, 1]})
+draw_arm(axs[0], path_92, arm.lengths, "tab:blue", every=max(1, STEPS_92 // 10))
+target_path = np.array([circle_92(t) for t in range(STEPS_92 + 1)])
+axs[0].plot(*target_path.T, "k--", lw=1, label="target circle $y_{1,t}$")
+axs[0].plot(*hand_92.T, "tab:red", lw=1.5, label="hand, (92) step by step")
+axs[0].set(xlim=(-0.3, 1.2), ylim=(-0.2, 1.0), title="the time-discrete multitask step (92) on the arm")
+axs[0].legend(fontsize=8, loc="lower left")
+axs[1].semilogy(np.arange(1, STEPS_92 + 1), 1e3 * err_92)
+axs[1].set(xlabel="step t", ylabel="hand error [mm]", title="tracking error: the price of the soft tasks")
 plt.tight_layout()
 plt.show()
 

@@ -329,6 +329,43 @@ for m in (2, 3, 4, 5):
 print("fitted orders (slope of log distance against log eps):",
       {f"m={m} {s}": round(curves[m, s][2], 3) for m in (2, 3, 4, 5) for s in ("notes", "corrected")})
 
+# %% [markdown]
+# **The notes' $m = 2$ claim, by Woodbury.** "For $m = 2$ task variables one can prove the equivalence … exactly (by
+# directly applying the Woodbury identity)." Write (89) for two tasks with $\tilde W = J_2^\top C_2^{-1}J_2 + W$ and
+# $\tilde h = \tilde W^{-1}(J_2^\top C_2^{-1}\dot y_2 + Wh)$; Woodbury (section 1) turns it into the dual form in task 1,
+#
+# $$\dot q = \tilde h + \tilde W^{-1}J_1^\top\big(J_1\tilde W^{-1}J_1^\top + C_1\big)^{-1}(\dot y_1 - J_1\tilde h),$$
+#
+# whose limit $C_1 \to 0$ can be *read off*: (75) in the metric $\tilde W$, i.e. task 1 exact and
+# $\|J_2\dot q - \dot y_2\|^2_{C_2^{-1}} + \|\dot q - h\|_W$ minimal over it. That is what Woodbury proves — and it is the damped
+# last task of E22 as long as $C_2$ stays fixed ($C_2 = \varepsilon^0 I$ in the notes' schedule). Only the *iterated* limit, $C_2 \to 0$
+# afterwards, gives (93)–(94). The cell checks the dual form at $C_1 = 10^{-6}$, its $C_1 = 0$ value against the brute-force
+# damped last task, and the iterated limit against the hierarchy (on the $m = 2$ stack above).
+
+# %%
+J_a, J_b = stacks[2][0]
+y_a, y_b = stacks[2][1]
+W2s, h2s = stacks[2][2], stacks[2][3]
+
+
+def woodbury_two_tasks(C1, C2):
+    Wt = J_b.T @ np.linalg.solve(C2, J_b) + W2s
+    ht = np.linalg.solve(Wt, J_b.T @ np.linalg.solve(C2, y_b) + W2s @ h2s)
+    G = J_a @ np.linalg.solve(Wt, J_a.T) + C1
+    return ht + np.linalg.solve(Wt, J_a.T) @ np.linalg.solve(G, y_a - J_a @ ht)
+
+
+c1 = 1e-6
+primal = np.linalg.solve(J_a.T @ J_a / c1 + J_b.T @ J_b + W2s, J_a.T @ y_a / c1 + J_b.T @ y_b + W2s @ h2s)  # (89)
+close(woodbury_two_tasks(c1 * np.eye(2), np.eye(2)), primal, scale=1e4)
+close(woodbury_two_tasks(np.zeros((2, 2)), np.eye(2)), damped_last_task([J_a, J_b], [y_a, y_b], W2s, h2s), scale=10)
+iterated = [woodbury_two_tasks(np.zeros((2, 2)), c2 * np.eye(2)) for c2 in (1e-4, 1e-6)]
+target2 = lexicographic([J_a, J_b], [y_a, y_b], W2s, h2s)
+d_it = [np.linalg.norm(x - target2) for x in iterated]
+np.testing.assert_allclose(d_it[1] / d_it[0], 1e-2, rtol=0.05)  # C_2 -> 0 after C_1 = 0: order 1 to (93)-(94)
+print(f"m = 2: Woodbury's C_1 -> 0 limit = the damped last task; then C_2 -> 0: distance to (93)-(94) "
+      f"{d_it[0]:.1e} at C_2 = 1e-4, {d_it[1]:.1e} at 1e-6")
+
 fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
 colors = dict(zip((2, 3, 4, 5), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
 for m in (2, 3, 4, 5):

@@ -141,6 +141,27 @@ for info in available_solvers("equality"):
 print("the QP form agrees with Khatib's formula on", len(available_solvers("equality")) - 1, "solvers")
 
 # %% [markdown]
+# **The remark on Peters et al. (2005).** The notes: "for $h = 0$ this solution is identical to Theorem 1 in (Peters et
+# al., 2005)". That theorem writes the torque minimising $u^\top Nu$ subject to a task constraint $A\ddot q = b$ of the
+# dynamics $M\ddot q = u + F$ with a pseudo-inverse: $u = N^{-1/2}(AM^{-1}N^{-1/2})^+(b - AM^{-1}F)$. With $A = J$,
+# $b = \ddot y - \dot J\dot q$ and $N = H$ this is (96) at $h = 0$; the cell checks it for the three metrics of this
+# notebook (with numpy's Moore–Penrose `pinv` and a symmetric square root from `eigh`). For $h \ne 0$ (96) adds the
+# null-space term $(I - T_H^\sharp T)h$, which Peters et al. treat separately.
+
+# %%
+def inv_sqrt(S):
+    w, U = np.linalg.eigh(S)
+    return U @ np.diag(w**-0.5) @ U.T
+
+
+for H in (H_random, Minv1, np.eye(n)):
+    Nh = inv_sqrt(H)
+    peters = Nh @ np.linalg.pinv(J1 @ Minv1 @ Nh) @ (yddot1 - Jd1 @ qd1 - J1 @ Minv1 @ F1)
+    close(operational_space(J1, Jd1, qd1, yddot1, M1, F1, H, np.zeros(n)), peters, scale=np.linalg.cond(M1))
+    assert not np.allclose(operational_space(J1, Jd1, qd1, yddot1, M1, F1, H, h1), peters), "h != 0 differs"
+print("(96) with h = 0 equals Theorem 1 of Peters et al. (2005) for H = random SPD, M^-1 and I")
+
+# %% [markdown]
 # **Why $H = M^{-1}$ is special.** With $\ddot q_h = M^{-1}(h + F)$ the acceleration the desired torque alone would give,
 # $u - h = M(\ddot q - \ddot q_h)$, so $\|u - h\|_{M^{-1}} = \|\ddot q - \ddot q_h\|_M$: operational space control picks the
 # acceleration closest to $\ddot q_h$ in the kinetic-energy metric (Gauss's principle of least constraint). The
