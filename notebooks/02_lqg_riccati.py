@@ -166,6 +166,12 @@ for name, mine in (("V", V_h), ("v", v_h), ("c", c_h), ("K", K_h), ("k", k_h)):
 # $$= \min_u\big[x^\top(R + A^\top VA)x - 2(r + A^\top(v - Va))^\top x + u^\top(H + B^\top VB)u + 2u^\top B^\top(V(Ax + a) - v) + a^\top Va - 2v^\top a + \operatorname{tr}(VQ)\big] \tag{22}$$
 # $$0 = 2(H + B^\top VB)u^* + 2B^\top(V(Ax + a) - v). \tag{23}$$
 #
+# Substituting $u^*$ of (24) back, with $w = V(Ax + a) - v$ and $S = H + B^\top VB$,
+#
+# $$J_t(x) = x^\top(R + A^\top VA)x - 2(r + A^\top(v - Va))^\top x + w^\top BS^{-1}B^\top w - 2w^\top BS^{-1}B^\top w + a^\top Va - 2v^\top a + \operatorname{tr}(VQ) \tag{25}$$
+#
+# (the notes keep the two $w$-terms apart; together they are $-w^\top BS^{-1}B^\top w$).
+#
 # (20) integrates over $y$ (the notes write $dx$); each step is checked separately: the integral of (20) by sampling
 # against the closed form (21), (21) against its expansion (22) at random $x, u$, and (23) — the gradient of (22) by
 # central differences (exact for a quadratic, up to round-off) vanishes at the policy's $u^* = -K_tx + k_t$, which
@@ -200,7 +206,12 @@ close(grad, np.zeros(m), scale=1e4)                                             
 assert all(eq22(x_s, u_star + 0.1 * d) > eq22(x_s, u_star) for d in rng.standard_normal((5, m)))
 # the minimum plus the constant c_{t+1} carried from the step before is J_t(x) = x'V_t x - 2 v_t'x + c_t (19, with E5)
 close(eq22(x_s, u_star) + res.c[t_s + 1], x_s @ res.V[t_s] @ x_s - 2 * res.v[t_s] @ x_s + res.c[t_s], scale=1e3)
-print("(20)-(23): sampling, expansion, stationarity and the minimum value checked at t =", t_s)
+w_s = Vn @ (A @ x_s + a) - vn
+G_s = B @ np.linalg.solve(H + B.T @ Vn @ B, B.T)
+eq25 = (x_s @ (R[t_s] + A.T @ Vn @ A) @ x_s - 2 * (r[t_s] + A.T @ (vn - Vn @ a)) @ x_s + w_s @ G_s @ w_s
+        - 2 * w_s @ G_s @ w_s + a @ Vn @ a - 2 * vn @ a + np.trace(Vn @ Q))
+close(eq25, eq22(x_s, u_star), scale=1e3)                                           # (25) as printed
+print("(20)-(25): sampling, expansion, stationarity and the minimum value checked at t =", t_s)
 
 G = B @ np.linalg.solve(H, B.T)  # B H^-1 B', the matrix the notes' gain inverts
 print(f"rank of B H^-1 B' = {np.linalg.matrix_rank(G)} < n = {n}: the notes' K cannot be formed (E6)")

@@ -157,12 +157,14 @@ print("(56) as printed is the step of the explicit integrator, not of (54)")
 # and for the dynamic process, $B = (0, \tau M^{-1})^\top$, $a = BF$, $S = H + \tau^2M^{-\top}V^4M^{-1}$:
 #
 # $$V_t = R + V_{t+1} + \tau\begin{pmatrix}0 & V^1\\ V^1 & V^2 + V^3 + \tau V^1\end{pmatrix} - \tau^2\,c\,M^{-1}S^{-1}M^{-\top}c^\top,
-#   \qquad u_t^*(x) = -S^{-1}\tau M^{-\top}\big(c^\top x + \tau V^4M^{-1}F - v^2\big). \tag{63, 65, corrected}$$
+#   \qquad u_t^*(x) = -S^{-1}\tau M^{-\top}\big(c^\top x + \tau V^4M^{-1}F - v^2\big), \tag{63, 65, corrected}$$
+#
+# $$v_t = r + A^\top(v_{t+1} - V_{t+1}a) + \tau^2\,c\,M^{-1}S^{-1}M^{-\top}\big(\tau V^4M^{-1}F - v^2\big),\qquad a = BF = (0,\ \tau M^{-1}F)^\top. \tag{64, corrected}$$
 #
 # (57) as printed ends in the vector $v_{t+1}$ where the scalar $v^2$ belongs, and (58), (65) lack the factor $B^\top$
-# (they apply $S^{-1}$ to the whole $2d$-vector $V_{t+1}(Ax + a) - v_{t+1}$). The drift terms of (64) were not
-# reproduced (E12); its role is played by $v_t$ of the general recursion. Each typed-in line is checked against one
-# step of the general recursion (`riccati`, $T = 1$).
+# (they apply $S^{-1}$ to the whole $2d$-vector $V_{t+1}(Ax + a) - v_{t+1}$). The drift terms of (64) as printed
+# ($2V^2F$, $2V^4F$, no $M^{-1}$) were not reproduced (E12); the form above is derived from the general recursion with
+# the drift $a = BF$ of (62). Each typed-in line is checked against one step of the general recursion (`riccati`, $T = 1$).
 
 # %%
 def one_step(proc, seed):
@@ -189,6 +191,11 @@ close(ric1.V[0], prob.R[0] + Vn + tau * np.array([[0, V1], [V1, V2 + V3 + tau * 
       - tau**2 * np.outer(c_col, c_col) * Mi / S_63 * Mi)                                     # (63)
 close(ric1.K[0][0], tau * Mi * c_col / S_63)                                                  # (65): K
 close(ric1.k[0][0], -tau * Mi * (tau * V4 * Mi * F1[0] - vn[1]) / S_63)                        # (65): k
+A_e, a_e = np.array([[1.0, tau], [0.0, 1.0]]), np.array([0.0, tau * Mi * F1[0]])
+close(prob.A[0], A_e)
+close(prob.a[0], a_e)                                                                           # a = B F (62)
+close(ric1.v[0], prob.r[0] + A_e.T @ (vn - Vn @ a_e)
+      + tau**2 * c_col * Mi / S_63 * Mi * (tau * V4 * Mi * F1[0] - vn[1]))                      # (64), corrected
 print("(57), (58), (63), (65) in the corrected forms above equal one step of the general recursion")
 
 # %% [markdown]
