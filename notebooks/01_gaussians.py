@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 1 · Gaussians in moment and canonical form
 #
+# > **What you will learn:** the two forms of a Gaussian and how to multiply, transform, join and condition Gaussians; the Woodbury identity and the pseudo-inverses as limits of a regularised one.
+# >
+# > **What to notice:** products are sums in canonical form, but carry a factor (the overlap) that message passing later drops; $|F|$ in (6) is $|\det F|$; near $C = 0$ only the $d\times d$ Woodbury form stays accurate (1.6). Slider: the transform's $F$.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 1 of the notes collects the Gaussian identities that the rest of the notes use all the time:
 # the two ways of writing a Gaussian, products of Gaussians (with their normalisation factor), linear changes
 # of variables, joint Gaussians and conditioning, and the matrix identities (Woodbury, pseudo-inverses).
@@ -147,7 +152,8 @@ ax.scatter(*show.T, c=s2.pdf(show), s=4, cmap="Greys", alpha=0.6, label="samples
 ellipse(ax, g1, "tab:blue", "$g_1$ (2σ)")
 ellipse(ax, g2, "tab:orange", "$g_2$ (2σ)")
 ellipse(ax, prod, "tab:red", "normalised product (2σ)")
-ax.set(xlim=(-3, 3.5), ylim=(-2.5, 2.5), aspect="equal", title="Product of two Gaussians, eq. (4)")
+ax.set(xlim=(-3, 3.5), ylim=(-2.5, 2.5), aspect="equal", xlabel="$x_1$", ylabel="$x_2$",
+       title="Product of two Gaussians, eq. (4)")
 ax.legend(loc="lower left", fontsize=8)
 plt.show()
 

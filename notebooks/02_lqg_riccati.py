@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 2 · LQG and the Riccati recursion
 #
+# > **What you will learn:** the Riccati recursion step by step (20)–(27), why the optimal policy is a feedback law (16), what noise costs.
+# >
+# > **What to notice:** the policy ignores $Q$ while the value pays $\sum_t\operatorname{tr}(V_{t+1}Q)$; a replayed open-loop plan pays far more; the costs of (18) are negative because a constant is dropped (2.1). Sliders: the control cost $H$ and the noise.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 2.1 of the notes: a linear system with Gaussian noise and a quadratic cost has a value function
 # that stays quadratic, computed backwards in time by the **Riccati recursion**, and an optimal policy that
 # is linear in the state. This notebook builds one such problem — a chain of three masses and springs, pushed
@@ -28,13 +33,11 @@
 #    the Riccati trajectory.
 
 # %%
-import time
-
 import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg as sla
 
-from qpcontrol import LQProblem, Status, available_solvers, build_lq_qp, riccati, rollout, solver_tolerance
+from qpcontrol import LQProblem, Status, build_lq_qp, riccati, rollout, solver_tolerance
 from qpcontrol.teaching import close, fast_mode, interactive, mc_check, mc_moments
 from qpcontrol.tolerances import EXACT
 
@@ -466,54 +469,32 @@ interactive(draw_noise, SIGMAS, name="σ (velocity noise)", default=0.3, figsize
             alt="rollouts of the closed loop and of the open loop for the chosen noise level")
 
 # %% [markdown]
-# ## 2.6 The same problem as one QP, on several solvers
+# ## 2.6 The same problem as one QP
 #
 # Without noise, the optimal trajectory is the solution of one quadratic program over the whole horizon:
 #
 # $$\min_{x_{0:T},\,u_{0:T-1}}\ \sum_{t=0}^{T}\big(x_t^\top R_t x_t - 2r_t^\top x_t\big) + \sum_{t=0}^{T-1}u_t^\top H u_t
 #   \quad\text{s.t.}\quad x_{t+1} = Ax_t + a + Bu_t,\ \ x_0 = \hat x_0 .$$
 #
-# `build_lq_qp` writes it through the project's DSL; any QP solver can then solve it. The Riccati recursion
-# is a specialised solver for exactly this structure, so it is the ground truth: each solver's trajectory and
-# objective must match the noise-free closed loop and $J_0(\hat x_0)$ at that solver's tolerance tier.
-# `casadi:hpipm` is given the stage structure; `kkt` is a sparse LU on the KKT system. (HiGHS is left out: its
-# QP solver ends with a "solve error" status on this problem; qpOASES is left out because its dense mode
-# needs about 20 s here.)
+# `build_lq_qp` writes it through the project's DSL; any QP solver can then solve it (here OSQP and Clarabel; every
+# installed solver, with timings, is in the appendix notebook `10_appendix_solver_checks`). The Riccati recursion is a
+# specialised solver for exactly this structure, so it is the ground truth: each solver's trajectory and objective must
+# match the noise-free closed loop and $J_0(\hat x_0)$ at that solver's tolerance tier.
 
 # %%
-wanted = ["kkt", "osqp", "clarabel", "piqp", "proxqp", "daqp", "quadprog", "scs", "casadi:hpipm",
-          "casadi:osqp", "casadi:proxqp", "casadi:qrqp"]
-installed = {s.name for s in available_solvers("equality")}
-solvers = [s for s in wanted if s in installed]
 qp = build_lq_qp(problem, x0)
 xv, uv = qp.variables["x"], qp.variables["u"]
-
-t0 = time.perf_counter()
-for _ in range(10):
-    ric = riccati(problem)
-    ref = rollout(problem, x0, ric)
-t_riccati = (time.perf_counter() - t0) / 10
-
-times = {}
-for name in solvers:
-    t0 = time.perf_counter()
+ref = rollout(problem, x0, riccati(problem))
+for name in ("osqp", "clarabel"):
     sol = qp.solve(name)
-    times[name] = time.perf_counter() - t0
     tol = solver_tolerance(name)
     assert sol.status == Status.OPTIMAL, f"{name}: {sol.status} {sol.message}"
     np.testing.assert_allclose(sol[uv], ref.u, rtol=tol.rtol, atol=tol.atol, err_msg=name)
     np.testing.assert_allclose(sol[xv], ref.x, rtol=tol.rtol, atol=tol.atol, err_msg=name)
     np.testing.assert_allclose(sol.objective, res0.value(0, x0), rtol=tol.rtol, atol=tol.atol, err_msg=name)
-
-print(f"{'method':16s} {'time [ms]':>10s} {'x Riccati':>10s}")
-print(f"{'riccati+rollout':16s} {1e3 * t_riccati:10.2f} {1.0:10.1f}")
-for name, tm in sorted(times.items(), key=lambda kv: kv[1]):
-    print(f"{name:16s} {1e3 * tm:10.2f} {tm / t_riccati:10.1f}")
+print("the whole-horizon QP gives the Riccati trajectory on osqp and clarabel")
 
 # %% [markdown]
-# The times include building the solver's data (first solve of each). They are one noisy measurement on
-# whatever machine runs the notebook; compare ratios within one run, not absolute numbers.
-#
 # **The QP gives one trajectory, the Riccati recursion a policy for every state.** Changing the initial state
 # and re-solving the QP in place (`qp.update`) reproduces the policy's closed loop from the new state:
 
@@ -525,16 +506,13 @@ sol_b = qp.solve("osqp")
 tol = solver_tolerance("osqp")
 np.testing.assert_allclose(sol_b[xv], rollout(problem, x0_b, res).x, rtol=tol.rtol, atol=tol.atol)
 
-fig, axs = plt.subplots(1, 2, figsize=(11, 3.5))
-names = ["riccati+rollout"] + sorted(times, key=times.get)
-axs[0].barh(names, [1e3 * t_riccati] + [1e3 * times[s] for s in names[1:]], color="tab:blue")
-axs[0].set(xscale="log", xlabel="time [ms] (one solve, setup included)", title=f"the LQ problem as one QP, T = {T}")
-axs[1].plot(time_s, ref.x[:, k_masses - 1], lw=2, label=r"Riccati, $\hat x_0 = 0$")
-axs[1].plot(time_s, sol[xv][:, k_masses - 1], "o", ms=3, label=f"QP ({solvers[-1]})")
-axs[1].plot(time_s, sol_b[xv][:, k_masses - 1], "s", ms=3, label="QP re-solved from a new $\\hat x_0$")
-axs[1].plot(time_s, rollout(problem, x0_b, res).x[:, k_masses - 1], lw=1, color="k", label="Riccati policy from it")
-axs[1].set(xlabel="time [s]", ylabel="position of the last mass")
-axs[1].legend(fontsize=8)
+fig, ax = plt.subplots(figsize=(7, 3.5))
+ax.plot(time_s, ref.x[:, k_masses - 1], lw=2, label=r"Riccati, $\hat x_0 = 0$")
+ax.plot(time_s, sol[xv][:, k_masses - 1], "o", ms=3, label="QP (clarabel)")
+ax.plot(time_s, sol_b[xv][:, k_masses - 1], "s", ms=3, label="QP re-solved from a new $\\hat x_0$")
+ax.plot(time_s, rollout(problem, x0_b, res).x[:, k_masses - 1], lw=1, color="k", label="Riccati policy from it")
+ax.set(xlabel="time [s]", ylabel="position of the last mass [m]", title="one trajectory (QP) or a policy (Riccati)")
+ax.legend(fontsize=8)
 plt.tight_layout()
 plt.show()
 
@@ -542,7 +520,7 @@ plt.show()
 # **Summary.** The Riccati recursion of (24) with (26)–(27) in the corrected form (E6) was reproduced by an
 # independent transcription; the notes' form holds when $BH^{-1}B^\top$ is invertible. The policy is
 # independent of $Q$, the value is not (E5: the constant carries $\sum\operatorname{tr}(V_{t+1}Q)$), and the
-# value is the Monte-Carlo expected cost. The whole-horizon QP gives the same trajectory on every solver above.
+# value is the Monte-Carlo expected cost. The whole-horizon QP gives the same trajectory (on every solver: appendix).
 
 # %% [markdown]
 # ## Exercises

@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 3 · LQG as message passing
 #
+# > **What you will learn:** control as inference: costs as likelihoods, forward and backward messages, the posterior over trajectories.
+# >
+# > **What to notice:** with $Q = 0$ the posterior mean is the optimal trajectory; with noise it is the optimum of a problem in which the noise is a free extra control (E9). Slider: the process noise $Q$.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 2.2 of the notes turns the control problem into an inference problem: costs become likelihoods of
 # an observed "success" variable $z_t$, the control becomes a Gaussian prior, and the question "which
 # trajectory?" becomes "what is the posterior over trajectories given that every $z_t$ was observed?". The

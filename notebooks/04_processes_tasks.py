@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 4 · Kinematic, pseudo-dynamic and dynamic processes with task variables
 #
+# > **What you will learn:** the kinematic, pseudo-dynamic and dynamic process models, the task costs in task space and their iterated linearisation, the structured Riccati block forms.
+# >
+# > **What to notice:** the via-point weight trades reaching against effort; the printed block forms belong to another integrator (E12). Slider: the via-point weight.
+# > Each notebook ends with exercises that check your answers.
+#
 # Sections 2.3–2.7 of the notes specialise LQG to robots: the state is the posture $q$ (kinematic control)
 # or the posture and its velocity $(q, \dot q)$ (pseudo-dynamic and dynamic control), and the cost is written
 # in **task space** — where the hand should be — through a kinematic map $\phi(q)$ and its Jacobian
@@ -441,13 +446,14 @@ axs[0].legend(fontsize=8, loc="lower left")
 time_steps = np.arange(T + 1)
 for label, style in (("no velocity task", ":"), ("at rest at the end", "-")):
     x_nlp, x_notes, x_gn = results[label]
+    # without a velocity task both fixed points are the optimum: their curves coincide, so they get distinct markers
     axs[1].semilogy(time_steps, np.maximum(np.abs(x_notes - x_nlp).max(axis=1), 1e-16), style, color="tab:red",
-                    label=f"(67)-(68), {label}")
+                    marker="o", mfc="none", ms=6, markevery=2, label=f"(67)-(68), {label}")
     axs[1].semilogy(time_steps, np.maximum(np.abs(x_gn - x_nlp).max(axis=1), 1e-16), style, color="tab:green",
-                    label=f"full Gauss-Newton, {label}")
+                    marker="x", ms=5, markevery=(1, 2), label=f"full Gauss-Newton, {label}")
 axs[1].axhline(IPOPT.atol, color="k", lw=0.8, ls="--", label="IPOPT tolerance tier")
 axs[1].set(xlabel="time step t", ylabel=r"$\max_j |x_{t,j} - x^*_{t,j}|$", ylim=(1e-16, 1),
-           title="fixed points against the exact optimum (IPOPT)")
+           title="fixed points against the exact optimum (IPOPT)\n(dotted: the two curves lie on each other)")
 axs[1].legend(fontsize=7, loc="center left")
 plt.tight_layout()
 plt.show()

@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 5 · The general quadratic loss and its limits
 #
+# > **What you will learn:** the one loss (69) behind every law of section 3, its five solution forms and its two limits ($C \to 0$: a hard constraint; $W \to 0$: least squares).
+# >
+# > **What to notice:** where the limits go and what survives of $h$ in each (E14). Sliders: $C$ and $W$ towards their limits.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 3 of the notes rewrites the classical control laws — pseudo-inverse kinematics, singularity-robust
 # IK, prioritised IK, operational space control — as minimisers of **one** loss function. This notebook is
 # about that loss (sections 3.1–3.2): its five closed-form solutions, the limits that turn a soft constraint
@@ -27,14 +32,13 @@
 # check stops the notebook with an `AssertionError`.
 
 # %%
-import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg as sla
 
 from qpcontrol import (
-    InputError, Status, available_solvers, build_hard_constraint_qp, build_quadratic_loss_qp,
+    InputError, Status, build_hard_constraint_qp, build_quadratic_loss_qp,
     build_ridge_regression_qp, hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer,
     ridge_regression, solver_tolerance,
 )
@@ -417,34 +421,25 @@ plt.show()
 # Bayesian reading of the notes, $\lambda\|\beta\|$ is the prior $\propto\exp\{-\frac12\lambda\|\beta\|\}$ and
 # $\beta^*$ the MAP estimate under the likelihood $\exp\{-\frac12\|y - X\beta\|\}$.
 #
-# ## 5.4 The hard-constraint problem (77) on many solvers
+# ## 5.4 The hard-constraint problem (77) as a QP
 #
 # $$\operatorname*{argmin}_q\ \|q\|_W - 2h^\top Wq \quad\text{such that}\quad y = Jq \tag{77}$$
 #
-# `build_hard_constraint_qp` writes (77) with the DSL (an equality-constrained QP); every installed solver that
-# takes equality constraints solves it — QP solvers and the NLP solvers IPOPT and SQP alike — and each answer
-# must match the dense KKT solve at that solver's tolerance tier. (`casadi:hpipm` is left out: it is a solver for
-# staged optimal-control problems, used with its stage structure in notebook 2; without one it stops at its
-# iteration limit.) The times include the solver's setup (first solve) and are one noisy measurement.
+# `build_hard_constraint_qp` writes (77) with the DSL (an equality-constrained QP); any solver that takes equality
+# constraints solves it — here an interior-point QP solver, an ADMM one and the NLP solver IPOPT — and each answer
+# must match the dense KKT solve at that solver's tolerance tier. (Every installed solver, with the errors against
+# their tiers, is in the appendix notebook `10_appendix_solver_checks`.)
 
 # %%
 qp77 = build_hard_constraint_qp(J, y, W, h)
 qv = qp77.variables["q"]
-results = {}
-for info in available_solvers("equality"):
-    if "structure" in info.capabilities:
-        continue  # casadi:hpipm solves staged optimal-control QPs; without a stage structure it stops at max_iter
-    t0 = time.perf_counter()
-    sol = qp77.solve(info.name)
-    elapsed = time.perf_counter() - t0
-    assert sol.status == Status.OPTIMAL, f"{info.name}: {sol.status} {sol.message}"
-    np.testing.assert_allclose(sol[qv], q75, rtol=info.tolerance.rtol, atol=info.tolerance.atol, err_msg=info.name)
-    close(J @ sol[qv], y, info.tolerance)  # the hard constraint holds
-    results[info.name] = (np.abs(sol[qv] - q75).max(), elapsed, info.tolerance)
-
-print(f"{'solver':16s} {'max |q - q75|':>14s} {'tier':>6s} {'time [ms]':>10s}")
-for name, (err, tm, tol) in sorted(results.items(), key=lambda kv: kv[1][0]):
-    print(f"{name:16s} {err:14.1e} {tol.name:>6s} {1e3 * tm:10.2f}")
+for name in ("clarabel", "osqp", "casadi:ipopt"):
+    sol = qp77.solve(name)
+    tol = solver_tolerance(name)
+    assert sol.status == Status.OPTIMAL, f"{name}: {sol.status} {sol.message}"
+    np.testing.assert_allclose(sol[qv], q75, rtol=tol.rtol, atol=tol.atol, err_msg=name)
+    close(J @ sol[qv], y, tol)  # the hard constraint holds
+    print(f"{name:13s} max |q - q75| = {np.abs(sol[qv] - q75).max():.1e} (tier {tol.name})")
 
 # %% [markdown]
 # And the condition of E15: a rank-deficient $J$ (two parallel task rows) has no hard-constraint solution for a
@@ -461,21 +456,12 @@ else:
 assert "rank 1 < 2" in message and "quadratic_loss_minimizer" in message, message
 print(message)
 
-names = sorted(results, key=lambda s: results[s][0])
-fig, ax = plt.subplots(figsize=(8, 4))
-ax.barh(names, [max(results[s][0], 1e-17) for s in names], color="tab:blue", label="max |q - q75|")
-ax.plot([results[s][2].atol for s in names], names, "k|", ms=14, mew=2, label="the solver's tolerance tier")
-ax.set(xscale="log", xlabel="error against the dense KKT solution of (77)", title="eq. (77) on every solver that takes equality constraints")
-ax.legend(fontsize=8, loc="lower right")
-plt.tight_layout()
-plt.show()
-
 # %% [markdown]
 # **Summary.** The five printed forms (70)–(74) are one minimiser of (69), with squared norms (E13); the
 # $C\to 0$ limit is (75) at rate $c$ when $J$ has full row rank (E15), the $W\to 0$ limit is the corrected
 # $J_C^\sharp y$ (E2) and ignores $h$ unless $J$ is column-rank deficient (E14); (76) holds at finite
 # $\lambda,\sigma$; ridge regression is (76) with $C = I$, and its path runs from least squares to $X^\top y/\lambda$.
-# The hard-constraint problem (77) gives (75) on every installed solver that takes equality constraints.
+# The hard-constraint problem (77) gives (75) as a QP (on every installed solver: appendix).
 
 # %% [markdown]
 # ## Exercises

@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 6 · Inverse-kinematics control laws as quadratic programs
 #
+# > **What you will learn:** motion rate control, singularity-robust IK, several regularised tasks, the time-discrete step (91)–(92) and its reading as a message product (50)–(51), joint limits in the QP form.
+# >
+# > **What to notice:** near a singularity the hard law's joint speed grows like $1/\sigma_{\min}$ and the soft one stays below $1/(2\sqrt c)$. Sliders: the distance to the singularity and $C$.
+# > Each notebook ends with exercises that check your answers.
+#
 # Sections 3.3–3.5 of the notes derive the classical velocity-level IK laws from the loss of notebook 5:
 # **motion rate control** (pseudo-inverse kinematics) is its hard-constraint limit (75), **singularity-robust
 # IK** is the loss itself with a finite task covariance $C$, and **several regularised tasks** are the same loss
@@ -233,11 +238,20 @@ axs[0].semilogy(np.arange(len(newton)), np.linalg.norm(newton - q80_0, axis=1), 
 axs[0].semilogy(np.arange(len(newton)), np.maximum(res_newton, 1e-17), "^:", ms=4, label="repeated (82): $|\\phi(q_k) - y_t|$")
 axs[0].set(xlabel="iteration $k$", ylim=(1e-17, 10), title="iterating the linearised step")
 axs[0].legend(fontsize=7)
-draw_arm(axs[1], [q_prev], arm.lengths, "grey", label="$q_{t-1}$")
-draw_arm(axs[1], [q80_0], arm.lengths, "tab:blue", label="solution of (80)")
-draw_arm(axs[1], [newton[-1]], arm.lengths, "tab:orange", label="repeated (82)")
-axs[1].plot(*y_t, "rx", ms=10, mew=2, label="$y_t$")
-axs[1].set(xlim=(-0.05, 0.9), ylim=(-0.05, 0.85), title="two points of $\\phi(q) = y_t$")
+gap_q = np.linalg.norm(q80_0 - newton[-1])
+zoom = axs[1].inset_axes([0.04, 0.5, 0.42, 0.46])  # the two postures differ by a few cm at the wrist: zoom in there
+for ax_ in (axs[1], zoom):
+    draw_arm(ax_, [q_prev], arm.lengths, "grey", label="$q_{t-1}$")
+    draw_arm(ax_, [q80_0], arm.lengths, "tab:blue", label="solution of (80)")
+    ax_.plot(*joint_positions(newton[-1], arm.lengths).T, "--o", color="tab:orange", ms=3, lw=1.5, label="repeated (82)")
+    ax_.plot(*y_t, "rx", ms=10, mew=2, label="$y_t$")
+wrist = joint_positions(q80_0, arm.lengths)[-2]
+zoom.set(xlim=(wrist[0] - 0.06, wrist[0] + 0.06), ylim=(wrist[1] - 0.06, wrist[1] + 0.06), xticks=[], yticks=[],
+         xlabel="", ylabel="")
+zoom.set_title("wrist, zoomed ×7", fontsize=7)
+axs[1].indicate_inset_zoom(zoom, edgecolor="k")
+axs[1].set(xlim=(-0.05, 0.9), ylim=(-0.05, 0.85),
+           title=f"two points of $\\phi(q) = y_t$, $|q_{{80}} - q_{{82}}| = {gap_q:.3f}$ rad")
 axs[1].legend(fontsize=8, loc="lower right")
 plt.tight_layout()
 plt.show()
@@ -619,7 +633,7 @@ for ax, qs, title in ((axs[0], q_closed, "closed form (84): no limits"), (axs[1]
     ax.plot(circle[:, 0], circle[:, 1], "k:", lw=1)
     hand = np.array([fk(qk) for qk in qs])
     ax.plot(hand[:, 0], hand[:, 1], "-", color="k", lw=0.8)
-    ax.set(xlim=(-0.1, 1.0), ylim=(-0.1, 0.9), title=title)
+    ax.set(xlim=(-0.1, 1.0), ylim=(-0.25, 0.9), title=title)  # every posture inside the axes
 t_axis = DT * np.arange(STEPS + 1)
 for j, style in ((1, "-"), (2, "--")):
     axs[2].plot(t_axis, q_closed[:, j], style, color="tab:red", label=f"$q_{j + 1}$, closed form")

@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 7 · Prioritised inverse kinematics and the $\varepsilon \to 0$ limit
 #
+# > **What you will learn:** strict task priorities: the recursion (93)–(94), the hierarchical QP with joint limits, and the $\varepsilon$-limit of the regularised law.
+# >
+# > **What to notice:** the pseudo-inverse must be $W$-weighted (E19); the notes' schedule converges to a damped last task, the corrected one to the hierarchy (E22, E23). Sliders: $\varepsilon$, the exponent of $W$, the schedule.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 3.6 of the notes: instead of weighting several tasks against each other (notebook 6, eq. 89), impose a
 # **strict hierarchy** — task 1 as well as possible, task 2 as well as possible *given* task 1, and so on. The
 # classical recursion (93)–(94) projects each task into the null space of the tasks above it. The notes then claim
@@ -160,6 +165,33 @@ print(f"||dq - h||_W^2: W-weighted {cost(ref):.4f}, Euclidean pinv {cost(euclid)
       f"{ev[0]:.1e} ... {ev[-1]:.1e}; dependent task with numpy's pinv: |dq| = {np.linalg.norm(dq_np):.1e} "
       f"(with the relative cut: {np.linalg.norm(good):.2f})")
 assert np.linalg.norm(dq_np) > 1e6 * np.linalg.norm(good), "numpy's relative cut should invert round-off here"
+
+# %% [markdown]
+# **How much E19 matters depends on $W$.** With the mild metric above the Euclidean inverse costs a fraction of a
+# percent in $\|\dot q - h\|_W^2$. With a strongly anisotropic metric — joint weights spread over four decades, as
+# between a heavy shoulder and a light wrist — the same recursion with numpy's `pinv` lands several times further
+# from $h$, while the task values are again identical. The simplest statement of the fix (E19): use (11) with the
+# Moore–Penrose $^+$ in place of $^{-1}$, $\bar J^{\sharp W} = W^{-1}\bar J^\top(\bar JW^{-1}\bar J^\top)^+$, which equals
+# $W^{-1/2}(\bar JW^{-1/2})^+$ and exists under conflict too.
+
+# %%
+# diagonal joint weights from 1e-2 to 1e2 in a shuffled order (own generator: the later cells' data stay as they were)
+W_aniso = np.diag(np.random.default_rng(0).permutation(np.geomspace(1e-2, 1e2, n)))
+ref_a = lexicographic(Js, ys, W_aniso, h)
+dq_eu_a, N_eu_a = recursion(Js, ys, lambda M: np.linalg.pinv(M, rcond=EXACT.rtol))
+euclid_a = dq_eu_a + N_eu_a @ h
+cost_a = lambda x: (x - h) @ W_aniso @ (x - h)  # noqa: E731
+for J in Js:
+    close(J @ euclid_a, J @ ref_a, scale=1e3)  # the same task values
+close(prioritized_ik(Js, ys, W_aniso, h).dq, ref_a, scale=1e4)
+Wi = np.linalg.inv(W_aniso)
+plus_form = lambda M: Wi @ M.T @ np.linalg.pinv(M @ Wi @ M.T, rcond=EXACT.rtol)  # noqa: E731  (11) with + for -1
+dq_p, N_p = recursion(Js, ys, plus_form)
+close(dq_p + N_p @ h, ref_a, scale=1e4)
+ratio_a = cost_a(euclid_a) / cost_a(ref_a)
+assert ratio_a > 5.0, ratio_a  # measured 5.6 on this data
+print(f"anisotropic W (joint weights 1e-2 ... 1e2): ||dq - h||_W^2 W-weighted {cost_a(ref_a):.4f}, Euclidean pinv "
+      f"{cost_a(euclid_a):.4f}: {ratio_a:.1f} times larger; (11) with + reproduces the W-weighted answer")
 
 # %% [markdown]
 # ## 7.2 The hierarchical QP: the same hierarchy, with joint limits
@@ -368,11 +400,22 @@ print(f"m = 2: Woodbury's C_1 -> 0 limit = the damped last task; then C_2 -> 0: 
 
 fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
 colors = dict(zip((2, 3, 4, 5), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
-for m in (2, 3, 4, 5):
+markers = dict(zip((2, 3, 4, 5), ("o", "s", "^", "D")))
+
+
+def label_end(ax, x, y, m):
+    """Direct label at the line's left end (small eps), so that lines lying on each other stay identifiable."""
+    ax.annotate(f"m={m}", (x, y), textcoords="offset points", xytext=(-28, 4 * (m - 3.5)), fontsize=7, color=colors[m])
+
+
+for m in (5, 4, 3, 2):  # m = 2 drawn last: on top where lines coincide
     dist, to_damped, _ = curves[m, "notes"]
-    axs[0].loglog(EPS, dist, "o-", ms=3, color=colors[m], label=f"m = {m}")
-    axs[0].loglog(EPS, to_damped, "s:", ms=3, color=colors[m])
-    axs[1].loglog(EPS, curves[m, "corrected"][0], "o-", ms=3, color=colors[m], label=f"m = {m}")
+    axs[0].loglog(EPS, dist, "-", marker=markers[m], ms=4 if m == 2 else 3, color=colors[m], label=f"m = {m}", zorder=6 - m)
+    axs[0].loglog(EPS, to_damped, ":", marker=markers[m], ms=3, color=colors[m], zorder=6 - m)
+    axs[1].loglog(EPS, curves[m, "corrected"][0], "-", marker=markers[m], ms=4 if m == 2 else 3, color=colors[m],
+                  label=f"m = {m}", zorder=6 - m)
+    label_end(axs[0], EPS[-1], dist[-1], m)
+    label_end(axs[1], EPS[-1], curves[m, "corrected"][0][-1], m)
 for ax in axs:
     ax.loglog(EPS, EPS, "k--", lw=1, label=r"slope 1")
     ax.set(xlabel=r"$\varepsilon$")
@@ -384,6 +427,9 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
+# Lines that lie on each other are named at their left end: with the notes' schedule $m = 2$ and $m = 5$ stay at about
+# the same distance from (93)–(94), with the corrected one $m = 2$ and $m = 4$ fall together.
+#
 # **Try it: $\varepsilon$, the exponent of $W$, and the schedule.** Three controls on the same kind of data.
 #
 # 1. **$\varepsilon$** ($m = 3$ tasks, $n = 7$ joints): the seven components of $\dot q_\varepsilon$ under both schedules, with the
@@ -445,11 +491,13 @@ def draw_pW(fig, pW):
 
 def draw_schedule(fig, schedule):
     ax = fig.subplots()
-    for m in (2, 3, 4, 5):
+    for m in (5, 4, 3, 2):
         dist, to_damped, order = curves[m, schedule]
-        ax.loglog(EPS, dist, "o-", ms=3, color=colors[m], label=f"m = {m}: to (93)–(94), order {order:.2f}")
+        ax.loglog(EPS, dist, "-", marker=markers[m], ms=3, color=colors[m], zorder=6 - m,
+                  label=f"m = {m}: to (93)–(94), order {order:.2f}")
+        label_end(ax, EPS[-1], dist[-1], m)
         if schedule == "notes":
-            ax.loglog(EPS, to_damped, "s:", ms=3, color=colors[m])
+            ax.loglog(EPS, to_damped, ":", marker=markers[m], ms=3, color=colors[m], zorder=6 - m)
     ax.loglog(EPS, EPS, "k--", lw=1, label="slope 1")
     ax.set(xlabel=r"$\varepsilon$", ylabel="distance", ylim=(1e-9, 10),
            title=("notes: $C_i = \\varepsilon^{m-i}I$ (dotted: to the damped last task)" if schedule == "notes"
@@ -497,8 +545,13 @@ for k, v in errs.items():
     print(f"  {k:17s}", " ".join("  sing." if np.isnan(x) else f"{x:7.0e}" for x in v))
 
 fig, ax = plt.subplots(figsize=(7, 4))
+TOP = 10.0  # errors above the top of the axes (the stacked form reaches 1e8) are drawn on its edge, open markers
 for k, style in (("normal equations", "o-"), ("stacked QR", "s-"), ("structured", "^-")):
-    ax.loglog(eps_fine, np.maximum(np.nan_to_num(errs[k], nan=1.0), 1e-17), style, ms=4, label=k)
+    e = np.maximum(np.nan_to_num(errs[k], nan=1.0), 1e-17)
+    line, = ax.loglog(eps_fine, np.minimum(e, TOP), style, ms=4, label=k)
+    if np.any(e > TOP):
+        ax.loglog(eps_fine[e > TOP], np.full(np.sum(e > TOP), TOP), "^", mfc="white", mec=line.get_color(), ms=8,
+                  label=f"{k}: error > {TOP:g} (max {e.max():.0e}), drawn at the top")
 ax.loglog(eps_fine, np.finfo(float).eps * eps_fine ** -4.0, "k--", lw=1, label=r"$u\,\varepsilon^{-4}$")
 ax.set(xlabel=r"$\varepsilon$", ylabel="relative error vs exact arithmetic", ylim=(1e-17, 10),
        title="(89) for m = 4, corrected schedule: how to compute it")
@@ -507,7 +560,8 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# (A "singular" normal-equation solve is plotted at 1.) The stacked QR form is exact until the exact conflicts make
+# (A "singular" normal-equation solve is plotted at 1; errors above 10 sit on the top edge, as open triangles.) The
+# stacked QR form is exact until the exact conflicts make
 # the problem itself ill-conditioned for unstructured perturbations; only the structured form, where an exact
 # dependency is a block of exact zeros, stays at round-off.
 #

@@ -16,6 +16,11 @@
 # %% [markdown]
 # # 8 · Optimal dynamic control and operational space control on a 7-joint arm
 #
+# > **What you will learn:** one torque-level control step (95)–(96), operational space control as the case $H = M^{-1}$, torque limits in the QP form.
+# >
+# > **What to notice:** every $H$ gives the same task error; the null-space motion is what $H$ decides. Slider: the choice of $H$.
+# > Each notebook ends with exercises that check your answers.
+#
 # Section 3.7 of the notes: a robot with dynamics $\ddot q = M^{-1}(u + F)$ ($M$ the mass matrix, $F$ the bias force —
 # gravity, Coriolis and centrifugal terms — and $u$ the joint torques) should realise a task acceleration
 # $\ddot y = J\ddot q + \dot J\dot q$ with the least torque in a metric $H$. That is once more the hard-constraint

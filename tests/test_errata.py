@@ -181,7 +181,13 @@ def test_every_equation_is_accounted_for(document):
 def test_entries_are_numbered_anchored_and_cite_a_check(document):
     text, entries, _ = document
     numbers = [int(b.label[1:]) for b in entries]
-    assert sorted(numbers) == list(range(1, len(numbers) + 1)), f"gaps or duplicates: {sorted(numbers)}"
+    assert len(set(numbers)) == len(numbers), f"duplicates: {sorted(numbers)}"
+    # numbers are handed out in blocks (E1-E34, then one block per helper of issues 18-22): contiguous from each
+    # block's start, so that a gap means a lost entry
+    for lo, hi in ((1, 34), (35, 44), (45, 49), (50, 54)):
+        block = sorted(k for k in numbers if lo <= k <= hi)
+        assert block == list(range(lo, lo + len(block))), f"gaps in E{lo}-E{hi}: {block}"
+    assert all(k <= 54 for k in numbers), f"numbers outside the allocated blocks: {sorted(numbers)}"
     for block in entries:
         assert f'<a id="{block.label.lower()}"></a>\n{"**" + block.label} —' in text, f"{block.label}: no anchor"
         assert block.tests or block.notebooks, f"{block.label} names no test and no notebook"
