@@ -79,7 +79,7 @@ close(joint_positions(np.array([0.3, 0.8, 0.6]), arm.lengths)[-1], fk([0.3, 0.8,
 #
 # $$\dot q^* = J_W^\sharp\dot y - (I_n - J_W^\sharp J)W^{-1}\nabla H(q),\qquad J_W^\sharp = W^{-1}J^\top(JW^{-1}J^\top)^{-1}. \tag{79}$$
 #
-# This is (75) with $h = -W^{-1}\nabla H$. The potential here keeps the joints near a comfortable posture $q_c$:
+# This is (75) with $h = -W^{-1}\nabla H$ — a substitution the notes' text leaves out ([E35](../docs/errata.md#e35)). The potential here keeps the joints near a comfortable posture $q_c$:
 # $H(q) = \frac12\|q - q_c\|^2_K$. The ground truth is the KKT system of (78),
 # $\begin{pmatrix}2W & J^\top\\ J & 0\end{pmatrix}\begin{pmatrix}\dot q\\ \mu\end{pmatrix} = \begin{pmatrix}-2\nabla H\\ \dot y\end{pmatrix}$.
 
@@ -358,8 +358,8 @@ plt.show()
 # hard law, until $\sigma_{\min}(J) \approx \sqrt c$. Every frame's soft step is the `lstsq` solution of (83).
 
 # %%
-EPS_Q = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002)
-C_SOFT = (1.0, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
+EPS_Q = (0.5, 0.1, 0.05, 0.02, 0.005, 0.002)
+C_SOFT = (1.0, 1e-1, 1e-2, 1e-3, 1e-5)
 
 
 def soft_lstsq(Je, c):
@@ -486,7 +486,7 @@ plt.show()
 # pointwise (three densities, the log-ratio constant in $q$) and $b$ against (92) at every step.
 
 # %%
-STEPS_92 = 60 if FAST else 150
+STEPS_92 = 40 if FAST else 80
 W_92, C_92 = 10.0 * np.eye(n), [1e-4 * np.eye(2), np.eye(n)]
 centre_92 = fk(q0) + np.array([-0.1, 0.0])
 qs_ = ca.SX.sym("q", n)

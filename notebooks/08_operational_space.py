@@ -98,7 +98,8 @@ def kkt_95(J, Jdot, qd, yddot, M, F, H, h):
 #
 # $$u^* = T_H^\sharp(\ddot y - \dot J\dot q - TF) + (I_n - T_H^\sharp T)h,\qquad T = JM^{-1},\quad T_H^\sharp = H^{-1}T^\top(TH^{-1}T^\top)^{-1}. \tag{96}$$
 #
-# It is (75) with $q \to u$, $y \to \ddot y - \dot J\dot q - JM^{-1}F$, $J \to JM^{-1}$. Since $\|u\|_H - 2h^\top Hu = \|u - h\|_H - \|h\|_H$,
+# It is (75) with $q \to u$, $y \to \ddot y - \dot J\dot q - JM^{-1}F$, $J \to JM^{-1}$ and $W \to H$ (the last is missing from the
+# notes' text, and $H$ here is the metric, not the potential $H(q)$ of notebook 6: [E36](../docs/errata.md#e36)). Since $\|u\|_H - 2h^\top Hu = \|u - h\|_H - \|h\|_H$,
 # $h$ is a *desired* torque and $u^*$ the torque closest to it (in the metric $H$) that achieves the task acceleration.
 #
 # At the "ready" posture with some joint velocity: (96) against the KKT system; the task acceleration it

@@ -375,7 +375,19 @@ def _build_eps(data: dict[str, Any], expected: dict[str, Any]) -> Case:
     prog = L["build_multitask_ik_qp"](Js, yds, Cs, e ** pW * W, h).compile()
     return _case(prog, "dq", x, f"eps_regularized_ik at eps = {e:g} (claim after eq. 94); cross-check: law (89) with "
                  "C_i = eps^p_i I", _rel(law89, x), expected=expected,
-                 extras={"eps": res.eps, "distances": res.distances, "order": res.order, "schedule": data["schedule"]})
+                 extras={"eps": res.eps, "distances": res.distances, "order": res.order, "schedule": data["schedule"],
+                         "schedules": _both_schedules(Js, yds, W, h, eps, data["schedule"])})
+
+
+def _both_schedules(Js: list, yds: list, W: Any, h: Any, eps: Any, schedule: Any) -> dict[str, tuple[Any, float]]:
+    """For the plot: the distance curves of the notes' and the corrected schedule (E22), when a named one is used."""
+    if not isinstance(schedule, str):
+        return {}
+    out = {}
+    for name in ("notes", "corrected"):
+        r = L["eps_limit"](Js, yds, W, h, eps=eps, schedule=name)
+        out[name] = (r.distances, r.order)
+    return out
 
 
 def _finish_eps(data: dict[str, Any], file: str) -> dict[str, Any]:
@@ -421,7 +433,9 @@ def _finish_osc(data: dict[str, Any], file: str) -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------------------- plots
 def _plot_arm(case: Case, values: Any, fig: Any) -> None:
-    """The arm at q with its task velocities (planar robots), and the joint velocities against the limits."""
+    """The arm at q with its task velocities (planar robots, equal aspect, metres), and the joint velocities."""
+    from ..teaching.figures import joint_positions
+
     x = np.asarray(case.extras["x"]).ravel()
     got = None if values is None else np.asarray(values.get(case.extras.get("var", "dq"), x)).ravel()
     robot, q = case.extras.get("robot"), case.extras.get("q")
@@ -439,38 +453,56 @@ def _plot_arm(case: Case, values: Any, fig: Any) -> None:
         ax.plot([], [], "k-", lw=1, label="limits")
         finite = np.concatenate([x, *(b[np.isfinite(b)] for b in box)])
         ax.set_ylim(1.3 * min(finite.min(), 0), 1.3 * max(finite.max(), 0) + 1e-12)
+    ax.set_xticks(idx, [str(i + 1) for i in idx])
     ax.set_xlabel("joint")
-    ax.set_ylabel("torque u" if case.extras.get("var") == "u" else "joint velocity dq")
+    ax.set_ylabel("torque u [N m]" if case.extras.get("var") == "u" else "joint velocity dq [rad/s]")
     ax.legend(fontsize="small")
     if not planar or robot is None or q is None:
         return
+    model = make_robot(robot)
     arm = fig.add_subplot(1, 2, 1)
-    arm.set_aspect("equal")
-    th = np.cumsum(q)
-    pts = np.vstack([[0.0, 0.0], np.cumsum(np.c_[np.cos(th), np.sin(th)], axis=0)])
-    arm.plot(pts[:, 0], pts[:, 1], "-o", color="0.4", lw=3)
-    J = make_robot(robot).evaluate("jacobian", q)
+    lengths = np.asarray(getattr(model, "lengths", np.ones(np.size(q))), dtype=float)
+    pts = joint_positions(q, lengths)
+    arm.plot(pts[:, 0], pts[:, 1], "-o", color="0.4", lw=3, label="arm at q")
+    arm.plot(0, 0, "ks", ms=7)
+    J = model.evaluate("jacobian", q)
     tip = pts[-1]
-    for ydot in case.extras.get("targets", []):
-        if ydot.size == 2:
-            arm.arrow(*tip, *ydot, color="k", width=0.01, label="task velocity")
-    arm.arrow(*tip, *(J @ x), color="C0", width=0.006, label="closed form J dq")
+    arrows = [(ydot, "k", 0.012, "task velocity") for ydot in case.extras.get("targets", []) if ydot.size == 2]
+    arrows.append((J @ x, "C0", 0.008, "closed form J dq"))
     if got is not None:
-        arm.arrow(*tip, *(J @ got), color="C1", width=0.004, label="QP solution J dq")
-    arm.legend(fontsize="small")
-    arm.set_title(f"{robot} at q")
+        arrows.append((J @ got, "C1", 0.004, "QP solution J dq"))
+    ends = [pts]
+    for v, color, width, label in arrows:
+        arm.arrow(*tip, *v, color=color, width=width, length_includes_head=True, label=label)
+        ends.append((tip + v)[None, :])
+    # equal aspect on a box that holds the arm and every arrow, at least 60 % of the reach in each direction, so that
+    # a stretched arm is not squashed into a strip
+    allp = np.vstack(ends)
+    reach = float(np.sum(lengths))
+    centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
+    half = np.maximum(0.5 * (allp.max(axis=0) - allp.min(axis=0)), 0.3 * reach) + 0.1 * reach
+    arm.set(xlim=(centre[0] - half[0], centre[0] + half[0]), ylim=(centre[1] - half[1], centre[1] + half[1]),
+            aspect="equal", xlabel="x [m]", ylabel="y [m] (task velocities in m/s)")
+    arm.legend(fontsize="small", loc="best")
+    smin = np.linalg.svd(J, compute_uv=False)[-1]
+    arm.set_title(f"{robot} at q: smallest singular value of J = {smin:.2g}")
 
 
 def _plot_eps(case: Case, solution: Any, fig: Any) -> None:
-    """The eps -> 0 convergence curve on log-log axes."""
+    """The eps -> 0 convergence curves on log-log axes: the file's schedule and, for a named one, the other (E22)."""
     ax = fig.add_subplot(1, 1, 1)
-    e, d = case.extras["eps"], case.extras["distances"]
-    pos = d > 0
-    ax.loglog(e[pos], d[pos], "o-", label=f"schedule {case.extras['schedule']!r}, order {case.extras['order']:.2f}")
+    e = case.extras["eps"]
+    curves = case.extras.get("schedules") or {str(case.extras["schedule"]): (case.extras["distances"],
+                                                                               case.extras["order"])}
+    for name, (d, order) in curves.items():
+        pos = d > 0
+        mine = " (this file)" if name == case.extras["schedule"] else ""
+        ax.loglog(e[pos], d[pos], "o-" if mine else "s--", label=f"schedule {name!r}{mine}: fitted order {order:.2f}")
     ax.set_xlabel("eps")
-    ax.set_ylabel("|dq_eps - dq_prioritized|")
+    ax.set_ylabel("distance to prioritized IK (93)-(94)")
+    ax.set_title("the notes' schedule levels off (a damped last task, E22); the corrected one converges")
     ax.invert_xaxis()
-    ax.legend()
+    ax.legend(fontsize="small")
 
 
 # ----------------------------------------------------------------------------------------- kinds

@@ -230,17 +230,22 @@ def _plot_lq(case: Case, solution: Any, fig: Any) -> None:
     x_ref, u_ref = case.extras["x"], case.extras["u"]
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     t = np.arange(x_ref.shape[0])
+    import matplotlib
+
+    colors = matplotlib.colormaps["tab20" if x_ref.shape[1] > 10 else "tab10"].colors  # a distinct colour per state
     for i in range(x_ref.shape[1]):
-        line, = ax1.plot(t, x_ref[:, i], lw=2, alpha=0.5)
+        line, = ax1.plot(t, x_ref[:, i], lw=2, alpha=0.5, label=f"x{i + 1}", color=colors[i % len(colors)])
         if solution is not None:
             ax1.plot(t, np.asarray(solution["x"])[:, i], ls="--", color=line.get_color())
     for i in range(u_ref.shape[1]):
-        line, = ax2.step(t[:-1], u_ref[:, i], where="post", lw=2, alpha=0.5)
+        line, = ax2.step(t[:-1], u_ref[:, i], where="post", lw=2, alpha=0.5, label=f"u{i + 1}")
         if solution is not None:
             ax2.step(t[:-1], np.asarray(solution["u"])[:, i], where="post", ls="--", color=line.get_color())
     ax1.set_ylabel("state x_t")
     ax2.set_ylabel("control u_t")
-    ax2.set_xlabel("t")
+    ax2.set_xlabel("time step t")
+    for ax in (ax1, ax2):  # one entry per state / control, beside the axes (12 states do not fit inside)
+        ax.legend(fontsize="x-small", ncol=1 + x_ref.shape[1] // 8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax1.set_title("closed form (thick) and QP solution (dashed)")
 
 

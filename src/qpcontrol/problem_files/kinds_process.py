@@ -207,7 +207,13 @@ def _build(kind: str, data: dict[str, Any]) -> Case:
 
 
 def _plot(case: Case, solution: Any, fig: Any) -> None:
-    """The arm along the closed-form trajectory with its task targets, and the joint trajectories."""
+    """The arm along the closed-form trajectory with its targets, and the joint trajectories.
+
+    Equal aspect and metres; each target's miss is written beside it (soft tasks trade precision against the
+    control cost).
+    """
+    from ..teaching.figures import joint_positions
+
     d, name = case.extras["d"], case.extras["robot"]
     x = case.extras["x"][:, :d]
     robot = make_robot(name)
@@ -215,26 +221,36 @@ def _plot(case: Case, solution: Any, fig: Any) -> None:
         ax = fig.add_subplot(1, 2, 1, projection="3d")
     else:
         ax = fig.add_subplot(1, 2, 1)
-        ax.set_aspect("equal")
     ee = np.array([robot.evaluate("fk", q) for q in x])
     if name != "panda":
-        for t in range(0, x.shape[0], max(1, x.shape[0] // 6)):
-            th = np.cumsum(x[t])
-            pts = np.vstack([[0.0, 0.0], np.cumsum(np.c_[np.cos(th), np.sin(th)], axis=0)])
-            ax.plot(pts[:, 0], pts[:, 1], "-o", color="0.6", lw=1, ms=3)
+        lengths = np.asarray(getattr(robot, "lengths", np.ones(d)), dtype=float)
+        for k, t in enumerate(range(0, x.shape[0], max(1, x.shape[0] // 6))):
+            pts = joint_positions(x[t], lengths)
+            ax.plot(pts[:, 0], pts[:, 1], "-o", color="0.6", lw=1, ms=3, label="arm (every few steps)" if k == 0 else None)
+        ax.plot(0, 0, "ks", ms=7)
     ax.plot(*ee.T, "b-", label="end effector (closed form)")
     if solution is not None:
         qs = np.asarray(solution["x"])[:, :d]
         ax.plot(*np.array([robot.evaluate("fk", q) for q in qs]).T, "r--", label="QP solution")
+    misses = []
     for mapname, tgt, on in case.extras["targets"]:
         if mapname == "position":
-            ax.plot(*tgt[on].T, "k*", ms=10, label="targets")
-    ax.legend(fontsize="small")
-    ax.set_title(f"{name}: task space")
+            ax.plot(*tgt[on].T, "k*", ms=10, label="targets" if not misses else None)
+            for t in np.flatnonzero(on):
+                miss = float(np.linalg.norm(ee[t] - tgt[t]))
+                misses.append(miss)
+                if name != "panda":
+                    ax.annotate(f"t = {t}: miss {miss:.2f} m", tgt[t], textcoords="offset points", xytext=(6, 6),
+                                fontsize="x-small")
+    if name != "panda":
+        ax.set(aspect="equal", xlabel="x [m]", ylabel="y [m]")
+    ax.legend(fontsize="x-small", loc="lower left")
+    note = f" (largest miss {max(misses):.2f} m: the tasks are soft)" if misses and max(misses) > 0.01 else ""
+    ax.set_title(f"{name}: task space{note}", fontsize="small")
     ax2 = fig.add_subplot(1, 2, 2)
     for i in range(d):
         ax2.plot(x[:, i], label=f"q{i + 1}")
-    ax2.set_xlabel("t")
+    ax2.set_xlabel("time step t")
     ax2.set_ylabel("joint angle [rad]")
     ax2.legend(fontsize="small")
 
