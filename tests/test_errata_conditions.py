@@ -4,8 +4,6 @@ form, and the substitution texts of (79) (E35) and (96) (E36)."""
 
 from __future__ import annotations
 
-from fractions import Fraction
-
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -13,6 +11,8 @@ import scipy.linalg as sla
 from qpcontrol import eps_limit, eps_regularized_ik, eps_schedule, motion_rate, operational_space
 from qpcontrol.teaching import kkt_solve, spd
 from qpcontrol.tolerances import EXACT, MID
+
+from .laws.ik.test_eps_limit import exact_regularized
 
 EPS = 2.0 ** -np.arange(6, 21, 2)
 
@@ -69,26 +69,6 @@ def test_E22_strict_order_is_needed_with_conflicts():
     assert np.linalg.norm(strict.solutions[-1] - target) < 1e-4
 
 
-def _exact(Js, ys, W, h, p, pW, eps):
-    """(89) with C_i = eps^p_i I, W_eps = eps^pW W in exact rational arithmetic (Gauss-Jordan on fractions)."""
-    nn, e = W.shape[0], Fraction(eps)
-    A = [[e ** int(pW) * Fraction(W[a, b]) for b in range(nn)] + [e ** int(pW) * Fraction(W[a] @ h)] for a in range(nn)]
-    for J, y, pi in zip(Js, ys, p):
-        w = e ** -int(pi)
-        for a in range(nn):
-            for b in range(nn):
-                A[a][b] += w * Fraction(J[:, a] @ J[:, b])
-            A[a][nn] += w * Fraction(J[:, a] @ y)
-    for c in range(nn):
-        piv = next(r for r in range(c, nn) if A[r][c] != 0)
-        A[c], A[piv] = A[piv], A[c]
-        for r in range(nn):
-            if r != c and A[r][c] != 0:
-                f = A[r][c] / A[c][c]
-                A[r] = [x - f * y for x, y in zip(A[r], A[c])]
-    return np.array([float(A[i][nn] / A[i][i]) for i in range(nn)])
-
-
 def test_E24_stacked_threshold_is_data_dependent():
     """On exactly conflicting integer stacks (m = 4, n = 8, entries -3..3) the stacked form's error at eps = 2^-14
     spans orders of magnitude across data (measured 9.9e-10 ... 4.6e-4 over seeds 0-19); the structured form stays at
@@ -98,7 +78,7 @@ def test_E24_stacked_threshold_is_data_dependent():
     stacked = []
     for seed in (0, 6, 18, 19):
         Js, ys, W, h = _conflicting(np.random.default_rng(seed))
-        ex = _exact(Js, ys, W, h, p, pW, e)
+        ex = exact_regularized(Js, ys, W, h, p, pW, e)  # exact rational arithmetic
         rel = lambda x: np.linalg.norm(x - ex) / np.linalg.norm(ex)  # noqa: E731
         stacked.append(rel(eps_regularized_ik(Js, ys, e, W, h, method="stacked")))
         assert rel(eps_regularized_ik(Js, ys, e, W, h)) < 1e3 * np.finfo(float).eps
