@@ -118,4 +118,8 @@ def test_notebook_runs(name, tmp_path):
     figures = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
                if o.output_type == "display_data" and "image/png" in o.get("data", {})]
     assert figures, f"{name} drew no figure"
+    if not name.startswith("10_"):  # every chapter (not the QA appendix) has an interactive figure on its parameter
+        html = [o["data"]["text/html"] for c in nb.cells if c.cell_type == "code" for o in c.outputs
+                if o.output_type in ("display_data", "execute_result") and "text/html" in o.get("data", {})]
+        assert any('<div class="qpc-interactive"' in h for h in html), f"{name} has no interactive figure"
     assert elapsed < NOTEBOOK_BUDGET, f"{name} took {elapsed:.1f} s (budget {NOTEBOOK_BUDGET} s)"
