@@ -232,9 +232,9 @@ def _plot_lq(case: Case, solution: Any, fig: Any) -> None:
     t = np.arange(x_ref.shape[0])
     import matplotlib
 
-    colors = matplotlib.colormaps["tab20" if x_ref.shape[1] > 10 else "tab10"].colors  # a distinct colour per state
+    cmap = matplotlib.colormaps["tab20" if x_ref.shape[1] > 10 else "tab10"]  # a distinct colour per state
     for i in range(x_ref.shape[1]):
-        line, = ax1.plot(t, x_ref[:, i], lw=2, alpha=0.5, label=f"x{i + 1}", color=colors[i % len(colors)])
+        line, = ax1.plot(t, x_ref[:, i], lw=2, alpha=0.5, label=f"x{i + 1}", color=cmap(i % cmap.N))
         if solution is not None:
             ax1.plot(t, np.asarray(solution["x"])[:, i], ls="--", color=line.get_color())
     for i in range(u_ref.shape[1]):

@@ -232,15 +232,15 @@ def _plot(case: Case, solution: Any, fig: Any) -> None:
     if solution is not None:
         qs = np.asarray(solution["x"])[:, :d]
         ax.plot(*np.array([robot.evaluate("fk", q) for q in qs]).T, "r--", label="QP solution")
-    misses = []
+    misses: list[float] = []
     for mapname, tgt, on in case.extras["targets"]:
         if mapname == "position":
             ax.plot(*tgt[on].T, "k*", ms=10, label="targets" if not misses else None)
-            for t in np.flatnonzero(on):
-                miss = float(np.linalg.norm(ee[t] - tgt[t]))
+            for k in np.flatnonzero(on).tolist():
+                miss = float(np.linalg.norm(ee[k] - tgt[k]))
                 misses.append(miss)
                 if name != "panda":
-                    ax.annotate(f"t = {t}: miss {miss:.2f} m", tgt[t], textcoords="offset points", xytext=(6, 6),
+                    ax.annotate(f"t = {k}: miss {miss:.2f} m", tgt[k], textcoords="offset points", xytext=(6, 6),
                                 fontsize="x-small")
     if name != "panda":
         ax.set(aspect="equal", xlabel="x [m]", ylabel="y [m]")

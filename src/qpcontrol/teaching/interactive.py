@@ -76,7 +76,8 @@ class Interactive:
         The value drawn first (and the only one in a static rendering).
     """
 
-    def __init__(self, draw, values, name, default, label, figsize, dpi, alt):
+    def __init__(self, draw: Callable[[Any, Any], None], values: tuple, name: str, default: Any,
+                 label: Callable[[Any], str], figsize: tuple, dpi: float, alt: str | None) -> None:
         self.draw, self.values, self.name, self.default = draw, values, name, default
         self._label, self._figsize, self._dpi, self._alt = label, figsize, dpi, alt
         self._cache: dict[int, bytes] = {}
