@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 1 · Gaussians in moment and canonical form
+#
+# > **What you will learn:** the two forms of a Gaussian and how to multiply, transform, join and condition Gaussians; the Woodbury identity and the pseudo-inverses as limits of a regularised one.
+# >
+# > **What to notice:** products are sums in canonical form, but carry a factor (the overlap) that message passing later drops; $|F|$ in (6) is $|\det F|$; near $C = 0$ only the $d\times d$ Woodbury form stays accurate (1.6). Slider: the transform's $F$.
+# > Each notebook ends with exercises that check your answers.
 #
 # Section 1 of the notes collects the Gaussian identities that the rest of the notes use all the time:
 # the two ways of writing a Gaussian, products of Gaussians (with their normalisation factor), linear changes
@@ -27,66 +32,19 @@
 # [`docs/errata.md`](../docs/errata.md).
 
 # %%
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.patches import Ellipse
 from scipy import stats
 
 from qpcontrol import CanonicalGaussian, Gaussian, InputError
 from qpcontrol.gaussian import condition, joint, linear_transform, marginal, product
 from qpcontrol.linalg import regularized_pinv, regularized_pinv_dual, weighted_pinv_left, weighted_pinv_right, woodbury_dual, woodbury_primal, woodbury_special
+from qpcontrol.teaching import close, ellipse, fast_mode, interactive, mc_check, mc_moments, spd
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer samples, same checks
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer samples, same checks
 N_SAMPLES = 20_000 if FAST else 400_000
 rng = np.random.default_rng(1)
-
-#: Monte-Carlo checks pass when the estimate is within Z standard errors of the claim
-#: (a false alarm has probability about 6e-5 per check; the seed above makes every run identical).
-Z = 4.0
-
-
-def close(actual, desired, tol=EXACT):
-    """Deterministic check: equal up to round-off (the `EXACT` tier of `qpcontrol.tolerances`)."""
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def mc_check(values, expected, what, weights=None):
-    """Monte-Carlo check: the (weighted) sample mean of `values` equals `expected` within Z standard errors.
-
-    With weights, the estimate is the self-normalised importance-sampling mean; its standard error is the
-    usual delta-method one, sqrt(sum w_i^2 (v_i - mean)^2) / sum w_i.
-    """
-    values = np.asarray(values, dtype=float)
-    if weights is None:
-        mean = values.mean(axis=0)
-        se = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
-    else:
-        w = np.asarray(weights, dtype=float).reshape((-1,) + (1,) * (values.ndim - 1))
-        mean = (w * values).sum(axis=0) / w.sum()
-        se = np.sqrt((w**2 * (values - mean) ** 2).sum(axis=0)) / w.sum()
-    err = np.abs(mean - expected)
-    assert np.all(err <= Z * se), f"{what}: estimate {mean} vs claim {expected}, error {err} > {Z} x s.e. {se}"
-    return mean, se
-
-
-def mc_moments(X, mean, cov, what, weights=None):
-    """Check the mean and every covariance entry of samples `X` (k, n) against a claimed Gaussian."""
-    mc_check(X, mean, f"{what}: mean", weights)
-    D = X - mean
-    mc_check(np.einsum("ki,kj->kij", D, D), cov, f"{what}: covariance", weights)
-
-
-def ellipse(ax, g, color, label, k=2.0, **kw):
-    """Draw the k-sigma ellipse of a 2-D Gaussian (moment or canonical)."""
-    m = g.to_moment()
-    w, U = np.linalg.eigh(m.cov)
-    angle = np.degrees(np.arctan2(U[1, 1], U[0, 1]))
-    ax.add_patch(Ellipse(m.mean, 2 * k * np.sqrt(w[1]), 2 * k * np.sqrt(w[0]), angle=angle,
-                         fill=False, color=color, lw=2, label=label, **kw))
-    ax.plot(*m.mean, "+", color=color, ms=10)
 
 
 # %% [markdown]
@@ -194,7 +152,8 @@ ax.scatter(*show.T, c=s2.pdf(show), s=4, cmap="Greys", alpha=0.6, label="samples
 ellipse(ax, g1, "tab:blue", "$g_1$ (2σ)")
 ellipse(ax, g2, "tab:orange", "$g_2$ (2σ)")
 ellipse(ax, prod, "tab:red", "normalised product (2σ)")
-ax.set(xlim=(-3, 3.5), ylim=(-2.5, 2.5), aspect="equal", title="Product of two Gaussians, eq. (4)")
+ax.set(xlim=(-3, 3.5), ylim=(-2.5, 2.5), aspect="equal", xlabel="$x_1$", ylabel="$x_2$",
+       title="Product of two Gaussians, eq. (4)")
 ax.legend(loc="lower left", fontsize=8)
 plt.show()
 
@@ -241,6 +200,48 @@ Y = rng.multivariate_normal(a, A, size=N_SAMPLES)
 Xmapped = np.linalg.solve(F, (Y - f).T).T
 mc_moments(Xmapped, gx.mean, gx.cov, "x = F^-1 (y - f)")
 print("mean of F^-1(y - f):", Xmapped.mean(axis=0).round(3), " claimed:", gx.mean.round(3))
+
+# %% [markdown]
+# **Try it: change $F$.** The slider sets the entry $k$ of $F = \begin{pmatrix}2 & 0.5\\ -0.3 & k\end{pmatrix}$, so that
+# $\det F = 2k + 0.15$. Left: samples of $y \sim \mathcal N(a, A)$; right: the same samples mapped to $x = F^{-1}(y - f)$
+# with the 2σ ellipse of the right-hand side of (6). What to notice: the smaller $|\det F|$, the more $F^{-1}$ stretches
+# the cloud, and the density of $x$ is the density of $y$ times $|\det F|$ — a negative $k$ flips the orientation but
+# only the absolute value of the determinant enters (E1).
+
+# %%
+F_KS = (-1.0, -0.5, -0.25, 0.25, 0.5, 1.2, 2.0)
+Y_show = Y[:1500]
+
+
+def F_of(k):
+    return np.array([[2.0, 0.5], [-0.3, k]])
+
+
+mapped = {k: np.linalg.solve(F_of(k), (Y_show - f).T).T for k in F_KS}
+lim = np.percentile(np.abs(np.vstack(list(mapped.values()))), 99.5)
+lim_y = np.percentile(np.abs(Y_show), 99.5)
+for k in F_KS:  # each frame's ellipse is (6)'s right-hand side: check it against the matrices typed in
+    Fk = F_of(k)
+    close(linear_transform(g, Fk, f)[0].cov, np.linalg.inv(Fk) @ A @ np.linalg.inv(Fk).T)
+
+
+def draw_transform(fig, k):
+    Fk = F_of(k)
+    gk, log_abs_k = linear_transform(g, Fk, f)
+    ax_y, ax_x = fig.subplots(1, 2)
+    ax_y.scatter(*Y_show.T, s=3, color="tab:grey", alpha=0.4, label="samples of $y$")
+    ellipse(ax_y, g, "tab:blue", r"$\mathcal{N}(a, A)$ (2σ)")
+    ax_x.scatter(*mapped[k].T, s=3, color="tab:grey", alpha=0.4, label="$F^{-1}(y - f)$")
+    ellipse(ax_x, gk, "tab:red", "right-hand side of (6) (2σ)")
+    for ax, v, r in ((ax_y, "y", lim_y), (ax_x, "x", lim)):
+        ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel=f"${v}_1$", ylabel=f"${v}_2$")
+        ax.legend(loc="lower left", fontsize=7)
+    ax_y.set_title("$y$-space", fontsize=10)
+    ax_x.set_title(rf"$x$-space: $\det F = {np.linalg.det(Fk):.2f}$, $1/|\det F| = {np.exp(log_abs_k):.2f}$", fontsize=10)
+
+
+interactive(draw_transform, F_KS, name="F₂₂", default=1.2, figsize=(8.0, 4.0),
+            alt="samples of y and of x = F^-1 (y - f) with their 2-sigma ellipses")
 
 # %% [markdown]
 # ## 1.4 Joint Gaussians, marginals and conditioning, eq. (9)
@@ -334,23 +335,17 @@ plt.show()
 # the observation $y \sim \mathcal N(Jq, C)$ — conditioning again, which the last line checks.
 
 # %%
-def spd(n, rng=rng):
-    """A random, well-conditioned symmetric positive definite matrix."""
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
-
-
 inv = np.linalg.inv
 n, d = 5, 3
 J = rng.standard_normal((d, n))
-W, C = spd(n), spd(d)
+W, C = spd(n, rng), spd(d, rng)
 primal = inv(J.T @ inv(C) @ J + W) @ J.T @ inv(C)
 dual = inv(W) @ J.T @ inv(J @ inv(W) @ J.T + C)
 close(primal, dual)                                      # Woodbury, with explicit inverses
 close(woodbury_primal(J, W, C), primal)
 close(woodbury_dual(J, W, C), dual)
 close(np.eye(n) - primal @ J, inv(J.T @ inv(C) @ J + W) @ W)  # (10)
-A5, B5 = spd(n), spd(n)
+A5, B5 = spd(n, rng), spd(n, rng)
 close(woodbury_special(A5, B5), inv(inv(A5) + B5))            # (38)
 
 y = rng.standard_normal(d)
@@ -385,7 +380,7 @@ close(JW @ y, np.linalg.solve(KKT, np.concatenate([np.zeros(n), y]))[:n])
 
 # (12), corrected: left inverse of a tall J, weighted least squares (ground truth: numpy lstsq on whitened data)
 Jt = rng.standard_normal((6, 3))
-Ct = spd(6)
+Ct = spd(6, rng)
 JC = weighted_pinv_left(Jt, Ct)
 close(JC @ Jt, np.eye(3))
 Lc = np.linalg.cholesky(Ct)
@@ -453,3 +448,35 @@ plt.show()
 # **Summary.** Eqs. (1)–(5), (10), (38) and the Woodbury identity hold as printed; (6)–(8) with
 # $|F| = |\det F|$ (E1); (9) with $A$ for $A^\top$ (E4); (11) for $J$ of full row rank (E3); (12) only in the
 # corrected form (E2). Every statement above was checked in this run.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 1.1 (derive and check).** Write `log_factor(a, A, b, B)`, the logarithm of the normalisation factor $\int\mathcal N(x|a,A)\,\mathcal N(x|b,B)\,dx$
+# of (4), for vectors `a`, `b` and covariances `A`, `B` (1-D arrays and 2-D arrays). The checker integrates the product
+# on a grid in one and two dimensions.
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+def log_factor(a, A, b, B):
+    ...  # your code; then pass log_factor instead of None
+
+
+check("1.1", None)
+
+# %% [markdown]
+# **Exercise 1.2 (change this and predict).** In the slider of 1.3, set $k = 0.25$. Before you look: what is the factor $1/|\det F|$ of (6)?
+
+# %%
+check("1.2", None)
+
+# %% [markdown]
+# **Exercise 1.3 (derive and check).** Write `left_inverse(J, C)`, the left inverse $J^\sharp_C$ of (12) in its corrected form, for a tall $J$
+# ($d \ge n$, full column rank) and a covariance $C$. (The form printed in the notes fails the check — try it.)
+
+# %%
+check("1.3", None)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 3 · LQG as message passing
+#
+# > **What you will learn:** control as inference: costs as likelihoods, forward and backward messages, the posterior over trajectories.
+# >
+# > **What to notice:** with $Q = 0$ the posterior mean is the optimal trajectory; with noise it is the optimum of a problem in which the noise is a free extra control (E9). Slider: the process noise $Q$.
+# > Each notebook ends with exercises that check your answers.
 #
 # Section 2.2 of the notes turns the control problem into an inference problem: costs become likelihoods of
 # an observed "success" variable $z_t$, the control becomes a Gaussian prior, and the question "which
@@ -27,24 +32,20 @@
 # the Riccati equations, with $Q > 0$ they are the Riccati equations of a different problem.
 
 # %%
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 from qpcontrol import (
     LQProblem, backward_messages, forward_messages, riccati, rollout, state_posterior, transition_covariance,
 )
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizon, fewer samples
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizon, fewer samples
 T = 20 if FAST else 40
 N_SAMPLES = 2_000 if FAST else 50_000
 rng = np.random.default_rng(3)
 Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
 
 
 # %% [markdown]
@@ -207,6 +208,26 @@ for t in range(T):
 print("(33), (34), (41)-(44) as printed agree with the messages when Q > 0")
 
 # %% [markdown]
+# **The task message (35).** The cost at $t$ sends $x_t$ the message
+#
+# $$\mu_{\hat c_t\to x_t}(x_t) = \mathcal N[x_t\,|\,r_t, R_t] \tag{35}$$
+#
+# — the likelihood $\exp\{-\tfrac12(x_t^\top R_tx_t - 2r_t^\top x_t)\}$ of (29) up to a constant factor. At the final time
+# ($R_T$ invertible) it is checked pointwise: $\log\mathcal N[x|r_T, R_T]$, evaluated as the moment form
+# $\mathcal N(x\,|\,R_T^{-1}r_T, R_T^{-1})$ by hand, minus $-\tfrac12(x^\top R_Tx - 2r_T^\top x)$ is the same number at every $x$.
+# It is also the term by which the backward message with the task absorbed differs from the one without, (36):
+# $\bar V_t - R_t$ is the precision of the backward message from the future alone.
+
+# %%
+Xp = rng.standard_normal((6, 2))
+mean_T, cov_T = np.linalg.solve(R[T], r[T]), np.linalg.inv(R[T])
+D_T = Xp - mean_T
+log_msg = -0.5 * np.einsum("ki,ij,kj->k", D_T, R[T], D_T) - 0.5 * np.log(np.linalg.det(2 * np.pi * cov_T))
+log_lik = -0.5 * (np.einsum("ki,ij,kj->k", Xp, R[T], Xp) - 2 * Xp @ r[T])
+close(log_msg - log_lik, np.full(6, (log_msg - log_lik)[0]))                         # (35): proportional
+close(bwd1.Vbar[T], R[T])                                                              # nothing after T: only (35)
+
+# %% [markdown]
 # The picture of the three Gaussians for the position: the forward message knows only the tasks *before* $t$ —
 # it is the prior (spreading from the known $x_0$) until the via-point, then jumps; the backward message knows only
 # the tasks *from* $t$ on — it is pinned at the via-point and at the goal and spreads away from them. Their product,
@@ -218,7 +239,7 @@ bwd_mean = np.array([np.linalg.solve(bwd1.Vbar[t], bwd1.vbar[t]) for t in range(
 bwd_sd = np.array([np.sqrt(inv(bwd1.Vbar[t])[0, 0]) for t in range(T + 1)])
 fwd_sd = np.sqrt(fwd1.S[:, 0, 0])
 post_sd = np.sqrt(post1.cov[:, 0, 0])
-fig, ax = plt.subplots(figsize=(8, 3.8))
+fig, ax = plt.subplots(figsize=(10, 3.8))
 ax.fill_between(time_s, fwd1.s[:, 0] - 2 * fwd_sd, fwd1.s[:, 0] + 2 * fwd_sd, color="tab:blue", alpha=0.15)
 ax.plot(time_s, fwd1.s[:, 0], color="tab:blue", label=r"forward $\mathcal{N}(x_t|s_t,S_t)$ ±2σ")
 ax.fill_between(time_s, bwd_mean[:, 0] - 2 * bwd_sd, bwd_mean[:, 0] + 2 * bwd_sd, color="tab:orange", alpha=0.15)
@@ -226,8 +247,13 @@ ax.plot(time_s, bwd_mean[:, 0], color="tab:orange", label=r"backward $\mathcal{N
 ax.fill_between(time_s, post1.mean[:, 0] - 2 * post_sd, post1.mean[:, 0] + 2 * post_sd, color="tab:red", alpha=0.3)
 ax.plot(time_s, post1.mean[:, 0], color="tab:red", lw=2, label="posterior = forward × backward")
 ax.plot([time_s[t_via], time_s[T]], [1.0, 0.0], "kx", ms=10, mew=2, label="task targets")
-ax.set(xlabel="time [s]", ylabel="position", ylim=(-2.5, 3.5), title="messages for the position, $Q > 0$")
-ax.legend(fontsize=8, loc="upper left", ncol=2)
+# every band fits: the limits come from the bands themselves, the legend sits beside the axes
+lo_band = min((fwd1.s[:, 0] - 2 * fwd_sd).min(), (bwd_mean[:, 0] - 2 * bwd_sd).min())
+hi_band = max((fwd1.s[:, 0] + 2 * fwd_sd).max(), (bwd_mean[:, 0] + 2 * bwd_sd).max())
+ax.set(xlabel="time [s]", ylabel="position [m]", ylim=(lo_band - 0.1, hi_band + 0.1),
+       title="messages for the position, $Q > 0$")
+ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+plt.tight_layout()
 plt.show()
 
 # %% [markdown]
@@ -264,6 +290,46 @@ gap = np.abs(bwd1.Vbar - ric.V).max()
 assert not np.allclose(bwd1.Vbar, ric.V, rtol=EXACT.rtol, atol=EXACT.atol)
 print(f"Q > 0: max |Vbar - V_Riccati| = {gap:.3g}; via-point reached: posterior mean {post1.mean[t_via, 0]:.3f}, "
       f"optimal LQG trajectory {optimal[t_via, 0]:.3f}")
+
+# %% [markdown]
+# **Try it: the process noise $Q$.** The slider scales the noise, $Q = s\,Q_1$ with $Q_1 = \mathrm{diag}(5\cdot 10^{-3}, 0.05)$
+# the noise above. What to notice: the optimal LQG trajectory (dashed) never moves — the policy ignores $Q$ — but the
+# posterior mean does: the more noise, the more of the way to the via-point the posterior lets the *noise* do for free
+# (E9), so it reaches further towards the target at 1 while its band widens. At $s = 0$ the two coincide. Each frame is
+# checked: the posterior mean is the optimal trajectory of the problem with the noise as an extra control.
+
+# %%
+Q_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+
+
+def posterior_for(s):
+    p = p0.with_noise(s * Q) if s else p0
+    post = state_posterior(p, x0)
+    Bn = np.hstack([B, np.sqrt(s) * L_Q]) if s else B
+    Hn = np.diag([H[0, 0], 1.0, 1.0]) if s else H
+    close(post.mean, rollout(LQProblem(A, a, Bn, R, r, Hn, T=T), x0).x)  # E9: noise as a free extra control
+    return post
+
+
+posteriors = {s: posterior_for(s) for s in Q_SCALES}
+
+
+def draw_Q(fig, s):
+    post = posteriors[s]
+    sd = np.sqrt(post.cov[:, 0, 0])
+    ax = fig.subplots()
+    ax.fill_between(time_s, post.mean[:, 0] - 2 * sd, post.mean[:, 0] + 2 * sd, color="tab:red", alpha=0.2,
+                    label="posterior ±2σ")
+    ax.plot(time_s, post.mean[:, 0], color="tab:red", lw=2, label="posterior mean")
+    ax.plot(time_s, optimal[:, 0], "k--", lw=1.5, label="optimal LQG trajectory (any Q)")
+    ax.plot([time_s[t_via], time_s[T]], [1.0, 0.0], "kx", ms=10, mew=2, label="task targets")
+    ax.set(xlabel="time [s]", ylabel="position [m]", ylim=(-1.2, 2.2),
+           title=f"posterior over the position, Q = {s:g} × Q₁: at the via-point {post.mean[t_via, 0]:.3f}")
+    ax.legend(fontsize=8, loc="upper left", ncol=2)
+
+
+interactive(draw_Q, Q_SCALES, name="s (Q = s Q₁)", default=1.0, figsize=(7.5, 3.8),
+            alt="posterior mean and band of the position for the chosen noise scale")
 
 # %% [markdown]
 # The posterior is a distribution over whole trajectories. Samples from the dense posterior (latents drawn
@@ -322,3 +388,31 @@ print(f"Q > 0, via-point: posterior mean {post1.mean[t_via, 0]:.4f} with exp(-c/
 # relation to Riccati (E9): with $Q = 0$ the backward messages are the Riccati potentials and the posterior
 # mean is the optimal trajectory; with $Q > 0$ they are the Riccati potentials of the problem in which the
 # noise is a free extra control. The likelihood convention needs $\exp\{-\tfrac12 c_t\}$ (E7).
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 3.1 (derive and check).** Write `transition_cov(Q, B, H)`, the covariance $\Sigma$ of $x_{t+1}$ given $x_t$ once the control
+# $u \sim \mathcal N(0, H^{-1})$ is integrated out (31)–(32).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("3.1", None)
+
+# %% [markdown]
+# **Exercise 3.2 (change this and predict).** With $Q = 0$, use (28) as printed ($\exp\{-c_t\}$ instead of $\exp\{-\tfrac12 c_t\}$). By what factor
+# does the posterior covariance change? (Section 3.5 shows it; predict it first.)
+
+# %%
+check("3.2", None)
+
+# %% [markdown]
+# **Exercise 3.3 (derive and check).** Write `forward_step(s, S, R, r, A, a, Sigma)` returning `(s_next, S_next)`, one step of the forward
+# message (33): absorb the task $\mathcal N[x|r, R]$ into $\mathcal N(x|s, S)$, then push through the dynamics.
+
+# %%
+check("3.3", None)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 4 · Kinematic, pseudo-dynamic and dynamic processes with task variables
+#
+# > **What you will learn:** the kinematic, pseudo-dynamic and dynamic process models, the task costs in task space and their iterated linearisation, the structured Riccati block forms.
+# >
+# > **What to notice:** the via-point weight trades reaching against effort; the printed block forms belong to another integrator (E12). Slider: the via-point weight.
+# > Each notebook ends with exercises that check your answers.
 #
 # Sections 2.3–2.7 of the notes specialise LQG to robots: the state is the posture $q$ (kinematic control)
 # or the posture and its velocity $(q, \dot q)$ (pseudo-dynamic and dynamic control), and the cost is written
@@ -27,8 +32,6 @@
 # program solved by IPOPT (through the project's DSL).
 
 # %%
-import os
-
 import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
@@ -37,22 +40,14 @@ from qpcontrol import (
     QP, DynamicTask, KinematicTask, PlanarArm, Status, dynamic_process, dynamic_task_costs, kinematic_process, pseudo_dynamic_process, riccati, riccati_structured, rollout, solve_kinematic_tasks, solver_tolerance, sqnorm,
 )
 from qpcontrol.qp import apply
+from qpcontrol.teaching import close, draw_arm, fast_mode, interactive, joint_positions, spd
 from qpcontrol.tolerances import EXACT
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: shorter horizons, fewer samples
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: shorter horizons, fewer samples
 N_SAMPLES = 20_000 if FAST else 400_000
 rng = np.random.default_rng(4)
 Z = 4.0  # Monte-Carlo checks: within four standard errors (false alarm ~6e-5; the seed makes runs identical)
 IPOPT = solver_tolerance("casadi:ipopt")
-
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def spd(n):
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
 
 
 # %% [markdown]
@@ -80,7 +75,7 @@ kin = kinematic_process(3, T=5)
 assert np.array_equal(kin.A, np.broadcast_to(np.eye(3), (5, 3, 3))) and np.array_equal(kin.B, kin.A)
 assert not kin.a.any()
 
-W_q, Q_v = 20 * spd(d), 0.5 * spd(d)
+W_q, Q_v = 20 * spd(d, rng), 0.5 * spd(d, rng)
 pseudo = pseudo_dynamic_process(d, T=1, tau=tau, W=W_q, Q=Q_v)
 
 # E10: one noise-free step of (52)-(53), simulated literally
@@ -140,15 +135,15 @@ print("bias force F(q, qd) (mostly gravity):", F_hat.round(3))
 T4 = 8
 for proc in (pseudo_dynamic_process(n, T4, tau, W=100 * np.eye(n), Q=0.01 * np.eye(n)),
              dynamic_process(T4, tau, M_hat, F_hat, Q=0.01 * np.eye(n))):
-    prob = proc.problem([spd(2 * n) for _ in range(T4 + 1)], rng.standard_normal((T4 + 1, 2 * n)),
-                        [spd(n) for _ in range(T4)])
+    prob = proc.problem([spd(2 * n, rng) for _ in range(T4 + 1)], rng.standard_normal((T4 + 1, 2 * n)),
+                        [spd(n, rng) for _ in range(T4)])
     general, structured = riccati(prob), riccati_structured(prob, proc)
     for name in ("V", "v", "c", "K", "k"):
         close(getattr(structured, name), getattr(general, name))
 
 for integrator, matches in (("explicit", True), ("semi-implicit", False)):
     proc = pseudo_dynamic_process(1, 1, tau, integrator=integrator)
-    prob = proc.problem([spd(2), spd(2)], rng.standard_normal((2, 2)), [spd(1)])
+    prob = proc.problem([spd(2, rng), spd(2, rng)], rng.standard_normal((2, 2)), [spd(1, rng)])
     Vn = prob.R[1]
     V1, V2, V3, V4 = Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1]
     col = np.array([[V3], [tau * V3 + V4]])
@@ -156,6 +151,57 @@ for integrator, matches in (("explicit", True), ("semi-implicit", False)):
             - tau**2 * col @ col.T / (prob.H[0, 0, 0] + tau**2 * V4))
     assert np.allclose(eq56, riccati(prob).V[0], rtol=EXACT.rtol, atol=EXACT.atol) == matches, integrator
 print("(56) as printed is the step of the explicit integrator, not of (54)")
+
+# %% [markdown]
+# **The other block forms, typed in** (for $d = 1$, the explicit integrator they belong to, E12). With
+# $S = H + \tau^2V^4$ and the column $c = (V^3,\ \tau V^3 + V^4)^\top$ of $V_{t+1}$:
+#
+# $$v_t = r + v_{t+1} + \tau\begin{pmatrix}0\\ v^1\end{pmatrix} - \tau^2\,c\,S^{-1}v^2,\qquad
+#   u_t^*(x) = -S^{-1}\tau\,(c^\top x - v^2) \tag{57–58, corrected}$$
+#
+# and for the dynamic process, $B = (0, \tau M^{-1})^\top$, $a = BF$, $S = H + \tau^2M^{-\top}V^4M^{-1}$:
+#
+# $$V_t = R + V_{t+1} + \tau\begin{pmatrix}0 & V^1\\ V^1 & V^2 + V^3 + \tau V^1\end{pmatrix} - \tau^2\,c\,M^{-1}S^{-1}M^{-\top}c^\top,
+#   \qquad u_t^*(x) = -S^{-1}\tau M^{-\top}\big(c^\top x + \tau V^4M^{-1}F - v^2\big), \tag{63, 65, corrected}$$
+#
+# $$v_t = r + A^\top(v_{t+1} - V_{t+1}a) + \tau^2\,c\,M^{-1}S^{-1}M^{-\top}\big(\tau V^4M^{-1}F - v^2\big),\qquad a = BF = (0,\ \tau M^{-1}F)^\top. \tag{64, corrected}$$
+#
+# (57) as printed ends in the vector $v_{t+1}$ where the scalar $v^2$ belongs, and (58), (65) lack the factor $B^\top$
+# (they apply $S^{-1}$ to the whole $2d$-vector $V_{t+1}(Ax + a) - v_{t+1}$). The drift terms of (64) as printed
+# ($2V^2F$, $2V^4F$, no $M^{-1}$) were not reproduced (E12); the form above is derived from the general recursion with
+# the drift $a = BF$ of (62). Each typed-in line is checked against one step of the general recursion (`riccati`, $T = 1$).
+
+# %%
+def one_step(proc, seed):
+    g = np.random.default_rng(seed)
+    prob = proc.problem([spd(2, g), spd(2, g)], g.standard_normal((2, 2)), [spd(1, g)])
+    return prob, riccati(prob)
+
+
+prob, ric1 = one_step(pseudo_dynamic_process(1, 1, tau, integrator="explicit"), 57)
+Vn, vn, Hs = prob.R[1], prob.r[1], prob.H[0, 0, 0]
+c_col = np.array([Vn[1, 0], tau * Vn[1, 0] + Vn[1, 1]])
+S_57 = Hs + tau**2 * Vn[1, 1]
+close(ric1.v[0], prob.r[0] + vn + tau * np.array([0.0, vn[0]]) - tau**2 * c_col * vn[1] / S_57)  # (57), corrected
+close(ric1.K[0][0], tau * c_col / S_57)                                                         # (58): K
+close(ric1.k[0][0], tau * vn[1] / S_57)                                                         # (58): k
+
+M1, F1 = np.array([[1.7]]), np.array([0.4])
+prob, ric1 = one_step(dynamic_process(1, tau, M1, F1, integrator="explicit"), 63)
+Vn, vn, Hs, Mi = prob.R[1], prob.r[1], prob.H[0, 0, 0], 1.0 / M1[0, 0]
+V1, V2, V3, V4 = Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1]
+c_col = np.array([V3, tau * V3 + V4])
+S_63 = Hs + tau**2 * Mi * V4 * Mi
+close(ric1.V[0], prob.R[0] + Vn + tau * np.array([[0, V1], [V1, V2 + V3 + tau * V1]])
+      - tau**2 * np.outer(c_col, c_col) * Mi / S_63 * Mi)                                     # (63)
+close(ric1.K[0][0], tau * Mi * c_col / S_63)                                                  # (65): K
+close(ric1.k[0][0], -tau * Mi * (tau * V4 * Mi * F1[0] - vn[1]) / S_63)                        # (65): k
+A_e, a_e = np.array([[1.0, tau], [0.0, 1.0]]), np.array([0.0, tau * Mi * F1[0]])
+close(prob.A[0], A_e)
+close(prob.a[0], a_e)                                                                           # a = B F (62)
+close(ric1.v[0], prob.r[0] + A_e.T @ (vn - Vn @ a_e)
+      + tau**2 * c_col * Mi / S_63 * Mi * (tau * V4 * Mi * F1[0] - vn[1]))                      # (64), corrected
+print("(57), (58), (63), (65) in the corrected forms above equal one step of the general recursion")
 
 # %% [markdown]
 # ## 4.2 Kinematic control with task variables: reaching through via-points, eqs. (47)–(49)
@@ -190,17 +236,23 @@ assert gn.converged, gn.costs[-3:]
 assert np.all(np.diff(gn.costs) <= EXACT.atol * np.maximum(1.0, gn.costs[1:])), "the line search went uphill"
 
 # the exact problem, through the DSL: sum_t u'Hu + sum_t sum_i ||y* - phi_i(q_t)||^2_{C^-1}
-nlp = QP()
-qv = nlp.variable("q", (T + 1, n))
-cost = sqnorm(qv[1:] - qv[:-1], np.broadcast_to(H, (T, n, n)))
-for t in range(1, T + 1):
-    if prec[t] > 0:
-        cost = cost + sqnorm(apply(arm.fk, qv[t]) - y_star[t], prec[t] * np.eye(2))
-    cost = cost + sqnorm(qv[t], 1e-2 * np.eye(n))
-nlp.minimize(cost)
-nlp.subject_to(qv[0] == q0)
-sol = nlp.solve("casadi:ipopt", initial={"q": np.tile(q0, (T + 1, 1))})
-assert sol.status == Status.OPTIMAL, sol.message
+def kinematic_nlp(prec):
+    """The exact nonlinear problem with hand-task precisions prec[t], solved by IPOPT from the initial posture."""
+    nlp = QP()
+    qv = nlp.variable("q", (T + 1, n))
+    cost = sqnorm(qv[1:] - qv[:-1], np.broadcast_to(H, (T, n, n)))
+    for t in range(1, T + 1):
+        if prec[t] > 0:
+            cost = cost + sqnorm(apply(arm.fk, qv[t]) - y_star[t], prec[t] * np.eye(2))
+        cost = cost + sqnorm(qv[t], 1e-2 * np.eye(n))
+    nlp.minimize(cost)
+    nlp.subject_to(qv[0] == q0)
+    sol = nlp.solve("casadi:ipopt", initial={"q": np.tile(q0, (T + 1, 1))})
+    assert sol.status == Status.OPTIMAL, sol.message
+    return sol, qv
+
+
+sol, qv = kinematic_nlp(prec)
 np.testing.assert_allclose(sol[qv], gn.q, rtol=IPOPT.rtol, atol=IPOPT.atol)
 np.testing.assert_allclose(sol.objective, gn.costs[-1], rtol=IPOPT.rtol, atol=IPOPT.atol)
 print(f"iterated linearisation: {gn.iterations} iterations, exact cost {gn.costs[-1]:.8f}; "
@@ -212,42 +264,74 @@ print(f"iterated linearisation: {gn.iterations} iterations, exact cost {gn.costs
 # worse local optimum than IPOPT — a good experiment to try.
 
 # %% [markdown]
-# To draw the arm we need the positions of all joints, not only of the hand; a few lines of numpy give them
-# (absolute link angles are the cumulative sums of the joint angles). The hand position must agree with the
-# CasADi kinematics the tasks used.
+# To draw the arm we need the positions of all joints, not only of the hand; `qpcontrol.teaching.joint_positions`
+# gives them (absolute link angles are the cumulative sums of the joint angles). The hand position must agree with
+# the CasADi kinematics the tasks used.
 
 # %%
-def joint_positions(q, lengths=arm.lengths):
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.cos(theta), np.sin(theta)]) * np.asarray(lengths)[:, None]
-    return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
-
-
-close(joint_positions(gn.q[T])[-1], arm.evaluate("fk", gn.q[T]))
-
-
-def draw_arm(ax, q_traj, title, color="tab:blue", every=1):
-    hand = np.array([joint_positions(qt)[-1] for qt in q_traj])
-    for t in range(0, len(q_traj), every):
-        P = joint_positions(q_traj[t])
-        ax.plot(P[:, 0], P[:, 1], "-o", color=color, ms=3, lw=1.5, alpha=0.15 + 0.85 * t / (len(q_traj) - 1))
-    ax.plot(hand[:, 0], hand[:, 1], ":", color="k", lw=1, label="hand path")
-    ax.plot(0, 0, "ks", ms=8)
-    ax.set(aspect="equal", xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title=title)
-
+close(joint_positions(gn.q[T], arm.lengths)[-1], arm.evaluate("fk", gn.q[T]))
 
 fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.4, 1]})
-draw_arm(axs[0], gn.q, f"kinematic control through via-points (T = {T})", every=max(1, T // 12))
+draw_arm(axs[0], gn.q, arm.lengths, every=max(1, T // 12), hand_path=True)
+axs[0].set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title=f"kinematic control through via-points (T = {T})")
 for t, y in targets.items():
     axs[0].plot(*y, "rx", ms=10, mew=2)
     axs[0].annotate(f"t = {t}", y, textcoords="offset points", xytext=(6, 6), fontsize=8)
-ipopt_hand = np.array([joint_positions(qt)[-1] for qt in sol[qv]])
+ipopt_hand = np.array([joint_positions(qt, arm.lengths)[-1] for qt in sol[qv]])
 axs[0].plot(ipopt_hand[:, 0], ipopt_hand[:, 1], "o", mfc="none", color="tab:orange", ms=6, label="IPOPT, exact NLP")
 axs[0].legend(fontsize=8, loc="lower left")
 axs[1].semilogy(np.maximum(np.array(gn.costs) - sol.objective, 1e-16), "o-")
 axs[1].set(xlabel="iteration", ylabel="exact cost − IPOPT optimum", title="convergence of the iterated linearisation")
 plt.tight_layout()
 plt.show()
+
+# %% [markdown]
+# **Try it: the via-point weight.** The slider sets the precision $\varrho = C^{-1}$ of the two via-point tasks (the final
+# target keeps $10^3$). What to notice: with a small $\varrho$ the hand cuts the corners — the via-points are only
+# suggestions against the control cost $\|u_t\|_H$ — and as $\varrho$ grows the path is pulled through them, at the price
+# of larger steps. Checked for every value: the iteration converged, and the distance to the via-points never grows
+# with $\varrho$ (a larger weight on a term of a minimised sum cannot increase that term at the optimum). Each frame is
+# the exact problem solved by IPOPT, certified by the iterated linearisation: started at IPOPT's answer, its
+# first-order test passes at once. (Started from $q_0$ instead, the iterated linearisation does *not* reach its
+# tolerance within 100 iterations for $\varrho \le 100$ — a slow, linearly converging Gauss–Newton; the via-point
+# weight $10^3$ above converges in about 20.)
+
+# %%
+VIA_PRECISIONS = (1.0, 10.0, 100.0, 1e3, 1e4)
+via_times = sorted(targets)[:2]
+
+
+def reach_with(rho):
+    prec_v = prec.copy()
+    prec_v[via_times] = rho
+    sol_v, qv_v = kinematic_nlp(prec_v)
+    run = solve_kinematic_tasks([KinematicTask(arm.fk, y_star, prec_v), tasks[1]], q0, H, T, q_init=sol_v[qv_v])
+    assert run.converged and run.iterations == 0, rho  # IPOPT's point passes the first-order test as it is
+    miss = sum(np.sum((arm.evaluate("fk", run.q[t]) - y_star[t]) ** 2) for t in via_times)
+    return run, miss
+
+
+reaches = {rho: reach_with(rho) for rho in VIA_PRECISIONS}
+misses = np.array([reaches[rho][1] for rho in VIA_PRECISIONS])
+assert np.all(np.diff(misses) <= EXACT.atol * np.maximum(1.0, misses[:-1])), misses
+
+
+def draw_via(fig, rho):
+    run, miss = reaches[rho]
+    ax = fig.subplots()
+    draw_arm(ax, run.q, arm.lengths, every=max(1, T // 12), hand_path=True)
+    for t, y in targets.items():
+        ax.plot(*y, "rx", ms=10, mew=2)
+        ax.annotate(f"t = {t}" + (" (via)" if t in via_times else " (final)"), y, textcoords="offset points",
+                    xytext=(6, 6), fontsize=8)
+    ax.set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3),
+           title=f"via-point precision ϱ = {rho:g}: squared miss at the via-points {miss:.2e} m²")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8, loc="lower left")
+
+
+interactive(draw_via, VIA_PRECISIONS, name="ϱ (via-point precision)", default=1e3, figsize=(6.0, 4.6),
+            alt="the arm's motion through the via-points for the chosen via-point precision")
 
 # %% [markdown]
 # ## 4.3 (Pseudo-)dynamic control with task variables, eqs. (66)–(68)
@@ -354,20 +438,22 @@ for label, nu_final in (("no velocity task", 0.0), ("at rest at the end", 50.0))
 # %%
 fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1, 1.2]})
 x_nlp, x_notes, x_gn = results["at rest at the end"]
-draw_arm(axs[0], x_nlp[:, :n], "pseudo-dynamic, at rest at the end (exact optimum)", every=max(1, T // 8))
+draw_arm(axs[0], x_nlp[:, :n], arm.lengths, every=max(1, T // 8), hand_path=True)
+axs[0].set(xlim=(-1.0, 1.3), ylim=(-0.4, 1.3), title="pseudo-dynamic, at rest at the end (exact optimum)")
 axs[0].plot(*x_star[T // 2], "rx", ms=10, mew=2)
 axs[0].plot(*x_star[T], "rx", ms=10, mew=2)
 axs[0].legend(fontsize=8, loc="lower left")
 time_steps = np.arange(T + 1)
 for label, style in (("no velocity task", ":"), ("at rest at the end", "-")):
     x_nlp, x_notes, x_gn = results[label]
+    # without a velocity task both fixed points are the optimum: their curves coincide, so they get distinct markers
     axs[1].semilogy(time_steps, np.maximum(np.abs(x_notes - x_nlp).max(axis=1), 1e-16), style, color="tab:red",
-                    label=f"(67)-(68), {label}")
+                    marker="o", mfc="none", ms=6, markevery=2, label=f"(67)-(68), {label}")
     axs[1].semilogy(time_steps, np.maximum(np.abs(x_gn - x_nlp).max(axis=1), 1e-16), style, color="tab:green",
-                    label=f"full Gauss-Newton, {label}")
+                    marker="x", ms=5, markevery=(1, 2), label=f"full Gauss-Newton, {label}")
 axs[1].axhline(IPOPT.atol, color="k", lw=0.8, ls="--", label="IPOPT tolerance tier")
 axs[1].set(xlabel="time step t", ylabel=r"$\max_j |x_{t,j} - x^*_{t,j}|$", ylim=(1e-16, 1),
-           title="fixed points against the exact optimum (IPOPT)")
+           title="fixed points against the exact optimum (IPOPT)\n(dotted: the two curves lie on each other)")
 axs[1].legend(fontsize=7, loc="center left")
 plt.tight_layout()
 plt.show()
@@ -379,3 +465,30 @@ plt.show()
 # kinematic task costs (47)–(49) converges to the optimum of the exact nonlinear problem found by IPOPT; so does
 # the pseudo-dynamic one with position tasks (66)–(68). With a velocity task, (67)–(68) converge to a different,
 # worse point, because $J$ is held fixed in the velocity term; linearising $J(q)\dot q$ in $q$ too fixes it.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 4.1 (derive and check).** Write `B_pseudo(tau)`, the $2\times 1$ matrix $B$ of the pseudo-dynamic process (52)–(53) for one
+# joint. (The notes' (55) prints $(\tau^2, 1)^\top$: does it pass?)
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("4.1", None)
+
+# %% [markdown]
+# **Exercise 4.2 (derive and check).** Write `noise_cov(Winv, Q, tau)`, the covariance of the state noise of (52)–(53) (E11).
+
+# %%
+check("4.2", None)
+
+# %% [markdown]
+# **Exercise 4.3 (derive and check).** Write `task_terms(J, Cinv, y_star, phi_hat, q_hat)` returning `(R, r)` of (48)–(49) for one task
+# linearised at $\hat q$ ($\phi(q) \approx \hat\phi + J(q - \hat q)$), so that the task cost is $q^\top Rq - 2r^\top q$ + const.
+
+# %%
+check("4.3", None)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 5 · The general quadratic loss and its limits
+#
+# > **What you will learn:** the one loss (69) behind every law of section 3, its five solution forms and its two limits ($C \to 0$: a hard constraint; $W \to 0$: least squares).
+# >
+# > **What to notice:** where the limits go and what survives of $h$ in each (E14). Sliders: $C$ and $W$ towards their limits.
+# > Each notebook ends with exercises that check your answers.
 #
 # Section 3 of the notes rewrites the classical control laws — pseudo-inverse kinematics, singularity-robust
 # IK, prioritised IK, operational space control — as minimisers of **one** loss function. This notebook is
@@ -27,32 +32,22 @@
 # check stops the notebook with an `AssertionError`.
 
 # %%
-import os
-import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg as sla
 
 from qpcontrol import (
-    InputError, Status, available_solvers, build_hard_constraint_qp, build_quadratic_loss_qp,
+    InputError, Status, build_hard_constraint_qp, build_quadratic_loss_qp,
     build_ridge_regression_qp, hard_constraint_minimizer, quadratic_loss_forms, quadratic_loss_minimizer,
     ridge_regression, solver_tolerance,
 )
+from qpcontrol.teaching import close, fast_mode, interactive, spd
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer points on each curve
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer points on each curve
 N_POINTS = 9 if FAST else 33
 rng = np.random.default_rng(5)
-
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def spd(n):
-    M = rng.standard_normal((n, n))
-    return M @ M.T / n + np.eye(n)
 
 
 # %% [markdown]
@@ -102,7 +97,7 @@ def lstsq_minimizer(J, y, W, C, h):
 
 
 for d, n in ((3, 6), (6, 3)):  # more joints than task rows, and the reverse
-    J, y, W, C, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n), spd(d), rng.standard_normal(n)
+    J, y, W, C, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n, rng), spd(d, rng), rng.standard_normal(n)
     ref = lstsq_minimizer(J, y, W, C, h)
     forms = quadratic_loss_forms(J, y, W, C, h)
     for key, q in forms.as_dict().items():
@@ -151,7 +146,7 @@ for name in ("osqp", "clarabel"):
 
 # %%
 d, n = 2, 5
-J, y, W, C0, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n), spd(d), rng.standard_normal(n)
+J, y, W, C0, h = rng.standard_normal((d, n)), rng.standard_normal(d), spd(n, rng), spd(d, rng), rng.standard_normal(n)
 KKT = np.block([[2 * W, J.T], [J, np.zeros((d, d))]])
 q75 = np.linalg.solve(KKT, np.concatenate([2 * W @ h, y]))[:n]
 close(hard_constraint_minimizer(J, y, W, h), q75)
@@ -182,7 +177,7 @@ print(f"C -> 0: error / (c * constant) at c = {cs[-1]:.0e}: {err_C[-1] / (cs[-1]
 
 # %%
 # full column rank (d = 6 > n = 3): the corrected J_C^# y, whatever h is
-Jt, yt, W0t, Ct = rng.standard_normal((6, 3)), rng.standard_normal(6), spd(3), spd(6)
+Jt, yt, W0t, Ct = rng.standard_normal((6, 3)), rng.standard_normal(6), spd(3, rng), spd(6, rng)
 Ci = np.linalg.inv(Ct)
 JC = np.linalg.solve(Jt.T @ Ci @ Jt, Jt.T @ Ci)  # corrected (12)
 close(JC @ Jt, np.eye(3))  # a left inverse: the "nullspace term" (I - J_C^# J) h vanishes identically
@@ -194,7 +189,7 @@ for label, ht in (("h_1", rng.standard_normal(3)), ("h_2", 10 * rng.standard_nor
     np.testing.assert_allclose(err_W[label][-2:] / (ws[-2:] * kappa_W), 1.0, rtol=MID.rtol)
 
 # column-rank deficient (d = 2 < n = 4): the limit depends on h, in the null space of J
-Jw, yw, W0w, Cw = rng.standard_normal((2, 4)), rng.standard_normal(2), spd(4), spd(2)
+Jw, yw, W0w, Cw = rng.standard_normal((2, 4)), rng.standard_normal(2), spd(4, rng), spd(2, rng)
 L, Lc = np.linalg.cholesky(W0w), np.linalg.cholesky(Cw)
 LinvT = np.linalg.inv(L).T
 
@@ -212,6 +207,73 @@ assert np.linalg.norm(lim2 - lim1) > 0.1, "h moves the limit ..."
 close(Jw @ lim2, Jw @ lim1)  # ... only in the null space of J: the task part is the same
 print(f"W -> 0, d >= n: limit independent of h (errors {err_W['h_1'][-1]:.1e}, {err_W['h_2'][-1]:.1e} at w = {ws[-1]:.0e});"
       f" d < n: |limit(h_2) - limit(h_1)| = {np.linalg.norm(lim2 - lim1):.3f}, same J q")
+
+# %% [markdown]
+# **Try it: $C$ and $W$ towards their limits**, in the plane ($n = 2$) so that everything can be seen. Left slider,
+# $C = cC_0$ with one task row ($d = 1$): the line is $Jq = y$, the ellipses are level sets of $\|q - h\|_W$. What to
+# notice: for large $c$ the task hardly matters and $q^*$ sits near $h$; as $c \to 0$ it slides along the dashed path
+# onto the line, to the point (75) where an ellipse touches it. Right slider, $W = wW_0$ with three task rows ($d = 3 > n$):
+# three lines that do not meet, and the least-squares point $J_C^\sharp y$ of (12, corrected). As $w \to 0$ the minimiser
+# leaves $h$ and ends at that point, for *either* $h$ — the two paths end together (E14). Every frame's point is (69)'s
+# minimiser by the whitened `lstsq` of 5.1.
+
+# %%
+J1d, y1d, W2, C1d, h2d = np.array([[1.0, 2.0]]), np.array([1.5]), np.array([[2.0, 0.6], [0.6, 1.0]]), np.eye(1), np.array([-0.6, -0.4])
+J3d, y3d, C3d = np.array([[1.0, 0.2], [0.3, 1.0], [1.0, -1.0]]), np.array([1.0, 1.2, -0.6]), np.diag([0.5, 1.0, 2.0])
+h_pair = (np.array([-0.8, -0.6]), np.array([1.6, -0.9]))
+C_VALUES = tuple(10.0 ** np.arange(1, -5, -1.0))
+W_VALUES = tuple(10.0 ** np.arange(1, -5, -1.0))
+q75_2d = hard_constraint_minimizer(J1d, y1d, W2, h2d)
+JC_3d = np.linalg.solve(J3d.T @ np.linalg.solve(C3d, J3d), J3d.T @ np.linalg.inv(C3d))
+grid_c = np.geomspace(1e2, 1e-6, 60)
+grid_w = np.geomspace(1e2, 1e-6, 60)
+path_c = np.array([lstsq_minimizer(J1d, y1d, W2, c * C1d, h2d) for c in grid_c])
+paths_w = [np.array([lstsq_minimizer(J3d, y3d, w * W2, C3d, hp) for w in grid_w]) for hp in h_pair]
+close(path_c[-1], q75_2d, MID)                       # C -> 0: the constrained point (75)
+for path in paths_w:
+    close(path[-1], JC_3d @ y3d, MID)                # W -> 0: the least-squares point, whatever h is
+xs_, ys_ = np.meshgrid(np.linspace(-2, 2.5, 200), np.linspace(-2, 2.5, 200))
+
+
+def level_sets(ax, W_, h_):
+    d_ = np.stack([xs_ - h_[0], ys_ - h_[1]], axis=-1)
+    ax.contour(xs_, ys_, np.einsum("...i,ij,...j->...", d_, W_, d_), levels=[0.25, 1, 2.25, 4, 6.25], colors="tab:grey",
+               linewidths=0.6)
+
+
+def draw_C(fig, c):
+    ax = fig.subplots()
+    level_sets(ax, W2, h2d)
+    t = np.linspace(-2, 2.5, 2)
+    ax.plot(t, (y1d[0] - J1d[0, 0] * t) / J1d[0, 1], "k", lw=1.5, label="$Jq = y$")
+    ax.plot(*path_c.T, "--", color="tab:blue", lw=1, label="$q^*(c)$, all $c$")
+    q = lstsq_minimizer(J1d, y1d, W2, c * C1d, h2d)
+    ax.plot(*q, "o", color="tab:blue", ms=8, label=f"$q^*$ at c = {c:g}")
+    ax.plot(*q75_2d, "*", color="tab:red", ms=12, label="(75): the limit $c \\to 0$")
+    ax.plot(*h2d, "s", color="tab:green", ms=7, label="$h$")
+    ax.set(xlim=(-2, 2.5), ylim=(-2, 2.5), aspect="equal", xlabel="$q_1$", ylabel="$q_2$",
+           title=f"C = c C₀: distance to (75) {np.linalg.norm(q - q75_2d):.2e}")
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def draw_W(fig, w):
+    ax = fig.subplots()
+    t = np.linspace(-2, 2.5, 2)
+    for i in range(3):
+        ax.plot(t, (y3d[i] - J3d[i, 0] * t) / J3d[i, 1], "k", lw=1, label="the three task rows" if i == 0 else None)
+    for hp, path, color in zip(h_pair, paths_w, ("tab:blue", "tab:purple")):
+        ax.plot(*path.T, "--", color=color, lw=1)
+        ax.plot(*lstsq_minimizer(J3d, y3d, w * W2, C3d, hp), "o", color=color, ms=8)
+        ax.plot(*hp, "s", color=color, ms=7, label=f"h = ({hp[0]:g}, {hp[1]:g}) and its $q^*(w)$")
+    ax.plot(*(JC_3d @ y3d), "*", color="tab:red", ms=12, label=r"$J_C^\sharp y$ (12, corrected)")
+    ax.set(xlim=(-2, 2.5), ylim=(-2, 2.5), aspect="equal", xlabel="$q_1$", ylabel="$q_2$", title=f"W = w W₀, w = {w:g}")
+    ax.legend(fontsize=7, loc="upper left")
+
+
+display(interactive(draw_C, C_VALUES, name="c (C = c C₀)", default=1.0, figsize=(5.0, 4.6),
+                    alt="the minimiser of (69) in the plane for the chosen task covariance"))
+interactive(draw_W, W_VALUES, name="w (W = w W₀)", default=1.0, figsize=(5.0, 4.6),
+            alt="the minimiser of (69) in the plane for the chosen regulariser weight")
 
 # %% [markdown]
 # **$W = \lambda I_n$ and $C = \sigma I_d$** are not limits but identities at finite values (76):
@@ -359,34 +421,25 @@ plt.show()
 # Bayesian reading of the notes, $\lambda\|\beta\|$ is the prior $\propto\exp\{-\frac12\lambda\|\beta\|\}$ and
 # $\beta^*$ the MAP estimate under the likelihood $\exp\{-\frac12\|y - X\beta\|\}$.
 #
-# ## 5.4 The hard-constraint problem (77) on many solvers
+# ## 5.4 The hard-constraint problem (77) as a QP
 #
 # $$\operatorname*{argmin}_q\ \|q\|_W - 2h^\top Wq \quad\text{such that}\quad y = Jq \tag{77}$$
 #
-# `build_hard_constraint_qp` writes (77) with the DSL (an equality-constrained QP); every installed solver that
-# takes equality constraints solves it — QP solvers and the NLP solvers IPOPT and SQP alike — and each answer
-# must match the dense KKT solve at that solver's tolerance tier. (`casadi:hpipm` is left out: it is a solver for
-# staged optimal-control problems, used with its stage structure in notebook 2; without one it stops at its
-# iteration limit.) The times include the solver's setup (first solve) and are one noisy measurement.
+# `build_hard_constraint_qp` writes (77) with the DSL (an equality-constrained QP); any solver that takes equality
+# constraints solves it — here an interior-point QP solver, an ADMM one and the NLP solver IPOPT — and each answer
+# must match the dense KKT solve at that solver's tolerance tier. (Every installed solver, with the errors against
+# their tiers, is in the appendix notebook `10_appendix_solver_checks`.)
 
 # %%
 qp77 = build_hard_constraint_qp(J, y, W, h)
 qv = qp77.variables["q"]
-results = {}
-for info in available_solvers("equality"):
-    if "structure" in info.capabilities:
-        continue  # casadi:hpipm solves staged optimal-control QPs; without a stage structure it stops at max_iter
-    t0 = time.perf_counter()
-    sol = qp77.solve(info.name)
-    elapsed = time.perf_counter() - t0
-    assert sol.status == Status.OPTIMAL, f"{info.name}: {sol.status} {sol.message}"
-    np.testing.assert_allclose(sol[qv], q75, rtol=info.tolerance.rtol, atol=info.tolerance.atol, err_msg=info.name)
-    close(J @ sol[qv], y, info.tolerance)  # the hard constraint holds
-    results[info.name] = (np.abs(sol[qv] - q75).max(), elapsed, info.tolerance)
-
-print(f"{'solver':16s} {'max |q - q75|':>14s} {'tier':>6s} {'time [ms]':>10s}")
-for name, (err, tm, tol) in sorted(results.items(), key=lambda kv: kv[1][0]):
-    print(f"{name:16s} {err:14.1e} {tol.name:>6s} {1e3 * tm:10.2f}")
+for name in ("clarabel", "osqp", "casadi:ipopt"):
+    sol = qp77.solve(name)
+    tol = solver_tolerance(name)
+    assert sol.status == Status.OPTIMAL, f"{name}: {sol.status} {sol.message}"
+    np.testing.assert_allclose(sol[qv], q75, rtol=tol.rtol, atol=tol.atol, err_msg=name)
+    close(J @ sol[qv], y, tol)  # the hard constraint holds
+    print(f"{name:13s} max |q - q75| = {np.abs(sol[qv] - q75).max():.1e} (tier {tol.name})")
 
 # %% [markdown]
 # And the condition of E15: a rank-deficient $J$ (two parallel task rows) has no hard-constraint solution for a
@@ -403,18 +456,36 @@ else:
 assert "rank 1 < 2" in message and "quadratic_loss_minimizer" in message, message
 print(message)
 
-names = sorted(results, key=lambda s: results[s][0])
-fig, ax = plt.subplots(figsize=(8, 4))
-ax.barh(names, [max(results[s][0], 1e-17) for s in names], color="tab:blue", label="max |q - q75|")
-ax.plot([results[s][2].atol for s in names], names, "k|", ms=14, mew=2, label="the solver's tolerance tier")
-ax.set(xscale="log", xlabel="error against the dense KKT solution of (77)", title="eq. (77) on every solver that takes equality constraints")
-ax.legend(fontsize=8, loc="lower right")
-plt.tight_layout()
-plt.show()
-
 # %% [markdown]
 # **Summary.** The five printed forms (70)–(74) are one minimiser of (69), with squared norms (E13); the
 # $C\to 0$ limit is (75) at rate $c$ when $J$ has full row rank (E15), the $W\to 0$ limit is the corrected
 # $J_C^\sharp y$ (E2) and ignores $h$ unless $J$ is column-rank deficient (E14); (76) holds at finite
 # $\lambda,\sigma$; ridge regression is (76) with $C = I$, and its path runs from least squares to $X^\top y/\lambda$.
-# The hard-constraint problem (77) gives (75) on every installed solver that takes equality constraints.
+# The hard-constraint problem (77) gives (75) as a QP (on every installed solver: appendix).
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 5.1 (derive and check).** Write `q_star(J, y, W, C, h)`, the minimiser of (69) in the form (74) (one $d\times d$ solve).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("5.1", None)
+
+# %% [markdown]
+# **Exercise 5.2 (change this and predict).** For small $c$, the soft solution approaches (75) at first order. If $c$ shrinks tenfold, by what
+# factor does the error shrink?
+
+# %%
+check("5.2", None)
+
+# %% [markdown]
+# **Exercise 5.3 (change this and predict).** With $J$ of full column rank ($d \ge n$), how far does the $W \to 0$ limit move when $h$ changes
+# (E14)? Answer with a number.
+
+# %%
+check("5.3", None)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 6 · Inverse-kinematics control laws as quadratic programs
+#
+# > **What you will learn:** motion rate control, singularity-robust IK, several regularised tasks, the time-discrete step (91)–(92) and its reading as a message product (50)–(51), joint limits in the QP form.
+# >
+# > **What to notice:** near a singularity the hard law's joint speed grows like $1/\sigma_{\min}$ and the soft one stays below $1/(2\sqrt c)$. Sliders: the distance to the singularity and $C$.
+# > Each notebook ends with exercises that check your answers.
 #
 # Sections 3.3–3.5 of the notes derive the classical velocity-level IK laws from the loss of notebook 5:
 # **motion rate control** (pseudo-inverse kinematics) is its hard-constraint limit (75), **singularity-robust
@@ -29,7 +34,6 @@
 
 # %%
 import itertools
-import os
 
 import casadi as ca
 import matplotlib.pyplot as plt
@@ -38,26 +42,17 @@ import scipy.linalg as sla
 
 from qpcontrol import (
     InputError, JointLimits, PlanarArm, Status, build_motion_rate_qp, build_motion_rate_step_qp,
-    build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, regularized_ik,
+    build_multitask_ik_qp, build_regularized_ik_qp, motion_rate, motion_rate_step, multitask_ik, multitask_ik_step, regularized_ik,
     regularized_ik_step, solver_tolerance, stack_tasks,
 )
+from qpcontrol.teaching import close, draw_arm, fast_mode, interactive, joint_positions, kkt_solve
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: a shorter closed-loop run
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: a shorter closed-loop run
 STEPS = 150 if FAST else 420  # 420 steps of 0.01 s: one turn of the circle
 rng = np.random.default_rng(6)
 IPOPT = solver_tolerance("casadi:ipopt")
 
-
-def close(actual, desired, tol=EXACT):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol, atol=tol.atol)
-
-
-def kkt_solve(P, c, A, b):
-    """Ground truth: the minimiser of 1/2 x'Px + c'x s.t. A x = b, by one dense solve of its KKT system."""
-    n, m = P.shape[0], A.shape[0]
-    K = np.block([[P, A.T], [A, np.zeros((m, m))]])
-    return np.linalg.solve(K, np.concatenate([-c, b]))[:n]
 
 
 arm = PlanarArm([0.5, 0.4, 0.3])
@@ -72,22 +67,7 @@ def jac(q):
     return arm.evaluate("jacobian", q)
 
 
-def joint_positions(q, lengths=arm.lengths):
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.cos(theta), np.sin(theta)]) * np.asarray(lengths)[:, None]
-    return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
-
-
-def draw_arm(ax, qs, color, label=None, every=1):
-    for k, q in enumerate(qs[::every]):
-        P = joint_positions(q)
-        alpha = 1.0 if len(qs[::every]) == 1 else 0.15 + 0.85 * k / (len(qs[::every]) - 1)
-        ax.plot(P[:, 0], P[:, 1], "-o", color=color, ms=3, lw=1.5, alpha=alpha, label=label if k == 0 else None)
-    ax.plot(0, 0, "ks", ms=7)
-    ax.set_aspect("equal")
-
-
-close(joint_positions(np.array([0.3, 0.8, 0.6]))[-1], fk([0.3, 0.8, 0.6]))  # the drawing matches the CasADi model
+close(joint_positions(np.array([0.3, 0.8, 0.6]), arm.lengths)[-1], fk([0.3, 0.8, 0.6]))  # the drawing matches the CasADi model
 
 # %% [markdown]
 # ## 6.1 Motion rate control, eqs. (78)–(79)
@@ -99,7 +79,7 @@ close(joint_positions(np.array([0.3, 0.8, 0.6]))[-1], fk([0.3, 0.8, 0.6]))  # th
 #
 # $$\dot q^* = J_W^\sharp\dot y - (I_n - J_W^\sharp J)W^{-1}\nabla H(q),\qquad J_W^\sharp = W^{-1}J^\top(JW^{-1}J^\top)^{-1}. \tag{79}$$
 #
-# This is (75) with $h = -W^{-1}\nabla H$. The potential here keeps the joints near a comfortable posture $q_c$:
+# This is (75) with $h = -W^{-1}\nabla H$ — a substitution the notes' text leaves out ([E35](../docs/errata.md#e35)). The potential here keeps the joints near a comfortable posture $q_c$:
 # $H(q) = \frac12\|q - q_c\|^2_K$. The ground truth is the KKT system of (78),
 # $\begin{pmatrix}2W & J^\top\\ J & 0\end{pmatrix}\begin{pmatrix}\dot q\\ \mu\end{pmatrix} = \begin{pmatrix}-2\nabla H\\ \dot y\end{pmatrix}$.
 
@@ -156,8 +136,8 @@ assert np.all(np.diff(potential) < 0), "the nullspace motion must descend H"
 print(f"self-motion: H from {potential[0]:.4f} to {potential[-1]:.4f}; the hand moved at most {hand_drift:.1e}")
 
 fig, axs = plt.subplots(1, 2, figsize=(10, 3.8), gridspec_kw={"width_ratios": [1.3, 1]})
-draw_arm(axs[0], q_self, "tab:blue", every=25)
-draw_arm(axs[0], [q_c], "tab:green", label="$q_c$ (minimum of $H$)")
+draw_arm(axs[0], q_self, arm.lengths, "tab:blue", every=25)
+draw_arm(axs[0], [q_c], arm.lengths, "tab:green", label="$q_c$ (minimum of $H$)")
 axs[0].plot(*hand0, "rx", ms=10, mew=2, label="hand (held fixed)")
 axs[0].set(xlim=(-0.4, 1.0), ylim=(-0.1, 1.1), title="self-motion: (79) with $\\dot y = 0$")
 axs[0].legend(fontsize=8, loc="lower left")
@@ -258,11 +238,20 @@ axs[0].semilogy(np.arange(len(newton)), np.linalg.norm(newton - q80_0, axis=1), 
 axs[0].semilogy(np.arange(len(newton)), np.maximum(res_newton, 1e-17), "^:", ms=4, label="repeated (82): $|\\phi(q_k) - y_t|$")
 axs[0].set(xlabel="iteration $k$", ylim=(1e-17, 10), title="iterating the linearised step")
 axs[0].legend(fontsize=7)
-draw_arm(axs[1], [q_prev], "grey", label="$q_{t-1}$")
-draw_arm(axs[1], [q80_0], "tab:blue", label="solution of (80)")
-draw_arm(axs[1], [newton[-1]], "tab:orange", label="repeated (82)")
-axs[1].plot(*y_t, "rx", ms=10, mew=2, label="$y_t$")
-axs[1].set(xlim=(-0.05, 0.9), ylim=(-0.05, 0.85), title="two points of $\\phi(q) = y_t$")
+gap_q = np.linalg.norm(q80_0 - newton[-1])
+zoom = axs[1].inset_axes([0.04, 0.5, 0.42, 0.46])  # the two postures differ by a few cm at the wrist: zoom in there
+for ax_ in (axs[1], zoom):
+    draw_arm(ax_, [q_prev], arm.lengths, "grey", label="$q_{t-1}$")
+    draw_arm(ax_, [q80_0], arm.lengths, "tab:blue", label="solution of (80)")
+    ax_.plot(*joint_positions(newton[-1], arm.lengths).T, "--o", color="tab:orange", ms=3, lw=1.5, label="repeated (82)")
+    ax_.plot(*y_t, "rx", ms=10, mew=2, label="$y_t$")
+wrist = joint_positions(q80_0, arm.lengths)[-2]
+zoom.set(xlim=(wrist[0] - 0.06, wrist[0] + 0.06), ylim=(wrist[1] - 0.06, wrist[1] + 0.06), xticks=[], yticks=[],
+         xlabel="", ylabel="")
+zoom.set_title("wrist, zoomed ×7", fontsize=7)
+axs[1].indicate_inset_zoom(zoom, edgecolor="k")
+axs[1].set(xlim=(-0.05, 0.9), ylim=(-0.05, 0.85),
+           title=f"two points of $\\phi(q) = y_t$, $|q_{{80}} - q_{{82}}| = {gap_q:.3f}$ rad")
 axs[1].legend(fontsize=8, loc="lower right")
 plt.tight_layout()
 plt.show()
@@ -359,6 +348,51 @@ plt.show()
 # plotted range for $c = 10^{-4}$, at $\varepsilon \approx 0.05$), and then *falls*: as the arm stretches, the outward
 # direction is lost, and the soft law stops asking for it instead of spinning the joints. The hard law grows
 # without bound and is undefined at $\varepsilon = 0$.
+
+# %% [markdown]
+# **Try it: the distance to the singularity, and $C$.** The first slider moves the elbow angle $\varepsilon$ of the two-link
+# arm (with $C = 10^{-2}I$), the second the task covariance $C = cI$ (at $\varepsilon = 0.02$). The arrows: the commanded
+# hand velocity $\dot y$ (black) and the one each law produces, $J\dot q^*$ (the hard law's always equals $\dot y$); the bars
+# on the right, the joint speeds. What to notice: the hard law keeps the task at any price — its joint speed grows like
+# $1/\varepsilon$; the soft law gives up the impossible part of the task, and the smaller $c$, the closer it follows the
+# hard law, until $\sigma_{\min}(J) \approx \sqrt c$. Every frame's soft step is the `lstsq` solution of (83).
+
+# %%
+EPS_Q = (0.5, 0.1, 0.05, 0.02, 0.005, 0.002)
+C_SOFT = (1.0, 1e-1, 1e-2, 1e-3, 1e-5)
+
+
+def soft_lstsq(Je, c):
+    return np.linalg.lstsq(np.vstack([Je / np.sqrt(c), np.eye(2)]), np.concatenate([ydot_out / np.sqrt(c), np.zeros(2)]),
+                           rcond=None)[0]
+
+
+def draw_singular(fig, e, c):
+    qe = np.array([0.0, e])
+    Je = arm2.evaluate("jacobian", qe)
+    dq_h, dq_s = motion_rate(Je, ydot_out, np.eye(2)), regularized_ik(Je, ydot_out, np.eye(2), c * np.eye(2))
+    close(dq_s, soft_lstsq(Je, c))
+    ax_arm, ax_bar = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
+    draw_arm(ax_arm, qe, arm2.lengths, "tab:grey", label=f"posture q = (0, {e:g})")
+    hand = joint_positions(qe, arm2.lengths)[-1]
+    for v, color, lw, label in ((ydot_out, "0.75", 7, r"commanded $\dot y$ (wide, under the others)"),
+                                (Je @ dq_h, "tab:blue", 2, r"hard law: $J\dot q^*$"),
+                                (Je @ dq_s, "tab:orange", 2, r"soft law: $J\dot q^*$")):
+        ax_arm.annotate("", hand + 0.3 * v, hand, arrowprops={"arrowstyle": "->", "color": color, "lw": lw})
+        ax_arm.plot([], [], color=color, lw=lw, label=label)
+    ax_arm.set(xlim=(-0.1, 1.3), ylim=(-0.35, 0.35), title="hand velocities (arrows ×0.3 s)")
+    ax_arm.legend(fontsize=7, loc="lower left")
+    ax_bar.bar([0, 1], [np.linalg.norm(dq_h), np.linalg.norm(dq_s)], color=["tab:blue", "tab:orange"])
+    ax_bar.axhline(np.linalg.norm(ydot_out) / (2 * np.sqrt(c)), color="tab:orange", ls=":", lw=1, label=r"bound $1/(2\sqrt{c})$")
+    ax_bar.set(xticks=[0, 1], xticklabels=["hard (79)", "soft (84)"], yscale="log", ylim=(1e-2, 1e4),
+               ylabel=r"joint speed $\|\dot q^*\|$ [rad/s]", title=f"c = {c:g}")
+    ax_bar.legend(fontsize=7, loc="upper right")
+
+
+display(interactive(lambda fig, e: draw_singular(fig, e, 1e-2), EPS_Q, name="ε (elbow angle, rad)", default=0.05,
+                    figsize=(8.0, 3.4), alt="hand velocities and joint speeds near the singularity"))
+interactive(lambda fig, c: draw_singular(fig, 0.02, c), C_SOFT, name="c (C = c I)", default=1e-2, figsize=(8.0, 3.4),
+            alt="hand velocities and joint speeds of the regularised law for the chosen task covariance")
 #
 # ## 6.4 Several regularised tasks, eqs. (88)–(90)
 #
@@ -425,6 +459,85 @@ for i, label in enumerate(["hand position ($C_1 = 10^{-3} I$)", "hand orientatio
 ax.set(xlabel="$c_2$, the covariance of the orientation task", ylabel=r"task error $\|J_i\dot q^* - \dot y_i\|$",
        title="three regularised tasks (89): the weights set the compromise")
 ax.legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **The time-discrete step (91)–(92), run on the arm.** The notes' discrete version: at every step, linearise each task
+# map at the last posture, $\hat\phi_i(q_t) = \phi_i(q_{t-1}) + J_i(q_t - q_{t-1})$, and solve
+#
+# $$q_t^* = \operatorname*{argmin}_{q_t}\ \|q_t - q_{t-1}\|_W + \sum_i\|y_{i,t} - \hat\phi_i(q_t)\|_{C_i^{-1}} - 2h^\top W(q_t - q_{t-1}), \tag{91}$$
+# $$q_t^* = q_{t-1} + \Big[\sum_i J_i^\top C_i^{-1}J_i + W\Big]^{-1}\Big[\sum_i J_i^\top C_i^{-1}\big(y_{i,t} - \phi_i(q_{t-1})\big) + Wh\Big] \tag{92}$$
+#
+# (with $J_i$ for the printed $J$, E17/E18). Two tasks on the three-link arm: the hand follows a circle (precise,
+# $C_1 = 10^{-4}I$) and the posture stays near $q_c$ (loose, $C_2 = I$); $W = 10\,I$ makes the steps small. Every step
+# is checked against the linearised (91) as a whitened least-squares problem.
+#
+# **The message-passing view (50)–(51).** The notes' bridge from section 2 to section 3: the product of a forward
+# message and a task message,
+#
+# $$\mathcal N(q_t\,|\,s_t, S_t)\;\mathcal N[q_t\,|\,r_t, R_t] \propto \mathcal N(q_t\,|\,b, B),\qquad
+#   b = [R_t + S_t^{-1}]^{-1}[r_t + S_t^{-1}s_t],\quad B = [R_t + S_t^{-1}]^{-1}, \tag{50–51}$$
+#
+# *is* the step (92) — under three identifications the notes leave implicit: the forward message of the kinematic
+# process centred at the last posture, $s_t = q_{t-1}$ (the linearisation point $\hat q_t = q_{t-1}$), with precision
+# $S_t^{-1} = W$; the task message of (48)–(49) linearised there, $R_t = \sum_i J_i^\top C_i^{-1}J_i$,
+# $r_t = \sum_i J_i^\top C_i^{-1}(y_{i,t} - \phi_i(q_{t-1}) + J_iq_{t-1})$; and $h = 0$. The cell checks the product
+# pointwise (three densities, the log-ratio constant in $q$) and $b$ against (92) at every step.
+
+# %%
+STEPS_92 = 40 if FAST else 80
+W_92, C_92 = 10.0 * np.eye(n), [1e-4 * np.eye(2), np.eye(n)]
+centre_92 = fk(q0) + np.array([-0.1, 0.0])
+qs_ = ca.SX.sym("q", n)
+posture_map, posture_jac = ca.Function("posture", [qs_], [qs_ - q_c]), ca.Function("posture_J", [qs_], [ca.SX.eye(n)])
+
+
+def circle_92(t):
+    return centre_92 + 0.1 * np.array([np.cos(2 * np.pi * t / STEPS_92), np.sin(2 * np.pi * t / STEPS_92)])
+
+
+def log_canonical(x, r_, R_):
+    """log N[x | r, R] typed in from eq. (2) (with its normalisation), for a positive definite R."""
+    Ri = np.linalg.inv(R_)
+    return (-0.5 * r_ @ Ri @ r_ - 0.5 * np.log(np.linalg.det(2 * np.pi * Ri)) - 0.5 * np.einsum("ki,ij,kj->k", x, R_, x)
+            + x @ r_)
+
+
+q_92, path_92 = q0.copy(), [q0]
+for t in range(1, STEPS_92 + 1):
+    y_t = [circle_92(t), np.zeros(n)]
+    q_new = multitask_ik_step([arm.fk, posture_map], [arm.jacobian, posture_jac], q_92, y_t, C_92, W_92)
+    Jh = jac(q_92)
+    e_t = [y_t[0] - fk(q_92), y_t[1] - (q_92 - q_c)]
+    close(q_new, q_92 + multitask_lstsq([Jh, np.eye(n)], e_t, C_92, W_92))  # (92) solves the linearised (91)
+    # (50)-(51): forward message N(q | q_{t-1}, W^-1) times task message N[q | r, R] of (48)-(49), h = 0
+    R_t = Jh.T @ np.linalg.solve(C_92[0], Jh) + np.linalg.inv(C_92[1])
+    r_t = Jh.T @ np.linalg.solve(C_92[0], e_t[0] + Jh @ q_92) + np.linalg.solve(C_92[1], e_t[1] + q_92)
+    Bq = np.linalg.inv(R_t + W_92)
+    b = Bq @ (r_t + W_92 @ q_92)
+    close(b, q_new)
+    pts = q_92 + 0.3 * rng.standard_normal((5, n))
+    log_ratio = (np.array([-0.5 * (p - q_92) @ W_92 @ (p - q_92) for p in pts]) + log_canonical(pts, r_t, R_t)
+                 - np.array([-0.5 * (p - b) @ (R_t + W_92) @ (p - b) for p in pts]))  # Gaussians up to constants
+    close(log_ratio - log_ratio[0], np.zeros(5), scale=1e3)  # the product is N(q | b, B) up to a constant factor
+    q_92 = q_new
+    path_92.append(q_92)
+path_92 = np.array(path_92)
+hand_92 = np.array([fk(q) for q in path_92])
+err_92 = np.array([np.linalg.norm(hand_92[t] - circle_92(t)) for t in range(1, STEPS_92 + 1)])
+print(f"(92) on the arm, {STEPS_92} steps: hand error max {err_92.max() * 1e3:.2f} mm, last {err_92[-1] * 1e3:.2f} mm; "
+      "every step = the linearised (91) = forward x task message (50)-(51)")
+
+fig, axs = plt.subplots(1, 2, figsize=(11, 4.0), gridspec_kw={"width_ratios": [1.2, 1]})
+draw_arm(axs[0], path_92, arm.lengths, "tab:blue", every=max(1, STEPS_92 // 10))
+target_path = np.array([circle_92(t) for t in range(STEPS_92 + 1)])
+axs[0].plot(*target_path.T, "k--", lw=1, label="target circle $y_{1,t}$")
+axs[0].plot(*hand_92.T, "tab:red", lw=1.5, label="hand, (92) step by step")
+axs[0].set(xlim=(-0.3, 1.2), ylim=(-0.2, 1.0), title="the time-discrete multitask step (92) on the arm")
+axs[0].legend(fontsize=8, loc="lower left")
+axs[1].semilogy(np.arange(1, STEPS_92 + 1), 1e3 * err_92)
+axs[1].set(xlabel="step t", ylabel="hand error [mm]", title="tracking error: the price of the soft tasks")
 plt.tight_layout()
 plt.show()
 
@@ -516,11 +629,11 @@ print(f"closed form: elbow up to {q_closed[:, 1].max():.3f}, wrist up to {q_clos
 fig, axs = plt.subplots(1, 3, figsize=(14, 4.2), gridspec_kw={"width_ratios": [1, 1, 1.2]})
 circle = np.array([target(t)[0] for t in np.linspace(0, 2 * np.pi / 1.5, 100)])
 for ax, qs, title in ((axs[0], q_closed, "closed form (84): no limits"), (axs[1], q_qp, "QP form with JointLimits")):
-    draw_arm(ax, qs, "tab:red" if ax is axs[0] else "tab:blue", every=max(1, STEPS // 10))
+    draw_arm(ax, qs, arm.lengths, "tab:red" if ax is axs[0] else "tab:blue", every=max(1, STEPS // 10))
     ax.plot(circle[:, 0], circle[:, 1], "k:", lw=1)
     hand = np.array([fk(qk) for qk in qs])
     ax.plot(hand[:, 0], hand[:, 1], "-", color="k", lw=0.8)
-    ax.set(xlim=(-0.1, 1.0), ylim=(-0.1, 0.9), title=title)
+    ax.set(xlim=(-0.1, 1.0), ylim=(-0.25, 0.9), title=title)  # every posture inside the axes
 t_axis = DT * np.arange(STEPS + 1)
 for j, style in ((1, "-"), (2, "--")):
     axs[2].plot(t_axis, q_closed[:, j], style, color="tab:red", label=f"$q_{j + 1}$, closed form")
@@ -540,3 +653,30 @@ plt.show()
 # at the predicted linear rate (E16). Near a singularity (79) grows like $1/\sigma_{\min}$ and does not exist at it
 # (E15), while (84) stays bounded. Several regularised tasks (89) — with $J_i$ (E17) — are one stacked least-squares
 # problem, their weights setting the compromise. Joint limits are one box on $\dot q$, which only the QP form honours.
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 6.1 (derive and check).** Write `my_motion_rate(J, ydot, W, gradH)`, the motion rate control law (79) (your own: the library's `motion_rate` is imported above).
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("6.1", None)
+
+# %% [markdown]
+# **Exercise 6.2 (change this and predict).** On the two-link arm of 6.3 (links 0.5 and 0.4, $\dot y = (1, 0)$), by what factor does the hard
+# law's joint speed grow when the elbow angle $\varepsilon$ shrinks from $10^{-3}$ to $10^{-4}$?
+
+# %%
+check("6.2", None)
+
+# %% [markdown]
+# **Exercise 6.3 (change this and predict).** For $W = I$, $C = 10^{-4}I$ and $\|\dot y\| = 1$, what is the largest joint speed the regularised
+# law (84) can produce, over every $J$?
+
+# %%
+check("6.3", None)

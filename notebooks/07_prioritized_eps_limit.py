@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -15,6 +15,11 @@
 
 # %% [markdown]
 # # 7 · Prioritised inverse kinematics and the $\varepsilon \to 0$ limit
+#
+# > **What you will learn:** strict task priorities: the recursion (93)–(94), the hierarchical QP with joint limits, and the $\varepsilon$-limit of the regularised law.
+# >
+# > **What to notice:** the pseudo-inverse must be $W$-weighted (E19); the notes' schedule converges to a damped last task, the corrected one to the hierarchy (E22, E23). Sliders: $\varepsilon$, the exponent of $W$, the schedule.
+# > Each notebook ends with exercises that check your answers.
 #
 # Section 3.6 of the notes: instead of weighting several tasks against each other (notebook 6, eq. 89), impose a
 # **strict hierarchy** — task 1 as well as possible, task 2 as well as possible *given* task 1, and so on. The
@@ -27,7 +32,6 @@
 # with `scipy` null spaces — and then tests the limit claim, which holds only with a corrected schedule.
 
 # %%
-import os
 from fractions import Fraction
 
 import matplotlib.pyplot as plt
@@ -38,15 +42,13 @@ from qpcontrol import (
     QP, HierarchyLevel, JointLimits, Status, between, eps_limit, eps_regularized_ik,
     eps_schedule, prioritized_ik, solve_hierarchical, solver_tolerance, sqnorm,
 )
+from qpcontrol.teaching import close, fast_mode, interactive
 from qpcontrol.tolerances import EXACT, MID
 
-FAST = os.environ.get("QPCONTROL_FAST") == "1"  # set by the test suite: fewer values of eps
+FAST = fast_mode()  # QPCONTROL_FAST=1, set by the test suite: fewer values of eps
 EPS = 2.0 ** -np.arange(4, 27, 2 if FAST else 1)  # 2^-4 ... 2^-26, powers of two: exact in rational arithmetic
 rng = np.random.default_rng(7)
 
-
-def close(actual, desired, tol=EXACT, scale=1.0):
-    np.testing.assert_allclose(actual, desired, rtol=tol.rtol * scale, atol=tol.atol * scale)
 
 
 def integer(*shape):
@@ -163,6 +165,33 @@ print(f"||dq - h||_W^2: W-weighted {cost(ref):.4f}, Euclidean pinv {cost(euclid)
       f"{ev[0]:.1e} ... {ev[-1]:.1e}; dependent task with numpy's pinv: |dq| = {np.linalg.norm(dq_np):.1e} "
       f"(with the relative cut: {np.linalg.norm(good):.2f})")
 assert np.linalg.norm(dq_np) > 1e6 * np.linalg.norm(good), "numpy's relative cut should invert round-off here"
+
+# %% [markdown]
+# **How much E19 matters depends on $W$.** With the mild metric above the Euclidean inverse costs a fraction of a
+# percent in $\|\dot q - h\|_W^2$. With a strongly anisotropic metric — joint weights spread over four decades, as
+# between a heavy shoulder and a light wrist — the same recursion with numpy's `pinv` lands several times further
+# from $h$, while the task values are again identical. The simplest statement of the fix (E19): use (11) with the
+# Moore–Penrose $^+$ in place of $^{-1}$, $\bar J^{\sharp W} = W^{-1}\bar J^\top(\bar JW^{-1}\bar J^\top)^+$, which equals
+# $W^{-1/2}(\bar JW^{-1/2})^+$ and exists under conflict too.
+
+# %%
+# diagonal joint weights from 1e-2 to 1e2 in a shuffled order (own generator: the later cells' data stay as they were)
+W_aniso = np.diag(np.random.default_rng(0).permutation(np.geomspace(1e-2, 1e2, n)))
+ref_a = lexicographic(Js, ys, W_aniso, h)
+dq_eu_a, N_eu_a = recursion(Js, ys, lambda M: np.linalg.pinv(M, rcond=EXACT.rtol))
+euclid_a = dq_eu_a + N_eu_a @ h
+cost_a = lambda x: (x - h) @ W_aniso @ (x - h)  # noqa: E731
+for J in Js:
+    close(J @ euclid_a, J @ ref_a, scale=1e3)  # the same task values
+close(prioritized_ik(Js, ys, W_aniso, h).dq, ref_a, scale=1e4)
+Wi = np.linalg.inv(W_aniso)
+plus_form = lambda M: Wi @ M.T @ np.linalg.pinv(M @ Wi @ M.T, rcond=EXACT.rtol)  # noqa: E731  (11) with + for -1
+dq_p, N_p = recursion(Js, ys, plus_form)
+close(dq_p + N_p @ h, ref_a, scale=1e4)
+ratio_a = cost_a(euclid_a) / cost_a(ref_a)
+assert ratio_a > 5.0, ratio_a  # measured 5.6 on this data
+print(f"anisotropic W (joint weights 1e-2 ... 1e2): ||dq - h||_W^2 W-weighted {cost_a(ref_a):.4f}, Euclidean pinv "
+      f"{cost_a(euclid_a):.4f}: {ratio_a:.1f} times larger; (11) with + reproduces the W-weighted answer")
 
 # %% [markdown]
 # ## 7.2 The hierarchical QP: the same hierarchy, with joint limits
@@ -308,9 +337,9 @@ def exact_regularized(Js, ys, W, h, p, pW, eps):
     return np.array([float(A[i][nn] / A[i][i]) for i in range(nn)])
 
 
-curves = {}
+curves, stacks = {}, {}
 for m in (2, 3, 4, 5):
-    Jm, ym, Wm, hm = conflicting_stack(m)
+    Jm, ym, Wm, hm = stacks[m] = conflicting_stack(m)
     target = lexicographic(Jm, ym, Wm, hm)
     damped = damped_last_task(Jm, ym, Wm, hm)
     for schedule in ("notes", "corrected"):
@@ -332,13 +361,61 @@ for m in (2, 3, 4, 5):
 print("fitted orders (slope of log distance against log eps):",
       {f"m={m} {s}": round(curves[m, s][2], 3) for m in (2, 3, 4, 5) for s in ("notes", "corrected")})
 
+# %% [markdown]
+# **The notes' $m = 2$ claim, by Woodbury.** "For $m = 2$ task variables one can prove the equivalence … exactly (by
+# directly applying the Woodbury identity)." Write (89) for two tasks with $\tilde W = J_2^\top C_2^{-1}J_2 + W$ and
+# $\tilde h = \tilde W^{-1}(J_2^\top C_2^{-1}\dot y_2 + Wh)$; Woodbury (section 1) turns it into the dual form in task 1,
+#
+# $$\dot q = \tilde h + \tilde W^{-1}J_1^\top\big(J_1\tilde W^{-1}J_1^\top + C_1\big)^{-1}(\dot y_1 - J_1\tilde h),$$
+#
+# whose limit $C_1 \to 0$ can be *read off*: (75) in the metric $\tilde W$, i.e. task 1 exact and
+# $\|J_2\dot q - \dot y_2\|^2_{C_2^{-1}} + \|\dot q - h\|_W$ minimal over it. That is what Woodbury proves — and it is the damped
+# last task of E22 as long as $C_2$ stays fixed ($C_2 = \varepsilon^0 I$ in the notes' schedule). Only the *iterated* limit, $C_2 \to 0$
+# afterwards, gives (93)–(94). The cell checks the dual form at $C_1 = 10^{-6}$, its $C_1 = 0$ value against the brute-force
+# damped last task, and the iterated limit against the hierarchy (on the $m = 2$ stack above).
+
+# %%
+J_a, J_b = stacks[2][0]
+y_a, y_b = stacks[2][1]
+W2s, h2s = stacks[2][2], stacks[2][3]
+
+
+def woodbury_two_tasks(C1, C2):
+    Wt = J_b.T @ np.linalg.solve(C2, J_b) + W2s
+    ht = np.linalg.solve(Wt, J_b.T @ np.linalg.solve(C2, y_b) + W2s @ h2s)
+    G = J_a @ np.linalg.solve(Wt, J_a.T) + C1
+    return ht + np.linalg.solve(Wt, J_a.T) @ np.linalg.solve(G, y_a - J_a @ ht)
+
+
+c1 = 1e-6
+primal = np.linalg.solve(J_a.T @ J_a / c1 + J_b.T @ J_b + W2s, J_a.T @ y_a / c1 + J_b.T @ y_b + W2s @ h2s)  # (89)
+close(woodbury_two_tasks(c1 * np.eye(2), np.eye(2)), primal, scale=1e4)
+close(woodbury_two_tasks(np.zeros((2, 2)), np.eye(2)), damped_last_task([J_a, J_b], [y_a, y_b], W2s, h2s), scale=10)
+iterated = [woodbury_two_tasks(np.zeros((2, 2)), c2 * np.eye(2)) for c2 in (1e-4, 1e-6)]
+target2 = lexicographic([J_a, J_b], [y_a, y_b], W2s, h2s)
+d_it = [np.linalg.norm(x - target2) for x in iterated]
+np.testing.assert_allclose(d_it[1] / d_it[0], 1e-2, rtol=0.05)  # C_2 -> 0 after C_1 = 0: order 1 to (93)-(94)
+print(f"m = 2: Woodbury's C_1 -> 0 limit = the damped last task; then C_2 -> 0: distance to (93)-(94) "
+      f"{d_it[0]:.1e} at C_2 = 1e-4, {d_it[1]:.1e} at 1e-6")
+
 fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
 colors = dict(zip((2, 3, 4, 5), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
-for m in (2, 3, 4, 5):
+markers = dict(zip((2, 3, 4, 5), ("o", "s", "^", "D")))
+
+
+def label_end(ax, x, y, m):
+    """Direct label at the line's left end (small eps), so that lines lying on each other stay identifiable."""
+    ax.annotate(f"m={m}", (x, y), textcoords="offset points", xytext=(-28, 4 * (m - 3.5)), fontsize=7, color=colors[m])
+
+
+for m in (5, 4, 3, 2):  # m = 2 drawn last: on top where lines coincide
     dist, to_damped, _ = curves[m, "notes"]
-    axs[0].loglog(EPS, dist, "o-", ms=3, color=colors[m], label=f"m = {m}")
-    axs[0].loglog(EPS, to_damped, "s:", ms=3, color=colors[m])
-    axs[1].loglog(EPS, curves[m, "corrected"][0], "o-", ms=3, color=colors[m], label=f"m = {m}")
+    axs[0].loglog(EPS, dist, "-", marker=markers[m], ms=4 if m == 2 else 3, color=colors[m], label=f"m = {m}", zorder=6 - m)
+    axs[0].loglog(EPS, to_damped, ":", marker=markers[m], ms=3, color=colors[m], zorder=6 - m)
+    axs[1].loglog(EPS, curves[m, "corrected"][0], "-", marker=markers[m], ms=4 if m == 2 else 3, color=colors[m],
+                  label=f"m = {m}", zorder=6 - m)
+    label_end(axs[0], EPS[-1], dist[-1], m)
+    label_end(axs[1], EPS[-1], curves[m, "corrected"][0][-1], m)
 for ax in axs:
     ax.loglog(EPS, EPS, "k--", lw=1, label=r"slope 1")
     ax.set(xlabel=r"$\varepsilon$")
@@ -348,6 +425,92 @@ axs[0].legend(fontsize=8)
 axs[1].legend(fontsize=8)
 plt.tight_layout()
 plt.show()
+
+# %% [markdown]
+# Lines that lie on each other are named at their left end: with the notes' schedule $m = 2$ and $m = 5$ stay at about
+# the same distance from (93)–(94), with the corrected one $m = 2$ and $m = 4$ fall together.
+#
+# **Try it: $\varepsilon$, the exponent of $W$, and the schedule.** Three controls on the same kind of data.
+#
+# 1. **$\varepsilon$** ($m = 3$ tasks, $n = 7$ joints): the seven components of $\dot q_\varepsilon$ under both schedules, with the
+#    hierarchy (93)–(94) and the damped last task marked. What to notice: as $\varepsilon$ shrinks the corrected bars settle
+#    on the hierarchy's diamonds, the notes' bars on the damped last task's circles — two different points.
+# 2. **The exponent $p_W$ of the regulariser**, $W_\varepsilon = \varepsilon^{p_W}W$, with the notes' task exponents
+#    $p_i = m - i$: the distance to (93)–(94) against $\varepsilon$. What to notice: for $p_W \le 0$ it levels off (the last
+#    task stays damped); for $p_W > 0$ — the last task's exponent $0$ is then above $-p_W$ — it falls, at order $\min(p_W, 1)$.
+# 3. **The schedule**, for $m = 2 \dots 5$: the figure above, one schedule at a time.
+
+# %%
+Jd, yd, Wd, hd = stacks[3]
+target_d, damped_d = lexicographic(Jd, yd, Wd, hd), damped_last_task(Jd, yd, Wd, hd)
+EPS_SLIDER = tuple(2.0 ** -np.arange(2, 24, 3))
+
+
+bar_lim = 1.1 * max(np.abs(np.concatenate([target_d, damped_d] + [
+    eps_regularized_ik(Jd, yd, e, Wd, hd, schedule=s) for e in EPS_SLIDER for s in ("notes", "corrected")])).max(), 1.0)
+
+
+def draw_eps(fig, e):
+    ax = fig.subplots()
+    idx = np.arange(Wd.shape[0])
+    for k, (schedule, color) in enumerate((("notes", "tab:red"), ("corrected", "tab:blue"))):
+        x = eps_regularized_ik(Jd, yd, e, Wd, hd, schedule=schedule)
+        ax.bar(idx + (k - 0.5) * 0.38, x, 0.38, color=color, alpha=0.7, label=f"$\\dot q_\\varepsilon$, {schedule} schedule")
+    ax.plot(idx, target_d, "D", color="k", ms=7, label="hierarchy (93)–(94)")
+    ax.plot(idx, damped_d, "o", mfc="none", mec="tab:red", ms=10, mew=2, label="damped last task")
+    ax.set(xlabel="joint", ylabel=r"$\dot q_j$", ylim=(-bar_lim, bar_lim),
+           title=f"m = 3, ε = 2^{np.log2(e):.0f}: distance to (93)–(94): notes "
+                 f"{np.linalg.norm(eps_regularized_ik(Jd, yd, e, Wd, hd, schedule='notes') - target_d):.1e}, corrected "
+                 f"{np.linalg.norm(eps_regularized_ik(Jd, yd, e, Wd, hd, schedule='corrected') - target_d):.1e}")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="lower left", ncol=2)
+
+
+P_W = (-1.0, 0.0, 0.5, 1.0, 2.0)
+by_pW = {pW: eps_limit(Jd, yd, Wd, hd, eps=EPS, schedule=[2.0, 1.0, 0.0, pW]) for pW in P_W}
+gap_d = np.linalg.norm(damped_d - target_d)
+for pW, r in by_pW.items():
+    dist = np.linalg.norm(r.solutions - target_d, axis=1)
+    if pW <= 0:
+        assert dist[-1] > 0.5 * gap_d, pW  # no convergence to the hierarchy
+    else:
+        np.testing.assert_allclose(dist[-1] / dist[-2], (EPS[-1] / EPS[-2]) ** min(pW, 1.0), rtol=0.05)
+
+
+def draw_pW(fig, pW):
+    ax = fig.subplots()
+    dist = np.linalg.norm(by_pW[pW].solutions - target_d, axis=1)
+    ax.loglog(EPS, dist, "o-", ms=4, color="tab:purple", label="$\\|\\dot q_\\varepsilon - \\dot q^*\\|$")
+    ax.loglog(EPS, EPS, "k--", lw=1, label="slope 1")
+    ax.loglog(EPS, np.sqrt(EPS), "k:", lw=1, label="slope 1/2")
+    ax.axhline(gap_d, color="tab:red", lw=0.8, label="distance damped last task – hierarchy")
+    ax.set(xlabel=r"$\varepsilon$", ylabel="distance to (93)–(94)", ylim=(1e-9, 10),
+           title=f"$C_i = \\varepsilon^{{m-i}}I$, $W_\\varepsilon = \\varepsilon^{{{pW:g}}}W$: fitted order {by_pW[pW].order:.2f}")
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def draw_schedule(fig, schedule):
+    ax = fig.subplots()
+    for m in (5, 4, 3, 2):
+        dist, to_damped, order = curves[m, schedule]
+        ax.loglog(EPS, dist, "-", marker=markers[m], ms=3, color=colors[m], zorder=6 - m,
+                  label=f"m = {m}: to (93)–(94), order {order:.2f}")
+        label_end(ax, EPS[-1], dist[-1], m)
+        if schedule == "notes":
+            ax.loglog(EPS, to_damped, ":", marker=markers[m], ms=3, color=colors[m], zorder=6 - m)
+    ax.loglog(EPS, EPS, "k--", lw=1, label="slope 1")
+    ax.set(xlabel=r"$\varepsilon$", ylabel="distance", ylim=(1e-9, 10),
+           title=("notes: $C_i = \\varepsilon^{m-i}I$ (dotted: to the damped last task)" if schedule == "notes"
+                  else "corrected: $C_i = \\varepsilon^{m-i+1}I$"))
+    ax.legend(fontsize=7, loc="lower right")
+
+
+display(interactive(draw_eps, EPS_SLIDER, name="ε", default=EPS_SLIDER[3], fmt=lambda e: f"2^{np.log2(e):.0f}",
+                    figsize=(7.5, 3.8), alt="the components of the regularised solution for both schedules"))
+display(interactive(draw_pW, P_W, name="p_W (W_ε = ε^p_W W)", default=0.0, figsize=(6.0, 3.8),
+                    alt="distance to the hierarchy against epsilon for the chosen exponent of W"))
+interactive(draw_schedule, ("notes", "corrected"), name="schedule", default="notes", figsize=(6.0, 3.8),
+            alt="distance to the hierarchy against epsilon for the chosen schedule")
 
 # %% [markdown]
 # **Numerics (E24).** The notes close with "for non-zero regularizations $C_i$ the computations in equation (92) are
@@ -382,8 +545,13 @@ for k, v in errs.items():
     print(f"  {k:17s}", " ".join("  sing." if np.isnan(x) else f"{x:7.0e}" for x in v))
 
 fig, ax = plt.subplots(figsize=(7, 4))
+TOP = 10.0  # errors above the top of the axes (the stacked form reaches 1e8) are drawn on its edge, open markers
 for k, style in (("normal equations", "o-"), ("stacked QR", "s-"), ("structured", "^-")):
-    ax.loglog(eps_fine, np.maximum(np.nan_to_num(errs[k], nan=1.0), 1e-17), style, ms=4, label=k)
+    e = np.maximum(np.nan_to_num(errs[k], nan=1.0), 1e-17)
+    line, = ax.loglog(eps_fine, np.minimum(e, TOP), style, ms=4, label=k)
+    if np.any(e > TOP):
+        ax.loglog(eps_fine[e > TOP], np.full(np.sum(e > TOP), TOP), "^", mfc="white", mec=line.get_color(), ms=8,
+                  label=f"{k}: error > {TOP:g} (max {e.max():.0e}), drawn at the top")
 ax.loglog(eps_fine, np.finfo(float).eps * eps_fine ** -4.0, "k--", lw=1, label=r"$u\,\varepsilon^{-4}$")
 ax.set(xlabel=r"$\varepsilon$", ylabel="relative error vs exact arithmetic", ylim=(1e-17, 10),
        title="(89) for m = 4, corrected schedule: how to compute it")
@@ -392,7 +560,8 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# (A "singular" normal-equation solve is plotted at 1.) The stacked QR form is exact until the exact conflicts make
+# (A "singular" normal-equation solve is plotted at 1; errors above 10 sit on the top edge, as open triangles.) The
+# stacked QR form is exact until the exact conflicts make
 # the problem itself ill-conditioned for unstructured perturbations; only the structured form, where an exact
 # dependency is a block of exact zeros, stays at round-off.
 #
@@ -402,3 +571,31 @@ plt.show()
 # box. The $\varepsilon$-limit of (89) with the notes' $C_i = \varepsilon^{m-i}I$ is a damped last task, not the hierarchy (E22);
 # with $C_i = \varepsilon^{m-i+1}I$ it is the hierarchy, at order 1 (E23), and computing it needs more care than the normal
 # equations (E24).
+
+# %% [markdown]
+# ## Exercises
+#
+# Each exercise is checked by `qpcontrol.teaching.checkers.check`, which computes the truth with its own code (test data
+# from a fixed seed). Replace `None` by your answer and run the cell; `None` prints what is asked.
+#
+# **Exercise 7.1 (derive and check).** Write `weighted_pinv(J, W)`, the $W$-weighted Moore–Penrose inverse of E19 (it must work for a
+# rank-deficient $J$). Does numpy's `pinv` pass?
+
+# %%
+from qpcontrol.teaching.checkers import check
+
+check("7.1", None)
+
+# %% [markdown]
+# **Exercise 7.2 (change this and predict).** Keep the notes' task exponents $p_i = m - i$ and scale the regulariser, $W_\varepsilon = \varepsilon^{p_W}W$.
+# What is the smallest integer $p_W$ for which $\dot q_\varepsilon$ converges to (93)–(94) at order 1? (Try the second slider.)
+
+# %%
+check("7.2", None)
+
+# %% [markdown]
+# **Exercise 7.3 (change this and predict).** Without conflicting tasks (the stacked Jacobian of full row rank), do equal exponents
+# $C_i = \varepsilon I$ converge to (93)–(94)? Answer `True` or `False` (E22).
+
+# %%
+check("7.3", None)
