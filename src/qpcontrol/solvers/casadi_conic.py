@@ -20,6 +20,7 @@ same on every problem.
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -31,8 +32,9 @@ from ..tolerances import SOLVER_EPS
 from .base import RawResult
 from .silence import captured_output
 
-#: plugins that print from C whatever their options say (qpOASES' banner, HiGHS' banner).
-_NOISY = {"qpoases", "highs", "osqp"}
+#: plugins that print whatever their options say: qpOASES' licence banner, on each new memory (``casadi.conic``
+#: and ``Function.buffer()``), never in a solve (solvers/silence.py)
+_NOISY = {"qpoases"}
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
 
@@ -60,14 +62,10 @@ def dm(M: sp.spmatrix) -> Any:
     return ca.DM(sparsity, M.data.tolist())
 
 
-def call(solver: Any, args: dict[str, Any], quiet: bool = False) -> tuple[Any, float]:
+def call(solver: Any, args: dict[str, Any]) -> tuple[Any, float]:
     """Run a casadi solver; a runtime error comes back as its message (the caller reports it as a failure)."""
     try:
-        if quiet:
-            with captured_output():
-                res = solver(**args)
-        else:
-            res = solver(**args)
+        res = solver(**args)
     except RuntimeError as exc:
         res = str(exc)
     return res, time.perf_counter()
@@ -213,7 +211,7 @@ class _Bound:
         self._views = ([(i, memoryview(a)) for i, a in enumerate(self.args.values())],  # type: ignore[arg-type]
                        [(i, memoryview(a)) for i, a in enumerate(self.outs.values())])  # type: ignore[arg-type]
 
-    def __call__(self, values: dict[str, np.ndarray], quiet: bool) -> tuple[str | None, float]:
+    def __call__(self, values: dict[str, np.ndarray]) -> tuple[str | None, float]:
         for name, v in values.items():
             np.copyto(self.args[name], v)
         # bound before every run: the conic plugins clear the output pointers of a buffer after one run
@@ -224,11 +222,7 @@ class _Bound:
         for i, view in outs:
             self.fb.set_res(i, view)
         try:
-            if quiet:
-                with captured_output():
-                    self.run()
-            else:
-                self.run()
+            self.run()
         except RuntimeError as exc:
             return str(exc), time.perf_counter()
         return None, time.perf_counter()
@@ -267,11 +261,7 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
              and _same_pattern(C, kept["C_pattern"]))
     if not reuse:
         try:
-            if plugin in _NOISY:
-                with captured_output():
-                    solver = ca.conic("qp", plugin, {"h": _sparsity(P), "a": _sparsity(C)}, opts)
-                    bound = _Bound(solver, prog.n, C.shape[0], P.nnz, C.nnz)
-            else:
+            with captured_output() if plugin in _NOISY else nullcontext():
                 solver = ca.conic("qp", plugin, {"h": _sparsity(P), "a": _sparsity(C)}, opts)
                 bound = _Bound(solver, prog.n, C.shape[0], P.nnz, C.nnz)
         except RuntimeError as exc:
@@ -289,7 +279,7 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     else:
         values.update(x0=np.zeros(prog.n), lam_x0=np.zeros(prog.n), lam_a0=np.zeros(m_rows))
     t1 = time.perf_counter()
-    error, t2 = bound(values, plugin in _NOISY)
+    error, t2 = bound(values)
     if error is not None:
         return failure(error, t0, t1, t2)
     stats = bound.stats()

@@ -153,11 +153,18 @@ def _finish(m: Any, prog: QuadraticProgram, res: Any, cols: np.ndarray, tight: f
                 return res, iters, cert
     m.update_settings(polishing=False, **{k: settings[k] for k in ("eps_abs", "eps_rel") if k in settings})
     try:
-        with captured_output():
-            res = m.solve(raise_error=False)
+        res = m.solve(raise_error=False)  # no polish: silent
     finally:  # back to the settings of the session's key
         m.update_settings(eps_abs=STAGE_EPS, eps_rel=STAGE_EPS, polishing=True)
     return res, iters + int(res.info.iter), None
+
+
+def _solve(m: Any, polishing: bool) -> Any:
+    """``m.solve()``; with polishing on, OSQP may print "Polishing not needed ..." whatever ``verbose`` says."""
+    if not polishing:
+        return m.solve(raise_error=False)
+    with captured_output():
+        return m.solve(raise_error=False)
 
 
 def _point(prog: QuadraticProgram, res: Any, cols: np.ndarray) -> tuple[Any, Any, Any]:
@@ -200,7 +207,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
         form = _Form(prog)
         cols = form.cols
         m = osqp.OSQP()
-        with captured_output() as said:
+        with captured_output() as said:  # OSQP prints its reasons for refusing settings, whatever `verbose` says
             try:
                 m.setup(form.Pu, prog.q, form.A, np.concatenate([prog.l, prog.lb[cols]]),
                         np.concatenate([prog.u, prog.ub[cols]]), **settings)
@@ -211,8 +218,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
             why = " ".join(said[0].split()) if said and said[0].strip() else str(err)
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
     t1 = time.perf_counter()
-    with captured_output():  # OSQP prints from C on some solves ("Polishing not needed ...")
-        res = m.solve(raise_error=False)  # failures become statuses, never exceptions
+    res = _solve(m, bool(settings.get("polishing")))  # failures become statuses, never exceptions
     iters, cert = int(res.info.iter), None
     if tight is not None:
         res, iters, cert = _finish(m, prog, res, cols, tight, asked)

@@ -20,12 +20,9 @@ from ..exceptions import InputError
 from ..program import QuadraticProgram
 from .base import RawResult
 from .dense import DenseForm, dense_form
-from .silence import captured_output
 
 #: backends that take dense matrices only (we densify ourselves, so no conversion warning leaks).
 DENSE_ONLY = {"quadprog", "daqp", "qpoases", "cvxopt"}
-#: backends that print from C whatever their settings say.
-_NOISY = {"highs"}
 #: words in a backend's status that mean its iteration limit stopped it.
 _LIMIT_WORDS = ("max_iter", "maxiter", "maxiterations", "max iter", "iteration limit", "reached max_iters")
 
@@ -111,9 +108,8 @@ def _check_settings(name: str, settings: dict[str, Any]) -> None:
     elif name == "highs":
         import highspy
 
-        with captured_output():  # the constructor prints HiGHS' banner
-            h = highspy.Highs()
-            unknown = sorted(k for k in settings if h.getOptionValue(k)[0] != highspy.HighsStatus.kOk)
+        h = highspy.Highs()  # silent: HiGHS prints its banner only on a run with output_flag on
+        unknown = sorted(k for k in settings if h.getOptionValue(k)[0] != highspy.HighsStatus.kOk)
         if unknown:
             raise InputError(f"unknown HiGHS option(s) {unknown}; see HiGHS' option list (e.g. 'time_limit', "
                              "'primal_feasibility_tolerance', 'qp_iteration_limit')")
@@ -133,9 +129,6 @@ def _version(name: str) -> str:
 def _run(name: str, problem: Any, initvals: Any, settings: dict[str, Any]) -> Any:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if name in _NOISY:
-            with captured_output():
-                return qpsolvers_solve(problem, name, initvals, settings)
         return qpsolvers_solve(problem, name, initvals, settings)
 
 
