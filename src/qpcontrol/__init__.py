@@ -48,6 +48,7 @@ if TYPE_CHECKING:
     from .laws.osc import build_operational_space_qp, operational_space, operational_space_parameters
     from .models import Panda, PlanarArm
     from .laws.lqg import LQLimits, MPCResult, mpc
+    from .laws.lqg import KernelBuild, build_riccati_kernel
 
 __version__ = "0.1.0"
 
@@ -60,7 +61,7 @@ __all__ = [
     # errors
     "QPControlError", "InputError", "DimensionError", "UsageError", "NonConvexError", "ProblemFileError",
     "SolverNotAvailable", "SolverCapabilityError", "SolveError", "InfeasibleProblem", "UnboundedProblem",
-    "SolverFailed", "CompiledKernelWarning",
+    "SolverFailed", "CompiledKernelWarning", "KernelBuild", "build_riccati_kernel",
     # section 1
     "Gaussian", "CanonicalGaussian",
     # section 2: LQG, message passing, processes, task costs

@@ -1,35 +1,36 @@
-"""The compiled kernel is built once per session before the LQG tests, waiting as long as the build takes.
+"""The LQG tests run on a kernel cache of their own, never the developer's.
 
-Tests call ``riccati`` on its default backend; a cold cache on a loaded machine must not turn the first of
-them into a fallback (a CompiledKernelWarning, an error under ``filterwarnings = error``) by accident.
+``QPCONTROL_CACHE`` points at a session temporary directory, and the generic compiled kernel is built there
+once, explicitly (``build_riccati_kernel``), so that the default ``riccati(p)`` of these tests answers through
+the compiled kernel whatever the developer's own cache holds.  Tests of the build and cache rules point
+``QPCONTROL_CACHE`` at their own ``tmp_path`` and start from an empty process state (``fresh_kernels``).
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from qpcontrol import LQProblem
-from qpcontrol.laws.lqg._compiled import compiler
-from qpcontrol.laws.lqg.riccati import riccati
+from qpcontrol.laws.lqg import _compiled
+from qpcontrol.laws.lqg._compiled import build_riccati_kernel, compiler
 
 
 @pytest.fixture(scope="session", autouse=True)
-def compiled_kernel_built():
-    if compiler() is None:
-        return
+def session_kernel_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("QPCONTROL_BUILD_WAIT", "600")
-        riccati(LQProblem(np.eye(1), np.zeros(1), np.ones((1, 1)), np.eye(1), np.zeros(1), np.eye(1), T=1),
-                backend="compiled")
+        mp.setenv("QPCONTROL_CACHE", str(tmp_path_factory.mktemp("qpcontrol-cache")))
+        for memo in (_compiled._CHOSEN, _compiled._LIBS, _compiled._FAILED, _compiled._WARNED):
+            memo.clear()
+        if compiler() is not None:
+            build_riccati_kernel()
+        yield
 
 
-def pytest_collection_modifyitems(config, items):
-    """Without a C compiler every default call answers through numpy with a CompiledKernelWarning, by design;
-    here that is expected, so it is not an error (the fallback tests still assert it with pytest.warns)."""
-    if compiler() is not None:
-        return
-    mark = pytest.mark.filterwarnings("ignore::qpcontrol.CompiledKernelWarning")
-    for item in items:
-        if "laws/lqg" in str(item.fspath).replace("\\", "/"):
-            item.add_marker(mark)
+@pytest.fixture
+def fresh_kernels(monkeypatch, tmp_path):
+    """An empty cache in ``tmp_path / "cache"`` and no kernel loaded or chosen in this process."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("QPCONTROL_CACHE", str(cache))
+    for name in ("_CHOSEN", "_LIBS", "_FAILED"):
+        monkeypatch.setattr(_compiled, name, {})
+    monkeypatch.setattr(_compiled, "_WARNED", set())
+    return cache

@@ -7,7 +7,7 @@ special-case processes), ``task_costs`` and ``iterated`` (task-space costs and t
 linearisation).
 """
 
-from ._compiled import CompiledKernelWarning
+from ._compiled import CompiledKernelWarning, KernelBuild, build_riccati_kernel
 from .dare import DareResult, dare
 from .iterated import TaskSolution, solve_kinematic_tasks
 from .messages import (
@@ -28,5 +28,5 @@ __all__ = [
     "ForwardMessages", "BackwardMessages", "StatePosterior", "ProcessModel", "kinematic_process",
     "pseudo_dynamic_process", "dynamic_process", "riccati_structured", "KinematicTask", "DynamicTask",
     "kinematic_task_costs", "dynamic_task_costs", "task_cost", "solve_kinematic_tasks", "TaskSolution",
-    "CompiledKernelWarning", "LQLimits", "mpc", "MPCResult",
+    "CompiledKernelWarning", "KernelBuild", "build_riccati_kernel", "LQLimits", "mpc", "MPCResult",
 ]

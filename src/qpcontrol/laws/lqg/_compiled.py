@@ -1,33 +1,41 @@
-r"""The compiled Riccati path: one C kernel for every size, built once per machine, never waited on for long.
+r"""The compiled Riccati path: one C kernel, built only when asked, loaded only from the user's own cache.
 
 ``riccati_kernel.c`` (package data beside this module) holds the backward pass
 of :func:`qpcontrol.laws.lqg.riccati` over the whole horizon and the
-closed-loop rollout, for any ``n, m`` given at run time: a register-tiled
-product kernel over zero-padded work arrays, a Cholesky factorisation of the
-``m x m`` matrix :math:`S_t` and its triangular solves (see the file's
-header).  Its size does not depend on the problem, so it is compiled once per
-machine (about a second) with the system C compiler, into a cache directory,
-under a key made of the kernel source, the compiler's path and
-binary (its identity stands for its version) and flags and a hash of the
-CPU's instruction-set features (:func:`kernel_key`):
-code built with ``-march=native`` is never loaded on a CPU that may not run
-it.  Where the features are unknown the kernel is built without
-``-march=native``.
+closed-loop rollout (see the file's header).  One source serves every size:
+built as is, it takes ``n, m`` at run time (the *generic* kernel).
 
-A call never waits on the compiler for longer than :func:`build_wait`
-seconds (``$QPCONTROL_BUILD_WAIT``, default :data:`BUILD_WAIT`): past it the
-caller gets :class:`~qpcontrol.exceptions.SolverNotAvailable` (and
-:func:`qpcontrol.laws.lqg.riccati` the numpy path, with a
-:class:`CompiledKernelWarning`), while the build finishes in a background
-thread and later calls load it.  Without a compiler, or when the build or the
-load fails, the same fallback applies.
+**Building is an explicit step.**  :func:`build_riccati_kernel` runs the
+system C compiler (:func:`qpcontrol._cc.compiler`) in the calling thread and
+returns a :class:`KernelBuild` (path, seconds, sizes); ``riccati(p,
+backend="compiled")`` does the same for the kernel it needs when it is not
+built yet, since the caller asked for compiled code.  Nothing else starts a
+compiler: the default ``riccati(p)`` (``backend="auto"``) uses a kernel that is
+already in the cache and otherwise the numpy path, saying which at debug level
+on ``logging.getLogger("qpcontrol")``.  No thread, no atexit hook, no file
+outside the cache; a build holds a process-local lock that a forked child
+replaces (``os.register_at_fork``), so a child never waits on its parent's
+build.
+
+**The cache** is the per-user directory of :mod:`qpcontrol._cache`
+(``checked_dir("riccati")``): created ``0700``, and before anything is loaded
+the directory chain and the file are checked (owned by the user, not a link,
+not writable by group or others).  A directory or file that fails the check is
+refused with an :class:`~qpcontrol._cache.UnsafeCacheWarning` and nothing from
+it is loaded (the numpy path answers; ``backend="compiled"`` raises
+:class:`~qpcontrol.exceptions.SolverNotAvailable` with the reason).  A build
+is compiled to a temporary name in that directory, made ``0700`` and renamed
+into place.  The file name is a key of the kernel source, the compiler's
+path and binary (its identity stands for its version), the flags, the CPU's
+instruction-set features and the sizes (:func:`kernel_key`): code built with
+``-march=native`` is never loaded on a CPU that may not run it; where the
+features are unknown the kernel is built without ``-march=native``.
 
 Why a hand-written kernel and not generated code: the previous route (the step
 unrolled by CasADi code generation, size about ``n^3``) took 0.36 s to build at
 ``n = 3``, 107 s at ``n = 20`` and over 15 minutes at ``n = 30``; this kernel
-builds in 0.6-1.1 s for every size and, with the rollout, runs at 0.02-0.05 of
-the straightforward numpy recursion at ``n = 12`` and 0.28-0.38 at ``n = 40``
-(``benchmarks/bench_lqg.py``, ``docs/benchmarks.md``).
+builds in about a second at every size (``benchmarks/bench_lqg.py``,
+``docs/benchmarks.md``).
 """
 
 from __future__ import annotations
@@ -35,30 +43,36 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import logging
 import os
 import platform
-import shutil
 import subprocess
-import tempfile
 import threading
 import time
+import warnings
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from ..._cache import UnsafeCache, checked_dir, checked_file
 from ..._cc import compiler
 from ...exceptions import InputError, SolverFailed, SolverNotAvailable
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
-__all__ = ["compiled_available", "riccati_compiled", "riccati_rollout_compiled", "rollout_compiled",
-           "CompiledKernelWarning", "compiler", "cpu_features", "kernel_key", "cache_dir", "build_wait",
-           "kernel_status", "BUILD_WAIT"]
+__all__ = ["KernelBuild", "build_riccati_kernel", "cached_kernel", "compiled_kernel", "compiled_available", "compiler",
+           "cpu_features", "kernel_key", "kernel_status", "riccati_compiled", "rollout_compiled",
+           "riccati_rollout_compiled", "CompiledKernelWarning"]
+
+_LOG = logging.getLogger("qpcontrol")
 
 #: the kernel source, package data beside this module
 KERNEL_FILE = "riccati_kernel.c"
-#: seconds a call waits for a build in progress before the numpy path answers (``$QPCONTROL_BUILD_WAIT``)
-BUILD_WAIT = 5.0
+#: the cache sub-directory of the kernels
+CACHE_SUB = "riccati"
+#: seconds a compiler run may take before it is stopped (a build takes about one)
+BUILD_TIMEOUT = 120.0
 #: ``-O3 -march=native`` plus the value-safe part of fast-math: no errno, no signed zeros, no traps.
 #: Not -ffast-math: it would reorder sums and, through crtfastmath, switch the whole process to
 #: flush-to-zero when the library is loaded; not -ffinite-math-only: a failed stage must stay visible.
@@ -70,14 +84,53 @@ _FLAGS_X86 = ("-mprefer-vector-width=512",)
 #: unknown CPU features: baseline instruction set, two-lane vectors (SSE2, NEON), 4 x 8 tiles
 _FLAGS_PORTABLE = ("-O2", "-DQPC_TR=4", "-DQPC_VL=2", "-fno-math-errno", "-fno-signed-zeros", "-fno-trapping-math")
 
-_LOCK = threading.Lock()
-_LIBS: dict[str, ctypes.CDLL] = {}  # loaded kernels by path
-_FAILED: dict[str, str] = {}  # builds or loads that failed in this process, by path: the reason
-_BUILDS: dict[str, _Build] = {}  # builds started by this process, by path
+_LIBS: dict[str, ctypes.CDLL] = {}  # loaded kernels by path (dict operations are atomic under the GIL)
+_FAILED: dict[str, str] = {}  # files that failed to load in this process, by path: the reason (not retried)
+_WARNED: set[str] = set()  # load failures already reported by a warning, by path
+_CHOSEN: dict[tuple[int, int], ctypes.CDLL] = {}  # the kernel used for (n, m) in this process, once loaded
+_BUILD_LOCK = threading.Lock()  # one build at a time in this process
+
+
+def _new_build_lock() -> None:
+    """In a forked child: a fresh lock (a parent's thread may have held it while forking; it is not here)."""
+    global _BUILD_LOCK
+    _BUILD_LOCK = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_new_build_lock)
 
 
 class CompiledKernelWarning(RuntimeWarning):
-    """The compiled Riccati kernel could not be found, built in time or loaded: the numpy path answered."""
+    """A kernel in the cache passed the checks but could not be loaded: the numpy path answered."""
+
+
+@dataclass(frozen=True)
+class KernelBuild:
+    """The result of :func:`build_riccati_kernel`.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The shared library in the user's cache.
+    seconds : float
+        Wall time of the compiler run; ``0.0`` where a kernel already in the cache was reused.
+    sizes : tuple of int or None
+        ``(n, m)`` the kernel is specialised to, ``None`` for the generic kernel (any size).
+    reused : bool
+        True if the cache already held the kernel (nothing was compiled).
+    compiler : str
+        The compiler used (or that would have been used).
+    flags : tuple of str
+        Its flags.
+    """
+
+    path: Path
+    seconds: float
+    sizes: tuple[int, int] | None
+    reused: bool
+    compiler: str
+    flags: tuple[str, ...]
 
 
 def compiled_available() -> bool:
@@ -85,31 +138,11 @@ def compiled_available() -> bool:
     return compiler() is not None
 
 
-def build_wait() -> float:
-    """Seconds a call waits for the kernel's build: ``$QPCONTROL_BUILD_WAIT`` or :data:`BUILD_WAIT`.
-
-    Raises
-    ------
-    InputError
-        If ``$QPCONTROL_BUILD_WAIT`` is not a number >= 0.
-    """
-    raw = os.environ.get("QPCONTROL_BUILD_WAIT")
-    if raw is None or raw == "":
-        return BUILD_WAIT
-    try:
-        value = float(raw)
-    except ValueError:
-        value = float("nan")
-    if not value >= 0:
-        raise InputError(f"$QPCONTROL_BUILD_WAIT must be a number of seconds >= 0; got {raw!r}")
-    return value
-
-
 @functools.lru_cache(maxsize=16)
 def _compiler_id(cc: str) -> str:
     """The compiler binary's identity (resolved path, size, modification time): a new version is a new binary.
 
-    Not ``cc --version``: asking the compiler would make a call wait on it.
+    Not ``cc --version``: finding a kernel in the cache must not run the compiler.
     """
     real = os.path.realpath(cc)
     try:
@@ -138,11 +171,13 @@ def cpu_features() -> str | None:
     return None
 
 
-def _flags(features: str | None) -> tuple[str, ...]:
+def _flags(features: str | None, sizes: tuple[int, int] | None) -> tuple[str, ...]:
     if features is None:
-        return _FLAGS_PORTABLE
-    x86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
-    return _FLAGS_NATIVE + (_FLAGS_X86 if x86 else ())
+        base = _FLAGS_PORTABLE
+    else:
+        x86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+        base = _FLAGS_NATIVE + (_FLAGS_X86 if x86 else ())
+    return base if sizes is None else base + (f"-DQPC_N={sizes[0]}", f"-DQPC_M={sizes[1]}")
 
 
 @functools.lru_cache(maxsize=1)
@@ -150,119 +185,213 @@ def _source() -> str:
     return resources.files(__package__).joinpath(KERNEL_FILE).read_text()
 
 
-def kernel_key(cc: str) -> str:
-    """The cache key of the kernel: its source, the compiler (path and binary), its flags, the CPU's features."""
-    return _kernel_key(cc, cpu_features())
+def kernel_key(cc: str, sizes: tuple[int, int] | None = None) -> str:
+    """The cache key of a kernel: its source, the compiler (path and binary), flags, CPU features and sizes."""
+    return _kernel_key(cc, cpu_features(), sizes)
 
 
-@functools.lru_cache(maxsize=16)
-def _kernel_key(cc: str, features: str | None) -> str:
-    parts = [_source(), cc, _compiler_id(cc), " ".join(_flags(features)), features or "portable", platform.machine()]
+@functools.lru_cache(maxsize=64)
+def _kernel_key(cc: str, features: str | None, sizes: tuple[int, int] | None) -> str:
+    parts = [_source(), cc, _compiler_id(cc), " ".join(_flags(features, sizes)), features or "portable",
+             platform.machine(), "generic" if sizes is None else f"{sizes[0]}x{sizes[1]}"]
     return hashlib.sha1("\0".join(parts).encode()).hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    """``$QPCONTROL_CACHE``, or ``qpcontrol-cache-<uid>`` in the system's temporary directory."""
-    base = os.environ.get("QPCONTROL_CACHE") or os.path.join(tempfile.gettempdir(), f"qpcontrol-cache-{os.getuid()}")
-    return Path(base)
+def _file_name(cc: str, sizes: tuple[int, int] | None) -> str:
+    tag = "generic" if sizes is None else f"n{sizes[0]}_m{sizes[1]}"
+    return f"riccati_kernel_{tag}_{kernel_key(cc, sizes)}.so"
 
 
-class _Build:
-    """One compiler run in the background: it writes a temporary file, renamed into place when it succeeds."""
-
-    def __init__(self, cc: str, so: Path):
-        self.so, self.cc, self.started, self.error = so, cc, time.monotonic(), ""
-        self.done = threading.Event()
-        so.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix="build-", dir=so.parent))
-        src = self.tmp / KERNEL_FILE
-        src.write_text(_source())
-        cmd = [cc, *_flags(cpu_features()), "-shared", "-fPIC", str(src), "-o", str(self.tmp / so.name), "-lm"]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        threading.Thread(target=self._finish, name=f"qpcontrol-build-{so.name}", daemon=True).start()
-
-    def _finish(self) -> None:
-        try:
-            _, err = self.proc.communicate()
-            if self.proc.returncode == 0:
-                os.replace(self.tmp / self.so.name, self.so)  # atomic: no reader sees a partial file
-            else:
-                self.error = f"compiling the Riccati kernel with {self.cc} failed: {err.strip()[:500]}"
-        except OSError as exc:
-            self.error = f"installing the built Riccati kernel at {self.so} failed: {exc}"
-        finally:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            self.done.set()
+def _check_sizes(n: int | None, m: int | None) -> tuple[int, int] | None:
+    if n is None and m is None:
+        return None
+    for name, v in (("n", n), ("m", m)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"build_riccati_kernel: `{name}` must be a positive integer (or both None for the "
+                             f"generic kernel); got {v!r}")
+    return int(n), int(m)  # type: ignore[arg-type]
 
 
-def kernel_status() -> str:
-    """``"loaded"``, ``"built"`` (in the cache, not loaded yet), ``"building"``, ``"failed"`` or ``"absent"``."""
+def _load(path: Path) -> ctypes.CDLL:
+    """Load a checked kernel file (remembered); a failure is remembered too and raised as SolverNotAvailable."""
+    key = str(path)
+    lib = _LIBS.get(key)
+    if lib is not None:
+        return lib
+    if key in _FAILED:
+        raise SolverNotAvailable(_FAILED[key])
+    try:
+        lib = ctypes.CDLL(key)
+        lib.riccati_horizon.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 12
+        lib.riccati_horizon.restype = ctypes.c_int
+        lib.rollout.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 10
+        lib.rollout.restype = ctypes.c_double
+    except (OSError, AttributeError) as exc:
+        _FAILED[key] = f"the compiled Riccati kernel {path} could not be loaded: {exc}"
+        raise SolverNotAvailable(_FAILED[key]) from None
+    _LIBS[key] = lib
+    _LOG.debug("riccati: loaded the compiled kernel %s", path)
+    return lib
+
+
+def _cached_path(cc: str, sizes: tuple[int, int] | None) -> Path | None:
+    """The checked kernel file of ``sizes`` in the cache, or ``None`` (missing, or refused with a warning)."""
+    d = checked_dir(CACHE_SUB, create=False)
+    if d is None:
+        return None
+    path = d / _file_name(cc, sizes)
+    if str(path) in _LIBS:
+        return path
+    return path if checked_file(path) else None
+
+
+def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
+    """The kernel the default path uses for sizes ``(n, m)``: the specialised one if it is in the cache, else
+    the generic one if it is, else ``None``.  Nothing is built; a refused directory or file warns
+    (:class:`~qpcontrol._cache.UnsafeCacheWarning`), a kernel that fails to load warns once
+    (:class:`CompiledKernelWarning`); both give ``None``.
+    """
+    lib = _CHOSEN.get((n, m))
+    if lib is not None:
+        return lib
     cc = compiler()
     if cc is None:
-        return "absent"
-    so = str(cache_dir() / f"riccati_kernel_{kernel_key(cc)}.so")
-    with _LOCK:
-        if so in _LIBS:
-            return "loaded"
-        if so in _FAILED:
-            return "failed"
-        build = _BUILDS.get(so)
-        if build is not None and not build.done.is_set():
-            return "building"
-    return "built" if os.path.exists(so) else "absent"
+        _LOG.debug("riccati: no C compiler, so no compiled kernel; the numpy path answers")
+        return None
+    for sizes in ((n, m), None):
+        path = _cached_path(cc, sizes)
+        if path is None:
+            continue
+        try:
+            lib = _CHOSEN[(n, m)] = _load(path)
+            _LOG.debug("riccati: n=%d, m=%d answer through the compiled kernel %s", n, m, path)
+            return lib
+        except SolverNotAvailable as exc:
+            if not _warned(path):
+                warnings.warn(f"{exc}; the numpy path answers (build_riccati_kernel() replaces it)",
+                              CompiledKernelWarning, stacklevel=4)
+    _LOG.debug("riccati: no compiled kernel for n=%d, m=%d in the cache; the numpy path answers "
+               "(qpcontrol.build_riccati_kernel builds one)", n, m)
+    return None
 
 
-def _library() -> ctypes.CDLL:
-    """The loaded kernel, building it first if needed (waiting at most :func:`build_wait` seconds).
+def _warned(path: Path) -> bool:
+    """True if the load failure of ``path`` was already reported in this process (else mark it reported)."""
+    key = str(path)
+    if key in _WARNED:
+        return True
+    _WARNED.add(key)
+    return False
 
-    A build or load that failed is remembered for the life of the process (not retried at every call).
+
+def build_riccati_kernel(n: int | None = None, m: int | None = None) -> KernelBuild:
+    """Build the compiled Riccati kernel into the user's cache, in the calling thread, and load it.
+
+    Parameters
+    ----------
+    n, m : int, optional
+        Sizes to specialise the kernel to (state and input dimensions as compile-time constants); both
+        omitted: the generic kernel, for every size.
+
+    Returns
+    -------
+    KernelBuild
+        Where it is, how long the compiler ran (``0.0`` and ``reused=True`` where the cache held it already).
 
     Raises
     ------
     SolverNotAvailable
-        If no compiler is found, the build fails or is still running past the bound, or the library does
-        not load; the message says which.
+        If no compiler is found, the cache directory is refused (owner, mode, link) or cannot be created,
+        the compiler fails or runs longer than :data:`BUILD_TIMEOUT`, or the built library does not load;
+        the message says which.
+    InputError
+        If ``n`` or ``m`` is not a positive integer, or only one of them is given.
     """
+    sizes = _check_sizes(n, m)
+    lib_path, seconds, reused, cc = _ensure(sizes)
+    if sizes is not None:
+        _CHOSEN[sizes] = _LIBS[str(lib_path)]  # from now on the default path of these sizes runs it
+    return KernelBuild(lib_path, seconds, sizes, reused, cc, _flags(cpu_features(), sizes))
+
+
+def _ensure(sizes: tuple[int, int] | None) -> tuple[Path, float, bool, str]:
+    """The kernel of ``sizes`` loaded, built first if the cache does not hold a loadable one."""
     cc = compiler()
     if cc is None:
         raise SolverNotAvailable("no C compiler found ($QPCONTROL_CC, $CC, cc, gcc) for the compiled Riccati kernel")
-    so = cache_dir() / f"riccati_kernel_{kernel_key(cc)}.so"
-    key = str(so)
-    with _LOCK:
-        if key in _LIBS:
-            return _LIBS[key]
-        if key in _FAILED:
-            raise SolverNotAvailable(_FAILED[key])
-        build = _BUILDS.get(key)
-        if build is None and not so.exists():
-            try:
-                build = _BUILDS[key] = _Build(cc, so)
-            except OSError as exc:  # an unwritable cache directory, a compiler that cannot be executed
-                _FAILED[key] = f"could not start building the Riccati kernel in {so.parent} with {cc}: {exc}"
-                raise SolverNotAvailable(_FAILED[key]) from None
-    if build is not None:
-        wait = build_wait()
-        if not build.done.wait(max(0.0, build.started + wait - time.monotonic())):
-            raise SolverNotAvailable(f"the compiled Riccati kernel is still being built (more than {wait:g} s; "
-                                     "$QPCONTROL_BUILD_WAIT); it finishes in the background")
-        if build.error:
-            with _LOCK:
-                _FAILED[key] = build.error
-            raise SolverNotAvailable(build.error)
-    with _LOCK:
-        if key in _LIBS:
-            return _LIBS[key]
+    try:
+        d = checked_dir(CACHE_SUB, warn=False)
+    except UnsafeCache as exc:
+        raise SolverNotAvailable(f"the compiled Riccati kernel is not built or loaded: {exc}") from None
+    if d is None:
+        raise SolverNotAvailable("the cache directory for the compiled Riccati kernel cannot be created "
+                                 "($QPCONTROL_CACHE, $XDG_CACHE_HOME, ~/.cache)")
+    path = d / _file_name(cc, sizes)
+    with _BUILD_LOCK:
+        if str(path) in _LIBS:
+            return path, 0.0, True, cc
         try:
-            lib = ctypes.CDLL(key)
-            lib.riccati_horizon.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 12
-            lib.riccati_horizon.restype = ctypes.c_int
-            lib.rollout.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 10
-            lib.rollout.restype = ctypes.c_double
-        except (OSError, AttributeError) as exc:
-            _FAILED[key] = f"the compiled Riccati kernel {so} could not be loaded: {exc}"
-            raise SolverNotAvailable(_FAILED[key]) from None
-        _LIBS[key] = lib
-        return lib
+            usable = checked_file(path, warn=False)
+        except UnsafeCache as exc:
+            _LOG.debug("riccati: replacing a refused kernel file: %s", exc)
+            usable = False
+        if usable:
+            try:
+                _load(path)
+                return path, 0.0, True, cc
+            except SolverNotAvailable as exc:
+                _LOG.debug("riccati: rebuilding a kernel that does not load: %s", exc)
+        seconds = _compile(cc, _flags(cpu_features(), sizes), path)
+        _FAILED.pop(str(path), None)
+        _WARNED.discard(str(path))
+        _load(path)
+        return path, seconds, False, cc
+
+
+def _compile(cc: str, flags: tuple[str, ...], dest: Path) -> float:
+    """Compile the kernel source (on the compiler's stdin) to a temporary name beside ``dest``, renamed there."""
+    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(tmp), "-x", "c", "-", "-lm"]
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run(cmd, input=_source(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             timeout=BUILD_TIMEOUT, check=False)
+        if out.returncode != 0:
+            raise SolverNotAvailable(f"compiling the Riccati kernel with {cc} failed: {out.stderr.strip()[:500]}")
+        os.chmod(tmp, 0o700)  # whatever the umask: the cache's files are the user's alone
+        os.replace(tmp, dest)
+    except subprocess.TimeoutExpired:
+        raise SolverNotAvailable(f"compiling the Riccati kernel with {cc} took more than {BUILD_TIMEOUT:g} s; "
+                                 "stopped") from None
+    except OSError as exc:
+        raise SolverNotAvailable(f"building the Riccati kernel into {dest.parent} with {cc} failed: {exc}") from None
+    finally:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+    seconds = time.perf_counter() - t0
+    _LOG.debug("riccati: built the compiled kernel %s in %.2f s", dest, seconds)
+    return seconds
+
+
+def kernel_status(n: int | None = None, m: int | None = None) -> str:
+    """The kernel of sizes ``(n, m)`` (generic if omitted): ``"loaded"``, ``"built"`` (in the checked cache, not
+    loaded yet), ``"failed"`` (did not load in this process), ``"absent"`` or ``"no compiler"``.  Builds nothing.
+    """
+    sizes = _check_sizes(n, m)
+    cc = compiler()
+    if cc is None:
+        return "no compiler"
+    d = checked_dir(CACHE_SUB, create=False)
+    if d is None:
+        return "absent"
+    path = d / _file_name(cc, sizes)
+    if str(path) in _LIBS:
+        return "loaded"
+    if str(path) in _FAILED:
+        return "failed"
+    return "built" if checked_file(path) else "absent"
 
 
 def _ptr(a: np.ndarray) -> int:
@@ -284,26 +413,64 @@ def _backward(p: LQProblem, lib: ctypes.CDLL) -> RiccatiResult:
     return RiccatiResult(V, v, c, K, k)
 
 
-def riccati_compiled(problem: LQProblem) -> RiccatiResult:
-    """The backward recursion through the compiled kernel (the numpy path's result to round-off).
+def specialise(n: int, m: int) -> bool:
+    """Whether ``backend="compiled"`` builds a kernel specialised to ``(n, m)`` (else it uses the generic one)."""
+    return False
+
+
+def _present(cc: str, sizes: tuple[int, int] | None) -> bool:
+    """True if the checked cache holds the kernel of ``sizes`` (quietly: a refusal is reported by the build)."""
+    try:
+        d = checked_dir(CACHE_SUB, create=False, warn=False)
+        return d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
+    except UnsafeCache:
+        return False
+
+
+def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
+    """The kernel ``backend="compiled"`` runs for sizes ``(n, m)``, built now (in this thread) if needed.
+
+    A specialised kernel where :func:`specialise` says so or where one is in the cache already, else the
+    generic kernel.
 
     Raises
     ------
     SolverNotAvailable
-        If no compiler is found, or the kernel cannot be built (in time) or loaded.
+        As :func:`build_riccati_kernel`.
+    """
+    lib = _CHOSEN.get((n, m))
+    if lib is not None:
+        return lib
+    cc = compiler()
+    sizes = (n, m) if cc is not None and (specialise(n, m) or _present(cc, (n, m))) else None
+    lib = _LIBS[str(_ensure(sizes)[0])]
+    _CHOSEN[(n, m)] = lib
+    return lib
+
+
+def riccati_compiled(problem: LQProblem, lib: ctypes.CDLL | None = None) -> RiccatiResult:
+    """The backward recursion through the compiled kernel (the numpy path's result to round-off).
+
+    ``lib`` is a loaded kernel (from :func:`cached_kernel`); without it the kernel is built if needed.
+
+    Raises
+    ------
+    SolverNotAvailable
+        If no compiler is found, the cache is refused, or the kernel cannot be built or loaded.
     SolverFailed
         If the recursion overflows; the message names the stage.
     NonConvexError
         If some :math:`S_t` is not positive definite.
     """
-    return _backward(problem, _library())
+    return _backward(problem, compiled_kernel(problem.n, problem.m) if lib is None else lib)
 
 
 def rollout_compiled(problem: LQProblem, x0: np.ndarray, policy: RiccatiResult,
-                     drift: np.ndarray | None = None) -> Rollout:
+                     drift: np.ndarray | None = None, lib: ctypes.CDLL | None = None) -> Rollout:
     """The closed loop ``u_t = -K_t x_t + k_t`` in compiled code, from validated arguments.
 
-    ``drift`` (T, n) replaces ``problem.a`` (the noise of a sampled rollout added to it).
+    ``drift`` (T, n) replaces ``problem.a`` (the noise of a sampled rollout added to it); ``lib`` as for
+    :func:`riccati_compiled`.
 
     Raises
     ------
@@ -312,7 +479,7 @@ def rollout_compiled(problem: LQProblem, x0: np.ndarray, policy: RiccatiResult,
     SolverFailed
         If the state overflows; the message names the step.
     """
-    lib = _library()
+    lib = compiled_kernel(problem.n, problem.m) if lib is None else lib
     T, n, m = problem.T, problem.n, problem.m
     x, u = np.empty((T + 1, n)), np.empty((T, m))
     x[0] = x0
@@ -326,7 +493,7 @@ def rollout_compiled(problem: LQProblem, x0: np.ndarray, policy: RiccatiResult,
 
 
 def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[RiccatiResult, Rollout]:
-    """Backward pass and noise-free closed-loop rollout, both in compiled code.
+    """Backward pass and noise-free closed-loop rollout, both in compiled code (built if needed).
 
     Raises
     ------

@@ -17,15 +17,13 @@ invertible, which fails whenever ``m < n`` (errata E6).
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_vector
-from ...exceptions import DimensionError, InputError, SolverNotAvailable
+from ...exceptions import DimensionError, InputError
 from ._checks import as_generator
-from ._compiled import CompiledKernelWarning, riccati_compiled, rollout_compiled
+from ._compiled import cached_kernel, riccati_compiled, rollout_compiled
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
 __all__ = ["riccati", "rollout", "riccati_reference"]
@@ -40,14 +38,15 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     ----------
     problem : LQProblem
     backend : {"auto", "compiled", "numpy"}
-        ``compiled``: the C kernel of :mod:`qpcontrol.laws.lqg._compiled`
-        (one kernel for every size, built once per machine and cached; a
-        call waits at most :func:`~qpcontrol.laws.lqg._compiled.build_wait`
-        seconds for its build); ``numpy``: the lean numpy path (one LAPACK
-        ``dposv`` of the ``(m, m)`` system per step for gain and feed-forward
-        together, fused products); ``auto``: compiled where it is available
-        within that bound, otherwise numpy with a
-        :class:`~qpcontrol.laws.lqg.CompiledKernelWarning`.
+        ``auto`` (default): the compiled C kernel of
+        :mod:`qpcontrol.laws.lqg._compiled` where one is already built in the
+        user's cache (:func:`~qpcontrol.laws.lqg.build_riccati_kernel`),
+        otherwise the numpy path; nothing is compiled, the choice is logged at
+        debug level on ``logging.getLogger("qpcontrol")``.  ``compiled``: the C
+        kernel, built now (in the calling thread, about a second) if the cache
+        does not hold it.  ``numpy``: the lean numpy path (one LAPACK ``dposv``
+        of the ``(m, m)`` system per step for gain and feed-forward together,
+        fused products).
 
     Returns
     -------
@@ -59,7 +58,8 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
         If the recursion overflows (the value function grows without bound
         over the horizon); the message names the stage.  Never NaN or Inf.
     SolverNotAvailable
-        For ``backend="compiled"`` when the kernel cannot be built (within the bound) or loaded.
+        For ``backend="compiled"`` when no compiler is found, the cache directory is refused, or the kernel
+        cannot be built or loaded.
     NonConvexError
         If some :math:`S_t = H_t + B_t^\top V_{t+1} B_t` is not positive definite
         (impossible for valid data; reported rather than returning NaN).
@@ -72,10 +72,9 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     if backend == "compiled":
         return riccati_compiled(problem)
     if backend == "auto":
-        try:
-            return riccati_compiled(problem)
-        except SolverNotAvailable as exc:
-            warnings.warn(f"{exc}; the numpy path answered", CompiledKernelWarning, stacklevel=2)
+        lib = cached_kernel(problem.n, problem.m)
+        if lib is not None:
+            return riccati_compiled(problem, lib)
     return _riccati_numpy(problem)
 
 
@@ -175,7 +174,7 @@ def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = No
     SolverFailed
         If the state overflows (an unstable closed loop); the message names the step.
     SolverNotAvailable
-        For ``backend="compiled"`` when the kernel is not available.
+        For ``backend="compiled"`` when the kernel cannot be built or loaded.
     """
     if not isinstance(problem, LQProblem):
         raise InputError(f"rollout() takes an LQProblem; got {type(problem).__name__}")
@@ -195,13 +194,12 @@ def rollout(problem: LQProblem, x0: ArrayLike, policy: RiccatiResult | None = No
         w, U = np.linalg.eigh(problem.Q)  # Q_t = U diag(w) U', PSD by validation
         z = rng.standard_normal((T, n))
         drift = drift + np.einsum("tij,tj->ti", U, np.sqrt(np.maximum(w, 0.0)) * z)
-    if backend != "numpy":
-        try:
-            return rollout_compiled(problem, x0, pol, drift)
-        except SolverNotAvailable as exc:
-            if backend == "compiled":
-                raise
-            warnings.warn(f"{exc}; the numpy path answered", CompiledKernelWarning, stacklevel=2)
+    if backend == "compiled":
+        return rollout_compiled(problem, x0, pol, drift)
+    if backend == "auto":
+        lib = cached_kernel(n, m)
+        if lib is not None:
+            return rollout_compiled(problem, x0, pol, drift, lib)
     # closed loop x_{t+1} = (A - B K) x + (a + B k) (+ noise), matrices batched before the loop
     Acl = problem.A - problem.B @ pol.K
     acl = drift + np.einsum("tij,tj->ti", problem.B, pol.k)
