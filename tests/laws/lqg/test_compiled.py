@@ -138,10 +138,10 @@ def test_build_riccati_kernel_is_an_explicit_step_with_a_visible_result(rng, fre
 
 def test_compiled_backend_builds_synchronously_when_asked(rng, fresh_kernels):
     p = random_problem(rng, n=3, m=2, T=6)
-    assert kernel_status() == "absent"
+    assert kernel_status(3, 2) == "absent"
     threads = threading.active_count()
     _same_as_numpy(p, riccati(p, backend="compiled"), bitwise=False)
-    assert kernel_status() == "loaded" and threading.active_count() == threads
+    assert kernel_status(3, 2) == "loaded" and threading.active_count() == threads
     assert len(_kernel_files(fresh_kernels)) == 1
 
 
@@ -291,6 +291,7 @@ def test_cache_is_keyed_by_cpu_features_compiler_and_sizes(rng, monkeypatch, fre
     cc = compiler()
     monkeypatch.setattr(FEATURES, lambda: "cpu-one")
     key_one = kernel_key(cc)
+    assert build_riccati_kernel().path.name == f"riccati_kernel_generic_{key_one}.so"
     _same_as_numpy(p, riccati(p, backend="compiled"), bitwise=False)
     assert _kernel_files(fresh_kernels) == [f"riccati_kernel_generic_{key_one}.so"]
     assert kernel_status() == "loaded"
@@ -323,3 +324,47 @@ def test_a_forked_child_never_waits_on_its_parents_build():
     out = subprocess.run([sys.executable, "-c", _FORK], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "child 0"
+
+
+# --- kernels specialised to the sizes in use (issue 19) -------------------------------------------------------
+
+
+@pytest.mark.parametrize("n,m", [(1, 1), (4, 1), (6, 3), (12, 4)])
+def test_specialised_kernel_equals_the_numpy_recursion(rng, n, m, caplog):
+    """Time-varying A_t, B_t, affine drift, singular R_t, process noise: the specialised kernel (built here, into
+    the session cache) answers the default path for its sizes; one size up the generic kernel answers."""
+    build = build_riccati_kernel(n, m)
+    assert build.sizes == (n, m) and f"_n{n}_m{m}_" in build.path.name
+    assert any(f"-DQPC_N={n}" == f for f in build.flags) and "-ffast-math" not in build.flags
+    assert _compiled.cached_kernel(n, m) is _compiled._LIBS[str(build.path)]  # what the default path runs
+    for nn in (n, n + 1):
+        p = random_problem(rng, n=nn, m=m, T=23, Q=[random_spd(rng, nn) * 0.1 for _ in range(23)])
+        caplog.clear()
+        with caplog.at_level(logging.DEBUG, logger="qpcontrol"):
+            res = riccati(p)
+            traj = rollout(p, rng.standard_normal(nn), res)
+        chosen = [r.getMessage() for r in caplog.records if "answer through the compiled kernel" in r.getMessage()]
+        if chosen:  # the first call for these sizes in this process says which kernel it chose
+            assert (f"_n{n}_m{m}_" in chosen[0]) == (nn == n) and (("_generic_" in chosen[0]) == (nn != n))
+        _same_as_numpy(p, res, bitwise=False)
+        ref = rollout(p, traj.x[0], res, backend="numpy")
+        np.testing.assert_allclose(traj.x, ref.x, rtol=EXACT.rtol, atol=EXACT.atol)
+        np.testing.assert_allclose(traj.u, ref.u, rtol=EXACT.rtol, atol=EXACT.atol)
+        assert traj.cost == pytest.approx(ref.cost, rel=EXACT.rtol)
+
+
+def test_a_specialised_kernel_refuses_other_sizes(rng):
+    from qpcontrol import SolverFailed
+
+    build_riccati_kernel(2, 1)
+    lib = _compiled._LIBS[str(build_riccati_kernel(2, 1).path)]
+    with pytest.raises(SolverFailed, match=r"built for other sizes than n=3, m=1"):
+        _compiled._backward(random_problem(rng, n=3, m=1, T=4), lib)
+
+
+@pytest.mark.parametrize("n,m,kind", [(5, 2, "n5_m2"), (_compiled.SPECIALISE_MAX_N + 1, 2, "generic")])
+def test_compiled_backend_on_a_fresh_cache_builds_one_kernel_of_the_kind_that_pays(rng, fresh_kernels, n, m, kind):
+    p = random_problem(rng, n=n, m=m, T=5)
+    _same_as_numpy(p, riccati(p, backend="compiled"), bitwise=False)
+    files = _kernel_files(fresh_kernels)
+    assert len(files) == 1 and f"_{kind}_" in files[0]

@@ -3,15 +3,24 @@ r"""The compiled Riccati path: one C kernel, built only when asked, loaded only 
 ``riccati_kernel.c`` (package data beside this module) holds the backward pass
 of :func:`qpcontrol.laws.lqg.riccati` over the whole horizon and the
 closed-loop rollout (see the file's header).  One source serves every size:
-built as is, it takes ``n, m`` at run time (the *generic* kernel).
+built as is, it takes ``n, m`` at run time (the *generic* kernel); built with
+``-DQPC_N=n -DQPC_M=m`` it is *specialised* to those sizes (compile-time loop
+bounds the compiler unrolls and vectorises; same flags otherwise, same
+arithmetic up to the order of a few sums).  A specialised kernel pays for
+small states (:data:`SPECIALISE_MAX_N`); the generic kernel answers for every
+size no specialised kernel was built for.
 
-**Building is an explicit step.**  :func:`build_riccati_kernel` runs the
-system C compiler (:func:`qpcontrol._cc.compiler`) in the calling thread and
+**Building is an explicit step.**  :func:`build_riccati_kernel` (generic) or
+``build_riccati_kernel(n, m)`` (specialised) runs the system C compiler
+(:func:`qpcontrol._cc.compiler`) in the calling thread, about a second, and
 returns a :class:`KernelBuild` (path, seconds, sizes); ``riccati(p,
-backend="compiled")`` does the same for the kernel it needs when it is not
-built yet, since the caller asked for compiled code.  Nothing else starts a
+backend="compiled")`` uses the specialised or else the generic kernel from the
+cache and, when the cache holds neither, builds one the same way (specialised
+where :func:`specialise` says it pays), since the caller asked for compiled
+code.  Nothing else starts a
 compiler: the default ``riccati(p)`` (``backend="auto"``) uses a kernel that is
-already in the cache and otherwise the numpy path, saying which at debug level
+already in the cache (the specialised one for its sizes, else the generic one)
+and otherwise the numpy path, saying which at debug level
 on ``logging.getLogger("qpcontrol")``.  No thread, no atexit hook, no file
 outside the cache; a build holds a process-local lock that a forked child
 replaces (``os.register_at_fork``), so a child never waits on its parent's
@@ -73,11 +82,16 @@ KERNEL_FILE = "riccati_kernel.c"
 CACHE_SUB = "riccati"
 #: seconds a compiler run may take before it is stopped (a build takes about one)
 BUILD_TIMEOUT = 120.0
+#: the largest state dimension for which a first build is specialised to the sizes: there the constant loop
+#: bounds pay (backward pass 2.5x faster than the generic kernel at n = 4, 1.6x at n = 8, 1.25x at n = 12),
+#: above it they gain 0-10 % (docs/benchmarks.md); the build takes the same second either way
+SPECIALISE_MAX_N = 12
 #: ``-O3 -march=native`` plus the value-safe part of fast-math: no errno, no signed zeros, no traps.
 #: Not -ffast-math: it would reorder sums and, through crtfastmath, switch the whole process to
 #: flush-to-zero when the library is loaded; not -ffinite-math-only: a failed stage must stay visible.
-#: The kernel's defaults (6 x 8 tiles, 8-lane vectors: one AVX-512 or two AVX2 registers per row) measured
-#: best of 4/6/8/12 rows x 8/16 columns x 4/8 lanes here (n = 12, 40, 64; docs/benchmarks.md).
+#: The kernel's vectors are one register of the target (8 lanes with AVX-512, 4 with AVX2, 2 otherwise; chosen
+#: in the source from the compiler's target macros): 8 lanes on this AVX2 machine ran 2.4x (n = 12) and 5.7x
+#: (n = 40) slower than 4 (docs/benchmarks.md).
 _FLAGS_NATIVE = ("-O3", "-march=native", "-fno-math-errno", "-fno-signed-zeros", "-fno-trapping-math")
 #: x86 only: let the compiler's own vectorisation of the short loops use 512-bit registers too
 _FLAGS_X86 = ("-mprefer-vector-width=512",)
@@ -406,6 +420,9 @@ def _backward(p: LQProblem, lib: ctypes.CDLL) -> RiccatiResult:
     K, k = np.empty((T, m, n)), np.empty((T, m))
     data = [np.ascontiguousarray(x) for x in (p.A, p.a, p.B, p.R, p.r, p.H, p.Q)]  # no copy: stored so
     status = lib.riccati_horizon(T, n, m, *[_ptr(x) for x in data], _ptr(V), _ptr(v), _ptr(c), _ptr(K), _ptr(k))
+    if status == -2:
+        raise SolverFailed(f"the compiled Riccati kernel was built for other sizes than n={n}, m={m}",
+                           status="solver_error")
     if status < 0:
         raise SolverFailed("the compiled Riccati kernel could not allocate its work arrays", status="solver_error")
     if status > 0:
@@ -414,8 +431,8 @@ def _backward(p: LQProblem, lib: ctypes.CDLL) -> RiccatiResult:
 
 
 def specialise(n: int, m: int) -> bool:
-    """Whether ``backend="compiled"`` builds a kernel specialised to ``(n, m)`` (else it uses the generic one)."""
-    return False
+    """Whether a first build for sizes ``(n, m)`` is specialised to them (:data:`SPECIALISE_MAX_N`)."""
+    return n <= SPECIALISE_MAX_N
 
 
 def _present(cc: str, sizes: tuple[int, int] | None) -> bool:
@@ -430,8 +447,10 @@ def _present(cc: str, sizes: tuple[int, int] | None) -> bool:
 def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
     """The kernel ``backend="compiled"`` runs for sizes ``(n, m)``, built now (in this thread) if needed.
 
-    A specialised kernel where :func:`specialise` says so or where one is in the cache already, else the
-    generic kernel.
+    The kernel specialised to ``(n, m)`` if the cache holds it, else the generic kernel if the cache holds
+    it, else a new build: specialised where :func:`specialise` says it pays, generic otherwise.  A kernel in
+    the cache is never rebuilt into another (a specialised kernel next to a generic one is the caller's
+    explicit :func:`build_riccati_kernel` ``(n, m)``).
 
     Raises
     ------
@@ -442,7 +461,12 @@ def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
     if lib is not None:
         return lib
     cc = compiler()
-    sizes = (n, m) if cc is not None and (specialise(n, m) or _present(cc, (n, m))) else None
+    if cc is not None and _present(cc, (n, m)):
+        sizes: tuple[int, int] | None = (n, m)
+    elif cc is not None and _present(cc, None):
+        sizes = None
+    else:
+        sizes = (n, m) if specialise(n, m) else None
     lib = _LIBS[str(_ensure(sizes)[0])]
     _CHOSEN[(n, m)] = lib
     return lib

@@ -10,8 +10,10 @@
  *   v_t = r - A'w + K'(B'w),  c_t = c_{t+1} + tr(VQ) + a'w - a'v + k'(B'w).
  *
  * The products go through one register-tiled kernel (6 rows x 8 columns of accumulators, the column loop of
- * fixed length so that the compiler vectorises it) over zero-padded work arrays, so nothing here depends
- * on n or m at compile time. Matrices are numpy's row-major layout.
+ * fixed length so that the compiler vectorises it) over zero-padded work arrays, so nothing here needs n or
+ * m at compile time; given them (-DQPC_N, -DQPC_M, below) every loop bound is a constant. Matrices are
+ * numpy's row-major layout. Built without -ffast-math: the compiler may not reassociate sums, so a
+ * specialised build does the generic build's arithmetic up to the unrolling of a few loops.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -26,10 +28,19 @@
 #define QPC_TC 8 /* tile columns */
 #endif
 
+/* Built with -DQPC_N=<n> -DQPC_M=<m>, the kernel is specialised: n and m are compile-time constants in the
+ * entry points (a call with other sizes returns -2), and the helpers are inlined into them, so that every
+ * loop bound below is a constant the compiler unrolls and vectorises. */
+#ifdef QPC_N
+#define QPC_HELPER static inline __attribute__((always_inline))
+#else
+#define QPC_HELPER static
+#endif
+
 static size_t qpc_round(size_t x, size_t k) { return (x + k - 1) / k * k; }
 
 /* non-finite test on the bit pattern (unaffected by -ffinite-math-only), without early exit so that it vectorises */
-static int qpc_nonfinite(const double* x, size_t len)
+QPC_HELPER int qpc_nonfinite(const double* x, size_t len)
 {
     uint64_t bad = 0;
     for (size_t i = 0; i < len; ++i) {
@@ -41,7 +52,7 @@ static int qpc_nonfinite(const double* x, size_t len)
 }
 
 /* sum_i x[i] y[i] in QPC_TC independent partial sums (no dependency chain on one accumulator) */
-static double qpc_dot(const double* x, const double* y, size_t len)
+QPC_HELPER double qpc_dot(const double* x, const double* y, size_t len)
 {
     double part[QPC_TC] = {0};
     size_t i = 0;
@@ -57,8 +68,14 @@ static double qpc_dot(const double* x, const double* y, size_t len)
  * with -march=native, SSE2 or NEON otherwise); aligned(8) so that loads and stores need no vector alignment.
  * A tile is QPC_TR rows x QPC_TC columns (QPC_NV vectors per row); a last column block of at most QPC_TC / 2
  * columns takes a half tile (QPC_HNV vectors of QPC_HL lanes per row). */
-#ifndef QPC_VL
-#define QPC_VL 8 /* one AVX-512 register, two AVX2 ones */
+#ifndef QPC_VL /* one vector register of the target: 8 lanes with AVX-512, 4 with AVX/AVX2, 2 otherwise (SSE2, NEON) */
+#if defined(__AVX512F__)
+#define QPC_VL 8
+#elif defined(__AVX__)
+#define QPC_VL 4
+#else
+#define QPC_VL 2
+#endif
 #endif
 #define QPC_NV (QPC_TC / QPC_VL)
 #define QPC_HL (QPC_VL < QPC_TC / 2 ? QPC_VL : QPC_TC / 2)
@@ -93,7 +110,7 @@ typedef double qpc_hvec __attribute__((vector_size(QPC_HL * sizeof(double)), ali
  * at least round(cols); C is written up to round(cols) (or round(cols, QPC_TC / 2)). With `upper`, only the
  * column tiles that reach the diagonal or beyond are formed (enough for the upper triangle of a symmetric
  * result). A tile of accumulators stays in registers over the k loop. */
-static void qpc_gemm(int rows, int cols, int kdim, const double* a, ptrdiff_t ai, ptrdiff_t ak,
+QPC_HELPER void qpc_gemm(int rows, int cols, int kdim, const double* a, ptrdiff_t ai, ptrdiff_t ak,
                      const double* X, size_t ldx, double* C, size_t ldc, double alpha, int accumulate, int upper)
 {
     for (int i0 = 0; i0 < rows; i0 += QPC_TR) {
@@ -110,7 +127,7 @@ static void qpc_gemm(int rows, int cols, int kdim, const double* a, ptrdiff_t ai
 }
 
 /* S = L L' in place (lower triangle, row-major m x m); 0 on success, 1 if a pivot is not positive */
-static int qpc_cholesky(int m, double* S)
+QPC_HELPER int qpc_cholesky(int m, double* S)
 {
     for (int j = 0; j < m; ++j) {
         double d = S[j * m + j];
@@ -128,7 +145,7 @@ static int qpc_cholesky(int m, double* S)
 }
 
 /* Y <- (L L')^{-1} Y for Y (m x cols, leading dimension ldy), row operations over the columns */
-static void qpc_cholesky_solve(int m, const double* L, double* Y, int cols, size_t ldy)
+QPC_HELPER void qpc_cholesky_solve(int m, const double* L, double* Y, int cols, size_t ldy)
 {
     for (int i = 0; i < m; ++i) {
         double* yi = Y + (size_t)i * ldy;
@@ -162,11 +179,18 @@ static double* qpc_zeros(size_t count)
 
 /* Backward pass over t = T-1 ... 0 (A, B, R, H, Q: numpy (T[+1], ., .) row-major stacks).
  * Returns 0; t + 1 for the first stage t (counting backwards) whose S_t has a non-positive pivot or whose
- * V_t, v_t, c_t, K_t or k_t is not finite (V[t+1] is then finite); -1 if memory ran out. */
-int riccati_horizon(int T, int n, int m, const double* A, const double* a, const double* B,
+ * V_t, v_t, c_t, K_t or k_t is not finite (V[t+1] is then finite); -1 if memory ran out; -2 if a specialised
+ * kernel is called with other sizes. */
+int riccati_horizon(int T, int n_, int m_, const double* A, const double* a, const double* B,
                     const double* R, const double* r, const double* H, const double* Q,
                     double* V, double* v, double* c, double* K, double* k)
 {
+#ifdef QPC_N
+    if (n_ != QPC_N || m_ != QPC_M) return -2;
+    enum { n = QPC_N, m = QPC_M };
+#else
+    const int n = n_, m = m_;
+#endif
     const int p = n + m;
     const size_t ldp = qpc_round((size_t)p, QPC_TC), ldn = qpc_round((size_t)n, QPC_TC);
     const size_t nn = (size_t)n * n, nm = (size_t)n * m, mm = (size_t)m * m;
@@ -252,10 +276,16 @@ done:
 
 /* closed loop u_t = -K_t x_t + k_t, x_{t+1} = A_t x_t + a_t + B_t u_t (matrices row-major);
    returns the realised cost sum_t x'R x - 2 r'x + u'H u (R, H symmetric) */
-double rollout(int T, int n, int m, const double* A, const double* a, const double* B,
+double rollout(int T, int n_, int m_, const double* A, const double* a, const double* B,
                const double* K, const double* k, const double* R, const double* r, const double* H,
                double* x, double* u)
 {
+#ifdef QPC_N
+    if (n_ != QPC_N || m_ != QPC_M) return NAN;
+    enum { n = QPC_N, m = QPC_M };
+#else
+    const int n = n_, m = m_;
+#endif
     double cost = 0.0;
     for (int t = 0; t < T; ++t) {
         const double* At = A + (size_t)t * n * n; const double* Bt = B + (size_t)t * n * m;
