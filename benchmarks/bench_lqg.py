@@ -2,13 +2,22 @@
 
 The system of the main table is six masses on time-varying springs (n = 12, m = 4), measured in the same
 run. All methods are checked to give the same optimal controls before they are timed. Ratios are
-time / (straightforward numpy Riccati backward pass + rollout).
+time / (straightforward numpy Riccati backward pass + lean numpy rollout).
+
+The kernel table (``--kernel-only``) times the compiled kernel's two parts apart, each against its own
+straightforward numpy baseline written out below (:func:`backward_baseline`, :func:`rollout_baseline`):
+the backward pass (generic and size-specialised kernels, lean numpy path) and the closed-loop rollout, at
+(n, m) = (12, 4) (the chain) and on random time-varying data at the other sizes; ratios are best-of-repeats
+CPU times of the calling thread (``time.thread_time``), alternating the paths, so that a loaded machine
+inflates numerator and denominator alike.  It also builds each kernel into a fresh cache and reports the
+compiler's wall time.
 
 The size sweep (n = 4 ... 64, m = n/4) times each path's first call in a fresh process (for the compiled
 kernel with a fresh cache, so its build is included) and its steady state, on random time-varying data.
 
     python benchmarks/bench_lqg.py [--T 50 200 1000] [--repeats 5] [--no-cvxpy] [--slope-T 50 200 1000 5000]
                                    [--sweep-only] [--no-sweep] [--sweep-n 4 8 ... 64] [--sweep-T 1000]
+                                   [--kernel-only] [--kernel-n 4 8 12 16 24 32 40 48 64]
 """
 
 from __future__ import annotations
@@ -26,9 +35,11 @@ import scipy.linalg as sla
 
 from _timing import timed
 
-from qpcontrol import LQProblem, build_lq_qp, dare, riccati, rollout
+from qpcontrol import LQProblem, build_lq_qp, build_riccati_kernel, dare, riccati, rollout
 from qpcontrol.laws.lqg import pseudo_dynamic_process, riccati_reference, riccati_structured
-from qpcontrol.laws.lqg._compiled import compiled_available, kernel_status, riccati_rollout_compiled
+from qpcontrol.laws.lqg._compiled import (
+    SPECIALISE_MAX_N, compiled_available, kernel_status, riccati_compiled, rollout_compiled,
+)
 
 N_MASS, M_ACT, DT = 6, 4, 0.05
 ACTUATED = [0, 2, 3, 5]
@@ -69,7 +80,38 @@ def problem(T: int) -> LQProblem:
 
 def baseline(p, x0):
     res = riccati_reference(p)
-    return rollout(p, x0, res).u
+    return rollout(p, x0, res, backend="numpy").u
+
+
+def backward_baseline(p: LQProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The straightforward numpy backward pass: eqs. (24)-(27) with an inverse, one stage at a time, every
+    output the kernel gives (V, v, c, K, k) kept."""
+    T, n, m = p.T, p.n, p.m
+    V, v, c = np.empty((T + 1, n, n)), np.empty((T + 1, n)), np.zeros(T + 1)
+    K, k = np.empty((T, m, n)), np.empty((T, m))
+    V[T], v[T] = p.R[T], p.r[T]
+    for t in range(T - 1, -1, -1):
+        A, a, B, Vn, vn = p.A[t], p.a[t], p.B[t], V[t + 1], v[t + 1]
+        Sinv = np.linalg.inv(p.H[t] + B.T @ Vn @ B)
+        w = Vn @ a - vn
+        K[t] = Sinv @ B.T @ Vn @ A
+        k[t] = -Sinv @ B.T @ w
+        V[t] = p.R[t] + A.T @ Vn @ A - A.T @ Vn @ B @ K[t]
+        v[t] = p.r[t] - (A - B @ K[t]).T @ w
+        c[t] = c[t + 1] + np.trace(Vn @ p.Q[t]) + a @ Vn @ a - 2 * vn @ a - w @ B @ Sinv @ B.T @ w
+    return V, v, c, K, k
+
+
+def rollout_baseline(p: LQProblem, x0: np.ndarray, K: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, float]:
+    """The straightforward numpy closed loop: u = -K x + k, x' = A x + a + B u, the cost summed on the way."""
+    x = np.empty((p.T + 1, p.n))
+    x[0] = x0
+    cost = 0.0
+    for t in range(p.T):
+        u = k[t] - K[t] @ x[t]
+        cost += x[t] @ p.R[t] @ x[t] - 2 * p.r[t] @ x[t] + u @ p.H[t] @ u
+        x[t + 1] = p.A[t] @ x[t] + p.a[t] + p.B[t] @ u
+    return x, cost + x[p.T] @ p.R[p.T] @ x[p.T] - 2 * p.r[p.T] @ x[p.T]
 
 
 def main() -> None:
@@ -82,10 +124,19 @@ def main() -> None:
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--sweep-n", type=int, nargs="+", default=[4, 8, 12, 16, 20, 24, 32, 40, 48, 64])
     ap.add_argument("--sweep-T", type=int, default=1000)
+    ap.add_argument("--kernel-only", action="store_true")
+    ap.add_argument("--kernel-n", type=int, nargs="+", default=[4, 8, 12, 16, 24, 32, 40, 48, 64])
     ap.add_argument("--first-call", nargs=4, metavar=("PATH", "N", "M", "T"), help=argparse.SUPPRESS)
+    ap.add_argument("--build", nargs=2, type=int, metavar=("N", "M"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.first_call:
         return _first_call(args.first_call[0], *map(int, args.first_call[1:]))
+    if args.build:
+        return _build_child(*args.build)
+    if compiled_available() and not args.sweep_only:
+        _kernel_table(args.kernel_n, 1000, max(args.repeats, 7))
+    if args.kernel_only:
+        return
     if not args.sweep_only:
         _main_tables(args)
     if not args.no_sweep:
@@ -95,10 +146,9 @@ def main() -> None:
 def _main_tables(args: argparse.Namespace) -> None:
     x0 = np.zeros(12)
     if compiled_available():
-        t0 = time.perf_counter()
-        riccati_rollout_compiled(problem(2), x0)
-        print(f"compiled kernel ready in {time.perf_counter() - t0:.2f} s (one kernel for every size, built once "
-              f"per machine and cached)")
+        b = build_riccati_kernel(N_MASS * 2, M_ACT)  # the default riccati() below runs it
+        print(f"\ncompiled kernel for n = 12, m = 4: {'reused' if b.reused else f'built in {b.seconds:.2f} s'} "
+              f"({b.path})")
     for T in args.T:
         p = problem(T)
         t_base, u_ref = timed(lambda: baseline(p, x0), args.repeats)
@@ -215,10 +265,76 @@ _PATHS = {
 
 def _first_call(path: str, n: int, m: int, T: int) -> None:
     """Child process: time the first call of one path (the data are made before the clock starts)."""
+    import resource
+
+    def cpu() -> float:  # this process and its children (the compiler): what the call costs on an idle machine
+        return sum(resource.getrusage(w).ru_utime + resource.getrusage(w).ru_stime
+                   for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+
     p, x0 = random_problem(n, m, T), np.zeros(n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu()
     _PATHS[path](p, x0)
-    print(json.dumps({"seconds": time.perf_counter() - t0, "kernel": kernel_status()}))
+    print(json.dumps({"seconds": time.perf_counter() - t0, "cpu": cpu() - c0,
+                      "kernel": kernel_status(n, m) if n <= SPECIALISE_MAX_N else kernel_status()}))
+
+
+def _build_child(n: int, m: int) -> None:
+    """Child process (fresh cache): build the generic and the specialised kernel, report the compiler's times."""
+    print(json.dumps({"generic": build_riccati_kernel().seconds, "specialised": build_riccati_kernel(n, m).seconds}))
+
+
+def _fresh_builds(n: int, m: int) -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, QPCONTROL_CACHE=cache)
+        out = subprocess.run([sys.executable, __file__, "--build", str(n), str(m)], capture_output=True, text=True,
+                             env=env, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _best_cpu(fns: list, repeats: int) -> list[float]:
+    """Best-of-``repeats`` CPU time of the calling thread for each function, the functions alternated."""
+    best = [float("inf")] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.thread_time()
+            fn()
+            best[i] = min(best[i], time.thread_time() - t0)
+    return best
+
+
+def _kernel_table(sizes: list[int], T: int, repeats: int) -> None:
+    """Backward pass and rollout apart, each against its straightforward numpy baseline; build times."""
+    print(f"\ncompiled Riccati kernel, T = {T}: backward pass and rollout, each / its straightforward numpy "
+          f"baseline (best of {repeats} thread CPU times, alternated); builds in a fresh cache (wall time)")
+    print(f"{'n':>3} {'m':>3} | {'backward base':>13} | {'numpy':>6} {'generic':>8} {'special':>8} | "
+          f"{'rollout base':>12} | {'numpy':>6} {'generic':>8} {'special':>8} | {'build gen / spec':>16}")
+    for n in sizes:
+        m = 4 if n == 12 else max(1, n // 4)
+        p = problem(T) if (n, m) == (12, 4) else random_problem(n, m, T)
+        x0 = np.ones(n)
+        builds = _fresh_builds(n, m)
+        gen, spec = build_riccati_kernel().path, build_riccati_kernel(n, m).path
+        from qpcontrol.laws.lqg import _compiled  # the loaded libraries, to run each kernel by name
+
+        lib_gen, lib_spec = _compiled._LIBS[str(gen)], _compiled._LIBS[str(spec)]
+        _, _, _, K_ref, k_ref = backward_baseline(p)
+        for res in (riccati(p, backend="numpy"), riccati_compiled(p, lib_gen), riccati_compiled(p, lib_spec)):
+            assert np.allclose(res.K, K_ref, rtol=1e-8, atol=1e-8) and np.allclose(res.k, k_ref, rtol=1e-8,
+                                                                                   atol=1e-8)
+        pol = riccati(p, backend="numpy")
+        x_ref, _ = rollout_baseline(p, x0, pol.K, pol.k)
+        for traj in (rollout(p, x0, pol, backend="numpy"), rollout_compiled(p, x0, pol, lib=lib_gen),
+                     rollout_compiled(p, x0, pol, lib=lib_spec)):
+            assert np.allclose(traj.x, x_ref, rtol=1e-8, atol=1e-8)
+        b = _best_cpu([lambda: backward_baseline(p), lambda: riccati(p, backend="numpy"),
+                       lambda: riccati_compiled(p, lib_gen), lambda: riccati_compiled(p, lib_spec)], repeats)
+        r = _best_cpu([lambda: rollout_baseline(p, x0, pol.K, pol.k), lambda: rollout(p, x0, pol, backend="numpy"),
+                       lambda: rollout_compiled(p, x0, pol, lib=lib_gen),
+                       lambda: rollout_compiled(p, x0, pol, lib=lib_spec)], repeats)
+        print(f"{n:3d} {m:3d} | {b[0] * 1e3:10.2f} ms | {b[1] / b[0]:6.3f} {b[2] / b[0]:8.4f} {b[3] / b[0]:8.4f} | "
+              f"{r[0] * 1e3:9.2f} ms | {r[1] / r[0]:6.3f} {r[2] / r[0]:8.4f} {r[3] / r[0]:8.4f} | "
+              f"{builds['generic']:6.2f} / {builds['specialised']:5.2f} s", flush=True)
+    print(f"(a first build is specialised for n <= {SPECIALISE_MAX_N}: riccati(p, backend='compiled') on a fresh cache)")
 
 
 def _fresh_first_call(path: str, n: int, m: int, T: int) -> dict:
@@ -233,8 +349,8 @@ def _sweep(sizes: list[int], T: int, repeats: int) -> None:
     """First call (fresh process, fresh kernel cache) and steady state of each path over the state size."""
     print(f"\nsize sweep, T = {T}, m = max(1, n // 4) (and the issue's n = 20, m = 8); ratio = steady state / "
           "the reference's steady state in the same run")
-    print(f"{'n':>3} {'m':>3} | {'reference first / steady':>26} | {'numpy first / steady (ratio)':>34} | "
-          f"{'compiled first / steady (ratio)':>36}")
+    print(f"{'n':>3} {'m':>3} | {'reference first / steady':>26} | {'numpy first (cpu) / steady (ratio)':>49} | "
+          f"{'compiled first (cpu) / steady (ratio)':>51}")
     cases = [(n, max(1, n // 4)) for n in sizes]
     if 20 in sizes:
         cases.insert(sizes.index(20) + 1, (20, 8))
@@ -256,7 +372,8 @@ def _sweep(sizes: list[int], T: int, repeats: int) -> None:
                 cells.append(f"{first['seconds'] * 1e3:9.1f} ms / {t * 1e3:8.2f} ms")
             else:
                 note = "" if path != "compiled" or first["kernel"] == "loaded" else f" [{first['kernel']}]"
-                cells.append(f"{first['seconds']:7.3f} s / {t * 1e3:8.2f} ms ({t / t_ref:5.3f}){note}")
+                cells.append(f"{first['seconds']:7.3f} s (cpu {first['cpu']:5.2f} s) / {t * 1e3:8.2f} ms "
+                             f"({t / t_ref:5.3f}){note}")
         print(f"{n:3d} {m:3d} | " + " | ".join(cells), flush=True)
 
 

@@ -81,10 +81,10 @@ KERNEL_FILE = "riccati_kernel.c"
 #: the cache sub-directory of the kernels
 CACHE_SUB = "riccati"
 #: seconds a compiler run may take before it is stopped (a build takes about one)
-BUILD_TIMEOUT = 120.0
+BUILD_TIMEOUT = 60.0
 #: the largest state dimension for which a first build is specialised to the sizes: there the constant loop
-#: bounds pay (backward pass 2.5x faster than the generic kernel at n = 4, 1.6x at n = 8, 1.25x at n = 12),
-#: above it they gain 0-10 % (docs/benchmarks.md); the build takes the same second either way
+#: bounds pay (backward pass 2.4x faster than the generic kernel at n = 4, 2x at n = 8, 1.2-1.6x at n = 12),
+#: above it they gain 0-15 %, within the noise (docs/benchmarks.md); the build takes the same time either way
 SPECIALISE_MAX_N = 12
 #: ``-O3 -march=native`` plus the value-safe part of fast-math: no errno, no signed zeros, no traps.
 #: Not -ffast-math: it would reorder sums and, through crtfastmath, switch the whole process to
@@ -283,7 +283,7 @@ def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
         except SolverNotAvailable as exc:
             if not _warned(path):
                 warnings.warn(f"{exc}; the numpy path answers (build_riccati_kernel() replaces it)",
-                              CompiledKernelWarning, stacklevel=4)
+                              CompiledKernelWarning, stacklevel=3)
     _LOG.debug("riccati: no compiled kernel for n=%d, m=%d in the cache; the numpy path answers "
                "(qpcontrol.build_riccati_kernel builds one)", n, m)
     return None

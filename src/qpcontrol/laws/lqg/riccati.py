@@ -13,6 +13,11 @@ Data and conventions: :mod:`qpcontrol.laws.lqg.problem`.  The backward recursion
 This is (26)-(27) rewritten with :math:`S_t^{-1}`: the notes' gain
 :math:`K := A^\top V (V + (BH^{-1}B^\top)^{-1})^{-1}` needs :math:`B H^{-1} B^\top`
 invertible, which fails whenever ``m < n`` (errata E6).
+
+Two implementations answer, equal to round-off: the lean numpy path, and the compiled C kernel of
+:mod:`qpcontrol.laws.lqg._compiled`.  The default call (``backend="auto"``) runs the compiled kernel
+only if one is already built in the user's cache and compiles nothing; building is the caller's
+explicit step (:func:`~qpcontrol.laws.lqg.build_riccati_kernel`, or ``backend="compiled"``).
 """
 
 from __future__ import annotations
