@@ -84,8 +84,10 @@ def baseline(p, x0):
 
 
 def backward_baseline(p: LQProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The straightforward numpy backward pass: eqs. (24)-(27) with an inverse, one stage at a time, every
-    output the kernel gives (V, v, c, K, k) kept."""
+    """The straightforward numpy backward pass: eqs. (24)-(27) with an inverse, one stage at a time.
+
+    Every output the kernel gives (V, v, c, K, k) is kept.
+    """
     T, n, m = p.T, p.n, p.m
     V, v, c = np.empty((T + 1, n, n)), np.empty((T + 1, n)), np.zeros(T + 1)
     K, k = np.empty((T, m, n)), np.empty((T, m))

@@ -28,9 +28,9 @@ are a router that keeps the calling thread's text and passes every other
 thread's writes straight through to the stream that was there before.  The
 file descriptors are never redirected, so nothing another thread (or C code)
 writes is lost or misdirected, and the streams are put back as they were.
-One process-wide lock guards the routing table and the installation.  What the backend printed
-that is not its known banner goes to ``logging.getLogger("qpcontrol")`` at
-debug level; nothing is printed.
+One process-wide lock guards the routing table and the installation.  What
+the backend printed that is not its known banner goes to
+``logging.getLogger("qpcontrol")`` at debug level; nothing is printed.
 """
 
 from __future__ import annotations
@@ -59,9 +59,11 @@ _BANNER = re.compile(r"\s*qpOASES -- An Implementation of the Online Active Set 
 
 
 class _Router:
-    """A text stream standing in for ``sys.stdout``/``sys.stderr`` while captures are open: a capturing
-    thread's writes go to its box, every other thread's to the stream it replaced (attributes such as
-    ``fileno`` and ``encoding`` are the original's).  Once removed it passes everything through."""
+    """A text stream standing in for ``sys.stdout``/``sys.stderr`` while captures are open.
+
+    A capturing thread's writes go to its box, every other thread's to the stream it replaced (attributes
+    such as ``fileno`` and ``encoding`` are the original's).  Once removed it passes everything through.
+    """
 
     def __init__(self, original: Any):
         self._original = original

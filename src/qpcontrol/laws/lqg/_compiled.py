@@ -186,6 +186,7 @@ def cpu_features() -> str | None:
 
 
 def _flags(features: str | None, sizes: tuple[int, int] | None) -> tuple[str, ...]:
+    base: tuple[str, ...]
     if features is None:
         base = _FLAGS_PORTABLE
     else:
@@ -260,8 +261,9 @@ def _cached_path(cc: str, sizes: tuple[int, int] | None) -> Path | None:
 
 
 def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
-    """The kernel the default path uses for sizes ``(n, m)``: the specialised one if it is in the cache, else
-    the generic one if it is, else ``None``.  Nothing is built; a refused directory or file warns
+    """The kernel the default path uses for sizes ``(n, m)``, or ``None``; nothing is built.
+
+    The specialised one if it is in the cache, else the generic one if it is.  A refused directory or file warns
     (:class:`~qpcontrol._cache.UnsafeCacheWarning`), a kernel that fails to load warns once
     (:class:`CompiledKernelWarning`); both give ``None``.
     """
@@ -390,8 +392,10 @@ def _compile(cc: str, flags: tuple[str, ...], dest: Path) -> float:
 
 
 def kernel_status(n: int | None = None, m: int | None = None) -> str:
-    """The kernel of sizes ``(n, m)`` (generic if omitted): ``"loaded"``, ``"built"`` (in the checked cache, not
-    loaded yet), ``"failed"`` (did not load in this process), ``"absent"`` or ``"no compiler"``.  Builds nothing.
+    """The state of the kernel of sizes ``(n, m)`` (generic if omitted); builds nothing.
+
+    ``"loaded"``, ``"built"`` (in the checked cache, not loaded yet), ``"failed"`` (did not load in this
+    process), ``"absent"`` or ``"no compiler"``.
     """
     sizes = _check_sizes(n, m)
     cc = compiler()
