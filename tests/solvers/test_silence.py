@@ -20,9 +20,14 @@ x = qp.variable("x", 3)
 qp.minimize(sqnorm(x - np.array([1.0, -2.0, 0.5])))
 qp.subject_to(between(-1.0, np.array([[1.0, 1.0, 0.0]]) @ x, 1.0))
 qp.subject_to(x <= 0.8)
+loose = QP()  # no constraint active at the optimum: OSQP's polish has nothing to do (and says so)
+y = loose.variable("y", 2)
+loose.minimize(sqnorm(y - 1.0))
+loose.subject_to(y <= 5.0)
 for s in available_solvers("inequality"):
     assert qp.solve(s.name).is_optimal, s.name
     assert qp.solve(s.name).is_optimal, s.name  # the re-solve too
+    assert loose.solve(s.name).is_optimal, s.name
 """
 
 

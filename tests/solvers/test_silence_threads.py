@@ -2,7 +2,7 @@
 
 Ground truth: the numbered lines another thread wrote (through a logging handler on ``sys.stderr``, with
 ``print`` on ``sys.stdout`` and with ``os.write`` on fds 1 and 2) are all in the child process's output,
-exactly once, in order; fds 1 and 2 are the same files before and after (``os.fstat``); nothing else was
+exactly once (in order on stderr, which is never captured); fds 1 and 2 are the same files before and after (``os.fstat``); nothing else was
 printed (no qpOASES banner).  A fresh process, so the streams are the interpreter's own, not pytest's.
 Also issue 18's item: under ``-W error`` interpreter exit after the solve paths that used to pool temporary
 files reports no ``ResourceWarning``.
@@ -17,7 +17,7 @@ import pytest
 
 from qpcontrol import available_solvers
 
-_THREADED = ("osqp", "clarabel", "daqp", "casadi:qpoases", "highs")
+_THREADED = ("osqp", "clarabel", "daqp", "casadi:qpoases", "highs", "casadi:osqp")
 _WORKERS, _SOLVES, _LINES = 8, 200, 3000
 
 _SCRIPT = f"""
@@ -65,7 +65,8 @@ def worker(k):
             x = qp.variable("x", 3)
             qp.minimize(sqnorm(x - target))
             qp.subject_to(between(-1.0, np.array([[1.0, 1.0, 0.0]]) @ x, 1.0))
-            qp.subject_to(x <= 0.8)
+            # every other problem has no active constraint: OSQP's polish then prints (casadi:osqp from C on fd 1)
+            qp.subject_to(x <= (0.8 if i % 2 else 50.0))
             sol = qp.solve(solver)
             if not sol.is_optimal:
                 failures.append((solver, sol.status))
@@ -94,7 +95,7 @@ def _numbered(text: str, label: str) -> list[int]:
 
 
 @pytest.mark.skipif(not set(_THREADED) <= {s.name for s in available_solvers()},
-                    reason="needs osqp, clarabel, daqp, casadi:qpoases and highs")
+                    reason="needs osqp, clarabel, daqp, casadi:qpoases, highs and casadi:osqp")
 def test_threads_solving_lose_no_line_and_leave_fds_1_and_2_alone():
     out = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -103,8 +104,10 @@ def test_threads_solving_lose_no_line_and_leave_fds_1_and_2_alone():
     expected = list(range(_LINES))
     assert _numbered(out.stderr, "log") == expected
     assert _numbered(out.stderr, "fd2") == expected
-    assert _numbered(out.stdout, "print") == expected
-    assert _numbered(out.stdout, "fd1") == expected
+    # fd 1 is captured around casadi:osqp's solves and written back after them: every line, exactly once
+    # (a line written during a capture may come out after one written just after it)
+    assert sorted(_numbered(out.stdout, "print")) == expected
+    assert sorted(_numbered(out.stdout, "fd1")) == expected
     rest = [line for line in (out.stdout + out.stderr).splitlines()
             if not line.startswith(("log line ", "fd2 line ", "print line ", "fd1 line ", "streams unchanged",
                                     "failures: "))]

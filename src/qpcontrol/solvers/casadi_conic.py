@@ -30,11 +30,17 @@ from ..exceptions import InputError
 from ..program import QuadraticProgram
 from ..tolerances import SOLVER_EPS
 from .base import RawResult
-from .silence import captured_output
+from .silence import captured_output, captured_stdout_fd
 
 #: plugins that print whatever their options say: qpOASES' licence banner, on each new memory (``casadi.conic``
 #: and ``Function.buffer()``), never in a solve (solvers/silence.py)
 _NOISY = {"qpoases"}
+
+
+def _prints_from_c(plugin: str, opts: dict[str, Any]) -> bool:
+    """CasADi's OSQP prints "Polishing not needed ..." from C onto fd 1 in a solve with polish on."""
+    inner = opts.get("osqp")
+    return plugin == "osqp" and isinstance(inner, dict) and bool(inner.get("polish", False))
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
 
@@ -279,7 +285,8 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     else:
         values.update(x0=np.zeros(prog.n), lam_x0=np.zeros(prog.n), lam_a0=np.zeros(m_rows))
     t1 = time.perf_counter()
-    error, t2 = bound(values)
+    with captured_stdout_fd() if _prints_from_c(plugin, opts) else nullcontext():
+        error, t2 = bound(values)
     if error is not None:
         return failure(error, t0, t1, t2)
     stats = bound.stats()

@@ -22,6 +22,17 @@ from C onto file descriptors 1 and 2:
 HiGHS' banner is not printed with ``output_flag=False`` (neither by
 ``highspy.Highs()`` nor by a solve), so HiGHS needs no capture.
 
+One backend prints from C onto file descriptor 1 itself: CasADi's OSQP plugin
+(its own OSQP build, ``printf``) writes "Polishing not needed - no active set
+detected at optimal point" in a solve with ``polish`` on, whatever
+``verbose`` says.  :func:`captured_stdout_fd` captures fd 1 around that call
+only: under one process-wide lock (no two fd captures ever overlap, so fd 1
+is always put back to the file it was), into an anonymous in-memory file
+(``os.memfd_create``, a temporary file closed at once where that is missing),
+and on exit it writes back to fd 1 every line that is not that known message:
+what other threads printed meanwhile comes out a few milliseconds late
+(possibly after a line written just after the capture), never lost.
+
 :func:`captured_output` captures around such a call only, and only what the
 *calling thread* writes: for its duration ``sys.stdout`` and ``sys.stderr``
 are a router that keeps the calling thread's text and passes every other
@@ -35,14 +46,18 @@ the backend printed that is not its known banner goes to
 
 from __future__ import annotations
 
+import ctypes
 import logging
+import os
 import re
 import sys
+import tempfile
 import threading
+import functools
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["captured_output"]
+__all__ = ["captured_output", "captured_stdout_fd"]
 
 _LOG = logging.getLogger("qpcontrol")
 
@@ -144,3 +159,67 @@ def captured_output() -> Iterator[list[str]]:
         rest = _BANNER.sub("", text).strip()
         if rest:
             _LOG.debug("backend output captured: %s", rest)
+
+
+#: one capture of fd 1 at a time in the whole process
+_FD_LOCK = threading.Lock()
+#: the line CasADi's OSQP plugin prints from C on a polished solve without active constraints
+_OSQP_POLISH = "Polishing not needed - no active set detected at optimal point"
+
+
+@functools.lru_cache(maxsize=1)
+def _libc() -> Any:
+    return ctypes.CDLL(None)
+
+
+def _scratch() -> int:
+    """A fresh anonymous file descriptor to capture into (in memory where the platform has memfd)."""
+    if hasattr(os, "memfd_create"):
+        return os.memfd_create("qpcontrol-capture", os.MFD_CLOEXEC)
+    with tempfile.TemporaryFile() as fh:  # closed at once: only the duplicated descriptor lives on
+        return os.dup(fh.fileno())
+
+
+def _drain(fd: int) -> str:
+    os.lseek(fd, 0, os.SEEK_SET)
+    chunks = []
+    while chunk := os.read(fd, 1 << 16):
+        chunks.append(chunk)
+    return b"".join(chunks).decode(errors="replace")
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    while data:
+        data = data[os.write(fd, data):]
+
+
+@contextmanager
+def captured_stdout_fd(known: tuple[str, ...] = (_OSQP_POLISH,)) -> Iterator[None]:
+    """Capture file descriptor 1 around a call that prints from C; write back all but the ``known`` lines.
+
+    Under one process-wide lock; fd 1 is restored to the file it was before the block, and what was
+    captured is written back, whatever happens inside.
+    """
+    with _FD_LOCK:
+        try:
+            sys.stdout.flush()
+        except (AttributeError, ValueError):  # no stdout, or a closed one
+            pass
+        _libc().fflush(None)
+        saved, scratch = os.dup(1), _scratch()
+        try:
+            os.dup2(scratch, 1)
+            try:
+                yield
+            finally:
+                _libc().fflush(None)  # C stdio buffers go to the scratch file, not to the restored fd
+                os.dup2(saved, 1)
+                text = _drain(scratch)
+                rest = "".join(line for line in text.splitlines(keepends=True) if line.strip() not in known)
+                if rest:
+                    _write_all(1, rest.encode())
+                if len(rest) != len(text):
+                    _LOG.debug("backend output captured on fd 1: %s", " / ".join(known))
+        finally:
+            os.close(saved)
+            os.close(scratch)
