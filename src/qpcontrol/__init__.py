@@ -50,6 +50,7 @@ if TYPE_CHECKING:
     from .laws.osc import build_operational_space_qp, operational_space, operational_space_parameters
     from .models import Panda, PlanarArm
     from .laws.lqg import LQLimits, MPCResult, mpc
+    from .laws.lqg import KernelBuild, build_riccati_kernel
 
 __version__ = "0.1.0"
 
@@ -62,7 +63,7 @@ __all__ = [
     # errors
     "QPControlError", "InputError", "DimensionError", "UsageError", "NonConvexError", "ProblemFileError",
     "SolverNotAvailable", "SolverCapabilityError", "SolveError", "InfeasibleProblem", "UnboundedProblem",
-    "SolverFailed", "CompiledKernelWarning",
+    "SolverFailed", "CompiledKernelWarning", "KernelBuild", "build_riccati_kernel",
     # section 1
     "Gaussian", "CanonicalGaussian",
     # section 2: LQG, message passing, processes, task costs
@@ -127,7 +128,7 @@ _ORIGINS: dict[str, str] = {
     "eps_regularized_ik": ".laws.ik.eps_limit", "eps_schedule": ".laws.ik.eps_limit",
     "build_operational_space_qp": ".laws.osc", "operational_space": ".laws.osc",
     "operational_space_parameters": ".laws.osc", "Panda": ".models", "PlanarArm": ".models", "LQLimits": ".laws.lqg",
-    "MPCResult": ".laws.lqg", "mpc": ".laws.lqg",
+    "MPCResult": ".laws.lqg", "mpc": ".laws.lqg", "KernelBuild": ".laws.lqg", "build_riccati_kernel": ".laws.lqg",
 }
 
 
