@@ -205,5 +205,11 @@ def test_bad_input(robot, rng):
         build_operational_space_qp(**s, H=H, u_max=nan_hi)
     with pytest.raises(DimensionError, match=rf"`u_max` must have shape \({n},\)"):
         build_operational_space_qp(**s, H=H, u_max=hi[:-1])
+    # a string or complex bound (was numpy's bare ValueError / TypeError; issue 18)
+    for bad in ("low", [1j, 0], [1j] + [0] * (n - 1)):
+        with pytest.raises(InputError, match=r"`u_min` must be real numeric data"):
+            build_operational_space_qp(**s, H=H, u_min=bad)
+    with pytest.raises(InputError, match=r"`u_max` must be real numeric data"):
+        build_operational_space_qp(**s, H=H, u_max="high")
     for k, v in s.items():
         np.testing.assert_array_equal(v, before[k])

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import as_vector
+from .._validation import as_array, as_vector
 from ..exceptions import DimensionError, InputError
 from ..qp import QP, between, sqnorm
 from ._loss_kernels import check_h, check_matrix, check_vector, check_weight, hard_minimizer, spd_solve
@@ -152,7 +152,7 @@ def build_operational_space_qp(J: ArrayLike, Jdot: ArrayLike, qdot: ArrayLike, y
         if v is None:
             bounds.append(np.full(n, fill))
             continue
-        arr = np.asarray(v, dtype=np.float64)
+        arr = as_array(v, name, finite=False)  # real numeric only: a string or a complex bound names the argument
         try:
             bounds.append(np.full(n, arr.item()) if arr.ndim == 0 else as_vector(arr, name, n, finite=False))
         except DimensionError as exc:

@@ -265,6 +265,31 @@ def test_bad_eps(rng, eps, msg):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("eps,msg", [
+    ([1e-320], r"`eps` must be a normal float.*subnormal eps\[0\] = 1e-320"),
+    ([1e-2, 5e-324], r"subnormal eps\[1\]"),
+    ("small", r"`eps` must be real numeric data"),
+    ([1e-2, "x"], r"`eps` must be real numeric data"),
+    ([[1e-2], [1e-3]], r"`eps` must be a scalar or a vector"),
+])
+def test_subnormal_or_non_numeric_eps_is_refused(rng, eps, msg):
+    """Issue 18: a subnormal eps has already lost its precision (eps_limit answered 5.8e-5 off), a string was a
+    bare ValueError; both are InputErrors naming `eps`, in eps_limit and eps_regularized_ik alike."""
+    Js, ys = _data(rng)
+    with pytest.raises(InputError, match=msg):
+        eps_limit(Js, ys, eps=eps)
+    if np.ndim(eps) == 0 or len(eps) == 1:
+        with pytest.raises(InputError, match=msg.replace(r"\[1\]", r"\[0\]")):
+            eps_regularized_ik(Js, ys, eps if np.ndim(eps) == 0 else eps[0])
+
+
+def test_a_row_weight_that_would_be_subnormal_is_refused(rng):
+    """eps = 1e-160 is normal, but with p = (4, 2), p_W = 0 the metric's row weight eps^(4/2) = 1e-320 is subnormal."""
+    Js, ys = _data(rng)
+    with pytest.raises(InputError, match=r"a row weight underflows"):
+        eps_regularized_ik(Js, ys, 1e-160, schedule=(4, 2))
+
+
 def test_bad_schedule_tasks_and_W(rng):
     Js, ys = _data(rng)
     with pytest.raises(InputError, match=r"`schedule` must be one of \('notes', 'corrected'\)"):

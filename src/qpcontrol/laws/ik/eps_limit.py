@@ -75,7 +75,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
-from ..._validation import as_scalar, as_vector
+from ..._validation import as_array, as_scalar, as_vector
 from ...exceptions import DimensionError, InputError
 from ...tolerances import EXACT
 from .prioritized import prioritized_ik, validate_task_stack
@@ -86,6 +86,8 @@ F64 = NDArray[np.float64]
 
 #: the schedules by name: (task exponents p_i for i = 1..m, metric exponent p_W)
 SCHEDULES = ("notes", "corrected")
+#: the smallest normal float: a smaller (subnormal) eps or row weight has lost its precision
+_TINY = float(np.finfo(np.float64).tiny)
 
 
 def eps_schedule(schedule: str | Sequence[float], m: int) -> tuple[F64, float]:
@@ -128,8 +130,9 @@ def _weights(p: F64, pW: float, eps: float) -> tuple[F64, float]:
     top = max(float(p.max()), -pW)
     w = eps ** ((top - p) / 2.0)
     wW = eps ** ((top + pW) / 2.0)
-    if not (np.all(np.isfinite(w)) and np.all(w > 0) and np.isfinite(wW) and wW > 0):
-        raise InputError(f"`eps` = {eps:.3g} is too small for the schedule: a row weight underflows to 0")
+    if not (np.all(np.isfinite(w)) and np.all(w >= _TINY) and np.isfinite(wW) and wW >= _TINY):
+        raise InputError(f"`eps` = {eps:.3g} is too small for the schedule: a row weight underflows "
+                         f"(below {_TINY:.3g}, where a float loses its precision)")
     return w, float(wW)
 
 
@@ -237,12 +240,18 @@ def _options(method: str, rcond: float | None) -> float:
 
 
 def _eps_values(eps: ArrayLike) -> F64:
-    e = as_vector(np.atleast_1d(np.asarray(eps, dtype=np.float64)), "eps")
+    e = np.atleast_1d(as_array(eps, "eps"))  # real numeric only: eps="small" is an InputError naming `eps`
+    if e.ndim != 1:
+        raise DimensionError(f"`eps` must be a scalar or a vector; got shape {np.shape(eps)}")
     if e.size == 0:
         raise InputError("`eps` must contain at least one value; got none")
     bad = np.flatnonzero(~((e > 0) & (e < 1)))
     if bad.size:
         raise InputError(f"`eps` must lie in (0, 1); got eps[{int(bad[0])}] = {float(e[bad[0]])!r}")
+    sub = np.flatnonzero(e < _TINY)
+    if sub.size:
+        raise InputError(f"`eps` must be a normal float (>= {_TINY:.3g}); got the subnormal eps[{int(sub[0])}] = "
+                         f"{float(e[sub[0]])!r}, which has lost its precision")
     if e.size > 1 and not np.all(np.diff(e) < 0):
         i = int(np.flatnonzero(np.diff(e) >= 0)[0])
         raise InputError(f"`eps` must be strictly decreasing (a sequence tending to 0); got eps[{i}] = {float(e[i])!r} "
