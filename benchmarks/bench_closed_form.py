@@ -6,11 +6,15 @@ row blocks of one column-major 6 x 7 array (the layout ``Function.buffer()`` lea
 task velocities, constant covariances and ``W``.  For each configuration of a fixed set, in one
 interleaved loop:
 
-* ``bare solve``: ``numpy.linalg.solve(A, b)`` of the step's 7 x 7 normal equations (A, b prebuilt);
+* ``bare solve``: ``numpy.linalg.solve(A, b)`` of the step's 7 x 7 normal equations (A, b prebuilt), the
+  arithmetic floor of the old method (the laws now solve the backward-stable QR of the whitened stack,
+  16 x 8 for the three tasks, which costs about the same);
 * ``multitask_ik``: ``qpcontrol.multitask_ik(Js, ydots, Cs, W)`` (eq. 89), validation included;
 * the same with ``W`` scaled by a factor within round-off of 1, different at every call, so the
   memo of validated weights misses every time (the cost of the first call with new weights);
-* ``multitask_ik`` on the position and orientation tasks only (6 rows < 7 joints: form (74));
+* ``multitask_ik`` on the position and orientation tasks only (6 rows < 7 joints; the label keeps its old
+  name "form 74": since issue 18 every row is the QR of the whitened stack, here 13 x 8, never the
+  normal equations);
 * ``regularized_ik``: ``qpcontrol.regularized_ik(J, ydot, W, C)`` (eq. 84) on the 6-row pose task;
 * ``quadratic_loss_minimizer``: the same data through eq. (69).
 

@@ -24,6 +24,7 @@ __all__ = [
     "SYMMETRY_RTOL",
     "PSD_RTOL",
     "ACCEPT_RTOL",
+    "STABLE_FACTOR",
     "RANK_RTOL",
     "STABILITY_MARGIN",
     "tier",
@@ -71,6 +72,13 @@ PSD_RTOL = 1e-9
 #: ``inaccurate``.
 ACCEPT_RTOL = 1e-5
 
+#: a backward-stable closed form (a QR or SVD of the whitened stack, seed section 3) is within
+#: ``STABLE_FACTOR * cond * eps`` of the exact minimiser of its stored data, ``cond`` the problem's
+#: condition number (for least squares Wedin's, ``kappa (1 + kappa ||r|| / (||A|| ||x||))`` of the
+#: whitened stack, plus the conditions of the whitening factors).  The graded tests
+#: (``tests/laws/test_graded_conditioning.py``, exact rational references) measure at most ~1;
+#: the normal equations exceed this by up to the condition number itself.
+STABLE_FACTOR = 16.0
 
 #: rank tests (the PBH stabilisability/detectability tests of the DARE): a matrix is
 #: rank deficient if ``sigma_min <= RANK_RTOL * max(1, sigma_max)``; above eigenvalue round-off

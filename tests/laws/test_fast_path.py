@@ -21,6 +21,7 @@ from qpcontrol import (
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
 
+from . import exact
 from .ik import kkt_solve
 
 inv = np.linalg.inv
@@ -354,35 +355,36 @@ def test_concurrent_callers_with_a_tiny_memo_get_their_own_answers(rng, monkeypa
     assert len(fp._STACKS) <= 2
 
 
-def test_overflow_in_the_stacked_form_falls_back_to_the_full_paths_typed_error(rng):
-    """Form (74) (fewer task rows than joints): J W^-1 J' + C overflows to inf, where LAPACK would still report
-    success with a zero step; the fast path declines and the full path raises, lists or arrays alike."""
-    import warnings
+def _exact_stacked(Js, ydots, Cs, W, h):
+    import scipy.linalg as sla
 
+    return exact.soft(np.vstack(Js), np.concatenate(ydots), W, sla.block_diag(*Cs), h)
+
+
+def test_huge_jacobians_in_the_stacked_form_are_answered_without_overflow(rng):
+    """Form (74) (fewer task rows than joints) with J ~ 1e160: the normal equations J W^-1 J' + C overflowed
+    (the old path raised); the QR of the whitened stack never forms them and answers, lists or arrays alike,
+    to the exact rational minimiser, with no RuntimeWarning (the suite turns warnings into errors)."""
     from qpcontrol import regularized_ik
 
     J, y = 1e160 * rng.standard_normal((3, 7)), rng.standard_normal(3)
     W, C, h = random_spd(rng, 7), random_spd(rng, 3), rng.standard_normal(7)
     regularized_ik(rng.standard_normal((3, 7)), y, W, C, h)  # weights memoised
+    ref = exact.soft(J, y, W, C, h)
     for call in (lambda: regularized_ik(J, y, W, C, h), lambda: multitask_ik([J], [y], [C], W, h),
                  lambda: regularized_ik(J.tolist(), y, W, C, h)):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow warnings, in either path
-            with pytest.raises(InputError, match="overflow"):
-                call()
+        np.testing.assert_allclose(call(), ref, rtol=EXACT.rtol, atol=EXACT.atol)
 
 
-def test_overflow_in_the_normal_equations_falls_back_to_the_full_paths_typed_error(rng):
-    """Finite data whose normal equations overflow: the fast path declines, the full path raises InputError."""
-    import warnings
-
+def test_huge_jacobians_whose_normal_equations_overflow_are_answered(rng):
+    """Finite data whose normal equations overflow (J ~ 1e200; the old path raised): the fast path declines
+    (magnitudes above its bound), the full path's QR answers the exact minimiser; the inputs are unchanged."""
     Js, ydots, Cs, W, h = _tasks(rng)
     multitask_ik(Js, ydots, Cs, W, h)  # weights memoised
     huge = [1e200 * J for J in Js]
     before = [a.copy() for a in huge]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow warnings, in either path
-        with pytest.raises(InputError, match=r"NaN or infinite entries \(an overflow\?\)"):
-            multitask_ik(huge, ydots, Cs, W, h)
+    got = multitask_ik(huge, ydots, Cs, W, h)
+    ref = _exact_stacked(huge, ydots, Cs, W, h)
+    np.testing.assert_allclose(got, ref, rtol=EXACT.rtol, atol=EXACT.atol * float(np.abs(ref).max()))
     for a, b in zip(huge, before):
         np.testing.assert_array_equal(a, b)

@@ -13,6 +13,8 @@ from qpcontrol.laws._loss_kernels import spd_solve
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
 
+from . import exact
+
 
 @pytest.mark.parametrize("layout", ["C", "F"])
 @pytest.mark.parametrize("rhs", [(), (3,)], ids=["vector", "matrix"])
@@ -73,7 +75,8 @@ def test_near_overflow_data_gives_an_answer_or_a_typed_error_and_no_warning():
                                                np.eye(n)), ones, rtol=EXACT.rtol, atol=EXACT.atol)
     with pytest.raises(InputError, match="non-finite"):
         qc.build_regularized_ik_qp(np.eye(n), ones, np.eye(n), tiny).solve("daqp")
-    with pytest.raises(InputError, match="overflow"):
-        qc.quadratic_loss_minimizer(1e200 * np.eye(n), ones, np.eye(n), np.eye(n))
+    # J ~ 1e200: the normal equations overflow, the QR of the whitened stack does not: q = 1e200 / (1e400 + 1)
+    big = qc.quadratic_loss_minimizer(1e200 * np.eye(n), ones, np.eye(n), np.eye(n))
+    np.testing.assert_allclose(big, exact.soft(1e200 * np.eye(n), ones, np.eye(n), np.eye(n)), rtol=EXACT.rtol, atol=0)
     lo, hi = qc.JointLimits(q_min=-1e308 * ones, q_max=1e308 * ones, dt=1e-10).box(n, np.zeros(n))
     assert np.all(lo == -np.inf) and np.all(hi == np.inf)  # (q_lim - q) / dt saturates: no limit

@@ -26,18 +26,20 @@ The arithmetic, with :math:`C_i = L_i L_i^\top`, :math:`W = L_W L_W^\top` (memoi
 
 .. math::
     M = \begin{pmatrix} J & \dot y \\ I_n & h \end{pmatrix},\qquad
-    \tilde M = \operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)\, M,\qquad
-    G = \tilde M^\top \tilde M,
+    \tilde M = \operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)\, M,
 
-whose leading blocks are :math:`\sum_i J_i^\top C_i^{-1} J_i + W` and
-:math:`\sum_i J_i^\top C_i^{-1}\dot y_i + Wh` (the loss (88) is
-:math:`\|\tilde M (\dot q; -1)\|^2` up to a constant); then (89) is one LAPACK ``dposv``.
-The same normal equations as the full path's sum form, formed in two matrix products.
+the loss (88) is :math:`\|\tilde M (\dot q; -1)\|^2` up to a constant, so (89) is the least-squares
+solution of :math:`\tilde M_{:, 1:n}\, \dot q \approx \tilde M_{:, n+1}`: one LAPACK ``dgeqrf`` of the
+augmented :math:`\tilde M` (``(sum d_i + n) x (n + 1)``) and one triangular solve ``dtrtrs``.
+Backward stable (the normal equations :math:`\tilde M^\top \tilde M`, which square the condition
+number, are never formed); the same method as the full path
+(:func:`~qpcontrol.laws._loss_kernels.whitened_minimizer`).
 
-Fewer task rows than joints (:math:`d = \sum d_i < n`) take the stacked form (74) instead, as
-the full path's ``auto`` does: with :math:`W = L L^\top` (memoised :math:`U = L^{-\top}`,
-:math:`W^{-1} = U U^\top`), :math:`C = \operatorname{blockdiag}(C_i)` and :math:`B = J U`,
-:math:`q = h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, one ``(d, d)`` ``dposv``.
+Tasks with fewer than half as many rows as joints (:math:`2d < n`, :math:`d = \sum d_i`) take the
+minimum-norm form instead (its QR is then the smaller; the full path takes it whenever :math:`d < n`): with memoised :math:`U = L_W^{-\top}` and :math:`L_C^{-1} = \operatorname{blockdiag}(L_i^{-1})`,
+:math:`B = L_C^{-1} J U`, :math:`s = L_C^{-1}(y - Jh)`, :math:`q = h + U p` with ``p`` the minimum-norm
+step of :func:`~qpcontrol.laws._loss_kernels.min_norm_step` (a QR of the ``(n + d) x d`` stack
+:math:`(B^\top; I_d)`).
 """
 
 from __future__ import annotations
@@ -51,13 +53,14 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from ..exceptions import QPControlError
-from ._loss_kernels import check_weight
+from ._loss_kernels import check_weight, min_norm_step
 
 __all__ = ["MEMO_SIZE", "MAX_SIZE", "ContentMemo", "WhitenedStack", "DualFactors", "multitask_fast", "soft_fast", "clear_memo"]
 
 F64 = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
-_dposv = lapack.dposv
+_dgeqrf = lapack.dgeqrf
+_dtrtrs = lapack.dtrtrs
 _dtrtri = lapack.dtrtri
 _dpotrf = lapack.dpotrf
 _isfinite_ufunc = np.isfinite
@@ -153,6 +156,9 @@ class WhitenedStack:
         The stack :math:`M` with zero task rows and :math:`(I_n \;|\; 0)` below (read-only).
     shapes : tuple of tuple
         ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
+    whiten_t : ndarray
+        The transpose of ``whiten``, C-contiguous (read-only): ``(M' whiten')'`` is ``whiten @ M`` in
+        Fortran order, which LAPACK factors without a copy.
     """
 
     n: int
@@ -161,6 +167,7 @@ class WhitenedStack:
     whiten: F64
     template: F64
     shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
+    whiten_t: F64
 
 
 @dataclass(frozen=True)
@@ -175,8 +182,8 @@ class DualFactors:
         Rows of task ``i`` in the stack (90).
     U : ndarray, shape (n, n)
         :math:`L^{-\top}` for :math:`W = L L^\top`, so :math:`W^{-1} = U U^\top` (read-only).
-    C : ndarray, shape (sum d_i, sum d_i)
-        :math:`\operatorname{blockdiag}(C_1, \dots, C_m)` of the validated (symmetrised) ``C_i`` (read-only).
+    whiten : ndarray, shape (sum d_i, sum d_i)
+        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1})`, :math:`C_i = L_i L_i^\top` (read-only).
     shapes : tuple of tuple
         ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
     """
@@ -184,7 +191,7 @@ class DualFactors:
     n: int
     rows: tuple[slice, ...]
     U: F64
-    C: F64
+    whiten: F64
     shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
 
 
@@ -235,9 +242,10 @@ def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | Non
     whiten[D:, D:] = Lw.T
     template = np.zeros((D + n, n + 1))
     template[D:, :n] = np.eye(n)
-    whiten.setflags(write=False)
-    template.setflags(write=False)
-    return WhitenedStack(n, dims, rows, whiten, template, shapes)
+    whiten_t = np.ascontiguousarray(whiten.T)
+    for a in (whiten, template, whiten_t):
+        a.setflags(write=False)
+    return WhitenedStack(n, dims, rows, whiten, template, shapes, whiten_t)
 
 
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ...], int] | None:
@@ -280,11 +288,12 @@ def _fill(M: F64, rows: tuple[slice, ...], shapes: tuple[Any, ...], n: int, Js: 
     return True
 
 
-def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, stacked_when_fewer_rows: bool) -> F64 | None:
+def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     r"""Eq. (89) by the fast path, or ``None`` when the caller must run its full path.
 
-    ``stacked_when_fewer_rows``: where :math:`\sum d_i < n`, compute the stacked form (74) instead, as the
-    caller's ``auto`` form does.  Never raises, never writes to its inputs.
+    The QR of the whitened stack, or its minimum-norm form where the tasks have fewer than half as many
+    rows as there are joints (:math:`2\sum d_i < n`, where that QR is the smaller one).  Never raises,
+    never writes to its inputs.
     """
     if type(Js) not in (list, tuple) or type(ydots) not in (list, tuple) or type(Cs) not in (list, tuple):
         return None
@@ -296,7 +305,7 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, stacked_when
         return None
     key, D = keyed
     n = W.shape[0]
-    if stacked_when_fewer_rows and D < n:
+    if 2 * D < n:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
     st = _STACKS.get(key)
     if st is None:
@@ -313,15 +322,20 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any, *, stacked_when
         M[D:, n] = h
     # magnitudes checked before each product that could overflow (no floating-point warning, whatever the
     # BLAS; the full path names an overflow): the whitening factors are finite, so M below _SAFE keeps
-    # whiten @ M finite, and Mw below _SAFE keeps G = Mw' Mw finite
+    # whiten @ M finite (a Householder QR scales its norms: it does not overflow on finite data)
     if not _bounded(M):
         return None
-    Mw = st.whiten @ M
+    Mw = (M.T @ st.whiten_t).T  # whiten @ M, Fortran-ordered: LAPACK factors it in place, no copy
     if not _bounded(Mw):
         return None
-    G = Mw.T @ Mw  # symmetric: (sum J'C^-1 J + W, sum J'C^-1 y + W h; ...), row n the contiguous copy of column n
-    _, x, info = _dposv(G[:n, :n], G[n, :n])
+    qr, _, _, info = _dgeqrf(Mw, overwrite_a=1)  # R and Q'b in the leading n + 1 rows
     if info != 0:
+        return None
+    x, info = _dtrtrs(qr[:, :n], qr[:, n])  # R x = (Q'b)[:n]: the leading n rows (lda = rows of qr)
+    if info != 0:
+        return None
+    x = x[:n]
+    if not _allfinite(x):
         return None
     return x
 
@@ -333,18 +347,19 @@ def _build_dual(Cs: list[Any] | tuple[Any, ...], W: Any) -> DualFactors | None:
         return None
     Cv, Wv = checked
     Linv = _inverse_factor(Wv)
-    if Linv is None:
+    factors = [_inverse_factor(C) for C in Cv]
+    if Linv is None or any(f is None for f in factors):
         return None
     n = Wv.shape[0]
     dims = tuple(C.shape[0] for C in Cv)
     rows, shapes = _rows_and_shapes(dims, n)
-    Cb = np.zeros((sum(dims), sum(dims)))
-    for r, C in zip(rows, Cv):
-        Cb[r, r] = C
+    whiten = np.zeros((sum(dims), sum(dims)))
+    for r, f in zip(rows, factors):
+        whiten[r, r] = f
     U = np.ascontiguousarray(Linv.T)
     U.setflags(write=False)
-    Cb.setflags(write=False)
-    return DualFactors(n, rows, U, Cb, shapes)
+    whiten.setflags(write=False)
+    return DualFactors(n, rows, U, whiten, shapes)
 
 
 def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
@@ -357,7 +372,7 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
             return None
         _STACKS.put(dkey, f)
     n = f.n
-    M = np.empty((f.C.shape[0], n + 1))
+    M = np.empty((f.whiten.shape[0], n + 1))
     if not _fill(M, f.rows, f.shapes, n, Js, ydots):
         return None
     if not _bounded(M):  # (see multitask_fast: magnitudes before products that could overflow)
@@ -365,16 +380,18 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     if h is not None:
         if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _bounded(h):
             return None
-    J = M[:, :n]
-    B = J @ f.U  # (D, n) = J L^-T
-    if not _bounded(B):  # else J W^-1 J^T + C overflows, and dposv would report success with a zero step
+        M[:, n] -= M[:, :n] @ h  # y - J h
+    Mw = f.whiten @ M  # L_C^-1 [J | y - Jh]
+    if not _bounded(Mw):
         return None
-    S = B @ B.T + f.C  # J W^-1 J^T + C, symmetric
-    r = M[:, n] if h is None else M[:, n] - J @ h
-    _, z, info = _dposv(S.T, r, overwrite_a=1)
-    if info != 0:
+    B = Mw[:, :n] @ f.U  # (D, n) = L_C^-1 J L_W^-T
+    if not _bounded(B):
         return None
-    x = f.U @ (B.T @ z)  # W^-1 J^T z
+    try:
+        p = min_norm_step(B, Mw[:, n], "the whitened stack")
+    except QPControlError:
+        return None
+    x = f.U @ p
     if h is not None:
         x += h
     if not _allfinite(x):
@@ -383,21 +400,9 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
 
 
 def soft_fast(J: Any, y: Any, W: Any, C: Any, h: Any) -> F64 | None:
-    r"""The minimiser of (69) by the fast path, in form (72) if ``n <= d`` else (74); ``None``: run the full path.
+    r"""The minimiser of (69) by the fast path (one task of :func:`multitask_fast`); ``None``: run the full path.
 
-    The same form as :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` chooses (one task of
-    :func:`multitask_fast`), and like it in the residual form :math:`h + J^\sharp_{WC}(y - Jh)`.
-    Never raises, never writes to its inputs.
+    A backward-stable method like :func:`~qpcontrol.laws._loss_kernels.soft_minimizer` (which takes the
+    minimum-norm form whenever ``d < n``; the two agree to round-off).  Never raises, never writes to its inputs.
     """
-    if h is None:
-        return multitask_fast((J,), (y,), (C,), W, None, stacked_when_fewer_rows=True)
-    if (type(J) is not _ndarray or J.dtype != _F64 or J.ndim != 2 or type(y) is not _ndarray
-            or y.dtype != _F64 or y.shape != (J.shape[0],) or type(h) is not _ndarray or h.dtype != _F64
-            or h.shape != (J.shape[1],)):
-        return None
-    if J.shape[0] < J.shape[1]:  # (74) is computed in the residual form
-        return multitask_fast((J,), (y,), (C,), W, h, stacked_when_fewer_rows=True)
-    if not (_bounded(h) and _bounded(J)):  # before J h (an infinite h could hide behind a zero column of J)
-        return None
-    step = multitask_fast((J,), (y - J @ h,), (C,), W, None, stacked_when_fewer_rows=True)  # J, y checked there
-    return None if step is None else h + step
+    return multitask_fast((J,), (y,), (C,), W, h)

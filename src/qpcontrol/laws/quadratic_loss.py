@@ -33,6 +33,7 @@ Ridge regression, :math:`\min_\beta \|y - X\beta\| + \lambda\|\beta\|`, is (76) 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,6 +44,7 @@ from ..qp import QP, sqnorm
 from ._fast_path import soft_fast
 from ._loss_kernels import (
     check_matrix, check_vector, hard_args, hard_minimizer, precision, soft_args, soft_minimizer, spd_solve,
+    whitened_minimizer,
 )
 
 __all__ = [
@@ -89,8 +91,13 @@ def quadratic_loss_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayL
                              h: ArrayLike | None = None) -> F64:
     r"""The minimiser :math:`q^*` of the general quadratic loss (69).
 
-    Computed as (72), an ``(n, n)`` Cholesky solve, when ``n <= d``, and as
-    (74), a ``(d, d)`` Cholesky solve, when ``d < n`` (module docstring).
+    Computed as one least-squares problem of the whitened stack
+    :math:`\min_q \|(L_C^{-1} J;\ L_W^\top) q - (L_C^{-1} y;\ L_W^\top h)\|^2` (:math:`C = L_C L_C^\top`,
+    :math:`W = L_W L_W^\top`; its normal equations are (70)) by a Householder QR when ``n <= d``, and in
+    its minimum-norm dual form (74) by a QR of size ``(n + d, d)`` when ``d < n``
+    (:mod:`qpcontrol.laws._loss_kernels`).  Backward stable: the error is within a small multiple of the
+    stack's least-squares condition number times eps, where the printed forms (70)-(74)
+    (:func:`quadratic_loss_forms`) square that condition number.
     Implements eqs. (69)-(74) of the seed notes; see docs/errata.md E13.
 
     Parameters
@@ -134,6 +141,10 @@ def quadratic_loss_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayL
 def quadratic_loss_forms(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayLike,
                          h: ArrayLike | None = None) -> QuadraticLossForms:
     r"""All five printed forms (70)-(74) of the minimiser of (69), each computed literally (by solves).
+
+    For teaching and tests: these are the normal equations and their Woodbury duals, which square the
+    condition number of the problem (at ``cond(J) = 1e6`` with ``W = 1e-14 I`` they lose about four digits
+    more than :func:`quadratic_loss_minimizer`, the backward-stable default).
 
     With :math:`A = J^\top C^{-1} J + W` and :math:`K = W^{-1} J^\top (J W^{-1} J^\top + C)^{-1}`:
     (70) :math:`A^{-1}(J^\top C^{-1} y + Wh)`; (71) :math:`A^{-1} J^\top C^{-1} y + (I - A^{-1} J^\top C^{-1} J) h`;
@@ -185,10 +196,16 @@ def hard_constraint_minimizer(J: ArrayLike, y: ArrayLike, W: ArrayLike, h: Array
 def ridge_regression(X: ArrayLike, y: ArrayLike, lam: float, *, form: str = "auto") -> F64:
     r"""Ridge regression (section 3.2): :math:`\beta^* = \arg\min \|y - X\beta\| + \lambda \|\beta\|`.
 
-    ``form="primal"``: :math:`(X^\top X + \lambda I_n)^{-1} X^\top y` (an ``(n, n)`` solve);
-    ``form="dual"``: the notes' :math:`X^\top (X X^\top + \lambda I_d)^{-1} y` (a ``(d, d)`` solve,
-    eq. (76) with :math:`C = I_d`, :math:`W = \lambda I_n`, :math:`h = 0`); ``"auto"`` takes the
-    smaller system.
+    ``form="auto"`` (the default): the least-squares problem of the stack
+    :math:`\min_\beta \|(X;\ \sqrt\lambda I_n)\beta - (y;\ 0)\|^2` by a Householder QR when
+    :math:`n \le d`, or its minimum-norm dual (a QR of :math:`(X^\top/\sqrt\lambda;\ I_d)`) when
+    :math:`d < n` (:func:`~qpcontrol.laws._loss_kernels.whitened_minimizer`): backward stable, its error
+    within a small multiple of the stack's condition number times eps.  The printed forms, for
+    teaching and tests (they square the condition number: at :math:`\mathrm{cond}(X) = 10^6`,
+    :math:`\lambda = 10^{-12}` they lose about ten digits more than ``auto``):
+    ``form="primal"``: :math:`(X^\top X + \lambda I_n)^{-1} X^\top y`;
+    ``form="dual"``: the notes' :math:`X^\top (X X^\top + \lambda I_d)^{-1} y` (eq. (76) with
+    :math:`C = I_d`, :math:`W = \lambda I_n`, :math:`h = 0`).
 
     Parameters
     ----------
@@ -196,27 +213,37 @@ def ridge_regression(X: ArrayLike, y: ArrayLike, lam: float, *, form: str = "aut
         ``d`` samples of ``n`` inputs.
     y : array_like, shape (d,)
     lam : float
-        Ridge :math:`\lambda > 0`.
+        Ridge :math:`\lambda > 0` (a normal float: a subnormal has lost its precision).
     form : {"auto", "primal", "dual"}
 
     Raises
     ------
     InputError
-        If ``lam <= 0`` or ``form`` is unknown, or on bad data.
+        If ``lam <= 0`` or subnormal, ``form`` is unknown, or on bad data.
     DimensionError
         If ``y`` does not have ``d`` entries.
     """
     Xm = check_matrix(X, "X", (None, None))
     d, n = Xm.shape
     ym = check_vector(y, "y", d, f"`X` has shape {Xm.shape}")
+    lv = _ridge(lam)
+    if form not in ("auto", "primal", "dual"):
+        raise InputError(f"`form` must be 'auto', 'primal' or 'dual'; got {form!r}")
+    if form == "primal":
+        return spd_solve(Xm.T @ Xm + lv * np.eye(n), Xm.T @ ym, "X^T X + lam I")
+    if form == "dual":
+        return Xm.T @ spd_solve(Xm @ Xm.T + lv * np.eye(d), ym, "X X^T + lam I")
+    return whitened_minimizer(Xm, ym, np.sqrt(lv) * np.eye(n), None, "the stack (X; sqrt(lam) I)")
+
+
+def _ridge(lam: Any) -> float:
     lv = as_scalar(lam, "lam")
     if not lv > 0:
         raise InputError(f"`lam` must be positive (a ridge); got {lv!r}")
-    if form not in ("auto", "primal", "dual"):
-        raise InputError(f"`form` must be 'auto', 'primal' or 'dual'; got {form!r}")
-    if form == "primal" or (form == "auto" and n <= d):
-        return spd_solve(Xm.T @ Xm + lv * np.eye(n), Xm.T @ ym, "X^T X + lam I")
-    return Xm.T @ spd_solve(Xm @ Xm.T + lv * np.eye(d), ym, "X X^T + lam I")
+    if lv < np.finfo(float).tiny:
+        raise InputError(f"`lam` must be a normal float (>= {np.finfo(float).tiny:.3g}); got the subnormal {lv!r}, "
+                         "which has lost its precision")
+    return lv
 
 
 def build_quadratic_loss_qp(J: ArrayLike, y: ArrayLike, W: ArrayLike, C: ArrayLike,
@@ -277,9 +304,7 @@ def build_ridge_regression_qp(X: ArrayLike, y: ArrayLike, lam: float) -> QP:
     Xm = check_matrix(X, "X", (None, None))
     d, n = Xm.shape
     ym = check_vector(y, "y", d, f"`X` has shape {Xm.shape}")
-    lv = as_scalar(lam, "lam")
-    if not lv > 0:
-        raise InputError(f"`lam` must be positive (a ridge); got {lv!r}")
+    lv = _ridge(lam)
     qp = QP()
     beta = qp.variable("beta", n)
     Xp, yp = qp.parameter("X", (d, n), Xm), qp.parameter("y", d, ym)

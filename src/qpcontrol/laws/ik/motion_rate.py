@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..._validation import as_vector
 from ...exceptions import InputError
 from ...qp import QP, apply, sqnorm
-from .._loss_kernels import hard_args, hard_minimizer, spd_solve
+from .._loss_kernels import hard_args, hard_minimizer
 from ._common import add_step_limits, add_velocity_limits, check_limits, evaluate_map, linearized_error, step_args
 from .limits import JointLimits
 
@@ -81,7 +81,7 @@ def motion_rate(J: ArrayLike, ydot: ArrayLike, W: ArrayLike, grad_H: ArrayLike |
         If ``W`` is not symmetric positive definite.
     """
     Jm, ym, Wm, gm = hard_args(J, ydot, W, grad_H, yname="ydot", hname="grad_H")
-    return hard_minimizer(Jm, ym, Wm, -spd_solve(Wm, gm, "W"), jname="J", remedy=_REMEDY)
+    return hard_minimizer(Jm, ym, Wm, None, jname="J", remedy=_REMEDY, grad=gm)
 
 
 def motion_rate_step(phi: Any, J: Any, q_prev: ArrayLike, y_t: ArrayLike, W: ArrayLike,

@@ -128,10 +128,11 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
                  h: ArrayLike | None = None, *, form: str = "auto") -> F64:
     r"""Eq. (89): the minimiser of the multi-task loss (88), with :math:`J_i` in the sums (errata E17).
 
-    ``form="sum"``: (89) as printed (corrected), one ``(n, n)`` Cholesky solve;
-    ``form="stacked"``: the stacked task (90) through the loss (69), computed as
-    (72) or (74) (:func:`~qpcontrol.quadratic_loss_minimizer`); ``"auto"``: ``sum`` when
-    :math:`n \le \sum d_i`, ``stacked`` (a :math:`\sum d_i` square solve) otherwise.
+    ``form="auto"`` (the default) or ``"stacked"``: the stacked task (90) through the loss (69),
+    computed as :func:`~qpcontrol.quadratic_loss_minimizer` does: one least-squares problem of the
+    whitened stack by a Householder QR (its minimum-norm dual when :math:`\sum d_i < n`), backward
+    stable.  ``form="sum"``: (89) as printed (corrected), one ``(n, n)`` Cholesky solve of the normal
+    equations, for teaching and tests: it squares the condition number of the stack.
     Implements eqs. (88)-(90) of the seed notes.
 
     Parameters
@@ -157,12 +158,12 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
     -----
     A control loop's call (float64 arrays, the same ``Cs`` and ``W`` as before) takes the fast
     path of :mod:`qpcontrol.laws._fast_path`: the weights' validation and factors are memoised
-    by content, and either form is one LAPACK ``dposv`` on the stacked tasks.  Any
+    by content, and the step is one LAPACK QR of the whitened stack.  Any
     other call, and any call the fast path cannot finish, runs the full validation below, so
     every bad input raises the same error either way.
     """
-    if form == "sum" or form == "auto":
-        fast = multitask_fast(Js, ydots, Cs, W, h, stacked_when_fewer_rows=form == "auto")
+    if form == "auto":
+        fast = multitask_fast(Js, ydots, Cs, W, h)
         if fast is not None:
             return fast
     Jm, ym, Cm = _tasks(Js, ydots, Cs)
@@ -171,7 +172,7 @@ def multitask_ik(Js: Sequence[ArrayLike], ydots: Sequence[ArrayLike], Cs: Sequen
     hm = check_h(h, "h", n, f"the tasks have {n} columns")
     if form not in ("auto", "sum", "stacked"):
         raise InputError(f"`form` must be 'auto', 'sum' or 'stacked'; got {form!r}")
-    if form == "sum" or (form == "auto" and n <= sum(J.shape[0] for J in Jm)):
+    if form == "sum":
         return _sum_form(Jm, ym, Cm, Wm, hm)
     st = _stack(Jm, ym, Cm)
     return soft_minimizer(st.J, st.y, Wm, st.C, hm)
