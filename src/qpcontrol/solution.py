@@ -24,6 +24,33 @@ method's complementarity is an absolute ~1e-11, and a relative gap would
 reject it.  Complementarity is scaled by the dual scale times the primal scale,
 which is scale-free: with the dual residual it rejects a wrong point on
 small-scale data (an active bound left a little inside, say).
+
+**Forward error** (:func:`forward_error`, ``Solution.forward_error``).  Small residuals do not make
+``x`` accurate on an ill-conditioned problem: the error in ``x`` is about the dual residual divided
+by the smallest eigenvalue of :math:`P` on the null space of the active constraints.  The
+certificate estimates it by one refinement step of the KKT system at the solver's active set
+:math:`\mathcal A` (equality rows, and each side whose multiplier, relative to the dual scale,
+exceeds its slack, relative to the primal scale): with the active rows :math:`A x = b`, an
+orthonormal basis :math:`(Y\ Z)` from the SVD of :math:`A` (:math:`Z` spans its null space) and
+the reduced Hessian :math:`H = Z^\top P Z`,
+
+.. math::
+    \delta_Y = A^+ (b - Ax), \qquad \delta_Z = -H^{-1} Z^\top (P(x + \delta_Y) + q), \qquad
+    \delta x = \delta_Y + Z\delta_Z,
+
+the step to the exact minimiser of the QP with :math:`\mathcal A` as equalities — which is the
+optimum itself when :math:`\mathcal A` is its active set.  That is checked: the refined point must
+keep the other sides and its multipliers must push the right way (to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`),
+else the set is corrected as a primal active-set method would, a few times (an interior-point or ADMM
+answer far from a bound it should touch).  So :math:`\|\delta x\|_\infty` estimates
+:math:`\|x - x^*\|_\infty` (in the tests it equals the true error to three digits), and :math:`\|\delta_Z\| \le \|Z^\top r_d\| / \lambda_{\min}(H)`.
+It is computed where :math:`H` is positive definite (:math:`\lambda_{\min}(H) > `
+:data:`~qpcontrol.tolerances.PSD_RTOL` :math:`\|P\|`) and the program has at most
+:data:`FORWARD_ERROR_MAX_N` variables (else NaN: no bound, not used).  A solver's ``optimal`` is
+then accepted only if also :math:`\|\delta x\|_\infty \le` ``atol + rtol * ||x||_inf`` of the
+solver's tolerance tier (:func:`~qpcontrol.solvers.solver_tolerance`), the test its answers are
+compared by; otherwise the status is ``inaccurate``.
+
 For a :class:`~qpcontrol.program.NonlinearProgram` only the
 primal residual and the stationarity of the Lagrangian are measured; the gap
 and the dual-sign check are reported as NaN ("not computed").
@@ -46,11 +73,16 @@ import numpy as np
 
 from .exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed, UnboundedProblem
 from .program import NonlinearProgram, QuadraticProgram
-from .tolerances import ACCEPT_RTOL
+from .tolerances import ACCEPT_RTOL, PSD_RTOL, Tolerance
 
 _FLOOR = float(np.finfo(np.float64).tiny)
+_EPS = float(np.finfo(np.float64).eps)
 
-__all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS"]
+__all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS", "forward_error", "within_tier",
+           "FORWARD_ERROR_MAX_N"]
+
+#: programs with more variables get no forward-error estimate (NaN): it costs dense O(n^3) linear algebra.
+FORWARD_ERROR_MAX_N = 400
 
 #: the keys of ``Solution.residuals``.
 RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "complementarity",
@@ -181,6 +213,103 @@ def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:
     return all(ok(key) for key in ACCEPTED_KEYS)
 
 
+def _dense(a: Any) -> np.ndarray:
+    return a.toarray() if hasattr(a, "toarray") else np.asarray(a, dtype=np.float64)
+
+
+def _initial_set(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray, z: np.ndarray, act: np.ndarray,
+                 lo: np.ndarray, hi: np.ndarray, P: np.ndarray, C: np.ndarray) -> tuple[dict[int, int], float]:
+    """The solver's active set (module docstring) as ``{row of the stack (C; I): side}`` (+1 upper, -1 lower)."""
+    mult = np.concatenate((y, z))
+    p_scale = max(_amax(act), _amax(lo[np.isfinite(lo)]), _amax(hi[np.isfinite(hi)]), _FLOOR)
+    d_scale = max(_amax(P @ x), _amax(prog.q), _amax(C.T @ y), _amax(z), _FLOOR)
+    fu, fl = np.isfinite(hi), np.isfinite(lo)  # x is finite: an infinite side's slack is inf, never active
+    up = fu & (np.maximum(mult, 0.0) * p_scale > np.abs(hi - act) * d_scale)
+    down = fl & (np.maximum(-mult, 0.0) * p_scale > np.abs(act - lo) * d_scale)
+    up |= fl & (lo == hi)
+    down &= ~up
+    return {int(i): (1 if up[i] else -1) for i in np.flatnonzero(up | down)}, p_scale
+
+
+def _step(x: np.ndarray, P: np.ndarray, q: np.ndarray, S: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+          active: dict[int, int]) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
+    """The step to the minimiser with ``active`` as equalities, its multipliers; ``None`` if that is not unique."""
+    rows = sorted(active)
+    n = x.size
+    if rows:
+        A = S[rows]
+        b = np.array([hi[i] if active[i] > 0 else lo[i] for i in rows])
+        U, sv, Vt = np.linalg.svd(A)
+        r = int(np.sum(sv > max(A.shape) * _EPS * sv[0])) if sv[0] > 0 else 0
+        dY = Vt[:r].T @ ((U[:, :r].T @ (b - A @ x)) / sv[:r])  # A^+ (b - A x)
+        Z = Vt[r:].T
+    else:
+        r, dY, Z = 0, np.zeros(n), np.eye(n)
+    dx = dY
+    if Z.shape[1]:
+        H = Z.T @ P @ Z
+        lam, V = np.linalg.eigh(0.5 * (H + H.T))
+        if not lam[0] > PSD_RTOL * max(_amax(P), _FLOOR):
+            return None  # P is not positive definite on the null space: the residuals bound nothing
+        dx = dY - Z @ (V @ ((V.T @ (Z.T @ (P @ (x + dY) + q))) / lam))
+    mult = np.zeros(len(rows))
+    if r:
+        mult = -(U[:, :r] @ ((Vt[:r] @ (P @ (x + dx) + q)) / sv[:r]))  # A' mult = -grad, least squares
+    return dx, mult, rows
+
+
+def forward_error(prog: Any, x: np.ndarray | None, y: np.ndarray | None, z: np.ndarray | None,
+                  P: Any = None, C: Any = None) -> float:
+    r"""An estimate of :math:`\|x - x^*\|_\infty`: the refinement step of the KKT system at the active set.
+
+    See the module docstring.  The step is taken at the solver's active set and accepted only where the
+    refined point is a verified optimum (the other sides kept, the multipliers pushing the right way, both
+    to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`); otherwise the set is corrected as a primal active-set
+    method would (the most violated side added, or the side of the most wrong-signed multiplier dropped),
+    at most ``n + 2`` times.  NaN where it does not apply: an NLP, no point or multipliers, more than
+    :data:`FORWARD_ERROR_MAX_N` variables, non-finite data, a reduced Hessian that is not positive definite
+    (then the error in ``x`` is not bounded by the residuals at all), or no verified set.
+    """
+    if (not isinstance(prog, QuadraticProgram) or x is None or y is None or z is None or prog.n > FORWARD_ERROR_MAX_N
+            or not (np.isfinite(x).all() and np.isfinite(y).all() and np.isfinite(z).all())):
+        return float("nan")
+    Pd, Cd = _dense(prog.P if P is None else P), _dense(prog.C if C is None else C)
+    x = np.asarray(x, dtype=np.float64)
+    S = np.vstack((Cd, np.eye(prog.n)))
+    lo, hi = np.concatenate((prog.l, prog.lb)), np.concatenate((prog.u, prog.ub))
+    act = S @ x
+    active, p_scale = _initial_set(prog, x, np.asarray(y, dtype=np.float64), np.asarray(z, dtype=np.float64),
+                                   act, lo, hi, Pd, Cd)
+    fixed = np.isfinite(lo) & (lo == hi)
+    for _ in range(prog.n + 3):
+        step = _step(x, Pd, prog.q, S, lo, hi, active)
+        if step is None:
+            return float("nan")
+        dx, mult, rows = step
+        if not np.isfinite(dx).all():
+            return float("nan")
+        ar = S @ (x + dx)
+        viol = np.maximum(ar - hi, lo - ar)
+        viol[rows] = -np.inf
+        worst = int(np.argmax(viol)) if viol.size else -1
+        if worst >= 0 and viol[worst] > ACCEPT_RTOL * p_scale:
+            active[worst] = 1 if ar[worst] > hi[worst] else -1
+            continue
+        grad_scale = max(_amax(Pd @ (x + dx) + prog.q), _FLOOR)
+        wrong = [(active[i] * m, i) for i, m in zip(rows, mult) if not fixed[i]]
+        bad = min(wrong) if wrong else (0.0, -1)
+        if bad[0] < -ACCEPT_RTOL * grad_scale:
+            del active[bad[1]]
+            continue
+        return _amax(dx)
+    return float("nan")
+
+
+def within_tier(fe: float, x: np.ndarray, tier: Tolerance) -> bool:
+    """True unless the forward error ``fe`` is measured and exceeds ``tier.atol + tier.rtol * ||x||_inf``."""
+    return bool(np.isnan(fe) or fe <= tier.atol + tier.rtol * _amax(np.asarray(x)))
+
+
 @dataclass
 class Solution:
     """The outcome of a solve (:func:`qpcontrol.solvers.solve` or :meth:`qpcontrol.QP.solve`).
@@ -283,6 +412,17 @@ class Solution:
             extras["unpicklable"] = sorted(set(self.extras) - set(extras))
         state["extras"] = extras
         return state
+
+    @property
+    def forward_error(self) -> float:
+        r"""The certificate's estimate of :math:`\|x - x^*\|_\infty` (absolute, in the units of ``x``).
+
+        One refinement step of the KKT system at the solver's active set (module docstring), measured for a
+        QP whose solver reported optimal and passed the residual check; NaN where it was not computed (an
+        NLP, a failed solve, a reduced Hessian that is not positive definite, a program over
+        :data:`FORWARD_ERROR_MAX_N` variables, or a compiled re-solve's deferred certificate).
+        """
+        return float(self.extras.get("forward_error", float("nan")))
 
     @property
     def is_optimal(self) -> bool:

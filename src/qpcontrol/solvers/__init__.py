@@ -17,7 +17,7 @@ import numpy as np
 
 from ..exceptions import SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
-from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, residuals
+from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
 from ..tolerances import SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, available_solvers, get_solver, merge_settings, solver_tolerance
@@ -191,8 +191,18 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if raw.status == "max_iter" and info.name in CERTIFY_MAX_ITER and raw.x is not None and accepted(res, SOLVER_EPS):
         raw.status = "optimal"
         message = "iteration limit reached, but our KKT residuals certify the point optimal"
-    if raw.status == "optimal" and raw.x is not None and accepted(res):
+    fe = np.nan
+    if raw.status == "optimal" and raw.x is not None and accepted(res) and not prog.is_nonlinear:
+        fe = forward_error(prog, raw.x, raw.y, raw.z)  # the error in x (solution.py)
+    if raw.status == "optimal" and raw.x is not None and accepted(res) and within_tier(fe, raw.x, info.tolerance):
         status = Status.OPTIMAL
+    elif raw.status == "optimal" and raw.x is not None and accepted(res):
+        raw.message = (message + "; " if message else "") + (
+            f"solver reported optimal and our residuals pass, but one KKT refinement step at its active set moves "
+            f"x by {fe:.2e} (> {info.tolerance.atol:.0e} + {info.tolerance.rtol:.0e} |x|, the "
+            f"{info.tolerance.name} tier): x is not accurate (an ill-conditioned problem)"
+        )
+        status, message = Status.INACCURATE, raw.message
     elif raw.status in ("optimal", "inaccurate"):
         raw.message = (message + "; " if message else "") + (
             f"solver reported {raw.status} but our residual check failed: "
@@ -206,6 +216,8 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
         status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
     optimal = status == Status.OPTIMAL
     extras = dict(raw.extras)
+    if not np.isnan(fe):
+        extras["forward_error"] = fe
     session = raw.session
     if not optimal:
         extras["raw_point"] = (raw.x, raw.y, raw.z)

@@ -31,8 +31,11 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     # 1e4, objective ~2.5e4) tol_gap_rel = 1e-9 stops at a gap of ~1e-5, and the active bounds are then met
     # to mu / z ~ 1e-6 (x off the exact solution by 1.9e-6, outside the high tier); 1e-11 leaves 2e-8 there,
     # with no measurable extra time (tests/solvers/test_registry.py)
+    # (issue 18) the forward-error certificate measured x 5e-7 from the exact optimum on the MPC windows of
+    # tests/laws/lqg/test_mpc.py (and 2.4e-7 on problems/ik/regularized_panda_limits.toml) at 1e-9 / 1e-11:
+    # outside the high tier; 1e-12 / 1e-13 leaves 5e-9
     "clarabel": ("qpsolvers", "clarabel", _QP, HIGH,
-                 {"tol_gap_abs": _EPS, "tol_gap_rel": 1e-11, "tol_feas": _EPS, "verbose": False}),
+                 {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-13, "tol_feas": 1e-12, "verbose": False}),
     # DAQP solves a semidefinite P by proximal outer iterations (eps_prox < 0, its default: automatic); their
     # own stopping test (eta_prox, automatic by default) stopped after one iteration with a task error of 3e-6
     # on a rank-3 box-constrained least squares of the hierarchical IK (dual residual 3e-6 scaled, accepted
@@ -41,8 +44,10 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
     "daqp": ("daqp", "daqp", _QP - {"warm_start"}, HIGH, {"primal_tol": 1e-10, "dual_tol": 1e-12, "eta_prox": 1e-12}),
     "highs": ("qpsolvers", "highspy", _QP, MID,
               {"primal_feasibility_tolerance": _EPS, "dual_feasibility_tolerance": _EPS, "output_flag": False, "log_to_console": False}),
+    # (issue 18) at eps_abs = 1e-9 an MPC window of the linearised arm (tests/laws/lqg/test_mpc.py) was 2.3e-6
+    # from the exact optimum, outside the high tier (the forward-error certificate); 1e-12 / 1e-13 meets it
     "piqp": ("qpsolvers", "piqp", _QP, HIGH,
-             {"eps_abs": _EPS, "eps_rel": 1e-12, "eps_duality_gap_abs": _EPS, "eps_duality_gap_rel": 1e-12}),
+             {"eps_abs": 1e-12, "eps_rel": 1e-13, "eps_duality_gap_abs": 1e-12, "eps_duality_gap_rel": 1e-13}),
     "proxqp": ("qpsolvers", "proxsuite", _QP, HIGH,
                {"eps_abs": _EPS, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _EPS,
                 "eps_duality_gap_rel": 0.0}),

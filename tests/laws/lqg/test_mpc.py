@@ -166,12 +166,18 @@ def test_hpipm_stops_by_its_own_test_along_the_closed_loop(chain_case):
     """The window QPs reach HPIPM with real bounds and the adapter's scale-aware stand-in: it stops by its own
     tight test (1e-9 residuals, 1e-12 complementarity) instead of its iteration limit, at the exact closed loop.
     Robust mode (the default) stalls at the limit on some windows (certified by our residuals), balance mode on
-    none here; at CasADi's own stand-in (1e8 of the bound scale) every window runs to the limit."""
+    none here; at CasADi's own stand-in (1e8 of the bound scale) a window runs to the limit at a point whose
+    residuals pass but whose x is 1.7e-6 from the exact optimum (outside the high tier): the forward-error
+    certificate reports it inaccurate (issue 18; before, it was certified) and the loop stops there."""
     p, x0, lim, x_exact, u_exact = chain_case
     tol = get_solver("casadi:hpipm").tolerance
     runs = {name: mpc(p, x0, CHAIN_STEPS, lim, solver="casadi:hpipm", horizon=CHAIN_N, **opts)
             for name, opts in [("default", {}), ("robust", {"hpipm": {"mode": "robust"}}),
-                               ("balance", {"hpipm": {"mode": "balance"}}), ("casadi", {"inf": 1e8})]}
+                               ("balance", {"hpipm": {"mode": "balance"}}),
+                               ("casadi", {"inf": 1e8, "on_failure": "stop"})]}
+    casadi = runs.pop("casadi")
+    assert not casadi.ok and "refinement step" in casadi.message, casadi.message
+    assert casadi.failed_step is not None
     for name, res in runs.items():
         assert res.ok, (name, res.message)
         np.testing.assert_allclose(res.u, u_exact, rtol=tol.rtol, atol=tol.atol * 10, err_msg=name)
@@ -179,7 +185,6 @@ def test_hpipm_stops_by_its_own_test_along_the_closed_loop(chain_case):
     assert sum(i < limit for i in runs["robust"].iterations) >= CHAIN_STEPS - 2, runs["robust"].iterations
     assert sum(i < limit for i in runs["default"].iterations) >= CHAIN_STEPS - 2, runs["default"].iterations
     assert max(runs["balance"].iterations) < limit, runs["balance"].iterations
-    assert min(runs["casadi"].iterations) == limit, runs["casadi"].iterations
 
 
 @pytest.mark.skipif("casadi:hpipm" not in {s.name for s in available_solvers()}, reason="casadi:hpipm not installed")
