@@ -264,10 +264,11 @@ def hard_minimizer(J: F64, y: F64, W: F64, h: F64 | None, *, jname: str, remedy:
             f"`{jname}` of shape {J.shape} has rank {rank} < {d} rows: the hard task constraint is singular "
             f"(no solution, or the pseudo-inverse (11) does not exist); {remedy}"
         )
+    zh: F64 | None = None
     if grad is not None:
         zh = -_tri_solve(L, grad, lower=True, trans=False, what="W")  # L^T h = -L^-1 grad
-    else:
-        zh = None if h is None else L.T @ h
+    elif h is not None:
+        zh = L.T @ h
     Q, R = np.linalg.qr(Bt, mode="complete")  # Q (n, n), R (n, d)
     z = Q[:, :d] @ _tri_solve(R[:d], y, lower=False, trans=True, what=f"`{jname}`") if d else np.zeros(n)
     if zh is not None:
