@@ -11,6 +11,7 @@ from qpcontrol.qp import batch_matmul
 from qpcontrol.qp.affine_map import Tape
 from qpcontrol.qp.expressions import current
 from qpcontrol.qp.layout import ColumnMap
+from qpcontrol.qp.numbers import CasadiOps, NumpyOps, term_numbers
 from qpcontrol.qp.quadratic import Term
 from qpcontrol.qp.replay_terms import DenseGroup, Outputs, SparseTerm
 from qpcontrol.qp.trace import Tracer
@@ -27,16 +28,24 @@ def _dense_truth(e, W, s, n, cmap):
     return 2 * s * M.T @ Wd @ M, 2 * s * M.T @ Wd @ ce.const, s * ce.const @ Wd @ ce.const
 
 
-def _assemble(piece, y, n):
+def _assemble(piece, y, n, ops=NumpyOps):
     P, q = np.zeros((n, n)), np.zeros(n)
-    p, qloc, r = piece.evaluate(y)
+    if ops is CasadiOps:  # the same definition on CasADi symbols of y, evaluated at y
+        import casadi as ca
+
+        ys = ca.SX.sym("y", y.size)
+        f = ca.Function("piece", [ys], list(term_numbers(CasadiOps, piece, ys)))
+        p, qloc, r = (np.asarray(ca.DM(v)).ravel() for v in f(y))
+        r = float(r[0])
+    else:
+        p, qloc, r = term_numbers(ops, piece, y)
     np.add.at(P, (piece.P_rows, piece.P_cols), p)
     q[piece.q_pos] += qloc
     return P, q, r
 
 
 @pytest.mark.parametrize("weight", ["scalar", "diagonal", "dense"])
-@pytest.mark.parametrize("kind", ["dense group", "sparse term"])
+@pytest.mark.parametrize("kind", ["dense group", "dense group on casadi", "sparse term"])
 def test_term_contributions(rng, weight, kind):
     T, k = 6, 3
     qp = QP()
@@ -50,14 +59,15 @@ def test_term_contributions(rng, weight, kind):
     tape = Tape()
     node = Tracer(tape).node(e)
     out = Outputs()
-    piece = DenseGroup([(term, node, W)], cmap, out) if kind == "dense group" else SparseTerm(term, node, W, cmap, out)
+    dense = kind.startswith("dense group")
+    piece = DenseGroup([(term, node, W)], cmap, out) if dense else SparseTerm(term, node, W, cmap, out)
     A_map, c = out.finish(tape.width, 0)
     for _ in range(3):
         qp.update(A=rng.standard_normal((T, k, k)), Y=rng.standard_normal((T, k)))
         z = tape.vector()
         tape.run(z)
         y = A_map @ z + c
-        P, q, r = _assemble(piece, y, cmap.n)
+        P, q, r = _assemble(piece, y, cmap.n, CasadiOps if kind.endswith("casadi") else NumpyOps)
         P0, q0, r0 = _dense_truth(e, W, 0.7, cmap.n, cmap)
         scale = 1 + np.abs(P0).max()
         np.testing.assert_allclose(P, P0, rtol=0, atol=EXACT.atol * scale)
@@ -84,7 +94,8 @@ def test_a_stagewise_weight_keeps_its_block_diagonal_pattern(rng, kind):
     tape = Tape()
     node = Tracer(tape).node(e)
     out = Outputs()
-    piece = DenseGroup([(term, node, W)], cmap, out) if kind == "dense group" else SparseTerm(term, node, W, cmap, out)
+    dense = kind.startswith("dense group")
+    piece = DenseGroup([(term, node, W)], cmap, out) if dense else SparseTerm(term, node, W, cmap, out)
     A_map, c = out.finish(tape.width, 0)
     z = tape.vector()
     tape.run(z)

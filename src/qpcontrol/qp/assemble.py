@@ -126,6 +126,12 @@ def bound_sides(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np.
     for _, pos, lo_x, hi_x, _ in entries:
         np.maximum.at(lb, pos, lo_x)
         np.minimum.at(ub, pos, hi_x)
+    return lb, ub, bound_owners(n, entries, lb, ub)
+
+
+def bound_owners(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]],
+                 lb: np.ndarray, ub: np.ndarray) -> dict[str, ConstraintMap]:
+    """The maps of the bound constraints of :func:`bound_sides` given its ``lb``, ``ub``: first attaining owns."""
     maps: dict[str, ConstraintMap] = {}
     owned_l, owned_u = np.zeros(n, bool), np.zeros(n, bool)
     for cname, pos, lo_x, hi_x, shape in entries:
@@ -134,7 +140,7 @@ def bound_sides(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np.
         owned_l[pos[own_l]] = True
         owned_u[pos[own_u]] = True
         maps[cname] = ConstraintMap("bounds", pos, shape, own_l.astype(float), own_u.astype(float))
-    return lb, ub, maps
+    return maps
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name

@@ -5,10 +5,12 @@ pattern and how each number follows from the tape vector :math:`z` of the
 parameters' values: the affine map :math:`y = A z + c`, the small quadratic group
 :math:`2sM^\top W M`, :math:`2sM^\top W d`, :math:`s\,d^\top W d` of the parametric
 task terms, the scatter into ``P.data`` and ``q``, the row sides and the bound
-sides.  Its numpy evaluation (:meth:`Replay.program_at`) is the reference; this
-module writes the same arithmetic once on CasADi ``SX`` symbols of :math:`z`, dense
-as DAQP takes the program, for :class:`~qpcontrol.loop.ControlLoop`, and checks
-that the two agree at the current values before the record is returned.
+sides.  Those numbers are written once (:func:`qpcontrol.qp.numbers.numbers`,
+over an object of array operations): on numpy they are the general path's replay
+(:meth:`Replay.program_at`, the reference); this module evaluates the same
+definition on CasADi ``SX`` symbols of :math:`z`, dense as DAQP takes the program,
+for :class:`~qpcontrol.loop.ControlLoop`, and checks that the two evaluations
+agree at the current values before the record is returned.
 
 A problem lowers if it is a QP whose parametric terms all sit in the replay's
 dense group with constant weights and whose tape has no non-affine steps, up to
@@ -28,6 +30,7 @@ import scipy.sparse as sp
 from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
+from .numbers import CasadiOps, numbers
 from .replay import Replay
 from .replay_checks import close
 
@@ -42,14 +45,6 @@ _LOG = logging.getLogger("qpcontrol")
 MAX_VARIABLES = 64
 MAX_NUMBERS = 4096
 MAX_PRODUCTS = 4096
-
-
-def _scatter(positions: np.ndarray, size: int) -> Any:
-    """The 0/1 matrix ``S`` with ``(S v)[positions[k]] += v[k]``, as a CasADi ``DM``."""
-    import casadi as ca
-
-    k = positions.size
-    return ca.DM(sp.csc_matrix((np.ones(k), (positions.astype(np.int64), np.arange(k))), shape=(size, k)))
 
 
 def _dense(nz: Any, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> Any:
@@ -132,91 +127,25 @@ def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[
 
 
 def _symbols(replay: Replay, z: Any) -> DenseSymbols:
-    """The replay's numbers as ``SX`` expressions of ``z``, dense as DAQP takes them."""
+    """The replay's numbers (:func:`~.numbers.numbers` on CasADi symbols) as ``SX`` expressions of ``z``, dense."""
     import casadi as ca
 
     base, n = replay.base, replay.cmap.n
     A = replay.A if sp.issparse(replay.A) else sp.csr_matrix(replay.A)
     y = ca.mtimes(ca.DM(sp.csc_matrix(A)), z) + ca.DM(np.asarray(replay.c, dtype=np.float64))
-
-    def part(sl: slice) -> Any:
-        return y[sl.start:sl.stop]
-
-    q = ca.DM(np.asarray(replay.q0, dtype=np.float64))
-    r = ca.SX(float(replay.r0))
-    if replay.q_lin is not None and replay.r_lin is not None:  # set together
-        q = q + part(replay.q_lin)
-        r = r + ca.sum1(part(replay.r_lin))
-    finite: list[Any] = [q, r]
-    if replay.has_P:
-        data = ca.DM(np.asarray(replay.P_base, dtype=np.float64))
-        g = replay.group
-        if g is not None:
-            R, K = g.R, g.K
-            Md = ca.reshape(part(g.M), K, R).T  # y[M] holds the (R, K) block row-major
-            d = part(g.d)
-            W2 = ca.DM(g.W2)
-            WM = ca.mtimes(W2, Md)
-            G = ca.mtimes(Md.T, WM)
-            G = 0.5 * (G + G.T)
-            # the group's entries of P: G at its structural pattern (p_rows, p_cols), as the numpy path
-            flat = (np.asarray(g.p_rows, dtype=np.int64) * K + np.asarray(g.p_cols, dtype=np.int64)).tolist()
-            entries = ca.reshape(G.T, K * K, 1)[flat]
-            data = data + ca.mtimes(_scatter(replay.P_maps[0], data.numel()), entries)
-            q = q + ca.mtimes(_scatter(np.asarray(g.q_pos), n), ca.mtimes(WM.T, d))
-            r = r + 0.5 * ca.dot(d, ca.mtimes(W2, d))
-            finite = [q, r]
-        indices, indptr = replay.P_pattern
-        H = _dense(data, indices, indptr, (n, n))
-        finite.append(data)
-    else:
-        H = ca.SX(ca.DM(base.P.toarray()))
-    if replay.C_data is not None:
-        indices, indptr, shape = replay.C_pattern
-        cd = part(replay.C_data)
-        At = _dense(cd, indices, indptr, shape).T
-        finite.append(cd)
-    else:
-        At = ca.SX(ca.DM(base.C.toarray().T.copy()))
-    l, u = ca.SX(ca.DM(base.l)), ca.SX(ca.DM(base.u))
-    below_inf: list[Any] = []
-    if replay.lu is not None:
-        rows = replay.lu_rows.tolist()
-        lo, hi = part(replay.lu[0]), part(replay.lu[1])
-        l[rows], u[rows] = lo, hi
-        below_inf += [lo, -hi]
-    lb, ub = ca.SX(ca.DM(base.lb)), ca.SX(ca.DM(base.ub))
-    if replay.bounds is not None:
-        sides = part(replay.bounds[2])  # lower sides of every bound entry, then the upper ones negated
-        lb, ub = _bound_sides(replay, sides)
-        below_inf.append(sides)
+    nums = numbers(CasadiOps, replay, y)
+    q, r = nums["q"], ca.SX(nums["r"])
+    H = _dense(nums["P"], *replay.P_pattern, (n, n)) if "P" in nums else CasadiOps.const(base.P.toarray())
+    At = (_dense(nums["C"], *replay.C_pattern).T if "C" in nums else CasadiOps.const(base.C.toarray().T))
+    l, u = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("l", "u"))
+    lb, ub = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("lb", "ub"))
     # 0 if P, q, r, C are finite, no side is NaN, no lower side is +inf and no upper side -inf (an overflow can
     # give any of these; the general path then names it), else NaN: one scalar to test
-    check = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(*finite)) < np.inf, 0, np.nan))
-    if below_inf:
-        check = check + ca.sum1(ca.if_else(ca.vertcat(*below_inf) < np.inf, 0, np.nan))
+    finite = ca.vertcat(q, r, *[nums[k] for k in ("P", "C") if k in nums])
+    below_inf = ca.vertcat(l, -u, *([nums["sides"]] if "sides" in nums else []))
+    check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
+             + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan)))
     return DenseSymbols(H=H, At=At, q=q, l=l, u=u, lb=lb, ub=ub, r=r, check=check)
-
-
-def _bound_sides(replay: Replay, sides: Any) -> tuple[Any, Any]:
-    r"""``lb`` and ``ub`` from the bound entries' sides, as :meth:`Replay.program_at` computes them.
-
-    A column's ``lb`` is the largest lower side reaching it (``-inf`` if none), ``-ub`` the largest negated
-    upper side.  Which constraint owns a side matters only to the program record's maps, which the numpy reference builds.
-    """
-    import casadi as ca
-
-    n, pos = replay.cmap.n, replay.b_pos
-    e = int(pos.size)
-    best: list[list[Any]] = [[], []]
-    for side in (0, 1):
-        for j in range(n):
-            entries = np.flatnonzero(pos == j)
-            b: Any = ca.SX(-np.inf) if entries.size == 0 else sides[side * e + int(entries[0])]
-            for k in entries[1:]:
-                b = ca.fmax(b, sides[side * e + int(k)])
-            best[side].append(b)
-    return ca.vertcat(*best[0]), -ca.vertcat(*best[1])
 
 
 def _check(sym: DenseSymbols, z: Any, z0: np.ndarray, prog: Any) -> None:

@@ -18,6 +18,10 @@ numbers follow from the parameters:
 * ``C.data``, ``l``, ``u``, ``lb``, ``ub`` are slices of :math:`y` or are kept
   from the first compile when no parameter reaches them.
 
+The numbers from :math:`y` are written once, over an object of array operations
+(:func:`qpcontrol.qp.numbers.numbers`): numpy here, CasADi symbols for a control
+loop's lowering (:mod:`qpcontrol.qp.lowering`).
+
 Nothing that did not change is copied: a program shares its unchanged
 arrays with the previous one (programs are never mutated).  The general path
 (:func:`qpcontrol.qp.assemble.assemble`) stays the ground truth: the tests
@@ -37,10 +41,11 @@ from ..exceptions import InputError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..tolerances import EXACT
 from .affine_map import Aff, Tape
-from .assemble import assemble, bound_sides, objective_part
+from .assemble import assemble, bound_owners, objective_part
 from .constraints import Constraint
 from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
+from .numbers import NumpyOps, numbers
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
 from .replay_checks import check_sides, close, pattern_grew
@@ -341,12 +346,9 @@ class Replay:
             cd = nums["C"]
             fields["C"] = _renewed(prev, cd) if prev is not None else _csc(cd, indices, indptr, shape)
         if self.lu is not None:
-            lo, hi = base.l.copy(), base.u.copy()
-            lo[self.lu_rows], hi[self.lu_rows] = nums["l"], nums["u"]
-            lo.flags.writeable = hi.flags.writeable = False
-            fields["l"], fields["u"] = lo, hi
+            fields["l"], fields["u"] = nums["l"], nums["u"]
         if self.bounds is not None:
-            fields.update(self._bounds(nums["sides"]))
+            fields.update(self._bounds(nums))
         check_sides(fields)
         prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
         prog.__dict__.update(base.__dict__)
@@ -354,10 +356,7 @@ class Replay:
         return prog
 
     def _numbers(self, z: np.ndarray | None = None) -> dict[str, Any]:
-        """The replayed numbers at the tape vector ``z`` (default: the current values), computed with numpy.
-
-        ``P`` (its data in the pattern's order), ``q``, ``r``, ``C`` (data), row sides ``l``, ``u``
-        and the bounds' ``sides``, each only where the replay recomputes it.
+        """The replayed numbers at the tape vector ``z`` (default: the current values): :func:`~.numbers.numbers` on numpy.
 
         Raises
         ------
@@ -367,36 +366,13 @@ class Replay:
         y = self._y(z)
         if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
             raise InputError(f"`{self._nan_field(y)}` has NaN entries")
-        nums: dict[str, Any] = {}
-        r = self.r0
-        if self.q_lin is not None:
-            q = self.q0 + y[self.q_lin]
-            r += float(y[self.r_lin].sum())
-        else:
-            q = self.q0.copy()
-        if self.has_P:
-            data = self.P_base.copy()
-            pieces = ([self.group] if self.group is not None else []) + self.sparse
-            for piece, where in zip(pieces, self.P_maps):
-                p, qloc, rloc = piece.evaluate(y)
-                data[where] += p
-                q[piece.q_pos] += qloc
-                r += rloc
-            if not np.isfinite(data).all():
-                raise InputError("`P` has non-finite entries")
-            nums["P"] = data
-        if not (np.isfinite(q).all() and np.isfinite(r)):
+        nums = numbers(NumpyOps, self, y)
+        if "P" in nums and not np.isfinite(nums["P"]).all():
+            raise InputError("`P` has non-finite entries")
+        if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"])):
             raise InputError("`q` and `r` must be finite")
-        nums["q"], nums["r"] = q, r
-        if self.C_data is not None:
-            cd = y[self.C_data]
-            if not np.isfinite(cd).all():
-                raise InputError("`C` has non-finite entries")
-            nums["C"] = cd
-        if self.lu is not None:
-            nums["l"], nums["u"] = y[self.lu[0]], y[self.lu[1]]
-        if self.bounds is not None:
-            nums["sides"] = y[self.bounds[2]]
+        if "C" in nums and not np.isfinite(nums["C"]).all():
+            raise InputError("`C` has non-finite entries")
         return nums
 
     def _nan_field(self, y: np.ndarray) -> str:
@@ -408,19 +384,15 @@ class Replay:
                 return name
         return "P"
 
-    def _bounds(self, sides: np.ndarray) -> dict[str, Any]:
-        """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_sides`).
-
-        ``sides`` holds the lower sides of all bound constraints, then their upper sides negated.
-        """
-        e = self.b_pos.size
+    def _bounds(self, nums: dict[str, Any]) -> dict[str, Any]:
+        """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_owners`)."""
+        e, pos, sides = self.b_pos.size, self.b_pos, nums["sides"]
         lo_x, hi_x = sides[:e], -sides[e:]
-        pos = self.b_pos
-        lb, ub, bound_maps = bound_sides(self.cmap.n, [(name, pos[sl], lo_x[sl], hi_x[sl], shape) for name, sl, shape
-                                                       in zip(self.b_names, self.b_slices, self.b_shapes)])
+        entries = [(name, pos[sl], lo_x[sl], hi_x[sl], shape)
+                   for name, sl, shape in zip(self.b_names, self.b_slices, self.b_shapes)]
         maps = dict(self.base.constraints)
-        maps.update(bound_maps)
-        return {"lb": lb, "ub": ub, "constraints": maps}
+        maps.update(bound_owners(self.cmap.n, entries, nums["lb"], nums["ub"]))
+        return {"lb": nums["lb"], "ub": nums["ub"], "constraints": maps}
 
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""

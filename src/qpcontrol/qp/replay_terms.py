@@ -3,9 +3,9 @@ r"""The parametric quadratic terms of a replayed problem, and the rows of its af
 A quadratic term :math:`s\,e^\top W e` with :math:`e = M x + d` contributes
 :math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`,
 :math:`r \mathrel{+}= s\,d^\top W d` (:func:`~qpcontrol.qp.quadratic.term_contribution`).
-:class:`DenseGroup` evaluates all small parametric terms at once as dense products over the union
-of their columns; :class:`SparseTerm` one large term through products with fixed patterns (index
-maps and ``bincount``).  :class:`Outputs` collects the rows of the affine map
+:class:`DenseGroup` holds all small parametric terms as one block of dense products over the union
+of their columns (evaluated by :func:`qpcontrol.qp.numbers.numbers`, on numpy or CasADi symbols);
+:class:`SparseTerm` one large term through products with fixed patterns (index maps and ``bincount``).  :class:`Outputs` collects the rows of the affine map
 :math:`y = A z + c` (:mod:`qpcontrol.qp.affine_map`) that :mod:`qpcontrol.qp.replay` evaluates.
 """
 
@@ -113,17 +113,6 @@ class DenseGroup:
             t, shape = self.weights[i][0], self.weights[i][4]
             self.W2[a:b, a:b] = W2
             self.weights[i] = (t, a, b, t.weight.version, shape)
-
-    def evaluate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(P entries of the structural pattern, q block, r)``; the block is made exactly symmetric."""
-        Md = y[self.M].reshape(self.R, self.K)
-        d = y[self.d]
-        WM = self.W2 @ Md
-        G = Md.T @ WM
-        G += G.T
-        G *= 0.5
-        Wd = self.W2 @ d
-        return G[self.p_rows, self.p_cols], d @ WM, 0.5 * float(d @ Wd)
 
 
 class SparseTerm:
