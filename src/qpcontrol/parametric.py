@@ -12,7 +12,8 @@ the lowering.  Its numbers are affine in :math:`z` except for the small quadrati
 :math:`2sM(z)^\top W M(z)` of parametric task terms (eq. 88); a bound side belongs to the first
 constraint attaining it.
 
-The record carries two evaluators of the same numbers and nothing of the DSL:
+The record carries two evaluators of one definition of the numbers
+(:func:`qpcontrol.qp.numbers.numbers`, over numpy or CasADi operations) and nothing of the DSL:
 
 * :attr:`ParametricProgram.program` — numpy, the reference: the program record at a ``z``
   (the general path's numbers, checked against ``assemble`` by the DSL's tests);

@@ -1,23 +1,15 @@
 r"""The numbers of a parametric program at the affine map's values: one definition, two evaluators.
 
-:class:`~qpcontrol.qp.replay.Replay` fixes the pattern of a parametric problem and how each number
-follows from the affine map's values :math:`y = A z + c` (:mod:`qpcontrol.qp.affine_map`).  The
-numbers themselves — ``P.data``, ``q``, ``r``, ``C.data``, the row sides ``l``, ``u``, and the
-bounds ``lb``, ``ub`` (a column's ``lb`` the largest lower side reaching it, its ``ub`` the smallest
-upper side, :func:`~qpcontrol.qp.assemble.bound_sides`) — are written once here, by
-:func:`numbers`, over an object of array operations:
-
-* :class:`NumpyOps`: numpy arrays, the general path's replay (the reference, checked against
-  ``assemble``);
-* :class:`CasadiOps`: CasADi ``SX`` symbols, the control loop's lowering
-  (:mod:`qpcontrol.qp.lowering`), which compiles them.
-
-The small parametric task terms :math:`s\,e^\top W e`, :math:`e = M x + d`, add
-:math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`,
-:math:`r \mathrel{+}= s\,d^\top W d` (eq. 88; :class:`~qpcontrol.qp.replay_terms.DenseGroup`) as
-dense products over the union of their columns, of which only the structural pattern enters ``P``.
-A large term (:class:`~qpcontrol.qp.replay_terms.SparseTerm`, products with fixed patterns) has
-only the numpy evaluation: a problem with one does not lower to a loop.
+:func:`numbers` computes, from the values :math:`y = A z + c` of a
+:class:`~qpcontrol.qp.replay.Replay`'s affine map, ``P.data``, ``q``, ``r``, ``C.data``, the row
+sides and the bounds (a column's ``lb`` the largest lower side reaching it, its ``ub`` the smallest
+upper side), with the small parametric task terms' :math:`P \mathrel{+}= 2sM^\top W M`,
+:math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d` (eq. 88) as dense products
+over their union of columns.  It is written over an object of array operations:
+:class:`NumpyOps` for the general path's replay (the reference, checked against ``assemble``) and
+:class:`CasadiOps` for a control loop's lowering (:mod:`qpcontrol.qp.lowering`), which compiles the
+``SX`` expressions.  A large term (:class:`~qpcontrol.qp.replay_terms.SparseTerm`) has the numpy
+evaluation only: a problem with one does not lower to a loop.
 """
 
 from __future__ import annotations
@@ -62,61 +54,43 @@ class NumpyOps:
         return out
 
 
+def _ca() -> Any:
+    import casadi  # on first use: the general path never needs it
+
+    return casadi
+
+
+def _idx(i: np.ndarray) -> list[int]:
+    return np.asarray(i, np.int64).tolist()
+
+
 class CasadiOps:
     """The operations of :func:`numbers` on CasADi ``SX`` symbols (constants become ``SX``)."""
 
-    @staticmethod
-    def const(v: Any) -> Any:
-        import casadi as ca
-
-        return ca.SX(ca.DM(np.asarray(v, dtype=np.float64)))
-
-    @staticmethod
-    def mm(a: Any, b: Any) -> Any:
-        import casadi as ca
-
-        return ca.mtimes(ca.DM(a) if isinstance(a, np.ndarray) else a, b)
-
-    @staticmethod
-    def rows(v: Any, R: int, K: int) -> Any:
-        import casadi as ca
-
-        return ca.reshape(v, K, R).T  # casadi reshapes column-major
-
-    @staticmethod
-    def pick(G: Any, i: np.ndarray, j: np.ndarray) -> Any:
-        import casadi as ca
-
-        K = int(G.size2())
-        return ca.reshape(G.T, K * K, 1)[(np.asarray(i, np.int64) * K + np.asarray(j, np.int64)).tolist()]
-
-    total = staticmethod(lambda v: __import__("casadi").sum1(v))
-    dot = staticmethod(lambda a, b: __import__("casadi").dot(a, b))
+    const = staticmethod(lambda v: _ca().SX(_ca().DM(np.asarray(v, dtype=np.float64))))
+    mm = staticmethod(lambda a, b: _ca().mtimes(_ca().DM(a) if isinstance(a, np.ndarray) else a, b))
+    rows = staticmethod(lambda v, R, K: _ca().reshape(v, K, R).T)  # casadi reshapes column-major
+    pick = staticmethod(lambda G, i, j: _ca().reshape(G.T, G.numel(), 1)[_idx(np.asarray(i) * G.size2() + j)])
+    total = staticmethod(lambda v: _ca().sum1(v))
+    dot = staticmethod(lambda a, b: _ca().dot(a, b))
 
     @staticmethod
     def add_at(out: Any, idx: np.ndarray, v: Any) -> Any:
-        idx = np.asarray(idx, np.int64).tolist()
-        out[idx] = out[idx] + v
+        out[_idx(idx)] = out[_idx(idx)] + v
         return out
 
     @staticmethod
     def put(base: Any, idx: np.ndarray, v: Any) -> Any:
         out = CasadiOps.const(base)
-        out[np.asarray(idx, np.int64).tolist()] = v
+        out[_idx(idx)] = v
         return out
 
     @staticmethod
     def max_at(n: int, pos: np.ndarray, v: Any) -> Any:
-        import casadi as ca
-
-        best = []
-        for j in range(n):
-            entries = np.flatnonzero(pos == j)
-            b: Any = ca.SX(-np.inf) if entries.size == 0 else v[int(entries[0])]
-            for k in entries[1:]:
-                b = ca.fmax(b, v[int(k)])
-            best.append(b)
-        return ca.vertcat(*best)
+        ca, best = _ca(), [None] * n
+        for k, j in enumerate(np.asarray(pos).tolist()):
+            best[j] = v[k] if best[j] is None else ca.fmax(best[j], v[k])
+        return ca.vertcat(*[ca.SX(-np.inf) if b is None else b for b in best])
 
 
 def numbers(ops: Any, rp: Any, y: Any) -> dict[str, Any]:
