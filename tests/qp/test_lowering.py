@@ -75,7 +75,23 @@ def _rows(rng):
                              "A": r.standard_normal((2, 5))}
 
 
-@pytest.mark.parametrize("case", [_ik, _rows])
+def _some_columns_unbounded(rng):
+    def build():  # columns 3, 4 have no bound (lb -inf, ub +inf), column 1 two lower sides, column 0 two upper
+        qp = QP()
+        x = qp.variable("x", 5)
+        t = qp.parameter("t", 5, np.ones(5))
+        s = qp.parameter("s", 3, np.ones(3))
+        qp.minimize(sqnorm(x - t))
+        qp.subject_to(x[:3] >= -s, name="low")
+        qp.subject_to(x[1] >= -0.5 * s[1], name="low again")
+        qp.subject_to(x[:2] <= s[:2], name="high")
+        qp.subject_to(x[0] <= 2 * s[2], name="high again")
+        return qp
+
+    return build, lambda r: {"t": r.standard_normal(5) * 2, "s": r.uniform(0.2, 2, 3)}
+
+
+@pytest.mark.parametrize("case", [_ik, _rows, _some_columns_unbounded])
 def test_both_evaluators_equal_the_general_compile(rng, case):
     build, values = case(rng)
     qp, twin = build(), build()
@@ -99,7 +115,7 @@ def test_both_evaluators_equal_the_general_compile(rng, case):
             if cm.kind == "bounds":
                 np.testing.assert_array_equal(prog.constraints[name].owns_upper, cm.owns_upper, err_msg=name)
                 np.testing.assert_array_equal(prog.constraints[name].owns_lower, cm.owns_lower, err_msg=name)
-    assert not qp.parameters["lo" if "lo" in qp.parameters else "q"].version  # lowering assigns nothing
+    assert not any(p.version for p in qp.parameters.values())  # lowering assigns nothing
 
 
 def test_an_evaluator_that_disagrees_with_the_reference_is_refused(rng, monkeypatch):
