@@ -76,17 +76,20 @@ class CasadiOps:
 
     @staticmethod
     def add_at(out: Any, idx: np.ndarray, v: Any) -> Any:
+        """``out`` with ``v`` added at ``idx`` (``out`` is modified: a fresh expression of :meth:`const`)."""
         out[_idx(idx)] = out[_idx(idx)] + v
         return out
 
     @staticmethod
     def put(base: Any, idx: np.ndarray, v: Any) -> Any:
+        """``base`` as ``SX`` with the values ``v`` at ``idx``."""
         out = CasadiOps.const(base)
         out[_idx(idx)] = v
         return out
 
     @staticmethod
     def max_at(n: int, pos: np.ndarray, v: Any) -> Any:
+        """As :meth:`NumpyOps.max_at`, by ``fmax`` in the order of ``pos``."""
         ca, best = _ca(), [None] * n
         for k, j in enumerate(np.asarray(pos).tolist()):
             best[j] = v[k] if best[j] is None else ca.fmax(best[j], v[k])
