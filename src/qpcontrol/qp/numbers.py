@@ -24,7 +24,7 @@ __all__ = ["numbers", "term_numbers", "NumpyOps", "CasadiOps"]
 
 
 class NumpyOps:
-    """The operations of :func:`numbers` on numpy arrays (the arrays it returns are new or shared, never mutated)."""
+    """The operations of :func:`numbers` on numpy arrays (:meth:`add_at` adds in place, into a fresh array)."""
 
     const = staticmethod(lambda v: np.array(v, dtype=np.float64))  # a fresh copy
     mm = staticmethod(lambda a, b: a @ b)
