@@ -134,3 +134,31 @@ def test_dask_cluster_records_equal_local_ones():
 
     assert strip(local) == strip(remote)
     assert exit_code(remote) == 0
+
+
+def _rec(problem, solver, verdict, seed=None, status="optimal", message=""):
+    from qpcontrol.check import RECORD_KEYS
+
+    rec = {k: None for k in RECORD_KEYS}
+    rec.update(problem=problem, solver=solver, verdict=verdict, seed=seed, status=status, message=message)
+    return rec
+
+
+def test_matrix_shows_one_glyph_per_cell_and_the_worst_seed():
+    from qpcontrol.report import render_matrix
+
+    recs = [_rec("p/a.toml", CLOSED_FORM, "agree", 1), _rec("p/a.toml", "osqp", "agree", 1),
+            _rec("p/a.toml", "daqp", "agree", 1), _rec("p/a.toml", CLOSED_FORM, "agree", 2),
+            _rec("p/a.toml", "osqp", "disagree", 2, message="deviates"), _rec("p/a.toml", "daqp", "agree", 2),
+            _rec("p/b.toml", CLOSED_FORM, "reference"), _rec("p/b.toml", "osqp", "known issue"),
+            _rec("p/b.toml", "daqp", "skipped", status="skipped"),
+            _rec("p/c.toml", CLOSED_FORM, "failed", status="invalid", message="data.H: missing")]
+    lines = render_matrix(recs).splitlines()
+    assert lines[0].split() == ["problem", "closed", "form", "ab"]
+    assert lines[2].split() == ["a.toml", "ok", "X+", "3", "agree,", "1", "disagree"]  # seed 2 of osqp disagrees
+    assert lines[3].split()[:3] == ["b.toml", "-", "k."]
+    assert lines[4].split() == ["c.toml", "invalid"]
+    assert "solvers: a osqp  b daqp" in lines
+    assert "4 problem(s), 10 record(s): 5 agree, 1 disagree, 1 failed, 1 known issue, 1 reference, 1 skipped" in lines
+    assert "  DISAGREE: p/a.toml#2 osqp (optimal): deviates" in lines
+    assert "  FAILED: p/c.toml closed-form (invalid): data.H: missing" in lines

@@ -42,13 +42,35 @@ def test_whole_problems_folder_agrees(whole_folder):
     assert all(set(r) == set(RECORD_KEYS) for r in records)
 
 
-def test_table_is_printed_without_progress_bar_when_piped(whole_folder):
+def test_matrix_is_printed_without_progress_bar_when_piped(whole_folder):
+    """By default one line per file (one glyph per solver), a legend, the totals: about 60 lines at most."""
     cap, records = whole_folder
     lines = cap.stdout.splitlines()
+    files = sorted({r["problem"] for r in records})
+    assert len(lines) <= 60, len(lines)
+    assert lines[0].split()[:3] == ["problem", "closed", "form"]
+    solvers = list(dict.fromkeys(r["solver"] for r in records if r["solver"] != "closed-form"))
+    letters = "abcdefghijklmnopqrstuvwxyz"[:len(solvers)]
+    assert lines[0].split()[3] == letters
+    start = lines[0].index(letters)
+    for f in files:  # each file's row: its glyphs are the verdicts of its records, column by column
+        row = next(line for line in lines if line.startswith(os.path.relpath(f, PROBLEMS) + " "))
+        mine = {r["solver"]: r["verdict"] for r in records if r["problem"] == f and r["solver"] != "closed-form"}
+        want = "".join({"agree": "+", "known issue": "k", "skipped": "."}.get(mine.get(s, ""), " ") for s in solvers)
+        assert row[start:start + len(solvers)] == want, (f, row, want)
+    assert any(line.startswith("legend: + agrees") for line in lines)
+    assert "problem(s)" in cap.stdout and "solving" not in cap.stderr  # no progress bar on a pipe
+    assert "max dev" not in cap.stdout  # the record table only behind --records
+
+
+def test_records_flag_prints_the_record_table(capsys):
+    assert main(["check", str(PROBLEMS / "qp" / "hs21.toml"), "--solver", "daqp", "--solver", "osqp",
+                 "--records"]) == 0
+    lines = capsys.readouterr().out.splitlines()
     for col in ("problem", "solver", "status", "objective", "max dev", "primal", "dual", "time", "verdict"):
         assert col in lines[0]
-    assert len(lines) >= len(records) + 3  # header, rule, one row per record, summary
-    assert "problem(s)" in cap.stdout and "solving" not in cap.stderr  # no progress bar on a pipe
+    assert [line.split()[1] for line in lines[2:5]] == ["closed-form", "osqp", "daqp"]
+    assert lines[5].startswith("1 problem(s), 3 record(s): 2 agree, 1 reference")
 
 
 def test_help_as_a_subprocess():

@@ -72,6 +72,8 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.argument("paths", nargs=-1, required=True, metavar="PATH...")
 @click.option("--solver", "solvers", multiple=True, metavar="S", help="Only this solver (repeatable).")
 @click.option("--json", "json_out", metavar="FILE|-", help="Also write the records as JSON lines ('-': stdout).")
+@click.option("--records", "show_records", is_flag=True,
+              help="Print the per-solver record table (and every known issue's reason) instead of the matrix.")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Local worker processes.")
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Re-generate `data.random` problems from N consecutive seeds.")
@@ -79,15 +81,17 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
               help="Seconds one solve may take (a file's `timeout` takes precedence).")
 @_debug
-def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, jobs: int, seeds: int,
-          cluster: str | None, timeout: float, debug: bool) -> int:
-    """Solve every problem file (folders expanded) on every capable solver and in closed form; print one table.
+def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, show_records: bool, jobs: int,
+          seeds: int, cluster: str | None, timeout: float, debug: bool) -> int:
+    """Solve every problem file (folders expanded) on every capable solver and in closed form.
 
+    Prints one line per file with one glyph per solver (+ agrees, k known issue, . skipped,
+    X disagrees, ! failed), the totals and every failure; `--records` prints one row per record.
     Exit 0 only if every solver agrees with the closed form within its tolerance tier, or fails
     where the file says it should; 2 if a file's data are refused when its problem is built.
     """
     from . import check as engine
-    from .report import render_summary, render_table, write_json
+    from .report import render_matrix, render_summary, render_table, write_json
 
     specs, skipped = _specs(paths)
     _check_solvers(solvers)
@@ -112,8 +116,11 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     records += skipped
     wall = time.perf_counter() - t0
     human = sys.stderr if json_out == "-" else sys.stdout
-    click.echo(render_table(records), file=human)
-    click.echo(render_summary(records, wall), file=human)
+    if show_records:
+        click.echo(render_table(records), file=human)
+        click.echo(render_summary(records, wall), file=human)
+    else:
+        click.echo(render_matrix(records, wall), file=human)
     if json_out == "-":
         write_json(records, sys.stdout)
     elif json_out:

@@ -1,9 +1,14 @@
-"""Rendering the records of a check run: one table for a person, JSON lines for a program.
+"""Rendering the records of a check run: a matrix a person reads at a glance, the full table, JSON lines.
 
-The table has one row per record: problem (``#seed`` for generated data), solver, status,
-objective, the scaled deviation from the closed form, primal and dual residual, time and the
-verdict; then a summary line and the message of every row that failed.  The JSON lines hold the
-same records with every key of :data:`qpcontrol.check.RECORD_KEYS` (NaN written as ``null``).
+* :func:`render_matrix` (the default of ``qpcontrol check``): one line per problem file, one glyph
+  per solver (:data:`GLYPHS`: agrees, known issue, skipped, disagrees, failed), the closed form's
+  verdict and the file's counts; a legend naming the solver of each column; then the totals and
+  one line per failing record with its message.
+* :func:`render_table` (``--records``): one row per record: problem (``#seed`` for generated
+  data), solver, status, objective, the scaled deviation from the closed form, primal and dual
+  residual, time and the verdict; :func:`render_summary` then adds the known issues' reasons.
+* :func:`write_json`: the same records with every key of :data:`qpcontrol.check.RECORD_KEYS`
+  (NaN written as ``null``).
 """
 
 from __future__ import annotations
@@ -11,7 +16,7 @@ from __future__ import annotations
 import json
 from typing import Any, Iterable, TextIO
 
-__all__ = ["render_table", "render_summary", "write_json", "render_solution", "render_solvers"]
+__all__ = ["render_matrix", "GLYPHS", "render_table", "render_summary", "write_json", "render_solution", "render_solvers"]
 
 _COLUMNS = ("problem", "solver", "status", "objective", "max dev", "primal", "dual", "time", "verdict")
 
@@ -50,27 +55,110 @@ def render_table(records: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def render_summary(records: list[dict[str, Any]], wall: float | None = None) -> str:
-    """Counts per verdict, then one line per failing record with its message."""
-    from .check import FAILING
+#: the glyph of a cell of :func:`render_matrix`, by verdict (worst first where seeds repeat a cell).
+GLYPHS = {"disagree": "X", "failed": "!", "known issue": "k", "pending": "?", "skipped": ".", "agree": "+"}
+_WORST = tuple(GLYPHS)
+#: words of the legend, in the order shown.
+_LEGEND = (("+", "agrees"), ("k", "known issue"), (".", "skipped (lacks a capability)"), ("X", "disagrees"),
+           ("!", "failed (error, timeout)"), (" ", "not run"))
 
+
+def _column_names(k: int) -> str:
+    """``a``..``z``, then ``A``..``Z``: one character per solver column."""
+    chars = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
+    return chars[k] if k < len(chars) else "#"
+
+
+def _short_paths(paths: list[str]) -> dict[str, str]:
+    """Each path without the folder prefix all share (``problems/lqg/a.toml`` -> ``lqg/a.toml``)."""
+    import os
+
+    if len(paths) < 2:
+        return {p: p for p in paths}
+    common = os.path.commonpath([os.path.dirname(p) or "." for p in paths]) if all(paths) else ""
+    cut = len(common) + 1 if common and common != "." else 0
+    return {p: p[cut:] for p in paths}
+
+
+def _totals(records: list[dict[str, Any]], wall: float | None) -> str:
     counts: dict[str, int] = {}
     for r in records:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
     problems = len({(r["problem"], r["seed"]) for r in records})
     parts = ", ".join(f"{n} {v}" for v, n in sorted(counts.items()))
     head = f"{problems} problem(s), {len(records)} record(s): {parts}"
-    if wall is not None:
-        head += f" in {wall:.1f} s"
-    bad = [r for r in records if r["verdict"] in FAILING]
-    lines = [head]
-    for r in bad:
+    return head if wall is None else head + f" in {wall:.1f} s"
+
+
+def render_matrix(records: list[dict[str, Any]], wall: float | None = None) -> str:
+    """The default summary of ``qpcontrol check`` (module docstring): one line per file, one glyph per solver.
+
+    A cell run under several seeds shows its worst verdict (disagree, failed, known issue, skipped,
+    agree).  The column ``closed form`` is ``ok`` when the file's two closed forms agree, ``-``
+    when it has one only, else the record's status (``invalid``, ``unavailable``, ``disagree``).
+    """
+    from .check import CLOSED_FORM
+
+    files = list(dict.fromkeys(r["problem"] for r in records))
+    solvers = list(dict.fromkeys(r["solver"] for r in records if r["solver"] != CLOSED_FORM))
+    col = {s: k for k, s in enumerate(solvers)}
+    short = _short_paths(files)
+    width = max([len("problem"), *(len(short[f]) for f in files)])
+    worst: dict[str, list[str | None]] = {f: [None] * len(solvers) for f in files}
+    closed: dict[str, str] = {}
+    counts: dict[str, dict[str, int]] = {f: {} for f in files}
+    for r in records:
+        f, v = r["problem"], r["verdict"]
+        if r["solver"] == CLOSED_FORM:
+            mark = {"agree": "ok", "reference": "-", "disagree": "disagree"}.get(v, r["status"])
+            if closed.get(f) in (None, "ok", "-"):  # a failing seed outranks a good one
+                closed[f] = mark
+            continue
+        k = col[r["solver"]]
+        old = worst[f][k]
+        if old is None or _WORST.index(v if v in GLYPHS else "pending") < _WORST.index(old):
+            worst[f][k] = v if v in GLYPHS else "pending"
+        counts[f][v] = counts[f].get(v, 0) + 1
+    cells = {f: ["" if v is None else GLYPHS[v] for v in worst[f]] for f in files}
+    cells = {f: [c or " " for c in row] for f, row in cells.items()}
+    cw = max(len("closed form"), *(len(c) for c in closed.values())) if closed else len("closed form")
+    head = f"{'problem'.ljust(width)}  {'closed form'.ljust(cw)}  {''.join(_column_names(k) for k in range(len(solvers)))}"
+    lines = [head.rstrip(), "-" * len(head.rstrip())]
+    for f in files:
+        c = counts[f]
+        note = ", ".join(f"{c[v]} {v}" for v in ("agree", "known issue", "skipped", "disagree", "failed") if c.get(v))
+        lines.append(f"{short[f].ljust(width)}  {closed.get(f, '').ljust(cw)}  {''.join(cells[f])}  {note}".rstrip())
+    lines.append("legend: " + "  ".join(f"{g!r} {w}" if g == " " else f"{g} {w}" for g, w in _LEGEND))
+    names = [f"{_column_names(k)} {s}" for k, s in enumerate(solvers)]
+    for i in range(0, len(names), 8):
+        lines.append(("solvers: " if i == 0 else "         ") + "  ".join(names[i:i + 8]))
+    lines.append(_totals(records, wall))
+    lines += _failures(records)
+    known = sum(r["verdict"] == "known issue" for r in records)
+    if known:
+        lines.append(f"  {known} known issue(s): the reasons are in the files' [[known_issues]]; "
+                     "`--records` lists them")
+    return "\n".join(lines)
+
+
+def _failures(records: list[dict[str, Any]]) -> list[str]:
+    """One line per failing record, and one for the files whose kind cannot run here."""
+    from .check import FAILING
+
+    lines = []
+    for r in (r for r in records if r["verdict"] in FAILING):
         seed = "" if r["seed"] is None else f"#{r['seed']}"
         lines.append(f"  {r['verdict'].upper()}: {r['problem']}{seed} {r['solver']} ({r['status']}): {r['message']}")
     gone = [r for r in records if r["status"] == "unavailable"]
     if gone:
         why = gone[0]["message"].split(": ", 3)[-1]
         lines.append(f"  UNAVAILABLE here ({len(gone)} file(s), e.g. {gone[0]['problem']}): {why}")
+    return lines
+
+
+def render_summary(records: list[dict[str, Any]], wall: float | None = None) -> str:
+    """Counts per verdict, then one line per failing record with its message and per known issue its reason."""
+    lines = [_totals(records, wall), *_failures(records)]
     known = [r for r in records if r["verdict"] == "known issue"]
     for r in known:
         lines.append(f"  {r['problem']} {r['solver']}: {r['message']}")
