@@ -12,6 +12,17 @@ r"""Kinds of seed section 2.1-2.2: ``lqg``, ``lq_qp`` and ``message_passing``.
   :math:`u^\top H u + w^\top w` (errata E7, E9): its minimiser is the joint mode of the Gaussian
   posterior, hence its state marginal means.  Cross-check: those means against the Riccati
   rollout of that augmented problem (E9).
+* ``constrained_lq`` (eqs. 15-18 with the limits of :class:`~qpcontrol.laws.lqg.limits.LQLimits`):
+  input and state boxes, stage polytopes, a terminal box or point, soft state limits.  Where the
+  Riccati rollout satisfies every limit it is the reference (cross-check: the certified
+  active-set solve of :mod:`.active_set` reproduces it); where a limit binds, the reference is
+  the certified active-set solve (cross-check: its KKT residual).
+* ``mpc``: the closed loop of :func:`qpcontrol.laws.lqg.mpc.mpc` (receding horizon ``N``,
+  ``steps`` applied inputs); every solver runs the whole loop (its session warm between steps);
+  the reference is the same loop with every window QP solved by the certified active set.
+  Compared: the states and inputs applied, and the closed-loop cost
+  :math:`\sum_{t<K} (x_t^\top R_t x_t - 2 r_t^\top x_t + u_t^\top H_t u_t) + x_K^\top R_K x_K - 2 r_K^\top x_K`.
+  Neither limits nor MPC are in the seed notes (section 2 is unconstrained).
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ import numpy as np
 from .kinds import Case, Kind
 from .schema import Key, fail
 
-__all__ = ["KINDS", "LQ_KEYS", "lq_problem", "mass_chain"]
+__all__ = ["KINDS", "LQ_KEYS", "LIMIT_KEYS", "lq_problem", "lq_limits", "mass_chain", "closed_loop_cost"]
 
 #: the data keys of an LQ problem (eqs. 17-18), shared by the three kinds.
 LQ_KEYS: tuple[Key, ...] = (
@@ -225,6 +236,15 @@ def _finish_lq(data: dict[str, Any], file: str) -> dict[str, Any]:
     return _horizon(data, file)
 
 
+def _finish_mpc(data: dict[str, Any], file: str) -> dict[str, Any]:
+    data = _horizon(data, file)
+    N = data.get("horizon") or data["T"] - data["steps"] + 1
+    if data["steps"] + N - 1 > data["T"]:
+        raise fail(file, "data.steps", f"steps + horizon - 1 = {data['steps'] + N - 1} exceeds the horizon T = "
+                   f"{data['T']} of the data: the last window needs stages the problem does not have")
+    return data
+
+
 def _plot_lq(case: Case, solution: Any, fig: Any) -> None:
     """States and controls over time: the solver's QP solution against the closed form."""
     x_ref, u_ref = case.extras["x"], case.extras["u"]
@@ -244,11 +264,153 @@ def _plot_lq(case: Case, solution: Any, fig: Any) -> None:
     ax1.set_title("closed form (thick) and QP solution (dashed)")
 
 
+#: the keys of ``data.limits`` (:class:`~qpcontrol.laws.lqg.limits.LQLimits`): one row, or one per stage.
+LIMIT_KEYS: tuple[Key, ...] = (
+    Key("u_min", "vector", "input lower bound u_t >= u_min (-inf: none); one row, or one per stage t < T",
+        "[-1.0]", default=None, shape=("m",), over="T", finite=False),
+    Key("u_max", "vector", "input upper bound u_t <= u_max (inf: none)", "[1.0]", default=None, shape=("m",),
+        over="T", finite=False),
+    Key("x_min", "vector", "state lower bound on x_0..x_T (-inf: none; hard unless soft_l1/soft_l2 > 0); one row, "
+        "or one per state", "[-0.5, -1.0]", default=None, shape=("n",), over="T+1", finite=False),
+    Key("x_max", "vector", "state upper bound (inf: none)", "[1.2, 1.0]", default=None, shape=("n",), over="T+1",
+        finite=False),
+    Key("E", "matrix", "stage polytope E_t x_t + F_t u_t <= f_t, t < T: the state part (k rows)", "[[1.0, 1.0]]",
+        default=None, shape=("k", "n"), over="T"),
+    Key("F", "matrix", "the input part of the polytope", "[[0.5]]", default=None, shape=("k", "m"), over="T"),
+    Key("f", "vector", "the right-hand side of the polytope", "[1.5]", default=None, shape=("k",), over="T"),
+    Key("terminal_min", "vector", "terminal box x_T >= terminal_min (-inf: none)", "[0.9, -0.1]", default=None,
+        shape=("n",), finite=False),
+    Key("terminal_max", "vector", "terminal box x_T <= terminal_max (inf: none)", "[1.1, 0.1]", default=None,
+        shape=("n",), finite=False),
+    Key("terminal", "vector", "terminal point x_T = terminal (not with a terminal box)", "[1.0, 0.0]", default=None,
+        shape=("n",)),
+    Key("soft_l1", "float", "weight of the L1 penalty on the slack of a soft state box (exact above the largest "
+        "multiplier)", "0.0", default=0.0, minimum=0.0),
+    Key("soft_l2", "float", "weight of the quadratic slack penalty of a soft state box", "0.0", default=0.0,
+        minimum=0.0),
+)
+
+
+def lq_limits(data: dict[str, Any]) -> Any:
+    """The :class:`~qpcontrol.laws.lqg.limits.LQLimits` of validated data (None without ``data.limits``)."""
+    from ..laws.lqg.limits import LQLimits
+
+    lim = data.get("limits")
+    return None if lim is None else LQLimits(**lim)
+
+
+def _flat_point(prog: Any, values: dict[str, np.ndarray]) -> np.ndarray:
+    """The program's flat vector with ``values`` placed by variable name (others 0)."""
+    x = np.zeros(prog.n)
+    for name, idx in prog.variables.items():
+        if name in values:
+            x[idx] = values[name]
+    return x
+
+
+def _feasible(prog: Any, x: np.ndarray) -> bool:
+    """True if ``x`` satisfies every row and bound of ``prog`` within :data:`~qpcontrol.tolerances.EXACT`."""
+    from ..tolerances import EXACT
+
+    Cx = prog.C @ x
+    scale = max(1.0, float(np.max(np.abs(x), initial=0.0)))
+    viol = max(float(np.max(prog.l - Cx, initial=0.0)), float(np.max(Cx - prog.u, initial=0.0)),
+               float(np.max(prog.lb - x, initial=0.0)), float(np.max(x - prog.ub, initial=0.0)))
+    return viol <= EXACT.rtol * scale
+
+
+def _certified_case(prog: Any, names: tuple[str, ...], what: str, start: np.ndarray | None = None) -> Case:
+    """The case whose reference is the certified active-set solve of ``prog`` (entries where unique)."""
+    from .active_set import certified_solve
+
+    cert = certified_solve(prog, start)
+    ref = {k: cert.x[prog.variables[k]] for k in names if k in prog.variables} if cert.unique else {}
+    return Case(prog, ref, cert.objective, f"{what}: certified active-set solve ({len(cert.active)} active limits; "
+                "KKT residual as cross-check)", cross_check=cert.residual,
+                extras={"certificate": cert, "x": cert.x[prog.variables["x"]], "u": cert.x[prog.variables["u"]]})
+
+
+def _build_constrained_lq(data: dict[str, Any], expected: dict[str, Any]) -> Case:
+    from .. import build_lq_qp, riccati, rollout
+    from .active_set import certified_solve
+
+    p = lq_problem(data, noise=False)
+    prog = build_lq_qp(p, data["x0"], layout=data.get("layout", "stagewise"), limits=lq_limits(data)).compile()
+    if expected.get("status", "optimal") != "optimal":
+        return Case(prog, {}, None, f"limits that admit no trajectory; the file expects {expected['status']}")
+    traj = rollout(p, data["x0"], riccati(p))
+    names = ("x", "u", "slack")
+    point = _flat_point(prog, {"x": traj.x, "u": traj.u})
+    if _feasible(prog, point):  # no limit binds: the unconstrained Riccati optimum is the constrained one
+        cert = certified_solve(prog)
+        ref = {k: point[prog.variables[k]] for k in names if k in prog.variables}
+        dev = max(_rel(cert.x[idx], ref[k]) for k, idx in prog.variables.items())
+        return Case(prog, ref, prog.objective(point), "Riccati rollout (eqs. 24-27), inside every limit; cross-check: "
+                    "the certified active-set solve", cross_check=dev, extras={"x": traj.x, "u": traj.u})
+    return _certified_case(prog, names, "a limit binds on the Riccati rollout", start=point)
+
+
+def closed_loop_cost(p: Any, x: np.ndarray, u: np.ndarray) -> float:
+    """The cost of an applied trajectory (module docstring, ``mpc``), with the stage-``K`` state cost last."""
+    K = u.shape[0]
+    J = sum(float(x[t] @ p.R[t] @ x[t] - 2 * p.r[t] @ x[t] + u[t] @ p.H[t] @ u[t]) for t in range(K))
+    return J + float(x[K] @ p.R[K] @ x[K] - 2 * p.r[K] @ x[K])
+
+
+def mpc_reference(p: Any, limits: Any, x0: np.ndarray, steps: int, N: int, layout: str) -> tuple[Any, ...]:
+    """The closed loop with each window solved by the certified active set: ``(x, u, residual, programs)``.
+
+    ``programs`` are the window QPs (compiled), in order: the warm-start sequence of one loop.
+    """
+    from .. import LQProblem
+    from ..laws.lqg.qp import lq_qp
+    from .active_set import certified_solve
+
+    lim = None if limits is None else limits.resolve(p.T, p.n, p.m)
+    xs, us, worst, progs = [np.asarray(x0, dtype=float)], [], 0.0, []
+    for k in range(steps):
+        win = LQProblem(p.A[k:k + N], p.a[k:k + N], p.B[k:k + N], p.R[k:k + N + 1], p.r[k:k + N + 1], p.H[k:k + N],
+                        T=N)
+        prog = lq_qp(win, xs[-1], layout, None if lim is None else lim.window(k, N)).compile()
+        cert = certified_solve(prog)
+        worst = max(worst, cert.residual)
+        uk = cert.x[prog.variables["u"]][0]
+        us.append(uk)
+        xs.append(p.A[k] @ xs[-1] + p.a[k] + p.B[k] @ uk)
+        progs.append(prog)
+    return np.array(xs), np.array(us), worst, progs
+
+
+def _build_mpc(data: dict[str, Any], expected: dict[str, Any]) -> Case:
+    from .. import mpc
+
+    p = lq_problem(data, noise=False)
+    limits, x0, steps = lq_limits(data), data["x0"], data["steps"]
+    N = data.get("horizon") or p.T - steps + 1
+    layout = data.get("layout", "stagewise")
+    xs, us, worst, progs = mpc_reference(p, limits, x0, steps, N, layout)
+
+    def runner(solver: str) -> dict[str, np.ndarray]:
+        res = mpc(p, x0, steps, limits, solver=solver, horizon=N, layout=layout)
+        return {"x": res.x, "u": res.u}
+
+    return Case(progs[0], {"x": xs, "u": us}, closed_loop_cost(p, xs, us),
+                f"closed loop of {steps} steps, horizon {N}, every window by the certified active set; closed-loop "
+                "cost", cross_check=worst,
+                extras={"runner": runner, "objective_of": lambda v: closed_loop_cost(p, v["x"], v["u"]), "x": xs,
+                        "u": us})
+
+
 _MODEL = Key("model", "table", "a named process model instead of A and B", "", default=None, keys=_MODEL_KEYS)
 _LQG_KEYS = (*LQ_KEYS, _NOISE, _MODEL)
 _LAYOUT = Key("layout", "str", "variable order of the QP: stage-wise (x0 u0 x1 ..., with HPIPM's structure) or "
               "blocked (all states, then all controls)", '"stagewise"', default="stagewise",
               choices=("stagewise", "blocked"))
+
+_LIMITS = Key("limits", "table", "limits of the LQ problem (LQLimits): boxes, polytope, terminal set, soft limits",
+               "", default=None, keys=LIMIT_KEYS)
+_STEPS = Key("steps", "int", "closed-loop steps (inputs applied)", "20", minimum=1, in_template=True)
+_HORIZON = Key("horizon", "int", "window length N (default T - steps + 1)", "10", default=None, minimum=1)
 
 KINDS = [
     Kind("lqg", "finite-horizon LQG: the whole-horizon QP against the Riccati policy", "(17)-(27)", _LQG_KEYS,
@@ -258,4 +420,11 @@ KINDS = [
     Kind("message_passing", "posterior state means by forward-backward messages against the noise-as-control QP",
          "(28)-(44)", (*LQ_KEYS, _NOISE), _build_message_passing, _LQ_RANDOM, _generate, _finish_lq, None,
          _plot_lq),
+    Kind("constrained_lq", "the LQ QP with input/state boxes, polytopes, terminal set or soft limits, against Riccati "
+         "where no limit binds, else a certified active-set solve", "(15)-(18)",
+         (*LQ_KEYS, _LAYOUT, _MODEL, _LIMITS), _build_constrained_lq, _LQ_RANDOM, _generate, _finish_lq, _expand,
+         _plot_lq),
+    Kind("mpc", "receding-horizon control: the closed loop of window QPs on every solver, against the loop of "
+         "certified active-set solves", "(15)-(18), (24)", (*LQ_KEYS, _LAYOUT, _MODEL, _LIMITS, _STEPS, _HORIZON),
+         _build_mpc, _LQ_RANDOM, _generate, _finish_mpc, _expand, _plot_lq),
 ]
