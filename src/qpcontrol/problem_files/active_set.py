@@ -215,6 +215,8 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
 def _unique(P: np.ndarray, A: np.ndarray, scale: float) -> bool:
     """True if ``P`` is positive definite on the null space of ``A``."""
     n = P.shape[0]
+    if n and np.linalg.eigvalsh(P)[0] > PSD_RTOL * scale:
+        return True  # P positive definite: unique on any subspace
     if A.shape[0]:
         _, s, Vt = np.linalg.svd(A)
         rank = int(np.sum(s > PSD_RTOL * max(1.0, float(s[0]) if s.size else 1.0)))
