@@ -74,6 +74,8 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.option("--json", "json_out", metavar="FILE|-", help="Also write the records as JSON lines ('-': stdout).")
 @click.option("--records", "show_records", is_flag=True,
               help="Print the per-solver record table (and every known issue's reason) instead of the matrix.")
+@click.option("--report", "report_dir", metavar="DIR", help="Also write the benchmark report (Markdown, figures, "
+              "records) of this run into DIR.")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Local worker processes.")
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Re-generate `data.random` problems from N consecutive seeds.")
@@ -81,8 +83,8 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
               help="Seconds one solve may take (a file's `timeout` takes precedence).")
 @_debug
-def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, show_records: bool, jobs: int,
-          seeds: int, cluster: str | None, timeout: float, debug: bool) -> int:
+def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, show_records: bool,
+          report_dir: str | None, jobs: int, seeds: int, cluster: str | None, timeout: float, debug: bool) -> int:
     """Solve every problem file (folders expanded) on every capable solver and in closed form.
 
     Prints one line per file with one glyph per solver (+ agrees, k known issue, . skipped,
@@ -121,6 +123,11 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
         click.echo(render_summary(records, wall), file=human)
     else:
         click.echo(render_matrix(records, wall), file=human)
+    if report_dir:
+        from .benchmark.from_check import write_check_report
+
+        write_check_report(report_dir, records, "qpcontrol check " + " ".join(sys.argv[2:]), wall)
+        click.echo(f"wrote the report into {report_dir}", file=human)
     if json_out == "-":
         write_json(records, sys.stdout)
     elif json_out:
@@ -130,6 +137,40 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
         except OSError as exc:
             raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
     raise click.exceptions.Exit(engine.exit_code(records))
+
+
+@cli.command()
+@click.argument("outdir")
+@click.option("--solver", "solvers", multiple=True, metavar="S", help="Only this solver (repeatable; default: all).")
+@click.option("--preset", "presets", multiple=True, metavar="P",
+              type=click.Choice(["default", "low_accuracy", "mid_accuracy", "high_accuracy"]),
+              help="Only this qpbenchmark preset (repeatable; default: all four).")
+@click.option("--size", type=click.Choice(["full", "ci"]), default="full", show_default=True,
+              help="The whole test set or its CI slice.")
+@click.option("--steps", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="Length of each warm-start sequence (0: none).")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Local worker processes.")
+@click.option("--cluster", metavar="ADDR", help="Run on a Dask distributed scheduler, e.g. tcp://host:8786.")
+@_debug
+def bench(outdir: str, solvers: tuple[str, ...], presets: tuple[str, ...], size: str, steps: int, jobs: int,
+          cluster: str | None, debug: bool) -> int:
+    """Benchmark every solver on the control-QP test set under qpbenchmark's presets; write a report to OUTDIR.
+
+    The report (README.md, performance profiles, raw records) has qpbenchmark's metrics and the
+    errors against each member's closed-form reference, and warm-start sequences of STEPS QPs.
+    """
+    from .benchmark.cli_run import run_bench
+
+    _check_solvers(solvers)
+    parent = os.path.dirname(os.path.abspath(outdir))
+    if not os.path.isdir(parent):
+        raise click.FileError(outdir, hint=f"the folder {parent} does not exist")
+    command = "qpcontrol bench " + " ".join(sys.argv[2:])
+    lines = run_bench(outdir, solvers=list(solvers) or None, presets=tuple(presets) or None, size=size, steps=steps,
+                      jobs=jobs, cluster=cluster, command=command,
+                      echo=lambda msg: click.echo(msg, file=sys.stderr))
+    click.echo("\n".join(lines))
+    return 0
 
 
 def _check_writable(path: str) -> None:

@@ -134,9 +134,12 @@ def ik_members(full: bool = True) -> Iterator[Member]:
 def loss_members(full: bool = True) -> Iterator[Member]:
     """``quadratic_loss`` and ``ridge`` from their generators."""
     for seed in ((1, 2, 3) if full else (1,)):
+        rng = np.random.default_rng(seed)
+        J, y = rng.standard_normal((12, 5)), rng.standard_normal(12)
+        texts = {"quadratic_loss": _toml("quadratic_loss", {"J": J, "y": y, "W": 1.0, "C": 0.1}),
+                 "ridge": f'kind = "ridge"\n[data]\nrandom = {{seed = {seed}, d = 12, n = 5}}\nlam = 0.1\n'}
         for kind, eqs in (("quadratic_loss", [69, 70, 71, 72, 73, 74]), ("ridge", [69, 70, 71])):
-            text = f'kind = "{kind}"\n[data]\nrandom = {{seed = {seed}, d = 12, n = 5}}\n'
-            m = _member(f"{kind}/random_d12_n5_s{seed}", text, {"d": 12, "n": 5, "seed": seed}, eqs, kind)
+            m = _member(f"{kind}/random_d12_n5_s{seed}", texts[kind], {"d": 12, "n": 5, "seed": seed}, eqs, kind)
             if m is not None:
                 yield m
 
