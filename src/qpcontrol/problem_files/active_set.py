@@ -43,7 +43,7 @@ from ..tolerances import EXACT, HIGH, PSD_RTOL
 __all__ = ["Certificate", "certified_solve", "CertificationFailed", "SEED_SOLVERS"]
 
 #: solvers whose answers propose a working set when the iteration from the given start does not settle.
-SEED_SOLVERS = ("daqp", "clarabel", "piqp")
+SEED_SOLVERS = ("daqp", "clarabel")
 
 
 class CertificationFailed(SolveError):
@@ -127,7 +127,7 @@ def certified_solve(prog: object, start: np.ndarray | None = None, *, max_iter: 
     start : ndarray (n,), optional
         A point whose active atoms seed the working set (e.g. a solver's answer); not trusted.
     max_iter : int, optional
-        Working-set changes allowed per start (default ``4 * (atoms + 10)``).
+        Working-set changes allowed per start (default ``atoms + 20``: one pass over every atom).
     seeds : tuple of str
         Solvers whose answers seed further attempts (installed ones only; none: the start alone).
 
@@ -167,7 +167,7 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
     if start is not None and G.shape[0]:
         slack = b - G @ np.asarray(start, dtype=float)
         W = [int(i) for i in np.flatnonzero(slack <= HIGH.rtol * np.maximum(1.0, np.abs(b)))]
-    budget = 4 * (G.shape[0] + 10) if max_iter is None else max_iter
+    budget = G.shape[0] + 20 if max_iter is None else max_iter
     seen: set[tuple[int, ...]] = set()
     bulk = True
     for it in range(budget + 1):
