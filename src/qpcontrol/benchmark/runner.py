@@ -34,7 +34,7 @@ from .members import Member, f_error, x_error
 from .metrics import RECORD_KEYS
 from .presets import PRESET_NAMES, PRESETS, settings
 
-__all__ = ["BenchTask", "plan", "execute", "failure_records", "run", "qpsolvers_residuals", "claimed"]
+__all__ = ["BenchTask", "plan", "execute", "failure_records", "run", "qpsolvers_residuals", "claimed", "fill_point"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +102,21 @@ def qpsolvers_residuals(prog: Any, x: np.ndarray, y: np.ndarray | None, z: np.nd
     return primal, dual, abs(gap)
 
 
+def fill_point(rec: dict[str, Any], member: Member, sol: Any) -> None:
+    """``found``, the qpsolvers residuals and the errors against ``member``'s reference, from a Solution."""
+    rec["found"] = claimed(sol)
+    point = (sol.x, sol.y, sol.z) if sol.x is not None else sol.extras.get("raw_point", (None, None, None))
+    if rec["found"] and point[0] is not None:
+        x = np.asarray(point[0], dtype=float)
+        y = None if point[1] is None else np.asarray(point[1], dtype=float)
+        z = None if point[2] is None else np.asarray(point[2], dtype=float)
+        rec["primal_residual"], rec["dual_residual"], rec["duality_gap"] = qpsolvers_residuals(member.program, x, y, z)
+        rec["x_error"] = x_error(member, x)
+        rec["f_error"] = f_error(member, member.program.objective(x))
+    else:
+        rec["primal_residual"] = rec["dual_residual"] = rec["duality_gap"] = float("inf")
+
+
 def _record(task: BenchTask, preset: str) -> dict[str, Any]:
     m = task.spec
     rec: dict[str, Any] = {k: None for k in RECORD_KEYS}
@@ -122,18 +137,7 @@ def _solve(task: BenchTask, preset: str) -> dict[str, Any]:
         source = f"registry (preset settings refused: {exc})"
     rec["settings"] = source
     rec.update(status=sol.status.value, runtime=float(sol.setup_time + sol.solve_time), message=sol.message or "")
-    rec["found"] = claimed(sol)
-    point = (sol.x, sol.y, sol.z) if sol.x is not None else sol.extras.get("raw_point", (None, None, None))
-    if rec["found"] and point[0] is not None:
-        x = np.asarray(point[0], dtype=float)
-        y = None if point[1] is None else np.asarray(point[1], dtype=float)
-        z = None if point[2] is None else np.asarray(point[2], dtype=float)
-        rec["primal_residual"], rec["dual_residual"], rec["duality_gap"] = qpsolvers_residuals(
-            task.spec.program, x, y, z)
-        rec["x_error"] = x_error(task.spec, x)
-        rec["f_error"] = f_error(task.spec, task.spec.program.objective(x))
-    else:
-        rec["primal_residual"] = rec["dual_residual"] = rec["duality_gap"] = float("inf")
+    fill_point(rec, task.spec, sol)
     if rec["runtime"] > PRESETS[preset].runtime:  # over the time limit: qpbenchmark's timeout
         rec.update(found=False, runtime=PRESETS[preset].runtime, message="over the time limit; " + rec["message"])
     return rec

@@ -92,22 +92,29 @@ def _proposal(prog: Any, previous: np.ndarray | None) -> np.ndarray | None:
     return np.asarray(sol.x) if sol.x is not None else previous
 
 
-def mpc_sequence(steps: int = 1000) -> Sequence:
-    """The certified closed loop of the ``mpc`` sequence (module docstring)."""
+def _certified_step(qp: Any, vals: dict[str, np.ndarray], start: np.ndarray | None, params: list[Any],
+                    xs: list[Any], fs: list[Any]) -> tuple[Any, Any]:
+    """Update ``qp`` to ``vals``, certify its program and append the step's parameters and reference."""
     from ..problem_files.active_set import certified_solve
 
+    qp.update(**vals)
+    prog = qp.compile()
+    cert = certified_solve(prog, _proposal(prog, start))
+    params.append(vals)
+    xs.append(cert.x)
+    fs.append(cert.objective)
+    return prog, cert
+
+
+def mpc_sequence(steps: int = 1000) -> Sequence:
+    """The certified closed loop of the ``mpc`` sequence (module docstring)."""
     p, _, N = _mpc_data(steps)
     qp = build_qp("mpc", steps)
     xk = np.zeros(2)
     params, xs, fs, start = [], [], [], None
     for k in range(steps):
         vals = {"x0": xk.copy(), "r": p.r[k:k + N + 1].ravel().copy()}
-        qp.update(**vals)
-        prog = qp.compile()
-        cert = certified_solve(prog, _proposal(prog, start))
-        params.append(vals)
-        xs.append(cert.x)
-        fs.append(cert.objective)
+        prog, cert = _certified_step(qp, vals, start, params, xs, fs)
         start = cert.x
         uk = cert.x[prog.variables["u"]][0]
         xk = p.A[k] @ xk + p.B[k] @ uk
@@ -116,8 +123,6 @@ def mpc_sequence(steps: int = 1000) -> Sequence:
 
 def ik_sequence(steps: int = 1000, dt: float = 0.02) -> Sequence:
     """The certified trajectory of the ``ik`` sequence (module docstring)."""
-    from ..problem_files.active_set import certified_solve
-
     arm, q = _arm()
     qp = build_qp("ik", steps)
     p0 = np.asarray(arm.fk(q)).ravel()[:2]
@@ -129,12 +134,7 @@ def ik_sequence(steps: int = 1000, dt: float = 0.02) -> Sequence:
         vel = rho * omega * np.array([-np.sin(omega * t), np.cos(omega * t)])
         here = np.asarray(arm.fk(q)).ravel()[:2]
         vals = {"J": np.asarray(arm.jacobian(q))[:2].copy(), "ydot": vel + 5.0 * (want - here)}
-        qp.update(**vals)
-        prog = qp.compile()
-        cert = certified_solve(prog, _proposal(prog, start))
-        params.append(vals)
-        xs.append(cert.x)
-        fs.append(cert.objective)
+        prog, cert = _certified_step(qp, vals, start, params, xs, fs)
         start = cert.x
         q = q + dt * cert.x[prog.variables["dq"]]
     return Sequence("ik", steps, params, xs, fs)
@@ -154,8 +154,7 @@ class SequenceTask:
 def run_sequence(task: SequenceTask) -> list[dict[str, Any]]:
     """The per-step records of one solver on one sequence (module docstring)."""
     from ..exceptions import QPControlError
-    from .members import f_error, x_error
-    from .runner import claimed, qpsolvers_residuals
+    from .runner import fill_point
 
     seq = task.spec
     qp = build_qp(seq.kind, seq.steps)
@@ -175,16 +174,8 @@ def run_sequence(task: SequenceTask) -> list[dict[str, Any]]:
             continue
         prog = sol.program
         ref = Member(rec["problem"], prog, "optimal", seq.x_ref[k], np.arange(prog.n), seq.f_ref[k], "certified")
-        rec.update(status=sol.status.value, runtime=float(sol.setup_time + sol.solve_time), found=claimed(sol))
-        point = (sol.x, sol.y, sol.z) if sol.x is not None else sol.extras.get("raw_point", (None, None, None))
-        if rec["found"] and point[0] is not None:
-            x = np.asarray(point[0], dtype=float)
-            y = None if point[1] is None else np.asarray(point[1], dtype=float)
-            z = None if point[2] is None else np.asarray(point[2], dtype=float)
-            rec["primal_residual"], rec["dual_residual"], rec["duality_gap"] = qpsolvers_residuals(prog, x, y, z)
-            rec["x_error"], rec["f_error"] = x_error(ref, x), f_error(ref, prog.objective(x))
-        else:
-            rec["primal_residual"] = rec["dual_residual"] = rec["duality_gap"] = float("inf")
+        rec.update(status=sol.status.value, runtime=float(sol.setup_time + sol.solve_time))
+        fill_point(rec, ref, sol)
         if rec["runtime"] > PRESETS["high_accuracy"].runtime:
             rec.update(found=False, runtime=PRESETS["high_accuracy"].runtime)
         out.append(rec)

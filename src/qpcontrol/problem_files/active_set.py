@@ -81,26 +81,17 @@ def _atoms(prog: object) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     C = prog.C.toarray()  # type: ignore[attr-defined]
     n = C.shape[1]
     l, u, lb, ub = prog.l, prog.u, prog.lb, prog.ub  # type: ignore[attr-defined]
-    I = np.eye(n)
     E, d, G, b, labels = [], [], [], [], []
-    for i in range(C.shape[0]):
-        if l[i] == u[i]:
-            E.append(C[i])
-            d.append(l[i])
-            continue
-        if np.isfinite(u[i]):
-            G.append(C[i]), b.append(u[i]), labels.append(f"row {i} upper")
-        if np.isfinite(l[i]):
-            G.append(-C[i]), b.append(-l[i]), labels.append(f"row {i} lower")
-    for j in range(n):
-        if lb[j] == ub[j]:
-            E.append(I[j])
-            d.append(lb[j])
-            continue
-        if np.isfinite(ub[j]):
-            G.append(I[j]), b.append(ub[j]), labels.append(f"x[{j}] upper")
-        if np.isfinite(lb[j]):
-            G.append(-I[j]), b.append(-lb[j]), labels.append(f"x[{j}] lower")
+    for rows, lo, hi, name in ((C, l, u, "row {} "), (np.eye(n), lb, ub, "x[{}] ")):
+        for i in range(rows.shape[0]):
+            if lo[i] == hi[i]:
+                E.append(rows[i])
+                d.append(lo[i])
+                continue
+            if np.isfinite(hi[i]):
+                G.append(rows[i]), b.append(hi[i]), labels.append(name.format(i) + "upper")
+            if np.isfinite(lo[i]):
+                G.append(-rows[i]), b.append(-lo[i]), labels.append(name.format(i) + "lower")
     return (np.array(E).reshape(-1, n), np.array(d, dtype=float), np.array(G).reshape(-1, n),
             np.array(b, dtype=float), labels)
 
