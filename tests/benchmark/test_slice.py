@@ -139,3 +139,25 @@ def test_member_without_reference_has_no_errors():
 
     m = Member("x", None, "infeasible", None, None, None, "by construction")
     assert np.isnan(x_error(m, np.zeros(2))) and np.isnan(f_error(m, 1.0))
+
+
+def test_compare_flags_problem_by_problem(tmp_path):
+    from qpcontrol.benchmark.compare import compare
+    from qpcontrol.benchmark.metrics import RECORD_KEYS
+    from qpcontrol.benchmark.report import write_records
+
+    ours = []
+    for prob, found, dr in (("lq/a", True, 1e-12), ("lq/b", True, 1e-6)):  # b fails high accuracy here
+        r = {k: None for k in RECORD_KEYS}
+        r.update(problem=prob, solver="daqp", preset="high_accuracy", found=found, runtime=1e-3, primal_residual=0.0,
+                 dual_residual=dr, duality_gap=0.0, expected="optimal")
+        ours.append(r)
+    path = write_records(str(tmp_path), ours)
+    theirs = tmp_path / "theirs.csv"
+    theirs.write_text("problem,solver,settings,runtime,found,primal_residual,dual_residual,duality_gap\n"
+                      "lq__a,daqp,high_accuracy,0.001,True,0,1e-12,0\nlq__b,daqp,high_accuracy,0.001,True,0,1e-12,0\n"
+                      "lq__a,osqp,high_accuracy,0.001,True,0,1e-12,0\n")
+    out = compare(path, str(theirs))
+    assert list(out) == ["daqp"]  # osqp is in one run only
+    assert out["daqp"]["problems"] == 2 and out["daqp"]["ours"] == 1 and out["daqp"]["theirs"] == 2
+    assert out["daqp"]["differ"] == ["lq__b (qpbenchmark succeeds)"]
