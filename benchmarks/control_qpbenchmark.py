@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The control-QP test set of qpcontrol in qpbenchmark's format: run it with qpbenchmark itself, unchanged.
+r"""The control-QP test set of qpcontrol in qpbenchmark's format: run it with qpbenchmark itself, unchanged.
 
     qpbenchmark benchmarks/control_qpbenchmark.py --results-path results/control_qpbenchmark.csv \\
         run --solver osqp --settings high_accuracy --author qpcontrol
@@ -45,6 +45,7 @@ class ControlQpbenchmark(TestSet):
 
     @property
     def description(self) -> str:
+        """What the set holds, for qpbenchmark's report."""
         return ("QPs of the classical optimal-control laws of qpcontrol (finite-horizon LQ, constrained LQ and MPC "
                 "windows, inverse kinematics with and without joint limits, strict-priority levels, operational "
                 "space control, the eps-sweep, infeasible and unbounded members), each with a closed-form or "
@@ -52,10 +53,12 @@ class ControlQpbenchmark(TestSet):
 
     @property
     def title(self) -> str:
+        """The report's title."""
         return "Control QP test set (qpcontrol)"
 
     @property
     def sparse_only(self) -> bool:
+        """Dense and sparse solvers alike (the members are small)."""
         return False
 
     def __init__(self) -> None:

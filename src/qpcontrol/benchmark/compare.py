@@ -63,7 +63,7 @@ def compare(ours_path: str, theirs_path: str, preset: str = "high_accuracy") -> 
 
 def markdown(result: dict[str, dict[str, Any]], preset: str) -> str:
     """The comparison as a Markdown table and a list of the differing problems."""
-    lines = [f"| solver | problems | success % (ours) | success % (qpbenchmark) | flags differ |", "|---|---:|---:|---:|---:|"]
+    lines = ["| solver | problems | success % (ours) | success % (qpbenchmark) | flags differ |", "|---|---:|---:|---:|---:|"]
     for s, r in sorted(result.items()):
         n = max(1, r["problems"])
         lines.append(f"| {s} | {r['problems']} | {100 * r['ours'] / n:.1f} | {100 * r['theirs'] / n:.1f} | "

@@ -39,7 +39,7 @@ class ReferenceMismatch(ValueError):
 
 @dataclass(frozen=True)
 class Member:
-    """A test-set member.
+    r"""A test-set member.
 
     Attributes
     ----------

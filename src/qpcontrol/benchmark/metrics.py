@@ -67,7 +67,7 @@ def _num(v: Any) -> float:
 
 
 def success(rec: dict[str, Any], preset: Preset) -> bool:
-    """qpbenchmark's success (module docstring); comparisons with NaN are false."""
+    """Success by qpbenchmark's rule (module docstring); comparisons with NaN are false."""
     return bool(rec["found"]) and _num(rec["primal_residual"]) < preset.primal and \
         _num(rec["dual_residual"]) < preset.dual and _num(rec["duality_gap"]) < preset.gap
 

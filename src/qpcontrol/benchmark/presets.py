@@ -55,7 +55,7 @@ _SAME_NAME = ("osqp", "clarabel", "daqp", "highs", "piqp", "proxqp", "quadprog",
 
 
 def _qpbenchmark_settings() -> dict[str, Any] | None:
-    """qpbenchmark's ``SolverSettings`` per preset, or None if qpbenchmark is not installed."""
+    """The ``SolverSettings`` of qpbenchmark per preset, or None if qpbenchmark is not installed."""
     try:
         from qpbenchmark.solver_settings import SolverSettings
         from qpbenchmark.test_set import TestSet

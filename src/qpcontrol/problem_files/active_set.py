@@ -52,7 +52,7 @@ class CertificationFailed(SolveError):
 
 @dataclass(frozen=True)
 class Certificate:
-    """A certified minimiser of a convex QP (module docstring).
+    r"""A certified minimiser of a convex QP (module docstring).
 
     Attributes
     ----------
@@ -150,7 +150,6 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
     P = prog.P.toarray()  # type: ignore[attr-defined]
     q = np.asarray(prog.q, dtype=float)  # type: ignore[attr-defined]
     E, d, G, b, labels = _atoms(prog)
-    n = q.size
     scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
                 float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
     tol = EXACT.rtol * scale
