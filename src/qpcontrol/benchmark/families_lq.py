@@ -29,7 +29,9 @@ LQ_EQS = [15, 16, 17, 18, 24, 25, 26, 27]
 def _lq_data(n: int, m: int, T: int, seed: int) -> dict[str, Any]:
     from ..problem_files.kinds import get_kind
 
-    return get_kind("lq_qp", "testset").generate({"n": n, "m": m, "T": T, "noise": 0.0}, np.random.default_rng(seed))
+    generate = get_kind("lq_qp", "testset").generate
+    assert generate is not None
+    return generate({"n": n, "m": m, "T": T, "noise": 0.0}, np.random.default_rng(seed))
 
 
 def lq_members(full: bool = True) -> Iterator[Member]:
@@ -134,7 +136,7 @@ def mpc_window_members(full: bool = True) -> Iterator[Member]:
     from ..problem_files.kinds_lq import lq_problem, mpc_reference
 
     T, steps, N = 44, 30, 15
-    di = {"T": T, "A": np.array([[[1.0, 0.1], [0.0, 1.0]]] * T), "B": np.array([[[0.005], [0.1]]] * T),
+    di: dict[str, Any] = {"T": T, "A": np.array([[[1.0, 0.1], [0.0, 1.0]]] * T), "B": np.array([[[0.005], [0.1]]] * T),
           "R": np.array([np.diag([1.0, 0.1])] * (T + 1)), "r": np.array([[1.0, 0.0]] * (T + 1)),
           "H": np.array([[[0.01]]] * T), "x0": np.array([0.0, 0.0])}
     lim = LQLimits(u_min=[-1.5], u_max=[1.5], x_min=[-10.0, -0.8], x_max=[10.0, 0.8])

@@ -29,7 +29,7 @@ def to_bench_records(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         f_err = None if f_ref is None or f is None else abs(f - f_ref) / max(1.0, abs(f_ref))
         problem = r["problem"] if r.get("seed") is None else f"{r['problem']}#{r['seed']}"
         for preset in PRESET_NAMES:
-            rec = {k: None for k in RECORD_KEYS}
+            rec: dict[str, Any] = {k: None for k in RECORD_KEYS}
             rec.update(problem=problem, family=r.get("kind"), solver=r["solver"], preset=preset, found=found,
                        status=r["status"], runtime=r.get("time") or 0.0,
                        primal_residual=r.get("primal_residual") if found else float("inf"),
@@ -49,7 +49,7 @@ def write_check_report(folder: str, records: list[dict[str, Any]], command: str,
 
     recs = to_bench_records(records)
     files = {r["problem"] for r in recs}
-    info = {"members": len(files), "families": {}, "expected": {}, "references": {"closed form": len(files)}}
+    info: dict[str, Any] = {"members": len(files), "families": {}, "expected": {}, "references": {"closed form": len(files)}}
     for f in files:
         fam = next(r["family"] for r in recs if r["problem"] == f)
         exp = next(r["expected"] for r in recs if r["problem"] == f)

@@ -111,7 +111,10 @@ def mpc_sequence(steps: int = 1000) -> Sequence:
     p, _, N = _mpc_data(steps)
     qp = build_qp("mpc", steps)
     xk = np.zeros(2)
-    params, xs, fs, start = [], [], [], None
+    params: list[dict[str, np.ndarray]] = []
+    xs: list[np.ndarray] = []
+    fs: list[float] = []
+    start: np.ndarray | None = None
     for k in range(steps):
         vals = {"x0": xk.copy(), "r": p.r[k:k + N + 1].ravel().copy()}
         prog, cert = _certified_step(qp, vals, start, params, xs, fs)
@@ -127,7 +130,10 @@ def ik_sequence(steps: int = 1000, dt: float = 0.02) -> Sequence:
     qp = build_qp("ik", steps)
     p0 = np.asarray(arm.fk(q)).ravel()[:2]
     centre, rho, omega = p0 - np.array([0.3, 0.0]), 0.3, 2 * np.pi / 4.0
-    params, xs, fs, start = [], [], [], None
+    params: list[dict[str, np.ndarray]] = []
+    xs: list[np.ndarray] = []
+    fs: list[float] = []
+    start: np.ndarray | None = None
     for k in range(steps):
         t = k * dt
         want = centre + rho * np.array([np.cos(omega * t), np.sin(omega * t)])

@@ -88,10 +88,11 @@ def _atoms(prog: object) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
                 E.append(rows[i])
                 d.append(lo[i])
                 continue
-            if np.isfinite(hi[i]):
-                G.append(rows[i]), b.append(hi[i]), labels.append(name.format(i) + "upper")
-            if np.isfinite(lo[i]):
-                G.append(-rows[i]), b.append(-lo[i]), labels.append(name.format(i) + "lower")
+            for side, sign, word in ((hi[i], 1.0, "upper"), (lo[i], -1.0, "lower")):
+                if np.isfinite(side):
+                    G.append(sign * rows[i])
+                    b.append(sign * side)
+                    labels.append(name.format(i) + word)
     return (np.array(E).reshape(-1, n), np.array(d, dtype=float), np.array(G).reshape(-1, n),
             np.array(b, dtype=float), labels)
 
@@ -135,7 +136,7 @@ def certified_solve(prog: object, start: np.ndarray | None = None, *, max_iter: 
 
         installed = {s.name for s in available_solvers()}
         for name in (s for s in seeds if s in installed):
-            sol = solve(prog, name)
+            sol = solve(prog, name)  # type: ignore[arg-type]
             if sol.x is None or not np.all(np.isfinite(sol.x)):
                 continue
             try:
@@ -148,7 +149,7 @@ def certified_solve(prog: object, start: np.ndarray | None = None, *, max_iter: 
 def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Certificate:
     """The working-set iteration from ``start`` (module docstring)."""
     P = prog.P.toarray()  # type: ignore[attr-defined]
-    q = np.asarray(prog.q, dtype=float)  # type: ignore[attr-defined]
+    q = np.asarray(prog.q, dtype=np.float64)  # type: ignore[attr-defined]
     E, d, G, b, labels = _atoms(prog)
     scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
                 float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
