@@ -24,3 +24,13 @@ def rng() -> np.random.Generator:
     """A fresh, seeded generator per test (never the global numpy state)."""
     return np.random.default_rng(20261212)
 
+
+
+@pytest.fixture(scope="session")
+def built_book(tmp_path_factory):
+    """The book built once per session (tests/test_book*.py); skips without the `docs` extra."""
+    for module in ("sphinx", "myst_nb", "furo", "jupytext", "sphinx-mathjax-offline"):
+        pytest.importorskip(module, reason="the book tests need the docs extra: pip install -e '.[dev,notebooks,docs]'")
+    from tests.book_build import build_book
+
+    return build_book(tmp_path_factory.mktemp("book"))

@@ -31,7 +31,6 @@ copyright = "qpcontrol developers"  # noqa: A001 (Sphinx's name)
 extensions = [
     "myst_nb",
     "sphinx.ext.autodoc",
-    "sphinx.ext.autosummary",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
     "sphinx-mathjax-offline",
@@ -46,7 +45,6 @@ exclude_patterns += [
     f"notebooks/{p.name}" for p in sorted((HERE / "notebooks").iterdir())
     if not (p.suffix == ".py" and p.name[:2].isdigit() and p.name[2] == "_")
 ]
-templates_path = ["_templates"]
 
 # ---- notebooks (MyST-NB) ------------------------------------------------------------------------------------
 nb_custom_formats = {".py": ["jupytext.reads", {"fmt": "py:percent"}]}
@@ -55,14 +53,13 @@ nb_execution_raise_on_error = True
 nb_execution_timeout = 120  # seconds per cell
 nb_execution_in_temp = False  # run in notebooks/, as Jupyter and the tests do
 nb_output_stderr = "severe"  # any stderr output (a warning included) is an error of the build
-nb_merge_streams = True
 nb_execution_show_tb = True
 myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3  # GitHub's heading anchors (#section-1), which the notebooks' errata links use
 
 # ---- API reference ---------------------------------------------------------------------------------------
 autodoc_member_order = "bysource"
-autodoc_typehints = "description"
+autodoc_typehints = "signature"  # the docstrings' Parameters sections describe each argument
 autodoc_class_signature = "separated"
 autodoc_default_options = {"members": True, "show-inheritance": True}
 napoleon_google_docstring = False
@@ -71,7 +68,6 @@ napoleon_use_rtype = False
 # types as written ("ndarray, shape (n, m)"), not cross-references: every word of a type would otherwise be
 # looked up, and `n`, `m`, `shape` are attributes of many classes.
 napoleon_use_param = False
-autosummary_generate = False  # the pages are written by qpc_book (one per public name), not by autosummary
 
 # ---- HTML --------------------------------------------------------------------------------------------------
 html_theme = "furo"

@@ -138,7 +138,7 @@ def write_api_pages(srcdir: Path) -> dict[str, str]:
             continue  # its docstring is on the namespace page
         lines = [_title(mod), f".. automodule:: {mod}\n   :no-members:\n", "Public names defined here",
                  "-------------------------\n"]
-        lines += [f"- :py:obj:`{e.canonical}`" for e in defined]
+        lines += [f"- :py:obj:`{e.canonical}`" + (f" — {_summary(e.obj)}" if _summary(e.obj) else "") for e in defined]
         emit(f"api/module/{mod}", "\n".join(lines) + "\n")
 
     for entry in entries.values():
@@ -235,6 +235,10 @@ def _copy_sources(app: Sphinx, exception: Exception | None) -> None:
 
 
 def setup(app: Sphinx) -> dict:
+    """Register the handlers (Sphinx's extension entry point)."""
+    # MathJax on every page, not only on pages with equations: the navigation's chapter titles carry math
+    # ("the ε → 0 limit") on every page.
+    app.set_html_assets_policy("always")
     app.connect("builder-inited", _builder_inited)
     app.connect("missing-reference", _resolve_alias)
     app.connect("autodoc-process-docstring", _plain_attribute_types, priority=600)  # after napoleon (500)
