@@ -90,9 +90,9 @@ def test_every_notebook_executed_at_build_time(site):
     assert sorted(rows) == NOTEBOOKS
     for name in NOTEBOOKS:
         row = re.search(rf'href="notebooks/{re.escape(name)}\.html".*?</tr>', report, flags=re.S).group(0)
-        cells = re.findall(r"<td><p>(.*?)</p></td>", row, flags=re.S)
-        assert cells[2] == "force" and cells[4] == "✅", f"{name}: {cells}"
-        assert float(cells[3]) < NOTEBOOK_BUDGET, f"{name} ran {cells[3]} s (budget {NOTEBOOK_BUDGET} s)"
+        modified, method, runtime, status = re.findall(r"<td><p>(.*?)</p></td>", row, flags=re.S)  # after the link
+        assert method == "force" and status == "✅", f"{name}: {method}, {status} ({modified})"
+        assert float(runtime) < NOTEBOOK_BUDGET, f"{name} ran {runtime} s (budget {NOTEBOOK_BUDGET} s)"
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
