@@ -25,7 +25,6 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)
 
 
-
 #: notebooks that need test-only packages (the dev extra), by name: the packages' distribution names.
 NOTEBOOK_NEEDS = {"09_any_arm": ("pin", "example-robot-data")}
 
@@ -46,3 +45,13 @@ def pytest_collection_modifyitems(config, items):
                 missing.append(dist)
         if missing:
             item.add_marker(pytest.mark.skip(reason=f"{name} needs {missing} (the dev extra: pip install -e '.[dev]')"))
+
+
+@pytest.fixture(scope="session")
+def built_book(tmp_path_factory):
+    """The book built once per session (tests/test_book*.py); skips without the `docs` extra."""
+    for module in ("sphinx", "myst_nb", "furo", "jupytext", "sphinx-mathjax-offline"):
+        pytest.importorskip(module, reason="the book tests need the docs extra: pip install -e '.[dev,notebooks,docs]'")
+    from tests.book_build import build_book
+
+    return build_book(tmp_path_factory.mktemp("book"))
