@@ -105,6 +105,8 @@ def test_notebook_page_links_its_sources_and_shows_figures(site, pages, name):
         assert copied.read_bytes() == (ROOT / "notebooks" / f"{name}{suffix}").read_bytes()
     images = [r for r in page.resources if re.search(r"\.(png|svg|jpe?g)$|^data:image/", r)]
     assert images, f"{name}.html shows no figure"
+    if not name.startswith("10_"):  # every chapter (not the QA appendix) has an interactive figure on its parameter
+        assert '<div class="qpc-interactive"' in html.read_text(encoding="utf-8"), f"{name} has no interactive figure"
 
 
 def _internal(page_path: Path, href: str, site: Path) -> tuple[Path, str] | None:

@@ -97,7 +97,16 @@ def test_errata_references_resolve(name):
 
 @pytest.mark.parametrize("name", _params())
 def test_notebook_runs(name, tmp_path):
-    """Execute the .ipynb top to bottom in a fresh kernel: no error, no stderr, a figure, within the budget."""
+    """Execute the .ipynb top to bottom in a fresh kernel: no error, no stderr, a figure, within the budget.
+
+    Where the docs extra is installed the book build executes every notebook once and ``tests/test_book.py``
+    checks the same (no error, no stderr, a figure, an interactive figure, the budget) on its pages; executing
+    each notebook a second time here would only double the suite's longest part, so this test then defers.
+    """
+    import importlib.util
+
+    if all(importlib.util.find_spec(m) is not None for m in ("sphinx", "myst_nb")):
+        pytest.skip("executed once, by the book build (tests/test_book.py checks the run)")
     nbclient = pytest.importorskip("nbclient", reason="pip install -e '.[dev,notebooks]'")
     from traitlets.config import Config
 
