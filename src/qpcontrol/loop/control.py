@@ -118,6 +118,7 @@ class ControlLoop:
         self._layout = {name: (shape, a, b) for name, shape, (a, b) in
                         zip(lowered.names, lowered.shapes, lowered.slices)}
         self._views = {name: self._z[a:b].reshape(shape) for name, (shape, a, b) in self._layout.items()}
+        self._tiny = np.full(self._z.size, 2.0 ** -1000)  # |z_i| 2^-1000 < 2^24: the sum of products stays finite
         self._lock = threading.Lock()
         _LOOPS.add(self)
         self._closed = False
@@ -155,7 +156,7 @@ class ControlLoop:
         _LOG.debug("loop: %s", self._jit_reason)
 
     # ------------------------------------------------------------------- running
-    def step(self, **values: Any) -> Solution:
+    def step(self, /, **values: Any) -> Solution:
         """Set the named parameters (the others keep their values), solve, and return the answer.
 
         Each value is checked (known name, the parameter's shape, finite) before anything changes.
@@ -194,8 +195,9 @@ class ControlLoop:
                 if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != view.shape:
                     v = _checked(k, v, view.shape)
                 view[...] = v
-            # one product: finite if every entry is (else an entry is not finite, or one above 1e154 overflowed)
-            if not math.isfinite(z.dot(z)) and not np.isfinite(z).all():
+            # one product with tiny weights: finite iff every entry is (it cannot overflow, and warns only when
+            # +inf and -inf meet, a value refused below anyway)
+            if not math.isfinite(z.dot(self._tiny)) and not np.isfinite(z).all():
                 bad = next(k for k, view in views.items() if not np.isfinite(view).all())
                 raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
         except InputError:
@@ -281,7 +283,10 @@ class ControlLoop:
 
 def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     """``v`` as a float64 array of ``shape`` (a 1-D value may come as any vector of its size), or a named error."""
-    raw = np.asarray(v)
+    try:
+        raw = np.asarray(v)
+    except (ValueError, TypeError) as exc:  # a ragged list, or an object numpy cannot read as an array
+        raise InputError(f"parameter `{name}` must be an array of shape {shape}; got {type(v).__name__}: {exc}") from None
     if raw.dtype.kind not in "biuf":
         raise InputError(f"parameter `{name}` must be real numeric data; got dtype {raw.dtype}")
     arr = raw.astype(np.float64)
