@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 import pytest
 
-from qpcontrol import QP, InputError, between, sqnorm
+from qpcontrol import QP, InputError, Status, available_solvers, between, get_solver, sqnorm
 from qpcontrol.tolerances import EXACT
 
 
@@ -69,3 +69,58 @@ def test_loop_step_takes_a_parameter_named_self():
     loop = qp.loop("daqp")
     sol = loop.step(self=np.array([0.5, 3.0]))
     np.testing.assert_allclose(sol.x, [0.5, 1.0], atol=EXACT.atol)
+
+
+# ------------------------------------------------------------------- issue 18: settings of the direct cone solvers
+def _target_box():
+    """min ||x - (1, 2, 3)||^2 s.t. -1 <= x <= 1: the optimum is (1, 1, 1), the first bound weakly active."""
+    qp = QP()
+    x = qp.variable("x", 3)
+    qp.minimize(sqnorm(x - np.array([1.0, 2.0, 3.0])))
+    qp.subject_to(between(-1.0, x, 1.0))
+    return qp
+
+
+@pytest.mark.parametrize("value", [-1, 2**40])
+def test_clarabel_refuses_an_integer_setting_out_of_range_as_input_error(value):
+    """``max_iter=-1`` (or 2**40) escaped Clarabel's setter as a bare ``OverflowError``."""
+    with pytest.raises(InputError, match="max_iter"):
+        _target_box().solve("clarabel", max_iter=value)
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan")])
+def test_clarabel_refuses_a_negative_or_nan_tolerance(value):
+    """``tol_gap_abs=-1.0`` / NaN was accepted (Clarabel does not check) and the answer reported optimal."""
+    with pytest.raises(InputError, match="tol_gap_abs"):
+        _target_box().solve("clarabel", tol_gap_abs=value)
+
+
+@pytest.mark.parametrize("setting", [{"max_iters": -1}, {"eps_abs": -1.0}, {"eps_abs": float("nan")},
+                                     {"acceleration_lookback": -5}])
+def test_scs_refuses_an_invalid_setting_value_as_input_error(setting):
+    """SCS's own ``ValueError`` ('max_iters must be positive', ...) escaped bare, not as InputError."""
+    with pytest.raises(InputError, match=next(iter(setting))):
+        _target_box().solve("scs", **setting)
+
+
+def test_scs_names_only_the_callers_bad_setting():
+    """The message listed the registry's defaults (eps_abs, eps_rel, max_iters) as 'invalid scs settings'
+    beside the one the caller mistyped."""
+    with pytest.raises(InputError) as err:
+        _target_box().solve("scs", bogus_option=3)
+    assert "bogus_option" in str(err.value) and "eps_rel" not in str(err.value)
+
+
+# --------------------------------------------------------- issue 18: an "optimal" answer outside its solver's tier
+@pytest.mark.parametrize("solver", [s for s in ("clarabel", "piqp", "casadi:hpipm", "casadi:ipopt")
+                                    if s in {i.name for i in available_solvers()}])
+def test_an_optimal_answer_on_a_weakly_active_bound_is_within_the_solvers_tier(solver):
+    """P = 2I (condition number 1) and the optimum (1, 1, 1) sits on a bound with a zero multiplier
+    (weakly active).  Interior-point answers stop at x_0 = 1 - O(sqrt(mu)): clarabel 9.4e-6, piqp 2.1e-5,
+    casadi:hpipm 1.8e-6, casadi:ipopt 5e-7 from the truth, each certified ``optimal`` at the 'high' tier
+    (1e-7).  The certificate's residuals are small (complementarity ~ mu); the error in x is not: issue
+    18's forward error bound must catch it (``inaccurate``) or the answer must be refined."""
+    sol = _target_box().solve(solver, allow_nonoptimal=True)
+    tol = get_solver(solver).tolerance
+    if sol.status == Status.OPTIMAL:
+        np.testing.assert_allclose(sol.x, np.ones(3), rtol=tol.rtol, atol=tol.atol)
