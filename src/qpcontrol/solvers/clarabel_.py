@@ -55,11 +55,14 @@ def _settings(settings: dict[str, Any]) -> Any:
         raise InputError(f"unknown clarabel setting(s) {unknown}; valid settings: {sorted(settings_names())}")
     out = clarabel.DefaultSettings()
     out.verbose = False
-    try:
-        for k, v in settings.items():
+    for k, v in settings.items():
+        # Clarabel checks types only: a negative or NaN tolerance (every float setting is >= 0) passes unseen
+        if isinstance(v, float) and not v >= 0.0:
+            raise InputError(f"clarabel setting {k!r} must be a non-negative number; got {v!r}")
+        try:
             setattr(out, k, v)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"invalid clarabel settings {settings}: {exc}") from exc
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise InputError(f"invalid clarabel setting {k}={v!r}: {exc}") from exc
     return out
 
 

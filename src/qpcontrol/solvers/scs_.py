@@ -55,8 +55,8 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     opts = {"verbose": False, **settings}
     try:
         solver = scs.SCS(data, cone, **opts)
-    except TypeError as exc:  # SCS names the keyword it does not know
-        raise InputError(f"invalid scs settings {sorted(settings)}: {exc}") from exc
+    except (TypeError, ValueError) as exc:  # SCS names the keyword it does not know, or the value it refuses
+        raise InputError(f"invalid scs setting: {exc}") from exc
     t1 = time.perf_counter()
     start = kept.get("scs_start")
     if isinstance(start, tuple) and start[0].shape == (prog.n,) and start[1].shape == b.shape:
