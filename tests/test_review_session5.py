@@ -124,3 +124,47 @@ def test_an_optimal_answer_on_a_weakly_active_bound_is_within_the_solvers_tier(s
     tol = get_solver(solver).tolerance
     if sol.status == Status.OPTIMAL:
         np.testing.assert_allclose(sol.x, np.ones(3), rtol=tol.rtol, atol=tol.atol)
+
+
+# ------------------------------------------------------------------ issues 18/22: problem files naming a FIFO
+def _fifo(path):
+    import os
+
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs on this platform")
+    os.mkfifo(path)
+
+
+def _load_in_child(path):
+    """load_problem(path) in a child process, killed after 20 s: (exit code or None on a hang, stderr)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom qpcontrol.problem_files import load_problem\nfrom qpcontrol import ProblemFileError\n"
+            "try:\n    load_problem(sys.argv[1])\nexcept ProblemFileError as e:\n    print(e, file=sys.stderr)\n"
+            "    sys.exit(2)\n")
+    try:
+        done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=20)
+    except subprocess.TimeoutExpired:
+        return None, ""
+    return done.returncode, done.stderr
+
+
+def test_a_data_file_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
+    """``data.file = "m.npz"`` naming a FIFO inside the folder (a tarball can carry one): loading blocked
+    in ``read_bytes`` for ever.  A data file must be a regular file, refused by name otherwise."""
+    _fifo(tmp_path / "m.npz")
+    (tmp_path / "a.toml").write_text('kind = "qp"\n[data]\nfile = "m.npz"\n')
+    rc, err = _load_in_child(tmp_path / "a.toml")
+    assert rc == 2 and "data.file" in err, (rc, err)
+
+
+def test_a_robot_urdf_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
+    """``robot = {urdf = "arm.urdf"}`` naming a FIFO: ``qpcontrol solve`` hung (killed by timeout)."""
+    from pathlib import Path
+
+    spec = (Path(__file__).resolve().parents[1] / "problems" / "robots" / "kinematic_two_link.toml").read_text()
+    _fifo(tmp_path / "two_link.urdf")
+    (tmp_path / "a.toml").write_text(spec)
+    rc, err = _load_in_child(tmp_path / "a.toml")
+    assert rc == 2 and "data.robot.urdf" in err, (rc, err)
