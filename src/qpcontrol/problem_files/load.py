@@ -21,7 +21,7 @@ import numpy as np
 
 from ..exceptions import ProblemFileError
 from .kinds import Kind, get_kind
-from .schema import TOP_KEYS, Dims, fail, validate_table, validate_value
+from .schema import TOP_KEYS, Dims, fail, regular, validate_table, validate_value
 
 __all__ = ["ProblemSpec", "load_problem", "load_text", "expand_paths", "resolve_data"]
 
@@ -103,7 +103,9 @@ def confined(file: str, base: Path, name: str, key: str, what: str) -> Path:
     if not inside:
         raise fail(file, key, f"expected {what} in the problem file's folder or below it (a relative path "
                    f"without '..'); got {name!r}")
+    regular(file, base / rel, key, name)
     return base / rel
+
 
 
 def _merge_npz(file: str, base: Path, data: dict[str, Any]) -> tuple[dict[str, Any], bytes]:

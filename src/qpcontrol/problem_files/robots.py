@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Any
 
-from .schema import Key, fail
+from .schema import Key, fail, regular
 
 __all__ = ["ROBOTS", "URDF_KEYS", "UrdfRobot", "robot_key", "resolve_robot", "make_robot", "robot_dof", "is_spatial",
            "has_limits", "robot_label"]
@@ -75,6 +75,7 @@ def resolve_robot(value: Any, file: str, where: str = "data.robot") -> str | Urd
     path = (folder / written).resolve()
     if not path.is_relative_to(folder.resolve()):
         raise fail(file, f"{where}.urdf", f"must stay inside this file's folder {str(folder)!r}; {written!r} leaves it")
+    regular(file, path, f"{where}.urdf", written)
     try:
         blob = path.read_bytes()
     except OSError as exc:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -428,3 +429,9 @@ TOP_KEYS: tuple[Key, ...] = (
     Key("known_issues", "tables", "solvers known to fail here: reported, never counted as disagreement", "",
         default=None, keys=KNOWN_ISSUE_KEYS),
 )
+
+
+def regular(file: str, path: Path, key: str, written: str) -> None:
+    """Refuse ``path`` if it exists and is neither a regular file nor a folder (reading a FIFO blocks for ever)."""
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise fail(file, key, f"expected a regular file; {written!r} is a FIFO, socket or device")
