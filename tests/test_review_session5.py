@@ -168,3 +168,30 @@ def test_a_robot_urdf_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
     (tmp_path / "a.toml").write_text(spec)
     rc, err = _load_in_child(tmp_path / "a.toml")
     assert rc == 2 and "data.robot.urdf" in err, (rc, err)
+
+
+# -------------------------------------------------------------------------- issue 18: one stderr line, exit 2
+def _cli(*args, cwd):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "qpcontrol", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+    return done.returncode, done.stdout, done.stderr
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e300"])
+def test_check_timeout_option_not_finite_or_huge_is_one_line_exit_2(tmp_path, value):
+    """``qpcontrol check --timeout nan`` ran (exit 0, NaN seconds accepted); ``inf`` and ``1e300`` ended
+    with exit 1 'internal error: OverflowError' from the worker pool's wait."""
+    (tmp_path / "a.toml").write_text('kind = "qp"\n[data]\nP = [[1.0]]\nq = [1.0]\n')
+    rc, out, err = _cli("check", "a.toml", "--solver", "daqp", "--timeout", value, cwd=tmp_path)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--timeout" in err and not out, (rc, out, err)
+
+
+def test_problem_file_timeout_huge_is_refused_naming_the_key(tmp_path):
+    """``timeout = 1e300`` in a problem file passed the schema (minimum only) and ``check`` ended with exit
+    1 'internal error: OverflowError: timestamp too large'."""
+    (tmp_path / "a.toml").write_text('kind = "qp"\ntimeout = 1e300\n[data]\nP = [[1.0]]\nq = [1.0]\n')
+    rc, out, err = _cli("check", "a.toml", "--solver", "daqp", cwd=tmp_path)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "a.toml: timeout" in err, (rc, out, err)
