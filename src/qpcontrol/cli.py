@@ -67,6 +67,16 @@ def _check_solvers(names: Sequence[str]) -> None:
     for n in names:
         get_solver(n)
 
+#: problem_files.schema.MAX_TIMEOUT (one day), not imported: `qpcontrol --help` imports no numpy
+_MAX_TIMEOUT = 86400.0
+
+
+def _not_nan(param: click.Parameter, value: float) -> float:
+    """A FloatRange lets NaN through (every comparison with it is false)."""
+    if value != value:
+        raise click.BadParameter("expected a number of seconds; got nan", param=param)
+    return value
+
 
 @cli.command()
 @click.argument("paths", nargs=-1, required=True, metavar="PATH...")
@@ -76,7 +86,8 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Re-generate `data.random` problems from N consecutive seeds.")
 @click.option("--cluster", metavar="ADDR", help="Run on a Dask distributed scheduler, e.g. tcp://host:8786.")
-@click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
+@click.option("--timeout", type=click.FloatRange(min=0, min_open=True, max=_MAX_TIMEOUT), default=60.0,
+              show_default=True, callback=lambda ctx, param, v: _not_nan(param, v),
               help="Seconds one solve may take (a file's `timeout` takes precedence).")
 @_debug
 def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, jobs: int, seeds: int,

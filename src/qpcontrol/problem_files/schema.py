@@ -113,6 +113,10 @@ class Key:
         return self.default is REQUIRED
 
 
+#: the longest solve a timeout may allow, seconds (one day; beyond it the worker pool's wait overflows)
+MAX_TIMEOUT = 86400.0
+
+
 def fail(file: str, path: str, what: str) -> ProblemFileError:
     """The one error of a bad problem file: ``<file>: <path>: <what>``."""
     return ProblemFileError(f"{file}: {path}: {what}" if path else f"{file}: {what}")
@@ -203,8 +207,8 @@ def _scalar(key: Key, v: Any, file: str, path: str) -> Any:
     if key.minimum is not None and out < key.minimum:
         raise fail(file, path, f"must be >= {key.minimum:g}; got {out!r}")
     if key.maximum is not None and out > key.maximum:
-        raise fail(file, path, f"must be <= {key.maximum:g} (the largest size a problem file may generate); "
-                   f"got {out!r}")
+        why = " (the largest size a problem file may generate)" if t == "int" else ""
+        raise fail(file, path, f"must be <= {key.maximum:g}{why}; got {out!r}")
     return out
 
 
@@ -422,7 +426,7 @@ TOP_KEYS: tuple[Key, ...] = (
     Key("tolerance", "str", "compare every solver at this tier instead of its own (a tier name, never a number)",
         '"mid"', default=None, choices=TIER_NAMES),
     Key("timeout", "float", "seconds one solve may take before it is stopped and reported as `timeout`",
-        "60.0", default=None, minimum=0.001),
+        "60.0", default=None, minimum=0.001, maximum=MAX_TIMEOUT),
     Key("data", "table", "the problem's data; its keys depend on the kind (see each kind below)", "",
         default=None),
     Key("expected", "table", "what the solvers must report", "", default=None, keys=EXPECTED_KEYS),
