@@ -195,3 +195,42 @@ def test_problem_file_timeout_huge_is_refused_naming_the_key(tmp_path):
     (tmp_path / "a.toml").write_text('kind = "qp"\ntimeout = 1e300\n[data]\nP = [[1.0]]\nq = [1.0]\n')
     rc, out, err = _cli("check", "a.toml", "--solver", "daqp", cwd=tmp_path)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "a.toml: timeout" in err, (rc, out, err)
+
+
+# ------------------------------------------------------------------------------- issue 22: from_urdf, ModelFunction
+def _two_link_text():
+    from pathlib import Path
+
+    return (Path(__file__).resolve().parents[1] / "problems" / "robots" / "two_link.urdf").read_text()
+
+
+def test_from_urdf_takes_xml_text_with_leading_whitespace():
+    """A URDF written in a triple-quoted string starts with a newline: ``from_urdf('''\\n<?xml ...''')`` was
+    recognised as XML text (it starts with '<' after whitespace) and then refused as 'malformed XML: XML
+    or text declaration not at start of entity'.  The same text without the newline loads."""
+    from qpcontrol.models import from_urdf
+
+    text = _two_link_text()
+    ref = from_urdf(text)
+    arm = from_urdf("\n    " + text)
+    assert arm.joint_names == ref.joint_names
+    q = np.array([0.3, -0.7])
+    np.testing.assert_array_equal(np.array(arm.fk(q)), np.array(ref.fk(q)))
+
+
+def test_from_urdf_of_an_empty_string_says_it_is_empty():
+    """``from_urdf("")`` read the path '' as the current folder: "cannot read the URDF file '.': Is a directory"."""
+    from qpcontrol.models import URDFError, from_urdf
+
+    with pytest.raises(URDFError, match="empty"):
+        from_urdf("")
+
+
+def test_a_model_function_called_with_positional_and_named_inputs_is_an_input_error():
+    """``arm.bias(q, qd=...)`` skipped the checks and reached CasADi, which raised a ``SyntaxError``
+    ('Function evaluation requires all arguments to be named or none') -- a NaN in qd unseen."""
+    from qpcontrol.models import from_urdf
+
+    arm = from_urdf(_two_link_text())
+    with pytest.raises(InputError, match="bias|F|named"):
+        arm.bias([0.0, 0.0], qd=[0.0, np.nan])
