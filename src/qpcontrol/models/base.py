@@ -59,6 +59,9 @@ class ModelFunction(ca.Function):
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         """Evaluate, after the checks of the class docstring (positional or named inputs)."""
+        if args and kwargs:
+            raise InputError(f"`{self.name()}` takes its inputs ({', '.join(self.name_in())}) all positional or all "
+                             f"named; got {len(args)} positional and {sorted(kwargs)} named")
         if args and not kwargs:
             if len(args) != self.n_in():
                 raise InputError(f"`{self.name()}` takes {self.n_in()} inputs ({', '.join(self.name_in())}); "

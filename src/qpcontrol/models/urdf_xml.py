@@ -34,7 +34,10 @@ def read_source(source: str | os.PathLike[str]) -> tuple[str, str]:
         If the file cannot be read, or ``source`` is neither a path nor a string.
     """
     if isinstance(source, str) and source.lstrip().startswith("<"):
-        return source, "<urdf string>"
+        # XML allows nothing before its declaration; a triple-quoted string starting with a newline has some
+        return source.lstrip(), "<urdf string>"
+    if isinstance(source, str) and not source.strip():
+        raise URDFError("`source` is empty; expected a path to a URDF file or the URDF's XML text")
     if not isinstance(source, (str, os.PathLike)):
         raise URDFError(f"`source` must be a path to a URDF file or the URDF's XML text; got {type(source).__name__}")
     path = Path(source)
