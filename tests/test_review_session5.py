@@ -234,3 +234,36 @@ def test_a_model_function_called_with_positional_and_named_inputs_is_an_input_er
     arm = from_urdf(_two_link_text())
     with pytest.raises(InputError, match="bias|F|named"):
         arm.bias([0.0, 0.0], qd=[0.0, np.nan])
+
+
+# ------------------------------------------------------------------------ issue 17: jit=True from two threads
+def test_two_threads_building_the_same_machine_code_both_get_it(tmp_path, monkeypatch):
+    """Two threads of one process creating ``qp.loop("daqp", jit=True)`` for the same problem compiled to
+    the same temporary names (``<lib>.<pid>.c``, ``<lib>.<pid>.so.tmp``): one thread's compiler wrote
+    into the file the other had just renamed into place or deleted, so a loop stayed interpreted with
+    'compiler failed: FileNotFoundError' or 'loading ... failed' (a half-written library handed to
+    dlopen) -- 3 of 4 tries on 04ad08d.  Each build must use its own temporary names."""
+    import threading
+
+    from qpcontrol._cc import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler here")
+    for rep in range(3):
+        monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / f"cache{rep}"))
+        infos: list = [None, None]
+        barrier = threading.Barrier(2)
+
+        def build(i):
+            qp, _ = _box()
+            barrier.wait()
+            with qp.loop("daqp", jit=True) as loop:
+                infos[i] = loop.info
+                np.testing.assert_allclose(loop.step(c=np.full(3, 2.0)).x, np.ones(3), atol=EXACT.atol)
+
+        threads = [threading.Thread(target=build, args=(i,)) for i in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert all(info is not None and info["compiled"] for info in infos), [i and i["jit"] for i in infos]
