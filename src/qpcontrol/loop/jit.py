@@ -31,6 +31,7 @@ import hashlib
 import logging
 import os
 import subprocess
+import threading
 import warnings
 from pathlib import Path
 from typing import Any
@@ -94,9 +95,10 @@ def compiled(f: Any) -> tuple[Any | None, str]:
 
 
 def _build(src: str, cc: str, directory: Path, lib: Path) -> None:
-    """Compile ``src`` into ``lib``: source and object under temporary names in ``directory``, renamed at the end."""
-    c_file = directory / f"{lib.stem}.{os.getpid()}.c"
-    tmp = directory / f"{lib.stem}.{os.getpid()}.so.tmp"
+    """Compile ``src`` into ``lib``: source and object under this build's own temporary names in ``directory``, renamed."""
+    tag = f"{os.getpid()}.{threading.get_ident()}"  # per build: two threads of one process may build the same lib
+    c_file = directory / f"{lib.stem}.{tag}.c"
+    tmp = directory / f"{lib.stem}.{tag}.so.tmp"
     write_atomic(c_file, src.encode())
     try:
         _LOG.debug("loop: compiling %s with %s", lib.name, cc)
