@@ -267,3 +267,22 @@ def test_two_threads_building_the_same_machine_code_both_get_it(tmp_path, monkey
         for t in threads:
             t.join()
         assert all(info is not None and info["compiled"] for info in infos), [i and i["jit"] for i in infos]
+
+
+def test_a_damaged_library_in_the_users_cache_is_built_again(tmp_path):
+    """A library of ours that no longer loads (truncated by a full disk, a crash of the machine) stayed in
+    the cache for good: every later ``jit=True`` loop was interpreted ('loading ... failed') until the
+    user found and deleted the file.  The cache is the user's own 0700 directory: rebuild it once."""
+    from qpcontrol._cc import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler here")
+    qp, _ = _box()
+    qp.loop("daqp", jit=True).close()
+    libs = sorted((tmp_path / "cache" / "loop").glob("*.so"))
+    assert libs
+    for lib in libs:
+        lib.write_bytes(b"\x7fELF truncated")
+    with qp.loop("daqp", jit=True) as loop:
+        assert loop.info["compiled"], loop.info["jit"]
+        np.testing.assert_allclose(loop.step(c=np.array([2.0, 0.5, -2.0])).x, [1.0, 0.5, -1.0], atol=EXACT.atol)
