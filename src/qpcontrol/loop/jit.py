@@ -74,24 +74,30 @@ def compiled(f: Any) -> tuple[Any | None, str]:
     src = _source(f, f.name())
     key = hashlib.sha256("\0".join((src, cc, *FLAGS)).encode()).hexdigest()[:32]
     lib = directory / f"{f.name()}_{key}.so"
-    try:
-        if not checked_file(lib, warn=False):
-            _build(src, cc, directory, lib)
-            if not checked_file(lib, warn=False):
-                return None, f"the compiled library {lib} is missing after the build"
-    except UnsafeCache as exc:
-        warnings.warn(f"{exc}: not loaded (the loop stays interpreted)", UnsafeCacheWarning, stacklevel=3)
-        return None, f"unsafe cache: {exc}"
-    except (OSError, subprocess.SubprocessError) as exc:
-        return None, f"compiler failed: {type(exc).__name__}: {exc}"[:300]
     import casadi as ca
 
-    try:
-        g = ca.external(f.name(), str(lib))
-    except RuntimeError as exc:  # CasADi could not load it: keep the interpreter
-        return None, f"loading {lib} failed: {exc}"[:300]
-    _LOG.debug("loop: loaded machine code of %s from %s", f.name(), lib)
-    return g, ""
+    for attempt in range(2):  # a library of ours that does not load (damaged) is built again, once
+        try:
+            if not checked_file(lib, warn=False):
+                _build(src, cc, directory, lib)
+                if not checked_file(lib, warn=False):
+                    return None, f"the compiled library {lib} is missing after the build"
+        except UnsafeCache as exc:
+            warnings.warn(f"{exc}: not loaded (the loop stays interpreted)", UnsafeCacheWarning, stacklevel=3)
+            return None, f"unsafe cache: {exc}"
+        except (OSError, subprocess.SubprocessError) as exc:
+            return None, f"compiler failed: {type(exc).__name__}: {exc}"[:300]
+        try:
+            g = ca.external(f.name(), str(lib))
+        except RuntimeError as exc:  # CasADi could not load it: rebuild, then keep the interpreter
+            if attempt:
+                return None, f"loading {lib} failed: {exc}"[:300]
+            _LOG.debug("loop: %s does not load (%s); building it again", lib, str(exc)[:200])
+            lib.unlink(missing_ok=True)
+            continue
+        _LOG.debug("loop: loaded machine code of %s from %s", f.name(), lib)
+        return g, ""
+    raise AssertionError("unreachable")
 
 
 def _build(src: str, cc: str, directory: Path, lib: Path) -> None:
