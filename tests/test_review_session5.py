@@ -286,3 +286,18 @@ def test_a_damaged_library_in_the_users_cache_is_built_again(tmp_path):
     with qp.loop("daqp", jit=True) as loop:
         assert loop.info["compiled"], loop.info["jit"]
         np.testing.assert_allclose(loop.step(c=np.array([2.0, 0.5, -2.0])).x, [1.0, 0.5, -1.0], atol=EXACT.atol)
+
+
+def test_check_refusal_line_counts_other_reasons_not_the_same_files_other_records(tmp_path):
+    """One file refused at build gives one record per solver and one for the closed form, all with the same
+    reason; stderr said '... and 1 more (see the table)' as if a second file or reason were refused."""
+    from pathlib import Path
+
+    robots = Path(__file__).resolve().parents[1] / "problems" / "robots"
+    (tmp_path / "six_link_prismatic.urdf").write_text((robots / "six_link_prismatic.urdf").read_text())
+    text = (robots / "osc_six_link.toml").read_text().replace("u_max = [120.0, 150.0, 200.0, 40.0, 25.0, 10.0]",
+                                                              "u_max = [-100.0, -100.0, -100.0, -100.0, -100.0, -100.0]")
+    assert "u_max = [-100.0" in text
+    (tmp_path / "bad.toml").write_text(text)
+    rc, out, err = _cli("check", "bad.toml", "--solver", "daqp", cwd=tmp_path)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "more" not in err, err
