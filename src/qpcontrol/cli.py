@@ -139,8 +139,9 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
             raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
     invalid = [r for r in records if r.get("status") == "invalid"]
     if invalid:  # an error exit says so on stderr too, in one line (the table has every file's reason)
-        more = f" and {len(invalid) - 1} more (see the table)" if len(invalid) > 1 else ""
-        click.echo(f"qpcontrol: error: refused {invalid[0].get('message', '')}{more}", err=True)
+        reasons = list(dict.fromkeys(r.get("message", "") for r in invalid))  # a file's records share its reason
+        more = f" and {len(reasons) - 1} more (see the table)" if len(reasons) > 1 else ""
+        click.echo(f"qpcontrol: error: refused {reasons[0]}{more}", err=True)
     raise click.exceptions.Exit(engine.exit_code(records))
 
 
