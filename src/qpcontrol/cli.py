@@ -67,6 +67,7 @@ def _check_solvers(names: Sequence[str]) -> None:
     for n in names:
         get_solver(n)
 
+
 #: problem_files.schema.MAX_TIMEOUT (one day), not imported: `qpcontrol --help` imports no numpy
 _MAX_TIMEOUT = 86400.0
 

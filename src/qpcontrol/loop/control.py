@@ -286,7 +286,8 @@ def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     try:
         raw = np.asarray(v)
     except (ValueError, TypeError) as exc:  # a ragged list, or an object numpy cannot read as an array
-        raise InputError(f"parameter `{name}` must be an array of shape {shape}; got {type(v).__name__}: {exc}") from None
+        raise InputError(f"parameter `{name}` must be an array of shape {shape}; got {type(v).__name__}: "
+                         f"{exc}") from None
     if raw.dtype.kind not in "biuf":
         raise InputError(f"parameter `{name}` must be real numeric data; got dtype {raw.dtype}")
     arr = raw.astype(np.float64)

@@ -101,7 +101,7 @@ def compiled(f: Any) -> tuple[Any | None, str]:
 
 
 def _build(src: str, cc: str, directory: Path, lib: Path) -> None:
-    """Compile ``src`` into ``lib``: source and object under this build's own temporary names in ``directory``, renamed."""
+    """Compile ``src`` into ``lib``: source and object under this build's own temporary names, renamed at the end."""
     tag = f"{os.getpid()}.{threading.get_ident()}"  # per build: two threads of one process may build the same lib
     c_file = directory / f"{lib.stem}.{tag}.c"
     tmp = directory / f"{lib.stem}.{tag}.so.tmp"

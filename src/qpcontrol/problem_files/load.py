@@ -107,7 +107,6 @@ def confined(file: str, base: Path, name: str, key: str, what: str) -> Path:
     return base / rel
 
 
-
 def _merge_npz(file: str, base: Path, data: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
     name = data.get("file")
     if name is None:
