@@ -296,7 +296,8 @@ def test_check_refusal_line_counts_other_reasons_not_the_same_files_other_record
     robots = Path(__file__).resolve().parents[1] / "problems" / "robots"
     (tmp_path / "six_link_prismatic.urdf").write_text((robots / "six_link_prismatic.urdf").read_text())
     text = (robots / "osc_six_link.toml").read_text()
-    text = text.replace("u_max = [120.0, 150.0, 200.0, 40.0, 25.0, 10.0]", "u_max = [" + ", ".join(["-100.0"] * 6) + "]")
+    low = "u_max = [" + ", ".join(["-100.0"] * 6) + "]"  # below every u_min: refused when the problem is built
+    text = text.replace("u_max = [120.0, 150.0, 200.0, 40.0, 25.0, 10.0]", low)
     assert "u_max = [-100.0" in text
     (tmp_path / "bad.toml").write_text(text)
     rc, out, err = _cli("check", "bad.toml", "--solver", "daqp", cwd=tmp_path)
