@@ -302,3 +302,25 @@ def test_check_refusal_line_counts_other_reasons_not_the_same_files_other_record
     (tmp_path / "bad.toml").write_text(text)
     rc, out, err = _cli("check", "bad.toml", "--solver", "daqp", cwd=tmp_path)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "more" not in err, err
+
+
+# ------------------------------------------------- neighbours of issue 18's settings checks (not fixed here)
+def test_daqp_refuses_an_iteration_limit_out_of_range_as_input_error():
+    """``qp.solve("daqp", iter_limit=2**40)`` and ``qp.loop("daqp", settings={"iter_limit": 2**40})`` raised a bare
+    ``OverflowError`` from DAQP's wrapper (solvers/daqp_.py, the loop owner's file)."""
+    with pytest.raises(InputError, match="iter_limit"):
+        _target_box().solve("daqp", iter_limit=2**40)
+    with pytest.raises(InputError, match="iter_limit"):
+        _box()[0].loop("daqp", settings={"iter_limit": 2**40})
+
+
+@pytest.mark.parametrize("solver, setting", [("daqp", {"iter_limit": -5}), ("daqp", {"primal_tol": -1.0}),
+                                             ("daqp", {"primal_tol": float("nan")}), ("piqp", {"eps_abs": -1.0}),
+                                             ("proxqp", {"eps_abs": float("nan")})])
+def test_a_negative_or_nan_solver_setting_is_refused_by_name(solver, setting):
+    """Accepted, then reported as max_iter / solver_error / inaccurate (daqp iter_limit=-5, piqp eps_abs=-1,
+    proxqp eps_abs=nan) or even answered (daqp primal_tol=-1): bad input must be an InputError naming it."""
+    if solver not in {s.name for s in available_solvers()}:
+        pytest.skip(f"{solver} not installed")
+    with pytest.raises(InputError, match=next(iter(setting))):
+        _target_box().solve(solver, **setting)
