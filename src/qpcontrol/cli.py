@@ -68,6 +68,17 @@ def _check_solvers(names: Sequence[str]) -> None:
         get_solver(n)
 
 
+#: problem_files.schema.MAX_TIMEOUT (one day), not imported: `qpcontrol --help` imports no numpy
+_MAX_TIMEOUT = 86400.0
+
+
+def _not_nan(param: click.Parameter, value: float) -> float:
+    """A FloatRange lets NaN through (every comparison with it is false)."""
+    if value != value:
+        raise click.BadParameter("expected a number of seconds; got nan", param=param)
+    return value
+
+
 @cli.command()
 @click.argument("paths", nargs=-1, required=True, metavar="PATH...")
 @click.option("--solver", "solvers", multiple=True, metavar="S", help="Only this solver (repeatable).")
@@ -80,7 +91,8 @@ def _check_solvers(names: Sequence[str]) -> None:
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Re-generate `data.random` problems from N consecutive seeds.")
 @click.option("--cluster", metavar="ADDR", help="Run on a Dask distributed scheduler, e.g. tcp://host:8786.")
-@click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
+@click.option("--timeout", type=click.FloatRange(min=0, min_open=True, max=_MAX_TIMEOUT), default=60.0,
+              show_default=True, callback=lambda ctx, param, v: _not_nan(param, v),
               help="Seconds one solve may take (a file's `timeout` takes precedence).")
 @_debug
 def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None, show_records: bool,
@@ -142,8 +154,9 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
             raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
     invalid = [r for r in records if r.get("status") == "invalid"]
     if invalid:  # an error exit says so on stderr too, in one line (the table has every file's reason)
-        more = f" and {len(invalid) - 1} more (see the table)" if len(invalid) > 1 else ""
-        click.echo(f"qpcontrol: error: refused {invalid[0].get('message', '')}{more}", err=True)
+        reasons = list(dict.fromkeys(r.get("message", "") for r in invalid))  # a file's records share its reason
+        more = f" and {len(reasons) - 1} more (see the table)" if len(reasons) > 1 else ""
+        click.echo(f"qpcontrol: error: refused {reasons[0]}{more}", err=True)
     raise click.exceptions.Exit(engine.exit_code(records))
 
 
