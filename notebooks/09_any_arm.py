@@ -162,6 +162,44 @@ print(f"distance to the target {hist['dist'][0]:.3f} -> {hist['dist'][-1]:.3f} m
       f"{hist['pinv_step'].max():.1f} rad")
 
 # %% [markdown]
+# **Try it: the damping.** The metric $W = wI$ bounds every step by $\|\dot y\|/(2\sqrt{cw})$ (the dashed line, at each
+# step's own $\dot y$). Move $w$ and predict before you look: a smaller $w$ lets the arm reach further towards the
+# target, at the price of larger joint steps as $J$ loses rank; a larger $w$ keeps the steps small and stops short.
+
+# %%
+from qpcontrol.teaching import interactive
+
+W_DAMPING = (1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
+
+
+def damped_run(w, steps):
+    """The loop above with W = w I: each step's norm, its bound and the distance to the target."""
+    q, out = q_ik0.copy(), []
+    for _ in range(steps):
+        y, J = ur5.evaluate("fk", q), ur5.evaluate("jacobian", q)[:3]
+        ydot = k_gain * (y_target - y)
+        dq = regularized_ik(J, ydot, w * np.eye(n), C)
+        bound = np.linalg.norm(ydot) / (2 * np.sqrt(c_ * w))
+        assert np.linalg.norm(dq) <= bound * (1 + EXACT.rtol)  # the bound of (84), independent of J
+        out.append((np.linalg.norm(dq), bound, np.linalg.norm(y_target - y)))
+        q = q + dq
+    return np.array(out)
+
+
+def draw_damping(fig, w):
+    run = damped_run(w, steps)
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.plot(run[:, 0], label=r"$\|\dot q^*\|$ of (84)")
+    ax1.plot(run[:, 1], "k--", lw=1, label=r"bound $\|\dot y\|/(2\sqrt{cw})$")
+    ax1.set(xlabel="step", ylabel="joint step [rad]", yscale="log", title=f"w = {w:g}")
+    ax1.legend(fontsize="small")
+    ax2.plot(run[:, 2])
+    ax2.set(xlabel="step", ylabel="distance to the target [m]", ylim=(0, 1.05 * hist["dist"][0]))
+
+
+interactive(draw_damping, W_DAMPING, name="w (W = w I)", default=1e-2, figsize=(8.0, 3.2))
+
+# %% [markdown]
 # ## 9.3 Operational space control, eqs. (95)–(96)
 #
 # As in notebook 8, the tool follows a circle (radius 5 cm, in the base's $x$–$z$ plane, once every 2 s) from rest, with a
