@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from ..exceptions import InputError
 from ..tolerances import Tolerance
 
-__all__ = ["SolverInfo", "RawResult", "CAPABILITIES"]
+__all__ = ["SolverInfo", "RawResult", "CAPABILITIES", "check_setting_values"]
 
 #: capability names used in :attr:`SolverInfo.capabilities`.
 #: ``semidefinite``: accepts a P that is only positive semidefinite (a singular Hessian).
@@ -73,3 +74,41 @@ class RawResult:
     dense: Any = None
     #: our certificate (:func:`qpcontrol.solution.residuals`) if the backend already computed it at ``x, y, z``
     residuals: dict[str, float] | None = None
+
+
+#: words in a setting's name that make it a tolerance or a count, which a negative value makes meaningless
+_NONNEGATIVE_WORDS = ("tol", "eps", "iter", "limit")
+#: the largest integer a backend's C ``int`` setting holds
+_C_INT_MAX = 2**31 - 1
+
+
+def check_setting_values(solver: str, settings: dict[str, Any], *, signed: frozenset[str] = frozenset()) -> None:
+    """Refuse numeric settings no backend can mean: NaN, a negative tolerance or count, an integer beyond C's ``int``.
+
+    The backends take such values without a word (DAQP answered with ``primal_tol = -1``; PIQP reported a solver
+    error for ``eps_abs = -1``; ProxQP ran to its iteration limit with ``eps_abs = nan``) or raise a bare
+    ``OverflowError`` (DAQP's ``iter_limit = 2**40``).
+
+    Parameters
+    ----------
+    solver : str
+        The backend's name, for the message.
+    settings : dict
+        The caller's settings (merged with the defaults).
+    signed : frozenset of str
+        Names whose negative values mean something to the backend (DAQP's ``eps_prox < 0``: automatic).
+
+    Raises
+    ------
+    InputError
+        Naming the setting, what was expected and the value received.
+    """
+    for name, value in settings.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            continue
+        if value != value:  # NaN
+            raise InputError(f"{solver} setting {name!r} must be a number; got NaN")
+        if value < 0 and name not in signed and any(w in name for w in _NONNEGATIVE_WORDS):
+            raise InputError(f"{solver} setting {name!r} is a tolerance or a count and must be >= 0; got {value!r}")
+        if isinstance(value, (int, np.integer)) and abs(int(value)) > _C_INT_MAX:
+            raise InputError(f"{solver} setting {name!r} must fit a C int (|value| <= {_C_INT_MAX}); got {value!r}")

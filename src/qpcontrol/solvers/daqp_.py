@@ -17,7 +17,7 @@ import numpy as np
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
-from .base import RawResult
+from .base import RawResult, check_setting_values
 from .dense import DenseForm, dense_form
 
 #: DAQP's exit flags and our statuses (the control loop reads the same table)
@@ -57,6 +57,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     if settings and not settings.keys() <= _settings_names():
         unknown = sorted(settings.keys() - _settings_names())
         raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
+    check_setting_values("daqp", settings, signed=frozenset({"eps_prox", "eta_prox"}))  # < 0: automatic
     t0 = time.perf_counter()
     n, m = prog.q.size, prog.l.size
     sess = session if isinstance(session, dict) else {}

@@ -20,7 +20,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
-from .base import RawResult
+from .base import RawResult, check_setting_values
 from .dense import dense_form
 
 __all__ = ["solve"]
@@ -128,6 +128,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     """Solve with PIQP's sparse solver, updating the session's solver in place when the pattern allows it."""
     import piqp
 
+    check_setting_values("piqp", settings)
     kept = session if isinstance(session, dict) else {}
     t0 = time.perf_counter()
     dense = dense_form(prog, kept.get("form"))  # the certificate's dense matrices of a small program

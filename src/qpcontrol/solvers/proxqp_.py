@@ -23,7 +23,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
-from .base import RawResult
+from .base import RawResult, check_setting_values
 from .dense import dense_form
 
 __all__ = ["solve", "settings_names"]
@@ -69,6 +69,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     unknown = sorted(set(settings) - settings_names())
     if unknown:
         raise InputError(f"unknown proxqp setting(s) {unknown}; valid settings: {sorted(settings_names())}")
+    check_setting_values("proxqp", settings)
     kept = session if isinstance(session, dict) else {}
     t0 = time.perf_counter()
     dense = dense_form(prog, kept.get("form"))  # the certificate's dense matrices of a small program

@@ -99,12 +99,44 @@ class _Router:
             self._original.flush()
 
     def __getattr__(self, name: str) -> Any:
+        if name in ("_original", "_live"):  # not yet set (a copy, a half-built object): never recurse
+            raise AttributeError(name)
         return getattr(self._original, name)
 
 
+def _unwrapped(stream: Any) -> Any:
+    """The stream beneath any routers of ours (a router left in place by someone who saved and restored it)."""
+    while isinstance(stream, _Router):
+        stream = stream._original
+    return stream
+
+
+#: every router ever made, by the stream it stands for: never freed (see :func:`_router_for`)
+_ROUTERS: list[_Router] = []
+
+
+def _router_for(stream: Any) -> _Router:
+    """The one router of ``stream``, made on first use and kept for the life of the process.
+
+    CPython before 3.13 ``print()``s through a *borrowed* reference to ``sys.stdout``: a thread that replaces
+    ``sys.stdout`` while another thread is inside ``print`` can free the object being printed to, and the
+    printing thread then crashes (a segmentation fault in tests/solvers/test_silence_threads.py, 2 to 6 runs in
+    6, when every capture made a new router and dropped it at its end).  A router that is never freed, and the
+    stream it keeps a reference to, stay valid for such a print.
+    """
+    for r in _ROUTERS:
+        if r._original is stream:
+            r._live = True
+            return r
+    r = _Router(stream)
+    _ROUTERS.append(r)
+    return r
+
+
 def _install() -> None:
-    saved = (sys.stdout, sys.stderr)
-    routers = tuple(None if s is None else _Router(s) for s in saved)
+    # never a router over a router (a chain recursed in __getattr__)
+    saved = (_unwrapped(sys.stdout), _unwrapped(sys.stderr))
+    routers = tuple(None if s is None else _router_for(s) for s in saved)
     if routers[0] is not None:
         sys.stdout = routers[0]
     if routers[1] is not None:
