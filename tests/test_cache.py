@@ -73,3 +73,30 @@ def test_files_written_atomically_and_checked(monkeypatch, tmp_path):
     os.chmod(f, 0o666)
     with pytest.warns(UnsafeCacheWarning, match="cache file"):
         assert not checked_file(f)
+
+
+def test_two_threads_writing_the_same_file_both_succeed(monkeypatch, tmp_path):
+    """The temporary name was per process: a second thread writing the same path got FileExistsError."""
+    import threading
+
+    monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
+    f = checked_dir() / "lib.so"
+    errors, start = [], threading.Barrier(4)
+
+    def write(k):
+        start.wait()
+        try:
+            for _ in range(50):
+                write_atomic(f, bytes([k]) * 1000)
+        except OSError as exc:  # pragma: no cover - the failure this test guards against
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    data = f.read_bytes()
+    assert len(data) == 1000 and len(set(data)) == 1  # one writer's whole file, never a mix
+    assert sorted(p.name for p in f.parent.iterdir()) == ["lib.so"]

@@ -324,3 +324,24 @@ def test_a_negative_or_nan_solver_setting_is_refused_by_name(solver, setting):
         pytest.skip(f"{solver} not installed")
     with pytest.raises(InputError, match=next(iter(setting))):
         _target_box().solve(solver, **setting)
+
+
+def test_qp_update_takes_a_parameter_named_self():
+    """``qp.update(self=...)`` raised ``TypeError: multiple values`` (as ``loop.step`` did)."""
+    from qpcontrol import QP, sqnorm
+
+    qp = QP()
+    x = qp.variable("x", 2)
+    p = qp.parameter("self", 2, np.zeros(2))
+    qp.minimize(sqnorm(x - p))
+    qp.update(self=np.array([1.0, 2.0]))
+    np.testing.assert_allclose(qp.solve("daqp")[x], [1.0, 2.0])
+
+
+def test_generated_noise_beyond_its_bound_is_refused_naming_the_key():
+    """``data.random.noise = 1e308`` ended in a Riccati message naming neither the file nor the key."""
+    from qpcontrol.exceptions import ProblemFileError
+    from qpcontrol.problem_files import load_text
+
+    with pytest.raises(ProblemFileError, match=r"n\.toml: data\.random\.noise: must be <= 1e\+06"):
+        load_text('kind = "lqg"\n[data]\nrandom = {seed = 1, noise = 1e308}\n', "n.toml")

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import os
 import stat
+import threading
 import warnings
 from pathlib import Path
 
@@ -149,7 +150,7 @@ def write_atomic(path: Path, data: bytes) -> None:
     OSError
         If the directory cannot be written; no partial file is left behind.
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # per writer: two threads too
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     try:
         with os.fdopen(fd, "wb") as fh:

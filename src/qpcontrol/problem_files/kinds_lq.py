@@ -63,7 +63,7 @@ _LQ_RANDOM: tuple[Key, ...] = (
     Key("n", "int", "state dimension", "4", default=4, minimum=1, maximum=64),
     Key("m", "int", "control dimension", "2", default=2, minimum=1, maximum=64),
     Key("T", "int", "horizon", "10", default=10, minimum=1, maximum=5_000),
-    Key("noise", "float", "process-noise covariance noise * I", "0.0", default=0.0, minimum=0.0),
+    Key("noise", "float", "process-noise covariance noise * I", "0.0", default=0.0, minimum=0.0, maximum=1e6),
 )
 
 _MODEL_KEYS: tuple[Key, ...] = (

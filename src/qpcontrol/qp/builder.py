@@ -129,7 +129,7 @@ class QP:
         self.parameters[name] = p
         return p
 
-    def update(self, **values: Any) -> None:
+    def update(self, /, **values: Any) -> None:
         """Set parameter values by name; all are validated before any is changed.
 
         Raises
