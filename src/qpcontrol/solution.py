@@ -362,9 +362,8 @@ class Solution:
     session: Any = field(default=None, repr=False, compare=False)
     #: ``(x, expr) -> value``, set by the modelling DSL, bound to this solve's parameter values.
     evaluator: Callable[[np.ndarray, Any], Any] | None = field(default=None, repr=False, compare=False)
-    #: which path answered: ``"general"`` (:func:`qpcontrol.solvers.solve`, :meth:`QP.solve <qpcontrol.QP.solve>`),
-    #: ``"loop:<solver>:compiled"`` / ``"loop:<solver>:interpreted"`` (:class:`~qpcontrol.loop.ControlLoop`), or
-    #: ``"general:fallback(<reason>)"`` (a step the loop declined, answered by the general path)
+    # which path answered (documented with the other attributes above): "general" (solvers.solve, QP.solve),
+    # "loop:<solver>:compiled" / "loop:<solver>:interpreted" (ControlLoop), or "general:fallback(<reason>)"
     path: str = field(default="general", compare=False)
 
     @classmethod

@@ -4,6 +4,7 @@ qpbenchmark itself."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,8 @@ from qpcontrol.benchmark.members import Member
 from qpcontrol.benchmark.metrics import success
 from qpcontrol.benchmark.presets import PRESETS
 from qpcontrol.tolerances import EXACT, HIGH, ROUNDOFF
+
+HAVE_QPBENCHMARK = importlib.util.find_spec("qpbenchmark") is not None
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -81,7 +84,8 @@ def test_runner_records_judge_success_and_errors(members):
         p = PRESETS[r["preset"]]
         by_hand = r["primal_residual"] < p.primal and r["dual_residual"] < p.dual and r["duality_gap"] < p.gap
         assert success(r, p) == by_hand
-        assert r["settings"] == ("registry" if r["preset"] == "default" else "qpbenchmark")
+        # qpbenchmark's per-preset settings where it is installed (the bench extra), else the registry's
+        assert r["settings"] == ("registry" if r["preset"] == "default" or not HAVE_QPBENCHMARK else "qpbenchmark")
 
 
 def test_report_folder(tmp_path, members):

@@ -8,4 +8,4 @@ modelling DSL: :mod:`~qpcontrol.loop.control` (the loop, its fallbacks and its r
 
 from .control import ENGINES, ControlLoop
 
-__all__ = ["ControlLoop", "ENGINES"]
+__all__ = ["ControlLoop"]  # ENGINES stays importable (the DSL reads it) but is a table, not API

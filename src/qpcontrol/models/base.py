@@ -48,6 +48,7 @@ class ModelFunction(ca.Function):
     """
 
     def __init__(self, f: ca.Function) -> None:
+        """Wrap the CasADi function ``f`` (same inputs, outputs and evaluation; the checks added on numeric calls)."""
         super().__init__(f)
 
     def _checked(self, i: int, value: Any) -> Any:

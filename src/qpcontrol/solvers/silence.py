@@ -233,10 +233,9 @@ def captured_stdout_fd(known: tuple[str, ...] = (_OSQP_POLISH,)) -> Iterator[Non
     captured is written back, whatever happens inside.
     """
     with _FD_LOCK:
-        try:
-            sys.stdout.flush()
-        except (AttributeError, ValueError):  # no stdout, or a closed one
-            pass
+        # no sys.stdout.flush() here: it would push another thread's half-written line (its text before its
+        # newline) to the real fd 1 and the rest into the capture, splitting the line; Python text buffered
+        # now is flushed later, into the capture if it happens during it, and written back whole
         _libc().fflush(None)
         saved, scratch = os.dup(1), _scratch()
         try:
@@ -247,7 +246,9 @@ def captured_stdout_fd(known: tuple[str, ...] = (_OSQP_POLISH,)) -> Iterator[Non
                 _libc().fflush(None)  # C stdio buffers go to the scratch file, not to the restored fd
                 os.dup2(saved, 1)
                 text = _drain(scratch)
-                rest = "".join(line for line in text.splitlines(keepends=True) if line.strip() not in known)
+                rest = text
+                for message in known:  # the message itself, wherever it stands: another thread's text written
+                    rest = rest.replace(message + "\n", "").replace(message, "")  # meanwhile can share its line
                 if rest:
                     _write_all(1, rest.encode())
                 if len(rest) != len(text):
