@@ -6,6 +6,6 @@ modelling DSL: :mod:`~qpcontrol.loop.control` (the loop, its fallbacks and its r
 (our certificate on CasADi symbols) and :mod:`~qpcontrol.loop.jit` (machine code in the per-user cache).
 """
 
-from .control import ENGINES, ControlLoop
+from .control import ENGINES, ControlLoop  # noqa: F401 - ENGINES: a table the DSL reads, not API
 
 __all__ = ["ControlLoop"]  # ENGINES stays importable (the DSL reads it) but is a table, not API
