@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 import qpcontrol as qc
-from bench_ik import C_ORI, C_POS, C_POST, DT, W, Kinematics, Targets, TaskKinematics, Timer, pink_setup, rot
+from bench_ik import C_ORI, C_POS, C_POST, DT, W, Kinematics, Targets, TaskKinematics, Timer, pink_stepper, rot
 from qpcontrol.laws.ik.hierarchical_loop import hierarchical_loop
 from qpcontrol.tolerances import HIGH
 
@@ -174,22 +174,11 @@ def main() -> None:
     CLOSED = "closed form multitask_ik (89), weighted"
     timer.add(CLOSED, closed)
 
-    pk = None if args.no_pink else pink_setup(robot, LIM_SCALE)
+    pink_step = None if args.no_pink else pink_stepper(robot, LIM_SCALE, near.R, near.p, q0)
     PINK = "pink solve_ik daqp, limits (weighted)"
-    if pk is None:
+    if pink_step is None:
         print("pink not run (pip install -e '.[bench]' installs pin-pink and example-robot-data)")
     else:
-        pink, config, (ee, post) = pk
-        import pinocchio as pin
-
-        ee.set_target(pin.SE3(near.R, near.p))
-        post.set_target(q0)
-
-        def pink_step(q: np.ndarray) -> np.ndarray:
-            config.update(q)
-            return pink.solve_ik(config, [ee, post], DT, solver="daqp", damping=W[0, 0] * DT * DT,
-                                 safety_break=False)
-
         timer.add(PINK, pink_step)
 
     got = timer.run()

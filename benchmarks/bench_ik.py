@@ -193,6 +193,27 @@ def outputs(step: Callable[[np.ndarray], Any], qs: np.ndarray, passes: int = 2) 
     return [step(q) for q in qs]
 
 
+def pink_stepper(robot: Any, lim_scale: float, R: np.ndarray, p: np.ndarray, q0: np.ndarray) -> Any:
+    """The anchor of this benchmark and of bench_hierarchical.py: pink's weighted step, ``q -> dq``.
+
+    Towards the pose ``(R, p)`` and the posture ``q0``; ``None`` where pink is not installed.
+    """
+    pk = pink_setup(robot, lim_scale)
+    if pk is None:
+        return None
+    pink, config, (ee, post) = pk
+    import pinocchio as pin
+
+    ee.set_target(pin.SE3(R, p))
+    post.set_target(q0)
+
+    def pink_step(q: np.ndarray) -> np.ndarray:
+        config.update(q)
+        return pink.solve_ik(config, [ee, post], DT, solver="daqp", damping=W[0, 0] * DT * DT, safety_break=False)
+
+    return pink_step
+
+
 def pink_setup(robot: qc.Panda, lim_scale: float) -> tuple[Any, Any, Any] | None:
     """The pink Configuration and tasks on example-robot-data's panda.urdf (fingers locked), or None."""
     try:
@@ -379,22 +400,11 @@ def main() -> None:
             timer.add(label, hier)
 
     # ---- pink ----------------------------------------------------------------------------------------------
-    pk = None if args.no_pink else pink_setup(robot, lim_scale)
+    pink_step = None if args.no_pink else pink_stepper(robot, lim_scale, targets.R, targets.p, q0)
     PINK = "pink solve_ik daqp, limits"
-    if pk is None:
+    if pink_step is None:
         print("pink not run (pip install -e '.[bench]' installs pin-pink and example-robot-data)")
     else:
-        pink, config, (ee, post) = pk
-        import pinocchio as pin
-
-        ee.set_target(pin.SE3(targets.R, targets.p))
-        post.set_target(q0)
-
-        def pink_step(q: np.ndarray) -> np.ndarray:
-            config.update(q)
-            return pink.solve_ik(config, [ee, post], DT, solver="daqp", damping=W[0, 0] * DT * DT,
-                                 safety_break=False)
-
         outputs(pink_step, qs, 1)
         timer.add(PINK, pink_step)
 
