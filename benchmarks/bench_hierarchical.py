@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 import qpcontrol as qc
-from bench_ik import C_ORI, C_POS, C_POST, DT, W, Kinematics, Targets, TaskKinematics, Timer, pink_stepper, rot
+from bench_ik import C_ORI, C_POS, C_POST, DT, W, Targets, TaskKinematics, Timer, panda_case, pink_stepper, rot
 from qpcontrol.laws.ik.hierarchical_loop import hierarchical_loop
 from qpcontrol.tolerances import HIGH
 
@@ -121,15 +121,8 @@ def main() -> None:
     ap.add_argument("--no-pink", action="store_true")
     args = ap.parse_args()
 
-    robot = qc.Panda()
-    kin = Kinematics(robot)
-    q0 = np.array(robot.q_neutral)
-    kin(q0)
-    T0 = kin.T.copy()
-    near = Targets(T0[:3, 3] + np.array([0.15, -0.1, 0.1]), rot(np.array([1.0, 1.0, 0.0]), 0.4) @ T0[:3, :3], q0)
+    robot, kin, q0, T0, near, lim = panda_case(LIM_SCALE)
     far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
-    lim = qc.JointLimits(dq_min=-LIM_SCALE * robot.dq_max, dq_max=LIM_SCALE * robot.dq_max, q_min=robot.q_min,
-                         q_max=robot.q_max, dt=DT)
     tk = Retargetable(robot, near)
     qs, _, _, _ = closed_loop(robot, tk, [near], lim, args.steps, args.steps + 1)  # the configurations timed
     tk.retarget(near)

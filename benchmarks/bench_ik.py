@@ -193,6 +193,23 @@ def outputs(step: Callable[[np.ndarray], Any], qs: np.ndarray, passes: int = 2) 
     return [step(q) for q in qs]
 
 
+def panda_case(lim_scale: float) -> tuple[Any, Any, np.ndarray, np.ndarray, Any, Any]:
+    """The benchmarked case, shared with bench_hierarchical.py: ``(robot, kin, q0, T0, targets, limits)``.
+
+    The Panda at its neutral configuration ``q0`` (flange pose ``T0``), a pose target 0.2 m and 0.4 rad away,
+    and velocity limits at ``lim_scale`` of the published ones with the joint ranges.
+    """
+    robot = qc.Panda()
+    kin = Kinematics(robot)
+    q0 = np.array(robot.q_neutral)
+    kin(q0)
+    T0 = kin.T.copy()
+    targets = Targets(T0[:3, 3] + np.array([0.15, -0.1, 0.1]), rot(np.array([1.0, 1.0, 0.0]), 0.4) @ T0[:3, :3], q0)
+    lim = qc.JointLimits(dq_min=-lim_scale * robot.dq_max, dq_max=lim_scale * robot.dq_max, q_min=robot.q_min,
+                         q_max=robot.q_max, dt=DT)
+    return robot, kin, q0, T0, targets, lim
+
+
 def pink_stepper(robot: Any, lim_scale: float, R: np.ndarray, p: np.ndarray, q0: np.ndarray) -> Any:
     """The anchor of this benchmark and of bench_hierarchical.py: pink's weighted step, ``q -> dq``.
 
@@ -250,15 +267,8 @@ def main() -> None:
     ap.add_argument("--no-jit", action="store_true", help="loops without machine code")
     args = ap.parse_args()
 
-    robot = qc.Panda()
-    kin = Kinematics(robot)
-    q0 = np.array(robot.q_neutral)
-    kin(q0)
-    T0 = kin.T.copy()
-    targets = Targets(T0[:3, 3] + np.array([0.15, -0.1, 0.1]), rot(np.array([1.0, 1.0, 0.0]), 0.4) @ T0[:3, :3], q0)
     lim_scale = 0.5
-    lim = qc.JointLimits(dq_min=-lim_scale * robot.dq_max, dq_max=lim_scale * robot.dq_max, q_min=robot.q_min,
-                         q_max=robot.q_max, dt=DT)
+    robot, kin, q0, T0, targets, lim = panda_case(lim_scale)
     qs = trajectory(robot, kin, targets, lim, args.steps)
     Cs = [C_POS, C_ORI, C_POST]
     I7 = np.eye(7)
