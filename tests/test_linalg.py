@@ -69,3 +69,64 @@ def test_woodbury_forms_agree_when_ill_conditioned(rng, cond):
     J, W, C = rng.standard_normal((3, 6)), random_spd(rng, 6, cond), random_spd(rng, 3, cond)
     a, b = woodbury_primal(J, W, C), woodbury_dual(J, W, C)
     assert np.max(np.abs(a - b)) <= 1e-15 * cond * 100 * max(1.0, np.max(np.abs(a)))
+
+
+# ---- backward stability of the pseudo-inverses against exact rationals (tests/laws/exact.py) ----------------------
+
+from .laws import exact as ex  # noqa: E402
+from qpcontrol.tolerances import STABLE_FACTOR  # noqa: E402
+
+EPS = float(np.finfo(float).eps)
+GRADED = [(d, n, cond, w, c) for d, n in [(3, 6), (6, 3), (4, 4)] for cond in [1e2, 1e6, 1e10]
+          for w, c in [(1.0, 1.0), (1e-12, 1.0), (1.0, 1e-12), (1e8, 1e-8)]]
+
+
+def _columns_within(got, refs, kappas):
+    for i, (ref, kappa) in enumerate(zip(refs, kappas)):
+        err = ex.relative_error(got[:, i], ref)
+        assert err <= STABLE_FACTOR * kappa * EPS, f"column {i}: error {err:.2e} > {STABLE_FACTOR} * {kappa:.2e} * eps"
+
+
+@pytest.mark.parametrize("d,n,cond,w,c", GRADED, ids=[f"{d}x{n}-cond{k:.0e}-W{w:.0e}-C{c:.0e}" for d, n, k, w, c in GRADED])
+def test_regularized_pinv_is_backward_stable(d, n, cond, w, c):
+    """Column i of J#_WC is the minimiser of (69) with y = e_i: within STABLE_FACTOR * kappa * eps of the exact one."""
+    rng = np.random.default_rng(d * 100 + n + int(np.log10(cond)))
+    J, W, C = ex.graded_matrix(rng, d, n, cond), w * random_spd(rng, n), c * random_spd(rng, d)
+    refs = [ex.soft(J, e, W, C) for e in np.eye(d)]
+    kappas = [ex.stack_condition(J, e, W, C, r) for e, r in zip(np.eye(d), refs)]
+    _columns_within(regularized_pinv(J, W, C), refs, kappas)
+
+
+@pytest.mark.parametrize("cond", [1e2, 1e6, 1e10])
+def test_weighted_pinv_right_is_backward_stable(cond):
+    """Column i of J#_W (eq. 11) is the minimum-W-norm solution of J q = e_i (77): exact rationals as reference."""
+    rng = np.random.default_rng(int(np.log10(cond)))
+    J, W = ex.graded_matrix(rng, 3, 7, cond), 1e-6 * random_spd(rng, 7, 1e4)
+    refs = [ex.hard(J, e, W) for e in np.eye(3)]
+    _columns_within(weighted_pinv_right(J, W), refs, [ex.hard_condition(J, W)] * 3)
+
+
+@pytest.mark.parametrize("cond", [1e2, 1e6, 1e10])
+def test_weighted_pinv_left_is_backward_stable(cond):
+    """J#_C (eq. 12 corrected) by QR of L_C^-1 J: within the least-squares condition (Wedin) of the exact one."""
+    rng = np.random.default_rng(7 + int(np.log10(cond)))
+    J, C = ex.graded_matrix(rng, 7, 3, cond), random_spd(rng, 7, 1e3)
+    refs = [ex.soft(J, e, np.zeros((3, 3)), C) for e in np.eye(7)]
+    Lc = np.linalg.cholesky(C)
+    A = np.linalg.solve(Lc, J)
+    s = np.linalg.svd(A, compute_uv=False)
+    kappa = s[0] / s[-1]
+    kappas = [kappa * (1 + kappa * np.linalg.norm(A @ r - np.linalg.solve(Lc, e)) / (s[0] * np.linalg.norm(r)))
+              + np.linalg.cond(Lc) for e, r in zip(np.eye(7), refs)]
+    _columns_within(weighted_pinv_left(J, C), refs, kappas)
+
+
+def test_the_bound_catches_the_normal_equations():
+    """The normal equations (J'C^-1 J + W)^-1 J'C^-1 by Cholesky exceed the same bound on a graded case."""
+    rng = np.random.default_rng(5)
+    J, W, C = ex.graded_matrix(rng, 6, 3, 1e10), 1e-12 * random_spd(rng, 3), random_spd(rng, 6)
+    refs = [ex.soft(J, e, W, C) for e in np.eye(6)]
+    kappas = [ex.stack_condition(J, e, W, C, r) for e, r in zip(np.eye(6), refs)]
+    normal = np.linalg.solve(J.T @ np.linalg.solve(C, J) + W, np.linalg.solve(C, J).T)
+    with pytest.raises(AssertionError):
+        _columns_within(normal, refs, kappas)

@@ -1,6 +1,9 @@
 r"""Matrix identities of section 1 of the seed notes (the Woodbury identity, eqs. 10, 38) and the weighted pseudo-inverses (eqs. 11, 12, 85).
 
-All functions solve (Cholesky or LU) instead of forming explicit inverses.
+No function forms an explicit inverse or the normal equations: the pseudo-inverses are computed from
+the whitened stack (Cholesky factors :math:`W = L_W L_W^\top`, :math:`C = L_C L_C^\top`, then a
+Householder QR and triangular solves), which is backward stable in the condition of that stack, not of
+its square; the Woodbury special case (38) solves by Cholesky.
 """
 
 from __future__ import annotations
@@ -39,16 +42,54 @@ def _task_shapes(J: ArrayLike, W: ArrayLike | None, C: ArrayLike | None):
     return Jm, Wm, Cm
 
 
-def _primal(Jm: NDArray[np.float64], Wm: NDArray[np.float64], Cm: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(J' C^-1 J + W)^-1 J' C^-1`` by two SPD solves (``W`` may be 0)."""
-    CiJ = _spd_solve(Cm, Jm, "C")  # (d, n) = C^-1 J
-    return _spd_solve(Jm.T @ CiJ + Wm, CiJ.T, "J^T C^-1 J + W")
+def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    """The lower Cholesky factor of SPD ``S``."""
+    try:
+        return np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        raise InputError(f"`{name}` is singular or not positive definite") from None
 
 
-def _dual(Jm: NDArray[np.float64], Wm: NDArray[np.float64], Cm: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``W^-1 J' (J W^-1 J' + C)^-1`` by two SPD solves (``C`` may be 0)."""
-    WiJt = _spd_solve(Wm, Jm.T, "W")  # (n, d)
-    return _spd_solve(Jm @ WiJt + Cm, WiJt.T, "J W^-1 J^T + C").T
+def _triangular_r(A: NDArray[np.float64], what: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The economic QR ``A = QR`` of a tall ``A``; ``R`` nonsingular in floating point, else ``InputError``."""
+    Q, R = sla.qr(A, mode="economic")
+    diag = np.abs(np.diag(R))
+    if diag.size and not diag.min() > np.finfo(float).eps * diag.max() * max(A.shape):
+        raise InputError(f"{what} is singular to working precision (its QR has a zero pivot)")
+    return Q, R
+
+
+def _primal(Jm: NDArray[np.float64], Wm: NDArray[np.float64] | None, Cm: NDArray[np.float64]) -> NDArray[np.float64]:
+    r"""``(J' C^-1 J + W)^-1 J' C^-1`` as the least-squares solution of the whitened stack (``W`` may be ``None``).
+
+    Column :math:`i` minimises :math:`\|L_C^{-1}(Jx - e_i)\|^2 + \|L_W^\top x\|^2`: with the stack
+    :math:`A = (L_C^{-1}J;\ L_W^\top) = QR` and :math:`B = (L_C^{-1};\ 0)`, the answer is :math:`R^{-1}Q^\top B`.
+    """
+    Lc = _chol(Cm, "C")
+    CiJ = sla.solve_triangular(Lc, Jm, lower=True)  # L_C^-1 J
+    Ci = sla.solve_triangular(Lc, np.eye(Lc.shape[0]), lower=True)  # L_C^-1
+    if Wm is None:
+        A, B = CiJ, Ci
+    else:
+        n = Jm.shape[1]
+        A, B = np.vstack([CiJ, _chol(Wm, "W").T]), np.vstack([Ci, np.zeros((n, Ci.shape[1]))])
+    Q, R = _triangular_r(A, "the whitened stack (L_C^-1 J; L_W^T)")
+    return sla.solve_triangular(R, Q.T @ B)
+
+
+def _dual(Jm: NDArray[np.float64], Wm: NDArray[np.float64], Cm: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    r"""``W^-1 J' (J W^-1 J' + C)^-1`` from the QR of the whitened dual stack (``C`` may be ``None``).
+
+    With :math:`G^\top = (L_W^{-1}J^\top;\ L_C^\top) = QR` (so :math:`J W^{-1} J^\top + C = R^\top R`) and
+    :math:`Q_1` the first ``n`` rows of ``Q`` (:math:`L_W^{-1}J^\top = Q_1 R`), the answer is
+    :math:`L_W^{-\top} Q_1 R^{-\top}`.
+    """
+    Lw = _chol(Wm, "W")
+    n = Jm.shape[1]
+    WiJt = sla.solve_triangular(Lw, Jm.T, lower=True)  # L_W^-1 J^T
+    Gt = WiJt if Cm is None else np.vstack([WiJt, _chol(Cm, "C").T])
+    Q, R = _triangular_r(Gt, "the whitened dual stack (L_W^-1 J^T; L_C^T)")
+    return sla.solve_triangular(Lw.T, sla.solve_triangular(R, Q[:n].T).T, lower=False)
 
 
 def _require_rank(Jm: NDArray[np.float64], rank: int, what: str, fn: str) -> None:
@@ -61,7 +102,7 @@ def regularized_pinv(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.flo
     r"""Regularised pseudo-inverse, primal form: :math:`J^\sharp_{WC} = (J^\top C^{-1} J + W)^{-1} J^\top C^{-1}`.
 
     Left-hand side of the Woodbury identity of section 1 and eq. (85); an
-    ``(n, n)`` solve.  Exists for any full-rank or rank-deficient ``J`` when
+    ``(n, n)`` problem, computed by QR of the whitened stack (module docstring).  Exists for any full-rank or rank-deficient ``J`` when
     ``W`` and ``C`` are symmetric positive definite.
 
     Parameters
@@ -80,7 +121,7 @@ def regularized_pinv(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.flo
 
 
 def regularized_pinv_dual(J: ArrayLike, W: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
-    r"""Regularised pseudo-inverse, dual form: :math:`W^{-1} J^\top (J W^{-1} J^\top + C)^{-1}` (a ``(d, d)`` solve).
+    r"""Regularised pseudo-inverse, dual form: :math:`W^{-1} J^\top (J W^{-1} J^\top + C)^{-1}` (a ``(d, d)`` problem).
 
     Equal to :func:`regularized_pinv` by the Woodbury identity (section 1, eq. 85).
 
@@ -105,7 +146,7 @@ def weighted_pinv_right(J: ArrayLike, W: ArrayLike) -> NDArray[np.float64]:
     """
     Jm, Wm, _ = _task_shapes(J, W, None)
     _require_rank(Jm, Jm.shape[0], "row", "weighted_pinv_right")
-    return _dual(Jm, Wm, np.zeros((Jm.shape[0], Jm.shape[0])))
+    return _dual(Jm, Wm, None)
 
 
 def weighted_pinv_left(J: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
@@ -123,7 +164,7 @@ def weighted_pinv_left(J: ArrayLike, C: ArrayLike) -> NDArray[np.float64]:
     """
     Jm, _, Cm = _task_shapes(J, None, C)
     _require_rank(Jm, Jm.shape[1], "column", "weighted_pinv_left")
-    return _primal(Jm, np.zeros((Jm.shape[1], Jm.shape[1])), Cm)
+    return _primal(Jm, None, Cm)
 
 
 def woodbury_special(A: ArrayLike, B: ArrayLike) -> NDArray[np.float64]:
