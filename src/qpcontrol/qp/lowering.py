@@ -31,8 +31,7 @@ from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
 from .numbers import CasadiOps, numbers
-from .replay import Replay
-from .replay_checks import close
+from .replay import Replay, first_difference
 
 __all__ = ["lower", "MAX_VARIABLES"]
 
@@ -135,7 +134,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     y = ca.mtimes(ca.DM(sp.csc_matrix(A)), z) + ca.DM(np.asarray(replay.c, dtype=np.float64))
     nums = numbers(CasadiOps, replay, y)
     q, r = nums["q"], ca.SX(nums["r"])
-    H = _dense(nums["P"], *replay.P_pattern, (n, n)) if "P" in nums else CasadiOps.const(base.P.toarray())
+    H = _dense(nums["P"], *replay.P_pattern) if "P" in nums else CasadiOps.const(base.P.toarray())
     At = (_dense(nums["C"], *replay.C_pattern).T if "C" in nums else CasadiOps.const(base.C.toarray().T))
     l, u = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("l", "u"))
     lb, ub = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("lb", "ub"))
@@ -152,16 +151,11 @@ def _check(sym: DenseSymbols, z: Any, z0: np.ndarray, prog: Any) -> None:
     """The CasADi numbers at ``z0`` equal the numpy reference's program ``prog`` (to round-off), or UsageError."""
     import casadi as ca
 
-    f = ca.Function("lowered", [z], [sym.H, sym.At, sym.q, sym.l, sym.u, sym.lb, sym.ub, sym.r, sym.check])
-    H, At, q, l, u, lb, ub, r, check = (np.asarray(ca.DM(v)) for v in f(z0))
-    want = {"P": prog.P.toarray(), "C": prog.C.toarray(), "q": prog.q, "l": prog.l, "u": prog.u,
-            "lb": prog.lb, "ub": prog.ub, "r": np.array(prog.r)}
-    got = {"P": H, "C": At.T, "q": q.ravel(), "l": l.ravel(), "u": u.ravel(), "lb": lb.ravel(), "ub": ub.ravel(),
-           "r": r.ravel()[0]}
-    for key, ref in want.items():
-        mine = np.asarray(got[key], dtype=np.float64).reshape(np.shape(ref))
-        if not close(mine, ref):
-            raise UsageError(f"the loop's `{key}` differs from the general path's at the current values "
-                             "(please report this problem): use qp.solve")
+    f = ca.Function("lowered", [z], [sym.H, sym.At.T, sym.q, sym.l, sym.u, sym.lb, sym.ub, sym.r, sym.check])
+    *values, check = (np.asarray(ca.DM(v)) for v in f(z0))
+    got = {k: v.reshape(np.shape(getattr(prog, k))) for k, v in zip(("P", "C", "q", "l", "u", "lb", "ub", "r"), values)}
+    if (key := first_difference(got, prog)) is not None:
+        raise UsageError(f"the loop's `{key}` differs from the general path's at the current values "
+                         "(please report this problem): use qp.solve")
     if not float(check.ravel()[0]) == 0.0:
         raise UsageError("the problem's numbers are not finite at the current parameter values")

@@ -112,8 +112,7 @@ def numbers(ops: Any, rp: Any, y: Any) -> dict[str, Any]:
         r = r + ops.total(y[rp.r_lin])
     if rp.has_P:
         data = ops.const(rp.P_base)
-        pieces = ([rp.group] if rp.group is not None else []) + rp.sparse
-        for piece, where in zip(pieces, rp.P_maps):
+        for piece, where in zip(rp.pieces, rp.P_maps):
             p, qloc, rloc = term_numbers(ops, piece, y)
             data = ops.add_at(data, where, p)
             q = ops.add_at(q, piece.q_pos, qloc)

@@ -1,32 +1,17 @@
 r"""The fast re-assembly of a parametric problem: after ``qp.update(...)``, recompute the numbers only.
 
-The sparsity pattern of ``P``, ``C`` and the bounds does not depend on the
-parameters' values (a parameter is dense by design, and the traced patterns
-of :mod:`qpcontrol.qp.trace` are structural), so :class:`Replay` fixes the
-pattern at the first compile and records, for every parametric piece, how its
-numbers follow from the parameters:
+The sparsity pattern of ``P``, ``C`` and the bounds does not depend on the parameters' values (a
+parameter is dense by design, and the patterns of :mod:`qpcontrol.qp.trace` are structural), so
+:class:`Replay` fixes it at the first compile.  Every coefficient, constant and side a parameter
+reaches is a row of one affine map :math:`y = A z + c` of the tape vector
+(:mod:`qpcontrol.qp.affine_map`); the parametric quadratic terms are the pieces of
+:mod:`qpcontrol.qp.replay_terms`; the numbers follow from :math:`y` by the one definition
+:func:`qpcontrol.qp.numbers.numbers` (numpy here, CasADi symbols for :mod:`qpcontrol.qp.lowering`).
 
-* every coefficient, constant and bound that a parameter reaches is a row of
-  one affine map :math:`y = A z + c` of the tape vector
-  (:mod:`qpcontrol.qp.affine_map`), evaluated by one matrix-vector product;
-* the parametric quadratic terms :math:`s\,e^\top W e` with
-  :math:`e = M x + d` contribute :math:`P \mathrel{+}= 2sM^\top W M`,
-  :math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d`
-  (:func:`~qpcontrol.qp.quadratic.term_contribution`): small terms all at once
-  as dense products over the union of their columns, large ones through
-  fixed index maps into ``P.data`` (products with a fixed pattern);
-* ``C.data``, ``l``, ``u``, ``lb``, ``ub`` are slices of :math:`y` or are kept
-  from the first compile when no parameter reaches them.
-
-The numbers from :math:`y` are written once, over an object of array operations
-(:func:`qpcontrol.qp.numbers.numbers`): numpy here, CasADi symbols for a control
-loop's lowering (:mod:`qpcontrol.qp.lowering`).
-
-Nothing that did not change is copied: a program shares its unchanged
-arrays with the previous one (programs are never mutated).  The general path
-(:func:`qpcontrol.qp.assemble.assemble`) stays the ground truth: the tests
-compare the two over random updates, and a problem this module cannot trace
-(an NLP, or an expression built outside the kernels) keeps the general path.
+A program shares its unchanged arrays with the previous one (programs are never mutated).  The
+general compile (:func:`qpcontrol.qp.assemble.assemble`) stays the ground truth: the replay is
+checked against it at its first compile (:meth:`Replay.build`) and by the tests over random updates,
+and a problem it cannot trace (an NLP, an expression built outside the kernels) keeps the general path.
 """
 
 from __future__ import annotations
@@ -48,12 +33,11 @@ from .layout import ColumnMap, is_selection
 from .numbers import NumpyOps, numbers
 from .parameters import Parameter
 from .quadratic import QuadExpr, Term, check_weight
-from .replay_checks import check_sides, close, pattern_grew
 from .replay_terms import DenseGroup, Outputs, SparseTerm
 from .sparse_ops import union_sorted
-from .trace import TNode, Tracer, Unsupported
+from .trace import TNode, Tracer, Unsupported, pattern
 
-__all__ = ["Replay"]
+__all__ = ["Replay", "close", "first_difference"]
 
 _LOG = logging.getLogger("qpcontrol")
 
@@ -70,35 +54,88 @@ def _is_parametric(o: Any) -> bool:
 
 
 def _csc_pattern(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The canonical CSC pattern holding the entries ``(rows, cols)``, and where each entry lands in its data."""
+    """The canonical CSC pattern ``(indptr, indices)`` holding the entries ``(rows, cols)``, and where each lands."""
     m, n = shape
-    key = cols.astype(np.int64) * max(m, 1) + rows.astype(np.int64)
-    ukey, inv = np.unique(key, return_inverse=True)
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // max(m, 1), minlength=n))]).astype(np.int32)
-    return indptr, (ukey % max(m, 1)).astype(np.int32), inv.ravel()
+    indptr, indices, inv = pattern(cols.astype(np.int64) * max(m, 1) + rows, max(m, 1), n)
+    return indptr.astype(np.int32), indices.astype(np.int32), inv
 
 
-def _csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> sp.csc_matrix:
-    M = sp.csc_matrix((data, indices, indptr), shape=shape)
-    M.has_sorted_indices = True
-    return M
+def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]) -> sp.csc_matrix:
+    """A CSC matrix with the fixed pattern ``(indices, indptr, shape)`` and the numbers ``data``.
 
-
-def _renewed(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
-    """``M`` itself if its numbers are ``data`` (solvers then recognise the same matrix), else a copy with them.
-
-    The comparison is of the bytes (finite numbers: equal bytes are equal numbers; a ``-0.0`` for a
-    ``0.0`` only costs a new matrix).
+    ``prev`` itself if its numbers are ``data`` byte for byte (solvers then recognise the same matrix),
+    else a shallow copy of it (its canonical pattern is never mutated) with the new numbers.
     """
-    return M if M.data.tobytes() == data.tobytes() else _with_data(M, data)
-
-
-def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
-    """A matrix sharing ``M``'s (canonical, never mutated) pattern with other numbers (a shallow copy)."""
-    out = object.__new__(type(M))
-    out.__dict__.update(M.__dict__)
+    if prev is None:
+        M = sp.csc_matrix((data, fixed[0], fixed[1]), shape=fixed[2])
+        M.has_sorted_indices = True
+        return M
+    if prev.data.tobytes() == data.tobytes():
+        return prev
+    out = object.__new__(type(prev))
+    out.__dict__.update(prev.__dict__)
     out.data = data
     return out
+
+
+def check_sides(fields: dict[str, Any]) -> None:
+    """Lower sides below ``+inf``, upper sides above ``-inf`` (an overflow can give either); arrays made read-only.
+
+    Raises
+    ------
+    InputError
+        Naming the first such entry, "no point satisfies it", as the general compile does.
+    """
+    for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
+        a = fields.get(name)
+        if a is not None and (hit := np.flatnonzero(a == bad)).size:
+            raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
+    for name in ("q", "l", "u", "lb", "ub"):
+        if name in fields:
+            fields[name].flags.writeable = False
+    for name in ("P", "C"):
+        if name in fields:
+            fields[name].data.flags.writeable = False
+
+
+def close(a: Any, b: Any) -> bool:
+    """``a`` equals ``b`` (arrays or sparse matrices, ``b`` sparse and ``a`` dense allowed) to round-off.
+
+    The same shape, the same non-finite entries, and the finite ones within ``EXACT.atol`` times
+    ``1 +`` the largest of them.
+    """
+    if sp.issparse(b) and sp.issparse(a):
+        if a.shape != b.shape:
+            return False
+        d = (a - b).tocsr()
+        diff = float(abs(d).max()) if d.nnz else 0.0
+        return diff <= EXACT.atol * (1.0 + (float(abs(b).max()) if b.nnz else 0.0))
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b.toarray() if sp.issparse(b) else b, dtype=np.float64)
+    if a.shape != b.shape:
+        return False
+    fin = np.isfinite(b)
+    if not np.array_equal(fin, np.isfinite(a)) or not np.array_equal(a[~fin], b[~fin]):
+        return False
+    scale = 1.0 + float(np.max(np.abs(b[fin]), initial=0.0))
+    return bool(np.all(np.abs(a[fin] - b[fin]) <= EXACT.atol * scale))
+
+
+def first_difference(got: dict[str, Any], want: QuadraticProgram) -> str | None:
+    """The first of the numbers ``q, l, u, lb, ub, P, C, r`` where ``got`` is not :func:`close` to ``want``'s."""
+    return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r") if not close(got[k], getattr(want, k))), None)
+
+
+def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: bool) -> bool:
+    """True if the replay's ``P`` or ``C`` has more stored entries than the general compile allows.
+
+    A stage-structured program must keep its pattern exactly; others may gain the entries a parameter can
+    reach beyond its current zeros, up to twice the general compile's count.
+    """
+    if structured:
+        return not all(getattr(traced, k).shape == getattr(base, k).shape
+                       and np.array_equal(getattr(traced, k).indptr, getattr(base, k).indptr)
+                       and np.array_equal(getattr(traced, k).indices, getattr(base, k).indices) for k in ("P", "C"))
+    return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64
 
 
 class Replay:
@@ -128,7 +165,7 @@ class Replay:
             _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
         assert replay.prog is not None
-        if pattern_grew(base, replay.prog, structure is not None):
+        if _pattern_grew(base, replay.prog, structure is not None):
             # the traced pattern is wider than the general compile's (a parametric weight whose first value
             # has zeros its form can fill, e.g. a diagonal value of a full stage-wise weight): a stage-structured
             # program (HPIPM) must keep the general compile's pattern exactly, so the general path serves it
@@ -161,37 +198,27 @@ class Replay:
             large, small = large + small, []
         self.group = DenseGroup(small, cmap, out) if small else None
         self.sparse = [SparseTerm(t, node, W, cmap, out) for t, node, W in large]
+        self.pieces: list[DenseGroup | SparseTerm] = ([self.group] if self.group else []) + self.sparse
         lin = [tr.expr(e) for e in objective.linear if e.is_parametric]
         self.q_lin = self.r_lin = None
         if lin:
-            parts = []
-            for node in lin:
-                pos = cmap(node.cols)[node.indices]
-                parts.append(node.data.lin(sp.csr_matrix((np.ones(pos.size), (pos, np.arange(pos.size))),
-                                                         shape=(n, pos.size))))
-            total = parts[0]
-            for p in parts[1:]:
-                total = total.add(p)
-            self.q_lin = out.add(total)
+            pos = np.concatenate([cmap(node.cols)[node.indices] for node in lin])
+            into_q = sp.csr_matrix((np.ones(pos.size), (pos, np.arange(pos.size))), shape=(n, pos.size))
+            self.q_lin = out.add(Aff.concat([node.data for node in lin]).lin(into_q))
             self.r_lin = out.add(Aff.concat([node.const for node in lin]))
-        self.has_P = self.group is not None or bool(self.sparse)
+        self.has_P = bool(self.pieces)
         if self.has_P:
             P0 = P0.tocoo()
-            pieces_r = [P0.row] + ([self.group.P_rows] if self.group else []) + [s.P_rows for s in self.sparse]
-            pieces_c = [P0.col] + ([self.group.P_cols] if self.group else []) + [s.P_cols for s in self.sparse]
+            pieces_r = [P0.row] + [piece.P_rows for piece in self.pieces]
+            pieces_c = [P0.col] + [piece.P_cols for piece in self.pieces]
             indptr, indices, inv = _csc_pattern(np.concatenate(pieces_r), np.concatenate(pieces_c), (n, n))
             k0 = P0.nnz
             self.P_base = np.bincount(inv[:k0], weights=P0.data, minlength=indices.size).astype(np.float64)
-            self.P_maps = []
-            start = k0
-            for piece in ([self.group] if self.group else []) + self.sparse:
-                self.P_maps.append(inv[start:start + piece.P_rows.size])
-                start += piece.P_rows.size
-            self.P_pattern = (indices, indptr)
+            self.P_maps = np.split(inv[k0:], np.cumsum([piece.P_rows.size for piece in self.pieces])[:-1])
+            self.P_pattern = (indices, indptr, (n, n))
         # ---------------------------------------------------------- constraints
         self._constraints(constraints, tr, out, cmap)
         self.A, self.c = out.finish(tape.width, DENSE_MAP)
-        self.z = tape.vector()
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
@@ -271,10 +298,7 @@ class Replay:
     def _y(self, z: np.ndarray | None = None) -> np.ndarray:
         """The affine map's values at the tape vector ``z`` (by default: the parameters' current values)."""
         if z is None:
-            z = self.z
-            for p, first in self.tape.params:
-                v = p.value
-                z[first:first + v.size] = v.ravel()
+            z = self.tape.vector()
             self.tape.run(z)
         return self.A @ z + self.c
 
@@ -291,17 +315,10 @@ class Replay:
         versions = tuple(p.version for p, _ in self.tape.params)
         if self.prog is not None and versions == self.versions:
             return self.prog
-        # validate the parametric weights first: a rejected weight changes nothing
-        new_group = self.group.refresh_weights() if self.group is not None else []
-        new_sparse = [s.refresh_weight() for s in self.sparse]
-        if self.group is not None:
-            self.group.apply_weights(new_group)
-        for s, W in zip(self.sparse, new_sparse):
-            if W is not None:
-                s.apply_weight(W)
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
-            nums = self._numbers()
-        prog = self._assembled(nums)
+        new = [piece.refresh() for piece in self.pieces]  # validated first: a rejected weight changes nothing
+        for piece, weights in zip(self.pieces, new):
+            piece.apply(weights)
+        prog = self._assembled(self._numbers())
         self.prog, self.versions = prog, versions
         return prog
 
@@ -316,8 +333,7 @@ class Replay:
         InputError
             If the numbers are not finite (an overflow in a product of parameters), naming the field.
         """
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self._assembled(self._numbers(np.asarray(z, dtype=np.float64)))
+        return self._assembled(self._numbers(np.asarray(z, dtype=np.float64)))
 
     def size(self) -> int:
         """How many numbers the replay recomputes (``P.data``, ``q``, ``r``, ``C.data``, the sides)."""
@@ -334,17 +350,11 @@ class Replay:
         """The program record with the numbers ``nums``, its sides checked."""
         fields: dict[str, Any] = {}
         base = self.base
-        if "P" in nums:
-            indices, indptr = self.P_pattern
-            prev = self.prog.P if self.prog is not None else None
-            data = nums["P"]
-            fields["P"] = _renewed(prev, data) if prev is not None else _csc(data, indices, indptr, (self.cmap.n,) * 2)
+        for k in ("P", "C"):
+            if k in nums:
+                prev = getattr(self.prog, k) if self.prog is not None else None
+                fields[k] = _matrix(prev, nums[k], getattr(self, f"{k}_pattern"))
         fields["q"], fields["r"] = nums["q"], float(nums["r"])
-        if "C" in nums:
-            prev = self.prog.C if self.prog is not None else None
-            indices, indptr, shape = self.C_pattern
-            cd = nums["C"]
-            fields["C"] = _renewed(prev, cd) if prev is not None else _csc(cd, indices, indptr, shape)
         if self.lu is not None:
             fields["l"], fields["u"] = nums["l"], nums["u"]
         if self.bounds is not None:
@@ -363,10 +373,11 @@ class Replay:
         InputError
             If a number is not finite (an overflow in a product of parameters), naming its field.
         """
-        y = self._y(z)
-        if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
-            raise InputError(f"`{self._nan_field(y)}` has NaN entries")
-        nums = numbers(NumpyOps, self, y)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
+            nums = numbers(NumpyOps, self, self._y(z))
+        for name in ("P", "q", "r", "C", "l", "u", "lb", "ub"):  # a NaN can come only from an overflow (inf - inf)
+            if name in nums and np.isnan(nums[name]).any():
+                raise InputError(f"`{name}` has NaN entries")
         if "P" in nums and not np.isfinite(nums["P"]).all():
             raise InputError("`P` has non-finite entries")
         if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"])):
@@ -374,15 +385,6 @@ class Replay:
         if "C" in nums and not np.isfinite(nums["C"]).all():
             raise InputError("`C` has non-finite entries")
         return nums
-
-    def _nan_field(self, y: np.ndarray) -> str:
-        pieces = [("P", getattr(self.group, "M", None)), ("q", self.q_lin), ("C", self.C_data)]
-        pieces += [("l", self.lu[0]), ("u", self.lu[1])] if self.lu is not None else []
-        pieces += [("lb", self.bounds[0]), ("ub", self.bounds[1])] if self.bounds is not None else []  # ub negated
-        for name, sl in pieces:
-            if sl is not None and np.isnan(y[sl]).any():
-                return name
-        return "P"
 
     def _bounds(self, nums: dict[str, Any]) -> dict[str, Any]:
         """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_owners`)."""
@@ -397,11 +399,8 @@ class Replay:
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""
         prog = self.program()
-        for name in ("q", "l", "u", "lb", "ub", "P", "C"):
-            if not close(getattr(prog, name), getattr(base, name)):
-                raise Unsupported(f"the replayed `{name}` differs from the general compile")
-        if abs(prog.r - base.r) > EXACT.atol * (1.0 + abs(base.r)):
-            raise Unsupported("the replayed `r` differs from the general compile")
+        if (name := first_difference(prog.__dict__, base)) is not None:
+            raise Unsupported(f"the replayed `{name}` differs from the general compile")
         for name, cm in base.constraints.items():
             mine = prog.constraints[name]
             same = cm.kind == mine.kind and np.array_equal(cm.index, mine.index)

@@ -21,43 +21,71 @@ from .layout import ColumnMap
 from .parameters import Parameter
 from .quadratic import Term, check_weight
 from .sparse_ops import union_sorted
-from .trace import TNode, Unsupported, ranges
+from .trace import TNode, Unsupported
 
-__all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_pattern"]
+__all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_matrix", "weight_pattern"]
+
+
+def weight_matrix(W: Any, size: int) -> sp.csr_matrix:
+    """A validated weight (float, diagonal, dense, sparse) as a (size, size) CSR matrix keeping its form's entries.
+
+    A scalar or a vector is diagonal, a dense matrix full, a sparse one its stored pattern (stored
+    zeros kept: a parameter's weight may take any value of its form, dense by design).
+    """
+    if isinstance(W, float) or (isinstance(W, np.ndarray) and W.ndim == 1):
+        d = np.broadcast_to(np.asarray(W, dtype=np.float64), (size,))
+        return sp.csr_matrix((d.copy(), np.arange(size), np.arange(size + 1)), shape=(size, size))
+    if sp.issparse(W):
+        return sp.csr_matrix(W, copy=True)
+    Wd = np.asarray(W, dtype=np.float64)
+    return sp.csr_matrix((Wd.ravel().copy(), np.tile(np.arange(size), size), np.arange(0, size * size + 1, size)),
+                         shape=(size, size))
 
 
 def weight_pattern(W: Any, size: int, parametric: bool) -> sp.csr_matrix:
     """The structural pattern of a validated weight, as a boolean (size, size) CSR matrix.
 
-    A parameter's weight may take any value of its form (dense by design): a scalar or a vector is
-    diagonal, a matrix full, a stage-wise weight its (block-diagonal) stored pattern.  A constant
-    weight keeps only its non-zero entries (what the general compile's products keep).
+    A parameter's weight: every entry of its form (:func:`weight_matrix`).  A constant weight keeps only
+    its non-zero entries (what the general compile's products keep).
     """
-    if isinstance(W, float) or (isinstance(W, np.ndarray) and W.ndim == 1):
-        d = np.broadcast_to(np.asarray(W, dtype=np.float64), (size,))
-        keep = np.ones(size, bool) if parametric else d != 0
-        return sp.csr_matrix(sp.diags(keep.astype(np.float64), format="csr") != 0)
-    if sp.issparse(W):
-        M = sp.csr_matrix(W, copy=True)
-        M.data = np.ones(M.data.size) if parametric else (M.data != 0).astype(np.float64)
-    else:
-        Wd = np.asarray(W, dtype=np.float64)
-        M = sp.csr_matrix(np.ones_like(Wd) if parametric else (Wd != 0).astype(np.float64))
+    M = weight_matrix(W, size)
+    M.data = np.ones(M.data.size) if parametric else (M.data != 0).astype(np.float64)
     M.eliminate_zeros()
     return sp.csr_matrix(M != 0)
 
 
-def _weight_dense(W: Any, size: int) -> np.ndarray:
-    """A validated weight (float, diagonal, dense, sparse) as a dense (size, size) matrix."""
-    if isinstance(W, float):
-        return W * np.eye(size)
-    if sp.issparse(W):
-        return W.toarray()
-    W = np.asarray(W, dtype=np.float64)
-    return np.diag(W) if W.ndim == 1 else W
+class _Weights:
+    """The parametric weights of a piece, re-validated after an update before any is installed.
+
+    ``weights`` lists ``(term, first row, end row, version, expression shape)`` per parametric weight;
+    :meth:`_install` puts a validated weight of rows ``a:b`` in place.
+    """
+
+    weights: list[tuple[Term, int, int, int, tuple[int, ...]]]
+
+    def refresh(self) -> list[tuple[int, Any]]:
+        """Validated new values of the parametric weights that changed (nothing is modified yet)."""
+        return [(i, check_weight(t.weight, b - a, t.name, shape, t.convexity))
+                for i, (t, a, b, ver, shape) in enumerate(self.weights) if t.weight.version != ver]
+
+    def apply(self, new: list[tuple[int, Any]]) -> None:
+        """Install weights returned by :meth:`refresh`."""
+        for i, W in new:
+            t, a, b, _, shape = self.weights[i]
+            self._install(a, b, (2.0 * t.scale) * weight_matrix(W, b - a))
+            self.weights[i] = (t, a, b, t.weight.version, shape)
+
+    def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
+        raise NotImplementedError
 
 
-class DenseGroup:
+def _parametric_weights(terms: list[tuple[Term, TNode, Any]], offsets: np.ndarray
+                        ) -> list[tuple[Term, int, int, int, tuple[int, ...]]]:
+    return [(t, int(offsets[i]), int(offsets[i + 1]), t.weight.version, node.shape)
+            for i, (t, node, _) in enumerate(terms) if isinstance(t.weight, Parameter)]
+
+
+class DenseGroup(_Weights):
     r"""The small parametric terms as one block: :math:`\sum_t 2s_t M_t^\top W_t M_t` over their union of columns.
 
     The products are dense over the union of columns, but only the entries of the terms' structural
@@ -68,28 +96,23 @@ class DenseGroup:
     def __init__(self, terms: list[tuple[Term, TNode, Any]], cmap: ColumnMap, out: Outputs):
         self.cols = union_sorted(*[node.cols for _, node, _ in terms])
         K = self.K = int(self.cols.size)
-        sizes = [node.size for _, node, _ in terms]
-        self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum([node.size for _, node, _ in terms])]).astype(np.int64)
         R = self.R = int(self.offsets[-1])
-        flat, datas = [], []
+        flat = []
         self.W2 = np.zeros((R, R))
         pattern = sp.csr_matrix((K, K), dtype=bool)
-        # parametric weights: (term, first row, end row, version, expression shape)
-        self.weights: list[tuple[Term, int, int, int, tuple[int, ...]]] = []
         for i, (t, node, W) in enumerate(terms):
             a, b = int(self.offsets[i]), int(self.offsets[i + 1])
             local = np.searchsorted(self.cols, node.cols)[node.indices]
             flat.append((a + node.rows) * K + local)
-            datas.append(node.data)
             Ms = sp.csr_matrix((np.ones(local.size), (node.rows, local)), shape=(node.size, K))
             Ws = weight_pattern(W, node.size, isinstance(t.weight, Parameter)).astype(np.float64)
             pattern = pattern + (Ms.T @ (Ws @ Ms) != 0)
-            self.W2[a:b, a:b] = (2.0 * t.scale) * _weight_dense(W, node.size)
-            if isinstance(t.weight, Parameter):
-                self.weights.append((t, a, b, t.weight.version, node.shape))
+            self._install(a, b, (2.0 * t.scale) * weight_matrix(W, node.size))
+        self.weights = _parametric_weights(terms, self.offsets)
         allflat = np.concatenate(flat)
         place = sp.csr_matrix((np.ones(allflat.size), (allflat, np.arange(allflat.size))), shape=(R * K, allflat.size))
-        self.M = out.add(Aff.concat(datas).lin(place))
+        self.M = out.add(Aff.concat([node.data for _, node, _ in terms]).lin(place))
         self.d = out.add(Aff.concat([node.const for _, node, _ in terms]))
         pos = cmap(self.cols)
         S = sp.coo_matrix(pattern + pattern.T)
@@ -98,113 +121,53 @@ class DenseGroup:
         self.P_rows, self.P_cols = pos[self.p_rows], pos[self.p_cols]
         self.q_pos = pos
 
-    def refresh_weights(self) -> list[tuple[int, int, int, np.ndarray]]:
-        """Validated new values of the parametric weights that changed (nothing is modified yet)."""
-        new = []
-        for i, (t, a, b, ver, shape) in enumerate(self.weights):
-            if t.weight.version != ver:
-                W = check_weight(t.weight, b - a, t.name, shape, t.convexity)
-                new.append((i, a, b, (2.0 * t.scale) * _weight_dense(W, b - a)))
-        return new
-
-    def apply_weights(self, new: list[tuple[int, int, int, np.ndarray]]) -> None:
-        """Install weights returned by :meth:`refresh_weights`."""
-        for i, a, b, W2 in new:
-            t, shape = self.weights[i][0], self.weights[i][4]
-            self.W2[a:b, a:b] = W2
-            self.weights[i] = (t, a, b, t.weight.version, shape)
+    def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
+        self.W2[a:b, a:b] = W2.toarray()
 
 
-class SparseTerm:
-    """One large parametric term: ``P``, ``q``, ``r`` contributions through products with fixed patterns."""
+class SparseTerm(_Weights):
+    """One large parametric term: sparse products, their entries scattered into the term's structural pattern."""
 
     def __init__(self, t: Term, node: TNode, W: Any, cmap: ColumnMap, out: Outputs):
-        self.term = t
         self.size, k = node.size, int(node.cols.size)
-        self.shape = node.shape
-        self.m_rows = node.rows
-        self.m_ind = node.indices
-        self.version = t.weight.version if isinstance(t.weight, Parameter) else None
-        self.M = out.add(node.data)
-        self.d = out.add(node.const)
-        self._set_weight(W, first=True)
-        # WM = W M: a pattern over the rows of e
-        if self.kind == "diag":
-            wm_indptr, wm_ind = node.indptr, node.indices
-        else:
-            Wrows = np.repeat(np.arange(self.size), np.diff(self.W_indptr))
-            cnt = np.diff(node.indptr)[self.W_ind]
-            self.w_pi = np.repeat(np.arange(self.W_ind.size), cnt)
-            self.w_pj = ranges(node.indptr[self.W_ind], cnt)
-            key = Wrows[self.w_pi] * max(k, 1) + node.indices[self.w_pj]
-            ukey, pk = np.unique(key, return_inverse=True)
-            self.w_pk, self.wm_size = pk.ravel(), int(ukey.size)
-            wm_indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // max(k, 1), minlength=self.size))])
-            wm_ind = ukey % max(k, 1)
-        # P_local = M' (W M): pairs of entries of M and WM in the same row
-        cnt = np.diff(wm_indptr)[self.m_rows]
-        self.p_pa = np.repeat(np.arange(node.nnz), cnt)
-        self.p_pb = ranges(wm_indptr[self.m_rows], cnt)
-        key = node.indices[self.p_pa] * max(k, 1) + wm_ind[self.p_pb]
-        ukey, pk = np.unique(key, return_inverse=True)
-        self.p_pk, self.p_size = pk.ravel(), int(ukey.size)
-        i, j = ukey // max(k, 1), ukey % max(k, 1)
-        self.transpose = np.searchsorted(ukey, j * max(k, 1) + i)
-        if np.any(self.transpose >= ukey.size) or np.any(ukey[np.minimum(self.transpose, ukey.size - 1)] != j * max(k, 1) + i):
-            raise Unsupported("the pattern of M'WM is not symmetric")
+        self.m_pattern = (node.indices, node.indptr, (node.size, k))
+        self.M, self.d = out.add(node.data), out.add(node.const)
+        self.weights = _parametric_weights([(t, node, W)], np.array([0, node.size]))
+        self._install(0, node.size, (2.0 * t.scale) * weight_matrix(W, node.size))
+        # the structural pattern of M' W M (products of positive numbers cancel nowhere), made symmetric
+        Ms = sp.csr_matrix((np.ones(node.nnz), node.indices, node.indptr), shape=(node.size, k))
+        G = Ms.T @ (weight_pattern(W, node.size, isinstance(t.weight, Parameter)).astype(np.float64) @ Ms)
+        S = sp.csr_matrix(G + G.T)
+        S.sort_indices()
+        i, j = np.repeat(np.arange(k), np.diff(S.indptr)), S.indices.astype(np.int64)
+        self.keys = i * k + j  # sorted: the order of the entries in P
         pos = cmap(node.cols)
         self.P_rows, self.P_cols = pos[i], pos[j]
         self.q_pos, self.k = pos, k
 
-    def _set_weight(self, W: Any, first: bool = False) -> None:
-        s2 = 2.0 * self.term.scale
-        if isinstance(W, float) or (isinstance(W, np.ndarray) and W.ndim == 1):
-            kind, w = "diag", s2 * np.broadcast_to(np.asarray(W, dtype=np.float64), (self.size,))
-            self.w_entry = w[self.m_rows]
-            self.w = w
-        else:
-            if sp.issparse(W):
-                Wc = sp.csr_matrix(W)
-                indptr, ind, data = Wc.indptr, Wc.indices, Wc.data
-            else:
-                Wd = np.asarray(W, dtype=np.float64)
-                indptr = np.arange(0, self.size * self.size + 1, self.size)
-                ind, data = np.tile(np.arange(self.size), self.size), Wd.ravel()
-            kind = "general"
-            if first:
-                self.W_indptr, self.W_ind = indptr.astype(np.int64), ind.astype(np.int64)
-                self.W_rows = np.repeat(np.arange(self.size), np.diff(self.W_indptr))
-            elif data.size != self.W_ind.size or not np.array_equal(ind, self.W_ind):
-                raise Unsupported("a parametric sparse weight changed its pattern")
-            self.W_data = s2 * data
-        if first:
-            self.kind = kind
-
-    def refresh_weight(self) -> Any:
-        """The validated new value of a parametric weight that changed, or ``None`` (nothing is modified)."""
-        t = self.term
-        if self.version is None or t.weight.version == self.version:
-            return None
-        return check_weight(t.weight, self.size, t.name, self.shape, t.convexity)
-
-    def apply_weight(self, W: Any) -> None:
-        """Install a weight returned by :meth:`refresh_weight`."""
-        self._set_weight(W)
-        self.version = self.term.weight.version
+    def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
+        self.W2 = W2
 
     def evaluate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(P entries in pattern order, q block, r)`` at the affine outputs ``y``; ``P`` made exactly symmetric."""
-        m, d = y[self.M], y[self.d]
-        if self.kind == "diag":
-            wm = m * self.w_entry
-            Wd = self.w * d
-        else:
-            wm = np.bincount(self.w_pk, weights=self.W_data[self.w_pi] * m[self.w_pj], minlength=self.wm_size)
-            Wd = np.bincount(self.W_rows, weights=self.W_data * d[self.W_ind], minlength=self.size)
-        p = np.bincount(self.p_pk, weights=m[self.p_pa] * wm[self.p_pb], minlength=self.p_size)
-        p = 0.5 * (p + p[self.transpose])
-        qloc = np.bincount(self.m_ind, weights=m * Wd[self.m_rows], minlength=self.k)
-        return p, qloc, 0.5 * float(d @ Wd)
+        """``(P entries in pattern order, q block, r)`` at the affine outputs ``y``; ``P`` made exactly symmetric.
+
+        Raises
+        ------
+        Unsupported
+            If a product has an entry outside the structural pattern (a weight that left its form).
+        """
+        M = sp.csr_matrix((y[self.M], *self.m_pattern[:2]), shape=self.m_pattern[2])
+        d = y[self.d]
+        G = sp.csr_matrix(M.T @ (self.W2 @ M))
+        G = (0.5 * (G + G.T)).tocoo()  # G_ij + G_ji in both places: exactly symmetric
+        key = G.row.astype(np.int64) * self.k + G.col
+        at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
+        if not np.array_equal(self.keys[at], key):
+            raise Unsupported("a parametric sparse weight changed its pattern")
+        p = np.zeros(self.keys.size)
+        p[at] = G.data
+        Wd = self.W2 @ d
+        return p, np.asarray(M.T @ Wd).ravel(), 0.5 * float(d @ Wd)
 
 
 class Outputs:
@@ -223,9 +186,6 @@ class Outputs:
 
     def finish(self, width: int, dense_max: int) -> tuple[Any, np.ndarray]:
         """``(A, c)`` of all pieces; ``A`` dense if it has at most ``dense_max`` entries, else CSR."""
-        c = np.concatenate([p.c for p in self.parts]) if self.parts else np.empty(0)
-        blocks = [widen(p.A, width) if p.A is not None else sp.csr_matrix((p.size, width)) for p in self.parts]
-        A = sp.csr_matrix(sp.vstack(blocks, format="csr")) if blocks else sp.csr_matrix((0, width))
-        if A.shape[0] * max(width, 1) <= dense_max:
-            return A.toarray(), c
-        return A, c
+        y = Aff.concat(self.parts)
+        A = widen(y.A, width) if y.A is not None else sp.csr_matrix((y.size, width))
+        return (A.toarray() if A.shape[0] * max(width, 1) <= dense_max else A), y.c

@@ -25,7 +25,7 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import to_csr, union_sorted
 
-__all__ = ["TNode", "Tracer", "Unsupported", "ranges"]
+__all__ = ["TNode", "Tracer", "Unsupported", "pattern", "ranges"]
 
 
 class Unsupported(Exception):
@@ -40,6 +40,17 @@ def ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
         return np.empty(0, np.int64)
     ends = np.cumsum(counts)
     return np.repeat(np.asarray(starts, dtype=np.int64) - (ends - counts), counts) + np.arange(total)
+
+
+def pattern(keys: np.ndarray, K: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compressed pattern of the entries ``keys = row * K + column``: ``(indptr, indices, where each key lands)``.
+
+    ``indptr`` has ``rows + 1`` entries, ``indices`` the distinct columns row by row in increasing order
+    (CSR; CSC with the roles of rows and columns exchanged).
+    """
+    ukey, inv = np.unique(np.asarray(keys, dtype=np.int64), return_inverse=True)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // K, minlength=rows))]).astype(np.int64)
+    return indptr, (ukey % K).astype(np.int64), inv.ravel()
 
 
 class TNode:
@@ -91,11 +102,6 @@ class TNode:
     def rows(self) -> np.ndarray:
         """Row of each pattern entry."""
         return np.repeat(np.arange(self.size), np.diff(self.indptr))
-
-    @property
-    def is_parametric(self) -> bool:
-        """True if a parameter enters the coefficients or the constant."""
-        return self.data.A is not None or self.const.A is not None
 
     def with_values(self, data: Aff, const: Aff, shape: tuple[int, ...] | None = None) -> TNode:
         """The same pattern with other values."""
@@ -244,12 +250,9 @@ class Tracer:
         pi = np.repeat(np.arange(nL), cnt)
         pj = ranges(e.indptr[L.indices], cnt)
         K = max(int(e.cols.size), 1)
-        key = Lrow[pi] * K + e.indices[pj]
-        ukey, pk = np.unique(key, return_inverse=True)
-        counts = np.bincount(ukey // K, minlength=L.shape[0])
-        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        data = bilinear(self.tape, L.aff, e.data, pi, pj, pk.ravel(), int(ukey.size))
-        return TNode(shape, e.cols, indptr, (ukey % K).astype(np.int64), data, const)
+        indptr, indices, pk = pattern(Lrow[pi] * K + e.indices[pj], K, L.shape[0])
+        data = bilinear(self.tape, L.aff, e.data, pi, pj, pk, int(indices.size))
+        return TNode(shape, e.cols, indptr, indices, data, const)
 
     def elementwise(self, e: TNode, cshape: tuple[int, ...], w: Aff) -> TNode:
         """``e * c`` for a constant ``c`` of shape ``cshape`` with values ``w`` (as ``affine_ops.elementwise``)."""
@@ -283,14 +286,11 @@ def _add(tr: Tracer, a: Any, b: Any) -> TNode:
     K = cols.size
     ka = a.rows * K + np.searchsorted(cols, a.cols)[a.indices]
     kb = b.rows * K + np.searchsorted(cols, b.cols)[b.indices]
-    ukey, inv = np.unique(np.concatenate([ka, kb]), return_inverse=True)
-    inv = inv.ravel()
-    nnz, na, nb = int(ukey.size), ka.size, kb.size
+    indptr, indices, inv = pattern(np.concatenate([ka, kb]), K, int(np.prod(shape, dtype=np.int64)))
+    nnz, na, nb = int(indices.size), ka.size, kb.size
     La = sp.csr_matrix((np.ones(na), (inv[:na], np.arange(na))), shape=(nnz, na))
     Lb = sp.csr_matrix((np.ones(nb), (inv[na:], np.arange(nb))), shape=(nnz, nb))
-    size = int(np.prod(shape, dtype=np.int64))
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // K, minlength=size))]).astype(np.int64)
-    return TNode(shape, cols, indptr, (ukey % K).astype(np.int64), a.data.lin(La).add(b.data.lin(Lb)), const)
+    return TNode(shape, cols, indptr, indices, a.data.lin(La).add(b.data.lin(Lb)), const)
 
 
 def _scale(tr: Tracer, e: Any, s: float) -> TNode:
