@@ -12,15 +12,10 @@ the lowering.  Its numbers are affine in :math:`z` except for the small quadrati
 :math:`2sM(z)^\top W M(z)` of parametric task terms (eq. 88); a bound side belongs to the first
 constraint attaining it.
 
-The record carries two evaluators of one definition of the numbers
-(:func:`qpcontrol.qp.numbers.numbers`, over numpy or CasADi operations) and nothing of the DSL:
-
-* :attr:`ParametricProgram.program` — numpy, the reference: the program record at a ``z``
-  (the general path's numbers, checked against ``assemble`` by the DSL's tests);
-* :attr:`ParametricProgram.symbols` — CasADi ``SX`` expressions of the symbol
-  :attr:`ParametricProgram.z_sym`, dense as DAQP takes them, for the compiled loop.
-
-The lowering checks that the two agree at :attr:`ParametricProgram.z0` before it returns the record.
+It carries two evaluators of one definition of the numbers (:func:`qpcontrol.qp.numbers.numbers`):
+:attr:`ParametricProgram.program` on numpy, the reference (the general path's numbers, checked against
+``assemble``), and :attr:`ParametricProgram.symbols` on CasADi ``SX`` symbols, dense as DAQP takes
+them, for the compiled loop; the lowering checks that the two agree at :attr:`ParametricProgram.z0`.
 """
 
 from __future__ import annotations

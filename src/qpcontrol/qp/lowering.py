@@ -1,20 +1,11 @@
 r"""The DSL's lowering of a parametric problem to a :class:`~qpcontrol.parametric.ParametricProgram`.
 
-:class:`~qpcontrol.qp.replay.Replay` holds, for a parametric problem, the fixed
-pattern and how each number follows from the tape vector :math:`z` of the
-parameters' values: the affine map :math:`y = A z + c`, the small quadratic group
-:math:`2sM^\top W M`, :math:`2sM^\top W d`, :math:`s\,d^\top W d` of the parametric
-task terms, the scatter into ``P.data`` and ``q``, the row sides and the bound
-sides.  Those numbers are written once (:func:`qpcontrol.qp.numbers.numbers`,
-over an object of array operations): on numpy they are the general path's replay
-(:meth:`Replay.program_at`, the reference); this module evaluates the same
-definition on CasADi ``SX`` symbols of :math:`z`, dense as DAQP takes the program,
-for :class:`~qpcontrol.loop.ControlLoop`, and checks that the two evaluations
-agree at the current values before the record is returned.
-
-A problem lowers if it is a QP whose parametric terms all sit in the replay's
-dense group with constant weights and whose tape has no non-affine steps, up to
-:data:`MAX_VARIABLES` variables; :func:`lower` says why not otherwise.
+The numbers of a :class:`~qpcontrol.qp.replay.Replay` (:func:`qpcontrol.qp.numbers.numbers`, whose
+numpy evaluation is :meth:`Replay.program_at`, the reference) are evaluated on CasADi ``SX`` symbols of
+:math:`z`, dense as DAQP takes the program, for :class:`~qpcontrol.loop.ControlLoop`, and checked
+against the reference at the current values before the record is returned.  A problem lowers if it
+is a QP whose parametric terms all sit in the replay's dense group with constant weights and whose
+tape has no non-affine steps, up to :data:`MAX_VARIABLES` variables; :func:`why_not` says why not.
 """
 
 from __future__ import annotations
@@ -94,21 +85,17 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     n = cmap.n
     on_tape = [p for p, _ in tape.params]
     others = [p for p in parameters if all(p is not q for q in on_tape)]
-    names, shapes, slices = [], [], []
-    start = 0
-    for p in on_tape + others:
-        names.append(p.name)
-        shapes.append(tuple(p.shape))
-        slices.append((start, start + p.size))
-        start += p.size
+    ordered = on_tape + others
+    names, shapes = [p.name for p in ordered], [tuple(p.shape) for p in ordered]
+    ends = np.cumsum([0] + [p.size for p in ordered]).tolist()
+    slices, start = list(zip(ends[:-1], ends[1:])), ends[-1]
     width = tape.width
-    z0 = np.concatenate([np.ravel(p.value) for p in on_tape + others]) if start else np.zeros(0)
+    z0 = np.concatenate([np.ravel(p.value) for p in ordered]) if start else np.zeros(0)
     z0.flags.writeable = False
     z = ca.SX.sym("z", width)
     sym = _symbols(replay, z)
     prog0 = replay.program_at(z0[:width])
     _check(sym, z, z0[:width], prog0)
-    ordered = on_tape + others
 
     def evaluator(zv: np.ndarray) -> SolveSnapshot:
         return SolveSnapshot(cmap, ordered, positions, functools.partial(_values_of, zv, slices, shapes))
@@ -129,7 +116,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     """The replay's numbers (:func:`~.numbers.numbers` on CasADi symbols) as ``SX`` expressions of ``z``, dense."""
     import casadi as ca
 
-    base, n = replay.base, replay.cmap.n
+    base = replay.base
     A = replay.A if sp.issparse(replay.A) else sp.csr_matrix(replay.A)
     y = ca.mtimes(ca.DM(sp.csc_matrix(A)), z) + ca.DM(np.asarray(replay.c, dtype=np.float64))
     nums = numbers(CasadiOps, replay, y)

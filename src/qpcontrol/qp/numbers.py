@@ -1,15 +1,13 @@
 r"""The numbers of a parametric program at the affine map's values: one definition, two evaluators.
 
-:func:`numbers` computes, from the values :math:`y = A z + c` of a
-:class:`~qpcontrol.qp.replay.Replay`'s affine map, ``P.data``, ``q``, ``r``, ``C.data``, the row
-sides and the bounds (a column's ``lb`` the largest lower side reaching it, its ``ub`` the smallest
-upper side), with the small parametric task terms' :math:`P \mathrel{+}= 2sM^\top W M`,
-:math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d` (eq. 88) as dense products
-over their union of columns.  It is written over an object of array operations:
-:class:`NumpyOps` for the general path's replay (the reference, checked against ``assemble``) and
-:class:`CasadiOps` for a control loop's lowering (:mod:`qpcontrol.qp.lowering`), which compiles the
-``SX`` expressions.  A large term (:class:`~qpcontrol.qp.replay_terms.SparseTerm`) has the numpy
-evaluation only: a problem with one does not lower to a loop.
+:func:`numbers` computes, from the values :math:`y = A z + c` of a :class:`~qpcontrol.qp.replay.Replay`'s
+affine map, ``P.data``, ``q``, ``r``, ``C.data``, the row sides and the bounds (a column's ``lb`` the
+largest lower side reaching it, its ``ub`` the smallest upper side), with the parametric task terms'
+contributions of :mod:`qpcontrol.qp.replay_terms` (eq. 88).  It is written over an object of array
+operations: :class:`NumpyOps` for the general path's replay (the reference, checked against
+``assemble``) and :class:`CasadiOps` for a control loop's lowering (:mod:`qpcontrol.qp.lowering`).  A
+large term (:class:`~qpcontrol.qp.replay_terms.SparseTerm`) has the numpy evaluation only: a problem
+with one does not lower to a loop.
 """
 
 from __future__ import annotations

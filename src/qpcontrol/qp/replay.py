@@ -271,11 +271,9 @@ class Replay:
             self.lu = (out.add(Aff.concat([p[1] for p in lu_parts])), out.add(Aff.concat([p[2] for p in lu_parts])))
         self.bounds = None
         if any_bound:
-            self.b_names = [b[0] for b in bounds]
-            self.b_shapes = [b[4] for b in bounds]
             self.b_pos = np.concatenate([b[1] for b in bounds]).astype(np.int64)
-            ends = np.cumsum([b[1].size for b in bounds])
-            self.b_slices = [slice(int(e - b[1].size), int(e)) for e, b in zip(ends, bounds)]
+            ends = np.cumsum([0] + [b[1].size for b in bounds]).tolist()
+            self.b_entries = [(b[0], slice(a, e), b[4]) for a, e, b in zip(ends[:-1], ends[1:], bounds)]
             # lower sides, then upper sides negated: one slice of y
             both = out.add(Aff.concat([b[2] for b in bounds] + [b[3].scale(-1.0) for b in bounds]))
             e = int(self.b_pos.size)
@@ -391,7 +389,7 @@ class Replay:
         e, pos, sides = self.b_pos.size, self.b_pos, nums["sides"]
         lo_x, hi_x = sides[:e], -sides[e:]
         entries = [(name, pos[sl], lo_x[sl], hi_x[sl], shape)
-                   for name, sl, shape in zip(self.b_names, self.b_slices, self.b_shapes)]
+                   for name, sl, shape in self.b_entries]
         maps = dict(self.base.constraints)
         maps.update(bound_owners(self.cmap.n, entries, nums["lb"], nums["ub"]))
         return {"lb": nums["lb"], "ub": nums["ub"], "constraints": maps}

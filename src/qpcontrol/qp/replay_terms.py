@@ -2,11 +2,11 @@ r"""The parametric quadratic terms of a replayed problem, and the rows of its af
 
 A quadratic term :math:`s\,e^\top W e` with :math:`e = M x + d` contributes
 :math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`,
-:math:`r \mathrel{+}= s\,d^\top W d` (:func:`~qpcontrol.qp.quadratic.term_contribution`).
+:math:`r \mathrel{+}= s\,d^\top W d` (eq. 88; :func:`~qpcontrol.qp.quadratic.term_contribution`).
 :class:`DenseGroup` holds all small parametric terms as one block of dense products over the union
-of their columns (evaluated by :func:`qpcontrol.qp.numbers.numbers`, on numpy or CasADi symbols);
-:class:`SparseTerm` one large term through products with fixed patterns (index maps and ``bincount``).  :class:`Outputs` collects the rows of the affine map
-:math:`y = A z + c` (:mod:`qpcontrol.qp.affine_map`) that :mod:`qpcontrol.qp.replay` evaluates.
+of their columns (evaluated by :func:`qpcontrol.qp.numbers.numbers`, on numpy or CasADi symbols),
+:class:`SparseTerm` one large term by sparse products.  :class:`Outputs` collects the rows of the
+affine map :math:`y = A z + c` (:mod:`qpcontrol.qp.affine_map`).
 """
 
 from __future__ import annotations

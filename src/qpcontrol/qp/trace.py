@@ -89,11 +89,6 @@ class TNode:
         return int(np.prod(self.shape, dtype=np.int64))
 
     @property
-    def ndim(self) -> int:
-        """Number of dimensions."""
-        return len(self.shape)
-
-    @property
     def nnz(self) -> int:
         """Number of pattern entries."""
         return int(self.indices.size)
@@ -265,11 +260,8 @@ class Tracer:
             shape = np.broadcast_shapes(e.shape, cshape)
             e = self.broadcast(e, shape)
             widx = np.broadcast_to(np.arange(int(np.prod(cshape, dtype=np.int64))).reshape(cshape), shape).ravel()
-        wr = w.take(widx)
-        ar, an = np.arange(e.size), np.arange(e.nnz)
-        data = bilinear(self.tape, e.data, wr, an, e.rows, an, e.nnz)
-        const = bilinear(self.tape, e.const, wr, ar, ar, ar, e.size)
-        return e.with_values(data, const)
+        diag = np.arange(e.size + 1, dtype=np.int64)  # c as the diagonal matrix diag(c) @ e
+        return self.lin(_Mat((e.size, e.size), diag, diag[:-1], w.take(widx), 2), e, e.shape)
 
 
 # ---------------------------------------------------------------- the rules
@@ -282,15 +274,10 @@ def _add(tr: Tracer, a: Any, b: Any) -> TNode:
         return a.with_values(a.data, const, shape)
     if a.cols.size == 0:
         return b.with_values(b.data, const, shape)
-    cols = union_sorted(a.cols, b.cols)
-    K = cols.size
-    ka = a.rows * K + np.searchsorted(cols, a.cols)[a.indices]
-    kb = b.rows * K + np.searchsorted(cols, b.cols)[b.indices]
-    indptr, indices, inv = pattern(np.concatenate([ka, kb]), K, int(np.prod(shape, dtype=np.int64)))
-    nnz, na, nb = int(indices.size), ka.size, kb.size
-    La = sp.csr_matrix((np.ones(na), (inv[:na], np.arange(na))), shape=(nnz, na))
-    Lb = sp.csr_matrix((np.ones(nb), (inv[na:], np.arange(nb))), shape=(nnz, nb))
-    return TNode(shape, cols, indptr, indices, a.data.lin(La).add(b.data.lin(Lb)), const)
+    size = a.size  # a + b = [I I] @ (a; b)
+    both = np.arange(2 * size + 1, dtype=np.int64)
+    S = _Mat((size, 2 * size), both[::2], (both[:-1] // 2) + size * (both[:-1] % 2), Aff.const(np.ones(2 * size)), 2)
+    return tr.lin(S, _stack([a, b]), shape)
 
 
 def _scale(tr: Tracer, e: Any, s: float) -> TNode:
@@ -338,7 +325,7 @@ def _matmul_right(tr: Tracer, e: Any, m: Any) -> TNode:
     p = R.shape[1]  # columns of a matrix operand (R is (1, k) for a vector)
     Rt = R.rearranged(lambda X: X.T) if mnd == 2 else R
     out: tuple[int, ...]
-    if n.ndim == 2:
+    if len(n.shape) == 2:
         T = n.shape[0]
         Rt = Rt.rearranged(lambda X: sp.kron(sp.identity(T, format="csr"), X, format="csr"))
         out = (T, p) if mnd == 2 else (T,)
@@ -356,18 +343,20 @@ def tr_ndim(m: Any) -> int:
     return int(np.ndim(m))
 
 
-def _join(tr: Tracer, how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> TNode:
-    nodes = [tr.expr(i) for i in items]
-    offsets = np.cumsum([0] + [n.size for n in nodes])
-    idx = [offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]
-    order = how(idx)
+def _stack(nodes: list[TNode]) -> TNode:
+    """The entries of ``nodes`` one after the other, over the union of their columns (1-D)."""
     cols = union_sorted(*[n.cols for n in nodes]) if nodes else np.empty(0, np.int64)
     indices = np.concatenate([np.searchsorted(cols, n.cols)[n.indices] for n in nodes]).astype(np.int64)
     nnz_off = np.cumsum([0] + [n.nnz for n in nodes])
     indptr = np.concatenate([[0]] + [n.indptr[1:] + nnz_off[i] for i, n in enumerate(nodes)]).astype(np.int64)
-    stacked = TNode((int(offsets[-1]),), cols, indptr, indices, Aff.concat([n.data for n in nodes]),
-                    Aff.concat([n.const for n in nodes]))
-    return tr.select(stacked, order)
+    return TNode((sum(n.size for n in nodes),), cols, indptr, indices, Aff.concat([n.data for n in nodes]),
+                 Aff.concat([n.const for n in nodes]))
+
+
+def _join(tr: Tracer, how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> TNode:
+    nodes = [tr.expr(i) for i in items]
+    offsets = np.cumsum([0] + [n.size for n in nodes])
+    return tr.select(_stack(nodes), how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
 
 
 def _batch_matmul(tr: Tracer, mats: Any, e: Any) -> TNode:
@@ -382,12 +371,8 @@ def _batch_matmul(tr: Tracer, mats: Any, e: Any) -> TNode:
     return tr.lin(L, tr.expr(e), (T, k))
 
 
-def _parameter_value(tr: Tracer, v: Parameter) -> TNode:
-    return tr.expr(v)
-
-
 _RULES: dict[Any, Callable[..., TNode]] = {
     ops.add: _add, ops.scale: _scale, ops.elementwise: _elementwise, ops.divide: _divide, ops.select: _select,
     ops.sum_groups: _sum_groups, ops.matmul_left: _matmul_left, ops.matmul_right: _matmul_right, ops.join: _join,
-    ops.batch_matmul_kernel: _batch_matmul, parameter_value: _parameter_value,
+    ops.batch_matmul_kernel: _batch_matmul, parameter_value: Tracer.expr,
 }
