@@ -132,9 +132,9 @@ class Tape:
         self.steps.append((fn, inputs, first, size))
         return self._identity(first, size)
 
-    def vector(self) -> np.ndarray:
-        """A tape vector holding the parameters' current values (steps not yet run)."""
-        z = np.zeros(self.width)
+    def vector(self, z: np.ndarray | None = None) -> np.ndarray:
+        """A tape vector (``z``, filled in place, or a new one) holding the parameters' current values (steps not run)."""
+        z = np.zeros(self.width) if z is None else z
         for p, first in self.params:
             v = p.value.ravel()
             z[first:first + v.size] = v

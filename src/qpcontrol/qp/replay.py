@@ -219,6 +219,7 @@ class Replay:
         # ---------------------------------------------------------- constraints
         self._constraints(constraints, tr, out, cmap)
         self.A, self.c = out.finish(tape.width, DENSE_MAP)
+        self.z = tape.vector()
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
@@ -296,7 +297,7 @@ class Replay:
     def _y(self, z: np.ndarray | None = None) -> np.ndarray:
         """The affine map's values at the tape vector ``z`` (by default: the parameters' current values)."""
         if z is None:
-            z = self.tape.vector()
+            z = self.tape.vector(self.z)
             self.tape.run(z)
         return self.A @ z + self.c
 
@@ -372,10 +373,12 @@ class Replay:
             If a number is not finite (an overflow in a product of parameters), naming its field.
         """
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
-            nums = numbers(NumpyOps, self, self._y(z))
-        for name in ("P", "q", "r", "C", "l", "u", "lb", "ub"):  # a NaN can come only from an overflow (inf - inf)
-            if name in nums and np.isnan(nums[name]).any():
-                raise InputError(f"`{name}` has NaN entries")
+            y = self._y(z)
+            nums = numbers(NumpyOps, self, y)
+        if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
+            fields = ("P", "q", "r", "C", "l", "u", "lb", "ub")
+            field = next((k for k in fields if k in nums and np.isnan(nums[k]).any()), "P")
+            raise InputError(f"`{field}` has NaN entries")
         if "P" in nums and not np.isfinite(nums["P"]).all():
             raise InputError("`P` has non-finite entries")
         if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"])):

@@ -311,17 +311,17 @@ def _sum_groups(tr: Tracer, e: Any, groups: np.ndarray, out_shape: tuple[int, ..
 def _matmul_left(tr: Tracer, m: Any, e: Any) -> TNode:
     L = tr.matrix(m)
     n = tr.expr(e)
-    rows, rest = L.shape[0], n.shape[1:]
+    rows, rest, mnd = L.shape[0], n.shape[1:], L.ndim
     if rest:
         p = int(np.prod(rest))
         L = L.rearranged(lambda X: sp.kron(X, sp.identity(p, format="csr"), format="csr"))
-    return tr.lin(L, n, ((rows,) + rest) if tr_ndim(m) == 2 else rest)
+    return tr.lin(L, n, ((rows,) + rest) if mnd == 2 else rest)
 
 
 def _matmul_right(tr: Tracer, e: Any, m: Any) -> TNode:
     R = tr.matrix(m)
     n = tr.expr(e)
-    mnd = tr_ndim(m)
+    mnd = R.ndim  # as ``matmul_operands`` counts it
     p = R.shape[1]  # columns of a matrix operand (R is (1, k) for a vector)
     Rt = R.rearranged(lambda X: X.T) if mnd == 2 else R
     out: tuple[int, ...]
@@ -332,15 +332,6 @@ def _matmul_right(tr: Tracer, e: Any, m: Any) -> TNode:
     else:
         out = (p,) if mnd == 2 else ()
     return tr.lin(Rt, n, out)
-
-
-def tr_ndim(m: Any) -> int:
-    """``ndim`` of a constant operand of ``@`` as ``matmul_operands`` counts it."""
-    if sp.issparse(m):
-        return 2
-    if isinstance(m, (Parameter, Expr)):
-        return len(m.shape)
-    return int(np.ndim(m))
 
 
 def _stack(nodes: list[TNode]) -> TNode:
