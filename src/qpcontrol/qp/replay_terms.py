@@ -54,11 +54,18 @@ def weight_pattern(W: Any, size: int, parametric: bool) -> sp.csr_matrix:
     return sp.csr_matrix(M != 0)
 
 
-class _Weights:
-    """The parametric weights of a piece, re-validated after an update before any is installed.
+def _mwm(rows: np.ndarray, local: np.ndarray, size: int, K: int, W: Any, parametric: bool) -> sp.csr_matrix:
+    r"""The structural pattern of :math:`M^\top W M` (positive products cancel nowhere); M's entries at ``(rows, local)``."""
+    Ms = sp.csr_matrix((np.ones(local.size), (rows, local)), shape=(size, K))
+    return Ms.T @ (weight_pattern(W, size, parametric).astype(np.float64) @ Ms)
 
-    ``weights`` lists ``(term, first row, end row, version, expression shape)`` per parametric weight;
-    :meth:`_install` puts a validated weight of rows ``a:b`` in place.
+
+class _Piece:
+    """What the two kinds of piece share: where their entries land in ``P`` and ``q``, and their weights.
+
+    ``weights`` lists ``(term, first row, end row, version, expression shape)`` per parametric weight,
+    re-validated after an update before any is installed; :meth:`_install` puts a validated weight of
+    rows ``a:b`` in place.
     """
 
     weights: list[tuple[Term, int, int, int, tuple[int, ...]]]
@@ -78,6 +85,15 @@ class _Weights:
     def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
         raise NotImplementedError
 
+    def _place(self, G: sp.spmatrix, cols: np.ndarray, cmap: ColumnMap) -> tuple[np.ndarray, np.ndarray]:
+        """The entries ``(i, j)`` of the symmetric pattern of ``G + G'``, row-major; sets where they land in ``P``."""
+        S = sp.csr_matrix(G + G.T)
+        S.sort_indices()
+        i, j = np.repeat(np.arange(S.shape[0]), np.diff(S.indptr)), S.indices.astype(np.int64)
+        pos = cmap(cols)
+        self.P_rows, self.P_cols, self.q_pos = pos[i], pos[j], pos
+        return i, j
+
 
 def _parametric_weights(terms: list[tuple[Term, TNode, Any]], offsets: np.ndarray
                         ) -> list[tuple[Term, int, int, int, tuple[int, ...]]]:
@@ -85,7 +101,7 @@ def _parametric_weights(terms: list[tuple[Term, TNode, Any]], offsets: np.ndarra
             for i, (t, node, _) in enumerate(terms) if isinstance(t.weight, Parameter)]
 
 
-class DenseGroup(_Weights):
+class DenseGroup(_Piece):
     r"""The small parametric terms as one block: :math:`\sum_t 2s_t M_t^\top W_t M_t` over their union of columns.
 
     The products are dense over the union of columns, but only the entries of the terms' structural
@@ -100,32 +116,25 @@ class DenseGroup(_Weights):
         R = self.R = int(self.offsets[-1])
         flat = []
         self.W2 = np.zeros((R, R))
-        pattern = sp.csr_matrix((K, K), dtype=bool)
+        pattern = sp.csr_matrix((K, K))
         for i, (t, node, W) in enumerate(terms):
             a, b = int(self.offsets[i]), int(self.offsets[i + 1])
             local = np.searchsorted(self.cols, node.cols)[node.indices]
             flat.append((a + node.rows) * K + local)
-            Ms = sp.csr_matrix((np.ones(local.size), (node.rows, local)), shape=(node.size, K))
-            Ws = weight_pattern(W, node.size, isinstance(t.weight, Parameter)).astype(np.float64)
-            pattern = pattern + (Ms.T @ (Ws @ Ms) != 0)
+            pattern = pattern + _mwm(node.rows, local, node.size, K, W, isinstance(t.weight, Parameter))
             self._install(a, b, (2.0 * t.scale) * weight_matrix(W, node.size))
         self.weights = _parametric_weights(terms, self.offsets)
         allflat = np.concatenate(flat)
         place = sp.csr_matrix((np.ones(allflat.size), (allflat, np.arange(allflat.size))), shape=(R * K, allflat.size))
         self.M = out.add(Aff.concat([node.data for _, node, _ in terms]).lin(place))
         self.d = out.add(Aff.concat([node.const for _, node, _ in terms]))
-        pos = cmap(self.cols)
-        S = sp.coo_matrix(pattern + pattern.T)
-        order = np.lexsort((S.col, S.row))
-        self.p_rows, self.p_cols = S.row[order].astype(np.int64), S.col[order].astype(np.int64)
-        self.P_rows, self.P_cols = pos[self.p_rows], pos[self.p_cols]
-        self.q_pos = pos
+        self.p_rows, self.p_cols = self._place(pattern, self.cols, cmap)
 
     def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
         self.W2[a:b, a:b] = W2.toarray()
 
 
-class SparseTerm(_Weights):
+class SparseTerm(_Piece):
     """One large parametric term: sparse products, their entries scattered into the term's structural pattern."""
 
     def __init__(self, t: Term, node: TNode, W: Any, cmap: ColumnMap, out: Outputs):
@@ -134,16 +143,9 @@ class SparseTerm(_Weights):
         self.M, self.d = out.add(node.data), out.add(node.const)
         self.weights = _parametric_weights([(t, node, W)], np.array([0, node.size]))
         self._install(0, node.size, (2.0 * t.scale) * weight_matrix(W, node.size))
-        # the structural pattern of M' W M (products of positive numbers cancel nowhere), made symmetric
-        Ms = sp.csr_matrix((np.ones(node.nnz), node.indices, node.indptr), shape=(node.size, k))
-        G = Ms.T @ (weight_pattern(W, node.size, isinstance(t.weight, Parameter)).astype(np.float64) @ Ms)
-        S = sp.csr_matrix(G + G.T)
-        S.sort_indices()
-        i, j = np.repeat(np.arange(k), np.diff(S.indptr)), S.indices.astype(np.int64)
-        self.keys = i * k + j  # sorted: the order of the entries in P
-        pos = cmap(node.cols)
-        self.P_rows, self.P_cols = pos[i], pos[j]
-        self.q_pos, self.k = pos, k
+        i, j = self._place(_mwm(node.rows, node.indices, node.size, k, W, isinstance(t.weight, Parameter)),
+                           node.cols, cmap)
+        self.keys, self.k = i * k + j, k  # sorted: the order of the entries in P
 
     def _install(self, a: int, b: int, W2: sp.csr_matrix) -> None:
         self.W2 = W2
