@@ -192,7 +192,13 @@ def test_mpc_window_qp_with_diagonal_stage_weights(rng):
     assert not full.replays
 
 
-def test_parametric_weights_of_every_form(rng):
+@pytest.mark.parametrize("piece", ["dense group", "sparse terms"])
+def test_parametric_weights_of_every_form(rng, monkeypatch, piece):
+    """Every form of parametric weight, updated, in either kind of piece: the general compile's numbers."""
+    if piece == "sparse terms":
+        import qpcontrol.qp.replay as replay
+
+        monkeypatch.setattr(replay, "SMALL_BLOCK", 0)
     qp = QP()
     x, X = qp.variable("x", 4), qp.variable("X", (3, 2))
     t = qp.parameter("t", 4, rng.standard_normal(4))
@@ -203,6 +209,7 @@ def test_parametric_weights_of_every_form(rng):
     qp.minimize(sqnorm(x - t, Wd) + sqnorm(x, wv) + sqnorm(x[:2] + t[:2], ws) + sqnorm(X - 1.0, Ws))
     _check_updates(qp, lambda r: {"t": r.standard_normal(4), "Wd": random_spd(r, 4), "wv": r.uniform(0.5, 2, 4),
                                   "ws": r.uniform(0.5, 2), "Ws": np.stack([random_spd(r, 2) for _ in range(3)])}, rng)
+    assert (len(qp._replay.sparse) == 4) == (piece == "sparse terms")
 
 
 @pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
