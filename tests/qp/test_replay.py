@@ -307,6 +307,25 @@ def test_overflowing_parameters_are_refused(rng):
         qp.compile()
 
 
+def test_an_overflow_to_nan_in_a_side_is_refused_as_on_the_general_path():
+    """inf - inf in a product of parameters: both paths refuse it (InputError), and a later finite update answers."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    a = qp.parameter("a", 2, np.ones(2))
+    qp.minimize(sqnorm(x - 1.0))
+    qp.subject_to(x <= a * a - a * a, name="side")
+    qp.subject_to(x[0] + x[1] <= a[0] * a[0] - a[1] * a[1], name="row")
+    qp.compile()
+    assert qp.replays and qp._replay.tape.steps
+    qp.update(a=np.array([1.0, 1e200]))
+    with pytest.raises(InputError, match="NaN"):
+        qp.compile()
+    with pytest.raises(InputError):
+        qp.compile(replay=False)
+    qp.update(a=np.array([2.0, 1.0]))
+    _same_program(qp.compile(), qp.compile(replay=False))
+
+
 def test_problems_the_replay_does_not_cover_use_the_general_path(rng):
     import casadi as ca
 
