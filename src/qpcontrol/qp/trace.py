@@ -195,19 +195,13 @@ class Tracer:
 
     def matrix(self, m: Any) -> _Mat:
         """The constant operand of ``@`` (``to_csr`` of its value; a parameter's full pattern)."""
-        if isinstance(m, Parameter):
-            if len(m.shape) not in (1, 2):
-                raise Unsupported("a matrix parameter of more than two dimensions")
-            return _Mat.dense(m.shape, self.tape.parameter(m))
-        if isinstance(m, Expr):
-            if m.is_parametric:
-                shape, aff = self.array(m)
-                if len(shape) not in (1, 2):
-                    raise Unsupported("a matrix operand of more than two dimensions")
-                return _Mat.dense(shape, aff)
-            m = const_array(m)
-        ndim = 2 if sp.issparse(m) else np.ndim(m)
-        return _Mat.of_csr(to_csr(m), ndim)
+        if isinstance(m, Parameter) or (isinstance(m, Expr) and m.is_parametric):
+            shape, aff = self.array(m)
+            if len(shape) not in (1, 2):
+                raise Unsupported("a parametric matrix operand of more than two dimensions")
+            return _Mat.dense(shape, aff)
+        m = const_array(m) if isinstance(m, Expr) else m
+        return _Mat.of_csr(to_csr(m), 2 if sp.issparse(m) else np.ndim(m))
 
     # -------------------------------------------------------------- primitives
     def select(self, e: TNode, idx: np.ndarray) -> TNode:
