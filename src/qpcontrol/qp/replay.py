@@ -78,26 +78,6 @@ def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]
     return out
 
 
-def check_sides(fields: dict[str, Any]) -> None:
-    """Lower sides below ``+inf``, upper sides above ``-inf`` (an overflow can give either); arrays made read-only.
-
-    Raises
-    ------
-    InputError
-        Naming the first such entry, "no point satisfies it", as the general compile does.
-    """
-    for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
-        a = fields.get(name)
-        if a is not None and (hit := np.flatnonzero(a == bad)).size:
-            raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
-    for name in ("q", "l", "u", "lb", "ub"):
-        if name in fields:
-            fields[name].flags.writeable = False
-    for name in ("P", "C"):
-        if name in fields:
-            fields[name].data.flags.writeable = False
-
-
 def close(a: Any, b: Any) -> bool:
     """``a`` equals ``b`` (arrays or sparse matrices, ``b`` sparse and ``a`` dense allowed) to round-off.
 
@@ -346,9 +326,8 @@ class Replay:
         return int(size)
 
     def _assembled(self, nums: dict[str, Any]) -> QuadraticProgram:
-        """The program record with the numbers ``nums``, its sides checked."""
+        """The program record with the numbers ``nums`` (checked by :meth:`_numbers`), its arrays read-only."""
         fields: dict[str, Any] = {}
-        base = self.base
         for k in ("P", "C"):
             if k in nums:
                 prev = getattr(self.prog, k) if self.prog is not None else None
@@ -358,9 +337,11 @@ class Replay:
             fields["l"], fields["u"] = nums["l"], nums["u"]
         if self.bounds is not None:
             fields.update(self._bounds(nums))
-        check_sides(fields)
-        prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked above)
-        prog.__dict__.update(base.__dict__)
+        for k in ("q", "l", "u", "lb", "ub", "P", "C"):
+            if k in fields:
+                (fields[k].data if k in ("P", "C") else fields[k]).flags.writeable = False
+        prog = object.__new__(QuadraticProgram)  # the frozen record with the new fields (all checked)
+        prog.__dict__.update(self.base.__dict__)
         prog.__dict__.update(fields)
         return prog
 
@@ -370,7 +351,8 @@ class Replay:
         Raises
         ------
         InputError
-            If a number is not finite (an overflow in a product of parameters), naming its field.
+            If a number is not finite or a side admits no point (an overflow in a product of parameters),
+            naming its field as the general compile does.
         """
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
             y = self._y(z)
@@ -385,6 +367,9 @@ class Replay:
             raise InputError("`q` and `r` must be finite")
         if "C" in nums and not np.isfinite(nums["C"]).all():
             raise InputError("`C` has non-finite entries")
+        for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
+            if name in nums and (hit := np.flatnonzero(nums[name] == bad)).size:
+                raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
         return nums
 
     def _bounds(self, nums: dict[str, Any]) -> dict[str, Any]:
