@@ -21,7 +21,7 @@ from .layout import ColumnMap
 from .parameters import Parameter
 from .quadratic import Term, check_weight
 from .sparse_ops import union_sorted
-from .trace import TNode, Unsupported
+from .trace import TNode
 
 __all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_matrix", "weight_pattern"]
 
@@ -143,6 +143,7 @@ class SparseTerm(_Piece):
         self.M, self.d = out.add(node.data), out.add(node.const)
         self.weights = _parametric_weights([(t, node, W)], np.array([0, node.size]))
         self._install(0, node.size, (2.0 * t.scale) * weight_matrix(W, node.size))
+        self.W2.eliminate_zeros()  # a constant weight's stored zeros are outside the structural pattern below
         i, j = self._place(_mwm(node.rows, node.indices, node.size, k, W, isinstance(t.weight, Parameter)),
                            node.cols, cmap)
         self.keys, self.k = i * k + j, k  # sorted: the order of the entries in P
@@ -153,21 +154,15 @@ class SparseTerm(_Piece):
     def evaluate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``(P entries in pattern order, q block, r)`` at the affine outputs ``y``; ``P`` made exactly symmetric.
 
-        Raises
-        ------
-        Unsupported
-            If a product has an entry outside the structural pattern (a weight that left its form).
+        The products' entries lie in the structural pattern (``M``'s stored entries, the weight's within
+        :func:`weight_pattern`), whatever the values, non-finite ones included.
         """
         M = sp.csr_matrix((y[self.M], *self.m_pattern[:2]), shape=self.m_pattern[2])
         d = y[self.d]
         G = sp.csr_matrix(M.T @ (self.W2 @ M))
         G = (0.5 * (G + G.T)).tocoo()  # G_ij + G_ji in both places: exactly symmetric
-        key = G.row.astype(np.int64) * self.k + G.col
-        at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
-        if not np.array_equal(self.keys[at], key):
-            raise Unsupported("a parametric sparse weight changed its pattern")
         p = np.zeros(self.keys.size)
-        p[at] = G.data
+        p[np.searchsorted(self.keys, G.row.astype(np.int64) * self.k + G.col)] = G.data
         Wd = self.W2 @ d
         return p, np.asarray(M.T @ Wd).ravel(), 0.5 * float(d @ Wd)
 
