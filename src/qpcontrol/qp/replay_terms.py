@@ -23,7 +23,7 @@ from .quadratic import Term, check_weight
 from .sparse_ops import union_sorted
 from .trace import TNode
 
-__all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_matrix", "weight_pattern"]
+__all__ = ["DenseGroup", "SparseTerm", "Outputs", "weight_matrix"]
 
 
 def weight_matrix(W: Any, size: int) -> sp.csr_matrix:
@@ -42,22 +42,16 @@ def weight_matrix(W: Any, size: int) -> sp.csr_matrix:
                          shape=(size, size))
 
 
-def weight_pattern(W: Any, size: int, parametric: bool) -> sp.csr_matrix:
-    """The structural pattern of a validated weight, as a boolean (size, size) CSR matrix.
-
-    A parameter's weight: every entry of its form (:func:`weight_matrix`).  A constant weight keeps only
-    its non-zero entries (what the general compile's products keep).
-    """
-    M = weight_matrix(W, size)
-    M.data = np.ones(M.data.size) if parametric else (M.data != 0).astype(np.float64)
-    M.eliminate_zeros()
-    return sp.csr_matrix(M != 0)
-
-
 def _mwm(rows: np.ndarray, local: np.ndarray, size: int, K: int, W: Any, parametric: bool) -> sp.csr_matrix:
-    r"""The structural pattern of :math:`M^\top W M` (positive products cancel nowhere); M's entries at ``(rows, local)``."""
+    r"""The structural pattern of :math:`M^\top W M` (positive products cancel nowhere); M's entries at ``(rows, local)``.
+
+    A parameter's weight may take any value of its form (every entry of :func:`weight_matrix`); a
+    constant one keeps only its non-zero entries (what the general compile's products keep).
+    """
+    Ws = weight_matrix(W, size)
+    Ws.data = np.ones(Ws.data.size) if parametric else (Ws.data != 0).astype(np.float64)
     Ms = sp.csr_matrix((np.ones(local.size), (rows, local)), shape=(size, K))
-    return Ms.T @ (weight_pattern(W, size, parametric).astype(np.float64) @ Ms)
+    return Ms.T @ (Ws @ Ms)
 
 
 class _Piece:
@@ -143,7 +137,7 @@ class SparseTerm(_Piece):
         self.M, self.d = out.add(node.data), out.add(node.const)
         self.weights = _parametric_weights([(t, node, W)], np.array([0, node.size]))
         self._install(0, node.size, (2.0 * t.scale) * weight_matrix(W, node.size))
-        self.W2.eliminate_zeros()  # a constant weight's stored zeros are outside the structural pattern below
+        self.W2.eliminate_zeros()  # a constant weight's stored zeros are outside its structural pattern
         i, j = self._place(_mwm(node.rows, node.indices, node.size, k, W, isinstance(t.weight, Parameter)),
                            node.cols, cmap)
         self.keys, self.k = i * k + j, k  # sorted: the order of the entries in P
@@ -155,7 +149,7 @@ class SparseTerm(_Piece):
         """``(P entries in pattern order, q block, r)`` at the affine outputs ``y``; ``P`` made exactly symmetric.
 
         The products' entries lie in the structural pattern (``M``'s stored entries, the weight's within
-        :func:`weight_pattern`), whatever the values, non-finite ones included.
+        the structural pattern of :func:`_mwm`), whatever the values, non-finite ones included.
         """
         M = sp.csr_matrix((y[self.M], *self.m_pattern[:2]), shape=self.m_pattern[2])
         d = y[self.d]
