@@ -192,7 +192,13 @@ def test_mpc_window_qp_with_diagonal_stage_weights(rng):
     assert not full.replays
 
 
-def test_parametric_weights_of_every_form(rng):
+@pytest.mark.parametrize("piece", ["dense group", "sparse terms"])
+def test_parametric_weights_of_every_form(rng, monkeypatch, piece):
+    """Every form of parametric weight, updated, in either kind of piece: the general compile's numbers."""
+    if piece == "sparse terms":
+        import qpcontrol.qp.replay as replay
+
+        monkeypatch.setattr(replay, "SMALL_BLOCK", 0)
     qp = QP()
     x, X = qp.variable("x", 4), qp.variable("X", (3, 2))
     t = qp.parameter("t", 4, rng.standard_normal(4))
@@ -203,6 +209,7 @@ def test_parametric_weights_of_every_form(rng):
     qp.minimize(sqnorm(x - t, Wd) + sqnorm(x, wv) + sqnorm(x[:2] + t[:2], ws) + sqnorm(X - 1.0, Ws))
     _check_updates(qp, lambda r: {"t": r.standard_normal(4), "Wd": random_spd(r, 4), "wv": r.uniform(0.5, 2, 4),
                                   "ws": r.uniform(0.5, 2), "Ws": np.stack([random_spd(r, 2) for _ in range(3)])}, rng)
+    assert (len(qp._replay.sparse) == 4) == (piece == "sparse terms")
 
 
 @pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
@@ -298,6 +305,25 @@ def test_overflowing_parameters_are_refused(rng):
     qp.update(J=np.full((2, 2), 1e200))
     with pytest.raises(InputError, match="`P` has non-finite entries"):
         qp.compile()
+
+
+def test_an_overflow_to_nan_in_a_side_is_refused_as_on_the_general_path():
+    """inf - inf in a product of parameters: both paths refuse it (InputError), and a later finite update answers."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    a = qp.parameter("a", 2, np.ones(2))
+    qp.minimize(sqnorm(x - 1.0))
+    qp.subject_to(x <= a * a - a * a, name="side")
+    qp.subject_to(x[0] + x[1] <= a[0] * a[0] - a[1] * a[1], name="row")
+    qp.compile()
+    assert qp.replays and qp._replay.tape.steps
+    qp.update(a=np.array([1.0, 1e200]))
+    with pytest.raises(InputError, match="NaN"):
+        qp.compile()
+    with pytest.raises(InputError):
+        qp.compile(replay=False)
+    qp.update(a=np.array([2.0, 1.0]))
+    _same_program(qp.compile(), qp.compile(replay=False))
 
 
 def test_problems_the_replay_does_not_cover_use_the_general_path(rng):

@@ -1,20 +1,11 @@
 r"""The DSL's lowering of a parametric problem to a :class:`~qpcontrol.parametric.ParametricProgram`.
 
-:class:`~qpcontrol.qp.replay.Replay` holds, for a parametric problem, the fixed
-pattern and how each number follows from the tape vector :math:`z` of the
-parameters' values: the affine map :math:`y = A z + c`, the small quadratic group
-:math:`2sM^\top W M`, :math:`2sM^\top W d`, :math:`s\,d^\top W d` of the parametric
-task terms, the scatter into ``P.data`` and ``q``, the row sides and the bound
-sides.  Those numbers are written once (:func:`qpcontrol.qp.numbers.numbers`,
-over an object of array operations): on numpy they are the general path's replay
-(:meth:`Replay.program_at`, the reference); this module evaluates the same
-definition on CasADi ``SX`` symbols of :math:`z`, dense as DAQP takes the program,
-for :class:`~qpcontrol.loop.ControlLoop`, and checks that the two evaluations
-agree at the current values before the record is returned.
-
-A problem lowers if it is a QP whose parametric terms all sit in the replay's
-dense group with constant weights and whose tape has no non-affine steps, up to
-:data:`MAX_VARIABLES` variables; :func:`lower` says why not otherwise.
+The numbers of a :class:`~qpcontrol.qp.replay.Replay` (:func:`qpcontrol.qp.numbers.numbers`, whose
+numpy evaluation is :meth:`Replay.program_at`, the reference) are evaluated on CasADi ``SX`` symbols of
+:math:`z`, dense as DAQP takes the program, for :class:`~qpcontrol.loop.ControlLoop`, and checked
+against the reference at the current values before the record is returned.  A problem lowers if it
+is a QP whose parametric terms all sit in the replay's dense group with constant weights and whose
+tape has no non-affine steps, up to :data:`MAX_VARIABLES` variables; :func:`why_not` says why not.
 """
 
 from __future__ import annotations
@@ -31,8 +22,7 @@ from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
 from .numbers import CasadiOps, numbers
-from .replay import Replay
-from .replay_checks import close
+from .replay import Replay, first_difference
 
 __all__ = ["lower", "MAX_VARIABLES"]
 
@@ -95,21 +85,17 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     n = cmap.n
     on_tape = [p for p, _ in tape.params]
     others = [p for p in parameters if all(p is not q for q in on_tape)]
-    names, shapes, slices = [], [], []
-    start = 0
-    for p in on_tape + others:
-        names.append(p.name)
-        shapes.append(tuple(p.shape))
-        slices.append((start, start + p.size))
-        start += p.size
+    ordered = on_tape + others
+    names, shapes = [p.name for p in ordered], [tuple(p.shape) for p in ordered]
+    ends = np.cumsum([0] + [p.size for p in ordered]).tolist()
+    slices, start = list(zip(ends[:-1], ends[1:])), ends[-1]
     width = tape.width
-    z0 = np.concatenate([np.ravel(p.value) for p in on_tape + others]) if start else np.zeros(0)
+    z0 = np.concatenate([np.ravel(p.value) for p in ordered]) if start else np.zeros(0)
     z0.flags.writeable = False
     z = ca.SX.sym("z", width)
     sym = _symbols(replay, z)
     prog0 = replay.program_at(z0[:width])
     _check(sym, z, z0[:width], prog0)
-    ordered = on_tape + others
 
     def evaluator(zv: np.ndarray) -> SolveSnapshot:
         return SolveSnapshot(cmap, ordered, positions, functools.partial(_values_of, zv, slices, shapes))
@@ -130,12 +116,12 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     """The replay's numbers (:func:`~.numbers.numbers` on CasADi symbols) as ``SX`` expressions of ``z``, dense."""
     import casadi as ca
 
-    base, n = replay.base, replay.cmap.n
+    base = replay.base
     A = replay.A if sp.issparse(replay.A) else sp.csr_matrix(replay.A)
     y = ca.mtimes(ca.DM(sp.csc_matrix(A)), z) + ca.DM(np.asarray(replay.c, dtype=np.float64))
     nums = numbers(CasadiOps, replay, y)
     q, r = nums["q"], ca.SX(nums["r"])
-    H = _dense(nums["P"], *replay.P_pattern, (n, n)) if "P" in nums else CasadiOps.const(base.P.toarray())
+    H = _dense(nums["P"], *replay.P_pattern) if "P" in nums else CasadiOps.const(base.P.toarray())
     At = (_dense(nums["C"], *replay.C_pattern).T if "C" in nums else CasadiOps.const(base.C.toarray().T))
     l, u = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("l", "u"))
     lb, ub = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("lb", "ub"))
@@ -152,16 +138,11 @@ def _check(sym: DenseSymbols, z: Any, z0: np.ndarray, prog: Any) -> None:
     """The CasADi numbers at ``z0`` equal the numpy reference's program ``prog`` (to round-off), or UsageError."""
     import casadi as ca
 
-    f = ca.Function("lowered", [z], [sym.H, sym.At, sym.q, sym.l, sym.u, sym.lb, sym.ub, sym.r, sym.check])
-    H, At, q, l, u, lb, ub, r, check = (np.asarray(ca.DM(v)) for v in f(z0))
-    want = {"P": prog.P.toarray(), "C": prog.C.toarray(), "q": prog.q, "l": prog.l, "u": prog.u,
-            "lb": prog.lb, "ub": prog.ub, "r": np.array(prog.r)}
-    got = {"P": H, "C": At.T, "q": q.ravel(), "l": l.ravel(), "u": u.ravel(), "lb": lb.ravel(), "ub": ub.ravel(),
-           "r": r.ravel()[0]}
-    for key, ref in want.items():
-        mine = np.asarray(got[key], dtype=np.float64).reshape(np.shape(ref))
-        if not close(mine, ref):
-            raise UsageError(f"the loop's `{key}` differs from the general path's at the current values "
-                             "(please report this problem): use qp.solve")
+    f = ca.Function("lowered", [z], [sym.H, sym.At.T, sym.q, sym.l, sym.u, sym.lb, sym.ub, sym.r, sym.check])
+    *values, check = (np.asarray(ca.DM(v)) for v in f(z0))
+    got = {k: v.reshape(np.shape(getattr(prog, k))) for k, v in zip(("P", "C", "q", "l", "u", "lb", "ub", "r"), values)}
+    if (key := first_difference(got, prog)) is not None:
+        raise UsageError(f"the loop's `{key}` differs from the general path's at the current values "
+                         "(please report this problem): use qp.solve")
     if not float(check.ravel()[0]) == 0.0:
         raise UsageError("the problem's numbers are not finite at the current parameter values")

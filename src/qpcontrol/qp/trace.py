@@ -25,7 +25,7 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import to_csr, union_sorted
 
-__all__ = ["TNode", "Tracer", "Unsupported", "ranges"]
+__all__ = ["TNode", "Tracer", "Unsupported", "pattern", "ranges"]
 
 
 class Unsupported(Exception):
@@ -40,6 +40,17 @@ def ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
         return np.empty(0, np.int64)
     ends = np.cumsum(counts)
     return np.repeat(np.asarray(starts, dtype=np.int64) - (ends - counts), counts) + np.arange(total)
+
+
+def pattern(keys: np.ndarray, K: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compressed pattern of the entries ``keys = row * K + column``: ``(indptr, indices, where each key lands)``.
+
+    ``indptr`` has ``rows + 1`` entries, ``indices`` the distinct columns row by row in increasing order
+    (CSR; CSC with the roles of rows and columns exchanged).
+    """
+    ukey, inv = np.unique(np.asarray(keys, dtype=np.int64), return_inverse=True)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // K, minlength=rows))]).astype(np.int64)
+    return indptr, (ukey % K).astype(np.int64), inv.ravel()
 
 
 class TNode:
@@ -78,11 +89,6 @@ class TNode:
         return int(np.prod(self.shape, dtype=np.int64))
 
     @property
-    def ndim(self) -> int:
-        """Number of dimensions."""
-        return len(self.shape)
-
-    @property
     def nnz(self) -> int:
         """Number of pattern entries."""
         return int(self.indices.size)
@@ -91,11 +97,6 @@ class TNode:
     def rows(self) -> np.ndarray:
         """Row of each pattern entry."""
         return np.repeat(np.arange(self.size), np.diff(self.indptr))
-
-    @property
-    def is_parametric(self) -> bool:
-        """True if a parameter enters the coefficients or the constant."""
-        return self.data.A is not None or self.const.A is not None
 
     def with_values(self, data: Aff, const: Aff, shape: tuple[int, ...] | None = None) -> TNode:
         """The same pattern with other values."""
@@ -194,19 +195,13 @@ class Tracer:
 
     def matrix(self, m: Any) -> _Mat:
         """The constant operand of ``@`` (``to_csr`` of its value; a parameter's full pattern)."""
-        if isinstance(m, Parameter):
-            if len(m.shape) not in (1, 2):
-                raise Unsupported("a matrix parameter of more than two dimensions")
-            return _Mat.dense(m.shape, self.tape.parameter(m))
-        if isinstance(m, Expr):
-            if m.is_parametric:
-                shape, aff = self.array(m)
-                if len(shape) not in (1, 2):
-                    raise Unsupported("a matrix operand of more than two dimensions")
-                return _Mat.dense(shape, aff)
-            m = const_array(m)
-        ndim = 2 if sp.issparse(m) else np.ndim(m)
-        return _Mat.of_csr(to_csr(m), ndim)
+        if isinstance(m, Parameter) or (isinstance(m, Expr) and m.is_parametric):
+            shape, aff = self.array(m)
+            if len(shape) not in (1, 2):
+                raise Unsupported("a parametric matrix operand of more than two dimensions")
+            return _Mat.dense(shape, aff)
+        m = const_array(m) if isinstance(m, Expr) else m
+        return _Mat.of_csr(to_csr(m), 2 if sp.issparse(m) else np.ndim(m))
 
     # -------------------------------------------------------------- primitives
     def select(self, e: TNode, idx: np.ndarray) -> TNode:
@@ -244,12 +239,9 @@ class Tracer:
         pi = np.repeat(np.arange(nL), cnt)
         pj = ranges(e.indptr[L.indices], cnt)
         K = max(int(e.cols.size), 1)
-        key = Lrow[pi] * K + e.indices[pj]
-        ukey, pk = np.unique(key, return_inverse=True)
-        counts = np.bincount(ukey // K, minlength=L.shape[0])
-        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        data = bilinear(self.tape, L.aff, e.data, pi, pj, pk.ravel(), int(ukey.size))
-        return TNode(shape, e.cols, indptr, (ukey % K).astype(np.int64), data, const)
+        indptr, indices, pk = pattern(Lrow[pi] * K + e.indices[pj], K, L.shape[0])
+        data = bilinear(self.tape, L.aff, e.data, pi, pj, pk, int(indices.size))
+        return TNode(shape, e.cols, indptr, indices, data, const)
 
     def elementwise(self, e: TNode, cshape: tuple[int, ...], w: Aff) -> TNode:
         """``e * c`` for a constant ``c`` of shape ``cshape`` with values ``w`` (as ``affine_ops.elementwise``)."""
@@ -262,11 +254,8 @@ class Tracer:
             shape = np.broadcast_shapes(e.shape, cshape)
             e = self.broadcast(e, shape)
             widx = np.broadcast_to(np.arange(int(np.prod(cshape, dtype=np.int64))).reshape(cshape), shape).ravel()
-        wr = w.take(widx)
-        ar, an = np.arange(e.size), np.arange(e.nnz)
-        data = bilinear(self.tape, e.data, wr, an, e.rows, an, e.nnz)
-        const = bilinear(self.tape, e.const, wr, ar, ar, ar, e.size)
-        return e.with_values(data, const)
+        diag = np.arange(e.size + 1, dtype=np.int64)  # c as the diagonal matrix diag(c) @ e
+        return self.lin(_Mat((e.size, e.size), diag, diag[:-1], w.take(widx), 2), e, e.shape)
 
 
 # ---------------------------------------------------------------- the rules
@@ -279,18 +268,10 @@ def _add(tr: Tracer, a: Any, b: Any) -> TNode:
         return a.with_values(a.data, const, shape)
     if a.cols.size == 0:
         return b.with_values(b.data, const, shape)
-    cols = union_sorted(a.cols, b.cols)
-    K = cols.size
-    ka = a.rows * K + np.searchsorted(cols, a.cols)[a.indices]
-    kb = b.rows * K + np.searchsorted(cols, b.cols)[b.indices]
-    ukey, inv = np.unique(np.concatenate([ka, kb]), return_inverse=True)
-    inv = inv.ravel()
-    nnz, na, nb = int(ukey.size), ka.size, kb.size
-    La = sp.csr_matrix((np.ones(na), (inv[:na], np.arange(na))), shape=(nnz, na))
-    Lb = sp.csr_matrix((np.ones(nb), (inv[na:], np.arange(nb))), shape=(nnz, nb))
-    size = int(np.prod(shape, dtype=np.int64))
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(ukey // K, minlength=size))]).astype(np.int64)
-    return TNode(shape, cols, indptr, (ukey % K).astype(np.int64), a.data.lin(La).add(b.data.lin(Lb)), const)
+    size = a.size  # a + b = [I I] @ (a; b)
+    both = np.arange(2 * size + 1, dtype=np.int64)
+    S = _Mat((size, 2 * size), both[::2], (both[:-1] // 2) + size * (both[:-1] % 2), Aff.const(np.ones(2 * size)), 2)
+    return tr.lin(S, _stack([a, b]), shape)
 
 
 def _scale(tr: Tracer, e: Any, s: float) -> TNode:
@@ -324,21 +305,21 @@ def _sum_groups(tr: Tracer, e: Any, groups: np.ndarray, out_shape: tuple[int, ..
 def _matmul_left(tr: Tracer, m: Any, e: Any) -> TNode:
     L = tr.matrix(m)
     n = tr.expr(e)
-    rows, rest = L.shape[0], n.shape[1:]
+    rows, rest, mnd = L.shape[0], n.shape[1:], L.ndim
     if rest:
         p = int(np.prod(rest))
         L = L.rearranged(lambda X: sp.kron(X, sp.identity(p, format="csr"), format="csr"))
-    return tr.lin(L, n, ((rows,) + rest) if tr_ndim(m) == 2 else rest)
+    return tr.lin(L, n, ((rows,) + rest) if mnd == 2 else rest)
 
 
 def _matmul_right(tr: Tracer, e: Any, m: Any) -> TNode:
     R = tr.matrix(m)
     n = tr.expr(e)
-    mnd = tr_ndim(m)
+    mnd = R.ndim  # as ``matmul_operands`` counts it
     p = R.shape[1]  # columns of a matrix operand (R is (1, k) for a vector)
     Rt = R.rearranged(lambda X: X.T) if mnd == 2 else R
     out: tuple[int, ...]
-    if n.ndim == 2:
+    if len(n.shape) == 2:
         T = n.shape[0]
         Rt = Rt.rearranged(lambda X: sp.kron(sp.identity(T, format="csr"), X, format="csr"))
         out = (T, p) if mnd == 2 else (T,)
@@ -347,27 +328,20 @@ def _matmul_right(tr: Tracer, e: Any, m: Any) -> TNode:
     return tr.lin(Rt, n, out)
 
 
-def tr_ndim(m: Any) -> int:
-    """``ndim`` of a constant operand of ``@`` as ``matmul_operands`` counts it."""
-    if sp.issparse(m):
-        return 2
-    if isinstance(m, (Parameter, Expr)):
-        return len(m.shape)
-    return int(np.ndim(m))
+def _stack(nodes: list[TNode]) -> TNode:
+    """The entries of ``nodes`` one after the other, over the union of their columns (1-D)."""
+    cols = union_sorted(*[n.cols for n in nodes]) if nodes else np.empty(0, np.int64)
+    indices = np.concatenate([np.searchsorted(cols, n.cols)[n.indices] for n in nodes]).astype(np.int64)
+    nnz_off = np.cumsum([0] + [n.nnz for n in nodes])
+    indptr = np.concatenate([[0]] + [n.indptr[1:] + nnz_off[i] for i, n in enumerate(nodes)]).astype(np.int64)
+    return TNode((sum(n.size for n in nodes),), cols, indptr, indices, Aff.concat([n.data for n in nodes]),
+                 Aff.concat([n.const for n in nodes]))
 
 
 def _join(tr: Tracer, how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> TNode:
     nodes = [tr.expr(i) for i in items]
     offsets = np.cumsum([0] + [n.size for n in nodes])
-    idx = [offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]
-    order = how(idx)
-    cols = union_sorted(*[n.cols for n in nodes]) if nodes else np.empty(0, np.int64)
-    indices = np.concatenate([np.searchsorted(cols, n.cols)[n.indices] for n in nodes]).astype(np.int64)
-    nnz_off = np.cumsum([0] + [n.nnz for n in nodes])
-    indptr = np.concatenate([[0]] + [n.indptr[1:] + nnz_off[i] for i, n in enumerate(nodes)]).astype(np.int64)
-    stacked = TNode((int(offsets[-1]),), cols, indptr, indices, Aff.concat([n.data for n in nodes]),
-                    Aff.concat([n.const for n in nodes]))
-    return tr.select(stacked, order)
+    return tr.select(_stack(nodes), how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
 
 
 def _batch_matmul(tr: Tracer, mats: Any, e: Any) -> TNode:
@@ -382,12 +356,8 @@ def _batch_matmul(tr: Tracer, mats: Any, e: Any) -> TNode:
     return tr.lin(L, tr.expr(e), (T, k))
 
 
-def _parameter_value(tr: Tracer, v: Parameter) -> TNode:
-    return tr.expr(v)
-
-
 _RULES: dict[Any, Callable[..., TNode]] = {
     ops.add: _add, ops.scale: _scale, ops.elementwise: _elementwise, ops.divide: _divide, ops.select: _select,
     ops.sum_groups: _sum_groups, ops.matmul_left: _matmul_left, ops.matmul_right: _matmul_right, ops.join: _join,
-    ops.batch_matmul_kernel: _batch_matmul, parameter_value: _parameter_value,
+    ops.batch_matmul_kernel: _batch_matmul, parameter_value: Tracer.expr,
 }
