@@ -331,3 +331,56 @@ def test_sx_certificate_agrees_with_the_numpy_one(rng, boxed):
     data[1] = LevelData(np.vstack([data[0].A[:1], data[0].A[:1], data[0].A[1:2]]), np.zeros(3), np.zeros((0, n)),
                         np.zeros(0), "dependent")
     assert sx.run(np.zeros(n), [d.A for d in data], [d.b for d in data], h) is None
+
+
+# ---- a Panda step that DAQP answers wrongly at rho_soft 1e-8 (issue 19, hier) ------------------------------------
+
+#: one closed-loop step of bench_hierarchical.py with limits (full-precision data of the step): position, orientation
+#: and posture levels (whitened tasks), the hard box of the step, h = 0
+PANDA_REFUSED = (
+    [[-0.20414524559311675, 0.08756024554698155, -0.20770277524615738, 0.14860958597866591, -0.08412064178858832,
+      0.03896869055596859, 0.0],
+     [0.21123803964847646, 0.06577079094025268, 0.21608180815277828, 0.1495747956573456, 0.0814878750257805,
+      0.03329655565913679, 0.0],
+     [0.0, -0.29150438013137236, -0.0021673381665339927, 0.23004384866866887, -0.0043882677048500286,
+      -0.12870812149041394, 0.0]],
+    [-0.08694946111070578, -0.08290491186233595, -0.044572965509585005],
+    [[0.0, -0.6005878018579155, -0.04766103737438921, 0.7031342368397545, 0.5775991766449686, 0.7177536205502266,
+      -0.6706203433308897],
+     [0.0, 0.7995588110073437, -0.03580054059424212, -0.7110113148745997, 0.5645057905623296, -0.6952897182797384,
+      -0.6758170409250128],
+     [1.0, 6.123233995736766e-17, 0.9982217923936328, 0.00807187116279797, -0.5896714369550665, 0.037442593947577506,
+      0.30584257765412315]],
+    [9.284308181667356, -14.063595608924171, 0.5865744312190935],
+    [-1.288472127482752, -1.4515072707964698, -0.2716610736749266, -0.19125194942567791, 0.07276483603575105,
+     2.501361297962442, -1.6981520295287957],
+    [1.0875] * 4 + [1.305] * 3,
+)
+
+
+def test_a_panda_step_refused_at_rho_soft_1e8_is_answered_by_the_retry():
+    """DAQP at rho_soft 1e-8 ends 1.4e-7 inside joint 6's upper bound, where the optimum is on it (rotated rows; as
+    given, joint 5 at its lower bound, which the optimum leaves by 0.47): the certificate refuses both at the
+    orientation level; the retry at RHO_RETRY is on the bound, certified, and equals the brute force (before the
+    retry such steps, 38 of 10 000 on the bench, went to the cascade)."""
+    from qpcontrol.laws.ik._hier_daqp import RHO_RETRY, RHO_SOFT
+
+    J0, y0, J1, y1, y2, box = (np.array(v, dtype=float) for v in PANDA_REFUSED)
+    n, hi = 7, box
+    lo = -hi
+    levels = [(J0, y0, np.zeros((0, n)), np.zeros(0)), (J1, y1, np.zeros((0, n)), np.zeros(0)),
+              (np.eye(n), y2, np.zeros((0, n)), np.zeros(0))]
+    x_ref, _ = lexicographic(levels, n, lo, hi)
+    data = [LevelData(A, b, G, g, name) for (A, b, G, g), name in zip(levels, ("position", "orientation", "posture"))]
+    settings = {"primal_tol": 1e-10, "dual_tol": 1e-12, "eta_prox": 1e-12}  # daqp's defaults in the hierarchy
+    x8, _, _ = daqp_hierarchy(data, lo, hi, np.eye(n), np.eye(n), np.zeros(n), {**settings, "rho_soft": RHO_SOFT})
+    cert = certify(x8, data, lo, hi, np.eye(n), np.zeros(n), TOL.atol, 1e-10)
+    assert not cert.ok and "orientation" in cert.reason and hi[5] - x8[5] > TOL.atol * hi[5] and abs(x_ref[5] - hi[5]) <= 1e-12
+    x6, _, _ = daqp_hierarchy(data, lo, hi, np.eye(n), np.eye(n), np.zeros(n), {**settings, "rho_soft": RHO_RETRY})
+    assert certify(x6, data, lo, hi, np.eye(n), np.zeros(n), TOL.atol, 1e-10).ok and close(x6, x_ref)
+    tasks = [HierarchyLevel(J=J0, target=y0), HierarchyLevel(J=J1, target=y1), HierarchyLevel(J=np.eye(n), target=y2)]
+    res = solve_hierarchical(tasks, "daqp", limits=JointLimits(dq_min=lo, dq_max=hi))
+    assert res.path == "hierarchical:daqp" and close(res.dq, x_ref)
+    # a caller's own rho_soft is kept: no retry at another value, the rotation toggled, then the cascade
+    own = solve_hierarchical(tasks, "daqp", limits=JointLimits(dq_min=lo, dq_max=hi), rho_soft=RHO_SOFT)
+    assert close(own.dq, x_ref)

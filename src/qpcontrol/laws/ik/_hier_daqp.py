@@ -60,7 +60,7 @@ from scipy.linalg.lapack import dgeqp3 as _dgeqp3, dorgqr as _dorgqr, dtrtrs as 
 
 from ._hier_types import HierarchicalSolution, LevelOutcome
 
-__all__ = ["RHO_SOFT", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows", "daqp_hierarchy",
+__all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows", "daqp_hierarchy",
            "certify", "fast_step", "daqp_solution"]
 
 F64 = NDArray[np.float64]
@@ -70,6 +70,11 @@ F64 = NDArray[np.float64]
 #: certify the same 101 with errors <= 6e-9; from 1e-10 down DAQP's singularity test starts refusing dependent
 #: soft rows (exit flag 3, a level unsolved): 99 at 1e-10, 34 at 1e-14
 RHO_SOFT = 1e-8
+#: the second try where DAQP's answer at RHO_SOFT is refused: on the Panda bench with limits DAQP at 1e-8 keeps a
+#: joint at its bound that the lexicographic optimum leaves (38 of 10 000 closed-loop steps, refused at the
+#: orientation level with dual residuals 0.1-0.6); the same problems at 1e-6 (and at 1e-10) are all certified
+#: (issue 19, hier; measured on those 38 and 200 certified ones, which stay certified at 1e-6)
+RHO_RETRY = 1e-6
 #: DAQP's exit flags that mean "solved" (2: some soft constraint violated, the normal case of a hierarchy)
 _DAQP_OK = (1, 2)
 
@@ -369,9 +374,9 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
     """DAQP's hierarchy and its certificate: ``(x, certificate, iterations)``; a bad exit flag is a failed one.
 
     Without hard limits and inequality rows, first with the tasks as given (attained tasks need no rotation);
-    where that answer is not certified, once more with each task's rows rotated to equal norms
-    (:func:`equal_norm_rows`); with limits or inequality rows in the other order.  The second answer's
-    certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
+    where that answer is not certified, once more at ``rho_soft`` :data:`RHO_RETRY` (unless the caller set
+    ``rho_soft``), then with each task's rows rotated to equal norms (:func:`equal_norm_rows`); with limits or
+    inequality rows the rotated form first.  The last answer's certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
     data only.  ``sx``: a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where
     no row is active at the answer and its pivots check (else :func:`certify`).
     """
@@ -379,8 +384,12 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
     # with a hard box or inequality rows the tasks are often not attained (measured on the Panda bench: a third
     # of the steps), so the rotated form goes first there; without them the tasks as given first
     first = plan.boxed or any(lev.G.shape[0] for lev in levels)
-    for rotate in (first, not first):
-        x, flag, it = plan.solve(levels, lo, hi, h, settings, rotate)
+    attempts = [(first, settings)]
+    if "rho_soft" not in settings:  # the caller's own rho_soft is not second-guessed
+        attempts.append((first, {**settings, "rho_soft": RHO_RETRY}))
+    attempts.append((not first, settings))
+    for rotate, opts in attempts:
+        x, flag, it = plan.solve(levels, lo, hi, h, opts, rotate)
         iters += it
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
