@@ -384,3 +384,48 @@ def test_a_panda_step_refused_at_rho_soft_1e8_is_answered_by_the_retry():
     # a caller's own rho_soft is kept: no retry at another value, the rotation toggled, then the cascade
     own = solve_hierarchical(tasks, "daqp", limits=JointLimits(dq_min=lo, dq_max=hi), rho_soft=RHO_SOFT)
     assert close(own.dq, x_ref)
+
+
+def test_small_nnls_equals_scipy_nnls(rng):
+    """The certificate's NNLS for at most three joints at a limit (supports enumerated, Cramer's rule) against
+    scipy's Lawson-Hanson NNLS: the same residual, multipliers >= 0; refused (None) only above the bound."""
+    from scipy.optimize import nnls
+
+    from qpcontrol.laws.ik._hier_daqp import _small_nnls
+
+    answered = 0
+    for _ in range(300):
+        f, p = int(rng.integers(1, 8)), int(rng.integers(1, 4))
+        C = rng.standard_normal((f, p))
+        g = rng.standard_normal(f)
+        if rng.random() < 0.5:  # a point whose gradient is in the cone: a zero residual
+            g = -C @ np.abs(rng.standard_normal(p))
+        mu_ref, res_ref = nnls(C, -g)
+        bound = 1e-9 * max(1.0, float(np.linalg.norm(g))) if res_ref <= 1e-9 else 2.0 * res_ref + 1e-12
+        got = _small_nnls(g, C, bound)
+        if got is None:
+            assert res_ref > 0.5 * bound or np.linalg.cond(C) > 1e6
+            continue
+        answered += 1
+        res, mu = got
+        assert mu.min() >= 0.0 and abs(res - np.linalg.norm(g + C @ mu)) <= 1e-12 * max(1.0, res)
+        assert res <= res_ref + 1e-9 * max(1.0, float(np.linalg.norm(g)))
+    assert answered >= 250
+
+
+def test_row_nnls_equals_scipy_nnls(rng):
+    """The one-row NNLS (a level with one free direction) against scipy's NNLS, signs mixed and not."""
+    from scipy.optimize import nnls
+
+    from qpcontrol.laws.ik._hier_daqp import _row_nnls
+
+    for _ in range(200):
+        p = int(rng.integers(1, 8))
+        C = rng.standard_normal((1, p)) * (np.abs(rng.standard_normal(p)) if rng.random() < 0.3 else 1.0)
+        if rng.random() < 0.3:
+            C = np.abs(C)  # every column on one side: the residual is |g| or 0
+        g = rng.standard_normal(1)
+        res, mu = _row_nnls(g, C)
+        mu_ref, res_ref = nnls(C, -g)
+        assert mu.min() >= 0.0 and abs(res - abs(g[0] + float(C[0] @ mu))) <= 1e-15
+        assert abs(res - res_ref) <= 1e-12 * max(1.0, abs(g[0]))

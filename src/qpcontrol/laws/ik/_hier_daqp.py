@@ -276,6 +276,68 @@ def _nnls_residual(gz: F64, C: F64) -> tuple[float, F64]:
     return _norm(gz + C @ mu), mu
 
 
+def _row_nnls(gz: F64, C: F64) -> tuple[float, F64]:
+    r""":math:`\min_{\mu\ge0}|g + c^\top\mu|` for one row ``C`` = :math:`c^\top` (a level with one free direction).
+
+    Zero where some :math:`c_i` has the sign opposite to :math:`g` (:math:`\mu_i = -g/c_i` on the largest such
+    :math:`|c_i|`), else :math:`|g|` at :math:`\mu = 0`; the residual is recomputed from :math:`\mu`.
+    """
+    g = float(gz[0])
+    c = C[0]
+    mu = np.zeros(c.size)
+    opp = -c if g > 0.0 else c  # entries > 0: the columns that push g towards zero
+    i = int(np.argmax(opp))
+    if g != 0.0 and opp[i] > 0.0:
+        mu[i] = -g / float(c[i])
+    return abs(g + float(c @ mu)), mu
+
+
+def _small_nnls(gz: F64, C: F64, bound: float) -> tuple[float, F64] | None:
+    r""":math:`\min_{\mu\ge0}\|g_z + C\mu\|` for at most three columns by enumeration of the supports, or ``None``.
+
+    Each support :math:`S` of independent columns gives the least squares :math:`\mu_S` of
+    :math:`C_S \mu_S = -g_z` (its :math:`|S| \times |S|` Gram system, by Cramer's rule in Python floats:
+    numpy and LAPACK calls cost more than the arithmetic at these sizes); the non-negative one of least
+    residual is the NNLS optimum (Caratheodory: an optimum has a support of independent columns).  The
+    residual of the answer is recomputed directly, :math:`\|g_z + C\mu\|`, so an inaccurate Gram solve can
+    only refuse: ``None`` (the caller then asks :func:`_nnls_residual`, QR based) wherever that residual is
+    above ``bound`` or a Gram system is nearly singular.
+    """
+    p = C.shape[1]
+    G = (C.T @ C).tolist()
+    r = (C.T @ gz).tolist()
+    best: tuple[float, list[float]] | None = None
+    for mask in range(1, 1 << p):
+        S = [i for i in range(p) if mask >> i & 1]
+        a = [[G[i][j] for j in S] for i in S]
+        c = [-r[i] for i in S]
+        if len(S) == 1:
+            if a[0][0] <= 0.0:
+                continue
+            m = [c[0] / a[0][0]]
+        elif len(S) == 2:
+            det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+            if det <= 1e-12 * a[0][0] * a[1][1]:
+                continue
+            m = [(c[0] * a[1][1] - a[0][1] * c[1]) / det, (a[0][0] * c[1] - a[1][0] * c[0]) / det]
+        else:
+            (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+            det = a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
+            if det <= 1e-12 * a00 * a11 * a22:
+                continue
+            m = [(c[0] * (a11 * a22 - a12 * a21) - a01 * (c[1] * a22 - a12 * c[2]) + a02 * (c[1] * a21 - a11 * c[2])) / det,
+                 (a00 * (c[1] * a22 - a12 * c[2]) - c[0] * (a10 * a22 - a12 * a20) + a02 * (a10 * c[2] - c[1] * a20)) / det,
+                 (a00 * (a11 * c[2] - c[1] * a21) - a01 * (a10 * c[2] - c[1] * a20) + c[0] * (a10 * a21 - a11 * a20)) / det]
+        if min(m) < 0.0:
+            continue
+        val = sum(ci * mi for ci, mi in zip(c, m))  # ||g||^2 - ||g + C mu||^2 at the support's least squares
+        if best is None or val > best[0]:
+            best = (val, [m[S.index(i)] if i in S else 0.0 for i in range(p)])
+    mu = np.zeros(p) if best is None else np.array(best[1])
+    res = _norm(gz + C @ mu)
+    return (res, mu) if res <= bound else None
+
+
 def _norm(a: F64) -> float:
     """Frobenius / Euclidean norm (one dot product: cheaper than ``numpy.linalg.norm`` on small arrays)."""
     f = a if a.ndim == 1 else a.ravel()
@@ -428,16 +490,30 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
     freedom = list(fr)
     pinned = np.zeros(idx.size, dtype=bool)
     for j, k in enumerate(sx.free_levels):
+        unit = k == 0 and fr[0] == x.size  # Z_0 = I (the SX chain starts from the identity): C's columns are +-e_i
         if idx.size and pinned.any():  # the report: directions pinned by a positive multiplier above
             P = sx.Zt[j][:, idx[pinned]]
-            freedom[k] = fr[k] - (int(_norm(P) > rcond) if P.shape[1] == 1 else _rrqr(P, max(1.0, _norm(P)), rcond)[0])
+            if P.shape[1] == 1 or P.shape[0] == 1:
+                freedom[k] = fr[k] - int(_norm(P) > rcond)
+            else:
+                freedom[k] = fr[k] - _rrqr(P, max(1.0, _norm(P)), rcond)[0]
         if sx.ratios[k] <= 1.0:
             continue  # mu = 0 is a multiplier
         label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
         if not idx.size:
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
                                           f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
-        res, mu = _nnls_residual(sx.gz[j], sx.Zt[j][:, idx] * sign)
+        gz = sx.gz[j]
+        if unit:  # separable: mu_i = max(0, -s_i g_i) on the joints at a limit (distinct unit columns)
+            mu = np.maximum(-sign * gz[idx], 0.0)
+            r = gz.copy()
+            r[idx] += sign * mu
+            res = _norm(r)
+        else:
+            C = sx.Zt[j][:, idx] * sign
+            got = _row_nnls(gz, C) if C.shape[0] == 1 else (
+                _small_nnls(gz, C, float(sx.bounds[j])) if idx.size <= 3 else None)
+            res, mu = got if got is not None else _nnls_residual(gz, C)
         if res > sx.bounds[j]:
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
                                           f"{sx.bounds[j]:.1e})", (), (), 0)
