@@ -6,7 +6,8 @@ period).  A step evaluates the kinematics and the task velocities in one CasADi 
 (``bench_ik.TaskKinematics``) and answers by
 
 * ``hierarchical_loop(..., solver="daqp").step(...)``: DAQP's hierarchical mode in one call, certified
-  level by level (the cascade where it is not; the table counts those steps);
+  level by level (the cascade where it is not; the table counts those steps), and the same loop built
+  with ``jit=True`` (the certificate's CasADi function as machine code, in the per-user cache);
 * ``solve_hierarchical(levels, "daqp")`` per call (the levels built every step), the same route;
 * ``solve_hierarchical(levels, "daqp", cascade=True)``: the cascade of level QPs (the reference, and
   the route of issue 19's "today");
@@ -54,12 +55,13 @@ def values_at(tk: TaskKinematics, q: np.ndarray | None) -> dict[str, np.ndarray]
 
 
 def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim: qc.JointLimits | None,
-                steps: int, switch: int) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
+                steps: int, switch: int, jit: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
     """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts, loop.info)``."""
     q = np.array(robot.q_neutral)
     tk.retarget(targets[0])
     tk(q)
-    loop = hierarchical_loop(levels_at(tk), "daqp", limits=lim, q=q if lim is not None else None)
+    loop = hierarchical_loop(levels_at(tk), "daqp", limits=lim, q=q if lim is not None else None, jit=jit)
     qs, times, paths = [], [], {}
     clock = time.perf_counter
     for k in range(steps):
@@ -137,10 +139,16 @@ def main() -> None:
         tag = "limits" if limited else "no limits"
         tk(qs[0])
         loop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=qs[0] if limited else None)
+        jloop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=qs[0] if limited else None, jit=True)
+        if not jloop.info["compiled"]:
+            print(f"jit=True loop stays interpreted: {jloop.info['jit']}")
 
         def step(q: np.ndarray, loop: Any = loop, limited: bool = limited) -> Any:
             tk(q)
             return loop.step(**values_at(tk, q if limited else None))
+
+        def jstep(q: np.ndarray, step: Any = step, jloop: Any = jloop) -> Any:
+            return step(q, jloop)
 
         def per_call(q: np.ndarray, L: Any = L, limited: bool = limited, cascade: bool = False) -> Any:
             tk(q)
@@ -150,7 +158,8 @@ def main() -> None:
             return per_call(q, cascade=True)
 
         ref = [cascade(q).dq for q in qs]
-        for label, fn in ((f"loop.step daqp, {tag}", step), (f"solve_hierarchical daqp per call, {tag}", per_call)):
+        for label, fn in ((f"loop.step daqp, {tag}", step), (f"loop.step daqp jit=True, {tag}", jstep),
+                          (f"solve_hierarchical daqp per call, {tag}", per_call)):
             outs = [fn(q) for q in qs]
             err = max(float(np.max(np.abs(o.dq - r))) for o, r in zip(outs, ref))
             fast = sum(o.path == "hierarchical:daqp" for o in outs)
@@ -189,19 +198,21 @@ def main() -> None:
           "kinematics included)")
     print(f"{'loop':30s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s}  routes")
     lat = {}
-    for limited in (False, True):
-        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250)
+    for limited, jit in ((False, False), (True, False), (False, True), (True, True)):
+        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250, jit)
         p50, p99, mx = (float(np.percentile(times, 50)) * 1e6, float(np.percentile(times, 99)) * 1e6,
                         float(times.max()) * 1e6)
-        lat[limited] = p50
-        print(f"{'daqp, ' + ('limits' if limited else 'no limits'):30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
+        lat[limited, jit] = p50
+        name = "daqp, " + ("limits" if limited else "no limits") + (", jit" if jit else "")
+        print(f"{name:30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
         for why, count in sorted(info["fallbacks"].items(), key=lambda kv: -kv[1])[:3]:
             print(f"{'':30s} fallback x{count}: {why[:100]}")
         if info["last_fallback"]:
             print(f"{'':30s} last: {info['last_fallback'][:110]}")
 
     print("\nTargets (ratios and figures of this run; the machine may be shared):")
-    t_lim, t_free = t["loop.step daqp, limits"], t["loop.step daqp, no limits"]
+    t_lim = min(t["loop.step daqp, limits"], t["loop.step daqp jit=True, limits"])
+    t_free = min(t["loop.step daqp, no limits"], t["loop.step daqp jit=True, no limits"])
     print(f"  loop.step with limits {t_lim * 1e6:.0f} us (target <= 150 us): {'met' if t_lim <= 150e-6 else 'not met'}")
     print(f"  loop.step without limits {t_free * 1e6:.0f} us (target <= 100 us): "
           f"{'met' if t_free <= 100e-6 else 'not met'}")
@@ -209,8 +220,8 @@ def main() -> None:
         r = t_lim / t[PINK]
         print(f"  loop.step with limits / pink's weighted step = {r:.2f} (target <= 1): {'met' if r <= 1 else 'not met'}")
     casc = t["solve_hierarchical daqp cascade=True (reference), limits"]
-    print(f"  cascade / loop.step, limits = {casc / t_lim:.1f}x; latency p50 limits {lat[True]:.0f} us, "
-          f"no limits {lat[False]:.0f} us")
+    print(f"  cascade / loop.step, limits = {casc / t_lim:.1f}x; latency p50 limits {lat[True, False]:.0f} us "
+          f"(jit {lat[True, True]:.0f}), no limits {lat[False, False]:.0f} us (jit {lat[False, True]:.0f})")
 
 
 if __name__ == "__main__":

@@ -375,7 +375,8 @@ def test_a_panda_step_refused_at_rho_soft_1e8_is_answered_by_the_retry():
     settings = {"primal_tol": 1e-10, "dual_tol": 1e-12, "eta_prox": 1e-12}  # daqp's defaults in the hierarchy
     x8, _, _ = daqp_hierarchy(data, lo, hi, np.eye(n), np.eye(n), np.zeros(n), {**settings, "rho_soft": RHO_SOFT})
     cert = certify(x8, data, lo, hi, np.eye(n), np.zeros(n), TOL.atol, 1e-10)
-    assert not cert.ok and "orientation" in cert.reason and hi[5] - x8[5] > TOL.atol * hi[5] and abs(x_ref[5] - hi[5]) <= 1e-12
+    assert not cert.ok and "orientation" in cert.reason
+    assert hi[5] - x8[5] > TOL.atol * hi[5] and abs(x_ref[5] - hi[5]) <= 1e-12
     x6, _, _ = daqp_hierarchy(data, lo, hi, np.eye(n), np.eye(n), np.zeros(n), {**settings, "rho_soft": RHO_RETRY})
     assert certify(x6, data, lo, hi, np.eye(n), np.zeros(n), TOL.atol, 1e-10).ok and close(x6, x_ref)
     tasks = [HierarchyLevel(J=J0, target=y0), HierarchyLevel(J=J1, target=y1), HierarchyLevel(J=np.eye(n), target=y2)]

@@ -12,7 +12,9 @@ of :math:`(A_k Z_k)^\top` without pivoting, the complete :math:`Q` accumulated) 
 It answers only where its assumptions are checked: every pivot :math:`|R_{jj}|` above
 ``rcond`` :math:`\|A_k\|_F` (else a task lost rank, the nominal structure does not hold) and no row active; in
 every other case the loop uses the numpy certificate.  The two are compared on random data in the tests.
-Nothing is compiled (the SX virtual machine interprets it).
+Nothing is compiled unless the caller asks: ``hierarchical_loop(..., jit=True)`` builds the function's machine
+code through :func:`qpcontrol.loop.jit.compiled` (the per-user cache, checked) and uses it only where it reproduces
+the interpreter's outputs bit for bit (:meth:`SxCertificate.bind`, :meth:`SxCertificate.evaluate`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..._casadi_buffer import buffered
 
 __all__ = ["SxCertificate"]
 
@@ -122,14 +126,24 @@ class SxCertificate:
         # Z_k is (n, f_k) column-major: bound as a row-major (f_k, n) array, i.e. Z_k' (rows: its basis vectors)
         self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
         self.gz = [np.zeros(fr[k]) for k in self.free_levels]
-        self._buf, self._run = self._fn.buffer()
-        # the runtime takes (slot, buffer); the bundled type stubs also ask for a byte size the wrapper refuses
-        set_arg: Any = self._buf.set_arg
-        set_res: Any = self._buf.set_res
-        for i, a in enumerate([self.x, self.h, *self.A, *self.b]):
-            set_arg(i, memoryview(a))  # type: ignore[arg-type]  # numpy arrays are buffers; the stubs do not say so
-        for i, a in enumerate([self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]):
-            set_res(i, memoryview(a))  # type: ignore[arg-type]
+        self._args = [self.x, self.h, *self.A, *self.b]
+        self._outs = [self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]
+        self.bind(self._fn)
+
+    @property
+    def function(self) -> Any:
+        """The interpreted CasADi SX function (the definition; a compiled twin must reproduce it)."""
+        return self._fn
+
+    def bind(self, fn: Any) -> None:
+        """Evaluate with ``fn``: the interpreted :attr:`function` or its compiled twin (same signature)."""
+        self._bound_fn = fn  # the buffer reads this function's memory: keep it alive
+        self._buf, self._run = buffered(fn, self._args, self._outs)
+
+    def evaluate(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> list[F64]:
+        """Copies of every output at these inputs (the comparison of a compiled twin with the interpreter)."""
+        self.run(x, As, bs, h)
+        return [a.copy() for a in self._outs]
 
     def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> bool | None:
         """Evaluate: ``None`` if a pivot is too small, else whether every projected gradient is within its bound.

@@ -60,8 +60,8 @@ from scipy.linalg.lapack import dgeqp3 as _dgeqp3, dorgqr as _dorgqr, dtrtrs as 
 
 from ._hier_types import HierarchicalSolution, LevelOutcome
 
-__all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows", "daqp_hierarchy",
-           "certify", "fast_step", "daqp_solution"]
+__all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows",
+           "daqp_hierarchy", "certify", "fast_step", "daqp_solution"]
 
 F64 = NDArray[np.float64]
 
@@ -325,9 +325,10 @@ def _small_nnls(gz: F64, C: F64, bound: float) -> tuple[float, F64] | None:
             det = a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
             if det <= 1e-12 * a00 * a11 * a22:
                 continue
-            m = [(c[0] * (a11 * a22 - a12 * a21) - a01 * (c[1] * a22 - a12 * c[2]) + a02 * (c[1] * a21 - a11 * c[2])) / det,
-                 (a00 * (c[1] * a22 - a12 * c[2]) - c[0] * (a10 * a22 - a12 * a20) + a02 * (a10 * c[2] - c[1] * a20)) / det,
-                 (a00 * (a11 * c[2] - c[1] * a21) - a01 * (a10 * c[2] - c[1] * a20) + c[0] * (a10 * a21 - a11 * a20)) / det]
+            c0, c1, c2 = c
+            m = [(c0 * (a11 * a22 - a12 * a21) - a01 * (c1 * a22 - a12 * c2) + a02 * (c1 * a21 - a11 * c2)) / det,
+                 (a00 * (c1 * a22 - a12 * c2) - c0 * (a10 * a22 - a12 * a20) + a02 * (a10 * c2 - c1 * a20)) / det,
+                 (a00 * (a11 * c2 - c1 * a21) - a01 * (a10 * c2 - c1 * a20) + c0 * (a10 * a21 - a11 * a20)) / det]
         if min(m) < 0.0:
             continue
         val = sum(ci * mi for ci, mi in zip(c, m))  # ||g||^2 - ||g + C mu||^2 at the support's least squares
@@ -438,9 +439,10 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
     Without hard limits and inequality rows, first with the tasks as given (attained tasks need no rotation);
     where that answer is not certified, once more at ``rho_soft`` :data:`RHO_RETRY` (unless the caller set
     ``rho_soft``), then with each task's rows rotated to equal norms (:func:`equal_norm_rows`); with limits or
-    inequality rows the rotated form first.  The last answer's certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
-    data only.  ``sx``: a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where
-    no row is active at the answer and its pivots check (else :func:`certify`).
+    inequality rows the rotated form first.  The last answer's certificate is the verdict.  Deterministic: the
+    route depends on the problem's structure and this step's data only.  ``sx``: a
+    :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where no soft row is present,
+    no joint is fixed and its pivots check (else :func:`certify`).
     """
     iters = 0
     # with a hard box or inequality rows the tasks are often not attained (measured on the Panda bench: a third

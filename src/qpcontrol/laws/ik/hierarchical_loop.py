@@ -10,9 +10,10 @@ others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical
 does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
 (:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
 own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
-is compiled, no counter changes the route: every step takes the same route unless its answer is
-not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so.  Mirrors the loop API
-of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``).  The problem is prioritised IK,
+is compiled unless ``jit=True`` asks for it at build time, no counter changes the route: every step
+takes the same route unless its answer is not certified, and then ``path`` and
+:attr:`HierarchicalLoop.info` say so.  Mirrors the loop API of the DSL (``QP.loop`` →
+``ControlLoop.step / info / close``).  The problem is prioritised IK,
 eqs. (93)–(94) of the seed notes, with inequalities at any level.
 """
 
@@ -26,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import DimensionError, InputError, UsageError
+from ...loop.jit import compiled
 from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
 from ._hier_levels import LevelCache
@@ -44,7 +46,7 @@ class HierarchicalLoop:
     """A strict-priority IK step built once (module docstring); create it with :func:`hierarchical_loop`."""
 
     def __init__(self, levels: Sequence[HierarchyLevel], solver: str, limits: JointLimits | None, q: Any, W: Any,
-                 h: Any, rcond: Any, options: dict[str, Any]):
+                 h: Any, rcond: Any, options: dict[str, Any], jit: bool = False):
         t0 = time.perf_counter()
         levels, n, qv, Wm, hv, _, _ = validate_levels(levels, limits, q, W, h)
         self._ineq0 = level_inequalities(levels, n, qv)  # joint counts checked
@@ -81,12 +83,44 @@ class HierarchicalLoop:
                          [self._values[f"target{k}"] for k in range(len(levels))])
             self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
                                      self._r, bound)
+        self._compiled = False
+        self._jit_reason = "not asked (jit=False)"
+        if jit:
+            self._build_machine_code()
         self._steps = 0
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
+
+    def _build_machine_code(self) -> None:
+        """Compile the certificate's SX function and use it if it reproduces the interpreter bit for bit.
+
+        Compared on the template's tasks at a point away from the origin (every output: ratios, pivot margins,
+        bounds, residuals, bases, projected gradients); the interpreter stays the definition.
+        """
+        sx = self._sx
+        if sx is None:
+            self._jit_reason = "nothing to compile (no SX certificate: soft rows, level joint boxes or solver)"
+            return
+        fn, why = compiled(sx.function)
+        if fn is None:
+            self._jit_reason = why
+            return
+        n = self._n
+        As = [self._values[f"J{k}"] if Lt is None else Lt @ self._values[f"J{k}"] for k, Lt in enumerate(self._Lt)]
+        bs = [self._values[f"target{k}"] if Lt is None else Lt @ self._values[f"target{k}"]
+              for k, Lt in enumerate(self._Lt)]
+        x, h = np.linspace(-0.5, 0.7, n), self._values["h"]
+        want = sx.evaluate(x, As, bs, h)
+        sx.bind(fn)
+        got = sx.evaluate(x, As, bs, h)
+        if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want)):
+            self._compiled, self._jit_reason = True, ""
+            return
+        sx.bind(sx.function)
+        self._jit_reason = "the machine code did not reproduce the interpreted certificate bit for bit"
 
     @staticmethod
     def _limit_vectors(limits: JointLimits | None, n: int) -> tuple[F64, ...] | None:
@@ -197,9 +231,11 @@ class HierarchicalLoop:
 
         ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
         """
-        cert = ("null-space chain by one CasADi SX function (interpreted), numpy where a task loses rank"
+        kind = "compiled" if self._compiled else "interpreted"
+        cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
                 if self._sx is not None else "numpy")
-        return {"engine": self._engine, "solver": self._solver, "compiled": False, "certificate": cert,
+        return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
+                "certificate": cert,
                 "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
@@ -225,6 +261,7 @@ def hierarchical_loop(
     W: ArrayLike | None = None,
     h: ArrayLike | None = None,
     rcond: float | None = None,
+    jit: bool = False,
     **options: Any,
 ) -> HierarchicalLoop:
     r"""Build the strict-priority IK step once (module docstring); then ``loop.step(J0=..., target0=..., q=...)``.
@@ -239,6 +276,12 @@ def hierarchical_loop(
         :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` takes (the cascade).
     limits, q, W, h, rcond, **options
         As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`; ``q`` and ``h`` may change per step.
+    jit : bool
+        Build the certificate's CasADi function as machine code now (:func:`qpcontrol.loop.jit.compiled`: the
+        system C compiler, once, into the checked per-user cache; a library already there is loaded after the
+        cache's owner and mode checks), used only if it reproduces the interpreter bit for bit.  Where no
+        machine code can be had (no compiler, ``QPCONTROL_JIT=0``, an unsafe cache: an
+        :class:`~qpcontrol._cache.UnsafeCacheWarning`) the loop stays interpreted and ``info["jit"]`` says why.
 
     Returns
     -------
@@ -253,5 +296,5 @@ def hierarchical_loop(
     -----
     The level problems of eqs. (93)–(94) of the seed notes, with inequalities at any level.
     """
-    return HierarchicalLoop(levels, solver, limits, q, W, h, rcond, options)
+    return HierarchicalLoop(levels, solver, limits, q, W, h, rcond, options, jit=bool(jit))
 
