@@ -176,6 +176,18 @@ class DaqpHierarchy:
         self.ms = ms
         self._h = np.zeros(n)
         self._f = np.zeros(n)
+        #: the rotation of the tasks as one SX function writing into these arrays (:meth:`attach_rotation`)
+        self.rot: Any = None
+
+    def attach_rotation(self) -> Any:
+        """Build the tasks' rotation as one SX function bound to these arrays (for a loop); returns it."""
+        from ._hier_rot_sx import SxRotation
+
+        ms = self.ms
+        targets = [(self.A[r0:r1], self.bupper[ms + r0:ms + r1], self.blower[ms + r0:ms + r1])
+                   for r0, r1, _ in self.slices]
+        self.rot = SxRotation(self.n, [d for d, _ in self.sizes], self.winv, targets)
+        return self.rot
 
     def solve(self, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, settings: dict[str, Any],
               rotate: bool = True) -> tuple[F64, int, int]:
@@ -187,8 +199,11 @@ class DaqpHierarchy:
         import daqp
 
         n, ms, A, bu, bl = self.n, self.ms, self.A, self.bupper, self.blower
-        for lev, (r0, r1, r2) in zip(levels, self.slices):
-            if r1 > r0:
+        rot = self.rot if rotate else None
+        if rot is not None:  # tasks of two or three rows rotated in one SX call, straight into A, bu, bl
+            rot.run([lev.A for lev in levels], [lev.b for lev in levels])
+        for k, (lev, (r0, r1, r2)) in enumerate(zip(levels, self.slices)):
+            if r1 > r0 and (rot is None or k in rot.python):
                 B, c = equal_norm_rows(lev.A, lev.b, self.winv) if rotate else (lev.A, lev.b)
                 A[r0:r1] = B
                 bu[ms + r0:ms + r1] = c

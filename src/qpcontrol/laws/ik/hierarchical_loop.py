@@ -83,6 +83,8 @@ class HierarchicalLoop:
                          [self._values[f"target{k}"] for k in range(len(levels))])
             self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
                                      self._r, bound)
+        if solver == "daqp":
+            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in self._data()))
         self._compiled = False
         self._jit_reason = "not asked (jit=False)"
         if jit:
@@ -94,33 +96,43 @@ class HierarchicalLoop:
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
 
-    def _build_machine_code(self) -> None:
-        """Compile the certificate's SX function and use it if it reproduces the interpreter bit for bit.
+    def _new_plan(self, sizes: tuple[tuple[int, int], ...]) -> DaqpHierarchy:
+        """DAQP's arrays for these level sizes, with the tasks' rotation as one SX function bound to them."""
+        plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
+        plan.attach_rotation()
+        return plan
 
-        Compared on the template's tasks at a point away from the origin (every output: ratios, pivot margins,
-        bounds, residuals, bases, projected gradients); the interpreter stays the definition.
+    def _build_machine_code(self) -> None:
+        """Compile the SX functions (rotation, certificate) and use each only if it reproduces the interpreter.
+
+        Compared bit for bit on the template's tasks (the certificate at a point away from the origin; every
+        output: ratios, pivot margins, bounds, residuals, bases, projected gradients; the rotated rows and
+        sides); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
+        finite sides) is interpreted.
         """
-        sx = self._sx
-        if sx is None:
-            self._jit_reason = "nothing to compile (no SX certificate: soft rows, level joint boxes or solver)"
+        data = self._data()
+        As, bs = [d.A for d in data], [d.b for d in data]
+        x, h = np.linspace(-0.5, 0.7, self._n), self._values["h"]
+        parts = [(obj, args) for obj, args in ((self._plan.rot if self._plan is not None else None, (As, bs)),
+                                               (self._sx, (x, As, bs, h))) if obj is not None]
+        if not parts:
+            self._jit_reason = "nothing to compile (the cascade answers every step)"
             return
-        fn, why = compiled(sx.function)
-        if fn is None:
+        done: list[Any] = []
+        for obj, args in parts:
+            fn, why = compiled(obj.function)
+            if fn is not None:
+                want = obj.evaluate(*args)
+                obj.bind(fn)
+                if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(obj.evaluate(*args), want)):
+                    done.append(obj)
+                    continue
+                why = f"the machine code of {obj.function.name()} did not reproduce the interpreter"
+            for o in (*done, obj):  # all or nothing: the interpreter answers
+                o.bind(o.function)
             self._jit_reason = why
             return
-        n = self._n
-        As = [self._values[f"J{k}"] if Lt is None else Lt @ self._values[f"J{k}"] for k, Lt in enumerate(self._Lt)]
-        bs = [self._values[f"target{k}"] if Lt is None else Lt @ self._values[f"target{k}"]
-              for k, Lt in enumerate(self._Lt)]
-        x, h = np.linspace(-0.5, 0.7, n), self._values["h"]
-        want = sx.evaluate(x, As, bs, h)
-        sx.bind(fn)
-        got = sx.evaluate(x, As, bs, h)
-        if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want)):
-            self._compiled, self._jit_reason = True, ""
-            return
-        sx.bind(sx.function)
-        self._jit_reason = "the machine code did not reproduce the interpreted certificate bit for bit"
+        self._compiled, self._jit_reason = True, ""
 
     @staticmethod
     def _limit_vectors(limits: JointLimits | None, n: int) -> tuple[F64, ...] | None:
@@ -212,7 +224,7 @@ class HierarchicalLoop:
                 data = self._data()
                 sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
                 if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its finite sides
-                    self._plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
+                    self._plan = self._new_plan(sizes)
                 sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
                 if sol is not None:
@@ -235,7 +247,8 @@ class HierarchicalLoop:
         cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
                 if self._sx is not None else "numpy")
         return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
-                "certificate": cert,
+                "certificate": cert, "rotation": f"tasks of 2-3 rows by one CasADi SX function ({kind}), "
+                                                  "more rows in Python" if self._plan is not None else "none",
                 "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
