@@ -498,28 +498,31 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
     ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
     if ok is None:
         return None
-    if boxed:
-        idx = np.concatenate([np.flatnonzero(at_hi), np.flatnonzero(at_lo)])
-        sign = np.concatenate([np.ones(int(at_hi.sum())), -np.ones(int(at_lo.sum()))])
+    if boxed:  # the joints at a limit and the signs of their outward normals (+1 upper, -1 lower)
+        act = at_hi | at_lo
+        idx = np.flatnonzero(act)
+        sign = np.where(at_hi[idx], 1.0, -1.0)
     else:
         idx, sign = np.zeros(0, dtype=np.intp), np.zeros(0)
     fr = [*sx.freedom, sx.final_freedom]
     freedom = list(fr)
     pinned = np.zeros(idx.size, dtype=bool)
+    any_pinned = False
+    ratios, bounds = sx.ratios.tolist(), sx.bounds.tolist()  # Python floats: cheaper to compare in this loop
     for j, k in enumerate(sx.free_levels):
         unit = k == 0 and fr[0] == x.size  # Z_0 = I (the SX chain starts from the identity): C's columns are +-e_i
-        if idx.size and pinned.any():  # the report: directions pinned by a positive multiplier above
+        if any_pinned:  # the report: directions pinned by a positive multiplier above
             P = sx.Zt[j][:, idx[pinned]]
             if P.shape[1] == 1 or P.shape[0] == 1:
                 freedom[k] = fr[k] - int(_norm(P) > rcond)
             else:
                 freedom[k] = fr[k] - _rrqr(P, max(1.0, _norm(P)), rcond)[0]
-        if sx.ratios[k] <= 1.0:
+        if ratios[k] <= 1.0:
             continue  # mu = 0 is a multiplier
         label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
         if not idx.size:
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
-                                          f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
+                                          f"{ratios[k]:.1e} x the bound)", (), (), 0)
         gz = sx.gz[j]
         if unit:  # separable: mu_i = max(0, -s_i g_i) on the joints at a limit (distinct unit columns)
             mu = np.maximum(-sign * gz[idx], 0.0)
@@ -529,12 +532,13 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
         else:
             C = sx.Zt[j][:, idx] * sign
             got = _row_nnls(gz, C) if C.shape[0] == 1 else (
-                _small_nnls(gz, C, float(sx.bounds[j])) if idx.size <= 3 else None)
+                _small_nnls(gz, C, bounds[j]) if idx.size <= 3 else None)
             res, mu = got if got is not None else _nnls_residual(gz, C)
-        if res > sx.bounds[j]:
+        if res > bounds[j]:
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
-                                          f"{sx.bounds[j]:.1e})", (), (), 0)
+                                          f"{bounds[j]:.1e})", (), (), 0)
         pinned |= mu > math.sqrt(tol) * max(1.0, float(mu.max()))
+        any_pinned = bool(pinned.any())
     return HierCertificate(True, "", tuple(freedom[:-1]), tuple(sx.ranks), freedom[-1])
 
 
@@ -549,8 +553,11 @@ def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi:
     W = plan.W
     outcomes = []
     for lev, nz in zip(levels, cert.freedom):
-        err = None if lev.J is None or lev.y is None else lev.J @ x - lev.y
         r = lev.A @ x - lev.b
+        if lev.J is None or lev.y is None:
+            err = None
+        else:  # an unweighted task is its whitened one (the same arrays): its error is r
+            err = r if lev.J is lev.A and lev.y is lev.b else lev.J @ x - lev.y
         obj = float(r @ r)
         w = None
         if lev.G.shape[0]:

@@ -83,8 +83,14 @@ class HierarchicalLoop:
                          [self._values[f"target{k}"] for k in range(len(levels))])
             self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
                                      self._r, bound)
+        # without task weights and level joint boxes the levels' data are the value arrays themselves (updated in
+        # place by step): built once
+        self._static: list[LevelData] | None = None
         if solver == "daqp":
-            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in self._data()))
+            data = self._data()
+            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            if all(Lt is None for Lt in self._Lt) and all(lev.limits is None for lev in levels):
+                self._static = data
         self._compiled = False
         self._jit_reason = "not asked (jit=False)"
         if jit:
@@ -221,10 +227,11 @@ class HierarchicalLoop:
         if self._solver == "daqp":
             lo, hi = self._hard_box()
             if not np.any(lo > hi):
-                data = self._data()
-                sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
-                if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its finite sides
-                    self._plan = self._new_plan(sizes)
+                data = self._static if self._static is not None else self._data()
+                if self._static is None:
+                    sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
+                    if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its sides
+                        self._plan = self._new_plan(sizes)
                 sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
                 if sol is not None:
