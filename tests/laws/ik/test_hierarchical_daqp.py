@@ -430,3 +430,14 @@ def test_row_nnls_equals_scipy_nnls(rng):
         mu_ref, res_ref = nnls(C, -g)
         assert mu.min() >= 0.0 and abs(res - abs(g[0] + float(C[0] @ mu))) <= 1e-15
         assert abs(res - res_ref) <= 1e-12 * max(1.0, abs(g[0]))
+
+
+def test_rank_without_q_equals_the_svd_rank(rng):
+    """The freedom report's rank (pivoted QR, no Q formed) against numpy's SVD rank on products of known rank."""
+    from qpcontrol.laws.ik._hier_daqp import _rank
+
+    for _ in range(200):
+        f, q = (int(v) for v in rng.integers(1, 8, size=2))
+        r = int(rng.integers(0, min(f, q) + 1))
+        B = rng.standard_normal((f, r)) @ rng.standard_normal((r, q))
+        assert _rank(B, max(1.0, float(np.linalg.norm(B))), 1e-10) == np.linalg.matrix_rank(B) == r

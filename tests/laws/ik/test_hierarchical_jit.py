@@ -14,6 +14,7 @@ import pytest
 
 from qpcontrol._cc import compiler
 from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+from qpcontrol.laws.ik._hier_daqp import DaqpHierarchy
 from qpcontrol.laws.ik.hierarchical import solve_hierarchical
 from qpcontrol.laws.ik.hierarchical_loop import hierarchical_loop
 from qpcontrol.loop.jit import compiled
@@ -56,6 +57,17 @@ def test_the_compiled_certificate_equals_the_interpreted_one_and_the_loop_its_ca
         bs = [rng.standard_normal(d) for d in (3, 3, 7)]
         got, want = twin.evaluate(x, As, bs, h), ref.evaluate(x, As, bs, h)
         assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want))
+    # the rotation's twin, on DAQP's arrays of two plans
+    plans = [DaqpHierarchy(7, [(3, 0), (3, 0), (7, 0)], True, np.eye(7), np.eye(7)) for _ in range(2)]
+    rots = [p.attach_rotation() for p in plans]
+    fn, why = compiled(rots[0].function)
+    assert fn is not None, why
+    rots[0].bind(fn)
+    for _ in range(20):
+        Bs = [rng.standard_normal((d, 7)) * rng.uniform(0.1, 3.0, size=(d, 1)) for d in (3, 3, 7)]
+        bs = [rng.standard_normal(d) for d in (3, 3, 7)]
+        got, want = rots[0].evaluate(Bs, bs), rots[1].evaluate(Bs, bs)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))
     # the compiled loop on the closed loop: the cascade's answers, the fast route
     loop = hierarchical_loop(levels, "daqp", limits=case.limits, q=q, jit=True)
     assert loop.info["compiled"]

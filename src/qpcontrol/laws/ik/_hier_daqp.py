@@ -267,6 +267,18 @@ def _rrqr(B: F64, scale: float, rcond: float) -> tuple[int, F64, F64, NDArray[np
     return rank, Q, qr, piv - 1
 
 
+def _rank(B: F64, scale: float, rcond: float) -> int:
+    """The rank of ``B`` as :func:`_rrqr` counts it (column-pivoted QR), without forming ``Q``."""
+    qr = _dgeqp3(B)[0]
+    t = rcond * scale
+    rank = 0
+    for i in range(min(B.shape)):
+        if abs(qr[i, i]) <= t:
+            break
+        rank += 1
+    return rank
+
+
 def _split(M: F64, scale: float, rcond: float) -> tuple[int, F64]:
     """Rank of ``M`` and an orthonormal basis of its null space (relative tolerance on ``scale``)."""
     rank, Q, _, _ = _rrqr(M.T, scale, rcond)
@@ -516,7 +528,7 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
             if P.shape[1] == 1 or P.shape[0] == 1:
                 freedom[k] = fr[k] - int(_norm(P) > rcond)
             else:
-                freedom[k] = fr[k] - _rrqr(P, max(1.0, _norm(P)), rcond)[0]
+                freedom[k] = fr[k] - _rank(P, max(1.0, _norm(P)), rcond)
         if ratios[k] <= 1.0:
             continue  # mu = 0 is a multiplier
         label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
