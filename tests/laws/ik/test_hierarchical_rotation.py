@@ -37,6 +37,7 @@ def test_rotated_rows_have_equal_norms_and_the_same_least_squares(rng, weighted)
             assert np.array_equal(Qb, lo)
             if k == 3:
                 assert np.array_equal(QB, B) and np.array_equal(Qb, b)  # copied only
+                assert rot.unequal[0] > 0.0  # and flagged for equal_norm_rows (random row norms differ)
                 continue
             M, QM = np.column_stack([B, b]), np.column_stack([QB, Qb])
             scale = float(np.max(np.abs(M.T @ M)))
@@ -72,3 +73,21 @@ def test_daqp_on_the_sx_rotation_answers_as_on_the_python_one(rng):
             certified += 1
             assert np.max(np.abs(x1 - x2)) <= 10 * HIGH.atol
     assert certified >= 15
+
+
+def test_equal_rows_of_a_long_task_are_not_flagged_and_solve_rotates_the_others(rng):
+    """Five orthonormal rows (a posture-like task): not flagged; five unequal rows: DaqpHierarchy.solve hands
+    them to equal_norm_rows (equal norms in DAQP's A afterwards)."""
+    n = 6
+    plan = DaqpHierarchy(n, [(5, 0)], False, np.eye(n), np.eye(n))
+    rot = plan.attach_rotation()
+    E = np.eye(n)[:5]
+    rot.run([E], [np.ones(5)])
+    assert rot.unequal[0] <= 0.0
+    from qpcontrol.laws.ik._hier_daqp import LevelData
+
+    B = rng.standard_normal((5, n)) * np.arange(1.0, 6.0)[:, None]
+    plan.solve([LevelData(B, rng.standard_normal(5), np.zeros((0, n)), np.zeros(0), "L")], np.full(n, -np.inf),
+               np.full(n, np.inf), np.zeros(n), {})
+    norms = np.sum(plan.A * plan.A, axis=1)
+    assert rot.unequal[0] > 0.0 and np.max(norms) - np.min(norms) <= ROUND * np.max(norms)

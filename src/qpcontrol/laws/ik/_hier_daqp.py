@@ -202,8 +202,9 @@ class DaqpHierarchy:
         rot = self.rot if rotate else None
         if rot is not None:  # tasks of two or three rows rotated in one SX call, straight into A, bu, bl
             rot.run([lev.A for lev in levels], [lev.b for lev in levels])
+        redo = () if rot is None else [k for j, k in enumerate(rot.python) if rot.unequal[j] > 0.0]
         for k, (lev, (r0, r1, r2)) in enumerate(zip(levels, self.slices)):
-            if r1 > r0 and (rot is None or k in rot.python):
+            if r1 > r0 and (rot is None or k in redo):
                 B, c = equal_norm_rows(lev.A, lev.b, self.winv) if rotate else (lev.A, lev.b)
                 A[r0:r1] = B
                 bu[ms + r0:ms + r1] = c

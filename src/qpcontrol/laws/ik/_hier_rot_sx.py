@@ -16,7 +16,8 @@ A rotation in the plane :math:`(i, j)` reaches any value of :math:`S_{ii}` betwe
 :math:`2 \times 2` block, which contain :math:`S_{ii}` and :math:`S_{jj}`, so every step exists.  The angle is
 the root :math:`t = \tan\theta` of :math:`(S_{jj} - \tau)t^2 - 2S_{ij}t + (S_{ii} - \tau) = 0` taken in the
 cancellation-free form :math:`t = \gamma / q`.  Levels of one row are copied; levels of four rows or more are
-copied too and left to :func:`equal_norm_rows` (:attr:`SxRotation.python`).  The function writes straight into
+copied too and left to :func:`equal_norm_rows` (:attr:`SxRotation.python`) where their rows' norms differ
+(:attr:`SxRotation.unequal`: the same test, evaluated in the function).  The function writes straight into
 DAQP's arrays (bound once); nothing is compiled unless the loop is built with ``jit=True``.
 """
 
@@ -68,7 +69,7 @@ class SxRotation:
         #: levels of four rows or more: copied here, rotated by ``equal_norm_rows`` afterwards
         self.python = [k for k, d in enumerate(sizes) if d > 3]
         Wi = None if Winv is None else ca.DM(np.asarray(Winv, dtype=np.float64))
-        ins, outs, self.B, self.b, dst = [], [], [], [], []
+        ins, outs, self.B, self.b, dst, spread = [], [], [], [], [], []
         for k, d in enumerate(sizes):
             if d == 0:
                 continue
@@ -84,13 +85,23 @@ class SxRotation:
                     S, Q = _plane(S, Q, 0, 2, (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0)
                     S, Q = _plane(S, Q, 1, 2, 0.5 * (S[1, 1] + S[2, 2]))
                 Bt, b = Bt @ Q.T, Q @ b
+            elif d > 3:  # equal_norm_rows's own test of equal norms, evaluated here: > 0 where it must rotate
+                B = Bt.T
+                D = [B[i, :] @ B[i, :].T if Wi is None else B[i, :] @ Wi @ B[i, :].T for i in range(d)]
+                hi_, lo_ = D[0], D[0]
+                for v in D[1:]:
+                    hi_, lo_ = ca.fmax(hi_, v), ca.fmin(lo_, v)
+                spread.append(hi_ - lo_ - 1e-15 * sum(D) / d)
             outs += [Bt, b, b]
             self.B.append(np.zeros((d, n)))
             self.b.append(np.zeros(d))
             dst += list(targets[k])
+        #: per level of :attr:`python`: > 0 where its rows' norms differ (``equal_norm_rows`` must rotate it)
+        self.unequal = np.zeros(max(1, len(spread)))
+        outs.append(ca.vertcat(*spread) if spread else ca.SX.zeros(1))
         self._fn = ca.Function("hier_rotation", ins, [ca.densify(o) for o in outs])
         self._args = [a for pair in zip(self.B, self.b) for a in pair]
-        self._outs = dst
+        self._outs = [*dst, self.unequal]
         self._levels = [k for k, d in enumerate(sizes) if d]
         self.bind(self._fn)
 
