@@ -335,7 +335,21 @@ def _small_nnls(gz: F64, C: F64, bound: float) -> tuple[float, F64] | None:
     G = (C.T @ C).tolist()
     r = (C.T @ gz).tolist()
     best: tuple[float, list[float]] | None = None
-    for mask in range(1, 1 << p):
+    if p <= 2:  # the same enumeration written out (the common case: one or two joints at a limit)
+        cands = []
+        for i in range(p):  # one column: mu_i = -r_i / G_ii where that is >= 0
+            if G[i][i] > 0.0 and -r[i] >= 0.0:
+                m = -r[i] / G[i][i]
+                cands.append((-r[i] * m, [m if j == i else 0.0 for j in range(p)]))
+        if p == 2:
+            det = G[0][0] * G[1][1] - G[0][1] * G[1][0]
+            if det > 1e-12 * G[0][0] * G[1][1]:
+                m0 = (-r[0] * G[1][1] + G[0][1] * r[1]) / det
+                m1 = (-G[0][0] * r[1] + G[1][0] * r[0]) / det
+                if m0 >= 0.0 and m1 >= 0.0:
+                    cands.append((-r[0] * m0 - r[1] * m1, [m0, m1]))
+        best = max(cands, key=lambda v: v[0]) if cands else None
+    for mask in range(1, 1 << p) if p > 2 else ():
         S = [i for i in range(p) if mask >> i & 1]
         a = [[G[i][j] for j in S] for i in S]
         c = [-r[i] for i in S]
@@ -532,8 +546,8 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
                 freedom[k] = fr[k] - _rank(P, max(1.0, _norm(P)), rcond)
         if ratios[k] <= 1.0:
             continue  # mu = 0 is a multiplier
-        label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
         if not idx.size:
+            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
                                           f"{ratios[k]:.1e} x the bound)", (), (), 0)
         gz = sx.gz[j]
@@ -548,6 +562,7 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
                 _small_nnls(gz, C, bounds[j]) if idx.size <= 3 else None)
             res, mu = got if got is not None else _nnls_residual(gz, C)
         if res > bounds[j]:
+            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
                                           f"{bounds[j]:.1e})", (), (), 0)
         pinned |= mu > math.sqrt(tol) * max(1.0, float(mu.max()))
