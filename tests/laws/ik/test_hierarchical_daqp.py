@@ -392,7 +392,7 @@ def test_small_nnls_equals_scipy_nnls(rng):
     scipy's Lawson-Hanson NNLS: the same residual, multipliers >= 0; refused (None) only above the bound."""
     from scipy.optimize import nnls
 
-    from qpcontrol.laws.ik._hier_daqp import _small_nnls
+    from qpcontrol.laws.ik._hier_nnls import _small_nnls
 
     answered = 0
     for _ in range(300):
@@ -418,7 +418,7 @@ def test_row_nnls_equals_scipy_nnls(rng):
     """The one-row NNLS (a level with one free direction) against scipy's NNLS, signs mixed and not."""
     from scipy.optimize import nnls
 
-    from qpcontrol.laws.ik._hier_daqp import _row_nnls
+    from qpcontrol.laws.ik._hier_nnls import _row_nnls
 
     for _ in range(200):
         p = int(rng.integers(1, 8))
@@ -434,7 +434,7 @@ def test_row_nnls_equals_scipy_nnls(rng):
 
 def test_rank_without_q_equals_the_svd_rank(rng):
     """The freedom report's rank (pivoted QR, no Q formed) against numpy's SVD rank on products of known rank."""
-    from qpcontrol.laws.ik._hier_daqp import _rank
+    from qpcontrol.laws.ik._hier_nnls import _rank
 
     for _ in range(200):
         f, q = (int(v) for v in rng.integers(1, 8, size=2))

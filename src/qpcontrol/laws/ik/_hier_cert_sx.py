@@ -24,7 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..._casadi_buffer import buffered
+from ._hier_sxfn import BoundSx
 
 __all__ = ["SxCertificate"]
 
@@ -51,7 +51,7 @@ def _householder(B: Any, r: int) -> tuple[Any, list[Any]]:
     return Q, piv
 
 
-class SxCertificate:
+class SxCertificate(BoundSx):
     """The certificate for tasks of row counts ``sizes`` on ``n`` joints, metric ``W``, built once.
 
     ``run(x, As, bs, h)`` returns ``None`` where the nominal structure does not hold (a pivot too small),
@@ -130,20 +130,6 @@ class SxCertificate:
         self._outs = [self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]
         self.bind(self._fn)
 
-    @property
-    def function(self) -> Any:
-        """The interpreted CasADi SX function (the definition; a compiled twin must reproduce it)."""
-        return self._fn
-
-    def bind(self, fn: Any) -> None:
-        """Evaluate with ``fn``: the interpreted :attr:`function` or its compiled twin (same signature)."""
-        self._bound_fn = fn  # the buffer reads this function's memory: keep it alive
-        self._buf, self._run = buffered(fn, self._args, self._outs)
-
-    def evaluate(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> list[F64]:
-        """Copies of every output at these inputs (the comparison of a compiled twin with the interpreter)."""
-        self.run(x, As, bs, h)
-        return [a.copy() for a in self._outs]
 
     def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> bool | None:
         """Evaluate: ``None`` if a pivot is too small, else whether every projected gradient is within its bound.

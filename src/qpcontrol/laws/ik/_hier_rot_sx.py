@@ -28,7 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..._casadi_buffer import buffered
+from ._hier_sxfn import BoundSx
 
 __all__ = ["SxRotation"]
 
@@ -53,11 +53,11 @@ def _plane(S: Any, Q: Any, i: int, j: int, tau: Any) -> tuple[Any, Any]:
     return G @ S @ G.T, G @ Q
 
 
-class SxRotation:
-    """The rotation of every task of ``sizes`` rows on ``n`` joints (metric ``W``: ``Winv`` its inverse, ``None``
-    for the identity), written into DAQP's arrays of a :class:`~qpcontrol.laws.ik._hier_daqp.DaqpHierarchy`.
+class SxRotation(BoundSx):
+    """The rotation of every task of ``sizes`` rows on ``n`` joints, written into DAQP's arrays.
 
-    ``targets``: for each level, the row-major ``(d, n)`` view of DAQP's ``A`` and the two ``(d,)`` views of its
+    The metric ``W`` enters as ``Winv``, its inverse (``None`` for the identity); the arrays are those of a
+    :class:`~qpcontrol.laws.ik._hier_daqp.DaqpHierarchy`.  ``targets``: for each level, the row-major ``(d, n)`` view of DAQP's ``A`` and the two ``(d,)`` views of its
     upper and lower sides the level's rows go to (C-contiguous, alive as long as this object).
     """
 
@@ -105,24 +105,9 @@ class SxRotation:
         self._levels = [k for k, d in enumerate(sizes) if d]
         self.bind(self._fn)
 
-    @property
-    def function(self) -> Any:
-        """The interpreted CasADi SX function (the definition; a compiled twin must reproduce it)."""
-        return self._fn
-
-    def bind(self, fn: Any) -> None:
-        """Evaluate with ``fn``: the interpreted :attr:`function` or its compiled twin (same signature)."""
-        self._bound_fn = fn  # the buffer reads this function's memory: keep it alive
-        self._buf, self._run = buffered(fn, self._args, self._outs)
-
     def run(self, Bs: Sequence[F64], bs: Sequence[F64]) -> None:
         """Rotate the tasks ``Bs[k]``, ``bs[k]`` (every level, in order) into DAQP's arrays."""
         for j, k in enumerate(self._levels):
             np.copyto(self.B[j], Bs[k])
             np.copyto(self.b[j], bs[k])
         self._run()
-
-    def evaluate(self, Bs: Sequence[F64], bs: Sequence[F64]) -> list[F64]:
-        """Copies of every output at these inputs (the comparison of a compiled twin with the interpreter)."""
-        self.run(Bs, bs)
-        return [a.copy() for a in self._outs]
