@@ -91,3 +91,32 @@ def test_equal_rows_of_a_long_task_are_not_flagged_and_solve_rotates_the_others(
                np.full(n, np.inf), np.zeros(n), {})
     norms = np.sum(plan.A * plan.A, axis=1)
     assert rot.unequal[0] > 0.0 and np.max(norms) - np.min(norms) <= ROUND * np.max(norms)
+
+
+def test_loop_with_a_soft_joint_box_level_equals_the_cascade():
+    """A level of its own for the joint box (soft rows that move with q, the levels' data rebuilt every step) above
+    the three Panda tasks: the loop (SX rotation of the task levels) equals the cascade on 40 closed-loop steps."""
+    from qpcontrol.laws.ik.hierarchical import HierarchyLevel, solve_hierarchical
+    from qpcontrol.laws.ik.hierarchical_loop import hierarchical_loop
+    from qpcontrol.tolerances import HIGH
+
+    from ...panda_bench_case import DT, PandaBenchCase
+
+    case = PandaBenchCase()
+    q = case.q0.copy()
+
+    def levels_at(q):
+        J, ys = case.tasks(q)
+        return J, ys, [HierarchyLevel(limits=case.limits, name="limits"), HierarchyLevel(J=J[:3], target=ys[0]),
+                       HierarchyLevel(J=J[3:], target=ys[1]), HierarchyLevel(J=np.eye(7), target=ys[2])]
+
+    _, _, levels = levels_at(q)
+    loop = hierarchical_loop(levels, "daqp", q=q)
+    assert loop._static is None and loop._plan.rot is not None
+    for _ in range(40):
+        J, ys, levels = levels_at(q)
+        res = loop.step(J1=J[:3], J2=J[3:], target1=ys[0], target2=ys[1], target3=ys[2], q=q)
+        ref = solve_hierarchical(levels, "daqp", q=q, cascade=True)
+        assert np.max(np.abs(res.dq - ref.dq)) <= 10 * (HIGH.atol + HIGH.rtol * max(1.0, float(np.max(np.abs(ref.dq)))))
+        q = q + DT * res.dq
+    assert loop.info["steps"] == 40

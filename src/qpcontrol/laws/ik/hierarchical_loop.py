@@ -102,10 +102,15 @@ class HierarchicalLoop:
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
 
-    def _new_plan(self, sizes: tuple[tuple[int, int], ...]) -> DaqpHierarchy:
-        """DAQP's arrays for these level sizes, with the tasks' rotation as one SX function bound to them."""
+    def _new_plan(self, sizes: tuple[tuple[int, int], ...], rotation: bool = True) -> DaqpHierarchy:
+        """DAQP's arrays for these level sizes; with ``rotation`` the tasks' rotation as one SX function.
+
+        The function is bound to the arrays and built at build time only: a plan rebuilt in a step (a level's
+        joint box changed its finite sides) rotates in Python rather than build a CasADi function in a step.
+        """
         plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
-        plan.attach_rotation()
+        if rotation:
+            plan.attach_rotation()
         return plan
 
     def _build_machine_code(self) -> None:
@@ -231,7 +236,7 @@ class HierarchicalLoop:
                 if self._static is None:
                     sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
                     if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its sides
-                        self._plan = self._new_plan(sizes)
+                        self._plan = self._new_plan(sizes, rotation=False)
                 sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
                 if sol is not None:
@@ -253,9 +258,14 @@ class HierarchicalLoop:
         kind = "compiled" if self._compiled else "interpreted"
         cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
                 if self._sx is not None else "numpy")
+        if self._plan is None:
+            rot = "none (the cascade)"
+        elif self._plan.rot is None:
+            rot = "Python (equal_norm_rows; the plan was rebuilt in a step)"
+        else:
+            rot = f"tasks of 2-3 rows by one CasADi SX function ({kind}), more rows in Python"
         return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
-                "certificate": cert, "rotation": f"tasks of 2-3 rows by one CasADi SX function ({kind}), "
-                                                  "more rows in Python" if self._plan is not None else "none",
+                "certificate": cert, "rotation": rot,
                 "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
