@@ -87,6 +87,10 @@ class HierarchicalLoop:
         # place by step): built once
         self._static: list[LevelData] | None = None
         if solver == "daqp":
+            # the certificate's NNLS (scipy.optimize, imported on its first use) is imported now, at build time:
+            # measured, the import is a 0.3 s stall in the first step with four or more joints at a limit
+            import scipy.optimize  # noqa: F401
+
             data = self._data()
             self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
             if all(Lt is None for Lt in self._Lt) and all(lev.limits is None for lev in levels):
