@@ -21,6 +21,7 @@ closed loop whose target switches every 250 steps (so the limits keep binding). 
 in this run.
 
     python benchmarks/bench_hierarchical.py [--steps 100] [--repeats 10] [--budget 3] [--latency 10000] [--no-pink]
+    python benchmarks/bench_hierarchical.py --breakdown 4000   # where a step's time goes, piece by piece
 """
 
 from __future__ import annotations
@@ -114,6 +115,93 @@ class Retargetable(TaskKinematics):
         self._qp[:] = targets.q_post
 
 
+def breakdown(steps: int) -> None:
+    """Where a ``loop.step`` spends its time: each piece wrapped by a timer (``--breakdown STEPS``).
+
+    Mean microseconds per step over ``steps`` steps of the closed loop (after 300 steps of warm-up), without
+    and with limits, interpreted and ``jit=True``.  The wrappers add their own cost and the means take the
+    machine's preemptions in: the table says where the time goes, the medians above how much a step takes.
+    """
+    import collections
+
+    import daqp
+
+    import qpcontrol.laws.ik._hier_daqp as hd
+    import qpcontrol.laws.ik.hierarchical_loop as hl
+    from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+    from qpcontrol.laws.ik._hier_rot_sx import SxRotation
+
+    clock = time.perf_counter
+    acc: dict[str, float] = collections.defaultdict(float)
+    saved = []
+
+    def wrap(owner: Any, name: str, key: str) -> None:
+        f = getattr(owner, name)
+        saved.append((owner, name, f))
+
+        def timed(*a: Any, **k: Any) -> Any:
+            t0 = clock()
+            out = f(*a, **k)
+            acc[key] += clock() - t0
+            return out
+
+        setattr(owner, name, timed)
+
+    wrap(daqp, "solve", "call")
+    wrap(hd, "_sx_verdict", "verdict")
+    wrap(SxCertificate, "run", "cert_sx")
+    wrap(SxRotation, "run", "rot_sx")
+    wrap(hd.DaqpHierarchy, "solve", "plan")
+    wrap(hl, "daqp_solution", "solution")
+    wrap(hd, "fast_step", "fast")
+    wrap(hl.HierarchicalLoop, "_set", "set")
+    wrap(hl.HierarchicalLoop, "_hard_box", "box")
+    robot, _, q0, T0, near, lim = panda_case(LIM_SCALE)
+    far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
+    tk = Retargetable(robot, near)
+    try:
+        for limited in (False, True):
+            for jit in (False, True):
+                L = lim if limited else None
+                q = np.array(robot.q_neutral)
+                tk.retarget(near)
+                tk(q)
+                loop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=q if limited else None, jit=jit)
+                for _ in range(300):  # warm-up (first calls), not counted
+                    tk(q)
+                    q = q + DT * loop.step(**values_at(tk, q if limited else None)).dq
+                q = np.array(robot.q_neutral)
+                acc.clear()
+                total = kin = 0.0
+                for k in range(steps):
+                    if k % 250 == 0:
+                        tk.retarget([near, far][(k // 250) % 2])
+                    t0 = clock()
+                    tk(q)
+                    t1 = clock()
+                    sol = loop.step(**values_at(tk, q if limited else None))
+                    total += clock() - t0
+                    kin += t1 - t0
+                    q = q + DT * sol.dq
+                a = dict(acc)
+                rows = [("kinematics (the bench's CasADi call)", kin), ("install the values", a["set"]),
+                        ("hard box from q", a["box"]), ("rotation: SX call", a.get("rot_sx", 0.0)),
+                        ("DAQP's other arrays", a["plan"] - a.get("rot_sx", 0.0) - a["call"]),
+                        ("daqp.solve (the C call)", a["call"]), ("certificate: SX call", a.get("cert_sx", 0.0)),
+                        ("certificate: Python (limits, multipliers)",
+                         a.get("verdict", 0.0) - a.get("cert_sx", 0.0)),
+                        ("attempt loop", a["fast"] - a["plan"] - a.get("verdict", 0.0)),
+                        ("outcomes and the Solution", a["solution"] - a["fast"]),
+                        ("dispatch", total - kin - a["solution"] - a["set"] - a["box"]), ("total", total)]
+                print(f"\n{'limits' if limited else 'no limits'}, jit={jit} (compiled: {loop.info['compiled']}), "
+                      f"mean us per step over {steps} steps; fallbacks {loop.info['fallbacks']}")
+                for name, v in rows:
+                    print(f"  {name:44s} {v / steps * 1e6:7.1f}")
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100)
@@ -121,7 +209,12 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=3.0, help="seconds of timing per method at most (>= 10 steps)")
     ap.add_argument("--latency", type=int, default=10000, help="consecutive loop.step calls for p50/p99/max")
     ap.add_argument("--no-pink", action="store_true")
+    ap.add_argument("--breakdown", type=int, default=0, metavar="STEPS",
+                    help="only the per-piece time of loop.step over STEPS closed-loop steps")
     args = ap.parse_args()
+    if args.breakdown:
+        breakdown(args.breakdown)
+        return
 
     robot, kin, q0, T0, near, lim = panda_case(LIM_SCALE)
     far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
