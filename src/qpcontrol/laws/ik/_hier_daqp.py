@@ -27,7 +27,8 @@ Two consequences decide how it can be used here:
   refuses it;
 * each level is solved only to :math:`O(\rho)` (the objective ``H, f`` is in
   every level's problem with weight :math:`\rho`): ``rho_soft`` is set to
-  :data:`RHO_SOFT`.
+  :data:`RHO_SOFT`, and where that answer is refused, once more to :data:`RHO_RETRY`
+  (:func:`fast_step`: measured, DAQP at 1e-8 sometimes stops short of a bound or keeps a wrong one).
 
 **The certificate** (:func:`certify`): given the returned :math:`x`, for each
 level :math:`k` (highest first, then the final :math:`\min\|x - h\|^2_W`) the
