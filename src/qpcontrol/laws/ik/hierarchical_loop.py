@@ -237,11 +237,12 @@ class HierarchicalLoop:
             lo, hi = self._hard_box()
             if not np.any(lo > hi):
                 data = self._static if self._static is not None else self._data()
-                if self._static is None:
+                plan = self._plan
+                if self._static is None or plan is None:
                     sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
-                    if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its sides
-                        self._plan = self._new_plan(sizes, rotation=False)
-                sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
+                    if plan is None or plan.sizes != sizes:  # a level's joint box changed its finite sides
+                        plan = self._plan = self._new_plan(sizes, rotation=False)
+                sol, reason = daqp_solution(plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
                 if sol is not None:
                     return sol
