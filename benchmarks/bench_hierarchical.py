@@ -6,7 +6,8 @@ period).  A step evaluates the kinematics and the task velocities in one CasADi 
 (``bench_ik.TaskKinematics``) and answers by
 
 * ``hierarchical_loop(..., solver="daqp").step(...)``: DAQP's hierarchical mode in one call, certified
-  level by level (the cascade where it is not; the table counts those steps);
+  level by level (the cascade where it is not; the table counts those steps), and the same loop built
+  with ``jit=True`` (the certificate's CasADi function as machine code, in the per-user cache);
 * ``solve_hierarchical(levels, "daqp")`` per call (the levels built every step), the same route;
 * ``solve_hierarchical(levels, "daqp", cascade=True)``: the cascade of level QPs (the reference, and
   the route of issue 19's "today");
@@ -20,6 +21,7 @@ closed loop whose target switches every 250 steps (so the limits keep binding). 
 in this run.
 
     python benchmarks/bench_hierarchical.py [--steps 100] [--repeats 10] [--budget 3] [--latency 10000] [--no-pink]
+    python benchmarks/bench_hierarchical.py --breakdown 4000   # where a step's time goes, piece by piece
 """
 
 from __future__ import annotations
@@ -54,12 +56,13 @@ def values_at(tk: TaskKinematics, q: np.ndarray | None) -> dict[str, np.ndarray]
 
 
 def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim: qc.JointLimits | None,
-                steps: int, switch: int) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
+                steps: int, switch: int, jit: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
     """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts, loop.info)``."""
     q = np.array(robot.q_neutral)
     tk.retarget(targets[0])
     tk(q)
-    loop = hierarchical_loop(levels_at(tk), "daqp", limits=lim, q=q if lim is not None else None)
+    loop = hierarchical_loop(levels_at(tk), "daqp", limits=lim, q=q if lim is not None else None, jit=jit)
     qs, times, paths = [], [], {}
     clock = time.perf_counter
     for k in range(steps):
@@ -112,6 +115,93 @@ class Retargetable(TaskKinematics):
         self._qp[:] = targets.q_post
 
 
+def breakdown(steps: int) -> None:
+    """Where a ``loop.step`` spends its time: each piece wrapped by a timer (``--breakdown STEPS``).
+
+    Mean microseconds per step over ``steps`` steps of the closed loop (after 300 steps of warm-up), without
+    and with limits, interpreted and ``jit=True``.  The wrappers add their own cost and the means take the
+    machine's preemptions in: the table says where the time goes, the medians above how much a step takes.
+    """
+    import collections
+
+    import daqp
+
+    import qpcontrol.laws.ik._hier_daqp as hd
+    import qpcontrol.laws.ik.hierarchical_loop as hl
+    from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+    from qpcontrol.laws.ik._hier_rot_sx import SxRotation
+
+    clock = time.perf_counter
+    acc: dict[str, float] = collections.defaultdict(float)
+    saved = []
+
+    def wrap(owner: Any, name: str, key: str) -> None:
+        f = getattr(owner, name)
+        saved.append((owner, name, f))
+
+        def timed(*a: Any, **k: Any) -> Any:
+            t0 = clock()
+            out = f(*a, **k)
+            acc[key] += clock() - t0
+            return out
+
+        setattr(owner, name, timed)
+
+    wrap(daqp, "solve", "call")
+    wrap(hd, "_sx_verdict", "verdict")
+    wrap(SxCertificate, "run", "cert_sx")
+    wrap(SxRotation, "run", "rot_sx")
+    wrap(hd.DaqpHierarchy, "solve", "plan")
+    wrap(hl, "daqp_solution", "solution")
+    wrap(hd, "fast_step", "fast")
+    wrap(hl.HierarchicalLoop, "_set", "set")
+    wrap(hl.HierarchicalLoop, "_hard_box", "box")
+    robot, _, q0, T0, near, lim = panda_case(LIM_SCALE)
+    far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
+    tk = Retargetable(robot, near)
+    try:
+        for limited in (False, True):
+            for jit in (False, True):
+                L = lim if limited else None
+                q = np.array(robot.q_neutral)
+                tk.retarget(near)
+                tk(q)
+                loop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=q if limited else None, jit=jit)
+                for _ in range(300):  # warm-up (first calls), not counted
+                    tk(q)
+                    q = q + DT * loop.step(**values_at(tk, q if limited else None)).dq
+                q = np.array(robot.q_neutral)
+                acc.clear()
+                total = kin = 0.0
+                for k in range(steps):
+                    if k % 250 == 0:
+                        tk.retarget([near, far][(k // 250) % 2])
+                    t0 = clock()
+                    tk(q)
+                    t1 = clock()
+                    sol = loop.step(**values_at(tk, q if limited else None))
+                    total += clock() - t0
+                    kin += t1 - t0
+                    q = q + DT * sol.dq
+                a = dict(acc)
+                rows = [("kinematics (the bench's CasADi call)", kin), ("install the values", a["set"]),
+                        ("hard box from q", a["box"]), ("rotation: SX call", a.get("rot_sx", 0.0)),
+                        ("DAQP's other arrays", a["plan"] - a.get("rot_sx", 0.0) - a["call"]),
+                        ("daqp.solve (the C call)", a["call"]), ("certificate: SX call", a.get("cert_sx", 0.0)),
+                        ("certificate: Python (limits, multipliers)",
+                         a.get("verdict", 0.0) - a.get("cert_sx", 0.0)),
+                        ("attempt loop", a["fast"] - a["plan"] - a.get("verdict", 0.0)),
+                        ("outcomes and the Solution", a["solution"] - a["fast"]),
+                        ("dispatch", total - kin - a["solution"] - a["set"] - a["box"]), ("total", total)]
+                print(f"\n{'limits' if limited else 'no limits'}, jit={jit} (compiled: {loop.info['compiled']}), "
+                      f"mean us per step over {steps} steps; fallbacks {loop.info['fallbacks']}")
+                for name, v in rows:
+                    print(f"  {name:44s} {v / steps * 1e6:7.1f}")
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100)
@@ -119,7 +209,12 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=3.0, help="seconds of timing per method at most (>= 10 steps)")
     ap.add_argument("--latency", type=int, default=10000, help="consecutive loop.step calls for p50/p99/max")
     ap.add_argument("--no-pink", action="store_true")
+    ap.add_argument("--breakdown", type=int, default=0, metavar="STEPS",
+                    help="only the per-piece time of loop.step over STEPS closed-loop steps")
     args = ap.parse_args()
+    if args.breakdown:
+        breakdown(args.breakdown)
+        return
 
     robot, kin, q0, T0, near, lim = panda_case(LIM_SCALE)
     far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
@@ -137,10 +232,16 @@ def main() -> None:
         tag = "limits" if limited else "no limits"
         tk(qs[0])
         loop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=qs[0] if limited else None)
+        jloop = hierarchical_loop(levels_at(tk), "daqp", limits=L, q=qs[0] if limited else None, jit=True)
+        if not jloop.info["compiled"]:
+            print(f"jit=True loop stays interpreted: {jloop.info['jit']}")
 
         def step(q: np.ndarray, loop: Any = loop, limited: bool = limited) -> Any:
             tk(q)
             return loop.step(**values_at(tk, q if limited else None))
+
+        def jstep(q: np.ndarray, step: Any = step, jloop: Any = jloop) -> Any:
+            return step(q, jloop)
 
         def per_call(q: np.ndarray, L: Any = L, limited: bool = limited, cascade: bool = False) -> Any:
             tk(q)
@@ -150,7 +251,8 @@ def main() -> None:
             return per_call(q, cascade=True)
 
         ref = [cascade(q).dq for q in qs]
-        for label, fn in ((f"loop.step daqp, {tag}", step), (f"solve_hierarchical daqp per call, {tag}", per_call)):
+        for label, fn in ((f"loop.step daqp, {tag}", step), (f"loop.step daqp jit=True, {tag}", jstep),
+                          (f"solve_hierarchical daqp per call, {tag}", per_call)):
             outs = [fn(q) for q in qs]
             err = max(float(np.max(np.abs(o.dq - r))) for o, r in zip(outs, ref))
             fast = sum(o.path == "hierarchical:daqp" for o in outs)
@@ -189,19 +291,21 @@ def main() -> None:
           "kinematics included)")
     print(f"{'loop':30s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s}  routes")
     lat = {}
-    for limited in (False, True):
-        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250)
+    for limited, jit in ((False, False), (True, False), (False, True), (True, True)):
+        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250, jit)
         p50, p99, mx = (float(np.percentile(times, 50)) * 1e6, float(np.percentile(times, 99)) * 1e6,
                         float(times.max()) * 1e6)
-        lat[limited] = p50
-        print(f"{'daqp, ' + ('limits' if limited else 'no limits'):30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
+        lat[limited, jit] = p50
+        name = "daqp, " + ("limits" if limited else "no limits") + (", jit" if jit else "")
+        print(f"{name:30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
         for why, count in sorted(info["fallbacks"].items(), key=lambda kv: -kv[1])[:3]:
             print(f"{'':30s} fallback x{count}: {why[:100]}")
         if info["last_fallback"]:
             print(f"{'':30s} last: {info['last_fallback'][:110]}")
 
     print("\nTargets (ratios and figures of this run; the machine may be shared):")
-    t_lim, t_free = t["loop.step daqp, limits"], t["loop.step daqp, no limits"]
+    t_lim = min(t["loop.step daqp, limits"], t["loop.step daqp jit=True, limits"])
+    t_free = min(t["loop.step daqp, no limits"], t["loop.step daqp jit=True, no limits"])
     print(f"  loop.step with limits {t_lim * 1e6:.0f} us (target <= 150 us): {'met' if t_lim <= 150e-6 else 'not met'}")
     print(f"  loop.step without limits {t_free * 1e6:.0f} us (target <= 100 us): "
           f"{'met' if t_free <= 100e-6 else 'not met'}")
@@ -209,8 +313,8 @@ def main() -> None:
         r = t_lim / t[PINK]
         print(f"  loop.step with limits / pink's weighted step = {r:.2f} (target <= 1): {'met' if r <= 1 else 'not met'}")
     casc = t["solve_hierarchical daqp cascade=True (reference), limits"]
-    print(f"  cascade / loop.step, limits = {casc / t_lim:.1f}x; latency p50 limits {lat[True]:.0f} us, "
-          f"no limits {lat[False]:.0f} us")
+    print(f"  cascade / loop.step, limits = {casc / t_lim:.1f}x; latency p50 limits {lat[True, False]:.0f} us "
+          f"(jit {lat[True, True]:.0f}), no limits {lat[False, False]:.0f} us (jit {lat[False, True]:.0f})")
 
 
 if __name__ == "__main__":

@@ -27,7 +27,8 @@ Two consequences decide how it can be used here:
   refuses it;
 * each level is solved only to :math:`O(\rho)` (the objective ``H, f`` is in
   every level's problem with weight :math:`\rho`): ``rho_soft`` is set to
-  :data:`RHO_SOFT`.
+  :data:`RHO_SOFT`, and where that answer is refused, once more to :data:`RHO_RETRY`
+  (:func:`fast_step`: measured, DAQP at 1e-8 sometimes stops short of a bound or keeps a wrong one).
 
 **The certificate** (:func:`certify`): given the returned :math:`x`, for each
 level :math:`k` (highest first, then the final :math:`\min\|x - h\|^2_W`) the
@@ -56,12 +57,12 @@ from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dgeqp3 as _dgeqp3, dorgqr as _dorgqr, dtrtrs as _dtrtrs
 
+from ._hier_nnls import _nnls_residual, _norm, _rank, _row_nnls, _rrqr, _small_nnls
 from ._hier_types import HierarchicalSolution, LevelOutcome
 
-__all__ = ["RHO_SOFT", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows", "daqp_hierarchy",
-           "certify", "fast_step", "daqp_solution"]
+__all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows",
+           "daqp_hierarchy", "certify", "fast_step", "daqp_solution"]
 
 F64 = NDArray[np.float64]
 
@@ -70,6 +71,11 @@ F64 = NDArray[np.float64]
 #: certify the same 101 with errors <= 6e-9; from 1e-10 down DAQP's singularity test starts refusing dependent
 #: soft rows (exit flag 3, a level unsolved): 99 at 1e-10, 34 at 1e-14
 RHO_SOFT = 1e-8
+#: the second try where DAQP's answer at RHO_SOFT is refused: on the Panda bench with limits DAQP at 1e-8 keeps a
+#: joint at its bound that the lexicographic optimum leaves (38 of 10 000 closed-loop steps, refused at the
+#: orientation level with dual residuals 0.1-0.6); the same problems at 1e-6 (and at 1e-10) are all certified
+#: (issue 19, hier; measured on those 38 and 200 certified ones, which stay certified at 1e-6)
+RHO_RETRY = 1e-6
 #: DAQP's exit flags that mean "solved" (2: some soft constraint violated, the normal case of a hierarchy)
 _DAQP_OK = (1, 2)
 
@@ -171,6 +177,18 @@ class DaqpHierarchy:
         self.ms = ms
         self._h = np.zeros(n)
         self._f = np.zeros(n)
+        #: the rotation of the tasks as one SX function writing into these arrays (:meth:`attach_rotation`)
+        self.rot: Any = None
+
+    def attach_rotation(self) -> Any:
+        """Build the tasks' rotation as one SX function bound to these arrays (for a loop); returns it."""
+        from ._hier_rot_sx import SxRotation
+
+        ms = self.ms
+        targets = [(self.A[r0:r1], self.bupper[ms + r0:ms + r1], self.blower[ms + r0:ms + r1])
+                   for r0, r1, _ in self.slices]
+        self.rot = SxRotation(self.n, [d for d, _ in self.sizes], self.winv, targets)
+        return self.rot
 
     def solve(self, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, settings: dict[str, Any],
               rotate: bool = True) -> tuple[F64, int, int]:
@@ -182,8 +200,12 @@ class DaqpHierarchy:
         import daqp
 
         n, ms, A, bu, bl = self.n, self.ms, self.A, self.bupper, self.blower
-        for lev, (r0, r1, r2) in zip(levels, self.slices):
-            if r1 > r0:
+        rot = self.rot if rotate else None
+        if rot is not None:  # tasks of two or three rows rotated in one SX call, straight into A, bu, bl
+            rot.run([lev.A for lev in levels], [lev.b for lev in levels])
+        redo = () if rot is None else [k for j, k in enumerate(rot.python) if rot.unequal[j] > 0.0]
+        for k, (lev, (r0, r1, r2)) in enumerate(zip(levels, self.slices)):
+            if r1 > r0 and (rot is None or k in redo):
                 B, c = equal_norm_rows(lev.A, lev.b, self.winv) if rotate else (lev.A, lev.b)
                 A[r0:r1] = B
                 bu[ms + r0:ms + r1] = c
@@ -220,61 +242,10 @@ def daqp_hierarchy(levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, Winv: 
     return plan.solve(levels, lo, hi, h, settings)
 
 
-def _rrqr(B: F64, scale: float, rcond: float) -> tuple[int, F64, F64, NDArray[np.int32]]:
-    r"""Rank-revealing QR of ``B`` (f, m): ``(rank, Q (f, f) orthogonal, R, pivots)``, :math:`B P = Q R`.
-
-    LAPACK's column-pivoted Householder QR (``dgeqp3``, then ``dorgqr`` for
-    the complete :math:`Q`), called directly: on these sizes numpy's
-    ``svd``/``qr`` spend most of their 20–70 µs outside LAPACK.  The rank
-    counts the :math:`|R_{ii}|` above ``rcond * scale`` (pivoting orders them
-    decreasingly); the first ``rank`` columns of :math:`Q` span the range.
-    """
-    f, m = B.shape
-    if m < f:  # zero columns: identity reflectors, pivoted last; dorgqr then gives the complete Q
-        work = np.zeros((f, f))
-        work[:, :m] = B
-    else:
-        work = B
-    qr, piv, tau, _, _ = _dgeqp3(work)
-    t = rcond * scale
-    rank = 0
-    if scale > 0:
-        for i in range(min(f, m)):
-            if abs(qr[i, i]) <= t:
-                break
-            rank += 1
-    Q = _dorgqr(qr[:, :f], tau[:f])[0]
-    return rank, Q, qr, piv - 1
-
-
 def _split(M: F64, scale: float, rcond: float) -> tuple[int, F64]:
     """Rank of ``M`` and an orthonormal basis of its null space (relative tolerance on ``scale``)."""
     rank, Q, _, _ = _rrqr(M.T, scale, rcond)
     return rank, Q[:, rank:]
-
-
-def _nnls_residual(gz: F64, C: F64) -> tuple[float, F64]:
-    r""":math:`\min_{\mu\ge0}\|g_z + C\mu\|` and its :math:`\mu` (a basic least squares first, NNLS if a sign is wrong)."""
-    m = C.shape[1]
-    if m == 0:
-        return _norm(gz), np.zeros(0)
-    rank, Q, R, piv = _rrqr(C, _norm(C), 1e-12)
-    c = Q.T @ gz
-    mu = np.zeros(m)
-    if rank:
-        mu[piv[:rank]] = _dtrtrs(R[:rank, :rank], -c[:rank])[0]
-    if mu.min() >= 0.0:
-        return _norm(c[rank:]), mu
-    from scipy.optimize import nnls
-
-    mu = nnls(C, -gz)[0]
-    return _norm(gz + C @ mu), mu
-
-
-def _norm(a: F64) -> float:
-    """Frobenius / Euclidean norm (one dot product: cheaper than ``numpy.linalg.norm`` on small arrays)."""
-    f = a if a.ndim == 1 else a.ravel()
-    return math.sqrt(f @ f)
 
 
 def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F64, tol: float,
@@ -369,18 +340,23 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
     """DAQP's hierarchy and its certificate: ``(x, certificate, iterations)``; a bad exit flag is a failed one.
 
     Without hard limits and inequality rows, first with the tasks as given (attained tasks need no rotation);
-    where that answer is not certified, once more with each task's rows rotated to equal norms
-    (:func:`equal_norm_rows`); with limits or inequality rows in the other order.  The second answer's
-    certificate is the verdict.  Deterministic: the route depends on the problem's structure and this step's
-    data only.  ``sx``: a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where
-    no row is active at the answer and its pivots check (else :func:`certify`).
+    where that answer is not certified, once more at ``rho_soft`` :data:`RHO_RETRY` (unless the caller set
+    ``rho_soft``), then with each task's rows rotated to equal norms (:func:`equal_norm_rows`); with limits or
+    inequality rows the rotated form first.  The last answer's certificate is the verdict.  Deterministic: the
+    route depends on the problem's structure and this step's data only.  ``sx``: a
+    :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes, used where no soft row is present,
+    no joint is fixed and its pivots check (else :func:`certify`).
     """
     iters = 0
     # with a hard box or inequality rows the tasks are often not attained (measured on the Panda bench: a third
     # of the steps), so the rotated form goes first there; without them the tasks as given first
     first = plan.boxed or any(lev.G.shape[0] for lev in levels)
-    for rotate in (first, not first):
-        x, flag, it = plan.solve(levels, lo, hi, h, settings, rotate)
+    attempts = [(first, settings)]
+    if "rho_soft" not in settings:  # the caller's own rho_soft is not second-guessed
+        attempts.append((first, {**settings, "rho_soft": RHO_RETRY}))
+    attempts.append((not first, settings))
+    for rotate, opts in attempts:
+        x, flag, it = plan.solve(levels, lo, hi, h, opts, rotate)
         iters += it
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
@@ -410,29 +386,48 @@ def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, 
     ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
     if ok is None:
         return None
-    if boxed:
-        idx = np.concatenate([np.flatnonzero(at_hi), np.flatnonzero(at_lo)])
-        sign = np.concatenate([np.ones(int(at_hi.sum())), -np.ones(int(at_lo.sum()))])
+    if boxed:  # the joints at a limit and the signs of their outward normals (+1 upper, -1 lower)
+        act = at_hi | at_lo
+        idx = np.flatnonzero(act)
+        sign = np.where(at_hi[idx], 1.0, -1.0)
     else:
         idx, sign = np.zeros(0, dtype=np.intp), np.zeros(0)
     fr = [*sx.freedom, sx.final_freedom]
     freedom = list(fr)
     pinned = np.zeros(idx.size, dtype=bool)
+    any_pinned = False
+    ratios, bounds = sx.ratios.tolist(), sx.bounds.tolist()  # Python floats: cheaper to compare in this loop
     for j, k in enumerate(sx.free_levels):
-        if idx.size and pinned.any():  # the report: directions pinned by a positive multiplier above
+        unit = k == 0 and fr[0] == x.size  # Z_0 = I (the SX chain starts from the identity): C's columns are +-e_i
+        if any_pinned:  # the report: directions pinned by a positive multiplier above
             P = sx.Zt[j][:, idx[pinned]]
-            freedom[k] = fr[k] - (int(_norm(P) > rcond) if P.shape[1] == 1 else _rrqr(P, max(1.0, _norm(P)), rcond)[0])
-        if sx.ratios[k] <= 1.0:
+            if P.shape[1] == 1 or P.shape[0] == 1:
+                freedom[k] = fr[k] - int(_norm(P) > rcond)
+            else:
+                freedom[k] = fr[k] - _rank(P, max(1.0, _norm(P)), rcond)
+        if ratios[k] <= 1.0:
             continue  # mu = 0 is a multiplier
-        label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
         if not idx.size:
+            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
-                                          f"{sx.ratios[k]:.1e} x the bound)", (), (), 0)
-        res, mu = _nnls_residual(sx.gz[j], sx.Zt[j][:, idx] * sign)
-        if res > sx.bounds[j]:
+                                          f"{ratios[k]:.1e} x the bound)", (), (), 0)
+        gz = sx.gz[j]
+        if unit:  # separable: mu_i = max(0, -s_i g_i) on the joints at a limit (distinct unit columns)
+            mu = np.maximum(-sign * gz[idx], 0.0)
+            r = gz.copy()
+            r[idx] += sign * mu
+            res = _norm(r)
+        else:
+            C = sx.Zt[j][:, idx] * sign
+            got = _row_nnls(gz, C) if C.shape[0] == 1 else (
+                _small_nnls(gz, C, bounds[j]) if idx.size <= 3 else None)
+            res, mu = got if got is not None else _nnls_residual(gz, C)
+        if res > bounds[j]:
+            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
             return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
-                                          f"{sx.bounds[j]:.1e})", (), (), 0)
+                                          f"{bounds[j]:.1e})", (), (), 0)
         pinned |= mu > math.sqrt(tol) * max(1.0, float(mu.max()))
+        any_pinned = bool(pinned.any())
     return HierCertificate(True, "", tuple(freedom[:-1]), tuple(sx.ranks), freedom[-1])
 
 
@@ -447,8 +442,11 @@ def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi:
     W = plan.W
     outcomes = []
     for lev, nz in zip(levels, cert.freedom):
-        err = None if lev.J is None or lev.y is None else lev.J @ x - lev.y
         r = lev.A @ x - lev.b
+        if lev.J is None or lev.y is None:
+            err = None
+        else:  # an unweighted task is its whitened one (the same arrays): its error is r
+            err = r if lev.J is lev.A and lev.y is lev.b else lev.J @ x - lev.y
         obj = float(r @ r)
         w = None
         if lev.G.shape[0]:

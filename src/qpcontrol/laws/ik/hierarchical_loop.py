@@ -10,9 +10,10 @@ others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical
 does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
 (:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
 own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
-is compiled, no counter changes the route: every step takes the same route unless its answer is
-not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so.  Mirrors the loop API
-of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``).  The problem is prioritised IK,
+is compiled unless ``jit=True`` asks for it at build time, no counter changes the route: every step
+takes the same route unless its answer is not certified, and then ``path`` and
+:attr:`HierarchicalLoop.info` say so.  Mirrors the loop API of the DSL (``QP.loop`` →
+``ControlLoop.step / info / close``).  The problem is prioritised IK,
 eqs. (93)–(94) of the seed notes, with inequalities at any level.
 """
 
@@ -26,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import DimensionError, InputError, UsageError
+from ...loop.jit import compiled
 from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
 from ._hier_levels import LevelCache
@@ -44,7 +46,7 @@ class HierarchicalLoop:
     """A strict-priority IK step built once (module docstring); create it with :func:`hierarchical_loop`."""
 
     def __init__(self, levels: Sequence[HierarchyLevel], solver: str, limits: JointLimits | None, q: Any, W: Any,
-                 h: Any, rcond: Any, options: dict[str, Any]):
+                 h: Any, rcond: Any, options: dict[str, Any], jit: bool = False):
         t0 = time.perf_counter()
         levels, n, qv, Wm, hv, _, _ = validate_levels(levels, limits, q, W, h)
         self._ineq0 = level_inequalities(levels, n, qv)  # joint counts checked
@@ -81,12 +83,71 @@ class HierarchicalLoop:
                          [self._values[f"target{k}"] for k in range(len(levels))])
             self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
                                      self._r, bound)
+        # without task weights and level joint boxes the levels' data are the value arrays themselves (updated in
+        # place by step): built once
+        self._static: list[LevelData] | None = None
+        if solver == "daqp":
+            # the certificate's NNLS (scipy.optimize, imported on its first use) is imported now, at build time:
+            # measured, the import is a 0.3 s stall in the first step with four or more joints at a limit
+            import scipy.optimize  # noqa: F401
+
+            data = self._data()
+            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            if all(Lt is None for Lt in self._Lt) and all(lev.limits is None for lev in levels):
+                self._static = data
+        self._compiled = False
+        self._jit_reason = "not asked (jit=False)"
+        if jit:
+            self._build_machine_code()
         self._steps = 0
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
+
+    def _new_plan(self, sizes: tuple[tuple[int, int], ...], rotation: bool = True) -> DaqpHierarchy:
+        """DAQP's arrays for these level sizes; with ``rotation`` the tasks' rotation as one SX function.
+
+        The function is bound to the arrays and built at build time only: a plan rebuilt in a step (a level's
+        joint box changed its finite sides) rotates in Python rather than build a CasADi function in a step.
+        """
+        plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
+        if rotation:
+            plan.attach_rotation()
+        return plan
+
+    def _build_machine_code(self) -> None:
+        """Compile the SX functions (rotation, certificate) and use each only if it reproduces the interpreter.
+
+        Compared bit for bit on the template's tasks (the certificate at a point away from the origin; every
+        output: ratios, pivot margins, bounds, residuals, bases, projected gradients; the rotated rows and
+        sides); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
+        finite sides) is interpreted.
+        """
+        data = self._data()
+        As, bs = [d.A for d in data], [d.b for d in data]
+        x, h = np.linspace(-0.5, 0.7, self._n), self._values["h"]
+        parts = [(obj, args) for obj, args in ((self._plan.rot if self._plan is not None else None, (As, bs)),
+                                               (self._sx, (x, As, bs, h))) if obj is not None]
+        if not parts:
+            self._jit_reason = "nothing to compile (the cascade answers every step)"
+            return
+        done: list[Any] = []
+        for obj, args in parts:
+            fn, why = compiled(obj.function)
+            if fn is not None:
+                want = obj.evaluate(*args)
+                obj.bind(fn)
+                if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(obj.evaluate(*args), want)):
+                    done.append(obj)
+                    continue
+                why = f"the machine code of {obj.function.name()} did not reproduce the interpreter"
+            for o in (*done, obj):  # all or nothing: the interpreter answers
+                o.bind(o.function)
+            self._jit_reason = why
+            return
+        self._compiled, self._jit_reason = True, ""
 
     @staticmethod
     def _limit_vectors(limits: JointLimits | None, n: int) -> tuple[F64, ...] | None:
@@ -175,11 +236,13 @@ class HierarchicalLoop:
         if self._solver == "daqp":
             lo, hi = self._hard_box()
             if not np.any(lo > hi):
-                data = self._data()
-                sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
-                if self._plan is None or self._plan.sizes != sizes:  # a level's joint box changed its finite sides
-                    self._plan = DaqpHierarchy(self._n, sizes, self._box is not None, self._W, self._Winv)
-                sol, reason = daqp_solution(self._plan, data, lo, hi, self._values["h"], self._settings, self._tol,
+                data = self._static if self._static is not None else self._data()
+                plan = self._plan
+                if self._static is None or plan is None:
+                    sizes = tuple((d.A.shape[0], d.G.shape[0]) for d in data)
+                    if plan is None or plan.sizes != sizes:  # a level's joint box changed its finite sides
+                        plan = self._plan = self._new_plan(sizes, rotation=False)
+                sol, reason = daqp_solution(plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
                 if sol is not None:
                     return sol
@@ -197,9 +260,17 @@ class HierarchicalLoop:
 
         ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
         """
-        cert = ("null-space chain by one CasADi SX function (interpreted), numpy where a task loses rank"
+        kind = "compiled" if self._compiled else "interpreted"
+        cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
                 if self._sx is not None else "numpy")
-        return {"engine": self._engine, "solver": self._solver, "compiled": False, "certificate": cert,
+        if self._plan is None:
+            rot = "none (the cascade)"
+        elif self._plan.rot is None:
+            rot = "Python (equal_norm_rows; the plan was rebuilt in a step)"
+        else:
+            rot = f"tasks of 2-3 rows by one CasADi SX function ({kind}), more rows in Python"
+        return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
+                "certificate": cert, "rotation": rot,
                 "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
@@ -225,6 +296,7 @@ def hierarchical_loop(
     W: ArrayLike | None = None,
     h: ArrayLike | None = None,
     rcond: float | None = None,
+    jit: bool = False,
     **options: Any,
 ) -> HierarchicalLoop:
     r"""Build the strict-priority IK step once (module docstring); then ``loop.step(J0=..., target0=..., q=...)``.
@@ -239,6 +311,12 @@ def hierarchical_loop(
         :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` takes (the cascade).
     limits, q, W, h, rcond, **options
         As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`; ``q`` and ``h`` may change per step.
+    jit : bool
+        Build the certificate's CasADi function as machine code now (:func:`qpcontrol.loop.jit.compiled`: the
+        system C compiler, once, into the checked per-user cache; a library already there is loaded after the
+        cache's owner and mode checks), used only if it reproduces the interpreter bit for bit.  Where no
+        machine code can be had (no compiler, ``QPCONTROL_JIT=0``, an unsafe cache: an
+        :class:`~qpcontrol._cache.UnsafeCacheWarning`) the loop stays interpreted and ``info["jit"]`` says why.
 
     Returns
     -------
@@ -253,5 +331,5 @@ def hierarchical_loop(
     -----
     The level problems of eqs. (93)–(94) of the seed notes, with inequalities at any level.
     """
-    return HierarchicalLoop(levels, solver, limits, q, W, h, rcond, options)
+    return HierarchicalLoop(levels, solver, limits, q, W, h, rcond, options, jit=bool(jit))
 
