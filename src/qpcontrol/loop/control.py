@@ -131,6 +131,11 @@ class ControlLoop:
             self._build_machine_code()
         self._build_time = time.perf_counter() - t0
         self._path = f"loop:{solver}:{'compiled' if self._compiled else 'interpreted'}"
+        self._evaluator = lowered.evaluator
+        self._fields = {"status": Status.OPTIMAL, "x": None, "objective": math.nan, "solver": solver,
+                        "solver_version": self._solver_version, "raw_status": None, "iterations": None,
+                        "setup_time": 0.0, "solve_time": 0.0, "message": "", "allow_nonoptimal": allow_nonoptimal,
+                        "session": None, "evaluator": None, "path": self._path}
         _LOG.debug("loop built: solver %s, engine %s, %s, n=%d m=%d, %.1f ms (%s)", solver, engine,
                    "compiled" if self._compiled else "interpreted", lowered.n, lowered.m, 1e3 * self._build_time,
                    self._jit_reason or "machine code in use")
@@ -209,21 +214,17 @@ class ControlLoop:
         return new
 
     def _solve(self, z: np.ndarray) -> Solution:
-        step = self._step
         self._steps += 1
-        got = step.run()
-        if isinstance(got, str):
-            return self._fallback(z, got)
-        x, lam, exitflag, iterations, solve_time = got
-        x.flags.writeable = False
-        values = step.verdict.tolist()
-        low = self._lowered
-        return Solution.deferred(
-            {"status": Status.OPTIMAL, "x": x, "objective": values[-2], "solver": self.solver,
-             "solver_version": self._solver_version, "raw_status": exitflag, "iterations": iterations,
-             "setup_time": 0.0, "solve_time": solve_time, "message": "", "allow_nonoptimal": self._allow_nonoptimal,
-             "session": None, "evaluator": low.evaluator(z), "path": self._path},
-            (_later, (low, lam, values, z)))
+        got = self._step.run()
+        if got.__class__ is str:
+            return self._fallback(z, got)  # type: ignore[arg-type]
+        x, lam, exitflag, iterations, solve_time = got  # type: ignore[misc]
+        x.setflags(write=False)
+        values = self._step.verdict.tolist()
+        fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
+        fields["x"], fields["objective"], fields["raw_status"] = x, values[-2], exitflag
+        fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
+        return Solution.deferred(fields, (_later, (self._lowered, lam, values, z)))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:
         """The general path's answer at ``z``, with the loop's reason for declining in its ``path``."""

@@ -33,6 +33,7 @@ caller takes the general path, which solves again and reports what happened.
 from __future__ import annotations
 
 import array
+import inspect
 import time
 from typing import Any
 
@@ -49,6 +50,8 @@ __all__ = ["DaqpStep"]
 
 #: the reasons of the numbers' flag (NaN: ``"not_finite"``)
 _REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides"}
+#: DAQP's exit flags of an optimum
+_OPTIMAL = frozenset(flag for flag, status in EXIT.items() if status == "optimal")
 
 
 class DaqpStep:
@@ -96,6 +99,7 @@ class DaqpStep:
             import daqp
 
             self._solve = daqp.solve
+            self._settings_args = _positional(daqp.solve, self.settings)
         elif engine == "casadi":
             self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
                                    {"error_on_fail": False, **self.settings})
@@ -118,6 +122,8 @@ class DaqpStep:
         self.sense = np.zeros(n + m, dtype=np.int32)
         self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
         self._outputs = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
+        if engine == "daqp":  # daqp.solve's arguments, the settings passed by position (keywords cost 1 us a call)
+            self._args = (self.H, self.f, self.A, self.bu, self.bl, self.sense, *self._settings_args)
         self._verdict_args = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._x, self._lam]
         self.bind(self.numbers_f, self.verdict_f)
 
@@ -174,21 +180,21 @@ class DaqpStep:
                 return "residual"
             return self._x.copy(), self._lam.copy(), None, None, t1 - t0
         self._numbers()
-        if self._flag_values[0] != 0.0:  # numbers the general path must name, or another equality pattern
-            return _REFUSED.get(self._flag_values[0], "not_finite")
+        flag = self._flag_values[0]
+        if flag != 0.0:  # numbers the general path must name, or another equality pattern
+            return _REFUSED.get(flag, "not_finite")
         t0 = time.perf_counter()
-        x, _, exitflag, info = self._solve(self.H, self.f, self.A, self.bu, self.bl, self.sense, **self.settings)
+        x, _, exitflag, info = self._solve(*self._args)
         t1 = time.perf_counter()
-        status = EXIT.get(int(exitflag), "failed")
-        if status != "optimal":
-            return status
+        if exitflag not in _OPTIMAL:
+            return EXIT.get(int(exitflag), "failed")
         lam = info["lam"]
         self._x[:] = x
         self._lam[:] = lam
         self._verdict()
         if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
             return "residual"
-        return x, lam, int(exitflag), int(info["iterations"]), t1 - t0
+        return x, lam, exitflag, info["iterations"], t1 - t0
 
     def evaluate(self) -> list[np.ndarray]:
         """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""
@@ -198,3 +204,19 @@ class DaqpStep:
             self._numbers()
             self._verdict()
         return [a.copy() for a in [self._x, self._lam, self.verdict] + self._outputs]
+
+
+def _positional(solve: Any, settings: dict[str, Any]) -> tuple[Any, ...]:
+    """``settings`` as ``solve``'s positional arguments after ``sense``: each named one, the defaults between.
+
+    The same call as ``solve(H, f, A, bu, bl, sense, **settings)``: the defaults are the signature's own
+    objects, and a name the signature does not have (refused by the general path's check first) is an error.
+    """
+    params = list(inspect.signature(solve).parameters.values())
+    names = [p.name for p in params]
+    start = names.index("sense") + 1
+    unknown = set(settings) - set(names[start:])
+    if unknown:
+        raise ValueError(f"daqp.solve has no setting {sorted(unknown)}")
+    last = max((names.index(k) for k in settings), default=start - 1)
+    return tuple(settings.get(p.name, p.default) for p in params[start:last + 1])
