@@ -367,10 +367,10 @@ class Solution:
     path: str = field(default="general", compare=False)
 
     @classmethod
-    def deferred(cls, fields: dict[str, Any], later: tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]) -> Solution:
+    def deferred(cls, fields: dict[str, Any], later: tuple[Any, ...]) -> Solution:
         """A solution whose attributes :data:`DEFERRED` are computed when one of them is first read.
 
-        ``fields`` (a new dict, which becomes the solution's) are the other attributes; ``later = (f, args)``
+        ``fields`` (a new dict, which becomes the solution's) are the other attributes; ``later = (f, *args)``
         gives the deferred ones as the dict ``f(*args)``.  A control loop (:mod:`qpcontrol.loop`) answers a
         step this way, without building the program record a loop does not read.
         """
@@ -384,7 +384,7 @@ class Solution:
         later = self.__dict__.get("_deferred") if name in DEFERRED else None
         if later is None:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        self.__dict__.update(later[0](*later[1]))
+        self.__dict__.update(later[0](*later[1:]))
         del self.__dict__["_deferred"]
         return self.__dict__[name]
 

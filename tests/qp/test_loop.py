@@ -303,6 +303,35 @@ def test_an_answer_is_a_snapshot_of_its_step(rng, solver):
     assert back[dq].shape == (7,)
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_kept_answer_holds_few_objects_for_the_garbage_collector(rng, solver):
+    """A host that keeps its answers: each adds a handful of GC-tracked objects, none of a solver wrapper.
+
+    Ground truth: the interpreter's own list of tracked objects (``gc.get_objects``) before and after
+    20 kept steps; before the loop copied DAQP's arrays each answer kept 16 (DAQP's Cython memoryviews
+    among them), and every 40-odd steps a collection walked them all.
+    """
+    import gc
+
+    arm = Arm(rng)
+    loop = arm.build().loop(solver)
+    loop.step(**arm.values(0))
+    values = [arm.values(k) for k in range(1, 21)]
+    gc.collect()
+    gc.disable()
+    try:
+        before = len(gc.get_objects())
+        kept = [loop.step(**v) for v in values]
+        per_step = (len(gc.get_objects()) - before - 1) / len(kept)  # the list `kept` itself: 1
+        types = {type(o).__name__ for sol in kept for o in gc.get_referents(*gc.get_referents(sol))}
+    finally:
+        gc.enable()
+    assert all(sol.path.startswith("loop:") for sol in kept)
+    assert per_step <= 8, per_step
+    assert not types & {"memoryview", "_memoryviewslice", "managedbuffer"}, types
+    assert kept[0].x.base is None  # a plain array, no wrapper behind it
+
+
 def test_reading_an_old_solution_changes_nothing(rng):
     """old[2 * x] after qp.update: that solve's values, no assign on the live parameters, the compile cache kept."""
     qp, x = _box_qp()

@@ -220,11 +220,11 @@ class ControlLoop:
             return self._fallback(z, got)  # type: ignore[arg-type]
         x, lam, exitflag, iterations, solve_time = got  # type: ignore[misc]
         x.setflags(write=False)
-        values = self._step.verdict.tolist()
+        values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
-        fields["x"], fields["objective"], fields["raw_status"] = x, values[-2], exitflag
+        fields["x"], fields["objective"], fields["raw_status"] = x, float(values[-2]), exitflag
         fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
-        return Solution.deferred(fields, (_later, (self._lowered, lam, values, z)))
+        return Solution.deferred(fields, (_later, self._lowered, lam, values, z))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:
         """The general path's answer at ``z``, with the loop's reason for declining in its ``path``."""
@@ -299,8 +299,9 @@ def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _later(low: ParametricProgram, lam: np.ndarray, values: list[float], z: np.ndarray) -> dict[str, Any]:
+def _later(low: ParametricProgram, lam: np.ndarray, values: np.ndarray, z: np.ndarray) -> dict[str, Any]:
     """The deferred attributes of a loop answer: multipliers, residuals, and the program at its ``z``."""
     lam.flags.writeable = False
     n = low.n
-    return {"y": lam[n:], "z": lam[:n], "residuals": dict(zip(RESIDUAL_KEYS, values)), "program": low.program(z)}
+    return {"y": lam[n:], "z": lam[:n], "residuals": dict(zip(RESIDUAL_KEYS, values.tolist())),
+            "program": low.program(z)}

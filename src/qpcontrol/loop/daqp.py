@@ -163,7 +163,7 @@ class DaqpStep:
     def run(self) -> tuple[np.ndarray, np.ndarray, int | None, int | None, float] | str:
         """Solve at :attr:`z`: ``(x, lam, exitflag, iterations, solve_time)``, or the reason it declines.
 
-        ``x`` and ``lam`` (DAQP's multipliers: bounds first, then rows) are new arrays; engine
+        ``x`` and ``lam`` (DAQP's multipliers: bounds first, then rows) are new plain arrays; engine
         ``"casadi"`` reports no exit flag and no iteration count.  :attr:`verdict` then holds the
         residuals, the objective and 1.0.
         """
@@ -188,13 +188,14 @@ class DaqpStep:
         t1 = time.perf_counter()
         if exitflag not in _OPTIMAL:
             return EXIT.get(int(exitflag), "failed")
-        lam = info["lam"]
         self._x[:] = x
-        self._lam[:] = lam
+        self._lam[:] = info["lam"]
         self._verdict()
         if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
             return "residual"
-        return x, lam, exitflag, info["iterations"], t1 - t0
+        # copies, not DAQP's arrays: each of those keeps a chain of four objects of its Cython wrapper alive
+        # (memoryview, slice, managed buffer), which the cyclic GC would walk in every answer a caller keeps
+        return self._x.copy(), self._lam.copy(), exitflag, info["iterations"], t1 - t0
 
     def evaluate(self) -> list[np.ndarray]:
         """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""
