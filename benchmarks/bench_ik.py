@@ -32,6 +32,7 @@ alike; targets are ratios in this run.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.metadata
 import itertools
 import time
@@ -44,6 +45,11 @@ import qpcontrol as qc
 from qpcontrol._casadi_buffer import buffered
 from qpcontrol.solvers.daqp_ import daqp_form
 from qpcontrol.tolerances import EXACT
+
+try:
+    import resource  # per-thread context switches (Unix)
+except ImportError:  # pragma: no cover - Windows
+    resource = None  # type: ignore[assignment]
 
 DT = 0.01  # control period [s]
 GAIN_POS, GAIN_ORI, GAIN_POST = 20.0, 20.0, 2.0  # task gains [1/s]
@@ -455,7 +461,7 @@ def main() -> None:
               "qp.loop(...):")
         print(f"{'solver':14s} {'clock':6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, "
               "max <= 1 ms)")
-        for route, lat in latency.items():
+        for route, (lat, _) in latency.items():
             for row, clock_name in ((0, "wall"), (1, "cpu")):
                 p50, p99, mx = (float(np.percentile(lat[row], k)) * 1e6 for k in (50, 99, 100))
                 ok = p99 <= 2 * p50 and mx <= 1000.0
@@ -463,27 +469,60 @@ def main() -> None:
                       f"{'met' if ok else 'not met'}")
         print("(wall: what the caller waits, including the spells this process waits for a core on a loaded machine; "
               "cpu: the thread's own time in the step)")
+        print("\nWhat the slowest 1 % of those steps had in common:")
+        for route, (lat, collections) in latency.items():
+            switched = lat[2] > 0
+            slow = lat[0] >= np.percentile(lat[0], 99)
+            if np.isnan(lat[2]).any():
+                print(f"  {route}: {collections} garbage collections; no per-thread context-switch count here")
+                continue
+            quiet = lat[0][~switched]
+            p99q = float(np.percentile(quiet, 99)) * 1e6 if quiet.size else float("nan")
+            print(f"  {route}: {collections} garbage collections during the steps; {int(switched.sum())} steps "
+                  f"switched out by the OS, {int((slow & switched).sum())} of the {int(slow.sum())} slowest; "
+                  f"steps not switched out: p99 {p99q:.1f} us = {p99q / (float(np.percentile(quiet, 50)) * 1e6):.2f} p50")
     for loop in loops:
         loop.close()
 
 
-def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> np.ndarray:
-    """Wall and thread-CPU seconds of each of ``count`` consecutive ``loop_step(q, loop)`` (``qs`` cycled), shape (2, count).
+def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> tuple[np.ndarray, int]:
+    """Each of ``count`` consecutive ``loop_step(q, loop)`` (``qs`` cycled), and the collector's runs meanwhile.
 
-    The loop was created just before.  On a shared machine the wall time includes the spells the process
-    waits for a core; the CPU time of the thread is what the step itself costs.
+    Returns ``(out, collections)``: ``out`` of shape (3, count) holds the wall and thread-CPU seconds of
+    each step and whether the thread was switched out during it (its context switches, counted by
+    ``getrusage`` outside the timed span; NaN where the platform has no per-thread count);
+    ``collections`` counts the cyclic garbage collector's runs during the steps (``gc.callbacks``).  The
+    loop was created just before.  On a shared machine the wall time includes the spells the process waits
+    for a core; the CPU time of the thread is what the step itself costs.
     """
     clock, cpu = time.perf_counter, time.thread_time
-    out = np.empty((2, count))
+    who = getattr(resource, "RUSAGE_THREAD", None)
+    usage = resource.getrusage if who is not None else None
+    out = np.empty((3, count))
     n = len(qs)
-    for k in range(count):
-        q = qs[k % n]
-        t0, c0 = clock(), cpu()
-        loop_step(q, loop)
-        out[0, k], out[1, k] = clock() - t0, cpu() - c0
-    loop.close()
-    return out
+    runs = []
 
+    def seen(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            runs.append(info["generation"])
+
+    gc.callbacks.append(seen)
+    try:
+        for k in range(count):
+            q = qs[k % n]
+            r0 = usage(who) if who is not None else None
+            t0, c0 = clock(), cpu()
+            loop_step(q, loop)
+            out[0, k], out[1, k] = clock() - t0, cpu() - c0
+            if r0 is not None:
+                r1 = usage(who)
+                out[2, k] = (r1.ru_nvcsw - r0.ru_nvcsw) + (r1.ru_nivcsw - r0.ru_nivcsw)
+            else:
+                out[2, k] = np.nan
+    finally:
+        gc.callbacks.remove(seen)
+    loop.close()
+    return out, len(runs)
 
 if __name__ == "__main__":
     main()
