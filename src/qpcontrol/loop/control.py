@@ -132,10 +132,11 @@ class ControlLoop:
         self._build_time = time.perf_counter() - t0
         self._path = f"loop:{solver}:{'compiled' if self._compiled else 'interpreted'}"
         self._evaluator = lowered.evaluator
-        self._fields = {"status": Status.OPTIMAL, "x": None, "objective": math.nan, "solver": solver,
-                        "solver_version": self._solver_version, "raw_status": None, "iterations": None,
-                        "setup_time": 0.0, "solve_time": 0.0, "message": "", "allow_nonoptimal": allow_nonoptimal,
-                        "session": None, "evaluator": None, "path": self._path}
+        self._fields: dict[str, Any] = {"status": Status.OPTIMAL, "x": None, "objective": math.nan, "solver": solver,
+                                         "solver_version": self._solver_version, "raw_status": None,
+                                         "iterations": None, "setup_time": 0.0, "solve_time": 0.0, "message": "",
+                                         "allow_nonoptimal": allow_nonoptimal, "session": None, "evaluator": None,
+                                         "path": self._path}
         _LOG.debug("loop built: solver %s, engine %s, %s, n=%d m=%d, %.1f ms (%s)", solver, engine,
                    "compiled" if self._compiled else "interpreted", lowered.n, lowered.m, 1e3 * self._build_time,
                    self._jit_reason or "machine code in use")
@@ -216,9 +217,9 @@ class ControlLoop:
     def _solve(self, z: np.ndarray) -> Solution:
         self._steps += 1
         got = self._step.run()
-        if got.__class__ is str:
-            return self._fallback(z, got)  # type: ignore[arg-type]
-        x, lam, exitflag, iterations, solve_time = got  # type: ignore[misc]
+        if isinstance(got, str):
+            return self._fallback(z, got)
+        x, lam, exitflag, iterations, solve_time = got
         x.setflags(write=False)
         values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's

@@ -99,7 +99,6 @@ class DaqpStep:
             import daqp
 
             self._solve = daqp.solve
-            self._settings_args = _positional(daqp.solve, self.settings)
         elif engine == "casadi":
             self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
                                    {"error_on_fail": False, **self.settings})
@@ -123,7 +122,7 @@ class DaqpStep:
         self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
         self._outputs = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
         if engine == "daqp":  # daqp.solve's arguments, the settings passed by position (keywords cost 1 us a call)
-            self._args = (self.H, self.f, self.A, self.bu, self.bl, self.sense, *self._settings_args)
+            self._args = (self.H, self.f, self.A, self.bu, self.bl, self.sense, *_positional(self._solve, self.settings))
         self._verdict_args = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._x, self._lam]
         self.bind(self.numbers_f, self.verdict_f)
 
