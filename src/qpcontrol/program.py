@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ._arith import vdot
 from .exceptions import DimensionError, InputError
 from .tolerances import SYMMETRY_RTOL
 
@@ -212,7 +213,8 @@ class QuadraticProgram(_Named):
 
     def objective(self, x: np.ndarray) -> float:
         """The objective ``1/2 x'Px + q'x + r`` at ``x`` (the user's expression, constants included)."""
-        return float(0.5 * x @ (self.P @ x) + self.q @ x + self.r)
+        x = np.asarray(x, dtype=np.float64)
+        return 0.5 * vdot(x, self.P @ x) + vdot(self.q, x) + self.r
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """The objective's gradient ``P x + q``."""

@@ -71,6 +71,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ._arith import vdot
 from .exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed, UnboundedProblem
 from .program import NonlinearProgram, QuadraticProgram
 from .tolerances import ACCEPT_RTOL, PSD_RTOL, Tolerance
@@ -129,7 +130,7 @@ class NumpyOps:
     vmax = staticmethod(lambda v: float(v.max()))
     norm = staticmethod(_norm)
     total = staticmethod(lambda v: float(v.sum()))
-    dot = staticmethod(lambda a, b: float(a @ b))
+    dot = staticmethod(vdot)  # not BLAS's threaded ddot (qpcontrol._arith)
     fabs = staticmethod(abs)
 
     @staticmethod

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._arith import vdot
 from .._validation import check_finite, require_psd, symmetrize
 from ..exceptions import DimensionError, InputError, NonConvexError
 from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
@@ -271,7 +272,7 @@ class QuadExpr:
             e = np.asarray(evaluate(t.expr), dtype=np.float64).ravel()
             W = check_weight(t.weight, e.size, t.name, t.expr.shape, t.convexity) if isinstance(t.weight, Parameter) \
                 else t.weight
-            total += t.scale * float(e @ _weighted(W, e))
+            total += t.scale * vdot(e, np.asarray(_weighted(W, e)).ravel())
         for lin in self.linear:
             total += float(np.asarray(evaluate(lin)).reshape(()))
         return total
@@ -359,7 +360,7 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
         with np.errstate(over="ignore"):  # a weight near 1e308: P's finiteness check names it downstream
             diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
         P_local = sp.coo_matrix((diag, (np.arange(k), np.arange(k))), shape=(k, k))
-        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * float(e.const @ Wd)
+        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
     Mt = e.M.T.tocsr()
     G = Mt @ WM
@@ -368,7 +369,7 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     # The mean with the transpose has a symmetric pattern and is exactly symmetric.
     P_local = ((G + G.T) * t.scale).tocoo()
     q_local = np.asarray(Mt @ Wd).ravel() * (2.0 * t.scale)
-    r = t.scale * float(e.const @ Wd)
+    r = t.scale * vdot(e.const, Wd)
     return e.cols, P_local, q_local, r
 
 
