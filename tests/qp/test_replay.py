@@ -349,8 +349,11 @@ def test_an_untraceable_expression_falls_back_to_the_general_path_and_a_bug_is_r
 
     monkeypatch.setattr(trace.Tracer, "node", broken)
     other = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
+    J0 = other.parameters["J"].value.copy()
+    other.compile()  # a first compile is the general path: the replay is traced at the first update
     with pytest.raises(RuntimeError, match="a tracing bug"):  # never a silent slowdown
-        other.compile()
+        other.update(J=rng.standard_normal((3, 4)))
+    np.testing.assert_array_equal(other.parameters["J"].value, J0)  # and the update changed nothing
 
 
 def test_matrix_parameters_on_the_right_and_in_a_set_layout(rng):

@@ -51,10 +51,11 @@ def add(a: Any, b: Any) -> Expr:
         raise DimensionError(f"cannot add expressions of shapes {a.shape} and {b.shape}") from None
     a = broadcast_rows(a, shape, "add")
     b = broadcast_rows(b, shape, "add")
-    if b.is_constant:
-        return Expr(shape, a.cols, a.M, a.const + b.const)
-    if a.is_constant:
-        return Expr(shape, b.cols, b.M, a.const + b.const)
+    if b.is_constant or a.is_constant:  # a shift: the coefficients (and whether they are the identity) stay
+        e = b if a.is_constant else a
+        out = Expr(shape, e.cols, e.M, a.const + b.const)
+        out.identity = e.identity
+        return out
     cols, Ma, Mb = align(a, b)
     return Expr(shape, cols, (Ma + Mb).tocsr(), a.const + b.const)
 

@@ -66,8 +66,12 @@ class QP:
         self._sessions: dict[str, Any] = {}
         self._compiled: tuple[Any, QuadraticProgram | NonlinearProgram, ColumnMap] | None = None
         self._version = 0
-        self._replay: Replay | None = None
+        #: the numeric replay of the current structure once traced (``None``: not traced, or none applies)
+        self._traced: Replay | None = None
+        #: the structure version that ``_traced`` (or the decision to trace it later) belongs to
         self._replay_version = -1
+        #: True while the current structure's replay is still to be traced (it is, when an update first needs it)
+        self._replay_due = False
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
@@ -154,6 +158,8 @@ class QP:
                 new = next(v for p, v in checked if p is t.weight)
                 check_weight(new, int(np.prod(t.expr.shape, dtype=np.int64)), f"{t.name} (parameter {t.weight.name!r})",
                              t.expr.shape)
+        if self._replay_due and self._replay_version == self._version:
+            self._trace_replay()  # the first update: the replay is traced at the values of the compiled program
         for p, v in checked:
             p.assign(v)
 
@@ -288,23 +294,48 @@ class QP:
             raise InputError("the problem is empty: declare at least one variable")
         prog: QuadraticProgram | NonlinearProgram
         if self._replay_version != self._version:
-            # the structure changed (or first compile): compile, and record the numeric replay of the parametric pieces
-            self._replay, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
-                                                    self._layout, self.structure, self._term_cache)
-            self._replay_version = self._version
-        elif self._replay is not None:
-            prog, cmap = self._replay.program(), self._replay.cmap
+            # the structure changed (or first compile): the general compile; the numeric replay of the parametric
+            # pieces is traced when it is first needed (a re-compile after an update, qp.loop), not for a first solve
+            prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
+                                  self.structure, self._term_cache)
+            self._traced, self._replay_version, self._replay_due = None, self._version, True
+        elif self._replay_due:
+            prog, cmap = self._trace_replay()
+        elif self._traced is not None:
+            prog, cmap = self._traced.program(), self._traced.cmap
         else:
             prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
                                   self.structure, self._term_cache)
         self._compiled = (key, prog, cmap)
         return prog, cmap
 
+    def _trace_replay(self) -> tuple[QuadraticProgram | NonlinearProgram, ColumnMap]:
+        """Trace the numeric replay of the current structure (``None`` where none applies); its first program.
+
+        At the values of the compiled program, when it is current, the replay is traced on it (and shares its
+        arrays: a later program keeps the same ``P`` and ``C`` where no parameter reaches them); otherwise the
+        general compile at the current values is made first.
+        """
+        key = (self._version, tuple(p.version for p in self.parameters.values()))
+        current = self._compiled[1:] if self._compiled is not None and self._compiled[0] == key else None
+        self._traced, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
+                                                self._layout, self.structure, self._term_cache, compiled=current)
+        self._replay_due = False
+        return prog, cmap
+
+    @property
+    def _replay(self) -> Replay | None:
+        """The numeric replay of the current structure, traced now if it is still due (``None`` where none applies)."""
+        if self._replay_due and self._replay_version == self._version:
+            self._trace_replay()
+        return self._traced
+
     def compile(self, *, replay: bool = True) -> QuadraticProgram | NonlinearProgram:
         """The standard form (:mod:`qpcontrol.program`); cached until the problem or one of its parameters changes.
 
-        After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`): the
-        sparsity pattern stays that of the first compile.
+        After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`, traced at the
+        first re-compile after an update, so that a problem solved once never pays for it): the sparsity
+        pattern stays that of the first compile.
 
         Parameters
         ----------

@@ -361,6 +361,13 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
             diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
         P_local = sp.coo_matrix((diag, (np.arange(k), np.arange(k))), shape=(k, k))
         return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
+    if e.identity and (sp.issparse(W) or np.ndim(W) == 2):
+        # a whole (slice of a) variable with a matrix weight (stage-wise blocks, or dense): M'WM is W itself,
+        # exactly symmetric (check_weight symmetrised it), so G + G' is 2W with W's nonzero pattern
+        G = sp.csr_matrix(W, dtype=np.float64, copy=True)
+        G.eliminate_zeros()  # the sparse product M'WM drops exact zeros: the same pattern
+        P_local = (G * (2.0 * t.scale)).tocoo()
+        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
     Mt = e.M.T.tocsr()
     G = Mt @ WM

@@ -109,14 +109,18 @@ class Replay:
 
     @classmethod
     def build(cls, variables: Sequence[Any], objective: QuadExpr, constraints: Sequence[Constraint],
-              order: np.ndarray | None, structure: dict[str, Any] | None, cache: dict[int, Any]
+              order: np.ndarray | None, structure: dict[str, Any] | None, cache: dict[int, Any],
+              compiled: tuple[QuadraticProgram | NonlinearProgram, ColumnMap] | None = None
               ) -> tuple[Replay | None, QuadraticProgram | NonlinearProgram, ColumnMap]:
         """``(replay or None, program, column map)``: the first compile, and its replay where one applies.
 
         ``None`` for a problem without parameters, an NLP, or an expression the replay cannot
         trace; the program is then the general path's.  Errors of the general compile propagate.
+        ``compiled`` is the general compile ``(program, column map)`` at the current values when it
+        was already made (the replay then shares its arrays).
         """
-        base, cmap = assemble(variables, objective, constraints, order, structure, cache)
+        base, cmap = compiled if compiled is not None else assemble(variables, objective, constraints, order,
+                                                                    structure, cache)
         if not isinstance(base, QuadraticProgram):
             return None, base, cmap
         if not (objective.is_parametric or any(_is_parametric(c.expr) or _is_parametric(c.lo) or _is_parametric(c.hi)
