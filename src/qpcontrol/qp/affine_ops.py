@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from ..exceptions import DimensionError, InputError
 from .expressions import Expr, apply_op, as_expr, const_array, operand
 from .parameters import Parameter
-from .sparse_ops import identity_csr, make_csr, numeric, prune_columns, remap_columns, to_csr, union_sorted
+from .sparse_ops import identity_csr, index_dtype, make_csr, numeric, prune_columns, remap_columns, to_csr, union_sorted
 
 __all__ = ["concatenate", "vstack", "hstack", "stack", "expr_sum", "batch_matmul"]
 
@@ -85,17 +85,22 @@ def elementwise(e: Expr, c: Any) -> Expr:
 
 
 
+def selection(shape: tuple[int, ...], picked: np.ndarray, const: np.ndarray) -> Expr:
+    """The expression whose entry ``k`` is the variable entry (virtual column) ``picked[k]`` plus ``const[k]``."""
+    k = picked.size
+    if k and np.all(picked[1:] > picked[:-1]):
+        out = Expr(shape, picked, identity_csr(k), const)
+        out.identity = True
+        return out
+    uniq, inv = np.unique(picked, return_inverse=True)
+    return Expr(shape, uniq, make_csr(np.ones(k), inv.ravel(), np.arange(k + 1), (k, uniq.size), True), const)
+
+
 def select(e: Expr, idx: np.ndarray) -> Expr:
     flat = idx.ravel()
     if e.identity:
         # selecting entries of a variable: no sparse indexing, the result is a selection again
-        if flat.size and np.all(flat[1:] > flat[:-1]):
-            out = Expr(idx.shape, e.cols[flat], identity_csr(flat.size), e.const[flat])
-            out.identity = True
-            return out
-        uniq, inv = np.unique(flat, return_inverse=True)
-        M = make_csr(np.ones(flat.size), inv.ravel(), np.arange(flat.size + 1), (flat.size, uniq.size), True)
-        return Expr(idx.shape, e.cols[uniq], M, e.const[flat])
+        return selection(idx.shape, e.cols[flat], e.const[flat])
     M = e.M[flat]
     cols, M = prune_columns(e.cols, M)
     return Expr(idx.shape, cols, M, e.const[flat])
@@ -179,6 +184,11 @@ def join(how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> Expr:
         raise DimensionError(
             f"cannot join expressions of shapes {[e.shape for e in exprs]}: {exc}"
         ) from None
+    if all(e.identity for e in exprs):
+        # a join of (slices of) variables is a selection: entry k of the stack is the column cols[k]
+        flat = order.ravel()
+        return selection(order.shape, np.concatenate([e.cols for e in exprs])[flat],
+                         np.concatenate([e.const for e in exprs])[flat])
     return select(stack_flat(exprs), order)
 
 
@@ -257,6 +267,7 @@ def batch_matmul_kernel(mats: Any, e: Any) -> Expr:
         )
     T, k, n = mats.shape
     # block-diagonal CSR built directly: row (t, i) holds mats[t, i, :] in columns t*n .. t*n+n-1
-    indices = np.broadcast_to(np.arange(T)[:, None, None] * n + np.arange(n), (T, k, n)).ravel()
-    L = make_csr(mats.ravel().copy(), indices, np.arange(0, T * k * n + 1, n), (T * k, T * n), True)
+    it = index_dtype(T * k * n)
+    indices = np.broadcast_to(np.arange(T, dtype=it)[:, None, None] * n + np.arange(n, dtype=it), (T, k, n)).ravel()
+    L = make_csr(mats.ravel().copy(), indices, np.arange(0, T * k * n + 1, n, dtype=it), (T * k, T * n), True)
     return lin(L, e, (T, k))

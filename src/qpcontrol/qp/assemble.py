@@ -21,6 +21,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .quadratic import QuadExpr, Term, check_weight, linear_contribution, term_contribution
+from .sparse_ops import index_dtype, make_csr
 from .variables import Variable
 
 __all__ = ["assemble", "objective_part"]
@@ -76,7 +77,8 @@ def objective_part(objective: QuadExpr, cmap: ColumnMap, cache: dict[int, Any]
         qv.append(ql)
         r += rl
     # each term adds 2 s M'WM with W symmetric: P is symmetric up to round-off by construction
-    P = sp.csc_matrix((_cat(Pv), (_cat(Pr, np.int64), _cat(Pc, np.int64))), shape=(n, n))
+    it = index_dtype(max(n, sum(v.size for v in Pv)))
+    P = sp.csc_matrix((_cat(Pv), (_cat(Pr, it), _cat(Pc, it))), shape=(n, n))
     P.sum_duplicates()
     q = np.bincount(_cat(qi, np.int64), weights=_cat(qv), minlength=n).astype(np.float64)
     return P, q, float(r), nl_terms
@@ -100,8 +102,8 @@ def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
             pos = cmap(e.cols[e.M.indices])
             bound_entries.append((cname, pos, lo - e.const, hi - e.const, e.shape))
             continue
-        pos = cmap(e.cols)
-        C_blocks.append(sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)))
+        pos = cmap(e.cols).astype(index_dtype(max(n, e.M.nnz)), copy=False)
+        C_blocks.append(make_csr(e.M.data, pos[e.M.indices], e.M.indptr, (e.size, n), None))
         lows.append(lo - e.const)
         ups.append(hi - e.const)
         maps[cname] = ConstraintMap("rows", np.arange(m, m + e.size), e.shape)

@@ -277,9 +277,10 @@ class QP:
         cmap = ColumnMap(list(self.variables.values()), None)
         n = cmap.n
         natural = cmap(virt)
-        if virt.size != n or np.unique(natural).size != n:
+        hits = np.bincount(natural, minlength=n)
+        if virt.size != n or np.any(hits != 1):
             raise InputError(f"the layout must cover each of the {n} variable entries exactly once; got {virt.size} entries "
-                             f"({np.unique(natural).size} distinct)")
+                             f"({np.count_nonzero(hits)} distinct)")
         table = np.empty(n, dtype=np.int64)
         table[natural] = np.arange(n)
         self._layout = table

@@ -2,7 +2,9 @@
 
 Pure scipy.sparse helpers with no knowledge of expressions; every
 construction states when its result is known to be canonical, which saves
-scipy an O(nnz) re-check in later operations.
+scipy an O(nnz) re-check in later operations.  Index arrays are made 32-bit
+where the sizes allow (scipy's own choice): given 64-bit ones, scipy scans
+them for their range and copies them on every construction.
 """
 
 from __future__ import annotations
@@ -12,7 +14,15 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Dense", "to_csr", "numeric", "make_csr", "union_sorted", "remap_columns", "prune_columns", "identity_csr"]
+__all__ = ["Dense", "to_csr", "numeric", "make_csr", "union_sorted", "remap_columns", "prune_columns", "identity_csr",
+           "index_dtype"]
+
+_INT32_MAX = int(np.iinfo(np.int32).max)
+
+
+def index_dtype(bound: int) -> type:
+    """``int32`` for index arrays whose entries and lengths stay at most ``bound``, else ``int64``."""
+    return np.int32 if bound <= _INT32_MAX else np.int64
 
 
 class Dense:
@@ -34,7 +44,14 @@ def to_csr(m: Any) -> sp.csr_matrix:
         )
     if sp.issparse(m):
         return sp.csr_matrix(m, dtype=np.float64)
-    return sp.csr_matrix(np.atleast_2d(np.asarray(m, dtype=np.float64)))
+    a = np.atleast_2d(np.asarray(m, dtype=np.float64))
+    if a.ndim != 2:
+        return sp.csr_matrix(a)  # scipy's own message for a 3-D array
+    nz = a != 0  # the stored entries: the nonzeros, row by row (scipy's conversion, without its COO detour)
+    it = index_dtype(a.size)
+    indptr = np.zeros(a.shape[0] + 1, dtype=it)
+    np.cumsum(np.count_nonzero(nz, axis=1), out=indptr[1:])
+    return make_csr(a[nz], np.nonzero(nz)[1].astype(it), indptr, a.shape, True)
 
 
 def numeric(m: Any) -> Any:
@@ -48,7 +65,8 @@ def numeric(m: Any) -> Any:
 def make_csr(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int],
          canonical: bool | None) -> sp.csr_matrix:
     """CSR from its arrays; ``canonical`` marks it sorted and duplicate-free when the source guarantees it."""
-    out = sp.csr_matrix((data, indices, indptr), shape=shape)
+    it = index_dtype(max(shape[1], indices.size))
+    out = sp.csr_matrix((data, indices.astype(it, copy=False), indptr.astype(it, copy=False)), shape=shape)
     if canonical:  # known from the source: saves scipy an O(nnz) re-check in later operations
         out.has_sorted_indices = True
         out.has_canonical_format = True
@@ -68,6 +86,7 @@ def union_sorted(*arrays: np.ndarray) -> np.ndarray:
 
 def remap_columns(M: sp.csr_matrix, pos: np.ndarray, ncols: int) -> sp.csr_matrix:
     """Re-index columns through the increasing map ``pos`` (keeps canonical form)."""
+    pos = pos.astype(index_dtype(max(ncols, M.nnz)), copy=False)  # a small array: the gather is then 32-bit
     return make_csr(M.data, pos[M.indices], M.indptr, (M.shape[0], ncols), getattr(M, "_has_canonical_format", None))
 
 
@@ -86,7 +105,7 @@ def prune_columns(cols: np.ndarray, M: sp.csr_matrix) -> tuple[np.ndarray, sp.cs
 
 def identity_csr(k: int) -> sp.csr_matrix:
     """The canonical ``k x k`` identity in CSR."""
-    ar = np.arange(k + 1)
+    ar = np.arange(k + 1, dtype=index_dtype(k))
     return make_csr(np.ones(k), ar[:k].copy(), ar, (k, k), True)
 
 

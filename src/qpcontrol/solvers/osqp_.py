@@ -36,18 +36,50 @@ def _settings_names() -> frozenset[str]:
     return frozenset(a for a in dir(ext_builtin.OSQPSettings()) if not a.startswith("_"))
 
 
-def osqp_form(prog: QuadraticProgram) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
-    """``(P_upper, q, A, l, u)`` for ``l <= A x <= u``: the rows of ``C``, then one row per bounded column.
+def _canonical_csc(M: Any) -> bool:
+    return sp.issparse(M) and M.format == "csc" and bool(M.has_canonical_format)
 
-    ``P_upper`` is the upper triangle of the symmetric ``P`` (OSQP reads only that triangle).
+
+def _upper(P: Any) -> tuple[sp.csc_matrix, np.ndarray | None]:
+    """The upper triangle of ``P`` as sorted CSC, and which stored entries of ``P`` it keeps (canonical ``P``).
+
+    A canonical CSC ``P`` keeps a prefix of each column; a ``P`` that is already upper triangular is itself
+    the answer (a diagonal one, say), so nothing of size ``nnz`` is copied.
     """
-    cols = prog.bounded_columns()
+    if not _canonical_csc(P):
+        Pu = sp.triu(P, format="csc")
+        Pu.sort_indices()
+        return Pu, None
+    pcol = np.repeat(np.arange(P.shape[1], dtype=P.indices.dtype), np.diff(P.indptr))
+    keep = P.indices <= pcol
+    if keep.all():
+        return P, np.arange(P.nnz)
+    upper = np.flatnonzero(keep)
+    indptr = np.concatenate([[0], np.cumsum(keep)])[P.indptr].astype(P.indptr.dtype)
+    Pu = sp.csc_matrix((P.data[upper], P.indices[upper], indptr), shape=P.shape)
+    Pu.has_sorted_indices = True
+    return Pu, upper
+
+
+def _stacked(prog: QuadraticProgram, cols: np.ndarray) -> sp.csc_matrix:
+    """``A = [C; E]`` with one row of ``E`` per bounded column: ``C`` itself when it is canonical and there are none."""
+    if cols.size == 0 and _canonical_csc(prog.C):
+        return prog.C
     E = sp.csc_matrix((np.ones(cols.size), (np.arange(cols.size), cols)), shape=(cols.size, prog.n))
     A = sp.vstack([prog.C, E], format="csc")
     A.sort_indices()
-    Pu = sp.triu(prog.P, format="csc")
-    Pu.sort_indices()
-    return Pu, prog.q, A, np.concatenate([prog.l, prog.lb[cols]]), np.concatenate([prog.u, prog.ub[cols]])
+    return A
+
+
+def osqp_form(prog: QuadraticProgram) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
+    """``(P_upper, q, A, l, u)`` for ``l <= A x <= u``: the rows of ``C``, then one row per bounded column.
+
+    ``P_upper`` is the upper triangle of the symmetric ``P`` (OSQP reads only that triangle).  The
+    matrices may be the program's own (read-only) ones: OSQP copies what it is given.
+    """
+    cols = prog.bounded_columns()
+    return (_upper(prog.P)[0], prog.q, _stacked(prog, cols), np.concatenate([prog.l, prog.lb[cols]]),
+            np.concatenate([prog.u, prog.ub[cols]]))
 
 
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -60,21 +92,27 @@ class _Form:
     """OSQP's ``P_upper`` and ``A`` for one sparsity pattern, and where a program's numbers go in them."""
 
     def __init__(self, prog: QuadraticProgram):
-        self.Pu, _, self.A, _, _ = osqp_form(prog)
         P, C = prog.P, prog.C
+        self.cols = prog.bounded_columns()
+        self.Pu, self.upper = _upper(P)
+        self.A = _stacked(prog, self.cols)
         self.keys = (P.indptr, P.indices, C.indptr, C.indices)
         self.shapes = (P.shape, C.shape)
-        self.cols = prog.bounded_columns()
         self.P_src, self.C_src = P, C
-        self.maps = None
-        if P.has_canonical_format and C.has_canonical_format:
-            # canonical CSC: the upper triangle keeps a prefix of each column, in order; the rows of C
-            # come first in each column of A = [C; E]
-            pcol = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
-            upper = np.flatnonzero(P.indices <= pcol)
-            put = _ranges(self.A.indptr[:-1], np.diff(C.indptr))
-            if upper.size == self.Pu.nnz and put.size == C.nnz:
-                self.maps = (upper, put)
+        self._maps: tuple[np.ndarray, np.ndarray] | None | bool = False  # made at the first matrix update
+
+    @property
+    def maps(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(entries of P kept in P_upper, slots of C's entries in A.data)``; ``None`` for non-canonical input."""
+        if self._maps is False:
+            self._maps = None
+            C = self.C_src
+            if self.upper is not None and _canonical_csc(C):
+                # the rows of C come first in each column of A = [C; E]
+                put = _ranges(self.A.indptr[:-1], np.diff(C.indptr))
+                if put.size == C.nnz:
+                    self._maps = (self.upper, put)
+        return self._maps  # type: ignore[return-value]
 
     def matches(self, prog: QuadraticProgram) -> bool:
         """True if ``prog`` has this sparsity pattern and the same bounded columns."""
