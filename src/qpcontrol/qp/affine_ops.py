@@ -16,7 +16,9 @@ import scipy.sparse as sp
 from ..exceptions import DimensionError, InputError
 from .expressions import Expr, apply_op, as_expr, const_array, operand
 from .parameters import Parameter
-from .sparse_ops import identity_csr, index_dtype, make_csr, numeric, prune_columns, remap_columns, to_csr, union_sorted
+from .sparse_ops import (
+    identity_csr, index_dtype, make_csr, numeric, prune_columns, remap_columns, shift_columns, to_csr, union_sorted,
+)
 
 __all__ = ["concatenate", "vstack", "hstack", "stack", "expr_sum", "batch_matmul"]
 
@@ -25,6 +27,13 @@ def align(e1: Expr, e2: Expr) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]
     """Express two coefficient blocks over the union of their columns."""
     if e1.cols.size == e2.cols.size and np.array_equal(e1.cols, e2.cols):
         return e1.cols, e1.M, e2.M
+    if e1.cols.size and e2.cols.size and (e1.cols[-1] < e2.cols[0] or e2.cols[-1] < e1.cols[0]):
+        # disjoint ranges (x_t and u_t, say): the union is the two side by side, the blocks shift
+        first, second = (e1, e2) if e1.cols[-1] < e2.cols[0] else (e2, e1)
+        k = first.cols.size
+        cols = np.concatenate([first.cols, second.cols])
+        shifted = {id(first): shift_columns(first.M, 0, cols.size), id(second): shift_columns(second.M, k, cols.size)}
+        return cols, shifted[id(e1)], shifted[id(e2)]
     cols = union_sorted(e1.cols, e2.cols)
     return cols, remap_columns(e1.M, np.searchsorted(cols, e1.cols), cols.size), remap_columns(
         e2.M, np.searchsorted(cols, e2.cols), cols.size

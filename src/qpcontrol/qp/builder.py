@@ -168,7 +168,7 @@ class QP:
         leaves = e.leaves if isinstance(e, NonlinearExpr) else [e]
         for leaf in leaves:
             try:
-                cmap(current(leaf).cols)
+                cmap.check(current(leaf).cols)
             except InputError:
                 raise InputError(f"{what} uses a variable that does not belong to this problem") from None
             self._check_parameters(leaf, what)

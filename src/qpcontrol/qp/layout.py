@@ -38,16 +38,52 @@ class ColumnMap:
         return int(self.starts[-1])
 
     def __call__(self, cols: np.ndarray) -> np.ndarray:
-        """Positions in ``x`` of the virtual columns ``cols``."""
+        """Positions in ``x`` of the virtual columns ``cols``.
+
+        Raises
+        ------
+        InputError
+            If a column belongs to no variable of the map.
+        """
         if cols.size == 0:
             return cols
         if self.bases.size == 0:
             raise InputError("an expression uses a variable that does not belong to this problem")
+        segments = self._segments(cols)
+        if segments is not None:  # sorted columns (an expression's): one slice per variable
+            out = np.empty(cols.size, dtype=np.int64)
+            for v, lo, hi in segments:
+                out[lo:hi] = self.table[(cols[lo:hi] - self.bases[v]) + self.starts[v]]
+            return out
         vi = np.searchsorted(self.bases, cols, side="right") - 1
         off = cols - self.bases[np.maximum(vi, 0)]
         if np.any(vi < 0) or np.any(off >= self.sizes[np.maximum(vi, 0)]):
             raise InputError("an expression uses a variable that does not belong to this problem")
         return self.table[self.starts[vi] + off]
+
+    def check(self, cols: np.ndarray) -> None:
+        """Raise :class:`InputError` unless every virtual column in ``cols`` belongs to a variable of the map."""
+        if cols.size and self._segments(cols) is None:
+            self(cols)  # unsorted columns: the general map checks them
+
+    def _segments(self, cols: np.ndarray) -> list[tuple[int, int, int]] | None:
+        """For strictly increasing ``cols``: ``(variable, lo, hi)`` with ``cols[lo:hi]`` that variable's columns.
+
+        ``None`` for columns that are not strictly increasing.  The variables' ranges are disjoint, so the
+        columns are all owned exactly when the segments cover them.
+
+        Raises
+        ------
+        InputError
+            If a column belongs to no variable of the map.
+        """
+        if cols.size > 1 and not bool(np.all(cols[1:] > cols[:-1])):
+            return None
+        lo = np.searchsorted(cols, self.bases)
+        hi = np.searchsorted(cols, self.bases + self.sizes)
+        if int((hi - lo).sum()) != cols.size:
+            raise InputError("an expression uses a variable that does not belong to this problem")
+        return [(int(v), int(lo[v]), int(hi[v])) for v in np.flatnonzero(hi > lo)]
 
 
 def is_selection(e: Expr) -> bool:

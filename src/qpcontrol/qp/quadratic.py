@@ -143,7 +143,13 @@ def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_ma
     if check:
         margin = 2.0 * PSD_RTOL * np.abs(W).max(axis=(1, 2)) + np.finfo(float).tiny
         try:  # one batched shifted Cholesky over all blocks
-            np.linalg.cholesky(W + margin[:, None, None] * np.eye(k))
+            d = np.diagonal(W, axis1=1, axis2=2)
+            if np.count_nonzero(W) == np.count_nonzero(d):
+                # diagonal blocks: the factorisation's pivots are the shifted diagonals themselves
+                if not np.all(d + margin[:, None] > 0):
+                    raise np.linalg.LinAlgError
+            else:
+                np.linalg.cholesky(W + margin[:, None, None] * np.eye(k))
         except np.linalg.LinAlgError:
             lam = np.linalg.eigvalsh(W)[:, 0]
             bad = np.flatnonzero(lam < -0.5 * margin)
@@ -352,7 +358,6 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     """
     e = current(t.expr)
     W = check_weight(t.weight, e.size, t.name, e.shape, t.convexity) if isinstance(t.weight, Parameter) else t.weight
-    WM = _weighted(W, e.M)
     Wd = np.asarray(_weighted(W, e.const)).ravel()
     if not sp.issparse(W) and np.ndim(W) <= 1 and e.identity:
         # a (slice of a) variable with a diagonal weight: P_local is the diagonal itself

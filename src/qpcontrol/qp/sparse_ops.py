@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["Dense", "to_csr", "numeric", "make_csr", "union_sorted", "remap_columns", "prune_columns", "identity_csr",
-           "index_dtype"]
+           "index_dtype", "shift_columns"]
 
 _INT32_MAX = int(np.iinfo(np.int32).max)
 
@@ -88,6 +88,12 @@ def remap_columns(M: sp.csr_matrix, pos: np.ndarray, ncols: int) -> sp.csr_matri
     """Re-index columns through the increasing map ``pos`` (keeps canonical form)."""
     pos = pos.astype(index_dtype(max(ncols, M.nnz)), copy=False)  # a small array: the gather is then 32-bit
     return make_csr(M.data, pos[M.indices], M.indptr, (M.shape[0], ncols), getattr(M, "_has_canonical_format", None))
+
+
+def shift_columns(M: sp.csr_matrix, offset: int, ncols: int) -> sp.csr_matrix:
+    """``M``'s columns moved to ``offset ..`` of a block with ``ncols`` columns (keeps canonical form)."""
+    indices = M.indices if offset == 0 else M.indices.astype(index_dtype(max(ncols, M.nnz)), copy=False) + offset
+    return make_csr(M.data, indices, M.indptr, (M.shape[0], ncols), getattr(M, "_has_canonical_format", None))
 
 
 def prune_columns(cols: np.ndarray, M: sp.csr_matrix) -> tuple[np.ndarray, sp.csr_matrix]:
