@@ -16,7 +16,7 @@ import scipy.sparse as sp
 
 from qpcontrol import QP, InputError, NonConvexError, sqnorm
 from qpcontrol._arith import vdot
-from qpcontrol.qp import hstack, stagewise_layout, vstack
+from qpcontrol.qp import hstack, vstack
 from qpcontrol.qp.layout import ColumnMap
 from qpcontrol.qp.sparse_ops import to_csr
 from qpcontrol.solvers import osqp_
