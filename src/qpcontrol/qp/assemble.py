@@ -24,7 +24,7 @@ from .quadratic import QuadExpr, Term, check_weight, linear_contribution, term_c
 from .sparse_ops import index_dtype, make_csr
 from .variables import Variable
 
-__all__ = ["assemble", "objective_part"]
+__all__ = ["assemble", "objective_part", "shared_matrices"]
 
 
 def _cat(xs: list[np.ndarray], dt: Any = np.float64) -> np.ndarray:
@@ -144,6 +144,27 @@ def bound_owners(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np
         owned_u[pos[own_u]] = True
         maps[cname] = ConstraintMap("bounds", pos, shape, own_l.astype(float), own_u.astype(float))
     return maps
+
+
+def shared_matrices(prog: QuadraticProgram, base: QuadraticProgram) -> QuadraticProgram:
+    """``prog`` holding ``base``'s own ``P`` and ``C`` where they are the same matrices (pattern and bytes).
+
+    A replay traced on a program already handed out (a solver session keyed on its matrices) goes on
+    from that program's matrices: the replay's later programs then keep them wherever their numbers stay
+    the same (:mod:`qpcontrol.qp.replay` renews a matrix only when its bytes change).
+    """
+    same = {}
+    for name in ("P", "C"):
+        a, b = getattr(prog, name), getattr(base, name)
+        if a is not b and a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and \
+                np.array_equal(a.indices, b.indices) and a.data.tobytes() == b.data.tobytes():
+            same[name] = b
+    if not same:
+        return prog
+    out = object.__new__(QuadraticProgram)
+    out.__dict__.update(prog.__dict__)
+    out.__dict__.update(same)
+    return out
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name

@@ -21,7 +21,7 @@ from .._validation import check_finite
 from ..exceptions import DimensionError, InputError, UsageError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import Solution
-from .assemble import assemble
+from .assemble import assemble, shared_matrices
 from .constraints import Constraint, between
 from .evaluate import SolveSnapshot, linearize_expr
 from .expressions import Expr, as_expr, as_shape, current, params_of
@@ -321,6 +321,8 @@ class QP:
         current = self._compiled[1:] if self._compiled is not None and self._compiled[0] == key else None
         self._traced, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
                                                 self._layout, self.structure, self._term_cache, compiled=current)
+        if self._traced is not None and current is not None and isinstance(current[0], QuadraticProgram):
+            self._traced.prog = shared_matrices(self._traced.prog, current[0])
         self._replay_due = False
         return prog, cmap
 

@@ -93,26 +93,6 @@ def _renewed(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
     return M if M.data.tobytes() == data.tobytes() else _with_data(M, data)
 
 
-def _sharing(prog: QuadraticProgram, base: QuadraticProgram) -> QuadraticProgram:
-    """``prog`` holding ``base``'s own ``P`` and ``C`` where they are the same matrices (pattern and bytes).
-
-    A replay traced on a program already handed out (a solver session keyed on its matrices) goes on
-    from that program's matrices: later programs then keep them wherever their numbers stay the same.
-    """
-    same = {}
-    for name in ("P", "C"):
-        a, b = getattr(prog, name), getattr(base, name)
-        if a is not b and a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and \
-                np.array_equal(a.indices, b.indices) and a.data.tobytes() == b.data.tobytes():
-            same[name] = b
-    if not same:
-        return prog
-    out = object.__new__(QuadraticProgram)
-    out.__dict__.update(prog.__dict__)
-    out.__dict__.update(same)
-    return out
-
-
 def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
     """A matrix sharing ``M``'s (canonical, never mutated) pattern with other numbers (a shallow copy)."""
     out = object.__new__(type(M))
@@ -152,8 +132,6 @@ class Replay:
             _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
         assert replay.prog is not None
-        if compiled is not None:
-            replay.prog = _sharing(replay.prog, base)
         if pattern_grew(base, replay.prog, structure is not None):
             # the traced pattern is wider than the general compile's (a parametric weight whose first value
             # has zeros its form can fill, e.g. a diagonal value of a full stage-wise weight): a stage-structured
