@@ -321,8 +321,10 @@ class QP:
         current = self._compiled[1:] if self._compiled is not None and self._compiled[0] == key else None
         self._traced, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
                                                 self._layout, self.structure, self._term_cache, compiled=current)
-        if self._traced is not None and current is not None and isinstance(current[0], QuadraticProgram):
-            self._traced.prog = shared_matrices(self._traced.prog, current[0])
+        replay = self._traced
+        if replay is not None and replay.prog is not None and current is not None and \
+                isinstance(current[0], QuadraticProgram):
+            replay.prog = shared_matrices(replay.prog, current[0])
         self._replay_due = False
         return prog, cmap
 

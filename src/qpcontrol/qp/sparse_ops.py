@@ -111,7 +111,7 @@ def prune_columns(cols: np.ndarray, M: sp.csr_matrix) -> tuple[np.ndarray, sp.cs
 
 def identity_csr(k: int) -> sp.csr_matrix:
     """The canonical ``k x k`` identity in CSR."""
-    ar = np.arange(k + 1, dtype=index_dtype(k))
+    ar: np.ndarray = np.arange(k + 1, dtype=index_dtype(k))
     return make_csr(np.ones(k), ar[:k].copy(), ar, (k, k), True)
 
 
