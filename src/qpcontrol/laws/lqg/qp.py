@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from ..._validation import as_vector
 from ...exceptions import InputError
-from ...qp import QP, Variable, batch_matmul, sqnorm, stagewise_layout
+from ...qp import QP, Parameter, Variable, batch_matmul, sqnorm, stagewise_layout
 from .limits import LQLimits, StageLimits
 from .problem import LQProblem
 
@@ -160,7 +160,16 @@ def lq_qp(problem: LQProblem, x0: np.ndarray, layout: str, lim: StageLimits | No
     r = data("r", np.asarray(problem.r).ravel())
     objective = (sqnorm(x, weight("R", problem.R), name="state cost") - 2 * (r @ x.flatten())
                  + sqnorm(u, weight("H", problem.H), name="control cost"))
-    gap = batch_matmul(A, x[:-1]) + batch_matmul(B, u) - x[1:]
+    whole: list[Any] = []
+
+    def gap(t0: int, t1: int) -> Any:
+        """``A_t x_t + B_t u_t - x_{t+1}`` for ``t0 <= t < t1``, shape ``(t1 - t0, n)``."""
+        if isinstance(A, Parameter) or isinstance(B, Parameter):  # a parameter enters whole: rows of the product
+            if not whole:
+                whole.append(batch_matmul(A, x[:-1]) + batch_matmul(B, u) - x[1:])
+            return whole[0][t0:t1]
+        return batch_matmul(A[t0:t1], x[t0:t1]) + batch_matmul(B[t0:t1], u[t0:t1]) - x[t0 + 1:t1 + 1]
+
     k = 0 if lim is None else lim.k
     poly = None
     if k:
@@ -174,16 +183,18 @@ def lq_qp(problem: LQProblem, x0: np.ndarray, layout: str, lim: StageLimits | No
         poly = terms[0] if len(terms) == 1 else terms[0] + terms[1]
     if poly is not None and layout == "stagewise":
         # HPIPM's row order: per stage the dynamics gap, then that stage's own rows
+        gaps = gap(0, T)
         for t in range(T):
-            qp.subject_to(gap[t] == -a[t], name=f"dynamics[{t}]")
+            qp.subject_to(gaps[t] == -a[t], name=f"dynamics[{t}]")
             if t == 0:
                 qp.subject_to(x[0] == p0, name="x0")
             qp.subject_to(poly[t] <= f[t], name=f"polytope[{t}]")
     else:
-        qp.subject_to(gap[0] == -a[0], name="dynamics[0]")
+        # the two row blocks built apart (no selection of rows out of the whole trajectory's gap)
+        qp.subject_to(gap(0, 1)[0] == -a[0], name="dynamics[0]")
         qp.subject_to(x[0] == p0, name="x0")
         if T > 1:
-            qp.subject_to(gap[1:] == -a[1:], name="dynamics[1:]")
+            qp.subject_to(gap(1, T) == -a[1:], name="dynamics[1:]")
         if poly is not None:
             qp.subject_to(poly <= f, name="polytope")
     slack = None
