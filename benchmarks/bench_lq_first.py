@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import sys
 import time
 from collections import defaultdict
 from typing import Any, Callable, Iterator
@@ -120,7 +122,7 @@ def split_timers(acc: dict[str, float]) -> Iterator[None]:
 
     targets = [(osqp.OSQP, "setup", "OSQP setup"), (osqp.OSQP, "solve", "OSQP solve"),
                (osqp_adapter, "residuals", "certificate"), (solvers_layer, "residuals", "certificate"),
-               (solvers_layer, "forward_error", "certificate")]
+               (solvers_layer, "forward_error", "certificate"), (sys.modules[__name__], "hand_matrices", "build")]
     saved = []
     for owner, name, label in targets:
         fn = getattr(owner, name)
@@ -157,6 +159,7 @@ def main() -> None:
     info = get_solver("osqp")
     prog0 = build_lq_qp(p, x0).compile()
     settings, staged = osqp_adapter.resolved(merge_settings(info.defaults, {}), prog0)
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(f"LQ QP, n = {p.n}, m = {p.m}, T = {p.T}: {prog0.n} variables, {prog0.m} rows, nnz(C) = {prog0.C.nnz}; "
           f"OSQP settings (ours resolved, the hand-built's too): {settings}; certified at {staged}")
 
@@ -221,19 +224,19 @@ def main() -> None:
         for key in ("OSQP setup", "OSQP solve", "certificate"):
             parts[key].append(acc[key])
         parts["adapter + Solution (the rest)"].append(t3 - t2 - sum(acc.values()))
+        parts["total"].append(t3 - t0)
         acc = defaultdict(float)
         with split_timers(acc):
             t0 = time.perf_counter()
-            hand_matrices(p, x0)
-            t1 = time.perf_counter()
             hand_first(p, x0, settings)
-            t2 = time.perf_counter()
-        hparts["build"].append(t1 - t0)
-        for key in ("OSQP setup", "OSQP solve"):
+            t1 = time.perf_counter()
+        for key in ("build", "OSQP setup", "OSQP solve"):
             hparts[key].append(acc[key])
-        hparts["adapter + Solution (the rest)"].append(t2 - t1 - acc["OSQP setup"] - acc["OSQP solve"] - (t1 - t0))
-    print("\nsplit (medians, ms): part | DSL | hand-built")
-    for key in ("build", "compile", "adapter + Solution (the rest)", "OSQP setup", "OSQP solve", "certificate"):
+        hparts["adapter + Solution (the rest)"].append(t1 - t0 - sum(acc.values()))
+        hparts["total"].append(t1 - t0)
+    print("\nsplit (medians, ms; the rest of the hand-built: OSQP() and reading u): part | DSL | hand-built")
+    for key in ("build", "compile", "adapter + Solution (the rest)", "OSQP setup", "OSQP solve", "certificate",
+                "total"):
         h = f"{np.median(hparts[key]) * 1e3:8.2f}" if key in hparts else "       -"
         print(f"  {key:32s} {np.median(parts[key]) * 1e3:8.2f} {h}")
 
@@ -269,6 +272,7 @@ def main() -> None:
     print(f"  DSL qp.update(x0) + qp.solve + sol[u]         {np.median(rw['dsl']) * 1e3:8.2f} ms  "
           f"max rel |u - u_riccati| {errs['dsl']:.1e}")
     print(f"  DSL / hand: {ratio(rw, 'dsl', 'hand'):.3f} (cpu {ratio(rc, 'dsl', 'hand'):.3f})  (target <= 1.0)")
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 def riccati_next(p: LQProblem, x0: np.ndarray) -> np.ndarray:
