@@ -296,7 +296,7 @@ class QP:
         prog: QuadraticProgram | NonlinearProgram
         if self._replay_version != self._version:
             # the structure changed (or first compile): the general compile; the numeric replay of the parametric
-            # pieces is traced when it is first needed (a re-compile after an update, qp.loop), not for a first solve
+            # pieces is traced when it is first needed (the first update, qp.loop), not for a first solve
             prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
                                   self.structure, self._term_cache)
             self._traced, self._replay_version, self._replay_due = None, self._version, True
@@ -339,8 +339,8 @@ class QP:
         """The standard form (:mod:`qpcontrol.program`); cached until the problem or one of its parameters changes.
 
         After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`, traced at the
-        first re-compile after an update, so that a problem solved once never pays for it): the sparsity
-        pattern stays that of the first compile.
+        first :meth:`update` on the compiled program, so that a problem solved once never pays for it): the
+        sparsity pattern stays that of the first compile.
 
         Parameters
         ----------
