@@ -9,8 +9,9 @@ One run measures, on the six-mass chain of ``bench_lqg.py`` (n = 12, m = 4, T = 
   our default resolves to (:func:`qpcontrol.solvers.osqp_.resolved`), and reading ``u``;
 - the DSL: ``build_lq_qp(p, x0)`` + ``qp.solve("osqp")`` + ``sol[u]``, the build included.
 
-The three run in rotating order in each round; ratios are medians over the rounds of per-round
-ratios (wall time; the CPU time of the process is printed beside it).  The DSL's time is split
+The three run in rotating order in each round, each started with the previous answer released and
+no garbage pending (``gc.collect()`` before the clock starts); ratios are medians over the rounds of
+per-round ratios (wall time; the CPU time of the process is printed beside it).  The DSL's time is split
 into build, compile, our solver adapter (standard form -> OSQP's form, result), OSQP's setup,
 OSQP's solve and our certificate (residuals), measured by wrapping those functions in a second
 pass.  Before timing, the hand-built matrices are checked equal to the DSL's and both answers
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import os
 import sys
 import time
@@ -144,6 +146,8 @@ def split_timers(acc: dict[str, float]) -> Iterator[None]:
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
+    """Wall and process CPU time of ``fn()``, started with no garbage pending (collected before the clock starts)."""
+    gc.collect()
     t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
     return time.perf_counter() - t0, time.process_time() - c0, out
@@ -190,6 +194,7 @@ def main() -> None:
     for k in range(args.rounds):
         for name in names[k % 3:] + names[: k % 3]:
             w, c, _ = _timed(methods[name])
+            del _  # the previous answer (its solver's workspace) is not kept alive into the next timing
             wall[name].append(w)
             cpu[name].append(c)
 
@@ -210,6 +215,8 @@ def main() -> None:
     hparts: dict[str, list[float]] = defaultdict(list)
     for _ in range(args.rounds):
         acc: dict[str, float] = defaultdict(float)
+        qp = sol = out = None  # nothing of the previous round alive into this one's timing
+        gc.collect()
         with split_timers(acc):
             t0 = time.perf_counter()
             qp = build_lq_qp(p, x0)
@@ -226,9 +233,11 @@ def main() -> None:
         parts["adapter + Solution (the rest)"].append(t3 - t2 - sum(acc.values()))
         parts["total"].append(t3 - t0)
         acc = defaultdict(float)
+        qp = sol = None
+        gc.collect()
         with split_timers(acc):
             t0 = time.perf_counter()
-            hand_first(p, x0, settings)
+            out = hand_first(p, x0, settings)
             t1 = time.perf_counter()
         for key in ("build", "OSQP setup", "OSQP solve"):
             hparts[key].append(acc[key])

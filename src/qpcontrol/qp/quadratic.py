@@ -28,6 +28,7 @@ from .expressions import Expr, as_expr, current, current_value, operand
 from .nonlinear import NonlinearExpr
 from .numpy_functions import objective_array_function
 from .parameters import Parameter
+from .sparse_ops import index_dtype
 
 __all__ = ["QuadExpr", "Term", "sqnorm", "quad", "check_weight", "CONVEXITY"]
 
@@ -134,14 +135,15 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
 def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_matrix:
     """Per-row weights ``W[t]`` for a (T, k) expression: each symmetric PSD; returns the block diagonal."""
     T, k, _ = W.shape
-    scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
-    asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
-    bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
-    if bad.size:
-        raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
-    W = 0.5 * (W + W.transpose(0, 2, 1))
+    if not np.array_equal(W, W.transpose(0, 2, 1)):  # (exactly symmetric blocks are their own symmetric part)
+        scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
+        asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
+        bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
+        if bad.size:
+            raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
+        W = 0.5 * (W + W.transpose(0, 2, 1))
     if check:
-        margin = 2.0 * PSD_RTOL * np.abs(W).max(axis=(1, 2)) + np.finfo(float).tiny
+        margin = 2.0 * PSD_RTOL * np.maximum(W.max(axis=(1, 2)), -W.min(axis=(1, 2))) + np.finfo(float).tiny
         try:  # one batched shifted Cholesky over all blocks
             d = np.diagonal(W, axis1=1, axis2=2)
             if np.count_nonzero(W) == np.count_nonzero(d):
@@ -157,8 +159,10 @@ def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_ma
                 raise NonConvexError(
                     f"weight of {name}: block {int(bad[0])} is not PSD (smallest eigenvalue {lam[bad[0]]:.3g})"
                 ) from None
-    indices = np.broadcast_to(np.arange(T)[:, None, None] * k + np.arange(k), (T, k, k)).ravel()
-    return sp.csr_matrix((W.ravel(), indices, np.arange(0, T * k * k + 1, k)), shape=(T * k, T * k))
+    it = index_dtype(T * k * k)
+    indices = np.broadcast_to(np.arange(T, dtype=it)[:, None, None] * k + np.arange(k, dtype=it), (T, k, k)).ravel()
+    return sp.csr_matrix((np.array(W, dtype=np.float64).ravel(), indices, np.arange(0, T * k * k + 1, k, dtype=it)),
+                         shape=(T * k, T * k))
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow (weights near 1e308) is refused by name downstream
@@ -369,8 +373,7 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     if e.identity and (sp.issparse(W) or np.ndim(W) == 2):
         # a whole (slice of a) variable with a matrix weight (stage-wise blocks, or dense): M'WM is W itself,
         # exactly symmetric (check_weight symmetrised it), so G + G' is 2W with W's nonzero pattern
-        G = sp.csr_matrix(W, dtype=np.float64, copy=True)
-        G.eliminate_zeros()  # the sparse product M'WM drops exact zeros: the same pattern
+        G = _nonzeros(sp.csr_matrix(W, dtype=np.float64))  # the sparse product M'WM drops exact zeros too
         P_local = (G * (2.0 * t.scale)).tocoo()
         return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
@@ -383,6 +386,17 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     q_local = np.asarray(Mt @ Wd).ravel() * (2.0 * t.scale)
     r = t.scale * vdot(e.const, Wd)
     return e.cols, P_local, q_local, r
+
+
+def _nonzeros(W: sp.csr_matrix) -> sp.csr_matrix:
+    """``W`` without its stored zeros (``W`` itself if it has none); only the kept entries are copied."""
+    keep = W.data != 0
+    if keep.all():
+        return W
+    counts = np.concatenate([[0], np.cumsum(keep)])
+    out = sp.csr_matrix((W.data[keep], W.indices[keep], counts[W.indptr].astype(W.indptr.dtype)), shape=W.shape)
+    out.has_sorted_indices = W.has_sorted_indices
+    return out
 
 
 def linear_contribution(e: Expr) -> tuple[np.ndarray, np.ndarray, float]:
