@@ -94,14 +94,20 @@ def elementwise(e: Expr, c: Any) -> Expr:
 
 
 
-def selection(shape: tuple[int, ...], picked: np.ndarray, const: np.ndarray) -> Expr:
-    """The expression whose entry ``k`` is the variable entry (virtual column) ``picked[k]`` plus ``const[k]``."""
+def selection(shape: tuple[int, ...], picked: np.ndarray, const: np.ndarray, uniq: np.ndarray | None = None) -> Expr:
+    """The expression whose entry ``k`` is the variable entry (virtual column) ``picked[k]`` plus ``const[k]``.
+
+    ``uniq``, when known, is the sorted set of the picked columns.
+    """
     k = picked.size
     if k and np.all(picked[1:] > picked[:-1]):
         out = Expr(shape, picked, identity_csr(k), const)
         out.identity = True
         return out
-    uniq, inv = np.unique(picked, return_inverse=True)
+    if uniq is None:
+        uniq, inv = np.unique(picked, return_inverse=True)
+    else:
+        inv = np.searchsorted(uniq, picked)
     return Expr(shape, uniq, make_csr(np.ones(k), inv.ravel(), np.arange(k + 1), (k, uniq.size), True), const)
 
 
@@ -195,9 +201,9 @@ def join(how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> Expr:
         ) from None
     if all(e.identity for e in exprs):
         # a join of (slices of) variables is a selection: entry k of the stack is the column cols[k]
-        flat = order.ravel()
+        flat = order.ravel()  # every entry of every item, once: the picked columns are all the items' columns
         return selection(order.shape, np.concatenate([e.cols for e in exprs])[flat],
-                         np.concatenate([e.const for e in exprs])[flat])
+                         np.concatenate([e.const for e in exprs])[flat], union_sorted(*[e.cols for e in exprs]))
     return select(stack_flat(exprs), order)
 
 

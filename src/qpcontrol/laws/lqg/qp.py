@@ -168,7 +168,8 @@ def lq_qp(problem: LQProblem, x0: np.ndarray, layout: str, lim: StageLimits | No
             if not whole:
                 whole.append(batch_matmul(A, x[:-1]) + batch_matmul(B, u) - x[1:])
             return whole[0][t0:t1]
-        return batch_matmul(A[t0:t1], x[t0:t1]) + batch_matmul(B[t0:t1], u[t0:t1]) - x[t0 + 1:t1 + 1]
+        # x's two blocks first: the u block is then a disjoint shift (qp.affine_ops.align)
+        return (batch_matmul(A[t0:t1], x[t0:t1]) - x[t0 + 1:t1 + 1]) + batch_matmul(B[t0:t1], u[t0:t1])
 
     k = 0 if lim is None else lim.k
     poly = None
