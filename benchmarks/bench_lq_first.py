@@ -239,6 +239,7 @@ def main() -> None:
             t0 = time.perf_counter()
             out = hand_first(p, x0, settings)
             t1 = time.perf_counter()
+        del out  # released after the clock stops, as the DSL's answer is
         for key in ("build", "OSQP setup", "OSQP solve"):
             hparts[key].append(acc[key])
         hparts["adapter + Solution (the rest)"].append(t1 - t0 - sum(acc.values()))
