@@ -16,7 +16,9 @@ import scipy.sparse as sp
 from ..exceptions import DimensionError, InputError
 from .expressions import Expr, apply_op, as_expr, const_array, operand
 from .parameters import Parameter
-from .sparse_ops import identity_csr, make_csr, numeric, prune_columns, remap_columns, to_csr, union_sorted
+from .sparse_ops import (
+    identity_csr, index_dtype, make_csr, numeric, prune_columns, remap_columns, shift_columns, to_csr, union_sorted,
+)
 
 __all__ = ["concatenate", "vstack", "hstack", "stack", "expr_sum", "batch_matmul"]
 
@@ -25,6 +27,13 @@ def align(e1: Expr, e2: Expr) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]
     """Express two coefficient blocks over the union of their columns."""
     if e1.cols.size == e2.cols.size and np.array_equal(e1.cols, e2.cols):
         return e1.cols, e1.M, e2.M
+    if e1.cols.size and e2.cols.size and (e1.cols[-1] < e2.cols[0] or e2.cols[-1] < e1.cols[0]):
+        # disjoint ranges (x_t and u_t, say): the union is the two side by side, the blocks shift
+        first, second = (e1, e2) if e1.cols[-1] < e2.cols[0] else (e2, e1)
+        k = first.cols.size
+        cols = np.concatenate([first.cols, second.cols])
+        shifted = {id(first): shift_columns(first.M, 0, cols.size), id(second): shift_columns(second.M, k, cols.size)}
+        return cols, shifted[id(e1)], shifted[id(e2)]
     cols = union_sorted(e1.cols, e2.cols)
     return cols, remap_columns(e1.M, np.searchsorted(cols, e1.cols), cols.size), remap_columns(
         e2.M, np.searchsorted(cols, e2.cols), cols.size
@@ -51,10 +60,11 @@ def add(a: Any, b: Any) -> Expr:
         raise DimensionError(f"cannot add expressions of shapes {a.shape} and {b.shape}") from None
     a = broadcast_rows(a, shape, "add")
     b = broadcast_rows(b, shape, "add")
-    if b.is_constant:
-        return Expr(shape, a.cols, a.M, a.const + b.const)
-    if a.is_constant:
-        return Expr(shape, b.cols, b.M, a.const + b.const)
+    if b.is_constant or a.is_constant:  # a shift: the coefficients (and whether they are the identity) stay
+        e = b if a.is_constant else a
+        out = Expr(shape, e.cols, e.M, a.const + b.const)
+        out.identity = e.identity
+        return out
     cols, Ma, Mb = align(a, b)
     return Expr(shape, cols, (Ma + Mb).tocsr(), a.const + b.const)
 
@@ -84,17 +94,28 @@ def elementwise(e: Expr, c: Any) -> Expr:
 
 
 
+def selection(shape: tuple[int, ...], picked: np.ndarray, const: np.ndarray, uniq: np.ndarray | None = None) -> Expr:
+    """The expression whose entry ``k`` is the variable entry (virtual column) ``picked[k]`` plus ``const[k]``.
+
+    ``uniq``, when known, is the sorted set of the picked columns.
+    """
+    k = picked.size
+    if k and np.all(picked[1:] > picked[:-1]):
+        out = Expr(shape, picked, identity_csr(k), const)
+        out.identity = True
+        return out
+    if uniq is None:
+        uniq, inv = np.unique(picked, return_inverse=True)
+    else:
+        inv = np.searchsorted(uniq, picked)
+    return Expr(shape, uniq, make_csr(np.ones(k), inv.ravel(), np.arange(k + 1), (k, uniq.size), True), const)
+
+
 def select(e: Expr, idx: np.ndarray) -> Expr:
     flat = idx.ravel()
     if e.identity:
         # selecting entries of a variable: no sparse indexing, the result is a selection again
-        if flat.size and np.all(flat[1:] > flat[:-1]):
-            out = Expr(idx.shape, e.cols[flat], identity_csr(flat.size), e.const[flat])
-            out.identity = True
-            return out
-        uniq, inv = np.unique(flat, return_inverse=True)
-        M = make_csr(np.ones(flat.size), inv.ravel(), np.arange(flat.size + 1), (flat.size, uniq.size), True)
-        return Expr(idx.shape, e.cols[uniq], M, e.const[flat])
+        return selection(idx.shape, e.cols[flat], e.const[flat])
     M = e.M[flat]
     cols, M = prune_columns(e.cols, M)
     return Expr(idx.shape, cols, M, e.const[flat])
@@ -178,6 +199,11 @@ def join(how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> Expr:
         raise DimensionError(
             f"cannot join expressions of shapes {[e.shape for e in exprs]}: {exc}"
         ) from None
+    if all(e.identity for e in exprs):
+        # a join of (slices of) variables is a selection: entry k of the stack is the column cols[k]
+        flat = order.ravel()  # every entry of every item, once: the picked columns are all the items' columns
+        return selection(order.shape, np.concatenate([e.cols for e in exprs])[flat],
+                         np.concatenate([e.const for e in exprs])[flat], union_sorted(*[e.cols for e in exprs]))
     return select(stack_flat(exprs), order)
 
 
@@ -256,6 +282,7 @@ def batch_matmul_kernel(mats: Any, e: Any) -> Expr:
         )
     T, k, n = mats.shape
     # block-diagonal CSR built directly: row (t, i) holds mats[t, i, :] in columns t*n .. t*n+n-1
-    indices = np.broadcast_to(np.arange(T)[:, None, None] * n + np.arange(n), (T, k, n)).ravel()
-    L = make_csr(mats.ravel().copy(), indices, np.arange(0, T * k * n + 1, n), (T * k, T * n), True)
+    it = index_dtype(T * k * n)
+    indices = np.broadcast_to(np.arange(T, dtype=it)[:, None, None] * n + np.arange(n, dtype=it), (T, k, n)).ravel()
+    L = make_csr(mats.ravel().copy(), indices, np.arange(0, T * k * n + 1, n, dtype=it), (T * k, T * n), True)
     return lin(L, e, (T, k))

@@ -21,9 +21,10 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .quadratic import QuadExpr, Term, check_weight, linear_contribution, term_contribution
+from .sparse_ops import index_dtype, make_csr
 from .variables import Variable
 
-__all__ = ["assemble", "objective_part"]
+__all__ = ["assemble", "objective_part", "shared_matrices"]
 
 
 def _cat(xs: list[np.ndarray], dt: Any = np.float64) -> np.ndarray:
@@ -76,7 +77,8 @@ def objective_part(objective: QuadExpr, cmap: ColumnMap, cache: dict[int, Any]
         qv.append(ql)
         r += rl
     # each term adds 2 s M'WM with W symmetric: P is symmetric up to round-off by construction
-    P = sp.csc_matrix((_cat(Pv), (_cat(Pr, np.int64), _cat(Pc, np.int64))), shape=(n, n))
+    it = index_dtype(max(n, sum(v.size for v in Pv)))
+    P = sp.csc_matrix((_cat(Pv), (_cat(Pr, it), _cat(Pc, it))), shape=(n, n))
     P.sum_duplicates()
     q = np.bincount(_cat(qi, np.int64), weights=_cat(qv), minlength=n).astype(np.float64)
     return P, q, float(r), nl_terms
@@ -100,8 +102,8 @@ def _rows(constraints: Sequence[Constraint], cmap: ColumnMap) -> _Rows:
             pos = cmap(e.cols[e.M.indices])
             bound_entries.append((cname, pos, lo - e.const, hi - e.const, e.shape))
             continue
-        pos = cmap(e.cols)
-        C_blocks.append(sp.csr_matrix((e.M.data, pos[e.M.indices], e.M.indptr), shape=(e.size, n)))
+        pos = cmap(e.cols).astype(index_dtype(max(n, e.M.nnz)), copy=False)
+        C_blocks.append(make_csr(e.M.data, pos[e.M.indices], e.M.indptr, (e.size, n), None))
         lows.append(lo - e.const)
         ups.append(hi - e.const)
         maps[cname] = ConstraintMap("rows", np.arange(m, m + e.size), e.shape)
@@ -142,6 +144,27 @@ def bound_owners(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np
         owned_u[pos[own_u]] = True
         maps[cname] = ConstraintMap("bounds", pos, shape, own_l.astype(float), own_u.astype(float))
     return maps
+
+
+def shared_matrices(prog: QuadraticProgram, base: QuadraticProgram) -> QuadraticProgram:
+    """``prog`` holding ``base``'s own ``P`` and ``C`` where they are the same matrices (pattern and bytes).
+
+    A replay traced on a program already handed out (a solver session keyed on its matrices) goes on
+    from that program's matrices: the replay's later programs then keep them wherever their numbers stay
+    the same (:mod:`qpcontrol.qp.replay` renews a matrix only when its bytes change).
+    """
+    same = {}
+    for name in ("P", "C"):
+        a, b = getattr(prog, name), getattr(base, name)
+        if a is not b and a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and \
+                np.array_equal(a.indices, b.indices) and a.data.tobytes() == b.data.tobytes():
+            same[name] = b
+    if not same:
+        return prog
+    out = object.__new__(QuadraticProgram)
+    out.__dict__.update(prog.__dict__)
+    out.__dict__.update(same)
+    return out
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._arith import vdot
 from .._validation import check_finite, require_psd, symmetrize
 from ..exceptions import DimensionError, InputError, NonConvexError
 from ..tolerances import PSD_RTOL, SYMMETRY_RTOL
@@ -27,6 +28,7 @@ from .expressions import Expr, as_expr, current, current_value, operand
 from .nonlinear import NonlinearExpr
 from .numpy_functions import objective_array_function
 from .parameters import Parameter
+from .sparse_ops import index_dtype
 
 __all__ = ["QuadExpr", "Term", "sqnorm", "quad", "check_weight", "CONVEXITY"]
 
@@ -133,16 +135,23 @@ def check_weight(W: Any, size: int, name: str, shape: tuple[int, ...] | None = N
 def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_matrix:
     """Per-row weights ``W[t]`` for a (T, k) expression: each symmetric PSD; returns the block diagonal."""
     T, k, _ = W.shape
-    scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
-    asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
-    bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
-    if bad.size:
-        raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
-    W = 0.5 * (W + W.transpose(0, 2, 1))
+    if not np.array_equal(W, W.transpose(0, 2, 1)):  # (exactly symmetric blocks are their own symmetric part)
+        scale = np.maximum(1.0, np.abs(W).max(axis=(1, 2)))
+        asym = np.abs(W - W.transpose(0, 2, 1)).max(axis=(1, 2))
+        bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
+        if bad.size:
+            raise InputError(f"weight of {name}: block {int(bad[0])} is not symmetric (max asymmetry {asym[bad[0]]:.3g})")
+        W = 0.5 * (W + W.transpose(0, 2, 1))
     if check:
-        margin = 2.0 * PSD_RTOL * np.abs(W).max(axis=(1, 2)) + np.finfo(float).tiny
+        margin = 2.0 * PSD_RTOL * np.maximum(W.max(axis=(1, 2)), -W.min(axis=(1, 2))) + np.finfo(float).tiny
         try:  # one batched shifted Cholesky over all blocks
-            np.linalg.cholesky(W + margin[:, None, None] * np.eye(k))
+            d = np.diagonal(W, axis1=1, axis2=2)
+            if np.count_nonzero(W) == np.count_nonzero(d):
+                # diagonal blocks: the factorisation's pivots are the shifted diagonals themselves
+                if not np.all(d + margin[:, None] > 0):
+                    raise np.linalg.LinAlgError
+            else:
+                np.linalg.cholesky(W + margin[:, None, None] * np.eye(k))
         except np.linalg.LinAlgError:
             lam = np.linalg.eigvalsh(W)[:, 0]
             bad = np.flatnonzero(lam < -0.5 * margin)
@@ -150,8 +159,10 @@ def _stagewise_weight(W: np.ndarray, name: str, check: bool = True) -> sp.csr_ma
                 raise NonConvexError(
                     f"weight of {name}: block {int(bad[0])} is not PSD (smallest eigenvalue {lam[bad[0]]:.3g})"
                 ) from None
-    indices = np.broadcast_to(np.arange(T)[:, None, None] * k + np.arange(k), (T, k, k)).ravel()
-    return sp.csr_matrix((W.ravel(), indices, np.arange(0, T * k * k + 1, k)), shape=(T * k, T * k))
+    it = index_dtype(T * k * k)
+    indices = np.broadcast_to(np.arange(T, dtype=it)[:, None, None] * k + np.arange(k, dtype=it), (T, k, k)).ravel()
+    return sp.csr_matrix((np.array(W, dtype=np.float64).ravel(), indices, np.arange(0, T * k * k + 1, k, dtype=it)),
+                         shape=(T * k, T * k))
 
 
 @np.errstate(over="ignore", invalid="ignore")  # an overflow (weights near 1e308) is refused by name downstream
@@ -271,7 +282,7 @@ class QuadExpr:
             e = np.asarray(evaluate(t.expr), dtype=np.float64).ravel()
             W = check_weight(t.weight, e.size, t.name, t.expr.shape, t.convexity) if isinstance(t.weight, Parameter) \
                 else t.weight
-            total += t.scale * float(e @ _weighted(W, e))
+            total += t.scale * vdot(e, np.asarray(_weighted(W, e)).ravel())
         for lin in self.linear:
             total += float(np.asarray(evaluate(lin)).reshape(()))
         return total
@@ -351,7 +362,6 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     """
     e = current(t.expr)
     W = check_weight(t.weight, e.size, t.name, e.shape, t.convexity) if isinstance(t.weight, Parameter) else t.weight
-    WM = _weighted(W, e.M)
     Wd = np.asarray(_weighted(W, e.const)).ravel()
     if not sp.issparse(W) and np.ndim(W) <= 1 and e.identity:
         # a (slice of a) variable with a diagonal weight: P_local is the diagonal itself
@@ -359,7 +369,13 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
         with np.errstate(over="ignore"):  # a weight near 1e308: P's finiteness check names it downstream
             diag = np.broadcast_to(np.asarray(W, dtype=np.float64), (k,)) * (2.0 * t.scale)
         P_local = sp.coo_matrix((diag, (np.arange(k), np.arange(k))), shape=(k, k))
-        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * float(e.const @ Wd)
+        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
+    if e.identity and (sp.issparse(W) or np.ndim(W) == 2):
+        # a whole (slice of a) variable with a matrix weight (stage-wise blocks, or dense): M'WM is W itself,
+        # exactly symmetric (check_weight symmetrised it), so G + G' is 2W with W's nonzero pattern
+        G = _nonzeros(sp.csr_matrix(W, dtype=np.float64))  # the sparse product M'WM drops exact zeros too
+        P_local = (G * (2.0 * t.scale)).tocoo()
+        return e.cols, P_local, Wd * (2.0 * t.scale), t.scale * vdot(e.const, Wd)
     WM = sp.csr_matrix(_weighted(W, e.M))
     Mt = e.M.T.tocsr()
     G = Mt @ WM
@@ -368,8 +384,19 @@ def term_contribution(t: Term) -> tuple[np.ndarray, sp.coo_matrix, np.ndarray, f
     # The mean with the transpose has a symmetric pattern and is exactly symmetric.
     P_local = ((G + G.T) * t.scale).tocoo()
     q_local = np.asarray(Mt @ Wd).ravel() * (2.0 * t.scale)
-    r = t.scale * float(e.const @ Wd)
+    r = t.scale * vdot(e.const, Wd)
     return e.cols, P_local, q_local, r
+
+
+def _nonzeros(W: sp.csr_matrix) -> sp.csr_matrix:
+    """``W`` without its stored zeros (``W`` itself if it has none); only the kept entries are copied."""
+    keep = W.data != 0
+    if keep.all():
+        return W
+    counts = np.concatenate([[0], np.cumsum(keep)])
+    out = sp.csr_matrix((W.data[keep], W.indices[keep], counts[W.indptr].astype(W.indptr.dtype)), shape=W.shape)
+    out.has_sorted_indices = W.has_sorted_indices
+    return out
 
 
 def linear_contribution(e: Expr) -> tuple[np.ndarray, np.ndarray, float]:
