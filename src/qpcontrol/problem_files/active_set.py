@@ -29,6 +29,14 @@ by entry, else the objective only).  A starting point only seeds the working set
 atoms active there; where the working-set iteration does not settle from it, the active sets of
 the answers of :data:`SEED_SOLVERS` are tried in turn (an active set proposed by a solver,
 verified here): the certificate never depends on where its working set came from.
+
+Where no working set settles (a degenerate QP: more atoms active at the minimiser than the
+dimension allows, so the least-squares multipliers of a dependent working set can have the wrong
+sign although valid ones exist, and the iteration cycles), a seed solver's point is certified
+directly (:func:`certify_point`): its active atoms are read off, the multipliers are the bounded
+least-squares solution :math:`\min \|P x + q + E^\top \nu + G_A^\top \mu\|` with
+:math:`\mu \ge 0` (no linear independence needed), and the same three residuals must be below
+:data:`~qpcontrol.tolerances.EXACT`.
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ import numpy as np
 from ..exceptions import SolveError
 from ..tolerances import EXACT, HIGH, PSD_RTOL
 
-__all__ = ["Certificate", "certified_solve", "CertificationFailed", "SEED_SOLVERS"]
+__all__ = ["Certificate", "certified_solve", "certify_point", "CertificationFailed", "SEED_SOLVERS"]
 
 #: solvers whose answers propose a working set when the iteration from the given start does not settle.
 SEED_SOLVERS = ("daqp", "clarabel")
@@ -135,12 +143,19 @@ def certified_solve(prog: object, start: np.ndarray | None = None, *, max_iter: 
         from ..solvers import available_solvers, solve
 
         installed = {s.name for s in available_solvers()}
+        points = []
         for name in (s for s in seeds if s in installed):
             sol = solve(prog, name)  # type: ignore[arg-type]
             if sol.x is None or not np.all(np.isfinite(sol.x)):
                 continue
+            points.append(np.asarray(sol.x, dtype=float))
             try:
-                return _iterate(prog, np.asarray(sol.x, dtype=float), max_iter)
+                return _iterate(prog, points[-1], max_iter)
+            except CertificationFailed:
+                continue
+        for x in points:  # a degenerate QP: certify the point itself (module docstring)
+            try:
+                return certify_point(prog, x)
             except CertificationFailed:
                 continue
         raise first
@@ -201,6 +216,40 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
                            _unique(P, A, scale), residual, it)
     raise CertificationFailed(f"no certified KKT point within {budget} working-set changes (infeasible, unbounded "
                               "or degenerate QP)", status="solver_error")
+
+
+def certify_point(prog: object, x: np.ndarray) -> Certificate:
+    """``x`` certified as a minimiser of ``prog`` by bounded least-squares multipliers (module docstring).
+
+    Raises
+    ------
+    CertificationFailed
+        If a scaled stationarity or primal residual of ``x`` exceeds ``EXACT``.
+    """
+    from scipy.optimize import lsq_linear
+
+    P = prog.P.toarray()  # type: ignore[attr-defined]
+    q = np.asarray(prog.q, dtype=np.float64)  # type: ignore[attr-defined]
+    E, d, G, b, labels = _atoms(prog)
+    scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
+                float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
+    x = np.asarray(x, dtype=float)
+    xs = max(1.0, float(np.max(np.abs(x), initial=0.0)))
+    slack = b - G @ x if G.shape[0] else np.zeros(0)
+    act = np.flatnonzero(slack <= HIGH.rtol * np.maximum(1.0, np.abs(b)))
+    A = np.vstack([E, G[act]])
+    g = P @ x + q
+    k = E.shape[0]
+    lo = np.concatenate([np.full(k, -np.inf), np.zeros(act.size)])
+    lam = lsq_linear(A.T, -g, bounds=(lo, np.full(A.shape[0], np.inf)), lsmr_tol="auto").x if A.shape[0] else lo
+    stat = float(np.max(np.abs(g + A.T @ lam), initial=0.0)) / (scale * xs)
+    primal = max(float(np.max(np.abs(E @ x - d), initial=0.0)), float(np.max(-slack, initial=0.0))) / (scale * xs)
+    comp = float(np.max(lam[k:] * slack[act], initial=0.0)) / (scale * xs)  # an active atom held loosely
+    residual = max(stat, primal, comp)
+    if residual > EXACT.rtol:
+        raise CertificationFailed(f"the point is not a KKT point: scaled residual {residual:.3g}", status="solver_error")
+    return Certificate(x.copy(), prog.objective(x), tuple(labels[i] for i in act),  # type: ignore[attr-defined]
+                       _unique(P, A, scale), residual, 0)
 
 
 def _unique(P: np.ndarray, A: np.ndarray, scale: float) -> bool:
