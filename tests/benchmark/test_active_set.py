@@ -117,3 +117,35 @@ def test_mpc_horizon_beyond_the_data_is_refused_naming_the_key():
     text = (ROOT / "problems" / "constrained" / "mpc_double_integrator.toml").read_text().replace("T = 44", "T = 40")
     with pytest.raises(ProblemFileError, match=r"bad\.toml: data\.steps: steps \+ horizon - 1 = 44 exceeds"):
         build_case(load_text(text, "bad.toml"))
+
+
+def test_a_degenerate_vertex_is_certified_by_its_point():
+    # min (x0 - 1)^2 + (x1 - 1)^2 s.t. x0 <= 0, x1 <= 0, x0 + x1 <= 0: three atoms active at the minimiser (0, 0)
+    # in two dimensions (no linear independence). By hand: the projection of (1, 1) onto the negative quadrant is 0,
+    # with multipliers (2, 2, 0) or any (2 - t, 2 - t, t), 0 <= t <= 2; a feasible point off it is refused.
+    from qpcontrol.problem_files.active_set import certify_point
+
+    prog = _qp(2 * np.eye(2), [-2.0, -2.0], C=[[1.0, 1.0]], l=[-np.inf], u=[0.0], ub=[0.0, 0.0])
+    cert = certify_point(prog, np.zeros(2))
+    assert cert.residual <= EXACT.rtol and cert.unique
+    assert set(cert.active) == {"row 0 upper", "x[0] upper", "x[1] upper"}
+    assert cert.objective == pytest.approx(0.0, abs=EXACT.atol)  # 1/2 x'Px + q'x at 0
+    with pytest.raises(CertificationFailed):
+        certify_point(prog, np.array([-0.1, 0.0]))  # feasible, not stationary
+    with pytest.raises(CertificationFailed):
+        certify_point(prog, np.array([0.1, -0.2]))  # infeasible (x0 > 0)
+
+
+def test_the_level_qps_whose_working_set_cycles_are_certified():
+    """A strict-priority level with limits (dependent rows at the minimiser): certified, and its KKT conditions hold
+    by the independent test of test_testset."""
+    from qpcontrol.benchmark.testset import plan
+
+    from .test_testset import kkt_residual
+
+    p = next(p for p in plan("full", ("hier_level",)) if p.name == "hier_level/planar3_limits_level1")
+    m = p.make()
+    with pytest.raises(CertificationFailed):  # the working-set iteration alone cycles here
+        certified_solve(m.program, seeds=())
+    x = m.x_ref if m.x_ref is not None else certified_solve(m.program).x
+    assert kkt_residual(m.program, x) <= HIGH.rtol

@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def members():
     from qpcontrol.benchmark.families_lq import infeasible_members, lq_members
 
-    lq = [m for m in lq_members(False) if "T5" in m.name][:2]
-    bad = [m for m in infeasible_members(False)]
+    lq = [p.make() for p in lq_members(False) if "T5" in p.name][:2]
+    bad = [p.make() for p in infeasible_members(False)]
     return lq + bad
 
 

@@ -14,14 +14,15 @@ r"""Test-set families of seed section 2 and its constrained extension: LQ, const
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, Iterator
 
 import numpy as np
 
 from ..problem_files.active_set import CertificationFailed
-from .members import Member, from_case, infeasible_or_none
+from .members import Member, Planned, from_case, infeasible_or_raise
 
-__all__ = ["lq_members", "constrained_members", "mpc_window_members", "infeasible_members"]
+__all__ = ["lq_members", "constrained_members", "mpc_window_members", "infeasible_members", "LIMIT_SETS"]
 
 LQ_EQS = [15, 16, 17, 18, 24, 25, 26, 27]
 
@@ -34,12 +35,32 @@ def _lq_data(n: int, m: int, T: int, seed: int) -> dict[str, Any]:
     return generate({"n": n, "m": m, "T": T, "noise": 0.0}, np.random.default_rng(seed))
 
 
-def lq_members(full: bool = True) -> Iterator[Member]:
-    """The ``lq`` family (module docstring)."""
+def _lq_member(name: str, n: int, m: int, T: int, layout: str, seed: int) -> Member:
+    from ..problem_files.kinds import get_kind
+
+    data = {**_lq_data(n, m, T, seed), "layout": layout}
+    # the kind's own cross-check is a dense KKT solve: no certificate needed on top
+    return from_case(name, get_kind("lq_qp", "testset").build(data, {}), "optimal",
+                     {"family": "lq", "parameters": {"T": T, "n": n, "m": m, "layout": layout}, "seed": seed,
+                      "equations": LQ_EQS}, certify=False)
+
+
+def _chain_member(name: str, T: int, layout: str) -> Member:
     from ..problem_files.kinds import get_kind
     from ..problem_files.kinds_lq import mass_chain
 
-    kind = get_kind("lq_qp", "testset")
+    model = {"masses": 4, "mass": 1.0, "stiffness": 1.0, "damping": 0.1, "variation": 0.3, "dt": 0.05,
+             "actuated": None}
+    data = {"T": T, **mass_chain(model, T), "R": np.array([np.eye(8)] * (T + 1)),
+            "H": np.array([0.1 * np.eye(2)] * T), "x0": np.array([0.5, 0.2, 0.0, -0.1, 0.0, 0.0, 0.0, 0.0]),
+            "layout": layout}
+    return from_case(name, get_kind("lq_qp", "testset").build(data, {}), "optimal",
+                     {"family": "lq", "parameters": {"model": "mass_chain", "masses": 4, "T": T, "layout": layout},
+                      "seed": None, "equations": LQ_EQS}, certify=False)
+
+
+def lq_members(full: bool = True) -> Iterator[Planned]:
+    """The ``lq`` family (module docstring)."""
     horizons = (5, 10, 20, 40) if full else (5, 10)
     sizes = ((2, 1), (4, 2), (6, 3)) if full else ((2, 1),)
     seeds = (0, 1) if full else (0,)
@@ -47,23 +68,14 @@ def lq_members(full: bool = True) -> Iterator[Member]:
         for n, m in sizes:
             for layout in ("stagewise", "blocked"):
                 for seed in seeds:
-                    data = {**_lq_data(n, m, T, seed), "layout": layout}
-                    params = {"T": T, "n": n, "m": m, "layout": layout}
-                    # the kind's own cross-check is a dense KKT solve: no certificate needed on top
-                    yield from_case(f"lq/T{T}_n{n}_m{m}_{layout}_s{seed}", kind.build(data, {}), "optimal",
-                                    {"family": "lq", "parameters": params, "seed": seed, "equations": LQ_EQS},
-                                    certify=False)
+                    name = f"lq/T{T}_n{n}_m{m}_{layout}_s{seed}"
+                    yield Planned(name, "lq", {"T": T, "n": n, "m": m, "layout": layout, "seed": seed},
+                                  partial(_lq_member, name, n, m, T, layout, seed))
     for T in ((10, 20, 30) if full else (10,)):
         for layout in ("stagewise", "blocked"):
-            model = {"masses": 4, "mass": 1.0, "stiffness": 1.0, "damping": 0.1, "variation": 0.3, "dt": 0.05,
-                     "actuated": None}
-            AB = mass_chain(model, T)
-            data = {"T": T, **AB, "R": np.array([np.eye(8)] * (T + 1)), "H": np.array([0.1 * np.eye(2)] * T),
-                    "x0": np.array([0.5, 0.2, 0.0, -0.1, 0.0, 0.0, 0.0, 0.0]), "layout": layout}
-            yield from_case(f"lq/mass_chain_T{T}_{layout}", kind.build(data, {}), "optimal",
-                            {"family": "lq", "parameters": {"model": "mass_chain", "masses": 4, "T": T,
-                                                            "layout": layout}, "seed": None, "equations": LQ_EQS},
-                            certify=False)
+            name = f"lq/mass_chain_T{T}_{layout}"
+            yield Planned(name, "lq", {"model": "mass_chain", "T": T, "layout": layout},
+                          partial(_chain_member, name, T, layout))
 
 
 def _rollout(data: dict[str, Any]) -> Any:
@@ -92,99 +104,138 @@ def _limit_sets(traj: Any, n: int, m: int, T: int) -> dict[str, dict[str, Any]]:
     }
 
 
-def constrained_members(full: bool = True) -> Iterator[Member]:
-    """The ``constrained_lq`` family (module docstring)."""
+LIMIT_SETS = ("input_box", "state_box", "polytope", "terminal_point", "terminal_box", "soft_state")
+
+
+def _constrained_member(name: str, n: int, m: int, T: int, seed: int, what: str) -> Member:
     from ..problem_files.kinds import get_kind
 
-    kind = get_kind("constrained_lq", "testset")
-    sizes = ((2, 1, 12), (4, 2, 15)) if full else ((2, 1, 8),)
-    seeds = (0, 1, 2) if full else (0,)
-    for n, m, T in sizes:
-        for seed in seeds:
-            base = _lq_data(n, m, T, 100 + seed)
-            base["A"] = 0.9 * base["A"]  # keep the random plants near the unit circle: limits then stay feasible
-            traj = _rollout(base)
-            for what, lim in _limit_sets(traj, n, m, T).items():
-                data = {**base, "layout": "stagewise", "limits": lim}
-                params = {"n": n, "m": m, "T": T, "limits": what}
+    base = _lq_data(n, m, T, 100 + seed)
+    base["A"] = 0.9 * base["A"]  # keep the random plants near the unit circle: limits then stay feasible
+    data = {**base, "layout": "stagewise", "limits": _limit_sets(_rollout(base), n, m, T)[what]}
+    prov = {"family": "constrained_lq", "parameters": {"n": n, "m": m, "T": T, "limits": what}, "seed": 100 + seed,
+            "equations": [15, 16, 17, 18]}
+    try:
+        return from_case(name, get_kind("constrained_lq", "testset").build(data, {}), "optimal", prov)
+    except CertificationFailed as exc:  # limits this plant cannot meet: infeasible if an LP proves it
+        from .. import build_lq_qp
+        from ..problem_files.kinds_lq import lq_limits, lq_problem
+
+        prog = build_lq_qp(lq_problem(data, noise=False), data["x0"], limits=lq_limits(data)).compile()
+        return infeasible_or_raise(name, prog, prov, exc)
+
+
+def constrained_members(full: bool = True) -> Iterator[Planned]:
+    """The ``constrained_lq`` family (module docstring)."""
+    for n, m, T in (((2, 1, 12), (4, 2, 15)) if full else ((2, 1, 8),)):
+        for seed in ((0, 1, 2) if full else (0,)):
+            for what in LIMIT_SETS:
                 name = f"constrained_lq/{what}_n{n}_m{m}_s{seed}"
-                prov = {"family": "constrained_lq", "parameters": params, "seed": 100 + seed,
-                        "equations": [15, 16, 17, 18]}
-                try:
-                    yield from_case(name, kind.build(data, {}), "optimal", prov)
-                except CertificationFailed as exc:  # limits this plant cannot meet: infeasible if an LP proves it
-                    from .. import build_lq_qp
-                    from ..problem_files.kinds_lq import lq_limits, lq_problem
-
-                    prog = build_lq_qp(lq_problem(data, noise=False), data["x0"], limits=lq_limits(data)).compile()
-                    member = infeasible_or_none(name, prog, prov, exc)
-                    if member is not None:
-                        yield member
+                yield Planned(name, "constrained_lq", {"n": n, "m": m, "T": T, "limits": what, "seed": 100 + seed},
+                              partial(_constrained_member, name, n, m, T, seed, what))
 
 
-def _window_member(name: str, prog: Any, params: dict[str, Any]) -> Member:
-    from ..problem_files.kinds import Case
-
-    return from_case(name, Case(prog, {}, None, "certified window"), "optimal",
-                     {"family": "mpc_window", "parameters": params, "seed": params.get("seed"),
-                      "equations": [15, 16, 17, 18, 24]})
-
-
-def mpc_window_members(full: bool = True) -> Iterator[Member]:
-    """Window QPs of two certified MPC closed loops (module docstring)."""
+def _double_integrator_windows(steps: int) -> list[Any]:
     from .. import LQLimits
     from ..problem_files.kinds_lq import lq_problem, mpc_reference
 
-    T, steps, N = 44, 30, 15
+    T = 44
     di: dict[str, Any] = {"T": T, "A": np.array([[[1.0, 0.1], [0.0, 1.0]]] * T), "B": np.array([[[0.005], [0.1]]] * T),
           "R": np.array([np.diag([1.0, 0.1])] * (T + 1)), "r": np.array([[1.0, 0.0]] * (T + 1)),
           "H": np.array([[[0.01]]] * T), "x0": np.array([0.0, 0.0])}
     lim = LQLimits(u_min=[-1.5], u_max=[1.5], x_min=[-10.0, -0.8], x_max=[10.0, 0.8])
-    _, _, _, progs = mpc_reference(lq_problem(di, noise=False), lim, di["x0"], steps, N, "stagewise")
-    every = 3 if full else 10
-    for k in range(0, steps, every):
-        yield _window_member(f"mpc_window/double_integrator_k{k:02d}", progs[k],
-                             {"plant": "double_integrator", "step": k, "horizon": N, "u_max": 1.5, "v_max": 0.8})
+    return list(mpc_reference(lq_problem(di, noise=False), lim, di["x0"], steps, 15, "stagewise")[3])
+
+
+def _random_windows(steps: int) -> tuple[list[Any], float]:
+    from .. import LQLimits
+    from ..problem_files.kinds_lq import lq_problem, mpc_reference
+
     rnd = _lq_data(4, 2, 30, 7)
     rnd["A"] = 0.9 * rnd["A"]
-    traj = _rollout(rnd)
-    umax = 0.4 * float(np.max(np.abs(traj.u)))
+    umax = 0.4 * float(np.max(np.abs(_rollout(rnd).u)))
     lim = LQLimits(u_min=np.full(2, -umax), u_max=np.full(2, umax))
-    _, _, _, progs = mpc_reference(lq_problem(rnd, noise=False), lim, rnd["x0"], 20, 10, "stagewise")
-    for k in range(0, 20, 2 if full else 10):
-        yield _window_member(f"mpc_window/random_n4_m2_k{k:02d}", progs[k],
-                             {"plant": "random", "n": 4, "m": 2, "seed": 7, "step": k, "horizon": 10,
-                              "u_max": umax})
+    return list(mpc_reference(lq_problem(rnd, noise=False), lim, rnd["x0"], steps, 10, "stagewise")[3]), umax
 
 
-def infeasible_members(full: bool = True) -> Iterator[Member]:
-    """Infeasible and unbounded members, known by construction (module docstring)."""
-    from .. import QP, build_lq_qp, sqnorm
+def mpc_window_members(full: bool = True) -> Iterator[Planned]:
+    """Window QPs of two certified MPC closed loops (module docstring).
+
+    Each loop is run on first use, only as far as the window asked for when that is the first one
+    (a closed loop is causal: its first windows do not depend on its length), else once in full.
+    """
+    from ..problem_files.kinds import Case
+
+    loops: dict[str, Any] = {}
+    steps = {"double_integrator": 30, "random": 20}
+
+    def window(name: str, plant: str, k: int, params: dict[str, Any]) -> Member:
+        if plant not in loops or len(loops[plant][0]) <= k:
+            n = 1 if k == 0 else steps[plant]
+            loops[plant] = ((_double_integrator_windows(n), None) if plant == "double_integrator"
+                            else _random_windows(n))
+        progs, extra = loops[plant][0], ({} if loops[plant][1] is None else {"u_max": loops[plant][1]})
+        params = {**params, **extra}
+        return from_case(name, Case(progs[k], {}, None, "certified window"), "optimal",
+                         {"family": "mpc_window", "parameters": params, "seed": params.get("seed"),
+                          "equations": [15, 16, 17, 18, 24]})
+
+    for k in range(0, steps["double_integrator"], 3 if full else 10):
+        name = f"mpc_window/double_integrator_k{k:02d}"
+        params = {"plant": "double_integrator", "step": k, "horizon": 15, "u_max": 1.5, "v_max": 0.8}
+        yield Planned(name, "mpc_window", params, partial(window, name, "double_integrator", k, params))
+    for k in range(0, steps["random"], 2 if full else 10):
+        name = f"mpc_window/random_n4_m2_k{k:02d}"
+        params = {"plant": "random", "n": 4, "m": 2, "seed": 7, "step": k, "horizon": 10}
+        yield Planned(name, "mpc_window", params, partial(window, name, "random", k, params))
+
+
+def _start_outside(name: str, seed: int) -> Member:
+    from .. import build_lq_qp
     from ..problem_files.kinds_lq import lq_limits, lq_problem
 
-    for seed in ((0, 1, 2) if full else (0,)):
-        data = _lq_data(2, 1, 8, 200 + seed)
-        x0 = data["x0"]
-        cap = 0.5 * np.abs(x0)  # the start state leaves the hard state box
-        data["limits"] = {"x_min": -cap, "x_max": cap}
-        prog = build_lq_qp(lq_problem(data, noise=False), x0, limits=lq_limits(data)).compile()
-        yield Member(f"infeasible/lq_start_outside_box_s{200 + seed}", prog, "infeasible", None, None, None,
-                     "by construction: x_0 violates the hard state box",
-                     {"family": "infeasible", "parameters": {"n": 2, "m": 1, "T": 8}, "seed": 200 + seed,
-                      "equations": [15, 16, 17, 18]})
+    data = _lq_data(2, 1, 8, seed)
+    x0 = data["x0"]
+    cap = 0.5 * np.abs(x0)  # the start state leaves the hard state box
+    data["limits"] = {"x_min": -cap, "x_max": cap}
+    prog = build_lq_qp(lq_problem(data, noise=False), x0, limits=lq_limits(data)).compile()
+    return Member(name, prog, "infeasible", None, None, None, "by construction: x_0 violates the hard state box",
+                  {"family": "infeasible", "parameters": {"n": 2, "m": 1, "T": 8}, "seed": seed,
+                   "equations": [15, 16, 17, 18]})
+
+
+def _box_and_row(name: str, gap: float) -> Member:
+    from .. import QP, sqnorm
+
+    qp = QP()
+    x = qp.variable("x", 2, lb=0.0, ub=1.0)
+    qp.minimize(sqnorm(x - np.array([0.3, 0.2])))
+    qp.subject_to(x[0] + x[1] >= 2.0 + gap, name="sum")
+    return Member(name, qp.compile(), "infeasible", None, None, None,
+                  f"by construction: x0 + x1 <= 2 on the unit box, the row asks >= {2 + gap}",
+                  {"family": "infeasible", "parameters": {"gap": gap}, "seed": None, "equations": []})
+
+
+def _flat_descent(name: str, slope: float) -> Member:
+    from .. import QP, sqnorm
+
+    qp = QP()
+    x = qp.variable("x", 3)
+    qp.minimize(sqnorm(x[0]) + sqnorm(x[1] - x[2]) - slope * x[2])
+    qp.subject_to(x[2] >= -1.0, name="half")
+    return Member(name, qp.compile(), "unbounded", None, None, None,
+                  f"by construction: along x1 = x2 -> inf the objective falls as -{slope} x2",
+                  {"family": "unbounded", "parameters": {"slope": slope}, "seed": None, "equations": []})
+
+
+def infeasible_members(full: bool = True) -> Iterator[Planned]:
+    """Infeasible and unbounded members, known by construction (module docstring)."""
+    for seed in ((200, 201, 202) if full else (200,)):
+        name = f"infeasible/lq_start_outside_box_s{seed}"
+        yield Planned(name, "infeasible", {"n": 2, "m": 1, "T": 8, "seed": seed}, partial(_start_outside, name, seed))
     for k, gap in enumerate((0.5, 1e-3) if full else (0.5,)):
-        qp = QP()
-        x = qp.variable("x", 2, lb=0.0, ub=1.0)
-        qp.minimize(sqnorm(x - np.array([0.3, 0.2])))
-        qp.subject_to(x[0] + x[1] >= 2.0 + gap, name="sum")
-        yield Member(f"infeasible/box_and_row_gap{k}", qp.compile(), "infeasible", None, None, None,
-                     f"by construction: x0 + x1 <= 2 on the unit box, the row asks >= {2 + gap}",
-                     {"family": "infeasible", "parameters": {"gap": gap}, "seed": None, "equations": []})
+        name = f"infeasible/box_and_row_gap{k}"
+        yield Planned(name, "infeasible", {"gap": gap}, partial(_box_and_row, name, gap))
     for k, slope in enumerate((1.0, 1e-3) if full else (1.0,)):
-        qp = QP()
-        x = qp.variable("x", 3)
-        qp.minimize(sqnorm(x[0]) + sqnorm(x[1] - x[2]) - slope * x[2])
-        qp.subject_to(x[2] >= -1.0, name="half")
-        yield Member(f"unbounded/flat_descent_slope{k}", qp.compile(), "unbounded", None, None, None,
-                     f"by construction: along x1 = x2 -> inf the objective falls as -{slope} x2",
-                     {"family": "unbounded", "parameters": {"slope": slope}, "seed": None, "equations": []})
+        name = f"unbounded/flat_descent_slope{k}"
+        yield Planned(name, "unbounded", {"slope": slope}, partial(_flat_descent, name, slope))

@@ -19,19 +19,15 @@ only :math:`e_f` is defined).
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from ..check import C_FACTOR
 from ..tolerances import EXACT
 
-__all__ = ["Member", "from_case", "infeasible_or_none", "x_error", "f_error", "ReferenceMismatch"]
-
-log = logging.getLogger("qpcontrol")
-
+__all__ = ["Member", "Planned", "from_case", "infeasible_or_raise", "x_error", "f_error", "ReferenceMismatch"]
 
 class ReferenceMismatch(ValueError):
     """A member's closed form and its certified active-set solve disagree (a defect of the family)."""
@@ -73,6 +69,21 @@ class Member:
     def path(self) -> str:
         """The member's name (the executors group tasks by ``spec.path``)."""
         return self.name
+
+
+@dataclass(frozen=True)
+class Planned:
+    """A member before it is built: its name, family and parameters (cheap to list), and how to build it.
+
+    ``make()`` does the work (the program, its closed form, the certificate) and returns the
+    :class:`Member` of that name; it raises rather than return nothing, so the planned count is
+    the built count.
+    """
+
+    name: str
+    family: str
+    parameters: dict[str, Any]
+    make: Callable[[], Member]
 
 
 def x_error(member: Member, x: np.ndarray | None) -> float:
@@ -147,12 +158,18 @@ def _agree(name: str, cert: Any, mask: np.ndarray | None, x_ref: np.ndarray | No
             raise ReferenceMismatch(f"{name}: closed-form point and certified point differ by {e:.3g} (scaled)")
 
 
-def infeasible_or_none(name: str, prog: Any, provenance: dict[str, Any], why: Exception) -> Member | None:
-    """A member whose certification failed: ``infeasible`` if the LP feasibility check proves it, else left out."""
+def infeasible_or_raise(name: str, prog: Any, provenance: dict[str, Any], why: Exception) -> Member:
+    """A member whose certification failed: ``infeasible`` if the LP feasibility check proves it.
+
+    Raises
+    ------
+    Exception
+        ``why`` itself if the LP does not prove infeasibility (a defect of the family: a member
+        is never silently left out).
+    """
     from ..solvers.classify import is_feasible
 
     if is_feasible(prog) is False:
         return Member(name, prog, "infeasible", None, None, None,
                       "LP feasibility check: no point satisfies the constraints", dict(provenance))
-    log.info("test set: %s left out: %s", name, why)
-    return None
+    raise why
