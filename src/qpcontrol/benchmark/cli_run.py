@@ -31,7 +31,8 @@ def run_bench(outdir: str, *, solvers: list[str] | None, presets: tuple[str, ...
         tasks = [warm.SequenceTask(seq, s, start, 600.0) for seq in seqs for s in names for start in ("warm", "cold")]
         ex: Any = DaskExecutor(cluster) if cluster else LocalExecutor(jobs)
         try:
-            batches = ex.map(tasks, target="qpcontrol.benchmark.warm:run_sequence", failure=warm.sequence_failure)
+            target = "qpcontrol.benchmark.warm:" + ("run_sequence_limited" if cluster else "run_sequence")
+            batches = ex.map(tasks, target=target, failure=warm.sequence_failure)
         finally:
             ex.close()
         warm_records = [r for b in batches for r in b]

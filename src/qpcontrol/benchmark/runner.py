@@ -34,7 +34,8 @@ from .members import Member, f_error, x_error
 from .metrics import RECORD_KEYS
 from .presets import PRESET_NAMES, PRESETS, settings
 
-__all__ = ["BenchTask", "plan", "execute", "failure_records", "run", "qpsolvers_residuals", "claimed", "fill_point"]
+__all__ = ["BenchTask", "plan", "execute", "execute_limited", "bounded", "failure_records", "run", "qpsolvers_residuals",
+           "claimed", "fill_point"]
 
 
 @dataclass(frozen=True)
@@ -158,15 +159,21 @@ def execute(task: BenchTask) -> list[dict[str, Any]]:
     return out
 
 
-def execute_limited(task: BenchTask) -> list[dict[str, Any]]:
-    """:func:`execute` in a thread, given up after ``task.timeout`` (for a Dask cluster, which cannot kill)."""
+def bounded(fn: Callable[[Any], list[dict[str, Any]]], task: Any,
+            failure: Callable[[Any, str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """``fn(task)`` in a thread, given up after ``task.timeout`` (for a Dask cluster, which cannot kill a task)."""
     import threading
 
     box: list[list[dict[str, Any]]] = []
-    th = threading.Thread(target=lambda: box.append(execute(task)), daemon=True)
+    th = threading.Thread(target=lambda: box.append(fn(task)), daemon=True)
     th.start()
     th.join(task.timeout)
-    return box[0] if box else failure_records(task, "timeout", f"stopped after {task.timeout:g} s")
+    return box[0] if box else failure(task, "timeout", f"stopped after {task.timeout:g} s")
+
+
+def execute_limited(task: BenchTask) -> list[dict[str, Any]]:
+    """:func:`execute` bounded by ``task.timeout`` (:func:`bounded`; the Dask cluster's target)."""
+    return bounded(execute, task, failure_records)
 
 
 def failure_records(task: BenchTask, status: str, message: str) -> list[dict[str, Any]]:

@@ -27,7 +27,8 @@ from .members import Member
 from .metrics import RECORD_KEYS
 from .presets import PRESETS, settings
 
-__all__ = ["Sequence", "mpc_sequence", "ik_sequence", "build_qp", "run_sequence", "SEQUENCES"]
+__all__ = ["Sequence", "mpc_sequence", "ik_sequence", "build_qp", "run_sequence", "run_sequence_limited",
+           "sequence_failure", "SEQUENCES"]
 
 SEQUENCES = ("mpc", "ik")
 
@@ -186,6 +187,13 @@ def run_sequence(task: SequenceTask) -> list[dict[str, Any]]:
             rec.update(found=False, runtime=PRESETS["high_accuracy"].runtime)
         out.append(rec)
     return out
+
+
+def run_sequence_limited(task: SequenceTask) -> list[dict[str, Any]]:
+    """:func:`run_sequence` bounded by ``task.timeout`` (the Dask cluster's target, which cannot kill a task)."""
+    from .runner import bounded
+
+    return bounded(run_sequence, task, sequence_failure)
 
 
 def sequence_failure(task: SequenceTask, status: str, message: str) -> list[dict[str, Any]]:
