@@ -120,6 +120,18 @@ def test_workers_are_reused_across_tasks():
     assert len({r["message"] for r in recs}) <= 2  # two interpreters served eight tasks
 
 
+def test_workers_start_with_one_blas_thread_unless_the_caller_chose(monkeypatch):
+    import os
+
+    spec = load_text(HS21, "hs21.toml")
+    tasks = [Task(spec, None, "daqp", 30.0, 0)]
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # the caller's choice stands
+    (rec,) = LocalExecutor(1).map(tasks, target="tests.problem_files.faulty:threads_of_worker", failure=failure_record)
+    assert rec["message"] == "OPENBLAS_NUM_THREADS=1,OMP_NUM_THREADS=3"
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"  # the caller's, as before
+
+
 def test_dask_cluster_records_equal_local_ones():
     distributed = pytest.importorskip("distributed")
     specs = [load_problem(PROBLEMS / "qp" / "random_planted.toml"), load_problem(PROBLEMS / "qp" / "infeasible.toml"),

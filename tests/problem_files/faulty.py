@@ -23,3 +23,10 @@ def pid_of_worker(task):
     rec = execute(task)
     rec["message"] = str(os.getpid())
     return rec
+
+
+def threads_of_worker(task):
+    """The worker's BLAS/OpenMP thread variables, to show what a worker starts with."""
+    rec = execute(task)
+    rec["message"] = ",".join(f"{k}={os.environ.get(k)}" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"))
+    return rec
