@@ -15,7 +15,7 @@ small slice), converted to qpsolvers' form ``min 1/2 x'Px + q'x  s.t. Gx <= h, A
 lb <= x <= ub``; the references (x*, f*) are not qpbenchmark's business: ``qpcontrol bench``
 reports the errors against them.  qpcontrol must be importable (``pip install -e '.[bench]'``).
 
-Building the set takes a minute or more (a certified solve per member); to build it once, export
+Building the set takes 15-60 s (a certified solve per member); to build it once, export
 it to a Parquet file in qpbenchmark's own problem-list format and point ``QPCONTROL_TESTSET_FILE``
 at it (every later ``qpbenchmark`` call then reads the file)::
 

@@ -165,3 +165,28 @@ def test_compare_flags_problem_by_problem(tmp_path):
     assert list(out) == ["daqp"]  # osqp is in one run only
     assert out["daqp"]["problems"] == 2 and out["daqp"]["ours"] == 1 and out["daqp"]["theirs"] == 2
     assert out["daqp"]["differ"] == ["lq__b (qpbenchmark succeeds)"]
+
+
+def test_highs_misses_high_accuracy_by_its_own_qp_regularisation(members):
+    """Why highs succeeds on almost no member at high_accuracy (in qpbenchmark's own run too): HiGHS' QP solver adds
+    ``qp_regularization_value`` (default 1e-7) to the Hessian, which qpbenchmark's SolverSettings leave alone; its
+    dual residual follows that value, not our reading of its multipliers (their sign flipped is far worse)."""
+    from qpcontrol.benchmark.presets import settings
+    from qpcontrol.solvers import solve
+
+    m = members[0]
+    opts, source = settings("highs", "high_accuracy")
+    if source != "qpbenchmark":  # without qpbenchmark installed: its SolverSettings for highs, written out
+        opts = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9, "time_limit": 10.0}
+    tol = PRESETS["high_accuracy"].dual
+
+    def dual(extra, sign=1.0):
+        sol = solve(m.program, "highs", settings={**opts, **extra}, allow_nonoptimal=True)
+        x, y, z = sol.x, sol.y, sol.z
+        if x is None:
+            x, y, z = sol.extras["raw_point"]
+        return runner.qpsolvers_residuals(m.program, np.asarray(x), sign * np.asarray(y), sign * np.asarray(z))[1]
+
+    assert dual({}) > tol  # qpbenchmark's settings: the 1e-7 regularisation shows
+    assert dual({"qp_regularization_value": 1e-12}) < tol  # the same call, regularisation off: high accuracy met
+    assert dual({}, sign=-1.0) > 1e3 * dual({})  # the multipliers' sign convention is right
