@@ -190,3 +190,20 @@ def test_highs_misses_high_accuracy_by_its_own_qp_regularisation(members):
     assert dual({}) > tol  # qpbenchmark's settings: the 1e-7 regularisation shows
     assert dual({"qp_regularization_value": 1e-12}) < tol  # the same call, regularisation off: high accuracy met
     assert dual({}, sign=-1.0) > 1e3 * dual({})  # the multipliers' sign convention is right
+
+
+def test_a_claim_of_optimal_on_an_infeasible_member_is_found_as_in_qpbenchmark():
+    """qpbenchmark counts the backend's "found" and judges its point by the residuals, even where the problem is
+    infeasible: on x0 + x1 >= 2 + gap over the unit box (infeasible by construction) no point has a primal residual
+    below gap / 3 (by hand: x0 = x1 = 1 + t violates the box by t and the row by gap - 2t), so a solver that says
+    "optimal" there is found, with a residual of at least gap / 3, and our status stays infeasible."""
+    from qpcontrol.benchmark.testset import plan
+
+    m = next(p for p in plan("full", ("infeasible",)) if p.name == "infeasible/box_and_row_gap1").make()
+    gap = m.provenance["parameters"]["gap"]
+    recs = runner.execute(runner.BenchTask(m, "daqp", ("low_accuracy",), 30.0))
+    (rec,) = recs
+    assert rec["status"] == "infeasible" and "solver said 'optimal'" in rec["message"]
+    assert rec["found"] is True
+    assert rec["primal_residual"] >= gap / 3 * (1 - EXACT.rtol)
+    assert np.isnan(rec["x_error"]) and np.isnan(rec["f_error"])  # no reference to be near

@@ -6,7 +6,7 @@ limit per task, or a Dask cluster), like the tasks of ``qpcontrol check``.  Each
 keeps what qpbenchmark keeps and the errors against the member's reference:
 
 * ``found``: the backend's own claim of a solution (its "optimal", even where our certificate
-  then refused it: qpbenchmark's ``found``);
+  then refused it or an LP proved the problem infeasible or unbounded: qpbenchmark's ``found``);
 * ``runtime``: the backend's setup plus solve time [s] (our certificate's work excluded);
 * ``primal_residual``, ``dual_residual``, ``duality_gap``: qpsolvers' definitions (absolute,
   infinity norm) at the backend's point and multipliers, written for our standard form
@@ -67,11 +67,14 @@ def plan(members: list[Member], solvers: list[str] | None = None,
 
 
 def claimed(sol: Any) -> bool:
-    """The backend's own "found": optimal, or refused only by our residual check."""
+    """The backend's own "found": optimal, or its "optimal" refused by our residual check.
+
+    Refused whatever status our checks then give (inaccurate, or infeasible/unbounded where an LP
+    proves it): qpbenchmark counts the backend's claim, and judges its point by the residuals.
+    """
     from ..solution import Status
 
-    return sol.status == Status.OPTIMAL or (sol.status == Status.INACCURATE
-                                            and "solver reported optimal" in (sol.message or ""))
+    return sol.status == Status.OPTIMAL or "solver reported optimal" in (sol.message or "")
 
 
 def qpsolvers_residuals(prog: Any, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None
