@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def members():
     from qpcontrol.benchmark.families_lq import infeasible_members, lq_members
 
-    lq = [m for m in lq_members(False) if "T5" in m.name][:2]
-    bad = [m for m in infeasible_members(False)]
+    lq = [p.make() for p in lq_members(False) if "T5" in p.name][:2]
+    bad = [p.make() for p in infeasible_members(False)]
     return lq + bad
 
 
@@ -165,3 +165,45 @@ def test_compare_flags_problem_by_problem(tmp_path):
     assert list(out) == ["daqp"]  # osqp is in one run only
     assert out["daqp"]["problems"] == 2 and out["daqp"]["ours"] == 1 and out["daqp"]["theirs"] == 2
     assert out["daqp"]["differ"] == ["lq__b (qpbenchmark succeeds)"]
+
+
+def test_highs_misses_high_accuracy_by_its_own_qp_regularisation(members):
+    """Why highs succeeds on almost no member at high_accuracy (in qpbenchmark's own run too): HiGHS' QP solver adds
+    ``qp_regularization_value`` (default 1e-7) to the Hessian, which qpbenchmark's SolverSettings leave alone; its
+    dual residual follows that value, not our reading of its multipliers (their sign flipped is far worse)."""
+    from qpcontrol.benchmark.presets import settings
+    from qpcontrol.solvers import solve
+
+    m = members[0]
+    opts, source = settings("highs", "high_accuracy")
+    if source != "qpbenchmark":  # without qpbenchmark installed: its SolverSettings for highs, written out
+        opts = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9, "time_limit": 10.0}
+    tol = PRESETS["high_accuracy"].dual
+
+    def dual(extra, sign=1.0):
+        sol = solve(m.program, "highs", settings={**opts, **extra}, allow_nonoptimal=True)
+        x, y, z = sol.x, sol.y, sol.z
+        if x is None:
+            x, y, z = sol.extras["raw_point"]
+        return runner.qpsolvers_residuals(m.program, np.asarray(x), sign * np.asarray(y), sign * np.asarray(z))[1]
+
+    assert dual({}) > tol  # qpbenchmark's settings: the 1e-7 regularisation shows
+    assert dual({"qp_regularization_value": 1e-12}) < tol  # the same call, regularisation off: high accuracy met
+    assert dual({}, sign=-1.0) > 1e3 * dual({})  # the multipliers' sign convention is right
+
+
+def test_a_claim_of_optimal_on_an_infeasible_member_is_found_as_in_qpbenchmark():
+    """qpbenchmark counts the backend's "found" and judges its point by the residuals, even where the problem is
+    infeasible: on x0 + x1 >= 2 + gap over the unit box (infeasible by construction) no point has a primal residual
+    below gap / 3 (by hand: x0 = x1 = 1 + t violates the box by t and the row by gap - 2t), so a solver that says
+    "optimal" there is found, with a residual of at least gap / 3, and our status stays infeasible."""
+    from qpcontrol.benchmark.testset import plan
+
+    m = next(p for p in plan("full", ("infeasible",)) if p.name == "infeasible/box_and_row_gap1").make()
+    gap = m.provenance["parameters"]["gap"]
+    recs = runner.execute(runner.BenchTask(m, "daqp", ("low_accuracy",), 30.0))
+    (rec,) = recs
+    assert rec["status"] == "infeasible" and "solver said 'optimal'" in rec["message"]
+    assert rec["found"] is True
+    assert rec["primal_residual"] >= gap / 3 * (1 - EXACT.rtol)
+    assert np.isnan(rec["x_error"]) and np.isnan(rec["f_error"])  # no reference to be near

@@ -6,7 +6,7 @@ limit per task, or a Dask cluster), like the tasks of ``qpcontrol check``.  Each
 keeps what qpbenchmark keeps and the errors against the member's reference:
 
 * ``found``: the backend's own claim of a solution (its "optimal", even where our certificate
-  then refused it: qpbenchmark's ``found``);
+  then refused it or an LP proved the problem infeasible or unbounded: qpbenchmark's ``found``);
 * ``runtime``: the backend's setup plus solve time [s] (our certificate's work excluded);
 * ``primal_residual``, ``dual_residual``, ``duality_gap``: qpsolvers' definitions (absolute,
   infinity norm) at the backend's point and multipliers, written for our standard form
@@ -34,7 +34,8 @@ from .members import Member, f_error, x_error
 from .metrics import RECORD_KEYS
 from .presets import PRESET_NAMES, PRESETS, settings
 
-__all__ = ["BenchTask", "plan", "execute", "failure_records", "run", "qpsolvers_residuals", "claimed", "fill_point"]
+__all__ = ["BenchTask", "plan", "execute", "execute_limited", "bounded", "failure_records", "run", "qpsolvers_residuals",
+           "claimed", "fill_point"]
 
 
 @dataclass(frozen=True)
@@ -66,11 +67,14 @@ def plan(members: list[Member], solvers: list[str] | None = None,
 
 
 def claimed(sol: Any) -> bool:
-    """The backend's own "found": optimal, or refused only by our residual check."""
+    """The backend's own "found": optimal, or its "optimal" refused by our residual check.
+
+    Refused whatever status our checks then give (inaccurate, or infeasible/unbounded where an LP
+    proves it): qpbenchmark counts the backend's claim, and judges its point by the residuals.
+    """
     from ..solution import Status
 
-    return sol.status == Status.OPTIMAL or (sol.status == Status.INACCURATE
-                                            and "solver reported optimal" in (sol.message or ""))
+    return sol.status == Status.OPTIMAL or "solver reported optimal" in (sol.message or "")
 
 
 def qpsolvers_residuals(prog: Any, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None
@@ -158,15 +162,21 @@ def execute(task: BenchTask) -> list[dict[str, Any]]:
     return out
 
 
-def execute_limited(task: BenchTask) -> list[dict[str, Any]]:
-    """:func:`execute` in a thread, given up after ``task.timeout`` (for a Dask cluster, which cannot kill)."""
+def bounded(fn: Callable[[Any], list[dict[str, Any]]], task: Any,
+            failure: Callable[[Any, str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """``fn(task)`` in a thread, given up after ``task.timeout`` (for a Dask cluster, which cannot kill a task)."""
     import threading
 
     box: list[list[dict[str, Any]]] = []
-    th = threading.Thread(target=lambda: box.append(execute(task)), daemon=True)
+    th = threading.Thread(target=lambda: box.append(fn(task)), daemon=True)
     th.start()
     th.join(task.timeout)
-    return box[0] if box else failure_records(task, "timeout", f"stopped after {task.timeout:g} s")
+    return box[0] if box else failure(task, "timeout", f"stopped after {task.timeout:g} s")
+
+
+def execute_limited(task: BenchTask) -> list[dict[str, Any]]:
+    """:func:`execute` bounded by ``task.timeout`` (:func:`bounded`; the Dask cluster's target)."""
+    return bounded(execute, task, failure_records)
 
 
 def failure_records(task: BenchTask, status: str, message: str) -> list[dict[str, Any]]:
