@@ -395,6 +395,10 @@ def main() -> None:
             timer.add(llabel, loop_step)
             if limited:
                 latency[name] = latency_of(loop_step, qs, args.latency, qp.loop(name, jit=not args.no_jit))
+                # the anchor's tail measured right after, in the same state of the machine: fixed work of the
+                # same kind (the bare kinematics and the bare daqp.solve on the prebuilt matrices)
+                latency[f"{name} anchor"] = latency_of(lambda q, _: (kin(q), daqp.solve(*next(it_daqp))), qs,
+                                                      args.latency, _NoLoop())
 
     # ---- hierarchical ---------------------------------------------------------------------------------
     for hname in ("daqp", "piqp"):
@@ -459,18 +463,25 @@ def main() -> None:
     if latency:
         print(f"\nLatency of {args.latency} consecutive loop.step calls (limits, kinematics included) right after "
               "qp.loop(...):")
-        print(f"{'solver':14s} {'clock':6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, "
+        print(f"{'solver':20s} {'clock':6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, "
               "max <= 1 ms)")
         for route, (lat, _) in latency.items():
             for row, clock_name in ((0, "wall"), (1, "cpu")):
                 p50, p99, mx = (float(np.percentile(lat[row], k)) * 1e6 for k in (50, 99, 100))
-                ok = p99 <= 2 * p50 and mx <= 1000.0
-                print(f"{route:14s} {clock_name:6s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  "
-                      f"{'met' if ok else 'not met'}")
+                if route.endswith(" anchor"):
+                    loop_lat = latency[route[:-len(" anchor")]][0][row]
+                    tail = float(np.percentile(loop_lat, 99) / np.percentile(loop_lat, 50))
+                    verdict = f"the loop's p99/p50 is {tail / (p99 / p50):.2f} x the anchor's"
+                else:
+                    verdict = "met" if p99 <= 2 * p50 and mx <= 1000.0 else "not met"
+                print(f"{route:20s} {clock_name:6s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  {verdict}")
         print("(wall: what the caller waits, including the spells this process waits for a core on a loaded machine; "
-              "cpu: the thread's own time in the step)")
+              "cpu: the thread's own time in the step; anchor: the bare kinematics + bare daqp.solve on prebuilt "
+              "matrices, the same 10 000 steps right after the loop's: the machine's own tail for fixed work)")
         print("\nWhat the slowest 1 % of those steps had in common:")
         for route, (lat, collections) in latency.items():
+            if route.endswith(" anchor"):
+                continue
             switched = lat[2] > 0
             slow = lat[0] >= np.percentile(lat[0], 99)
             if np.isnan(lat[2]).any():
@@ -483,6 +494,13 @@ def main() -> None:
                   f"steps not switched out: p99 {p99q:.1f} us = {p99q / (float(np.percentile(quiet, 50)) * 1e6):.2f} p50")
     for loop in loops:
         loop.close()
+
+
+class _NoLoop:
+    """What :func:`latency_of` closes after an anchor's steps: nothing."""
+
+    def close(self) -> None:
+        pass
 
 
 def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> tuple[np.ndarray, int]:
