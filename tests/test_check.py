@@ -120,16 +120,25 @@ def test_workers_are_reused_across_tasks():
     assert len({r["message"] for r in recs}) <= 2  # two interpreters served eight tasks
 
 
-def test_workers_start_with_one_blas_thread_unless_the_caller_chose(monkeypatch):
+def test_workers_inherit_the_callers_environment_and_it_is_not_changed(monkeypatch):
     import os
 
     spec = load_text(HS21, "hs21.toml")
     tasks = [Task(spec, None, "daqp", 30.0, 0)]
-    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
-    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # the caller's choice stands
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "x")
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS")  # unset here, restored to the suite's state afterwards
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
     (rec,) = LocalExecutor(1).map(tasks, target="tests.problem_files.faulty:threads_of_worker", failure=failure_record)
-    assert rec["message"] == "OPENBLAS_NUM_THREADS=1,OMP_NUM_THREADS=3"
-    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"  # the caller's, as before
+    assert rec["message"] == "OPENBLAS_NUM_THREADS=None,OMP_NUM_THREADS=3"
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"
+
+
+def test_the_command_gives_its_workers_one_blas_thread_unless_the_user_chose():
+    from qpcontrol.cli import worker_thread_defaults
+
+    env = {"OMP_NUM_THREADS": "3"}
+    worker_thread_defaults(env)
+    assert env == {"OMP_NUM_THREADS": "3", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def test_dask_cluster_records_equal_local_ones():

@@ -329,10 +329,28 @@ def new(kind: str, debug: bool) -> int:
     return 0
 
 
+def worker_thread_defaults(environ: Any) -> None:
+    """Set :data:`~qpcontrol.executors.WORKER_THREADS` in ``environ`` where it has none of them.
+
+    The command's worker processes inherit its environment: one BLAS/OpenMP thread each, since ``--jobs``
+    processes with a BLAS pool each oversubscribe the cores (:mod:`qpcontrol.executors`).  A variable the
+    user set is kept.
+    """
+    from .executors import WORKER_THREADS
+
+    for key, value in WORKER_THREADS.items():
+        environ.setdefault(key, value)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command with ``argv`` (default ``sys.argv[1:]``) and return its exit code."""
+    """Run the command with ``argv`` (default ``sys.argv[1:]``) and return its exit code.
+
+    The command is a program of its own: it sets one BLAS thread per worker in its environment
+    (:func:`worker_thread_defaults`) before any worker starts.
+    """
     from .exceptions import InputError, ProblemFileError, QPControlError, SolverNotAvailable
 
+    worker_thread_defaults(os.environ)
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
     try:

@@ -5,11 +5,11 @@
   time limit: a worker that exceeds it is killed and replaced (the task is reported as
   ``timeout``), one that dies (a crashing solver) is replaced too (``solver_error``), and the run
   goes on.  Even with ``jobs = 1`` the tasks run in a worker, so a hang can always be stopped.
-  The workers are the parallelism: each starts with one BLAS/OpenMP thread
-  (``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1, unless the caller set
-  them), since ``jobs`` processes with a BLAS pool each oversubscribe the cores (measured on this
-  2-core machine under load: the same 108 benchmark tasks took 43 s with OpenBLAS' default
-  threads and 13 s with one).
+  The workers are the parallelism, and they inherit the caller's environment as it is: ``jobs``
+  processes with a BLAS pool each oversubscribe the cores (measured on this 2-core machine under
+  load: the same 108 benchmark tasks took 43 s with OpenBLAS' default threads and 13 s with one),
+  so the ``qpcontrol`` command sets :data:`WORKER_THREADS` in its own environment where they are
+  unset (:func:`qpcontrol.cli.main`); a host program that runs a pool itself chooses its own.
 * :class:`DaskExecutor`: the same tasks submitted to a Dask distributed scheduler
   (``--cluster tcp://host:8786``; the ``distributed`` extra).  The time limit is enforced inside
   the task (a hung solve is abandoned in its thread, and the task reports ``timeout``); a worker
@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import importlib
 import multiprocessing as mp
-import os
 import time
 from collections import deque
-from contextlib import contextmanager
 from multiprocessing.connection import wait
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 from .exceptions import InputError, QPControlError
 
@@ -159,29 +157,15 @@ class _Queue:
         self.held.clear()
 
 
-#: the thread-pool variables a worker starts with (module docstring), where the caller set none.
+#: the thread-pool variables the ``qpcontrol`` command gives its workers where its environment has none (module docstring)
 WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-@contextmanager
-def _worker_environment() -> Iterator[None]:
-    """:data:`WORKER_THREADS` in the environment a spawned worker inherits; the caller's own restored at exit."""
-    added = [k for k in WORKER_THREADS if k not in os.environ]
-    try:
-        for k in added:
-            os.environ[k] = WORKER_THREADS[k]
-        yield
-    finally:
-        for k in added:
-            os.environ.pop(k, None)
 
 
 class _Worker:
     def __init__(self, ctx: Any, target: str) -> None:
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_worker_main, args=(child, target), daemon=True)
-        with _worker_environment():
-            self.proc.start()
+        self.proc.start()
         child.close()
         self.ready = False
         self.started = time.monotonic()

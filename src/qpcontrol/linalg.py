@@ -1,9 +1,9 @@
 r"""Matrix identities of section 1 of the seed notes (the Woodbury identity, eqs. 10, 38) and the weighted pseudo-inverses (eqs. 11, 12, 85).
 
-No function forms an explicit inverse or the normal equations: the pseudo-inverses are computed from
-the whitened stack (Cholesky factors :math:`W = L_W L_W^\top`, :math:`C = L_C L_C^\top`, then a
-Householder QR and triangular solves), which is backward stable in the condition of that stack, not of
-its square; the Woodbury special case (38) solves by Cholesky.
+No function forms the normal equations: the pseudo-inverses are computed from the whitened stack
+(Cholesky factors :math:`W = L_W L_W^\top`, :math:`C = L_C L_C^\top`, then a Householder QR and
+triangular solves), which is backward stable in the condition of that stack, not of its square.  The
+Woodbury special case (38) is computed as its right-hand side states it, by Cholesky solves.
 """
 
 from __future__ import annotations

@@ -149,3 +149,23 @@ def test_the_level_qps_whose_working_set_cycles_are_certified():
         certified_solve(m.program, seeds=())
     x = m.x_ref if m.x_ref is not None else certified_solve(m.program).x
     assert kkt_residual(m.program, x) <= HIGH.rtol
+
+
+def test_a_large_cost_does_not_make_an_infeasible_point_feasible():
+    # min 1e8 (x0^2 + x1^2) s.t. x0 >= 1: x = (0.999, 0) breaks the bound by 1e-3, whatever the cost's scale
+    from qpcontrol.problem_files.active_set import certify_point
+
+    prog = _qp(2e8 * np.eye(2), [0.0, 0.0], lb=[1.0, -np.inf])
+    with pytest.raises(CertificationFailed):
+        certify_point(prog, np.array([0.999, 0.0]))
+    assert certify_point(prog, np.array([1.0, 0.0])).unique
+
+
+def test_a_weakly_active_bound_does_not_make_the_minimiser_unique():
+    # min (x0 - 1)^2 s.t. x0 <= 0, x1 >= -1: at (0, 0) every (0, t), -1 <= t, is optimal too (x1 is free in the cost);
+    # the bound x1 >= -1 is not active; and at (0, -1) it is active with multiplier 0: not unique either
+    from qpcontrol.problem_files.active_set import certify_point
+
+    prog = _qp(np.diag([2.0, 0.0]), [-2.0, 0.0], lb=[-np.inf, -1.0], ub=[0.0, np.inf])
+    assert not certify_point(prog, np.array([0.0, 0.0])).unique
+    assert not certify_point(prog, np.array([0.0, -1.0])).unique

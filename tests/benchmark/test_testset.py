@@ -30,8 +30,9 @@ def _rows(prog):
 
 
 def kkt_residual(prog, x):
-    """The scaled KKT residual of ``x``: primal violation, stationarity with sign-constrained multipliers of the
-    active sides (bounded least squares), complementarity; scaled by the data and by max(1, |x|)."""
+    """The scaled KKT residual of ``x``: primal violation (scaled by the rows and sides only: a large cost does not
+    make a point feasible), stationarity with sign-constrained multipliers of the active sides (bounded least
+    squares) and complementarity (scaled by the data and by max(1, |x|))."""
     P, q = prog.P.toarray(), np.asarray(prog.q, float)
     A, lo, hi = _rows(prog)
     ax = A @ x
@@ -57,7 +58,8 @@ def kkt_residual(prog, x):
         comp = float(np.max(np.abs(y) * np.nan_to_num(slack), initial=0.0))
     else:
         stat, comp = np.abs(g).max(initial=0.0), 0.0
-    return max(primal, stat, comp) / (scale * xs)
+    row_scale = max(1.0, np.abs(finite).max(initial=0.0), np.abs(A).max(initial=0.0) * xs)  # not the cost's
+    return max(primal / row_scale, max(stat, comp) / (scale * xs))
 
 
 def _lp_rows(prog):

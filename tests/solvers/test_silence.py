@@ -47,3 +47,17 @@ def test_solve_prints_nothing(solver, capfd):
     assert qp.solve(solver, warm_start=False).is_optimal
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_a_failing_solve_prints_nothing_either(solver, capfd):
+    """Three independent equalities on two variables: no point; CasADi's NLP plugins warn "NLP is
+    overconstrained" through Python's sys.stderr at the call, which must reach the log, not the caller."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x))
+    qp.subject_to(np.array([[1.0, 1.0], [1.0, -1.0], [1.0, 0.0]]) @ x == np.array([1.0, 0.0, 0.75]))
+    sol = qp.solve(solver)
+    assert not sol.is_optimal, (solver, sol.status)
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", (solver, out + err)

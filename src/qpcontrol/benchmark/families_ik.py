@@ -198,6 +198,8 @@ def _level_chain(robot: str, limited: bool) -> list[Member]:
     rng = np.random.default_rng(seed)
     q = _config(robot, rng, False)
     Js, ys = _stack(robot, rng, q)
+    if len(Js) != _tasks(robot):  # the plan lists _tasks(robot) + 1 levels without building the stack
+        raise RuntimeError(f"{robot}: _stack gave {len(Js)} tasks, _tasks says {_tasks(robot)}")
     n = Js[0].shape[1]
     lo, hi = (np.full(n, -0.15), np.full(n, 0.15)) if limited else (None, None)
     fixed: list[np.ndarray] = []

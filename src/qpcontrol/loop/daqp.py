@@ -194,7 +194,7 @@ class DaqpStep:
             return "residual"
         # copies, not DAQP's arrays: each of those keeps a chain of four objects of its Cython wrapper alive
         # (memoryview, slice, managed buffer), which the cyclic GC would walk in every answer a caller keeps
-        return self._x.copy(), self._lam.copy(), exitflag, info["iterations"], t1 - t0
+        return self._x.copy(), self._lam.copy(), int(exitflag), int(info["iterations"]), t1 - t0
 
     def evaluate(self) -> list[np.ndarray]:
         """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""

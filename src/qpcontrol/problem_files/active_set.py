@@ -212,8 +212,9 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
         residual = max(stat, primal, dual)
         if residual > EXACT.rtol:
             break  # the least-squares point does not solve its own KKT system (a dependent working set)
+        strong = np.concatenate([np.ones(E.shape[0], dtype=bool), mu > tol * lam_scale])  # weakly active rows
         return Certificate(x, prog.objective(x), tuple(labels[i] for i in sorted(W)),  # type: ignore[attr-defined]
-                           _unique(P, A, scale), residual, it)
+                           _unique(P, A[strong], scale), residual, it)  # do not fix a direction
     raise CertificationFailed(f"no certified KKT point within {budget} working-set changes (infeasible, unbounded "
                               "or degenerate QP)", status="solver_error")
 
@@ -243,13 +244,18 @@ def certify_point(prog: object, x: np.ndarray) -> Certificate:
     lo = np.concatenate([np.full(k, -np.inf), np.zeros(act.size)])
     lam = lsq_linear(A.T, -g, bounds=(lo, np.full(A.shape[0], np.inf)), lsmr_tol="auto").x if A.shape[0] else lo
     stat = float(np.max(np.abs(g + A.T @ lam), initial=0.0)) / (scale * xs)
-    primal = max(float(np.max(np.abs(E @ x - d), initial=0.0)), float(np.max(-slack, initial=0.0))) / (scale * xs)
-    comp = float(np.max(lam[k:] * slack[act], initial=0.0)) / (scale * xs)  # an active atom held loosely
+    # the rows' own scale, not the cost's: a point is not made feasible by a large P or q
+    row_scale = max(1.0, float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)),
+                    float(np.max(np.abs(np.vstack([E, G])), initial=0.0)) * xs)
+    primal = max(float(np.max(np.abs(E @ x - d), initial=0.0)), float(np.max(-slack, initial=0.0))) / row_scale
+    comp = float(np.max(lam[k:] * np.abs(slack[act]), initial=0.0)) / (scale * xs)  # an active atom held loosely
     residual = max(stat, primal, comp)
     if residual > EXACT.rtol:
         raise CertificationFailed(f"the point is not a KKT point: scaled residual {residual:.3g}", status="solver_error")
+    lam_scale = max(1.0, float(np.max(np.abs(lam), initial=0.0)))
+    strong = np.concatenate([np.ones(k, dtype=bool), lam[k:] > EXACT.rtol * scale * lam_scale])
     return Certificate(x.copy(), prog.objective(x), tuple(labels[i] for i in act),  # type: ignore[attr-defined]
-                       _unique(P, A, scale), residual, 0)
+                       _unique(P, A[strong], scale), residual, 0)  # weakly active rows do not fix a direction
 
 
 def _unique(P: np.ndarray, A: np.ndarray, scale: float) -> bool:

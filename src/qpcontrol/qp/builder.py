@@ -142,6 +142,9 @@ class QP:
             For an unknown name or an invalid value (then no parameter changes).
         NonConvexError
             If a parameter that is a weight of the objective gets a value that is not PSD.
+        RuntimeError
+            If tracing the numeric replay, which the first update after a compile does (before any parameter
+            changes), meets a bug of the tracer; the problem is unchanged, and each later update raises it again.
         """
         params = self.parameters
         checked = _plain_values(params, values)
@@ -365,7 +368,9 @@ class QP:
         """True when parameter updates are re-assembled by the numeric replay (:mod:`qpcontrol.qp.replay`).
 
         False before the first compile, for problems without parameters, for NLPs, and for
-        expressions the replay cannot trace (those use the general path after every update).
+        expressions the replay cannot trace (those use the general path after every update).  The
+        replay is traced at the first update after a compile; reading this property before it traces
+        it then (the same work, done once, and the same ``RuntimeError`` on a bug of the tracer).
         """
         return self._replay is not None and self._replay_version == self._version
 

@@ -57,7 +57,10 @@ def _csc_pattern(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> 
     """The canonical CSC pattern ``(indptr, indices)`` holding the entries ``(rows, cols)``, and where each lands."""
     m, n = shape
     indptr, indices, inv = pattern(cols.astype(np.int64) * max(m, 1) + rows, max(m, 1), n)
-    return indptr.astype(np.int32), indices.astype(np.int32), inv
+    indptr, indices = indptr.astype(np.int32), indices.astype(np.int32)
+    indptr.setflags(write=False)  # shared by every replayed program (QuadraticProgram's arrays are read-only)
+    indices.setflags(write=False)
+    return indptr, indices, inv
 
 
 def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]) -> sp.csc_matrix:

@@ -69,11 +69,16 @@ def dm(M: sp.spmatrix) -> Any:
 
 
 def call(solver: Any, args: dict[str, Any]) -> tuple[Any, float]:
-    """Run a casadi solver; a runtime error comes back as its message (the caller reports it as a failure)."""
-    try:
-        res = solver(**args)
-    except RuntimeError as exc:
-        res = str(exc)
+    """Run a casadi solver; a runtime error comes back as its message (the caller reports it as a failure).
+
+    CasADi writes its warnings at a call (``nlpsol``'s "NLP is overconstrained", for example) through
+    Python's ``sys.stderr``: they are captured for the calling thread and go to the ``qpcontrol`` log.
+    """
+    with captured_output():
+        try:
+            res = solver(**args)
+        except RuntimeError as exc:
+            res = str(exc)
     return res, time.perf_counter()
 
 
@@ -285,8 +290,8 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     else:
         values.update(x0=np.zeros(prog.n), lam_x0=np.zeros(prog.n), lam_a0=np.zeros(m_rows))
     t1 = time.perf_counter()
-    with captured_stdout_fd() if _prints_from_c(plugin, opts) else nullcontext():
-        error, t2 = bound(values)
+    with captured_output(), captured_stdout_fd() if _prints_from_c(plugin, opts) else nullcontext():
+        error, t2 = bound(values)  # CasADi's own warnings through sys.stderr, OSQP's polish line from C
     if error is not None:
         return failure(error, t0, t1, t2)
     stats = bound.stats()

@@ -312,7 +312,7 @@ def hierarchical_loop(
     limits, q, W, h, rcond, **options
         As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`; ``q`` and ``h`` may change per step.
     jit : bool
-        Build the certificate's CasADi function as machine code now (:func:`qpcontrol.loop.jit.compiled`: the
+        Build the CasADi functions of the equal-norm rotation and of the certificate as machine code now (:func:`qpcontrol.loop.jit.compiled`: the
         system C compiler, once, into the checked per-user cache; a library already there is loaded after the
         cache's owner and mode checks), used only if it reproduces the interpreter bit for bit.  Where no
         machine code can be had (no compiler, ``QPCONTROL_JIT=0``, an unsafe cache: an
