@@ -45,7 +45,7 @@ def _task_shapes(J: ArrayLike, W: ArrayLike | None, C: ArrayLike | None):
 def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     """The lower Cholesky factor of SPD ``S``."""
     try:
-        return np.linalg.cholesky(S)
+        return np.asarray(np.linalg.cholesky(S), dtype=np.float64)
     except np.linalg.LinAlgError:
         raise InputError(f"`{name}` is singular or not positive definite") from None
 
