@@ -166,8 +166,7 @@ def _iterate(prog: object, start: np.ndarray | None, max_iter: int | None) -> Ce
     P = prog.P.toarray()  # type: ignore[attr-defined]
     q = np.asarray(prog.q, dtype=np.float64)  # type: ignore[attr-defined]
     E, d, G, b, labels = _atoms(prog)
-    scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
-                float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
+    scale = _data_scale(P, q, d, b)
     tol = EXACT.rtol * scale
     W: list[int] = []
     if start is not None and G.shape[0]:
@@ -232,8 +231,7 @@ def certify_point(prog: object, x: np.ndarray) -> Certificate:
     P = prog.P.toarray()  # type: ignore[attr-defined]
     q = np.asarray(prog.q, dtype=np.float64)  # type: ignore[attr-defined]
     E, d, G, b, labels = _atoms(prog)
-    scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
-                float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
+    scale = _data_scale(P, q, d, b)
     x = np.asarray(x, dtype=float)
     xs = max(1.0, float(np.max(np.abs(x), initial=0.0)))
     slack = b - G @ x if G.shape[0] else np.zeros(0)
@@ -256,6 +254,12 @@ def certify_point(prog: object, x: np.ndarray) -> Certificate:
     strong = np.concatenate([np.ones(k, dtype=bool), lam[k:] > EXACT.rtol * scale * lam_scale])
     return Certificate(x.copy(), prog.objective(x), tuple(labels[i] for i in act),  # type: ignore[attr-defined]
                        _unique(P, A[strong], scale), residual, 0)  # weakly active rows do not fix a direction
+
+
+def _data_scale(P: np.ndarray, q: np.ndarray, d: np.ndarray, b: np.ndarray) -> float:
+    """The scale of stationarity and complementarity: the largest entry of ``P``, ``q`` and the sides, at least 1."""
+    return max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(q), initial=0.0)),
+               float(np.max(np.abs(np.concatenate([d, b])), initial=0.0)))
 
 
 def _unique(P: np.ndarray, A: np.ndarray, scale: float) -> bool:
