@@ -277,12 +277,49 @@ def test_loop_rejects_bad_values_and_changes_nothing():
     bad[1] = np.nan
     with pytest.raises(InputError, match="`target0` must be finite"):
         loop.step(J1=2 * J[3:], target0=bad)  # the valid J1 beside it is not installed either
+    with pytest.raises(DimensionError, match=r"`J0` must have shape \(3, 7\)"):
+        loop.step(J1=2 * J[3:], J0=J[:2])  # J1 first, then the bad J0: J1 is not installed
+    with pytest.raises(InputError, match="`q` must be finite"):
+        loop.step(target1=2 * ys[1], q=np.full(7, np.inf))
+    with pytest.raises(InputError, match="`h` must be finite"):
+        loop.step(h=np.full(7, -np.inf))
     again = loop.step()
     assert np.array_equal(again.dq, first.dq)
     loop.close()
     with pytest.raises(UsageError, match="closed"):
         loop.step()
     assert loop.info["closed"] and loop.info["compiled"] is False
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_the_loops_fast_solution_equals_the_general_routes(limited):
+    """The loop's two-call step (_hier_fast) against the general route of the same DAQP hierarchy
+    (``solve_hierarchical(..., "daqp")`` per call, its outcomes built by numpy) on a Panda closed loop: the same
+    point, every outcome's fields (names, statuses, freedoms, solver, iterations, objectives, errors), ranks and
+    path; the point read-only, as on that route."""
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    lim = case.limits if limited else None
+    _, _, levels = panda_levels(case, q)
+    loop = hierarchical_loop(levels, "daqp", limits=lim, q=q if limited else None)
+    assert loop._fast is not None  # the common structure takes the fast step
+    for _ in range(60):
+        J, ys, levels = panda_levels(case, q)
+        vals = dict(J0=J[:3], J1=J[3:], target0=ys[0], target1=ys[1], target2=ys[2])
+        if limited:
+            vals["q"] = q
+        got = loop.step(**vals)
+        ref = solve_hierarchical(levels, "daqp", limits=lim, q=q if limited else None)
+        assert got.path == ref.path == "hierarchical:daqp" and got.ranks == ref.ranks
+        assert close(got.dq, ref.dq) and not got.dq.flags.writeable
+        for a, b in zip((*got.levels, got.final), (*ref.levels, ref.final)):
+            assert (a.name, a.status, a.freedom, a.solver, a.iterations) == (b.name, b.status, b.freedom, b.solver,
+                                                                            b.iterations)
+            assert abs(a.objective - b.objective) <= 1e-6 * max(1.0, abs(b.objective))
+            assert (a.error is None) == (b.error is None) and (a.slack is None) == (b.slack is None)
+            if a.error is not None:
+                assert close(a.error, b.error)
+        q = q + DT * got.dq
 
 
 def test_loop_on_another_solver_is_the_cascade():
@@ -298,9 +335,10 @@ def test_loop_on_another_solver_is_the_cascade():
 
 @pytest.mark.parametrize("boxed", [False, True])
 def test_sx_certificate_agrees_with_the_numpy_one(rng, boxed):
-    """The loop's certificate with its null-space chain from one CasADi call gives the numpy certificate's verdict,
-    freedom and ranks, on DAQP's answers and on perturbed ones, with and without joints at their limits; it
-    declines (None) where a task loses rank."""
+    """The loop's certificate as one CasADi call (null-space chain, joints at a limit, their multipliers from a
+    fixed-size NNLS, each level's residual recomputed) certifies only what the numpy certificate certifies, with
+    the same freedom and ranks, on DAQP's answers and on perturbed ones, with and without joints at their limits;
+    it declines (the numpy certificate decides) where a task loses rank."""
     from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
     from qpcontrol.laws.ik._hier_daqp import _sx_verdict
 
@@ -308,7 +346,7 @@ def test_sx_certificate_agrees_with_the_numpy_one(rng, boxed):
     W = random_spd(rng, n)
     sx = SxCertificate(n, sizes, W, TOL.atol, 1e-10)
     lo, hi = (np.full(n, -0.4), np.full(n, 0.5)) if boxed else (np.full(n, -np.inf), np.full(n, np.inf))
-    decided, verdicts, active = 0, [], 0
+    certified, verdicts, active = 0, [], 0
     for trial in range(40):
         data = [LevelData(rng.standard_normal((d, n)), rng.standard_normal(d), np.zeros((0, n)), np.zeros(0), f"L{k}")
                 for k, d in enumerate(sizes)]
@@ -317,20 +355,63 @@ def test_sx_certificate_agrees_with_the_numpy_one(rng, boxed):
         if trial % 2:
             x = np.clip(x + 1e-5 * rng.standard_normal(n), lo, hi)
         ref = certify(x, data, lo, hi, W, h, TOL.atol, 1e-10)
-        got = _sx_verdict(sx, x, data, lo, hi, h, TOL.atol, 1e-10)
+        got = _sx_verdict(sx, x, data, lo, hi, h)
         active += int(np.sum((x >= hi - 1e-9) | (x <= lo + 1e-9)))
         if got is not None:
-            decided += 1
-            assert got.ok == ref.ok, trial
-            if got.ok:
-                assert got.ranks == ref.ranks and got.freedom == ref.freedom and got.final_freedom == ref.final_freedom
+            certified += 1
+            assert got.ok and ref.ok, trial  # never certifies what the exact certificate refuses
+            assert got.ranks == ref.ranks and got.freedom == ref.freedom and got.final_freedom == ref.final_freedom
         verdicts.append(ref.ok)
-    assert any(verdicts) and not all(verdicts) and decided == len(verdicts)
+    assert any(verdicts) and not all(verdicts) and certified == sum(verdicts)
     assert active > 20 if boxed else active == 0
     # a level whose rows repeat the level above: its first pivot is ~0, no verdict
     data[1] = LevelData(np.vstack([data[0].A[:1], data[0].A[:1], data[0].A[1:2]]), np.zeros(3), np.zeros((0, n)),
                         np.zeros(0), "dependent")
-    assert sx.run(np.zeros(n), [d.A for d in data], [d.b for d in data], h) is None
+    assert not sx.run(np.zeros(n), [d.A for d in data], [d.b for d in data], h, lo, hi)
+
+
+def test_the_fast_verdict_refuses_wrong_points(rng):
+    """Ground truth: the exact numpy certificate and the brute-force lexicographic solve.  On hierarchies with
+    joints at their limits, the fast verdict (one CasADi call) certifies DAQP's answer, and refuses (1) the answer
+    perturbed along the free directions, (2) the same point where a joint at its upper limit (positive multiplier)
+    is put at its lower limit instead, so that its multiplier would need the wrong sign, (3) a point moved off a
+    limit the optimum is on."""
+    from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+    from qpcontrol.laws.ik._hier_daqp import _sx_verdict
+
+    n, sizes = 4, (1, 2, 4)  # free directions 4 (Z = I), 3 (the NNLS), 1 (one row)
+    W = np.eye(n)
+    sx = SxCertificate(n, sizes, W, TOL.atol, 1e-10)
+    seen = {"perturbed": 0, "sign": 0, "off": 0}
+    for trial in range(40):
+        data = [LevelData(rng.standard_normal((d, n)), 3.0 * rng.standard_normal(d), np.zeros((0, n)), np.zeros(0),
+                          f"L{k}") for k, d in enumerate(sizes)]
+        lo, hi = np.full(n, -0.3), np.full(n, 0.3)
+        h = rng.standard_normal(n)
+        x, _, _ = daqp_hierarchy(data, lo, hi, W, W, h, {"primal_tol": 1e-10})
+        if not certify(x, data, lo, hi, W, h, TOL.atol, 1e-10).ok:
+            continue
+        assert _sx_verdict(sx, x, data, lo, hi, h) is not None
+        want, _ = lexicographic([(d.A, d.b, None, None) for d in data], n, lo, hi, W, h)
+        assert close(x, want), trial
+        y = np.clip(x + 1e-4 * rng.standard_normal(n), lo, hi)
+        assert _sx_verdict(sx, y, data, lo, hi, h) is None
+        assert not certify(y, data, lo, hi, W, h, TOL.atol, 1e-10).ok
+        seen["perturbed"] += 1
+        up = np.flatnonzero(x >= hi - 1e-12)
+        if up.size:  # the joint at its upper limit becomes a joint at its lower limit: same point, other side
+            i = up[0]
+            lo2, hi2 = lo.copy(), hi.copy()
+            lo2[i], hi2[i] = x[i], x[i] + 1.0
+            if not certify(x, data, lo2, hi2, W, h, TOL.atol, 1e-10).ok:
+                assert _sx_verdict(sx, x, data, lo2, hi2, h) is None
+                seen["sign"] += 1
+            z = x.copy()
+            z[i] -= 1e-3  # off the limit the optimum is on
+            assert _sx_verdict(sx, z, data, lo, hi, h) is None
+            assert not certify(z, data, lo, hi, W, h, TOL.atol, 1e-10).ok
+            seen["off"] += 1
+    assert min(seen.values()) >= 5, seen
 
 
 # ---- a Panda step that DAQP answers wrongly at rho_soft 1e-8 (issue 19, hier) ------------------------------------
@@ -387,49 +468,38 @@ def test_a_panda_step_refused_at_rho_soft_1e8_is_answered_by_the_retry():
     assert close(own.dq, x_ref)
 
 
-def test_small_nnls_equals_scipy_nnls(rng):
-    """The certificate's NNLS for at most three joints at a limit (supports enumerated, Cramer's rule) against
-    scipy's Lawson-Hanson NNLS: the same residual, multipliers >= 0; refused (None) only above the bound."""
+@pytest.mark.parametrize("f, n", [(1, 7), (2, 7), (4, 7), (6, 7), (7, 7), (5, 10)])
+def test_the_sx_nnls_candidate_against_scipy_nnls(rng, f, n):
+    """The fast verdict's NNLS candidate (one CasADi function: Z = I in closed form, one free direction by one
+    sweep, the supports enumerated up to 128 of them, else coordinate descent and its support's least squares)
+    against scipy's Lawson-Hanson NNLS on min ||g + C mu||, C = Z' diag(s): always mu >= 0 and zero on the free
+    joints; where the supports are enumerated (or closed form) the residual equals scipy's; else never below it."""
+    import casadi as ca
     from scipy.optimize import nnls
 
-    from qpcontrol.laws.ik._hier_nnls import _small_nnls
+    from qpcontrol.laws.ik._hier_nnls_sx import SUPPORTS, nnls_candidate
 
-    answered = 0
-    for _ in range(300):
-        f, p = int(rng.integers(1, 8)), int(rng.integers(1, 4))
-        C = rng.standard_normal((f, p))
+    g_s, s_s = ca.SX.sym("g", f), ca.SX.sym("s", n)
+    identity = f == n
+    Zs = ca.SX.sym("Z", n, f) if not identity else ca.SX.eye(n)
+    C = Zs.T @ ca.diag(s_s)
+    fn = ca.Function("cand", [g_s, s_s, Zs] if not identity else [g_s, s_s], [nnls_candidate(g_s, C, identity)])
+    from math import comb
+
+    exact = identity or f == 1 or sum(comb(n, k) for k in range(1, f + 1)) <= SUPPORTS
+    for _ in range(60):
+        Z = np.eye(n) if identity else np.linalg.qr(rng.standard_normal((n, f)))[0]
+        s = rng.choice([-1.0, 0.0, 1.0], n)
+        Cn = Z.T * s
         g = rng.standard_normal(f)
-        if rng.random() < 0.5:  # a point whose gradient is in the cone: a zero residual
-            g = -C @ np.abs(rng.standard_normal(p))
-        mu_ref, res_ref = nnls(C, -g)
-        bound = 1e-9 * max(1.0, float(np.linalg.norm(g))) if res_ref <= 1e-9 else 2.0 * res_ref + 1e-12
-        got = _small_nnls(g, C, bound)
-        if got is None:
-            assert res_ref > 0.5 * bound or np.linalg.cond(C) > 1e6
-            continue
-        answered += 1
-        res, mu = got
-        assert mu.min() >= 0.0 and abs(res - np.linalg.norm(g + C @ mu)) <= 1e-12 * max(1.0, res)
-        assert res <= res_ref + 1e-9 * max(1.0, float(np.linalg.norm(g)))
-    assert answered >= 250
-
-
-def test_row_nnls_equals_scipy_nnls(rng):
-    """The one-row NNLS (a level with one free direction) against scipy's NNLS, signs mixed and not."""
-    from scipy.optimize import nnls
-
-    from qpcontrol.laws.ik._hier_nnls import _row_nnls
-
-    for _ in range(200):
-        p = int(rng.integers(1, 8))
-        C = rng.standard_normal((1, p)) * (np.abs(rng.standard_normal(p)) if rng.random() < 0.3 else 1.0)
-        if rng.random() < 0.3:
-            C = np.abs(C)  # every column on one side: the residual is |g| or 0
-        g = rng.standard_normal(1)
-        res, mu = _row_nnls(g, C)
-        mu_ref, res_ref = nnls(C, -g)
-        assert mu.min() >= 0.0 and abs(res - abs(g[0] + float(C[0] @ mu))) <= 1e-15
-        assert abs(res - res_ref) <= 1e-12 * max(1.0, abs(g[0]))
+        if rng.random() < 0.5:  # a gradient in the cone of the active normals: a zero residual
+            g = -Cn @ (np.abs(rng.standard_normal(n)) * (rng.random(n) < 0.5))
+        mu = np.asarray(fn(g, s) if identity else fn(g, s, Z)).ravel()
+        res, res_ref = np.linalg.norm(g + Cn @ mu), nnls(Cn, -g)[1]
+        assert mu.min() >= 0.0 and np.all(mu[s == 0] == 0.0)
+        assert res >= res_ref - 1e-12 * max(1.0, np.linalg.norm(g))
+        if exact:
+            assert res <= res_ref + 1e-9 * max(1.0, np.linalg.norm(g)), (res, res_ref)
 
 
 def test_rank_without_q_equals_the_svd_rank(rng):

@@ -55,7 +55,8 @@ def test_the_compiled_certificate_equals_the_interpreted_one_and_the_loop_its_ca
         x, h = rng.standard_normal(7), rng.standard_normal(7)
         As = [rng.standard_normal((d, 7)) for d in (3, 3, 7)]
         bs = [rng.standard_normal(d) for d in (3, 3, 7)]
-        got, want = twin.evaluate(x, As, bs, h), ref.evaluate(x, As, bs, h)
+        lo, hi = x - rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6), x + rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6)
+        got, want = twin.evaluate(x, As, bs, h, lo, hi), ref.evaluate(x, As, bs, h, lo, hi)
         assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want))
     # the rotation's twin, on DAQP's arrays of two plans
     plans = [DaqpHierarchy(7, [(3, 0), (3, 0), (7, 0)], True, np.eye(7), np.eye(7)) for _ in range(2)]

@@ -1,29 +1,49 @@
 r"""The level-by-level certificate of :mod:`~qpcontrol.laws.ik._hier_daqp` as one CasADi SX function, for a loop.
 
-Where no inequality row is active at the answer (no joint at a limit, no soft row violated or at its side),
-the certificate of :func:`~qpcontrol.laws.ik._hier_daqp.certify` is, level by level,
-:math:`\|Z_k^\top g_k\| \le \text{tol}\,\max(1, s_k)` with :math:`Z_k` an orthonormal basis of the null space
-of the tasks above and :math:`g_k = A_k^\top(A_k x - b_k)` (the final level: :math:`W(x - h)`).  For a loop
-the sizes are fixed, and so are the nominal ranks :math:`r_k = \min(d_k, f_k)` (:math:`f_1 = n`,
-:math:`f_{k+1} = f_k - r_k`); this module writes that computation once in CasADi symbols (Householder QR
-of :math:`(A_k Z_k)^\top` without pivoting, the complete :math:`Q` accumulated) and evaluates it through
-``Function.buffer()`` on arrays bound once: one interpreted call instead of about 30 numpy calls a level.
+The certificate of :func:`~qpcontrol.laws.ik._hier_daqp.certify` for tasks only (no soft rows) under a hard
+joint box, level by level: with :math:`Z_k` an orthonormal basis of the null space of the tasks above and
+:math:`g_k = A_k^\top(A_k x - b_k)` (the final level: :math:`W(x - h)`),
 
-It answers only where its assumptions are checked: every pivot :math:`|R_{jj}|` above
-``rcond`` :math:`\|A_k\|_F` (else a task lost rank, the nominal structure does not hold) and no row active; in
-every other case the loop uses the numpy certificate.  The two are compared on random data in the tests.
+.. math:: \min_{\mu \ge 0} \|Z_k^\top (g_k + N\mu)\| \le \text{tol}\,\max(1, s_k),
+
+:math:`N` the outward normals of the joints at a limit.  For a loop the sizes are fixed, and so are the
+nominal ranks :math:`r_k = \min(d_k, f_k)` (:math:`f_1 = n`, :math:`f_{k+1} = f_k - r_k`); this module
+writes the whole verdict once in CasADi symbols and evaluates it through ``Function.buffer()`` on arrays
+bound once:
+
+* the point put back on the box, :math:`x_c = \min(\max(x, lo), hi)`, and the joints at a limit from
+  :math:`x_c` by the rule of :func:`certify` (:math:`hi_i - x_i \le \text{tol}\max(1, |x_i|)`: sign +1; the
+  lower side: -1);
+* the null-space chain (Householder QR of :math:`(A_k Z_k)^\top` without pivoting, the complete :math:`Q`
+  accumulated);
+* per level with freedom, where the projected gradient is not within its bound, a candidate
+  :math:`\mu \ge 0` from :func:`~qpcontrol.laws.ik._hier_nnls_sx.nnls_candidate` (closed form at the first
+  level, :math:`Z = I`), and the residual :math:`\|Z_k^\top g_k + C\mu\|` **recomputed from it** against the
+  bound: a level passes only on that check, so a wrong candidate can only refuse;
+* the joints pinned by a positive multiplier (:math:`\mu_i > \sqrt{\text{tol}}\max(1, \|\mu\|_\infty)`), for
+  the freedom each level below reports (the rank of :math:`Z_k^\top` on the pinned joints; where more than
+  one joint is pinned on a level with several free directions the caller takes that rank by numpy);
+* the outcomes' numbers: each task's residual :math:`A_k x_c - b_k`, its squared norm, and
+  :math:`(x_c - h)^\top W (x_c - h)`.
+
+Its verdict is ``ok = 1`` only where every pivot :math:`|R_{jj}|` is above ``rcond`` :math:`\|A_k\|_F` (the
+nominal structure holds), no joint is at both of its limits, :math:`x_c` is within the box and every level
+passes; in every other case the caller asks the exact numpy :func:`certify` (never "not optimal" from here).
 Nothing is compiled unless the caller asks: ``hierarchical_loop(..., jit=True)`` builds the function's machine
-code through :func:`qpcontrol.loop.jit.compiled` (the per-user cache, checked) and uses it only where it reproduces
-the interpreter's outputs bit for bit (:meth:`SxCertificate.bind`, :meth:`SxCertificate.evaluate`).
+code through :func:`qpcontrol.loop.jit.compiled` (the per-user cache, checked) and uses it only where it
+reproduces the interpreter's outputs bit for bit (:meth:`SxCertificate.bind`, :meth:`SxCertificate.evaluate`).
 """
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+import math
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._hier_nnls import _norm, _rank
+from ._hier_nnls_sx import nnls_candidate
 from ._hier_sxfn import BoundSx
 
 __all__ = ["SxCertificate"]
@@ -52,99 +72,132 @@ def _householder(B: Any, r: int) -> tuple[Any, list[Any]]:
 
 
 class SxCertificate(BoundSx):
-    """The certificate for tasks of row counts ``sizes`` on ``n`` joints, metric ``W``, built once.
+    """The verdict for tasks of row counts ``sizes`` on ``n`` joints, metric ``W``, built once (module docstring).
 
-    ``run(x, As, bs, h)`` returns ``None`` where the nominal structure does not hold (a pivot too small),
-    else ``(ok, worst level, ratios, residuals)``: ``ratios[k] = ||Z_k' g_k|| / (tol max(1, s_k))``.
+    ``bound`` maps input names (``"x"``, ``"h"``, ``"lo"``, ``"hi"``, ``"A<k>"``, ``"b<k>"``) to the caller's own
+    C-contiguous float64 arrays, read in place at every run (the loop's value buffers, DAQP's box); the others
+    are this object's arrays, filled by :meth:`run`.
     """
 
     def __init__(self, n: int, sizes: Sequence[int], W: F64, tol: float, rcond: float,
-                 bound: tuple[Sequence[F64], Sequence[F64]] | None = None):
+                 bound: Mapping[str, F64] | None = None):
         import casadi as ca
 
-        self.n, self.sizes = n, tuple(sizes)
-        x, h = ca.SX.sym("x", n), ca.SX.sym("h", n)
+        self.n, self.sizes, self.rcond = n, tuple(sizes), rcond
+        x, h, lo, hi = (ca.SX.sym(s, n) for s in ("x", "h", "lo", "hi"))
         # a row-major (d, n) array bound to a buffer is the column-major (n, d) matrix: A_k' is the symbol
         Ats = [ca.SX.sym(f"At{k}", n, d) for k, d in enumerate(sizes)]
         bs = [ca.SX.sym(f"b{k}", d) for k, d in enumerate(sizes)]
         Wd = ca.DM(np.asarray(W, dtype=np.float64))
+        xc = ca.fmin(ca.fmax(x, lo), hi)
+        tx = tol * ca.fmax(1.0, ca.fabs(xc))
+        up, dn = hi - xc <= tx, xc - lo <= tx
+        s = up - dn  # +1 upper, -1 lower, 0 free
+        both = ca.sum1(up * dn)
+        outside = ca.sum1((xc > hi + tx) + (xc < lo - tx))
         Z = ca.SX.eye(n)
         f = n
-        ratios, margins, resid, Zs, gzs, bounds = [], [], [], [], [], []
+        margins, resid, objs, passes, fouts, pins_out, Zs = [], [], [], [], [], [], []
         self.ranks, self.freedom = [], []
-        for At, b, d in zip(Ats, bs, sizes):
-            r = At.T @ x - b
+        pin = ca.SX.zeros(n)  # joints pinned by a positive multiplier of a level above
+
+        def level(gz: Any, bound: Any, Z: Any, f: int, first: bool) -> None:
+            nonlocal pin
+            ratio_ok = ca.sqrt(ca.sumsqr(gz)) <= bound
+            C = Z.T @ ca.diag(s)
+            mu = ca.if_else(ratio_ok, ca.SX.zeros(n), nnls_candidate(gz, C, first))
+            passes.append(ca.logic_or(ratio_ok, ca.sqrt(ca.sumsqr(gz + C @ mu)) <= bound))
+            # the freedom this level reports: f minus the rank of Z' on the joints pinned above (one joint or
+            # one free direction: its norm; several of both: -1, the caller's numpy rank)
+            count = ca.sum1(pin)
+            norm = ca.sqrt(ca.sumsqr(ca.diag(pin) @ Z))
+            drop = ca.if_else(norm > rcond, 1.0, 0.0)
+            fouts.append(f - drop if f == 1 else ca.if_else(count <= 1, f - drop, -1.0))
+            pins_out.append(pin)
+            Zs.append(Z)
+            strong = mu > math.sqrt(tol) * ca.fmax(1.0, ca.mmax(mu))
+            pin = ca.fmax(pin, strong)
+
+        for k, (At, b, d) in enumerate(zip(Ats, bs, sizes)):
+            r = At.T @ xc - b
             resid.append(r)
+            objs.append(ca.sumsqr(r))
             nA = ca.sqrt(ca.sumsqr(At))
             self.freedom.append(f)
             if f == 0:
-                ratios.append(ca.SX(0))
                 self.ranks.append(0)
                 continue
-            gz = Z.T @ (At @ r)
             scale = nA * (ca.sqrt(ca.sumsqr(r)) + ca.sqrt(ca.sumsqr(b)))
-            ratios.append(ca.sqrt(ca.sumsqr(gz)) / (tol * ca.fmax(1.0, scale)))
-            Zs.append(Z)
-            gzs.append(gz)
-            bounds.append(tol * ca.fmax(1.0, scale))
-            k = min(d, f)
-            Q, piv = _householder(Z.T @ At, k)
+            level(Z.T @ (At @ r), tol * ca.fmax(1.0, scale), Z, f, k == 0 and f == n)
+            rk = min(d, f)
+            Q, piv = _householder(Z.T @ At, rk)
             margins += [p / (rcond * ca.fmax(nA, 1e-300)) for p in piv]
-            Z = Z @ Q[:, k:]
-            self.ranks.append(k)
-            f -= k
+            Z = Z @ Q[:, rk:]
+            self.ranks.append(rk)
+            f -= rk
         self.final_freedom = f
+        e = xc - h
+        objs.append(ca.dot(e, Wd @ e))
         if f:
-            e = x - h
-            gz = Z.T @ (Wd @ e)
-            scale = float(np.linalg.norm(W)) * (ca.sqrt(ca.sumsqr(x)) + ca.sqrt(ca.sumsqr(h)))
-            ratios.append(ca.sqrt(ca.sumsqr(gz)) / (tol * ca.fmax(1.0, scale)))
-            Zs.append(Z)
-            gzs.append(gz)
-            bounds.append(tol * ca.fmax(1.0, scale))
-        else:
-            ratios.append(ca.SX(0))
-        # the levels with freedom, in order (their index: self.free_levels): Z_k (n, f_k) and Z_k' g_k for the
-        # multipliers of joints at a limit, which the caller solves for where the projected gradient is not ~0
+            scale = float(np.linalg.norm(W)) * (ca.sqrt(ca.sumsqr(xc)) + ca.sqrt(ca.sumsqr(h)))
+            level(Z.T @ (Wd @ e), tol * ca.fmax(1.0, scale), Z, f, f == n)
+        ok = (both == 0) * (outside == 0)
+        for m in margins:
+            ok = ok * (m > 1.0)  # NaN: false
+        for p in passes:
+            ok = ok * p
+        #: the levels with freedom, in order (the index of their outputs)
         self.free_levels = [k for k, fr in enumerate([*self.freedom, self.final_freedom]) if fr]
-        outs = [ca.densify(o) for o in (ca.vertcat(*ratios), ca.vertcat(*margins) if margins else ca.SX.ones(1),
-                                         ca.vertcat(*bounds) if bounds else ca.SX.zeros(1), *resid, *Zs, *gzs)]
-        self._fn = ca.Function("hier_certificate", [x, h, *Ats, *bs], outs)
-        self.x, self.h = np.zeros(n), np.zeros(n)
-        # ``bound``: the caller's own arrays of A_k and b_k (C-contiguous float64, alive as long as this object),
-        # read in place at every run (the loop's value buffers where no task is weighted): no copies
-        A_own, b_own = bound if bound is not None else ((), ())
-        self.bound = bound is not None and all(a.dtype == np.float64 and a.flags.c_contiguous
-                                               for a in (*A_own, *b_own))
-        self.A = list(A_own) if self.bound else [np.zeros((d, n)) for d in sizes]
-        self.b = list(b_own) if self.bound else [np.zeros(d) for d in sizes]
-        self.ratios = np.zeros(len(sizes) + 1)
-        self.margins = np.zeros(max(1, len(margins)))
-        self.bounds = np.zeros(max(1, len(bounds)))
-        self.resid = [np.zeros(d) for d in sizes]
+        outs = [ok, xc, ca.vertcat(*resid, *objs), ca.vertcat(*fouts) if fouts else ca.SX.zeros(1), *pins_out, *Zs]
+        self._fn = ca.Function("hier_certificate", [x, h, lo, hi, *Ats, *bs], [ca.densify(o) for o in outs])
+        given = dict(bound or {})
+        for a in given.values():
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError("SxCertificate: a bound array must be C-contiguous float64")
+
+        def arr(name: str, shape: tuple[int, ...], fill: float = 0.0) -> F64:
+            return given[name] if name in given else np.full(shape, fill)
+
+        self.x, self.h = arr("x", (n,)), arr("h", (n,))
+        self.lo, self.hi = arr("lo", (n,), -np.inf), arr("hi", (n,), np.inf)
+        self.A = [arr(f"A{k}", (d, n)) for k, d in enumerate(sizes)]
+        self.b = [arr(f"b{k}", (d,)) for k, d in enumerate(sizes)]
+        self.ok, self.xc = np.zeros(1), np.zeros(n)
+        #: the residuals A_k x_c - b_k of every level, then their squared norms and the final objective
+        self.numbers = np.zeros(sum(sizes) + len(sizes) + 1)
+        self.fout = np.zeros(max(1, len(fouts)))
+        self.pins = [np.zeros(n) for _ in self.free_levels]
         fr = [*self.freedom, self.final_freedom]
         # Z_k is (n, f_k) column-major: bound as a row-major (f_k, n) array, i.e. Z_k' (rows: its basis vectors)
         self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
-        self.gz = [np.zeros(fr[k]) for k in self.free_levels]
-        self._args = [self.x, self.h, *self.A, *self.b]
-        self._outs = [self.ratios, self.margins, self.bounds, *self.resid, *self.Zt, *self.gz]
+        self._args = [self.x, self.h, self.lo, self.hi, *self.A, *self.b]
+        self._outs = [self.ok, self.xc, self.numbers, self.fout, *self.pins, *self.Zt]
         self.bind(self._fn)
 
-
-    def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64) -> bool | None:
-        """Evaluate: ``None`` if a pivot is too small, else whether every projected gradient is within its bound.
-
-        ``None`` leaves the verdict to the numpy certificate; ``True``/``False`` is the verdict where no joint
-        is at a limit.
-        """
-        self.x[:] = x
-        self.h[:] = h
-        if not self.bound:
-            for dst, src in zip(self.A, As):
+    def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64, lo: F64, hi: F64) -> bool:
+        """Copy the inputs that are not bound in place, evaluate: ``True`` where certified (else: ask numpy)."""
+        for dst, src in ((self.x, x), (self.h, h), (self.lo, lo), (self.hi, hi)):
+            if dst is not src:
                 dst[:] = src
-            for dst, src in zip(self.b, bs):
+        for dst, src in zip((*self.A, *self.b), (*As, *bs)):
+            if dst is not src:
                 dst[:] = src
         self._run()
-        if not self.margins.min() > 1.0:  # NaN included
-            return None
-        return bool(self.ratios.max() <= 1.0)
+        return bool(self.ok[0] == 1.0)
+
+    def evaluate_bound(self) -> bool:
+        """Evaluate on the bound arrays as they are: ``True`` where certified."""
+        self._run()
+        return bool(self.ok[0] == 1.0)
+
+    def freedoms(self) -> list[int]:
+        """After a certified run: the freedom of every level and of the final one (numpy only where flagged)."""
+        fr = [*self.freedom, self.final_freedom]
+        got = self.fout.tolist()
+        for j, k in enumerate(self.free_levels):
+            v = got[j]
+            if v < 0:  # several joints pinned above on a level with several free directions: numpy's rank
+                P = self.Zt[j][:, self.pins[j] > 0]
+                v = fr[k] - _rank(P, max(1.0, _norm(P)), self.rcond)
+            fr[k] = int(v)
+        return fr

@@ -58,7 +58,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._hier_nnls import _nnls_residual, _norm, _rank, _row_nnls, _rrqr, _small_nnls
+from ._hier_nnls import _nnls_residual, _norm, _rrqr
 from ._hier_types import HierarchicalSolution, LevelOutcome
 
 __all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows",
@@ -176,7 +176,7 @@ class DaqpHierarchy:
         self.bp = np.array(bp, dtype=np.intc)
         self.ms = ms
         self._h = np.zeros(n)
-        self._f = np.zeros(n)
+        self.f = np.zeros(n)  # -W h, DAQP's linear term
         #: the rotation of the tasks as one SX function writing into these arrays (:meth:`attach_rotation`)
         self.rot: Any = None
 
@@ -223,8 +223,8 @@ class DaqpHierarchy:
             self.sense[:n] = 0 if fixed is None else np.where(fixed, 5, 0)  # a fixed joint: a hard equality
         if not np.array_equal(h, self._h):
             self._h[:] = h
-            self._f[:] = -(self.W @ h)
-        x, _, flag, info = daqp.solve(self.W, self._f, A, bu, bl, self.sense, break_points=self.bp,
+            self.f[:] = -(self.W @ h)
+        x, _, flag, info = daqp.solve(self.W, self.f, A, bu, bl, self.sense, break_points=self.bp,
                                       **{"rho_soft": RHO_SOFT, "eps_prox": 0.0, **settings})
         if ms:
             # DAQP meets a simple bound to about 1e-7 in a hierarchy (measured on the Panda bench, primal_tol 1e-10):
@@ -361,74 +361,25 @@ def fast_step(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64
         if flag not in _DAQP_OK:
             cert = HierCertificate(False, f"DAQP's hierarchy ended with exit flag {flag}", (), (), 0)
         else:
-            quick = _sx_verdict(sx, x, levels, lo, hi, h, tol, rcond, plan.boxed) if sx is not None else None
+            quick = _sx_verdict(sx, x, levels, lo, hi, h) if sx is not None else None
             cert = quick if quick is not None else certify(x, levels, lo, hi, plan.W, h, tol, rcond)
         if cert.ok:
             break
     return x, cert, iters
 
 
-def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64, tol: float,
-                rcond: float, boxed: bool = True) -> HierCertificate | None:
-    """:func:`certify` with the null-space chain from ``sx``, or ``None`` where that does not apply.
+def _sx_verdict(sx: Any, x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64) -> HierCertificate | None:
+    """The certificate from ``sx``, or ``None`` where that does not certify (then :func:`certify` decides).
 
     ``sx`` is a :class:`~qpcontrol.laws.ik._hier_cert_sx.SxCertificate` for these sizes; ``None`` for a soft
-    row, a fixed joint or a task that lost rank.  The same tests on the same quantities, the bases from one
-    CasADi call instead of a QR a level.
+    row, a joint at both limits, a task that lost rank, a level its multipliers do not pass.
     """
     if any(lev.G.shape[0] for lev in levels):
         return None
-    if boxed:
-        tx = tol * np.maximum(1.0, np.abs(x))
-        at_hi, at_lo = hi - x <= tx, x - lo <= tx
-        if (at_hi & at_lo).any():
-            return None
-    ok = sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h)
-    if ok is None:
+    if not sx.run(x, [lev.A for lev in levels], [lev.b for lev in levels], h, lo, hi):
         return None
-    if boxed:  # the joints at a limit and the signs of their outward normals (+1 upper, -1 lower)
-        act = at_hi | at_lo
-        idx = np.flatnonzero(act)
-        sign = np.where(at_hi[idx], 1.0, -1.0)
-    else:
-        idx, sign = np.zeros(0, dtype=np.intp), np.zeros(0)
-    fr = [*sx.freedom, sx.final_freedom]
-    freedom = list(fr)
-    pinned = np.zeros(idx.size, dtype=bool)
-    any_pinned = False
-    ratios, bounds = sx.ratios.tolist(), sx.bounds.tolist()  # Python floats: cheaper to compare in this loop
-    for j, k in enumerate(sx.free_levels):
-        unit = k == 0 and fr[0] == x.size  # Z_0 = I (the SX chain starts from the identity): C's columns are +-e_i
-        if any_pinned:  # the report: directions pinned by a positive multiplier above
-            P = sx.Zt[j][:, idx[pinned]]
-            if P.shape[1] == 1 or P.shape[0] == 1:
-                freedom[k] = fr[k] - int(_norm(P) > rcond)
-            else:
-                freedom[k] = fr[k] - _rank(P, max(1.0, _norm(P)), rcond)
-        if ratios[k] <= 1.0:
-            continue  # mu = 0 is a multiplier
-        if not idx.size:
-            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
-            return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual "
-                                          f"{ratios[k]:.1e} x the bound)", (), (), 0)
-        gz = sx.gz[j]
-        if unit:  # separable: mu_i = max(0, -s_i g_i) on the joints at a limit (distinct unit columns)
-            mu = np.maximum(-sign * gz[idx], 0.0)
-            r = gz.copy()
-            r[idx] += sign * mu
-            res = _norm(r)
-        else:
-            C = sx.Zt[j][:, idx] * sign
-            got = _row_nnls(gz, C) if C.shape[0] == 1 else (
-                _small_nnls(gz, C, bounds[j]) if idx.size <= 3 else None)
-            res, mu = got if got is not None else _nnls_residual(gz, C)
-        if res > bounds[j]:
-            label = f"level {levels[k].name!r}" if k < len(levels) else "final level (min ||dq - h||_W)"
-            return HierCertificate(False, f"{label}: not optimal given the levels above (dual residual {res:.1e} > "
-                                          f"{bounds[j]:.1e})", (), (), 0)
-        pinned |= mu > math.sqrt(tol) * max(1.0, float(mu.max()))
-        any_pinned = bool(pinned.any())
-    return HierCertificate(True, "", tuple(freedom[:-1]), tuple(sx.ranks), freedom[-1])
+    fr = sx.freedoms()
+    return HierCertificate(True, "", tuple(fr[:-1]), tuple(sx.ranks), fr[-1])
 
 
 def daqp_solution(plan: DaqpHierarchy, levels: Sequence[LevelData], lo: F64, hi: F64, h: F64,

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from ._hier_sxfn import BoundSx
 
-__all__ = ["SxRotation"]
+__all__ = ["SxRotation", "rotate_rows"]
 
 F64 = NDArray[np.float64]
 
@@ -51,6 +51,33 @@ def _plane(S: Any, Q: Any, i: int, j: int, tau: Any) -> tuple[Any, Any]:
     G = ca.SX.eye(d)
     G[i, i], G[i, j], G[j, i], G[j, j] = cs, -sn, sn, cs
     return G @ S @ G.T, G @ Q
+
+
+def rotate_rows(Bt: Any, b: Any, Wi: Any) -> tuple[Any, Any, Any]:
+    """``(Bt Q', Q b, spread)`` for the task ``B = Bt'`` (d rows; module docstring); ``Wi``: the DM of W^-1 or None.
+
+    Two and three rows: rotated (``spread`` is ``None``); one row: as given; four rows or more: as given, with
+    ``spread`` > 0 where :func:`~qpcontrol.laws.ik._hier_daqp.equal_norm_rows` must rotate them.
+    """
+    import casadi as ca
+
+    d = b.shape[0]
+    B = Bt.T
+    if 2 <= d <= 3:
+        S = B @ B.T if Wi is None else B @ Wi @ B.T
+        Q = ca.SX.eye(d)
+        S, Q = _plane(S, Q, 0, 1, 0.5 * (S[0, 0] + S[1, 1]))
+        if d == 3:
+            S, Q = _plane(S, Q, 0, 2, (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0)
+            S, Q = _plane(S, Q, 1, 2, 0.5 * (S[1, 1] + S[2, 2]))
+        return Bt @ Q.T, Q @ b, None
+    if d < 2:
+        return Bt, b, None
+    D = [B[i, :] @ B[i, :].T if Wi is None else B[i, :] @ Wi @ B[i, :].T for i in range(d)]
+    hi_, lo_ = D[0], D[0]
+    for v in D[1:]:
+        hi_, lo_ = ca.fmax(hi_, v), ca.fmin(lo_, v)
+    return Bt, b, hi_ - lo_ - 1e-15 * sum(D) / d
 
 
 class SxRotation(BoundSx):
@@ -76,22 +103,9 @@ class SxRotation(BoundSx):
             # a row-major (d, n) array bound to a buffer is the column-major (n, d) matrix B'
             Bt, b = ca.SX.sym(f"Bt{k}", n, d), ca.SX.sym(f"b{k}", d)
             ins += [Bt, b]
-            if 2 <= d <= 3:
-                B = Bt.T
-                S = B @ B.T if Wi is None else B @ Wi @ B.T
-                Q = ca.SX.eye(d)
-                S, Q = _plane(S, Q, 0, 1, 0.5 * (S[0, 0] + S[1, 1]))
-                if d == 3:
-                    S, Q = _plane(S, Q, 0, 2, (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0)
-                    S, Q = _plane(S, Q, 1, 2, 0.5 * (S[1, 1] + S[2, 2]))
-                Bt, b = Bt @ Q.T, Q @ b
-            elif d > 3:  # equal_norm_rows's own test of equal norms, evaluated here: > 0 where it must rotate
-                B = Bt.T
-                D = [B[i, :] @ B[i, :].T if Wi is None else B[i, :] @ Wi @ B[i, :].T for i in range(d)]
-                hi_, lo_ = D[0], D[0]
-                for v in D[1:]:
-                    hi_, lo_ = ca.fmax(hi_, v), ca.fmin(lo_, v)
-                spread.append(hi_ - lo_ - 1e-15 * sum(D) / d)
+            Bt, b, gap = rotate_rows(Bt, b, Wi)
+            if gap is not None:
+                spread.append(gap)
             outs += [Bt, b, b]
             self.B.append(np.zeros((d, n)))
             self.b.append(np.zeros(d))

@@ -12,7 +12,7 @@ from ..._validation import as_matrix, as_symmetric, as_vector
 from ...exceptions import InputError
 from .limits import JointLimits
 
-__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution"]
+__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "record"]
 
 F64 = NDArray[np.float64]
 
@@ -160,3 +160,15 @@ class HierarchicalSolution:
     final: LevelOutcome
     ranks: tuple[int, ...] = field(default=())
     path: str = "hierarchical:cascade"
+
+
+def record(cls: type[Any], **fields: Any) -> Any:
+    """An instance of the frozen record ``cls`` (:class:`LevelOutcome`, :class:`HierarchicalSolution`) from every field.
+
+    The same object as ``cls(**fields)`` (neither has a ``__post_init__``) without the frozen dataclass's
+    ``__init__``, which sets each field through ``object.__setattr__`` (3 us a record measured here, half a
+    loop step's outcomes): for the loop's hot path, which passes every field.
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj

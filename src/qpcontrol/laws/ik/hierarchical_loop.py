@@ -30,6 +30,7 @@ from ...exceptions import DimensionError, InputError, UsageError
 from ...loop.jit import compiled
 from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
+from ._hier_fast import NONFINITE, READY, FastStep, SxPrepare
 from ._hier_levels import LevelCache
 from ._hier_types import HierarchicalSolution, HierarchyLevel
 from .hierarchical import (
@@ -73,28 +74,36 @@ class HierarchicalLoop:
         self._box = self._limit_vectors(limits, n)
         self._cache = LevelCache()
         self._plan: DaqpHierarchy | None = None
+        self._pack_values()
         self._sx: SxCertificate | None = None
-        if solver == "daqp" and not any(G.shape[0] for G, _ in self._ineq0) and all(
-                lev.limits is None for lev in levels):
-            # the certificate's null-space chain as one CasADi SX function, built now (interpreted, nothing compiled)
-            bound = None
-            if all(Lt is None for Lt in self._Lt) and all(lev.J is not None for lev in levels):
-                bound = ([self._values[f"J{k}"] for k in range(len(levels))],
-                         [self._values[f"target{k}"] for k in range(len(levels))])
-            self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
-                                     self._r, bound)
-        # without task weights and level joint boxes the levels' data are the value arrays themselves (updated in
-        # place by step): built once
         self._static: list[LevelData] | None = None
+        self._fast: FastStep | None = None
         if solver == "daqp":
             # the certificate's NNLS (scipy.optimize, imported on its first use) is imported now, at build time:
             # measured, the import is a 0.3 s stall in the first step with four or more joints at a limit
             import scipy.optimize  # noqa: F401
 
             data = self._data()
-            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            self._plan = plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            # without task weights and level joint boxes the levels' data are the value arrays themselves (updated
+            # in place by step): built once
             if all(Lt is None for Lt in self._Lt) and all(lev.limits is None for lev in levels):
                 self._static = data
+            if not any(G.shape[0] for G, _ in self._ineq0) and all(lev.limits is None for lev in levels):
+                # the certificate as one CasADi SX function, built now (interpreted, nothing compiled); on the
+                # loop's own arrays where the tasks are unweighted
+                bound: dict[str, F64] = {}
+                if self._static is not None and all(lev.J is not None for lev in levels):
+                    bound = {"h": self._values["h"]}
+                    for k in range(len(levels)):
+                        bound[f"A{k}"], bound[f"b{k}"] = self._values[f"J{k}"], self._values[f"target{k}"]
+                    if plan.boxed:
+                        bound["lo"], bound["hi"] = plan.blower[:n], plan.bupper[:n]
+                self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm,
+                                         self._tol, self._r, bound)
+                if bound:  # the common structure: two SX calls around one DAQP call (_hier_fast)
+                    prep = SxPrepare(plan, self._values, len(levels), self._box)
+                    self._fast = FastStep(plan, prep, self._sx, data, self._settings, self._tol, self._r)
         self._compiled = False
         self._jit_reason = "not asked (jit=False)"
         if jit:
@@ -118,18 +127,23 @@ class HierarchicalLoop:
         return plan
 
     def _build_machine_code(self) -> None:
-        """Compile the SX functions (rotation, certificate) and use each only if it reproduces the interpreter.
+        """Compile the SX functions (rotation, preparation, certificate) and use them only if they reproduce the interpreter.
 
-        Compared bit for bit on the template's tasks (the certificate at a point away from the origin; every
-        output: ratios, pivot margins, bounds, residuals, bases, projected gradients; the rotated rows and
-        sides); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
+        Compared bit for bit on the template's values (the certificate at a point away from the origin with
+        joints at either limit; every output: verdict, clipped point, residuals, freedoms, pinned joints, bases;
+        DAQP's arrays and flags); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
         finite sides) is interpreted.
         """
         data = self._data()
         As, bs = [d.A for d in data], [d.b for d in data]
-        x, h = np.linspace(-0.5, 0.7, self._n), self._values["h"]
+        n = self._n
+        x, h = np.linspace(-0.5, 0.7, n), self._values["h"]
+        # a box with joints at either limit and free ones: the multipliers' part of the function runs too
+        alt = np.arange(n) % 3
+        lo, hi = np.where(alt == 1, x, x - 1.0), np.where(alt == 0, x, x + 1.0)
+        prep = self._fast.prep if self._fast is not None else None
         parts = [(obj, args) for obj, args in ((self._plan.rot if self._plan is not None else None, (As, bs)),
-                                               (self._sx, (x, As, bs, h))) if obj is not None]
+                                               (prep, ()), (self._sx, (x, As, bs, h, lo, hi))) if obj is not None]
         if not parts:
             self._jit_reason = "nothing to compile (the cascade answers every step)"
             return
@@ -169,6 +183,49 @@ class HierarchicalLoop:
         q = self._values["q"]
         with np.errstate(over="ignore"):
             return np.maximum(dmin, (qmin - q) / dt), np.minimum(dmax, (qmax - q) / dt)
+
+    def _pack_values(self) -> None:
+        """Put every value array into one buffer (views of it): a step's values are backed up by one copy."""
+        keys = sorted(self._values)
+        z = np.zeros(sum(self._values[k].size for k in keys))
+        at = 0
+        for k in keys:
+            v = self._values[k]
+            view = z[at:at + v.size].reshape(v.shape)
+            view[...] = v
+            self._values[k] = view
+            at += v.size
+        self._z, self._zb = z, z.copy()
+
+    def _install(self, values: dict[str, Any]) -> None:
+        """Copy the named values in (the fast structure): unknown names and shapes raise, restoring the others.
+
+        Finiteness is checked after, by the preparation's flag (:meth:`_refuse_nonfinite`).
+        """
+        vals = self._values
+        self._zb[:] = self._z
+        try:
+            for key, v in values.items():
+                old = vals.get(key)
+                if old is None:
+                    raise InputError(f"HierarchicalLoop.step: unknown value {key!r}; this loop takes {sorted(vals)}")
+                a = np.asarray(v, dtype=np.float64)
+                if a.shape != old.shape:
+                    raise DimensionError(f"HierarchicalLoop.step: `{key}` must have shape {old.shape} (the "
+                                         f"template's); got {a.shape}")
+                old[...] = a
+        except BaseException:
+            self._z[:] = self._zb
+            raise
+
+    def _refuse_nonfinite(self, values: dict[str, Any]) -> None:
+        """A value was not finite: restore the previous values (and DAQP's arrays from them), name it, raise."""
+        self._z[:] = self._zb
+        assert self._fast is not None
+        self._fast.prepare()
+        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()),
+                   next(iter(values), "?"))
+        raise InputError(f"HierarchicalLoop.step: `{bad}` must be finite; got a NaN or infinite entry")
 
     def _set(self, values: dict[str, Any]) -> None:
         staged = {}
@@ -229,9 +286,22 @@ class HierarchicalLoop:
         """
         if self._closed:
             raise UsageError("HierarchicalLoop.step: the loop is closed")
-        if values:
-            self._set(values)
-        self._steps += 1
+        fast = self._fast
+        if fast is not None:
+            if values:
+                self._install(values)
+            state = fast.prepare()
+            if state == NONFINITE:
+                self._refuse_nonfinite(values)
+            self._steps += 1
+            if state == READY:
+                got = fast.solve()
+                if got is not None:
+                    return got
+        else:
+            if values:
+                self._set(values)
+            self._steps += 1
         reason = ""
         if self._solver == "daqp":
             lo, hi = self._hard_box()
@@ -244,6 +314,7 @@ class HierarchicalLoop:
                         plan = self._plan = self._new_plan(sizes, rotation=False)
                 sol, reason = daqp_solution(plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
+                plan.sense[:] = 0  # a fixed joint's equality (sense 5) is this route's only
                 if sol is not None:
                     return sol
                 kind = reason.split(" (")[0]  # counted by kind (the figures differ every step): bounded memory
