@@ -126,14 +126,14 @@ def breakdown(steps: int) -> None:
 
     import daqp
 
-    import qpcontrol.laws.ik._hier_daqp as hd
+    import qpcontrol.laws.ik._hier_fast as hf
     import qpcontrol.laws.ik.hierarchical_loop as hl
     from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
-    from qpcontrol.laws.ik._hier_rot_sx import SxRotation
 
     clock = time.perf_counter
     acc: dict[str, float] = collections.defaultdict(float)
     saved = []
+    inside = [""]  # "general_" while the general route runs: its DAQP calls are counted apart
 
     def wrap(owner: Any, name: str, key: str) -> None:
         f = getattr(owner, name)
@@ -141,21 +141,25 @@ def breakdown(steps: int) -> None:
 
         def timed(*a: Any, **k: Any) -> Any:
             t0 = clock()
-            out = f(*a, **k)
-            acc[key] += clock() - t0
+            if key == "general":
+                inside[0] = "general_"
+            try:
+                out = f(*a, **k)
+            finally:
+                if key == "general":
+                    inside[0] = ""
+            acc[(inside[0] if key == "call" else "") + key] += clock() - t0
             return out
 
         setattr(owner, name, timed)
 
     wrap(daqp, "solve", "call")
-    wrap(hd, "_sx_verdict", "verdict")
-    wrap(SxCertificate, "run", "cert_sx")
-    wrap(SxRotation, "run", "rot_sx")
-    wrap(hd.DaqpHierarchy, "solve", "plan")
-    wrap(hl, "daqp_solution", "solution")
-    wrap(hd, "fast_step", "fast")
-    wrap(hl.HierarchicalLoop, "_set", "set")
-    wrap(hl.HierarchicalLoop, "_hard_box", "box")
+    wrap(SxCertificate, "evaluate_bound", "cert_sx")
+    wrap(hf, "certify", "certify")
+    wrap(hf.SxPrepare, "run", "prep")
+    wrap(hf.FastStep, "solve", "fast")
+    wrap(hl, "daqp_solution", "general")
+    wrap(hl.HierarchicalLoop, "_install", "set")
     robot, _, q0, T0, near, lim = panda_case(LIM_SCALE)
     far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
     tk = Retargetable(robot, near)
@@ -185,14 +189,15 @@ def breakdown(steps: int) -> None:
                     q = q + DT * sol.dq
                 a = dict(acc)
                 rows = [("kinematics (the bench's CasADi call)", kin), ("install the values", a["set"]),
-                        ("hard box from q", a["box"]), ("rotation: SX call", a.get("rot_sx", 0.0)),
-                        ("DAQP's other arrays", a["plan"] - a.get("rot_sx", 0.0) - a["call"]),
-                        ("daqp.solve (the C call)", a["call"]), ("certificate: SX call", a.get("cert_sx", 0.0)),
-                        ("certificate: Python (limits, multipliers)",
-                         a.get("verdict", 0.0) - a.get("cert_sx", 0.0)),
-                        ("attempt loop", a["fast"] - a["plan"] - a.get("verdict", 0.0)),
-                        ("outcomes and the Solution", a["solution"] - a["fast"]),
-                        ("dispatch", total - kin - a["solution"] - a["set"] - a["box"]), ("total", total)]
+                        ("preparation: SX call (rotation, box, flags)", a["prep"]),
+                        ("daqp.solve (the C call and its wrapper)", a.get("call", 0.0)),
+                        ("certificate: SX call", a.get("cert_sx", 0.0)),
+                        ("certificate: exact numpy (unsure steps)", a.get("certify", 0.0)),
+                        ("outcomes and the Solution", a["fast"] - a.get("call", 0.0) - a.get("cert_sx", 0.0)
+                         - a.get("certify", 0.0)),
+                        ("general route (steps the fast one refused)", a.get("general", 0.0)),
+                        ("dispatch", total - kin - a["set"] - a["prep"] - a["fast"] - a.get("general", 0.0)),
+                        ("total", total)]
                 print(f"\n{'limits' if limited else 'no limits'}, jit={jit} (compiled: {loop.info['compiled']}), "
                       f"mean us per step over {steps} steps; fallbacks {loop.info['fallbacks']}")
                 for name, v in rows:

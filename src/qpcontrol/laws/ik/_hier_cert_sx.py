@@ -97,27 +97,8 @@ class SxCertificate(BoundSx):
         outside = ca.sum1((xc > hi + tx) + (xc < lo - tx))
         Z = ca.SX.eye(n)
         f = n
-        margins, resid, objs, passes, fouts, pins_out, Zs = [], [], [], [], [], [], []
+        margins, resid, objs, gzs, bounds, firsts, Zs = [], [], [], [], [], [], []
         self.ranks, self.freedom = [], []
-        pin = ca.SX.zeros(n)  # joints pinned by a positive multiplier of a level above
-
-        def level(gz: Any, bound: Any, Z: Any, f: int, first: bool) -> None:
-            nonlocal pin
-            ratio_ok = ca.sqrt(ca.sumsqr(gz)) <= bound
-            C = Z.T @ ca.diag(s)
-            mu = ca.if_else(ratio_ok, ca.SX.zeros(n), nnls_candidate(gz, C, first))
-            passes.append(ca.logic_or(ratio_ok, ca.sqrt(ca.sumsqr(gz + C @ mu)) <= bound))
-            # the freedom this level reports: f minus the rank of Z' on the joints pinned above (one joint or
-            # one free direction: its norm; several of both: -1, the caller's numpy rank)
-            count = ca.sum1(pin)
-            norm = ca.sqrt(ca.sumsqr(ca.diag(pin) @ Z))
-            drop = ca.if_else(norm > rcond, 1.0, 0.0)
-            fouts.append(f - drop if f == 1 else ca.if_else(count <= 1, f - drop, -1.0))
-            pins_out.append(pin)
-            Zs.append(Z)
-            strong = mu > math.sqrt(tol) * ca.fmax(1.0, ca.mmax(mu))
-            pin = ca.fmax(pin, strong)
-
         for k, (At, b, d) in enumerate(zip(Ats, bs, sizes)):
             r = At.T @ xc - b
             resid.append(r)
@@ -128,7 +109,10 @@ class SxCertificate(BoundSx):
                 self.ranks.append(0)
                 continue
             scale = nA * (ca.sqrt(ca.sumsqr(r)) + ca.sqrt(ca.sumsqr(b)))
-            level(Z.T @ (At @ r), tol * ca.fmax(1.0, scale), Z, f, k == 0 and f == n)
+            gzs.append(Z.T @ (At @ r))
+            bounds.append(tol * ca.fmax(1.0, scale))
+            firsts.append(k == 0 and f == n)
+            Zs.append(Z)
             rk = min(d, f)
             Q, piv = _householder(Z.T @ At, rk)
             margins += [p / (rcond * ca.fmax(nA, 1e-300)) for p in piv]
@@ -140,15 +124,23 @@ class SxCertificate(BoundSx):
         objs.append(ca.dot(e, Wd @ e))
         if f:
             scale = float(np.linalg.norm(W)) * (ca.sqrt(ca.sumsqr(xc)) + ca.sqrt(ca.sumsqr(h)))
-            level(Z.T @ (Wd @ e), tol * ca.fmax(1.0, scale), Z, f, f == n)
-        ok = (both == 0) * (outside == 0)
+            gzs.append(Z.T @ (Wd @ e))
+            bounds.append(tol * ca.fmax(1.0, scale))
+            firsts.append(f == n)
+            Zs.append(Z)
+        ok: Any = (both == 0) * (outside == 0)
         for m in margins:
             ok = ok * (m > 1.0)  # NaN: false
-        for p in passes:
-            ok = ok * p
+        within: Any = ca.SX(1)
+        for gz, bd in zip(gzs, bounds):
+            within = within * (ca.sqrt(ca.sumsqr(gz)) <= bd)
         #: the levels with freedom, in order (the index of their outputs)
         self.free_levels = [k for k, fr in enumerate([*self.freedom, self.final_freedom]) if fr]
-        outs = [ok, xc, ca.vertcat(*resid, *objs), ca.vertcat(*fouts) if fouts else ca.SX.zeros(1), *pins_out, *Zs]
+        # verdict: 1 certified with mu = 0 everywhere, 2 the structure holds but some level needs multipliers
+        # (the second function, SxMultipliers), 0 not here (the numpy certificate decides)
+        verdict = ok * ca.if_else(within, 1.0, 2.0)
+        outs = [verdict, xc, ca.vertcat(*resid, *objs), s, ca.vertcat(*gzs) if gzs else ca.SX.zeros(1),
+                ca.vertcat(*bounds) if bounds else ca.SX.zeros(1), *Zs]
         self._fn = ca.Function("hier_certificate", [x, h, lo, hi, *Ats, *bs], [ca.densify(o) for o in outs])
         given = dict(bound or {})
         for a in given.values():
@@ -162,17 +154,20 @@ class SxCertificate(BoundSx):
         self.lo, self.hi = arr("lo", (n,), -np.inf), arr("hi", (n,), np.inf)
         self.A = [arr(f"A{k}", (d, n)) for k, d in enumerate(sizes)]
         self.b = [arr(f"b{k}", (d,)) for k, d in enumerate(sizes)]
-        self.ok, self.xc = np.zeros(1), np.zeros(n)
+        self.verdict, self.xc, self.s = np.zeros(1), np.zeros(n), np.zeros(n)
         #: the residuals A_k x_c - b_k of every level, then their squared norms and the final objective
         self.numbers = np.zeros(sum(sizes) + len(sizes) + 1)
-        self.fout = np.zeros(max(1, len(fouts)))
-        self.pins = [np.zeros(n) for _ in self.free_levels]
         fr = [*self.freedom, self.final_freedom]
+        self.gz = np.zeros(max(1, sum(fr[k] for k in self.free_levels)))
+        self.bounds = np.zeros(max(1, len(bounds)))
         # Z_k is (n, f_k) column-major: bound as a row-major (f_k, n) array, i.e. Z_k' (rows: its basis vectors)
         self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
         self._args = [self.x, self.h, self.lo, self.hi, *self.A, *self.b]
-        self._outs = [self.ok, self.xc, self.numbers, self.fout, *self.pins, *self.Zt]
+        self._outs = [self.verdict, self.xc, self.numbers, self.s, self.gz, self.bounds, *self.Zt]
         self.bind(self._fn)
+        #: the multipliers of the joints at a limit, on this function's outputs (evaluated where verdict is 2)
+        self.multipliers = SxMultipliers(self, [fr[k] for k in self.free_levels], firsts, tol)
+        self._mu_ran = False
 
     def run(self, x: F64, As: Sequence[F64], bs: Sequence[F64], h: F64, lo: F64, hi: F64) -> bool:
         """Copy the inputs that are not bound in place, evaluate: ``True`` where certified (else: ask numpy)."""
@@ -182,22 +177,86 @@ class SxCertificate(BoundSx):
         for dst, src in zip((*self.A, *self.b), (*As, *bs)):
             if dst is not src:
                 dst[:] = src
-        self._run()
-        return bool(self.ok[0] == 1.0)
+        return self.evaluate_bound()
 
     def evaluate_bound(self) -> bool:
-        """Evaluate on the bound arrays as they are: ``True`` where certified."""
+        """Evaluate on the bound arrays as they are (and the multipliers where needed): ``True`` where certified."""
         self._run()
-        return bool(self.ok[0] == 1.0)
+        v = self.verdict[0]
+        self._mu_ran = v == 2.0
+        if v == 1.0:
+            return True
+        if v == 2.0:
+            return self.multipliers.evaluate_bound()
+        return False
 
     def freedoms(self) -> list[int]:
         """After a certified run: the freedom of every level and of the final one (numpy only where flagged)."""
         fr = [*self.freedom, self.final_freedom]
-        got = self.fout.tolist()
+        if not self._mu_ran:  # no multiplier: nothing pinned
+            return fr
+        m = self.multipliers
+        got = m.fout.tolist()
         for j, k in enumerate(self.free_levels):
             v = got[j]
             if v < 0:  # several joints pinned above on a level with several free directions: numpy's rank
-                P = self.Zt[j][:, self.pins[j] > 0]
+                P = self.Zt[j][:, m.pins[j] > 0]
                 v = fr[k] - _rank(P, max(1.0, _norm(P)), self.rcond)
             fr[k] = int(v)
         return fr
+
+
+class SxMultipliers(BoundSx):
+    """The second function of :class:`SxCertificate`: the multipliers of the joints at a limit, level by level.
+
+    Per level with freedom, where the projected gradient is not within its bound: the candidate multipliers, the
+    level's pass on the recomputed residual, the joints pinned for the levels below.  Its inputs are the certificate's outputs (``s``, the projected gradients, the bounds, the bases), bound in
+    place: evaluated right after the certificate, only where that says it is needed.
+    """
+
+    def __init__(self, cert: SxCertificate, dims: Sequence[int], firsts: Sequence[bool], tol: float):
+        import casadi as ca
+
+        n, rcond = cert.n, cert.rcond
+        s = ca.SX.sym("s", n)
+        gz_all = ca.SX.sym("gz", cert.gz.size)
+        bounds = ca.SX.sym("bounds", cert.bounds.size)
+        Zs = [ca.SX.sym(f"Z{j}", n, f) for j, f in enumerate(dims)]
+        ok: Any = ca.SX(1)
+        fouts, pins_out = [], []
+        pin = ca.SX.zeros(n)  # joints pinned by a positive multiplier of a level above
+        at = 0
+        for j, (f, first, Z) in enumerate(zip(dims, firsts, Zs)):
+            gz, bound = gz_all[at:at + f], bounds[j]
+            at += f
+            within = ca.sqrt(ca.sumsqr(gz)) <= bound
+            C = (ca.SX.eye(n) if first else Z).T @ ca.diag(s)
+            mu = ca.if_else(within, ca.SX.zeros(n), nnls_candidate(gz, C, first))
+            # the level passes on the residual recomputed from the candidate, never on the candidate's own account
+            ok = ok * ca.logic_or(within, ca.sqrt(ca.sumsqr(gz + C @ mu)) <= bound)
+            # the freedom this level reports: f minus the rank of Z' on the joints pinned above (one joint or
+            # one free direction: its norm; several of both: -1, the caller's numpy rank)
+            count = ca.sum1(pin)
+            drop = ca.if_else(ca.sqrt(ca.sumsqr(ca.diag(pin) @ Z)) > rcond, 1.0, 0.0)
+            fouts.append(f - drop if f == 1 else ca.if_else(count <= 1, f - drop, -1.0))
+            pins_out.append(pin)
+            strong = mu > math.sqrt(tol) * ca.fmax(1.0, ca.mmax(mu))
+            pin = ca.fmax(pin, strong)
+        self._fn = ca.Function("hier_multipliers", [s, gz_all, bounds, *Zs],
+                               [ca.densify(o) for o in (ok, ca.vertcat(*fouts) if fouts else ca.SX.zeros(1),
+                                                        *pins_out)])
+        self.ok = np.zeros(1)
+        self.fout = np.zeros(max(1, len(fouts)))
+        self.pins = [np.zeros(n) for _ in dims]
+        self._args = [cert.s, cert.gz, cert.bounds, *cert.Zt]
+        self._outs = [self.ok, self.fout, *self.pins]
+        self.bind(self._fn)
+
+    def run(self) -> bool:
+        """Evaluate on the certificate's current outputs: ``True`` where every level passes."""
+        return self.evaluate_bound()
+
+    def evaluate_bound(self) -> bool:
+        """Evaluate on the certificate's current outputs: ``True`` where every level passes."""
+        self._run()
+        return bool(self.ok[0] == 1.0)

@@ -8,7 +8,7 @@ The certificate of a level (:func:`~qpcontrol.laws.ik._hier_daqp.certify`) asks 
 with :math:`s_i = +1` (upper limit), :math:`-1` (lower) or :math:`0` (free: a zero column, so
 :math:`\mu_i = 0`: complementarity by construction).  :func:`nnls_candidate` returns a :math:`\mu \ge 0` by a
 fixed sequence of operations (so one SX function can hold it): the least squares on every support of at
-most ``f`` columns (:func:`_support_ls`) where they are few, the best non-negative one kept; else cyclic
+most ``f`` columns (:func:`_supports`) where they are few, the best non-negative one kept; else cyclic
 coordinate descent
 (:math:`\mu_i \leftarrow \max(0, \mu_i - c_i^\top r / \|c_i\|^2)`) for a fixed number of sweeps, then the least
 squares on the support it found (:func:`masked_lstsq`, a Cholesky of the support's Gram matrix, every other
@@ -22,7 +22,7 @@ the opposite sign zeroes it).
 
 from __future__ import annotations
 
-import itertools
+import math
 from typing import Any
 
 __all__ = ["nnls_candidate", "masked_lstsq", "positive"]
@@ -66,32 +66,45 @@ def masked_lstsq(G: Any, c: Any, P: list[Any]) -> list[Any]:
     return [P[i] * m for i, m in enumerate(mu)]
 
 
-def _support_ls(G: Any, c: Any, S: tuple[int, ...]) -> tuple[Any, list[Any], Any]:
-    r"""The least squares on the columns ``S``: ``(valid, mu_S, c_S' mu_S)`` by an unrolled Cholesky of :math:`G_{SS}`.
+def _supports(G: Any, c: Any, n: int, f: int) -> list[tuple[tuple[int, ...], Any, list[Any], Any]]:
+    r"""Every support :math:`S` of at most ``f`` of the ``n`` columns: ``(S, valid, mu_S, c_S' mu_S)``.
 
-    ``valid``: every pivot above :math:`10^{-10}` of its diagonal entry (independent columns) and
-    :math:`\mu_S \ge 0`; :math:`c_S^\top\mu_S = \|g_z + C_S\mu_S\|^2 - \|g_z\|^2` ranks the supports.
+    The least squares on :math:`S`, :math:`G_{SS}\mu_S = -c_S`, by a Cholesky factor grown along a depth-first
+    walk of the supports (a support extends its prefix's factor by one row, and the forward substitution by one
+    entry: shared work), then the back substitution.  ``valid``: every pivot above :math:`10^{-10}` of its
+    diagonal entry (independent columns) and :math:`\mu_S \ge 0`;
+    :math:`c_S^\top\mu_S = \|g_z + C_S\mu_S\|^2 - \|g_z\|^2` ranks them.
     """
     import casadi as ca
 
-    k = len(S)
-    L: list[list[Any]] = [[ca.SX(0)] * k for _ in range(k)]
-    valid: Any = ca.SX(1)
-    for j in range(k):
-        d = G[S[j], S[j]] - sum((L[j][i] * L[j][i] for i in range(j)), ca.SX(0))
-        valid = valid * (d > 1e-10 * G[S[j], S[j]])
-        L[j][j] = ca.sqrt(ca.fmax(d, 1e-300))
-        for i in range(j + 1, k):
-            L[i][j] = (G[S[i], S[j]] - sum((L[i][t] * L[j][t] for t in range(j)), ca.SX(0))) / L[j][j]
-    y: list[Any] = []
-    for i in range(k):
-        y.append((-c[S[i]] - sum((L[i][t] * y[t] for t in range(i)), ca.SX(0))) / L[i][i])
-    mu: list[Any] = [ca.SX(0)] * k
-    for i in reversed(range(k)):
-        mu[i] = (y[i] - sum((L[t][i] * mu[t] for t in range(i + 1, k)), ca.SX(0))) / L[i][i]
-    for m in mu:
-        valid = valid * (m >= 0)
-    return valid, mu, sum((c[S[i]] * mu[i] for i in range(k)), ca.SX(0))
+    out: list[tuple[tuple[int, ...], Any, list[Any], Any]] = []
+
+    def walk(S: tuple[int, ...], L: list[list[Any]], y: list[Any], ok: Any) -> None:
+        k = len(S)
+        mu: list[Any] = [ca.SX(0)] * k
+        for i in reversed(range(k)):  # L' mu = y
+            mu[i] = (y[i] - sum((L[t][i] * mu[t] for t in range(i + 1, k)), ca.SX(0))) / L[i][i]
+        valid = ok
+        for m in mu:
+            valid = valid * (m >= 0)
+        out.append((S, valid, mu, sum((c[S[i]] * mu[i] for i in range(k)), ca.SX(0))))
+        if k == f:
+            return
+        for j in range(S[-1] + 1, n):
+            row = []
+            for i in range(k):
+                row.append((G[j, S[i]] - sum((row[t] * L[i][t] for t in range(i)), ca.SX(0))) / L[i][i])
+            d = G[j, j] - sum((v * v for v in row), ca.SX(0))
+            piv = ca.sqrt(ca.fmax(d, 1e-300))
+            Lj = [*row, piv]
+            yj = (-c[j] - sum((row[t] * y[t] for t in range(k)), ca.SX(0))) / piv
+            walk((*S, j), [[*r, ca.SX(0)] for r in L] + [Lj], [*y, yj], ok * (d > 1e-10 * G[j, j]))
+
+    for j in range(n):
+        d = G[j, j]
+        piv = ca.sqrt(ca.fmax(d, 1e-300))
+        walk((j,), [[piv]], [-c[j] / piv], d > 0)
+    return out
 
 
 def nnls_candidate(gz: Any, C: Any, identity: bool) -> Any:
@@ -107,20 +120,21 @@ def nnls_candidate(gz: Any, C: Any, identity: bool) -> Any:
     f, n = C.shape
     if identity:  # C = diag(s): separable
         return ca.vertcat(*[positive(-C[i, i] * gz[i]) for i in range(n)])
-    supports = [S for k in range(1, min(f, n) + 1) for S in itertools.combinations(range(n), k)]
-    if f > 1 and len(supports) <= SUPPORTS:
-        G, c = C.T @ C, C.T @ gz
+    count = sum(math.comb(n, k) for k in range(1, min(f, n) + 1))
+    if f > 1 and count <= SUPPORTS:
+        found = _supports(C.T @ C, C.T @ gz, n, f)
         best_val: Any = ca.SX(0)  # mu = 0: the value 0
-        best = ca.SX.zeros(n)
-        for S in supports:
-            valid, mS, val = _support_ls(G, c, S)
+        best: Any = ca.SX(-1)  # the index of the best support (-1: mu = 0)
+        for idx, (_, valid, _, val) in enumerate(found):
             take = valid * (val < best_val)
-            full = ca.SX.zeros(n)
-            for i, m in zip(S, mS):
-                full[i] = m
-            best = ca.if_else(take, full, best)
+            best = ca.if_else(take, idx, best)
             best_val = ca.if_else(take, val, best_val)
-        return best
+        mu: list[Any] = [ca.SX(0)] * n
+        for idx, (S, _, mS, _) in enumerate(found):
+            pick = best == idx
+            for i, m in zip(S, mS):
+                mu[i] = mu[i] + ca.if_else(pick, m, 0.0)
+        return ca.vertcat(*mu)
     cols = [C[:, i] for i in range(n)]
     cn = [ca.sumsqr(c) for c in cols]
     mu: list[Any] = [ca.SX(0)] * n

@@ -143,7 +143,9 @@ class HierarchicalLoop:
         lo, hi = np.where(alt == 1, x, x - 1.0), np.where(alt == 0, x, x + 1.0)
         prep = self._fast.prep if self._fast is not None else None
         parts = [(obj, args) for obj, args in ((self._plan.rot if self._plan is not None else None, (As, bs)),
-                                               (prep, ()), (self._sx, (x, As, bs, h, lo, hi))) if obj is not None]
+                                               (prep, ()), (self._sx, (x, As, bs, h, lo, hi)),
+                                               (self._sx.multipliers if self._sx is not None else None, ()))
+                 if obj is not None]
         if not parts:
             self._jit_reason = "nothing to compile (the cascade answers every step)"
             return
