@@ -45,18 +45,35 @@ def test_the_compiled_certificate_equals_the_interpreted_one_and_the_loop_its_ca
     slow = hierarchical_loop(levels, "daqp", limits=case.limits, q=q)
     assert fast.info["compiled"] and fast.info["jit"] == "" and "(compiled)" in fast.info["certificate"]
     assert not slow.info["compiled"] and slow.info["jit"] == "not asked (jit=False)"
+    # the preparation's twin: DAQP's arrays and flags bit for bit on the same values, over a few closed-loop steps
+    qf = q.copy()
+    for _ in range(5):
+        J, ys, _ = panda_levels(case, qf)
+        a, b = fast.step(**_values(J, ys, qf)), slow.step(**_values(J, ys, qf))
+        for pa, pb in ((fast._plan, slow._plan),):
+            assert all(np.array_equal(getattr(pa, k), getattr(pb, k)) for k in ("A", "bupper", "blower", "f", "sense"))
+        assert np.array_equal(fast._fast.prep.flags, slow._fast.prep.flags)
+        assert np.array_equal(a.dq, b.dq)
+        qf = qf + DT * a.dq
     # the twin on random inputs, every output bit for bit (the interpreter is the definition)
     twin = SxCertificate(7, (3, 3, 7), np.eye(7), HIGH.atol, 1e-10)
     ref = SxCertificate(7, (3, 3, 7), np.eye(7), HIGH.atol, 1e-10)
     fn, why = compiled(twin.function)
     assert fn is not None, why
     twin.bind(fn)
+    twin_mu = twin.multipliers
+    fn, why = compiled(twin_mu.function)
+    assert fn is not None, why
+    twin_mu.bind(fn)
     for _ in range(20):
         x, h = rng.standard_normal(7), rng.standard_normal(7)
         As = [rng.standard_normal((d, 7)) for d in (3, 3, 7)]
         bs = [rng.standard_normal(d) for d in (3, 3, 7)]
-        lo, hi = x - rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6), x + rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6)
+        lo = x - rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6)  # joints at either limit, and free ones
+        hi = x + rng.uniform(0.0, 1.0, 7) * (rng.random(7) < 0.6)
         got, want = twin.evaluate(x, As, bs, h, lo, hi), ref.evaluate(x, As, bs, h, lo, hi)
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want))
+        got, want = twin_mu.evaluate(), ref.multipliers.evaluate()  # on the outputs just computed
         assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want))
     # the rotation's twin, on DAQP's arrays of two plans
     plans = [DaqpHierarchy(7, [(3, 0), (3, 0), (7, 0)], True, np.eye(7), np.eye(7)) for _ in range(2)]

@@ -210,8 +210,8 @@ class SxMultipliers(BoundSx):
     """The second function of :class:`SxCertificate`: the multipliers of the joints at a limit, level by level.
 
     Per level with freedom, where the projected gradient is not within its bound: the candidate multipliers, the
-    level's pass on the recomputed residual, the joints pinned for the levels below.  Its inputs are the certificate's outputs (``s``, the projected gradients, the bounds, the bases), bound in
-    place: evaluated right after the certificate, only where that says it is needed.
+    level's pass on the recomputed residual, the joints pinned for the levels below.  Its inputs are the
+    certificate's outputs (``s``, the projected gradients, the bounds, the bases), bound in place: evaluated right after the certificate, only where that says it is needed.
     """
 
     def __init__(self, cert: SxCertificate, dims: Sequence[int], firsts: Sequence[bool], tol: float):

@@ -91,7 +91,7 @@ def _supports(G: Any, c: Any, n: int, f: int) -> list[tuple[tuple[int, ...], Any
         if k == f:
             return
         for j in range(S[-1] + 1, n):
-            row = []
+            row: list[Any] = []
             for i in range(k):
                 row.append((G[j, S[i]] - sum((row[t] * L[i][t] for t in range(i)), ca.SX(0))) / L[i][i])
             d = G[j, j] - sum((v * v for v in row), ca.SX(0))
@@ -108,7 +108,7 @@ def _supports(G: Any, c: Any, n: int, f: int) -> list[tuple[tuple[int, ...], Any
 
 
 def nnls_candidate(gz: Any, C: Any, identity: bool) -> Any:
-    r"""A :math:`\mu \ge 0` (n, 1) for :math:`\min_{\mu\ge0}\|g_z + C\mu\|` (module docstring); ``identity``: :math:`Z = I`.
+    r"""A :math:`\mu \ge 0` (n, 1) for :math:`\min_{\mu\ge0}\|g_z + C\mu\|` (module docstring); ``identity``: Z = I.
 
     With ``f`` free directions and ``n`` columns: :math:`Z = I` in closed form; ``f = 1`` by one sweep of
     coordinate descent (exact); otherwise every support of at most ``f`` columns where there are at most
@@ -129,12 +129,12 @@ def nnls_candidate(gz: Any, C: Any, identity: bool) -> Any:
             take = valid * (val < best_val)
             best = ca.if_else(take, idx, best)
             best_val = ca.if_else(take, val, best_val)
-        mu: list[Any] = [ca.SX(0)] * n
+        picked: list[Any] = [ca.SX(0)] * n
         for idx, (S, _, mS, _) in enumerate(found):
             pick = best == idx
             for i, m in zip(S, mS):
-                mu[i] = mu[i] + ca.if_else(pick, m, 0.0)
-        return ca.vertcat(*mu)
+                picked[i] = picked[i] + ca.if_else(pick, m, 0.0)
+        return ca.vertcat(*picked)
     cols = [C[:, i] for i in range(n)]
     cn = [ca.sumsqr(c) for c in cols]
     mu: list[Any] = [ca.SX(0)] * n

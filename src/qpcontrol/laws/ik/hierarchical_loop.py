@@ -9,7 +9,10 @@ function (:mod:`qpcontrol.laws.ik._hier_cert_sx`).  :meth:`HierarchicalLoop.step
 others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`
 does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
 (:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
-own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
+own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  On the common structure (equality tasks with their
+default metric, hard ``limits``) a step is two CasADi calls around the DAQP call, on the loop's own arrays
+(:mod:`qpcontrol.laws.ik._hier_fast`: DAQP's arrays and a finiteness flag; the verdict, the multipliers of the
+joints at a limit and the outcomes' numbers), the exact numpy certificate and the general route behind it.  Nothing runs in the background, nothing
 is compiled unless ``jit=True`` asks for it at build time, no counter changes the route: every step
 takes the same route unless its answer is not certified, and then ``path`` and
 :attr:`HierarchicalLoop.info` say so.  Mirrors the loop API of the DSL (``QP.loop`` →
@@ -127,12 +130,12 @@ class HierarchicalLoop:
         return plan
 
     def _build_machine_code(self) -> None:
-        """Compile the SX functions (rotation, preparation, certificate) and use them only if they reproduce the interpreter.
+        """Compile the SX functions (rotation, preparation, certificate, multipliers), used if all are faithful.
 
         Compared bit for bit on the template's values (the certificate at a point away from the origin with
         joints at either limit; every output: verdict, clipped point, residuals, freedoms, pinned joints, bases;
-        DAQP's arrays and flags); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
-        finite sides) is interpreted.
+        DAQP's arrays and flags); the interpreter stays the definition.  A plan rebuilt later (a level's joint box
+        changed its finite sides) is interpreted.
         """
         data = self._data()
         As, bs = [d.A for d in data], [d.b for d in data]
@@ -334,7 +337,8 @@ class HierarchicalLoop:
         ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
         """
         kind = "compiled" if self._compiled else "interpreted"
-        cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
+        cert = (f"verdict and multipliers of the joints at a limit by two CasADi SX functions ({kind}), numpy where "
+                "those do not certify"
                 if self._sx is not None else "numpy")
         if self._plan is None:
             rot = "none (the cascade)"
@@ -342,7 +346,11 @@ class HierarchicalLoop:
             rot = "Python (equal_norm_rows; the plan was rebuilt in a step)"
         else:
             rot = f"tasks of 2-3 rows by one CasADi SX function ({kind}), more rows in Python"
-        return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
+        if self._fast is not None:
+            rot = (f"{'tasks of 2-3 rows rotated, ' if self._plan is not None and self._plan.boxed else ''}hard box "
+                   f"and flags by one CasADi SX function ({kind}) writing DAQP's arrays")
+        return {"engine": self._engine, "fast_step": self._fast is not None, "solver": self._solver,
+                "compiled": self._compiled, "jit": self._jit_reason,
                 "certificate": cert, "rotation": rot,
                 "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
