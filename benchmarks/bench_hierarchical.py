@@ -6,8 +6,9 @@ period).  A step evaluates the kinematics and the task velocities in one CasADi 
 (``bench_ik.TaskKinematics``) and answers by
 
 * ``hierarchical_loop(..., solver="daqp").step(...)``: DAQP's hierarchical mode in one call, certified
-  level by level (the cascade where it is not; the table counts those steps), and the same loop built
-  with ``jit=True`` (the certificate's CasADi function as machine code, in the per-user cache);
+  level by level (the cascade where it is not; the table counts those steps): on this structure two
+  CasADi calls around the DAQP call (``_hier_fast``), and the same loop built with ``jit=True`` (its
+  CasADi functions as machine code, in the per-user cache);
 * ``solve_hierarchical(levels, "daqp")`` per call (the levels built every step), the same route;
 * ``solve_hierarchical(levels, "daqp", cascade=True)``: the cascade of level QPs (the reference, and
   the route of issue 19's "today");

@@ -322,6 +322,26 @@ def test_the_loops_fast_solution_equals_the_general_routes(limited):
         q = q + DT * got.dq
 
 
+def test_a_fixed_joint_goes_to_the_general_route_and_equals_the_cascade():
+    """A joint whose velocity box is a point (dq_min = dq_max: no interior) is not the fast step's structure: the
+    step goes to the general route (DAQP with that joint as an equality, certified), counted in ``info``, and
+    equals the cascade (ground truth); the steps before and after it take the fast step."""
+    case = PandaBenchCase()
+    q = case.q0.copy()
+    J, ys, levels = panda_levels(case, q)
+    lo, hi = np.full(7, -0.5), np.full(7, 0.5)
+    lo[3] = hi[3] = 0.1
+    lim = JointLimits(dq_min=lo, dq_max=hi)
+    loop = hierarchical_loop(levels, "daqp", limits=lim)
+    got = loop.step()
+    ref = solve_hierarchical(levels, "daqp", limits=lim, cascade=True)
+    assert got.path == "hierarchical:daqp" and close(got.dq, ref.dq) and got.dq[3] == 0.1
+    assert loop.info["fast_step"] and loop.info["general_steps"] == 1
+    free = hierarchical_loop(levels, "daqp", limits=JointLimits(dq_min=np.full(7, -0.5), dq_max=np.full(7, 0.5)))
+    free.step()
+    assert free.info["general_steps"] == 0
+
+
 def test_loop_on_another_solver_is_the_cascade():
     case = PandaBenchCase()
     q = case.q0.copy()

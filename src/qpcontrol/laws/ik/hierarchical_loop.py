@@ -1,23 +1,22 @@
 r"""Strict-priority IK as an explicit control-loop object: built once, then one :meth:`~HierarchicalLoop.step` a period.
 
-:func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have
-inequality rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does
-not change between steps: the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit
-vectors, DAQP's arrays and, without soft rows, the certificate's null-space chain as one CasADi SX
-function (:mod:`qpcontrol.laws.ik._hier_cert_sx`).  :meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``,
-``G<k>``, ``g<k>`` for level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the
-others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`
-does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
-(:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
-own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  On the common structure (equality tasks with their
-default metric, hard ``limits``) a step is two CasADi calls around the DAQP call, on the loop's own arrays
-(:mod:`qpcontrol.laws.ik._hier_fast`: DAQP's arrays and a finiteness flag; the verdict, the multipliers of the
-joints at a limit and the outcomes' numbers), the exact numpy certificate and the general route behind it.  Nothing runs in the background, nothing
-is compiled unless ``jit=True`` asks for it at build time, no counter changes the route: every step
-takes the same route unless its answer is not certified, and then ``path`` and
-:attr:`HierarchicalLoop.info` say so.  Mirrors the loop API of the DSL (``QP.loop`` →
-``ControlLoop.step / info / close``).  The problem is prioritised IK,
-eqs. (93)–(94) of the seed notes, with inequalities at any level.
+:func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have inequality
+rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does not change between steps:
+the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit vectors, DAQP's arrays and, without soft
+rows, the certificate as CasADi SX functions (:mod:`qpcontrol.laws.ik._hier_cert_sx`).
+:meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``, ``G<k>``, ``g<k>`` for
+level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the others keep their values), and answers as
+:func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` does: with ``solver="daqp"`` by DAQP's hierarchical
+mode in one call, certified level by level (:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level
+QPs, which the loop owns (its own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`). On the common
+structure (equality tasks with their default metric, hard ``limits``) a step is two CasADi calls around the
+DAQP call, on the loop's own arrays (:mod:`qpcontrol.laws.ik._hier_fast`: DAQP's arrays and a finiteness flag;
+the verdict, the multipliers of the joints at a limit and the outcomes' numbers), with the exact numpy
+certificate and the general route behind it. Nothing runs in the background, nothing is compiled unless
+``jit=True`` asks for it at build time, no counter changes the route: every step takes the same route unless
+its answer is not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so. Mirrors the loop API
+of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``). The problem is prioritised IK, eqs. (93)–(94)
+of the seed notes, with inequalities at any level.
 """
 
 from __future__ import annotations
@@ -112,6 +111,7 @@ class HierarchicalLoop:
         if jit:
             self._build_machine_code()
         self._steps = 0
+        self._general = 0  # steps of the fast structure that the general route answered
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
@@ -303,6 +303,7 @@ class HierarchicalLoop:
                 got = fast.solve()
                 if got is not None:
                     return got
+            self._general += 1
         else:
             if values:
                 self._set(values)
@@ -334,7 +335,9 @@ class HierarchicalLoop:
     def info(self) -> dict[str, Any]:
         """What was built and what ran: engine, certificate, steps, fallbacks, build time, sizes.
 
-        ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
+        ``fast_step``: the common structure's two-call step is used (:mod:`~qpcontrol.laws.ik._hier_fast`);
+        ``general_steps``: how many of its steps went to the general route (its verdict refused, an empty box
+        or a fixed joint, a DAQP exit flag); ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
         """
         kind = "compiled" if self._compiled else "interpreted"
         cert = (f"verdict and multipliers of the joints at a limit by two CasADi SX functions ({kind}), numpy where "
@@ -352,7 +355,7 @@ class HierarchicalLoop:
         return {"engine": self._engine, "fast_step": self._fast is not None, "solver": self._solver,
                 "compiled": self._compiled, "jit": self._jit_reason,
                 "certificate": cert, "rotation": rot,
-                "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
+                "steps": self._steps, "general_steps": self._general, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
