@@ -46,7 +46,7 @@ from ._hier_nnls import _norm, _rank
 from ._hier_nnls_sx import nnls_candidate
 from ._hier_sxfn import BoundSx
 
-__all__ = ["SxCertificate"]
+__all__ = ["SxCertificate", "SxMultipliers"]
 
 F64 = NDArray[np.float64]
 
