@@ -302,7 +302,7 @@ def test_the_loops_fast_solution_equals_the_general_routes(limited):
     lim = case.limits if limited else None
     _, _, levels = panda_levels(case, q)
     loop = hierarchical_loop(levels, "daqp", limits=lim, q=q if limited else None)
-    assert loop._fast is not None  # the common structure takes the fast step
+    assert loop.info["fast_step"]  # the common structure takes the fast step
     for _ in range(60):
         J, ys, levels = panda_levels(case, q)
         vals = dict(J0=J[:3], J1=J[3:], target0=ys[0], target1=ys[1], target2=ys[2])

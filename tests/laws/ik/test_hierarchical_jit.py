@@ -50,8 +50,8 @@ def test_the_compiled_certificate_equals_the_interpreted_one_and_the_loop_its_ca
     for _ in range(5):
         J, ys, _ = panda_levels(case, qf)
         a, b = fast.step(**_values(J, ys, qf)), slow.step(**_values(J, ys, qf))
-        for pa, pb in ((fast._plan, slow._plan),):
-            assert all(np.array_equal(getattr(pa, k), getattr(pb, k)) for k in ("A", "bupper", "blower", "f", "sense"))
+        pa, pb = fast._plan, slow._plan  # DAQP's arrays (white box: the preparation writes them in place)
+        assert all(np.array_equal(getattr(pa, k), getattr(pb, k)) for k in ("A", "bupper", "blower", "f", "sense"))
         assert np.array_equal(fast._fast.prep.flags, slow._fast.prep.flags)
         assert np.array_equal(a.dq, b.dq)
         qf = qf + DT * a.dq
