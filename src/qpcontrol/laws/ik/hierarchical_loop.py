@@ -1,20 +1,22 @@
 r"""Strict-priority IK as an explicit control-loop object: built once, then one :meth:`~HierarchicalLoop.step` a period.
 
-:func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have
-inequality rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does
-not change between steps: the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit
-vectors, DAQP's arrays and, without soft rows, the certificate's null-space chain as one CasADi SX
-function (:mod:`qpcontrol.laws.ik._hier_cert_sx`).  :meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``,
-``G<k>``, ``g<k>`` for level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the
-others keep their values), and answers as :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical`
-does: with ``solver="daqp"`` by DAQP's hierarchical mode in one call, certified level by level
-(:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level QPs, which the loop owns (its
-own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`).  Nothing runs in the background, nothing
-is compiled unless ``jit=True`` asks for it at build time, no counter changes the route: every step
-takes the same route unless its answer is not certified, and then ``path`` and
-:attr:`HierarchicalLoop.info` say so.  Mirrors the loop API of the DSL (``QP.loop`` →
-``ControlLoop.step / info / close``).  The problem is prioritised IK,
-eqs. (93)–(94) of the seed notes, with inequalities at any level.
+:func:`hierarchical_loop` takes a template of the levels (their shapes, weights, names, which have inequality
+rows), the hard ``limits``, ``W`` and ``h``, checks them once, and keeps what does not change between steps:
+the Cholesky factors of the task metrics, :math:`W^{-1}`, the limit vectors, DAQP's arrays and, without soft
+rows, the certificate as CasADi SX functions (:mod:`qpcontrol.laws.ik._hier_cert_sx`).
+:meth:`HierarchicalLoop.step` takes the new numbers by name, ``J<k>``, ``target<k>``, ``G<k>``, ``g<k>`` for
+level ``k`` (0-based, highest priority first), ``q`` and ``h`` (the others keep their values), and answers as
+:func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` does: with ``solver="daqp"`` by DAQP's hierarchical
+mode in one call, certified level by level (:mod:`qpcontrol.laws.ik._hier_daqp`), else by the cascade of level
+QPs, which the loop owns (its own :class:`~qpcontrol.laws.ik.hierarchical.LevelCache`). On the common
+structure (equality tasks with their default metric, hard ``limits``) a step is two CasADi calls around the
+DAQP call, on the loop's own arrays (:mod:`qpcontrol.laws.ik._hier_fast`: DAQP's arrays and a finiteness flag;
+the verdict, the multipliers of the joints at a limit and the outcomes' numbers), with the exact numpy
+certificate and the general route behind it. Nothing runs in the background, nothing is compiled unless
+``jit=True`` asks for it at build time, no counter changes the route: every step takes the same route unless
+its answer is not certified, and then ``path`` and :attr:`HierarchicalLoop.info` say so. Mirrors the loop API
+of the DSL (``QP.loop`` → ``ControlLoop.step / info / close``). The problem is prioritised IK, eqs. (93)–(94)
+of the seed notes, with inequalities at any level.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from ...exceptions import DimensionError, InputError, UsageError
 from ...loop.jit import compiled
 from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
+from ._hier_fast import NONFINITE, READY, FastStep, SxPrepare
 from ._hier_levels import LevelCache
 from ._hier_types import HierarchicalSolution, HierarchyLevel
 from .hierarchical import (
@@ -73,33 +76,42 @@ class HierarchicalLoop:
         self._box = self._limit_vectors(limits, n)
         self._cache = LevelCache()
         self._plan: DaqpHierarchy | None = None
+        self._pack_values()
         self._sx: SxCertificate | None = None
-        if solver == "daqp" and not any(G.shape[0] for G, _ in self._ineq0) and all(
-                lev.limits is None for lev in levels):
-            # the certificate's null-space chain as one CasADi SX function, built now (interpreted, nothing compiled)
-            bound = None
-            if all(Lt is None for Lt in self._Lt) and all(lev.J is not None for lev in levels):
-                bound = ([self._values[f"J{k}"] for k in range(len(levels))],
-                         [self._values[f"target{k}"] for k in range(len(levels))])
-            self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm, self._tol,
-                                     self._r, bound)
-        # without task weights and level joint boxes the levels' data are the value arrays themselves (updated in
-        # place by step): built once
         self._static: list[LevelData] | None = None
+        self._fast: FastStep | None = None
         if solver == "daqp":
             # the certificate's NNLS (scipy.optimize, imported on its first use) is imported now, at build time:
             # measured, the import is a 0.3 s stall in the first step with four or more joints at a limit
             import scipy.optimize  # noqa: F401
 
             data = self._data()
-            self._plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            self._plan = plan = self._new_plan(tuple((d.A.shape[0], d.G.shape[0]) for d in data))
+            # without task weights and level joint boxes the levels' data are the value arrays themselves (updated
+            # in place by step): built once
             if all(Lt is None for Lt in self._Lt) and all(lev.limits is None for lev in levels):
                 self._static = data
+            if not any(G.shape[0] for G, _ in self._ineq0) and all(lev.limits is None for lev in levels):
+                # the certificate as one CasADi SX function, built now (interpreted, nothing compiled); on the
+                # loop's own arrays where the tasks are unweighted
+                bound: dict[str, F64] = {}
+                if self._static is not None and all(lev.J is not None for lev in levels):
+                    bound = {"h": self._values["h"]}
+                    for k in range(len(levels)):
+                        bound[f"A{k}"], bound[f"b{k}"] = self._values[f"J{k}"], self._values[f"target{k}"]
+                    if plan.boxed:
+                        bound["lo"], bound["hi"] = plan.blower[:n], plan.bupper[:n]
+                self._sx = SxCertificate(n, [0 if lev.J is None else lev.J.shape[0] for lev in levels], Wm,
+                                         self._tol, self._r, bound)
+                if bound:  # the common structure: two SX calls around one DAQP call (_hier_fast)
+                    prep = SxPrepare(plan, self._values, len(levels), self._box)
+                    self._fast = FastStep(plan, prep, self._sx, data, self._settings, self._tol, self._r)
         self._compiled = False
         self._jit_reason = "not asked (jit=False)"
         if jit:
             self._build_machine_code()
         self._steps = 0
+        self._general = 0  # steps of the fast structure that the general route answered
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
@@ -118,18 +130,25 @@ class HierarchicalLoop:
         return plan
 
     def _build_machine_code(self) -> None:
-        """Compile the SX functions (rotation, certificate) and use each only if it reproduces the interpreter.
+        """Compile the SX functions (rotation, preparation, certificate, multipliers), used if all are faithful.
 
-        Compared bit for bit on the template's tasks (the certificate at a point away from the origin; every
-        output: ratios, pivot margins, bounds, residuals, bases, projected gradients; the rotated rows and
-        sides); the interpreter stays the definition.  A plan rebuilt later (a level's joint box changed its
-        finite sides) is interpreted.
+        Compared bit for bit on the template's values (the certificate at a point away from the origin with
+        joints at either limit; every output: verdict, clipped point, residuals, freedoms, pinned joints, bases;
+        DAQP's arrays and flags); the interpreter stays the definition.  A plan rebuilt later (a level's joint box
+        changed its finite sides) is interpreted.
         """
         data = self._data()
         As, bs = [d.A for d in data], [d.b for d in data]
-        x, h = np.linspace(-0.5, 0.7, self._n), self._values["h"]
+        n = self._n
+        x, h = np.linspace(-0.5, 0.7, n), self._values["h"]
+        # a box with joints at either limit and free ones: the multipliers' part of the function runs too
+        alt = np.arange(n) % 3
+        lo, hi = np.where(alt == 1, x, x - 1.0), np.where(alt == 0, x, x + 1.0)
+        prep = self._fast.prep if self._fast is not None else None
         parts = [(obj, args) for obj, args in ((self._plan.rot if self._plan is not None else None, (As, bs)),
-                                               (self._sx, (x, As, bs, h))) if obj is not None]
+                                               (prep, ()), (self._sx, (x, As, bs, h, lo, hi)),
+                                               (self._sx.multipliers if self._sx is not None else None, ()))
+                 if obj is not None]
         if not parts:
             self._jit_reason = "nothing to compile (the cascade answers every step)"
             return
@@ -169,6 +188,49 @@ class HierarchicalLoop:
         q = self._values["q"]
         with np.errstate(over="ignore"):
             return np.maximum(dmin, (qmin - q) / dt), np.minimum(dmax, (qmax - q) / dt)
+
+    def _pack_values(self) -> None:
+        """Put every value array into one buffer (views of it): a step's values are backed up by one copy."""
+        keys = sorted(self._values)
+        z = np.zeros(sum(self._values[k].size for k in keys))
+        at = 0
+        for k in keys:
+            v = self._values[k]
+            view = z[at:at + v.size].reshape(v.shape)
+            view[...] = v
+            self._values[k] = view
+            at += v.size
+        self._z, self._zb = z, z.copy()
+
+    def _install(self, values: dict[str, Any]) -> None:
+        """Copy the named values in (the fast structure): unknown names and shapes raise, restoring the others.
+
+        Finiteness is checked after, by the preparation's flag (:meth:`_refuse_nonfinite`).
+        """
+        vals = self._values
+        self._zb[:] = self._z
+        try:
+            for key, v in values.items():
+                old = vals.get(key)
+                if old is None:
+                    raise InputError(f"HierarchicalLoop.step: unknown value {key!r}; this loop takes {sorted(vals)}")
+                a = np.asarray(v, dtype=np.float64)
+                if a.shape != old.shape:
+                    raise DimensionError(f"HierarchicalLoop.step: `{key}` must have shape {old.shape} (the "
+                                         f"template's); got {a.shape}")
+                old[...] = a
+        except BaseException:
+            self._z[:] = self._zb
+            raise
+
+    def _refuse_nonfinite(self, values: dict[str, Any]) -> None:
+        """A value was not finite: restore the previous values (and DAQP's arrays from them), name it, raise."""
+        self._z[:] = self._zb
+        assert self._fast is not None
+        self._fast.prepare()
+        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()),
+                   next(iter(values), "?"))
+        raise InputError(f"HierarchicalLoop.step: `{bad}` must be finite; got a NaN or infinite entry")
 
     def _set(self, values: dict[str, Any]) -> None:
         staged = {}
@@ -229,9 +291,23 @@ class HierarchicalLoop:
         """
         if self._closed:
             raise UsageError("HierarchicalLoop.step: the loop is closed")
-        if values:
-            self._set(values)
-        self._steps += 1
+        fast = self._fast
+        if fast is not None:
+            if values:
+                self._install(values)
+            state = fast.prepare()
+            if state == NONFINITE:
+                self._refuse_nonfinite(values)
+            self._steps += 1
+            if state == READY:
+                got = fast.solve()
+                if got is not None:
+                    return got
+            self._general += 1
+        else:
+            if values:
+                self._set(values)
+            self._steps += 1
         reason = ""
         if self._solver == "daqp":
             lo, hi = self._hard_box()
@@ -244,6 +320,7 @@ class HierarchicalLoop:
                         plan = self._plan = self._new_plan(sizes, rotation=False)
                 sol, reason = daqp_solution(plan, data, lo, hi, self._values["h"], self._settings, self._tol,
                                             self._r, self._sx)
+                plan.sense[:] = 0  # a fixed joint's equality (sense 5) is this route's only
                 if sol is not None:
                     return sol
                 kind = reason.split(" (")[0]  # counted by kind (the figures differ every step): bounded memory
@@ -258,10 +335,13 @@ class HierarchicalLoop:
     def info(self) -> dict[str, Any]:
         """What was built and what ran: engine, certificate, steps, fallbacks, build time, sizes.
 
-        ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
+        ``fast_step``: the common structure's two-call step is used (:mod:`~qpcontrol.laws.ik._hier_fast`);
+        ``general_steps``: how many of its steps went to the general route (its verdict refused, an empty box
+        or a fixed joint, a DAQP exit flag); ``fallbacks`` maps each kind of refusal to its count; ``last_fallback`` is the last reason in full.
         """
         kind = "compiled" if self._compiled else "interpreted"
-        cert = (f"null-space chain by one CasADi SX function ({kind}), numpy where a task loses rank"
+        cert = (f"verdict and multipliers of the joints at a limit by two CasADi SX functions ({kind}), numpy where "
+                "those do not certify"
                 if self._sx is not None else "numpy")
         if self._plan is None:
             rot = "none (the cascade)"
@@ -269,9 +349,13 @@ class HierarchicalLoop:
             rot = "Python (equal_norm_rows; the plan was rebuilt in a step)"
         else:
             rot = f"tasks of 2-3 rows by one CasADi SX function ({kind}), more rows in Python"
-        return {"engine": self._engine, "solver": self._solver, "compiled": self._compiled, "jit": self._jit_reason,
+        if self._fast is not None:
+            rot = (f"{'tasks of 2-3 rows rotated, ' if self._plan is not None and self._plan.boxed else ''}hard box "
+                   f"and flags by one CasADi SX function ({kind}) writing DAQP's arrays")
+        return {"engine": self._engine, "fast_step": self._fast is not None, "solver": self._solver,
+                "compiled": self._compiled, "jit": self._jit_reason,
                 "certificate": cert, "rotation": rot,
-                "steps": self._steps, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
+                "steps": self._steps, "general_steps": self._general, "fallbacks": dict(self._fallbacks), "last_fallback": self._last_fallback,
                 "build_time": self._build_time, "n": self._n,
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
