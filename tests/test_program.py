@@ -125,3 +125,41 @@ def test_compiled_program_and_solution_are_read_only(rng):
     with pytest.raises(ValueError, match="read-only"):
         sol.x[0] = 1e3
     np.testing.assert_allclose(qp.solve("clarabel")[x], sol[x], atol=EXACT.atol)
+
+
+def test_record_freezes_a_copy_and_leaves_the_callers_arrays_writeable():
+    P, q, lb = sp.csc_matrix(np.eye(2)), np.array([1.0, -1.0]), np.full(2, -np.inf)
+    before = (P.data.copy(), q.copy(), lb.copy())
+    prog = _record(P=P, q=q, lb=lb)
+    for mine, kept in ((q, prog.q), (lb, prog.lb), (P.data, prog.P.data)):
+        assert mine.flags.writeable and not kept.flags.writeable
+        assert not np.shares_memory(mine, kept)
+    q[0] = 2.0  # the caller may go on using its own array
+    assert prog.q[0] == before[1][0]
+    np.testing.assert_array_equal(P.data, before[0])
+
+
+def test_record_shares_an_array_that_is_already_read_only():
+    q = np.array([1.0, -1.0])
+    q.setflags(write=False)
+    assert _record(q=q).q is q  # no copy where nothing can change it (the DSL's arrays)
+
+
+@pytest.mark.parametrize("changes, exc, message", [
+    (dict(lb=np.array([1.0, 0.0]), ub=np.array([0.0, 1.0])), InputError, r"`lb` must not exceed `ub`: lb\[0\] = 1 > ub\[0\] = 0"),
+    (dict(C=sp.csc_matrix(np.ones((1, 2))), l=np.array([2.0]), u=np.array([1.0])), InputError,
+     r"`l` must not exceed `u`: l\[0\] = 2 > u\[0\] = 1"),
+    (dict(P=sp.csc_matrix((0, 0)), q=np.zeros(0), C=sp.csc_matrix((0, 0)), lb=np.zeros(0), ub=np.zeros(0),
+          variables={}), DimensionError, r"`q` must have at least one entry"),
+    (dict(variables={"x": np.array([0, 5])}), DimensionError, r"`variables\['x'\]` must hold integer positions in \[0, 2\)"),
+    (dict(variables={"x": np.array([0.0, 1.0])}), DimensionError, r"`variables\['x'\]` must hold integer positions"),
+])
+def test_hand_made_record_refuses_wrong_sides_and_positions(changes, exc, message):
+    with pytest.raises(exc, match=message):
+        _record(**changes)
+
+
+def test_trusted_record_keeps_contradictory_sides_for_the_solver_layer_to_name():
+    prog = _record(lb=np.array([1.0, 0.0]), ub=np.array([0.0, 1.0]), convexity="trust")
+    sol = solve(prog, "clarabel")
+    assert sol.status.value == "infeasible" and "x[0]: lower bound 1 > upper bound 0" in sol.message

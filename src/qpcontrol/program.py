@@ -128,9 +128,20 @@ class QuadraticProgram(_Named):
         Stage structure (``N``, ``nx``, ``nu``, ``ng``) for structure-exploiting solvers.
     convexity : {"check", "trust"}
         ``"check"`` (the default for a record built by hand) verifies that ``P`` is symmetric and
-        positive semidefinite; ``"trust"`` skips it, as the modelling DSL does (it verified each term).
+        positive semidefinite, and refuses ``lb > ub`` or ``l > u``; ``"trust"`` skips both, as the
+        modelling DSL does (it verified each term, and a contradiction of two of its constraints is
+        reported ``infeasible`` by the solver layer, naming the entries).
 
-    The arrays are made read-only: a program is a value, safe to cache and to share.
+    The record holds read-only arrays: a program is a value, safe to cache and to share.  A writeable
+    input is copied before it is frozen (the caller's arrays are never changed); a read-only one is shared.
+
+    Raises
+    ------
+    DimensionError
+        Shapes that do not match, ``n = 0``, or positions in ``variables``/``constraints`` outside ``x`` or the rows.
+    InputError
+        Non-finite or non-numeric data, an impossible infinite side, ``lb > ub`` or ``l > u`` (``"check"``),
+        a non-symmetric or indefinite ``P`` (``"check"``).
     """
 
     P: sp.csc_matrix
@@ -177,6 +188,7 @@ class QuadraticProgram(_Named):
                 raise InputError(f"`{name}[{int(np.flatnonzero(v == bad)[0])}]` is {what}: no point satisfies it")
         if self.convexity not in ("check", "trust"):
             raise InputError(f"`convexity` must be 'check' or 'trust'; got {self.convexity!r}")
+        self._check_layout(n, m)
         if self.convexity == "check":
             from ._validation import require_psd
 
@@ -185,11 +197,43 @@ class QuadraticProgram(_Named):
             if asym > SYMMETRY_RTOL * max(scale, 1e-300):
                 raise InputError(f"`P` must be symmetric (both triangles stored); max |P - P'| = {asym:.3g}")
             require_psd(self.P, "`P`")
-        for name in ("q", "l", "u", "lb", "ub"):
-            getattr(self, name).setflags(write=False)
+        for name in ("q", "l", "u", "lb", "ub"):  # freeze a copy: the caller's own arrays stay writeable
+            v = getattr(self, name)
+            if v.flags.writeable:
+                v = v.copy()
+                v.setflags(write=False)
+                object.__setattr__(self, name, v)
         for name in ("P", "C"):
-            for part in ("data", "indices", "indptr"):
-                getattr(getattr(self, name), part).setflags(write=False)
+            M = getattr(self, name)
+            if any(getattr(M, part).flags.writeable for part in ("data", "indices", "indptr")):
+                M = M.copy()
+                for part in ("data", "indices", "indptr"):
+                    getattr(M, part).setflags(write=False)
+                object.__setattr__(self, name, M)
+
+    def _check_layout(self, n: int, m: int) -> None:
+        """Refuse ``n = 0``, positions outside ``x`` or the rows, and (hand-built records) sides in the wrong order."""
+        if n == 0:
+            raise DimensionError("`q` must have at least one entry (a program needs a variable); got shape (0,)")
+        for vname, pos in self.variables.items():
+            pos = np.asarray(pos)
+            if pos.size and (pos.dtype.kind not in "iu" or pos.min() < 0 or pos.max() >= n):
+                raise DimensionError(f"`variables[{vname!r}]` must hold integer positions in [0, {n}); "
+                                     f"got {pos.dtype} values in [{pos.min()}, {pos.max()}]")
+        for cname, cm in self.constraints.items():
+            size = m if cm.kind == "rows" else n
+            if cm.index.size and (cm.index.min() < 0 or cm.index.max() >= size):
+                raise DimensionError(f"`constraints[{cname!r}].index` must lie in [0, {size}); "
+                                     f"got values in [{cm.index.min()}, {cm.index.max()}]")
+        if self.convexity == "trust":  # the DSL's records: contradictory sides are reported infeasible by name
+            return
+        for lo_name, hi_name in (("lb", "ub"), ("l", "u")):
+            lo, hi = getattr(self, lo_name), getattr(self, hi_name)
+            bad = np.flatnonzero(lo > hi)
+            if bad.size:
+                i = int(bad[0])
+                raise InputError(f"`{lo_name}` must not exceed `{hi_name}`: {lo_name}[{i}] = {lo[i]:.6g} > "
+                                 f"{hi_name}[{i}] = {hi[i]:.6g} ({bad.size} such entr{'y' if bad.size == 1 else 'ies'})")
 
     @property
     def n(self) -> int:
