@@ -224,8 +224,6 @@ HS21 = (PROBLEMS / "qp" / "hs21.toml").read_text()
 REFUSED_AT_BUILD = [
     ("A not square", LQG.replace("A = [[1.0, 0.1], [0.0, 1.0]]", "A = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0]]"),
      r"bad\.toml: data: `A` must be a square \(n, n\) matrix; got shape \(2, 3\)"),
-    ("lb > ub", HS21.replace("lb = [2.0, -50.0]", "lb = [60.0, -50.0]"),
-     r"bad\.toml: data: constraint 'x\.bounds' has lo > hi at index 0: 60 > 50"),
     ("expected.x length", HS21.replace("x = [2.0, 0.0]", "x = [2.0, 0.0, 1.0]"),
      r"bad\.toml: expected\.x: must have shape \(2,\); got \(3,\)"),  # was '<problem>: expected.x'
 ]
@@ -243,11 +241,14 @@ def test_data_refused_when_built_names_the_file_and_exits_2(tmp_path, capsys, te
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("qpcontrol: error: ") and "Traceback" not in err, err
     assert re.search(pattern, err), err
-    assert main(["check", str(f), "--solver", "clarabel", "--json", "-"]) == 2
+    out, rep = tmp_path / "o.jsonl", tmp_path / "rep"
+    assert main(["check", str(f), "--solver", "clarabel", "--json", str(out), "--report", str(rep)]) == 2
     cap = capsys.readouterr()
-    recs = [json.loads(line) for line in cap.out.splitlines()]
-    assert [r["status"] for r in recs] == ["invalid", "invalid"] and "Traceback" not in cap.err
-    assert all(re.search(pattern, r["message"]) for r in recs), recs
+    assert cap.err.count("\n") == 1 and "Traceback" not in cap.err and re.search(pattern, cap.err), cap.err
+    assert "nothing written to" in cap.err and "building the problem failed" not in cap.err
+    assert not out.exists() and not rep.exists()  # as for a file the loader refuses (was: both written, exit 2)
+    assert main(["check", str(f), "--solver", "clarabel", "--json", "-"]) == 2
+    assert capsys.readouterr().out.count("{") == 0  # no records on stdout either
 
 
 @pytest.mark.parametrize("command", ["solve", "check"])
@@ -286,7 +287,7 @@ def test_a_file_refused_at_build_in_check_says_so_on_stderr(tmp_path, capsys):
     f.write_text(REFUSED_AT_BUILD[0][1])
     assert main(["check", str(f), "--solver", "clarabel"]) == 2
     cap = capsys.readouterr()
-    assert cap.err.count("\n") == 1 and re.search(r"qpcontrol: error: refused .*bad\.toml: data: `A` must be",
+    assert cap.err.count("\n") == 1 and re.search(r"qpcontrol: error: refused: .*bad\.toml: data: `A` must be",
                                                    cap.err), cap.err
 
 

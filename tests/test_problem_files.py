@@ -363,3 +363,35 @@ def test_non_utf8_file_says_so(tmp_path):
 def test_a_folder_given_as_a_file_is_a_problem_file_error(tmp_path):
     with pytest.raises(ProblemFileError, match=r"cannot read the file: Is a directory"):
         load_problem(tmp_path)
+
+
+QP2 = 'kind = "qp"\n[data]\nP = [[1.0, 0.0], [0.0, 1.0]]\nq = [0.0, 0.0]\n'
+IK3 = ('kind = "regularized_ik"\n[data]\nrobot = "planar3"\nq = [0.3, 0.6, 0.9]\nydot = [0.1, -0.2]\nW = 1.0\n'
+       'C = 0.01\n')
+OSC2 = 'kind = "operational_space"\n[data]\nrobot = "planar2"\nyddot = [0.5, -0.5]\n'
+
+
+@pytest.mark.parametrize("text, pattern", [
+    (QP2 + "lb = [inf, 0.0]\n", r"data\.lb\[0\]: is \+inf: a lower side may be -inf"),
+    (QP2 + "ub = [1.0, -inf]\n", r"data\.ub\[1\]: is -inf: an? upper side may be \+inf"),
+    (QP2 + "lb = [0.0, 2.0]\nub = [1.0, 1.0]\n", r"data\.lb\[1\]: 2 exceeds data\.ub\[1\] = 1"),
+    (QP2 + "C = [[1.0, 1.0]]\nl = [2.0]\nu = [1.0]\n", r"data\.l\[0\]: 2 exceeds data\.u\[0\] = 1"),
+    (IK3 + "[data.limits]\ndq_min = [1.0, 1.0, 1.0]\ndq_max = [0.0, 0.0, 0.0]\n",
+     r"data\.limits\.dq_min\[0\]: 1 exceeds data\.limits\.dq_max\[0\] = 0 .*3 such entries"),
+    (IK3 + "[data.limits]\ndq_min = [inf, -1.0, -1.0]\n", r"data\.limits\.dq_min\[0\]: is \+inf"),
+    (IK3 + "[data.limits]\nq_min = [0.0, 0.0, 0.0]\nq_max = [1.0, -1.0, 1.0]\n",
+     r"data\.limits\.q_min\[1\]: 0 exceeds data\.limits\.q_max\[1\] = -1"),
+    (OSC2 + "q = [0.4, 1.2]\nu_min = [1.0, 1.0]\nu_max = [0.0, 0.0]\n", r"data\.u_min\[0\]: 1 exceeds data\.u_max\[0\] = 0"),
+    (OSC2 + "q = [0.4, 0.0]\n", r"data\.q: is a singular configuration of robot 'planar2' .* rank 1 < 2"),
+])
+def test_values_no_point_satisfies_are_refused_at_load_naming_the_key(text, pattern):
+    """Each used to pass the loader and fail only when a worker built the problem, without the key path."""
+    with pytest.raises(ProblemFileError, match=r"^bad\.toml: " + pattern):
+        load_text(text, "bad.toml")
+
+
+def test_lq_limits_in_the_wrong_order_are_refused_at_load():
+    text = LQG + "[data.limits]\nu_min = [1.0]\nu_max = [0.0]\n"
+    with pytest.raises(ProblemFileError, match=r"^bad\.toml: data\.limits\.u_min\[0\]: 1 exceeds data\.limits\.u_max"):
+        load_text(text.replace('kind = "lqg"', 'kind = "constrained_lq"').replace("R = [[1.0, 0.0], [0.0, 0.1]]",
+                  "R = 1.0"), "bad.toml")

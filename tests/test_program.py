@@ -163,3 +163,19 @@ def test_trusted_record_keeps_contradictory_sides_for_the_solver_layer_to_name()
     prog = _record(lb=np.array([1.0, 0.0]), ub=np.array([0.0, 1.0]), convexity="trust")
     sol = solve(prog, "clarabel")
     assert sol.status.value == "infeasible" and "x[0]: lower bound 1 > upper bound 0" in sol.message
+
+
+def test_the_dsl_hands_over_read_only_arrays_so_its_build_copies_nothing(rng, monkeypatch):
+    """Freezing a copy of writeable input must not cost the DSL's build (the LQ QP's 200 000 nonzeros)."""
+    seen = []
+    post_init = QuadraticProgram.__post_init__
+
+    def spy(self):
+        seen.append([getattr(self, k).flags.writeable for k in ("q", "l", "u", "lb", "ub")]
+                    + [getattr(self, k).data.flags.writeable for k in ("P", "C")])
+        post_init(self)
+
+    monkeypatch.setattr(QuadraticProgram, "__post_init__", spy)
+    qp, _ = _problem(rng)
+    qp.compile()
+    assert seen == [[False] * 7]

@@ -269,7 +269,8 @@ def execute(task: Task) -> dict[str, Any]:
         rec = _base(task)
         # a file whose data its law refuses is bad input (exit 2), not a failed solve
         status = INVALID if isinstance(case, ProblemFileError) else "error"
-        rec.update(status=status, verdict="failed", message=f"building the problem failed: {case}")
+        what = "refused" if status == INVALID else "building the problem failed"
+        rec.update(status=status, verdict="failed", message=f"{what}: {case}")
         return rec
     if task.solver is None:
         return _closed_form_record(task, case, build_time)

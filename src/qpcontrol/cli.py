@@ -102,7 +102,8 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
     Prints one line per file with one glyph per solver (+ agrees, k known issue, . skipped,
     X disagrees, ! failed), the totals and every failure; `--records` prints one row per record.
     Exit 0 only if every solver agrees with the closed form within its tolerance tier, or fails
-    where the file says it should; 2 if a file's data are refused when its problem is built.
+    where the file says it should; 2 if a file's data are refused when its problem is built (for a
+    file named here, no --json or --report output is written, as for a file the loader refuses).
     """
     from . import check as engine
     from .report import render_matrix, render_summary, render_table, write_json
@@ -139,6 +140,15 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
         click.echo(render_summary(records, wall), file=human)
     else:
         click.echo(render_matrix(records, wall), file=human)
+    invalid = [r for r in records if r.get("status") == "invalid"]
+    reasons = list(dict.fromkeys(r.get("message", "") for r in invalid))  # a file's records share its reason
+    more = f" and {len(reasons) - 1} more (see the table)" if len(reasons) > 1 else ""
+    named = {str(Path(p)) for p in paths if not Path(p).is_dir()}
+    if any(r.get("problem") in named for r in invalid):  # bad input named on the command line, as a loader error
+        unwritten = [out for out in (report_dir, json_out) if out and out != "-"]
+        said = f"; nothing written to {', '.join(unwritten)}" if unwritten else ""
+        click.echo(f"qpcontrol: error: {reasons[0]}{more}{said}", err=True)
+        raise click.exceptions.Exit(engine.exit_code(records))
     if report_dir:
         from .benchmark.from_check import write_check_report
 
@@ -152,11 +162,8 @@ def check(paths: tuple[str, ...], solvers: tuple[str, ...], json_out: str | None
                 write_json(records, fh)
         except OSError as exc:
             raise click.FileError(json_out, hint=exc.strerror or str(exc)) from None
-    invalid = [r for r in records if r.get("status") == "invalid"]
-    if invalid:  # an error exit says so on stderr too, in one line (the table has every file's reason)
-        reasons = list(dict.fromkeys(r.get("message", "") for r in invalid))  # a file's records share its reason
-        more = f" and {len(reasons) - 1} more (see the table)" if len(reasons) > 1 else ""
-        click.echo(f"qpcontrol: error: refused {reasons[0]}{more}", err=True)
+    if invalid:  # a file found in a folder: the others were checked; an error exit says so on stderr too
+        click.echo(f"qpcontrol: error: {reasons[0]}{more}", err=True)
     raise click.exceptions.Exit(engine.exit_code(records))
 
 

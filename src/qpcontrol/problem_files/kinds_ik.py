@@ -32,7 +32,7 @@ import numpy as np
 
 from .kinds import Case, Kind
 from .robots import has_limits, is_spatial, make_robot, resolve_robot, robot_dof, robot_key, robot_label
-from .schema import REQUIRED, Key, fail
+from .schema import REQUIRED, Key, check_sides, fail
 
 __all__ = ["KINDS", "LAWS"]
 
@@ -152,6 +152,8 @@ def _finish_robot(data: dict[str, Any], file: str) -> dict[str, Any]:
     lim = data.get("limits")
     if lim is not None and lim.get("robot") and (robot is None or not has_limits(robot)):
         raise fail(file, "data.limits.robot", "only the robot 'panda' and URDF arms have published limits")
+    check_sides(file, lim, "dq_min", "dq_max", "data.limits")
+    check_sides(file, lim, "q_min", "q_max", "data.limits")
     return data
 
 
@@ -433,6 +435,16 @@ def _finish_osc(data: dict[str, Any], file: str) -> dict[str, Any]:
     data = _finish_robot(data, file)
     if data["map"] in ("pose", "z") and not is_spatial(data["robot"]):
         raise fail(file, "data.map", f"task {data['map']!r} needs a 3-D robot ('panda' or a URDF arm)")
+    check_sides(file, data, "u_min", "u_max")
+    robot = make_robot(data["robot"])
+    J = _jacobian(robot, data["q"], data["map"])
+    rank = np.linalg.matrix_rank(J)
+    if rank < J.shape[0]:
+        s = np.linalg.svd(J, compute_uv=False)
+        raise fail(file, "data.q", f"is a singular configuration of robot {robot_label(data['robot'])!r} for map "
+                   f"{data['map']!r}: its task Jacobian ({J.shape[0]}x{J.shape[1]}) has rank {rank} < {J.shape[0]} "
+                   f"(smallest singular value {s[-1]:.3g}), so the task acceleration (95)-(96) cannot be imposed; "
+                   "choose another q or fewer task rows")
     return data
 
 

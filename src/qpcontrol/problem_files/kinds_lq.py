@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .kinds import Case, Kind
-from .schema import Key, fail
+from .schema import Key, check_sides, fail
 
 __all__ = ["KINDS", "LQ_KEYS", "LIMIT_KEYS", "lq_problem", "lq_limits", "mass_chain", "closed_loop_cost"]
 
@@ -233,11 +233,13 @@ def _build_message_passing(data: dict[str, Any], expected: dict[str, Any]) -> Ca
 
 
 def _finish_lq(data: dict[str, Any], file: str) -> dict[str, Any]:
+    for lower, upper in (("u_min", "u_max"), ("x_min", "x_max"), ("terminal_min", "terminal_max")):
+        check_sides(file, data.get("limits"), lower, upper, "data.limits")
     return _horizon(data, file)
 
 
 def _finish_mpc(data: dict[str, Any], file: str) -> dict[str, Any]:
-    data = _horizon(data, file)
+    data = _finish_lq(data, file)
     N = data.get("horizon") or data["T"] - data["steps"] + 1
     if data["steps"] + N - 1 > data["T"]:
         raise fail(file, "data.steps", f"steps + horizon - 1 = {data['steps'] + N - 1} exceeds the horizon T = "

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .kinds import Case, Kind
-from .schema import Key, fail
+from .schema import Key, check_sides, fail
 
 __all__ = ["KINDS", "planted_qp"]
 
@@ -107,6 +107,8 @@ def _finish(data: dict[str, Any], file: str) -> dict[str, Any]:
         raise fail(file, "data.C", "constraint rows need their sides: give data.l, data.u or both")
     if data.get("C") is None and (data.get("l") is not None or data.get("u") is not None):
         raise fail(file, "data.l" if data.get("l") is not None else "data.u", "sides given without rows data.C")
+    check_sides(file, data, "lb", "ub")
+    check_sides(file, data, "l", "u")
     return data
 
 

@@ -32,7 +32,8 @@ import numpy as np
 from ..exceptions import ProblemFileError
 from ..tolerances import TIER_NAMES
 
-__all__ = ["Key", "REQUIRED", "TOP_KEYS", "EXPECTED_KEYS", "KNOWN_ISSUE_KEYS", "Dims", "validate_table", "fail"]
+__all__ = ["Key", "REQUIRED", "TOP_KEYS", "EXPECTED_KEYS", "KNOWN_ISSUE_KEYS", "Dims", "validate_table", "fail",
+           "check_sides"]
 
 
 class _Required:
@@ -120,6 +121,40 @@ MAX_TIMEOUT = 86400.0
 def fail(file: str, path: str, what: str) -> ProblemFileError:
     """The one error of a bad problem file: ``<file>: <path>: <what>``."""
     return ProblemFileError(f"{file}: {path}: {what}" if path else f"{file}: {what}")
+
+
+def _at(index: tuple[int, ...]) -> str:
+    return "".join(f"[{int(i)}]" for i in index)
+
+
+def check_sides(file: str, table: dict[str, Any] | None, lower: str, upper: str, where: str = "data") -> None:
+    """Refuse a pair of sides that no point satisfies: a lower side ``+inf``, an upper side ``-inf``, lower > upper.
+
+    ``lower``/``upper`` are keys of ``table`` (either may be absent); the error names ``where.key[i]``.
+
+    Raises
+    ------
+    ProblemFileError
+        ``<file>: <where>.<lower>[i]: ...`` for the first offending entry.
+    """
+    if table is None:
+        return
+    lo, hi = table.get(lower), table.get(upper)
+    for key, side, bad, word in ((lower, lo, np.inf, "lower"), (upper, hi, -np.inf, "upper")):
+        if side is not None and np.any(np.asarray(side) == bad):
+            i = tuple(np.argwhere(np.asarray(side) == bad)[0])
+            got, none = ("+inf", "-inf") if bad > 0 else ("-inf", "+inf")
+            raise fail(file, f"{where}.{key}{_at(i)}", f"is {got}: a {word} side may be {none} (none), not {got} "
+                       "(no point satisfies it)")
+    if lo is None or hi is None:
+        return
+    a, b = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
+    over = np.argwhere(a > b)
+    if over.size:
+        i = tuple(over[0])
+        raise fail(file, f"{where}.{lower}{_at(i)}", f"{a[i]:.6g} exceeds {where}.{upper}{_at(i)} = {b[i]:.6g} "
+                   f"(lower side above upper side: no point satisfies it; {len(over)} such entr"
+                   f"{'y' if len(over) == 1 else 'ies'})")
 
 
 class Dims:

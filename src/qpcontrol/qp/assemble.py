@@ -167,6 +167,9 @@ def shared_matrices(prog: QuadraticProgram, base: QuadraticProgram) -> Quadratic
     return out
 
 
+_PARTS = ("data", "indices", "indptr")
+
+
 @np.errstate(over="ignore", invalid="ignore")  # an overflow of the parameters' numbers is refused by name
 def assemble(
     variables: Sequence[Variable],
@@ -186,6 +189,8 @@ def assemble(
     P, q, r, nl_terms = objective_part(objective, cmap, cache)
     rows = _rows(constraints, cmap)
     if not nl_terms and not rows.nonlinear:
+        for a in (q, rows.l, rows.u, rows.lb, rows.ub, *(getattr(M, k) for M in (P, rows.C) for k in _PARTS)):
+            a.setflags(write=False)  # the DSL's own fresh arrays: the record shares them instead of copying
         prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,
                                 variables=positions, constraints=rows.maps, structure=structure,
                                 convexity="trust")  # each term's weight was verified (or trusted) when made
