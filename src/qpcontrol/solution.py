@@ -18,7 +18,9 @@ the residual sums (``|Cx|``, ``|x|`` and the finite sides for the primal
 residual; ``|Px|``, ``|q|``, ``|C'y|``, ``|z|``, and ``|P| |x|``, ``|C| |y|``
 where the products cancel, for the dual and for the sign check), with no
 ``1 +``: a problem whose data are all tiny (a weight of 1e-6)
-is judged as strictly as the same problem at unit scale.  Only the gap keeps
+is judged as strictly as the same problem at unit scale.  Where the objective's terms
+(``|Px|``, ``|q|``, ``|P| |x|``) are all exactly zero (a feasibility problem) the dual scale is at
+least 1: the multipliers should vanish, and their round-off is not divided by itself.  Only the gap keeps
 ``1 +`` its terms: at an optimum whose objective is about 0 an interior-point
 method's complementarity is an absolute ~1e-11, and a relative gap would
 reject it.  Complementarity is scaled by the dual scale times the primal scale,
@@ -173,8 +175,11 @@ def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub
     slack_down = ops.keep(fl, ops.maximum(act - lo_f, 0.0))
     compl = ops.vmax(ops.maximum(plus * slack_up, minus * slack_down))
     # the products' terms, or the magnitudes of their factors where the products cancel to ~0
-    d_scale = ops.max(ops.amax(Px), ops.amax(q), ops.amax(Cty), ops.amax(z), ops.norm(P) * ops.amax(x),
-                      ops.norm(C) * ops.amax(y), _FLOOR)
+    obj_scale = ops.max(ops.amax(Px), ops.amax(q), ops.norm(P) * ops.amax(x))
+    # an objective identically zero at x (a feasibility problem, a zero weight) has no scale: the multipliers
+    # should be 0, and their round-off (1e-14, or 1e-308) is measured at unit scale, not against itself
+    d_scale = ops.max(obj_scale, ops.amax(Cty), ops.amax(z), ops.norm(C) * ops.amax(y),
+                      (obj_scale == 0.0) * 1.0, _FLOOR)
     # 1 + the gap's terms: at an optimum whose objective is ~0 the gap is round-off or an interior-point
     # method's complementarity (absolute ~1e-11) against terms of that size, and no relative scale is
     # meaningful; on small-scale data the dual residual is what rejects a wrong point.  Complementarity:
@@ -223,7 +228,8 @@ def _initial_set(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray, z: np.nda
     """The solver's active set (module docstring) as ``{row of the stack (C; I): side}`` (+1 upper, -1 lower)."""
     mult = np.concatenate((y, z))
     p_scale = max(_amax(act), _amax(lo[np.isfinite(lo)]), _amax(hi[np.isfinite(hi)]), _FLOOR)
-    d_scale = max(_amax(P @ x), _amax(prog.q), _amax(C.T @ y), _amax(z), _FLOOR)
+    obj_scale = max(_amax(P @ x), _amax(prog.q), _amax(P) * _amax(x))
+    d_scale = max(obj_scale, _amax(C.T @ y), _amax(z), (obj_scale == 0.0) * 1.0, _FLOOR)  # as residual_terms
     fu, fl = np.isfinite(hi), np.isfinite(lo)  # x is finite: an infinite side's slack is inf, never active
     up = fu & (np.maximum(mult, 0.0) * p_scale > np.abs(hi - act) * d_scale)
     down = fl & (np.maximum(-mult, 0.0) * p_scale > np.abs(act - lo) * d_scale)

@@ -149,7 +149,14 @@ def test_degenerate_objective_only(make, f_ref, solver):
 @pytest.mark.parametrize("solver", NEEDS_PD)
 def test_solver_without_semidefinite_capability_never_claims_a_wrong_optimum(make, solver):
     """Solvers that need P > 0 may refuse a singular P, but never report a wrong point as optimal."""
+    from qpcontrol import SolverCapabilityError
+    from qpcontrol.solvers.registry import REQUIRES_DEFINITE_P
+
     qp, x = make()
+    if solver in REQUIRES_DEFINITE_P:  # refused up front (quadprog factors P by Cholesky)
+        with pytest.raises(SolverCapabilityError, match="needs a positive definite P"):
+            qp.solve(solver)
+        return
     sol = qp.solve(solver)
     if sol.is_optimal:
         assert sol.residuals["gap_scaled"] <= 1e-5 and sol.residuals["dual_scaled"] <= 1e-5
@@ -187,6 +194,13 @@ def test_infeasible_is_reported(solver):
 
 @pytest.mark.parametrize("solver", QP_SOLVERS)
 def test_unbounded_is_reported(solver):
+    from qpcontrol import SolverCapabilityError
+    from qpcontrol.solvers.registry import REQUIRES_DEFINITE_P
+
+    if solver in REQUIRES_DEFINITE_P:  # P = v v' is singular: refused before the call
+        with pytest.raises(SolverCapabilityError, match="needs a positive definite P"):
+            _unbounded().solve(solver)
+        return
     sol = _unbounded().solve(solver)
     assert sol.status == Status.UNBOUNDED, (sol.status, sol.raw_status, sol.message)
     assert not sol.is_optimal
@@ -198,3 +212,58 @@ def test_max_iter_is_reported_distinctly():
     assert sol.status == Status.MAX_ITER
     with pytest.raises(SolverFailed, match="max_iter"):
         sol[x]
+
+
+def _feasibility(zero_term: bool):
+    """No objective (or an explicit zero one): every point of {x <= 1, x1 + x2 >= -1} is optimal, objective 0."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    if zero_term:
+        qp.minimize(0 * x[0])
+    qp.subject_to(x <= 1.0)
+    qp.subject_to(np.ones((1, 2)) @ x >= -1.0)
+    return qp, x
+
+
+@pytest.mark.parametrize("zero_term", [False, True], ids=["no_objective", "zero_objective"])
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_a_feasibility_problem_is_certified_optimal_on_every_solver(solver, zero_term):
+    """Was `inaccurate` on clarabel, piqp, casadi:qrqp, casadi:ipopt (casadi:qpoases with 0 * x): the dual
+    residual of multipliers ~1e-14 (1e-308 for qrqp) was divided by a scale made of those multipliers."""
+    from qpcontrol import SolverCapabilityError
+    from qpcontrol.solution import accepted
+    from qpcontrol.solvers.registry import REQUIRES_DEFINITE_P
+    from qpcontrol.tolerances import ACCEPT_RTOL
+
+    qp, x = _feasibility(zero_term)
+    if solver in REQUIRES_DEFINITE_P:  # P = 0
+        with pytest.raises(SolverCapabilityError, match="needs a positive definite P"):
+            qp.solve(solver)
+        return
+    sol = qp.solve(solver)
+    assert sol.status == Status.OPTIMAL, sol.message
+    tier = get_solver(solver).tolerance
+    v = np.asarray(sol[x])  # the answer, checked against the constraints themselves
+    assert np.all(v <= 1.0 + tier.atol) and v.sum() >= -1.0 - tier.atol
+    assert sol.objective == pytest.approx(0.0, abs=tier.atol)
+    assert accepted(sol.residuals, ACCEPT_RTOL) and sol.residuals["dual"] <= ACCEPT_RTOL
+
+
+def test_quadprog_refuses_a_semidefinite_P_before_the_call():
+    """quadprog factors P by Cholesky: it was called and came back solver_error ('matrix P is not positive
+    definite'); like kkt, it now refuses what it cannot take up front, naming the capability."""
+    from qpcontrol import SolverCapabilityError
+
+    if "quadprog" not in QP_SOLVERS:
+        pytest.skip("quadprog is not installed")
+    qp = QP()
+    z = qp.variable("z", 2)
+    qp.minimize(sqnorm(z[0] - 0.5) + z[1])
+    qp.subject_to(between(-1, z, 1))
+    with pytest.raises(SolverCapabilityError, match=r"'quadprog' needs a positive definite P .*smallest eigenvalue 0"):
+        qp.solve("quadprog")
+    qp2 = QP()
+    w = qp2.variable("w", 2)
+    qp2.minimize(sqnorm(w - 2.0))
+    qp2.subject_to(w <= 1.0)
+    np.testing.assert_allclose(qp2.solve("quadprog")[w], [1.0, 1.0], atol=get_solver("quadprog").tolerance.atol)

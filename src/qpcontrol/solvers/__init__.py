@@ -18,9 +18,9 @@ import numpy as np
 from ..exceptions import SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
-from ..tolerances import SOLVER_EPS
+from ..tolerances import PSD_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
-from .registry import CERTIFY_MAX_ITER, available_solvers, get_solver, merge_settings, solver_tolerance
+from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
 
 __all__ = ["solve", "available_solvers", "get_solver", "solver_tolerance", "SolverInfo", "CAPABILITIES"]
 
@@ -155,6 +155,8 @@ def solve(
         )
     if not info.can("inequality") and program.has_inequalities:
         raise SolverCapabilityError(f"solver {solver!r} handles equality constraints only; this problem has inequalities or bounds")
+    if info.name in REQUIRES_DEFINITE_P and isinstance(program, QuadraticProgram):
+        _require_definite(program.P, solver)
     merged = merge_settings(info.defaults, settings or {})
     early = _contradiction(program, info)
     if early is not None:
@@ -165,6 +167,16 @@ def solve(
         session = {**(session or {}), "x": np.asarray(initial, dtype=np.float64)}
     raw = _dispatch(info, program, merged, session)
     return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
+
+
+def _require_definite(P: Any, solver: str) -> None:
+    """Refuse a P singular relative to its scale (``lambda_min <= PSD_RTOL * lambda_max``) for a Cholesky backend."""
+    lam = np.linalg.eigvalsh(P.toarray()) if P.shape[0] else np.zeros(1)
+    if lam[0] <= PSD_RTOL * float(np.max(np.abs(lam))):
+        others = [s.name for s in available_solvers("semidefinite")]
+        raise SolverCapabilityError(
+            f"solver {solver!r} needs a positive definite P (it factors P by Cholesky); this P is only positive "
+            f"semidefinite (smallest eigenvalue {lam[0]:.3g}, largest {lam[-1]:.3g}); use one of {others}")
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:

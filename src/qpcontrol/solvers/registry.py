@@ -103,6 +103,10 @@ _REGISTRY: dict[str, tuple[str, str, frozenset[str], Any, dict[str, Any]]] = {
 #: SOLVER_EPS (the solver's own stopping test is known not to be satisfiable; see above).
 CERTIFY_MAX_ITER = frozenset({"casadi:hpipm"})
 
+#: backends that factor P by Cholesky before anything else (quadprog's Goldfarb-Idnani dual method): a P
+#: that is only semidefinite is refused before the call, as a capability, not reported as a failed solve.
+REQUIRES_DEFINITE_P = frozenset({"quadprog"})
+
 
 def _installed(name: str, family: str, module: str) -> bool:
     if importlib.util.find_spec(module) is None:
