@@ -36,7 +36,7 @@ def test_unknown_option_is_an_input_error_naming_it(solver, option):
     assert qp.solve(solver).is_optimal  # nothing was left half-configured
 
 
-@pytest.mark.parametrize("solver,option,word", [("osqp", {"eps_abs": -1.0}, "eps_abs must be nonnegative"),
+@pytest.mark.parametrize("solver,option,word", [("osqp", {"eps_abs": -1.0}, "'eps_abs' is a tolerance or a count and must be >= 0"),
                                                 ("osqp", {"max_iter": 0}, "max_iter must be positive"),
                                                 ("osqp", {"eps_abs": "tight"}, "incompatible")])
 def test_bad_option_value_is_an_input_error_with_the_reason(solver, option, word):
@@ -74,3 +74,30 @@ def test_every_solver_refuses_an_unknown_option_with_and_without_constraints():
                 qp.subject_to(between(-5.0, x, 5.0))
             with pytest.raises(InputError, match="bogus_option_xyz"):
                 qp.solve(info.name, bogus_option_xyz=3)
+
+
+@pytest.mark.parametrize("option, word", [
+    ({"eps_abs": float("nan")}, "'eps_abs' must be a number; got NaN"),
+    ({"eps_rel": float("nan")}, "'eps_rel' must be a number; got NaN"),
+    ({"alpha": float("nan")}, "'alpha' must be a number; got NaN"),
+    ({"rho": float("nan")}, "'rho' must be a number; got NaN"),  # was reported optimal
+    ({"rho": float("inf")}, "'rho' must be finite; got inf"),
+    ({"time_limit": -1.0}, "'time_limit' is a tolerance or a count and must be >= 0"),
+])
+def test_nan_inf_and_negative_osqp_settings_are_refused_as_for_the_other_solvers(option, word):
+    """eps_abs, eps_rel or alpha NaN ran to max_iter; rho = nan reported optimal (clarabel, piqp, proxqp, daqp
+    and scs all refuse NaN)."""
+    qp, x = _qp()
+    with pytest.raises(InputError, match=word):
+        qp.solve("osqp", **option)
+    assert qp.solve("osqp").is_optimal  # nothing was left half-configured
+
+
+@pytest.mark.skipif("highs" not in _INSTALLED, reason="highs is not installed")
+def test_an_unknown_highs_option_prints_nothing_on_fd_1(capfd):
+    """HiGHS' C++ reported `getOptionIndex: Option "foo" is unknown` on fd 1 before our InputError."""
+    qp, _ = _qp()
+    with pytest.raises(InputError, match="unknown HiGHS option.*'foo'"):
+        qp.solve("highs", foo=1)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""

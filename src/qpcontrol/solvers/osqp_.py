@@ -12,7 +12,7 @@ import scipy.sparse as sp
 from ..exceptions import InputError
 from ..program import QuadraticProgram
 from ..solution import accepted, residuals
-from .base import RawResult
+from .base import RawResult, check_setting_values
 from .silence import captured_output
 
 _STATUS = {
@@ -226,6 +226,10 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
 
     t0 = time.perf_counter()
     asked = settings
+    check_setting_values("osqp", settings)  # OSQP runs on with NaN (rho = nan even reported "solved")
+    for name, value in settings.items():
+        if isinstance(value, (float, np.floating)) and np.isinf(value):
+            raise InputError(f"osqp setting {name!r} must be finite; got {value!r}")
     settings, tight = resolved(settings, prog)
     key = tuple(sorted(settings.items()))
     form = session.get("form") if isinstance(session, dict) and session.get("key") == key else None

@@ -109,6 +109,7 @@ def _check_settings(name: str, settings: dict[str, Any]) -> None:
         import highspy
 
         h = highspy.Highs()  # silent: HiGHS prints its banner only on a run with output_flag on
+        h.setOptionValue("output_flag", False)  # else an unknown name is reported by C++ on fd 1 ("getOptionIndex")
         unknown = sorted(k for k in settings if h.getOptionValue(k)[0] != highspy.HighsStatus.kOk)
         if unknown:
             raise InputError(f"unknown HiGHS option(s) {unknown}; see HiGHS' option list (e.g. 'time_limit', "
