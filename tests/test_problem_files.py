@@ -395,3 +395,29 @@ def test_lq_limits_in_the_wrong_order_are_refused_at_load():
     with pytest.raises(ProblemFileError, match=r"^bad\.toml: data\.limits\.u_min\[0\]: 1 exceeds data\.limits\.u_max"):
         load_text(text.replace('kind = "lqg"', 'kind = "constrained_lq"').replace("R = [[1.0, 0.0], [0.0, 0.1]]",
                   "R = 1.0"), "bad.toml")
+
+
+RIDGE = 'kind = "ridge"\n[data]\ny = [1.0, 0.5]\nlam = 0.1\n'
+
+
+@pytest.mark.parametrize("text, pattern", [
+    (IK3 + "[expected]\nx = [100.0, 100.0, 100.0]\n", r"expected\.x: a 'regularized_ik' problem is compared with its "
+     r"closed form, so a literal x would never be checked"),  # x = 100 still 'agreed'
+    (IK3 + "J = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n", r"data\.robot: is not used: data\.J is the task Jacobian"),
+    (RIDGE + "X = [[1.0, 0.0], [0.5, 1.0]]\nrandom = {seed = 1}\n", r"data\.X: given both here and by data\.random"),
+    ('kind = "multitask_ik"\n[data]\nrobot = "planar3"\nq = [0.3, 0.6, 0.9]\nW = 1.0\n[[data.tasks]]\nJ = [[1.0, 0.0, 0.0]]\n'
+     'ydot = [0.1]\nC = 0.01\n', r"data\.robot: is not used: every task gives its own J"),
+])
+def test_a_key_that_cannot_apply_is_an_error_naming_it(text, pattern):
+    """Each was silently ignored: the literal x never compared, robot/q dropped for J, random dropped for X."""
+    with pytest.raises(ProblemFileError, match=r"^bad\.toml: " + pattern):
+        load_text(text, "bad.toml")
+
+
+def test_a_qp_file_still_checks_its_literal_x_and_a_robot_used_for_limits_is_kept():
+    spec = load_text(QP2 + "[expected]\nx = [0.0, 0.0]\n", "ok.toml")
+    np.testing.assert_array_equal(spec.expected["x"], [0.0, 0.0])
+    spec = load_text(IK3.replace('robot = "planar3"', 'robot = "panda"').replace("q = [0.3, 0.6, 0.9]",
+                     "q = [0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]") + "J = [[1.0, 0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0, 0]]\n"
+                     "[data.limits]\nrobot = true\n", "ok.toml")
+    assert spec.kind == "regularized_ik"

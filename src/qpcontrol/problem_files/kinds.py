@@ -101,6 +101,9 @@ class Kind:
         solver's variables, or None).
     available : callable, optional
         ``() -> reason or None``: why the kind cannot run here (its law is missing), checked at load.
+    literal_x : bool
+        True if its builder compares the solvers' point with ``expected.x`` (else that key is refused at load:
+        the kind is compared with its closed form, and a literal point would be ignored).
     """
 
     name: str
@@ -114,6 +117,7 @@ class Kind:
     expand: Callable[..., dict[str, Any]] | None = None
     plot: Callable[..., Any] | None = None
     available: Callable[[], str | None] | None = None
+    literal_x: bool = False
 
     @property
     def data_keys(self) -> tuple[Key, ...]:

@@ -157,7 +157,16 @@ def _finish_robot(data: dict[str, Any], file: str) -> dict[str, Any]:
     return data
 
 
+def _robot_unused(data: dict[str, Any], file: str, why: str) -> None:
+    """Refuse a robot no part of the problem uses (its Jacobian replaced by J, no published limits asked for)."""
+    lim = data.get("limits") or {}
+    if data.get("robot") is not None and not lim.get("robot"):
+        raise fail(file, "data.robot", f"is not used: {why}; give J, or robot and q, not both")
+
+
 def _finish_single(data: dict[str, Any], file: str) -> dict[str, Any]:
+    if data.get("J") is not None:
+        _robot_unused(data, file, "data.J is the task Jacobian, so the robot's at q would be ignored")
     data = _finish_robot(data, file)
     J = _resolve_J(data, data, file, "")
     for key in ("ydot", "y"):
@@ -169,6 +178,8 @@ def _finish_single(data: dict[str, Any], file: str) -> dict[str, Any]:
 
 
 def _finish_tasks(data: dict[str, Any], file: str) -> dict[str, Any]:
+    if data["tasks"] and all(t.get("J") is not None for t in data["tasks"]):
+        _robot_unused(data, file, "every task gives its own J, so the robot's Jacobians would be ignored")
     data = _finish_robot(data, file)
     tasks = []
     for i, t in enumerate(data["tasks"]):

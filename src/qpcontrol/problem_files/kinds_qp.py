@@ -139,4 +139,4 @@ def _build(data: dict[str, Any], expected: dict[str, Any]) -> Case:
 
 
 KINDS = [Kind("qp", "a raw QP as matrices (inline, from an .npz, or a random QP with a planted optimum)",
-              "standard form", _KEYS, _build, _RANDOM, _generate, _finish)]
+              "standard form", _KEYS, _build, _RANDOM, _generate, _finish, literal_x=True)]

@@ -148,6 +148,10 @@ def resolve_data(kind: Kind, spec_path: str, raw: dict[str, Any], seed: int | No
             rnd["seed"] = int(seed)
         assert kind.generate is not None
         produced.update(kind.generate(rnd, np.random.default_rng(rnd["seed"])))
+        for name in produced:
+            if name in raw and name in keys:
+                raise fail(spec_path, f"data.{name}", "given both here and by data.random (which generates it); "
+                           "give one of them")
     if raw.get("model") is not None and kind.expand is not None and "model" in keys:
         model = validate_value(keys["model"], raw["model"], spec_path, "data.model", Dims())
         by_model = kind.expand(model, raw)
@@ -202,6 +206,9 @@ def load_text(text: str, path: str = "<string>", base: Path | None = None, blob:
             raise fail(path, f"seed_equations[{i}]",
                        f"must be an equation number of the seed notes, 1..{LAST_SEED_EQUATION}; got {eq}")
     expected = dict(top.get("expected") or {"status": "optimal"})
+    if expected.get("x") is not None and not kind.literal_x:
+        raise fail(path, "expected.x", f"a {kind.name!r} problem is compared with its closed form, so a literal x "
+                   "would never be checked (only a 'qp' problem checks one); remove it, or pin expected.objective")
     seed = data["random"]["seed"] if "random" in data else None
     urdf = getattr(data.get("robot"), "digest", "")  # a robot = {urdf = ...}: the URDF's SHA-1 (robots.py)
     digest = hashlib.sha1(text.encode() + blob + npz_blob + urdf.encode()).hexdigest()
