@@ -207,3 +207,31 @@ def test_vector_message_reads_well():
         Gaussian(np.zeros((2, 2)), np.eye(2))
     with pytest.raises(DimensionError, match=r"^`f` must be a vector of shape \(2,\); got shape \(2, 2\)$"):
         linear_transform(Gaussian(np.zeros(2), np.eye(2)), np.eye(2), np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize("x, exc, pattern", [
+    ([np.nan, 0.0], InputError, r"`x\[0\]` is NaN"),  # was scipy's ValueError (moment) or a silent NaN (canonical)
+    ([np.inf, 0.0], InputError, r"`x\[0\]` is infinite"),
+    (np.zeros((2, 2, 2)), DimensionError, r"`x` must have shape \(2,\) or \(k, 2\); got shape \(2, 2, 2\)"),
+    ([[0.0, 0.0], [1.0]], DimensionError, r"`x` must be a numeric array with rows of equal length"),
+])
+@pytest.mark.parametrize("form", ["moment", "canonical"])
+def test_logpdf_refuses_points_without_a_density_by_name(x, exc, pattern, form):
+    g = Gaussian(np.zeros(2), np.eye(2))
+    g = g if form == "moment" else g.to_canonical()
+    with pytest.raises(exc, match=pattern):
+        g.logpdf(x)
+    np.testing.assert_allclose(g.logpdf([0.5, -1.0]), stats.multivariate_normal(np.zeros(2), np.eye(2)).logpdf(
+        [0.5, -1.0]), rtol=EXACT.rtol)  # a valid point still agrees with scipy
+
+
+def test_logpdf_of_three_dimensional_points_is_refused_not_reduced():
+    """A (2, 2, 2) input to a 2-D Gaussian used to return a (2, 2) array without a word."""
+    with pytest.raises(DimensionError, match=r"got shape \(2, 2, 2\)"):
+        Gaussian(np.zeros(2), np.eye(2)).logpdf(np.zeros((2, 2, 2)))
+
+
+def test_ragged_mean_is_a_dimension_error_naming_it():
+    with pytest.raises(DimensionError, match=r"`mean` must be a numeric array with rows of equal length; got rows "
+                       r"of lengths \[2, 1\]"):
+        Gaussian([[0.0, 0.0], [1.0]], np.eye(2))

@@ -26,12 +26,24 @@ _REAL_KINDS = frozenset("biuf")
 def _as_float(value: Any, name: str) -> FloatArray:
     if sp.issparse(value):
         value = value.toarray()
-    arr = np.array(value, copy=True)
+    try:
+        arr = np.array(value, copy=True)
+    except (TypeError, ValueError):  # ragged nesting ([[1, 2], [3]]) and objects numpy cannot read
+        raise DimensionError(f"`{name}` must be a numeric array with rows of equal length; got "
+                             f"{_describe(value)}") from None
     # only booleans, integers and reals: numpy would parse a string "1.0" (dtype <U3) as a number,
     # and a complex value would lose its imaginary part
     if arr.dtype.kind not in _REAL_KINDS:
         raise InputError(f"`{name}` must be real numeric data; got dtype {arr.dtype}")
     return arr.astype(np.float64, copy=False)
+
+
+def _describe(value: Any) -> str:
+    """A short description of a nested sequence that is not an array: the lengths of its rows."""
+    if isinstance(value, (list, tuple)):
+        lengths = [len(v) if isinstance(v, (list, tuple)) else "scalar" for v in value]
+        return f"rows of lengths {lengths[:6]}{' ...' if len(lengths) > 6 else ''}"
+    return type(value).__name__
 
 
 def check_finite(arr: FloatArray, name: str) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
-from ._validation import as_matrix, as_symmetric, as_vector
+from ._validation import as_array, as_matrix, as_symmetric, as_vector
 from .exceptions import DimensionError, InputError
 
 __all__ = ["Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint", "marginal", "condition"]
@@ -58,9 +58,10 @@ def _sampling(rng: object, size: object) -> int:
 
 
 def _points(x: ArrayLike, dim: int) -> tuple[NDArray[np.float64], bool]:
-    X = np.asarray(x, dtype=np.float64)
-    if X.shape[-1:] != (dim,):
-        raise DimensionError(f"`x` must have {dim} columns; got shape {np.shape(x)}")
+    """``x`` as finite points, shape (k, n), and whether one point (shape (n,)) was given."""
+    X = as_array(x, "x")  # real, finite (a NaN point has no density), rectangular
+    if X.ndim not in (1, 2) or X.shape[-1:] != (dim,):
+        raise DimensionError(f"`x` must have shape ({dim},) or (k, {dim}); got shape {X.shape}")
     return np.atleast_2d(X), X.ndim == 1
 
 

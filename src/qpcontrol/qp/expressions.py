@@ -296,7 +296,11 @@ def operand(o: Any) -> Any:
         if o.dtype == object or not np.all(np.isfinite(o.data)):
             raise InputError(f"a sparse operand of shape {o.shape} contains NaN, Inf or non-numeric entries")
         return o
-    arr = np.asarray(o)
+    try:
+        arr = np.asarray(o)
+    except ValueError:  # ragged nesting, [[1, 2], [3]]
+        raise DimensionError(f"constant data in an expression must be a rectangular array; got nested sequences "
+                             f"whose rows differ in length ({type(o).__name__})") from None
     if arr.dtype == object or arr.dtype.kind in "USV":
         raise InputError(f"cannot use an object of type {type(o).__name__} in an expression; expected numeric data")
     if np.iscomplexobj(arr):

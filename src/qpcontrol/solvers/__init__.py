@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import SolverCapabilityError
+from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
 from ..tolerances import PSD_RTOL, SOLVER_EPS
@@ -144,8 +144,13 @@ def solve(
     SolverCapabilityError
         The backend cannot handle this problem class.
     InputError
-        Unknown or invalid settings.
+        Unknown or invalid settings, a `program` that is not a program record, `settings` that is not a dict.
     """
+    if not isinstance(program, (QuadraticProgram, NonlinearProgram)):
+        raise InputError(f"`program` must be a QuadraticProgram or NonlinearProgram (QP.compile() makes one); got "
+                         f"{type(program).__name__}")
+    if settings is not None and not isinstance(settings, dict):
+        raise InputError(f"`settings` must be a dict of the backend's settings; got {type(settings).__name__}")
     info = get_solver(solver)
     if program.is_nonlinear and not info.can("nlp"):
         nlp = [s.name for s in available_solvers("nlp")]

@@ -1,0 +1,52 @@
+"""Session 7's tester sweep (items with no other home): raw numpy/Python exceptions became typed errors.
+
+Each test fails on 2a1acda for the reason its docstring states.  Expected values are the rule itself (the
+error type and the argument named) or an independent solve (numpy's least squares).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qpcontrol as q
+from qpcontrol import QP, DimensionError, InputError, sqnorm
+from qpcontrol.tolerances import HIGH
+
+
+def _program():
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x - 1.0))
+    return qp.compile()
+
+
+@pytest.mark.parametrize("call, pattern", [
+    (lambda: q.solve("notaprogram", "clarabel"), r"`program` must be a QuadraticProgram or NonlinearProgram"),
+    (lambda: q.solve(_program(), "osqp", settings=[1]), r"`settings` must be a dict"),
+])
+def test_solve_names_a_wrong_argument_instead_of_an_attribute_error(call, pattern):
+    """Both raised AttributeError ('str' object has no attribute 'is_nonlinear'; 'list' ... 'items')."""
+    with pytest.raises(InputError, match=pattern):
+        call()
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: q.quadratic_loss_minimizer([[1, 2], [3]], [0, 0], np.eye(2), np.eye(2)), "J"),
+    (lambda: q.regularized_ik([[1, 2], [3]], [0, 0], np.eye(2), np.eye(2)), "J"),
+])
+def test_ragged_lists_are_a_dimension_error_naming_the_argument(call, name):
+    """numpy's 'inhomogeneous shape' ValueError reached the caller (LQProblem already named the argument)."""
+    with pytest.raises(DimensionError, match=rf"`{name}` must be a numeric array with rows of equal length"):
+        call()
+
+
+def test_a_ragged_constant_in_an_expression_is_a_dimension_error():
+    qp = QP()
+    x = qp.variable("x", 2)
+    with pytest.raises(DimensionError, match="rectangular array"):
+        [[1.0, 2.0], [3.0]] @ x
+    A = np.array([[1.0, 2.0], [3.0, 4.0]])  # the builder is unchanged: a valid objective still solves
+    qp.minimize(sqnorm(A @ x - np.array([1.0, 0.0])))
+    np.testing.assert_allclose(qp.solve("clarabel")[x], np.linalg.lstsq(A, [1.0, 0.0], rcond=None)[0],
+                               atol=HIGH.atol)
