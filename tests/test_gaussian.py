@@ -235,3 +235,13 @@ def test_ragged_mean_is_a_dimension_error_naming_it():
     with pytest.raises(DimensionError, match=r"`mean` must be a numeric array with rows of equal length; got rows "
                        r"of lengths \[2, 1\]"):
         Gaussian([[0.0, 0.0], [1.0]], np.eye(2))
+
+
+def test_linear_transform_names_an_ill_conditioned_F_not_an_internal_nan():
+    """F = diag(1, 1e-200) is invertible but F^-1 A F^-T overflows: the message blamed `cov[0, 1]` is NaN."""
+    g = Gaussian(np.zeros(2), np.eye(2))
+    with pytest.raises(InputError, match=r"`F` is too ill-conditioned .*cond\(F\) = 1e\+200"):
+        linear_transform(g, np.diag([1.0, 1e-200]))
+    h, logdet = linear_transform(g, np.diag([1.0, 1e-100]))  # still representable: eq. (6)-(7) by hand
+    np.testing.assert_allclose(np.diag(h.cov), [1.0, 1e200], rtol=EXACT.rtol)
+    assert logdet == pytest.approx(100 * np.log(10.0), rel=EXACT.rtol)

@@ -421,3 +421,12 @@ def test_a_qp_file_still_checks_its_literal_x_and_a_robot_used_for_limits_is_kep
                      "q = [0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]") + "J = [[1.0, 0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0, 0]]\n"
                      "[data.limits]\nrobot = true\n", "ok.toml")
     assert spec.kind == "regularized_ik"
+
+
+def test_a_data_file_that_is_not_an_npz_archive_is_named_without_suggesting_pickles(tmp_path):
+    """numpy's message ('... you can load it unsafely using the allow_pickle= keyword') nudged users to unpickle."""
+    (tmp_path / "junk.npz").write_bytes(b"not an archive at all\n")
+    (tmp_path / "p.toml").write_text('kind = "qp"\n[data]\nfile = "junk.npz"\n')
+    with pytest.raises(ProblemFileError, match=r"p\.toml: data\.file: 'junk\.npz' is not an \.npz archive") as info:
+        load_problem(tmp_path / "p.toml")
+    assert "pickle=" not in str(info.value)

@@ -50,3 +50,34 @@ def test_a_ragged_constant_in_an_expression_is_a_dimension_error():
     qp.minimize(sqnorm(A @ x - np.array([1.0, 0.0])))
     np.testing.assert_allclose(qp.solve("clarabel")[x], np.linalg.lstsq(A, [1.0, 0.0], rcond=None)[0],
                                atol=HIGH.atol)
+
+
+def test_osqp_on_a_trusted_indefinite_P_says_non_convex_not_invalid_settings():
+    """The caller vouched for P (convexity='trust'); OSQP's failed factorisation read 'invalid OSQP settings {...}'."""
+    import scipy.sparse as sp
+
+    from qpcontrol import NonConvexError
+
+    prog = q.QuadraticProgram(variables={"x": np.arange(2)}, constraints={}, P=sp.csc_matrix(np.diag([1.0, -1.0])),
+                              q=np.array([0.0, 1.0]), C=sp.csc_matrix((0, 2)), l=np.zeros(0), u=np.zeros(0),
+                              lb=-np.ones(2), ub=np.ones(2), convexity="trust")
+    with pytest.raises(NonConvexError, match=r"P not positive semidefinite .*convexity='trust'") as info:
+        q.solve(prog, "osqp")
+    assert "invalid OSQP settings" not in str(info.value)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_riccati_losing_precision_on_convex_data_is_a_solver_failure(backend):
+    """A = 1e30 I, B = 1e-30: S_t = H + B'VB loses positive definiteness to round-off (V ~ 1e120); the data are
+    convex (H = I, R = I), so NonConvexError ('impossible for valid data', its docstring said) was wrong."""
+    from qpcontrol import NonConvexError, SolverFailed, SolverNotAvailable
+
+    p = q.LQProblem(1e30 * np.eye(3), np.zeros(3), 1e-30 * np.ones((3, 2)), np.eye(3), np.zeros(3), np.eye(2), T=50)
+    try:
+        q.riccati(p, backend=backend)
+    except SolverNotAvailable as exc:
+        pytest.skip(f"compiled backend not available here: {exc}")
+    except SolverFailed as exc:
+        assert not isinstance(exc, NonConvexError) and "round-off at stage t = 47" in str(exc)
+    else:
+        pytest.fail("riccati returned a result from a recursion float64 cannot carry")

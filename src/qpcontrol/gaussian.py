@@ -238,7 +238,8 @@ def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -
     Raises
     ------
     DimensionError, InputError
-        If ``g`` is not a Gaussian, ``F`` is not square of the right size, or singular.
+        If ``g`` is not a Gaussian, ``F`` is not square of the right size, singular, or so ill-conditioned
+        that the moments in ``x`` overflow.
     """
     _gaussian(g, "g")
     Fm = as_matrix(F, "F", (g.dim, g.dim))
@@ -249,9 +250,14 @@ def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -
     if isinstance(g, CanonicalGaussian):
         return CanonicalGaussian(Fm.T @ (g.h - g.Lambda @ fv), Fm.T @ g.Lambda @ Fm), -logabs
     lu = sla.lu_factor(Fm)
-    mean = sla.lu_solve(lu, g.mean - fv)
-    Fi_A = sla.lu_solve(lu, g.cov)
-    cov = sla.lu_solve(lu, Fi_A.T).T
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, naming F
+        mean = sla.lu_solve(lu, g.mean - fv, check_finite=False)
+        Fi_A = sla.lu_solve(lu, g.cov, check_finite=False)
+        cov = sla.lu_solve(lu, Fi_A.T, check_finite=False).T
+    if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+        raise InputError(f"`F` is too ill-conditioned for eqs. (6)-(8): F^-1 (a - f) or F^-1 A F^-T overflows "
+                         f"float64 (cond(F) = {np.linalg.cond(Fm):.3g}, |det F| = exp({logabs:.4g})); rescale x "
+                         "or use joint()")
     return Gaussian(mean, 0.5 * (cov + cov.T)), -logabs
 
 

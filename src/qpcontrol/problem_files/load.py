@@ -118,8 +118,11 @@ def _merge_npz(file: str, base: Path, data: dict[str, Any]) -> tuple[dict[str, A
         blob = arc.read_bytes()
         with np.load(arc, allow_pickle=False) as npz:
             arrays = {k: np.array(npz[k]) for k in npz.files}
-    except (OSError, ValueError) as exc:
-        raise fail(file, "data.file", f"cannot read {arc}: {exc}") from None
+    except OSError as exc:
+        raise fail(file, "data.file", f"cannot read {arc}: {exc.strerror or exc}") from None
+    except ValueError:  # numpy's own message suggests allow_pickle=True: never for a file from elsewhere
+        raise fail(file, "data.file", f"{name!r} is not an .npz archive of numeric arrays (numpy's np.savez "
+                   "writes one; object arrays and pickles are refused)") from None
     out = dict(data)
     for k, v in arrays.items():
         if k in out:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import InputError
+from ..exceptions import InputError, NonConvexError
 from ..program import QuadraticProgram
 from ..solution import accepted, residuals
 from .base import RawResult, check_setting_values
@@ -258,6 +258,9 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
                 err = exc
         if err is not None:
             why = " ".join(said[0].split()) if said and said[0].strip() else str(err)
+            if "non-convex" in why:  # the data, not the settings: a P the caller vouched for (convexity="trust")
+                raise NonConvexError(f"OSQP's setup found P not positive semidefinite (its KKT factorisation "
+                                     f"failed; the program was built with convexity={prog.convexity!r}): {why}") from err
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
     t1 = time.perf_counter()
     res = _solve(m, bool(settings.get("polishing")))  # failures become statuses, never exceptions

@@ -486,9 +486,8 @@ def riccati_compiled(problem: LQProblem, lib: ctypes.CDLL | None = None) -> Ricc
     SolverNotAvailable
         If no compiler is found, the cache is refused, or the kernel cannot be built or loaded.
     SolverFailed
-        If the recursion overflows; the message names the stage.
-    NonConvexError
-        If some :math:`S_t` is not positive definite.
+        If the recursion overflows, or some :math:`S_t` loses its positive definiteness to round-off;
+        the message names the stage.
     """
     return _backward(problem, compiled_kernel(problem.n, problem.m) if lib is None else lib)
 
@@ -525,7 +524,7 @@ def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[Riccat
 
     Raises
     ------
-    SolverNotAvailable, SolverFailed, NonConvexError
+    SolverNotAvailable, SolverFailed
         As :func:`riccati_compiled`.
     """
     res = riccati_compiled(problem)

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_vector
-from ...exceptions import DimensionError, InputError, NonConvexError, QPControlError, SolverFailed
+from ...exceptions import DimensionError, InputError, QPControlError, SolverFailed
 
 from ._checks import StageData, as_count, stage_data, stacked
 
@@ -231,10 +231,11 @@ class Rollout:
 def stage_failure(problem: LQProblem, V: F64, t: int, backend: str) -> QPControlError:
     r"""The error for a backward pass whose stage ``t`` produced non-finite values from a finite ``V[t+1]``.
 
-    :math:`S_t = H_t + B_t^\top V_{t+1} B_t` finite but not positive definite gives a
-    :class:`~qpcontrol.exceptions.NonConvexError` (impossible for valid data in exact
-    arithmetic); anything else is an overflow, a :class:`~qpcontrol.exceptions.SolverFailed`
-    naming the stage: the value function grows without bound over the horizon.
+    Both are a :class:`~qpcontrol.exceptions.SolverFailed` naming the stage.  :math:`S_t = H_t + B_t^\top
+    V_{t+1} B_t` finite but not positive definite is impossible for valid data in exact arithmetic (the
+    data were checked: :math:`H_t \succ 0`, :math:`V_{t+1} \succeq 0`), so it is a loss of precision in
+    floating point (a huge :math:`V_{t+1}` times a tiny :math:`B_t`), not a non-convex problem; anything
+    else is an overflow: the value function grows without bound over the horizon.
     """
     Vn = V[t + 1]
     with np.errstate(all="ignore"):
@@ -243,8 +244,12 @@ def stage_failure(problem: LQProblem, V: F64, t: int, backend: str) -> QPControl
         try:
             np.linalg.cholesky(0.5 * (S + S.T))
         except np.linalg.LinAlgError:
-            return NonConvexError(f"riccati ({backend} backend): S_t = H[{t}] + B[{t}]^T V[{t + 1}] B[{t}] is not "
-                                  f"positive definite at stage t = {t}")
+            return SolverFailed(
+                f"riccati ({backend} backend): S_t = H[{t}] + B[{t}]^T V[{t + 1}] B[{t}] lost its positive "
+                f"definiteness to round-off at stage t = {t} of T = {problem.T} (max |V[{t + 1}]| = "
+                f"{float(np.max(np.abs(Vn))):.3g}, max |B[{t}]| = {float(np.max(np.abs(problem.B[t]))):.3g}): the "
+                "data are convex, but float64 cannot carry this recursion (rescale the states or inputs)",
+                status="solver_error")
     size = float(np.max(np.abs(Vn))) if np.all(np.isfinite(Vn)) else float("inf")
     return SolverFailed(
         f"riccati ({backend} backend): the recursion overflowed at stage t = {t} of T = {problem.T}: "

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_scalar, as_symmetric
-from ...exceptions import DimensionError, InputError, NonConvexError
+from ...exceptions import DimensionError, InputError, SolverFailed
 from ._checks import as_count, stacked, stage_data
 from .problem import LQProblem, RiccatiResult, stage_failure
 
@@ -201,7 +201,9 @@ def riccati_structured(problem: LQProblem, process: ProcessModel) -> RiccatiResu
         try:
             sol = np.linalg.solve(S, np.column_stack([Y1.T, Y2.T, -Btw]))  # S^-1 [Y1' Y2' -B'w]
         except np.linalg.LinAlgError:
-            raise NonConvexError(f"the control Hessian at t={t} is singular") from None
+            raise SolverFailed(f"riccati (structured backend): the control Hessian S_t at stage t = {t} is singular "
+                               "in float64 (impossible for the validated data in exact arithmetic: a loss of "
+                               "precision; rescale the states or inputs)", status="solver_error") from None
         K[t], k[t] = sol[:, :n], sol[:, n]
         Vt = np.empty((n, n))
         Vt[:d, :d] = V1 - Y1 @ sol[:, :d]

@@ -61,13 +61,12 @@ def riccati(problem: LQProblem, *, backend: str = "auto") -> RiccatiResult:
     ------
     SolverFailed
         If the recursion overflows (the value function grows without bound
-        over the horizon); the message names the stage.  Never NaN or Inf.
+        over the horizon), or some :math:`S_t = H_t + B_t^\top V_{t+1} B_t` loses its
+        positive definiteness to round-off (impossible for valid data in exact arithmetic);
+        the message names the stage.  Never NaN or Inf.
     SolverNotAvailable
         For ``backend="compiled"`` when no compiler is found, the cache directory is refused, or the kernel
         cannot be built or loaded.
-    NonConvexError
-        If some :math:`S_t = H_t + B_t^\top V_{t+1} B_t` is not positive definite
-        (impossible for valid data; reported rather than returning NaN).
     InputError
         If ``problem`` is not an :class:`LQProblem` or ``backend`` is unknown.
     """
