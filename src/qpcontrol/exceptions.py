@@ -66,7 +66,7 @@ class SolveError(QPControlError, RuntimeError):
     Attributes
     ----------
     status : str
-        Our status (``"infeasible"``, ``"unbounded"``, ``"max_iter"``, ...).
+        Our status (``"infeasible"``, ``"unbounded"``, ``"max_iter"``, ``"time_limit"``, ...).
     raw : Any
         The solver's own status, unchanged.
     solution : Any
@@ -89,4 +89,4 @@ class UnboundedProblem(SolveError):
 
 
 class SolverFailed(SolveError):
-    """Iteration limit, numerical failure, or an answer our residual check rejected."""
+    """Iteration or time limit, numerical failure, or an answer our residual check rejected."""

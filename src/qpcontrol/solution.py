@@ -97,13 +97,19 @@ ACCEPTED_KEYS = ("primal_scaled", "dual_scaled", "gap_scaled", "complementarity_
 
 
 class Status(str, Enum):
-    """Outcome of a solve (compares equal to its string value)."""
+    """Outcome of a solve (compares equal to its string value).
+
+    ``MAX_ITER`` and ``TIME_LIMIT`` are the two limits the caller set (an iteration count, a time budget),
+    kept apart from a numerical failure (``SOLVER_ERROR``) and from an answer our certificate rejected
+    (``INACCURATE``).
+    """
 
     OPTIMAL = "optimal"
     INACCURATE = "inaccurate"
     INFEASIBLE = "infeasible"
     UNBOUNDED = "unbounded"
     MAX_ITER = "max_iter"
+    TIME_LIMIT = "time_limit"
     SOLVER_ERROR = "solver_error"
 
     def __str__(self) -> str:

@@ -101,3 +101,26 @@ def test_an_unknown_highs_option_prints_nothing_on_fd_1(capfd):
         qp.solve("highs", foo=1)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+#: every backend with a time limit of its own (piqp, proxqp and the other casadi plugins here have none)
+TIME_LIMITS = [("osqp", {"time_limit": 1e-9}), ("clarabel", {"time_limit": 1e-9}), ("highs", {"time_limit": 1e-9}),
+               ("scs", {"time_limit_secs": 1e-9}), ("casadi:highs", {"highs": {"time_limit": 1e-9}}),
+               ("casadi:ipopt", {"ipopt.max_cpu_time": 1e-9}), ("casadi:ipopt", {"ipopt.max_wall_time": 1e-9})]
+
+
+@pytest.mark.parametrize("solver,option", [pytest.param(s, o, id=f"{s}-{next(iter(o))}") for s, o in TIME_LIMITS
+                                           if s in _INSTALLED])
+def test_a_time_limit_is_reported_as_its_own_status(solver, option):
+    """RELIABILITY section 3b keeps MAX_ITER / TIME_LIMIT / NUMERICAL apart; the backends said max_iter (osqp,
+    casadi:ipopt, casadi:highs), solver_error (clarabel 'MaxTime', highs 'not found') or inaccurate (scs)."""
+    from qpcontrol import SolverFailed
+
+    qp, x = _qp()
+    sol = qp.solve(solver, warm_start=False, **option)
+    assert sol.status == Status.TIME_LIMIT and sol.status == "time_limit", (sol.status, sol.raw_status, sol.message)
+    assert sol.x is None and np.isnan(sol.objective)
+    with pytest.raises(SolverFailed, match="time_limit") as info:
+        sol[x]
+    assert info.value.status == "time_limit"
+    assert qp.solve(solver, warm_start=False).is_optimal

@@ -229,6 +229,8 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
         status, message = _classify_failure(prog, raw, Status.INACCURATE)
     elif raw.status == "max_iter":
         status, message = _classify_failure(prog, raw, Status.MAX_ITER)
+    elif raw.status == "time_limit":
+        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT)
     else:
         status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
     optimal = status == Status.OPTIMAL

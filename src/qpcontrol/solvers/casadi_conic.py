@@ -101,6 +101,8 @@ def map_status(stats: dict[str, Any], plugin: str = "") -> str:
     unified = str(stats.get("unified_return_status", ""))
     if unified == "SOLVER_RET_INFEASIBLE":
         return "infeasible"
+    if "time" in raw and ("limit" in raw or "exceeded" in raw):  # "time limit reached", "maximum_cputime_exceeded"
+        return "time_limit"
     if unified == "SOLVER_RET_LIMITED" or (plugin == "hpipm" and raw == "1"):
         return "max_iter"
     if "infeas" in raw and "dual" not in raw:

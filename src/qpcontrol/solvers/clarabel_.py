@@ -25,7 +25,7 @@ __all__ = ["solve", "settings_names"]
 
 #: Clarabel's statuses in our vocabulary (the "almost" ones are not optimal: our certificate decides nothing)
 _STATUS = {"Solved": "optimal", "PrimalInfeasible": "infeasible", "DualInfeasible": "unbounded",
-           "MaxIterations": "max_iter", "AlmostSolved": "inaccurate",
+           "MaxIterations": "max_iter", "MaxTime": "time_limit", "AlmostSolved": "inaccurate",
            "AlmostPrimalInfeasible": "inaccurate", "AlmostDualInfeasible": "inaccurate"}
 
 

@@ -23,7 +23,7 @@ _STATUS = {
     "dual infeasible": "unbounded",
     "dual infeasible inaccurate": "unbounded",
     "maximum iterations reached": "max_iter",
-    "run time limit reached": "max_iter",
+    "run time limit reached": "time_limit",
     "problem non convex": "solver_error",
 }
 

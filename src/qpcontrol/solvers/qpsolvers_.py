@@ -182,6 +182,11 @@ def solve(name: str, prog: QuadraticProgram, settings: dict[str, Any], session: 
         y, z, message = _multipliers(prog, sol, "lb" in form, name, split)
     raw = _raw_status(sol)
     status = "optimal" if sol.found else ("max_iter" if _hit_limit(raw) else "failed")
+    budget = settings.get("time_limit") if name == "highs" else None
+    if status == "failed" and isinstance(budget, (int, float)) and t2 - t1 >= budget:
+        # qpsolvers keeps HiGHS's model status to itself ("not found"); HiGHS stops early only at its time limit
+        status, message = "time_limit", (message + "; " if message else "") + (
+            f"the solve ran for its whole time_limit ({budget:.3g} s) without an answer")
     return RawResult(status, None if x is None else np.asarray(x, dtype=np.float64), y, z, raw_status=raw,
                      iterations=_iterations(sol), setup_time=t1 - t0, solve_time=t2 - t1,
                      session={"x": x, "rows": kept.get("rows"), "form": dense}, message=message,

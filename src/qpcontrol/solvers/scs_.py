@@ -70,6 +70,8 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     status = _STATUS.get(status_val, "failed")
     if status_val == 2 and iters >= int(opts.get("max_iters", 100000)):
         status = "max_iter"
+    elif status_val == 2 and "time_limit" in str(info["status"]):  # "solved (inaccurate - reached time_limit_secs)"
+        status = "time_limit"
     x = np.array(res["x"], dtype=np.float64)
     ok = x.shape == (prog.n,) and bool(np.isfinite(x).all())
     y = z = None
