@@ -8,13 +8,14 @@ Residual acceptance alone (``accepted``) is shown to pass the points the forward
 
 from __future__ import annotations
 
+import re
 from fractions import Fraction
 
 import numpy as np
 import pytest
 
 import qpcontrol as qc
-from qpcontrol import QP, Status, quad, solver_tolerance
+from qpcontrol import QP, Status, between, quad, solver_tolerance, sqnorm
 from qpcontrol.solution import FORWARD_ERROR_MAX_N, accepted, forward_error
 from qpcontrol.testing import random_spd
 
@@ -138,3 +139,25 @@ def test_forward_error_is_the_exact_distance_for_an_equality_qp_and_nan_where_it
     assert np.isnan(forward_error(lp_sol.program, np.array([0.5, 0.5]), np.zeros(1), np.zeros(2)))
     assert np.isnan(forward_error(prog, exact_x, None, None))
     assert FORWARD_ERROR_MAX_N >= 100
+
+
+def test_the_inaccurate_message_says_what_was_measured_and_blames_conditioning_only_when_it_explains_it():
+    """min (x - 2)^2, -2 <= x <= 2 (P = 2, cond 1): interior-point methods stop ~5e-7 short of a bound active with a
+    zero multiplier; the message said 'an ill-conditioned problem'.  The cond(P) = 1e8 box QP (above) still says so."""
+    qp = QP()
+    x = qp.variable("x", 1)
+    qp.minimize(sqnorm(x - 2.0))
+    qp.subject_to(between(-2.0, x, 2.0))
+    sol = qp.solve("clarabel")
+    if sol.status == Status.OPTIMAL:
+        pytest.skip("clarabel reached the bound within its tier here")
+    raw = sol.extras["raw_point"][0]
+    assert sol.status == Status.INACCURATE
+    assert sol.forward_error == pytest.approx(2.0 - raw[0], rel=1e-6)  # the distance to the exact optimum x = 2
+    assert "ill-conditioned" not in sol.message
+    assert re.search(r"x is \d\.\d\de-0\d from the exact minimiser at its active set .* cond\(P\) = 1 does not "
+                     r"explain it", sol.message), sol.message
+    ill, _, _, _ = _box_qp(0, 1e8)
+    osqp = ill.solve("osqp")
+    assert osqp.status == Status.INACCURATE and re.search(r"ill-conditioned problem \(cond\(P\) = 1e\+08",
+                                                          osqp.message), osqp.message

@@ -184,6 +184,28 @@ def _require_definite(P: Any, solver: str) -> None:
             f"semidefinite (smallest eigenvalue {lam[0]:.3g}, largest {lam[-1]:.3g}); use one of {others}")
 
 
+def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], info: SolverInfo) -> str:
+    """What was measured when a point passes the residuals but not the forward error, and what explains it.
+
+    Conditioning explains it only if ``cond(P) * dual_scaled`` (the error the accepted residuals allow) reaches
+    the tier; otherwise the solver stopped short of the optimum (an interior-point method at a degenerate bound).
+    """
+    tier = info.tolerance
+    said = (f"solver reported optimal and our residuals pass, but x is {fe:.2e} from the exact minimiser at its "
+            f"active set (one KKT refinement step), beyond the {tier.name} tier ({tier.atol:.0e} + {tier.rtol:.0e} "
+            "|x|)")
+    lam = np.abs(np.linalg.eigvalsh(prog.P.toarray()))
+    cond = float(lam.max() / lam.min()) if lam.size and lam.min() > 0 else np.inf
+    if not np.isfinite(cond):
+        return said + ": P is singular (semidefinite), so cond(P) bounds nothing; the reduced Hessian at that active set does"
+    if cond * res["dual_scaled"] >= tier.rtol:
+        return said + f": an ill-conditioned problem (cond(P) = {cond:.2g}, so residuals of {res['dual_scaled']:.1e} " \
+            "allow that error)"
+    return said + (f"; cond(P) = {cond:.2g} does not explain it: the solver stopped short of the optimum (an "
+                   "interior-point method at a constraint active with a zero multiplier, a degenerate optimum, "
+                   "approaches it slowly)")
+
+
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     """A read-only copy: the answer cannot be edited, nor can it alias the solver's warm-start buffer."""
     if a is None:
@@ -214,11 +236,7 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if raw.status == "optimal" and raw.x is not None and accepted(res) and within_tier(fe, raw.x, info.tolerance):
         status = Status.OPTIMAL
     elif raw.status == "optimal" and raw.x is not None and accepted(res):
-        raw.message = (message + "; " if message else "") + (
-            f"solver reported optimal and our residuals pass, but one KKT refinement step at its active set moves "
-            f"x by {fe:.2e} (> {info.tolerance.atol:.0e} + {info.tolerance.rtol:.0e} |x|, the "
-            f"{info.tolerance.name} tier): x is not accurate (an ill-conditioned problem)"
-        )
+        raw.message = (message + "; " if message else "") + _far_from_refined(prog, fe, res, info)
         status, message = Status.INACCURATE, raw.message
     elif raw.status in ("optimal", "inaccurate"):
         raw.message = (message + "; " if message else "") + (
