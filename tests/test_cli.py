@@ -161,6 +161,16 @@ def test_solve_prints_the_solution(capsys):
     assert rec["solution"]["x"] == pytest.approx([4 / 3, 7 / 9, 4 / 9], abs=1e-6)
 
 
+def test_solve_of_an_infeasible_problem_prints_no_residuals_as_if_of_an_answer(capsys):
+    """OSQP's last iterate on an infeasible QP printed 'residuals primal 2.14e+09 dual 6.43e+09 gap 9.19e+18'."""
+    assert main(["solve", str(PROBLEMS / "qp" / "infeasible.toml"), "--solver", "osqp"]) == 0  # as the file expects
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("residuals"))
+    assert "status     infeasible" in out and "e+0" not in line and "no answer: the problem is infeasible" in line
+    assert main(["solve", str(PROBLEMS / "qp" / "hs35.toml"), "--solver", "osqp"]) == 0  # an answer keeps them
+    assert re.search(r"residuals  primal \d\.\d\de[-+]\d\d  dual", capsys.readouterr().out)
+
+
 def test_solvers_lists_versions_and_capabilities(capsys):
     from importlib.metadata import version
 

@@ -173,6 +173,21 @@ def write_json(records: Iterable[dict[str, Any]], out: TextIO) -> None:
         out.write(json.dumps({k: clean(r.get(k)) for k in RECORD_KEYS}) + "\n")
 
 
+def _residual_line(rec: dict[str, Any]) -> str:
+    """The residuals of an answer; of a failed solve's last iterate only as what they are (a diagnostic).
+
+    An infeasible or unbounded problem has no answer: the numbers at the solver's last iterate (2e9 on OSQP's
+    infeasible QP) describe no point of the problem, so they are not printed (``--json`` keeps them).
+    """
+    if rec["status"] in ("infeasible", "unbounded"):
+        return f"residuals  - (no answer: the problem is {rec['status']}; --json keeps the residuals of the " \
+            "solver's last iterate as diagnostics)"
+    nums = "  ".join(f"{k} {_num(rec.get(k + '_residual' if k != 'gap' else 'duality_gap'), '.2e')}"
+                     for k in ("primal", "dual", "gap"))
+    return "residuals  " + nums + ("" if rec["status"] == "optimal" else
+                                   f"  (of the point the solver returned, not an answer: {rec['status']})")
+
+
 def render_solution(spec: Any, case: Any, rec: dict[str, Any], values: dict[str, Any] | None) -> str:
     """The solution of ``qpcontrol solve`` for a person: status, objective, diagnostics, variables."""
     import numpy as np
@@ -185,8 +200,7 @@ def render_solution(spec: Any, case: Any, rec: dict[str, Any], values: dict[str,
              f"deviation  {_num(rec.get('deviation'), '.2e')} (scaled; verdict: {rec['verdict']})"
              if rec["verdict"] != "pending" else
              "deviation  - (no closed form applies: `qpcontrol check` compares the solvers with each other)",
-             "residuals  " + "  ".join(f"{k} {_num(rec.get(k + '_residual' if k != 'gap' else 'duality_gap'), '.2e')}"
-                                       for k in ("primal", "dual", "gap")),
+             _residual_line(rec),
              f"time       {_num(None if rec.get('time') is None else 1000 * rec['time'], '.2f')} ms"]
     if values is not None:
         with np.printoptions(precision=6, suppress=True, linewidth=110, threshold=200):
