@@ -81,3 +81,37 @@ def test_riccati_losing_precision_on_convex_data_is_a_solver_failure(backend):
         assert not isinstance(exc, NonConvexError) and "round-off at stage t = 47" in str(exc)
     else:
         pytest.fail("riccati returned a result from a recursion float64 cannot carry")
+
+
+@pytest.mark.parametrize("call, exc, pattern", [
+    (lambda: q.eps_schedule("notes", 2.5), InputError, r"`m` \(the number of tasks\) must be an integer >= 1; got 2\.5"),
+    (lambda: q.eps_schedule("notes", -1), InputError, r"`m` .* got -1"),  # was an empty schedule
+    (lambda: q.eps_schedule("notes", True), InputError, r"`m` .* got True"),
+    (lambda: q.ridge_regression(np.eye(2), np.ones(2), True), InputError, r"`lam` must be a positive number; got True"),
+    (lambda: q.ridge_regression(np.eye(2), np.ones(2), np.array([0.1])), InputError, r"`lam` .*shape \(1,\)"),
+    (lambda: q.Gaussian(np.zeros(0), np.zeros((0, 0))), DimensionError, r"`mean` must have at least one entry"),
+    (lambda: q.LQProblem(np.eye(2), np.zeros(2), np.ones((2, 1)), np.eye(2), np.zeros(2), np.eye(1), T=10**12),
+     InputError, r"`T` = 1000000000000 stages do not fit in memory"),  # was a raw MemoryError
+])
+def test_small_bad_values_are_refused_by_name(call, exc, pattern):
+    with pytest.raises(exc, match=pattern):
+        call()
+
+
+def test_valid_neighbours_of_the_refused_values_still_work():
+    p, pw = q.eps_schedule("notes", 3)
+    np.testing.assert_array_equal(p, [2.0, 1.0, 0.0])  # p_i = m - i (after eq. 94)
+    assert pw == 0.0
+    X, y, lam = np.array([[1.0, 0.0], [0.5, 1.0], [0.0, 2.0]]), np.array([1.0, 0.5, -1.0]), 0.1
+    ref = np.linalg.lstsq(np.vstack([X, np.sqrt(lam) * np.eye(2)]), np.r_[y, 0.0, 0.0], rcond=None)[0]
+    np.testing.assert_allclose(q.ridge_regression(X, y, np.float64(lam)), ref, rtol=HIGH.rtol)
+
+
+def test_warm_start_must_be_a_bool():
+    """solve(warm_start='yes') was accepted (a truthy string)."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    qp.minimize(sqnorm(x - 1.0))
+    with pytest.raises(InputError, match=r"`warm_start` must be True or False; got 'yes'"):
+        qp.solve("clarabel", warm_start="yes")
+    np.testing.assert_allclose(qp.solve("clarabel", warm_start=False)[x], [1.0, 1.0], atol=HIGH.atol)

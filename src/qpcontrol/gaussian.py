@@ -36,6 +36,9 @@ def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
 def _freeze(obj: object, vec: str, mat: str) -> None:
     """Validate, copy and make read-only the vector and SPD matrix fields of a frozen Gaussian."""
     v = as_vector(getattr(obj, vec), vec)
+    if v.size == 0:
+        raise DimensionError(f"`{vec}` must have at least one entry (a Gaussian of dimension 0 is no density); "
+                             "got shape (0,)")
     M = as_symmetric(getattr(obj, mat), mat, v.size, definite="pd")
     for name, arr in ((vec, v), (mat, M)):
         arr.setflags(write=False)

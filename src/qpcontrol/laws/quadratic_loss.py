@@ -237,6 +237,8 @@ def ridge_regression(X: ArrayLike, y: ArrayLike, lam: float, *, form: str = "aut
 
 
 def _ridge(lam: Any) -> float:
+    if isinstance(lam, (bool, np.bool_)) or np.ndim(lam) != 0:
+        raise InputError(f"`lam` must be a positive number; got {lam!r} ({type(lam).__name__}, shape {np.shape(lam)})")
     lv = as_scalar(lam, "lam")
     if not lv > 0:
         raise InputError(f"`lam` must be positive (a ridge); got {lv!r}")

@@ -426,6 +426,8 @@ class QP:
         """
         get_solver, solve = _solver_layer()
         get_solver(solver)
+        if not isinstance(warm_start, (bool, np.bool_)):
+            raise InputError(f"`warm_start` must be True or False; got {warm_start!r}")
         prog, cmap = self._assembled()
         x0 = None if initial is None else self._flat_point(prog, initial)
         sol = solve(prog, solver, settings=options, session=self._sessions.get(solver) if warm_start else None,

@@ -68,6 +68,7 @@ least-squares forms are provided (``method=``):
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -109,7 +110,12 @@ def eps_schedule(schedule: str | Sequence[float], m: int) -> tuple[F64, float]:
         Unknown schedule name or non-finite exponents.
     DimensionError
         A sequence of neither ``m`` nor ``m + 1`` exponents.
+    InputError
+        ``m`` not an integer >= 1.
     """
+    if isinstance(m, (bool, np.bool_)) or not isinstance(m, numbers.Integral) or int(m) < 1:
+        raise InputError(f"`m` (the number of tasks) must be an integer >= 1; got {m!r}")
+    m = int(m)
     i = np.arange(1, m + 1, dtype=np.float64)
     if isinstance(schedule, str):
         if schedule == "notes":

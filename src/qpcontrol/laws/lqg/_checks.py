@@ -140,7 +140,11 @@ def stacked(sd: StageData, length: int, shape: tuple[int, ...], definite: str | 
     if sd.items is None:
         assert sd.constant is not None
         one = _one(sd.constant, sd.name, shape, definite)
-        return np.ascontiguousarray(np.broadcast_to(one, (length, *shape)))
+        try:
+            return np.ascontiguousarray(np.broadcast_to(one, (length, *shape)))
+        except MemoryError:
+            raise InputError(f"`T` = {length} stages do not fit in memory: `{sd.name}` alone repeated over them needs "
+                             f"{8.0 * length * one.size / 2**30:.3g} GiB") from None
     if len(sd.items) != length:
         raise DimensionError(f"`{sd.name}` must have {length} entries over its time range; got {len(sd.items)}")
     for t, item in enumerate(sd.items):
