@@ -368,3 +368,17 @@ def test_compiled_backend_on_a_fresh_cache_builds_one_kernel_of_the_kind_that_pa
     _same_as_numpy(p, riccati(p, backend="compiled"), bitwise=False)
     files = _kernel_files(fresh_kernels)
     assert len(files) == 1 and f"_{kind}_" in files[0]
+
+
+@pytest.mark.parametrize("case", ["group-writable root", "group-writable kernel directory", "symlinked kernel directory"])
+def test_one_refused_directory_warns_once_per_call(case, rng, fresh_kernels, planted, monkeypatch, tmp_path):
+    """The specialised and the generic kernel were looked up in the same refused directory: two warnings."""
+    import warnings
+
+    so, _ = planted
+    _hostile(case, fresh_kernels, so, monkeypatch, tmp_path)
+    p = random_problem(rng, n=3, m=2, T=6)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _same_as_numpy(p, riccati(p))
+    assert [w.category for w in caught] == [UnsafeCacheWarning], [str(w.message) for w in caught]

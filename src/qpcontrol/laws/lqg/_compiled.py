@@ -249,11 +249,8 @@ def _load(path: Path) -> ctypes.CDLL:
     return lib
 
 
-def _cached_path(cc: str, sizes: tuple[int, int] | None) -> Path | None:
-    """The checked kernel file of ``sizes`` in the cache, or ``None`` (missing, or refused with a warning)."""
-    d = checked_dir(CACHE_SUB, create=False)
-    if d is None:
-        return None
+def _cached_path(cc: str, sizes: tuple[int, int] | None, d: Path) -> Path | None:
+    """The checked kernel file of ``sizes`` in the checked cache directory ``d``, or ``None`` (missing, or refused)."""
     path = d / _file_name(cc, sizes)
     if str(path) in _LIBS:
         return path
@@ -274,8 +271,9 @@ def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
     if cc is None:
         _LOG.debug("riccati: no C compiler, so no compiled kernel; the numpy path answers")
         return None
+    d = checked_dir(CACHE_SUB, create=False)  # checked once: a refused directory warns once per call
     for sizes in ((n, m), None):
-        path = _cached_path(cc, sizes)
+        path = None if d is None else _cached_path(cc, sizes, d)
         if path is None:
             continue
         try:
