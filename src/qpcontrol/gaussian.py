@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
-from ._validation import as_matrix, as_symmetric, as_vector
+from ._validation import as_array, as_matrix, as_symmetric, as_vector
 from .exceptions import DimensionError, InputError
 
 __all__ = ["Gaussian", "CanonicalGaussian", "product", "linear_transform", "joint", "marginal", "condition"]
@@ -36,6 +36,9 @@ def _chol(S: NDArray[np.float64], name: str) -> NDArray[np.float64]:
 def _freeze(obj: object, vec: str, mat: str) -> None:
     """Validate, copy and make read-only the vector and SPD matrix fields of a frozen Gaussian."""
     v = as_vector(getattr(obj, vec), vec)
+    if v.size == 0:
+        raise DimensionError(f"`{vec}` must have at least one entry (a Gaussian of dimension 0 is no density); "
+                             "got shape (0,)")
     M = as_symmetric(getattr(obj, mat), mat, v.size, definite="pd")
     for name, arr in ((vec, v), (mat, M)):
         arr.setflags(write=False)
@@ -58,9 +61,10 @@ def _sampling(rng: object, size: object) -> int:
 
 
 def _points(x: ArrayLike, dim: int) -> tuple[NDArray[np.float64], bool]:
-    X = np.asarray(x, dtype=np.float64)
-    if X.shape[-1:] != (dim,):
-        raise DimensionError(f"`x` must have {dim} columns; got shape {np.shape(x)}")
+    """``x`` as finite points, shape (k, n), and whether one point (shape (n,)) was given."""
+    X = as_array(x, "x")  # real, finite (a NaN point has no density), rectangular
+    if X.ndim not in (1, 2) or X.shape[-1:] != (dim,):
+        raise DimensionError(f"`x` must have shape ({dim},) or (k, {dim}); got shape {X.shape}")
     return np.atleast_2d(X), X.ndim == 1
 
 
@@ -237,7 +241,8 @@ def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -
     Raises
     ------
     DimensionError, InputError
-        If ``g`` is not a Gaussian, ``F`` is not square of the right size, or singular.
+        If ``g`` is not a Gaussian, ``F`` is not square of the right size, singular, or so ill-conditioned
+        that the moments in ``x`` overflow.
     """
     _gaussian(g, "g")
     Fm = as_matrix(F, "F", (g.dim, g.dim))
@@ -248,9 +253,14 @@ def linear_transform(g: AnyGaussian, F: ArrayLike, f: ArrayLike | None = None) -
     if isinstance(g, CanonicalGaussian):
         return CanonicalGaussian(Fm.T @ (g.h - g.Lambda @ fv), Fm.T @ g.Lambda @ Fm), -logabs
     lu = sla.lu_factor(Fm)
-    mean = sla.lu_solve(lu, g.mean - fv)
-    Fi_A = sla.lu_solve(lu, g.cov)
-    cov = sla.lu_solve(lu, Fi_A.T).T
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, naming F
+        mean = sla.lu_solve(lu, g.mean - fv, check_finite=False)
+        Fi_A = sla.lu_solve(lu, g.cov, check_finite=False)
+        cov = sla.lu_solve(lu, Fi_A.T, check_finite=False).T
+    if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+        raise InputError(f"`F` is too ill-conditioned for eqs. (6)-(8): F^-1 (a - f) or F^-1 A F^-T overflows "
+                         f"float64 (cond(F) = {np.linalg.cond(Fm):.3g}, |det F| = exp({logabs:.4g})); rescale x "
+                         "or use joint()")
     return Gaussian(mean, 0.5 * (cov + cov.T)), -logabs
 
 

@@ -36,7 +36,7 @@ def test_unknown_option_is_an_input_error_naming_it(solver, option):
     assert qp.solve(solver).is_optimal  # nothing was left half-configured
 
 
-@pytest.mark.parametrize("solver,option,word", [("osqp", {"eps_abs": -1.0}, "eps_abs must be nonnegative"),
+@pytest.mark.parametrize("solver,option,word", [("osqp", {"eps_abs": -1.0}, "'eps_abs' is a tolerance or a count and must be >= 0"),
                                                 ("osqp", {"max_iter": 0}, "max_iter must be positive"),
                                                 ("osqp", {"eps_abs": "tight"}, "incompatible")])
 def test_bad_option_value_is_an_input_error_with_the_reason(solver, option, word):
@@ -74,3 +74,53 @@ def test_every_solver_refuses_an_unknown_option_with_and_without_constraints():
                 qp.subject_to(between(-5.0, x, 5.0))
             with pytest.raises(InputError, match="bogus_option_xyz"):
                 qp.solve(info.name, bogus_option_xyz=3)
+
+
+@pytest.mark.parametrize("option, word", [
+    ({"eps_abs": float("nan")}, "'eps_abs' must be a number; got NaN"),
+    ({"eps_rel": float("nan")}, "'eps_rel' must be a number; got NaN"),
+    ({"alpha": float("nan")}, "'alpha' must be a number; got NaN"),
+    ({"rho": float("nan")}, "'rho' must be a number; got NaN"),  # was reported optimal
+    ({"rho": float("inf")}, "'rho' must be finite; got inf"),
+    ({"time_limit": -1.0}, "'time_limit' is a tolerance or a count and must be >= 0"),
+])
+def test_nan_inf_and_negative_osqp_settings_are_refused_as_for_the_other_solvers(option, word):
+    """eps_abs, eps_rel or alpha NaN ran to max_iter; rho = nan reported optimal (clarabel, piqp, proxqp, daqp
+    and scs all refuse NaN)."""
+    qp, x = _qp()
+    with pytest.raises(InputError, match=word):
+        qp.solve("osqp", **option)
+    assert qp.solve("osqp").is_optimal  # nothing was left half-configured
+
+
+@pytest.mark.skipif("highs" not in _INSTALLED, reason="highs is not installed")
+def test_an_unknown_highs_option_prints_nothing_on_fd_1(capfd):
+    """HiGHS' C++ reported `getOptionIndex: Option "foo" is unknown` on fd 1 before our InputError."""
+    qp, _ = _qp()
+    with pytest.raises(InputError, match="unknown HiGHS option.*'foo'"):
+        qp.solve("highs", foo=1)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+#: every backend with a time limit of its own (piqp, proxqp and the other casadi plugins here have none)
+TIME_LIMITS = [("osqp", {"time_limit": 1e-9}), ("clarabel", {"time_limit": 1e-9}), ("highs", {"time_limit": 1e-9}),
+               ("scs", {"time_limit_secs": 1e-9}), ("casadi:highs", {"highs": {"time_limit": 1e-9}}),
+               ("casadi:ipopt", {"ipopt.max_cpu_time": 1e-9}), ("casadi:ipopt", {"ipopt.max_wall_time": 1e-9})]
+
+
+@pytest.mark.parametrize("solver,option", [pytest.param(s, o, id=f"{s}-{next(iter(o))}") for s, o in TIME_LIMITS
+                                           if s in _INSTALLED])
+def test_a_time_limit_is_reported_as_its_own_status(solver, option):
+    """RELIABILITY section 3b keeps MAX_ITER / TIME_LIMIT / NUMERICAL apart; the backends said max_iter (osqp,
+    casadi:ipopt, casadi:highs), solver_error (clarabel 'MaxTime', highs 'not found') or inaccurate (scs)."""
+    from qpcontrol import SolverFailed
+
+    qp, x = _qp()
+    sol = qp.solve(solver, warm_start=False, **option)
+    assert sol.status == Status.TIME_LIMIT and sol.status == "time_limit", (sol.status, sol.raw_status, sol.message)
+    assert sol.x is None and np.isnan(sol.objective)
+    with pytest.raises(SolverFailed, match="time_limit") as info:
+        sol[x]
+    assert info.value.status == "time_limit"
+    assert qp.solve(solver, warm_start=False).is_optimal

@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import SolverCapabilityError
+from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
-from ..tolerances import SOLVER_EPS
+from ..tolerances import PSD_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
-from .registry import CERTIFY_MAX_ITER, available_solvers, get_solver, merge_settings, solver_tolerance
+from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
 
 __all__ = ["solve", "available_solvers", "get_solver", "solver_tolerance", "SolverInfo", "CAPABILITIES"]
 
@@ -144,8 +144,13 @@ def solve(
     SolverCapabilityError
         The backend cannot handle this problem class.
     InputError
-        Unknown or invalid settings.
+        Unknown or invalid settings, a `program` that is not a program record, `settings` that is not a dict.
     """
+    if not isinstance(program, (QuadraticProgram, NonlinearProgram)):
+        raise InputError(f"`program` must be a QuadraticProgram or NonlinearProgram (QP.compile() makes one); got "
+                         f"{type(program).__name__}")
+    if settings is not None and not isinstance(settings, dict):
+        raise InputError(f"`settings` must be a dict of the backend's settings; got {type(settings).__name__}")
     info = get_solver(solver)
     if program.is_nonlinear and not info.can("nlp"):
         nlp = [s.name for s in available_solvers("nlp")]
@@ -155,6 +160,8 @@ def solve(
         )
     if not info.can("inequality") and program.has_inequalities:
         raise SolverCapabilityError(f"solver {solver!r} handles equality constraints only; this problem has inequalities or bounds")
+    if info.name in REQUIRES_DEFINITE_P and isinstance(program, QuadraticProgram):
+        _require_definite(program.P, solver)
     merged = merge_settings(info.defaults, settings or {})
     early = _contradiction(program, info)
     if early is not None:
@@ -165,6 +172,38 @@ def solve(
         session = {**(session or {}), "x": np.asarray(initial, dtype=np.float64)}
     raw = _dispatch(info, program, merged, session)
     return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
+
+
+def _require_definite(P: Any, solver: str) -> None:
+    """Refuse a P singular relative to its scale (``lambda_min <= PSD_RTOL * lambda_max``) for a Cholesky backend."""
+    lam = np.linalg.eigvalsh(P.toarray()) if P.shape[0] else np.zeros(1)
+    if lam[0] <= PSD_RTOL * float(np.max(np.abs(lam))):
+        others = [s.name for s in available_solvers("semidefinite")]
+        raise SolverCapabilityError(
+            f"solver {solver!r} needs a positive definite P (it factors P by Cholesky); this P is only positive "
+            f"semidefinite (smallest eigenvalue {lam[0]:.3g}, largest {lam[-1]:.3g}); use one of {others}")
+
+
+def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], info: SolverInfo) -> str:
+    """What was measured when a point passes the residuals but not the forward error, and what explains it.
+
+    Conditioning explains it only if ``cond(P) * dual_scaled`` (the error the accepted residuals allow) reaches
+    the tier; otherwise the solver stopped short of the optimum (an interior-point method at a degenerate bound).
+    """
+    tier = info.tolerance
+    said = (f"solver reported optimal and our residuals pass, but x is {fe:.2e} from the exact minimiser at its "
+            f"active set (one KKT refinement step), beyond the {tier.name} tier ({tier.atol:.0e} + {tier.rtol:.0e} "
+            "|x|)")
+    lam = np.abs(np.linalg.eigvalsh(prog.P.toarray()))
+    cond = float(lam.max() / lam.min()) if lam.size and lam.min() > 0 else np.inf
+    if not np.isfinite(cond):
+        return said + ": P is singular (semidefinite), so cond(P) bounds nothing; the reduced Hessian at that active set does"
+    if cond * res["dual_scaled"] >= tier.rtol:
+        return said + f": an ill-conditioned problem (cond(P) = {cond:.2g}, so residuals of {res['dual_scaled']:.1e} " \
+            "allow that error)"
+    return said + (f"; cond(P) = {cond:.2g} does not explain it: the solver stopped short of the optimum (an "
+                   "interior-point method at a constraint active with a zero multiplier, a degenerate optimum, "
+                   "approaches it slowly)")
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -197,11 +236,7 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if raw.status == "optimal" and raw.x is not None and accepted(res) and within_tier(fe, raw.x, info.tolerance):
         status = Status.OPTIMAL
     elif raw.status == "optimal" and raw.x is not None and accepted(res):
-        raw.message = (message + "; " if message else "") + (
-            f"solver reported optimal and our residuals pass, but one KKT refinement step at its active set moves "
-            f"x by {fe:.2e} (> {info.tolerance.atol:.0e} + {info.tolerance.rtol:.0e} |x|, the "
-            f"{info.tolerance.name} tier): x is not accurate (an ill-conditioned problem)"
-        )
+        raw.message = (message + "; " if message else "") + _far_from_refined(prog, fe, res, info)
         status, message = Status.INACCURATE, raw.message
     elif raw.status in ("optimal", "inaccurate"):
         raw.message = (message + "; " if message else "") + (
@@ -212,6 +247,8 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
         status, message = _classify_failure(prog, raw, Status.INACCURATE)
     elif raw.status == "max_iter":
         status, message = _classify_failure(prog, raw, Status.MAX_ITER)
+    elif raw.status == "time_limit":
+        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT)
     else:
         status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
     optimal = status == Status.OPTIMAL

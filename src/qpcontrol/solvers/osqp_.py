@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import InputError
+from ..exceptions import InputError, NonConvexError
 from ..program import QuadraticProgram
 from ..solution import accepted, residuals
-from .base import RawResult
+from .base import RawResult, check_setting_values
 from .silence import captured_output
 
 _STATUS = {
@@ -23,7 +23,7 @@ _STATUS = {
     "dual infeasible": "unbounded",
     "dual infeasible inaccurate": "unbounded",
     "maximum iterations reached": "max_iter",
-    "run time limit reached": "max_iter",
+    "run time limit reached": "time_limit",
     "problem non convex": "solver_error",
 }
 
@@ -226,6 +226,10 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
 
     t0 = time.perf_counter()
     asked = settings
+    check_setting_values("osqp", settings)  # OSQP runs on with NaN (rho = nan even reported "solved")
+    for name, value in settings.items():
+        if isinstance(value, (float, np.floating)) and np.isinf(value):
+            raise InputError(f"osqp setting {name!r} must be finite; got {value!r}")
     settings, tight = resolved(settings, prog)
     key = tuple(sorted(settings.items()))
     form = session.get("form") if isinstance(session, dict) and session.get("key") == key else None
@@ -254,6 +258,9 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
                 err = exc
         if err is not None:
             why = " ".join(said[0].split()) if said and said[0].strip() else str(err)
+            if "non-convex" in why:  # the data, not the settings: a P the caller vouched for (convexity="trust")
+                raise NonConvexError(f"OSQP's setup found P not positive semidefinite (its KKT factorisation "
+                                     f"failed; the program was built with convexity={prog.convexity!r}): {why}") from err
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
     t1 = time.perf_counter()
     res = _solve(m, bool(settings.get("polishing")))  # failures become statuses, never exceptions

@@ -249,11 +249,8 @@ def _load(path: Path) -> ctypes.CDLL:
     return lib
 
 
-def _cached_path(cc: str, sizes: tuple[int, int] | None) -> Path | None:
-    """The checked kernel file of ``sizes`` in the cache, or ``None`` (missing, or refused with a warning)."""
-    d = checked_dir(CACHE_SUB, create=False)
-    if d is None:
-        return None
+def _cached_path(cc: str, sizes: tuple[int, int] | None, d: Path) -> Path | None:
+    """The checked kernel file of ``sizes`` in the checked cache directory ``d``, or ``None`` (missing, or refused)."""
     path = d / _file_name(cc, sizes)
     if str(path) in _LIBS:
         return path
@@ -274,8 +271,9 @@ def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
     if cc is None:
         _LOG.debug("riccati: no C compiler, so no compiled kernel; the numpy path answers")
         return None
+    d = checked_dir(CACHE_SUB, create=False)  # checked once: a refused directory warns once per call
     for sizes in ((n, m), None):
-        path = _cached_path(cc, sizes)
+        path = None if d is None else _cached_path(cc, sizes, d)
         if path is None:
             continue
         try:
@@ -486,9 +484,8 @@ def riccati_compiled(problem: LQProblem, lib: ctypes.CDLL | None = None) -> Ricc
     SolverNotAvailable
         If no compiler is found, the cache is refused, or the kernel cannot be built or loaded.
     SolverFailed
-        If the recursion overflows; the message names the stage.
-    NonConvexError
-        If some :math:`S_t` is not positive definite.
+        If the recursion overflows, or some :math:`S_t` loses its positive definiteness to round-off;
+        the message names the stage.
     """
     return _backward(problem, compiled_kernel(problem.n, problem.m) if lib is None else lib)
 
@@ -525,7 +522,7 @@ def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[Riccat
 
     Raises
     ------
-    SolverNotAvailable, SolverFailed, NonConvexError
+    SolverNotAvailable, SolverFailed
         As :func:`riccati_compiled`.
     """
     res = riccati_compiled(problem)
