@@ -19,8 +19,11 @@ against Riccati's controls.
 
 The re-solve: a receding-horizon sequence of initial states (the Riccati trajectory's ``x_1`` plus
 a disturbance, made before the clock starts), each step ``qp.update(x0=...)`` + ``qp.solve("osqp")``
-+ ``sol[u]`` against the hand-built solver's ``update(q=..., l=..., u=...)`` + ``solve()`` + reading
-``u``, alternated.
++ ``sol[u]`` against the hand-built solver's ``update(l=..., u=...)`` (a new ``x0`` moves only the
+sides) + ``solve()`` + reading ``u``, alternated.  Its split, in a second pass: our update (validation
+and the new parameter values), the replay of the numbers, our adapter (the OSQP session's checks, the
+vectors handed over, the start point), OSQP's ``update``, OSQP's ``solve``, our certificate (residuals
+and forward error) and the rest (the ``Solution``, its evaluator and ``sol[u]``).
 
     python benchmarks/bench_lq_first.py [--T 1000] [--rounds 7] [--steps 20]
 """
@@ -102,10 +105,10 @@ def hand_first(p: LQProblem, x0: np.ndarray, settings: dict[str, Any]) -> tuple[
 
 
 def hand_resolve(m: Any, p: LQProblem, data: dict, x0: np.ndarray) -> np.ndarray:
-    """The hand-built re-solve after a new initial state: new ``l = u``, ``update``, ``solve``, read ``u``."""
+    """The hand-built re-solve after a new initial state: new ``l = u`` (``q`` unchanged), update, solve, read ``u``."""
     b = data["b"].copy()
     b[p.n:2 * p.n] = x0
-    m.update(q=data["q"], l=b, u=b)
+    m.update(l=b, u=b)
     res = m.solve(raise_error=False)
     s = p.n + p.m
     return res.x[: p.T * s].reshape(p.T, s)[:, p.n:].copy()
@@ -118,24 +121,32 @@ def dsl_first(p: LQProblem, x0: np.ndarray) -> tuple[Any, np.ndarray, Any]:
 
 
 @contextlib.contextmanager
-def split_timers(acc: dict[str, float]) -> Iterator[None]:
-    """Wrap OSQP's setup and solve and our certificate's residuals; their times accumulate into ``acc``."""
+def split_timers(acc: dict[str, float], extra: tuple[tuple[Any, str, str], ...] = ()) -> Iterator[None]:
+    """Wrap OSQP's setup and solve, our certificate and ``extra`` (``(owner, name, label)``); times into ``acc``.
+
+    An inner wrapped call's time is taken out of the outer one's.
+    """
     import osqp
 
     targets = [(osqp.OSQP, "setup", "OSQP setup"), (osqp.OSQP, "solve", "OSQP solve"),
-               (osqp_adapter, "residuals", "certificate"), (solvers_layer, "residuals", "certificate"),
-               (solvers_layer, "forward_error", "certificate"), (sys.modules[__name__], "hand_matrices", "build")]
+               (osqp_adapter, "certificate", "certificate"), (solvers_layer, "residuals", "certificate"),
+               (solvers_layer, "forward_error", "certificate"), (sys.modules[__name__], "hand_matrices", "build"),
+               *extra]
     saved = []
+    inner = [0.0]  # time of the wrapped calls made inside the current one
     for owner, name, label in targets:
         fn = getattr(owner, name)
         saved.append((owner, name, fn))
 
         def wrapper(*a: Any, _fn: Callable = fn, _label: str = label, **k: Any) -> Any:
+            outer, inner[0] = inner[0], 0.0
             t0 = time.perf_counter()
             try:
                 return _fn(*a, **k)
             finally:
-                acc[_label] += time.perf_counter() - t0
+                took = time.perf_counter() - t0
+                acc[_label] += took - inner[0]
+                inner[0] = outer + took
 
         setattr(owner, name, wrapper)
     try:
@@ -277,12 +288,51 @@ def main() -> None:
             rc[name].append(c)
             errs[name] = max(errs[name], float(np.max(np.abs(u - u_ref))) / scale)
     print(f"\nre-solve after update(x0), {args.steps} steps alternated (medians)")
-    print(f"  hand-built update(q, l, u) + solve + read u   {np.median(rw['hand']) * 1e3:8.2f} ms  "
+    print(f"  hand-built update(l, u) + solve + read u      {np.median(rw['hand']) * 1e3:8.2f} ms  "
           f"max rel |u - u_riccati| {errs['hand']:.1e}")
     print(f"  DSL qp.update(x0) + qp.solve + sol[u]         {np.median(rw['dsl']) * 1e3:8.2f} ms  "
           f"max rel |u - u_riccati| {errs['dsl']:.1e}")
     print(f"  DSL / hand: {ratio(rw, 'dsl', 'hand'):.3f} (cpu {ratio(rc, 'dsl', 'hand'):.3f})  (target <= 1.0)")
+    resolve_split(qp, m, p, hd, xs)
     print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+
+
+def resolve_split(qp: Any, m: Any, p: LQProblem, hd: dict, xs: list[np.ndarray]) -> None:
+    """The re-solve's split (second pass over the same states, alternated): medians in ms, DSL and hand-built."""
+    import osqp
+
+    from qpcontrol.qp.builder import QP
+    from qpcontrol.qp.replay import Replay
+
+    extra = ((QP, "update", "update (validation, values)"), (Replay, "program", "replay (the numbers)"),
+             (osqp_adapter, "solve", "adapter (session, vectors, start)"), (osqp.OSQP, "update", "OSQP update"),
+             (osqp.OSQP, "warm_start", "OSQP warm_start"))
+    uvar = qp.variables["u"]
+    parts: dict[str, list[float]] = defaultdict(list)
+    hparts: dict[str, list[float]] = defaultdict(list)
+    for k, xk in enumerate(xs):
+        for name in (("dsl", "hand") if k % 2 == 0 else ("hand", "dsl")):
+            acc: dict[str, float] = defaultdict(float)
+            gc.collect()
+            with split_timers(acc, extra):
+                t0 = time.perf_counter()
+                if name == "dsl":
+                    qp.update(x0=xk)
+                    qp.solve("osqp")[uvar]
+                else:
+                    hand_resolve(m, p, hd, xk)
+                total = time.perf_counter() - t0
+            rec = parts if name == "dsl" else hparts
+            for key, v in acc.items():
+                rec[key].append(v)
+            rec["the rest (Solution, evaluator, sol[u]; hand: b, reading u)"].append(total - sum(acc.values()))
+            rec["total"].append(total)
+    print("\nre-solve split (medians, ms; each part without the wrapped parts inside it): part | DSL | hand-built")
+    keys = [e[2] for e in extra] + ["OSQP solve", "certificate",
+                                    "the rest (Solution, evaluator, sol[u]; hand: b, reading u)", "total"]
+    for key in keys:
+        cell = [f"{np.median(d[key]) * 1e3:8.3f}" if d.get(key) else "       -" for d in (parts, hparts)]
+        print(f"  {key:58s} {cell[0]} {cell[1]}")
 
 
 def riccati_next(p: LQProblem, x0: np.ndarray) -> np.ndarray:

@@ -65,6 +65,8 @@ point with ``allow_nonoptimal=True``).
 
 from __future__ import annotations
 
+import functools
+import weakref
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Callable
@@ -79,8 +81,8 @@ from .tolerances import ACCEPT_RTOL, PSD_RTOL, Tolerance
 _FLOOR = float(np.finfo(np.float64).tiny)
 _EPS = float(np.finfo(np.float64).eps)
 
-__all__ = ["Status", "Solution", "residuals", "accepted", "RESIDUAL_KEYS", "forward_error", "within_tier",
-           "FORWARD_ERROR_MAX_N"]
+__all__ = ["Status", "Solution", "residuals", "certificate", "accepted", "RESIDUAL_KEYS", "forward_error",
+           "within_tier", "FORWARD_ERROR_MAX_N"]
 
 #: programs with more variables get no forward-error estimate (NaN): it costs dense O(n^3) linear algebra.
 FORWARD_ERROR_MAX_N = 400
@@ -113,15 +115,37 @@ def _amax(v: np.ndarray) -> float:
     return float(np.abs(v).max()) if v.size else 0.0
 
 
+#: ``id(data) -> (weak reference to data, its largest magnitude)`` for read-only matrix data (:func:`_norm`)
+_NORMS: dict[int, tuple[weakref.ref, float]] = {}
+
+
+def _drop(key: int, _ref: Any) -> None:
+    _NORMS.pop(key, None)
+
+
 def _norm(a: Any) -> float:
-    """The largest magnitude of a vector's entries or a sparse matrix's stored values."""
-    return _amax(a.data if hasattr(a, "nnz") else np.asarray(a))
+    """The largest magnitude of a vector's entries or a sparse matrix's stored values.
+
+    The value of read-only data (a program's matrices, which a re-solve's programs share) is remembered
+    by the array's identity while the array lives (a weak reference): a re-solve does not read it again.
+    """
+    if not hasattr(a, "nnz"):
+        return _amax(np.asarray(a))
+    data = a.data
+    if data.flags.writeable:
+        return _amax(data)
+    key = id(data)
+    hit = _NORMS.get(key)
+    if hit is not None and hit[0]() is data:
+        return hit[1]
+    value = _amax(data)
+    _NORMS[key] = (weakref.ref(data, functools.partial(_drop, key)), value)
+    return value
 
 
 class NumpyOps:
     """The array operations of :func:`residual_terms` on numpy arrays (one of two implementations, see below)."""
 
-    cat = staticmethod(lambda a, b: np.concatenate((a, b)))
     finite = staticmethod(np.isfinite)
     keep = staticmethod(lambda mask, v: np.where(mask, v, 0.0))  # v where mask, else 0
     drop = staticmethod(lambda mask, v: np.where(mask, 0.0, v))  # 0 where mask, else v
@@ -134,8 +158,41 @@ class NumpyOps:
     fabs = staticmethod(abs)
 
     @staticmethod
+    def free(lo: np.ndarray, hi: np.ndarray) -> bool:
+        """True if no side of a block is finite (no side is NaN, +inf lower or -inf upper: the record refuses them)."""
+        return bool(lo.size) and float(lo.max()) == -np.inf and float(hi.min()) == np.inf
+
+    @staticmethod
     def max(*values: Any) -> Any:
         return max(values)
+
+
+def _block(ops: Any, act: Any, lo: Any, hi: Any, mult: Any) -> list[Any]:
+    """One block of the stack (rows or bounds): its maxima and sums, whose maxima and sums are the stack's.
+
+    ``[violation, primal scale]`` and, with multipliers, ``[sides' sum, sides' scale, sign violation, complementarity]``.
+    """
+    free = getattr(ops, "free", None)
+    if free is not None and free(lo, hi):  # no finite side: the parts of x and z alone (below, term by term)
+        scale = ops.amax(act)
+        if np.isfinite(scale):
+            # act - hi = lo - act = -inf; the finite sides' values are 0, so are their products and slacks;
+            # every multiplier pushes against an infinite side: the sign violation is the largest of them
+            return [-np.inf, scale] + ([] if mult is None else [0.0, 0.0, ops.amax(mult), 0.0])
+    fl, fu = ops.finite(lo), ops.finite(hi)
+    lo_f, hi_f = ops.keep(fl, lo), ops.keep(fu, hi)
+    parts = [ops.max(ops.vmax(act - hi), ops.vmax(lo - act)), ops.max(ops.amax(act), ops.amax(lo_f), ops.amax(hi_f))]
+    if mult is None:
+        return parts
+    plus, minus = ops.maximum(mult, 0.0), ops.maximum(-mult, 0.0)
+    # u'y+ - l'y- (ub'z+ - lb'z-) over the finite sides; a multiplier pushing on an infinite side is a violation
+    up_terms, down_terms = hi_f * plus, -lo_f * minus
+    # each multiplier times the slack of the side it pushes against
+    slack_up = ops.keep(fu, ops.maximum(hi_f - act, 0.0))
+    slack_down = ops.keep(fl, ops.maximum(act - lo_f, 0.0))
+    return parts + [ops.total(up_terms) + ops.total(down_terms), ops.max(ops.amax(up_terms), ops.amax(down_terms)),
+                    ops.max(ops.vmax(ops.drop(fu, plus)), ops.vmax(ops.drop(fl, minus))),
+                    ops.vmax(ops.maximum(plus * slack_up, minus * slack_down))]
 
 
 def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any
@@ -145,33 +202,33 @@ def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub
     Returns ``(primal, dual)``: ``[primal, primal_scaled]`` and, when ``y`` and ``z`` are given, the
     other seven entries of :data:`RESIDUAL_KEYS` in order (else ``None``).  A control loop's compiled
     verdict (:mod:`qpcontrol.loop.certificate`) evaluates this same function on CasADi symbols, so the
-    two cannot drift apart; the tests compare them on random programs.
+    two cannot drift apart; the tests compare them on random programs.  The stack is taken block by block
+    (:func:`_block`: rows, bounds); an ``ops`` with ``free(lo, hi)`` skips a block's sides when none is finite.
     """
-    act = ops.cat(C @ x, x)
-    lo, hi = ops.cat(l, lb), ops.cat(u, ub)
-    fl, fu = ops.finite(lo), ops.finite(hi)
-    lo_f, hi_f = ops.keep(fl, lo), ops.keep(fu, hi)
-    rp = ops.max(ops.vmax(act - hi), ops.vmax(lo - act), 0.0)
-    p_scale = ops.max(ops.amax(act), ops.amax(lo_f), ops.amax(hi_f), _FLOOR)
+    return _terms(ops, P, q, C, l, u, lb, ub, x, y, z)[:2]
+
+
+def _terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any
+           ) -> tuple[list[Any], list[Any] | None, tuple[Any, Any] | None]:
+    """:func:`residual_terms` and, with the multipliers, the products ``(x'Px, q'x)`` it took (else ``None``)."""
+    dual_given = y is not None and z is not None
+    Cx = C @ x
+    blocks = ([(Cx, l, u, y)] if l.shape[0] else []) + [(x, lb, ub, z)]
+    parts = [_block(ops, act, lo, hi, mult if dual_given else None) for act, lo, hi, mult in blocks]
+    rp = ops.max(*[p[0] for p in parts], 0.0)
+    p_scale = ops.max(*[p[1] for p in parts], _FLOOR)
     primal = [rp, rp / p_scale]
-    if y is None or z is None:
-        return primal, None
+    if not dual_given:
+        return primal, None, None
     Px = P @ x
     Cty = C.T @ y
     rd = ops.amax(Px + q + Cty + z)
-    mult = ops.cat(y, z)
-    plus, minus = ops.maximum(mult, 0.0), ops.maximum(-mult, 0.0)
-    # u'y+ - l'y- + ub'z+ - lb'z- over the finite sides; a multiplier pushing on an infinite side is a violation
-    up_terms, down_terms = hi_f * plus, -lo_f * minus
-    sides_sum = ops.total(up_terms) + ops.total(down_terms)
-    sides_scale = ops.max(ops.amax(up_terms), ops.amax(down_terms))
-    sign = ops.max(ops.vmax(ops.drop(fu, plus)), ops.vmax(ops.drop(fl, minus)))
+    sides_sum = parts[0][2] if len(parts) == 1 else parts[0][2] + parts[1][2]
+    sides_scale = ops.max(*[p[3] for p in parts])
+    sign = ops.max(*[p[4] for p in parts])
     xPx, qx = ops.dot(x, Px), ops.dot(q, x)
     gap = ops.fabs(xPx + qx + sides_sum)
-    # each multiplier times the slack of the side it pushes against
-    slack_up = ops.keep(fu, ops.maximum(hi_f - act, 0.0))
-    slack_down = ops.keep(fl, ops.maximum(act - lo_f, 0.0))
-    compl = ops.vmax(ops.maximum(plus * slack_up, minus * slack_down))
+    compl = ops.max(*[p[5] for p in parts])
     # the products' terms, or the magnitudes of their factors where the products cancel to ~0
     d_scale = ops.max(ops.amax(Px), ops.amax(q), ops.amax(Cty), ops.amax(z), ops.norm(P) * ops.amax(x),
                       ops.norm(C) * ops.amax(y), _FLOOR)
@@ -181,7 +238,7 @@ def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub
     # each multiplier times its slack, against the gradient's scale times the point's scale (scale-free)
     dual = [rd, rd / d_scale, gap, gap / (1.0 + ops.max(ops.fabs(xPx), ops.fabs(qx), sides_scale)),
             compl, compl / ops.max(d_scale * p_scale, _FLOOR), sign / d_scale]
-    return primal, dual
+    return primal, dual, (xPx, qx)
 
 
 def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
@@ -192,12 +249,21 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
     cost less dense); the definition is the same.  Rows and bounds are treated as one stack:
     activities ``(Cx, x)``, sides ``(l, lb)`` and ``(u, ub)``, multipliers ``(y, z)``.
     """
+    return certificate(prog, x, y, z, P, C)[0]
+
+
+def certificate(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
+                P: Any = None, C: Any = None) -> tuple[dict[str, float], float]:
+    r""":func:`residuals` and the objective :math:`\tfrac12 x^\top Px + q^\top x + r` from the same products."""
     P = prog.P if P is None else P
     C = prog.C if C is None else C
     finite = y is not None and z is not None and bool(np.all(np.isfinite(y)) and np.all(np.isfinite(z)))
-    primal, dual = residual_terms(NumpyOps, P, prog.q, C, prog.l, prog.u, prog.lb, prog.ub, x,
-                                  y if finite else None, z if finite else None)
-    return dict(zip(RESIDUAL_KEYS, primal + (dual if dual is not None else [np.inf] * 7)))
+    primal, dual, products = _terms(NumpyOps, P, prog.q, C, prog.l, prog.u, prog.lb, prog.ub, x,
+                                    y if finite else None, z if finite else None)
+    res = dict(zip(RESIDUAL_KEYS, primal + (dual if dual is not None else [np.inf] * 7)))
+    if products is None:
+        return res, prog.objective(x)
+    return res, 0.5 * products[0] + products[1] + prog.r
 
 
 def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:

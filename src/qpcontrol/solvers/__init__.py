@@ -228,7 +228,7 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     elif prog.is_nonlinear:
         objective = float(raw.extras.get("nlp_objective", np.nan))
     elif raw.dense is None:
-        objective = prog.objective(raw.x)
+        objective = raw.objective if raw.residuals is not None and raw.objective is not None else prog.objective(raw.x)
     sol = Solution(
         status=status, x=_frozen(raw.x) if optimal else None, y=_frozen(raw.y) if optimal else None,
         z=_frozen(raw.z) if optimal else None,

@@ -74,6 +74,8 @@ class RawResult:
     dense: Any = None
     #: our certificate (:func:`qpcontrol.solution.residuals`) if the backend already computed it at ``x, y, z``
     residuals: dict[str, float] | None = None
+    #: the objective at ``x`` when computed with ``residuals`` (:func:`qpcontrol.solution.certificate`)
+    objective: float | None = None
 
 
 #: words in a setting's name that make it a tolerance or a count, which a negative value makes meaningless

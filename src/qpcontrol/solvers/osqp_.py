@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from ..program import QuadraticProgram
-from ..solution import accepted, residuals
+from ..solution import accepted, certificate
 from .base import RawResult
 from .silence import captured_output
 
@@ -100,6 +100,10 @@ class _Form:
         self.shapes = (P.shape, C.shape)
         self.P_src, self.C_src = P, C
         self._maps: tuple[np.ndarray, np.ndarray] | None | bool = False  # made at the first matrix update
+        #: ``(q, l, u)`` as OSQP holds them (the arrays handed over last), ``None`` when not known
+        self.held: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        #: the token of the last solve on this form's solver: OSQP's iterates are that solve's final point
+        self.token: object = None
 
     @property
     def maps(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -148,6 +152,22 @@ class _Form:
         return Px, Ax
 
 
+    def sides(self, prog: QuadraticProgram) -> tuple[np.ndarray, np.ndarray]:
+        """OSQP's ``l`` and ``u``: the rows' sides, then the bounded columns' (the program's own arrays if none)."""
+        cols = self.cols
+        if cols.size == 0:
+            return prog.l, prog.u
+        return np.concatenate([prog.l, prog.lb[cols]]), np.concatenate([prog.u, prog.ub[cols]])
+
+    def changed(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """The vectors among ``q, l, u`` that differ from those OSQP holds (all three when that is not known)."""
+        held = self.held
+        if held is None:
+            return {"q": q, "l": l, "u": u}
+        return {k: v for k, v, h in (("q", q, held[0]), ("l", l, held[1]), ("u", u, held[2]))
+                if v is not h and not np.array_equal(v, h)}
+
+
 def _with_data(M: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
     out = sp.csc_matrix((data, M.indices, M.indptr), shape=M.shape)
     out.has_sorted_indices = True
@@ -179,22 +199,26 @@ def resolved(settings: dict[str, Any], prog: QuadraticProgram) -> tuple[dict[str
     return {**settings, "polishing": True, "eps_abs": STAGE_EPS, "eps_rel": STAGE_EPS}, tight
 
 
-def _finish(m: Any, prog: QuadraticProgram, res: Any, cols: np.ndarray, tight: float, settings: dict[str, Any]
-            ) -> tuple[Any, int, dict[str, float] | None]:
-    """A staged solve: keep the polished point if certified at ``tight``, else run ADMM on to ``tight``."""
+def _finish(m: Any, prog: QuadraticProgram, res: Any, point: _Point, cols: np.ndarray, tight: float,
+            settings: dict[str, Any]) -> tuple[Any, _Point, int, tuple[dict[str, float], float] | None]:
+    """A staged solve: keep the polished point if certified at ``tight``, else run ADMM on to ``tight``.
+
+    ``point`` is :func:`_point` of ``res``; returns the final result, its point, the iterations and the
+    certificate and objective (:func:`~qpcontrol.solution.certificate`) when computed at that point.
+    """
     iters = int(res.info.iter)
     if str(res.info.status) == "solved" and int(res.info.status_polish) == 1:
-        x, y, zb = _point(prog, res, cols)
+        x, y, zb, _ = point
         if x is not None and y is not None:
-            cert = residuals(prog, x, y, zb)
-            if accepted(cert, tight):
-                return res, iters, cert
+            cert = certificate(prog, x, y, zb)
+            if accepted(cert[0], tight):
+                return res, point, iters, cert
     m.update_settings(polishing=False, **{k: settings[k] for k in ("eps_abs", "eps_rel") if k in settings})
     try:
         res = m.solve(raise_error=False)  # no polish: silent
     finally:  # back to the settings of the session's key
         m.update_settings(eps_abs=STAGE_EPS, eps_rel=STAGE_EPS, polishing=True)
-    return res, iters + int(res.info.iter), None
+    return res, _point(prog, res, cols), iters + int(res.info.iter), None
 
 
 def _solve(m: Any, polishing: bool) -> Any:
@@ -205,15 +229,43 @@ def _solve(m: Any, polishing: bool) -> Any:
         return m.solve(raise_error=False)
 
 
-def _point(prog: QuadraticProgram, res: Any, cols: np.ndarray) -> tuple[Any, Any, Any]:
-    """``(x, y of the rows, z of the bounds)`` of an OSQP result (``None`` for NaN parts)."""
-    x = None if res.x is None or np.any(np.isnan(res.x)) else np.array(res.x, dtype=np.float64)
-    y = None if res.y is None or np.any(np.isnan(res.y)) else np.array(res.y, dtype=np.float64)
+#: ``(x, y of the rows, z of the bounds, y of OSQP's rows)`` of a result
+_Point = tuple[Any, Any, Any, Any]
+
+
+def _clean(v: Any) -> np.ndarray | None:
+    """An OSQP result vector as float64 (OSQP hands over a fresh array each solve), ``None`` if absent or NaN."""
+    if v is None:
+        return None
+    v = np.asarray(v, dtype=np.float64)
+    return None if np.isnan(v).any() else v
+
+
+def _point(prog: QuadraticProgram, res: Any, cols: np.ndarray) -> _Point:
+    """``(x, y of the rows, z of the bounds, y of all OSQP's rows)`` of an OSQP result (``None`` for NaN parts)."""
+    x, y = _clean(res.x), _clean(res.y)
     if y is None:
-        return x, None, None
+        return x, None, None, None
     zb = np.zeros(prog.n)
     zb[cols] = y[prog.m :]
-    return x, y[: prog.m], zb
+    return x, y[: prog.m], zb, y
+
+
+def _start(m: Any, form: _Form, session: dict[str, Any]) -> None:
+    """Start OSQP from the session's point: OSQP's own iterates when they are that point, else handed over.
+
+    OSQP keeps its final iterates (the polished point when the polish succeeded, its own solution
+    otherwise) and starts the next solve from them.  When the session is the last solve on this
+    solver (its token) and its answer was certified, they are its point: nothing is handed over.
+    A refused answer (``x`` None) is never a start: OSQP then starts cold, from zero.
+    """
+    x = session.get("x")
+    if x is not None and session.get("token") is form.token:
+        return
+    if x is not None:
+        m.warm_start(x=x, y=session["y"])
+    else:
+        m.warm_start(x=np.zeros(form.A.shape[1]), y=np.zeros(form.A.shape[0]))  # OSQP's cold start
 
 
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
@@ -233,22 +285,26 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
         m = session["solver"]
         cols = form.cols
         Px, Ax = form.numbers(prog)
-        # only the vectors changed (a new x0, target or bound): OSQP keeps its KKT factorisation
-        m.update(q=prog.q, l=np.concatenate([prog.l, prog.lb[cols]]), u=np.concatenate([prog.u, prog.ub[cols]]),
-                 **({} if Px is None else {"Px": Px}), **({} if Ax is None else {"Ax": Ax}))
-        if session.get("x") is not None:
-            m.warm_start(x=session["x"], y=session["y"])
+        l, u = form.sides(prog)
+        # only what changed is handed over (a new x0, target or bound): OSQP keeps its KKT factorisation
+        vectors = form.changed(prog.q, l, u)
+        if vectors or Px is not None or Ax is not None:
+            form.held = None  # unknown until OSQP took them
+            m.update(**vectors, **({} if Px is None else {"Px": Px}), **({} if Ax is None else {"Ax": Ax}))
+        form.held = (prog.q, l, u)
+        _start(m, form, session)
     else:
         unknown = sorted(set(settings) - _settings_names())
         if unknown:
             raise InputError(f"unknown OSQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
         form = _Form(prog)
         cols = form.cols
+        l, u = form.sides(prog)
         m = osqp.OSQP()
         with captured_output() as said:  # OSQP prints its reasons for refusing settings, whatever `verbose` says
             try:
-                m.setup(form.Pu, prog.q, form.A, np.concatenate([prog.l, prog.lb[cols]]),
-                        np.concatenate([prog.u, prog.ub[cols]]), **settings)
+                m.setup(form.Pu, prog.q, form.A, l, u, **settings)
+                form.held = (prog.q, l, u)
                 err = None
             except Exception as exc:  # OSQPException carries only a code; the reason is what it printed
                 err = exc
@@ -257,14 +313,15 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
     t1 = time.perf_counter()
     res = _solve(m, bool(settings.get("polishing")))  # failures become statuses, never exceptions
+    point = _point(prog, res, cols)
     iters, cert = int(res.info.iter), None
     if tight is not None:
-        res, iters, cert = _finish(m, prog, res, cols, tight, asked)
+        res, point, iters, cert = _finish(m, prog, res, point, cols, tight, asked)
+    form.token = token = object()  # OSQP's iterates are now this solve's final point
     t2 = time.perf_counter()
     status_text = str(res.info.status)
     status = _STATUS.get(status_text, "solver_error")
-    x, yr, zb = _point(prog, res, cols)
-    y = None if res.y is None or np.any(np.isnan(res.y)) else np.array(res.y, dtype=np.float64)
+    x, yr, zb, y = point
     extras = {}
     if status == "infeasible":
         extras["certificate"] = np.array(res.prim_inf_cert)
@@ -273,6 +330,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     return RawResult(
         status=status, x=x, y=yr, z=zb, raw_status=status_text, iterations=iters,
         setup_time=t1 - t0, solve_time=t2 - t1,
-        session={"key": key, "solver": m, "x": x, "y": y, "form": form},
-        extras=extras, version=osqp.__version__, residuals=cert,
+        session={"key": key, "solver": m, "x": x, "y": y, "form": form, "token": token},
+        extras=extras, version=osqp.__version__, residuals=None if cert is None else cert[0],
+        objective=None if cert is None else cert[1],
     )
