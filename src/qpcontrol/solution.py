@@ -147,8 +147,8 @@ class NumpyOps:
     """The array operations of :func:`residual_terms` on numpy arrays (one of two implementations, see below)."""
 
     finite = staticmethod(np.isfinite)
-    keep = staticmethod(lambda mask, v: np.where(mask, v, 0.0))  # v where mask, else 0
-    drop = staticmethod(lambda mask, v: np.where(mask, 0.0, v))  # 0 where mask, else v
+    keep = staticmethod(lambda mask, v: v if mask.all() else np.where(mask, v, 0.0))  # v where mask, else 0
+    drop = staticmethod(lambda mask, v: np.zeros_like(v) if mask.all() else np.where(mask, 0.0, v))  # the reverse
     maximum = staticmethod(np.maximum)
     amax = staticmethod(_amax)
     vmax = staticmethod(lambda v: float(v.max()))
