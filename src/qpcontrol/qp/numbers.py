@@ -25,6 +25,7 @@ class NumpyOps:
     """The operations of :func:`numbers` on numpy arrays (:meth:`add_at` adds in place, into a fresh array)."""
 
     const = staticmethod(lambda v: np.array(v, dtype=np.float64))  # a fresh copy
+    shared = staticmethod(lambda v: v)  # a read-only constant of the replay, itself (its programs share it)
     mm = staticmethod(lambda a, b: a @ b)
     rows = staticmethod(lambda v, R, K: v.reshape(R, K))  # row-major
     pick = staticmethod(lambda G, i, j: G[i, j])
@@ -66,6 +67,7 @@ class CasadiOps:
     """The operations of :func:`numbers` on CasADi ``SX`` symbols (constants become ``SX``)."""
 
     const = staticmethod(lambda v: _ca().SX(_ca().DM(np.asarray(v, dtype=np.float64))))
+    shared = const
     mm = staticmethod(lambda a, b: _ca().mtimes(_ca().DM(a) if isinstance(a, np.ndarray) else a, b))
     rows = staticmethod(lambda v, R, K: _ca().reshape(v, K, R).T)  # casadi reshapes column-major
     pick = staticmethod(lambda G, i, j: _ca().reshape(G.T, G.numel(), 1)[_idx(np.asarray(i) * G.size2() + j)])
@@ -103,7 +105,7 @@ def numbers(ops: Any, rp: Any, y: Any) -> dict[str, Any]:
     general compile's (``rp.base``).  No check: the callers test finiteness in their own way.
     """
     out: dict[str, Any] = {}
-    q = ops.const(rp.q0)
+    q = ops.const(rp.q0) if rp.q_lin is not None or rp.has_P else ops.shared(rp.q0)  # no parameter reaches q
     r: Any = rp.r0
     if rp.q_lin is not None:  # set together with r_lin
         q = q + y[rp.q_lin]

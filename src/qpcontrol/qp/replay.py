@@ -170,6 +170,7 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, self.q0, self.r0, _ = objective_part(fixed, cmap, cache)
+        self.q0.setflags(write=False)  # the q of every program where no parameter reaches it (numbers.py)
         small: list[tuple[Term, TNode, Any]] = []
         large: list[tuple[Term, TNode, Any]] = []
         for t in objective.terms:
