@@ -15,7 +15,8 @@ import pytest
 import scipy.sparse as sp
 
 from qpcontrol.program import QuadraticProgram
-from qpcontrol.solution import (_NORMS, RESIDUAL_KEYS, NumpyOps, accepted, certificate, residual_terms, residuals)
+from qpcontrol._norms import _REMEMBERED
+from qpcontrol.solution import RESIDUAL_KEYS, NumpyOps, accepted, certificate, residual_terms, residuals
 from qpcontrol.tolerances import EXACT, ROUNDOFF, SOLVER_EPS
 
 TINY = float(np.finfo(np.float64).tiny)
@@ -133,7 +134,7 @@ def test_remembered_norms_follow_the_data_and_hold_no_array(rng):
     prog = _program(rng, 5, 3, free_columns=False)
     x, y, z = rng.standard_normal(5), rng.standard_normal(3), rng.standard_normal(5)
     first = residuals(prog, x, y, z)
-    assert id(prog.C.data) in _NORMS
+    assert id(prog.C.data) in _REMEMBERED
     scaled = QuadraticProgram(P=prog.P, q=prog.q, C=sp.csc_matrix(1e3 * prog.C.toarray()), l=1e3 * prog.l,
                               u=1e3 * prog.u, lb=prog.lb, ub=prog.ub, variables={}, constraints={})
     _close(residuals(scaled, x, y, z), _by_entries(scaled, x, y, z))  # its own norm, not the first C's
@@ -141,4 +142,4 @@ def test_remembered_norms_follow_the_data_and_hold_no_array(rng):
     key = id(scaled.C.data)
     del scaled
     gc.collect()
-    assert key not in _NORMS or _NORMS[key][0]() is not None  # the entry went with its array
+    assert key not in _REMEMBERED or _REMEMBERED[key][0]() is not None  # the entry went with its array

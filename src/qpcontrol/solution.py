@@ -65,8 +65,6 @@ point with ``allow_nonoptimal=True``).
 
 from __future__ import annotations
 
-import functools
-import weakref
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Callable
@@ -74,6 +72,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ._arith import vdot
+from ._norms import largest
 from .exceptions import InfeasibleProblem, InputError, SolveError, SolverFailed, UnboundedProblem
 from .program import NonlinearProgram, QuadraticProgram
 from .tolerances import ACCEPT_RTOL, PSD_RTOL, Tolerance
@@ -115,52 +114,28 @@ def _amax(v: np.ndarray) -> float:
     return float(np.abs(v).max()) if v.size else 0.0
 
 
-#: ``id(data) -> (weak reference to data, its largest magnitude)`` for read-only matrix data (:func:`_norm`)
-_NORMS: dict[int, tuple[weakref.ref, float]] = {}
-
-
-def _drop(key: int, _ref: Any) -> None:
-    _NORMS.pop(key, None)
-
-
-def _norm(a: Any) -> float:
-    """The largest magnitude of a vector's entries or a sparse matrix's stored values.
-
-    The value of read-only data (a program's matrices, which a re-solve's programs share) is remembered
-    by the array's identity while the array lives (a weak reference): a re-solve does not read it again.
-    """
-    if not hasattr(a, "nnz"):
-        return _amax(np.asarray(a))
-    data = a.data
-    if data.flags.writeable:
-        return _amax(data)
-    key = id(data)
-    hit = _NORMS.get(key)
-    if hit is not None and hit[0]() is data:
-        return hit[1]
-    value = _amax(data)
-    _NORMS[key] = (weakref.ref(data, functools.partial(_drop, key)), value)
-    return value
+#: below this length a mask's test costs more than the copy it would save (:class:`NumpyOps`)
+_LONG = 1024
 
 
 class NumpyOps:
     """The array operations of :func:`residual_terms` on numpy arrays (one of two implementations, see below)."""
 
     finite = staticmethod(np.isfinite)
-    keep = staticmethod(lambda mask, v: v if mask.all() else np.where(mask, v, 0.0))  # v where mask, else 0
-    drop = staticmethod(lambda mask, v: np.zeros_like(v) if mask.all() else np.where(mask, 0.0, v))  # the reverse
+    cat = staticmethod(lambda a, b: np.concatenate((a, b)))
+    # v where mask, else 0 (and the reverse); a long block whose sides are all finite (equality rows) keeps v itself
+    keep = staticmethod(lambda mask, v: v if mask.size > _LONG and mask.all() else np.where(mask, v, 0.0))
+    drop = staticmethod(lambda mask, v: np.zeros_like(v) if mask.size > _LONG and mask.all() else np.where(mask, 0.0, v))
     maximum = staticmethod(np.maximum)
     amax = staticmethod(_amax)
     vmax = staticmethod(lambda v: float(v.max()))
-    norm = staticmethod(_norm)
+    norm = staticmethod(largest)  # remembered for read-only matrices (qpcontrol._norms)
     total = staticmethod(lambda v: float(v.sum()))
     dot = staticmethod(vdot)  # not BLAS's threaded ddot (qpcontrol._arith)
     fabs = staticmethod(abs)
 
-    @staticmethod
-    def free(lo: np.ndarray, hi: np.ndarray) -> bool:
-        """True if no side of a block is finite (no side is NaN, +inf lower or -inf upper: the record refuses them)."""
-        return bool(lo.size) and float(lo.max()) == -np.inf and float(hi.min()) == np.inf
+    # no side is finite (no side is NaN, a +inf lower or a -inf upper one: the program record refuses them)
+    free = staticmethod(lambda lo, hi: bool(lo.size) and float(lo.max()) == -np.inf and float(hi.min()) == np.inf)
 
     @staticmethod
     def max(*values: Any) -> Any:
@@ -168,17 +143,7 @@ class NumpyOps:
 
 
 def _block(ops: Any, act: Any, lo: Any, hi: Any, mult: Any) -> list[Any]:
-    """One block of the stack (rows or bounds): its maxima and sums, whose maxima and sums are the stack's.
-
-    ``[violation, primal scale]`` and, with multipliers, ``[sides' sum, sides' scale, sign violation, complementarity]``.
-    """
-    free = getattr(ops, "free", None)
-    if free is not None and free(lo, hi):  # no finite side: the parts of x and z alone (below, term by term)
-        scale = ops.amax(act)
-        if np.isfinite(scale):
-            # act - hi = lo - act = -inf; the finite sides' values are 0, so are their products and slacks;
-            # every multiplier pushes against an infinite side: the sign violation is the largest of them
-            return [-np.inf, scale] + ([] if mult is None else [0.0, 0.0, ops.amax(mult), 0.0])
+    """``[violation, primal scale]`` (+ ``[sides' sum, sides' scale, sign, complementarity]``) of a block of the stack."""
     fl, fu = ops.finite(lo), ops.finite(hi)
     lo_f, hi_f = ops.keep(fl, lo), ops.keep(fu, hi)
     parts = [ops.max(ops.vmax(act - hi), ops.vmax(lo - act)), ops.max(ops.amax(act), ops.amax(lo_f), ops.amax(hi_f))]
@@ -195,6 +160,15 @@ def _block(ops: Any, act: Any, lo: Any, hi: Any, mult: Any) -> list[Any]:
                     ops.vmax(ops.maximum(plus * slack_up, minus * slack_down))]
 
 
+def _free_block(ops: Any, act: Any, mult: Any) -> list[Any] | None:
+    """:func:`_block` of columns with no finite bound, from ``x`` and ``z`` alone (``None`` if ``x`` is not finite)."""
+    # act - hi = lo - act = -inf; no finite side: no side's value, product or slack; every z pushes on an infinite side
+    scale = ops.amax(act)
+    if not np.isfinite(scale):
+        return None
+    return [-np.inf, scale] + ([] if mult is None else [0.0, 0.0, ops.amax(mult), 0.0])
+
+
 def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any
                    ) -> tuple[list[Any], list[Any] | None]:
     """The certificate's definition, once, for numpy arrays (:class:`NumpyOps`) or CasADi symbols.
@@ -202,8 +176,9 @@ def residual_terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub
     Returns ``(primal, dual)``: ``[primal, primal_scaled]`` and, when ``y`` and ``z`` are given, the
     other seven entries of :data:`RESIDUAL_KEYS` in order (else ``None``).  A control loop's compiled
     verdict (:mod:`qpcontrol.loop.certificate`) evaluates this same function on CasADi symbols, so the
-    two cannot drift apart; the tests compare them on random programs.  The stack is taken block by block
-    (:func:`_block`: rows, bounds); an ``ops`` with ``free(lo, hi)`` skips a block's sides when none is finite.
+    two cannot drift apart; the tests compare them on random programs.  The stack is one block
+    (:func:`_block`), or, where ``ops.free(lb, ub)`` says no column is bounded (numpy's), the rows and then
+    the columns from ``x`` and ``z`` alone (:func:`_free_block`).
     """
     return _terms(ops, P, q, C, l, u, lb, ub, x, y, z)[:2]
 
@@ -213,8 +188,14 @@ def _terms(ops: Any, P: Any, q: Any, C: Any, l: Any, u: Any, lb: Any, ub: Any, x
     """:func:`residual_terms` and, with the multipliers, the products ``(x'Px, q'x)`` it took (else ``None``)."""
     dual_given = y is not None and z is not None
     Cx = C @ x
-    blocks = ([(Cx, l, u, y)] if l.shape[0] else []) + [(x, lb, ub, z)]
-    parts = [_block(ops, act, lo, hi, mult if dual_given else None) for act, lo, hi, mult in blocks]
+    parts = None
+    free = getattr(ops, "free", None)
+    if free is not None and free(lb, ub):
+        columns = _free_block(ops, x, z if dual_given else None)
+        if columns is not None:
+            parts = ([_block(ops, Cx, l, u, y if dual_given else None)] if l.shape[0] else []) + [columns]
+    if parts is None:
+        parts = [_block(ops, ops.cat(Cx, x), ops.cat(l, lb), ops.cat(u, ub), ops.cat(y, z) if dual_given else None)]
     rp = ops.max(*[p[0] for p in parts], 0.0)
     p_scale = ops.max(*[p[1] for p in parts], _FLOOR)
     primal = [rp, rp / p_scale]
