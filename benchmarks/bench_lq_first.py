@@ -135,7 +135,9 @@ def split_timers(acc: dict[str, float], extra: tuple[tuple[Any, str, str], ...] 
     saved = []
     inner = [0.0]  # time of the wrapped calls made inside the current one
     for owner, name, label in targets:
-        fn = getattr(owner, name)
+        fn = getattr(owner, name, None)
+        if fn is None:  # not in this version of the code (a before/after run on an older tree)
+            continue
         saved.append((owner, name, fn))
 
         def wrapper(*a: Any, _fn: Callable = fn, _label: str = label, **k: Any) -> Any:
