@@ -4,6 +4,8 @@ A program's matrices are read-only, and the programs of a re-solve share them wh
 them (:mod:`qpcontrol.qp.replay`), so the certificate (:mod:`qpcontrol.solution`) need not read ``nnz(C)``
 entries again for ``max |C|`` at every solve.  The value is remembered by the identity of the data array,
 only while that array lives (a weak reference, which drops the entry with it): no array is kept alive.
+Writable data is read each time; read-only data changed through a writable base array (which a program's
+contract, "a program is a value", rules out) would not be noticed.
 """
 
 from __future__ import annotations

@@ -151,7 +151,6 @@ class _Form:
             self.A = _with_data(self.A, Ax)
         return Px, Ax
 
-
     def sides(self, prog: QuadraticProgram) -> tuple[np.ndarray, np.ndarray]:
         """OSQP's ``l`` and ``u``: the rows' sides, then the bounded columns' (the program's own arrays if none)."""
         cols = self.cols
