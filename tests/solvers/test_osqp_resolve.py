@@ -13,7 +13,7 @@ import pytest
 from qpcontrol import QP, Status, build_lq_qp, sqnorm
 from qpcontrol import solvers
 from qpcontrol.testing import random_spd
-from qpcontrol.tolerances import HIGH
+from qpcontrol.tolerances import HIGH, MID
 
 from ..laws.lqg.problems import random_problem
 
@@ -119,3 +119,21 @@ def test_a_refused_answer_is_never_a_start_and_a_bad_answer_is_refused_on_the_re
     assert not x.any() and not y.any()
     assert sol.is_optimal
     np.testing.assert_allclose(sol.x, _kkt(sol.program), rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def test_a_new_bound_hands_over_the_sides_of_the_bounded_columns(rng, calls):
+    """Bounded columns are rows of OSQP's A: a new upper bound is a new ``u`` there (``l`` is unchanged), and the
+    answer that of another solver (Clarabel, an interior-point method) on the same problem."""
+    n = 4
+    qp = QP()
+    x = qp.variable("x", n)
+    top = qp.parameter("top", n, np.full(n, 0.3))
+    qp.minimize(sqnorm(x - np.array([1.0, -2.0, 0.5, 2.0])))
+    qp.subject_to(x <= top, name="cap")
+    qp.subject_to(np.ones((1, n)) @ x == 0.2, name="sum")
+    assert qp.solve("osqp").is_optimal
+    qp.update(top=np.array([0.1, 0.2, 0.3, 0.4]))
+    sol = qp.solve("osqp")
+    assert calls["update"] == [["u"]]
+    assert sol.is_optimal
+    np.testing.assert_allclose(sol[x], qp.solve("clarabel")[x], rtol=MID.rtol, atol=MID.atol)
