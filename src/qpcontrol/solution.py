@@ -230,21 +230,24 @@ def residuals(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np
     cost less dense); the definition is the same.  Rows and bounds are treated as one stack:
     activities ``(Cx, x)``, sides ``(l, lb)`` and ``(u, ub)``, multipliers ``(y, z)``.
     """
-    return certificate(prog, x, y, z, P, C)[0]
+    return _measured(prog, x, y, z, P, C)[0]
 
 
-def certificate(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
-                P: Any = None, C: Any = None) -> tuple[dict[str, float], float]:
-    r""":func:`residuals` and the objective :math:`\tfrac12 x^\top Px + q^\top x + r` from the same products."""
+def _measured(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None, P: Any, C: Any
+              ) -> tuple[dict[str, float], tuple[float, float] | None]:
     P = prog.P if P is None else P
     C = prog.C if C is None else C
     finite = y is not None and z is not None and bool(np.all(np.isfinite(y)) and np.all(np.isfinite(z)))
     primal, dual, products = _terms(NumpyOps, P, prog.q, C, prog.l, prog.u, prog.lb, prog.ub, x,
                                     y if finite else None, z if finite else None)
-    res = dict(zip(RESIDUAL_KEYS, primal + (dual if dual is not None else [np.inf] * 7)))
-    if products is None:
-        return res, prog.objective(x)
-    return res, 0.5 * products[0] + products[1] + prog.r
+    return dict(zip(RESIDUAL_KEYS, primal + (dual if dual is not None else [np.inf] * 7))), products
+
+
+def certificate(prog: QuadraticProgram, x: np.ndarray, y: np.ndarray | None, z: np.ndarray | None,
+                P: Any = None, C: Any = None) -> tuple[dict[str, float], float]:
+    r""":func:`residuals` and the objective :math:`\tfrac12 x^\top Px + q^\top x + r` from the same products."""
+    res, products = _measured(prog, x, y, z, P, C)
+    return res, prog.objective(x) if products is None else 0.5 * products[0] + products[1] + prog.r
 
 
 def accepted(res: dict[str, float], rtol: float = ACCEPT_RTOL) -> bool:
