@@ -19,6 +19,7 @@ import scipy.io
 import scipy.sparse as sp
 
 from qpcontrol import QP, Solution, Status, between, quad
+from qpcontrol.exceptions import SolverCapabilityError
 
 from ..conftest import QP_SOLVERS, SHARED
 
@@ -59,16 +60,25 @@ def _build(name: str):
 
 
 _BUILT: dict[str, QP] = {}
-_SOLVED: dict[tuple[str, str], Solution] = {}
+_SOLVED: dict[tuple[str, str], Solution | SolverCapabilityError] = {}
 
 
-def _solved(name: str, solver: str) -> Solution:
-    """One cold solve per (problem, solver), shared by the tests below."""
+def _solved(name: str, solver: str) -> Solution | SolverCapabilityError:
+    """One cold solve per (problem, solver), shared by the tests below: the answer, or the up-front refusal."""
     if name not in _BUILT:
         _BUILT[name] = _build(name)
     if (name, solver) not in _SOLVED:
-        _SOLVED[name, solver] = _BUILT[name].solve(solver, warm_start=False)
+        try:
+            _SOLVED[name, solver] = _BUILT[name].solve(solver, warm_start=False)
+        except SolverCapabilityError as exc:
+            _SOLVED[name, solver] = exc
     return _SOLVED[name, solver]
+
+
+def _p_is_singular(name: str) -> bool:
+    """Independent of the solver layer: P's smallest eigenvalue is round-off of its largest (dense eigvalsh)."""
+    ev = np.linalg.eigvalsh(scipy.io.loadmat(DATA / f"{name}.mat")["P"].toarray())
+    return bool(ev[0] <= 1e-9 * max(1.0, ev[-1]))
 
 
 def _error(name: str, sol: Solution) -> float:
@@ -78,8 +88,16 @@ def _error(name: str, sol: Solution) -> float:
 @pytest.mark.parametrize("solver", QP_SOLVERS)
 @pytest.mark.parametrize("name", sorted(OPT))
 def test_each_solver_reaches_the_optimum_or_says_it_did_not(name, solver):
-    """Per solver: ``optimal`` only with the published objective (relative 1e-6); otherwise an honest status."""
+    """Per solver: ``optimal`` only with the published objective (relative 1e-6); otherwise an honest status.
+
+    A solver that needs a positive definite P (quadprog) refuses a singular one before the call, naming itself
+    and P: that refusal is honest only where P is singular (checked here by its eigenvalues).
+    """
     sol = _solved(name, solver)
+    if isinstance(sol, SolverCapabilityError):
+        assert _p_is_singular(name), f"{solver} refused a positive definite P: {sol}"
+        assert solver in str(sol) and "P" in str(sol)
+        return
     if sol.status == Status.OPTIMAL:
         assert _error(name, sol) <= REL, f"{solver} reported optimal with objective {sol.objective!r}; published {OPT[name]!r}"
     else:
@@ -89,5 +107,6 @@ def test_each_solver_reaches_the_optimum_or_says_it_did_not(name, solver):
 
 @pytest.mark.parametrize("name", sorted(OPT))
 def test_published_optimum_is_reached_by_some_solver(name):
-    reached = [s for s in QP_SOLVERS if _solved(name, s).is_optimal and _error(name, _solved(name, s)) <= REL]
+    answers = {s: _solved(name, s) for s in QP_SOLVERS}
+    reached = [s for s, a in answers.items() if isinstance(a, Solution) and a.is_optimal and _error(name, a) <= REL]
     assert reached, f"no solver reached the published optimum of {name}"

@@ -153,11 +153,11 @@ def test_solver_without_semidefinite_capability_never_claims_a_wrong_optimum(mak
     from qpcontrol.solvers.registry import REQUIRES_DEFINITE_P
 
     qp, x = make()
-    if solver in REQUIRES_DEFINITE_P:  # refused up front (quadprog factors P by Cholesky)
-        with pytest.raises(SolverCapabilityError, match="needs a positive definite P"):
-            qp.solve(solver)
+    try:
+        sol = qp.solve(solver)
+    except SolverCapabilityError as exc:  # quadprog could not factor this P by Cholesky: refused, nothing answered
+        assert solver in REQUIRES_DEFINITE_P and "needs a positive definite P" in str(exc)
         return
-    sol = qp.solve(solver)
     if sol.is_optimal:
         assert sol.residuals["gap_scaled"] <= 1e-5 and sol.residuals["dual_scaled"] <= 1e-5
     else:
@@ -194,13 +194,6 @@ def test_infeasible_is_reported(solver):
 
 @pytest.mark.parametrize("solver", QP_SOLVERS)
 def test_unbounded_is_reported(solver):
-    from qpcontrol import SolverCapabilityError
-    from qpcontrol.solvers.registry import REQUIRES_DEFINITE_P
-
-    if solver in REQUIRES_DEFINITE_P:  # P = v v' is singular: refused before the call
-        with pytest.raises(SolverCapabilityError, match="needs a positive definite P"):
-            _unbounded().solve(solver)
-        return
     sol = _unbounded().solve(solver)
     assert sol.status == Status.UNBOUNDED, (sol.status, sol.raw_status, sol.message)
     assert not sol.is_optimal

@@ -18,7 +18,7 @@ import numpy as np
 from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
-from ..tolerances import PSD_RTOL, SOLVER_EPS
+from ..tolerances import SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
 
@@ -160,8 +160,6 @@ def solve(
         )
     if not info.can("inequality") and program.has_inequalities:
         raise SolverCapabilityError(f"solver {solver!r} handles equality constraints only; this problem has inequalities or bounds")
-    if info.name in REQUIRES_DEFINITE_P and isinstance(program, QuadraticProgram):
-        _require_definite(program.P, solver)
     merged = merge_settings(info.defaults, settings or {})
     early = _contradiction(program, info)
     if early is not None:
@@ -171,17 +169,33 @@ def solve(
     if initial is not None and info.family == "casadi-nlp":
         session = {**(session or {}), "x": np.asarray(initial, dtype=np.float64)}
     raw = _dispatch(info, program, merged, session)
+    if info.name in REQUIRES_DEFINITE_P and raw.status == "failed" and "positive definite" in raw.message:
+        _refuse_semidefinite(program, solver, raw.message)
     return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
 
 
-def _require_definite(P: Any, solver: str) -> None:
-    """Refuse a P singular relative to its scale (``lambda_min <= PSD_RTOL * lambda_max``) for a Cholesky backend."""
-    lam = np.linalg.eigvalsh(P.toarray()) if P.shape[0] else np.zeros(1)
-    if lam[0] <= PSD_RTOL * float(np.max(np.abs(lam))):
-        others = [s.name for s in available_solvers("semidefinite")]
-        raise SolverCapabilityError(
-            f"solver {solver!r} needs a positive definite P (it factors P by Cholesky); this P is only positive "
-            f"semidefinite (smallest eigenvalue {lam[0]:.3g}, largest {lam[-1]:.3g}); use one of {others}")
+#: largest problem whose P is decomposed densely (eigenvalues) to explain a refusal or an inaccurate answer
+EXPLAIN_MAX_N = 2000
+
+
+def _eigenvalues(P: Any) -> np.ndarray | None:
+    """P's eigenvalues, ascending, where a dense decomposition is cheap (``n <= EXPLAIN_MAX_N``), else ``None``."""
+    n = P.shape[0]
+    return np.linalg.eigvalsh(P.toarray()) if 0 < n <= EXPLAIN_MAX_N else None
+
+
+def _refuse_semidefinite(program: Any, solver: str, why: str) -> None:
+    """A Cholesky backend (quadprog) that failed to factor P: a capability refusal, not a solver failure.
+
+    Tried first, not refused up front: quadprog's factorisation succeeds on many P that are singular only to
+    round-off (Maros-Meszaros' HS51, HS52, GENHS28, TAME), and those answers are certified as any other.
+    """
+    lam = _eigenvalues(program.P)
+    spectrum = "" if lam is None else f" (smallest eigenvalue {lam[0]:.3g}, largest {lam[-1]:.3g})"
+    others = [s.name for s in available_solvers("semidefinite")]
+    raise SolverCapabilityError(
+        f"solver {solver!r} needs a positive definite P (it factors P by Cholesky) and could not factor this "
+        f"one{spectrum}: {why}; use one of {others}")
 
 
 def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], info: SolverInfo) -> str:
@@ -194,7 +208,10 @@ def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], 
     said = (f"solver reported optimal and our residuals pass, but x is {fe:.2e} from the exact minimiser at its "
             f"active set (one KKT refinement step), beyond the {tier.name} tier ({tier.atol:.0e} + {tier.rtol:.0e} "
             "|x|)")
-    lam = np.abs(np.linalg.eigvalsh(prog.P.toarray()))
+    ev = _eigenvalues(prog.P)
+    if ev is None:
+        return said + f" (cond(P) not computed beyond {EXPLAIN_MAX_N} variables)"
+    lam = np.abs(ev)
     cond = float(lam.max() / lam.min()) if lam.size and lam.min() > 0 else np.inf
     if not np.isfinite(cond):
         return said + ": P is singular (semidefinite), so cond(P) bounds nothing; the reduced Hessian at that active set does"
