@@ -26,7 +26,7 @@ timed in interleaved rounds (every method once per round) so that the machine's 
 alike; targets are ratios in this run.
 
     python benchmarks/bench_ik.py [--steps 100] [--repeats 10] [--solvers daqp osqp ...] [--budget 3] [--no-pink]
-                                  [--latency 10000] [--no-jit]
+                                  [--latency 10000] [--no-jit] [--cpu N]
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ import argparse
 import gc
 import importlib.metadata
 import itertools
+import os
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -271,7 +272,11 @@ def main() -> None:
     ap.add_argument("--no-pink", action="store_true")
     ap.add_argument("--latency", type=int, default=10_000, help="consecutive loop steps timed after creation")
     ap.add_argument("--no-jit", action="store_true", help="loops without machine code")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="pin this process to that CPU before anything runs (the benchmark's choice, as taskset -c)")
     args = ap.parse_args()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
 
     lim_scale = 0.5
     robot, kin, q0, T0, targets, lim = panda_case(lim_scale)
@@ -394,11 +399,22 @@ def main() -> None:
                              f" fallbacks")
             timer.add(llabel, loop_step)
             if limited:
-                latency[name] = latency_of(loop_step, qs, args.latency, qp.loop(name, jit=not args.no_jit))
-                # the anchor's tail measured right after, in the same state of the machine: fixed work of the
-                # same kind (the bare kinematics and the bare daqp.solve on the prebuilt matrices)
-                latency[f"{name} anchor"] = latency_of(lambda q, _: (kin(q), daqp.solve(*next(it_daqp))), qs,
-                                                      args.latency, _NoLoop())
+                latency[name] = latency_of(lambda k, lp: lp.step_of(qs[k % len(qs)]), args.latency,
+                                           _Recorder(qp.loop(name, jit=not args.no_jit), tk, args.latency))
+                # the anchor's tail measured right after, in the same state of the machine: the bare kinematics and
+                # the bare daqp.solve on the prebuilt matrices of the same configuration, step for step
+                latency[f"{name} anchor"] = latency_of(
+                    lambda k, _: (kin(qs[k % len(qs)]), daqp.solve(*pre_daqp[k % len(qs)]))[1], args.latency,
+                    _Recorder(None, None, args.latency))
+                # controls with the work held fixed: the loop on one configuration, step after step, and fixed numpy
+                # work of the loop's median duration; their tails are the machine's for work of that size
+                q_fixed = qs[len(qs) // 2]
+                latency[f"{name} one configuration"] = latency_of(lambda k, lp: lp.step_of(q_fixed), args.latency,
+                                                                  _Recorder(qp.loop(name, jit=not args.no_jit), tk,
+                                                                            args.latency))
+                spin = fixed_work(float(np.median(latency[name][0][1])))
+                latency[f"{name} fixed work"] = latency_of(lambda k, _: spin(), args.latency,
+                                                           _Recorder(None, None, args.latency))
 
     # ---- hierarchical ---------------------------------------------------------------------------------
     for hname in ("daqp", "piqp"):
@@ -465,7 +481,9 @@ def main() -> None:
               "qp.loop(...):")
         print(f"{'solver':20s} {'clock':6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}  targets (p99 <= 2 p50, "
               "max <= 1 ms)")
-        for route, (lat, _) in latency.items():
+        for route, (lat, _, _) in latency.items():
+            if route.endswith(CONTROLS):
+                continue
             for row, clock_name in ((0, "wall"), (1, "cpu")):
                 p50, p99, mx = (float(np.percentile(lat[row], k)) * 1e6 for k in (50, 99, 100))
                 if route.endswith(" anchor"):
@@ -479,8 +497,8 @@ def main() -> None:
               "cpu: the thread's own time in the step; anchor: the bare kinematics + bare daqp.solve on prebuilt "
               "matrices, the same 10 000 steps right after the loop's: the machine's own tail for fixed work)")
         print("\nWhat the slowest 1 % of those steps had in common:")
-        for route, (lat, collections) in latency.items():
-            if route.endswith(" anchor"):
+        for route, (lat, collections, _) in latency.items():
+            if route.endswith((" anchor",) + CONTROLS):
                 continue
             switched = lat[2] > 0
             slow = lat[0] >= np.percentile(lat[0], 99)
@@ -492,24 +510,59 @@ def main() -> None:
             print(f"  {route}: {collections} garbage collections during the steps; {int(switched.sum())} steps "
                   f"switched out by the OS, {int((slow & switched).sum())} of the {int(slow.sum())} slowest; "
                   f"steps not switched out: p99 {p99q:.1f} us = {p99q / (float(np.percentile(quiet, 50)) * 1e6):.2f} p50")
+        print_split(latency, pre_daqp)
     for loop in loops:
         loop.close()
 
 
-class _NoLoop:
-    """What :func:`latency_of` closes after an anchor's steps: nothing."""
+#: the latency runs that are controls, not loops: printed by :func:`print_split` only
+CONTROLS = (" one configuration", " fixed work")
+
+
+class _Recorder:
+    """What a latency run steps (a loop, or nothing for the anchor) and what each step answered.
+
+    :meth:`keep` is called after each timed step, outside the timed span: DAQP's iteration count
+    (-1 where the engine reports none) and the point, into arrays allocated before the run.
+    """
+
+    def __init__(self, loop: Any, tk: TaskKinematics | None, count: int, n: int = 7):
+        self.loop, self.tk = loop, tk
+        self.iterations = np.full(count, -1, dtype=np.int64)
+        self.x = np.full((count, n), np.nan)
+
+    def step_of(self, q: np.ndarray) -> Any:
+        """One ``loop.step`` at ``q``, kinematics included (the limited problem's parameters)."""
+        tk = self.tk
+        assert tk is not None
+        tk(q)
+        return self.loop.step(J0=tk.J[:3], J1=tk.J[3:], ydot0=tk.yp, ydot1=tk.yo, ydot2=tk.yq, q=q)
+
+    def keep(self, k: int, answer: Any) -> None:
+        """Record step ``k``'s answer: a ``Solution``, ``daqp.solve``'s ``(x, fval, exitflag, info)``, or None."""
+        if answer is None:  # fixed work: nothing to record
+            return
+        if isinstance(answer, tuple):
+            self.iterations[k] = answer[3]["iterations"]
+            self.x[k] = answer[0]
+        else:
+            self.iterations[k] = -1 if answer.iterations is None else answer.iterations
+            if answer.is_optimal:
+                self.x[k] = answer.x
 
     def close(self) -> None:
-        pass
+        if self.loop is not None:
+            self.loop.close()
 
 
-def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: Any) -> tuple[np.ndarray, int]:
-    """Each of ``count`` consecutive ``loop_step(q, loop)`` (``qs`` cycled), and the collector's runs meanwhile.
+def latency_of(step: Callable[[int, Any], Any], count: int, rec: _Recorder) -> tuple[np.ndarray, int, _Recorder]:
+    """Each of ``count`` consecutive ``step(k, rec)``, the collector's runs meanwhile, and the record of the answers.
 
-    Returns ``(out, collections)``: ``out`` of shape (3, count) holds the wall and thread-CPU seconds of
+    Returns ``(out, collections, rec)``: ``out`` of shape (3, count) holds the wall and thread-CPU seconds of
     each step and whether the thread was switched out during it (its context switches, counted by
     ``getrusage`` outside the timed span; NaN where the platform has no per-thread count);
-    ``collections`` counts the cyclic garbage collector's runs during the steps (``gc.callbacks``).  The
+    ``collections`` counts the cyclic garbage collector's runs during the steps (``gc.callbacks``); ``rec``
+    holds each step's iteration count and point (:meth:`_Recorder.keep`, outside the timed span).  The
     loop was created just before.  On a shared machine the wall time includes the spells the process waits
     for a core; the CPU time of the thread is what the step itself costs.
     """
@@ -517,7 +570,6 @@ def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: 
     who = getattr(resource, "RUSAGE_THREAD", None)
     usage = resource.getrusage if who is not None else None
     out = np.empty((3, count))
-    n = len(qs)
     runs = []
 
     def seen(phase: str, info: dict[str, Any]) -> None:
@@ -527,20 +579,155 @@ def latency_of(loop_step: Callable[..., Any], qs: np.ndarray, count: int, loop: 
     gc.callbacks.append(seen)
     try:
         for k in range(count):
-            q = qs[k % n]
             r0 = usage(who) if who is not None else None
             t0, c0 = clock(), cpu()
-            loop_step(q, loop)
+            answer = step(k, rec)
             out[0, k], out[1, k] = clock() - t0, cpu() - c0
             if r0 is not None:
                 r1 = usage(who)
                 out[2, k] = (r1.ru_nvcsw - r0.ru_nvcsw) + (r1.ru_nivcsw - r0.ru_nivcsw)
             else:
                 out[2, k] = np.nan
+            rec.keep(k, answer)
     finally:
         gc.callbacks.remove(seen)
-    loop.close()
-    return out, len(runs)
+    rec.close()
+    return out, len(runs), rec
+
+
+def fixed_work(seconds: float, size: int = 2048) -> Callable[[], None]:
+    """A step of fixed work lasting about ``seconds``: ``r`` in-place numpy products on a 16 KB array, ``r`` calibrated.
+
+    No allocation, no branch on data: what the machine does to a piece of Python and C work of that size.
+    """
+    a = np.ones(size)
+    c = 1.0 + 2.0 ** -40
+
+    def run(r: int) -> None:
+        for _ in range(r):
+            np.multiply(a, c, out=a)
+
+    t = []
+    for _ in range(200):
+        t0 = time.thread_time()
+        run(10)
+        t.append(time.thread_time() - t0)
+    reps = max(1, round(10 * seconds / float(np.median(t))))
+    return lambda: run(reps)
+
+
+def machine_gaps(seconds: float = 1.0, threshold: float = 5e-6) -> np.ndarray:
+    """The spells a running thread loses on this machine: gaps above ``threshold`` between two clock reads.
+
+    Spins for ``seconds`` reading ``time.perf_counter`` and returns each gap's ``(time, length)`` in
+    seconds (shape (k, 2)): the timer tick, interrupts, the hypervisor; what fixed work of any kind meets.
+    """
+    clock = time.perf_counter
+    gaps = []
+    last = clock()
+    end = last + seconds
+    while last < end:
+        t = clock()
+        if t - last > threshold:
+            gaps.append((t, t - last))
+        last = t
+    return np.array(gaps).reshape(-1, 2)
+
+
+def active_bounds(x: np.ndarray, data: tuple[Any, ...]) -> int:
+    """How many of DAQP's sides ``(bl, bu)`` of ``data = (H, f, A, bu, bl, sense)`` the point ``x`` sits on."""
+    _, _, A, bu, bl, _ = data
+    n = x.size
+    v = np.concatenate([x, A @ x]) if A.size else x
+    tol = EXACT.atol + EXACT.rtol * np.maximum(np.abs(bu), np.abs(bl))
+    tol = np.where(np.isfinite(tol), tol, EXACT.atol)
+    on = (np.abs(v - bu[:v.size]) <= tol[:v.size]) | (np.abs(v - bl[:v.size]) <= tol[:v.size])
+    return int(on[:n].sum() + on[n:].sum())
+
+
+def _pct(v: np.ndarray) -> tuple[float, float, float]:
+    """p50, p99 and max of ``v`` (seconds) in microseconds."""
+    return tuple(float(np.percentile(v, k)) * 1e6 for k in (50, 99, 100))  # type: ignore[return-value]
+
+
+def print_split(latency: dict[str, Any], pre_daqp: list[tuple[Any, ...]]) -> None:
+    """The loop's own part of each step (loop step i minus anchor step i, the same data) and its tail by work class.
+
+    Step ``i`` of the loop and step ``i`` of the anchor solve the same configuration (``qs`` cycled), so
+    ``loop_i - anchor_i`` is what the loop adds to the same DAQP solve and kinematics, plus the noise of
+    both measurements.  A class of steps is the steps with the same DAQP iteration count (the anchor's,
+    on the same data): equal work for DAQP.  Each configuration recurs ``count / len(qs)`` times, so its
+    median over those recurrences is the step's cost without the machine's noise.
+    """
+    n = len(pre_daqp)
+    print("\nWhat the tail is made of (loop step i - anchor step i: the same configuration, the same DAQP problem):")
+    for route in [r for r in latency if f"{r} anchor" in latency]:
+        lat, _, rec = latency[route]
+        alat, _, arec = latency[f"{route} anchor"]
+        count = lat.shape[1]
+        cfg = np.arange(count) % n
+        it = arec.iterations
+        act = np.array([active_bounds(arec.x[k], pre_daqp[cfg[k]]) for k in range(count)])
+        lact = np.array([active_bounds(rec.x[k], pre_daqp[cfg[k]]) if np.isfinite(rec.x[k]).all() else -1
+                         for k in range(count)])
+        same_it = "n/a (the engine reports no count)" if (rec.iterations < 0).all() else \
+            f"{100 * np.mean(rec.iterations == it):.1f} %"
+        print(f"  {route}: DAQP iterations per step {it.min()}-{it.max()} (the anchor's), active sides "
+              f"{act.min()}-{act.max()}; the loop's steps with the anchor's iteration count: {same_it}, with its "
+              f"active sides: {100 * np.mean(lact == act):.1f} %")
+        print(f"  {'':4s}{'clock':6s} {'part':34s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s}")
+        for row, clock_name in ((0, "wall"), (1, "cpu")):
+            L, A = lat[row], alat[row]
+            medL = np.array([np.median(L[cfg == c]) for c in range(n)])
+            medA = np.array([np.median(A[cfg == c]) for c in range(n)])
+            parts = (("loop step", L), ("anchor step", A), ("loop's own part, per step", L - A),
+                     ("loop's own part, per configuration", (medL - medA)[cfg]),
+                     ("loop step, its configuration's median", medL[cfg]),
+                     ("loop step minus that median (noise)", L - medL[cfg] + float(np.median(L))))
+            for label, v in parts:
+                p50, p99, mx = _pct(v)
+                print(f"  {'':4s}{clock_name:6s} {label:34s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}")
+        print(f"  {'':4s}by DAQP iteration count (cpu clock; classes of >= 1 % of the steps):")
+        print(f"  {'':4s}{'iterations':>10s} {'steps':>6s} {'active':>7s} {'loop p50':>9s} {'p99/p50':>8s} "
+              f"{'anchor p50':>10s} {'p99/p50':>8s} {'own p50':>8s} {'own p99':>8s}")
+        L, A = lat[1], alat[1]
+        for value in np.unique(it):
+            sel = it == value
+            if sel.sum() < count // 100:
+                continue
+            lp50, lp99, _ = _pct(L[sel])
+            ap50, ap99, _ = _pct(A[sel])
+            op50, op99, _ = _pct(L[sel] - A[sel])
+            acts = np.unique(act[sel])
+            shown = f"{acts[0]}" if acts.size == 1 else f"{acts[0]}-{acts[-1]}"
+            print(f"  {'':4s}{value:10d} {int(sel.sum()):6d} {shown:>7s} {lp50:9.1f} {lp99 / lp50:8.2f} "
+                  f"{ap50:10.1f} {ap99 / ap50:8.2f} {op50:8.1f} {op99:8.1f}")
+        print(f"  {'':4s}the work held fixed (cpu clock): {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s} "
+              f"{'p99-p50 us':>10s}")
+        for label, key in (("the loop, 100 configurations", route), ("the loop, one configuration",
+                                                                      f"{route} one configuration"),
+                           ("fixed numpy work, the loop's p50", f"{route} fixed work"),
+                           ("the anchor, 100 configurations", f"{route} anchor")):
+            if key in latency:
+                p50, p99, mx = _pct(latency[key][0][1])
+                print(f"  {'':4s}{label:33s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f} {p99 - p50:10.1f}")
+    gaps = machine_gaps()
+    rate = gaps.shape[0]
+    if rate:
+        g50, g90, gmx = (float(np.percentile(gaps[:, 1], k)) * 1e6 for k in (50, 90, 100))
+        every = float(np.median(np.diff(gaps[:, 0]))) * 1e3 if rate > 1 else float("nan")
+        print(f"  this machine stops a running thread {rate} times a second (gaps > 5 us between two clock reads, "
+              f"typically every {every:.2f} ms): p50 {g50:.1f} us, p90 {g90:.1f} us, max {gmx:.1f} us; a step of "
+              f"T us contains one with probability about T x {rate / 1e6:.4f}")
+        for route in [r for r in latency if f"{r} anchor" in latency]:
+            t50 = float(np.median(latency[route][0][1])) * 1e6
+            print(f"    {route}: p50 {t50:.1f} us, {100 * t50 * rate / 1e6:.1f} % of the steps contain a gap")
+    else:
+        print("  no gap > 5 us in 1 s of spinning")
+    print("(noise: each step minus its configuration's median over its recurrences, shifted by the loop's p50: "
+          "what is left when the work is held fixed; fixed numpy work: in-place products on a 16 KB array, as many "
+          "as last the loop's median step: no allocation, no branch)")
+
 
 if __name__ == "__main__":
     main()
