@@ -91,3 +91,34 @@ def test_a_binding_stand_in_is_moved_once_for_the_sessions_re_solves(monkeypatch
         assert sol.is_optimal
         np.testing.assert_allclose(sol[x], target, rtol=tol.rtol, atol=tol.atol * 10)
     assert built == ["hpipm", "hpipm"]  # the default stand-in, then the moved one, then only re-solves
+
+
+@pytest.mark.skipif("casadi:osqp" not in CONIC, reason="needs casadi's osqp plugin")
+@pytest.mark.parametrize("key", ["polish", "polishing"])
+@pytest.mark.parametrize("active", [False, True])
+def test_casadi_osqp_polished_answers_and_prints_nothing_from_c(capfd, key, active):
+    """CasADi's OSQP 1.0 prints from C when a polished solve has no active constraint (solvers/silence.py).
+
+    The adapter's empty equality row keeps it silent; the answer is the closed form (a clip and a projection,
+    ``_truth``), the row multiplier is the KKT one (``y = 2 (x - t) . w / |w|^2`` per unit of ``w``: here
+    ``x - t = -y w / 2``), and the bound multipliers vanish where the bound is slack.  capfd reads fd 1.
+    """
+    t, hi, w, b = np.array([0.3, -0.2, 1.0, 2.0]), np.array([0.1 if active else 5.0, 5.0]), np.array([1.0, 2.0]), 1.5
+    qp = QP()
+    x = qp.variable("x", 4)
+    qp.minimize(sqnorm(x - t))
+    qp.subject_to(x[:2] <= hi, name="box")
+    qp.subject_to(between(-10.0, w @ x[2:], 10.0), name="row")  # slack: no row of the problem is active
+    sol = qp.solve("casadi:osqp", osqp={key: True, "verbose": False})
+    assert sol.is_optimal, sol.message
+    tol = solver_tolerance("casadi:osqp")
+    truth = t.copy()
+    truth[:2] = np.minimum(t[:2], hi)
+    np.testing.assert_allclose(sol[x], truth, rtol=tol.rtol, atol=tol.atol)
+    assert sol.y.shape == (1,) and abs(sol.y[0]) <= tol.atol  # the problem's own row only, slack: 0
+    z = np.asarray(sol.z)
+    # d/dx of |x - t|^2 + z x = 0 on the clipped coordinate: z = 2 (t - x) there, 0 elsewhere
+    np.testing.assert_allclose(z, np.concatenate([2 * (t[:2] - truth[:2]), [0.0, 0.0]]), rtol=tol.rtol,
+                               atol=tol.atol)
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", out + err

@@ -17,9 +17,8 @@ import pytest
 
 from qpcontrol import available_solvers
 
-# the issue's five; casadi:osqp is left out: with polish on, CasADi's OSQP prints from C onto fd 1, and the one fd
-# capture around those solves can split or (rarely) lose another thread's stdout line written meanwhile
-_THREADED = ("osqp", "clarabel", "daqp", "casadi:qpoases", "highs")
+# the issue's five and casadi:osqp (polish on: its C print is kept off by the adapter, no fd is captured)
+_THREADED = ("osqp", "clarabel", "daqp", "casadi:qpoases", "highs", "casadi:osqp")
 _WORKERS, _SOLVES, _LINES = 8, 200, 3000
 
 _SCRIPT = f"""
@@ -97,7 +96,7 @@ def _numbered(text: str, label: str) -> list[int]:
 
 
 @pytest.mark.skipif(not set(_THREADED) <= {s.name for s in available_solvers()},
-                    reason="needs osqp, clarabel, daqp, casadi:qpoases and highs")
+                    reason="needs osqp, clarabel, daqp, casadi:qpoases, highs and casadi:osqp")
 def test_threads_solving_lose_no_line_and_leave_fds_1_and_2_alone():
     out = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -30,17 +30,17 @@ from ..exceptions import InputError
 from ..program import QuadraticProgram
 from ..tolerances import SOLVER_EPS
 from .base import RawResult
-from .silence import captured_output, captured_stdout_fd
+from .silence import captured_output
 
 #: plugins that print whatever their options say: qpOASES' licence banner, on each new memory (``casadi.conic``
 #: and ``Function.buffer()``), never in a solve (solvers/silence.py)
 _NOISY = {"qpoases"}
 
 
-def _prints_from_c(plugin: str, opts: dict[str, Any]) -> bool:
-    """CasADi's OSQP prints "Polishing not needed ..." from C onto fd 1 in a solve with polish on."""
-    inner = opts.get("osqp")
-    return plugin == "osqp" and isinstance(inner, dict) and bool(inner.get("polish", False))
+def _polishes(plugin: str, settings: dict[str, Any]) -> bool:
+    """True for CasADi's OSQP with polishing on (its option ``polish``, or OSQP 1.0's name ``polishing``)."""
+    inner = settings.get("osqp")
+    return plugin == "osqp" and isinstance(inner, dict) and any(bool(inner.get(k)) for k in ("polish", "polishing"))
 
 _SUCCESS_WORDS = ("success", "solve_succeeded", "solved", "optimal", "converged")
 
@@ -253,6 +253,13 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
         # qpOASES through casadi ignores the variable bounds of a problem without rows (seen
         # here: it returned the unconstrained minimiser): give it one free dummy row.
         C, lba, uba = sp.csc_matrix((1, prog.n)), np.array([-np.inf]), np.array([np.inf])
+    elif _polishes(plugin, settings):
+        # The OSQP inside CasADi (1.0.0) prints "Polishing not needed - no active set detected at optimal
+        # point" with printf, onto fd 1 whatever `verbose` says, when a polished solve finds no active
+        # constraint (polish.c); it counts every row with l = u as active.  One empty row with l = u = 0
+        # keeps it silent without changing the problem (its multiplier, 0, is dropped below with y).
+        C = sp.csc_matrix((C.data, C.indices, C.indptr), shape=(C.shape[0] + 1, C.shape[1]))
+        lba, uba = np.append(lba, 0.0), np.append(uba, 0.0)
     s_p = s_d = 1.0
     own_inf = False
     given = settings
@@ -290,8 +297,8 @@ def solve(plugin: str, prog: QuadraticProgram, settings: dict[str, Any], session
     else:
         values.update(x0=np.zeros(prog.n), lam_x0=np.zeros(prog.n), lam_a0=np.zeros(m_rows))
     t1 = time.perf_counter()
-    with captured_output(), captured_stdout_fd() if _prints_from_c(plugin, opts) else nullcontext():
-        error, t2 = bound(values)  # CasADi's own warnings through sys.stderr, OSQP's polish line from C
+    with captured_output():
+        error, t2 = bound(values)  # CasADi's own warnings, through sys.stderr
     if error is not None:
         return failure(error, t0, t1, t2)
     stats = bound.stats()

@@ -22,16 +22,13 @@ from C onto file descriptors 1 and 2:
 HiGHS' banner is not printed with ``output_flag=False`` (neither by
 ``highspy.Highs()`` nor by a solve), so HiGHS needs no capture.
 
-One backend prints from C onto file descriptor 1 itself: CasADi's OSQP plugin
-(its own OSQP build, ``printf``) writes "Polishing not needed - no active set
-detected at optimal point" in a solve with ``polish`` on, whatever
-``verbose`` says.  :func:`captured_stdout_fd` captures fd 1 around that call
-only: under one process-wide lock (no two fd captures ever overlap, so fd 1
-is always put back to the file it was), into an anonymous in-memory file
-(``os.memfd_create``, a temporary file closed at once where that is missing),
-and on exit it writes back to fd 1 every line that is not that known message:
-what other threads printed meanwhile comes out a few milliseconds late
-(possibly after a line written just after the capture), never lost.
+One backend prints from C onto file descriptor 1 itself: the OSQP inside CasADi
+(1.0.0, ``printf`` in ``polish.c``) writes "Polishing not needed - no active
+set detected at optimal point" when a solve with polishing on finds no active
+constraint, whatever ``verbose`` says.  No setting turns it off; the adapter
+(:mod:`qpcontrol.solvers.casadi_conic`) gives such a solve one empty row with
+``l = u = 0``, which OSQP counts as active, so it never prints.  Nothing here
+touches a file descriptor.
 
 :func:`captured_output` captures around such a call only, and only what the
 *calling thread* writes: for its duration ``sys.stdout`` and ``sys.stderr``
@@ -46,18 +43,14 @@ the backend printed that is not its known banner goes to
 
 from __future__ import annotations
 
-import ctypes
 import logging
-import os
 import re
 import sys
-import tempfile
 import threading
-import functools
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["captured_output", "captured_stdout_fd"]
+__all__ = ["captured_output"]
 
 _LOG = logging.getLogger("qpcontrol")
 
@@ -191,68 +184,3 @@ def captured_output() -> Iterator[list[str]]:
         rest = _BANNER.sub("", text).strip()
         if rest:
             _LOG.debug("backend output captured: %s", rest)
-
-
-#: one capture of fd 1 at a time in the whole process
-_FD_LOCK = threading.Lock()
-#: the line CasADi's OSQP plugin prints from C on a polished solve without active constraints
-_OSQP_POLISH = "Polishing not needed - no active set detected at optimal point"
-
-
-@functools.lru_cache(maxsize=1)
-def _libc() -> Any:
-    return ctypes.CDLL(None)
-
-
-def _scratch() -> int:
-    """A fresh anonymous file descriptor to capture into (in memory where the platform has memfd)."""
-    if hasattr(os, "memfd_create"):
-        return os.memfd_create("qpcontrol-capture", os.MFD_CLOEXEC)
-    with tempfile.TemporaryFile() as fh:  # closed at once: only the duplicated descriptor lives on
-        return os.dup(fh.fileno())
-
-
-def _drain(fd: int) -> str:
-    os.lseek(fd, 0, os.SEEK_SET)
-    chunks = []
-    while chunk := os.read(fd, 1 << 16):
-        chunks.append(chunk)
-    return b"".join(chunks).decode(errors="replace")
-
-
-def _write_all(fd: int, data: bytes) -> None:
-    while data:
-        data = data[os.write(fd, data):]
-
-
-@contextmanager
-def captured_stdout_fd(known: tuple[str, ...] = (_OSQP_POLISH,)) -> Iterator[None]:
-    """Capture file descriptor 1 around a call that prints from C; write back all but the ``known`` lines.
-
-    Under one process-wide lock; fd 1 is restored to the file it was before the block, and what was
-    captured is written back, whatever happens inside.
-    """
-    with _FD_LOCK:
-        # no sys.stdout.flush() here: it would push another thread's half-written line (its text before its
-        # newline) to the real fd 1 and the rest into the capture, splitting the line; Python text buffered
-        # now is flushed later, into the capture if it happens during it, and written back whole
-        _libc().fflush(None)
-        saved, scratch = os.dup(1), _scratch()
-        try:
-            os.dup2(scratch, 1)
-            try:
-                yield
-            finally:
-                _libc().fflush(None)  # C stdio buffers go to the scratch file, not to the restored fd
-                os.dup2(saved, 1)
-                text = _drain(scratch)
-                rest = text
-                for message in known:  # the message itself, wherever it stands: another thread's text written
-                    rest = rest.replace(message + "\n", "").replace(message, "")  # meanwhile can share its line
-                if rest:
-                    _write_all(1, rest.encode())
-                if len(rest) != len(text):
-                    _LOG.debug("backend output captured on fd 1: %s", " / ".join(known))
-        finally:
-            os.close(saved)
-            os.close(scratch)
