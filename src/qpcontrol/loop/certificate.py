@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..solution import residual_terms
@@ -17,54 +18,22 @@ __all__ = ["certificate_terms"]
 
 
 class _CasadiOps:
-    """The operations of :func:`~qpcontrol.solution.residual_terms` on CasADi ``SX`` symbols."""
+    """The operations of :func:`~qpcontrol.solution.residual_terms` on CasADi ``SX`` symbols (``NumpyOps``' twin)."""
 
-    @staticmethod
-    def cat(a: Any, b: Any) -> Any:
-        import casadi as ca
-
-        return ca.vertcat(a, b)
-
-    @staticmethod
-    def finite(v: Any) -> Any:
-        import casadi as ca
-
-        return ca.fabs(v) < np.inf
-
-    @staticmethod
-    def keep(mask: Any, v: Any) -> Any:
-        import casadi as ca
-
-        return ca.if_else(mask, v, 0)  # exact for infinite v: no 0 * inf
-
-    @staticmethod
-    def drop(mask: Any, v: Any) -> Any:
-        import casadi as ca
-
-        return ca.if_else(mask, 0, v)
-
-    @staticmethod
-    def maximum(a: Any, b: Any) -> Any:
-        import casadi as ca
-
-        return ca.fmax(a, b)
-
-    @staticmethod
-    def amax(v: Any) -> Any:
-        import casadi as ca
-
-        return ca.mmax(ca.fabs(v)) if v.numel() else ca.SX(0)
-
-    vmax = staticmethod(lambda v: __import__("casadi").mmax(v))
+    cat = staticmethod(ca.vertcat)
+    finite = staticmethod(lambda v: ca.fabs(v) < np.inf)
+    keep = staticmethod(lambda mask, v: ca.if_else(mask, v, 0))  # v where mask, else 0; exact for infinite v
+    drop = staticmethod(lambda mask, v: ca.if_else(mask, 0, v))  # 0 where mask, else v
+    maximum = staticmethod(ca.fmax)
+    amax = staticmethod(lambda v: ca.mmax(ca.fabs(v)) if v.numel() else ca.SX(0))
+    vmax = staticmethod(ca.mmax)
     norm = amax
-    total = staticmethod(lambda v: __import__("casadi").sum1(v))
-    dot = staticmethod(lambda a, b: __import__("casadi").dot(a, b))
-    fabs = staticmethod(lambda v: __import__("casadi").fabs(v))
+    total = staticmethod(ca.sum1)
+    dot = staticmethod(ca.dot)
+    fabs = staticmethod(ca.fabs)
 
     @staticmethod
     def max(*values: Any) -> Any:
-        import casadi as ca
-
         out = values[0]
         for v in values[1:]:
             out = ca.fmax(out, v)
@@ -79,8 +48,6 @@ def certificate_terms(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any,
     multiplier are finite, else NaN: then the numpy definition applies (CasADi's ``fmax`` drops a NaN,
     numpy's ``maximum`` keeps it).
     """
-    import casadi as ca
-
     primal, dual = residual_terms(_CasadiOps, H, q, At.T, l, u, lb, ub, x, y, z)
     assert dual is not None
     objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r

@@ -103,7 +103,6 @@ class ControlLoop:
         self._settings = settings
         self._allow_nonoptimal = allow_nonoptimal
         self._general = solve
-        self._solver_version = ""
         # a general solve at the lowering's values checks the settings and opens the fallbacks' session
         first = solve(lowered.program(lowered.z0), solver, settings=settings)
         self._session = first.session

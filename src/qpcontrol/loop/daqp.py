@@ -99,11 +99,9 @@ class DaqpStep:
             import daqp
 
             self._solve = daqp.solve
-        elif engine == "casadi":
+        else:  # "casadi" (control.ENGINES names the two)
             self._conic = ca.conic("loop", "daqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)},
                                    {"error_on_fail": False, **self.settings})
-        else:
-            raise ValueError(f"unknown engine {engine!r}")
         #: the parameter vector the numbers are read from (its first ``z_sym.numel()`` entries)
         self.z = np.zeros(size)
         self._zin = self.z[:int(z_sym.numel())]
