@@ -11,7 +11,9 @@ forms the three task velocities, and computes the joint velocity by
   limits (velocity box and position limits, some of them binding);
 * the same QP as an explicit control loop, ``loop = qp.loop(solver, jit=True)`` built once, then
   ``loop.step(...)`` per step, on ``daqp`` and ``casadi:daqp``; and the latency of 10 000 consecutive
-  steps right after the loop's creation (p50, p99, maximum);
+  steps right after the loop's creation (p50, p99, maximum), taken apart: step i of the loop against
+  step i of the anchor on the same configuration (the loop's own part), by DAQP iteration count, against
+  controls with the work held fixed, and beside the gaps this machine puts into any running thread;
 * ``qpcontrol.solve_hierarchical`` (the three tasks as strict priorities, limits hard);
 * pink's ``solve_ik`` on the same tasks and limits (example-robot-data's panda.urdf through
   Pinocchio, fingers locked), with the same QP solver, where ``pin-pink`` is installed

@@ -99,11 +99,12 @@ def test_a_binding_stand_in_is_moved_once_for_the_sessions_re_solves(monkeypatch
 def test_casadi_osqp_polished_answers_and_prints_nothing_from_c(capfd, key, active):
     """CasADi's OSQP 1.0 prints from C when a polished solve has no active constraint (solvers/silence.py).
 
-    The adapter's empty equality row keeps it silent; the answer is the closed form (a clip and a projection,
-    ``_truth``), the row multiplier is the KKT one (``y = 2 (x - t) . w / |w|^2`` per unit of ``w``: here
-    ``x - t = -y w / 2``), and the bound multipliers vanish where the bound is slack.  capfd reads fd 1.
+    The adapter's empty equality row keeps it silent.  Ground truth: the closed form (a clip of the first two
+    coordinates at ``hi``, the rest at ``t``: the row stays slack), and the KKT conditions of
+    ``|x - t|^2``: the slack row's multiplier 0, a bound multiplier ``2 (t - x)`` on a clipped coordinate and 0
+    elsewhere; the problem's own row only in ``y`` (the empty row's multiplier is dropped).  capfd reads fd 1.
     """
-    t, hi, w, b = np.array([0.3, -0.2, 1.0, 2.0]), np.array([0.1 if active else 5.0, 5.0]), np.array([1.0, 2.0]), 1.5
+    t, hi, w = np.array([0.3, -0.2, 1.0, 2.0]), np.array([0.1 if active else 5.0, 5.0]), np.array([1.0, 2.0])
     qp = QP()
     x = qp.variable("x", 4)
     qp.minimize(sqnorm(x - t))

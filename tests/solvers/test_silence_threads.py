@@ -66,7 +66,7 @@ def worker(k):
             x = qp.variable("x", 3)
             qp.minimize(sqnorm(x - target))
             qp.subject_to(between(-1.0, np.array([[1.0, 1.0, 0.0]]) @ x, 1.0))
-            # every other problem has no active constraint: OSQP's polish then prints (casadi:osqp from C on fd 1)
+            # every other problem has no active constraint: OSQP's polish would print there (casadi:osqp from C)
             qp.subject_to(x <= (0.8 if i % 2 else 50.0))
             sol = qp.solve(solver)
             if not sol.is_optimal:
