@@ -487,7 +487,7 @@ def main() -> None:
             if route.endswith(CONTROLS):
                 continue
             for row, clock_name in ((0, "wall"), (1, "cpu")):
-                p50, p99, mx = (float(np.percentile(lat[row], k)) * 1e6 for k in (50, 99, 100))
+                p50, p99, mx = _pct(lat[row])
                 if route.endswith(" anchor"):
                     loop_lat = latency[route[:-len(" anchor")]][0][row]
                     tail = float(np.percentile(loop_lat, 99) / np.percentile(loop_lat, 50))
@@ -497,7 +497,7 @@ def main() -> None:
                 print(f"{route:20s} {clock_name:6s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f}  {verdict}")
         print("(wall: what the caller waits, including the spells this process waits for a core on a loaded machine; "
               "cpu: the thread's own time in the step; anchor: the bare kinematics + bare daqp.solve on prebuilt "
-              "matrices, the same 10 000 steps right after the loop's: the machine's own tail for fixed work)")
+              "matrices, the same steps right after the loop's: the machine's own tail for fixed work)")
         print("\nWhat the slowest 1 % of those steps had in common:")
         for route, (lat, collections, _) in latency.items():
             if route.endswith((" anchor",) + CONTROLS):
@@ -639,12 +639,10 @@ def machine_gaps(seconds: float = 1.0, threshold: float = 5e-6) -> np.ndarray:
 def active_bounds(x: np.ndarray, data: tuple[Any, ...]) -> int:
     """How many of DAQP's sides ``(bl, bu)`` of ``data = (H, f, A, bu, bl, sense)`` the point ``x`` sits on."""
     _, _, A, bu, bl, _ = data
-    n = x.size
-    v = np.concatenate([x, A @ x]) if A.size else x
+    v = np.concatenate([x, A @ x]) if A.size else x  # the bounds' and the rows' activities, as DAQP stacks them
     tol = EXACT.atol + EXACT.rtol * np.maximum(np.abs(bu), np.abs(bl))
-    tol = np.where(np.isfinite(tol), tol, EXACT.atol)
-    on = (np.abs(v - bu[:v.size]) <= tol[:v.size]) | (np.abs(v - bl[:v.size]) <= tol[:v.size])
-    return int(on[:n].sum() + on[n:].sum())
+    tol = np.where(np.isfinite(tol), tol, EXACT.atol)[:v.size]
+    return int(((np.abs(v - bu[:v.size]) <= tol) | (np.abs(v - bl[:v.size]) <= tol)).sum())
 
 
 def _pct(v: np.ndarray) -> tuple[float, float, float]:
@@ -706,10 +704,10 @@ def print_split(latency: dict[str, Any], pre_daqp: list[tuple[Any, ...]]) -> Non
                   f"{ap50:10.1f} {ap99 / ap50:8.2f} {op50:8.1f} {op99:8.1f}")
         print(f"  {'':4s}the work held fixed (cpu clock): {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'p99/p50':>8s} "
               f"{'p99-p50 us':>10s}")
-        for label, key in (("the loop, 100 configurations", route), ("the loop, one configuration",
-                                                                      f"{route} one configuration"),
+        for label, key in ((f"the loop, {n} configurations", route),
+                           ("the loop, one configuration", f"{route} one configuration"),
                            ("fixed numpy work, the loop's p50", f"{route} fixed work"),
-                           ("the anchor, 100 configurations", f"{route} anchor")):
+                           (f"the anchor, {n} configurations", f"{route} anchor")):
             if key in latency:
                 p50, p99, mx = _pct(latency[key][0][1])
                 print(f"  {'':4s}{label:33s} {p50:8.1f} {p99:8.1f} {mx:8.1f} {p99 / p50:8.2f} {p99 - p50:10.1f}")
