@@ -11,10 +11,9 @@ instructions of an IK step's numbers).  :func:`compiled` is called by
    directory ``checked_dir("loop")`` (:mod:`qpcontrol._cache`: owned by the
    user, mode 0700, not a link);
 2. a library already there is loaded only if :func:`~qpcontrol._cache.checked_file`
-   accepts it; otherwise the source is written (:func:`~qpcontrol._cache.write_atomic`),
-   compiled by the system compiler (:func:`qpcontrol._cc.compiler`) to a
-   temporary name in the same directory, renamed into place, checked, and loaded
-   with ``casadi.external``;
+   accepts it; otherwise the source is compiled from the compiler's standard input
+   by the system compiler (:func:`qpcontrol._cc.compiler`) to a temporary name in
+   the same directory, renamed into place, checked, and loaded with ``casadi.external``;
 3. nothing else is written anywhere: no temporary directory, no thread, no exit hook.
 
 The code is compiled without contraction to fused multiply-adds
@@ -36,7 +35,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .._cache import UnsafeCache, UnsafeCacheWarning, checked_dir, checked_file, write_atomic
+from .._cache import UnsafeCache, UnsafeCacheWarning, checked_dir, checked_file
 from .._cc import compiler
 
 __all__ = ["compiled", "FLAGS"]
@@ -79,7 +78,7 @@ def compiled(f: Any) -> tuple[Any | None, str]:
     for attempt in range(2):  # a library of ours that does not load (damaged) is built again, once
         try:
             if not checked_file(lib, warn=False):
-                _build(src, cc, directory, lib)
+                _build(src, cc, lib)
                 if not checked_file(lib, warn=False):
                     return None, f"the compiled library {lib} is missing after the build"
         except UnsafeCache as exc:
@@ -100,23 +99,19 @@ def compiled(f: Any) -> tuple[Any | None, str]:
     raise AssertionError("unreachable")
 
 
-def _build(src: str, cc: str, directory: Path, lib: Path) -> None:
-    """Compile ``src`` into ``lib``: source and object under this build's own temporary names, renamed at the end."""
-    tag = f"{os.getpid()}.{threading.get_ident()}"  # per build: two threads of one process may build the same lib
-    c_file = directory / f"{lib.stem}.{tag}.c"
-    tmp = directory / f"{lib.stem}.{tag}.so.tmp"
-    write_atomic(c_file, src.encode())
+def _build(src: str, cc: str, lib: Path) -> None:
+    """Compile ``src`` (on the compiler's stdin) into ``lib``: to this build's own temporary name, renamed at the end."""
+    tmp = lib.with_name(f".{lib.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # per build: two threads too
     try:
         _LOG.debug("loop: compiling %s with %s", lib.name, cc)
-        done = subprocess.run([cc, *FLAGS, str(c_file), "-o", str(tmp)], capture_output=True, text=True,
-                              timeout=COMPILE_TIMEOUT, check=False)
+        done = subprocess.run([cc, *FLAGS, "-o", str(tmp), "-x", "c", "-"], input=src, capture_output=True,
+                              text=True, timeout=COMPILE_TIMEOUT, check=False)
         if done.returncode != 0:
             raise OSError(f"{cc} exited with {done.returncode}: {done.stderr.strip()[:200]}")
         os.chmod(tmp, 0o700)
         os.replace(tmp, lib)
     finally:
-        for leftover in (c_file, tmp):
-            try:
-                os.unlink(leftover)
-            except FileNotFoundError:
-                pass
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
