@@ -58,13 +58,17 @@ def values_at(tk: TaskKinematics, q: np.ndarray | None) -> dict[str, np.ndarray]
 
 def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim: qc.JointLimits | None,
                 steps: int, switch: int, jit: bool = False
-                ) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any]]:
-    """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts, loop.info)``."""
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, int], dict[str, Any], np.ndarray]:
+    """A closed loop on ``loop.step``: ``(configurations, per-step seconds, path counts, loop.info, general)``.
+
+    ``general[k]``: step ``k`` went to the general route (read from ``loop.info`` after the timed span).
+    """
     q = np.array(robot.q_neutral)
     tk.retarget(targets[0])
     tk(q)
     loop = hierarchical_loop(levels_at(tk), "daqp", limits=lim, q=q if lim is not None else None, jit=jit)
-    qs, times, paths = [], [], {}
+    qs, times, paths, general = [], [], {}, []
+    seen = loop.info["general_steps"]
     clock = time.perf_counter
     for k in range(steps):
         if k % switch == 0:
@@ -75,12 +79,15 @@ def closed_loop(robot: qc.Panda, tk: TaskKinematics, targets: list[Targets], lim
         sol = loop.step(**values_at(tk, q if lim is not None else None))
         t1 = clock()
         times.append(t1 - t0)
+        now = loop.info["general_steps"]
+        general.append(now > seen)
+        seen = now
         key = sol.path.split("(")[0]
         paths[key] = paths.get(key, 0) + 1
         q = q + DT * sol.dq
     info = loop.info
     loop.close()
-    return np.array(qs), np.array(times), paths, info
+    return np.array(qs), np.array(times), paths, info, np.array(general, dtype=bool)
 
 
 class Retargetable(TaskKinematics):
@@ -225,7 +232,7 @@ def main() -> None:
     robot, kin, q0, T0, near, lim = panda_case(LIM_SCALE)
     far = Targets(T0[:3, 3] + np.array([-0.1, 0.2, -0.15]), rot(np.array([0.0, 1.0, 1.0]), -0.5) @ T0[:3, :3], q0)
     tk = Retargetable(robot, near)
-    qs, _, _, _ = closed_loop(robot, tk, [near], lim, args.steps, args.steps + 1)  # the configurations timed
+    qs, _, _, _, _ = closed_loop(robot, tk, [near], lim, args.steps, args.steps + 1)  # the configurations timed
     tk.retarget(near)
     I7 = np.eye(7)
     Cs = [C_POS, C_ORI, C_POST]
@@ -298,12 +305,18 @@ def main() -> None:
     print(f"{'loop':30s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s}  routes")
     lat = {}
     for limited, jit in ((False, False), (True, False), (False, True), (True, True)):
-        _, times, paths, info = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency, 250, jit)
+        _, times, paths, info, general = closed_loop(robot, tk, [near, far], lim if limited else None, args.latency,
+                                                     250, jit)
         p50, p99, mx = (float(np.percentile(times, 50)) * 1e6, float(np.percentile(times, 99)) * 1e6,
                         float(times.max()) * 1e6)
         lat[limited, jit] = p50
         name = "daqp, " + ("limits" if limited else "no limits") + (", jit" if jit else "")
         print(f"{name:30s} {p50:8.1f} {p99:8.1f} {mx:8.1f}  {paths}")
+        if general.any():  # where the slowest steps come from: the general route (DAQP's first answer refused)
+            slow = np.argsort(times)[-int(general.sum()):]
+            print(f"{'':30s} {int(general.sum())} steps on the general route, {int(general[slow].sum())} of them among "
+                  f"the {slow.size} slowest; the fast route alone: p99 {np.percentile(times[~general], 99) * 1e6:.1f}, "
+                  f"max {times[~general].max() * 1e6:.1f} us")
         for why, count in sorted(info["fallbacks"].items(), key=lambda kv: -kv[1])[:3]:
             print(f"{'':30s} fallback x{count}: {why[:100]}")
         if info["last_fallback"]:
