@@ -291,6 +291,28 @@ def test_loop_rejects_bad_values_and_changes_nothing():
     assert loop.info["closed"] and loop.info["compiled"] is False
 
 
+@pytest.mark.parametrize("limits", [None, "velocity"], ids=["no_limits", "velocity_only"])
+def test_a_non_finite_q_the_preparation_does_not_read_is_refused(limits):
+    """Without position limits ``q`` enters no DAQP array: its NaN used to be stored and the step answered."""
+    n = 3
+    lim = None if limits is None else JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n))
+    loop = hierarchical_loop([HierarchyLevel(J=np.eye(2, n), target=np.ones(2))], "daqp", q=np.zeros(n), limits=lim)
+    first = loop.step()
+    with pytest.raises(InputError, match="`q` must be finite"):
+        loop.step(q=np.full(n, np.nan))
+    again = loop.step()
+    assert np.array_equal(again.dq, first.dq) and np.array_equal(loop._values["q"], np.zeros(n))
+
+
+@pytest.mark.parametrize("value", ["abc", [1j, 0, 0], [[1, 2], [3]]], ids=["string", "complex", "ragged"])
+def test_a_value_that_is_no_real_array_is_refused_by_name(value):
+    loop = hierarchical_loop([HierarchyLevel(J=np.eye(3), target=np.ones(3))], "daqp")
+    first = loop.step()
+    with pytest.raises(InputError, match="`target0` must be"):
+        loop.step(target0=value)
+    assert np.array_equal(loop.step().dq, first.dq)
+
+
 @pytest.mark.parametrize("limited", [False, True])
 def test_the_loops_fast_solution_equals_the_general_routes(limited):
     """The loop's two-call step (_hier_fast) against the general route of the same DAQP hierarchy

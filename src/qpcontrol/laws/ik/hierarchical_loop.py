@@ -45,6 +45,20 @@ __all__ = ["HierarchicalLoop", "hierarchical_loop"]
 F64 = NDArray[np.float64]
 
 
+def _real_array(key: str, v: Any) -> F64:
+    """A step's value as a float64 array, or an ``InputError`` naming it (a string, a complex number, ...)."""
+    if type(v) is np.ndarray and v.dtype == np.float64:
+        return v
+    try:
+        a = np.asarray(v)
+        if a.dtype.kind == "c":
+            raise TypeError("a complex value")
+        return a.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"HierarchicalLoop.step: `{key}` must be an array of real numbers; got "
+                         f"{type(v).__name__} ({exc})") from exc
+
+
 class HierarchicalLoop:
     """A strict-priority IK step built once (module docstring); create it with :func:`hierarchical_loop`."""
 
@@ -214,7 +228,7 @@ class HierarchicalLoop:
                 old = vals.get(key)
                 if old is None:
                     raise InputError(f"HierarchicalLoop.step: unknown value {key!r}; this loop takes {sorted(vals)}")
-                a = np.asarray(v, dtype=np.float64)
+                a = _real_array(key, v)
                 if a.shape != old.shape:
                     raise DimensionError(f"HierarchicalLoop.step: `{key}` must have shape {old.shape} (the "
                                          f"template's); got {a.shape}")
@@ -239,7 +253,7 @@ class HierarchicalLoop:
             if old is None:
                 valid = sorted(self._values)
                 raise InputError(f"HierarchicalLoop.step: unknown value {key!r}; this loop takes {valid}")
-            a = np.asarray(v, dtype=np.float64)
+            a = _real_array(key, v)
             if a.shape != old.shape:
                 raise DimensionError(f"HierarchicalLoop.step: `{key}` must have shape {old.shape} (the template's); "
                                      f"got {a.shape}")
@@ -296,7 +310,9 @@ class HierarchicalLoop:
             if values:
                 self._install(values)
             state = fast.prepare()
-            if state == NONFINITE:
+            # the preparation's flag covers its own inputs; a value it does not read (q without position
+            # limits) is checked here, over the one buffer all values live in
+            if state == NONFINITE or not np.isfinite(self._z).all():
                 self._refuse_nonfinite(values)
             self._steps += 1
             if state == READY:
