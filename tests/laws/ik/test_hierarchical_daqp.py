@@ -291,6 +291,25 @@ def test_loop_rejects_bad_values_and_changes_nothing():
     assert loop.info["closed"] and loop.info["compiled"] is False
 
 
+@pytest.mark.parametrize("rcond", [1e-3, None])
+def test_a_task_near_the_rank_threshold_gets_the_general_routes_rank_and_answer(rcond):
+    """Rows [eps, 0, 0], [1, 1, 0], eps = 1.2 rcond sqrt(2): the unpivoted pivots (eps, ~1) are above the threshold,
+    the pivoted ones (sqrt 2, eps / sqrt 2) not; the loop took rank 2 and answered (0, 1, 0) where the general route
+    and the cascade (a reference independent of both certificates) take rank 1 and (0.5, 0.5, 0) (the reviewer's)."""
+    from qpcontrol.laws.ik.hierarchical import rank_rtol
+
+    r = rank_rtol(rcond)
+    eps = 1.2 * r * np.sqrt(2.0)
+    lv = [HierarchyLevel(J=np.array([[eps, 0.0, 0.0], [1.0, 1.0, 0.0]]), target=np.array([0.0, 1.0]))]
+    kw = {} if rcond is None else {"rcond": rcond}
+    loop = hierarchical_loop(lv, "daqp", **kw)
+    fast = loop.step()
+    general = solve_hierarchical(lv, "daqp", **kw)
+    cascade = solve_hierarchical(lv, "clarabel", cascade=True, **kw)
+    assert fast.ranks == general.ranks == cascade.ranks == (1,)
+    assert np.allclose(fast.dq, cascade.dq, atol=1e-5) and np.array_equal(fast.dq, general.dq)
+
+
 @pytest.mark.parametrize("limits", [None, "velocity"], ids=["no_limits", "velocity_only"])
 def test_a_non_finite_q_the_preparation_does_not_read_is_refused(limits):
     """Without position limits ``q`` enters no DAQP array: its NaN used to be stored and the step answered."""

@@ -26,8 +26,9 @@ bound once:
 * the outcomes' numbers: each task's residual :math:`A_k x_c - b_k`, its squared norm, and
   :math:`(x_c - h)^\top W (x_c - h)`.
 
-Its verdict is ``ok = 1`` only where every pivot :math:`|R_{jj}|` is above ``rcond`` :math:`\|A_k\|_F` (the
-nominal structure holds), no joint is at both of its limits, :math:`x_c` is within the box and every level
+Its verdict is ``ok = 1`` only where a lower bound of every level's smallest singular value over
+:math:`\sqrt{r_k}` is above ``rcond`` :math:`\|A_k\|_F` (so the numpy certificate's pivoted rank is the nominal one:
+:func:`_sigma_min_floor`), no joint is at both of its limits, :math:`x_c` is within the box and every level
 passes; in every other case the caller asks the exact numpy :func:`certify` (never "not optimal" from here).
 Nothing is compiled unless the caller asks: ``hierarchical_loop(..., jit=True)`` builds the function's machine
 code through :func:`qpcontrol.loop.jit.compiled` (the per-user cache, checked) and uses it only where it
@@ -51,13 +52,17 @@ __all__ = ["SxCertificate", "SxMultipliers"]
 F64 = NDArray[np.float64]
 
 
-def _householder(B: Any, r: int) -> tuple[Any, list[Any]]:
-    """Complete ``Q`` (f, f) and the pivots ``|R_jj|`` of the first ``r`` Householder steps on ``B`` (f, d)."""
+def _householder(B: Any, r: int) -> tuple[Any, Any]:
+    """Complete ``Q`` (f, f) and the leading ``r x r`` triangle ``R_1`` of the first ``r`` Householder steps on ``B``.
+
+    ``B`` is (f, d); row ``j`` of ``R`` right of its diagonal is ``B[j, j+1:]`` after step ``j`` (later steps touch
+    only the rows below), its diagonal the steps' signed ``alpha``.
+    """
     import casadi as ca
 
     f = B.shape[0]
     Q = ca.SX.eye(f)
-    piv = []
+    R1 = ca.SX.zeros(r, r)
     for j in range(r):
         col = B[j:, j]
         nrm = ca.sqrt(ca.sumsqr(col))
@@ -66,9 +71,35 @@ def _householder(B: Any, r: int) -> tuple[Any, list[Any]]:
         v = v / ca.fmax(ca.sqrt(ca.sumsqr(v)), 1e-300)
         if j + 1 < r:
             B[j:, j + 1:] = B[j:, j + 1:] - 2 * v @ (v.T @ B[j:, j + 1:])
+            R1[j, j + 1:] = B[j, j + 1:r]
         Q[:, j:] = Q[:, j:] - 2 * (Q[:, j:] @ v) @ v.T
-        piv.append(ca.fabs(alpha))
-    return Q, piv
+        R1[j, j] = alpha
+    return Q, R1
+
+
+def _sigma_min_floor(R1: Any) -> Any:
+    r"""A lower bound of :math:`\sigma_{\min}(R_1)/\sqrt r`: :math:`1/(\sqrt r\,\|R_1^{-1}\|_F)` (0 where singular).
+
+    Why this and not the pivots: the numpy certificate decides a level's rank by column-pivoted QR of the same
+    ``B``, counting ``|R'_{kk}| > t``.  For any ``k <= r``, ``|R'_{kk}|`` is the largest distance of a remaining
+    column of ``B`` to the span of the ``k - 1`` chosen ones, which is at least
+    :math:`\|P_\perp B_1\|_F/\sqrt r \ge \sigma_{\min}(B_1)/\sqrt r` (:math:`B_1` the first ``r`` columns,
+    :math:`\sigma_{\min}(B_1) = \sigma_{\min}(R_1) \ge 1/\|R_1^{-1}\|_F`).  So where this bound exceeds ``t``
+    the pivoted rank is ``r`` too, and the two certificates take the same null space; unpivoted pivots above
+    ``t`` alone do not imply it (``[[eps, 0], [1, 1]]``-like tasks near the threshold).
+    """
+    import casadi as ca
+
+    r = R1.shape[0]
+    X = ca.SX.zeros(r, r)  # R_1^{-1} by back substitution, column by column (upper triangular)
+    for c in range(r):
+        X[c, c] = 1 / R1[c, c]
+        for i in range(c - 1, -1, -1):
+            acc = 0
+            for k in range(i + 1, c + 1):
+                acc = acc + R1[i, k] * X[k, c]
+            X[i, c] = -acc / R1[i, i]
+    return 1 / (math.sqrt(r) * ca.sqrt(ca.sumsqr(X)))
 
 
 class SxCertificate(BoundSx):
@@ -114,8 +145,8 @@ class SxCertificate(BoundSx):
             firsts.append(k == 0 and f == n)
             Zs.append(Z)
             rk = min(d, f)
-            Q, piv = _householder(Z.T @ At, rk)
-            margins += [p / (rcond * ca.fmax(nA, 1e-300)) for p in piv]
+            Q, R1 = _householder(Z.T @ At, rk)
+            margins.append(_sigma_min_floor(R1) / (rcond * ca.fmax(nA, 1e-300)))
             Z = Z @ Q[:, rk:]
             self.ranks.append(rk)
             f -= rk
