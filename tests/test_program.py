@@ -145,6 +145,28 @@ def test_record_shares_an_array_that_is_already_read_only():
     assert _record(q=q).q is q  # no copy where nothing can change it (the DSL's arrays)
 
 
+def test_record_copies_a_read_only_view_of_a_writeable_buffer_and_integer_data():
+    """A read-only view can still change through its buffer (the reviewer's stale OSQP vector and remembered
+    norm); integer data becomes float64 (daqp and scs blamed their settings for an int64 P)."""
+    from qpcontrol._norms import largest
+
+    buf = np.array([1.0, -1.0])
+    view = buf.view()
+    view.setflags(write=False)
+    data = np.array([1e6, 1e6])
+    Pv = sp.csc_matrix((data.view(), np.arange(2), np.arange(3)), shape=(2, 2))
+    Pv.data.setflags(write=False)
+    prog = _record(q=view, P=Pv)
+    assert not np.shares_memory(prog.q, buf) and not np.shares_memory(prog.P.data, data)
+    buf[:] = 9.0
+    data[:] = 1.0
+    assert prog.q.tolist() == [1.0, -1.0] and largest(prog.P) == 1e6 and largest(Pv) == 1.0
+    ints = _record(q=np.array([1, -1]), P=sp.csc_matrix(np.eye(2, dtype=np.int64)))
+    assert ints.q.dtype == np.float64 and ints.P.dtype == np.float64
+    for solver in ("daqp", "scs", "osqp"):
+        np.testing.assert_allclose(solve(ints, solver)["x"], [-1.0, 1.0], atol=1e-5)
+
+
 @pytest.mark.parametrize("changes, exc, message", [
     (dict(lb=np.array([1.0, 0.0]), ub=np.array([0.0, 1.0])), InputError, r"`lb` must not exceed `ub`: lb\[0\] = 1 > ub\[0\] = 0"),
     (dict(C=sp.csc_matrix(np.ones((1, 2))), l=np.array([2.0]), u=np.array([1.0])), InputError,

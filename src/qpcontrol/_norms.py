@@ -4,8 +4,7 @@ A program's matrices are read-only, and the programs of a re-solve share them wh
 them (:mod:`qpcontrol.qp.replay`), so the certificate (:mod:`qpcontrol.solution`) need not read ``nnz(C)``
 entries again for ``max |C|`` at every solve.  The value is remembered by the identity of the data array,
 only while that array lives (a weak reference, which drops the entry with it): no array is kept alive.
-Writable data is read each time; read-only data changed through a writable base array (which a program's
-contract, "a program is a value", rules out) would not be noticed.
+Data that is writable, or views a writable buffer, is read each time.
 """
 
 from __future__ import annotations
@@ -16,10 +15,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["largest"]
+__all__ = ["largest", "immutable"]
 
 #: ``id(data) -> (weak reference to data, its largest magnitude)``
 _REMEMBERED: dict[int, tuple[weakref.ref, float]] = {}
+
+
+def immutable(a: np.ndarray) -> bool:
+    """Read-only, and so is every array it views (a read-only view of a writeable buffer can still change)."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return a is None or isinstance(a, bytes)
 
 
 def _amax(v: np.ndarray) -> float:
@@ -35,7 +43,7 @@ def largest(a: Any) -> float:
     if not hasattr(a, "nnz"):
         return _amax(np.asarray(a))
     data = a.data
-    if data.flags.writeable:  # data that may change in place is read each time
+    if not immutable(data):  # data that may change in place (or views a buffer that may) is read each time
         return _amax(data)
     key = id(data)
     hit = _REMEMBERED.get(key)

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._arith import vdot
+from ._norms import immutable
 from .exceptions import DimensionError, InputError
 from .tolerances import SYMMETRY_RTOL
 
@@ -197,16 +198,18 @@ class QuadraticProgram(_Named):
             if asym > SYMMETRY_RTOL * max(scale, 1e-300):
                 raise InputError(f"`P` must be symmetric (both triangles stored); max |P - P'| = {asym:.3g}")
             require_psd(self.P, "`P`")
-        for name in ("q", "l", "u", "lb", "ub"):  # freeze a copy: the caller's own arrays stay writeable
+        # freeze a float64 copy of what could still change (the caller's own arrays stay writeable); an array that
+        # is read-only all the way down its bases is shared (the DSL hands its own arrays over so)
+        for name in ("q", "l", "u", "lb", "ub"):
             v = getattr(self, name)
-            if v.flags.writeable:
-                v = v.copy()
+            if not immutable(v) or v.dtype != np.float64:
+                v = v.astype(np.float64)  # a fresh copy
                 v.setflags(write=False)
                 object.__setattr__(self, name, v)
         for name in ("P", "C"):
             M = getattr(self, name)
-            if any(getattr(M, part).flags.writeable for part in ("data", "indices", "indptr")):
-                M = M.copy()
+            if M.dtype != np.float64 or not all(immutable(getattr(M, part)) for part in ("data", "indices", "indptr")):
+                M = M.astype(np.float64)  # a fresh copy (indices and indptr too)
                 for part in ("data", "indices", "indptr"):
                     getattr(M, part).setflags(write=False)
                 object.__setattr__(self, name, M)
