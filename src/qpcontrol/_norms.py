@@ -23,11 +23,12 @@ _REMEMBERED: dict[int, tuple[weakref.ref, float]] = {}
 
 def immutable(a: np.ndarray) -> bool:
     """Read-only, and so is every array it views (a read-only view of a writeable buffer can still change)."""
-    while isinstance(a, np.ndarray):
-        if a.flags.writeable:
+    view: object = a
+    while isinstance(view, np.ndarray):
+        if view.flags.writeable:
             return False
-        a = a.base
-    return a is None or isinstance(a, bytes)
+        view = view.base
+    return view is None or isinstance(view, bytes)
 
 
 def _amax(v: np.ndarray) -> float:
