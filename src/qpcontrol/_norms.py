@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["largest", "immutable"]
+__all__ = ["largest", "immutable", "freeze"]
 
 #: ``id(data) -> (weak reference to data, its largest magnitude)``
 _REMEMBERED: dict[int, tuple[weakref.ref, float]] = {}
@@ -29,6 +29,14 @@ def immutable(a: np.ndarray) -> bool:
             return False
         view = view.base
     return view is None or isinstance(view, bytes)
+
+
+def freeze(a: np.ndarray) -> None:
+    """Make ``a`` and every array it views read-only (for arrays the caller made and nobody else holds)."""
+    view: object = a
+    while isinstance(view, np.ndarray):
+        view.setflags(write=False)
+        view = view.base
 
 
 def _amax(v: np.ndarray) -> float:

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._arith import vdot
-from ._norms import immutable
+from ._norms import freeze, immutable
 from .exceptions import DimensionError, InputError
 from .tolerances import SYMMETRY_RTOL
 
@@ -209,9 +209,9 @@ class QuadraticProgram(_Named):
         for name in ("P", "C"):
             M = getattr(self, name)
             if M.dtype != np.float64 or not all(immutable(getattr(M, part)) for part in ("data", "indices", "indptr")):
-                M = M.astype(np.float64)  # a fresh copy (indices and indptr too)
+                M = M.astype(np.float64)  # a fresh copy (indices and indptr too), frozen down to its buffers
                 for part in ("data", "indices", "indptr"):
-                    getattr(M, part).setflags(write=False)
+                    freeze(getattr(M, part))
                 object.__setattr__(self, name, M)
 
     def _check_layout(self, n: int, m: int) -> None:

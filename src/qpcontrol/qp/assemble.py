@@ -15,6 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.sparse as sp
 
+from .._norms import freeze
 from ..program import ConstraintMap, NonlinearProgram, QuadraticProgram
 from .constraints import Constraint
 from .expressions import Expr, current
@@ -190,9 +191,7 @@ def assemble(
     rows = _rows(constraints, cmap)
     if not nl_terms and not rows.nonlinear:
         for a in (q, rows.l, rows.u, rows.lb, rows.ub, *(getattr(M, k) for M in (P, rows.C) for k in _PARTS)):
-            while isinstance(a, np.ndarray):  # the DSL's own fresh arrays and the buffers they view: the record
-                a.setflags(write=False)       # shares them instead of copying (it copies what can still change)
-                a = a.base
+            freeze(a)  # the DSL's own fresh arrays and their buffers: the record shares them instead of copying
         prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,
                                 variables=positions, constraints=rows.maps, structure=structure,
                                 convexity="trust")  # each term's weight was verified (or trusted) when made
