@@ -52,8 +52,20 @@ def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: An
     return casadi_conic.solve(plugin, prog, settings, session)
 
 
+#: the largest program (variables plus constraint rows, ``n + m``) whose iteration-limit stop is classified by
+#: the LP checks: their cost grows much faster than the problem (both LPs on the LQ QP of tests/laws/lqg, n = 12,
+#: m = 4, on a shared 2-core machine: T = 70, n + m = 1984: 0.1 s; T = 100, 2824: 0.8 to 1.1 s; T = 400, 11224:
+#: 26 s; T = 3000 ended in a segfault inside scipy's HiGHS), and a limit status is to return close to its
+#: budget.  A time limit is never classified (its budget is spent).
+CLASSIFY_MAX_SIZE = 2000
+
+
 def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Status, str]:
-    """Infeasible or unbounded if an LP proves it (whatever the solver said); ``fallback`` otherwise."""
+    """Infeasible or unbounded if an LP proves it (whatever the solver said); ``fallback`` otherwise.
+
+    A stop at a limit returns within its budget: ``TIME_LIMIT`` is never classified, ``MAX_ITER`` only up to
+    :data:`CLASSIFY_MAX_SIZE`; the message then says the problem was not classified.
+    """
     from .classify import has_descent_ray, is_feasible
 
     said = f"solver said {raw.status!r} (raw {raw.raw_status!r})"
@@ -61,6 +73,12 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
         said = f"{raw.message}; {said}"
     if prog.is_nonlinear:
         return fallback, said
+    if fallback == Status.TIME_LIMIT:
+        return fallback, f"not classified as infeasible or unbounded: no LP check runs after a time limit; {said}"
+    if fallback == Status.MAX_ITER and prog.n + prog.m > CLASSIFY_MAX_SIZE:
+        return fallback, (f"not classified as infeasible or unbounded: the LP checks run after an iteration limit "
+                          f"only up to {CLASSIFY_MAX_SIZE} variables plus rows, and this program has "
+                          f"{prog.n + prog.m}; {said}")
     feasible = is_feasible(prog)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
