@@ -104,6 +104,8 @@ class _Form:
         self.held: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         #: the token of the last solve on this form's solver: OSQP's iterates are that solve's final point
         self.token: object = None
+        #: OSQP refused an update: its solver holds numbers of no program, and no session holding it is reused
+        self.broken = False
 
     @property
     def maps(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -119,9 +121,9 @@ class _Form:
         return self._maps  # type: ignore[return-value]
 
     def matches(self, prog: QuadraticProgram) -> bool:
-        """True if ``prog`` has this sparsity pattern and the same bounded columns."""
+        """True if ``prog`` has this sparsity pattern and the same bounded columns (never once ``broken``)."""
         P, C = prog.P, prog.C
-        if (P.shape, C.shape) != self.shapes:
+        if self.broken or (P.shape, C.shape) != self.shapes:
             return False
         keys = (P.indptr, P.indices, C.indptr, C.indices)
         same = all(a is b for a, b in zip(keys, self.keys)) or all(
@@ -198,26 +200,51 @@ def resolved(settings: dict[str, Any], prog: QuadraticProgram) -> tuple[dict[str
     return {**settings, "polishing": True, "eps_abs": STAGE_EPS, "eps_rel": STAGE_EPS}, tight
 
 
+#: OSQP's statuses of a stop at a limit: a staged solve that stopped there has spent its budget (no second stage)
+_LIMITS = frozenset({"maximum iterations reached", "run time limit reached"})
+#: the time limit of a second stage whose budget the first spent (OSQP takes no 0): it stops at its first check
+_SPENT = 1e-9
+
+
 def _finish(m: Any, prog: QuadraticProgram, res: Any, point: _Point, cols: np.ndarray, tight: float,
-            settings: dict[str, Any]) -> tuple[Any, _Point, int, tuple[dict[str, float], float] | None]:
+            settings: dict[str, Any], ended: float) -> tuple[Any, _Point, int, tuple[dict[str, float], float] | None]:
     """A staged solve: keep the polished point if certified at ``tight``, else run ADMM on to ``tight``.
 
-    ``point`` is :func:`_point` of ``res``; returns the final result, its point, the iterations and the
-    certificate and objective (:func:`~qpcontrol.solution.certificate`) when computed at that point.
+    ``point`` is :func:`_point` of ``res``, ``ended`` the ``perf_counter`` when the first stage returned;
+    returns the final result, its point, the iterations and the certificate and objective
+    (:func:`~qpcontrol.solution.certificate`) when computed at that point.  The two stages share one budget:
+    a first stage stopped by ``max_iter`` or ``time_limit`` is the answer, and the second runs on what the
+    first left (:func:`_left`).
     """
     iters = int(res.info.iter)
+    if str(res.info.status) in _LIMITS:
+        return res, point, iters, None
     if str(res.info.status) == "solved" and int(res.info.status_polish) == 1:
         x, y, zb, _ = point
         if x is not None and y is not None:
             cert = certificate(prog, x, y, zb)
             if accepted(cert[0], tight):
                 return res, point, iters, cert
-    m.update_settings(polishing=False, **{k: settings[k] for k in ("eps_abs", "eps_rel") if k in settings})
+    limits = {"max_iter": int(m.settings.max_iter), "time_limit": float(m.settings.time_limit)}
+    m.update_settings(polishing=False, **{k: settings[k] for k in ("eps_abs", "eps_rel") if k in settings},
+                      **_left(res, limits, time.perf_counter() - ended))
     try:
         res = m.solve(raise_error=False)  # no polish: silent
     finally:  # back to the settings of the session's key
-        m.update_settings(eps_abs=STAGE_EPS, eps_rel=STAGE_EPS, polishing=True)
+        m.update_settings(eps_abs=STAGE_EPS, eps_rel=STAGE_EPS, polishing=True, **limits)
     return res, _point(prog, res, cols), iters + int(res.info.iter), None
+
+
+def _left(res: Any, limits: dict[str, Any], since: float) -> dict[str, Any]:
+    """What the first stage ``res`` left of ``limits`` (``max_iter``, ``time_limit``) for the second.
+
+    OSQP's ``run_time`` of the first stage counts its setup (or update), ADMM and polish; the ``since`` seconds
+    since it returned (our certificate check) are spent too.  A spent budget leaves one iteration and
+    :data:`_SPENT` seconds: OSQP then stops at its first check and reports the limit itself.
+    """
+    spent = float(res.info.run_time) + since
+    return {"max_iter": max(limits["max_iter"] - int(res.info.iter), 1),
+            "time_limit": max(limits["time_limit"] - spent, _SPENT)}
 
 
 def _solve(m: Any, polishing: bool) -> Any:
@@ -267,6 +294,36 @@ def _start(m: Any, form: _Form, session: dict[str, Any]) -> None:
         m.warm_start(x=np.zeros(form.A.shape[1]), y=np.zeros(form.A.shape[0]))  # OSQP's cold start
 
 
+def _updated(session: dict[str, Any], form: _Form, prog: QuadraticProgram) -> Any:
+    """The session's solver holding ``prog``'s numbers, or ``None`` if OSQP refused them (then never reused).
+
+    Only what changed is handed over (a new x0, target or bound): OSQP keeps its KKT factorisation.  OSQP 1.1.3's
+    ``OSQP.update`` neither returns nor raises the error code of its C call: a refused matrix update (a
+    ``P`` with the session's pattern that is not positive semidefinite makes the KKT matrix not quasidefinite)
+    is known only by what it prints ("ERROR in osqp_update_data_mat: ..."), and OSQP then goes on with the
+    refused numbers (and solves to a saddle point).  So the update runs inside :func:`captured_output`, and
+    anything it prints, returns or raises marks the form broken: the caller sets up afresh, whose verdict
+    (a :class:`~qpcontrol.exceptions.NonConvexError` for such a ``P``) is the one a fresh solve gives.
+    """
+    m = session["solver"]
+    Px, Ax = form.numbers(prog)
+    l, u = form.sides(prog)
+    vectors = form.changed(prog.q, l, u)
+    if vectors or Px is not None or Ax is not None:
+        form.held = None  # unknown until OSQP took them
+        with captured_output() as said:
+            try:
+                code = m.update(**vectors, **({} if Px is None else {"Px": Px}), **({} if Ax is None else {"Ax": Ax}))
+            except Exception as exc:  # a later osqp may raise its OSQPException here
+                code = exc
+        if code or said[0].strip():
+            form.broken = True
+            return None
+    form.held = (prog.q, l, u)
+    _start(m, form, session)
+    return m
+
+
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
     """Solve with OSQP; reuse ``session`` (same sparsity) with ``update`` and a warm start.
 
@@ -283,25 +340,13 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
             raise InputError(f"osqp setting {name!r} must be finite; got {value!r}")
     settings, tight = resolved(settings, prog)
     key = tuple(sorted(settings.items()))
-    form = session.get("form") if isinstance(session, dict) and session.get("key") == key else None
-    if form is not None and form.matches(prog):
-        m = session["solver"]
-        cols = form.cols
-        Px, Ax = form.numbers(prog)
-        l, u = form.sides(prog)
-        # only what changed is handed over (a new x0, target or bound): OSQP keeps its KKT factorisation
-        vectors = form.changed(prog.q, l, u)
-        if vectors or Px is not None or Ax is not None:
-            form.held = None  # unknown until OSQP took them
-            m.update(**vectors, **({} if Px is None else {"Px": Px}), **({} if Ax is None else {"Ax": Ax}))
-        form.held = (prog.q, l, u)
-        _start(m, form, session)
-    else:
+    form: _Form | None = session.get("form") if isinstance(session, dict) and session.get("key") == key else None
+    m = _updated(session, form, prog) if form is not None and form.matches(prog) else None
+    if form is None or m is None:  # a new solver: no session, another pattern, or OSQP refused the session's update
         unknown = sorted(set(settings) - _settings_names())
         if unknown:
             raise InputError(f"unknown OSQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
         form = _Form(prog)
-        cols = form.cols
         l, u = form.sides(prog)
         m = osqp.OSQP()
         with captured_output() as said:  # OSQP prints its reasons for refusing settings, whatever `verbose` says
@@ -317,12 +362,14 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
                 raise NonConvexError(f"OSQP's setup found P not positive semidefinite (its KKT factorisation "
                                      f"failed; the program was built with convexity={prog.convexity!r}): {why}") from err
             raise InputError(f"invalid OSQP settings {settings}: {why}") from err
+    cols = form.cols
     t1 = time.perf_counter()
     res = _solve(m, bool(settings.get("polishing")))  # failures become statuses, never exceptions
+    ended = time.perf_counter()
     point = _point(prog, res, cols)
     iters, cert = int(res.info.iter), None
     if tight is not None:
-        res, point, iters, cert = _finish(m, prog, res, point, cols, tight, asked)
+        res, point, iters, cert = _finish(m, prog, res, point, cols, tight, asked, ended)
     form.token = token = object()  # OSQP's iterates are now this solve's final point
     t2 = time.perf_counter()
     status_text = str(res.info.status)
