@@ -97,6 +97,7 @@ class PageReport:
 
 _MATH_JS = r"""async () => {
   if (window.MathJax && MathJax.startup && MathJax.startup.promise) { await MathJax.startup.promise; }
+  await document.fonts.ready;  // the fonts MathJax asked for: leaving the page earlier aborts their requests
   const math = [...document.querySelectorAll('span.math, div.math')];
   const untypeset = math.filter(e => !e.querySelector('mjx-container')).map(e => e.textContent.slice(0, 80));
   const raw = [];
@@ -197,6 +198,7 @@ class PageChecker:
         report.widgets, report.interactive = exercise_interactive(page)
         dom = page.evaluate(_DOM_JS)
         report.ids, report.links = set(dom["ids"]), dom["links"]
+        page.evaluate("async () => { await document.fonts.ready; }")  # what the checks' clicks made it load
         return report
 
     def close(self) -> None:
