@@ -8,14 +8,16 @@ A parametric problem of the modelling DSL, lowered once (:func:`qpcontrol.qp.low
 
 of :class:`~qpcontrol.program.QuadraticProgram` records over one vector :math:`z` holding the
 parameters' values (each parameter a slice of it, row-major), with the sparsity pattern fixed at
-the lowering.  Its numbers are affine in :math:`z` except for the small quadratic groups
-:math:`2sM(z)^\top W M(z)` of parametric task terms (eq. 88); a bound side belongs to the first
+the lowering.  Its numbers are functions of :math:`z`, affine but for products and quotients of parameters and the
+parametric task terms :math:`2sM(z)^\top W M(z)` of eq. 88; a bound side belongs to the first
 constraint attaining it.
 
-It carries two evaluators of one definition of the numbers (:func:`qpcontrol.qp.numbers.numbers`):
-:attr:`ParametricProgram.program` on numpy, the reference (the general path's numbers, checked against
-``assemble``), and :attr:`ParametricProgram.symbols` on CasADi ``SX`` symbols, dense as DAQP takes
-them, for the compiled loop; the lowering checks that the two agree at :attr:`ParametricProgram.z0`.
+It carries one definition of the numbers, the replay's CasADi function of :math:`z`
+(:mod:`qpcontrol.qp.replay`), used twice: :attr:`ParametricProgram.program` evaluates it into a
+:class:`~qpcontrol.program.QuadraticProgram`, the reference (the general path's numbers, checked against
+``assemble``), and :attr:`ParametricProgram.symbols` is the same function called on CasADi ``SX``
+symbols, dense as DAQP takes them, for the loop; the lowering checks that the two agree at
+:attr:`ParametricProgram.z0`.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class ParametricProgram:
     equalities : ndarray of bool
         The rows with ``l = u`` at ``z0`` (a solver's equality sense).
     program : callable
-        ``program(z) -> QuadraticProgram``: the numpy reference.
+        ``program(z) -> QuadraticProgram``: the reference.
     symbols : DenseSymbols
         The same numbers on CasADi symbols of :attr:`z_sym` (the first :attr:`width` entries of ``z``).
     z_sym : casadi.SX

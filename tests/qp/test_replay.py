@@ -8,6 +8,8 @@ closed forms.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -146,7 +148,7 @@ def _mpc_window_qp(rng, N, n=4, m=2):
     return qp, update
 
 
-@pytest.mark.parametrize("N", [7, 40], ids=["dense group", "sparse terms"])
+@pytest.mark.parametrize("N", [7, 40])
 def test_mpc_window_qp_replays_with_the_general_compiles_stage_pattern(rng, N):
     """Stage-wise parametric weights R_t, H_t keep their block-diagonal pattern: the replay serves the MPC QP
     with exactly the pattern of the general compile (HPIPM's stage structure), over random updates."""
@@ -161,7 +163,6 @@ def test_mpc_window_qp_replays_with_the_general_compiles_stage_pattern(rng, N):
     assert prog.P.nnz == (N + 1) * n * n + N * m * m
     rows, cols = prog.P.nonzero()
     assert np.all(rows // stage == cols // stage)
-    assert (qp._replay.group is not None) == (N == 7)
 
 
 def test_mpc_window_qp_with_diagonal_stage_weights(rng):
@@ -192,13 +193,8 @@ def test_mpc_window_qp_with_diagonal_stage_weights(rng):
     assert not full.replays
 
 
-@pytest.mark.parametrize("piece", ["dense group", "sparse terms"])
-def test_parametric_weights_of_every_form(rng, monkeypatch, piece):
-    """Every form of parametric weight, updated, in either kind of piece: the general compile's numbers."""
-    if piece == "sparse terms":
-        import qpcontrol.qp.replay as replay
-
-        monkeypatch.setattr(replay, "SMALL_BLOCK", 0)
+def test_parametric_weights_of_every_form(rng):
+    """Every form of parametric weight (dense, diagonal, scalar, stage-wise), updated: the general compile's numbers."""
     qp = QP()
     x, X = qp.variable("x", 4), qp.variable("X", (3, 2))
     t = qp.parameter("t", 4, rng.standard_normal(4))
@@ -209,16 +205,10 @@ def test_parametric_weights_of_every_form(rng, monkeypatch, piece):
     qp.minimize(sqnorm(x - t, Wd) + sqnorm(x, wv) + sqnorm(x[:2] + t[:2], ws) + sqnorm(X - 1.0, Ws))
     _check_updates(qp, lambda r: {"t": r.standard_normal(4), "Wd": random_spd(r, 4), "wv": r.uniform(0.5, 2, 4),
                                   "ws": r.uniform(0.5, 2), "Ws": np.stack([random_spd(r, 2) for _ in range(3)])}, rng)
-    assert (len(qp._replay.sparse) == 4) == (piece == "sparse terms")
+    assert len(qp._replay.weighted) == 4
 
 
-@pytest.mark.parametrize("compact", [True, False], ids=["dense tables", "sparse maps"])
-def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
-    if not compact:  # the paths of large problems: a sparse affine map, scattered bound reductions, sparse terms
-        import qpcontrol.qp.replay as replay
-
-        monkeypatch.setattr(replay, "DENSE_MAP", 0)
-        monkeypatch.setattr(replay, "SMALL_BLOCK", 0)
+def test_parametric_bounds_rows_and_ownership(rng):
     qp = QP()
     x = qp.variable("x", 5)
     lo, hi, b = qp.parameter("lo", 5, -np.ones(5)), qp.parameter("hi", 5, np.ones(5)), qp.parameter("b", 2, np.ones(2))
@@ -232,9 +222,9 @@ def test_parametric_bounds_rows_and_ownership(rng, monkeypatch, compact):
                                   "A": r.standard_normal((2, 5))}, rng)
 
 
-def test_large_terms_take_the_sparse_path(rng):
-    """Stage-wise dynamics with parametric matrices: big terms (sparse products) and parametric rows of C."""
-    T, n = 30, 4  # blocks of 120 x 120 entries: over SMALL_BLOCK
+def test_large_parametric_terms_and_rows(rng):
+    """Stage-wise dynamics with parametric matrices: big terms (a dense 120 x 120 weight) and parametric rows of C."""
+    T, n = 30, 4
     qp = QP()
     X = qp.variable("X", (T + 1, n))
     A = qp.parameter("A", (T, n, n), np.eye(n) + 0.1 * rng.standard_normal((T, n, n)))
@@ -245,7 +235,7 @@ def test_large_terms_take_the_sparse_path(rng):
     qp.subject_to(batch_matmul(A, X[:-1]) - X[1:] <= Y, name="dynamics")
     prog = _check_updates(qp, lambda r: {"A": np.eye(n) + 0.1 * r.standard_normal((T, n, n)),
                                          "Y": r.standard_normal((T, n))}, rng, rounds=2)
-    assert qp._replay.sparse and qp._replay.group is None
+    assert "P" in qp._replay.patterns and "C" in qp._replay.patterns  # both recomputed
     assert prog.P.nnz > 0
 
 
@@ -316,12 +306,12 @@ def test_an_overflow_to_nan_in_a_side_is_refused_as_on_the_general_path():
     qp.subject_to(x <= a * a - a * a, name="side")
     qp.subject_to(x[0] + x[1] <= a[0] * a[0] - a[1] * a[1], name="row")
     qp.compile()
-    assert qp.replays and qp._replay.tape.steps
-    qp.update(a=np.array([1.0, 1e200]))
-    with pytest.raises(InputError, match="NaN"):
-        qp.compile()
-    with pytest.raises(InputError):
+    assert qp.replays
+    qp.update(a=np.array([1.0, 1e200]))  # beyond replay.HUGE: the general compile's own refusal, word for word
+    with pytest.raises(InputError) as general:
         qp.compile(replay=False)
+    with pytest.raises(InputError, match=re.escape(str(general.value))):
+        qp.compile()
     qp.update(a=np.array([2.0, 1.0]))
     _same_program(qp.compile(), qp.compile(replay=False))
 
@@ -355,14 +345,14 @@ def test_adding_a_constraint_rebuilds_the_replay(rng):
     np.testing.assert_allclose(qp.solve("daqp")[x], [0.5, 0.0, 0.5], atol=HIGH.atol)
 
 
-def test_an_untraceable_expression_falls_back_to_the_general_path_and_a_bug_is_raised(rng, monkeypatch):
-    """What the tracer does not cover (Unsupported) takes the general compile; any other error is a bug, raised."""
-    from qpcontrol.qp import trace
+def test_an_unreadable_expression_falls_back_to_the_general_path_and_a_bug_is_raised(rng, monkeypatch):
+    """What the symbolic reading does not cover (Unsupported) takes the general compile; any other error is a bug."""
+    from qpcontrol.qp import symbolic
 
     def unsupported(self, e):
-        raise trace.Unsupported("no rule")
+        raise symbolic.Unsupported("no rule")
 
-    monkeypatch.setattr(trace.Tracer, "node", unsupported)
+    monkeypatch.setattr(symbolic.Symbolic, "node", unsupported)
     qp = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
     prog = qp.compile()
     assert not qp.replays
@@ -373,7 +363,7 @@ def test_an_untraceable_expression_falls_back_to_the_general_path_and_a_bug_is_r
     def broken(self, e):
         raise RuntimeError("a tracing bug")
 
-    monkeypatch.setattr(trace.Tracer, "node", broken)
+    monkeypatch.setattr(symbolic.Symbolic, "node", broken)
     other = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
     J0 = other.parameters["J"].value.copy()
     other.compile()  # a first compile is the general path: the replay is traced at the first update

@@ -124,7 +124,7 @@ def bound_sides(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np.
     A column's ``lb`` is the largest lower side reaching it (``-inf`` if none), its ``ub`` the smallest
     upper side; the side belongs to the first constraint attaining it (its multiplier is attributed to
     that one only, :func:`bound_owners`: the one definition of the general compile and of the replay,
-    whose sides come from :func:`qpcontrol.qp.numbers.numbers`).
+    whose sides come from its CasADi function, :mod:`qpcontrol.qp.replay`).
     """
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     for _, pos, lo_x, hi_x, _ in entries:

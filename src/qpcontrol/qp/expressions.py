@@ -110,7 +110,7 @@ class Expr:
         self.params: tuple[Parameter, ...] = ()
         #: True when ``M`` is known to be the identity (a variable or an ordered slice of one)
         self.identity = False
-        #: for a parametric expression: the kernel and its operands (the recipe, read by :mod:`.trace`)
+        #: for a parametric expression: the kernel and its operands (the recipe, read by :mod:`.symbolic`)
         self.op: Callable[..., Expr] | None = None
         self.operands: tuple[Any, ...] = ()
 

@@ -1,11 +1,11 @@
 r"""The DSL's lowering of a parametric problem to a :class:`~qpcontrol.parametric.ParametricProgram`.
 
-The numbers of a :class:`~qpcontrol.qp.replay.Replay` (:func:`qpcontrol.qp.numbers.numbers`, whose
-numpy evaluation is :meth:`Replay.program_at`, the reference) are evaluated on CasADi ``SX`` symbols of
+The numbers of a :class:`~qpcontrol.qp.replay.Replay` (its function of :math:`z`, whose numeric
+evaluation :meth:`Replay.program_at` is the reference) are called on CasADi ``SX`` symbols of
 :math:`z`, dense as DAQP takes the program, for :class:`~qpcontrol.loop.ControlLoop`, and checked
 against the reference at the current values before the record is returned.  A problem lowers if it
-is a QP whose parametric terms all sit in the replay's dense group with constant weights and whose
-tape has no non-affine steps, up to :data:`MAX_VARIABLES` variables; :func:`why_not` says why not.
+is a QP with constant weights, up to :data:`MAX_VARIABLES` variables, :data:`MAX_NUMBERS` numbers
+and :data:`MAX_INSTRUCTIONS` scalar operations; :func:`why_not` says why not.
 """
 
 from __future__ import annotations
@@ -16,25 +16,22 @@ import logging
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
-from .numbers import CasadiOps, numbers
 from .replay import Replay, first_difference
+from .symbolic import sx_of
 
 __all__ = ["lower", "MAX_VARIABLES"]
 
 _LOG = logging.getLogger("qpcontrol")
 
-#: largest problem lowered for a loop: variables, numbers, and scalar products of the dense group (rows x
-#: columns^2); the CasADi functions evaluate every product as one instruction, so the general path's vectorised
-#: numpy wins beyond (measured, median numbers, CasADi against numpy: n = 7, 13 task rows: 12 against 41 us;
-#: n = 20, 20 rows: 41 against 38 us; n = 30: 105 against 49 us)
+#: largest problem lowered for a loop: variables, numbers, and the scalar operations of its numbers (a loop
+#: serves small dense problems; a CasADi function evaluates one operation per instruction)
 MAX_VARIABLES = 64
 MAX_NUMBERS = 4096
-MAX_PRODUCTS = 4096
+MAX_INSTRUCTIONS = 16384
 
 
 def _dense(nz: Any, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> Any:
@@ -50,21 +47,16 @@ def why_not(replay: Replay | None, prog: Any) -> str | None:
     if prog.is_nonlinear:
         return "it is a nonlinear program (casadi functions): its numbers are not a fixed-pattern function of parameters"
     if replay is None:
-        return ("no parameter reaches its numbers, or an expression the replay cannot trace does "
+        return ("no parameter reaches its numbers, or an expression the replay cannot read does "
                 "(its numbers then come from the general compile after every update)")
     if replay.cmap.n > MAX_VARIABLES:
         return f"it has {replay.cmap.n} variables; a loop serves small dense problems (at most {MAX_VARIABLES})"
-    if replay.tape.steps:
-        return "its numbers depend on the parameters through a non-affine step (a product of parameters, say)"
-    if replay.sparse:
-        return "a parametric task term is too large for the dense group of a loop"
-    group = replay.group
-    if group is not None and group.weights:
+    if replay.weighted:
         return "a weight of the objective is a parameter (validated as PSD at each update by the general path)"
-    if group is not None and group.R * group.K * group.K > MAX_PRODUCTS:
-        return f"its parametric task terms need more than {MAX_PRODUCTS} scalar products"
     if replay.size() > MAX_NUMBERS:
         return f"it has more than {MAX_NUMBERS} numbers"
+    if replay.numbers.n_instructions() > MAX_INSTRUCTIONS:
+        return f"its numbers take more than {MAX_INSTRUCTIONS} scalar operations"
     return None
 
 
@@ -81,15 +73,15 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     # the loop's own replay: its caches of the last program and bound maps are not the live problem's (the two
     # may be used from two threads); the pattern, the maps and the parameters' order are shared, never mutated
     replay = copy.copy(replay)
-    tape, cmap, base = replay.tape, replay.cmap, replay.base
+    cmap, base = replay.cmap, replay.base
     n = cmap.n
-    on_tape = [p for p, _ in tape.params]
+    on_tape = [p for p, _ in replay.params]
     others = [p for p in parameters if all(p is not q for q in on_tape)]
     ordered = on_tape + others
     names, shapes = [p.name for p in ordered], [tuple(p.shape) for p in ordered]
     ends = np.cumsum([0] + [p.size for p in ordered]).tolist()
     slices, start = list(zip(ends[:-1], ends[1:])), ends[-1]
-    width = tape.width
+    width = replay.width
     z0 = np.concatenate([np.ravel(p.value) for p in ordered]) if start else np.zeros(0)
     z0.flags.writeable = False
     z = ca.SX.sym("z", width)
@@ -113,25 +105,36 @@ def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[
 
 
 def _symbols(replay: Replay, z: Any) -> DenseSymbols:
-    """The replay's numbers (:func:`~.numbers.numbers` on CasADi symbols) as ``SX`` expressions of ``z``, dense."""
+    """The replay's numbers (its function called on the symbols ``z``) as dense ``SX`` expressions."""
     import casadi as ca
 
-    base = replay.base
-    A = replay.A if sp.issparse(replay.A) else sp.csr_matrix(replay.A)
-    y = ca.mtimes(ca.DM(sp.csc_matrix(A)), z) + ca.DM(np.asarray(replay.c, dtype=np.float64))
-    nums = numbers(CasadiOps, replay, y)
-    q, r = nums["q"], ca.SX(nums["r"])
-    H = _dense(nums["P"], *replay.P_pattern) if "P" in nums else CasadiOps.const(base.P.toarray())
-    At = (_dense(nums["C"], *replay.C_pattern).T if "C" in nums else CasadiOps.const(base.C.toarray().T))
-    l, u = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("l", "u"))
-    lb, ub = (nums.get(k, CasadiOps.const(getattr(base, k))) for k in ("lb", "ub"))
+    base, n = replay.base, replay.cmap.n
+    nums = dict(zip(replay.recomputed, replay.numbers(z)))
+    H = _dense(nums["P"], *replay.patterns["P"]) if "P" in nums else sx_of(base.P.toarray())
+    At = _dense(nums["C"], *replay.patterns["C"]).T if "C" in nums else sx_of(base.C.toarray().T)
+    l, u = (nums.get(k, sx_of(getattr(base, k))) for k in ("l", "u"))
+    if "lo" in nums:  # a column's lb: the largest lower side reaching it; its ub: the smallest upper side
+        lb, ub = _largest(n, replay.entry_positions(), nums["lo"]), -_largest(n, replay.entry_positions(), -nums["hi"])
+        sides = [nums["lo"], -nums["hi"]]
+    else:
+        lb, ub, sides = sx_of(base.lb), sx_of(base.ub), []
     # 0 if P, q, r, C are finite, no side is NaN, no lower side is +inf and no upper side -inf (an overflow can
     # give any of these; the general path then names it), else NaN: one scalar to test
-    finite = ca.vertcat(q, r, *[nums[k] for k in ("P", "C") if k in nums])
-    below_inf = ca.vertcat(l, -u, *([nums["sides"]] if "sides" in nums else []))
+    finite = ca.vertcat(nums["q"], nums["r"], *[nums[k] for k in ("P", "C") if k in nums])
+    below_inf = ca.vertcat(l, -u, *sides)
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
              + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan)))
-    return DenseSymbols(H=H, At=At, q=q, l=l, u=u, lb=lb, ub=ub, r=r, check=check)
+    return DenseSymbols(H=H, At=At, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
+
+
+def _largest(n: int, pos: np.ndarray, v: Any) -> Any:
+    """``out[j]``: the largest ``v[k]`` with ``pos[k] = j`` (``fmax`` in the order of ``pos``), ``-inf`` if none."""
+    import casadi as ca
+
+    best: list[Any] = [None] * n
+    for k, j in enumerate(pos.tolist()):
+        best[j] = v[k] if best[j] is None else ca.fmax(best[j], v[k])
+    return ca.vertcat(*[ca.SX(-np.inf) if b is None else b for b in best])
 
 
 def _check(sym: DenseSymbols, z: Any, z0: np.ndarray, prog: Any) -> None:

@@ -1,66 +1,60 @@
-r"""The fast re-assembly of a parametric problem: after ``qp.update(...)``, recompute the numbers only.
+r"""The parametric QP of a problem: after ``qp.update(...)``, recompute the numbers only.
 
-The sparsity pattern of ``P``, ``C`` and the bounds does not depend on the parameters' values (a
-parameter is dense by design, and the patterns of :mod:`qpcontrol.qp.trace` are structural), so
-:class:`Replay` fixes it at the first compile.  Every coefficient, constant and side a parameter
-reaches is a row of one affine map :math:`y = A z + c` of the tape vector
-(:mod:`qpcontrol.qp.affine_map`); the parametric quadratic terms are the pieces of
-:mod:`qpcontrol.qp.replay_terms`; the numbers follow from :math:`y` by the one definition
-:func:`qpcontrol.qp.numbers.numbers` (numpy here, CasADi symbols for :mod:`qpcontrol.qp.lowering`).
+A problem's parametric pieces are read once on CasADi symbols of the parameters
+(:mod:`qpcontrol.qp.symbolic`) into the numbers of its program: ``P`` and ``C`` as sparse ``SX``
+matrices over a structural pattern (fixed for every value of the parameters), ``q``, ``r``, the row
+sides and the bound constraints' sides.  Eq. 88 gives each parametric task term's part,
+:math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d`
+(:func:`~qpcontrol.qp.quadratic.term_contribution`); a bound side belongs to the first constraint
+attaining it (:func:`~qpcontrol.qp.assemble.bound_owners`).  That one definition has two uses: its
+entries that depend on a parameter are one CasADi function evaluated after an update (the general
+path), and :mod:`qpcontrol.qp.lowering` calls the same function on symbols, dense, for a control loop.
 
 A program shares its unchanged arrays with the previous one (programs are never mutated).  The
-general compile (:func:`qpcontrol.qp.assemble.assemble`) stays the ground truth: the replay is
-checked against it at its first compile (:meth:`Replay.build`) and by the tests over random updates,
-and a problem it cannot trace (an NLP, an expression built outside the kernels) keeps the general path.
+general compile (:func:`qpcontrol.qp.assemble.assemble`, the kernels on scipy.sparse) stays the ground
+truth: the replay is checked against it at its first compile (:meth:`Replay.build`) and by the tests
+over random updates, and a problem it cannot read (an NLP, an expression built outside the kernels)
+keeps the general path.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
+import threading
 from typing import Any, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
+from .._casadi_buffer import buffered
 from ..exceptions import InputError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..tolerances import EXACT
-from .affine_map import Aff, Tape
 from .assemble import assemble, bound_owners, objective_part
 from .constraints import Constraint
 from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
-from .numbers import NumpyOps, numbers
-from .parameters import Parameter
+from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .replay_terms import DenseGroup, Outputs, SparseTerm
-from .sparse_ops import union_sorted
-from .trace import TNode, Tracer, Unsupported, pattern
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, sx_of, take
 
-__all__ = ["Replay", "close", "first_difference"]
+__all__ = ["Replay", "close", "first_difference", "PARTS"]
 
 _LOG = logging.getLogger("qpcontrol")
 
-#: a parametric term goes into the dense group if its block (rows x columns) has at most this many entries
-SMALL_BLOCK = 4096
-#: ... and the dense group only while the union of its columns is at most this wide
-SMALL_COLUMNS = 256
-#: the affine map y = A z + c is kept dense up to this many entries
-DENSE_MAP = 1 << 16
+#: parameter values beyond this magnitude are read by the general compile: CasADi simplifies ``x - x`` and ``0 x``
+#: to 0, which would hide an overflow (``inf - inf``) that the general compile's IEEE arithmetic reports by name;
+#: below it, products of a few parameters and constants cannot overflow
+HUGE = 1e150
+
+#: the replay's numbers, in the order of its function's outputs: ``P`` and ``C`` as their nonzeros in the
+#: pattern's (CSC) order, the bound constraints' lower and upper sides entry by entry
+PARTS = ("P", "q", "r", "C", "l", "u", "lo", "hi")
 
 
 def _is_parametric(o: Any) -> bool:
     return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
-
-
-def _csc_pattern(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The canonical CSC pattern ``(indptr, indices)`` holding the entries ``(rows, cols)``, and where each lands."""
-    m, n = shape
-    indptr, indices, inv = pattern(cols.astype(np.int64) * max(m, 1) + rows, max(m, 1), n)
-    indptr, indices = indptr.astype(np.int32), indices.astype(np.int32)
-    indptr.setflags(write=False)  # shared by every replayed program (QuadraticProgram's arrays are read-only)
-    indices.setflags(write=False)
-    return indptr, indices, inv
 
 
 def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]) -> sp.csc_matrix:
@@ -121,10 +115,46 @@ def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: 
     return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64
 
 
+def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
+    """The weight of ``t`` as ``SX`` (a scalar, or ``size x size``): a parameter's full form, a constant's nonzeros."""
+    import casadi as ca
+
+    W = t.weight
+    if isinstance(W, Parameter):
+        form = check_weight(W, e.size, t.name, e.shape, t.convexity)  # at the current value: its form
+        v = s.parameter(W)
+        if isinstance(form, float):
+            return v
+        if np.ndim(form) == 1:
+            return ca.diag(v)
+        full = block_diagonal(v, *W.shape) if sp.issparse(form) else ca.reshape(v, e.size, e.size).T
+        return 0.5 * (full + full.T)  # as check_weight symmetrises the value
+    if isinstance(W, float):
+        return ca.SX(W)
+    Ws = sp.diags(np.asarray(W, dtype=np.float64)).tocsr() if not sp.issparse(W) and np.ndim(W) == 1 \
+        else sp.csr_matrix(W, dtype=np.float64)
+    Ws.eliminate_zeros()  # the general compile's products keep only a constant weight's nonzeros
+    return sx_of(Ws)
+
+
 class Replay:
     """The parametric QP of one problem (module docstring): build once, then :meth:`program` after updates.
 
     Use :meth:`build`, which returns ``None`` for problems the replay does not cover.
+
+    Attributes
+    ----------
+    params : list of (Parameter, int)
+        The parameters reaching the numbers, and the first entry of each in the vector ``z``.
+    width : int
+        Entries of ``z``.
+    numbers : casadi.Function
+        ``z -> PARTS``: every number of :data:`PARTS` this replay recomputes (the others are the general
+        compile's), the definition both evaluations use.
+    patterns : dict
+        ``P`` and ``C``'s CSC ``(indices, indptr, shape)`` where recomputed.
+    weighted : list of Term
+        The terms whose weight is a parameter (validated before each new program).
     """
 
     @classmethod
@@ -135,7 +165,7 @@ class Replay:
         """``(replay or None, program, column map)``: the first compile, and its replay where one applies.
 
         ``None`` for a problem without parameters, an NLP, or an expression the replay cannot
-        trace; the program is then the general path's.  Errors of the general compile propagate.
+        read; the program is then the general path's.  Errors of the general compile propagate.
         ``compiled`` is the general compile ``(program, column map)`` at the current values when it
         was already made (the replay then shares its arrays).
         """
@@ -147,147 +177,173 @@ class Replay:
                                                for c in constraints)):
             return None, base, cmap
         try:
-            replay = cls(base, cmap, objective, constraints, cache)
-        except Unsupported as exc:  # what the replay cannot trace, the general compile does after each update
+            replay = cls(base, cmap, objective, constraints, cache, (variables, objective, constraints, order, structure))
+        except Unsupported as exc:  # what the replay cannot read, the general compile does after each update
             _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
         assert replay.prog is not None
         if _pattern_grew(base, replay.prog, structure is not None):
-            # the traced pattern is wider than the general compile's (a parametric weight whose first value
+            # the structural pattern is wider than the general compile's (a parametric weight whose first value
             # has zeros its form can fill, e.g. a diagonal value of a full stage-wise weight): a stage-structured
             # program (HPIPM) must keep the general compile's pattern exactly, so the general path serves it
             return None, base, cmap
         return replay, replay.prog, cmap
 
     def __init__(self, base: QuadraticProgram, cmap: ColumnMap, objective: QuadExpr, constraints: Sequence[Constraint],
-                 cache: dict[int, Any]):
-        self.cmap, self.base = cmap, base
-        n = cmap.n
-        self.tape = tape = Tape()
-        tr = Tracer(tape)
-        out = Outputs()
+                 cache: dict[int, Any], problem: tuple[Any, ...]):
+        import casadi as ca
+
+        self.cmap, self.base, self._problem = cmap, base, problem
+        s = Symbolic()
+        place = lambda e: ca.mtimes(e.M, sx_of(sp.csr_matrix(
+            (np.ones(e.cols.size), cmap(e.cols), np.arange(e.cols.size + 1)), shape=(e.cols.size, cmap.n))))
         # ------------------------------------------------------------ objective
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
-        P0, self.q0, self.r0, _ = objective_part(fixed, cmap, cache)
-        self.q0.setflags(write=False)  # the q of every program where no parameter reaches it (numbers.py)
-        small: list[tuple[Term, TNode, Any]] = []
-        large: list[tuple[Term, TNode, Any]] = []
+        P0, q0, r0, _ = objective_part(fixed, cmap, cache)
+        P, q, r = sx_of(P0), sx_of(q0), ca.SX(r0)
+        self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
         for t in objective.terms:
-            if not t.is_parametric:
-                continue
-            node = tr.expr(t.expr)
-            W = t.weight
-            if isinstance(W, Parameter):
-                tr.tape.parameter(W)  # its version is part of the replay's key
-                W = check_weight(W, node.size, t.name, node.shape, t.convexity)
-            (small if node.size * node.cols.size <= SMALL_BLOCK else large).append((t, node, W))
-        if small and union_sorted(*[nd.cols for _, nd, _ in small]).size > SMALL_COLUMNS:
-            large, small = large + small, []
-        self.group = DenseGroup(small, cmap, out) if small else None
-        self.sparse = [SparseTerm(t, node, W, cmap, out) for t, node, W in large]
-        self.pieces: list[DenseGroup | SparseTerm] = ([self.group] if self.group else []) + self.sparse
-        lin = [tr.expr(e) for e in objective.linear if e.is_parametric]
-        self.q_lin = self.r_lin = None
-        if lin:
-            pos = np.concatenate([cmap(node.cols)[node.indices] for node in lin])
-            into_q = sp.csr_matrix((np.ones(pos.size), (pos, np.arange(pos.size))), shape=(n, pos.size))
-            self.q_lin = out.add(Aff.concat([node.data for node in lin]).lin(into_q))
-            self.r_lin = out.add(Aff.concat([node.const for node in lin]))
-        self.has_P = bool(self.pieces)
-        if self.has_P:
-            P0 = P0.tocoo()
-            pieces_r = [P0.row] + [piece.P_rows for piece in self.pieces]
-            pieces_c = [P0.col] + [piece.P_cols for piece in self.pieces]
-            indptr, indices, inv = _csc_pattern(np.concatenate(pieces_r), np.concatenate(pieces_c), (n, n))
-            k0 = P0.nnz
-            self.P_base = np.bincount(inv[:k0], weights=P0.data, minlength=indices.size).astype(np.float64)
-            self.P_maps = np.split(inv[k0:], np.cumsum([piece.P_rows.size for piece in self.pieces])[:-1])
-            self.P_pattern = (indices, indptr, (n, n))
+            if t.is_parametric:
+                e = s.expr(t.expr)
+                M, W2 = place(e), (2.0 * t.scale) * _weight(s, t, e)
+                WM = W2 * M if W2.is_scalar() else ca.mtimes(W2, M)
+                G = ca.mtimes(M.T, WM)
+                P = P + 0.5 * (G + G.T)  # exactly symmetric
+                q = q + ca.mtimes(WM.T, e.d)
+                r = r + 0.5 * ca.dot(e.d, W2 * e.d if W2.is_scalar() else ca.mtimes(W2, e.d))
+        for lin in objective.linear:
+            if lin.is_parametric:
+                e = s.expr(lin)
+                q, r = q + place(e).T, r + e.d
         # ---------------------------------------------------------- constraints
-        self._constraints(constraints, tr, out, cmap)
-        self.A, self.c = out.finish(tape.width, DENSE_MAP)
-        self.z = tape.vector()
+        C, lu, self.b_entries = self._constraints(s, constraints, place)
+        parts = dict(zip(PARTS, (P, q, r, C) + lu))
+        self.params, self.width = s.params, s.width
+        z = s.z
+        vectors = {k: ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()}
+        varying = {k: np.flatnonzero(ca.which_depends(v, z, 1, True)) if v.numel() else np.empty(0, np.int64)
+                   for k, v in vectors.items()}
+        sides = varying["lo"].size + varying["hi"].size > 0  # both sides of the bounds, or neither
+        self.recomputed = tuple(k for k in PARTS if varying[k].size or k in "qr" or (sides and k in ("lo", "hi")))
+        self.patterns = {k: self._pattern(parts[k].sparsity()) for k in "PC" if k in self.recomputed}
+        outs = [vectors[k] for k in self.recomputed]
+        #: every recomputed number (constants included), for the loop's lowering and the constants below
+        self.numbers = ca.Function("replay_numbers", [z], outs)
+        self.varying = [varying[k] for k in self.recomputed]
+        ends = np.cumsum([0] + [v.size for v in self.varying])
+        self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
+        self.moving = ca.Function("replay_moving", [z], [ca.vertcat(*[take(o, v) for o, v in
+                                                                               zip(outs, self.varying)])])
+        self._consts: list[np.ndarray] | None = None
+        self._lock = threading.Lock()
+        self._buffer: tuple[Any, ...] | None = None
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    def _constraints(self, constraints: Sequence[Constraint], tr: Tracer, out: Outputs, cmap: ColumnMap) -> None:
-        rows: list[tuple[int, Any]] = []  # (first row, traced node or the non-parametric expression)
-        lu_parts: list[tuple[np.ndarray, Aff, Aff]] = []
-        bounds: list[tuple[str, np.ndarray, Aff, Aff, tuple[int, ...]]] = []
-        m0, any_data, any_bound = 0, False, False
+    def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any
+                     ) -> tuple[Any, tuple[Any, ...], list[Any]]:
+        """``(C, (l, u, lower bound sides, upper bound sides), bound entries)`` on symbols, as ``assemble._rows``."""
+        import casadi as ca
+
+        rows, lows, ups, entries, los, his = [], [], [], [], [], []
         for c in constraints:
             e = c.expr
-            param_expr = _is_parametric(e)
-            size = int(np.prod(e.shape, dtype=np.int64))
-            lo, hi = self._bound(tr, c.lo, e.shape, -np.inf), self._bound(tr, c.hi, e.shape, np.inf)
-            if not param_expr and c.kind == "ineq" and is_selection(e):
-                any_bound |= not (lo.is_const and hi.is_const)
-                neg = Aff.const(-e.const)
-                bounds.append((str(c.name), cmap(e.cols[e.M.indices]), lo.add(neg), hi.add(neg), e.shape))
+            lo, hi = self._side(s, c.lo, e.shape, -np.inf), self._side(s, c.hi, e.shape, np.inf)
+            if not _is_parametric(e) and c.kind == "ineq" and is_selection(e):
+                d = sx_of(e.const)
+                entries.append((str(c.name), self.cmap(e.cols[e.M.indices]), e.shape))
+                los.append(lo - d)
+                his.append(hi - d)
                 continue
-            if param_expr:
-                if c.kind == "ineq" and is_selection(current(e)):
-                    raise Unsupported("a parametric expression that is a selection (the general path makes it bounds)")
-                node = tr.expr(e)
-                rows.append((m0, node))
-                any_data |= node.data.A is not None
-                const = node.const
-            else:
-                rows.append((m0, e))
-                const = Aff.const(e.const)
-            if not (lo.is_const and hi.is_const and const.is_const):
-                neg = const.scale(-1.0)
-                lu_parts.append((np.arange(m0, m0 + size), lo.add(neg), hi.add(neg)))
-            m0 += size
-        m, n = m0, cmap.n
-        self.C_data = None
-        if any_data:
-            nodes = [(off, nd if isinstance(nd, TNode) else tr.expr(nd)) for off, nd in rows]
-            r = np.concatenate([off + nd.rows for off, nd in nodes])
-            col = np.concatenate([cmap(nd.cols)[nd.indices] for _, nd in nodes]).astype(np.int64)
-            indptr, indices, inv = _csc_pattern(r, col, (m, n))
-            if indices.size != r.size:
-                raise Unsupported("constraint rows with repeated entries")
-            order = np.empty(inv.size, np.int64)
-            order[inv] = np.arange(inv.size)
-            self.C_data = out.add(Aff.concat([nd.data for _, nd in nodes]).take(order))
-            self.C_pattern = (indices, indptr, (m, n))
-        self.lu = None
-        if lu_parts:
-            self.lu_rows = np.concatenate([p[0] for p in lu_parts])
-            self.lu = (out.add(Aff.concat([p[1] for p in lu_parts])), out.add(Aff.concat([p[2] for p in lu_parts])))
-        self.bounds = None
-        if any_bound:
-            self.b_pos = np.concatenate([b[1] for b in bounds]).astype(np.int64)
-            ends = np.cumsum([0] + [b[1].size for b in bounds]).tolist()
-            self.b_entries = [(b[0], slice(a, e), b[4]) for a, e, b in zip(ends[:-1], ends[1:], bounds)]
-            # lower sides, then upper sides negated: one slice of y
-            both = out.add(Aff.concat([b[2] for b in bounds] + [b[3].scale(-1.0) for b in bounds]))
-            e = int(self.b_pos.size)
-            self.bounds = (slice(both.start, both.start + e), slice(both.start + e, both.stop), both)
+            if _is_parametric(e) and c.kind == "ineq" and is_selection(current(e)):
+                raise Unsupported("a parametric expression that is a selection (the general path makes it bounds)")
+            x = s.expr(e)
+            rows.append(place(x))
+            lows.append(lo - x.d)
+            ups.append(hi - x.d)
+        C = ca.vertcat(*rows) if rows else ca.SX(0, self.cmap.n)
+        cat = [ca.vertcat(*v) if v else ca.SX(0, 1) for v in (lows, ups, los, his)]
+        return C, tuple(cat), entries
 
     @staticmethod
-    def _bound(tr: Tracer, b: Any, shape: tuple[int, ...], default: float) -> Aff:
-        """A side of a constraint as values broadcast to ``shape`` (as ``Constraint.bounds``)."""
+    def _side(s: Symbolic, b: Any, shape: tuple[int, ...], default: float) -> Any:
+        """A side of a constraint as values broadcast to ``shape`` (as ``Constraint.bounds``), an ``SX`` column."""
         size = int(np.prod(shape, dtype=np.int64))
         if b is None:
-            return Aff.const(np.full(size, default))
+            return sx_of(np.full(size, default))
         if _is_parametric(b):
-            bshape, aff = tr.array(b)
-            return aff.take(np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape),
-                                            shape).ravel())
+            bshape, v = s.values(b)
+            return take(v, np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape), shape))
         v = b.const.reshape(b.shape) if isinstance(b, Expr) else np.asarray(b, dtype=np.float64)
-        return Aff.const(np.broadcast_to(v, shape).ravel().astype(np.float64))
+        return sx_of(np.broadcast_to(v, shape).ravel())
 
-    # ---------------------------------------------------------------- replay
-    def _y(self, z: np.ndarray | None = None) -> np.ndarray:
-        """The affine map's values at the tape vector ``z`` (by default: the parameters' current values)."""
-        if z is None:
-            z = self.tape.vector(self.z)
-            self.tape.run(z)
-        return self.A @ z + self.c
+    @staticmethod
+    def _pattern(sparsity: Any) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+        """A CasADi sparsity as the read-only CSC ``(indices, indptr, shape)`` every replayed program shares."""
+        indices = np.asarray(sparsity.row(), dtype=np.int32)
+        indptr = np.asarray(sparsity.colind(), dtype=np.int32)
+        indptr.setflags(write=False)
+        indices.setflags(write=False)
+        return indices, indptr, (sparsity.size1(), sparsity.size2())
+
+    # ------------------------------------------------------------ evaluation
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_lock"], state["_buffer"] = None, None
+        state["_problem"] = None  # the modelling objects hold closures: a copy reads values up to HUGE only
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
+    def __copy__(self) -> Replay:
+        out = object.__new__(Replay)
+        out.__dict__.update(self.__dict__)
+        out._lock, out._buffer = threading.Lock(), None  # its own buffer: the copy may run in another thread
+        return out
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Replay:
+        out = object.__new__(Replay)
+        memo[id(self)] = out
+        out.__dict__.update({k: None if k in ("_lock", "_buffer") else copy.deepcopy(v, memo)
+                             for k, v in self.__dict__.items()})
+        out._lock = threading.Lock()
+        return out
+
+    def z(self) -> np.ndarray:
+        """The vector ``z`` of the parameters' current values."""
+        z = np.zeros(self.width)
+        for p, first in self.params:
+            z[first:first + p.size] = p.value.ravel()
+        return z
+
+    def _y(self, z: np.ndarray) -> list[np.ndarray]:
+        """The recomputed numbers at ``z``: the constants with the moving entries written in (fresh arrays)."""
+        if self._consts is None:
+            consts = [np.array(v, dtype=np.float64).ravel() for v in self.numbers(z)]
+            for c in consts:
+                c.flags.writeable = False  # a number no parameter reaches: every program shares its array
+            self._consts = consts
+        y = np.empty(0)
+        if self.slices[-1].stop:
+            with self._lock:
+                if self._buffer is None:
+                    zin, out = np.zeros(self.width), np.zeros(self.slices[-1].stop)
+                    self._buffer = (zin, out) + buffered(self.moving, [zin], [out])
+                zin, out, _, run = self._buffer
+                zin[:] = z
+                run()
+                y = out.copy()
+        out = []
+        for const, where, sl in zip(self._consts, self.varying, self.slices):
+            if where.size:
+                const = const.copy()
+                const[where] = y[sl]
+            out.append(const)
+        return out
 
     def program(self) -> QuadraticProgram:
         """The program at the parameters' current values (the previous one if none changed).
@@ -299,39 +355,41 @@ class Replay:
         InputError
             If the numbers are not finite (an overflow in a product of parameters).
         """
-        versions = tuple(p.version for p, _ in self.tape.params)
+        versions = tuple(p.version for p, _ in self.params)
         if self.prog is not None and versions == self.versions:
             return self.prog
-        new = [piece.refresh() for piece in self.pieces]  # validated first: a rejected weight changes nothing
-        for piece, weights in zip(self.pieces, new):
-            piece.apply(weights)
-        prog = self._assembled(self._numbers())
+        for t in self.weighted:  # validated first: a rejected weight changes nothing
+            size = int(np.prod(t.expr.shape, dtype=np.int64))
+            check_weight(t.weight, size, t.name, t.expr.shape, t.convexity)
+        prog = self.program_at(self.z())
         self.prog, self.versions = prog, versions
         return prog
 
     def program_at(self, z: np.ndarray) -> QuadraticProgram:
-        """The program at the tape vector ``z``, for a replay without non-affine steps or parametric weights.
+        """The program at ``z`` (its parametric weights unchecked: :meth:`program` checks them).
 
-        The numpy reference of a control loop's numbers (:mod:`qpcontrol.qp.lowering`); the replay's
-        cache of the current program is left as it is.
+        The reference of a control loop's numbers (:mod:`qpcontrol.qp.lowering`); the replay's cache of
+        the current program is left as it is.  Values beyond :data:`HUGE` take the general compile.
 
         Raises
         ------
         InputError
             If the numbers are not finite (an overflow in a product of parameters), naming the field.
         """
-        return self._assembled(self._numbers(np.asarray(z, dtype=np.float64)))
+        z = np.asarray(z, dtype=np.float64)
+        if z.size and not float(np.max(np.abs(z))) <= HUGE:
+            if self._problem is None:
+                raise InputError(f"a parameter value beyond {HUGE:g} in magnitude: a copied replay cannot tell an "
+                                 "overflow; solve the problem itself")
+            with values_at({id(p): z[a:a + p.size].reshape(p.shape) for p, a in self.params}):
+                prog = assemble(*self._problem, {})[0]  # names a non-finite number (QuadraticProgram's checks)
+            assert isinstance(prog, QuadraticProgram)
+            return prog
+        return self._assembled(self._numbers(z))
 
     def size(self) -> int:
-        """How many numbers the replay recomputes (``P.data``, ``q``, ``r``, ``C.data``, the sides)."""
-        size = self.q0.size + 1 + (self.P_base.size if self.has_P else 0)
-        if self.C_data is not None:
-            size += self.C_data.stop - self.C_data.start
-        if self.lu is not None:
-            size += 2 * (self.lu[0].stop - self.lu[0].start)
-        if self.bounds is not None:
-            size += 2 * self.cmap.n + 2 * self.b_pos.size
-        return int(size)
+        """How many numbers the replay recomputes."""
+        return int(sum(int(np.size(c)) for c in self._consts)) if self._consts is not None else 0
 
     def _assembled(self, nums: dict[str, Any]) -> QuadraticProgram:
         """The program record with the numbers ``nums`` (checked by :meth:`_numbers`), its arrays read-only."""
@@ -339,11 +397,12 @@ class Replay:
         for k in ("P", "C"):
             if k in nums:
                 prev = getattr(self.prog, k) if self.prog is not None else None
-                fields[k] = _matrix(prev, nums[k], getattr(self, f"{k}_pattern"))
-        fields["q"], fields["r"] = nums["q"], float(nums["r"])
-        if self.lu is not None:
-            fields["l"], fields["u"] = nums["l"], nums["u"]
-        if self.bounds is not None:
+                fields[k] = _matrix(prev, nums[k], self.patterns[k])
+        fields["q"], fields["r"] = nums["q"], float(nums["r"][0])
+        for k in ("l", "u"):
+            if k in nums:
+                fields[k] = nums[k]
+        if "lo" in nums:
             fields.update(self._bounds(nums))
         for k in ("q", "l", "u", "lb", "ub", "P", "C"):
             if k in fields:
@@ -353,8 +412,8 @@ class Replay:
         prog.__dict__.update(fields)
         return prog
 
-    def _numbers(self, z: np.ndarray | None = None) -> dict[str, Any]:
-        """The replayed numbers at the tape vector ``z`` (default: the current values): :func:`~.numbers.numbers` on numpy.
+    def _numbers(self, z: np.ndarray) -> dict[str, Any]:
+        """The recomputed numbers at ``z``, checked.
 
         Raises
         ------
@@ -362,16 +421,15 @@ class Replay:
             If a number is not finite or a side admits no point (an overflow in a product of parameters),
             naming its field as the general compile does.
         """
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as non-finite data
-            y = self._y(z)
-            nums = numbers(NumpyOps, self, y)
-        if np.isnan(y).any():  # a NaN can come only from an overflow (inf - inf); name the first field it reaches
-            fields = ("P", "q", "r", "C", "l", "u", "lb", "ub")
-            field = next((k for k in fields if k in nums and np.isnan(nums[k]).any()), "P")
-            raise InputError(f"`{field}` has NaN entries")
+        nums = dict(zip(self.recomputed, self._y(z)))
+        if "lo" in nums:  # with "hi"
+            nums["lb"], nums["ub"] = self._sides_to_bounds(nums["lo"], nums["hi"])
+        for k in ("P", "q", "r", "C", "l", "u", "lb", "ub"):  # a NaN comes only from an overflow (inf - inf)
+            if k in nums and np.isnan(nums[k]).any():
+                raise InputError(f"`{k}` has NaN entries")
         if "P" in nums and not np.isfinite(nums["P"]).all():
             raise InputError("`P` has non-finite entries")
-        if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"])):
+        if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"]).all()):
             raise InputError("`q` and `r` must be finite")
         if "C" in nums and not np.isfinite(nums["C"]).all():
             raise InputError("`C` has non-finite entries")
@@ -380,12 +438,23 @@ class Replay:
                 raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
         return nums
 
+    def entry_positions(self) -> np.ndarray:
+        """The column of each bound entry, in the order of the sides ``lo`` and ``hi``."""
+        return np.concatenate([pos for _, pos, _ in self.b_entries]).astype(np.int64) if self.b_entries \
+            else np.empty(0, np.int64)
+
+    def _sides_to_bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, pos = self.cmap.n, self.entry_positions()
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        np.maximum.at(lb, pos, lo)
+        np.minimum.at(ub, pos, hi)
+        return lb, ub
+
     def _bounds(self, nums: dict[str, Any]) -> dict[str, Any]:
         """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_owners`)."""
-        e, pos, sides = self.b_pos.size, self.b_pos, nums["sides"]
-        lo_x, hi_x = sides[:e], -sides[e:]
-        entries = [(name, pos[sl], lo_x[sl], hi_x[sl], shape)
-                   for name, sl, shape in self.b_entries]
+        pos, ends = self.entry_positions(), np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
+        entries = [(name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
+                   for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])]
         maps = dict(self.base.constraints)
         maps.update(bound_owners(self.cmap.n, entries, nums["lb"], nums["ub"]))
         return {"lb": nums["lb"], "ub": nums["ub"], "constraints": maps}
