@@ -38,7 +38,7 @@ from ._norms import freeze, immutable
 from .exceptions import DimensionError, InputError
 from .tolerances import SYMMETRY_RTOL
 
-__all__ = ["QuadraticProgram", "NonlinearProgram", "ConstraintMap"]
+__all__ = ["QuadraticProgram", "NonlinearProgram", "ConstraintMap", "check_numbers"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,30 @@ class _Named:
         return out
 
 
+def check_numbers(fields: dict[str, Any]) -> None:
+    """Refuse non-finite numbers of a QP record, naming the first: ``P``, ``C`` (sparse), ``q``, ``r``, the sides.
+
+    Only the fields present are checked (the replay checks the numbers it recomputed).  A side may be
+    infinite away from its feasible direction (``l = -inf``, ``u = +inf``), never NaN.
+
+    Raises
+    ------
+    InputError
+    """
+    for name in ("P", "C"):
+        if name in fields and not np.all(np.isfinite(fields[name].data)):
+            raise InputError(f"`{name}` has non-finite entries")
+    if not (np.all(np.isfinite(fields["q"])) and np.isfinite(fields["r"])):
+        raise InputError("`q` and `r` must be finite (a constant of the objective may have overflowed)")
+    for name, bad, what in (("l", np.inf, "+inf"), ("u", -np.inf, "-inf"), ("lb", np.inf, "+inf"),
+                            ("ub", -np.inf, "-inf")):
+        v = fields.get(name)
+        if v is not None and np.isnan(v).any():
+            raise InputError(f"`{name}[{int(np.flatnonzero(np.isnan(v))[0])}]` is NaN")
+        if v is not None and (v == bad).any():
+            raise InputError(f"`{name}[{int(np.flatnonzero(v == bad)[0])}]` is {what}: no point satisfies it")
+
+
 @dataclass(frozen=True, kw_only=True)
 class QuadraticProgram(_Named):
     """A QP in the standard form of the module docstring.
@@ -167,8 +191,6 @@ class QuadraticProgram(_Named):
             M = getattr(self, name)
             if not sp.issparse(M) or M.shape != want:
                 raise DimensionError(f"`{name}` must be a sparse {want} matrix; got {getattr(M, 'shape', type(M))}")
-            if not np.all(np.isfinite(M.data)):
-                raise InputError(f"`{name}` has non-finite entries")
         for name, size in (("u", m), ("lb", n), ("ub", n)):
             v = getattr(self, name)
             if not isinstance(v, np.ndarray) or v.shape != (size,):
@@ -178,15 +200,7 @@ class QuadraticProgram(_Named):
             data = data.data if sp.issparse(data) else data
             if data.dtype.kind not in "fiu":
                 raise InputError(f"`{name}` must be real numeric data; got dtype {data.dtype}")
-        if not (np.all(np.isfinite(self.q)) and np.isfinite(self.r)):
-            raise InputError("`q` and `r` must be finite (a constant of the objective may have overflowed)")
-        for name, bad, what in (("l", np.inf, "+inf"), ("u", -np.inf, "-inf"), ("lb", np.inf, "+inf"),
-                                ("ub", -np.inf, "-inf")):
-            v = getattr(self, name)
-            if np.isnan(v).any():
-                raise InputError(f"`{name}[{int(np.flatnonzero(np.isnan(v))[0])}]` is NaN")
-            if (v == bad).any():
-                raise InputError(f"`{name}[{int(np.flatnonzero(v == bad)[0])}]` is {what}: no point satisfies it")
+        check_numbers(self.__dict__)
         if self.convexity not in ("check", "trust"):
             raise InputError(f"`convexity` must be 'check' or 'trust'; got {self.convexity!r}")
         self._check_layout(n, m)

@@ -235,7 +235,7 @@ def test_large_parametric_terms_and_rows(rng):
     qp.subject_to(batch_matmul(A, X[:-1]) - X[1:] <= Y, name="dynamics")
     prog = _check_updates(qp, lambda r: {"A": np.eye(n) + 0.1 * r.standard_normal((T, n, n)),
                                          "Y": r.standard_normal((T, n))}, rng, rounds=2)
-    assert "P" in qp._replay.patterns and "C" in qp._replay.patterns  # both recomputed
+    assert "P" in qp._replay.merges and "C" in qp._replay.merges  # both recomputed
     assert prog.P.nnz > 0
 
 

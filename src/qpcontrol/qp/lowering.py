@@ -34,14 +34,6 @@ MAX_NUMBERS = 4096
 MAX_INSTRUCTIONS = 16384
 
 
-def _dense(nz: Any, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> Any:
-    """The dense ``SX`` matrix with the CSC pattern ``(indices, indptr)`` and nonzeros ``nz``."""
-    import casadi as ca
-
-    sparsity = ca.Sparsity(shape[0], shape[1], np.asarray(indptr).tolist(), np.asarray(indices).tolist())
-    return ca.densify(ca.SX(sparsity, nz))
-
-
 def why_not(replay: Replay | None, prog: Any) -> str | None:
     """Why the problem cannot loop, or ``None`` if it can."""
     if prog.is_nonlinear:
@@ -105,14 +97,13 @@ def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[
 
 
 def _symbols(replay: Replay, z: Any) -> DenseSymbols:
-    """The replay's numbers (its function called on the symbols ``z``) as dense ``SX`` expressions."""
+    """The replay's numbers on the symbols ``z`` (:meth:`Replay.symbols`), dense as DAQP takes them."""
     import casadi as ca
 
     base, n = replay.base, replay.cmap.n
-    nums = dict(zip(replay.recomputed, replay.numbers(z)))
-    H = _dense(nums["P"], *replay.patterns["P"]) if "P" in nums else sx_of(base.P.toarray())
-    At = _dense(nums["C"], *replay.patterns["C"]).T if "C" in nums else sx_of(base.C.toarray().T)
-    l, u = (nums.get(k, sx_of(getattr(base, k))) for k in ("l", "u"))
+    nums = replay.symbols(z)
+    H, C, l, u = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
+                  for k in ("P", "C", "l", "u"))
     if "lo" in nums:  # a column's lb: the largest lower side reaching it; its ub: the smallest upper side
         lb, ub = _largest(n, replay.entry_positions(), nums["lo"]), -_largest(n, replay.entry_positions(), -nums["hi"])
         sides = [nums["lo"], -nums["hi"]]
@@ -120,11 +111,11 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
         lb, ub, sides = sx_of(base.lb), sx_of(base.ub), []
     # 0 if P, q, r, C are finite, no side is NaN, no lower side is +inf and no upper side -inf (an overflow can
     # give any of these; the general path then names it), else NaN: one scalar to test
-    finite = ca.vertcat(nums["q"], nums["r"], *[nums[k] for k in ("P", "C") if k in nums])
+    finite = ca.vertcat(nums["q"], nums["r"], *[ca.vec(nums[k]) for k in ("P", "C") if k in nums])
     below_inf = ca.vertcat(l, -u, *sides)
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
              + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan)))
-    return DenseSymbols(H=H, At=At, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
+    return DenseSymbols(H=H, At=C.T, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
 
 
 def _largest(n: int, pos: np.ndarray, v: Any) -> Any:

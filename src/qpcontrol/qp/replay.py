@@ -29,9 +29,9 @@ import scipy.sparse as sp
 
 from .._casadi_buffer import buffered
 from ..exceptions import InputError
-from ..program import NonlinearProgram, QuadraticProgram
+from ..program import NonlinearProgram, QuadraticProgram, check_numbers
 from ..tolerances import EXACT
-from .assemble import assemble, bound_owners, objective_part
+from .assemble import assemble, bound_sides, objective_part
 from .constraints import Constraint
 from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
@@ -137,6 +137,28 @@ def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
     return sx_of(Ws)
 
 
+def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndarray, tuple[int, int]], np.ndarray,
+                                                       np.ndarray]:
+    """A numeric matrix plus an ``SX`` one of the same shape: ``(CSC pattern of the union, its fixed numbers, where
+    the ``SX`` nonzeros land)``; the pattern's arrays are read-only (every replayed program shares them)."""
+    fixed = sp.csc_matrix(fixed)
+    fixed.sort_indices()
+    m, n = fixed.shape
+    K = max(m, 1)
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(fixed.indptr))
+    k_fixed = cols * K + fixed.indices
+    colind = np.asarray(sparsity.colind(), dtype=np.int64)
+    k_sym = np.repeat(np.arange(n, dtype=np.int64), np.diff(colind)) * K + np.asarray(sparsity.row(), dtype=np.int64)
+    keys = np.union1d(k_fixed, k_sym)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // K, minlength=n))]).astype(np.int32)
+    indices = (keys % K).astype(np.int32)
+    for a in (indptr, indices):
+        a.setflags(write=False)
+    data = np.zeros(keys.size)
+    np.add.at(data, np.searchsorted(keys, k_fixed), fixed.data)
+    return (indices, indptr, (m, n)), data, np.searchsorted(keys, k_sym)
+
+
 class Replay:
     """The parametric QP of one problem (module docstring): build once, then :meth:`program` after updates.
 
@@ -151,8 +173,9 @@ class Replay:
     numbers : casadi.Function
         ``z -> PARTS``: every number of :data:`PARTS` this replay recomputes (the others are the general
         compile's), the definition both evaluations use.
-    patterns : dict
-        ``P`` and ``C``'s CSC ``(indices, indptr, shape)`` where recomputed.
+    merges : dict
+        ``P`` and ``C`` where recomputed: the union pattern (CSC ``(indices, indptr, shape)``), the numbers of
+        the fixed part, and where the function's nonzeros land (:func:`_merge`).
     weighted : list of Term
         The terms whose weight is a parameter (validated before each new program).
     """
@@ -194,14 +217,14 @@ class Replay:
         import casadi as ca
 
         self.cmap, self.base, self._problem = cmap, base, problem
-        s = Symbolic()
-        place = lambda e: ca.mtimes(e.M, sx_of(sp.csr_matrix(
-            (np.ones(e.cols.size), cmap(e.cols), np.arange(e.cols.size + 1)), shape=(e.cols.size, cmap.n))))
-        # ------------------------------------------------------------ objective
+        n, s = cmap.n, Symbolic()
+        place = lambda e: ca.mtimes(e.M, sx_of(sp.csr_matrix(  # noqa: E731  (the columns of x, as assemble places them)
+            (np.ones(e.cols.size), cmap(e.cols), np.arange(e.cols.size + 1)), shape=(e.cols.size, n))))
+        # ------------------------------------------------------------ objective: P = P0 + the parametric terms' part
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        P, q, r = sx_of(P0), sx_of(q0), ca.SX(r0)
+        P, q, r = ca.SX(n, n), sx_of(q0), ca.SX(r0)
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
         for t in objective.terms:
             if t.is_parametric:
@@ -216,8 +239,8 @@ class Replay:
             if lin.is_parametric:
                 e = s.expr(lin)
                 q, r = q + place(e).T, r + e.d
-        # ---------------------------------------------------------- constraints
-        C, lu, self.b_entries = self._constraints(s, constraints, place)
+        # ---------------------------------------------------------- constraints: C = the fixed rows + the parametric
+        C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
         parts = dict(zip(PARTS, (P, q, r, C) + lu))
         self.params, self.width = s.params, s.width
         z = s.z
@@ -225,16 +248,17 @@ class Replay:
         varying = {k: np.flatnonzero(ca.which_depends(v, z, 1, True)) if v.numel() else np.empty(0, np.int64)
                    for k, v in vectors.items()}
         sides = varying["lo"].size + varying["hi"].size > 0  # both sides of the bounds, or neither
-        self.recomputed = tuple(k for k in PARTS if varying[k].size or k in "qr" or (sides and k in ("lo", "hi")))
-        self.patterns = {k: self._pattern(parts[k].sparsity()) for k in "PC" if k in self.recomputed}
+        self.recomputed = tuple(k for k in PARTS if varying[k].size or k in "qr" or (sides and k in ("lo", "hi"))
+                                or (k in "lu" and varying["l"].size + varying["u"].size > 0))
+        # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
+        self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
         outs = [vectors[k] for k in self.recomputed]
-        #: every recomputed number (constants included), for the loop's lowering and the constants below
+        #: the parametric part of every recomputed number (constants included): the definition both evaluations use
         self.numbers = ca.Function("replay_numbers", [z], outs)
         self.varying = [varying[k] for k in self.recomputed]
         ends = np.cumsum([0] + [v.size for v in self.varying])
         self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
-        self.moving = ca.Function("replay_moving", [z], [ca.vertcat(*[take(o, v) for o, v in
-                                                                               zip(outs, self.varying)])])
+        self.moving = ca.Function("replay_moving", [z], [ca.vertcat(*[take(o, v) for o, v in zip(outs, self.varying)])])
         self._consts: list[np.ndarray] | None = None
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
@@ -242,30 +266,50 @@ class Replay:
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any
-                     ) -> tuple[Any, tuple[Any, ...], list[Any]]:
-        """``(C, (l, u, lower bound sides, upper bound sides), bound entries)`` on symbols, as ``assemble._rows``."""
+    def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any) -> tuple[Any, ...]:
+        """The rows and bounds as ``assemble._rows`` makes them, the parametric ones on symbols.
+
+        Returns ``(C's parametric rows, C's fixed rows (CSC), (l, u, lower and upper bound sides), the rows of
+        l and u given, the bound entries)``; ``l`` and ``u`` hold the rows a parameter reaches, the bound sides
+        every bound entry where a parameter reaches one.
+        """
         import casadi as ca
 
-        rows, lows, ups, entries, los, his = [], [], [], [], [], []
+        n = self.cmap.n
+        sym, fixed, lows, ups, rows, entries, los, his = [], [], [], [], [], [], [], []
+        any_side = any(_is_parametric(c.lo) or _is_parametric(c.hi) for c in constraints
+                       if not _is_parametric(c.expr) and c.kind == "ineq" and is_selection(c.expr))
+        m0 = 0
         for c in constraints:
             e = c.expr
-            lo, hi = self._side(s, c.lo, e.shape, -np.inf), self._side(s, c.hi, e.shape, np.inf)
-            if not _is_parametric(e) and c.kind == "ineq" and is_selection(e):
-                d = sx_of(e.const)
+            parametric, size = _is_parametric(e), int(np.prod(e.shape, dtype=np.int64))
+            sided = _is_parametric(c.lo) or _is_parametric(c.hi)
+            if not parametric and c.kind == "ineq" and is_selection(e):
                 entries.append((str(c.name), self.cmap(e.cols[e.M.indices]), e.shape))
-                los.append(lo - d)
-                his.append(hi - d)
+                if any_side:
+                    d = sx_of(e.const)
+                    los.append(self._side(s, c.lo, e.shape, -np.inf) - d)
+                    his.append(self._side(s, c.hi, e.shape, np.inf) - d)
                 continue
-            if _is_parametric(e) and c.kind == "ineq" and is_selection(current(e)):
+            if parametric and c.kind == "ineq" and is_selection(current(e)):
                 raise Unsupported("a parametric expression that is a selection (the general path makes it bounds)")
-            x = s.expr(e)
-            rows.append(place(x))
-            lows.append(lo - x.d)
-            ups.append(hi - x.d)
-        C = ca.vertcat(*rows) if rows else ca.SX(0, self.cmap.n)
-        cat = [ca.vertcat(*v) if v else ca.SX(0, 1) for v in (lows, ups, los, his)]
-        return C, tuple(cat), entries
+            if parametric:
+                x = s.expr(e)
+                sym.append(place(x))
+                fixed.append(sp.csr_matrix((size, n)))
+            else:
+                sym.append(ca.SX(size, n))
+                fixed.append(sp.csr_matrix((e.M.data, self.cmap(e.cols)[e.M.indices], e.M.indptr), shape=(size, n)))
+            if parametric or sided:
+                d = x.d if parametric else sx_of(e.const)
+                rows.append(np.arange(m0, m0 + size))
+                lows.append(self._side(s, c.lo, e.shape, -np.inf) - d)
+                ups.append(self._side(s, c.hi, e.shape, np.inf) - d)
+            m0 += size
+        C = ca.vertcat(*sym) if sym else ca.SX(0, n)
+        C0 = sp.csc_matrix(sp.vstack(fixed, format="csr")) if fixed else sp.csc_matrix((0, n))
+        cat = tuple(ca.vertcat(*v) if v else ca.SX(0, 1) for v in (lows, ups, los, his))
+        return C, C0, cat, np.concatenate(rows).astype(np.int64) if rows else np.empty(0, np.int64), entries
 
     @staticmethod
     def _side(s: Symbolic, b: Any, shape: tuple[int, ...], default: float) -> Any:
@@ -278,15 +322,6 @@ class Replay:
             return take(v, np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape), shape))
         v = b.const.reshape(b.shape) if isinstance(b, Expr) else np.asarray(b, dtype=np.float64)
         return sx_of(np.broadcast_to(v, shape).ravel())
-
-    @staticmethod
-    def _pattern(sparsity: Any) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
-        """A CasADi sparsity as the read-only CSC ``(indices, indptr, shape)`` every replayed program shares."""
-        indices = np.asarray(sparsity.row(), dtype=np.int32)
-        indptr = np.asarray(sparsity.colind(), dtype=np.int32)
-        indptr.setflags(write=False)
-        indices.setflags(write=False)
-        return indices, indptr, (sparsity.size1(), sparsity.size2())
 
     # ------------------------------------------------------------ evaluation
     def __getstate__(self) -> dict[str, Any]:
@@ -385,25 +420,39 @@ class Replay:
                 prog = assemble(*self._problem, {})[0]  # names a non-finite number (QuadraticProgram's checks)
             assert isinstance(prog, QuadraticProgram)
             return prog
-        return self._assembled(self._numbers(z))
+        return self._assembled(dict(zip(self.recomputed, self._y(z))))
 
     def size(self) -> int:
         """How many numbers the replay recomputes."""
         return int(sum(int(np.size(c)) for c in self._consts)) if self._consts is not None else 0
 
-    def _assembled(self, nums: dict[str, Any]) -> QuadraticProgram:
-        """The program record with the numbers ``nums`` (checked by :meth:`_numbers`), its arrays read-only."""
-        fields: dict[str, Any] = {}
-        for k in ("P", "C"):
-            if k in nums:
-                prev = getattr(self.prog, k) if self.prog is not None else None
-                fields[k] = _matrix(prev, nums[k], self.patterns[k])
-        fields["q"], fields["r"] = nums["q"], float(nums["r"][0])
+    def _assembled(self, nums: dict[str, np.ndarray]) -> QuadraticProgram:
+        """The program record with the recomputed numbers ``nums``, checked, its arrays read-only.
+
+        Raises
+        ------
+        InputError
+            If a number is not finite or a side admits no point (an overflow in a product of parameters),
+            naming it as the general compile does (:func:`~qpcontrol.program.check_numbers`).
+        """
+        fields: dict[str, Any] = {"q": nums["q"], "r": float(nums["r"][0])}
         for k in ("l", "u"):
             if k in nums:
-                fields[k] = nums[k]
-        if "lo" in nums:
-            fields.update(self._bounds(nums))
+                fields[k] = getattr(self.base, k).copy()
+                fields[k][self.lu_rows] = nums[k]
+        for k, (pattern, data, where) in self.merges.items():
+            data = data.copy()
+            data[where] += nums[k]
+            fields[k] = _matrix(getattr(self.prog, k) if self.prog is not None else None, data, pattern)
+        if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
+            ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
+            pos = self.entry_positions()
+            with np.errstate(invalid="ignore"):
+                fields["lb"], fields["ub"], maps = bound_sides(self.cmap.n, [
+                    (name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
+                    for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
+            fields["constraints"] = {**self.base.constraints, **maps}
+        check_numbers(fields)
         for k in ("q", "l", "u", "lb", "ub", "P", "C"):
             if k in fields:
                 (fields[k].data if k in ("P", "C") else fields[k]).flags.writeable = False
@@ -412,52 +461,27 @@ class Replay:
         prog.__dict__.update(fields)
         return prog
 
-    def _numbers(self, z: np.ndarray) -> dict[str, Any]:
-        """The recomputed numbers at ``z``, checked.
+    def symbols(self, z: Any) -> dict[str, Any]:
+        """The recomputed numbers as ``SX`` of the symbols ``z`` as a program holds them: ``P``, ``C`` dense, ``l``, ``u``
+        whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's numbers, :mod:`qpcontrol.qp.lowering`)."""
+        import casadi as ca
 
-        Raises
-        ------
-        InputError
-            If a number is not finite or a side admits no point (an overflow in a product of parameters),
-            naming its field as the general compile does.
-        """
-        nums = dict(zip(self.recomputed, self._y(z)))
-        if "lo" in nums:  # with "hi"
-            nums["lb"], nums["ub"] = self._sides_to_bounds(nums["lo"], nums["hi"])
-        for k in ("P", "q", "r", "C", "l", "u", "lb", "ub"):  # a NaN comes only from an overflow (inf - inf)
-            if k in nums and np.isnan(nums[k]).any():
-                raise InputError(f"`{k}` has NaN entries")
-        if "P" in nums and not np.isfinite(nums["P"]).all():
-            raise InputError("`P` has non-finite entries")
-        if not (np.isfinite(nums["q"]).all() and np.isfinite(nums["r"]).all()):
-            raise InputError("`q` and `r` must be finite")
-        if "C" in nums and not np.isfinite(nums["C"]).all():
-            raise InputError("`C` has non-finite entries")
-        for name, bad in (("l", np.inf), ("lb", np.inf), ("u", -np.inf), ("ub", -np.inf)):
-            if name in nums and (hit := np.flatnonzero(nums[name] == bad)).size:
-                raise InputError(f"`{name}[{int(hit[0])}]` is {'+' if bad > 0 else '-'}inf: no point satisfies it")
-        return nums
+        nums = dict(zip(self.recomputed, self.numbers(z)))
+        out = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
+        for k, ((indices, indptr, shape), data, where) in self.merges.items():
+            nz = sx_of(data)
+            nz[where.tolist(), 0] = take(nz, where) + nums[k]
+            out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), nz))
+        for k in ("l", "u"):
+            if k in nums:
+                v = out[k] = sx_of(getattr(self.base, k))
+                v[self.lu_rows.tolist(), 0] = nums[k]
+        return out
 
     def entry_positions(self) -> np.ndarray:
         """The column of each bound entry, in the order of the sides ``lo`` and ``hi``."""
         return np.concatenate([pos for _, pos, _ in self.b_entries]).astype(np.int64) if self.b_entries \
             else np.empty(0, np.int64)
-
-    def _sides_to_bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, pos = self.cmap.n, self.entry_positions()
-        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
-        np.maximum.at(lb, pos, lo)
-        np.minimum.at(ub, pos, hi)
-        return lb, ub
-
-    def _bounds(self, nums: dict[str, Any]) -> dict[str, Any]:
-        """``lb``, ``ub`` and the bound constraints' maps (:func:`~qpcontrol.qp.assemble.bound_owners`)."""
-        pos, ends = self.entry_positions(), np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
-        entries = [(name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
-                   for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])]
-        maps = dict(self.base.constraints)
-        maps.update(bound_owners(self.cmap.n, entries, nums["lb"], nums["ub"]))
-        return {"lb": nums["lb"], "ub": nums["ub"], "constraints": maps}
 
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""
