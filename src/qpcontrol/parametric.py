@@ -38,7 +38,8 @@ class DenseSymbols:
 
     ``H`` is the dense ``(n, n)`` ``P``, ``At`` the dense ``(n, m)`` transpose of ``C``; ``check`` is a
     scalar, 0 where the numbers may be used (finite ``P``, ``q``, ``r``, ``C``; no side NaN, no lower side
-    ``+inf``, no upper side ``-inf``), NaN otherwise.
+    ``+inf``, no upper side ``-inf``), NaN otherwise, and 4 where a parameter value is beyond
+    :data:`qpcontrol.qp.replay.HUGE` (the general path reads such values).
     """
 
     H: Any

@@ -543,3 +543,52 @@ def test_a_nonlinear_program_cannot_loop():
     qp.minimize(sqnorm(apply(ca.Function("f", [s], [ca.sin(s)]), x) - t))
     with pytest.raises(UsageError, match="nonlinear program"):
         qp.loop("daqp")
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_products_and_quotients_of_parameters_loop_as_the_general_path(rng, solver):
+    """The numbers are read on symbols, so a product or quotient of parameters loops (the traced affine map of
+    earlier versions refused it): every step equals the twin's general solve."""
+
+    def build():
+        qp = QP()
+        x = qp.variable("x", 3)
+        s, g = qp.parameter("s", (), 1.0), qp.parameter("g", 3, np.ones(3))
+        J = qp.parameter("J", (2, 3), np.ones((2, 3)))
+        qp.minimize(sqnorm((s * J) @ x - g[:2] * s) + sqnorm(x / (1.0 + g * g), 0.5))
+        qp.subject_to(between(-np.ones(3), x, g * s + 2.0), name="box")
+        qp.subject_to(((x[0] + x[1]) * s) * s <= g[0] * g[1] / s, name="row")
+        return qp
+
+    qp, twin = build(), build()
+    with qp.loop(solver) as loop:
+        for _ in range(8):
+            v = {"s": rng.uniform(0.5, 2.0), "g": rng.uniform(0.2, 2.0, 3), "J": rng.standard_normal((2, 3))}
+            sol = loop.step(**v)
+            twin.update(**v)
+            assert sol.path.startswith("loop:"), sol.path
+            _same_answer(sol, twin.solve(solver), _tier(solver))
+
+
+def test_values_beyond_huge_are_answered_by_the_general_path(rng):
+    """CasADi would simplify ``x - x`` to 0 where IEEE arithmetic overflows: beyond replay.HUGE the loop declines
+    (huge_values) and the general path answers, or names the overflow as the general compile does."""
+    from qpcontrol.qp.replay import HUGE
+
+    qp, twin = (QP(), QP())
+    for p in (qp, twin):
+        x = p.variable("x", 2)
+        a = p.parameter("a", 2, np.ones(2))
+        p.minimize(sqnorm(x - a * 1e-160))
+        p.subject_to(x <= a * a - a * a + 1.0, name="cap")
+    with qp.loop("daqp") as loop:
+        sol = loop.step(a=np.array([1.0, 2 * HUGE]))  # fine numbers, a huge value: the general path answers
+        twin.update(a=np.array([1.0, 2 * HUGE]))
+        assert sol.path == "general:fallback(huge_values)"
+        _same_answer(sol, twin.solve("daqp"), EXACT)
+        with pytest.raises(InputError) as general:
+            twin.update(a=np.array([1.0, 1e200]))
+            twin.compile(replay=False)
+        with pytest.raises(InputError, match=str(general.value).replace("[", r"\[").replace("]", r"\]")):
+            loop.step(a=np.array([1.0, 1e200]))  # 1e400 - 1e400: NaN, named by the general compile
+        assert loop.step(a=np.array([1.0, 2.0])).path == "loop:daqp:interpreted"

@@ -9,8 +9,9 @@ functions around the one DAQP call:
 * ``numbers(z)``: the dense ``H`` (:math:`P`), ``A`` (:math:`C`, row-major),
   ``f`` (:math:`q`), DAQP's stacked sides ``bu = (ub, u)``, ``bl = (lb, l)``,
   ``r``, and a flag: NaN if a number is not finite, else 0 unless a side is
-  contradictory (``lb > ub``, ``l > u``: 1) or a row's equality (``l = u``) differs
-  from the ``sense`` the step was built with (2);
+  contradictory (``lb > ub``, ``l > u``: 1), a row's equality (``l = u``) differs
+  from the ``sense`` the step was built with (2), or a parameter value is beyond the
+  lowering's bound (4, ``"huge_values"``);
 * ``verdict(H, A, f, bu, bl, r, x, lam)``: the residuals of
   :func:`qpcontrol.solution.residual_terms` (the same definition, on CasADi
   symbols: :mod:`qpcontrol.loop.certificate`), the objective, and whether
@@ -25,7 +26,7 @@ solver called inside a function, so our certificate alone decides.
 
 :meth:`DaqpStep.run` returns the answer only when DAQP says optimal (engine
 ``"daqp"``) and our certificate accepts it; anything else returns the reason
-(``"not_finite"``, ``"contradictory_sides"``, ``"equality_rows"``, ``"infeasible"``, ``"max_iter"``,
+(``"not_finite"``, ``"contradictory_sides"``, ``"equality_rows"``, ``"huge_values"``, ``"infeasible"``, ``"max_iter"``,
 ``"residual"``, ...), and the
 caller takes the general path, which solves again and reports what happened.
 """
@@ -49,7 +50,8 @@ from .certificate import certificate_terms
 __all__ = ["DaqpStep"]
 
 #: the reasons of the numbers' flag (NaN: ``"not_finite"``)
-_REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides"}
+_REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides",
+            **{4.0 + k: "huge_values" for k in range(4)}}
 #: DAQP's exit flags of an optimum
 _OPTIMAL = frozenset(flag for flag, status in EXIT.items() if status == "optimal")
 

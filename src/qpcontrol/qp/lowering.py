@@ -20,7 +20,7 @@ import numpy as np
 from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
-from .replay import Replay, first_difference
+from .replay import HUGE, Replay, first_difference
 from .symbolic import sx_of
 
 __all__ = ["lower", "MAX_VARIABLES"]
@@ -114,7 +114,8 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     finite = ca.vertcat(nums["q"], nums["r"], *[ca.vec(nums[k]) for k in ("P", "C") if k in nums])
     below_inf = ca.vertcat(l, -u, *sides)
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
-             + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan)))
+             + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))
+             + ca.if_else(ca.sum1(ca.if_else(ca.fabs(z) <= HUGE, 0, 1)) > 0, 4, 0))  # replay.HUGE: the general path
     return DenseSymbols(H=H, At=C.T, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
 
 
@@ -139,4 +140,4 @@ def _check(sym: DenseSymbols, z: Any, z0: np.ndarray, prog: Any) -> None:
         raise UsageError(f"the loop's `{key}` differs from the general path's at the current values "
                          "(please report this problem): use qp.solve")
     if not float(check.ravel()[0]) == 0.0:
-        raise UsageError("the problem's numbers are not finite at the current parameter values")
+        raise UsageError(f"the problem's numbers are not finite at the current parameter values (or a value is beyond {HUGE:g})")
