@@ -111,7 +111,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
         lb, ub, sides = sx_of(base.lb), sx_of(base.ub), []
     # 0 if P, q, r, C are finite, no side is NaN, no lower side is +inf and no upper side -inf (an overflow can
     # give any of these; the general path then names it), else NaN: one scalar to test
-    finite = ca.vertcat(nums["q"], nums["r"], *[ca.vec(nums[k]) for k in ("P", "C") if k in nums])
+    finite = ca.vertcat(*[v for k, v in nums["recomputed"].items() if k in ("P", "q", "r", "C")])
     below_inf = ca.vertcat(l, -u, *sides)
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
              + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))

@@ -224,21 +224,21 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        P, q, r = ca.SX(n, n), sx_of(q0), ca.SX(r0)
+        G, q, r = ca.SX(n, n), sx_of(q0), ca.SX(r0)
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
         for t in objective.terms:
             if t.is_parametric:
                 e = s.expr(t.expr)
                 M, W2 = place(e), (2.0 * t.scale) * _weight(s, t, e)
                 WM = W2 * M if W2.is_scalar() else ca.mtimes(W2, M)
-                G = ca.mtimes(M.T, WM)
-                P = P + 0.5 * (G + G.T)  # exactly symmetric
+                G = G + ca.mtimes(M.T, WM)
                 q = q + ca.mtimes(WM.T, e.d)
                 r = r + 0.5 * ca.dot(e.d, W2 * e.d if W2.is_scalar() else ca.mtimes(W2, e.d))
         for lin in objective.linear:
             if lin.is_parametric:
                 e = s.expr(lin)
                 q, r = q + place(e).T, r + e.d
+        P = 0.5 * (G + G.T)  # exactly symmetric
         # ---------------------------------------------------------- constraints: C = the fixed rows + the parametric
         C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
         parts = dict(zip(PARTS, (P, q, r, C) + lu))
@@ -463,11 +463,13 @@ class Replay:
 
     def symbols(self, z: Any) -> dict[str, Any]:
         """The recomputed numbers as ``SX`` of the symbols ``z`` as a program holds them: ``P``, ``C`` dense, ``l``, ``u``
-        whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's numbers, :mod:`qpcontrol.qp.lowering`)."""
+        whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's numbers, :mod:`qpcontrol.qp.lowering`);
+        ``"recomputed"``: the function's own outputs (:data:`PARTS` this replay recomputes)."""
         import casadi as ca
 
         nums = dict(zip(self.recomputed, self.numbers(z)))
         out = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
+        out["recomputed"] = nums
         for k, ((indices, indptr, shape), data, where) in self.merges.items():
             nz = sx_of(data)
             nz[where.tolist(), 0] = take(nz, where) + nums[k]
