@@ -94,3 +94,20 @@ def test_nan_constant_refused(setup):
     qp, x, u, pt = setup
     with pytest.raises(InputError, match="NaN"):
         u + np.array([1.0, np.nan, 0.0])
+
+
+def test_a_parametric_constant_times_an_expression_either_way_round(rng):
+    """``c[0] * x[0]`` and ``x[0] * c[0]`` (c a parameter): the same product, the constant is the factor."""
+    from qpcontrol import QP, sqnorm
+
+    values = []
+    for flip in (False, True):
+        qp = QP()
+        x = qp.variable("x", 2)
+        c = qp.parameter("c", 2, np.array([2.0, 3.0]))
+        e = c[0] * x[0] if flip else x[0] * c[0]
+        qp.minimize(sqnorm(e - 1.0) + sqnorm(x[1] - c[1]))
+        qp.update(c=np.array([4.0, -1.0]))
+        values.append(qp.solve("daqp").x)
+    np.testing.assert_allclose(values[0], [0.25, -1.0], atol=1e-12)
+    np.testing.assert_allclose(values[1], values[0], atol=1e-12)

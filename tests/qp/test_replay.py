@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from qpcontrol import (
     QP, InputError, JointLimits, LQProblem, NonConvexError, between, build_lq_qp, build_multitask_ik_qp, build_operational_space_qp, build_regularized_ik_qp, build_regularized_ik_step_qp, regularized_ik, sqnorm,
 )
-from qpcontrol.qp import apply, batch_matmul
+from qpcontrol.qp import apply, batch_matmul, hstack
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT, HIGH
 
@@ -448,3 +448,32 @@ def test_tied_bound_sides_are_owned_by_the_first_constraint(rng):  # on both pat
     qp.update(c=np.ones(4))
     sol = qp.solve("daqp")
     assert np.all(sol.dual("second") == 0.0) and np.all(sol.dual("box") > 0)
+
+
+def test_a_problem_with_parameter_arithmetic_pickles_and_its_copy_answers_alike(rng):
+    """Every kernel's recipe is a module-level function (no lambda): pickle.dumps(qp) works, before and after the
+    replay exists, and the copy's answers after the same updates are the original's."""
+    import pickle
+
+    qp = QP()
+    x, X = qp.variable("x", 3), qp.variable("X", (2, 3))
+    p, J = qp.parameter("p", 3, np.ones(3)), qp.parameter("J", (2, 3), rng.standard_normal((2, 3)))
+    A = qp.parameter("A", (2, 3, 3), rng.standard_normal((2, 3, 3)))
+    qp.minimize(sqnorm(J @ x - p[:2]) + sqnorm(x / (2.0 + p * p), 0.3) + sqnorm(batch_matmul(A, X) - 1.0)
+                + sqnorm(hstack([X[0], x]) - p[0]) + sqnorm(X.sum(axis=0) * p))
+    qp.subject_to(between(-p - 1.0, x, p + 1.0), name="box")
+    qp.subject_to(p[1] * x[0] + x[1:] @ np.ones(2) <= 2.0, name="row")
+    copies = [pickle.loads(pickle.dumps(qp))]
+    qp.update(p=rng.uniform(0.5, 2, 3))
+    qp.compile()
+    assert qp.replays
+    copies.append(pickle.loads(pickle.dumps(qp)))
+    for _ in range(3):
+        v = {"p": rng.uniform(0.5, 2, 3), "J": rng.standard_normal((2, 3)), "A": rng.standard_normal((2, 3, 3))}
+        qp.update(**v)
+        want = qp.solve("daqp")
+        for c in copies:
+            c.update(**v)
+            got = c.solve("daqp")
+            np.testing.assert_allclose(got.x, want.x, rtol=EXACT.rtol, atol=EXACT.atol)
+            _same_program(c.compile(), qp.compile(replay=False))

@@ -8,6 +8,7 @@ operand depends on a parameter.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -216,7 +217,7 @@ def _joiner(items: Iterable[Any], how: Callable[[list[np.ndarray]], np.ndarray])
 
 def concatenate(items: Iterable[Any], axis: int = 0) -> Expr:
     """Concatenate expressions along an existing axis, as :func:`numpy.concatenate`."""
-    return _joiner(items, lambda idx: np.concatenate(idx, axis=axis))
+    return _joiner(items, functools.partial(np.concatenate, axis=axis))
 
 
 def vstack(items: Iterable[Any]) -> Expr:
@@ -231,7 +232,7 @@ def hstack(items: Iterable[Any]) -> Expr:
 
 def stack(items: Iterable[Any], axis: int = 0) -> Expr:
     """Stack expressions along a new axis, as :func:`numpy.stack`."""
-    return _joiner(items, lambda idx: np.stack(idx, axis=axis))
+    return _joiner(items, functools.partial(np.stack, axis=axis))
 
 
 def expr_sum(items: Iterable[Any]) -> Any:

@@ -76,6 +76,12 @@ class QP:
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
 
+    def __getstate__(self) -> dict[str, Any]:
+        """A pickled or copied problem starts without solver sessions (each is one process's solver object)."""
+        state = dict(self.__dict__)
+        state["_sessions"] = {}
+        return state
+
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
         self._version += 1

@@ -18,6 +18,7 @@ and is re-evaluated, branch by branch, after a parameter changes.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Any, Callable
 
@@ -184,6 +185,8 @@ class Expr:
             )
         if is_nonlinear_expr(other) or is_quadratic_expr(other):
             return NotImplemented
+        if self.is_constant and isinstance(other, Expr) and not other.is_constant:
+            return apply_op(elementwise, other, self)  # c[0] * x[0]: the constant is the factor
         return apply_op(elementwise, self, operand(other))
 
     __rmul__ = __mul__
@@ -347,13 +350,18 @@ def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
     if params:
         res = Expr(out.shape, out.cols, out.M, out.const)
         res.params = params
-        res._thunk = lambda: op(*[current_value(o) for o in operands])
+        res._thunk = functools.partial(_recompute, op, operands)  # a module-level function: the recipe pickles
         res._cache = out
         res._key = tuple(p.version for p in params)
         res.op = op
         res.operands = operands
         return res
     return out
+
+
+def _recompute(op: Callable[..., Expr], operands: tuple[Any, ...]) -> Expr:
+    """The kernel ``op`` on the current values of its operands (a parametric expression's recipe)."""
+    return op(*[current_value(o) for o in operands])
 
 
 def as_shape(shape: Any) -> tuple[int, ...]:

@@ -1,14 +1,15 @@
-r"""The parametric QP of a problem: after ``qp.update(...)``, recompute the numbers only.
+r"""The parametric QP of a problem: after ``qp.update(...)``, recompute the numbers a parameter reaches.
 
 A problem's parametric pieces are read once on CasADi symbols of the parameters
-(:mod:`qpcontrol.qp.symbolic`) into the numbers of its program: ``P`` and ``C`` as sparse ``SX``
-matrices over a structural pattern (fixed for every value of the parameters), ``q``, ``r``, the row
-sides and the bound constraints' sides.  Eq. 88 gives each parametric task term's part,
-:math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d`
-(:func:`~qpcontrol.qp.quadratic.term_contribution`); a bound side belongs to the first constraint
-attaining it (:func:`~qpcontrol.qp.assemble.bound_owners`).  That one definition has two uses: its
-entries that depend on a parameter are one CasADi function evaluated after an update (the general
-path), and :mod:`qpcontrol.qp.lowering` calls the same function on symbols, dense, for a control loop.
+(:mod:`qpcontrol.qp.symbolic`): the parametric task terms' part of ``P``, ``q``, ``r`` (eq. 88,
+:math:`P \mathrel{+}= 2sM^\top W M`, :math:`q \mathrel{+}= 2sM^\top W d`, :math:`r \mathrel{+}= s\,d^\top W d`,
+as :func:`~qpcontrol.qp.quadratic.term_contribution`), the parametric rows of ``C`` over their
+structural pattern (fixed for every value of the parameters), the row sides a parameter reaches and
+the bound constraints' sides (a side belongs to the first constraint attaining it,
+:func:`~qpcontrol.qp.assemble.bound_owners`).  The fixed parts are the general compile's numbers,
+merged in by pattern.  That one definition has two uses: its entries that depend on a parameter are
+one CasADi function evaluated after an update (the general path), and :mod:`qpcontrol.qp.lowering`
+calls the same function on symbols, dense, for a control loop.
 
 A program shares its unchanged arrays with the previous one (programs are never mutated).  The
 general compile (:func:`qpcontrol.qp.assemble.assemble`, the kernels on scipy.sparse) stays the ground
@@ -28,7 +29,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._casadi_buffer import buffered
-from ..exceptions import InputError
 from ..program import NonlinearProgram, QuadraticProgram, check_numbers
 from ..tolerances import EXACT
 from .assemble import assemble, bound_sides, objective_part
@@ -45,7 +45,7 @@ _LOG = logging.getLogger("qpcontrol")
 
 #: parameter values beyond this magnitude are read by the general compile: CasADi simplifies ``x - x`` and ``0 x``
 #: to 0, which would hide an overflow (``inf - inf``) that the general compile's IEEE arithmetic reports by name;
-#: below it, products of a few parameters and constants cannot overflow
+#: below it, with constants of ordinary size, a product of a few parameters cannot overflow
 HUGE = 1e150
 
 #: the replay's numbers, in the order of its function's outputs: ``P`` and ``C`` as their nonzeros in the
@@ -139,8 +139,11 @@ def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
 
 def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndarray, tuple[int, int]], np.ndarray,
                                                        np.ndarray]:
-    """A numeric matrix plus an ``SX`` one of the same shape: ``(CSC pattern of the union, its fixed numbers, where
-    the ``SX`` nonzeros land)``; the pattern's arrays are read-only (every replayed program shares them)."""
+    """A numeric matrix plus an ``SX`` one of the same shape, over the union of their patterns.
+
+    Returns the union's CSC pattern ``(indices, indptr, shape)`` (read-only arrays: every replayed program
+    shares them), the fixed matrix's numbers on it, and where the ``SX`` matrix's nonzeros land.
+    """
     fixed = sp.csc_matrix(fixed)
     fixed.sort_indices()
     m, n = fixed.shape
@@ -213,7 +216,8 @@ class Replay:
         return replay, replay.prog, cmap
 
     def __init__(self, base: QuadraticProgram, cmap: ColumnMap, objective: QuadExpr, constraints: Sequence[Constraint],
-                 cache: dict[int, Any], problem: tuple[Any, ...]):
+                 cache: dict[int, Any],
+                 problem: tuple[Sequence[Any], QuadExpr, Sequence[Constraint], np.ndarray | None, dict[str, Any] | None]):
         import casadi as ca
 
         self.cmap, self.base, self._problem = cmap, base, problem
@@ -327,7 +331,6 @@ class Replay:
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_lock"], state["_buffer"] = None, None
-        state["_problem"] = None  # the modelling objects hold closures: a copy reads values up to HUGE only
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -366,12 +369,12 @@ class Replay:
         if self.slices[-1].stop:
             with self._lock:
                 if self._buffer is None:
-                    zin, out = np.zeros(self.width), np.zeros(self.slices[-1].stop)
-                    self._buffer = (zin, out) + buffered(self.moving, [zin], [out])
-                zin, out, _, run = self._buffer
+                    zin, buf = np.zeros(self.width), np.zeros(self.slices[-1].stop)
+                    self._buffer = (zin, buf) + buffered(self.moving, [zin], [buf])
+                zin, buf, _, run = self._buffer
                 zin[:] = z
                 run()
-                y = out.copy()
+                y = buf.copy()
         out = []
         for const, where, sl in zip(self._consts, self.varying, self.slices):
             if where.size:
@@ -413,11 +416,8 @@ class Replay:
         """
         z = np.asarray(z, dtype=np.float64)
         if z.size and not float(np.max(np.abs(z))) <= HUGE:
-            if self._problem is None:
-                raise InputError(f"a parameter value beyond {HUGE:g} in magnitude: a copied replay cannot tell an "
-                                 "overflow; solve the problem itself")
             with values_at({id(p): z[a:a + p.size].reshape(p.shape) for p, a in self.params}):
-                prog = assemble(*self._problem, {})[0]  # names a non-finite number (QuadraticProgram's checks)
+                prog = assemble(*self._problem, cache={})[0]  # names a non-finite number (QuadraticProgram's checks)
             assert isinstance(prog, QuadraticProgram)
             return prog
         return self._assembled(dict(zip(self.recomputed, self._y(z))))
@@ -462,13 +462,16 @@ class Replay:
         return prog
 
     def symbols(self, z: Any) -> dict[str, Any]:
-        """The recomputed numbers as ``SX`` of the symbols ``z`` as a program holds them: ``P``, ``C`` dense, ``l``, ``u``
-        whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's numbers, :mod:`qpcontrol.qp.lowering`);
-        ``"recomputed"``: the function's own outputs (:data:`PARTS` this replay recomputes)."""
+        """The recomputed numbers as ``SX`` of the symbols ``z``, as a program holds them.
+
+        ``P``, ``C`` dense, ``l``, ``u`` whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's
+        numbers, :mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's own outputs (the
+        :data:`PARTS` this replay recomputes).
+        """
         import casadi as ca
 
         nums = dict(zip(self.recomputed, self.numbers(z)))
-        out = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
+        out: dict[str, Any] = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
         out["recomputed"] = nums
         for k, ((indices, indptr, shape), data, where) in self.merges.items():
             nz = sx_of(data)
