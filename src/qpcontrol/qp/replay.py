@@ -249,26 +249,63 @@ class Replay:
         self.params, self.width = s.params, s.width
         z = s.z
         vectors = {k: ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()}
-        varying = {k: np.flatnonzero(ca.which_depends(v, z, 1, True)) if v.numel() else np.empty(0, np.int64)
-                   for k, v in vectors.items()}
-        sides = varying["lo"].size + varying["hi"].size > 0  # both sides of the bounds, or neither
-        self.recomputed = tuple(k for k in PARTS if varying[k].size or k in "qr" or (sides and k in ("lo", "hi"))
-                                or (k in "lu" and varying["l"].size + varying["u"].size > 0))
+        # which numbers a parameter reaches: the rows of one jacobian's (structural) pattern
+        J = ca.jacobian(ca.vertcat(*vectors.values()), z)
+        reached = np.diff(np.asarray(J.sparsity().T.colind())) > 0  # per number, in the order of PARTS
+        ends = np.cumsum([0] + [v.numel() for v in vectors.values()])
+        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(vectors, ends[:-1], ends[1:])}
+        self.recomputed = tuple(k for k in PARTS if varying[k] or k in "qr" or (k in ("lo", "hi") and (varying["lo"] or varying["hi"]))
+                                or (k in ("l", "u") and (varying["l"] or varying["u"])))
         # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
         self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
         outs = [vectors[k] for k in self.recomputed]
         #: the parametric part of every recomputed number (constants included): the definition both evaluations use
         self.numbers = ca.Function("replay_numbers", [z], outs)
-        self.varying = [varying[k] for k in self.recomputed]
-        ends = np.cumsum([0] + [v.size for v in self.varying])
-        self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
-        self.moving = ca.Function("replay_moving", [z], [ca.vertcat(*[take(o, v) for o, v in zip(outs, self.varying)])])
-        self._consts: list[np.ndarray] | None = None
+        self._affine_map(z, outs)
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
+
+    def _affine_map(self, z: Any, outs: list[Any]) -> None:
+        """The recomputed numbers as they land in the program, ``y = A z + c`` plus the curved entries.
+
+        Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
+        one sparse product, faster than the function's instructions; the others (products of parameters,
+        eq. 88's terms) are evaluated by the function of those entries and added at their places.  ``P`` and
+        ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole (the
+        general compile's rows where no parameter reaches).
+        """
+        import casadi as ca
+
+        scatter, fixed = [], []
+        for k, out in zip(self.recomputed, outs):
+            size = out.numel()
+            if k in self.merges:
+                _, data, where = self.merges[k]
+                rows, fix = where, data
+            elif k in ("l", "u"):
+                rows, fix = self.lu_rows, getattr(self.base, k).copy()
+                fix[rows] = 0.0
+            else:
+                rows, fix = np.arange(size), np.zeros(size)
+            scatter.append(sp.csr_matrix((np.ones(size), (rows, np.arange(size))), shape=(fix.size, size)))
+            fixed.append(fix)
+        S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
+        Y = ca.vertcat(*outs)
+        curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
+        flat = np.setdiff1d(np.arange(Y.numel()), curved)
+        at0 = np.zeros(self.width)
+        J = ca.Function("J", [z], [ca.jacobian(take(Y, flat), z)])(at0).sparse()
+        keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
+        c = keep @ np.asarray(ca.Function("c", [z], [take(Y, flat)])(at0), dtype=np.float64).ravel()
+        self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J))
+        self.c = S @ c + np.concatenate(fixed) if fixed else np.zeros(0)
+        self.curved_at = np.asarray(S[:, curved].tocsc().indices, dtype=np.int64)  # one place per entry
+        self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
+        ends = np.cumsum([0] + [f.size for f in fixed])
+        self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
 
     def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any) -> tuple[Any, ...]:
         """The rows and bounds as ``assemble._rows`` makes them, the parametric ones on symbols.
@@ -359,29 +396,18 @@ class Replay:
         return z
 
     def _y(self, z: np.ndarray) -> list[np.ndarray]:
-        """The recomputed numbers at ``z``: the constants with the moving entries written in (fresh arrays)."""
-        if self._consts is None:
-            consts = [np.array(v, dtype=np.float64).ravel() for v in self.numbers(z)]
-            for c in consts:
-                c.flags.writeable = False  # a number no parameter reaches: every program shares its array
-            self._consts = consts
-        y = np.empty(0)
-        if self.slices[-1].stop:
+        """The recomputed numbers at ``z`` as they land in the program (views of one fresh array)."""
+        y = self.A @ z + self.c
+        if self.curved is not None:
             with self._lock:
                 if self._buffer is None:
-                    zin, buf = np.zeros(self.width), np.zeros(self.slices[-1].stop)
-                    self._buffer = (zin, buf) + buffered(self.moving, [zin], [buf])
+                    zin, buf = np.zeros(self.width), np.zeros(self.curved_at.size)
+                    self._buffer = (zin, buf) + buffered(self.curved, [zin], [buf])
                 zin, buf, _, run = self._buffer
                 zin[:] = z
                 run()
-                y = buf.copy()
-        out = []
-        for const, where, sl in zip(self._consts, self.varying, self.slices):
-            if where.size:
-                const = const.copy()
-                const[where] = y[sl]
-            out.append(const)
-        return out
+                y[self.curved_at] += buf
+        return [y[sl] for sl in self.slices]
 
     def program(self) -> QuadraticProgram:
         """The program at the parameters' current values (the previous one if none changed).
@@ -424,7 +450,7 @@ class Replay:
 
     def size(self) -> int:
         """How many numbers the replay recomputes."""
-        return int(sum(int(np.size(c)) for c in self._consts)) if self._consts is not None else 0
+        return int(self.c.size)
 
     def _assembled(self, nums: dict[str, np.ndarray]) -> QuadraticProgram:
         """The program record with the recomputed numbers ``nums``, checked, its arrays read-only.
@@ -435,15 +461,10 @@ class Replay:
             If a number is not finite or a side admits no point (an overflow in a product of parameters),
             naming it as the general compile does (:func:`~qpcontrol.program.check_numbers`).
         """
-        fields: dict[str, Any] = {"q": nums["q"], "r": float(nums["r"][0])}
-        for k in ("l", "u"):
-            if k in nums:
-                fields[k] = getattr(self.base, k).copy()
-                fields[k][self.lu_rows] = nums[k]
-        for k, (pattern, data, where) in self.merges.items():
-            data = data.copy()
-            data[where] += nums[k]
-            fields[k] = _matrix(getattr(self.prog, k) if self.prog is not None else None, data, pattern)
+        fields: dict[str, Any] = {k: nums[k] for k in ("q", "l", "u") if k in nums}
+        fields["r"] = float(nums["r"][0])
+        for k, (pattern, _, _) in self.merges.items():
+            fields[k] = _matrix(getattr(self.prog, k) if self.prog is not None else None, nums[k], pattern)
         if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
             ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
             pos = self.entry_positions()
