@@ -66,21 +66,17 @@ class QP:
         self._sessions: dict[str, Any] = {}
         self._compiled: tuple[Any, QuadraticProgram | NonlinearProgram, ColumnMap] | None = None
         self._version = 0
-        #: the numeric replay of the current structure once traced (``None``: not traced, or none applies)
+        #: the replay of the current structure once made (None: not yet, or none applies), the structure version it
+        #: (or the decision to make it later) belongs to, and whether it is still due (the first update makes it)
         self._traced: Replay | None = None
-        #: the structure version that ``_traced`` (or the decision to trace it later) belongs to
-        self._replay_version = -1
-        #: True while the current structure's replay is still to be traced (it is, when an update first needs it)
-        self._replay_due = False
+        self._replay_version, self._replay_due = -1, False
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
 
     def __getstate__(self) -> dict[str, Any]:
         """A pickled or copied problem starts without solver sessions (each is one process's solver object)."""
-        state = dict(self.__dict__)
-        state["_sessions"] = {}
-        return state
+        return {**self.__dict__, "_sessions": {}}
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
