@@ -20,7 +20,6 @@ keeps the general path.
 
 from __future__ import annotations
 
-import copy
 import logging
 import threading
 from typing import Any, Sequence
@@ -365,28 +364,12 @@ class Replay:
         return sx_of(np.broadcast_to(v, shape).ravel())
 
     # ------------------------------------------------------------ evaluation
-    def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        state["_lock"], state["_buffer"] = None, None
-        return state
+    def __getstate__(self) -> dict[str, Any]:  # pickle, copy and deepcopy: a copy has its own lock and buffer
+        return {**self.__dict__, "_lock": None, "_buffer": None}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
-
-    def __copy__(self) -> Replay:
-        out = object.__new__(Replay)
-        out.__dict__.update(self.__dict__)
-        out._lock, out._buffer = threading.Lock(), None  # its own buffer: the copy may run in another thread
-        return out
-
-    def __deepcopy__(self, memo: dict[int, Any]) -> Replay:
-        out = object.__new__(Replay)
-        memo[id(self)] = out
-        out.__dict__.update({k: None if k in ("_lock", "_buffer") else copy.deepcopy(v, memo)
-                             for k, v in self.__dict__.items()})
-        out._lock = threading.Lock()
-        return out
 
     def z(self) -> np.ndarray:
         """The vector ``z`` of the parameters' current values."""
