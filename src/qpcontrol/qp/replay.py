@@ -36,7 +36,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, sx_of, take
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, ieee_arithmetic, recolumn, sx_of, take
 
 __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
@@ -202,7 +202,9 @@ class Replay:
                                                for c in constraints)):
             return None, base, cmap
         try:
-            replay = cls(base, cmap, objective, constraints, cache, (variables, objective, constraints, order, structure))
+            with ieee_arithmetic():
+                replay = cls(base, cmap, objective, constraints, cache,
+                             (variables, objective, constraints, order, structure))
         except Unsupported as exc:  # what the replay cannot read, the general compile does after each update
             _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
@@ -221,13 +223,12 @@ class Replay:
 
         self.cmap, self.base, self._problem = cmap, base, problem
         n, s = cmap.n, Symbolic()
-        place = lambda e: ca.mtimes(e.M, sx_of(sp.csr_matrix(  # noqa: E731  (the columns of x, as assemble places them)
-            (np.ones(e.cols.size), cmap(e.cols), np.arange(e.cols.size + 1)), shape=(e.cols.size, n))))
+        place = lambda e: recolumn(e.M, cmap(e.cols), n)  # noqa: E731  (the columns of x, as assemble places them)
         # ------------------------------------------------------------ objective: P = P0 + the parametric terms' part
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        G, q, r = ca.SX(n, n), sx_of(q0), ca.SX(r0)
+        G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
         for t in objective.terms:
             if t.is_parametric:

@@ -16,7 +16,9 @@ are tested (``tests/qp/test_symbolic.py``).  An expression built any other way r
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import threading
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import scipy.sparse as sp
@@ -26,7 +28,7 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import numeric, to_csr, union_sorted
 
-__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "placement", "block_diagonal", "take"]
+__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "recolumn", "block_diagonal", "take", "ieee_arithmetic"]
 
 
 class Unsupported(Exception):
@@ -52,10 +54,40 @@ def sx_of(M: Any) -> Any:
     return ca.SX(ca.DM(sparsity, M.data.tolist()))
 
 
-def placement(cols: np.ndarray, within: np.ndarray) -> Any:
-    """The 0/1 matrix taking columns ``cols`` to their places in the sorted ``within`` (``len(cols) x len(within)``)."""
-    k = cols.size
-    return sx_of(sp.csr_matrix((np.ones(k), np.searchsorted(within, cols), np.arange(k + 1)), shape=(k, within.size)))
+def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
+    """``M``'s columns moved to the columns ``idx`` of a ``K``-column matrix: a rearrangement, no arithmetic."""
+    ca = _ca()
+    sparsity = M.sparsity()
+    colind, row = np.asarray(sparsity.colind(), dtype=np.int64), np.asarray(sparsity.row(), dtype=np.int64)
+    if row.size == 0:
+        return ca.SX(M.size1(), K)
+    labels = sp.csc_matrix((np.arange(1, row.size + 1, dtype=np.float64), (row, np.repeat(idx, np.diff(colind)))),
+                           shape=(M.size1(), K))
+    labels.sort_indices()
+    return ca.SX(ca.Sparsity(M.size1(), K, labels.indptr.tolist(), labels.indices.tolist()),
+                 take(ca.vec(M.nz[:]), labels.data.astype(np.int64) - 1))
+
+
+@contextmanager
+def ieee_arithmetic() -> Iterator[None]:
+    """CasADi's on-the-fly simplifications off while our symbols are built and expanded.
+
+    They rewrite ``x - x`` and ``0 * x`` to 0, which would turn an overflow (``inf - inf``, ``0 * inf``) that
+    IEEE arithmetic, and so the general compile, reports as NaN into a plausible number.  The option is
+    process-wide: it is set under one lock and restored as it was (another thread's CasADi expressions built
+    meanwhile are only left unsimplified, their values the same).
+    """
+    ca = _ca()
+    with _IEEE:
+        old = ca.GlobalOptions.getSimplificationOnTheFly()
+        ca.GlobalOptions.setSimplificationOnTheFly(False)
+        try:
+            yield
+        finally:
+            ca.GlobalOptions.setSimplificationOnTheFly(old)
+
+
+_IEEE = threading.RLock()
 
 
 def take(v: Any, idx: Any) -> Any:
@@ -114,7 +146,9 @@ class Symbolic:
         if e.op is None:
             if e.is_parametric:
                 raise Unsupported("a parametric expression without a recorded kernel")
-            return Sym(e.shape, e.cols, sx_of(e.M), sx_of(e.const))
+            # a fixed expression's zero constants are structural zeros: no products by them (an overflow in a
+            # coefficient they would multiply is in M too, and so in P or C, where the checks see it)
+            return Sym(e.shape, e.cols, sx_of(e.M), sx_of(sp.csc_matrix(e.const.reshape(-1, 1))))
         hit = self._memo.get(id(e))
         if hit is not None:
             return hit[1]
@@ -179,16 +213,16 @@ class Symbolic:
 
     @staticmethod
     def lin(L: Any, e: Sym, shape: tuple[int, ...]) -> Sym:
-        """``L @ e`` for an ``SX`` matrix ``L``, as ``affine_ops.lin``."""
+        """``L @ e`` for an ``SX`` matrix ``L``, as ``affine_ops.lin`` (``L`` itself when ``e``'s block is the identity)."""
         ca = _ca()
-        return Sym(shape, e.cols, ca.mtimes(L, e.M), ca.mtimes(L, e.d))
+        return Sym(shape, e.cols, L if e.M.is_eye() else ca.mtimes(L, e.M), ca.mtimes(L, e.d))
 
     @staticmethod
     def stack(items: list[Sym]) -> Sym:
         """The entries of ``items`` one after the other over the union of their columns (1-D), as ``stack_flat``."""
         ca = _ca()
         cols = union_sorted(*[s.cols for s in items]) if items else np.empty(0, np.int64)
-        M = ca.vertcat(*[s.M if np.array_equal(s.cols, cols) else ca.mtimes(s.M, placement(s.cols, cols))
+        M = ca.vertcat(*[s.M if np.array_equal(s.cols, cols) else recolumn(s.M, np.searchsorted(cols, s.cols), cols.size)
                          for s in items])
         return Sym((sum(s.size for s in items),), cols, M, ca.vertcat(*[s.d for s in items]))
 
@@ -200,7 +234,8 @@ class Symbolic:
         shape = np.broadcast_shapes(e.shape, cshape)
         e = self.broadcast(e, shape)
         wv = take(w, np.broadcast_to(np.arange(int(np.prod(cshape, dtype=np.int64))).reshape(cshape), shape))
-        return Sym(shape, e.cols, ca.mtimes(ca.diag(wv), e.M), wv * e.d)
+        D = ca.diag(wv)
+        return Sym(shape, e.cols, D if e.M.is_eye() else ca.mtimes(D, e.M), wv * e.d)
 
 
 # ---------------------------------------------------------------- the rules
