@@ -24,6 +24,7 @@ __all__ = [
     "SYMMETRY_RTOL",
     "PSD_RTOL",
     "ACCEPT_RTOL",
+    "CERTIFICATE_RTOL",
     "STABLE_FACTOR",
     "RANK_RTOL",
     "STABILITY_MARGIN",
@@ -72,6 +73,11 @@ PSD_RTOL = 1e-9
 #: :mod:`qpcontrol.qp.solution`) are below this; otherwise the status becomes
 #: ``inaccurate``.
 ACCEPT_RTOL = 1e-5
+
+#: a certificate of infeasibility or unboundedness (a Farkas vector, a ray; ours or a solver's) proves its
+#: claim only by a margin above this fraction of the data's own scale: below it is round-off, not a proof
+#: (:mod:`qpcontrol.solvers.classify`, :mod:`qpcontrol.solvers.certificates`).
+CERTIFICATE_RTOL = 1e-7
 
 #: a backward-stable closed form (a QR or SVD of the whitened stack, seed section 3) is within
 #: ``STABLE_FACTOR * cond * eps`` of the exact minimiser of its stored data, ``cond`` the problem's

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol import QP, Status, between, sqnorm
+from qpcontrol import QP, Status, between, build_lq_qp, sqnorm
 from qpcontrol.solvers.classify import has_descent_ray, is_feasible
+from qpcontrol.tolerances import EXACT
 
 from ..conftest import QP_SOLVERS
+from ..laws.lqg.problems import random_problem
 
 
 def test_nearly_singular_but_feasible_rows_are_not_called_infeasible():
@@ -50,3 +52,23 @@ def test_true_infeasibility_and_unboundedness_are_still_proved():
     y = ray.variable("y", 2)
     ray.minimize(sqnorm(np.array([[1.0, -1.0]]) @ y) - np.array([1.0, 1.0]) @ y)
     assert has_descent_ray(ray.compile()) is True
+
+
+def test_the_lq_qps_equality_rows_are_decided_feasible_and_bounded(rng):
+    # T = 400: 6412 variables, 4812 equality rows. Each row given as two opposite inequalities (the form before)
+    # left HiGHS undecided ("not set"); as one ranged row it is decided. Ground truth: the controls
+    # u = 0 rolled out through the dynamics by numpy is a feasible point (the rows' residual at it is
+    # round-off), and the objective is bounded below on the feasible set (x is affine in u there, H_t is
+    # positive definite).
+    problem = random_problem(rng, n=12, m=4, T=400)
+    x0 = rng.standard_normal(12)
+    prog = build_lq_qp(problem, x0).compile()
+    assert prog.m == 4812 and not prog.has_inequalities
+    x, parts = x0, []
+    for t in range(400):
+        parts += [x, np.zeros(4)]
+        x = problem.A[t] @ x + problem.a[t]
+    point = np.concatenate(parts + [x])  # the stagewise order x0 u0 x1 u1 ... xT
+    assert np.max(np.abs(prog.C @ point - prog.l)) <= EXACT.atol * max(1.0, np.max(np.abs(point)))
+    assert is_feasible(prog) is True
+    assert has_descent_ray(prog) is False
