@@ -18,7 +18,7 @@ import numpy as np
 from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
-from ..tolerances import SOLVER_EPS
+from ..tolerances import CERTIFICATE_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
 
@@ -53,37 +53,81 @@ def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: An
 
 
 #: the largest program (variables plus constraint rows, ``n + m``) whose iteration-limit stop is classified by
-#: the LP checks: their cost grows much faster than the problem (both LPs on the LQ QP of tests/laws/lqg, n = 12,
-#: m = 4, on a shared 2-core machine: T = 70, n + m = 1984: 0.1 s; T = 100, 2824: 0.8 to 1.1 s; T = 400, 11224:
-#: 26 s; T = 3000 ended in a segfault inside scipy's HiGHS), and a limit status is to return close to its
-#: budget.  A time limit is never classified (its budget is spent).
+#: the LP checks: a limit status is to return close to its budget.  A time limit is never classified (its budget
+#: is spent).  (The LPs took seconds to minutes before their form was fixed: the LQ QP of tests/laws/lqg at
+#: T = 400, n + m = 11224, 26 s; see docs/benchmarks.md, "Classification of failures".)
 CLASSIFY_MAX_SIZE = 2000
+
+#: the largest program whose failure the LP checks classify at all, however it failed: beyond it only a
+#: solver's own certificate, checked by us (:mod:`qpcontrol.solvers.certificates`), classifies it.  Each LP
+#: also stops at HiGHS' own time limit (:data:`qpcontrol.solvers.classify.LP_TIME_LIMIT`).  The LQ QP of
+#: tests/laws/lqg took both LPs about 2 s at n + m = 84 k and 6 s at 336 k (docs/benchmarks.md).
+CLASSIFY_LP_MAX_SIZE = 200_000
+
+
+def _not_classified(fallback: Status, raw: RawResult, why: str, said: str, ray: str | None) -> tuple[Status, str]:
+    """``fallback``, or ``SOLVER_ERROR`` for a backend's infeasible/unbounded claim we could not verify."""
+    if ray is not None:
+        why = (f"{ray} is a ray of descent (checked by us), but a ray proves unboundedness only beside a feasible "
+               f"point, and {why}")
+    if raw.status in ("infeasible", "unbounded"):
+        return Status.SOLVER_ERROR, f"{said}: not verified, so not reported as {raw.status}: {why}"
+    return fallback, f"not classified as infeasible or unbounded: {why}; {said}"
 
 
 def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Status, str]:
-    """Infeasible or unbounded if an LP proves it (whatever the solver said); ``fallback`` otherwise.
+    """Infeasible or unbounded if a certificate proves it (whatever the solver said); ``fallback`` otherwise.
 
-    A stop at a limit returns within its budget: ``TIME_LIMIT`` is never classified, ``MAX_ITER`` only up to
-    :data:`CLASSIFY_MAX_SIZE`; the message then says the problem was not classified.
+    The proof is first the backend's own certificate, checked by us at any size (a Farkas vector ``y``; a ray
+    ``x`` beside a feasible point, the backend's or the origin: :mod:`qpcontrol.solvers.certificates`), then two
+    HiGHS LPs (:mod:`qpcontrol.solvers.classify`),
+    each stopped at its own time limit, for programs up to :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
+    returns within its budget: ``TIME_LIMIT`` runs no LP, ``MAX_ITER`` only up to :data:`CLASSIFY_MAX_SIZE`.
+    A backend's infeasible or unbounded claim that nothing verifies is ``SOLVER_ERROR``; the message says
+    what was not classified and why.
     """
-    from .classify import has_descent_ray, is_feasible
+    from . import certificates, classify
 
     said = f"solver said {raw.status!r} (raw {raw.raw_status!r})"
     if raw.message:
         said = f"{raw.message}; {said}"
     if prog.is_nonlinear:
         return fallback, said
+    cert = certificates.infeasibility_certificate(prog, raw)
+    if cert is not None:
+        radius = "" if cert.r1 == 0.0 else f"; no feasible point within |x|_inf < {cert.radius:.3g}"
+        return Status.INFEASIBLE, (f"no point satisfies the constraints: {cert.source} is a Farkas certificate "
+                                   f"(support value {cert.sigma:.3g} < 0; checked by us, exact for data within a "
+                                   f"relative {CERTIFICATE_RTOL:g} of C's entries{radius}); {said}")
+    ray = certificates.ray_certificate(prog, raw)
+    point = None if ray is None else certificates.feasible_point(prog, raw)
+    if point is not None:
+        return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
+                                  f"descent and {point} is a feasible point (both checked by us); {said}")
+    size = prog.n + prog.m
     if fallback == Status.TIME_LIMIT:
-        return fallback, f"not classified as infeasible or unbounded: no LP check runs after a time limit; {said}"
-    if fallback == Status.MAX_ITER and prog.n + prog.m > CLASSIFY_MAX_SIZE:
-        return fallback, (f"not classified as infeasible or unbounded: the LP checks run after an iteration limit "
-                          f"only up to {CLASSIFY_MAX_SIZE} variables plus rows, and this program has "
-                          f"{prog.n + prog.m}; {said}")
-    feasible = is_feasible(prog)
+        return _not_classified(fallback, raw, "no LP check runs after a time limit", said, ray)
+    if fallback == Status.MAX_ITER and size > CLASSIFY_MAX_SIZE:
+        return _not_classified(fallback, raw, f"the LP checks run after an iteration limit only up to "
+                               f"{CLASSIFY_MAX_SIZE} variables plus rows, and this program has {size}", said, ray)
+    if size > CLASSIFY_LP_MAX_SIZE:
+        return _not_classified(fallback, raw, f"the LP checks run only up to {CLASSIFY_LP_MAX_SIZE} variables "
+                               f"plus rows, and this program has {size}", said, ray)
+    undecided = f"did not decide (HiGHS stopped at its tolerances or at its time limit of {classify.LP_TIME_LIMIT:g} s)"
+    feasible = classify.is_feasible(prog)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
-    if feasible and has_descent_ray(prog):
+    if feasible is None:
+        return _not_classified(fallback, raw, f"the LP feasibility check {undecided}", said, ray)
+    if ray is not None:
+        return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
+                                  f"descent (checked by us) and the LP feasibility check found a feasible point; {said}")
+    descent = classify.has_descent_ray(prog)
+    if descent:
         return Status.UNBOUNDED, f"the objective decreases without bound along a feasible ray (LP check); {said}"
+    if descent is None:
+        return _not_classified(fallback, raw, f"the program is feasible (LP check), but the LP ray check {undecided}",
+                               said, None)
     if raw.status in ("infeasible", "unbounded"):
         return Status.SOLVER_ERROR, f"{said}, but the LP checks found the problem feasible and bounded"
     return fallback, said
