@@ -43,9 +43,9 @@ def lp_calls(monkeypatch):
     """The names of the LP checks called (``qpcontrol.solvers.classify``), in order."""
     seen: list[str] = []
     for name in ("is_feasible", "has_descent_ray"):
-        def spy(prog, _name=name, _real=getattr(classify, name)):
+        def spy(prog, _name=name, _real=getattr(classify, name), **kw):
             seen.append(_name)
-            return _real(prog)
+            return _real(prog, **kw)
         monkeypatch.setattr(classify, name, spy)
     return seen
 
@@ -218,4 +218,34 @@ def test_each_lp_runs_under_highs_own_time_limit(monkeypatch):
     P = np.array([[2.0, -2.0], [-2.0, 2.0]])
     assert classify.has_descent_ray(_program(P, [-1.0, -1.0], [[1.0, -1.0]], [-INF], [5.0])) is True
     assert classify.is_feasible(_two_sided()) is False  # the LP and its phase-1 confirmation
-    assert [o["time_limit"] for o in seen] == [classify.LP_TIME_LIMIT] * 3
+    ray, first, phase1 = [o["time_limit"] for o in seen]
+    assert ray == first == classify.LP_TIME_LIMIT
+    assert 0.0 < phase1 < classify.LP_TIME_LIMIT  # what the first left
+
+
+@pytest.mark.parametrize("spent", [1.5, classify.LP_TIME_LIMIT])
+def test_the_lp_checks_share_one_time_budget(monkeypatch, spent):
+    # a feasible, bounded program whose backend claimed it infeasible: both LPs are needed to refute the claim
+    prog = _program(sp.identity(2), np.ones(2), np.ones((1, 2)), [0.0], [1.0])
+    clock, calls = [0.0], []
+    monkeypatch.setattr(solvers.time, "perf_counter", lambda: clock[0])  # the budget's clock, advanced by hand
+
+    def feasible(p, time_limit):
+        calls.append(("is_feasible", time_limit))
+        clock[0] += spent
+        return True
+
+    def descent(p, time_limit):
+        calls.append(("has_descent_ray", time_limit))
+        return False
+
+    monkeypatch.setattr(classify, "is_feasible", feasible)
+    monkeypatch.setattr(classify, "has_descent_ray", descent)
+    status, message = solvers._classify_failure(prog, _raw("infeasible"), Status.SOLVER_ERROR)
+    assert status == Status.SOLVER_ERROR
+    if spent < classify.LP_TIME_LIMIT:
+        assert calls == [("is_feasible", classify.LP_TIME_LIMIT), ("has_descent_ray", classify.LP_TIME_LIMIT - spent)]
+        assert "the LP checks found the problem feasible and bounded" in message
+    else:
+        assert calls == [("is_feasible", classify.LP_TIME_LIMIT)]
+        assert "not verified, so not reported as infeasible" in message and "ran out" in message

@@ -11,6 +11,7 @@ are reported as such whatever the backend said.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -81,7 +82,8 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     The proof is first the backend's own certificate, checked by us at any size (a Farkas vector ``y``; a ray
     ``x`` beside a feasible point, the backend's or the origin: :mod:`qpcontrol.solvers.certificates`), then two
     HiGHS LPs (:mod:`qpcontrol.solvers.classify`),
-    each stopped at its own time limit, for programs up to :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
+    sharing :data:`~qpcontrol.solvers.classify.LP_TIME_LIMIT` seconds (HiGHS' own time limit), for programs up to
+    :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
     returns within its budget: ``TIME_LIMIT`` runs no LP, ``MAX_ITER`` only up to :data:`CLASSIFY_MAX_SIZE`.
     A backend's infeasible or unbounded claim that nothing verifies is ``SOLVER_ERROR``; the message says
     what was not classified and why.
@@ -113,8 +115,10 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     if size > CLASSIFY_LP_MAX_SIZE:
         return _not_classified(fallback, raw, f"the LP checks run only up to {CLASSIFY_LP_MAX_SIZE} variables "
                                f"plus rows, and this program has {size}", said, ray)
-    undecided = f"did not decide (HiGHS stopped at its tolerances or at its time limit of {classify.LP_TIME_LIMIT:g} s)"
-    feasible = classify.is_feasible(prog)
+    budget = classify.LP_TIME_LIMIT
+    undecided = f"did not decide (HiGHS stopped at its tolerances, or the {budget:g} s the LP checks share ran out)"
+    start = time.perf_counter()
+    feasible = classify.is_feasible(prog, time_limit=budget)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
     if feasible is None:
@@ -122,7 +126,8 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     if ray is not None:
         return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
                                   f"descent (checked by us) and the LP feasibility check found a feasible point; {said}")
-    descent = classify.has_descent_ray(prog)
+    left = budget - (time.perf_counter() - start)
+    descent = classify.has_descent_ray(prog, time_limit=left) if left > 0.0 else None
     if descent:
         return Status.UNBOUNDED, f"the objective decreases without bound along a feasible ray (LP check); {said}"
     if descent is None:

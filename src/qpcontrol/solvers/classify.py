@@ -9,7 +9,8 @@ two sides, ``l <= C x <= u``, as HiGHS takes them):
   only ``u_i`` is, ``C_i d >= 0`` where only ``l_i`` is, and the same sign conditions on the bounded
   coordinates?
 
-Each LP runs under HiGHS' own ``time_limit`` and answers ``None`` (undecided) when it is reached.
+Each LP runs under HiGHS' own ``time_limit`` and answers ``None`` (undecided) when it is reached; the LPs of
+one check (feasibility and its phase-1 confirmation) share one ``time_limit``.
 
 The form matters more than the size (measured on the equality-only LQ QP of ``tests/laws/lqg``, T = 400,
 11 224 variables plus rows): an equality row given as two opposite inequalities left HiGHS' simplex
@@ -20,6 +21,8 @@ bounded", which a zero objective already is) took the ray LP from 0.1 s to 7 to 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import Bounds, LinearConstraint, OptimizeResult, milp
@@ -29,8 +32,10 @@ from ..tolerances import CERTIFICATE_RTOL
 
 __all__ = ["is_feasible", "has_descent_ray", "is_ray", "LP_TIME_LIMIT"]
 
-#: HiGHS' own time limit for each LP, in seconds: beyond it the LP answers ``None`` (undecided).  Both LPs on
-#: the LQ QP of tests/laws/lqg take at most about 1.5 s up to 84 k variables plus rows (docs/benchmarks.md).
+#: the default time limit of one check, in seconds (HiGHS' own ``time_limit``): beyond it the check answers
+#: ``None`` (undecided).  The failure classification of :mod:`qpcontrol.solvers` gives all its checks this
+#: budget together.  Both checks on the LQ QP of tests/laws/lqg take about 3 s together at 168 k variables
+#: plus rows (docs/benchmarks.md, "Classification of failures").
 LP_TIME_LIMIT = 5.0
 
 #: scipy's milp status codes (HiGHS' model status mapped by scipy)
@@ -67,14 +72,16 @@ def is_feasible(prog: QuadraticProgram, *, time_limit: float = LP_TIME_LIMIT) ->
     find a violation well above round-off at the data's scale (:data:`~qpcontrol.tolerances.CERTIFICATE_RTOL`);
     HiGHS' absolute tolerances alone would "prove" nearly singular but feasible systems infeasible.
     """
+    start = time.perf_counter()
     G, D = _equilibrated(prog)
     lb, ub = prog.lb / D, prog.ub / D
     res = _lp(np.zeros(prog.n), G, prog.l, prog.u, lb, ub, time_limit)
     if res.status == _OPTIMAL:
         return True
-    if res.status != _INFEASIBLE:
+    left = time_limit - (time.perf_counter() - start)
+    if res.status != _INFEASIBLE or left <= 0.0:
         return None
-    least = _least_violation(G, prog.l, prog.u, lb, ub, time_limit)
+    least = _least_violation(G, prog.l, prog.u, lb, ub, left)
     return False if least > CERTIFICATE_RTOL * _data_scale(prog.l, prog.u, lb, ub) else None
 
 
