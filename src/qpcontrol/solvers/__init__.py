@@ -61,8 +61,10 @@ CLASSIFY_MAX_SIZE = 2000
 
 #: the largest program whose failure the LP checks classify at all, however it failed: beyond it only a
 #: solver's own certificate, checked by us (:mod:`qpcontrol.solvers.certificates`), classifies it.  Each LP
-#: also stops at HiGHS' own time limit (:data:`qpcontrol.solvers.classify.LP_TIME_LIMIT`).  The LQ QP of
-#: tests/laws/lqg took both LPs about 2 s at n + m = 84 k and 6 s at 336 k (docs/benchmarks.md).
+#: also stops at HiGHS' own time limit (:data:`qpcontrol.solvers.classify.LP_TIME_LIMIT`, shared).  Both LPs
+#: on the LQ QP of tests/laws/lqg (a shared 2-core machine, load 3-4): 1.6-4.8 s at n + m = 84 k, 2.8-6.2 s at
+#: 168 k, 7.5 s at 336 k, and at 672 k the ray LP stopped at the time limit (docs/benchmarks.md); the
+#: memory grows with them (1.9 GB resident at 672 k, the QP and its OSQP solve included).
 CLASSIFY_LP_MAX_SIZE = 200_000
 
 

@@ -34,8 +34,8 @@ __all__ = ["is_feasible", "has_descent_ray", "is_ray", "LP_TIME_LIMIT"]
 
 #: the default time limit of one check, in seconds (HiGHS' own ``time_limit``): beyond it the check answers
 #: ``None`` (undecided).  The failure classification of :mod:`qpcontrol.solvers` gives all its checks this
-#: budget together.  Both checks on the LQ QP of tests/laws/lqg take about 3 s together at 168 k variables
-#: plus rows (docs/benchmarks.md, "Classification of failures").
+#: budget together.  Both checks on the LQ QP of tests/laws/lqg took 2.8-6.2 s together at 168 k variables
+#: plus rows on a shared machine (docs/benchmarks.md, "Classification of failures").
 LP_TIME_LIMIT = 5.0
 
 #: scipy's milp status codes (HiGHS' model status mapped by scipy)
