@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 from qpcontrol import Status, solvers
 from qpcontrol.program import QuadraticProgram
-from qpcontrol.solvers import CLASSIFY_LP_MAX_SIZE, certificates, classify
+from qpcontrol.solvers import CLASSIFY_LP_MAX_SIZE, classify
 from qpcontrol.solvers.base import RawResult
 from qpcontrol.solvers.certificates import farkas, infeasibility_certificate, ray_certificate
 from qpcontrol.solvers.classify import is_ray
@@ -36,18 +36,6 @@ def _two_sided(n=2) -> QuadraticProgram:
     C = np.zeros((2, n))
     C[:, :2] = 1.0
     return _program(sp.identity(n), np.zeros(n), C, [1.0, -INF], [INF, 0.0])
-
-
-@pytest.fixture
-def lp_calls(monkeypatch):
-    """The names of the LP checks called (``qpcontrol.solvers.classify``), in order."""
-    seen: list[str] = []
-    for name in ("is_feasible", "has_descent_ray"):
-        def spy(prog, _name=name, _real=getattr(classify, name), **kw):
-            seen.append(_name)
-            return _real(prog, **kw)
-        monkeypatch.setattr(classify, name, spy)
-    return seen
 
 
 def test_a_farkas_vector_written_by_hand_proves_infeasibility_exactly():

@@ -17,23 +17,11 @@ import scipy.sparse as sp
 
 from qpcontrol import QP, NonConvexError, Status, build_lq_qp, solvers, sqnorm
 from qpcontrol.program import QuadraticProgram
-from qpcontrol.solvers import CLASSIFY_MAX_SIZE, classify, osqp_
+from qpcontrol.solvers import CLASSIFY_MAX_SIZE, osqp_
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import MID
 
 from ..laws.lqg.problems import random_problem
-
-
-@pytest.fixture
-def lp_calls(monkeypatch):
-    """The names of the LP checks called (``qpcontrol.solvers.classify``), in order."""
-    seen: list[str] = []
-    for name in ("is_feasible", "has_descent_ray"):
-        def spy(prog, _name=name, _real=getattr(classify, name), **kw):
-            seen.append(_name)
-            return _real(prog, **kw)
-        monkeypatch.setattr(classify, name, spy)
-    return seen
 
 
 @pytest.fixture

@@ -39,9 +39,16 @@ __all__ = ["Farkas", "farkas", "infeasibility_certificate", "ray_certificate", "
 
 @dataclass(frozen=True)
 class Farkas:
-    """A verified Farkas certificate: the support value ``sigma < 0`` and the residual's 1-norm ``r1``.
+    r"""A verified Farkas certificate: the support value ``sigma < 0``, the residual's 1-norm ``r1``, its source.
 
-    ``radius`` is :math:`|σ| / \\|r\\|_1`: no feasible point lies within it (``inf``: none at all).
+    Attributes
+    ----------
+    sigma : float
+        :math:`σ(y, z)` of the module docstring.
+    r1 : float
+        :math:`\|r\|_1`, the part of :math:`C^\top y` no finite bound carries.
+    source : str
+        Which of the backend's vectors it is, in words (for the message).
     """
 
     sigma: float
@@ -50,6 +57,7 @@ class Farkas:
 
     @property
     def radius(self) -> float:
+        r"""No feasible point lies within :math:`\|x\|_\infty < |σ| / \|r\|_1` (``inf``: none at all)."""
         return np.inf if self.r1 == 0.0 else -self.sigma / self.r1
 
 
@@ -90,12 +98,12 @@ def _refined(prog: QuadraticProgram, y: np.ndarray, r: np.ndarray) -> np.ndarray
 
 
 def farkas(prog: QuadraticProgram, y: np.ndarray, source: str = "") -> Farkas | None:
-    """The certificate ``y`` (one entry per row of ``C``) if it, or its refinement, proves ``prog`` infeasible.
+    r"""The certificate ``y`` (one entry per row of ``C``) if it, or its refinement, proves ``prog`` infeasible.
 
-    Accepted if :math:`σ < -τ \\|y\\|_\\infty s`, ``s`` the largest finite side or bound (at least 1), and each
-    residual entry is below a relative ``τ`` of the terms that make it, :math:`|r_j| \\le τ (|C|^\\top |y|)_j`
+    Accepted if :math:`σ < -τ \|y\|_\infty s`, ``s`` the largest finite side or bound (at least 1), and each
+    residual entry is below a relative ``τ`` of the terms that make it, :math:`|r_j| \le τ (|C|^\top |y|)_j`
     (``τ`` = :data:`~qpcontrol.tolerances.CERTIFICATE_RTOL`, ``|·|`` entrywise): ``y`` is then exact for a
-    ``C + ΔC`` with :math:`|ΔC| \\le τ |C|`.  Rows ``(1, 0)``, ``(1, 1e-12)`` with sides ``0`` and ``1``
+    ``C + ΔC`` with :math:`|ΔC| \le τ |C|`.  Rows ``(1, 0)``, ``(1, 1e-12)`` with sides ``0`` and ``1``
     are feasible (at ``x_2 = 1e12``), and their ``y = (1, -1)`` fails: its residual ``1e-12`` is the whole
     of its only term.  A ``y`` that fails is refined once (:func:`_refined`) and checked again.
     """
