@@ -237,3 +237,27 @@ def test_the_lp_checks_share_one_time_budget(monkeypatch, spent):
     else:
         assert calls == [("is_feasible", classify.LP_TIME_LIMIT)]
         assert "not verified, so not reported as infeasible" in message and "ran out" in message
+
+
+def test_the_lp_budget_is_what_the_solves_own_time_limit_left():
+    raw = RawResult(status="solver_error", x=None, y=None, z=None, raw_status="", setup_time=0.25, solve_time=0.5)
+    assert solvers._lp_budget({}, raw) == (classify.LP_TIME_LIMIT, "")
+    assert solvers._lp_budget({"time_limit": 100.0}, raw) == (classify.LP_TIME_LIMIT, "")
+    seconds, why = solvers._lp_budget({"time_limit": 1.0}, raw)  # binary fractions: exact
+    assert seconds == 0.25 and "time limit of 1 s" in why
+    assert solvers._lp_budget({"time_limit_secs": 0.5}, raw)[0] == 0.0  # SCS's name; spent
+
+
+def test_a_solve_whose_time_limit_is_spent_runs_no_lp(lp_calls, monkeypatch):
+    from qpcontrol.solvers import osqp_
+
+    def failed(prog, settings, session):  # a backend that failed after its whole budget, without a certificate
+        return RawResult(status="solver_error", x=None, y=None, z=None, raw_status="made up", setup_time=0.5,
+                         solve_time=0.5)
+
+    monkeypatch.setattr(osqp_, "solve", failed)
+    sol = solvers.solve(_two_sided(), "osqp", settings={"time_limit": 1.0})
+    assert sol.status == Status.SOLVER_ERROR and lp_calls == []
+    assert "no time is left for the LP checks (what the solve's time limit of 1 s left)" in sol.message
+    sol = solvers.solve(_two_sided(), "osqp", settings={"time_limit": 2.0})  # 1 s left: the LP decides
+    assert sol.status == Status.INFEASIBLE and lp_calls == ["is_feasible"], sol.message

@@ -68,6 +68,27 @@ CLASSIFY_MAX_SIZE = 2000
 CLASSIFY_LP_MAX_SIZE = 200_000
 
 
+#: the settings by which a backend is given a time limit in seconds (OSQP, Clarabel, HiGHS; SCS)
+_TIME_LIMIT_SETTINGS = ("time_limit", "time_limit_secs")
+
+
+def _lp_budget(settings: dict[str, Any], raw: RawResult) -> tuple[float, str]:
+    """Seconds the LP checks may take: ``LP_TIME_LIMIT``, or less if the solve had a time limit (what it left).
+
+    Returns the seconds and, if the solve's own limit decided them, the words saying so.
+    """
+    from .classify import LP_TIME_LIMIT
+
+    limits = [float(v) for k, v in settings.items() if k in _TIME_LIMIT_SETTINGS
+              and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0]
+    if not limits:
+        return LP_TIME_LIMIT, ""
+    left = min(limits) - raw.setup_time - raw.solve_time
+    if left >= LP_TIME_LIMIT:
+        return LP_TIME_LIMIT, ""
+    return max(left, 0.0), f" (what the solve's time limit of {min(limits):g} s left)"
+
+
 def _not_classified(fallback: Status, raw: RawResult, why: str, said: str, ray: str | None) -> tuple[Status, str]:
     """``fallback``, or ``SOLVER_ERROR`` for a backend's infeasible/unbounded claim we could not verify."""
     if ray is not None:
@@ -78,17 +99,18 @@ def _not_classified(fallback: Status, raw: RawResult, why: str, said: str, ray: 
     return fallback, f"not classified as infeasible or unbounded: {why}; {said}"
 
 
-def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Status, str]:
+def _classify_failure(prog: Any, raw: RawResult, fallback: Status,
+                      budget: tuple[float, str] | None = None) -> tuple[Status, str]:
     """Infeasible or unbounded if a certificate proves it (whatever the solver said); ``fallback`` otherwise.
 
     The proof is first the backend's own certificate, checked by us at any size (a Farkas vector ``y``; a ray
-    ``x`` beside a feasible point, the backend's or the origin: :mod:`qpcontrol.solvers.certificates`), then two
-    HiGHS LPs (:mod:`qpcontrol.solvers.classify`),
-    sharing :data:`~qpcontrol.solvers.classify.LP_TIME_LIMIT` seconds (HiGHS' own time limit), for programs up to
-    :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
+    ``x`` beside a feasible point, the backend's or the origin: :mod:`qpcontrol.solvers.certificates`), then
+    two HiGHS LPs (:mod:`qpcontrol.solvers.classify`) sharing :data:`~qpcontrol.solvers.classify.LP_TIME_LIMIT`
+    seconds (HiGHS' own time limit), for programs up to :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
     returns within its budget: ``TIME_LIMIT`` runs no LP, ``MAX_ITER`` only up to :data:`CLASSIFY_MAX_SIZE`.
     A backend's infeasible or unbounded claim that nothing verifies is ``SOLVER_ERROR``; the message says
-    what was not classified and why.
+    what was not classified and why.  ``budget``: the LPs' seconds and why (:func:`_lp_budget`; by default
+    ``LP_TIME_LIMIT``).
     """
     from . import certificates, classify
 
@@ -117,10 +139,13 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     if size > CLASSIFY_LP_MAX_SIZE:
         return _not_classified(fallback, raw, f"the LP checks run only up to {CLASSIFY_LP_MAX_SIZE} variables "
                                f"plus rows, and this program has {size}", said, ray)
-    budget = classify.LP_TIME_LIMIT
-    undecided = f"did not decide (HiGHS stopped at its tolerances, or the {budget:g} s the LP checks share ran out)"
+    seconds, why = budget if budget is not None else (classify.LP_TIME_LIMIT, "")
+    if seconds <= 0.0:
+        return _not_classified(fallback, raw, f"no time is left for the LP checks{why}", said, ray)
+    undecided = (f"did not decide (HiGHS stopped at its tolerances, or the {seconds:.3g} s the LP checks share{why} "
+                 "ran out)")
     start = time.perf_counter()
-    feasible = classify.is_feasible(prog, time_limit=budget)
+    feasible = classify.is_feasible(prog, time_limit=seconds)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
     if feasible is None:
@@ -128,7 +153,7 @@ def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Stat
     if ray is not None:
         return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
                                   f"descent (checked by us) and the LP feasibility check found a feasible point; {said}")
-    left = budget - (time.perf_counter() - start)
+    left = seconds - (time.perf_counter() - start)
     descent = classify.has_descent_ray(prog, time_limit=left) if left > 0.0 else None
     if descent:
         return Status.UNBOUNDED, f"the objective decreases without bound along a feasible ray (LP check); {said}"
@@ -240,7 +265,7 @@ def solve(
     raw = _dispatch(info, program, merged, session)
     if info.name in REQUIRES_DEFINITE_P and raw.status == "failed" and "positive definite" in raw.message:
         _refuse_semidefinite(program, solver, raw.message)
-    return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
+    return _certify(program, info, raw, allow_nonoptimal, raise_on_failure, _lp_budget(merged, raw))
 
 
 #: largest problem whose P is decomposed densely (eigenvalues) to explain a refusal or an inaccurate answer
@@ -301,8 +326,12 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     return out
 
 
-def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool) -> Solution:
-    """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal."""
+def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool,
+             budget: tuple[float, str] | None = None) -> Solution:
+    """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal.
+
+    ``budget``: the seconds the LP checks of a failure may take, and why (:func:`_lp_budget`).
+    """
     message = raw.message
     objective = np.nan
     if raw.x is not None and raw.dense is not None and not prog.is_nonlinear:
@@ -330,13 +359,13 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
             f"primal {res['primal']:.2e}, dual {res['dual']:.2e}, gap {res['gap']:.2e} (scaled "
             f"{res['primal_scaled']:.1e}/{res['dual_scaled']:.1e}/{res['gap_scaled']:.1e})"
         )
-        status, message = _classify_failure(prog, raw, Status.INACCURATE)
+        status, message = _classify_failure(prog, raw, Status.INACCURATE, budget)
     elif raw.status == "max_iter":
-        status, message = _classify_failure(prog, raw, Status.MAX_ITER)
+        status, message = _classify_failure(prog, raw, Status.MAX_ITER, budget)
     elif raw.status == "time_limit":
-        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT)
+        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT, budget)
     else:
-        status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
+        status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR, budget)
     optimal = status == Status.OPTIMAL
     extras = dict(raw.extras)
     if not np.isnan(fe):

@@ -14,7 +14,8 @@ For the program ``l <= C x <= u``, ``lb <= x <= ub`` of :mod:`qpcontrol.program`
   ``r`` none within :math:`\|x\|_\infty < |σ| / \|r\|_1`.  A sign a side cannot carry (``y_i > 0`` with
   ``u_i = +\infty``) is dropped first, which only makes the check stricter.
 * **unbounded**: a ray ``d`` that :func:`qpcontrol.solvers.classify.is_ray` accepts, together with a
-  feasible point (the caller's LP decides that: a ray alone proves only that the dual is infeasible).
+  feasible point (a ray alone proves only that the dual is infeasible): the backend's ``x`` or the origin,
+  clipped into the bounds (:func:`feasible_point`), or else the caller's LP.
 
 Where the vectors come from does not matter to the proof, so every candidate a backend leaves is tried, in
 both signs: OSQP's ``prim_inf_cert`` (its rows ``[C; E]``, of which the first ``m`` are ``C``'s) and
@@ -32,7 +33,7 @@ import numpy as np
 from ..program import QuadraticProgram
 from ..tolerances import CERTIFICATE_RTOL
 from .base import RawResult
-from .classify import is_ray
+from .classify import data_scale, is_ray
 
 __all__ = ["Farkas", "farkas", "infeasibility_certificate", "ray_certificate", "feasible_point"]
 
@@ -123,8 +124,7 @@ def _proof(prog: QuadraticProgram, y: np.ndarray, z: np.ndarray, r: np.ndarray, 
     if yn == 0.0 or not np.isfinite(y).all():
         return None
     sigma = _support(y, prog.l, prog.u) + _support(z, prog.lb, prog.ub)
-    finite = [a[np.isfinite(a)] for a in (prog.l, prog.u, prog.lb, prog.ub)]
-    scale = max([1.0] + [float(np.max(np.abs(a), initial=0.0)) for a in finite])
+    scale = data_scale(prog.l, prog.u, prog.lb, prog.ub)
     terms = abs(prog.C).T @ np.abs(y)
     if sigma < -CERTIFICATE_RTOL * yn * scale and bool(np.all(np.abs(r) <= CERTIFICATE_RTOL * terms)):
         return Farkas(sigma=sigma, r1=float(np.sum(np.abs(r))), source=source)

@@ -30,7 +30,7 @@ from scipy.optimize import Bounds, LinearConstraint, OptimizeResult, milp
 from ..program import QuadraticProgram
 from ..tolerances import CERTIFICATE_RTOL
 
-__all__ = ["is_feasible", "has_descent_ray", "is_ray", "LP_TIME_LIMIT"]
+__all__ = ["is_feasible", "has_descent_ray", "is_ray", "data_scale", "LP_TIME_LIMIT"]
 
 #: the default time limit of one check, in seconds (HiGHS' own ``time_limit``): beyond it the check answers
 #: ``None`` (undecided).  The failure classification of :mod:`qpcontrol.solvers` gives all its checks this
@@ -49,7 +49,8 @@ def _lp(c: np.ndarray, A: sp.spmatrix, lo: np.ndarray, hi: np.ndarray, lb: np.nd
     return milp(c, constraints=rows, bounds=Bounds(lb, ub), options={"time_limit": float(time_limit)})
 
 
-def _data_scale(*parts: np.ndarray) -> float:
+def data_scale(*parts: np.ndarray) -> float:
+    """The largest finite magnitude in ``parts``, at least 1: the scale a proof's margin is measured against."""
     return max([float(np.max(np.abs(p[np.isfinite(p)]), initial=0.0)) for p in parts] + [1.0])
 
 
@@ -82,7 +83,7 @@ def is_feasible(prog: QuadraticProgram, *, time_limit: float = LP_TIME_LIMIT) ->
     if res.status != _INFEASIBLE or left <= 0.0:
         return None
     least = _least_violation(G, prog.l, prog.u, lb, ub, left)
-    return False if least > CERTIFICATE_RTOL * _data_scale(prog.l, prog.u, lb, ub) else None
+    return False if least > CERTIFICATE_RTOL * data_scale(prog.l, prog.u, lb, ub) else None
 
 
 def _least_violation(G: sp.csc_matrix, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray,
