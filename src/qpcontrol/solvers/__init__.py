@@ -11,6 +11,7 @@ are reported as such whatever the backend said.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,7 @@ import numpy as np
 from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
-from ..tolerances import SOLVER_EPS
+from ..tolerances import CERTIFICATE_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
 
@@ -53,37 +54,112 @@ def _dispatch(info: SolverInfo, prog: Any, settings: dict[str, Any], session: An
 
 
 #: the largest program (variables plus constraint rows, ``n + m``) whose iteration-limit stop is classified by
-#: the LP checks: their cost grows much faster than the problem (both LPs on the LQ QP of tests/laws/lqg, n = 12,
-#: m = 4, on a shared 2-core machine: T = 70, n + m = 1984: 0.1 s; T = 100, 2824: 0.8 to 1.1 s; T = 400, 11224:
-#: 26 s; T = 3000 ended in a segfault inside scipy's HiGHS), and a limit status is to return close to its
-#: budget.  A time limit is never classified (its budget is spent).
+#: the LP checks: a limit status is to return close to its budget.  A time limit is never classified (its budget
+#: is spent).  (The LPs took seconds to minutes before their form was fixed: the LQ QP of tests/laws/lqg at
+#: T = 400, n + m = 11224, 26 s; see docs/benchmarks.md, "Classification of failures".)
 CLASSIFY_MAX_SIZE = 2000
 
+#: the largest program whose failure the LP checks classify at all, however it failed: beyond it only a
+#: solver's own certificate, checked by us (:mod:`qpcontrol.solvers.certificates`), classifies it.  Each LP
+#: also stops at HiGHS' own time limit (:data:`qpcontrol.solvers.classify.LP_TIME_LIMIT`, shared).  Both LPs
+#: on the LQ QP of tests/laws/lqg (a shared 2-core machine, load 3-4): 1.6-4.8 s at n + m = 84 k, 2.8-6.2 s at
+#: 168 k, 7.5 s at 336 k, and at 672 k the ray LP stopped at the time limit (docs/benchmarks.md); the
+#: memory grows with them (1.9 GB resident at 672 k, the QP and its OSQP solve included).
+CLASSIFY_LP_MAX_SIZE = 200_000
 
-def _classify_failure(prog: Any, raw: RawResult, fallback: Status) -> tuple[Status, str]:
-    """Infeasible or unbounded if an LP proves it (whatever the solver said); ``fallback`` otherwise.
 
-    A stop at a limit returns within its budget: ``TIME_LIMIT`` is never classified, ``MAX_ITER`` only up to
-    :data:`CLASSIFY_MAX_SIZE`; the message then says the problem was not classified.
+#: the settings by which a backend is given a time limit in seconds (OSQP, Clarabel, HiGHS; SCS)
+_TIME_LIMIT_SETTINGS = ("time_limit", "time_limit_secs")
+
+
+def _lp_budget(settings: dict[str, Any], raw: RawResult) -> tuple[float, str]:
+    """Seconds the LP checks may take: ``LP_TIME_LIMIT``, or less if the solve had a time limit (what it left).
+
+    Returns the seconds and, if the solve's own limit decided them, the words saying so.
     """
-    from .classify import has_descent_ray, is_feasible
+    from .classify import LP_TIME_LIMIT
+
+    limits = [float(v) for k, v in settings.items() if k in _TIME_LIMIT_SETTINGS
+              and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0]
+    if not limits:
+        return LP_TIME_LIMIT, ""
+    left = min(limits) - raw.setup_time - raw.solve_time
+    if left >= LP_TIME_LIMIT:
+        return LP_TIME_LIMIT, ""
+    return max(left, 0.0), f" (what the solve's time limit of {min(limits):g} s left)"
+
+
+def _not_classified(fallback: Status, raw: RawResult, why: str, said: str, ray: str | None) -> tuple[Status, str]:
+    """``fallback``, or ``SOLVER_ERROR`` for a backend's infeasible/unbounded claim we could not verify."""
+    if ray is not None:
+        why = (f"{ray} is a ray of descent (checked by us), but a ray proves unboundedness only beside a feasible "
+               f"point, and {why}")
+    if raw.status in ("infeasible", "unbounded"):
+        return Status.SOLVER_ERROR, f"{said}: not verified, so not reported as {raw.status}: {why}"
+    return fallback, f"not classified as infeasible or unbounded: {why}; {said}"
+
+
+def _classify_failure(prog: Any, raw: RawResult, fallback: Status,
+                      budget: tuple[float, str] | None = None) -> tuple[Status, str]:
+    """Infeasible or unbounded if a certificate proves it (whatever the solver said); ``fallback`` otherwise.
+
+    The proof is first the backend's own certificate, checked by us at any size (a Farkas vector ``y``; a ray
+    ``x`` beside a feasible point, the backend's or the origin: :mod:`qpcontrol.solvers.certificates`), then
+    two HiGHS LPs (:mod:`qpcontrol.solvers.classify`) sharing :data:`~qpcontrol.solvers.classify.LP_TIME_LIMIT`
+    seconds (HiGHS' own time limit), for programs up to :data:`CLASSIFY_LP_MAX_SIZE`.  A stop at a limit
+    returns within its budget: ``TIME_LIMIT`` runs no LP, ``MAX_ITER`` only up to :data:`CLASSIFY_MAX_SIZE`.
+    A backend's infeasible or unbounded claim that nothing verifies is ``SOLVER_ERROR``; the message says
+    what was not classified and why.  ``budget``: the LPs' seconds and why (:func:`_lp_budget`; by default
+    ``LP_TIME_LIMIT``).
+    """
+    from . import certificates, classify
 
     said = f"solver said {raw.status!r} (raw {raw.raw_status!r})"
     if raw.message:
         said = f"{raw.message}; {said}"
     if prog.is_nonlinear:
         return fallback, said
+    cert = certificates.infeasibility_certificate(prog, raw)
+    if cert is not None:
+        radius = "" if cert.r1 == 0.0 else f"; no feasible point within |x|_inf < {cert.radius:.3g}"
+        return Status.INFEASIBLE, (f"no point satisfies the constraints: {cert.source} is a Farkas certificate "
+                                   f"(support value {cert.sigma:.3g} < 0; checked by us, exact for data within a "
+                                   f"relative {CERTIFICATE_RTOL:g} of C's entries{radius}); {said}")
+    ray = certificates.ray_certificate(prog, raw)
+    point = None if ray is None else certificates.feasible_point(prog, raw)
+    if point is not None:
+        return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
+                                  f"descent and {point} is a feasible point (both checked by us); {said}")
+    size = prog.n + prog.m
     if fallback == Status.TIME_LIMIT:
-        return fallback, f"not classified as infeasible or unbounded: no LP check runs after a time limit; {said}"
-    if fallback == Status.MAX_ITER and prog.n + prog.m > CLASSIFY_MAX_SIZE:
-        return fallback, (f"not classified as infeasible or unbounded: the LP checks run after an iteration limit "
-                          f"only up to {CLASSIFY_MAX_SIZE} variables plus rows, and this program has "
-                          f"{prog.n + prog.m}; {said}")
-    feasible = is_feasible(prog)
+        return _not_classified(fallback, raw, "no LP check runs after a time limit", said, ray)
+    if fallback == Status.MAX_ITER and size > CLASSIFY_MAX_SIZE:
+        return _not_classified(fallback, raw, f"the LP checks run after an iteration limit only up to "
+                               f"{CLASSIFY_MAX_SIZE} variables plus rows, and this program has {size}", said, ray)
+    if size > CLASSIFY_LP_MAX_SIZE:
+        return _not_classified(fallback, raw, f"the LP checks run only up to {CLASSIFY_LP_MAX_SIZE} variables "
+                               f"plus rows, and this program has {size}", said, ray)
+    seconds, why = budget if budget is not None else (classify.LP_TIME_LIMIT, "")
+    if seconds <= 0.0:
+        return _not_classified(fallback, raw, f"no time is left for the LP checks{why}", said, ray)
+    undecided = (f"did not decide (HiGHS stopped at its tolerances, or the {seconds:.3g} s the LP checks share{why} "
+                 "ran out)")
+    start = time.perf_counter()
+    feasible = classify.is_feasible(prog, time_limit=seconds)
     if feasible is False:
         return Status.INFEASIBLE, f"no point satisfies the constraints (LP feasibility check); {said}"
-    if feasible and has_descent_ray(prog):
+    if feasible is None:
+        return _not_classified(fallback, raw, f"the LP feasibility check {undecided}", said, ray)
+    if ray is not None:
+        return Status.UNBOUNDED, (f"the objective decreases without bound along a feasible ray: {ray} is a ray of "
+                                  f"descent (checked by us) and the LP feasibility check found a feasible point; {said}")
+    left = seconds - (time.perf_counter() - start)
+    descent = classify.has_descent_ray(prog, time_limit=left) if left > 0.0 else None
+    if descent:
         return Status.UNBOUNDED, f"the objective decreases without bound along a feasible ray (LP check); {said}"
+    if descent is None:
+        return _not_classified(fallback, raw, f"the program is feasible (LP check), but the LP ray check {undecided}",
+                               said, None)
     if raw.status in ("infeasible", "unbounded"):
         return Status.SOLVER_ERROR, f"{said}, but the LP checks found the problem feasible and bounded"
     return fallback, said
@@ -189,7 +265,7 @@ def solve(
     raw = _dispatch(info, program, merged, session)
     if info.name in REQUIRES_DEFINITE_P and raw.status == "failed" and "positive definite" in raw.message:
         _refuse_semidefinite(program, solver, raw.message)
-    return _certify(program, info, raw, allow_nonoptimal, raise_on_failure)
+    return _certify(program, info, raw, allow_nonoptimal, raise_on_failure, _lp_budget(merged, raw))
 
 
 #: largest problem whose P is decomposed densely (eigenvalues) to explain a refusal or an inaccurate answer
@@ -250,8 +326,12 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     return out
 
 
-def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool) -> Solution:
-    """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal."""
+def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool, raise_on_failure: bool,
+             budget: tuple[float, str] | None = None) -> Solution:
+    """Our verdict on a backend's raw result: status, residuals, and the answer only if optimal.
+
+    ``budget``: the seconds the LP checks of a failure may take, and why (:func:`_lp_budget`).
+    """
     message = raw.message
     objective = np.nan
     if raw.x is not None and raw.dense is not None and not prog.is_nonlinear:
@@ -279,13 +359,13 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
             f"primal {res['primal']:.2e}, dual {res['dual']:.2e}, gap {res['gap']:.2e} (scaled "
             f"{res['primal_scaled']:.1e}/{res['dual_scaled']:.1e}/{res['gap_scaled']:.1e})"
         )
-        status, message = _classify_failure(prog, raw, Status.INACCURATE)
+        status, message = _classify_failure(prog, raw, Status.INACCURATE, budget)
     elif raw.status == "max_iter":
-        status, message = _classify_failure(prog, raw, Status.MAX_ITER)
+        status, message = _classify_failure(prog, raw, Status.MAX_ITER, budget)
     elif raw.status == "time_limit":
-        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT)
+        status, message = _classify_failure(prog, raw, Status.TIME_LIMIT, budget)
     else:
-        status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR)
+        status, message = _classify_failure(prog, raw, Status.SOLVER_ERROR, budget)
     optimal = status == Status.OPTIMAL
     extras = dict(raw.extras)
     if not np.isnan(fe):
