@@ -361,13 +361,13 @@ def test_an_unreadable_expression_falls_back_to_the_general_path_and_a_bug_is_ra
     _same_program(qp.compile(), qp.compile(replay=False))
 
     def broken(self, e):
-        raise RuntimeError("a tracing bug")
+        raise RuntimeError("a bug of the symbolic reading")
 
     monkeypatch.setattr(symbolic.Symbolic, "node", broken)
     other = build_regularized_ik_qp(rng.standard_normal((3, 4)), rng.standard_normal(3), np.eye(4), np.eye(3))
     J0 = other.parameters["J"].value.copy()
     other.compile()  # a first compile is the general path: the replay is traced at the first update
-    with pytest.raises(RuntimeError, match="a tracing bug"):  # never a silent slowdown
+    with pytest.raises(RuntimeError, match="a bug of the symbolic reading"):  # never a silent slowdown
         other.update(J=rng.standard_normal((3, 4)))
     np.testing.assert_array_equal(other.parameters["J"].value, J0)  # and the update changed nothing
 
@@ -477,3 +477,52 @@ def test_a_problem_with_parameter_arithmetic_pickles_and_its_copy_answers_alike(
             got = c.solve("daqp")
             np.testing.assert_allclose(got.x, want.x, rtol=EXACT.rtol, atol=EXACT.atol)
             _same_program(c.compile(), qp.compile(replay=False))
+
+
+def test_an_overflow_below_huge_is_refused_as_the_general_compile_refuses_it():
+    """(a a a) - (a a a) at a = 1e120, and 0 times it: IEEE arithmetic gives NaN (the general compile names it);
+    CasADi's simplifications would give 0, so the replay's symbols are built without them."""
+    from qpcontrol.qp.replay import HUGE
+
+    for side in ("difference", "zero times"):
+        qp = QP()
+        x = qp.variable("x", 2)
+        a = qp.parameter("a", 2, np.ones(2))
+        e = (a * a) * a
+        if side == "difference":
+            qp.subject_to(x[0] + x[1] <= (e - e)[0] + 1.0, name="row")
+        else:
+            qp.subject_to(x <= e * np.array([0.0, 1.0]), name="side")
+        qp.minimize(sqnorm(x - 1.0))
+        qp.compile()
+        qp.update(a=np.array([2.0, 2.0]))
+        qp.compile()
+        assert qp.replays
+        assert 1e120 < HUGE
+        qp.update(a=np.array([1e120, 1.0]))
+        with pytest.raises(InputError) as general:
+            qp.compile(replay=False)
+        with pytest.raises(InputError, match=re.escape(str(general.value))):
+            qp.compile()
+        qp.update(a=np.array([2.0, 1.0]))
+        _same_program(qp.compile(), qp.compile(replay=False))
+
+
+def test_a_value_beyond_huge_then_an_ordinary_one_keeps_the_replays_pattern(rng):
+    """Beyond HUGE the general compile answers, on its own (narrower) pattern; the next replayed program must be
+    on the replay's pattern again, not the general one's with the replay's numbers."""
+    qp = QP()
+    x = qp.variable("x", 4)
+    D = qp.parameter("D", (4, 4), np.diag([1.0, 2.0, 3.0, 4.0]))
+    t = qp.parameter("t", 4, np.zeros(4))
+    qp.minimize(sqnorm(x - t, D))
+    qp.compile()
+    qp.update(t=np.ones(4))
+    P1 = qp.compile().P
+    qp.update(t=2 * np.ones(4))
+    assert qp.compile().P is P1  # unchanged numbers: the same matrix (a solver session recognises it)
+    qp.update(t=np.array([1e151, 0.0, 0.0, 0.0]))
+    qp.compile()
+    qp.update(t=np.ones(4), D=np.eye(4) + 0.1)
+    _same_program(qp.compile(), qp.compile(replay=False))
+    assert qp.solve("osqp").status == "optimal"

@@ -150,7 +150,7 @@ def bound_owners(n: int, entries: Sequence[tuple[str, np.ndarray, np.ndarray, np
 def shared_matrices(prog: QuadraticProgram, base: QuadraticProgram) -> QuadraticProgram:
     """``prog`` holding ``base``'s own ``P`` and ``C`` where they are the same matrices (pattern and bytes).
 
-    A replay traced on a program already handed out (a solver session keyed on its matrices) goes on
+    A replay made on a program already handed out (a solver session keyed on its matrices) goes on
     from that program's matrices: the replay's later programs then keep them wherever their numbers stay
     the same (:mod:`qpcontrol.qp.replay` renews a matrix only when its bytes change).
     """

@@ -145,8 +145,8 @@ class QP:
         NonConvexError
             If a parameter that is a weight of the objective gets a value that is not PSD.
         RuntimeError
-            If tracing the numeric replay, which the first update after a compile does (before any parameter
-            changes), meets a bug of the tracer; the problem is unchanged, and each later update raises it again.
+            If making the numeric replay, which the first update after a compile does (before any parameter
+            changes), meets a bug of the symbolic reading; the problem is unchanged, and each later update raises it again.
         """
         params = self.parameters
         checked = _plain_values(params, values)
@@ -164,7 +164,7 @@ class QP:
                 check_weight(new, int(np.prod(t.expr.shape, dtype=np.int64)), f"{t.name} (parameter {t.weight.name!r})",
                              t.expr.shape)
         if self._replay_due and self._replay_version == self._version:
-            self._trace_replay()  # the first update: the replay is traced at the values of the compiled program
+            self._trace_replay()  # the first update: the replay is made at the values of the compiled program
         for p, v in checked:
             p.assign(v)
 
@@ -301,7 +301,7 @@ class QP:
         prog: QuadraticProgram | NonlinearProgram
         if self._replay_version != self._version:
             # the structure changed (or first compile): the general compile; the numeric replay of the parametric
-            # pieces is traced when it is first needed (the first update, qp.loop), not for a first solve
+            # pieces is made when it is first needed (the first update, qp.loop), not for a first solve
             prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
                                   self.structure, self._term_cache)
             self._traced, self._replay_version, self._replay_due = None, self._version, True
@@ -316,9 +316,9 @@ class QP:
         return prog, cmap
 
     def _trace_replay(self) -> tuple[QuadraticProgram | NonlinearProgram, ColumnMap]:
-        """Trace the numeric replay of the current structure (``None`` where none applies); its first program.
+        """Make the numeric replay of the current structure (``None`` where none applies); its first program.
 
-        At the values of the compiled program, when it is current, the replay is traced on it (and shares its
+        At the values of the compiled program, when it is current, the replay is made on it (and shares its
         arrays: a later program keeps the same ``P`` and ``C`` where no parameter reaches them); otherwise the
         general compile at the current values is made first.
         """
@@ -335,7 +335,7 @@ class QP:
 
     @property
     def _replay(self) -> Replay | None:
-        """The numeric replay of the current structure, traced now if it is still due (``None`` where none applies)."""
+        """The numeric replay of the current structure, made now if it is still due (``None`` where none applies)."""
         if self._replay_due and self._replay_version == self._version:
             self._trace_replay()
         return self._traced
@@ -343,7 +343,7 @@ class QP:
     def compile(self, *, replay: bool = True) -> QuadraticProgram | NonlinearProgram:
         """The standard form (:mod:`qpcontrol.program`); cached until the problem or one of its parameters changes.
 
-        After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`, traced at the
+        After a parameter update only the numbers are recomputed (:mod:`qpcontrol.qp.replay`, made at the
         first :meth:`update` on the compiled program, so that a problem solved once never pays for it): the
         sparsity pattern stays that of the first compile.
 
@@ -370,9 +370,9 @@ class QP:
         """True when parameter updates are re-assembled by the numeric replay (:mod:`qpcontrol.qp.replay`).
 
         False before the first compile, for problems without parameters, for NLPs, and for
-        expressions the replay cannot trace (those use the general path after every update).  The
-        replay is traced at the first update after a compile; reading this property before it traces
-        it then (the same work, done once, and the same ``RuntimeError`` on a bug of the tracer).
+        expressions the replay cannot read (those use the general path after every update).  The
+        replay is made at the first update after a compile; reading this property before makes
+        it then (the same work, done once, and the same ``RuntimeError`` on a bug of the reading).
         """
         return self._replay is not None and self._replay_version == self._version
 

@@ -67,9 +67,9 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     replay = copy.copy(replay)
     cmap, base = replay.cmap, replay.base
     n = cmap.n
-    on_tape = [p for p, _ in replay.params]
-    others = [p for p in parameters if all(p is not q for q in on_tape)]
-    ordered = on_tape + others
+    reached = [p for p, _ in replay.params]
+    others = [p for p in parameters if all(p is not q for q in reached)]
+    ordered = reached + others
     names, shapes = [p.name for p in ordered], [tuple(p.shape) for p in ordered]
     ends = np.cumsum([0] + [p.size for p in ordered]).tolist()
     slices, start = list(zip(ends[:-1], ends[1:])), ends[-1]

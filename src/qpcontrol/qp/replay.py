@@ -7,9 +7,10 @@ as :func:`~qpcontrol.qp.quadratic.term_contribution`), the parametric rows of ``
 structural pattern (fixed for every value of the parameters), the row sides a parameter reaches and
 the bound constraints' sides (a side belongs to the first constraint attaining it,
 :func:`~qpcontrol.qp.assemble.bound_owners`).  The fixed parts are the general compile's numbers,
-merged in by pattern.  That one definition has two uses: its entries that depend on a parameter are
-one CasADi function evaluated after an update (the general path), and :mod:`qpcontrol.qp.lowering`
-calls the same function on symbols, dense, for a control loop.
+merged in by pattern.  That one definition has two uses.  After an update (the general path) its numbers
+are one sparse affine map ``y = A z + c`` (the CasADi jacobian: most numbers are affine in the
+parameters) plus a CasADi function of the entries that are not (products of parameters, eq. 88's
+terms); :mod:`qpcontrol.qp.lowering` calls the whole function on symbols, dense, for a control loop.
 
 A program shares its unchanged arrays with the previous one (programs are never mutated).  The
 general compile (:func:`qpcontrol.qp.assemble.assemble`, the kernels on scipy.sparse) stays the ground
@@ -42,10 +43,14 @@ __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
 _LOG = logging.getLogger("qpcontrol")
 
-#: parameter values beyond this magnitude are read by the general compile: CasADi simplifies ``x - x`` and ``0 x``
-#: to 0, which would hide an overflow (``inf - inf``) that the general compile's IEEE arithmetic reports by name;
-#: below it, with constants of ordinary size, a product of a few parameters cannot overflow
+#: parameter values beyond this magnitude are read by the general compile, whatever they do: the symbols are built
+#: without CasADi's simplifications (:func:`~qpcontrol.qp.symbolic.ieee_arithmetic`), so an overflow is NaN or inf
+#: as in the general compile, but the two sum in their own orders, and near the largest double the order decides
 HUGE = 1e150
+
+#: a replay whose structural pattern holds more than GROWTH x the general compile's entries (+ GROWTH_FLOOR) is not
+#: used: a solver would factor that many more entries at every solve for zeros a parameter may some day fill
+GROWTH, GROWTH_FLOOR = 2, 64
 
 #: the replay's numbers, in the order of its function's outputs: ``P`` and ``C`` as their nonzeros in the
 #: pattern's (CSC) order, the bound constraints' lower and upper sides entry by entry
@@ -101,17 +106,17 @@ def first_difference(got: dict[str, Any], want: QuadraticProgram) -> str | None:
     return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r") if not close(got[k], getattr(want, k))), None)
 
 
-def _pattern_grew(base: QuadraticProgram, traced: QuadraticProgram, structured: bool) -> bool:
+def _pattern_grew(base: QuadraticProgram, replayed: QuadraticProgram, structured: bool) -> bool:
     """True if the replay's ``P`` or ``C`` has more stored entries than the general compile allows.
 
     A stage-structured program must keep its pattern exactly; others may gain the entries a parameter can
     reach beyond its current zeros, up to twice the general compile's count.
     """
     if structured:
-        return not all(getattr(traced, k).shape == getattr(base, k).shape
-                       and np.array_equal(getattr(traced, k).indptr, getattr(base, k).indptr)
-                       and np.array_equal(getattr(traced, k).indices, getattr(base, k).indices) for k in ("P", "C"))
-    return traced.P.nnz > 2 * base.P.nnz + 64 or traced.C.nnz > 2 * base.C.nnz + 64
+        return not all(getattr(replayed, k).shape == getattr(base, k).shape
+                       and np.array_equal(getattr(replayed, k).indptr, getattr(base, k).indptr)
+                       and np.array_equal(getattr(replayed, k).indices, getattr(base, k).indices) for k in ("P", "C"))
+    return replayed.P.nnz > GROWTH * base.P.nnz + GROWTH_FLOOR or replayed.C.nnz > GROWTH * base.C.nnz + GROWTH_FLOOR
 
 
 def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
@@ -264,6 +269,7 @@ class Replay:
         self._affine_map(z, outs)
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
+        self._last: dict[str, sp.csc_matrix] = {}
         self.versions: tuple[int, ...] | None = None
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
@@ -366,7 +372,7 @@ class Replay:
 
     # ------------------------------------------------------------ evaluation
     def __getstate__(self) -> dict[str, Any]:  # pickle, copy and deepcopy: a copy has its own lock and buffer
-        return {**self.__dict__, "_lock": None, "_buffer": None}
+        return {**self.__dict__, "_lock": None, "_buffer": None, "_last": {}}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -433,7 +439,11 @@ class Replay:
         return self._assembled(dict(zip(self.recomputed, self._y(z))))
 
     def size(self) -> int:
-        """How many numbers the replay recomputes."""
+        """How many numbers a replayed program holds anew.
+
+        ``P`` and ``C`` where recomputed (their fixed entries too), ``q``, ``r``, ``l`` and ``u`` whole where
+        recomputed, and the bound sides.
+        """
         return int(self.c.size)
 
     def _assembled(self, nums: dict[str, np.ndarray]) -> QuadraticProgram:
@@ -447,8 +457,8 @@ class Replay:
         """
         fields: dict[str, Any] = {k: nums[k] for k in ("q", "l", "u") if k in nums}
         fields["r"] = float(nums["r"][0])
-        for k, (pattern, _, _) in self.merges.items():
-            fields[k] = _matrix(getattr(self.prog, k) if self.prog is not None else None, nums[k], pattern)
+        for k, (pattern, _, _) in self.merges.items():  # the last matrix of this pattern (never the general
+            fields[k] = self._last[k] = _matrix(self._last.get(k), nums[k], pattern)  # compile's, beyond HUGE)
         if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
             ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
             pos = self.entry_positions()
