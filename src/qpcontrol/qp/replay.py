@@ -266,7 +266,8 @@ class Replay:
         outs = [vectors[k] for k in self.recomputed]
         #: the parametric part of every recomputed number (constants included): the definition both evaluations use
         self.numbers = ca.Function("replay_numbers", [z], outs)
-        self._affine_map(z, outs)
+        rows = np.concatenate([np.arange(ends[PARTS.index(k)], ends[PARTS.index(k) + 1]) for k in self.recomputed])
+        self._affine_map(z, outs, J[rows.tolist(), :])
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
         self._last: dict[str, sp.csc_matrix] = {}
@@ -274,12 +275,13 @@ class Replay:
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    def _affine_map(self, z: Any, outs: list[Any]) -> None:
+    def _affine_map(self, z: Any, outs: list[Any], J: Any) -> None:
         """The recomputed numbers as they land in the program, ``y = A z + c`` plus the curved entries.
 
         Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
         one sparse product, faster than the function's instructions; the others (products of parameters,
-        eq. 88's terms) are evaluated by the function of those entries and added at their places.  ``P`` and
+        eq. 88's terms) are evaluated by the function of those entries and added at their places (``J``: the
+        jacobian of ``outs``, constant on the affine rows).  ``P`` and
         ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole (the
         general compile's rows where no parameter reaches).
         """
@@ -303,10 +305,10 @@ class Replay:
         curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
         flat = np.setdiff1d(np.arange(Y.numel()), curved)
         at0 = np.zeros(self.width)
-        J = ca.Function("J", [z], [ca.jacobian(take(Y, flat), z)])(at0).sparse()
+        J0 = ca.Function("J", [z], [J[flat.tolist(), :]])(at0).sparse()
         keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
         c = keep @ np.asarray(ca.Function("c", [z], [take(Y, flat)])(at0), dtype=np.float64).ravel()
-        self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J))
+        self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J0))
         self.c = S @ c + np.concatenate(fixed) if fixed else np.zeros(0)
         self.curved_at = np.asarray(S[:, curved].tocsc().indices, dtype=np.int64)  # one place per entry
         self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
