@@ -20,6 +20,11 @@ bound once:
   :math:`\mu \ge 0` from :func:`~qpcontrol.laws.ik._hier_nnls_sx.nnls_candidate` (closed form at the first
   level, :math:`Z = I`), and the residual :math:`\|Z_k^\top g_k + C\mu\|` **recomputed from it** against the
   bound: a level passes only on that check, so a wrong candidate can only refuse;
+* per task level, the forward test of :func:`~qpcontrol.laws.ik._hier_daqp.forward_error` on the same
+  factors (:math:`d_k \le f_k`: :math:`\|R_1^{-\top} r_k\|`, with multipliers
+  :math:`\|R_1^{-\top}R_1^{-1}Q_1^\top\rho_k\|`; else :math:`\|R_1^{-1}\|_F^2\|\rho_k\|`) within
+  :math:`\text{tol}\max(1, \|x_c\|)`: a level whose gradient passes without multipliers and fails it gets no
+  verdict here (numpy's certificate then refuses it);
 * the joints pinned by a positive multiplier (:math:`\mu_i > \sqrt{\text{tol}}\max(1, \|\mu\|_\infty)`), for
   the freedom each level below reports (the rank of :math:`Z_k^\top` on the pinned joints; where more than
   one joint is pinned on a level with several free directions the caller takes that rank by numpy);
@@ -77,8 +82,24 @@ def _householder(B: Any, r: int) -> tuple[Any, Any]:
     return Q, R1
 
 
-def _sigma_min_floor(R1: Any) -> Any:
-    r"""A lower bound of :math:`\sigma_{\min}(R_1)/\sqrt r`: :math:`1/(\sqrt r\,\|R_1^{-1}\|_F)` (0 where singular).
+def _inverse(R1: Any) -> Any:
+    """:math:`R_1^{-1}` of the upper triangle ``R1`` by back substitution, column by column."""
+    import casadi as ca
+
+    r = R1.shape[0]
+    X = ca.SX.zeros(r, r)
+    for c in range(r):
+        X[c, c] = 1 / R1[c, c]
+        for i in range(c - 1, -1, -1):
+            acc = 0
+            for k in range(i + 1, c + 1):
+                acc = acc + R1[i, k] * X[k, c]
+            X[i, c] = -acc / R1[i, i]
+    return X
+
+
+def _sigma_min_floor(X: Any) -> Any:
+    r"""A lower bound of :math:`\sigma_{\min}(R_1)/\sqrt r`: :math:`1/(\sqrt r\,\|R_1^{-1}\|_F)`, ``X`` = :math:`R_1^{-1}`.
 
     Why this and not the pivots: the numpy certificate decides a level's rank by column-pivoted QR of the same
     ``B``, counting ``|R'_{kk}| > t``.  For any ``k <= r``, ``|R'_{kk}|`` is the largest distance of a remaining
@@ -90,16 +111,7 @@ def _sigma_min_floor(R1: Any) -> Any:
     """
     import casadi as ca
 
-    r = R1.shape[0]
-    X = ca.SX.zeros(r, r)  # R_1^{-1} by back substitution, column by column (upper triangular)
-    for c in range(r):
-        X[c, c] = 1 / R1[c, c]
-        for i in range(c - 1, -1, -1):
-            acc = 0
-            for k in range(i + 1, c + 1):
-                acc = acc + R1[i, k] * X[k, c]
-            X[i, c] = -acc / R1[i, i]
-    return 1 / (math.sqrt(r) * ca.sqrt(ca.sumsqr(X)))
+    return 1 / (math.sqrt(X.shape[0]) * ca.sqrt(ca.sumsqr(X)))
 
 
 class SxCertificate(BoundSx):
@@ -128,7 +140,7 @@ class SxCertificate(BoundSx):
         outside = ca.sum1((xc > hi + tx) + (xc < lo - tx))
         Z = ca.SX.eye(n)
         f = n
-        margins, resid, objs, gzs, bounds, firsts, Zs = [], [], [], [], [], [], []
+        margins, resid, objs, gzs, bounds, firsts, Zs, steps, Ks = [], [], [], [], [], [], [], [], []
         self.ranks, self.freedom = [], []
         for k, (At, b, d) in enumerate(zip(Ats, bs, sizes)):
             r = At.T @ xc - b
@@ -140,13 +152,24 @@ class SxCertificate(BoundSx):
                 self.ranks.append(0)
                 continue
             scale = nA * (ca.sqrt(ca.sumsqr(r)) + ca.sqrt(ca.sumsqr(b)))
-            gzs.append(Z.T @ (At @ r))
+            gz = Z.T @ (At @ r)
+            gzs.append(gz)
             bounds.append(tol * ca.fmax(1.0, scale))
             firsts.append(k == 0 and f == n)
             Zs.append(Z)
             rk = min(d, f)
             Q, R1 = _householder(Z.T @ At, rk)
-            margins.append(_sigma_min_floor(R1) / (rcond * ca.fmax(nA, 1e-300)))
+            X = _inverse(R1)
+            margins.append(_sigma_min_floor(X) / (rcond * ca.fmax(nA, 1e-300)))
+            # the forward test (numpy's forward_error): the step to the level's optimum, B = A Z = R_1' Q_1'
+            # where d <= f (B+ r exactly: ||R_1^{-T} r||; with multipliers ||R_1^{-T} R_1^{-1} Q_1' rho||), else
+            # the bound ||R_1^{-1}||_F^2 ||rho|| (B of full column rank f, sigma_min(B) >= sigma_min(R_1))
+            if d <= f:
+                steps.append(ca.sqrt(ca.sumsqr(X.T @ r)))
+                Ks.append(X.T @ X @ Q[:, :rk].T)
+            else:
+                steps.append(ca.sumsqr(X) * ca.sqrt(ca.sumsqr(gz)))
+                Ks.append(ca.sumsqr(X) * Q.T)
             Z = Z @ Q[:, rk:]
             self.ranks.append(rk)
             f -= rk
@@ -163,15 +186,19 @@ class SxCertificate(BoundSx):
         for m in margins:
             ok = ok * (m > 1.0)  # NaN: false
         within: Any = ca.SX(1)
-        for gz, bd in zip(gzs, bounds):
-            within = within * (ca.sqrt(ca.sumsqr(gz)) <= bd)
+        step_bound = tol * ca.fmax(1.0, ca.sqrt(ca.sumsqr(xc)))
+        for j, (gz, bd) in enumerate(zip(gzs, bounds)):
+            inside = ca.sqrt(ca.sumsqr(gz)) <= bd
+            within = within * inside
+            if j < len(steps):  # a task level whose own gradient passes must pass the forward test too
+                ok = ok * ca.logic_or(1 - inside, steps[j] <= step_bound)
         #: the levels with freedom, in order (the index of their outputs)
         self.free_levels = [k for k, fr in enumerate([*self.freedom, self.final_freedom]) if fr]
         # verdict: 1 certified with mu = 0 everywhere, 2 the structure holds but some level needs multipliers
         # (the second function, SxMultipliers), 0 not here (the numpy certificate decides)
         verdict = ok * ca.if_else(within, 1.0, 2.0)
         outs = [verdict, xc, ca.vertcat(*resid, *objs), s, ca.vertcat(*gzs) if gzs else ca.SX.zeros(1),
-                ca.vertcat(*bounds) if bounds else ca.SX.zeros(1), *Zs]
+                ca.vertcat(*bounds, step_bound), *Zs, *Ks]
         self._fn = ca.Function("hier_certificate", [x, h, lo, hi, *Ats, *bs], [ca.densify(o) for o in outs])
         given = dict(bound or {})
         for a in given.values():
@@ -190,11 +217,13 @@ class SxCertificate(BoundSx):
         self.numbers = np.zeros(sum(sizes) + len(sizes) + 1)
         fr = [*self.freedom, self.final_freedom]
         self.gz = np.zeros(max(1, sum(fr[k] for k in self.free_levels)))
-        self.bounds = np.zeros(max(1, len(bounds)))
+        self.bounds = np.zeros(len(bounds) + 1)  # the levels' dual bounds, then the forward test's
         # Z_k is (n, f_k) column-major: bound as a row-major (f_k, n) array, i.e. Z_k' (rows: its basis vectors)
         self.Zt = [np.zeros((fr[k], n)) for k in self.free_levels]
+        # the forward test's matrices of the task levels with freedom, (rows, f) column-major: bound transposed
+        self.Kt = [np.zeros((K.shape[1], K.shape[0])) for K in Ks]
         self._args = [self.x, self.h, self.lo, self.hi, *self.A, *self.b]
-        self._outs = [self.verdict, self.xc, self.numbers, self.s, self.gz, self.bounds, *self.Zt]
+        self._outs = [self.verdict, self.xc, self.numbers, self.s, self.gz, self.bounds, *self.Zt, *self.Kt]
         self.bind(self._fn)
         #: the multipliers of the joints at a limit, on this function's outputs (evaluated where verdict is 2)
         self.multipliers = SxMultipliers(self, [fr[k] for k in self.free_levels], firsts, tol)
@@ -253,6 +282,8 @@ class SxMultipliers(BoundSx):
         gz_all = ca.SX.sym("gz", cert.gz.size)
         bounds = ca.SX.sym("bounds", cert.bounds.size)
         Zs = [ca.SX.sym(f"Z{j}", n, f) for j, f in enumerate(dims)]
+        Ks = [ca.SX.sym(f"K{j}", Kt.shape[1], Kt.shape[0]) for j, Kt in enumerate(cert.Kt)]
+        step_bound = bounds[len(dims)]
         ok: Any = ca.SX(1)
         fouts, pins_out = [], []
         pin = ca.SX.zeros(n)  # joints pinned by a positive multiplier of a level above
@@ -263,8 +294,13 @@ class SxMultipliers(BoundSx):
             within = ca.sqrt(ca.sumsqr(gz)) <= bound
             C = (ca.SX.eye(n) if first else Z).T @ ca.diag(s)
             mu = ca.if_else(within, ca.SX.zeros(n), nnls_candidate(gz, C, first))
-            # the level passes on the residual recomputed from the candidate, never on the candidate's own account
-            ok = ok * ca.logic_or(within, ca.sqrt(ca.sumsqr(gz + C @ mu)) <= bound)
+            # the level passes on the residual recomputed from the candidate, never on the candidate's own account,
+            # and (a task level) on the forward test of that residual
+            rho = gz + C @ mu
+            passed = ca.sqrt(ca.sumsqr(rho)) <= bound
+            if j < len(Ks):
+                passed = passed * (ca.sqrt(ca.sumsqr(Ks[j] @ rho)) <= step_bound)
+            ok = ok * ca.logic_or(within, passed)
             # the freedom this level reports: f minus the rank of Z' on the joints pinned above (one joint or
             # one free direction: its norm; several of both: -1, the caller's numpy rank)
             count = ca.sum1(pin)
@@ -273,13 +309,13 @@ class SxMultipliers(BoundSx):
             pins_out.append(pin)
             strong = mu > math.sqrt(tol) * ca.fmax(1.0, ca.mmax(mu))
             pin = ca.fmax(pin, strong)
-        self._fn = ca.Function("hier_multipliers", [s, gz_all, bounds, *Zs],
+        self._fn = ca.Function("hier_multipliers", [s, gz_all, bounds, *Zs, *Ks],
                                [ca.densify(o) for o in (ok, ca.vertcat(*fouts) if fouts else ca.SX.zeros(1),
                                                         *pins_out)])
         self.ok = np.zeros(1)
         self.fout = np.zeros(max(1, len(fouts)))
         self.pins = [np.zeros(n) for _ in dims]
-        self._args = [cert.s, cert.gz, cert.bounds, *cert.Zt]
+        self._args = [cert.s, cert.gz, cert.bounds, *cert.Zt, *cert.Kt]
         self._outs = [self.ok, self.fout, *self.pins]
         self.bind(self._fn)
 

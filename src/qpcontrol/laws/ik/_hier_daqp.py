@@ -44,7 +44,15 @@ space, level :math:`k`'s gradient :math:`g_k` must satisfy
 :math:`\min_{\mu \ge 0} \|Z^\top(g_k + N\mu)\| \le \text{tol}` (:math:`N` the
 outward normals of the active inequality rows, a non-negative least squares
 problem); a row whose multiplier is positive is active on the whole optimal
-set (complementary slackness) and joins the equalities below.  Any failure
+set (complementary slackness) and joins the equalities below.  The dual residual alone cannot see a task
+direction of small singular value :math:`\sigma` (the gradient there is :math:`\sigma` times the task's
+residual), and DAQP gives such a direction up for the levels below where :math:`\sigma^2 \lesssim` ``rho_soft``
+(singular values (1, 1e-3, 1e-6): level 1 missed by 6e-7, dq 0.65 from the strict-priority answer, certified;
+the tester's defect 2, session 8), so each task level must also pass a **forward test**: the step from
+:math:`x` to the level's optimum on :math:`S_{k-1}` (:func:`forward_error`) within
+:math:`\text{tol}\max(1, \|x\|)`.  The rank convention is the cascade's and eq. (93)'s (errata E20): a
+direction counts where its pivot exceeds ``rcond`` times the level's task norm; a direction that counts but
+that the solver cannot resolve to the tier is refused, never traded for a lower level.  Any failure
 (DAQP's exit flag, a violated hard bound, a level not certified) is reported
 with its reason, and :func:`solve_hierarchical` answers by the cascade.
 """
@@ -58,7 +66,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._hier_nnls import _nnls_residual, _norm, _rrqr
+from ._hier_nnls import _dtrtrs, _nnls_residual, _norm, _rrqr
 from ._hier_types import HierarchicalSolution, LevelOutcome
 
 __all__ = ["RHO_SOFT", "RHO_RETRY", "PATH", "LevelData", "HierCertificate", "DaqpHierarchy", "equal_norm_rows",
@@ -242,10 +250,34 @@ def daqp_hierarchy(levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, Winv: 
     return plan.solve(levels, lo, hi, h, settings)
 
 
-def _split(M: F64, scale: float, rcond: float) -> tuple[int, F64]:
-    """Rank of ``M`` and an orthonormal basis of its null space (relative tolerance on ``scale``)."""
-    rank, Q, _, _ = _rrqr(M.T, scale, rcond)
-    return rank, Q[:, rank:]
+def forward_error(r: F64, rho: F64, Q: F64, R: F64, piv: NDArray[Any], k: int, exact: bool) -> float:
+    r"""The length of the step from ``x`` to the level's optimum given the levels above: the forward test.
+
+    The dual residual alone cannot see a task direction of small singular value :math:`\sigma`: the gradient
+    there is :math:`\sigma` times the task's residual, and the dq error the residual divided by :math:`\sigma`
+    (DAQP's soft-constraint regularisation gives such a direction up for the levels below wherever
+    :math:`\sigma^2 \lesssim` ``rho_soft``; the tester's defect 2).  With :math:`B = A_k Z_k` and its
+    pivoted QR :math:`B^\top\Pi = QR` of rank ``k`` (the certificate's own rank decision, so the step lies in
+    the directions the level controls), :math:`R_{11}` its leading triangle:
+
+    * ``exact`` (no multiplier, no soft row; the task's rows independent, ``k = d``): the least-squares step
+      :math:`\delta = B^+ r`, :math:`\|\delta\| = \|R_{11}^{-\top}\Pi^\top r\|` (rounding: eps cond(B));
+    * a full-rank task with multipliers or soft rows: :math:`\rho = Z^\top(A^\top r + G^\top w + N\mu)` (the
+      stationarity residual, zero at the optimum) in task units and back,
+      :math:`\|R_{11}^{-\top}R_{11}^{-1}Q_1^\top\rho\|`, i.e. :math:`\|(B^\top B)^+\rho\|` on the row space;
+    * otherwise (``k < d``) the bound :math:`\|R_{11}^{-1}\|_F^2\,\|Q_1^\top\rho\|`
+      (:math:`\sigma_k(B) \ge \sigma_{\min}(R_{11}) \ge 1/\|R_{11}^{-1}\|_F`).
+    """
+    if k == 0:
+        return 0.0
+    R11 = R[:k, :k]
+    if k == r.size:
+        if exact:
+            return _norm(_dtrtrs(R11, r[piv[:k]], trans=1)[0])
+        t = _dtrtrs(R11, Q[:, :k].T @ rho)[0]
+        return _norm(_dtrtrs(R11, t, trans=1)[0])
+    Xi = _dtrtrs(R11, np.eye(k))[0]
+    return _norm(Xi) ** 2 * _norm(Q[:, :k].T @ rho)
 
 
 def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F64, tol: float,
@@ -309,10 +341,12 @@ def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F6
         if nz:
             bound = tol * max(1.0, scale)
             gz = grad if Z is None else Z.T @ grad
-            res = _norm(gz)
+            res, rho = _norm(gz), None
             if normals and res > bound:  # mu = 0 is a valid multiplier where the projected gradient vanishes
                 N = np.vstack(normals)
-                res, mu = _nnls_residual(gz, N.T if Z is None else Z.T @ N.T)
+                C = N.T if Z is None else Z.T @ N.T
+                res, mu = _nnls_residual(gz, C)
+                rho = gz + C @ mu
                 strong = mu > math.sqrt(tol) * max(1.0, float(mu.max()))
                 if strong.any():
                     pinned.append(N[strong])
@@ -323,9 +357,14 @@ def certify(x: F64, levels: Sequence[LevelData], lo: F64, hi: F64, W: F64, h: F6
         # S_k: the task's values as equalities; every soft row as G_i x <= g_i + w_i (w the attained violation,
         # unique at the optimum), active where violated or at its side: an exact description of the optimal set
         if lev.A.shape[0] and nz:
-            k, null = _split(lev.A if Z is None else lev.A @ Z, _norm(lev.A), rcond)
+            k, Q, R, piv = _rrqr((lev.A if Z is None else lev.A @ Z).T, _norm(lev.A), rcond)
+            exact = rho is None and not lev.G.shape[0]  # the gradient is A'r alone: the step from r itself
+            fe = forward_error(r, gz if rho is None else rho, Q, R, piv, k, exact)
+            if fe > tol * max(1.0, _norm(x)):
+                return fail(f"{label}: its task is not at its optimum given the levels above (the step to it "
+                            f"{fe:.1e} > {tol * max(1.0, _norm(x)):.1e}: an ill-conditioned task DAQP gave up)")
             ranks.append(k)
-            Z = null if Z is None else Z @ null
+            Z = Q[:, k:] if Z is None else Z @ Q[:, k:]
         else:
             ranks.append(0)
         if lev.G.shape[0]:

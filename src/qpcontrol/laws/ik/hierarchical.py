@@ -66,6 +66,15 @@ and its solution unique; with inequalities the Hessian is only positive
 semidefinite and solvers need the ``semidefinite`` capability.  Without any
 inequality the result is (93)–(94) with the :math:`W`-weighted pseudo-inverse;
 the tests check that on every solver.
+
+**Resolved or refused.** A level QP's residuals are within the solver's tier even where a task direction of
+small singular value :math:`\sigma` is missed (its gradient is :math:`\sigma` times the task's residual): on
+a top task with singular values (1, 1e-3, 1e-6) DAQP and OSQP answered 0.1–0.9 from (93)–(94).  A level
+that is locally a least squares (no row held by a multiplier, no soft row violated) must pass the forward test
+(:func:`_forward_test`); where it does not, :class:`~qpcontrol.exceptions.SolverFailed` names the level.  The
+rank convention is E20's: a direction of :math:`J_kZ_{k-1}` counts where it exceeds
+``rcond`` :math:`\|J_k\|_2` (``EXACT.rtol`` = 1e-10 by default); a direction that counts is either resolved
+to the tier or the answer is refused, never given to a lower level.
 """
 
 from __future__ import annotations
@@ -78,11 +87,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..._validation import as_scalar, as_symmetric, as_vector
-from ...exceptions import DimensionError, InfeasibleProblem, InputError, QPControlError, SolverCapabilityError
+from ...exceptions import (
+    DimensionError, InfeasibleProblem, InputError, QPControlError, SolverCapabilityError, SolverFailed,
+)
 from ...qp import QP, sqnorm
 from ...solvers import get_solver
 from ...tolerances import EXACT
-from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
+from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution, forward_error
+from ._hier_nnls import _rrqr
 from ._hier_types import HierarchicalSolution, HierarchyLevel, LevelOutcome
 from ._hier_levels import (
     LevelCache, LevelQP, default_cache, moving_rows, restrict, row_space, solve_level, strongly_active,
@@ -148,6 +160,30 @@ def _met_at(x: F64, G: F64, g: F64, Gh: F64, ghl: F64, ghu: F64, atol: float) ->
                 or np.any(ghl - a > atol * np.maximum(1.0, np.abs(ghl))))
 
 
+def _forward_test(label: str, Jt: F64, yt: F64, Z: F64, x: F64, rcond: float, tol: float) -> None:
+    r"""Raise :class:`SolverFailed` where ``x`` is further than ``tol`` from the level's least-squares optimum.
+
+    A level QP is certified by its residuals, which cannot see a task direction of small singular value
+    :math:`\sigma` (the gradient there is :math:`\sigma` times the task residual): on a top task with singular
+    values (1, 1e-3, 1e-6) DAQP and OSQP stop 0.1-0.9 away from the optimum with every residual within the tier,
+    a priority inversion reported as optimal (the tester's defect 2).  Where the level is locally a least
+    squares on :math:`\dot q = x + Z\delta` (no row held by a multiplier, no soft row violated), the step
+    :math:`\|(J_t Z)^+(J_t x - y_t)\|` (:func:`~qpcontrol.laws.ik._hier_daqp.forward_error`) must be within
+    ``tol`` :math:`\max(1, \|x\|)`: else the task is more ill-conditioned than the solver's tolerance resolves,
+    and no answer is the honest one.
+    """
+    B = Jt @ Z
+    if not B.size:
+        return
+    res = Jt @ x - yt
+    k, Q, R, piv = _rrqr(B.T, float(np.linalg.norm(Jt, 2)), rcond)
+    fe = forward_error(res, B.T @ res, Q, R, piv, k, True)
+    if fe > tol * max(1.0, float(np.linalg.norm(x))):
+        raise SolverFailed(f"{label}: the solver's answer is {fe:.1e} (in dq) from the level's least-squares optimum, "
+                           f"beyond the tolerance {tol:g}: the task is too ill-conditioned for this solver's "
+                           "tolerance (an exact active-set solver such as quadprog may resolve it)", status="inaccurate")
+
+
 def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n: int, lo: F64, hi: F64, Wm: F64,
                    hv: F64, solver: str, options: dict[str, Any], r: float, cache: LevelCache
                    ) -> HierarchicalSolution:
@@ -190,6 +226,8 @@ def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n:
             w_opt = None if w is None else np.maximum(w, 0.0)
             # complementary slackness: a row with a positive multiplier is active on the whole optimal set
             fixed.append(Gh[strongly_active(rows, u, z1, z2, sq)])
+            if J is not None and not fixed[-1].shape[0] and not (w_opt is not None and (w_opt > tier.atol).any()):
+                _forward_test(label, Jt, yt, Z, base, r, tier.atol)  # locally a least squares: the forward test
         elif nz and seen.shape[1]:
             Zs = Z @ seen  # no inequality moves: the directions the task sees, a positive definite QP
             e0, v0 = np.zeros((0, Zs.shape[1])), np.zeros(0)
@@ -197,6 +235,7 @@ def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n:
             u, _, _, _, status, iters = solve_level(lq, solver, options, label)
             base = base + Zs @ u
             anchored = True
+            _forward_test(label, Jt, yt, Zs, base, r, tier.atol)
         if has_g and w_opt is None:
             w_opt = np.maximum(Gk @ base - gk, 0.0)
         err = J @ base - y if J is not None else None
