@@ -21,6 +21,7 @@ of the seed notes, with inequalities at any level.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
 from typing import Any, Sequence
@@ -45,18 +46,40 @@ __all__ = ["HierarchicalLoop", "hierarchical_loop"]
 F64 = NDArray[np.float64]
 
 
+#: the largest magnitude a step's value may have: its products (J'J, |target|^2, DAQP's row norms, the
+#: certificate's scales) stay finite in double precision (sqrt(1.8e308 / 1e8): rows of up to 1e8 entries)
+MAX_MAGNITUDE = 1e150
+
+
 def _real_array(key: str, v: Any) -> F64:
-    """A step's value as a float64 array, or an ``InputError`` naming it (a string, a complex number, ...)."""
+    """A step's value as a float64 array, or an ``InputError`` naming it (a string, a complex number, ...).
+
+    Only booleans, integers and reals (dtype kinds ``b i u f``), as ``ControlLoop.step`` takes: an object array
+    or a ``datetime64`` (which numpy would turn into days) is refused by name.
+    """
     if type(v) is np.ndarray and v.dtype == np.float64:
         return v
     try:
         a = np.asarray(v)
-        if a.dtype.kind == "c":
-            raise TypeError("a complex value")
-        return a.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise InputError(f"HierarchicalLoop.step: `{key}` must be an array of real numbers; got "
                          f"{type(v).__name__} ({exc})") from exc
+    if a.dtype.kind not in "biuf":
+        raise InputError(f"HierarchicalLoop.step: `{key}` must be an array of real numbers; got "
+                         f"{type(v).__name__} of dtype {a.dtype}")
+    return a.astype(np.float64, copy=False)
+
+
+def _too_large(values: dict[str, Any]) -> InputError:
+    """The error for a step whose values are finite but beyond :data:`MAX_MAGNITUDE` (the first such named)."""
+    def size(v: Any) -> float:
+        a = np.abs(np.asarray(v, dtype=np.float64))
+        return float(a.max()) if a.size else 0.0
+
+    bad = next((k for k, v in values.items() if size(v) > MAX_MAGNITUDE), next(iter(values), "?"))
+    return InputError(f"HierarchicalLoop.step: `{bad}` has an entry of magnitude {size(values.get(bad, 0.0)):.1e}, "
+                      f"beyond {MAX_MAGNITUDE:g}: its products (J'J, |target|^2) overflow double precision; "
+                      "rescale the task (its units)")
 
 
 class HierarchicalLoop:
@@ -129,6 +152,7 @@ class HierarchicalLoop:
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
+        self._lock = threading.RLock()  # RLock: it knows its owner, so step and close release only their own
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
 
@@ -242,8 +266,9 @@ class HierarchicalLoop:
         self._z[:] = self._zb
         assert self._fast is not None
         self._fast.prepare()
-        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()),
-                   next(iter(values), "?"))
+        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()), None)
+        if bad is None:
+            raise _too_large(values)
         raise InputError(f"HierarchicalLoop.step: `{bad}` must be finite; got a NaN or infinite entry")
 
     def _set(self, values: dict[str, Any]) -> None:
@@ -259,6 +284,8 @@ class HierarchicalLoop:
                                      f"got {a.shape}")
             if not np.isfinite(a).all():
                 raise InputError(f"HierarchicalLoop.step: `{key}` must be finite; got a NaN or infinite entry")
+            if a.size and float(np.abs(a).max()) > MAX_MAGNITUDE:
+                raise _too_large({key: a})
             staged[key] = a
         for key, a in staged.items():  # nothing changes unless every value is valid
             np.copyto(self._values[key], a)
@@ -294,25 +321,50 @@ class HierarchicalLoop:
     def step(self, **values: ArrayLike) -> HierarchicalSolution:
         """Install the named values (the others keep theirs) and answer the hierarchy.
 
+        One caller at a time: the loop's arrays are one step's.  A second thread inside :meth:`step` of the
+        same loop (or a signal handler calling it during a step) is refused, never waited for.
+
         Raises
         ------
         UsageError
-            The loop is closed.
+            The loop is closed, or a step of this loop is running (another thread, a signal handler).
         InputError, DimensionError
-            An unknown name, a shape other than the template's, a non-finite value (nothing is changed).
+            An unknown name, a shape other than the template's, a value that is not real numbers, not finite
+            or beyond :data:`MAX_MAGNITUDE` (nothing is changed).
         InfeasibleProblem, SolverFailed
             As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` (the cascade's answer).
         """
-        if self._closed:
-            raise UsageError("HierarchicalLoop.step: the loop is closed")
+        lock = self._lock
+        nested = lock._is_owned()  # this thread is inside a step of this loop (a signal handler's call)
+        try:
+            # acquired inside the try: an interrupt right after the acquire still reaches the release below
+            if not lock.acquire(blocking=False):
+                raise UsageError("HierarchicalLoop.step called from two threads at once: a loop's arrays are one "
+                                 "caller's (make one loop per thread)")
+            if nested:
+                raise UsageError("HierarchicalLoop.step called during a step of the same loop (a signal handler?)")
+            if self._closed:
+                raise UsageError("HierarchicalLoop.step: the loop is closed")
+            return self._step(values)
+        finally:
+            if not nested:
+                # one C call, the first of the clean-up (no Python bytecode between it and the try can be
+                # interrupted with the lock kept): releases every count this thread holds, a nested call's too
+                try:
+                    lock._release_save()
+                except RuntimeError:  # not acquired: another thread's step holds it
+                    pass
+
+    def _step(self, values: dict[str, Any]) -> HierarchicalSolution:
         fast = self._fast
         if fast is not None:
             if values:
                 self._install(values)
             state = fast.prepare()
             # the preparation's flag covers its own inputs; a value it does not read (q without position
-            # limits) is checked here, over the one buffer all values live in
-            if state == NONFINITE or not np.isfinite(self._z).all():
+            # limits), and a finite value too large for the products, are checked here, over the one buffer all
+            # values live in (NaN fails the comparison)
+            if state == NONFINITE or not float(np.abs(self._z).max(initial=0.0)) <= MAX_MAGNITUDE:
                 self._refuse_nonfinite(values)
             self._steps += 1
             if state == READY:
@@ -376,12 +428,32 @@ class HierarchicalLoop:
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
     def close(self) -> None:
-        """Release the cascade's level QPs (their solver sessions); later steps raise :class:`UsageError`."""
-        self._cache.clear()
+        """Release the cascade's level QPs (their solver sessions); later steps raise :class:`UsageError`.
+
+        Idempotent.  Never waits: while a step runs (another thread, or this thread's step interrupted by a
+        signal handler that closes) the loop is marked closed and the running step's level QPs are left to it.
+        """
+        lock = self._lock
         self._closed = True
+        nested = lock._is_owned()
+        try:
+            if lock.acquire(blocking=False) and not nested:
+                self._cache.clear()
+        finally:
+            if not nested:
+                try:
+                    lock._release_save()
+                except RuntimeError:
+                    pass
 
     def __enter__(self) -> HierarchicalLoop:
+        if self._closed:
+            raise UsageError("HierarchicalLoop: the loop is closed; build another with hierarchical_loop(...)")
         return self
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError("a HierarchicalLoop holds DAQP's arrays bound to CasADi functions and does not pickle; "
+                        "pickle its levels (HierarchyLevel, JointLimits pickle) and call hierarchical_loop again")
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
