@@ -99,8 +99,8 @@ class _InterruptAfterAcquire:
     def _is_owned(self):
         return self.lock._is_owned()
 
-    def _release_save(self):
-        return self.lock._release_save()
+    def release(self):
+        return self.lock.release()
 
 
 def test_an_interrupt_between_acquire_and_release_does_not_keep_the_lock():
@@ -149,7 +149,7 @@ def test_a_signal_handler_stepping_during_a_step_is_refused():
 
 @pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="needs signal.setitimer (POSIX)")
 def test_a_storm_of_interrupts_leaves_the_loop_usable():
-    """The tester's t_signal.py on this loop: a handler raising every 0.5 ms during 400 steps."""
+    """The tester's t_signal.py on this loop: a handler raising every 0.5 ms (inside the library) during 400 steps."""
     rng = np.random.default_rng(6)
     lim = JointLimits(dq_min=-0.5 * np.ones(7), dq_max=0.5 * np.ones(7))
     loop = hierarchical_loop(template(rng), "daqp", limits=lim)
@@ -159,7 +159,10 @@ def test_a_storm_of_interrupts_leaves_the_loop_usable():
         pass
 
     def handler(signum, frame):
-        raise Tick
+        # only inside the library's code (then the exception leaves through loop.step, caught below), never in
+        # this test's own lines
+        if "qpcontrol" in frame.f_code.co_filename and "tests" not in frame.f_code.co_filename:
+            raise Tick
 
     old = signal.signal(signal.SIGALRM, handler)
     interrupted = 0

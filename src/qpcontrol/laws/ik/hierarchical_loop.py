@@ -152,7 +152,7 @@ class HierarchicalLoop:
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
-        self._lock = threading.RLock()  # RLock: it knows its owner, so step and close release only their own
+        self._lock = threading.RLock()  # it knows its owner: step and close release only their own hold
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
 
@@ -335,25 +335,23 @@ class HierarchicalLoop:
             As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` (the cascade's answer).
         """
         lock = self._lock
-        nested = lock._is_owned()  # this thread is inside a step of this loop (a signal handler's call)
+        if lock._is_owned():  # this thread is inside a step of this loop (a signal handler's call): nothing held
+            raise UsageError("HierarchicalLoop.step called during a step of the same loop (a signal handler?)")
         try:
             # acquired inside the try: an interrupt right after the acquire still reaches the release below
             if not lock.acquire(blocking=False):
                 raise UsageError("HierarchicalLoop.step called from two threads at once: a loop's arrays are one "
                                  "caller's (make one loop per thread)")
-            if nested:
-                raise UsageError("HierarchicalLoop.step called during a step of the same loop (a signal handler?)")
             if self._closed:
                 raise UsageError("HierarchicalLoop.step: the loop is closed")
             return self._step(values)
         finally:
-            if not nested:
-                # one C call, the first of the clean-up (no Python bytecode between it and the try can be
-                # interrupted with the lock kept): releases every count this thread holds, a nested call's too
-                try:
-                    lock._release_save()
-                except RuntimeError:  # not acquired: another thread's step holds it
-                    pass
+            # one C call, the first of the clean-up (no bytecode where a signal handler runs between the try and
+            # it), checked against the owner: it releases this thread's hold only, never another thread's
+            try:
+                lock.release()
+            except RuntimeError:  # not acquired: another thread's step holds it
+                pass
 
     def _step(self, values: dict[str, Any]) -> HierarchicalSolution:
         fast = self._fast
@@ -435,16 +433,16 @@ class HierarchicalLoop:
         """
         lock = self._lock
         self._closed = True
-        nested = lock._is_owned()
+        if lock._is_owned():  # a signal handler closing during this thread's step: the step keeps its QPs
+            return
         try:
-            if lock.acquire(blocking=False) and not nested:
+            if lock.acquire(blocking=False):
                 self._cache.clear()
         finally:
-            if not nested:
-                try:
-                    lock._release_save()
-                except RuntimeError:
-                    pass
+            try:
+                lock.release()
+            except RuntimeError:
+                pass
 
     def __enter__(self) -> HierarchicalLoop:
         if self._closed:
