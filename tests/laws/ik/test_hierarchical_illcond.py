@@ -142,3 +142,28 @@ def test_with_joint_limits_against_the_bruteforce_solve(cond):
         assert float(np.abs(sol.dq - ref).max()) <= 1e3 * HIGH.atol, (sol.path, sol.dq - ref)
     if cond < 1e4:  # well conditioned: every step answered, some with a joint at its limit
         assert answered == 12 and active > 0
+
+
+def test_neither_certificate_accepts_daqps_point_on_the_testers_case():
+    """DAQP's point on d_hill.py's hierarchy (0.65 from the closed form): the numpy certificate refuses it at
+    level 1 by the forward test, the SX verdict declines it; both accept the closed form's point."""
+    from qpcontrol.laws.ik._hier_cert_sx import SxCertificate
+    from qpcontrol.laws.ik._hier_daqp import LevelData, _sx_verdict, certify, daqp_hierarchy
+
+    rng = np.random.default_rng(0)
+    n = 7
+    J0 = task(rng, [1.0, 1e-3, 1e-6])
+    t0 = J0 @ rng.standard_normal(n)
+    J1, t1 = rng.standard_normal((2, n)), rng.standard_normal(2)
+    z = np.zeros((0, n)), np.zeros(0)
+    data = [LevelData(J0, t0, *z, "L0"), LevelData(J1, t1, *z, "L1")]
+    lo, hi, h, W = np.full(n, -np.inf), np.full(n, np.inf), np.zeros(n), np.eye(n)
+    x = daqp_hierarchy(data, lo, hi, W, W, h, {"primal_tol": 1e-10})[0]
+    ref = closed_form(J0, t0, J1, t1)
+    assert float(np.abs(x - ref).max()) > 0.1  # the defect's point
+    cert = certify(x, data, lo, hi, W, h, HIGH.atol, EXACT.rtol)
+    assert not cert.ok and "level 'L0'" in cert.reason and "not at its optimum" in cert.reason
+    sx = SxCertificate(n, (3, 2), W, HIGH.atol, EXACT.rtol)
+    assert _sx_verdict(sx, x, data, lo, hi, h) is None
+    assert certify(ref, data, lo, hi, W, h, HIGH.atol, EXACT.rtol).ok
+    assert _sx_verdict(sx, ref, data, lo, hi, h) is not None
