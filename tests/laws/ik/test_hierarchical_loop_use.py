@@ -190,7 +190,8 @@ def test_finite_values_that_overflow_are_refused_by_name_and_change_nothing(soft
     loop = hierarchical_loop(template(rng, soft=soft), "daqp", q=np.zeros(7))
     first = loop.step()
     before = {k: v.copy() for k, v in loop._values.items()}
-    with pytest.raises(InputError, match=f"`{key}` has an entry of magnitude .* beyond {re.escape(format(MAX_MAGNITUDE, 'g'))}"):
+    limit = re.escape(format(MAX_MAGNITUDE, "g"))
+    with pytest.raises(InputError, match=f"`{key}` has an entry of magnitude .* beyond {limit}"):
         loop.step(target0=np.ones(3), **{key: value}) if key != "target0" else loop.step(**{key: value})
     assert all(np.array_equal(loop._values[k], v) for k, v in before.items())
     assert np.array_equal(loop.step().dq, first.dq)

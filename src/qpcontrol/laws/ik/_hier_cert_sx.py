@@ -99,7 +99,7 @@ def _inverse(R1: Any) -> Any:
 
 
 def _sigma_min_floor(X: Any) -> Any:
-    r"""A lower bound of :math:`\sigma_{\min}(R_1)/\sqrt r`: :math:`1/(\sqrt r\,\|R_1^{-1}\|_F)`, ``X`` = :math:`R_1^{-1}`.
+    r"""A lower bound of :math:`\sigma_{\min}(R_1)/\sqrt r`: :math:`1/(\sqrt r\,\|X\|_F)`, ``X`` = :math:`R_1^{-1}`.
 
     Why this and not the pivots: the numpy certificate decides a level's rank by column-pivoted QR of the same
     ``B``, counting ``|R'_{kk}| > t``.  For any ``k <= r``, ``|R'_{kk}|`` is the largest distance of a remaining

@@ -181,7 +181,8 @@ def _forward_test(label: str, Jt: F64, yt: F64, Z: F64, x: F64, rcond: float, to
     if fe > tol * max(1.0, float(np.linalg.norm(x))):
         raise SolverFailed(f"{label}: the solver's answer is {fe:.1e} (in dq) from the level's least-squares optimum, "
                            f"beyond the tolerance {tol:g}: the task is too ill-conditioned for this solver's "
-                           "tolerance (an exact active-set solver such as quadprog may resolve it)", status="inaccurate")
+                           "tolerance (an exact active-set solver such as quadprog may resolve it)",
+                           status="inaccurate")
 
 
 def _lexicographic(levels: list[HierarchyLevel], ineq: list[tuple[F64, F64]], n: int, lo: F64, hi: F64, Wm: F64,

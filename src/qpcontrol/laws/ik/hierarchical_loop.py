@@ -335,7 +335,8 @@ class HierarchicalLoop:
             As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` (the cascade's answer).
         """
         lock = self._lock
-        if lock._is_owned():  # this thread is inside a step of this loop (a signal handler's call): nothing held
+        # this thread is inside a step of this loop (a signal handler's call): refused before anything is held
+        if lock._is_owned():  # type: ignore[attr-defined]
             raise UsageError("HierarchicalLoop.step called during a step of the same loop (a signal handler?)")
         try:
             # acquired inside the try: an interrupt right after the acquire still reaches the release below
@@ -433,7 +434,8 @@ class HierarchicalLoop:
         """
         lock = self._lock
         self._closed = True
-        if lock._is_owned():  # a signal handler closing during this thread's step: the step keeps its QPs
+        # a signal handler closing during this thread's step: the step keeps its QPs
+        if lock._is_owned():  # type: ignore[attr-defined]
             return
         try:
             if lock.acquire(blocking=False):
