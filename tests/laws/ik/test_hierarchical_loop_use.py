@@ -240,3 +240,17 @@ def test_a_closed_loop_refuses_with_and_step():
     with pytest.raises(UsageError, match="closed"):
         loop.step()
     loop.close()  # idempotent
+
+
+@pytest.mark.parametrize("what", ["J", "target", "h", "q"])
+def test_solve_hierarchical_and_its_levels_refuse_values_that_overflow_by_name(what):
+    """The same bound where the levels are built (HierarchyLevel) and in solve_hierarchical's h and q: an
+    InputError naming the value, no numpy RuntimeWarning (warnings are errors here)."""
+    n = 7
+    J, t, h, q = np.eye(3, n), np.ones(3), np.zeros(n), np.zeros(n)
+    huge = {"J": np.full((3, n), 1e200), "target": np.full(3, 1e300), "h": np.full(n, 1e200), "q": np.full(n, 1e160)}
+    lim = JointLimits(dq_min=-np.ones(n), dq_max=np.ones(n), q_min=-np.ones(n), q_max=np.ones(n), dt=0.1)
+    with pytest.raises(InputError, match=f"`(level.)?{what}` has an entry of magnitude"):
+        kw = dict(J=J, target=t, h=h, q=q)
+        kw[what] = huge[what]
+        solve_hierarchical([HierarchyLevel(J=kw["J"], target=kw["target"])], "daqp", limits=lim, h=kw["h"], q=kw["q"])

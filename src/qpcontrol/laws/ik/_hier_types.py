@@ -12,9 +12,23 @@ from ..._validation import as_matrix, as_symmetric, as_vector
 from ...exceptions import InputError
 from .limits import JointLimits
 
-__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "record"]
+__all__ = ["HierarchyLevel", "LevelOutcome", "HierarchicalSolution", "record", "MAX_MAGNITUDE", "within_range"]
 
 F64 = NDArray[np.float64]
+
+#: the largest magnitude a value of the strict-priority IK may have: its products (J'J, |target|^2, DAQP's row
+#: norms, the certificate's scales) stay finite in double precision (sqrt(1.8e308 / 1e8): rows of up to 1e8
+#: entries); a finite value beyond it overflowed them (numpy RuntimeWarnings, a misleading error in the cascade)
+MAX_MAGNITUDE = 1e150
+
+
+def within_range(a: F64, name: str, where: str = "") -> F64:
+    """``a`` if its entries are within :data:`MAX_MAGNITUDE`, else an ``InputError`` naming ``name``."""
+    m = float(np.abs(a).max()) if a.size else 0.0
+    if not m <= MAX_MAGNITUDE:
+        raise InputError(f"{where}`{name}` has an entry of magnitude {m:.1e}, beyond {MAX_MAGNITUDE:g}: its "
+                         "products (J'J, |target|^2) overflow double precision; rescale the task (its units)")
+    return a
 
 
 @dataclass(frozen=True, eq=False)  # array fields: identity equality, hashable
@@ -65,6 +79,7 @@ class HierarchyLevel:
             M = np.eye(J.shape[0]) if self.weight is None else as_symmetric(self.weight, f"{label}.weight",
                                                                            J.shape[0], definite="pd")
             for k, v in (("J", J), ("target", y), ("weight", M)):
+                within_range(v, f"{label}.{k}")
                 v.setflags(write=False)
                 object.__setattr__(self, k, v)
         elif self.weight is not None:
@@ -73,6 +88,7 @@ class HierarchyLevel:
             G = as_matrix(self.G, f"{label}.G")
             g = as_vector(self.g, f"{label}.g", G.shape[0])
             for k, v in (("G", G), ("g", g)):
+                within_range(v, f"{label}.{k}")
                 v.setflags(write=False)
                 object.__setattr__(self, k, v)
 

@@ -95,7 +95,7 @@ from ...solvers import get_solver
 from ...tolerances import EXACT
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution, forward_error
 from ._hier_nnls import _rrqr
-from ._hier_types import HierarchicalSolution, HierarchyLevel, LevelOutcome
+from ._hier_types import HierarchicalSolution, HierarchyLevel, LevelOutcome, within_range
 from ._hier_levels import (
     LevelCache, LevelQP, default_cache, moving_rows, restrict, row_space, solve_level, strongly_active,
 )
@@ -137,9 +137,9 @@ def validate_levels(levels: Sequence[HierarchyLevel], limits: JointLimits | None
         if not sizes:
             raise InputError("the number of joints is unknown: give at least one level a `J` or `G`")
         n = next(lev.n for lev in levels if lev.n is not None)
-    qv = None if q is None else as_vector(q, "q", n)
-    Wm = np.eye(n) if W is None else as_symmetric(W, "W", n, definite="pd")
-    hv = np.zeros(n) if h is None else as_vector(h, "h", n)
+    qv = None if q is None else within_range(as_vector(q, "q", n), "q")
+    Wm = np.eye(n) if W is None else within_range(as_symmetric(W, "W", n, definite="pd"), "W")
+    hv = np.zeros(n) if h is None else within_range(as_vector(h, "h", n), "h")
     lo, hi = (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n, qv)
     return levels, n, qv, Wm, hv, lo, hi
 

@@ -35,7 +35,7 @@ from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
 from ._hier_fast import NONFINITE, READY, FastStep, SxPrepare
 from ._hier_levels import LevelCache
-from ._hier_types import HierarchicalSolution, HierarchyLevel
+from ._hier_types import MAX_MAGNITUDE, HierarchicalSolution, HierarchyLevel, within_range
 from .hierarchical import (
     check_capability, check_options, level_inequalities, rank_rtol, solve_hierarchical, validate_levels,
 )
@@ -44,11 +44,6 @@ from .limits import JointLimits
 __all__ = ["HierarchicalLoop", "hierarchical_loop"]
 
 F64 = NDArray[np.float64]
-
-
-#: the largest magnitude a step's value may have: its products (J'J, |target|^2, DAQP's row norms, the
-#: certificate's scales) stay finite in double precision (sqrt(1.8e308 / 1e8): rows of up to 1e8 entries)
-MAX_MAGNITUDE = 1e150
 
 
 def _real_array(key: str, v: Any) -> F64:
@@ -70,16 +65,10 @@ def _real_array(key: str, v: Any) -> F64:
     return a.astype(np.float64, copy=False)
 
 
-def _too_large(values: dict[str, Any]) -> InputError:
-    """The error for a step whose values are finite but beyond :data:`MAX_MAGNITUDE` (the first such named)."""
-    def size(v: Any) -> float:
-        a = np.abs(np.asarray(v, dtype=np.float64))
-        return float(a.max()) if a.size else 0.0
-
-    bad = next((k for k, v in values.items() if size(v) > MAX_MAGNITUDE), next(iter(values), "?"))
-    return InputError(f"HierarchicalLoop.step: `{bad}` has an entry of magnitude {size(values.get(bad, 0.0)):.1e}, "
-                      f"beyond {MAX_MAGNITUDE:g}: its products (J'J, |target|^2) overflow double precision; "
-                      "rescale the task (its units)")
+def _too_large(values: dict[str, Any]) -> None:
+    """Raise the ``InputError`` of the first of ``values`` beyond :data:`MAX_MAGNITUDE` (all finite, real)."""
+    for k, v in values.items():
+        within_range(np.asarray(v, dtype=np.float64), k, "HierarchicalLoop.step: ")
 
 
 class HierarchicalLoop:
@@ -268,7 +257,9 @@ class HierarchicalLoop:
         self._fast.prepare()
         bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()), None)
         if bad is None:
-            raise _too_large(values)
+            _too_large(values)
+            raise InputError(f"HierarchicalLoop.step: the values {sorted(values)} are finite but their numbers "
+                             f"overflow (an entry beyond {MAX_MAGNITUDE:g})")
         raise InputError(f"HierarchicalLoop.step: `{bad}` must be finite; got a NaN or infinite entry")
 
     def _set(self, values: dict[str, Any]) -> None:
@@ -284,8 +275,7 @@ class HierarchicalLoop:
                                      f"got {a.shape}")
             if not np.isfinite(a).all():
                 raise InputError(f"HierarchicalLoop.step: `{key}` must be finite; got a NaN or infinite entry")
-            if a.size and float(np.abs(a).max()) > MAX_MAGNITUDE:
-                raise _too_large({key: a})
+            within_range(a, key, "HierarchicalLoop.step: ")
             staged[key] = a
         for key, a in staged.items():  # nothing changes unless every value is valid
             np.copyto(self._values[key], a)
