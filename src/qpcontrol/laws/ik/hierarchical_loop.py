@@ -21,6 +21,7 @@ of the seed notes, with inequalities at any level.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
 from typing import Any, Sequence
@@ -34,7 +35,7 @@ from ._hier_cert_sx import SxCertificate
 from ._hier_daqp import DaqpHierarchy, LevelData, daqp_solution
 from ._hier_fast import NONFINITE, READY, FastStep, SxPrepare
 from ._hier_levels import LevelCache
-from ._hier_types import HierarchicalSolution, HierarchyLevel
+from ._hier_types import MAX_MAGNITUDE, HierarchicalSolution, HierarchyLevel, within_range
 from .hierarchical import (
     check_capability, check_options, level_inequalities, rank_rtol, solve_hierarchical, validate_levels,
 )
@@ -46,17 +47,28 @@ F64 = NDArray[np.float64]
 
 
 def _real_array(key: str, v: Any) -> F64:
-    """A step's value as a float64 array, or an ``InputError`` naming it (a string, a complex number, ...)."""
+    """A step's value as a float64 array, or an ``InputError`` naming it (a string, a complex number, ...).
+
+    Only booleans, integers and reals (dtype kinds ``b i u f``), as ``ControlLoop.step`` takes: an object array
+    or a ``datetime64`` (which numpy would turn into days) is refused by name.
+    """
     if type(v) is np.ndarray and v.dtype == np.float64:
         return v
     try:
         a = np.asarray(v)
-        if a.dtype.kind == "c":
-            raise TypeError("a complex value")
-        return a.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise InputError(f"HierarchicalLoop.step: `{key}` must be an array of real numbers; got "
                          f"{type(v).__name__} ({exc})") from exc
+    if a.dtype.kind not in "biuf":
+        raise InputError(f"HierarchicalLoop.step: `{key}` must be an array of real numbers; got "
+                         f"{type(v).__name__} of dtype {a.dtype}")
+    return a.astype(np.float64, copy=False)
+
+
+def _too_large(values: dict[str, Any]) -> None:
+    """Raise the ``InputError`` of the first of ``values`` beyond :data:`MAX_MAGNITUDE` (all finite, real)."""
+    for k, v in values.items():
+        within_range(np.asarray(v, dtype=np.float64), k, "HierarchicalLoop.step: ")
 
 
 class HierarchicalLoop:
@@ -129,6 +141,7 @@ class HierarchicalLoop:
         self._fallbacks: dict[str, int] = {}
         self._last_fallback = ""
         self._closed = False
+        self._lock = threading.RLock()  # it knows its owner: step and close release only their own hold
         self._build_time = time.perf_counter() - t0
         self._engine = "daqp:hierarchical (certified; cascade on refusal)" if solver == "daqp" else f"cascade:{solver}"
 
@@ -242,8 +255,11 @@ class HierarchicalLoop:
         self._z[:] = self._zb
         assert self._fast is not None
         self._fast.prepare()
-        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()),
-                   next(iter(values), "?"))
+        bad = next((k for k, v in values.items() if not np.isfinite(np.asarray(v, dtype=np.float64)).all()), None)
+        if bad is None:
+            _too_large(values)
+            raise InputError(f"HierarchicalLoop.step: the values {sorted(values)} are finite but their numbers "
+                             f"overflow (an entry beyond {MAX_MAGNITUDE:g})")
         raise InputError(f"HierarchicalLoop.step: `{bad}` must be finite; got a NaN or infinite entry")
 
     def _set(self, values: dict[str, Any]) -> None:
@@ -259,6 +275,7 @@ class HierarchicalLoop:
                                      f"got {a.shape}")
             if not np.isfinite(a).all():
                 raise InputError(f"HierarchicalLoop.step: `{key}` must be finite; got a NaN or infinite entry")
+            within_range(a, key, "HierarchicalLoop.step: ")
             staged[key] = a
         for key, a in staged.items():  # nothing changes unless every value is valid
             np.copyto(self._values[key], a)
@@ -294,25 +311,49 @@ class HierarchicalLoop:
     def step(self, **values: ArrayLike) -> HierarchicalSolution:
         """Install the named values (the others keep theirs) and answer the hierarchy.
 
+        One caller at a time: the loop's arrays are one step's.  A second thread inside :meth:`step` of the
+        same loop (or a signal handler calling it during a step) is refused, never waited for.
+
         Raises
         ------
         UsageError
-            The loop is closed.
+            The loop is closed, or a step of this loop is running (another thread, a signal handler).
         InputError, DimensionError
-            An unknown name, a shape other than the template's, a non-finite value (nothing is changed).
+            An unknown name, a shape other than the template's, a value that is not real numbers, not finite
+            or beyond :data:`MAX_MAGNITUDE` (nothing is changed).
         InfeasibleProblem, SolverFailed
             As :func:`~qpcontrol.laws.ik.hierarchical.solve_hierarchical` (the cascade's answer).
         """
-        if self._closed:
-            raise UsageError("HierarchicalLoop.step: the loop is closed")
+        lock = self._lock
+        # this thread is inside a step of this loop (a signal handler's call): refused before anything is held
+        if lock._is_owned():  # type: ignore[attr-defined]
+            raise UsageError("HierarchicalLoop.step called during a step of the same loop (a signal handler?)")
+        try:
+            # acquired inside the try: an interrupt right after the acquire still reaches the release below
+            if not lock.acquire(blocking=False):
+                raise UsageError("HierarchicalLoop.step called from two threads at once: a loop's arrays are one "
+                                 "caller's (make one loop per thread)")
+            if self._closed:
+                raise UsageError("HierarchicalLoop.step: the loop is closed")
+            return self._step(values)
+        finally:
+            # one C call, the first of the clean-up (no bytecode where a signal handler runs between the try and
+            # it), checked against the owner: it releases this thread's hold only, never another thread's
+            try:
+                lock.release()
+            except RuntimeError:  # not acquired: another thread's step holds it
+                pass
+
+    def _step(self, values: dict[str, Any]) -> HierarchicalSolution:
         fast = self._fast
         if fast is not None:
             if values:
                 self._install(values)
             state = fast.prepare()
             # the preparation's flag covers its own inputs; a value it does not read (q without position
-            # limits) is checked here, over the one buffer all values live in
-            if state == NONFINITE or not np.isfinite(self._z).all():
+            # limits), and a finite value too large for the products, are checked here, over the one buffer all
+            # values live in (NaN fails the comparison)
+            if state == NONFINITE or not float(np.abs(self._z).max(initial=0.0)) <= MAX_MAGNITUDE:
                 self._refuse_nonfinite(values)
             self._steps += 1
             if state == READY:
@@ -376,12 +417,33 @@ class HierarchicalLoop:
                 "levels": tuple(self._names), "values": tuple(sorted(self._values)), "closed": self._closed}
 
     def close(self) -> None:
-        """Release the cascade's level QPs (their solver sessions); later steps raise :class:`UsageError`."""
-        self._cache.clear()
+        """Release the cascade's level QPs (their solver sessions); later steps raise :class:`UsageError`.
+
+        Idempotent.  Never waits: while a step runs (another thread, or this thread's step interrupted by a
+        signal handler that closes) the loop is marked closed and the running step's level QPs are left to it.
+        """
+        lock = self._lock
         self._closed = True
+        # a signal handler closing during this thread's step: the step keeps its QPs
+        if lock._is_owned():  # type: ignore[attr-defined]
+            return
+        try:
+            if lock.acquire(blocking=False):
+                self._cache.clear()
+        finally:
+            try:
+                lock.release()
+            except RuntimeError:
+                pass
 
     def __enter__(self) -> HierarchicalLoop:
+        if self._closed:
+            raise UsageError("HierarchicalLoop: the loop is closed; build another with hierarchical_loop(...)")
         return self
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError("a HierarchicalLoop holds DAQP's arrays bound to CasADi functions and does not pickle; "
+                        "pickle its levels (HierarchyLevel, JointLimits pickle) and call hierarchical_loop again")
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
