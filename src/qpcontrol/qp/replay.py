@@ -302,6 +302,8 @@ class Replay:
             fixed.append(fix)
         S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
         Y = ca.vertcat(*outs)
+        # curved: what may not be affine; built without simplifications, a constant times z counts too (safe: its
+        # function evaluates it, in IEEE arithmetic)
         curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
         flat = np.setdiff1d(np.arange(Y.numel()), curved)
         at0 = np.zeros(self.width)
@@ -311,6 +313,8 @@ class Replay:
         self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J0))
         self.c = S @ c + np.concatenate(fixed) if fixed else np.zeros(0)
         self.curved_at = np.asarray(S[:, curved].tocsc().indices, dtype=np.int64)  # one place per entry
+        #: the numbers a parameter can change: the others are the general compile's, already checked
+        self.moving = np.union1d(np.flatnonzero(np.diff(self.A.indptr)), self.curved_at)
         self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
         ends = np.cumsum([0] + [f.size for f in fixed])
         self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
@@ -387,8 +391,11 @@ class Replay:
             z[first:first + p.size] = p.value.ravel()
         return z
 
-    def _y(self, z: np.ndarray) -> list[np.ndarray]:
-        """The recomputed numbers at ``z`` as they land in the program (views of one fresh array)."""
+    def _y(self, z: np.ndarray) -> tuple[list[np.ndarray], bool]:
+        """The recomputed numbers at ``z`` as they land in the program (views of one fresh array).
+
+        Also whether every number a parameter reaches is finite (the others are the general compile's).
+        """
         y = self.A @ z + self.c
         if self.curved is not None:
             with self._lock:
@@ -399,7 +406,7 @@ class Replay:
                 zin[:] = z
                 run()
                 y[self.curved_at] += buf
-        return [y[sl] for sl in self.slices]
+        return [y[sl] for sl in self.slices], bool(np.isfinite(y[self.moving]).all())
 
     def program(self) -> QuadraticProgram:
         """The program at the parameters' current values (the previous one if none changed).
@@ -438,7 +445,8 @@ class Replay:
                 prog = assemble(*self._problem, cache={})[0]  # names a non-finite number (QuadraticProgram's checks)
             assert isinstance(prog, QuadraticProgram)
             return prog
-        return self._assembled(dict(zip(self.recomputed, self._y(z))))
+        parts, finite = self._y(z)
+        return self._assembled(dict(zip(self.recomputed, parts)), finite)
 
     def size(self) -> int:
         """How many numbers a replayed program holds anew.
@@ -448,7 +456,7 @@ class Replay:
         """
         return int(self.c.size)
 
-    def _assembled(self, nums: dict[str, np.ndarray]) -> QuadraticProgram:
+    def _assembled(self, nums: dict[str, np.ndarray], finite: bool) -> QuadraticProgram:
         """The program record with the recomputed numbers ``nums``, checked, its arrays read-only.
 
         Raises
@@ -469,7 +477,8 @@ class Replay:
                     (name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
                     for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
             fields["constraints"] = {**self.base.constraints, **maps}
-        check_numbers(fields)
+        if not finite:  # a number a parameter reaches is not finite: the check names it as the general compile does
+            check_numbers(fields)
         for k in ("q", "l", "u", "lb", "ub", "P", "C"):
             if k in fields:
                 (fields[k].data if k in ("P", "C") else fields[k]).flags.writeable = False
