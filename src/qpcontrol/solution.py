@@ -438,7 +438,8 @@ class Solution:
         step this way, without building the program record a loop does not read.
         """
         sol = object.__new__(cls)
-        fields["extras"], fields["_deferred"] = {}, later
+        fields.setdefault("extras", {})
+        fields["_deferred"] = later
         sol.__dict__ = fields  # the caller's dict, made for this solution
         return sol
 

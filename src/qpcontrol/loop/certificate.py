@@ -13,8 +13,12 @@ import casadi as ca
 import numpy as np
 
 from ..solution import residual_terms
+from ..tolerances import ACCEPT_RTOL, PSD_RTOL
 
-__all__ = ["certificate_terms"]
+__all__ = ["certificate_terms", "box_refinement"]
+
+_FLOOR = float(np.finfo(np.float64).tiny)
+_TINY = _FLOOR  # the pivot floor: a pivot not above tau is refused, this only keeps the sqrt real
 
 
 class _CasadiOps:
@@ -53,3 +57,86 @@ def certificate_terms(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any,
     objective = 0.5 * ca.dot(x, H @ x) + ca.dot(q, x) + r
     finite = ca.sum1(ca.if_else(ca.fabs(ca.vertcat(x, y, z)) < np.inf, 0, np.nan))
     return primal + dual, objective, finite
+
+
+def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x: Any, y: Any, z: Any,
+                   atol: float, rtol: float) -> tuple[Any, Any]:
+    r"""The forward-error estimate of :func:`qpcontrol.solution.forward_error` where a cheap test proves it.
+
+    Returns ``(estimate, sure)``.  ``sure`` is 1 only when the estimate is the general path's and within
+    half the tier (``atol + rtol ||x||_inf``): DAQP's active set holds bounds only (every row multiplier
+    ``y`` exactly 0; DAQP's inactive multipliers are exact zeros), so with :math:`B` the bounds of nonzero
+    ``z`` and :math:`F` the free variables the refinement step of the module docstring of
+    :mod:`qpcontrol.solution` is
+
+    .. math::
+        \delta_B = b_B - x_B, \qquad P_{FF}\,\delta_F = -(r_d + P\delta_B)_F, \qquad r_d = Px + q + C^\top y + z,
+
+    solved by a Cholesky factorisation :math:`P_{FF} = LL^\top` of fixed size (the fixed variables masked to
+    an identity block); and it is proved accurate and the optimum's: the factorisation's every pivot
+    positive, :math:`\|P_{FF}\|_F \|L^{-1}\|_F^2 \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL` (a bound
+    on the condition number, so the computed step has a relative error far below 1/2), the refined point
+    :math:`x + \delta` keeps every other side and its bound multipliers :math:`-(P(x+\delta)+q)_B` push the
+    right way (both to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`, as ``forward_error`` checks) — then
+    :math:`x+\delta` is the minimiser and :math:`\|\delta\|_\infty` the error of ``x``.  Anything else
+    (an active row, a singular or ill-conditioned reduced Hessian, a set to correct, an estimate near
+    the tier, a NaN) gives ``sure = 0``: the caller then runs the numpy ``forward_error``, which decides.
+    """
+    n = int(H.size1())
+    free = [ca.if_else(z[j] == 0, 1, 0) for j in range(n)]
+    b = ca.if_else(z > 0, ub, lb)
+    dB = ca.if_else(z == 0, 0, b - x)
+    g = H @ x + q + At @ y + z + H @ dB
+    hmax = ca.mmax(ca.fabs(ca.vec(H))) if n else ca.SX(0)
+    tau = PSD_RTOL * hmax
+    # M = F P F + (I - F): the reduced Hessian with the fixed variables an identity block; M = L L'
+    L: list[list[Any]] = [[ca.SX(0)] * n for _ in range(n)]
+    sure = ca.SX(1)
+    for j in range(n):
+        s = free[j] * H[j, j] + (1 - free[j]) - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
+        sure = ca.logic_and(sure, ca.logic_or(free[j] == 0, s > tau))
+        d = ca.sqrt(ca.fmax(s, _TINY))
+        L[j][j] = d
+        for i in range(j + 1, n):
+            L[i][j] = (free[i] * free[j] * H[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / d
+    # N = L^{-1} (lower triangular), for the bound ||P_FF^{-1}||_2 <= ||N_FF||_F^2 (N is block diagonal too)
+    N: list[list[Any]] = [[ca.SX(0)] * n for _ in range(n)]
+    for j in range(n):
+        N[j][j] = 1 / L[j][j]
+        for i in range(j + 1, n):
+            N[i][j] = -sum((L[i][k] * N[k][j] for k in range(j, i)), ca.SX(0)) / L[i][i]
+    inv_f2 = sum((free[i] * free[j] * N[i][j] * N[i][j] for j in range(n) for i in range(j, n)), ca.SX(0))
+    h_f2 = sum((free[i] * free[j] * H[i, j] * H[i, j] for i in range(n) for j in range(n)), ca.SX(0))
+    sure = ca.logic_and(sure, ca.sqrt(h_f2) * inv_f2 <= 1.0 / PSD_RTOL)
+    # w = -M^{-1} (F g): forward then back substitution
+    v: list[Any] = []
+    for i in range(n):
+        v.append((-free[i] * g[i] - sum((L[i][k] * v[k] for k in range(i)), ca.SX(0))) / L[i][i])
+    w: list[Any] = [ca.SX(0)] * n
+    for i in reversed(range(n)):
+        w[i] = (v[i] - sum((L[k][i] * w[k] for k in range(i + 1, n)), ca.SX(0))) / L[i][i]
+    delta = dB + ca.vertcat(*[free[i] * w[i] for i in range(n)]) if n else ca.SX(0, 1)
+    xr = x + delta
+    estimate = ca.mmax(ca.fabs(delta)) if n else ca.SX(0)
+
+    def finite_amax(v: Any) -> Any:
+        return ca.mmax(ca.if_else(ca.fabs(v) < np.inf, ca.fabs(v), 0)) if v.numel() else ca.SX(0)
+
+    p_scale = ca.fmax(ca.fmax(ca.fmax(finite_amax(At.T @ x), finite_amax(x)),
+                              ca.fmax(finite_amax(ca.vertcat(l, u)), finite_amax(ca.vertcat(lb, ub)))), _FLOOR)
+    ok = ca.logic_and(sure, ca.sum1(ca.fabs(y)) == 0 if y.numel() else ca.SX(1))
+    if y.numel():
+        cr = At.T @ xr
+        ok = ca.logic_and(ok, ca.mmax(ca.fmax(cr - u, l - cr)) <= ACCEPT_RTOL * p_scale)
+    free_v = ca.vertcat(*free) if n else ca.SX(0, 1)
+    if n:
+        viol = ca.if_else(free_v == 1, ca.fmax(xr - ub, lb - xr), 0)
+        ok = ca.logic_and(ok, ca.mmax(viol) <= ACCEPT_RTOL * p_scale)
+        gr = H @ xr + q
+        grad_scale = ca.fmax(ca.mmax(ca.fabs(gr)), _FLOOR)
+        # an upper bound (z > 0) pushes with -gr_j >= 0, a lower one with -gr_j <= 0; a fixed variable either way
+        wrong = ca.if_else(ca.logic_or(free_v == 1, lb == ub), 0, ca.if_else(z > 0, gr, -gr))
+        ok = ca.logic_and(ok, ca.mmax(wrong) <= ACCEPT_RTOL * grad_scale)
+    tol = atol + rtol * (ca.mmax(ca.fabs(x)) if n else ca.SX(0))
+    ok = ca.logic_and(ok, ca.logic_and(ca.sum1(ca.fabs(delta)) < np.inf if n else ca.SX(1), estimate <= 0.5 * tol))
+    return estimate, ok

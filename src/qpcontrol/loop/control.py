@@ -35,8 +35,8 @@ import numpy as np
 
 from ..exceptions import DimensionError, InputError, UsageError
 from ..parametric import ParametricProgram
-from ..solution import RESIDUAL_KEYS, Solution, Status
-from .daqp import DaqpStep
+from ..solution import RESIDUAL_KEYS, Solution, Status, forward_error, within_tier
+from .daqp import ESTIMATE, OBJECTIVE, SURE, DaqpStep
 from .jit import compiled
 
 __all__ = ["ControlLoop", "ENGINES"]
@@ -107,8 +107,10 @@ class ControlLoop:
         first = solve(lowered.program(lowered.z0), solver, settings=settings)
         self._session = first.session
         self._solver_version = first.solver_version
+        self._tier = get_solver(solver).tolerance
         self._step = DaqpStep(lowered.z_sym, lowered.symbols, lowered.equalities,
-                              merge_settings(get_solver(solver).defaults, settings), engine, lowered.z0.size)
+                              merge_settings(get_solver(solver).defaults, settings), engine, lowered.z0.size,
+                              self._tier)
         # the parameter vector, all parameters: its first `width` entries are the numbers' input, bound once; a
         # step writes its values through `_views`, checks them, and keeps a read-only copy for its answer
         self._z = self._step.z
@@ -221,9 +223,16 @@ class ControlLoop:
         x, lam, exitflag, iterations, solve_time = got
         x.setflags(write=False)
         values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
+        fe = float(values[ESTIMATE])
+        if values[SURE] != 1.0:  # the cheap test did not prove the forward error: the general path's estimate decides
+            n = self._lowered.n
+            fe = forward_error(self._lowered.program(z), x, lam[n:], lam[:n])
+            if not within_tier(fe, x, self._tier):
+                return self._fallback(z, "forward_error")
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
-        fields["x"], fields["objective"], fields["raw_status"] = x, float(values[-2]), exitflag
+        fields["x"], fields["objective"], fields["raw_status"] = x, float(values[OBJECTIVE]), exitflag
         fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
+        fields["extras"] = {} if math.isnan(fe) else {"forward_error": fe}
         return Solution.deferred(fields, (_later, self._lowered, lam, values, z))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:

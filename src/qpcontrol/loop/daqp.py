@@ -14,8 +14,10 @@ functions around the one DAQP call:
   lowering's bound (4, ``"huge_values"``);
 * ``verdict(H, A, f, bu, bl, r, x, lam)``: the residuals of
   :func:`qpcontrol.solution.residual_terms` (the same definition, on CasADi
-  symbols: :mod:`qpcontrol.loop.certificate`), the objective, and whether
-  :func:`~qpcontrol.solution.accepted` would accept them.
+  symbols: :mod:`qpcontrol.loop.certificate`), the objective, the forward-error
+  estimate where a cheap test proves it (:func:`~qpcontrol.loop.certificate.box_refinement`:
+  an active set of bounds, a well-conditioned reduced Hessian, an error within half the tier),
+  and whether :func:`~qpcontrol.solution.accepted` would accept the residuals.
 
 Two engines run DAQP between them.  ``"daqp"`` calls the ``daqp`` package's
 solver directly on the bound buffers (its exit flag and iteration count are
@@ -44,10 +46,13 @@ from .._casadi_buffer import buffered
 from ..parametric import DenseSymbols
 from ..solution import ACCEPTED_KEYS, RESIDUAL_KEYS
 from ..solvers.daqp_ import EXIT
-from ..tolerances import ACCEPT_RTOL
-from .certificate import certificate_terms
+from ..tolerances import ACCEPT_RTOL, Tolerance
+from .certificate import box_refinement, certificate_terms
 
-__all__ = ["DaqpStep"]
+__all__ = ["DaqpStep", "OBJECTIVE", "ESTIMATE", "SURE"]
+
+#: where :attr:`DaqpStep.verdict` holds the objective, the forward-error estimate and whether it is proved
+OBJECTIVE, ESTIMATE, SURE = len(RESIDUAL_KEYS), len(RESIDUAL_KEYS) + 1, len(RESIDUAL_KEYS) + 2
 
 #: the reasons of the numbers' flag (NaN: ``"not_finite"``)
 _REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides",
@@ -73,10 +78,13 @@ class DaqpStep:
     settings : dict
         DAQP's settings (engine ``"daqp"``) or ``casadi.conic``'s (engine ``"casadi"``).
     engine : {"daqp", "casadi"}
+    tier : Tolerance
+        The solver's tolerance tier (:func:`~qpcontrol.solvers.solver_tolerance`), which the forward error
+        of an accepted point must keep (:func:`~qpcontrol.solution.within_tier`).
     """
 
     def __init__(self, z_sym: Any, program: DenseSymbols, equalities: np.ndarray, settings: dict[str, Any],
-                 engine: str, size: int):
+                 engine: str, size: int, tier: Tolerance):
         import casadi as ca
 
         p = program
@@ -96,7 +104,10 @@ class DaqpStep:
         ok = finite == 0
         for key in ACCEPTED_KEYS:
             ok = ca.logic_and(ok, values[RESIDUAL_KEYS.index(key)] <= ACCEPT_RTOL)
-        self.verdict_f = ca.Function("loop_verdict", [H, At, f, sbu, sbl, r, x, lam], [ca.vertcat(*values, objective, ok)])
+        estimate, sure = box_refinement(H, At, f, sbl[n:], sbu[n:], sbl[:n], sbu[:n], x, lam[n:], lam[:n],
+                                        tier.atol, tier.rtol)
+        self.verdict_f = ca.Function("loop_verdict", [H, At, f, sbu, sbl, r, x, lam],
+                                     [ca.vertcat(*values, objective, estimate, sure, ok)])
         if engine == "daqp":
             import daqp
 
@@ -115,8 +126,9 @@ class DaqpStep:
         self._flag_values = array.array("d", [0.0])
         self._flag = np.frombuffer(self._flag_values, dtype=np.float64)
         self._x, self._lam = np.zeros(n), np.zeros(n + m)
-        self._verdict_values = array.array("d", [0.0] * (len(RESIDUAL_KEYS) + 2))
-        #: the residuals of the last run (:data:`~qpcontrol.solution.RESIDUAL_KEYS` order), its objective, 1.0 if accepted
+        self._verdict_values = array.array("d", [0.0] * (len(RESIDUAL_KEYS) + 4))
+        #: the residuals of the last run (:data:`~qpcontrol.solution.RESIDUAL_KEYS` order), its objective, the
+        #: forward-error estimate, 1.0 if that estimate is proved (:func:`~.certificate.box_refinement`), 1.0 if accepted
         self.verdict = np.frombuffer(self._verdict_values, dtype=np.float64)
         self.sense = np.zeros(n + m, dtype=np.int32)
         self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
