@@ -179,17 +179,26 @@ class ControlLoop:
         InputError, DimensionError
             For an unknown name or a bad value (then nothing changes).
         UsageError
-            After :meth:`close`, or when another thread is inside :meth:`step` of this loop.
+            After :meth:`close`, or when another thread (or a signal handler) is inside :meth:`step` of this loop.
         """
-        if not self._lock.acquire(blocking=False):
-            raise UsageError("ControlLoop.step called from two threads at once: a loop's buffers are one caller's")
-        try:
-            if self._closed:
-                raise UsageError("this control loop is closed")
-            z = self._stage(values)
-            return self._solve(z)
-        finally:
-            self._lock.release()
+        # `with lock:` and nothing between: the lock's own C `__enter__`/`__exit__`, and the body inside the
+        # statement's exception range from the instruction after the acquire, so no exception a signal handler
+        # raises (a Ctrl-C) can leave the lock held.  A plain `acquire(blocking=False)` cannot be made so (a
+        # Ctrl-C right after it returns skips any `try` after it).  Another thread inside this loop's step is
+        # refused here; two calls racing past this check run one after the other (never on one buffer at once).
+        lock = self._lock
+        if lock.locked():
+            raise UsageError("ControlLoop.step called from two threads at once (or from a signal handler during a "
+                             "step): a loop's buffers are one caller's")
+        with lock:
+            try:
+                if self._closed:
+                    raise UsageError("this control loop is closed")
+                z = self._stage(values)
+                return self._solve(z)
+            finally:
+                if self._closed and self._step is not None:  # close() was called meanwhile: it left these to us
+                    self._release()
 
     def _stage(self, values: dict[str, Any]) -> np.ndarray:
         """The new parameter vector (read-only), installed as the loop's after every value passed its checks."""
@@ -207,7 +216,7 @@ class ControlLoop:
             if not math.isfinite(z.dot(self._tiny)) and not np.isfinite(z).all():
                 bad = next(k for k, view in views.items() if not np.isfinite(view).all())
                 raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
-        except InputError:
+        except BaseException:  # a bad value, or an exception of a signal handler (Ctrl-C) between two writes
             np.copyto(z, self._last)  # nothing changes
             raise
         new = z.copy()
@@ -269,13 +278,22 @@ class ControlLoop:
         return {k: self._last[a:b].reshape(shape).copy() for k, (shape, a, b) in self._layout.items()}
 
     def close(self) -> None:
-        """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent."""
-        with self._lock:
-            if not self._closed:
-                self._closed = True
-                self._step = None  # type: ignore[assignment]
-                self._session = None
-                _LOG.debug("loop closed after %d steps", self._steps)
+        """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent.
+
+        Never waits: a step running meanwhile (another thread, or the step a signal handler interrupted to
+        call this) finishes on its buffers and releases them when it returns.
+        """
+        self._closed = True
+        lock = self._lock
+        if not lock.locked():  # as in step: `with`, so a Ctrl-C cannot leave the lock held; a race waits one step
+            with lock:
+                if self._step is not None:
+                    self._release()
+
+    def _release(self) -> None:
+        self._step = None  # type: ignore[assignment]
+        self._session = None
+        _LOG.debug("loop closed after %d steps", self._steps)
 
     def __enter__(self) -> ControlLoop:
         return self
