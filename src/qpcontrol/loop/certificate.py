@@ -74,8 +74,9 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
 
     solved by a Cholesky factorisation :math:`P_{FF} = LL^\top` of fixed size (the fixed variables masked to
     an identity block); and it is proved accurate and the optimum's: the factorisation's every pivot
-    positive, :math:`\|P_{FF}\|_F \|L^{-1}\|_F^2 \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL` (a bound
-    on the condition number, so the computed step has a relative error far below 1/2), the refined point
+    positive, :math:`n \max|P_{ij}|\, \|L^{-1}\|_1 \|L^{-1}\|_\infty \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL`
+    (a bound on the condition number of :math:`P_{FF}`, the norms of :math:`L^{-1}` bounded through the comparison
+    matrix of :math:`L`, so the computed step has a relative error far below 1/2), the refined point
     :math:`x + \delta` keeps every other side and its bound multipliers :math:`-(P(x+\delta)+q)_B` push the
     right way (both to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`, as ``forward_error`` checks) — then
     :math:`x+\delta` is the minimiser and :math:`\|\delta\|_\infty` the error of ``x``.  Anything else
@@ -86,8 +87,9 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
     free = [ca.if_else(z[j] == 0, 1, 0) for j in range(n)]
     b = ca.if_else(z > 0, ub, lb)
     dB = ca.if_else(z == 0, 0, b - x)
-    g = H @ x + q + At @ y + z + H @ dB
-    hmax = ca.mmax(ca.fabs(ca.vec(H))) if n else ca.SX(0)
+    g = H @ (x + dB) + q + At @ y + z
+    # max |P_ij| <= max P_jj for the positive semidefinite P of a convex QP (and a P_FF that is not has a pivot <= 0)
+    hmax = ca.mmax(ca.diag(H)) if n else ca.SX(0)
     tau = PSD_RTOL * hmax
     # M = F P F + (I - F): the reduced Hessian with the fixed variables an identity block; M = L L'
     L: list[list[Any]] = [[ca.SX(0)] * n for _ in range(n)]
@@ -99,34 +101,26 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
         L[j][j] = d
         for i in range(j + 1, n):
             L[i][j] = (free[i] * free[j] * H[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / d
-    # N = L^{-1} (lower triangular), for the bound ||P_FF^{-1}||_2 <= ||N_FF||_F^2 (N is block diagonal too)
-    N: list[list[Any]] = [[ca.SX(0)] * n for _ in range(n)]
-    for j in range(n):
-        N[j][j] = 1 / L[j][j]
-        for i in range(j + 1, n):
-            N[i][j] = -sum((L[i][k] * N[k][j] for k in range(j, i)), ca.SX(0)) / L[i][i]
-    inv_f2 = sum((free[i] * free[j] * N[i][j] * N[i][j] for j in range(n) for i in range(j, n)), ca.SX(0))
-    h_f2 = sum((free[i] * free[j] * H[i, j] * H[i, j] for i in range(n) for j in range(n)), ca.SX(0))
-    sure = ca.logic_and(sure, ca.sqrt(h_f2) * inv_f2 <= 1.0 / PSD_RTOL)
+    # ||M^-1||_2 <= ||L^-1||_1 ||L^-1||_inf, each bounded by the comparison matrix C(L) (|diagonal|, -|rest|):
+    # |L^-1| <= C(L)^-1 entrywise (Higham, Accuracy and Stability, 8.2), so one triangular solve each with e
+    ones_f = [ca.SX(1)] * n
+    row = _lower_solve(L, ones_f, comparison=True)  # C(L)^-1 e: ||L^-1||_inf <= max
+    col = _upper_solve(L, ones_f, comparison=True)  # C(L)^-T e: ||L^-1||_1 <= max
+    inv_bound = (ca.mmax(ca.vertcat(*row)) * ca.mmax(ca.vertcat(*col))) if n else ca.SX(0)
+    sure = ca.logic_and(sure, n * hmax * inv_bound <= 1.0 / PSD_RTOL)  # ||M_FF||_2 <= n max|P_ij|
     # w = -M^{-1} (F g): forward then back substitution
-    v: list[Any] = []
-    for i in range(n):
-        v.append((-free[i] * g[i] - sum((L[i][k] * v[k] for k in range(i)), ca.SX(0))) / L[i][i])
-    w: list[Any] = [ca.SX(0)] * n
-    for i in reversed(range(n)):
-        w[i] = (v[i] - sum((L[k][i] * w[k] for k in range(i + 1, n)), ca.SX(0))) / L[i][i]
+    w = _upper_solve(L, _lower_solve(L, [-free[i] * g[i] for i in range(n)]))
     delta = dB + ca.vertcat(*[free[i] * w[i] for i in range(n)]) if n else ca.SX(0, 1)
     xr = x + delta
     estimate = ca.mmax(ca.fabs(delta)) if n else ca.SX(0)
 
-    def finite_amax(v: Any) -> Any:
-        return ca.mmax(ca.if_else(ca.fabs(v) < np.inf, ca.fabs(v), 0)) if v.numel() else ca.SX(0)
-
-    p_scale = ca.fmax(ca.fmax(ca.fmax(finite_amax(At.T @ x), finite_amax(x)),
-                              ca.fmax(finite_amax(ca.vertcat(l, u)), finite_amax(ca.vertcat(lb, ub)))), _FLOOR)
+    # the primal scale of forward_error without its finite sides: smaller, so the feasibility test is stricter
+    cx = At.T @ x
+    p_scale = ca.fmax(ca.fmax(ca.mmax(ca.fabs(cx)) if cx.numel() else ca.SX(0), ca.mmax(ca.fabs(x))), _FLOOR) \
+        if n else ca.SX(_FLOOR)
     ok = ca.logic_and(sure, ca.sum1(ca.fabs(y)) == 0 if y.numel() else ca.SX(1))
     if y.numel():
-        cr = At.T @ xr
+        cr = cx + At.T @ delta
         ok = ca.logic_and(ok, ca.mmax(ca.fmax(cr - u, l - cr)) <= ACCEPT_RTOL * p_scale)
     free_v = ca.vertcat(*free) if n else ca.SX(0, 1)
     if n:
@@ -140,3 +134,22 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
     tol = atol + rtol * (ca.mmax(ca.fabs(x)) if n else ca.SX(0))
     ok = ca.logic_and(ok, ca.logic_and(ca.sum1(ca.fabs(delta)) < np.inf if n else ca.SX(1), estimate <= 0.5 * tol))
     return estimate, ok
+
+
+def _lower_solve(L: list[list[Any]], b: list[Any], comparison: bool = False) -> list[Any]:
+    """``L v = b`` by forward substitution (``comparison``: with ``-|L_ik|`` off the diagonal, ``|L_ii|`` on it)."""
+    v: list[Any] = []
+    for i in range(len(b)):
+        acc = sum(((-ca.fabs(L[i][k]) if comparison else L[i][k]) * v[k] for k in range(i)), ca.SX(0))
+        v.append((b[i] - acc) / L[i][i])  # the diagonal is a square root: positive
+    return v
+
+
+def _upper_solve(L: list[list[Any]], b: list[Any], comparison: bool = False) -> list[Any]:
+    """``L' w = b`` by back substitution (``comparison`` as in :func:`_lower_solve`)."""
+    n = len(b)
+    w: list[Any] = [ca.SX(0)] * n
+    for i in reversed(range(n)):
+        acc = sum(((-ca.fabs(L[k][i]) if comparison else L[k][i]) * w[k] for k in range(i + 1, n)), ca.SX(0))
+        w[i] = (b[i] - acc) / L[i][i]
+    return w

@@ -177,7 +177,8 @@ class ControlLoop:
         Raises
         ------
         InputError, DimensionError
-            For an unknown name or a bad value (then nothing changes).
+            For an unknown name or a bad value, or finite values whose numbers overflow (then nothing
+            changes: the loop keeps its previous values).
         UsageError
             After :meth:`close`, or when another thread (or a signal handler) is inside :meth:`step` of this loop.
         """
@@ -194,8 +195,16 @@ class ControlLoop:
             try:
                 if self._closed:
                     raise UsageError("this control loop is closed")
+                before = self._last
                 z = self._stage(values)
-                return self._solve(z)
+                try:
+                    return self._solve(z)
+                except BaseException as exc:  # the values passed their checks but their numbers did not
+                    np.copyto(self._z, before)  # nothing changes: the next good step answers
+                    self._last = before
+                    if isinstance(exc, InputError):
+                        raise _overflowed(values, exc) from exc
+                    raise
             finally:
                 if self._closed and self._step is not None:  # close() was called meanwhile: it left these to us
                     self._release()
@@ -307,6 +316,15 @@ class ControlLoop:
     def __repr__(self) -> str:
         state = "closed" if self._closed else f"{self._steps} steps"
         return f"ControlLoop({self.solver!r}, {'compiled' if self._compiled else 'interpreted'}, {state})"
+
+
+def _overflowed(values: dict[str, Any], exc: InputError) -> InputError:
+    """The general path's refusal of a step's numbers, said of the parameters the step set (finite values whose
+    numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``)."""
+    names = ", ".join(f"`{k}`" for k in values) or "(none: the loop's current values)"
+    return InputError(f"the numbers of this step are not finite although every value is (an overflow); parameters "
+                      f"set by this step: {names}; nothing changed, the loop keeps its previous values "
+                      f"(the general path said: {exc})")
 
 
 def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
