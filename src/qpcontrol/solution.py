@@ -373,9 +373,12 @@ def within_tier(fe: float, x: np.ndarray, tier: Tolerance) -> bool:
     return bool(np.isnan(fe) or fe <= tier.atol + tier.rtol * _amax(np.asarray(x)))
 
 
-@dataclass
+@dataclass(eq=False)
 class Solution:
     """The outcome of a solve (:func:`qpcontrol.solvers.solve` or :meth:`qpcontrol.QP.solve`).
+
+    Solutions compare by identity (``eq=False``): a field-wise ``==`` over arrays has no single truth value,
+    and two solves that agree are still two answers; ``sol in answers`` and sets of solutions work.
 
     Attributes
     ----------
