@@ -29,6 +29,7 @@ import os
 import threading
 import time
 import weakref
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -81,7 +82,8 @@ class ControlLoop:
     UsageError
         For a solver that has no loop, or settings ``"casadi:daqp"`` cannot honour in one.
     InputError
-        For unknown or invalid settings (the general path's check, made at creation).
+        For ``settings`` that are not a dict, ``jit`` or ``allow_nonoptimal`` not a bool, or unknown or
+        invalid settings (the general path's check, made at creation: a DAQP count must be an integer).
     """
 
     def __init__(self, lowered: ParametricProgram, solver: str, settings: dict[str, Any] | None = None, *,
@@ -93,6 +95,15 @@ class ControlLoop:
             raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
                              "(every solver is available through qp.solve)")
         engine = ENGINES[solver]
+        for name, flag in (("jit", jit), ("allow_nonoptimal", allow_nonoptimal)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise InputError(f"`{name}` must be True or False; got {type(flag).__name__} {flag!r}")
+        if settings is not None and not isinstance(settings, Mapping):
+            raise InputError(f"`settings` must be a dict of the solver's settings (or None); got "
+                             f"{type(settings).__name__} {settings!r}"[:300])
+        if settings is not None and not all(isinstance(k, str) for k in settings):
+            raise InputError(f"`settings` must have setting names (str) as keys; got {sorted(map(repr, settings))}")
+        jit, allow_nonoptimal = bool(jit), bool(allow_nonoptimal)
         settings = dict(settings or {})
         if engine == "casadi" and settings:
             raise UsageError("a casadi:daqp loop runs at the registry's settings only: CasADi reports no status from a "

@@ -26,10 +26,41 @@ EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_
 
 @functools.lru_cache(maxsize=1)
 def _settings_names() -> frozenset[str]:
+    return frozenset(_setting_defaults())
+
+
+@functools.lru_cache(maxsize=1)
+def _setting_defaults() -> dict[str, Any]:
     import daqp
 
     params = inspect.signature(daqp.solve).parameters
-    return frozenset(params) - {"H", "f", "A", "bupper", "blower", "sense", "primal_start", "dual_start"}
+    skip = {"H", "f", "A", "bupper", "blower", "sense", "primal_start", "dual_start"}
+    return {k: p.default for k, p in params.items() if k not in skip}
+
+
+def check_setting_types(settings: dict[str, Any]) -> None:
+    """Each DAQP setting of the type of its default: a flag a bool, a count an integer, a tolerance a real number.
+
+    DAQP's Cython signature converts silently: ``iter_limit=1.5`` ran with 1, ``iter_limit=True`` with 1.
+
+    Raises
+    ------
+    InputError
+        Naming the setting, the type expected and the value received.
+    """
+    for name, value in settings.items():
+        default = _setting_defaults().get(name)
+        is_bool = isinstance(value, (bool, np.bool_))
+        if isinstance(default, bool):
+            ok, want = is_bool, "a bool"
+        elif isinstance(default, int):
+            ok, want = isinstance(value, (int, np.integer)) and not is_bool, "an integer"
+        elif isinstance(default, float):
+            ok, want = isinstance(value, (int, float, np.integer, np.floating)) and not is_bool, "a real number"
+        else:
+            continue
+        if not ok:
+            raise InputError(f"DAQP setting {name!r} must be {want}; got {type(value).__name__} {value!r}")
 
 
 def daqp_form(prog: QuadraticProgram, form: DenseForm | None = None) -> tuple[np.ndarray, ...]:
@@ -57,6 +88,7 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     if settings and not settings.keys() <= _settings_names():
         unknown = sorted(settings.keys() - _settings_names())
         raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
+    check_setting_types(settings)
     check_setting_values("daqp", settings, signed=frozenset({"eps_prox", "eta_prox"}))  # < 0: automatic
     t0 = time.perf_counter()
     n, m = prog.q.size, prog.l.size
