@@ -57,7 +57,7 @@ def test_daqp_tolerances_and_flags_of_the_wrong_type(name, value, want):
 
 
 def test_values_of_the_right_type_still_loop():
-    loop = _qp().loop("daqp", settings={"iter_limit": np.int64(50), "fval_bound": 10**30, "is_avi": False},
+    loop = _qp().loop("daqp", settings={"iter_limit": np.int64(50), "fval_bound": 10**6, "is_avi": False},
                       jit=np.False_, allow_nonoptimal=False)
     s = loop.step()
     assert np.array_equal(s.x, [0.5, 1.0, -1.0])  # clip(c, -1, 1): the box's exact minimiser
