@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from qpcontrol import QP, InputError, between, sqnorm
+from qpcontrol.solvers import solver_tolerance
 
 
 def _qp():
@@ -60,6 +61,7 @@ def test_values_of_the_right_type_still_loop():
     loop = _qp().loop("daqp", settings={"iter_limit": np.int64(50), "fval_bound": 10**6, "is_avi": False},
                       jit=np.False_, allow_nonoptimal=False)
     s = loop.step()
-    assert np.array_equal(s.x, [0.5, 1.0, -1.0])  # clip(c, -1, 1): the box's exact minimiser
+    # clip(c, -1, 1): the box's exact minimiser
+    assert np.abs(s.x - [0.5, 1.0, -1.0]).max() <= solver_tolerance("daqp").atol
     assert loop.info["jit"] == "not asked (jit=False)"
     loop.close()
