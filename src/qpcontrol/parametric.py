@@ -80,6 +80,10 @@ class ParametricProgram:
     evaluator : callable
         ``evaluator(z)``: the :attr:`~qpcontrol.solution.Solution.evaluator` of an answer at ``z``
         (values of expressions at that answer, with the parameter values of ``z``).
+    changed : callable or None
+        ``changed()``: True once the problem this was lowered from has changed its structure (a
+        variable, constraint or objective added or replaced), so this family is no longer that problem's;
+        ``None`` where no source is tracked.
     """
 
     names: tuple[str, ...]
@@ -94,3 +98,4 @@ class ParametricProgram:
     symbols: DenseSymbols
     z_sym: Any
     evaluator: Callable[[np.ndarray], Any]
+    changed: Callable[[], bool] | None = None

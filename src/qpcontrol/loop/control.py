@@ -110,6 +110,7 @@ class ControlLoop:
                              "solver inside a function, so settings that stop DAQP early would pass unseen; "
                              f"use qp.loop('daqp', settings={settings!r})")
         self._lowered = lowered
+        self._changed = lowered.changed
         self.solver, self.engine = solver, engine
         self._settings = settings
         self._allow_nonoptimal = allow_nonoptimal
@@ -191,7 +192,8 @@ class ControlLoop:
             For an unknown name or a bad value, or finite values whose numbers overflow (then nothing
             changes: the loop keeps its previous values).
         UsageError
-            After :meth:`close`, or when another thread (or a signal handler) is inside :meth:`step` of this loop.
+            After :meth:`close`, after the problem's structure changed (the loop would answer the old
+            problem), or when another thread (or a signal handler) is inside :meth:`step` of this loop.
         """
         # `with lock:` and nothing between: the lock's own C `__enter__`/`__exit__`, and the body inside the
         # statement's exception range from the instruction after the acquire, so no exception a signal handler
@@ -206,6 +208,10 @@ class ControlLoop:
             try:
                 if self._closed:
                     raise UsageError("this control loop is closed")
+                if self._changed is not None and self._changed():
+                    raise UsageError("this loop's problem has changed since the loop was made (a variable, constraint "
+                                     "or objective added or replaced): the loop would answer the old problem; make a "
+                                     "new loop with qp.loop(...)")
                 before = self._last
                 z = self._stage(values)
                 try:

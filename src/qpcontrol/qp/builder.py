@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import weakref
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
@@ -456,7 +457,10 @@ class QP:
         (:mod:`qpcontrol._cache`).  Creating a loop costs a few milliseconds (plus 0.1-1 s of compiling
         with ``jit=True``, nothing on later creations of the same problem); each step then costs
         microseconds.  The loop owns its parameter values, starting from the problem's now: steps do
-        not change the problem, and later changes of the problem do not reach the loop.
+        not change the problem, and later updates of the problem's values do not reach the loop.  A
+        later change of its structure (a variable, constraint or objective added or replaced) makes
+        the loop refuse its steps with a :class:`~qpcontrol.exceptions.UsageError` (it would answer
+        the old problem): make a new loop.
 
         Parameters
         ----------
@@ -497,7 +501,13 @@ class QP:
             _LOG.debug("qp.loop(%r) refused: %s", solver, reason)
             raise UsageError(f"this problem cannot loop: {reason}; use qp.solve")
         assert replay is not None
-        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog))
+        ref, version = weakref.ref(self), self._version  # weak: a loop outlives its problem, and then stays valid
+
+        def changed() -> bool:
+            qp = ref()
+            return qp is not None and qp._version != version
+
+        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), changed=changed)
         return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 
     def evaluate(self, expr: Any, at: Any) -> Any:
