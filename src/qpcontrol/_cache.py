@@ -48,15 +48,31 @@ class UnsafeCache(OSError):
 def cache_root() -> Path:
     """The cache directory: ``$QPCONTROL_CACHE``, else ``$XDG_CACHE_HOME/qpcontrol``, else ``~/.cache/qpcontrol``.
 
-    Relative values of the variables are ignored (the XDG specification asks for absolute paths).
+    Relative values of the variables are ignored (the XDG specification asks for absolute paths): a relative
+    directory would move with the process's working directory (a service that changes to ``/``, a notebook
+    started elsewhere), so machine code would be written to and loaded from wherever the program happens to
+    run.  An ignored ``$QPCONTROL_CACHE`` — the caller's own explicit choice — is said once per value with an
+    :class:`UnsafeCacheWarning` and a debug record; a relative ``$XDG_CACHE_HOME`` with a debug record.
     """
     explicit = os.environ.get("QPCONTROL_CACHE")
     if explicit and os.path.isabs(explicit):
         return Path(explicit)
     xdg = os.environ.get("XDG_CACHE_HOME")
-    if xdg and os.path.isabs(xdg):
-        return Path(xdg) / "qpcontrol"
-    return Path.home() / ".cache" / "qpcontrol"
+    root = Path(xdg) / "qpcontrol" if xdg and os.path.isabs(xdg) else Path.home() / ".cache" / "qpcontrol"
+    if explicit and explicit not in _IGNORED:
+        _IGNORED.add(explicit)
+        _LOG.debug("$QPCONTROL_CACHE=%r is relative and ignored; the cache is %s", explicit, root)
+        warnings.warn(f"$QPCONTROL_CACHE={explicit!r} is a relative path and is ignored (a cache must not move with "
+                      f"the working directory): the cache is {root}; set an absolute path", UnsafeCacheWarning,
+                      stacklevel=2)
+    if xdg and not os.path.isabs(xdg) and xdg not in _IGNORED:
+        _IGNORED.add(xdg)
+        _LOG.debug("$XDG_CACHE_HOME=%r is relative and ignored (XDG base directory specification)", xdg)
+    return root
+
+
+#: relative values of the variables already reported (once each per process)
+_IGNORED: set[str] = set()
 
 
 def _problem(st: os.stat_result, what: str, path: Path) -> str | None:

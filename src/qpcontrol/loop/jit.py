@@ -14,7 +14,8 @@ instructions of an IK step's numbers).  :func:`compiled` is called by
    accepts it; otherwise the source is compiled from the compiler's standard input
    by the system compiler (:func:`qpcontrol._cc.compiler`) to a temporary name in
    the same directory, renamed into place, checked, and loaded with ``casadi.external``;
-3. nothing else is written anywhere: no temporary directory, no thread, no exit hook.
+3. nothing else is written anywhere: no temporary directory, no thread, no exit hook; the temporary
+   files of builds that were killed mid-compile are removed by a later build (:func:`_sweep`).
 
 The code is compiled without contraction to fused multiply-adds
 (``-ffp-contract=off``) or any fast-math flag, so it rounds as the interpreter does;
@@ -29,8 +30,11 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import re
+import stat
 import subprocess
 import threading
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -70,6 +74,7 @@ def compiled(f: Any) -> tuple[Any | None, str]:
         return None, f"unsafe cache: {exc}"
     if directory is None:
         return None, "the cache directory cannot be created"
+    _sweep(directory)
     src = _source(f, f.name())
     key = hashlib.sha256("\0".join((src, cc, *FLAGS)).encode()).hexdigest()[:32]
     lib = directory / f"{f.name()}_{key}.so"
@@ -97,6 +102,50 @@ def compiled(f: Any) -> tuple[Any | None, str]:
         _LOG.debug("loop: loaded machine code of %s from %s", f.name(), lib)
         return g, ""
     raise AssertionError("unreachable")
+
+
+#: this module's temporary names (:func:`_build`): ``.<library>.<pid>.<thread>.tmp``
+_TEMP = re.compile(r"^\.[A-Za-z0-9_]+\.so\.(\d+)\.\d+\.tmp$")
+
+
+def _sweep(directory: Path) -> None:
+    """Remove the temporary files of builds that died (killed mid-compile: ``kill -9``, the OOM killer).
+
+    Only this module's own temporary names, only regular files of this user, and only where the process that
+    made the name no longer exists on this machine *and* the file is older than :data:`COMPILE_TIMEOUT`
+    (a live build anywhere, even on another host sharing the cache, finishes or gives up within it; the
+    compiler a killed build left running writes nothing anyone renames).  Anything else is left alone.
+    """
+    now = time.time()
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return
+    for name in names:
+        m = _TEMP.match(name)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        path = directory / name
+        try:
+            st = os.lstat(path)
+            if (stat.S_ISREG(st.st_mode) and st.st_uid == os.getuid() and now - st.st_mtime > COMPILE_TIMEOUT):
+                os.unlink(path)
+                _LOG.debug("loop: removed %s, left by a build that died (pid %s)", path, m.group(1))
+        except OSError:
+            continue
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this machine (one of another user counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
 
 
 def _build(src: str, cc: str, lib: Path) -> None:
