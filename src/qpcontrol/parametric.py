@@ -84,6 +84,9 @@ class ParametricProgram:
         ``changed()``: True once the problem this was lowered from has changed its structure (a
         variable, constraint or objective added or replaced), so this family is no longer that problem's;
         ``None`` where no source is tracked.
+    started : float or None
+        ``time.perf_counter()`` when the build of this family began (:meth:`QP.loop <qpcontrol.QP.loop>`:
+        before the problem's assembly and lowering), so a loop's ``build_time`` counts them.
     """
 
     names: tuple[str, ...]
@@ -99,3 +102,4 @@ class ParametricProgram:
     z_sym: Any
     evaluator: Callable[[np.ndarray], Any]
     changed: Callable[[], bool] | None = None
+    started: float | None = None

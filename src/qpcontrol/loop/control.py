@@ -90,7 +90,7 @@ class ControlLoop:
                  jit: bool = False, allow_nonoptimal: bool = False):
         from ..solvers import get_solver, merge_settings, solve
 
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() if lowered.started is None else lowered.started
         if solver not in ENGINES:
             raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
                              "(every solver is available through qp.solve)")
@@ -288,8 +288,9 @@ class ControlLoop:
     def info(self) -> dict[str, Any]:
         """What the loop built and did.
 
-        ``solver``, ``engine``, ``compiled`` (and ``jit``: why not), ``build_time`` (seconds, creation
-        included), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
+        ``solver``, ``engine``, ``compiled`` (and ``jit``: why not), ``build_time`` (seconds, from the
+        start of :meth:`QP.loop <qpcontrol.QP.loop>`: the problem's assembly, its lowering and this loop's
+        functions, first solve and machine code), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
         ``last_fallback``, ``closed``, ``n``, ``m``.
         """
         declined = sum(self._fallbacks.values())

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import time
 import weakref
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
@@ -491,6 +492,7 @@ class QP:
         from ..loop import ENGINES, ControlLoop
         from .lowering import lower, why_not
 
+        started = time.perf_counter()  # the loop's build_time counts the assembly and the lowering too
         if solver not in ENGINES:
             raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
                              "(every solver is available through qp.solve)")
@@ -507,7 +509,8 @@ class QP:
             qp = ref()
             return qp is not None and qp._version != version
 
-        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), changed=changed)
+        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), changed=changed,
+                        started=started)
         return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 
     def evaluate(self, expr: Any, at: Any) -> Any:

@@ -53,10 +53,11 @@ def why_not(replay: Replay | None, prog: Any) -> str | None:
 
 
 def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any, np.ndarray]],
-          changed: Any = None) -> ParametricProgram:
+          changed: Any = None, started: float | None = None) -> ParametricProgram:
     """The :class:`ParametricProgram` of ``replay`` at the parameters' current values (module docstring).
 
-    ``changed`` becomes :attr:`ParametricProgram.changed` (the DSL's test that the problem's structure moved on).
+    ``changed`` and ``started`` become :attr:`ParametricProgram.changed` (the DSL's test that the problem's
+    structure moved on) and :attr:`ParametricProgram.started` (when the build began).
 
     Raises
     ------
@@ -91,7 +92,7 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     return ParametricProgram(
         names=tuple(names), shapes=tuple(shapes), slices=tuple(slices), width=width, z0=z0, n=n, m=base.m,
         equalities=np.asarray(prog0.l == prog0.u), program=lambda zv: replay.program_at(zv[:width]), symbols=sym,
-        z_sym=z, evaluator=evaluator, changed=changed)
+        z_sym=z, evaluator=evaluator, changed=changed, started=started)
 
 
 def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[int, ...]]) -> list[np.ndarray]:
