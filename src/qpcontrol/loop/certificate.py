@@ -18,7 +18,6 @@ from ..tolerances import ACCEPT_RTOL, PSD_RTOL
 __all__ = ["certificate_terms", "box_refinement"]
 
 _FLOOR = float(np.finfo(np.float64).tiny)
-_TINY = _FLOOR  # the pivot floor: a pivot not above tau is refused, this only keeps the sqrt real
 
 
 class _CasadiOps:
@@ -72,11 +71,11 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
     .. math::
         \delta_B = b_B - x_B, \qquad P_{FF}\,\delta_F = -(r_d + P\delta_B)_F, \qquad r_d = Px + q + C^\top y + z,
 
-    solved by a Cholesky factorisation :math:`P_{FF} = LL^\top` of fixed size (the fixed variables masked to
+    solved by a Cholesky factorisation :math:`P_{FF} = R^\top R` of fixed size (the fixed variables masked to
     an identity block); and it is proved accurate and the optimum's: the factorisation's every pivot
-    positive, :math:`n \max|P_{ij}|\, \|L^{-1}\|_1 \|L^{-1}\|_\infty \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL`
-    (a bound on the condition number of :math:`P_{FF}`, the norms of :math:`L^{-1}` bounded through the comparison
-    matrix of :math:`L`, so the computed step has a relative error far below 1/2), the refined point
+    positive, :math:`n \max|P_{ij}|\, \|R^{-1}\|_1 \|R^{-1}\|_\infty \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL`
+    (a bound on the condition number of :math:`P_{FF}`, the norms of :math:`R^{-1}` bounded through the comparison
+    matrix of :math:`R`, so the computed step has a relative error far below 1/2), the refined point
     :math:`x + \delta` keeps every other side and its bound multipliers :math:`-(P(x+\delta)+q)_B` push the
     right way (both to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`, as ``forward_error`` checks) — then
     :math:`x+\delta` is the minimiser and :math:`\|\delta\|_\infty` the error of ``x``.  Anything else
@@ -84,72 +83,48 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
     the tier, a NaN) gives ``sure = 0``: the caller then runs the numpy ``forward_error``, which decides.
     """
     n = int(H.size1())
-    free = [ca.if_else(z[j] == 0, 1, 0) for j in range(n)]
+    if n == 0:
+        return ca.SX(0), ca.SX(0)
+    # matrix operations throughout: each CasADi call from Python costs some 20 us, an SX scalar loop milliseconds
+    free = ca.if_else(z == 0, 1, 0)
     b = ca.if_else(z > 0, ub, lb)
     dB = ca.if_else(z == 0, 0, b - x)
     g = H @ (x + dB) + q + At @ y + z
     # max |P_ij| <= max P_jj for the positive semidefinite P of a convex QP (and a P_FF that is not has a pivot <= 0)
-    hmax = ca.mmax(ca.diag(H)) if n else ca.SX(0)
+    hmax = ca.mmax(ca.diag(H))
     tau = PSD_RTOL * hmax
-    # M = F P F + (I - F): the reduced Hessian with the fixed variables an identity block; M = L L'
-    L: list[list[Any]] = [[ca.SX(0)] * n for _ in range(n)]
-    sure = ca.SX(1)
-    for j in range(n):
-        s = free[j] * H[j, j] + (1 - free[j]) - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
-        sure = ca.logic_and(sure, ca.logic_or(free[j] == 0, s > tau))
-        d = ca.sqrt(ca.fmax(s, _TINY))
-        L[j][j] = d
-        for i in range(j + 1, n):
-            L[i][j] = (free[i] * free[j] * H[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / d
-    # ||M^-1||_2 <= ||L^-1||_1 ||L^-1||_inf, each bounded by the comparison matrix C(L) (|diagonal|, -|rest|):
-    # |L^-1| <= C(L)^-1 entrywise (Higham, Accuracy and Stability, 8.2), so one triangular solve each with e
-    ones_f = [ca.SX(1)] * n
-    row = _lower_solve(L, ones_f, comparison=True)  # C(L)^-1 e: ||L^-1||_inf <= max
-    col = _upper_solve(L, ones_f, comparison=True)  # C(L)^-T e: ||L^-1||_1 <= max
-    inv_bound = (ca.mmax(ca.vertcat(*row)) * ca.mmax(ca.vertcat(*col))) if n else ca.SX(0)
+    # M = F P F + (I - F): the reduced Hessian with the fixed variables an identity block; M = R'R (R upper)
+    M = (free @ free.T) * H + ca.diag(1 - free)
+    R = ca.chol(M)  # a pivot <= 0 gives NaN, which fails every test below
+    d = ca.diag(R)
+    sure = ca.sum1(ca.if_else(ca.logic_or(free == 0, d * d > tau), 0, 1)) == 0
+    # ||M^-1||_2 = ||R^-1||_2^2 <= ||R^-1||_1 ||R^-1||_inf, each bounded through the comparison matrix C(R)
+    # (|diagonal|, -|rest|): |R^-1| <= C(R)^-1 entrywise (Higham, Accuracy and Stability, 8.2), one solve each
+    absR = ca.fabs(R)
+    C = 2 * ca.diag(ca.diag(absR)) - absR
+    e = ca.DM.ones(n)
+    inv_bound = ca.mmax(ca.solve(C, e)) * ca.mmax(ca.solve(C.T, e))
     sure = ca.logic_and(sure, n * hmax * inv_bound <= 1.0 / PSD_RTOL)  # ||M_FF||_2 <= n max|P_ij|
-    # w = -M^{-1} (F g): forward then back substitution
-    w = _upper_solve(L, _lower_solve(L, [-free[i] * g[i] for i in range(n)]))
-    delta = dB + ca.vertcat(*[free[i] * w[i] for i in range(n)]) if n else ca.SX(0, 1)
+    # w = -M^{-1} (F g): two triangular solves (CasADi solves a triangular SX by substitution)
+    w = ca.solve(R, ca.solve(R.T, -free * g))
+    delta = dB + free * w
     xr = x + delta
-    estimate = ca.mmax(ca.fabs(delta)) if n else ca.SX(0)
+    estimate = ca.mmax(ca.fabs(delta))
 
     # the primal scale of forward_error without its finite sides: smaller, so the feasibility test is stricter
     cx = At.T @ x
-    p_scale = ca.fmax(ca.fmax(ca.mmax(ca.fabs(cx)) if cx.numel() else ca.SX(0), ca.mmax(ca.fabs(x))), _FLOOR) \
-        if n else ca.SX(_FLOOR)
+    p_scale = ca.fmax(ca.fmax(ca.mmax(ca.fabs(cx)) if cx.numel() else ca.SX(0), ca.mmax(ca.fabs(x))), _FLOOR)
     ok = ca.logic_and(sure, ca.sum1(ca.fabs(y)) == 0 if y.numel() else ca.SX(1))
     if y.numel():
         cr = cx + At.T @ delta
         ok = ca.logic_and(ok, ca.mmax(ca.fmax(cr - u, l - cr)) <= ACCEPT_RTOL * p_scale)
-    free_v = ca.vertcat(*free) if n else ca.SX(0, 1)
-    if n:
-        viol = ca.if_else(free_v == 1, ca.fmax(xr - ub, lb - xr), 0)
-        ok = ca.logic_and(ok, ca.mmax(viol) <= ACCEPT_RTOL * p_scale)
-        gr = H @ xr + q
-        grad_scale = ca.fmax(ca.mmax(ca.fabs(gr)), _FLOOR)
-        # an upper bound (z > 0) pushes with -gr_j >= 0, a lower one with -gr_j <= 0; a fixed variable either way
-        wrong = ca.if_else(ca.logic_or(free_v == 1, lb == ub), 0, ca.if_else(z > 0, gr, -gr))
-        ok = ca.logic_and(ok, ca.mmax(wrong) <= ACCEPT_RTOL * grad_scale)
-    tol = atol + rtol * (ca.mmax(ca.fabs(x)) if n else ca.SX(0))
-    ok = ca.logic_and(ok, ca.logic_and(ca.sum1(ca.fabs(delta)) < np.inf if n else ca.SX(1), estimate <= 0.5 * tol))
+    viol = ca.if_else(free == 1, ca.fmax(xr - ub, lb - xr), 0)
+    ok = ca.logic_and(ok, ca.mmax(viol) <= ACCEPT_RTOL * p_scale)
+    gr = H @ xr + q
+    grad_scale = ca.fmax(ca.mmax(ca.fabs(gr)), _FLOOR)
+    # an upper bound (z > 0) pushes with -gr_j >= 0, a lower one with -gr_j <= 0; a fixed variable either way
+    wrong = ca.if_else(ca.logic_or(free == 1, lb == ub), 0, ca.if_else(z > 0, gr, -gr))
+    ok = ca.logic_and(ok, ca.mmax(wrong) <= ACCEPT_RTOL * grad_scale)
+    tol = atol + rtol * ca.mmax(ca.fabs(x))
+    ok = ca.logic_and(ok, ca.logic_and(ca.sum1(ca.fabs(delta)) < np.inf, estimate <= 0.5 * tol))
     return estimate, ok
-
-
-def _lower_solve(L: list[list[Any]], b: list[Any], comparison: bool = False) -> list[Any]:
-    """``L v = b`` by forward substitution (``comparison``: with ``-|L_ik|`` off the diagonal, ``|L_ii|`` on it)."""
-    v: list[Any] = []
-    for i in range(len(b)):
-        acc = sum(((-ca.fabs(L[i][k]) if comparison else L[i][k]) * v[k] for k in range(i)), ca.SX(0))
-        v.append((b[i] - acc) / L[i][i])  # the diagonal is a square root: positive
-    return v
-
-
-def _upper_solve(L: list[list[Any]], b: list[Any], comparison: bool = False) -> list[Any]:
-    """``L' w = b`` by back substitution (``comparison`` as in :func:`_lower_solve`)."""
-    n = len(b)
-    w: list[Any] = [ca.SX(0)] * n
-    for i in reversed(range(n)):
-        acc = sum(((-ca.fabs(L[k][i]) if comparison else L[k][i]) * w[k] for k in range(i + 1, n)), ca.SX(0))
-        w[i] = (b[i] - acc) / L[i][i]
-    return w
