@@ -184,7 +184,12 @@ class ControlLoop:
         -------
         Solution
             As :meth:`QP.solve <qpcontrol.QP.solve>` returns it, with :attr:`~Solution.path` saying
-            which path answered.
+            which path answered, and its status by the general path's acceptance: the residuals, and
+            the forward error of ``x`` within the solver's tier (:func:`~qpcontrol.solution.within_tier`;
+            ``sol.forward_error`` is the estimate).  Two fields differ by construction: ``setup_time``
+            is 0 (the loop has nothing to set up), and a ``casadi:daqp`` loop answer has ``raw_status``
+            and ``iterations`` ``None``, because CasADi reports neither for a solver called inside a
+            function (``qp.solve("casadi:daqp")`` reports CasADi's flag and its ``-1``, "not counted").
 
         Raises
         ------
@@ -258,14 +263,15 @@ class ControlLoop:
         x, lam, exitflag, iterations, solve_time = got
         x.setflags(write=False)
         values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
-        fe = float(values[ESTIMATE])
-        if values[SURE] != 1.0:  # the cheap test did not prove the forward error: the general path's estimate decides
+        read = self._step.verdict_values  # Python floats through the array.array view (a numpy scalar costs more)
+        fe = read[ESTIMATE]
+        if read[SURE] != 1.0:  # the cheap test did not prove the forward error: the general path's estimate decides
             n = self._lowered.n
             fe = forward_error(self._lowered.program(z), x, lam[n:], lam[:n])
             if not within_tier(fe, x, self._tier):
                 return self._fallback(z, "forward_error")
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
-        fields["x"], fields["objective"], fields["raw_status"] = x, float(values[OBJECTIVE]), exitflag
+        fields["x"], fields["objective"], fields["raw_status"] = x, read[OBJECTIVE], exitflag
         fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
         fields["extras"] = {} if math.isnan(fe) else {"forward_error": fe}
         return Solution.deferred(fields, (_later, self._lowered, lam, values, z))

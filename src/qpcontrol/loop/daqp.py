@@ -130,6 +130,8 @@ class DaqpStep:
         #: the residuals of the last run (:data:`~qpcontrol.solution.RESIDUAL_KEYS` order), its objective, the
         #: forward-error estimate, 1.0 if that estimate is proved (:func:`~.certificate.box_refinement`), 1.0 if accepted
         self.verdict = np.frombuffer(self._verdict_values, dtype=np.float64)
+        #: the same numbers as an ``array.array`` (read as Python floats)
+        self.verdict_values = self._verdict_values
         self.sense = np.zeros(n + m, dtype=np.int32)
         self.sense[n:][np.asarray(equalities, dtype=bool)] = 5
         self._outputs = [self.H, self.A, self.f, self.bu, self.bl, self._r, self._flag]
