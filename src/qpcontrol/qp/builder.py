@@ -455,8 +455,9 @@ class QP:
         fixed pattern and the numbers as a function of the parameter vector), and
         :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our
         certificate, DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache
-        (:mod:`qpcontrol._cache`).  Creating a loop costs a few milliseconds (plus 0.1-1 s of compiling
-        with ``jit=True``, nothing on later creations of the same problem); each step then costs
+        (:mod:`qpcontrol._cache`).  Creating a loop costs tens of milliseconds (measured 12-19 ms for
+        3 variables on a loaded 2-core machine, more for larger problems; plus 0.1-1 s of compiling with
+        ``jit=True``, nothing on later creations of the same problem; ``loop.info["build_time"]``); each step then costs
         microseconds.  The loop owns its parameter values, starting from the problem's now: steps do
         not change the problem, and later updates of the problem's values do not reach the loop.  A
         later change of its structure (a variable, constraint or objective added or replaced) makes
