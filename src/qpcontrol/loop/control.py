@@ -343,8 +343,10 @@ class ControlLoop:
 
 
 def _overflowed(values: dict[str, Any], exc: InputError) -> InputError:
-    """The general path's refusal of a step's numbers, said of the parameters the step set (finite values whose
-    numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``)."""
+    """The general path's refusal of a step's numbers, said of the parameters the step set.
+
+    Finite values whose numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``.
+    """
     names = ", ".join(f"`{k}`" for k in values) or "(none: the loop's current values)"
     return InputError(f"the numbers of this step are not finite although every value is (an overflow); parameters "
                       f"set by this step: {names}; nothing changed, the loop keeps its previous values "

@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import logging
 import time
-import weakref
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
@@ -451,18 +450,13 @@ class QP:
              allow_nonoptimal: bool = False) -> ControlLoop:
         """A control loop of this problem: everything a re-solve needs, built now, for ``loop.step(**values)``.
 
-        The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`: the
-        fixed pattern and the numbers as a function of the parameter vector), and
-        :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our
-        certificate, DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache
-        (:mod:`qpcontrol._cache`).  Creating a loop costs tens of milliseconds (measured 12-19 ms for
-        3 variables on a loaded 2-core machine, more for larger problems; plus 0.1-1 s of compiling with
-        ``jit=True``, nothing on later creations of the same problem; ``loop.info["build_time"]``); each step then costs
-        microseconds.  The loop owns its parameter values, starting from the problem's now: steps do
-        not change the problem, and later updates of the problem's values do not reach the loop.  A
-        later change of its structure (a variable, constraint or objective added or replaced) makes
-        the loop refuse its steps with a :class:`~qpcontrol.exceptions.UsageError` (it would answer
-        the old problem): make a new loop.
+        The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`), and
+        :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our certificate,
+        DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache (:mod:`qpcontrol._cache`).
+        Creating a loop costs tens of milliseconds (``info["build_time"]``; plus 0.1-1 s of compiling with
+        ``jit=True``, nothing later); each step then costs microseconds.  The loop owns its parameter values,
+        from the problem's now: steps do not change the problem, later updates of its values do not reach the
+        loop, and after a change of its structure (a variable, constraint, objective) its steps raise UsageError.
 
         Parameters
         ----------
@@ -504,13 +498,7 @@ class QP:
             _LOG.debug("qp.loop(%r) refused: %s", solver, reason)
             raise UsageError(f"this problem cannot loop: {reason}; use qp.solve")
         assert replay is not None
-        ref, version = weakref.ref(self), self._version  # weak: a loop outlives its problem, and then stays valid
-
-        def changed() -> bool:
-            qp = ref()
-            return qp is not None and qp._version != version
-
-        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), changed=changed,
+        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), source=self,
                         started=started)
         return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 

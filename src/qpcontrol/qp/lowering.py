@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import functools
 import logging
+import weakref
 from typing import Any
 
 import numpy as np
@@ -53,11 +54,12 @@ def why_not(replay: Replay | None, prog: Any) -> str | None:
 
 
 def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any, np.ndarray]],
-          changed: Any = None, started: float | None = None) -> ParametricProgram:
+          source: Any = None, started: float | None = None) -> ParametricProgram:
     """The :class:`ParametricProgram` of ``replay`` at the parameters' current values (module docstring).
 
-    ``changed`` and ``started`` become :attr:`ParametricProgram.changed` (the DSL's test that the problem's
-    structure moved on) and :attr:`ParametricProgram.started` (when the build began).
+    ``source`` (the :class:`~qpcontrol.qp.QP` lowered) gives :attr:`ParametricProgram.changed`: whether its
+    structure version moved on (held weakly: a loop outlives its problem, and then stays valid);
+    ``started`` becomes :attr:`ParametricProgram.started` (when the build began).
 
     Raises
     ------
@@ -92,7 +94,18 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     return ParametricProgram(
         names=tuple(names), shapes=tuple(shapes), slices=tuple(slices), width=width, z0=z0, n=n, m=base.m,
         equalities=np.asarray(prog0.l == prog0.u), program=lambda zv: replay.program_at(zv[:width]), symbols=sym,
-        z_sym=z, evaluator=evaluator, changed=changed, started=started)
+        z_sym=z, evaluator=evaluator, changed=None if source is None else _changed_test(source), started=started)
+
+
+def _changed_test(source: Any) -> Any:
+    """``changed()``: True once ``source``'s structure version differs from now (False once it is gone)."""
+    ref, version = weakref.ref(source), source._version
+
+    def changed() -> bool:
+        qp = ref()
+        return qp is not None and qp._version != version
+
+    return changed
 
 
 def _values_of(z: np.ndarray, slices: list[tuple[int, int]], shapes: list[tuple[int, ...]]) -> list[np.ndarray]:
