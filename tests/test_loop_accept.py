@@ -16,6 +16,7 @@ import pytest
 
 from qpcontrol import QP, Status, between, sqnorm
 from qpcontrol.solvers import solver_tolerance
+from qpcontrol.tolerances import EXACT
 
 ENGINES = ("daqp", "casadi:daqp")
 
@@ -127,7 +128,7 @@ def test_sweep_status_is_the_general_paths_and_optimal_means_within_tier(solver,
                 xs = exact_minimiser(*_data(eps, v))
                 assert _tier_ok(s.x, xs, solver), (k, s.path, s.x, xs)
                 fe = s.forward_error  # the loop's answers carry the certificate's estimate, as the general path's do
-                assert np.isfinite(fe) and fe <= 2 * float(np.abs(s.x - xs).max()) + 1e-12, (k, fe)
+                assert np.isfinite(fe) and fe <= 2 * float(np.abs(s.x - xs).max()) + EXACT.atol, (k, fe)
     if eps == 1.0:
         assert any(p.startswith("loop:") for p in seen)  # well-conditioned steps are the loop's own
 
@@ -149,3 +150,33 @@ def test_well_conditioned_box_steps_stay_on_the_loop(solver):
             assert np.abs(s.x - np.clip(v, -1, 1)).max() <= solver_tolerance(solver).atol
             assert 0.0 <= s.forward_error <= solver_tolerance(solver).atol
         assert loop.info["fallbacks"] == {}
+
+
+@pytest.mark.parametrize("solver", ENGINES)
+def test_the_proved_estimate_is_the_general_paths(solver):
+    """Where the cheap test proves the estimate (a loop answer), it equals the numpy forward_error of the
+    general path on the same point (to EXACT), and both bound the exact error of x to that tolerance."""
+    from qpcontrol.solution import forward_error
+
+    rng = np.random.default_rng(3)
+    n = 4
+    qp = QP()
+    x = qp.variable("x", n)
+    c = qp.parameter("c", n, np.zeros(n))
+    G = qp.parameter("G", (n, n), np.eye(n))
+    qp.minimize(sqnorm(G @ x) + c @ x)
+    qp.subject_to(between(-1.0, x, 1.0))
+    answered = 0
+    with qp.loop(solver) as loop:
+        for _ in range(40):
+            Gv = rng.standard_normal((n, n)) + 2 * np.eye(n)
+            v = 3 * rng.standard_normal(n)
+            s = loop.step(G=Gv, c=v)
+            if not s.path.startswith("loop:"):
+                continue
+            answered += 1
+            numpy_fe = forward_error(s.program, s.x, s.y, s.z)
+            xs = exact_minimiser(2 * Gv.T @ Gv, v, np.eye(n), -np.ones(n), np.ones(n))
+            assert abs(s.forward_error - numpy_fe) <= EXACT.atol
+            assert float(np.abs(s.x - xs).max()) <= max(s.forward_error, numpy_fe) + EXACT.atol
+    assert answered >= 30
