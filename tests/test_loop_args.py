@@ -9,17 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol import QP, InputError, between, sqnorm
+from qpcontrol import InputError
 from qpcontrol.solvers import solver_tolerance
+from .loop.boxes import clip_box_qp
 
 
 def _qp():
-    qp = QP()
-    x = qp.variable("x", 3)
-    c = qp.parameter("c", 3, np.array([0.5, 2.0, -3.0]))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-1.0, x, 1.0))
-    return qp
+    return clip_box_qp()[0]
 
 
 @pytest.mark.parametrize("settings", [[1], "iter_limit=3", 3, ("iter_limit", 3)])

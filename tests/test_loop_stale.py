@@ -12,17 +12,12 @@ import gc
 import numpy as np
 import pytest
 
-from qpcontrol import QP, UsageError, between, sqnorm
+from qpcontrol import UsageError, sqnorm
 from qpcontrol.solvers import solver_tolerance
+from .loop.boxes import clip_box_qp
 
 
-def _qp():
-    qp = QP()
-    x = qp.variable("x", 3)
-    c = qp.parameter("c", 3, np.array([0.5, 2.0, -3.0]))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-1.0, x, 1.0))
-    return qp, x, c
+_qp = clip_box_qp
 
 
 @pytest.mark.parametrize("change", ["constraint", "variable", "objective"])
