@@ -491,7 +491,7 @@ class Solution:
         One refinement step of the KKT system at the solver's active set (module docstring), measured for a
         QP whose solver reported optimal and passed the residual check; NaN where it was not computed (an
         NLP, a failed solve, a reduced Hessian that is not positive definite, a program over
-        :data:`FORWARD_ERROR_MAX_N` variables, or a compiled re-solve's deferred certificate).
+        :data:`FORWARD_ERROR_MAX_N` variables); a control loop's answers carry it too (:mod:`qpcontrol.loop`).
         """
         return float(self.extras.get("forward_error", float("nan")))
 
