@@ -153,10 +153,12 @@ def test_well_conditioned_box_steps_stay_on_the_loop(solver):
 
 
 @pytest.mark.parametrize("solver", ENGINES)
-def test_the_proved_estimate_is_the_general_paths(solver):
+@pytest.mark.parametrize("rows", ["none", "inequality", "equality"])
+def test_the_proved_estimate_is_the_general_paths(solver, rows):
     """Where the cheap test proves the estimate (a loop answer), it equals the numpy forward_error of the
-    general path on the same point (to EXACT), and both bound the exact error of x to that tolerance."""
-    from qpcontrol.solution import forward_error
+    general path on the same point (to EXACT), and both bound the exact error of x to that tolerance; the
+    cheap test proves the common case, with active rows (an inequality, an equality) too."""
+    import qpcontrol.loop.control as control
 
     rng = np.random.default_rng(3)
     n = 4
@@ -164,19 +166,32 @@ def test_the_proved_estimate_is_the_general_paths(solver):
     x = qp.variable("x", n)
     c = qp.parameter("c", n, np.zeros(n))
     G = qp.parameter("G", (n, n), np.eye(n))
+    a = qp.parameter("a", (1, n), np.ones((1, n)))
     qp.minimize(sqnorm(G @ x) + c @ x)
     qp.subject_to(between(-1.0, x, 1.0))
-    answered = 0
+    if rows == "inequality":
+        qp.subject_to(between(-0.5, a @ x, 0.5))
+    elif rows == "equality":
+        qp.subject_to(a @ x == 0.25)
+    answered, numpy_calls = 0, []
+    real = control.forward_error
     with qp.loop(solver) as loop:
-        for _ in range(40):
-            Gv = rng.standard_normal((n, n)) + 2 * np.eye(n)
-            v = 3 * rng.standard_normal(n)
-            s = loop.step(G=Gv, c=v)
-            if not s.path.startswith("loop:"):
-                continue
-            answered += 1
-            numpy_fe = forward_error(s.program, s.x, s.y, s.z)
-            xs = exact_minimiser(2 * Gv.T @ Gv, v, np.eye(n), -np.ones(n), np.ones(n))
-            assert abs(s.forward_error - numpy_fe) <= EXACT.atol
-            assert float(np.abs(s.x - xs).max()) <= max(s.forward_error, numpy_fe) + EXACT.atol
-    assert answered >= 30
+        control.forward_error = lambda *args: numpy_calls.append(1) or real(*args)
+        try:
+            for _ in range(30):
+                Gv, v, av = rng.standard_normal((n, n)) + 2 * np.eye(n), 3 * rng.standard_normal(n), rng.standard_normal((1, n))
+                s = loop.step(G=Gv, c=v, a=av)
+                if not s.path.startswith("loop:"):
+                    continue
+                answered += 1
+                numpy_fe = real(s.program, s.x, s.y, s.z)
+                S = np.vstack((av, np.eye(n))) if rows != "none" else np.eye(n)
+                lo = {"none": [], "inequality": [-0.5], "equality": [0.25]}[rows] + [-1.0] * n
+                hi = {"none": [], "inequality": [0.5], "equality": [0.25]}[rows] + [1.0] * n
+                xs = exact_minimiser(2 * Gv.T @ Gv, v, S, np.array(lo), np.array(hi))
+                assert abs(s.forward_error - numpy_fe) <= EXACT.atol
+                assert float(np.abs(s.x - xs).max()) <= max(s.forward_error, numpy_fe) + EXACT.atol
+        finally:
+            control.forward_error = real
+    assert answered >= 25
+    assert len(numpy_calls) <= 3  # the cheap test proves the common case itself

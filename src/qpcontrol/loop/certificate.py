@@ -63,68 +63,95 @@ def box_refinement(H: Any, At: Any, q: Any, l: Any, u: Any, lb: Any, ub: Any, x:
     r"""The forward-error estimate of :func:`qpcontrol.solution.forward_error` where a cheap test proves it.
 
     Returns ``(estimate, sure)``.  ``sure`` is 1 only when the estimate is the general path's and within
-    half the tier (``atol + rtol ||x||_inf``): DAQP's active set holds bounds only (every row multiplier
-    ``y`` exactly 0; DAQP's inactive multipliers are exact zeros), so with :math:`B` the bounds of nonzero
-    ``z`` and :math:`F` the free variables the refinement step of the module docstring of
-    :mod:`qpcontrol.solution` is
+    half the tier (``atol + rtol ||x||_inf``).  DAQP's active set is read from its multipliers (its
+    inactive ones are exact zeros): the bounds :math:`B` of nonzero ``z`` (at :math:`b_B`), the rows
+    :math:`W` of nonzero ``y`` (at :math:`b_W`), :math:`F` the free variables.  The refinement step of the
+    module docstring of :mod:`qpcontrol.solution`, with :math:`g = P(x + \delta_B) + q` and
+    :math:`A = C_{WF}`, is
 
     .. math::
-        \delta_B = b_B - x_B, \qquad P_{FF}\,\delta_F = -(r_d + P\delta_B)_F, \qquad r_d = Px + q + C^\top y + z,
+        \delta_B = b_B - x_B, \qquad
+        \begin{pmatrix} P_{FF} & A^\top \\ A & 0 \end{pmatrix}
+        \begin{pmatrix} \delta_F \\ \nu \end{pmatrix} = -\begin{pmatrix} g_F \\ C_W(x + \delta_B) - b_W \end{pmatrix},
 
-    solved by a Cholesky factorisation :math:`P_{FF} = R^\top R` of fixed size (the fixed variables masked to
-    an identity block); and it is proved accurate and the optimum's: the factorisation's every pivot
-    positive, :math:`n \max|P_{ij}|\, \|R^{-1}\|_1 \|R^{-1}\|_\infty \le 1/` :data:`~qpcontrol.tolerances.PSD_RTOL`
-    (a bound on the condition number of :math:`P_{FF}`, the norms of :math:`R^{-1}` bounded through the comparison
-    matrix of :math:`R`, so the computed step has a relative error far below 1/2), the refined point
-    :math:`x + \delta` keeps every other side and its bound multipliers :math:`-(P(x+\delta)+q)_B` push the
-    right way (both to :data:`~qpcontrol.tolerances.ACCEPT_RTOL`, as ``forward_error`` checks) — then
-    :math:`x+\delta` is the minimiser and :math:`\|\delta\|_\infty` the error of ``x``.  Anything else
-    (an active row, a singular or ill-conditioned reduced Hessian, a set to correct, an estimate near
-    the tier, a NaN) gives ``sure = 0``: the caller then runs the numpy ``forward_error``, which decides.
+    solved by the range-space method on fixed sizes (the fixed variables and inactive rows masked to identity
+    blocks): :math:`P_{FF} = R^\top R`, :math:`S = A P_{FF}^{-1} A^\top = R_S^\top R_S` (Cholesky both).  It is
+    proved accurate and the optimum's: every pivot positive, the condition numbers of :math:`P_{FF}` and
+    :math:`S` bounded (:func:`_factor`) with a product at most 1 / :data:`~qpcontrol.tolerances.PSD_RTOL`, so
+    the computed step's relative error is far below 1/2; the refined point :math:`x + \delta` keeps every
+    other side, and its multipliers (:math:`\nu` on the rows, :math:`-(P(x+\delta)+q+C_W^\top\nu)_B` on the
+    bounds) push the right way, both to :data:`~qpcontrol.tolerances.ACCEPT_RTOL` as ``forward_error``
+    checks — then :math:`x+\delta` is the minimiser and :math:`\|\delta\|_\infty` the error of ``x``.
+    Anything else (a singular or ill-conditioned reduced Hessian or row set, a set to correct, an estimate
+    near the tier, a NaN) gives ``sure = 0``: the caller then runs the numpy ``forward_error``, which decides.
     """
-    n = int(H.size1())
+    n, m = int(H.size1()), int(At.size2())
     if n == 0:
         return ca.SX(0), ca.SX(0)
     # matrix operations throughout: each CasADi call from Python costs some 20 us, an SX scalar loop milliseconds
     free = ca.if_else(z == 0, 1, 0)
-    b = ca.if_else(z > 0, ub, lb)
-    dB = ca.if_else(z == 0, 0, b - x)
-    g = H @ (x + dB) + q + At @ y + z
-    # max |P_ij| <= max P_jj for the positive semidefinite P of a convex QP (and a P_FF that is not has a pivot <= 0)
-    hmax = ca.mmax(ca.diag(H))
-    tau = PSD_RTOL * hmax
-    # M = F P F + (I - F): the reduced Hessian with the fixed variables an identity block; M = R'R (R upper)
-    M = (free @ free.T) * H + ca.diag(1 - free)
-    R = ca.chol(M)  # a pivot <= 0 gives NaN, which fails every test below
-    d = ca.diag(R)
-    sure = ca.sum1(ca.if_else(ca.logic_or(free == 0, d * d > tau), 0, 1)) == 0
-    # ||M^-1||_2 = ||R^-1||_2^2 <= ||R^-1||_1 ||R^-1||_inf, each bounded through the comparison matrix C(R)
-    # (|diagonal|, -|rest|): |R^-1| <= C(R)^-1 entrywise (Higham, Accuracy and Stability, 8.2), one solve each
-    absR = ca.fabs(R)
-    C = 2 * ca.diag(ca.diag(absR)) - absR
-    e = ca.DM.ones(n)
-    inv_bound = ca.mmax(ca.solve(C, e)) * ca.mmax(ca.solve(C.T, e))
-    sure = ca.logic_and(sure, n * hmax * inv_bound <= 1.0 / PSD_RTOL)  # ||M_FF||_2 <= n max|P_ij|
-    # w = -M^{-1} (F g): two triangular solves (CasADi solves a triangular SX by substitution)
-    w = ca.solve(R, ca.solve(R.T, -free * g))
+    dB = ca.if_else(z == 0, 0, ca.if_else(z > 0, ub, lb) - x)
+    g = H @ (x + dB) + q
+    # the reduced Hessian F P F, the fixed variables an identity block (scaled), factored R'R (R upper)
+    R, sure, kappa = _factor((free @ free.T) * H, free)
+    u0 = ca.solve(R.T, free * g)
+    if m:
+        act = ca.if_else(y == 0, 0, 1)
+        A = ((act @ free.T) * At.T)  # the active rows on the free columns, zero elsewhere
+        e = act * (At.T @ (x + dB) - ca.if_else(y > 0, u, l))
+        Y = ca.solve(R.T, A.T)  # R^-T A'
+        Rs, sure_s, kappa_s = _factor(Y.T @ Y, act)
+        nu = -ca.solve(Rs, ca.solve(Rs.T, Y.T @ u0 - e))
+        sure, kappa = ca.logic_and(sure, sure_s), kappa * kappa_s
+        w = -ca.solve(R, u0 + Y @ nu)
+        row_push = At @ (act * nu)
+    else:
+        w = -ca.solve(R, u0)
+        row_push = ca.SX.zeros(n)
+    sure = ca.logic_and(sure, kappa <= 1.0 / PSD_RTOL)
     delta = dB + free * w
     xr = x + delta
     estimate = ca.mmax(ca.fabs(delta))
-
     # the primal scale of forward_error without its finite sides: smaller, so the feasibility test is stricter
     cx = At.T @ x
-    p_scale = ca.fmax(ca.fmax(ca.mmax(ca.fabs(cx)) if cx.numel() else ca.SX(0), ca.mmax(ca.fabs(x))), _FLOOR)
-    ok = ca.logic_and(sure, ca.sum1(ca.fabs(y)) == 0 if y.numel() else ca.SX(1))
-    if y.numel():
-        cr = cx + At.T @ delta
-        ok = ca.logic_and(ok, ca.mmax(ca.fmax(cr - u, l - cr)) <= ACCEPT_RTOL * p_scale)
+    p_scale = ca.fmax(ca.fmax(ca.mmax(ca.fabs(cx)) if m else ca.SX(0), ca.mmax(ca.fabs(x))), _FLOOR)
+    ok = sure
+    gr = H @ xr + q + row_push
+    grad_scale = ca.fmax(ca.mmax(ca.fabs(H @ xr + q)), _FLOOR)
+    if m:
+        cr = At.T @ xr
+        ok = ca.logic_and(ok, ca.mmax(ca.if_else(act == 1, 0, ca.fmax(cr - u, l - cr))) <= ACCEPT_RTOL * p_scale)
+        # a row active at its upper side (y > 0) pushes with nu >= 0, at its lower side with nu <= 0
+        wrong_rows = ca.if_else(ca.logic_or(act == 0, l == u), 0, ca.if_else(y > 0, -nu, nu))
+        ok = ca.logic_and(ok, ca.mmax(wrong_rows) <= ACCEPT_RTOL * grad_scale)
     viol = ca.if_else(free == 1, ca.fmax(xr - ub, lb - xr), 0)
     ok = ca.logic_and(ok, ca.mmax(viol) <= ACCEPT_RTOL * p_scale)
-    gr = H @ xr + q
-    grad_scale = ca.fmax(ca.mmax(ca.fabs(gr)), _FLOOR)
-    # an upper bound (z > 0) pushes with -gr_j >= 0, a lower one with -gr_j <= 0; a fixed variable either way
+    # a bound active at its upper side (z > 0) pushes with -gr_j >= 0, at its lower one with -gr_j <= 0
     wrong = ca.if_else(ca.logic_or(free == 1, lb == ub), 0, ca.if_else(z > 0, gr, -gr))
     ok = ca.logic_and(ok, ca.mmax(wrong) <= ACCEPT_RTOL * grad_scale)
     tol = atol + rtol * ca.mmax(ca.fabs(x))
     ok = ca.logic_and(ok, ca.logic_and(ca.sum1(ca.fabs(delta)) < np.inf, estimate <= 0.5 * tol))
     return estimate, ok
+
+
+def _factor(kept: Any, keep: Any) -> tuple[Any, Any, Any]:
+    r"""``(R, pivots_ok, kappa)`` for ``M = kept + s (I - diag(keep))``, ``s`` the largest kept diagonal entry.
+
+    ``kept`` is a positive semidefinite matrix, zero outside the rows and columns ``keep`` marks.  ``M = R'R``
+    (Cholesky; a pivot <= 0 gives NaN, which fails every test), every kept pivot above ``PSD_RTOL s``, and
+    ``kappa`` bounds the condition number of the kept block: :math:`\|M\|_2 \le k s`, and
+    :math:`\|M^{-1}\|_2 = \|R^{-1}\|_2^2 \le \|R^{-1}\|_1 \|R^{-1}\|_\infty`, each bounded through the
+    comparison matrix :math:`C(R)` (:math:`|R_{jj}|` on the diagonal, :math:`-|R_{ij}|` off it):
+    :math:`|R^{-1}| \le C(R)^{-1}` entrywise (Higham, *Accuracy and Stability of Numerical Algorithms*, 8.2),
+    one triangular solve each; the identity block adds no more than the kept block's own scale.
+    """
+    k = int(kept.size1())
+    s = ca.fmax(ca.mmax(ca.diag(kept) * keep), _FLOOR)
+    R = ca.chol(kept + s * ca.diag(1 - keep))
+    d = ca.diag(R)
+    ok = ca.sum1(ca.if_else(ca.logic_or(keep == 0, d * d > PSD_RTOL * s), 0, 1)) == 0
+    absR = ca.fabs(R)
+    C = 2 * ca.diag(ca.diag(absR)) - absR
+    e = ca.DM.ones(k)
+    kappa = k * s * ca.mmax(ca.solve(C, e)) * ca.mmax(ca.solve(C.T, e))
+    return R, ok, kappa
