@@ -61,3 +61,14 @@ def test_values_of_the_right_type_still_loop():
     assert np.abs(s.x - [0.5, 1.0, -1.0]).max() <= solver_tolerance("daqp").atol
     assert loop.info["jit"] == "not asked (jit=False)"
     loop.close()
+
+
+def test_a_modelling_symbol_as_a_value_is_named():
+    """loop.step(c=<Parameter of another problem>) said 'dtype object'; it now says a symbol was passed."""
+    other, _, c_other = clip_box_qp()
+    with _qp().loop("daqp") as loop:
+        with pytest.raises(InputError, match="got a Parameter 'c' .*modelling symbol"):
+            loop.step(c=c_other)
+        with pytest.raises(InputError, match="real numeric data; got dtype object"):
+            loop.step(c=np.array([object()] * 3))
+        assert np.array_equal(loop.values["c"], [0.5, 2.0, -3.0])  # nothing changed

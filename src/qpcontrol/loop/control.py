@@ -361,6 +361,9 @@ def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
         raise InputError(f"parameter `{name}` must be an array of shape {shape}; got {type(v).__name__}: "
                          f"{exc}") from None
     if raw.dtype.kind not in "biuf":
+        if raw.dtype.kind == "O" and raw.ndim == 0 and hasattr(v, "value") and hasattr(v, "shape"):
+            raise InputError(f"parameter `{name}` must be a value; got a {type(v).__name__} {getattr(v, 'name', '')!r} "
+                             "(a modelling symbol, perhaps of another problem): pass numbers, e.g. its `.value`")
         raise InputError(f"parameter `{name}` must be real numeric data; got dtype {raw.dtype}")
     arr = raw.astype(np.float64)
     if arr.shape != shape:
