@@ -373,9 +373,12 @@ def within_tier(fe: float, x: np.ndarray, tier: Tolerance) -> bool:
     return bool(np.isnan(fe) or fe <= tier.atol + tier.rtol * _amax(np.asarray(x)))
 
 
-@dataclass
+@dataclass(eq=False)
 class Solution:
     """The outcome of a solve (:func:`qpcontrol.solvers.solve` or :meth:`qpcontrol.QP.solve`).
+
+    Solutions compare by identity (``eq=False``): a field-wise ``==`` over arrays has no single truth value,
+    and two solves that agree are still two answers; ``sol in answers`` and sets of solutions work.
 
     Attributes
     ----------
@@ -438,7 +441,8 @@ class Solution:
         step this way, without building the program record a loop does not read.
         """
         sol = object.__new__(cls)
-        fields["extras"], fields["_deferred"] = {}, later
+        fields.setdefault("extras", {})
+        fields["_deferred"] = later
         sol.__dict__ = fields  # the caller's dict, made for this solution
         return sol
 
@@ -487,7 +491,7 @@ class Solution:
         One refinement step of the KKT system at the solver's active set (module docstring), measured for a
         QP whose solver reported optimal and passed the residual check; NaN where it was not computed (an
         NLP, a failed solve, a reduced Hessian that is not positive definite, a program over
-        :data:`FORWARD_ERROR_MAX_N` variables, or a compiled re-solve's deferred certificate).
+        :data:`FORWARD_ERROR_MAX_N` variables); a control loop's answers carry it too (:mod:`qpcontrol.loop`).
         """
         return float(self.extras.get("forward_error", float("nan")))
 

@@ -29,14 +29,15 @@ import os
 import threading
 import time
 import weakref
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..exceptions import DimensionError, InputError, UsageError
 from ..parametric import ParametricProgram
-from ..solution import RESIDUAL_KEYS, Solution, Status
-from .daqp import DaqpStep
+from ..solution import RESIDUAL_KEYS, Solution, Status, forward_error, within_tier
+from .daqp import ESTIMATE, OBJECTIVE, SURE, DaqpStep
 from .jit import compiled
 
 __all__ = ["ControlLoop", "ENGINES"]
@@ -81,24 +82,35 @@ class ControlLoop:
     UsageError
         For a solver that has no loop, or settings ``"casadi:daqp"`` cannot honour in one.
     InputError
-        For unknown or invalid settings (the general path's check, made at creation).
+        For ``settings`` that are not a dict, ``jit`` or ``allow_nonoptimal`` not a bool, or unknown or
+        invalid settings (the general path's check, made at creation: a DAQP count must be an integer).
     """
 
     def __init__(self, lowered: ParametricProgram, solver: str, settings: dict[str, Any] | None = None, *,
                  jit: bool = False, allow_nonoptimal: bool = False):
         from ..solvers import get_solver, merge_settings, solve
 
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() if lowered.started is None else lowered.started
         if solver not in ENGINES:
             raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
                              "(every solver is available through qp.solve)")
         engine = ENGINES[solver]
+        for name, flag in (("jit", jit), ("allow_nonoptimal", allow_nonoptimal)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise InputError(f"`{name}` must be True or False; got {type(flag).__name__} {flag!r}")
+        if settings is not None and not isinstance(settings, Mapping):
+            raise InputError(f"`settings` must be a dict of the solver's settings (or None); got "
+                             f"{type(settings).__name__} {settings!r}"[:300])
+        if settings is not None and not all(isinstance(k, str) for k in settings):
+            raise InputError(f"`settings` must have setting names (str) as keys; got {sorted(map(repr, settings))}")
+        jit, allow_nonoptimal = bool(jit), bool(allow_nonoptimal)
         settings = dict(settings or {})
         if engine == "casadi" and settings:
             raise UsageError("a casadi:daqp loop runs at the registry's settings only: CasADi reports no status from a "
                              "solver inside a function, so settings that stop DAQP early would pass unseen; "
                              f"use qp.loop('daqp', settings={settings!r})")
         self._lowered = lowered
+        self._changed = lowered.changed
         self.solver, self.engine = solver, engine
         self._settings = settings
         self._allow_nonoptimal = allow_nonoptimal
@@ -107,8 +119,10 @@ class ControlLoop:
         first = solve(lowered.program(lowered.z0), solver, settings=settings)
         self._session = first.session
         self._solver_version = first.solver_version
+        self._tier = get_solver(solver).tolerance
         self._step = DaqpStep(lowered.z_sym, lowered.symbols, lowered.equalities,
-                              merge_settings(get_solver(solver).defaults, settings), engine, lowered.z0.size)
+                              merge_settings(get_solver(solver).defaults, settings), engine, lowered.z0.size,
+                              self._tier)
         # the parameter vector, all parameters: its first `width` entries are the numbers' input, bound once; a
         # step writes its values through `_views`, checks them, and keeps a read-only copy for its answer
         self._z = self._step.z
@@ -170,24 +184,52 @@ class ControlLoop:
         -------
         Solution
             As :meth:`QP.solve <qpcontrol.QP.solve>` returns it, with :attr:`~Solution.path` saying
-            which path answered.
+            which path answered, and its status by the general path's acceptance: the residuals, and
+            the forward error of ``x`` within the solver's tier (:func:`~qpcontrol.solution.within_tier`;
+            ``sol.forward_error`` is the estimate).  Two fields differ by construction: ``setup_time``
+            is 0 (the loop has nothing to set up), and a ``casadi:daqp`` loop answer has ``raw_status``
+            and ``iterations`` ``None``, because CasADi reports neither for a solver called inside a
+            function (``qp.solve("casadi:daqp")`` reports CasADi's flag and its ``-1``, "not counted").
 
         Raises
         ------
         InputError, DimensionError
-            For an unknown name or a bad value (then nothing changes).
+            For an unknown name or a bad value, or finite values whose numbers overflow (then nothing
+            changes: the loop keeps its previous values).
         UsageError
-            After :meth:`close`, or when another thread is inside :meth:`step` of this loop.
+            After :meth:`close`, after the problem's structure changed (the loop would answer the old
+            problem), or when another thread (or a signal handler) is inside :meth:`step` of this loop.
         """
-        if not self._lock.acquire(blocking=False):
-            raise UsageError("ControlLoop.step called from two threads at once: a loop's buffers are one caller's")
-        try:
-            if self._closed:
-                raise UsageError("this control loop is closed")
-            z = self._stage(values)
-            return self._solve(z)
-        finally:
-            self._lock.release()
+        # `with lock:` and nothing between: the lock's own C `__enter__`/`__exit__`, and the body inside the
+        # statement's exception range from the instruction after the acquire, so no exception a signal handler
+        # raises (a Ctrl-C) can leave the lock held.  A plain `acquire(blocking=False)` cannot be made so (a
+        # Ctrl-C right after it returns skips any `try` after it).  Another thread inside this loop's step is
+        # refused here; two calls racing past this check run one after the other (never on one buffer at once).
+        lock = self._lock
+        if lock.locked():
+            raise UsageError("ControlLoop.step called from two threads at once (or from a signal handler during a "
+                             "step): a loop's buffers are one caller's")
+        with lock:
+            try:
+                if self._closed:
+                    raise UsageError("this control loop is closed")
+                if self._changed is not None and self._changed():
+                    raise UsageError("this loop's problem has changed since the loop was made (a variable, constraint "
+                                     "or objective added or replaced): the loop would answer the old problem; make a "
+                                     "new loop with qp.loop(...)")
+                before = self._last
+                z = self._stage(values)
+                try:
+                    return self._solve(z)
+                except BaseException as exc:  # the values passed their checks but their numbers did not
+                    np.copyto(self._z, before)  # nothing changes: the next good step answers
+                    self._last = before
+                    if isinstance(exc, InputError):
+                        raise _overflowed(values, exc) from exc
+                    raise
+            finally:
+                if self._closed and self._step is not None:  # close() was called meanwhile: it left these to us
+                    self._release()
 
     def _stage(self, values: dict[str, Any]) -> np.ndarray:
         """The new parameter vector (read-only), installed as the loop's after every value passed its checks."""
@@ -205,7 +247,7 @@ class ControlLoop:
             if not math.isfinite(z.dot(self._tiny)) and not np.isfinite(z).all():
                 bad = next(k for k, view in views.items() if not np.isfinite(view).all())
                 raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
-        except InputError:
+        except BaseException:  # a bad value, or an exception of a signal handler (Ctrl-C) between two writes
             np.copyto(z, self._last)  # nothing changes
             raise
         new = z.copy()
@@ -221,9 +263,17 @@ class ControlLoop:
         x, lam, exitflag, iterations, solve_time = got
         x.setflags(write=False)
         values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
+        read = self._step.verdict_values  # Python floats through the array.array view (a numpy scalar costs more)
+        fe = read[ESTIMATE]
+        if read[SURE] != 1.0:  # the cheap test did not prove the forward error: the general path's estimate decides
+            n = self._lowered.n
+            fe = forward_error(self._lowered.program(z), x, lam[n:], lam[:n])
+            if not within_tier(fe, x, self._tier):
+                return self._fallback(z, "forward_error")
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
-        fields["x"], fields["objective"], fields["raw_status"] = x, float(values[-2]), exitflag
+        fields["x"], fields["objective"], fields["raw_status"] = x, read[OBJECTIVE], exitflag
         fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
+        fields["extras"] = {} if math.isnan(fe) else {"forward_error": fe}
         return Solution.deferred(fields, (_later, self._lowered, lam, values, z))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:
@@ -244,8 +294,9 @@ class ControlLoop:
     def info(self) -> dict[str, Any]:
         """What the loop built and did.
 
-        ``solver``, ``engine``, ``compiled`` (and ``jit``: why not), ``build_time`` (seconds, creation
-        included), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
+        ``solver``, ``engine``, ``compiled`` (and ``jit``: why not), ``build_time`` (seconds, from the
+        start of :meth:`QP.loop <qpcontrol.QP.loop>`: the problem's assembly, its lowering and this loop's
+        functions, first solve and machine code), ``steps``, ``answered`` (by the loop), ``fallbacks`` (reason -> count),
         ``last_fallback``, ``closed``, ``n``, ``m``.
         """
         declined = sum(self._fallbacks.values())
@@ -260,13 +311,22 @@ class ControlLoop:
         return {k: self._last[a:b].reshape(shape).copy() for k, (shape, a, b) in self._layout.items()}
 
     def close(self) -> None:
-        """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent."""
-        with self._lock:
-            if not self._closed:
-                self._closed = True
-                self._step = None  # type: ignore[assignment]
-                self._session = None
-                _LOG.debug("loop closed after %d steps", self._steps)
+        """Release the loop's functions and buffers; later steps raise :class:`UsageError`.  Idempotent.
+
+        Never waits: a step running meanwhile (another thread, or the step a signal handler interrupted to
+        call this) finishes on its buffers and releases them when it returns.
+        """
+        self._closed = True
+        lock = self._lock
+        if not lock.locked():  # as in step: `with`, so a Ctrl-C cannot leave the lock held; a race waits one step
+            with lock:
+                if self._step is not None:
+                    self._release()
+
+    def _release(self) -> None:
+        self._step = None  # type: ignore[assignment]
+        self._session = None
+        _LOG.debug("loop closed after %d steps", self._steps)
 
     def __enter__(self) -> ControlLoop:
         return self
@@ -282,6 +342,17 @@ class ControlLoop:
         return f"ControlLoop({self.solver!r}, {'compiled' if self._compiled else 'interpreted'}, {state})"
 
 
+def _overflowed(values: dict[str, Any], exc: InputError) -> InputError:
+    """The general path's refusal of a step's numbers, said of the parameters the step set.
+
+    Finite values whose numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``.
+    """
+    names = ", ".join(f"`{k}`" for k in values) or "(none: the loop's current values)"
+    return InputError(f"the numbers of this step are not finite although every value is (an overflow); parameters "
+                      f"set by this step: {names}; nothing changed, the loop keeps its previous values "
+                      f"(the general path said: {exc})")
+
+
 def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     """``v`` as a float64 array of ``shape`` (a 1-D value may come as any vector of its size), or a named error."""
     try:
@@ -290,6 +361,9 @@ def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
         raise InputError(f"parameter `{name}` must be an array of shape {shape}; got {type(v).__name__}: "
                          f"{exc}") from None
     if raw.dtype.kind not in "biuf":
+        if raw.dtype.kind == "O" and raw.ndim == 0 and hasattr(v, "value") and hasattr(v, "shape"):
+            raise InputError(f"parameter `{name}` must be a value; got a {type(v).__name__} {getattr(v, 'name', '')!r} "
+                             "(a modelling symbol, perhaps of another problem): pass numbers, e.g. its `.value`")
         raise InputError(f"parameter `{name}` must be real numeric data; got dtype {raw.dtype}")
     arr = raw.astype(np.float64)
     if arr.shape != shape:

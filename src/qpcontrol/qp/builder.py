@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import time
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
@@ -451,14 +452,13 @@ class QP:
              allow_nonoptimal: bool = False) -> ControlLoop:
         """A control loop of this problem: everything a re-solve needs, built now, for ``loop.step(**values)``.
 
-        The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`: the
-        fixed pattern and the numbers as a function of the parameter vector), and
-        :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our
-        certificate, DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache
-        (:mod:`qpcontrol._cache`).  Creating a loop costs a few milliseconds (plus 0.1-1 s of compiling
-        with ``jit=True``, nothing on later creations of the same problem); each step then costs
-        microseconds.  The loop owns its parameter values, starting from the problem's now: steps do
-        not change the problem, and later changes of the problem do not reach the loop.
+        The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`), and
+        :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our certificate,
+        DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache (:mod:`qpcontrol._cache`).
+        Creating a loop costs tens of milliseconds (``info["build_time"]``; plus 0.1-1 s of compiling with
+        ``jit=True``, nothing later); each step then costs microseconds.  The loop owns its parameter values,
+        from the problem's now: steps do not change the problem, later updates of its values do not reach the
+        loop, and after a change of its structure (a variable, constraint, objective) its steps raise UsageError.
 
         Parameters
         ----------
@@ -489,6 +489,7 @@ class QP:
         from ..loop import ENGINES, ControlLoop
         from .lowering import lower, why_not
 
+        started = time.perf_counter()  # the loop's build_time counts the assembly and the lowering too
         if solver not in ENGINES:
             raise UsageError(f"solver {solver!r} has no control loop; loops run {sorted(ENGINES)} "
                              "(every solver is available through qp.solve)")
@@ -499,7 +500,8 @@ class QP:
             _LOG.debug("qp.loop(%r) refused: %s", solver, reason)
             raise UsageError(f"this problem cannot loop: {reason}; use qp.solve")
         assert replay is not None
-        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog))
+        lowered = lower(replay, list(self.parameters.values()), self._variable_positions(prog), source=self,
+                        started=started)
         return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 
     def evaluate(self, expr: Any, at: Any) -> Any:
