@@ -58,7 +58,11 @@ def test_loop_step_with_a_huge_finite_value_emits_no_overflow_warning(huge):
         warnings.simplefilter("error")
         sol = loop.step(c=np.zeros(3), hi=np.full(3, huge))
     np.testing.assert_allclose(sol.x, np.zeros(3), atol=EXACT.atol)
-    assert sol.path == "loop:daqp:interpreted"
+    # up to replay.HUGE the loop answers; beyond it the general path does (the symbols' simplifications could hide
+    # an overflow the general compile reports), with the same answer
+    from qpcontrol.qp.replay import HUGE
+
+    assert sol.path == ("loop:daqp:interpreted" if huge <= HUGE else "general:fallback(huge_values)")
 
 
 def test_loop_step_takes_a_parameter_named_self():

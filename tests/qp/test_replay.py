@@ -479,9 +479,11 @@ def test_a_problem_with_parameter_arithmetic_pickles_and_its_copy_answers_alike(
             _same_program(c.compile(), qp.compile(replay=False))
 
 
-def test_an_overflow_below_huge_is_refused_as_the_general_compile_refuses_it():
-    """(a a a) - (a a a) at a = 1e120, and 0 times it: IEEE arithmetic gives NaN (the general compile names it);
-    CasADi's simplifications would give 0, so the replay's symbols are built without them."""
+def test_an_intermediate_overflow_that_cancels_below_huge_gives_the_exact_number():
+    """(a a a) - (a a a) and 0 (a a a) at a = 1e120: the numbers are 0 in exact arithmetic; the general compile's
+    floating point overflows in a a a and reports NaN, the replay's symbols (simplified by CasADi) give the exact 0.
+    A documented difference, below replay.HUGE only; at values the arithmetic does not overflow the two agree, and
+    beyond HUGE the general compile answers (next test)."""
     from qpcontrol.qp.replay import HUGE
 
     for side in ("difference", "zero times"):
@@ -492,18 +494,21 @@ def test_an_overflow_below_huge_is_refused_as_the_general_compile_refuses_it():
         if side == "difference":
             qp.subject_to(x[0] + x[1] <= (e - e)[0] + 1.0, name="row")
         else:
-            qp.subject_to(x <= e * np.array([0.0, 1.0]), name="side")
+            qp.subject_to(x <= e * np.array([0.0, 1.0]) + 1.0, name="side")
         qp.minimize(sqnorm(x - 1.0))
         qp.compile()
         qp.update(a=np.array([2.0, 2.0]))
-        qp.compile()
+        _same_program(qp.compile(), qp.compile(replay=False))
         assert qp.replays
         assert 1e120 < HUGE
         qp.update(a=np.array([1e120, 1.0]))
-        with pytest.raises(InputError) as general:
+        with pytest.raises(InputError, match="NaN"):
             qp.compile(replay=False)
-        with pytest.raises(InputError, match=re.escape(str(general.value))):
-            qp.compile()
+        prog = qp.compile()
+        if side == "difference":
+            np.testing.assert_array_equal(prog.u, [1.0])
+        else:
+            np.testing.assert_array_equal(prog.ub, [1.0, 2.0])
         qp.update(a=np.array([2.0, 1.0]))
         _same_program(qp.compile(), qp.compile(replay=False))
 

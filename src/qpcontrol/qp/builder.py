@@ -475,8 +475,7 @@ class QP:
         Returns
         -------
         ControlLoop
-            Use as ``with qp.loop("daqp") as loop: sol = loop.step(J=J, q=q)``; ``sol.path`` says
-            which path answered, ``loop.info`` what was built and how many steps fell back.
+            ``with qp.loop("daqp") as loop: sol = loop.step(J=J, q=q)``; ``sol.path`` says which path answered.
 
         Raises
         ------

@@ -22,7 +22,7 @@ from ..exceptions import UsageError
 from ..parametric import DenseSymbols, ParametricProgram
 from .evaluate import SolveSnapshot
 from .replay import HUGE, Replay, first_difference
-from .symbolic import ieee_arithmetic, sx_of
+from .symbolic import sx_of
 
 __all__ = ["lower", "MAX_VARIABLES"]
 
@@ -83,8 +83,7 @@ def lower(replay: Replay, parameters: list[Any], positions: dict[int, tuple[Any,
     z0 = np.concatenate([np.ravel(p.value) for p in ordered]) if start else np.zeros(0)
     z0.flags.writeable = False
     z = ca.SX.sym("z", width)
-    with ieee_arithmetic():
-        sym = _symbols(replay, z)
+    sym = _symbols(replay, z)
     prog0 = replay.program_at(z0[:width])
     _check(sym, z, z0[:width], prog0)
 

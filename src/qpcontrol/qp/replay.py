@@ -37,15 +37,17 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, ieee_arithmetic, recolumn, sx_of, take
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, recolumn, sx_of, take
 
 __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
 _LOG = logging.getLogger("qpcontrol")
 
-#: parameter values beyond this magnitude are read by the general compile, whatever they do: the symbols are built
-#: without CasADi's simplifications (:func:`~qpcontrol.qp.symbolic.ieee_arithmetic`), so an overflow is NaN or inf
-#: as in the general compile, but the two sum in their own orders, and near the largest double the order decides
+#: parameter values beyond this magnitude are read by the general compile.  CasADi's symbols simplify ``x - x`` and
+#: ``0 * x`` to 0, the exact value, where the general compile's floating point may overflow in ``x`` and report
+#: ``inf - inf`` as NaN: beyond HUGE, where that can start with a product of two parameters, the general compile's
+#: report is the answer; below it, only a product of three or more large factors can overflow, and there the replay
+#: has the number exact arithmetic gives (tests/qp/test_replay.py)
 HUGE = 1e150
 
 #: a replay whose structural pattern holds more than GROWTH x the general compile's entries (+ GROWTH_FLOOR) is not
@@ -207,9 +209,7 @@ class Replay:
                                                for c in constraints)):
             return None, base, cmap
         try:
-            with ieee_arithmetic():
-                replay = cls(base, cmap, objective, constraints, cache,
-                             (variables, objective, constraints, order, structure))
+            replay = cls(base, cmap, objective, constraints, cache, (variables, objective, constraints, order, structure))
         except Unsupported as exc:  # what the replay cannot read, the general compile does after each update
             _LOG.debug("no numeric replay (the general compile after each update): %s", exc)
             return None, base, cmap
@@ -302,8 +302,6 @@ class Replay:
             fixed.append(fix)
         S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
         Y = ca.vertcat(*outs)
-        # curved: what may not be affine; built without simplifications, a constant times z counts too (safe: its
-        # function evaluates it, in IEEE arithmetic)
         curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
         flat = np.setdiff1d(np.arange(Y.numel()), curved)
         at0 = np.zeros(self.width)

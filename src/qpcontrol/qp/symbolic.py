@@ -16,9 +16,7 @@ are tested (``tests/qp/test_symbolic.py``).  An expression built any other way r
 
 from __future__ import annotations
 
-import threading
-from contextlib import contextmanager
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,7 +26,7 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import numeric, to_csr, union_sorted
 
-__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "recolumn", "block_diagonal", "take", "ieee_arithmetic"]
+__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "recolumn", "block_diagonal", "take"]
 
 
 class Unsupported(Exception):
@@ -66,28 +64,6 @@ def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
     labels.sort_indices()
     return ca.SX(ca.Sparsity(M.size1(), K, labels.indptr.tolist(), labels.indices.tolist()),
                  take(ca.vec(M.nz[:]), labels.data.astype(np.int64) - 1))
-
-
-@contextmanager
-def ieee_arithmetic() -> Iterator[None]:
-    """CasADi's on-the-fly simplifications off while our symbols are built and expanded.
-
-    They rewrite ``x - x`` and ``0 * x`` to 0, which would turn an overflow (``inf - inf``, ``0 * inf``) that
-    IEEE arithmetic, and so the general compile, reports as NaN into a plausible number.  The option is
-    process-wide: it is set under one lock and restored as it was (another thread's CasADi expressions built
-    meanwhile are only left unsimplified, their values the same).
-    """
-    ca = _ca()
-    with _IEEE:
-        old = ca.GlobalOptions.getSimplificationOnTheFly()
-        ca.GlobalOptions.setSimplificationOnTheFly(False)
-        try:
-            yield
-        finally:
-            ca.GlobalOptions.setSimplificationOnTheFly(old)
-
-
-_IEEE = threading.RLock()
 
 
 def take(v: Any, idx: Any) -> Any:
