@@ -465,8 +465,14 @@ class Replay:
         """
         fields: dict[str, Any] = {k: nums[k] for k in ("q", "l", "u") if k in nums}
         fields["r"] = float(nums["r"][0])
-        for k, (pattern, _, _) in self.merges.items():  # the last matrix of this pattern (never the general
-            fields[k] = self._last[k] = _matrix(self._last.get(k), nums[k], pattern)  # compile's, beyond HUGE)
+        for k, (pattern, _, _) in self.merges.items():
+            # the current program's matrix if it has this pattern (one a solver session knows, shared_matrices),
+            # else the last one made here (never the general compile's of a value beyond HUGE)
+            prev = getattr(self.prog, k) if self.prog is not None else None
+            if prev is not self._last.get(k) and not (prev is not None and prev.shape == pattern[2] and np.array_equal(
+                    prev.indptr, pattern[1]) and np.array_equal(prev.indices, pattern[0])):
+                prev = self._last.get(k)
+            fields[k] = self._last[k] = _matrix(prev, nums[k], pattern)
         if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
             ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
             pos = self.entry_positions()
