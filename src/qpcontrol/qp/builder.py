@@ -455,10 +455,9 @@ class QP:
         The problem is lowered at its parameters' current values (:mod:`qpcontrol.qp.lowering`), and
         :class:`~qpcontrol.loop.ControlLoop` builds on it the CasADi functions of the numbers and of our certificate,
         DAQP's buffers, and, with ``jit=True``, their machine code in the per-user cache (:mod:`qpcontrol._cache`).
-        Creating a loop costs tens of milliseconds (``info["build_time"]``; plus 0.1-1 s of compiling with
-        ``jit=True``, nothing later); each step then costs microseconds.  The loop owns its parameter values,
-        from the problem's now: steps do not change the problem, later updates of its values do not reach the
-        loop, and after a change of its structure (a variable, constraint, objective) its steps raise UsageError.
+        Creating a loop costs tens of milliseconds (``info["build_time"]``; 0.1-1 s more with ``jit=True``); each
+        step then costs microseconds.  The loop owns its parameter values, from the problem's now: steps do not
+        change the problem, later updates do not reach the loop, and after a structural change its steps raise.
 
         Parameters
         ----------
