@@ -14,8 +14,8 @@ constraint attaining it.
 
 It carries one definition of the numbers, the replay's CasADi function of :math:`z`
 (:mod:`qpcontrol.qp.replay`), used twice: :attr:`ParametricProgram.program` evaluates it into a
-:class:`~qpcontrol.program.QuadraticProgram`, the reference (the general path's numbers, checked against
-``assemble``), and :attr:`ParametricProgram.symbols` is the same function called on CasADi ``SX``
+:class:`~qpcontrol.program.QuadraticProgram` (its affine entries as one sparse product, the others by the
+function), the reference (the general path's numbers, checked against ``assemble``), and :attr:`ParametricProgram.symbols` is the same function called on CasADi ``SX``
 symbols, dense as DAQP takes them, for the loop; the lowering checks that the two agree at
 :attr:`ParametricProgram.z0`.
 """

@@ -259,8 +259,10 @@ class Replay:
         reached = np.diff(np.asarray(J.sparsity().T.colind())) > 0  # per number, in the order of PARTS
         ends = np.cumsum([0] + [v.numel() for v in vectors.values()])
         varying = {k: bool(reached[a:b].any()) for k, a, b in zip(vectors, ends[:-1], ends[1:])}
-        self.recomputed = tuple(k for k in PARTS if varying[k] or k in "qr" or (k in ("lo", "hi") and (varying["lo"] or varying["hi"]))
-                                or (k in ("l", "u") and (varying["l"] or varying["u"])))
+        for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
+            both = varying[pair[0]] or varying[pair[1]]
+            varying.update(dict.fromkeys(pair, both))
+        self.recomputed = tuple(k for k in PARTS if varying[k] or k in ("q", "r"))
         # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
         self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
         outs = [vectors[k] for k in self.recomputed]
