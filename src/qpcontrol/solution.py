@@ -92,7 +92,7 @@ FORWARD_ERROR_MAX_N = 400
 RESIDUAL_KEYS = ("primal", "primal_scaled", "dual", "dual_scaled", "gap", "gap_scaled", "complementarity",
                  "complementarity_scaled", "dual_sign")
 #: the attributes a :meth:`Solution.deferred` computes when one of them is first read
-DEFERRED = frozenset({"program", "residuals", "y", "z"})
+DEFERRED = frozenset({"program", "residuals", "y", "z", "extras"})
 #: the residuals that decide acceptance (:func:`accepted`): each at most the tolerance
 ACCEPTED_KEYS = ("primal_scaled", "dual_scaled", "gap_scaled", "complementarity_scaled", "dual_sign")
 
@@ -441,7 +441,6 @@ class Solution:
         step this way, without building the program record a loop does not read.
         """
         sol = object.__new__(cls)
-        fields.setdefault("extras", {})
         fields["_deferred"] = later
         sol.__dict__ = fields  # the caller's dict, made for this solution
         return sol

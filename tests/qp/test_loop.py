@@ -329,7 +329,8 @@ def test_a_kept_answer_holds_few_objects_for_the_garbage_collector(rng, solver):
     assert all(sol.path.startswith("loop:") for sol in kept)
     assert per_step <= 8, per_step
     assert not types & {"memoryview", "_memoryviewslice", "managedbuffer"}, types
-    assert kept[0].x.base is None  # a plain array, no wrapper behind it
+    base = kept[0].x.base  # a plain array, or one on an immutable bytes copy: no wrapper behind it
+    assert base is None or (type(base) is bytes and not gc.is_tracked(base))
 
 
 def test_reading_an_old_solution_changes_nothing(rng):

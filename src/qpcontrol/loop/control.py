@@ -48,6 +48,9 @@ _FLOAT64 = np.dtype(np.float64)
 #: the solvers a loop runs, and the engine of :class:`~qpcontrol.loop.daqp.DaqpStep` each uses
 ENGINES = {"daqp": "daqp", "casadi:daqp": "casadi"}
 
+#: the reasons of a step whose values may not be finite (the flag of the numbers: NaN, or 4 for values beyond HUGE)
+_NOT_FINITE = frozenset({"not_finite", "huge_values", "casadi_error"})
+
 #: the loops of this process, for the fork handler (weak: a loop is not kept alive by it)
 _LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 
@@ -131,7 +134,8 @@ class ControlLoop:
         self._layout = {name: (shape, a, b) for name, shape, (a, b) in
                         zip(lowered.names, lowered.shapes, lowered.slices)}
         self._views = {name: self._z[a:b].reshape(shape) for name, (shape, a, b) in self._layout.items()}
-        self._tiny = np.full(self._z.size, 2.0 ** -1000)  # |z_i| 2^-1000 < 2^24: the sum of products stays finite
+        # the entries after the numbers' input (parameters no number reads), whose finiteness the flag cannot see
+        self._unread = lowered.width if lowered.width < self._z.size else None
         self._lock = threading.Lock()
         _LOOPS.add(self)
         self._closed = False
@@ -221,49 +225,58 @@ class ControlLoop:
                 z = self._stage(values)
                 try:
                     return self._solve(z)
-                except BaseException as exc:  # the values passed their checks but their numbers did not
+                except BaseException as exc:  # a value is not finite, or the values' numbers are not
+                    finite = bool(np.isfinite(z).all())
                     np.copyto(self._z, before)  # nothing changes: the next good step answers
                     self._last = before
-                    if isinstance(exc, InputError):
+                    if isinstance(exc, InputError) and finite:
                         raise _overflowed(values, exc) from exc
                     raise
             finally:
                 if self._closed and self._step is not None:  # close() was called meanwhile: it left these to us
                     self._release()
 
-    def _stage(self, values: dict[str, Any]) -> np.ndarray:
-        """The new parameter vector (read-only), installed as the loop's after every value passed its checks."""
-        z, views = self._z, self._views
+    def _stage(self, values: dict[str, Any], nd: type = np.ndarray, f64: Any = _FLOAT64) -> np.ndarray:
+        """The new parameter vector (read-only), installed as the loop's after every value passed its checks.
+
+        Finiteness is checked here only for the entries the numbers do not read: the numbers' flag sees any
+        other non-finite value (:meth:`_solve` then names it).
+        """
+        z = self._z
         try:
             for k, v in values.items():
-                view = views.get(k)
+                view = self._views.get(k)
                 if view is None:
-                    raise InputError(f"unknown parameter {k!r}; parameters: {sorted(views)}")
-                if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != view.shape:
+                    raise InputError(f"unknown parameter {k!r}; parameters: {sorted(self._views)}")
+                if type(v) is not nd or v.dtype is not f64 or v.shape != view.shape:
                     v = _checked(k, v, view.shape)
                 view[...] = v
-            # one product with tiny weights: finite iff every entry is (it cannot overflow, and warns only when
-            # +inf and -inf meet, a value refused below anyway)
-            if not math.isfinite(z.dot(self._tiny)) and not np.isfinite(z).all():
-                bad = next(k for k, view in views.items() if not np.isfinite(view).all())
-                raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
+            if self._unread is not None and not np.isfinite(z[self._unread:]).all():
+                self._refuse_non_finite()
         except BaseException:  # a bad value, or an exception of a signal handler (Ctrl-C) between two writes
             np.copyto(z, self._last)  # nothing changes
             raise
-        new = z.copy()
-        new.setflags(write=False)
+        new = np.frombuffer(z.tobytes())  # a read-only copy (faster than copy + setflags)
         self._last = new
         return new
 
+    def _refuse_non_finite(self) -> None:
+        """Raise the InputError naming the first parameter with a NaN or infinite value (if there is one)."""
+        bad = next((k for k, view in self._views.items() if not np.isfinite(view).all()), None)
+        if bad is not None:
+            raise InputError(f"parameter `{bad}` must be finite; got NaN or Inf")
+
     def _solve(self, z: np.ndarray) -> Solution:
-        self._steps += 1
         got = self._step.run()
-        if isinstance(got, str):
+        if type(got) is str:
+            if got in _NOT_FINITE:  # a NaN or Inf value, or numbers that overflow (the general path names those)
+                self._refuse_non_finite()
+            self._steps += 1
             return self._fallback(z, got)
-        x, lam, exitflag, iterations, solve_time = got
-        x.setflags(write=False)
-        values = self._step.verdict.copy()  # an array: no Python object per residual, none for the GC to track
+        self._steps += 1
+        x, lam, exitflag, iterations, solve_time = got  # read-only arrays
         read = self._step.verdict_values  # Python floats through the array.array view (a numpy scalar costs more)
+        values = read[:OBJECTIVE]  # a copy: no Python object per residual, none for the GC to track
         fe = read[ESTIMATE]
         if read[SURE] != 1.0:  # the cheap test did not prove the forward error: the general path's estimate decides
             n = self._lowered.n
@@ -272,9 +285,8 @@ class ControlLoop:
                 return self._fallback(z, "forward_error")
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
         fields["x"], fields["objective"], fields["raw_status"] = x, read[OBJECTIVE], exitflag
-        fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, self._evaluator(z)
-        fields["extras"] = {} if math.isnan(fe) else {"forward_error": fe}
-        return Solution.deferred(fields, (_later, self._lowered, lam, values, z))
+        fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, _Evaluation(self._evaluator, z)
+        return Solution.deferred(fields, (_later, self._lowered, lam, values, z, fe))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:
         """The general path's answer at ``z``, with the loop's reason for declining in its ``path``."""
@@ -342,6 +354,40 @@ class ControlLoop:
         return f"ControlLoop({self.solver!r}, {'compiled' if self._compiled else 'interpreted'}, {state})"
 
 
+class _Evaluation:
+    """A loop answer's :attr:`~qpcontrol.solution.Solution.evaluator`: the lowering's at that step's ``z``, made on first use.
+
+    Most answers of a loop are never indexed by an expression; this costs a step a third of making the
+    evaluator.  It pickles as the evaluator itself.
+    """
+
+    __slots__ = ("_make", "_z", "_made")
+
+    def __init__(self, make: Any, z: np.ndarray):
+        self._make, self._z, self._made = make, z, None
+
+    def _evaluator(self) -> Any:
+        if self._made is None:
+            self._made = self._make(self._z)
+        return self._made
+
+    def __call__(self, x: np.ndarray, expr: Any) -> Any:
+        return self._evaluator()(x, expr)
+
+    @property
+    def positions(self) -> dict[int, Any]:
+        """``id(variable) -> (variable, its positions in x)`` (the evaluator's)."""
+        return self._evaluator().positions
+
+    def __reduce__(self) -> Any:
+        return _itself, (self._evaluator(),)
+
+
+def _itself(obj: Any) -> Any:
+    """``obj`` (an unpickled :class:`_Evaluation` is the evaluator it stood for)."""
+    return obj
+
+
 def _overflowed(values: dict[str, Any], exc: InputError) -> InputError:
     """The general path's refusal of a step's numbers, said of the parameters the step set.
 
@@ -373,9 +419,8 @@ def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _later(low: ParametricProgram, lam: np.ndarray, values: np.ndarray, z: np.ndarray) -> dict[str, Any]:
-    """The deferred attributes of a loop answer: multipliers, residuals, and the program at its ``z``."""
-    lam.flags.writeable = False
+def _later(low: ParametricProgram, lam: np.ndarray, values: Any, z: np.ndarray, fe: float) -> dict[str, Any]:
+    """The deferred attributes of a loop answer: multipliers, residuals, extras, and the program at its ``z``."""
     n = low.n
     return {"y": lam[n:], "z": lam[:n], "residuals": dict(zip(RESIDUAL_KEYS, values.tolist())),
-            "program": low.program(z)}
+            "program": low.program(z), "extras": {} if math.isnan(fe) else {"forward_error": fe}}

@@ -57,6 +57,8 @@ OBJECTIVE, ESTIMATE, SURE = len(RESIDUAL_KEYS), len(RESIDUAL_KEYS) + 1, len(RESI
 #: the reasons of the numbers' flag (NaN: ``"not_finite"``)
 _REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides",
             **{4.0 + k: "huge_values" for k in range(4)}}
+#: a read-only float64 array of a bytes object (faster than a copy made read-only, and no object for the GC)
+_frozen = np.frombuffer
 #: DAQP's exit flags of an optimum
 _OPTIMAL = frozenset(flag for flag, status in EXIT.items() if status == "optimal")
 
@@ -177,7 +179,7 @@ class DaqpStep:
     def run(self) -> tuple[np.ndarray, np.ndarray, int | None, int | None, float] | str:
         """Solve at :attr:`z`: ``(x, lam, exitflag, iterations, solve_time)``, or the reason it declines.
 
-        ``x`` and ``lam`` (DAQP's multipliers: bounds first, then rows) are new plain arrays; engine
+        ``x`` and ``lam`` (DAQP's multipliers: bounds first, then rows) are new read-only arrays; engine
         ``"casadi"`` reports no exit flag and no iteration count.  :attr:`verdict` then holds the
         residuals, the objective and 1.0.
         """
@@ -192,7 +194,7 @@ class DaqpStep:
                 return _REFUSED.get(self._flag_values[0], "not_finite")
             if self._verdict_values[-1] != 1.0:
                 return "residual"
-            return self._x.copy(), self._lam.copy(), None, None, t1 - t0
+            return _frozen(self._x.tobytes()), _frozen(self._lam.tobytes()), None, None, t1 - t0
         self._numbers()
         flag = self._flag_values[0]
         if flag != 0.0:  # numbers the general path must name, or another equality pattern
@@ -207,9 +209,9 @@ class DaqpStep:
         self._verdict()
         if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
             return "residual"
-        # copies, not DAQP's arrays: each of those keeps a chain of four objects of its Cython wrapper alive
-        # (memoryview, slice, managed buffer), which the cyclic GC would walk in every answer a caller keeps
-        return self._x.copy(), self._lam.copy(), int(exitflag), int(info["iterations"]), t1 - t0
+        # read-only copies on bytes, not DAQP's arrays: each of those keeps a chain of four objects of its Cython
+        # wrapper alive (memoryview, slice, managed buffer), which the cyclic GC would walk in every answer kept
+        return _frozen(self._x.tobytes()), _frozen(self._lam.tobytes()), exitflag, info["iterations"], t1 - t0
 
     def evaluate(self) -> list[np.ndarray]:
         """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""
