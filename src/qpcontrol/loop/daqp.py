@@ -204,8 +204,8 @@ class DaqpStep:
         t1 = time.perf_counter()
         if exitflag not in _OPTIMAL:
             return EXIT.get(int(exitflag), "failed")
-        self._x[:] = x
-        self._lam[:] = info["lam"]
+        self._x[...] = x  # (`[...] =` takes half the time of `[:] =` on a small array)
+        self._lam[...] = info["lam"]
         self._verdict()
         if self._verdict_values[-1] != 1.0:  # not accepted, or a point or multiplier that is not finite
             return "residual"
