@@ -236,7 +236,7 @@ class ControlLoop:
                 if self._closed and self._step is not None:  # close() was called meanwhile: it left these to us
                     self._release()
 
-    def _stage(self, values: dict[str, Any], nd: type = np.ndarray, f64: Any = _FLOAT64) -> np.ndarray:
+    def _stage(self, values: dict[str, Any], nd: Any = np.ndarray, f64: Any = _FLOAT64) -> np.ndarray:
         """The new parameter vector (read-only), installed as the loop's after every value passed its checks.
 
         Finiteness is checked here only for the entries the numbers do not read: the numbers' flag sees any
@@ -268,7 +268,7 @@ class ControlLoop:
 
     def _solve(self, z: np.ndarray) -> Solution:
         got = self._step.run()
-        if type(got) is str:
+        if isinstance(got, str):
             if got in _NOT_FINITE:  # a NaN or Inf value, or numbers that overflow (the general path names those)
                 self._refuse_non_finite()
             self._steps += 1
@@ -285,7 +285,8 @@ class ControlLoop:
                 return self._fallback(z, "forward_error")
         fields = self._fields.copy()  # the attributes every answer of this loop shares, then this step's
         fields["x"], fields["objective"], fields["raw_status"] = x, read[OBJECTIVE], exitflag
-        fields["iterations"], fields["solve_time"], fields["evaluator"] = iterations, solve_time, _Evaluation(self._evaluator, z)
+        fields["iterations"], fields["solve_time"] = iterations, solve_time
+        fields["evaluator"] = _Evaluation(self._evaluator, z)
         return Solution.deferred(fields, (_later, self._lowered, lam, values, z, fe))
 
     def _fallback(self, z: np.ndarray, reason: str) -> Solution:
@@ -355,7 +356,7 @@ class ControlLoop:
 
 
 class _Evaluation:
-    """A loop answer's :attr:`~qpcontrol.solution.Solution.evaluator`: the lowering's at that step's ``z``, made on first use.
+    """A loop answer's :attr:`~qpcontrol.solution.Solution.evaluator`: the lowering's at its step's ``z``, when used.
 
     Most answers of a loop are never indexed by an expression; this costs a step a third of making the
     evaluator.  It pickles as the evaluator itself.
