@@ -18,7 +18,7 @@ import numpy as np
 
 from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
-from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
+from ..solution import ACCEPTED_KEYS, RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
 from ..tolerances import CERTIFICATE_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
@@ -317,6 +317,22 @@ def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], 
                    "approaches it slowly)")
 
 
+def _zero_scale_dual(prog: Any, res: dict[str, float], x: np.ndarray, tier: Any) -> bool:
+    r"""True if only the scaled dual residual fails, and only because the gradient's terms all vanish.
+
+    At an optimum such as :math:`x^* = 0` with :math:`q = 0` every term of :math:`Px + q + C^\top y + z` is
+    round-off, so the scaled residual is round-off against round-off (~1) however accurate the point.  The
+    absolute residual is then compared with what an error of the solver's tier in ``x`` makes of it,
+    :math:`\|P\|_{\max} (atol + rtol \|x\|_\infty)`; the caller still requires a measured forward error
+    within the tier.
+    """
+    others = {k: v for k, v in res.items() if k in ACCEPTED_KEYS and k != "dual_scaled"}
+    if not accepted({**res, "dual_scaled": 0.0}) or not others:
+        return False
+    scale = float(abs(prog.P).max()) if prog.P.nnz else 0.0
+    return bool(res["dual"] <= scale * (tier.atol + tier.rtol * float(np.max(np.abs(x), initial=0.0))))
+
+
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     """A read-only copy: the answer cannot be edited, nor can it alias the solver's warm-start buffer."""
     if a is None:
@@ -346,11 +362,16 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
         raw.status = "optimal"
         message = "iteration limit reached, but our KKT residuals certify the point optimal"
     fe = np.nan
-    if raw.status == "optimal" and raw.x is not None and accepted(res) and not prog.is_nonlinear:
-        fe = forward_error(prog, raw.x, raw.y, raw.z)  # the error in x (solution.py)
-    if raw.status == "optimal" and raw.x is not None and accepted(res) and within_tier(fe, raw.x, info.tolerance):
+    passed = accepted(res)
+    if raw.status == "optimal" and raw.x is not None and not prog.is_nonlinear:
+        if passed:
+            fe = forward_error(prog, raw.x, raw.y, raw.z)  # the error in x (solution.py)
+        elif _zero_scale_dual(prog, res, raw.x, info.tolerance):
+            fe = forward_error(prog, raw.x, raw.y, raw.z)
+            passed = not np.isnan(fe)  # certified only by a measured forward error within the tier (below)
+    if raw.status == "optimal" and raw.x is not None and passed and within_tier(fe, raw.x, info.tolerance):
         status = Status.OPTIMAL
-    elif raw.status == "optimal" and raw.x is not None and accepted(res):
+    elif raw.status == "optimal" and raw.x is not None and passed:
         raw.message = (message + "; " if message else "") + _far_from_refined(prog, fe, res, info)
         status, message = Status.INACCURATE, raw.message
     elif raw.status in ("optimal", "inaccurate"):
