@@ -66,3 +66,22 @@ def test_an_answers_deferred_fields_are_its_own(solver):
         np.testing.assert_array_equal(a.z, np.zeros(3))
         assert np.count_nonzero(b.z) == 2
         assert a.residuals.keys() == b.residuals.keys()
+
+
+@pytest.mark.parametrize("solver", ENGINES)
+def test_a_division_by_zero_is_refused_as_such_and_changes_nothing(solver):
+    """min |x / s - c|^2 over a box: x* = clip(s c); at s = 0 the numbers divide by zero."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    s = qp.parameter("s", 2, np.ones(2))
+    c = qp.parameter("c", 2, np.ones(2))
+    qp.minimize(sqnorm(x / s - c))
+    qp.subject_to(between(-5, x, 5))
+    tol = solver_tolerance(solver)
+    with qp.loop(solver) as loop:
+        s0 = np.array([2.0, 4.0])
+        assert np.abs(loop.step(s=s0).x - s0).max() <= tol.atol + tol.rtol * 4
+        with pytest.raises(InputError, match="division by zero.*`s`"):
+            loop.step(s=np.array([0.0, 1.0]))
+        np.testing.assert_array_equal(loop.values["s"], s0)
+        assert np.abs(loop.step().x - s0).max() <= tol.atol + tol.rtol * 4

@@ -392,12 +392,13 @@ def _itself(obj: Any) -> Any:
 def _overflowed(values: dict[str, Any], exc: InputError) -> InputError:
     """The general path's refusal of a step's numbers, said of the parameters the step set.
 
-    Finite values whose numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``.
+    Finite values whose numbers overflow, such as ``c = 1e154`` in ``||x - c||^2``, or divide by zero (``x / s``
+    at ``s = 0``).
     """
     names = ", ".join(f"`{k}`" for k in values) or "(none: the loop's current values)"
-    return InputError(f"the numbers of this step are not finite although every value is (an overflow); parameters "
-                      f"set by this step: {names}; nothing changed, the loop keeps its previous values "
-                      f"(the general path said: {exc})")
+    return InputError(f"the numbers of this step are not finite although every value is (an overflow, or a division "
+                      f"by zero); parameters set by this step: {names}; nothing changed, the loop keeps its previous "
+                      f"values (the general path said: {exc})")
 
 
 def _checked(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
