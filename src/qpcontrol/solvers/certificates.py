@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..program import QuadraticProgram
 from ..tolerances import CERTIFICATE_RTOL
@@ -156,11 +157,18 @@ def infeasibility_certificate(prog: QuadraticProgram, raw: RawResult) -> Farkas 
 
 
 def ray_certificate(prog: QuadraticProgram, raw: RawResult) -> str | None:
-    """Where the backend's ray came from if one of its vectors, in either sign, passes ``is_ray``; else ``None``."""
+    r"""Where the backend's ray came from if one of its vectors, in either sign, passes ``is_ray``; else ``None``.
+
+    Each vector is also tried with its entries on the columns ``P`` touches set to zero: a backend's ray often
+    has a round-off part there (OSQP's: 2e-7), and ``is_ray`` refuses any curvature above round-off of its own
+    terms, while on that vector :math:`d^\top P d = 0` exactly.
+    """
+    touched = np.diff(sp.csc_matrix(prog.P).indptr) > 0
     for source, d in _candidates(raw, "unbounded", prog.n, "x"):
-        for sign in (1.0, -1.0):
-            if is_ray(prog, sign * d):
-                return source
+        for v in (d, np.where(touched, 0.0, d)):
+            for sign in (1.0, -1.0):
+                if is_ray(prog, sign * v):
+                    return source
     return None
 
 
