@@ -1,7 +1,7 @@
 """The loop's cache: a relative $QPCONTROL_CACHE is said, not silently ignored (tester defect 14), and the
 temporary files of builds killed mid-compile are removed by a later build, and nothing else (defect 17).
 
-Ground truth: the rules stated in :func:`qpcontrol._cache.cache_root` and :func:`qpcontrol.loop.jit._sweep`
+Ground truth: the rules stated in :func:`qpcontrol._cache.cache_root` and :func:`qpcontrol._cc._sweep`
 (a process that has exited is not alive; mtimes set with ``os.utime``).
 """
 
@@ -18,9 +18,8 @@ import numpy as np
 import pytest
 
 from qpcontrol import QP, between, sqnorm
-from qpcontrol import _cache
+from qpcontrol import _cache, _cc
 from qpcontrol._cache import UnsafeCacheWarning, cache_root, checked_dir
-from qpcontrol.loop import jit
 from qpcontrol.solvers import solver_tolerance
 
 
@@ -65,7 +64,7 @@ def _plant(directory, name, age):
 def test_sweep_removes_only_old_temporaries_of_dead_builds(monkeypatch, tmp_path):
     monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
     d = checked_dir("loop")
-    dead, old = _dead_pid(), jit.COMPILE_TIMEOUT + 60
+    dead, old = _dead_pid(), _cc.COMPILE_TIMEOUT + 60
     orphan = _plant(d, f".loop_verdict_0123abcd.so.{dead}.140001.tmp", old)
     keep = [
         _plant(d, f".loop_verdict_0123abcd.so.{dead}.140002.tmp", 1.0),  # recent: a build elsewhere may be writing
@@ -74,17 +73,17 @@ def test_sweep_removes_only_old_temporaries_of_dead_builds(monkeypatch, tmp_path
         _plant(d, f".notes.{dead}.1.tmp", old),  # not one of our names
         _plant(d, "loop_verdict_0123abcd.so", old),  # a library
     ]
-    jit._sweep(d)
+    _cc._sweep(d)
     assert not orphan.exists()
     assert all(p.exists() for p in keep)
 
 
-@pytest.mark.skipif(jit.compiler() is None, reason="no C compiler")
+@pytest.mark.skipif(_cc.compiler() is None, reason="no C compiler")
 def test_a_jit_build_sweeps_the_orphans(monkeypatch, tmp_path):
     monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
     monkeypatch.delenv("QPCONTROL_JIT", raising=False)
     d = checked_dir("loop")
-    orphan = _plant(d, f".loop_numbers_feedbeef.so.{_dead_pid()}.7.tmp", jit.COMPILE_TIMEOUT + 60)
+    orphan = _plant(d, f".loop_numbers_feedbeef.so.{_dead_pid()}.7.tmp", _cc.COMPILE_TIMEOUT + 60)
     qp = QP()
     x = qp.variable("x", 2)
     c = qp.parameter("c", 2, np.zeros(2))

@@ -470,7 +470,7 @@ def test_machine_code_is_built_once_and_only_in_the_cache(rng, tmp_path, monkeyp
     import os
     import tempfile
 
-    import qpcontrol.loop.jit as jit
+    from qpcontrol import _cc
 
     before = set(os.listdir(tempfile.gettempdir()))
     qp, _ = _box_qp()
@@ -483,7 +483,7 @@ def test_machine_code_is_built_once_and_only_in_the_cache(rng, tmp_path, monkeyp
     def no_compiler(*args):
         raise AssertionError("compiled again")
 
-    monkeypatch.setattr(jit, "_build", no_compiler)
+    monkeypatch.setattr(_cc, "_compile", no_compiler)
     second = qp.loop("daqp", jit=True)  # loaded from the cache, not compiled again
     assert sorted(p.name for p in cache.iterdir()) == files
     assert first.info["compiled"] and second.info["compiled"]

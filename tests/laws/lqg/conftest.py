@@ -18,7 +18,7 @@ from qpcontrol.laws.lqg._compiled import build_riccati_kernel, compiler
 def session_kernel_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("QPCONTROL_CACHE", str(tmp_path_factory.mktemp("qpcontrol-cache")))
-        for memo in (_compiled._CHOSEN, _compiled._LIBS, _compiled._FAILED, _compiled._WARNED):
+        for memo in (_compiled._CHOSEN, _compiled._LIBS, _compiled._FAILED):
             memo.clear()
         if compiler() is not None:
             build_riccati_kernel()
@@ -32,5 +32,4 @@ def fresh_kernels(monkeypatch, tmp_path):
     monkeypatch.setenv("QPCONTROL_CACHE", str(cache))
     for name in ("_CHOSEN", "_LIBS", "_FAILED"):
         monkeypatch.setattr(_compiled, name, {})
-    monkeypatch.setattr(_compiled, "_WARNED", set())
     return cache

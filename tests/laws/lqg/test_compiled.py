@@ -20,7 +20,7 @@ import pytest
 from qpcontrol import CompiledKernelWarning, InputError, KernelBuild, SolverNotAvailable, build_riccati_kernel
 from qpcontrol._cache import UnsafeCacheWarning
 from qpcontrol.laws.lqg import _compiled
-from qpcontrol.laws.lqg._compiled import compiler, kernel_key, kernel_status, riccati_rollout_compiled
+from qpcontrol.laws.lqg._compiled import compiler, kernel_key, kernel_status
 from qpcontrol.laws.lqg.riccati import riccati, rollout
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
@@ -64,7 +64,7 @@ def test_compiled_kernel_leaves_the_fpu_mode_alone(rng):
 def test_compiled_rollout_matches_numpy(rng):
     p = random_problem(rng, n=6, m=3, T=30)
     x0 = rng.standard_normal(6)
-    res, traj = riccati_rollout_compiled(p, x0)
+    traj = rollout(p, x0, riccati(p, backend="compiled"), backend="compiled")
     ref = rollout(p, x0, riccati(p, backend="numpy"), backend="numpy")
     np.testing.assert_allclose(traj.x, ref.x, rtol=EXACT.rtol, atol=EXACT.atol)
     np.testing.assert_allclose(traj.u, ref.u, rtol=EXACT.rtol, atol=EXACT.atol)
@@ -308,12 +308,12 @@ def test_cache_is_keyed_by_cpu_features_compiler_and_sizes(rng, monkeypatch, fre
 
 _FORK = """
 import os, sys, threading
-from qpcontrol.laws.lqg import _compiled
-holder = threading.Thread(target=_compiled._BUILD_LOCK.acquire)  # a build "in progress" in another thread
+from qpcontrol import _cc
+holder = threading.Thread(target=_cc._LOCK.acquire)  # a build "in progress" in another thread
 holder.start(); holder.join()
 pid = os.fork()
 if pid == 0:
-    os._exit(0 if _compiled._BUILD_LOCK.acquire(timeout=5) else 1)
+    os._exit(0 if _cc._LOCK.acquire(timeout=5) else 1)
 _, status = os.waitpid(pid, 0)
 print("child", os.waitstatus_to_exitcode(status))
 """

@@ -16,29 +16,21 @@ size no specialised kernel was built for.
 returns a :class:`KernelBuild` (path, seconds, sizes); ``riccati(p,
 backend="compiled")`` uses the specialised or else the generic kernel from the
 cache and, when the cache holds neither, builds one the same way (specialised
-where :func:`specialise` says it pays), since the caller asked for compiled
-code.  Nothing else starts a
+up to :data:`SPECIALISE_MAX_N`), since the caller asked for compiled code.  Nothing else starts a
 compiler: the default ``riccati(p)`` (``backend="auto"``) uses a kernel that is
 already in the cache (the specialised one for its sizes, else the generic one)
 and otherwise the numpy path, saying which at debug level
 on ``logging.getLogger("qpcontrol")``.  No thread, no atexit hook, no file
-outside the cache; a build holds a process-local lock that a forked child
-replaces (``os.register_at_fork``), so a child never waits on its parent's
-build.
+outside the cache.
 
-**The cache** is the per-user directory of :mod:`qpcontrol._cache`
-(``checked_dir("riccati")``): created ``0700``, and before anything is loaded
-the directory chain and the file are checked (owned by the user, not a link,
-not writable by group or others).  A directory or file that fails the check is
-refused with an :class:`~qpcontrol._cache.UnsafeCacheWarning` and nothing from
-it is loaded (the numpy path answers; ``backend="compiled"`` raises
-:class:`~qpcontrol.exceptions.SolverNotAvailable` with the reason).  A build
-is compiled to a temporary name in that directory, made ``0700`` and renamed
-into place.  The file name is a key of the kernel source, the compiler's
-path and binary (its identity stands for its version), the flags, the CPU's
-instruction-set features and the sizes (:func:`kernel_key`): code built with
-``-march=native`` is never loaded on a CPU that may not run it; where the
-features are unknown the kernel is built without ``-march=native``.
+**The cache** is ``checked_dir("riccati")`` of :mod:`qpcontrol._cache`, and a build follows
+:func:`qpcontrol._cc.built` (temporary name, ``0700``, rename, under a lock a forked child replaces).  A
+refused directory or file gives an :class:`~qpcontrol._cache.UnsafeCacheWarning` and the numpy path
+(``backend="compiled"`` raises :class:`~qpcontrol.exceptions.SolverNotAvailable` with the reason).  The
+file name is a key of the kernel source, the compiler's path and binary, the flags, the CPU's
+instruction-set features and the sizes (:func:`kernel_key`): code built with ``-march=native`` is never
+loaded on a CPU that may not run it; where the features are unknown the kernel is built without
+``-march=native``.
 
 Why a hand-written kernel and not generated code: the previous route (the step
 unrolled by CasADi code generation, size about ``n^3``) took 0.36 s to build at
@@ -53,11 +45,7 @@ import ctypes
 import functools
 import hashlib
 import logging
-import os
 import platform
-import subprocess
-import threading
-import time
 import warnings
 from dataclasses import dataclass
 from importlib import resources
@@ -66,13 +54,13 @@ from pathlib import Path
 import numpy as np
 
 from ..._cache import UnsafeCache, checked_dir, checked_file
-from ..._cc import compiler
+from ..._cc import BuildError, built, compiler, compiler_id
 from ...exceptions import InputError, SolverFailed, SolverNotAvailable
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
 __all__ = ["KernelBuild", "build_riccati_kernel", "cached_kernel", "compiled_kernel", "compiled_available", "compiler",
            "cpu_features", "kernel_key", "kernel_status", "riccati_compiled", "rollout_compiled",
-           "riccati_rollout_compiled", "CompiledKernelWarning"]
+           "CompiledKernelWarning"]
 
 _LOG = logging.getLogger("qpcontrol")
 
@@ -100,19 +88,7 @@ _FLAGS_PORTABLE = ("-O2", "-DQPC_TR=4", "-DQPC_VL=2", "-fno-math-errno", "-fno-s
 
 _LIBS: dict[str, ctypes.CDLL] = {}  # loaded kernels by path (dict operations are atomic under the GIL)
 _FAILED: dict[str, str] = {}  # files that failed to load in this process, by path: the reason (not retried)
-_WARNED: set[str] = set()  # load failures already reported by a warning, by path
 _CHOSEN: dict[tuple[int, int], ctypes.CDLL] = {}  # the kernel used for (n, m) in this process, once loaded
-_BUILD_LOCK = threading.Lock()  # one build at a time in this process
-
-
-def _new_build_lock() -> None:
-    """In a forked child: a fresh lock (a parent's thread may have held it while forking; it is not here)."""
-    global _BUILD_LOCK
-    _BUILD_LOCK = threading.Lock()
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_new_build_lock)
 
 
 class CompiledKernelWarning(RuntimeWarning):
@@ -150,20 +126,6 @@ class KernelBuild:
 def compiled_available() -> bool:
     """True if a C compiler is found (see :func:`compiler`)."""
     return compiler() is not None
-
-
-@functools.lru_cache(maxsize=16)
-def _compiler_id(cc: str) -> str:
-    """The compiler binary's identity (resolved path, size, modification time): a new version is a new binary.
-
-    Not ``cc --version``: finding a kernel in the cache must not run the compiler.
-    """
-    real = os.path.realpath(cc)
-    try:
-        st = os.stat(real)
-    except OSError:
-        return real
-    return f"{real} {st.st_size} {st.st_mtime_ns}"
 
 
 @functools.lru_cache(maxsize=1)
@@ -207,7 +169,7 @@ def kernel_key(cc: str, sizes: tuple[int, int] | None = None) -> str:
 
 @functools.lru_cache(maxsize=64)
 def _kernel_key(cc: str, features: str | None, sizes: tuple[int, int] | None) -> str:
-    parts = [_source(), cc, _compiler_id(cc), " ".join(_flags(features, sizes)), features or "portable",
+    parts = [_source(), cc, compiler_id(cc), " ".join(_flags(features, sizes)), features or "portable",
              platform.machine(), "generic" if sizes is None else f"{sizes[0]}x{sizes[1]}"]
     return hashlib.sha1("\0".join(parts).encode()).hexdigest()[:16]
 
@@ -249,12 +211,10 @@ def _load(path: Path) -> ctypes.CDLL:
     return lib
 
 
-def _cached_path(cc: str, sizes: tuple[int, int] | None, d: Path) -> Path | None:
-    """The checked kernel file of ``sizes`` in the checked cache directory ``d``, or ``None`` (missing, or refused)."""
-    path = d / _file_name(cc, sizes)
-    if str(path) in _LIBS:
-        return path
-    return path if checked_file(path) else None
+def _reload(path: Path) -> ctypes.CDLL:
+    """:func:`_load`, trying again a file that failed before (an explicit build: it may have been replaced)."""
+    _FAILED.pop(str(path), None)
+    return _load(path)
 
 
 def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
@@ -273,29 +233,21 @@ def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
         return None
     d = checked_dir(CACHE_SUB, create=False)  # checked once: a refused directory warns once per call
     for sizes in ((n, m), None):
-        path = None if d is None else _cached_path(cc, sizes, d)
-        if path is None:
+        path = None if d is None else d / _file_name(cc, sizes)
+        if path is None or (str(path) not in _LIBS and not checked_file(path)):
             continue
+        failed_before = str(path) in _FAILED
         try:
             lib = _CHOSEN[(n, m)] = _load(path)
             _LOG.debug("riccati: n=%d, m=%d answer through the compiled kernel %s", n, m, path)
             return lib
         except SolverNotAvailable as exc:
-            if not _warned(path):
+            if not failed_before:  # said once per file
                 warnings.warn(f"{exc}; the numpy path answers (build_riccati_kernel() replaces it)",
                               CompiledKernelWarning, stacklevel=3)
     _LOG.debug("riccati: no compiled kernel for n=%d, m=%d in the cache; the numpy path answers "
                "(qpcontrol.build_riccati_kernel builds one)", n, m)
     return None
-
-
-def _warned(path: Path) -> bool:
-    """True if the load failure of ``path`` was already reported in this process (else mark it reported)."""
-    key = str(path)
-    if key in _WARNED:
-        return True
-    _WARNED.add(key)
-    return False
 
 
 def build_riccati_kernel(n: int | None = None, m: int | None = None) -> KernelBuild:
@@ -322,14 +274,6 @@ def build_riccati_kernel(n: int | None = None, m: int | None = None) -> KernelBu
         If ``n`` or ``m`` is not a positive integer, or only one of them is given.
     """
     sizes = _check_sizes(n, m)
-    lib_path, seconds, reused, cc = _ensure(sizes)
-    if sizes is not None:
-        _CHOSEN[sizes] = _LIBS[str(lib_path)]  # from now on the default path of these sizes runs it
-    return KernelBuild(lib_path, seconds, sizes, reused, cc, _flags(cpu_features(), sizes))
-
-
-def _ensure(sizes: tuple[int, int] | None) -> tuple[Path, float, bool, str]:
-    """The kernel of ``sizes`` loaded, built first if the cache does not hold a loadable one."""
     cc = compiler()
     if cc is None:
         raise SolverNotAvailable("no C compiler found ($QPCONTROL_CC, $CC, cc, gcc) for the compiled Riccati kernel")
@@ -340,53 +284,15 @@ def _ensure(sizes: tuple[int, int] | None) -> tuple[Path, float, bool, str]:
     if d is None:
         raise SolverNotAvailable("the cache directory for the compiled Riccati kernel cannot be created "
                                  "($QPCONTROL_CACHE, $XDG_CACHE_HOME, ~/.cache)")
-    path = d / _file_name(cc, sizes)
-    with _BUILD_LOCK:
-        if str(path) in _LIBS:
-            return path, 0.0, True, cc
-        try:
-            usable = checked_file(path, warn=False)
-        except UnsafeCache as exc:
-            _LOG.debug("riccati: replacing a refused kernel file: %s", exc)
-            usable = False
-        if usable:
-            try:
-                _load(path)
-                return path, 0.0, True, cc
-            except SolverNotAvailable as exc:
-                _LOG.debug("riccati: rebuilding a kernel that does not load: %s", exc)
-        seconds = _compile(cc, _flags(cpu_features(), sizes), path)
-        _FAILED.pop(str(path), None)
-        _WARNED.discard(str(path))
-        _load(path)
-        return path, seconds, False, cc
-
-
-def _compile(cc: str, flags: tuple[str, ...], dest: Path) -> float:
-    """Compile the kernel source (on the compiler's stdin) to a temporary name beside ``dest``, renamed there."""
-    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(tmp), "-x", "c", "-", "-lm"]
-    t0 = time.perf_counter()
+    path, flags = d / _file_name(cc, sizes), _flags(cpu_features(), sizes)
     try:
-        out = subprocess.run(cmd, input=_source(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                             timeout=BUILD_TIMEOUT, check=False)
-        if out.returncode != 0:
-            raise SolverNotAvailable(f"compiling the Riccati kernel with {cc} failed: {out.stderr.strip()[:500]}")
-        os.chmod(tmp, 0o700)  # whatever the umask: the cache's files are the user's alone
-        os.replace(tmp, dest)
-    except subprocess.TimeoutExpired:
-        raise SolverNotAvailable(f"compiling the Riccati kernel with {cc} took more than {BUILD_TIMEOUT:g} s; "
-                                 "stopped") from None
-    except OSError as exc:
-        raise SolverNotAvailable(f"building the Riccati kernel into {dest.parent} with {cc} failed: {exc}") from None
-    finally:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-    seconds = time.perf_counter() - t0
-    _LOG.debug("riccati: built the compiled kernel %s in %.2f s", dest, seconds)
-    return seconds
+        lib, seconds = built(path, _source(), cc, flags, _reload, (SolverNotAvailable,), what="the Riccati kernel",
+                             timeout=BUILD_TIMEOUT)
+    except BuildError as exc:
+        raise SolverNotAvailable(str(exc)) from None
+    if sizes is not None:
+        _CHOSEN[sizes] = lib  # from now on the default path of these sizes runs it
+    return KernelBuild(path, seconds or 0.0, sizes, seconds is None, cc, flags)
 
 
 def kernel_status(n: int | None = None, m: int | None = None) -> str:
@@ -402,12 +308,12 @@ def kernel_status(n: int | None = None, m: int | None = None) -> str:
     d = checked_dir(CACHE_SUB, create=False)
     if d is None:
         return "absent"
-    path = d / _file_name(cc, sizes)
-    if str(path) in _LIBS:
+    path = str(d / _file_name(cc, sizes))
+    if path in _LIBS:
         return "loaded"
-    if str(path) in _FAILED:
+    if path in _FAILED:
         return "failed"
-    return "built" if checked_file(path) else "absent"
+    return "built" if checked_file(Path(path)) else "absent"
 
 
 def _ptr(a: np.ndarray) -> int:
@@ -432,27 +338,13 @@ def _backward(p: LQProblem, lib: ctypes.CDLL) -> RiccatiResult:
     return RiccatiResult(V, v, c, K, k)
 
 
-def specialise(n: int, m: int) -> bool:
-    """Whether a first build for sizes ``(n, m)`` is specialised to them (:data:`SPECIALISE_MAX_N`)."""
-    return n <= SPECIALISE_MAX_N
-
-
-def _present(cc: str, sizes: tuple[int, int] | None) -> bool:
-    """True if the checked cache holds the kernel of ``sizes`` (quietly: a refusal is reported by the build)."""
-    try:
-        d = checked_dir(CACHE_SUB, create=False, warn=False)
-        return d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
-    except UnsafeCache:
-        return False
-
-
 def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
     """The kernel ``backend="compiled"`` runs for sizes ``(n, m)``, built now (in this thread) if needed.
 
     The kernel specialised to ``(n, m)`` if the cache holds it, else the generic kernel if the cache holds
-    it, else a new build: specialised where :func:`specialise` says it pays, generic otherwise.  A kernel in
-    the cache is never rebuilt into another (a specialised kernel next to a generic one is the caller's
-    explicit :func:`build_riccati_kernel` ``(n, m)``).
+    it, else a new build: specialised up to :data:`SPECIALISE_MAX_N`, generic above.  A kernel in the cache
+    is never rebuilt into another (a specialised kernel next to a generic one is the caller's explicit
+    :func:`build_riccati_kernel` ``(n, m)``).
 
     Raises
     ------
@@ -460,18 +352,21 @@ def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
         As :func:`build_riccati_kernel`.
     """
     lib = _CHOSEN.get((n, m))
-    if lib is not None:
-        return lib
-    cc = compiler()
-    if cc is not None and _present(cc, (n, m)):
-        sizes: tuple[int, int] | None = (n, m)
-    elif cc is not None and _present(cc, None):
-        sizes = None
-    else:
-        sizes = (n, m) if specialise(n, m) else None
-    lib = _LIBS[str(_ensure(sizes)[0])]
-    _CHOSEN[(n, m)] = lib
+    if lib is None:
+        held = [s for s in ((n, m), None) if _held(s)]
+        sizes = held[0] if held else (n, m) if n <= SPECIALISE_MAX_N else None
+        lib = _CHOSEN[(n, m)] = _LIBS[str(build_riccati_kernel(*(sizes or (None, None))).path)]
     return lib
+
+
+def _held(sizes: tuple[int, int] | None) -> bool:
+    """True if the checked cache holds the kernel of ``sizes`` (quietly: a refusal is reported by the build)."""
+    cc = compiler()
+    try:
+        d = None if cc is None else checked_dir(CACHE_SUB, create=False, warn=False)
+        return d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
+    except UnsafeCache:
+        return False
 
 
 def riccati_compiled(problem: LQProblem, lib: ctypes.CDLL | None = None) -> RiccatiResult:
@@ -515,15 +410,3 @@ def rollout_compiled(problem: LQProblem, x0: np.ndarray, policy: RiccatiResult,
                        _ptr(x), _ptr(u))
     check_rollout(x, float(cost), "compiled")
     return Rollout(x, u, float(cost))
-
-
-def riccati_rollout_compiled(problem: LQProblem, x0: np.ndarray) -> tuple[RiccatiResult, Rollout]:
-    """Backward pass and noise-free closed-loop rollout, both in compiled code (built if needed).
-
-    Raises
-    ------
-    SolverNotAvailable, SolverFailed
-        As :func:`riccati_compiled`.
-    """
-    res = riccati_compiled(problem)
-    return res, rollout_compiled(problem, np.asarray(x0, dtype=np.float64), res)
