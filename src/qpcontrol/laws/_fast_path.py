@@ -82,7 +82,6 @@ def _bounded(a: F64) -> bool:
     return bool(_abs(a).max() < _SAFE)
 
 
-
 #: the number of weight combinations remembered (least recently used evicted first).
 MEMO_SIZE = 32
 #: the largest ``n`` and ``sum d_i`` the fast path takes: it saves per-call overhead, which only small
@@ -214,38 +213,41 @@ def _inverse_factor(C: F64) -> F64 | None:
     return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
 
-def _validated(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[list[Any], Any] | None:
-    """The weights through the full checks (copies), or ``None`` if any check fails."""
+def _factored(Cs: list[Any] | tuple[Any, ...], W: Any, dual: bool) -> WhitenedStack | DualFactors | None:
+    """Validate the weights with the full checks and factor them, for (89) or for form (74) (``dual``).
+
+    ``None`` if any check or factorisation fails; the arrays of the record are read-only copies.
+    """
     try:
-        return [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)], check_weight(W, "W", W.shape[0])
+        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
+        Wv = check_weight(W, "W", W.shape[0])
     except QPControlError:
         return None
-
-
-def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
-    """Validate the weights with the full checks and factor them; ``None`` if any check fails."""
-    checked = _validated(Cs, W)
-    if checked is None:
-        return None
-    Cv, Wv = checked
     factors = [_inverse_factor(C) for C in Cv]
-    Lw, info = _dpotrf(Wv, lower=1, clean=1)
-    if info != 0 or any(f is None for f in factors):
+    Lw, info = (_inverse_factor(Wv), 0) if dual else _dpotrf(Wv, lower=1, clean=1)  # L_W^-1, else L_W
+    if info != 0 or Lw is None or any(f is None for f in factors):
         return None
-    n = Wv.shape[0]
-    dims = tuple(C.shape[0] for C in Cv)
+    n, dims = Wv.shape[0], tuple(C.shape[0] for C in Cv)
     D = sum(dims)
-    rows, shapes = _rows_and_shapes(dims, n)
-    whiten = np.zeros((D + n, D + n))
+    ends = np.cumsum(dims)
+    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
+    shapes = tuple(((d, n), (d,)) for d in dims)
+    whiten = np.zeros((D, D) if dual else (D + n, D + n))
     for r, f in zip(rows, factors):
         whiten[r, r] = f
-    whiten[D:, D:] = Lw.T
-    template = np.zeros((D + n, n + 1))
-    template[D:, :n] = np.eye(n)
-    whiten_t = np.ascontiguousarray(whiten.T)
-    for a in (whiten, template, whiten_t):
+    arrays: tuple[F64, ...]
+    if dual:
+        arrays = (np.ascontiguousarray(Lw.T), whiten)
+        record: WhitenedStack | DualFactors = DualFactors(n, rows, arrays[0], whiten, shapes)
+    else:
+        whiten[D:, D:] = Lw.T
+        template = np.zeros((D + n, n + 1))
+        template[D:, :n] = np.eye(n)
+        arrays = (whiten, template, np.ascontiguousarray(whiten.T))
+        record = WhitenedStack(n, dims, rows, whiten, template, shapes, arrays[2])
+    for a in arrays:
         a.setflags(write=False)
-    return WhitenedStack(n, dims, rows, whiten, template, shapes, whiten_t)
+    return record
 
 
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ...], int] | None:
@@ -269,12 +271,6 @@ def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ..
     key.append(W.shape)
     key.append(W.tobytes())
     return tuple(key), rows
-
-
-def _rows_and_shapes(dims: tuple[int, ...], n: int) -> tuple[tuple[slice, ...], tuple[Any, ...]]:
-    ends = np.cumsum(dims)
-    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
-    return rows, tuple(((d, n), (d,)) for d in dims)
 
 
 def _fill(M: F64, rows: tuple[slice, ...], shapes: tuple[Any, ...], n: int, Js: Any, ydots: Any) -> bool:
@@ -309,7 +305,7 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
     st = _STACKS.get(key)
     if st is None:
-        st = _build_stack(Cs, W)
+        st = _factored(Cs, W, dual=False)
         if st is None:
             return None
         _STACKS.put(key, st)
@@ -340,34 +336,12 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     return x
 
 
-def _build_dual(Cs: list[Any] | tuple[Any, ...], W: Any) -> DualFactors | None:
-    """Validate the weights with the full checks and factor ``W``; ``None`` if any check fails."""
-    checked = _validated(Cs, W)
-    if checked is None:
-        return None
-    Cv, Wv = checked
-    Linv = _inverse_factor(Wv)
-    factors = [_inverse_factor(C) for C in Cv]
-    if Linv is None or any(f is None for f in factors):
-        return None
-    n = Wv.shape[0]
-    dims = tuple(C.shape[0] for C in Cv)
-    rows, shapes = _rows_and_shapes(dims, n)
-    whiten = np.zeros((sum(dims), sum(dims)))
-    for r, f in zip(rows, factors):
-        whiten[r, r] = f
-    U = np.ascontiguousarray(Linv.T)
-    U.setflags(write=False)
-    whiten.setflags(write=False)
-    return DualFactors(n, rows, U, whiten, shapes)
-
-
 def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     r"""Form (74) of the stack (90): :math:`h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, :math:`B = JU`."""
     dkey = ("(74)",) + key
     f = _STACKS.get(dkey)
     if f is None:
-        f = _build_dual(Cs, W)
+        f = _factored(Cs, W, dual=True)
         if f is None:
             return None
         _STACKS.put(dkey, f)

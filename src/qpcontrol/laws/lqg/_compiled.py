@@ -363,8 +363,8 @@ def _held(sizes: tuple[int, int] | None) -> bool:
     """True if the checked cache holds the kernel of ``sizes`` (quietly: a refusal is reported by the build)."""
     cc = compiler()
     try:
-        d = None if cc is None else checked_dir(CACHE_SUB, create=False, warn=False)
-        return d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
+        d = checked_dir(CACHE_SUB, create=False, warn=False)
+        return cc is not None and d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
     except UnsafeCache:
         return False
 
