@@ -91,7 +91,8 @@ if hasattr(os, "register_at_fork"):
 
 
 def built(path: Path, source: str, cc: str, flags: Sequence[str], load: Callable[[Path], T],
-          errors: tuple[type[Exception], ...], *, what: str, timeout: float = COMPILE_TIMEOUT) -> tuple[T, float | None]:
+          errors: tuple[type[Exception], ...], *, what: str, timeout: float = COMPILE_TIMEOUT
+          ) -> tuple[T, float | None]:
     """``(load(path), seconds)``: the library ``path`` of a checked cache directory, compiled first if needed.
 
     Parameters
@@ -136,7 +137,7 @@ def built(path: Path, source: str, cc: str, flags: Sequence[str], load: Callable
 
 
 def _compile(dest: Path, source: str, cc: str, flags: Sequence[str], what: str, timeout: float) -> float:
-    """Compile ``source`` (on the compiler's stdin) to this build's own temporary name beside ``dest``, renamed there."""
+    """Compile ``source`` (on the compiler's stdin) to this build's own temporary name beside ``dest``, renamed."""
     _sweep(dest.parent)
     tmp = dest.with_name(f".{dest.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # two threads too
     cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(tmp), "-x", "c", "-", "-lm"]
