@@ -13,7 +13,7 @@ written and loaded only under one directory owned by the user:
   :class:`UnsafeCacheWarning` and the caller falls back to its uncompiled
   path: nothing from it is loaded;
 * files are written under a temporary name in the same directory and renamed
-  into place (:func:`write_atomic`), so no reader sees a partial file.
+  into place (:func:`temporary`, :func:`write_atomic`), so no reader sees a partial file.
 
 This is the rule the mission states ("compiled code only from the user's own
 0700 cache directory"), written once for every part of the package that
@@ -27,9 +27,12 @@ import os
 import stat
 import threading
 import warnings
+from contextlib import contextmanager, suppress
 from pathlib import Path
+from typing import Iterator
 
-__all__ = ["UnsafeCacheWarning", "cache_root", "checked_dir", "checked_file", "write_atomic", "UnsafeCache"]
+__all__ = ["UnsafeCacheWarning", "cache_root", "checked_dir", "checked_file", "write_atomic", "temporary",
+           "UnsafeCache"]
 
 _LOG = logging.getLogger("qpcontrol")
 
@@ -158,23 +161,30 @@ def checked_file(path: Path, *, warn: bool = True) -> bool:
     return True
 
 
+@contextmanager
+def temporary(path: Path) -> Iterator[Path]:
+    """A temporary name beside ``path`` for one writer, renamed onto it when the block ends, removed if it fails.
+
+    The name, ``.<name>.<pid>.<thread>.tmp``, is per process and thread: two threads writing one file never
+    write into each other's temporary.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        with suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary name in the same directory, renamed into place (mode 0600).
+    """Write ``data`` to ``path`` through a :func:`temporary` name in the same directory (mode 0600).
 
     Raises
     ------
     OSError
         If the directory cannot be written; no partial file is left behind.
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # per writer: two threads too
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+    with temporary(path) as tmp:
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "wb") as fh:
             fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise

@@ -6,7 +6,7 @@
 * in the calling thread, under one process-wide lock that a forked child replaces (``os.register_at_fork``),
   so a child never waits on its parent's build;
 * the source on the compiler's standard input, the library to a temporary name in the same directory
-  (``.<name>.<pid>.<thread>.tmp``), made ``0700`` and renamed into place; a file the checks refuse in the
+  (:func:`~qpcontrol._cache.temporary`), made ``0700`` and renamed into place; a file the checks refuse in the
   user's own directory is replaced so, never loaded;
 * the temporaries that builds killed mid-compile left behind are swept first (:func:`_sweep`);
 * nothing else is written anywhere: no temporary directory, no thread, no exit hook.
@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
-from ._cache import UnsafeCache, checked_file
+from ._cache import UnsafeCache, checked_file, temporary
 
 __all__ = ["compiler", "compiler_id", "built", "BuildError", "COMPILE_TIMEOUT"]
 
@@ -139,31 +139,25 @@ def built(path: Path, source: str, cc: str, flags: Sequence[str], load: Callable
 def _compile(dest: Path, source: str, cc: str, flags: Sequence[str], what: str, timeout: float) -> float:
     """Compile ``source`` (on the compiler's stdin) to this build's own temporary name beside ``dest``, renamed."""
     _sweep(dest.parent)
-    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # two threads too
-    cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(tmp), "-x", "c", "-", "-lm"]
     t0 = time.perf_counter()
     try:
-        out = subprocess.run(cmd, input=source, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                             timeout=timeout, check=False)
-        if out.returncode != 0:
-            raise BuildError(f"compiling {what} with {cc} failed: {out.stderr.strip()[:500]}")
-        os.chmod(tmp, 0o700)  # whatever the umask: the cache's files are the user's alone
-        os.replace(tmp, dest)
+        with temporary(dest) as tmp:
+            out = subprocess.run([cc, *flags, "-shared", "-fPIC", "-o", str(tmp), "-x", "c", "-", "-lm"], input=source,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=timeout,
+                                 check=False)
+            if out.returncode != 0:
+                raise BuildError(f"compiling {what} with {cc} failed: {out.stderr.strip()[:500]}")
+            os.chmod(tmp, 0o700)  # whatever the umask: the cache's files are the user's alone
     except subprocess.TimeoutExpired:
         raise BuildError(f"compiling {what} with {cc} took more than {timeout:g} s; stopped") from None
     except OSError as exc:
         raise BuildError(f"building {what} into {dest.parent} with {cc} failed: {exc}") from None
-    finally:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
     seconds = time.perf_counter() - t0
     _LOG.debug("built %s: %s in %.2f s", what, dest, seconds)
     return seconds
 
 
-#: the temporary names of :func:`_compile`: ``.<library>.<pid>.<thread>.tmp``
+#: the temporary names (:func:`qpcontrol._cache.temporary`) of :func:`_compile`'s libraries
 _TEMP = re.compile(r"^\.[A-Za-z0-9_]+\.so\.(\d+)\.\d+\.tmp$")
 
 

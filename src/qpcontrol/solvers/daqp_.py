@@ -25,15 +25,9 @@ EXIT = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded", -4: "max_
 
 
 @functools.lru_cache(maxsize=1)
-def _settings_names() -> frozenset[str]:
-    return frozenset(_setting_defaults())
-
-
-@functools.lru_cache(maxsize=1)
 def _setting_defaults() -> dict[str, Any]:
-    import daqp
-
-    params = inspect.signature(daqp.solve).parameters
+    """DAQP's settings (the keyword arguments of ``daqp.solve`` beyond the problem's data) and their defaults."""
+    params = inspect.signature(_daqp().solve).parameters
     skip = {"H", "f", "A", "bupper", "blower", "sense", "primal_start", "dual_start"}
     return {k: p.default for k, p in params.items() if k not in skip}
 
@@ -85,9 +79,9 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
     sparsity pattern is unchanged (:mod:`qpcontrol.solvers.dense`).
     """
     daqp = _daqp()
-    if settings and not settings.keys() <= _settings_names():
-        unknown = sorted(settings.keys() - _settings_names())
-        raise InputError(f"unknown DAQP setting(s) {unknown}; valid settings: {sorted(_settings_names())}")
+    known = _setting_defaults().keys()
+    if settings and not settings.keys() <= known:
+        raise InputError(f"unknown DAQP setting(s) {sorted(settings.keys() - known)}; valid settings: {sorted(known)}")
     check_setting_types(settings)
     check_setting_values("daqp", settings, signed=frozenset({"eps_prox", "eta_prox"}))  # < 0: automatic
     t0 = time.perf_counter()
