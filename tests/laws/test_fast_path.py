@@ -235,8 +235,8 @@ def test_memo_entries_are_read_only_copies(rng):
     Js, ydots, Cs, W, h = _tasks(rng)
     multitask_ik(Js, ydots, Cs, W, h)
     (st,) = fp._STACKS._items.values()
-    assert not st.whiten.flags.writeable and not st.template.flags.writeable
-    assert not any(np.shares_memory(m, a) for m in (st.whiten, st.template) for a in Cs + [W])
+    assert not st.whiten_t.flags.writeable and not st.template.flags.writeable
+    assert not any(np.shares_memory(m, a) for m in (st.whiten_t, st.template) for a in Cs + [W])
 
 
 # --------------------------------------------------------------------------- bad input through the fast path

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Hashable
+from typing import Any, Hashable, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -144,26 +144,21 @@ class WhitenedStack:
     ----------
     n : int
         Number of joints (the size of ``W``).
-    dims : tuple of int
-        Task sizes :math:`d_i` (the sizes of the ``C_i``).
     rows : tuple of slice
         Rows of task ``i`` in the stack (90).
-    whiten : ndarray, shape (sum d_i + n, sum d_i + n)
-        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)`, :math:`C_i = L_i L_i^\top`,
-        :math:`W = L_W L_W^\top` (read-only).
     template : ndarray, shape (sum d_i + n, n + 1)
         The stack :math:`M` with zero task rows and :math:`(I_n \;|\; 0)` below (read-only).
     shapes : tuple of tuple
         ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
-    whiten_t : ndarray
-        The transpose of ``whiten``, C-contiguous (read-only): ``(M' whiten')'`` is ``whiten @ M`` in
-        Fortran order, which LAPACK factors without a copy.
+    whiten_t : ndarray, shape (sum d_i + n, sum d_i + n)
+        The transpose, C-contiguous and read-only, of the whitening
+        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)`, :math:`C_i = L_i L_i^\top`,
+        :math:`W = L_W L_W^\top`: ``(M' whiten_t)'`` is the whitened stack in Fortran order, which LAPACK
+        factors without a copy.
     """
 
     n: int
-    dims: tuple[int, ...]
     rows: tuple[slice, ...]
-    whiten: F64
     template: F64
     shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
     whiten_t: F64
@@ -213,11 +208,20 @@ def _inverse_factor(C: F64) -> F64 | None:
     return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
 
-def _factored(Cs: list[Any] | tuple[Any, ...], W: Any, dual: bool) -> WhitenedStack | DualFactors | None:
-    """Validate the weights with the full checks and factor them, for (89) or for form (74) (``dual``).
+@overload
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: Literal[False]) -> WhitenedStack | None: ...
+@overload
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: Literal[True]) -> DualFactors | None: ...
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: bool) -> WhitenedStack | DualFactors | None:
+    """The memoised factors of the weights of content ``key``, for (89) or for form (74) (``dual``).
 
-    ``None`` if any check or factorisation fails; the arrays of the record are read-only copies.
+    Made on a miss: the full checks, then the factorisations; ``None`` if any fails.  The arrays of the
+    record are read-only copies.
     """
+    key = ("(74)",) + key if dual else key
+    memo = _STACKS.get(key)
+    if memo is not None:
+        return memo
     try:
         Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
         Wv = check_weight(W, "W", W.shape[0])
@@ -243,10 +247,11 @@ def _factored(Cs: list[Any] | tuple[Any, ...], W: Any, dual: bool) -> WhitenedSt
         whiten[D:, D:] = Lw.T
         template = np.zeros((D + n, n + 1))
         template[D:, :n] = np.eye(n)
-        arrays = (whiten, template, np.ascontiguousarray(whiten.T))
-        record = WhitenedStack(n, dims, rows, whiten, template, shapes, arrays[2])
+        arrays = (template, np.ascontiguousarray(whiten.T))
+        record = WhitenedStack(n, rows, template, shapes, arrays[1])
     for a in arrays:
         a.setflags(write=False)
+    _STACKS.put(key, record)
     return record
 
 
@@ -303,12 +308,9 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     n = W.shape[0]
     if 2 * D < n:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
-    st = _STACKS.get(key)
+    st = _factored(key, Cs, W, dual=False)
     if st is None:
-        st = _factored(Cs, W, dual=False)
-        if st is None:
-            return None
-        _STACKS.put(key, st)
+        return None
     M = st.template.copy()
     if not _fill(M, st.rows, st.shapes, n, Js, ydots):
         return None
@@ -338,13 +340,9 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
 
 def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     r"""Form (74) of the stack (90): :math:`h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, :math:`B = JU`."""
-    dkey = ("(74)",) + key
-    f = _STACKS.get(dkey)
+    f = _factored(key, Cs, W, dual=True)
     if f is None:
-        f = _factored(Cs, W, dual=True)
-        if f is None:
-            return None
-        _STACKS.put(dkey, f)
+        return None
     n = f.n
     M = np.empty((f.whiten.shape[0], n + 1))
     if not _fill(M, f.rows, f.shapes, n, Js, ydots):
