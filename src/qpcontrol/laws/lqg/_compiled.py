@@ -273,7 +273,11 @@ def build_riccati_kernel(n: int | None = None, m: int | None = None) -> KernelBu
     InputError
         If ``n`` or ``m`` is not a positive integer, or only one of them is given.
     """
-    sizes = _check_sizes(n, m)
+    return _build(_check_sizes(n, m))[0]
+
+
+def _build(sizes: tuple[int, int] | None) -> tuple[KernelBuild, ctypes.CDLL]:
+    """:func:`build_riccati_kernel` of checked sizes, and the loaded kernel."""
     cc = compiler()
     if cc is None:
         raise SolverNotAvailable("no C compiler found ($QPCONTROL_CC, $CC, cc, gcc) for the compiled Riccati kernel")
@@ -292,7 +296,7 @@ def build_riccati_kernel(n: int | None = None, m: int | None = None) -> KernelBu
         raise SolverNotAvailable(str(exc)) from None
     if sizes is not None:
         _CHOSEN[sizes] = lib  # from now on the default path of these sizes runs it
-    return KernelBuild(path, seconds or 0.0, sizes, seconds is None, cc, flags)
+    return KernelBuild(path, seconds or 0.0, sizes, seconds is None, cc, flags), lib
 
 
 def kernel_status(n: int | None = None, m: int | None = None) -> str:
@@ -355,7 +359,7 @@ def compiled_kernel(n: int, m: int) -> ctypes.CDLL:
     if lib is None:
         held = [s for s in ((n, m), None) if _held(s)]
         sizes = held[0] if held else (n, m) if n <= SPECIALISE_MAX_N else None
-        lib = _CHOSEN[(n, m)] = _LIBS[str(build_riccati_kernel(*(sizes or (None, None))).path)]
+        lib = _CHOSEN[(n, m)] = _build(sizes)[1]
     return lib
 
 
