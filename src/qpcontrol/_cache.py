@@ -16,8 +16,7 @@ written and loaded only under one directory owned by the user:
   into place (:func:`temporary`, :func:`write_atomic`), so no reader sees a partial file.
 
 This is the rule the mission states ("compiled code only from the user's own
-0700 cache directory"), written once for every part of the package that
-compiles code.
+0700 cache directory"), written once.
 """
 
 from __future__ import annotations
@@ -78,9 +77,13 @@ def cache_root() -> Path:
 _IGNORED: set[str] = set()
 
 
-def _problem(st: os.stat_result, what: str, path: Path) -> str | None:
+def _problem(st: os.stat_result, path: Path, directory: bool) -> str | None:
+    """Why nothing may be loaded from ``path`` (a cache directory or file, of status ``st``), or ``None``."""
+    what = "cache directory" if directory else "cache file"
     if stat.S_ISLNK(st.st_mode):
         return f"{what} {path} is a symbolic link"
+    if not (stat.S_ISDIR if directory else stat.S_ISREG)(st.st_mode):
+        return f"{what} {path} is not a {'directory' if directory else 'regular file'}"
     if hasattr(os, "getuid") and st.st_uid != os.getuid():
         return f"{what} {path} is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
     if st.st_mode & _FORBIDDEN:
@@ -115,9 +118,8 @@ def checked_dir(sub: str = "", *, create: bool = True, warn: bool = True) -> Pat
         The directory, owned by the user, not a link and not writable by group or others; ``None`` where it
         is missing (``create=False``), cannot be created, or fails the check.
     """
-    root = cache_root()
-    path = root / sub if sub else root
-    for d in [root, *[root / Path(*Path(sub).parts[: i + 1]) for i in range(len(Path(sub).parts))]]:
+    root, parts = cache_root(), Path(sub).parts
+    for d in [root.joinpath(*parts[:i]) for i in range(len(parts) + 1)]:  # the root, then each level of sub
         try:
             st = os.lstat(d)
         except FileNotFoundError:
@@ -132,14 +134,11 @@ def checked_dir(sub: str = "", *, create: bool = True, warn: bool = True) -> Pat
         except OSError as exc:
             _LOG.debug("cache directory %s cannot be read: %s", d, exc)
             return None
-        if not stat.S_ISDIR(st.st_mode) and not stat.S_ISLNK(st.st_mode):
-            _refuse(f"cache path {d} is not a directory", warn)
-            return None
-        reason = _problem(st, "cache directory", d)
+        reason = _problem(st, d, directory=True)
         if reason is not None:
             _refuse(reason, warn)
             return None
-    return path
+    return root / sub
 
 
 def checked_file(path: Path, *, warn: bool = True) -> bool:
@@ -152,9 +151,7 @@ def checked_file(path: Path, *, warn: bool = True) -> bool:
         st = os.lstat(path)
     except OSError:
         return False
-    reason = _problem(st, "cache file", path)
-    if reason is None and not stat.S_ISREG(st.st_mode):
-        reason = f"cache file {path} is not a regular file"
+    reason = _problem(st, path, directory=False)
     if reason is not None:
         _refuse(reason, warn)
         return False
