@@ -94,3 +94,32 @@ def test_a_jit_build_sweeps_the_orphans(monkeypatch, tmp_path):
         assert np.abs(loop.step(c=np.array([3.0, 0.5])).x - [1.0, 0.5]).max() <= solver_tolerance("daqp").atol
     assert not orphan.exists()
     assert not any(n.endswith(".tmp") for n in os.listdir(d))
+
+
+@pytest.mark.skipif(_cc.compiler() is None, reason="no C compiler")
+def test_a_refused_library_in_the_users_own_directory_is_replaced_not_loaded(monkeypatch, tmp_path):
+    """A library the checks refuse (writable by others) in the user's own 0700 directory is never loaded: a
+    jit=True loop compiles its own over it (as an explicit Riccati build does), 0700, and runs that."""
+    import stat
+
+    monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
+    monkeypatch.delenv("QPCONTROL_JIT", raising=False)
+    qp = QP()
+    x = qp.variable("x", 2)
+    c = qp.parameter("c", 2, np.zeros(2))
+    qp.minimize(sqnorm(x - c))
+    qp.subject_to(between(-1.0, x, 1.0))
+    qp.loop("daqp", jit=True).close()
+    libs = sorted((tmp_path / "c" / "loop").glob("*.so"))
+    assert libs
+    for lib in libs:
+        lib.write_bytes(b"\x7fELF planted")
+        os.chmod(lib, 0o666)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with qp.loop("daqp", jit=True) as loop:
+            assert loop.info["compiled"], loop.info["jit"]
+            assert np.abs(loop.step(c=np.array([3.0, 0.5])).x - [1.0, 0.5]).max() <= solver_tolerance("daqp").atol
+    assert sorted((tmp_path / "c" / "loop").glob("*.so")) == libs
+    assert all(stat.S_IMODE(os.lstat(lib).st_mode) == 0o700 and lib.read_bytes()[:4] == b"\x7fELF"
+               and len(lib.read_bytes()) > 100 for lib in libs)
