@@ -123,3 +123,28 @@ def test_a_refused_library_in_the_users_own_directory_is_replaced_not_loaded(mon
     assert sorted((tmp_path / "c" / "loop").glob("*.so")) == libs
     assert all(stat.S_IMODE(os.lstat(lib).st_mode) == 0o700 and lib.read_bytes()[:4] == b"\x7fELF"
                and len(lib.read_bytes()) > 100 for lib in libs)
+
+
+@pytest.mark.skipif(_cc.compiler() is None, reason="no C compiler")
+def test_a_new_compiler_binary_at_the_same_path_is_a_new_library(monkeypatch, tmp_path):
+    """The loop's key holds the compiler's identity (as the Riccati kernel's does): an upgraded compiler at the
+    same path (here a wrapper script rewritten in place) builds new machine code rather than loading the old."""
+    monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
+    monkeypatch.delenv("QPCONTROL_JIT", raising=False)
+    wrapper, real = tmp_path / "cc", _cc.compiler()
+    wrapper.write_text(f'#!/bin/sh\nexec {real} "$@"\n')
+    wrapper.chmod(0o700)
+    monkeypatch.setenv("QPCONTROL_CC", str(wrapper))
+    qp = QP()
+    x = qp.variable("x", 2)
+    c = qp.parameter("c", 2, np.zeros(2))
+    qp.minimize(sqnorm(x - c))
+    qp.subject_to(between(-1.0, x, 1.0))
+    qp.loop("daqp", jit=True).close()
+    first = set(os.listdir(tmp_path / "c" / "loop"))
+    wrapper.write_text(f'#!/bin/sh\n# version 2\nexec {real} "$@"\n')
+    _cc.compiler_id.cache_clear()  # a new process would read the binary afresh
+    with qp.loop("daqp", jit=True) as loop:
+        assert loop.info["compiled"], loop.info["jit"]
+    both = set(os.listdir(tmp_path / "c" / "loop"))
+    assert first < both and len(both) == 2 * len(first)

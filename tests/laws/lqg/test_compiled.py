@@ -268,6 +268,28 @@ def test_a_build_past_the_time_bound_is_stopped(rng, monkeypatch, fresh_kernels,
     assert _kernel_files(fresh_kernels) == []
 
 
+def test_a_build_sweeps_the_temporaries_of_dead_builds_and_nothing_else(fresh_kernels):
+    """The rule of the loop's machine code (qpcontrol._cc._sweep), now the kernel's too: a temporary of a build
+    whose process has exited, older than any build may run, is removed; a recent one and other files stay."""
+    from qpcontrol import _cc
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    d = fresh_kernels / "riccati"
+    d.mkdir(parents=True)
+    os.chmod(fresh_kernels, 0o700)
+    os.chmod(d, 0o700)
+    old = os.path.getmtime(d) - _cc.COMPILE_TIMEOUT - 60
+    orphan, recent, other = (d / f".riccati_kernel_generic_0123.so.{dead.pid}.7.tmp",
+                             d / f".riccati_kernel_generic_0123.so.{dead.pid}.8.tmp", d / "notes.txt")
+    for path in (orphan, recent, other):
+        path.write_bytes(b"partial")
+    for path in (orphan, other):
+        os.utime(path, (old, old))
+    build = build_riccati_kernel()
+    assert sorted(_kernel_files(fresh_kernels)) == sorted([build.path.name, recent.name, other.name])
+
+
 def test_unloadable_library_warns_once_and_a_build_replaces_it(rng, fresh_kernels):
     p = random_problem(rng, n=5, m=2, T=6)
     (fresh_kernels / "riccati").mkdir(parents=True, mode=0o700)
