@@ -10,18 +10,12 @@ arithmetic up to the order of a few sums).  A specialised kernel pays for
 small states (:data:`SPECIALISE_MAX_N`); the generic kernel answers for every
 size no specialised kernel was built for.
 
-**Building is an explicit step.**  :func:`build_riccati_kernel` (generic) or
-``build_riccati_kernel(n, m)`` (specialised) runs the system C compiler
-(:func:`qpcontrol._cc.compiler`) in the calling thread, about a second, and
-returns a :class:`KernelBuild` (path, seconds, sizes); ``riccati(p,
-backend="compiled")`` uses the specialised or else the generic kernel from the
-cache and, when the cache holds neither, builds one the same way (specialised
-up to :data:`SPECIALISE_MAX_N`), since the caller asked for compiled code.  Nothing else starts a
-compiler: the default ``riccati(p)`` (``backend="auto"``) uses a kernel that is
-already in the cache (the specialised one for its sizes, else the generic one)
-and otherwise the numpy path, saying which at debug level
-on ``logging.getLogger("qpcontrol")``.  No thread, no atexit hook, no file
-outside the cache.
+**Building is an explicit step**: :func:`build_riccati_kernel` runs the system C compiler in the calling
+thread (about a second) and returns a :class:`KernelBuild`; ``riccati(p, backend="compiled")`` builds
+where the cache holds no kernel for its sizes (:func:`compiled_kernel`), since the caller asked for
+compiled code.  Nothing else starts a compiler: the default ``riccati(p)`` uses a kernel already in the
+cache, else the numpy path (:func:`cached_kernel`), saying which at debug level on
+``logging.getLogger("qpcontrol")``.  No thread, no atexit hook, no file outside the cache.
 
 **The cache** is ``checked_dir("riccati")`` of :mod:`qpcontrol._cache`, and a build follows
 :func:`qpcontrol._cc.built` (temporary name, ``0700``, rename, under a lock a forked child replaces).  A
