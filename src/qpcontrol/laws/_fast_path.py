@@ -269,12 +269,10 @@ def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ..
         rows += C.shape[0]
         if rows > MAX_SIZE:
             return None
-        key.append(C.shape)
-        key.append(C.tobytes())
+        key.extend((C.shape, C.tobytes()))
     if type(W) is not _ndarray or W.dtype != _F64 or W.ndim != 2 or not 0 < W.shape[0] <= MAX_SIZE:
         return None
-    key.append(W.shape)
-    key.append(W.tobytes())
+    key.extend((W.shape, W.tobytes()))
     return tuple(key), rows
 
 
@@ -306,6 +304,8 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
         return None
     key, D = keyed
     n = W.shape[0]
+    if h is not None and (type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,)):
+        return None
     if 2 * D < n:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
     st = _factored(key, Cs, W, dual=False)
@@ -315,8 +315,6 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     if not _fill(M, st.rows, st.shapes, n, Js, ydots):
         return None
     if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
-            return None
         M[D:, n] = h
     # magnitudes checked before each product that could overflow (no floating-point warning, whatever the
     # BLAS; the full path names an overflow): the whitening factors are finite, so M below _SAFE keeps
@@ -350,7 +348,7 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     if not _bounded(M):  # (see multitask_fast: magnitudes before products that could overflow)
         return None
     if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _bounded(h):
+        if not _bounded(h):
             return None
         M[:, n] -= M[:, :n] @ h  # y - J h
     Mw = f.whiten @ M  # L_C^-1 [J | y - Jh]
