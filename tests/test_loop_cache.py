@@ -78,17 +78,23 @@ def test_sweep_removes_only_old_temporaries_of_dead_builds(monkeypatch, tmp_path
     assert all(p.exists() for p in keep)
 
 
+def _box():
+    """min |x - c|^2 over the box [-1, 1]^2: at c = (3, 0.5) the answer is (1, 0.5)."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    c = qp.parameter("c", 2, np.zeros(2))
+    qp.minimize(sqnorm(x - c))
+    qp.subject_to(between(-1.0, x, 1.0))
+    return qp
+
+
 @pytest.mark.skipif(_cc.compiler() is None, reason="no C compiler")
 def test_a_jit_build_sweeps_the_orphans(monkeypatch, tmp_path):
     monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
     monkeypatch.delenv("QPCONTROL_JIT", raising=False)
     d = checked_dir("loop")
     orphan = _plant(d, f".loop_numbers_feedbeef.so.{_dead_pid()}.7.tmp", _cc.COMPILE_TIMEOUT + 60)
-    qp = QP()
-    x = qp.variable("x", 2)
-    c = qp.parameter("c", 2, np.zeros(2))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-1.0, x, 1.0))
+    qp = _box()
     with qp.loop("daqp", jit=True) as loop:
         assert loop.info["compiled"], loop.info["jit"]
         assert np.abs(loop.step(c=np.array([3.0, 0.5])).x - [1.0, 0.5]).max() <= solver_tolerance("daqp").atol
@@ -104,11 +110,7 @@ def test_a_refused_library_in_the_users_own_directory_is_replaced_not_loaded(mon
 
     monkeypatch.setenv("QPCONTROL_CACHE", str(tmp_path / "c"))
     monkeypatch.delenv("QPCONTROL_JIT", raising=False)
-    qp = QP()
-    x = qp.variable("x", 2)
-    c = qp.parameter("c", 2, np.zeros(2))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-1.0, x, 1.0))
+    qp = _box()
     qp.loop("daqp", jit=True).close()
     libs = sorted((tmp_path / "c" / "loop").glob("*.so"))
     assert libs
@@ -135,11 +137,7 @@ def test_a_new_compiler_binary_at_the_same_path_is_a_new_library(monkeypatch, tm
     wrapper.write_text(f'#!/bin/sh\nexec {real} "$@"\n')
     wrapper.chmod(0o700)
     monkeypatch.setenv("QPCONTROL_CC", str(wrapper))
-    qp = QP()
-    x = qp.variable("x", 2)
-    c = qp.parameter("c", 2, np.zeros(2))
-    qp.minimize(sqnorm(x - c))
-    qp.subject_to(between(-1.0, x, 1.0))
+    qp = _box()
     qp.loop("daqp", jit=True).close()
     first = set(os.listdir(tmp_path / "c" / "loop"))
     wrapper.write_text(f'#!/bin/sh\n# version 2\nexec {real} "$@"\n')
