@@ -46,7 +46,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Hashable
+from typing import Any, Hashable, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,7 +80,6 @@ _SAFE = 1e150
 def _bounded(a: F64) -> bool:
     """Every entry of ``a`` finite and below :data:`_SAFE` in magnitude (a NaN compares false)."""
     return bool(_abs(a).max() < _SAFE)
-
 
 
 #: the number of weight combinations remembered (least recently used evicted first).
@@ -145,26 +144,21 @@ class WhitenedStack:
     ----------
     n : int
         Number of joints (the size of ``W``).
-    dims : tuple of int
-        Task sizes :math:`d_i` (the sizes of the ``C_i``).
     rows : tuple of slice
         Rows of task ``i`` in the stack (90).
-    whiten : ndarray, shape (sum d_i + n, sum d_i + n)
-        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)`, :math:`C_i = L_i L_i^\top`,
-        :math:`W = L_W L_W^\top` (read-only).
     template : ndarray, shape (sum d_i + n, n + 1)
         The stack :math:`M` with zero task rows and :math:`(I_n \;|\; 0)` below (read-only).
     shapes : tuple of tuple
         ``((d_i, n), (d_i,))`` per task: the shapes of ``J_i`` and ``ydot_i``.
-    whiten_t : ndarray
-        The transpose of ``whiten``, C-contiguous (read-only): ``(M' whiten')'`` is ``whiten @ M`` in
-        Fortran order, which LAPACK factors without a copy.
+    whiten_t : ndarray, shape (sum d_i + n, sum d_i + n)
+        The transpose, C-contiguous and read-only, of the whitening
+        :math:`\operatorname{blockdiag}(L_1^{-1}, \dots, L_m^{-1}, L_W^\top)`, :math:`C_i = L_i L_i^\top`,
+        :math:`W = L_W L_W^\top`: ``(M' whiten_t)'`` is the whitened stack in Fortran order, which LAPACK
+        factors without a copy.
     """
 
     n: int
-    dims: tuple[int, ...]
     rows: tuple[slice, ...]
-    whiten: F64
     template: F64
     shapes: tuple[tuple[tuple[int, int], tuple[int]], ...]
     whiten_t: F64
@@ -214,38 +208,51 @@ def _inverse_factor(C: F64) -> F64 | None:
     return Linv  # lower triangular: dtrtri leaves the zeroed upper triangle alone
 
 
-def _validated(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[list[Any], Any] | None:
-    """The weights through the full checks (copies), or ``None`` if any check fails."""
+@overload
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: Literal[False]) -> WhitenedStack | None: ...
+@overload
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: Literal[True]) -> DualFactors | None: ...
+def _factored(key: tuple[Any, ...], Cs: Any, W: Any, dual: bool) -> WhitenedStack | DualFactors | None:
+    """The memoised factors of the weights of content ``key``, for (89) or for form (74) (``dual``).
+
+    Made on a miss: the full checks, then the factorisations; ``None`` if any fails.  The arrays of the
+    record are read-only copies.
+    """
+    key = ("(74)",) + key if dual else key
+    memo = _STACKS.get(key)
+    if memo is not None:
+        return memo
     try:
-        return [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)], check_weight(W, "W", W.shape[0])
+        Cv = [check_weight(C, f"Cs[{i}]", C.shape[0]) for i, C in enumerate(Cs)]
+        Wv = check_weight(W, "W", W.shape[0])
     except QPControlError:
         return None
-
-
-def _build_stack(Cs: list[Any] | tuple[Any, ...], W: Any) -> WhitenedStack | None:
-    """Validate the weights with the full checks and factor them; ``None`` if any check fails."""
-    checked = _validated(Cs, W)
-    if checked is None:
-        return None
-    Cv, Wv = checked
     factors = [_inverse_factor(C) for C in Cv]
-    Lw, info = _dpotrf(Wv, lower=1, clean=1)
-    if info != 0 or any(f is None for f in factors):
+    Lw, info = (_inverse_factor(Wv), 0) if dual else _dpotrf(Wv, lower=1, clean=1)  # L_W^-1, else L_W
+    if info != 0 or Lw is None or any(f is None for f in factors):
         return None
-    n = Wv.shape[0]
-    dims = tuple(C.shape[0] for C in Cv)
+    n, dims = Wv.shape[0], tuple(C.shape[0] for C in Cv)
     D = sum(dims)
-    rows, shapes = _rows_and_shapes(dims, n)
-    whiten = np.zeros((D + n, D + n))
+    ends = np.cumsum(dims)
+    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
+    shapes = tuple(((d, n), (d,)) for d in dims)
+    whiten = np.zeros((D, D) if dual else (D + n, D + n))
     for r, f in zip(rows, factors):
         whiten[r, r] = f
-    whiten[D:, D:] = Lw.T
-    template = np.zeros((D + n, n + 1))
-    template[D:, :n] = np.eye(n)
-    whiten_t = np.ascontiguousarray(whiten.T)
-    for a in (whiten, template, whiten_t):
+    arrays: tuple[F64, ...]
+    if dual:
+        arrays = (np.ascontiguousarray(Lw.T), whiten)
+        record: WhitenedStack | DualFactors = DualFactors(n, rows, arrays[0], whiten, shapes)
+    else:
+        whiten[D:, D:] = Lw.T
+        template = np.zeros((D + n, n + 1))
+        template[D:, :n] = np.eye(n)
+        arrays = (template, np.ascontiguousarray(whiten.T))
+        record = WhitenedStack(n, rows, template, shapes, arrays[1])
+    for a in arrays:
         a.setflags(write=False)
-    return WhitenedStack(n, dims, rows, whiten, template, shapes, whiten_t)
+    _STACKS.put(key, record)
+    return record
 
 
 def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ...], int] | None:
@@ -262,19 +269,11 @@ def _weights_key(Cs: list[Any] | tuple[Any, ...], W: Any) -> tuple[tuple[Any, ..
         rows += C.shape[0]
         if rows > MAX_SIZE:
             return None
-        key.append(C.shape)
-        key.append(C.tobytes())
+        key.extend((C.shape, C.tobytes()))
     if type(W) is not _ndarray or W.dtype != _F64 or W.ndim != 2 or not 0 < W.shape[0] <= MAX_SIZE:
         return None
-    key.append(W.shape)
-    key.append(W.tobytes())
+    key.extend((W.shape, W.tobytes()))
     return tuple(key), rows
-
-
-def _rows_and_shapes(dims: tuple[int, ...], n: int) -> tuple[tuple[slice, ...], tuple[Any, ...]]:
-    ends = np.cumsum(dims)
-    rows = tuple(slice(int(e - d), int(e)) for e, d in zip(ends, dims))
-    return rows, tuple(((d, n), (d,)) for d in dims)
 
 
 def _fill(M: F64, rows: tuple[slice, ...], shapes: tuple[Any, ...], n: int, Js: Any, ydots: Any) -> bool:
@@ -305,20 +304,17 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
         return None
     key, D = keyed
     n = W.shape[0]
+    if h is not None and (type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,)):
+        return None
     if 2 * D < n:
         return _stacked_fast(key, Js, ydots, Cs, W, h)
-    st = _STACKS.get(key)
+    st = _factored(key, Cs, W, dual=False)
     if st is None:
-        st = _build_stack(Cs, W)
-        if st is None:
-            return None
-        _STACKS.put(key, st)
+        return None
     M = st.template.copy()
     if not _fill(M, st.rows, st.shapes, n, Js, ydots):
         return None
     if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,):
-            return None
         M[D:, n] = h
     # magnitudes checked before each product that could overflow (no floating-point warning, whatever the
     # BLAS; the full path names an overflow): the whitening factors are finite, so M below _SAFE keeps
@@ -340,37 +336,11 @@ def multitask_fast(Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     return x
 
 
-def _build_dual(Cs: list[Any] | tuple[Any, ...], W: Any) -> DualFactors | None:
-    """Validate the weights with the full checks and factor ``W``; ``None`` if any check fails."""
-    checked = _validated(Cs, W)
-    if checked is None:
-        return None
-    Cv, Wv = checked
-    Linv = _inverse_factor(Wv)
-    factors = [_inverse_factor(C) for C in Cv]
-    if Linv is None or any(f is None for f in factors):
-        return None
-    n = Wv.shape[0]
-    dims = tuple(C.shape[0] for C in Cv)
-    rows, shapes = _rows_and_shapes(dims, n)
-    whiten = np.zeros((sum(dims), sum(dims)))
-    for r, f in zip(rows, factors):
-        whiten[r, r] = f
-    U = np.ascontiguousarray(Linv.T)
-    U.setflags(write=False)
-    whiten.setflags(write=False)
-    return DualFactors(n, rows, U, whiten, shapes)
-
-
 def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h: Any) -> F64 | None:
     r"""Form (74) of the stack (90): :math:`h + U B^\top (B B^\top + C)^{-1}(y - Jh)`, :math:`B = JU`."""
-    dkey = ("(74)",) + key
-    f = _STACKS.get(dkey)
+    f = _factored(key, Cs, W, dual=True)
     if f is None:
-        f = _build_dual(Cs, W)
-        if f is None:
-            return None
-        _STACKS.put(dkey, f)
+        return None
     n = f.n
     M = np.empty((f.whiten.shape[0], n + 1))
     if not _fill(M, f.rows, f.shapes, n, Js, ydots):
@@ -378,7 +348,7 @@ def _stacked_fast(key: tuple[Any, ...], Js: Any, ydots: Any, Cs: Any, W: Any, h:
     if not _bounded(M):  # (see multitask_fast: magnitudes before products that could overflow)
         return None
     if h is not None:
-        if type(h) is not _ndarray or h.dtype != _F64 or h.shape != (n,) or not _bounded(h):
+        if not _bounded(h):
             return None
         M[:, n] -= M[:, :n] @ h  # y - J h
     Mw = f.whiten @ M  # L_C^-1 [J | y - Jh]

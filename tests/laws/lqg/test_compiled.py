@@ -20,7 +20,7 @@ import pytest
 from qpcontrol import CompiledKernelWarning, InputError, KernelBuild, SolverNotAvailable, build_riccati_kernel
 from qpcontrol._cache import UnsafeCacheWarning
 from qpcontrol.laws.lqg import _compiled
-from qpcontrol.laws.lqg._compiled import compiler, kernel_key, kernel_status, riccati_rollout_compiled
+from qpcontrol.laws.lqg._compiled import compiler, kernel_key, kernel_status
 from qpcontrol.laws.lqg.riccati import riccati, rollout
 from qpcontrol.testing import random_spd
 from qpcontrol.tolerances import EXACT
@@ -64,7 +64,7 @@ def test_compiled_kernel_leaves_the_fpu_mode_alone(rng):
 def test_compiled_rollout_matches_numpy(rng):
     p = random_problem(rng, n=6, m=3, T=30)
     x0 = rng.standard_normal(6)
-    res, traj = riccati_rollout_compiled(p, x0)
+    traj = rollout(p, x0, riccati(p, backend="compiled"), backend="compiled")
     ref = rollout(p, x0, riccati(p, backend="numpy"), backend="numpy")
     np.testing.assert_allclose(traj.x, ref.x, rtol=EXACT.rtol, atol=EXACT.atol)
     np.testing.assert_allclose(traj.u, ref.u, rtol=EXACT.rtol, atol=EXACT.atol)
@@ -268,6 +268,28 @@ def test_a_build_past_the_time_bound_is_stopped(rng, monkeypatch, fresh_kernels,
     assert _kernel_files(fresh_kernels) == []
 
 
+def test_a_build_sweeps_the_temporaries_of_dead_builds_and_nothing_else(fresh_kernels):
+    """The rule of the loop's machine code (qpcontrol._cc._sweep), now the kernel's too: a temporary of a build
+    whose process has exited, older than any build may run, is removed; a recent one and other files stay."""
+    from qpcontrol import _cc
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    d = fresh_kernels / "riccati"
+    d.mkdir(parents=True)
+    os.chmod(fresh_kernels, 0o700)
+    os.chmod(d, 0o700)
+    old = os.path.getmtime(d) - _cc.COMPILE_TIMEOUT - 60
+    orphan, recent, other = (d / f".riccati_kernel_generic_0123.so.{dead.pid}.7.tmp",
+                             d / f".riccati_kernel_generic_0123.so.{dead.pid}.8.tmp", d / "notes.txt")
+    for path in (orphan, recent, other):
+        path.write_bytes(b"partial")
+    for path in (orphan, other):
+        os.utime(path, (old, old))
+    build = build_riccati_kernel()
+    assert sorted(_kernel_files(fresh_kernels)) == sorted([build.path.name, recent.name, other.name])
+
+
 def test_unloadable_library_warns_once_and_a_build_replaces_it(rng, fresh_kernels):
     p = random_problem(rng, n=5, m=2, T=6)
     (fresh_kernels / "riccati").mkdir(parents=True, mode=0o700)
@@ -308,12 +330,12 @@ def test_cache_is_keyed_by_cpu_features_compiler_and_sizes(rng, monkeypatch, fre
 
 _FORK = """
 import os, sys, threading
-from qpcontrol.laws.lqg import _compiled
-holder = threading.Thread(target=_compiled._BUILD_LOCK.acquire)  # a build "in progress" in another thread
+from qpcontrol import _cc
+holder = threading.Thread(target=_cc._LOCK.acquire)  # a build "in progress" in another thread
 holder.start(); holder.join()
 pid = os.fork()
 if pid == 0:
-    os._exit(0 if _compiled._BUILD_LOCK.acquire(timeout=5) else 1)
+    os._exit(0 if _cc._LOCK.acquire(timeout=5) else 1)
 _, status = os.waitpid(pid, 0)
 print("child", os.waitstatus_to_exitcode(status))
 """
