@@ -119,8 +119,8 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
 
     base, n = replay.base, replay.cmap.n
     nums = replay.symbols(z)
-    H, C, l, u = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
-                  for k in ("P", "C", "l", "u"))
+    H, C, l, u, q, r = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
+                        for k in ("P", "C", "l", "u", "q", "r"))
     if "lo" in nums:  # a column's lb: the largest lower side reaching it; its ub: the smallest upper side
         lb, ub = _largest(n, replay.entry_positions(), nums["lo"]), -_largest(n, replay.entry_positions(), -nums["hi"])
         sides = [nums["lo"], -nums["hi"]]
@@ -133,7 +133,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
              + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))
              + ca.if_else(ca.sum1(ca.if_else(ca.fabs(z) <= HUGE, 0, 1)) > 0, 4, 0))  # replay.HUGE: the general path
-    return DenseSymbols(H=H, At=C.T, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
+    return DenseSymbols(H=H, At=C.T, q=q, l=l, u=u, lb=lb, ub=ub, r=r, check=check)
 
 
 def _largest(n: int, pos: np.ndarray, v: Any) -> Any:

@@ -143,6 +143,12 @@ def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
     return sx_of(Ws)
 
 
+def _keys(sparsity: Any) -> np.ndarray:
+    """The entries of a CasADi sparsity as ``column * rows + row``, in its (CSC) order."""
+    colind, row = (np.asarray(a, dtype=np.int64) for a in (sparsity.colind(), sparsity.row()))
+    return np.repeat(np.arange(sparsity.size2(), dtype=np.int64), np.diff(colind)) * max(sparsity.size1(), 1) + row
+
+
 def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndarray, tuple[int, int]], np.ndarray,
                                                        np.ndarray]:
     """A numeric matrix plus an ``SX`` one of the same shape, over the union of their patterns.
@@ -154,10 +160,8 @@ def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndar
     fixed.sort_indices()
     m, n = fixed.shape
     K = max(m, 1)
-    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(fixed.indptr))
-    k_fixed = cols * K + fixed.indices
-    colind = np.asarray(sparsity.colind(), dtype=np.int64)
-    k_sym = np.repeat(np.arange(n, dtype=np.int64), np.diff(colind)) * K + np.asarray(sparsity.row(), dtype=np.int64)
+    k_fixed = np.repeat(np.arange(n, dtype=np.int64), np.diff(fixed.indptr)) * K + fixed.indices
+    k_sym = _keys(sparsity)
     keys = np.union1d(k_fixed, k_sym)
     indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // K, minlength=n))]).astype(np.int32)
     indices = (keys % K).astype(np.int32)
@@ -235,14 +239,19 @@ class Replay:
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
         G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
+        # the entries of P, q, r that are products of parameters (eq. 88 with a parametric M or W): not affine
+        bent = {"P": ca.Sparsity(n, n), "q": ca.Sparsity(n, 1), "r": ca.Sparsity(1, 1)}
         for t in objective.terms:
             if t.is_parametric:
                 e = s.expr(t.expr)
                 M, W2 = place(e), (2.0 * t.scale) * _weight(s, t, e)
                 WM = W2 * M if W2.is_scalar() else ca.mtimes(W2, M)
-                G = G + ca.mtimes(M.T, WM)
-                q = q + ca.mtimes(WM.T, e.d)
+                GM, qM = ca.mtimes(M.T, WM), ca.mtimes(WM.T, e.d)
+                G, q = G + GM, q + qM
                 r = r + 0.5 * ca.dot(e.d, W2 * e.d if W2.is_scalar() else ca.mtimes(W2, e.d))
+                bent["r"] = ca.Sparsity.dense(1, 1)
+                if not (M.is_constant() and W2.is_constant()):
+                    bent["P"], bent["q"] = bent["P"] + GM.sparsity() + GM.sparsity().T, bent["q"] + qM.sparsity()
         for lin in objective.linear:
             if lin.is_parametric:
                 e = s.expr(lin)
@@ -254,22 +263,26 @@ class Replay:
         self.params, self.width = s.params, s.width
         z = s.z
         vectors = {k: ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()}
-        # which numbers a parameter reaches: the rows of one jacobian's (structural) pattern
-        J = ca.jacobian(ca.vertcat(*vectors.values()), z)
-        reached = np.diff(np.asarray(J.sparsity().T.colind())) > 0  # per number, in the order of PARTS
-        ends = np.cumsum([0] + [v.numel() for v in vectors.values()])
-        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(vectors, ends[:-1], ends[1:])}
+        sizes = [v.numel() for v in vectors.values()]
+        ends = np.cumsum([0] + sizes)
+        curved = np.concatenate([np.isin(_keys(parts[k].sparsity() if k in "PC" else ca.Sparsity.dense(size, 1)),
+                                         _keys(bent[k])) if k in bent else np.zeros(size, bool)
+                                 for k, size in zip(PARTS, sizes)])
+        Y = ca.vertcat(*vectors.values())
+        J0, reached = self._jacobian(Y, z, curved)
+        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(PARTS, ends[:-1], ends[1:])}
         for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
             both = varying[pair[0]] or varying[pair[1]]
             varying.update(dict.fromkeys(pair, both))
-        self.recomputed = tuple(k for k in PARTS if varying[k] or k in ("q", "r"))
+        self.recomputed = tuple(k for k in PARTS if varying[k])
         # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
         self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
         outs = [vectors[k] for k in self.recomputed]
         #: the parametric part of every recomputed number (constants included): the definition both evaluations use
         self.numbers = ca.Function("replay_numbers", [z], outs)
-        rows = np.concatenate([np.arange(ends[PARTS.index(k)], ends[PARTS.index(k) + 1]) for k in self.recomputed])
-        self._affine_map(z, outs, J[rows.tolist(), :])
+        rows = np.concatenate([np.arange(ends[PARTS.index(k)], ends[PARTS.index(k) + 1]) for k in self.recomputed]
+                              + [np.empty(0, np.int64)])
+        self._affine_map(z, Y, J0[rows], rows[curved[rows]], curved[rows])
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
         self._last: dict[str, sp.csc_matrix] = {}
@@ -277,21 +290,43 @@ class Replay:
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    def _affine_map(self, z: Any, outs: list[Any], J: Any) -> None:
+    @staticmethod
+    def _jacobian(Y: Any, z: Any, curved: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+        """The jacobian of ``Y``'s affine entries at ``z = 0`` (CSR, a zero row for a curved one), and the entries reached.
+
+        ``curved`` marks the entries known not to be affine (eq. 88's products of parameters), which are not
+        differentiated (the costly part of the symbolic jacobian) and count as reached; it is extended in place
+        by the entries whose jacobian depends on ``z`` (a product of parameters in an expression).
+        """
+        import casadi as ca
+
+        flat = np.flatnonzero(~curved)
+        J = ca.jacobian(Y if flat.size == Y.numel() else take(Y, flat), z)
+        nz_rows = np.asarray(J.sparsity().get_triplet()[0], dtype=np.int64)
+        if not J.is_constant():  # an entry whose jacobian depends on z is curved
+            curved[flat[np.unique(nz_rows[np.asarray(ca.which_depends(ca.vec(J.nz[:]), z, 1, True), bool)])]] = True
+        J0 = sp.csr_matrix(ca.Function("J", [z], [J])(np.zeros(z.numel())).sparse())
+        keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
+        J0 = sp.csr_matrix(sp.diags((~curved).astype(np.float64)) @ keep @ J0)
+        reached = curved.copy()
+        reached[flat[nz_rows]] = True
+        return J0, reached
+
+    def _affine_map(self, z: Any, Y: Any, J0: sp.csr_matrix, curved: np.ndarray, is_curved: np.ndarray) -> None:
         """The recomputed numbers as they land in the program, ``y = A z + c`` plus the curved entries.
 
         Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
         one sparse product, faster than the function's instructions; the others (products of parameters,
-        eq. 88's terms) are evaluated by the function of those entries and added at their places (``J``: the
-        jacobian of ``outs``, constant on the affine rows).  ``P`` and
-        ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole (the
-        general compile's rows where no parameter reaches).
+        eq. 88's terms) are evaluated by the function of those entries (``curved``: their places in ``Y``) and
+        added at their places (``J0``: the jacobian of the recomputed entries, a zero row for a curved one).
+        ``P`` and ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole
+        (the general compile's rows where no parameter reaches).
         """
         import casadi as ca
 
         scatter, fixed = [], []
-        for k, out in zip(self.recomputed, outs):
-            size = out.numel()
+        for i, k in enumerate(self.recomputed):
+            size = self.numbers.numel_out(i)
             if k in self.merges:
                 _, data, where = self.merges[k]
                 rows, fix = where, data
@@ -303,16 +338,12 @@ class Replay:
             scatter.append(sp.csr_matrix((np.ones(size), (rows, np.arange(size))), shape=(fix.size, size)))
             fixed.append(fix)
         S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
-        Y = ca.vertcat(*outs)
-        curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
-        flat = np.setdiff1d(np.arange(Y.numel()), curved)
-        at0 = np.zeros(self.width)
-        J0 = ca.Function("J", [z], [J[flat.tolist(), :]])(at0).sparse()
-        keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
-        c = keep @ np.asarray(ca.Function("c", [z], [take(Y, flat)])(at0), dtype=np.float64).ravel()
-        self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J0))
-        self.c = S @ c + np.concatenate(fixed) if fixed else np.zeros(0)
-        self.curved_at = np.asarray(S[:, curved].tocsc().indices, dtype=np.int64)  # one place per entry
+        at0 = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in self.numbers.call([np.zeros(self.width)])]
+                             + [np.zeros(0)])
+        at0[is_curved] = 0.0
+        self.A = sp.csr_matrix(S @ J0)
+        self.c = S @ at0 + np.concatenate(fixed) if fixed else np.zeros(0)
+        self.curved_at = np.asarray(S[:, np.flatnonzero(is_curved)].tocsc().indices, dtype=np.int64)  # one place per entry
         #: the numbers a parameter can change: the others are the general compile's, already checked
         self.moving = np.union1d(np.flatnonzero(np.diff(self.A.indptr)), self.curved_at)
         self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
@@ -466,7 +497,8 @@ class Replay:
             naming it as the general compile does (:func:`~qpcontrol.program.check_numbers`).
         """
         fields: dict[str, Any] = {k: nums[k] for k in ("q", "l", "u") if k in nums}
-        fields["r"] = float(nums["r"][0])
+        if "r" in nums:
+            fields["r"] = float(nums["r"][0])
         for k, (pattern, _, _) in self.merges.items():
             # the current program's matrix if it has this pattern (one a solver session knows, shared_matrices),
             # else the last one made here (never the general compile's of a value beyond HUGE)
@@ -502,7 +534,7 @@ class Replay:
         """
         import casadi as ca
 
-        nums = dict(zip(self.recomputed, self.numbers(z)))
+        nums = dict(zip(self.recomputed, self.numbers.call([z])))
         out: dict[str, Any] = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
         out["recomputed"] = nums
         for k, ((indices, indptr, shape), data, where) in self.merges.items():
