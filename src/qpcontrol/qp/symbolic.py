@@ -66,6 +66,11 @@ def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
                  take(ca.vec(M.nz[:]), labels.data.astype(np.int64) - 1))
 
 
+def _over(e: Sym, cols: np.ndarray) -> Any:
+    """``e``'s ``M`` over the columns ``cols`` (sorted, a superset of ``e.cols``)."""
+    return e.M if np.array_equal(e.cols, cols) else recolumn(e.M, np.searchsorted(cols, e.cols), cols.size)
+
+
 def take(v: Any, idx: Any) -> Any:
     """Entries ``idx`` of the ``SX`` column ``v``, as a column (a 1 x 1 ``v`` indexed by a list would give a row)."""
     return v[np.asarray(idx, dtype=np.int64).ravel().tolist(), 0]
@@ -198,9 +203,8 @@ class Symbolic:
         """The entries of ``items`` one after the other over the union of their columns (1-D), as ``stack_flat``."""
         ca = _ca()
         cols = union_sorted(*[s.cols for s in items]) if items else np.empty(0, np.int64)
-        M = ca.vertcat(*[s.M if np.array_equal(s.cols, cols) else recolumn(s.M, np.searchsorted(cols, s.cols), cols.size)
-                         for s in items])
-        return Sym((sum(s.size for s in items),), cols, M, ca.vertcat(*[s.d for s in items]))
+        return Sym((sum(s.size for s in items),), cols, ca.vertcat(*[_over(s, cols) for s in items]),
+                   ca.vertcat(*[s.d for s in items]))
 
     def times(self, e: Sym, cshape: tuple[int, ...], w: Any) -> Sym:
         """``e * c`` for a constant ``c`` of shape ``cshape`` with values ``w``, as ``affine_ops.elementwise``."""
@@ -222,9 +226,8 @@ def _add(s: Symbolic, a: Any, b: Any) -> Sym:
     if b.cols.size == 0 or a.cols.size == 0:
         e = b if a.cols.size == 0 else a
         return Sym(shape, e.cols, e.M, a.d + b.d)
-    both = s.stack([a, b])
-    size = a.size
-    return Sym(shape, both.cols, both.M[:size, :] + both.M[size:, :], a.d + b.d)
+    cols = union_sorted(a.cols, b.cols)
+    return Sym(shape, cols, _over(a, cols) + _over(b, cols), a.d + b.d)
 
 
 def _scale(s: Symbolic, e: Any, c: float) -> Sym:
