@@ -37,7 +37,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, recolumn, sx_of, take
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, recolumn, sparse_column, sx_of, take
 
 __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
@@ -239,7 +239,7 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
+        G, q, r = ca.SX(n, n), sparse_column(q0), ca.SX(r0)  # q0's zeros: structural
         if not objective.is_parametric:  # P, q, r are the general compile's
             q, r = ca.SX(0, 1), ca.SX(0, 1)
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]

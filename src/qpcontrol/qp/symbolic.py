@@ -26,7 +26,7 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import numeric, to_csr, union_sorted
 
-__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "recolumn", "block_diagonal", "take"]
+__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "sparse_column", "recolumn", "block_diagonal", "take"]
 
 
 class Unsupported(Exception):
@@ -45,25 +45,42 @@ def sx_of(M: Any) -> Any:
     if not sp.issparse(M):
         a = np.asarray(M, dtype=np.float64)
         return ca.SX(ca.DM(a.reshape(-1, 1) if a.ndim < 2 else a))
+    m, n = M.shape
+    if M.nnz == 0:
+        return ca.SX(m, n)
+    if m == n == M.nnz and M.format in ("csr", "csc") and np.array_equal(M.indices, np.arange(n)) \
+            and np.array_equal(M.indptr, np.arange(n + 1)) and np.all(M.data == 1.0):
+        return ca.SX.eye(n)  # a variable's own block
     M = sp.csc_matrix(M, dtype=np.float64)
     M.sum_duplicates()
-    M.sort_indices()
-    sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
-    return ca.SX(ca.DM(sparsity, M.data.tolist()))
+    return ca.SX(ca.DM(ca.Sparsity(m, n, M.indptr.tolist(), M.indices.tolist()), M.data.tolist()))
+
+
+def sparse_column(v: np.ndarray) -> Any:
+    """The values ``v`` as an ``SX`` column whose zeros are structural."""
+    ca = _ca()
+    v = np.asarray(v, dtype=np.float64).ravel()
+    nz = np.flatnonzero(v)
+    return ca.SX(ca.DM(ca.Sparsity(v.size, 1, [0, nz.size], nz.tolist()), v[nz].tolist())) if nz.size else ca.SX(v.size, 1)
+
+
+def _pattern(row: np.ndarray, col: np.ndarray, m: int, K: int) -> tuple[Any, np.ndarray]:
+    """The CSC pattern of the entries ``(row, col)`` of an ``m x K`` matrix, and the order of the entries in it."""
+    order = np.lexsort((row, col))
+    return _ca().Sparsity(m, K, np.searchsorted(col[order], np.arange(K + 1)).tolist(), row[order].tolist()), order
 
 
 def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
     """``M``'s columns moved to the columns ``idx`` of a ``K``-column matrix: a rearrangement, no arithmetic."""
     ca = _ca()
     sparsity = M.sparsity()
-    colind, row = np.asarray(sparsity.colind(), dtype=np.int64), np.asarray(sparsity.row(), dtype=np.int64)
+    row = np.array(sparsity.row(), dtype=np.int64)
     if row.size == 0:
         return ca.SX(M.size1(), K)
-    labels = sp.csc_matrix((np.arange(1, row.size + 1, dtype=np.float64), (row, np.repeat(idx, np.diff(colind)))),
-                           shape=(M.size1(), K))
-    labels.sort_indices()
-    return ca.SX(ca.Sparsity(M.size1(), K, labels.indptr.tolist(), labels.indices.tolist()),
-                 take(ca.vec(M.nz[:]), labels.data.astype(np.int64) - 1))
+    pattern, order = _pattern(row, np.repeat(np.asarray(idx, dtype=np.int64), np.diff(sparsity.colind())), M.size1(), K)
+    if np.all(order[1:] > order[:-1]):  # the columns keep their order: the nonzeros too
+        return ca.sparsity_cast(M, pattern)
+    return ca.SX(pattern, take(ca.vec(M.nz[:]), order))
 
 
 def _over(e: Sym, cols: np.ndarray) -> Any:
@@ -129,7 +146,7 @@ class Symbolic:
                 raise Unsupported("a parametric expression without a recorded kernel")
             # a fixed expression's zero constants are structural zeros: no products by them (an overflow in a
             # coefficient they would multiply is in M too, and so in P or C, where the checks see it)
-            return Sym(e.shape, e.cols, sx_of(e.M), sx_of(sp.csc_matrix(e.const.reshape(-1, 1))))
+            return Sym(e.shape, e.cols, sx_of(e.M), sparse_column(e.const))
         hit = self._memo.get(id(e))
         if hit is not None:
             return hit[1]
@@ -178,7 +195,8 @@ class Symbolic:
     def select(self, e: Sym, idx: np.ndarray) -> Sym:
         """Entries ``idx`` of ``e`` (unused columns dropped), as ``affine_ops.select``."""
         flat = np.asarray(idx).ravel().tolist()
-        M = e.M[flat, :]
+        contiguous = bool(flat) and flat[-1] - flat[0] == len(flat) - 1 and np.all(np.diff(flat) == 1)
+        M = e.M[flat[0]:flat[-1] + 1, :] if contiguous else e.M[flat, :]
         used = np.flatnonzero(np.diff(np.asarray(M.sparsity().colind())))
         if used.size < e.cols.size:
             M, cols = M[:, used.tolist()], e.cols[used]
@@ -286,13 +304,9 @@ def _join(s: Symbolic, how: Callable[[list[np.ndarray]], np.ndarray], *items: An
 
 def block_diagonal(v: Any, T: int, k: int, n: int) -> Any:
     """The block-diagonal ``(T k, T n)`` ``SX`` of the ``T`` blocks ``(k, n)`` whose values ``v`` are row-major."""
-    ca = _ca()
     t, i, j = (a.ravel() for a in np.meshgrid(np.arange(T), np.arange(k), np.arange(n), indexing="ij"))
-    # the nonzeros in CasADi's column-major order, read from the row-major values by their labels
-    labels = sp.csc_matrix((np.arange(1, T * k * n + 1, dtype=np.float64), (t * k + i, t * n + j)), shape=(T * k, T * n))
-    labels.sort_indices()
-    sparsity = ca.Sparsity(T * k, T * n, labels.indptr.tolist(), labels.indices.tolist())
-    return ca.SX(sparsity, take(v, labels.data.astype(np.int64) - 1))
+    pattern, order = _pattern(t * k + i, t * n + j, T * k, T * n)  # the nonzeros in CasADi's column-major order
+    return _ca().SX(pattern, take(v, order))
 
 
 def _batch_matmul(s: Symbolic, mats: Any, e: Any) -> Sym:
