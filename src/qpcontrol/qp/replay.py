@@ -328,26 +328,26 @@ class Replay:
         """
         import casadi as ca
 
-        scatter, fixed = [], []
+        places, fixed = [], []
         for i, k in enumerate(self.recomputed):
-            size = self.numbers.numel_out(i)
             if k in self.merges:
-                _, data, where = self.merges[k]
-                rows, fix = where, data
+                _, fix, rows = self.merges[k]
             elif k in ("l", "u"):
                 rows, fix = self.lu_rows, getattr(self.base, k).copy()
                 fix[rows] = 0.0
             else:
-                rows, fix = np.arange(size), np.zeros(size)
-            scatter.append(sp.csr_matrix((np.ones(size), (rows, np.arange(size))), shape=(fix.size, size)))
+                rows = np.arange(self.numbers.numel_out(i))
+                fix = np.zeros(rows.size)
+            places.append(rows + sum(f.size for f in fixed))
             fixed.append(fix)
-        S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
+        place = np.concatenate(places + [np.empty(0, np.int64)]).astype(np.int64)  # where each number lands (once)
         at0 = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in self.numbers.call([np.zeros(self.width)])]
                              + [np.zeros(0)])
-        at0[is_curved] = 0.0
-        self.A = sp.csr_matrix(S @ J0)
-        self.c = S @ at0 + np.concatenate(fixed) if fixed else np.zeros(0)
-        self.curved_at = np.asarray(S[:, np.flatnonzero(is_curved)].tocsc().indices, dtype=np.int64)  # one place per entry
+        self.c = np.concatenate(fixed + [np.zeros(0)])
+        self.c[place] += np.where(is_curved, 0.0, at0)
+        self.A = sp.csr_matrix(sp.csr_matrix((np.ones(place.size), (place, np.arange(place.size))),
+                                             shape=(self.c.size, place.size)) @ J0)
+        self.curved_at = place[is_curved]
         #: the numbers a parameter can change: the others are the general compile's, already checked
         self.moving = np.union1d(np.flatnonzero(np.diff(self.A.indptr)), self.curved_at)
         self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
