@@ -265,28 +265,7 @@ class Replay:
         C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
         parts = dict(zip(PARTS, (P, q, r, C) + lu))
         self.params, self.width = s.params, s.width
-        z = s.z
-        vectors = {k: ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()}
-        sizes = [v.numel() for v in vectors.values()]
-        ends = np.cumsum([0] + sizes)
-        curved = np.concatenate([np.isin(_keys(parts[k].sparsity() if k in "PC" else ca.Sparsity.dense(size, 1)),
-                                         _keys(bent[k])) if k in bent else np.zeros(size, bool)
-                                 for k, size in zip(PARTS, sizes)])
-        Y = ca.vertcat(*vectors.values())
-        J0, reached = self._jacobian(Y, z, curved)
-        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(PARTS, ends[:-1], ends[1:])}
-        for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
-            both = varying[pair[0]] or varying[pair[1]]
-            varying.update(dict.fromkeys(pair, both))
-        self.recomputed = tuple(k for k in PARTS if varying[k])
-        # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
-        self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
-        outs = [vectors[k] for k in self.recomputed]
-        #: the parametric part of every recomputed number (constants included): the definition both evaluations use
-        self.numbers = ca.Function("replay_numbers", [z], outs)
-        rows = np.concatenate([np.arange(ends[PARTS.index(k)], ends[PARTS.index(k) + 1]) for k in self.recomputed]
-                              + [np.empty(0, np.int64)])
-        self._affine_map(z, Y, J0[rows], rows[curved[rows]], curved[rows])
+        self._affine_map(s.z, parts, bent, {"P": P0, "C": C0})
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
         self._last: dict[str, sp.csc_matrix] = {}
@@ -294,63 +273,68 @@ class Replay:
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    @staticmethod
-    def _jacobian(Y: Any, z: Any, curved: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-        """The jacobian of ``Y``'s affine entries at ``z = 0`` (CSR, a zero row for a curved one), and the entries reached.
-
-        ``curved`` marks the entries known not to be affine (eq. 88's products of parameters), which are not
-        differentiated (the costly part of the symbolic jacobian) and count as reached; it is extended in place
-        by the entries whose jacobian depends on ``z`` (a product of parameters in an expression).
-        """
-        import casadi as ca
-
-        flat = np.flatnonzero(~curved)
-        J = ca.jacobian(Y if flat.size == Y.numel() else take(Y, flat), z)
-        nz_rows = np.asarray(J.sparsity().get_triplet()[0], dtype=np.int64)
-        if not J.is_constant():  # an entry whose jacobian depends on z is curved
-            curved[flat[np.unique(nz_rows[np.asarray(ca.which_depends(ca.vec(J.nz[:]), z, 1, True), bool)])]] = True
-        J0 = sp.csr_matrix(ca.Function("J", [z], [J])(np.zeros(z.numel())).sparse())
-        keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
-        J0 = sp.csr_matrix(sp.diags((~curved).astype(np.float64)) @ keep @ J0)
-        reached = curved.copy()
-        reached[flat[nz_rows]] = True
-        return J0, reached
-
-    def _affine_map(self, z: Any, Y: Any, J0: sp.csr_matrix, curved: np.ndarray, is_curved: np.ndarray) -> None:
-        """The recomputed numbers as they land in the program, ``y = A z + c`` plus the curved entries.
+    def _affine_map(self, z: Any, parts: dict[str, Any], bent: dict[str, Any], fixed_parts: dict[str, Any]) -> None:
+        """What is recomputed, and how: ``y = A z + c`` plus the curved numbers, as they land in the program.
 
         Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
-        one sparse product, faster than the function's instructions; the others (products of parameters,
-        eq. 88's terms) are evaluated by the function of those entries (``curved``: their places in ``Y``) and
-        added at their places (``J0``: the jacobian of the recomputed entries, a zero row for a curved one).
-        ``P`` and ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole
-        (the general compile's rows where no parameter reaches).
+        one sparse product, faster than the function's instructions: ``A`` is the (constant) jacobian of those
+        numbers.  The others are evaluated by the function of those entries and added at their places: eq. 88's
+        entries with a parametric ``M`` or ``W`` (their patterns in ``bent``), never differentiated (the costly
+        part of a symbolic jacobian), and those whose jacobian depends on ``z`` (a product of parameters in an
+        expression).  A part no parameter reaches stays the general compile's; ``P`` and ``C`` land on their
+        union pattern with the fixed part's numbers (in ``c``), ``l`` and ``u`` whole.
         """
         import casadi as ca
 
-        places, fixed = [], []
-        for i, k in enumerate(self.recomputed):
+        vectors = [ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()]
+        ends = np.cumsum([0] + [v.numel() for v in vectors])
+        curved = np.concatenate([
+            np.isin(_keys(parts[k].sparsity() if k in "PC" else ca.Sparsity.dense(v.numel(), 1)), _keys(bent[k]))
+            if k in bent else np.zeros(v.numel(), bool) for k, v in zip(PARTS, vectors)])
+        Y = ca.vertcat(*vectors)
+        flat = np.flatnonzero(~curved)
+        J = ca.jacobian(Y if flat.size == Y.numel() else take(Y, flat), z)
+        nz_rows = flat[np.asarray(J.sparsity().get_triplet()[0], dtype=np.int64)]
+        if not J.is_constant():
+            curved[nz_rows[np.asarray(ca.which_depends(ca.vec(J.nz[:]), z, 1, True), bool)]] = True
+        reached = curved.copy()
+        reached[nz_rows] = True
+        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(PARTS, ends[:-1], ends[1:])}
+        for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
+            both = varying[pair[0]] or varying[pair[1]]
+            varying.update(dict.fromkeys(pair, both))
+        self.recomputed = tuple(k for k in PARTS if varying[k])
+        # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
+        self.merges = {k: _merge(fixed_parts[k], parts[k].sparsity()) for k in "PC" if k in self.recomputed}
+        #: the parametric part of every recomputed number (constants included): the definition both evaluations use
+        self.numbers = ca.Function("replay_numbers", [z], [vectors[PARTS.index(k)] for k in self.recomputed])
+        rows, places, fixed = [np.empty(0, np.int64)], [np.empty(0, np.int64)], []
+        for k in self.recomputed:
+            i = PARTS.index(k)
             if k in self.merges:
-                _, fix, rows = self.merges[k]
+                _, fix, at = self.merges[k]
             elif k in ("l", "u"):
-                rows, fix = self.lu_rows, getattr(self.base, k).copy()
-                fix[rows] = 0.0
+                at, fix = self.lu_rows, getattr(self.base, k).copy()
+                fix[at] = 0.0
             else:
-                rows = np.arange(self.numbers.numel_out(i))
-                fix = np.zeros(rows.size)
-            places.append(rows + sum(f.size for f in fixed))
+                at, fix = np.arange(ends[i + 1] - ends[i]), np.zeros(ends[i + 1] - ends[i])
+            rows.append(np.arange(ends[i], ends[i + 1]))
+            places.append(at + sum(f.size for f in fixed))
             fixed.append(fix)
-        place = np.concatenate(places + [np.empty(0, np.int64)]).astype(np.int64)  # where each number lands (once)
+        rows, place = np.concatenate(rows), np.concatenate(places).astype(np.int64)  # Y's entry, where it lands (once)
+        out = np.full(Y.numel(), -1)
+        out[rows] = place
         at0 = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in self.numbers.call([np.zeros(self.width)])]
                              + [np.zeros(0)])
         self.c = np.concatenate(fixed + [np.zeros(0)])
-        self.c[place] += np.where(is_curved, 0.0, at0)
-        self.A = sp.csr_matrix(sp.csr_matrix((np.ones(place.size), (place, np.arange(place.size))),
-                                             shape=(self.c.size, place.size)) @ J0)
-        self.curved_at = place[is_curved]
+        self.c[place] += np.where(curved[rows], 0.0, at0)
+        J0 = sp.coo_matrix(ca.Function("J", [z], [J])(np.zeros(self.width)).sparse())
+        keep = (out[flat[J0.row]] >= 0) & ~curved[flat[J0.row]]
+        self.A = sp.csr_matrix((J0.data[keep], (out[flat[J0.row[keep]]], J0.col[keep])), shape=(self.c.size, self.width))
+        self.curved_at = place[curved[rows]]
         #: the numbers a parameter can change: the others are the general compile's, already checked
         self.moving = np.union1d(np.flatnonzero(np.diff(self.A.indptr)), self.curved_at)
-        self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
+        self.curved = ca.Function("replay_curved", [z], [take(Y, rows[curved[rows]])]) if self.curved_at.size else None
         ends = np.cumsum([0] + [f.size for f in fixed])
         self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
 
