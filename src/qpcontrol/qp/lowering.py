@@ -46,7 +46,7 @@ def why_not(replay: Replay | None, prog: Any) -> str | None:
         return f"it has {replay.cmap.n} variables; a loop serves small dense problems (at most {MAX_VARIABLES})"
     if replay.weighted:
         return "a weight of the objective is a parameter (validated as PSD at each update by the general path)"
-    if replay.size() > MAX_NUMBERS:
+    if replay.c.size > MAX_NUMBERS:  # the numbers a replayed program holds anew
         return f"it has more than {MAX_NUMBERS} numbers"
     if replay.numbers.n_instructions() > MAX_INSTRUCTIONS:
         return f"its numbers take more than {MAX_INSTRUCTIONS} scalar operations"

@@ -37,7 +37,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, recolumn, sparse_column, sx_of, take
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, is_parametric, recolumn, sx_of, take
 
 __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
@@ -57,10 +57,6 @@ GROWTH, GROWTH_FLOOR = 2, 64
 #: the replay's numbers, in the order of its function's outputs: ``P`` and ``C`` as their nonzeros in the
 #: pattern's (CSC) order, the bound constraints' lower and upper sides entry by entry
 PARTS = ("P", "q", "r", "C", "l", "u", "lo", "hi")
-
-
-def _is_parametric(o: Any) -> bool:
-    return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
 
 
 def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]) -> sp.csc_matrix:
@@ -193,6 +189,8 @@ class Replay:
         the fixed part, and where the function's nonzeros land (:func:`_merge`).
     weighted : list of Term
         The terms whose weight is a parameter (validated before each new program).
+    A, c : scipy.sparse.csr_matrix, ndarray
+        ``y = A z + c``: the numbers a replayed program holds anew, but for the curved ones (:meth:`_affine_map`).
     """
 
     @classmethod
@@ -211,7 +209,7 @@ class Replay:
                                                                     structure, cache)
         if not isinstance(base, QuadraticProgram):
             return None, base, cmap
-        if not (objective.is_parametric or any(_is_parametric(c.expr) or _is_parametric(c.lo) or _is_parametric(c.hi)
+        if not (objective.is_parametric or any(is_parametric(c.expr) or is_parametric(c.lo) or is_parametric(c.hi)
                                                for c in constraints)):
             return None, base, cmap
         try:
@@ -239,7 +237,7 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        G, q, r = ca.SX(n, n), sparse_column(q0), ca.SX(r0)  # q0's zeros: structural
+        G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
         if not objective.is_parametric:  # P, q, r are the general compile's
             q, r = ca.SX(0, 1), ca.SX(0, 1)
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
@@ -276,13 +274,10 @@ class Replay:
     def _affine_map(self, z: Any, parts: dict[str, Any], bent: dict[str, Any], fixed_parts: dict[str, Any]) -> None:
         """What is recomputed, and how: ``y = A z + c`` plus the curved numbers, as they land in the program.
 
-        Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
-        one sparse product, faster than the function's instructions: ``A`` is the (constant) jacobian of those
-        numbers.  The others are evaluated by the function of those entries and added at their places: eq. 88's
-        entries with a parametric ``M`` or ``W`` (their patterns in ``bent``), never differentiated (the costly
-        part of a symbolic jacobian), and those whose jacobian depends on ``z`` (a product of parameters in an
-        expression).  A part no parameter reaches stays the general compile's; ``P`` and ``C`` land on their
-        union pattern with the fixed part's numbers (in ``c``), ``l`` and ``u`` whole.
+        A number affine in ``z`` (most are) is a row of one sparse product, ``A`` its constant jacobian. The curved
+        ones are evaluated by their own function: eq. 88's entries with a parametric ``M`` or ``W`` (patterns in
+        ``bent``, never differentiated: the costly part of a symbolic jacobian) and those whose jacobian depends on
+        ``z`` (a product of parameters in an expression).  A part no parameter reaches is the general compile's.
         """
         import casadi as ca
 
@@ -311,13 +306,7 @@ class Replay:
         rows, places, fixed = [np.empty(0, np.int64)], [np.empty(0, np.int64)], []
         for k in self.recomputed:
             i = PARTS.index(k)
-            if k in self.merges:
-                _, fix, at = self.merges[k]
-            elif k in ("l", "u"):
-                at, fix = self.lu_rows, getattr(self.base, k).copy()
-                fix[at] = 0.0
-            else:
-                at, fix = np.arange(ends[i + 1] - ends[i]), np.zeros(ends[i + 1] - ends[i])
+            at, fix = self._landing(k, ends[i + 1] - ends[i])
             rows.append(np.arange(ends[i], ends[i + 1]))
             places.append(at + sum(f.size for f in fixed))
             fixed.append(fix)
@@ -338,6 +327,16 @@ class Replay:
         ends = np.cumsum([0] + [f.size for f in fixed])
         self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
 
+    def _landing(self, k: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Where the ``size`` numbers of part ``k`` land in the program's array, and that array's fixed numbers."""
+        if k in self.merges:
+            return self.merges[k][2], self.merges[k][1]
+        if k in ("l", "u"):  # the rows a parameter reaches; the others are the general compile's
+            fix = getattr(self.base, k).copy()
+            fix[self.lu_rows] = 0.0
+            return self.lu_rows, fix
+        return np.arange(size), np.zeros(size)
+
     def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any) -> tuple[Any, ...]:
         """The rows and bounds as ``assemble._rows`` makes them, the parametric ones on symbols.
 
@@ -349,13 +348,13 @@ class Replay:
 
         n = self.cmap.n
         sym, fixed, lows, ups, rows, entries, los, his = [], [], [], [], [], [], [], []
-        any_side = any(_is_parametric(c.lo) or _is_parametric(c.hi) for c in constraints
-                       if not _is_parametric(c.expr) and c.kind == "ineq" and is_selection(c.expr))
+        any_side = any(is_parametric(c.lo) or is_parametric(c.hi) for c in constraints
+                       if not is_parametric(c.expr) and c.kind == "ineq" and is_selection(c.expr))
         m0 = 0
         for c in constraints:
             e = c.expr
-            parametric, size = _is_parametric(e), int(np.prod(e.shape, dtype=np.int64))
-            sided = _is_parametric(c.lo) or _is_parametric(c.hi)
+            parametric, size = is_parametric(e), int(np.prod(e.shape, dtype=np.int64))
+            sided = is_parametric(c.lo) or is_parametric(c.hi)
             if not parametric and c.kind == "ineq" and is_selection(e):
                 entries.append((str(c.name), self.cmap(e.cols[e.M.indices]), e.shape))
                 if any_side:
@@ -389,7 +388,7 @@ class Replay:
         size = int(np.prod(shape, dtype=np.int64))
         if b is None:
             return sx_of(np.full(size, default))
-        if _is_parametric(b):
+        if is_parametric(b):
             bshape, v = s.values(b)
             return take(v, np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape), shape))
         v = b.const.reshape(b.shape) if isinstance(b, Expr) else np.asarray(b, dtype=np.float64)
@@ -402,13 +401,6 @@ class Replay:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
-
-    def z(self) -> np.ndarray:
-        """The vector ``z`` of the parameters' current values."""
-        z = np.zeros(self.width)
-        for p, first in self.params:
-            z[first:first + p.size] = p.value.ravel()
-        return z
 
     def _y(self, z: np.ndarray) -> tuple[list[np.ndarray], bool]:
         """The recomputed numbers at ``z`` as they land in the program (views of one fresh array).
@@ -443,7 +435,7 @@ class Replay:
         for t in self.weighted:  # validated first: a rejected weight changes nothing
             size = int(np.prod(t.expr.shape, dtype=np.int64))
             check_weight(t.weight, size, t.name, t.expr.shape, t.convexity)
-        prog = self.program_at(self.z())
+        prog = self.program_at(np.concatenate([p.value.ravel() for p, _ in self.params] + [np.zeros(0)]))
         self.prog, self.versions = prog, versions
         return prog
 
@@ -466,14 +458,6 @@ class Replay:
             return prog
         parts, finite = self._y(z)
         return self._assembled(dict(zip(self.recomputed, parts)), finite)
-
-    def size(self) -> int:
-        """How many numbers a replayed program holds anew.
-
-        ``P`` and ``C`` where recomputed (their fixed entries too), ``q``, ``r``, ``l`` and ``u`` whole where
-        recomputed, and the bound sides.
-        """
-        return int(self.c.size)
 
     def _assembled(self, nums: dict[str, np.ndarray], finite: bool) -> QuadraticProgram:
         """The program record with the recomputed numbers ``nums``, checked, its arrays read-only.
@@ -523,16 +507,14 @@ class Replay:
         import casadi as ca
 
         nums = dict(zip(self.recomputed, self.numbers.call([z])))
-        out: dict[str, Any] = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
-        out["recomputed"] = nums
-        for k, ((indices, indptr, shape), data, where) in self.merges.items():
-            nz = sx_of(data)
-            nz[where.tolist(), 0] = take(nz, where) + nums[k]
-            out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), nz))
-        for k in ("l", "u"):
-            if k in nums:
-                v = out[k] = sx_of(getattr(self.base, k))
-                v[self.lu_rows.tolist(), 0] = nums[k]
+        out: dict[str, Any] = {"recomputed": nums}
+        for k, v in nums.items():
+            at, fix = self._landing(k, v.numel())
+            out[k] = sx_of(fix)
+            out[k][at.tolist(), 0] = take(out[k], at) + v
+            if k in self.merges:
+                indices, indptr, shape = self.merges[k][0]
+                out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), out[k]))
         return out
 
     def entry_positions(self) -> np.ndarray:

@@ -26,11 +26,16 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import numeric, to_csr, union_sorted
 
-__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "sparse_column", "recolumn", "block_diagonal", "take"]
+__all__ = ["Sym", "Symbolic", "Unsupported", "is_parametric", "sx_of", "recolumn", "block_diagonal", "take"]
 
 
 class Unsupported(Exception):
     """The expression has no symbolic form (the problem uses the general compile after each update)."""
+
+
+def is_parametric(o: Any) -> bool:
+    """True for a parameter or an expression of one."""
+    return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
 
 
 def _ca() -> Any:
@@ -48,20 +53,12 @@ def sx_of(M: Any) -> Any:
     m, n = M.shape
     if M.nnz == 0:
         return ca.SX(m, n)
-    if m == n == M.nnz and M.format in ("csr", "csc") and np.array_equal(M.indices, np.arange(n)) \
-            and np.array_equal(M.indptr, np.arange(n + 1)) and np.all(M.data == 1.0):
+    if m == n == M.nnz and M.format in ("csr", "csc") and np.all(M.data == 1.0) \
+            and np.array_equal(M.indices, np.arange(n)) and np.array_equal(M.indptr, np.arange(n + 1)):
         return ca.SX.eye(n)  # a variable's own block
     M = sp.csc_matrix(M, dtype=np.float64)
     M.sum_duplicates()
     return ca.SX(ca.DM(ca.Sparsity(m, n, M.indptr.tolist(), M.indices.tolist()), M.data.tolist()))
-
-
-def sparse_column(v: np.ndarray) -> Any:
-    """The values ``v`` as an ``SX`` column whose zeros are structural."""
-    ca = _ca()
-    v = np.asarray(v, dtype=np.float64).ravel()
-    nz = np.flatnonzero(v)
-    return ca.SX(ca.DM(ca.Sparsity(v.size, 1, [0, nz.size], nz.tolist()), v[nz].tolist())) if nz.size else ca.SX(v.size, 1)
 
 
 def _pattern(row: np.ndarray, col: np.ndarray, m: int, K: int) -> tuple[Any, np.ndarray]:
@@ -146,7 +143,8 @@ class Symbolic:
                 raise Unsupported("a parametric expression without a recorded kernel")
             # a fixed expression's zero constants are structural zeros: no products by them (an overflow in a
             # coefficient they would multiply is in M too, and so in P or C, where the checks see it)
-            return Sym(e.shape, e.cols, sx_of(e.M), sparse_column(e.const))
+            d = sx_of(sp.csc_matrix(e.const.reshape(-1, 1))) if e.const.any() else _ca().SX(e.size, 1)
+            return Sym(e.shape, e.cols, sx_of(e.M), d)
         hit = self._memo.get(id(e))
         if hit is not None:
             return hit[1]
@@ -171,7 +169,7 @@ class Symbolic:
         """A constant operand's shape and values as an ``SX`` column, row-major (``const_array``)."""
         if isinstance(c, Parameter):
             return c.shape, self.parameter(c)
-        if isinstance(c, Expr) and c.is_parametric:
+        if is_parametric(c):
             s = self.node(c)
             if s.cols.size:
                 raise Unsupported("a non-constant expression used as a constant")
@@ -181,7 +179,7 @@ class Symbolic:
 
     def matrix(self, m: Any) -> tuple[Any, int]:
         """The constant operand of ``@`` as a 2-D ``SX`` (a vector as one row) and its own ``ndim``."""
-        if isinstance(m, Parameter) or (isinstance(m, Expr) and m.is_parametric):
+        if is_parametric(m):
             shape, v = self.values(m)
             if len(shape) == 1:
                 return v.T, 1
