@@ -122,7 +122,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     H, C, l, u, q, r = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
                         for k in ("P", "C", "l", "u", "q", "r"))
     if "lo" in nums:  # a column's lb: the largest lower side reaching it; its ub: the smallest upper side
-        lb, ub = _largest(n, replay.entry_positions(), nums["lo"]), -_largest(n, replay.entry_positions(), -nums["hi"])
+        lb, ub = _largest(n, replay.positions, nums["lo"]), -_largest(n, replay.positions, -nums["hi"])
         sides = [nums["lo"], -nums["hi"]]
     else:
         lb, ub, sides = sx_of(base.lb), sx_of(base.ub), []

@@ -83,8 +83,6 @@ def close(a: Any, b: Any) -> bool:
     The same shape, the same non-finite entries, and the finite ones within ``EXACT.atol`` times
     ``1 +`` the largest of them.
     """
-    if a is b:
-        return True
     if sp.issparse(b) and sp.issparse(a):
         if a.shape != b.shape:
             return False
@@ -103,7 +101,8 @@ def close(a: Any, b: Any) -> bool:
 
 def first_difference(got: dict[str, Any], want: QuadraticProgram) -> str | None:
     """The first of the numbers ``q, l, u, lb, ub, P, C, r`` where ``got`` is not :func:`close` to ``want``'s."""
-    return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r") if not close(got[k], getattr(want, k))), None)
+    return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r")
+                 if got[k] is not getattr(want, k) and not close(got[k], getattr(want, k))), None)
 
 
 def _pattern_grew(base: QuadraticProgram, replayed: QuadraticProgram, structured: bool) -> bool:
@@ -261,6 +260,8 @@ class Replay:
         P = 0.5 * (G + G.T)  # exactly symmetric
         # ---------------------------------------------------------- constraints: C = the fixed rows + the parametric
         C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
+        #: the column of each bound entry, in the order of the sides ``lo`` and ``hi``
+        self.positions = np.concatenate([pos for _, pos, _ in self.b_entries] + [np.empty(0, np.int64)]).astype(np.int64)
         parts = dict(zip(PARTS, (P, q, r, C) + lu))
         self.params, self.width = s.params, s.width
         self._affine_map(s.z, parts, bent, {"P": P0, "C": C0})
@@ -481,11 +482,10 @@ class Replay:
             fields[k] = self._last[k] = _matrix(prev, nums[k], pattern)
         if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
             ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
-            pos = self.entry_positions()
             with np.errstate(invalid="ignore"):
                 fields["lb"], fields["ub"], maps = bound_sides(self.cmap.n, [
-                    (name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
-                    for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
+                    (name, pos, nums["lo"][a:b], nums["hi"][a:b], shape)
+                    for (name, pos, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
             fields["constraints"] = {**self.base.constraints, **maps}
         if not finite:  # a number a parameter reaches is not finite: the check names it as the general compile does
             check_numbers(fields)
@@ -516,11 +516,6 @@ class Replay:
                 indices, indptr, shape = self.merges[k][0]
                 out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), out[k]))
         return out
-
-    def entry_positions(self) -> np.ndarray:
-        """The column of each bound entry, in the order of the sides ``lo`` and ``hi``."""
-        return np.concatenate([pos for _, pos, _ in self.b_entries]).astype(np.int64) if self.b_entries \
-            else np.empty(0, np.int64)
 
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""

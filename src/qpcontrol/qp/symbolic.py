@@ -214,14 +214,6 @@ class Symbolic:
         ca = _ca()
         return Sym(shape, e.cols, L if e.M.is_eye() else ca.mtimes(L, e.M), ca.mtimes(L, e.d))
 
-    @staticmethod
-    def stack(items: list[Sym]) -> Sym:
-        """The entries of ``items`` one after the other over the union of their columns (1-D), as ``stack_flat``."""
-        ca = _ca()
-        cols = union_sorted(*[s.cols for s in items]) if items else np.empty(0, np.int64)
-        return Sym((sum(s.size for s in items),), cols, ca.vertcat(*[_over(s, cols) for s in items]),
-                   ca.vertcat(*[s.d for s in items]))
-
     def times(self, e: Sym, cshape: tuple[int, ...], w: Any) -> Sym:
         """``e * c`` for a constant ``c`` of shape ``cshape`` with values ``w``, as ``affine_ops.elementwise``."""
         ca = _ca()
@@ -297,7 +289,10 @@ def _matmul_right(s: Symbolic, e: Any, m: Any) -> Sym:
 def _join(s: Symbolic, how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> Sym:
     nodes = [s.expr(i) for i in items]
     offsets = np.cumsum([0] + [n.size for n in nodes])
-    return s.select(s.stack(nodes), how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
+    # the entries one after the other over the union of their columns (as stack_flat), then how's selection
+    cols, ca = union_sorted(*[n.cols for n in nodes]) if nodes else np.empty(0, np.int64), _ca()
+    flat = Sym((int(offsets[-1]),), cols, ca.vertcat(*[_over(n, cols) for n in nodes]), ca.vertcat(*[n.d for n in nodes]))
+    return s.select(flat, how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
 
 
 def block_diagonal(v: Any, T: int, k: int, n: int) -> Any:
