@@ -123,6 +123,27 @@ def test_lq_qp_with_x0_parameter(rng, layout):
     prog0 = qp.compile()
     prog = _check_updates(qp, lambda r: {"x0": r.standard_normal(n)}, rng)
     assert prog.P is prog0.P and prog.C is prog0.C  # only l and u depend on x0: the matrices are shared
+    # the objective has no parameter: q and r are the general compile's too, not read on symbols
+    assert qp._replay.recomputed == ("l", "u") and prog.q is prog0.q and prog.r == prog0.r
+
+
+def test_only_products_of_parameters_leave_the_affine_map(rng):
+    """The numbers a parameter reaches are an affine map but for the products of parameters, counted by hand:
+    sqnorm(J x) (J a parameter) gives P's 9 entries (x' J'J x: every pair of columns, J dense), sqnorm(x - t)
+    gives r's t't (its P is 2 I, its q is -2 t: affine), h' x is affine, and the row a0 a1 x0 + x1 <= 1 + a0 has
+    one product (the coefficient a0 a1; its side 1 + a0 is affine): 9 + 1 + 1 curved numbers.  Every update
+    against the general compile (the ground truth) shows the map is exact on the others."""
+    qp = QP()
+    x = qp.variable("x", 3)
+    J, t = qp.parameter("J", (2, 3), rng.standard_normal((2, 3))), qp.parameter("t", 3, rng.standard_normal(3))
+    h, a = qp.parameter("h", 3, rng.standard_normal(3)), qp.parameter("a", 2, rng.uniform(1, 2, 2))
+    qp.minimize(sqnorm(J @ x) + sqnorm(x - t) + h @ x)
+    qp.subject_to((a[0] * a[1]) * x[0] + x[1] <= 1.0 + a[0], name="row")
+    _check_updates(qp, lambda r: {"J": r.standard_normal((2, 3)), "t": r.standard_normal(3),
+                                  "h": r.standard_normal(3), "a": r.uniform(-2, 2, 2)}, rng, rounds=6)
+    replay = qp._replay
+    assert replay.curved_at.size == 11
+    assert set(replay.recomputed) == {"P", "q", "r", "C", "l", "u"}
 
 
 def _mpc_window_qp(rng, N, n=4, m=2):

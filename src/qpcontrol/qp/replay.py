@@ -293,8 +293,7 @@ class Replay:
         nz_rows = flat[np.asarray(J.sparsity().get_triplet()[0], dtype=np.int64)]
         if not J.is_constant():
             curved[nz_rows[np.asarray(ca.which_depends(ca.vec(J.nz[:]), z, 1, True), bool)]] = True
-        reached = curved.copy()
-        reached[nz_rows] = True
+        reached = curved | np.bincount(nz_rows, minlength=Y.numel()).astype(bool)
         varying = {k: bool(reached[a:b].any()) for k, a, b in zip(PARTS, ends[:-1], ends[1:])}
         for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
             both = varying[pair[0]] or varying[pair[1]]
@@ -386,9 +385,8 @@ class Replay:
     @staticmethod
     def _side(s: Symbolic, b: Any, shape: tuple[int, ...], default: float) -> Any:
         """A side of a constraint as values broadcast to ``shape`` (as ``Constraint.bounds``), an ``SX`` column."""
-        size = int(np.prod(shape, dtype=np.int64))
         if b is None:
-            return sx_of(np.full(size, default))
+            return sx_of(np.full(shape, default).ravel())
         if is_parametric(b):
             bshape, v = s.values(b)
             return take(v, np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape), shape))
@@ -498,12 +496,8 @@ class Replay:
         return prog
 
     def symbols(self, z: Any) -> dict[str, Any]:
-        """The recomputed numbers as ``SX`` of the symbols ``z``, as a program holds them.
-
-        ``P``, ``C`` dense, ``l``, ``u`` whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's
-        numbers, :mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's own outputs (the
-        :data:`PARTS` this replay recomputes).
-        """
+        """The recomputed :data:`PARTS` as ``SX`` of the symbols ``z``, whole as a program holds them (``P``, ``C``
+        dense): the loop's numbers (:mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's own outputs."""
         import casadi as ca
 
         nums = dict(zip(self.recomputed, self.numbers.call([z])))

@@ -193,8 +193,7 @@ class Symbolic:
     def select(self, e: Sym, idx: np.ndarray) -> Sym:
         """Entries ``idx`` of ``e`` (unused columns dropped), as ``affine_ops.select``."""
         flat = np.asarray(idx).ravel().tolist()
-        contiguous = bool(flat) and flat[-1] - flat[0] == len(flat) - 1 and np.all(np.diff(flat) == 1)
-        M = e.M[flat[0]:flat[-1] + 1, :] if contiguous else e.M[flat, :]
+        M = e.M[flat, :]
         used = np.flatnonzero(np.diff(np.asarray(M.sparsity().colind())))
         if used.size < e.cols.size:
             M, cols = M[:, used.tolist()], e.cols[used]
