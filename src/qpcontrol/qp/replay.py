@@ -257,7 +257,7 @@ class Replay:
             if lin.is_parametric:
                 e = s.expr(lin)
                 q, r = q + place(e).T, r + e.d
-        P = 0.5 * (G + G.T)  # exactly symmetric
+        P = ca.triu(G) + ca.triu(G, False).T  # exactly symmetric, from G's upper triangle (each product once)
         # ---------------------------------------------------------- constraints: C = the fixed rows + the parametric
         C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
         #: the column of each bound entry, in the order of the sides ``lo`` and ``hi``
