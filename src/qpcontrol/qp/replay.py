@@ -236,9 +236,9 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
-        if not objective.is_parametric:  # P, q, r are the general compile's
-            q, r = ca.SX(0, 1), ca.SX(0, 1)
+        G, q, r = ca.SX(n, n), ca.SX(0, 1), ca.SX(0, 1)  # without a parameter, P, q, r are the general compile's
+        if objective.is_parametric:
+            q, r = sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
         # the entries of P, q, r that are products of parameters (eq. 88 with a parametric M or W): not affine
         bent = {"P": ca.Sparsity(n, n), "q": ca.Sparsity(n, 1), "r": ca.Sparsity(1, 1)}
