@@ -303,14 +303,15 @@ class Replay:
         self.merges = {k: _merge(fixed_parts[k], parts[k].sparsity()) for k in "PC" if k in self.recomputed}
         #: the parametric part of every recomputed number (constants included): the definition both evaluations use
         self.numbers = ca.Function("replay_numbers", [z], [vectors[PARTS.index(k)] for k in self.recomputed])
-        rows, places, fixed = [np.empty(0, np.int64)], [np.empty(0, np.int64)], []
+        entries, places = [np.empty(0, np.int64)], [np.empty(0, np.int64)]
+        fixed: list[np.ndarray] = []
         for k in self.recomputed:
             i = PARTS.index(k)
             at, fix = self._landing(k, ends[i + 1] - ends[i])
-            rows.append(np.arange(ends[i], ends[i + 1]))
+            entries.append(np.arange(ends[i], ends[i + 1]))
             places.append(at + sum(f.size for f in fixed))
             fixed.append(fix)
-        rows, place = np.concatenate(rows), np.concatenate(places).astype(np.int64)  # Y's entry, where it lands (once)
+        rows, place = np.concatenate(entries), np.concatenate(places).astype(np.int64)  # Y's entry, where it lands (once)
         out = np.full(Y.numel(), -1)
         out[rows] = place
         at0 = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in self.numbers.call([np.zeros(self.width)])]
@@ -496,8 +497,10 @@ class Replay:
         return prog
 
     def symbols(self, z: Any) -> dict[str, Any]:
-        """The recomputed :data:`PARTS` as ``SX`` of the symbols ``z``, whole as a program holds them (``P``, ``C``
-        dense): the loop's numbers (:mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's own outputs."""
+        """The recomputed :data:`PARTS` as ``SX`` of the symbols ``z``, whole as a program holds them.
+
+        ``P`` and ``C`` dense: the loop's numbers (:mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's outputs.
+        """
         import casadi as ca
 
         nums = dict(zip(self.recomputed, self.numbers.call([z])))

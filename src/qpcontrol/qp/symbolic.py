@@ -72,8 +72,6 @@ def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
     ca = _ca()
     sparsity = M.sparsity()
     row = np.array(sparsity.row(), dtype=np.int64)
-    if row.size == 0:
-        return ca.SX(M.size1(), K)
     pattern, order = _pattern(row, np.repeat(np.asarray(idx, dtype=np.int64), np.diff(sparsity.colind())), M.size1(), K)
     if np.all(order[1:] > order[:-1]):  # the columns keep their order: the nonzeros too
         return ca.sparsity_cast(M, pattern)
@@ -196,10 +194,8 @@ class Symbolic:
         M = e.M[flat, :]
         used = np.flatnonzero(np.diff(np.asarray(M.sparsity().colind())))
         if used.size < e.cols.size:
-            M, cols = M[:, used.tolist()], e.cols[used]
-        else:
-            cols = e.cols
-        return Sym(np.shape(idx), cols, M, take(e.d, flat))
+            M = M[:, used.tolist()]
+        return Sym(np.shape(idx), e.cols[used], M, take(e.d, flat))
 
     def broadcast(self, e: Sym, shape: tuple[int, ...]) -> Sym:
         """``e`` repeated to ``shape`` (numpy broadcasting), as ``affine_ops.broadcast_rows``."""
