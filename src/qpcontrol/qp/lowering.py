@@ -46,7 +46,7 @@ def why_not(replay: Replay | None, prog: Any) -> str | None:
         return f"it has {replay.cmap.n} variables; a loop serves small dense problems (at most {MAX_VARIABLES})"
     if replay.weighted:
         return "a weight of the objective is a parameter (validated as PSD at each update by the general path)"
-    if replay.size() > MAX_NUMBERS:
+    if replay.c.size > MAX_NUMBERS:  # the numbers a replayed program holds anew
         return f"it has more than {MAX_NUMBERS} numbers"
     if replay.numbers.n_instructions() > MAX_INSTRUCTIONS:
         return f"its numbers take more than {MAX_INSTRUCTIONS} scalar operations"
@@ -119,10 +119,10 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
 
     base, n = replay.base, replay.cmap.n
     nums = replay.symbols(z)
-    H, C, l, u = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
-                  for k in ("P", "C", "l", "u"))
+    H, C, l, u, q, r = (nums.get(k, sx_of(getattr(base, k).toarray() if k in "PC" else getattr(base, k)))
+                        for k in ("P", "C", "l", "u", "q", "r"))
     if "lo" in nums:  # a column's lb: the largest lower side reaching it; its ub: the smallest upper side
-        lb, ub = _largest(n, replay.entry_positions(), nums["lo"]), -_largest(n, replay.entry_positions(), -nums["hi"])
+        lb, ub = _largest(n, replay.positions, nums["lo"]), -_largest(n, replay.positions, -nums["hi"])
         sides = [nums["lo"], -nums["hi"]]
     else:
         lb, ub, sides = sx_of(base.lb), sx_of(base.ub), []
@@ -133,7 +133,7 @@ def _symbols(replay: Replay, z: Any) -> DenseSymbols:
     check = (ca.sum1(ca.if_else(ca.fabs(finite) < np.inf, 0, np.nan))
              + ca.sum1(ca.if_else(below_inf < np.inf, 0, np.nan))
              + ca.if_else(ca.sum1(ca.if_else(ca.fabs(z) <= HUGE, 0, 1)) > 0, 4, 0))  # replay.HUGE: the general path
-    return DenseSymbols(H=H, At=C.T, q=nums["q"], l=l, u=u, lb=lb, ub=ub, r=nums["r"], check=check)
+    return DenseSymbols(H=H, At=C.T, q=q, l=l, u=u, lb=lb, ub=ub, r=r, check=check)
 
 
 def _largest(n: int, pos: np.ndarray, v: Any) -> Any:

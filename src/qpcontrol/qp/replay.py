@@ -37,7 +37,7 @@ from .expressions import Expr, current
 from .layout import ColumnMap, is_selection
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr, Term, check_weight
-from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, recolumn, sx_of, take
+from .symbolic import Sym, Symbolic, Unsupported, block_diagonal, is_parametric, recolumn, sx_of, take
 
 __all__ = ["Replay", "close", "first_difference", "PARTS"]
 
@@ -57,10 +57,6 @@ GROWTH, GROWTH_FLOOR = 2, 64
 #: the replay's numbers, in the order of its function's outputs: ``P`` and ``C`` as their nonzeros in the
 #: pattern's (CSC) order, the bound constraints' lower and upper sides entry by entry
 PARTS = ("P", "q", "r", "C", "l", "u", "lo", "hi")
-
-
-def _is_parametric(o: Any) -> bool:
-    return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
 
 
 def _matrix(prev: sp.csc_matrix | None, data: np.ndarray, fixed: tuple[Any, ...]) -> sp.csc_matrix:
@@ -105,7 +101,8 @@ def close(a: Any, b: Any) -> bool:
 
 def first_difference(got: dict[str, Any], want: QuadraticProgram) -> str | None:
     """The first of the numbers ``q, l, u, lb, ub, P, C, r`` where ``got`` is not :func:`close` to ``want``'s."""
-    return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r") if not close(got[k], getattr(want, k))), None)
+    return next((k for k in ("q", "l", "u", "lb", "ub", "P", "C", "r")
+                 if got[k] is not getattr(want, k) and not close(got[k], getattr(want, k))), None)
 
 
 def _pattern_grew(base: QuadraticProgram, replayed: QuadraticProgram, structured: bool) -> bool:
@@ -143,6 +140,12 @@ def _weight(s: Symbolic, t: Term, e: Sym) -> Any:
     return sx_of(Ws)
 
 
+def _keys(sparsity: Any) -> np.ndarray:
+    """The entries of a CasADi sparsity as ``column * rows + row``, in its (CSC) order."""
+    colind, row = (np.asarray(a, dtype=np.int64) for a in (sparsity.colind(), sparsity.row()))
+    return np.repeat(np.arange(sparsity.size2(), dtype=np.int64), np.diff(colind)) * max(sparsity.size1(), 1) + row
+
+
 def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndarray, tuple[int, int]], np.ndarray,
                                                        np.ndarray]:
     """A numeric matrix plus an ``SX`` one of the same shape, over the union of their patterns.
@@ -154,10 +157,8 @@ def _merge(fixed: sp.spmatrix, sparsity: Any) -> tuple[tuple[np.ndarray, np.ndar
     fixed.sort_indices()
     m, n = fixed.shape
     K = max(m, 1)
-    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(fixed.indptr))
-    k_fixed = cols * K + fixed.indices
-    colind = np.asarray(sparsity.colind(), dtype=np.int64)
-    k_sym = np.repeat(np.arange(n, dtype=np.int64), np.diff(colind)) * K + np.asarray(sparsity.row(), dtype=np.int64)
+    k_fixed = np.repeat(np.arange(n, dtype=np.int64), np.diff(fixed.indptr)) * K + fixed.indices
+    k_sym = _keys(sparsity)
     keys = np.union1d(k_fixed, k_sym)
     indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // K, minlength=n))]).astype(np.int32)
     indices = (keys % K).astype(np.int32)
@@ -187,6 +188,8 @@ class Replay:
         the fixed part, and where the function's nonzeros land (:func:`_merge`).
     weighted : list of Term
         The terms whose weight is a parameter (validated before each new program).
+    A, c : scipy.sparse.csr_matrix, ndarray
+        ``y = A z + c``: the numbers a replayed program holds anew, but for the curved ones (:meth:`_affine_map`).
     """
 
     @classmethod
@@ -205,7 +208,7 @@ class Replay:
                                                                     structure, cache)
         if not isinstance(base, QuadraticProgram):
             return None, base, cmap
-        if not (objective.is_parametric or any(_is_parametric(c.expr) or _is_parametric(c.lo) or _is_parametric(c.hi)
+        if not (objective.is_parametric or any(is_parametric(c.expr) or is_parametric(c.lo) or is_parametric(c.hi)
                                                for c in constraints)):
             return None, base, cmap
         try:
@@ -233,43 +236,35 @@ class Replay:
         fixed = QuadExpr([t for t in objective.terms if not t.is_parametric],
                          [e for e in objective.linear if not e.is_parametric], objective.constant)
         P0, q0, r0, _ = objective_part(fixed, cmap, cache)
-        G, q, r = ca.SX(n, n), sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
+        G, q, r = ca.SX(n, n), ca.SX(0, 1), ca.SX(0, 1)  # without a parameter, P, q, r are the general compile's
+        if objective.is_parametric:
+            q, r = sx_of(sp.csc_matrix(q0.reshape(-1, 1))), ca.SX(r0)  # q0's zeros: structural
         self.weighted = [t for t in objective.terms if isinstance(t.weight, Parameter)]
+        # the entries of P, q, r that are products of parameters (eq. 88 with a parametric M or W): not affine
+        bent = {"P": ca.Sparsity(n, n), "q": ca.Sparsity(n, 1), "r": ca.Sparsity(1, 1)}
         for t in objective.terms:
             if t.is_parametric:
                 e = s.expr(t.expr)
                 M, W2 = place(e), (2.0 * t.scale) * _weight(s, t, e)
                 WM = W2 * M if W2.is_scalar() else ca.mtimes(W2, M)
-                G = G + ca.mtimes(M.T, WM)
-                q = q + ca.mtimes(WM.T, e.d)
+                GM, qM = ca.mtimes(M.T, WM), ca.mtimes(WM.T, e.d)
+                G, q = G + GM, q + qM
                 r = r + 0.5 * ca.dot(e.d, W2 * e.d if W2.is_scalar() else ca.mtimes(W2, e.d))
+                bent["r"] = ca.Sparsity.dense(1, 1)
+                if not (M.is_constant() and W2.is_constant()):
+                    bent["P"], bent["q"] = bent["P"] + GM.sparsity() + GM.sparsity().T, bent["q"] + qM.sparsity()
         for lin in objective.linear:
             if lin.is_parametric:
                 e = s.expr(lin)
                 q, r = q + place(e).T, r + e.d
-        P = 0.5 * (G + G.T)  # exactly symmetric
+        P = ca.triu(G) + ca.triu(G, False).T  # exactly symmetric, from G's upper triangle (each product once)
         # ---------------------------------------------------------- constraints: C = the fixed rows + the parametric
         C, C0, lu, self.lu_rows, self.b_entries = self._constraints(s, constraints, place)
+        #: the column of each bound entry, in the order of the sides ``lo`` and ``hi``
+        self.positions = np.concatenate([pos for _, pos, _ in self.b_entries] + [np.empty(0, np.int64)]).astype(np.int64)
         parts = dict(zip(PARTS, (P, q, r, C) + lu))
         self.params, self.width = s.params, s.width
-        z = s.z
-        vectors = {k: ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()}
-        # which numbers a parameter reaches: the rows of one jacobian's (structural) pattern
-        J = ca.jacobian(ca.vertcat(*vectors.values()), z)
-        reached = np.diff(np.asarray(J.sparsity().T.colind())) > 0  # per number, in the order of PARTS
-        ends = np.cumsum([0] + [v.numel() for v in vectors.values()])
-        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(vectors, ends[:-1], ends[1:])}
-        for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
-            both = varying[pair[0]] or varying[pair[1]]
-            varying.update(dict.fromkeys(pair, both))
-        self.recomputed = tuple(k for k in PARTS if varying[k] or k in ("q", "r"))
-        # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
-        self.merges = {k: _merge(N, parts[k].sparsity()) for k, N in (("P", P0), ("C", C0)) if k in self.recomputed}
-        outs = [vectors[k] for k in self.recomputed]
-        #: the parametric part of every recomputed number (constants included): the definition both evaluations use
-        self.numbers = ca.Function("replay_numbers", [z], outs)
-        rows = np.concatenate([np.arange(ends[PARTS.index(k)], ends[PARTS.index(k) + 1]) for k in self.recomputed])
-        self._affine_map(z, outs, J[rows.tolist(), :])
+        self._affine_map(s.z, parts, bent, {"P": P0, "C": C0})
         self._lock = threading.Lock()
         self._buffer: tuple[Any, ...] | None = None
         self._last: dict[str, sp.csc_matrix] = {}
@@ -277,47 +272,71 @@ class Replay:
         self.prog: QuadraticProgram | None = None
         self._check_against(base)
 
-    def _affine_map(self, z: Any, outs: list[Any], J: Any) -> None:
-        """The recomputed numbers as they land in the program, ``y = A z + c`` plus the curved entries.
+    def _affine_map(self, z: Any, parts: dict[str, Any], bent: dict[str, Any], fixed_parts: dict[str, Any]) -> None:
+        """What is recomputed, and how: ``y = A z + c`` plus the curved numbers, as they land in the program.
 
-        Every number affine in ``z`` (most: a parameter's entry, a constant times one, a constant) is a row of
-        one sparse product, faster than the function's instructions; the others (products of parameters,
-        eq. 88's terms) are evaluated by the function of those entries and added at their places (``J``: the
-        jacobian of ``outs``, constant on the affine rows).  ``P`` and
-        ``C`` land on their union pattern (the fixed part's numbers in ``c``), ``l`` and ``u`` whole (the
-        general compile's rows where no parameter reaches).
+        A number affine in ``z`` (most are) is a row of one sparse product, ``A`` its constant jacobian. The curved
+        ones are evaluated by their own function: eq. 88's entries with a parametric ``M`` or ``W`` (patterns in
+        ``bent``, never differentiated: the costly part of a symbolic jacobian) and those whose jacobian depends on
+        ``z`` (a product of parameters in an expression).  A part no parameter reaches is the general compile's.
         """
         import casadi as ca
 
-        scatter, fixed = [], []
-        for k, out in zip(self.recomputed, outs):
-            size = out.numel()
-            if k in self.merges:
-                _, data, where = self.merges[k]
-                rows, fix = where, data
-            elif k in ("l", "u"):
-                rows, fix = self.lu_rows, getattr(self.base, k).copy()
-                fix[rows] = 0.0
-            else:
-                rows, fix = np.arange(size), np.zeros(size)
-            scatter.append(sp.csr_matrix((np.ones(size), (rows, np.arange(size))), shape=(fix.size, size)))
+        vectors = [ca.vec(v.nz[:]) if k in "PC" else ca.densify(v) for k, v in parts.items()]
+        ends = np.cumsum([0] + [v.numel() for v in vectors])
+        curved = np.concatenate([
+            np.isin(_keys(parts[k].sparsity() if k in "PC" else ca.Sparsity.dense(v.numel(), 1)), _keys(bent[k]))
+            if k in bent else np.zeros(v.numel(), bool) for k, v in zip(PARTS, vectors)])
+        Y = ca.vertcat(*vectors)
+        flat = np.flatnonzero(~curved)
+        J = ca.jacobian(Y if flat.size == Y.numel() else take(Y, flat), z)
+        nz_rows = flat[np.asarray(J.sparsity().get_triplet()[0], dtype=np.int64)]
+        if not J.is_constant():
+            curved[nz_rows[np.asarray(ca.which_depends(ca.vec(J.nz[:]), z, 1, True), bool)]] = True
+        reached = curved | np.bincount(nz_rows, minlength=Y.numel()).astype(bool)
+        varying = {k: bool(reached[a:b].any()) for k, a, b in zip(PARTS, ends[:-1], ends[1:])}
+        for pair in (("l", "u"), ("lo", "hi")):  # each pair of sides is recomputed together or not at all
+            both = varying[pair[0]] or varying[pair[1]]
+            varying.update(dict.fromkeys(pair, both))
+        self.recomputed = tuple(k for k in PARTS if varying[k])
+        # P and C where recomputed: the union of the fixed part's pattern and the parametric part's (structural)
+        self.merges = {k: _merge(fixed_parts[k], parts[k].sparsity()) for k in "PC" if k in self.recomputed}
+        #: the parametric part of every recomputed number (constants included): the definition both evaluations use
+        self.numbers = ca.Function("replay_numbers", [z], [vectors[PARTS.index(k)] for k in self.recomputed])
+        entries, places = [np.empty(0, np.int64)], [np.empty(0, np.int64)]
+        fixed: list[np.ndarray] = []
+        for k in self.recomputed:
+            i = PARTS.index(k)
+            at, fix = self._landing(k, ends[i + 1] - ends[i])
+            entries.append(np.arange(ends[i], ends[i + 1]))
+            places.append(at + sum(f.size for f in fixed))
             fixed.append(fix)
-        S = sp.csr_matrix(sp.block_diag(scatter, format="csr")) if scatter else sp.csr_matrix((0, 0))
-        Y = ca.vertcat(*outs)
-        curved = np.flatnonzero(ca.which_depends(Y, z, 2, True)) if Y.numel() else np.empty(0, np.int64)
-        flat = np.setdiff1d(np.arange(Y.numel()), curved)
-        at0 = np.zeros(self.width)
-        J0 = ca.Function("J", [z], [J[flat.tolist(), :]])(at0).sparse()
-        keep = sp.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))), shape=(Y.numel(), flat.size))
-        c = keep @ np.asarray(ca.Function("c", [z], [take(Y, flat)])(at0), dtype=np.float64).ravel()
-        self.A = sp.csr_matrix(S @ keep @ sp.csr_matrix(J0))
-        self.c = S @ c + np.concatenate(fixed) if fixed else np.zeros(0)
-        self.curved_at = np.asarray(S[:, curved].tocsc().indices, dtype=np.int64)  # one place per entry
+        rows, place = np.concatenate(entries), np.concatenate(places).astype(np.int64)  # Y's entry, where it lands (once)
+        out = np.full(Y.numel(), -1)
+        out[rows] = place
+        at0 = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in self.numbers.call([np.zeros(self.width)])]
+                             + [np.zeros(0)])
+        self.c = np.concatenate(fixed + [np.zeros(0)])
+        self.c[place] += np.where(curved[rows], 0.0, at0)
+        J0 = sp.coo_matrix(ca.Function("J", [z], [J])(np.zeros(self.width)).sparse())
+        keep = (out[flat[J0.row]] >= 0) & ~curved[flat[J0.row]]
+        self.A = sp.csr_matrix((J0.data[keep], (out[flat[J0.row[keep]]], J0.col[keep])), shape=(self.c.size, self.width))
+        self.curved_at = place[curved[rows]]
         #: the numbers a parameter can change: the others are the general compile's, already checked
         self.moving = np.union1d(np.flatnonzero(np.diff(self.A.indptr)), self.curved_at)
-        self.curved = ca.Function("replay_curved", [z], [take(Y, curved)]) if curved.size else None
+        self.curved = ca.Function("replay_curved", [z], [take(Y, rows[curved[rows]])]) if self.curved_at.size else None
         ends = np.cumsum([0] + [f.size for f in fixed])
         self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
+
+    def _landing(self, k: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Where the ``size`` numbers of part ``k`` land in the program's array, and that array's fixed numbers."""
+        if k in self.merges:
+            return self.merges[k][2], self.merges[k][1]
+        if k in ("l", "u"):  # the rows a parameter reaches; the others are the general compile's
+            fix = getattr(self.base, k).copy()
+            fix[self.lu_rows] = 0.0
+            return self.lu_rows, fix
+        return np.arange(size), np.zeros(size)
 
     def _constraints(self, s: Symbolic, constraints: Sequence[Constraint], place: Any) -> tuple[Any, ...]:
         """The rows and bounds as ``assemble._rows`` makes them, the parametric ones on symbols.
@@ -330,13 +349,13 @@ class Replay:
 
         n = self.cmap.n
         sym, fixed, lows, ups, rows, entries, los, his = [], [], [], [], [], [], [], []
-        any_side = any(_is_parametric(c.lo) or _is_parametric(c.hi) for c in constraints
-                       if not _is_parametric(c.expr) and c.kind == "ineq" and is_selection(c.expr))
+        any_side = any(is_parametric(c.lo) or is_parametric(c.hi) for c in constraints
+                       if not is_parametric(c.expr) and c.kind == "ineq" and is_selection(c.expr))
         m0 = 0
         for c in constraints:
             e = c.expr
-            parametric, size = _is_parametric(e), int(np.prod(e.shape, dtype=np.int64))
-            sided = _is_parametric(c.lo) or _is_parametric(c.hi)
+            parametric, size = is_parametric(e), int(np.prod(e.shape, dtype=np.int64))
+            sided = is_parametric(c.lo) or is_parametric(c.hi)
             if not parametric and c.kind == "ineq" and is_selection(e):
                 entries.append((str(c.name), self.cmap(e.cols[e.M.indices]), e.shape))
                 if any_side:
@@ -367,10 +386,9 @@ class Replay:
     @staticmethod
     def _side(s: Symbolic, b: Any, shape: tuple[int, ...], default: float) -> Any:
         """A side of a constraint as values broadcast to ``shape`` (as ``Constraint.bounds``), an ``SX`` column."""
-        size = int(np.prod(shape, dtype=np.int64))
         if b is None:
-            return sx_of(np.full(size, default))
-        if _is_parametric(b):
+            return sx_of(np.full(shape, default).ravel())
+        if is_parametric(b):
             bshape, v = s.values(b)
             return take(v, np.broadcast_to(np.arange(int(np.prod(bshape, dtype=np.int64))).reshape(bshape), shape))
         v = b.const.reshape(b.shape) if isinstance(b, Expr) else np.asarray(b, dtype=np.float64)
@@ -383,13 +401,6 @@ class Replay:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
-
-    def z(self) -> np.ndarray:
-        """The vector ``z`` of the parameters' current values."""
-        z = np.zeros(self.width)
-        for p, first in self.params:
-            z[first:first + p.size] = p.value.ravel()
-        return z
 
     def _y(self, z: np.ndarray) -> tuple[list[np.ndarray], bool]:
         """The recomputed numbers at ``z`` as they land in the program (views of one fresh array).
@@ -424,7 +435,7 @@ class Replay:
         for t in self.weighted:  # validated first: a rejected weight changes nothing
             size = int(np.prod(t.expr.shape, dtype=np.int64))
             check_weight(t.weight, size, t.name, t.expr.shape, t.convexity)
-        prog = self.program_at(self.z())
+        prog = self.program_at(np.concatenate([p.value.ravel() for p, _ in self.params] + [np.zeros(0)]))
         self.prog, self.versions = prog, versions
         return prog
 
@@ -448,14 +459,6 @@ class Replay:
         parts, finite = self._y(z)
         return self._assembled(dict(zip(self.recomputed, parts)), finite)
 
-    def size(self) -> int:
-        """How many numbers a replayed program holds anew.
-
-        ``P`` and ``C`` where recomputed (their fixed entries too), ``q``, ``r``, ``l`` and ``u`` whole where
-        recomputed, and the bound sides.
-        """
-        return int(self.c.size)
-
     def _assembled(self, nums: dict[str, np.ndarray], finite: bool) -> QuadraticProgram:
         """The program record with the recomputed numbers ``nums``, checked, its arrays read-only.
 
@@ -466,7 +469,8 @@ class Replay:
             naming it as the general compile does (:func:`~qpcontrol.program.check_numbers`).
         """
         fields: dict[str, Any] = {k: nums[k] for k in ("q", "l", "u") if k in nums}
-        fields["r"] = float(nums["r"][0])
+        if "r" in nums:
+            fields["r"] = float(nums["r"][0])
         for k, (pattern, _, _) in self.merges.items():
             # the current program's matrix if it has this pattern (one a solver session knows, shared_matrices),
             # else the last one made here (never the general compile's of a value beyond HUGE)
@@ -477,11 +481,10 @@ class Replay:
             fields[k] = self._last[k] = _matrix(prev, nums[k], pattern)
         if "lo" in nums:  # with "hi": a column's lb is its largest lower side, the first attaining it owns it
             ends = np.cumsum([0] + [p.size for _, p, _ in self.b_entries])
-            pos = self.entry_positions()
             with np.errstate(invalid="ignore"):
                 fields["lb"], fields["ub"], maps = bound_sides(self.cmap.n, [
-                    (name, pos[a:b], nums["lo"][a:b], nums["hi"][a:b], shape)
-                    for (name, _, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
+                    (name, pos, nums["lo"][a:b], nums["hi"][a:b], shape)
+                    for (name, pos, shape), a, b in zip(self.b_entries, ends[:-1], ends[1:])])
             fields["constraints"] = {**self.base.constraints, **maps}
         if not finite:  # a number a parameter reaches is not finite: the check names it as the general compile does
             check_numbers(fields)
@@ -494,31 +497,22 @@ class Replay:
         return prog
 
     def symbols(self, z: Any) -> dict[str, Any]:
-        """The recomputed numbers as ``SX`` of the symbols ``z``, as a program holds them.
+        """The recomputed :data:`PARTS` as ``SX`` of the symbols ``z``, whole as a program holds them.
 
-        ``P``, ``C`` dense, ``l``, ``u`` whole, and ``q``, ``r``, the bound sides ``lo``, ``hi`` (the loop's
-        numbers, :mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's own outputs (the
-        :data:`PARTS` this replay recomputes).
+        ``P`` and ``C`` dense: the loop's numbers (:mod:`qpcontrol.qp.lowering`); ``"recomputed"``: the function's outputs.
         """
         import casadi as ca
 
-        nums = dict(zip(self.recomputed, self.numbers(z)))
-        out: dict[str, Any] = {k: nums[k] for k in ("q", "r", "lo", "hi") if k in nums}
-        out["recomputed"] = nums
-        for k, ((indices, indptr, shape), data, where) in self.merges.items():
-            nz = sx_of(data)
-            nz[where.tolist(), 0] = take(nz, where) + nums[k]
-            out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), nz))
-        for k in ("l", "u"):
-            if k in nums:
-                v = out[k] = sx_of(getattr(self.base, k))
-                v[self.lu_rows.tolist(), 0] = nums[k]
+        nums = dict(zip(self.recomputed, self.numbers.call([z])))
+        out: dict[str, Any] = {"recomputed": nums}
+        for k, v in nums.items():
+            at, fix = self._landing(k, v.numel())
+            out[k] = sx_of(fix)
+            out[k][at.tolist(), 0] = take(out[k], at) + v
+            if k in self.merges:
+                indices, indptr, shape = self.merges[k][0]
+                out[k] = ca.densify(ca.SX(ca.Sparsity(shape[0], shape[1], indptr.tolist(), indices.tolist()), out[k]))
         return out
-
-    def entry_positions(self) -> np.ndarray:
-        """The column of each bound entry, in the order of the sides ``lo`` and ``hi``."""
-        return np.concatenate([pos for _, pos, _ in self.b_entries]).astype(np.int64) if self.b_entries \
-            else np.empty(0, np.int64)
 
     def _check_against(self, base: QuadraticProgram) -> None:
         """The replay at the current values equals the general compile (to round-off), or it is not used."""

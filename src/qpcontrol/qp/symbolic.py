@@ -26,11 +26,16 @@ from .expressions import Expr, const_array, constant_expr
 from .parameters import Parameter, parameter_value
 from .sparse_ops import numeric, to_csr, union_sorted
 
-__all__ = ["Sym", "Symbolic", "Unsupported", "sx_of", "recolumn", "block_diagonal", "take"]
+__all__ = ["Sym", "Symbolic", "Unsupported", "is_parametric", "sx_of", "recolumn", "block_diagonal", "take"]
 
 
 class Unsupported(Exception):
     """The expression has no symbolic form (the problem uses the general compile after each update)."""
+
+
+def is_parametric(o: Any) -> bool:
+    """True for a parameter or an expression of one."""
+    return isinstance(o, Parameter) or (isinstance(o, Expr) and o.is_parametric)
 
 
 def _ca() -> Any:
@@ -45,25 +50,37 @@ def sx_of(M: Any) -> Any:
     if not sp.issparse(M):
         a = np.asarray(M, dtype=np.float64)
         return ca.SX(ca.DM(a.reshape(-1, 1) if a.ndim < 2 else a))
+    m, n = M.shape
+    if M.nnz == 0:
+        return ca.SX(m, n)
+    if m == n == M.nnz and M.format in ("csr", "csc") and np.all(M.data == 1.0) \
+            and np.array_equal(M.indices, np.arange(n)) and np.array_equal(M.indptr, np.arange(n + 1)):
+        return ca.SX.eye(n)  # a variable's own block
     M = sp.csc_matrix(M, dtype=np.float64)
     M.sum_duplicates()
-    M.sort_indices()
-    sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
-    return ca.SX(ca.DM(sparsity, M.data.tolist()))
+    return ca.SX(ca.DM(ca.Sparsity(m, n, M.indptr.tolist(), M.indices.tolist()), M.data.tolist()))
+
+
+def _pattern(row: np.ndarray, col: np.ndarray, m: int, K: int) -> tuple[Any, np.ndarray]:
+    """The CSC pattern of the entries ``(row, col)`` of an ``m x K`` matrix, and the order of the entries in it."""
+    order = np.lexsort((row, col))
+    return _ca().Sparsity(m, K, np.searchsorted(col[order], np.arange(K + 1)).tolist(), row[order].tolist()), order
 
 
 def recolumn(M: Any, idx: np.ndarray, K: int) -> Any:
     """``M``'s columns moved to the columns ``idx`` of a ``K``-column matrix: a rearrangement, no arithmetic."""
     ca = _ca()
     sparsity = M.sparsity()
-    colind, row = np.asarray(sparsity.colind(), dtype=np.int64), np.asarray(sparsity.row(), dtype=np.int64)
-    if row.size == 0:
-        return ca.SX(M.size1(), K)
-    labels = sp.csc_matrix((np.arange(1, row.size + 1, dtype=np.float64), (row, np.repeat(idx, np.diff(colind)))),
-                           shape=(M.size1(), K))
-    labels.sort_indices()
-    return ca.SX(ca.Sparsity(M.size1(), K, labels.indptr.tolist(), labels.indices.tolist()),
-                 take(ca.vec(M.nz[:]), labels.data.astype(np.int64) - 1))
+    row = np.array(sparsity.row(), dtype=np.int64)
+    pattern, order = _pattern(row, np.repeat(np.asarray(idx, dtype=np.int64), np.diff(sparsity.colind())), M.size1(), K)
+    if np.all(order[1:] > order[:-1]):  # the columns keep their order: the nonzeros too
+        return ca.sparsity_cast(M, pattern)
+    return ca.SX(pattern, take(ca.vec(M.nz[:]), order))
+
+
+def _over(e: Sym, cols: np.ndarray) -> Any:
+    """``e``'s ``M`` over the columns ``cols`` (sorted, a superset of ``e.cols``)."""
+    return e.M if np.array_equal(e.cols, cols) else recolumn(e.M, np.searchsorted(cols, e.cols), cols.size)
 
 
 def take(v: Any, idx: Any) -> Any:
@@ -124,7 +141,8 @@ class Symbolic:
                 raise Unsupported("a parametric expression without a recorded kernel")
             # a fixed expression's zero constants are structural zeros: no products by them (an overflow in a
             # coefficient they would multiply is in M too, and so in P or C, where the checks see it)
-            return Sym(e.shape, e.cols, sx_of(e.M), sx_of(sp.csc_matrix(e.const.reshape(-1, 1))))
+            d = sx_of(sp.csc_matrix(e.const.reshape(-1, 1))) if e.const.any() else _ca().SX(e.size, 1)
+            return Sym(e.shape, e.cols, sx_of(e.M), d)
         hit = self._memo.get(id(e))
         if hit is not None:
             return hit[1]
@@ -149,7 +167,7 @@ class Symbolic:
         """A constant operand's shape and values as an ``SX`` column, row-major (``const_array``)."""
         if isinstance(c, Parameter):
             return c.shape, self.parameter(c)
-        if isinstance(c, Expr) and c.is_parametric:
+        if is_parametric(c):
             s = self.node(c)
             if s.cols.size:
                 raise Unsupported("a non-constant expression used as a constant")
@@ -159,7 +177,7 @@ class Symbolic:
 
     def matrix(self, m: Any) -> tuple[Any, int]:
         """The constant operand of ``@`` as a 2-D ``SX`` (a vector as one row) and its own ``ndim``."""
-        if isinstance(m, Parameter) or (isinstance(m, Expr) and m.is_parametric):
+        if is_parametric(m):
             shape, v = self.values(m)
             if len(shape) == 1:
                 return v.T, 1
@@ -176,10 +194,8 @@ class Symbolic:
         M = e.M[flat, :]
         used = np.flatnonzero(np.diff(np.asarray(M.sparsity().colind())))
         if used.size < e.cols.size:
-            M, cols = M[:, used.tolist()], e.cols[used]
-        else:
-            cols = e.cols
-        return Sym(np.shape(idx), cols, M, take(e.d, flat))
+            M = M[:, used.tolist()]
+        return Sym(np.shape(idx), e.cols[used], M, take(e.d, flat))
 
     def broadcast(self, e: Sym, shape: tuple[int, ...]) -> Sym:
         """``e`` repeated to ``shape`` (numpy broadcasting), as ``affine_ops.broadcast_rows``."""
@@ -192,15 +208,6 @@ class Symbolic:
         """``L @ e`` for an ``SX`` matrix ``L``, as ``affine_ops.lin`` (``L`` itself when ``e``'s block is the identity)."""
         ca = _ca()
         return Sym(shape, e.cols, L if e.M.is_eye() else ca.mtimes(L, e.M), ca.mtimes(L, e.d))
-
-    @staticmethod
-    def stack(items: list[Sym]) -> Sym:
-        """The entries of ``items`` one after the other over the union of their columns (1-D), as ``stack_flat``."""
-        ca = _ca()
-        cols = union_sorted(*[s.cols for s in items]) if items else np.empty(0, np.int64)
-        M = ca.vertcat(*[s.M if np.array_equal(s.cols, cols) else recolumn(s.M, np.searchsorted(cols, s.cols), cols.size)
-                         for s in items])
-        return Sym((sum(s.size for s in items),), cols, M, ca.vertcat(*[s.d for s in items]))
 
     def times(self, e: Sym, cshape: tuple[int, ...], w: Any) -> Sym:
         """``e * c`` for a constant ``c`` of shape ``cshape`` with values ``w``, as ``affine_ops.elementwise``."""
@@ -222,9 +229,8 @@ def _add(s: Symbolic, a: Any, b: Any) -> Sym:
     if b.cols.size == 0 or a.cols.size == 0:
         e = b if a.cols.size == 0 else a
         return Sym(shape, e.cols, e.M, a.d + b.d)
-    both = s.stack([a, b])
-    size = a.size
-    return Sym(shape, both.cols, both.M[:size, :] + both.M[size:, :], a.d + b.d)
+    cols = union_sorted(a.cols, b.cols)
+    return Sym(shape, cols, _over(a, cols) + _over(b, cols), a.d + b.d)
 
 
 def _scale(s: Symbolic, e: Any, c: float) -> Sym:
@@ -278,18 +284,17 @@ def _matmul_right(s: Symbolic, e: Any, m: Any) -> Sym:
 def _join(s: Symbolic, how: Callable[[list[np.ndarray]], np.ndarray], *items: Any) -> Sym:
     nodes = [s.expr(i) for i in items]
     offsets = np.cumsum([0] + [n.size for n in nodes])
-    return s.select(s.stack(nodes), how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
+    # the entries one after the other over the union of their columns (as stack_flat), then how's selection
+    cols, ca = union_sorted(*[n.cols for n in nodes]) if nodes else np.empty(0, np.int64), _ca()
+    flat = Sym((int(offsets[-1]),), cols, ca.vertcat(*[_over(n, cols) for n in nodes]), ca.vertcat(*[n.d for n in nodes]))
+    return s.select(flat, how([offsets[i] + np.arange(n.size).reshape(n.shape) for i, n in enumerate(nodes)]))
 
 
 def block_diagonal(v: Any, T: int, k: int, n: int) -> Any:
     """The block-diagonal ``(T k, T n)`` ``SX`` of the ``T`` blocks ``(k, n)`` whose values ``v`` are row-major."""
-    ca = _ca()
     t, i, j = (a.ravel() for a in np.meshgrid(np.arange(T), np.arange(k), np.arange(n), indexing="ij"))
-    # the nonzeros in CasADi's column-major order, read from the row-major values by their labels
-    labels = sp.csc_matrix((np.arange(1, T * k * n + 1, dtype=np.float64), (t * k + i, t * n + j)), shape=(T * k, T * n))
-    labels.sort_indices()
-    sparsity = ca.Sparsity(T * k, T * n, labels.indptr.tolist(), labels.indices.tolist())
-    return ca.SX(sparsity, take(v, labels.data.astype(np.int64) - 1))
+    pattern, order = _pattern(t * k + i, t * n + j, T * k, T * n)  # the nonzeros in CasADi's column-major order
+    return _ca().SX(pattern, take(v, order))
 
 
 def _batch_matmul(s: Symbolic, mats: Any, e: Any) -> Sym:
