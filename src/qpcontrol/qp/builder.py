@@ -11,6 +11,7 @@ on it, an explicit object the caller steps.
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 import time
@@ -18,17 +19,18 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from .._validation import check_finite
-from ..exceptions import DimensionError, InputError, UsageError
+from ..exceptions import InputError, UsageError
 from ..program import NonlinearProgram, QuadraticProgram
 from ..solution import Solution
 from .assemble import assemble, shared_matrices
+from .columns import MARK, for_copy, renumbering_of
 from .constraints import Constraint, between
-from .evaluate import SolveSnapshot, linearize_expr
+from .evaluate import SolveSnapshot, flat_point, linearized
+from .guard import give_lock, locked
 from .expressions import Expr, as_expr, as_shape, current, params_of
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
-from .parameters import Parameter
+from .parameters import Parameter, plain_values
 from .quadratic import QuadExpr, Term, check_weight
 from .replay import Replay
 from .variables import Variable
@@ -65,7 +67,8 @@ class QP:
         self._layout: np.ndarray | None = None
         self._term_cache: dict[int, Any] = {}
         self._sessions: dict[str, Any] = {}
-        self._compiled: tuple[Any, QuadraticProgram | NonlinearProgram, ColumnMap] | None = None
+        #: (key, program, column map, the parameter values it was compiled with)
+        self._compiled: tuple[Any, QuadraticProgram | NonlinearProgram, ColumnMap, list[np.ndarray]] | None = None
         self._version = 0
         #: the replay of the current structure once made (None: not yet, or none applies), the structure version it
         #: (or the decision to make it later) belongs to, and whether it is still due (the first update makes it)
@@ -74,10 +77,32 @@ class QP:
         self._positions: tuple[int, dict[int, tuple[Variable, np.ndarray]]] = (-1, {})
         #: (structure version, the objective terms whose weight is a parameter checked at update)
         self._weighted: tuple[int, list[Term]] = (-1, [])
+        give_lock(self)
 
     def __getstate__(self) -> dict[str, Any]:
         """A pickled or copied problem starts without solver sessions (each is one process's solver object)."""
-        return {**self.__dict__, "_sessions": {}}
+        with self._lock:
+            state = {**self.__dict__, "_sessions": {}}
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        give_lock(self)  # its own lock, free
+
+    def __reduce__(self) -> Any:
+        """Pickled with the mark of its variables' ids, renumbered at a load in another process (:mod:`.columns`)."""
+        return (_restore, (MARK, self.__getstate__()))
+
+    def __copy__(self) -> QP:
+        """An independent problem, as :meth:`__deepcopy__` (a problem sharing its parts would go stale)."""
+        return copy.deepcopy(self)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> QP:
+        """An independent problem: its variables get fresh ids (the original's are refused by it)."""
+        with self._lock:
+            r = for_copy([v.base for v in self.variables.values()], memo)
+            return _restore(r, copy.deepcopy(self.__getstate__(), memo))
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -85,6 +110,7 @@ class QP:
         self._compiled = None
         self._weighted = (-1, [])
 
+    @locked
     def variable(self, name: str, shape: int | Sequence[int], *, lb: Any = None, ub: Any = None) -> Variable:
         """Declare a decision variable of shape ``n`` or ``(T, n)``, with optional bounds.
 
@@ -118,6 +144,7 @@ class QP:
         self._changed()
         return v
 
+    @locked
     def parameter(self, name: str, shape: Any, value: Any) -> Parameter:
         """Declare a parameter: data that can change between solves without rebuilding.
 
@@ -136,6 +163,7 @@ class QP:
         self.parameters[name] = p
         return p
 
+    @locked
     def update(self, /, **values: Any) -> None:
         """Set parameter values by name; all are validated before any is changed.
 
@@ -150,7 +178,7 @@ class QP:
             changes), meets a bug of the symbolic reading; the problem is unchanged, and each later update raises it again.
         """
         params = self.parameters
-        checked = _plain_values(params, values)
+        checked = plain_values(params, values)
         if checked is None:  # the full validation names an unknown parameter or the first bad value
             if not values.keys() <= params.keys():
                 unknown = sorted(values.keys() - params.keys())
@@ -186,6 +214,7 @@ class QP:
                 raise InputError(f"{what} uses parameter {p.name!r} of another problem; declare it here with "
                                  "qp.parameter(...) (a problem is recompiled when its own parameters change)")
 
+    @locked
     def minimize(self, objective: Any) -> None:
         """Set the objective: a :class:`QuadExpr`, a scalar affine expression or a number.
 
@@ -209,6 +238,7 @@ class QP:
         self._term_cache.clear()
         self._changed()
 
+    @locked
     def subject_to(self, *constraints: Constraint, name: str | None = None) -> list[Constraint]:
         """Add constraints; with ``name`` and several constraints they are named ``name[i]``.
 
@@ -262,6 +292,7 @@ class QP:
             i = int(bad[0])
             raise InputError(f"constraint {label!r} has lo > hi at index {i}: {lo[i]:.6g} > {hi[i]:.6g}")
 
+    @locked
     def set_layout(self, segments: Iterable[Expr]) -> None:
         """Order the flat decision vector: ``segments`` are selections (``x[t]``, ``u[t]``, whole variables).
 
@@ -313,7 +344,7 @@ class QP:
         else:
             prog, cmap = assemble(list(self.variables.values()), self.objective, self.constraints, self._layout,
                                   self.structure, self._term_cache)
-        self._compiled = (key, prog, cmap)
+        self._compiled = (key, prog, cmap, [p.value for p in self.parameters.values()])
         return prog, cmap
 
     def _trace_replay(self) -> tuple[QuadraticProgram | NonlinearProgram, ColumnMap]:
@@ -324,7 +355,7 @@ class QP:
         general compile at the current values is made first.
         """
         key = (self._version, tuple(p.version for p in self.parameters.values()))
-        current = self._compiled[1:] if self._compiled is not None and self._compiled[0] == key else None
+        current = self._compiled[1:3] if self._compiled is not None and self._compiled[0] == key else None
         self._traced, prog, cmap = Replay.build(list(self.variables.values()), self.objective, self.constraints,
                                                 self._layout, self.structure, self._term_cache, compiled=current)
         replay = self._traced
@@ -341,6 +372,7 @@ class QP:
             self._trace_replay()
         return self._traced
 
+    @locked
     def compile(self, *, replay: bool = True) -> QuadraticProgram | NonlinearProgram:
         """The standard form (:mod:`qpcontrol.program`); cached until the problem or one of its parameters changes.
 
@@ -367,6 +399,7 @@ class QP:
         return self._assembled()[0]
 
     @property
+    @locked
     def replays(self) -> bool:
         """True when parameter updates are re-assembled by the numeric replay (:mod:`qpcontrol.qp.replay`).
 
@@ -378,6 +411,7 @@ class QP:
         return self._replay is not None and self._replay_version == self._version
 
     # ------------------------------------------------------------------ solving
+    @locked
     def solve(
         self,
         solver: str = "osqp",
@@ -436,7 +470,9 @@ class QP:
         sol = solve(prog, solver, settings=options, session=self._sessions.get(solver) if warm_start else None,
                     initial=x0, allow_nonoptimal=allow_nonoptimal)
         self._sessions[solver] = sol.session
-        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._variable_positions(prog))
+        assert self._compiled is not None  # the answer is read with the values the program was compiled with
+        sol.evaluator = SolveSnapshot(cmap, list(self.parameters.values()), self._variable_positions(prog),
+                                      self._compiled[3], self._lock)
         _LOG.debug("qp.solve(%r): general path, %s", solver, sol.status)
         if raise_on_failure:
             sol.raise_for_status()
@@ -448,6 +484,7 @@ class QP:
             self._positions = (self._version, {id(v): (v, prog.variables[v.name]) for v in self.variables.values()})
         return self._positions[1]
 
+    @locked
     def loop(self, solver: str = "daqp", *, settings: dict[str, Any] | None = None, jit: bool = False,
              allow_nonoptimal: bool = False) -> ControlLoop:
         """A control loop of this problem: everything a re-solve needs, built now, for ``loop.step(**values)``.
@@ -502,6 +539,7 @@ class QP:
                         started=started)
         return ControlLoop(lowered, solver, settings, jit=jit, allow_nonoptimal=allow_nonoptimal)
 
+    @locked
     def evaluate(self, expr: Any, at: Any) -> Any:
         """Value of an expression (or the objective, ``qp.objective``) at a point of this problem.
 
@@ -522,6 +560,7 @@ class QP:
         return evaluate(cmap, self._flat_point(prog, at), expr)
 
     # ------------------------------------------------------------- linearising
+    @locked
     def linearize(self, at: Any) -> QP:
         r"""The QP of this problem with every casadi function linearised at a point (eq. 81).
 
@@ -535,61 +574,19 @@ class QP:
         """
         prog, cmap = self._assembled()
         x = self._flat_point(prog, at)
-        lin = QP()
-        lin.variables = dict(self.variables)
-        lin.parameters = dict(self.parameters)
-        lin.structure = self.structure
-        lin._layout = self._layout
-
-        def linear(e: Any) -> Any:
-            return linearize_expr(cmap, x, e) if isinstance(e, NonlinearExpr) else e
-
-        obj = QuadExpr([Term(linear(t.expr), t.weight, t.scale, t.name, t.convexity) for t in self.objective.terms],
-                       list(self.objective.linear), self.objective.constant)
-        lin.objective = obj
-        lin.constraints = [Constraint(linear(c.expr), c.lo, c.hi, c.name) for c in self.constraints]
-        lin._changed()
-        return lin
+        return linearized(self, cmap, x)
 
     def _flat_point(self, prog: QuadraticProgram | NonlinearProgram, at: Any) -> np.ndarray:
-        if isinstance(at, dict):
-            x = np.zeros(prog.n)
-            for v in self.variables.values():
-                key = v if v in at.keys() else v.name
-                if key not in at:
-                    raise InputError(f"the point is missing a value for variable {v.name!r}")
-                val = np.asarray(at[key], dtype=np.float64)
-                if val.size != v.size:
-                    raise DimensionError(f"value for variable {v.name!r} must have shape {v.shape}; got {val.shape}")
-                x[prog.variables[v.name].ravel()] = val.ravel()
-        else:
-            x = np.asarray(at, dtype=np.float64).ravel()
-            if x.size != prog.n:
-                raise DimensionError(f"flat point must have {prog.n} entries; got {x.size}")
-        check_finite(x, "at")
-        return x
+        return flat_point(list(self.variables.values()), prog, at)
 
 
-_FLOAT64 = np.dtype(np.float64)
-
-
-def _plain_values(params: dict[str, Parameter], values: dict[str, Any]) -> list[tuple[Parameter, np.ndarray]] | None:
-    """Checked read-only copies of a control loop's values: float64 arrays of the parameters' shapes, all finite.
-
-    ``None`` if any value is something else (or a name is unknown): then :meth:`Parameter.validate` checks
-    each value and names what is wrong.  One finiteness test covers all the values.
-    """
-    out = []
-    for k, v in values.items():
-        p = params.get(k)
-        if p is None or type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != p.shape:
-            return None
-        out.append((p, v.copy()))
-    if not out or not np.isfinite(np.concatenate([a.ravel() for _, a in out])).all():
-        return None
-    for _, a in out:
-        a.flags.writeable = False
-    return out
+def _restore(mark: Any, state: dict[str, Any]) -> QP:
+    """A problem loaded or copied with the renumbering ``mark``: what holds ids of its own is made again."""
+    qp = QP.__new__(QP)
+    if renumbering_of(mark).shift:  # the caches keyed on the old ids are dropped (the first solve compiles anew)
+        state.update(_term_cache={}, _traced=None, _replay_version=-1, _replay_due=False, _positions=(-1, {}))
+    qp.__setstate__(state)
+    return qp
 
 
 @functools.lru_cache(maxsize=1)

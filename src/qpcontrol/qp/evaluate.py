@@ -13,14 +13,15 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import InputError
+from .._validation import check_finite
+from ..exceptions import DimensionError, InputError
 from .expressions import Expr, current
 from .layout import ColumnMap
 from .nonlinear import NonlinearExpr
 from .parameters import Parameter, values_at
 from .quadratic import QuadExpr
 
-__all__ = ["evaluate", "linearize_expr", "SolveSnapshot"]
+__all__ = ["evaluate", "linearize_expr", "linearized", "SolveSnapshot", "flat_point"]
 
 
 def _affine_value(cmap: ColumnMap, x: np.ndarray, e: Expr) -> np.ndarray:
@@ -78,6 +79,57 @@ def linearize_expr(cmap: ColumnMap, x: np.ndarray, e: NonlinearExpr) -> Expr:
     return Expr(e.shape, cols, sp.csr_matrix(jac), val - jac @ zhat)
 
 
+def linearized(problem: Any, cmap: ColumnMap, x: np.ndarray) -> Any:
+    """A new problem of ``problem``'s type, each nonlinear part linearised at ``x`` (:func:`linearize_expr`).
+
+    It shares ``problem``'s variables, parameters and layout (:meth:`qpcontrol.QP.linearize`).
+    """
+    from .constraints import Constraint
+    from .quadratic import Term
+
+    lin = type(problem)()
+    lin.variables = dict(problem.variables)
+    lin.parameters = dict(problem.parameters)
+    lin.structure = problem.structure
+    lin._layout = problem._layout
+
+    def linear(e: Any) -> Any:
+        return linearize_expr(cmap, x, e) if isinstance(e, NonlinearExpr) else e
+
+    lin.objective = QuadExpr([Term(linear(t.expr), t.weight, t.scale, t.name, t.convexity)
+                              for t in problem.objective.terms], list(problem.objective.linear),
+                             problem.objective.constant)
+    lin.constraints = [Constraint(linear(c.expr), c.lo, c.hi, c.name) for c in problem.constraints]
+    lin._changed()
+    return lin
+
+
+def flat_point(variables: Sequence[Any], prog: Any, at: Any) -> np.ndarray:
+    """The flat decision vector of ``prog`` from values per variable (by name or variable) or a flat vector.
+
+    Raises
+    ------
+    InputError, DimensionError
+        For a missing, misshapen or non-finite value.
+    """
+    if isinstance(at, dict):
+        x = np.zeros(prog.n)
+        for v in variables:
+            key = v if v in at.keys() else v.name
+            if key not in at:
+                raise InputError(f"the point is missing a value for variable {v.name!r}")
+            val = np.asarray(at[key], dtype=np.float64)
+            if val.size != v.size:
+                raise DimensionError(f"value for variable {v.name!r} must have shape {v.shape}; got {val.shape}")
+            x[prog.variables[v.name].ravel()] = val.ravel()
+    else:
+        x = np.asarray(at, dtype=np.float64).ravel()
+        if x.size != prog.n:
+            raise DimensionError(f"flat point must have {prog.n} entries; got {x.size}")
+    check_finite(x, "at")
+    return x
+
+
 _VALUE = operator.attrgetter("value")
 
 
@@ -99,12 +151,16 @@ class SolveSnapshot:
         The parameters' values at the solve, in the order of ``parameters`` (read-only arrays), or a
         callable returning them when first needed (a control loop's step makes no list it is not asked
         for); by default their values now.
+    lock : lock, optional
+        The problem's lock (:mod:`qpcontrol.qp.guard`), held while an expression is evaluated: another thread's
+        update of the problem then never reaches an answer's evaluation half-way (nor the expressions' caches).
     """
 
     def __init__(self, cmap: ColumnMap, parameters: Sequence[Parameter],
                  positions: dict[int, tuple[Any, np.ndarray]] | None = None,
-                 values: Sequence[np.ndarray] | Callable[[], list[np.ndarray]] | None = None):
+                 values: Sequence[np.ndarray] | Callable[[], list[np.ndarray]] | None = None, lock: Any = None):
         self.cmap = cmap
+        self.lock = lock
         self.parameters = parameters
         self._values: list[np.ndarray] | None = None
         self._later: Callable[[], list[np.ndarray]] | None = None
@@ -128,7 +184,7 @@ class SolveSnapshot:
     def __getstate__(self) -> dict[str, Any]:
         """Pickled with its values (computed now), not with what computes them."""
         state = self.__dict__.copy()
-        state["_values"], state["_later"] = self.values, None
+        state["_values"], state["_later"], state["lock"] = self.values, None, None
         return state
 
     def __call__(self, x: np.ndarray, expr: Any) -> Any:
@@ -136,6 +192,12 @@ class SolveSnapshot:
         hit = self.positions.get(id(expr))
         if hit is not None and hit[0] is expr:
             return x[hit[1]]
+        if self.lock is None:
+            return self._evaluate(x, expr)
+        with self.lock:
+            return self._evaluate(x, expr)
+
+    def _evaluate(self, x: np.ndarray, expr: Any) -> Any:
         changed = {id(p): v for p, v in zip(self.parameters, self.values) if p.value is not v}
         if not changed:
             return evaluate(self.cmap, x, expr)

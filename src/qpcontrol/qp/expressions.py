@@ -19,13 +19,13 @@ and is re-evaluated, branch by branch, after a parameter changes.
 from __future__ import annotations
 
 import functools
-import itertools
 from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import DimensionError, InputError, UsageError
+from .columns import MARK, new_columns, renumbering_of  # noqa: F401  (new_columns: the variables' ids)
 from .numpy_functions import expression_array_function
 
 __all__ = [
@@ -39,21 +39,6 @@ __all__ = [
     "expr_sum",
     "batch_matmul",
 ]
-
-#: one number per reservation of columns: ``next()`` on an ``itertools.count`` is atomic, so two threads
-#: declaring variables at once never share ids
-_BLOCKS = itertools.count()
-#: a reservation's ids are ``block << BLOCK_BITS`` + offset: every variable has fewer than 2**32 entries
-BLOCK_BITS = 32
-
-
-def new_columns(size: int) -> int:
-    """Reserve ``size`` fresh virtual column ids (consecutive, above every earlier reservation); returns the first."""
-    if size >= 1 << BLOCK_BITS:
-        raise InputError(f"a variable of {size} entries is too large (at most {(1 << BLOCK_BITS) - 1})")
-    return next(_BLOCKS) << BLOCK_BITS
-
-
 
 def comparisons() -> tuple[Any, Any, Any]:
     """``<=``, ``>=`` and ``==`` building constraints; shared by affine and nonlinear expressions."""
@@ -149,6 +134,14 @@ class Expr:
         raise UsageError("expressions are not iterable; index them (x[t]) instead")
 
     __hash__ = object.__hash__
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        """Pickled (and deep-copied) with the mark of its ids (:mod:`qpcontrol.qp.columns`).
+
+        They are renumbered at a load in another process, or in a deep copy of its problem.
+        """
+        state = {k: getattr(self, k) for k in _slots(type(self)) if hasattr(self, k)}
+        return (_restore, (type(self), MARK, state))
 
     # ---------------------------------------------------------- arithmetic ops
     def __neg__(self) -> Expr:
@@ -277,6 +270,25 @@ class Expr:
 
 
 # ------------------------------------------------------------------ internals
+@functools.lru_cache(maxsize=None)
+def _slots(cls: type) -> tuple[str, ...]:
+    """The slots of ``cls`` and its bases that hold state."""
+    return tuple(k for c in cls.__mro__ for k in getattr(c, "__slots__", ()) if k != "__weakref__")
+
+
+def _restore(cls: type, mark: Any, state: dict[str, Any]) -> Expr:
+    """An unpickled (or copied) expression, its ids renumbered as its load or copy says."""
+    r = renumbering_of(mark)
+    obj = cls.__new__(cls)
+    for k, v in state.items():
+        if k == "cols":
+            v = r.cols(v)
+        elif k == "base":
+            v = r.base(v)
+        setattr(obj, k, v)
+    return obj
+
+
 def is_nonlinear_expr(o: Any) -> bool:
     from .nonlinear import NonlinearExpr
 

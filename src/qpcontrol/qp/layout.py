@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..exceptions import DimensionError, InputError
 from .affine_ops import hstack
+from .columns import MARK, renumbering_of
 from .expressions import Expr
 from .variables import Variable
 
@@ -31,6 +32,10 @@ class ColumnMap:
         self.starts = np.concatenate([[0], np.cumsum(self.sizes)])
         n = int(self.starts[-1])
         self.table = np.arange(n, dtype=np.int64) if order is None else order
+
+    def __reduce__(self) -> Any:
+        """Pickled with the mark of its ids (:mod:`qpcontrol.qp.columns`), renumbered as its variables are."""
+        return (_restore_map, (MARK, self.__dict__))
 
     @property
     def n(self) -> int:
@@ -84,6 +89,13 @@ class ColumnMap:
         if int((hi - lo).sum()) != cols.size:
             raise InputError("an expression uses a variable that does not belong to this problem")
         return [(int(v), int(lo[v]), int(hi[v])) for v in np.flatnonzero(hi > lo)]
+
+
+def _restore_map(mark: Any, state: dict[str, Any]) -> ColumnMap:
+    cmap = ColumnMap.__new__(ColumnMap)
+    cmap.__dict__.update(state)
+    cmap.bases = renumbering_of(mark).cols(state["bases"])
+    return cmap
 
 
 def is_selection(e: Expr) -> bool:

@@ -13,7 +13,7 @@ from ..exceptions import DimensionError, InputError
 from . import affine_ops as ops
 from .expressions import Expr, apply_op, as_shape, constant_expr
 
-__all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at"]
+__all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at", "plain_values"]
 
 #: ``id(parameter) -> value`` while an answer is evaluated with its solve's values (:func:`values_at`)
 evaluating_at: ContextVar[dict[int, np.ndarray] | None] = ContextVar("qpcontrol_values_at", default=None)
@@ -165,3 +165,23 @@ class Parameter:
     __hash__ = object.__hash__
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+def plain_values(params: dict[str, Parameter], values: dict[str, Any]) -> list[tuple[Parameter, np.ndarray]] | None:
+    """Checked read-only copies of a control loop's values: float64 arrays of the parameters' shapes, all finite.
+
+    ``None`` if any value is something else (or a name is unknown): then :meth:`Parameter.validate` checks
+    each value and names what is wrong.  One finiteness test covers all the values.
+    """
+    out = []
+    for k, v in values.items():
+        p = params.get(k)
+        if p is None or type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != p.shape:
+            return None
+        out.append((p, v.copy()))
+    if not out or not np.isfinite(np.concatenate([a.ravel() for _, a in out])).all():
+        return None
+    for _, a in out:
+        a.flags.writeable = False
+    return out

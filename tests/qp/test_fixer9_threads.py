@@ -1,0 +1,118 @@
+"""One problem called from several threads (a ROS node: a callback thread updates, a timer thread solves).
+
+Ground truth: the closed form of the program each update describes (``x* = (a, b)`` with ``a == b`` after every
+update), and the process's exit status for the crash (a child process runs the two solving threads).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from qpcontrol import QP, sqnorm
+from qpcontrol.solvers import available_solvers
+from qpcontrol.tolerances import MID
+
+_SRC = os.path.dirname(os.path.dirname(os.path.abspath(__import__("qpcontrol").__file__)))
+
+_TWO_SOLVERS = """
+import sys, threading
+import numpy as np
+from qpcontrol import QP, sqnorm
+from qpcontrol.tolerances import MID
+rng = np.random.default_rng(2); A = rng.standard_normal((40, 60))
+qp = QP(); x = qp.variable("x", 60, lb=-0.3, ub=0.3); qp.minimize(sqnorm(A @ x - 1)); qp.subject_to(x.sum() <= 1)
+first = qp.solve(sys.argv[1]).x
+bad = []
+def run():
+    for _ in range(40):
+        s = qp.solve(sys.argv[1])
+        if not s.is_optimal or np.abs(s.x - first).max() > MID.atol:
+            bad.append(s.status)
+ts = [threading.Thread(target=run) for _ in range(3)]
+[t.start() for t in ts]; [t.join() for t in ts]
+print("bad", len(bad))
+"""
+
+
+@pytest.mark.parametrize("solver", ["osqp", "casadi:osqp"])
+def test_threads_solving_one_problem_share_its_warm_start_session_in_turn(solver):
+    """Three threads warm-starting one OSQP session crashed the process (SIGSEGV); now they take turns."""
+    if solver not in {s.name for s in available_solvers()}:
+        pytest.skip(f"{solver} is not installed")
+    env = {**os.environ, "PYTHONPATH": _SRC}
+    out = subprocess.run([sys.executable, "-c", _TWO_SOLVERS, solver], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["bad", "0"]
+
+
+def test_an_update_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer():
+    """Every update sets a == b, so every answer has x = (a, a) and sol[x - a] = 0 with ITS a, never a mix."""
+    sys.setswitchinterval(1e-6)
+    try:
+        qp = QP()
+        x = qp.variable("x", 2)
+        a, b = qp.parameter("a", (), 0.0), qp.parameter("b", (), 0.0)
+        qp.minimize(sqnorm(x[0] - a) + sqnorm(x[1] - b))
+        qp.solve("clarabel")
+        qp.update(a=1.0, b=1.0)
+        gap = x - a
+        done = threading.Event()
+
+        def updater():
+            k = 0
+            while not done.is_set():
+                k += 1
+                qp.update(a=float(k), b=float(k))
+
+        t = threading.Thread(target=updater)
+        t.start()
+        mixed = []
+        try:
+            for _ in range(1500):
+                s = qp.solve("clarabel")
+                assert s.is_optimal
+                if abs(s.x[0] - s.x[1]) > MID.atol or np.abs(s[gap]).max() > MID.atol \
+                        or abs(s.program.q[0] - s.program.q[1]) > 0:
+                    mixed.append((s.x.tolist(), s[gap].tolist(), s.program.q.tolist()))
+        finally:
+            done.set()
+            t.join()
+    finally:
+        sys.setswitchinterval(0.005)
+    assert mixed == []
+
+
+def test_a_forked_child_solves_a_problem_whose_lock_a_parent_thread_held():
+    """The child of a fork made while another thread holds the problem's lock gets a free lock (no deadlock)."""
+    if not hasattr(os, "fork"):
+        pytest.skip("no fork on this platform")
+    code = """
+import os, threading
+import numpy as np
+from qpcontrol import QP, sqnorm
+qp = QP(); x = qp.variable("x", 2); qp.minimize(sqnorm(x - np.array([1.0, 2.0])))
+held, release = threading.Event(), threading.Event()
+def hold():
+    with qp._lock:
+        held.set(); release.wait()
+t = threading.Thread(target=hold); t.start(); held.wait()
+pid = os.fork()
+if pid == 0:
+    ok = np.allclose(qp.solve("clarabel").x, [1.0, 2.0], atol=1e-6)
+    os._exit(0 if ok else 3)
+release.set(); t.join()
+_, status = os.waitpid(pid, 0)
+print("child", os.waitstatus_to_exitcode(status))
+"""
+    env = {**os.environ, "PYTHONPATH": _SRC}
+    out = subprocess.run([sys.executable, "-W", "ignore::DeprecationWarning", "-c", code], capture_output=True,
+                         text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["child", "0"]
