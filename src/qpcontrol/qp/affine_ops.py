@@ -262,20 +262,30 @@ def batch_matmul(mats: Any, e: Any) -> Expr:
 
     Parameters
     ----------
-    mats : array_like, shape (T, k, n)
-        One matrix per row of ``e``.
+    mats : array_like, Parameter or constant expression, shape (T, k, n)
+        One matrix per row of ``e`` (``B * s``, ``B[:]`` of a parameter ``B`` are read at each compile).
     e : Expr, shape (T, n)
         A trajectory expression.
 
     Returns
     -------
     Expr, shape (T, k)
+
+    Raises
+    ------
+    InputError
+        If ``mats`` involves a decision variable (the product would not be affine).
+    DimensionError
+        Unless ``mats`` is ``(T, k, n)`` and ``e`` is ``(T, n)``.
     """
+    if isinstance(mats, Expr) and not mats.is_constant:
+        raise InputError("batch_matmul: `mats` must be constant (numbers, a parameter or an expression of "
+                         f"parameters); got an expression of decision variables of shape {mats.shape}")
     return apply_op(batch_matmul_kernel, operand(mats), as_expr(e) if not isinstance(e, Parameter) else e)
 
 
 def batch_matmul_kernel(mats: Any, e: Any) -> Expr:
-    mats = np.asarray(numeric(mats), dtype=np.float64)
+    mats = np.asarray(const_array(mats), dtype=np.float64)
     e = as_expr(e)
     if mats.ndim != 3 or e.ndim != 2 or mats.shape[0] != e.shape[0] or mats.shape[2] != e.shape[1]:
         raise DimensionError(

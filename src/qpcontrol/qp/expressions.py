@@ -192,6 +192,33 @@ class Expr:
             raise InputError("division of an expression by zero")
         return apply_op(divide, self, o)
 
+    def __rtruediv__(self, other: Any) -> Expr:
+        if not self.is_constant:
+            raise InputError("division by an expression is not affine")
+        return as_expr(other) / self  # a constant (a parameter's value) in the denominator
+
+    def __pow__(self, k: Any) -> Expr:
+        """An integer power of a constant (parametric) expression, as products: ``s ** 2`` is ``s * s``."""
+        if not self.is_constant:
+            raise InputError("a power of an expression of variables is not affine; use sqnorm(...) or quad(...) "
+                             "for quadratic terms")
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+            raise UsageError(f"only integer powers of a parameter are supported (as products); got the power {k!r}: "
+                             "declare a parameter holding the value instead (qp.parameter(...))")
+        n = abs(int(k))
+        out, square = as_expr(np.ones(self.shape)), self
+        while n:  # by squaring: a short recipe
+            if n & 1:
+                out = out * square
+            n >>= 1
+            if n:
+                square = square * square
+        return out if k >= 0 else 1.0 / out
+
+    def __rpow__(self, other: Any) -> Any:
+        raise UsageError("a power with a parameter or expression as the exponent is not supported; declare a "
+                         "parameter holding the value instead (qp.parameter(...))")
+
     def __matmul__(self, other: Any) -> Any:
         if is_nonlinear_expr(other):
             return NotImplemented

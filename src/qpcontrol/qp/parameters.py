@@ -11,7 +11,7 @@ import numpy as np
 from .._validation import check_finite
 from ..exceptions import DimensionError, InputError
 from . import affine_ops as ops
-from .expressions import Expr, apply_op, as_shape, constant_expr
+from .expressions import Expr, apply_op, as_expr, as_shape, constant_expr
 
 __all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at", "plain_values"]
 
@@ -129,6 +129,18 @@ class Parameter:
         return self.expression() * other
 
     __rmul__ = __mul__
+
+    def __truediv__(self, other: Any) -> Any:
+        return self.expression() / other
+
+    def __rtruediv__(self, other: Any) -> Any:
+        return as_expr(other) / self
+
+    def __pow__(self, k: Any) -> Expr:
+        return self.expression() ** k
+
+    def __rpow__(self, other: Any) -> Any:
+        return other ** self.expression()
 
     def __add__(self, other: Any) -> Any:
         return self.expression() + other
