@@ -184,19 +184,26 @@ def assemble(
 
     Contradictory bounds (``lb > ub`` after two constraints on one entry) are kept: the
     solver layer reports such a program ``infeasible``, naming the entries.
+
+    Raises
+    ------
+    InputError
+        If a number of the program is not finite (an overflow in a product of large data), naming it.
     """
-    cmap = ColumnMap(variables, order)
-    positions = {v.name: cmap(v.cols).reshape(v.shape) for v in variables}
-    P, q, r, nl_terms = objective_part(objective, cmap, cache)
-    rows = _rows(constraints, cmap)
-    if not nl_terms and not rows.nonlinear:
-        for a in (q, rows.l, rows.u, rows.lb, rows.ub, *(getattr(M, k) for M in (P, rows.C) for k in _PARTS)):
-            freeze(a)  # the DSL's own fresh arrays and their buffers: the record shares them instead of copying
-        prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,
-                                variables=positions, constraints=rows.maps, structure=structure,
-                                convexity="trust")  # each term's weight was verified (or trusted) when made
-        return prog, cmap
-    return _nonlinear(P, q, r, nl_terms, rows, cmap, positions, structure), cmap
+    # an overflow (or inf - inf) in a product of large data is no warning: the program's checks name the field
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        cmap = ColumnMap(variables, order)
+        positions = {v.name: cmap(v.cols).reshape(v.shape) for v in variables}
+        P, q, r, nl_terms = objective_part(objective, cmap, cache)
+        rows = _rows(constraints, cmap)
+        if not nl_terms and not rows.nonlinear:
+            for a in (q, rows.l, rows.u, rows.lb, rows.ub, *(getattr(M, k) for M in (P, rows.C) for k in _PARTS)):
+                freeze(a)  # the DSL's own fresh arrays and their buffers: the record shares them instead of copying
+            prog = QuadraticProgram(P=P, q=q, r=r, C=rows.C, l=rows.l, u=rows.u, lb=rows.lb, ub=rows.ub,
+                                    variables=positions, constraints=rows.maps, structure=structure,
+                                    convexity="trust")  # each term's weight was verified (or trusted) when made
+            return prog, cmap
+        return _nonlinear(P, q, r, nl_terms, rows, cmap, positions, structure), cmap
 
 
 def _nonlinear(P: sp.csc_matrix, q: np.ndarray, r: float, nl_terms: list[Term], rows: _Rows, cmap: ColumnMap,

@@ -279,7 +279,7 @@ class QP:
         self._check_owned(c.expr, f"constraint {label!r}")
         for side in (c.lo, c.hi):
             self._check_parameters(side, f"constraint {label!r}")
-        lo, hi = c.bounds()
+        lo, hi = c.bounds(label)
         for arr, side in ((lo, "lower"), (hi, "upper")):
             if np.isnan(arr).any():
                 raise InputError(f"{side} bound of {label!r} has NaN at index {int(np.flatnonzero(np.isnan(arr))[0])}")

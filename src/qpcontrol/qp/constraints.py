@@ -60,9 +60,16 @@ class Constraint:
         self.name = name
         return self
 
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current numeric bounds, broadcast to the expression's flat size."""
-        return _bound_array(self.lo, self.shape, -np.inf, self), _bound_array(self.hi, self.shape, np.inf, self)
+    def bounds(self, label: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Current numeric bounds, broadcast to the expression's flat size.
+
+        Raises
+        ------
+        DimensionError
+            If a bound does not broadcast to the expression, naming the constraint (``label``, else its name).
+        """
+        label = label or self.name or "(unnamed)"
+        return _bound_array(self.lo, self.shape, -np.inf, label), _bound_array(self.hi, self.shape, np.inf, label)
 
     def __bool__(self) -> bool:
         raise UsageError(
@@ -74,7 +81,7 @@ class Constraint:
         return f"Constraint({self.name or 'unnamed'}, shape={self.shape}, {self.kind})"
 
 
-def _bound_array(b: Any, shape: tuple[int, ...], default: float, c: Constraint) -> np.ndarray:
+def _bound_array(b: Any, shape: tuple[int, ...], default: float, label: str) -> np.ndarray:
     size = int(np.prod(shape, dtype=np.int64))
     if b is None:
         return np.full(size, default)
@@ -89,7 +96,7 @@ def _bound_array(b: Any, shape: tuple[int, ...], default: float, c: Constraint) 
         return np.broadcast_to(arr, shape).ravel().astype(np.float64)
     except ValueError:
         raise DimensionError(
-            f"constraint {c.name or ''}: bound of shape {np.shape(arr)} does not match the expression of shape {shape}"
+            f"constraint {label!r}: a bound of shape {np.shape(arr)} does not match the expression of shape {shape}"
         ) from None
 
 

@@ -383,8 +383,14 @@ def params_of(o: Any) -> tuple[Parameter, ...]:
 
 
 def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
-    """Apply ``op`` to the current operand values; keep the recipe if any operand is parametric."""
-    out = op(*[current_value(o) for o in operands])
+    """Apply ``op`` to the current operand values; keep the recipe if any operand is parametric.
+
+    An overflow in a product of large data gives ``inf`` silently (no numpy warning, which ``-W error`` would turn
+    into the exception): the compile's checks then name the non-finite number of the program.
+    """
+    values = [current_value(o) for o in operands]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        out = op(*values)
     params = tuple(dict.fromkeys(p for o in operands for p in params_of(o)))
     if params:
         res = Expr(out.shape, out.cols, out.M, out.const)
@@ -400,7 +406,9 @@ def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
 
 def _recompute(op: Callable[..., Expr], operands: tuple[Any, ...]) -> Expr:
     """The kernel ``op`` on the current values of its operands (a parametric expression's recipe)."""
-    return op(*[current_value(o) for o in operands])
+    values = [current_value(o) for o in operands]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return op(*values)
 
 
 def as_shape(shape: Any) -> tuple[int, ...]:
