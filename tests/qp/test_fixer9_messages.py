@@ -43,3 +43,28 @@ def test_an_overflow_in_large_parameters_is_the_typed_error_and_no_warning(when)
             qp.solve("clarabel")
         with pytest.raises(InputError, match="`P` has non-finite entries"):
             qp.compile(replay=False)
+
+
+def test_a_convex_badly_scaled_problem_is_a_solver_error_for_osqp_not_non_convex():
+    """P = 2 (s^2 A'A + I) is a sum of squares (eigenvalues 1e133 .. 6e148 > 0): OSQP's setup failing on it is a
+    numerical failure, reported as a status with no answer, never a claim that P is not PSD (tester9 defect 6)."""
+    from qpcontrol.solution import Status
+
+    A = np.random.default_rng(1).standard_normal((3, 4))
+    qp = QP()
+    x = qp.variable("x", 4, lb=-3, ub=3)
+    qp.minimize(sqnorm((A * 1e74) @ x - 1) + sqnorm(x))
+    assert np.linalg.eigvalsh(qp.compile().P.toarray())[0] > 0  # the ground truth: convex
+    sol = qp.solve("osqp")
+    assert sol.status is Status.SOLVER_ERROR and sol.x is None
+    assert "badly scaled" in sol.message and "convexity" not in sol.message
+
+
+def test_a_vouched_for_indefinite_weight_is_still_non_convex_for_osqp():
+    from qpcontrol import NonConvexError
+
+    qp = QP()
+    x = qp.variable("x", 2, lb=-1, ub=1)
+    qp.minimize(sqnorm(x, np.diag([1.0, -1.0]), convexity="trust"))
+    with pytest.raises(NonConvexError, match="P not positive semidefinite"):
+        qp.solve("osqp")

@@ -324,6 +324,17 @@ def _updated(session: dict[str, Any], form: _Form, prog: QuadraticProgram) -> An
     return m
 
 
+def _psd_to_round_off(P: Any) -> bool:
+    """Whether ``P`` is positive semidefinite to the round-off allowance ``PSD_RTOL`` (our own factorisation)."""
+    from .._validation import require_psd
+
+    try:
+        require_psd(P, "`P`")
+    except NonConvexError:
+        return False
+    return True
+
+
 def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> RawResult:
     """Solve with OSQP; reuse ``session`` (same sparsity) with ``update`` and a warm start.
 
@@ -358,6 +369,12 @@ def solve(prog: QuadraticProgram, settings: dict[str, Any], session: Any) -> Raw
                 err = exc
         if err is not None:
             why = " ".join(said[0].split()) if said and said[0].strip() else str(err)
+            if "non-convex" in why and _psd_to_round_off(prog.P):  # OSQP's LDL broke down on badly scaled data
+                return RawResult(status="solver_error", x=None, y=None, z=None, raw_status="setup failed",
+                                 setup_time=time.perf_counter() - t0, version=osqp.__version__,
+                                 message="OSQP's setup failed: its KKT factorisation broke down on badly scaled "
+                                         f"data (P is positive semidefinite to round-off, max |P_ij| = "
+                                         f"{float(np.max(np.abs(prog.P.data), initial=0.0)):.3g}): {why}")
             if "non-convex" in why:  # the data, not the settings: a P the caller vouched for (convexity="trust")
                 raise NonConvexError(f"OSQP's setup found P not positive semidefinite (its KKT factorisation "
                                      f"failed; the program was built with convexity={prog.convexity!r}): {why}") from err
