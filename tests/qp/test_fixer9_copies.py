@@ -112,3 +112,23 @@ def test_a_solution_pickled_in_its_process_still_answers_for_the_problem_variabl
     qp, x, _ = _problem()
     back = pickle.loads(pickle.dumps(qp.solve("clarabel")))
     np.testing.assert_allclose(back[x], [1.0, 1.0], rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def test_a_problem_with_a_casadi_part_pickles_and_its_copy_solves_to_the_closed_form(tmp_path):
+    """min |sin(x) - t|^2 over |x| <= 1 is solved by x = arcsin(t) (tester9 defect 8: pickling raised a raw
+    AttributeError about a local lambda; every builder of the nonlinear tree is now a module-level function)."""
+    ca = pytest.importorskip("casadi")
+    z = ca.SX.sym("z", 2)
+    f = ca.Function("s", [z], [ca.sin(z)])
+    from qpcontrol.qp import apply
+
+    qp = QP()
+    x = qp.variable("x", 2, lb=-1.0, ub=1.0)
+    t = qp.parameter("t", 2, [0.3, -0.2])
+    qp.minimize(sqnorm(np.eye(2) @ (2.0 * (t - apply(f, x)))[::-1]))  # the tree's affine operations too
+    qp.solve("casadi:ipopt")
+    back = pickle.loads(pickle.dumps(qp))
+    back.update(t=[0.5, 0.1])
+    np.testing.assert_allclose(back.solve("casadi:ipopt")[back.variables["x"]], np.arcsin([0.5, 0.1]),
+                               rtol=HIGH.rtol, atol=HIGH.atol)
+    np.testing.assert_allclose(qp.solve("casadi:ipopt")[x], np.arcsin([0.3, -0.2]), rtol=HIGH.rtol, atol=HIGH.atol)

@@ -8,6 +8,8 @@ it is solved through CasADi's ``nlpsol``, or linearised at a point
 
 from __future__ import annotations
 
+import operator
+from functools import partial
 from typing import Any, Callable
 
 import numpy as np
@@ -55,54 +57,49 @@ class NonlinearExpr:
 
         if isinstance(other, NonlinearExpr):
             n = len(self.leaves)
-            return NonlinearExpr(
-                shape, self.leaves + other.leaves, lambda v: fn(self._build(v[:n]), other._build(v[n:]))
-            )
+            return NonlinearExpr(shape, self.leaves + other.leaves, partial(_pair, fn, self._build, other._build, n))
         e = as_expr(other)
         if e.size not in (1, self.size):
             raise DimensionError(f"cannot combine a nonlinear expression of shape {self.shape} with shape {e.shape}")
         if e.is_constant and not e.is_parametric:  # a parameter stays a leaf: its value is read at each compile
             c = np.broadcast_to(e.const, (self.size,)).copy()
-            return NonlinearExpr(shape, self.leaves, lambda v: fn(self._build(v), c))
+            return NonlinearExpr(shape, self.leaves, partial(_with_constant, fn, self._build, c))
         n = len(self.leaves)
         return NonlinearExpr(shape, self.leaves + [e.flatten() if e.size > 1 else e.reshape(1)],
-                             lambda v: fn(self._build(v[:n]), v[n]))
+                             partial(_with_leaf, fn, self._build, n))
 
     def __add__(self, o: Any) -> NonlinearExpr:
-        return self._binary(o, lambda a, b: a + b, self.shape)
+        return self._binary(o, operator.add, self.shape)
 
     __radd__ = __add__
 
     def __sub__(self, o: Any) -> NonlinearExpr:
-        return self._binary(o, lambda a, b: a - b, self.shape)
+        return self._binary(o, operator.sub, self.shape)
 
     def __rsub__(self, o: Any) -> NonlinearExpr:
-        return self._binary(o, lambda a, b: b - a, self.shape)
+        return self._binary(o, _rsub, self.shape)
 
     def __neg__(self) -> NonlinearExpr:
-        return NonlinearExpr(self.shape, self.leaves, lambda v: -self._build(v))
+        return NonlinearExpr(self.shape, self.leaves, partial(_neg, self._build))
 
     def __mul__(self, s: Any) -> NonlinearExpr:
         arr = np.asarray(s, dtype=np.float64)
         if arr.ndim:
             arr = np.broadcast_to(arr, self.shape).ravel().copy()
-        return NonlinearExpr(self.shape, self.leaves, lambda v: self._build(v) * arr)
+        return NonlinearExpr(self.shape, self.leaves, partial(_times, self._build, arr))
 
     __rmul__ = __mul__
 
     def __rmatmul__(self, m: Any) -> NonlinearExpr:
-        import casadi as ca
-
         M = m.toarray() if sp.issparse(m) else np.asarray(m, dtype=np.float64)
         if M.ndim != 2 or M.shape[1] != self.size or len(self.shape) > 1:
             raise DimensionError(f"cannot compute matrix {M.shape} @ nonlinear expression {self.shape}")
-        Md = ca.DM(M)
-        return NonlinearExpr((M.shape[0],), self.leaves, lambda v: ca.mtimes(Md, self._build(v)))
+        return NonlinearExpr((M.shape[0],), self.leaves, partial(_matmul, self._build, M.copy()))
 
     def __getitem__(self, key: Any) -> NonlinearExpr:
         idx = np.arange(self.size).reshape(self.shape)[key]
         flat = [int(i) for i in np.ravel(idx)]
-        return NonlinearExpr(np.shape(idx), self.leaves, lambda v: self._build(v)[flat])
+        return NonlinearExpr(np.shape(idx), self.leaves, partial(_take, self._build, flat))
 
     __le__, __ge__, __eq__ = comparisons()
     __hash__ = object.__hash__
@@ -156,9 +153,48 @@ def apply(f: Any, *args: Any) -> NonlinearExpr:
     so = f.size_out(0)
     shape = (so[0],) if so[1] == 1 else (so[0], so[1])
 
-    def build(v: list[Any]) -> Any:
-        out = f(*v)
-        out = out[0] if isinstance(out, (list, tuple)) else out
-        return ca.reshape(out.T, -1, 1) if so[1] != 1 else out
+    return NonlinearExpr(shape, leaves, partial(_call, f, so[1] != 1))
 
-    return NonlinearExpr(shape, leaves, build)
+
+# the builders of the casadi values: module-level functions (a problem with a nonlinear part pickles)
+def _call(f: Any, matrix: bool, v: list[Any]) -> Any:
+    import casadi as ca
+
+    out = f(*v)
+    out = out[0] if isinstance(out, (list, tuple)) else out
+    return ca.reshape(out.T, -1, 1) if matrix else out
+
+
+def _pair(fn: Callable[[Any, Any], Any], left: Callable[..., Any], right: Callable[..., Any], n: int,
+          v: list[Any]) -> Any:
+    return fn(left(v[:n]), right(v[n:]))
+
+
+def _with_constant(fn: Callable[[Any, Any], Any], build: Callable[..., Any], c: np.ndarray, v: list[Any]) -> Any:
+    return fn(build(v), c)
+
+
+def _with_leaf(fn: Callable[[Any, Any], Any], build: Callable[..., Any], n: int, v: list[Any]) -> Any:
+    return fn(build(v[:n]), v[n])
+
+
+def _rsub(a: Any, b: Any) -> Any:
+    return b - a
+
+
+def _neg(build: Callable[..., Any], v: list[Any]) -> Any:
+    return -build(v)
+
+
+def _times(build: Callable[..., Any], arr: np.ndarray, v: list[Any]) -> Any:
+    return build(v) * arr
+
+
+def _matmul(build: Callable[..., Any], M: np.ndarray, v: list[Any]) -> Any:
+    import casadi as ca
+
+    return ca.mtimes(ca.DM(M), build(v))
+
+
+def _take(build: Callable[..., Any], flat: list[int], v: list[Any]) -> Any:
+    return build(v)[flat]
