@@ -26,8 +26,8 @@ from .assemble import assemble, shared_matrices
 from .columns import MARK, for_copy, renumbering_of
 from .constraints import Constraint, between
 from .evaluate import SolveSnapshot, flat_point, linearized
-from .guard import give_lock, locked
 from .expressions import Expr, as_expr, as_shape, current, params_of
+from .guard import give_lock, locked
 from .layout import ColumnMap, is_selection
 from .nonlinear import NonlinearExpr
 from .parameters import Parameter, plain_values
@@ -82,9 +82,7 @@ class QP:
     def __getstate__(self) -> dict[str, Any]:
         """A pickled or copied problem starts without solver sessions (each is one process's solver object)."""
         with self._lock:
-            state = {**self.__dict__, "_sessions": {}}
-        del state["_lock"]
-        return state
+            return {**{k: v for k, v in self.__dict__.items() if k != "_lock"}, "_sessions": {}}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -102,7 +100,7 @@ class QP:
         """An independent problem: its variables get fresh ids (the original's are refused by it)."""
         with self._lock:
             r = for_copy([v.base for v in self.variables.values()], memo)
-            return _restore(r, copy.deepcopy(self.__getstate__(), memo))
+            return _restore(r, copy.deepcopy(_without_id_caches(self.__getstate__()), memo))
 
     # ----------------------------------------------------------------- building
     def _changed(self) -> None:
@@ -583,10 +581,14 @@ class QP:
 def _restore(mark: Any, state: dict[str, Any]) -> QP:
     """A problem loaded or copied with the renumbering ``mark``: what holds ids of its own is made again."""
     qp = QP.__new__(QP)
-    if renumbering_of(mark).shift:  # the caches keyed on the old ids are dropped (the first solve compiles anew)
-        state.update(_term_cache={}, _traced=None, _replay_version=-1, _replay_due=False, _positions=(-1, {}))
-    qp.__setstate__(state)
+    qp.__setstate__(_without_id_caches(state) if renumbering_of(mark).shift else state)
     return qp
+
+
+def _without_id_caches(state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` without the caches that hold the old ids (the replay and the terms': made anew when needed)."""
+    state.update(_term_cache={}, _traced=None, _replay_version=-1, _replay_due=False, _positions=(-1, {}))
+    return state
 
 
 @functools.lru_cache(maxsize=1)
