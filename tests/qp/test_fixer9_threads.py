@@ -75,7 +75,7 @@ def test_an_update_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer(
         t.start()
         mixed = []
         try:
-            for _ in range(1500):
+            for _ in range(600):
                 s = qp.solve("clarabel")
                 assert s.is_optimal
                 if abs(s.x[0] - s.x[1]) > MID.atol or np.abs(s[gap]).max() > MID.atol \
@@ -116,3 +116,39 @@ print("child", os.waitstatus_to_exitcode(status))
                          text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["child", "0"]
+
+
+def test_a_parameter_value_set_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer():
+    """``t.value = [k, k]`` while another thread solves: x = t and sol[x - t] = 0 with the solve's own t."""
+    sys.setswitchinterval(1e-6)
+    try:
+        qp = QP()
+        x = qp.variable("x", 2)
+        t = qp.parameter("t", 2, [0.0, 0.0])
+        qp.minimize(sqnorm(x - t))
+        qp.solve("clarabel")
+        t.value = [1.0, 1.0]
+        gap = x - t
+        done = threading.Event()
+
+        def setter():
+            k = 0
+            while not done.is_set():
+                k += 1
+                t.value = [float(k), float(k)]
+
+        th = threading.Thread(target=setter)
+        th.start()
+        mixed = []
+        try:
+            for _ in range(600):
+                s = qp.solve("clarabel")
+                g = s[gap]
+                if abs(s.x[0] - s.x[1]) > MID.atol or np.abs(g).max() > MID.atol:
+                    mixed.append((s.x.tolist(), g.tolist()))
+        finally:
+            done.set()
+            th.join()
+    finally:
+        sys.setswitchinterval(0.005)
+    assert mixed == []

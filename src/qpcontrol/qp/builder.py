@@ -158,7 +158,7 @@ class QP:
         if name in self.variables or name in self.parameters:
             raise InputError(f"a variable or parameter named {name!r} already exists")
         p = Parameter(name, shape, value)
-        self.parameters[name] = p
+        p._lock, self.parameters[name] = self._lock, p
         return p
 
     @locked

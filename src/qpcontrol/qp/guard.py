@@ -6,6 +6,7 @@ or changes the problem's state holds its lock, so that
 
 - an update is applied whole before or after a solve, never in between: the program solved, ``sol.x``,
   ``sol[expr]`` and the duals all belong to one complete set of parameter values;
+- a parameter's ``p.value = ...`` waits likewise (a parameter holds its problem's lock);
 - two solves never run at once on the one warm-start session of a backend (OSQP's C workspace is not
   re-entrant: two threads inside it crash the process).
 
@@ -30,14 +31,16 @@ _PROBLEMS: weakref.WeakSet[Any] = weakref.WeakSet()
 
 
 def give_lock(problem: Any) -> None:
-    """Give ``problem`` a fresh lock (at creation, after unpickling or copying)."""
+    """Give ``problem`` a fresh lock, shared by its parameters (at creation, after unpickling or copying)."""
     problem._lock = threading.RLock()
+    for p in getattr(problem, "parameters", {}).values():
+        p._lock = problem._lock
     _PROBLEMS.add(problem)
 
 
 def _after_fork_in_child() -> None:
     for problem in list(_PROBLEMS):
-        problem._lock = threading.RLock()
+        give_lock(problem)
 
 
 if hasattr(os, "register_at_fork"):

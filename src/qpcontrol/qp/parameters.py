@@ -66,6 +66,12 @@ class Parameter:
         self._value: np.ndarray = self.validate(value)
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
+        #: its problem's lock (:mod:`qpcontrol.qp.guard`): ``p.value = ...`` waits for a solve in another thread
+        self._lock: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without its problem's lock (the unpickled problem gives it its own)."""
+        return {**self.__dict__, "_lock": None}
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
@@ -98,7 +104,13 @@ class Parameter:
 
     @value.setter
     def value(self, new: Any) -> None:
-        self.assign(self.validate(new))
+        checked = self.validate(new)
+        lock = self.__dict__.get("_lock")  # (absent in a parameter pickled before it had one)
+        if lock is None:
+            self.assign(checked)
+        else:
+            with lock:
+                self.assign(checked)
 
     def assign(self, checked: np.ndarray) -> None:
         """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
