@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import DimensionError, InputError, UsageError
-from .columns import MARK, new_columns, renumbering_of  # noqa: F401  (new_columns: the variables' ids)
+from .columns import MARK, renumbering_of
 from .numpy_functions import expression_array_function
 
 __all__ = [
@@ -205,15 +205,16 @@ class Expr:
         if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
             raise UsageError(f"only integer powers of a parameter are supported (as products); got the power {k!r}: "
                              "declare a parameter holding the value instead (qp.parameter(...))")
-        n = abs(int(k))
-        out, square = as_expr(np.ones(self.shape)), self
+        n, out, square = abs(int(k)), None, self
         while n:  # by squaring: a short recipe
             if n & 1:
-                out = out * square
+                out = square if out is None else out * square
             n >>= 1
             if n:
                 square = square * square
-        return out if k >= 0 else 1.0 / out
+        if out is None:  # s ** 0
+            return as_expr(np.ones(self.shape))
+        return out if k > 0 else 1.0 / out
 
     def __rpow__(self, other: Any) -> Any:
         raise UsageError("a power with a parameter or expression as the exponent is not supported; declare a "

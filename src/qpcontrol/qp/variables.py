@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .expressions import Expr, new_columns
+from .columns import new_columns
+from .expressions import Expr
 
 __all__ = ["Variable"]
 
