@@ -132,3 +132,36 @@ def test_a_problem_with_a_casadi_part_pickles_and_its_copy_solves_to_the_closed_
     np.testing.assert_allclose(back.solve("casadi:ipopt")[back.variables["x"]], np.arcsin([0.5, 0.1]),
                                rtol=HIGH.rtol, atol=HIGH.atol)
     np.testing.assert_allclose(qp.solve("casadi:ipopt")[x], np.arcsin([0.3, -0.2]), rtol=HIGH.rtol, atol=HIGH.atol)
+
+
+def test_a_problem_pickled_by_a_forked_child_is_renumbered_in_the_parent():
+    """After a fork, parent and child hand out the same next ids: the child's pickle is from another process."""
+    if not hasattr(os, "fork"):
+        pytest.skip("no fork on this platform")
+    code = """
+import os, pickle
+from qpcontrol import QP, sqnorm
+from qpcontrol.exceptions import InputError
+r, w = os.pipe()
+pid = os.fork()
+if pid == 0:
+    os.close(r)
+    qp = QP(); x = qp.variable("x", 2); qp.minimize(sqnorm(x - 1.0))
+    os.write(w, pickle.dumps(qp)); os._exit(0)
+os.close(w)
+mine = QP(); y = mine.variable("y", 2)          # the block the child gave its x
+data = b""
+while chunk := os.read(r, 1 << 16):
+    data += chunk
+os.waitpid(pid, 0)
+qp = pickle.loads(data)
+try:
+    qp.subject_to(y >= 0.0, name="foreign"); print("accepted")
+except InputError:
+    print("refused")
+"""
+    env = {**os.environ, "PYTHONPATH": _SRC}
+    run = subprocess.run([sys.executable, "-W", "ignore::DeprecationWarning", "-c", code], capture_output=True,
+                         text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert run.stdout.split() == ["refused"]
