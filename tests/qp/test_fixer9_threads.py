@@ -52,41 +52,58 @@ def test_threads_solving_one_problem_share_its_warm_start_session_in_turn(solver
     assert out.stdout.split() == ["bad", "0"]
 
 
+def _mixed_answers(qp, write, gap, solves=600):
+    """Solve ``solves`` times while another thread calls ``write(k)`` for k = 1, 2, ...; every write describes a
+    program with x* = (k, k), so an answer with x0 != x1, sol[gap] != 0 or q0 != q1 mixes two writes."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    done = threading.Event()
+
+    def writer():
+        k = 0
+        while not done.is_set():
+            k += 1
+            write(float(k))
+
+    th = threading.Thread(target=writer)
+    th.start()
+    mixed = []
+    try:
+        for _ in range(solves):
+            s = qp.solve("clarabel")
+            g = s[gap]
+            if not s.is_optimal or abs(s.x[0] - s.x[1]) > MID.atol or np.abs(g).max() > MID.atol \
+                    or s.program.q[0] != s.program.q[1]:
+                mixed.append((s.status.value, s.x.tolist(), g.tolist(), s.program.q.tolist()))
+    finally:
+        done.set()
+        th.join()
+        sys.setswitchinterval(old)
+    return mixed
+
+
 def test_an_update_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer():
     """Every update sets a == b, so every answer has x = (a, a) and sol[x - a] = 0 with ITS a, never a mix."""
-    sys.setswitchinterval(1e-6)
-    try:
-        qp = QP()
-        x = qp.variable("x", 2)
-        a, b = qp.parameter("a", (), 0.0), qp.parameter("b", (), 0.0)
-        qp.minimize(sqnorm(x[0] - a) + sqnorm(x[1] - b))
-        qp.solve("clarabel")
-        qp.update(a=1.0, b=1.0)
-        gap = x - a
-        done = threading.Event()
+    qp = QP()
+    x = qp.variable("x", 2)
+    a, b = qp.parameter("a", (), 0.0), qp.parameter("b", (), 0.0)
+    qp.minimize(sqnorm(x[0] - a) + sqnorm(x[1] - b))
+    qp.solve("clarabel")
+    assert _mixed_answers(qp, lambda k: qp.update(a=k, b=k), x - a) == []
 
-        def updater():
-            k = 0
-            while not done.is_set():
-                k += 1
-                qp.update(a=float(k), b=float(k))
 
-        t = threading.Thread(target=updater)
-        t.start()
-        mixed = []
-        try:
-            for _ in range(600):
-                s = qp.solve("clarabel")
-                assert s.is_optimal
-                if abs(s.x[0] - s.x[1]) > MID.atol or np.abs(s[gap]).max() > MID.atol \
-                        or abs(s.program.q[0] - s.program.q[1]) > 0:
-                    mixed.append((s.x.tolist(), s[gap].tolist(), s.program.q.tolist()))
-        finally:
-            done.set()
-            t.join()
-    finally:
-        sys.setswitchinterval(0.005)
-    assert mixed == []
+def test_a_parameter_value_set_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer():
+    """``t.value = [k, k]`` while another thread solves: x = t and sol[x - t] = 0 with the solve's own t."""
+    qp = QP()
+    x = qp.variable("x", 2)
+    t = qp.parameter("t", 2, [0.0, 0.0])
+    qp.minimize(sqnorm(x - t))
+    qp.solve("clarabel")
+
+    def write(k):
+        t.value = [k, k]
+
+    assert _mixed_answers(qp, write, x - t) == []
 
 
 def test_a_forked_child_solves_a_problem_whose_lock_a_parent_thread_held():
@@ -116,39 +133,3 @@ print("child", os.waitstatus_to_exitcode(status))
                          text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["child", "0"]
-
-
-def test_a_parameter_value_set_in_another_thread_is_seen_whole_by_a_solve_and_by_its_answer():
-    """``t.value = [k, k]`` while another thread solves: x = t and sol[x - t] = 0 with the solve's own t."""
-    sys.setswitchinterval(1e-6)
-    try:
-        qp = QP()
-        x = qp.variable("x", 2)
-        t = qp.parameter("t", 2, [0.0, 0.0])
-        qp.minimize(sqnorm(x - t))
-        qp.solve("clarabel")
-        t.value = [1.0, 1.0]
-        gap = x - t
-        done = threading.Event()
-
-        def setter():
-            k = 0
-            while not done.is_set():
-                k += 1
-                t.value = [float(k), float(k)]
-
-        th = threading.Thread(target=setter)
-        th.start()
-        mixed = []
-        try:
-            for _ in range(600):
-                s = qp.solve("clarabel")
-                g = s[gap]
-                if abs(s.x[0] - s.x[1]) > MID.atol or np.abs(g).max() > MID.atol:
-                    mixed.append((s.x.tolist(), g.tolist()))
-        finally:
-            done.set()
-            th.join()
-    finally:
-        sys.setswitchinterval(0.005)
-    assert mixed == []
