@@ -51,8 +51,8 @@ def locked(method: F) -> F:
     """``method`` run while holding its problem's lock."""
 
     @functools.wraps(method)
-    def run(self: Any, *args: Any, **kwargs: Any) -> Any:
-        with self._lock:
-            return method(self, *args, **kwargs)
+    def run(problem: Any, /, *args: Any, **kwargs: Any) -> Any:  # positional-only: qp.update(self=...) works
+        with problem._lock:
+            return method(problem, *args, **kwargs)
 
     return run  # type: ignore[return-value]
