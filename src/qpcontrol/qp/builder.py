@@ -58,6 +58,8 @@ class QP:
     [1.0, 1.5]
     """
 
+    _lock: Any  # the problem's re-entrant lock (qp.guard.give_lock)
+
     def __init__(self) -> None:
         self.variables: dict[str, Variable] = {}
         self.parameters: dict[str, Parameter] = {}
@@ -580,8 +582,7 @@ class QP:
 
 def _restore(mark: Any, state: dict[str, Any]) -> QP:
     """A problem loaded or copied with the renumbering ``mark``: what holds ids of its own is made again."""
-    qp = QP.__new__(QP)
-    qp.__setstate__(_without_id_caches(state) if renumbering_of(mark).shift else state)
+    (qp := QP.__new__(QP)).__setstate__(_without_id_caches(state) if renumbering_of(mark).shift else state)
     return qp
 
 

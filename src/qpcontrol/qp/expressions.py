@@ -298,13 +298,18 @@ class Expr:
 
 
 # ------------------------------------------------------------------ internals
-@functools.lru_cache(maxsize=None)
-def _slots(cls: type) -> tuple[str, ...]:
+_SLOTS: dict[Any, tuple[str, ...]] = {}
+
+
+def _slots(cls: Any) -> tuple[str, ...]:
     """The slots of ``cls`` and its bases that hold state."""
-    return tuple(k for c in cls.__mro__ for k in getattr(c, "__slots__", ()) if k != "__weakref__")
+    got = _SLOTS.get(cls)
+    if got is None:
+        got = _SLOTS[cls] = tuple(k for c in cls.__mro__ for k in getattr(c, "__slots__", ()) if k != "__weakref__")
+    return got
 
 
-def _restore(cls: type, mark: Any, state: dict[str, Any]) -> Expr:
+def _restore(cls: Any, mark: Any, state: dict[str, Any]) -> Expr:
     """An unpickled (or copied) expression, its ids renumbered as its load or copy says."""
     r = renumbering_of(mark)
     obj = cls.__new__(cls)
