@@ -19,13 +19,13 @@ and is re-evaluated, branch by branch, after a parameter changes.
 from __future__ import annotations
 
 import functools
-import itertools
 from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import DimensionError, InputError, UsageError
+from .columns import MARK, renumbering_of
 from .numpy_functions import expression_array_function
 
 __all__ = [
@@ -39,21 +39,6 @@ __all__ = [
     "expr_sum",
     "batch_matmul",
 ]
-
-#: one number per reservation of columns: ``next()`` on an ``itertools.count`` is atomic, so two threads
-#: declaring variables at once never share ids
-_BLOCKS = itertools.count()
-#: a reservation's ids are ``block << BLOCK_BITS`` + offset: every variable has fewer than 2**32 entries
-BLOCK_BITS = 32
-
-
-def new_columns(size: int) -> int:
-    """Reserve ``size`` fresh virtual column ids (consecutive, above every earlier reservation); returns the first."""
-    if size >= 1 << BLOCK_BITS:
-        raise InputError(f"a variable of {size} entries is too large (at most {(1 << BLOCK_BITS) - 1})")
-    return next(_BLOCKS) << BLOCK_BITS
-
-
 
 def comparisons() -> tuple[Any, Any, Any]:
     """``<=``, ``>=`` and ``==`` building constraints; shared by affine and nonlinear expressions."""
@@ -150,6 +135,14 @@ class Expr:
 
     __hash__ = object.__hash__
 
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        """Pickled (and deep-copied) with the mark of its ids (:mod:`qpcontrol.qp.columns`).
+
+        They are renumbered at a load in another process, or in a deep copy of its problem.
+        """
+        state = {k: getattr(self, k) for k in _slots(type(self)) if hasattr(self, k)}
+        return (_restore, (type(self), MARK, state))
+
     # ---------------------------------------------------------- arithmetic ops
     def __neg__(self) -> Expr:
         return apply_op(scale, self, -1.0)
@@ -198,6 +191,34 @@ class Expr:
         if not isinstance(o, (Expr, Parameter)) and not sp.issparse(o) and np.any(np.asarray(o) == 0):
             raise InputError("division of an expression by zero")
         return apply_op(divide, self, o)
+
+    def __rtruediv__(self, other: Any) -> Expr:
+        if not self.is_constant:
+            raise InputError("division by an expression is not affine")
+        return as_expr(other) / self  # a constant (a parameter's value) in the denominator
+
+    def __pow__(self, k: Any) -> Expr:
+        """An integer power of a constant (parametric) expression, as products: ``s ** 2`` is ``s * s``."""
+        if not self.is_constant:
+            raise InputError("a power of an expression of variables is not affine; use sqnorm(...) or quad(...) "
+                             "for quadratic terms")
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+            raise UsageError(f"only integer powers of a parameter are supported (as products); got the power {k!r}: "
+                             "declare a parameter holding the value instead (qp.parameter(...))")
+        n, out, square = abs(int(k)), None, self
+        while n:  # by squaring: a short recipe
+            if n & 1:
+                out = square if out is None else out * square
+            n >>= 1
+            if n:
+                square = square * square
+        if out is None:  # s ** 0
+            return as_expr(np.ones(self.shape))
+        return out if k > 0 else 1.0 / out
+
+    def __rpow__(self, other: Any) -> Any:
+        raise UsageError("a power with a parameter or expression as the exponent is not supported; declare a "
+                         "parameter holding the value instead (qp.parameter(...))")
 
     def __matmul__(self, other: Any) -> Any:
         if is_nonlinear_expr(other):
@@ -277,6 +298,30 @@ class Expr:
 
 
 # ------------------------------------------------------------------ internals
+_SLOTS: dict[Any, tuple[str, ...]] = {}
+
+
+def _slots(cls: Any) -> tuple[str, ...]:
+    """The slots of ``cls`` and its bases that hold state."""
+    got = _SLOTS.get(cls)
+    if got is None:
+        got = _SLOTS[cls] = tuple(k for c in cls.__mro__ for k in getattr(c, "__slots__", ()) if k != "__weakref__")
+    return got
+
+
+def _restore(cls: Any, mark: Any, state: dict[str, Any]) -> Expr:
+    """An unpickled (or copied) expression, its ids renumbered as its load or copy says."""
+    r = renumbering_of(mark)
+    obj = cls.__new__(cls)
+    for k, v in state.items():
+        if k == "cols":
+            v = r.cols(v)
+        elif k == "base":
+            v = r.base(v)
+        setattr(obj, k, v)
+    return obj
+
+
 def is_nonlinear_expr(o: Any) -> bool:
     from .nonlinear import NonlinearExpr
 
@@ -344,8 +389,14 @@ def params_of(o: Any) -> tuple[Parameter, ...]:
 
 
 def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
-    """Apply ``op`` to the current operand values; keep the recipe if any operand is parametric."""
-    out = op(*[current_value(o) for o in operands])
+    """Apply ``op`` to the current operand values; keep the recipe if any operand is parametric.
+
+    An overflow in a product of large data gives ``inf`` silently (no numpy warning, which ``-W error`` would turn
+    into the exception): the compile's checks then name the non-finite number of the program.
+    """
+    values = [current_value(o) for o in operands]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        out = op(*values)
     params = tuple(dict.fromkeys(p for o in operands for p in params_of(o)))
     if params:
         res = Expr(out.shape, out.cols, out.M, out.const)
@@ -361,7 +412,9 @@ def apply_op(op: Callable[..., Expr], *operands: Any) -> Expr:
 
 def _recompute(op: Callable[..., Expr], operands: tuple[Any, ...]) -> Expr:
     """The kernel ``op`` on the current values of its operands (a parametric expression's recipe)."""
-    return op(*[current_value(o) for o in operands])
+    values = [current_value(o) for o in operands]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return op(*values)
 
 
 def as_shape(shape: Any) -> tuple[int, ...]:

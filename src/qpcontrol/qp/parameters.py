@@ -11,9 +11,9 @@ import numpy as np
 from .._validation import check_finite
 from ..exceptions import DimensionError, InputError
 from . import affine_ops as ops
-from .expressions import Expr, apply_op, as_shape, constant_expr
+from .expressions import Expr, apply_op, as_expr, as_shape, constant_expr
 
-__all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at"]
+__all__ = ["Parameter", "parameter_value", "values_at", "evaluating_at", "plain_values"]
 
 #: ``id(parameter) -> value`` while an answer is evaluated with its solve's values (:func:`values_at`)
 evaluating_at: ContextVar[dict[int, np.ndarray] | None] = ContextVar("qpcontrol_values_at", default=None)
@@ -66,6 +66,12 @@ class Parameter:
         self._value: np.ndarray = self.validate(value)
         #: bumped on every change of value: expressions and compiled problems key their caches on it
         self.version = 0
+        #: its problem's lock (:mod:`qpcontrol.qp.guard`): ``p.value = ...`` waits for a solve in another thread
+        self._lock: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without its problem's lock (the unpickled problem gives it its own)."""
+        return {**self.__dict__, "_lock": None}
 
     def validate(self, value: Any) -> np.ndarray:
         """A checked read-only float copy of ``value`` in this parameter's shape (nothing is changed)."""
@@ -98,7 +104,13 @@ class Parameter:
 
     @value.setter
     def value(self, new: Any) -> None:
-        self.assign(self.validate(new))
+        checked = self.validate(new)
+        lock = self.__dict__.get("_lock")  # (absent in a parameter pickled before it had one)
+        if lock is None:
+            self.assign(checked)
+        else:
+            with lock:
+                self.assign(checked)
 
     def assign(self, checked: np.ndarray) -> None:
         """Install a value returned by :meth:`validate` (see :meth:`qpcontrol.QP.update`)."""
@@ -129,6 +141,18 @@ class Parameter:
         return self.expression() * other
 
     __rmul__ = __mul__
+
+    def __truediv__(self, other: Any) -> Any:
+        return self.expression() / other
+
+    def __rtruediv__(self, other: Any) -> Any:
+        return as_expr(other) / self
+
+    def __pow__(self, k: Any) -> Expr:
+        return self.expression() ** k
+
+    def __rpow__(self, other: Any) -> Any:
+        return other ** self.expression()
 
     def __add__(self, other: Any) -> Any:
         return self.expression() + other
@@ -165,3 +189,23 @@ class Parameter:
     __hash__ = object.__hash__
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+def plain_values(params: dict[str, Parameter], values: dict[str, Any]) -> list[tuple[Parameter, np.ndarray]] | None:
+    """Checked read-only copies of a control loop's values: float64 arrays of the parameters' shapes, all finite.
+
+    ``None`` if any value is something else (or a name is unknown): then :meth:`Parameter.validate` checks
+    each value and names what is wrong.  One finiteness test covers all the values.
+    """
+    out = []
+    for k, v in values.items():
+        p = params.get(k)
+        if p is None or type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != p.shape:
+            return None
+        out.append((p, v.copy()))
+    if not out or not np.isfinite(np.concatenate([a.ravel() for _, a in out])).all():
+        return None
+    for _, a in out:
+        a.flags.writeable = False
+    return out
