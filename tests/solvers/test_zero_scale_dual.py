@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpcontrol import QP, Status, sqnorm
+from qpcontrol import QP, Status, quad, sqnorm
 from qpcontrol.solvers import available_solvers, solver_tolerance
 
 SOLVERS = [s for s in ("osqp", "scs", "clarabel", "proxqp", "piqp", "daqp", "casadi:osqp")
@@ -49,3 +49,23 @@ def test_a_wrong_point_at_zero_scale_is_still_refused():
         raw = RawResult(status="optimal", x=np.full(3, err), y=np.zeros(0), z=np.zeros(3), raw_status="solved")
         sol = _certify(prog, info, raw, allow_nonoptimal=True, raise_on_failure=False)
         assert sol.status == want, (err, sol.status, sol.message)
+
+
+def test_a_wrong_multiplier_is_not_certified_by_the_zero_scale_rule():
+    """The reviewer's r1: min 0.5 (1e6 x1^2 + x2^2) + 5 x2, x2 >= 0 has x* = 0 with z2* = -5 (worked by hand).
+
+    The gradient's terms do not vanish there (q2 = 5), and a large curvature on x1 must not loosen the test on x2:
+    z2 = -1 or 0 is refused, the exact z2 = -5 certified.
+    """
+    from qpcontrol.solvers import _certify, get_solver
+    from qpcontrol.solvers.base import RawResult
+
+    qp = QP()
+    x = qp.variable("x", 2, lb=[-3, 0], ub=3)
+    qp.minimize(0.5 * quad(x, np.diag([1e6, 1.0])) + 5 * x[1])
+    prog = qp.compile()
+    info = get_solver("osqp")
+    for z2, want in ((-5.0, Status.OPTIMAL), (-1.0, Status.INACCURATE), (0.0, Status.INACCURATE)):
+        raw = RawResult(status="optimal", x=np.zeros(2), y=np.zeros(0), z=np.array([0.0, z2]), raw_status="solved")
+        sol = _certify(prog, info, raw, allow_nonoptimal=True, raise_on_failure=False)
+        assert sol.status == want, (z2, sol.status, sol.message)

@@ -15,10 +15,11 @@ import time
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..exceptions import InputError, SolverCapabilityError
 from ..program import NonlinearProgram, QuadraticProgram
-from ..solution import ACCEPTED_KEYS, RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
+from ..solution import RESIDUAL_KEYS, Solution, Status, accepted, forward_error, residuals, within_tier
 from ..tolerances import CERTIFICATE_RTOL, SOLVER_EPS
 from .base import CAPABILITIES, RawResult, SolverInfo
 from .registry import CERTIFY_MAX_ITER, REQUIRES_DEFINITE_P, available_solvers, get_solver, merge_settings, solver_tolerance
@@ -317,20 +318,26 @@ def _far_from_refined(prog: QuadraticProgram, fe: float, res: dict[str, float], 
                    "approaches it slowly)")
 
 
-def _zero_scale_dual(prog: Any, res: dict[str, float], x: np.ndarray, tier: Any) -> bool:
-    r"""True if only the scaled dual residual fails, and only because the gradient's terms all vanish.
+def _zero_scale_dual(prog: Any, res: dict[str, float], raw: RawResult, tier: Any) -> bool:
+    r"""True if only the scaled dual residual fails, and every term of the gradient vanishes at the tier's scale.
 
     At an optimum such as :math:`x^* = 0` with :math:`q = 0` every term of :math:`Px + q + C^\top y + z` is
-    round-off, so the scaled residual is round-off against round-off (~1) however accurate the point.  The
-    absolute residual is then compared with what an error of the solver's tier in ``x`` makes of it,
-    :math:`\|P\|_{\max} (atol + rtol \|x\|_\infty)`; the caller still requires a measured forward error
+    round-off, so the scaled residual is round-off against round-off (~1) however accurate the point.  Each
+    variable ``j`` is then held to what an error of the solver's tier in ``x`` makes of its own column of ``P``:
+    :math:`|(Px)_j|`, :math:`|q_j|`, :math:`|(C^\top y)_j|` and :math:`|z_j|` are each at most
+    :math:`\max_i |P_{ij}| \,(atol + rtol \|x\|_\infty)`, so the multipliers too are zero to the tier (a
+    variable without curvature gets no slack at all).  The caller still requires a measured forward error
     within the tier.
     """
-    others = {k: v for k, v in res.items() if k in ACCEPTED_KEYS and k != "dual_scaled"}
-    if not accepted({**res, "dual_scaled": 0.0}) or not others:
+    if raw.y is None or raw.z is None or not accepted({**res, "dual_scaled": 0.0}):
         return False
-    scale = float(abs(prog.P).max()) if prog.P.nnz else 0.0
-    return bool(res["dual"] <= scale * (tier.atol + tier.rtol * float(np.max(np.abs(x), initial=0.0))))
+    x, y, z = (np.asarray(v, dtype=np.float64) for v in (raw.x, raw.y, raw.z))
+    if not (np.isfinite(y).all() and np.isfinite(z).all()):
+        return False
+    col = np.asarray(abs(sp.csc_matrix(prog.P)).max(axis=0).todense()).ravel()
+    bound = col * (tier.atol + tier.rtol * float(np.max(np.abs(x), initial=0.0)))
+    terms = (np.abs(prog.P @ x), np.abs(prog.q), np.abs(prog.C.T @ y), np.abs(z))
+    return bool(all((t <= bound).all() for t in terms))
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -366,7 +373,7 @@ def _certify(prog: Any, info: SolverInfo, raw: RawResult, allow_nonoptimal: bool
     if raw.status == "optimal" and raw.x is not None and not prog.is_nonlinear:
         if passed:
             fe = forward_error(prog, raw.x, raw.y, raw.z)  # the error in x (solution.py)
-        elif _zero_scale_dual(prog, res, raw.x, info.tolerance):
+        elif _zero_scale_dual(prog, res, raw, info.tolerance):
             fe = forward_error(prog, raw.x, raw.y, raw.z)
             passed = not np.isnan(fe)  # certified only by a measured forward error within the tier (below)
     if raw.status == "optimal" and raw.x is not None and passed and within_tier(fe, raw.x, info.tolerance):
