@@ -182,9 +182,13 @@ class SolveSnapshot:
         return self._values
 
     def __getstate__(self) -> dict[str, Any]:
-        """Pickled with its values (computed now), not with what computes them."""
+        """Pickled (or copied) with its values (computed now), not with what computes them.
+
+        The copy's parameters are copies too, so the copy also matches an expression's parameters by name
+        (unique within a problem): ``sol[x + c]`` of an unpickled answer reads that solve's ``c``.
+        """
         state = self.__dict__.copy()
-        state["_values"], state["_later"], state["lock"] = self.values, None, None
+        state["_values"], state["_later"], state["lock"], state["copied"] = self.values, None, None, True
         return state
 
     def __call__(self, x: np.ndarray, expr: Any) -> Any:
@@ -199,7 +203,25 @@ class SolveSnapshot:
 
     def _evaluate(self, x: np.ndarray, expr: Any) -> Any:
         changed = {id(p): v for p, v in zip(self.parameters, self.values) if p.value is not v}
+        if self.__dict__.get("copied"):  # a pickled or copied answer: the expression holds the problem's own
+            by_name = {p.name: v for p, v in zip(self.parameters, self.values)}
+            for q in _parameters_of(expr):
+                v = by_name.get(q.name)
+                if v is not None and id(q) not in changed and q.value is not v:
+                    changed[id(q)] = v
         if not changed:
             return evaluate(self.cmap, x, expr)
         with values_at(changed):
             return evaluate(self.cmap, x, expr)
+
+
+def _parameters_of(expr: Any) -> list[Parameter]:
+    """The parameters an expression (affine, nonlinear, or a quadratic objective) depends on."""
+    if isinstance(expr, Expr):
+        return list(expr.params)
+    if isinstance(expr, NonlinearExpr):
+        return [p for leaf in expr.leaves for p in _parameters_of(leaf)]
+    if isinstance(expr, QuadExpr):
+        weights = [t.weight for t in expr.terms if isinstance(t.weight, Parameter)]
+        return weights + [p for e in [t.expr for t in expr.terms] + list(expr.linear) for p in _parameters_of(e)]
+    return []
