@@ -18,6 +18,7 @@ Its users: the Riccati kernel (:mod:`qpcontrol.laws.lqg._compiled`) and a contro
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
 import os
 import re
@@ -127,7 +128,7 @@ def built(path: Path, source: str, cc: str, flags: Sequence[str], load: Callable
         except UnsafeCache as exc:
             _LOG.debug("replacing a refused file: %s", exc)
             usable = False
-        if usable:
+        if usable and intact(path):
             try:
                 return load(path), None
             except errors as exc:
@@ -147,6 +148,10 @@ def _compile(dest: Path, source: str, cc: str, flags: Sequence[str], what: str, 
                                  check=False)
             if out.returncode != 0:
                 raise BuildError(f"compiling {what} with {cc} failed: {out.stderr.strip()[:500]}")
+            with open(tmp, "r+b") as fh:  # the digest of the library, appended (the loader maps by its headers)
+                fh.write(_TAG + hashlib.sha256(fh.read()).hexdigest().encode())
+                fh.flush()
+                os.fsync(fh.fileno())
             os.chmod(tmp, 0o700)  # whatever the umask: the cache's files are the user's alone
     except subprocess.TimeoutExpired:
         raise BuildError(f"compiling {what} with {cc} took more than {timeout:g} s; stopped") from None
@@ -155,6 +160,24 @@ def _compile(dest: Path, source: str, cc: str, flags: Sequence[str], what: str, 
     seconds = time.perf_counter() - t0
     _LOG.debug("built %s: %s in %.2f s", what, dest, seconds)
     return seconds
+
+
+#: what precedes the hexadecimal SHA-256 of a library at its end (:func:`_compile`, :func:`intact`)
+_TAG = b"\nqpcontrol-sha256:"
+
+
+def intact(path: Path) -> bool:
+    """True if the library ``path`` ends with the digest of the rest of it, appended by its build (:func:`built`).
+
+    A library damaged in the cache (truncated by a crash, a full disk) would crash the process when the dynamic
+    loader maps it; one that fails this test is treated as absent, and an explicit build replaces it.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return False
+    body, tag, digest = data[:-len(_TAG) - 64], data[-len(_TAG) - 64:-64], data[-64:]
+    return tag == _TAG and hashlib.sha256(body).hexdigest().encode() == digest
 
 
 #: the temporary names (:func:`qpcontrol._cache.temporary`) of :func:`_compile`'s libraries

@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ..._cache import UnsafeCache, checked_dir, checked_file
-from ..._cc import BuildError, built, compiler, compiler_id
+from ..._cc import BuildError, built, compiler, compiler_id, intact
 from ...exceptions import InputError, SolverFailed, SolverNotAvailable
 from .problem import LQProblem, RiccatiResult, Rollout, check_rollout, stage_failure
 
@@ -191,6 +191,10 @@ def _load(path: Path) -> ctypes.CDLL:
         return lib
     if key in _FAILED:
         raise SolverNotAvailable(_FAILED[key])
+    if not intact(path):  # mapping a damaged library (truncated by a crash) would crash the process
+        _FAILED[key] = (f"the compiled Riccati kernel {path} could not be loaded: it is damaged or not one "
+                        "qpcontrol built (the digest its build appended does not match)")
+        raise SolverNotAvailable(_FAILED[key])
     try:
         lib = ctypes.CDLL(key)
         lib.riccati_horizon.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 12
@@ -311,7 +315,7 @@ def kernel_status(n: int | None = None, m: int | None = None) -> str:
         return "loaded"
     if path in _FAILED:
         return "failed"
-    return "built" if checked_file(Path(path)) else "absent"
+    return "built" if checked_file(Path(path)) and intact(Path(path)) else "absent"
 
 
 def _ptr(a: np.ndarray) -> int:
@@ -362,7 +366,8 @@ def _held(sizes: tuple[int, int] | None) -> bool:
     cc = compiler()
     try:
         d = checked_dir(CACHE_SUB, create=False, warn=False)
-        return cc is not None and d is not None and checked_file(d / _file_name(cc, sizes), warn=False)
+        return cc is not None and d is not None and checked_file(d / _file_name(cc, sizes), warn=False) \
+            and intact(d / _file_name(cc, sizes))
     except UnsafeCache:
         return False
 
