@@ -240,7 +240,8 @@ class ControlLoop:
         """The new parameter vector (read-only), installed as the loop's after every value passed its checks.
 
         Finiteness is checked here only for the entries the numbers do not read: the numbers' flag sees any
-        other non-finite value (:meth:`_solve` then names it).
+        other non-finite value (:meth:`_solve` then names it).  ``nd`` and ``f64`` are bound as defaults so the
+        per-value test reads locals (a step's hot path), not module globals; callers never pass them.
         """
         z = self._z
         try:
@@ -256,7 +257,7 @@ class ControlLoop:
         except BaseException:  # a bad value, or an exception of a signal handler (Ctrl-C) between two writes
             np.copyto(z, self._last)  # nothing changes
             raise
-        new = np.frombuffer(z.tobytes())  # a read-only copy (faster than copy + setflags)
+        new = np.frombuffer(z.tobytes())  # a read-only copy (faster than copy + setflags), as DaqpStep.run's
         self._last = new
         return new
 

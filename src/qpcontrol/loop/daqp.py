@@ -57,8 +57,8 @@ OBJECTIVE, ESTIMATE, SURE = len(RESIDUAL_KEYS), len(RESIDUAL_KEYS) + 1, len(RESI
 #: the reasons of the numbers' flag (NaN: ``"not_finite"``)
 _REFUSED = {1.0: "contradictory_sides", 2.0: "equality_rows", 3.0: "contradictory_sides",
             **{4.0 + k: "huge_values" for k in range(4)}}
-#: a read-only float64 array of a bytes object (faster than a copy made read-only, and no object for the GC)
-_frozen = np.frombuffer
+#: ``_on_bytes(a.tobytes())``: a read-only float64 copy of ``a`` (faster than copy + setflags; no object for the GC)
+_on_bytes = np.frombuffer
 #: DAQP's exit flags of an optimum
 _OPTIMAL = frozenset(flag for flag, status in EXIT.items() if status == "optimal")
 
@@ -194,7 +194,7 @@ class DaqpStep:
                 return _REFUSED.get(self._flag_values[0], "not_finite")
             if self._verdict_values[-1] != 1.0:
                 return "residual"
-            return _frozen(self._x.tobytes()), _frozen(self._lam.tobytes()), None, None, t1 - t0
+            return _on_bytes(self._x.tobytes()), _on_bytes(self._lam.tobytes()), None, None, t1 - t0
         self._numbers()
         flag = self._flag_values[0]
         if flag != 0.0:  # numbers the general path must name, or another equality pattern
@@ -211,7 +211,7 @@ class DaqpStep:
             return "residual"
         # read-only copies on bytes, not DAQP's arrays: each of those keeps a chain of four objects of its Cython
         # wrapper alive (memoryview, slice, managed buffer), which the cyclic GC would walk in every answer kept
-        return _frozen(self._x.tobytes()), _frozen(self._lam.tobytes()), exitflag, info["iterations"], t1 - t0
+        return _on_bytes(self._x.tobytes()), _on_bytes(self._lam.tobytes()), exitflag, info["iterations"], t1 - t0
 
     def evaluate(self) -> list[np.ndarray]:
         """Copies of every output of the bound functions at :attr:`z` (the comparison of a compiled twin)."""
