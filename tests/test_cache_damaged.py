@@ -56,6 +56,6 @@ def test_a_truncated_kernel_is_rebuilt_not_loaded(tmp_path):
     assert second.returncode == 0, (second.returncode, second.stderr[-2000:])
     out = second.stdout.split("\n")
     assert out[0] == "status absent"  # the damaged file counts as no kernel
-    # the default path does not load it (said once, as for any kernel that does not load): the numpy path answers
-    assert out[1] == "cached True ['CompiledKernelWarning']"
+    # the default path does not load it, as if absent (a debug record says why): the numpy path answers
+    assert out[1] == "cached True []"
     assert out[2] == "reused False status loaded"  # an explicit build replaces it

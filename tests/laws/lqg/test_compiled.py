@@ -290,16 +290,28 @@ def test_a_build_sweeps_the_temporaries_of_dead_builds_and_nothing_else(fresh_ke
     assert sorted(_kernel_files(fresh_kernels)) == sorted([build.path.name, recent.name, other.name])
 
 
-def test_unloadable_library_warns_once_and_a_build_replaces_it(rng, fresh_kernels):
+def test_a_file_that_is_not_our_build_is_never_loaded_and_a_build_replaces_it(rng, fresh_kernels):
     p = random_problem(rng, n=5, m=2, T=6)
     (fresh_kernels / "riccati").mkdir(parents=True, mode=0o700)
     os.chmod(fresh_kernels, 0o700)
     so = fresh_kernels / "riccati" / _compiled._file_name(compiler(), None)
     so.write_bytes(b"not a shared library")
     os.chmod(so, 0o600)
+    # a file that does not end with its build's digest is never mapped: as if absent, quietly (the numpy path)
+    _same_as_numpy(p, riccati(p))
+    assert kernel_status() == "absent"
+    with pytest.raises(SolverNotAvailable, match="could not be loaded"):
+        _compiled._load(so)  # and the loader itself refuses it, whoever calls it
+    # a file with a matching digest that still does not load: said once, and the numpy path answers
+    import hashlib
+
+    from qpcontrol import _cc
+
+    body = b"not a shared library either"
+    so.write_bytes(body + _cc._TAG + hashlib.sha256(body).hexdigest().encode())
+    _compiled._FAILED.pop(str(so), None)
     with pytest.warns(CompiledKernelWarning, match=r"could not be loaded.*build_riccati_kernel\(\) replaces it"):
-        res = riccati(p)
-    _same_as_numpy(p, res)
+        _same_as_numpy(p, riccati(p))
     _same_as_numpy(p, riccati(p))  # no second warning (filterwarnings = error)
     assert kernel_status() == "failed"
     build = build_riccati_kernel()

@@ -234,6 +234,10 @@ def cached_kernel(n: int, m: int) -> ctypes.CDLL | None:
         path = None if d is None else d / _file_name(cc, sizes)
         if path is None or (str(path) not in _LIBS and not checked_file(path)):
             continue
+        if str(path) not in _LIBS and not intact(path):  # damaged, or built before libraries carried a digest
+            _LOG.debug("riccati: %s does not end with its build's digest: not loaded (build_riccati_kernel() "
+                       "replaces it)", path)
+            continue
         failed_before = str(path) in _FAILED
         try:
             lib = _CHOSEN[(n, m)] = _load(path)
