@@ -3,7 +3,7 @@
 :func:`compiler` finds the compiler by one rule.  :func:`built` gives a library of a checked cache directory
 (:mod:`qpcontrol._cache`) loaded, compiling it first where the directory does not hold a loadable one:
 
-* in the calling thread, under one process-wide lock that a forked child replaces (``os.register_at_fork``),
+* in the calling thread, under one process-wide lock that a forked child replaces (``qpcontrol._forks.in_child``),
   so a child never waits on its parent's build;
 * the source on the compiler's standard input, the library to a temporary name in the same directory
   (:func:`~qpcontrol._cache.temporary`), made ``0700`` and renamed into place; a file the checks refuse in the
@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
 from ._cache import UnsafeCache, checked_file, temporary
+from ._forks import in_child
 
 __all__ = ["compiler", "compiler_id", "built", "BuildError", "COMPILE_TIMEOUT"]
 
@@ -81,14 +82,12 @@ def compiler_id(cc: str) -> str:
 _LOCK = threading.Lock()  # one build at a time in this process
 
 
+@in_child
 def _new_lock() -> None:
     """In a forked child: a fresh lock (a parent's thread may have held it while forking; it is not here)."""
     global _LOCK
     _LOCK = threading.Lock()
 
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_new_lock)
 
 
 def built(path: Path, source: str, cc: str, flags: Sequence[str], load: Callable[[Path], T],

@@ -6,7 +6,7 @@ knows nothing of the DSL): the CasADi functions of its numbers and of our
 certificate, DAQP's buffers, and machine code for both when the caller asks
 (``jit=True``, :mod:`qpcontrol.loop.jit`).  It starts no thread and leaves no file
 outside the per-user cache, so a fork is safe at any time: there is no build for a child to wait on
-or delete, and a child's loops get a free lock (``os.register_at_fork``) whatever the parent's
+or delete, and a child's loops get a free lock (``qpcontrol._forks.in_child``) whatever the parent's
 threads were doing.
 
 A step (:meth:`ControlLoop.step`) writes the new parameter values into the
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import threading
 import time
 import weakref
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .._forks import in_child
 from ..exceptions import DimensionError, InputError, UsageError
 from ..parametric import ParametricProgram
 from ..solution import RESIDUAL_KEYS, Solution, Status, forward_error, within_tier
@@ -55,14 +55,12 @@ _NOT_FINITE = frozenset({"not_finite", "huge_values", "casadi_error"})
 _LOOPS: weakref.WeakSet[ControlLoop] = weakref.WeakSet()
 
 
+@in_child
 def _after_fork_in_child() -> None:
     """A forked child gets each loop with a free lock: the thread that held it in the parent does not exist there."""
     for loop in list(_LOOPS):
         loop._lock = threading.Lock()
 
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 class ControlLoop:

@@ -18,13 +18,13 @@ renumbers its blocks likewise (:meth:`qpcontrol.QP.__deepcopy__`).
 
 from __future__ import annotations
 
-import os
 import threading
 import uuid
 from typing import Any
 
 import numpy as np
 
+from .._forks import in_child
 from ..exceptions import InputError
 
 __all__ = ["BLOCK_BITS", "new_columns", "reserve_blocks", "Renumbering", "KEEP", "MARK", "renumbering_of"]
@@ -59,14 +59,12 @@ def new_columns(size: int) -> int:
     return reserve_blocks(1) << BLOCK_BITS
 
 
+@in_child
 def _after_fork_in_child() -> None:
     global _lock, _origin
     _lock = threading.Lock()  # a thread of the parent may have held it
     _origin = uuid.uuid4().hex  # parent and child now hand out the same blocks: a pickle between them renumbers
 
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 class Renumbering:

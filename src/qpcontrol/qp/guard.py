@@ -17,10 +17,11 @@ The lock is re-entrant (a method may call another).  A forked child gets a free 
 from __future__ import annotations
 
 import functools
-import os
 import threading
 import weakref
 from typing import Any, Callable, TypeVar
+
+from .._forks import in_child
 
 __all__ = ["give_lock", "locked"]
 
@@ -38,13 +39,11 @@ def give_lock(problem: Any) -> None:
     _PROBLEMS.add(problem)
 
 
+@in_child
 def _after_fork_in_child() -> None:
     for problem in list(_PROBLEMS):
         give_lock(problem)
 
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def locked(method: F) -> F:
